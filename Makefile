@@ -1,0 +1,39 @@
+# quadgen: `make run` and `make test` do all set-up on a fresh clone.
+SHELL := /bin/bash
+PYTHON ?= python3
+VENV := .venv
+PY := $(VENV)/bin/python
+STAMP := $(VENV)/.installed-stamp
+
+.PHONY: run test venv codegen lint bench clean
+
+# The CPU wheel of torch is pinned first so nothing pulls a multi-GB CUDA build.
+$(STAMP): pyproject.toml
+	$(PYTHON) -m venv $(VENV)
+	$(PY) -m pip install --quiet --upgrade pip
+	$(PY) -m pip install --quiet torch==2.13.0
+	$(PY) -m pip install --quiet -e '.[test]'
+	touch $@
+
+venv: $(STAMP)
+
+codegen: $(STAMP)
+	$(PY) -m quadgen.codegen
+
+run: $(STAMP)
+	$(PY) -m quadgen.cli run
+
+lint: $(STAMP)
+	$(VENV)/bin/ruff check quadgen tests bench
+
+test: $(STAMP) toolchain
+	$(VENV)/bin/ruff check quadgen tests bench
+	$(PY) -m pytest
+
+bench: $(STAMP)
+	$(PY) bench/sim_throughput.py
+
+clean:
+	rm -rf build .pytest_cache .ruff_cache
+
+-include mk/*.mk

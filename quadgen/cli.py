@@ -1,0 +1,62 @@
+"""The `quadgen` command line: one entry per tool, each a thin wrapper over the library."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from collections.abc import Callable, Sequence
+
+from quadgen.model.params import ParamsError
+
+
+def _selfcheck(argv: Sequence[str]) -> int:
+    parser = argparse.ArgumentParser(prog="quadgen selfcheck", description="Hover trim and attitude poles.")
+    parser.add_argument("--params", help="parameter TOML overriding the defaults")
+    args = parser.parse_args(argv)
+    from quadgen.model import build, load_params
+    from quadgen.model.selfcheck import report
+
+    params = load_params(args.params)
+    print(report(build(params), params))
+    return 0
+
+
+def _codegen(argv: Sequence[str]) -> int:
+    from quadgen.codegen.__main__ import main as codegen_main
+
+    return codegen_main(list(argv))
+
+
+def _run(argv: Sequence[str]) -> int:
+    """The default end-to-end job of `make run`."""
+    return _selfcheck(argv)
+
+
+COMMANDS: dict[str, tuple[Callable[[Sequence[str]], int], str]] = {
+    "selfcheck": (_selfcheck, "model self-check: hover trim and closed-loop attitude poles"),
+    "codegen": (_codegen, "regenerate generated/ from the symbolic model"),
+    "run": (_run, "the default end-to-end job (what `make run` does)"),
+}
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Dispatch `quadgen COMMAND ...`; errors in user input exit with status 2 and one clear line."""
+    argv = list(sys.argv[1:] if argv is None else argv)
+    if not argv or argv[0] in ("-h", "--help"):
+        print("usage: quadgen COMMAND [options]\n\ncommands:")
+        for name, (_, text) in COMMANDS.items():
+            print(f"  {name:16s} {text}")
+        return 0 if argv else 2
+    name, rest = argv[0], argv[1:]
+    if name not in COMMANDS:
+        print(f"quadgen: unknown command {name!r}; valid commands: {', '.join(COMMANDS)}", file=sys.stderr)
+        return 2
+    try:
+        return COMMANDS[name][0](rest)
+    except ParamsError as exc:
+        print(f"quadgen {name}: error: {exc}", file=sys.stderr)
+        return 2
+
+
+if __name__ == "__main__":
+    sys.exit(main())

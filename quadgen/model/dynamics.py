@@ -1,0 +1,122 @@
+"""Newton-Euler plant (eqs 1-2, NED/FRD per SPEC section 1), Quad-X mixer (eq 5), virtual inputs
+(eq 6), PWM map, RK4 integration and ground contact.
+"""
+
+from __future__ import annotations
+
+import casadi as ca
+
+from quadgen.model.constants import Consts
+from quadgen.model.kinematics import euler_rate_matrix_inv, rotation
+
+SQRT2_2 = 0.7071067811865476
+E3 = ca.DM([0.0, 0.0, 1.0])
+
+
+def allocation(thrusts: ca.SX, c: Consts) -> ca.SX:
+    """Eq (5): motor thrusts (PX4 Quad-X order) -> [T, M_p, M_q, M_r]."""
+    t1, t2, t3, t4 = thrusts[0], thrusts[1], thrusts[2], thrusts[3]
+    arm = SQRT2_2 * c.l
+    return ca.vertcat(
+        t1 + t2 + t3 + t4,
+        arm * (t2 + t3 - t1 - t4),
+        arm * (t1 + t3 - t2 - t4),
+        c.cD_cL * (t1 + t2 - t3 - t4),
+    )
+
+
+def motor_thrusts(total: ca.SX, moments: ca.SX, c: Consts) -> ca.SX:
+    """Inverse of eq (5): [T, M] -> the four motor thrusts (not saturated)."""
+    arm = SQRT2_2 * c.l
+    tq = total / 4
+    mp = moments[0] / (4 * arm)
+    mq = moments[1] / (4 * arm)
+    mr = moments[2] / (4 * c.cD_cL)
+    return ca.vertcat(tq - mp + mq + mr, tq + mp - mq + mr, tq + mp + mq - mr, tq - mp - mq - mr)
+
+
+def virtual_inputs(total: ca.SX, moments: ca.SX, c: Consts) -> ca.SX:
+    """Eq (6): adimensional [tau_T, tau_R, tau_P, tau_Y] of thrust and torques (paper's signs)."""
+    four_tmax = 4 * c.Tmax
+    k = 2 / (c.l * ca.sqrt(2))
+    return ca.vertcat(
+        1 + total / four_tmax,
+        -moments[0] * k / four_tmax,
+        -moments[1] * k / four_tmax,
+        moments[2] / (c.cD_cL * four_tmax),
+    )
+
+
+#: Magnitude above which a value is treated as non-finite (also catches NaN: NaN < x is false).
+FINITE_BOUND = 1e30
+
+
+def is_finite(v: ca.SX) -> ca.SX:
+    """1 where v is finite (and below FINITE_BOUND in magnitude), 0 for NaN and +-Inf."""
+    return ca.fabs(v) < FINITE_BOUND
+
+
+def saturate_thrusts(thrusts: ca.SX, c: Consts) -> tuple[ca.SX, ca.SX]:
+    """Clip each motor thrust to [0, Tmax]; returns (clipped, 1.0 where any was clipped).
+
+    A non-finite thrust maps to 0 (motor off is the safe value for a NaN command)."""
+    finite = [is_finite(t) for t in ca.vertsplit(thrusts)]
+    clipped = []
+    flag = ca.SX(0)
+    for t, ok in zip(ca.vertsplit(thrusts), finite, strict=True):
+        sat = ca.if_else(ok, ca.fmin(ca.fmax(t, 0), c.Tmax), 0)
+        flag = ca.fmax(flag, ca.if_else(ca.logic_and(ok, sat == t), 0, 1))
+        clipped.append(sat)
+    return ca.vertcat(*clipped), flag
+
+
+def pwm(thrusts: ca.SX, c: Consts) -> ca.SX:
+    """PWM in microseconds, 1000..2000 (SPEC section 1): linear, or sqrt when quadratic_pwm is set."""
+    ratio = thrusts / c.Tmax
+    shaped = ca.if_else(c.quadratic_pwm > 0.5, ca.sqrt(ca.fmax(ratio, 0)), ratio)
+    return 1000 + 1000 * shaped
+
+
+def plant_rhs(x: ca.SX, thrusts: ca.SX, d: ca.SX, c: Consts) -> ca.SX:
+    """Continuous dynamics x_dot = f(x, T, d): eqs (1)-(2) in NED/FRD plus SPEC section 7 effects.
+
+    p_dd = g e3 - (T/m) R e3 + R a_drag,B + f_ext/m, with linear rotor drag on the airspeed
+    (v - wind) in body axes; eta_dot = W^-1 omega; I omega_dot = -omega x (I omega) + M_B + M_gyro,
+    with M_gyro = -omega x h_r the rotors' gyroscopic torque (h_r = J_r (-O1 - O2 + O3 + O4) e3,
+    motors 1, 2 counter-clockwise seen from above, O_i = sqrt(T_i / b)).
+    """
+    vel, eta, omega = x[3:6], x[6:9], x[9:12]
+    wind, drag_xy, drag_z, rotor_inertia, f_ext = d[0:3], d[3], d[4], d[5], d[6:9]
+    u = allocation(thrusts, c)
+    rot = rotation(eta)
+    v_rel_body = ca.mtimes(rot.T, vel - wind)
+    a_drag_body = -ca.vertcat(drag_xy * v_rel_body[0], drag_xy * v_rel_body[1], drag_z * v_rel_body[2])
+    acc = c.g * E3 - (u[0] / c.m) * ca.mtimes(rot, E3) + ca.mtimes(rot, a_drag_body) + f_ext / c.m
+    speeds = [ca.sqrt(ca.fmax(t, 0) / c.b + 1e-6) for t in ca.vertsplit(thrusts)]
+    h_rotor = rotor_inertia * (-speeds[0] - speeds[1] + speeds[2] + speeds[3])
+    inertia = c.inertia()
+    torque = u[1:4] - ca.cross(omega, ca.mtimes(inertia, omega)) - ca.cross(omega, h_rotor * E3)
+    omega_dot = ca.vertcat(torque[0] / c.Ixx, torque[1] / c.Iyy, torque[2] / c.Izz)
+    return ca.vertcat(vel, acc, ca.mtimes(euler_rate_matrix_inv(eta), omega), omega_dot)
+
+
+def ground_contact(x: ca.SX) -> ca.SX:
+    """No penetration below z = 0 (NED, ground plane): on contact the vehicle stops, except upwards."""
+    on_ground = x[2] >= 0
+    z = ca.fmin(x[2], 0)
+    vx = ca.if_else(on_ground, 0, x[3])
+    vy = ca.if_else(on_ground, 0, x[4])
+    vz = ca.if_else(on_ground, ca.fmin(x[5], 0), x[5])
+    return ca.vertcat(x[0], x[1], z, vx, vy, vz, x[6:12])
+
+
+def plant_step(x: ca.SX, thrusts: ca.SX, d: ca.SX, c: Consts, substeps: int) -> ca.SX:
+    """Classical RK4 over one controller period dt (``substeps`` steps), thrusts and d held."""
+    h = c.dt / substeps
+    for _ in range(substeps):
+        k1 = plant_rhs(x, thrusts, d, c)
+        k2 = plant_rhs(x + h / 2 * k1, thrusts, d, c)
+        k3 = plant_rhs(x + h / 2 * k2, thrusts, d, c)
+        k4 = plant_rhs(x + h * k3, thrusts, d, c)
+        x = x + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
+    return ground_contact(x)
