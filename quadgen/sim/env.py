@@ -1,0 +1,149 @@
+"""The gain-tuning task as reinforcement-learning environments (section 3, SPEC section 5).
+
+``GainTuningVecEnv`` flies N vehicles at once on the generated simulator (gymnasium.vector style,
+next-step autoreset); ``GainTuningEnv`` is the single-vehicle gymnasium.Env registered as
+``quadgen/GainTuning-v0``.  Observation S = [p, eta, e_p, e_eta] (12), action n in [-1, 1]^5 through
+the gain law eq (22), reward eq (26) on ||e_eta|| at each agent step, 900 steps an episode.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+from gymnasium.vector import AutoresetMode, VectorEnv
+
+from quadgen.model import layout
+from quadgen.model.params import Params, load_params
+from quadgen.model.reward import BIN_LOWER, BIN_REWARD
+from quadgen.sim.flight import BatchedFlight
+
+OBS_SPACE = gym.spaces.Box(-np.inf, np.inf, shape=(layout.N_OBS,), dtype=np.float32)
+ACT_SPACE = gym.spaces.Box(-1.0, 1.0, shape=(layout.N_TUNED,), dtype=np.float32)
+
+
+def reward_of(err_norm: np.ndarray) -> np.ndarray:
+    """Eq (26), vectorised over vehicles, from the single table in quadgen.model.reward."""
+    e = np.asarray(err_norm, dtype=float)
+    r = np.full(e.shape, BIN_REWARD[-1])
+    r = np.where(e > BIN_LOWER[4], BIN_REWARD[4], r)
+    for i in (3, 2, 1, 0):
+        r = np.where(e >= BIN_LOWER[i], BIN_REWARD[i], r)
+    return np.where(np.isfinite(e), r, BIN_REWARD[0])
+
+
+def make_flight(params: Params | None, scenario: str | Any, trajectory: str | Any, num_envs: int,
+                backend: str | Any) -> BatchedFlight:
+    """A BatchedFlight from names (or ready objects) of scenario, trajectory and backend."""
+    from quadgen.sim.backend import load_backend
+    from quadgen.sim.scenarios import get_scenario
+    from quadgen.sim.trajectories import get_trajectory
+
+    params = params or load_params()
+    scen = get_scenario(scenario) if isinstance(scenario, str) else scenario
+    traj = get_trajectory(trajectory, params.trajectory) if isinstance(trajectory, str) else trajectory
+    be = load_backend(backend, params) if isinstance(backend, str) else backend
+    return BatchedFlight(params, traj, scen, num_envs, be)
+
+
+class GainTuningVecEnv(VectorEnv):
+    """N vehicles, one episode each; vectorised reset/step with next-step autoreset."""
+
+    metadata = {"autoreset_mode": AutoresetMode.NEXT_STEP}
+
+    def __init__(self, num_envs: int = 16, scenario: str | Any = "nominal", params: Params | None = None,
+                 backend: str | Any = "c", trajectory: str | Any = "paper", seed: int | None = None) -> None:
+        self.flight = make_flight(params, scenario, trajectory, num_envs, backend)
+        self.num_envs = int(num_envs)
+        self.single_observation_space = OBS_SPACE
+        self.single_action_space = ACT_SPACE
+        self.observation_space = gym.vector.utils.batch_space(OBS_SPACE, self.num_envs)
+        self.action_space = gym.vector.utils.batch_space(ACT_SPACE, self.num_envs)
+        self._seed = 0 if seed is None else int(seed)
+        self._episode = 0
+        self._needs_reset = False
+        self._ep_reward = np.zeros(self.num_envs)
+        self._ep_sq_err = np.zeros(self.num_envs)
+
+    def _seeds(self) -> list[int]:
+        # vehicle i of episode e: a seed of its own, reproducible from the env seed
+        base = self._seed * 1_000_003 + self._episode * self.num_envs
+        return [base + i for i in range(self.num_envs)]
+
+    def reset(self, *, seed: int | None = None, options: dict | None = None):
+        if seed is not None:
+            self._seed, self._episode = int(seed), 0
+        res = self.flight.reset(self._seeds())
+        self._episode += 1
+        self._needs_reset = False
+        self._ep_reward[:] = 0.0
+        self._ep_sq_err[:] = 0.0
+        return res.obs.astype(np.float32), {}
+
+    def step(self, actions):
+        if self._needs_reset:  # next-step autoreset: every vehicle ends together
+            obs, _ = self.reset()
+            zeros = np.zeros(self.num_envs)
+            false = np.zeros(self.num_envs, dtype=bool)
+            return obs, zeros, false, false, {}
+        actions = np.clip(np.asarray(actions, dtype=float), -1.0, 1.0)
+        res = self.flight.agent_step(self.flight.gains_for_action(actions))
+        reward = reward_of(res.err_norm)
+        self._ep_reward += reward
+        self._ep_sq_err += res.err_norm**2
+        truncated = np.full(self.num_envs, self.flight.done)
+        terminated = ~np.isfinite(res.err_norm) | ~np.all(np.isfinite(res.x), axis=1)
+        info: dict[str, Any] = {"err_norm": res.err_norm}
+        if self.flight.done or terminated.any():
+            self._needs_reset = True
+            truncated = np.ones(self.num_envs, dtype=bool) & ~terminated
+            info["episode_reward"] = self._ep_reward.copy()
+            info["rmse"] = np.sqrt(self._ep_sq_err / max(self.flight.agent_k, 1))
+        obs = np.nan_to_num(res.obs, nan=0.0, posinf=0.0, neginf=0.0).astype(np.float32)
+        return obs, reward, terminated, truncated, info
+
+    def get_state(self) -> dict:
+        """Seed and episode counter (enough to continue the same seed sequence after a resume)."""
+        return {"seed": self._seed, "episode": self._episode}
+
+    def set_state(self, state: dict) -> None:
+        self._seed, self._episode = int(state["seed"]), int(state["episode"])
+        self._needs_reset = True
+
+
+class GainTuningEnv(gym.Env):
+    """Single-vehicle gymnasium environment ``quadgen/GainTuning-v0``."""
+
+    metadata = {"render_modes": []}
+
+    def __init__(self, scenario: str = "nominal", params: Params | None = None, backend: str = "c",
+                 trajectory: str = "paper") -> None:
+        self.flight = make_flight(params, scenario, trajectory, 1, backend)
+        self.observation_space = OBS_SPACE
+        self.action_space = ACT_SPACE
+        self._seed = 0
+        self._episode = 0
+
+    def reset(self, *, seed: int | None = None, options: dict | None = None):
+        super().reset(seed=seed)
+        if seed is not None:
+            self._seed, self._episode = int(seed), 0
+        res = self.flight.reset([self._seed * 1_000_003 + self._episode])
+        self._episode += 1
+        return res.obs[0].astype(np.float32), {}
+
+    def step(self, action):
+        action = np.clip(np.asarray(action, dtype=float).reshape(1, -1), -1.0, 1.0)
+        res = self.flight.agent_step(self.flight.gains_for_action(action))
+        err = float(res.err_norm[0])
+        terminated = not (np.isfinite(err) and np.all(np.isfinite(res.x)))
+        obs = np.nan_to_num(res.obs[0], nan=0.0, posinf=0.0, neginf=0.0).astype(np.float32)
+        return obs, float(reward_of(np.array([err]))[0]), terminated, self.flight.done, {"err_norm": err}
+
+
+def register() -> None:
+    """Register ``quadgen/GainTuning-v0`` with gymnasium (idempotent)."""
+    if "quadgen/GainTuning-v0" not in gym.registry:
+        gym.register(id="quadgen/GainTuning-v0", entry_point="quadgen.sim.env:GainTuningEnv",
+                     max_episode_steps=None)
