@@ -1,0 +1,153 @@
+"""Target-ISA checks: the actor cross-compiled for the Cortex-M4F and run under QEMU (mps2-an386).
+
+Needs the ARM toolchain and QEMU (`make toolchain`); without them every test here fails (never skips).
+"""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+from quadgen.deploy import actor_export as ax
+from quadgen.deploy import qemu
+
+MAX_INSTRUCTIONS = 50_000
+MAX_STACK = 2048
+
+
+@pytest.fixture(scope="module")
+def toolchain() -> None:
+    missing = qemu.missing_tools()
+    if missing:
+        pytest.fail(f"ARM toolchain/QEMU missing ({', '.join(missing)}): run `make toolchain`")
+
+
+@pytest.fixture(scope="module")
+def firmware(toolchain, tmp_path_factory):
+    """`python -m quadgen.deploy.qemu` end to end, once: (report dict, build dir)."""
+    build = tmp_path_factory.mktemp("firmware")
+    rc = qemu.main(["--build-dir", str(build), "--report", str(build / "report.json"), "--checks", "actor"])
+    report = json.loads((build / "report.json").read_text())
+    return rc, report, build
+
+
+def test_report_keys_and_pass(firmware):
+    rc, report, _ = firmware
+    for key in ("pass", "max_dev", "flash_bytes", "ram_bytes", "max_stack_bytes", "instr_controller_step",
+                "instr_actor"):
+        assert key in report, key
+    a = report["checks"]["actor"]
+    print(f"\nactor on Cortex-M4F (QEMU): {report['instr_actor']} instructions/inference, "
+          f"flash {a['flash_bytes']} B, RAM {a['ram_bytes']} B, stack {a['max_stack_bytes']} B "
+          f"({a['max_stack_function']}), max dev vs host {a['max_dev']:.3g}, "
+          f"vs float64 {a['max_dev_float64']:.3g}")
+    assert rc == 0 and report["pass"] is True, report["checks"]
+    assert report["instr_controller_step"] is None  # TODO(lead): the controller check
+
+
+def test_qemu_matches_host_and_float64(firmware):
+    _, report, _ = firmware
+    a = report["checks"]["actor"]
+    assert a["status_match"], "fallback status words differ between target and host"
+    assert a["max_dev"] <= 1e-5
+    assert a["max_dev_float64"] <= 1e-6
+
+
+def test_no_double_precision_in_target_object(firmware):
+    _, report, build = firmware
+    assert report["checks"]["actor"]["double_symbols"] == []
+    assert qemu.double_symbols([build / "actor" / "obj" / "quadgen_actor.o"]) == []
+
+
+def test_actor_object_is_self_contained(firmware):
+    """No undefined symbols (no libm or libc call): the frame in the .su file is the whole stack."""
+    _, _, build = firmware
+    undefined = qemu._run([qemu.NM, "-u", str(build / "actor" / "obj" / "quadgen_actor.o")]).split()
+    assert undefined == []
+
+
+def test_double_scan_detects_soft_double(toolchain, tmp_path):
+    """Negative control: a double expression pulls in __aeabi_d* helpers and the scan sees them."""
+    src = tmp_path / "dbl.c"
+    src.write_text("double qg_twice(double x, float y);\ndouble qg_twice(double x, float y) { return x * y; }\n")
+    obj = tmp_path / "dbl.o"
+    qemu._run([qemu.CC, *qemu.TARGET_CFLAGS[:4], "-O2", "-c", str(src), "-o", str(obj)])
+    found = qemu.double_symbols([obj])
+    assert "__aeabi_dmul" in found and "__aeabi_f2d" in found
+
+
+def test_instructions_stack_and_size(firmware):
+    _, report, _ = firmware
+    a = report["checks"]["actor"]
+    assert 0 < report["instr_actor"] <= MAX_INSTRUCTIONS
+    assert 0 < a["max_stack_bytes"] <= MAX_STACK
+    params_bytes = 4 * (18821 + 2 * ax.N_OBS)
+    assert params_bytes <= a["flash_bytes"] <= params_bytes + 32 * 1024
+    assert a["ram_bytes"] == 0  # everything const (flash) or on the stack
+
+
+def test_assembly_kernel_equals_portable_c(firmware, tmp_path):
+    """The M4F inline-assembly layer 2 performs exactly the fused operations of the portable C loop."""
+    _, _, build = firmware
+    src = build / "actor" / "src"
+    inputs = ax.random_observations(64, seed=11)
+    outs = []
+    for name, flags in (("asm", ()), ("portable", ("-DQUADGEN_ACTOR_PORTABLE_C",))):
+        fw = qemu.cross_compile([src / "quadgen_actor.c", qemu.FIRMWARE_DIR / "harness_actor.c"],
+                                tmp_path / name, [src], name=name, extra_cflags=flags)
+        outs.append(qemu.run_vectors(fw.elf, inputs, ax.N_ACT, tmp_path / f"run_{name}"))
+    assert np.array_equal(outs[0][0].view(np.uint32), outs[1][0].view(np.uint32))
+    assert np.array_equal(outs[0][1], outs[1][1])
+    # The portable path alone also meets the budget (it is what a compiler without GNU asm gets).
+    n = qemu.instructions_per_call(fw.elf, inputs[:2], ax.N_ACT, tmp_path / "count_portable", reps=2)
+    print(f"\nportable-C actor on Cortex-M4F: {n} instructions/inference")
+    assert n <= MAX_INSTRUCTIONS
+
+
+NOP_ADAPTER = r"""
+#include "harness.h"
+const qg_harness_desc qg_harness = {"nops", 1u, 1u};
+int32_t qg_harness_call(const float *in, float *out)
+{
+    __asm__ volatile(".rept 1000\n\tnop\n\t.endr" ::: "memory");
+    out[0] = in[0];
+    return 0;
+}
+"""
+
+
+def test_instruction_counter_is_exact(toolchain, tmp_path):
+    """A function of 1000 nops plus a handful of instructions for the call is counted as such."""
+    (tmp_path / "nops.c").write_text(NOP_ADAPTER)
+    fw = qemu.cross_compile([tmp_path / "nops.c"], tmp_path / "obj", name="nops")
+    n = qemu.instructions_per_call(fw.elf, np.ones((2, 1), np.float32), 1, tmp_path / "run", reps=3)
+    assert 1000 <= n <= 1020, n
+
+
+def test_exit_code_reaches_host(toolchain, firmware, tmp_path):
+    """A header the harness rejects ends QEMU with the firmware's exit code (11)."""
+    _, _, build = firmware
+    qemu.write_inputs(tmp_path / "in.bin", np.zeros((1, 7), np.float32), ax.N_ACT)
+    run = qemu.run_elf(build / "actor" / "obj" / "actor.elf", tmp_path, timeout=30)
+    assert run.returncode == 11
+
+
+FAULT_ADAPTER = r"""
+#include "harness.h"
+const qg_harness_desc qg_harness = {"fault", 1u, 1u};
+int32_t qg_harness_call(const float *in, float *out)
+{
+    out[0] = in[0] + (float)*(volatile uint32_t *)0xF0000000u; /* unmapped: BusFault -> HardFault */
+    return 0;
+}
+"""
+
+
+def test_fault_ends_the_run(toolchain, tmp_path):
+    """A CPU fault exits QEMU with status 20 instead of hanging the test."""
+    (tmp_path / "fault.c").write_text(FAULT_ADAPTER)
+    fw = qemu.cross_compile([tmp_path / "fault.c"], tmp_path / "obj", name="fault")
+    with pytest.raises(qemu.FirmwareError, match="exited with 20"):
+        qemu.run_vectors(fw.elf, np.ones((1, 1), np.float32), 1, tmp_path / "run", timeout=30)
