@@ -7,6 +7,7 @@ and values are the single definition used by the symbolic ``reward`` function an
 
 from __future__ import annotations
 
+import math
 from typing import Final
 
 import casadi as ca
@@ -23,6 +24,8 @@ BIN_LABELS: Final[tuple[str, ...]] = (
 
 def bin_index(err_norm: float) -> int:
     """Index (0 = worst) of the eq (26) bin that ``err_norm`` falls in."""
+    if not math.isfinite(err_norm):
+        return 0  # a diverged flight is the worst bin, never a reward
     for i, lower in enumerate(BIN_LOWER[:-1]):
         if err_norm >= lower:
             return i
@@ -39,4 +42,5 @@ def reward_expr(err_norm: ca.SX) -> ca.SX:
     r = ca.if_else(err_norm >= BIN_LOWER[2], BIN_REWARD[2], r)
     r = ca.if_else(err_norm >= BIN_LOWER[1], BIN_REWARD[1], r)
     r = ca.if_else(err_norm >= BIN_LOWER[0], BIN_REWARD[0], r)
-    return r
+    # NaN fails every comparison above: a non-finite error gets the worst reward, not the best.
+    return ca.if_else(ca.fabs(err_norm) < 1e30, r, BIN_REWARD[0])

@@ -14,6 +14,7 @@ import numpy as np
 
 from quadgen.model import layout
 from quadgen.model.params import Params
+from quadgen.sim.scenarios import DisturbanceProcess
 
 _ETA = slice(6, 9)
 _POS = slice(0, 3)
@@ -41,8 +42,6 @@ class BatchedFlight:
     """State of N vehicles along one episode; ``reset`` then ``agent_step`` until ``done``."""
 
     def __init__(self, params: Params, trajectory, scenario, num_envs: int, backend) -> None:
-        from quadgen.sim.disturbances import DisturbanceProcess  # noqa: F401  (import check)
-
         self.params = params
         self.trajectory = trajectory
         self.scenario = scenario
@@ -64,8 +63,6 @@ class BatchedFlight:
     # ------------------------------------------------------------------ episode control
     def reset(self, seeds: Sequence[int]) -> AgentStepResult:
         """Every vehicle on the ground (at rest) at the trajectory's start point."""
-        from quadgen.sim.disturbances import DisturbanceProcess
-
         n = self.num_envs
         r0 = self.ref_table[0]
         self.x = np.zeros((n, layout.N_STATE))
@@ -75,7 +72,10 @@ class BatchedFlight:
         self.motors = np.full((n, 4), self.hover)
         self.ctrl = np.zeros((n, layout.N_CTRL))
         self.gains = np.tile(self.manual_gains, (n, 1))
-        self.disturbance = DisturbanceProcess(self.scenario, n, self.dt, list(seeds))
+        if self.disturbance is None:
+            self.disturbance = DisturbanceProcess(self.scenario, n, self.dt, list(seeds))
+        else:
+            self.disturbance.reset(list(seeds))
         self.k = 0
         self.agent_k = 0
         noise = np.zeros((n, layout.N_STATE))
@@ -105,7 +105,7 @@ class BatchedFlight:
             self.k += 1
             t = self.k * self.dt
             ref = np.ascontiguousarray(np.broadcast_to(self.ref_table[self.k - 1], (n, layout.N_REF)))
-            airspeed = np.linalg.norm(self.x[:, 3:6], axis=1)
+            airspeed = np.linalg.norm(self.x[:, 3:6] - self.disturbance.mean_wind_ned, axis=1)
             d, noise, lag = self.disturbance.step(t, -self.x[:, 2], airspeed)
             self.x, self.motors, self.ctrl, thrust, aux = self.backend.closed_loop_step(
                 self.x, self.motors, self.ctrl, ref, self.gains, d, noise, lag

@@ -1,0 +1,542 @@
+"""Reference trajectories: position (NED) and yaw as functions of time.
+
+Every trajectory is a :class:`Trajectory`: a ``duration`` (s) and ``reference(t)`` returning an
+``(len(t), 4)`` array ``[x_r, y_r, z_r, psi_r]`` in the layout :data:`quadgen.model.layout.REF`.
+Positions are NED (SPEC section 1): z points down, so an altitude h above the ground is ``z_r = -h``.
+Outside ``[0, duration]`` the reference is held at its end values.
+
+Built in (:func:`get_trajectory`):
+
+- ``paper`` (the default): the 45 s task of SPEC section 4 / section 5 of the paper, take-off ramp,
+  hover, one lap of a circle entered tangentially from the hover point, hover, landing ramp.
+- ``helix``: the climbing circle of the authors' earlier paper (Sonmez et al. 2024), with the
+  documented defaults of :class:`HelixParams` (the paper gives none).
+
+User trajectories: :class:`CsvTrajectory` (a CSV of ``t, x, y, z, yaw``) and
+:class:`CallableTrajectory` (a Python function of time).
+"""
+
+from __future__ import annotations
+
+import abc
+import csv
+import math
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from quadgen.model.params import Trajectory as TrajectoryParams
+
+__all__ = [
+    "CallableTrajectory",
+    "CircuitTrajectory",
+    "CsvTrajectory",
+    "HelixParams",
+    "Trajectory",
+    "TrajectoryError",
+    "TrajectoryParams",
+    "get_trajectory",
+    "helix_trajectory",
+    "paper_trajectory",
+    "trajectory_names",
+]
+
+
+class TrajectoryError(ValueError):
+    """A trajectory definition is invalid.  ``line`` is the 1-based line of a CSV file (or None)."""
+
+    def __init__(self, message: str, line: int | None = None, path: str | None = None) -> None:
+        where = ""
+        if path is not None:
+            where = f"{path}:{line}: " if line is not None else f"{path}: "
+        elif line is not None:
+            where = f"line {line}: "
+        super().__init__(where + message)
+        self.line = line
+        self.path = path
+
+
+def _as_times(t: Any) -> np.ndarray:
+    """Times as a finite 1-D float array (a scalar becomes one sample)."""
+    arr = np.asarray(t, dtype=float)
+    if arr.ndim == 0:
+        arr = arr.reshape(1)
+    if arr.ndim != 1:
+        raise TrajectoryError(f"times must be a scalar or a 1-D array, got shape {arr.shape}")
+    if not np.all(np.isfinite(arr)):
+        raise TrajectoryError("times must be finite")
+    return arr
+
+
+class Trajectory(abc.ABC):
+    """A reference trajectory: ``reference(t) -> (len(t), 4)`` = [x_r, y_r, z_r, psi_r] (NED, rad)."""
+
+    @property
+    @abc.abstractmethod
+    def duration(self) -> float:
+        """Length of the flight (s); the reference is held at its end values after it."""
+
+    @abc.abstractmethod
+    def reference(self, t: np.ndarray) -> np.ndarray:
+        """Reference at times ``t`` (s), shape ``(len(t), 4)``."""
+
+    def sample(self, dt: float) -> tuple[np.ndarray, np.ndarray]:
+        """Times ``0, dt, ..., duration`` (rounded to whole steps) and the reference there."""
+        if not dt > 0:
+            raise TrajectoryError(f"sample period must be positive, got {dt!r}")
+        n = int(round(self.duration / dt))
+        t = np.arange(n + 1) * dt
+        return t, self.reference(t)
+
+
+# --------------------------------------------------------------------------------------------------
+# Take-off, hover, circle or helix, hover, landing
+# --------------------------------------------------------------------------------------------------
+
+
+class CircuitTrajectory(Trajectory):
+    """Take-off ramp, hover, ``turns`` laps of a circle (climbing for a helix), hover, landing ramp.
+
+    Start and end on the ground at the origin.  The ramps are straight lines, linear in time (SPEC
+    section 4: "straight-line take-off and landing ramps").  The circle of radius ``radius_m`` has its
+    centre at (0, R) (north, east), so it passes through the hover point above the origin and the
+    vehicle leaves that point tangentially, heading north, at the constant speed
+    ``2 pi R turns / circle_s``, turning clockwise seen from above (towards east, positive yaw in
+    NED).  The altitude rises linearly from ``altitude_m`` to ``end_altitude_m`` over the circle
+    (equal for the paper's flat circle).  The velocity jumps at the corners into and out of the
+    circle: those are the paper's error spikes at 12.5 s and 32.5 s.  The ramps, linear in time,
+    also step the vertical velocity by altitude/takeoff_s (0.2 m/s for the paper's task) at their
+    ends (0, 10, 35 and 45 s).  psi_r = 0 throughout.
+    """
+
+    def __init__(
+        self,
+        takeoff_s: float,
+        hover1_s: float,
+        circle_s: float,
+        hover2_s: float,
+        landing_s: float,
+        altitude_m: float,
+        radius_m: float,
+        end_altitude_m: float | None = None,
+        turns: float = 1.0,
+    ) -> None:
+        end_altitude_m = altitude_m if end_altitude_m is None else end_altitude_m
+        values = {
+            "takeoff_s": takeoff_s, "hover1_s": hover1_s, "circle_s": circle_s, "hover2_s": hover2_s,
+            "landing_s": landing_s, "altitude_m": altitude_m, "radius_m": radius_m,
+            "end_altitude_m": end_altitude_m, "turns": turns,
+        }
+        for name, value in values.items():
+            if not math.isfinite(float(value)):
+                raise TrajectoryError(f"'{name}' must be finite, got {value!r}")
+        for name in ("takeoff_s", "circle_s", "landing_s", "altitude_m", "end_altitude_m"):
+            if not values[name] > 0:
+                raise TrajectoryError(f"'{name}' must be positive, got {values[name]!r}")
+        for name in ("hover1_s", "hover2_s", "radius_m", "turns"):
+            if values[name] < 0:
+                raise TrajectoryError(f"'{name}' must not be negative, got {values[name]!r}")
+        self.takeoff_s = float(takeoff_s)
+        self.hover1_s = float(hover1_s)
+        self.circle_s = float(circle_s)
+        self.hover2_s = float(hover2_s)
+        self.landing_s = float(landing_s)
+        self.altitude_m = float(altitude_m)
+        self.end_altitude_m = float(end_altitude_m)
+        self.radius_m = float(radius_m)
+        self.turns = float(turns)
+        self._t1 = self.takeoff_s
+        self._t2 = self._t1 + self.hover1_s
+        self._t3 = self._t2 + self.circle_s
+        self._t4 = self._t3 + self.hover2_s
+        self._t5 = self._t4 + self.landing_s
+
+    @property
+    def duration(self) -> float:
+        return self._t5
+
+    @property
+    def phase_times(self) -> tuple[float, float, float, float, float]:
+        """Ends of take-off, first hover, circle, second hover and landing (s)."""
+        return (self._t1, self._t2, self._t3, self._t4, self._t5)
+
+    @property
+    def corner_times(self) -> tuple[float, float]:
+        """Times of the corners into and out of the circle (12.5 s and 32.5 s for the paper)."""
+        return (self._t2, self._t3)
+
+    @property
+    def circle_speed(self) -> float:
+        """Horizontal speed on the circle (m/s)."""
+        return 2.0 * math.pi * self.radius_m * self.turns / self.circle_s
+
+    def reference(self, t: np.ndarray) -> np.ndarray:
+        tt = np.clip(_as_times(t), 0.0, self._t5)
+        h0, h1 = self.altitude_m, self.end_altitude_m
+        frac = np.clip((tt - self._t2) / self.circle_s, 0.0, 1.0)
+        altitude = np.where(
+            tt < self._t1,
+            h0 * tt / self._t1,
+            np.where(
+                tt <= self._t4,
+                h0 + (h1 - h0) * frac,
+                h1 * (self._t5 - tt) / self.landing_s,
+            ),
+        )
+        angle = 2.0 * math.pi * self.turns * frac
+        out = np.empty((tt.size, 4))
+        out[:, 0] = self.radius_m * np.sin(angle)
+        out[:, 1] = self.radius_m * (1.0 - np.cos(angle))
+        out[:, 2] = 0.0 - altitude  # NED; "0.0 -" avoids -0.0 on the ground
+        out[:, 3] = 0.0
+        return out
+
+    def __repr__(self) -> str:
+        return (
+            f"{type(self).__name__}(takeoff_s={self.takeoff_s}, hover1_s={self.hover1_s}, "
+            f"circle_s={self.circle_s}, hover2_s={self.hover2_s}, landing_s={self.landing_s}, "
+            f"altitude_m={self.altitude_m}, radius_m={self.radius_m}, "
+            f"end_altitude_m={self.end_altitude_m}, turns={self.turns})"
+        )
+
+
+def paper_trajectory(params: TrajectoryParams | None = None) -> CircuitTrajectory:
+    """The section-5 task from ``params`` (defaults: :func:`quadgen.model.params.load_params`)."""
+    if params is None:
+        from quadgen.model.params import load_params
+
+        params = load_params().trajectory
+    return CircuitTrajectory(
+        takeoff_s=params.takeoff_s, hover1_s=params.hover1_s, circle_s=params.circle_s,
+        hover2_s=params.hover2_s, landing_s=params.landing_s, altitude_m=params.altitude_m,
+        radius_m=params.radius_m,
+    )
+
+
+@dataclass(frozen=True)
+class HelixParams:
+    """The helix of the earlier paper (Sonmez et al. 2024), which prints no dimensions.
+
+    Defaults (quadgen's choice): take off to 1 m in 5 s, hover 2.5 s, two turns of radius 2 m while
+    climbing from 1 m to 3 m over 40 s, hover 2.5 s at 3 m, land in 10 s: 60 s in all, 1200 agent
+    steps at Ts = 0.05 s.  The helix is entered tangentially from the hover point, as the circle.
+    """
+
+    takeoff_s: float = 5.0
+    hover1_s: float = 2.5
+    helix_s: float = 40.0
+    hover2_s: float = 2.5
+    landing_s: float = 10.0
+    start_altitude_m: float = 1.0
+    end_altitude_m: float = 3.0
+    radius_m: float = 2.0
+    turns: float = 2.0
+
+    @property
+    def duration_s(self) -> float:
+        """Total flight time (s)."""
+        return self.takeoff_s + self.hover1_s + self.helix_s + self.hover2_s + self.landing_s
+
+
+def helix_trajectory(params: HelixParams | None = None) -> CircuitTrajectory:
+    """The climbing helix from ``params`` (defaults: :class:`HelixParams`)."""
+    p = HelixParams() if params is None else params
+    return CircuitTrajectory(
+        takeoff_s=p.takeoff_s, hover1_s=p.hover1_s, circle_s=p.helix_s, hover2_s=p.hover2_s,
+        landing_s=p.landing_s, altitude_m=p.start_altitude_m, radius_m=p.radius_m,
+        end_altitude_m=p.end_altitude_m, turns=p.turns,
+    )
+
+
+# --------------------------------------------------------------------------------------------------
+# CSV
+# --------------------------------------------------------------------------------------------------
+
+CSV_COLUMNS: tuple[str, ...] = ("t", "x", "y", "z", "yaw")
+
+
+class CsvTrajectory(Trajectory):
+    """Piecewise-linear interpolation of samples ``t, x, y, z, yaw``, held at the ends.
+
+    Positions are NED in metres (z down: an altitude of 2 m is z = -2), yaw in radians.  The yaw
+    column is unwrapped on load so that interpolating across +-pi takes the short way round (the
+    reference may leave (-pi, pi]; the controller wraps the yaw error).
+    """
+
+    def __init__(self, t: np.ndarray, values: np.ndarray, source: str = "<arrays>") -> None:
+        t = np.asarray(t, dtype=float)
+        values = np.asarray(values, dtype=float)
+        if t.ndim != 1 or values.shape != (t.size, 4):
+            raise TrajectoryError(
+                f"expected t of shape (n,) and values of shape (n, 4), got {t.shape} and {values.shape}"
+            )
+        if t.size < 2:
+            raise TrajectoryError(f"need at least 2 samples, got {t.size}")
+        if not (np.all(np.isfinite(t)) and np.all(np.isfinite(values))):
+            raise TrajectoryError("samples must be finite")
+        if t[0] != 0.0:
+            raise TrajectoryError(f"the first time must be 0, got {t[0]!r}")
+        bad = np.nonzero(np.diff(t) <= 0)[0]
+        if bad.size:
+            i = int(bad[0]) + 1
+            raise TrajectoryError(f"times must be strictly increasing: t[{i}] = {t[i]!r} <= {t[i - 1]!r}")
+        self._t = t.copy()
+        self._values = values.copy()
+        self._values[:, 3] = np.unwrap(self._values[:, 3])
+        self.source = source
+
+    @property
+    def duration(self) -> float:
+        return float(self._t[-1])
+
+    @property
+    def times(self) -> np.ndarray:
+        """The sample times (s), a copy."""
+        return self._t.copy()
+
+    def reference(self, t: np.ndarray) -> np.ndarray:
+        tt = _as_times(t)
+        out = np.empty((tt.size, 4))
+        for j in range(4):
+            out[:, j] = np.interp(tt, self._t, self._values[:, j])
+        return out
+
+    @classmethod
+    def from_file(cls, path: str | Path) -> CsvTrajectory:
+        """Read a CSV file: a header row naming the columns, then one sample per row.
+
+        Rules (each violation raises :class:`TrajectoryError` with the 1-based line number, the
+        header counting as line 1):
+
+        - The header names exactly the columns ``t, x, y, z, yaw`` in any order (case and
+          surrounding spaces ignored).  A missing column is named; an extra column is refused
+          (rather than silently ignored, so that a misspelt column cannot pass unnoticed).
+        - Every value is a finite number; the first time is 0 (the flight starts at t = 0);
+          times strictly increase; at least 2 data rows.
+        - Blank lines and lines starting with ``#`` are skipped (they still count for line numbers).
+        """
+        path = Path(path)
+        name = str(path)
+        try:
+            text = path.read_text(encoding="utf-8-sig")
+        except FileNotFoundError:
+            raise TrajectoryError("file not found", path=name) from None
+        except UnicodeDecodeError as exc:
+            raise TrajectoryError(f"not a UTF-8 text file ({exc.reason})", path=name) from None
+
+        rows: list[tuple[int, list[str]]] = []
+        for lineno, fields in enumerate(csv.reader(text.splitlines()), start=1):
+            if not fields or all(not f.strip() for f in fields) or fields[0].lstrip().startswith("#"):
+                continue
+            rows.append((lineno, [f.strip() for f in fields]))
+        if not rows:
+            raise TrajectoryError(f"empty file: expected a header row {','.join(CSV_COLUMNS)}", 1, name)
+
+        header_line, header = rows[0]
+        names = [h.lower() for h in header]
+        try:
+            [float(h) for h in names]
+        except ValueError:
+            pass
+        else:
+            raise TrajectoryError(
+                f"the first row is numeric: a header row naming the columns ({','.join(CSV_COLUMNS)}) "
+                "is required", header_line, name,
+            )
+        seen: set[str] = set()
+        for h in names:
+            if h in seen:
+                raise TrajectoryError(f"column '{h}' appears twice in the header", header_line, name)
+            seen.add(h)
+        missing = [c for c in CSV_COLUMNS if c not in seen]
+        if missing:
+            raise TrajectoryError(
+                f"missing required column(s) {', '.join(repr(c) for c in missing)}; the header has "
+                f"{', '.join(repr(h) for h in names)}",
+                header_line, name,
+            )
+        extra = [h for h in names if h not in CSV_COLUMNS]
+        if extra:
+            raise TrajectoryError(
+                f"unknown column(s) {', '.join(repr(h) for h in extra)}; the columns are exactly "
+                f"{', '.join(CSV_COLUMNS)}",
+                header_line, name,
+            )
+        order = [names.index(c) for c in CSV_COLUMNS]
+
+        data = np.empty((len(rows) - 1, 5))
+        lines = np.empty(len(rows) - 1, dtype=int)
+        for k, (lineno, fields) in enumerate(rows[1:]):
+            if len(fields) != len(names):
+                raise TrajectoryError(
+                    f"expected {len(names)} values, got {len(fields)}", lineno, name
+                )
+            for j, col in enumerate(order):
+                raw = fields[col]
+                try:
+                    value = float(raw)
+                except ValueError:
+                    raise TrajectoryError(
+                        f"column '{CSV_COLUMNS[j]}': {raw!r} is not a number", lineno, name
+                    ) from None
+                if not math.isfinite(value):
+                    raise TrajectoryError(
+                        f"column '{CSV_COLUMNS[j]}': {raw!r} is not finite", lineno, name
+                    )
+                data[k, j] = value
+            lines[k] = lineno
+            if k == 0 and data[0, 0] != 0.0:
+                raise TrajectoryError(
+                    f"the first time must be 0 (the flight starts at t = 0), got {fields[order[0]]}",
+                    lineno, name,
+                )
+            if k > 0 and not data[k, 0] > data[k - 1, 0]:
+                raise TrajectoryError(
+                    f"time {data[k, 0]!r} is not after the previous time {data[k - 1, 0]!r} "
+                    f"(line {lines[k - 1]}); times must be strictly increasing",
+                    lineno, name,
+                )
+        if data.shape[0] < 2:
+            last = rows[-1][0]
+            raise TrajectoryError(
+                f"need at least 2 data rows after the header, found {data.shape[0]}", last, name
+            )
+        return cls(data[:, 0], data[:, 1:], source=name)
+
+    def __repr__(self) -> str:
+        return f"CsvTrajectory({self.source!r}, {self._t.size} samples, duration={self.duration})"
+
+
+# --------------------------------------------------------------------------------------------------
+# Python function
+# --------------------------------------------------------------------------------------------------
+
+
+class CallableTrajectory(Trajectory):
+    """A trajectory from a Python function ``fn(t) -> (x, y, z, yaw)`` (NED, m and rad).
+
+    ``fn`` may be vectorised (given a 1-D array of times it returns four arrays, or scalars that
+    broadcast, or an ``(n, 4)`` array) or scalar (given a float it returns four numbers).  Which one
+    is detected once, at construction, by probing ``fn`` at three times; a scalar function is called
+    in a Python loop.  Every output is checked for shape and finiteness; a failure names the time.
+    """
+
+    def __init__(self, fn: Callable[[Any], Any], duration: float) -> None:
+        if not callable(fn):
+            raise TrajectoryError(f"fn must be callable, got {type(fn).__name__}")
+        if not (math.isfinite(duration) and duration > 0):
+            raise TrajectoryError(f"duration must be positive and finite, got {duration!r}")
+        self._fn = fn
+        self._duration = float(duration)
+        probe = np.array([0.0, 0.5 * duration, duration])
+        # "rows": fn returns an (n, 4) array; "components": four arrays/scalars; "scalar": per time.
+        self._mode = "components"
+        try:
+            out = fn(probe)
+            if isinstance(out, np.ndarray) and out.shape == (probe.size, 4):
+                self._mode = "rows"
+            self._call_vector(probe)
+        except Exception:  # noqa: BLE001 - any failure of the vector call means "try scalar"
+            self._mode = "scalar"
+            self._call_scalar(probe)
+
+    @property
+    def duration(self) -> float:
+        return self._duration
+
+    def _call_vector(self, t: np.ndarray) -> np.ndarray:
+        out = self._fn(t)
+        n = t.size
+        if self._mode == "rows":
+            arr = np.asarray(out, dtype=float)
+            if arr.shape != (n, 4):
+                raise TrajectoryError(f"fn(t) returned shape {arr.shape}, expected ({n}, 4)")
+            arr = arr.copy()
+        else:
+            parts = list(out)
+            if len(parts) != 4:
+                raise TrajectoryError(f"fn(t) must return 4 components (x, y, z, yaw), got {len(parts)}")
+            arr = np.empty((n, 4))
+            for j, part in enumerate(parts):
+                p = np.asarray(part, dtype=float)
+                if p.ndim > 1 or (p.ndim == 1 and p.size not in (1, n)):
+                    raise TrajectoryError(
+                        f"component {j} of fn(t) has shape {p.shape}, expected ({n},) or a scalar"
+                    )
+                arr[:, j] = p.reshape(-1) if p.ndim else p
+        self._check_finite(t, arr)
+        return arr
+
+    def _call_scalar(self, t: np.ndarray) -> np.ndarray:
+        arr = np.empty((t.size, 4))
+        for i, ti in enumerate(t):
+            try:
+                value = np.asarray(self._fn(float(ti)), dtype=float).reshape(-1)
+            except TrajectoryError:
+                raise
+            except Exception as exc:
+                raise TrajectoryError(f"fn({float(ti)!r}) failed: {exc}") from exc
+            if value.size != 4:
+                raise TrajectoryError(
+                    f"fn({float(ti)!r}) must return 4 numbers (x, y, z, yaw), got {value.size}"
+                )
+            arr[i] = value
+        self._check_finite(t, arr)
+        return arr
+
+    @staticmethod
+    def _check_finite(t: np.ndarray, arr: np.ndarray) -> None:
+        bad = ~np.all(np.isfinite(arr), axis=1)
+        if np.any(bad):
+            i = int(np.argmax(bad))
+            raise TrajectoryError(f"fn returned a non-finite value at t = {float(t[i])!r}: {arr[i].tolist()}")
+
+    def reference(self, t: np.ndarray) -> np.ndarray:
+        tt = np.clip(_as_times(t), 0.0, self._duration)
+        if self._mode != "scalar":
+            return self._call_vector(tt)
+        return self._call_scalar(tt)
+
+    def __repr__(self) -> str:
+        name = getattr(self._fn, "__name__", "fn")
+        return f"CallableTrajectory({name}, duration={self._duration}, mode={self._mode!r})"
+
+
+# --------------------------------------------------------------------------------------------------
+# Registry
+# --------------------------------------------------------------------------------------------------
+
+_BUILTIN: dict[str, Callable[[Any], Trajectory]] = {
+    "paper": lambda p: paper_trajectory(p if isinstance(p, TrajectoryParams) else None),
+    "helix": lambda p: helix_trajectory(p if isinstance(p, HelixParams) else None),
+}
+
+
+def trajectory_names() -> tuple[str, ...]:
+    """Names accepted by :func:`get_trajectory`."""
+    return tuple(sorted(_BUILTIN))
+
+
+def get_trajectory(
+    name: str = "paper", params_trajectory: TrajectoryParams | HelixParams | None = None
+) -> Trajectory:
+    """A built-in trajectory by name, or a CSV file by path (a name ending in ``.csv``).
+
+    ``paper`` takes its dimensions from ``params_trajectory`` (a :class:`quadgen.model.params.Trajectory`,
+    default: the shipped parameters).  ``helix`` takes a :class:`HelixParams` (any other
+    ``params_trajectory`` is ignored, so a caller may always pass ``params.trajectory``).
+    """
+    if not isinstance(name, str):
+        raise TrajectoryError(f"trajectory name must be a string, got {type(name).__name__}")
+    key = name.strip().lower()
+    if key in _BUILTIN:
+        return _BUILTIN[key](params_trajectory)
+    if key.endswith(".csv"):
+        return CsvTrajectory.from_file(name)
+    raise TrajectoryError(
+        f"unknown trajectory {name!r}: valid names are {', '.join(trajectory_names())} "
+        "(or a path to a .csv file with columns t, x, y, z, yaw)"
+    )
