@@ -24,7 +24,7 @@ BIN_LABELS: Final[tuple[str, ...]] = (
 
 def bin_index(err_norm: float) -> int:
     """Index (0 = worst) of the eq (26) bin that ``err_norm`` falls in."""
-    if not math.isfinite(err_norm):
+    if math.isnan(err_norm):
         return 0  # a diverged flight is the worst bin, never a reward
     for i, lower in enumerate(BIN_LOWER[:-1]):
         if err_norm >= lower:
