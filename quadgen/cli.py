@@ -27,14 +27,23 @@ def _codegen(argv: Sequence[str]) -> int:
     return codegen_main(list(argv))
 
 
+def _simulate(argv: Sequence[str]) -> int:
+    from quadgen.sim.simulate_cli import simulate_main
+
+    return simulate_main(argv)
+
+
 def _run(argv: Sequence[str]) -> int:
-    """The default end-to-end job of `make run`."""
-    return _selfcheck(argv)
+    """The default end-to-end job of `make run`: self-check, then the nominal manual-gain flight."""
+    _selfcheck([])
+    print()
+    return _simulate(["--out", "out/simulate", *argv])
 
 
 COMMANDS: dict[str, tuple[Callable[[Sequence[str]], int], str]] = {
     "selfcheck": (_selfcheck, "model self-check: hover trim and closed-loop attitude poles"),
     "codegen": (_codegen, "regenerate generated/ from the symbolic model"),
+    "simulate": (_simulate, "fly one task: metrics, time series, figures"),
     "run": (_run, "the default end-to-end job (what `make run` does)"),
 }
 
@@ -53,9 +62,25 @@ def main(argv: Sequence[str] | None = None) -> int:
         return 2
     try:
         return COMMANDS[name][0](rest)
-    except ParamsError as exc:
+    except _user_errors() as exc:
         print(f"quadgen {name}: error: {exc}", file=sys.stderr)
         return 2
+
+
+def _user_errors() -> tuple[type[BaseException], ...]:
+    """Exceptions that mean bad user input (a file, a name, a value), reported in one line."""
+    from quadgen.sim.backend import BackendError
+    from quadgen.sim.scenarios import ScenarioError
+    from quadgen.sim.trajectories import TrajectoryError
+
+    errors: list[type[BaseException]] = [ParamsError, ScenarioError, TrajectoryError, BackendError]
+    try:
+        from quadgen.rl.checkpoint import CheckpointError
+
+        errors.append(CheckpointError)
+    except ImportError:  # pragma: no cover - the RL package is part of quadgen
+        pass
+    return tuple(errors)
 
 
 if __name__ == "__main__":

@@ -7,13 +7,13 @@ any subset of it.  Every check names the offending field and value.
 from __future__ import annotations
 
 import math
+import tomllib
 from dataclasses import dataclass, field, fields
 from importlib import resources
 from pathlib import Path
 from typing import Any
 
 import numpy as np
-import tomllib
 
 from quadgen.model import layout
 

@@ -1,0 +1,48 @@
+"""Gain files: a TOML table ``[gains]`` with any of the ten gain names of table 4.
+
+Values not given keep the manual gains of the parameter file; every value is validated like the
+parameter file itself (positive, finite, known name)."""
+
+from __future__ import annotations
+
+import tomllib
+from pathlib import Path
+
+import numpy as np
+import tomli_w
+
+from quadgen.model import layout
+from quadgen.model.params import Params, ParamsError, params_from_dict
+
+
+def load_gains(spec: str | Path, params: Params) -> np.ndarray:
+    """``"manual"`` or a TOML file -> the full gain vector (layout.GAINS order)."""
+    if str(spec) == "manual":
+        return params.gains.to_vector()
+    path = Path(spec)
+    try:
+        data = tomllib.loads(path.read_text())
+    except FileNotFoundError:
+        raise ParamsError(f"gains file not found: {path}") from None
+    except tomllib.TOMLDecodeError as exc:
+        raise ParamsError(f"{path}: not valid TOML: {exc}") from None
+    extra = set(data) - {"gains"}
+    if extra or "gains" not in data:
+        raise ParamsError(f"{path}: a gains file holds one table [gains]; found {sorted(data) or 'nothing'}")
+    base = {name: getattr(params.gains, name) for name in layout.GAINS}
+    try:
+        merged = params_from_dict({"gains": {**base, **data["gains"]}})
+    except ParamsError as exc:
+        raise ParamsError(f"{path}: {exc}") from None
+    return merged.gains.to_vector()
+
+
+def save_gains(path: str | Path, gains: np.ndarray, comment: str = "") -> None:
+    """Write a gains file atomically (temporary file in the same folder, then rename)."""
+    path = Path(path)
+    text = tomli_w.dumps({"gains": {n: float(v) for n, v in zip(layout.GAINS, gains, strict=True)}})
+    if comment:
+        text = "".join(f"# {line}\n" for line in comment.splitlines()) + text
+    tmp = path.with_name(f".{path.name}.tmp")
+    tmp.write_text(text)
+    tmp.replace(path)

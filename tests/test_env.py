@@ -1,0 +1,78 @@
+"""The RL environments: gymnasium checks, the batched env, seeding, and SB3 on the single env."""
+
+from __future__ import annotations
+
+import gymnasium as gym
+import numpy as np
+import pytest
+from gymnasium.utils.env_checker import check_env
+
+from quadgen.sim.env import GainTuningEnv, GainTuningVecEnv, register
+from quadgen.sim.trajectories import CircuitTrajectory
+
+
+def _short_trajectory():
+    """A 6 s circuit (take-off, short circle, landing) so episodes are fast in tests."""
+    return CircuitTrajectory(takeoff_s=1.5, hover1_s=0.5, circle_s=2.0, hover2_s=0.5, landing_s=1.5,
+                             altitude_m=1.0, radius_m=1.0)
+
+
+def test_check_env_passes():
+    env = GainTuningEnv(trajectory=_short_trajectory())
+    check_env(env, skip_render_check=True)
+
+
+def test_registered_id_makes_the_env():
+    register()
+    env = gym.make("quadgen/GainTuning-v0", trajectory=_short_trajectory())
+    obs, _ = env.reset(seed=0)
+    assert obs.shape == (12,) and obs.dtype == np.float32
+
+
+def test_vector_env_runs_a_full_paper_episode_with_random_actions():
+    env = GainTuningVecEnv(num_envs=64, scenario="nominal", seed=0)
+    obs, _ = env.reset(seed=3)
+    assert obs.shape == (64, 12)
+    rng = np.random.default_rng(0)
+    steps, total = 0, np.zeros(64)
+    while True:
+        obs, reward, terminated, truncated, info = env.step(rng.uniform(-1, 1, (64, 5)))
+        total += reward
+        steps += 1
+        assert np.all(np.isfinite(obs))
+        if truncated.all():
+            break
+    assert steps == 900
+    np.testing.assert_allclose(info["episode_reward"], total)
+    assert info["rmse"].shape == (64,) and np.all(info["rmse"] > 0)
+    # next-step autoreset: the call after the last step returns the initial observation
+    obs2, r2, _, _, _ = env.step(np.zeros((64, 5)))
+    assert np.all(r2 == 0)
+
+
+def _episode(env, actions):
+    env.reset(seed=11)
+    out = []
+    for a in actions:
+        obs, r, *_ = env.step(a)
+        out.append(obs)
+    return np.array(out)
+
+
+@pytest.mark.parametrize("scenario", ["sensor_noise", "outdoor"])
+def test_seed_reproduces_and_different_seeds_differ(scenario):
+    env = GainTuningVecEnv(num_envs=3, scenario=scenario, trajectory=_short_trajectory())
+    actions = np.random.default_rng(1).uniform(-1, 1, (40, 3, 5))
+    a, b = _episode(env, actions), _episode(env, actions)
+    np.testing.assert_array_equal(a, b)
+    assert not np.allclose(a[:, 0], a[:, 1])  # vehicles have seeds of their own
+
+
+def test_stable_baselines3_td3_trains_on_the_single_env():
+    import stable_baselines3 as sb3  # a test dependency (pyproject [test]), installed by `make test`
+    env = GainTuningEnv(trajectory=_short_trajectory())
+    model = sb3.TD3("MlpPolicy", env, learning_starts=100, batch_size=64, train_freq=1, seed=0,
+                    policy_kwargs={"net_arch": [32, 32]}, verbose=0)
+    model.learn(total_timesteps=300)
+    action, _ = model.predict(env.reset(seed=0)[0], deterministic=True)
+    assert action.shape == (5,) and np.all(np.abs(action) <= 1)
