@@ -33,6 +33,24 @@ def _simulate(argv: Sequence[str]) -> int:
     return simulate_main(argv)
 
 
+def _linearize(argv: Sequence[str]) -> int:
+    from quadgen.analysis.linear_cli import linearize_main
+
+    return linearize_main(argv)
+
+
+def _certify(argv: Sequence[str]) -> int:
+    from quadgen.analysis.linear_cli import certify_main
+
+    return certify_main(argv)
+
+
+def _optimize_gains(argv: Sequence[str]) -> int:
+    from quadgen.analysis.optimize_gains import optimize_gains_main
+
+    return optimize_gains_main(argv)
+
+
 def _run(argv: Sequence[str]) -> int:
     """The default end-to-end job of `make run`: self-check, then the nominal manual-gain flight."""
     _selfcheck([])
@@ -44,6 +62,9 @@ COMMANDS: dict[str, tuple[Callable[[Sequence[str]], int], str]] = {
     "selfcheck": (_selfcheck, "model self-check: hover trim and closed-loop attitude poles"),
     "codegen": (_codegen, "regenerate generated/ from the symbolic model"),
     "simulate": (_simulate, "fly one task: metrics, time series, figures"),
+    "optimize-gains": (_optimize_gains, "best static inner-loop gains in the agent's box (CMA-ES)"),
+    "linearize": (_linearize, "closed-loop linearisation at a trim point (python-control)"),
+    "certify": (_certify, "stability certificate over the whole action box"),
     "run": (_run, "the default end-to-end job (what `make run` does)"),
 }
 

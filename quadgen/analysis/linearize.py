@@ -1,0 +1,651 @@
+"""Linearisation of the discrete closed loop (CasADi jacobians -> python-control), modes and margins.
+
+Discrete closed loop (one controller period dt, see :mod:`quadgen.analysis.trim`):
+
+    s_{k+1} = F(s_k, r_k),  s = (x (12, layout.STATE), ctrl_state (4, layout.CTRL_STATE)),  r (4, layout.REF)
+
+F = plant_step(x, T(s, r), d) with T the motor thrusts of controller_step (outer loop eqs 9-11, inner
+loop eq 13 with the backward-Euler filtered derivative, feedback linearisation eq 12, mixer eq 5)
+held over the period.  At a trim (s*, r*) with rigid motion g (linear part G) the moving-frame
+linearisation is
+
+    A = G^-1 dF/ds,   B = G^-1 dF/dr   (G = I at hover and in forward flight),
+
+returned as ``control.StateSpace(A, B, C, D, dt)``.  Modes: discrete poles z_i mapped by
+s_i = log(z_i) / dt, natural frequency w_n = |s_i|, damping zeta = -Re(s_i) / |s_i|.
+
+Loop transfer at the plant input.  The loop is cut between the controller's output and the plant's
+input, in the body-torque coordinates of the four motor thrusts: the plant input (T_1..T_4) is
+written as (T_total, M_p, M_q, M_r) through the allocation of eq (5) (invertible, so this is a change of
+basis of the motor inputs, not an extra block).  For channel j (roll M_p, pitch M_q, yaw M_r) the
+plant receives an external torque w in channel j while the other three stay connected to the
+controller; the output is the controller's command in channel j.  With G_j(z) the transfer from w to
+that command, the loop in negative-feedback form is L_j = -G_j (the closed loop is w = command), and
+``control.stability_margins(L_j)`` gives its gain and phase margins.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from functools import lru_cache
+
+import casadi as ca
+import control
+import numpy as np
+
+from quadgen.analysis.trim import (
+    CL_STATE,
+    N_CL,
+    ClosedLoopModel,
+    TrimPoint,
+    closed_loop_model,
+    frame_linear_part_sx,
+)
+from quadgen.model import layout
+from quadgen.model.params import Params
+
+#: Default outputs of the closed-loop StateSpace: position and Euler angles.
+DEFAULT_OUTPUTS: tuple[str, ...] = ("x", "y", "z", "phi", "theta", "psi")
+#: Loop-breaking channels at the plant input (body torques) and their index in allocation's output.
+CHANNELS: tuple[str, ...] = ("roll", "pitch", "yaw")
+_CHANNEL_INDEX = {"roll": 1, "pitch": 2, "yaw": 3}
+
+
+# --------------------------------------------------------------------------------------------------
+# Symbolic jacobians
+
+
+@dataclass(frozen=True)
+class JacobianFunctions:
+    """CasADi functions behind the linearisation (SX, one parameter set and disturbance).
+
+    - ``ab(s, r, gains, alpha) -> (A, B, s_next)``: moving-frame discrete closed loop, alpha = g's
+      rotation per period (0 for hover / forward), and F(s, r) itself.
+    - ``loop(s, r, gains, alpha, e) -> (A_o, B_o, C_o)``: the loop cut at the plant input in the torque
+      channel selected by the unit vector e (3): state-space of G_j (no feedthrough: the command of
+      step k depends on the measurement at step k only).
+    - ``loop_bc(s, r, gains, alpha, e) -> (B_o, C_o)``: the same cut, input and output maps only
+      (A_o = A - B_o C_o follows from the closed loop).
+    - ``plant(x, T, d) -> (A_c, B_c)``: continuous plant jacobians (plant_rhs).
+    - ``ctrl(s, r, gains) -> (K_s, K_r, u)``: jacobians of the controller's outputs u = (T, ctrl_next)
+      (4 + 4) in s and r, dense.
+    - ``plant_step(x, T) -> (P_x, P_T, x_next)``: the discrete plant (RK4 over dt) and its jacobians.
+
+    With these, A = G^-1 [[P_x E + P_T K_s,T], [K_s,ctrl]] (E = [I_12 0]) and B = G^-1 [[P_T K_r,T],
+    [K_r,ctrl]]: the same matrices as ``ab`` (tests check it), assembled from the controller's jacobians
+    at many gain vectors and the plant's at the trim (see certify.py).
+    """
+
+    model: ClosedLoopModel
+    ab: ca.Function
+    loop: ca.Function
+    loop_bc: ca.Function
+    plant: ca.Function
+    ctrl: ca.Function
+    plant_step: ca.Function
+
+
+def jacobian_functions(params: Params, d: np.ndarray | None = None) -> JacobianFunctions:
+    """Build (and cache) the jacobian functions for ``params`` and plant disturbance ``d``."""
+    model = closed_loop_model(params, d)
+    return _jacobian_functions(model)
+
+
+@lru_cache(maxsize=8)
+def _jacobian_functions(model: ClosedLoopModel) -> JacobianFunctions:
+    reg = model.registry
+    s, r = ca.SX.sym("s", N_CL), ca.SX.sym("r", layout.N_REF)
+    gains, alpha = ca.SX.sym("gains", layout.N_GAINS), ca.SX.sym("alpha")
+    d = ca.DM(list(model.d))
+    ginv = frame_linear_part_sx(-alpha)
+    s_next = model.step(s, r, gains)[0]
+    a_mat = ca.mtimes(ginv, ca.jacobian(s_next, s))
+    b_mat = ca.mtimes(ginv, ca.jacobian(s_next, r))
+    ab = ca.Function("cl_ab", [s, r, gains, alpha], [a_mat, b_mat, s_next], ["s", "r", "gains", "alpha"],
+                     ["A", "B", "s_next"])
+
+    # Loop cut at the plant input, torque channel e.
+    e, w = ca.SX.sym("e", 3), ca.SX.sym("w")
+    x, ctrl = s[: layout.N_STATE], s[layout.N_STATE:]
+    ctrl_next, thrusts, _ = reg["controller_step"](ctrl, x, r, gains)
+    u = reg["allocation"](thrusts)                       # [T_total, M_p, M_q, M_r] commanded
+    m_cmd = u[1:4]
+    y = ca.dot(e, m_cmd)
+    m_plant = m_cmd - e * y + e * w
+    x_next = reg["plant_step"](x, reg["motor_thrusts"](u[0], m_plant), d)
+    sn = ca.vertcat(x_next, ctrl_next)
+    # Evaluate at w = the trim's command: substitute after differentiating.
+    a_o = ca.substitute(ca.mtimes(ginv, ca.jacobian(sn, s)), w, y)
+    b_o = ca.substitute(ca.mtimes(ginv, ca.jacobian(sn, w)), w, y)
+    c_o = ca.jacobian(y, s)
+    loop = ca.Function(
+        "cl_loop", [s, r, gains, alpha, e], [a_o, b_o, c_o], ["s", "r", "gains", "alpha", "e"], ["A", "B", "C"]
+    )
+    loop_bc = ca.Function("cl_loop_bc", [s, r, gains, alpha, e], [ca.densify(b_o), ca.densify(c_o)],
+                          ["s", "r", "gains", "alpha", "e"], ["B", "C"], {"cse": True})
+    u_ctrl = ca.vertcat(thrusts, ctrl_next)
+    ctrl_fn = ca.Function("ctrl_jac", [s, r, gains],
+                          [ca.densify(ca.jacobian(u_ctrl, s)), ca.densify(ca.jacobian(u_ctrl, r)), u_ctrl],
+                          ["s", "r", "gains"], ["K_s", "K_r", "u"], {"cse": True})
+    xp, tp = ca.SX.sym("x", layout.N_STATE), ca.SX.sym("T", 4)
+    xp_next = reg["plant_step"](xp, tp, d)
+    plant_step = ca.Function("plant_step_jac", [xp, tp],
+                             [ca.densify(ca.jacobian(xp_next, xp)), ca.densify(ca.jacobian(xp_next, tp)), xp_next],
+                             ["x", "T"], ["P_x", "P_T", "x_next"], {"cse": True})
+
+    xs, ts, ds = ca.SX.sym("x", layout.N_STATE), ca.SX.sym("T", 4), ca.SX.sym("d", layout.N_DIST)
+    f = reg["plant_rhs"](xs, ts, ds)
+    plant = ca.Function("plant_jac", [xs, ts, ds], [ca.jacobian(f, xs), ca.jacobian(f, ts)],
+                        ["x", "T", "d"], ["A", "B"])
+    return JacobianFunctions(model=model, ab=ab, loop=loop, loop_bc=loop_bc, plant=plant, ctrl=ctrl_fn,
+                             plant_step=plant_step)
+
+
+# --------------------------------------------------------------------------------------------------
+# Gains
+
+
+def tuned_to_full(params: Params, tuned: np.ndarray) -> np.ndarray:
+    """Full gain vector (10) with the five tuned gains (layout.TUNED_GAINS order) replaced."""
+    k = params.gains.to_vector()
+    k[list(layout.TUNED_INDEX)] = np.asarray(tuned, dtype=float)
+    return k
+
+
+def gains_from_action(params: Params, action: np.ndarray, a: float | None = None) -> np.ndarray:
+    """Eq (22) through the registry's ``gain_law``: k = k0 (1 + a n), full gain vector (10)."""
+    from quadgen.model.functions import build
+
+    a = params.agent.gain_law_a if a is None else a
+    law = build(params)["gain_law"]
+    tuned = np.asarray(law(params.gains.tuned(), np.asarray(action, dtype=float), a)).ravel()
+    return tuned_to_full(params, tuned)
+
+
+# --------------------------------------------------------------------------------------------------
+# Discrete closed loop
+
+
+@dataclass(frozen=True)
+class Linearization:
+    """Discrete moving-frame linearisation of the closed loop at a trim point."""
+
+    trim: TrimPoint
+    gains: np.ndarray
+    A: np.ndarray      # (16, 16)
+    B: np.ndarray      # (16, 4), input = reference perturbation (moving frame)
+    sys: control.StateSpace
+
+    @property
+    def dt(self) -> float:
+        """Controller period (s)."""
+        return self.trim.dt
+
+    @property
+    def spectral_radius(self) -> float:
+        """max |eig(A)|: the loop is asymptotically stable iff it is below 1."""
+        return float(np.max(np.abs(np.linalg.eigvals(self.A))))
+
+
+def output_matrix(outputs: tuple[str, ...] = DEFAULT_OUTPUTS) -> np.ndarray:
+    """C selecting closed-loop states by name (layout.STATE + layout.CTRL_STATE)."""
+    c = np.zeros((len(outputs), N_CL))
+    for i, name in enumerate(outputs):
+        c[i, CL_STATE.index(name)] = 1.0
+    return c
+
+
+def linearize(trim: TrimPoint, params: Params, gains: np.ndarray | None = None,
+              outputs: tuple[str, ...] = DEFAULT_OUTPUTS) -> Linearization:
+    """CasADi jacobians of the discrete closed loop at ``trim`` -> ``control.StateSpace(A, B, C, 0, dt)``.
+
+    ``gains`` default to the trim's own; a trim whose equilibrium depends on the gains (the turn's yaw
+    lag) should be re-solved for other gains (``trim_point(name, params, gains)``)."""
+    fns = jacobian_functions(params, trim.d)
+    k = trim.gains if gains is None else np.asarray(gains, dtype=float)
+    a_dm, b_dm, _ = fns.ab(trim.s, trim.ref, k, trim.rotation)
+    a_mat, b_mat = np.asarray(a_dm), np.asarray(b_dm)
+    c_mat = output_matrix(outputs)
+    sys = control.StateSpace(
+        a_mat, b_mat, c_mat, np.zeros((len(outputs), layout.N_REF)), trim.dt,
+        states=list(CL_STATE), inputs=list(layout.REF), outputs=list(outputs), name=f"closed_loop_{trim.name}",
+    )
+    return Linearization(trim=trim, gains=k, A=a_mat, B=b_mat, sys=sys)
+
+
+# --------------------------------------------------------------------------------------------------
+# Modes
+
+
+@dataclass(frozen=True)
+class Mode:
+    """One closed-loop pole: discrete z, its continuous equivalent s = log(z)/dt, w_n, zeta."""
+
+    z: complex
+    s: complex
+    wn: float          # rad/s
+    zeta: float
+    state: str         # the state with the largest participation factor
+
+    def as_dict(self) -> dict[str, float | str]:
+        """JSON-friendly description."""
+        return {"z_re": self.z.real, "z_im": self.z.imag, "abs_z": abs(self.z), "s_re": self.s.real,
+                "s_im": self.s.imag, "wn_rad_s": self.wn, "zeta": self.zeta, "state": self.state}
+
+
+def discrete_to_continuous(z: np.ndarray, dt: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """s = log(z) / dt, w_n = |s|, zeta = -Re(s)/|s| (zeta = 1 for s = 0 would be undefined: NaN)."""
+    z = np.asarray(z, dtype=complex)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        s = np.log(z) / dt
+        wn = np.abs(s)
+        zeta = np.where(wn > 0, -s.real / np.where(wn > 0, wn, 1.0), np.nan)
+    return s, wn, zeta
+
+
+def modes(a_mat: np.ndarray, dt: float, names: tuple[str, ...] = CL_STATE) -> list[Mode]:
+    """Poles of A with damping and natural frequency, sorted by |z| (slowest first), each labelled by
+    the state of largest participation factor |v_ki w_ik| (right/left eigenvectors)."""
+    z, vr = np.linalg.eig(a_mat)
+    try:
+        wl = np.linalg.inv(vr)
+        part = np.abs(vr * wl.T)
+    except np.linalg.LinAlgError:
+        part = np.abs(vr)
+    s, wn, zeta = discrete_to_continuous(z, dt)
+    order = np.argsort(-np.abs(z))
+    return [Mode(complex(z[i]), complex(s[i]), float(wn[i]), float(zeta[i]), names[int(np.argmax(part[:, i]))])
+            for i in order]
+
+
+# --------------------------------------------------------------------------------------------------
+# Continuous models
+
+
+def continuous_plant(trim: TrimPoint, params: Params) -> control.StateSpace:
+    """Continuous plant at the trim: x_dot = f(x, T, d) (plant_rhs), inputs the four motor thrusts.
+
+    In the rotating frame of the turn the generator of the rotation is subtracted (A_c - Omega S, with
+    S the infinitesimal rotation of (x, y) and (vx, vy)); at hover and in forward flight A_c = df/dx.
+    The open-loop plant has the rigid-body integrators (poles at 0)."""
+    fns = jacobian_functions(params, trim.d)
+    a_dm, b_dm = fns.plant(trim.x, trim.thrusts, trim.d)
+    a_c, b_c = np.asarray(a_dm), np.asarray(b_dm)
+    om = trim.spec.turn_rate
+    if om:
+        gen = np.zeros((layout.N_STATE, layout.N_STATE))
+        for i, j in ((0, 1), (3, 4)):
+            gen[i, j], gen[j, i] = -1.0, 1.0
+        a_c = a_c - om * gen
+    return control.StateSpace(
+        a_c, b_c, np.eye(layout.N_STATE), np.zeros((layout.N_STATE, 4)),
+        states=list(layout.STATE), inputs=["T1", "T2", "T3", "T4"], outputs=list(layout.STATE),
+        name=f"plant_{trim.name}",
+    )
+
+
+#: States of the continuous attitude loop.
+ATTITUDE_STATES: tuple[str, ...] = ("phi", "theta", "psi", "p", "q", "r", "zeta_phi", "zeta_theta")
+
+
+@lru_cache(maxsize=8)
+def _attitude_loop_function(params: Params) -> ca.Function:
+    from quadgen.model.functions import build
+
+    reg = build(params)
+    v_ = params.vehicle
+    n_f = params.controller.derivative_filter_N
+    xa = ca.SX.sym("xa", 8)
+    eta_r = ca.SX.sym("eta_r", 3)
+    gains = ca.SX.sym("gains", layout.N_GAINS)
+    kp1a, kp1y, kp2a, kp2y, kda = gains[5], gains[6], gains[7], gains[8], gains[9]
+    eta, omega, zeta = xa[0:3], xa[3:6], xa[6:8]
+    x = ca.vertcat(0, 0, -params.trajectory.altitude_m, 0, 0, 0, eta, omega)
+    cth = ca.cos(eta[1])
+    w_inv = ca.vertcat(
+        ca.horzcat(1, ca.sin(eta[0]) * ca.sin(eta[1]) / cth, ca.cos(eta[0]) * ca.sin(eta[1]) / cth),
+        ca.horzcat(0, ca.cos(eta[0]), -ca.sin(eta[0])),
+        ca.horzcat(0, ca.sin(eta[0]) / cth, ca.cos(eta[0]) / cth),
+    )
+    eta_dot = ca.mtimes(w_inv, omega)
+    k1 = ca.vertcat(kp1a, kp1a, kp1y)
+    e_rate = k1 * (eta_r - eta) - eta_dot                        # eq (13) rate error
+    deriv = n_f * (e_rate[0:2] - zeta)                           # k_D N s/(s+N): D = N (e - zeta)
+    v = ca.vertcat(kp2a * e_rate[0] + kda * deriv[0], kp2a * e_rate[1] + kda * deriv[1], kp2y * e_rate[2])
+    m_b = reg["feedback_linearization"](eta, eta_dot, omega, v)  # eq (12)
+    total = v_.m * v_.g / (ca.cos(eta[0]) * cth)
+    thrusts = reg["motor_thrusts"](total, m_b)
+    xdot = reg["plant_rhs"](x, thrusts, ca.DM.zeros(layout.N_DIST))
+    rhs = ca.vertcat(xdot[6:12], n_f * (e_rate[0:2] - zeta))    # zeta_dot = N (e - zeta)
+    return ca.Function("attitude_loop", [xa, eta_r, gains],
+                       [ca.jacobian(rhs, xa), ca.jacobian(rhs, eta_r)], ["xa", "eta_r", "gains"], ["A", "B"])
+
+
+def continuous_attitude_loop(params: Params, gains: np.ndarray | None = None,
+                             eta: np.ndarray | None = None, omega: np.ndarray | None = None) -> control.StateSpace:
+    """Continuous closed attitude loop from the CasADi model: plant_rhs (rotational part) driven by the
+    feedback-linearising torque of eq (12) with the continuous PD of eq (13) and the filter
+    k_D N s/(s+N) realised as zeta_dot = N (e - zeta), D = N (e - zeta).  Input eta_r, output eta.
+
+    Under exact feedback linearisation eta_dd = v, so the loop is linear: per roll/pitch axis its poles
+    are the roots of s^3 + (N + k_P2 + k_D N) s^2 + (k_P1 (k_P2 + k_D N) + k_P2 N) s + k_P1 k_P2 N,
+    for yaw of s^2 + k_P2 s + k_P1 k_P2 (derivation in tests/test_linearize.py)."""
+    k = params.gains.to_vector() if gains is None else np.asarray(gains, dtype=float)
+    xa = np.zeros(8)
+    if eta is not None:
+        xa[0:3] = eta
+    if omega is not None:
+        xa[3:6] = omega
+    a_dm, b_dm = _attitude_loop_function(params)(xa, xa[0:3], k)
+    c = np.zeros((3, 8))
+    c[0, 0] = c[1, 1] = c[2, 2] = 1.0
+    return control.StateSpace(np.asarray(a_dm), np.asarray(b_dm), c, np.zeros((3, 3)),
+                              states=list(ATTITUDE_STATES), inputs=["phi_r", "theta_r", "psi_r"],
+                              outputs=["phi", "theta", "psi"], name="attitude_loop")
+
+
+# --------------------------------------------------------------------------------------------------
+# Loop transfer at the plant input and its margins
+
+
+def loop_state_space(trim: TrimPoint, params: Params, channel: str, gains: np.ndarray | None = None
+                     ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(A_o, B_o, C_o) of G_j, the transfer from the plant's torque in ``channel`` to the controller's
+    command in that channel with the other channels closed (L_j = -G_j)."""
+    if channel not in CHANNELS:
+        raise ValueError(f"unknown channel {channel!r}: choose one of {', '.join(CHANNELS)}")
+    fns = jacobian_functions(params, trim.d)
+    k = trim.gains if gains is None else np.asarray(gains, dtype=float)
+    e = np.zeros(3)
+    e[_CHANNEL_INDEX[channel] - 1] = 1.0
+    a_o, b_o, c_o = fns.loop(trim.s, trim.ref, k, trim.rotation, e)
+    return np.asarray(a_o), np.asarray(b_o), np.asarray(c_o)
+
+
+def loop_transfer(trim: TrimPoint, params: Params, channel: str, gains: np.ndarray | None = None
+                  ) -> control.StateSpace:
+    """L_j(z) = -C_o (zI - A_o)^-1 B_o, the loop broken at the plant input in ``channel`` (see module
+    docstring), negative-feedback convention (closed loop 1 / (1 + L_j)), discrete with dt."""
+    a_o, b_o, c_o = loop_state_space(trim, params, channel, gains)
+    return control.StateSpace(a_o, b_o, -c_o, np.zeros((1, 1)), trim.dt, inputs=[f"M_{channel}_in"],
+                              outputs=[f"M_{channel}_cmd"], name=f"L_{channel}_{trim.name}")
+
+
+@dataclass(frozen=True)
+class Margins:
+    """Margins of one loop.  Gain margins are factors in dB, positive for a stable loop: ``upper`` how
+    much the loop gain may grow before instability, ``lower`` how much it may shrink (the conditionally
+    stable position loop through the attitude); ``gain_margin_db`` the smaller of the two.  Phase
+    margin: the one of smallest magnitude over the gain crossovers."""
+
+    channel: str
+    upper_gain_margin_db: float
+    lower_gain_margin_db: float
+    gain_margin_db: float
+    phase_margin_deg: float
+    w_upper_rad_s: float       # phase crossover of the upper margin
+    w_lower_rad_s: float       # phase crossover of the lower margin
+    w_gain_crossover_rad_s: float
+    stability_margin: float    # min |1 + L|
+
+    def as_dict(self) -> dict[str, float | str | None]:
+        """JSON-friendly (inf and NaN -> None)."""
+        out: dict[str, float | str | None] = {"channel": self.channel}
+        for k, v in self.__dict__.items():
+            if k != "channel":
+                out[k] = float(v) if math.isfinite(v) else None
+        return out
+
+
+def frequency_grid(dt: float, n: int = 600, w_min: float = 1e-2, nyquist: bool = True) -> np.ndarray:
+    """Log-spaced frequencies (rad/s) from w_min to the Nyquist frequency pi/dt (included when
+    ``nyquist``, else stopping just below it)."""
+    top = math.pi / dt if nyquist else 0.9999 * math.pi / dt
+    return np.logspace(math.log10(w_min), math.log10(top), n)
+
+
+def batch_frequency_response(a: np.ndarray, b: np.ndarray, c: np.ndarray, z: np.ndarray,
+                             chunk_bytes: int = 48 * 2**20) -> np.ndarray:
+    """L_p(z_f) = -c_p (z_f I - a_p)^-1 b_p for P SISO loops at F shared points: (P, F).
+
+    ``a`` (P, n, n), ``b`` (P, n), ``c`` (P, n).  Batched LAPACK solves, chunked to bound memory."""
+    a, b, c = np.asarray(a), np.asarray(b), np.asarray(c)
+    n = a.shape[-1]
+    eye = np.eye(n)
+    z = np.asarray(z, dtype=complex)
+    p = a.shape[0]
+    f = z.shape[0]
+    per = max(1, chunk_bytes // (f * n * n * 16))
+    out = np.empty((p, f), dtype=complex)
+    for i in range(0, p, per):
+        sl = slice(i, min(p, i + per))
+        m = z[None, :, None, None] * eye - a[sl, None]
+        rhs = np.broadcast_to(b[sl, None, :, None], m.shape[:-1] + (1,))
+        x = np.linalg.solve(m, rhs)[..., 0]
+        out[sl] = -np.einsum("pn,pfn->pf", c[sl], x)
+    return out
+
+
+def pointwise_frequency_response(a: np.ndarray, b: np.ndarray, c: np.ndarray, z: np.ndarray) -> np.ndarray:
+    """L_p(z_p) = -c_p (z_p I - a_p)^-1 b_p for one point z_p per loop p: (P,)."""
+    n = a.shape[-1]
+    m = np.asarray(z, dtype=complex)[:, None, None] * np.eye(n) - a
+    x = np.linalg.solve(m, np.asarray(b, dtype=complex)[:, :, None])[..., 0]
+    return -np.einsum("pn,pn->p", c, x)
+
+
+class LoopSet:
+    """P discrete SISO loops L_p(z), evaluated on a shared grid or at one point per loop."""
+
+    size: int
+
+    def grid(self, z: np.ndarray) -> np.ndarray:
+        """L_p(z_f): (P, F)."""
+        raise NotImplementedError
+
+    def at(self, idx: np.ndarray, z: np.ndarray) -> np.ndarray:
+        """L_{idx_k}(z_k): (K,)."""
+        raise NotImplementedError
+
+
+class StateSpaceLoops(LoopSet):
+    """L_p = -c_p (zI - a_p)^-1 b_p by batched linear solves (any a_p, defective or not)."""
+
+    def __init__(self, a: np.ndarray, b: np.ndarray, c: np.ndarray) -> None:
+        self.a, self.b, self.c = np.asarray(a, float), np.asarray(b, float), np.asarray(c, float)
+        self.size = self.a.shape[0]
+
+    def grid(self, z: np.ndarray) -> np.ndarray:
+        return batch_frequency_response(self.a, self.b, self.c, z)
+
+    def at(self, idx: np.ndarray, z: np.ndarray) -> np.ndarray:
+        return pointwise_frequency_response(self.a[idx], self.b[idx], self.c[idx], z)
+
+
+class ClosedLoopModalLoops(LoopSet):
+    """Loops cut from a closed loop, in modal form.
+
+    With the cut loop (A_o, b, c) and the closed loop A_cl = A_o + b c (the cut reconnected), the
+    Sherman-Morrison identity gives c (zI - A_o)^-1 b = g / (1 + g), g(z) = c (zI - A_cl)^-1 b =
+    sum_i r_i / (z - lambda_i) over the closed-loop eigenvalues (r_i = (c V)_i (V^-1 b)_i).  The
+    closed loop of a stable point is diagonalisable with well-separated modes, unlike A_o, whose
+    rigid-body integrators form Jordan blocks at z = 1; one eigendecomposition then serves every
+    channel and every frequency.  Points whose eigenvector matrix is ill-conditioned (cond > 1e8) are
+    evaluated by solves instead."""
+
+    def __init__(self, a_cl: np.ndarray, b: np.ndarray, c: np.ndarray, cond_max: float = 1e8) -> None:
+        """``a_cl`` (P, n, n) closed loops; ``b``, ``c`` (P, m, n): m cut channels per closed loop."""
+        a_cl, b, c = np.asarray(a_cl, float), np.asarray(b, float), np.asarray(c, float)
+        p, m, n = b.shape
+        self.m = m
+        self.size = p * m
+        lam, vec = np.linalg.eig(a_cl)
+        with np.errstate(all="ignore"):
+            vinv = np.linalg.inv(vec)
+            cond = np.linalg.norm(vec, axis=(1, 2)) * np.linalg.norm(vinv, axis=(1, 2))
+        cv = np.einsum("pmn,pnk->pmk", c, vec)
+        vb = np.einsum("pkn,pmn->pmk", vinv, b)
+        self.lam = np.repeat(lam, m, axis=0)                          # (P m, n)
+        self.res = (cv * vb).reshape(p * m, n)
+        self.bad = np.repeat(~np.isfinite(cond) | (cond > cond_max), m)
+        a_o = a_cl[:, None] - b[..., :, None] * c[..., None, :]       # (P, m, n, n)
+        self.fallback = StateSpaceLoops(a_o.reshape(p * m, n, n), b.reshape(p * m, n), c.reshape(p * m, n))
+
+    @staticmethod
+    def _cut(g: np.ndarray) -> np.ndarray:
+        return -g / (1.0 + g)
+
+    def grid(self, z: np.ndarray) -> np.ndarray:
+        z = np.asarray(z, dtype=complex)
+        g = np.einsum("pn,pfn->pf", self.res, 1.0 / (z[None, :, None] - self.lam[:, None, :]))
+        out = self._cut(g)
+        if np.any(self.bad):
+            idx = np.nonzero(self.bad)[0]
+            out[idx] = batch_frequency_response(self.fallback.a[idx], self.fallback.b[idx], self.fallback.c[idx], z)
+        return out
+
+    def at(self, idx: np.ndarray, z: np.ndarray) -> np.ndarray:
+        z = np.asarray(z, dtype=complex)
+        g = np.sum(self.res[idx] / (z[:, None] - self.lam[idx]), axis=1)
+        out = self._cut(g)
+        bad = self.bad[idx]
+        if np.any(bad):
+            out[bad] = self.fallback.at(idx[bad], z[bad])
+        return out
+
+
+@dataclass(frozen=True)
+class BatchMargins:
+    """Margins of P loops (arrays (P,)).  Gain margins as factors >= 1 in dB >= 0 for a stable loop:
+    ``upper_db`` how much the loop gain may grow (phase crossings with |L| < 1, the Nyquist point
+    included), ``lower_db`` how much it may shrink (crossings with |L| > 1); ``gm_db`` the smaller of
+    the two; inf where there is no such crossing.  ``pm_deg``: the phase margin of smallest
+    magnitude over the gain crossings (inf where |L| never crosses 1)."""
+
+    upper_db: np.ndarray
+    lower_db: np.ndarray
+    pm_deg: np.ndarray
+    w_upper: np.ndarray
+    w_lower: np.ndarray
+    w_pm: np.ndarray
+
+    @property
+    def gm_db(self) -> np.ndarray:
+        """Smallest gain margin (dB, either direction)."""
+        return np.minimum(self.upper_db, self.lower_db)
+
+
+def _refine(fun, loops: LoopSet, dt: float, idx: np.ndarray, lo: np.ndarray, hi: np.ndarray,
+            iters: int = 40) -> np.ndarray:
+    """Bisection in log-frequency of the sign change of fun(L) on brackets [lo, hi] of loops idx."""
+    lo, hi = np.log(lo), np.log(hi)
+    f_lo = fun(loops.at(idx, np.exp(1j * np.exp(lo) * dt)))
+    for _ in range(iters):
+        mid = 0.5 * (lo + hi)
+        f_mid = fun(loops.at(idx, np.exp(1j * np.exp(mid) * dt)))
+        left = np.sign(f_mid) == np.sign(f_lo)
+        lo = np.where(left, mid, lo)
+        f_lo = np.where(left, f_mid, f_lo)
+        hi = np.where(left, hi, mid)
+    return np.exp(0.5 * (lo + hi))
+
+
+def batch_margins(loops: LoopSet, dt: float, n_grid: int = 300, w_min: float = 1e-2) -> BatchMargins:
+    """Gain and phase margins of a set of discrete loops (negative-feedback convention), vectorised.
+
+    A log grid from w_min to Nyquist brackets every crossing (|L| = 1 for the phase margin,
+    angle(-L) = 0 with Re L < 0 for the gain margin); each bracket is refined by bisection in
+    log-frequency (40 halvings: the crossing frequency to 1e-12 relative).  The Nyquist point z = -1,
+    where L is real, counts as a phase crossover when L(-1) < 0.  Cross-checked against
+    ``control.stability_margins`` in tests/test_linearize.py."""
+    p = loops.size
+    w = frequency_grid(dt, n_grid, w_min, nyquist=False)
+    resp = loops.grid(np.exp(1j * w * dt))
+    upper = np.full(p, np.inf)
+    lower = np.full(p, np.inf)
+    w_up = np.full(p, np.nan)
+    w_lo = np.full(p, np.nan)
+    pm = np.full(p, np.inf)
+    w_pm = np.full(p, np.nan)
+
+    # Phase crossovers: angle(-L) changes sign where L crosses the negative real axis.
+    arg = np.angle(-resp)
+    pi_, ki = np.nonzero(np.diff(np.sign(arg), axis=1) != 0)
+    keep = np.abs(arg[pi_, ki] - arg[pi_, ki + 1]) < np.pi      # not the jump through the positive axis
+    pi_, ki = pi_[keep], ki[keep]
+    if pi_.size:
+        wc = _refine(lambda r: np.angle(-r), loops, dt, pi_, w[ki], w[ki + 1])
+        with np.errstate(divide="ignore"):
+            db = -20 * np.log10(np.abs(loops.at(pi_, np.exp(1j * wc * dt))))
+        for j in range(pi_.size):
+            q = pi_[j]
+            if 0 <= db[j] < upper[q]:
+                upper[q], w_up[q] = db[j], wc[j]
+            elif db[j] < 0 and -db[j] < lower[q]:
+                lower[q], w_lo[q] = -db[j], wc[j]
+    # The Nyquist point.
+    l_nyq = loops.at(np.arange(p), -np.ones(p)).real
+    with np.errstate(divide="ignore"):
+        db_nyq = -20 * np.log10(np.abs(l_nyq))
+    neg = l_nyq < 0
+    up_n = neg & (db_nyq >= 0) & (db_nyq < upper)
+    upper[up_n], w_up[up_n] = db_nyq[up_n], math.pi / dt
+    lo_n = neg & (db_nyq < 0) & (-db_nyq < lower)
+    lower[lo_n], w_lo[lo_n] = -db_nyq[lo_n], math.pi / dt
+
+    # Gain crossovers: log|L| changes sign.
+    with np.errstate(divide="ignore"):
+        lm = np.log(np.abs(resp))
+    pi_, ki = np.nonzero(np.diff(np.sign(lm), axis=1) != 0)
+    if pi_.size:
+        wc = _refine(lambda r: np.log(np.abs(r)), loops, dt, pi_, w[ki], w[ki + 1])
+        ang = np.degrees(np.angle(loops.at(pi_, np.exp(1j * wc * dt))))
+        pmj = np.remainder(ang, 360.0) - 180.0
+        for j in range(pi_.size):
+            q = pi_[j]
+            if abs(pmj[j]) < abs(pm[q]):
+                pm[q], w_pm[q] = pmj[j], wc[j]
+    return BatchMargins(upper, lower, pm, w_up, w_lo, w_pm)
+
+
+def loop_margins(loop: control.StateSpace, channel: str, n_grid: int = 4000) -> Margins:
+    """Margins of one discrete loop L by ``control.stability_margins``, and its gain margins split by
+    direction.
+
+    The 400 Hz poles sit close to z = 1, where python-control's polynomial ("poly") method for
+    discrete systems loses accuracy (it returns inconsistent margins here), so the frequency
+    response is computed on a dense log grid up to Nyquist (batched solves) and handed to
+    ``control.stability_margins`` as (mag, phase, omega) data, its frequency-response method.  Its
+    brackets cannot see a phase crossover exactly at the Nyquist frequency, where L is real; that
+    crossing (L(-1) < 0) is added from L(-1) directly."""
+    w = frequency_grid(loop.dt, n_grid, nyquist=False)
+    a, b, c = loop.A[None], loop.B[:, 0][None], -loop.C[0][None]
+    resp = batch_frequency_response(a, b, c, np.exp(1j * w * loop.dt))[0]
+    gms, pms, sms, wpcs, wgcs, _ = control.stability_margins(
+        (np.abs(resp), np.degrees(np.angle(resp)), w), returnall=True)
+    gms, wpcs = list(np.atleast_1d(gms)), list(np.atleast_1d(wpcs))
+    l_nyq = float(pointwise_frequency_response(a, b, c, -np.ones(1)).real[0])
+    if l_nyq < 0:
+        gms.append(1.0 / abs(l_nyq))
+        wpcs.append(math.pi / loop.dt)
+    gms_db = [20 * math.log10(g) if g > 0 else -math.inf for g in gms]
+    up = [(g, w_) for g, w_ in zip(gms_db, wpcs, strict=True) if g >= 0]
+    lo = [(-g, w_) for g, w_ in zip(gms_db, wpcs, strict=True) if g < 0]
+    upper, w_up = min(up) if up else (math.inf, math.nan)
+    lower, w_lo = min(lo) if lo else (math.inf, math.nan)
+    pms = np.atleast_1d(pms)
+    wgcs = np.atleast_1d(wgcs)
+    if pms.size:
+        j = int(np.argmin(np.abs(pms)))
+        pm, wgc = float(pms[j]), float(wgcs[j])
+    else:
+        pm, wgc = math.inf, math.nan
+    sms = np.atleast_1d(sms)
+    sm = float(np.min(sms)) if sms.size else float(np.min(np.abs(1 + resp)))
+    return Margins(channel, float(upper), float(lower), float(min(upper, lower)), pm, float(w_up), float(w_lo), wgc, sm)
+
+
+def all_loop_margins(trim: TrimPoint, params: Params, gains: np.ndarray | None = None) -> dict[str, Margins]:
+    """Margins of the roll, pitch and yaw loops broken at the plant input."""
+    return {ch: loop_margins(loop_transfer(trim, params, ch, gains), ch) for ch in CHANNELS}
