@@ -1,0 +1,128 @@
+"""`quadgen optimize-gains`: the best *static* five inner-loop gains inside the agent's box.
+
+The honest baseline the paper lacks (SPEC section 6): CMA-ES (the ``cma`` package) over the action
+n in [-1, 1]^5, gains k = k0 (1 + a n) held for the whole flight (eq 22 with a constant n), on the same
+cost the comparison uses: the RMSE of ||e_eta|| over the flight, averaged over ``seeds`` flights
+(the same seeds for every candidate, so a noisy scenario is a fixed, fair objective).  Each CMA-ES
+generation is one batched flight of popsize x seeds vehicles.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from collections.abc import Sequence
+from dataclasses import asdict, dataclass
+from pathlib import Path
+
+import numpy as np
+
+from quadgen.analysis.metrics import rmse
+from quadgen.model import layout
+from quadgen.model.params import Params, load_params
+
+
+@dataclass(frozen=True)
+class StaticOptimum:
+    """Result of the static-gain search."""
+
+    scenario: str
+    action: list[float]
+    gains: dict[str, float]
+    rmse: float
+    manual_rmse: float
+    change_pct: float
+    evaluations: int
+    wall_s: float
+    seeds: list[int]
+
+
+def _cost(flight, actions: np.ndarray, seeds: Sequence[int]) -> np.ndarray:
+    """Mean RMSE over ``seeds`` for each row of ``actions`` (one batched flight)."""
+    from quadgen.sim.runner import fly
+
+    k = len(seeds)
+    n_all = np.repeat(actions, k, axis=0)
+    gains = flight.gains_for_action(n_all)
+    log = fly(flight, [s for _ in range(len(actions)) for s in seeds], gains=gains)
+    per_vehicle = rmse(log.agent_err.T)  # (N,)
+    return per_vehicle.reshape(len(actions), k).mean(axis=1)
+
+
+def optimize_static_gains(params: Params, scenario: str = "nominal", seeds: Sequence[int] = (0,),
+                          popsize: int = 10, max_iter: int = 25, sigma0: float = 0.4, seed: int = 0,
+                          backend: str = "c", verbose: bool = True, trajectory="paper") -> StaticOptimum:
+    """CMA-ES on the box [-1, 1]^5; returns the best static action found and its cost."""
+    import cma
+
+    from quadgen.sim.env import make_flight
+
+    t0 = time.perf_counter()
+    seeds = list(seeds)
+    flight = make_flight(params, scenario, trajectory, popsize * len(seeds), backend)
+    manual_flight = make_flight(params, scenario, trajectory, len(seeds), backend)
+    manual = float(_cost(manual_flight, np.zeros((1, layout.N_TUNED)), seeds)[0])
+    opts = {"bounds": [-1.0, 1.0], "popsize": popsize, "maxiter": max_iter, "seed": seed + 1, "verbose": -9,
+            "tolfun": 1e-7}
+    es = cma.CMAEvolutionStrategy(np.zeros(layout.N_TUNED), sigma0, opts)
+    best_x, best_f, evals = np.zeros(layout.N_TUNED), manual, 1
+    while not es.stop():
+        xs = np.clip(np.array(es.ask()), -1.0, 1.0)
+        fs = _cost(flight, xs, seeds)
+        evals += len(xs)
+        es.tell(list(xs), list(fs))
+        i = int(np.argmin(fs))
+        if fs[i] < best_f:
+            best_x, best_f = xs[i].copy(), float(fs[i])
+        if verbose:
+            print(f"  generation {es.countiter:3d}: best RMSE {best_f * 1e3:.4f} e-3 rad "
+                  f"({(best_f / manual - 1) * 100:+.1f} % vs manual)", file=sys.stderr)
+    gains = flight.gains_for_action(np.tile(best_x, (flight.num_envs, 1)))[0]
+    return StaticOptimum(
+        scenario=str(scenario), action=[float(v) for v in best_x],
+        gains={n: float(gains[i]) for i, n in enumerate(layout.GAINS)}, rmse=best_f, manual_rmse=manual,
+        change_pct=(best_f / manual - 1) * 100, evaluations=evals, wall_s=time.perf_counter() - t0, seeds=seeds,
+    )
+
+
+def optimize_gains_main(argv: Sequence[str]) -> int:
+    """Entry of `quadgen optimize-gains`."""
+    from quadgen.sim.gains_file import save_gains
+    from quadgen.sim.scenarios import get_scenario
+
+    parser = argparse.ArgumentParser(prog="quadgen optimize-gains",
+                                     description="Best static inner-loop gains in the +-a box (CMA-ES).")
+    parser.add_argument("--scenario", default="nominal")
+    parser.add_argument("--seeds", type=int, default=None, help="flights per candidate (default 1 nominal, 4 else)")
+    parser.add_argument("--popsize", type=int, default=10)
+    parser.add_argument("--max-iter", type=int, default=25)
+    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--params", help="parameter TOML overriding the defaults")
+    parser.add_argument("--out", type=Path, default=None, help="gains TOML to write (default out/static_<S>.toml)")
+    parser.add_argument("--json", action="store_true")
+    args = parser.parse_args(argv)
+    params = load_params(args.params)
+    scen = get_scenario(args.scenario)
+    if args.popsize < 2 or args.max_iter < 1:
+        parser.error("--popsize must be at least 2 and --max-iter at least 1")
+    n_seeds = args.seeds if args.seeds is not None else (1 if scen.is_nominal else 4)
+    if n_seeds < 1:
+        parser.error("--seeds must be at least 1")
+    seeds = [1000 + i for i in range(n_seeds)]
+    res = optimize_static_gains(params, args.scenario, seeds, args.popsize, args.max_iter, seed=args.seed,
+                                verbose=not args.json)
+    out = args.out or Path("out") / f"static_{args.scenario}.toml"
+    out.parent.mkdir(parents=True, exist_ok=True)
+    save_gains(out, np.array([res.gains[n] for n in layout.GAINS]),
+               comment=f"static-optimal gains on '{args.scenario}' by quadgen optimize-gains: RMSE "
+                       f"{res.rmse:.6g} rad ({res.change_pct:+.1f} % vs manual), action {res.action}")
+    if args.json:
+        print(json.dumps({**asdict(res), "file": str(out)}))
+    else:
+        print(f"static optimum on {args.scenario}: RMSE {res.rmse * 1e3:.3f} e-3 rad vs manual "
+              f"{res.manual_rmse * 1e3:.3f} e-3 ({res.change_pct:+.1f} %), n = "
+              f"[{', '.join(f'{v:+.3f}' for v in res.action)}], {res.evaluations} flights in {res.wall_s:.0f} s")
+        print(f"gains written to {out}")
+    return 0

@@ -1,0 +1,31 @@
+"""The static-gain baseline: CMA-ES stays in the box, never reports worse than manual, writes a file."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from quadgen.analysis.optimize_gains import optimize_gains_main, optimize_static_gains
+from quadgen.model import layout
+from quadgen.sim.gains_file import load_gains
+from quadgen.sim.trajectories import CircuitTrajectory
+
+
+def test_static_optimum_improves_inside_the_box(params):
+    traj = CircuitTrajectory(takeoff_s=1.0, hover1_s=0.5, circle_s=3.0, hover2_s=0.5, landing_s=1.0,
+                             altitude_m=1.0, radius_m=2.0)
+    res = optimize_static_gains(params, "nominal", seeds=[0], popsize=6, max_iter=3, verbose=False, trajectory=traj)
+    assert res.rmse <= res.manual_rmse
+    assert res.change_pct < -1.0  # three generations already find better static gains on this task
+    assert all(-1.0 <= v <= 1.0 for v in res.action)
+    k0 = params.gains.to_vector()
+    for i in layout.TUNED_INDEX:
+        name = layout.GAINS[i]
+        assert k0[i] * 0.6 - 1e-12 <= res.gains[name] <= k0[i] * 1.4 + 1e-12
+
+
+def test_cli_writes_a_gains_file_that_loads(tmp_path, params, capsys):
+    out = tmp_path / "static.toml"
+    assert optimize_gains_main(["--max-iter", "1", "--popsize", "2", "--out", str(out), "--json"]) == 0
+    gains = load_gains(out, params)
+    assert gains.shape == (10,) and np.all(gains > 0)
+    assert '"change_pct"' in capsys.readouterr().out
