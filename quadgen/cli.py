@@ -51,6 +51,18 @@ def _optimize_gains(argv: Sequence[str]) -> int:
     return optimize_gains_main(argv)
 
 
+def _train(argv: Sequence[str]) -> int:
+    from quadgen.rl.train_cli import train_main
+
+    return train_main(argv)
+
+
+def _evaluate(argv: Sequence[str]) -> int:
+    from quadgen.rl.evaluate import evaluate_main
+
+    return evaluate_main(argv)
+
+
 def _run(argv: Sequence[str]) -> int:
     """The default end-to-end job of `make run`: self-check, then the nominal manual-gain flight."""
     _selfcheck([])
@@ -62,6 +74,8 @@ COMMANDS: dict[str, tuple[Callable[[Sequence[str]], int], str]] = {
     "selfcheck": (_selfcheck, "model self-check: hover trim and closed-loop attitude poles"),
     "codegen": (_codegen, "regenerate generated/ from the symbolic model"),
     "simulate": (_simulate, "fly one task: metrics, time series, figures"),
+    "train": (_train, "train the DDPG gain-tuning agent (paper settings)"),
+    "evaluate": (_evaluate, "the paper's table and figures: manual vs static vs RL-tuned"),
     "optimize-gains": (_optimize_gains, "best static inner-loop gains in the agent's box (CMA-ES)"),
     "linearize": (_linearize, "closed-loop linearisation at a trim point (python-control)"),
     "certify": (_certify, "stability certificate over the whole action box"),
@@ -97,8 +111,9 @@ def _user_errors() -> tuple[type[BaseException], ...]:
     errors: list[type[BaseException]] = [ParamsError, ScenarioError, TrajectoryError, BackendError]
     try:
         from quadgen.rl.checkpoint import CheckpointError
+        from quadgen.rl.config import ConfigError
 
-        errors.append(CheckpointError)
+        errors += [CheckpointError, ConfigError]
     except ImportError:  # pragma: no cover - the RL package is part of quadgen
         pass
     return tuple(errors)

@@ -1,0 +1,173 @@
+"""DDPG update step (paper section 3; Lillicrap et al. 2016) and its TD3 variant (Fujimoto et al. 2018).
+
+One gradient step on a minibatch, MATLAB ``rlDDPGAgent`` conventions (SPEC section 5, table 5):
+
+- critic: minimise ``L = 1/(2M) sum (y - Q(s, a))^2`` with ``y = r + gamma (1 - done) Q'(s', mu'(s'))``
+  (``done`` is a true termination only: a time-limit truncation bootstraps);
+- actor: maximise ``1/M sum Q(s, mu(s))``;
+- targets: ``theta' <- (1 - tau) theta' + tau theta`` after every step (tau = 1e-3);
+- Adam (eps 1e-8) with L2 regularisation 1e-5 on the weights only (MATLAB's default ``BiasL2Factor``
+  is 0), added to the gradient as MATLAB's L2 factor does.
+
+TD3 (``algorithm = "td3"``): twin critics with the minimum target, target-policy smoothing noise
+(``target_noise`` clipped to ``target_noise_clip``) and the actor and targets updated every
+``policy_delay`` critic steps.
+"""
+
+from __future__ import annotations
+
+import copy
+from collections.abc import Iterable, Sequence
+from typing import Any
+
+import numpy as np
+import torch
+from torch import nn
+
+from quadgen.rl.config import TrainConfig
+from quadgen.rl.networks import ACT_DIM, Actor, Critic, actor_forward_numpy
+
+
+def _param_groups(modules: Iterable[nn.Module], l2: float) -> list[dict[str, Any]]:
+    """Weights get the L2 factor, biases none (MATLAB WeightL2Factor 1, BiasL2Factor 0)."""
+    params = [p for m in modules for p in m.parameters()]
+    return [
+        {"params": [p for p in params if p.ndim > 1], "weight_decay": l2},
+        {"params": [p for p in params if p.ndim <= 1], "weight_decay": 0.0},
+    ]
+
+
+def _adam(groups: list[dict[str, Any]], lr: float, eps: float) -> torch.optim.Adam:
+    """Adam, fused where this torch supports it on the parameters' device (a few % faster), else foreach."""
+    try:
+        return torch.optim.Adam(groups, lr=lr, eps=eps, fused=True)
+    except (RuntimeError, TypeError, ValueError):
+        return torch.optim.Adam(groups, lr=lr, eps=eps, foreach=True)
+
+
+def _check_shapes(expected: dict[str, Any], got: dict[str, Any], what: str) -> None:
+    """Refuse a state dict whose tensor names or shapes differ from this network's (clear message)."""
+    if set(expected) != set(got):
+        raise ValueError(f"{what}: keys differ (expected {sorted(expected)}, got {sorted(got)})")
+    for key, value in expected.items():
+        other = got[key]
+        if not isinstance(other, torch.Tensor) or other.shape != value.shape:
+            shape = tuple(other.shape) if isinstance(other, torch.Tensor) else type(other).__name__
+            raise ValueError(f"{what}: '{key}' has shape {shape}, this network needs {tuple(value.shape)}")
+
+
+class DDPGAgent:
+    """Actor, critic(s), their targets and optimisers; ``update`` is one gradient step."""
+
+    def __init__(
+        self,
+        cfg: TrainConfig,
+        obs_mean: Sequence[float] | np.ndarray,
+        obs_scale: Sequence[float] | np.ndarray,
+        act_dim: int = ACT_DIM,
+    ) -> None:
+        self.cfg = cfg
+        self.td3 = cfg.algorithm == "td3"
+        self.device = torch.device(cfg.device)
+        self.actor = Actor(obs_mean, obs_scale, act_dim, final_init=cfg.actor_final_init).to(self.device)
+        n_critics = 2 if self.td3 else 1
+        self.critics = nn.ModuleList(Critic(obs_mean, obs_scale, act_dim) for _ in range(n_critics))
+        self.critics.to(self.device)
+        self.actor_target = copy.deepcopy(self.actor).requires_grad_(False)
+        self.critic_targets = copy.deepcopy(self.critics).requires_grad_(False)
+        self.actor_opt = _adam(_param_groups([self.actor], cfg.l2), cfg.actor_lr, cfg.adam_eps)
+        self.critic_opt = _adam(_param_groups(self.critics, cfg.l2), cfg.critic_lr, cfg.adam_eps)
+        self._actor_params = list(self.actor.parameters())
+        self._online = self._actor_params + list(self.critics.parameters())
+        self._targets = list(self.actor_target.parameters()) + list(self.critic_targets.parameters())
+        self.n_updates = 0
+        self._views: dict[str, np.ndarray] = {}
+        self._views_key: tuple[int, ...] = ()
+
+    @torch.no_grad()
+    def act(self, obs: np.ndarray) -> np.ndarray:
+        """Deterministic action mu(s) in [-1, 1] for a batch of observations (float64 out).
+
+        On the CPU this runs the numpy forward on zero-copy views of the actor's parameters (they are
+        updated in place by Adam and ``load_state_dict``): for a few dozen vehicles that is about twice
+        as fast as torch's eager forward, whose per-op overhead dominates at this size.
+        """
+        if self.device.type != "cpu":
+            obs_t = torch.as_tensor(obs, dtype=torch.float32, device=self.device)
+            return self.actor(obs_t).cpu().numpy().astype(np.float64)
+        tensors = self.actor.export_tensors()
+        key = tuple(t.data_ptr() for t in tensors.values())
+        if key != self._views_key:
+            self._views = {k: t.detach().numpy() for k, t in tensors.items()}
+            self._views_key = key
+        return actor_forward_numpy(self._views, obs).astype(np.float64)
+
+    def _tensors(self, batch: dict[str, np.ndarray]) -> tuple[torch.Tensor, ...]:
+        f = lambda a: torch.as_tensor(a, dtype=torch.float32, device=self.device)  # noqa: E731
+        return (f(batch["obs"]), f(batch["act"]), f(batch["rew"]).unsqueeze(1),
+                f(batch["next_obs"]), f(batch["done"]).unsqueeze(1))
+
+    def update(self, batch: dict[str, np.ndarray]) -> tuple[float, float | None]:
+        """One critic step (and, every ``policy_delay`` steps for TD3, an actor and target step).
+
+        Returns ``(critic_loss, actor_loss)``; ``actor_loss`` is None when the actor was not updated.
+        """
+        cfg = self.cfg
+        obs, act, rew, next_obs, done = self._tensors(batch)
+        with torch.no_grad():
+            next_act = self.actor_target(next_obs)
+            if self.td3:
+                smoothing = (torch.randn_like(next_act) * cfg.target_noise).clamp(
+                    -cfg.target_noise_clip, cfg.target_noise_clip)
+                next_act = (next_act + smoothing).clamp(-1.0, 1.0)
+            q_next = self.critic_targets[0](next_obs, next_act)
+            for target in self.critic_targets[1:]:
+                q_next = torch.minimum(q_next, target(next_obs, next_act))
+            y = rew + cfg.gamma * (1.0 - done) * q_next
+
+        critic_loss = sum(0.5 * (critic(obs, act) - y).pow(2).mean() for critic in self.critics)
+        self.critic_opt.zero_grad(set_to_none=True)
+        critic_loss.backward()
+        self.critic_opt.step()
+        self.n_updates += 1
+
+        actor_loss = None
+        if not self.td3 or self.n_updates % cfg.policy_delay == 0:
+            loss = -self.critics[0](obs, self.actor(obs)).mean()
+            self.actor_opt.zero_grad(set_to_none=True)
+            loss.backward(inputs=self._actor_params)  # no gradient into the critic's weights
+            self.actor_opt.step()
+            self.soft_update()
+            actor_loss = loss.item()
+        return critic_loss.item(), actor_loss
+
+    @torch.no_grad()
+    def soft_update(self) -> None:
+        """Target smoothing theta' <- theta' + tau (theta - theta') for actor and critic(s)."""
+        torch._foreach_lerp_(self._targets, self._online, self.cfg.tau)
+
+    def state_dict(self) -> dict[str, Any]:
+        """Networks, targets, optimiser states and the update counter."""
+        return {
+            "actor": self.actor.state_dict(),
+            "actor_target": self.actor_target.state_dict(),
+            "critics": self.critics.state_dict(),
+            "critic_targets": self.critic_targets.state_dict(),
+            "actor_opt": self.actor_opt.state_dict(),
+            "critic_opt": self.critic_opt.state_dict(),
+            "n_updates": self.n_updates,
+        }
+
+    def load_state_dict(self, state: dict[str, Any]) -> None:
+        """Restore :meth:`state_dict` output; ValueError naming the part whose names or shapes differ."""
+        modules = {
+            "actor": self.actor, "actor_target": self.actor_target,
+            "critics": self.critics, "critic_targets": self.critic_targets,
+        }
+        for name, module in modules.items():
+            _check_shapes(module.state_dict(), state[name], name)
+        for name, module in modules.items():
+            module.load_state_dict(state[name])
+        self.actor_opt.load_state_dict(state["actor_opt"])
+        self.critic_opt.load_state_dict(state["critic_opt"])
+        self.n_updates = int(state["n_updates"])

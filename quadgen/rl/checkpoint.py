@@ -1,0 +1,147 @@
+"""Training checkpoints: atomic writes, validated reads, one clear error type.
+
+A checkpoint is a ``torch.save``d dict tagged with :data:`FORMAT` and :data:`FORMAT_VERSION`.  Writes go
+to a temporary file in the destination folder, are fsynced and then ``os.replace``d over the target, so
+a crash or a failed save never leaves a half-written ``last.pt`` (the previous one survives).  Reads
+turn every failure (missing, truncated, not a checkpoint, other format version) into
+:class:`CheckpointError` naming the file and the problem.  ``torch.load(weights_only=False)`` is used
+here and nowhere else: the file holds numpy arrays and RNG states besides tensors, so load only
+checkpoints you wrote yourself.
+"""
+
+from __future__ import annotations
+
+import os
+import pickle
+import tempfile
+import zipfile
+from pathlib import Path
+from typing import Any
+
+import torch
+
+from quadgen.rl.networks import Actor
+
+FORMAT = "quadgen.rl.checkpoint"
+FORMAT_VERSION = 1
+LAST = "last.pt"
+
+
+class CheckpointError(RuntimeError):
+    """A checkpoint cannot be written, read or used; the message names the file and the problem."""
+
+    def __init__(self, path: str | Path, problem: str) -> None:
+        self.path, self.problem = Path(path), problem
+        super().__init__(f"checkpoint {self.path}: {problem}")
+
+
+def checkpoint_name(episodes: int) -> str:
+    """File name of the numbered checkpoint written after ``episodes`` finished episodes."""
+    return f"ckpt_{episodes:06d}.pt"
+
+
+def _fsync_dir(folder: Path) -> None:
+    try:
+        fd = os.open(folder, os.O_RDONLY)
+    except OSError:  # not possible on every platform; the data itself is already fsynced
+        return
+    try:
+        os.fsync(fd)
+    except OSError:
+        pass
+    finally:
+        os.close(fd)
+
+
+def save_checkpoint(path: str | Path, payload: dict[str, Any]) -> Path:
+    """Write ``payload`` (tagged with the format and version) to ``path`` atomically."""
+    path = Path(path)
+    data = {"format": FORMAT, "format_version": FORMAT_VERSION, **payload}
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    try:
+        with os.fdopen(fd, "wb") as f:
+            torch.save(data, f)
+            f.flush()
+            os.fsync(f.fileno())
+        os.replace(tmp, path)
+    except BaseException as exc:
+        Path(tmp).unlink(missing_ok=True)
+        if isinstance(exc, Exception):
+            raise CheckpointError(path, f"save failed: {type(exc).__name__}: {exc}") from exc
+        raise
+    _fsync_dir(path.parent)
+    return path
+
+
+def publish_last(ckpt: str | Path, out_dir: str | Path) -> Path:
+    """Make ``out_dir/last.pt`` the complete checkpoint ``ckpt``.
+
+    A hard link (else a copy) under a temporary name, then an atomic rename over ``last.pt``.
+    """
+    ckpt, out_dir = Path(ckpt), Path(out_dir)
+    last = out_dir / LAST
+    tmp = out_dir / f".{LAST}.{os.getpid()}.tmp"
+    tmp.unlink(missing_ok=True)
+    try:
+        try:
+            os.link(ckpt, tmp)
+        except OSError:
+            with open(ckpt, "rb") as src, open(tmp, "wb") as dst:
+                while chunk := src.read(1 << 24):
+                    dst.write(chunk)
+                dst.flush()
+                os.fsync(dst.fileno())
+        os.replace(tmp, last)
+    except OSError as exc:
+        tmp.unlink(missing_ok=True)
+        raise CheckpointError(last, f"could not publish {ckpt.name}: {exc}") from exc
+    _fsync_dir(out_dir)
+    return last
+
+
+def load_checkpoint(path: str | Path, map_location: str | torch.device = "cpu") -> dict[str, Any]:
+    """Read and check a checkpoint; CheckpointError for a missing, truncated, foreign or newer file."""
+    path = Path(path)
+    if not path.is_file():
+        raise CheckpointError(path, "no such file")
+    try:
+        data = torch.load(path, map_location=map_location, weights_only=False)
+    except (RuntimeError, EOFError, OSError, ValueError, pickle.UnpicklingError, zipfile.BadZipFile,
+            AttributeError, ImportError, IndexError, KeyError, TypeError) as exc:
+        raise CheckpointError(
+            path, f"unreadable (truncated or not a torch file): {type(exc).__name__}: {exc}") from exc
+    if not isinstance(data, dict) or data.get("format") != FORMAT:
+        raise CheckpointError(path, f"not a quadgen training checkpoint (no format tag {FORMAT!r})")
+    version = data.get("format_version")
+    if version != FORMAT_VERSION:
+        raise CheckpointError(path, f"format version {version!r}, this quadgen reads {FORMAT_VERSION}")
+    return data
+
+
+def require(data: dict[str, Any], path: str | Path, *keys: str) -> None:
+    """CheckpointError unless every key is present."""
+    missing = [k for k in keys if k not in data]
+    if missing:
+        raise CheckpointError(path, f"incomplete: missing {', '.join(missing)}")
+
+
+def load_actor(path: str | Path) -> Actor:
+    """The trained actor of a checkpoint (for export and evaluation), in eval mode on the CPU."""
+    data = load_checkpoint(path)
+    require(data, path, "agent", "config", "act_dim")
+    state = data["agent"]["actor"]
+    try:
+        actor = Actor(state["obs_mean"], state["obs_scale"], act_dim=int(data["act_dim"]),
+                      hidden=int(state["fc1.weight"].shape[0]), final_init=0.0)
+        actor.load_state_dict(state)
+    except (KeyError, RuntimeError, ValueError) as exc:
+        raise CheckpointError(path, f"actor state does not fit the actor network: {exc}") from exc
+    return actor.eval()
+
+
+def prune_checkpoints(out_dir: str | Path, keep: int) -> None:
+    """Delete all but the newest ``keep`` numbered checkpoints (``keep`` = 0 keeps all)."""
+    if keep <= 0:
+        return
+    for old in sorted(Path(out_dir).glob("ckpt_*.pt"))[:-keep]:
+        old.unlink(missing_ok=True)

@@ -1,0 +1,147 @@
+"""Actor and critic networks of the gain-tuning agent (SPEC section 5, paper section 3 and eqs 24-25).
+
+The actor is the network that is deployed on the vehicle, so its shape and its observation scaling are
+a contract (``docs/CONTRACTS.md``): obs (12) -> ``(obs - obs_mean) * obs_scale`` -> Linear(12, 128) ->
+tanh -> Linear(128, 128) -> tanh -> Linear(128, 5) -> tanh.  The scaling is a pair of fixed buffers
+passed at construction, never learned, and :meth:`Actor.export_arrays` hands everything the C code
+needs to ``quadgen/deploy``.  The deployed C applies the same layers and clips to [-1, 1] (eq 25: the
+paper's clipped output layer, [Q, N] = [-1, 1]); tanh already lies inside that interval.
+
+The critic follows MATLAB's default DDPG critic (ReLU hidden layers, two of 128 per SPEC section 5) on
+the concatenation of the normalised observation and the action.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+import numpy as np
+import torch
+from torch import nn
+
+#: Hidden width of both networks (SPEC section 5: 12 -> 128 -> 128 -> 5).
+HIDDEN = 128
+#: Action dimension: the five normalised gain weights n of eq (22).
+ACT_DIM = 5
+
+ArrayLike = Sequence[float] | np.ndarray
+
+
+def _buffer(values: Sequence[float] | np.ndarray | torch.Tensor, name: str) -> torch.Tensor:
+    t = torch.as_tensor(np.asarray(values, dtype=np.float32).copy())
+    if t.ndim != 1 or t.numel() == 0:
+        raise ValueError(f"{name} must be a non-empty 1-D vector, got shape {tuple(t.shape)}")
+    if not torch.isfinite(t).all():
+        raise ValueError(f"{name} must be finite, got {t.tolist()}")
+    return t
+
+
+class _Normalised(nn.Module):
+    """Base holding the fixed observation scaling ``(obs - obs_mean) * obs_scale``."""
+
+    obs_mean: torch.Tensor
+    obs_scale: torch.Tensor
+
+    def __init__(self, obs_mean: ArrayLike, obs_scale: ArrayLike) -> None:
+        super().__init__()
+        mean, scale = _buffer(obs_mean, "obs_mean"), _buffer(obs_scale, "obs_scale")
+        if mean.shape != scale.shape:
+            raise ValueError(f"obs_mean {tuple(mean.shape)} and obs_scale {tuple(scale.shape)} differ")
+        self.register_buffer("obs_mean", mean)
+        self.register_buffer("obs_scale", scale)
+
+    @property
+    def obs_dim(self) -> int:
+        """Length of the observation vector."""
+        return int(self.obs_mean.numel())
+
+    def normalise(self, obs: torch.Tensor) -> torch.Tensor:
+        """The fixed affine observation scaling that is part of the deployed actor (SPEC section 5)."""
+        return (obs - self.obs_mean) * self.obs_scale
+
+
+class Actor(_Normalised):
+    """Deterministic policy mu(s) in [-1, 1]^5 (paper figure "actor", eqs 24-25; CONTRACTS.md).
+
+    ``final_init`` > 0 draws the last layer's weights and biases from U(-final_init, final_init)
+    (DDPG paper, Lillicrap et al. 2016, section 7: 3e-3) so the initial actions are close to 0, which is
+    the manual gains under eq (22).  0 keeps PyTorch's default initialisation.
+    """
+
+    def __init__(
+        self,
+        obs_mean: Sequence[float] | np.ndarray,
+        obs_scale: Sequence[float] | np.ndarray,
+        act_dim: int = ACT_DIM,
+        hidden: int = HIDDEN,
+        final_init: float = 3e-3,
+    ) -> None:
+        super().__init__(obs_mean, obs_scale)
+        self.fc1 = nn.Linear(self.obs_dim, hidden)
+        self.fc2 = nn.Linear(hidden, hidden)
+        self.fc3 = nn.Linear(hidden, act_dim)
+        if final_init > 0:
+            nn.init.uniform_(self.fc3.weight, -final_init, final_init)
+            nn.init.uniform_(self.fc3.bias, -final_init, final_init)
+
+    @property
+    def act_dim(self) -> int:
+        """Length of the action vector."""
+        return int(self.fc3.out_features)
+
+    def forward(self, obs: torch.Tensor) -> torch.Tensor:
+        """Action for a batch of observations ``(B, obs_dim) -> (B, act_dim)``."""
+        h = torch.tanh(self.fc1(self.normalise(obs)))
+        h = torch.tanh(self.fc2(h))
+        return torch.tanh(self.fc3(h))
+
+    def export_arrays(self) -> dict[str, np.ndarray]:
+        """Everything the deployed actor needs, as float32 arrays (CONTRACTS.md, SPEC section 5).
+
+        Keys ``obs_mean (12,)``, ``obs_scale (12,)``, ``W1 (128, 12)``, ``b1 (128,)``, ``W2 (128, 128)``,
+        ``b2 (128,)``, ``W3 (5, 128)``, ``b3 (5,)``; ``W @ x + b`` per layer (torch's ``Linear`` layout).
+        """
+        return {k: np.ascontiguousarray(v.detach().cpu().numpy(), dtype=np.float32)
+                for k, v in self.export_tensors().items()}
+
+    def export_tensors(self) -> dict[str, torch.Tensor]:
+        """The tensors behind :meth:`export_arrays` (the live parameters and buffers, not copies)."""
+        return {
+            "obs_mean": self.obs_mean, "obs_scale": self.obs_scale,
+            "W1": self.fc1.weight, "b1": self.fc1.bias,
+            "W2": self.fc2.weight, "b2": self.fc2.bias,
+            "W3": self.fc3.weight, "b3": self.fc3.bias,
+        }
+
+
+class Critic(_Normalised):
+    """Action value Q(s, a): [normalised obs, action] -> 128 -> ReLU -> 128 -> ReLU -> 1 (SPEC section 5)."""
+
+    def __init__(
+        self,
+        obs_mean: Sequence[float] | np.ndarray,
+        obs_scale: Sequence[float] | np.ndarray,
+        act_dim: int = ACT_DIM,
+        hidden: int = HIDDEN,
+    ) -> None:
+        super().__init__(obs_mean, obs_scale)
+        self.fc1 = nn.Linear(self.obs_dim + act_dim, hidden)
+        self.fc2 = nn.Linear(hidden, hidden)
+        self.fc3 = nn.Linear(hidden, 1)
+
+    def forward(self, obs: torch.Tensor, act: torch.Tensor) -> torch.Tensor:
+        """Q value ``(B, 1)`` of a batch of observation-action pairs."""
+        h = torch.relu(self.fc1(torch.cat([self.normalise(obs), act], dim=1)))
+        h = torch.relu(self.fc2(h))
+        return self.fc3(h)
+
+
+def actor_forward_numpy(arrays: dict[str, np.ndarray], obs: np.ndarray) -> np.ndarray:
+    """Reference forward pass from :meth:`Actor.export_arrays` (what the deployed C computes, eqs 24-25).
+
+    ``obs`` is ``(obs_dim,)`` or ``(B, obs_dim)``; computed in float32 and clipped to [-1, 1].
+    """
+    x = (np.asarray(obs, dtype=np.float32) - arrays["obs_mean"]) * arrays["obs_scale"]
+    h = np.tanh(x @ arrays["W1"].T + arrays["b1"])
+    h = np.tanh(h @ arrays["W2"].T + arrays["b2"])
+    return np.clip(np.tanh(h @ arrays["W3"].T + arrays["b3"]), -1.0, 1.0)

@@ -1,0 +1,75 @@
+"""`quadgen train`: DDPG (or TD3) on the batched gain-tuning environment, paper settings by default."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from collections.abc import Sequence
+from pathlib import Path
+
+import numpy as np
+
+
+def manual_baseline(params, scenario: str, num_envs: int, seed: int) -> tuple[float, float]:
+    """Mean episode reward and RMSE of the manual gains over ``num_envs`` seeded flights."""
+    from quadgen.analysis.metrics import reward_sum, rmse
+    from quadgen.sim.env import make_flight
+    from quadgen.sim.runner import fly
+
+    flight = make_flight(params, scenario, "paper", num_envs, "c")
+    log = fly(flight, [seed * 1_000_003 + i for i in range(num_envs)], gains=params.gains.to_vector())
+    return float(np.mean(reward_sum(log.agent_err.T))), float(np.mean(rmse(log.agent_err.T)))
+
+
+def train_main(argv: Sequence[str]) -> int:
+    """Entry of `quadgen train`."""
+    from quadgen.model.params import load_params
+    from quadgen.rl.config import load_train_config
+    from quadgen.rl.train import train
+    from quadgen.sim.env import GainTuningVecEnv
+    from quadgen.sim.scenarios import get_scenario
+
+    parser = argparse.ArgumentParser(prog="quadgen train", description="Train the gain-tuning agent.")
+    parser.add_argument("--config", help="training TOML overriding quadgen/data/default_train.toml")
+    parser.add_argument("--scenario", default="nominal")
+    parser.add_argument("--params", help="parameter TOML overriding the defaults")
+    parser.add_argument("--out", type=Path, default=Path("runs/train"))
+    parser.add_argument("--seed", type=int, default=None)
+    parser.add_argument("--resume", action="store_true", help="continue exactly from OUT/last.pt")
+    parser.add_argument("--device", default=None, help="torch device: cpu or cuda")
+    parser.add_argument("--no-progress", action="store_true")
+    parser.add_argument("--json", action="store_true", help="print a JSON summary at the end")
+    args = parser.parse_args(argv)
+    overrides = {k: v for k, v in (("seed", args.seed), ("device", args.device)) if v is not None}
+    cfg = load_train_config(args.config, overrides)
+    params = load_params(args.params)
+    get_scenario(args.scenario)
+    if args.device and args.device.startswith("cuda"):
+        import torch
+
+        if not torch.cuda.is_available():
+            raise SystemExit("quadgen train: error: --device cuda asked for, but torch sees no CUDA device")
+    baseline, manual_rmse = manual_baseline(params, args.scenario, min(cfg.num_envs, 4), cfg.seed)
+    if not args.json:
+        print(f"manual-gain baseline on '{args.scenario}': episode reward {baseline:.0f}, "
+              f"RMSE {manual_rmse * 1e3:.3f} e-3 rad", file=sys.stderr)
+
+    def factory(n: int) -> GainTuningVecEnv:
+        return GainTuningVecEnv(num_envs=n, scenario=args.scenario, params=params, backend="c")
+
+    res = train(factory, cfg, args.out, baseline_reward=baseline, resume=args.resume,
+                progress=not args.no_progress)
+    summary = {"stop_reason": res.stop_reason, "episodes": res.episodes, "env_steps": res.env_steps,
+               "updates": res.updates, "wall_s": res.wall_s, "mean_reward": res.mean_reward,
+               "baseline_reward": baseline, "manual_rmse": manual_rmse,
+               "checkpoint": str(res.checkpoint) if res.checkpoint else None, "scenario": args.scenario}
+    print(json.dumps(summary) if args.json else
+          f"stopped ({res.stop_reason}) after {res.episodes} episodes, {res.env_steps} env steps, "
+          f"{res.wall_s:.0f} s; mean reward {res.mean_reward:.0f} vs baseline {baseline:.0f}; "
+          f"checkpoint {res.checkpoint}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(train_main(sys.argv[1:]))
