@@ -1,10 +1,12 @@
 """Target-ISA verification: cross-compile for the Cortex-M4F, run under QEMU, count instructions.
 
-The flight code (actor, later the controller step) is built with Debian's `arm-none-eabi-gcc` for
-the Pixhawk's STM32F427 (Cortex-M4F, fpv4-sp-d16, hard float) and run on QEMU's `mps2-an386` with
-semihosting.  A generic firmware harness (`firmware/harness_main.c`) reads golden input vectors
-from `in.bin`, calls the function under test once per vector and writes `out.bin`; the host
-compares with its own results.
+The flight code (the actor, the generated controller step, the autopilot that combines them) is
+built with Debian's `arm-none-eabi-gcc` for the Pixhawk's STM32F427 (Cortex-M4F, fpv4-sp-d16, hard
+float) and run on QEMU's `mps2-an386` with semihosting.  A generic firmware harness
+(`firmware/harness_main.c`) reads golden input vectors from `in.bin`, calls the function under test
+once per vector and writes `out.bin`; the host compares with its own results (for the controller and
+the autopilot: the same adapter and C built for the host, `HostHarness`; for the actor: the host
+build of the actor).
 
 Instructions per call are counted exactly: QEMU runs one instruction per translation block
 (`-singlestep`, or `-accel tcg,one-insn-per-tb=on` on QEMU >= 8.1) and logs every executed block
@@ -16,8 +18,11 @@ largest stack frame from gcc's `-fstack-usage` files, and a scan of `arm-none-ea
 soft-double helpers (`__aeabi_d*`, `__aeabi_f2d`) that must not appear in flight code.
 
 Entry point: `python -m quadgen.deploy.qemu --report build/firmware/report.json` (make
-firmware-check).  Each verified function is a `FirmwareCheck`; see `default_checks()` for how the
-controller step is added.
+firmware-check).  Each verified function is a `FirmwareCheck` (`default_checks()`): `actor`,
+`controller_step` (report key `instr_controller_step`), `autopilot_step` (the 400 Hz autopilot call
+without the actor, `instr_autopilot_step`) and `autopilot_agent_step` (observation, actor, gain law and
+controller step, `instr_autopilot_agent_step`).  Instruction counts include the harness adapter's
+unpacking and packing of the vectors (a few dozen instructions).
 """
 
 from __future__ import annotations
@@ -344,6 +349,9 @@ class CheckResult:
     instructions_per_call: float | None
     image: dict[str, int]
     notes: list[str] = field(default_factory=list)
+    #: flash and RAM of each flight-code object (by file name), so that checks sharing code (the
+    #: autopilot links the actor and the controller) are counted once in the report.
+    object_sizes: dict[str, dict[str, int]] = field(default_factory=dict)
 
     def to_json(self) -> dict[str, object]:
         """A JSON-ready dict."""
@@ -358,6 +366,7 @@ def run_check(check: FirmwareCheck, build_dir: Path, seed: int = 0,
     build = cross_compile([*sources, FIRMWARE_DIR / check.harness], out / "obj", includes, name=check.name)
     code_objects = build.objects_of(sources)
     sizes = size_of(code_objects)
+    object_sizes = {Path(o).name: {k: size_of([o])[k] for k in ("flash", "ram")} for o in code_objects}
     stack, stack_fn = max_stack_frame(build.stack_files_of(sources))
     doubles = double_symbols(code_objects)
 
@@ -391,7 +400,7 @@ def run_check(check: FirmwareCheck, build_dir: Path, seed: int = 0,
         name=check.name, passed=passed, max_dev=max_dev, max_dev_float64=dev64, status_match=status_match,
         n_vectors=int(inputs.shape[0]), flash_bytes=sizes["flash"], ram_bytes=sizes["ram"],
         max_stack_bytes=stack, max_stack_function=stack_fn, double_symbols=doubles,
-        instructions_per_call=instr, image=size_of([build.elf]), notes=notes,
+        instructions_per_call=instr, image=size_of([build.elf]), notes=notes, object_sizes=object_sizes,
     )
 
 
@@ -430,26 +439,212 @@ def actor_check(arrays: dict[str, np.ndarray] | None = None, source: str | None 
                          reference64=lambda x: ax.actor_forward_numpy(arrays, x))
 
 
-def controller_check() -> FirmwareCheck | None:
-    """The controller step on the target, once `generated/c/quadgen_controller.c` exists.
+class HostHarness:
+    """A firmware harness adapter and its code compiled for the host (the golden reference).
 
-    TODO(lead): plug in the generated target-float controller here.  The steps:
-      1. firmware/harness_controller.c: like harness_actor.c, `qg_harness` = {"quadgen_controller_step",
-         n_in = 4 + 12 + 4 + 10 (ctrl_state, x_meas, ref, gains), n_out = 4 + 4 + 21 (ctrl_state_next,
-         T, aux)} and qg_harness_call() unpacking the flat vector into the generated function's
-         arguments (returning its status flag).
-      2. Return FirmwareCheck(name="controller_step", harness="harness_controller.c", n_in=30, n_out=29,
-         prepare=lambda d: ([REPO_ROOT / "generated/c/quadgen_controller.c"], [REPO_ROOT / "generated/c"]),
-         make_inputs=<random states around hover, plus NaN / theta near pi/2 rows>,
-         reference=<host double backend's controller_step on the same rows>, tolerance=<float tol>).
-    Until then no check is run and the report's instr_controller_step is null.
+    The very same `harness_<name>.c` and flight code as on the target, built with the host gcc
+    (strict flags of quadgen.deploy.actor_export, no fused multiply-add) and called per vector
+    through ctypes: target and host then differ only by the libm and the FPU's fused operations.
     """
-    return None
+
+    def __init__(self, library: Path, n_in: int, n_out: int) -> None:
+        import ctypes
+
+        self.lib = ctypes.CDLL(str(Path(library).resolve()))
+        self.lib.qg_harness_call.argtypes = [ctypes.c_void_p, ctypes.c_void_p]
+        self.lib.qg_harness_call.restype = ctypes.c_int32
+        self.n_in, self.n_out = n_in, n_out
+
+    @classmethod
+    def build(cls, sources: Sequence[Path], harness: str, include_dirs: Sequence[Path], out_dir: Path,
+              n_in: int, n_out: int) -> HostHarness:
+        """Compile `sources` + firmware/`harness` into `out_dir`/lib<harness>.so and load it."""
+        from quadgen.deploy.actor_export import HOST_CFLAGS, compile_host
+
+        so = Path(out_dir) / f"lib{Path(harness).stem}.so"
+        compile_host([*map(Path, sources), FIRMWARE_DIR / harness], so, [FIRMWARE_DIR, *map(Path, include_dirs)],
+                     flags=(*HOST_CFLAGS, "-ffp-contract=off"))
+        return cls(so, n_in, n_out)
+
+    def __call__(self, inputs: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """qg_harness_call on each row of (N, n_in) float32 inputs -> (outputs (N, n_out), status (N,))."""
+        x = np.ascontiguousarray(inputs, dtype=np.float32).reshape(-1, self.n_in)
+        out = np.zeros((x.shape[0], self.n_out), dtype=np.float32)
+        status = np.zeros(x.shape[0], dtype=np.int32)
+        for i in range(x.shape[0]):
+            status[i] = self.lib.qg_harness_call(x[i].ctypes.data, out[i].ctypes.data)
+        return out, status
+
+
+def _generated_c_dir() -> Path:
+    from quadgen.codegen.paths import generated_dir
+
+    return generated_dir() / "c"
+
+
+CONTROLLER_FILES = ("quadgen_controller.h", "quadgen_controller.c")
+#: controller_step harness: ctrl_state (4), x_meas (12), ref (4), gains (10) -> T (4), e_eta (3), ctrl_next (4).
+CONTROLLER_N_IN, CONTROLLER_N_OUT = 30, 11
+#: autopilot harness (firmware/harness_autopilot.c): 31 floats in, 17 out.
+AUTOPILOT_N_IN, AUTOPILOT_N_OUT = 31, 17
+
+
+def _copy_controller(src_dir: Path) -> list[Path]:
+    src_dir.mkdir(parents=True, exist_ok=True)
+    gen = _generated_c_dir()
+    for name in CONTROLLER_FILES:
+        shutil.copyfile(gen / name, src_dir / name)
+    return [src_dir / "quadgen_controller.c"]
+
+
+def _settled_filters(ctrl: np.ndarray, x: np.ndarray, ref: np.ndarray, gains: np.ndarray,
+                     iterations: int = 40) -> np.ndarray:
+    """Filter states that the controller reaches holding these inputs (the double host model)."""
+    from quadgen.sim.backend import load_backend
+
+    backend = load_backend("c")
+    for _ in range(iterations):
+        ctrl = backend.controller_step(ctrl, x, ref, gains)[0]
+    return ctrl
+
+
+def controller_inputs(rng: np.random.Generator, n: int) -> np.ndarray:
+    """(n, 30) controller-step vectors.  First half: flight-like rows near hover with settled filter
+    states (motors inside their range); second half: rough rows (random filter states, larger
+    errors: saturating motors); the last rows adversarial (NaN and Inf in measurement, reference and
+    filter state; theta = +-pi/2; |phi| > 90 deg; upside down)."""
+    from quadgen.model import layout
+    from quadgen.model.params import load_params
+
+    manual = load_params().gains.to_vector()
+    half = n // 2
+
+    def rows_of(m: int, scale: float) -> tuple[np.ndarray, ...]:
+        # The altitude loop is stiff (k_P1,z k_P2,z = 176 s^-2): flight-like z errors are centimetres.
+        vel, err = np.array([0.3, 0.3, 0.05]) * scale, np.array([0.2, 0.2, 0.02, 0.2]) * scale
+        x = np.concatenate([rng.normal(0, 2, (m, 3)), rng.normal(0, 1, (m, 3)) * vel,
+                            rng.normal(0, 0.05 * scale, (m, 2)), rng.uniform(-np.pi, np.pi, (m, 1)),
+                            rng.normal(0, 0.1 * scale, (m, 3))], axis=1)
+        x[:, 2] = -np.abs(x[:, 2])
+        ref = np.concatenate([x[:, 0:3], x[:, 8:9]], axis=1) + rng.normal(0, 1, (m, 4)) * err
+        gains = manual * rng.uniform(0.6, 1.4, (m, layout.N_GAINS))
+        return x, ref, gains
+
+    x1, r1, g1 = rows_of(half, 1.0)
+    c1 = _settled_filters(np.zeros((half, layout.N_CTRL)), x1, r1, g1)
+    x2, r2, g2 = rows_of(n - half, 5.0)
+    c2 = rng.normal(0.0, 0.1, (n - half, layout.N_CTRL))
+    rows = np.concatenate([np.concatenate([c1, x1, r1, g1], axis=1), np.concatenate([c2, x2, r2, g2], axis=1)])
+    rows = rows.astype(np.float32)
+    half_pi = np.float32(np.pi / 2)
+    adversarial = [(4, np.nan), (6, np.inf), (10, np.nan), (11, -np.inf), (13, np.nan), (16, np.inf),
+                   (19, np.nan), (0, np.nan), (3, np.inf), (11, half_pi), (11, -half_pi), (10, 2.0),
+                   (10, -2.5), (10, np.float32(np.pi)), (15, np.nan)]
+    for j, (col, value) in enumerate(adversarial, start=1):
+        if j < n - half:
+            rows[-j, col] = value
+    return rows
+
+
+def controller_check(n_vectors: int = 256) -> FirmwareCheck | None:
+    """The generated float controller step on the target vs the same C built for the host.
+
+    Golden vectors from Python (`controller_inputs`); the host reference runs firmware/
+    harness_controller.c + generated/c/quadgen_controller.c compiled with the host gcc; the float64
+    figure compares with the double host backend (the CasADi model, quadgen.sim.backend "c").
+    None while generated/c/quadgen_controller.c does not exist.
+    """
+    if not (_generated_c_dir() / "quadgen_controller.c").is_file():
+        return None
+    host: dict[str, HostHarness] = {}
+
+    def prepare(src_dir: Path) -> tuple[list[Path], list[Path]]:
+        sources = _copy_controller(src_dir)
+        host["ref"] = HostHarness.build(sources, "harness_controller.c", [src_dir], src_dir.parent / "host",
+                                        CONTROLLER_N_IN, CONTROLLER_N_OUT)
+        return sources, [src_dir]
+
+    def reference64(inputs: np.ndarray) -> np.ndarray:
+        from quadgen.sim.backend import load_backend
+
+        x = np.asarray(inputs, dtype=np.float64)
+        ctrl_next, thrust, aux = load_backend("c").controller_step(x[:, 0:4], x[:, 4:16], x[:, 16:20], x[:, 20:30])
+        return np.concatenate([thrust, aux[:, 6:9], ctrl_next], axis=1)
+
+    return FirmwareCheck(name="controller_step", harness="harness_controller.c", n_in=CONTROLLER_N_IN,
+                         n_out=CONTROLLER_N_OUT, prepare=prepare,
+                         make_inputs=lambda rng: controller_inputs(rng, n_vectors),
+                         reference=lambda inputs: host["ref"](inputs), tolerance=1e-5, count_inputs=4,
+                         reference64=reference64)
+
+
+def autopilot_inputs(rng: np.random.Generator, n: int, agent_first: bool) -> np.ndarray:
+    """(n, 31) autopilot vectors (firmware/harness_autopilot.c): flight-like rows, half of them agent
+    steps (phase 0), with the actor on or off, then adversarial rows (NaN/Inf measurement, reference,
+    held e_eta; theta = +-pi/2; |phi| > 90 deg).  `agent_first`: the first rows (those the
+    instruction count cycles over) are agent steps with the actor on, else controller-only steps."""
+    from quadgen.model import layout
+    from quadgen.model.params import load_params
+
+    ctrl_rows = controller_inputs(rng, n).astype(np.float64)
+    meas, ref, ctrl = ctrl_rows[:, 4:16], ctrl_rows[:, 16:20], ctrl_rows[:, 0:4]
+    k = load_params().gains.tuned() * rng.uniform(0.6, 1.4, (n, layout.N_TUNED))
+    e_eta = rng.normal(0, 0.05, (n, 3))
+    phase = np.where(rng.random(n) < 0.5, 0.0, rng.integers(1, 20, n).astype(float))
+    enabled = (rng.random(n) < 0.8).astype(float)
+    has_e = (rng.random(n) < 0.9).astype(float)
+    phase[:8] = 0.0 if agent_first else 7.0
+    enabled[:8] = 1.0
+    has_e[:8] = 1.0
+    rows = np.concatenate([meas, ref, ctrl, k, e_eta, phase[:, None], enabled[:, None], has_e[:, None]], axis=1)
+    rows = rows.astype(np.float32)
+    for j, (col, value) in enumerate([(25, np.nan), (27, np.inf), (0, 1e30), (8, np.nan)], start=1):
+        rows[-20 - j, col] = value
+        rows[-20 - j, 28] = 0.0
+    return rows
+
+
+def autopilot_checks(arrays: dict[str, np.ndarray] | None = None, source: str | None = None,
+                     n_vectors: int = 128) -> list[FirmwareCheck]:
+    """The autopilot (controller + actor + gain law, quadgen_autopilot.c) on the target vs the host.
+
+    Two checks of the same image: `autopilot_agent_step` (the instruction count over agent steps:
+    observation, actor, gain law, controller step) and `autopilot_step` (over the controller steps
+    in between: the 400 Hz cost of the autopilot).  Empty while the generated controller is missing.
+    """
+    from quadgen.deploy import actor_export as ax
+    from quadgen.deploy import autopilot_export as apx
+
+    if not (_generated_c_dir() / "quadgen_controller.c").is_file():
+        return []
+    if arrays is None:
+        arrays = ax.random_actor_arrays(0)
+        source = source or "quadgen.deploy.actor_export.random_actor_arrays(seed=0)"
+    source = source or "quadgen.deploy.qemu.autopilot_checks"
+
+    def make(name: str, agent_first: bool) -> FirmwareCheck:
+        host: dict[str, HostHarness] = {}
+
+        def prepare(src_dir: Path) -> tuple[list[Path], list[Path]]:
+            paths = apx.stage_sources(src_dir, arrays, actor_source=source)
+            sources = [paths[n] for n in ("quadgen_controller.c", "quadgen_actor.c", "quadgen_autopilot.c")]
+            host["ref"] = HostHarness.build(sources, "harness_autopilot.c", [src_dir], src_dir.parent / "host",
+                                            AUTOPILOT_N_IN, AUTOPILOT_N_OUT)
+            return sources, [src_dir]
+
+        return FirmwareCheck(name=name, harness="harness_autopilot.c", n_in=AUTOPILOT_N_IN,
+                             n_out=AUTOPILOT_N_OUT, prepare=prepare,
+                             make_inputs=lambda rng: autopilot_inputs(rng, n_vectors, agent_first),
+                             reference=lambda inputs: host["ref"](inputs), tolerance=1e-5, count_inputs=4,
+                             count_reps=2 if agent_first else 4)
+
+    return [make("autopilot_agent_step", True), make("autopilot_step", False)]
 
 
 def default_checks(actor_arrays: dict[str, np.ndarray] | None = None,
                    actor_source: str | None = None) -> list[FirmwareCheck]:
-    """Every check `make firmware-check` runs: the actor and (when available) the controller step.
+    """Every check `make firmware-check` runs: the actor, the controller step and the autopilot
+    (the last two once generated/c/quadgen_controller.c exists).
 
     `actor_arrays` (the contract's `Actor.export_arrays()` dict) replaces the fixed-seed random actor.
     """
@@ -457,6 +652,7 @@ def default_checks(actor_arrays: dict[str, np.ndarray] | None = None,
     ctrl = controller_check()
     if ctrl is not None:
         checks.append(ctrl)
+    checks.extend(autopilot_checks(actor_arrays, actor_source))
     return checks
 
 
@@ -466,6 +662,12 @@ def default_checks(actor_arrays: dict[str, np.ndarray] | None = None,
 def build_report(results: Sequence[CheckResult]) -> dict[str, object]:
     """The report.json content: top-level summary keys plus every check's details."""
     by_name = {r.name: r for r in results}
+    objects: dict[str, dict[str, int]] = {}
+    for r in results:
+        own = r.object_sizes or {f"<{r.name}>": {"flash": r.flash_bytes, "ram": r.ram_bytes}}
+        for name, sizes in own.items():
+            prev = objects.get(name, {"flash": 0, "ram": 0})
+            objects[name] = {k: max(prev[k], sizes[k]) for k in ("flash", "ram")}
 
     def instr(name: str) -> float | None:
         r = by_name.get(name)
@@ -476,11 +678,15 @@ def build_report(results: Sequence[CheckResult]) -> dict[str, object]:
         "max_dev": max((r.max_dev for r in results), default=None),
         "max_dev_float64": max((r.max_dev_float64 for r in results if r.max_dev_float64 is not None),
                                default=None),
-        "flash_bytes": sum(r.flash_bytes for r in results),
-        "ram_bytes": sum(r.ram_bytes for r in results),
+        # Flight code of all checks, each object once (the autopilot checks contain the actor and
+        # the controller objects again).
+        "flash_bytes": sum(v["flash"] for v in objects.values()),
+        "ram_bytes": sum(v["ram"] for v in objects.values()),
         "max_stack_bytes": max((r.max_stack_bytes for r in results), default=None),
         "instr_controller_step": instr("controller_step"),
         "instr_actor": instr("actor"),
+        "instr_autopilot_step": instr("autopilot_step"),
+        "instr_autopilot_agent_step": instr("autopilot_agent_step"),
         "target": {"cpu": "cortex-m4", "fpu": "fpv4-sp-d16", "machine": MACHINE,
                    "cflags": list(TARGET_CFLAGS)},
         "checks": {r.name: r.to_json() for r in results},

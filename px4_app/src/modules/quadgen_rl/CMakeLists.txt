@@ -1,0 +1,49 @@
+############################################################################
+#
+# quadgen_rl: the generated quadgen controller, baked actor and gain law (C99, float) in a thin
+# PX4 work-queue wrapper.  The C files are not copied into this tree: they are compiled straight
+# from the quadgen checkout's generated/c (written by `make codegen` and `quadgen export`), so the
+# code that flies is the code the host tests, SITL, the fuzzer and the QEMU check ran.  Point
+# QUADGEN_GENERATED_DIR elsewhere (cmake -DQUADGEN_GENERATED_DIR=...) to fly another copy.
+#
+############################################################################
+
+if(NOT QUADGEN_GENERATED_DIR)
+	get_filename_component(QUADGEN_GENERATED_DIR ${CMAKE_CURRENT_LIST_DIR}/../../../../generated/c ABSOLUTE)
+endif()
+
+set(QUADGEN_C_SOURCES
+	${QUADGEN_GENERATED_DIR}/quadgen_controller.c
+	${QUADGEN_GENERATED_DIR}/quadgen_actor.c
+	${QUADGEN_GENERATED_DIR}/quadgen_autopilot.c
+	)
+
+foreach(src ${QUADGEN_C_SOURCES})
+	if(NOT EXISTS ${src})
+		message(FATAL_ERROR "quadgen_rl: ${src} not found; in the quadgen checkout run `make codegen` "
+			"(controller, autopilot) and `quadgen export [CHECKPOINT]` (actor), or set QUADGEN_GENERATED_DIR")
+	endif()
+endforeach()
+
+# The generated C is built exactly as it was verified (tests, SITL, QEMU): IEEE single precision with
+# no contraction or re-association (PX4 builds with unsafe-math optimisations), and the generated
+# guards compare floats with == on purpose (PX4 warns with -Wfloat-equal).
+set(QUADGEN_C_FLAGS "-fno-unsafe-math-optimizations -fno-fast-math -ffp-contract=off -Wno-float-equal")
+set_source_files_properties(${QUADGEN_C_SOURCES} PROPERTIES COMPILE_FLAGS "${QUADGEN_C_FLAGS}")
+
+px4_add_module(
+	MODULE modules__quadgen_rl
+	MAIN quadgen_rl
+	STACK_MAIN 2048
+	INCLUDES
+		${QUADGEN_GENERATED_DIR}
+	SRCS
+		QuadgenRl.cpp
+		QuadgenRl.hpp
+		${QUADGEN_C_SOURCES}
+	MODULE_CONFIG
+		module.yaml
+	DEPENDS
+		px4_work_queue
+	EXTERNAL
+	)

@@ -1,0 +1,121 @@
+module_name: quadgen_rl
+parameters:
+  - group: quadgen RL gain tuning
+    definitions:
+      QG_KP1_Z:
+        description:
+          short: Altitude position gain k_P1,z
+          long: Manual gain of the altitude law (eq 9), table 4 of the paper.
+        type: float
+        default: 8.9
+        min: 0.0
+        max: 100.0
+        decimal: 3
+        increment: 0.1
+      QG_KP2_Z:
+        description:
+          short: Altitude velocity gain k_P2,z
+          long: Manual gain of the altitude law (eq 9), table 4 of the paper.
+        type: float
+        default: 19.8
+        min: 0.0
+        max: 100.0
+        decimal: 3
+        increment: 0.1
+      QG_KP1_XY:
+        description:
+          short: Horizontal position gain k_P1,xy
+          long: Manual gain of the horizontal position law (eq 11), x and y alike.
+        type: float
+        default: 0.6
+        min: 0.0
+        max: 20.0
+        decimal: 3
+        increment: 0.01
+      QG_KP2_XY:
+        description:
+          short: Horizontal velocity gain k_P2,xy
+          long: Manual gain of the horizontal position law (eq 11), x and y alike.
+        type: float
+        default: 3.9
+        min: 0.0
+        max: 50.0
+        decimal: 3
+        increment: 0.01
+      QG_KD_XY:
+        description:
+          short: Horizontal derivative gain k_D,xy
+          long: Gain of the filtered derivative of the horizontal law (eq 11).
+        type: float
+        default: 0.29
+        min: 0.0
+        max: 10.0
+        decimal: 4
+        increment: 0.01
+      QG_KP1_ATT:
+        description:
+          short: Roll/pitch angle gain k_P1,phi-theta
+          long: Manual value; the actor rescales it online by (1 + a n) (eq 22).
+        type: float
+        default: 4.0
+        min: 0.0
+        max: 50.0
+        decimal: 3
+        increment: 0.01
+      QG_KP1_PSI:
+        description:
+          short: Yaw angle gain k_P1,psi
+          long: Manual value; the actor rescales it online by (1 + a n) (eq 22).
+        type: float
+        default: 2.0
+        min: 0.0
+        max: 50.0
+        decimal: 3
+        increment: 0.01
+      QG_KP2_ATT:
+        description:
+          short: Roll/pitch rate gain k_P2,phi-theta
+          long: Manual value; the actor rescales it online by (1 + a n) (eq 22).
+        type: float
+        default: 11.467
+        min: 0.0
+        max: 100.0
+        decimal: 3
+        increment: 0.01
+      QG_KP2_PSI:
+        description:
+          short: Yaw rate gain k_P2,psi
+          long: Manual value; the actor rescales it online by (1 + a n) (eq 22).
+        type: float
+        default: 5.4801
+        min: 0.0
+        max: 100.0
+        decimal: 4
+        increment: 0.01
+      QG_KD_ATT:
+        description:
+          short: Roll/pitch derivative gain k_D,phi-theta
+          long: Manual value; the actor rescales it online by (1 + a n) (eq 22).
+        type: float
+        default: 0.81905
+        min: 0.0
+        max: 10.0
+        decimal: 5
+        increment: 0.001
+      QG_GAIN_A:
+        description:
+          short: Gain-law range a
+          long: The tuned gains are k = k0 (1 + a n) with the actor's action n in [-1, 1] (eq 22). Values outside
+            [0, 1) make the generated code fall back to the manual gains.
+        type: float
+        default: 0.4
+        min: 0.0
+        max: 0.99
+        decimal: 2
+        increment: 0.05
+      QG_ACTOR_EN:
+        description:
+          short: Online gain tuning by the actor
+          long: If disabled, the five tuned gains stay at their manual values (n = 0) and the status reports it.
+        type: boolean
+        default: 1

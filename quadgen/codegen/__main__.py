@@ -1,0 +1,50 @@
+"""``python -m quadgen.codegen [--out DIR] [--check] [--params FILE]``: regenerate everything.
+
+Renders the batched NumPy simulator, the host double C, the target float C, the manifest (and the
+actor C when quadgen.deploy provides it) from the symbolic model into ``generated/``.  ``--check``
+writes nothing and exits 1 when any generated file is missing or differs from what the model gives.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+from pathlib import Path
+
+from quadgen.codegen.paths import generated_dir
+from quadgen.codegen.render import render_all
+from quadgen.codegen.writer import differences, write
+from quadgen.model import load_params
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Entry point of ``make codegen`` and ``quadgen codegen``; returns the exit status."""
+    ap = argparse.ArgumentParser(prog="python -m quadgen.codegen", description=__doc__.splitlines()[0])
+    ap.add_argument("--out", type=Path, default=None, help="output directory (default: generated/ of the repo)")
+    ap.add_argument("--check", action="store_true", help="compare with the files on disk, write nothing")
+    ap.add_argument("--params", type=Path, default=None, help="parameter TOML for the default initialisers")
+    args = ap.parse_args(argv)
+    out = args.out if args.out is not None else generated_dir()
+    start = time.perf_counter()
+    files = render_all(load_params(args.params))
+    elapsed = time.perf_counter() - start
+    if args.check:
+        diff = differences(files, out)
+        if diff:
+            print(f"quadgen codegen --check: {len(diff)} file(s) out of date under {out}:", file=sys.stderr)
+            for rel in diff:
+                print(f"  {rel}", file=sys.stderr)
+            print("run `make codegen` and commit the result", file=sys.stderr)
+            return 1
+        print(f"quadgen codegen --check: {len(files)} files up to date ({elapsed:.2f} s)")
+        return 0
+    changed = write(files, out)
+    print(f"quadgen codegen: {len(files)} files under {out}, {len(changed)} changed ({elapsed:.2f} s)")
+    for rel in changed:
+        print(f"  wrote {rel}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

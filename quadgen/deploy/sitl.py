@@ -1,0 +1,182 @@
+"""Software in the loop: the compiled float flight C (controller + actor + autopilot) flies the
+Python plant.
+
+`quadgen sitl [CHECKPOINT] [--scenario S] [--json]` flies the 45 s task (the `paper` trajectory of
+the parameters) with
+
+- the plant: the generated `plant_step` of a simulator backend (`quadgen.sim.backend`, double), with
+  the scenario's disturbance, measurement noise and first-order motor lag from
+  `quadgen.sim.scenarios.DisturbanceProcess`, stepped exactly as `quadgen.sim.flight.BatchedFlight`
+  steps it (same reset, same reference sample, same disturbance call order);
+- the controller: `quadgen_autopilot_step` of the flight C, single precision, built with the host C
+  compiler into the per-user build cache and called through ctypes once per controller step.  It
+  measures `x + noise`, runs the actor every agent step and holds the tuned gains in between.
+
+The score is the one of `quadgen.analysis.metrics`: the RMSE of ||e_eta|| of the true attitude,
+sampled at the 900 agent steps (the controller's e_eta of the last controller step of each agent
+period, corrected by the attitude noise, yaw wrapped), its maximum, the six eq (26) bin counts and
+their reward sum.  With the same actor, this equals the Python-only evaluation
+(`quadgen.sim.runner.fly` with the float32 torch actor) to float precision (tests/test_sitl.py:
+3e-7 relative on `nominal` and `motor_lag`).  With measurement noise the two agree statistically,
+not sample for sample: the flight code builds the actor's observation from the measurement of the
+controller step it runs in, the Python environment from the previous step's (one noise draw apart).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from quadgen.analysis import metrics
+from quadgen.deploy import actor_export as ax
+from quadgen.deploy.autopilot_export import STATUS_NAMES, HostAutopilot
+from quadgen.model import layout
+from quadgen.model.params import Params, ParamsError, load_params
+
+_ETA = slice(6, 9)
+
+
+def _wrap(a: np.ndarray | float) -> np.ndarray:
+    return np.pi - np.mod(np.pi - np.asarray(a, dtype=float), 2 * np.pi)
+
+
+@dataclass
+class SitlResult:
+    """One SITL flight: the metrics and the agent-rate time series."""
+
+    scenario: str
+    rmse: float
+    max_err: float
+    bin_counts: list[int]
+    reward: float
+    t: np.ndarray          # (T,) time of each agent step (s)
+    err_norm: np.ndarray   # (T,) ||e_eta|| of the true attitude at each agent step
+    gains: np.ndarray      # (T, 5) tuned gains held over each agent step
+    actions: np.ndarray    # (T, 5)
+    status_counts: dict[str, int] = field(default_factory=dict)  # controller steps with each status bit
+    wall_s: float = 0.0
+
+    def to_json(self) -> dict[str, Any]:
+        """The `--json` report."""
+        return {"rmse": self.rmse, "max_err": self.max_err, "bin_counts": self.bin_counts,
+                "reward": self.reward, "scenario": self.scenario, "n_steps": int(self.err_norm.size),
+                "status_counts": self.status_counts, "wall_s": round(self.wall_s, 3)}
+
+
+def run_sitl(actor_arrays: Mapping[str, np.ndarray], params: Params | None = None, scenario: str | Any = "nominal",
+             seed: int = 0, backend: str = "c", actor_enabled: bool = True,
+             trajectory: str | Any = "paper", autopilot: HostAutopilot | None = None) -> SitlResult:
+    """Fly one episode with the compiled autopilot in the loop (see the module docstring)."""
+    from quadgen.sim.backend import load_backend
+    from quadgen.sim.scenarios import DisturbanceProcess, get_scenario
+    from quadgen.sim.trajectories import get_trajectory
+
+    params = params if params is not None else load_params()
+    scen = get_scenario(scenario) if isinstance(scenario, str) else scenario
+    traj = get_trajectory(trajectory, params.trajectory) if isinstance(trajectory, str) else trajectory
+    plant = load_backend(backend, params) if isinstance(backend, str) else backend
+    ap = autopilot if autopilot is not None else HostAutopilot.build(actor_arrays, params, actor_enabled)
+    if autopilot is not None:
+        ap.configure(params, actor_enabled=actor_enabled)
+    k_agent, dt = ap.steps_per_agent, params.controller.dt
+    if k_agent != params.steps_per_agent:
+        raise ValueError(f"autopilot built for {k_agent} steps per agent step, parameters say "
+                         f"{params.steps_per_agent}")
+    n_agent = int(round(traj.duration / params.agent.period_s))
+    n_ctrl = n_agent * k_agent
+    ref_table = np.ascontiguousarray(traj.reference(np.arange(n_ctrl + 1) * dt), dtype=float)
+
+    # Initial condition as BatchedFlight.reset: at rest on the ground below the start point.
+    x = np.zeros(layout.N_STATE)
+    x[0:3] = ref_table[0, 0:3]
+    x[2] = min(ref_table[0, 2], 0.0)
+    x[8] = ref_table[0, 3]
+    hover = params.vehicle.m * params.vehicle.g / 4
+    motors = np.full(4, hover)
+    dist = DisturbanceProcess(scen, 1, dt, [int(seed)])
+    mean_wind = dist.mean_wind_ned[0]
+
+    err = np.zeros(n_agent)
+    gains = np.zeros((n_agent, layout.N_TUNED))
+    actions = np.zeros((n_agent, layout.N_TUNED))
+    bit_counts = dict.fromkeys(STATUS_NAMES, 0)
+    x_b = x.reshape(1, -1)
+    start = time.perf_counter()
+    for k in range(1, n_ctrl + 1):
+        ref = ref_table[k - 1]
+        airspeed = np.array([np.linalg.norm(x_b[0, 3:6] - mean_wind)])
+        d, noise, lag = dist.step(k * dt, -x_b[:, 2], airspeed)
+        status, out = ap.step(x_b[0] + noise[0], ref)
+        for bit in bit_counts:
+            if status & bit:
+                bit_counts[bit] += 1
+        motors = motors + lag[0, 0] * (out["T"] - motors)
+        x_b = plant.plant_step(x_b, motors.reshape(1, 4), d)
+        if k % k_agent == 0:
+            j = k // k_agent - 1
+            e = out["e_eta"] + noise[0, _ETA]
+            e[2] = _wrap(e[2])
+            err[j] = float(np.linalg.norm(e))
+            gains[j], actions[j] = out["k"], out["n"]
+    wall = time.perf_counter() - start
+    fm = metrics.FlightMetrics.from_errors(err)
+    return SitlResult(
+        scenario=scen.name, rmse=fm.rmse, max_err=fm.max_err, bin_counts=list(fm.bin_counts),
+        reward=fm.reward_sum, t=np.arange(1, n_agent + 1) * params.agent.period_s, err_norm=err,
+        gains=gains, actions=actions, status_counts={STATUS_NAMES[b]: c for b, c in bit_counts.items() if c},
+        wall_s=wall,
+    )
+
+
+def sitl_main(argv: Sequence[str] | None = None) -> int:
+    """Entry point of `quadgen sitl`; returns the exit status (2 for bad input)."""
+    from quadgen.deploy.export_cli import DEFAULT_AGENT, ExportError, describe_source, load_actor_arrays
+
+    p = argparse.ArgumentParser(prog="quadgen sitl", description=__doc__.splitlines()[0])
+    p.add_argument("checkpoint", nargs="?", type=Path, default=None,
+                   help=f"quadgen.rl checkpoint (default: the shipped agent {describe_source(DEFAULT_AGENT)})")
+    p.add_argument("--scenario", default="nominal", help="disturbance scenario (default: nominal)")
+    p.add_argument("--seed", type=int, default=0, help="disturbance seed of the vehicle (default: 0)")
+    p.add_argument("--backend", default="c", choices=("c", "numpy"), help="plant backend (default: c)")
+    p.add_argument("--params", type=Path, default=None, help="parameter TOML overriding the defaults")
+    who = p.add_mutually_exclusive_group()
+    who.add_argument("--random-actor", action="store_true",
+                     help="a fixed-seed random actor instead of a checkpoint (for checking the loop)")
+    who.add_argument("--manual", action="store_true", help="actor off: the manual gains (n = 0)")
+    p.add_argument("--json", action="store_true", help="print the metrics as JSON")
+    args = p.parse_args(list(sys.argv[1:] if argv is None else argv))
+    try:
+        params = load_params(args.params)
+        if args.random_actor or args.manual:
+            arrays, source = ax.random_actor_arrays(0), "random actor (seed 0)"
+        else:
+            arrays, source = load_actor_arrays(args.checkpoint)
+        result = run_sitl(arrays, params, scenario=args.scenario, seed=args.seed, backend=args.backend,
+                          actor_enabled=not args.manual)
+    except (ExportError, ParamsError, ValueError) as exc:
+        print(f"quadgen sitl: error: {exc}", file=sys.stderr)
+        return 2
+    if args.manual:
+        source = "manual gains (actor off)"
+    if args.json:
+        print(json.dumps({**result.to_json(), "actor": source}))
+    else:
+        print(f"quadgen sitl: {source}, scenario {result.scenario}, {result.err_norm.size} agent steps "
+              f"({result.wall_s:.1f} s)")
+        print(f"  RMSE ||e_eta|| = {result.rmse:.6e} rad, max {result.max_err:.4g} rad")
+        print(f"  bins {result.bin_counts} -> reward {result.reward:g}")
+        if result.status_counts:
+            print("  status (controller steps): " + ", ".join(f"{k} {v}" for k, v in result.status_counts.items()))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(sitl_main())

@@ -1,0 +1,314 @@
+"""Fuzzing the flight C (controller + actor + autopilot) on the host under AddressSanitizer and
+UndefinedBehaviorSanitizer.
+
+A C driver (below) pushes 10^6 random and adversarial inputs through `quadgen_autopilot_step`:
+random finite values, huge and denormal values, NaN (quiet and signalling, random payloads) and Inf
+patterns, raw random bit patterns, theta = +-pi/2 (and its float neighbours), |phi| > 90 deg,
+corrupted controller and autopilot state (filters, held gains, held e_eta, phase), invalid gain-law
+range a, the actor switched on and off.  The actor weights are the fixed-seed random actor.  After
+every call the driver asserts in C: finite motor thrusts in [0, Tmax], PWM in [1000, 2000],
+normalised commands in [0, 1]; the bad-input flag whenever an input was not finite (or |x| >= 1e30,
+the controller's finiteness threshold); the attitude-limit flag whenever theta is near +-pi/2 or the
+vehicle is tilted beyond the envelope; after an agent step, either a finite action in [-1, 1] with
+finite tuned gains, or the fallback (n = 0, manual gains) with its flag, and the fallback whenever
+the actor's input was not finite.  Any finding (or a sanitizer report) exits nonzero.
+"""
+
+from __future__ import annotations
+
+import os
+import re
+import shutil
+import subprocess
+import time
+from pathlib import Path
+
+import pytest
+
+from quadgen.deploy import actor_export as ax
+from quadgen.deploy import autopilot_export as apx
+
+N_CASES = 1_000_000
+#: -fno-var-tracking keeps -g (lines, types) but skips variable locations, which on the actor's
+#: 18,821 weights and unrolled layers costs 20 s of compile time.
+SANITIZE = ("-fsanitize=address,undefined,float-cast-overflow", "-fno-sanitize-recover=all", "-g",
+            "-fno-var-tracking", "-O1", "-fno-omit-frame-pointer")
+
+DRIVER = r"""
+/* quadgen fuzz driver (tests/test_fuzz_c.py): adversarial inputs through quadgen_autopilot_step. */
+#include <math.h>
+#include <stdint.h>
+#include <stdio.h>
+#include <stdlib.h>
+#include <string.h>
+
+#include "quadgen_autopilot.h"
+
+typedef struct {
+    uint64_t s;
+} qg_rng;
+
+static uint64_t qg_next(qg_rng *r)
+{
+    uint64_t z = (r->s += 0x9E3779B97F4A7C15ull);
+    z = (z ^ (z >> 30)) * 0xBF58476D1CE4E5B9ull;
+    z = (z ^ (z >> 27)) * 0x94D049BB133111EBull;
+    return z ^ (z >> 31);
+}
+
+static float qg_uniform(qg_rng *r, float lo, float hi)
+{
+    return lo + (hi - lo) * (float)(qg_next(r) >> 40) * (1.0f / 16777216.0f);
+}
+
+static float qg_bits(uint32_t b)
+{
+    float f;
+    memcpy(&f, &b, sizeof f);
+    return f;
+}
+
+/* One adversarial value: every class of float that can reach a flight controller. */
+static float qg_adversarial(qg_rng *r)
+{
+    const uint32_t k = (uint32_t)(qg_next(r) % 16u);
+    const uint32_t sign = (qg_next(r) & 1u) ? 0x80000000u : 0u;
+    const uint32_t payload = (uint32_t)qg_next(r) & 0x003FFFFFu;
+    switch (k) {
+    case 0: return qg_uniform(r, -10.0f, 10.0f);
+    case 1: return qg_uniform(r, -1.0e4f, 1.0e4f);
+    case 2: return (sign ? -1.0f : 1.0f) * powf(10.0f, qg_uniform(r, 3.0f, 38.5f)); /* huge, maybe inf */
+    case 3: return qg_bits(sign | ((uint32_t)qg_next(r) & 0x007FFFFFu));                  /* denormal */
+    case 4: return qg_bits(sign | 0x7FC00000u | payload);                                  /* quiet NaN */
+    case 5: return qg_bits(sign | 0x7F800000u | (payload | 1u));                           /* signalling NaN */
+    case 6: return qg_bits(sign | 0x7F800000u);                                            /* +-Inf */
+    case 7: return qg_bits(sign);                                                          /* +-0 */
+    case 8: return qg_bits(sign | 0x7F7FFFFFu);                                            /* +-FLT_MAX */
+    case 9: return qg_bits(sign | 0x00800000u);                                            /* +-FLT_MIN */
+    case 10: return qg_bits((uint32_t)qg_next(r));                                         /* any pattern */
+    case 11: return (sign ? -1.0f : 1.0f) * 1.57079637f;                                   /* +-pi/2 */
+    case 12: return nextafterf((sign ? -1.0f : 1.0f) * 1.57079637f, 0.0f);
+    case 13: return qg_uniform(r, -3.14159274f, 3.14159274f);
+    case 14: return (sign ? -1.0f : 1.0f) * qg_uniform(r, 1.5708f, 3.14159274f);          /* |angle| > 90 deg */
+    default: return (sign ? -1.0f : 1.0f) * 1.0e30f;                                       /* the threshold */
+    }
+}
+
+/* A flight-like value of the given spread, or (with probability 1/p) an adversarial one. */
+static float qg_value(qg_rng *r, float spread, uint32_t p)
+{
+    if (qg_next(r) % p == 0u) {
+        return qg_adversarial(r);
+    }
+    return qg_uniform(r, -spread, spread);
+}
+
+static int qg_bad(float v)
+{
+    return !(fabsf(v) < 1.0e30f); /* what the generated controller treats as not finite */
+}
+
+static int qg_fail(long i, const char *what, double value)
+{
+    fprintf(stderr, "fuzz finding at case %ld: %s (%.9g)\n", i, what, value);
+    return 1;
+}
+
+int main(int argc, char **argv)
+{
+    const long n = argc > 1 ? atol(argv[1]) : 1000000L;
+    const long inject = argc > 2 ? atol(argv[2]) : -1L; /* self-test: corrupt one output */
+    qg_rng r = {0x5EEDF00Dull};
+    quadgen_autopilot_config_t cfg;
+    quadgen_autopilot_state_t s;
+    quadgen_measurement_t meas;
+    quadgen_reference_t ref;
+    quadgen_output_t out;
+    float manual_k[QUADGEN_N_TUNED_GAINS];
+    long i, agent_steps = 0, fallbacks = 0, bad_inputs = 0, attitude = 0, saturated = 0, actor_ok = 0;
+    int j;
+
+    quadgen_autopilot_config_default(&cfg);
+    quadgen_autopilot_init(&cfg, &s);
+    for (i = 0; i < n; ++i) {
+        float *m = &meas.x;
+        float *rf = &ref.x_r;
+        float obs[QUADGEN_AUTOPILOT_N_OBS];
+        float u[QUADGEN_N_MOTORS];
+        const uint32_t mode = (uint32_t)(qg_next(&r) % 8u);
+        const uint32_t p = (mode == 0u) ? 1000000u : (mode < 4u ? 12u : 3u); /* mode 0: clean flight */
+        int bad_in = 0, agent_due, obs_bad = 0;
+        uint32_t status;
+        float ct, cp;
+
+        /* Configuration: mostly the defaults; sometimes the actor off, an invalid a, odd manual gains. */
+        if (qg_next(&r) % 64u == 0u) {
+            quadgen_autopilot_config_default(&cfg);
+            cfg.actor_enabled = (qg_next(&r) % 4u) != 0u ? 1u : 0u;
+            if (qg_next(&r) % 4u == 0u) {
+                cfg.a = qg_next(&r) % 2u ? qg_adversarial(&r) : qg_uniform(&r, -0.5f, 1.5f);
+            }
+            if (qg_next(&r) % 8u == 0u) {
+                float *g = &cfg.manual.kP1_z;
+                g[qg_next(&r) % QUADGEN_N_GAINS] = qg_adversarial(&r);
+            }
+            quadgen_autopilot_init(&cfg, &s);
+        }
+        /* State: a real sequence of calls, sometimes corrupted, sometimes an agent step forced. */
+        if (qg_next(&r) % 16u == 0u) {
+            s.phase = (uint32_t)(qg_next(&r) % 3u == 0u ? qg_next(&r) : 0u);
+        }
+        if (qg_next(&r) % 32u == 0u) {
+            float *c = &s.ctrl.zf_x;
+            c[qg_next(&r) % QUADGEN_N_CTRL_STATE] = qg_adversarial(&r);
+            s.e_eta[qg_next(&r) % 3u] = qg_adversarial(&r);
+            s.k[qg_next(&r) % QUADGEN_N_TUNED_GAINS] = qg_uniform(&r, 0.0f, 30.0f);
+            s.has_e_eta = (uint32_t)(qg_next(&r) & 1u);
+        }
+        for (j = 0; j < QUADGEN_N_STATE; ++j) {
+            m[j] = qg_value(&r, j < 3 ? 20.0f : (j < 6 ? 5.0f : (j < 9 ? 0.6f : 3.0f)), p);
+        }
+        for (j = 0; j < QUADGEN_N_REF; ++j) {
+            rf[j] = qg_value(&r, j < 3 ? 20.0f : 3.2f, p);
+        }
+        if (mode == 1u) {
+            meas.theta = (qg_next(&r) & 1u) ? 1.57079637f : -1.57079637f; /* gimbal lock */
+        } else if (mode == 2u) {
+            meas.phi = (qg_next(&r) & 1u ? 1.0f : -1.0f) * qg_uniform(&r, 1.5708f, 3.14159274f); /* > 90 deg */
+        }
+        for (j = 0; j < QUADGEN_N_STATE; ++j) {
+            bad_in |= qg_bad(m[j]);
+        }
+        for (j = 0; j < QUADGEN_N_REF; ++j) {
+            bad_in |= qg_bad(rf[j]);
+        }
+        bad_in |= qg_bad(s.ctrl.zf_x) | qg_bad(s.ctrl.zf_y) | qg_bad(s.ctrl.zf_phi) | qg_bad(s.ctrl.zf_theta);
+        agent_due = quadgen_autopilot_agent_due(&s);
+        if (agent_due) {
+            quadgen_autopilot_observation(&s, &meas, &ref, obs);
+            for (j = 0; j < QUADGEN_AUTOPILOT_N_OBS; ++j) {
+                obs_bad |= !isfinite(obs[j]);
+            }
+        }
+        manual_k[0] = cfg.manual.kP1_att;
+        manual_k[1] = cfg.manual.kP1_psi;
+        manual_k[2] = cfg.manual.kP2_att;
+        manual_k[3] = cfg.manual.kP2_psi;
+        manual_k[4] = cfg.manual.kD_att;
+
+        status = quadgen_autopilot_step(&cfg, &s, &meas, &ref, &out);
+        quadgen_autopilot_motor_commands(&out, u);
+        if (i == inject) {
+            out.T[2] = qg_bits(0x7FC00000u);
+        }
+
+        for (j = 0; j < QUADGEN_N_MOTORS; ++j) {
+            if (!(isfinite(out.T[j]) && out.T[j] >= 0.0f && out.T[j] <= cfg.params.Tmax)) {
+                return qg_fail(i, "motor thrust not finite or outside [0, Tmax]", (double)out.T[j]);
+            }
+            if (!(isfinite(out.pwm[j]) && out.pwm[j] >= 1000.0f && out.pwm[j] <= 2000.0f)) {
+                return qg_fail(i, "PWM not finite or outside [1000, 2000]", (double)out.pwm[j]);
+            }
+            if (!(u[j] >= 0.0f && u[j] <= 1.0f)) {
+                return qg_fail(i, "normalised motor command outside [0, 1]", (double)u[j]);
+            }
+        }
+        if (out.status != status || s.status != status) {
+            return qg_fail(i, "status word differs between return, output and state", (double)status);
+        }
+        if (bad_in && !(status & QUADGEN_AUTOPILOT_BAD_INPUT)) {
+            return qg_fail(i, "non-finite input without the bad-input flag", (double)status);
+        }
+        ct = cosf(meas.theta);
+        cp = cosf(meas.phi);
+        if (!(fabsf(ct) >= QUADGEN_AUTOPILOT_COS_THETA_MIN && cp * ct >= QUADGEN_AUTOPILOT_TILT_COS_MIN) &&
+            !(status & QUADGEN_AUTOPILOT_ATTITUDE_LIMIT)) {
+            return qg_fail(i, "attitude outside the envelope without the attitude-limit flag", (double)meas.theta);
+        }
+        if (agent_due != ((status & QUADGEN_AUTOPILOT_AGENT_STEP) != 0u)) {
+            return qg_fail(i, "agent step flag does not match the schedule", (double)status);
+        }
+        if (agent_due) {
+            ++agent_steps;
+            if (status & QUADGEN_AUTOPILOT_ACTOR_FALLBACK) {
+                ++fallbacks;
+                for (j = 0; j < QUADGEN_N_TUNED_GAINS; ++j) {
+                    if (s.n[j] != 0.0f || memcmp(&s.k[j], &manual_k[j], sizeof(float)) != 0) {
+                        return qg_fail(i, "fallback without n = 0 and the manual gains", (double)s.k[j]);
+                    }
+                }
+            } else {
+                ++actor_ok;
+                for (j = 0; j < QUADGEN_N_TUNED_GAINS; ++j) {
+                    if (!(s.n[j] >= -1.0f && s.n[j] <= 1.0f && isfinite(s.k[j]))) {
+                        return qg_fail(i, "actor action outside [-1, 1] or tuned gain not finite", (double)s.n[j]);
+                    }
+                }
+            }
+            if (cfg.actor_enabled && obs_bad &&
+                (status & (QUADGEN_AUTOPILOT_ACTOR_FALLBACK | QUADGEN_AUTOPILOT_ACTOR_BAD_INPUT)) !=
+                    (QUADGEN_AUTOPILOT_ACTOR_FALLBACK | QUADGEN_AUTOPILOT_ACTOR_BAD_INPUT)) {
+                return qg_fail(i, "non-finite observation without the actor fallback", (double)status);
+            }
+            if (!cfg.actor_enabled && !(status & QUADGEN_AUTOPILOT_ACTOR_DISABLED)) {
+                return qg_fail(i, "actor off without the disabled flag", (double)status);
+            }
+        }
+        bad_inputs += (status & QUADGEN_AUTOPILOT_BAD_INPUT) != 0u;
+        attitude += (status & QUADGEN_AUTOPILOT_ATTITUDE_LIMIT) != 0u;
+        saturated += (status & QUADGEN_AUTOPILOT_SATURATED) != 0u;
+    }
+    printf("fuzz: cases %ld agent_steps %ld actor_ok %ld fallbacks %ld bad_input %ld attitude_limit %ld "
+           "saturated %ld\n", n, agent_steps, actor_ok, fallbacks, bad_inputs, attitude, saturated);
+    return 0;
+}
+"""
+
+
+@pytest.fixture(scope="module")
+def driver(tmp_path_factory) -> Path:
+    """The fuzz driver linked with the flight C under ASan + UBSan."""
+    if shutil.which("gcc") is None:
+        pytest.fail("host gcc not found (apt-get install gcc)")
+    d = tmp_path_factory.mktemp("fuzz")
+    paths = apx.stage_sources(d / "c", ax.random_actor_arrays(0), actor_source="random actor (seed 0)")
+    (d / "fuzz_driver.c").write_text(DRIVER)
+    exe = d / "fuzz"
+    sources = [paths[n] for n in ("quadgen_controller.c", "quadgen_actor.c", "quadgen_autopilot.c")]
+    cmd = ["gcc", "-std=c99", *SANITIZE, "-Wall", "-Wextra", "-Werror", "-Wdouble-promotion",
+           f"-I{d / 'c'}", *map(str, sources), str(d / "fuzz_driver.c"), "-lm", "-o", str(exe)]
+    proc = subprocess.run(cmd, capture_output=True, text=True)
+    assert proc.returncode == 0, f"fuzz driver build failed:\n{proc.stderr}"
+    return exe
+
+
+def _run(exe: Path, *args: str) -> subprocess.CompletedProcess:
+    env = dict(os.environ, ASAN_OPTIONS="detect_leaks=0:abort_on_error=0",
+               UBSAN_OPTIONS="print_stacktrace=1:halt_on_error=1")
+    return subprocess.run([str(exe), *args], capture_output=True, text=True, env=env, timeout=120)
+
+
+def test_fuzz_million_cases(driver):
+    start = time.perf_counter()
+    proc = _run(driver, str(N_CASES))
+    wall = time.perf_counter() - start
+    assert proc.returncode == 0, f"fuzz finding (exit {proc.returncode}):\n{proc.stderr[-4000:]}{proc.stdout}"
+    assert "runtime error" not in proc.stderr and "Sanitizer" not in proc.stderr, proc.stderr[-4000:]
+    m = re.search(r"fuzz: cases (\d+) agent_steps (\d+) actor_ok (\d+) fallbacks (\d+) bad_input (\d+) "
+                  r"attitude_limit (\d+) saturated (\d+)", proc.stdout)
+    assert m, proc.stdout
+    cases, agent, ok, fallbacks, bad, att, sat = map(int, m.groups())
+    print(f"\nfuzz: {cases} cases in {wall:.1f} s (ASan+UBSan, -O1): {agent} agent steps "
+          f"({ok} actor, {fallbacks} fallback), bad_input {bad}, attitude_limit {att}, saturated {sat}")
+    assert cases == N_CASES
+    # Every path was exercised many times over.
+    assert agent > 50_000 and ok > 10_000 and fallbacks > 10_000
+    assert bad > 100_000 and att > 10_000 and sat > 100_000
+    assert wall < 60.0
+
+
+def test_fuzz_driver_catches_a_bad_output(driver):
+    """Negative control: one corrupted motor command makes the driver exit nonzero, naming it."""
+    proc = _run(driver, "5000", "1234")
+    assert proc.returncode != 0
+    assert "fuzz finding at case 1234" in proc.stderr and "motor thrust" in proc.stderr

@@ -1,0 +1,448 @@
+"""Static checks of the PX4 external module tree (px4_app/, PX4 v1.14), a host syntax check of the
+C++ glue against stub PX4 headers, and a build of the generated C with PX4's warning flags."""
+
+from __future__ import annotations
+
+import re
+import shlex
+import shutil
+import subprocess
+from pathlib import Path
+
+import pytest
+
+from quadgen.model import layout
+
+ROOT = Path(__file__).resolve().parents[1]
+APP = ROOT / "px4_app"
+MODULE = APP / "src" / "modules" / "quadgen_rl"
+GLUE = (MODULE / "QuadgenRl.hpp", MODULE / "QuadgenRl.cpp")
+#: PX4's parameter name limit (param_get etc. use 16 characters plus the terminator).
+MAX_PARAM_NAME = 16
+#: Include roots of PX4 headers (src/, src/lib, src/include of PX4-Autopilot and the build's uORB).
+PX4_INCLUDE_ROOTS = ("drivers/", "lib/", "px4_platform_common/", "uORB/", "mathlib/", "matrix/")
+STD_HEADERS = {"stdlib.h", "string.h", "stdint.h", "math.h", "stdio.h", "float.h"}
+#: Warning flags of PX4 v1.14 (cmake/px4_add_common_flags.cmake), C and C++.
+PX4_WARNINGS = ("-Wall", "-Wextra", "-Werror", "-Warray-bounds", "-Wcast-align", "-Wdisabled-optimization",
+                "-Wdouble-promotion", "-Wfatal-errors", "-Wfloat-equal", "-Wformat-security", "-Winit-self",
+                "-Wlogical-op", "-Wpointer-arith", "-Wshadow", "-Wuninitialized", "-Wunknown-pragmas",
+                "-Wunused-variable", "-Wno-missing-field-initializers", "-Wno-unused-parameter")
+PX4_C_ONLY = ("-fno-common", "-Wbad-function-cast", "-Wnested-externs", "-Wstrict-prototypes")
+PX4_CXX_ONLY = ("-fno-exceptions", "-fno-rtti", "-fno-threadsafe-statics", "-Wreorder")
+PX4_OPT = ("-fdata-sections", "-ffunction-sections", "-funsafe-math-optimizations", "-fno-strict-aliasing",
+           "-fno-math-errno")
+
+
+def _yaml(path: Path) -> dict:
+    try:
+        import yaml
+    except ModuleNotFoundError:
+        return _mini_yaml(path.read_text())
+    return yaml.safe_load(path.read_text())
+
+
+def _mini_yaml(text: str) -> dict:
+    """Just enough of module.yaml without PyYAML: {"parameters": [{"definitions": {NAME: {key: value}}}]}."""
+    defs: dict[str, dict[str, str]] = {}
+    current = None
+    for line in text.splitlines():
+        m = re.match(r"^      ([A-Z0-9_]+):\s*$", line)
+        if m:
+            current = defs.setdefault(m.group(1), {})
+            continue
+        m = re.match(r"^        (type|default|min|max):\s*(.+)$", line)
+        if m and current is not None:
+            current[m.group(1)] = m.group(2).strip()
+    return {"module_name": re.search(r"^module_name:\s*(\S+)", text, re.M).group(1),
+            "parameters": [{"definitions": defs}]}
+
+
+def _definitions() -> dict[str, dict]:
+    data = _yaml(MODULE / "module.yaml")
+    defs: dict[str, dict] = {}
+    for group in data["parameters"]:
+        defs.update(group["definitions"])
+    return defs
+
+
+def test_tree_layout():
+    for rel in ("CMakeLists.txt", "src/CMakeLists.txt", "src/modules/quadgen_rl/CMakeLists.txt",
+                "src/modules/quadgen_rl/module.yaml", "src/modules/quadgen_rl/QuadgenRl.hpp",
+                "src/modules/quadgen_rl/QuadgenRl.cpp", "init/extras.txt", "README.md"):
+        assert (APP / rel).is_file(), rel
+    src = (APP / "src" / "CMakeLists.txt").read_text()
+    assert re.search(r"set\(config_module_list_external\s+modules/quadgen_rl\s+PARENT_SCOPE", src)
+    assert "add_subdirectory(src)" in (APP / "CMakeLists.txt").read_text()
+
+
+def test_module_cmake():
+    text = (MODULE / "CMakeLists.txt").read_text()
+    body = re.search(r"px4_add_module\((.*?)\n\s*\)", text, re.S).group(1)
+    words = body.split()
+    assert words[words.index("MODULE") + 1] == "modules__quadgen_rl"
+    assert words[words.index("MAIN") + 1] == "quadgen_rl"
+    assert "EXTERNAL" in words and "MODULE_CONFIG" in words and "module.yaml" in words
+    assert "px4_work_queue" in words
+    assert "QuadgenRl.cpp" in words and "${QUADGEN_C_SOURCES}" in words
+    for name in ("quadgen_controller.c", "quadgen_actor.c", "quadgen_autopilot.c"):
+        assert f"${{QUADGEN_GENERATED_DIR}}/{name}" in text
+    # The default location is the checkout's generated/c (four levels up), relative, never absolute.
+    assert "${CMAKE_CURRENT_LIST_DIR}/../../../../generated/c" in text
+    assert (MODULE / "../../../../generated/c").resolve() == (ROOT / "generated" / "c").resolve()
+
+
+def test_module_yaml_parameters(params):
+    data = _yaml(MODULE / "module.yaml")
+    assert data["module_name"] == "quadgen_rl"
+    defs = _definitions()
+    for name in defs:
+        assert len(name) <= MAX_PARAM_NAME and re.fullmatch(r"[A-Z][A-Z0-9_]*", name), name
+    gains = {f"QG_{g.upper()}": g for g in layout.GAINS}
+    assert set(defs) == set(gains) | {"QG_GAIN_A", "QG_ACTOR_EN"}
+    manual = params.gains
+    for pname, gname in gains.items():
+        assert defs[pname]["type"] == "float"
+        assert float(defs[pname]["default"]) == pytest.approx(getattr(manual, gname)), pname
+    assert float(defs["QG_GAIN_A"]["default"]) == pytest.approx(params.agent.gain_law_a)
+    assert defs["QG_ACTOR_EN"]["type"] == "boolean" and int(defs["QG_ACTOR_EN"]["default"]) == 1
+
+
+def test_glue_uses_every_parameter_and_maps_it():
+    cpp = "\n".join(p.read_text() for p in GLUE)
+    for name in _definitions():
+        assert f"px4::params::{name}>" in cpp, name
+    for g in layout.GAINS:
+        assert f"_cfg.manual.{g} = _param_qg_{g.lower()}.get();" in cpp, g
+
+
+def test_glue_includes_only_generated_and_px4_headers():
+    for path in GLUE:
+        for inc in re.findall(r'^\s*#\s*include\s*[<"]([^>"]+)[>"]', path.read_text(), re.M):
+            ok = (inc.startswith("quadgen_") or inc == "QuadgenRl.hpp" or inc in STD_HEADERS
+                  or inc.startswith(PX4_INCLUDE_ROOTS))
+            assert ok, f"{path.name} includes {inc}"
+
+
+def test_glue_wiring():
+    hpp, cpp = (p.read_text() for p in GLUE)
+    assert "public ModuleBase<QuadgenRl>, public ModuleParams, public px4::ScheduledWorkItem" in hpp
+    assert "px4::wq_configurations::rate_ctrl" in cpp
+    assert "uORB::SubscriptionCallbackWorkItem _vehicle_angular_velocity_sub{this, ORB_ID(vehicle_angular_velocity)}" \
+        in hpp
+    for topic in ("vehicle_attitude", "vehicle_local_position", "trajectory_setpoint"):
+        assert f"ORB_ID({topic})" in hpp
+    assert "uORB::Publication<actuator_motors_s> _actuator_motors_pub{ORB_ID(actuator_motors)}" in hpp
+    assert "matrix::Eulerf euler{matrix::Quatf{_attitude.q}}" in cpp
+    # The actor runs in its own work item, on the generated schedule, through the split autopilot API.
+    assert "class QuadgenRlAgent : public px4::ScheduledWorkItem" in hpp
+    for fn in ("quadgen_autopilot_agent_due", "quadgen_autopilot_observation", "quadgen_autopilot_tune",
+               "quadgen_autopilot_hold", "quadgen_autopilot_control", "quadgen_autopilot_motor_commands"):
+        assert fn + "(" in cpp, fn
+    assert '"bench"' in cpp and "quadgen_rl_main" in cpp
+
+
+def test_extras_replaces_the_stock_chain():
+    lines = [ln.strip() for ln in (APP / "init" / "extras.txt").read_text().splitlines()
+             if ln.strip() and not ln.strip().startswith("#")]
+    stops = {"mc_rate_control stop", "mc_att_control stop", "mc_pos_control stop", "control_allocator stop"}
+    assert stops <= set(lines)
+    assert lines[-1] == "quadgen_rl start"
+    assert all(lines.index(s) < lines.index("quadgen_rl start") for s in stops)
+
+
+def test_readme_build_commands():
+    text = (APP / "README.md").read_text()
+    assert "make px4_fmu-v3_default EXTERNAL_MODULES_LOCATION=" in text
+    assert "v1.14" in text and ("make px4_sitl gz_x500" in text or "make px4_sitl jmavsim" in text)
+    assert "quadgen_rl bench" in text
+    for path in [*APP.rglob("*")]:
+        if path.is_file():
+            assert str(ROOT) not in path.read_text(), f"{path} names this machine's checkout"
+
+
+# ------------------------------------------------------------------------------------ host builds
+
+STUBS: dict[str, str] = {
+    "drivers/drv_hrt.h": """#pragma once
+#include <stdint.h>
+typedef uint64_t hrt_abstime;
+hrt_abstime hrt_absolute_time();
+namespace time_literals {
+constexpr hrt_abstime operator "" _s(unsigned long long v) { return hrt_abstime(v * 1000000ULL); }
+constexpr hrt_abstime operator "" _ms(unsigned long long v) { return hrt_abstime(v * 1000ULL); }
+constexpr hrt_abstime operator "" _us(unsigned long long v) { return hrt_abstime(v); }
+}
+""",
+    "lib/matrix/matrix/math.hpp": """#pragma once
+namespace matrix {
+struct Quatf { explicit Quatf(const float (&q)[4]) : w(q[0]) {} float w; };
+struct Eulerf {
+	explicit Eulerf(const Quatf &q) : _v{q.w, 0.f, 0.f} {}
+	float phi() const { return _v[0]; }
+	float theta() const { return _v[1]; }
+	float psi() const { return _v[2]; }
+	float _v[3];
+};
+}
+""",
+    "lib/mathlib/mathlib.h": """#pragma once
+namespace math { template<typename T> T constrain(T v, T lo, T hi) { return v < lo ? lo : (v > hi ? hi : v); } }
+""",
+    "lib/perf/perf_counter.h": """#pragma once
+enum perf_counter_type { PC_COUNT, PC_ELAPSED, PC_INTERVAL };
+typedef struct perf_ctr_header *perf_counter_t;
+perf_counter_t perf_alloc(enum perf_counter_type type, const char *name);
+void perf_free(perf_counter_t);
+void perf_begin(perf_counter_t);
+void perf_end(perf_counter_t);
+void perf_count(perf_counter_t);
+void perf_print_counter(perf_counter_t);
+""",
+    "px4_platform_common/atomic.h": """#pragma once
+namespace px4 {
+template<typename T> class atomic {
+public:
+	explicit atomic(T v) : _v(v) {}
+	T load() const { return _v; }
+	void store(T v) { _v = v; }
+private:
+	T _v;
+};
+}
+""",
+    "px4_platform_common/defines.h": """#pragma once
+#include <math.h>
+#define PX4_OK 0
+#define PX4_ERROR (-1)
+#define __EXPORT __attribute__((visibility("default")))
+""",
+    "px4_platform_common/log.h": """#pragma once
+#include <stdio.h>
+#define PX4_INFO(...) printf(__VA_ARGS__)
+#define PX4_WARN(...) printf(__VA_ARGS__)
+#define PX4_ERR(...) printf(__VA_ARGS__)
+""",
+    "px4_platform_common/getopt.h": """#pragma once
+int px4_getopt(int argc, char *argv[], const char *options, int *myoptind, const char **myoptarg);
+""",
+    "px4_platform_common/module.h": """#pragma once
+#include <px4_platform_common/atomic.h>
+#include <px4_platform_common/log.h>
+#define task_id_is_work_queue (-2)
+#define PRINT_MODULE_DESCRIPTION(d) (void)(d)
+#define PRINT_MODULE_USAGE_NAME(a, b) (void)(a)
+#define PRINT_MODULE_USAGE_COMMAND(a) (void)(a)
+#define PRINT_MODULE_USAGE_COMMAND_DESCR(a, b) (void)(a)
+#define PRINT_MODULE_USAGE_PARAM_INT(c, d, lo, hi, t, o) (void)(t)
+#define PRINT_MODULE_USAGE_DEFAULT_COMMANDS() (void)0
+template<class T> class ModuleBase {
+public:
+	virtual ~ModuleBase() = default;
+	static int main(int argc, char *argv[]) { return T::custom_command(argc - 1, argv + 1); }
+	virtual int print_status() { return 0; }
+	bool should_exit() const { return false; }
+	void exit_and_cleanup() {}
+protected:
+	static px4::atomic<T *> _object;
+	static int _task_id;
+};
+template<class T> px4::atomic<T *> ModuleBase<T>::_object{nullptr};
+template<class T> int ModuleBase<T>::_task_id = -1;
+""",
+    "px4_platform_common/module_params.h": """#pragma once
+class ModuleParams {
+public:
+	explicit ModuleParams(ModuleParams *parent) {}
+	virtual ~ModuleParams() = default;
+	void updateParams() {}
+};
+template<int P> struct ParamFloat { float get() const { return 0.f; } };
+template<int P> struct ParamBool { bool get() const { return true; } };
+#define QG_EAT(...) __VA_ARGS__
+#define QG_P1(a) QG_EAT a;
+#define QG_P2(a, ...) QG_P1(a) QG_P1(__VA_ARGS__)
+#define QG_P3(a, ...) QG_P1(a) QG_P2(__VA_ARGS__)
+#define QG_P4(a, ...) QG_P1(a) QG_P3(__VA_ARGS__)
+#define QG_P5(a, ...) QG_P1(a) QG_P4(__VA_ARGS__)
+#define QG_P6(a, ...) QG_P1(a) QG_P5(__VA_ARGS__)
+#define QG_P7(a, ...) QG_P1(a) QG_P6(__VA_ARGS__)
+#define QG_P8(a, ...) QG_P1(a) QG_P7(__VA_ARGS__)
+#define QG_P9(a, ...) QG_P1(a) QG_P8(__VA_ARGS__)
+#define QG_P10(a, ...) QG_P1(a) QG_P9(__VA_ARGS__)
+#define QG_P11(a, ...) QG_P1(a) QG_P10(__VA_ARGS__)
+#define QG_P12(a, ...) QG_P1(a) QG_P11(__VA_ARGS__)
+#define QG_P13(a, ...) QG_P1(a) QG_P12(__VA_ARGS__)
+#define QG_P14(a, ...) QG_P1(a) QG_P13(__VA_ARGS__)
+#define QG_NTH(_1, _2, _3, _4, _5, _6, _7, _8, _9, _10, _11, _12, _13, _14, N, ...) N
+#define DEFINE_PARAMETERS(...) QG_NTH(__VA_ARGS__, QG_P14, QG_P13, QG_P12, QG_P11, QG_P10, QG_P9, QG_P8, \\
+	QG_P7, QG_P6, QG_P5, QG_P4, QG_P3, QG_P2, QG_P1)(__VA_ARGS__)
+#include "qg_params.h"
+""",
+    "px4_platform_common/px4_work_queue/ScheduledWorkItem.hpp": """#pragma once
+#include <stdint.h>
+namespace px4 {
+struct wq_config_t { const char *name; };
+namespace wq_configurations {
+extern const wq_config_t rate_ctrl;
+extern const wq_config_t nav_and_controllers;
+extern const wq_config_t hp_default;
+extern const wq_config_t lp_default;
+}
+class WorkItem {
+public:
+	WorkItem(const char *name, const wq_config_t &config) {}
+	virtual ~WorkItem() = default;
+	void ScheduleNow() {}
+protected:
+	virtual void Run() = 0;
+};
+class ScheduledWorkItem : public WorkItem {
+public:
+	ScheduledWorkItem(const char *name, const wq_config_t &config) : WorkItem(name, config) {}
+	void ScheduleDelayed(uint32_t delay_us) {}
+	void ScheduleOnInterval(uint32_t interval_us, uint32_t delay_us = 0) {}
+	void ScheduleClear() {}
+};
+}
+""",
+    "uORB/uORB.h": """#pragma once
+#include <stdint.h>
+struct orb_metadata { const char *o_name; };
+#define ORB_ID(name) (&__orb_##name)
+#define ORB_DECLARE(name) extern const struct orb_metadata __orb_##name
+""",
+    "uORB/Subscription.hpp": """#pragma once
+#include <uORB/uORB.h>
+namespace uORB {
+class Subscription {
+public:
+	explicit Subscription(const orb_metadata *meta, uint8_t instance = 0) {}
+	bool updated() { return false; }
+	bool update(void *dst) { return false; }
+	bool copy(void *dst) { return false; }
+};
+class SubscriptionInterval {
+public:
+	SubscriptionInterval(const orb_metadata *meta, uint32_t interval_us = 0, uint8_t instance = 0) {}
+	bool updated() { return false; }
+	bool copy(void *dst) { return false; }
+};
+}
+""",
+    "uORB/SubscriptionCallback.hpp": """#pragma once
+#include <uORB/Subscription.hpp>
+#include <px4_platform_common/px4_work_queue/ScheduledWorkItem.hpp>
+namespace uORB {
+class SubscriptionCallbackWorkItem : public Subscription {
+public:
+	SubscriptionCallbackWorkItem(px4::WorkItem *work_item, const orb_metadata *meta, uint8_t instance = 0)
+		: Subscription(meta, instance) {}
+	bool registerCallback() { return true; }
+	void unregisterCallback() {}
+};
+}
+""",
+    "uORB/Publication.hpp": """#pragma once
+#include <uORB/uORB.h>
+namespace uORB {
+template<typename T> class Publication {
+public:
+	explicit Publication(const orb_metadata *meta) {}
+	bool publish(const T &data) { return true; }
+};
+}
+""",
+    "uORB/topics/actuator_motors.h": """#pragma once
+#include <uORB/uORB.h>
+struct actuator_motors_s {
+	uint64_t timestamp; uint64_t timestamp_sample; uint16_t reversible_flags;
+	static constexpr uint8_t NUM_CONTROLS = 12;
+	float control[12];
+};
+ORB_DECLARE(actuator_motors);
+""",
+    "uORB/topics/parameter_update.h": """#pragma once
+#include <uORB/uORB.h>
+struct parameter_update_s { uint64_t timestamp; uint32_t instance; };
+ORB_DECLARE(parameter_update);
+""",
+    "uORB/topics/trajectory_setpoint.h": """#pragma once
+#include <uORB/uORB.h>
+struct trajectory_setpoint_s {
+	uint64_t timestamp; float position[3]; float velocity[3]; float acceleration[3]; float jerk[3];
+	float yaw; float yawspeed;
+};
+ORB_DECLARE(trajectory_setpoint);
+""",
+    "uORB/topics/vehicle_angular_velocity.h": """#pragma once
+#include <uORB/uORB.h>
+struct vehicle_angular_velocity_s { uint64_t timestamp; uint64_t timestamp_sample; float xyz[3];
+	float xyz_derivative[3]; };
+ORB_DECLARE(vehicle_angular_velocity);
+""",
+    "uORB/topics/vehicle_attitude.h": """#pragma once
+#include <uORB/uORB.h>
+struct vehicle_attitude_s { uint64_t timestamp; uint64_t timestamp_sample; float q[4]; float delta_q_reset[4];
+	uint8_t quat_reset_counter; };
+ORB_DECLARE(vehicle_attitude);
+""",
+    "uORB/topics/vehicle_control_mode.h": """#pragma once
+#include <uORB/uORB.h>
+struct vehicle_control_mode_s { uint64_t timestamp; bool flag_armed; bool flag_control_rates_enabled; };
+ORB_DECLARE(vehicle_control_mode);
+""",
+    "uORB/topics/vehicle_local_position.h": """#pragma once
+#include <uORB/uORB.h>
+struct vehicle_local_position_s {
+	uint64_t timestamp; uint64_t timestamp_sample; bool xy_valid; bool z_valid; bool v_xy_valid; bool v_z_valid;
+	float x; float y; float z; float vx; float vy; float vz; float heading;
+};
+ORB_DECLARE(vehicle_local_position);
+""",
+}
+
+
+@pytest.fixture(scope="module")
+def generated_c(tmp_path_factory) -> Path:
+    """generated/c as the module builds it: controller (make codegen), actor (quadgen export; here the
+    fixed-seed random actor), autopilot."""
+    from quadgen.deploy import actor_export as ax
+    from quadgen.deploy import autopilot_export as apx
+
+    d = tmp_path_factory.mktemp("generated_c")
+    apx.stage_sources(d, ax.random_actor_arrays(0), actor_source="random actor (seed 0)")
+    return d
+
+
+@pytest.fixture(scope="module")
+def stubs(tmp_path_factory) -> Path:
+    d = tmp_path_factory.mktemp("px4_stubs")
+    for rel, text in STUBS.items():
+        (d / rel).parent.mkdir(parents=True, exist_ok=True)
+        (d / rel).write_text(text)
+    # px4::params from module.yaml, as PX4 generates it.
+    names = sorted(_definitions())
+    (d / "px4_platform_common" / "qg_params.h").write_text(
+        "#pragma once\nnamespace px4 { namespace params { enum { " + ", ".join(names) + " }; } }\n")
+    return d
+
+
+def test_glue_compiles_against_stub_px4_headers(stubs, generated_c):
+    if shutil.which("g++") is None:
+        pytest.fail("host g++ not found (apt-get install g++)")
+    cmd = ["g++", "-std=c++14", "-fsyntax-only", *PX4_WARNINGS, *PX4_CXX_ONLY, '-DMODULE_NAME="quadgen_rl"',
+           f"-I{stubs}", f"-I{generated_c}", f"-I{MODULE}", str(MODULE / "QuadgenRl.cpp")]
+    proc = subprocess.run(cmd, capture_output=True, text=True)
+    assert proc.returncode == 0, proc.stderr
+
+
+def test_generated_c_builds_with_px4_flags(generated_c, tmp_path):
+    """PX4's own flags plus the module's per-file overrides (QUADGEN_C_FLAGS of its CMakeLists)."""
+    text = (MODULE / "CMakeLists.txt").read_text()
+    overrides = shlex.split(re.search(r'set\(QUADGEN_C_FLAGS "([^"]*)"\)', text).group(1))
+    assert "-ffp-contract=off" in overrides and "-fno-unsafe-math-optimizations" in overrides
+    for name in ("quadgen_controller.c", "quadgen_actor.c", "quadgen_autopilot.c"):
+        cmd = ["gcc", "-std=gnu11", "-O2", *PX4_OPT, *PX4_WARNINGS, *PX4_C_ONLY, *overrides, f"-I{generated_c}",
+               "-c", str(generated_c / name), "-o", str(tmp_path / (name + ".o"))]
+        proc = subprocess.run(cmd, capture_output=True, text=True)
+        assert proc.returncode == 0, f"{name}: {proc.stderr}"
