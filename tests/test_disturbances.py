@@ -211,8 +211,19 @@ def test_gust_in_the_process():
 def test_sensor_noise_statistics():
     proc = DisturbanceProcess("sensor_noise", 8, DT, range(8))
     _, noise, _ = run_process(proc, 4000)
-    np.testing.assert_allclose(noise.reshape(-1, 12).std(axis=0), dist.sensor_noise_std(), rtol=0.05)
-    np.testing.assert_allclose(noise.reshape(-1, 12).mean(axis=0), 0.0, atol=0.05 * dist.sensor_noise_std().max())
+    flat = noise.reshape(-1, 12)
+    std = dist.sensor_noise_std()
+    # attitude and rates: white
+    np.testing.assert_allclose(flat[:, 6:].std(axis=0), std[6:], rtol=0.05)
+    np.testing.assert_allclose(flat[:, 6:].mean(axis=0), 0.0, atol=0.05 * std.max())
+    # position and velocity estimate errors: Gauss-Markov, same std (fewer independent samples)
+    np.testing.assert_allclose(flat[:, :6].std(axis=0), std[:6], rtol=0.25)
+    lag = int(round(dist.ESTIMATE_CORR_S / DT))
+    x = noise[:, :, 0]  # (steps, vehicles) north position error
+    rho = np.mean(x[lag:] * x[:-lag]) / np.mean(x * x)
+    assert abs(rho - np.exp(-1.0)) < 0.15, rho
+    w = noise[:, :, 6]
+    assert abs(np.mean(w[1:] * w[:-1]) / np.mean(w * w)) < 0.05  # attitude noise uncorrelated
 
 
 def test_per_vehicle_seed_reproducibility():

@@ -991,17 +991,17 @@ def _plant_step_one(x, T, d, P):
     w26 = i_P_4 * w1
     w7 = w28 * w26
     w36 = i_P_3 * w28
-    w27 = w1 * w36
-    w27 = w7 - w27
-    w27 = w24 - w27
+    w49 = w1 * w36
+    w49 = w7 - w49
+    w49 = w24 - w49
     w7 = w28 * w29
-    w7 = w27 - w7
+    w7 = w49 - w7
     w7 = w7 / i_P_2
-    w27 = i_P_10 * w7
-    w27 = i_x_9 + w27
+    w49 = i_P_10 * w7
+    w49 = i_x_9 + w49
     w54 = w54 / w10
-    w49 = i_P_2 * w20
-    w1 = w1 * w49
+    w25 = i_P_2 * w20
+    w1 = w1 * w25
     w26 = w20 * w26
     w26 = w1 - w26
     w26 = w38 - w26
@@ -1011,20 +1011,21 @@ def _plant_step_one(x, T, d, P):
     w26 = i_P_10 * w1
     w26 = i_x_10 + w26
     w54 = w54 * w26
-    w54 = w27 + w54
+    w54 = w49 + w54
     w50 = w50 / w10
     w36 = w20 * w36
-    w49 = w28 * w49
-    w49 = w36 - w49
-    w49 = w3 - w49
-    w49 = w49 / i_P_4
-    w36 = i_P_10 * w49
+    w25 = w28 * w25
+    w25 = w36 - w25
+    w25 = w3 - w25
+    w25 = w25 / i_P_4
+    w36 = i_P_10 * w25
     w36 = i_x_11 + w36
     w50 = w50 * w36
     w50 = w54 + w50
     w50 = w45 + w50
     w50 = w0 * w50
     w50 = i_x_6 + w50
+    w50 = (w50 if w27 != 0.0 else 0.0)
     w43 = w43 + w43
     w43 = w14 + w43
     w37 = w37 + w37
@@ -1035,6 +1036,7 @@ def _plant_step_one(x, T, d, P):
     w14 = w37 + w14
     w14 = w0 * w14
     w14 = i_x_7 + w14
+    w14 = (w14 if w27 != 0.0 else 0.0)
     w11 = w11 + w11
     w11 = w13 + w11
     w42 = w42 + w42
@@ -1063,39 +1065,42 @@ def _plant_step_one(x, T, d, P):
     w24 = w7 + w24
     w24 = w0 * w24
     w24 = i_x_9 + w24
+    w24 = (w24 if w27 != 0.0 else 0.0)
     w34 = w34 + w34
     w34 = w40 + w34
     w1 = w1 + w1
     w1 = w34 + w1
-    w34 = i_P_2 * w27
+    w34 = i_P_2 * w49
     w36 = w36 * w34
-    w12 = w27 * w12
+    w12 = w49 * w12
     w12 = w36 - w12
     w12 = w38 - w12
-    w29 = w27 * w29
+    w29 = w49 * w29
     w29 = w12 + w29
     w29 = w29 / i_P_3
     w29 = w1 + w29
     w29 = w0 * w29
     w29 = i_x_10 + w29
+    w29 = (w29 if w27 != 0.0 else 0.0)
     w44 = w44 + w44
     w44 = w22 + w44
-    w49 = w49 + w49
-    w49 = w44 + w49
-    w42 = w27 * w42
+    w25 = w25 + w25
+    w25 = w44 + w25
+    w42 = w49 * w42
     w34 = w26 * w34
     w34 = w42 - w34
     w34 = w3 - w34
     w34 = w34 / i_P_4
-    w34 = w49 + w34
+    w34 = w25 + w34
     w34 = w0 * w34
     w34 = i_x_11 + w34
+    w34 = (w34 if w27 != 0.0 else 0.0)
     _r0 = [w6, w51, w53, w35, w41, w30, w50, w14, w10, w24, w29, w34]
     return (_r0,)
 
 
 def plant_step(x, T, d, P):
-    """plant_step(x (12), T (4), d (9), P (13)) -> x_next (12); 612 operations."""
+    """plant_step(x (12), T (4), d (9), P (13)) -> x_next (12); 617 operations."""
     if 0 < np.shape(x)[0] <= SCALAR_MAX:
         try:
             _res = _scalar(_plant_step_one, ((x, 12, 'x'), (T, 4, 'T'), (d, 9, 'd'),), P, np.shape(x)[0], "plant_step")
@@ -1671,7 +1676,8 @@ def plant_step(x, T, d, P):
         np.add(r33, r42, r42)
         np.add(r43, r42, r42)
         np.multiply(s3, r42, r42)
-        np.add(i_x_6, r42, o_x_next_6)
+        np.add(i_x_6, r42, r42)
+        np.copyto(o_x_next_6, np.where(b1, r42, 0.0))
         np.add(r41, r41, r41)
         np.add(r12, r41, r41)
         np.add(r7, r7, r7)
@@ -1681,7 +1687,8 @@ def plant_step(x, T, d, P):
         np.subtract(r41, r12, r12)
         np.add(r7, r12, r12)
         np.multiply(s3, r12, r12)
-        np.add(i_x_7, r12, o_x_next_7)
+        np.add(i_x_7, r12, r12)
+        np.copyto(o_x_next_7, np.where(b1, r12, 0.0))
         np.add(r9, r9, r9)
         np.add(r11, r9, r9)
         np.add(r40, r40, r40)
@@ -1709,7 +1716,8 @@ def plant_step(x, T, d, P):
         np.divide(r20, i_P_2, r20)
         np.add(r5, r20, r20)
         np.multiply(s3, r20, r20)
-        np.add(i_x_9, r20, o_x_next_9)
+        np.add(i_x_9, r20, r20)
+        np.copyto(o_x_next_9, np.where(b1, r20, 0.0))
         np.add(r27, r27, r27)
         np.add(r38, r27, r27)
         np.add(r47, r47, r47)
@@ -1724,7 +1732,8 @@ def plant_step(x, T, d, P):
         np.divide(r8, i_P_3, r8)
         np.add(r47, r8, r8)
         np.multiply(s3, r8, r8)
-        np.add(i_x_10, r8, o_x_next_10)
+        np.add(i_x_10, r8, r8)
+        np.copyto(o_x_next_10, np.where(b1, r8, 0.0))
         np.add(r25, r25, r25)
         np.add(r37, r25, r25)
         np.add(r23, r23, r23)
@@ -1736,7 +1745,8 @@ def plant_step(x, T, d, P):
         np.divide(r27, i_P_4, r27)
         np.add(r23, r27, r27)
         np.multiply(s3, r27, r27)
-        np.add(i_x_11, r27, o_x_next_11)
+        np.add(i_x_11, r27, r27)
+        np.copyto(o_x_next_11, np.where(b1, r27, 0.0))
     return _o0.T
 
 
@@ -4614,17 +4624,17 @@ def _closed_loop_step_one(x, motors, ctrl_state, ref, gains, d, noise, lag, P):
     w80 = i_P_4 * w1
     w61 = w82 * w80
     w90 = i_P_3 * w82
-    w81 = w1 * w90
-    w81 = w61 - w81
-    w81 = w78 - w81
+    w103 = w1 * w90
+    w103 = w61 - w103
+    w103 = w78 - w103
     w61 = w82 * w83
-    w61 = w81 - w61
+    w61 = w103 - w61
     w61 = w61 / i_P_2
-    w81 = i_P_10 * w61
-    w81 = i_x_9 + w81
+    w103 = i_P_10 * w61
+    w103 = i_x_9 + w103
     w108 = w108 / w64
-    w103 = i_P_2 * w74
-    w1 = w1 * w103
+    w79 = i_P_2 * w74
+    w1 = w1 * w79
     w80 = w74 * w80
     w80 = w1 - w80
     w80 = w92 - w80
@@ -4634,20 +4644,21 @@ def _closed_loop_step_one(x, motors, ctrl_state, ref, gains, d, noise, lag, P):
     w80 = i_P_10 * w1
     w80 = i_x_10 + w80
     w108 = w108 * w80
-    w108 = w81 + w108
+    w108 = w103 + w108
     w104 = w104 / w64
     w90 = w74 * w90
-    w103 = w82 * w103
-    w103 = w90 - w103
-    w103 = w51 - w103
-    w103 = w103 / i_P_4
-    w90 = i_P_10 * w103
+    w79 = w82 * w79
+    w79 = w90 - w79
+    w79 = w51 - w79
+    w79 = w79 / i_P_4
+    w90 = i_P_10 * w79
     w90 = i_x_11 + w90
     w104 = w104 * w90
     w104 = w108 + w104
     w104 = w99 + w104
     w104 = w0 * w104
     w104 = i_x_6 + w104
+    w104 = (w104 if w81 != 0.0 else 0.0)
     w97 = w97 + w97
     w97 = w68 + w97
     w91 = w91 + w91
@@ -4658,6 +4669,7 @@ def _closed_loop_step_one(x, motors, ctrl_state, ref, gains, d, noise, lag, P):
     w68 = w91 + w68
     w68 = w0 * w68
     w68 = i_x_7 + w68
+    w68 = (w68 if w81 != 0.0 else 0.0)
     w65 = w65 + w65
     w65 = w67 + w65
     w96 = w96 + w96
@@ -4686,77 +4698,80 @@ def _closed_loop_step_one(x, motors, ctrl_state, ref, gains, d, noise, lag, P):
     w78 = w61 + w78
     w78 = w0 * w78
     w78 = i_x_9 + w78
+    w78 = (w78 if w81 != 0.0 else 0.0)
     w88 = w88 + w88
     w88 = w94 + w88
     w1 = w1 + w1
     w1 = w88 + w1
-    w88 = i_P_2 * w81
+    w88 = i_P_2 * w103
     w90 = w90 * w88
-    w66 = w81 * w66
+    w66 = w103 * w66
     w66 = w90 - w66
     w66 = w92 - w66
-    w83 = w81 * w83
+    w83 = w103 * w83
     w83 = w66 + w83
     w83 = w83 / i_P_3
     w83 = w1 + w83
     w83 = w0 * w83
     w83 = i_x_10 + w83
+    w83 = (w83 if w81 != 0.0 else 0.0)
     w98 = w98 + w98
     w98 = w76 + w98
-    w103 = w103 + w103
-    w103 = w98 + w103
-    w96 = w81 * w96
+    w79 = w79 + w79
+    w79 = w98 + w79
+    w96 = w103 * w96
     w88 = w80 * w88
     w88 = w96 - w88
     w88 = w51 - w88
     w88 = w88 / i_P_4
-    w88 = w103 + w88
+    w88 = w79 + w88
     w88 = w0 * w88
     w88 = i_x_11 + w88
-    w0 = 1.4142135623730951 * i_P_1
-    w0 = 2.0 / w0
-    w103 = w59 * w0
-    w103 = w103 / w3
-    w103 = -w103
-    w0 = w45 * w0
+    w88 = (w88 if w81 != 0.0 else 0.0)
+    w81 = 1.4142135623730951 * i_P_1
+    w81 = 2.0 / w81
+    w0 = w59 * w81
     w0 = w0 / w3
     w0 = -w0
+    w81 = w45 * w81
+    w81 = w81 / w3
+    w81 = -w81
     w3 = i_P_6 * w3
     w3 = w28 / w3
-    w51 = (1.0 if 0.5 < i_P_12 else 0.0)
-    w96 = w43 / i_P_5
-    w80 = (w96 if (w96 > 0.0 or 0.0 != 0.0) else 0.0)
-    w80 = _m.sqrt(w80)
-    w80 = (w80 if w51 != 0.0 else 0.0)
-    w81 = (1.0 if w51 == 0.0 else 0.0)
-    w96 = (w96 if w81 != 0.0 else 0.0)
-    w96 = w80 + w96
+    w79 = (1.0 if 0.5 < i_P_12 else 0.0)
+    w51 = w43 / i_P_5
+    w96 = (w51 if (w51 > 0.0 or 0.0 != 0.0) else 0.0)
+    w96 = _m.sqrt(w96)
+    w96 = (w96 if w79 != 0.0 else 0.0)
+    w80 = (1.0 if w79 == 0.0 else 0.0)
+    w51 = (w51 if w80 != 0.0 else 0.0)
+    w51 = w96 + w51
+    w51 = 1000.0 * w51
+    w51 = 1000.0 + w51
+    w96 = w6 / i_P_5
+    w103 = (w96 if (w96 > 0.0 or 0.0 != 0.0) else 0.0)
+    w103 = _m.sqrt(w103)
+    w103 = (w103 if w79 != 0.0 else 0.0)
+    w96 = (w96 if w80 != 0.0 else 0.0)
+    w96 = w103 + w96
     w96 = 1000.0 * w96
     w96 = 1000.0 + w96
-    w80 = w6 / i_P_5
-    w98 = (w80 if (w80 > 0.0 or 0.0 != 0.0) else 0.0)
+    w103 = w9 / i_P_5
+    w98 = (w103 if (w103 > 0.0 or 0.0 != 0.0) else 0.0)
     w98 = _m.sqrt(w98)
-    w98 = (w98 if w51 != 0.0 else 0.0)
-    w80 = (w80 if w81 != 0.0 else 0.0)
-    w80 = w98 + w80
-    w80 = 1000.0 * w80
-    w80 = 1000.0 + w80
-    w98 = w9 / i_P_5
+    w98 = (w98 if w79 != 0.0 else 0.0)
+    w103 = (w103 if w80 != 0.0 else 0.0)
+    w103 = w98 + w103
+    w103 = 1000.0 * w103
+    w103 = 1000.0 + w103
+    w98 = w60 / i_P_5
     w76 = (w98 if (w98 > 0.0 or 0.0 != 0.0) else 0.0)
     w76 = _m.sqrt(w76)
-    w76 = (w76 if w51 != 0.0 else 0.0)
-    w98 = (w98 if w81 != 0.0 else 0.0)
+    w76 = (w76 if w79 != 0.0 else 0.0)
+    w98 = (w98 if w80 != 0.0 else 0.0)
     w98 = w76 + w98
     w98 = 1000.0 * w98
     w98 = 1000.0 + w98
-    w76 = w60 / i_P_5
-    w1 = (w76 if (w76 > 0.0 or 0.0 != 0.0) else 0.0)
-    w1 = _m.sqrt(w1)
-    w1 = (w1 if w51 != 0.0 else 0.0)
-    w76 = (w76 if w81 != 0.0 else 0.0)
-    w76 = w1 + w76
-    w76 = 1000.0 * w76
-    w76 = 1000.0 + w76
     w17 = (1.0 if w43 == w17 else 0.0)
     w17 = (1.0 if (w58 != 0.0 and w17 != 0.0) else 0.0)
     w17 = (1.0 if w17 == 0.0 else 0.0)
@@ -4824,14 +4839,14 @@ def _closed_loop_step_one(x, motors, ctrl_state, ref, gains, d, noise, lag, P):
     _r2 = [w29, w38, w54, w27]
     _r3 = [w43, w6, w9, w60]
     _r4 = [
-        w14, w103, w0, w3, w36, w26, w37, w7, w18, w39, w33, w53, w11, w59, w45, w28, w96, w80, w98,
-        w76, w49, w23,
+        w14, w0, w81, w3, w36, w26, w37, w7, w18, w39, w33, w53, w11, w59, w45, w28, w51, w96, w103,
+        w98, w49, w23,
     ]
     return (_r0, _r1, _r2, _r3, _r4,)
 
 
 def closed_loop_step(x, motors, ctrl_state, ref, gains, d, noise, lag, P):
-    """closed_loop_step(x (12), motors (4), ctrl_state (4), ref (4), gains (10), d (9), noise (12), lag (1), P (13)) -> x_next (12), motors_next (4), ctrl_state_next (4), T_cmd (4), aux (22); 1043 operations."""
+    """closed_loop_step(x (12), motors (4), ctrl_state (4), ref (4), gains (10), d (9), noise (12), lag (1), P (13)) -> x_next (12), motors_next (4), ctrl_state_next (4), T_cmd (4), aux (22); 1048 operations."""
     if 0 < np.shape(x)[0] <= SCALAR_MAX:
         try:
             _res = _scalar(_closed_loop_step_one, ((x, 12, 'x'), (motors, 4, 'motors'), (ctrl_state, 4, 'ctrl_state'), (ref, 4, 'ref'), (gains, 10, 'gains'), (d, 9, 'd'), (noise, 12, 'noise'), (lag, 1, 'lag'),), P, np.shape(x)[0], "closed_loop_step")
@@ -5760,7 +5775,8 @@ def closed_loop_step(x, motors, ctrl_state, ref, gains, d, noise, lag, P):
         np.add(r57, r66, r66)
         np.add(r67, r66, r66)
         np.multiply(s3, r66, r66)
-        np.add(i_x_6, r66, o_x_next_6)
+        np.add(i_x_6, r66, r66)
+        np.copyto(o_x_next_6, np.where(b5, r66, 0.0))
         np.add(r65, r65, r65)
         np.add(r6, r65, r65)
         np.add(r1, r1, r1)
@@ -5770,7 +5786,8 @@ def closed_loop_step(x, motors, ctrl_state, ref, gains, d, noise, lag, P):
         np.subtract(r65, r6, r6)
         np.add(r1, r6, r6)
         np.multiply(s3, r6, r6)
-        np.add(i_x_7, r6, o_x_next_7)
+        np.add(i_x_7, r6, r6)
+        np.copyto(o_x_next_7, np.where(b5, r6, 0.0))
         np.add(r42, r42, r42)
         np.add(r38, r42, r42)
         np.add(r64, r64, r64)
@@ -5798,7 +5815,8 @@ def closed_loop_step(x, motors, ctrl_state, ref, gains, d, noise, lag, P):
         np.divide(r44, i_P_2, r44)
         np.add(r31, r44, r44)
         np.multiply(s3, r44, r44)
-        np.add(i_x_9, r44, o_x_next_9)
+        np.add(i_x_9, r44, r44)
+        np.copyto(o_x_next_9, np.where(b5, r44, 0.0))
         np.add(r51, r51, r51)
         np.add(r62, r51, r51)
         np.add(r71, r71, r71)
@@ -5813,7 +5831,8 @@ def closed_loop_step(x, motors, ctrl_state, ref, gains, d, noise, lag, P):
         np.divide(r3, i_P_3, r3)
         np.add(r71, r3, r3)
         np.multiply(s3, r3, r3)
-        np.add(i_x_10, r3, o_x_next_10)
+        np.add(i_x_10, r3, r3)
+        np.copyto(o_x_next_10, np.where(b5, r3, 0.0))
         np.add(r49, r49, r49)
         np.add(r61, r49, r49)
         np.add(r47, r47, r47)
@@ -5825,48 +5844,49 @@ def closed_loop_step(x, motors, ctrl_state, ref, gains, d, noise, lag, P):
         np.divide(r51, i_P_4, r51)
         np.add(r47, r51, r51)
         np.multiply(s3, r51, r51)
-        np.add(i_x_11, r51, o_x_next_11)
-        s1021 = np.multiply(1.4142135623730951, i_P_1)
-        s1022 = np.divide(2.0, s1021)
-        np.multiply(o_aux_13, s1022, r51)
+        np.add(i_x_11, r51, r51)
+        np.copyto(o_x_next_11, np.where(b5, r51, 0.0))
+        s1026 = np.multiply(1.4142135623730951, i_P_1)
+        s1027 = np.divide(2.0, s1026)
+        np.multiply(o_aux_13, s1027, r51)
         np.divide(r51, s14, r51)
         np.negative(r51, o_aux_1)
-        np.multiply(o_aux_14, s1022, r51)
+        np.multiply(o_aux_14, s1027, r51)
         np.divide(r51, s14, r51)
         np.negative(r51, o_aux_2)
-        s1029 = np.multiply(i_P_6, s14)
-        np.divide(o_aux_15, s1029, o_aux_3)
-        s1034 = np.less(0.5, i_P_12) * 1.0
+        s1034 = np.multiply(i_P_6, s14)
+        np.divide(o_aux_15, s1034, o_aux_3)
+        s1039 = np.less(0.5, i_P_12) * 1.0
         np.divide(o_T_cmd_0, i_P_5, r51)
         np.fmax(r51, 0.0, r47)
         np.sqrt(r47, r47)
-        r47 = np.where(s1034, r47, 0.0)
-        s1039 = np.equal(s1034, 0.0) * 1.0
-        r51 = np.where(s1039, r51, 0.0)
+        r47 = np.where(s1039, r47, 0.0)
+        s1044 = np.equal(s1039, 0.0) * 1.0
+        r51 = np.where(s1044, r51, 0.0)
         np.add(r47, r51, r51)
         np.multiply(1000.0, r51, r51)
         np.add(1000.0, r51, o_aux_16)
         np.divide(o_T_cmd_1, i_P_5, r51)
         np.fmax(r51, 0.0, r47)
         np.sqrt(r47, r47)
-        r47 = np.where(s1034, r47, 0.0)
-        r51 = np.where(s1039, r51, 0.0)
+        r47 = np.where(s1039, r47, 0.0)
+        r51 = np.where(s1044, r51, 0.0)
         np.add(r47, r51, r51)
         np.multiply(1000.0, r51, r51)
         np.add(1000.0, r51, o_aux_17)
         np.divide(o_T_cmd_2, i_P_5, r51)
         np.fmax(r51, 0.0, r47)
         np.sqrt(r47, r47)
-        r47 = np.where(s1034, r47, 0.0)
-        r51 = np.where(s1039, r51, 0.0)
+        r47 = np.where(s1039, r47, 0.0)
+        r51 = np.where(s1044, r51, 0.0)
         np.add(r47, r51, r51)
         np.multiply(1000.0, r51, r51)
         np.add(1000.0, r51, o_aux_18)
         np.divide(o_T_cmd_3, i_P_5, r51)
         np.fmax(r51, 0.0, r47)
         np.sqrt(r47, r47)
-        r47 = np.where(s1034, r47, 0.0)
-        r51 = np.where(s1039, r51, 0.0)
+        r47 = np.where(s1039, r47, 0.0)
+        r51 = np.where(s1044, r51, 0.0)
         np.add(r47, r51, r51)
         np.multiply(1000.0, r51, r51)
         np.add(1000.0, r51, o_aux_19)

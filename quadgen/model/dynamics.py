@@ -101,13 +101,19 @@ def plant_rhs(x: ca.SX, thrusts: ca.SX, d: ca.SX, c: Consts) -> ca.SX:
 
 
 def ground_contact(x: ca.SX) -> ca.SX:
-    """No penetration below z = 0 (NED, ground plane): on contact the vehicle stops, except upwards."""
+    """No penetration below z = 0 (NED, ground plane).
+
+    On contact the vehicle rests on its legs: it stops, except for an upward velocity, and stays level
+    (roll, pitch and body rates zeroed; yaw kept), so it can only leave the ground by lifting off."""
     on_ground = x[2] >= 0
     z = ca.fmin(x[2], 0)
-    vx = ca.if_else(on_ground, 0, x[3])
-    vy = ca.if_else(on_ground, 0, x[4])
+
+    def rest(v: ca.SX) -> ca.SX:
+        return ca.if_else(on_ground, 0, v)
+
     vz = ca.if_else(on_ground, ca.fmin(x[5], 0), x[5])
-    return ca.vertcat(x[0], x[1], z, vx, vy, vz, x[6:12])
+    return ca.vertcat(x[0], x[1], z, rest(x[3]), rest(x[4]), vz, rest(x[6]), rest(x[7]), x[8],
+                      rest(x[9]), rest(x[10]), rest(x[11]))
 
 
 def plant_step(x: ca.SX, thrusts: ca.SX, d: ca.SX, c: Consts, substeps: int) -> ca.SX:

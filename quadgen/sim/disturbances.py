@@ -77,6 +77,11 @@ MOTOR_TAU_S: Final[float] = 0.025
 #: src/modules/ekf2/params_gnss.yaml) is the per-fix measurement
 #: noise at 5-10 Hz, whose slowly varying part is :class:`GpsError`; the step-to-step jitter of the
 #: fused estimate is about a tenth of it.
+#: Correlation time (s) of the position and velocity estimate errors.  The controller sees the EKF2
+#: output, a low-passed fusion of GPS and IMU, not raw GNSS fixes: its error is coloured
+#: (first-order Gauss-Markov), not white at 400 Hz.  White 5 cm noise on z through the altitude
+#: loop's k_P1,z k_P2,z = 176 1/s^2 would ask for +-9 m/s^2 every 2.5 ms and saturate the motors.
+ESTIMATE_CORR_S: Final[float] = 0.5
 POS_NOISE_M: Final[tuple[float, float, float]] = (0.05, 0.05, 0.05)
 #: White noise on the estimated velocity (m/s): a tenth of EKF2_GPS_V_NOISE = 0.3 m/s, as above.
 VEL_NOISE_MPS: Final[tuple[float, float, float]] = (0.03, 0.03, 0.03)

@@ -8,7 +8,8 @@ their sources: :mod:`quadgen.sim.disturbances`).  Named scenarios (:func:`get_sc
   training, reintroduced in its tests).
 - ``wind``: mean wind 3 m/s + Dryden turbulence (W20 = 5 m/s) + two 1-cos gusts, with rotor drag
   (the plant feels the wind through it).
-- ``sensor_noise``: white noise on position, velocity, attitude and body rates.
+- ``sensor_noise``: coloured (Gauss-Markov, 0.5 s) position and velocity estimate errors, white
+  attitude and body-rate noise.
 - ``gps_bias``: GPS constant bias and random walk on position.
 - ``motor_lag``: first-order motor lag, tau = 25 ms.
 - ``outdoor``: all of the above (the paper's outdoor flight).
@@ -111,6 +112,7 @@ class ScenarioConfig:
     vel_noise: Vec3 = dist.VEL_NOISE_MPS
     att_noise: Vec3 = dist.ATT_NOISE_RAD
     rate_noise: Vec3 = dist.RATE_NOISE_RPS
+    estimate_corr_s: float = dist.ESTIMATE_CORR_S
     gps: bool = False
     gps_bias_std: Vec3 = dist.GPS_BIAS_STD_M
     gps_walk: Vec3 = dist.GPS_WALK_M_SQRT_S
@@ -138,6 +140,8 @@ class ScenarioConfig:
                 object.__setattr__(self, f.name, float(value))
             elif f.type in ("Vec3", Vec3):
                 object.__setattr__(self, f.name, _vec3(f.name, value))
+        if not self.estimate_corr_s > 0:
+            raise ScenarioError(f"'estimate_corr_s' must be positive, got {self.estimate_corr_s!r}")
         for n in ("drag_xy", "drag_z", "rotor_inertia", "w20", "motor_tau"):
             if getattr(self, n) < 0:
                 raise ScenarioError(f"'{n}' must not be negative, got {getattr(self, n)!r}")
@@ -437,6 +441,8 @@ class DisturbanceProcess:
         self._noise_std = self._std12[None, :] * self._factor("sensor")[:, None]
         self._d_block[:] = d[None, :, :]
         self._noise_block[:] = 0.0
+        self._gm = np.zeros((self.num_envs, 6))  # Gauss-Markov state of the position/velocity error
+        self._gm_started = False  # the first draw of an episode starts it in its stationary law
 
     # -- stepping -----------------------------------------------------------------------------
 
@@ -503,6 +509,19 @@ class DisturbanceProcess:
             self._gusts.add_to(t + self._offsets, wind)
         if cfg.sensor_noise:
             np.multiply(self._buf["sensor"][lo:hi], self._noise_std, out=self._noise_block)
+            # Position/velocity estimate errors: first-order Gauss-Markov with the same standard
+            # deviation, e_j = a e_(j-1) + sqrt(1 - a^2) sigma xi_j (attitude and rates stay white).
+            a = math.exp(-self.dt / cfg.estimate_corr_s)
+            b = math.sqrt(1.0 - a * a)
+            gm, blk = self._gm, self._noise_block
+            j0 = 0
+            if not self._gm_started:
+                gm[:] = blk[0, :, 0:6]
+                self._gm_started, j0 = True, 1
+            for j in range(j0, blk.shape[0]):
+                gm *= a
+                gm += b * blk[j, :, 0:6]
+                blk[j, :, 0:6] = gm
         if cfg.gps:
             err = self._gps.run(self._buf["gps"][lo:hi])
             if cfg.sensor_noise:
@@ -534,7 +553,8 @@ class DisturbanceProcess:
             state.update(
                 dryden=self._dryden.get_state(), gps_bias=self._gps.bias.copy(),
                 gps_position=self._gps.position.copy(), gps_scale=self._gps.scale.copy(),
-                d_block=self._d_block.copy(), noise_block=self._noise_block.copy(),
+                d_block=self._d_block.copy(), noise_block=self._noise_block.copy(), gm=self._gm.copy(),
+                gm_started=self._gm_started,
             )
         return state
 
@@ -567,3 +587,5 @@ class DisturbanceProcess:
             self._gps.scale = np.array(state["gps_scale"], dtype=float)
             self._d_block[:] = state["d_block"]
             self._noise_block[:] = state["noise_block"]
+            self._gm = np.array(state["gm"], dtype=float)
+            self._gm_started = bool(state["gm_started"])
