@@ -63,6 +63,18 @@ def _evaluate(argv: Sequence[str]) -> int:
     return evaluate_main(argv)
 
 
+def _export(argv: Sequence[str]) -> int:
+    from quadgen.deploy.export_cli import export_main
+
+    return export_main(argv)
+
+
+def _sitl(argv: Sequence[str]) -> int:
+    from quadgen.deploy.sitl import sitl_main
+
+    return sitl_main(argv)
+
+
 def _run(argv: Sequence[str]) -> int:
     """The default end-to-end job of `make run`: self-check, then the nominal manual-gain flight."""
     _selfcheck([])
@@ -76,6 +88,8 @@ COMMANDS: dict[str, tuple[Callable[[Sequence[str]], int], str]] = {
     "simulate": (_simulate, "fly one task: metrics, time series, figures"),
     "train": (_train, "train the DDPG gain-tuning agent (paper settings)"),
     "evaluate": (_evaluate, "the paper's table and figures: manual vs static vs RL-tuned"),
+    "export": (_export, "bake a trained actor into generated/c as const arrays"),
+    "sitl": (_sitl, "fly the compiled C autopilot (controller + actor) against the Python plant"),
     "optimize-gains": (_optimize_gains, "best static inner-loop gains in the agent's box (CMA-ES)"),
     "linearize": (_linearize, "closed-loop linearisation at a trim point (python-control)"),
     "certify": (_certify, "stability certificate over the whole action box"),

@@ -81,4 +81,7 @@ def render_all(params: Params | None = None) -> dict[str, str]:
         ctx = dict(contexts[key], header=do_not_edit(template), manifest=col.manifest)
         files[output] = env.get_template(template).render(**ctx)
     files.update(actor_hook.render_actor())
+    from quadgen.deploy.autopilot_export import render_autopilot_c
+
+    files.update({f"c/{name}": text for name, text in sorted(render_autopilot_c(col.params).items())})
     return files

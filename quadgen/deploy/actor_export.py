@@ -293,3 +293,14 @@ class HostActor:
     def num_params(self) -> int:
         """quadgen_actor_num_params()."""
         return int(self.lib.quadgen_actor_num_params())
+
+
+def default_actor_arrays() -> tuple[dict[str, np.ndarray], str]:
+    """The shipped default agent's actor arrays, or a fixed-seed random actor before one ships.
+
+    ``make codegen`` bakes this actor into generated/c, so the C is complete on a fresh clone."""
+    from quadgen.deploy.export_cli import DEFAULT_AGENT, load_actor_arrays
+
+    if DEFAULT_AGENT.is_file():
+        return load_actor_arrays(None)
+    return random_actor_arrays(), "a fixed-seed random actor (no trained agent shipped yet)"

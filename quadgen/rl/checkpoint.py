@@ -145,3 +145,14 @@ def prune_checkpoints(out_dir: str | Path, keep: int) -> None:
         return
     for old in sorted(Path(out_dir).glob("ckpt_*.pt"))[:-keep]:
         old.unlink(missing_ok=True)
+
+
+def save_policy(checkpoint: str | Path, out: str | Path, meta: dict[str, Any] | None = None) -> Path:
+    """A small, shippable checkpoint holding only what evaluation and export need (actor, config).
+
+    ``load_actor`` reads it like a full training checkpoint; ``--resume`` does not (no buffer)."""
+    data = load_checkpoint(checkpoint)
+    require(data, checkpoint, "agent", "config", "act_dim")
+    payload = {"agent": {"actor": data["agent"]["actor"]}, "config": data["config"], "act_dim": data["act_dim"],
+               "policy_only": True, "meta": dict(meta or {})}
+    return save_checkpoint(out, payload)
