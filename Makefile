@@ -28,10 +28,14 @@ lint: $(STAMP)
 
 test: $(STAMP) toolchain
 	$(VENV)/bin/ruff check quadgen tests bench
+	$(PY) -m quadgen.codegen --check
+	$(MAKE) --no-print-directory firmware-check
 	$(PY) -m pytest
 
 bench: $(STAMP)
 	$(PY) bench/sim_throughput.py
+	$(PY) bench/flight_time.py
+	$(PY) bench/train_speed.py
 
 clean:
 	rm -rf build .pytest_cache .ruff_cache

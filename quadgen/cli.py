@@ -76,10 +76,13 @@ def _sitl(argv: Sequence[str]) -> int:
 
 
 def _run(argv: Sequence[str]) -> int:
-    """The default end-to-end job of `make run`: self-check, then the nominal manual-gain flight."""
+    """The default end-to-end job of `make run`: self-check, the nominal manual-gain flight with its
+    figures, then the paper's table for the shipped agent (manual vs static optimum vs RL)."""
     _selfcheck([])
     print()
-    return _simulate(["--out", "out/simulate", *argv])
+    rc = _simulate(["--out", "out/simulate", *argv])
+    print()
+    return rc or _evaluate(["--out", "out/evaluate"])
 
 
 COMMANDS: dict[str, tuple[Callable[[Sequence[str]], int], str]] = {

@@ -100,7 +100,11 @@ def plot_error_norm(t: Any, series: Mapping[str, Any], path: str | Path,
         ax.plot(t, np.where(e > 0, e, np.nan), label=str(label), linewidth=1.0)
     for c in corners or ():
         ax.axvline(float(c), color="0.6", linewidth=0.8, linestyle=":", zorder=0)
-    ax.set_yscale("log")
+    positive = [np.asarray(e, dtype=float) for e in series.values()]
+    if any(np.any(e > 0) for e in positive):
+        ax.set_yscale("log")
+    else:  # an attitude error that is exactly zero throughout (a purely vertical flight)
+        ax.set_ylim(-1.0, 1.0)
     ax.set_xlim(float(t[0]), float(t[-1]))
     ax.set_xlabel("time (s)")
     ax.set_ylabel(r"$\|e_\eta\|$ (rad)")

@@ -38,6 +38,13 @@ def actor_policy(actor: torch.nn.Module):
     return policy
 
 
+def _change_pct(value: float, reference: float) -> float:
+    """Relative change in % (0 when both are 0: a flight with no attitude error at all)."""
+    if reference == 0.0:
+        return 0.0 if value == 0.0 else float("inf")
+    return (value / reference - 1.0) * 100.0
+
+
 def evaluate(checkpoint: Path, scenario: str = "nominal", trajectory: str = "paper", seeds: Sequence[int] = (0,),
              static_gains: Path | None = None, params=None, backend: str = "c") -> dict:
     """Fly manual, static (optional) and tuned on the same seeds; metrics averaged over the seeds."""
@@ -58,9 +65,9 @@ def evaluate(checkpoint: Path, scenario: str = "nominal", trajectory: str = "pap
     out: dict = {"scenario": scenario, "trajectory": str(trajectory), "seeds": seeds, "checkpoint": str(checkpoint)}
     for name, log in logs.items():
         out[f"{name}_rmse"] = float(np.mean(rmse(log.agent_err.T)))
-    out["change_pct"] = (out["tuned_rmse"] / out["manual_rmse"] - 1) * 100
+    out["change_pct"] = _change_pct(out["tuned_rmse"], out["manual_rmse"])
     if "static_rmse" in out:
-        out["static_change_pct"] = (out["static_rmse"] / out["manual_rmse"] - 1) * 100
+        out["static_change_pct"] = _change_pct(out["static_rmse"], out["manual_rmse"])
         out["static_gains"] = str(static_gains)
     out["_logs"] = logs
     return out

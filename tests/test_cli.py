@@ -1,0 +1,117 @@
+"""The command line: JSON keys, bad input gives one clear error (exit 2) and writes nothing."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+from quadgen.cli import main
+from quadgen.rl.checkpoint import save_policy
+
+
+def _run(capsys, argv):
+    rc = main(argv)
+    out = capsys.readouterr()
+    return rc, out.out, out.err
+
+
+def test_unknown_command_and_help(capsys):
+    rc, _, err = _run(capsys, ["fly-me"])
+    assert rc == 2 and "valid commands" in err
+    rc, out, _ = _run(capsys, ["--help"])
+    assert rc == 0 and "simulate" in out and "certify" in out
+
+
+def test_selfcheck_prints_hover_trim(capsys):
+    rc, out, _ = _run(capsys, ["selfcheck"])
+    assert rc == 0 and "2.9430 N" in out and "1349.1 us" in out
+
+
+@pytest.fixture(scope="module")
+def short_csv(tmp_path_factory):
+    path = tmp_path_factory.mktemp("traj") / "hop.csv"
+    t = np.linspace(0.0, 4.0, 9)
+    rows = "\n".join(f"{ti},0,0,{-min(ti, 2.0) / 2},0" for ti in t)
+    path.write_text("t,x,y,z,yaw\n" + rows + "\n")
+    return path
+
+
+def test_simulate_json_keys_and_outputs(capsys, tmp_path, short_csv):
+    out_dir = tmp_path / "sim"
+    rc, out, _ = _run(capsys, ["simulate", "--trajectory", str(short_csv), "--json", "--out", str(out_dir)])
+    assert rc == 0
+    data = json.loads(out)
+    for key in ("rmse", "max_err", "bin_counts", "reward", "scenario", "trajectory"):
+        assert key in data
+    assert len(data["bin_counts"]) == 6 and sum(data["bin_counts"]) == 80
+    for name in ("timeseries.csv", "error_norm.png", "position.png", "path3d.png"):
+        assert (out_dir / name).stat().st_size > 0
+
+
+@pytest.mark.parametrize(
+    ("argv", "needle"),
+    [
+        (["--scenario", "storm"], "valid names"),
+        (["--trajectory", "zigzag"], "paper"),
+        (["--gains", "missing.toml"], "not found"),
+    ],
+)
+def test_simulate_bad_names_list_valid_ones_and_write_nothing(capsys, tmp_path, argv, needle):
+    out_dir = tmp_path / "never"
+    rc, _, err = _run(capsys, ["simulate", *argv, "--out", str(out_dir)])
+    assert rc == 2 and needle in err
+    assert not out_dir.exists()
+
+
+@pytest.mark.parametrize(
+    ("body", "line"),
+    [
+        ("t,x,y,z,yaw\n0,0,0,0,0\n1,0,0,nan,0\n2,0,0,0,0\n", 3),
+        ("t,x,y,z,yaw\n0,0,0,0,0\n2,0,0,-1,0\n1,0,0,0,0\n", 4),
+        ("t,x,y,yaw\n0,0,0,0\n1,0,0,0\n", 1),
+    ],
+)
+def test_simulate_bad_csv_names_the_line(capsys, tmp_path, body, line):
+    path = tmp_path / "bad.csv"
+    path.write_text(body)
+    out_dir = tmp_path / "never"
+    rc, _, err = _run(capsys, ["simulate", "--trajectory", str(path), "--out", str(out_dir)])
+    assert rc == 2 and f"bad.csv:{line}:" in err, err  # file:line: as compilers print it
+    assert not out_dir.exists()
+
+
+def test_bad_gains_file_names_the_field(capsys, tmp_path):
+    path = tmp_path / "g.toml"
+    path.write_text("[gains]\nkP2_att = -3.0\n")
+    rc, _, err = _run(capsys, ["simulate", "--gains", str(path)])
+    assert rc == 2 and "gains.kP2_att" in err
+
+
+def test_evaluate_json_keys(capsys, tmp_path):
+    traj = tmp_path / "dash.csv"
+    traj.write_text("t,x,y,z,yaw\n0,0,0,0,0\n1,0,0,-1,0\n3,2,1,-1,0\n4,2,1,-1,0\n")
+    from quadgen.rl.checkpoint import save_checkpoint
+    from quadgen.rl.config import load_train_config
+    from quadgen.rl.networks import Actor
+
+    actor = Actor(np.zeros(12), np.ones(12))
+    full = tmp_path / "full.pt"
+    save_checkpoint(full, {"agent": {"actor": actor.state_dict()}, "config": load_train_config().to_dict(),
+                           "act_dim": 5})
+    policy = save_policy(full, tmp_path / "policy.pt")
+    rc, out, _ = _run(capsys, ["evaluate", str(policy), "--trajectory", str(traj), "--json",
+                               "--static", "none"])
+    assert rc == 0
+    data = json.loads(out)
+    for key in ("manual_rmse", "tuned_rmse", "change_pct", "scenario"):
+        assert key in data
+    assert np.isfinite(data["change_pct"])
+
+
+def test_evaluate_refuses_a_corrupt_checkpoint(capsys, tmp_path):
+    bad = tmp_path / "bad.pt"
+    bad.write_bytes(b"not a checkpoint")
+    rc, _, err = _run(capsys, ["evaluate", str(bad)])
+    assert rc == 2 and "bad.pt" in err
