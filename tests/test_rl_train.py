@@ -14,7 +14,7 @@ import pytest
 import torch
 
 from quadgen.rl import CheckpointError, TrainConfig, load_checkpoint, train
-from quadgen.rl.checkpoint import LAST, publish_last
+from quadgen.rl.checkpoint import LAST, load_actor, publish_last
 
 
 class ToyTrackingVecEnv:
@@ -275,3 +275,21 @@ def test_state_at_episode_boundary_resumes_exactly_without_declaration(tmp_path:
     resumed = train(Undeclared, cfg, tmp_path / "b", resume=True, progress=False)
     for a, b in zip(actor_params(straight.actor), actor_params(resumed.actor), strict=True):
         assert torch.equal(a, b)
+
+
+def test_evaluator_keeps_the_best_checkpoint(tmp_path: Path) -> None:
+    """best.pt is the checkpoint whose deterministic actor scored best, whatever came after it."""
+    scores = iter([1.0, 3.0, 2.0, 0.5])
+    seen: list[float] = []
+
+    def evaluator(actor) -> float:
+        score = next(scores)
+        seen.append(score)
+        return score
+
+    cfg = small_cfg(max_episodes=8, checkpoint_every=2, keep_checkpoints=0)
+    res = train(ToyTrackingVecEnv, cfg, tmp_path, progress=False, evaluator=evaluator)
+    assert seen == [1.0, 3.0, 2.0, 0.5] and res.best_score == 3.0
+    assert res.best_checkpoint == tmp_path / "best.pt"
+    assert (tmp_path / "best.pt").stat().st_ino == (tmp_path / "ckpt_000004.pt").stat().st_ino
+    load_actor(tmp_path / "best.pt")

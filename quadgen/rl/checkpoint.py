@@ -25,6 +25,7 @@ from quadgen.rl.networks import Actor
 FORMAT = "quadgen.rl.checkpoint"
 FORMAT_VERSION = 1
 LAST = "last.pt"
+BEST = "best.pt"
 
 
 class CheckpointError(RuntimeError):
@@ -73,14 +74,15 @@ def save_checkpoint(path: str | Path, payload: dict[str, Any]) -> Path:
     return path
 
 
-def publish_last(ckpt: str | Path, out_dir: str | Path) -> Path:
-    """Make ``out_dir/last.pt`` the complete checkpoint ``ckpt``.
+def publish_last(ckpt: str | Path, out_dir: str | Path, name: str | None = None) -> Path:
+    """Make ``out_dir/last.pt`` (or ``out_dir/<name>``) the complete checkpoint ``ckpt``.
 
     A hard link (else a copy) under a temporary name, then an atomic rename over ``last.pt``.
     """
     ckpt, out_dir = Path(ckpt), Path(out_dir)
-    last = out_dir / LAST
-    tmp = out_dir / f".{LAST}.{os.getpid()}.tmp"
+    name = name or LAST
+    last = out_dir / name
+    tmp = out_dir / f".{name}.{os.getpid()}.tmp"
     tmp.unlink(missing_ok=True)
     try:
         try:

@@ -46,6 +46,7 @@ from tqdm import tqdm
 
 from quadgen.rl.agent import DDPGAgent
 from quadgen.rl.checkpoint import (
+    BEST,
     LAST,
     CheckpointError,
     checkpoint_name,
@@ -83,6 +84,8 @@ class TrainResult:
     baseline_reward: float | None
     checkpoint: Path | None     # out_dir/last.pt
     actor: Actor
+    best_checkpoint: Path | None = None  # out_dir/best.pt: the checkpoint with the best evaluator score
+    best_score: float = -math.inf
 
 
 @dataclass
@@ -102,6 +105,7 @@ class LoopState:
     window: list[float] = field(default_factory=list)  # the last reward_window episode rewards
     rmse_window: list[float] = field(default_factory=list)  # their info["rmse"] where the env gives one
     loss_sums: list[float] = field(default_factory=lambda: [0.0, 0.0, 0.0, 0.0])  # critic, n, actor, n
+    best_score: float = -math.inf   # evaluator score of out_dir/best.pt
 
 
 class _DeferredInterrupt:
@@ -286,12 +290,16 @@ def train(
     baseline_reward: float | None = None,
     resume: bool = False,
     progress: bool = True,
+    evaluator: Callable[[Actor], float] | None = None,
 ) -> TrainResult:
     """Train a DDPG/TD3 agent on ``env_factory(cfg.num_envs)``; write logs and checkpoints to ``out_dir``.
 
     ``baseline_reward``: the manual-gain episode reward; None disables the reward stop rule.
     ``resume``: continue from ``out_dir/last.pt`` (budget, stop and checkpoint fields of ``cfg`` may
     differ from the checkpoint's, nothing else).
+    ``evaluator``: scores the deterministic actor (higher is better, e.g. minus the RMSE of a greedy
+    flight) at every checkpoint; the best-scoring checkpoint is kept as ``out_dir/best.pt`` (the
+    agent a user ships, as MATLAB's SaveAgentCriteria would). It must not touch the training RNGs.
     """
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
@@ -349,6 +357,12 @@ def train(
         ckpt = save_checkpoint(out_dir / checkpoint_name(loop.episodes),
                                _payload(cfg, agent, buffer, noise, replay_rng, loop, env, baseline_reward))
         last = publish_last(ckpt, out_dir)
+        if evaluator is not None:
+            score = float(evaluator(agent.actor))
+            logs.scalars(loop.env_steps, {"eval/score": score})
+            if score > loop.best_score:
+                loop.best_score = score
+                publish_last(ckpt, out_dir, name=BEST)
         prune_checkpoints(out_dir, cfg.keep_checkpoints)
         logs.flush()
         saved_at = loop.vec_steps
@@ -453,4 +467,5 @@ def train(
         stop_reason=stop_reason, episodes=loop.episodes, env_steps=loop.env_steps, updates=agent.n_updates,
         wall_s=loop.wall_s, mean_reward=float(np.mean(window)) if window else math.nan,
         baseline_reward=baseline_reward, checkpoint=last, actor=agent.actor,
+        best_checkpoint=(out_dir / BEST) if (out_dir / BEST).is_file() else None, best_score=loop.best_score,
     )

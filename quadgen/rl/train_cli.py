@@ -22,6 +22,28 @@ def manual_baseline(params, scenario: str, num_envs: int, seed: int) -> tuple[fl
     return float(np.mean(reward_sum(log.agent_err.T))), float(np.mean(rmse(log.agent_err.T)))
 
 
+def greedy_evaluator(params, scenario: str, seeds: Sequence[int]):
+    """Score = minus the mean RMSE of greedy flights of the actor (noise-free actions, fixed seeds)."""
+    from quadgen.analysis.metrics import rmse
+    from quadgen.rl.evaluate import actor_policy
+    from quadgen.sim.env import make_flight
+    from quadgen.sim.runner import fly
+
+    seeds = list(seeds)
+    flight = make_flight(params, scenario, "paper", len(seeds), "c")
+
+    def score(actor) -> float:
+        was_training = actor.training
+        actor.eval()
+        try:
+            log = fly(flight, seeds, policy=actor_policy(actor))
+        finally:
+            actor.train(was_training)
+        return -float(np.mean(rmse(log.agent_err.T)))
+
+    return score
+
+
 def train_main(argv: Sequence[str]) -> int:
     """Entry of `quadgen train`."""
     from quadgen.model.params import load_params
@@ -58,16 +80,20 @@ def train_main(argv: Sequence[str]) -> int:
     def factory(n: int) -> GainTuningVecEnv:
         return GainTuningVecEnv(num_envs=n, scenario=args.scenario, params=params, backend="c")
 
+    eval_seeds = [10_000] if get_scenario(args.scenario).is_nominal else [10_000, 10_001, 10_002]
     res = train(factory, cfg, args.out, baseline_reward=baseline, resume=args.resume,
-                progress=not args.no_progress)
+                progress=not args.no_progress, evaluator=greedy_evaluator(params, args.scenario, eval_seeds))
     summary = {"stop_reason": res.stop_reason, "episodes": res.episodes, "env_steps": res.env_steps,
                "updates": res.updates, "wall_s": res.wall_s, "mean_reward": res.mean_reward,
                "baseline_reward": baseline, "manual_rmse": manual_rmse,
-               "checkpoint": str(res.checkpoint) if res.checkpoint else None, "scenario": args.scenario}
+               "checkpoint": str(res.checkpoint) if res.checkpoint else None, "scenario": args.scenario,
+               "best_checkpoint": str(res.best_checkpoint) if res.best_checkpoint else None,
+               "best_rmse": -res.best_score if res.best_checkpoint else None}
     print(json.dumps(summary) if args.json else
           f"stopped ({res.stop_reason}) after {res.episodes} episodes, {res.env_steps} env steps, "
           f"{res.wall_s:.0f} s; mean reward {res.mean_reward:.0f} vs baseline {baseline:.0f}; "
-          f"checkpoint {res.checkpoint}")
+          f"checkpoint {res.checkpoint}; best greedy RMSE {-res.best_score * 1e3:.3f} e-3 rad in "
+          f"{res.best_checkpoint}")
     return 0
 
 
