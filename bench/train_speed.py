@@ -20,7 +20,7 @@ from quadgen.model import load_params  # noqa: E402
 from quadgen.rl.config import load_train_config  # noqa: E402
 from quadgen.rl.evaluate import evaluate  # noqa: E402
 from quadgen.rl.train import train  # noqa: E402
-from quadgen.rl.train_cli import manual_baseline  # noqa: E402
+from quadgen.rl.train_cli import greedy_evaluator, manual_baseline  # noqa: E402
 from quadgen.sim.env import GainTuningVecEnv  # noqa: E402
 
 
@@ -30,24 +30,29 @@ def main() -> None:
     parser.add_argument("--scenario", default="nominal")
     parser.add_argument("--config", default=None)
     parser.add_argument("--out", type=Path, default=None)
+    parser.add_argument("--name", default=None, help="results file name (default train.json)")
     args = parser.parse_args()
     params = load_params()
     cfg = load_train_config(args.config, {"seed": args.seed})
     out = args.out or Path(tempfile.mkdtemp(prefix="quadgen-train-"))
     baseline, _ = manual_baseline(params, args.scenario, min(cfg.num_envs, 4), cfg.seed)
     t0 = time.perf_counter()
+    eval_seeds = [10_000] if args.scenario == "nominal" else [10_000, 10_001, 10_002]
     res = train(lambda n: GainTuningVecEnv(num_envs=n, scenario=args.scenario, params=params), cfg, out,
-                baseline_reward=baseline, progress=False)
+                baseline_reward=baseline, progress=False,
+                evaluator=greedy_evaluator(params, args.scenario, eval_seeds))
     wall = time.perf_counter() - t0
-    ev = evaluate(res.checkpoint, args.scenario, seeds=[0, 1, 2] if args.scenario != "nominal" else [0],
+    agent = res.best_checkpoint or res.checkpoint
+    # evaluation seeds differ from the training and selection seeds
+    ev = evaluate(agent, args.scenario, seeds=[0] if args.scenario == "nominal" else list(range(8)),
                   params=params)
     row = {"wall_s": wall, "train_wall_s": res.wall_s, "env_steps_per_s": res.env_steps / res.wall_s,
            "updates_per_s": res.updates / res.wall_s, "change_pct": ev["change_pct"], "seed": args.seed,
            "scenario": args.scenario, "episodes": res.episodes, "env_steps": res.env_steps,
            "updates": res.updates, "stop_reason": res.stop_reason, "manual_rmse": ev["manual_rmse"],
-           "tuned_rmse": ev["tuned_rmse"], "checkpoint": str(res.checkpoint)}
+           "tuned_rmse": ev["tuned_rmse"], "checkpoint": str(agent), "algorithm": cfg.algorithm}
     print({k: row[k] for k in ("wall_s", "env_steps_per_s", "updates_per_s", "change_pct", "seed", "stop_reason")})
-    name = "train.json" if args.scenario == "nominal" else f"train_{args.scenario}.json"
+    name = args.name or ("train.json" if args.scenario == "nominal" else f"train_{args.scenario}.json")
     print(f"wrote {write_json(name, row)}")
 
 

@@ -50,12 +50,12 @@ class TrainConfig:
     policy_delay: int = 2
     target_noise: float = 0.2
     target_noise_clip: float = 0.5
-    max_episodes: int = 2000
+    max_episodes: int = 0
     max_env_steps: int = 0
-    max_wall_s: float = 0.0
+    max_wall_s: float = 600.0
     reward_window: int = 32
-    reward_margin: float = 0.0
-    checkpoint_every: int = 100
+    reward_margin: float = 300.0
+    checkpoint_every: int = 32
     keep_checkpoints: int = 3
     obs_mean: tuple[float, ...] = ()
     obs_scale: tuple[float, ...] = ()
