@@ -43,7 +43,7 @@ def test_user_file_overrides_subset_and_round_trips(tmp_path: Path) -> None:
         ({"actor_lr": -1e-3}, r"'actor_lr' = -0\.001"),
         ({"device": "toaster"}, r"'device' = 'toaster'"),
         ({"ou_theta": 30.0}, r"'ou_theta' = 30\.0"),
-        ({"max_episodes": 0}, r"no budget"),
+        ({"max_episodes": 0, "max_wall_s": 0.0}, r"no budget"),
         ({"obs_mean": [0.0]}, r"'obs_mean' has 1 entries but 'obs_scale' has 0"),
         ({"obs_mean": [0.0], "obs_scale": [0.0]}, r"'obs_scale\[0\]' = 0\.0"),
         ({"obs_scale": ["a"], "obs_mean": [1]}, r"'obs_scale\[0\]' must be a finite number, got 'a'"),
