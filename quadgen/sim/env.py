@@ -16,21 +16,10 @@ from gymnasium.vector import AutoresetMode, VectorEnv
 
 from quadgen.model import layout
 from quadgen.model.params import Params, load_params
-from quadgen.model.reward import BIN_LOWER, BIN_REWARD
 from quadgen.sim.flight import BatchedFlight
 
 OBS_SPACE = gym.spaces.Box(-np.inf, np.inf, shape=(layout.N_OBS,), dtype=np.float32)
 ACT_SPACE = gym.spaces.Box(-1.0, 1.0, shape=(layout.N_TUNED,), dtype=np.float32)
-
-
-def reward_of(err_norm: np.ndarray) -> np.ndarray:
-    """Eq (26), vectorised over vehicles, from the single table in quadgen.model.reward."""
-    e = np.asarray(err_norm, dtype=float)
-    r = np.full(e.shape, BIN_REWARD[-1])
-    r = np.where(e > BIN_LOWER[4], BIN_REWARD[4], r)
-    for i in (3, 2, 1, 0):
-        r = np.where(e >= BIN_LOWER[i], BIN_REWARD[i], r)
-    return np.where(np.isfinite(e), r, BIN_REWARD[0])
 
 
 def make_flight(params: Params | None, scenario: str | Any, trajectory: str | Any, num_envs: int,
@@ -89,7 +78,7 @@ class GainTuningVecEnv(VectorEnv):
             return obs, zeros, false, false, {}
         actions = np.clip(np.asarray(actions, dtype=float), -1.0, 1.0)
         res = self.flight.agent_step(self.flight.gains_for_action(actions))
-        reward = reward_of(res.err_norm)
+        reward = self.flight.backend.reward(res.err_norm[:, None]).ravel()  # eq (26), generated
         self._ep_reward += reward
         self._ep_sq_err += res.err_norm**2
         truncated = np.full(self.num_envs, self.flight.done)
@@ -139,7 +128,8 @@ class GainTuningEnv(gym.Env):
         err = float(res.err_norm[0])
         terminated = not (np.isfinite(err) and np.all(np.isfinite(res.x)))
         obs = np.nan_to_num(res.obs[0], nan=0.0, posinf=0.0, neginf=0.0).astype(np.float32)
-        return obs, float(reward_of(np.array([err]))[0]), terminated, self.flight.done, {"err_norm": err}
+        reward = float(self.flight.backend.reward(np.array([[err]]))[0, 0])  # eq (26), generated
+        return obs, reward, terminated, self.flight.done, {"err_norm": err}
 
 
 def register() -> None:
