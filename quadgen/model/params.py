@@ -281,17 +281,23 @@ def params_from_dict(data: dict[str, Any], source: str = "<dict>") -> Params:
     return params
 
 
+def read_toml(path: str | Path, what: str = "parameter file", error: type[Exception] = ParamsError) -> dict[str, Any]:
+    """A TOML file as a dict; ``error`` (naming ``what`` and the path) when missing or malformed."""
+    path = Path(path)
+    try:
+        return tomllib.loads(path.read_text())
+    except FileNotFoundError:
+        raise error(f"{what} not found: {path}") from None
+    except (tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
+        raise error(f"{path}: not valid TOML: {exc}") from None
+
+
 def load_params(path: str | Path | None = None) -> Params:
     """Load the shipped defaults, or a TOML file that overrides any subset of them."""
     if path is None:
         return params_from_dict({}, source="<defaults>")
     path = Path(path)
-    try:
-        data = tomllib.loads(path.read_text())
-    except FileNotFoundError:
-        raise ParamsError(f"parameter file not found: {path}") from None
-    except tomllib.TOMLDecodeError as exc:
-        raise ParamsError(f"{path}: not valid TOML: {exc}") from None
+    data = read_toml(path)
     try:
         return params_from_dict(data, source=str(path))
     except ParamsError as exc:

@@ -16,6 +16,8 @@ from typing import Any
 import tomli_w
 import torch
 
+from quadgen.model.params import read_toml
+
 
 class ConfigError(ValueError):
     """A training configuration is malformed or out of range."""
@@ -195,12 +197,7 @@ def load_train_config(path: str | Path | None = None, overrides: dict[str, Any] 
     if path is not None:
         path = Path(path)
         source = str(path)
-        try:
-            data = tomllib.loads(path.read_text())
-        except FileNotFoundError:
-            raise ConfigError(f"training config not found: {path}") from None
-        except tomllib.TOMLDecodeError as exc:
-            raise ConfigError(f"{path}: not valid TOML: {exc}") from None
+        data = read_toml(path, "training config", ConfigError)
     cfg = config_from_dict(data, source=source)
     if overrides:
         cfg = config_from_dict(overrides, source="<overrides>", base=cfg.to_dict())

@@ -5,14 +5,13 @@ parameter file itself (positive, finite, known name)."""
 
 from __future__ import annotations
 
-import tomllib
 from pathlib import Path
 
 import numpy as np
 import tomli_w
 
 from quadgen.model import layout
-from quadgen.model.params import Params, ParamsError, params_from_dict
+from quadgen.model.params import Params, ParamsError, params_from_dict, read_toml
 
 
 def load_gains(spec: str | Path, params: Params) -> np.ndarray:
@@ -20,12 +19,7 @@ def load_gains(spec: str | Path, params: Params) -> np.ndarray:
     if str(spec) == "manual":
         return params.gains.to_vector()
     path = Path(spec)
-    try:
-        data = tomllib.loads(path.read_text())
-    except FileNotFoundError:
-        raise ParamsError(f"gains file not found: {path}") from None
-    except tomllib.TOMLDecodeError as exc:
-        raise ParamsError(f"{path}: not valid TOML: {exc}") from None
+    data = read_toml(path, "gains file")
     extra = set(data) - {"gains"}
     if extra or "gains" not in data:
         raise ParamsError(f"{path}: a gains file holds one table [gains]; found {sorted(data) or 'nothing'}")
