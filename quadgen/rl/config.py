@@ -56,7 +56,7 @@ class TrainConfig:
     max_env_steps: int = 0
     max_wall_s: float = 600.0
     reward_window: int = 32
-    reward_margin: float = 300.0
+    reward_margin: float = 400.0
     checkpoint_every: int = 32
     keep_checkpoints: int = 3
     obs_mean: tuple[float, ...] = ()
