@@ -40,6 +40,11 @@ BACKENDS: tuple[str, ...] = ("c", "numpy", "casadi")
 _F64 = np.dtype(np.float64)
 
 
+def _address(a: np.ndarray) -> int:
+    """Address of an array's first element."""
+    return a.__array_interface__["data"][0]
+
+
 class BackendError(RuntimeError):
     """A backend cannot be loaded (unknown name, missing generated code, no C compiler)."""
 
@@ -243,8 +248,10 @@ class CBackend(Backend):
             keep.append(a)
         stride_arr = np.array(strides, dtype=np.intc)
         results = tuple(np.empty((n, k)) for _, k in outs)
+        # __array_interface__ gives the data address without building a ctypes object per array
+        # (the per-call overhead that dominates a single-vehicle flight).
         self._fns[fn](
-            n, *(a.ctypes.data for a in keep), stride_arr.ctypes.data, *(r.ctypes.data for r in results)
+            n, *(_address(a) for a in keep), _address(stride_arr), *(_address(r) for r in results)
         )
         return results
 

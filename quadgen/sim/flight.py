@@ -57,6 +57,9 @@ class BatchedFlight:
         self.a = np.full((self.num_envs, 1), params.agent.gain_law_a)
         self.hover = params.vehicle.m * params.vehicle.g / 4
         self.disturbance = None
+        # Only Dryden turbulence uses the airspeed (its time scales); skip the work otherwise.
+        self._needs_airspeed = bool(getattr(scenario, "turbulence", True))
+        self._zero_n = np.zeros(self.num_envs)
         self.k = 0
         self.agent_k = 0
 
@@ -104,8 +107,12 @@ class BatchedFlight:
         for _ in range(self.k_per_agent):
             self.k += 1
             t = self.k * self.dt
-            ref = np.ascontiguousarray(np.broadcast_to(self.ref_table[self.k - 1], (n, layout.N_REF)))
-            airspeed = np.linalg.norm(self.x[:, 3:6] - self.disturbance.mean_wind_ned, axis=1)
+            ref = np.broadcast_to(self.ref_table[self.k - 1], (n, layout.N_REF))  # a stride-0 view
+            if self._needs_airspeed:
+                rel = self.x[:, 3:6] - self.disturbance.mean_wind_ned
+                airspeed = np.sqrt(np.einsum("ij,ij->i", rel, rel))
+            else:
+                airspeed = self._zero_n
             d, noise, lag = self.disturbance.step(t, -self.x[:, 2], airspeed)
             self.x, self.motors, self.ctrl, thrust, aux = self.backend.closed_loop_step(
                 self.x, self.motors, self.ctrl, ref, self.gains, d, noise, lag
