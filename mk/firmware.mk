@@ -1,7 +1,7 @@
 # quadgen: target-ISA verification (Cortex-M4F under QEMU mps2-an386), see quadgen/deploy/qemu.py.
 #
-#   make firmware-check   cross-compiles every check (the actor; the controller step once it is
-#                         generated), runs golden vectors under QEMU, compares with the host and
+#   make firmware-check   cross-compiles every check (the actor, the controller step and the
+#                         autopilot), runs golden vectors under QEMU, compares with the host and
 #                         writes $(FIRMWARE_BUILD)/report.json (pass, max_dev, flash_bytes,
 #                         ram_bytes, max_stack_bytes, instr_controller_step, instr_actor).
 #   FIRMWARE_CHECKS=actor limits the run to the named checks (comma separated).

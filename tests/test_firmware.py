@@ -44,7 +44,7 @@ def test_report_keys_and_pass(firmware):
           f"({a['max_stack_function']}), max dev vs host {a['max_dev']:.3g}, "
           f"vs float64 {a['max_dev_float64']:.3g}")
     assert rc == 0 and report["pass"] is True, report["checks"]
-    assert report["instr_controller_step"] is None  # TODO(lead): the controller check
+    assert report["instr_controller_step"] is None  # only the actor check runs here (test_autopilot counts it)
 
 
 def test_qemu_matches_host_and_float64(firmware):
