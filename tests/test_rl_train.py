@@ -92,7 +92,7 @@ def read_rows(out_dir: Path) -> list[dict[str, str]]:
 
 def small_cfg(**kw: Any) -> TrainConfig:
     base = dict(num_envs=2, batch_size=32, buffer_size=5000, learning_starts=32, checkpoint_every=0,
-                max_episodes=4, reward_window=2, keep_checkpoints=0)
+                max_episodes=4, reward_window=2, keep_checkpoints=0, reward_margin=0.0, max_wall_s=0.0)
     return TrainConfig(**{**base, **kw})
 
 
