@@ -55,10 +55,11 @@ def collect(params: Params | None = None) -> Collected:
     return Collected(irs, build_manifest(irs, params), params)
 
 
-def environment() -> jinja2.Environment:
-    """The jinja2 environment: strict, block-trimming, trailing newline kept."""
+def environment(subdir: str = "") -> jinja2.Environment:
+    """The jinja2 environment of every quadgen template (``templates/<subdir>``): strict,
+    block-trimming, trailing newline kept."""
     return jinja2.Environment(
-        loader=jinja2.FileSystemLoader(str(templates_dir())),
+        loader=jinja2.FileSystemLoader(str(templates_dir() / subdir)),
         undefined=jinja2.StrictUndefined,
         trim_blocks=True,
         lstrip_blocks=True,

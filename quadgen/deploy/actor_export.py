@@ -24,7 +24,6 @@ import numpy as np
 
 #: Repository root (templates/ lives next to the quadgen package).
 REPO_ROOT = Path(__file__).resolve().parents[2]
-TEMPLATE_DIR = REPO_ROOT / "templates" / "c"
 HEADER_TEMPLATE = "quadgen_actor.h.j2"
 SOURCE_TEMPLATE = "quadgen_actor.c.j2"
 
@@ -109,14 +108,9 @@ def num_params(arrays: Mapping[str, np.ndarray]) -> int:
 
 
 def _environment() -> jinja2.Environment:
-    return jinja2.Environment(
-        loader=jinja2.FileSystemLoader(str(TEMPLATE_DIR)),
-        undefined=jinja2.StrictUndefined,
-        trim_blocks=True,
-        lstrip_blocks=True,
-        keep_trailing_newline=True,
-        autoescape=False,
-    )
+    from quadgen.codegen.render import environment
+
+    return environment("c")
 
 
 def render_actor_c(arrays: Mapping[str, np.ndarray], source: str) -> dict[str, str]:

@@ -31,7 +31,6 @@ from quadgen.model.params import Params, load_params
 
 #: Repository root (templates/ lives next to the quadgen package).
 REPO_ROOT = Path(__file__).resolve().parents[2]
-TEMPLATE_DIR = REPO_ROOT / "templates" / "c"
 HEADER_TEMPLATE = "quadgen_autopilot.h.j2"
 SOURCE_TEMPLATE = "quadgen_autopilot.c.j2"
 CONTROLLER_FILES = ("quadgen_controller.h", "quadgen_controller.c")
@@ -112,14 +111,9 @@ def _context(params: Params) -> dict[str, object]:
 
 
 def _environment() -> jinja2.Environment:
-    return jinja2.Environment(
-        loader=jinja2.FileSystemLoader(str(TEMPLATE_DIR)),
-        undefined=jinja2.StrictUndefined,
-        trim_blocks=True,
-        lstrip_blocks=True,
-        keep_trailing_newline=True,
-        autoescape=False,
-    )
+    from quadgen.codegen.render import environment
+
+    return environment("c")
 
 
 def render_autopilot_c(params: Params | None = None) -> dict[str, str]:
