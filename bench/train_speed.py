@@ -31,14 +31,16 @@ def main() -> None:
     parser.add_argument("--config", default=None)
     parser.add_argument("--out", type=Path, default=None)
     parser.add_argument("--name", default=None, help="results file name (default train.json)")
+    parser.add_argument("--reward", default="eq26", choices=["eq26", "squared_error"])
     args = parser.parse_args()
     params = load_params()
     cfg = load_train_config(args.config, {"seed": args.seed})
     out = args.out or Path(tempfile.mkdtemp(prefix="quadgen-train-"))
-    baseline, _ = manual_baseline(params, args.scenario, min(cfg.num_envs, 4), cfg.seed)
+    baseline, _ = manual_baseline(params, args.scenario, min(cfg.num_envs, 4), cfg.seed, args.reward)
     t0 = time.perf_counter()
     eval_seeds = [10_000] if args.scenario == "nominal" else [10_000, 10_001, 10_002]
-    res = train(lambda n: GainTuningVecEnv(num_envs=n, scenario=args.scenario, params=params), cfg, out,
+    res = train(lambda n: GainTuningVecEnv(num_envs=n, scenario=args.scenario, params=params, reward=args.reward),
+                cfg, out,
                 baseline_reward=baseline, progress=False,
                 evaluator=greedy_evaluator(params, args.scenario, eval_seeds))
     wall = time.perf_counter() - t0
@@ -50,7 +52,8 @@ def main() -> None:
            "updates_per_s": res.updates / res.wall_s, "change_pct": ev["change_pct"], "seed": args.seed,
            "scenario": args.scenario, "episodes": res.episodes, "env_steps": res.env_steps,
            "updates": res.updates, "stop_reason": res.stop_reason, "manual_rmse": ev["manual_rmse"],
-           "tuned_rmse": ev["tuned_rmse"], "checkpoint": str(agent), "algorithm": cfg.algorithm}
+           "tuned_rmse": ev["tuned_rmse"], "checkpoint": str(agent), "algorithm": cfg.algorithm,
+           "reward": args.reward}
     print({k: row[k] for k in ("wall_s", "env_steps_per_s", "updates_per_s", "change_pct", "seed", "stop_reason")})
     name = args.name or ("train.json" if args.scenario == "nominal" else f"train_{args.scenario}.json")
     print(f"wrote {write_json(name, row)}")

@@ -76,3 +76,13 @@ def test_stable_baselines3_td3_trains_on_the_single_env():
     model.learn(total_timesteps=300)
     action, _ = model.predict(env.reset(seed=0)[0], deterministic=True)
     assert action.shape == (5,) and np.all(np.abs(action) <= 1)
+
+
+def test_squared_error_reward_option():
+    env = GainTuningVecEnv(num_envs=2, trajectory=_short_trajectory(), reward="squared_error")
+    env.reset(seed=0)
+    for _ in range(50):
+        _, reward, _, _, info = env.step(np.zeros((2, 5)))
+    np.testing.assert_allclose(reward, -100.0 * info["err_norm"] ** 2)
+    with pytest.raises(ValueError, match="eq26"):
+        GainTuningVecEnv(num_envs=1, reward="cubic")

@@ -11,15 +11,16 @@ from pathlib import Path
 import numpy as np
 
 
-def manual_baseline(params, scenario: str, num_envs: int, seed: int) -> tuple[float, float]:
-    """Mean episode reward and RMSE of the manual gains over ``num_envs`` seeded flights."""
-    from quadgen.analysis.metrics import reward_sum, rmse
-    from quadgen.sim.env import make_flight
+def manual_baseline(params, scenario: str, num_envs: int, seed: int, reward: str = "eq26") -> tuple[float, float]:
+    """Mean episode reward (of the env's ``reward``) and RMSE of the manual gains over seeded flights."""
+    from quadgen.analysis.metrics import rmse
+    from quadgen.sim.env import make_flight, step_reward
     from quadgen.sim.runner import fly
 
     flight = make_flight(params, scenario, "paper", num_envs, "c")
     log = fly(flight, [seed * 1_000_003 + i for i in range(num_envs)], gains=params.gains.to_vector())
-    return float(np.mean(reward_sum(log.agent_err.T))), float(np.mean(rmse(log.agent_err.T)))
+    rewards = np.array([step_reward(reward, e, flight.backend) for e in log.agent_err])  # (T, N)
+    return float(np.mean(rewards.sum(axis=0))), float(np.mean(rmse(log.agent_err.T)))
 
 
 def greedy_evaluator(params, scenario: str, seeds: Sequence[int]):
@@ -60,6 +61,8 @@ def train_main(argv: Sequence[str]) -> int:
     parser.add_argument("--seed", type=int, default=None)
     parser.add_argument("--resume", action="store_true", help="continue exactly from OUT/last.pt")
     parser.add_argument("--device", default=None, help="torch device: cpu or cuda")
+    parser.add_argument("--reward", default="eq26", choices=["eq26", "squared_error"],
+                        help="eq26: the paper's binned reward; squared_error: -100 ||e_eta||^2 per step")
     parser.add_argument("--no-progress", action="store_true")
     parser.add_argument("--json", action="store_true", help="print a JSON summary at the end")
     args = parser.parse_args(argv)
@@ -72,13 +75,13 @@ def train_main(argv: Sequence[str]) -> int:
 
         if not torch.cuda.is_available():
             raise SystemExit("quadgen train: error: --device cuda asked for, but torch sees no CUDA device")
-    baseline, manual_rmse = manual_baseline(params, args.scenario, min(cfg.num_envs, 4), cfg.seed)
+    baseline, manual_rmse = manual_baseline(params, args.scenario, min(cfg.num_envs, 4), cfg.seed, args.reward)
     if not args.json:
         print(f"manual-gain baseline on '{args.scenario}': episode reward {baseline:.0f}, "
               f"RMSE {manual_rmse * 1e3:.3f} e-3 rad", file=sys.stderr)
 
     def factory(n: int) -> GainTuningVecEnv:
-        return GainTuningVecEnv(num_envs=n, scenario=args.scenario, params=params, backend="c")
+        return GainTuningVecEnv(num_envs=n, scenario=args.scenario, params=params, backend="c", reward=args.reward)
 
     eval_seeds = [10_000] if get_scenario(args.scenario).is_nominal else [10_000, 10_001, 10_002]
     res = train(factory, cfg, args.out, baseline_reward=baseline, resume=args.resume,

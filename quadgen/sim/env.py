@@ -22,6 +22,21 @@ OBS_SPACE = gym.spaces.Box(-np.inf, np.inf, shape=(layout.N_OBS,), dtype=np.floa
 ACT_SPACE = gym.spaces.Box(-1.0, 1.0, shape=(layout.N_TUNED,), dtype=np.float32)
 
 
+#: Rewards the vector environment offers: the paper's eq (26), or minus the squared error norm
+#: (scaled: -100 ||e_eta||^2), whose episode sum is what the RMSE measures.  Eq (26) saturates when
+#: most steps exceed 0.04 rad (outdoors: about 600 of 900 steps), leaving the agent little signal.
+REWARDS: tuple[str, ...] = ("eq26", "squared_error")
+SQUARED_ERROR_SCALE = 100.0
+
+
+def step_reward(kind: str, err_norm: np.ndarray, backend: Any) -> np.ndarray:
+    """Per-step reward of each vehicle for ``kind`` in REWARDS."""
+    if kind == "eq26":
+        return backend.reward(np.asarray(err_norm, dtype=float)[:, None]).ravel()  # eq (26), generated
+    e = np.nan_to_num(np.asarray(err_norm, dtype=float), nan=10.0, posinf=10.0)
+    return -SQUARED_ERROR_SCALE * e**2
+
+
 def make_flight(params: Params | None, scenario: str | Any, trajectory: str | Any, num_envs: int,
                 backend: str | Any) -> BatchedFlight:
     """A BatchedFlight from names (or ready objects) of scenario, trajectory and backend."""
@@ -42,7 +57,11 @@ class GainTuningVecEnv(VectorEnv):
     metadata = {"autoreset_mode": AutoresetMode.NEXT_STEP}
 
     def __init__(self, num_envs: int = 16, scenario: str | Any = "nominal", params: Params | None = None,
-                 backend: str | Any = "c", trajectory: str | Any = "paper", seed: int | None = None) -> None:
+                 backend: str | Any = "c", trajectory: str | Any = "paper", seed: int | None = None,
+                 reward: str = "eq26") -> None:
+        if reward not in REWARDS:
+            raise ValueError(f"unknown reward {reward!r}; valid: {', '.join(REWARDS)}")
+        self.reward_kind = reward
         self.flight = make_flight(params, scenario, trajectory, num_envs, backend)
         self.num_envs = int(num_envs)
         self.single_observation_space = OBS_SPACE
@@ -78,7 +97,7 @@ class GainTuningVecEnv(VectorEnv):
             return obs, zeros, false, false, {}
         actions = np.clip(np.asarray(actions, dtype=float), -1.0, 1.0)
         res = self.flight.agent_step(self.flight.gains_for_action(actions))
-        reward = self.flight.backend.reward(res.err_norm[:, None]).ravel()  # eq (26), generated
+        reward = step_reward(self.reward_kind, res.err_norm, self.flight.backend)
         self._ep_reward += reward
         self._ep_sq_err += res.err_norm**2
         truncated = np.full(self.num_envs, self.flight.done)
