@@ -7,8 +7,6 @@ Code generation, the simulator, training and linearisation all consume this one 
 
 from __future__ import annotations
 
-from collections.abc import Callable
-
 import casadi as ca
 
 from quadgen.model import controller, dynamics, gains, layout, reward
@@ -95,5 +93,3 @@ def build(params: Params, parametric: bool = False) -> dict[str, ca.Function]:
     assert not missing, missing
     return {name: reg[name] for name in FUNCTION_NAMES}
 
-
-Builder = Callable[[Params, bool], dict[str, ca.Function]]

@@ -19,8 +19,6 @@ import torch
 
 from quadgen.model import layout
 
-DEFAULT_AGENT = "default_agent.pt"
-
 
 def shipped(name: str) -> Path | None:
     """A file shipped in quadgen/data, or None."""
@@ -123,8 +121,10 @@ def evaluate_main(argv: Sequence[str]) -> int:
     get_trajectory(args.trajectory, params.trajectory)
     if args.seeds < 1:
         parser.error("--seeds must be at least 1")
-    ckpt = Path(args.checkpoint) if args.checkpoint else shipped(DEFAULT_AGENT)
-    if ckpt is None:
+    from quadgen.deploy.export_cli import DEFAULT_AGENT
+
+    ckpt = Path(args.checkpoint) if args.checkpoint else DEFAULT_AGENT
+    if not ckpt.is_file() and not args.checkpoint:
         raise ParamsError("no checkpoint given and no shipped default agent (quadgen/data/default_agent.pt)")
     if args.static == "auto":
         static = shipped(f"static_{args.scenario}.toml")

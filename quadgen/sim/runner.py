@@ -41,14 +41,16 @@ def fly(flight: BatchedFlight, seeds: list[int], policy: Policy | None = None,
     res = flight.reset(seeds)
     xs, refs, errs = [res.x], [res.ref], [res.err_norm]
     gain_log, act_log, thrust_log, sat_log = [], [], [], []
-    fixed = None if gains is None else np.broadcast_to(np.asarray(gains, float), (n, layout.N_GAINS)).copy()
+    if policy is None:  # fixed gains for the whole flight: the given ones, else the manual gains
+        fixed = np.broadcast_to(np.asarray(flight.manual_gains if gains is None else gains, float),
+                                (n, layout.N_GAINS)).copy()
+        no_action = np.zeros((n, layout.N_TUNED))
     for _ in range(steps):
         if policy is not None:
             action = np.clip(np.asarray(policy(res.obs), dtype=float).reshape(n, layout.N_TUNED), -1, 1)
             g = flight.gains_for_action(action)
         else:
-            g = fixed if fixed is not None else np.tile(flight.manual_gains, (n, 1))
-            action = np.zeros((n, layout.N_TUNED))
+            g, action = fixed, no_action
         res = flight.agent_step(g)
         xs.append(res.x)
         refs.append(res.ref)
