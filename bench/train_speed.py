@@ -2,6 +2,12 @@
 nominal RMSE change of the trained agent vs manual gains.  Writes bench/results/train.json.
 
     .venv/bin/python bench/train_speed.py [--seed 0] [--out runs/bench_train]
+
+Other scenarios are evaluated on ``--eval-seeds`` seeded flights (default 32) next to the shipped
+static optimum of the scenario; ``--init-gains FILE`` warm-starts the actor at a gains file, e.g.
+
+    .venv/bin/python bench/train_speed.py --scenario outdoor --reward squared_error \
+        --config configs/td3_warm.toml --init-gains quadgen/data/static_outdoor.toml
 """
 
 from __future__ import annotations
@@ -18,10 +24,11 @@ from _results import write_json  # noqa: E402
 
 from quadgen.model import load_params  # noqa: E402
 from quadgen.rl.config import load_train_config  # noqa: E402
-from quadgen.rl.evaluate import evaluate  # noqa: E402
+from quadgen.rl.evaluate import evaluate, shipped  # noqa: E402
 from quadgen.rl.train import train  # noqa: E402
 from quadgen.rl.train_cli import greedy_evaluator, manual_baseline  # noqa: E402
-from quadgen.sim.env import GainTuningVecEnv  # noqa: E402
+from quadgen.sim.env import REWARDS, GainTuningVecEnv  # noqa: E402
+from quadgen.sim.gains_file import action_for_gains, load_gains  # noqa: E402
 
 
 def main() -> None:
@@ -31,30 +38,39 @@ def main() -> None:
     parser.add_argument("--config", default=None)
     parser.add_argument("--out", type=Path, default=None)
     parser.add_argument("--name", default=None, help="results file name (default train.json)")
-    parser.add_argument("--reward", default="eq26", choices=["eq26", "squared_error"])
+    parser.add_argument("--reward", default="eq26", choices=list(REWARDS))
+    parser.add_argument("--init-gains", default=None, help="warm start: a gains TOML the actor starts from")
+    parser.add_argument("--eval-seeds", type=int, default=32, help="evaluation flights off nominal")
     args = parser.parse_args()
     params = load_params()
-    cfg = load_train_config(args.config, {"seed": args.seed})
+    overrides: dict = {"seed": args.seed}
+    if args.init_gains:
+        overrides["initial_action"] = action_for_gains(load_gains(args.init_gains, params), params).tolist()
+    cfg = load_train_config(args.config, overrides)
     out = args.out or Path(tempfile.mkdtemp(prefix="quadgen-train-"))
-    baseline, _ = manual_baseline(params, args.scenario, min(cfg.num_envs, 4), cfg.seed, args.reward)
+    baseline, _ = manual_baseline(params, args.scenario, min(cfg.num_envs, 4), cfg.seed, args.reward,
+                                  cfg.initial_action)
     t0 = time.perf_counter()
     eval_seeds = [10_000] if args.scenario == "nominal" else [10_000, 10_001, 10_002]
-    res = train(lambda n: GainTuningVecEnv(num_envs=n, scenario=args.scenario, params=params, reward=args.reward),
+    res = train(lambda n: GainTuningVecEnv(num_envs=n, scenario=args.scenario, params=params, reward=args.reward,
+                                           reference_action=cfg.initial_action or None),
                 cfg, out,
                 baseline_reward=baseline, progress=False,
                 evaluator=greedy_evaluator(params, args.scenario, eval_seeds))
     wall = time.perf_counter() - t0
     agent = res.best_checkpoint or res.checkpoint
     # evaluation seeds differ from the training and selection seeds
-    ev = evaluate(agent, args.scenario, seeds=[0] if args.scenario == "nominal" else list(range(8)),
-                  params=params)
+    ev = evaluate(agent, args.scenario, seeds=[0] if args.scenario == "nominal" else list(range(args.eval_seeds)),
+                  static_gains=shipped(f"static_{args.scenario}.toml"), params=params)
     row = {"wall_s": wall, "train_wall_s": res.wall_s, "env_steps_per_s": res.env_steps / res.wall_s,
            "updates_per_s": res.updates / res.wall_s, "change_pct": ev["change_pct"], "seed": args.seed,
            "scenario": args.scenario, "episodes": res.episodes, "env_steps": res.env_steps,
            "updates": res.updates, "stop_reason": res.stop_reason, "manual_rmse": ev["manual_rmse"],
            "tuned_rmse": ev["tuned_rmse"], "checkpoint": str(agent), "algorithm": cfg.algorithm,
-           "reward": args.reward}
-    print({k: row[k] for k in ("wall_s", "env_steps_per_s", "updates_per_s", "change_pct", "seed", "stop_reason")})
+           "reward": args.reward, "init_gains": args.init_gains, "eval_seeds": ev["seeds"],
+           "static_rmse": ev.get("static_rmse"), "static_change_pct": ev.get("static_change_pct")}
+    print({k: row[k] for k in ("wall_s", "env_steps_per_s", "updates_per_s", "change_pct", "static_change_pct",
+                               "seed", "stop_reason")})
     name = args.name or ("train.json" if args.scenario == "nominal" else f"train_{args.scenario}.json")
     print(f"wrote {write_json(name, row)}")
 

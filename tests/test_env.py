@@ -86,3 +86,33 @@ def test_squared_error_reward_option():
     np.testing.assert_allclose(reward, -100.0 * info["err_norm"] ** 2)
     with pytest.raises(ValueError, match="eq26"):
         GainTuningVecEnv(num_envs=1, reward="cubic")
+
+
+def test_paired_reward_is_the_squared_error_minus_the_reference_vehicles():
+    """Same seeds, same disturbances: flying the reference action earns exactly 0 at every step, and
+    any other policy earns -100 (e^2 - e_ref^2) against a separate flight of the reference gains."""
+    from quadgen.sim.env import make_flight
+    from quadgen.sim.runner import fly
+
+    n_ref = np.array([-1.0, 0.9, 1.0, 0.9, -1.0])
+    traj = _short_trajectory()
+    env = GainTuningVecEnv(num_envs=2, scenario="outdoor", trajectory=traj, reward="paired_squared_error",
+                           reference_action=n_ref)
+    env.reset(seed=4)
+    rewards = []
+    while True:
+        _, reward, _, truncated, info = env.step(np.tile(n_ref, (2, 1)))
+        rewards.append(reward)
+        if truncated.all():
+            break
+    assert np.all(np.array(rewards) == 0.0)
+    env.reset(seed=5)
+    seeds = [5 * 1_000_003 + i for i in range(2)]
+    manual_rewards = [env.step(np.zeros((2, 5)))[1] for _ in range(env.flight.episode_steps)]
+    flight = make_flight(None, "outdoor", traj, 2, "c")
+    e_manual = fly(flight, seeds).agent_err
+    e_ref = fly(flight, seeds, policy=lambda obs: np.tile(n_ref, (len(obs), 1))).agent_err
+    np.testing.assert_allclose(np.array(manual_rewards), -100.0 * (e_manual**2 - e_ref**2), rtol=1e-9, atol=1e-12)
+    assert np.abs(np.array(manual_rewards)).max() > 0
+    with pytest.raises(ValueError, match="reference_action must be 5 numbers"):
+        GainTuningVecEnv(num_envs=1, reward="paired_squared_error", reference_action=[2.0, 0, 0, 0, 0])

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import numpy as np
+import pytest
 
 from quadgen.analysis.optimize_gains import optimize_gains_main, optimize_static_gains
 from quadgen.model import layout
@@ -29,3 +30,36 @@ def test_cli_writes_a_gains_file_that_loads(tmp_path, params, capsys):
     gains = load_gains(out, params)
     assert gains.shape == (10,) and np.all(gains > 0)
     assert '"change_pct"' in capsys.readouterr().out
+
+
+def test_action_for_gains_inverts_the_gain_law(params, tmp_path):
+    """The warm start of `quadgen train --init-gains`: gains -> n of eq (22) -> the same gains."""
+    from quadgen.model.params import ParamsError
+    from quadgen.sim.env import make_flight
+    from quadgen.sim.gains_file import action_for_gains, save_gains
+
+    n = np.array([-1.0, 0.93, 0.25, -0.4, 1.0])
+    flight = make_flight(params, "nominal", "paper", 1, "numpy")
+    gains = flight.gains_for_action(n[None])[0]
+    assert np.allclose(action_for_gains(gains, params), n, atol=1e-12)
+    path = tmp_path / "g.toml"
+    save_gains(path, gains)
+    assert np.allclose(action_for_gains(load_gains(path, params), params), n, atol=1e-12)
+    outside = gains.copy()
+    outside[layout.TUNED_INDEX[4]] *= 1.5  # n = +1 -> +110 %
+    with pytest.raises(ParamsError, match="outside the"):
+        action_for_gains(outside, params)
+    untuned = gains.copy()
+    untuned[layout.GAINS.index("kP1_z")] += 1.0
+    with pytest.raises(ParamsError, match="does not tune \\(kP1_z\\)"):
+        action_for_gains(untuned, params)
+
+
+def test_train_cli_refuses_init_gains_outside_the_box(tmp_path, capsys):
+    from quadgen.cli import main
+
+    bad = tmp_path / "bad.toml"
+    bad.write_text("[gains]\nkP1_att = 100.0\n")
+    assert main(["train", "--init-gains", str(bad), "--out", str(tmp_path / "run")]) == 2
+    assert "outside the" in capsys.readouterr().err
+    assert not (tmp_path / "run").exists()

@@ -67,3 +67,28 @@ def test_act_matches_actor_and_follows_updates() -> None:
     other.act(obs)
     other.load_state_dict(agent.state_dict())
     assert np.array_equal(other.act(obs), agent.act(obs))
+
+
+def test_warm_start_actor_begins_at_initial_action_and_warmup_holds_it() -> None:
+    """initial_action sets the policy everywhere (corners pulled in to +-0.99); actor_warmup freezes it."""
+    torch.manual_seed(0)
+    n0 = [-1.0, 0.9, 1.0, 0.5, 0.0]
+    agent = DDPGAgent(TrainConfig(initial_action=n0, actor_warmup=3), np.zeros(12), np.ones(12))
+    obs = np.random.default_rng(1).normal(size=(64, 12))
+    expected = np.clip(n0, -0.99, 0.99)
+    assert np.allclose(agent.act(obs), expected, atol=0.02)
+    def params(module: torch.nn.Module) -> list[torch.Tensor]:
+        return [p.detach().clone() for p in module.parameters()]
+
+    actor0, target0 = params(agent.actor), params(agent.actor_target)
+    batch = fixed_batch(64)
+    assert [agent.update(batch)[1] is None for _ in range(3)] == [True, True, True]
+    same = lambda a, b: all(torch.equal(x, y) for x, y in zip(a, b, strict=True))  # noqa: E731
+    assert same(actor0, params(agent.actor)) and same(target0, params(agent.actor_target))
+    assert agent.update(batch)[1] is not None  # warm-up over: the actor (and the targets) move
+    assert not same(actor0, params(agent.actor)) and not same(target0, params(agent.actor_target))
+
+
+def test_initial_action_of_wrong_length_is_refused() -> None:
+    with pytest.raises(ValueError, match="initial_action must be 5 finite numbers"):
+        DDPGAgent(TrainConfig(initial_action=[0.1, 0.2]), np.zeros(12), np.ones(12))

@@ -48,6 +48,8 @@ def test_user_file_overrides_subset_and_round_trips(tmp_path: Path) -> None:
         ({"obs_mean": [0.0], "obs_scale": [0.0]}, r"'obs_scale\[0\]' = 0\.0"),
         ({"obs_scale": ["a"], "obs_mean": [1]}, r"'obs_scale\[0\]' must be a finite number, got 'a'"),
         ({"learing_starts": 5}, r"unknown key 'learing_starts'"),
+        ({"initial_action": [0.0, 1.5, 0.0, 0.0, 0.0]}, r"'initial_action' = \[0\.0, 1\.5.*must be in \[-1, 1\]"),
+        ({"actor_warmup": -1}, r"'actor_warmup' = -1"),
     ],
 )
 def test_validation_errors_name_field_and_value(overrides: dict, pattern: str) -> None:

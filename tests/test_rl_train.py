@@ -293,3 +293,18 @@ def test_evaluator_keeps_the_best_checkpoint(tmp_path: Path) -> None:
     assert res.best_checkpoint == tmp_path / "best.pt"
     assert (tmp_path / "best.pt").stat().st_ino == (tmp_path / "ckpt_000004.pt").stat().st_ino
     load_actor(tmp_path / "best.pt")
+
+
+def test_training_flushes_subnormals_and_restores_the_default(tmp_path: Path) -> None:
+    """Subnormal weights made each update ~9x slower after a few thousand of them: train() flushes them."""
+    tiny = torch.tensor([1e-39])
+    flushed: list[bool] = []
+
+    def evaluator(actor) -> float:
+        flushed.append(float((tiny * 1.0).item()) == 0.0)
+        return 0.0
+
+    train(ToyTrackingVecEnv, small_cfg(max_episodes=4, checkpoint_every=2), tmp_path, progress=False,
+          evaluator=evaluator)
+    assert flushed and all(flushed)
+    assert float((tiny * 1.0).item()) != 0.0  # torch's default again after training

@@ -9,6 +9,10 @@ One gradient step on a minibatch, MATLAB ``rlDDPGAgent`` conventions (SPEC secti
 - Adam (eps 1e-8) with L2 regularisation 1e-5 on the weights only (MATLAB's default ``BiasL2Factor``
   is 0), added to the gradient as MATLAB's L2 factor does.
 
+``actor_warmup`` > 0: the first ``actor_warmup`` steps train the critic(s) only (and the targets stay
+put), so that an actor warm-started at good gains (``initial_action``) is not moved by an untrained
+critic.
+
 TD3 (``algorithm = "td3"``): twin critics with the minimum target, target-policy smoothing noise
 (``target_noise`` clipped to ``target_noise_clip``) and the actor and targets updated every
 ``policy_delay`` critic steps.
@@ -69,7 +73,8 @@ class DDPGAgent:
         self.cfg = cfg
         self.td3 = cfg.algorithm == "td3"
         self.device = torch.device(cfg.device)
-        self.actor = Actor(obs_mean, obs_scale, act_dim, final_init=cfg.actor_final_init).to(self.device)
+        self.actor = Actor(obs_mean, obs_scale, act_dim, final_init=cfg.actor_final_init,
+                           initial_action=cfg.initial_action or None).to(self.device)
         n_critics = 2 if self.td3 else 1
         self.critics = nn.ModuleList(Critic(obs_mean, obs_scale, act_dim) for _ in range(n_critics))
         self.critics.to(self.device)
@@ -132,7 +137,8 @@ class DDPGAgent:
         self.n_updates += 1
 
         actor_loss = None
-        if not self.td3 or self.n_updates % cfg.policy_delay == 0:
+        warm = self.n_updates > cfg.actor_warmup  # critic-only steps first (a warm-started actor)
+        if warm and (not self.td3 or self.n_updates % cfg.policy_delay == 0):
             loss = -self.critics[0](obs, self.actor(obs)).mean()
             self.actor_opt.zero_grad(set_to_none=True)
             loss.backward(inputs=self._actor_params)  # no gradient into the critic's weights

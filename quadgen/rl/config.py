@@ -49,6 +49,8 @@ class TrainConfig:
     learning_starts: int = 1024
     updates_per_step: float = 1.0
     actor_final_init: float = 3e-3
+    initial_action: tuple[float, ...] = ()
+    actor_warmup: int = 0
     policy_delay: int = 2
     target_noise: float = 0.2
     target_noise_clip: float = 0.5
@@ -150,6 +152,9 @@ def _validate(c: TrainConfig) -> None:
     _check(c.learning_starts >= 0, "learning_starts", c.learning_starts, "must be >= 0")
     _check(c.updates_per_step >= 0, "updates_per_step", c.updates_per_step, "must be >= 0")
     _check(c.actor_final_init >= 0, "actor_final_init", c.actor_final_init, "must be >= 0")
+    _check(all(-1.0 <= v <= 1.0 for v in c.initial_action), "initial_action", list(c.initial_action),
+           "every entry must be in [-1, 1] (eq 22's normalised action)")
+    _check(c.actor_warmup >= 0, "actor_warmup", c.actor_warmup, "must be >= 0")
     _check(c.policy_delay >= 1, "policy_delay", c.policy_delay, "must be >= 1")
     _check(c.target_noise >= 0, "target_noise", c.target_noise, "must be >= 0")
     _check(c.target_noise_clip >= 0, "target_noise_clip", c.target_noise_clip, "must be >= 0")

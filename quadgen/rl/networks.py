@@ -23,6 +23,8 @@ from torch import nn
 HIDDEN = 128
 #: Action dimension: the five normalised gain weights n of eq (22).
 ACT_DIM = 5
+#: Largest |n0| of a warm start: tanh'(atanh(0.99)) = 0.02 (Adam rescales it), so the actor can leave a box corner.
+INITIAL_ACTION_MAX = 0.99
 
 ArrayLike = Sequence[float] | np.ndarray
 
@@ -66,6 +68,11 @@ class Actor(_Normalised):
     ``final_init`` > 0 draws the last layer's weights and biases from U(-final_init, final_init)
     (DDPG paper, Lillicrap et al. 2016, section 7: 3e-3) so the initial actions are close to 0, which is
     the manual gains under eq (22).  0 keeps PyTorch's default initialisation.
+
+    ``initial_action`` (a warm start, e.g. the static-optimal gains of ``quadgen optimize-gains``) sets
+    the last layer's biases to ``atanh(n0)`` so that the initial policy is ``n0`` everywhere, up to the
+    small ``final_init`` weights.  ``n0`` is clipped to +-INITIAL_ACTION_MAX first: at a box corner
+    (|n| = 1) the tanh would be saturated and the actor could never move away from it.
     """
 
     def __init__(
@@ -75,6 +82,7 @@ class Actor(_Normalised):
         act_dim: int = ACT_DIM,
         hidden: int = HIDDEN,
         final_init: float = 3e-3,
+        initial_action: Sequence[float] | np.ndarray | None = None,
     ) -> None:
         super().__init__(obs_mean, obs_scale)
         self.fc1 = nn.Linear(self.obs_dim, hidden)
@@ -83,6 +91,13 @@ class Actor(_Normalised):
         if final_init > 0:
             nn.init.uniform_(self.fc3.weight, -final_init, final_init)
             nn.init.uniform_(self.fc3.bias, -final_init, final_init)
+        if initial_action is not None and len(initial_action) > 0:
+            n0 = np.asarray(initial_action, dtype=np.float64).reshape(-1)
+            if n0.shape != (act_dim,) or not np.all(np.isfinite(n0)):
+                raise ValueError(f"initial_action must be {act_dim} finite numbers, got {initial_action!r}")
+            n0 = np.clip(n0, -INITIAL_ACTION_MAX, INITIAL_ACTION_MAX)
+            with torch.no_grad():
+                self.fc3.bias.copy_(torch.as_tensor(np.arctanh(n0), dtype=self.fc3.bias.dtype))
 
     @property
     def act_dim(self) -> int:

@@ -11,15 +11,25 @@ from pathlib import Path
 import numpy as np
 
 
-def manual_baseline(params, scenario: str, num_envs: int, seed: int, reward: str = "eq26") -> tuple[float, float]:
-    """Mean episode reward (of the env's ``reward``) and RMSE of the manual gains over seeded flights."""
+def manual_baseline(params, scenario: str, num_envs: int, seed: int, reward: str = "eq26",
+                    reference_action: Sequence[float] | None = None) -> tuple[float, float]:
+    """Mean episode reward (of the env's ``reward``) and RMSE of the manual gains over seeded flights.
+
+    ``reference_action``: the reference vehicles' fixed action of the paired reward (default 0, manual).
+    """
     from quadgen.analysis.metrics import rmse
     from quadgen.sim.env import make_flight, step_reward
     from quadgen.sim.runner import fly
 
     flight = make_flight(params, scenario, "paper", num_envs, "c")
-    log = fly(flight, [seed * 1_000_003 + i for i in range(num_envs)], gains=params.gains.to_vector())
-    rewards = np.array([step_reward(reward, e, flight.backend) for e in log.agent_err])  # (T, N)
+    seeds = [seed * 1_000_003 + i for i in range(num_envs)]
+    log = fly(flight, seeds, gains=params.gains.to_vector())
+    ref_err = [None] * len(log.agent_err)
+    if reward == "paired_squared_error":
+        n_ref = np.zeros(5) if not reference_action else np.asarray(reference_action, dtype=float)
+        ref_err = list(fly(flight, seeds, policy=lambda obs: np.tile(n_ref, (len(obs), 1))).agent_err)
+    rewards = np.array([step_reward(reward, e, flight.backend, r)
+                        for e, r in zip(log.agent_err, ref_err, strict=True)])  # (T, N)
     return float(np.mean(rewards.sum(axis=0))), float(np.mean(rmse(log.agent_err.T)))
 
 
@@ -50,7 +60,7 @@ def train_main(argv: Sequence[str]) -> int:
     from quadgen.model.params import load_params
     from quadgen.rl.config import load_train_config
     from quadgen.rl.train import train
-    from quadgen.sim.env import GainTuningVecEnv
+    from quadgen.sim.env import REWARDS, GainTuningVecEnv
     from quadgen.sim.scenarios import get_scenario
 
     parser = argparse.ArgumentParser(prog="quadgen train", description="Train the gain-tuning agent.")
@@ -61,27 +71,38 @@ def train_main(argv: Sequence[str]) -> int:
     parser.add_argument("--seed", type=int, default=None)
     parser.add_argument("--resume", action="store_true", help="continue exactly from OUT/last.pt")
     parser.add_argument("--device", default=None, help="torch device: cpu or cuda")
-    parser.add_argument("--reward", default="eq26", choices=["eq26", "squared_error"],
-                        help="eq26: the paper's binned reward; squared_error: -100 ||e_eta||^2 per step")
+    parser.add_argument("--reward", default="eq26", choices=list(REWARDS),
+                        help="eq26: the paper's binned reward; squared_error: -100 ||e_eta||^2 per step; "
+                             "paired_squared_error: that minus the same of a reference vehicle flying the "
+                             "--init-gains (else manual) gains through the same disturbances")
+    parser.add_argument("--init-gains", type=Path, default=None,
+                        help="warm start: a gains TOML (e.g. from quadgen optimize-gains) the actor starts from")
     parser.add_argument("--no-progress", action="store_true")
     parser.add_argument("--json", action="store_true", help="print a JSON summary at the end")
     args = parser.parse_args(argv)
     overrides = {k: v for k, v in (("seed", args.seed), ("device", args.device)) if v is not None}
-    cfg = load_train_config(args.config, overrides)
     params = load_params(args.params)
+    if args.init_gains is not None:
+        from quadgen.sim.gains_file import action_for_gains, load_gains
+
+        overrides["initial_action"] = action_for_gains(load_gains(args.init_gains, params), params,
+                                                       str(args.init_gains)).tolist()
+    cfg = load_train_config(args.config, overrides)
     get_scenario(args.scenario)
     if args.device and args.device.startswith("cuda"):
         import torch
 
         if not torch.cuda.is_available():
             raise SystemExit("quadgen train: error: --device cuda asked for, but torch sees no CUDA device")
-    baseline, manual_rmse = manual_baseline(params, args.scenario, min(cfg.num_envs, 4), cfg.seed, args.reward)
+    baseline, manual_rmse = manual_baseline(params, args.scenario, min(cfg.num_envs, 4), cfg.seed, args.reward,
+                                            cfg.initial_action)
     if not args.json:
         print(f"manual-gain baseline on '{args.scenario}': episode reward {baseline:.0f}, "
               f"RMSE {manual_rmse * 1e3:.3f} e-3 rad", file=sys.stderr)
 
     def factory(n: int) -> GainTuningVecEnv:
-        return GainTuningVecEnv(num_envs=n, scenario=args.scenario, params=params, backend="c", reward=args.reward)
+        return GainTuningVecEnv(num_envs=n, scenario=args.scenario, params=params, backend="c", reward=args.reward,
+                                reference_action=cfg.initial_action or None)
 
     eval_seeds = [10_000] if get_scenario(args.scenario).is_nominal else [10_000, 10_001, 10_002]
     res = train(factory, cfg, args.out, baseline_reward=baseline, resume=args.resume,

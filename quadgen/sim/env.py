@@ -25,16 +25,31 @@ ACT_SPACE = gym.spaces.Box(-1.0, 1.0, shape=(layout.N_TUNED,), dtype=np.float32)
 #: Rewards the vector environment offers: the paper's eq (26), or minus the squared error norm
 #: (scaled: -100 ||e_eta||^2), whose episode sum is what the RMSE measures.  Eq (26) saturates when
 #: most steps exceed 0.04 rad (outdoors: about 600 of 900 steps), leaving the agent little signal.
-REWARDS: tuple[str, ...] = ("eq26", "squared_error")
+#: ``paired_squared_error`` is the squared-error reward minus that of a *reference vehicle*: a shadow
+#: copy of each vehicle that flies fixed reference gains through the same disturbance realisation
+#: (same seed: same wind, gusts, sensor noise and GPS error).  The shadow's error does not depend on
+#: the agent's actions, so the optimal policy is unchanged, but the common part of the two errors
+#: (outdoors: a per-step correlation of 0.97, 16x less variance in the difference) drops out of the
+#: critic's targets: common random numbers, a simulation-only variance reduction.
+REWARDS: tuple[str, ...] = ("eq26", "squared_error", "paired_squared_error")
 SQUARED_ERROR_SCALE = 100.0
 
 
-def step_reward(kind: str, err_norm: np.ndarray, backend: Any) -> np.ndarray:
-    """Per-step reward of each vehicle for ``kind`` in REWARDS."""
+def _squared(err_norm: np.ndarray) -> np.ndarray:
+    e = np.nan_to_num(np.asarray(err_norm, dtype=float), nan=10.0, posinf=10.0)
+    return e**2
+
+
+def step_reward(kind: str, err_norm: np.ndarray, backend: Any,
+                reference_err: np.ndarray | None = None) -> np.ndarray:
+    """Per-step reward of each vehicle for ``kind`` in REWARDS (``reference_err``: the shadow's, paired only)."""
     if kind == "eq26":
         return backend.reward(np.asarray(err_norm, dtype=float)[:, None]).ravel()  # eq (26), generated
-    e = np.nan_to_num(np.asarray(err_norm, dtype=float), nan=10.0, posinf=10.0)
-    return -SQUARED_ERROR_SCALE * e**2
+    if kind == "paired_squared_error":
+        if reference_err is None:
+            raise ValueError("the paired reward needs the reference vehicles' error")
+        return -SQUARED_ERROR_SCALE * (_squared(err_norm) - _squared(reference_err))
+    return -SQUARED_ERROR_SCALE * _squared(err_norm)
 
 
 def make_flight(params: Params | None, scenario: str | Any, trajectory: str | Any, num_envs: int,
@@ -58,11 +73,22 @@ class GainTuningVecEnv(VectorEnv):
 
     def __init__(self, num_envs: int = 16, scenario: str | Any = "nominal", params: Params | None = None,
                  backend: str | Any = "c", trajectory: str | Any = "paper", seed: int | None = None,
-                 reward: str = "eq26") -> None:
+                 reward: str = "eq26", reference_action: Any = None) -> None:
+        """``reference_action`` (5 numbers, default 0 = the manual gains): the fixed action of the
+        reference vehicles of ``reward="paired_squared_error"``."""
         if reward not in REWARDS:
             raise ValueError(f"unknown reward {reward!r}; valid: {', '.join(REWARDS)}")
         self.reward_kind = reward
         self.flight = make_flight(params, scenario, trajectory, num_envs, backend)
+        self.reference: BatchedFlight | None = None
+        if reward == "paired_squared_error":
+            f = self.flight
+            self.reference = make_flight(f.params, f.scenario, f.trajectory, num_envs, f.backend)
+            n_ref = np.zeros(layout.N_TUNED) if reference_action is None else np.asarray(reference_action, float)
+            if n_ref.shape != (layout.N_TUNED,) or not np.all(np.abs(n_ref) <= 1.0):
+                raise ValueError(f"reference_action must be {layout.N_TUNED} numbers in [-1, 1], "
+                                 f"got {reference_action!r}")
+            self.reference_gains = self.reference.gains_for_action(np.tile(n_ref, (num_envs, 1)))
         self.num_envs = int(num_envs)
         self.single_observation_space = OBS_SPACE
         self.single_action_space = ACT_SPACE
@@ -82,7 +108,10 @@ class GainTuningVecEnv(VectorEnv):
     def reset(self, *, seed: int | None = None, options: dict | None = None):
         if seed is not None:
             self._seed, self._episode = int(seed), 0
-        res = self.flight.reset(self._seeds())
+        seeds = self._seeds()
+        res = self.flight.reset(seeds)
+        if self.reference is not None:
+            self.reference.reset(seeds)  # same seeds: the same disturbance realisation
         self._episode += 1
         self._needs_reset = False
         self._ep_reward[:] = 0.0
@@ -97,7 +126,8 @@ class GainTuningVecEnv(VectorEnv):
             return obs, zeros, false, false, {}
         actions = np.clip(np.asarray(actions, dtype=float), -1.0, 1.0)
         res = self.flight.agent_step(self.flight.gains_for_action(actions))
-        reward = step_reward(self.reward_kind, res.err_norm, self.flight.backend)
+        ref_err = None if self.reference is None else self.reference.agent_step(self.reference_gains).err_norm
+        reward = step_reward(self.reward_kind, res.err_norm, self.flight.backend, ref_err)
         self._ep_reward += reward
         self._ep_sq_err += res.err_norm**2
         truncated = np.full(self.num_envs, self.flight.done)

@@ -40,3 +40,24 @@ def save_gains(path: str | Path, gains: np.ndarray, comment: str = "") -> None:
     tmp = path.with_name(f".{path.name}.tmp")
     tmp.write_text(text)
     tmp.replace(path)
+
+
+def action_for_gains(gains: np.ndarray, params: Params, source: str = "gains") -> np.ndarray:
+    """The normalised action n of eq (22) that gives ``gains`` (the inverse of the gain law).
+
+    ParamsError when ``gains`` change a gain the agent does not tune (the outer loops, k_P1,z, ...),
+    or put a tuned gain outside the +-a box: no action reaches such gains.
+    """
+    gains = np.asarray(gains, dtype=float).reshape(layout.N_GAINS)
+    manual = params.gains.to_vector()
+    fixed = [i for i in range(layout.N_GAINS) if i not in layout.TUNED_INDEX]
+    changed = [layout.GAINS[i] for i in fixed if not np.isclose(gains[i], manual[i], rtol=1e-9, atol=0.0)]
+    if changed:
+        raise ParamsError(f"{source}: changes gains the agent does not tune ({', '.join(changed)})")
+    tuned = list(layout.TUNED_INDEX)
+    a = params.agent.gain_law_a
+    n = (gains[tuned] / manual[tuned] - 1.0) / a
+    outside = [layout.GAINS[tuned[j]] for j in range(len(tuned)) if abs(n[j]) > 1.0 + 1e-9]
+    if outside:
+        raise ParamsError(f"{source}: {', '.join(outside)} outside the +-{a:g} box of eq (22)")
+    return np.clip(n, -1.0, 1.0)
