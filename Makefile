@@ -36,6 +36,7 @@ bench: $(STAMP)
 	$(PY) bench/sim_throughput.py
 	$(PY) bench/flight_time.py
 	$(PY) bench/train_speed.py
+	$(PY) bench/adaptation_headroom.py
 
 clean:
 	rm -rf build .pytest_cache .ruff_cache

@@ -40,7 +40,9 @@ def main() -> None:
     parser.add_argument("--name", default=None, help="results file name (default train.json)")
     parser.add_argument("--reward", default="eq26", choices=list(REWARDS))
     parser.add_argument("--init-gains", default=None, help="warm start: a gains TOML the actor starts from")
-    parser.add_argument("--eval-seeds", type=int, default=32, help="evaluation flights off nominal")
+    parser.add_argument("--eval-seeds", type=int, default=32, help="evaluation flights off nominal (seeds 0, 1, ...)")
+    parser.add_argument("--select-seeds", type=int, default=None,
+                        help="greedy flights (seeds 10000, ...) choosing best.pt (default 1 nominal, 3 else)")
     args = parser.parse_args()
     params = load_params()
     overrides: dict = {"seed": args.seed}
@@ -51,7 +53,8 @@ def main() -> None:
     baseline, _ = manual_baseline(params, args.scenario, min(cfg.num_envs, 4), cfg.seed, args.reward,
                                   cfg.initial_action)
     t0 = time.perf_counter()
-    eval_seeds = [10_000] if args.scenario == "nominal" else [10_000, 10_001, 10_002]
+    n_select = args.select_seeds or (1 if args.scenario == "nominal" else 3)
+    eval_seeds = [10_000 + i for i in range(n_select)]
     res = train(lambda n: GainTuningVecEnv(num_envs=n, scenario=args.scenario, params=params, reward=args.reward,
                                            reference_action=cfg.initial_action or None),
                 cfg, out,
@@ -68,7 +71,9 @@ def main() -> None:
            "updates": res.updates, "stop_reason": res.stop_reason, "manual_rmse": ev["manual_rmse"],
            "tuned_rmse": ev["tuned_rmse"], "checkpoint": str(agent), "algorithm": cfg.algorithm,
            "reward": args.reward, "init_gains": args.init_gains, "eval_seeds": ev["seeds"],
-           "static_rmse": ev.get("static_rmse"), "static_change_pct": ev.get("static_change_pct")}
+           "static_rmse": ev.get("static_rmse"), "static_change_pct": ev.get("static_change_pct"),
+           "select_seeds": eval_seeds, "config": args.config,
+           "tuned_vs_static_pct": (ev["tuned_rmse"] / ev["static_rmse"] - 1) * 100 if ev.get("static_rmse") else None}
     print({k: row[k] for k in ("wall_s", "env_steps_per_s", "updates_per_s", "change_pct", "static_change_pct",
                                "seed", "stop_reason")})
     name = args.name or ("train.json" if args.scenario == "nominal" else f"train_{args.scenario}.json")

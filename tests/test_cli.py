@@ -115,3 +115,18 @@ def test_evaluate_refuses_a_corrupt_checkpoint(capsys, tmp_path):
     bad.write_bytes(b"not a checkpoint")
     rc, _, err = _run(capsys, ["evaluate", str(bad)])
     assert rc == 2 and "bad.pt" in err
+
+
+def test_train_cli_refuses_init_gains_outside_the_box(tmp_path, capsys):
+    bad = tmp_path / "bad.toml"
+    bad.write_text("[gains]\nkP1_att = 100.0\n")
+    assert main(["train", "--init-gains", str(bad), "--out", str(tmp_path / "run")]) == 2
+    assert "outside the" in capsys.readouterr().err
+    assert not (tmp_path / "run").exists()
+
+
+def test_train_cli_refuses_zero_selection_flights(tmp_path, capsys):
+    with pytest.raises(SystemExit) as exc:
+        main(["train", "--eval-seeds", "0", "--out", str(tmp_path / "run")])
+    assert exc.value.code == 2 and "--eval-seeds must be at least 1" in capsys.readouterr().err
+    assert not (tmp_path / "run").exists()

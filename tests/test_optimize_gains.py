@@ -54,12 +54,3 @@ def test_action_for_gains_inverts_the_gain_law(params, tmp_path):
     with pytest.raises(ParamsError, match="does not tune \\(kP1_z\\)"):
         action_for_gains(untuned, params)
 
-
-def test_train_cli_refuses_init_gains_outside_the_box(tmp_path, capsys):
-    from quadgen.cli import main
-
-    bad = tmp_path / "bad.toml"
-    bad.write_text("[gains]\nkP1_att = 100.0\n")
-    assert main(["train", "--init-gains", str(bad), "--out", str(tmp_path / "run")]) == 2
-    assert "outside the" in capsys.readouterr().err
-    assert not (tmp_path / "run").exists()

@@ -77,6 +77,9 @@ def train_main(argv: Sequence[str]) -> int:
                              "--init-gains (else manual) gains through the same disturbances")
     parser.add_argument("--init-gains", type=Path, default=None,
                         help="warm start: a gains TOML (e.g. from quadgen optimize-gains) the actor starts from")
+    parser.add_argument("--eval-seeds", type=int, default=None,
+                        help="greedy evaluation flights per checkpoint that choose best.pt (default 1 on nominal, "
+                             "3 otherwise; their seeds 10000, 10001, ... are used for nothing else)")
     parser.add_argument("--no-progress", action="store_true")
     parser.add_argument("--json", action="store_true", help="print a JSON summary at the end")
     args = parser.parse_args(argv)
@@ -88,7 +91,10 @@ def train_main(argv: Sequence[str]) -> int:
         overrides["initial_action"] = action_for_gains(load_gains(args.init_gains, params), params,
                                                        str(args.init_gains)).tolist()
     cfg = load_train_config(args.config, overrides)
-    get_scenario(args.scenario)
+    scenario = get_scenario(args.scenario)
+    n_eval = args.eval_seeds if args.eval_seeds is not None else (1 if scenario.is_nominal else 3)
+    if n_eval < 1:
+        parser.error("--eval-seeds must be at least 1")
     if args.device and args.device.startswith("cuda"):
         import torch
 
@@ -104,7 +110,7 @@ def train_main(argv: Sequence[str]) -> int:
         return GainTuningVecEnv(num_envs=n, scenario=args.scenario, params=params, backend="c", reward=args.reward,
                                 reference_action=cfg.initial_action or None)
 
-    eval_seeds = [10_000] if get_scenario(args.scenario).is_nominal else [10_000, 10_001, 10_002]
+    eval_seeds = [10_000 + i for i in range(n_eval)]
     res = train(factory, cfg, args.out, baseline_reward=baseline, resume=args.resume,
                 progress=not args.no_progress, evaluator=greedy_evaluator(params, args.scenario, eval_seeds))
     summary = {"stop_reason": res.stop_reason, "episodes": res.episodes, "env_steps": res.env_steps,
