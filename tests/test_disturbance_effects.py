@@ -68,7 +68,7 @@ def test_gps_bias_shifts_the_flown_path_by_the_bias(params):
     scen = get_scenario("gps_bias").replace(gps_walk=(0.0, 0.0, 0.0))
     flight = make_flight(params, scen, _hover(20.0), 1, "c")
     log = fly(flight, [5])
-    bias = flight.disturbance._gps.bias[0].copy()
+    bias = flight.disturbance.gps_bias[0]
     assert np.linalg.norm(bias) > 0.1
     err = log.x[-1, 0, 0:3] - log.ref[-1, 0, 0:3]  # the controller steers the *measured* position to ref
     np.testing.assert_allclose(err, -bias, atol=0.03)

@@ -452,6 +452,13 @@ class DisturbanceProcess:
         return self._mean_wind.copy()
 
     @property
+    def gps_bias(self) -> np.ndarray:
+        """Constant GPS bias of each vehicle this episode (N, 3), NED, m (a copy; zeros without GPS error)."""
+        if self._constant or not self.scenario.gps:
+            return np.zeros((self.num_envs, 3))
+        return self._gps.bias.copy()
+
+    @property
     def lag(self) -> np.ndarray:
         """Motor-lag factor (N, 1) of this episode (read-only)."""
         return self._lag_ro
