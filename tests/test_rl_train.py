@@ -308,3 +308,12 @@ def test_training_flushes_subnormals_and_restores_the_default(tmp_path: Path) ->
           evaluator=evaluator)
     assert flushed and all(flushed)
     assert float((tiny * 1.0).item()) != 0.0  # torch's default again after training
+
+
+def test_initial_action_must_match_the_environment(tmp_path: Path) -> None:
+    from quadgen.rl import ConfigError
+
+    with pytest.raises(ConfigError, match="'initial_action' has 3 entries; the environment's actions have 5"):
+        train(ToyTrackingVecEnv, small_cfg(max_episodes=2, initial_action=[0.1, 0.2, 0.3]), tmp_path,
+              progress=False)
+    assert not (tmp_path / LAST).exists()

@@ -58,6 +58,7 @@ from quadgen.rl.checkpoint import (
 )
 from quadgen.rl.config import (
     RESUMABLE_FIELDS,
+    ConfigError,
     TrainConfig,
     config_differences,
     config_from_dict,
@@ -330,6 +331,9 @@ def train(
     obs = np.asarray(obs)
     n_envs, obs_dim = obs.shape
     act_dim = _act_dim(env)
+    if cfg.initial_action and len(cfg.initial_action) != act_dim:
+        raise ConfigError(f"'initial_action' has {len(cfg.initial_action)} entries; the environment's actions "
+                          f"have {act_dim}")
     obs_mean, obs_scale = _obs_scaling(cfg, env, obs_dim)
     agent = DDPGAgent(cfg, obs_mean, obs_scale, act_dim)
     buffer = ReplayBuffer(cfg.buffer_size, obs_dim, act_dim)
