@@ -26,9 +26,14 @@ from quadgen.model import load_params  # noqa: E402
 from quadgen.rl.config import load_train_config  # noqa: E402
 from quadgen.rl.evaluate import evaluate, shipped  # noqa: E402
 from quadgen.rl.train import train  # noqa: E402
-from quadgen.rl.train_cli import greedy_evaluator, manual_baseline  # noqa: E402
-from quadgen.sim.env import REWARDS, GainTuningVecEnv  # noqa: E402
-from quadgen.sim.gains_file import action_for_gains, load_gains  # noqa: E402
+from quadgen.rl.train_cli import (  # noqa: E402
+    env_factory,
+    greedy_evaluator,
+    manual_baseline,
+    selection_seeds,
+    warm_start_action,
+)
+from quadgen.sim.env import REWARDS  # noqa: E402
 
 
 def main() -> None:
@@ -47,17 +52,14 @@ def main() -> None:
     params = load_params()
     overrides: dict = {"seed": args.seed}
     if args.init_gains:
-        overrides["initial_action"] = action_for_gains(load_gains(args.init_gains, params), params).tolist()
+        overrides["initial_action"] = warm_start_action(args.init_gains, params)
     cfg = load_train_config(args.config, overrides)
     out = args.out or Path(tempfile.mkdtemp(prefix="quadgen-train-"))
     baseline, _ = manual_baseline(params, args.scenario, min(cfg.num_envs, 4), cfg.seed, args.reward,
                                   cfg.initial_action)
     t0 = time.perf_counter()
-    n_select = args.select_seeds or (1 if args.scenario == "nominal" else 3)
-    eval_seeds = [10_000 + i for i in range(n_select)]
-    res = train(lambda n: GainTuningVecEnv(num_envs=n, scenario=args.scenario, params=params, reward=args.reward,
-                                           reference_action=cfg.initial_action or None),
-                cfg, out,
+    eval_seeds = selection_seeds(args.scenario, args.select_seeds)
+    res = train(env_factory(params, args.scenario, args.reward, cfg), cfg, out,
                 baseline_reward=baseline, progress=False,
                 evaluator=greedy_evaluator(params, args.scenario, eval_seeds))
     wall = time.perf_counter() - t0

@@ -11,6 +11,35 @@ from pathlib import Path
 import numpy as np
 
 
+def warm_start_action(path: str | Path, params) -> list[float]:
+    """``initial_action`` of a warm start at the gains file ``path`` (inverse of eq 22; ParamsError if unreachable)."""
+    from quadgen.sim.gains_file import action_for_gains, load_gains
+
+    return action_for_gains(load_gains(path, params), params, str(path)).tolist()
+
+
+def selection_seeds(scenario, count: int | None = None) -> list[int]:
+    """Seeds of the greedy flights that choose best.pt: ``count`` of them (default 1 nominal, 3 otherwise)."""
+    from quadgen.sim.scenarios import get_scenario
+
+    scen = get_scenario(scenario) if isinstance(scenario, str) else scenario
+    n = count if count is not None else (1 if scen.is_nominal else 3)
+    if n < 1:
+        raise ValueError("at least one selection flight is needed")
+    return [10_000 + i for i in range(n)]
+
+
+def env_factory(params, scenario: str, reward: str, cfg):
+    """``n -> GainTuningVecEnv`` on the C backend; the paired reward's reference is the warm start (else manual)."""
+    from quadgen.sim.env import GainTuningVecEnv
+
+    def factory(n: int) -> GainTuningVecEnv:
+        return GainTuningVecEnv(num_envs=n, scenario=scenario, params=params, backend="c", reward=reward,
+                                reference_action=cfg.initial_action or None)
+
+    return factory
+
+
 def manual_baseline(params, scenario: str, num_envs: int, seed: int, reward: str = "eq26",
                     reference_action: Sequence[float] | None = None) -> tuple[float, float]:
     """Mean episode reward (of the env's ``reward``) and RMSE of the manual gains over seeded flights.
@@ -18,6 +47,7 @@ def manual_baseline(params, scenario: str, num_envs: int, seed: int, reward: str
     ``reference_action``: the reference vehicles' fixed action of the paired reward (default 0, manual).
     """
     from quadgen.analysis.metrics import rmse
+    from quadgen.model import layout
     from quadgen.sim.env import make_flight, step_reward
     from quadgen.sim.runner import fly
 
@@ -26,8 +56,8 @@ def manual_baseline(params, scenario: str, num_envs: int, seed: int, reward: str
     log = fly(flight, seeds, gains=params.gains.to_vector())
     ref_err = [None] * len(log.agent_err)
     if reward == "paired_squared_error":
-        n_ref = np.zeros(5) if not reference_action else np.asarray(reference_action, dtype=float)
-        ref_err = list(fly(flight, seeds, policy=lambda obs: np.tile(n_ref, (len(obs), 1))).agent_err)
+        n_ref = np.zeros(layout.N_TUNED) if not reference_action else np.asarray(reference_action, dtype=float)
+        ref_err = list(fly(flight, seeds, gains=flight.gains_for_action(np.tile(n_ref, (num_envs, 1)))).agent_err)
     rewards = np.array([step_reward(reward, e, flight.backend, r)
                         for e, r in zip(log.agent_err, ref_err, strict=True)])  # (T, N)
     return float(np.mean(rewards.sum(axis=0))), float(np.mean(rmse(log.agent_err.T)))
@@ -60,7 +90,7 @@ def train_main(argv: Sequence[str]) -> int:
     from quadgen.model.params import load_params
     from quadgen.rl.config import load_train_config
     from quadgen.rl.train import train
-    from quadgen.sim.env import REWARDS, GainTuningVecEnv
+    from quadgen.sim.env import REWARDS
     from quadgen.sim.scenarios import get_scenario
 
     parser = argparse.ArgumentParser(prog="quadgen train", description="Train the gain-tuning agent.")
@@ -86,15 +116,11 @@ def train_main(argv: Sequence[str]) -> int:
     overrides = {k: v for k, v in (("seed", args.seed), ("device", args.device)) if v is not None}
     params = load_params(args.params)
     if args.init_gains is not None:
-        from quadgen.sim.gains_file import action_for_gains, load_gains
-
-        overrides["initial_action"] = action_for_gains(load_gains(args.init_gains, params), params,
-                                                       str(args.init_gains)).tolist()
+        overrides["initial_action"] = warm_start_action(args.init_gains, params)
     cfg = load_train_config(args.config, overrides)
-    scenario = get_scenario(args.scenario)
-    n_eval = args.eval_seeds if args.eval_seeds is not None else (1 if scenario.is_nominal else 3)
-    if n_eval < 1:
+    if args.eval_seeds is not None and args.eval_seeds < 1:
         parser.error("--eval-seeds must be at least 1")
+    eval_seeds = selection_seeds(get_scenario(args.scenario), args.eval_seeds)
     if args.device and args.device.startswith("cuda"):
         import torch
 
@@ -106,13 +132,9 @@ def train_main(argv: Sequence[str]) -> int:
         print(f"manual-gain baseline on '{args.scenario}': episode reward {baseline:.0f}, "
               f"RMSE {manual_rmse * 1e3:.3f} e-3 rad", file=sys.stderr)
 
-    def factory(n: int) -> GainTuningVecEnv:
-        return GainTuningVecEnv(num_envs=n, scenario=args.scenario, params=params, backend="c", reward=args.reward,
-                                reference_action=cfg.initial_action or None)
-
-    eval_seeds = [10_000 + i for i in range(n_eval)]
-    res = train(factory, cfg, args.out, baseline_reward=baseline, resume=args.resume,
-                progress=not args.no_progress, evaluator=greedy_evaluator(params, args.scenario, eval_seeds))
+    res = train(env_factory(params, args.scenario, args.reward, cfg), cfg, args.out, baseline_reward=baseline,
+                resume=args.resume, progress=not args.no_progress,
+                evaluator=greedy_evaluator(params, args.scenario, eval_seeds))
     summary = {"stop_reason": res.stop_reason, "episodes": res.episodes, "env_steps": res.env_steps,
                "updates": res.updates, "wall_s": res.wall_s, "mean_reward": res.mean_reward,
                "baseline_reward": baseline, "manual_rmse": manual_rmse,
