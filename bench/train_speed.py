@@ -71,7 +71,7 @@ def main() -> None:
            "updates_per_s": res.updates / res.wall_s, "change_pct": ev["change_pct"], "seed": args.seed,
            "scenario": args.scenario, "episodes": res.episodes, "env_steps": res.env_steps,
            "updates": res.updates, "stop_reason": res.stop_reason, "manual_rmse": ev["manual_rmse"],
-           "tuned_rmse": ev["tuned_rmse"], "checkpoint": str(agent), "algorithm": cfg.algorithm,
+           "tuned_rmse": ev["tuned_rmse"], "checkpoint": agent.name, "algorithm": cfg.algorithm,
            "reward": args.reward, "init_gains": args.init_gains, "eval_seeds": ev["seeds"],
            "static_rmse": ev.get("static_rmse"), "static_change_pct": ev.get("static_change_pct"),
            "select_seeds": eval_seeds, "config": args.config,

@@ -64,14 +64,33 @@ def test_steady_wind_leans_into_it_and_drifts_downwind_uncorrected(params):
     assert drift @ wind[:2] / np.linalg.norm(wind[:2]) > 5.0  # metres downwind after 10 s
 
 
-def test_gps_bias_shifts_the_flown_path_by_the_bias(params):
-    scen = get_scenario("gps_bias").replace(gps_walk=(0.0, 0.0, 0.0))
+def test_gps_bias_with_a_true_origin_shifts_the_flown_path_by_the_bias(params):
+    scen = get_scenario("gps_bias").replace(gps_walk=(0.0, 0.0, 0.0), gps_origin_at_arming=False)
     flight = make_flight(params, scen, _hover(20.0), 1, "c")
     log = fly(flight, [5])
     bias = flight.disturbance.gps_bias[0]
     assert np.linalg.norm(bias) > 0.1
     err = log.x[-1, 0, 0:3] - log.ref[-1, 0, 0:3]  # the controller steers the *measured* position to ref
     np.testing.assert_allclose(err, -bias, atol=0.03)
+    # ... and on the ground at arming it already sees a position error of the size of the bias,
+    # so it asks for a tilt that the vehicle, sitting level, cannot follow.
+    assert log.err_norm[1, 0] > 0.1
+
+
+def test_gps_origin_at_arming_cancels_the_constant_bias(params):
+    """PX4 sets the local origin at the estimated position on arming: the same seed (same bias
+    drawn) flies exactly as without GPS error once the walk is off."""
+    scen = get_scenario("gps_bias").replace(gps_walk=(0.0, 0.0, 0.0))
+    assert scen.gps_origin_at_arming
+    flight = make_flight(params, scen, _hover(20.0), 1, "c")
+    log = fly(flight, [5])
+    assert np.linalg.norm(flight.disturbance.gps_bias[0]) > 0.1
+    clean = fly(make_flight(params, "nominal", _hover(20.0), 1, "c"), [5])
+    np.testing.assert_allclose(log.x, clean.x, atol=1e-12)
+    # with the walk on, the error is the drift since arming: small at first, growing with time
+    walk = fly(make_flight(params, "gps_bias", _hover(20.0), 1, "c"), [5])
+    drift = np.linalg.norm(walk.x[:, 0, 0:3] - walk.ref[:, 0, 0:3], axis=1)
+    assert drift[1] < 0.02 and drift[-1] > 0.05
 
 
 def test_sensor_noise_raises_the_error_rmse(params):

@@ -129,8 +129,14 @@ def test_gps_bias_and_random_walk():
     np.testing.assert_allclose(gps.bias.std(axis=0), [1.0, 1.0, 0.3], rtol=0.05)
     bias = gps.bias.copy()
     err = gps.run(rng.standard_normal((k, n, 3)))
-    walk = err[-1] - bias
+    walk = err[-1]  # the origin is set at arming: the controller sees the walk only
     np.testing.assert_allclose(walk.std(axis=0), np.array([0.05, 0.05, 0.03]) * math.sqrt(k * DT), rtol=0.05)
+    # with the origin in true coordinates the same draws give walk + bias
+    true_origin = dist.GpsError(n, DT, bias_std_m=(1.0, 1.0, 0.3), walk_m_sqrt_s=(0.05, 0.05, 0.03),
+                                origin_at_arming=False)
+    rng = np.random.default_rng(11)
+    true_origin.reset(rng.standard_normal((n, 3)))
+    np.testing.assert_allclose(true_origin.run(rng.standard_normal((k, n, 3)))[-1], walk + bias, atol=1e-12)
 
 
 def test_motor_lag_and_sensor_std():

@@ -317,3 +317,18 @@ def test_initial_action_must_match_the_environment(tmp_path: Path) -> None:
         train(ToyTrackingVecEnv, small_cfg(max_episodes=2, initial_action=[0.1, 0.2, 0.3]), tmp_path,
               progress=False)
     assert not (tmp_path / LAST).exists()
+
+
+def test_episode_rows_reach_the_disk_before_the_next_checkpoint(tmp_path: Path) -> None:
+    """The CSV is line-buffered: a row is on disk as soon as its episode ends (no checkpoint here
+    until the end), so ``tail -f`` shows progress and a crash loses no finished episode's row."""
+    seen: list[int] = []
+
+    class Watching(ToyTrackingVecEnv):
+        def step(self, actions):
+            path = tmp_path / "episodes.csv"
+            seen.append(len(read_rows(tmp_path)) if path.exists() else 0)
+            return super().step(actions)
+
+    train(Watching, small_cfg(max_episodes=6, checkpoint_every=0), tmp_path, progress=False)
+    assert max(seen) >= 4  # rows of earlier episodes were readable while training still ran

@@ -211,7 +211,9 @@ class _Logs:
                 w.writeheader()
                 w.writerows(rows)
         new = not path.exists()
-        self._file = open(path, "a", newline="")  # noqa: SIM115 (closed by close())
+        # Line-buffered: each episode's row is on disk at once (``tail -f`` shows progress, a crash
+        # between checkpoints loses no row), not only at the next checkpoint.
+        self._file = open(path, "a", newline="", buffering=1)  # noqa: SIM115 (closed by close())
         self._csv = csv.writer(self._file)
         if new:
             self._csv.writerow(CSV_COLUMNS)

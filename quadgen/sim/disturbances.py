@@ -425,15 +425,22 @@ class GpsError:
     """GPS position error per vehicle: a constant bias plus a random walk (NED, m).
 
     The bias is ``bias_std * xi`` drawn at each reset (the offset between the GNSS-based estimate
-    and the truth that the paper blames for its outdoor error); the walk starts at zero and grows by
-    ``walk * sqrt(dt) * xi`` each controller step.  Added to the position part of the measurement
-    noise only (nothing to velocity).
+    and the truth); the walk starts at zero and grows by ``walk * sqrt(dt) * xi`` each controller
+    step.  Added to the position part of the measurement noise only (nothing to velocity).
+
+    ``origin_at_arming`` (the default) is what PX4 does: EKF2 sets the local origin, and the
+    take-off setpoint, at the *estimated* position when the vehicle arms, so a constant bias shifts
+    the whole flight in true coordinates but cancels in every tracking error; the controller sees
+    only the drift since arming (the walk), and :meth:`run` returns that.  Without it the bias is
+    added too: a take-off setpoint fixed in true coordinates, which the vehicle sees at arming as a
+    position error of the size of the bias (on the ground it then asks for a saturated tilt).
     """
 
     def __init__(self, num_envs: int, dt: float, bias_std_m: Sequence[float] = GPS_BIAS_STD_M,
-                 walk_m_sqrt_s: Sequence[float] = GPS_WALK_M_SQRT_S) -> None:
+                 walk_m_sqrt_s: Sequence[float] = GPS_WALK_M_SQRT_S, origin_at_arming: bool = True) -> None:
         self.num_envs = int(num_envs)
         self.dt = float(dt)
+        self.origin_at_arming = bool(origin_at_arming)
         self.bias_std = np.asarray(bias_std_m, dtype=float).reshape(3)
         self.walk = np.asarray(walk_m_sqrt_s, dtype=float).reshape(3)
         if np.any(self.bias_std < 0) or np.any(self.walk < 0):
@@ -449,12 +456,14 @@ class GpsError:
         self.position = np.zeros((self.num_envs, 3))
 
     def run(self, xi: np.ndarray) -> np.ndarray:
-        """Advance K steps from (K, N, 3) standard normals; returns the error (K, N, 3) after each."""
+        """Advance K steps from (K, N, 3) standard normals; returns the error (K, N, 3) the controller
+        sees after each (the walk, plus the bias unless ``origin_at_arming``)."""
         inc = xi * ((self.walk * math.sqrt(self.dt))[None, :] * self.scale[:, None])
         walk = np.cumsum(inc, axis=0)
         walk += self.position
         self.position = walk[-1].copy()
-        walk += self.bias
+        if not self.origin_at_arming:
+            walk += self.bias
         return walk
 
 

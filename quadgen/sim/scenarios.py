@@ -10,7 +10,8 @@ their sources: :mod:`quadgen.sim.disturbances`).  Named scenarios (:func:`get_sc
   (the plant feels the wind through it).
 - ``sensor_noise``: coloured (Gauss-Markov, 0.5 s) position and velocity estimate errors, white
   attitude and body-rate noise.
-- ``gps_bias``: GPS constant bias and random walk on position.
+- ``gps_bias``: GPS constant bias and random walk on position; with the local origin set at arming
+  (``gps_origin_at_arming``, the default, as PX4 does) the bias cancels and the walk remains.
 - ``motor_lag``: first-order motor lag, tau = 25 ms.
 - ``outdoor``: all of the above (the paper's outdoor flight).
 
@@ -116,6 +117,9 @@ class ScenarioConfig:
     gps: bool = False
     gps_bias_std: Vec3 = dist.GPS_BIAS_STD_M
     gps_walk: Vec3 = dist.GPS_WALK_M_SQRT_S
+    # PX4 sets the local origin at the estimated position on arming: the constant bias cancels
+    # (dist.GpsError); false puts the take-off setpoint in true coordinates, off by the bias.
+    gps_origin_at_arming: bool = True
     # Motor lag and a constant external force on the airframe.
     motor_lag: bool = False
     motor_tau: float = dist.MOTOR_TAU_S
@@ -219,7 +223,8 @@ SCENARIOS: Final[dict[str, ScenarioConfig]] = {
         description="white noise on position, velocity, attitude and body rates",
     ),
     "gps_bias": ScenarioConfig(
-        name="gps_bias", gps=True, description="GPS constant bias and random walk on position",
+        name="gps_bias", gps=True,
+        description="GPS bias and random walk on position (origin set at arming: the walk remains)",
     ),
     "motor_lag": ScenarioConfig(
         name="motor_lag", motor_lag=True, description="first-order motor lag, tau = 25 ms",
@@ -354,7 +359,7 @@ class DisturbanceProcess:
             self._noise_ro = _readonly(self._noise_block)
             self._offsets = np.arange(k) * self.dt
             self._dryden = dist.DrydenTurbulence(n, self.dt, cfg.min_airspeed, cfg.min_altitude)
-            self._gps = dist.GpsError(n, self.dt, cfg.gps_bias_std, cfg.gps_walk)
+            self._gps = dist.GpsError(n, self.dt, cfg.gps_bias_std, cfg.gps_walk, cfg.gps_origin_at_arming)
             self._gusts = dist.GustField(cfg.gusts if cfg.gust else (), n)
             # Chunk of per-step draws: many blocks for few vehicles, at most ~32k vehicle-steps.
             blocks = max(1, min(50, 32768 // (n * k)))
@@ -453,7 +458,10 @@ class DisturbanceProcess:
 
     @property
     def gps_bias(self) -> np.ndarray:
-        """Constant GPS bias of each vehicle this episode (N, 3), NED, m (a copy; zeros without GPS error)."""
+        """Constant GPS bias of each vehicle this episode (N, 3), NED, m (a copy; zeros without GPS error).
+
+        With ``gps_origin_at_arming`` it shifts the flight in true coordinates only and the
+        controller never sees it."""
         if self._constant or not self.scenario.gps:
             return np.zeros((self.num_envs, 3))
         return self._gps.bias.copy()
