@@ -35,6 +35,7 @@ test: $(STAMP) toolchain
 bench: $(STAMP)
 	$(PY) bench/sim_throughput.py
 	$(PY) bench/flight_time.py
+	$(PY) bench/scenarios.py
 	$(PY) bench/train_speed.py
 	$(PY) bench/adaptation_headroom.py
 
