@@ -12,7 +12,9 @@ RESULTS_DIR = Path(__file__).resolve().parent / "results"
 
 
 def write_json(name: str, data: Any) -> Path:
-    """Write ``bench/results/<name>`` atomically (temporary file, then rename)."""
+    """Write ``bench/results/<name>`` atomically (temporary file, then rename); ``name`` is a file name."""
+    if Path(name).name != name or name in ("", ".", ".."):
+        raise ValueError(f"results name must be a plain file name in bench/results, got {name!r}")
     RESULTS_DIR.mkdir(parents=True, exist_ok=True)
     path = RESULTS_DIR / name
     fd, tmp = tempfile.mkstemp(prefix=f".{name}.", suffix=".tmp", dir=RESULTS_DIR)

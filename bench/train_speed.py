@@ -49,6 +49,8 @@ def main() -> None:
     parser.add_argument("--select-seeds", type=int, default=None,
                         help="greedy flights (seeds 10000, ...) choosing best.pt (default 1 nominal, 3 else)")
     args = parser.parse_args()
+    if args.name is not None and Path(args.name).name != args.name:
+        parser.error(f"--name must be a file name (it is written to bench/results/), got {args.name!r}")
     params = load_params()
     overrides: dict = {"seed": args.seed}
     if args.init_gains:

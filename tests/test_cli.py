@@ -130,3 +130,25 @@ def test_train_cli_refuses_zero_selection_flights(tmp_path, capsys):
         main(["train", "--eval-seeds", "0", "--out", str(tmp_path / "run")])
     assert exc.value.code == 2 and "--eval-seeds must be at least 1" in capsys.readouterr().err
     assert not (tmp_path / "run").exists()
+
+
+def test_evaluate_compares_rl_with_the_static_optimum(capsys, tmp_path):
+    """With static gains, the JSON and the table also give the RL change against the static optimum."""
+    from quadgen.rl.checkpoint import save_checkpoint
+    from quadgen.rl.config import load_train_config
+    from quadgen.rl.networks import Actor
+
+    traj = tmp_path / "hop.csv"
+    traj.write_text("t,x,y,z,yaw\n0,0,0,0,0\n1,0,0,-1,0\n2,1,0,-1,0\n")
+    actor = Actor(np.zeros(12), np.ones(12))
+    full = tmp_path / "full.pt"
+    save_checkpoint(full, {"agent": {"actor": actor.state_dict()}, "config": load_train_config().to_dict(),
+                           "act_dim": 5})
+    policy = save_policy(full, tmp_path / "policy.pt")
+    rc, out, _ = _run(capsys, ["evaluate", str(policy), "--trajectory", str(traj), "--json"])
+    assert rc == 0
+    data = json.loads(out)
+    assert data["tuned_vs_static_pct"] == pytest.approx((data["tuned_rmse"] / data["static_rmse"] - 1) * 100)
+    rc, out, _ = _run(capsys, ["evaluate", str(policy), "--trajectory", str(traj)])
+    assert rc == 0 and "RL fine-tuned vs static optimum:" in out
+

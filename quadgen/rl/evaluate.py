@@ -67,6 +67,7 @@ def evaluate(checkpoint: Path, scenario: str = "nominal", trajectory: str = "pap
     if "static_rmse" in out:
         out["static_change_pct"] = _change_pct(out["static_rmse"], out["manual_rmse"])
         out["static_gains"] = str(static_gains)
+        out["tuned_vs_static_pct"] = _change_pct(out["tuned_rmse"], out["static_rmse"])
     out["_logs"] = logs
     return out
 
@@ -94,6 +95,8 @@ def format_table(res: dict) -> str:
     lines = [f"RMSE of ||e_eta|| over the flight, scenario '{res['scenario']}' (seeds {res['seeds']})",
              f"  {'gains':16s} {'RMSE (rad)':>12s} {'change':>9s}"]
     lines += [f"  {name:16s} {value:12.5e} {pct:+8.1f} %" for name, value, pct in rows]
+    if "tuned_vs_static_pct" in res:
+        lines.append(f"  RL fine-tuned vs static optimum: {res['tuned_vs_static_pct']:+.2f} %")
     lines.append("  (paper, simulation: 12.75e-3 manual vs 11.17e-3 tuned, -12.4 %)")
     return "\n".join(lines)
 
