@@ -96,6 +96,7 @@ RATE_NOISE_RPS: Final[tuple[float, float, float]] = (0.015, 0.015, 0.015)
 #: Standard deviation of the constant GPS position bias drawn per vehicle and episode (m, NED):
 #: 1 m horizontal (the offset the paper reports outdoors, the order of a u-blox M8N CEP of 2.5 m
 #: after the local origin is set), 0.3 m vertical (PX4 uses the barometer as height reference).
+#: With the origin set at arming (:class:`GpsError`, the default) it cancels in the tracking errors.
 GPS_BIAS_STD_M: Final[tuple[float, float, float]] = (1.0, 1.0, 0.3)
 #: GPS random walk (m / sqrt(s), NED): 0.05 m/sqrt(s) horizontal, about 0.34 m of drift over a 45 s
 #: flight; 0.03 m/sqrt(s) vertical.
