@@ -31,16 +31,20 @@ from _results import write_json  # noqa: E402
 from quadgen.analysis.metrics import rmse  # noqa: E402
 from quadgen.model import load_params  # noqa: E402
 from quadgen.sim.env import make_flight  # noqa: E402
-from quadgen.sim.runner import fly  # noqa: E402
+from quadgen.sim.runner import FlightLog, fly  # noqa: E402
 from quadgen.sim.scenarios import ScenarioConfig, get_scenario, scenario_names  # noqa: E402
 
 #: Effects of ``outdoor`` that can be switched off on their own (drag carries the wind).
 ABLATED = ("gyro", "mean_wind", "turbulence", "gust", "sensor_noise", "gps", "motor_lag")
 
 
-def row(params, scenario: ScenarioConfig, seeds: list[int]) -> dict:
-    """Manual-gain figures of one scenario over the seeds."""
-    log = fly(make_flight(params, scenario, "paper", len(seeds), "c"), seeds)
+def fly_manual(params, scenario: ScenarioConfig, seeds: list[int]) -> FlightLog:
+    """One manual-gain flight of the paper's task per seed, batched."""
+    return fly(make_flight(params, scenario, "paper", len(seeds), "c"), seeds)
+
+
+def row(log: FlightLog) -> dict:
+    """Manual-gain figures of one scenario over the seeds of ``log``."""
     per_seed = np.atleast_1d(rmse(log.agent_err.T))
     return {"rmse_mean": float(per_seed.mean()), "rmse_min": float(per_seed.min()),
             "rmse_max": float(per_seed.max()), "max_err": float(log.agent_err.max()),
@@ -53,10 +57,9 @@ SPIKE_RAD = 0.3
 LOW_THRUST = 0.5
 
 
-def error_anatomy(params, scenario: ScenarioConfig, seeds: list[int]) -> dict:
+def error_anatomy(params, log: FlightLog) -> dict:
     """Where the squared error of a manual flight sits: in spikes, and at dips of the thrust command
     (eq (10) divides the horizontal command by the thrust, so a dip inflates the tilt references)."""
-    log = fly(make_flight(params, scenario, "paper", len(seeds), "c"), seeds)
     e2 = log.agent_err ** 2
     spike = log.agent_err > SPIKE_RAD
     low = log.thrust.sum(axis=-1) < LOW_THRUST * params.vehicle.m * params.vehicle.g
@@ -76,9 +79,11 @@ def main() -> None:
     seeds = list(range(args.seeds))
 
     print(f"manual gains, {args.seeds} seeds:  RMSE ||e_eta|| 1e-3 rad (mean, range) | max rad | saturated")
-    named = {}
+    named, outdoor_log = {}, None
     for name in scenario_names():
-        r = named[name] = row(params, get_scenario(name), seeds)
+        log = fly_manual(params, get_scenario(name), seeds)
+        outdoor_log = log if name == "outdoor" else outdoor_log
+        r = named[name] = row(log)
         print(f"  {name:14s} {1e3 * r['rmse_mean']:7.2f}  {1e3 * r['rmse_min']:7.2f} - {1e3 * r['rmse_max']:7.2f}"
               f" | {r['max_err']:.3f} | {r['saturated_pct']:.1f} %")
 
@@ -96,12 +101,11 @@ def main() -> None:
     print(f"\nablation of outdoor (RMSE {1e3 * base:.1f}e-3 rad):")
     ablation = {}
     for label, scen in variants.items():
-        r = ablation[label] = row(params, scen, seeds)
+        r = ablation[label] = row(fly_manual(params, scen, seeds))
         r["change_vs_outdoor_pct"] = 100.0 * (r["rmse_mean"] / base - 1.0)
         print(f"  {label:44s} {1e3 * r['rmse_mean']:7.2f}  ({r['change_vs_outdoor_pct']:+6.1f} %)"
               f" | saturated {r['saturated_pct']:.1f} %")
-    anatomy = error_anatomy(params, outdoor, seeds)
-    a = anatomy
+    a = anatomy = error_anatomy(params, outdoor_log)
     print(f"\noutdoor: the {a['spike_samples_pct']:.1f} % of agent samples with ||e_eta|| > {SPIKE_RAD} rad carry "
           f"{a['spike_share_pct']:.1f} % of the squared error; the {a['low_thrust_samples_pct']:.1f} % with a "
           f"total thrust command below {LOW_THRUST} m g carry {a['low_thrust_share_pct']:.1f} %")

@@ -20,7 +20,7 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
-from _results import write_json  # noqa: E402
+from _results import check_name, write_json  # noqa: E402
 
 from quadgen.model import load_params  # noqa: E402
 from quadgen.rl.config import load_train_config  # noqa: E402
@@ -49,8 +49,11 @@ def main() -> None:
     parser.add_argument("--select-seeds", type=int, default=None,
                         help="greedy flights (seeds 10000, ...) choosing best.pt (default 1 nominal, 3 else)")
     args = parser.parse_args()
-    if args.name is not None and Path(args.name).name != args.name:
-        parser.error(f"--name must be a file name (it is written to bench/results/), got {args.name!r}")
+    if args.name is not None:
+        try:
+            check_name(args.name)  # before ten minutes of training, not after
+        except ValueError as exc:
+            parser.error(f"--name: {exc}")
     params = load_params()
     overrides: dict = {"seed": args.seed}
     if args.init_gains:
@@ -77,7 +80,7 @@ def main() -> None:
            "reward": args.reward, "init_gains": args.init_gains, "eval_seeds": ev["seeds"],
            "static_rmse": ev.get("static_rmse"), "static_change_pct": ev.get("static_change_pct"),
            "select_seeds": eval_seeds, "config": args.config,
-           "tuned_vs_static_pct": (ev["tuned_rmse"] / ev["static_rmse"] - 1) * 100 if ev.get("static_rmse") else None}
+           "tuned_vs_static_pct": ev.get("tuned_vs_static_pct")}
     print({k: row[k] for k in ("wall_s", "env_steps_per_s", "updates_per_s", "change_pct", "static_change_pct",
                                "seed", "stop_reason")})
     name = args.name or ("train.json" if args.scenario == "nominal" else f"train_{args.scenario}.json")

@@ -89,9 +89,8 @@ def test_bad_gains_file_names_the_field(capsys, tmp_path):
     assert rc == 2 and "gains.kP2_att" in err
 
 
-def test_evaluate_json_keys(capsys, tmp_path):
-    traj = tmp_path / "dash.csv"
-    traj.write_text("t,x,y,z,yaw\n0,0,0,0,0\n1,0,0,-1,0\n3,2,1,-1,0\n4,2,1,-1,0\n")
+def _untrained_policy(tmp_path):
+    """A policy-only checkpoint of a freshly initialised actor (actions near 0, the manual gains)."""
     from quadgen.rl.checkpoint import save_checkpoint
     from quadgen.rl.config import load_train_config
     from quadgen.rl.networks import Actor
@@ -100,7 +99,13 @@ def test_evaluate_json_keys(capsys, tmp_path):
     full = tmp_path / "full.pt"
     save_checkpoint(full, {"agent": {"actor": actor.state_dict()}, "config": load_train_config().to_dict(),
                            "act_dim": 5})
-    policy = save_policy(full, tmp_path / "policy.pt")
+    return save_policy(full, tmp_path / "policy.pt")
+
+
+def test_evaluate_json_keys(capsys, tmp_path):
+    traj = tmp_path / "dash.csv"
+    traj.write_text("t,x,y,z,yaw\n0,0,0,0,0\n1,0,0,-1,0\n3,2,1,-1,0\n4,2,1,-1,0\n")
+    policy = _untrained_policy(tmp_path)
     rc, out, _ = _run(capsys, ["evaluate", str(policy), "--trajectory", str(traj), "--json",
                                "--static", "none"])
     assert rc == 0
@@ -134,17 +139,9 @@ def test_train_cli_refuses_zero_selection_flights(tmp_path, capsys):
 
 def test_evaluate_compares_rl_with_the_static_optimum(capsys, tmp_path):
     """With static gains, the JSON and the table also give the RL change against the static optimum."""
-    from quadgen.rl.checkpoint import save_checkpoint
-    from quadgen.rl.config import load_train_config
-    from quadgen.rl.networks import Actor
-
     traj = tmp_path / "hop.csv"
     traj.write_text("t,x,y,z,yaw\n0,0,0,0,0\n1,0,0,-1,0\n2,1,0,-1,0\n")
-    actor = Actor(np.zeros(12), np.ones(12))
-    full = tmp_path / "full.pt"
-    save_checkpoint(full, {"agent": {"actor": actor.state_dict()}, "config": load_train_config().to_dict(),
-                           "act_dim": 5})
-    policy = save_policy(full, tmp_path / "policy.pt")
+    policy = _untrained_policy(tmp_path)
     rc, out, _ = _run(capsys, ["evaluate", str(policy), "--trajectory", str(traj), "--json"])
     assert rc == 0
     data = json.loads(out)

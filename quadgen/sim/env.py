@@ -29,7 +29,7 @@ ACT_SPACE = gym.spaces.Box(-1.0, 1.0, shape=(layout.N_TUNED,), dtype=np.float32)
 #: copy of each vehicle that flies fixed reference gains through the same disturbance realisation
 #: (same seed: same wind, gusts, sensor noise and GPS error).  The shadow's error does not depend on
 #: the agent's actions, so the optimal policy is unchanged, but the common part of the two errors
-#: (outdoors: a per-step correlation of 0.97, 16x less variance in the difference) drops out of the
+#: (outdoors, in a one-off measurement: a per-step correlation of 0.97) drops out of the
 #: critic's targets: common random numbers, a simulation-only variance reduction.
 REWARDS: tuple[str, ...] = ("eq26", "squared_error", "paired_squared_error")
 SQUARED_ERROR_SCALE = 100.0

@@ -7,10 +7,12 @@ from __future__ import annotations
 
 from pathlib import Path
 
+import casadi as ca
 import numpy as np
 import tomli_w
 
 from quadgen.model import layout
+from quadgen.model.gains import gain_law
 from quadgen.model.params import Params, ParamsError, params_from_dict, read_toml
 
 
@@ -56,7 +58,12 @@ def action_for_gains(gains: np.ndarray, params: Params, source: str = "gains") -
         raise ParamsError(f"{source}: changes gains the agent does not tune ({', '.join(changed)})")
     tuned = list(layout.TUNED_INDEX)
     a = params.agent.gain_law_a
-    n = (gains[tuned] / manual[tuned] - 1.0) / a
+    # Eq (22) is affine in n inside the box, so its inverse comes from the symbolic law itself:
+    # n = (k - k(n=0)) / (k(n=1) - k(n=0)); no second copy of the equation.
+    k0 = ca.DM(manual[tuned])
+    at_zero = np.asarray(gain_law(k0, ca.DM.zeros(len(tuned)), a)).ravel()
+    at_one = np.asarray(gain_law(k0, ca.DM.ones(len(tuned)), a)).ravel()
+    n = (gains[tuned] - at_zero) / (at_one - at_zero)
     outside = [layout.GAINS[tuned[j]] for j in range(len(tuned)) if abs(n[j]) > 1.0 + 1e-9]
     if outside:
         raise ParamsError(f"{source}: {', '.join(outside)} outside the +-{a:g} box of eq (22)")
