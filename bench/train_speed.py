@@ -80,7 +80,9 @@ def main() -> None:
            "reward": args.reward, "init_gains": args.init_gains, "eval_seeds": ev["seeds"],
            "static_rmse": ev.get("static_rmse"), "static_change_pct": ev.get("static_change_pct"),
            "select_seeds": eval_seeds, "config": args.config,
-           "tuned_vs_static_pct": ev.get("tuned_vs_static_pct")}
+           "tuned_vs_static_pct": ev.get("tuned_vs_static_pct"),
+           **{k: ev[k] for k in ("tuned_vs_static_mean_pct", "tuned_vs_static_sem_pct", "tuned_vs_static_wins")
+              if k in ev}}
     print({k: row[k] for k in ("wall_s", "env_steps_per_s", "updates_per_s", "change_pct", "static_change_pct",
                                "seed", "stop_reason")})
     name = args.name or ("train.json" if args.scenario == "nominal" else f"train_{args.scenario}.json")

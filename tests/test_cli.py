@@ -149,3 +149,20 @@ def test_evaluate_compares_rl_with_the_static_optimum(capsys, tmp_path):
     rc, out, _ = _run(capsys, ["evaluate", str(policy), "--trajectory", str(traj)])
     assert rc == 0 and "RL fine-tuned vs static optimum:" in out
 
+
+
+def test_evaluate_gives_the_paired_per_seed_change(capsys, tmp_path):
+    """Over several seeds, evaluate reports each seed's RMSE and the paired change vs the static optimum."""
+    traj = tmp_path / "hop.csv"
+    traj.write_text("t,x,y,z,yaw\n0,0,0,0,0\n1,0,0,-1,0\n2,1,0,-1,0\n")
+    policy = _untrained_policy(tmp_path)
+    rc, out, _ = _run(capsys, ["evaluate", str(policy), "--trajectory", str(traj), "--scenario", "outdoor",
+                               "--seeds", "3", "--json"])
+    assert rc == 0
+    data = json.loads(out)
+    tuned, static = np.array(data["per_seed_rmse"]["tuned"]), np.array(data["per_seed_rmse"]["static"])
+    assert tuned.shape == static.shape == (3,) and data["tuned_rmse"] == pytest.approx(tuned.mean())
+    d = (tuned / static - 1) * 100
+    assert data["tuned_vs_static_mean_pct"] == pytest.approx(d.mean())
+    assert data["tuned_vs_static_sem_pct"] == pytest.approx(d.std(ddof=1) / np.sqrt(3))
+    assert data["tuned_vs_static_wins"] == int((d < 0).sum()) and data["tuned_vs_static_seeds"] == 3

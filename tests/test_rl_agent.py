@@ -92,3 +92,23 @@ def test_warm_start_actor_begins_at_initial_action_and_warmup_holds_it() -> None
 def test_initial_action_of_wrong_length_is_refused() -> None:
     with pytest.raises(ValueError, match="initial_action must be 5 finite numbers"):
         DDPGAgent(TrainConfig(initial_action=[0.1, 0.2]), np.zeros(12), np.ones(12))
+
+
+def test_actor_anchor_keeps_the_policy_near_the_warm_start() -> None:
+    """The reward of fixed_batch grows as action 0 falls; the plain actor follows the critic to the box
+    edge, the anchored one (TD3+BC form) stops near n0, the same amount whatever the reward scale."""
+    n0 = [0.2, 0.0, 0.0, 0.0, 0.0]
+    obs = np.random.default_rng(1).normal(size=(64, 12))
+    moved = {}
+    for anchor, scale in ((0.0, 1.0), (20.0, 1.0), (20.0, 100.0)):
+        torch.manual_seed(0)
+        agent = DDPGAgent(TrainConfig(initial_action=n0, batch_size=256, actor_lr=1e-2, actor_anchor=anchor),
+                          np.zeros(12), np.ones(12))
+        batch = fixed_batch()
+        batch["rew"] = batch["rew"] * scale
+        for _ in range(300):
+            agent.update(batch)
+        moved[(anchor, scale)] = float(np.abs(agent.act(obs)[:, 0] - n0[0]).mean())
+    assert moved[(0.0, 1.0)] > 0.6
+    assert moved[(20.0, 1.0)] < 0.3 * moved[(0.0, 1.0)]
+    assert moved[(20.0, 100.0)] == pytest.approx(moved[(20.0, 1.0)], rel=0.3)

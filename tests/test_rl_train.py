@@ -332,3 +332,20 @@ def test_episode_rows_reach_the_disk_before_the_next_checkpoint(tmp_path: Path) 
 
     train(Watching, small_cfg(max_episodes=6, checkpoint_every=0), tmp_path, progress=False)
     assert max(seen) >= 4  # rows of earlier episodes were readable while training still ran
+
+
+def test_confident_selection_starts_from_the_untrained_actor(tmp_path: Path) -> None:
+    """With select_confidence > 0 the untrained actor is scored first (ckpt_000000); a checkpoint that is
+    better on average but not consistently over the flights does not replace it, a consistent one does."""
+    base = np.array([-1.0, -2.0, -3.0, -4.0])
+    scores = iter([base, base + [0.5, -0.4, 0.3, -0.3], base + 0.1, base + [0.9, -0.8, 0.0, 0.0]])
+
+    def evaluator(actor) -> np.ndarray:
+        return next(scores)
+
+    cfg = small_cfg(max_episodes=6, checkpoint_every=2, keep_checkpoints=0, select_confidence=2.0)
+    res = train(ToyTrackingVecEnv, cfg, tmp_path, progress=False, evaluator=evaluator)
+    assert (tmp_path / "ckpt_000000.pt").is_file()
+    assert (tmp_path / "best.pt").stat().st_ino == (tmp_path / "ckpt_000004.pt").stat().st_ino
+    assert res.best_score == float(np.mean(base + 0.1))
+    load_actor(tmp_path / "best.pt")

@@ -13,6 +13,11 @@ One gradient step on a minibatch, MATLAB ``rlDDPGAgent`` conventions (SPEC secti
 put), so that an actor warm-started at good gains (``initial_action``) is not moved by an untrained
 critic.
 
+``actor_anchor`` > 0: the actor minimises ``-Q / mean|Q| + actor_anchor * mean (mu(s) - n0)^2`` instead,
+the TD3+BC form (Fujimoto and Gu 2021, whose alpha = 2.5 is ``actor_anchor`` = 0.4) with the warm start
+``n0`` (``initial_action``, else 0) in place of the data's action: a trust region around the start that
+does not depend on the scale of the rewards.
+
 TD3 (``algorithm = "td3"``): twin critics with the minimum target, target-policy smoothing noise
 (``target_noise`` clipped to ``target_noise_clip``) and the actor and targets updated every
 ``policy_delay`` critic steps.
@@ -85,6 +90,8 @@ class DDPGAgent:
         self._actor_params = list(self.actor.parameters())
         self._online = self._actor_params + list(self.critics.parameters())
         self._targets = list(self.actor_target.parameters()) + list(self.critic_targets.parameters())
+        with torch.no_grad():  # the anchor of actor_anchor: the untrained actor's action, n0 (or 0)
+            self._anchor = torch.tanh(self.actor.fc3.bias).detach().clone()
         self.n_updates = 0
         self._views: dict[str, np.ndarray] = {}
         self._views_key: tuple[int, ...] = ()
@@ -139,7 +146,13 @@ class DDPGAgent:
         actor_loss = None
         warm = self.n_updates > cfg.actor_warmup  # critic-only steps first (a warm-started actor)
         if warm and (not self.td3 or self.n_updates % cfg.policy_delay == 0):
-            loss = -self.critics[0](obs, self.actor(obs)).mean()
+            mu = self.actor(obs)
+            q = self.critics[0](obs, mu)
+            if cfg.actor_anchor > 0:  # TD3+BC-style: -Q / mean|Q| + anchor * ||mu - n0||^2 (per dimension)
+                loss = -q.mean() / q.abs().mean().detach().clamp_min(1e-6) + cfg.actor_anchor * (
+                    mu - self._anchor).pow(2).mean()
+            else:
+                loss = -q.mean()
             self.actor_opt.zero_grad(set_to_none=True)
             loss.backward(inputs=self._actor_params)  # no gradient into the critic's weights
             self.actor_opt.step()

@@ -51,6 +51,7 @@ class TrainConfig:
     actor_final_init: float = 3e-3
     initial_action: tuple[float, ...] = ()
     actor_warmup: int = 0
+    actor_anchor: float = 0.0
     policy_delay: int = 2
     target_noise: float = 0.2
     target_noise_clip: float = 0.5
@@ -61,6 +62,7 @@ class TrainConfig:
     reward_margin: float = 400.0
     checkpoint_every: int = 32
     keep_checkpoints: int = 3
+    select_confidence: float = 0.0
     obs_mean: tuple[float, ...] = ()
     obs_scale: tuple[float, ...] = ()
 
@@ -87,7 +89,7 @@ class TrainConfig:
 #: equal the checkpoint's so that the continuation is the same computation.
 RESUMABLE_FIELDS: frozenset[str] = frozenset({
     "max_episodes", "max_env_steps", "max_wall_s", "reward_window", "reward_margin",
-    "checkpoint_every", "keep_checkpoints", "device",
+    "checkpoint_every", "keep_checkpoints", "device", "select_confidence",
 })
 
 _TYPES: dict[str, str] = {f.name: str(f.type) for f in fields(TrainConfig)}
@@ -154,6 +156,7 @@ def _validate(c: TrainConfig) -> None:
     _check(c.actor_final_init >= 0, "actor_final_init", c.actor_final_init, "must be >= 0")
     _check(all(-1.0 <= v <= 1.0 for v in c.initial_action), "initial_action", list(c.initial_action),
            "every entry must be in [-1, 1] (eq 22's normalised action)")
+    _check(c.actor_anchor >= 0, "actor_anchor", c.actor_anchor, "must be >= 0")
     _check(c.actor_warmup >= 0, "actor_warmup", c.actor_warmup, "must be >= 0")
     _check(c.policy_delay >= 1, "policy_delay", c.policy_delay, "must be >= 1")
     _check(c.target_noise >= 0, "target_noise", c.target_noise, "must be >= 0")
@@ -162,6 +165,7 @@ def _validate(c: TrainConfig) -> None:
         _check(getattr(c, name) >= 0, name, getattr(c, name), "must be >= 0 (0 = no limit / off)")
     if c.max_episodes == 0 and c.max_env_steps == 0 and c.max_wall_s == 0:
         raise ConfigError("no budget: set at least one of 'max_episodes', 'max_env_steps', 'max_wall_s' > 0")
+    _check(c.select_confidence >= 0, "select_confidence", c.select_confidence, "must be >= 0")
     _check(c.reward_window >= 1, "reward_window", c.reward_window, "must be >= 1")
     if len(c.obs_mean) != len(c.obs_scale):
         raise ConfigError(

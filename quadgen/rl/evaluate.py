@@ -43,6 +43,19 @@ def _change_pct(value: float, reference: float) -> float:
     return (value / reference - 1.0) * 100.0
 
 
+def paired_change(values: np.ndarray, reference: np.ndarray, prefix: str) -> dict:
+    """Per-seed change of ``values`` vs ``reference`` (same seeds) in %: mean, its standard error, wins.
+
+    The flights share their disturbances seed by seed, so the paired spread is what says whether a
+    difference of a fraction of a percent is more than the luck of the seeds.
+    """
+    ok = reference > 0
+    d = (values[ok] / reference[ok] - 1.0) * 100.0
+    sem = float(d.std(ddof=1) / np.sqrt(d.size)) if d.size > 1 else float("nan")
+    return {f"{prefix}_mean_pct": float(d.mean()) if d.size else float("nan"), f"{prefix}_sem_pct": sem,
+            f"{prefix}_wins": int((d < 0).sum()), f"{prefix}_seeds": int(d.size)}
+
+
 def evaluate(checkpoint: Path, scenario: str = "nominal", trajectory: str = "paper", seeds: Sequence[int] = (0,),
              static_gains: Path | None = None, params=None, backend: str = "c") -> dict:
     """Fly manual, static (optional) and tuned on the same seeds; metrics averaged over the seeds."""
@@ -61,13 +74,16 @@ def evaluate(checkpoint: Path, scenario: str = "nominal", trajectory: str = "pap
         logs["static"] = fly(flight, seeds, gains=load_gains(static_gains, params))
     logs["tuned"] = fly(flight, seeds, policy=actor_policy(load_actor(checkpoint)))
     out: dict = {"scenario": scenario, "trajectory": str(trajectory), "seeds": seeds, "checkpoint": str(checkpoint)}
-    for name, log in logs.items():
-        out[f"{name}_rmse"] = float(np.mean(rmse(log.agent_err.T)))
+    per_seed = {name: np.asarray(rmse(log.agent_err.T), dtype=float) for name, log in logs.items()}
+    for name, values in per_seed.items():
+        out[f"{name}_rmse"] = float(np.mean(values))
+    out["per_seed_rmse"] = {name: values.tolist() for name, values in per_seed.items()}
     out["change_pct"] = _change_pct(out["tuned_rmse"], out["manual_rmse"])
     if "static_rmse" in out:
         out["static_change_pct"] = _change_pct(out["static_rmse"], out["manual_rmse"])
         out["static_gains"] = str(static_gains)
         out["tuned_vs_static_pct"] = _change_pct(out["tuned_rmse"], out["static_rmse"])
+        out.update(paired_change(per_seed["tuned"], per_seed["static"], "tuned_vs_static"))
     out["_logs"] = logs
     return out
 
@@ -96,7 +112,11 @@ def format_table(res: dict) -> str:
              f"  {'gains':16s} {'RMSE (rad)':>12s} {'change':>9s}"]
     lines += [f"  {name:16s} {value:12.5e} {pct:+8.1f} %" for name, value, pct in rows]
     if "tuned_vs_static_pct" in res:
-        lines.append(f"  RL fine-tuned vs static optimum: {res['tuned_vs_static_pct']:+.2f} %")
+        line = f"  RL fine-tuned vs static optimum: {res['tuned_vs_static_pct']:+.2f} %"
+        if res.get("tuned_vs_static_seeds", 0) > 1:
+            line += (f" (per seed {res['tuned_vs_static_mean_pct']:+.2f} +- {res['tuned_vs_static_sem_pct']:.2f} %,"
+                     f" better on {res['tuned_vs_static_wins']} of {res['tuned_vs_static_seeds']})")
+        lines.append(line)
     lines.append("  (paper, simulation: 12.75e-3 manual vs 11.17e-3 tuned, -12.4 %)")
     return "\n".join(lines)
 

@@ -67,6 +67,7 @@ from quadgen.rl.config import (
 from quadgen.rl.networks import ACT_DIM, Actor
 from quadgen.rl.noise import OUNoise
 from quadgen.rl.replay import ReplayBuffer
+from quadgen.rl.selection import improves
 
 CSV_NAME = "episodes.csv"
 CSV_COLUMNS = ("episode", "env_steps", "wall_s", "reward", "rmse", "critic_loss", "actor_loss")
@@ -106,7 +107,8 @@ class LoopState:
     window: list[float] = field(default_factory=list)  # the last reward_window episode rewards
     rmse_window: list[float] = field(default_factory=list)  # their info["rmse"] where the env gives one
     loss_sums: list[float] = field(default_factory=lambda: [0.0, 0.0, 0.0, 0.0])  # critic, n, actor, n
-    best_score: float = -math.inf   # evaluator score of out_dir/best.pt
+    best_score: float = -math.inf   # evaluator score of out_dir/best.pt (mean over its flights)
+    best_scores: list[float] = field(default_factory=list)  # its per-flight scores (paired selection)
 
 
 class _DeferredInterrupt:
@@ -267,7 +269,8 @@ def _restore(path: Path, data: dict, cfg: TrainConfig, agent: DDPGAgent, buffer:
     """
     require(data, path, "config", "obs_dim", "act_dim", "agent", "replay", "noise", "rng", "loop")
     try:
-        saved = config_from_dict(data["config"], source="checkpoint config", base={})
+        # keys newer than the checkpoint take their shipped defaults (each default is the old behaviour)
+        saved = config_from_dict(data["config"], source="checkpoint config")
     except ValueError as exc:
         raise CheckpointError(path, str(exc)) from exc
     diff = config_differences(saved, cfg, ignore=RESUMABLE_FIELDS)
@@ -316,8 +319,11 @@ def train(
     ``resume``: continue from ``out_dir/last.pt`` (budget, stop and checkpoint fields of ``cfg`` may
     differ from the checkpoint's, nothing else).
     ``evaluator``: scores the deterministic actor (higher is better, e.g. minus the RMSE of a greedy
-    flight) at every checkpoint; the best-scoring checkpoint is kept as ``out_dir/best.pt`` (the
-    agent a user ships, as MATLAB's SaveAgentCriteria would). It must not touch the training RNGs.
+    flight; a number, or one number per flight) at every checkpoint; the best-scoring checkpoint is
+    kept as ``out_dir/best.pt`` (the agent a user ships, as MATLAB's SaveAgentCriteria would). With
+    ``cfg.select_confidence > 0`` the untrained actor is checkpointed and scored first, and a later
+    checkpoint replaces best.pt only when it is better by that many paired standard errors
+    (:func:`quadgen.rl.selection.improves`). It must not touch the training RNGs.
     """
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
@@ -379,10 +385,11 @@ def train(
                                _payload(cfg, agent, buffer, noise, replay_rng, loop, env, baseline_reward))
         last = publish_last(ckpt, out_dir)
         if evaluator is not None:
-            score = float(evaluator(agent.actor))
+            scores = np.atleast_1d(np.asarray(evaluator(agent.actor), dtype=float)).ravel()
+            score = float(scores.mean())
             logs.scalars(loop.env_steps, {"eval/score": score})
-            if score > loop.best_score:
-                loop.best_score = score
+            if improves(scores, loop.best_scores, loop.best_score, cfg.select_confidence):
+                loop.best_score, loop.best_scores = score, scores.tolist()
                 publish_last(ckpt, out_dir, name=BEST)
         prune_checkpoints(out_dir, cfg.keep_checkpoints)
         logs.flush()
@@ -390,6 +397,8 @@ def train(
         return last
 
     with _DeferredInterrupt() as interrupt, _closing(bar, logs, env), _flush_denormals():
+        if evaluator is not None and cfg.select_confidence > 0 and loop.vec_steps == 0:
+            checkpoint()  # the untrained (e.g. warm-started) actor is the first incumbent of best.pt
         try:
             while not stop_reason:
                 # 1. Act: deterministic policy plus OU exploration noise, clipped to the action bounds.

@@ -64,7 +64,7 @@ def manual_baseline(params, scenario: str, num_envs: int, seed: int, reward: str
 
 
 def greedy_evaluator(params, scenario: str, seeds: Sequence[int]):
-    """Score = minus the mean RMSE of greedy flights of the actor (noise-free actions, fixed seeds)."""
+    """Scores = minus the RMSE of each greedy flight of the actor (noise-free actions, fixed seeds)."""
     from quadgen.analysis.metrics import rmse
     from quadgen.rl.evaluate import actor_policy
     from quadgen.sim.env import make_flight
@@ -73,14 +73,14 @@ def greedy_evaluator(params, scenario: str, seeds: Sequence[int]):
     seeds = list(seeds)
     flight = make_flight(params, scenario, "paper", len(seeds), "c")
 
-    def score(actor) -> float:
+    def score(actor) -> np.ndarray:
         was_training = actor.training
         actor.eval()
         try:
             log = fly(flight, seeds, policy=actor_policy(actor))
         finally:
             actor.train(was_training)
-        return -float(np.mean(rmse(log.agent_err.T)))
+        return -np.asarray(rmse(log.agent_err.T), dtype=float)
 
     return score
 
