@@ -38,6 +38,7 @@ bench: $(STAMP)
 	$(PY) bench/scenarios.py
 	$(PY) bench/train_speed.py
 	$(PY) bench/adaptation_headroom.py
+	$(PY) bench/adaptation_headroom.py --policy schedule
 
 clean:
 	rm -rf build .pytest_cache .ruff_cache

@@ -48,6 +48,8 @@ def main() -> None:
     parser.add_argument("--eval-seeds", type=int, default=32, help="evaluation flights off nominal (seeds 0, 1, ...)")
     parser.add_argument("--select-seeds", type=int, default=None,
                         help="greedy flights (seeds 10000, ...) choosing best.pt (default 1 nominal, 3 else)")
+    parser.add_argument("--keep-all", action="store_true",
+                        help="keep every checkpoint in --out (for bench/checkpoint_sweep.py; same training)")
     args = parser.parse_args()
     if args.name is not None:
         try:
@@ -55,7 +57,7 @@ def main() -> None:
         except ValueError as exc:
             parser.error(f"--name: {exc}")
     params = load_params()
-    overrides: dict = {"seed": args.seed}
+    overrides: dict = {"seed": args.seed, **({"keep_checkpoints": 0} if args.keep_all else {})}
     if args.init_gains:
         overrides["initial_action"] = warm_start_action(args.init_gains, params)
     cfg = load_train_config(args.config, overrides)

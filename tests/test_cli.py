@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -166,3 +167,12 @@ def test_evaluate_gives_the_paired_per_seed_change(capsys, tmp_path):
     assert data["tuned_vs_static_mean_pct"] == pytest.approx(d.mean())
     assert data["tuned_vs_static_sem_pct"] == pytest.approx(d.std(ddof=1) / np.sqrt(3))
     assert data["tuned_vs_static_wins"] == int((d < 0).sum()) and data["tuned_vs_static_seeds"] == 3
+
+
+def test_evaluate_without_checkpoint_takes_the_agent_shipped_for_the_scenario(capsys, tmp_path):
+    """`quadgen evaluate --scenario outdoor` flies the shipped outdoor agent; nominal the default one."""
+    traj = tmp_path / "hop.csv"
+    traj.write_text("t,x,y,z,yaw\n0,0,0,0,0\n1,0,0,-1,0\n2,1,0,-1,0\n")
+    for scenario, name in (("outdoor", "agent_outdoor.pt"), ("nominal", "default_agent.pt")):
+        rc, out, _ = _run(capsys, ["evaluate", "--scenario", scenario, "--trajectory", str(traj), "--json"])
+        assert rc == 0 and Path(json.loads(out)["checkpoint"]).name == name

@@ -128,7 +128,9 @@ def evaluate_main(argv: Sequence[str]) -> int:
     from quadgen.sim.trajectories import get_trajectory
 
     parser = argparse.ArgumentParser(prog="quadgen evaluate", description="Manual vs static vs RL-tuned gains.")
-    parser.add_argument("checkpoint", nargs="?", help="a quadgen train checkpoint (default: the shipped agent)")
+    parser.add_argument("checkpoint", nargs="?",
+                        help="a quadgen train checkpoint (default: the agent shipped for the scenario, "
+                             "quadgen/data/agent_<scenario>.pt, else quadgen/data/default_agent.pt)")
     parser.add_argument("--scenario", default="nominal")
     parser.add_argument("--trajectory", default="paper")
     parser.add_argument("--seed", type=int, default=0, help="first seed")
@@ -146,7 +148,8 @@ def evaluate_main(argv: Sequence[str]) -> int:
         parser.error("--seeds must be at least 1")
     from quadgen.deploy.export_cli import DEFAULT_AGENT
 
-    ckpt = Path(args.checkpoint) if args.checkpoint else DEFAULT_AGENT
+    # without a checkpoint: the agent shipped for the scenario (agent_<scenario>.pt), else the default one
+    ckpt = Path(args.checkpoint) if args.checkpoint else (shipped(f"agent_{args.scenario}.pt") or DEFAULT_AGENT)
     if not ckpt.is_file() and not args.checkpoint:
         raise ParamsError("no checkpoint given and no shipped default agent (quadgen/data/default_agent.pt)")
     if args.static == "auto":
