@@ -1,10 +1,9 @@
-"""Hook for the deployed actor's C code (quadgen/deploy/actor_export.py, written separately).
+"""Hook for the deployed actor's C code (rendered by quadgen/deploy/actor_export.py).
 
-When ``quadgen.deploy.actor_export`` provides ``render_actor_c(arrays, source) -> {filename: text}``
-and a trained actor is shipped, its files are rendered into ``generated/c`` with everything else.
-The arrays come from ``actor_export.default_actor_arrays() -> (arrays, source)`` when that exists.
-TODO(actor): settle with quadgen/deploy which shipped actor ``make codegen`` bakes in; until then, with
-no ``default_actor_arrays``, no actor file is rendered and code generation goes on without it.
+``make codegen`` renders ``actor_export.render_actor_c(*actor_export.default_actor_arrays())`` into
+``generated/c`` with everything else: the shipped default (nominal) agent,
+``quadgen/data/default_agent.pt``.  The import is lazy and optional so that the model and the
+simulator generate without the deploy package; without it, no actor file is rendered.
 """
 
 from __future__ import annotations
