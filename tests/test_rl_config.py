@@ -78,3 +78,24 @@ def test_direct_construction_is_validated_and_frozen() -> None:
         cfg.gamma = 0.5  # type: ignore[misc]
     assert cfg.replace(gamma=0.5).gamma == 0.5
     assert TrainConfig(batch_size=4096).effective_learning_starts == 4096
+
+
+def test_every_shipped_config_loads() -> None:
+    """The recipes in configs/ are valid configurations (unknown keys or bad values would be refused)."""
+    from pathlib import Path
+
+    from quadgen.rl.config import load_train_config
+
+    paths = sorted((Path(__file__).resolve().parents[1] / "configs").glob("*.toml"))
+    assert paths
+    loaded = {p.stem: load_train_config(p) for p in paths}
+    anchored = loaded["ddpg_anchored"]
+    assert (anchored.algorithm, anchored.actor_anchor, anchored.ou_sigma, anchored.select_confidence) == (
+        "ddpg", 20.0, 0.1, 2.0)
+
+
+def test_anchor_and_selection_confidence_must_not_be_negative() -> None:
+    with pytest.raises(ConfigError, match="'actor_anchor' = -1.0: must be >= 0"):
+        TrainConfig(actor_anchor=-1)
+    with pytest.raises(ConfigError, match="'select_confidence' = -0.5: must be >= 0"):
+        TrainConfig(select_confidence=-0.5)
