@@ -34,7 +34,7 @@ from _results import write_json  # noqa: E402
 
 from quadgen.analysis.metrics import rmse  # noqa: E402
 from quadgen.model import load_params  # noqa: E402
-from quadgen.rl.evaluate import shipped  # noqa: E402
+from quadgen.rl.evaluate import paired_change, shipped  # noqa: E402
 from quadgen.sim.env import make_flight  # noqa: E402
 from quadgen.sim.gains_file import action_for_gains, load_gains  # noqa: E402
 from quadgen.sim.runner import fly  # noqa: E402
@@ -103,12 +103,11 @@ def main() -> None:
     check = make_flight(params, args.scenario, "paper", 2 * len(eval_seeds), "c")
     both = per_seed_rmse(check, n0, np.stack([np.zeros_like(w_best), w_best]), eval_seeds, args.policy)
     static, adaptive = both[0], both[1]
-    diff = (adaptive / static - 1.0) * 100.0
+    paired = paired_change(adaptive, static, "d")
     row = {"scenario": args.scenario, "static_rmse": float(static.mean()), "adaptive_rmse": float(adaptive.mean()),
            "change_vs_static_pct": float((adaptive.mean() / static.mean() - 1.0) * 100.0),
-           "per_seed_change_mean_pct": float(diff.mean()),
-           "per_seed_change_sem_pct": float(diff.std(ddof=1) / np.sqrt(len(diff))),
-           "wins": int((adaptive < static).sum()), "eval_seeds": len(eval_seeds), "train_seeds": train_seeds,
+           "per_seed_change_mean_pct": paired["d_mean_pct"], "per_seed_change_sem_pct": paired["d_sem_pct"],
+           "wins": paired["d_wins"], "eval_seeds": len(eval_seeds), "train_seeds": train_seeds,
            "search_rmse_static": float(per_seed_rmse(make_flight(params, args.scenario, "paper", len(train_seeds), "c"),
                                                      n0, np.zeros((1, 5 * n_features)), train_seeds,
                                                      args.policy).mean()),

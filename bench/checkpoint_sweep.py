@@ -27,7 +27,7 @@ from _results import check_name, write_json  # noqa: E402
 
 from quadgen.analysis.metrics import rmse  # noqa: E402
 from quadgen.model import load_params  # noqa: E402
-from quadgen.rl.checkpoint import BEST, load_actor, load_checkpoint  # noqa: E402
+from quadgen.rl.checkpoint import BEST, actor_from_checkpoint, load_checkpoint  # noqa: E402
 from quadgen.rl.evaluate import paired_change, shipped  # noqa: E402
 from quadgen.sim.env import make_flight  # noqa: E402
 from quadgen.sim.gains_file import load_gains  # noqa: E402
@@ -59,8 +59,8 @@ def main() -> None:
         if best_ino is None:
             parser.error(f"no best.pt in {args.run}")
         paths = [p for p in paths if p.stat().st_ino == best_ino][:1]
-    data = load_checkpoint(paths[0])
     scenario = args.scenario
+    data = [load_checkpoint(p) for p in paths]
     params = load_params()
     static_file = shipped(f"static_{scenario}.toml")
     if static_file is None:
@@ -69,7 +69,7 @@ def main() -> None:
     t0 = time.perf_counter()
     static = rmse(fly(make_flight(params, scenario, "paper", len(seeds), "c"), seeds,
                       gains=load_gains(static_file, params)).agent_err.T)
-    actors = [load_actor(p) for p in paths]
+    actors = [actor_from_checkpoint(d, p) for d, p in zip(data, paths, strict=True)]
     m, k = len(actors), len(seeds)
 
     @torch.no_grad()
@@ -80,8 +80,7 @@ def main() -> None:
     tuned = rmse(fly(make_flight(params, scenario, "paper", m * k, "c"), seeds * m, policy=policy).agent_err.T)
     tuned = tuned.reshape(m, k)
     rows = []
-    for path, values in zip(paths, tuned, strict=True):
-        ckpt = load_checkpoint(path)
+    for path, ckpt, values in zip(paths, data, tuned, strict=True):
         row = {"checkpoint": path.name, "episodes": int(ckpt["loop"]["episodes"]),
                "env_steps": int(ckpt["loop"]["env_steps"]), "is_best": path.stat().st_ino == best_ino,
                "rmse": float(values.mean()), "per_seed_rmse": values.tolist(),
@@ -91,7 +90,7 @@ def main() -> None:
         mark = "  <- best.pt" if row["is_best"] else ""
         print(f"{path.name}: {row['vs_static_pct']:+.3f} % (per seed {row['vs_static_mean_pct']:+.3f} "
               f"+- {row['vs_static_sem_pct']:.3f} %, better on {row['vs_static_wins']} of {k}){mark}")
-    config = data["config"]
+    config = data[0]["config"]
     out = {"scenario": scenario, "eval_seeds": seeds, "static_rmse": float(static.mean()),
            "static_per_seed_rmse": static.tolist(),
            "config": {key: config.get(key) for key in ("algorithm", "seed", "actor_lr", "gamma", "actor_warmup",

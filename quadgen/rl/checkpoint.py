@@ -129,7 +129,11 @@ def require(data: dict[str, Any], path: str | Path, *keys: str) -> None:
 
 def load_actor(path: str | Path) -> Actor:
     """The trained actor of a checkpoint (for export and evaluation), in eval mode on the CPU."""
-    data = load_checkpoint(path)
+    return actor_from_checkpoint(load_checkpoint(path), path)
+
+
+def actor_from_checkpoint(data: dict[str, Any], path: str | Path) -> Actor:
+    """:func:`load_actor` for a checkpoint already read by :func:`load_checkpoint` (``path`` names it in errors)."""
     require(data, path, "agent", "config", "act_dim")
     state = data["agent"]["actor"]
     try:

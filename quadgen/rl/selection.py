@@ -34,7 +34,7 @@ def improves(candidate: Sequence[float], incumbent: Sequence[float], incumbent_m
         return float(cand.mean()) > incumbent_mean
     d = cand - inc
     sem = float(d.std(ddof=1)) / math.sqrt(d.size)
-    return float(d.mean()) > max(confidence * sem, 0.0)
+    return float(d.mean()) > confidence * sem
 
 
 __all__ = ["improves"]
