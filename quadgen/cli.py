@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 import sys
 from collections.abc import Callable, Sequence
+from pathlib import Path
 
 from quadgen.model.params import ParamsError
 
@@ -76,13 +77,29 @@ def _sitl(argv: Sequence[str]) -> int:
 
 
 def _run(argv: Sequence[str]) -> int:
-    """The default end-to-end job of `make run`: self-check, the nominal manual-gain flight with its
-    figures, then the paper's table for the shipped agent (manual vs static optimum vs RL)."""
-    _selfcheck([])
+    """The default end-to-end job of `make run`: self-check, one manual-gain flight with its figures,
+    then the paper's table for the agent shipped for the scenario (manual vs static optimum vs RL)."""
+    from quadgen.io.inputs import seed
+    from quadgen.sim.scenarios import get_scenario, scenario_names
+
+    parser = argparse.ArgumentParser(
+        prog="quadgen run",
+        description="The default end-to-end job (what `make run` does): quadgen selfcheck, quadgen simulate "
+                    "(manual gains, figures in DIR/simulate) and quadgen evaluate (the paper's table and "
+                    "figures 6-7 in DIR/evaluate) on one scenario.")
+    parser.add_argument("--scenario", default="nominal",
+                        help=f"disturbance scenario of both flights: {', '.join(scenario_names())} (default nominal)")
+    parser.add_argument("--seed", type=seed, default=0, help="disturbance seed of both flights (default 0)")
+    parser.add_argument("--out", type=Path, default=Path("out"), metavar="DIR",
+                        help="folder for the results: DIR/simulate and DIR/evaluate (default out)")
+    args = parser.parse_args(argv)
+    get_scenario(args.scenario)
+    common = ["--scenario", args.scenario, "--seed", str(args.seed)]
+    rc = _selfcheck([])
     print()
-    rc = _simulate(["--out", "out/simulate", *argv])
+    rc = rc or _simulate([*common, "--out", str(args.out / "simulate")])
     print()
-    return rc or _evaluate(["--out", "out/evaluate"])
+    return rc or _evaluate([*common, "--out", str(args.out / "evaluate")])
 
 
 COMMANDS: dict[str, tuple[Callable[[Sequence[str]], int], str]] = {
@@ -100,11 +117,25 @@ COMMANDS: dict[str, tuple[Callable[[Sequence[str]], int], str]] = {
 }
 
 
+def _version() -> str:
+    from importlib.metadata import PackageNotFoundError, version
+
+    try:
+        return version("quadgen")
+    except PackageNotFoundError:  # pragma: no cover - a source tree that was never installed
+        return "unknown (not installed)"
+
+
 def main(argv: Sequence[str] | None = None) -> int:
-    """Dispatch `quadgen COMMAND ...`; errors in user input exit with status 2 and one clear line."""
+    """Dispatch `quadgen COMMAND ...`; errors in user input exit with status 2 and one clear line,
+    Ctrl-C with status 130 (after the command saved what it could)."""
     argv = list(sys.argv[1:] if argv is None else argv)
+    if argv and argv[0] in ("-V", "--version"):
+        print(f"quadgen {_version()}")
+        return 0
     if not argv or argv[0] in ("-h", "--help"):
-        print("usage: quadgen COMMAND [options]\n\ncommands:")
+        print("usage: quadgen [--version] COMMAND [options]\n\n"
+              "`quadgen COMMAND --help` describes each command.\n\ncommands:")
         for name, (_, text) in COMMANDS.items():
             print(f"  {name:16s} {text}")
         return 0 if argv else 2
@@ -117,15 +148,25 @@ def main(argv: Sequence[str] | None = None) -> int:
     except _user_errors() as exc:
         print(f"quadgen {name}: error: {exc}", file=sys.stderr)
         return 2
+    except KeyboardInterrupt:
+        print(f"quadgen {name}: interrupted", file=sys.stderr)
+        return 130
+    except OSError as exc:  # a file the command could not read or write: the system's reason, one line
+        where = f"{exc.filename}: " if getattr(exc, "filename", None) else ""
+        print(f"quadgen {name}: error: {where}{exc.strerror or exc}", file=sys.stderr)
+        return 2
 
 
 def _user_errors() -> tuple[type[BaseException], ...]:
     """Exceptions that mean bad user input (a file, a name, a value), reported in one line."""
+    from quadgen.io.atomic import OutputError
+    from quadgen.io.inputs import InputError
     from quadgen.sim.backend import BackendError
     from quadgen.sim.scenarios import ScenarioError
     from quadgen.sim.trajectories import TrajectoryError
 
-    errors: list[type[BaseException]] = [ParamsError, ScenarioError, TrajectoryError, BackendError]
+    errors: list[type[BaseException]] = [ParamsError, ScenarioError, TrajectoryError, BackendError, InputError,
+                                         OutputError]
     try:
         from quadgen.rl.checkpoint import CheckpointError
         from quadgen.rl.config import ConfigError

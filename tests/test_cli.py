@@ -134,7 +134,7 @@ def test_train_cli_refuses_init_gains_outside_the_box(tmp_path, capsys):
 def test_train_cli_refuses_zero_selection_flights(tmp_path, capsys):
     with pytest.raises(SystemExit) as exc:
         main(["train", "--eval-seeds", "0", "--out", str(tmp_path / "run")])
-    assert exc.value.code == 2 and "--eval-seeds must be at least 1" in capsys.readouterr().err
+    assert exc.value.code == 2 and "--eval-seeds: 0: must be at least 1" in capsys.readouterr().err
     assert not (tmp_path / "run").exists()
 
 

@@ -152,7 +152,7 @@ def test_logs_and_checkpoints(tmp_path: Path) -> None:
     res = train(ToyTrackingVecEnv, cfg, tmp_path, progress=False)
     rows = read_rows(tmp_path)
     assert [int(r["episode"]) for r in rows] == list(range(1, 9))
-    assert all(math.isfinite(float(r["rmse"])) for r in rows)
+    assert all(math.isfinite(float(r["rmse_rad"])) for r in rows)
     assert float(rows[-1]["critic_loss"]) >= 0.0
     assert sorted(p.name for p in tmp_path.glob("ckpt_*.pt")) == ["ckpt_000006.pt", "ckpt_000008.pt"]
     assert load_checkpoint(tmp_path / LAST)["loop"]["episodes"] == res.episodes == 8

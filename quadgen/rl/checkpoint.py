@@ -1,8 +1,10 @@
 """Training checkpoints: atomic writes, validated reads, one clear error type.
 
 A checkpoint is a ``torch.save``d dict tagged with :data:`FORMAT` and :data:`FORMAT_VERSION`.  Writes go
-to a temporary file in the destination folder, are fsynced and then ``os.replace``d over the target, so
-a crash or a failed save never leaves a half-written ``last.pt`` (the previous one survives).  Reads
+through :mod:`quadgen.io.atomic` (a unique temporary file in the destination folder, fsynced, then
+``os.replace``d over the target), so a crash or a failed save never leaves a half-written ``last.pt``
+(the previous one survives), and a failure names the system's reason (``No space left on device``).
+Reads
 turn every failure (missing, truncated, not a checkpoint, other format version) into
 :class:`CheckpointError` naming the file and the problem.  ``torch.load(weights_only=False)`` is used
 here and nowhere else: the file holds numpy arrays and RNG states besides tensors, so load only
@@ -11,15 +13,14 @@ checkpoints you wrote yourself.
 
 from __future__ import annotations
 
-import os
 import pickle
-import tempfile
 import zipfile
 from pathlib import Path
 from typing import Any
 
 import torch
 
+from quadgen.io.atomic import OutputError, describe, replace_by_link, write_with
 from quadgen.rl.networks import Actor
 
 FORMAT = "quadgen.rl.checkpoint"
@@ -41,36 +42,16 @@ def checkpoint_name(episodes: int) -> str:
     return f"ckpt_{episodes:06d}.pt"
 
 
-def _fsync_dir(folder: Path) -> None:
-    try:
-        fd = os.open(folder, os.O_RDONLY)
-    except OSError:  # not possible on every platform; the data itself is already fsynced
-        return
-    try:
-        os.fsync(fd)
-    except OSError:
-        pass
-    finally:
-        os.close(fd)
-
-
 def save_checkpoint(path: str | Path, payload: dict[str, Any]) -> Path:
     """Write ``payload`` (tagged with the format and version) to ``path`` atomically."""
     path = Path(path)
     data = {"format": FORMAT, "format_version": FORMAT_VERSION, **payload}
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
     try:
-        with os.fdopen(fd, "wb") as f:
-            torch.save(data, f)
-            f.flush()
-            os.fsync(f.fileno())
-        os.replace(tmp, path)
-    except BaseException as exc:
-        Path(tmp).unlink(missing_ok=True)
-        if isinstance(exc, Exception):
-            raise CheckpointError(path, f"save failed: {type(exc).__name__}: {exc}") from exc
-        raise
-    _fsync_dir(path.parent)
+        write_with(path, lambda f: torch.save(data, f))
+    except OutputError as exc:
+        raise CheckpointError(path, f"save failed: {exc.reason}") from exc
+    except Exception as exc:
+        raise CheckpointError(path, f"save failed: {type(exc).__name__}: {exc}") from exc
     return path
 
 
@@ -80,30 +61,18 @@ def publish_last(ckpt: str | Path, out_dir: str | Path, name: str | None = None)
     A hard link (else a copy) under a temporary name, then an atomic rename over ``last.pt``.
     """
     ckpt, out_dir = Path(ckpt), Path(out_dir)
-    name = name or LAST
-    last = out_dir / name
-    tmp = out_dir / f".{name}.{os.getpid()}.tmp"
-    tmp.unlink(missing_ok=True)
+    last = out_dir / (name or LAST)
     try:
-        try:
-            os.link(ckpt, tmp)
-        except OSError:
-            with open(ckpt, "rb") as src, open(tmp, "wb") as dst:
-                while chunk := src.read(1 << 24):
-                    dst.write(chunk)
-                dst.flush()
-                os.fsync(dst.fileno())
-        os.replace(tmp, last)
+        return replace_by_link(ckpt, last)
     except OSError as exc:
-        tmp.unlink(missing_ok=True)
-        raise CheckpointError(last, f"could not publish {ckpt.name}: {exc}") from exc
-    _fsync_dir(out_dir)
-    return last
+        raise CheckpointError(last, f"could not publish {ckpt.name}: {describe(exc)}") from exc
 
 
 def load_checkpoint(path: str | Path, map_location: str | torch.device = "cpu") -> dict[str, Any]:
     """Read and check a checkpoint; CheckpointError for a missing, truncated, foreign or newer file."""
     path = Path(path)
+    if path.is_dir():
+        raise CheckpointError(path, "is a folder, not a checkpoint file")
     if not path.is_file():
         raise CheckpointError(path, "no such file")
     try:
@@ -127,9 +96,22 @@ def require(data: dict[str, Any], path: str | Path, *keys: str) -> None:
         raise CheckpointError(path, f"incomplete: missing {', '.join(missing)}")
 
 
-def load_actor(path: str | Path) -> Actor:
-    """The trained actor of a checkpoint (for export and evaluation), in eval mode on the CPU."""
-    return actor_from_checkpoint(load_checkpoint(path), path)
+def load_actor(path: str | Path, obs_dim: int | None = None, act_dim: int | None = None) -> Actor:
+    """The trained actor of a checkpoint (for export and evaluation), in eval mode on the CPU.
+
+    ``obs_dim`` / ``act_dim``: the environment's; a CheckpointError names a mismatch (an actor
+    trained for another observation vector) before anything flies."""
+    actor = actor_from_checkpoint(load_checkpoint(path), path)
+    check_actor_fits(actor, path, obs_dim, act_dim)
+    return actor
+
+
+def check_actor_fits(actor: Actor, path: str | Path, obs_dim: int | None, act_dim: int | None) -> None:
+    """CheckpointError unless the actor takes ``obs_dim`` observations and gives ``act_dim`` actions."""
+    if obs_dim is not None and actor.obs_dim != obs_dim:
+        raise CheckpointError(path, f"its actor takes {actor.obs_dim} observations, the environment gives {obs_dim}")
+    if act_dim is not None and actor.act_dim != act_dim:
+        raise CheckpointError(path, f"its actor gives {actor.act_dim} actions, the environment takes {act_dim}")
 
 
 def actor_from_checkpoint(data: dict[str, Any], path: str | Path) -> Actor:

@@ -214,8 +214,25 @@ def load_train_config(path: str | Path | None = None, overrides: dict[str, Any] 
 
 
 def save_train_config(cfg: TrainConfig, path: str | Path) -> None:
-    """Write ``cfg`` as a TOML file that :func:`load_train_config` reads back to an equal config."""
-    Path(path).write_text(tomli_w.dumps(cfg.to_dict()))
+    """Write ``cfg`` (atomically) as a TOML file that :func:`load_train_config` reads back to an equal config."""
+    from quadgen.io.atomic import write_text
+
+    write_text(path, tomli_w.dumps(cfg.to_dict()))
+
+
+def check_device(cfg: TrainConfig) -> None:
+    """ConfigError unless this machine has ``cfg.device`` (checked before a run folder is made).
+
+    Kept out of the field validation so that a checkpoint trained on a GPU still loads on a CPU
+    machine (``device`` may change on resume)."""
+    kind = torch.device(cfg.device).type
+    if kind == "cuda" and not torch.cuda.is_available():
+        raise ConfigError(f"'device' = {cfg.device!r}: torch sees no CUDA device on this machine "
+                          f"(torch {torch.__version__}); use device = \"cpu\"")
+    if kind == "mps" and not (getattr(torch.backends, "mps", None) and torch.backends.mps.is_available()):
+        raise ConfigError(f"'device' = {cfg.device!r}: torch sees no MPS device on this machine; use device = \"cpu\"")
+    if kind not in ("cpu", "cuda", "mps"):
+        raise ConfigError(f"'device' = {cfg.device!r}: quadgen trains on \"cpu\" or \"cuda\"")
 
 
 def config_differences(
@@ -230,6 +247,6 @@ def config_differences(
 
 
 __all__ = [
-    "ConfigError", "TrainConfig", "RESUMABLE_FIELDS", "config_from_dict", "load_train_config",
+    "ConfigError", "TrainConfig", "RESUMABLE_FIELDS", "check_device", "config_from_dict", "load_train_config",
     "save_train_config", "config_differences",
 ]

@@ -11,7 +11,10 @@ stored as non-terminal so the critic bootstraps through it; only ``terminated`` 
 
 Training stops when the mean reward of the last ``reward_window`` episodes exceeds
 ``baseline_reward + reward_margin`` (the manual-gain episode reward, SPEC section 5), or at a budget.
-Ctrl-C finishes the current step, writes a checkpoint and returns; ``resume=True`` then continues
+Resuming a run whose budget is already spent (or whose reward rule already fired) is refused
+(:class:`BudgetSpent`) before anything is written.
+Ctrl-C (or SIGTERM) finishes the current step, writes a checkpoint and returns with
+``stop_reason = "interrupted"`` and the signal; ``resume=True`` then continues
 exactly (bitwise, same machine and thread count) when the env offers ``get_state()/set_state()`` and
 either the checkpoint lies between episodes of every env (periodic checkpoints of an env whose vehicles
 all end together) or the env sets ``state_is_exact = True`` (its state includes running episodes).
@@ -19,22 +22,26 @@ Otherwise the resumed run restores what env state there is (e.g. a seed sequence
 and starts fresh episodes.
 
 Files in ``out_dir``: ``episodes.csv`` (one row per finished episode: episode, env_steps, wall_s,
-reward, rmse, critic_loss, actor_loss), TensorBoard events, ``config.toml``, ``ckpt_XXXXXX.pt`` and
-``last.pt`` (see :mod:`quadgen.rl.checkpoint`).
+reward, rmse_rad, critic_loss, actor_loss), TensorBoard events, ``config.toml``, ``ckpt_XXXXXX.pt``,
+``last.pt`` and ``best.pt`` (see :mod:`quadgen.rl.checkpoint`).  One run per folder
+(:mod:`quadgen.rl.run_folder`): a fresh run into a folder holding another is refused unless
+``overwrite=True``, and the folder is locked while the run writes to it.  A checkpoint that cannot be
+written (a full disk) stops training at once with :class:`CheckpointWriteError`; the checkpoints
+written before it stay intact.
 """
 
 from __future__ import annotations
 
 import contextlib
 import csv
+import io
 import math
 import random
 import signal
 import threading
 import time
-import warnings
 from collections import deque
-from collections.abc import Callable, Iterator
+from collections.abc import Callable, Iterator, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -44,6 +51,7 @@ import torch
 from torch.utils.tensorboard import SummaryWriter
 from tqdm import tqdm
 
+from quadgen.io.atomic import OutputError, describe, write_text
 from quadgen.rl.agent import DDPGAgent
 from quadgen.rl.checkpoint import (
     BEST,
@@ -60,6 +68,7 @@ from quadgen.rl.config import (
     RESUMABLE_FIELDS,
     ConfigError,
     TrainConfig,
+    check_device,
     config_differences,
     config_from_dict,
     save_train_config,
@@ -67,10 +76,21 @@ from quadgen.rl.config import (
 from quadgen.rl.networks import ACT_DIM, Actor
 from quadgen.rl.noise import OUNoise
 from quadgen.rl.replay import ReplayBuffer
+from quadgen.rl.run_folder import RunFolderError, clear_run, lock_run_folder, remove_stale_run_temps, run_files
 from quadgen.rl.selection import improves
 
 CSV_NAME = "episodes.csv"
-CSV_COLUMNS = ("episode", "env_steps", "wall_s", "reward", "rmse", "critic_loss", "actor_loss")
+CSV_COLUMNS = ("episode", "env_steps", "wall_s", "reward", "rmse_rad", "critic_loss", "actor_loss")
+#: Columns of older episodes.csv files, renamed when a resumed run rewrites the file.
+_LEGACY_COLUMNS = {"rmse": "rmse_rad"}
+
+
+class BudgetSpent(ConfigError):
+    """A resumed run has nothing left to do: its budget is spent or its reward rule has fired."""
+
+
+class CheckpointWriteError(CheckpointError):
+    """Training stopped because a checkpoint could not be written; the checkpoints before it are intact."""
 
 
 @dataclass
@@ -88,6 +108,7 @@ class TrainResult:
     actor: Actor
     best_checkpoint: Path | None = None  # out_dir/best.pt: the checkpoint with the best evaluator score
     best_score: float = -math.inf
+    interrupt_signal: int | None = None  # signal.SIGINT or SIGTERM when stop_reason is "interrupted"
 
 
 @dataclass
@@ -112,25 +133,30 @@ class LoopState:
 
 
 class _DeferredInterrupt:
-    """First Ctrl-C only sets a flag (the loop stops at the end of the step); a second one interrupts."""
+    """First Ctrl-C (or SIGTERM) only sets a flag (the loop stops at the end of the step); a second one
+    interrupts.  ``signum`` remembers which signal asked to stop."""
+
+    SIGNALS = (signal.SIGINT, signal.SIGTERM)
 
     def __init__(self) -> None:
         self.requested = False
-        self._previous: Any = None
+        self.signum: int | None = None
+        self._previous: dict[int, Any] = {}
 
     def _handler(self, signum: int, frame: Any) -> None:
         if self.requested:
             raise KeyboardInterrupt
-        self.requested = True
+        self.requested, self.signum = True, signum
 
     def __enter__(self) -> _DeferredInterrupt:
         if threading.current_thread() is threading.main_thread():
-            self._previous = signal.signal(signal.SIGINT, self._handler)
+            for sig in self.SIGNALS:
+                self._previous[sig] = signal.signal(sig, self._handler)
         return self
 
     def __exit__(self, *exc: Any) -> None:
-        if self._previous is not None:
-            signal.signal(signal.SIGINT, self._previous)
+        for sig, previous in self._previous.items():
+            signal.signal(sig, previous)
 
 
 @contextlib.contextmanager
@@ -150,13 +176,24 @@ def _flush_denormals() -> Iterator[None]:
 
 @contextlib.contextmanager
 def _closing(*resources: Any) -> Iterator[None]:
-    """Close the progress bar, the logs and the env however the loop ends."""
+    """Close the progress bar, the logs and the env however the loop ends (every one of them; a
+    failure to close is raised only when nothing else is on its way out)."""
+    failure: BaseException | None = None
     try:
         yield
+    except BaseException as exc:
+        failure = exc
+        raise
     finally:
+        first: BaseException | None = None
         for r in resources:
             if callable(getattr(r, "close", None)):
-                r.close()
+                try:
+                    r.close()
+                except Exception as exc:  # noqa: BLE001 - every resource is closed, the first error kept
+                    first = first or exc
+        if first is not None and failure is None:
+            raise first
 
 
 def _check_env(env: Any, cfg: TrainConfig) -> None:
@@ -204,25 +241,33 @@ class _Logs:
     """CSV (one row per finished episode) and TensorBoard scalars in ``out_dir``."""
 
     def __init__(self, out_dir: Path, resume_episode: int | None, purge_step: int | None) -> None:
-        path = out_dir / CSV_NAME
+        path = self.path = out_dir / CSV_NAME
         if resume_episode is not None and path.exists():
             with open(path, newline="") as f:  # drop rows written after the checkpoint we resume from
-                rows = [r for r in csv.DictReader(f) if int(r["episode"]) <= resume_episode]
-            with open(path, "w", newline="") as f:
-                w = csv.DictWriter(f, CSV_COLUMNS)
-                w.writeheader()
-                w.writerows(rows)
+                rows = [{_LEGACY_COLUMNS.get(k, k): v for k, v in r.items()} for r in csv.DictReader(f)
+                        if int(r["episode"]) <= resume_episode]
+            buf = io.StringIO()
+            w = csv.DictWriter(buf, CSV_COLUMNS, extrasaction="ignore")
+            w.writeheader()
+            w.writerows(rows)
+            write_text(path, buf.getvalue(), newline="")
         new = not path.exists()
         # Line-buffered: each episode's row is on disk at once (``tail -f`` shows progress, a crash
         # between checkpoints loses no row), not only at the next checkpoint.
         self._file = open(path, "a", newline="", buffering=1)  # noqa: SIM115 (closed by close())
         self._csv = csv.writer(self._file)
         if new:
-            self._csv.writerow(CSV_COLUMNS)
+            self._write(CSV_COLUMNS)
         self.tb = SummaryWriter(log_dir=str(out_dir), purge_step=purge_step)
 
+    def _write(self, row: Any) -> None:
+        try:
+            self._csv.writerow(row)
+        except OSError as exc:
+            raise OutputError(self.path, describe(exc), exc.errno) from exc
+
     def episode(self, row: tuple[Any, ...]) -> None:
-        self._csv.writerow(["" if isinstance(v, float) and math.isnan(v) else v for v in row])
+        self._write(["" if isinstance(v, float) and math.isnan(v) else v for v in row])
 
     def scalars(self, step: int, values: dict[str, float]) -> None:
         for tag, value in values.items():
@@ -230,7 +275,10 @@ class _Logs:
                 self.tb.add_scalar(tag, value, step)
 
     def flush(self) -> None:
-        self._file.flush()
+        try:
+            self._file.flush()
+        except OSError as exc:
+            raise OutputError(self.path, describe(exc), exc.errno) from exc
         self.tb.flush()
 
     def close(self) -> None:
@@ -304,6 +352,56 @@ def _restore(path: Path, data: dict, cfg: TrainConfig, agent: DDPGAgent, buffer:
     return "exact" if getattr(env, "state_is_exact", False) or bool(np.all(loop.autoreset)) else "state"
 
 
+def _stop_reason(cfg: TrainConfig, loop: LoopState, window: deque[float], baseline_reward: float | None,
+                 wall: float) -> str:
+    """The stop rule that holds now ("" while training goes on): reward, then the budgets."""
+    if (baseline_reward is not None and len(window) >= cfg.reward_window
+            and float(np.mean(window)) > baseline_reward + cfg.reward_margin):
+        return "reward"
+    if cfg.max_episodes and loop.episodes >= cfg.max_episodes:
+        return "max_episodes"
+    if cfg.max_env_steps and loop.env_steps >= cfg.max_env_steps:
+        return "max_env_steps"
+    if cfg.max_wall_s and wall >= cfg.max_wall_s:
+        return "max_wall_s"
+    return ""
+
+
+_SPENT = {
+    "reward": "its mean reward already passed the baseline by reward_margin ({cfg.reward_margin:g})",
+    "max_episodes": "its budget is spent: {loop.episodes} episodes of max_episodes = {cfg.max_episodes}",
+    "max_env_steps": "its budget is spent: {loop.env_steps} env steps of max_env_steps = {cfg.max_env_steps}",
+    "max_wall_s": "its budget is spent: {loop.wall_s:.0f} s of max_wall_s = {cfg.max_wall_s:g} s",
+}
+
+
+class _Progress:
+    """The progress bar: a total with its unit (episodes, env steps or seconds of the wall budget), the
+    elapsed time, an ETA, and the mean reward, RMSE and speed with their units."""
+
+    def __init__(self, cfg: TrainConfig, loop: LoopState, enabled: bool) -> None:
+        if cfg.max_episodes:
+            self.kind, total, unit, initial = "episodes", cfg.max_episodes, " episodes", loop.episodes
+        elif cfg.max_env_steps:
+            self.kind, total, unit, initial = "env_steps", cfg.max_env_steps, " env steps", loop.env_steps
+        else:
+            self.kind, total, unit, initial = "wall_s", max(1, math.ceil(cfg.max_wall_s)), " s", int(loop.wall_s)
+        fmt = ("{desc}: {percentage:3.0f}%|{bar}| {n_fmt}/{total_fmt}" + unit
+               + " [{elapsed} elapsed, {remaining} left]{postfix}")
+        self.bar = tqdm(total=total, initial=min(initial, total), disable=not enabled, dynamic_ncols=True,
+                        desc=cfg.algorithm, bar_format=fmt, unit=unit.strip())
+
+    def update(self, loop: LoopState, wall: float) -> None:
+        value = {"episodes": loop.episodes, "env_steps": loop.env_steps, "wall_s": int(wall)}[self.kind]
+        self.bar.update(max(0, min(value, int(self.bar.total)) - self.bar.n))
+
+    def postfix(self, text: str) -> None:
+        self.bar.set_postfix_str(text, refresh=False)
+
+    def close(self) -> None:
+        self.bar.close()
+
+
 def train(
     env_factory: Callable[[int], Any],
     cfg: TrainConfig,
@@ -312,21 +410,60 @@ def train(
     resume: bool = False,
     progress: bool = True,
     evaluator: Callable[[Actor], float] | None = None,
+    overwrite: bool = False,
+    extra_files: Mapping[str, str] | None = None,
 ) -> TrainResult:
     """Train a DDPG/TD3 agent on ``env_factory(cfg.num_envs)``; write logs and checkpoints to ``out_dir``.
 
     ``baseline_reward``: the manual-gain episode reward; None disables the reward stop rule.
     ``resume``: continue from ``out_dir/last.pt`` (budget, stop and checkpoint fields of ``cfg`` may
-    differ from the checkpoint's, nothing else).
+    differ from the checkpoint's, nothing else); :class:`BudgetSpent` when nothing is left to do.
+    ``overwrite``: a fresh run into a folder holding another run deletes the old run's files first
+    (else :class:`~quadgen.rl.run_folder.RunFolderError`, before anything is written).
     ``evaluator``: scores the deterministic actor (higher is better, e.g. minus the RMSE of a greedy
     flight; a number, or one number per flight) at every checkpoint; the best-scoring checkpoint is
     kept as ``out_dir/best.pt`` (the agent a user ships, as MATLAB's SaveAgentCriteria would). With
     ``cfg.select_confidence > 0`` the untrained actor is checkpointed and scored first, and a later
     checkpoint replaces best.pt only when it is better by that many paired standard errors
     (:func:`quadgen.rl.selection.improves`). It must not touch the training RNGs.
+    ``extra_files``: ``{name: text}`` written (atomically) into ``out_dir`` beside ``config.toml``.
     """
     out_dir = Path(out_dir)
-    out_dir.mkdir(parents=True, exist_ok=True)
+    check_device(cfg)
+    if out_dir.exists() and not out_dir.is_dir():
+        raise RunFolderError(f"{out_dir}: exists and is a file, not a folder")
+    if resume:
+        if not (out_dir / LAST).is_file():
+            load_checkpoint(out_dir / LAST)  # the reason, in one CheckpointError (missing, a folder)
+    elif run_files(out_dir) and not overwrite:
+        raise RunFolderError(
+            f"{out_dir} already holds a training run ({', '.join(p.name for p in run_files(out_dir)[:4])}"
+            f"{', ...' if len(run_files(out_dir)) > 4 else ''}): continue it with --resume, replace it with "
+            "--force, or choose another --out")
+    created = not out_dir.exists()
+    try:
+        out_dir.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise OutputError(out_dir, describe(exc), exc.errno) from exc
+    try:
+        with lock_run_folder(out_dir):
+            remove_stale_run_temps(out_dir)
+            return _train_locked(env_factory, cfg, out_dir, baseline_reward, resume, progress, evaluator,
+                                 overwrite, dict(extra_files or {}))
+    except BaseException:
+        if created:  # nothing of the run was written: leave no empty folder behind
+            with contextlib.suppress(OSError):
+                if {p.name for p in out_dir.iterdir()} <= {".lock"}:
+                    (out_dir / ".lock").unlink(missing_ok=True)
+                    out_dir.rmdir()
+        raise
+
+
+def _train_locked(env_factory: Callable[[int], Any], cfg: TrainConfig, out_dir: Path,
+                  baseline_reward: float | None, resume: bool, progress: bool,
+                  evaluator: Callable[[Actor], float] | None, overwrite: bool,
+                  extra_files: dict[str, str]) -> TrainResult:
+    """:func:`train` in a folder this process holds locked."""
     torch.set_num_threads(cfg.torch_threads)
     random.seed(cfg.seed)
     torch.manual_seed(cfg.seed)
@@ -355,6 +492,11 @@ def train(
         path = out_dir / LAST
         data = load_checkpoint(path, map_location=agent.device)
         restored = _restore(path, data, cfg, agent, buffer, noise, replay_rng, loop, env)
+        spent = _stop_reason(cfg, loop, deque(loop.window, maxlen=cfg.reward_window), baseline_reward,
+                             loop.wall_s)
+        if spent:
+            raise BudgetSpent(f"{out_dir}: nothing to resume, {_SPENT[spent].format(cfg=cfg, loop=loop)}; "
+                              "give it a larger budget (--episodes, --max-wall-s or the config's max_*) to go on")
         if restored != "exact":
             # Start fresh episodes and drop the partial ones: with the env's restored seed sequence
             # where it has one, else with a new seed.
@@ -362,11 +504,14 @@ def train(
             loop.obs, loop.autoreset = np.asarray(obs), np.zeros(n_envs, dtype=bool)
             loop.ep_return[:], loop.ep_len[:] = 0.0, 0
             noise.reset()
+    elif overwrite:
+        clear_run(out_dir)
     save_train_config(cfg, out_dir / "config.toml")
+    for name, text in extra_files.items():
+        write_text(out_dir / name, text)
 
     logs = _Logs(out_dir, loop.episodes if resume else None, loop.env_steps + 1 if resume else None)
-    bar = tqdm(total=cfg.max_episodes or None, initial=loop.episodes, unit="ep", disable=not progress,
-               dynamic_ncols=True, desc=cfg.algorithm)
+    bar = _Progress(cfg, loop, progress)
     window: deque[float] = deque(loop.window, maxlen=cfg.reward_window)
     rmse_window: deque[float] = deque(loop.rmse_window, maxlen=cfg.reward_window)
     mean_reward = float(np.mean(window)) if window else math.nan
@@ -375,25 +520,37 @@ def train(
     steps_per_s = updates_per_s = math.nan
     stop_reason = ""
     saved_at = -1  # vec_steps of the newest checkpoint written by this call
+    saved_episode = loop.last_ckpt_episode if resume else None  # episodes of the newest complete last.pt
 
     def checkpoint() -> Path:
-        nonlocal saved_at
+        """Score the actor, then write the checkpoint (carrying the updated best score), last.pt and best.pt."""
+        nonlocal saved_at, saved_episode
         loop.window, loop.rmse_window = list(window), list(rmse_window)
         loop.wall_s = wall_before + time.perf_counter() - t_start
         loop.last_ckpt_episode = loop.episodes
-        ckpt = save_checkpoint(out_dir / checkpoint_name(loop.episodes),
-                               _payload(cfg, agent, buffer, noise, replay_rng, loop, env, baseline_reward))
-        last = publish_last(ckpt, out_dir)
+        better = False
         if evaluator is not None:
             scores = np.atleast_1d(np.asarray(evaluator(agent.actor), dtype=float)).ravel()
             score = float(scores.mean())
             logs.scalars(loop.env_steps, {"eval/score": score})
-            if improves(scores, loop.best_scores, loop.best_score, cfg.select_confidence):
+            better = improves(scores, loop.best_scores, loop.best_score, cfg.select_confidence)
+            if better:
                 loop.best_score, loop.best_scores = score, scores.tolist()
+        try:
+            ckpt = save_checkpoint(out_dir / checkpoint_name(loop.episodes),
+                                   _payload(cfg, agent, buffer, noise, replay_rng, loop, env, baseline_reward))
+            last = publish_last(ckpt, out_dir)
+            if better:
                 publish_last(ckpt, out_dir, name=BEST)
+        except CheckpointError as exc:
+            before = (f"the last complete checkpoint, {out_dir / LAST} (episode {saved_episode}), is intact; "
+                      "make room and continue with --resume" if saved_episode is not None
+                      else "no checkpoint of this run was written")
+            raise CheckpointWriteError(exc.path, f"{exc.problem}; training stopped after {loop.episodes} "
+                                                 f"episodes ({loop.env_steps} env steps); {before}") from exc
         prune_checkpoints(out_dir, cfg.keep_checkpoints)
         logs.flush()
-        saved_at = loop.vec_steps
+        saved_at, saved_episode = loop.vec_steps, loop.episodes
         return last
 
     with _DeferredInterrupt() as interrupt, _closing(bar, logs, env), _flush_denormals():
@@ -465,30 +622,18 @@ def train(
                         "loss/critic": c_loss, "loss/actor": a_loss, "noise/sigma": noise.sigma,
                         "perf/env_steps_per_s": steps_per_s, "perf/updates_per_s": updates_per_s,
                     })
-                    bar.update(int(done.sum()))
                     base = f" (baseline {baseline_reward:.1f})" if baseline_reward is not None else ""
-                    rmse = f" rmse {mean_rmse:.3g}" if rmse_window else ""
-                    bar.set_postfix_str(f"R {mean_reward:.1f}{base}{rmse} {steps_per_s:.0f} steps/s",
-                                        refresh=False)
+                    rmse = f", rmse {mean_rmse:.3g} rad" if rmse_window else ""
+                    bar.postfix(f"episode {loop.episodes}, mean reward {mean_reward:.1f}{base}{rmse}, "
+                                f"{steps_per_s:.0f} env-steps/s, {updates_per_s:.0f} updates/s")
                     if cfg.checkpoint_every and loop.episodes // cfg.checkpoint_every > (
                             loop.last_ckpt_episode // cfg.checkpoint_every):
-                        try:
-                            checkpoint()
-                        except CheckpointError as exc:
-                            warnings.warn(f"periodic checkpoint failed, training goes on: {exc}",
-                                          stacklevel=1)
+                        checkpoint()  # a failure stops training (CheckpointWriteError), the earlier ones stay
+                bar.update(loop, wall)
 
                 # 5. Stop rules.
-                if (baseline_reward is not None and len(window) >= cfg.reward_window
-                        and mean_reward > baseline_reward + cfg.reward_margin):
-                    stop_reason = "reward"
-                elif cfg.max_episodes and loop.episodes >= cfg.max_episodes:
-                    stop_reason = "max_episodes"
-                elif cfg.max_env_steps and loop.env_steps >= cfg.max_env_steps:
-                    stop_reason = "max_env_steps"
-                elif cfg.max_wall_s and wall >= cfg.max_wall_s:
-                    stop_reason = "max_wall_s"
-                elif interrupt.requested:
+                stop_reason = _stop_reason(cfg, loop, window, baseline_reward, wall)
+                if not stop_reason and interrupt.requested:
                     stop_reason = "interrupted"
         except KeyboardInterrupt:  # a second Ctrl-C, or one outside the main thread: best-effort save
             stop_reason = "interrupted"
@@ -498,4 +643,5 @@ def train(
         wall_s=loop.wall_s, mean_reward=float(np.mean(window)) if window else math.nan,
         baseline_reward=baseline_reward, checkpoint=last, actor=agent.actor,
         best_checkpoint=(out_dir / BEST) if (out_dir / BEST).is_file() else None, best_score=loop.best_score,
+        interrupt_signal=(interrupt.signum or signal.SIGINT) if stop_reason == "interrupted" else None,
     )

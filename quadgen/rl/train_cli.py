@@ -85,67 +85,192 @@ def greedy_evaluator(params, scenario: str, seeds: Sequence[int]):
     return score
 
 
+RUN_JSON = "run.json"
+PARAMS_TOML = "params.toml"
+
+_UNITS = {"episodes": "1", "env_steps": "1", "updates": "1", "wall_s": "s", "mean_reward": "reward units",
+          "baseline_reward": "reward units", "manual_rmse": "rad", "best_rmse": "rad"}
+
+
+def _parser():
+    from quadgen.io.inputs import nonneg_float, positive_int, seed
+    from quadgen.sim.env import REWARDS
+    from quadgen.sim.scenarios import scenario_names
+
+    p = argparse.ArgumentParser(
+        prog="quadgen train",
+        description="Train the gain-tuning agent (DDPG by default, TD3 selectable) on the batched environment. "
+                    "Each run writes episodes.csv, TensorBoard events, config.toml, params.toml, run.json and "
+                    "the checkpoints ckpt_NNNNNN.pt, last.pt and best.pt into its own folder.",
+        epilog="A fresh run never writes into a folder that holds another run: without --out it takes the next "
+               "free runs/train-NNN; an --out that holds a run needs --resume (continue it) or --force (replace "
+               "it). Ctrl-C saves a checkpoint and exits with status 130.")
+    p.add_argument("--config", type=Path, metavar="FILE",
+                   help="training TOML overriding quadgen/data/default_train.toml "
+                        "(with --resume: default OUT/config.toml)")
+    p.add_argument("--scenario", default=None,
+                   help=f"disturbance scenario: {', '.join(scenario_names())} (default nominal; with --resume: "
+                        "the run's)")
+    p.add_argument("--params", type=Path, metavar="FILE",
+                   help="parameter TOML overriding the defaults (with --resume: default OUT/params.toml)")
+    p.add_argument("--out", type=Path, metavar="DIR",
+                   help="run folder (default: a new runs/train-NNN; with --resume: the newest runs/train-NNN)")
+    p.add_argument("--seed", type=seed, default=None, metavar="N",
+                   help="random seed of the networks, noise and training flights (default: the config's, 0)")
+    p.add_argument("--resume", action="store_true", help="continue the run in OUT exactly from OUT/last.pt")
+    p.add_argument("--force", action="store_true",
+                   help="start a fresh run in an --out that holds another run, deleting that run's files")
+    p.add_argument("--episodes", type=positive_int, default=None, metavar="N",
+                   help="stop after N episodes (max_episodes; episodes end num_envs at a time)")
+    p.add_argument("--max-wall-s", type=nonneg_float, default=None, metavar="S",
+                   help="stop after S seconds of training (max_wall_s, default 600; 0 = no time limit)")
+    p.add_argument("--device", default=None, help="torch device: cpu or cuda (default: the config's, cpu)")
+    p.add_argument("--reward", default=None, choices=list(REWARDS),
+                   help="eq26: the paper's binned reward (default); squared_error: -100 ||e_eta||^2 per step; "
+                        "paired_squared_error: that minus the same of a reference vehicle flying the "
+                        "--init-gains (else manual) gains through the same disturbances")
+    p.add_argument("--init-gains", type=Path, default=None, metavar="FILE",
+                   help="warm start: a gains TOML (e.g. from quadgen optimize-gains) the actor starts from")
+    p.add_argument("--eval-seeds", type=positive_int, default=None, metavar="K",
+                   help="greedy evaluation flights per checkpoint that choose best.pt (default 1 on nominal, "
+                        "3 otherwise; their seeds 10000, 10001, ... are used for nothing else)")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar on stderr")
+    p.add_argument("--json", action="store_true", help="print a JSON summary at the end instead of a line of text")
+    return p
+
+
+def _recorded(out: Path) -> dict:
+    """The CLI settings of the run in ``out`` (run.json), {} for a run of an older version."""
+    from quadgen.io.inputs import InputError
+
+    path = out / RUN_JSON
+    if not path.is_file():
+        return {}
+    try:
+        data = json.loads(path.read_text())
+    except (OSError, ValueError) as exc:
+        raise InputError(f"{path}: unreadable ({exc}); the run's settings are needed to resume it") from None
+    return data if isinstance(data, dict) else {}
+
+
+def _setting(name: str, given, recorded: dict, default, out: Path):
+    """A CLI setting of a resumed run: the recorded one; a different one given on the command line is refused."""
+    from quadgen.io.inputs import InputError
+
+    if name not in recorded:
+        return default if given is None else given
+    if given is not None and given != recorded[name]:
+        raise InputError(f"--{name.replace('_', '-')} {given} differs from the run's {recorded[name]!r} "
+                         f"({out / RUN_JSON}); a resumed run goes on with the same task")
+    return recorded[name]
+
+
 def train_main(argv: Sequence[str]) -> int:
     """Entry of `quadgen train`."""
+    from quadgen.io import jsonout
+    from quadgen.io.inputs import InputError
+    from quadgen.io.outputs import check_output_dir
+    from quadgen.io.params_record import params_dict, params_note, params_summary, params_toml
     from quadgen.model.params import load_params
-    from quadgen.rl.config import load_train_config
+    from quadgen.rl.config import ConfigError, check_device, load_train_config
+    from quadgen.rl.run_folder import RunFolderError, latest_run_dir, next_run_dir, run_files
     from quadgen.rl.train import train
-    from quadgen.sim.env import REWARDS
     from quadgen.sim.scenarios import get_scenario
 
-    parser = argparse.ArgumentParser(prog="quadgen train", description="Train the gain-tuning agent.")
-    parser.add_argument("--config", help="training TOML overriding quadgen/data/default_train.toml")
-    parser.add_argument("--scenario", default="nominal")
-    parser.add_argument("--params", help="parameter TOML overriding the defaults")
-    parser.add_argument("--out", type=Path, default=Path("runs/train"))
-    parser.add_argument("--seed", type=int, default=None)
-    parser.add_argument("--resume", action="store_true", help="continue exactly from OUT/last.pt")
-    parser.add_argument("--device", default=None, help="torch device: cpu or cuda")
-    parser.add_argument("--reward", default="eq26", choices=list(REWARDS),
-                        help="eq26: the paper's binned reward; squared_error: -100 ||e_eta||^2 per step; "
-                             "paired_squared_error: that minus the same of a reference vehicle flying the "
-                             "--init-gains (else manual) gains through the same disturbances")
-    parser.add_argument("--init-gains", type=Path, default=None,
-                        help="warm start: a gains TOML (e.g. from quadgen optimize-gains) the actor starts from")
-    parser.add_argument("--eval-seeds", type=int, default=None,
-                        help="greedy evaluation flights per checkpoint that choose best.pt (default 1 on nominal, "
-                             "3 otherwise; their seeds 10000, 10001, ... are used for nothing else)")
-    parser.add_argument("--no-progress", action="store_true")
-    parser.add_argument("--json", action="store_true", help="print a JSON summary at the end")
-    args = parser.parse_args(argv)
-    overrides = {k: v for k, v in (("seed", args.seed), ("device", args.device)) if v is not None}
-    params = load_params(args.params)
+    args = _parser().parse_args(argv)
+    # 1. The run folder.
+    if args.resume and args.force:
+        raise InputError("--resume continues the run in OUT, --force replaces it: give one of them")
+    if args.out is not None:
+        out = args.out
+    elif args.resume:
+        out = latest_run_dir()
+        if out is None:
+            raise InputError("--resume without --out: no runs/train-NNN with a last.pt to continue; give --out DIR")
+    else:
+        out = next_run_dir()
+    recorded = _recorded(out) if args.resume else {}
+    if args.resume and not (out / "last.pt").is_file():
+        from quadgen.rl.checkpoint import load_checkpoint
+
+        load_checkpoint(out / "last.pt")  # the reason, in one line
+    if not args.resume and not args.force and run_files(out):
+        raise RunFolderError(f"{out} already holds a training run: continue it with --resume, replace it with "
+                             "--force, or choose another --out")
+
+    # 2. Every input, before any flight or file.
+    params_file = args.params
+    if params_file is None and args.resume and (out / PARAMS_TOML).is_file():
+        params_file = out / PARAMS_TOML
+    params = load_params(params_file)
+    if args.resume and args.params is not None and (out / PARAMS_TOML).is_file() \
+            and params_dict(load_params(out / PARAMS_TOML)) != params_dict(params):
+        raise InputError(f"--params {args.params} differs from the parameters of the run ({out / PARAMS_TOML}); "
+                         "a resumed run goes on with the same vehicle")
+    scenario = _setting("scenario", args.scenario, recorded, "nominal", out)
+    reward = _setting("reward", args.reward, recorded, "eq26", out)
+    get_scenario(scenario)
+    overrides: dict = {k: v for k, v in (("seed", args.seed), ("device", args.device),
+                                         ("max_episodes", args.episodes), ("max_wall_s", args.max_wall_s))
+                       if v is not None}
     if args.init_gains is not None:
         overrides["initial_action"] = warm_start_action(args.init_gains, params)
-    cfg = load_train_config(args.config, overrides)
-    if args.eval_seeds is not None and args.eval_seeds < 1:
-        parser.error("--eval-seeds must be at least 1")
-    eval_seeds = selection_seeds(get_scenario(args.scenario), args.eval_seeds)
-    if args.device and args.device.startswith("cuda"):
-        import torch
+    config_file = args.config
+    if config_file is None and args.resume and (out / "config.toml").is_file():
+        config_file = out / "config.toml"
+    cfg = load_train_config(config_file, overrides)
+    check_device(cfg)
+    if abs(cfg.Ts - params.agent.period_s) > 1e-12:
+        raise ConfigError(f"'Ts' = {cfg.Ts:g} s in the training config, but the environment's agent period is "
+                          f"{params.agent.period_s:g} s (parameter agent.period_s): the OU noise would be scaled "
+                          "for another step; set Ts to the agent period")
+    n_eval = args.eval_seeds if args.eval_seeds is not None else (
+        len(recorded["eval_seeds"]) if "eval_seeds" in recorded else None)
+    eval_seeds = selection_seeds(get_scenario(scenario), n_eval)
+    if "eval_seeds" in recorded and recorded["eval_seeds"] != eval_seeds:
+        raise InputError(f"--eval-seeds {len(eval_seeds)} differs from the run's {len(recorded['eval_seeds'])} "
+                         f"({out / RUN_JSON}); best.pt must be chosen on the same flights")
+    note = params_note(params)
+    if note:
+        print(note, file=sys.stderr)
 
-        if not torch.cuda.is_available():
-            raise SystemExit("quadgen train: error: --device cuda asked for, but torch sees no CUDA device")
-    baseline, manual_rmse = manual_baseline(params, args.scenario, min(cfg.num_envs, 4), cfg.seed, args.reward,
+    # 3. The outputs, before the long work.
+    check_output_dir(out)
+    print(f"quadgen train: {'resuming' if args.resume else 'training into'} {out}", file=sys.stderr)
+    run = {"format": "quadgen.train.run", "scenario": scenario, "reward": reward, "eval_seeds": eval_seeds,
+           "init_gains": str(args.init_gains) if args.init_gains else recorded.get("init_gains"),
+           "params": params_summary(params)}
+
+    baseline, manual_rmse = manual_baseline(params, scenario, min(cfg.num_envs, 4), cfg.seed, reward,
                                             cfg.initial_action)
     if not args.json:
-        print(f"manual-gain baseline on '{args.scenario}': episode reward {baseline:.0f}, "
+        print(f"manual-gain baseline on '{scenario}': episode reward {baseline:.0f}, "
               f"RMSE {manual_rmse * 1e3:.3f} e-3 rad", file=sys.stderr)
 
-    res = train(env_factory(params, args.scenario, args.reward, cfg), cfg, args.out, baseline_reward=baseline,
+    res = train(env_factory(params, scenario, reward, cfg), cfg, out, baseline_reward=baseline,
                 resume=args.resume, progress=not args.no_progress,
-                evaluator=greedy_evaluator(params, args.scenario, eval_seeds))
+                evaluator=greedy_evaluator(params, scenario, eval_seeds), overwrite=args.force,
+                extra_files={RUN_JSON: jsonout.dumps(run, indent=2) + "\n", PARAMS_TOML: params_toml(params)})
     summary = {"stop_reason": res.stop_reason, "episodes": res.episodes, "env_steps": res.env_steps,
                "updates": res.updates, "wall_s": res.wall_s, "mean_reward": res.mean_reward,
-               "baseline_reward": baseline, "manual_rmse": manual_rmse,
-               "checkpoint": str(res.checkpoint) if res.checkpoint else None, "scenario": args.scenario,
+               "baseline_reward": baseline, "manual_rmse": manual_rmse, "out": str(out),
+               "checkpoint": str(res.checkpoint) if res.checkpoint else None, "scenario": scenario,
                "best_checkpoint": str(res.best_checkpoint) if res.best_checkpoint else None,
-               "best_rmse": -res.best_score if res.best_checkpoint else None}
-    print(json.dumps(summary) if args.json else
+               "best_rmse": -res.best_score if res.best_checkpoint else None, "units": _UNITS}
+    best = (f"best greedy RMSE {-res.best_score * 1e3:.3f} e-3 rad in {res.best_checkpoint}"
+            if res.best_checkpoint else "no best.pt (no evaluation flight ran)")
+    print(jsonout.dumps(summary) if args.json else
           f"stopped ({res.stop_reason}) after {res.episodes} episodes, {res.env_steps} env steps, "
-          f"{res.wall_s:.0f} s; mean reward {res.mean_reward:.0f} vs baseline {baseline:.0f}; "
-          f"checkpoint {res.checkpoint}; best greedy RMSE {-res.best_score * 1e3:.3f} e-3 rad in "
-          f"{res.best_checkpoint}")
+          f"{res.wall_s:.0f} s; " + (f"mean reward {res.mean_reward:.0f} vs baseline {baseline:.0f}; "
+                                     if np.isfinite(res.mean_reward) else "no episode finished; ") +
+          f"checkpoint {res.checkpoint}; {best}")
+    if res.stop_reason == "interrupted":
+        import signal
+
+        sig = res.interrupt_signal or signal.SIGINT
+        print(f"quadgen train: interrupted by {signal.Signals(sig).name}; checkpoint saved, continue with: "
+              f"quadgen train --resume --out {out}", file=sys.stderr)
+        return 128 + int(sig)
     return 0
 
 

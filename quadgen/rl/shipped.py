@@ -1,0 +1,36 @@
+"""Files shipped in ``quadgen/data``: the default agents and static-optimum gains per scenario.
+
+One rule for every command that flies an agent without being given one (``evaluate``, ``sitl``,
+``export``): the agent shipped for the scenario, ``quadgen/data/agent_<scenario>.pt``, where there is
+one (``agent_outdoor.pt``), else the nominal agent ``quadgen/data/default_agent.pt``.
+"""
+
+from __future__ import annotations
+
+from importlib import resources
+from pathlib import Path
+
+__all__ = ["DEFAULT_AGENT", "shipped", "shipped_agent", "shipped_static"]
+
+#: The shipped nominal agent (a quadgen.rl checkpoint holding the actor).
+DEFAULT_AGENT = Path(__file__).resolve().parents[1] / "data" / "default_agent.pt"
+
+
+def shipped(name: str) -> Path | None:
+    """A file shipped in quadgen/data, or None."""
+    path = Path(str(resources.files("quadgen.data").joinpath(name)))
+    return path if path.is_file() else None
+
+
+def _key(scenario: object) -> str:
+    return str(getattr(scenario, "name", scenario)).strip().lower()
+
+
+def shipped_agent(scenario: object = "nominal") -> Path:
+    """The agent for ``scenario`` (a name or a ScenarioConfig): ``agent_<scenario>.pt``, else the default."""
+    return shipped(f"agent_{_key(scenario)}.pt") or DEFAULT_AGENT
+
+
+def shipped_static(scenario: object = "nominal") -> Path | None:
+    """The static-optimum gains shipped for ``scenario`` (``static_<scenario>.toml``), or None."""
+    return shipped(f"static_{_key(scenario)}.toml")
