@@ -64,6 +64,12 @@ def _evaluate(argv: Sequence[str]) -> int:
     return evaluate_main(argv)
 
 
+def _sweep(argv: Sequence[str]) -> int:
+    from quadgen.sweep.sweep_cli import sweep_main
+
+    return sweep_main(argv)
+
+
 def _export(argv: Sequence[str]) -> int:
     from quadgen.deploy.export_cli import export_main
 
@@ -108,6 +114,7 @@ COMMANDS: dict[str, tuple[Callable[[Sequence[str]], int], str]] = {
     "simulate": (_simulate, "fly one task: metrics, time series, figures"),
     "train": (_train, "train the DDPG gain-tuning agent (paper settings)"),
     "evaluate": (_evaluate, "the paper's table and figures: manual vs static vs RL-tuned"),
+    "sweep": (_sweep, "seeds x scenarios x configs (or a search) of train + evaluate on Ray Tune"),
     "export": (_export, "bake a trained actor into generated/c as const arrays"),
     "sitl": (_sitl, "fly the compiled C autopilot (controller + actor) against the Python plant"),
     "optimize-gains": (_optimize_gains, "best static inner-loop gains in the agent's box (CMA-ES)"),

@@ -1,0 +1,233 @@
+"""`quadgen sweep`: the sweep file's checks, grid expansion, and real sweeps on local Ray with tiny budgets
+(killed and resumed; a failing trial next to one that completes)."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+from quadgen.cli import main
+from quadgen.sweep import SweepError, expand, load_sweep
+from quadgen.sweep.records import SweepFolder
+from quadgen.sweep.summary import mean_sem
+
+ROOT = Path(__file__).resolve().parents[1]
+
+# A training of 100 env steps on 2 vehicles (no full episode): seconds, but the real train + evaluate path.
+TINY = """
+[train.set]
+num_envs = 2
+batch_size = 32
+buffer_size = 5000
+learning_starts = 32
+max_env_steps = 100
+max_wall_s = 0.0
+checkpoint_every = 0
+"""
+
+
+def _write(tmp_path: Path, text: str, name: str = "sweep.toml") -> Path:
+    path = tmp_path / name
+    path.write_text(text)
+    return path
+
+
+def _alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:
+        return True
+    return True
+
+
+# --- the sweep file ---------------------------------------------------------------------------------
+
+@pytest.mark.parametrize("path", sorted((ROOT / "sweeps").glob("*.toml")), ids=lambda p: p.name)
+def test_every_shipped_sweep_file_expands(path):
+    plan = expand(load_sweep(path))
+    assert plan.trials or plan.is_search
+    for t in plan.trials:
+        assert t["id"].startswith(t["group"]) and t["id"].endswith(f"seed{t['seed']}")
+        json.dumps(t)  # self-contained and JSON-able: it travels to a Ray worker and into sweep.json
+
+
+def test_nominal_seeds_is_the_readme_study():
+    plan = expand(load_sweep(ROOT / "sweeps" / "nominal_seeds.toml"))
+    assert [t["seed"] for t in plan.trials] == [0, 1, 2]
+    from quadgen.rl.config import load_train_config
+
+    for t in plan.trials:
+        assert t["config"] == load_train_config(None, {"seed": t["seed"]}).to_dict()
+        assert t["evaluation"]["seeds"] == [0] and t["evaluation"]["static_text"]
+
+
+def test_grid_is_the_product_of_its_axes(tmp_path):
+    (tmp_path / "td3.toml").write_text('algorithm = "td3"\n')
+    (tmp_path / "gusty.toml").write_text('base = "wind"\nw20 = 8.0\n')
+    path = _write(tmp_path, """
+[grid]
+seeds = [3, 4]
+scenarios = ["nominal", "gusty.toml"]
+configs = ["default", "td3.toml"]
+[grid.keys]
+gamma = [0.9, 0.99]
+[train.set]
+max_wall_s = 5.0
+""")
+    plan = expand(load_sweep(path))
+    assert len(plan.trials) == 2 * 2 * 2 * 2
+    ids = {t["id"] for t in plan.trials}
+    assert "gusty-td3-gamma=0.9-seed4" in ids and "nominal-default-gamma=0.99-seed3" in ids
+    t = next(t for t in plan.trials if t["id"] == "gusty-td3-gamma=0.9-seed4")
+    assert (t["config"]["algorithm"], t["config"]["gamma"], t["config"]["seed"], t["config"]["max_wall_s"]) == \
+        ("td3", 0.9, 4, 5.0)
+    assert t["scenario"]["fields"]["w20"] == 8.0 and t["scenario"]["base"] == "wind"
+    assert t["evaluation"]["static_source"] is None  # no static optimum is shipped for wind
+    assert len({t["group"] for t in plan.trials}) == 8  # a group is a trial without its seed
+
+
+@pytest.mark.parametrize(("text", "message"), [
+    ("[grid]\nseed = [0]\n", "[grid]: unknown key 'seed'"),
+    ("[grid]\nseeds = [0, 0]\n", "appears twice"),
+    ("[grid]\nseeds = [-1]\n", "integer >= 0"),
+    ("[grid]\nscenarios = [\"mars\"]\n", "unknown scenario 'mars'"),
+    ("[grid]\nconfigs = [\"nowhere.toml\"]\n", "training config not found"),
+    ("[grid.keys]\nseed = [1, 2]\n", "the training seed is the axis [grid].seeds"),
+    ("[grid.keys]\ngama = [0.9]\n", "'gama' is not a training config key"),
+    ("[grid.keys]\ngamma = [1.5]\n", "'gamma' = 1.5: must be in [0, 1]"),
+    ("[grid.keys]\ngamma = [0.9]\n[train.set]\ngamma = 0.5\n", "both set 'gamma'"),
+    ("[train]\nreward = \"fun\"\n", "unknown reward 'fun'"),
+    ("[train]\ninit_gains = \"static\"\n[grid]\nscenarios = [\"wind\"]\n", "no static optimum is shipped"),
+    ("[evaluation]\nkind = \"matrix\"\n", "unknown kind 'matrix'"),
+    ("[evaluation]\nstatic = \"missing.toml\"\n", "not found"),
+    ("[resources]\ncpus = 0\n", "cpus > 0 or gpus > 0"),
+    ("[search]\nmetric = \"tuned_rmse\"\n", "at least one config key"),
+    ("[grid]\nseeds = [0, 1]\n[search.space]\ngamma = { low = 0.9, high = 0.99 }\n", "one grid cell"),
+    ("[search.space]\ngamma = { low = 0.5, high = 1.5 }\n", "[search.space].gamma = 1.5"),
+    ("[search.space]\nactor_lr = { low = 0, high = 1e-3, log = true }\n", "a log range needs 'low' > 0"),
+    ("not toml [", "not valid TOML"),
+])
+def test_bad_sweep_files_are_refused_with_the_key_named(tmp_path, text, message):
+    path = _write(tmp_path, text)
+    with pytest.raises((SweepError, ValueError)) as err:
+        expand(load_sweep(path))
+    assert message in str(err.value)
+
+
+def test_cli_reports_bad_input_in_one_line(tmp_path, capsys):
+    path = _write(tmp_path, "[grid]\nseeds = \"zero\"\n")
+    assert main(["sweep", str(path)]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "[grid].seeds must be a non-empty list" in err[0]
+    assert main(["sweep", str(tmp_path / "absent.toml")]) == 2
+    assert "sweep file not found" in capsys.readouterr().err
+
+
+def test_sweep_folder_is_never_mixed_up(tmp_path):
+    plan = expand(load_sweep(_write(tmp_path, "[grid]\nseeds = [0, 1]\n" + TINY)))
+    folder = SweepFolder(tmp_path / "out")
+    with pytest.raises(SweepError, match="holds no sweep"):
+        folder.prepare(plan.record(), "", resume=True)
+    folder.prepare(plan.record(), "", resume=False)
+    with pytest.raises(SweepError, match="already holds the sweep"):
+        folder.prepare(plan.record(), "", resume=False)
+    more = expand(load_sweep(_write(tmp_path, "[grid]\nseeds = [0, 1, 2]\n" + TINY)))
+    folder.prepare(more.record(), "", resume=True)  # more seeds: the old trials keep their specs
+    changed = expand(load_sweep(_write(tmp_path, "[grid]\nseeds = [0, 1]\n" + TINY.replace("100", "200"))))
+    with pytest.raises(SweepError, match=r"trial nominal-default-seed0 was planned with other settings "
+                                         r"\(config.max_env_steps: 100 -> 200\)"):
+        folder.prepare(changed.record(), "", resume=True)
+    (tmp_path / "other").mkdir()
+    (tmp_path / "other" / "file").write_text("x")
+    with pytest.raises(SweepError, match="not an empty folder"):
+        SweepFolder(tmp_path / "other").prepare(plan.record(), "", resume=False)
+
+
+def test_mean_and_standard_error():
+    m, se = mean_sem([1.0, 2.0, 3.0, None])
+    assert m == pytest.approx(2.0) and se == pytest.approx(1.0 / 3 ** 0.5)
+    assert mean_sem([4.0]) == (4.0, None) and mean_sem([]) == (None, None)
+
+
+# --- real sweeps on local Ray -------------------------------------------------------------------------
+
+def test_sweep_killed_and_resumed_does_not_rerun_the_finished_trial(tmp_path):
+    """Two trials one after the other; the sweep is killed (SIGKILL, Ray with it) once the first has its
+    record; --resume runs only the second, and the summary has both."""
+    path = _write(tmp_path, "[grid]\nseeds = [0, 1]\n[resources]\nmax_concurrent = 1\n" + TINY)
+    out = tmp_path / "out"
+    cmd = [sys.executable, "-m", "quadgen.cli", "sweep", str(path), "--out", str(out)]
+    first = out / "trials" / "nominal-default-seed0"
+    proc = subprocess.Popen(cmd, cwd=ROOT, start_new_session=True, stdout=subprocess.PIPE,
+                            stderr=subprocess.STDOUT, text=True)
+    try:
+        deadline = time.monotonic() + 180
+        while not (first / "record.json").is_file():
+            assert proc.poll() is None, proc.stdout.read()
+            assert time.monotonic() < deadline, "the first trial did not finish"
+            time.sleep(0.2)
+    finally:
+        os.killpg(proc.pid, signal.SIGKILL)
+        proc.wait()
+    record = json.loads((first / "record.json").read_text())
+    assert record["status"] == "ok" and record["tuned_rmse"] > 0
+    second = out / "trials" / "nominal-default-seed1"
+    assert not (second / "record.json").exists()
+    # the killed sweep's worker of the second trial (if it had started) goes down with Ray
+    pids = [int(line.split("pid=")[1]) for line in (second / "attempts.txt").read_text().splitlines()] \
+        if (second / "attempts.txt").exists() else []
+    deadline = time.monotonic() + 30
+    while any(_alive(p) for p in pids):
+        assert time.monotonic() < deadline, "a trial of the killed sweep is still running"
+        time.sleep(0.2)
+
+    done = subprocess.run(cmd + ["--resume"], cwd=ROOT, capture_output=True, text=True, timeout=300)
+    assert done.returncode == 0, done.stdout + done.stderr
+    assert "2 trials (1 finished earlier, 1 to run)" in done.stderr
+    assert json.loads((first / "record.json").read_text()) == record  # not rerun ...
+    assert len((first / "attempts.txt").read_text().splitlines()) == 1  # ... not even started
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["complete"] and summary["counts"] == {"ok": 2, "error": 0, "pending": 0}
+    rows = {r["id"]: r for r in summary["trials"]}
+    assert set(rows) == {"nominal-default-seed0", "nominal-default-seed1"}
+    for r in rows.values():
+        assert r["status"] == "ok" and r["env_steps"] == 100 and r["eval_seeds"] == [0]
+        assert r["manual_rmse"] == pytest.approx(12.76e-3, rel=0.01)  # the paper's task, manual gains
+        assert r["static_rmse"] == pytest.approx(8.41e-3, rel=0.01)  # the shipped static optimum
+        assert r["change_pct"] == pytest.approx((r["tuned_rmse"] / r["manual_rmse"] - 1) * 100)
+    (group,) = summary["groups"]
+    tuned = [r["tuned_rmse"] for r in rows.values()]
+    assert group["ok"] == 2 and group["tuned_rmse_mean"] == pytest.approx(sum(tuned) / 2)
+    assert group["tuned_rmse_sem"] == pytest.approx(abs(tuned[0] - tuned[1]) / 2)
+    assert group["wins_vs_static"] == sum(r["tuned_rmse"] < r["static_rmse"] for r in rows.values())
+    csv_lines = (out / "summary.csv").read_text().splitlines()
+    assert len(csv_lines) == 3 and csv_lines[0].startswith("id,group,seed")
+    assert "nominal-default" in done.stdout and "wins vs static" in done.stdout  # the table on the console
+
+
+def test_failing_trial_is_reported_and_the_other_completes(tmp_path):
+    """Two trials at once: one fails in its training (an initial action of the wrong length), the other
+    completes; the failure is in the summary with its error, and a resume runs only the failed one."""
+    from quadgen.sweep.runner import run_sweep
+
+    path = _write(tmp_path, "[grid.keys]\ninitial_action = [[], [0.0, 0.0, 0.0, 0.0, 0.0, 0.0]]\n"
+                            "[resources]\nmax_concurrent = 2\n" + TINY)
+    plan = expand(load_sweep(path))
+    out = tmp_path / "out"
+    summary = run_sweep(plan, out, stream=sys.stderr)
+    assert not summary["complete"] and summary["counts"] == {"ok": 1, "error": 1, "pending": 0}
+    rows = {r["axes"]["initial_action"] and "bad" or "good": r for r in summary["trials"]}
+    assert rows["good"]["status"] == "ok" and rows["good"]["tuned_rmse"] > 0
+    assert rows["bad"]["status"] == "error"
+    assert "ConfigError" in rows["bad"]["error"] and "6 entries" in rows["bad"]["error"]
+    assert "Traceback" in rows["bad"]["traceback"]
+    assert SweepFolder(out).record(rows["bad"]["id"])["status"] == "error"  # on disk: a resume reruns it
