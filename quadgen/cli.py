@@ -82,6 +82,24 @@ def _sitl(argv: Sequence[str]) -> int:
     return sitl_main(argv)
 
 
+def _log(argv: Sequence[str]) -> int:
+    from quadgen.logs.log_cli import log_main
+
+    return log_main(argv)
+
+
+def _replay(argv: Sequence[str]) -> int:
+    from quadgen.logs.replay_cli import replay_main
+
+    return replay_main(argv)
+
+
+def _identify(argv: Sequence[str]) -> int:
+    from quadgen.logs.identify_cli import identify_main
+
+    return identify_main(argv)
+
+
 def _run(argv: Sequence[str]) -> int:
     """The default end-to-end job of `make run`: self-check, one manual-gain flight with its figures,
     then the paper's table for the agent shipped for the scenario (manual vs static optimum vs RL)."""
@@ -120,6 +138,9 @@ COMMANDS: dict[str, tuple[Callable[[Sequence[str]], int], str]] = {
     "optimize-gains": (_optimize_gains, "best static inner-loop gains in the agent's box (CMA-ES)"),
     "linearize": (_linearize, "closed-loop linearisation at a trim point (python-control)"),
     "certify": (_certify, "stability certificate over the whole action box"),
+    "log": (_log, "the paper's metrics and figures on a PX4 flight log (ULog)"),
+    "replay": (_replay, "fly a flight log's reference through the simulator: log vs simulation"),
+    "identify": (_identify, "fit hover thrust, motor lag, inertias and drag of the plant to a flight log"),
     "run": (_run, "the default end-to-end job (what `make run` does)"),
 }
 
@@ -168,12 +189,13 @@ def _user_errors() -> tuple[type[BaseException], ...]:
     """Exceptions that mean bad user input (a file, a name, a value), reported in one line."""
     from quadgen.io.atomic import OutputError
     from quadgen.io.inputs import InputError
+    from quadgen.logs.errors import LogError
     from quadgen.sim.backend import BackendError
     from quadgen.sim.scenarios import ScenarioError
     from quadgen.sim.trajectories import TrajectoryError
 
     errors: list[type[BaseException]] = [ParamsError, ScenarioError, TrajectoryError, BackendError, InputError,
-                                         OutputError]
+                                         OutputError, LogError]
     try:
         from quadgen.rl.checkpoint import CheckpointError
         from quadgen.rl.config import ConfigError
