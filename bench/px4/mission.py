@@ -1,0 +1,372 @@
+"""The scripted PX4 mission over MAVLink (pymavlink), on loopback to one SITL instance.
+
+1. take-off by PX4 itself: the pxh command ``commander takeoff`` (NAV_TAKEOFF, then arm) to
+   MIS_TAKEOFF_ALT; PX4 switches to Hold (AUTO_LOITER) when it is there;
+2. Offboard: the hover-circle-hover window of quadgen's task (:mod:`px4.reference`) streamed as
+   SET_POSITION_TARGET_LOCAL_NED (position, velocity and acceleration feed-forward, yaw; NED) at
+   ``stream_hz`` (>= 50 Hz), starting 1.5 s before the switch as PX4 requires;
+3. Hold (AUTO_LOITER) for ``hold_s``;
+4. Offboard link loss: back to Offboard on a fixed hover setpoint, then the stream stops; PX4's
+   failsafe (COM_OF_LOSS_T, COM_OBL_RC_ACT) must take over and fly on;
+5. Land (AUTO_LAND) until PX4 disarms on the ground.
+
+Every phase is recorded with PX4's boot time (s, the clock of the ULog) so that the ULog analysis
+can take its windows; a phase that fails ends the mission with Land if the vehicle is still armed.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from typing import Any
+
+from px4.process import Px4Process
+from px4.reference import OffboardWindow, Setpoint
+
+# PX4 custom modes (px4_custom_mode.h): main mode, sub mode.
+OFFBOARD = ("OFFBOARD", 6, 0)
+LOITER = ("LOITER", 4, 3)
+LAND = ("LAND", 4, 6)
+LANDED_STATES = {0: "UNDEFINED", 1: "ON_GROUND", 2: "IN_AIR", 3: "TAKEOFF", 4: "LANDING"}
+#: type_mask of SET_POSITION_TARGET_LOCAL_NED: use position, velocity, acceleration and yaw (ignore yaw rate).
+TYPE_MASK_PVA_YAW = 0b0000_1000_0000_0000
+
+
+class MissionError(RuntimeError):
+    """The harness could not talk to PX4 (no heartbeat, port busy, PX4 died)."""
+
+
+@dataclass
+class MissionConfig:
+    """Timings of the mission (s of PX4 time) and limits of its checks."""
+
+    takeoff_alt_m: float = 2.0
+    stream_hz: float = 60.0            # Offboard setpoint rate (PX4 needs >= 2 Hz; the benchmark asks >= 50)
+    hold_s: float = 6.0
+    link_loss_hover_s: float = 3.0     # Offboard on a fixed setpoint before the stream stops
+    link_loss_watch_s: float = 12.0    # observed after the stream stops (failsafe delay + action)
+    land_timeout_s: float = 60.0
+    speed: float = 1.0                 # PX4_SIM_SPEED_FACTOR
+    instance: int = 0
+
+
+@dataclass
+class Link:
+    """MAVLink state of the vehicle as seen by the ground side."""
+
+    mav: Any
+    mavlink: Any
+    mavutil: Any
+    sysid: int | None = None
+    t_boot: float = 0.0               # latest PX4 boot time seen (s)
+    t_wall: float = 0.0               # wall clock when it was seen
+    pos: tuple[float, float, float] | None = None
+    armed: bool = False
+    mode: str | None = None
+    landed: int | None = None
+    home_z: float | None = None      # HOME_POSITION z (local NED): PX4 sets home where it arms
+    acks: dict[int, int] = field(default_factory=dict)
+    statustext: list[dict] = field(default_factory=list)
+    modes: list[dict] = field(default_factory=list)
+    armings: list[dict] = field(default_factory=list)
+
+    @classmethod
+    def open(cls, instance: int) -> Link:
+        from pymavlink import mavutil
+
+        port = 14540 + instance
+        try:
+            conn = mavutil.mavlink_connection(f"udpin:127.0.0.1:{port}", source_system=255, source_component=190)
+        except OSError as exc:
+            raise MissionError(f"cannot listen on udp 127.0.0.1:{port} ({exc}): another MAVLink client?") from None
+        return cls(conn, mavutil.mavlink, mavutil)
+
+    def close(self) -> None:
+        self.mav.close()
+
+    def now(self, speed: float) -> float:
+        """PX4 boot time now (s): the latest stamped message plus the wall time since, at most 0.1 s on."""
+        return self.t_boot + min(0.1, (time.monotonic() - self.t_wall) * speed)
+
+    def handle(self, msg: Any) -> None:
+        typ = msg.get_type()
+        if typ == "BAD_DATA":
+            return
+        if self.sysid is None and typ == "HEARTBEAT" and msg.get_srcComponent() == 1 \
+                and msg.type != self.mavlink.MAV_TYPE_GCS:
+            self.sysid = msg.get_srcSystem()
+        if msg.get_srcSystem() != self.sysid:
+            return
+        tb = getattr(msg, "time_boot_ms", None)
+        if tb is not None and tb / 1000.0 >= self.t_boot:
+            self.t_boot, self.t_wall = tb / 1000.0, time.monotonic()
+        if typ == "LOCAL_POSITION_NED":
+            self.pos = (msg.x, msg.y, msg.z)
+        elif typ == "HEARTBEAT" and msg.get_srcComponent() == 1:
+            armed = bool(msg.base_mode & self.mavlink.MAV_MODE_FLAG_SAFETY_ARMED)
+            mode = self.mavutil.mode_string_v10(msg)
+            if armed != self.armed:
+                self.armings.append({"t": round(self.t_boot, 2), "armed": armed, "mode": mode})
+                self.armed = armed
+            if mode != self.mode:
+                self.modes.append({"t": round(self.t_boot, 2), "mode": mode, "armed": armed})
+                self.mode = mode
+        elif typ == "HOME_POSITION":
+            self.home_z = msg.z
+        elif typ == "EXTENDED_SYS_STATE":
+            self.landed = msg.landed_state
+        elif typ == "STATUSTEXT":
+            self.statustext.append({"t": round(self.t_boot, 2), "severity": msg.severity, "text": msg.text})
+        elif typ == "COMMAND_ACK":
+            self.acks[msg.command] = msg.result
+
+    def pump(self, wait_s: float = 0.002) -> None:
+        msg = self.mav.recv_match(blocking=True, timeout=wait_s)
+        while msg is not None:
+            self.handle(msg)
+            msg = self.mav.recv_match(blocking=False)
+
+    def send_setpoint(self, sp: Setpoint) -> None:
+        self.mav.mav.set_position_target_local_ned_send(
+            int(self.t_boot * 1000) & 0xFFFFFFFF, self.sysid, 1, self.mavlink.MAV_FRAME_LOCAL_NED, TYPE_MASK_PVA_YAW,
+            *sp.position, *sp.velocity, *sp.acceleration, sp.yaw, 0.0)
+
+    def command(self, cmd: int, params: list[float]) -> None:
+        self.acks.pop(cmd, None)
+        p = list(params) + [0.0] * (7 - len(params))
+        self.mav.mav.command_long_send(self.sysid, 1, cmd, 0, *p)
+
+
+class Mission:
+    """Fly the scripted mission on a booted PX4; :meth:`fly` returns the timeline of the phases."""
+
+    def __init__(self, px4: Px4Process, window: OffboardWindow, cfg: MissionConfig,
+                 say: Callable[[str], None] = print) -> None:
+        self.px4, self.window, self.cfg, self.say = px4, window, cfg, say
+        self.link = Link.open(cfg.instance)
+        self.stream: Callable[[float], Setpoint] | None = None
+        self.sent: list[float] = []      # PX4 times of the setpoints sent
+        self._next_send = 0.0
+        self.z_ground: float | None = None
+
+    # -- low-level waiting --------------------------------------------------------------------------
+    def t(self) -> float:
+        return self.link.now(self.cfg.speed)
+
+    def pump(self) -> None:
+        self.link.pump()
+        now = time.monotonic()
+        if self.stream is not None and now >= self._next_send and self.link.sysid is not None:
+            period = 1.0 / (self.cfg.stream_hz * self.cfg.speed)
+            # A fixed grid (not "now + period"), so that late sends do not lower the mean rate.
+            self._next_send = max(self._next_send + period, now - period)
+            t = self.t()
+            self.link.send_setpoint(self.stream(t))
+            self.sent.append(t)
+        if not self.px4.alive():
+            raise MissionError(f"PX4 exited (rc={self.px4.proc.returncode}) during the mission")
+
+    def wait(self, cond: Callable[[], bool], sim_s: float) -> bool:
+        """Pump until ``cond()`` or ``sim_s`` of PX4 time (a wall-clock guard against a stalled clock)."""
+        t_end = self.t() + sim_s
+        wall_end = time.monotonic() + 3.0 * sim_s / self.cfg.speed + 10.0
+        while True:
+            self.pump()
+            if cond():
+                return True
+            if self.t() >= t_end or time.monotonic() > wall_end:
+                return False
+
+    def sleep(self, sim_s: float) -> None:
+        self.wait(lambda: False, sim_s)
+
+    def height(self) -> float | None:
+        if self.link.pos is None or self.z_ground is None:
+            return None
+        return self.z_ground - self.link.pos[2]
+
+    def set_mode(self, mode: tuple[str, int, int], timeout_s: float = 6.0) -> bool:
+        name, main, sub = mode
+        lk = self.link
+        for _ in range(3):
+            lk.command(lk.mavlink.MAV_CMD_DO_SET_MODE, [lk.mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, main, sub])
+            accepted = lambda: lk.acks.get(lk.mavlink.MAV_CMD_DO_SET_MODE) is not None  # noqa: E731
+            self.wait(accepted, 1.5)
+            if lk.acks.get(lk.mavlink.MAV_CMD_DO_SET_MODE) == lk.mavlink.MAV_RESULT_ACCEPTED:
+                break
+        ok = self.wait(lambda: lk.mode == name, timeout_s)
+        self.say(f"mode {name}: {'ok' if ok else 'NOT entered (mode ' + str(lk.mode) + ')'}")
+        return ok
+
+    def hold_point(self) -> Setpoint:
+        p = self.link.pos or (0.0, 0.0, 0.0)
+        return Setpoint((p[0], p[1], p[2]), (0.0, 0.0, 0.0), (0.0, 0.0, 0.0), 0.0)
+
+    # -- the mission --------------------------------------------------------------------------------
+    def fly(self) -> dict[str, Any]:
+        cfg, lk = self.cfg, self.link
+        out: dict[str, Any] = {"phases": {}}
+        ph = out["phases"]
+        try:
+            self._connect(out)
+            ok = self._takeoff(ph)
+            if ok:
+                ok = self._circle(ph)
+            if ok and cfg.hold_s > 0:
+                ok = self._hold(ph)
+            if ok:
+                ok = self._link_loss(ph)
+            if lk.armed:
+                self._land(ph)
+            self.sleep(1.0)
+        finally:
+            out.update(modes=lk.modes, armings=lk.armings, statustext=lk.statustext[:80],
+                       home_z=self.z_ground, t_end=round(self.t(), 3))
+            lk.close()
+        return out
+
+    def _stream_rate(self) -> float | None:
+        """Mean rate of the setpoints sent since the stream of the circle started (PX4 time)."""
+        s = self.sent
+        if len(s) < 3 or s[-1] <= s[0]:
+            return None
+        return round((len(s) - 1) / (s[-1] - s[0]), 1)
+
+    def _connect(self, out: dict) -> None:
+        lk = self.link
+        self.say(f"waiting for PX4's heartbeat on udp 127.0.0.1:{14540 + self.cfg.instance}")
+        if not self.wait(lambda: lk.sysid is not None, 60.0):
+            raise MissionError("no heartbeat from PX4 within 60 s")
+        for msg_id, hz in ((32, 50), (30, 50), (245, 10)):   # LOCAL_POSITION_NED, ATTITUDE, EXTENDED_SYS_STATE
+            lk.command(lk.mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, [msg_id, 1e6 / hz])
+            self.pump()
+        ready = self.wait(lambda: "Ready for takeoff" in self.px4.console() and lk.pos is not None, 120.0)
+        out["ready_for_takeoff"] = ready
+        self.sleep(2.0)
+
+    def _takeoff(self, ph: dict) -> bool:
+        lk, alt = self.link, self.cfg.takeoff_alt_m
+        rec: dict[str, Any] = {"t_start": round(self.t(), 3)}
+        ph["takeoff"] = rec
+        rec["command"] = self.px4.pxh("commander takeoff", strict=False)
+        rec["armed"] = self.wait(lambda: lk.armed, 10.0)
+        if rec["armed"]:
+            # Heights from here on are above home (PX4's take-off altitude is, too): the estimate's z
+            # on the ground drifts (SIH's barometer) before arming.
+            lk.home_z = None
+            lk.command(lk.mavlink.MAV_CMD_REQUEST_MESSAGE, [242])          # HOME_POSITION
+            got = self.wait(lambda: lk.home_z is not None, 2.0)
+            self.z_ground = lk.home_z if got else lk.pos[2]
+            rec["home_z"] = round(self.z_ground, 3)
+        best = [0.0]
+
+        def up() -> bool:
+            h = self.height()
+            best[0] = max(best[0], h or 0.0)
+            return h is not None and h > alt - 0.3 and lk.mode == "LOITER"
+        rec["reached"] = rec["armed"] and self.wait(lambda: up() or not lk.armed, 40.0) and lk.armed
+        rec["max_height_m"] = round(best[0], 3)
+        rec["t_end"] = round(self.t(), 3)
+        rec["ok"] = bool(rec["reached"])
+        if rec["ok"]:
+            self.sleep(3.0)              # settle in Hold before Offboard
+        self.say(f"take-off: {'ok' if rec['ok'] else 'FAILED'} (max height {best[0]:.2f} m)")
+        return rec["ok"]
+
+    def _circle(self, ph: dict) -> bool:
+        lk, win = self.link, self.window
+        anchor = lk.pos                   # the window starts where the take-off left the vehicle
+        rec: dict[str, Any] = {"anchor_ned": [round(v, 4) for v in anchor], "window_s": round(win.duration, 3)}
+        ph["circle"] = rec
+        t0 = [math.inf]
+        self.stream = lambda t: win.setpoint(max(0.0, t - t0[0]), anchor)
+        self.sent.clear()
+        self.sleep(1.5)
+        if not self.set_mode(OFFBOARD):
+            rec.update(ok=False, why=f"Offboard refused (mode {lk.mode})")
+            self.stream = None
+            return False
+        t0[0] = self.t()
+        rec["t_start"] = round(t0[0], 3)
+        completed, why = True, ""
+        while self.t() - t0[0] < win.duration:
+            self.wait(lambda: lk.mode != "OFFBOARD" or not lk.armed, 0.5)
+            if not lk.armed:
+                completed, why = False, "disarmed"
+                break
+            if lk.mode != "OFFBOARD":
+                completed, why = False, f"left Offboard: {lk.mode}"
+                break
+        rec.update(t_end=round(self.t(), 3), ok=completed, stream_hz=self._stream_rate())
+        if why:
+            rec["why"] = why
+        self.say(f"Offboard circle: {'completed' if completed else 'ABORTED: ' + why}")
+        return completed
+
+    def _hold(self, ph: dict) -> bool:
+        lk = self.link
+        ok = self.set_mode(LOITER)
+        self.stream = None
+        rec: dict[str, Any] = {"t_start": round(self.t(), 3), "entered": ok}
+        ph["hold"] = rec
+        self.sleep(2.0)
+        ref = lk.pos
+        drift = [0.0]
+
+        def watch() -> bool:
+            if lk.pos and ref:
+                drift[0] = max(drift[0], math.dist(ref, lk.pos))
+            return not lk.armed or lk.mode != "LOITER"
+        left = self.wait(watch, max(0.0, self.cfg.hold_s - 2.0))
+        rec.update(t_end=round(self.t(), 3), drift_m=round(drift[0], 3), ok=ok and not left and lk.armed)
+        return rec["ok"]
+
+    def _link_loss(self, ph: dict) -> bool:
+        lk, cfg = self.link, self.cfg
+        hold = self.hold_point()
+        rec: dict[str, Any] = {"hover_ned": [round(v, 3) for v in hold.position]}
+        ph["link_loss"] = rec
+        self.stream = lambda t: hold
+        self.sleep(1.5)
+        rec["offboard_entered"] = self.set_mode(OFFBOARD)
+        if not rec["offboard_entered"]:
+            self.stream = None
+            rec["ok"] = False
+            return False
+        self.sleep(cfg.link_loss_hover_s)
+        self.stream = None
+        rec["t_loss"] = round(self.t(), 3)
+        self.say("Offboard stream stopped (link loss)")
+        h0 = self.height()
+        reacted = self.wait(lambda: lk.mode != "OFFBOARD" or not lk.armed, cfg.link_loss_watch_s)
+        rec["mode_after"] = lk.mode
+        rec["t_reaction"] = round(self.t(), 3) if reacted else None
+        lowest = [h0 or 0.0]
+
+        def watch() -> bool:
+            h = self.height()
+            if h is not None:
+                lowest[0] = min(lowest[0], h)
+            return not lk.armed
+        self.wait(watch, cfg.link_loss_watch_s)
+        rec.update(t_end=round(self.t(), 3), mode_end=lk.mode, armed_end=lk.armed,
+                   min_height_m=round(lowest[0], 3), height_at_loss_m=None if h0 is None else round(h0, 3))
+        rec["ok"] = bool(reacted and lk.armed and lk.mode != "OFFBOARD" and lowest[0] > 0.5)
+        self.say(f"link loss: PX4 went to {lk.mode} ({'ok' if rec['ok'] else 'NOT ok'})")
+        return rec["ok"]
+
+    def _land(self, ph: dict) -> None:
+        lk = self.link
+        self.stream = None
+        rec: dict[str, Any] = {"t_start": round(self.t(), 3)}
+        ph["land"] = rec
+        rec["entered"] = self.set_mode(LAND)
+        rec["disarmed"] = self.wait(lambda: not lk.armed, self.cfg.land_timeout_s)
+        h = self.height()
+        rec.update(t_end=round(self.t(), 3), height_m=None if h is None else round(h, 3),
+                   landed_state=LANDED_STATES.get(lk.landed, lk.landed))
+        # On the ground by PX4's land detector (the estimate's height above home drifts by decimetres).
+        rec["ok"] = bool(rec["disarmed"] and (lk.landed == 1 or (h is not None and h < 0.3)))
+        self.say(f"land: {'landed and disarmed' if rec['ok'] else 'NOT landed/disarmed'}")

@@ -1,0 +1,106 @@
+"""The part of quadgen's task that PX4 flies in Offboard, with velocity and acceleration feed-forward.
+
+The paper's task (section 5; :class:`quadgen.sim.trajectories.CircuitTrajectory`) is take-off ramp,
+hover, circle, hover, landing ramp.  In the PX4 mission PX4 itself takes off (``commander takeoff``)
+and lands (Land mode); Offboard streams the middle: first hover, the lap, second hover, i.e. the
+trajectory from the end of the take-off ramp to the end of the second hover, shifted so that its first
+point is where the vehicle hovers when Offboard starts (PX4 took it to the task's altitude).
+``quadgen sitl`` flies the whole task; the circle metrics of both use this same window.
+
+The derivatives are the trajectory's own, analytically: on the circle of radius R, angle
+theta = 2 pi turns (t - t2) / circle_s, p = R (sin theta, 1 - cos theta), v = R w (cos, sin),
+a = R w^2 (-sin, cos) with w = 2 pi turns / circle_s; the hovers have none.  At a corner (where the
+velocity of the paper's task jumps) the value after the corner is used.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from quadgen.sim.trajectories import CircuitTrajectory
+
+
+class ReferenceError(ValueError):
+    """The trajectory has no take-off / circle / landing structure to take the Offboard part from."""
+
+
+@dataclass(frozen=True)
+class Setpoint:
+    """One SET_POSITION_TARGET_LOCAL_NED: NED position, velocity, acceleration (m, m/s, m/s^2) and yaw."""
+
+    position: tuple[float, float, float]
+    velocity: tuple[float, float, float]
+    acceleration: tuple[float, float, float]
+    yaw: float
+
+
+def circuit_state(traj: CircuitTrajectory, t: np.ndarray | float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Position, velocity and acceleration (each (n, 3), NED) of ``traj`` at times ``t``.
+
+    Right-hand derivatives at the corners; held (zero derivatives) outside [0, duration].
+    """
+    tt = np.atleast_1d(np.asarray(t, dtype=float))
+    t1, t2, t3, t4, t5 = traj.phase_times
+    pos = traj.reference(tt)[:, :3]
+    w = 2.0 * math.pi * traj.turns / traj.circle_s
+    on_circle = (tt >= t2) & (tt < t3)
+    theta = w * (np.clip(tt, t2, t3) - t2)
+    vel = np.zeros((tt.size, 3))
+    acc = np.zeros((tt.size, 3))
+    r = traj.radius_m
+    vel[:, 0] = np.where(on_circle, r * w * np.cos(theta), 0.0)
+    vel[:, 1] = np.where(on_circle, r * w * np.sin(theta), 0.0)
+    acc[:, 0] = np.where(on_circle, -r * w * w * np.sin(theta), 0.0)
+    acc[:, 1] = np.where(on_circle, r * w * w * np.cos(theta), 0.0)
+    climb = (traj.end_altitude_m - traj.altitude_m) / traj.circle_s
+    vel[:, 2] = np.select([(tt >= 0) & (tt < t1), on_circle, (tt >= t4) & (tt < t5)],
+                          [-traj.altitude_m / traj.takeoff_s, -climb, traj.end_altitude_m / traj.landing_s], 0.0)
+    return pos, vel, acc
+
+
+@dataclass(frozen=True)
+class OffboardWindow:
+    """Trajectory times [t_start, t_end] flown in Offboard, anchored at PX4's local position."""
+
+    traj: CircuitTrajectory
+    t_start: float
+    t_end: float
+
+    @classmethod
+    def from_trajectory(cls, traj: object) -> OffboardWindow:
+        if not isinstance(traj, CircuitTrajectory):
+            raise ReferenceError(f"{traj!r}: the PX4 mission flies the hover-circle-hover part of a take-off/circle/"
+                                 "landing trajectory (paper or helix), not a general trajectory")
+        t1, _, _, t4, _ = traj.phase_times
+        return cls(traj, t1, t4)
+
+    @property
+    def duration(self) -> float:
+        return self.t_end - self.t_start
+
+    @property
+    def circle_span(self) -> tuple[float, float]:
+        """Window times (from the start of the window) of the lap itself."""
+        _, t2, t3, _, _ = self.traj.phase_times
+        return t2 - self.t_start, t3 - self.t_start
+
+    def offset(self, anchor_ned: tuple[float, float, float]) -> np.ndarray:
+        """Add to trajectory positions to get PX4 local positions: the window starts at ``anchor_ned``
+        (where PX4's take-off left the vehicle hovering, at the task's altitude above home)."""
+        p0 = self.traj.reference(np.array([self.t_start]))[0, :3]
+        return np.asarray(anchor_ned, dtype=float) - p0
+
+    def setpoints(self, s: np.ndarray | float, anchor_ned: tuple[float, float, float]) -> tuple[np.ndarray, ...]:
+        """Positions (PX4 local NED), velocities, accelerations and yaw at window times ``s``."""
+        ss = np.clip(np.atleast_1d(np.asarray(s, dtype=float)), 0.0, self.duration)
+        t = self.t_start + ss
+        pos, vel, acc = circuit_state(self.traj, t)
+        yaw = self.traj.reference(t)[:, 3]
+        return pos + self.offset(anchor_ned), vel, acc, yaw
+
+    def setpoint(self, s: float, anchor_ned: tuple[float, float, float]) -> Setpoint:
+        p, v, a, yaw = self.setpoints(s, anchor_ned)
+        return Setpoint(tuple(map(float, p[0])), tuple(map(float, v[0])), tuple(map(float, a[0])), float(yaw[0]))

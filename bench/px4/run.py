@@ -1,0 +1,161 @@
+"""One benchmark run: boot PX4 SITL with SIH set to quadgen's vehicle, hand control to the chosen
+controller, fly the mission, and turn the mission timeline and the ULog into the run's record."""
+
+from __future__ import annotations
+
+import re
+import tempfile
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from px4 import ulog_metrics as um
+from px4.mission import Mission, MissionConfig
+from px4.process import Px4Process, boot_pass, pxh_lines
+from px4.reference import OffboardWindow
+from px4.vehicle import format_value, run_params
+from quadgen.model.params import Params
+
+#: Console lines worth keeping in the record (commander, failsafe, navigator, module, warnings).
+_KEEP = re.compile(r"\[(commander|failsafe|navigator|quadgen_rl|land_detector|flight_mode_manager)\]"
+                   r"|^(WARN|ERROR|PANIC)")
+_NOISE = ("IMU_GYRO_FFT_EN not found",)
+#: The one failsafe the mission provokes.
+EXPECTED_FAILSAFE_CAUSE = "offboard_control_signal_lost"
+
+
+@dataclass
+class RunSpec:
+    """What to fly: ``gains`` manual | agent (quadgen_rl) or stock (PX4's own controllers)."""
+
+    gains: str
+    motor_lag_s: float
+    build_dir: Path
+    startup: list[str]          # pxh lines that hand control to quadgen_rl (empty for stock)
+    post: list[str]             # pxh lines after the flight (status of the module)
+
+    @property
+    def name(self) -> str:
+        return f"{self.gains}_lag{self.motor_lag_s * 1000:g}ms"
+
+
+def console_summary(text: str, limit: int = 80) -> list[str]:
+    seen: set[str] = set()
+    out: list[str] = []
+    for line in (ln.strip() for ln in text.splitlines()):
+        if _KEEP.search(line) and not any(n in line for n in _NOISE) and line not in seen:
+            seen.add(line)
+            out.append(line)
+    return out[:limit]
+
+
+def flight_ulog(workdir: Path, since: float) -> Path | None:
+    """The largest ULog written by the PX4 boot that started at wall time ``since`` (not the boot pass)."""
+    logs = [p for p in (workdir / "log").rglob("*.ulg") if p.stat().st_mtime >= since]
+    return max(logs, key=lambda p: p.stat().st_size) if logs else None
+
+
+def fly_run(spec: RunSpec, params: Params, window: OffboardWindow, cfg: MissionConfig, workroot: Path,
+            say: Callable[[str], None] = print) -> tuple[dict[str, Any], Path | None]:
+    """Fly one run in a fresh working dir under ``workroot``; (record, ULog path)."""
+    work = Path(tempfile.mkdtemp(prefix=spec.name + "-", dir=workroot))
+    actor = None if spec.gains == "stock" else spec.gains == "agent"
+    values = {k: format_value(v) for k, v in run_params(params, spec.motor_lag_s, cfg.takeoff_alt_m,
+                                                          actor_enabled=actor).items()}
+    rec: dict[str, Any] = {"gains": spec.gains, "motor_lag_s": spec.motor_lag_s, "workdir": work.name}
+    px4 = Px4Process(spec.build_dir, work, cfg.instance, cfg.speed, say)
+    mission_out: dict[str, Any] = {}
+    t_boot = time.time()
+    try:
+        rec["boot_params"] = len(boot_pass(px4, values))
+        t_boot = time.time()
+        px4.start()
+        px4.wait_boot()
+        rec["startup"] = [px4.pxh(line) for line in spec.startup]
+        mission = Mission(px4, window, cfg, say)
+        mission_out = mission.fly()
+        rec["post"] = [px4.pxh(line, strict=False) for line in spec.post]
+        rec["result"] = "flown"
+    except Exception as exc:  # noqa: BLE001 - recorded; PX4 is stopped below whatever happened
+        rec["result"] = "harness_error"
+        rec["error"] = f"{type(exc).__name__}: {exc}"
+        say(f"run {spec.name}: {rec['error']}")
+    finally:
+        rec["px4_stop"] = px4.stop()
+    rec["console"] = console_summary(px4.console())
+    rec["mission"] = mission_out
+    ulog = flight_ulog(work, t_boot)
+    rec["ulog"] = ulog.name if ulog else None
+    if ulog is not None:
+        try:
+            rec.update(analyse(um.load(ulog), mission_out, window, params.agent.period_s))
+        except um.LogError as exc:
+            rec["ulog_error"] = str(exc)
+    rec["checks"] = checks(rec)
+    rec["passed"] = bool(rec["checks"]) and all(rec["checks"].values())
+    return rec, ulog
+
+
+def analyse(log: um.FlightLogFile, mission: dict[str, Any], window: OffboardWindow,
+            period_s: float) -> dict[str, Any]:
+    """The run's figures: the whole flight from :func:`um.flight_summary`, the circle over the Offboard
+    window; ||e_eta|| at the agent steps (every ``period_s``), as ``quadgen sitl`` samples it."""
+    s = um.flight_summary(log)
+    out: dict[str, Any] = {k: s[k] for k in ("airborne_s", "max_tilt_deg", "saturated_share", "failsafes",
+                                             "lost_control", "disarmed_in_air", "landed_and_disarmed", "rate_hz")}
+    out["flight"] = {k: s[k] for k in ("armed_s", "disarms", "lost_control_reasons", "nav_states", "saturation")}
+    phases = mission.get("phases", {})
+    out["takeoff"] = bool(phases.get("takeoff", {}).get("ok"))
+    circle = phases.get("circle", {})
+    out["att_err_rmse_rad"] = out["max_position_error_m"] = None
+    if "t_start" in circle:
+        t0 = circle["t_start"]
+        t1 = min(circle["t_end"], t0 + window.duration)
+        anchor = tuple(circle["anchor_ned"])
+        e = um.window_attitude_error(log, (t0, t1), period_s)
+        c0, c1 = window.circle_span
+        e_lap = um.window_attitude_error(log, (t0 + c0, min(t1, t0 + c1)), period_s)
+        pos = um.position_errors(log, lambda t: window.setpoints(t - t0, anchor)[0], (t0, t1),
+                                 origin_boot=phases.get("takeoff", {}).get("t_start"))
+        out["att_err_rmse_rad"] = _r(um.rmse(e))
+        out["max_position_error_m"] = _r(pos["max_m"], 3)
+        out["circle"] = {"window_s": round(t1 - t0, 2), "completed": bool(circle.get("ok")),
+                         "att_err_rmse_rad": _r(um.rmse(e)), "att_err_max_rad": _r(float(e.max()) if e.size else None),
+                         "att_err_rmse_lap_rad": _r(um.rmse(e_lap)), "agent_steps": int(e.size),
+                         "stream_hz": circle.get("stream_hz"),
+                         **{f"position_{k}": _r(v, 3) for k, v in pos.items()}}
+    return out
+
+
+def checks(rec: dict[str, Any]) -> dict[str, bool]:
+    """The acceptance of one run: every phase flown, the one expected failsafe, safe landing."""
+    ph = rec.get("mission", {}).get("phases", {})
+    if rec.get("result") != "flown" or "failsafes" not in rec:
+        return {"flown": False}
+    fs = rec["failsafes"]
+    return {
+        "takeoff": bool(rec.get("takeoff")),
+        "circle": bool(ph.get("circle", {}).get("ok")),
+        "stream_ge_50hz": (ph.get("circle", {}).get("stream_hz") or 0) >= 50.0,
+        "hold": bool(ph.get("hold", {}).get("ok")),
+        "link_loss_failsafe": bool(ph.get("link_loss", {}).get("ok"))
+        and any(EXPECTED_FAILSAFE_CAUSE in f["cause"] for f in fs),
+        "no_other_failsafe": all(EXPECTED_FAILSAFE_CAUSE in f["cause"] for f in fs),
+        "land": bool(ph.get("land", {}).get("ok")),
+        "no_disarm_in_air": not rec.get("disarmed_in_air"),
+        "no_loss_of_control": not rec.get("lost_control"),
+        "landed_and_disarmed": bool(rec.get("landed_and_disarmed")),
+    }
+
+
+def _r(x: float | None, n: int = 5) -> float | None:
+    return None if x is None or not np.isfinite(x) else round(float(x), n)
+
+
+def module_startup(extras: Path) -> list[str]:
+    """quadgen_rl's own start-up lines (the SD-card extras.txt of px4_app)."""
+    return pxh_lines(extras.read_text())

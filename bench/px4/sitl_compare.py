@@ -1,0 +1,63 @@
+"""The same controller on the other plant: ``quadgen sitl`` (the compiled flight C against quadgen's
+Python plant) on the trajectory and vehicle that SIH flies.
+
+Vehicle: the quadgen parameters SIH was set to (:mod:`px4.vehicle`); motor lag: quadgen's first-order
+lag with SIH_T_TAU; no drag (SIH_KDV = SIH_KDW = 0), no noise.  Trajectory: the whole task (take-off
+ramp, hover, circle, hover, landing ramp); the circle figure is the RMSE of ||e_eta|| over the same
+window PX4 flies in Offboard (:class:`px4.reference.OffboardWindow`), sampled at the agent steps.
+Actor: the one baked into generated/c (what the PX4 module flies), named in its header.
+"""
+
+from __future__ import annotations
+
+import re
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from px4.reference import OffboardWindow
+from quadgen.model.params import Params
+
+REPO = Path(__file__).resolve().parents[2]
+ACTOR_C = REPO / "generated" / "c" / "quadgen_actor.c"
+
+
+def baked_actor_source() -> Path | None:
+    """The checkpoint generated/c/quadgen_actor.c was exported from (its header), if it is in the repository."""
+    try:
+        head = ACTOR_C.read_text().splitlines()[0]
+    except (OSError, IndexError):
+        return None
+    m = re.search(r"\(source: ([^)]+)\)", head)
+    if not m:
+        return None
+    path = REPO / m.group(1)
+    return path if path.is_file() else None
+
+
+def sitl_run(params: Params, gains: str, motor_lag_s: float, window: OffboardWindow) -> dict[str, Any]:
+    """Fly ``quadgen sitl`` once; the circle-window and whole-flight RMSE of ||e_eta|| (rad)."""
+    from quadgen.deploy import actor_export as ax
+    from quadgen.deploy.export_cli import load_actor_arrays
+    from quadgen.deploy.sitl import run_sitl
+    from quadgen.sim.scenarios import ScenarioConfig
+
+    if gains == "agent":
+        arrays, source = load_actor_arrays(baked_actor_source())
+    elif gains == "manual":
+        arrays, source = ax.random_actor_arrays(0), "manual gains (actor off)"
+    else:
+        raise ValueError(f"quadgen sitl flies quadgen's controller: gains 'manual' or 'agent', not {gains!r}")
+    scen = ScenarioConfig(name=f"motor_lag_{motor_lag_s:g}s", motor_lag=True, motor_tau=float(motor_lag_s))
+    res = run_sitl(arrays, params, scenario=scen, trajectory=window.traj, actor_enabled=gains == "agent")
+    m = (res.t >= window.t_start) & (res.t <= window.t_end)
+    circle = res.err_norm[m]
+    return {
+        "gains": gains, "actor": source, "motor_lag_s": motor_lag_s,
+        "att_err_rmse_rad": float(np.sqrt(np.mean(circle ** 2))),
+        "att_err_max_rad": float(circle.max()),
+        "att_err_rmse_full_rad": res.rmse,
+        "samples": int(m.sum()),
+        "status_counts": res.status_counts,
+    }

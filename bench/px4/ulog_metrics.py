@@ -1,0 +1,240 @@
+"""The benchmark's figures from a PX4 flight log, on top of :mod:`quadgen.logs` (pyulog).
+
+Reading, airborne segments, ||e_eta||, motor saturation are quadgen.logs' (one definition for the
+``quadgen log`` command and this benchmark); this module adds what a mission run needs besides:
+
+- attitude error over a window at the agent steps (``quadgen sitl`` samples the same way): e_eta =
+  eta_r - eta, ZYX Euler angles of ``vehicle_attitude`` and of ``vehicle_attitude_setpoint.q_d``,
+  yaw wrapped (eq 26's ||e_eta||);
+- tilt: the angle between body z and world z, acos(R33);
+- failsafes: rising edges of ``vehicle_status.failsafe``, each with the ``failsafe_flags`` that became
+  true last before it (the cause) and PX4's log messages about it;
+- disarms: ``vehicle_status.arming_state`` leaving ARMED, with the height above the ground armed on
+  (SIH's ground truth where logged, else the estimate) and the land detector's verdict;
+- loss of control: attitude failure detected, tilt beyond 60 degrees, flight termination;
+- position error against a reference function (the mission's analytic reference).
+
+Times: quadgen.logs counts seconds from the log's start; the mission records PX4 boot seconds (the
+clock of MAVLink's time_boot_ms).  :func:`boot_s` and :func:`log_s` convert.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Iterable
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from quadgen.logs import metrics as qm
+from quadgen.logs import segments as qs
+from quadgen.logs import signals
+from quadgen.logs.errors import LogError
+from quadgen.logs.reader import FlightLogFile, open_log
+from quadgen.sim.attitude import rotation_from_quat
+
+ARMED = 2                       # vehicle_status.arming_state
+NAV_TERMINATION = 13
+NAV_STATES = {0: "MANUAL", 1: "ALTCTL", 2: "POSCTL", 3: "AUTO_MISSION", 4: "AUTO_LOITER", 5: "AUTO_RTL",
+              10: "ACRO", 12: "DESCEND", 13: "TERMINATION", 14: "OFFBOARD", 15: "STAB", 17: "AUTO_TAKEOFF",
+              18: "AUTO_LAND", 19: "AUTO_FOLLOW_TARGET", 20: "AUTO_PRECLAND", 21: "ORBIT"}
+LOST_CONTROL_TILT_DEG = 60.0
+IN_AIR_HEIGHT_M = 0.3
+TOPICS = ("vehicle_attitude", "vehicle_attitude_setpoint", "vehicle_status", "vehicle_land_detected",
+          "actuator_armed", "actuator_motors", "failsafe_flags", "failure_detector_status",
+          "vehicle_local_position", "vehicle_local_position_groundtruth", "trajectory_setpoint")
+
+__all__ = ["LogError", "TOPICS", "flight_summary", "load", "window_attitude_error", "position_errors"]
+
+
+def load(path: Path | str, topics: Iterable[str] = TOPICS) -> FlightLogFile:
+    """The ULog at ``path`` (only ``topics``); LogError for a missing, foreign or unreadable file."""
+    return open_log(path, list(topics))
+
+
+def boot_s(log: FlightLogFile, t_log: np.ndarray | float) -> np.ndarray | float:
+    return t_log + log.t0_us / 1e6
+
+
+def log_s(log: FlightLogFile, t_boot: np.ndarray | float) -> np.ndarray | float:
+    return t_boot - log.t0_us / 1e6
+
+
+def nav_name(n: int | np.integer) -> str:
+    return NAV_STATES.get(int(n), str(int(n)))
+
+
+def held(log: FlightLogFile, topic: str, key: str, t: np.ndarray) -> np.ndarray:
+    """``topic.key`` held from each sample to the next at log times ``t``; NaN before the first."""
+    ts, val = log.times(topic), np.asarray(log.data(topic)[key], dtype=float)
+    i = np.searchsorted(ts, t, side="right") - 1
+    return np.where(i >= 0, val[np.clip(i, 0, None)], np.nan)
+
+
+# -- figures ----------------------------------------------------------------------------------------
+def window_attitude_error(log: FlightLogFile, window_boot: tuple[float, float], period_s: float) -> np.ndarray:
+    """||e_eta|| (rad) at the agent steps (every ``period_s``) of a window given in PX4 boot seconds;
+    steps without a valid estimate or a fresh reference are left out."""
+    a, b = (float(log_s(log, t)) for t in window_boot)
+    grid = qm.agent_grid([qs.Segment(a, b)], period_s)
+    e, _, _ = qm.attitude_errors(log, grid.t)
+    n = np.linalg.norm(e, axis=1)
+    return n[np.isfinite(n)]
+
+
+def rmse(x: np.ndarray) -> float | None:
+    return float(np.sqrt(np.mean(np.square(x)))) if x.size else None
+
+
+def tilt_deg(q: np.ndarray) -> np.ndarray:
+    """Angle between body z and world z (deg) of quaternions [w, x, y, z] (n, 4)."""
+    return np.degrees(np.arccos(np.clip(rotation_from_quat(q)[:, 2, 2], -1.0, 1.0)))
+
+
+def max_tilt_deg(log: FlightLogFile, spans: list[qs.Segment]) -> float | None:
+    att = signals.attitude(log)
+    m = qs.mask_of(spans, att.t)
+    return float(np.nanmax(tilt_deg(att.values[m]))) if m.any() else None
+
+
+def nav_states(log: FlightLogFile) -> list[dict[str, Any]]:
+    t, nav = log.times("vehicle_status"), np.asarray(log.data("vehicle_status")["nav_state"], dtype=int)
+    keep = np.r_[True, nav[1:] != nav[:-1]]
+    return [{"t": round(float(boot_s(log, ti)), 2), "nav_state": nav_name(n)}
+            for ti, n in zip(t[keep], nav[keep], strict=True)]
+
+
+def _flag_fields(log: FlightLogFile) -> list[str]:
+    d = log.data("failsafe_flags")
+    return [k for k, v in d.items() if k != "timestamp" and not k.startswith("mode_req") and v.dtype.kind in "iub"]
+
+
+def _cause(log: FlightLogFile, te: float) -> list[str]:
+    """The failsafe_flags true at log time ``te``, those raised in the 10 s before it first."""
+    if not log.has("failsafe_flags"):
+        return []
+    d, ft = log.data("failsafe_flags"), log.times("failsafe_flags")
+    j = int(np.searchsorted(ft, te + 0.05, side="right")) - 1
+    if j < 0:
+        return []
+    raised = []
+    for k in _flag_fields(log):
+        v = np.asarray(d[k]).astype(bool)
+        if v[j]:
+            rise = np.nonzero(v[: j + 1] & ~np.r_[False, v[:j]])[0]
+            raised.append((float(ft[rise[-1]]) if rise.size else -np.inf, k))
+    recent = [k for tr, k in raised if tr >= te - 10.0]
+    return recent or [k for _, k in raised]
+
+
+def failsafes(log: FlightLogFile) -> list[dict[str, Any]]:
+    """Each time PX4's failsafe state machine engaged: time (boot s), nav state, cause, PX4's messages."""
+    st, t = log.data("vehicle_status"), log.times("vehicle_status")
+    fs = np.asarray(st["failsafe"]).astype(bool)
+    out = []
+    for i in np.nonzero(fs & ~np.r_[False, fs[:-1]])[0]:
+        te = float(t[i])
+        msgs = [m.message.strip() for m in log.ulog.logged_messages
+                if abs((m.timestamp - log.t0_us) / 1e6 - te) <= 1.5 and "ailsafe" in m.message]
+        out.append({"t": round(float(boot_s(log, te)), 2), "nav_state": nav_name(st["nav_state"][i]),
+                    "cause": _cause(log, te), "messages": msgs[:4]})
+    return out
+
+
+def height_above_ground(log: FlightLogFile) -> tuple[np.ndarray, np.ndarray] | None:
+    """(log t, height) above the ground armed on: SIH's ground truth if logged, else the estimate."""
+    for name in ("vehicle_local_position_groundtruth", "vehicle_local_position"):
+        if log.has(name):
+            t, z = log.times(name), np.asarray(log.data(name)["z"], dtype=float)
+            arm = qs.armed_segments(log)
+            z0 = float(np.interp(arm[0].start if arm else t[0], t, z))
+            return t, z0 - z
+    return None
+
+
+def disarms(log: FlightLogFile) -> list[dict[str, Any]]:
+    st, t = log.data("vehicle_status"), log.times("vehicle_status")
+    armed = np.asarray(st["arming_state"]) == ARMED
+    hag = height_above_ground(log)
+    out = []
+    for i in np.nonzero(~armed & np.r_[False, armed[:-1]])[0]:
+        ti = float(t[i])
+        h = float(np.interp(ti, *hag)) if hag else None
+        landed = bool(held(log, "vehicle_land_detected", "landed", np.array([ti]))[0] == 1) \
+            if log.has("vehicle_land_detected") else None
+        in_air = (h is not None and h > IN_AIR_HEIGHT_M) or (h is None and landed is False)
+        out.append({"t": round(float(boot_s(log, ti)), 2), "height_m": None if h is None else round(h, 3),
+                    "land_detector_landed": landed, "in_air": bool(in_air),
+                    "reason": int(st["latest_disarming_reason"][i]) if "latest_disarming_reason" in st else None})
+    return out
+
+
+def lost_control(log: FlightLogFile, spans: list[qs.Segment]) -> list[str]:
+    """Why control was lost, if it was: attitude failure detected, tilt beyond 60 degrees, termination."""
+    why = []
+    if log.has("failure_detector_status"):
+        fd = log.data("failure_detector_status")
+        why += [f"failure detector: {k}" for k in ("fd_roll", "fd_pitch") if k in fd and np.any(fd[k])]
+    tilt = max_tilt_deg(log, spans)
+    if tilt is not None and tilt > LOST_CONTROL_TILT_DEG:
+        why.append(f"tilt {tilt:.0f} deg")
+    if np.any(np.asarray(log.data("vehicle_status")["nav_state"]) == NAV_TERMINATION):
+        why.append("flight termination")
+    return why
+
+
+def position_errors(log: FlightLogFile, ref: Callable[[np.ndarray], np.ndarray], window_boot: tuple[float, float],
+                    origin_boot: float | None = None) -> dict[str, float | None]:
+    """Max and RMS distance to ``ref(boot t) -> (n, 3)`` (PX4 local NED) over a window (boot s): of the
+    estimate (what the controller tracks) and of SIH's ground truth moved into the estimate's frame by
+    the estimate - truth offset at ``origin_boot`` (e.g. take-off)."""
+    a, b = (float(log_s(log, t)) for t in window_boot)
+    lp, t = log.data("vehicle_local_position"), log.times("vehicle_local_position")
+    m = (t >= a) & (t <= b)
+    p = np.column_stack([np.asarray(lp[k], dtype=float)[m] for k in "xyz"])
+    e = np.linalg.norm(p - ref(boot_s(log, t[m])), axis=1)
+    out: dict[str, float | None] = {"max_m": float(e.max()) if e.size else None, "rms_m": rmse(e)}
+    if log.has("vehicle_local_position_groundtruth"):
+        gt, tg = log.data("vehicle_local_position_groundtruth"), log.times("vehicle_local_position_groundtruth")
+        to = a if origin_boot is None else float(log_s(log, origin_boot))
+        off = np.array([np.interp(to, t, lp[k]) - np.interp(to, tg, gt[k]) for k in "xyz"])
+        mg = (tg >= a) & (tg <= b)
+        g = np.column_stack([np.asarray(gt[k], dtype=float)[mg] for k in "xyz"]) + off
+        eg = np.linalg.norm(g - ref(boot_s(log, tg[mg])), axis=1)
+        out.update(max_true_m=float(eg.max()) if eg.size else None, rms_true_m=rmse(eg))
+    return out
+
+
+def flight_summary(log: FlightLogFile) -> dict[str, Any]:
+    """The per-run figures that need no mission timeline (the whole flight)."""
+    arm = qs.armed_segments(log)
+    air = qs.airborne_segments(log) if log.has("vehicle_land_detected") else []
+    try:
+        sat = qm.motor_saturation(log, air)
+    except LogError as exc:           # no actuator_motors (older PX4), or none while airborne
+        sat = {"share_any": None, "rate_hz": None, "note": str(exc)}
+    dis = disarms(log)
+    hag = height_above_ground(log)
+    final_h = float(hag[1][-1]) if hag else None
+    last_armed = bool(np.asarray(log.data("vehicle_status")["arming_state"])[-1] == ARMED)
+    why = lost_control(log, air)
+    return {
+        "armed_s": round(qs.total_s(arm), 2),
+        "airborne_s": round(qs.total_s(air), 2) if log.has("vehicle_land_detected") else None,
+        "max_tilt_deg": _round(max_tilt_deg(log, air), 2),
+        "saturated_share": _round(sat["share_any"], 4),
+        "rate_hz": _round(sat["rate_hz"], 1),
+        "failsafes": failsafes(log),
+        "disarms": dis,
+        "disarmed_in_air": any(d["in_air"] for d in dis),
+        "lost_control": bool(why),
+        "lost_control_reasons": why,
+        "landed_and_disarmed": bool(dis) and not last_armed and not dis[-1]["in_air"]
+        and (final_h is None or final_h < IN_AIR_HEIGHT_M),
+        "nav_states": nav_states(log),
+        "saturation": {k: v for k, v in sat.items() if k in ("share_upper", "share_lower", "samples", "note")},
+    }
+
+
+def _round(x: float | None, n: int) -> float | None:
+    return None if x is None or not np.isfinite(x) else round(float(x), n)

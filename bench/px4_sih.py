@@ -1,0 +1,236 @@
+"""PX4 SITL + SIH benchmark: quadgen's PX4 module (and stock PX4 for reference) flies a scripted mission.
+
+    .venv/bin/python bench/px4_sih.py --px4 PX4_TREE_OUT [--gains manual|agent|both|none] [--stock]
+        [--lag 0.005 0.05] [--out bench/results/px4_sih.json] [--lock FILE] [--keep DIR]
+
+PX4_TREE_OUT is a PX4 v1.14 tree as px4-tree assembles it (OUT/px4 the source, OUT/env.sh, OUT/venv).
+For quadgen's runs the module (px4_app/) is built into SITL in its own build folder
+(OUT/px4/build/sitl_qg by default); stock runs use the tree's build/px4_sitl_default as it is.  Each
+run boots SIH (airframe 10040) with the vehicle set to quadgen's parameters and the IMU at the
+controller rate, hands control to quadgen_rl with px4_app/init/extras.txt (not for stock), and flies:
+``commander takeoff``, the paper's circle in Offboard with feed-forward, Hold, an Offboard link loss
+(PX4's failsafe) and Land (docs/px4_sih.md).  The same trajectory and vehicle through ``quadgen sitl``
+are flown alongside.  The JSON is rewritten after every run (atomically).
+
+Exit status: 0 every run passed its checks, 1 a run failed (see the JSON), 2 bad input or no PX4.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import signal
+import sys
+import tempfile
+from pathlib import Path
+from typing import Any
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+
+from px4 import run as px4run  # noqa: E402
+from px4.lock import exclusive  # noqa: E402
+from px4.mission import MissionConfig  # noqa: E402
+from px4.reference import OffboardWindow, ReferenceError  # noqa: E402
+from px4.sitl_compare import sitl_run  # noqa: E402
+from px4.tree import Px4Tree, TreeError  # noqa: E402
+from px4.vehicle import SIH_T_TAU_MIN, VehicleError, sih_vehicle  # noqa: E402
+
+from quadgen.io.atomic import OutputError, write_text  # noqa: E402
+from quadgen.io.jsonout import dumps  # noqa: E402
+from quadgen.io.outputs import check_output_file  # noqa: E402
+from quadgen.model.params import ParamsError, load_params  # noqa: E402
+from quadgen.sim.trajectories import TrajectoryError, get_trajectory  # noqa: E402
+
+REPO = Path(__file__).resolve().parents[1]
+PX4_APP = REPO / "px4_app"
+DEFAULT_OUT = REPO / "bench" / "results" / "px4_sih.json"
+MODULE_BUILD = "sitl_qg"
+SITL_AGREEMENT = 0.25     # the issue's acceptance: SIH within 25 % of quadgen sitl
+
+
+class UsageError(ValueError):
+    """Bad command-line input (one line, exit 2)."""
+
+
+def parse_args(argv: list[str] | None) -> argparse.Namespace:
+    p = argparse.ArgumentParser(prog="bench/px4_sih.py", description=__doc__.splitlines()[0])
+    p.add_argument("--px4", required=True, type=Path, help="the px4-tree OUT folder (OUT/px4, OUT/env.sh, OUT/venv)")
+    p.add_argument("--gains", default="both", choices=("manual", "agent", "both", "none"),
+                   help="quadgen runs: manual gains (actor off), the baked agent, both (default), or none")
+    p.add_argument("--stock", action="store_true", help="also fly stock PX4 (its own controllers) on each lag")
+    p.add_argument("--lag", type=float, nargs="+", default=[0.005, 0.05], help="SIH motor time constants (s)")
+    p.add_argument("--out", type=Path, default=DEFAULT_OUT, help="result JSON (default bench/results/px4_sih.json)")
+    p.add_argument("--params", type=Path, default=None, help="quadgen parameter TOML (vehicle, task)")
+    p.add_argument("--radius", type=float, default=None, help="circle radius (m), default the task's")
+    p.add_argument("--build-dir", type=Path, default=None,
+                   help=f"module SITL build (default OUT/px4/build/{MODULE_BUILD})")
+    p.add_argument("--no-build", action="store_true", help="fly the module build as it is")
+    p.add_argument("--no-sitl", action="store_true", help="skip the quadgen sitl comparison")
+    p.add_argument("--repeat", type=int, default=1, help="fly each configuration N times (SIH runs differ)")
+    p.add_argument("--hold", type=float, default=6.0, help="seconds in Hold (default 6)")
+    p.add_argument("--speed", type=float, default=1.0, help="PX4_SIM_SPEED_FACTOR (default 1)")
+    p.add_argument("--instance", type=int, default=0, help="PX4 instance (MAVLink udp 14540+N)")
+    p.add_argument("--lock", type=Path, default=None, help="flock this file around each build and flight")
+    p.add_argument("--keep", type=Path, default=None, help="folder for the runs' working dirs (ULog, console)")
+    return p.parse_args(argv)
+
+
+def write_json(path: Path, data: Any) -> None:
+    """Strict JSON, written atomically (the previous file stays whole if anything fails)."""
+    write_text(path, dumps(data, indent=2) + "\n")
+
+
+def run_headline(rec: dict[str, Any]) -> dict[str, Any]:
+    """The run's record with the issue's fields first."""
+    keys = ("gains", "motor_lag_s", "takeoff", "airborne_s", "max_position_error_m", "att_err_rmse_rad",
+            "max_tilt_deg", "saturated_share", "failsafes", "lost_control", "disarmed_in_air",
+            "landed_and_disarmed", "rate_hz", "passed")
+    return {**{k: rec.get(k) for k in keys}, **{k: v for k, v in rec.items() if k not in keys}}
+
+
+def main(argv: list[str] | None = None) -> int:
+    a = parse_args(argv)
+    say = lambda s: print(f"px4_sih: {s}", flush=True)  # noqa: E731
+    try:
+        for lag in a.lag:
+            if not lag >= SIH_T_TAU_MIN:
+                raise UsageError(f"--lag {lag:g}: SIH's motor model needs a time constant >= {SIH_T_TAU_MIN} s")
+        if a.gains == "none" and not a.stock:
+            raise UsageError("nothing to fly: --gains none without --stock")
+        if a.repeat < 1:
+            raise UsageError(f"--repeat {a.repeat}: at least 1")
+        if a.speed <= 0:
+            raise UsageError(f"--speed {a.speed:g} must be positive")
+        tree = Px4Tree(a.px4)
+        params = load_params(a.params)
+        if a.radius is not None:
+            if not a.radius > 0:
+                raise UsageError(f"--radius {a.radius:g} must be positive")
+            params = dataclasses.replace(params, trajectory=dataclasses.replace(params.trajectory, radius_m=a.radius))
+        window = OffboardWindow.from_trajectory(get_trajectory("paper", params.trajectory))
+        sih_vehicle(params, a.lag[0])
+        check_output_file(a.out)
+        if a.keep is not None and not a.keep.is_dir():
+            raise UsageError(f"--keep {a.keep}: not a folder")
+        if a.stock:
+            tree.px4_binary(tree.stock_build)
+    except (UsageError, TreeError, ParamsError, TrajectoryError, ReferenceError, VehicleError, OutputError) as exc:
+        print(f"px4_sih: error: {exc}", file=sys.stderr)
+        return 2
+
+    def on_signal(signum: int, _frame: object) -> None:
+        raise KeyboardInterrupt(f"signal {signum}")
+    for s in (signal.SIGTERM, signal.SIGHUP):
+        signal.signal(s, on_signal)
+
+    gains = {"both": ["manual", "agent"], "none": []}.get(a.gains, [a.gains])
+    cfg = MissionConfig(takeoff_alt_m=params.trajectory.altitude_m, hold_s=a.hold, speed=a.speed, instance=a.instance)
+    workroot = a.keep.resolve() if a.keep else Path(tempfile.mkdtemp(prefix="px4_sih-"))
+    say(f"runs' working dirs in {workroot}")
+    result: dict[str, Any] = {
+        "px4": None, "warnings": None,
+        "vehicle": sih_vehicle(params, a.lag[0]) | {"SIH_T_TAU": a.lag},
+        "trajectory": {"source": "quadgen.sim.trajectories paper", "radius_m": params.trajectory.radius_m,
+                       "altitude_m": params.trajectory.altitude_m, "offboard_window_s": [window.t_start, window.t_end],
+                       "circle_s": params.trajectory.circle_s},
+        "mission": dataclasses.asdict(cfg) | {"offboard_loss_action": "Hold (COM_OBL_RC_ACT 5)"},
+        "runs": [], "sitl": [], "comparison": [],
+    }
+    try:
+        if a.stock:
+            result["px4"] = tree.version(tree.stock_build)
+        if not a.no_sitl:
+            for g in gains:
+                for lag in a.lag:
+                    r = sitl_run(params, g, lag, window)
+                    result["sitl"].append(r)
+                    say(f"quadgen sitl {g} lag {lag:g} s: circle RMSE ||e_eta|| {r['att_err_rmse_rad']:.4g} rad")
+        build_dir = (a.build_dir or tree.src / "build" / MODULE_BUILD).resolve()
+        module_ok = False
+        if gains:
+            if a.no_build:
+                module_ok = (build_dir / "bin" / "px4").is_file()
+                result["build"] = {"ok": module_ok, "skipped": "--no-build"}
+            else:
+                with exclusive(a.lock, say):
+                    b = tree.build(build_dir, PX4_APP, say)
+                result["build"] = b.to_json()
+                result["warnings"] = len(b.warnings)
+                module_ok = b.ok
+                say(f"module build: {'ok' if b.ok else 'FAILED'}, {len(b.warnings)} warnings ({b.seconds:.0f} s)")
+                for line in b.errors[:10]:
+                    say(f"  {line}")
+            if module_ok:
+                result["px4"] = result["px4"] or tree.version(build_dir)
+        write_json(a.out, result)
+        specs = [px4run.RunSpec("stock", lag, tree.stock_build, [], []) for lag in a.lag] if a.stock else []
+        startup = px4run.module_startup(PX4_APP / "init" / "extras.txt") if gains else []
+        specs += [px4run.RunSpec(g, lag, build_dir, startup, ["quadgen_rl status"]) for g in gains for lag in a.lag]
+        specs = [spec for spec in specs for _ in range(a.repeat)]
+        for spec in specs:
+            if spec.gains != "stock" and not module_ok:
+                result["runs"].append({"gains": spec.gains, "motor_lag_s": spec.motor_lag_s, "passed": False,
+                                       "skipped": "the module did not build"})
+                continue
+            say(f"run {spec.name}")
+            with exclusive(a.lock, say):
+                rec, ulog = px4run.fly_run(spec, params, window, cfg, workroot, say)
+            result["runs"].append(run_headline(rec))
+            if ulog is not None:
+                say(f"  ULog {ulog}")
+            say(f"  {spec.name}: {'passed' if rec['passed'] else 'FAILED'} "
+                f"{[k for k, v in rec.get('checks', {}).items() if not v]}")
+            write_json(a.out, result)
+        result["comparison"] = compare(result)
+        write_json(a.out, result)
+    except KeyboardInterrupt as exc:
+        write_json(a.out, result | {"interrupted": str(exc) or "interrupted"})
+        print(f"px4_sih: interrupted; partial results in {a.out}", file=sys.stderr)
+        return 2
+    except TreeError as exc:
+        write_json(a.out, result | {"error": str(exc)})
+        print(f"px4_sih: error: {exc}", file=sys.stderr)
+        return 2
+    print_table(result)
+    say(f"wrote {a.out}")
+    return 0 if result["runs"] and all(r.get("passed") for r in result["runs"]) else 1
+
+
+def compare(result: dict[str, Any]) -> list[dict[str, Any]]:
+    """SIH vs quadgen sitl: circle RMSE of ||e_eta|| for each quadgen run that flew the circle."""
+    sitl = {(s["gains"], s["motor_lag_s"]): s for s in result["sitl"]}
+    out = []
+    for r in result["runs"]:
+        s = sitl.get((r["gains"], r["motor_lag_s"]))
+        if s is None or r.get("att_err_rmse_rad") is None:
+            continue
+        ratio = r["att_err_rmse_rad"] / s["att_err_rmse_rad"]
+        out.append({"gains": r["gains"], "motor_lag_s": r["motor_lag_s"], "sih_att_err_rmse_rad": r["att_err_rmse_rad"],
+                    "sitl_att_err_rmse_rad": round(s["att_err_rmse_rad"], 5), "sih_over_sitl": round(ratio, 3),
+                    "within_25pct": abs(ratio - 1.0) <= SITL_AGREEMENT})
+    return out
+
+
+def print_table(result: dict[str, Any]) -> None:
+    print(f"PX4 {result['px4']}, module warnings {result['warnings']}")
+    print(f"{'gains':7s} {'lag s':>6s} {'takeoff':>7s} {'air s':>6s} {'pos m':>6s} {'att rad':>8s} {'tilt':>5s} "
+          f"{'sat':>5s} {'Hz':>5s} {'lost':>5s} {'dis.air':>7s} {'landed':>6s} passed")
+    for r in result["runs"]:
+        if "skipped" in r:
+            print(f"{r['gains']:7s} {r['motor_lag_s']:6g}  skipped: {r['skipped']}")
+            continue
+
+        def f(v: Any, fmt: str) -> str:
+            return format(v, fmt) if isinstance(v, (int, float)) and not isinstance(v, bool) else str(v)
+        print(f"{r['gains']:7s} {r['motor_lag_s']:6g} {f(r['takeoff'], '>7')} {f(r['airborne_s'], '6.1f')} "
+              f"{f(r['max_position_error_m'], '6.2f')} {f(r['att_err_rmse_rad'], '8.4f')} "
+              f"{f(r['max_tilt_deg'], '5.1f')} "
+              f"{f(r['saturated_share'], '5.3f')} {f(r['rate_hz'], '5.0f')} {f(r['lost_control'], '>5')} "
+              f"{f(r['disarmed_in_air'], '>7')} {f(r['landed_and_disarmed'], '>6')} {r['passed']}")
+    for c in result["comparison"]:
+        print(f"SIH vs quadgen sitl, {c['gains']} lag {c['motor_lag_s']:g} s: {c['sih_att_err_rmse_rad']:.4g} vs "
+              f"{c['sitl_att_err_rmse_rad']:.4g} rad (x{c['sih_over_sitl']:.2f})")
+
+
+if __name__ == "__main__":
+    sys.exit(main())
