@@ -107,7 +107,8 @@ def analyse(log: um.FlightLogFile, mission: dict[str, Any], window: OffboardWind
     s = um.flight_summary(log)
     out: dict[str, Any] = {k: s[k] for k in ("airborne_s", "max_tilt_deg", "saturated_share", "failsafes",
                                              "lost_control", "disarmed_in_air", "landed_and_disarmed", "rate_hz")}
-    out["flight"] = {k: s[k] for k in ("armed_s", "disarms", "lost_control_reasons", "nav_states", "saturation")}
+    out["flight"] = {k: s[k] for k in ("armed_s", "rate_mean_hz", "disarms", "lost_control_reasons", "nav_states",
+                                       "saturation")}
     phases = mission.get("phases", {})
     out["takeoff"] = bool(phases.get("takeoff", {}).get("ok"))
     circle = phases.get("circle", {})

@@ -11,6 +11,7 @@ Reading, airborne segments, ||e_eta||, motor saturation are quadgen.logs' (one d
   true last before it (the cause) and PX4's log messages about it;
 - disarms: ``vehicle_status.arming_state`` leaving ARMED, with the height above the ground armed on
   (SIH's ground truth where logged, else the estimate) and the land detector's verdict;
+- loop rate: 1 / median interval of ``actuator_motors`` while airborne;
 - loss of control: attitude failure detected, tilt beyond 60 degrees, flight termination;
 - position error against a reference function (the mission's analytic reference).
 
@@ -95,6 +96,17 @@ def max_tilt_deg(log: FlightLogFile, spans: list[qs.Segment]) -> float | None:
     att = signals.attitude(log)
     m = qs.mask_of(spans, att.t)
     return float(np.nanmax(tilt_deg(att.values[m]))) if m.any() else None
+
+
+def loop_rate_hz(log: FlightLogFile, spans: list[qs.Segment], topic: str = "actuator_motors") -> float | None:
+    """1 / median interval of ``topic`` in ``spans``: the rate the controller runs at when the topic is
+    logged unthrottled (SDLOG_PROFILE high rate); a skipped sample does not lower it (the mean rate,
+    samples per second, is quadgen.logs' ``motor_saturation(...)["rate_hz"]``)."""
+    if not log.has(topic):
+        return None
+    t = log.times(topic)
+    t = t[qs.mask_of(spans, t)]
+    return float(1.0 / np.median(np.diff(t))) if t.size > 2 else None
 
 
 def nav_states(log: FlightLogFile) -> list[dict[str, Any]]:
@@ -223,7 +235,8 @@ def flight_summary(log: FlightLogFile) -> dict[str, Any]:
         "airborne_s": round(qs.total_s(air), 2) if log.has("vehicle_land_detected") else None,
         "max_tilt_deg": _round(max_tilt_deg(log, air), 2),
         "saturated_share": _round(sat["share_any"], 4),
-        "rate_hz": _round(sat["rate_hz"], 1),
+        "rate_hz": _round(loop_rate_hz(log, air), 1),
+        "rate_mean_hz": _round(sat["rate_hz"], 1),
         "failsafes": failsafes(log),
         "disarms": dis,
         "disarmed_in_air": any(d["in_air"] for d in dis),
