@@ -60,17 +60,19 @@ FIT_UNITS: dict[str, str] = {
     "drag_xy": "1/s", "drag_z": "1/s", "bias_p": "rad/s^2", "bias_q": "rad/s^2", "bias_r": "rad/s^2",
     "Tmax": "N", "Ixx": "kg m^2", "Iyy": "kg m^2", "Izz": "kg m^2",
 }
-_LOWER = np.array([0.002, 0.0, 0.02, 1e-5, 1e-5, 1e-5, 0.0, 0.0, -50.0, -50.0, -50.0])
+_LOWER = np.array([0.002, -0.01, 0.02, 1e-5, 1e-5, 1e-5, 0.0, 0.0, -50.0, -50.0, -50.0])
 _UPPER = np.array([0.5, 0.1, 1.0, 10.0, 10.0, 100.0, 5.0, 5.0, 50.0, 50.0, 50.0])
 _N_PHYS = 6  # hover_ratio .. drag_z, the inputs of the CasADi model
 
 
 def lagged(u: np.ndarray, dt: float, tau: float, delay: float) -> np.ndarray:
     """First-order lag (time constant ``tau``, exact for commands held over ``dt``) then a pure
-    ``delay`` (linear interpolation on the grid; the first value before the start)."""
+    ``delay`` (linear interpolation on the grid; the first value before the start, the last after
+    the end).  A negative delay (at most a sample or so) is an advance: it absorbs the half-sample
+    ambiguity of when a logged command starts to act."""
     a = -math.expm1(-dt / tau)
     y = signal.lfilter([a], [1.0, a - 1.0], u, axis=0, zi=((1.0 - a) * u[0])[None, :])[0]
-    if delay <= 0:
+    if delay == 0:
         return y
     n = u.shape[0]
     s = np.arange(n) - delay / dt
@@ -196,7 +198,7 @@ class _Problem:
         uf = lagged(d.u, d.dt, tau, delay)
         eps_t, eps_d = 1e-4 * tau, 0.05 * d.dt
         duf_dtau = (lagged(d.u, d.dt, tau + eps_t, delay) - lagged(d.u, d.dt, tau - eps_t, delay)) / (2 * eps_t)
-        d_hi, d_lo = delay + eps_d, max(delay - eps_d, 0.0)
+        d_hi, d_lo = delay + eps_d, delay - eps_d
         duf_ddel = (lagged(d.u, d.dt, tau, d_hi) - lagged(d.u, d.dt, tau, d_lo)) / (d_hi - d_lo)
         y, jac = self.model.evaluate(self.x, uf[self.idx], theta[2:2 + _N_PHYS])
         n_p = theta.size
@@ -283,10 +285,13 @@ def fit(data: IdentData, params: Params, max_nfev: int = 60) -> IdentResult:
     rate0, force0 = prob.rate_meas, prob.force_meas - prob.force_meas.mean(axis=0)
     prob.scale = np.concatenate([np.maximum(rate0.reshape(-1, 3).std(axis=0), 1e-6),
                                  np.maximum(force0.std(axis=0), 1e-6)])
+    lower = _LOWER.copy()
+    lower[1] = -data.dt  # an advance of at most one sample
+    x = np.maximum(x, lower + 1e-9)
     sol = None
     for _ in range(2):
         sol = optimize.least_squares(lambda th: prob.evaluate(th)[0], x, jac=lambda th: prob.evaluate(th)[1],
-                                     bounds=(_LOWER, _UPPER), x_scale="jac", max_nfev=max_nfev, method="trf")
+                                     bounds=(lower, _UPPER), x_scale="jac", max_nfev=max_nfev, method="trf")
         x = sol.x
         prob.evaluate(x)
         rate, force = prob.raw_residuals()
