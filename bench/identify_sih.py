@@ -26,12 +26,15 @@ PX4 v1.14 SITL harness ``sih-fly`` (Offboard: hover, a 2 m step, a 2 m circle of
     sih-fly PX4_TREE --workdir LOGDIR/NAME --lag TAU --duration D --step 2 --radius 2 --period 8 \\
         --boot-param SDLOG_PROFILE=25 --cmd "param set SIH_MASS ...; ...; sleep 2"
 
-and copies the flight's ULog to LOGDIR/NAME.ulg.  Writes bench/results/identify_sih.json.
+and copies the flight's ULog to LOGDIR/NAME.ulg.  Writes bench/results/identify_sih.json;
+``--excerpts tests/data`` also writes the 30 s excerpts the tests fit (tests/test_logs_sih.py).
 """
 
 from __future__ import annotations
 
 import argparse
+import gzip
+import io
 import math
 import shutil
 import subprocess
@@ -149,6 +152,32 @@ def fit_logs(logdir: Path) -> dict[str, Any]:
                          for name, v, tau, d in FLIGHTS}}
 
 
+#: The excerpts committed as tests/data/sih_<flight>.ulg.gz (tests/test_logs_sih.py): 30 s of flight.
+EXCERPTS: dict[str, tuple[float, float]] = {"quadgen_tau50": (20.0, 50.0), "second_tau80": (20.0, 50.0)}
+_EXCERPT_TOPICS = ("actuator_motors", "sensor_combined", "vehicle_attitude", "vehicle_local_position",
+                   "vehicle_land_detected", "actuator_armed", "vehicle_status")
+
+
+def excerpt(src: Path, dst: Path, t0: float, t1: float) -> int:
+    """The log at ``src`` cut to the topics identify reads, the high-rate ones to [t0, t1] s (the state
+    topics whole), vehicle_local_position to every 5th sample, gzip-compressed to ``dst``; its size."""
+    import numpy as np
+    from pyulog import ULog
+
+    u = ULog(str(src), list(_EXCERPT_TOPICS))
+    for d in u.data_list:
+        if d.name in _EXCERPT_TOPICS[:4]:
+            t = (d.data["timestamp"].astype(np.int64) - u.start_timestamp) / 1e6
+            keep = np.nonzero((t >= t0) & (t <= t1))[0]
+            keep = keep[::5] if d.name == "vehicle_local_position" else keep
+            d.data = {k: v[keep] for k, v in d.data.items()}
+    buf = io.BytesIO()
+    u.write_ulog(buf)
+    data = gzip.compress(buf.getvalue(), 9, mtime=0)
+    dst.write_bytes(data)
+    return len(data)
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--logs", type=Path, help="folder with the flights' logs NAME.ulg")
@@ -156,6 +185,7 @@ def main() -> None:
     parser.add_argument("--sih-fly", help="path of the sih-fly harness")
     parser.add_argument("--px4-tree", help="the PX4 tree sih-fly flies (its OUT_DIR)")
     parser.add_argument("--out", type=Path, help="folder for the flights' logs (with --fly)")
+    parser.add_argument("--excerpts", type=Path, help="also write the test excerpts (EXCERPTS) into this folder")
     args = parser.parse_args()
     if args.fly:
         if not (args.sih_fly and args.px4_tree and args.out):
@@ -168,6 +198,10 @@ def main() -> None:
     if not result["flights"]:
         raise SystemExit(f"no flight log found in {args.logs}")
     print(f"all within target: {result['all_within_target']}")
+    if args.excerpts is not None:
+        for name, (t0, t1) in EXCERPTS.items():
+            dst = args.excerpts / f"sih_{name}.ulg.gz"
+            print(f"wrote {dst} ({excerpt(args.logs / f'{name}.ulg', dst, t0, t1)} bytes)")
     print(f"wrote {write_json('identify_sih.json', result)}")
 
 

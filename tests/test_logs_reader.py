@@ -119,3 +119,15 @@ def test_window_bounds(tmp_path):
         Window(3.0, 2.0)
     with pytest.raises(LogError, match="finite"):
         Window(float("nan"), None)
+
+
+def test_gzip_compressed_logs(tmp_path):
+    import gzip
+
+    data = ulog_bytes(_topics())
+    path = tmp_path / "a.ulg.gz"
+    path.write_bytes(gzip.compress(data))
+    assert signals.attitude(open_log(path)).n == 200
+    path.write_bytes(gzip.compress(data)[:-30])
+    with pytest.raises(LogError, match="gzip file that does not decompress"):
+        open_log(path)

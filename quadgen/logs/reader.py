@@ -3,7 +3,8 @@
 :func:`open_log` parses a ``.ulg`` file and checks it: a missing file, a file that is not a ULog
 (wrong magic bytes), one cut inside its header or message definitions, and one without any data
 are :class:`~quadgen.logs.errors.LogError`; a file cut in the middle of its data (a log whose writer
-stopped, e.g. on a crash) is read up to the cut and carries a warning.  Times are seconds since the
+stopped, e.g. on a crash) is read up to the cut and carries a warning.  A gzip-compressed log
+(``.ulg.gz``) is read as the log it holds.  Times are seconds since the
 log's start (``ulog.start_timestamp``), the time base of ``--from``/``--to``.
 
 :meth:`FlightLogFile.require` checks, in one go, that every topic and field a command needs is in
@@ -13,8 +14,10 @@ the log and raises one line naming all that is missing.
 from __future__ import annotations
 
 import contextlib
+import gzip
 import io
 import struct
+import zlib
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -204,6 +207,11 @@ def open_log(path: str | Path, topics: Sequence[str] | None = None) -> FlightLog
         raw = path.read_bytes()
     except OSError as exc:
         raise LogError(f"{path}: cannot be read ({exc.strerror or exc})") from None
+    if raw[:2] == b"\x1f\x8b":  # a gzip-compressed log (.ulg.gz)
+        try:
+            raw = gzip.decompress(raw)
+        except (OSError, EOFError, zlib.error) as exc:
+            raise LogError(f"{path}: a gzip file that does not decompress ({exc})") from None
     if not raw:
         raise LogError(f"{path}: empty file, not a ULog file")
     if raw[: len(ULOG_MAGIC)] != ULOG_MAGIC[: len(raw)]:
