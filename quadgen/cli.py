@@ -104,6 +104,7 @@ def _run(argv: Sequence[str]) -> int:
     """The default end-to-end job of `make run`: self-check, one manual-gain flight with its figures,
     then the paper's table for the agent shipped for the scenario (manual vs static optimum vs RL)."""
     from quadgen.io.inputs import seed
+    from quadgen.io.outputs import check_output_dir
     from quadgen.sim.scenarios import get_scenario, scenario_names
 
     parser = argparse.ArgumentParser(
@@ -118,6 +119,7 @@ def _run(argv: Sequence[str]) -> int:
                         help="folder for the results: DIR/simulate and DIR/evaluate (default out)")
     args = parser.parse_args(argv)
     get_scenario(args.scenario)
+    check_output_dir(args.out)
     common = ["--scenario", args.scenario, "--seed", str(args.seed)]
     rc = _selfcheck([])
     print()

@@ -13,11 +13,8 @@ A non-finite error (a diverged flight) is counted in the worst bin (eq 26's -25)
 
 from __future__ import annotations
 
-import contextlib
 import csv
 import io
-import os
-import secrets
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -37,7 +34,6 @@ __all__ = [
     "reward_sum",
     "rmse",
     "step_rewards",
-    "temp_file_beside",
     "write_timeseries_csv",
 ]
 
@@ -160,39 +156,12 @@ class FlightMetrics:
 # --------------------------------------------------------------------------------------------------
 
 
-def temp_file_beside(path: Path) -> tuple[int, str]:
-    """Create a unique temporary file next to ``path`` (same extension), with the permissions of a
-    normal new file (0o666 less the umask; ``tempfile.mkstemp`` would give 0o600)."""
-    for _ in range(100):
-        tmp = path.with_name(f".{path.stem}.{os.getpid()}.{secrets.token_hex(4)}.tmp{path.suffix}")
-        try:
-            return os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o666), str(tmp)
-        except FileExistsError:
-            continue
-    raise FileExistsError(f"could not create a temporary file next to {path}")
-
-
-def _atomic_write_text(path: Path, text: str) -> None:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = temp_file_beside(path)
-    try:
-        with os.fdopen(fd, "w", newline="") as f:
-            f.write(text)
-            f.flush()
-            os.fsync(f.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        with contextlib.suppress(FileNotFoundError):
-            os.unlink(tmp)
-        raise
-
-
 def write_timeseries_csv(path: str | Path, columns: dict[str, Any]) -> Path:
     """Write equally long 1-D columns as CSV (header row, then rows), atomically.
 
-    The file is written to a temporary name in the same folder and moved over ``path`` with
-    ``os.replace``, so a reader never sees a half-written file.  Floats are written with 17
-    significant digits (exact round trip).
+    The file is written through :mod:`quadgen.io.atomic` (a temporary name in the same folder, then
+    ``os.replace``), so a reader never sees a half-written file.  Floats are written in their shortest
+    form that reads back to the same double (``repr``: ``0.05``, not ``0.050000000000000003``).
     """
     if not columns:
         raise ValueError("no columns to write")
@@ -216,10 +185,13 @@ def write_timeseries_csv(path: str | Path, columns: dict[str, Any]) -> Path:
         if np.issubdtype(a.dtype, np.integer) or a.dtype == bool:
             cells.append([str(int(v)) for v in a])
         else:
-            cells.append([format(float(v), ".17g") for v in a])
+            cells.append([repr(float(v) + 0.0) for v in a])  # + 0.0: -0.0 is written 0.0
     writer.writerows(zip(*cells, strict=True))
+    from quadgen.io.atomic import write_text
+
     path = Path(path)
-    _atomic_write_text(path, buf.getvalue())
+    path.parent.mkdir(parents=True, exist_ok=True)
+    write_text(path, buf.getvalue(), newline="")
     return path
 
 

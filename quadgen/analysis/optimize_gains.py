@@ -10,7 +10,6 @@ generation is one batched flight of popsize x seeds vehicles.
 from __future__ import annotations
 
 import argparse
-import json
 import sys
 import time
 from collections.abc import Sequence
@@ -77,8 +76,9 @@ def optimize_static_gains(params: Params, scenario: str = "nominal", seeds: Sequ
         if fs[i] < best_f:
             best_x, best_f = xs[i].copy(), float(fs[i])
         if verbose:
-            print(f"  generation {es.countiter:3d}: best RMSE {best_f * 1e3:.4f} e-3 rad "
-                  f"({(best_f / manual - 1) * 100:+.1f} % vs manual)", file=sys.stderr)
+            print(f"  generation {es.countiter:3d}/{max_iter}: best RMSE {best_f * 1e3:.4f} e-3 rad "
+                  f"({(best_f / manual - 1) * 100:+.1f} % vs manual), {evals} flights, "
+                  f"{time.perf_counter() - t0:.0f} s", file=sys.stderr)
     gains = flight.gains_for_action(np.tile(best_x, (flight.num_envs, 1)))[0]
     return StaticOptimum(
         scenario=str(scenario), action=[float(v) for v in best_x],
@@ -87,39 +87,56 @@ def optimize_static_gains(params: Params, scenario: str = "nominal", seeds: Sequ
     )
 
 
+UNITS = {"action": "1 (eq 22's normalised n)", "gains": "table 4 (k_P in 1/s, k_D dimensionless)", "rmse": "rad",
+         "manual_rmse": "rad", "change_pct": "%", "evaluations": "flights", "wall_s": "s"}
+
+
 def optimize_gains_main(argv: Sequence[str]) -> int:
     """Entry of `quadgen optimize-gains`."""
+    from quadgen.io import jsonout
+    from quadgen.io.inputs import positive_int, seed
+    from quadgen.io.outputs import check_output_file
+    from quadgen.io.params_record import params_note, params_summary
     from quadgen.sim.gains_file import save_gains
-    from quadgen.sim.scenarios import get_scenario
+    from quadgen.sim.scenarios import get_scenario, scenario_names
 
-    parser = argparse.ArgumentParser(prog="quadgen optimize-gains",
-                                     description="Best static inner-loop gains in the +-a box (CMA-ES).")
-    parser.add_argument("--scenario", default="nominal")
-    parser.add_argument("--seeds", type=int, default=None, help="flights per candidate (default 1 nominal, 4 else)")
-    parser.add_argument("--popsize", type=int, default=10)
-    parser.add_argument("--max-iter", type=int, default=25)
-    parser.add_argument("--seed", type=int, default=0)
-    parser.add_argument("--params", help="parameter TOML overriding the defaults")
-    parser.add_argument("--out", type=Path, default=None, help="gains TOML to write (default out/static_<S>.toml)")
-    parser.add_argument("--json", action="store_true")
+    parser = argparse.ArgumentParser(
+        prog="quadgen optimize-gains",
+        description="Best static inner-loop gains in the agent's +-a box (eq 22 with a constant action), by "
+                    "CMA-ES on the mean RMSE of ||e_eta|| over seeded flights; writes a gains TOML.")
+    parser.add_argument("--scenario", default="nominal",
+                        help=f"disturbance scenario: {', '.join(scenario_names())} (default nominal)")
+    parser.add_argument("--seeds", type=positive_int, default=None, metavar="K",
+                        help="flights per candidate, seeds 1000, 1001, ... (default 1 on nominal, 4 otherwise)")
+    parser.add_argument("--popsize", type=positive_int, default=10, metavar="N",
+                        help="CMA-ES population: candidates per generation (at least 2, default 10)")
+    parser.add_argument("--max-iter", type=positive_int, default=25, metavar="G",
+                        help="most CMA-ES generations (default 25; it may stop earlier when converged)")
+    parser.add_argument("--seed", type=seed, default=0, help="seed of the CMA-ES sampler (default 0)")
+    parser.add_argument("--params", type=Path, metavar="FILE", help="parameter TOML overriding the defaults")
+    parser.add_argument("--out", type=Path, default=None, metavar="FILE",
+                        help="gains TOML to write (default out/static_<scenario>.toml)")
+    parser.add_argument("--json", action="store_true", help="print one JSON object (with a units map) at the end")
     args = parser.parse_args(argv)
     params = load_params(args.params)
     scen = get_scenario(args.scenario)
-    if args.popsize < 2 or args.max_iter < 1:
-        parser.error("--popsize must be at least 2 and --max-iter at least 1")
+    if args.popsize < 2:
+        parser.error("--popsize must be at least 2")
     n_seeds = args.seeds if args.seeds is not None else (1 if scen.is_nominal else 4)
-    if n_seeds < 1:
-        parser.error("--seeds must be at least 1")
     seeds = [1000 + i for i in range(n_seeds)]
+    out = args.out or Path("out") / f"static_{args.scenario}.toml"
+    check_output_file(out)  # before the search, not after it
+    note = params_note(params)
+    if note:
+        print(note, file=sys.stderr)
     res = optimize_static_gains(params, args.scenario, seeds, args.popsize, args.max_iter, seed=args.seed,
                                 verbose=not args.json)
-    out = args.out or Path("out") / f"static_{args.scenario}.toml"
     out.parent.mkdir(parents=True, exist_ok=True)
     save_gains(out, np.array([res.gains[n] for n in layout.GAINS]),
                comment=f"static-optimal gains on '{args.scenario}' by quadgen optimize-gains: RMSE "
                        f"{res.rmse:.6g} rad ({res.change_pct:+.1f} % vs manual), action {res.action}")
     if args.json:
-        print(json.dumps({**asdict(res), "file": str(out)}))
+        print(jsonout.dumps({**asdict(res), "file": str(out), "params": params_summary(params), "units": UNITS}))
     else:
         print(f"static optimum on {args.scenario}: RMSE {res.rmse * 1e3:.3f} e-3 rad vs manual "
               f"{res.manual_rmse * 1e3:.3f} e-3 ({res.change_pct:+.1f} %), n = "

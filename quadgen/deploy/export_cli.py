@@ -1,11 +1,13 @@
-"""`quadgen export [CHECKPOINT] [--out generated/c]`: bake a trained actor into flight C.
+"""`quadgen export [CHECKPOINT] [--scenario S] [--out generated/c]`: bake a trained actor into flight C.
 
 Loads the actor of a quadgen.rl training checkpoint (`quadgen.rl.checkpoint.load_actor`), takes its
 `Actor.export_arrays()` and writes `quadgen_actor.h` / `quadgen_actor.c` (quadgen.deploy.actor_export)
-into the output folder, each file through a temporary name and an atomic rename, so a failed export
-never leaves a half-written actor next to the controller.  Without CHECKPOINT the shipped default
-agent `quadgen/data/default_agent.pt` is exported.  A missing or corrupt checkpoint is one clear
-error line and exit status 2.
+into the output folder, each file through `quadgen.io.atomic` (a temporary name and an atomic
+rename), so a failed export never leaves a half-written actor next to the controller.  Without
+CHECKPOINT the agent shipped for the scenario is exported (`quadgen/data/agent_<scenario>.pt` where
+there is one, else `quadgen/data/default_agent.pt`: the same rule as `evaluate` and `sitl`).  A
+missing or corrupt checkpoint, or an output that cannot be written, is one clear error line and exit
+status 2, before anything is written.
 """
 
 from __future__ import annotations
@@ -13,18 +15,19 @@ from __future__ import annotations
 import argparse
 import os
 import sys
-import tempfile
 from collections.abc import Mapping, Sequence
 from pathlib import Path
 
 import numpy as np
 
 from quadgen.deploy import actor_export as ax
+from quadgen.io.atomic import atomic_open
+from quadgen.rl.shipped import DEFAULT_AGENT, shipped_agent
 
 REPO_ROOT = Path(__file__).resolve().parents[2]
-#: The shipped default agent (a quadgen.rl checkpoint).
-DEFAULT_AGENT = Path(__file__).resolve().parents[1] / "data" / "default_agent.pt"
 DEFAULT_OUT = Path("generated") / "c"
+__all__ = ["DEFAULT_AGENT", "DEFAULT_OUT", "ExportError", "describe_source", "export_actor", "export_main",
+           "load_actor_arrays", "shipped_agent"]
 
 
 class ExportError(RuntimeError):
@@ -64,17 +67,9 @@ def load_actor_arrays(checkpoint: Path | str | None = None) -> tuple[dict[str, n
 
 
 def _write_atomic(path: Path, text: str) -> None:
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    try:
-        with os.fdopen(fd, "w") as f:
-            f.write(text)
-            f.flush()
-            os.fsync(f.fileno())
-        os.chmod(tmp, 0o644)
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
+    with atomic_open(path, "w") as f:
+        f.write(text)
+        os.fchmod(f.fileno(), 0o644)
 
 
 def export_actor(arrays: Mapping[str, np.ndarray], out_dir: Path, source: str) -> dict[str, Path]:
@@ -93,20 +88,34 @@ def export_actor(arrays: Mapping[str, np.ndarray], out_dir: Path, source: str) -
 
 
 def export_main(argv: Sequence[str] | None = None) -> int:
-    """Entry point of `quadgen export`; returns the exit status (2 for a bad checkpoint)."""
-    p = argparse.ArgumentParser(prog="quadgen export", description=__doc__.splitlines()[0])
+    """Entry point of `quadgen export`; returns the exit status (2 for a bad checkpoint or output)."""
+    from quadgen.io.outputs import check_output_dir
+    from quadgen.sim.scenarios import ScenarioError, get_scenario, scenario_names
+
+    p = argparse.ArgumentParser(
+        prog="quadgen export",
+        description="Bake a trained actor into flight C: quadgen_actor.h and quadgen_actor.c with the weights as "
+                    "const float arrays, written atomically into the output folder.")
     p.add_argument("checkpoint", nargs="?", type=Path, default=None,
-                   help=f"quadgen.rl checkpoint (default: the shipped agent {describe_source(DEFAULT_AGENT)})")
+                   help="quadgen.rl checkpoint (default: the agent shipped for --scenario, "
+                        "quadgen/data/agent_<scenario>.pt, else quadgen/data/default_agent.pt)")
+    p.add_argument("--scenario", default="nominal",
+                   help=f"which shipped agent to export without CHECKPOINT: {', '.join(scenario_names())} "
+                        "(default nominal)")
     p.add_argument("--out", type=Path, default=DEFAULT_OUT, help="output folder (default: generated/c)")
     args = p.parse_args(list(sys.argv[1:] if argv is None else argv))
     try:
-        arrays, source = load_actor_arrays(args.checkpoint)
+        get_scenario(args.scenario)
+        arrays, source = load_actor_arrays(args.checkpoint if args.checkpoint is not None
+                                           else shipped_agent(args.scenario))
+        check_output_dir(args.out)
         paths = export_actor(arrays, args.out, source)
-    except ExportError as exc:
+    except (ExportError, ScenarioError) as exc:
         print(f"quadgen export: error: {exc}", file=sys.stderr)
         return 2
     except OSError as exc:
-        print(f"quadgen export: error: cannot write {args.out}: {exc}", file=sys.stderr)
+        print(f"quadgen export: error: cannot write {args.out}: {exc.strerror or exc}"
+              if not str(exc).startswith("cannot write") else f"quadgen export: error: {exc}", file=sys.stderr)
         return 2
     print(f"quadgen export: actor from {source} ({ax.num_params(arrays)} parameters) -> "
           + ", ".join(str(p) for p in paths.values()))

@@ -40,7 +40,10 @@ def probe_writable(folder: Path, target: Path) -> None:
     try:
         fd = os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o600)
     except OSError as exc:
-        raise OutputError(target, describe(exc), exc.errno) from None
+        reason = describe(exc)
+        if exc.errno in (errno.ENOENT, errno.EACCES, errno.EPERM, errno.EROFS):
+            reason = f"{folder} does not accept new files ({reason})"
+        raise OutputError(target, reason, exc.errno) from None
     try:
         view = memoryview(_PROBE)
         while view:

@@ -8,22 +8,23 @@ attitude) over the flight is compared.
 from __future__ import annotations
 
 import argparse
-import json
 import sys
 from collections.abc import Sequence
-from importlib import resources
 from pathlib import Path
 
 import numpy as np
 import torch
 
 from quadgen.model import layout
+from quadgen.rl.shipped import shipped, shipped_agent, shipped_static
 
+__all__ = ["actor_policy", "evaluate", "evaluate_main", "format_table", "paired_change", "shipped",
+           "shipped_agent", "shipped_static", "write_figures"]
 
-def shipped(name: str) -> Path | None:
-    """A file shipped in quadgen/data, or None."""
-    path = Path(str(resources.files("quadgen.data").joinpath(name)))
-    return path if path.is_file() else None
+#: Units of the keys of the JSON report (every RMSE is of ||e_eta||).
+UNITS = {"manual_rmse": "rad", "static_rmse": "rad", "tuned_rmse": "rad", "per_seed_rmse": "rad",
+         "change_pct": "%", "static_change_pct": "%", "tuned_vs_static_pct": "%", "tuned_vs_static_mean_pct": "%",
+         "tuned_vs_static_sem_pct": "%", "tuned_vs_static_wins": "seeds", "tuned_vs_static_seeds": "seeds"}
 
 
 def actor_policy(actor: torch.nn.Module):
@@ -58,22 +59,29 @@ def paired_change(values: np.ndarray, reference: np.ndarray, prefix: str) -> dic
 
 def evaluate(checkpoint: Path, scenario: str = "nominal", trajectory: str = "paper", seeds: Sequence[int] = (0,),
              static_gains: Path | None = None, params=None, backend: str = "c") -> dict:
-    """Fly manual, static (optional) and tuned on the same seeds; metrics averaged over the seeds."""
+    """Fly manual, static (optional) and tuned on the same seeds; metrics averaged over the seeds.
+
+    The checkpoint's actor and the static gains are read and checked (an actor for another
+    observation vector is a CheckpointError) before anything flies."""
     from quadgen.analysis.metrics import rmse
     from quadgen.model.params import load_params
     from quadgen.rl.checkpoint import load_actor
     from quadgen.sim.env import make_flight
     from quadgen.sim.gains_file import load_gains
     from quadgen.sim.runner import fly
+    from quadgen.sim.user_inputs import is_paper_task
 
     params = params or load_params()
     seeds = list(seeds)
+    actor = load_actor(checkpoint, obs_dim=layout.N_OBS, act_dim=layout.N_TUNED)
+    static = load_gains(static_gains, params) if static_gains is not None else None
     flight = make_flight(params, scenario, trajectory, len(seeds), backend)
     logs = {"manual": fly(flight, seeds, gains=params.gains.to_vector())}
-    if static_gains is not None:
-        logs["static"] = fly(flight, seeds, gains=load_gains(static_gains, params))
-    logs["tuned"] = fly(flight, seeds, policy=actor_policy(load_actor(checkpoint)))
-    out: dict = {"scenario": scenario, "trajectory": str(trajectory), "seeds": seeds, "checkpoint": str(checkpoint)}
+    if static is not None:
+        logs["static"] = fly(flight, seeds, gains=static)
+    logs["tuned"] = fly(flight, seeds, policy=actor_policy(actor))
+    out: dict = {"scenario": getattr(scenario, "name", scenario), "trajectory": str(trajectory), "seeds": seeds,
+                 "checkpoint": str(checkpoint), "paper_task": is_paper_task(scenario, trajectory, params)}
     per_seed = {name: np.asarray(rmse(log.agent_err.T), dtype=float) for name, log in logs.items()}
     for name, values in per_seed.items():
         out[f"{name}_rmse"] = float(np.mean(values))
@@ -84,21 +92,37 @@ def evaluate(checkpoint: Path, scenario: str = "nominal", trajectory: str = "pap
         out["static_gains"] = str(static_gains)
         out["tuned_vs_static_pct"] = _change_pct(out["tuned_rmse"], out["static_rmse"])
         out.update(paired_change(per_seed["tuned"], per_seed["static"], "tuned_vs_static"))
+    out["units"] = {k: v for k, v in UNITS.items() if k in out}
     out["_logs"] = logs
+    out["_manual_tuned"] = params.gains.tuned()
+    out["_corners"] = getattr(flight.trajectory, "corner_times", None)
     return out
 
 
+def _seeds_text(seeds: Sequence[int]) -> str:
+    seeds = list(seeds)
+    return str(seeds[0]) if len(seeds) == 1 else f"{seeds[0]} (first of {len(seeds)}: {seeds[0]}-{seeds[-1]})"
+
+
 def write_figures(out_dir: Path, result: dict) -> list[Path]:
-    """Figure 6 (error norm, manual vs tuned [vs static]) and figure 7 (the five gains over time)."""
+    """Figure 6 (error norm, manual vs tuned [vs static]) and figure 7 (the five gains over time), of
+    the first seed; titles name the scenario, trajectory, seed, checkpoint and static gains file."""
     from quadgen.analysis import figures
 
     logs = result["_logs"]
     out_dir.mkdir(parents=True, exist_ok=True)
     t = logs["manual"].t
-    series = {name: log.agent_err[:, 0] for name, log in logs.items()}
+    names = {"manual": "manual gains", "static": "static optimum", "tuned": "RL fine-tuned"}
+    series = {names[name]: log.agent_err[:, 0] for name, log in logs.items()}
+    facts = {"scenario": result["scenario"], "trajectory": Path(result["trajectory"]).name,
+             "seed": _seeds_text(result["seeds"]), "checkpoint": Path(result["checkpoint"]).name,
+             "static gains": Path(result["static_gains"]).name if result.get("static_gains") else None}
     p6, p7 = out_dir / "fig6_error_norm.png", out_dir / "fig7_gains.png"
-    figures.plot_error_norm(t[1:], series, p6)
-    figures.plot_gains(t[1:], logs["tuned"].gains[:, 0], list(layout.TUNED_GAINS), p7)
+    figures.plot_error_norm(t[1:], series, p6, corners=result.get("_corners"),
+                            title=figures.title_lines("Figure 6: attitude error norm", **facts))
+    figures.plot_gains(t[1:], logs["tuned"].gains[:, 0], list(layout.TUNED_GAINS), p7,
+                       title=figures.title_lines("Figure 7: inner-loop gains of the RL agent", **facts),
+                       reference=result.get("_manual_tuned"), label="RL fine-tuned", reference_label="manual")
     return [p6, p7]
 
 
@@ -108,7 +132,8 @@ def format_table(res: dict) -> str:
     if "static_rmse" in res:
         rows.append(("static optimum", res["static_rmse"], res["static_change_pct"]))
     rows.append(("RL fine-tuned", res["tuned_rmse"], res["change_pct"]))
-    lines = [f"RMSE of ||e_eta|| over the flight, scenario '{res['scenario']}' (seeds {res['seeds']})",
+    lines = [f"RMSE of ||e_eta|| over the flight, scenario '{res['scenario']}', trajectory {res['trajectory']} "
+             f"(seeds {res['seeds']})", f"  agent: {res['checkpoint']}",
              f"  {'gains':16s} {'RMSE (rad)':>12s} {'change':>9s}"]
     lines += [f"  {name:16s} {value:12.5e} {pct:+8.1f} %" for name, value, pct in rows]
     if "tuned_vs_static_pct" in res:
@@ -117,54 +142,75 @@ def format_table(res: dict) -> str:
             line += (f" (per seed {res['tuned_vs_static_mean_pct']:+.2f} +- {res['tuned_vs_static_sem_pct']:.2f} %,"
                      f" better on {res['tuned_vs_static_wins']} of {res['tuned_vs_static_seeds']})")
         lines.append(line)
-    lines.append("  (paper, simulation: 12.75e-3 manual vs 11.17e-3 tuned, -12.4 %)")
+    if res.get("paper_task"):
+        lines.append("  (paper, simulation: 12.75e-3 manual vs 11.17e-3 tuned, -12.4 %)")
     return "\n".join(lines)
 
 
 def evaluate_main(argv: Sequence[str]) -> int:
     """Entry of `quadgen evaluate`."""
-    from quadgen.model.params import ParamsError, load_params
-    from quadgen.sim.scenarios import get_scenario
-    from quadgen.sim.trajectories import get_trajectory
+    from quadgen.io import jsonout
+    from quadgen.io.atomic import write_text
+    from quadgen.io.inputs import positive_int, seed
+    from quadgen.io.outputs import check_output_dir
+    from quadgen.io.params_record import params_note, params_summary, params_toml
+    from quadgen.model.params import load_params
+    from quadgen.rl.checkpoint import load_actor
+    from quadgen.sim.gains_file import load_gains
+    from quadgen.sim.scenarios import get_scenario, scenario_names
+    from quadgen.sim.user_inputs import flight_trajectory
 
-    parser = argparse.ArgumentParser(prog="quadgen evaluate", description="Manual vs static vs RL-tuned gains.")
-    parser.add_argument("checkpoint", nargs="?",
+    parser = argparse.ArgumentParser(
+        prog="quadgen evaluate",
+        description="The paper's table (RMSE of ||e_eta||: manual gains, static optimum, RL fine-tuned) and "
+                    "figures 6-7: every gain setting flies the same scenario with the same seeds.")
+    parser.add_argument("checkpoint", nargs="?", type=Path,
                         help="a quadgen train checkpoint (default: the agent shipped for the scenario, "
                              "quadgen/data/agent_<scenario>.pt, else quadgen/data/default_agent.pt)")
-    parser.add_argument("--scenario", default="nominal")
-    parser.add_argument("--trajectory", default="paper")
-    parser.add_argument("--seed", type=int, default=0, help="first seed")
-    parser.add_argument("--seeds", type=int, default=1, help="number of seeded flights averaged")
+    parser.add_argument("--scenario", default="nominal",
+                        help=f"disturbance scenario: {', '.join(scenario_names())} (default nominal)")
+    parser.add_argument("--trajectory", default="paper",
+                        help="paper (default), helix, or a CSV file with columns t,x,y,z,yaw (NED, m, rad)")
+    parser.add_argument("--seed", type=seed, default=0, help="first disturbance seed (default 0)")
+    parser.add_argument("--seeds", type=positive_int, default=1,
+                        help="number of seeded flights averaged: seeds SEED, SEED+1, ... (default 1)")
     parser.add_argument("--static", default="auto",
-                        help="static gains TOML to compare, 'auto' (the shipped one for the scenario) or 'none'")
-    parser.add_argument("--params", help="parameter TOML overriding the defaults")
-    parser.add_argument("--out", type=Path, help="folder for the figures")
-    parser.add_argument("--json", action="store_true")
+                        help="static gains TOML to compare, 'auto' (quadgen/data/static_<scenario>.toml where "
+                             "shipped; default) or 'none'")
+    parser.add_argument("--params", type=Path, metavar="FILE", help="parameter TOML overriding the defaults")
+    parser.add_argument("--out", type=Path, metavar="DIR",
+                        help="folder for fig6_error_norm.png, fig7_gains.png and params_used.toml")
+    parser.add_argument("--json", action="store_true", help="print one JSON object (with a units map) instead")
     args = parser.parse_args(argv)
+    # Every input, then the outputs, before any flight.
     params = load_params(args.params)
     get_scenario(args.scenario)
-    get_trajectory(args.trajectory, params.trajectory)
-    if args.seeds < 1:
-        parser.error("--seeds must be at least 1")
-    from quadgen.deploy.export_cli import DEFAULT_AGENT
-
-    # without a checkpoint: the agent shipped for the scenario (agent_<scenario>.pt), else the default one
-    ckpt = Path(args.checkpoint) if args.checkpoint else (shipped(f"agent_{args.scenario}.pt") or DEFAULT_AGENT)
-    if not ckpt.is_file() and not args.checkpoint:
-        raise ParamsError("no checkpoint given and no shipped default agent (quadgen/data/default_agent.pt)")
+    flight_trajectory(args.trajectory, params)
+    ckpt = args.checkpoint if args.checkpoint is not None else shipped_agent(args.scenario)
+    load_actor(ckpt, obs_dim=layout.N_OBS, act_dim=layout.N_TUNED)
     if args.static == "auto":
-        static = shipped(f"static_{args.scenario}.toml")
+        static = shipped_static(args.scenario)
     elif args.static == "none":
         static = None
     else:
         static = Path(args.static)
+        load_gains(static, params)
+    if args.out is not None:
+        check_output_dir(args.out)
+    note = params_note(params)
+    if note:
+        print(note, file=sys.stderr)
     res = evaluate(ckpt, args.scenario, args.trajectory, range(args.seed, args.seed + args.seeds), static, params)
-    files = write_figures(args.out, res) if args.out else []
+    files = []
+    if args.out:
+        files = write_figures(args.out, res)
+        files.append(write_text(args.out / "params_used.toml", params_toml(params)))
     public = {k: v for k, v in res.items() if not k.startswith("_")}
+    public["params"] = params_summary(params)
     if files:
         public["files"] = [str(p) for p in files]
     if args.json:
-        print(json.dumps(public))
+        print(jsonout.dumps(public))
     else:
         print(format_table(res))
         if files:

@@ -375,6 +375,19 @@ _SPENT = {
 }
 
 
+def spent_budget(cfg: TrainConfig, checkpoint: Mapping[str, Any], out_dir: str | Path = "") -> None:
+    """BudgetSpent when the run whose checkpoint data this is has nothing left to do under ``cfg``'s
+    budgets (checked before a resume flies anything; the reward rule is checked by :func:`train`)."""
+    state = checkpoint.get("loop", {})
+    loop = LoopState(obs=np.zeros((0, 0)), ep_return=np.zeros(0), ep_len=np.zeros(0), autoreset=np.zeros(0),
+                     episodes=int(state.get("episodes", 0)), env_steps=int(state.get("env_steps", 0)),
+                     wall_s=float(state.get("wall_s", 0.0)))
+    reason = _stop_reason(cfg, loop, deque(), None, loop.wall_s)
+    if reason:
+        raise BudgetSpent(f"{out_dir}: nothing to resume, {_SPENT[reason].format(cfg=cfg, loop=loop)}; give it a "
+                          "larger budget (--episodes, --max-wall-s or the config's max_*) to go on")
+
+
 class _Progress:
     """The progress bar: a total with its unit (episodes, env steps or seconds of the wall budget), the
     elapsed time, an ETA, and the mean reward, RMSE and speed with their units."""

@@ -220,6 +220,11 @@ def train_main(argv: Sequence[str]) -> int:
         config_file = out / "config.toml"
     cfg = load_train_config(config_file, overrides)
     check_device(cfg)
+    if args.resume:  # a spent budget is refused now, before the baseline flights
+        from quadgen.rl.checkpoint import load_checkpoint
+        from quadgen.rl.train import spent_budget
+
+        spent_budget(cfg, load_checkpoint(out / "last.pt"), out)
     if abs(cfg.Ts - params.agent.period_s) > 1e-12:
         raise ConfigError(f"'Ts' = {cfg.Ts:g} s in the training config, but the environment's agent period is "
                           f"{params.agent.period_s:g} s (parameter agent.period_s): the OU noise would be scaled "

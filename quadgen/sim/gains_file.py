@@ -34,14 +34,14 @@ def load_gains(spec: str | Path, params: Params) -> np.ndarray:
 
 
 def save_gains(path: str | Path, gains: np.ndarray, comment: str = "") -> None:
-    """Write a gains file atomically (temporary file in the same folder, then rename)."""
+    """Write a gains file atomically (:mod:`quadgen.io.atomic`: a unique temporary file, fsync, rename)."""
     path = Path(path)
     text = tomli_w.dumps({"gains": {n: float(v) for n, v in zip(layout.GAINS, gains, strict=True)}})
     if comment:
         text = "".join(f"# {line}\n" for line in comment.splitlines()) + text
-    tmp = path.with_name(f".{path.name}.tmp")
-    tmp.write_text(text)
-    tmp.replace(path)
+    from quadgen.io.atomic import write_text
+
+    write_text(path, text)
 
 
 def action_for_gains(gains: np.ndarray, params: Params, source: str = "gains") -> np.ndarray:

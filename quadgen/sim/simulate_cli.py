@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import argparse
-import json
 import sys
 from collections.abc import Sequence
 from pathlib import Path
@@ -11,69 +10,131 @@ from pathlib import Path
 import numpy as np
 
 from quadgen.model import layout
+from quadgen.sim.controller_log import ControllerLog, unit_suffix
 from quadgen.sim.runner import FlightLog
 
+UNITS = {"rmse": "rad", "max_err": "rad", "mean_err": "rad", "reward": "eq 26 reward units",
+         "reward_sum": "eq 26 reward units", "bin_counts": "agent steps", "n_steps": "agent steps"}
 
-def write_flight_outputs(out: Path, log: FlightLog, label: str = "manual") -> list[Path]:
-    """The time series CSV and the figures of one single-vehicle flight, each written atomically."""
+
+def agent_rate_columns(log: FlightLog, ctrl: ControllerLog | None, k_per_agent: int) -> dict[str, np.ndarray]:
+    """The columns of timeseries.csv: one row per agent step, t = 0, Ts, ..., with the controller's
+    attitude references, thrust commands and gains at that time (from the controller log)."""
+    x, ref = log.x[:, 0], log.ref[:, 0]
+    cols: dict[str, np.ndarray] = {"t_s": np.round(log.t, 9)}
+    cols.update({unit_suffix(name): x[:, i] for i, name in enumerate(layout.STATE)})
+    cols.update({unit_suffix(name): ref[:, i] for i, name in enumerate(layout.REF[: ref.shape[1]])})
+    cols["err_norm_rad"] = log.err_norm[:, 0]
+    if ctrl is not None and len(ctrl):
+        full = ctrl.columns()
+        rows = np.minimum(np.arange(log.t.size) * k_per_agent, len(ctrl) - 1)
+        names = ["phi_r_rad", "theta_r_rad", *(f"T_cmd{i}_N" for i in range(1, 5)),
+                 *(unit_suffix(n) for n in layout.TUNED_GAINS), "saturated"]
+        cols.update({n: full[n][rows] for n in names})
+    else:
+        gains = np.vstack([log.gains[:, 0], log.gains[-1:, 0]])  # gains in effect from each t on
+        cols.update({unit_suffix(name): gains[:, i] for i, name in enumerate(layout.TUNED_GAINS)})
+    return cols
+
+
+def write_flight_outputs(out: Path, log: FlightLog, label: str = "manual", title: str = "",
+                         ctrl: ControllerLog | None = None, k_per_agent: int = 20,
+                         controller_csv: bool = False, corners=None) -> list[Path]:
+    """The time series CSV(s) and the figures of one single-vehicle flight, each written atomically."""
     from quadgen.analysis import figures
     from quadgen.analysis.metrics import write_timeseries_csv
 
     out.mkdir(parents=True, exist_ok=True)
     x, ref = log.x[:, 0], log.ref[:, 0]
-    cols = {"t": log.t}
-    cols.update({name: x[:, i] for i, name in enumerate(layout.STATE)})
-    cols.update({name: ref[:, i] for i, name in enumerate(layout.REF)})
-    cols["err_norm"] = log.err_norm[:, 0]
-    gains = np.vstack([log.gains[:1, 0], log.gains[:, 0]])  # gains held at t; first row = first step's
-    cols.update({name: gains[:, i] for i, name in enumerate(layout.TUNED_GAINS)})
     paths = [out / "timeseries.csv", out / "error_norm.png", out / "position.png", out / "path3d.png"]
-    write_timeseries_csv(paths[0], cols)
-    figures.plot_error_norm(log.t[1:], {label: log.agent_err[:, 0]}, paths[1])
-    figures.plot_position_tracking(log.t, x[:, 0:3], ref[:, 0:3], paths[2])
-    figures.plot_path_3d(x[:, 0:3], ref[:, 0:3], paths[3])
+    write_timeseries_csv(paths[0], agent_rate_columns(log, ctrl, k_per_agent))
+    if controller_csv and ctrl is not None:
+        paths.append(write_timeseries_csv(out / "timeseries_controller.csv", ctrl.columns()))
+    sub = f"\n{title}" if title else ""
+    figures.plot_error_norm(log.t[1:], {label: log.agent_err[:, 0]}, paths[1], corners=corners,
+                            title=f"Attitude error norm{sub}")
+    figures.plot_position_tracking(log.t, x[:, 0:3], ref[:, 0:3], paths[2], title=f"Position tracking{sub}")
+    figures.plot_path_3d(x[:, 0:3], ref[:, 0:3], paths[3], title=f"Flight path{sub}")
     return paths
 
 
 def simulate_main(argv: Sequence[str]) -> int:
     """Entry of `quadgen simulate`; exit 2 with one clear line on bad input, nothing written."""
     from quadgen.analysis.metrics import FlightMetrics
+    from quadgen.io import jsonout
+    from quadgen.io.atomic import write_text
+    from quadgen.io.inputs import seed
+    from quadgen.io.outputs import check_output_dir
+    from quadgen.io.params_record import params_note, params_summary, params_toml
     from quadgen.model.params import load_params
+    from quadgen.sim.backend import load_backend
     from quadgen.sim.env import make_flight
     from quadgen.sim.gains_file import load_gains
     from quadgen.sim.runner import fly
-    from quadgen.sim.scenarios import get_scenario
-    from quadgen.sim.trajectories import get_trajectory
+    from quadgen.sim.scenarios import get_scenario, scenario_names
+    from quadgen.sim.user_inputs import flight_trajectory, is_paper_task
 
-    parser = argparse.ArgumentParser(prog="quadgen simulate", description="Fly one 45 s task and report it.")
-    parser.add_argument("--scenario", default="nominal", help="nominal, drag_gyro, wind, sensor_noise, gps_bias, ...")
-    parser.add_argument("--trajectory", default="paper", help="paper, helix, or a CSV file (t,x,y,z,yaw)")
-    parser.add_argument("--gains", default="manual", help="manual, or a TOML file with a [gains] table")
-    parser.add_argument("--params", help="parameter TOML overriding the defaults")
-    parser.add_argument("--out", type=Path, help="folder for timeseries.csv and the figures")
-    parser.add_argument("--seed", type=int, default=0)
-    parser.add_argument("--backend", default="c", choices=["c", "numpy", "casadi"])
-    parser.add_argument("--json", action="store_true", help="print one JSON object instead of a table")
+    parser = argparse.ArgumentParser(
+        prog="quadgen simulate",
+        description="Fly one task with fixed gains and report it: RMSE and maximum of ||e_eta||, the eq (26) bin "
+                    "counts and reward; with --out also timeseries.csv and the error-norm, position and 3-D figures.")
+    parser.add_argument("--scenario", default="nominal",
+                        help=f"disturbance scenario: {', '.join(scenario_names())} (default nominal)")
+    parser.add_argument("--trajectory", default="paper",
+                        help="paper (default), helix, or a CSV file with columns t,x,y,z,yaw (NED, m, rad)")
+    parser.add_argument("--gains", default="manual",
+                        help="manual (table 4, default), or a TOML file with a [gains] table")
+    parser.add_argument("--params", type=Path, metavar="FILE", help="parameter TOML overriding the defaults")
+    parser.add_argument("--out", type=Path, metavar="DIR",
+                        help="folder for timeseries.csv (agent rate), the figures and params_used.toml")
+    parser.add_argument("--controller-log", action="store_true",
+                        help="also write DIR/timeseries_controller.csv at the controller rate (400 Hz by default)")
+    parser.add_argument("--seed", type=seed, default=0, help="disturbance seed (default 0)")
+    parser.add_argument("--backend", default="c", choices=["c", "numpy", "casadi"],
+                        help="simulator backend: c (generated C, default), numpy (generated Python) or casadi "
+                             "(the symbolic model itself, slow)")
+    parser.add_argument("--json", action="store_true",
+                        help="print one JSON object (with a units map) instead of a table")
     args = parser.parse_args(argv)
-    # Validate every input before anything runs or is written.
+    if args.controller_log and args.out is None:
+        parser.error("--controller-log needs --out DIR")
+    # Validate every input, then the outputs, before anything runs or is written.
     params = load_params(args.params)
     scenario = get_scenario(args.scenario)
-    trajectory = get_trajectory(args.trajectory, params.trajectory)
+    trajectory = flight_trajectory(args.trajectory, params)
     gains = load_gains(args.gains, params)
-    flight = make_flight(params, scenario, trajectory, 1, args.backend)
+    if args.out is not None:
+        check_output_dir(args.out)
+    note = params_note(params)
+    if note:
+        print(note, file=sys.stderr)
+    ctrl = ControllerLog(load_backend(args.backend, params), params.controller.dt) if args.out is not None else None
+    flight = make_flight(params, scenario, trajectory, 1, ctrl if ctrl is not None else args.backend)
     log = fly(flight, [args.seed], gains=gains)
     metrics = FlightMetrics.from_errors(log.agent_err[:, 0])
+    paper = is_paper_task(args.scenario, args.trajectory, params) and str(args.gains) == "manual"
     result = {**metrics.to_dict(), "reward": metrics.reward_sum, "scenario": args.scenario,
-              "trajectory": str(args.trajectory), "gains": str(args.gains), "seed": args.seed}
+              "trajectory": str(args.trajectory), "gains": str(args.gains), "seed": args.seed, "paper_task": paper,
+              "params": params_summary(params), "units": UNITS}
     if args.out is not None:
-        result["files"] = [str(p) for p in write_flight_outputs(args.out, log, label=f"{args.gains} gains")]
+        title = (f"scenario {args.scenario}, trajectory {Path(str(args.trajectory)).name}, seed {args.seed}, "
+                 f"gains {Path(str(args.gains)).name}")
+        files = write_flight_outputs(args.out, log, label=f"{Path(str(args.gains)).name} gains", title=title,
+                                     ctrl=ctrl, k_per_agent=params.steps_per_agent,
+                                     controller_csv=args.controller_log,
+                                     corners=getattr(trajectory, "corner_times", None))
+        files.append(write_text(args.out / "params_used.toml", params_toml(params)))
+        result["files"] = [str(p) for p in files]
     if args.json:
-        print(json.dumps(result))
+        print(jsonout.dumps(result))
     else:
-        print(f"quadgen simulate: scenario {args.scenario}, trajectory {args.trajectory}, gains {args.gains}")
-        print(f"  RMSE ||e_eta||   {metrics.rmse * 1e3:8.3f} e-3 rad   (paper, manual gains: 12.75 e-3)")
+        print(f"quadgen simulate: scenario {args.scenario}, trajectory {args.trajectory}, gains {args.gains}, "
+              f"seed {args.seed}")
+        print(f"  RMSE ||e_eta||   {metrics.rmse * 1e3:8.3f} e-3 rad" + ("   (paper, manual gains: 12.75 e-3)"
+                                                                        if paper else ""))
         print(f"  max ||e_eta||    {metrics.max_err:8.4f} rad")
-        print(f"  bin counts       {list(metrics.bin_counts)}   (paper: [28, 24, 41, 350, 143, 345])")
+        print(f"  bin counts       {list(metrics.bin_counts)}" + ("   (paper: [28, 24, 41, 350, 143, 345])"
+                                                                 if paper else ""))
         print(f"  reward (eq 26)   {metrics.reward_sum:8.0f}")
         if args.out is not None:
             print(f"  figures and time series in {args.out}/")
