@@ -20,7 +20,11 @@ from quadgen.model import load_params
 
 def main(argv: list[str] | None = None) -> int:
     """Entry point of ``make codegen`` and ``quadgen codegen``; returns the exit status."""
-    ap = argparse.ArgumentParser(prog="python -m quadgen.codegen", description=__doc__.splitlines()[0])
+    ap = argparse.ArgumentParser(
+        prog="quadgen codegen",
+        description="Regenerate generated/ from the symbolic model: the batched NumPy simulator, the host double C, "
+                    "the target float C, the manifest and the actor C (also `make codegen`). With --check it writes "
+                    "nothing and exits 1 when any generated file is missing or differs from what the model gives.")
     ap.add_argument("--out", type=Path, default=None, help="output directory (default: generated/ of the repo)")
     ap.add_argument("--check", action="store_true", help="compare with the files on disk, write nothing")
     ap.add_argument("--params", type=Path, default=None, help="parameter TOML for the default initialisers")

@@ -25,7 +25,6 @@ controller step it runs in, the Python environment from the previous step's (one
 from __future__ import annotations
 
 import argparse
-import json
 import sys
 import time
 from collections.abc import Mapping, Sequence
@@ -138,13 +137,24 @@ def run_sitl(actor_arrays: Mapping[str, np.ndarray], params: Params | None = Non
 
 def sitl_main(argv: Sequence[str] | None = None) -> int:
     """Entry point of `quadgen sitl`; returns the exit status (2 for bad input)."""
-    from quadgen.deploy.export_cli import DEFAULT_AGENT, ExportError, describe_source, load_actor_arrays
+    from quadgen.deploy.export_cli import ExportError, load_actor_arrays
+    from quadgen.io import jsonout
+    from quadgen.io.inputs import seed
+    from quadgen.io.params_record import params_note
+    from quadgen.rl.shipped import shipped_agent
+    from quadgen.sim.scenarios import scenario_names
 
-    p = argparse.ArgumentParser(prog="quadgen sitl", description=__doc__.splitlines()[0])
+    p = argparse.ArgumentParser(
+        prog="quadgen sitl",
+        description="Software in the loop: the compiled float flight C (controller + actor + autopilot) flies the "
+                    "Python plant through the 45 s task; prints the RMSE of ||e_eta||, its maximum, the eq (26) "
+                    "bins and the controller's status bits.")
     p.add_argument("checkpoint", nargs="?", type=Path, default=None,
-                   help=f"quadgen.rl checkpoint (default: the shipped agent {describe_source(DEFAULT_AGENT)})")
-    p.add_argument("--scenario", default="nominal", help="disturbance scenario (default: nominal)")
-    p.add_argument("--seed", type=int, default=0, help="disturbance seed of the vehicle (default: 0)")
+                   help="quadgen.rl checkpoint (default: the agent shipped for the scenario, "
+                        "quadgen/data/agent_<scenario>.pt, else quadgen/data/default_agent.pt)")
+    p.add_argument("--scenario", default="nominal",
+                   help=f"disturbance scenario: {', '.join(scenario_names())} (default: nominal)")
+    p.add_argument("--seed", type=seed, default=0, help="disturbance seed of the vehicle (default: 0)")
     p.add_argument("--backend", default="c", choices=("c", "numpy"), help="plant backend (default: c)")
     p.add_argument("--params", type=Path, default=None, help="parameter TOML overriding the defaults")
     who = p.add_mutually_exclusive_group()
@@ -155,10 +165,14 @@ def sitl_main(argv: Sequence[str] | None = None) -> int:
     args = p.parse_args(list(sys.argv[1:] if argv is None else argv))
     try:
         params = load_params(args.params)
+        note = params_note(params)
+        if note:
+            print(note, file=sys.stderr)
         if args.random_actor or args.manual:
             arrays, source = ax.random_actor_arrays(0), "random actor (seed 0)"
         else:
-            arrays, source = load_actor_arrays(args.checkpoint)
+            arrays, source = load_actor_arrays(args.checkpoint if args.checkpoint is not None
+                                               else shipped_agent(args.scenario))
         result = run_sitl(arrays, params, scenario=args.scenario, seed=args.seed, backend=args.backend,
                           actor_enabled=not args.manual)
     except (ExportError, ParamsError, ValueError) as exc:
@@ -167,7 +181,10 @@ def sitl_main(argv: Sequence[str] | None = None) -> int:
     if args.manual:
         source = "manual gains (actor off)"
     if args.json:
-        print(json.dumps({**result.to_json(), "actor": source}))
+        print(jsonout.dumps({**result.to_json(), "actor": source,
+                             "units": {"rmse": "rad", "max_err": "rad", "reward": "eq 26 reward units",
+                                       "bin_counts": "agent steps", "n_steps": "agent steps",
+                                       "status_counts": "controller steps", "wall_s": "s"}}))
     else:
         print(f"quadgen sitl: {source}, scenario {result.scenario}, {result.err_norm.size} agent steps "
               f"({result.wall_s:.1f} s)")

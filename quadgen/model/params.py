@@ -288,6 +288,10 @@ def read_toml(path: str | Path, what: str = "parameter file", error: type[Except
         return tomllib.loads(path.read_text())
     except FileNotFoundError:
         raise error(f"{what} not found: {path}") from None
+    except IsADirectoryError:
+        raise error(f"{what} {path}: is a folder, not a file") from None
+    except OSError as exc:  # unreadable: permissions, an I/O error
+        raise error(f"{what} {path}: cannot be read: {exc.strerror or exc}") from None
     except (tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
         raise error(f"{path}: not valid TOML: {exc}") from None
 

@@ -182,7 +182,7 @@ class GainTuningEnv(gym.Env):
 
 
 def register() -> None:
-    """Register ``quadgen/GainTuning-v0`` with gymnasium (idempotent)."""
-    if "quadgen/GainTuning-v0" not in gym.registry:
-        gym.register(id="quadgen/GainTuning-v0", entry_point="quadgen.sim.env:GainTuningEnv",
-                     max_episode_steps=None)
+    """Register ``quadgen/GainTuning-v0`` with gymnasium (idempotent; ``import quadgen`` already does)."""
+    from quadgen import register_envs
+
+    register_envs()

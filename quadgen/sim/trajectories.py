@@ -21,6 +21,7 @@ from __future__ import annotations
 import abc
 import csv
 import math
+import warnings
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
@@ -38,6 +39,8 @@ __all__ = [
     "Trajectory",
     "TrajectoryError",
     "TrajectoryParams",
+    "MAX_DURATION_S",
+    "check_duration",
     "get_trajectory",
     "helix_trajectory",
     "paper_trajectory",
@@ -251,6 +254,157 @@ def helix_trajectory(params: HelixParams | None = None) -> CircuitTrajectory:
     )
 
 
+#: Longest trajectory a command flies (s): an hour, beyond any battery of a vehicle of this class.
+MAX_DURATION_S = 3600.0
+_PROGRESS_BYTES = 64 << 20
+
+
+def _skipped(fields: list[str]) -> bool:
+    """A blank line or a comment (first field starting with '#')."""
+    return not fields or all(not f.strip() for f in fields) or fields[0].lstrip().startswith("#")
+
+
+def _lines(f: Any, size: int, name: str) -> Any:
+    """The file's lines, with a progress bar on stderr for a large file."""
+    if size < _PROGRESS_BYTES:
+        for line in f:  # not ``yield from f``: closing this generator would close the file
+            yield line
+        return
+    from tqdm import tqdm
+
+    with tqdm(total=size, unit="B", unit_scale=True, desc=f"reading {name}", leave=False) as bar:
+        chunk = 0
+        for line in f:
+            chunk += len(line)
+            if chunk >= 1 << 20:
+                bar.update(chunk)
+                chunk = 0
+            yield line
+
+
+def _header(lines: Any, name: str) -> tuple[int, list[int], int]:
+    """Read up to the header row; (its line, the file column of each of CSV_COLUMNS, number of columns)."""
+    header_line, header = 0, None
+    for header_line, line in enumerate(lines, start=1):  # noqa: B007 (the line number is used after the loop)
+        fields = next(csv.reader([line]), [])
+        if not _skipped(fields):
+            header = [h.strip() for h in fields]
+            break
+    if header is None:
+        raise TrajectoryError(f"empty file: expected a header row {','.join(CSV_COLUMNS)}", 1, name)
+    names = [h.lower() for h in header]
+    try:
+        [float(h) for h in names]
+    except ValueError:
+        pass
+    else:
+        raise TrajectoryError(
+            f"the first row is numeric: a header row naming the columns ({','.join(CSV_COLUMNS)}) "
+            "is required", header_line, name,
+        )
+    seen: set[str] = set()
+    for h in names:
+        if h in seen:
+            raise TrajectoryError(f"column '{h}' appears twice in the header", header_line, name)
+        seen.add(h)
+    missing = [c for c in CSV_COLUMNS if c not in seen]
+    if missing:
+        raise TrajectoryError(
+            f"missing required column(s) {', '.join(repr(c) for c in missing)}; the header has "
+            f"{', '.join(repr(h) for h in names)}",
+            header_line, name,
+        )
+    extra = [h for h in names if h not in CSV_COLUMNS]
+    if extra:
+        raise TrajectoryError(
+            f"unknown column(s) {', '.join(repr(h) for h in extra)}; the columns are exactly "
+            f"{', '.join(CSV_COLUMNS)}",
+            header_line, name,
+        )
+    return header_line, [names.index(c) for c in CSV_COLUMNS], len(names)
+
+
+def _fast_csv(f: Any, size: int, name: str) -> np.ndarray | None:
+    """All samples (n, 5) in CSV_COLUMNS order when the file keeps every rule, else None (the header's
+    errors are raised here with their line; the rows' are found by :func:`_checked_csv`)."""
+    lines = iter(_lines(f, size, name))
+    _, order, width = _header(lines, name)
+    rows = (line for line in lines if line.strip() and not line.lstrip().startswith("#")
+            and line.replace(",", "").strip())
+    try:
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", UserWarning)  # "input contained no data": a rule of its own below
+            raw = np.loadtxt(rows, delimiter=",", comments=None, ndmin=2, dtype=float)
+    except ValueError:
+        return None
+    if raw.shape[0] < 2 or raw.shape[1] != width:
+        return None
+    data = raw[:, order]
+    t = data[:, 0]
+    if not (np.all(np.isfinite(data)) and t[0] == 0.0 and np.all(np.diff(t) > 0)
+            and np.all(data[:, 3] <= 0.0) and t[-1] <= MAX_DURATION_S):
+        return None
+    return data
+
+
+def _checked_csv(f: Any, size: int, name: str) -> np.ndarray:
+    """The samples read row by row; the first broken rule is raised with its line number."""
+    lines = iter(_lines(f, size, name))
+    header_line, order, width = _header(lines, name)
+    values: list[list[float]] = []
+    prev_t, prev_line, last = 0.0, header_line, header_line
+    for lineno, line in enumerate(lines, start=header_line + 1):
+        fields = [v.strip() for v in next(csv.reader([line]), [])]
+        if _skipped(fields):
+            continue
+        last = lineno
+        if len(fields) != width:
+            raise TrajectoryError(f"expected {width} values, got {len(fields)}", lineno, name)
+        row = []
+        for j, col in enumerate(order):
+            raw = fields[col]
+            try:
+                value = float(raw)
+            except ValueError:
+                raise TrajectoryError(f"column '{CSV_COLUMNS[j]}': {raw!r} is not a number", lineno, name) from None
+            if not math.isfinite(value):
+                raise TrajectoryError(f"column '{CSV_COLUMNS[j]}': {raw!r} is not finite", lineno, name)
+            row.append(value)
+        t, z = row[0], row[3]
+        if not values and t != 0.0:
+            raise TrajectoryError(
+                f"the first time must be 0 (the flight starts at t = 0), got {fields[order[0]]}", lineno, name)
+        if values and not t > prev_t:
+            raise TrajectoryError(
+                f"time {t!r} is not after the previous time {prev_t!r} (line {prev_line}); times must be "
+                "strictly increasing", lineno, name)
+        if z > 0.0:
+            raise TrajectoryError(
+                f"z = {fields[order[3]]} m is below the ground: positions are NED, z points down, so an "
+                "altitude of h m is z = -h (the ground is z = 0)", lineno, name)
+        if t > MAX_DURATION_S:
+            raise TrajectoryError(
+                f"time {fields[order[0]]} s is beyond the longest flight quadgen flies ({MAX_DURATION_S:g} s, "
+                "an hour); split the trajectory into shorter flights", lineno, name)
+        values.append(row)
+        prev_t, prev_line = t, lineno
+    if len(values) < 2:
+        raise TrajectoryError(f"need at least 2 data rows after the header, found {len(values)}", last, name)
+    return np.asarray(values, dtype=float)
+
+
+def check_duration(trajectory: Trajectory, agent_period_s: float, source: str | None = None) -> None:
+    """TrajectoryError unless ``trajectory`` lasts at least one agent step and at most MAX_DURATION_S."""
+    d = float(trajectory.duration)
+    where = f"{source}: " if source else ""
+    if not d >= agent_period_s:
+        raise TrajectoryError(f"{where}the trajectory lasts {d:g} s, shorter than one agent step "
+                              f"({agent_period_s:g} s): there is nothing to fly")
+    if d > MAX_DURATION_S:
+        raise TrajectoryError(f"{where}the trajectory lasts {d:g} s, longer than the longest flight quadgen "
+                              f"flies ({MAX_DURATION_S:g} s, an hour)")
+
+
 # --------------------------------------------------------------------------------------------------
 # CSV
 # --------------------------------------------------------------------------------------------------
@@ -316,94 +470,35 @@ class CsvTrajectory(Trajectory):
           (rather than silently ignored, so that a misspelt column cannot pass unnoticed).
         - Every value is a finite number; the first time is 0 (the flight starts at t = 0);
           times strictly increase; at least 2 data rows.
+        - No position below the ground: z <= 0 (NED, z points down: an altitude of 2 m is z = -2).
+        - No time beyond :data:`MAX_DURATION_S` (an hour: longer than any battery of this class of
+          vehicle lasts, and hours of simulation in one command).
         - Blank lines and lines starting with ``#`` are skipped (they still count for line numbers).
+
+        A file is parsed by numpy in one pass (a 200 MB file in about 2 s, with a progress bar on
+        stderr above 64 MB); only a file that breaks a rule is read again row by row to name the line.
         """
         path = Path(path)
         name = str(path)
         try:
-            text = path.read_text(encoding="utf-8-sig")
+            size = path.stat().st_size
+            f = open(path, encoding="utf-8-sig", newline="")  # noqa: SIM115 (closed below)
         except FileNotFoundError:
             raise TrajectoryError("file not found", path=name) from None
+        except IsADirectoryError:
+            raise TrajectoryError("is a folder, not a CSV file", path=name) from None
+        except OSError as exc:
+            raise TrajectoryError(f"cannot be read: {exc.strerror or exc}", path=name) from None
+        try:
+            with f:
+                data = _fast_csv(f, size, name)
+                if data is None:
+                    f.seek(0)
+                    data = _checked_csv(f, size, name)
         except UnicodeDecodeError as exc:
             raise TrajectoryError(f"not a UTF-8 text file ({exc.reason})", path=name) from None
-
-        rows: list[tuple[int, list[str]]] = []
-        for lineno, fields in enumerate(csv.reader(text.splitlines()), start=1):
-            if not fields or all(not f.strip() for f in fields) or fields[0].lstrip().startswith("#"):
-                continue
-            rows.append((lineno, [f.strip() for f in fields]))
-        if not rows:
-            raise TrajectoryError(f"empty file: expected a header row {','.join(CSV_COLUMNS)}", 1, name)
-
-        header_line, header = rows[0]
-        names = [h.lower() for h in header]
-        try:
-            [float(h) for h in names]
-        except ValueError:
-            pass
-        else:
-            raise TrajectoryError(
-                f"the first row is numeric: a header row naming the columns ({','.join(CSV_COLUMNS)}) "
-                "is required", header_line, name,
-            )
-        seen: set[str] = set()
-        for h in names:
-            if h in seen:
-                raise TrajectoryError(f"column '{h}' appears twice in the header", header_line, name)
-            seen.add(h)
-        missing = [c for c in CSV_COLUMNS if c not in seen]
-        if missing:
-            raise TrajectoryError(
-                f"missing required column(s) {', '.join(repr(c) for c in missing)}; the header has "
-                f"{', '.join(repr(h) for h in names)}",
-                header_line, name,
-            )
-        extra = [h for h in names if h not in CSV_COLUMNS]
-        if extra:
-            raise TrajectoryError(
-                f"unknown column(s) {', '.join(repr(h) for h in extra)}; the columns are exactly "
-                f"{', '.join(CSV_COLUMNS)}",
-                header_line, name,
-            )
-        order = [names.index(c) for c in CSV_COLUMNS]
-
-        data = np.empty((len(rows) - 1, 5))
-        lines = np.empty(len(rows) - 1, dtype=int)
-        for k, (lineno, fields) in enumerate(rows[1:]):
-            if len(fields) != len(names):
-                raise TrajectoryError(
-                    f"expected {len(names)} values, got {len(fields)}", lineno, name
-                )
-            for j, col in enumerate(order):
-                raw = fields[col]
-                try:
-                    value = float(raw)
-                except ValueError:
-                    raise TrajectoryError(
-                        f"column '{CSV_COLUMNS[j]}': {raw!r} is not a number", lineno, name
-                    ) from None
-                if not math.isfinite(value):
-                    raise TrajectoryError(
-                        f"column '{CSV_COLUMNS[j]}': {raw!r} is not finite", lineno, name
-                    )
-                data[k, j] = value
-            lines[k] = lineno
-            if k == 0 and data[0, 0] != 0.0:
-                raise TrajectoryError(
-                    f"the first time must be 0 (the flight starts at t = 0), got {fields[order[0]]}",
-                    lineno, name,
-                )
-            if k > 0 and not data[k, 0] > data[k - 1, 0]:
-                raise TrajectoryError(
-                    f"time {data[k, 0]!r} is not after the previous time {data[k - 1, 0]!r} "
-                    f"(line {lines[k - 1]}); times must be strictly increasing",
-                    lineno, name,
-                )
-        if data.shape[0] < 2:
-            last = rows[-1][0]
-            raise TrajectoryError(
-                f"need at least 2 data rows after the header, found {data.shape[0]}", last, name
-            )
+        except OSError as exc:
+            raise TrajectoryError(f"cannot be read: {exc.strerror or exc}", path=name) from None
         return cls(data[:, 0], data[:, 1:], source=name)
 
     def __repr__(self) -> str:
