@@ -130,6 +130,11 @@ def test_cli_reports_bad_input_in_one_line(tmp_path, capsys):
     assert len(err) == 1 and "[grid].seeds must be a non-empty list" in err[0]
     assert main(["sweep", str(tmp_path / "absent.toml")]) == 2
     assert "sweep file not found" in capsys.readouterr().err
+    good = _write(tmp_path, TINY, "good.toml")
+    assert main(["sweep", str(good), "--out", str(tmp_path / "out"), "--address", "127.0.0.1:1"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "cannot reach the Ray cluster at 127.0.0.1:1" in err[0]
+    assert not (tmp_path / "out").exists()  # nothing written for a sweep that cannot start
 
 
 def test_sweep_folder_is_never_mixed_up(tmp_path):
@@ -158,11 +163,41 @@ def test_mean_and_standard_error():
     assert mean_sem([4.0]) == (4.0, None) and mean_sem([]) == (None, None)
 
 
+def test_resumed_search_tells_optuna_the_finished_trials(tmp_path):
+    """A search resumes from its records: the searcher starts with them as evaluated points and samples
+    new configs inside the space."""
+    from quadgen.sweep.runner import make_searcher
+
+    path = _write(tmp_path, "[search]\nmetric = \"tuned_rmse\"\nsamples = 3\n"
+                            "[search.space]\ngamma = { low = 0.9, high = 0.99 }\n"
+                            "tau = { values = [0.001, 0.005] }\n" + TINY)
+    plan = expand(load_sweep(path))
+    finished = [{"axes": {"gamma": 0.95, "tau": 0.001}, "tuned_rmse": 0.01}]
+    searcher = make_searcher(plan, finished)
+    trials = searcher._ot_study.trials
+    assert len(trials) == 1 and trials[0].params == finished[0]["axes"] and trials[0].value == 0.01
+    suggested = searcher.suggest("t1")
+    assert 0.9 <= suggested["gamma"] <= 0.99 and suggested["tau"] in (0.001, 0.005)
+
+
 # --- real sweeps on local Ray -------------------------------------------------------------------------
 
-def test_sweep_killed_and_resumed_does_not_rerun_the_finished_trial(tmp_path):
-    """Two trials one after the other; the sweep is killed (SIGKILL, Ray with it) once the first has its
-    record; --resume runs only the second, and the summary has both."""
+@pytest.fixture(scope="module")
+def local_ray():
+    """One local Ray instance for the in-process sweeps of this module (run_sweep uses it as it is)."""
+    import ray
+
+    from quadgen.sweep.runner import _init_ray
+
+    started, _ = _init_ray(None, None)
+    yield
+    if started:
+        ray.shutdown()
+
+
+def test_sweep_killed_and_resumed_does_not_rerun_the_finished_trial(tmp_path, local_ray, capsys):
+    """Two trials one after the other; `quadgen sweep` is killed (SIGKILL to it and its Ray) once the first
+    has its record; the resumed sweep runs only the second, and the summary has both."""
     path = _write(tmp_path, "[grid]\nseeds = [0, 1]\n[resources]\nmax_concurrent = 1\n" + TINY)
     out = tmp_path / "out"
     cmd = [sys.executable, "-m", "quadgen.cli", "sweep", str(path), "--out", str(out)]
@@ -190,12 +225,14 @@ def test_sweep_killed_and_resumed_does_not_rerun_the_finished_trial(tmp_path):
         assert time.monotonic() < deadline, "a trial of the killed sweep is still running"
         time.sleep(0.2)
 
-    done = subprocess.run(cmd + ["--resume"], cwd=ROOT, capture_output=True, text=True, timeout=300)
-    assert done.returncode == 0, done.stdout + done.stderr
-    assert "2 trials (1 finished earlier, 1 to run)" in done.stderr
+    from quadgen.sweep.runner import run_sweep
+
+    summary = run_sweep(expand(load_sweep(path)), out, resume=True)
+    console = capsys.readouterr()
+    assert "2 trials (1 finished earlier, 1 to run)" in console.err
     assert json.loads((first / "record.json").read_text()) == record  # not rerun ...
     assert len((first / "attempts.txt").read_text().splitlines()) == 1  # ... not even started
-    summary = json.loads((out / "summary.json").read_text())
+    assert summary == json.loads((out / "summary.json").read_text())
     assert summary["complete"] and summary["counts"] == {"ok": 2, "error": 0, "pending": 0}
     rows = {r["id"]: r for r in summary["trials"]}
     assert set(rows) == {"nominal-default-seed0", "nominal-default-seed1"}
@@ -211,12 +248,12 @@ def test_sweep_killed_and_resumed_does_not_rerun_the_finished_trial(tmp_path):
     assert group["wins_vs_static"] == sum(r["tuned_rmse"] < r["static_rmse"] for r in rows.values())
     csv_lines = (out / "summary.csv").read_text().splitlines()
     assert len(csv_lines) == 3 and csv_lines[0].startswith("id,group,seed")
-    assert "nominal-default" in done.stdout and "wins vs static" in done.stdout  # the table on the console
+    assert "nominal-default " in console.out and "wins vs static" in console.out  # the table on the console
 
 
-def test_failing_trial_is_reported_and_the_other_completes(tmp_path):
+def test_failing_trial_is_reported_and_the_other_completes(tmp_path, local_ray):
     """Two trials at once: one fails in its training (an initial action of the wrong length), the other
-    completes; the failure is in the summary with its error, and a resume runs only the failed one."""
+    completes; the failure is in the summary with its error and traceback, and on disk for a resume."""
     from quadgen.sweep.runner import run_sweep
 
     path = _write(tmp_path, "[grid.keys]\ninitial_action = [[], [0.0, 0.0, 0.0, 0.0, 0.0, 0.0]]\n"
@@ -231,3 +268,25 @@ def test_failing_trial_is_reported_and_the_other_completes(tmp_path):
     assert "ConfigError" in rows["bad"]["error"] and "6 entries" in rows["bad"]["error"]
     assert "Traceback" in rows["bad"]["traceback"]
     assert SweepFolder(out).record(rows["bad"]["id"])["status"] == "error"  # on disk: a resume reruns it
+
+
+def test_search_samples_configs_inside_the_space(tmp_path, local_ray):
+    """An Optuna search of two trials over one config key: both train and are evaluated; the summary
+    names the best one."""
+    from quadgen.sweep.runner import run_sweep
+
+    path = _write(tmp_path, "[search]\nmetric = \"tuned_rmse\"\nsamples = 2\nseed = 3\n"
+                            "[search.space]\ngamma = { low = 0.9, high = 0.99 }\n"
+                            "[resources]\nmax_concurrent = 2\n" + TINY)
+    out = tmp_path / "out"
+    summary = run_sweep(expand(load_sweep(path)), out)
+    rows = summary["trials"]
+    assert len(rows) == 2 and all(r["status"] == "ok" for r in rows)
+    gammas = [r["axes"]["gamma"] for r in rows]
+    assert all(0.9 <= g <= 0.99 for g in gammas) and gammas[0] != gammas[1]
+    for r in rows:  # the sampled value is what the trial trained with
+        config = (out / "trials" / r["id"] / "train" / "config.toml").read_text()
+        assert f"gamma = {r['axes']['gamma']!r}" in config
+    best = min(rows, key=lambda r: r["tuned_rmse"])
+    assert summary["best"] == {"id": best["id"], "metric": "tuned_rmse", "value": best["tuned_rmse"],
+                               "axes": best["axes"]}

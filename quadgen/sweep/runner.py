@@ -19,6 +19,7 @@ from __future__ import annotations
 import logging
 import math
 import os
+import socket
 import sys
 import time
 from pathlib import Path
@@ -57,6 +58,26 @@ def _clock(seconds: float) -> str:
     return f"{s // 3600:d}:{s // 60 % 60:02d}:{s % 60:02d}"
 
 
+def cluster_address(address: str | None) -> str | None:
+    """The cluster to connect to (``address``, else $RAY_ADDRESS), after checking that its port answers.
+
+    Ray itself retries an address that does not answer for minutes; a sweep says so at once.
+    """
+    target = address or os.environ.get("RAY_ADDRESS") or None
+    if target is None or target == "auto":
+        return target
+    hostport = target.split("://", 1)[-1]
+    host, sep, port = hostport.rpartition(":")
+    if not sep or not port.isdigit():
+        raise SweepError(f"Ray address {target!r}: expected HOST:PORT (or ray://HOST:PORT)")
+    try:
+        socket.create_connection((host.strip("[]"), int(port)), timeout=5).close()
+    except OSError as exc:
+        raise SweepError(f"cannot reach the Ray cluster at {target}: {exc.strerror or exc} "
+                         "(is `ray start --head` running there?)") from None
+    return target
+
+
 def _init_ray(address: str | None, local_cpus: int | None) -> tuple[bool, str]:
     """Connect to ``address`` (or $RAY_ADDRESS), else start a local instance; (started here, where)."""
     os.environ.update({k: v for k, v in RAY_ENV.items() if k not in os.environ})
@@ -67,7 +88,7 @@ def _init_ray(address: str | None, local_cpus: int | None) -> tuple[bool, str]:
     for name in ("ray.tune.analysis.experiment_analysis", "ray.tune.tune"):
         logging.getLogger(name).setLevel(logging.ERROR)
 
-    target = address or os.environ.get("RAY_ADDRESS")
+    target = cluster_address(address)
     if ray.is_initialized():
         return False, "the Ray instance of this process"
     try:
@@ -192,8 +213,10 @@ def sweep_summary(plan: Plan, folder: SweepFolder, extra: dict[str, Any] | None 
 
 def make_searcher(plan: Plan, finished: list[dict[str, Any]]):
     """Ray Tune's OptunaSearch (TPE) over the plan's space, told the results of ``finished`` search records."""
+    import optuna
     from ray.tune.search.optuna import OptunaSearch
 
+    optuna.logging.set_verbosity(optuna.logging.WARNING)
     s = plan.spec.search
     return OptunaSearch(space=search_space(plan.spec), metric=s.metric, mode=s.mode, seed=s.seed,
                         points_to_evaluate=[{k: r["axes"][k] for k in s.space} for r in finished] or None,
@@ -208,6 +231,7 @@ def run_sweep(plan: Plan, out: str | Path, address: str | None = None, resume: b
     SweepError before any trial starts when ``out`` clashes with the plan or Ray cannot be reached.
     """
     stream = stream or sys.stderr
+    cluster_address(address)  # before the folder is written: an unreachable cluster changes nothing
     folder = SweepFolder(out)
     folder.prepare(plan.record(), plan.spec.text, resume)
     t0 = time.perf_counter()
