@@ -26,10 +26,13 @@ from quadgen.model import layout
 
 __all__ = [
     "PAPER_CORNERS_S",
+    "error_norm_figure",
+    "gains_figure",
     "plot_error_norm",
     "plot_gains",
     "plot_path_3d",
     "plot_position_tracking",
+    "position_figure",
     "save_figure",
     "title_lines",
 ]
@@ -102,6 +105,12 @@ def _xyz(name: str, a: Any, n: int | None = None) -> np.ndarray:
 def plot_error_norm(t: Any, series: Mapping[str, Any], path: str | Path,
                     corners: Sequence[float] | None = PAPER_CORNERS_S,
                     title: str = "Attitude error norm", dpi: int = 150) -> Path:
+    """:func:`error_norm_figure` saved to ``path``."""
+    return save_figure(error_norm_figure(t, series, corners, title), path, dpi)
+
+
+def error_norm_figure(t: Any, series: Mapping[str, Any], corners: Sequence[float] | None = PAPER_CORNERS_S,
+                      title: str = "Attitude error norm") -> Figure:
     """||e_eta|| over time on a log axis, one line per label (the paper's figures 5 and 6).
 
     Each legend entry gives the line's RMSE in rad; a series equal to one before it is drawn dashed
@@ -139,11 +148,16 @@ def plot_error_norm(t: Any, series: Mapping[str, Any], path: str | Path,
     ax.set_title(title, fontsize="medium")
     ax.grid(True, which="major", alpha=0.3)
     ax.legend(loc="best", fontsize="small")
-    return save_figure(fig, path, dpi)
+    return fig
 
 
 def plot_position_tracking(t: Any, pos: Any, ref: Any, path: str | Path,
                            title: str = "Position tracking", dpi: int = 150) -> Path:
+    """:func:`position_figure` saved to ``path``."""
+    return save_figure(position_figure(t, pos, ref, title), path, dpi)
+
+
+def position_figure(t: Any, pos: Any, ref: Any, title: str = "Position tracking") -> Figure:
     """x, y and altitude (-z) against their references, three stacked axes sharing time.
 
     ``pos`` and ``ref`` are (T, 3) NED positions (a (T, 4) reference with yaw is accepted).
@@ -165,7 +179,7 @@ def plot_position_tracking(t: Any, pos: Any, ref: Any, path: str | Path,
     axes[0].set_title(title, fontsize="medium")
     axes[-1].set_xlabel("time (s)")
     axes[-1].set_xlim(float(t[0]), float(t[-1]))
-    return save_figure(fig, path, dpi)
+    return fig
 
 
 def plot_path_3d(pos: Any, ref: Any, path: str | Path, title: str = "Flight path", dpi: int = 150) -> Path:
@@ -192,6 +206,13 @@ def plot_path_3d(pos: Any, ref: Any, path: str | Path, title: str = "Flight path
 def plot_gains(t: Any, gains: Any, names: Sequence[str] | None, path: str | Path,
                title: str = "Inner-loop gains", dpi: int = 150, reference: Sequence[float] | None = None,
                label: str = "tuned", reference_label: str = "manual") -> Path:
+    """:func:`gains_figure` saved to ``path``."""
+    return save_figure(gains_figure(t, gains, names, title, reference, label, reference_label), path, dpi)
+
+
+def gains_figure(t: Any, gains: Any, names: Sequence[str] | None = None, title: str = "Inner-loop gains",
+                 reference: Sequence[float] | None = None, label: str = "tuned",
+                 reference_label: str = "manual") -> Figure:
     """The tuned gains over time, one stacked axis each (the paper's figure 7).
 
     ``gains`` is (T, k) with column names ``names``; ``None`` means the five tuned gains in
@@ -231,4 +252,4 @@ def plot_gains(t: Any, gains: Any, names: Sequence[str] | None, path: str | Path
     axes[0].set_title(title, fontsize="medium")
     axes[-1].set_xlabel("time (s)")
     axes[-1].set_xlim(float(t[0]), float(t[-1]))
-    return save_figure(fig, path, dpi)
+    return fig

@@ -107,7 +107,7 @@ def optimize_gains_main(argv: Sequence[str]) -> int:
     parser.add_argument("--scenario", default="nominal",
                         help=f"disturbance scenario: {', '.join(scenario_names())} (default nominal)")
     parser.add_argument("--seeds", type=positive_int, default=None, metavar="K",
-                        help="flights per candidate, seeds 1000, 1001, ... (default 1 on nominal, 4 otherwise)")
+                        help="flights per candidate, seeds 1000 to 999+K (default 1 on nominal, 4 otherwise)")
     parser.add_argument("--popsize", type=positive_int, default=10, metavar="N",
                         help="CMA-ES population: candidates per generation (at least 2, default 10)")
     parser.add_argument("--max-iter", type=positive_int, default=25, metavar="G",

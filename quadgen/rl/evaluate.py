@@ -172,8 +172,8 @@ def evaluate_main(argv: Sequence[str]) -> int:
     parser.add_argument("--trajectory", default="paper",
                         help="paper (default), helix, or a CSV file with columns t,x,y,z,yaw (NED, m, rad)")
     parser.add_argument("--seed", type=seed, default=0, help="first disturbance seed (default 0)")
-    parser.add_argument("--seeds", type=positive_int, default=1,
-                        help="number of seeded flights averaged: seeds SEED, SEED+1, ... (default 1)")
+    parser.add_argument("--seeds", type=positive_int, default=1, metavar="K",
+                        help="number of seeded flights averaged, seeds SEED to SEED+K-1 (default 1)")
     parser.add_argument("--static", default="auto",
                         help="static gains TOML to compare, 'auto' (quadgen/data/static_<scenario>.toml where "
                              "shipped; default) or 'none'")

@@ -133,7 +133,7 @@ def _parser():
                    help="warm start: a gains TOML (e.g. from quadgen optimize-gains) the actor starts from")
     p.add_argument("--eval-seeds", type=positive_int, default=None, metavar="K",
                    help="greedy evaluation flights per checkpoint that choose best.pt (default 1 on nominal, "
-                        "3 otherwise; their seeds 10000, 10001, ... are used for nothing else)")
+                        "3 otherwise; their seeds, 10000 to 9999+K, are used for nothing else)")
     p.add_argument("--no-progress", action="store_true", help="no progress bar on stderr")
     p.add_argument("--json", action="store_true", help="print a JSON summary at the end instead of a line of text")
     return p
