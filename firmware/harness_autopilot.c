@@ -3,7 +3,7 @@
  *
  * Each vector is one call on a state rebuilt from the vector (configuration: the defaults of
  * quadgen_autopilot_config_default with actor_enabled from the vector):
- * in  (31): meas (12), ref (4), ctrl_state (4), held tuned gains k (5), e_eta of the previous
+ * in  (37): meas (12), ref (10), ctrl_state (4), held tuned gains k (5), e_eta of the previous
  *           controller step (3), phase (0 = the agent step runs in this call), actor_enabled (0/1),
  *           has_e_eta (0/1).
  * out (17): T (4, N), n (5, action held after the call), k (5, tuned gains held), e_eta (3).
@@ -29,7 +29,7 @@ int32_t qg_harness_call(const float *in, float *out)
     int i;
 
     quadgen_autopilot_config_default(&cfg);
-    cfg.actor_enabled = in[29] != 0.0f ? 1u : 0u;
+    cfg.actor_enabled = in[35] != 0.0f ? 1u : 0u;
     quadgen_autopilot_init(&cfg, &s);
     meas.x = in[0];
     meas.y = in[1];
@@ -47,18 +47,24 @@ int32_t qg_harness_call(const float *in, float *out)
     ref.y_r = in[13];
     ref.z_r = in[14];
     ref.psi_r = in[15];
-    s.ctrl.zf_x = in[16];
-    s.ctrl.zf_y = in[17];
-    s.ctrl.zf_phi = in[18];
-    s.ctrl.zf_theta = in[19];
+    ref.vx_r = in[16];
+    ref.vy_r = in[17];
+    ref.vz_r = in[18];
+    ref.ax_r = in[19];
+    ref.ay_r = in[20];
+    ref.az_r = in[21];
+    s.ctrl.zf_x = in[22];
+    s.ctrl.zf_y = in[23];
+    s.ctrl.zf_phi = in[24];
+    s.ctrl.zf_theta = in[25];
     for (i = 0; i < QUADGEN_N_TUNED_GAINS; ++i) {
-        s.k[i] = in[20 + i];
+        s.k[i] = in[26 + i];
     }
-    s.e_eta[0] = in[25];
-    s.e_eta[1] = in[26];
-    s.e_eta[2] = in[27];
-    s.phase = (uint32_t)in[28];
-    s.has_e_eta = in[30] != 0.0f ? 1u : 0u;
+    s.e_eta[0] = in[31];
+    s.e_eta[1] = in[32];
+    s.e_eta[2] = in[33];
+    s.phase = (uint32_t)in[34];
+    s.has_e_eta = in[36] != 0.0f ? 1u : 0u;
 
     status = quadgen_autopilot_step(&cfg, &s, &meas, &ref, &o);
 

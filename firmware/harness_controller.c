@@ -1,7 +1,7 @@
 /*
  * quadgen firmware harness adapter: quadgen_controller_step, the generated controller step (float).
  *
- * in  (30): ctrl_state (4), x_meas (12), ref (4), gains (10), each in the layout of
+ * in  (36): ctrl_state (4), x_meas (12), ref (10), gains (10), each in the layout of
  *           quadgen/model/layout.py; the model constants are QUADGEN_PARAMS_DEFAULT.
  * out (11): T (4, motor thrusts after saturation, N), e_eta (3, rad), ctrl_state_next (4).
  * status  : quadgen_output_t.status (QUADGEN_STATUS_* bits).
@@ -44,16 +44,22 @@ int32_t qg_harness_call(const float *in, float *out)
     ref.y_r = in[17];
     ref.z_r = in[18];
     ref.psi_r = in[19];
-    gains.kP1_z = in[20];
-    gains.kP2_z = in[21];
-    gains.kP1_xy = in[22];
-    gains.kP2_xy = in[23];
-    gains.kD_xy = in[24];
-    gains.kP1_att = in[25];
-    gains.kP1_psi = in[26];
-    gains.kP2_att = in[27];
-    gains.kP2_psi = in[28];
-    gains.kD_att = in[29];
+    ref.vx_r = in[20];
+    ref.vy_r = in[21];
+    ref.vz_r = in[22];
+    ref.ax_r = in[23];
+    ref.ay_r = in[24];
+    ref.az_r = in[25];
+    gains.kP1_z = in[26];
+    gains.kP2_z = in[27];
+    gains.kP1_xy = in[28];
+    gains.kP2_xy = in[29];
+    gains.kD_xy = in[30];
+    gains.kP1_att = in[31];
+    gains.kP1_psi = in[32];
+    gains.kP2_att = in[33];
+    gains.kP2_psi = in[34];
+    gains.kD_att = in[35];
 
     quadgen_controller_step(&params, &gains, &meas, &ref, &state, &o);
 

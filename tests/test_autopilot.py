@@ -24,9 +24,11 @@ from quadgen.model import layout
 A = apx
 HOVER = np.zeros(12)
 REF0 = np.array([0.0, 0.0, -2.0, 0.0])
-#: Target figures (SPEC section 8 budget: the 400 Hz step well inside 1/400 s at 168 MHz).
-MAX_CONTROLLER_INSTR = 3000
-MAX_AUTOPILOT_INSTR = 3500
+#: Target figures (SPEC section 8 budget: the 400 Hz step well inside 1/400 s at 168 MHz).  The
+#: desaturating mixer and the per-input validity rule cost about 4,000 instructions a step: 24 us
+#: at 168 MHz, 1 % of the 2.5 ms period.
+MAX_CONTROLLER_INSTR = 5000
+MAX_AUTOPILOT_INSTR = 6000
 MAX_AGENT_STEP_INSTR = 45_000
 
 
@@ -93,7 +95,7 @@ def test_render_deterministic_labelled_and_from_params(params, rendered):
     # The Python mirror of the status bits is the header's.
     bits = {m.group(1): 1 << int(m.group(2))
             for m in re.finditer(r"#define QUADGEN_AUTOPILOT_(\w+) \(\(uint32_t\)1u << (\d+)\)", h)}
-    assert bits == {name: getattr(apx, f"STATUS_{name}") for name in bits} and len(bits) == 7
+    assert bits == {name: getattr(apx, f"STATUS_{name}") for name in bits} and len(bits) == 8
     c = rendered["quadgen_autopilot.c"]
     for name in layout.TUNED_GAINS:
         assert f"gains->{name} = s->k[" in c
@@ -183,7 +185,7 @@ def test_actor_disabled_is_the_manual_controller(library, params):
 def test_non_finite_input_at_the_agent_step(ap, params, where):
     """A NaN/Inf position (measured or reference) reaches the observation: the actor falls back to
     the manual gains and says so.  A NaN yaw reference does not: the controller holds the measured
-    yaw (e_psi = 0, flagged bad input) and the actor keeps tuning on a finite observation."""
+    yaw (e_psi = 0; PX4 semantics, not bad input) and the actor keeps tuning on a finite observation."""
     meas, ref = HOVER.copy(), REF0.copy()
     for _ in range(params.steps_per_agent - 1):
         ap.step(meas, ref)
@@ -193,10 +195,12 @@ def test_non_finite_input_at_the_agent_step(ap, params, where):
         ref[0] = np.inf
     else:
         ref[3] = np.nan
+    # A NaN yaw reference is PX4's "hold yaw": not bad input (the measured yaw is held).
+    flagged = 0 if where == "yaw_ref" else A.STATUS_BAD_INPUT
     status, out = ap.step(meas, ref)
-    assert not status & A.STATUS_AGENT_STEP and status & A.STATUS_BAD_INPUT
+    assert not status & A.STATUS_AGENT_STEP and status & A.STATUS_BAD_INPUT == flagged
     status, out = ap.step(meas, ref)
-    assert status & A.STATUS_AGENT_STEP and status & A.STATUS_BAD_INPUT
+    assert status & A.STATUS_AGENT_STEP and status & A.STATUS_BAD_INPUT == flagged
     if where == "yaw_ref":
         assert not status & A.STATUS_ACTOR_FALLBACK and out["e_eta"][2] == 0.0
     else:

@@ -28,6 +28,17 @@ def envelope_state(rng: np.random.Generator, n: int) -> np.ndarray:
     ])
 
 
+def _with_feedforward(rng: np.random.Generator, pose: np.ndarray, nan_share: float = 0.1) -> np.ndarray:
+    """A full reference: pose plus velocity and acceleration feed-forward, each element NaN ("not
+    controlled", PX4 trajectory_setpoint) with probability ``nan_share``, position elements too."""
+    n = pose.shape[0]
+    ref = np.column_stack([pose, rng.uniform(-3, 3, (n, 3)), rng.uniform(-5, 5, (n, 3))])
+    drop = rng.random(ref.shape) < nan_share
+    drop[:, 3] &= rng.random(n) < 0.5  # fewer NaN yaws
+    ref[drop] = np.nan
+    return ref
+
+
 def port_sample(name: str, size: int, rng: np.random.Generator, n: int, x: np.ndarray) -> np.ndarray:
     """Random values of registry input ``name`` (x: the envelope states the references are relative to)."""
     manual = PARAMS.gains.to_vector()
@@ -39,7 +50,8 @@ def port_sample(name: str, size: int, rng: np.random.Generator, n: int, x: np.nd
             rng.uniform(-2, 2, (n, 3)),
         ]),
         "ctrl_state": lambda: rng.uniform(-2, 2, (n, 4)),
-        "ref": lambda: np.column_stack([x[:, :3] + rng.uniform(-5, 5, (n, 3)), rng.uniform(-np.pi, np.pi, (n, 1))]),
+        "ref": lambda: _with_feedforward(
+            rng, np.column_stack([x[:, :3] + rng.uniform(-5, 5, (n, 3)), rng.uniform(-np.pi, np.pi, (n, 1))])),
         "gains": lambda: manual * rng.uniform(0.6, 1.4, (n, layout.N_GAINS)),
         "noise": lambda: rng.normal(0, 0.02, (n, 12)),
         "lag": lambda: rng.uniform(1e-3, 1.0, (n, 1)),
@@ -109,7 +121,8 @@ def near_hover(rng: np.random.Generator, n: int, c: Backend) -> list[np.ndarray]
         rng.uniform(-10, 10, (n, 2)), rng.uniform(-10, -1, (n, 1)), rng.uniform(-0.3, 0.3, (n, 3)),
         rng.uniform(-10 * DEG, 10 * DEG, (n, 2)), rng.uniform(-np.pi, np.pi, (n, 1)), rng.uniform(-0.5, 0.5, (n, 3)),
     ])
-    ref = np.column_stack([x[:, :3] + rng.uniform(-0.05, 0.05, (n, 3)), x[:, 8:9] + rng.uniform(-0.1, 0.1, (n, 1))])
+    ref = layout.full_reference(
+        np.column_stack([x[:, :3] + rng.uniform(-0.05, 0.05, (n, 3)), x[:, 8:9] + rng.uniform(-0.1, 0.1, (n, 1))]))
     gains = PARAMS.gains.to_vector() * rng.uniform(0.6, 1.4, (n, layout.N_GAINS))
     ctrl = np.zeros((n, layout.N_CTRL))
     for _ in range(40):  # the filters converge to their steady state z = u (no derivative kick)
@@ -119,7 +132,8 @@ def near_hover(rng: np.random.Generator, n: int, c: Backend) -> list[np.ndarray]
 
 def envelope_inputs(rng: np.random.Generator, n: int) -> list[np.ndarray]:
     x = envelope_state(rng, n)
-    return [port_sample(p, k, rng, n, x) for p, k in (("ctrl_state", 4), ("x_meas", 12), ("ref", 4), ("gains", 10))]
+    ports = (("ctrl_state", 4), ("x_meas", 12), ("ref", layout.N_REF), ("gains", 10))
+    return [port_sample(p, k, rng, n, x) for p, k in ports]
 
 
 @pytest.mark.parametrize("regime", ["near_hover", "envelope"])
@@ -156,6 +170,11 @@ def test_float_target_within_rounding_bound(
             keep = [i for i in range(layout.N_AUX) if i not in flags]
             d, f, b = d[:, keep], f[:, keep], b[:, keep]
         excess = np.abs(f - d) - 2 * b
+        if what == "T":
+            # The desaturating mixer puts a motor exactly on a clip edge (0 or Tmax) in exact arithmetic;
+            # there the clip is a tie, a branch flip outside a first-order bound: a few float ulp of Tmax.
+            at_edge = (np.abs(d) <= 1e-9 * TMAX) | (np.abs(d - TMAX) <= 1e-9 * TMAX)
+            excess = np.where(at_edge, excess - 4 * U_FLOAT * TMAX, excess)
         assert excess.max() <= 0, f"{regime} {what}: float error exceeds twice its bound by {excess.max():.3g}"
     thrust = ref[1][ok]
     free = (thrust > 0.05 * TMAX) & (thrust < 0.95 * TMAX)
@@ -190,9 +209,11 @@ def test_non_finite_inputs_never_reach_the_motors(bad: float, backends: dict[str
         assert np.all(thrust <= float(np.float32(TMAX))), name  # the float build clips at float(Tmax)
         assert np.all(np.isfinite(aux[:, [AUX[f"pwm{j}"] for j in range(1, 5)]])), name
         assert np.all(np.isfinite(state)), name
-        assert np.all(aux[:, AUX["bad_input"]] == 1.0), name
+        # A NaN reference element means "not controlled" (PX4 trajectory_setpoint), not bad input.
+        flagged = ~((which == 2) & np.isnan(bad))
+        np.testing.assert_array_equal(aux[:, AUX["bad_input"]], flagged.astype(float), err_msg=name)
         if rest:
-            assert np.all(rest[0] & 2), "QUADGEN_STATUS_BAD_INPUT missing"
+            assert np.array_equal((rest[0] & 2) != 0, flagged), "QUADGEN_STATUS_BAD_INPUT wrong"
 
 
 def test_non_finite_gains_switch_the_motors_off_and_flag(
@@ -249,7 +270,7 @@ def test_float_path_falls_back_where_python_floats_raise(backends: dict[str, Bac
 
 @pytest.mark.parametrize("n", [3, 300])
 def test_per_vehicle_parameters(n: int, backends: dict[str, Backend]) -> None:
-    """P as (N, 13): each vehicle its own mass and inertia, in the NumPy module and the host C."""
+    """P as (N, N_PARAMS): each vehicle its own mass and inertia, in the NumPy module and the host C."""
     import ctypes
 
     from quadgen.sim.backend import NumpyBackend
@@ -268,7 +289,7 @@ def test_per_vehicle_parameters(n: int, backends: dict[str, Backend]) -> None:
     _assert_close(numpy_backend.module.plant_step(x, thrust, d, p), ref, "numpy per-vehicle P")
     c = backends["c"]
     out = np.empty((n, layout.N_STATE))
-    stride = np.array([12, 4, 9, 13], dtype=np.intc)
+    stride = np.array([12, 4, 9, layout.N_PARAMS], dtype=np.intc)
     arrays = [np.ascontiguousarray(a) for a in (x, thrust, d, p)]
     c._lib.quadgen_host_plant_step_batch(  # type: ignore[attr-defined]
         n, *(ctypes.c_void_p(a.ctypes.data) for a in arrays), ctypes.c_void_p(stride.ctypes.data),

@@ -7,11 +7,18 @@ patterns, raw random bit patterns, theta = +-pi/2 (and its float neighbours), |p
 corrupted controller and autopilot state (filters, held gains, held e_eta, phase), invalid gain-law
 range a, the actor switched on and off.  The actor weights are the fixed-seed random actor.  After
 every call the driver asserts in C: finite motor thrusts in [0, Tmax], PWM in [1000, 2000],
-normalised commands in [0, 1]; the bad-input flag whenever an input was not finite (or |x| >= 1e30,
-the controller's finiteness threshold); the attitude-limit flag whenever theta is near +-pi/2 or the
+normalised commands in [0, 1]; the bad-input flag whenever an input was not valid (quadgen/model/envelope.py:
+a measurement or filter state not finite or beyond its bound, a reference finite-or-infinite beyond its bound;
+a NaN reference means "not controlled" and is not flagged); the configuration-fallback flag whenever the
+configuration is unusable; the attitude-limit flag whenever theta is near +-pi/2 or the
 vehicle is tilted beyond the envelope; after an agent step, either a finite action in [-1, 1] with
 finite tuned gains, or the fallback (n = 0, manual gains) with its flag, and the fallback whenever
 the actor's input was not finite.  Any finding (or a sanitizer report) exits nonzero.
+
+Before the random cases the driver flies the plausibility cases with asserted outputs: a 1e3 rad/s gyro
+sample and 1e20 rad/s on all rates (flagged; exactly the output of the same step with those rates 0),
+x = 1e29 m (flagged; the x position term dropped: the output of x unknown), NaN and negative manual
+gains and Tmax = 0 (configuration fallback: exactly the output of the compiled-in defaults).
 """
 
 from __future__ import annotations
@@ -27,6 +34,7 @@ import pytest
 
 from quadgen.deploy import actor_export as ax
 from quadgen.deploy import autopilot_export as apx
+from quadgen.model import envelope
 
 N_CASES = 1_000_000
 #: -fno-var-tracking keeps -g (lines, types) but skips variable locations, which on the actor's
@@ -34,7 +42,7 @@ N_CASES = 1_000_000
 SANITIZE = ("-fsanitize=address,undefined,float-cast-overflow", "-fno-sanitize-recover=all", "-g",
             "-fno-var-tracking", "-O1", "-fno-omit-frame-pointer")
 
-DRIVER = r"""
+DRIVER_TEMPLATE = r"""
 /* quadgen fuzz driver (tests/test_fuzz_c.py): adversarial inputs through quadgen_autopilot_step. */
 #include <math.h>
 #include <stdint.h>
@@ -103,16 +111,133 @@ static float qg_value(qg_rng *r, float spread, uint32_t p)
     return qg_uniform(r, -spread, spread);
 }
 
-static int qg_bad(float v)
-{
-    return !(fabsf(v) < 1.0e30f); /* what the generated controller treats as not finite */
-}
-
 static int qg_fail(long i, const char *what, double value)
 {
     fprintf(stderr, "fuzz finding at case %ld: %s (%.9g)\n", i, what, value);
     return 1;
 }
+
+/* The envelope of quadgen/model/envelope.py, written here by the test (independent of the code under test). */
+static const float qg_state_bound[QUADGEN_N_STATE] = { @STATE_BOUND@ };
+static const float qg_ref_bound[QUADGEN_N_REF] = { @REF_BOUND@ };
+#define QG_CTRL_BOUND @CTRL_BOUND@
+
+static int qg_bad_meas(float v, float bound)
+{
+    return !(fabsf(v) <= bound);
+}
+
+/* A NaN reference element is "not controlled"; a finite or infinite one beyond its bound is bad. */
+static int qg_bad_ref(float v, float bound)
+{
+    return !isnan(v) && !(fabsf(v) <= bound);
+}
+
+static int qg_same_output(const quadgen_output_t *a, const quadgen_output_t *b)
+{
+    return memcmp(a->T, b->T, sizeof a->T) == 0 && memcmp(a->pwm, b->pwm, sizeof a->pwm) == 0;
+}
+
+static int qg_motors_ok(const quadgen_output_t *o, float tmax)
+{
+    int j;
+    for (j = 0; j < QUADGEN_N_MOTORS; ++j) {
+        if (!(isfinite(o->T[j]) && o->T[j] >= 0.0f && o->T[j] <= tmax)) {
+            return 0;
+        }
+    }
+    return 1;
+}
+
+/* One controller step from rest (filters zero, manual gains, actor off) at a hover-like input. */
+static uint32_t qg_case(const quadgen_autopilot_config_t *cfg, const quadgen_measurement_t *meas,
+                        const quadgen_reference_t *ref, quadgen_output_t *out)
+{
+    quadgen_autopilot_state_t s;
+    quadgen_autopilot_init(cfg, &s);
+    s.phase = 1u; /* no agent step: the controller alone */
+    return quadgen_autopilot_step(cfg, &s, meas, ref, out);
+}
+
+/* The plausibility cases of the envelope and the configuration check, with asserted outputs. */
+static int qg_plausibility_cases(void)
+{
+    quadgen_autopilot_config_t cfg, bad;
+    quadgen_measurement_t hover, m;
+    quadgen_reference_t ref;
+    quadgen_output_t o, expect;
+    uint32_t st;
+    float *g;
+    int j;
+
+    quadgen_autopilot_config_default(&cfg);
+    cfg.actor_enabled = 0u;
+    memset(&hover, 0, sizeof hover);
+    memset(&ref, 0, sizeof ref);
+    hover.z = -2.0f;
+    hover.p = 0.3f;
+    hover.q = -0.2f;
+    hover.r = 0.1f;
+    ref.z_r = -2.0f;
+
+    /* A 1e3 rad/s gyro glitch on p: flagged, and flown as p = 0 (the replacement), not banged. */
+    m = hover;
+    m.p = 1.0e3f;
+    st = qg_case(&cfg, &m, &ref, &o);
+    m.p = 0.0f;
+    qg_case(&cfg, &m, &ref, &expect);
+    if (!(st & QUADGEN_AUTOPILOT_BAD_INPUT) || !qg_same_output(&o, &expect) || !qg_motors_ok(&o, cfg.params.Tmax)) {
+        return qg_fail(-1, "1e3 rad/s gyro sample not replaced and flagged", (double)o.T[0]);
+    }
+    /* 1e20 rad/s on all three rates. */
+    m = hover;
+    m.p = 1.0e20f;
+    m.q = -1.0e20f;
+    m.r = 1.0e20f;
+    st = qg_case(&cfg, &m, &ref, &o);
+    m.p = m.q = m.r = 0.0f;
+    qg_case(&cfg, &m, &ref, &expect);
+    if (!(st & QUADGEN_AUTOPILOT_BAD_INPUT) || !qg_same_output(&o, &expect) || !qg_motors_ok(&o, cfg.params.Tmax)
+        || o.T[0] < 0.5f * expect.T[0]) {
+        return qg_fail(-2, "1e20 rad/s rates not replaced and flagged", (double)o.T[0]);
+    }
+    /* x = 1e29 m: flagged; the x position loop is dropped, as for an unknown x (NaN). */
+    m = hover;
+    m.x = 1.0e29f;
+    st = qg_case(&cfg, &m, &ref, &o);
+    m.x = NAN;
+    qg_case(&cfg, &m, &ref, &expect);
+    if (!(st & QUADGEN_AUTOPILOT_BAD_INPUT) || !qg_same_output(&o, &expect) || !qg_motors_ok(&o, cfg.params.Tmax)
+        || fabsf(o.phi_r) > 1e-6f || fabsf(o.theta_r) > 1e-6f) {
+        return qg_fail(-3, "x = 1e29 m not dropped and flagged", (double)o.theta_r);
+    }
+    /* Unusable configurations: the compiled-in defaults fly, with the configuration-fallback bit. */
+    qg_case(&cfg, &hover, &ref, &expect);
+    for (j = 0; j < 3; ++j) {
+        bad = cfg;
+        g = &bad.manual.kP1_z;
+        if (j == 0) {
+            g[7] = NAN;                 /* a NaN manual gain (kP2_att) */
+        } else if (j == 1) {
+            g[0] = -8.9f;               /* a negative manual gain (kP1_z) */
+        } else {
+            bad.params.Tmax = 0.0f;     /* Tmax = 0 */
+        }
+        if (quadgen_autopilot_config_check(&bad) == 0u) {
+            return qg_fail(-10 - j, "unusable configuration passes the configuration check", (double)j);
+        }
+        st = qg_case(&bad, &hover, &ref, &o);
+        if (!(st & QUADGEN_AUTOPILOT_CONFIG_FALLBACK) || !qg_same_output(&o, &expect) || !qg_motors_ok(&o, 8.43f)) {
+            return qg_fail(-10 - j, "unusable configuration flown without the default fallback", (double)o.T[0]);
+        }
+    }
+    if (quadgen_autopilot_config_check(&cfg) != 0u) {
+        return qg_fail(-20, "the default configuration fails its check", 0.0);
+    }
+    printf("plausibility: ok\n");
+    return 0;
+}
+
 
 int main(int argc, char **argv)
 {
@@ -128,6 +253,9 @@ int main(int argc, char **argv)
     long i, agent_steps = 0, fallbacks = 0, bad_inputs = 0, attitude = 0, saturated = 0, actor_ok = 0;
     int j;
 
+    if (qg_plausibility_cases() != 0) {
+        return 1;
+    }
     quadgen_autopilot_config_default(&cfg);
     quadgen_autopilot_init(&cfg, &s);
     for (i = 0; i < n; ++i) {
@@ -137,7 +265,7 @@ int main(int argc, char **argv)
         float u[QUADGEN_N_MOTORS];
         const uint32_t mode = (uint32_t)(qg_next(&r) % 8u);
         const uint32_t p = (mode == 0u) ? 1000000u : (mode < 4u ? 12u : 3u); /* mode 0: clean flight */
-        int bad_in = 0, agent_due, obs_bad = 0;
+        int bad_in = 0, agent_due, obs_bad = 0, config_bad;
         uint32_t status;
         float ct, cp;
 
@@ -177,12 +305,14 @@ int main(int argc, char **argv)
             meas.phi = (qg_next(&r) & 1u ? 1.0f : -1.0f) * qg_uniform(&r, 1.5708f, 3.14159274f); /* > 90 deg */
         }
         for (j = 0; j < QUADGEN_N_STATE; ++j) {
-            bad_in |= qg_bad(m[j]);
+            bad_in |= qg_bad_meas(m[j], qg_state_bound[j]);
         }
         for (j = 0; j < QUADGEN_N_REF; ++j) {
-            bad_in |= qg_bad(rf[j]);
+            bad_in |= qg_bad_ref(rf[j], qg_ref_bound[j]);
         }
-        bad_in |= qg_bad(s.ctrl.zf_x) | qg_bad(s.ctrl.zf_y) | qg_bad(s.ctrl.zf_phi) | qg_bad(s.ctrl.zf_theta);
+        bad_in |= qg_bad_meas(s.ctrl.zf_x, QG_CTRL_BOUND) | qg_bad_meas(s.ctrl.zf_y, QG_CTRL_BOUND)
+                  | qg_bad_meas(s.ctrl.zf_phi, QG_CTRL_BOUND) | qg_bad_meas(s.ctrl.zf_theta, QG_CTRL_BOUND);
+        config_bad = quadgen_autopilot_config_check(&cfg) != 0u;
         agent_due = quadgen_autopilot_agent_due(&s);
         if (agent_due) {
             quadgen_autopilot_observation(&s, &meas, &ref, obs);
@@ -190,11 +320,17 @@ int main(int argc, char **argv)
                 obs_bad |= !isfinite(obs[j]);
             }
         }
-        manual_k[0] = cfg.manual.kP1_att;
-        manual_k[1] = cfg.manual.kP1_psi;
-        manual_k[2] = cfg.manual.kP2_att;
-        manual_k[3] = cfg.manual.kP2_psi;
-        manual_k[4] = cfg.manual.kD_att;
+        {
+            /* The gains a fallback holds: the manual ones, or the compiled-in defaults when unusable. */
+            const quadgen_gains_t defaults = QUADGEN_GAINS_DEFAULT;
+            const quadgen_gains_t *mg =
+                (quadgen_autopilot_config_check(&cfg) & QUADGEN_CONFIG_GAINS_INVALID) ? &defaults : &cfg.manual;
+            manual_k[0] = mg->kP1_att;
+            manual_k[1] = mg->kP1_psi;
+            manual_k[2] = mg->kP2_att;
+            manual_k[3] = mg->kP2_psi;
+            manual_k[4] = mg->kD_att;
+        }
 
         status = quadgen_autopilot_step(&cfg, &s, &meas, &ref, &out);
         quadgen_autopilot_motor_commands(&out, u);
@@ -203,7 +339,7 @@ int main(int argc, char **argv)
         }
 
         for (j = 0; j < QUADGEN_N_MOTORS; ++j) {
-            if (!(isfinite(out.T[j]) && out.T[j] >= 0.0f && out.T[j] <= cfg.params.Tmax)) {
+            if (!(isfinite(out.T[j]) && out.T[j] >= 0.0f && out.T[j] <= (config_bad ? 8.43f : cfg.params.Tmax))) {
                 return qg_fail(i, "motor thrust not finite or outside [0, Tmax]", (double)out.T[j]);
             }
             if (!(isfinite(out.pwm[j]) && out.pwm[j] >= 1000.0f && out.pwm[j] <= 2000.0f)) {
@@ -216,8 +352,12 @@ int main(int argc, char **argv)
         if (out.status != status || s.status != status) {
             return qg_fail(i, "status word differs between return, output and state", (double)status);
         }
-        if (bad_in && !(status & QUADGEN_AUTOPILOT_BAD_INPUT)) {
-            return qg_fail(i, "non-finite input without the bad-input flag", (double)status);
+        if (bad_in != ((status & QUADGEN_AUTOPILOT_BAD_INPUT) != 0u)) {
+            return qg_fail(i, bad_in ? "invalid input without the bad-input flag" : "bad-input flag on a valid input",
+                           (double)status);
+        }
+        if (config_bad != ((status & QUADGEN_AUTOPILOT_CONFIG_FALLBACK) != 0u)) {
+            return qg_fail(i, "configuration-fallback flag does not match the configuration check", (double)status);
         }
         ct = cosf(meas.theta);
         cp = cosf(meas.phi);
@@ -265,6 +405,15 @@ int main(int argc, char **argv)
 """
 
 
+def _driver_source() -> str:
+    def floats(values) -> str:
+        return ", ".join(f"{float(v):.9e}f" for v in values)
+
+    return (DRIVER_TEMPLATE.replace("@STATE_BOUND@", floats(envelope.STATE_BOUND))
+            .replace("@REF_BOUND@", floats(envelope.REF_BOUND))
+            .replace("@CTRL_BOUND@", f"{envelope.CTRL_BOUND:.9e}f"))
+
+
 @pytest.fixture(scope="module")
 def driver(tmp_path_factory) -> Path:
     """The fuzz driver linked with the flight C under ASan + UBSan."""
@@ -272,7 +421,7 @@ def driver(tmp_path_factory) -> Path:
         pytest.fail("host gcc not found (apt-get install gcc)")
     d = tmp_path_factory.mktemp("fuzz")
     paths = apx.stage_sources(d / "c", ax.random_actor_arrays(0), actor_source="random actor (seed 0)")
-    (d / "fuzz_driver.c").write_text(DRIVER)
+    (d / "fuzz_driver.c").write_text(_driver_source())
     exe = d / "fuzz"
     sources = [paths[n] for n in ("quadgen_controller.c", "quadgen_actor.c", "quadgen_autopilot.c")]
     cmd = ["gcc", "-std=c99", *SANITIZE, "-Wall", "-Wextra", "-Werror", "-Wdouble-promotion",
@@ -297,6 +446,7 @@ def test_fuzz_million_cases(driver):
     m = re.search(r"fuzz: cases (\d+) agent_steps (\d+) actor_ok (\d+) fallbacks (\d+) bad_input (\d+) "
                   r"attitude_limit (\d+) saturated (\d+)", proc.stdout)
     assert m, proc.stdout
+    assert "plausibility: ok" in proc.stdout
     cases, agent, ok, fallbacks, bad, att, sat = map(int, m.groups())
     print(f"\nfuzz: {cases} cases in {wall:.1f} s (ASan+UBSan, -O1): {agent} agent steps "
           f"({ok} actor, {fallbacks} fallback), bad_input {bad}, attitude_limit {att}, saturated {sat}")

@@ -20,7 +20,10 @@ GLUE = (MODULE / "QuadgenRl.hpp", MODULE / "QuadgenRl.cpp")
 #: PX4's parameter name limit (param_get etc. use 16 characters plus the terminator).
 MAX_PARAM_NAME = 16
 #: Include roots of PX4 headers (src/, src/lib, src/include of PX4-Autopilot and the build's uORB).
-PX4_INCLUDE_ROOTS = ("drivers/", "lib/", "px4_platform_common/", "uORB/", "mathlib/", "matrix/")
+PX4_INCLUDE_ROOTS = ("drivers/", "lib/", "px4_platform_common/", "uORB/", "mathlib/", "matrix/", "systemlib/")
+#: PX4's own parameters the module reads (mc_pos_control's limits, commander's spool-up time).
+PX4_PARAMS = ("MPC_XY_VEL_MAX", "MPC_Z_VEL_MAX_UP", "MPC_Z_VEL_MAX_DN", "MPC_TILTMAX_AIR", "MPC_TILTMAX_LND",
+              "MPC_TKO_RAMP_T", "COM_SPOOLUP_TIME")
 STD_HEADERS = {"stdlib.h", "string.h", "stdint.h", "math.h", "stdio.h", "float.h"}
 #: Warning flags of PX4 v1.14 (cmake/px4_add_common_flags.cmake), C and C++.
 PX4_WARNINGS = ("-Wall", "-Wextra", "-Werror", "-Warray-bounds", "-Wcast-align", "-Wdisabled-optimization",
@@ -82,7 +85,9 @@ def test_module_cmake():
     assert words[words.index("MODULE") + 1] == "modules__quadgen_rl"
     assert words[words.index("MAIN") + 1] == "quadgen_rl"
     assert "EXTERNAL" in words and "MODULE_CONFIG" in words and "module.yaml" in words
-    assert "px4_work_queue" in words
+    # PX4 adds external modules before platforms/, where the px4_work_queue target is defined: a
+    # DEPENDS on it fails configuration for every board (the library is linked anyway).
+    assert "px4_work_queue" not in words and "DEPENDS" not in words
     assert "QuadgenRl.cpp" in words and "${QUADGEN_C_SOURCES}" in words
     for name in ("quadgen_controller.c", "quadgen_actor.c", "quadgen_autopilot.c"):
         assert f"${{QUADGEN_GENERATED_DIR}}/{name}" in text
@@ -98,7 +103,7 @@ def test_module_yaml_parameters(params):
     for name in defs:
         assert len(name) <= MAX_PARAM_NAME and re.fullmatch(r"[A-Z][A-Z0-9_]*", name), name
     gains = {f"QG_{g.upper()}": g for g in layout.GAINS}
-    assert set(defs) == set(gains) | {"QG_GAIN_A", "QG_ACTOR_EN"}
+    assert set(defs) == set(gains) | {"QG_GAIN_A", "QG_ACTOR_EN", "QG_SP_TIMEOUT"}
     manual = params.gains
     for pname, gname in gains.items():
         assert defs[pname]["type"] == "float"
@@ -112,7 +117,9 @@ def test_glue_uses_every_parameter_and_maps_it():
     for name in _definitions():
         assert f"px4::params::{name}>" in cpp, name
     for g in layout.GAINS:
-        assert f"_cfg.manual.{g} = _param_qg_{g.lower()}.get();" in cpp, g
+        assert f"cfg.manual.{g} = _param_qg_{g.lower()}.get();" in cpp, g
+    for name in PX4_PARAMS:
+        assert f"px4::params::{name}>" in cpp, name
 
 
 def test_glue_includes_only_generated_and_px4_headers():
@@ -175,18 +182,32 @@ constexpr hrt_abstime operator "" _us(unsigned long long v) { return hrt_abstime
 """,
     "lib/matrix/matrix/math.hpp": """#pragma once
 namespace matrix {
-struct Quatf { explicit Quatf(const float (&q)[4]) : w(q[0]) {} float w; };
+struct Eulerf;
+struct Quatf {
+	explicit Quatf(const float (&q)[4]) : w(q[0]) {}
+	Quatf(const Eulerf &e);
+	void copyTo(float (&dst)[4]) const { dst[0] = w; }
+	float w;
+};
 struct Eulerf {
 	explicit Eulerf(const Quatf &q) : _v{q.w, 0.f, 0.f} {}
+	Eulerf(float phi, float theta, float psi) : _v{phi, theta, psi} {}
 	float phi() const { return _v[0]; }
 	float theta() const { return _v[1]; }
 	float psi() const { return _v[2]; }
 	float _v[3];
 };
+inline Quatf::Quatf(const Eulerf &e) : w(e.phi()) {}
+inline float wrap_pi(float x) { return x; }
 }
 """,
     "lib/mathlib/mathlib.h": """#pragma once
-namespace math { template<typename T> T constrain(T v, T lo, T hi) { return v < lo ? lo : (v > hi ? hi : v); } }
+namespace math {
+template<typename T> T constrain(T v, T lo, T hi) { return v < lo ? lo : (v > hi ? hi : v); }
+template<typename T> T max(T a, T b) { return a > b ? a : b; }
+template<typename T> T min(T a, T b) { return a < b ? a : b; }
+template<typename T> T radians(T deg) { return deg * T(0.017453292519943295); }
+}
 """,
     "lib/perf/perf_counter.h": """#pragma once
 enum perf_counter_type { PC_COUNT, PC_ELAPSED, PC_INTERVAL };
@@ -215,6 +236,15 @@ private:
 #define PX4_OK 0
 #define PX4_ERROR (-1)
 #define __EXPORT __attribute__((visibility("default")))
+#define PX4_ISFINITE(x) std::isfinite(x)
+#include <cmath>
+""",
+    "px4_platform_common/posix.h": """#pragma once
+int px4_usleep(unsigned usec);
+""",
+    "systemlib/mavlink_log.h": """#pragma once
+#include <uORB/uORB.h>
+#define mavlink_log_critical(pub, ...) do { (void)(pub); } while (0)
 """,
     "px4_platform_common/log.h": """#pragma once
 #include <stdio.h>
@@ -242,6 +272,7 @@ public:
 	virtual int print_status() { return 0; }
 	bool should_exit() const { return false; }
 	void exit_and_cleanup() {}
+	void request_stop() {}
 protected:
 	static px4::atomic<T *> _object;
 	static int _task_id;
@@ -256,6 +287,10 @@ public:
 	virtual ~ModuleParams() = default;
 	void updateParams() {}
 };
+typedef int param_t;
+#define PARAM_INVALID (-1)
+param_t param_find(const char *name);
+int param_get(param_t param, void *val);
 template<int P> struct ParamFloat { float get() const { return 0.f; } };
 template<int P> struct ParamBool { bool get() const { return true; } };
 #define QG_EAT(...) __VA_ARGS__
@@ -273,9 +308,19 @@ template<int P> struct ParamBool { bool get() const { return true; } };
 #define QG_P12(a, ...) QG_P1(a) QG_P11(__VA_ARGS__)
 #define QG_P13(a, ...) QG_P1(a) QG_P12(__VA_ARGS__)
 #define QG_P14(a, ...) QG_P1(a) QG_P13(__VA_ARGS__)
-#define QG_NTH(_1, _2, _3, _4, _5, _6, _7, _8, _9, _10, _11, _12, _13, _14, N, ...) N
-#define DEFINE_PARAMETERS(...) QG_NTH(__VA_ARGS__, QG_P14, QG_P13, QG_P12, QG_P11, QG_P10, QG_P9, QG_P8, \\
-	QG_P7, QG_P6, QG_P5, QG_P4, QG_P3, QG_P2, QG_P1)(__VA_ARGS__)
+#define QG_P15(a, ...) QG_P1(a) QG_P14(__VA_ARGS__)
+#define QG_P16(a, ...) QG_P1(a) QG_P15(__VA_ARGS__)
+#define QG_P17(a, ...) QG_P1(a) QG_P16(__VA_ARGS__)
+#define QG_P18(a, ...) QG_P1(a) QG_P17(__VA_ARGS__)
+#define QG_P19(a, ...) QG_P1(a) QG_P18(__VA_ARGS__)
+#define QG_P20(a, ...) QG_P1(a) QG_P19(__VA_ARGS__)
+#define QG_P21(a, ...) QG_P1(a) QG_P20(__VA_ARGS__)
+#define QG_P22(a, ...) QG_P1(a) QG_P21(__VA_ARGS__)
+#define QG_NTH(_1, _2, _3, _4, _5, _6, _7, _8, _9, _10, _11, _12, _13, _14, _15, _16, _17, _18, _19, _20, _21, \\
+	_22, N, ...) N
+#define DEFINE_PARAMETERS(...) QG_NTH(__VA_ARGS__, QG_P22, QG_P21, QG_P20, QG_P19, QG_P18, QG_P17, QG_P16, \\
+	QG_P15, QG_P14, QG_P13, QG_P12, QG_P11, QG_P10, QG_P9, QG_P8, QG_P7, QG_P6, QG_P5, QG_P4, QG_P3, QG_P2, \\
+	QG_P1)(__VA_ARGS__)
 #include "qg_params.h"
 """,
     "px4_platform_common/px4_work_queue/ScheduledWorkItem.hpp": """#pragma once
@@ -310,6 +355,7 @@ public:
 struct orb_metadata { const char *o_name; };
 #define ORB_ID(name) (&__orb_##name)
 #define ORB_DECLARE(name) extern const struct orb_metadata __orb_##name
+typedef void *orb_advert_t;
 """,
     "uORB/Subscription.hpp": """#pragma once
 #include <uORB/uORB.h>
@@ -350,6 +396,15 @@ public:
 	explicit Publication(const orb_metadata *meta) {}
 	bool publish(const T &data) { return true; }
 };
+template<typename T> class PublicationData : public Publication<T> {
+public:
+	explicit PublicationData(const orb_metadata *meta) : Publication<T>(meta) {}
+	T &get() { return _data; }
+	bool update() { return this->publish(_data); }
+	bool advertise() { return true; }
+private:
+	T _data{};
+};
 }
 """,
     "uORB/topics/actuator_motors.h": """#pragma once
@@ -388,16 +443,74 @@ ORB_DECLARE(vehicle_attitude);
 """,
     "uORB/topics/vehicle_control_mode.h": """#pragma once
 #include <uORB/uORB.h>
-struct vehicle_control_mode_s { uint64_t timestamp; bool flag_armed; bool flag_control_rates_enabled; };
+struct vehicle_control_mode_s { uint64_t timestamp; bool flag_armed; bool flag_multicopter_position_control_enabled;
+	bool flag_control_manual_enabled; bool flag_control_auto_enabled; bool flag_control_offboard_enabled;
+	bool flag_control_rates_enabled; bool flag_control_attitude_enabled; bool flag_control_acceleration_enabled;
+	bool flag_control_velocity_enabled; bool flag_control_position_enabled; bool flag_control_altitude_enabled;
+	bool flag_control_climb_rate_enabled; bool flag_control_termination_enabled; };
 ORB_DECLARE(vehicle_control_mode);
 """,
     "uORB/topics/vehicle_local_position.h": """#pragma once
 #include <uORB/uORB.h>
 struct vehicle_local_position_s {
 	uint64_t timestamp; uint64_t timestamp_sample; bool xy_valid; bool z_valid; bool v_xy_valid; bool v_z_valid;
-	float x; float y; float z; float vx; float vy; float vz; float heading;
+	float x; float y; float z; float delta_xy[2]; uint8_t xy_reset_counter; float delta_z; uint8_t z_reset_counter;
+	float vx; float vy; float vz; float z_deriv; float delta_vxy[2]; uint8_t vxy_reset_counter; float delta_vz;
+	uint8_t vz_reset_counter; float heading; float delta_heading; uint8_t heading_reset_counter;
 };
 ORB_DECLARE(vehicle_local_position);
+""",
+    "uORB/topics/takeoff_status.h": """#pragma once
+#include <uORB/uORB.h>
+struct takeoff_status_s { uint64_t timestamp; uint8_t takeoff_state; float tilt_limit;
+	static constexpr uint8_t TAKEOFF_STATE_UNINITIALIZED = 0; static constexpr uint8_t TAKEOFF_STATE_DISARMED = 1;
+	static constexpr uint8_t TAKEOFF_STATE_SPOOLUP = 2; static constexpr uint8_t TAKEOFF_STATE_READY_FOR_TAKEOFF = 3;
+	static constexpr uint8_t TAKEOFF_STATE_RAMPUP = 4; static constexpr uint8_t TAKEOFF_STATE_FLIGHT = 5; };
+ORB_DECLARE(takeoff_status);
+""",
+    "uORB/topics/vehicle_attitude_setpoint.h": """#pragma once
+#include <uORB/uORB.h>
+struct vehicle_attitude_setpoint_s { uint64_t timestamp; float roll_body; float pitch_body; float yaw_body;
+	float yaw_sp_move_rate; float q_d[4]; float thrust_body[3]; bool reset_integral; bool fw_control_yaw_wheel; };
+ORB_DECLARE(vehicle_attitude_setpoint);
+""",
+    "uORB/topics/vehicle_constraints.h": """#pragma once
+#include <uORB/uORB.h>
+struct vehicle_constraints_s { uint64_t timestamp; float speed_up; float speed_down; bool want_takeoff; };
+ORB_DECLARE(vehicle_constraints);
+""",
+    "uORB/topics/vehicle_land_detected.h": """#pragma once
+#include <uORB/uORB.h>
+struct vehicle_land_detected_s { uint64_t timestamp; bool freefall; bool ground_contact; bool maybe_landed;
+	bool landed; };
+ORB_DECLARE(vehicle_land_detected);
+""",
+    "uORB/topics/vehicle_local_position_setpoint.h": """#pragma once
+#include <uORB/uORB.h>
+struct vehicle_local_position_setpoint_s { uint64_t timestamp; float x; float y; float z; float vx; float vy;
+	float vz; float acceleration[3]; float thrust[3]; float yaw; float yawspeed; };
+ORB_DECLARE(vehicle_local_position_setpoint);
+""",
+    "uORB/topics/vehicle_rates_setpoint.h": """#pragma once
+#include <uORB/uORB.h>
+struct vehicle_rates_setpoint_s { uint64_t timestamp; float roll; float pitch; float yaw; float thrust_body[3];
+	bool reset_integral; };
+ORB_DECLARE(vehicle_rates_setpoint);
+""",
+    "uORB/topics/vehicle_status.h": """#pragma once
+#include <uORB/uORB.h>
+struct vehicle_status_s { uint64_t timestamp; uint8_t arming_state; uint8_t nav_state; };
+ORB_DECLARE(vehicle_status);
+""",
+    "uORB/topics/vehicle_thrust_setpoint.h": """#pragma once
+#include <uORB/uORB.h>
+struct vehicle_thrust_setpoint_s { uint64_t timestamp; uint64_t timestamp_sample; float xyz[3]; };
+ORB_DECLARE(vehicle_thrust_setpoint);
+""",
+    "uORB/topics/vehicle_torque_setpoint.h": """#pragma once
+#include <uORB/uORB.h>
+struct vehicle_torque_setpoint_s { uint64_t timestamp; uint64_t timestamp_sample; float xyz[3]; };
+ORB_DECLARE(vehicle_torque_setpoint);
 """,
 }
 
@@ -421,7 +534,7 @@ def stubs(tmp_path_factory) -> Path:
         (d / rel).parent.mkdir(parents=True, exist_ok=True)
         (d / rel).write_text(text)
     # px4::params from module.yaml, as PX4 generates it.
-    names = sorted(_definitions())
+    names = sorted(_definitions()) + list(PX4_PARAMS)
     (d / "px4_platform_common" / "qg_params.h").write_text(
         "#pragma once\nnamespace px4 { namespace params { enum { " + ", ".join(names) + " }; } }\n")
     return d

@@ -28,6 +28,26 @@ static float quadgen_autopilot_wrap_(float a)
     return (w <= -QUADGEN_AUTOPILOT_PI) ? w + QUADGEN_AUTOPILOT_TWO_PI : w;
 }
 
+/* The envelope of each measured value (quadgen/model/envelope.py), the controller's validity rule. */
+#define QUADGEN_AUTOPILOT_BOUND_X 100000.0f
+#define QUADGEN_AUTOPILOT_BOUND_Y 100000.0f
+#define QUADGEN_AUTOPILOT_BOUND_Z 100000.0f
+#define QUADGEN_AUTOPILOT_BOUND_VX 100.0f
+#define QUADGEN_AUTOPILOT_BOUND_VY 100.0f
+#define QUADGEN_AUTOPILOT_BOUND_VZ 100.0f
+#define QUADGEN_AUTOPILOT_BOUND_PHI 1000.0f
+#define QUADGEN_AUTOPILOT_BOUND_THETA 1000.0f
+#define QUADGEN_AUTOPILOT_BOUND_PSI 1000.0f
+#define QUADGEN_AUTOPILOT_BOUND_P 40.0f
+#define QUADGEN_AUTOPILOT_BOUND_Q 40.0f
+#define QUADGEN_AUTOPILOT_BOUND_R 40.0f
+
+/* value where it is valid (finite and |value| <= bound), else NaN. */
+static float quadgen_autopilot_valid_or_nan_(float value, float bound)
+{
+    return (fabsf(value) <= bound) ? value : NAN;
+}
+
 /* The tuned gains (kP1_att, kP1_psi, kP2_att, kP2_psi, kD_att) of a full gain vector. */
 static void quadgen_autopilot_tuned_(const quadgen_gains_t *g, float k[QUADGEN_N_TUNED_GAINS])
 {
@@ -47,6 +67,100 @@ void quadgen_autopilot_config_default(quadgen_autopilot_config_t *cfg)
     cfg->manual = manual;
     cfg->a = QUADGEN_AUTOPILOT_GAIN_LAW_A;
     cfg->actor_enabled = 1u;
+}
+
+static int quadgen_autopilot_positive_(float v)
+{
+    return (v > 0.0f && v < 1e30f) ? 1 : 0;
+}
+
+uint32_t quadgen_autopilot_config_check(const quadgen_autopilot_config_t *cfg)
+{
+    const quadgen_params_t *p = &cfg->params;
+    const quadgen_gains_t *g = &cfg->manual;
+    uint32_t bits = 0u;
+
+    if (!(
+          quadgen_autopilot_positive_(p->m) &&
+          quadgen_autopilot_positive_(p->l) &&
+          quadgen_autopilot_positive_(p->Ixx) &&
+          quadgen_autopilot_positive_(p->Iyy) &&
+          quadgen_autopilot_positive_(p->Izz) &&
+          quadgen_autopilot_positive_(p->Tmax) &&
+          quadgen_autopilot_positive_(p->cD_cL) &&
+          quadgen_autopilot_positive_(p->b) &&
+          quadgen_autopilot_positive_(p->g) &&
+          quadgen_autopilot_positive_(p->N) &&
+          quadgen_autopilot_positive_(p->dt) &&
+          quadgen_autopilot_positive_(p->tilt_max) &&
+          quadgen_autopilot_positive_(p->vel_max_xy) &&
+          quadgen_autopilot_positive_(p->vel_max_up) &&
+          quadgen_autopilot_positive_(p->vel_max_down)
+          && p->tilt_max < 0.5f * QUADGEN_AUTOPILOT_PI && (p->quadratic_pwm == 0.0f || p->quadratic_pwm == 1.0f)
+          && 4.0f * p->Tmax > p->m * p->g)) {
+        bits |= QUADGEN_CONFIG_PARAMS_INVALID;
+    }
+    if (!(
+          quadgen_autopilot_positive_(g->kP1_z) &&
+          quadgen_autopilot_positive_(g->kP2_z) &&
+          quadgen_autopilot_positive_(g->kP1_xy) &&
+          quadgen_autopilot_positive_(g->kP2_xy) &&
+          quadgen_autopilot_positive_(g->kD_xy) &&
+          quadgen_autopilot_positive_(g->kP1_att) &&
+          quadgen_autopilot_positive_(g->kP1_psi) &&
+          quadgen_autopilot_positive_(g->kP2_att) &&
+          quadgen_autopilot_positive_(g->kP2_psi) &&
+          quadgen_autopilot_positive_(g->kD_att)
+          )) {
+        bits |= QUADGEN_CONFIG_GAINS_INVALID;
+    }
+    if (!(cfg->a >= 0.0f && cfg->a < 1.0f)) {
+        bits |= QUADGEN_CONFIG_GAIN_LAW_INVALID;
+    }
+    return bits;
+}
+
+const char *quadgen_autopilot_config_reason(uint32_t bits)
+{
+    if ((bits & QUADGEN_CONFIG_PARAMS_INVALID) != 0u) {
+        return "vehicle constants invalid: each must be finite and positive, tilt_max below 90 deg, "
+               "quadratic_pwm 0 or 1, and 4 Tmax above the weight m g";
+    }
+    if ((bits & QUADGEN_CONFIG_GAINS_INVALID) != 0u) {
+        return "manual gains invalid: each of the ten must be finite and positive";
+    }
+    if ((bits & QUADGEN_CONFIG_GAIN_LAW_INVALID) != 0u) {
+        return "gain-law range a invalid: it must be in [0, 1)";
+    }
+    return "configuration ok";
+}
+
+int quadgen_autopilot_measurement_valid(const quadgen_measurement_t *meas)
+{
+    return (
+        fabsf(meas->x) <= QUADGEN_AUTOPILOT_BOUND_X &&
+        fabsf(meas->y) <= QUADGEN_AUTOPILOT_BOUND_Y &&
+        fabsf(meas->z) <= QUADGEN_AUTOPILOT_BOUND_Z &&
+        fabsf(meas->vx) <= QUADGEN_AUTOPILOT_BOUND_VX &&
+        fabsf(meas->vy) <= QUADGEN_AUTOPILOT_BOUND_VY &&
+        fabsf(meas->vz) <= QUADGEN_AUTOPILOT_BOUND_VZ &&
+        fabsf(meas->phi) <= QUADGEN_AUTOPILOT_BOUND_PHI &&
+        fabsf(meas->theta) <= QUADGEN_AUTOPILOT_BOUND_THETA &&
+        fabsf(meas->psi) <= QUADGEN_AUTOPILOT_BOUND_PSI &&
+        fabsf(meas->p) <= QUADGEN_AUTOPILOT_BOUND_P &&
+        fabsf(meas->q) <= QUADGEN_AUTOPILOT_BOUND_Q &&
+        fabsf(meas->r) <= QUADGEN_AUTOPILOT_BOUND_R
+        ) ? 1 : 0;
+}
+
+void quadgen_autopilot_absorb_reset(const quadgen_autopilot_config_t *cfg, quadgen_autopilot_state_t *s,
+                                    const quadgen_measurement_t *meas)
+{
+    /* At rest the backward-Euler filter state equals its input u = -k_P1,xy p - v
+     * (quadgen.model.controller.outer_loop): D = N (u - z) = 0 at the next step. */
+    const float kp1 = cfg->manual.kP1_xy;
+    s->ctrl.zf_x = (isfinite(meas->x) && isfinite(meas->vx)) ? -kp1 * meas->x - meas->vx : 0.0f;
+    s->ctrl.zf_y = (isfinite(meas->y) && isfinite(meas->vy)) ? -kp1 * meas->y - meas->vy : 0.0f;
 }
 
 void quadgen_autopilot_init(const quadgen_autopilot_config_t *cfg, quadgen_autopilot_state_t *s)
@@ -78,15 +192,15 @@ int quadgen_autopilot_agent_due(const quadgen_autopilot_state_t *s)
 void quadgen_autopilot_observation(const quadgen_autopilot_state_t *s, const quadgen_measurement_t *meas,
                                    const quadgen_reference_t *ref, float obs[QUADGEN_AUTOPILOT_N_OBS])
 {
-    obs[0] = meas->x;
-    obs[1] = meas->y;
-    obs[2] = meas->z;
-    obs[3] = meas->phi;
-    obs[4] = meas->theta;
-    obs[5] = meas->psi;
-    obs[6] = ref->x_r - meas->x;
-    obs[7] = ref->y_r - meas->y;
-    obs[8] = ref->z_r - meas->z;
+    obs[0] = quadgen_autopilot_valid_or_nan_(meas->x, QUADGEN_AUTOPILOT_BOUND_X);
+    obs[1] = quadgen_autopilot_valid_or_nan_(meas->y, QUADGEN_AUTOPILOT_BOUND_Y);
+    obs[2] = quadgen_autopilot_valid_or_nan_(meas->z, QUADGEN_AUTOPILOT_BOUND_Z);
+    obs[3] = quadgen_autopilot_valid_or_nan_(meas->phi, QUADGEN_AUTOPILOT_BOUND_PHI);
+    obs[4] = quadgen_autopilot_valid_or_nan_(meas->theta, QUADGEN_AUTOPILOT_BOUND_THETA);
+    obs[5] = quadgen_autopilot_valid_or_nan_(meas->psi, QUADGEN_AUTOPILOT_BOUND_PSI);
+    obs[6] = isnan(ref->x_r) ? 0.0f * obs[0] : ref->x_r - obs[0];
+    obs[7] = isnan(ref->y_r) ? 0.0f * obs[1] : ref->y_r - obs[1];
+    obs[8] = isnan(ref->z_r) ? 0.0f * obs[2] : ref->z_r - obs[2];
     if (s->has_e_eta != 0u) {
         obs[9] = s->e_eta[0];
         obs[10] = s->e_eta[1];
@@ -169,11 +283,32 @@ uint32_t quadgen_autopilot_control(const quadgen_autopilot_config_t *cfg, quadge
 {
     quadgen_gains_t gains;
     uint32_t status;
+    uint32_t config_bits;
     float c_theta;
     float c_phi;
 
-    quadgen_autopilot_gains(cfg, s, &gains);
-    quadgen_controller_step(&cfg->params, &gains, meas, ref, &s->ctrl, out);
+    config_bits = quadgen_autopilot_config_check(cfg);
+    if ((config_bits & (QUADGEN_CONFIG_PARAMS_INVALID | QUADGEN_CONFIG_GAINS_INVALID)) == 0u) {
+        quadgen_autopilot_gains(cfg, s, &gains);
+        quadgen_controller_step(&cfg->params, &gains, meas, ref, &s->ctrl, out);
+    } else {
+        /* Never fly an unusable part of the configuration: the compiled-in default of that part. */
+        const quadgen_params_t default_params = QUADGEN_PARAMS_DEFAULT;
+        const quadgen_gains_t default_gains = QUADGEN_GAINS_DEFAULT;
+        const int params_ok = (config_bits & QUADGEN_CONFIG_PARAMS_INVALID) == 0u;
+        int i;
+
+        if ((config_bits & QUADGEN_CONFIG_GAINS_INVALID) != 0u) {
+            gains = default_gains;
+            for (i = 0; i < QUADGEN_N_TUNED_GAINS; ++i) {
+                s->n[i] = 0.0f;
+            }
+            quadgen_autopilot_tuned_(&gains, s->k);
+        } else {
+            quadgen_autopilot_gains(cfg, s, &gains);
+        }
+        quadgen_controller_step(params_ok ? &cfg->params : &default_params, &gains, meas, ref, &s->ctrl, out);
+    }
     s->e_eta[0] = out->e_phi;
     s->e_eta[1] = out->e_theta;
     s->e_eta[2] = out->e_psi;
@@ -188,6 +323,9 @@ uint32_t quadgen_autopilot_control(const quadgen_autopilot_config_t *cfg, quadge
         status |= QUADGEN_AUTOPILOT_ATTITUDE_LIMIT;
     }
     status |= s->actor_status & QUADGEN_AUTOPILOT_ACTOR_MASK;
+    if (config_bits != 0u) {
+        status |= QUADGEN_AUTOPILOT_CONFIG_FALLBACK;
+    }
 
     s->phase = (s->phase + 1u >= (uint32_t)QUADGEN_STEPS_PER_AGENT) ? 0u : s->phase + 1u;
     s->step += 1u;

@@ -57,6 +57,8 @@ extern "C" {
 #define QUADGEN_AUTOPILOT_ACTOR_DISABLED ((uint32_t)1u << 12)  /* actor_enabled is 0 */
 #define QUADGEN_AUTOPILOT_GAIN_LAW_INVALID ((uint32_t)1u << 13) /* a outside [0, 1) or a tuned gain not finite */
 #define QUADGEN_AUTOPILOT_AGENT_STEP ((uint32_t)1u << 14)     /* this call ran the agent step */
+#define QUADGEN_AUTOPILOT_CONFIG_FALLBACK ((uint32_t)1u << 15) /* cfg failed quadgen_autopilot_config_check(): the
+                                                                 * compiled-in defaults flew instead (see below) */
 #define QUADGEN_AUTOPILOT_ACTOR_MASK ((uint32_t)0x3E00u)       /* bits 9-13 */
 
 /* What the autopilot is configured with (read only by the autopilot). */
@@ -83,6 +85,39 @@ typedef struct {
 /* Default configuration: QUADGEN_PARAMS_DEFAULT, QUADGEN_GAINS_DEFAULT, a, actor enabled. */
 void quadgen_autopilot_config_default(quadgen_autopilot_config_t *cfg);
 
+/*
+ * Bits of quadgen_autopilot_config_check(): which part of a configuration is unusable.  The vehicle
+ * constants must be finite and positive (tilt_max in (0, pi/2), quadratic_pwm 0 or 1, 4 Tmax > m g);
+ * every manual gain finite and positive; a in [0, 1).
+ */
+#define QUADGEN_CONFIG_PARAMS_INVALID ((uint32_t)1u << 0)
+#define QUADGEN_CONFIG_GAINS_INVALID ((uint32_t)1u << 1)
+#define QUADGEN_CONFIG_GAIN_LAW_INVALID ((uint32_t)1u << 2)
+
+/* 0 when cfg can fly, else the QUADGEN_CONFIG_* bits.  A flight stack refuses to start on a non-zero
+ * result (quadgen_autopilot_config_reason() says why); quadgen_autopilot_control() itself never flies
+ * an unusable part: it takes the compiled-in default of that part and sets CONFIG_FALLBACK (an invalid
+ * a falls back to the manual gains as before). */
+uint32_t quadgen_autopilot_config_check(const quadgen_autopilot_config_t *cfg);
+
+/* A one-line English reason for quadgen_autopilot_config_check() bits (a static string). */
+const char *quadgen_autopilot_config_reason(uint32_t bits);
+
+/*
+ * 1 when every measured value is valid by the controller's rule (finite, within the envelope of
+ * quadgen/model/envelope.py), else 0.  The observation marks invalid measurements NaN, so the actor
+ * falls back on exactly the inputs the controller rejects.
+ */
+int quadgen_autopilot_measurement_valid(const quadgen_measurement_t *meas);
+
+/*
+ * Absorb an estimator reset of position or velocity (PX4 EKF2 reset counters): the outer loop's
+ * derivative filters restart at rest for the new measurement, so the step in the estimate does not
+ * kick the attitude reference.  Call before the next controller step.
+ */
+void quadgen_autopilot_absorb_reset(const quadgen_autopilot_config_t *cfg, quadgen_autopilot_state_t *s,
+                                    const quadgen_measurement_t *meas);
+
 /* Filters at rest, manual gains held, an agent step due at the next call. */
 void quadgen_autopilot_init(const quadgen_autopilot_config_t *cfg, quadgen_autopilot_state_t *s);
 
@@ -96,8 +131,9 @@ int quadgen_autopilot_agent_due(const quadgen_autopilot_state_t *s);
 
 /*
  * S = [p, eta, e_p, e_eta]: p, eta from meas; e_p = p_r - p; e_eta of the previous controller step
- * (before the first one: (0, 0, wrap(psi_r - psi))).  Non-finite values pass through (the actor
- * rejects them).
+ * (before the first one: (0, 0, wrap(psi_r - psi))).  A measurement outside the envelope is written
+ * as NaN, and non-finite values pass through: the actor rejects them (ACTOR_BAD_INPUT).  A NaN
+ * position reference (PX4: not controlled) gives e_p = 0 on that axis.
  */
 void quadgen_autopilot_observation(const quadgen_autopilot_state_t *s, const quadgen_measurement_t *meas,
                                    const quadgen_reference_t *ref, float obs[QUADGEN_AUTOPILOT_N_OBS]);

@@ -16,11 +16,11 @@ extern "C" {
 
 #define QUADGEN_N_STATE 12
 #define QUADGEN_N_CTRL_STATE 4
-#define QUADGEN_N_REF 4
+#define QUADGEN_N_REF 10
 #define QUADGEN_N_GAINS 10
 #define QUADGEN_N_TUNED_GAINS 5
 #define QUADGEN_N_DIST 9
-#define QUADGEN_N_PARAMS 13
+#define QUADGEN_N_PARAMS 16
 #define QUADGEN_N_AUX 22
 #define QUADGEN_N_MOTORS 4
 #define QUADGEN_N_ALLOCATION 4
@@ -30,7 +30,7 @@ extern "C" {
 #define QUADGEN_STATUS_BAD_INPUT ((uint32_t)1u << 1) /* aux "bad_input" was set */
 #define QUADGEN_STATUS_GAINS_FALLBACK ((uint32_t)1u << 2) /* quadgen_gains_from_action kept a manual gain */
 
-/* PARAMS (13 floats, SI units; quadratic_pwm is 0 or 1). */
+/* PARAMS (16 floats, SI units; quadratic_pwm is 0 or 1). */
 typedef struct {
     float m;
     float l;
@@ -45,6 +45,9 @@ typedef struct {
     float dt;
     float tilt_max;
     float quadratic_pwm;
+    float vel_max_xy;
+    float vel_max_up;
+    float vel_max_down;
 } quadgen_params_t;
 
 /* GAINS (10 floats). */
@@ -77,12 +80,18 @@ typedef struct {
     float r;
 } quadgen_measurement_t;
 
-/* REF (4 floats). */
+/* REF (10 floats). */
 typedef struct {
     float x_r;
     float y_r;
     float z_r;
     float psi_r;
+    float vx_r;
+    float vy_r;
+    float vz_r;
+    float ax_r;
+    float ay_r;
+    float az_r;
 } quadgen_reference_t;
 
 /* CTRL_STATE (4 floats). */
@@ -130,7 +139,10 @@ typedef struct {
     100.0f /* N */, \
     0.0025f /* dt */, \
     0.7853982f /* tilt_max */, \
-    0.0f /* quadratic_pwm */ \
+    0.0f /* quadratic_pwm */, \
+    12.0f /* vel_max_xy */, \
+    3.0f /* vel_max_up */, \
+    1.5f /* vel_max_down */ \
 }
 
 /* Manual gains (table 4 of the paper), positional. */

@@ -59,7 +59,8 @@ class TargetController:
         """(ctrl_state_next (N,4), T (N,4), aux (N,22), status (N,) uint32) of the float controller."""
         x = _rows(x_meas, layout.N_STATE)
         n = x.shape[0]
-        c, r, g = _rows(ctrl, layout.N_CTRL, n), _rows(ref, layout.N_REF, n), _rows(gains, layout.N_GAINS, n)
+        c, g = _rows(ctrl, layout.N_CTRL, n), _rows(gains, layout.N_GAINS, n)
+        r = _rows(layout.full_reference(ref), layout.N_REF, n)
         stride = np.array([0, layout.N_GAINS, layout.N_STATE, layout.N_REF, layout.N_CTRL], dtype=np.intc)
         out_c, out_t = np.empty((n, layout.N_CTRL)), np.empty((n, layout.N_MOTORS))
         out_a, status = np.empty((n, layout.N_AUX)), np.empty(n, dtype=np.uint32)

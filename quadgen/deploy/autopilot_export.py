@@ -45,11 +45,13 @@ STATUS_ACTOR_BAD_OUTPUT = 1 << 11
 STATUS_ACTOR_DISABLED = 1 << 12
 STATUS_GAIN_LAW_INVALID = 1 << 13
 STATUS_AGENT_STEP = 1 << 14
+STATUS_CONFIG_FALLBACK = 1 << 15
 STATUS_NAMES: dict[int, str] = {
     STATUS_SATURATED: "saturated", STATUS_BAD_INPUT: "bad_input", STATUS_ATTITUDE_LIMIT: "attitude_limit",
     STATUS_ACTOR_FALLBACK: "actor_fallback", STATUS_ACTOR_BAD_INPUT: "actor_bad_input",
     STATUS_ACTOR_BAD_OUTPUT: "actor_bad_output", STATUS_ACTOR_DISABLED: "actor_disabled",
     STATUS_GAIN_LAW_INVALID: "gain_law_invalid", STATUS_AGENT_STEP: "agent_step",
+    STATUS_CONFIG_FALLBACK: "config_fallback",
 }
 
 #: Strict warnings on top of cbuild.HOST_FLAGS for every host build of the flight code.
@@ -83,6 +85,7 @@ def do_not_edit(template: str) -> str:
 
 
 def _context(params: Params) -> dict[str, object]:
+    from quadgen.model import envelope
     from quadgen.model.controller import TILT_COS_MIN
     from quadgen.model.kinematics import COS_THETA_MIN
 
@@ -107,6 +110,10 @@ def _context(params: Params) -> dict[str, object]:
         "angles": list(layout.STATE[6:9]),
         "yaw": layout.STATE[8],
         "yaw_ref": layout.REF[3],
+        # One validity rule (quadgen.model.envelope) for the controller and the actor's observation.
+        "state_bounds": [(name, _c_float(b)) for name, b in zip(layout.STATE, envelope.STATE_BOUND, strict=True)],
+        "params_fields": list(layout.PARAMS),
+        "gain_fields": list(layout.GAINS),
     }
 
 
@@ -373,15 +380,18 @@ class HostAutopilot:
     def step(self, meas: np.ndarray, ref: np.ndarray) -> tuple[int, dict[str, np.ndarray]]:
         """One quadgen_autopilot_step -> (status, {"T", "pwm", "e_eta", "n", "k", "u"})."""
         m = np.ascontiguousarray(meas, dtype=float)
-        r = np.ascontiguousarray(ref, dtype=float)
+        r = np.ascontiguousarray(layout.full_reference(ref), dtype=float)
+        if r.shape != (layout.N_REF,):
+            raise ValueError(f"a reference has {layout.N_REF} elements, got shape {r.shape}")
         status = int(self.lib.quadgen_host_autopilot_step(self._handle, m.ctypes.data, r.ctypes.data,
                                                           self._out.ctypes.data))
         return status, unpack_out(self._out)
 
     def run(self, meas: np.ndarray, ref: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Consecutive steps on (S, 12) measurements and (S, 4) references -> (out (S, 25), status (S,))."""
+        """Consecutive steps on (S, 12) measurements and (S, 4) pose or (S, N_REF) references
+        -> (out (S, 25), status (S,))."""
         m = np.ascontiguousarray(meas, dtype=float).reshape(-1, layout.N_STATE)
-        r = np.ascontiguousarray(np.broadcast_to(ref, (m.shape[0], layout.N_REF)), dtype=float)
+        r = np.ascontiguousarray(np.broadcast_to(layout.full_reference(ref), (m.shape[0], layout.N_REF)), dtype=float)
         out = np.zeros((m.shape[0], N_OUT))
         status = np.zeros(m.shape[0], dtype=np.uint32)
         self.lib.quadgen_host_autopilot_run(self._handle, m.shape[0], m.ctypes.data, r.ctypes.data,

@@ -483,10 +483,10 @@ def _generated_c_dir() -> Path:
 
 
 CONTROLLER_FILES = ("quadgen_controller.h", "quadgen_controller.c")
-#: controller_step harness: ctrl_state (4), x_meas (12), ref (4), gains (10) -> T (4), e_eta (3), ctrl_next (4).
-CONTROLLER_N_IN, CONTROLLER_N_OUT = 30, 11
-#: autopilot harness (firmware/harness_autopilot.c): 31 floats in, 17 out.
-AUTOPILOT_N_IN, AUTOPILOT_N_OUT = 31, 17
+#: controller_step harness: ctrl_state (4), x_meas (12), ref (10), gains (10) -> T (4), e_eta (3), ctrl_next (4).
+CONTROLLER_N_IN, CONTROLLER_N_OUT = 36, 11
+#: autopilot harness (firmware/harness_autopilot.c): 37 floats in, 17 out.
+AUTOPILOT_N_IN, AUTOPILOT_N_OUT = 37, 17
 
 
 def _copy_controller(src_dir: Path) -> list[Path]:
@@ -509,7 +509,7 @@ def _settled_filters(ctrl: np.ndarray, x: np.ndarray, ref: np.ndarray, gains: np
 
 
 def controller_inputs(rng: np.random.Generator, n: int) -> np.ndarray:
-    """(n, 30) controller-step vectors.  First half: flight-like rows near hover with settled filter
+    """(n, 36) controller-step vectors.  First half: flight-like rows near hover with settled filter
     states (motors inside their range); second half: rough rows (random filter states, larger
     errors: saturating motors); the last rows adversarial (NaN and Inf in measurement, reference and
     filter state; theta = +-pi/2; |phi| > 90 deg; upside down)."""
@@ -527,6 +527,10 @@ def controller_inputs(rng: np.random.Generator, n: int) -> np.ndarray:
                             rng.normal(0, 0.1 * scale, (m, 3))], axis=1)
         x[:, 2] = -np.abs(x[:, 2])
         ref = np.concatenate([x[:, 0:3], x[:, 8:9]], axis=1) + rng.normal(0, 1, (m, 4)) * err
+        # Velocity and acceleration feed-forward (PX4 trajectory_setpoint), a quarter of the rows without.
+        ff = np.concatenate([rng.normal(0, 1, (m, 3)) * vel * 3, rng.normal(0, 0.5 * scale, (m, 3))], axis=1)
+        ff[rng.random(m) < 0.25] = 0.0
+        ref = np.concatenate([ref, ff], axis=1)
         gains = manual * rng.uniform(0.6, 1.4, (m, layout.N_GAINS))
         return x, ref, gains
 
@@ -537,9 +541,11 @@ def controller_inputs(rng: np.random.Generator, n: int) -> np.ndarray:
     rows = np.concatenate([np.concatenate([c1, x1, r1, g1], axis=1), np.concatenate([c2, x2, r2, g2], axis=1)])
     rows = rows.astype(np.float32)
     half_pi = np.float32(np.pi / 2)
+    # Columns: ctrl 0-3, x_meas 4-15, ref 16-25 (x_r 16, psi_r 19, v_r 20-22, a_r 23-25), gains 26-35.
     adversarial = [(4, np.nan), (6, np.inf), (10, np.nan), (11, -np.inf), (13, np.nan), (16, np.inf),
                    (19, np.nan), (0, np.nan), (3, np.inf), (11, half_pi), (11, -half_pi), (10, 2.0),
-                   (10, -2.5), (10, np.float32(np.pi)), (15, np.nan)]
+                   (10, -2.5), (10, np.float32(np.pi)), (15, np.nan), (20, np.nan), (25, 1e20),
+                   (13, 1e3), (4, 1e29), (16, np.nan)]
     for j, (col, value) in enumerate(adversarial, start=1):
         if j < n - half:
             rows[-j, col] = value
@@ -568,7 +574,7 @@ def controller_check(n_vectors: int = 256) -> FirmwareCheck | None:
         from quadgen.sim.backend import load_backend
 
         x = np.asarray(inputs, dtype=np.float64)
-        ctrl_next, thrust, aux = load_backend("c").controller_step(x[:, 0:4], x[:, 4:16], x[:, 16:20], x[:, 20:30])
+        ctrl_next, thrust, aux = load_backend("c").controller_step(x[:, 0:4], x[:, 4:16], x[:, 16:26], x[:, 26:36])
         return np.concatenate([thrust, aux[:, 6:9], ctrl_next], axis=1)
 
     return FirmwareCheck(name="controller_step", harness="harness_controller.c", n_in=CONTROLLER_N_IN,
@@ -579,7 +585,7 @@ def controller_check(n_vectors: int = 256) -> FirmwareCheck | None:
 
 
 def autopilot_inputs(rng: np.random.Generator, n: int, agent_first: bool) -> np.ndarray:
-    """(n, 31) autopilot vectors (firmware/harness_autopilot.c): flight-like rows, half of them agent
+    """(n, 37) autopilot vectors (firmware/harness_autopilot.c): flight-like rows, half of them agent
     steps (phase 0), with the actor on or off, then adversarial rows (NaN/Inf measurement, reference,
     held e_eta; theta = +-pi/2; |phi| > 90 deg).  `agent_first`: the first rows (those the
     instruction count cycles over) are agent steps with the actor on, else controller-only steps."""
@@ -587,7 +593,7 @@ def autopilot_inputs(rng: np.random.Generator, n: int, agent_first: bool) -> np.
     from quadgen.model.params import load_params
 
     ctrl_rows = controller_inputs(rng, n).astype(np.float64)
-    meas, ref, ctrl = ctrl_rows[:, 4:16], ctrl_rows[:, 16:20], ctrl_rows[:, 0:4]
+    meas, ref, ctrl = ctrl_rows[:, 4:16], ctrl_rows[:, 16:26], ctrl_rows[:, 0:4]
     k = load_params().gains.tuned() * rng.uniform(0.6, 1.4, (n, layout.N_TUNED))
     e_eta = rng.normal(0, 0.05, (n, 3))
     phase = np.where(rng.random(n) < 0.5, 0.0, rng.integers(1, 20, n).astype(float))
@@ -598,9 +604,10 @@ def autopilot_inputs(rng: np.random.Generator, n: int, agent_first: bool) -> np.
     has_e[:8] = 1.0
     rows = np.concatenate([meas, ref, ctrl, k, e_eta, phase[:, None], enabled[:, None], has_e[:, None]], axis=1)
     rows = rows.astype(np.float32)
-    for j, (col, value) in enumerate([(25, np.nan), (27, np.inf), (0, 1e30), (8, np.nan)], start=1):
+    # Columns: meas 0-11, ref 12-21, ctrl 22-25, k 26-30, e_eta 31-33, phase 34, enabled 35, has_e 36.
+    for j, (col, value) in enumerate([(31, np.nan), (33, np.inf), (0, 1e30), (8, np.nan), (9, 1e3)], start=1):
         rows[-20 - j, col] = value
-        rows[-20 - j, 28] = 0.0
+        rows[-20 - j, 34] = 0.0
     return rows
 
 

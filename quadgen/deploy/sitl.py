@@ -72,7 +72,8 @@ class SitlResult:
 
 def run_sitl(actor_arrays: Mapping[str, np.ndarray], params: Params | None = None, scenario: str | Any = "nominal",
              seed: int = 0, backend: str = "c", actor_enabled: bool = True,
-             trajectory: str | Any = "paper", autopilot: HostAutopilot | None = None) -> SitlResult:
+             trajectory: str | Any = "paper", autopilot: HostAutopilot | None = None,
+             feedforward: bool = False) -> SitlResult:
     """Fly one episode with the compiled autopilot in the loop (see the module docstring)."""
     from quadgen.sim.backend import load_backend
     from quadgen.sim.scenarios import DisturbanceProcess, get_scenario
@@ -91,7 +92,7 @@ def run_sitl(actor_arrays: Mapping[str, np.ndarray], params: Params | None = Non
                          f"{params.steps_per_agent}")
     n_agent = int(round(traj.duration / params.agent.period_s))
     n_ctrl = n_agent * k_agent
-    ref_table = np.ascontiguousarray(traj.reference(np.arange(n_ctrl + 1) * dt), dtype=float)
+    ref_table = np.ascontiguousarray(traj.reference_table(np.arange(n_ctrl + 1) * dt, feedforward), dtype=float)
 
     # Initial condition as BatchedFlight.reset: at rest on the ground below the start point.
     x = np.zeros(layout.N_STATE)

@@ -32,6 +32,9 @@ class Consts:
     dt: Any
     tilt_max: Any
     quadratic_pwm: Any
+    vel_max_xy: Any
+    vel_max_up: Any
+    vel_max_down: Any
 
     def __init__(self, vector: Any) -> None:
         if isinstance(vector, np.ndarray):

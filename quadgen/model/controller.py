@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import casadi as ca
 
-from quadgen.model import dynamics
+from quadgen.model import dynamics, envelope, layout
 from quadgen.model.constants import Consts
 from quadgen.model.kinematics import (
     euler_rate_matrix,
@@ -31,29 +31,84 @@ def filtered_derivative(u: ca.SX, z_prev: ca.SX, c: Consts) -> tuple[ca.SX, ca.S
     return c.N * (u - z), z
 
 
-def outer_loop(x: ca.SX, ref: ca.SX, gains: ca.SX, zf: ca.SX, c: Consts) -> dict[str, ca.SX]:
-    """Eqs (9)-(11): altitude law -> tau_T, T; x-y laws -> (phi_r, theta_r) = F_B*^-1 V_xy."""
-    kp1z, kp2z, kp1xy, kp2xy, kdxy = gains[0], gains[1], gains[2], gains[3], gains[4]
+def _valid(v: ca.SX, bound: float) -> ca.SX:
+    """1 where v is finite and |v| <= bound (model/envelope.py), else 0 (NaN fails every comparison)."""
+    return ca.fabs(v) <= bound
+
+
+def _pick(ok: ca.SX, value: ca.SX, fallback: ca.SX | float) -> ca.SX:
+    """value where ok, else fallback.  Every printer evaluates if_else as a select, so a NaN in the
+    branch not taken never leaks (tests/test_codegen_equivalence.py feeds NaN)."""
+    return ca.if_else(ok, value, fallback)
+
+
+def _velocity_setpoints(x: ca.SX, ref: ca.SX, gains: ca.SX, c: Consts, x_ok: list[ca.SX]) -> dict[str, ca.SX]:
+    """Velocity setpoints of the three position axes: k_P1 (p_r - p) + v_ff (eqs 9, 11 with PX4's
+    feed-forward), each term dropped where its reference is NaN, limited to the configured speeds
+    (xy by its norm, z to [-vel_max_up, vel_max_down] in NED).  ``ctrl[i]`` is 1 where axis i has a
+    velocity loop at all (its position or its velocity reference given, and the velocity measured)."""
+    kp1 = [gains[2], gains[2], gains[0]]
+    vsp, ctrl = [], []
+    for i in range(3):
+        pos_ok = ca.logic_and(_valid(ref[i], envelope.REF_BOUND[i]), x_ok[i])
+        vff_ok = _valid(ref[4 + i], envelope.REF_BOUND[4 + i])
+        vel_ok = x_ok[3 + i]
+        p_term = _pick(pos_ok, kp1[i] * (ref[i] - x[i]), 0.0)
+        vsp.append(p_term + _pick(vff_ok, ref[4 + i], 0.0))
+        ctrl.append(ca.logic_and(vel_ok, ca.logic_or(pos_ok, vff_ok)))
+    vsp = [ca.if_else(ctrl[i], vsp[i], 0.0) for i in range(3)]
+    norm_xy = ca.sqrt(vsp[0] ** 2 + vsp[1] ** 2 + 1e-12)
+    scale_xy = ca.fmin(1.0, c.vel_max_xy / norm_xy)
+    vz = ca.fmin(ca.fmax(vsp[2], -c.vel_max_up), c.vel_max_down)
+    return {"vsp": [scale_xy * vsp[0], scale_xy * vsp[1], vz], "ctrl": ctrl}
+
+
+def outer_loop(x: ca.SX, ref: ca.SX, gains: ca.SX, zf: ca.SX, c: Consts,
+               x_ok: list[ca.SX] | None = None) -> dict[str, ca.SX]:
+    """Eqs (9)-(11): altitude law -> tau_T, T; x-y laws -> (phi_r, theta_r) = F_B*^-1 V_xy.
+
+    With PX4's reference semantics (layout.REF): the velocity error is e_d = v_sp - v with the limited
+    setpoint of :func:`_velocity_setpoints`, and the acceleration feed-forward adds to V.  With the
+    paper's reference (feed-forward zero, every element given) this is eqs (9)-(11) as printed.
+    An axis without a velocity loop contributes only its acceleration feed-forward (0 if NaN).
+    ``x_ok``: validity of the six position and velocity measurements (default: from x itself)."""
+    kp2z, kp1xy, kp2xy, kdxy = gains[1], gains[2], gains[3], gains[4]
     pos, vel, phi, theta, psi = x[0:3], x[3:6], x[6], x[7], x[8]
-    e_xd = kp1xy * (ref[0] - pos[0]) - vel[0]
-    e_yd = kp1xy * (ref[1] - pos[1]) - vel[1]
-    e_zd = kp1z * (ref[2] - pos[2]) - vel[2]
-    d_x, zx = filtered_derivative(-kp1xy * pos[0] - vel[0], zf[0], c)
-    d_y, zy = filtered_derivative(-kp1xy * pos[1] - vel[1], zf[1], c)
-    v_x = kp2xy * e_xd + kdxy * d_x
-    v_y = kp2xy * e_yd + kdxy * d_y
-    v_z = kp2z * e_zd
-    tilt = ca.fmax(ca.cos(phi) * ca.cos(theta), TILT_COS_MIN)
+    if x_ok is None:
+        x_ok = [_valid(x[i], envelope.STATE_BOUND[i]) for i in range(6)]
+    sp = _velocity_setpoints(x, ref, gains, c, x_ok)
+    vsp, ctrl = sp["vsp"], sp["ctrl"]
+    e_xd = ca.if_else(ctrl[0], vsp[0] - vel[0], 0.0)
+    e_yd = ca.if_else(ctrl[1], vsp[1] - vel[1], 0.0)
+    e_zd = ca.if_else(ctrl[2], vsp[2] - vel[2], 0.0)
+    acc_ff = [_pick(_valid(ref[7 + i], envelope.REF_BOUND[7 + i]), ref[7 + i], 0.0) for i in range(3)]
+    # Filtered derivative of the measured part of the rate error (setpoint weight 0); it holds its
+    # state (D = 0) on an axis without a velocity loop, and drops the position part without a position.
+    d_out, z_out = [], []
+    for i in range(2):
+        u = _pick(x_ok[i], -kp1xy * pos[i], 0.0) - vel[i]
+        d_i, z_i = filtered_derivative(ca.if_else(ctrl[i], u, zf[i]), zf[i], c)
+        d_out.append(ca.if_else(ctrl[i], d_i, 0.0))
+        z_out.append(ca.if_else(ctrl[i], z_i, zf[i]))
+    v_x = kp2xy * e_xd + kdxy * d_out[0] + acc_ff[0]
+    v_y = kp2xy * e_yd + kdxy * d_out[1] + acc_ff[1]
+    v_z = kp2z * e_zd + acc_ff[2]
+    tilt_raw = ca.cos(phi) * ca.cos(theta)
+    tilt = ca.fmax(tilt_raw, TILT_COS_MIN)
     tau_t = 1 - c.m / (4 * c.Tmax * tilt) * (-c.g + v_z)          # eq (9)
-    total = 4 * c.Tmax * (tau_t - 1)                                # eq (6)
+    # Beyond the tilt envelope (more than about 84 degrees, or upside down) thrust would push the
+    # vehicle towards the ground: the collective is cut and the mixer keeps only what the attitude
+    # torques need, so the vehicle rights itself first (docs/controller.md, "Inverted attitude").
+    total = ca.if_else(tilt_raw >= TILT_COS_MIN, 4 * c.Tmax * (tau_t - 1), 0.0)   # eq (6)
     # F_B* of eq (10) with T bounded away from zero (a free-fall command keeps a finite reference).
-    t_pos = ca.fmin(ca.fmax(total, 0.05 * c.m * c.g), 4 * c.Tmax)
+    t_pos = ca.fmin(ca.fmax(4 * c.Tmax * (tau_t - 1), 0.05 * c.m * c.g), 4 * c.Tmax)
     s, co = ca.sin(psi), ca.cos(psi)
     phi_r = -(c.m / t_pos) * (s * v_x - co * v_y)
     theta_r = -(c.m / t_pos) * (co * v_x + s * v_y)
     phi_r = ca.fmin(ca.fmax(phi_r, -c.tilt_max), c.tilt_max)
     theta_r = ca.fmin(ca.fmax(theta_r, -c.tilt_max), c.tilt_max)
-    return {"tau_T": tau_t, "T_total": total, "phi_r": phi_r, "theta_r": theta_r, "zf": ca.vertcat(zx, zy)}
+    return {"tau_T": tau_t, "T_total": total, "phi_r": phi_r, "theta_r": theta_r,
+            "zf": ca.vertcat(z_out[0], z_out[1])}
 
 
 def inner_loop(eta: ca.SX, eta_dot: ca.SX, eta_r: ca.SX, gains: ca.SX, zf: ca.SX, c: Consts) -> dict[str, ca.SX]:
@@ -106,12 +161,14 @@ def feedback_linearization_el(eta: ca.SX, eta_dot: ca.SX, v: ca.SX, c: Consts) -
     return ca.solve(w.T, ca.mtimes(jmat, v) + ca.mtimes(cmat, eta_dot))
 
 
-def _sanitize(values: ca.SX, fallback: ca.SX) -> tuple[ca.SX, ca.SX]:
-    """Replace each non-finite element by its fallback; second output 1 where any was replaced."""
+def _sanitize(values: ca.SX, fallback: ca.SX, bounds: tuple[float, ...] | float) -> tuple[ca.SX, ca.SX]:
+    """Replace each invalid element (non-finite or beyond its bound) by its fallback; second output 1
+    where any was replaced."""
     out, flag = [], ca.SX(0)
     for i, vi in enumerate(ca.vertsplit(values)):
-        ok = dynamics.is_finite(vi)
-        out.append(ca.if_else(ok, vi, fallback[i]))
+        bound = bounds[i] if isinstance(bounds, tuple) else bounds
+        ok = _valid(vi, bound)
+        out.append(_pick(ok, vi, fallback[i]))
         flag = ca.fmax(flag, 1 - ok)
     return ca.vertcat(*out), flag
 
@@ -119,22 +176,28 @@ def _sanitize(values: ca.SX, fallback: ca.SX) -> tuple[ca.SX, ca.SX]:
 def controller_step(ctrl: ca.SX, x_meas: ca.SX, ref: ca.SX, gains: ca.SX, c: Consts) -> dict[str, ca.SX]:
     """One discrete controller step: outer loop, inner loop, feedback linearisation, mixer, PWM.
 
-    Non-finite measurements never reach the motors: each measured value that is not finite is
-    replaced by 0 and flagged; motor thrusts are saturated to [0, Tmax] (non-finite -> 0)."""
-    x_safe, bad_x = _sanitize(x_meas, ca.DM.zeros(12))
-    # A non-finite reference holds the measured position / yaw; a non-finite filter state restarts.
-    ref_safe, bad_ref = _sanitize(ref, ca.vertcat(x_safe[0:3], x_safe[8]))
-    ctrl, bad_ctrl = _sanitize(ctrl, ca.DM.zeros(4))
-    bad_input = ca.fmax(bad_x, ca.fmax(bad_ref, bad_ctrl))
-    ref = ref_safe
+    Input validity is one rule (model/envelope.py): a measurement that is not finite or beyond its
+    bound is replaced by 0 and flagged ``bad_input``; its axis drops the loops that need it (a
+    position, a velocity).  A NaN reference element means "not controlled" (layout.REF); a finite
+    reference beyond its bound counts as NaN and is flagged.  The yaw reference falls back to the
+    measured yaw (no yaw error).  The mixer desaturates with attitude priority
+    (:func:`dynamics.desaturate`): motor thrusts are always finite and within [0, Tmax]."""
+    x_ok = [_valid(v, envelope.STATE_BOUND[i]) for i, v in enumerate(ca.vertsplit(x_meas))]
+    x_safe, bad_x = _sanitize(x_meas, ca.DM.zeros(layout.N_STATE), envelope.STATE_BOUND)
+    ref_elems = ca.vertsplit(ref)
+    ref_bad = ca.SX(0)
+    for i, r in enumerate(ref_elems):
+        ref_bad = ca.fmax(ref_bad, ca.fabs(r) > envelope.REF_BOUND[i])  # NaN compares false: not bad
+    ctrl, bad_ctrl = _sanitize(ctrl, ca.DM.zeros(layout.N_CTRL), envelope.CTRL_BOUND)
+    bad_input = ca.fmax(bad_x, ca.fmax(ref_bad, bad_ctrl))
     eta, omega = x_safe[6:9], x_safe[9:12]
     eta_dot = ca.mtimes(euler_rate_matrix_inv_guarded(eta), omega)
-    outer = outer_loop(x_safe, ref, gains, ctrl[0:2], c)
-    eta_r = ca.vertcat(outer["phi_r"], outer["theta_r"], ref[3])
+    outer = outer_loop(x_safe, ref, gains, ctrl[0:2], c, x_ok=x_ok[0:6])
+    psi_r = _pick(_valid(ref[3], envelope.REF_BOUND[3]), ref[3], x_safe[8])
+    eta_r = ca.vertcat(outer["phi_r"], outer["theta_r"], psi_r)
     inner = inner_loop(eta, eta_dot, eta_r, gains, ctrl[2:4], c)
     moments = feedback_linearization(eta, eta_dot, omega, inner["v"], c)
-    raw = dynamics.motor_thrusts(outer["T_total"], moments, c)
-    thrusts, saturated = dynamics.saturate_thrusts(raw, c)
+    thrusts, saturated = dynamics.desaturate(outer["T_total"], moments, c)
     aux = ca.vertcat(
         dynamics.virtual_inputs(outer["T_total"], moments, c),
         outer["phi_r"], outer["theta_r"], inner["e_eta"], inner["v"],

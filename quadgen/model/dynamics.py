@@ -56,6 +56,54 @@ def is_finite(v: ca.SX) -> ca.SX:
     return ca.fabs(v) < FINITE_BOUND
 
 
+def _spread(values: list[ca.SX]) -> tuple[ca.SX, ca.SX]:
+    """(min, max) of a list of scalars."""
+    lo, hi = values[0], values[0]
+    for v in values[1:]:
+        lo, hi = ca.fmin(lo, v), ca.fmax(hi, v)
+    return lo, hi
+
+
+def desaturate(total: ca.SX, moments: ca.SX, c: Consts) -> tuple[ca.SX, ca.SX]:
+    """Motor thrusts for [T, M_B] inside [0, Tmax] with attitude priority (docs/controller.md, "Mixer").
+
+    The inverse of eq (5) splits each motor's thrust into a collective share T/4, a roll/pitch
+    differential d_rp,i and a yaw differential d_y,i.  When that is not realisable:
+
+    1. roll and pitch come first: if the spread max d_rp - min d_rp exceeds Tmax, the roll/pitch
+       torque is scaled down to fit;
+    2. the yaw torque is scaled by the largest s in [0, 1] with spread(d_rp + s d_y) <= Tmax (with
+       the scaled roll/pitch: yaw only where it fits, continuously in the command);
+    3. the collective is shifted into [-min d, Tmax - max d] (thrust gives way to attitude).
+
+    Where the command is realisable nothing changes, so eq (5) holds exactly.  Returns the thrusts
+    and 1.0 where any of the three steps changed the command.  A non-finite thrust or torque gives
+    motors off (0) for that motor, as before."""
+    arm = SQRT2_2 * c.l
+    mp, mq, mr = moments[0] / (4 * arm), moments[1] / (4 * arm), moments[2] / (4 * c.cD_cL)
+    d_rp = [-mp + mq, mp - mq, mp + mq, -mp - mq]
+    d_y = [mr, mr, -mr, -mr]
+    lo_rp, hi_rp = _spread(d_rp)
+    spread_rp = hi_rp - lo_rp
+    rp_scale = ca.if_else(spread_rp > c.Tmax, c.Tmax / ca.fmax(spread_rp, 1e-12), 1.0)
+    d_rp = [rp_scale * v for v in d_rp]
+    # Largest yaw share: every pair (i, j) with d_y,i > d_y,j bounds s by (Tmax - (a_i - a_j)) / (b_i - b_j).
+    yaw_scale = ca.SX(1.0)
+    for i in range(4):
+        for j in range(4):
+            db = d_y[i] - d_y[j]
+            bound = (c.Tmax - (d_rp[i] - d_rp[j])) / ca.fmax(db, 1e-12)
+            yaw_scale = ca.if_else(db > 1e-12, ca.fmin(yaw_scale, bound), yaw_scale)
+    yaw_scale = ca.fmax(yaw_scale, 0.0)
+    diff = [a + yaw_scale * b for a, b in zip(d_rp, d_y, strict=True)]
+    lo, hi = _spread(diff)
+    share = total / 4
+    collective = ca.fmin(ca.fmax(share, -lo), c.Tmax - hi)
+    changed = ca.logic_or(ca.logic_or(rp_scale != 1.0, yaw_scale != 1.0), collective != share)
+    thrusts, clipped = saturate_thrusts(ca.vertcat(*[collective + v for v in diff]), c)
+    return thrusts, ca.fmax(ca.if_else(changed, 1.0, 0.0), clipped)
+
+
 def saturate_thrusts(thrusts: ca.SX, c: Consts) -> tuple[ca.SX, ca.SX]:
     """Clip each motor thrust to [0, Tmax]; returns (clipped, 1.0 where any was clipped).
 

@@ -7,7 +7,9 @@ simulator, the RL environment and the PX4 glue all index through these names.
 
 from __future__ import annotations
 
-from typing import Final
+from typing import Any, Final
+
+import numpy as np
 
 #: Plant state x (SPEC section 1): NED position, NED velocity, ZYX Euler angles, FRD body rates.
 STATE: Final[tuple[str, ...]] = (
@@ -16,8 +18,16 @@ STATE: Final[tuple[str, ...]] = (
 #: Controller state: backward-Euler filter states of the four filtered derivatives (eq 11, eq 13):
 #: the outer loop's x and y rate errors and the inner loop's roll and pitch Euler-rate errors.
 CTRL_STATE: Final[tuple[str, ...]] = ("zf_x", "zf_y", "zf_phi", "zf_theta")
-#: Reference: position (NED) and yaw.
-REF: Final[tuple[str, ...]] = ("x_r", "y_r", "z_r", "psi_r")
+#: Reference (PX4 trajectory_setpoint semantics, docs/controller.md): position (NED), yaw, then the
+#: velocity and acceleration feed-forward (NED).  NaN means "not controlled": a NaN position drops
+#: that axis's position term, a NaN velocity its feed-forward (and, with the position also NaN, the
+#: velocity loop), a NaN acceleration its feed-forward, a NaN yaw holds the measured heading.  The
+#: paper's task (eqs 9-11) has no feed-forward: it flies with velocity and acceleration zero.
+REF: Final[tuple[str, ...]] = (
+    "x_r", "y_r", "z_r", "psi_r", "vx_r", "vy_r", "vz_r", "ax_r", "ay_r", "az_r",
+)
+#: The paper's reference: position and yaw (the first four entries of REF).
+N_REF_POSE: Final[int] = 4
 #: Full gain vector (table 4).  The last five entries of the inner loop are the tuned ones.
 GAINS: Final[tuple[str, ...]] = (
     "kP1_z", "kP2_z", "kP1_xy", "kP2_xy", "kD_xy",
@@ -35,6 +45,7 @@ DIST: Final[tuple[str, ...]] = (
 #: Model constants P (vehicle and controller), the trailing input of every parametric function.
 PARAMS: Final[tuple[str, ...]] = (
     "m", "l", "Ixx", "Iyy", "Izz", "Tmax", "cD_cL", "b", "g", "N", "dt", "tilt_max", "quadratic_pwm",
+    "vel_max_xy", "vel_max_up", "vel_max_down",
 )
 #: Auxiliary controller outputs.
 AUX: Final[tuple[str, ...]] = (
@@ -44,9 +55,12 @@ AUX: Final[tuple[str, ...]] = (
     "v_phi", "v_theta", "v_psi",                  # inner-loop virtual control, eq (13)
     "T_total", "M_p", "M_q", "M_r",               # commanded thrust and body torques (before saturation)
     "pwm1", "pwm2", "pwm3", "pwm4",               # PWM in microseconds of the saturated motor thrusts
-    "saturated",                                  # 1.0 where any motor thrust was clipped to [0, Tmax]
+    "saturated",                                  # 1.0 where the mixer had to desaturate (collective
+                                                  # shifted or torques reduced to fit [0, Tmax])
     "bad_input",                                  # 1.0 where a measurement, reference or filter state was
-                                                  # not finite and was replaced (see controller_step)
+                                                  # not finite or outside the envelope (model/envelope.py)
+                                                  # and was replaced (see controller_step); a NaN
+                                                  # reference element is "not controlled", not bad
 )
 
 N_STATE: Final[int] = len(STATE)
@@ -67,3 +81,15 @@ def idx(names: tuple[str, ...], name: str) -> int:
         return names.index(name)
     except ValueError:
         raise KeyError(f"{name!r} is not one of {', '.join(names)}") from None
+
+
+def full_reference(ref: Any) -> np.ndarray:
+    """A reference in the full layout REF from the paper's pose [x_r, y_r, z_r, psi_r] (..., 4):
+    velocity and acceleration feed-forward zero.  A full (..., N_REF) reference passes unchanged."""
+    arr = np.asarray(ref, dtype=float)
+    if arr.shape[-1] == N_REF:
+        return arr
+    if arr.shape[-1] != N_REF_POSE:
+        raise ValueError(f"a reference has {N_REF_POSE} (pose) or {N_REF} elements, got shape {arr.shape}")
+    pad = [(0, 0)] * (arr.ndim - 1) + [(0, N_REF - N_REF_POSE)]
+    return np.pad(arr, pad)

@@ -91,6 +91,9 @@ class Controller:
     rate_hz: float
     derivative_filter_N: float
     tilt_max_deg: float
+    vel_max_xy_mps: float
+    vel_max_up_mps: float
+    vel_max_down_mps: float
 
     @property
     def dt(self) -> float:
@@ -160,6 +163,7 @@ class Params:
             "m": v.m, "l": v.l, "Ixx": v.Ixx, "Iyy": v.Iyy, "Izz": v.Izz, "Tmax": v.Tmax,
             "cD_cL": v.cD_cL, "b": v.b, "g": v.g, "N": c.derivative_filter_N, "dt": c.dt,
             "tilt_max": math.radians(c.tilt_max_deg), "quadratic_pwm": float(v.quadratic_pwm),
+            "vel_max_xy": c.vel_max_xy_mps, "vel_max_up": c.vel_max_up_mps, "vel_max_down": c.vel_max_down_mps,
         }
         return np.array([values[n] for n in layout.PARAMS], dtype=float)
 
@@ -247,6 +251,8 @@ def _validate(p: Params) -> None:
     _positive("controller.derivative_filter_N", c.derivative_filter_N)
     if not 0.0 < c.tilt_max_deg < 90.0:
         raise ParamsError(f"'controller.tilt_max_deg' must be in (0, 90), got {c.tilt_max_deg!r}")
+    for n in ("vel_max_xy_mps", "vel_max_up_mps", "vel_max_down_mps"):
+        _positive(f"controller.{n}", getattr(c, n))
     a = p.agent
     _positive("agent.period_s", a.period_s)
     if not 0.0 <= a.gain_law_a < 1.0:

@@ -31,7 +31,7 @@ def hover_trim(model: dict[str, ca.Function], params: Params, altitude: float = 
     """Hover at ``altitude``: the controller's own command at zero error (checked to be an equilibrium)."""
     x = np.zeros(layout.N_STATE)
     x[2] = -altitude
-    ref = [0.0, 0.0, -altitude, 0.0]
+    ref = layout.full_reference([0.0, 0.0, -altitude, 0.0])
     _, thrusts, aux = model["controller_step"](np.zeros(layout.N_CTRL), x, ref, params.gains.to_vector())
     thrusts = np.array(thrusts).ravel()
     xdot = np.array(model["plant_rhs"](x, thrusts, np.zeros(layout.N_DIST))).ravel()
@@ -44,7 +44,7 @@ def hover_trim(model: dict[str, ca.Function], params: Params, altitude: float = 
 def closed_loop_jacobian(model: dict[str, ca.Function], params: Params, trim: HoverTrim, gains=None) -> np.ndarray:
     """Jacobian of one discrete closed-loop step w.r.t. (x, ctrl_state) at the trim (motor lag off)."""
     x, ctrl = ca.SX.sym("x", layout.N_STATE), ca.SX.sym("c", layout.N_CTRL)
-    ref = ca.DM([trim.x[0], trim.x[1], trim.x[2], trim.x[8]])
+    ref = ca.DM(layout.full_reference([trim.x[0], trim.x[1], trim.x[2], trim.x[8]]))
     g = params.gains.to_vector() if gains is None else gains
     out = model["closed_loop_step"](x, ca.DM(trim.thrusts), ctrl, ref, g, ca.DM.zeros(layout.N_DIST),
                                     ca.DM.zeros(layout.N_STATE), 1.0)

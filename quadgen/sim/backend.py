@@ -34,6 +34,7 @@ import numpy as np
 
 from quadgen.codegen import cbuild
 from quadgen.codegen.paths import generated_dir
+from quadgen.model import layout
 from quadgen.model.params import Params, load_params
 
 BACKENDS: tuple[str, ...] = ("c", "numpy", "casadi")
@@ -54,6 +55,8 @@ Signature = tuple[tuple[tuple[str, int], ...], tuple[tuple[str, int], ...]]
 
 def _batch(a: Any, k: int, n: int | None, fn: str, name: str) -> np.ndarray:
     arr = np.asarray(a, dtype=_F64)
+    if name == "ref" and arr.ndim == 2 and arr.shape[1] == layout.N_REF_POSE:
+        arr = layout.full_reference(arr)  # the paper's pose reference: feed-forward zero
     if arr.ndim == 1 and k == 1:
         arr = arr.reshape(-1, 1)
     if arr.ndim != 2 or arr.shape[1] != k or (n is not None and arr.shape[0] != n):

@@ -53,8 +53,9 @@ def step_reward(kind: str, err_norm: np.ndarray, backend: Any,
 
 
 def make_flight(params: Params | None, scenario: str | Any, trajectory: str | Any, num_envs: int,
-                backend: str | Any) -> BatchedFlight:
-    """A BatchedFlight from names (or ready objects) of scenario, trajectory and backend."""
+                backend: str | Any, feedforward: bool = False) -> BatchedFlight:
+    """A BatchedFlight from names (or ready objects) of scenario, trajectory and backend
+    (``feedforward``: fly the trajectory's velocity and acceleration too, as PX4 streams them)."""
     from quadgen.sim.backend import load_backend
     from quadgen.sim.scenarios import get_scenario
     from quadgen.sim.trajectories import get_trajectory
@@ -63,7 +64,7 @@ def make_flight(params: Params | None, scenario: str | Any, trajectory: str | An
     scen = get_scenario(scenario) if isinstance(scenario, str) else scenario
     traj = get_trajectory(trajectory, params.trajectory) if isinstance(trajectory, str) else trajectory
     be = load_backend(backend, params) if isinstance(backend, str) else backend
-    return BatchedFlight(params, traj, scen, num_envs, be)
+    return BatchedFlight(params, traj, scen, num_envs, be, feedforward=feedforward)
 
 
 class GainTuningVecEnv(VectorEnv):

@@ -33,7 +33,7 @@ class AgentStepResult:
     obs: np.ndarray        # S = [p, eta, e_p, e_eta] as the vehicle measures them (N, 12)
     err_norm: np.ndarray   # ||e_eta|| of the true attitude at the end of the step (N,)
     x: np.ndarray          # true plant state (N, 12)
-    ref: np.ndarray        # reference at the end of the step (N, 4)
+    ref: np.ndarray        # reference at the end of the step (N, layout.N_REF)
     saturated: np.ndarray  # fraction of controller steps with a motor at a limit (N,)
     thrust: np.ndarray     # last motor thrust command (N, 4)
 
@@ -41,7 +41,8 @@ class AgentStepResult:
 class BatchedFlight:
     """State of N vehicles along one episode; ``reset`` then ``agent_step`` until ``done``."""
 
-    def __init__(self, params: Params, trajectory, scenario, num_envs: int, backend) -> None:
+    def __init__(self, params: Params, trajectory, scenario, num_envs: int, backend,
+                 feedforward: bool = False) -> None:
         self.params = params
         self.trajectory = trajectory
         self.scenario = scenario
@@ -52,7 +53,9 @@ class BatchedFlight:
         self.episode_steps = int(round(trajectory.duration / params.agent.period_s))
         n_ctrl = self.episode_steps * self.k_per_agent
         t = np.arange(n_ctrl + 1) * self.dt
-        self.ref_table = np.ascontiguousarray(trajectory.reference(t), dtype=float)  # (n_ctrl + 1, 4)
+        # (n_ctrl + 1, N_REF): position and yaw, with velocity/acceleration feed-forward if asked.
+        self.feedforward = bool(feedforward)
+        self.ref_table = np.ascontiguousarray(trajectory.reference_table(t, self.feedforward), dtype=float)
         self.manual_gains = params.gains.to_vector()
         self.a = np.full((self.num_envs, 1), params.agent.gain_law_a)
         self.hover = params.vehicle.m * params.vehicle.g / 4

@@ -20,7 +20,7 @@ class FlightLog:
 
     t: np.ndarray          # (T+1,)
     x: np.ndarray          # (T+1, N, 12) true state
-    ref: np.ndarray        # (T+1, N, 4)
+    ref: np.ndarray        # (T+1, N, layout.N_REF)
     err_norm: np.ndarray   # (T+1, N) ||e_eta|| of the true attitude
     gains: np.ndarray      # (T, N, 5) tuned gains held over each agent step
     actions: np.ndarray    # (T, N, 5)

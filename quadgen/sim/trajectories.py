@@ -29,6 +29,7 @@ from typing import Any
 
 import numpy as np
 
+from quadgen.model import layout
 from quadgen.model.params import Trajectory as TrajectoryParams
 
 __all__ = [
@@ -93,6 +94,23 @@ class Trajectory(abc.ABC):
         n = int(round(self.duration / dt))
         t = np.arange(n + 1) * dt
         return t, self.reference(t)
+
+    def reference_table(self, t: np.ndarray, feedforward: bool = False) -> np.ndarray:
+        """The controller's full reference (layout.REF) at the evenly spaced times ``t``.
+
+        Without ``feedforward`` (the paper's eqs 9-11) velocity and acceleration are zero.  With it
+        they are the first and second time derivatives of the position reference, by central
+        differences on ``t`` (one-sided at the ends), so every trajectory (CSV included) gets them
+        the way a PX4 trajectory generator would send them (trajectory_setpoint)."""
+        t = _as_times(t)
+        pose = np.asarray(self.reference(t), dtype=float)
+        table = np.zeros((t.size, layout.N_REF))
+        table[:, : layout.N_REF_POSE] = pose
+        if feedforward and t.size >= 3:
+            vel = np.gradient(pose[:, 0:3], t, axis=0)
+            table[:, 4:7] = vel
+            table[:, 7:10] = np.gradient(vel, t, axis=0)
+        return table
 
 
 # --------------------------------------------------------------------------------------------------

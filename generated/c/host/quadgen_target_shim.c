@@ -18,10 +18,10 @@ void quadgen_target_gains_from_action_batch(int qg_n, const double *manual, cons
 void quadgen_target_controller_step_batch(int qg_n, const double *params, const double *gains, const double *meas, const double *ref, const double *state, const int *qg_stride,
                                           double *state_next, double *T, double *aux, uint32_t *status)
 {
-    const size_t s0 = (size_t)(qg_stride ? qg_stride[0] : 13);
+    const size_t s0 = (size_t)(qg_stride ? qg_stride[0] : 16);
     const size_t s1 = (size_t)(qg_stride ? qg_stride[1] : 10);
     const size_t s2 = (size_t)(qg_stride ? qg_stride[2] : 12);
-    const size_t s3 = (size_t)(qg_stride ? qg_stride[3] : 4);
+    const size_t s3 = (size_t)(qg_stride ? qg_stride[3] : 10);
     const size_t s4 = (size_t)(qg_stride ? qg_stride[4] : 4);
     int i;
     for (i = 0; i < qg_n; ++i) {
@@ -51,6 +51,9 @@ void quadgen_target_controller_step_batch(int qg_n, const double *params, const 
         params_f.dt = (float)params_i[10];
         params_f.tilt_max = (float)params_i[11];
         params_f.quadratic_pwm = (float)params_i[12];
+        params_f.vel_max_xy = (float)params_i[13];
+        params_f.vel_max_up = (float)params_i[14];
+        params_f.vel_max_down = (float)params_i[15];
         gains_f.kP1_z = (float)gains_i[0];
         gains_f.kP2_z = (float)gains_i[1];
         gains_f.kP1_xy = (float)gains_i[2];
@@ -77,6 +80,12 @@ void quadgen_target_controller_step_batch(int qg_n, const double *params, const 
         ref_f.y_r = (float)ref_i[1];
         ref_f.z_r = (float)ref_i[2];
         ref_f.psi_r = (float)ref_i[3];
+        ref_f.vx_r = (float)ref_i[4];
+        ref_f.vy_r = (float)ref_i[5];
+        ref_f.vz_r = (float)ref_i[6];
+        ref_f.ax_r = (float)ref_i[7];
+        ref_f.ay_r = (float)ref_i[8];
+        ref_f.az_r = (float)ref_i[9];
         state_f.zf_x = (float)state_i[0];
         state_f.zf_y = (float)state_i[1];
         state_f.zf_phi = (float)state_i[2];

@@ -43,7 +43,5 @@ px4_add_module(
 		${QUADGEN_C_SOURCES}
 	MODULE_CONFIG
 		module.yaml
-	DEPENDS
-		px4_work_queue
 	EXTERNAL
 	)

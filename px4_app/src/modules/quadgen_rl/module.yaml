@@ -119,3 +119,16 @@ parameters:
           long: If disabled, the five tuned gains stay at their manual values (n = 0) and the status reports it.
         type: boolean
         default: 1
+      QG_SP_TIMEOUT:
+        description:
+          short: Setpoint timeout
+          long: In a mode with position control, a trajectory_setpoint older than this is not flown; quadgen
+            holds the position and heading where the timeout began and reports it (a backstop behind the
+            commander's own failsafes, e.g. COM_OF_LOSS_T for Offboard).
+        type: float
+        default: 1.0
+        min: 0.1
+        max: 10.0
+        unit: s
+        decimal: 1
+        increment: 0.1
