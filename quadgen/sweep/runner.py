@@ -58,6 +58,24 @@ def _clock(seconds: float) -> str:
     return f"{s // 3600:d}:{s // 60 % 60:02d}:{s % 60:02d}"
 
 
+class _DropTrialFailures(logging.Filter):
+    """Tune logs a failed trial's traceback; the sweep records and prints it as one line instead."""
+
+    def filter(self, record: logging.LogRecord) -> bool:
+        return not str(record.msg).startswith("Trial task failed")
+
+
+def _quiet_tune() -> None:
+    # Tune looks for its own per-trial result files (off: the records are ours) and warns when they are
+    # missing; it lists the trials that did not complete and, on Ctrl-C, points to Tuner.restore, where
+    # the summary and `quadgen sweep --resume` say it.
+    for name in ("ray.tune.analysis.experiment_analysis", "ray.tune.tune"):
+        logging.getLogger(name).setLevel(logging.CRITICAL)
+    controller = logging.getLogger("ray.tune.execution.tune_controller")
+    if not any(isinstance(f, _DropTrialFailures) for f in controller.filters):
+        controller.addFilter(_DropTrialFailures())
+
+
 def cluster_address(address: str | None) -> str | None:
     """The cluster to connect to (``address``, else $RAY_ADDRESS), after checking that its port answers.
 
@@ -83,10 +101,7 @@ def _init_ray(address: str | None, local_cpus: int | None) -> tuple[bool, str]:
     os.environ.update({k: v for k, v in RAY_ENV.items() if k not in os.environ})
     import ray
 
-    # Tune looks for its own per-trial result files (off: the records are ours) and warns when they are
-    # missing; on Ctrl-C it points to Tuner.restore, where `quadgen sweep --resume` is the way back.
-    for name in ("ray.tune.analysis.experiment_analysis", "ray.tune.tune"):
-        logging.getLogger(name).setLevel(logging.ERROR)
+    _quiet_tune()
 
     target = cluster_address(address)
     if ray.is_initialized():
@@ -196,7 +211,8 @@ def _tune_error(trial) -> str:
         lines = [ln for ln in Path(path).read_text().splitlines() if ln.strip()] if path else []
     except OSError:
         lines = []
-    return lines[-1].strip() if lines else "the trial's Ray worker failed"
+    text = lines[-1].strip() if lines else "the trial's Ray worker failed"
+    return text.split(" Some common causes", 1)[0]  # Ray's advice on OOM and crashes follows
 
 
 def sweep_summary(plan: Plan, folder: SweepFolder, extra: dict[str, Any] | None = None) -> dict[str, Any]:
