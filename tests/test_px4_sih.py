@@ -230,7 +230,8 @@ def test_own_stock_flight_log(params) -> None:
                             "AUTO_LAND"]
     assert len(s["failsafes"]) == 1 and s["failsafes"][0]["cause"] == [run.EXPECTED_FAILSAFE_CAUSE]
     t_loss = rec["mission"]["phases"]["link_loss"]["t_loss"]
-    assert 0.5 < s["failsafes"][0]["t"] - t_loss < 2.0              # COM_OF_LOSS_T = 1 s
+    loss_t = float(log.params()["COM_OF_LOSS_T"])                   # PX4's Offboard timeout in this flight
+    assert loss_t <= s["failsafes"][0]["t"] - t_loss + 0.05 < loss_t + 0.5
     a, b = rec["full_rate_window"]                                   # kept unthinned by ulog_trim
     t = um.boot_s(log, log.times("actuator_motors"))
     t = t[(t >= a) & (t <= b)]

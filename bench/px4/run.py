@@ -24,6 +24,8 @@ from quadgen.model.params import Params
 _KEEP = re.compile(r"\[(commander|failsafe|navigator|quadgen_rl|land_detector|flight_mode_manager)\]"
                    r"|^(WARN|ERROR|PANIC)")
 _NOISE = ("IMU_GYRO_FFT_EN not found",)
+#: Parameters PX4 reads only at boot (set in the boot pass only).
+BOOT_ONLY = ("IMU_GYRO_RATEMAX", "IMU_INTEG_RATE", "SDLOG_PROFILE")
 #: The one failsafe the mission provokes.
 EXPECTED_FAILSAFE_CAUSE = "offboard_control_signal_lost"
 
@@ -41,6 +43,12 @@ class RunSpec:
     @property
     def name(self) -> str:
         return f"{self.gains}_lag{self.motor_lag_s * 1000:g}ms"
+
+
+def _unchanged(param_set_output: str) -> bool:
+    """True for ``param set`` output "curr: 1.0000 -> new: 1.0000" (nothing changed)."""
+    m = re.search(r"curr: (\S+) -> new: (\S+)", param_set_output)
+    return bool(m) and m.group(1) == m.group(2)
 
 
 def console_summary(text: str, limit: int = 80) -> list[str]:
@@ -75,6 +83,11 @@ def fly_run(spec: RunSpec, params: Params, window: OffboardWindow, cfg: MissionC
         t_boot = time.time()
         px4.start()
         px4.wait_boot()
+        # SITL's rcS sets some of them again at every boot (COM_OF_LOSS_T = 0.5 s x speed factor): set
+        # the run-time ones once more, and keep what changed.
+        again = px4.set_params({k: v for k, v in values.items() if k not in BOOT_ONLY})
+        rec["params_reset_by_rcS"] = [r["output"] for r in again if "->" in r["output"]
+                                      and not _unchanged(r["output"])]
         rec["startup"] = [px4.pxh(line) for line in spec.startup]
         mission = Mission(px4, window, cfg, say)
         mission_out = mission.fly()
