@@ -11,13 +11,20 @@ from quadgen.model.params import ParamsError
 
 
 def _selfcheck(argv: Sequence[str]) -> int:
-    parser = argparse.ArgumentParser(prog="quadgen selfcheck", description="Hover trim and attitude poles.")
-    parser.add_argument("--params", help="parameter TOML overriding the defaults")
+    parser = argparse.ArgumentParser(
+        prog="quadgen selfcheck",
+        description="Model self-check: the hover trim (motor thrusts, PWM) and the closed-loop attitude poles with "
+                    "the manual gains.")
+    parser.add_argument("--params", metavar="FILE", help="parameter TOML overriding the defaults")
     args = parser.parse_args(argv)
+    from quadgen.io.params_record import params_note
     from quadgen.model import build, load_params
     from quadgen.model.selfcheck import report
 
     params = load_params(args.params)
+    note = params_note(params)
+    if note:
+        print(note, file=sys.stderr)
     print(report(build(params), params))
     return 0
 
