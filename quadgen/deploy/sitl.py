@@ -162,6 +162,13 @@ def sitl_main(argv: Sequence[str] | None = None) -> int:
     who.add_argument("--random-actor", action="store_true",
                      help="a fixed-seed random actor instead of a checkpoint (for checking the loop)")
     who.add_argument("--manual", action="store_true", help="actor off: the manual gains (n = 0)")
+    p.add_argument("--trajectory", default="paper",
+                   help="built-in trajectory name or a CSV of t, x, y, z, yaw (default: paper)")
+    p.add_argument("--feedforward", action="store_true",
+                   help="fly the trajectory's velocity and acceleration as feed-forward too, as PX4 streams "
+                        "trajectory_setpoint (the paper's controller has none: off by default); "
+                        "numerical derivatives, so "
+                        "the trajectory should be smooth: a velocity jump is an acceleration spike")
     p.add_argument("--json", action="store_true", help="print the metrics as JSON")
     args = p.parse_args(list(sys.argv[1:] if argv is None else argv))
     try:
@@ -174,8 +181,11 @@ def sitl_main(argv: Sequence[str] | None = None) -> int:
         else:
             arrays, source = load_actor_arrays(args.checkpoint if args.checkpoint is not None
                                                else shipped_agent(args.scenario))
+        from quadgen.sim.user_inputs import flight_trajectory
+
+        trajectory = flight_trajectory(args.trajectory, params)
         result = run_sitl(arrays, params, scenario=args.scenario, seed=args.seed, backend=args.backend,
-                          actor_enabled=not args.manual)
+                          actor_enabled=not args.manual, trajectory=trajectory, feedforward=args.feedforward)
     except (ExportError, ParamsError, ValueError) as exc:
         print(f"quadgen sitl: error: {exc}", file=sys.stderr)
         return 2

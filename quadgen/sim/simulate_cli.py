@@ -93,6 +93,11 @@ def simulate_main(argv: Sequence[str]) -> int:
     parser.add_argument("--backend", default="c", choices=["c", "numpy", "casadi"],
                         help="simulator backend: c (generated C, default), numpy (generated Python) or casadi "
                              "(the symbolic model itself, slow)")
+    parser.add_argument("--feedforward", action="store_true",
+                        help="fly the trajectory's velocity and acceleration as feed-forward too, as PX4 streams "
+                             "trajectory_setpoint (the paper's controller has none: off by default); "
+                        "numerical derivatives, so "
+                        "the trajectory should be smooth: a velocity jump is an acceleration spike")
     parser.add_argument("--json", action="store_true",
                         help="print one JSON object (with a units map) instead of a table")
     args = parser.parse_args(argv)
@@ -109,7 +114,8 @@ def simulate_main(argv: Sequence[str]) -> int:
     if note:
         print(note, file=sys.stderr)
     ctrl = ControllerLog(load_backend(args.backend, params), params.controller.dt) if args.out is not None else None
-    flight = make_flight(params, scenario, trajectory, 1, ctrl if ctrl is not None else args.backend)
+    flight = make_flight(params, scenario, trajectory, 1, ctrl if ctrl is not None else args.backend,
+                         feedforward=args.feedforward)
     log = fly(flight, [args.seed], gains=gains)
     metrics = FlightMetrics.from_errors(log.agent_err[:, 0])
     paper = is_paper_task(args.scenario, args.trajectory, params) and str(args.gains) == "manual"
