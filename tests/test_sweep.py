@@ -290,3 +290,15 @@ def test_search_samples_configs_inside_the_space(tmp_path, local_ray):
     best = min(rows, key=lambda r: r["tuned_rmse"])
     assert summary["best"] == {"id": best["id"], "metric": "tuned_rmse", "value": best["tuned_rmse"],
                                "axes": best["axes"]}
+
+
+def test_trial_larger_than_the_machine_is_refused_before_anything_is_written(tmp_path, local_ray):
+    import ray
+
+    from quadgen.sweep.runner import run_sweep
+
+    cpus = ray.cluster_resources()["CPU"]
+    plan = expand(load_sweep(_write(tmp_path, f"[resources]\ncpus = {cpus + 1:g}\n" + TINY)))
+    with pytest.raises(SweepError, match=rf"asks for {cpus + 1:g} CPUs \(\[resources\]\) but .* has {cpus:g}"):
+        run_sweep(plan, tmp_path / "out")
+    assert not (tmp_path / "out").exists()

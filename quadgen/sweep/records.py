@@ -110,7 +110,12 @@ class SweepFolder:
         return out
 
     def prepare(self, plan_record: dict[str, Any], sweep_text: str, resume: bool) -> None:
-        """Check ``DIR`` against the plan and write it (SweepError before any work when they clash).
+        """:meth:`check` the plan against ``DIR``, then :meth:`write_plan`."""
+        self.check(plan_record, resume)
+        self.write_plan(plan_record, sweep_text)
+
+    def check(self, plan_record: dict[str, Any], resume: bool) -> None:
+        """SweepError when ``DIR`` and the plan clash (writes nothing).
 
         Without ``resume``, ``DIR`` must be new or empty. With it, ``DIR`` must hold a sweep whose
         trials that keep their id also keep their spec (new trials may be added, e.g. more seeds).
@@ -127,6 +132,10 @@ class SweepFolder:
             if not isinstance(old, dict):
                 raise SweepError(f"--resume: {self.root} holds no sweep ({PLAN} missing or unreadable)")
             _check_same(old, plan_record)
+
+    def write_plan(self, plan_record: dict[str, Any], sweep_text: str) -> None:
+        """Write ``DIR/sweep.json`` and ``DIR/sweep.toml`` (SweepError if the folder cannot be written)."""
+        plan_path = self.root / PLAN
         try:
             self.root.mkdir(parents=True, exist_ok=True)
             write_json_atomic(plan_path, plan_record)

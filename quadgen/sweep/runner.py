@@ -247,9 +247,9 @@ def run_sweep(plan: Plan, out: str | Path, address: str | None = None, resume: b
     SweepError before any trial starts when ``out`` clashes with the plan or Ray cannot be reached.
     """
     stream = stream or sys.stderr
-    cluster_address(address)  # before the folder is written: an unreachable cluster changes nothing
+    cluster_address(address)  # before Ray retries a dead address for minutes
     folder = SweepFolder(out)
-    folder.prepare(plan.record(), plan.spec.text, resume)
+    folder.check(plan.record(), resume)  # the folder is written once Ray has what the trials need
     t0 = time.perf_counter()
     spec = plan.spec
     res = spec.resources
@@ -266,14 +266,19 @@ def run_sweep(plan: Plan, out: str | Path, address: str | None = None, resume: b
     done_before = total - todo_count
     print(f"sweep {spec.name}: {total} trials ({done_before} finished earlier, {todo_count} to run) "
           f"into {folder.root}", file=stream, flush=True)
-    interrupted = False
     if todo_count:
         started, where = _init_ray(address, local_cpus)
         try:
             import ray
             from ray import tune
 
-            cpus = ray.cluster_resources().get("CPU", 0)
+            have = ray.cluster_resources()
+            cpus = have.get("CPU", 0)
+            for name, need in (("CPU", res.cpus), ("GPU", res.gpus)):
+                if need > have.get(name, 0):  # Tune would wait for them forever
+                    raise SweepError(f"a trial asks for {need:g} {name}s ([resources]) but {where} has "
+                                     f"{have.get(name, 0):g}")
+            folder.write_plan(plan.record(), plan.spec.text)
             print(f"on {where} ({cpus:g} CPUs); each trial {res.cpus:g} CPU" + (f", {res.gpus:g} GPU" if res.gpus
                   else "") + (f"; at most {concurrent} at once" if concurrent else ""), file=stream, flush=True)
             callback = _make_callback(folder, plan, total, stream, progress_every)
@@ -290,16 +295,16 @@ def run_sweep(plan: Plan, out: str | Path, address: str | None = None, resume: b
                                            trial_name_creator=_trial_name, trial_dirname_creator=_trial_name)
             run_cfg = tune.RunConfig(name="tune", storage_path=str(folder.root), verbose=0, callbacks=[callback],
                                      failure_config=tune.FailureConfig(max_failures=0))
-            try:
-                tune.Tuner(trainable, param_space=param_space, tune_config=tune_cfg, run_config=run_cfg).fit()
-            except KeyboardInterrupt:
-                interrupted = True
+            # Ctrl-C: Tune stops the running trials and returns; they have no record and run on --resume
+            tune.Tuner(trainable, param_space=param_space, tune_config=tune_cfg, run_config=run_cfg).fit()
         finally:
             if started:
                 import ray
 
                 ray.shutdown()
-    summary = sweep_summary(plan, folder, {"wall_s": time.perf_counter() - t0, "interrupted": interrupted})
+    else:
+        folder.write_plan(plan.record(), plan.spec.text)
+    summary = sweep_summary(plan, folder, {"wall_s": time.perf_counter() - t0})
     write_summary(folder, summary)
     print(format_table(summary))
     print(f"\nsummary: {folder.root / 'summary.json'}, {folder.root / 'summary.csv'}", file=stream, flush=True)
