@@ -26,7 +26,7 @@ KEYS = ("worst_spectral_radius", "min_damping", "min_gain_margin_db", "min_phase
 
 @pytest.fixture(scope="module")
 def coarse(params):
-    return certify(params, grid=3)
+    return certify(params, grid=3, lmi=False)
 
 
 def test_certificate_keys_and_values(coarse):
@@ -36,7 +36,7 @@ def test_certificate_keys_and_values(coarse):
             assert isinstance(c[k], float), (name, k)
         for k in ("worst_spectral_radius_at", "min_damping_at", "min_gain_margin_at", "min_phase_margin_at"):
             assert len(c[k]["action"]) == layout.N_TUNED and set(c[k]["gains"]) == set(layout.TUNED_GAINS)
-        assert c["stable"] and c["verdict"].startswith("STABLE")
+        assert c["stable"] and c["verdict"].startswith("SAMPLED CHECK STABLE")
         assert 0.99 < c["worst_spectral_radius"] < 1.0
         assert 0.0 < c["min_damping"] < 1.0
         assert c["min_gain_margin_db"] > 0 and c["min_phase_margin_deg"] > 0
@@ -90,7 +90,7 @@ def test_bisection_brackets_the_largest_safe_a(params, coarse):
 def test_instability_is_reported_plainly(params):
     c = certify_point(params, "hover", grid=2, a=0.9)
     assert c["stable"] is False
-    assert c["verdict"].startswith("UNSTABLE") and c["unstable_points"] > 0
+    assert c["verdict"].startswith("SAMPLED CHECK UNSTABLE") and c["unstable_points"] > 0
     assert c["worst_spectral_radius"] >= 1.0
     assert c["unstable_examples"]
     assert c["max_safe_a"] < 0.9                          # the search went down from 0.9
@@ -107,7 +107,7 @@ def test_certify_bad_inputs(params):
 
 
 def test_certify_cli_json(capsys):
-    assert certify_main(["--grid", "2", "--json"]) == 0
+    assert certify_main(["--grid", "2", "--json", "--no-lmi"]) == 0
     cert = json.loads(capsys.readouterr().out)
     assert set(cert) == set(TRIM_NAMES)
     for c in cert.values():
@@ -116,9 +116,10 @@ def test_certify_cli_json(capsys):
 
 
 def test_certify_cli_text(capsys):
-    assert certify_main(["--grid", "2", "--margin-grid", "2"]) == 0
+    assert certify_main(["--grid", "2", "--margin-grid", "2", "--no-lmi", "--no-tau-search"]) == 0
     out = capsys.readouterr().out
     assert "worst rho" in out and "max safe a" in out and "certify took" in out
+    assert "SAMPLED CHECK" in out and "CERTIFICATE" not in out
 
 
 @pytest.mark.parametrize("argv, msg", [
@@ -126,6 +127,9 @@ def test_certify_cli_text(capsys):
     (["--grid", "x"], "invalid int value"),
     (["--grid", "40"], "more than"),
     (["--params", "does-not-exist.toml"], "not found"),
+    (["--motor-tau", "-0.01"], "motor time constant"),
+    (["--motor-tau", "nan"], "motor time constant"),
+    (["--at", "loop"], "unknown trim point"),
 ])
 def test_certify_cli_bad_input(argv, msg, capsys):
     assert certify_main(argv) == 2
@@ -138,3 +142,35 @@ def test_certify_cli_unreachable_trim(tmp_path, capsys):
     assert certify_main(["--grid", "2", "--params", str(p)]) == 2
     err = capsys.readouterr().err
     assert "banked" in err and "tilt limit" in err
+
+
+# --------------------------------------------------------------------------------------------------
+# Motor lag over the box
+
+
+def test_largest_motor_time_constant_over_the_box(params, coarse):
+    """At hover the altitude loop sets the limit (its gains are not tuned, so every point of the box
+    loses stability at the same tau, about 112 ms); the search brackets it."""
+    from quadgen.analysis.certify import TAU_BOX_TOL
+
+    c = coarse["hover"]
+    tau, bad = c["max_safe_motor_tau_s"], c["max_safe_motor_tau_unstable_at_s"]
+    assert 0.1 < tau < 0.13 and not c["max_safe_motor_tau_capped"]
+    assert 0 < bad - tau <= TAU_BOX_TOL
+    assert c["max_safe_motor_tau_limited_by"]["mode_state"] in ("z", "vz")
+    actions = action_points(3)
+    ev = BoxEvaluator(params, "hover", motor_tau=tau)
+    assert ev.box_stable(actions, 0.4)
+    ev.set_motor_tau(bad)
+    assert not ev.box_stable(actions, 0.4)
+    with pytest.raises(ValueError, match="motor states"):
+        ev.set_motor_tau(0.0)
+
+
+def test_certify_with_motor_lag(params):
+    ok = certify_point(params, "hover", grid=2, motor_tau=0.05, lmi=False, tau_search=False, bisect=False)
+    assert ok["stable"] and ok["motor_tau_s"] == 0.05 and "motor tau 0.05 s" in ok["verdict"]
+    assert ok["trim"]["motor_tau_s"] == 0.05
+    assert "thrust" in ok["margin_channels"]
+    slow = certify_point(params, "hover", grid=2, motor_tau=0.2, lmi=False, tau_search=False, bisect=False)
+    assert not slow["stable"] and slow["worst_spectral_radius"] > 1.0

@@ -29,6 +29,8 @@ from quadgen.analysis.linearize import (
 )
 from quadgen.analysis.trim import (
     CL_STATE,
+    FF_INDEX,
+    POSE_INDEX,
     TRIM_NAMES,
     TrimError,
     closed_loop_model,
@@ -48,14 +50,19 @@ def trims(params):
 # Trim points
 
 
-def test_trims_are_relative_equilibria_of_the_nonlinear_loop(params, trims):
+@pytest.mark.parametrize("motor_tau, feedforward", [(0.0, False), (0.05, False), (0.0, True)])
+def test_trims_are_relative_equilibria_of_the_nonlinear_loop(params, trims, motor_tau, feedforward):
     """Fly the nonlinear discrete closed loop from each trim with the reference advanced along the
-    manoeuvre (r_k = g^k r*): the state must stay on s_k = g^k s* (one second, 400 steps)."""
-    model = closed_loop_model(params)
-    for name, tp in trims.items():
+    manoeuvre (r_k = g^k r*): the state must stay on s_k = g^k s* (one second, 400 steps); also with a
+    motor lag (motor states) and with the manoeuvre's feed-forward in the reference."""
+    for name in TRIM_NAMES:
+        tp = trims[name] if motor_tau == 0 and not feedforward else trim_point(
+            name, params, motor_tau=motor_tau, feedforward=feedforward)
+        model = closed_loop_model(params, motors=tp.has_motors)
+        assert len(tp.s) == (20 if motor_tau else 16) and tp.residual < 1e-11
         s, r = tp.s, tp.ref
         for k in range(1, 401):
-            s = np.asarray(model.step(s, r, tp.gains)[0]).ravel()
+            s = np.asarray(model.step(s, r, tp.gains, tp.lag)[0]).ravel()
             _, r = tp.advance(k)
         want, _ = tp.advance(400)
         assert np.max(np.abs(s - want)) < 1e-8, (name, np.max(np.abs(s - want)))
@@ -68,7 +75,8 @@ def test_trim_flight_conditions(params, trims):
     hover, fwd, bank = trims["hover"], trims["forward"], trims["banked"]
     mg = params.vehicle.m * params.vehicle.g
     np.testing.assert_allclose(hover.thrusts, mg / 4, rtol=1e-12)
-    np.testing.assert_allclose(hover.ref, [0, 0, -params.trajectory.altitude_m, 0], atol=1e-12)
+    np.testing.assert_allclose(hover.ref[list(POSE_INDEX)], [0, 0, -params.trajectory.altitude_m, 0], atol=1e-12)
+    np.testing.assert_allclose(hover.ref[list(FF_INDEX)], 0.0, atol=0)     # no feed-forward by default
     # forward: north at v, level (no drag in the nominal plant), the reference leads the vehicle
     assert fwd.x[3] == pytest.approx(v, rel=1e-9)
     assert abs(fwd.x[6]) < 1e-9 and abs(fwd.x[7]) < 1e-9
@@ -82,7 +90,8 @@ def test_trim_flight_conditions(params, trims):
     assert math.hypot(bank.x[3], bank.x[4]) == pytest.approx(v, rel=1e-4)
     total = params.vehicle.m * math.hypot(params.vehicle.g, v**2 / radius)
     assert float(np.sum(bank.thrusts)) == pytest.approx(total, rel=1e-4)
-    assert bank.x[8] == 0.0 and bank.ref[3] == pytest.approx(v / radius / g.kP1_psi, rel=1e-3)  # yaw lag
+    psi_r = bank.ref[layout.REF.index("psi_r")]
+    assert bank.x[8] == 0.0 and psi_r == pytest.approx(v / radius / g.kP1_psi, rel=1e-3)  # yaw lag
     for tp in trims.values():
         assert tp.residual < 1e-11
 
@@ -101,19 +110,22 @@ def test_forward_flight_with_rotor_drag_pitches_forward(params):
 def test_closed_loop_is_equivariant_under_the_frame_motions(params):
     """F(g s, g r) = g F(s, r) for translations and rotations about the vertical (what the moving-frame
     trims rest on, including the outer-loop filter's shift by -k_P1,xy t)."""
-    model = closed_loop_model(params)
     rng = np.random.default_rng(3)
     gains = params.gains.to_vector()
-    for _ in range(5):
-        s = rng.normal(scale=0.2, size=16)
-        s[2] -= 2.0
-        r = rng.normal(scale=0.5, size=4)
-        r[2] -= 2.0
-        t, alpha = rng.normal(size=2), rng.normal()
-        gs, gr = frame_action(s, r, t, alpha, gains[2])
-        lhs = np.asarray(model.step(gs, gr, gains)[0]).ravel()
-        rhs, _ = frame_action(np.asarray(model.step(s, r, gains)[0]).ravel(), r, t, alpha, gains[2])
-        assert np.max(np.abs(lhs - rhs)) < 1e-12
+    for motors, lag in ((False, 1.0), (True, 0.05)):
+        model = closed_loop_model(params, motors=motors)
+        for _ in range(5):
+            s = rng.normal(scale=0.2, size=model.n_s)
+            s[2] -= 2.0
+            if motors:
+                s[16:] = 2.9 + rng.normal(scale=0.3, size=4)
+            r = rng.normal(scale=0.5, size=layout.N_REF)
+            r[layout.REF.index("z_r")] -= 2.0
+            t, alpha = rng.normal(size=2), rng.normal()
+            gs, gr = frame_action(s, r, t, alpha, gains[2])
+            lhs = np.asarray(model.step(gs, gr, gains, lag)[0]).ravel()
+            rhs, _ = frame_action(np.asarray(model.step(s, r, gains, lag)[0]).ravel(), r, t, alpha, gains[2])
+            assert np.max(np.abs(lhs - rhs)) < 1e-12
 
 
 def test_unreachable_trims_raise_clear_errors():
@@ -148,7 +160,7 @@ def _closed_loop_numeric(params):
                                            d, noise, lag)
             return np.concatenate([np.asarray(out[0])[0], np.asarray(out[2])[0]])
 
-        step(np.r_[np.zeros(12), np.zeros(4)], np.zeros(4), params.gains.to_vector())
+        step(np.r_[np.zeros(12), np.zeros(4)], np.zeros(layout.N_REF), params.gains.to_vector())
         return step, "numpy"
     except Exception:  # noqa: BLE001 - any failure to load the generated code: fall back
         from quadgen.model import build
@@ -174,7 +186,7 @@ def test_casadi_jacobians_match_python_control_linearize(params, trims, name):
         s_next, _ = frame_action(step(s, u, tp.gains), u, (-t[0], -t[1]), -alpha, kp1)
         return s_next
 
-    sys = control.NonlinearIOSystem(update, None, inputs=4, outputs=16, states=16, dt=tp.dt)
+    sys = control.NonlinearIOSystem(update, None, inputs=layout.N_REF, outputs=16, states=16, dt=tp.dt)
     # python-control differentiates forward, error eps/2 |f''|.  In the turn eq (10)'s phi_r ~ V_y / T
     # with T linear in the altitude error (dT/dz ~ 210 N/m) gives |f''| ~ 40: eps = 1e-6 would leave
     # 2e-5, so eps = 1e-8 (truncation 2e-7, round-off ~1e-8 * |F| ~ 1e-7).
@@ -187,17 +199,19 @@ def test_casadi_jacobians_match_python_control_linearize(params, trims, name):
 
 
 def test_split_assembly_matches_the_full_jacobian(params, trims):
-    """certify's A = G^-1 [[P_x E + P_T K_s,T], [K_s,ctrl]] equals the closed-loop jacobian ``ab``."""
+    """certify's A = G^-1 [[P_x E + P_T K_s,m], [K_s,ctrl], [K_s,m]] equals the closed-loop jacobian
+    ``ab``, without and with motor states."""
     from quadgen.analysis.certify import BoxEvaluator
 
     for name in ("hover", "banked"):
-        ev = BoxEvaluator(params, name)
-        tp = trims[name]
-        k_s, k_r, _ = (np.asarray(v)[None] for v in ev.fns.ctrl(tp.s, tp.ref, tp.gains))
-        a_mat, b_mat = ev.assemble(k_s, k_r)
-        a_ref, b_ref, _ = ev.fns.ab(tp.s, tp.ref, tp.gains, tp.rotation)
-        np.testing.assert_allclose(a_mat[0], np.asarray(a_ref), atol=1e-13)
-        np.testing.assert_allclose(b_mat[0], np.asarray(b_ref), atol=1e-13)
+        for tau in (0.0, 0.05):
+            ev = BoxEvaluator(params, name, motor_tau=tau)
+            tp = trims[name] if tau == 0 else trim_point(name, params, motor_tau=tau)
+            k_s, k_r, _ = (np.asarray(v)[None] for v in ev.fns.ctrl(tp.s, tp.ref, tp.gains, tp.lag))
+            a_mat, b_mat = ev.assemble(k_s, k_r)
+            a_ref, b_ref, _ = ev.fns.ab(tp.s, tp.ref, tp.gains, tp.rotation, tp.lag)
+            np.testing.assert_allclose(a_mat[0], np.asarray(a_ref), atol=1e-13)
+            np.testing.assert_allclose(b_mat[0], np.asarray(b_ref), atol=1e-13)
 
 
 # --------------------------------------------------------------------------------------------------
@@ -463,3 +477,4 @@ def test_linearize_cli_unreachable_trim(tmp_path, capsys):
 
 def test_jacobian_functions_are_cached(params):
     assert jacobian_functions(params) is jacobian_functions(params)
+    assert jacobian_functions(params, motors=True) is not jacobian_functions(params)

@@ -1,12 +1,16 @@
 """Command lines ``quadgen linearize`` and ``quadgen certify`` (argparse; the main CLI dispatches here).
 
     quadgen linearize [--gains manual|FILE.toml] [--action n1,n2,n3,n4,n5] [--at hover|forward|banked]
-                      [--plot DIR] [--json] [--params FILE]
-    quadgen certify   [--grid K] [--margin-grid K] [--json] [--params FILE]
+                      [--motor-tau S] [--feedforward] [--save FILE.npz|FILE.mat] [--min-gm DB] [--min-pm DEG]
+                      [--no-tau-search] [--plot DIR] [--json] [--params FILE]
+    quadgen certify   [--grid K] [--margin-grid K] [--motor-tau S] [--at hover,forward,banked] [--no-lmi]
+                      [--no-tau-search] [--require-certificate] [--json] [--params FILE]
 
-Exit codes: 0 success (certify: every trim point certified stable), 1 certify found an unstable or
-untrimmable gain vector, 2 bad input (unreadable parameters or gains file, malformed or out-of-box
-action, tuned gains outside the +-a box, unreachable trim, bad grid).
+Exit codes: 0 success (certify: the sampled check finds every gain vector stable at every trim point,
+and with ``--require-certificate`` the Lyapunov certificate holds at every trim point), 1 certify found
+an unstable or untrimmable gain vector (or, with ``--require-certificate``, no certificate), 2 bad input
+(unreadable parameters or gains file, malformed or out-of-box action, tuned gains outside the +-a box,
+unreachable trim, bad grid or motor time constant, an output file that cannot be written).
 
 A gains file is a TOML table ``[gains]`` with any of the names of ``layout.GAINS``; missing names keep
 the manual gains.  The five tuned gains must lie inside the gain law's box k0 (1 +- a) around the
@@ -160,22 +164,61 @@ def _fmt(v: float | None, spec: str = ".4f") -> str:
 # quadgen linearize
 
 
+def _motor_tau_arg(text: str) -> float:
+    from quadgen.analysis.trim import check_motor_tau
+
+    try:
+        return check_motor_tau(float(text))
+    except ValueError as exc:
+        raise argparse.ArgumentTypeError(str(exc)) from None
+
+
+def _nonneg_arg(text: str) -> float:
+    try:
+        v = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"not a number: {text!r}") from None
+    if not (math.isfinite(v) and v >= 0):
+        raise argparse.ArgumentTypeError(f"must be a finite number >= 0, got {text!r}")
+    return v
+
+
 def _linearize_parser() -> argparse.ArgumentParser:
     p = _Parser(prog="quadgen linearize",
-                description="Linearise the discrete closed loop at a trim point: poles, damping, loop margins.")
+                description="Linearise the discrete closed loop at a trim point: poles, damping, loop margins, "
+                            "the largest motor time constant the gains tolerate, the noise gain.")
     p.add_argument("--gains", default="manual",
                    help="'manual' (table 4) or a TOML file with a [gains] table (tuned gains inside the +-a box)")
     p.add_argument("--action", default=None,
                    help="five numbers n1,...,n5 in [-1, 1]: gains by eq (22) around the manual gains")
     p.add_argument("--at", default="hover", choices=("hover", "forward", "banked"), help="trim point")
+    p.add_argument("--motor-tau", type=_motor_tau_arg, default=0.0, metavar="S",
+                   help="first-order motor time constant in the closed loop, seconds (default 0: no lag; "
+                        "PX4 SIH's default is 0.05)")
+    p.add_argument("--feedforward", action="store_true",
+                   help="trim with the manoeuvre's velocity/acceleration feed-forward in the reference "
+                        "(default: zero feed-forward, as the paper's task flies)")
+    p.add_argument("--save", default=None, metavar="FILE",
+                   help="write A, B, C, D, dt and the state/input/output names to FILE.npz (numpy) or "
+                        "FILE.mat (MATLAB)")
+    p.add_argument("--min-gm", type=_nonneg_arg, default=None, metavar="DB",
+                   help="gain margin the motor-lag search requires on every loop (default 6 dB)")
+    p.add_argument("--min-pm", type=_nonneg_arg, default=None, metavar="DEG",
+                   help="phase margin the motor-lag search requires on every loop (default 45 deg)")
+    p.add_argument("--no-tau-search", action="store_true",
+                   help="skip the search for the largest motor time constant (faster)")
     p.add_argument("--plot", default=None, metavar="DIR", help="write Bode, step and pole figures to DIR")
     p.add_argument("--json", action="store_true", help="print JSON instead of text")
     p.add_argument("--params", default=None, metavar="FILE", help="parameter TOML overriding the defaults")
     return p
 
 
-def linearize_report(params: Params, gains: np.ndarray, at: str, plot_dir: str | None = None) -> dict:
-    """Everything ``quadgen linearize`` reports, as a JSON-ready dict (raises TrimError)."""
+def linearize_report(params: Params, gains: np.ndarray, at: str, plot_dir: str | None = None,
+                     motor_tau: float = 0.0, feedforward: bool = False, tau_search: bool = True,
+                     min_gm_db: float | None = None, min_pm_deg: float | None = None,
+                     save: str | None = None) -> dict:
+    """Everything ``quadgen linearize`` reports, as a JSON-ready dict (raises TrimError); with ``save``
+    the state-space model is written there (.npz or .mat, :mod:`quadgen.analysis.statespace_io`)."""
     from quadgen.analysis.linearize import (
         all_loop_margins,
         continuous_attitude_loop,
@@ -184,16 +227,22 @@ def linearize_report(params: Params, gains: np.ndarray, at: str, plot_dir: str |
         loop_transfer,
         modes,
     )
+    from quadgen.analysis.motor_lag import MIN_GM_DB, MIN_PM_DEG, max_motor_tau
+    from quadgen.analysis.noise_gain import noise_gains, sensor_noise_std
     from quadgen.analysis.trim import trim_point
 
-    trim = trim_point(at, params, gains)
+    min_gm_db = MIN_GM_DB if min_gm_db is None else min_gm_db
+    min_pm_deg = MIN_PM_DEG if min_pm_deg is None else min_pm_deg
+    trim = trim_point(at, params, gains, motor_tau=motor_tau, feedforward=feedforward)
     lin = linearize(trim, params)
     mode_list = modes(lin.A, lin.dt)
     margins = all_loop_margins(trim, params)
     att = continuous_attitude_loop(params, gains)
     plant = continuous_plant(trim, params)
+    sys = lin.sys
     report: dict = {
         "at": at,
+        "motor_tau_s": trim.motor_tau,
         "trim": trim.summary(),
         "gains": {n: float(gains[i]) for i, n in enumerate(layout.GAINS)},
         "dt": lin.dt,
@@ -203,12 +252,45 @@ def linearize_report(params: Params, gains: np.ndarray, at: str, plot_dir: str |
         "margins": {ch: m.as_dict() for ch, m in margins.items()},
         "continuous_attitude_poles": [[p.real, p.imag] for p in np.sort_complex(np.linalg.eigvals(att.A))],
         "continuous_plant_poles": [[p.real, p.imag] for p in np.sort_complex(np.linalg.eigvals(plant.A))],
+        "state_space": {
+            "description": "discrete closed loop x[k+1] = A x[k] + B u[k], y[k] = C x[k] + D u[k]; x: closed-loop "
+                           "state, u: reference perturbation (moving frame), y: selected states",
+            "dt": lin.dt, "states": list(sys.state_labels), "inputs": list(sys.input_labels),
+            "outputs": list(sys.output_labels),
+            "A": np.asarray(sys.A).tolist(), "B": np.asarray(sys.B).tolist(),
+            "C": np.asarray(sys.C).tolist(), "D": np.asarray(sys.D).tolist(),
+        },
     }
+    if lin.spectral_radius < 1.0:
+        ng = noise_gains(trim, params)
+        att_rates = sensor_noise_std("sensor_noise")
+        att_rates[: layout.STATE.index("phi")] = 0.0
+        report["noise_gain"] = {
+            "description": "RMS motor-command deviation (N) per unit white measurement noise, per channel "
+                           "(largest over the motors); and the RMS per motor for two noise levels",
+            "per_channel_N_per_unit": ng.per_channel(),
+            "motor_rms_N": {"sensor_noise_attitude_and_rates": float(np.max(ng.rms(att_rates))),
+                            "sih_gyro": float(np.max(ng.rms(sensor_noise_std("sih_gyro"))))},
+        }
+    if tau_search:
+        report["motor_lag_tolerance"] = {
+            "min_gm_db": min_gm_db, "min_pm_deg": min_pm_deg,
+            "stability": max_motor_tau(at, params, gains, "stability", feedforward=feedforward).as_dict(),
+            "margins": max_motor_tau(at, params, gains, "margins", min_gm_db=min_gm_db, min_pm_deg=min_pm_deg,
+                                     feedforward=feedforward).as_dict(),
+        }
     if plot_dir is not None:
         from quadgen.analysis.linear_plots import write_figures
 
         loops = {ch: loop_transfer(trim, params, ch) for ch in margins}
         report["figures"] = [str(p) for p in write_figures(plot_dir, lin, loops, margins, att)]
+    if save is not None:
+        from quadgen.analysis.statespace_io import save_state_space
+
+        path = save_state_space(save, sys, {
+            "trim": at, "motor_tau_s": float(trim.motor_tau), "gains": np.asarray(gains, dtype=float),
+            "gain_names": np.array(list(layout.GAINS), dtype=object), "trim_state": trim.s, "trim_ref": trim.ref})
+        report["saved"] = str(path)
     return report
 
 
@@ -218,25 +300,46 @@ def _print_linearize(rep: dict) -> None:
           f"bank {t['bank_deg']:.3f} deg, total thrust {t['T_total_N']:.4f} N, residual {t['residual']:.1e})")
     print("gains: " + ", ".join(f"{k} = {v:g}" for k, v in rep["gains"].items()))
     verdict = "stable" if rep["stable"] else "UNSTABLE"
-    print(f"discrete closed loop (dt = {rep['dt']:g} s, 16 states): spectral radius {rep['spectral_radius']:.6f} "
-          f"-> {verdict}")
+    lag = f"motor lag tau = {rep['motor_tau_s'] * 1e3:g} ms" if rep["motor_tau_s"] > 0 else "no motor lag"
+    n_states = len(rep["state_space"]["states"])
+    print(f"discrete closed loop (dt = {rep['dt']:g} s, {n_states} states, {lag}): spectral radius "
+          f"{rep['spectral_radius']:.6f} -> {verdict}")
     print(f"  {'|z|':>9} {'wn (rad/s)':>11} {'zeta':>8}  dominant state")
     for m in rep["modes"]:
         print(f"  {m['abs_z']:9.6f} {m['wn_rad_s']:11.4f} {m['zeta']:8.4f}  {m['state']}")
-    print("loops cut at the plant input (body torques), negative-feedback convention:")
+    print("loops cut at the plant input (body torques, collective thrust), negative-feedback convention:")
     print(f"  {'channel':8} {'GM up (dB)':>11} {'GM down (dB)':>13} {'PM (deg)':>9} {'w_gc (rad/s)':>13}")
     for ch, m in rep["margins"].items():
         print(f"  {ch:8} {_fmt(m['upper_gain_margin_db'], '11.2f'):>11} {_fmt(m['lower_gain_margin_db'], '13.2f'):>13} "
               f"{_fmt(m['phase_margin_deg'], '9.2f'):>9} {_fmt(m['w_gain_crossover_rad_s'], '13.3f'):>13}")
     poles = ", ".join(f"{re:.4f}{im:+.4f}j" for re, im in rep["continuous_attitude_poles"])
     print(f"continuous attitude loop poles: {poles}")
+    tol = rep.get("motor_lag_tolerance")
+    if tol:
+        print("largest motor time constant these gains tolerate at this trim point:")
+        for key, label in (("stability", "stable"),
+                           ("margins", f"GM >= {tol['min_gm_db']:g} dB and PM >= {tol['min_pm_deg']:g} deg")):
+            r = tol[key]
+            value = (f">= {r['tau_max_s'] * 1e3:.1f} ms (searched up to {r['tau_max_s'] * 1e3:g} ms)" if r["capped"]
+                     else f"{r['tau_max_s'] * 1e3:.1f} ms")
+            why = f"; beyond it: {r['limited_by']}" if r.get("limited_by") else ""
+            print(f"  {label}: {value}{why}")
+    ng = rep.get("noise_gain")
+    if ng:
+        rms = ng["motor_rms_N"]
+        print(f"noise gain: RMS motor command {rms['sensor_noise_attitude_and_rates']:.3f} N from the sensor_noise "
+              f"scenario's attitude and rate noise, {rms['sih_gyro']:.3f} N from PX4 SIH's gyro noise "
+              f"(white, per sample; hover thrust {rep['trim']['T_total_N'] / layout.N_MOTORS:.3f} N per motor)")
     for f in rep.get("figures", []):
         print(f"wrote {f}")
+    if rep.get("saved"):
+        print(f"wrote {rep['saved']} (A, B, C, D, dt and the names)")
 
 
 def linearize_main(argv: Sequence[str] | None = None) -> int:
     """``quadgen linearize``: see the module docstring.  Returns the exit code."""
     from quadgen.analysis.linearize import gains_from_action
+    from quadgen.analysis.statespace_io import SaveError, check_output_path
     from quadgen.analysis.trim import TrimError
 
     argv = list(sys.argv[1:] if argv is None else argv)
@@ -245,6 +348,8 @@ def linearize_main(argv: Sequence[str] | None = None) -> int:
             args = _linearize_parser().parse_args(_merge_negative_values(argv, ("--action",)))
         except SystemExit as exc:          # --help
             return int(exc.code or 0)
+        if args.save is not None:
+            check_output_path(args.save)   # before any work
         params = _load_params(args.params)
         if args.action is not None and args.gains != "manual":
             raise InputError("use either --gains FILE or --action, not both (--action scales the manual gains)")
@@ -254,8 +359,14 @@ def linearize_main(argv: Sequence[str] | None = None) -> int:
             gains = params.gains.to_vector()
         else:
             gains = load_gains_file(args.gains, params)
-        rep = linearize_report(params, gains, args.at, args.plot)
-    except (InputError, TrimError) as exc:
+        try:
+            rep = linearize_report(params, gains, args.at, args.plot, motor_tau=args.motor_tau,
+                                   feedforward=args.feedforward, tau_search=not args.no_tau_search,
+                                   min_gm_db=args.min_gm, min_pm_deg=args.min_pm, save=args.save)
+        except OSError as exc:
+            raise InputError(f"cannot write {exc.filename or args.save or args.plot}: "
+                             f"{exc.strerror or exc}") from None
+    except (InputError, TrimError, SaveError) as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
     if args.json:
@@ -271,28 +382,43 @@ def linearize_main(argv: Sequence[str] | None = None) -> int:
 
 def _certify_parser() -> argparse.ArgumentParser:
     p = _Parser(prog="quadgen certify",
-                description="Stability certificate over the whole action box [-1, 1]^5 at every trim point.")
+                description="Sampled stability check and Lyapunov certificate over the whole action box "
+                            "[-1, 1]^5 at every trim point.")
     p.add_argument("--grid", type=int, default=5, metavar="K", help="grid points per action axis (K^5 + 32 vertices)")
     p.add_argument("--margin-grid", type=int, default=None, metavar="K",
                    help="grid for the loop margins (default: the same K)")
+    p.add_argument("--motor-tau", type=_motor_tau_arg, default=0.0, metavar="S",
+                   help="first-order motor time constant in the closed loop, seconds (default 0: no lag)")
+    p.add_argument("--at", default=None, metavar="NAMES",
+                   help="comma-separated trim points to certify (default: hover,forward,banked)")
+    p.add_argument("--no-lmi", action="store_true", help="skip the Lyapunov certificate (the LMI)")
+    p.add_argument("--no-tau-search", action="store_true",
+                   help="skip the search for the largest motor time constant over the box")
+    p.add_argument("--require-certificate", action="store_true",
+                   help="exit 1 unless the Lyapunov certificate holds at every trim point")
     p.add_argument("--json", action="store_true", help="print JSON instead of text")
     p.add_argument("--params", default=None, metavar="FILE", help="parameter TOML overriding the defaults")
     return p
 
 
 def print_certificate(cert: dict[str, dict], seconds: float | None = None) -> None:
-    """The certificate as a table (the figures the README quotes)."""
+    """The sampled check and the certificate as a table (the figures the README quotes)."""
     first = next(iter(cert.values()))
-    print(f"stability certificate: gain law eq (22), a = {first['a']:g}, {first['points']} gain vectors per trim "
-          f"point (32 vertices + {first['grid']}^5 grid); margins on the {first['margin_grid']}^5 grid")
+    lag = f", motor time constant {first['motor_tau_s'] * 1e3:g} ms" if first.get("motor_tau_s") else ""
+    print(f"SAMPLED CHECK (gains held fixed): gain law eq (22), a = {first['a']:g}{lag}, {first['points']} gain "
+          f"vectors per trim point (32 vertices + {first['grid']}^5 grid); margins on the {first['margin_grid']}^5 "
+          f"grid, loops {', '.join(first.get('margin_channels', []))}")
     print(f"  {'trim':8} {'worst rho':>10} {'min zeta':>9} {'min GM (dB)':>12} {'min PM (deg)':>13} {'max safe a':>11}"
-          "  verdict")
+          f" {'max tau (ms)':>13}  verdict")
     for name, c in cert.items():
         safe = c.get("max_safe_a")
         safe_s = "n/a" if safe is None else (f">={safe:.3f}" if c.get("max_safe_a_capped") else f"{safe:.4f}")
+        tau = c.get("max_safe_motor_tau_s")
+        tau_s = "n/a" if tau is None else (f">={tau * 1e3:.0f}" if c.get("max_safe_motor_tau_capped")
+                                           else f"{tau * 1e3:.1f}")
         print(f"  {name:8} {_fmt(c['worst_spectral_radius'], '10.6f'):>10} {c['min_damping']:9.4f} "
               f"{_fmt(c['min_gain_margin_db'], '12.2f'):>12} {_fmt(c['min_phase_margin_deg'], '13.2f'):>13} "
-              f"{safe_s:>11}  {'stable' if c['stable'] else 'UNSTABLE'}")
+              f"{safe_s:>11} {tau_s:>13}  {'stable' if c['stable'] else 'UNSTABLE'}")
     for name, c in cert.items():
         print(f"{name}: {c['verdict']}")
         w = c["worst_spectral_radius_at"]
@@ -311,6 +437,18 @@ def print_certificate(cert: dict[str, dict], seconds: float | None = None) -> No
             lim = c["max_safe_a_limited_by"]
             print(f"    first unstable there: action {lim['action']} (spectral radius "
                   f"{_fmt(lim['spectral_radius'], '.7f')}, mode {lim.get('mode_state')})")
+        if "max_safe_motor_tau_note" in c:
+            print(f"  max motor time constant: {c['max_safe_motor_tau_note']}")
+            lim = c.get("max_safe_motor_tau_limited_by") or {}
+            if "action" in lim:
+                print(f"    first unstable there: action {lim['action']} (spectral radius "
+                      f"{_fmt(lim['spectral_radius'], '.7f')}, mode {lim.get('mode_state')})")
+    if any("lyapunov" in c for c in cert.values()):
+        print("CERTIFICATE (common quadratic Lyapunov function of the linearised loop, LMI over the 32 vertex "
+              "matrices; covers every gain in the box, fixed or changing at every step):")
+        for name, c in cert.items():
+            if "lyapunov" in c:
+                print(f"  {name}: {c['lyapunov']['claim']}")
     if seconds is not None:
         print(f"certify took {seconds:.1f} s")
 
@@ -318,7 +456,7 @@ def print_certificate(cert: dict[str, dict], seconds: float | None = None) -> No
 def certify_main(argv: Sequence[str] | None = None) -> int:
     """``quadgen certify``: see the module docstring.  Returns the exit code."""
     from quadgen.analysis.certify import action_points, certify
-    from quadgen.analysis.trim import TrimError
+    from quadgen.analysis.trim import TRIM_NAMES, TrimError
 
     argv = list(sys.argv[1:] if argv is None else argv)
     try:
@@ -337,8 +475,14 @@ def certify_main(argv: Sequence[str] | None = None) -> int:
                 action_points(k)
             except ValueError as exc:
                 raise InputError(f"{flag}: {exc}") from None
+        trims = TRIM_NAMES if args.at is None else tuple(t.strip() for t in args.at.split(",") if t.strip())
+        unknown = [t for t in trims if t not in TRIM_NAMES]
+        if unknown or not trims:
+            raise InputError(f"--at: unknown trim point(s) {', '.join(unknown) or repr(args.at)}: choose from "
+                             f"{', '.join(TRIM_NAMES)}")
         t0 = time.perf_counter()
-        cert = certify(params, grid=args.grid, margin_grid=args.margin_grid)
+        cert = certify(params, grid=args.grid, margin_grid=args.margin_grid, motor_tau=args.motor_tau,
+                       lmi=not args.no_lmi, tau_search=not args.no_tau_search, trims=trims)
         seconds = time.perf_counter() - t0
     except (InputError, TrimError) as exc:
         print(f"error: {exc}", file=sys.stderr)
@@ -347,4 +491,7 @@ def certify_main(argv: Sequence[str] | None = None) -> int:
         print(_dump(cert))
     else:
         print_certificate(cert, seconds)
-    return 0 if all(c["stable"] for c in cert.values()) else 1
+    ok = all(c["stable"] for c in cert.values())
+    if args.require_certificate:
+        ok &= all(c.get("lyapunov", {}).get("certified", False) for c in cert.values())
+    return 0 if ok else 1

@@ -22,7 +22,7 @@ from quadgen.analysis.linearize import (
     frequency_grid,
 )
 
-_COLOURS = {"roll": "tab:blue", "pitch": "tab:orange", "yaw": "tab:green"}
+_COLOURS = {"roll": "tab:blue", "pitch": "tab:orange", "yaw": "tab:green", "thrust": "tab:red"}
 
 
 def _db(v: float) -> str:
@@ -45,7 +45,8 @@ def save_figure(fig: Figure, path: str | Path, dpi: int = 120) -> Path:
 
 
 def bode_figure(loops: dict[str, control.StateSpace], margins: dict[str, Margins], title: str) -> Figure:
-    """Magnitude and phase of L_j(e^{j w dt}) for the roll, pitch and yaw loops, margins marked."""
+    """Magnitude and phase of L_j(e^{j w dt}) for the roll, pitch, yaw and collective-thrust loops,
+    margins marked."""
     fig = Figure(figsize=(8.0, 6.5))
     ax_m, ax_p = fig.subplots(2, 1, sharex=True)
     for ch in CHANNELS:
@@ -103,7 +104,8 @@ def step_figure(lin: Linearization, seconds: float = 8.0) -> Figure:
         ax.set_xlabel("t (s)")
         ax.grid(True, alpha=0.3)
         ax.legend(fontsize=8)
-    fig.suptitle(f"closed loop at {lin.trim.name} (discrete, dt = {lin.dt:g} s, moving frame)")
+    lag = f", motor tau {lin.trim.motor_tau * 1e3:g} ms" if lin.trim.motor_tau > 0 else ""
+    fig.suptitle(f"closed loop at {lin.trim.name} (discrete, dt = {lin.dt:g} s, moving frame{lag})")
     fig.tight_layout()
     return fig
 
@@ -140,7 +142,8 @@ def pole_figure(lin: Linearization) -> Figure:
         ax.grid(True, alpha=0.3)
         ax.set_xlabel("Re z")
     ax1.set_ylabel("Im z")
-    ax1.set_title(f"poles at {lin.trim.name}, spectral radius {np.max(np.abs(z)):.6f}")
+    lag = f", tau {lin.trim.motor_tau * 1e3:g} ms" if lin.trim.motor_tau > 0 else ""
+    ax1.set_title(f"poles at {lin.trim.name}{lag}, spectral radius {np.max(np.abs(z)):.6f}")
     ax2.set_xlim(0.95, 1.005)
     ax2.set_ylim(-0.03, 0.03)
     ax2.set_title("near z = 1")
@@ -153,8 +156,9 @@ def write_figures(directory: str | Path, lin: Linearization, loops: dict[str, co
     """All figures of one linearisation into ``directory``; returns the paths written."""
     d = Path(directory)
     name = lin.trim.name
+    lag = f", motor tau {lin.trim.motor_tau * 1e3:g} ms" if lin.trim.motor_tau > 0 else ""
     out = [
-        save_figure(bode_figure(loops, margins, f"loops cut at the plant input (body torques), {name}"),
+        save_figure(bode_figure(loops, margins, f"loops cut at the plant input (torques, thrust), {name}{lag}"),
                     d / f"bode_{name}.png"),
         save_figure(step_figure(lin), d / f"step_{name}.png"),
         save_figure(pole_figure(lin), d / f"poles_{name}.png"),

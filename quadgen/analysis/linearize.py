@@ -2,26 +2,31 @@
 
 Discrete closed loop (one controller period dt, see :mod:`quadgen.analysis.trim`):
 
-    s_{k+1} = F(s_k, r_k),  s = (x (12, layout.STATE), ctrl_state (4, layout.CTRL_STATE)),  r (4, layout.REF)
+    s_{k+1} = F(s_k, r_k),  s = (x (12, layout.STATE), ctrl_state (4, layout.CTRL_STATE)
+                                 [, motors (4) with a motor lag]),  r (layout.REF)
 
-F = plant_step(x, T(s, r), d) with T the motor thrusts of controller_step (outer loop eqs 9-11, inner
-loop eq 13 with the backward-Euler filtered derivative, feedback linearisation eq 12, mixer eq 5)
-held over the period.  At a trim (s*, r*) with rigid motion g (linear part G) the moving-frame
-linearisation is
+F is the registry's closed_loop_step without noise: the motor thrusts T(s, r) of controller_step
+(outer loop eqs 9-11, inner loop eq 13 with the backward-Euler filtered derivative, feedback
+linearisation eq 12, mixer eq 5) through the first-order motor lag (motors_{k+1} = motors_k + lag
+(T - motors_k), lag = 1 - exp(-dt/tau); no lag and no motor states for tau = 0) into plant_step, the
+lagged thrusts held over the period.  At a trim (s*, r*) with rigid motion g (linear part G) the
+moving-frame linearisation is
 
     A = G^-1 dF/ds,   B = G^-1 dF/dr   (G = I at hover and in forward flight),
 
-returned as ``control.StateSpace(A, B, C, D, dt)``.  Modes: discrete poles z_i mapped by
+returned as ``control.StateSpace(A, B, C, D, dt)`` with state, input and output names
+(:func:`closed_loop_statespace` is the one-call API).  Modes: discrete poles z_i mapped by
 s_i = log(z_i) / dt, natural frequency w_n = |s_i|, damping zeta = -Re(s_i) / |s_i|.
 
-Loop transfer at the plant input.  The loop is cut between the controller's output and the plant's
-input, in the body-torque coordinates of the four motor thrusts: the plant input (T_1..T_4) is
-written as (T_total, M_p, M_q, M_r) through the allocation of eq (5) (invertible, so this is a change of
-basis of the motor inputs, not an extra block).  For channel j (roll M_p, pitch M_q, yaw M_r) the
-plant receives an external torque w in channel j while the other three stay connected to the
-controller; the output is the controller's command in channel j.  With G_j(z) the transfer from w to
-that command, the loop in negative-feedback form is L_j = -G_j (the closed loop is w = command), and
-``control.stability_margins(L_j)`` gives its gain and phase margins.
+Loop transfer at the plant input.  The loop is cut between the motors and the plant's input, in the
+thrust/torque coordinates of the four motor thrusts: the plant input (T_1..T_4) is written as
+(T_total, M_p, M_q, M_r) through the allocation of eq (5) (invertible, so this is a change of basis of
+the motor inputs, not an extra block).  For channel j (roll M_p, pitch M_q, yaw M_r, collective thrust
+T_total: the altitude loop) the plant receives an external input w in channel j while the other three
+stay connected; the output is what the motors deliver in channel j.  The motor lag is the same scalar
+filter on every motor, so it commutes with the allocation and cutting before or after it gives the same
+loop.  With G_j(z) the transfer from w to that output, the loop in negative-feedback form is L_j = -G_j
+(the closed loop is w = output), and ``control.stability_margins(L_j)`` gives its gain and phase margins.
 """
 
 from __future__ import annotations
@@ -39,7 +44,9 @@ from quadgen.analysis.trim import (
     N_CL,
     ClosedLoopModel,
     TrimPoint,
+    closed_loop_expr,
     closed_loop_model,
+    closed_loop_states,
     frame_linear_part_sx,
 )
 from quadgen.model import layout
@@ -47,9 +54,19 @@ from quadgen.model.params import Params
 
 #: Default outputs of the closed-loop StateSpace: position and Euler angles.
 DEFAULT_OUTPUTS: tuple[str, ...] = ("x", "y", "z", "phi", "theta", "psi")
-#: Loop-breaking channels at the plant input (body torques) and their index in allocation's output.
-CHANNELS: tuple[str, ...] = ("roll", "pitch", "yaw")
-_CHANNEL_INDEX = {"roll": 1, "pitch": 2, "yaw": 3}
+#: Loop-breaking channels at the plant input (body torques, collective thrust) and their index in
+#: allocation's output [T_total, M_p, M_q, M_r].
+CHANNELS: tuple[str, ...] = ("roll", "pitch", "yaw", "thrust")
+CHANNEL_INDEX: dict[str, int] = {"thrust": 0, "roll": 1, "pitch": 2, "yaw": 3}
+
+
+def channel_vector(channel: str) -> np.ndarray:
+    """Unit vector (4) selecting ``channel`` in allocation's output [T_total, M_p, M_q, M_r]."""
+    if channel not in CHANNEL_INDEX:
+        raise ValueError(f"unknown channel {channel!r}: choose one of {', '.join(CHANNELS)}")
+    e = np.zeros(4)
+    e[CHANNEL_INDEX[channel]] = 1.0
+    return e
 
 
 # --------------------------------------------------------------------------------------------------
@@ -58,23 +75,26 @@ _CHANNEL_INDEX = {"roll": 1, "pitch": 2, "yaw": 3}
 
 @dataclass(frozen=True)
 class JacobianFunctions:
-    """CasADi functions behind the linearisation (SX, one parameter set and disturbance).
+    """CasADi functions behind the linearisation (SX, one parameter set and disturbance, with or without
+    motor states; ``lag`` = 1 - exp(-dt/tau) is an input of each closed-loop function).
 
-    - ``ab(s, r, gains, alpha) -> (A, B, s_next)``: moving-frame discrete closed loop, alpha = g's
+    - ``ab(s, r, gains, alpha, lag) -> (A, B, s_next)``: moving-frame discrete closed loop, alpha = g's
       rotation per period (0 for hover / forward), and F(s, r) itself.
-    - ``loop(s, r, gains, alpha, e) -> (A_o, B_o, C_o)``: the loop cut at the plant input in the torque
-      channel selected by the unit vector e (3): state-space of G_j (no feedthrough: the command of
-      step k depends on the measurement at step k only).
-    - ``loop_bc(s, r, gains, alpha, e) -> (B_o, C_o)``: the same cut, input and output maps only
+    - ``loop(s, r, gains, alpha, lag, e) -> (A_o, B_o, C_o)``: the loop cut at the plant input in the
+      channel selected by the unit vector e (4, :func:`channel_vector`): state-space of G_j (no
+      feedthrough: what the motors deliver at step k depends on the state at step k only).
+    - ``loop_bc(s, r, gains, alpha, lag, e) -> (B_o, C_o)``: the same cut, input and output maps only
       (A_o = A - B_o C_o follows from the closed loop).
     - ``plant(x, T, d) -> (A_c, B_c)``: continuous plant jacobians (plant_rhs).
-    - ``ctrl(s, r, gains) -> (K_s, K_r, u)``: jacobians of the controller's outputs u = (T, ctrl_next)
-      (4 + 4) in s and r, dense.
+    - ``ctrl(s, r, gains, lag) -> (K_s, K_r, u)``: jacobians of u = (motors_next, ctrl_next) (4 + 4),
+      what the controller and the motor lag hand on, in s and r, dense.
     - ``plant_step(x, T) -> (P_x, P_T, x_next)``: the discrete plant (RK4 over dt) and its jacobians.
+    - ``noise(s, r, gains, alpha, lag) -> (B_n, C_T, D_T)``: the measurement noise n (12, added to the
+      state the controller sees): B_n = G^-1 dF/dn, and the motor command T_cmd's jacobians in s and n.
 
-    With these, A = G^-1 [[P_x E + P_T K_s,T], [K_s,ctrl]] (E = [I_12 0]) and B = G^-1 [[P_T K_r,T],
-    [K_r,ctrl]]: the same matrices as ``ab`` (tests check it), assembled from the controller's jacobians
-    at many gain vectors and the plant's at the trim (see certify.py).
+    With these, A = G^-1 [[P_x E + P_T K_s,m], [K_s,ctrl], [K_s,m]] (E = [I_12 0], the last block only
+    with motor states) and B likewise from K_r: the same matrices as ``ab`` (tests check it), assembled
+    from the controller's jacobians at many gain vectors and the plant's at the trim (see certify.py).
     """
 
     model: ClosedLoopModel
@@ -84,62 +104,76 @@ class JacobianFunctions:
     plant: ca.Function
     ctrl: ca.Function
     plant_step: ca.Function
+    noise: ca.Function
 
 
-def jacobian_functions(params: Params, d: np.ndarray | None = None) -> JacobianFunctions:
-    """Build (and cache) the jacobian functions for ``params`` and plant disturbance ``d``."""
-    model = closed_loop_model(params, d)
+def jacobian_functions(params: Params, d: np.ndarray | None = None, motors: bool = False) -> JacobianFunctions:
+    """Build (and cache) the jacobian functions for ``params``, plant disturbance ``d`` and with or
+    without motor states."""
+    model = closed_loop_model(params, d, motors)
     return _jacobian_functions(model)
 
 
 @lru_cache(maxsize=8)
 def _jacobian_functions(model: ClosedLoopModel) -> JacobianFunctions:
     reg = model.registry
-    s, r = ca.SX.sym("s", N_CL), ca.SX.sym("r", layout.N_REF)
-    gains, alpha = ca.SX.sym("gains", layout.N_GAINS), ca.SX.sym("alpha")
+    n_s = model.n_s
+    s, r = ca.SX.sym("s", n_s), ca.SX.sym("r", layout.N_REF)
+    gains, alpha, lag = ca.SX.sym("gains", layout.N_GAINS), ca.SX.sym("alpha"), ca.SX.sym("lag")
     d = ca.DM(list(model.d))
-    ginv = frame_linear_part_sx(-alpha)
-    s_next = model.step(s, r, gains)[0]
+    ginv = frame_linear_part_sx(-alpha, n_s)
+    noise = ca.SX.sym("noise", layout.N_STATE)
+    cl = closed_loop_expr(reg, s, r, gains, d, lag, model.motors, noise)
+    s_next = ca.substitute(cl["s_next"], noise, ca.DM.zeros(layout.N_STATE))
     a_mat = ca.mtimes(ginv, ca.jacobian(s_next, s))
     b_mat = ca.mtimes(ginv, ca.jacobian(s_next, r))
-    ab = ca.Function("cl_ab", [s, r, gains, alpha], [a_mat, b_mat, s_next], ["s", "r", "gains", "alpha"],
-                     ["A", "B", "s_next"])
+    ab = ca.Function("cl_ab", [s, r, gains, alpha, lag], [a_mat, b_mat, s_next],
+                     ["s", "r", "gains", "alpha", "lag"], ["A", "B", "s_next"])
+    zero_n = ca.DM.zeros(layout.N_STATE)
+    b_n = ca.substitute(ca.mtimes(ginv, ca.jacobian(cl["s_next"], noise)), noise, zero_n)
+    c_t = ca.substitute(ca.jacobian(cl["T_cmd"], s), noise, zero_n)
+    d_t = ca.substitute(ca.jacobian(cl["T_cmd"], noise), noise, zero_n)
+    noise_fn = ca.Function("cl_noise", [s, r, gains, alpha, lag], [ca.densify(b_n), ca.densify(c_t), ca.densify(d_t)],
+                           ["s", "r", "gains", "alpha", "lag"], ["B_n", "C_T", "D_T"])
 
-    # Loop cut at the plant input, torque channel e.
-    e, w = ca.SX.sym("e", 3), ca.SX.sym("w")
-    x, ctrl = s[: layout.N_STATE], s[layout.N_STATE:]
-    ctrl_next, thrusts, _ = reg["controller_step"](ctrl, x, r, gains)
-    u = reg["allocation"](thrusts)                       # [T_total, M_p, M_q, M_r] commanded
-    m_cmd = u[1:4]
-    y = ca.dot(e, m_cmd)
-    m_plant = m_cmd - e * y + e * w
-    x_next = reg["plant_step"](x, reg["motor_thrusts"](u[0], m_plant), d)
-    sn = ca.vertcat(x_next, ctrl_next)
-    # Evaluate at w = the trim's command: substitute after differentiating.
+    # Loop cut at the plant input (after the motor lag), channel e of [T_total, M_p, M_q, M_r].
+    e, w = ca.SX.sym("e", 4), ca.SX.sym("w")
+    x = s[: layout.N_STATE]
+    m_next = ca.substitute(cl["motors_next"], noise, zero_n)
+    u = reg["allocation"](m_next)                        # [T_total, M_p, M_q, M_r] the motors deliver
+    y = ca.dot(e, u)
+    u_plant = u - e * y + e * w
+    x_next = reg["plant_step"](x, reg["motor_thrusts"](u_plant[0], u_plant[1:4]), d)
+    sn = ca.vertcat(x_next, s_next[layout.N_STATE:])
+    # Evaluate at w = the trim's value: substitute after differentiating.
     a_o = ca.substitute(ca.mtimes(ginv, ca.jacobian(sn, s)), w, y)
     b_o = ca.substitute(ca.mtimes(ginv, ca.jacobian(sn, w)), w, y)
     c_o = ca.jacobian(y, s)
-    loop = ca.Function(
-        "cl_loop", [s, r, gains, alpha, e], [a_o, b_o, c_o], ["s", "r", "gains", "alpha", "e"], ["A", "B", "C"]
-    )
-    loop_bc = ca.Function("cl_loop_bc", [s, r, gains, alpha, e], [ca.densify(b_o), ca.densify(c_o)],
-                          ["s", "r", "gains", "alpha", "e"], ["B", "C"], {"cse": True})
-    u_ctrl = ca.vertcat(thrusts, ctrl_next)
-    ctrl_fn = ca.Function("ctrl_jac", [s, r, gains],
+    loop = ca.Function("cl_loop", [s, r, gains, alpha, lag, e], [a_o, b_o, c_o],
+                       ["s", "r", "gains", "alpha", "lag", "e"], ["A", "B", "C"])
+    loop_bc = ca.Function("cl_loop_bc", [s, r, gains, alpha, lag, e], [ca.densify(b_o), ca.densify(c_o)],
+                          ["s", "r", "gains", "alpha", "lag", "e"], ["B", "C"], {"cse": True})
+    u_ctrl = ca.vertcat(m_next, s_next[layout.N_STATE: N_CL])
+    ctrl_fn = ca.Function("ctrl_jac", [s, r, gains, lag],
                           [ca.densify(ca.jacobian(u_ctrl, s)), ca.densify(ca.jacobian(u_ctrl, r)), u_ctrl],
-                          ["s", "r", "gains"], ["K_s", "K_r", "u"], {"cse": True})
-    xp, tp = ca.SX.sym("x", layout.N_STATE), ca.SX.sym("T", 4)
+                          ["s", "r", "gains", "lag"], ["K_s", "K_r", "u"], {"cse": True})
+    xp, tp = ca.SX.sym("x", layout.N_STATE), ca.SX.sym("T", layout.N_MOTORS)
     xp_next = reg["plant_step"](xp, tp, d)
     plant_step = ca.Function("plant_step_jac", [xp, tp],
                              [ca.densify(ca.jacobian(xp_next, xp)), ca.densify(ca.jacobian(xp_next, tp)), xp_next],
                              ["x", "T"], ["P_x", "P_T", "x_next"], {"cse": True})
 
-    xs, ts, ds = ca.SX.sym("x", layout.N_STATE), ca.SX.sym("T", 4), ca.SX.sym("d", layout.N_DIST)
+    xs, ts, ds = ca.SX.sym("x", layout.N_STATE), ca.SX.sym("T", layout.N_MOTORS), ca.SX.sym("d", layout.N_DIST)
     f = reg["plant_rhs"](xs, ts, ds)
     plant = ca.Function("plant_jac", [xs, ts, ds], [ca.jacobian(f, xs), ca.jacobian(f, ts)],
                         ["x", "T", "d"], ["A", "B"])
     return JacobianFunctions(model=model, ab=ab, loop=loop, loop_bc=loop_bc, plant=plant, ctrl=ctrl_fn,
-                             plant_step=plant_step)
+                             plant_step=plant_step, noise=noise_fn)
+
+
+def trim_jacobians(trim: TrimPoint, params: Params) -> JacobianFunctions:
+    """The jacobian functions matching a trim point (its disturbance, with or without motor states)."""
+    return jacobian_functions(params, trim.d, trim.has_motors)
 
 
 # --------------------------------------------------------------------------------------------------
@@ -173,8 +207,8 @@ class Linearization:
 
     trim: TrimPoint
     gains: np.ndarray
-    A: np.ndarray      # (16, 16)
-    B: np.ndarray      # (16, 4), input = reference perturbation (moving frame)
+    A: np.ndarray      # (n_s, n_s): n_s = 16, or 20 with motor states
+    B: np.ndarray      # (n_s, N_REF), input = reference perturbation (moving frame)
     sys: control.StateSpace
 
     @property
@@ -183,16 +217,23 @@ class Linearization:
         return self.trim.dt
 
     @property
+    def states(self) -> tuple[str, ...]:
+        """Names of the closed-loop state."""
+        return self.trim.states
+
+    @property
     def spectral_radius(self) -> float:
         """max |eig(A)|: the loop is asymptotically stable iff it is below 1."""
         return float(np.max(np.abs(np.linalg.eigvals(self.A))))
 
 
-def output_matrix(outputs: tuple[str, ...] = DEFAULT_OUTPUTS) -> np.ndarray:
-    """C selecting closed-loop states by name (layout.STATE + layout.CTRL_STATE)."""
-    c = np.zeros((len(outputs), N_CL))
+def output_matrix(outputs: tuple[str, ...] = DEFAULT_OUTPUTS, states: tuple[str, ...] = CL_STATE) -> np.ndarray:
+    """C selecting closed-loop states by name (layout.STATE + layout.CTRL_STATE [+ motor states])."""
+    c = np.zeros((len(outputs), len(states)))
     for i, name in enumerate(outputs):
-        c[i, CL_STATE.index(name)] = 1.0
+        if name not in states:
+            raise ValueError(f"unknown output {name!r}: choose closed-loop states ({', '.join(states)})")
+        c[i, states.index(name)] = 1.0
     return c
 
 
@@ -200,18 +241,49 @@ def linearize(trim: TrimPoint, params: Params, gains: np.ndarray | None = None,
               outputs: tuple[str, ...] = DEFAULT_OUTPUTS) -> Linearization:
     """CasADi jacobians of the discrete closed loop at ``trim`` -> ``control.StateSpace(A, B, C, 0, dt)``.
 
-    ``gains`` default to the trim's own; a trim whose equilibrium depends on the gains (the turn's yaw
-    lag) should be re-solved for other gains (``trim_point(name, params, gains)``)."""
-    fns = jacobian_functions(params, trim.d)
+    The motor lag is the trim's (``trim_point(..., motor_tau=tau)``).  ``gains`` default to the trim's
+    own; a trim whose equilibrium depends on the gains (the turn's yaw lag) should be re-solved for
+    other gains (``trim_point(name, params, gains)``)."""
+    fns = trim_jacobians(trim, params)
     k = trim.gains if gains is None else np.asarray(gains, dtype=float)
-    a_dm, b_dm, _ = fns.ab(trim.s, trim.ref, k, trim.rotation)
+    a_dm, b_dm, _ = fns.ab(trim.s, trim.ref, k, trim.rotation, trim.lag)
     a_mat, b_mat = np.asarray(a_dm), np.asarray(b_dm)
-    c_mat = output_matrix(outputs)
+    outputs = tuple(outputs)
+    c_mat = output_matrix(outputs, trim.states)
     sys = control.StateSpace(
         a_mat, b_mat, c_mat, np.zeros((len(outputs), layout.N_REF)), trim.dt,
-        states=list(CL_STATE), inputs=list(layout.REF), outputs=list(outputs), name=f"closed_loop_{trim.name}",
+        states=list(trim.states), inputs=list(layout.REF), outputs=list(outputs), name=f"closed_loop_{trim.name}",
     )
     return Linearization(trim=trim, gains=k, A=a_mat, B=b_mat, sys=sys)
+
+
+def closed_loop_statespace(at: str = "hover", params: Params | None = None, gains: np.ndarray | None = None,
+                           motor_tau: float = 0.0, outputs: tuple[str, ...] = DEFAULT_OUTPUTS,
+                           feedforward: bool = False, d: np.ndarray | None = None) -> control.StateSpace:
+    """The discrete closed loop at a trim point as a ``control.StateSpace``, in one call.
+
+    ``at``: ``"hover"``, ``"forward"`` or ``"banked"`` (:mod:`quadgen.analysis.trim`); ``params``:
+    default the shipped parameters; ``gains``: full gain vector (layout.GAINS), default the manual
+    gains; ``motor_tau``: first-order motor time constant (s), 0 = no lag (16 states), > 0 adds the
+    four motor thrusts as states (20); ``outputs``: closed-loop state names.
+
+    The result is discrete (``sys.dt`` = the controller period) with named states (layout.STATE,
+    layout.CTRL_STATE, motor1..motor4), inputs (layout.REF: perturbations of the reference, in the
+    frame moving with the trim) and outputs; ``sys.A, sys.B, sys.C, sys.D`` are numpy arrays::
+
+        from quadgen.analysis.linearize import closed_loop_statespace
+        import control
+        sys = closed_loop_statespace("hover", motor_tau=0.05)
+        control.poles(sys); control.step_response(sys[sys.output_labels.index("z"), 2])
+
+    Raises :class:`quadgen.analysis.trim.TrimError` for an unreachable trim and ValueError for bad
+    gains, motor time constant or output names."""
+    from quadgen.analysis.trim import trim_point
+    from quadgen.model.params import load_params
+
+    params = load_params() if params is None else params
+    trim = trim_point(at, params, gains, d=d, motor_tau=motor_tau, feedforward=feedforward)
+    return linearize(trim, params, outputs=outputs).sys
 
 
 # --------------------------------------------------------------------------------------------------
@@ -244,9 +316,11 @@ def discrete_to_continuous(z: np.ndarray, dt: float) -> tuple[np.ndarray, np.nda
     return s, wn, zeta
 
 
-def modes(a_mat: np.ndarray, dt: float, names: tuple[str, ...] = CL_STATE) -> list[Mode]:
+def modes(a_mat: np.ndarray, dt: float, names: tuple[str, ...] | None = None) -> list[Mode]:
     """Poles of A with damping and natural frequency, sorted by |z| (slowest first), each labelled by
     the state of largest participation factor |v_ki w_ik| (right/left eigenvectors)."""
+    if names is None:
+        names = closed_loop_states(a_mat.shape[0] > N_CL)
     z, vr = np.linalg.eig(a_mat)
     try:
         wl = np.linalg.inv(vr)
@@ -268,8 +342,9 @@ def continuous_plant(trim: TrimPoint, params: Params) -> control.StateSpace:
 
     In the rotating frame of the turn the generator of the rotation is subtracted (A_c - Omega S, with
     S the infinitesimal rotation of (x, y) and (vx, vy)); at hover and in forward flight A_c = df/dx.
-    The open-loop plant has the rigid-body integrators (poles at 0)."""
-    fns = jacobian_functions(params, trim.d)
+    The open-loop plant has the rigid-body integrators (poles at 0).  With a motor lag (the trim's
+    motor_tau > 0) the motor thrusts are states, tau T_dot = T_cmd - T, and the inputs the commands."""
+    fns = trim_jacobians(trim, params)
     a_dm, b_dm = fns.plant(trim.x, trim.thrusts, trim.d)
     a_c, b_c = np.asarray(a_dm), np.asarray(b_dm)
     om = trim.spec.turn_rate
@@ -278,10 +353,19 @@ def continuous_plant(trim: TrimPoint, params: Params) -> control.StateSpace:
         for i, j in ((0, 1), (3, 4)):
             gen[i, j], gen[j, i] = -1.0, 1.0
         a_c = a_c - om * gen
+    nm = layout.N_MOTORS
+    states = list(layout.STATE)
+    inputs = [f"T{i + 1}" for i in range(nm)]
+    if trim.has_motors:
+        tau = trim.motor_tau
+        a_c = np.block([[a_c, b_c], [np.zeros((nm, layout.N_STATE)), -np.eye(nm) / tau]])
+        b_c = np.vstack([np.zeros((layout.N_STATE, nm)), np.eye(nm) / tau])
+        states += list(closed_loop_states(True)[N_CL:])
+        inputs = [f"T{i + 1}_cmd" for i in range(nm)]
+    n = len(states)
     return control.StateSpace(
-        a_c, b_c, np.eye(layout.N_STATE), np.zeros((layout.N_STATE, 4)),
-        states=list(layout.STATE), inputs=["T1", "T2", "T3", "T4"], outputs=list(layout.STATE),
-        name=f"plant_{trim.name}",
+        a_c, b_c, np.eye(n), np.zeros((n, nm)),
+        states=states, inputs=inputs, outputs=states, name=f"plant_{trim.name}",
     )
 
 
@@ -351,15 +435,13 @@ def continuous_attitude_loop(params: Params, gains: np.ndarray | None = None,
 
 def loop_state_space(trim: TrimPoint, params: Params, channel: str, gains: np.ndarray | None = None
                      ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """(A_o, B_o, C_o) of G_j, the transfer from the plant's torque in ``channel`` to the controller's
-    command in that channel with the other channels closed (L_j = -G_j)."""
-    if channel not in CHANNELS:
-        raise ValueError(f"unknown channel {channel!r}: choose one of {', '.join(CHANNELS)}")
-    fns = jacobian_functions(params, trim.d)
+    """(A_o, B_o, C_o) of G_j, the transfer from the plant's input in ``channel`` (roll, pitch, yaw
+    torque or collective thrust) to what the motors deliver in that channel, the other channels closed
+    (L_j = -G_j)."""
+    e = channel_vector(channel)
+    fns = trim_jacobians(trim, params)
     k = trim.gains if gains is None else np.asarray(gains, dtype=float)
-    e = np.zeros(3)
-    e[_CHANNEL_INDEX[channel] - 1] = 1.0
-    a_o, b_o, c_o = fns.loop(trim.s, trim.ref, k, trim.rotation, e)
+    a_o, b_o, c_o = fns.loop(trim.s, trim.ref, k, trim.rotation, trim.lag, e)
     return np.asarray(a_o), np.asarray(b_o), np.asarray(c_o)
 
 
@@ -368,8 +450,9 @@ def loop_transfer(trim: TrimPoint, params: Params, channel: str, gains: np.ndarr
     """L_j(z) = -C_o (zI - A_o)^-1 B_o, the loop broken at the plant input in ``channel`` (see module
     docstring), negative-feedback convention (closed loop 1 / (1 + L_j)), discrete with dt."""
     a_o, b_o, c_o = loop_state_space(trim, params, channel, gains)
-    return control.StateSpace(a_o, b_o, -c_o, np.zeros((1, 1)), trim.dt, inputs=[f"M_{channel}_in"],
-                              outputs=[f"M_{channel}_cmd"], name=f"L_{channel}_{trim.name}")
+    sym = "T" if channel == "thrust" else "M"
+    return control.StateSpace(a_o, b_o, -c_o, np.zeros((1, 1)), trim.dt, inputs=[f"{sym}_{channel}_in"],
+                              outputs=[f"{sym}_{channel}_cmd"], name=f"L_{channel}_{trim.name}")
 
 
 @dataclass(frozen=True)
@@ -647,5 +730,5 @@ def loop_margins(loop: control.StateSpace, channel: str, n_grid: int = 4000) -> 
 
 
 def all_loop_margins(trim: TrimPoint, params: Params, gains: np.ndarray | None = None) -> dict[str, Margins]:
-    """Margins of the roll, pitch and yaw loops broken at the plant input."""
+    """Margins of the roll, pitch, yaw and collective-thrust loops broken at the plant input."""
     return {ch: loop_margins(loop_transfer(trim, params, ch, gains), ch) for ch in CHANNELS}
