@@ -22,7 +22,7 @@ import numpy as np
 
 from quadgen.deploy import actor_export as ax
 from quadgen.io.atomic import atomic_open
-from quadgen.rl.shipped import DEFAULT_AGENT, shipped_agent
+from quadgen.rl.shipped import DEFAULT_AGENT, shipped, shipped_agent
 
 REPO_ROOT = Path(__file__).resolve().parents[2]
 DEFAULT_OUT = Path("generated") / "c"
@@ -44,11 +44,13 @@ def describe_source(path: Path) -> str:
         return p.name
 
 
-def load_actor_arrays(checkpoint: Path | str | None = None) -> tuple[dict[str, np.ndarray], str]:
-    """`Actor.export_arrays()` of a checkpoint (default: the shipped agent) and its source name."""
+def load_actor_arrays(checkpoint: Path | str | None = None,
+                      scenario: str = "nominal") -> tuple[dict[str, np.ndarray], str]:
+    """`Actor.export_arrays()` of a checkpoint (default: the agent shipped for ``scenario``, see
+    :func:`quadgen.rl.shipped.shipped_agent`) and its source name."""
     from quadgen.rl.checkpoint import CheckpointError, load_actor
 
-    path = Path(checkpoint) if checkpoint is not None else DEFAULT_AGENT
+    path = Path(checkpoint) if checkpoint is not None else (shipped(f"agent_{scenario}.pt") or DEFAULT_AGENT)
     if checkpoint is None and not path.is_file():
         raise ExportError(
             f"no default agent shipped at {describe_source(path)}: pass a checkpoint "
@@ -106,8 +108,7 @@ def export_main(argv: Sequence[str] | None = None) -> int:
     args = p.parse_args(list(sys.argv[1:] if argv is None else argv))
     try:
         get_scenario(args.scenario)
-        arrays, source = load_actor_arrays(args.checkpoint if args.checkpoint is not None
-                                           else shipped_agent(args.scenario))
+        arrays, source = load_actor_arrays(args.checkpoint, args.scenario)
         check_output_dir(args.out)
         paths = export_actor(arrays, args.out, source)
     except (ExportError, ScenarioError) as exc:
