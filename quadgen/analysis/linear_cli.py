@@ -168,7 +168,11 @@ def _motor_tau_arg(text: str) -> float:
     from quadgen.analysis.trim import check_motor_tau
 
     try:
-        return check_motor_tau(float(text))
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"the motor time constant must be a number of seconds, got {text!r}") from None
+    try:
+        return check_motor_tau(value)
     except ValueError as exc:
         raise argparse.ArgumentTypeError(str(exc)) from None
 
