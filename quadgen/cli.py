@@ -120,7 +120,8 @@ def _run(argv: Sequence[str]) -> int:
                     "(manual gains, figures in DIR/simulate) and quadgen evaluate (the paper's table and "
                     "figures 6-7 in DIR/evaluate) on one scenario.")
     parser.add_argument("--scenario", default="nominal",
-                        help=f"disturbance scenario of both flights: {', '.join(scenario_names())} (default nominal)")
+                        help=f"disturbance scenario of both flights: {', '.join(scenario_names())} "
+                             "or a scenario TOML file (default nominal)")
     parser.add_argument("--seed", type=seed, default=0, help="disturbance seed of both flights (default 0)")
     parser.add_argument("--out", type=Path, default=Path("out"), metavar="DIR",
                         help="folder for the results: DIR/simulate and DIR/evaluate (default out)")

@@ -105,7 +105,8 @@ def optimize_gains_main(argv: Sequence[str]) -> int:
         description="Best static inner-loop gains in the agent's +-a box (eq 22 with a constant action), by "
                     "CMA-ES on the mean RMSE of ||e_eta|| over seeded flights; writes a gains TOML.")
     parser.add_argument("--scenario", default="nominal",
-                        help=f"disturbance scenario: {', '.join(scenario_names())} (default nominal)")
+                        help=f"disturbance scenario: {', '.join(scenario_names())} "
+                             "or a scenario TOML file (default nominal)")
     parser.add_argument("--seeds", type=positive_int, default=None, metavar="K",
                         help="flights per candidate, seeds 1000 to 999+K (default 1 on nominal, 4 otherwise)")
     parser.add_argument("--popsize", type=positive_int, default=10, metavar="N",
@@ -124,7 +125,7 @@ def optimize_gains_main(argv: Sequence[str]) -> int:
         parser.error("--popsize must be at least 2")
     n_seeds = args.seeds if args.seeds is not None else (1 if scen.is_nominal else 4)
     seeds = [1000 + i for i in range(n_seeds)]
-    out = args.out or Path("out") / f"static_{args.scenario}.toml"
+    out = args.out or Path("out") / f"static_{scen.name}.toml"
     check_output_file(out)  # before the search, not after it
     note = params_note(params)
     if note:

@@ -103,12 +103,12 @@ def export_main(argv: Sequence[str] | None = None) -> int:
                         "quadgen/data/agent_<scenario>.pt, else quadgen/data/default_agent.pt)")
     p.add_argument("--scenario", default="nominal",
                    help=f"which shipped agent to export without CHECKPOINT: {', '.join(scenario_names())} "
+                        "or a scenario TOML file "
                         "(default nominal)")
     p.add_argument("--out", type=Path, default=DEFAULT_OUT, help="output folder (default: generated/c)")
     args = p.parse_args(list(sys.argv[1:] if argv is None else argv))
     try:
-        get_scenario(args.scenario)
-        arrays, source = load_actor_arrays(args.checkpoint, args.scenario)
+        arrays, source = load_actor_arrays(args.checkpoint, get_scenario(args.scenario).name)
         check_output_dir(args.out)
         paths = export_actor(arrays, args.out, source)
     except (ExportError, ScenarioError) as exc:

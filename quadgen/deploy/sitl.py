@@ -143,7 +143,7 @@ def sitl_main(argv: Sequence[str] | None = None) -> int:
     from quadgen.io.inputs import seed
     from quadgen.io.params_record import params_note
     from quadgen.rl.shipped import shipped_agent
-    from quadgen.sim.scenarios import scenario_names
+    from quadgen.sim.scenarios import get_scenario, scenario_names
 
     p = argparse.ArgumentParser(
         prog="quadgen sitl",
@@ -154,7 +154,8 @@ def sitl_main(argv: Sequence[str] | None = None) -> int:
                    help="quadgen.rl checkpoint (default: the agent shipped for the scenario, "
                         "quadgen/data/agent_<scenario>.pt, else quadgen/data/default_agent.pt)")
     p.add_argument("--scenario", default="nominal",
-                   help=f"disturbance scenario: {', '.join(scenario_names())} (default: nominal)")
+                   help=f"disturbance scenario: {', '.join(scenario_names())} "
+                        "or a scenario TOML file (default: nominal)")
     p.add_argument("--seed", type=seed, default=0, help="disturbance seed of the vehicle (default: 0)")
     p.add_argument("--backend", default="c", choices=("c", "numpy"), help="plant backend (default: c)")
     p.add_argument("--params", type=Path, default=None, help="parameter TOML overriding the defaults")
@@ -180,7 +181,7 @@ def sitl_main(argv: Sequence[str] | None = None) -> int:
             arrays, source = ax.random_actor_arrays(0), "random actor (seed 0)"
         else:
             arrays, source = load_actor_arrays(args.checkpoint if args.checkpoint is not None
-                                               else shipped_agent(args.scenario))
+                                               else shipped_agent(get_scenario(args.scenario)))
         from quadgen.sim.user_inputs import flight_trajectory
 
         trajectory = flight_trajectory(args.trajectory, params)

@@ -168,7 +168,8 @@ def evaluate_main(argv: Sequence[str]) -> int:
                         help="a quadgen train checkpoint (default: the agent shipped for the scenario, "
                              "quadgen/data/agent_<scenario>.pt, else quadgen/data/default_agent.pt)")
     parser.add_argument("--scenario", default="nominal",
-                        help=f"disturbance scenario: {', '.join(scenario_names())} (default nominal)")
+                        help=f"disturbance scenario: {', '.join(scenario_names())} "
+                             "or a scenario TOML file (default nominal)")
     parser.add_argument("--trajectory", default="paper",
                         help="paper (default), helix, or a CSV file with columns t,x,y,z,yaw (NED, m, rad)")
     parser.add_argument("--seed", type=seed, default=0, help="first disturbance seed (default 0)")
@@ -184,12 +185,12 @@ def evaluate_main(argv: Sequence[str]) -> int:
     args = parser.parse_args(argv)
     # Every input, then the outputs, before any flight.
     params = load_params(args.params)
-    get_scenario(args.scenario)
+    scen = get_scenario(args.scenario)  # a name or a scenario file; its name picks the shipped agent
     flight_trajectory(args.trajectory, params)
-    ckpt = args.checkpoint if args.checkpoint is not None else shipped_agent(args.scenario)
+    ckpt = args.checkpoint if args.checkpoint is not None else shipped_agent(scen)
     load_actor(ckpt, obs_dim=layout.N_OBS, act_dim=layout.N_TUNED)
     if args.static == "auto":
-        static = shipped_static(args.scenario)
+        static = shipped_static(scen)
     elif args.static == "none":
         static = None
     else:

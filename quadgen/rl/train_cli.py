@@ -109,7 +109,8 @@ def _parser():
                    help="training TOML overriding quadgen/data/default_train.toml "
                         "(with --resume: default OUT/config.toml)")
     p.add_argument("--scenario", default=None,
-                   help=f"disturbance scenario: {', '.join(scenario_names())} (default nominal; with --resume: "
+                   help=f"disturbance scenario: {', '.join(scenario_names())} "
+                        "or a scenario TOML file (default nominal; with --resume: "
                         "the run's)")
     p.add_argument("--params", type=Path, metavar="FILE",
                    help="parameter TOML overriding the defaults (with --resume: default OUT/params.toml)")

@@ -1,7 +1,9 @@
 """Disturbance scenarios (SPEC section 7) and the batched, per-vehicle-seeded disturbance process.
 
 A :class:`ScenarioConfig` switches each disturbance on or off and holds its magnitudes (defaults and
-their sources: :mod:`quadgen.sim.disturbances`).  Named scenarios (:func:`get_scenario`):
+their sources: :mod:`quadgen.sim.disturbances`).  Named scenarios (:func:`get_scenario`) are TOML
+files shipped in ``quadgen/data/scenarios/`` (:mod:`quadgen.sim.scenario_files`; a user's file is given
+by its path wherever a scenario name is taken):
 
 - ``nominal``: everything off (the paper's training conditions).
 - ``drag_gyro``: linear rotor drag and the rotors' gyroscopic torque (omitted in the paper's
@@ -14,6 +16,8 @@ their sources: :mod:`quadgen.sim.disturbances`).  Named scenarios (:func:`get_sc
   (``gps_origin_at_arming``, the default, as PX4 does) the bias cancels and the walk remains.
 - ``motor_lag``: first-order motor lag, tau = 25 ms.
 - ``outdoor``: all of the above (the paper's outdoor flight).
+- ``wind3``, ``wind5``: ``wind`` with a mean wind of 3 and 5 m/s; ``motor_lag25``, ``motor_lag50``:
+  tau = 25 and 50 ms; ``gps_walk``: the GPS random walk without a bias (the robustness matrix).
 
 :class:`DisturbanceProcess` turns a scenario into, at each controller step, the plant disturbance
 ``d`` (N, 9) (layout.DIST), the measurement noise (N, 12) (layout.STATE, added to the true state)
@@ -37,7 +41,6 @@ __all__ = [
     "DEFAULT_GUSTS",
     "DisturbanceProcess",
     "Gust",
-    "SCENARIOS",
     "ScenarioConfig",
     "ScenarioError",
     "get_scenario",
@@ -208,50 +211,45 @@ class ScenarioConfig:
         return (base or cls()).replace(**data)
 
 
-SCENARIOS: Final[dict[str, ScenarioConfig]] = {
-    "nominal": ScenarioConfig(name="nominal", description="no disturbance (training conditions)"),
-    "drag_gyro": ScenarioConfig(
-        name="drag_gyro", drag=True, gyro=True,
-        description="linear rotor drag and rotor gyroscopic torque",
-    ),
-    "wind": ScenarioConfig(
-        name="wind", drag=True, mean_wind=True, turbulence=True, gust=True,
-        description="mean wind 3 m/s towards east, Dryden W20 = 5 m/s, two 1-cos gusts; rotor drag on",
-    ),
-    "sensor_noise": ScenarioConfig(
-        name="sensor_noise", sensor_noise=True,
-        description="white noise on position, velocity, attitude and body rates",
-    ),
-    "gps_bias": ScenarioConfig(
-        name="gps_bias", gps=True,
-        description="GPS bias and random walk on position (origin set at arming: the walk remains)",
-    ),
-    "motor_lag": ScenarioConfig(
-        name="motor_lag", motor_lag=True, description="first-order motor lag, tau = 25 ms",
-    ),
-    "outdoor": ScenarioConfig(
-        name="outdoor", drag=True, gyro=True, mean_wind=True, turbulence=True, gust=True,
-        sensor_noise=True, gps=True, motor_lag=True,
-        description="all of the above (the paper's outdoor flight)",
-    ),
-}
+def __getattr__(name: str) -> Any:
+    # SCENARIOS is read from the shipped files on first use (quadgen.sim.scenario_files imports this module).
+    if name == "SCENARIOS":
+        from quadgen.sim.scenario_files import shipped_scenarios
+
+        return dict(shipped_scenarios())
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
 
 
 def scenario_names() -> tuple[str, ...]:
-    """Names accepted by :func:`get_scenario`."""
-    return tuple(SCENARIOS)
+    """Names accepted by :func:`get_scenario`: the scenario files shipped in quadgen/data/scenarios."""
+    from quadgen.sim.scenario_files import shipped_scenarios
+
+    return tuple(shipped_scenarios())
+
+
+def _looks_like_path(text: str) -> bool:
+    return text.lower().endswith(".toml") or "/" in text or "\\" in text
 
 
 def get_scenario(name: str | ScenarioConfig) -> ScenarioConfig:
-    """A named scenario (a :class:`ScenarioConfig` is returned as is)."""
+    """A named scenario, or the scenario file at a path (a :class:`ScenarioConfig` is returned as is).
+
+    A name is one of :func:`scenario_names`; anything ending in ``.toml`` or holding a path separator
+    is read as a scenario file (:func:`quadgen.sim.scenario_files.read_scenario_file`)."""
     if isinstance(name, ScenarioConfig):
         return name
     if not isinstance(name, str):
         raise ScenarioError(f"scenario must be a name or a ScenarioConfig, got {type(name).__name__}")
+    from quadgen.sim.scenario_files import read_scenario_file, shipped_scenarios
+
+    shipped = shipped_scenarios()
     key = name.strip().lower()
-    if key not in SCENARIOS:
-        raise ScenarioError(f"unknown scenario {name!r}: valid names are {', '.join(scenario_names())}")
-    return SCENARIOS[key]
+    if key in shipped:
+        return shipped[key]
+    if _looks_like_path(name.strip()):
+        return read_scenario_file(name.strip())
+    raise ScenarioError(f"unknown scenario {name!r}: valid names are {', '.join(shipped)}, or a scenario "
+                        "file (a path ending in .toml)")
 
 
 # --------------------------------------------------------------------------------------------------

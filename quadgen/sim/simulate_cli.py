@@ -79,7 +79,8 @@ def simulate_main(argv: Sequence[str]) -> int:
         description="Fly one task with fixed gains and report it: RMSE and maximum of ||e_eta||, the eq (26) bin "
                     "counts and reward; with --out also timeseries.csv and the error-norm, position and 3-D figures.")
     parser.add_argument("--scenario", default="nominal",
-                        help=f"disturbance scenario: {', '.join(scenario_names())} (default nominal)")
+                        help=f"disturbance scenario: {', '.join(scenario_names())} "
+                             "or a scenario TOML file (default nominal)")
     parser.add_argument("--trajectory", default="paper",
                         help="paper (default), helix, or a CSV file with columns t,x,y,z,yaw (NED, m, rad)")
     parser.add_argument("--gains", default="manual",
