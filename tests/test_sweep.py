@@ -180,6 +180,30 @@ def test_resumed_search_tells_optuna_the_finished_trials(tmp_path):
     assert 0.9 <= suggested["gamma"] <= 0.99 and suggested["tau"] in (0.001, 0.005)
 
 
+def test_trial_continues_an_interrupted_training_and_never_retrains_a_finished_one(tmp_path):
+    """execute() (a trial without Ray): a training left at 100 env steps (its last.pt) continues to the
+    trial's 200; a later attempt of the finished trial evaluates again without training."""
+    from quadgen.model.params import load_params
+    from quadgen.rl.config import config_from_dict
+    from quadgen.rl.train import train
+    from quadgen.rl.train_cli import env_factory
+    from quadgen.sweep.trial import execute
+
+    (spec,) = expand(load_sweep(_write(tmp_path, TINY.replace("100", "200")))).trials
+    folder = tmp_path / "trial"
+    partial = config_from_dict({**spec["config"], "max_env_steps": 100}, base={})
+    train(env_factory(load_params(), "nominal", "eq26", partial), partial, folder / "train", progress=False)
+    first = execute(spec, folder)
+    assert first["status"] == "ok", first.get("traceback")
+    assert first["resumed_training"] and first["env_steps"] == 200 and first["stop_reason"] == "max_env_steps"
+    episodes_csv = (folder / "train" / "episodes.csv").stat().st_mtime_ns
+    again = execute(spec, folder)
+    assert again["status"] == "ok" and again["env_steps"] == 200
+    assert (folder / "train" / "episodes.csv").stat().st_mtime_ns == episodes_csv  # not trained again
+    assert again["tuned_rmse"] == first["tuned_rmse"]
+    assert len((folder / "attempts.txt").read_text().splitlines()) == 2
+
+
 # --- real sweeps on local Ray -------------------------------------------------------------------------
 
 @pytest.fixture(scope="module")

@@ -10,7 +10,8 @@ It never raises: a failure comes back as ``{"status": "error", "error": ..., "tr
 
 Files in a trial folder: ``attempts.txt`` (one line per start: time, host, process), ``trial.log``
 (what the trial printed), ``params.toml`` / ``static.toml`` (from the spec, when given), ``train/``
-(checkpoints, ``episodes.csv``, TensorBoard events of the training).
+(checkpoints, ``episodes.csv``, TensorBoard events of the training), ``train_result.json`` (the
+training's figures, written when it ends: a later attempt evaluates without training again).
 """
 
 from __future__ import annotations
@@ -26,7 +27,7 @@ from datetime import UTC, datetime
 from pathlib import Path
 from typing import Any
 
-from quadgen.sweep.records import write_text_atomic
+from quadgen.sweep.records import read_json, write_json_atomic, write_text_atomic
 
 #: Per-trial figures of the summary (the CSV's columns after id, group and status).
 TABLE_FIGURES = ("manual_rmse", "static_rmse", "tuned_rmse", "change_pct", "static_change_pct",
@@ -34,6 +35,9 @@ TABLE_FIGURES = ("manual_rmse", "static_rmse", "tuned_rmse", "change_pct", "stat
                  "tuned_vs_static_wins", "tuned_vs_static_seeds")
 TRAIN_FIGURES = ("episodes", "env_steps", "updates", "train_wall_s", "env_steps_per_s", "updates_per_s",
                  "stop_reason", "best_greedy_rmse", "checkpoint")
+
+
+TRAIN_RESULT = "train_result.json"
 
 
 def now_iso() -> str:
@@ -55,24 +59,26 @@ def _table_figures(ev: dict[str, Any], prefix: str = "") -> dict[str, Any]:
     return out
 
 
-def _train_and_evaluate(spec: dict[str, Any], folder: Path, progress: Callable[[dict], None] | None) -> dict:
-    from quadgen.model.params import load_params
-    from quadgen.rl.config import config_from_dict
-    from quadgen.rl.evaluate import evaluate
-    from quadgen.rl.train import train
+def _train(spec: dict[str, Any], cfg, params, scenario, folder: Path,
+           progress: Callable[[dict], None] | None) -> dict[str, Any]:
+    """`quadgen train` of the trial into ``FOLDER/train``: its figures (``FOLDER/train_result.json``).
+
+    A training that finished in an earlier attempt (its figures on disk beside its last.pt) is not run
+    again; one that was interrupted continues from its last.pt; a fresh one replaces what a killed
+    attempt left before its first checkpoint.
+    """
+    from quadgen.rl.checkpoint import LAST, load_checkpoint
+    from quadgen.rl.train import BudgetSpent, train
     from quadgen.rl.train_cli import env_factory, greedy_evaluator, manual_baseline, selection_seeds
-    from quadgen.sweep.plan import scenario_config
 
-    params_path = None
-    if spec.get("params_text"):
-        params_path = write_text_atomic(folder / "params.toml", spec["params_text"])
-    params = load_params(params_path)
-    cfg = config_from_dict(spec["config"], source=f"trial {spec['id']}", base={})
-    scenario = scenario_config(spec["scenario"])
+    train_dir, done = folder / "train", folder / TRAIN_RESULT
+    last = train_dir / LAST
+    if done.is_file() and last.is_file():
+        stored = read_json(done)
+        if isinstance(stored, dict):
+            return {**stored, "resumed_training": True}
+    resume = last.is_file()
     reward = spec["reward"]
-    train_dir = folder / "train"
-    resume = (train_dir / "last.pt").is_file()
-
     baseline, _ = manual_baseline(params, scenario, min(cfg.num_envs, 4), cfg.seed, reward, cfg.initial_action)
     score = greedy_evaluator(params, scenario, selection_seeds(scenario, spec.get("select_seeds")))
 
@@ -83,24 +89,55 @@ def _train_and_evaluate(spec: dict[str, Any], folder: Path, progress: Callable[[
                       "greedy_rmse": float(-scores.mean())})
         return scores
 
-    res = train(env_factory(params, scenario, reward, cfg), cfg, train_dir, baseline_reward=baseline,
-                resume=resume, progress=False, evaluator=evaluator)
+    try:
+        res = train(env_factory(params, scenario, reward, cfg), cfg, train_dir, baseline_reward=baseline,
+                    resume=resume, progress=False, evaluator=evaluator, overwrite=not resume)
+    except BudgetSpent:  # killed after its last checkpoint, before its figures were written
+        data = load_checkpoint(last)
+        loop = data.get("loop", {})
+        episodes, env_steps, wall = loop.get("episodes", 0), loop.get("env_steps", 0), loop.get("wall_s", 0.0)
+        updates, stop, best_score = data.get("agent", {}).get("n_updates", 0), "budget", loop.get("best_score")
+    else:
+        if res.stop_reason == "interrupted":
+            raise RuntimeError(f"the training was interrupted at episode {res.episodes}; a resumed sweep "
+                               "continues it from its last.pt")
+        episodes, env_steps, updates, wall = res.episodes, res.env_steps, res.updates, res.wall_s
+        stop, best_score = res.stop_reason, res.best_score
+    figures = {
+        "episodes": episodes, "env_steps": env_steps, "updates": updates, "train_wall_s": wall,
+        "stop_reason": stop, "env_steps_per_s": env_steps / wall if wall > 0 else None,
+        "updates_per_s": updates / wall if wall > 0 else None,
+        "best_greedy_rmse": -best_score if best_score is not None and math.isfinite(best_score) else None,
+    }
+    write_json_atomic(done, figures)
+    return {**figures, "resumed_training": resume}
+
+
+def _train_and_evaluate(spec: dict[str, Any], folder: Path, progress: Callable[[dict], None] | None) -> dict:
+    from quadgen.model.params import load_params
+    from quadgen.rl.checkpoint import BEST, LAST
+    from quadgen.rl.config import config_from_dict
+    from quadgen.rl.evaluate import evaluate
+    from quadgen.sweep.plan import scenario_config
+
+    params_path = None
+    if spec.get("params_text"):
+        params_path = write_text_atomic(folder / "params.toml", spec["params_text"])
+    params = load_params(params_path)
+    cfg = config_from_dict(spec["config"], source=f"trial {spec['id']}", base={})
+    scenario = scenario_config(spec["scenario"])
+    train_dir = folder / "train"
+    figures = _train(spec, cfg, params, scenario, folder, progress)
     ev_spec = spec["evaluation"]
-    agent = (res.best_checkpoint or res.checkpoint) if ev_spec["checkpoint"] == "best" else res.checkpoint
+    last, best = train_dir / LAST, train_dir / BEST
+    agent = best if ev_spec["checkpoint"] == "best" and best.is_file() else last
     static = None
     if ev_spec.get("static_text"):
         static = write_text_atomic(folder / "static.toml", ev_spec["static_text"])
     if progress is not None:
-        progress({"phase": "evaluate", "episodes": res.episodes})
+        progress({"phase": "evaluate", "episodes": figures["episodes"]})
     ev = evaluate(agent, scenario, seeds=ev_spec["seeds"], static_gains=static, params=params)
-    figures: dict[str, Any] = {
-        "episodes": res.episodes, "env_steps": res.env_steps, "updates": res.updates,
-        "train_wall_s": res.wall_s, "stop_reason": res.stop_reason,
-        "env_steps_per_s": res.env_steps / res.wall_s if res.wall_s > 0 else None,
-        "updates_per_s": res.updates / res.wall_s if res.wall_s > 0 else None,
-        "best_greedy_rmse": -res.best_score if math.isfinite(res.best_score) else None,
-        "checkpoint": agent.name, "resumed_training": resume, **_table_figures(ev),
-    }
+    figures.update(checkpoint=agent.name, **_table_figures(ev))
     if ev_spec.get("holdout"):
         figures.update(_table_figures(evaluate(agent, scenario, seeds=ev_spec["holdout"], static_gains=static,
                                                params=params), "holdout_"))
