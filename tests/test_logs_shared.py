@@ -79,3 +79,14 @@ def test_old_vtol_log_gets_partial_analysis_and_clear_refusals(tmp_path, capsys)
     assert main(["replay", str(SMALL)]) == 2
     err = capsys.readouterr().err
     assert err.count("\n") == 1 and "trajectory_setpoint" in err
+
+
+def test_replay_with_an_agent_checkpoint(capsys):
+    import quadgen
+
+    agent = Path(quadgen.__file__).resolve().parent / "data" / "default_agent.pt"
+    assert main(["replay", str(EVENTS), str(agent), "--json"]) == 0
+    r = _json(capsys)
+    assert r["controller"].startswith("the agent") and r["simulation"]["rmse"] > 0
+    assert main(["replay", str(EVENTS), str(agent), "--gains", "manual"]) == 2
+    assert "either a CHECKPOINT or --gains" in capsys.readouterr().err

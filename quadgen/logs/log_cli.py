@@ -19,13 +19,16 @@ def window_args(parser: argparse.ArgumentParser) -> None:
                         help="end of the analysed window, s since the log's start")
 
 
+def _segments(segs: list[dict[str, float]]) -> str:
+    return ", ".join(f"{s['start_s']:.1f}-{s['end_s']:.1f} s" for s in segs) or "none"
+
+
 def _text(report: dict[str, Any]) -> str:
     seg = report["segments"]
     lines = [f"quadgen log: {report['log']['file']} ({report['log']['vehicle']}, {report['log']['duration_s']:.1f} s)"]
     lines += [f"  warning: {w}" for w in report["warnings"]]
-    fmt = lambda segs: ", ".join(f"{s['start_s']:.1f}-{s['end_s']:.1f} s" for s in segs) or "none"  # noqa: E731
-    lines.append(f"  armed            {fmt(seg['armed'])}  ({seg['armed_s']:.1f} s)")
-    lines.append(f"  airborne         {fmt(seg['airborne'])}  ({seg['airborne_s']:.1f} s)")
+    lines.append(f"  armed            {_segments(seg['armed'])}  ({seg['armed_s']:.1f} s)")
+    lines.append(f"  airborne         {_segments(seg['airborne'])}  ({seg['airborne_s']:.1f} s)")
     a = report["attitude"]
     if a["available"]:
         lines.append(f"  RMSE ||e_eta||   {a['rmse'] * 1e3:8.3f} e-3 rad   max {a['max_err']:.4f} rad at "

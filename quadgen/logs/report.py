@@ -19,7 +19,7 @@ from quadgen.logs import metrics
 from quadgen.logs.errors import LogError
 from quadgen.logs.reader import FlightLogFile
 from quadgen.logs.reference import FlownReference, extract_reference
-from quadgen.logs.segments import Segment, Window, airborne_segments, armed_segments, clip_segments, total_s
+from quadgen.logs.segments import Window, airborne_segments, armed_segments, clip_segments, total_s
 from quadgen.model.params import Params
 
 __all__ = ["UNITS", "analyse_log", "write_log_outputs"]
@@ -107,8 +107,3 @@ def write_log_outputs(out: Path, log: FlightLogFile, report: dict[str, Any], arr
     if ref is not None:
         written.append(ref.write_csv(out / "reference.csv"))
     return written
-
-
-def segment_text(segments: list[Segment]) -> str:
-    """"12.0-30.5 s, 40.0-55.2 s" or "none"."""
-    return ", ".join(f"{s.start:.1f}-{s.end:.1f} s" for s in segments) or "none"
