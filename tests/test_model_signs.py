@@ -18,7 +18,8 @@ def test_hover_is_an_equilibrium(model, params):
     xdot = np.array(model["plant_rhs"](x, [_hover_thrust(params)] * 4, np.zeros(layout.N_DIST))).ravel()
     np.testing.assert_allclose(xdot, 0.0, atol=1e-12)
     # and the controller, at the hover reference, commands exactly the hover thrust
-    _, thrusts, aux = model["controller_step"](np.zeros(4), x, layout.full_reference([0, 0, -2, 0]), params.gains.to_vector())
+    ref = layout.full_reference([0, 0, -2, 0])
+    _, thrusts, aux = model["controller_step"](np.zeros(4), x, ref, params.gains.to_vector())
     np.testing.assert_allclose(np.array(thrusts).ravel(), _hover_thrust(params), rtol=1e-12)
     assert float(aux[layout.AUX.index("saturated")]) == 0.0
 
