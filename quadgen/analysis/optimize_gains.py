@@ -52,16 +52,17 @@ def _cost(flight, actions: np.ndarray, seeds: Sequence[int]) -> np.ndarray:
 
 def optimize_static_gains(params: Params, scenario: str = "nominal", seeds: Sequence[int] = (0,),
                           popsize: int = 10, max_iter: int = 25, sigma0: float = 0.4, seed: int = 0,
-                          backend: str = "c", verbose: bool = True, trajectory="paper") -> StaticOptimum:
-    """CMA-ES on the box [-1, 1]^5; returns the best static action found and its cost."""
+                          backend: str = "c", verbose: bool = True, trajectory="paper", plant=None) -> StaticOptimum:
+    """CMA-ES on the box [-1, 1]^5; returns the best static action found and its cost (``plant``: a
+    :class:`quadgen.sim.plant_params.PlantSpec` of a simulated vehicle that differs from the model)."""
     import cma
 
     from quadgen.sim.env import make_flight
 
     t0 = time.perf_counter()
     seeds = list(seeds)
-    flight = make_flight(params, scenario, trajectory, popsize * len(seeds), backend)
-    manual_flight = make_flight(params, scenario, trajectory, len(seeds), backend)
+    flight = make_flight(params, scenario, trajectory, popsize * len(seeds), backend, plant=plant)
+    manual_flight = make_flight(params, scenario, trajectory, len(seeds), backend, plant=plant)
     manual = float(_cost(manual_flight, np.zeros((1, layout.N_TUNED)), seeds)[0])
     opts = {"bounds": [-1.0, 1.0], "popsize": popsize, "maxiter": max_iter, "seed": seed + 1, "verbose": -9,
             "tolfun": 1e-7}
@@ -98,6 +99,7 @@ def optimize_gains_main(argv: Sequence[str]) -> int:
     from quadgen.io.outputs import check_output_file
     from quadgen.io.params_record import params_note, params_summary
     from quadgen.sim.gains_file import save_gains
+    from quadgen.sim.plant_params import load_plant_params
     from quadgen.sim.scenarios import get_scenario, scenario_names
 
     parser = argparse.ArgumentParser(
@@ -115,12 +117,17 @@ def optimize_gains_main(argv: Sequence[str]) -> int:
                         help="most CMA-ES generations (default 25; it may stop earlier when converged)")
     parser.add_argument("--seed", type=seed, default=0, help="seed of the CMA-ES sampler (default 0)")
     parser.add_argument("--params", type=Path, metavar="FILE", help="parameter TOML overriding the defaults")
+    parser.add_argument("--plant-params", type=Path, metavar="FILE",
+                        help="plant-parameter TOML: the simulated vehicle differs from the controller's model "
+                             "([vehicle] mass, inertia, arm, Tmax over --params; [plant] drag_xy, drag_z, "
+                             "motor_tau_s); docs/robustness.md")
     parser.add_argument("--out", type=Path, default=None, metavar="FILE",
                         help="gains TOML to write (default out/static_<scenario>.toml)")
     parser.add_argument("--json", action="store_true", help="print one JSON object (with a units map) at the end")
     args = parser.parse_args(argv)
     params = load_params(args.params)
     scen = get_scenario(args.scenario)
+    plant = load_plant_params(args.plant_params, params) if args.plant_params is not None else None
     if args.popsize < 2:
         parser.error("--popsize must be at least 2")
     n_seeds = args.seeds if args.seeds is not None else (1 if scen.is_nominal else 4)
@@ -131,13 +138,15 @@ def optimize_gains_main(argv: Sequence[str]) -> int:
     if note:
         print(note, file=sys.stderr)
     res = optimize_static_gains(params, args.scenario, seeds, args.popsize, args.max_iter, seed=args.seed,
-                                verbose=not args.json)
+                                verbose=not args.json, plant=plant)
     out.parent.mkdir(parents=True, exist_ok=True)
     save_gains(out, np.array([res.gains[n] for n in layout.GAINS]),
                comment=f"static-optimal gains on '{args.scenario}' by quadgen optimize-gains: RMSE "
                        f"{res.rmse:.6g} rad ({res.change_pct:+.1f} % vs manual), action {res.action}")
     if args.json:
-        print(jsonout.dumps({**asdict(res), "file": str(out), "params": params_summary(params), "units": UNITS}))
+        extra = {"plant_params": plant.source} if plant is not None else {}
+        print(jsonout.dumps({**asdict(res), "file": str(out), "params": params_summary(params), **extra,
+                             "units": UNITS}))
     else:
         print(f"static optimum on {args.scenario}: RMSE {res.rmse * 1e3:.3f} e-3 rad vs manual "
               f"{res.manual_rmse * 1e3:.3f} e-3 ({res.change_pct:+.1f} %), n = "

@@ -73,8 +73,12 @@ class SitlResult:
 def run_sitl(actor_arrays: Mapping[str, np.ndarray], params: Params | None = None, scenario: str | Any = "nominal",
              seed: int = 0, backend: str = "c", actor_enabled: bool = True,
              trajectory: str | Any = "paper", autopilot: HostAutopilot | None = None,
-             feedforward: bool = False) -> SitlResult:
-    """Fly one episode with the compiled autopilot in the loop (see the module docstring)."""
+             feedforward: bool = False, plant: Any = None) -> SitlResult:
+    """Fly one episode with the compiled autopilot in the loop (see the module docstring).
+
+    ``plant`` (a :class:`quadgen.sim.plant_params.PlantSpec`): the simulated vehicle, when it differs
+    from the model the autopilot is generated for (``params``): the plant backend takes its P, the
+    scenario its drag and motor lag."""
     from quadgen.sim.backend import load_backend
     from quadgen.sim.scenarios import DisturbanceProcess, get_scenario
     from quadgen.sim.trajectories import get_trajectory
@@ -82,7 +86,11 @@ def run_sitl(actor_arrays: Mapping[str, np.ndarray], params: Params | None = Non
     params = params if params is not None else load_params()
     scen = get_scenario(scenario) if isinstance(scenario, str) else scenario
     traj = get_trajectory(trajectory, params.trajectory) if isinstance(trajectory, str) else trajectory
-    plant = load_backend(backend, params) if isinstance(backend, str) else backend
+    if plant is not None:
+        scen = plant.scenario(scen)
+    plant_params = plant.params if plant is not None else params
+    plant_be = load_backend(backend if isinstance(backend, str) else backend.name, plant_params) \
+        if isinstance(backend, str) or plant is not None else backend
     ap = autopilot if autopilot is not None else HostAutopilot.build(actor_arrays, params, actor_enabled)
     if autopilot is not None:
         ap.configure(params, actor_enabled=actor_enabled)
@@ -119,7 +127,7 @@ def run_sitl(actor_arrays: Mapping[str, np.ndarray], params: Params | None = Non
             if status & bit:
                 bit_counts[bit] += 1
         motors = motors + lag[0, 0] * (out["T"] - motors)
-        x_b = plant.plant_step(x_b, motors.reshape(1, 4), d)
+        x_b = plant_be.plant_step(x_b, motors.reshape(1, 4), d)
         if k % k_agent == 0:
             j = k // k_agent - 1
             e = out["e_eta"] + noise[0, _ETA]
@@ -143,6 +151,7 @@ def sitl_main(argv: Sequence[str] | None = None) -> int:
     from quadgen.io.inputs import seed
     from quadgen.io.params_record import params_note
     from quadgen.rl.shipped import shipped_agent
+    from quadgen.sim.plant_params import load_plant_params
     from quadgen.sim.scenarios import get_scenario, scenario_names
 
     p = argparse.ArgumentParser(
@@ -159,6 +168,10 @@ def sitl_main(argv: Sequence[str] | None = None) -> int:
     p.add_argument("--seed", type=seed, default=0, help="disturbance seed of the vehicle (default: 0)")
     p.add_argument("--backend", default="c", choices=("c", "numpy"), help="plant backend (default: c)")
     p.add_argument("--params", type=Path, default=None, help="parameter TOML overriding the defaults")
+    p.add_argument("--plant-params", type=Path, default=None, metavar="FILE",
+                   help="plant-parameter TOML: the simulated vehicle differs from the model the autopilot is "
+                        "generated for ([vehicle] mass, inertia, arm, Tmax over --params; [plant] drag_xy, drag_z, "
+                        "motor_tau_s); docs/robustness.md")
     who = p.add_mutually_exclusive_group()
     who.add_argument("--random-actor", action="store_true",
                      help="a fixed-seed random actor instead of a checkpoint (for checking the loop)")
@@ -174,6 +187,7 @@ def sitl_main(argv: Sequence[str] | None = None) -> int:
     args = p.parse_args(list(sys.argv[1:] if argv is None else argv))
     try:
         params = load_params(args.params)
+        plant = load_plant_params(args.plant_params, params) if args.plant_params is not None else None
         note = params_note(params)
         if note:
             print(note, file=sys.stderr)
@@ -186,7 +200,8 @@ def sitl_main(argv: Sequence[str] | None = None) -> int:
 
         trajectory = flight_trajectory(args.trajectory, params)
         result = run_sitl(arrays, params, scenario=args.scenario, seed=args.seed, backend=args.backend,
-                          actor_enabled=not args.manual, trajectory=trajectory, feedforward=args.feedforward)
+                          actor_enabled=not args.manual, trajectory=trajectory, feedforward=args.feedforward,
+                          plant=plant)
     except (ExportError, ParamsError, ValueError) as exc:
         print(f"quadgen sitl: error: {exc}", file=sys.stderr)
         return 2

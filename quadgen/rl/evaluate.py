@@ -58,8 +58,10 @@ def paired_change(values: np.ndarray, reference: np.ndarray, prefix: str) -> dic
 
 
 def evaluate(checkpoint: Path, scenario: str = "nominal", trajectory: str = "paper", seeds: Sequence[int] = (0,),
-             static_gains: Path | None = None, params=None, backend: str = "c") -> dict:
-    """Fly manual, static (optional) and tuned on the same seeds; metrics averaged over the seeds.
+             static_gains: Path | None = None, params=None, backend: str = "c", plant=None) -> dict:
+    """Fly manual, static (optional) and tuned on the same seeds; metrics averaged over the seeds
+    (``plant``: a :class:`quadgen.sim.plant_params.PlantSpec` of a simulated vehicle that differs from
+    the controller's model).
 
     The checkpoint's actor and the static gains are read and checked (an actor for another
     observation vector is a CheckpointError) before anything flies."""
@@ -75,13 +77,17 @@ def evaluate(checkpoint: Path, scenario: str = "nominal", trajectory: str = "pap
     seeds = list(seeds)
     actor = load_actor(checkpoint, obs_dim=layout.N_OBS, act_dim=layout.N_TUNED)
     static = load_gains(static_gains, params) if static_gains is not None else None
-    flight = make_flight(params, scenario, trajectory, len(seeds), backend)
+    flight = make_flight(params, scenario, trajectory, len(seeds), backend, plant=plant)
     logs = {"manual": fly(flight, seeds, gains=params.gains.to_vector())}
     if static is not None:
         logs["static"] = fly(flight, seeds, gains=static)
     logs["tuned"] = fly(flight, seeds, policy=actor_policy(actor))
     out: dict = {"scenario": getattr(scenario, "name", scenario), "trajectory": str(trajectory), "seeds": seeds,
-                 "checkpoint": str(checkpoint), "paper_task": is_paper_task(scenario, trajectory, params)}
+                 "checkpoint": str(checkpoint),
+                 "paper_task": is_paper_task(scenario, trajectory, params) and (plant is None
+                                                                                or not plant.differs_from(params))}
+    if plant is not None:
+        out["plant_params"] = plant.source
     per_seed = {name: np.asarray(rmse(log.agent_err.T), dtype=float) for name, log in logs.items()}
     for name, values in per_seed.items():
         out[f"{name}_rmse"] = float(np.mean(values))
@@ -157,6 +163,7 @@ def evaluate_main(argv: Sequence[str]) -> int:
     from quadgen.model.params import load_params
     from quadgen.rl.checkpoint import load_actor
     from quadgen.sim.gains_file import load_gains
+    from quadgen.sim.plant_params import load_plant_params, plant_toml
     from quadgen.sim.scenarios import get_scenario, scenario_names
     from quadgen.sim.user_inputs import flight_trajectory
 
@@ -179,6 +186,10 @@ def evaluate_main(argv: Sequence[str]) -> int:
                         help="static gains TOML to compare, 'auto' (quadgen/data/static_<scenario>.toml where "
                              "shipped; default) or 'none'")
     parser.add_argument("--params", type=Path, metavar="FILE", help="parameter TOML overriding the defaults")
+    parser.add_argument("--plant-params", type=Path, metavar="FILE",
+                        help="plant-parameter TOML: the simulated vehicle differs from the controller's model "
+                             "([vehicle] mass, inertia, arm, Tmax over --params; [plant] drag_xy, drag_z, "
+                             "motor_tau_s); docs/robustness.md")
     parser.add_argument("--out", type=Path, metavar="DIR",
                         help="folder for fig6_error_norm.png, fig7_gains.png and params_used.toml")
     parser.add_argument("--json", action="store_true", help="print one JSON object (with a units map) instead")
@@ -186,6 +197,7 @@ def evaluate_main(argv: Sequence[str]) -> int:
     # Every input, then the outputs, before any flight.
     params = load_params(args.params)
     scen = get_scenario(args.scenario)  # a name or a scenario file; its name picks the shipped agent
+    plant = load_plant_params(args.plant_params, params) if args.plant_params is not None else None
     flight_trajectory(args.trajectory, params)
     ckpt = args.checkpoint if args.checkpoint is not None else shipped_agent(scen)
     load_actor(ckpt, obs_dim=layout.N_OBS, act_dim=layout.N_TUNED)
@@ -201,11 +213,14 @@ def evaluate_main(argv: Sequence[str]) -> int:
     note = params_note(params)
     if note:
         print(note, file=sys.stderr)
-    res = evaluate(ckpt, args.scenario, args.trajectory, range(args.seed, args.seed + args.seeds), static, params)
+    res = evaluate(ckpt, args.scenario, args.trajectory, range(args.seed, args.seed + args.seeds), static, params,
+                   plant=plant)
     files = []
     if args.out:
         files = write_figures(args.out, res)
         files.append(write_text(args.out / "params_used.toml", params_toml(params)))
+        if plant is not None:
+            files.append(write_text(args.out / "plant_params_used.toml", plant_toml(plant)))
     public = {k: v for k, v in res.items() if not k.startswith("_")}
     public["params"] = params_summary(params)
     if files:

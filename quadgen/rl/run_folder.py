@@ -42,7 +42,7 @@ LOCK_NAME = ".lock"
 _NUMBERED = re.compile(rf"^{STEM}-(\d+)$")
 # Files a run writes (checkpoints, logs, its configuration and the parameters it used).
 _RUN_GLOBS = ("last.pt", "best.pt", "ckpt_*.pt", "episodes.csv", "events.out.tfevents.*", "config.toml",
-              "run.json", "params.toml")
+              "run.json", "params.toml", "plant_params.toml")
 # Temporary names of older quadgen versions (no owner pid): mkstemp names and ``.last.pt.<pid>.tmp``.
 _LEGACY_TEMP = re.compile(r"^\.(ckpt_\d+\.pt|last\.pt|best\.pt|config\.toml|episodes\.csv)\.[A-Za-z0-9_]+\.tmp$")
 

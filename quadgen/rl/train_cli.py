@@ -29,19 +29,20 @@ def selection_seeds(scenario, count: int | None = None) -> list[int]:
     return [10_000 + i for i in range(n)]
 
 
-def env_factory(params, scenario: str, reward: str, cfg):
-    """``n -> GainTuningVecEnv`` on the C backend; the paired reward's reference is the warm start (else manual)."""
+def env_factory(params, scenario: str, reward: str, cfg, plant=None):
+    """``n -> GainTuningVecEnv`` on the C backend; the paired reward's reference is the warm start (else manual);
+    ``plant``: the simulated vehicle where it differs from the controller's model (a PlantSpec)."""
     from quadgen.sim.env import GainTuningVecEnv
 
     def factory(n: int) -> GainTuningVecEnv:
         return GainTuningVecEnv(num_envs=n, scenario=scenario, params=params, backend="c", reward=reward,
-                                reference_action=cfg.initial_action or None)
+                                reference_action=cfg.initial_action or None, plant=plant)
 
     return factory
 
 
 def manual_baseline(params, scenario: str, num_envs: int, seed: int, reward: str = "eq26",
-                    reference_action: Sequence[float] | None = None) -> tuple[float, float]:
+                    reference_action: Sequence[float] | None = None, plant=None) -> tuple[float, float]:
     """Mean episode reward (of the env's ``reward``) and RMSE of the manual gains over seeded flights.
 
     ``reference_action``: the reference vehicles' fixed action of the paired reward (default 0, manual).
@@ -51,7 +52,7 @@ def manual_baseline(params, scenario: str, num_envs: int, seed: int, reward: str
     from quadgen.sim.env import make_flight, step_reward
     from quadgen.sim.runner import fly
 
-    flight = make_flight(params, scenario, "paper", num_envs, "c")
+    flight = make_flight(params, scenario, "paper", num_envs, "c", plant=plant)
     seeds = [seed * 1_000_003 + i for i in range(num_envs)]
     log = fly(flight, seeds, gains=params.gains.to_vector())
     ref_err = [None] * len(log.agent_err)
@@ -63,7 +64,7 @@ def manual_baseline(params, scenario: str, num_envs: int, seed: int, reward: str
     return float(np.mean(rewards.sum(axis=0))), float(np.mean(rmse(log.agent_err.T)))
 
 
-def greedy_evaluator(params, scenario: str, seeds: Sequence[int]):
+def greedy_evaluator(params, scenario: str, seeds: Sequence[int], plant=None):
     """Scores = minus the RMSE of each greedy flight of the actor (noise-free actions, fixed seeds)."""
     from quadgen.analysis.metrics import rmse
     from quadgen.rl.evaluate import actor_policy
@@ -71,7 +72,7 @@ def greedy_evaluator(params, scenario: str, seeds: Sequence[int]):
     from quadgen.sim.runner import fly
 
     seeds = list(seeds)
-    flight = make_flight(params, scenario, "paper", len(seeds), "c")
+    flight = make_flight(params, scenario, "paper", len(seeds), "c", plant=plant)
 
     def score(actor) -> np.ndarray:
         was_training = actor.training
@@ -87,6 +88,7 @@ def greedy_evaluator(params, scenario: str, seeds: Sequence[int]):
 
 RUN_JSON = "run.json"
 PARAMS_TOML = "params.toml"
+PLANT_TOML = "plant_params.toml"
 
 _UNITS = {"episodes": "1", "env_steps": "1", "updates": "1", "wall_s": "s", "mean_reward": "reward units",
           "baseline_reward": "reward units", "manual_rmse": "rad", "best_rmse": "rad"}
@@ -114,6 +116,10 @@ def _parser():
                         "the run's)")
     p.add_argument("--params", type=Path, metavar="FILE",
                    help="parameter TOML overriding the defaults (with --resume: default OUT/params.toml)")
+    p.add_argument("--plant-params", type=Path, metavar="FILE",
+                   help="plant-parameter TOML: the simulated vehicle differs from the controller's model ([vehicle] "
+                        "mass, inertia, arm, Tmax over --params; [plant] drag_xy, drag_z, motor_tau_s; "
+                        "docs/robustness.md; with --resume: default OUT/plant_params.toml)")
     p.add_argument("--out", type=Path, metavar="DIR",
                    help="run folder (default: a new runs/train-NNN; with --resume: the newest runs/train-NNN)")
     p.add_argument("--seed", type=seed, default=None, metavar="N",
@@ -166,6 +172,31 @@ def _setting(name: str, given, recorded: dict, default, out: Path):
     return recorded[name]
 
 
+def _plant(given: Path | None, params, resumed: Path | None):
+    """The run's simulated vehicle: ``--plant-params``, else (resuming) the run's OUT/plant_params.toml, else
+    None (the controller's model); a resumed run refuses a different one."""
+    from quadgen.io.inputs import InputError
+    from quadgen.sim.plant_params import load_plant_params
+
+    recorded = resumed / PLANT_TOML if resumed is not None else None
+    plant = load_plant_params(given, params) if given is not None else None
+    if recorded is None:
+        return plant
+    before = load_plant_params(recorded, params) if recorded.is_file() else None
+    if given is not None and (before is None or plant_toml_body(before) != plant_toml_body(plant)):
+        raise InputError(f"--plant-params {given} differs from the simulated vehicle of the run "
+                         f"({recorded if before is not None else 'the controller model'}); a resumed run goes on "
+                         "with the same vehicle")
+    return before if plant is None else plant
+
+
+def plant_toml_body(plant) -> str:
+    """A plant's record without its source line (two files of one vehicle compare equal)."""
+    from quadgen.sim.plant_params import plant_toml
+
+    return plant_toml(plant).split("\n", 1)[1]
+
+
 def train_main(argv: Sequence[str]) -> int:
     """Entry of `quadgen train`."""
     from quadgen.io import jsonout
@@ -176,6 +207,7 @@ def train_main(argv: Sequence[str]) -> int:
     from quadgen.rl.config import ConfigError, check_device, load_train_config
     from quadgen.rl.run_folder import RunFolderError, latest_run_dir, next_run_dir, run_files
     from quadgen.rl.train import train
+    from quadgen.sim.plant_params import plant_toml
     from quadgen.sim.scenarios import get_scenario
 
     args = _parser().parse_args(argv)
@@ -208,6 +240,7 @@ def train_main(argv: Sequence[str]) -> int:
             and params_dict(load_params(out / PARAMS_TOML)) != params_dict(params):
         raise InputError(f"--params {args.params} differs from the parameters of the run ({out / PARAMS_TOML}); "
                          "a resumed run goes on with the same vehicle")
+    plant = _plant(args.plant_params, params, out if args.resume else None)
     scenario = _setting("scenario", args.scenario, recorded, "nominal", out)
     reward = _setting("reward", args.reward, recorded, "eq26", out)
     get_scenario(scenario)
@@ -247,16 +280,21 @@ def train_main(argv: Sequence[str]) -> int:
            "init_gains": str(args.init_gains) if args.init_gains else recorded.get("init_gains"),
            "params": params_summary(params)}
 
+    if plant is not None:
+        run["plant_params"] = plant.source
     baseline, manual_rmse = manual_baseline(params, scenario, min(cfg.num_envs, 4), cfg.seed, reward,
-                                            cfg.initial_action)
+                                            cfg.initial_action, plant)
     if not args.json:
         print(f"manual-gain baseline on '{scenario}': episode reward {baseline:.0f}, "
               f"RMSE {manual_rmse * 1e3:.3f} e-3 rad", file=sys.stderr)
 
-    res = train(env_factory(params, scenario, reward, cfg), cfg, out, baseline_reward=baseline,
+    extra = {RUN_JSON: jsonout.dumps(run, indent=2) + "\n", PARAMS_TOML: params_toml(params)}
+    if plant is not None:
+        extra[PLANT_TOML] = plant_toml(plant)
+    res = train(env_factory(params, scenario, reward, cfg, plant), cfg, out, baseline_reward=baseline,
                 resume=args.resume, progress=not args.no_progress,
-                evaluator=greedy_evaluator(params, scenario, eval_seeds), overwrite=args.force,
-                extra_files={RUN_JSON: jsonout.dumps(run, indent=2) + "\n", PARAMS_TOML: params_toml(params)})
+                evaluator=greedy_evaluator(params, scenario, eval_seeds, plant), overwrite=args.force,
+                extra_files=extra)
     summary = {"stop_reason": res.stop_reason, "episodes": res.episodes, "env_steps": res.env_steps,
                "updates": res.updates, "wall_s": res.wall_s, "mean_reward": res.mean_reward,
                "baseline_reward": baseline, "manual_rmse": manual_rmse, "out": str(out),

@@ -53,9 +53,11 @@ def step_reward(kind: str, err_norm: np.ndarray, backend: Any,
 
 
 def make_flight(params: Params | None, scenario: str | Any, trajectory: str | Any, num_envs: int,
-                backend: str | Any, feedforward: bool = False) -> BatchedFlight:
+                backend: str | Any, feedforward: bool = False, plant: Any = None) -> BatchedFlight:
     """A BatchedFlight from names (or ready objects) of scenario, trajectory and backend
-    (``feedforward``: fly the trajectory's velocity and acceleration too, as PX4 streams them)."""
+    (``feedforward``: fly the trajectory's velocity and acceleration too, as PX4 streams them;
+    ``plant``: a :class:`quadgen.sim.plant_params.PlantSpec` or Params of a simulated vehicle that
+    differs from the controller's model, None for the model itself)."""
     from quadgen.sim.backend import load_backend
     from quadgen.sim.scenarios import get_scenario
     from quadgen.sim.trajectories import get_trajectory
@@ -64,7 +66,13 @@ def make_flight(params: Params | None, scenario: str | Any, trajectory: str | An
     scen = get_scenario(scenario) if isinstance(scenario, str) else scenario
     traj = get_trajectory(trajectory, params.trajectory) if isinstance(trajectory, str) else trajectory
     be = load_backend(backend, params) if isinstance(backend, str) else backend
-    return BatchedFlight(params, traj, scen, num_envs, be, feedforward=feedforward)
+    plant_params = None
+    if plant is not None:
+        from quadgen.sim.plant_params import PlantSpec
+
+        spec = plant if isinstance(plant, PlantSpec) else PlantSpec(params=plant)
+        scen, plant_params = spec.scenario(scen), spec.params
+    return BatchedFlight(params, traj, scen, num_envs, be, feedforward=feedforward, plant_params=plant_params)
 
 
 class GainTuningVecEnv(VectorEnv):
@@ -74,17 +82,19 @@ class GainTuningVecEnv(VectorEnv):
 
     def __init__(self, num_envs: int = 16, scenario: str | Any = "nominal", params: Params | None = None,
                  backend: str | Any = "c", trajectory: str | Any = "paper", seed: int | None = None,
-                 reward: str = "eq26", reference_action: Any = None) -> None:
+                 reward: str = "eq26", reference_action: Any = None, plant: Any = None) -> None:
         """``reference_action`` (5 numbers, default 0 = the manual gains): the fixed action of the
-        reference vehicles of ``reward="paired_squared_error"``."""
+        reference vehicles of ``reward="paired_squared_error"``; ``plant``: a
+        :class:`quadgen.sim.plant_params.PlantSpec` of a simulated vehicle that differs from the model."""
         if reward not in REWARDS:
             raise ValueError(f"unknown reward {reward!r}; valid: {', '.join(REWARDS)}")
         self.reward_kind = reward
-        self.flight = make_flight(params, scenario, trajectory, num_envs, backend)
+        self.flight = make_flight(params, scenario, trajectory, num_envs, backend, plant=plant)
         self.reference: BatchedFlight | None = None
         if reward == "paired_squared_error":
             f = self.flight
-            self.reference = make_flight(f.params, f.scenario, f.trajectory, num_envs, f.backend)
+            self.reference = make_flight(f.params, f.scenario, f.trajectory, num_envs, f.backend,
+                                         plant=None if f.plant_P is None else plant)
             n_ref = np.zeros(layout.N_TUNED) if reference_action is None else np.asarray(reference_action, float)
             if n_ref.shape != (layout.N_TUNED,) or not np.all(np.abs(n_ref) <= 1.0):
                 raise ValueError(f"reference_action must be {layout.N_TUNED} numbers in [-1, 1], "

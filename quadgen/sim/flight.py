@@ -3,12 +3,25 @@
 One agent step (Ts = 0.05 s) is ``steps_per_agent`` controller steps (20 at 400 Hz) of the generated
 ``closed_loop_step`` (controller on the measured state, motor lag, RK4 plant, ground contact), with
 the gains held.  The environment, ``quadgen simulate`` and ``quadgen evaluate`` all fly through this.
+
+Plant mismatch.  ``plant_params`` (or :meth:`BatchedFlight.set_plant` with one parameter vector P per
+vehicle) makes the simulated vehicle differ from the controller's model (mass, inertia, arm, Tmax).
+The symbolic model is unchanged: where the plant's P differs from the controller's, each controller
+period calls the backend's ``controller_step`` with the controller's P and ``plant_step`` with the
+plant's P (a second backend of the same kind bound to it), with the motor lag and the measurement
+noise applied exactly as ``closed_loop_step`` does (``motors_next = motors + lag (T - motors)``,
+the controller measuring ``x + noise``).  Where they are equal the fused ``closed_loop_step`` call stays.
+
+Per-vehicle references.  :meth:`BatchedFlight.set_reference_table` gives each vehicle its own
+reference (all of one duration, so the episode still ends for every vehicle together): what domain
+randomisation uses to fly different trajectories in one batch.
 """
 
 from __future__ import annotations
 
 from collections.abc import Sequence
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
@@ -38,11 +51,31 @@ class AgentStepResult:
     thrust: np.ndarray     # last motor thrust command (N, 4)
 
 
+class PlantMismatch:
+    """A backend whose ``closed_loop_step`` runs the controller on ``controller``'s P and the plant on
+    ``plant``'s P: ``controller_step`` on the measurement ``x + noise``, the motor lag
+    ``motors + lag (T - motors)``, then ``plant_step`` with the lagged thrusts (the registry's
+    ``closed_loop_step``, quadgen/model/functions.py, in two calls).  Everything else is the
+    controller's backend."""
+
+    def __init__(self, controller: Any, plant: Any) -> None:
+        self.controller = controller
+        self.plant = plant
+
+    def __getattr__(self, name: str) -> Any:
+        return getattr(self.controller, name)
+
+    def closed_loop_step(self, x, motors, ctrl, ref, gains, d, noise, lag):  # the Backend's signature
+        ctrl_next, thrust, aux = self.controller.controller_step(ctrl, x + noise, ref, gains)
+        motors_next = motors + lag * (thrust - motors)
+        return self.plant.plant_step(x, motors_next, d), motors_next, ctrl_next, thrust, aux
+
+
 class BatchedFlight:
     """State of N vehicles along one episode; ``reset`` then ``agent_step`` until ``done``."""
 
     def __init__(self, params: Params, trajectory, scenario, num_envs: int, backend,
-                 feedforward: bool = False) -> None:
+                 feedforward: bool = False, plant_params: Params | None = None) -> None:
         self.params = params
         self.trajectory = trajectory
         self.scenario = scenario
@@ -65,16 +98,59 @@ class BatchedFlight:
         self._zero_n = np.zeros(self.num_envs)
         self.k = 0
         self.agent_k = 0
+        self._plant: Any = None  # the plant's backend on the mismatch path, else None (fused step)
+        self.set_plant(plant_params.to_vector() if plant_params is not None else None)
+
+    # ------------------------------------------------------------------ plant and references
+    def set_plant(self, plant_P: np.ndarray | None) -> None:
+        """The simulated vehicle's P (layout.PARAMS): (N_PARAMS,) for all vehicles, (N, N_PARAMS) one
+        per vehicle, None for the controller's.  Equal to the controller's P: the fused step."""
+        self._step: Any = self.backend
+        self.plant_P = None
+        if plant_P is None:
+            return
+        model = np.asarray(self.backend.P, dtype=float)
+        P = np.array(plant_P, dtype=float)
+        if P.shape not in ((model.size,), (self.num_envs, model.size)):
+            raise ValueError(f"plant P must have shape ({model.size},) or ({self.num_envs}, {model.size}), "
+                             f"got {P.shape}")
+        if np.array_equal(np.broadcast_to(P, (self.num_envs, model.size)),
+                          np.broadcast_to(model, (self.num_envs, model.size))):
+            return
+        if self._plant is None:
+            from quadgen.sim.backend import load_backend
+
+            self._plant = load_backend(self.backend.name, self.params, threads=getattr(self.backend, "threads", 1),
+                                       exact=getattr(self.backend, "exact", True))
+        self.plant_P = P
+        # Each backend takes a per-vehicle P: (N, k) rows for C and NumPy, (k, N) columns for CasADi's map.
+        self._plant.P = np.ascontiguousarray(P.T if (P.ndim == 2 and self._plant.name == "casadi") else P)
+        self._step = PlantMismatch(self.backend, self._plant)
+
+    @property
+    def mismatch(self) -> bool:
+        """True when the plant differs from the controller's model (the two-call step)."""
+        return self._step is not self.backend or isinstance(self.backend, PlantMismatch)
+
+    def set_reference_table(self, table: np.ndarray) -> None:
+        """A reference per vehicle: ``table`` (episode controller steps + 1, N, layout.N_REF), or one
+        for all ((steps + 1, layout.N_REF)); the episode length stays the trajectory's."""
+        table = np.ascontiguousarray(table, dtype=float)
+        steps = self.episode_steps * self.k_per_agent + 1
+        if table.shape not in ((steps, layout.N_REF), (steps, self.num_envs, layout.N_REF)):
+            raise ValueError(f"reference table must have shape ({steps}, [{self.num_envs},] {layout.N_REF}), "
+                             f"got {table.shape}")
+        self.ref_table = table
 
     # ------------------------------------------------------------------ episode control
     def reset(self, seeds: Sequence[int]) -> AgentStepResult:
         """Every vehicle on the ground (at rest) at the trajectory's start point."""
         n = self.num_envs
-        r0 = self.ref_table[0]
+        r0 = np.broadcast_to(self.ref_table[0], (n, layout.N_REF))
         self.x = np.zeros((n, layout.N_STATE))
-        self.x[:, 0:3] = r0[0:3]
-        self.x[:, 2] = np.minimum(r0[2], 0.0)
-        self.x[:, 8] = r0[3]
+        self.x[:, 0:3] = r0[:, 0:3]
+        self.x[:, 2] = np.minimum(r0[:, 2], 0.0)
+        self.x[:, 8] = r0[:, 3]
         self.motors = np.full((n, 4), self.hover)
         self.ctrl = np.zeros((n, layout.N_CTRL))
         self.gains = np.tile(self.manual_gains, (n, 1))
@@ -117,7 +193,7 @@ class BatchedFlight:
             else:
                 airspeed = self._zero_n
             d, noise, lag = self.disturbance.step(t, -self.x[:, 2], airspeed)
-            self.x, self.motors, self.ctrl, thrust, aux = self.backend.closed_loop_step(
+            self.x, self.motors, self.ctrl, thrust, aux = self._step.closed_loop_step(
                 self.x, self.motors, self.ctrl, ref, self.gains, d, noise, lag
             )
             sat += aux[:, layout.AUX.index("saturated")]

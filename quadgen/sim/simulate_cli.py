@@ -70,6 +70,7 @@ def simulate_main(argv: Sequence[str]) -> int:
     from quadgen.sim.backend import load_backend
     from quadgen.sim.env import make_flight
     from quadgen.sim.gains_file import load_gains
+    from quadgen.sim.plant_params import load_plant_params, mismatch_backend, plant_toml
     from quadgen.sim.runner import fly
     from quadgen.sim.scenarios import get_scenario, scenario_names
     from quadgen.sim.user_inputs import flight_trajectory, is_paper_task
@@ -86,6 +87,10 @@ def simulate_main(argv: Sequence[str]) -> int:
     parser.add_argument("--gains", default="manual",
                         help="manual (table 4, default), or a TOML file with a [gains] table")
     parser.add_argument("--params", type=Path, metavar="FILE", help="parameter TOML overriding the defaults")
+    parser.add_argument("--plant-params", type=Path, metavar="FILE",
+                        help="plant-parameter TOML: the simulated vehicle differs from the controller's model "
+                             "([vehicle] mass, inertia, arm, Tmax over --params; [plant] drag_xy, drag_z, "
+                             "motor_tau_s); docs/robustness.md")
     parser.add_argument("--out", type=Path, metavar="DIR",
                         help="folder for timeseries.csv (agent rate), the figures and params_used.toml")
     parser.add_argument("--controller-log", action="store_true",
@@ -107,6 +112,9 @@ def simulate_main(argv: Sequence[str]) -> int:
     # Validate every input, then the outputs, before anything runs or is written.
     params = load_params(args.params)
     scenario = get_scenario(args.scenario)
+    plant = load_plant_params(args.plant_params, params) if args.plant_params is not None else None
+    if plant is not None:
+        scenario = plant.scenario(scenario)
     trajectory = flight_trajectory(args.trajectory, params)
     gains = load_gains(args.gains, params)
     if args.out is not None:
@@ -114,15 +122,19 @@ def simulate_main(argv: Sequence[str]) -> int:
     note = params_note(params)
     if note:
         print(note, file=sys.stderr)
-    ctrl = ControllerLog(load_backend(args.backend, params), params.controller.dt) if args.out is not None else None
-    flight = make_flight(params, scenario, trajectory, 1, ctrl if ctrl is not None else args.backend,
+    backend = mismatch_backend(load_backend(args.backend, params), plant)  # plant != model: two calls a step
+    ctrl = ControllerLog(backend, params.controller.dt) if args.out is not None else None
+    flight = make_flight(params, scenario, trajectory, 1, ctrl if ctrl is not None else backend,
                          feedforward=args.feedforward)
     log = fly(flight, [args.seed], gains=gains)
     metrics = FlightMetrics.from_errors(log.agent_err[:, 0])
-    paper = is_paper_task(args.scenario, args.trajectory, params) and str(args.gains) == "manual"
+    paper = (is_paper_task(args.scenario, args.trajectory, params) and str(args.gains) == "manual"
+             and (plant is None or not plant.differs_from(params)))
     result = {**metrics.to_dict(), "reward": metrics.reward_sum, "scenario": args.scenario,
               "trajectory": str(args.trajectory), "gains": str(args.gains), "seed": args.seed, "paper_task": paper,
               "params": params_summary(params), "units": UNITS}
+    if plant is not None:
+        result["plant_params"] = plant.source
     if args.out is not None:
         title = (f"scenario {args.scenario}, trajectory {Path(str(args.trajectory)).name}, seed {args.seed}, "
                  f"gains {Path(str(args.gains)).name}")
@@ -131,6 +143,8 @@ def simulate_main(argv: Sequence[str]) -> int:
                                      controller_csv=args.controller_log,
                                      corners=getattr(trajectory, "corner_times", None))
         files.append(write_text(args.out / "params_used.toml", params_toml(params)))
+        if plant is not None:
+            files.append(write_text(args.out / "plant_params_used.toml", plant_toml(plant)))
         result["files"] = [str(p) for p in files]
     if args.json:
         print(jsonout.dumps(result))
