@@ -117,9 +117,10 @@ def test_helix():
 
 
 def test_unknown_name_lists_valid_names():
-    assert set(trajectory_names()) == {"paper", "helix"}
+    assert set(trajectory_names()) == {"paper", "helix", "circle", "circle_heading", "figure8", "figure8_heading",
+                                       "waypoints"}
     with pytest.raises(TrajectoryError, match="helix, paper"):
-        get_trajectory("circle")
+        get_trajectory("spiral")
 
 
 # ---------------------------------------------------------------------------------------- CSV

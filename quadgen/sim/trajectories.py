@@ -11,6 +11,9 @@ Built in (:func:`get_trajectory`):
   hover, one lap of a circle entered tangentially from the hover point, hover, landing ramp.
 - ``helix``: the climbing circle of the authors' earlier paper (Sonmez et al. 2024), with the
   documented defaults of :class:`HelixParams` (the paper gives none).
+- ``circle``, ``circle_heading`` (yaw following the path), ``figure8``, ``figure8_heading``,
+  ``waypoints``: the smooth (C2) families of :mod:`quadgen.sim.trajectory_families` with the paper's
+  phase durations (generators with parameters: radius, speed, size, loops, random waypoints).
 
 User trajectories: :class:`CsvTrajectory` (a CSV of ``t, x, y, z, yaw``) and
 :class:`CallableTrajectory` (a Python function of time).
@@ -626,6 +629,20 @@ _BUILTIN: dict[str, Callable[[Any], Trajectory]] = {
     "paper": lambda p: paper_trajectory(p if isinstance(p, TrajectoryParams) else None),
     "helix": lambda p: helix_trajectory(p if isinstance(p, HelixParams) else None),
 }
+
+
+def _family(name: str) -> Callable[[Any], Trajectory]:
+    def make(p: Any) -> Trajectory:
+        from quadgen.sim.trajectory_families import named_family  # imports this module
+
+        return named_family(name, p)
+
+    return make
+
+
+#: The smooth families (quadgen.sim.trajectory_families.FAMILIES) by name.
+_BUILTIN.update({name: _family(name) for name in
+                 ("circle", "circle_heading", "figure8", "figure8_heading", "waypoints")})
 
 
 def trajectory_names() -> tuple[str, ...]:
