@@ -95,7 +95,7 @@ def test_render_deterministic_labelled_and_from_params(params, rendered):
     # The Python mirror of the status bits is the header's.
     bits = {m.group(1): 1 << int(m.group(2))
             for m in re.finditer(r"#define QUADGEN_AUTOPILOT_(\w+) \(\(uint32_t\)1u << (\d+)\)", h)}
-    assert bits == {name: getattr(apx, f"STATUS_{name}") for name in bits} and len(bits) == 8
+    assert bits == {name: getattr(apx, f"STATUS_{name}") for name in bits} and len(bits) == 9
     c = rendered["quadgen_autopilot.c"]
     for name in layout.TUNED_GAINS:
         assert f"gains->{name} = s->k[" in c

@@ -63,6 +63,8 @@ def port_sample(name: str, size: int, rng: np.random.Generator, n: int, x: np.nd
         "err_norm": lambda: 10 ** rng.uniform(-6, 0, (n, 1)),
         "zf_xy": lambda: rng.uniform(-2, 2, (n, 2)), "zf_att": lambda: rng.uniform(-2, 2, (n, 2)),
         "T_total": lambda: rng.uniform(0, 4 * TMAX, (n, 1)), "M": lambda: rng.uniform(-1, 1, (n, 3)),
+        "obs_u": lambda: rng.uniform(-1.3, 1.3, (n, 12)), "sat": lambda: rng.uniform(0, 1, (n, 1)),
+        "guard_state": lambda: np.column_stack([rng.uniform(0, 0.3, (n, 1)), rng.uniform(0, 1, (n, 2))]),
     }
     out = samplers[name]()
     assert out.shape == (n, size), name

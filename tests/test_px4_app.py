@@ -103,7 +103,7 @@ def test_module_yaml_parameters(params):
     for name in defs:
         assert len(name) <= MAX_PARAM_NAME and re.fullmatch(r"[A-Z][A-Z0-9_]*", name), name
     gains = {f"QG_{g.upper()}": g for g in layout.GAINS}
-    assert set(defs) == set(gains) | {"QG_GAIN_A", "QG_ACTOR_EN", "QG_SP_TIMEOUT"}
+    assert set(defs) == set(gains) | {"QG_GAIN_A", "QG_ACTOR_EN", "QG_SP_TIMEOUT", "QG_GUARD_EN"}
     manual = params.gains
     for pname, gname in gains.items():
         assert defs[pname]["type"] == "float"
@@ -143,7 +143,8 @@ def test_glue_wiring():
     # The actor runs in its own work item, on the generated schedule, through the split autopilot API.
     assert "class QuadgenRlAgent : public px4::ScheduledWorkItem" in hpp
     for fn in ("quadgen_autopilot_agent_due", "quadgen_autopilot_observation", "quadgen_autopilot_tune",
-               "quadgen_autopilot_hold", "quadgen_autopilot_control", "quadgen_autopilot_motor_commands"):
+               "quadgen_autopilot_hold", "quadgen_autopilot_control", "quadgen_autopilot_motor_commands",
+               "quadgen_autopilot_guard", "quadgen_autopilot_config_check"):
         assert fn + "(" in cpp, fn
     assert '"bench"' in cpp and "quadgen_rl_main" in cpp
 

@@ -27,6 +27,17 @@ static const float quadgen_actor_obs_scale[12] = {
     1.0f, 1.0f, 1.0f, 1.0f, 1.0f, 1.0f
 };
 
+/* Training envelope of the observation: centre and inverse half-width (quadgen_actor_envelope). */
+static const float quadgen_actor_env_center[12] = {
+    0.0135000004f, 6.94649982f, -1.00049996f, -0.00400000019f, -0.00999999978f, 0.0f,
+    -0.160999998f, 0.00800000038f, 0.0f, 0.000500000024f, 0.000500000024f, 0.0f
+};
+
+static const float quadgen_actor_env_inv_halfwidth[12] = {
+    0.0910208002f, 0.0875618383f, 0.399760157f, 5.1282053f, 3.63636374f, 9.90099049f,
+    0.174978122f, 0.167616487f, 1.86567163f, 16.5289249f, 6.8259387f, 19.6078434f
+};
+
 static const float quadgen_actor_w1[128][12] = {
     {
         -0.0591333099f, 0.21288234f, -0.27631411f, 0.100664504f, -0.000331814634f, -6.07744096e-06f,
@@ -3856,6 +3867,15 @@ float quadgen_actor_tanhf(float x)
 int quadgen_actor_num_params(void)
 {
     return QUADGEN_ACTOR_NUM_PARAMS;
+}
+
+void quadgen_actor_envelope(const float obs[QUADGEN_ACTOR_NUM_OBS], float u[QUADGEN_ACTOR_NUM_OBS])
+{
+    int i;
+
+    for (i = 0; i < 12; ++i) {
+        u[i] = (obs[i] - quadgen_actor_env_center[i]) * quadgen_actor_env_inv_halfwidth[i];
+    }
 }
 
 int quadgen_actor_infer(const float obs[QUADGEN_ACTOR_NUM_OBS], float n[QUADGEN_ACTOR_NUM_ACTIONS])

@@ -28,6 +28,12 @@ extern "C" {
  */
 int quadgen_actor_infer(const float obs[QUADGEN_ACTOR_NUM_OBS], float n[QUADGEN_ACTOR_NUM_ACTIONS]);
 
+/*
+ * The observation in the coordinates of the agent's training envelope: u_i = (obs_i - c_i) / h_i
+ * (|u_i| <= 1 inside; quadgen/deploy/envelope.py).  The run-time guard reads it.
+ */
+void quadgen_actor_envelope(const float obs[QUADGEN_ACTOR_NUM_OBS], float u[QUADGEN_ACTOR_NUM_OBS]);
+
 /* QUADGEN_ACTOR_NUM_PARAMS as a function, for bindings that cannot see macros. */
 int quadgen_actor_num_params(void);
 

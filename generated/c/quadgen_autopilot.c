@@ -67,6 +67,7 @@ void quadgen_autopilot_config_default(quadgen_autopilot_config_t *cfg)
     cfg->manual = manual;
     cfg->a = QUADGEN_AUTOPILOT_GAIN_LAW_A;
     cfg->actor_enabled = 1u;
+    cfg->guard_enabled = 1u;
 }
 
 static int quadgen_autopilot_positive_(float v)
@@ -181,6 +182,11 @@ void quadgen_autopilot_init(const quadgen_autopilot_config_t *cfg, quadgen_autop
     s->e_eta[2] = 0.0f;
     s->actor_status = 0u;
     s->status = 0u;
+    s->guard[0] = 0.0f;
+    s->guard[1] = 0.0f;
+    s->guard[2] = 1.0f;
+    s->sat_steps = 0u;
+    s->guard_engaged = 0u;
 }
 
 int quadgen_autopilot_agent_due(const quadgen_autopilot_state_t *s)
@@ -254,6 +260,37 @@ uint32_t quadgen_autopilot_tune(const quadgen_autopilot_config_t *cfg, const flo
     return status;
 }
 
+uint32_t quadgen_autopilot_guard(const quadgen_autopilot_config_t *cfg, quadgen_autopilot_state_t *s,
+                                 const float obs[QUADGEN_AUTOPILOT_N_OBS], float n[QUADGEN_AUTOPILOT_N_ACTIONS],
+                                 float k[QUADGEN_N_TUNED_GAINS], uint32_t actor_status)
+{
+    float u[QUADGEN_AUTOPILOT_N_OBS];
+    float n_eff[QUADGEN_AUTOPILOT_N_ACTIONS];
+    float k0[QUADGEN_N_TUNED_GAINS];
+    const float err = sqrtf(s->e_eta[0] * s->e_eta[0] + s->e_eta[1] * s->e_eta[1] + s->e_eta[2] * s->e_eta[2]);
+    const float sat = (float)s->sat_steps / (float)QUADGEN_STEPS_PER_AGENT;
+    int engaged;
+    int i;
+
+    s->sat_steps = 0u;
+    if (cfg->guard_enabled == 0u) {
+        s->guard_engaged = 0u;
+        return 0u;
+    }
+    quadgen_actor_envelope(obs, u);
+    engaged = quadgen_agent_guard(u, err, sat, s->guard, n, n_eff);
+    s->guard_engaged = engaged ? 1u : 0u;
+    if ((actor_status & QUADGEN_AUTOPILOT_ACTOR_FALLBACK) == 0u) {
+        /* Eq (22) on the weighted action: k = k0 (1 + a w n). */
+        quadgen_autopilot_tuned_(&cfg->manual, k0);
+        quadgen_gain_law(k0, n_eff, cfg->a, k);
+        for (i = 0; i < QUADGEN_AUTOPILOT_N_ACTIONS; ++i) {
+            n[i] = n_eff[i];
+        }
+    }
+    return engaged ? QUADGEN_AUTOPILOT_GUARD : 0u;
+}
+
 void quadgen_autopilot_hold(quadgen_autopilot_state_t *s, const float n[QUADGEN_AUTOPILOT_N_ACTIONS],
                             const float k[QUADGEN_N_TUNED_GAINS], uint32_t actor_status)
 {
@@ -323,6 +360,12 @@ uint32_t quadgen_autopilot_control(const quadgen_autopilot_config_t *cfg, quadge
         status |= QUADGEN_AUTOPILOT_ATTITUDE_LIMIT;
     }
     status |= s->actor_status & QUADGEN_AUTOPILOT_ACTOR_MASK;
+    if (s->guard_engaged != 0u) {
+        status |= QUADGEN_AUTOPILOT_GUARD;
+    }
+    if ((status & QUADGEN_AUTOPILOT_SATURATED) != 0u) {
+        s->sat_steps += 1u;
+    }
     if (config_bits != 0u) {
         status |= QUADGEN_AUTOPILOT_CONFIG_FALLBACK;
     }
@@ -349,6 +392,7 @@ uint32_t quadgen_autopilot_step(const quadgen_autopilot_config_t *cfg, quadgen_a
 
         quadgen_autopilot_observation(s, meas, ref, obs);
         actor_status = quadgen_autopilot_tune(cfg, obs, n, k);
+        (void)quadgen_autopilot_guard(cfg, s, obs, n, k, actor_status);
         quadgen_autopilot_hold(s, n, k, actor_status);
         s->phase = 0u;
         agent = QUADGEN_AUTOPILOT_AGENT_STEP;

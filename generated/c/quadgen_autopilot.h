@@ -57,6 +57,8 @@ extern "C" {
 #define QUADGEN_AUTOPILOT_ACTOR_DISABLED ((uint32_t)1u << 12)  /* actor_enabled is 0 */
 #define QUADGEN_AUTOPILOT_GAIN_LAW_INVALID ((uint32_t)1u << 13) /* a outside [0, 1) or a tuned gain not finite */
 #define QUADGEN_AUTOPILOT_AGENT_STEP ((uint32_t)1u << 14)     /* this call ran the agent step */
+#define QUADGEN_AUTOPILOT_GUARD ((uint32_t)1u << 16)          /* the run-time guard is fading the agent
+                                                                 * out (or holding it out): quadgen_autopilot_guard() */
 #define QUADGEN_AUTOPILOT_CONFIG_FALLBACK ((uint32_t)1u << 15) /* cfg failed quadgen_autopilot_config_check(): the
                                                                  * compiled-in defaults flew instead (see below) */
 #define QUADGEN_AUTOPILOT_ACTOR_MASK ((uint32_t)0x3E00u)       /* bits 9-13 */
@@ -67,6 +69,7 @@ typedef struct {
     quadgen_gains_t manual;    /* manual gains (table 4): the fallback and the k0 of the gain law */
     float a;                   /* gain-law range, QUADGEN_AUTOPILOT_GAIN_LAW_A by default */
     uint32_t actor_enabled;    /* 0: manual gains only (n = 0) */
+    uint32_t guard_enabled;    /* 1: the run-time guard may fade the agent out (default) */
 } quadgen_autopilot_config_t;
 
 /* Everything the autopilot remembers between calls. */
@@ -79,6 +82,9 @@ typedef struct {
     float k[QUADGEN_N_TUNED_GAINS];             /* tuned gains held: kP1_att, kP1_psi, kP2_att, kP2_psi, kD_att */
     float e_eta[3];                             /* e_eta = eta_r - eta of the last controller step (aux) */
     uint32_t actor_status;                      /* actor bits of the last agent step */
+    float guard[QUADGEN_N_GUARD_STATE];         /* run-time guard state: mean err^2, mean saturation, weight */
+    uint32_t sat_steps;                         /* controller steps with the mixer desaturating, this agent period */
+    uint32_t guard_engaged;                     /* 1 while the guard holds the agent (partly) out */
     uint32_t status;                            /* status word of the last call */
 } quadgen_autopilot_state_t;
 
@@ -145,6 +151,18 @@ void quadgen_autopilot_observation(const quadgen_autopilot_state_t *s, const qua
  */
 uint32_t quadgen_autopilot_tune(const quadgen_autopilot_config_t *cfg, const float obs[QUADGEN_AUTOPILOT_N_OBS],
                                 float n[QUADGEN_AUTOPILOT_N_ACTIONS], float k[QUADGEN_N_TUNED_GAINS]);
+
+/*
+ * The run-time guard (quadgen/model/guard.py, docs/guard.md) on the result of quadgen_autopilot_tune():
+ * obs is the observation that result was computed from.  It measures the observation against the
+ * actor's training envelope (quadgen_actor_envelope) and the loop's health (||e_eta|| and the share of
+ * desaturated controller steps since the last agent step), updates the guard state, scales n by its
+ * weight and recomputes k through the gain law.  Returns QUADGEN_AUTOPILOT_GUARD while engaged, else 0.
+ * Call it once per agent step, before quadgen_autopilot_hold().
+ */
+uint32_t quadgen_autopilot_guard(const quadgen_autopilot_config_t *cfg, quadgen_autopilot_state_t *s,
+                                 const float obs[QUADGEN_AUTOPILOT_N_OBS], float n[QUADGEN_AUTOPILOT_N_ACTIONS],
+                                 float k[QUADGEN_N_TUNED_GAINS], uint32_t actor_status);
 
 /* Hold n, k and the actor bits of quadgen_autopilot_tune() from the next controller step on. */
 void quadgen_autopilot_hold(quadgen_autopilot_state_t *s, const float n[QUADGEN_AUTOPILOT_N_ACTIONS],

@@ -684,6 +684,160 @@ void quadgen_gain_law(const float k0[QUADGEN_N_TUNED_GAINS], const float n[QUADG
     k[4] = w4;
 }
 
+int quadgen_agent_guard(const float obs_u[QUADGEN_N_OBS_U], float err_norm, float sat,
+                        float guard_state[QUADGEN_N_GUARD_STATE], const float n[QUADGEN_N_TUNED_GAINS],
+                        float n_eff[QUADGEN_N_TUNED_GAINS])
+{
+    float guard_state_next[QUADGEN_N_GUARD_STATE];
+    float engaged[1];
+    int i;
+    float w0, w1, w2, w3, w4, w5, w6, w7, w8, w9, w10, w11, w12, w13, w14;
+
+    w0 = fabsf(n[0]);
+    w0 = (w0 < 1.0e+30f) ? 1.0f : 0.0f;
+    w1 = fabsf(obs_u[0]);
+    w2 = (w1 < 1.0e+30f) ? 1.0f : 0.0f;
+    w1 = (w2 != 0.0f) ? w1 : 0.0f;
+    w1 = fmaxf(0.0f, w1);
+    w3 = fabsf(obs_u[1]);
+    w4 = (w3 < 1.0e+30f) ? 1.0f : 0.0f;
+    w3 = (w4 != 0.0f) ? w3 : 0.0f;
+    w3 = fmaxf(w1, w3);
+    w1 = fabsf(obs_u[2]);
+    w5 = (w1 < 1.0e+30f) ? 1.0f : 0.0f;
+    w1 = (w5 != 0.0f) ? w1 : 0.0f;
+    w1 = fmaxf(w3, w1);
+    w3 = fabsf(obs_u[3]);
+    w6 = (w3 < 1.0e+30f) ? 1.0f : 0.0f;
+    w3 = (w6 != 0.0f) ? w3 : 0.0f;
+    w3 = fmaxf(w1, w3);
+    w1 = fabsf(obs_u[4]);
+    w7 = (w1 < 1.0e+30f) ? 1.0f : 0.0f;
+    w1 = (w7 != 0.0f) ? w1 : 0.0f;
+    w1 = fmaxf(w3, w1);
+    w3 = fabsf(obs_u[5]);
+    w8 = (w3 < 1.0e+30f) ? 1.0f : 0.0f;
+    w3 = (w8 != 0.0f) ? w3 : 0.0f;
+    w3 = fmaxf(w1, w3);
+    w1 = fabsf(obs_u[6]);
+    w9 = (w1 < 1.0e+30f) ? 1.0f : 0.0f;
+    w1 = (w9 != 0.0f) ? w1 : 0.0f;
+    w1 = fmaxf(w3, w1);
+    w3 = fabsf(obs_u[7]);
+    w10 = (w3 < 1.0e+30f) ? 1.0f : 0.0f;
+    w3 = (w10 != 0.0f) ? w3 : 0.0f;
+    w3 = fmaxf(w1, w3);
+    w1 = fabsf(obs_u[8]);
+    w11 = (w1 < 1.0e+30f) ? 1.0f : 0.0f;
+    w1 = (w11 != 0.0f) ? w1 : 0.0f;
+    w1 = fmaxf(w3, w1);
+    w3 = fabsf(obs_u[9]);
+    w12 = (w3 < 1.0e+30f) ? 1.0f : 0.0f;
+    w3 = (w12 != 0.0f) ? w3 : 0.0f;
+    w3 = fmaxf(w1, w3);
+    w1 = fabsf(obs_u[10]);
+    w13 = (w1 < 1.0e+30f) ? 1.0f : 0.0f;
+    w1 = (w13 != 0.0f) ? w1 : 0.0f;
+    w1 = fmaxf(w3, w1);
+    w3 = fabsf(obs_u[11]);
+    w14 = (w3 < 1.0e+30f) ? 1.0f : 0.0f;
+    w3 = (w14 != 0.0f) ? w3 : 0.0f;
+    w3 = fmaxf(w1, w3);
+    w3 = (1.0f < w3) ? 1.0f : 0.0f;
+    w2 = (1.0f != 0.0f && w2 != 0.0f) ? 1.0f : 0.0f;
+    w4 = (w2 != 0.0f && w4 != 0.0f) ? 1.0f : 0.0f;
+    w5 = (w4 != 0.0f && w5 != 0.0f) ? 1.0f : 0.0f;
+    w6 = (w5 != 0.0f && w6 != 0.0f) ? 1.0f : 0.0f;
+    w7 = (w6 != 0.0f && w7 != 0.0f) ? 1.0f : 0.0f;
+    w8 = (w7 != 0.0f && w8 != 0.0f) ? 1.0f : 0.0f;
+    w9 = (w8 != 0.0f && w9 != 0.0f) ? 1.0f : 0.0f;
+    w10 = (w9 != 0.0f && w10 != 0.0f) ? 1.0f : 0.0f;
+    w11 = (w10 != 0.0f && w11 != 0.0f) ? 1.0f : 0.0f;
+    w12 = (w11 != 0.0f && w12 != 0.0f) ? 1.0f : 0.0f;
+    w13 = (w12 != 0.0f && w13 != 0.0f) ? 1.0f : 0.0f;
+    w14 = (w13 != 0.0f && w14 != 0.0f) ? 1.0f : 0.0f;
+    w14 = 1.0f - w14;
+    w14 = (w3 != 0.0f || w14 != 0.0f) ? 1.0f : 0.0f;
+    w3 = fabsf(guard_state[0]);
+    w3 = (w3 < 1.0e+30f) ? 1.0f : 0.0f;
+    w13 = fabsf(guard_state[1]);
+    w13 = (w13 < 1.0e+30f) ? 1.0f : 0.0f;
+    w13 = (w3 != 0.0f && w13 != 0.0f) ? 1.0f : 0.0f;
+    w3 = (0.0f <= guard_state[2]) ? 1.0f : 0.0f;
+    w12 = (guard_state[2] <= 1.0f) ? 1.0f : 0.0f;
+    w12 = (w3 != 0.0f && w12 != 0.0f) ? 1.0f : 0.0f;
+    w12 = (w13 != 0.0f && w12 != 0.0f) ? 1.0f : 0.0f;
+    w13 = (w12 != 0.0f) ? guard_state[0] : 0.0f;
+    w3 = fabsf(err_norm);
+    w3 = (w3 < 1.0e+30f) ? 1.0f : 0.0f;
+    w11 = fabsf(sat);
+    w11 = (w11 < 1.0e+30f) ? 1.0f : 0.0f;
+    w11 = (w3 != 0.0f && w11 != 0.0f) ? 1.0f : 0.0f;
+    w3 = err_norm * err_norm;
+    w3 = (w11 != 0.0f) ? w3 : 0.0f;
+    w3 = w3 - w13;
+    w3 = 0.048770577f * w3;
+    w3 = w13 + w3;
+    w13 = (0.1225f < w3) ? 1.0f : 0.0f;
+    w10 = (w12 != 0.0f) ? guard_state[1] : 0.0f;
+    w9 = fmaxf(sat, 0.0f);
+    w9 = fminf(w9, 1.0f);
+    w9 = (w11 != 0.0f) ? w9 : 0.0f;
+    w9 = w9 - w10;
+    w9 = 0.048770577f * w9;
+    w9 = w10 + w9;
+    w10 = (0.5f < w9) ? 1.0f : 0.0f;
+    w10 = (w13 != 0.0f || w10 != 0.0f) ? 1.0f : 0.0f;
+    w10 = (w14 != 0.0f || w10 != 0.0f) ? 1.0f : 0.0f;
+    w11 = 1.0f - w11;
+    w11 = (w10 != 0.0f || w11 != 0.0f) ? 1.0f : 0.0f;
+    w10 = 0.8187308f * guard_state[2];
+    w10 = (w12 != 0.0f) ? w10 : 0.0f;
+    w10 = (w11 != 0.0f) ? w10 : 0.0f;
+    w14 = (w11 == 0.0f) ? 1.0f : 0.0f;
+    w12 = (w12 != 0.0f) ? guard_state[2] : 0.0f;
+    w12 = 1.0f - w12;
+    w12 = 0.98347145f * w12;
+    w12 = 1.0f - w12;
+    w12 = (w14 != 0.0f) ? w12 : 0.0f;
+    w12 = w10 + w12;
+    w10 = w12 * n[0];
+    w10 = (w0 != 0.0f) ? w10 : 0.0f;
+    w0 = fabsf(n[1]);
+    w0 = (w0 < 1.0e+30f) ? 1.0f : 0.0f;
+    w14 = w12 * n[1];
+    w14 = (w0 != 0.0f) ? w14 : 0.0f;
+    w0 = fabsf(n[2]);
+    w0 = (w0 < 1.0e+30f) ? 1.0f : 0.0f;
+    w13 = w12 * n[2];
+    w13 = (w0 != 0.0f) ? w13 : 0.0f;
+    w0 = fabsf(n[3]);
+    w0 = (w0 < 1.0e+30f) ? 1.0f : 0.0f;
+    w8 = w12 * n[3];
+    w8 = (w0 != 0.0f) ? w8 : 0.0f;
+    w0 = fabsf(n[4]);
+    w0 = (w0 < 1.0e+30f) ? 1.0f : 0.0f;
+    w7 = w12 * n[4];
+    w7 = (w0 != 0.0f) ? w7 : 0.0f;
+    w0 = (w12 < 0.999f) ? 1.0f : 0.0f;
+    w0 = (w11 != 0.0f || w0 != 0.0f) ? 1.0f : 0.0f;
+    w0 = (w0 != 0.0f) ? 1.0f : 0.0f;
+
+    n_eff[0] = w10;
+    n_eff[1] = w14;
+    n_eff[2] = w13;
+    n_eff[3] = w8;
+    n_eff[4] = w7;
+    guard_state_next[0] = w3;
+    guard_state_next[1] = w9;
+    guard_state_next[2] = w12;
+    engaged[0] = w0;
+    for (i = 0; i < QUADGEN_N_GUARD_STATE; ++i) {
+        guard_state[i] = guard_state_next[i];
+    }
+    return engaged[0] > 0.5f ? 1 : 0;
+}
+
 uint32_t quadgen_gains_from_action(const quadgen_gains_t *manual, const float action[QUADGEN_N_TUNED_GAINS],
                                    float a, quadgen_gains_t *gains)
 {

@@ -24,6 +24,8 @@ extern "C" {
 #define QUADGEN_N_AUX 22
 #define QUADGEN_N_MOTORS 4
 #define QUADGEN_N_ALLOCATION 4
+#define QUADGEN_N_GUARD_STATE 3
+#define QUADGEN_N_OBS_U 12
 
 /* Bits of quadgen_output_t.status. */
 #define QUADGEN_STATUS_SATURATED ((uint32_t)1u << 0) /* aux "saturated" was set */
@@ -178,6 +180,15 @@ void quadgen_controller_step(const quadgen_params_t *params, const quadgen_gains
 /* Gain law eq (22), element-wise: k = k0 (1 + a clip(n, -1, 1)); a non-finite n counts as 0. */
 void quadgen_gain_law(const float k0[QUADGEN_N_TUNED_GAINS], const float n[QUADGEN_N_TUNED_GAINS], float a,
                       float k[QUADGEN_N_TUNED_GAINS]);
+
+/*
+ * The run-time guard of the deployed agent (quadgen/model/guard.py), one agent step: obs_u is the
+ * observation in training-envelope coordinates, err_norm = ||e_eta||, sat the desaturated share of
+ * the controller steps; guard_state is updated in place; n_eff = w n.  Returns 1 while engaged.
+ */
+int quadgen_agent_guard(const float obs_u[QUADGEN_N_OBS_U], float err_norm, float sat,
+                        float guard_state[QUADGEN_N_GUARD_STATE], const float n[QUADGEN_N_TUNED_GAINS],
+                        float n_eff[QUADGEN_N_TUNED_GAINS]);
 
 /*
  * The full gain vector for an actor output: manual gains with the tuned ones

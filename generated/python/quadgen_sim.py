@@ -30,6 +30,7 @@ __all__ = [
     "inner_loop",
     "controller_step",
     "closed_loop_step",
+    "agent_guard",
 ]
 
 #: Inputs and outputs (name, size) of each function, in call order.
@@ -81,6 +82,10 @@ SIGNATURES: dict[str, tuple[tuple[tuple[str, int], ...], tuple[tuple[str, int], 
     "closed_loop_step": (
         (("x", 12), ("motors", 4), ("ctrl_state", 4), ("ref", 10), ("gains", 10), ("d", 9), ("noise", 12), ("lag", 1), ("P", 16),),
         (("x_next", 12), ("motors_next", 4), ("ctrl_state_next", 4), ("T_cmd", 4), ("aux", 22),),
+    ),
+    "agent_guard": (
+        (("obs_u", 12), ("err_norm", 1), ("sat", 1), ("guard_state", 3), ("n", 5),),
+        (("n_eff", 5), ("guard_state_next", 3), ("engaged", 1),),
     ),
 }
 
@@ -6907,3 +6912,310 @@ def closed_loop_step(x, motors, ctrl_state, ref, gains, d, noise, lag, P):
         np.fmax(r15, r45, r45)
         np.fmax(r42, r45, o_aux_21)
     return _o0.T, _o1.T, _o2.T, _o3.T, _o4.T
+
+
+def _agent_guard_one(obs_u, err_norm, sat, guard_state, n):
+    """agent_guard for one vehicle on Python floats (lists in, lists out)."""
+    (
+        i_obs_u_0, i_obs_u_1, i_obs_u_2, i_obs_u_3, i_obs_u_4, i_obs_u_5, i_obs_u_6, i_obs_u_7,
+        i_obs_u_8, i_obs_u_9, i_obs_u_10, i_obs_u_11,
+    ) = obs_u
+    (i_err_norm_0,) = err_norm
+    (i_sat_0,) = sat
+    i_guard_state_0, i_guard_state_1, i_guard_state_2 = guard_state
+    i_n_0, i_n_1, i_n_2, i_n_3, i_n_4 = n
+    w0 = abs(i_n_0)
+    w0 = (1.0 if w0 < 1e+30 else 0.0)
+    w1 = abs(i_obs_u_0)
+    w2 = (1.0 if w1 < 1e+30 else 0.0)
+    w1 = (w1 if w2 != 0.0 else 0.0)
+    w1 = (0.0 if (0.0 > w1 or w1 != w1) else w1)
+    w3 = abs(i_obs_u_1)
+    w4 = (1.0 if w3 < 1e+30 else 0.0)
+    w3 = (w3 if w4 != 0.0 else 0.0)
+    w3 = (w1 if (w1 > w3 or w3 != w3) else w3)
+    w1 = abs(i_obs_u_2)
+    w5 = (1.0 if w1 < 1e+30 else 0.0)
+    w1 = (w1 if w5 != 0.0 else 0.0)
+    w1 = (w3 if (w3 > w1 or w1 != w1) else w1)
+    w3 = abs(i_obs_u_3)
+    w6 = (1.0 if w3 < 1e+30 else 0.0)
+    w3 = (w3 if w6 != 0.0 else 0.0)
+    w3 = (w1 if (w1 > w3 or w3 != w3) else w3)
+    w1 = abs(i_obs_u_4)
+    w7 = (1.0 if w1 < 1e+30 else 0.0)
+    w1 = (w1 if w7 != 0.0 else 0.0)
+    w1 = (w3 if (w3 > w1 or w1 != w1) else w1)
+    w3 = abs(i_obs_u_5)
+    w8 = (1.0 if w3 < 1e+30 else 0.0)
+    w3 = (w3 if w8 != 0.0 else 0.0)
+    w3 = (w1 if (w1 > w3 or w3 != w3) else w3)
+    w1 = abs(i_obs_u_6)
+    w9 = (1.0 if w1 < 1e+30 else 0.0)
+    w1 = (w1 if w9 != 0.0 else 0.0)
+    w1 = (w3 if (w3 > w1 or w1 != w1) else w1)
+    w3 = abs(i_obs_u_7)
+    w10 = (1.0 if w3 < 1e+30 else 0.0)
+    w3 = (w3 if w10 != 0.0 else 0.0)
+    w3 = (w1 if (w1 > w3 or w3 != w3) else w3)
+    w1 = abs(i_obs_u_8)
+    w11 = (1.0 if w1 < 1e+30 else 0.0)
+    w1 = (w1 if w11 != 0.0 else 0.0)
+    w1 = (w3 if (w3 > w1 or w1 != w1) else w1)
+    w3 = abs(i_obs_u_9)
+    w12 = (1.0 if w3 < 1e+30 else 0.0)
+    w3 = (w3 if w12 != 0.0 else 0.0)
+    w3 = (w1 if (w1 > w3 or w3 != w3) else w3)
+    w1 = abs(i_obs_u_10)
+    w13 = (1.0 if w1 < 1e+30 else 0.0)
+    w1 = (w1 if w13 != 0.0 else 0.0)
+    w1 = (w3 if (w3 > w1 or w1 != w1) else w1)
+    w3 = abs(i_obs_u_11)
+    w14 = (1.0 if w3 < 1e+30 else 0.0)
+    w3 = (w3 if w14 != 0.0 else 0.0)
+    w3 = (w1 if (w1 > w3 or w3 != w3) else w3)
+    w3 = (1.0 if 1.0 < w3 else 0.0)
+    w2 = (1.0 if (1.0 != 0.0 and w2 != 0.0) else 0.0)
+    w4 = (1.0 if (w2 != 0.0 and w4 != 0.0) else 0.0)
+    w5 = (1.0 if (w4 != 0.0 and w5 != 0.0) else 0.0)
+    w6 = (1.0 if (w5 != 0.0 and w6 != 0.0) else 0.0)
+    w7 = (1.0 if (w6 != 0.0 and w7 != 0.0) else 0.0)
+    w8 = (1.0 if (w7 != 0.0 and w8 != 0.0) else 0.0)
+    w9 = (1.0 if (w8 != 0.0 and w9 != 0.0) else 0.0)
+    w10 = (1.0 if (w9 != 0.0 and w10 != 0.0) else 0.0)
+    w11 = (1.0 if (w10 != 0.0 and w11 != 0.0) else 0.0)
+    w12 = (1.0 if (w11 != 0.0 and w12 != 0.0) else 0.0)
+    w13 = (1.0 if (w12 != 0.0 and w13 != 0.0) else 0.0)
+    w14 = (1.0 if (w13 != 0.0 and w14 != 0.0) else 0.0)
+    w14 = 1.0 - w14
+    w14 = (1.0 if (w3 != 0.0 or w14 != 0.0) else 0.0)
+    w3 = abs(i_guard_state_0)
+    w3 = (1.0 if w3 < 1e+30 else 0.0)
+    w13 = abs(i_guard_state_1)
+    w13 = (1.0 if w13 < 1e+30 else 0.0)
+    w13 = (1.0 if (w3 != 0.0 and w13 != 0.0) else 0.0)
+    w3 = (1.0 if 0.0 <= i_guard_state_2 else 0.0)
+    w12 = (1.0 if i_guard_state_2 <= 1.0 else 0.0)
+    w12 = (1.0 if (w3 != 0.0 and w12 != 0.0) else 0.0)
+    w12 = (1.0 if (w13 != 0.0 and w12 != 0.0) else 0.0)
+    w13 = (i_guard_state_0 if w12 != 0.0 else 0.0)
+    w3 = abs(i_err_norm_0)
+    w3 = (1.0 if w3 < 1e+30 else 0.0)
+    w11 = abs(i_sat_0)
+    w11 = (1.0 if w11 < 1e+30 else 0.0)
+    w11 = (1.0 if (w3 != 0.0 and w11 != 0.0) else 0.0)
+    w3 = i_err_norm_0 * i_err_norm_0
+    w3 = (w3 if w11 != 0.0 else 0.0)
+    w3 = w3 - w13
+    w3 = 0.048770575499285984 * w3
+    w3 = w13 + w3
+    w13 = (1.0 if 0.12249999999999998 < w3 else 0.0)
+    w10 = (i_guard_state_1 if w12 != 0.0 else 0.0)
+    w9 = (i_sat_0 if (i_sat_0 > 0.0 or 0.0 != 0.0) else 0.0)
+    w9 = (w9 if (w9 < 1.0 or 1.0 != 1.0) else 1.0)
+    w9 = (w9 if w11 != 0.0 else 0.0)
+    w9 = w9 - w10
+    w9 = 0.048770575499285984 * w9
+    w9 = w10 + w9
+    w10 = (1.0 if 0.5 < w9 else 0.0)
+    w10 = (1.0 if (w13 != 0.0 or w10 != 0.0) else 0.0)
+    w10 = (1.0 if (w14 != 0.0 or w10 != 0.0) else 0.0)
+    w11 = 1.0 - w11
+    w11 = (1.0 if (w10 != 0.0 or w11 != 0.0) else 0.0)
+    w10 = 0.8187307530779818 * i_guard_state_2
+    w10 = (w10 if w12 != 0.0 else 0.0)
+    w10 = (w10 if w11 != 0.0 else 0.0)
+    w14 = (1.0 if w11 == 0.0 else 0.0)
+    w12 = (i_guard_state_2 if w12 != 0.0 else 0.0)
+    w12 = 1.0 - w12
+    w12 = 0.9834714538216175 * w12
+    w12 = 1.0 - w12
+    w12 = (w12 if w14 != 0.0 else 0.0)
+    w12 = w10 + w12
+    w10 = w12 * i_n_0
+    w10 = (w10 if w0 != 0.0 else 0.0)
+    w0 = abs(i_n_1)
+    w0 = (1.0 if w0 < 1e+30 else 0.0)
+    w14 = w12 * i_n_1
+    w14 = (w14 if w0 != 0.0 else 0.0)
+    w0 = abs(i_n_2)
+    w0 = (1.0 if w0 < 1e+30 else 0.0)
+    w13 = w12 * i_n_2
+    w13 = (w13 if w0 != 0.0 else 0.0)
+    w0 = abs(i_n_3)
+    w0 = (1.0 if w0 < 1e+30 else 0.0)
+    w8 = w12 * i_n_3
+    w8 = (w8 if w0 != 0.0 else 0.0)
+    w0 = abs(i_n_4)
+    w0 = (1.0 if w0 < 1e+30 else 0.0)
+    w7 = w12 * i_n_4
+    w7 = (w7 if w0 != 0.0 else 0.0)
+    w0 = (1.0 if w12 < 0.999 else 0.0)
+    w0 = (1.0 if (w11 != 0.0 or w0 != 0.0) else 0.0)
+    w0 = (1.0 if w0 != 0.0 else 0.0)
+    _r0 = [w10, w14, w13, w8, w7]
+    _r1 = [w3, w9, w12]
+    _r2 = [w0]
+    return (_r0, _r1, _r2,)
+
+
+def agent_guard(obs_u, err_norm, sat, guard_state, n):
+    """agent_guard(obs_u (12), err_norm (1), sat (1), guard_state (3), n (5)) -> n_eff (5), guard_state_next (3), engaged (1); 129 operations."""
+    if 0 < np.shape(obs_u)[0] <= SCALAR_MAX:
+        try:
+            _res = _scalar(_agent_guard_one, ((obs_u, 12, 'obs_u'), (err_norm, 1, 'err_norm'), (sat, 1, 'sat'), (guard_state, 3, 'guard_state'), (n, 5, 'n'),), None, np.shape(obs_u)[0], "agent_guard")
+            return _res
+        except (ArithmeticError, ValueError):
+            pass  # a Python float raised where IEEE gives inf/NaN: the array code below handles it
+    _n = _batch_size('agent_guard', (obs_u, err_norm, sat, guard_state, n,))
+    (
+        i_obs_u_0, i_obs_u_1, i_obs_u_2, i_obs_u_3, i_obs_u_4, i_obs_u_5, i_obs_u_6, i_obs_u_7,
+        i_obs_u_8, i_obs_u_9, i_obs_u_10, i_obs_u_11,
+    ) = _rows(obs_u, 12, _n, 'agent_guard', 'obs_u')
+    (i_err_norm_0,) = _rows(err_norm, 1, _n, 'agent_guard', 'err_norm')
+    (i_sat_0,) = _rows(sat, 1, _n, 'agent_guard', 'sat')
+    (
+        i_guard_state_0, i_guard_state_1, i_guard_state_2,
+    ) = _rows(guard_state, 3, _n, 'agent_guard', 'guard_state')
+    i_n_0, i_n_1, i_n_2, i_n_3, i_n_4 = _rows(n, 5, _n, 'agent_guard', 'n')
+    _o0 = np.empty((5, _n))
+    o_n_eff_0, o_n_eff_1, o_n_eff_2, o_n_eff_3, o_n_eff_4 = _o0
+    _o1 = np.empty((3, _n))
+    o_guard_state_next_0, o_guard_state_next_1, o_guard_state_next_2 = _o1
+    _o2 = np.empty((1, _n))
+    (o_engaged_0,) = _o2
+    _w = np.empty((3, _n))
+    r0, r1, r2 = _w
+    _b = np.empty((14, _n), dtype=bool)
+    b0, b1, b2, b3, b4, b5, b6, b7, b8, b9, b10, b11, b12, b13 = _b
+    with np.errstate(all="ignore"):
+        np.absolute(i_n_0, r0)
+        np.less(r0, 1e+30, b0)
+        np.absolute(i_obs_u_0, r0)
+        np.less(r0, 1e+30, b1)
+        r0 = np.where(b1, r0, 0.0)
+        np.fmax(0.0, r0, r0)
+        np.absolute(i_obs_u_1, r1)
+        np.less(r1, 1e+30, b2)
+        r1 = np.where(b2, r1, 0.0)
+        np.fmax(r0, r1, r1)
+        np.absolute(i_obs_u_2, r0)
+        np.less(r0, 1e+30, b3)
+        r0 = np.where(b3, r0, 0.0)
+        np.fmax(r1, r0, r0)
+        np.absolute(i_obs_u_3, r1)
+        np.less(r1, 1e+30, b4)
+        r1 = np.where(b4, r1, 0.0)
+        np.fmax(r0, r1, r1)
+        np.absolute(i_obs_u_4, r0)
+        np.less(r0, 1e+30, b5)
+        r0 = np.where(b5, r0, 0.0)
+        np.fmax(r1, r0, r0)
+        np.absolute(i_obs_u_5, r1)
+        np.less(r1, 1e+30, b6)
+        r1 = np.where(b6, r1, 0.0)
+        np.fmax(r0, r1, r1)
+        np.absolute(i_obs_u_6, r0)
+        np.less(r0, 1e+30, b7)
+        r0 = np.where(b7, r0, 0.0)
+        np.fmax(r1, r0, r0)
+        np.absolute(i_obs_u_7, r1)
+        np.less(r1, 1e+30, b8)
+        r1 = np.where(b8, r1, 0.0)
+        np.fmax(r0, r1, r1)
+        np.absolute(i_obs_u_8, r0)
+        np.less(r0, 1e+30, b9)
+        r0 = np.where(b9, r0, 0.0)
+        np.fmax(r1, r0, r0)
+        np.absolute(i_obs_u_9, r1)
+        np.less(r1, 1e+30, b10)
+        r1 = np.where(b10, r1, 0.0)
+        np.fmax(r0, r1, r1)
+        np.absolute(i_obs_u_10, r0)
+        np.less(r0, 1e+30, b11)
+        r0 = np.where(b11, r0, 0.0)
+        np.fmax(r1, r0, r0)
+        np.absolute(i_obs_u_11, r1)
+        np.less(r1, 1e+30, b12)
+        r1 = np.where(b12, r1, 0.0)
+        np.fmax(r0, r1, r1)
+        np.less(1.0, r1, b13)
+        np.logical_and(1.0, b1, b1)
+        np.logical_and(b1, b2, b2)
+        np.logical_and(b2, b3, b3)
+        np.logical_and(b3, b4, b4)
+        np.logical_and(b4, b5, b5)
+        np.logical_and(b5, b6, b6)
+        np.logical_and(b6, b7, b7)
+        np.logical_and(b7, b8, b8)
+        np.logical_and(b8, b9, b9)
+        np.logical_and(b9, b10, b10)
+        np.logical_and(b10, b11, b11)
+        np.logical_and(b11, b12, r1)
+        np.subtract(1.0, r1, r1)
+        np.logical_or(b13, r1, b13)
+        np.absolute(i_guard_state_0, r1)
+        np.less(r1, 1e+30, b12)
+        np.absolute(i_guard_state_1, r1)
+        np.less(r1, 1e+30, b11)
+        np.logical_and(b12, b11, b11)
+        np.less_equal(0.0, i_guard_state_2, b12)
+        np.less_equal(i_guard_state_2, 1.0, b10)
+        np.logical_and(b12, b10, b10)
+        np.logical_and(b11, b10, b10)
+        r1 = np.where(b10, i_guard_state_0, 0.0)
+        np.absolute(i_err_norm_0, r0)
+        np.less(r0, 1e+30, b11)
+        np.absolute(i_sat_0, r0)
+        np.less(r0, 1e+30, b12)
+        np.logical_and(b11, b12, r0)
+        np.multiply(i_err_norm_0, i_err_norm_0, r2)
+        r2 = np.where(r0, r2, 0.0)
+        np.subtract(r2, r1, r2)
+        np.multiply(0.048770575499285984, r2, r2)
+        np.add(r1, r2, o_guard_state_next_0)
+        np.less(0.12249999999999998, o_guard_state_next_0, b12)
+        r2 = np.where(b10, i_guard_state_1, 0.0)
+        np.fmax(i_sat_0, 0.0, r1)
+        np.fmin(r1, 1.0, r1)
+        r1 = np.where(r0, r1, 0.0)
+        np.subtract(r1, r2, r1)
+        np.multiply(0.048770575499285984, r1, r1)
+        np.add(r2, r1, o_guard_state_next_1)
+        np.less(0.5, o_guard_state_next_1, b11)
+        np.logical_or(b12, b11, b11)
+        np.logical_or(b13, b11, b11)
+        np.subtract(1.0, r0, r0)
+        np.logical_or(b11, r0, b11)
+        np.multiply(0.8187307530779818, i_guard_state_2, r0)
+        r0 = np.where(b10, r0, 0.0)
+        r0 = np.where(b11, r0, 0.0)
+        np.logical_not(b11, b13)
+        r1 = np.where(b10, i_guard_state_2, 0.0)
+        np.subtract(1.0, r1, r1)
+        np.multiply(0.9834714538216175, r1, r1)
+        np.subtract(1.0, r1, r1)
+        r1 = np.where(b13, r1, 0.0)
+        np.add(r0, r1, o_guard_state_next_2)
+        np.multiply(o_guard_state_next_2, i_n_0, r1)
+        np.copyto(o_n_eff_0, np.where(b0, r1, 0.0))
+        np.absolute(i_n_1, r1)
+        np.less(r1, 1e+30, b0)
+        np.multiply(o_guard_state_next_2, i_n_1, r1)
+        np.copyto(o_n_eff_1, np.where(b0, r1, 0.0))
+        np.absolute(i_n_2, r1)
+        np.less(r1, 1e+30, b0)
+        np.multiply(o_guard_state_next_2, i_n_2, r1)
+        np.copyto(o_n_eff_2, np.where(b0, r1, 0.0))
+        np.absolute(i_n_3, r1)
+        np.less(r1, 1e+30, b0)
+        np.multiply(o_guard_state_next_2, i_n_3, r1)
+        np.copyto(o_n_eff_3, np.where(b0, r1, 0.0))
+        np.absolute(i_n_4, r1)
+        np.less(r1, 1e+30, b0)
+        np.multiply(o_guard_state_next_2, i_n_4, r1)
+        np.copyto(o_n_eff_4, np.where(b0, r1, 0.0))
+        np.less(o_guard_state_next_2, 0.999, b0)
+        np.logical_or(b11, b0, b0)
+        np.copyto(o_engaged_0, np.where(b0, 1.0, 0.0))
+    return _o0.T, _o1.T, _o2.T

@@ -111,6 +111,7 @@ def _controller(ir: FunctionIR, manifest: dict[str, Any]) -> dict[str, Any]:
 
 
 def _gain_law(ir: FunctionIR) -> dict[str, Any]:
+    """A function over plain float arrays (scalars by value), e.g. the gain law and the agent guard."""
     def access(port: int, nz: int) -> str:
         p = ir.inputs[port]
         return p.name if p.size == 1 else f"{p.name}[{nz}]"
@@ -136,7 +137,7 @@ def target_context(irs: dict[str, FunctionIR], manifest: dict[str, Any]) -> dict
         "aux_fields": [a["name"] for a in aux if a["kind"] == "field"],
         "flags": [a for a in aux if a["kind"] == "flag"],
         "n_pwm": sum(1 for a in aux if a["kind"] == "pwm"),
-        "sizes": {k: len(v) for k, v in layouts.items()},
+        "sizes": {**{k: len(v) for k, v in layouts.items()}, "OBS_U": 12},
         "tuned": tuned,
         "ctrl_fields": layouts["CTRL_STATE"],
         "gains_fields": layouts["GAINS"],
@@ -146,4 +147,5 @@ def target_context(irs: dict[str, FunctionIR], manifest: dict[str, Any]) -> dict
         "gain_law_a": float_literal(defaults["gain_law_a"]),
         "controller": _controller(irs["controller_step"], manifest),
         "gain_law": _gain_law(irs["gain_law"]),
+        "agent_guard": _gain_law(irs["agent_guard"]),
     }

@@ -23,7 +23,7 @@ ALLOCATION: tuple[str, ...] = ("T_total", "M_p", "M_q", "M_r")
 LAYOUTS: dict[str, tuple[str, ...]] = {
     "STATE": layout.STATE, "CTRL_STATE": layout.CTRL_STATE, "REF": layout.REF, "GAINS": layout.GAINS,
     "TUNED_GAINS": layout.TUNED_GAINS, "DIST": layout.DIST, "PARAMS": layout.PARAMS, "AUX": layout.AUX,
-    "MOTORS": MOTORS, "ALLOCATION": ALLOCATION,
+    "MOTORS": MOTORS, "ALLOCATION": ALLOCATION, "GUARD_STATE": layout.GUARD_STATE,
 }
 
 #: Layout of each port name used in the registry (ports not listed are plain small vectors).
@@ -32,11 +32,12 @@ PORT_LAYOUTS: dict[str, str] = {
     "T": "MOTORS", "motors": "MOTORS", "motors_next": "MOTORS", "T_cmd": "MOTORS",
     "d": "DIST", "ctrl_state": "CTRL_STATE", "ctrl_state_next": "CTRL_STATE", "ref": "REF",
     "gains": "GAINS", "P": "PARAMS", "aux": "AUX", "k0": "TUNED_GAINS", "n": "TUNED_GAINS",
-    "k": "TUNED_GAINS", "u": "ALLOCATION",
+    "k": "TUNED_GAINS", "u": "ALLOCATION", "guard_state": "GUARD_STATE", "guard_state_next": "GUARD_STATE",
+    "n_eff": "TUNED_GAINS",
 }
 
 #: Backends each function is rendered for ("python" and "host" get every function).
-TARGET_FUNCTIONS: tuple[str, ...] = ("controller_step", "gain_law")
+TARGET_FUNCTIONS: tuple[str, ...] = ("controller_step", "gain_law", "agent_guard")
 
 
 def port_layout(function: str, port: Port) -> str | None:

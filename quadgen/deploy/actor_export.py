@@ -39,6 +39,11 @@ ARRAY_SHAPES: dict[str, tuple[int, ...]] = {
     "W3": (N_ACT, N_H2),
     "b3": (N_ACT,),
 }
+#: The training envelope of the observation (quadgen/deploy/envelope.py), optional: centre and inverse
+#: half-width of each element (u = (S - c) / h; the run-time guard of quadgen/model/guard.py trips at
+#: |u| > 1).  Without it the envelope is unbounded for the guard (half-width 1e6).
+ENVELOPE_SHAPES: dict[str, tuple[int, ...]] = {"env_center": (N_OBS,), "env_inv_halfwidth": (N_OBS,)}
+NO_ENVELOPE_INV_HALFWIDTH = 1e-6
 #: Status bits of quadgen_actor_infer (quadgen_actor.h).
 STATUS_BAD_INPUT = 1
 STATUS_BAD_OUTPUT = 2
@@ -99,6 +104,17 @@ def check_arrays(arrays: Mapping[str, np.ndarray]) -> dict[str, np.ndarray]:
         if not np.all(np.isfinite(a)):
             raise ValueError(f"actor array {name} contains NaN or Inf")
         out[name] = a
+    for name, shape in ENVELOPE_SHAPES.items():
+        if name not in arrays:
+            fill = 0.0 if name == "env_center" else NO_ENVELOPE_INV_HALFWIDTH
+            out[name] = np.full(shape, fill, dtype=np.float32)
+            continue
+        a = np.asarray(arrays[name], dtype=np.float32)
+        if a.shape != shape or not np.all(np.isfinite(a)):
+            raise ValueError(f"actor array {name} must be {shape[0]} finite values, got shape {a.shape}")
+        if name == "env_inv_halfwidth" and not np.all(a > 0):
+            raise ValueError("actor array env_inv_halfwidth must be positive")
+        out[name] = a
     return out
 
 
@@ -137,6 +153,8 @@ def render_actor_c(arrays: Mapping[str, np.ndarray], source: str) -> dict[str, s
         "rows2_c": LAYER2_ROWS_C,
         "obs_mean": _c_initializer(a["obs_mean"]),
         "obs_scale": _c_initializer(a["obs_scale"]),
+        "env_center": _c_initializer(a["env_center"]),
+        "env_inv_halfwidth": _c_initializer(a["env_inv_halfwidth"]),
         "W1": _c_initializer(a["W1"]),
         "b1": _c_initializer(a["b1"]),
         "W2": _c_initializer(a["W2"]),

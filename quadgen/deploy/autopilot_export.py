@@ -46,12 +46,13 @@ STATUS_ACTOR_DISABLED = 1 << 12
 STATUS_GAIN_LAW_INVALID = 1 << 13
 STATUS_AGENT_STEP = 1 << 14
 STATUS_CONFIG_FALLBACK = 1 << 15
+STATUS_GUARD = 1 << 16
 STATUS_NAMES: dict[int, str] = {
     STATUS_SATURATED: "saturated", STATUS_BAD_INPUT: "bad_input", STATUS_ATTITUDE_LIMIT: "attitude_limit",
     STATUS_ACTOR_FALLBACK: "actor_fallback", STATUS_ACTOR_BAD_INPUT: "actor_bad_input",
     STATUS_ACTOR_BAD_OUTPUT: "actor_bad_output", STATUS_ACTOR_DISABLED: "actor_disabled",
     STATUS_GAIN_LAW_INVALID: "gain_law_invalid", STATUS_AGENT_STEP: "agent_step",
-    STATUS_CONFIG_FALLBACK: "config_fallback",
+    STATUS_CONFIG_FALLBACK: "config_fallback", STATUS_GUARD: "guard",
 }
 
 #: Strict warnings on top of cbuild.HOST_FLAGS for every host build of the flight code.
@@ -87,6 +88,7 @@ def do_not_edit(template: str) -> str:
 def _context(params: Params) -> dict[str, object]:
     from quadgen.model import envelope
     from quadgen.model.controller import TILT_COS_MIN
+    from quadgen.model.guard import GUARD_STATE_INIT
     from quadgen.model.kinematics import COS_THETA_MIN
 
     steps = params.steps_per_agent
@@ -114,6 +116,7 @@ def _context(params: Params) -> dict[str, object]:
         "state_bounds": [(name, _c_float(b)) for name, b in zip(layout.STATE, envelope.STATE_BOUND, strict=True)],
         "params_fields": list(layout.PARAMS),
         "gain_fields": list(layout.GAINS),
+        "guard_init": [_c_float(v) for v in GUARD_STATE_INIT],
     }
 
 

@@ -59,7 +59,10 @@ def load_actor_arrays(checkpoint: Path | str | None = None,
         actor = load_actor(path)
     except CheckpointError as exc:
         raise ExportError(str(exc)) from None
-    arrays = actor.export_arrays()
+    from quadgen.deploy.envelope import load_envelope
+
+    # The training envelope stored beside the checkpoint (the run-time guard's), when there is one.
+    arrays = {**actor.export_arrays(), **load_envelope(path)}
     try:
         arrays = ax.check_arrays(arrays)
     except (KeyError, ValueError) as exc:

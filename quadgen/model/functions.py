@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import casadi as ca
 
-from quadgen.model import controller, dynamics, gains, layout, reward
+from quadgen.model import controller, dynamics, gains, guard, layout, reward
 from quadgen.model.constants import Consts
 from quadgen.model.params import Params
 
@@ -17,7 +17,7 @@ from quadgen.model.params import Params
 FUNCTION_NAMES: tuple[str, ...] = (
     "plant_rhs", "plant_step", "allocation", "motor_thrusts", "feedback_linearization",
     "feedback_linearization_el", "gain_law", "reward", "outer_loop", "inner_loop",
-    "controller_step", "closed_loop_step",
+    "controller_step", "closed_loop_step", "agent_guard",
 )
 
 
@@ -88,6 +88,14 @@ def build(params: Params, parametric: bool = False) -> dict[str, ca.Function]:
         ["x", "motors", "ctrl_state", "ref", "gains", "d", "noise", "lag"],
         [dynamics.plant_step(x, motors_next, d, c, substeps), motors_next, meas["ctrl_next"], meas["T"], meas["aux"]],
         ["x_next", "motors_next", "ctrl_state_next", "T_cmd", "aux"],
+    )
+    # The guard runs at the agent period (compiled in, like the agent schedule); it holds no vehicle constant.
+    obs_u, err1, sat1 = _sym("obs_u", layout.N_OBS), _sym("err_norm", 1), _sym("sat", 1)
+    gstate, n_act = _sym("guard_state", layout.N_GUARD), _sym("n", layout.N_TUNED)
+    g = guard.agent_guard(obs_u, err1, sat1, gstate, n_act, params.agent.period_s)
+    reg["agent_guard"] = ca.Function(
+        "agent_guard", [obs_u, err1, sat1, gstate, n_act], [g["n_eff"], g["state_next"], g["engaged"]],
+        ["obs_u", "err_norm", "sat", "guard_state", "n"], ["n_eff", "guard_state_next", "engaged"],
     )
     missing = set(FUNCTION_NAMES) - set(reg)
     assert not missing, missing

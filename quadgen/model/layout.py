@@ -63,6 +63,10 @@ AUX: Final[tuple[str, ...]] = (
                                                   # reference element is "not controlled", not bad
 )
 
+#: Run-time guard of the deployed agent (model/guard.py): exponentially weighted ||e_eta||^2 and
+#: saturation share, and the weight w in [0, 1] of the agent's action.
+GUARD_STATE: Final[tuple[str, ...]] = ("guard_err2", "guard_sat", "guard_weight")
+
 N_STATE: Final[int] = len(STATE)
 N_CTRL: Final[int] = len(CTRL_STATE)
 N_REF: Final[int] = len(REF)
@@ -73,6 +77,7 @@ N_PARAMS: Final[int] = len(PARAMS)
 N_AUX: Final[int] = len(AUX)
 N_MOTORS: Final[int] = 4
 N_OBS: Final[int] = 12
+N_GUARD: Final[int] = len(GUARD_STATE)
 
 
 def idx(names: tuple[str, ...], name: str) -> int:

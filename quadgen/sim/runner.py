@@ -2,12 +2,13 @@
 
 from __future__ import annotations
 
-from collections.abc import Callable
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 
 import numpy as np
 
 from quadgen.model import layout
+from quadgen.model.guard import GUARD_STATE_INIT
 from quadgen.sim.flight import BatchedFlight
 
 #: A policy maps observations (N, 12) to actions (N, 5) in [-1, 1].
@@ -35,10 +36,20 @@ class FlightLog:
 
 
 def fly(flight: BatchedFlight, seeds: list[int], policy: Policy | None = None,
-        gains: np.ndarray | None = None) -> FlightLog:
-    """One episode for every vehicle, with a policy (online tuning) or fixed gains (N, 10) or (10,)."""
+        gains: np.ndarray | None = None, guard: Mapping[str, np.ndarray] | None = None) -> FlightLog:
+    """One episode for every vehicle, with a policy (online tuning) or fixed gains (N, 10) or (10,).
+
+    ``guard``: the deployed agent's training envelope (actor arrays ``env_center`` and
+    ``env_inv_halfwidth``, quadgen/deploy/envelope.py): the policy's action goes through the generated
+    run-time guard (``agent_guard``, quadgen/model/guard.py) exactly as the C autopilot applies it."""
     n, steps = flight.num_envs, flight.episode_steps
     res = flight.reset(seeds)
+    if guard is not None:
+        center = np.asarray(guard["env_center"], dtype=float)
+        inv_half = np.asarray(guard["env_inv_halfwidth"], dtype=float)
+        g_state = np.tile(np.asarray(GUARD_STATE_INIT, dtype=float), (n, 1))
+        prev_err, prev_sat = np.zeros(n), np.zeros(n)  # the autopilot's state at rest
+    weights = []
     xs, refs, errs = [res.x], [res.ref], [res.err_norm]
     gain_log, act_log, thrust_log, sat_log = [], [], [], []
     if policy is None:  # fixed gains for the whole flight: the given ones, else the manual gains
@@ -48,6 +59,11 @@ def fly(flight: BatchedFlight, seeds: list[int], policy: Policy | None = None,
     for _ in range(steps):
         if policy is not None:
             action = np.clip(np.asarray(policy(res.obs), dtype=float).reshape(n, layout.N_TUNED), -1, 1)
+            if guard is not None:
+                u = (np.asarray(res.obs, dtype=float) - center) * inv_half
+                action, g_state, _ = flight.backend.call("agent_guard", u, prev_err[:, None], prev_sat[:, None],
+                                                         g_state, action)
+                weights.append(g_state[:, 2].copy())
             g = flight.gains_for_action(action)
         else:
             g, action = fixed, no_action
@@ -59,6 +75,10 @@ def fly(flight: BatchedFlight, seeds: list[int], policy: Policy | None = None,
         act_log.append(action)
         thrust_log.append(res.thrust)
         sat_log.append(res.saturated)
+        if guard is not None:
+            prev_err = np.linalg.norm(res.obs[:, 9:12], axis=1)  # the controller's e_eta of its last step
+            prev_sat = np.asarray(res.saturated, dtype=float)
     t = np.arange(steps + 1) * flight.params.agent.period_s
+    meta = {"guard_weight": np.array(weights)} if guard is not None else {}
     return FlightLog(t=t, x=np.array(xs), ref=np.array(refs), err_norm=np.array(errs), gains=np.array(gain_log),
-                     actions=np.array(act_log), thrust=np.array(thrust_log), saturated=np.array(sat_log))
+                     actions=np.array(act_log), thrust=np.array(thrust_log), saturated=np.array(sat_log), meta=meta)

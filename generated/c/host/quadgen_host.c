@@ -8289,3 +8289,424 @@ double *x_next, double *motors_next, double *ctrl_state_next, double *T_cmd, dou
         quadgen_host_closed_loop_step(x + qg_k * qg_s0, motors + qg_k * qg_s1, ctrl_state + qg_k * qg_s2, ref + qg_k * qg_s3, gains + qg_k * qg_s4, d + qg_k * qg_s5, noise + qg_k * qg_s6, lag + qg_k * qg_s7, P + qg_k * qg_s8, x_next + qg_k * 12u, motors_next + qg_k * 4u, ctrl_state_next + qg_k * 4u, T_cmd + qg_k * 4u, aux + qg_k * 22u);
     }
 }
+
+void quadgen_host_agent_guard(const double *obs_u, const double *err_norm, const double *sat, const double *guard_state, const double *n, double *n_eff, double *guard_state_next, double *engaged)
+{
+    double w0, w1, w2, w3, w4, w5, w6, w7, w8, w9, w10, w11, w12, w13, w14;
+
+    w0 = fabs(n[0]);
+    w0 = (w0 < 1e+30) ? 1.0 : 0.0;
+    w1 = fabs(obs_u[0]);
+    w2 = (w1 < 1e+30) ? 1.0 : 0.0;
+    w1 = (w2 != 0.0) ? w1 : 0.0;
+    w1 = quadgen_fmax(0.0, w1);
+    w3 = fabs(obs_u[1]);
+    w4 = (w3 < 1e+30) ? 1.0 : 0.0;
+    w3 = (w4 != 0.0) ? w3 : 0.0;
+    w3 = quadgen_fmax(w1, w3);
+    w1 = fabs(obs_u[2]);
+    w5 = (w1 < 1e+30) ? 1.0 : 0.0;
+    w1 = (w5 != 0.0) ? w1 : 0.0;
+    w1 = quadgen_fmax(w3, w1);
+    w3 = fabs(obs_u[3]);
+    w6 = (w3 < 1e+30) ? 1.0 : 0.0;
+    w3 = (w6 != 0.0) ? w3 : 0.0;
+    w3 = quadgen_fmax(w1, w3);
+    w1 = fabs(obs_u[4]);
+    w7 = (w1 < 1e+30) ? 1.0 : 0.0;
+    w1 = (w7 != 0.0) ? w1 : 0.0;
+    w1 = quadgen_fmax(w3, w1);
+    w3 = fabs(obs_u[5]);
+    w8 = (w3 < 1e+30) ? 1.0 : 0.0;
+    w3 = (w8 != 0.0) ? w3 : 0.0;
+    w3 = quadgen_fmax(w1, w3);
+    w1 = fabs(obs_u[6]);
+    w9 = (w1 < 1e+30) ? 1.0 : 0.0;
+    w1 = (w9 != 0.0) ? w1 : 0.0;
+    w1 = quadgen_fmax(w3, w1);
+    w3 = fabs(obs_u[7]);
+    w10 = (w3 < 1e+30) ? 1.0 : 0.0;
+    w3 = (w10 != 0.0) ? w3 : 0.0;
+    w3 = quadgen_fmax(w1, w3);
+    w1 = fabs(obs_u[8]);
+    w11 = (w1 < 1e+30) ? 1.0 : 0.0;
+    w1 = (w11 != 0.0) ? w1 : 0.0;
+    w1 = quadgen_fmax(w3, w1);
+    w3 = fabs(obs_u[9]);
+    w12 = (w3 < 1e+30) ? 1.0 : 0.0;
+    w3 = (w12 != 0.0) ? w3 : 0.0;
+    w3 = quadgen_fmax(w1, w3);
+    w1 = fabs(obs_u[10]);
+    w13 = (w1 < 1e+30) ? 1.0 : 0.0;
+    w1 = (w13 != 0.0) ? w1 : 0.0;
+    w1 = quadgen_fmax(w3, w1);
+    w3 = fabs(obs_u[11]);
+    w14 = (w3 < 1e+30) ? 1.0 : 0.0;
+    w3 = (w14 != 0.0) ? w3 : 0.0;
+    w3 = quadgen_fmax(w1, w3);
+    w3 = (1.0 < w3) ? 1.0 : 0.0;
+    w2 = (1.0 != 0.0 && w2 != 0.0) ? 1.0 : 0.0;
+    w4 = (w2 != 0.0 && w4 != 0.0) ? 1.0 : 0.0;
+    w5 = (w4 != 0.0 && w5 != 0.0) ? 1.0 : 0.0;
+    w6 = (w5 != 0.0 && w6 != 0.0) ? 1.0 : 0.0;
+    w7 = (w6 != 0.0 && w7 != 0.0) ? 1.0 : 0.0;
+    w8 = (w7 != 0.0 && w8 != 0.0) ? 1.0 : 0.0;
+    w9 = (w8 != 0.0 && w9 != 0.0) ? 1.0 : 0.0;
+    w10 = (w9 != 0.0 && w10 != 0.0) ? 1.0 : 0.0;
+    w11 = (w10 != 0.0 && w11 != 0.0) ? 1.0 : 0.0;
+    w12 = (w11 != 0.0 && w12 != 0.0) ? 1.0 : 0.0;
+    w13 = (w12 != 0.0 && w13 != 0.0) ? 1.0 : 0.0;
+    w14 = (w13 != 0.0 && w14 != 0.0) ? 1.0 : 0.0;
+    w14 = 1.0 - w14;
+    w14 = (w3 != 0.0 || w14 != 0.0) ? 1.0 : 0.0;
+    w3 = fabs(guard_state[0]);
+    w3 = (w3 < 1e+30) ? 1.0 : 0.0;
+    w13 = fabs(guard_state[1]);
+    w13 = (w13 < 1e+30) ? 1.0 : 0.0;
+    w13 = (w3 != 0.0 && w13 != 0.0) ? 1.0 : 0.0;
+    w3 = (0.0 <= guard_state[2]) ? 1.0 : 0.0;
+    w12 = (guard_state[2] <= 1.0) ? 1.0 : 0.0;
+    w12 = (w3 != 0.0 && w12 != 0.0) ? 1.0 : 0.0;
+    w12 = (w13 != 0.0 && w12 != 0.0) ? 1.0 : 0.0;
+    w13 = (w12 != 0.0) ? guard_state[0] : 0.0;
+    w3 = fabs(err_norm[0]);
+    w3 = (w3 < 1e+30) ? 1.0 : 0.0;
+    w11 = fabs(sat[0]);
+    w11 = (w11 < 1e+30) ? 1.0 : 0.0;
+    w11 = (w3 != 0.0 && w11 != 0.0) ? 1.0 : 0.0;
+    w3 = err_norm[0] * err_norm[0];
+    w3 = (w11 != 0.0) ? w3 : 0.0;
+    w3 = w3 - w13;
+    w3 = 0.048770575499285984 * w3;
+    w3 = w13 + w3;
+    w13 = (0.12249999999999998 < w3) ? 1.0 : 0.0;
+    w10 = (w12 != 0.0) ? guard_state[1] : 0.0;
+    w9 = quadgen_fmax(sat[0], 0.0);
+    w9 = quadgen_fmin(w9, 1.0);
+    w9 = (w11 != 0.0) ? w9 : 0.0;
+    w9 = w9 - w10;
+    w9 = 0.048770575499285984 * w9;
+    w9 = w10 + w9;
+    w10 = (0.5 < w9) ? 1.0 : 0.0;
+    w10 = (w13 != 0.0 || w10 != 0.0) ? 1.0 : 0.0;
+    w10 = (w14 != 0.0 || w10 != 0.0) ? 1.0 : 0.0;
+    w11 = 1.0 - w11;
+    w11 = (w10 != 0.0 || w11 != 0.0) ? 1.0 : 0.0;
+    w10 = 0.8187307530779818 * guard_state[2];
+    w10 = (w12 != 0.0) ? w10 : 0.0;
+    w10 = (w11 != 0.0) ? w10 : 0.0;
+    w14 = (w11 == 0.0) ? 1.0 : 0.0;
+    w12 = (w12 != 0.0) ? guard_state[2] : 0.0;
+    w12 = 1.0 - w12;
+    w12 = 0.9834714538216175 * w12;
+    w12 = 1.0 - w12;
+    w12 = (w14 != 0.0) ? w12 : 0.0;
+    w12 = w10 + w12;
+    w10 = w12 * n[0];
+    w10 = (w0 != 0.0) ? w10 : 0.0;
+    w0 = fabs(n[1]);
+    w0 = (w0 < 1e+30) ? 1.0 : 0.0;
+    w14 = w12 * n[1];
+    w14 = (w0 != 0.0) ? w14 : 0.0;
+    w0 = fabs(n[2]);
+    w0 = (w0 < 1e+30) ? 1.0 : 0.0;
+    w13 = w12 * n[2];
+    w13 = (w0 != 0.0) ? w13 : 0.0;
+    w0 = fabs(n[3]);
+    w0 = (w0 < 1e+30) ? 1.0 : 0.0;
+    w8 = w12 * n[3];
+    w8 = (w0 != 0.0) ? w8 : 0.0;
+    w0 = fabs(n[4]);
+    w0 = (w0 < 1e+30) ? 1.0 : 0.0;
+    w7 = w12 * n[4];
+    w7 = (w0 != 0.0) ? w7 : 0.0;
+    w0 = (w12 < 0.999) ? 1.0 : 0.0;
+    w0 = (w11 != 0.0 || w0 != 0.0) ? 1.0 : 0.0;
+    w0 = (w0 != 0.0) ? 1.0 : 0.0;
+
+    n_eff[0] = w10;
+    n_eff[1] = w14;
+    n_eff[2] = w13;
+    n_eff[3] = w8;
+    n_eff[4] = w7;
+    guard_state_next[0] = w3;
+    guard_state_next[1] = w9;
+    guard_state_next[2] = w12;
+    engaged[0] = w0;
+}
+
+#ifdef QUADGEN_HOST_VECTOR
+static void quadgen_host_agent_guard_lanes(const double *obs_u, size_t qg_s0, const double *err_norm, size_t qg_s1, const double *sat, size_t qg_s2, const double *guard_state, size_t qg_s3, const double *n, size_t qg_s4, double *n_eff, double *guard_state_next, double *engaged)
+{
+    quadgen_v v0, v1, v2, v3, v4, v5, v6, v7, v8, v9, v10, v11;
+    quadgen_v v12, v13, v14;
+    const quadgen_v i0_0 = (quadgen_v){obs_u[0], obs_u[1u * qg_s0 + 0u], obs_u[2u * qg_s0 + 0u], obs_u[3u * qg_s0 + 0u]};
+    const quadgen_v i0_1 = (quadgen_v){obs_u[1], obs_u[1u * qg_s0 + 1u], obs_u[2u * qg_s0 + 1u], obs_u[3u * qg_s0 + 1u]};
+    const quadgen_v i0_2 = (quadgen_v){obs_u[2], obs_u[1u * qg_s0 + 2u], obs_u[2u * qg_s0 + 2u], obs_u[3u * qg_s0 + 2u]};
+    const quadgen_v i0_3 = (quadgen_v){obs_u[3], obs_u[1u * qg_s0 + 3u], obs_u[2u * qg_s0 + 3u], obs_u[3u * qg_s0 + 3u]};
+    const quadgen_v i0_4 = (quadgen_v){obs_u[4], obs_u[1u * qg_s0 + 4u], obs_u[2u * qg_s0 + 4u], obs_u[3u * qg_s0 + 4u]};
+    const quadgen_v i0_5 = (quadgen_v){obs_u[5], obs_u[1u * qg_s0 + 5u], obs_u[2u * qg_s0 + 5u], obs_u[3u * qg_s0 + 5u]};
+    const quadgen_v i0_6 = (quadgen_v){obs_u[6], obs_u[1u * qg_s0 + 6u], obs_u[2u * qg_s0 + 6u], obs_u[3u * qg_s0 + 6u]};
+    const quadgen_v i0_7 = (quadgen_v){obs_u[7], obs_u[1u * qg_s0 + 7u], obs_u[2u * qg_s0 + 7u], obs_u[3u * qg_s0 + 7u]};
+    const quadgen_v i0_8 = (quadgen_v){obs_u[8], obs_u[1u * qg_s0 + 8u], obs_u[2u * qg_s0 + 8u], obs_u[3u * qg_s0 + 8u]};
+    const quadgen_v i0_9 = (quadgen_v){obs_u[9], obs_u[1u * qg_s0 + 9u], obs_u[2u * qg_s0 + 9u], obs_u[3u * qg_s0 + 9u]};
+    const quadgen_v i0_10 = (quadgen_v){obs_u[10], obs_u[1u * qg_s0 + 10u], obs_u[2u * qg_s0 + 10u], obs_u[3u * qg_s0 + 10u]};
+    const quadgen_v i0_11 = (quadgen_v){obs_u[11], obs_u[1u * qg_s0 + 11u], obs_u[2u * qg_s0 + 11u], obs_u[3u * qg_s0 + 11u]};
+    const quadgen_v i1_0 = (quadgen_v){err_norm[0], err_norm[1u * qg_s1 + 0u], err_norm[2u * qg_s1 + 0u], err_norm[3u * qg_s1 + 0u]};
+    const quadgen_v i2_0 = (quadgen_v){sat[0], sat[1u * qg_s2 + 0u], sat[2u * qg_s2 + 0u], sat[3u * qg_s2 + 0u]};
+    const quadgen_v i3_0 = (quadgen_v){guard_state[0], guard_state[1u * qg_s3 + 0u], guard_state[2u * qg_s3 + 0u], guard_state[3u * qg_s3 + 0u]};
+    const quadgen_v i3_1 = (quadgen_v){guard_state[1], guard_state[1u * qg_s3 + 1u], guard_state[2u * qg_s3 + 1u], guard_state[3u * qg_s3 + 1u]};
+    const quadgen_v i3_2 = (quadgen_v){guard_state[2], guard_state[1u * qg_s3 + 2u], guard_state[2u * qg_s3 + 2u], guard_state[3u * qg_s3 + 2u]};
+    const quadgen_v i4_0 = (quadgen_v){n[0], n[1u * qg_s4 + 0u], n[2u * qg_s4 + 0u], n[3u * qg_s4 + 0u]};
+    const quadgen_v i4_1 = (quadgen_v){n[1], n[1u * qg_s4 + 1u], n[2u * qg_s4 + 1u], n[3u * qg_s4 + 1u]};
+    const quadgen_v i4_2 = (quadgen_v){n[2], n[1u * qg_s4 + 2u], n[2u * qg_s4 + 2u], n[3u * qg_s4 + 2u]};
+    const quadgen_v i4_3 = (quadgen_v){n[3], n[1u * qg_s4 + 3u], n[2u * qg_s4 + 3u], n[3u * qg_s4 + 3u]};
+    const quadgen_v i4_4 = (quadgen_v){n[4], n[1u * qg_s4 + 4u], n[2u * qg_s4 + 4u], n[3u * qg_s4 + 4u]};
+
+    v0 = (quadgen_v)((quadgen_m)i4_0 & QUADGEN_ABS_BITS);
+    v0 = (quadgen_v)((v0 < QUADGEN_V(1e+30)) & QUADGEN_ONE_BITS);
+    v1 = (quadgen_v)((quadgen_m)i0_0 & QUADGEN_ABS_BITS);
+    v2 = (quadgen_v)((v1 < QUADGEN_V(1e+30)) & QUADGEN_ONE_BITS);
+    v1 = (quadgen_v)((v2 != QUADGEN_V(0.0)) & (quadgen_m)v1);
+    v1 = QUADGEN_SEL((QUADGEN_V(0.0) > v1) | (v1 != v1), QUADGEN_V(0.0), v1);
+    v3 = (quadgen_v)((quadgen_m)i0_1 & QUADGEN_ABS_BITS);
+    v4 = (quadgen_v)((v3 < QUADGEN_V(1e+30)) & QUADGEN_ONE_BITS);
+    v3 = (quadgen_v)((v4 != QUADGEN_V(0.0)) & (quadgen_m)v3);
+    v3 = QUADGEN_SEL((v1 > v3) | (v3 != v3), v1, v3);
+    v1 = (quadgen_v)((quadgen_m)i0_2 & QUADGEN_ABS_BITS);
+    v5 = (quadgen_v)((v1 < QUADGEN_V(1e+30)) & QUADGEN_ONE_BITS);
+    v1 = (quadgen_v)((v5 != QUADGEN_V(0.0)) & (quadgen_m)v1);
+    v1 = QUADGEN_SEL((v3 > v1) | (v1 != v1), v3, v1);
+    v3 = (quadgen_v)((quadgen_m)i0_3 & QUADGEN_ABS_BITS);
+    v6 = (quadgen_v)((v3 < QUADGEN_V(1e+30)) & QUADGEN_ONE_BITS);
+    v3 = (quadgen_v)((v6 != QUADGEN_V(0.0)) & (quadgen_m)v3);
+    v3 = QUADGEN_SEL((v1 > v3) | (v3 != v3), v1, v3);
+    v1 = (quadgen_v)((quadgen_m)i0_4 & QUADGEN_ABS_BITS);
+    v7 = (quadgen_v)((v1 < QUADGEN_V(1e+30)) & QUADGEN_ONE_BITS);
+    v1 = (quadgen_v)((v7 != QUADGEN_V(0.0)) & (quadgen_m)v1);
+    v1 = QUADGEN_SEL((v3 > v1) | (v1 != v1), v3, v1);
+    v3 = (quadgen_v)((quadgen_m)i0_5 & QUADGEN_ABS_BITS);
+    v8 = (quadgen_v)((v3 < QUADGEN_V(1e+30)) & QUADGEN_ONE_BITS);
+    v3 = (quadgen_v)((v8 != QUADGEN_V(0.0)) & (quadgen_m)v3);
+    v3 = QUADGEN_SEL((v1 > v3) | (v3 != v3), v1, v3);
+    v1 = (quadgen_v)((quadgen_m)i0_6 & QUADGEN_ABS_BITS);
+    v9 = (quadgen_v)((v1 < QUADGEN_V(1e+30)) & QUADGEN_ONE_BITS);
+    v1 = (quadgen_v)((v9 != QUADGEN_V(0.0)) & (quadgen_m)v1);
+    v1 = QUADGEN_SEL((v3 > v1) | (v1 != v1), v3, v1);
+    v3 = (quadgen_v)((quadgen_m)i0_7 & QUADGEN_ABS_BITS);
+    v10 = (quadgen_v)((v3 < QUADGEN_V(1e+30)) & QUADGEN_ONE_BITS);
+    v3 = (quadgen_v)((v10 != QUADGEN_V(0.0)) & (quadgen_m)v3);
+    v3 = QUADGEN_SEL((v1 > v3) | (v3 != v3), v1, v3);
+    v1 = (quadgen_v)((quadgen_m)i0_8 & QUADGEN_ABS_BITS);
+    v11 = (quadgen_v)((v1 < QUADGEN_V(1e+30)) & QUADGEN_ONE_BITS);
+    v1 = (quadgen_v)((v11 != QUADGEN_V(0.0)) & (quadgen_m)v1);
+    v1 = QUADGEN_SEL((v3 > v1) | (v1 != v1), v3, v1);
+    v3 = (quadgen_v)((quadgen_m)i0_9 & QUADGEN_ABS_BITS);
+    v12 = (quadgen_v)((v3 < QUADGEN_V(1e+30)) & QUADGEN_ONE_BITS);
+    v3 = (quadgen_v)((v12 != QUADGEN_V(0.0)) & (quadgen_m)v3);
+    v3 = QUADGEN_SEL((v1 > v3) | (v3 != v3), v1, v3);
+    v1 = (quadgen_v)((quadgen_m)i0_10 & QUADGEN_ABS_BITS);
+    v13 = (quadgen_v)((v1 < QUADGEN_V(1e+30)) & QUADGEN_ONE_BITS);
+    v1 = (quadgen_v)((v13 != QUADGEN_V(0.0)) & (quadgen_m)v1);
+    v1 = QUADGEN_SEL((v3 > v1) | (v1 != v1), v3, v1);
+    v3 = (quadgen_v)((quadgen_m)i0_11 & QUADGEN_ABS_BITS);
+    v14 = (quadgen_v)((v3 < QUADGEN_V(1e+30)) & QUADGEN_ONE_BITS);
+    v3 = (quadgen_v)((v14 != QUADGEN_V(0.0)) & (quadgen_m)v3);
+    v3 = QUADGEN_SEL((v1 > v3) | (v3 != v3), v1, v3);
+    v3 = (quadgen_v)((QUADGEN_V(1.0) < v3) & QUADGEN_ONE_BITS);
+    v2 = (quadgen_v)(((QUADGEN_V(1.0) != QUADGEN_V(0.0)) & (v2 != QUADGEN_V(0.0))) & QUADGEN_ONE_BITS);
+    v4 = (quadgen_v)(((v2 != QUADGEN_V(0.0)) & (v4 != QUADGEN_V(0.0))) & QUADGEN_ONE_BITS);
+    v5 = (quadgen_v)(((v4 != QUADGEN_V(0.0)) & (v5 != QUADGEN_V(0.0))) & QUADGEN_ONE_BITS);
+    v6 = (quadgen_v)(((v5 != QUADGEN_V(0.0)) & (v6 != QUADGEN_V(0.0))) & QUADGEN_ONE_BITS);
+    v7 = (quadgen_v)(((v6 != QUADGEN_V(0.0)) & (v7 != QUADGEN_V(0.0))) & QUADGEN_ONE_BITS);
+    v8 = (quadgen_v)(((v7 != QUADGEN_V(0.0)) & (v8 != QUADGEN_V(0.0))) & QUADGEN_ONE_BITS);
+    v9 = (quadgen_v)(((v8 != QUADGEN_V(0.0)) & (v9 != QUADGEN_V(0.0))) & QUADGEN_ONE_BITS);
+    v10 = (quadgen_v)(((v9 != QUADGEN_V(0.0)) & (v10 != QUADGEN_V(0.0))) & QUADGEN_ONE_BITS);
+    v11 = (quadgen_v)(((v10 != QUADGEN_V(0.0)) & (v11 != QUADGEN_V(0.0))) & QUADGEN_ONE_BITS);
+    v12 = (quadgen_v)(((v11 != QUADGEN_V(0.0)) & (v12 != QUADGEN_V(0.0))) & QUADGEN_ONE_BITS);
+    v13 = (quadgen_v)(((v12 != QUADGEN_V(0.0)) & (v13 != QUADGEN_V(0.0))) & QUADGEN_ONE_BITS);
+    v14 = (quadgen_v)(((v13 != QUADGEN_V(0.0)) & (v14 != QUADGEN_V(0.0))) & QUADGEN_ONE_BITS);
+    v14 = QUADGEN_V(1.0) - v14;
+    v14 = (quadgen_v)(((v3 != QUADGEN_V(0.0)) | (v14 != QUADGEN_V(0.0))) & QUADGEN_ONE_BITS);
+    v3 = (quadgen_v)((quadgen_m)i3_0 & QUADGEN_ABS_BITS);
+    v3 = (quadgen_v)((v3 < QUADGEN_V(1e+30)) & QUADGEN_ONE_BITS);
+    v13 = (quadgen_v)((quadgen_m)i3_1 & QUADGEN_ABS_BITS);
+    v13 = (quadgen_v)((v13 < QUADGEN_V(1e+30)) & QUADGEN_ONE_BITS);
+    v13 = (quadgen_v)(((v3 != QUADGEN_V(0.0)) & (v13 != QUADGEN_V(0.0))) & QUADGEN_ONE_BITS);
+    v3 = (quadgen_v)((QUADGEN_V(0.0) <= i3_2) & QUADGEN_ONE_BITS);
+    v12 = (quadgen_v)((i3_2 <= QUADGEN_V(1.0)) & QUADGEN_ONE_BITS);
+    v12 = (quadgen_v)(((v3 != QUADGEN_V(0.0)) & (v12 != QUADGEN_V(0.0))) & QUADGEN_ONE_BITS);
+    v12 = (quadgen_v)(((v13 != QUADGEN_V(0.0)) & (v12 != QUADGEN_V(0.0))) & QUADGEN_ONE_BITS);
+    v13 = (quadgen_v)((v12 != QUADGEN_V(0.0)) & (quadgen_m)i3_0);
+    v3 = (quadgen_v)((quadgen_m)i1_0 & QUADGEN_ABS_BITS);
+    v3 = (quadgen_v)((v3 < QUADGEN_V(1e+30)) & QUADGEN_ONE_BITS);
+    v11 = (quadgen_v)((quadgen_m)i2_0 & QUADGEN_ABS_BITS);
+    v11 = (quadgen_v)((v11 < QUADGEN_V(1e+30)) & QUADGEN_ONE_BITS);
+    v11 = (quadgen_v)(((v3 != QUADGEN_V(0.0)) & (v11 != QUADGEN_V(0.0))) & QUADGEN_ONE_BITS);
+    v3 = i1_0 * i1_0;
+    v3 = (quadgen_v)((v11 != QUADGEN_V(0.0)) & (quadgen_m)v3);
+    v3 = v3 - v13;
+    v3 = QUADGEN_V(0.048770575499285984) * v3;
+    v3 = v13 + v3;
+    v13 = (quadgen_v)((QUADGEN_V(0.12249999999999998) < v3) & QUADGEN_ONE_BITS);
+    v10 = (quadgen_v)((v12 != QUADGEN_V(0.0)) & (quadgen_m)i3_1);
+    v9 = QUADGEN_SEL((i2_0 > QUADGEN_V(0.0)) | (QUADGEN_V(0.0) != QUADGEN_V(0.0)), i2_0, QUADGEN_V(0.0));
+    v9 = QUADGEN_SEL((v9 < QUADGEN_V(1.0)) | (QUADGEN_V(1.0) != QUADGEN_V(1.0)), v9, QUADGEN_V(1.0));
+    v9 = (quadgen_v)((v11 != QUADGEN_V(0.0)) & (quadgen_m)v9);
+    v9 = v9 - v10;
+    v9 = QUADGEN_V(0.048770575499285984) * v9;
+    v9 = v10 + v9;
+    v10 = (quadgen_v)((QUADGEN_V(0.5) < v9) & QUADGEN_ONE_BITS);
+    v10 = (quadgen_v)(((v13 != QUADGEN_V(0.0)) | (v10 != QUADGEN_V(0.0))) & QUADGEN_ONE_BITS);
+    v10 = (quadgen_v)(((v14 != QUADGEN_V(0.0)) | (v10 != QUADGEN_V(0.0))) & QUADGEN_ONE_BITS);
+    v11 = QUADGEN_V(1.0) - v11;
+    v11 = (quadgen_v)(((v10 != QUADGEN_V(0.0)) | (v11 != QUADGEN_V(0.0))) & QUADGEN_ONE_BITS);
+    v10 = QUADGEN_V(0.8187307530779818) * i3_2;
+    v10 = (quadgen_v)((v12 != QUADGEN_V(0.0)) & (quadgen_m)v10);
+    v10 = (quadgen_v)((v11 != QUADGEN_V(0.0)) & (quadgen_m)v10);
+    v14 = (quadgen_v)((v11 == QUADGEN_V(0.0)) & QUADGEN_ONE_BITS);
+    v12 = (quadgen_v)((v12 != QUADGEN_V(0.0)) & (quadgen_m)i3_2);
+    v12 = QUADGEN_V(1.0) - v12;
+    v12 = QUADGEN_V(0.9834714538216175) * v12;
+    v12 = QUADGEN_V(1.0) - v12;
+    v12 = (quadgen_v)((v14 != QUADGEN_V(0.0)) & (quadgen_m)v12);
+    v12 = v10 + v12;
+    v10 = v12 * i4_0;
+    v10 = (quadgen_v)((v0 != QUADGEN_V(0.0)) & (quadgen_m)v10);
+    v0 = (quadgen_v)((quadgen_m)i4_1 & QUADGEN_ABS_BITS);
+    v0 = (quadgen_v)((v0 < QUADGEN_V(1e+30)) & QUADGEN_ONE_BITS);
+    v14 = v12 * i4_1;
+    v14 = (quadgen_v)((v0 != QUADGEN_V(0.0)) & (quadgen_m)v14);
+    v0 = (quadgen_v)((quadgen_m)i4_2 & QUADGEN_ABS_BITS);
+    v0 = (quadgen_v)((v0 < QUADGEN_V(1e+30)) & QUADGEN_ONE_BITS);
+    v13 = v12 * i4_2;
+    v13 = (quadgen_v)((v0 != QUADGEN_V(0.0)) & (quadgen_m)v13);
+    v0 = (quadgen_v)((quadgen_m)i4_3 & QUADGEN_ABS_BITS);
+    v0 = (quadgen_v)((v0 < QUADGEN_V(1e+30)) & QUADGEN_ONE_BITS);
+    v8 = v12 * i4_3;
+    v8 = (quadgen_v)((v0 != QUADGEN_V(0.0)) & (quadgen_m)v8);
+    v0 = (quadgen_v)((quadgen_m)i4_4 & QUADGEN_ABS_BITS);
+    v0 = (quadgen_v)((v0 < QUADGEN_V(1e+30)) & QUADGEN_ONE_BITS);
+    v7 = v12 * i4_4;
+    v7 = (quadgen_v)((v0 != QUADGEN_V(0.0)) & (quadgen_m)v7);
+    v0 = (quadgen_v)((v12 < QUADGEN_V(0.999)) & QUADGEN_ONE_BITS);
+    v0 = (quadgen_v)(((v11 != QUADGEN_V(0.0)) | (v0 != QUADGEN_V(0.0))) & QUADGEN_ONE_BITS);
+    v0 = (quadgen_v)((v0 != QUADGEN_V(0.0)) & (quadgen_m)QUADGEN_V(1.0));
+
+    n_eff[0] = v10[0];
+    n_eff[5] = v10[1];
+    n_eff[10] = v10[2];
+    n_eff[15] = v10[3];
+    n_eff[1] = v14[0];
+    n_eff[6] = v14[1];
+    n_eff[11] = v14[2];
+    n_eff[16] = v14[3];
+    n_eff[2] = v13[0];
+    n_eff[7] = v13[1];
+    n_eff[12] = v13[2];
+    n_eff[17] = v13[3];
+    n_eff[3] = v8[0];
+    n_eff[8] = v8[1];
+    n_eff[13] = v8[2];
+    n_eff[18] = v8[3];
+    n_eff[4] = v7[0];
+    n_eff[9] = v7[1];
+    n_eff[14] = v7[2];
+    n_eff[19] = v7[3];
+    guard_state_next[0] = v3[0];
+    guard_state_next[3] = v3[1];
+    guard_state_next[6] = v3[2];
+    guard_state_next[9] = v3[3];
+    guard_state_next[1] = v9[0];
+    guard_state_next[4] = v9[1];
+    guard_state_next[7] = v9[2];
+    guard_state_next[10] = v9[3];
+    guard_state_next[2] = v12[0];
+    guard_state_next[5] = v12[1];
+    guard_state_next[8] = v12[2];
+    guard_state_next[11] = v12[3];
+    engaged[0] = v0[0];
+    engaged[1] = v0[1];
+    engaged[2] = v0[2];
+    engaged[3] = v0[3];
+}
+#endif
+
+void quadgen_host_agent_guard_batch(int qg_n, const double *obs_u, const double *err_norm, const double *sat, const double *guard_state, const double *n, const int *qg_stride,
+double *n_eff, double *guard_state_next, double *engaged)
+{
+    const size_t qg_s0 = (size_t)(qg_stride ? qg_stride[0] : 12);
+    const size_t qg_s1 = (size_t)(qg_stride ? qg_stride[1] : 1);
+    const size_t qg_s2 = (size_t)(qg_stride ? qg_stride[2] : 1);
+    const size_t qg_s3 = (size_t)(qg_stride ? qg_stride[3] : 3);
+    const size_t qg_s4 = (size_t)(qg_stride ? qg_stride[4] : 5);
+    int qg_i = 0;
+#ifdef QUADGEN_HOST_VECTOR
+    const int qg_blocks = qg_n / QUADGEN_HOST_LANES;
+    int qg_b;
+#ifdef _OPENMP
+#pragma omp parallel for schedule(static) if (qg_n >= QUADGEN_HOST_OMP_MIN_BATCH)
+#endif
+    for (qg_b = 0; qg_b < qg_blocks; ++qg_b) {
+        const size_t qg_k = (size_t)qg_b * QUADGEN_HOST_LANES;
+        quadgen_host_agent_guard_lanes(obs_u + qg_k * qg_s0, qg_s0, err_norm + qg_k * qg_s1, qg_s1, sat + qg_k * qg_s2, qg_s2, guard_state + qg_k * qg_s3, qg_s3, n + qg_k * qg_s4, qg_s4, n_eff + qg_k * 5u, guard_state_next + qg_k * 3u, engaged + qg_k * 1u);
+    }
+    qg_i = qg_blocks * QUADGEN_HOST_LANES;
+    if (qg_i < qg_n) { /* the last n % LANES vehicles: through the same kernel, padded */
+        double qg_in0[QUADGEN_HOST_LANES * 12];
+        double qg_in1[QUADGEN_HOST_LANES * 1];
+        double qg_in2[QUADGEN_HOST_LANES * 1];
+        double qg_in3[QUADGEN_HOST_LANES * 3];
+        double qg_in4[QUADGEN_HOST_LANES * 5];
+        double qg_out0[QUADGEN_HOST_LANES * 5];
+        double qg_out1[QUADGEN_HOST_LANES * 3];
+        double qg_out2[QUADGEN_HOST_LANES * 1];
+        int qg_l, qg_j;
+        for (qg_l = 0; qg_l < QUADGEN_HOST_LANES; ++qg_l) {
+            const size_t qg_k = (size_t)(qg_i + qg_l < qg_n ? qg_i + qg_l : qg_n - 1);
+            for (qg_j = 0; qg_j < 12; ++qg_j) {
+                qg_in0[qg_l * 12 + qg_j] = obs_u[qg_k * qg_s0 + (size_t)qg_j];
+            }
+            for (qg_j = 0; qg_j < 1; ++qg_j) {
+                qg_in1[qg_l * 1 + qg_j] = err_norm[qg_k * qg_s1 + (size_t)qg_j];
+            }
+            for (qg_j = 0; qg_j < 1; ++qg_j) {
+                qg_in2[qg_l * 1 + qg_j] = sat[qg_k * qg_s2 + (size_t)qg_j];
+            }
+            for (qg_j = 0; qg_j < 3; ++qg_j) {
+                qg_in3[qg_l * 3 + qg_j] = guard_state[qg_k * qg_s3 + (size_t)qg_j];
+            }
+            for (qg_j = 0; qg_j < 5; ++qg_j) {
+                qg_in4[qg_l * 5 + qg_j] = n[qg_k * qg_s4 + (size_t)qg_j];
+            }
+        }
+        quadgen_host_agent_guard_lanes(qg_in0, 12u, qg_in1, 1u, qg_in2, 1u, qg_in3, 3u, qg_in4, 5u, qg_out0, qg_out1, qg_out2);
+        for (qg_l = 0; qg_i + qg_l < qg_n; ++qg_l) {
+            const size_t qg_k = (size_t)(qg_i + qg_l);
+            for (qg_j = 0; qg_j < 5; ++qg_j) {
+                n_eff[qg_k * 5u + (size_t)qg_j] = qg_out0[qg_l * 5 + qg_j];
+            }
+            for (qg_j = 0; qg_j < 3; ++qg_j) {
+                guard_state_next[qg_k * 3u + (size_t)qg_j] = qg_out1[qg_l * 3 + qg_j];
+            }
+            for (qg_j = 0; qg_j < 1; ++qg_j) {
+                engaged[qg_k * 1u + (size_t)qg_j] = qg_out2[qg_l * 1 + qg_j];
+            }
+        }
+    }
+    qg_i = qg_n;
+#else
+#ifdef _OPENMP
+#pragma omp parallel for schedule(static) if (qg_n >= QUADGEN_HOST_OMP_MIN_BATCH)
+#endif
+    for (qg_i = 0; qg_i < qg_n; ++qg_i) {
+        const size_t qg_k = (size_t)qg_i;
+        quadgen_host_agent_guard(obs_u + qg_k * qg_s0, err_norm + qg_k * qg_s1, sat + qg_k * qg_s2, guard_state + qg_k * qg_s3, n + qg_k * qg_s4, n_eff + qg_k * 5u, guard_state_next + qg_k * 3u, engaged + qg_k * 1u);
+    }
+    qg_i = qg_n;
+#endif
+    for (; qg_i < qg_n; ++qg_i) {
+        const size_t qg_k = (size_t)qg_i;
+        quadgen_host_agent_guard(obs_u + qg_k * qg_s0, err_norm + qg_k * qg_s1, sat + qg_k * qg_s2, guard_state + qg_k * qg_s3, n + qg_k * qg_s4, n_eff + qg_k * 5u, guard_state_next + qg_k * 3u, engaged + qg_k * 1u);
+    }
+}

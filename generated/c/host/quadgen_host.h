@@ -82,6 +82,11 @@ void quadgen_host_closed_loop_step(const double *x, const double *motors, const 
 void quadgen_host_closed_loop_step_batch(int qg_n, const double *x, const double *motors, const double *ctrl_state, const double *ref, const double *gains, const double *d, const double *noise, const double *lag, const double *P, const int *qg_stride,
 double *x_next, double *motors_next, double *ctrl_state_next, double *T_cmd, double *aux);
 
+/* agent_guard(obs_u[12], err_norm[1], sat[1], guard_state[3], n[5]) -> n_eff[5], guard_state_next[3], engaged[1] */
+void quadgen_host_agent_guard(const double *obs_u, const double *err_norm, const double *sat, const double *guard_state, const double *n, double *n_eff, double *guard_state_next, double *engaged);
+void quadgen_host_agent_guard_batch(int qg_n, const double *obs_u, const double *err_norm, const double *sat, const double *guard_state, const double *n, const int *qg_stride,
+double *n_eff, double *guard_state_next, double *engaged);
+
 #ifdef __cplusplus
 }
 #endif

@@ -90,6 +90,7 @@ uint32_t QuadgenRl::build_config(quadgen_autopilot_config_t &cfg)
 	cfg.manual.kD_att = _param_qg_kd_att.get();
 	cfg.a = _param_qg_gain_a.get();
 	cfg.actor_enabled = _param_qg_actor_en.get() ? 1u : 0u;
+	cfg.guard_enabled = _param_qg_guard_en.get() ? 1u : 0u;
 	// PX4's own limits of a position controller (mc_pos_control's parameters).
 	cfg.params.vel_max_xy = _param_mpc_xy_vel_max.get();
 	cfg.params.vel_max_up = _param_mpc_z_vel_max_up.get();
@@ -682,6 +683,8 @@ void QuadgenRl::Run()
 	// Tuned gains from the agent work item take effect from this controller step on.
 	if (_tuned_ready.load()) {
 		if (_tuned_epoch == _epoch) {
+			// The run-time guard on the observation this result came from (the agent only read _obs).
+			(void)quadgen_autopilot_guard(&cfg, &_state, _obs, _tuned_n, _tuned_k, _tuned_status);
 			quadgen_autopilot_hold(&_state, _tuned_n, _tuned_k, _tuned_status);
 
 			if (_tuned_status & QUADGEN_AUTOPILOT_ACTOR_FALLBACK) {
@@ -799,10 +802,11 @@ int QuadgenRl::print_status()
 		 _cfg.actor_enabled ? "on" : "off", (double)_cfg.a);
 	PX4_INFO("takeoff state %s, nav_state %d, %s", t < 6 ? takeoff_names[t] : "?", (int)_vehicle_status.nav_state,
 		 _holding ? "holding (mode not flown or setpoint timeout)" : "flying trajectory_setpoint");
-	PX4_INFO("status 0x%04x: saturated %d, bad input %d, attitude limit %d, actor fallback %d, config fallback %d",
-		 (unsigned)_status, (_status & QUADGEN_AUTOPILOT_SATURATED) != 0, (_status & QUADGEN_AUTOPILOT_BAD_INPUT) != 0,
-		 (_status & QUADGEN_AUTOPILOT_ATTITUDE_LIMIT) != 0, (_status & QUADGEN_AUTOPILOT_ACTOR_FALLBACK) != 0,
-		 (_status & QUADGEN_AUTOPILOT_CONFIG_FALLBACK) != 0);
+	PX4_INFO("status 0x%05x: saturated %d, bad input %d, attitude limit %d, actor fallback %d, config fallback %d, "
+		 "guard %d (agent weight %.2f)", (unsigned)_status, (_status & QUADGEN_AUTOPILOT_SATURATED) != 0,
+		 (_status & QUADGEN_AUTOPILOT_BAD_INPUT) != 0, (_status & QUADGEN_AUTOPILOT_ATTITUDE_LIMIT) != 0,
+		 (_status & QUADGEN_AUTOPILOT_ACTOR_FALLBACK) != 0, (_status & QUADGEN_AUTOPILOT_CONFIG_FALLBACK) != 0,
+		 (_status & QUADGEN_AUTOPILOT_GUARD) != 0, (double)_state.guard[2]);
 	PX4_INFO("tuned gains k_P1,att %.3f k_P1,psi %.3f k_P2,att %.3f k_P2,psi %.3f k_D,att %.4f",
 		 (double)_state.k[0], (double)_state.k[1], (double)_state.k[2], (double)_state.k[3], (double)_state.k[4]);
 	PX4_INFO("agent steps with fallback %u, skipped (actor busy) %u, dropped after disarm %u",

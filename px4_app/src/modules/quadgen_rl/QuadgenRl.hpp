@@ -264,6 +264,7 @@ private:
 		(ParamFloat<px4::params::QG_KD_ATT>) _param_qg_kd_att,
 		(ParamFloat<px4::params::QG_GAIN_A>) _param_qg_gain_a,
 		(ParamBool<px4::params::QG_ACTOR_EN>) _param_qg_actor_en,
+		(ParamBool<px4::params::QG_GUARD_EN>) _param_qg_guard_en,
 		(ParamFloat<px4::params::QG_SP_TIMEOUT>) _param_qg_sp_timeout,
 		(ParamFloat<px4::params::MPC_XY_VEL_MAX>) _param_mpc_xy_vel_max,
 		(ParamFloat<px4::params::MPC_Z_VEL_MAX_UP>) _param_mpc_z_vel_max_up,

@@ -119,6 +119,14 @@ parameters:
           long: If disabled, the five tuned gains stay at their manual values (n = 0) and the status reports it.
         type: boolean
         default: 1
+      QG_GUARD_EN:
+        description:
+          short: Run-time guard of the agent
+          long: If enabled, the agent's action fades to the manual gains while the observation is outside the
+            agent's training envelope or the attitude loop is failing (mean attitude error above 20 degrees
+            RMS, or the motors desaturating half of the time), and fades back in after (docs/guard.md).
+        type: boolean
+        default: 1
       QG_SP_TIMEOUT:
         description:
           short: Setpoint timeout
