@@ -228,7 +228,7 @@ def check_device(cfg: TrainConfig) -> None:
     kind = torch.device(cfg.device).type
     if kind == "cuda" and not torch.cuda.is_available():
         raise ConfigError(f"'device' = {cfg.device!r}: torch sees no CUDA device on this machine "
-                          f"(torch {torch.__version__}); use device = \"cpu\"")
+                          f"(torch {torch.__version__}); use device = \"cpu\" (or --device cpu)")
     if kind == "mps" and not (getattr(torch.backends, "mps", None) and torch.backends.mps.is_available()):
         raise ConfigError(f"'device' = {cfg.device!r}: torch sees no MPS device on this machine; use device = \"cpu\"")
     if kind not in ("cpu", "cuda", "mps"):
