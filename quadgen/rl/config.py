@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import math
 import tomllib
-from dataclasses import dataclass, fields
+from dataclasses import dataclass, field, fields
 from importlib import resources
 from pathlib import Path
 from typing import Any
@@ -65,6 +65,8 @@ class TrainConfig:
     select_confidence: float = 0.0
     obs_mean: tuple[float, ...] = ()
     obs_scale: tuple[float, ...] = ()
+    # Domain randomisation: the [randomize] table (quadgen.sim.randomize), normalised; {} = none.
+    randomize: dict = field(default_factory=dict)
 
     def __post_init__(self) -> None:
         for f in fields(self):
@@ -97,6 +99,14 @@ _TYPES: dict[str, str] = {f.name: str(f.type) for f in fields(TrainConfig)}
 
 def _coerce(name: str, value: Any) -> Any:
     kind = _TYPES[name]
+    if kind == "dict":  # the [randomize] table: validated and normalised (ranges as lists, scenario as a table)
+        from quadgen.sim.randomize import randomize_from_dict
+        from quadgen.sim.scenarios import ScenarioError
+
+        try:
+            return randomize_from_dict(value).to_dict()
+        except ScenarioError as exc:
+            raise ConfigError(str(exc)) from None
     if kind == "str":
         if not isinstance(value, str):
             raise ConfigError(f"'{name}' must be a string, got {value!r}")

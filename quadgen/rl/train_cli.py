@@ -31,12 +31,14 @@ def selection_seeds(scenario, count: int | None = None) -> list[int]:
 
 def env_factory(params, scenario: str, reward: str, cfg, plant=None):
     """``n -> GainTuningVecEnv`` on the C backend; the paired reward's reference is the warm start (else manual);
-    ``plant``: the simulated vehicle where it differs from the controller's model (a PlantSpec)."""
+    ``plant``: the simulated vehicle where it differs from the controller's model (a PlantSpec); the
+    config's ``[randomize]`` table: what each vehicle draws per episode (empty: nothing)."""
     from quadgen.sim.env import GainTuningVecEnv
 
     def factory(n: int) -> GainTuningVecEnv:
         return GainTuningVecEnv(num_envs=n, scenario=scenario, params=params, backend="c", reward=reward,
-                                reference_action=cfg.initial_action or None, plant=plant)
+                                reference_action=cfg.initial_action or None, plant=plant,
+                                randomize=getattr(cfg, "randomize", None) or None)
 
     return factory
 

@@ -82,14 +82,21 @@ class GainTuningVecEnv(VectorEnv):
 
     def __init__(self, num_envs: int = 16, scenario: str | Any = "nominal", params: Params | None = None,
                  backend: str | Any = "c", trajectory: str | Any = "paper", seed: int | None = None,
-                 reward: str = "eq26", reference_action: Any = None, plant: Any = None) -> None:
+                 reward: str = "eq26", reference_action: Any = None, plant: Any = None,
+                 randomize: Any = None) -> None:
         """``reference_action`` (5 numbers, default 0 = the manual gains): the fixed action of the
         reference vehicles of ``reward="paired_squared_error"``; ``plant``: a
-        :class:`quadgen.sim.plant_params.PlantSpec` of a simulated vehicle that differs from the model."""
+        :class:`quadgen.sim.plant_params.PlantSpec` of a simulated vehicle that differs from the model;
+        ``randomize``: a ``[randomize]`` table or :class:`quadgen.sim.randomize.RandomizeConfig`, the
+        conditions each vehicle draws per episode (None or empty: none, the flights of before)."""
         if reward not in REWARDS:
             raise ValueError(f"unknown reward {reward!r}; valid: {', '.join(REWARDS)}")
         self.reward_kind = reward
         self.flight = make_flight(params, scenario, trajectory, num_envs, backend, plant=plant)
+        self.randomizer: Any = None
+        self.last_draw: Any = None
+        if randomize:
+            self._randomize(randomize, plant)
         self.reference: BatchedFlight | None = None
         if reward == "paired_squared_error":
             f = self.flight
@@ -111,6 +118,23 @@ class GainTuningVecEnv(VectorEnv):
         self._ep_reward = np.zeros(self.num_envs)
         self._ep_sq_err = np.zeros(self.num_envs)
 
+    def _randomize(self, randomize: Any, plant: Any) -> None:
+        """Fly on the randomiser's scenario; every reset then draws each vehicle's conditions."""
+        import dataclasses
+
+        from quadgen.sim.plant_params import PlantSpec
+        from quadgen.sim.randomize import DomainRandomizer, RandomizeConfig, randomize_from_dict
+
+        cfg = randomize if isinstance(randomize, RandomizeConfig) else randomize_from_dict(randomize)
+        if not cfg.active:
+            return
+        if cfg.scenario is not None and isinstance(plant, PlantSpec):
+            cfg = dataclasses.replace(cfg, scenario=plant.scenario(cfg.scenario))
+        f = self.flight
+        self.randomizer = DomainRandomizer(cfg, f.params, f.scenario, f.trajectory, f.plant_P)
+        self.flight = BatchedFlight(f.params, f.trajectory, self.randomizer.scenario, f.num_envs, f.backend,
+                                    feedforward=f.feedforward)
+
     def _seeds(self) -> list[int]:
         # vehicle i of episode e: a seed of its own, reproducible from the env seed
         base = self._seed * 1_000_003 + self._episode * self.num_envs
@@ -120,9 +144,15 @@ class GainTuningVecEnv(VectorEnv):
         if seed is not None:
             self._seed, self._episode = int(seed), 0
         seeds = self._seeds()
-        res = self.flight.reset(seeds)
-        if self.reference is not None:
-            self.reference.reset(seeds)  # same seeds: the same disturbance realisation
+        if self.randomizer is not None:  # this episode's conditions, the same for the reference vehicles
+            self.last_draw = draw = self.randomizer.draw(seeds)
+            res = self.randomizer.apply(self.flight, draw, seeds)
+            if self.reference is not None:
+                self.randomizer.apply(self.reference, draw, seeds)
+        else:
+            res = self.flight.reset(seeds)
+            if self.reference is not None:
+                self.reference.reset(seeds)  # same seeds: the same disturbance realisation
         self._episode += 1
         self._needs_reset = False
         self._ep_reward[:] = 0.0

@@ -40,6 +40,8 @@ from quadgen.sim.disturbances import Gust
 __all__ = [
     "DEFAULT_GUSTS",
     "DisturbanceProcess",
+    "EpisodeOverrides",
+    "FACTORS",
     "Gust",
     "ScenarioConfig",
     "ScenarioError",
@@ -67,6 +69,10 @@ _FACTOR: Final[dict[str, int]] = {
     "drag_xy": 0, "drag_z": 1, "rotor_inertia": 2, "mean_wind": 3, "w20": 4, "gust": 5,
     "sensor": 6, "gps": 7, "motor_tau": 8, "external_force": 9,
 }
+#: The magnitudes a per-vehicle factor scales (``randomize``, :class:`EpisodeOverrides`): rotor drag xy
+#: and z, rotor inertia, mean wind, Dryden W20, gust amplitudes, sensor noise, GPS bias and walk, motor
+#: time constant, external force.
+FACTORS: Final[tuple[str, ...]] = tuple(_FACTOR)
 _N_UNIFORM: Final[int] = 16      # uniform draws per vehicle and episode (index 15: wind heading)
 _HEADING: Final[int] = 15
 _N_NORMAL: Final[int] = 8        # normal draws per vehicle and episode: GPS bias (3), Dryden state (5)
@@ -74,6 +80,43 @@ _N_NORMAL: Final[int] = 8        # normal draws per vehicle and episode: GPS bia
 #: has its own generator, so switching one part on or off leaves the others' realisations alone.
 _STREAMS: Final[dict[str, tuple[int, int]]] = {"dryden": (2, 5), "sensor": (3, 12), "gps": (4, 3)}
 _EPISODE_KEY: Final[int] = 1
+
+
+@dataclass(frozen=True)
+class EpisodeOverrides:
+    """Per-vehicle values of one episode that replace the scenario's (domain randomisation).
+
+    ``factors``: {name in :data:`FACTORS`: (N,) multiplier of that magnitude} (instead of the
+    scenario's ``randomize`` factor; 0 switches a part off for that vehicle); ``mean_wind_ned`` (N, 3)
+    the mean wind (m/s, NED; felt through the rotor drag, so the scenario must have ``drag``);
+    ``wind_heading_rad`` (N,) the rotation of the gusts (and of the turbulence axes where there is no
+    mean wind) about the down axis; ``motor_tau_s`` (N,) the motor time constant (s, 0 = no lag).
+    None keeps the scenario's."""
+
+    factors: dict[str, np.ndarray] = field(default_factory=dict)
+    mean_wind_ned: np.ndarray | None = None
+    wind_heading_rad: np.ndarray | None = None
+    motor_tau_s: np.ndarray | None = None
+
+    def checked(self, n: int) -> EpisodeOverrides:
+        """A copy with float arrays of the right shapes for ``n`` vehicles (ScenarioError otherwise)."""
+        def arr(name: str, value: Any, shape: tuple[int, ...], nonneg: bool) -> np.ndarray:
+            a = np.array(value, dtype=float)
+            if a.shape != shape or not np.all(np.isfinite(a)) or (nonneg and np.any(a < 0)):
+                raise ScenarioError(f"episode override '{name}' must be {'non-negative ' if nonneg else ''}finite "
+                                    f"of shape {shape}, got {a.shape}")
+            return a
+
+        unknown = [k for k in self.factors if k not in _FACTOR]
+        if unknown:
+            raise ScenarioError(f"unknown factor {unknown[0]!r}; valid: {', '.join(_FACTOR)}")
+        return EpisodeOverrides(
+            factors={k: arr(k, v, (n,), True) for k, v in self.factors.items()},
+            mean_wind_ned=None if self.mean_wind_ned is None else arr("mean_wind_ned", self.mean_wind_ned, (n, 3),
+                                                                      False),
+            wind_heading_rad=None if self.wind_heading_rad is None else arr("wind_heading_rad", self.wind_heading_rad,
+                                                                            (n,), False),
+            motor_tau_s=None if self.motor_tau_s is None else arr("motor_tau_s", self.motor_tau_s, (n,), True))
 
 
 def _vec3(name: str, value: Any) -> Vec3:
@@ -374,6 +417,7 @@ class DisturbanceProcess:
         self._chunk_states: dict[str, list[dict[str, Any]]] | None = None
         self._episode_u = np.zeros((n, _N_UNIFORM))
         self._episode_n = np.zeros((n, _N_NORMAL))
+        self._overrides: EpisodeOverrides | None = None
         self._seeds = _seed_sequences(rng_seeds, n)
         self._make_generators()
         self.reset()
@@ -388,8 +432,10 @@ class DisturbanceProcess:
         self._pos = self._chunk_steps     # no chunk loaded
         self._chunk_states = None
 
-    def reset(self, seeds: Sequence[int] | int | None = None) -> None:
-        """Start an episode for all vehicles; with ``seeds`` (per vehicle), restart their streams."""
+    def reset(self, seeds: Sequence[int] | int | None = None, overrides: EpisodeOverrides | None = None) -> None:
+        """Start an episode for all vehicles; with ``seeds`` (per vehicle), restart their streams; with
+        ``overrides``, this episode's per-vehicle magnitudes (:class:`EpisodeOverrides`)."""
+        self._overrides = overrides.checked(self.num_envs) if overrides is not None else None
         if seeds is not None:
             self._seeds = _seed_sequences(seeds, self.num_envs)
             self._make_generators()
@@ -405,6 +451,8 @@ class DisturbanceProcess:
         self._j = self.block_steps
 
     def _factor(self, name: str) -> np.ndarray:
+        if self._overrides is not None and name in self._overrides.factors:
+            return self._overrides.factors[name]
         r = self.scenario.randomize
         if r == 0.0:
             return np.ones(self.num_envs)
@@ -412,13 +460,17 @@ class DisturbanceProcess:
 
     def _apply_episode(self) -> None:
         """Per-vehicle constants of this episode from the episode draws."""
-        cfg, n = self.scenario, self.num_envs
+        cfg, n, over = self.scenario, self.num_envs, self._overrides
         heading = (2.0 * math.pi * self._episode_u[:, _HEADING] if cfg.random_wind_heading
                    else np.zeros(n))
+        if over is not None and over.wind_heading_rad is not None:
+            heading = over.wind_heading_rad
         c, s = np.cos(heading), np.sin(heading)
         d = self._d_const
         d[:] = 0.0
-        if cfg.mean_wind:
+        if over is not None and over.mean_wind_ned is not None:
+            self._mean_wind = over.mean_wind_ned.copy()
+        elif cfg.mean_wind:
             w = np.asarray(cfg.mean_wind_ned) * self._factor("mean_wind")[:, None]
             self._mean_wind = np.stack([c * w[:, 0] - s * w[:, 1], s * w[:, 0] + c * w[:, 1], w[:, 2]], axis=1)
         else:
@@ -431,8 +483,11 @@ class DisturbanceProcess:
             d[:, 5] = cfg.rotor_inertia * self._factor("rotor_inertia")
         if cfg.external_force:
             d[:, 6:9] = np.asarray(cfg.external_force_ned) * self._factor("external_force")[:, None]
-        self._lag[:] = (dist.motor_lag_factor(self.dt, cfg.motor_tau * self._factor("motor_tau"))[:, None]
-                        if cfg.motor_lag else 1.0)
+        if over is not None and over.motor_tau_s is not None:
+            self._lag[:] = dist.motor_lag_factor(self.dt, over.motor_tau_s)[:, None]
+        else:
+            self._lag[:] = (dist.motor_lag_factor(self.dt, cfg.motor_tau * self._factor("motor_tau"))[:, None]
+                            if cfg.motor_lag else 1.0)
         if self._constant:
             return
         # Turbulence axes follow the mean wind (MIL-F-8785C); without mean wind, the heading offset.
@@ -557,6 +612,10 @@ class DisturbanceProcess:
             "episode_u": self._episode_u.copy(),
             "episode_n": self._episode_n.copy(),
             "episode_rngs": [g.bit_generator.state for g in self._episode_rngs],
+            "overrides": None if self._overrides is None else {
+                "factors": {k: v.copy() for k, v in self._overrides.factors.items()},
+                "mean_wind_ned": self._overrides.mean_wind_ned, "wind_heading_rad": self._overrides.wind_heading_rad,
+                "motor_tau_s": self._overrides.motor_tau_s},
             "chunk_loaded": self._chunk_states is not None,
             "step_rngs": (self._chunk_states if self._chunk_states is not None
                           else {name: [g.bit_generator.state for g in gens]
@@ -587,6 +646,8 @@ class DisturbanceProcess:
                 g.bit_generator.state = s
         self._episode_u = np.array(state["episode_u"], dtype=float)
         self._episode_n = np.array(state["episode_n"], dtype=float)
+        over = state.get("overrides")
+        self._overrides = None if over is None else EpisodeOverrides(**over).checked(self.num_envs)
         self._apply_episode()
         self._chunk_states = None
         if state["chunk_loaded"]:
