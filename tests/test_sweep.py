@@ -137,6 +137,25 @@ def test_cli_reports_bad_input_in_one_line(tmp_path, capsys):
     assert not (tmp_path / "out").exists()  # nothing written for a sweep that cannot start
 
 
+def test_help_names_every_option(capsys):
+    with pytest.raises(SystemExit) as done:
+        main(["sweep", "--help"])
+    assert done.value.code == 0
+    text = capsys.readouterr().out
+    assert text.startswith("usage: quadgen sweep ") and "SWEEP.toml" in text
+    assert text.split("\n\n")[1].rstrip().endswith(".")
+    for option in ("--out DIR", "--address ADDR", "--resume", "--max-concurrent K", "--dry-run"):
+        assert option in text
+    assert "..." not in text
+
+
+def test_dry_run_lists_the_trials_and_writes_nothing(tmp_path, capsys):
+    path = _write(tmp_path, "[grid]\nseeds = [0, 1]\n" + TINY)
+    assert main(["sweep", str(path), "--out", str(tmp_path / "out"), "--dry-run"]) == 0
+    assert capsys.readouterr().out.split() == ["2", "trials:", "nominal-default-seed0", "nominal-default-seed1"]
+    assert not (tmp_path / "out").exists()
+
+
 def test_sweep_folder_is_never_mixed_up(tmp_path):
     plan = expand(load_sweep(_write(tmp_path, "[grid]\nseeds = [0, 1]\n" + TINY)))
     folder = SweepFolder(tmp_path / "out")

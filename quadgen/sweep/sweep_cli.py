@@ -14,15 +14,18 @@ def sweep_main(argv: Sequence[str]) -> int:
     from quadgen.sweep.spec import SweepError, load_sweep
 
     parser = argparse.ArgumentParser(
-        prog="quadgen sweep", description="Training seeds x scenarios x configs (or a search) on Ray Tune: "
-        "each trial one training and the paper's table; resumable; a summary per trial and per group.")
-    parser.add_argument("sweep", type=Path, help="the sweep file (TOML; see docs/sweeps.md)")
-    parser.add_argument("--out", type=Path, default=None, help="the sweep folder (default runs/sweep_<name>)")
-    parser.add_argument("--address", default=None,
+        prog="quadgen sweep",
+        description="Training seeds x scenarios x configs (or a search) on Ray Tune: each trial one training "
+                    "and the paper's table; resumable; a summary per trial and per group.")
+    parser.add_argument("sweep", type=Path, metavar="SWEEP.toml",
+                        help="the sweep file (TOML; see docs/sweeps.md)")
+    parser.add_argument("--out", type=Path, default=None, metavar="DIR",
+                        help="the sweep folder (default runs/sweep_<name>)")
+    parser.add_argument("--address", default=None, metavar="ADDR",
                         help="a Ray cluster to run on (e.g. HEAD:6379; default $RAY_ADDRESS, else local Ray)")
     parser.add_argument("--resume", action="store_true",
                         help="continue the sweep in --out: finished trials are not run again")
-    parser.add_argument("--max-concurrent", type=int, default=None,
+    parser.add_argument("--max-concurrent", type=int, default=None, metavar="K",
                         help="trials at once (default [resources].max_concurrent; 0 = as many as fit)")
     parser.add_argument("--dry-run", action="store_true", help="validate the file and list the trials, run nothing")
     args = parser.parse_args(argv)
