@@ -171,8 +171,11 @@ def test_actor_disabled_is_the_manual_controller(library, params):
     backend = load_backend("c", params)
     rng = np.random.default_rng(7)
     ctrl = np.zeros((1, 4))
-    for _ in range(45):
+    kp1 = params.gains.kP1_xy
+    for i in range(45):
         meas = _flight_meas(rng)
+        if i == 0:  # the autopilot's first step starts the outer filters at rest (absorb_reset)
+            ctrl[0, 0], ctrl[0, 1] = -kp1 * meas[0] - meas[3], -kp1 * meas[1] - meas[4]
         status, out = ap.step(meas, REF0)
         assert status & A.STATUS_ACTOR_DISABLED and status & A.STATUS_ACTOR_FALLBACK
         np.testing.assert_array_equal(out["n"], 0.0)

@@ -310,8 +310,11 @@ int main(int argc, char **argv)
         for (j = 0; j < QUADGEN_N_REF; ++j) {
             bad_in |= qg_bad_ref(rf[j], qg_ref_bound[j]);
         }
-        bad_in |= qg_bad_meas(s.ctrl.zf_x, QG_CTRL_BOUND) | qg_bad_meas(s.ctrl.zf_y, QG_CTRL_BOUND)
-                  | qg_bad_meas(s.ctrl.zf_phi, QG_CTRL_BOUND) | qg_bad_meas(s.ctrl.zf_theta, QG_CTRL_BOUND);
+        /* The first step after init restarts the outer filters at rest for the measurement (always valid). */
+        if (s.step != 0u) {
+            bad_in |= qg_bad_meas(s.ctrl.zf_x, QG_CTRL_BOUND) | qg_bad_meas(s.ctrl.zf_y, QG_CTRL_BOUND);
+        }
+        bad_in |= qg_bad_meas(s.ctrl.zf_phi, QG_CTRL_BOUND) | qg_bad_meas(s.ctrl.zf_theta, QG_CTRL_BOUND);
         config_bad = quadgen_autopilot_config_check(&cfg) != 0u;
         agent_due = quadgen_autopilot_agent_due(&s);
         if (agent_due) {

@@ -159,9 +159,13 @@ void quadgen_autopilot_absorb_reset(const quadgen_autopilot_config_t *cfg, quadg
 {
     /* At rest the backward-Euler filter state equals its input u = -k_P1,xy p - v
      * (quadgen.model.controller.outer_loop): D = N (u - z) = 0 at the next step. */
-    const float kp1 = cfg->manual.kP1_xy;
-    s->ctrl.zf_x = (isfinite(meas->x) && isfinite(meas->vx)) ? -kp1 * meas->x - meas->vx : 0.0f;
-    s->ctrl.zf_y = (isfinite(meas->y) && isfinite(meas->vy)) ? -kp1 * meas->y - meas->vy : 0.0f;
+    const quadgen_gains_t defaults = QUADGEN_GAINS_DEFAULT;
+    const float kp1 = (cfg->manual.kP1_xy > 0.0f && cfg->manual.kP1_xy < 1e30f) ? cfg->manual.kP1_xy : defaults.kP1_xy;
+    const float zx = -kp1 * meas->x - meas->vx;
+    const float zy = -kp1 * meas->y - meas->vy;
+    /* An invalid measurement (or a result beyond the filter envelope) restarts that filter at 0. */
+    s->ctrl.zf_x = (fabsf(zx) <= 1000000.0f) ? zx : 0.0f;
+    s->ctrl.zf_y = (fabsf(zy) <= 1000000.0f) ? zy : 0.0f;
 }
 
 void quadgen_autopilot_init(const quadgen_autopilot_config_t *cfg, quadgen_autopilot_state_t *s)
@@ -325,6 +329,10 @@ uint32_t quadgen_autopilot_control(const quadgen_autopilot_config_t *cfg, quadge
     float c_phi;
 
     config_bits = quadgen_autopilot_config_check(cfg);
+    if (s->step == 0u) {
+        /* The first step since init: the outer derivative filters start at rest for this measurement. */
+        quadgen_autopilot_absorb_reset(cfg, s, meas);
+    }
     if ((config_bits & (QUADGEN_CONFIG_PARAMS_INVALID | QUADGEN_CONFIG_GAINS_INVALID)) == 0u) {
         quadgen_autopilot_gains(cfg, s, &gains);
         quadgen_controller_step(&cfg->params, &gains, meas, ref, &s->ctrl, out);

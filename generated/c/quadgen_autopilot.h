@@ -124,7 +124,8 @@ int quadgen_autopilot_measurement_valid(const quadgen_measurement_t *meas);
 void quadgen_autopilot_absorb_reset(const quadgen_autopilot_config_t *cfg, quadgen_autopilot_state_t *s,
                                     const quadgen_measurement_t *meas);
 
-/* Filters at rest, manual gains held, an agent step due at the next call. */
+/* Filters at rest (the outer ones for the first measurement: quadgen_autopilot_absorb_reset() runs in
+ * the first controller step), manual gains held, an agent step due at the next call. */
 void quadgen_autopilot_init(const quadgen_autopilot_config_t *cfg, quadgen_autopilot_state_t *s);
 
 /* One controller period: the agent step when due, then the controller step.  Returns the status. */

@@ -3365,110 +3365,115 @@ def _controller_step_one(ctrl_state, x_meas, ref, gains, P):
     w9 = w52 + w9
     w8 = w9 / w8
     w9 = (1.0 if 0.1 <= w35 else 0.0)
+    w52 = (1.0 if w9 == 0.0 else 0.0)
+    w52 = (1.0 if w52 != 0.0 else 0.0)
+    w52 = (1.0 if 0.5 < w52 else 0.0)
     w44 = (w44 if w9 != 0.0 else 0.0)
     w9 = w44 / 4.0
-    w52 = i_gains_7 * w24
+    w36 = (w9 if (w9 > 0.0 or 0.0 != 0.0) else 0.0)
+    w36 = (w36 if (w36 < i_P_5 or i_P_5 != i_P_5) else i_P_5)
+    w45 = i_gains_7 * w24
     w24 = w24 - w8
     w24 = i_P_9 * w24
     w24 = i_gains_9 * w24
-    w24 = w52 + w24
-    w52 = w31 * w24
-    w36 = w30 * w34
-    w45 = abs(i_ref_3)
-    w10 = (1.0 if w45 <= 1000.0 else 0.0)
-    w53 = (i_ref_3 if w10 != 0.0 else 0.0)
-    w10 = (1.0 if w10 == 0.0 else 0.0)
-    w10 = (w39 if w10 != 0.0 else 0.0)
-    w10 = w53 + w10
-    w39 = w10 - w39
-    w10 = _m.sin(w39)
+    w24 = w45 + w24
+    w45 = w31 * w24
+    w10 = w30 * w34
+    w53 = abs(i_ref_3)
+    w54 = (1.0 if w53 <= 1000.0 else 0.0)
+    w55 = (i_ref_3 if w54 != 0.0 else 0.0)
+    w54 = (1.0 if w54 == 0.0 else 0.0)
+    w54 = (w39 if w54 != 0.0 else 0.0)
+    w54 = w55 + w54
+    w39 = w54 - w39
+    w54 = _m.sin(w39)
     w39 = _m.cos(w39)
-    w39 = _m.atan2(w10, w39)
-    w10 = (1.0 if w39 <= (-3.141592653589793) else 0.0)
-    w53 = w39 + 6.283185307179586
-    w53 = (w53 if w10 != 0.0 else 0.0)
-    w10 = (1.0 if w10 == 0.0 else 0.0)
-    w39 = (w39 if w10 != 0.0 else 0.0)
-    w39 = w53 + w39
-    w53 = i_gains_6 * w39
-    w10 = w30 / w50
-    w10 = w10 * i_x_meas_10
-    w10 = (w10 if w46 != 0.0 else 0.0)
+    w39 = _m.atan2(w54, w39)
+    w54 = (1.0 if w39 <= (-3.141592653589793) else 0.0)
+    w55 = w39 + 6.283185307179586
+    w55 = (w55 if w54 != 0.0 else 0.0)
+    w54 = (1.0 if w54 == 0.0 else 0.0)
+    w39 = (w39 if w54 != 0.0 else 0.0)
+    w39 = w55 + w39
+    w55 = i_gains_6 * w39
+    w54 = w30 / w50
+    w54 = w54 * i_x_meas_10
+    w54 = (w54 if w46 != 0.0 else 0.0)
     w50 = w31 / w50
     w50 = w50 * i_x_meas_11
     w50 = (w50 if w5 != 0.0 else 0.0)
-    w50 = w10 + w50
-    w53 = w53 - w50
-    w53 = i_gains_8 * w53
-    w10 = w36 * w53
-    w10 = w52 + w10
-    w52 = w35 * w51
+    w50 = w54 + w50
+    w55 = w55 - w50
+    w55 = i_gains_8 * w55
+    w54 = w10 * w55
+    w54 = w45 + w54
+    w45 = w35 * w51
     w47 = w47 * w11
-    w47 = w52 - w47
+    w47 = w45 - w47
     w47 = w47 * w50
-    w52 = w30 * w51
-    w52 = w52 * w11
-    w52 = w47 - w52
-    w52 = w10 + w52
-    w52 = i_P_3 * w52
-    w10 = i_P_2 * i_x_meas_9
-    w47 = i_x_meas_11 * w10
+    w45 = w30 * w51
+    w45 = w45 * w11
+    w45 = w47 - w45
+    w45 = w54 + w45
+    w45 = i_P_3 * w45
+    w54 = i_P_2 * i_x_meas_9
+    w47 = i_x_meas_11 * w54
     w47 = (w47 if w5 != 0.0 else 0.0)
     w47 = (w47 if w2 != 0.0 else 0.0)
-    w54 = i_P_4 * i_x_meas_11
-    w55 = i_x_meas_9 * w54
-    w55 = (w55 if w2 != 0.0 else 0.0)
-    w55 = (w55 if w5 != 0.0 else 0.0)
-    w55 = w47 - w55
-    w55 = w52 + w55
-    w52 = 2.8284271247461903 * i_P_1
-    w47 = w55 / w52
-    w56 = i_gains_7 * w19
+    w56 = i_P_4 * i_x_meas_11
+    w57 = i_x_meas_9 * w56
+    w57 = (w57 if w2 != 0.0 else 0.0)
+    w57 = (w57 if w5 != 0.0 else 0.0)
+    w57 = w47 - w57
+    w57 = w45 + w57
+    w45 = 2.8284271247461903 * i_P_1
+    w47 = w57 / w45
+    w58 = i_gains_7 * w19
     w19 = w19 - w49
     w19 = i_P_9 * w19
     w19 = i_gains_9 * w19
-    w19 = w56 + w19
-    w16 = w16 * w53
+    w19 = w58 + w19
+    w16 = w16 * w55
     w16 = w19 - w16
     w34 = w34 * w11
     w34 = w34 * w50
     w34 = w16 - w34
     w34 = i_P_2 * w34
-    w54 = i_x_meas_10 * w54
-    w54 = (w54 if w46 != 0.0 else 0.0)
-    w54 = (w54 if w5 != 0.0 else 0.0)
-    w16 = i_P_3 * i_x_meas_10
-    w56 = i_x_meas_11 * w16
-    w56 = (w56 if w5 != 0.0 else 0.0)
+    w56 = i_x_meas_10 * w56
     w56 = (w56 if w46 != 0.0 else 0.0)
-    w56 = w54 - w56
-    w56 = w34 + w56
-    w52 = w56 / w52
-    w34 = w47 - w52
-    w54 = w52 - w47
-    w57 = (w34 if (w34 > w54 or w54 != w54) else w54)
-    w47 = w52 + w47
-    w57 = (w57 if (w57 > w47 or w47 != w47) else w47)
-    w52 = -w47
-    w57 = (w57 if (w57 > w52 or w52 != w52) else w52)
-    w58 = (w34 if (w34 < w54 or w54 != w54) else w54)
-    w58 = (w58 if (w58 < w47 or w47 != w47) else w47)
-    w52 = (w58 if (w58 < w52 or w52 != w52) else w52)
-    w52 = w57 - w52
-    w57 = (1.0 if i_P_5 < w52 else 0.0)
-    w52 = (w52 if (w52 > 1e-12 or 1e-12 != 1e-12) else 1e-12)
-    w52 = i_P_5 / w52
-    w52 = (w52 if w57 != 0.0 else 0.0)
-    w57 = (1.0 if w57 == 0.0 else 0.0)
-    w57 = (1.0 if w57 != 0.0 else 0.0)
-    w57 = w52 + w57
-    w34 = w57 * w34
-    w35 = w35 * w53
+    w56 = (w56 if w5 != 0.0 else 0.0)
+    w16 = i_P_3 * i_x_meas_10
+    w58 = i_x_meas_11 * w16
+    w58 = (w58 if w5 != 0.0 else 0.0)
+    w58 = (w58 if w46 != 0.0 else 0.0)
+    w58 = w56 - w58
+    w58 = w34 + w58
+    w45 = w58 / w45
+    w34 = w47 - w45
+    w56 = w45 - w47
+    w59 = (w34 if (w34 > w56 or w56 != w56) else w56)
+    w47 = w45 + w47
+    w59 = (w59 if (w59 > w47 or w47 != w47) else w47)
+    w45 = -w47
+    w59 = (w59 if (w59 > w45 or w45 != w45) else w45)
+    w60 = (w34 if (w34 < w56 or w56 != w56) else w56)
+    w60 = (w60 if (w60 < w47 or w47 != w47) else w47)
+    w45 = (w60 if (w60 < w45 or w45 != w45) else w45)
+    w45 = w59 - w45
+    w59 = (1.0 if i_P_5 < w45 else 0.0)
+    w45 = (w45 if (w45 > 1e-12 or 1e-12 != 1e-12) else 1e-12)
+    w45 = i_P_5 / w45
+    w45 = (w45 if w59 != 0.0 else 0.0)
+    w59 = (1.0 if w59 == 0.0 else 0.0)
+    w59 = (1.0 if w59 != 0.0 else 0.0)
+    w59 = w45 + w59
+    w34 = w59 * w34
+    w35 = w35 * w55
     w30 = w30 * w24
     w30 = w35 - w30
     w31 = w31 * w51
     w31 = w31 * w11
-    w51 = w36 * w51
+    w51 = w10 * w51
     w11 = w48 * w11
     w11 = w51 + w11
     w50 = w11 * w50
@@ -3478,18 +3483,18 @@ def _controller_step_one(ctrl_state, x_meas, ref, gains, P):
     w16 = i_x_meas_9 * w16
     w16 = (w16 if w2 != 0.0 else 0.0)
     w16 = (w16 if w46 != 0.0 else 0.0)
-    w10 = i_x_meas_10 * w10
-    w10 = (w10 if w46 != 0.0 else 0.0)
-    w10 = (w10 if w2 != 0.0 else 0.0)
-    w10 = w16 - w10
-    w10 = w50 + w10
+    w54 = i_x_meas_10 * w54
+    w54 = (w54 if w46 != 0.0 else 0.0)
+    w54 = (w54 if w2 != 0.0 else 0.0)
+    w54 = w16 - w54
+    w54 = w50 + w54
     w50 = 4.0 * i_P_6
-    w50 = w10 / w50
+    w50 = w54 / w50
     w16 = w50 + w50
     w30 = -w16
     w31 = (1.0 if 1e-12 < w30 else 0.0)
     w11 = (1.0 if 1e-12 < w16 else 0.0)
-    w47 = w57 * w47
+    w47 = w59 * w47
     w51 = w34 - w47
     w51 = i_P_5 - w51
     w16 = (w16 if (w16 > 1e-12 or 1e-12 != 1e-12) else 1e-12)
@@ -3497,174 +3502,192 @@ def _controller_step_one(ctrl_state, x_meas, ref, gains, P):
     w51 = (1.0 if (1.0 < w51 or w51 != w51) else w51)
     w51 = (w51 if w11 != 0.0 else 0.0)
     w48 = (1.0 if w11 == 0.0 else 0.0)
-    w36 = (1.0 if w48 != 0.0 else 0.0)
-    w36 = w51 + w36
+    w10 = (1.0 if w48 != 0.0 else 0.0)
+    w10 = w51 + w10
     w51 = w34 + w47
     w51 = i_P_5 - w51
     w51 = w51 / w16
-    w51 = (w36 if (w36 < w51 or w51 != w51) else w51)
+    w51 = (w10 if (w10 < w51 or w51 != w51) else w51)
     w51 = (w51 if w11 != 0.0 else 0.0)
-    w36 = (w36 if w48 != 0.0 else 0.0)
-    w36 = w51 + w36
-    w54 = w57 * w54
-    w51 = w54 - w47
+    w10 = (w10 if w48 != 0.0 else 0.0)
+    w10 = w51 + w10
+    w56 = w59 * w56
+    w51 = w56 - w47
     w51 = i_P_5 - w51
     w51 = w51 / w16
-    w51 = (w36 if (w36 < w51 or w51 != w51) else w51)
+    w51 = (w10 if (w10 < w51 or w51 != w51) else w51)
     w51 = (w51 if w11 != 0.0 else 0.0)
-    w36 = (w36 if w48 != 0.0 else 0.0)
-    w36 = w51 + w36
-    w51 = w54 + w47
+    w10 = (w10 if w48 != 0.0 else 0.0)
+    w10 = w51 + w10
+    w51 = w56 + w47
     w51 = i_P_5 - w51
     w16 = w51 / w16
-    w16 = (w36 if (w36 < w16 or w16 != w16) else w16)
+    w16 = (w10 if (w10 < w16 or w16 != w16) else w16)
     w16 = (w16 if w11 != 0.0 else 0.0)
-    w36 = (w36 if w48 != 0.0 else 0.0)
-    w36 = w16 + w36
+    w10 = (w10 if w48 != 0.0 else 0.0)
+    w10 = w16 + w10
     w16 = w47 - w34
     w16 = i_P_5 - w16
     w30 = (w30 if (w30 > 1e-12 or 1e-12 != 1e-12) else 1e-12)
     w16 = w16 / w30
-    w16 = (w36 if (w36 < w16 or w16 != w16) else w16)
+    w16 = (w10 if (w10 < w16 or w16 != w16) else w16)
     w16 = (w16 if w31 != 0.0 else 0.0)
     w48 = (1.0 if w31 == 0.0 else 0.0)
-    w36 = (w36 if w48 != 0.0 else 0.0)
-    w36 = w16 + w36
-    w16 = w47 - w54
+    w10 = (w10 if w48 != 0.0 else 0.0)
+    w10 = w16 + w10
+    w16 = w47 - w56
     w16 = i_P_5 - w16
     w16 = w16 / w30
-    w16 = (w36 if (w36 < w16 or w16 != w16) else w16)
+    w16 = (w10 if (w10 < w16 or w16 != w16) else w16)
     w16 = (w16 if w31 != 0.0 else 0.0)
-    w36 = (w36 if w48 != 0.0 else 0.0)
-    w36 = w16 + w36
+    w10 = (w10 if w48 != 0.0 else 0.0)
+    w10 = w16 + w10
     w16 = w47 + w34
     w16 = i_P_5 + w16
     w16 = w16 / w30
-    w16 = (w36 if (w36 < w16 or w16 != w16) else w16)
+    w16 = (w10 if (w10 < w16 or w16 != w16) else w16)
     w16 = (w16 if w31 != 0.0 else 0.0)
-    w36 = (w36 if w48 != 0.0 else 0.0)
-    w36 = w16 + w36
-    w16 = w47 + w54
+    w10 = (w10 if w48 != 0.0 else 0.0)
+    w10 = w16 + w10
+    w16 = w47 + w56
     w16 = i_P_5 + w16
     w30 = w16 / w30
-    w30 = (w36 if (w36 < w30 or w30 != w30) else w30)
+    w30 = (w10 if (w10 < w30 or w30 != w30) else w30)
     w30 = (w30 if w31 != 0.0 else 0.0)
-    w36 = (w36 if w48 != 0.0 else 0.0)
-    w36 = w30 + w36
-    w36 = (w36 if (w36 > 0.0 or 0.0 != 0.0) else 0.0)
-    w50 = w36 * w50
+    w10 = (w10 if w48 != 0.0 else 0.0)
+    w10 = w30 + w10
+    w10 = (w10 if (w10 > 0.0 or 0.0 != 0.0) else 0.0)
+    w50 = w10 * w50
     w34 = w34 + w50
-    w54 = w54 + w50
-    w30 = (w34 if (w34 < w54 or w54 != w54) else w54)
+    w56 = w56 + w50
+    w30 = (w34 if (w34 < w56 or w56 != w56) else w56)
     w48 = w47 - w50
     w30 = (w30 if (w30 < w48 or w48 != w48) else w48)
     w50 = w47 + w50
     w47 = -w50
     w30 = (w30 if (w30 < w47 or w47 != w47) else w47)
-    w30 = -w30
-    w30 = (w9 if (w9 > w30 or w30 != w30) else w30)
-    w31 = (w34 if (w34 > w54 or w54 != w54) else w54)
-    w31 = (w31 if (w31 > w48 or w48 != w48) else w48)
-    w47 = (w31 if (w31 > w47 or w47 != w47) else w47)
+    w31 = -w30
+    w16 = (w36 if (w36 > w31 or w31 != w31) else w31)
+    w16 = (w16 if w52 != 0.0 else 0.0)
+    w52 = (1.0 if w52 == 0.0 else 0.0)
+    w36 = (w36 if w52 != 0.0 else 0.0)
+    w36 = w16 + w36
+    w16 = (w34 if (w34 > w56 or w56 != w56) else w56)
+    w16 = (w16 if (w16 > w48 or w48 != w48) else w48)
+    w47 = (w16 if (w16 > w47 or w47 != w47) else w47)
     w47 = i_P_5 - w47
-    w47 = (w30 if (w30 < w47 or w47 != w47) else w47)
-    w34 = w47 + w34
-    w30 = abs(w34)
-    w30 = (1.0 if w30 < 1e+30 else 0.0)
-    w31 = (w34 if (w34 > 0.0 or 0.0 != 0.0) else 0.0)
-    w31 = (w31 if (w31 < i_P_5 or i_P_5 != i_P_5) else i_P_5)
+    w47 = (w36 if (w36 < w47 or w47 != w47) else w47)
+    w30 = w47 + w30
+    w30 = (1.0 if w30 < 0.0 else 0.0)
+    w31 = (w31 if (w31 > 1e-12 or 1e-12 != 1e-12) else 1e-12)
+    w31 = w47 / w31
     w31 = (w31 if w30 != 0.0 else 0.0)
-    w54 = w47 + w54
-    w16 = abs(w54)
+    w30 = (1.0 if w30 == 0.0 else 0.0)
+    w30 = (1.0 if w30 != 0.0 else 0.0)
+    w30 = w31 + w30
+    w34 = w30 * w34
+    w34 = w47 + w34
+    w31 = abs(w34)
+    w31 = (1.0 if w31 < 1e+30 else 0.0)
+    w36 = (w34 if (w34 > 0.0 or 0.0 != 0.0) else 0.0)
+    w36 = (w36 if (w36 < i_P_5 or i_P_5 != i_P_5) else i_P_5)
+    w36 = (w36 if w31 != 0.0 else 0.0)
+    w56 = w30 * w56
+    w56 = w47 + w56
+    w16 = abs(w56)
     w16 = (1.0 if w16 < 1e+30 else 0.0)
-    w11 = (w54 if (w54 > 0.0 or 0.0 != 0.0) else 0.0)
-    w11 = (w11 if (w11 < i_P_5 or i_P_5 != i_P_5) else i_P_5)
-    w11 = (w11 if w16 != 0.0 else 0.0)
+    w52 = (w56 if (w56 > 0.0 or 0.0 != 0.0) else 0.0)
+    w52 = (w52 if (w52 < i_P_5 or i_P_5 != i_P_5) else i_P_5)
+    w52 = (w52 if w16 != 0.0 else 0.0)
+    w48 = w30 * w48
     w48 = w47 + w48
-    w51 = abs(w48)
-    w51 = (1.0 if w51 < 1e+30 else 0.0)
-    w35 = (w48 if (w48 > 0.0 or 0.0 != 0.0) else 0.0)
-    w35 = (w35 if (w35 < i_P_5 or i_P_5 != i_P_5) else i_P_5)
-    w35 = (w35 if w51 != 0.0 else 0.0)
+    w11 = abs(w48)
+    w11 = (1.0 if w11 < 1e+30 else 0.0)
+    w51 = (w48 if (w48 > 0.0 or 0.0 != 0.0) else 0.0)
+    w51 = (w51 if (w51 < i_P_5 or i_P_5 != i_P_5) else i_P_5)
+    w51 = (w51 if w11 != 0.0 else 0.0)
+    w50 = w30 * w50
     w50 = w47 - w50
-    w52 = abs(w50)
-    w52 = (1.0 if w52 < 1e+30 else 0.0)
-    w58 = (w50 if (w50 > 0.0 or 0.0 != 0.0) else 0.0)
-    w58 = (w58 if (w58 < i_P_5 or i_P_5 != i_P_5) else i_P_5)
-    w58 = (w58 if w52 != 0.0 else 0.0)
-    w59 = w44 / w28
-    w59 = 1.0 + w59
-    w60 = 1.4142135623730951 * i_P_1
-    w60 = 2.0 / w60
-    w61 = w56 * w60
+    w35 = abs(w50)
+    w35 = (1.0 if w35 < 1e+30 else 0.0)
+    w45 = (w50 if (w50 > 0.0 or 0.0 != 0.0) else 0.0)
+    w45 = (w45 if (w45 < i_P_5 or i_P_5 != i_P_5) else i_P_5)
+    w45 = (w45 if w35 != 0.0 else 0.0)
+    w60 = w44 / w28
+    w60 = 1.0 + w60
+    w61 = 1.4142135623730951 * i_P_1
+    w61 = 2.0 / w61
+    w62 = w58 * w61
+    w62 = w62 / w28
+    w62 = -w62
+    w61 = w57 * w61
     w61 = w61 / w28
     w61 = -w61
-    w60 = w55 * w60
-    w60 = w60 / w28
-    w60 = -w60
     w28 = i_P_6 * w28
-    w28 = w10 / w28
-    w62 = (1.0 if 0.5 < i_P_12 else 0.0)
-    w63 = w31 / i_P_5
-    w64 = (w63 if (w63 > 0.0 or 0.0 != 0.0) else 0.0)
-    w64 = _m.sqrt(w64)
-    w64 = (w64 if w62 != 0.0 else 0.0)
-    w65 = (1.0 if w62 == 0.0 else 0.0)
-    w63 = (w63 if w65 != 0.0 else 0.0)
-    w63 = w64 + w63
-    w63 = 1000.0 * w63
-    w63 = 1000.0 + w63
-    w64 = w11 / i_P_5
-    w66 = (w64 if (w64 > 0.0 or 0.0 != 0.0) else 0.0)
-    w66 = _m.sqrt(w66)
-    w66 = (w66 if w62 != 0.0 else 0.0)
-    w64 = (w64 if w65 != 0.0 else 0.0)
-    w64 = w66 + w64
+    w28 = w54 / w28
+    w63 = (1.0 if 0.5 < i_P_12 else 0.0)
+    w64 = w36 / i_P_5
+    w65 = (w64 if (w64 > 0.0 or 0.0 != 0.0) else 0.0)
+    w65 = _m.sqrt(w65)
+    w65 = (w65 if w63 != 0.0 else 0.0)
+    w66 = (1.0 if w63 == 0.0 else 0.0)
+    w64 = (w64 if w66 != 0.0 else 0.0)
+    w64 = w65 + w64
     w64 = 1000.0 * w64
     w64 = 1000.0 + w64
-    w66 = w35 / i_P_5
-    w67 = (w66 if (w66 > 0.0 or 0.0 != 0.0) else 0.0)
+    w65 = w52 / i_P_5
+    w67 = (w65 if (w65 > 0.0 or 0.0 != 0.0) else 0.0)
     w67 = _m.sqrt(w67)
-    w67 = (w67 if w62 != 0.0 else 0.0)
-    w66 = (w66 if w65 != 0.0 else 0.0)
-    w66 = w67 + w66
-    w66 = 1000.0 * w66
-    w66 = 1000.0 + w66
-    w67 = w58 / i_P_5
+    w67 = (w67 if w63 != 0.0 else 0.0)
+    w65 = (w65 if w66 != 0.0 else 0.0)
+    w65 = w67 + w65
+    w65 = 1000.0 * w65
+    w65 = 1000.0 + w65
+    w67 = w51 / i_P_5
     w68 = (w67 if (w67 > 0.0 or 0.0 != 0.0) else 0.0)
     w68 = _m.sqrt(w68)
-    w68 = (w68 if w62 != 0.0 else 0.0)
-    w67 = (w67 if w65 != 0.0 else 0.0)
+    w68 = (w68 if w63 != 0.0 else 0.0)
+    w67 = (w67 if w66 != 0.0 else 0.0)
     w67 = w68 + w67
     w67 = 1000.0 * w67
     w67 = 1000.0 + w67
-    w57 = (1.0 if w57 != 1.0 else 0.0)
-    w36 = (1.0 if w36 != 1.0 else 0.0)
-    w36 = (1.0 if (w57 != 0.0 or w36 != 0.0) else 0.0)
+    w68 = w45 / i_P_5
+    w69 = (w68 if (w68 > 0.0 or 0.0 != 0.0) else 0.0)
+    w69 = _m.sqrt(w69)
+    w69 = (w69 if w63 != 0.0 else 0.0)
+    w68 = (w68 if w66 != 0.0 else 0.0)
+    w68 = w69 + w68
+    w68 = 1000.0 * w68
+    w68 = 1000.0 + w68
+    w59 = (1.0 if w59 != 1.0 else 0.0)
+    w10 = (1.0 if w10 != 1.0 else 0.0)
+    w10 = (1.0 if (w59 != 0.0 or w10 != 0.0) else 0.0)
     w9 = (1.0 if w47 != w9 else 0.0)
-    w9 = (1.0 if (w36 != 0.0 or w9 != 0.0) else 0.0)
-    w9 = (1.0 if w9 != 0.0 else 0.0)
-    w34 = (1.0 if w31 == w34 else 0.0)
-    w34 = (1.0 if (w30 != 0.0 and w34 != 0.0) else 0.0)
+    w30 = (1.0 if w30 != 1.0 else 0.0)
+    w30 = (1.0 if (w9 != 0.0 or w30 != 0.0) else 0.0)
+    w30 = (1.0 if (w10 != 0.0 or w30 != 0.0) else 0.0)
+    w30 = (1.0 if w30 != 0.0 else 0.0)
+    w34 = (1.0 if w36 == w34 else 0.0)
+    w34 = (1.0 if (w31 != 0.0 and w34 != 0.0) else 0.0)
     w34 = (1.0 if w34 == 0.0 else 0.0)
     w34 = (1.0 if w34 != 0.0 else 0.0)
     w34 = (0.0 if (0.0 > w34 or w34 != w34) else w34)
-    w54 = (1.0 if w11 == w54 else 0.0)
-    w54 = (1.0 if (w16 != 0.0 and w54 != 0.0) else 0.0)
-    w54 = (1.0 if w54 == 0.0 else 0.0)
-    w54 = (1.0 if w54 != 0.0 else 0.0)
-    w54 = (w34 if (w34 > w54 or w54 != w54) else w54)
-    w48 = (1.0 if w35 == w48 else 0.0)
-    w48 = (1.0 if (w51 != 0.0 and w48 != 0.0) else 0.0)
+    w56 = (1.0 if w52 == w56 else 0.0)
+    w56 = (1.0 if (w16 != 0.0 and w56 != 0.0) else 0.0)
+    w56 = (1.0 if w56 == 0.0 else 0.0)
+    w56 = (1.0 if w56 != 0.0 else 0.0)
+    w56 = (w34 if (w34 > w56 or w56 != w56) else w56)
+    w48 = (1.0 if w51 == w48 else 0.0)
+    w48 = (1.0 if (w11 != 0.0 and w48 != 0.0) else 0.0)
     w48 = (1.0 if w48 == 0.0 else 0.0)
     w48 = (1.0 if w48 != 0.0 else 0.0)
-    w48 = (w54 if (w54 > w48 or w48 != w48) else w48)
-    w50 = (1.0 if w58 == w50 else 0.0)
-    w50 = (1.0 if (w52 != 0.0 and w50 != 0.0) else 0.0)
+    w48 = (w56 if (w56 > w48 or w48 != w48) else w48)
+    w50 = (1.0 if w45 == w50 else 0.0)
+    w50 = (1.0 if (w35 != 0.0 and w50 != 0.0) else 0.0)
     w50 = (1.0 if w50 == 0.0 else 0.0)
     w50 = (1.0 if w50 != 0.0 else 0.0)
     w50 = (w48 if (w48 > w50 or w50 != w50) else w50)
-    w50 = (w9 if (w9 > w50 or w50 != w50) else w50)
+    w50 = (w30 if (w30 > w50 or w50 != w50) else w50)
     w3 = 1.0 - w3
     w3 = (0.0 if (0.0 > w3 or w3 != w3) else w3)
     w17 = 1.0 - w17
@@ -3695,10 +3718,10 @@ def _controller_step_one(ctrl_state, x_meas, ref, gains, P):
     w15 = (w1 if (w1 > w15 or w15 != w15) else w15)
     w38 = (1.0 if 100000.0 < w38 else 0.0)
     w38 = (w15 if (w15 > w38 or w38 != w38) else w38)
-    w45 = (1.0 if 1000.0 < w45 else 0.0)
-    w45 = (w38 if (w38 > w45 or w45 != w45) else w45)
+    w53 = (1.0 if 1000.0 < w53 else 0.0)
+    w53 = (w38 if (w38 > w53 or w53 != w53) else w53)
     w4 = (1.0 if 100.0 < w4 else 0.0)
-    w4 = (w45 if (w45 > w4 or w4 != w4) else w4)
+    w4 = (w53 if (w53 > w4 or w4 != w4) else w4)
     w18 = (1.0 if 100.0 < w18 else 0.0)
     w18 = (w4 if (w4 > w18 or w18 != w18) else w18)
     w41 = (1.0 if 100.0 < w41 else 0.0)
@@ -3720,16 +3743,16 @@ def _controller_step_one(ctrl_state, x_meas, ref, gains, P):
     w27 = (w43 if (w43 > w27 or w27 != w27) else w27)
     w27 = (w5 if (w5 > w27 or w27 != w27) else w27)
     _r0 = [w12, w25, w49, w8]
-    _r1 = [w31, w11, w35, w58]
+    _r1 = [w36, w52, w51, w45]
     _r2 = [
-        w59, w61, w60, w28, w26, w13, w23, w33, w39, w19, w24, w53, w44, w56, w55, w10, w63, w64, w66,
-        w67, w50, w27,
+        w60, w62, w61, w28, w26, w13, w23, w33, w39, w19, w24, w55, w44, w58, w57, w54, w64, w65, w67,
+        w68, w50, w27,
     ]
     return (_r0, _r1, _r2,)
 
 
 def controller_step(ctrl_state, x_meas, ref, gains, P):
-    """controller_step(ctrl_state (4), x_meas (12), ref (10), gains (10), P (16)) -> ctrl_state_next (4), T (4), aux (22); 586 operations."""
+    """controller_step(ctrl_state (4), x_meas (12), ref (10), gains (10), P (16)) -> ctrl_state_next (4), T (4), aux (22); 609 operations."""
     if 0 < np.shape(ctrl_state)[0] <= SCALAR_MAX:
         try:
             _res = _scalar(_controller_step_one, ((ctrl_state, 4, 'ctrl_state'), (x_meas, 12, 'x_meas'), (ref, 10, 'ref'), (gains, 10, 'gains'),), P, np.shape(ctrl_state)[0], "controller_step")
@@ -4006,42 +4029,47 @@ def controller_step(ctrl_state, x_meas, ref, gains, P):
         np.add(r13, r14, r14)
         np.divide(r14, s39, o_ctrl_state_next_3)
         np.less_equal(0.1, r24, b5)
+        np.logical_not(b5, b2)
+        r14 = np.where(b2, 1.0, 0.0)
+        np.less(0.5, r14, b2)
         np.copyto(o_aux_12, np.where(b5, r32, 0.0))
         np.divide(o_aux_12, 4.0, r32)
-        np.multiply(i_gains_7, r22, r14)
+        np.fmax(r32, 0.0, r14)
+        np.fmin(r14, i_P_5, r14)
+        np.multiply(i_gains_7, r22, r13)
         np.subtract(r22, o_ctrl_state_next_3, r22)
         np.multiply(i_P_9, r22, r22)
         np.multiply(i_gains_9, r22, r22)
-        np.add(r14, r22, o_aux_10)
+        np.add(r13, r22, o_aux_10)
         np.multiply(r20, o_aux_10, r22)
-        np.multiply(r19, r23, r14)
-        np.absolute(i_ref_3, r13)
-        np.less_equal(r13, 1000.0, b5)
-        r6 = np.where(b5, i_ref_3, 0.0)
+        np.multiply(r19, r23, r13)
+        np.absolute(i_ref_3, r6)
+        np.less_equal(r6, 1000.0, b5)
+        r34 = np.where(b5, i_ref_3, 0.0)
         np.logical_not(b5, b5)
-        r34 = np.where(b5, r33, 0.0)
-        np.add(r6, r34, r34)
-        np.subtract(r34, r33, r33)
-        np.sin(r33, r34)
+        r36 = np.where(b5, r33, 0.0)
+        np.add(r34, r36, r36)
+        np.subtract(r36, r33, r33)
+        np.sin(r33, r36)
         np.cos(r33, r33)
-        np.arctan2(r34, r33, r33)
+        np.arctan2(r36, r33, r33)
         np.less_equal(r33, -3.141592653589793, b5)
-        np.add(r33, 6.283185307179586, r34)
-        r34 = np.where(b5, r34, 0.0)
+        np.add(r33, 6.283185307179586, r36)
+        r36 = np.where(b5, r36, 0.0)
         np.logical_not(b5, b5)
         r33 = np.where(b5, r33, 0.0)
-        np.add(r34, r33, o_aux_8)
+        np.add(r36, r33, o_aux_8)
         np.multiply(i_gains_6, o_aux_8, r33)
-        np.divide(r19, r41, r34)
-        np.multiply(r34, i_x_meas_10, r34)
-        r34 = np.where(r37, r34, 0.0)
+        np.divide(r19, r41, r36)
+        np.multiply(r36, i_x_meas_10, r36)
+        r36 = np.where(r37, r36, 0.0)
         np.divide(r20, r41, r41)
         np.multiply(r41, i_x_meas_11, r41)
         r41 = np.where(r38, r41, 0.0)
-        np.add(r34, r41, r41)
+        np.add(r36, r41, r41)
         np.subtract(r33, r41, r33)
         np.multiply(i_gains_8, r33, o_aux_11)
-        np.multiply(r14, o_aux_11, r33)
+        np.multiply(r13, o_aux_11, r33)
         np.add(r22, r33, r33)
         np.multiply(r24, r43, r22)
         np.multiply(r39, r25, r39)
@@ -4056,14 +4084,14 @@ def controller_step(ctrl_state, x_meas, ref, gains, P):
         np.multiply(i_x_meas_11, r33, r39)
         r39 = np.where(r38, r39, 0.0)
         r39 = np.where(r9, r39, 0.0)
-        np.multiply(i_P_4, i_x_meas_11, r34)
-        np.multiply(i_x_meas_9, r34, r6)
-        r6 = np.where(r9, r6, 0.0)
-        r6 = np.where(r38, r6, 0.0)
-        np.subtract(r39, r6, r6)
-        np.add(r22, r6, o_aux_14)
-        s353 = np.multiply(2.8284271247461903, i_P_1)
-        np.divide(o_aux_14, s353, r6)
+        np.multiply(i_P_4, i_x_meas_11, r36)
+        np.multiply(i_x_meas_9, r36, r34)
+        r34 = np.where(r9, r34, 0.0)
+        r34 = np.where(r38, r34, 0.0)
+        np.subtract(r39, r34, r34)
+        np.add(r22, r34, o_aux_14)
+        s359 = np.multiply(2.8284271247461903, i_P_1)
+        np.divide(o_aux_14, s359, r34)
         np.multiply(i_gains_7, r17, r22)
         np.subtract(r17, o_ctrl_state_next_2, r17)
         np.multiply(i_P_9, r17, r17)
@@ -4075,25 +4103,25 @@ def controller_step(ctrl_state, x_meas, ref, gains, P):
         np.multiply(r23, r41, r23)
         np.subtract(r35, r23, r23)
         np.multiply(i_P_2, r23, r23)
-        np.multiply(i_x_meas_10, r34, r34)
-        r34 = np.where(r37, r34, 0.0)
-        r34 = np.where(r38, r34, 0.0)
+        np.multiply(i_x_meas_10, r36, r36)
+        r36 = np.where(r37, r36, 0.0)
+        r36 = np.where(r38, r36, 0.0)
         np.multiply(i_P_3, i_x_meas_10, r35)
         np.multiply(i_x_meas_11, r35, r17)
         r17 = np.where(r38, r17, 0.0)
         r17 = np.where(r37, r17, 0.0)
-        np.subtract(r34, r17, r17)
+        np.subtract(r36, r17, r17)
         np.add(r23, r17, o_aux_13)
-        np.divide(o_aux_13, s353, r17)
-        np.subtract(r6, r17, r23)
-        np.subtract(r17, r6, r34)
-        np.fmax(r23, r34, r22)
-        np.add(r17, r6, r6)
-        np.fmax(r22, r6, r22)
-        np.negative(r6, r17)
+        np.divide(o_aux_13, s359, r17)
+        np.subtract(r34, r17, r23)
+        np.subtract(r17, r34, r36)
+        np.fmax(r23, r36, r22)
+        np.add(r17, r34, r34)
+        np.fmax(r22, r34, r22)
+        np.negative(r34, r17)
         np.fmax(r22, r17, r22)
-        np.fmin(r23, r34, r39)
-        np.fmin(r39, r6, r39)
+        np.fmin(r23, r36, r39)
+        np.fmin(r39, r34, r39)
         np.fmin(r39, r17, r17)
         np.subtract(r22, r17, r17)
         np.less(i_P_5, r17, b5)
@@ -4109,7 +4137,7 @@ def controller_step(ctrl_state, x_meas, ref, gains, P):
         np.subtract(r24, r19, r19)
         np.multiply(r20, r43, r20)
         np.multiply(r20, r25, r20)
-        np.multiply(r14, r43, r43)
+        np.multiply(r13, r43, r43)
         np.multiply(r42, r25, r25)
         np.add(r43, r25, r25)
         np.multiply(r25, r41, r41)
@@ -4124,188 +4152,206 @@ def controller_step(ctrl_state, x_meas, ref, gains, P):
         r33 = np.where(r9, r33, 0.0)
         np.subtract(r35, r33, r33)
         np.add(r41, r33, o_aux_15)
-        s416 = np.multiply(4.0, i_P_6)
-        np.divide(o_aux_15, s416, r33)
+        s422 = np.multiply(4.0, i_P_6)
+        np.divide(o_aux_15, s422, r33)
         np.add(r33, r33, r41)
         np.negative(r41, r35)
         np.less(1e-12, r35, b5)
-        np.less(1e-12, r41, b2)
-        np.multiply(r22, r6, r6)
-        np.subtract(r23, r6, r19)
+        np.less(1e-12, r41, b4)
+        np.multiply(r22, r34, r34)
+        np.subtract(r23, r34, r19)
         np.subtract(i_P_5, r19, r19)
         np.fmax(r41, 1e-12, r41)
         np.divide(r19, r41, r19)
         np.fmin(1.0, r19, r19)
-        r19 = np.where(b2, r19, 0.0)
-        np.logical_not(b2, b4)
-        r20 = np.where(b4, 1.0, 0.0)
+        r19 = np.where(b4, r19, 0.0)
+        np.logical_not(b4, b3)
+        r20 = np.where(b3, 1.0, 0.0)
         np.add(r19, r20, r20)
-        np.add(r23, r6, r19)
+        np.add(r23, r34, r19)
         np.subtract(i_P_5, r19, r19)
         np.divide(r19, r41, r19)
         np.fmin(r20, r19, r19)
-        r19 = np.where(b2, r19, 0.0)
-        r20 = np.where(b4, r20, 0.0)
+        r19 = np.where(b4, r19, 0.0)
+        r20 = np.where(b3, r20, 0.0)
         np.add(r19, r20, r20)
-        np.multiply(r22, r34, r34)
-        np.subtract(r34, r6, r19)
+        np.multiply(r22, r36, r36)
+        np.subtract(r36, r34, r19)
         np.subtract(i_P_5, r19, r19)
         np.divide(r19, r41, r19)
         np.fmin(r20, r19, r19)
-        r19 = np.where(b2, r19, 0.0)
-        r20 = np.where(b4, r20, 0.0)
+        r19 = np.where(b4, r19, 0.0)
+        r20 = np.where(b3, r20, 0.0)
         np.add(r19, r20, r20)
-        np.add(r34, r6, r19)
+        np.add(r36, r34, r19)
         np.subtract(i_P_5, r19, r19)
         np.divide(r19, r41, r41)
         np.fmin(r20, r41, r41)
-        r41 = np.where(b2, r41, 0.0)
-        r20 = np.where(b4, r20, 0.0)
+        r41 = np.where(b4, r41, 0.0)
+        r20 = np.where(b3, r20, 0.0)
         np.add(r41, r20, r20)
-        np.subtract(r6, r23, r41)
+        np.subtract(r34, r23, r41)
         np.subtract(i_P_5, r41, r41)
         np.fmax(r35, 1e-12, r35)
         np.divide(r41, r35, r41)
         np.fmin(r20, r41, r41)
         r41 = np.where(b5, r41, 0.0)
-        np.logical_not(b5, b4)
-        r20 = np.where(b4, r20, 0.0)
+        np.logical_not(b5, b3)
+        r20 = np.where(b3, r20, 0.0)
         np.add(r41, r20, r20)
-        np.subtract(r6, r34, r41)
+        np.subtract(r34, r36, r41)
         np.subtract(i_P_5, r41, r41)
         np.divide(r41, r35, r41)
         np.fmin(r20, r41, r41)
         r41 = np.where(b5, r41, 0.0)
-        r20 = np.where(b4, r20, 0.0)
+        r20 = np.where(b3, r20, 0.0)
         np.add(r41, r20, r20)
-        np.add(r6, r23, r41)
+        np.add(r34, r23, r41)
         np.add(i_P_5, r41, r41)
         np.divide(r41, r35, r41)
         np.fmin(r20, r41, r41)
         r41 = np.where(b5, r41, 0.0)
-        r20 = np.where(b4, r20, 0.0)
+        r20 = np.where(b3, r20, 0.0)
         np.add(r41, r20, r20)
-        np.add(r6, r34, r41)
+        np.add(r34, r36, r41)
         np.add(i_P_5, r41, r41)
         np.divide(r41, r35, r35)
         np.fmin(r20, r35, r35)
         r35 = np.where(b5, r35, 0.0)
-        r20 = np.where(b4, r20, 0.0)
+        r20 = np.where(b3, r20, 0.0)
         np.add(r35, r20, r20)
         np.fmax(r20, 0.0, r20)
         np.multiply(r20, r33, r33)
         np.add(r23, r33, r23)
-        np.add(r34, r33, r34)
-        np.fmin(r23, r34, r35)
-        np.subtract(r6, r33, r41)
+        np.add(r36, r33, r36)
+        np.fmin(r23, r36, r35)
+        np.subtract(r34, r33, r41)
         np.fmin(r35, r41, r35)
-        np.add(r6, r33, r33)
-        np.negative(r33, r6)
-        np.fmin(r35, r6, r35)
-        np.negative(r35, r35)
-        np.fmax(r32, r35, r35)
-        np.fmax(r23, r34, r19)
-        np.fmax(r19, r41, r19)
-        np.fmax(r19, r6, r6)
-        np.subtract(i_P_5, r6, r6)
-        np.fmin(r35, r6, r6)
-        np.add(r6, r23, r23)
-        np.absolute(r23, r35)
-        np.less(r35, 1e+30, b4)
-        np.fmax(r23, 0.0, r35)
-        np.fmin(r35, i_P_5, r35)
-        np.copyto(o_T_0, np.where(b4, r35, 0.0))
-        np.add(r6, r34, r34)
-        np.absolute(r34, r35)
-        np.less(r35, 1e+30, b5)
-        np.fmax(r34, 0.0, r35)
-        np.fmin(r35, i_P_5, r35)
-        np.copyto(o_T_1, np.where(b5, r35, 0.0))
-        np.add(r6, r41, r41)
-        np.absolute(r41, r35)
-        np.less(r35, 1e+30, b2)
-        np.fmax(r41, 0.0, r35)
-        np.fmin(r35, i_P_5, r35)
-        np.copyto(o_T_2, np.where(b2, r35, 0.0))
-        np.subtract(r6, r33, r33)
-        np.absolute(r33, r35)
-        np.less(r35, 1e+30, b3)
-        np.fmax(r33, 0.0, r35)
-        np.fmin(r35, i_P_5, r35)
-        np.copyto(o_T_3, np.where(b3, r35, 0.0))
-        np.divide(o_aux_12, s85, r35)
-        np.add(1.0, r35, o_aux_0)
-        s530 = np.multiply(1.4142135623730951, i_P_1)
-        s531 = np.divide(2.0, s530)
-        np.multiply(o_aux_13, s531, r35)
-        np.divide(r35, s85, r35)
-        np.negative(r35, o_aux_1)
-        np.multiply(o_aux_14, s531, r35)
-        np.divide(r35, s85, r35)
-        np.negative(r35, o_aux_2)
-        s538 = np.multiply(i_P_6, s85)
-        np.divide(o_aux_15, s538, o_aux_3)
-        s542 = np.less(0.5, i_P_12) * 1.0
-        np.divide(o_T_0, i_P_5, r35)
-        np.fmax(r35, 0.0, r19)
-        np.sqrt(r19, r19)
-        r19 = np.where(s542, r19, 0.0)
-        s547 = np.equal(s542, 0.0) * 1.0
-        r35 = np.where(s547, r35, 0.0)
+        np.add(r34, r33, r33)
+        np.negative(r33, r34)
+        np.fmin(r35, r34, r35)
+        np.negative(r35, r19)
+        np.fmax(r14, r19, r25)
+        r25 = np.where(b2, r25, 0.0)
+        np.logical_not(b2, b2)
+        r14 = np.where(b2, r14, 0.0)
+        np.add(r25, r14, r14)
+        np.fmax(r23, r36, r25)
+        np.fmax(r25, r41, r25)
+        np.fmax(r25, r34, r34)
+        np.subtract(i_P_5, r34, r34)
+        np.fmin(r14, r34, r34)
+        np.add(r34, r35, r35)
+        np.less(r35, 0.0, b2)
+        np.fmax(r19, 1e-12, r19)
+        np.divide(r34, r19, r19)
+        r19 = np.where(b2, r19, 0.0)
+        np.logical_not(b2, b2)
+        r35 = np.where(b2, 1.0, 0.0)
         np.add(r19, r35, r35)
-        np.multiply(1000.0, r35, r35)
-        np.add(1000.0, r35, o_aux_16)
-        np.divide(o_T_1, i_P_5, r35)
-        np.fmax(r35, 0.0, r19)
-        np.sqrt(r19, r19)
-        r19 = np.where(s542, r19, 0.0)
-        r35 = np.where(s547, r35, 0.0)
-        np.add(r19, r35, r35)
-        np.multiply(1000.0, r35, r35)
-        np.add(1000.0, r35, o_aux_17)
-        np.divide(o_T_2, i_P_5, r35)
-        np.fmax(r35, 0.0, r19)
-        np.sqrt(r19, r19)
-        r19 = np.where(s542, r19, 0.0)
-        r35 = np.where(s547, r35, 0.0)
-        np.add(r19, r35, r35)
-        np.multiply(1000.0, r35, r35)
-        np.add(1000.0, r35, o_aux_18)
-        np.divide(o_T_3, i_P_5, r35)
-        np.fmax(r35, 0.0, r19)
-        np.sqrt(r19, r19)
-        r19 = np.where(s542, r19, 0.0)
-        r35 = np.where(s547, r35, 0.0)
-        np.add(r19, r35, r35)
-        np.multiply(1000.0, r35, r35)
-        np.add(1000.0, r35, o_aux_19)
+        np.multiply(r35, r23, r23)
+        np.add(r34, r23, r23)
+        np.absolute(r23, r19)
+        np.less(r19, 1e+30, b2)
+        np.fmax(r23, 0.0, r19)
+        np.fmin(r19, i_P_5, r19)
+        np.copyto(o_T_0, np.where(b2, r19, 0.0))
+        np.multiply(r35, r36, r36)
+        np.add(r34, r36, r36)
+        np.absolute(r36, r19)
+        np.less(r19, 1e+30, b3)
+        np.fmax(r36, 0.0, r19)
+        np.fmin(r19, i_P_5, r19)
+        np.copyto(o_T_1, np.where(b3, r19, 0.0))
+        np.multiply(r35, r41, r41)
+        np.add(r34, r41, r41)
+        np.absolute(r41, r19)
+        np.less(r19, 1e+30, b5)
+        np.fmax(r41, 0.0, r19)
+        np.fmin(r19, i_P_5, r19)
+        np.copyto(o_T_2, np.where(b5, r19, 0.0))
+        np.multiply(r35, r33, r33)
+        np.subtract(r34, r33, r33)
+        np.absolute(r33, r19)
+        np.less(r19, 1e+30, b4)
+        np.fmax(r33, 0.0, r19)
+        np.fmin(r19, i_P_5, r19)
+        np.copyto(o_T_3, np.where(b4, r19, 0.0))
+        np.divide(o_aux_12, s85, r19)
+        np.add(1.0, r19, o_aux_0)
+        s552 = np.multiply(1.4142135623730951, i_P_1)
+        s553 = np.divide(2.0, s552)
+        np.multiply(o_aux_13, s553, r19)
+        np.divide(r19, s85, r19)
+        np.negative(r19, o_aux_1)
+        np.multiply(o_aux_14, s553, r19)
+        np.divide(r19, s85, r19)
+        np.negative(r19, o_aux_2)
+        s560 = np.multiply(i_P_6, s85)
+        np.divide(o_aux_15, s560, o_aux_3)
+        s563 = np.less(0.5, i_P_12) * 1.0
+        np.divide(o_T_0, i_P_5, r19)
+        np.fmax(r19, 0.0, r14)
+        np.sqrt(r14, r14)
+        r14 = np.where(s563, r14, 0.0)
+        s568 = np.equal(s563, 0.0) * 1.0
+        r19 = np.where(s568, r19, 0.0)
+        np.add(r14, r19, r19)
+        np.multiply(1000.0, r19, r19)
+        np.add(1000.0, r19, o_aux_16)
+        np.divide(o_T_1, i_P_5, r19)
+        np.fmax(r19, 0.0, r14)
+        np.sqrt(r14, r14)
+        r14 = np.where(s563, r14, 0.0)
+        r19 = np.where(s568, r19, 0.0)
+        np.add(r14, r19, r19)
+        np.multiply(1000.0, r19, r19)
+        np.add(1000.0, r19, o_aux_17)
+        np.divide(o_T_2, i_P_5, r19)
+        np.fmax(r19, 0.0, r14)
+        np.sqrt(r14, r14)
+        r14 = np.where(s563, r14, 0.0)
+        r19 = np.where(s568, r19, 0.0)
+        np.add(r14, r19, r19)
+        np.multiply(1000.0, r19, r19)
+        np.add(1000.0, r19, o_aux_18)
+        np.divide(o_T_3, i_P_5, r19)
+        np.fmax(r19, 0.0, r14)
+        np.sqrt(r14, r14)
+        r14 = np.where(s563, r14, 0.0)
+        r19 = np.where(s568, r19, 0.0)
+        np.add(r14, r19, r19)
+        np.multiply(1000.0, r19, r19)
+        np.add(1000.0, r19, o_aux_19)
         np.not_equal(r22, 1.0, b1)
         np.not_equal(r20, 1.0, b0)
         np.logical_or(b1, b0, b0)
-        np.not_equal(r6, r32, b1)
-        np.logical_or(b0, b1, b1)
-        r32 = np.where(b1, 1.0, 0.0)
-        np.equal(o_T_0, r23, b1)
-        np.logical_and(b4, b1, b1)
-        np.logical_not(b1, b1)
-        r23 = np.where(b1, 1.0, 0.0)
+        np.not_equal(r34, r32, b1)
+        np.not_equal(r35, 1.0, b8)
+        np.logical_or(b1, b8, b8)
+        np.logical_or(b0, b8, b8)
+        r35 = np.where(b8, 1.0, 0.0)
+        np.equal(o_T_0, r23, b8)
+        np.logical_and(b2, b8, b8)
+        np.logical_not(b8, b8)
+        r23 = np.where(b8, 1.0, 0.0)
         np.fmax(0.0, r23, r23)
-        np.equal(o_T_1, r34, b1)
-        np.logical_and(b5, b1, b1)
-        np.logical_not(b1, b1)
-        r34 = np.where(b1, 1.0, 0.0)
-        np.fmax(r23, r34, r34)
-        np.equal(o_T_2, r41, b1)
-        np.logical_and(b2, b1, b1)
-        np.logical_not(b1, b1)
-        r41 = np.where(b1, 1.0, 0.0)
-        np.fmax(r34, r41, r41)
-        np.equal(o_T_3, r33, b1)
-        np.logical_and(b3, b1, b1)
-        np.logical_not(b1, b1)
-        r33 = np.where(b1, 1.0, 0.0)
+        np.equal(o_T_1, r36, b8)
+        np.logical_and(b3, b8, b8)
+        np.logical_not(b8, b8)
+        r36 = np.where(b8, 1.0, 0.0)
+        np.fmax(r23, r36, r36)
+        np.equal(o_T_2, r41, b8)
+        np.logical_and(b5, b8, b8)
+        np.logical_not(b8, b8)
+        r41 = np.where(b8, 1.0, 0.0)
+        np.fmax(r36, r41, r41)
+        np.equal(o_T_3, r33, b8)
+        np.logical_and(b4, b8, b8)
+        np.logical_not(b8, b8)
+        r33 = np.where(b8, 1.0, 0.0)
         np.fmax(r41, r33, r33)
-        np.fmax(r32, r33, o_aux_20)
+        np.fmax(r35, r33, o_aux_20)
         np.subtract(1.0, r2, r2)
         np.fmax(0.0, r2, r2)
         np.subtract(1.0, r10, r10)
@@ -4336,10 +4382,10 @@ def controller_step(ctrl_state, x_meas, ref, gains, P):
         np.fmax(r1, r5, r5)
         np.less(100000.0, r27, r27)
         np.fmax(r5, r27, r27)
-        np.less(1000.0, r13, r13)
-        np.fmax(r27, r13, r13)
+        np.less(1000.0, r6, r6)
+        np.fmax(r27, r6, r6)
         np.less(100.0, r3, r3)
-        np.fmax(r13, r3, r3)
+        np.fmax(r6, r3, r3)
         np.less(100.0, r11, r11)
         np.fmax(r3, r11, r11)
         np.less(100.0, r29, r29)
@@ -4398,1231 +4444,1254 @@ def _closed_loop_step_one(x, motors, ctrl_state, ref, gains, d, noise, lag, P):
     w8 = _m.cos(w6)
     w9 = w5 * w8
     w10 = (1.0 if 0.1 <= w9 else 0.0)
-    w11 = 4.0 * i_P_5
-    w12 = (w9 if (w9 > 0.1 or 0.1 != 0.1) else 0.1)
-    w12 = w11 * w12
-    w12 = i_P_0 / w12
-    w13 = i_x_5 + i_noise_5
-    w14 = abs(w13)
-    w14 = (1.0 if w14 <= 100.0 else 0.0)
-    w15 = abs(i_ref_2)
-    w16 = (1.0 if w15 <= 100000.0 else 0.0)
-    w17 = i_x_2 + i_noise_2
-    w18 = abs(w17)
-    w18 = (1.0 if w18 <= 100000.0 else 0.0)
-    w16 = (1.0 if (w16 != 0.0 and w18 != 0.0) else 0.0)
-    w19 = abs(i_ref_6)
-    w20 = (1.0 if w19 <= 100.0 else 0.0)
-    w21 = (1.0 if (w16 != 0.0 or w20 != 0.0) else 0.0)
-    w21 = (1.0 if (w14 != 0.0 and w21 != 0.0) else 0.0)
-    w17 = (w17 if w18 != 0.0 else 0.0)
-    w17 = i_ref_2 - w17
-    w17 = i_gains_0 * w17
-    w17 = (w17 if w16 != 0.0 else 0.0)
-    w20 = (i_ref_6 if w20 != 0.0 else 0.0)
-    w20 = w17 + w20
-    w20 = (w20 if w21 != 0.0 else 0.0)
-    w17 = -i_P_14
-    w17 = (w20 if (w20 > w17 or w17 != w17) else w17)
-    w17 = (w17 if (w17 < i_P_15 or i_P_15 != i_P_15) else i_P_15)
-    w13 = (w13 if w14 != 0.0 else 0.0)
-    w13 = w17 - w13
-    w13 = i_gains_1 * w13
-    w13 = (w13 if w21 != 0.0 else 0.0)
-    w21 = abs(i_ref_9)
-    w17 = (1.0 if w21 <= 100.0 else 0.0)
-    w17 = (i_ref_9 if w17 != 0.0 else 0.0)
-    w17 = w13 + w17
-    w17 = w17 - i_P_8
-    w17 = w12 * w17
-    w17 = 1.0 - w17
-    w17 = w17 - 1.0
-    w17 = w11 * w17
-    w10 = (w17 if w10 != 0.0 else 0.0)
-    w12 = w10 / 4.0
-    w13 = 0.05 * i_P_0
-    w13 = w13 * i_P_8
-    w13 = (w17 if (w17 > w13 or w13 != w13) else w13)
-    w13 = (w13 if (w13 < w11 or w11 != w11) else w11)
+    w11 = (1.0 if w10 == 0.0 else 0.0)
+    w11 = (1.0 if w11 != 0.0 else 0.0)
+    w11 = (1.0 if 0.5 < w11 else 0.0)
+    w12 = 4.0 * i_P_5
+    w13 = (w9 if (w9 > 0.1 or 0.1 != 0.1) else 0.1)
+    w13 = w12 * w13
     w13 = i_P_0 / w13
-    w17 = i_x_8 + i_noise_8
-    w20 = abs(w17)
-    w20 = (1.0 if w20 <= 1000.0 else 0.0)
-    w17 = (w17 if w20 != 0.0 else 0.0)
-    w16 = _m.cos(w17)
-    w22 = i_x_3 + i_noise_3
-    w23 = abs(w22)
-    w23 = (1.0 if w23 <= 100.0 else 0.0)
-    w24 = abs(i_ref_0)
-    w25 = (1.0 if w24 <= 100000.0 else 0.0)
-    w26 = i_x_0 + i_noise_0
-    w27 = abs(w26)
-    w27 = (1.0 if w27 <= 100000.0 else 0.0)
-    w25 = (1.0 if (w25 != 0.0 and w27 != 0.0) else 0.0)
-    w28 = abs(i_ref_4)
-    w29 = (1.0 if w28 <= 100.0 else 0.0)
-    w30 = (1.0 if (w25 != 0.0 or w29 != 0.0) else 0.0)
-    w30 = (1.0 if (w23 != 0.0 and w30 != 0.0) else 0.0)
-    w31 = (w26 if w27 != 0.0 else 0.0)
-    w31 = i_ref_0 - w31
-    w31 = i_gains_2 * w31
-    w31 = (w31 if w25 != 0.0 else 0.0)
-    w29 = (i_ref_4 if w29 != 0.0 else 0.0)
-    w29 = w31 + w29
-    w31 = w29 * w29
-    w31 = (w31 if w30 != 0.0 else 0.0)
-    w31 = (w31 if w30 != 0.0 else 0.0)
-    w25 = i_x_4 + i_noise_4
-    w32 = abs(w25)
-    w32 = (1.0 if w32 <= 100.0 else 0.0)
-    w33 = abs(i_ref_1)
-    w34 = (1.0 if w33 <= 100000.0 else 0.0)
-    w35 = i_x_1 + i_noise_1
-    w36 = abs(w35)
-    w36 = (1.0 if w36 <= 100000.0 else 0.0)
-    w34 = (1.0 if (w34 != 0.0 and w36 != 0.0) else 0.0)
-    w37 = abs(i_ref_5)
-    w38 = (1.0 if w37 <= 100.0 else 0.0)
-    w39 = (1.0 if (w34 != 0.0 or w38 != 0.0) else 0.0)
-    w39 = (1.0 if (w32 != 0.0 and w39 != 0.0) else 0.0)
-    w40 = (w35 if w36 != 0.0 else 0.0)
-    w40 = i_ref_1 - w40
-    w40 = i_gains_2 * w40
-    w40 = (w40 if w34 != 0.0 else 0.0)
-    w38 = (i_ref_5 if w38 != 0.0 else 0.0)
-    w38 = w40 + w38
-    w40 = w38 * w38
-    w40 = (w40 if w39 != 0.0 else 0.0)
-    w40 = (w40 if w39 != 0.0 else 0.0)
-    w40 = w31 + w40
-    w40 = w40 + 1e-12
-    w40 = _m.sqrt(w40)
-    w40 = i_P_13 / w40
-    w40 = (1.0 if (1.0 < w40 or w40 != w40) else w40)
-    w29 = w40 * w29
-    w29 = (w29 if w30 != 0.0 else 0.0)
-    w22 = (w22 if w23 != 0.0 else 0.0)
-    w29 = w29 - w22
-    w29 = i_gains_3 * w29
-    w26 = i_gains_2 * w26
-    w26 = -w26
-    w26 = (w26 if w27 != 0.0 else 0.0)
-    w26 = (w26 if w27 != 0.0 else 0.0)
-    w22 = w26 - w22
-    w22 = (w22 if w30 != 0.0 else 0.0)
-    w26 = (1.0 if w30 == 0.0 else 0.0)
-    w31 = abs(i_ctrl_state_0)
-    w31 = (1.0 if w31 <= 1000000.0 else 0.0)
-    w34 = (i_ctrl_state_0 if w31 != 0.0 else 0.0)
-    w26 = (w34 if w26 != 0.0 else 0.0)
-    w22 = w22 + w26
-    w41 = i_P_9 * i_P_10
-    w42 = w41 * w22
-    w42 = w34 + w42
-    w34 = 1.0 + w41
-    w42 = w42 / w34
-    w22 = w22 - w42
-    w22 = i_P_9 * w22
-    w22 = i_gains_4 * w22
-    w22 = w29 + w22
-    w22 = (w22 if w30 != 0.0 else 0.0)
-    w29 = abs(i_ref_7)
-    w43 = (1.0 if w29 <= 100.0 else 0.0)
-    w43 = (i_ref_7 if w43 != 0.0 else 0.0)
-    w43 = w22 + w43
-    w22 = w16 * w43
-    w44 = _m.sin(w17)
-    w38 = w40 * w38
-    w38 = (w38 if w39 != 0.0 else 0.0)
-    w25 = (w25 if w32 != 0.0 else 0.0)
-    w38 = w38 - w25
-    w38 = i_gains_3 * w38
-    w35 = i_gains_2 * w35
-    w35 = -w35
-    w35 = (w35 if w36 != 0.0 else 0.0)
-    w35 = (w35 if w36 != 0.0 else 0.0)
-    w25 = w35 - w25
-    w25 = (w25 if w39 != 0.0 else 0.0)
-    w35 = (1.0 if w39 == 0.0 else 0.0)
-    w40 = abs(i_ctrl_state_1)
-    w40 = (1.0 if w40 <= 1000000.0 else 0.0)
-    w45 = (i_ctrl_state_1 if w40 != 0.0 else 0.0)
-    w35 = (w45 if w35 != 0.0 else 0.0)
-    w25 = w25 + w35
-    w46 = w41 * w25
-    w46 = w45 + w46
-    w46 = w46 / w34
-    w25 = w25 - w46
-    w25 = i_P_9 * w25
-    w25 = i_gains_4 * w25
-    w25 = w38 + w25
-    w25 = (w25 if w39 != 0.0 else 0.0)
-    w38 = abs(i_ref_8)
-    w45 = (1.0 if w38 <= 100.0 else 0.0)
-    w45 = (i_ref_8 if w45 != 0.0 else 0.0)
-    w45 = w25 + w45
-    w25 = w44 * w45
-    w25 = w22 + w25
-    w25 = w13 * w25
-    w25 = -w25
-    w22 = -i_P_11
-    w25 = (w25 if (w25 > w22 or w22 != w22) else w22)
-    w25 = (w25 if (w25 < i_P_11 or i_P_11 != i_P_11) else i_P_11)
-    w47 = w25 - w6
-    w48 = i_gains_5 * w47
-    w49 = i_x_10 + i_noise_10
-    w50 = abs(w49)
-    w50 = (1.0 if w50 <= 40.0 else 0.0)
-    w51 = w5 * w49
-    w51 = (w51 if w50 != 0.0 else 0.0)
-    w52 = i_x_11 + i_noise_11
-    w53 = abs(w52)
-    w53 = (1.0 if w53 <= 40.0 else 0.0)
-    w54 = _m.sin(w3)
-    w55 = w54 * w52
-    w55 = -w55
-    w55 = (w55 if w53 != 0.0 else 0.0)
-    w55 = w51 + w55
-    w48 = w48 - w55
-    w51 = i_gains_7 * w48
-    w56 = abs(i_ctrl_state_3)
-    w56 = (1.0 if w56 <= 1000000.0 else 0.0)
-    w57 = (i_ctrl_state_3 if w56 != 0.0 else 0.0)
-    w58 = w41 * w48
-    w58 = w57 + w58
-    w58 = w58 / w34
-    w48 = w48 - w58
-    w48 = i_P_9 * w48
-    w48 = i_gains_9 * w48
-    w48 = w51 + w48
-    w51 = w5 * w48
-    w57 = w54 * w8
-    w59 = abs(i_ref_3)
-    w60 = (1.0 if w59 <= 1000.0 else 0.0)
-    w61 = (i_ref_3 if w60 != 0.0 else 0.0)
-    w60 = (1.0 if w60 == 0.0 else 0.0)
-    w60 = (w17 if w60 != 0.0 else 0.0)
-    w60 = w61 + w60
-    w17 = w60 - w17
-    w60 = _m.sin(w17)
-    w17 = _m.cos(w17)
-    w17 = _m.atan2(w60, w17)
-    w60 = (1.0 if w17 <= (-3.141592653589793) else 0.0)
-    w61 = w17 + 6.283185307179586
-    w61 = (w61 if w60 != 0.0 else 0.0)
-    w60 = (1.0 if w60 == 0.0 else 0.0)
-    w17 = (w17 if w60 != 0.0 else 0.0)
-    w17 = w61 + w17
-    w61 = i_gains_6 * w17
-    w60 = (1.0 if 0.0 <= w8 else 0.0)
-    w62 = (w8 if (w8 > 0.001 or 0.001 != 0.001) else 0.001)
-    w62 = (w62 if w60 != 0.0 else 0.0)
-    w60 = (1.0 if w60 == 0.0 else 0.0)
-    w63 = (w8 if (w8 < (-0.001) or (-0.001) != (-0.001)) else (-0.001))
-    w63 = (w63 if w60 != 0.0 else 0.0)
-    w63 = w62 + w63
-    w62 = w54 / w63
-    w62 = w62 * w49
-    w62 = (w62 if w50 != 0.0 else 0.0)
-    w60 = w5 / w63
-    w60 = w60 * w52
-    w60 = (w60 if w53 != 0.0 else 0.0)
-    w60 = w62 + w60
-    w61 = w61 - w60
-    w61 = i_gains_8 * w61
-    w62 = w57 * w61
-    w62 = w51 + w62
-    w51 = i_x_9 + i_noise_9
-    w64 = abs(w51)
-    w64 = (1.0 if w64 <= 40.0 else 0.0)
-    w65 = (w51 if w64 != 0.0 else 0.0)
+    w14 = i_x_5 + i_noise_5
+    w15 = abs(w14)
+    w15 = (1.0 if w15 <= 100.0 else 0.0)
+    w16 = abs(i_ref_2)
+    w17 = (1.0 if w16 <= 100000.0 else 0.0)
+    w18 = i_x_2 + i_noise_2
+    w19 = abs(w18)
+    w19 = (1.0 if w19 <= 100000.0 else 0.0)
+    w17 = (1.0 if (w17 != 0.0 and w19 != 0.0) else 0.0)
+    w20 = abs(i_ref_6)
+    w21 = (1.0 if w20 <= 100.0 else 0.0)
+    w22 = (1.0 if (w17 != 0.0 or w21 != 0.0) else 0.0)
+    w22 = (1.0 if (w15 != 0.0 and w22 != 0.0) else 0.0)
+    w18 = (w18 if w19 != 0.0 else 0.0)
+    w18 = i_ref_2 - w18
+    w18 = i_gains_0 * w18
+    w18 = (w18 if w17 != 0.0 else 0.0)
+    w21 = (i_ref_6 if w21 != 0.0 else 0.0)
+    w21 = w18 + w21
+    w21 = (w21 if w22 != 0.0 else 0.0)
+    w18 = -i_P_14
+    w18 = (w21 if (w21 > w18 or w18 != w18) else w18)
+    w18 = (w18 if (w18 < i_P_15 or i_P_15 != i_P_15) else i_P_15)
+    w14 = (w14 if w15 != 0.0 else 0.0)
+    w14 = w18 - w14
+    w14 = i_gains_1 * w14
+    w14 = (w14 if w22 != 0.0 else 0.0)
+    w22 = abs(i_ref_9)
+    w18 = (1.0 if w22 <= 100.0 else 0.0)
+    w18 = (i_ref_9 if w18 != 0.0 else 0.0)
+    w18 = w14 + w18
+    w18 = w18 - i_P_8
+    w18 = w13 * w18
+    w18 = 1.0 - w18
+    w18 = w18 - 1.0
+    w18 = w12 * w18
+    w10 = (w18 if w10 != 0.0 else 0.0)
+    w13 = w10 / 4.0
+    w14 = (w13 if (w13 > 0.0 or 0.0 != 0.0) else 0.0)
+    w14 = (w14 if (w14 < i_P_5 or i_P_5 != i_P_5) else i_P_5)
+    w21 = 0.05 * i_P_0
+    w21 = w21 * i_P_8
+    w21 = (w18 if (w18 > w21 or w21 != w21) else w21)
+    w21 = (w21 if (w21 < w12 or w12 != w12) else w12)
+    w21 = i_P_0 / w21
+    w18 = i_x_8 + i_noise_8
+    w17 = abs(w18)
+    w17 = (1.0 if w17 <= 1000.0 else 0.0)
+    w18 = (w18 if w17 != 0.0 else 0.0)
+    w23 = _m.cos(w18)
+    w24 = i_x_3 + i_noise_3
+    w25 = abs(w24)
+    w25 = (1.0 if w25 <= 100.0 else 0.0)
+    w26 = abs(i_ref_0)
+    w27 = (1.0 if w26 <= 100000.0 else 0.0)
+    w28 = i_x_0 + i_noise_0
+    w29 = abs(w28)
+    w29 = (1.0 if w29 <= 100000.0 else 0.0)
+    w27 = (1.0 if (w27 != 0.0 and w29 != 0.0) else 0.0)
+    w30 = abs(i_ref_4)
+    w31 = (1.0 if w30 <= 100.0 else 0.0)
+    w32 = (1.0 if (w27 != 0.0 or w31 != 0.0) else 0.0)
+    w32 = (1.0 if (w25 != 0.0 and w32 != 0.0) else 0.0)
+    w33 = (w28 if w29 != 0.0 else 0.0)
+    w33 = i_ref_0 - w33
+    w33 = i_gains_2 * w33
+    w33 = (w33 if w27 != 0.0 else 0.0)
+    w31 = (i_ref_4 if w31 != 0.0 else 0.0)
+    w31 = w33 + w31
+    w33 = w31 * w31
+    w33 = (w33 if w32 != 0.0 else 0.0)
+    w33 = (w33 if w32 != 0.0 else 0.0)
+    w27 = i_x_4 + i_noise_4
+    w34 = abs(w27)
+    w34 = (1.0 if w34 <= 100.0 else 0.0)
+    w35 = abs(i_ref_1)
+    w36 = (1.0 if w35 <= 100000.0 else 0.0)
+    w37 = i_x_1 + i_noise_1
+    w38 = abs(w37)
+    w38 = (1.0 if w38 <= 100000.0 else 0.0)
+    w36 = (1.0 if (w36 != 0.0 and w38 != 0.0) else 0.0)
+    w39 = abs(i_ref_5)
+    w40 = (1.0 if w39 <= 100.0 else 0.0)
+    w41 = (1.0 if (w36 != 0.0 or w40 != 0.0) else 0.0)
+    w41 = (1.0 if (w34 != 0.0 and w41 != 0.0) else 0.0)
+    w42 = (w37 if w38 != 0.0 else 0.0)
+    w42 = i_ref_1 - w42
+    w42 = i_gains_2 * w42
+    w42 = (w42 if w36 != 0.0 else 0.0)
+    w40 = (i_ref_5 if w40 != 0.0 else 0.0)
+    w40 = w42 + w40
+    w42 = w40 * w40
+    w42 = (w42 if w41 != 0.0 else 0.0)
+    w42 = (w42 if w41 != 0.0 else 0.0)
+    w42 = w33 + w42
+    w42 = w42 + 1e-12
+    w42 = _m.sqrt(w42)
+    w42 = i_P_13 / w42
+    w42 = (1.0 if (1.0 < w42 or w42 != w42) else w42)
+    w31 = w42 * w31
+    w31 = (w31 if w32 != 0.0 else 0.0)
+    w24 = (w24 if w25 != 0.0 else 0.0)
+    w31 = w31 - w24
+    w31 = i_gains_3 * w31
+    w28 = i_gains_2 * w28
+    w28 = -w28
+    w28 = (w28 if w29 != 0.0 else 0.0)
+    w28 = (w28 if w29 != 0.0 else 0.0)
+    w24 = w28 - w24
+    w24 = (w24 if w32 != 0.0 else 0.0)
+    w28 = (1.0 if w32 == 0.0 else 0.0)
+    w33 = abs(i_ctrl_state_0)
+    w33 = (1.0 if w33 <= 1000000.0 else 0.0)
+    w36 = (i_ctrl_state_0 if w33 != 0.0 else 0.0)
+    w28 = (w36 if w28 != 0.0 else 0.0)
+    w24 = w24 + w28
+    w43 = i_P_9 * i_P_10
+    w44 = w43 * w24
+    w44 = w36 + w44
+    w36 = 1.0 + w43
+    w44 = w44 / w36
+    w24 = w24 - w44
+    w24 = i_P_9 * w24
+    w24 = i_gains_4 * w24
+    w24 = w31 + w24
+    w24 = (w24 if w32 != 0.0 else 0.0)
+    w31 = abs(i_ref_7)
+    w45 = (1.0 if w31 <= 100.0 else 0.0)
+    w45 = (i_ref_7 if w45 != 0.0 else 0.0)
+    w45 = w24 + w45
+    w24 = w23 * w45
+    w46 = _m.sin(w18)
+    w40 = w42 * w40
+    w40 = (w40 if w41 != 0.0 else 0.0)
+    w27 = (w27 if w34 != 0.0 else 0.0)
+    w40 = w40 - w27
+    w40 = i_gains_3 * w40
+    w37 = i_gains_2 * w37
+    w37 = -w37
+    w37 = (w37 if w38 != 0.0 else 0.0)
+    w37 = (w37 if w38 != 0.0 else 0.0)
+    w27 = w37 - w27
+    w27 = (w27 if w41 != 0.0 else 0.0)
+    w37 = (1.0 if w41 == 0.0 else 0.0)
+    w42 = abs(i_ctrl_state_1)
+    w42 = (1.0 if w42 <= 1000000.0 else 0.0)
+    w47 = (i_ctrl_state_1 if w42 != 0.0 else 0.0)
+    w37 = (w47 if w37 != 0.0 else 0.0)
+    w27 = w27 + w37
+    w48 = w43 * w27
+    w48 = w47 + w48
+    w48 = w48 / w36
+    w27 = w27 - w48
+    w27 = i_P_9 * w27
+    w27 = i_gains_4 * w27
+    w27 = w40 + w27
+    w27 = (w27 if w41 != 0.0 else 0.0)
+    w40 = abs(i_ref_8)
+    w47 = (1.0 if w40 <= 100.0 else 0.0)
+    w47 = (i_ref_8 if w47 != 0.0 else 0.0)
+    w47 = w27 + w47
+    w27 = w46 * w47
+    w27 = w24 + w27
+    w27 = w21 * w27
+    w27 = -w27
+    w24 = -i_P_11
+    w27 = (w27 if (w27 > w24 or w24 != w24) else w24)
+    w27 = (w27 if (w27 < i_P_11 or i_P_11 != i_P_11) else i_P_11)
+    w49 = w27 - w6
+    w50 = i_gains_5 * w49
+    w51 = i_x_10 + i_noise_10
+    w52 = abs(w51)
+    w52 = (1.0 if w52 <= 40.0 else 0.0)
+    w53 = w5 * w51
+    w53 = (w53 if w52 != 0.0 else 0.0)
+    w54 = i_x_11 + i_noise_11
+    w55 = abs(w54)
+    w55 = (1.0 if w55 <= 40.0 else 0.0)
+    w56 = _m.sin(w3)
+    w57 = w56 * w54
+    w57 = -w57
+    w57 = (w57 if w55 != 0.0 else 0.0)
+    w57 = w53 + w57
+    w50 = w50 - w57
+    w53 = i_gains_7 * w50
+    w58 = abs(i_ctrl_state_3)
+    w58 = (1.0 if w58 <= 1000000.0 else 0.0)
+    w59 = (i_ctrl_state_3 if w58 != 0.0 else 0.0)
+    w60 = w43 * w50
+    w60 = w59 + w60
+    w60 = w60 / w36
+    w50 = w50 - w60
+    w50 = i_P_9 * w50
+    w50 = i_gains_9 * w50
+    w50 = w53 + w50
+    w53 = w5 * w50
+    w59 = w56 * w8
+    w61 = abs(i_ref_3)
+    w62 = (1.0 if w61 <= 1000.0 else 0.0)
+    w63 = (i_ref_3 if w62 != 0.0 else 0.0)
+    w62 = (1.0 if w62 == 0.0 else 0.0)
+    w62 = (w18 if w62 != 0.0 else 0.0)
+    w62 = w63 + w62
+    w18 = w62 - w18
+    w62 = _m.sin(w18)
+    w18 = _m.cos(w18)
+    w18 = _m.atan2(w62, w18)
+    w62 = (1.0 if w18 <= (-3.141592653589793) else 0.0)
+    w63 = w18 + 6.283185307179586
+    w63 = (w63 if w62 != 0.0 else 0.0)
+    w62 = (1.0 if w62 == 0.0 else 0.0)
+    w18 = (w18 if w62 != 0.0 else 0.0)
+    w18 = w63 + w18
+    w63 = i_gains_6 * w18
+    w62 = (1.0 if 0.0 <= w8 else 0.0)
+    w64 = (w8 if (w8 > 0.001 or 0.001 != 0.001) else 0.001)
+    w64 = (w64 if w62 != 0.0 else 0.0)
+    w62 = (1.0 if w62 == 0.0 else 0.0)
+    w65 = (w8 if (w8 < (-0.001) or (-0.001) != (-0.001)) else (-0.001))
+    w65 = (w65 if w62 != 0.0 else 0.0)
+    w65 = w64 + w65
+    w64 = w56 / w65
+    w64 = w64 * w51
+    w64 = (w64 if w52 != 0.0 else 0.0)
+    w62 = w5 / w65
+    w62 = w62 * w54
+    w62 = (w62 if w55 != 0.0 else 0.0)
+    w62 = w64 + w62
+    w63 = w63 - w62
+    w63 = i_gains_8 * w63
+    w64 = w59 * w63
+    w64 = w53 + w64
+    w53 = i_x_9 + i_noise_9
+    w66 = abs(w53)
+    w66 = (1.0 if w66 <= 40.0 else 0.0)
+    w67 = (w53 if w66 != 0.0 else 0.0)
     w6 = _m.sin(w6)
-    w66 = w54 * w6
-    w67 = w66 / w63
-    w67 = w67 * w49
-    w67 = (w67 if w50 != 0.0 else 0.0)
-    w67 = w65 + w67
-    w65 = w5 * w6
-    w63 = w65 / w63
-    w63 = w63 * w52
-    w63 = (w63 if w53 != 0.0 else 0.0)
-    w63 = w67 + w63
-    w67 = w9 * w63
-    w66 = w66 * w55
-    w66 = w67 - w66
-    w66 = w66 * w60
-    w67 = w54 * w63
-    w67 = w67 * w55
-    w67 = w66 - w67
-    w67 = w62 + w67
-    w67 = i_P_3 * w67
-    w62 = i_P_2 * w51
-    w66 = w52 * w62
-    w66 = (w66 if w53 != 0.0 else 0.0)
-    w66 = (w66 if w64 != 0.0 else 0.0)
-    w68 = i_P_4 * w52
-    w69 = w51 * w68
-    w69 = (w69 if w64 != 0.0 else 0.0)
-    w69 = (w69 if w53 != 0.0 else 0.0)
-    w69 = w66 - w69
+    w68 = w56 * w6
+    w69 = w68 / w65
+    w69 = w69 * w51
+    w69 = (w69 if w52 != 0.0 else 0.0)
     w69 = w67 + w69
-    w67 = 2.8284271247461903 * i_P_1
-    w66 = w69 / w67
-    w43 = w44 * w43
-    w45 = w16 * w45
-    w45 = w43 - w45
-    w45 = w13 * w45
-    w45 = -w45
-    w22 = (w45 if (w45 > w22 or w22 != w22) else w22)
-    w22 = (w22 if (w22 < i_P_11 or i_P_11 != i_P_11) else i_P_11)
-    w3 = w22 - w3
-    w45 = i_gains_5 * w3
-    w45 = w45 - w63
-    w13 = i_gains_7 * w45
-    w43 = abs(i_ctrl_state_2)
-    w43 = (1.0 if w43 <= 1000000.0 else 0.0)
-    w16 = (i_ctrl_state_2 if w43 != 0.0 else 0.0)
-    w41 = w41 * w45
-    w41 = w16 + w41
-    w34 = w41 / w34
-    w45 = w45 - w34
-    w45 = i_P_9 * w45
-    w45 = i_gains_9 * w45
-    w45 = w13 + w45
-    w6 = w6 * w61
-    w6 = w45 - w6
-    w8 = w8 * w55
-    w8 = w8 * w60
+    w67 = w5 * w6
+    w65 = w67 / w65
+    w65 = w65 * w54
+    w65 = (w65 if w55 != 0.0 else 0.0)
+    w65 = w69 + w65
+    w69 = w9 * w65
+    w68 = w68 * w57
+    w68 = w69 - w68
+    w68 = w68 * w62
+    w69 = w56 * w65
+    w69 = w69 * w57
+    w69 = w68 - w69
+    w69 = w64 + w69
+    w69 = i_P_3 * w69
+    w64 = i_P_2 * w53
+    w68 = w54 * w64
+    w68 = (w68 if w55 != 0.0 else 0.0)
+    w68 = (w68 if w66 != 0.0 else 0.0)
+    w70 = i_P_4 * w54
+    w71 = w53 * w70
+    w71 = (w71 if w66 != 0.0 else 0.0)
+    w71 = (w71 if w55 != 0.0 else 0.0)
+    w71 = w68 - w71
+    w71 = w69 + w71
+    w69 = 2.8284271247461903 * i_P_1
+    w68 = w71 / w69
+    w45 = w46 * w45
+    w47 = w23 * w47
+    w47 = w45 - w47
+    w47 = w21 * w47
+    w47 = -w47
+    w24 = (w47 if (w47 > w24 or w24 != w24) else w24)
+    w24 = (w24 if (w24 < i_P_11 or i_P_11 != i_P_11) else i_P_11)
+    w3 = w24 - w3
+    w47 = i_gains_5 * w3
+    w47 = w47 - w65
+    w21 = i_gains_7 * w47
+    w45 = abs(i_ctrl_state_2)
+    w45 = (1.0 if w45 <= 1000000.0 else 0.0)
+    w23 = (i_ctrl_state_2 if w45 != 0.0 else 0.0)
+    w43 = w43 * w47
+    w43 = w23 + w43
+    w36 = w43 / w36
+    w47 = w47 - w36
+    w47 = i_P_9 * w47
+    w47 = i_gains_9 * w47
+    w47 = w21 + w47
+    w6 = w6 * w63
+    w6 = w47 - w6
+    w8 = w8 * w57
+    w8 = w8 * w62
     w8 = w6 - w8
     w8 = i_P_2 * w8
-    w68 = w49 * w68
-    w68 = (w68 if w50 != 0.0 else 0.0)
-    w68 = (w68 if w53 != 0.0 else 0.0)
-    w6 = i_P_3 * w49
-    w52 = w52 * w6
-    w52 = (w52 if w53 != 0.0 else 0.0)
-    w52 = (w52 if w50 != 0.0 else 0.0)
-    w52 = w68 - w52
-    w52 = w8 + w52
-    w67 = w52 / w67
-    w8 = w66 - w67
-    w68 = w67 - w66
-    w13 = (w8 if (w8 > w68 or w68 != w68) else w68)
-    w66 = w67 + w66
-    w13 = (w13 if (w13 > w66 or w66 != w66) else w66)
-    w67 = -w66
-    w13 = (w13 if (w13 > w67 or w67 != w67) else w67)
-    w41 = (w8 if (w8 < w68 or w68 != w68) else w68)
-    w41 = (w41 if (w41 < w66 or w66 != w66) else w66)
-    w67 = (w41 if (w41 < w67 or w67 != w67) else w67)
-    w67 = w13 - w67
-    w13 = (1.0 if i_P_5 < w67 else 0.0)
-    w67 = (w67 if (w67 > 1e-12 or 1e-12 != 1e-12) else 1e-12)
-    w67 = i_P_5 / w67
-    w67 = (w67 if w13 != 0.0 else 0.0)
-    w13 = (1.0 if w13 == 0.0 else 0.0)
-    w13 = (1.0 if w13 != 0.0 else 0.0)
-    w13 = w67 + w13
-    w8 = w13 * w8
-    w9 = w9 * w61
-    w54 = w54 * w48
-    w54 = w9 - w54
-    w5 = w5 * w63
-    w5 = w5 * w55
-    w63 = w57 * w63
-    w55 = w65 * w55
-    w55 = w63 + w55
-    w60 = w55 * w60
-    w60 = w5 + w60
-    w60 = w54 - w60
-    w60 = i_P_4 * w60
-    w6 = w51 * w6
-    w6 = (w6 if w64 != 0.0 else 0.0)
-    w6 = (w6 if w50 != 0.0 else 0.0)
-    w62 = w49 * w62
-    w62 = (w62 if w50 != 0.0 else 0.0)
-    w62 = (w62 if w64 != 0.0 else 0.0)
-    w62 = w6 - w62
-    w62 = w60 + w62
-    w60 = 4.0 * i_P_6
-    w60 = w62 / w60
-    w6 = w60 + w60
-    w49 = -w6
-    w51 = (1.0 if 1e-12 < w49 else 0.0)
-    w54 = (1.0 if 1e-12 < w6 else 0.0)
-    w66 = w13 * w66
-    w5 = w8 - w66
+    w70 = w51 * w70
+    w70 = (w70 if w52 != 0.0 else 0.0)
+    w70 = (w70 if w55 != 0.0 else 0.0)
+    w6 = i_P_3 * w51
+    w54 = w54 * w6
+    w54 = (w54 if w55 != 0.0 else 0.0)
+    w54 = (w54 if w52 != 0.0 else 0.0)
+    w54 = w70 - w54
+    w54 = w8 + w54
+    w69 = w54 / w69
+    w8 = w68 - w69
+    w70 = w69 - w68
+    w21 = (w8 if (w8 > w70 or w70 != w70) else w70)
+    w68 = w69 + w68
+    w21 = (w21 if (w21 > w68 or w68 != w68) else w68)
+    w69 = -w68
+    w21 = (w21 if (w21 > w69 or w69 != w69) else w69)
+    w43 = (w8 if (w8 < w70 or w70 != w70) else w70)
+    w43 = (w43 if (w43 < w68 or w68 != w68) else w68)
+    w69 = (w43 if (w43 < w69 or w69 != w69) else w69)
+    w69 = w21 - w69
+    w21 = (1.0 if i_P_5 < w69 else 0.0)
+    w69 = (w69 if (w69 > 1e-12 or 1e-12 != 1e-12) else 1e-12)
+    w69 = i_P_5 / w69
+    w69 = (w69 if w21 != 0.0 else 0.0)
+    w21 = (1.0 if w21 == 0.0 else 0.0)
+    w21 = (1.0 if w21 != 0.0 else 0.0)
+    w21 = w69 + w21
+    w8 = w21 * w8
+    w9 = w9 * w63
+    w56 = w56 * w50
+    w56 = w9 - w56
+    w5 = w5 * w65
+    w5 = w5 * w57
+    w65 = w59 * w65
+    w57 = w67 * w57
+    w57 = w65 + w57
+    w62 = w57 * w62
+    w62 = w5 + w62
+    w62 = w56 - w62
+    w62 = i_P_4 * w62
+    w6 = w53 * w6
+    w6 = (w6 if w66 != 0.0 else 0.0)
+    w6 = (w6 if w52 != 0.0 else 0.0)
+    w64 = w51 * w64
+    w64 = (w64 if w52 != 0.0 else 0.0)
+    w64 = (w64 if w66 != 0.0 else 0.0)
+    w64 = w6 - w64
+    w64 = w62 + w64
+    w62 = 4.0 * i_P_6
+    w62 = w64 / w62
+    w6 = w62 + w62
+    w51 = -w6
+    w53 = (1.0 if 1e-12 < w51 else 0.0)
+    w56 = (1.0 if 1e-12 < w6 else 0.0)
+    w68 = w21 * w68
+    w5 = w8 - w68
     w5 = i_P_5 - w5
     w6 = (w6 if (w6 > 1e-12 or 1e-12 != 1e-12) else 1e-12)
     w5 = w5 / w6
     w5 = (1.0 if (1.0 < w5 or w5 != w5) else w5)
-    w5 = (w5 if w54 != 0.0 else 0.0)
-    w55 = (1.0 if w54 == 0.0 else 0.0)
-    w63 = (1.0 if w55 != 0.0 else 0.0)
-    w63 = w5 + w63
-    w5 = w8 + w66
+    w5 = (w5 if w56 != 0.0 else 0.0)
+    w57 = (1.0 if w56 == 0.0 else 0.0)
+    w65 = (1.0 if w57 != 0.0 else 0.0)
+    w65 = w5 + w65
+    w5 = w8 + w68
     w5 = i_P_5 - w5
     w5 = w5 / w6
-    w5 = (w63 if (w63 < w5 or w5 != w5) else w5)
-    w5 = (w5 if w54 != 0.0 else 0.0)
-    w63 = (w63 if w55 != 0.0 else 0.0)
-    w63 = w5 + w63
-    w68 = w13 * w68
-    w5 = w68 - w66
+    w5 = (w65 if (w65 < w5 or w5 != w5) else w5)
+    w5 = (w5 if w56 != 0.0 else 0.0)
+    w65 = (w65 if w57 != 0.0 else 0.0)
+    w65 = w5 + w65
+    w70 = w21 * w70
+    w5 = w70 - w68
     w5 = i_P_5 - w5
     w5 = w5 / w6
-    w5 = (w63 if (w63 < w5 or w5 != w5) else w5)
-    w5 = (w5 if w54 != 0.0 else 0.0)
-    w63 = (w63 if w55 != 0.0 else 0.0)
-    w63 = w5 + w63
-    w5 = w68 + w66
+    w5 = (w65 if (w65 < w5 or w5 != w5) else w5)
+    w5 = (w5 if w56 != 0.0 else 0.0)
+    w65 = (w65 if w57 != 0.0 else 0.0)
+    w65 = w5 + w65
+    w5 = w70 + w68
     w5 = i_P_5 - w5
     w6 = w5 / w6
-    w6 = (w63 if (w63 < w6 or w6 != w6) else w6)
-    w6 = (w6 if w54 != 0.0 else 0.0)
-    w63 = (w63 if w55 != 0.0 else 0.0)
-    w63 = w6 + w63
-    w6 = w66 - w8
+    w6 = (w65 if (w65 < w6 or w6 != w6) else w6)
+    w6 = (w6 if w56 != 0.0 else 0.0)
+    w65 = (w65 if w57 != 0.0 else 0.0)
+    w65 = w6 + w65
+    w6 = w68 - w8
     w6 = i_P_5 - w6
-    w49 = (w49 if (w49 > 1e-12 or 1e-12 != 1e-12) else 1e-12)
-    w6 = w6 / w49
-    w6 = (w63 if (w63 < w6 or w6 != w6) else w6)
-    w6 = (w6 if w51 != 0.0 else 0.0)
-    w55 = (1.0 if w51 == 0.0 else 0.0)
-    w63 = (w63 if w55 != 0.0 else 0.0)
-    w63 = w6 + w63
-    w6 = w66 - w68
+    w51 = (w51 if (w51 > 1e-12 or 1e-12 != 1e-12) else 1e-12)
+    w6 = w6 / w51
+    w6 = (w65 if (w65 < w6 or w6 != w6) else w6)
+    w6 = (w6 if w53 != 0.0 else 0.0)
+    w57 = (1.0 if w53 == 0.0 else 0.0)
+    w65 = (w65 if w57 != 0.0 else 0.0)
+    w65 = w6 + w65
+    w6 = w68 - w70
     w6 = i_P_5 - w6
-    w6 = w6 / w49
-    w6 = (w63 if (w63 < w6 or w6 != w6) else w6)
-    w6 = (w6 if w51 != 0.0 else 0.0)
-    w63 = (w63 if w55 != 0.0 else 0.0)
-    w63 = w6 + w63
-    w6 = w66 + w8
+    w6 = w6 / w51
+    w6 = (w65 if (w65 < w6 or w6 != w6) else w6)
+    w6 = (w6 if w53 != 0.0 else 0.0)
+    w65 = (w65 if w57 != 0.0 else 0.0)
+    w65 = w6 + w65
+    w6 = w68 + w8
     w6 = i_P_5 + w6
-    w6 = w6 / w49
-    w6 = (w63 if (w63 < w6 or w6 != w6) else w6)
-    w6 = (w6 if w51 != 0.0 else 0.0)
-    w63 = (w63 if w55 != 0.0 else 0.0)
-    w63 = w6 + w63
-    w6 = w66 + w68
+    w6 = w6 / w51
+    w6 = (w65 if (w65 < w6 or w6 != w6) else w6)
+    w6 = (w6 if w53 != 0.0 else 0.0)
+    w65 = (w65 if w57 != 0.0 else 0.0)
+    w65 = w6 + w65
+    w6 = w68 + w70
     w6 = i_P_5 + w6
-    w49 = w6 / w49
-    w49 = (w63 if (w63 < w49 or w49 != w49) else w49)
-    w49 = (w49 if w51 != 0.0 else 0.0)
-    w63 = (w63 if w55 != 0.0 else 0.0)
-    w63 = w49 + w63
-    w63 = (w63 if (w63 > 0.0 or 0.0 != 0.0) else 0.0)
-    w60 = w63 * w60
-    w8 = w8 + w60
-    w68 = w68 + w60
-    w49 = (w8 if (w8 < w68 or w68 != w68) else w68)
-    w55 = w66 - w60
-    w49 = (w49 if (w49 < w55 or w55 != w55) else w55)
-    w60 = w66 + w60
-    w66 = -w60
-    w49 = (w49 if (w49 < w66 or w66 != w66) else w66)
-    w49 = -w49
-    w49 = (w12 if (w12 > w49 or w49 != w49) else w49)
-    w51 = (w8 if (w8 > w68 or w68 != w68) else w68)
-    w51 = (w51 if (w51 > w55 or w55 != w55) else w55)
-    w66 = (w51 if (w51 > w66 or w66 != w66) else w66)
-    w66 = i_P_5 - w66
-    w66 = (w49 if (w49 < w66 or w66 != w66) else w66)
-    w8 = w66 + w8
-    w49 = abs(w8)
-    w49 = (1.0 if w49 < 1e+30 else 0.0)
-    w51 = (w8 if (w8 > 0.0 or 0.0 != 0.0) else 0.0)
-    w51 = (w51 if (w51 < i_P_5 or i_P_5 != i_P_5) else i_P_5)
-    w51 = (w51 if w49 != 0.0 else 0.0)
-    w6 = w51 - i_motors_0
+    w51 = w6 / w51
+    w51 = (w65 if (w65 < w51 or w51 != w51) else w51)
+    w51 = (w51 if w53 != 0.0 else 0.0)
+    w65 = (w65 if w57 != 0.0 else 0.0)
+    w65 = w51 + w65
+    w65 = (w65 if (w65 > 0.0 or 0.0 != 0.0) else 0.0)
+    w62 = w65 * w62
+    w8 = w8 + w62
+    w70 = w70 + w62
+    w51 = (w8 if (w8 < w70 or w70 != w70) else w70)
+    w57 = w68 - w62
+    w51 = (w51 if (w51 < w57 or w57 != w57) else w57)
+    w62 = w68 + w62
+    w68 = -w62
+    w51 = (w51 if (w51 < w68 or w68 != w68) else w68)
+    w53 = -w51
+    w6 = (w14 if (w14 > w53 or w53 != w53) else w53)
+    w6 = (w6 if w11 != 0.0 else 0.0)
+    w11 = (1.0 if w11 == 0.0 else 0.0)
+    w14 = (w14 if w11 != 0.0 else 0.0)
+    w14 = w6 + w14
+    w6 = (w8 if (w8 > w70 or w70 != w70) else w70)
+    w6 = (w6 if (w6 > w57 or w57 != w57) else w57)
+    w68 = (w6 if (w6 > w68 or w68 != w68) else w68)
+    w68 = i_P_5 - w68
+    w68 = (w14 if (w14 < w68 or w68 != w68) else w68)
+    w51 = w68 + w51
+    w51 = (1.0 if w51 < 0.0 else 0.0)
+    w53 = (w53 if (w53 > 1e-12 or 1e-12 != 1e-12) else 1e-12)
+    w53 = w68 / w53
+    w53 = (w53 if w51 != 0.0 else 0.0)
+    w51 = (1.0 if w51 == 0.0 else 0.0)
+    w51 = (1.0 if w51 != 0.0 else 0.0)
+    w51 = w53 + w51
+    w8 = w51 * w8
+    w8 = w68 + w8
+    w53 = abs(w8)
+    w53 = (1.0 if w53 < 1e+30 else 0.0)
+    w14 = (w8 if (w8 > 0.0 or 0.0 != 0.0) else 0.0)
+    w14 = (w14 if (w14 < i_P_5 or i_P_5 != i_P_5) else i_P_5)
+    w14 = (w14 if w53 != 0.0 else 0.0)
+    w6 = w14 - i_motors_0
     w6 = i_lag_0 * w6
     w6 = i_motors_0 + w6
-    w68 = w66 + w68
-    w54 = abs(w68)
-    w54 = (1.0 if w54 < 1e+30 else 0.0)
-    w5 = (w68 if (w68 > 0.0 or 0.0 != 0.0) else 0.0)
-    w5 = (w5 if (w5 < i_P_5 or i_P_5 != i_P_5) else i_P_5)
-    w5 = (w5 if w54 != 0.0 else 0.0)
-    w65 = w5 - i_motors_1
-    w65 = i_lag_0 * w65
-    w65 = i_motors_1 + w65
-    w57 = w6 + w65
-    w55 = w66 + w55
-    w9 = abs(w55)
-    w9 = (1.0 if w9 < 1e+30 else 0.0)
-    w67 = (w55 if (w55 > 0.0 or 0.0 != 0.0) else 0.0)
-    w67 = (w67 if (w67 < i_P_5 or i_P_5 != i_P_5) else i_P_5)
-    w67 = (w67 if w9 != 0.0 else 0.0)
-    w41 = w67 - i_motors_2
-    w41 = i_lag_0 * w41
-    w41 = i_motors_2 + w41
-    w16 = w57 + w41
-    w60 = w66 - w60
-    w44 = abs(w60)
-    w44 = (1.0 if w44 < 1e+30 else 0.0)
-    w70 = (w60 if (w60 > 0.0 or 0.0 != 0.0) else 0.0)
-    w70 = (w70 if (w70 < i_P_5 or i_P_5 != i_P_5) else i_P_5)
-    w70 = (w70 if w44 != 0.0 else 0.0)
-    w71 = w70 - i_motors_3
-    w71 = i_lag_0 * w71
-    w71 = i_motors_3 + w71
-    w16 = w16 + w71
-    w16 = w16 / i_P_0
-    w72 = _m.cos(i_x_6)
-    w73 = _m.sin(i_x_7)
-    w74 = w72 * w73
-    w75 = _m.cos(i_x_8)
-    w76 = w74 * w75
-    w77 = _m.sin(i_x_6)
-    w78 = _m.sin(i_x_8)
-    w79 = w77 * w78
-    w79 = w76 + w79
-    w76 = w16 * w79
-    w80 = _m.cos(i_x_7)
-    w81 = w80 * w75
-    w82 = i_x_3 - i_d_0
-    w83 = w81 * w82
-    w84 = w80 * w78
-    w85 = i_x_4 - i_d_1
-    w86 = w84 * w85
-    w86 = w83 + w86
-    w83 = i_x_5 - i_d_2
-    w87 = w73 * w83
-    w87 = w86 - w87
-    w87 = i_d_3 * w87
-    w81 = w81 * w87
-    w86 = w77 * w73
-    w88 = w86 * w75
-    w89 = w72 * w78
-    w89 = w88 - w89
-    w88 = w89 * w82
-    w90 = w86 * w78
-    w91 = w72 * w75
-    w91 = w90 + w91
-    w90 = w91 * w85
-    w90 = w88 + w90
-    w88 = w77 * w80
-    w92 = w88 * w83
-    w92 = w90 + w92
-    w92 = i_d_3 * w92
-    w89 = w89 * w92
-    w89 = w81 + w89
-    w82 = w79 * w82
-    w78 = w74 * w78
-    w75 = w77 * w75
-    w75 = w78 - w75
-    w85 = w75 * w85
-    w85 = w82 + w85
-    w82 = w72 * w80
-    w83 = w82 * w83
-    w83 = w85 + w83
-    w83 = i_d_4 * w83
-    w79 = w79 * w83
-    w79 = w89 + w79
-    w79 = w76 + w79
-    w79 = w2 - w79
-    w76 = w1 * w79
-    w76 = i_x_3 + w76
-    w89 = w76 + w76
-    w89 = i_x_3 + w89
-    w86 = w86 / w80
-    w86 = w86 * i_x_10
-    w86 = i_x_9 + w86
-    w74 = w74 / w80
-    w74 = w74 * i_x_11
-    w74 = w86 + w74
-    w86 = w1 * w74
-    w86 = i_x_6 + w86
-    w85 = _m.cos(w86)
-    w78 = w72 * i_x_10
-    w81 = w77 * i_x_11
-    w81 = w78 - w81
-    w78 = w1 * w81
-    w78 = i_x_7 + w78
-    w90 = _m.sin(w78)
-    w93 = w85 * w90
-    w77 = w77 / w80
-    w77 = w77 * i_x_10
-    w80 = w72 / w80
-    w80 = w80 * i_x_11
+    w70 = w51 * w70
+    w70 = w68 + w70
+    w11 = abs(w70)
+    w11 = (1.0 if w11 < 1e+30 else 0.0)
+    w56 = (w70 if (w70 > 0.0 or 0.0 != 0.0) else 0.0)
+    w56 = (w56 if (w56 < i_P_5 or i_P_5 != i_P_5) else i_P_5)
+    w56 = (w56 if w11 != 0.0 else 0.0)
+    w5 = w56 - i_motors_1
+    w5 = i_lag_0 * w5
+    w5 = i_motors_1 + w5
+    w67 = w6 + w5
+    w57 = w51 * w57
+    w57 = w68 + w57
+    w59 = abs(w57)
+    w59 = (1.0 if w59 < 1e+30 else 0.0)
+    w9 = (w57 if (w57 > 0.0 or 0.0 != 0.0) else 0.0)
+    w9 = (w9 if (w9 < i_P_5 or i_P_5 != i_P_5) else i_P_5)
+    w9 = (w9 if w59 != 0.0 else 0.0)
+    w69 = w9 - i_motors_2
+    w69 = i_lag_0 * w69
+    w69 = i_motors_2 + w69
+    w43 = w67 + w69
+    w62 = w51 * w62
+    w62 = w68 - w62
+    w23 = abs(w62)
+    w23 = (1.0 if w23 < 1e+30 else 0.0)
+    w46 = (w62 if (w62 > 0.0 or 0.0 != 0.0) else 0.0)
+    w46 = (w46 if (w46 < i_P_5 or i_P_5 != i_P_5) else i_P_5)
+    w46 = (w46 if w23 != 0.0 else 0.0)
+    w72 = w46 - i_motors_3
+    w72 = i_lag_0 * w72
+    w72 = i_motors_3 + w72
+    w43 = w43 + w72
+    w43 = w43 / i_P_0
+    w73 = _m.cos(i_x_6)
+    w74 = _m.sin(i_x_7)
+    w75 = w73 * w74
+    w76 = _m.cos(i_x_8)
+    w77 = w75 * w76
+    w78 = _m.sin(i_x_6)
+    w79 = _m.sin(i_x_8)
+    w80 = w78 * w79
     w80 = w77 + w80
+    w77 = w43 * w80
+    w81 = _m.cos(i_x_7)
+    w82 = w81 * w76
+    w83 = i_x_3 - i_d_0
+    w84 = w82 * w83
+    w85 = w81 * w79
+    w86 = i_x_4 - i_d_1
+    w87 = w85 * w86
+    w87 = w84 + w87
+    w84 = i_x_5 - i_d_2
+    w88 = w74 * w84
+    w88 = w87 - w88
+    w88 = i_d_3 * w88
+    w82 = w82 * w88
+    w87 = w78 * w74
+    w89 = w87 * w76
+    w90 = w73 * w79
+    w90 = w89 - w90
+    w89 = w90 * w83
+    w91 = w87 * w79
+    w92 = w73 * w76
+    w92 = w91 + w92
+    w91 = w92 * w86
+    w91 = w89 + w91
+    w89 = w78 * w81
+    w93 = w89 * w84
+    w93 = w91 + w93
+    w93 = i_d_3 * w93
+    w90 = w90 * w93
+    w90 = w82 + w90
+    w83 = w80 * w83
+    w79 = w75 * w79
+    w76 = w78 * w76
+    w76 = w79 - w76
+    w86 = w76 * w86
+    w86 = w83 + w86
+    w83 = w73 * w81
+    w84 = w83 * w84
+    w84 = w86 + w84
+    w84 = i_d_4 * w84
+    w80 = w80 * w84
+    w80 = w90 + w80
+    w80 = w77 + w80
+    w80 = w2 - w80
     w77 = w1 * w80
-    w77 = i_x_8 + w77
-    w72 = _m.cos(w77)
-    w94 = w93 * w72
-    w86 = _m.sin(w86)
-    w77 = _m.sin(w77)
-    w95 = w86 * w77
-    w95 = w94 + w95
-    w94 = w16 * w95
-    w78 = _m.cos(w78)
-    w96 = w78 * w72
-    w76 = w76 - i_d_0
-    w97 = w96 * w76
-    w98 = w78 * w77
-    w99 = i_d_7 / i_P_0
-    w100 = w16 * w75
-    w84 = w84 * w87
-    w91 = w91 * w92
-    w91 = w84 + w91
-    w75 = w75 * w83
-    w75 = w91 + w75
-    w75 = w100 + w75
-    w75 = w99 - w75
-    w100 = w1 * w75
-    w100 = i_x_4 + w100
-    w91 = w100 - i_d_1
-    w84 = w98 * w91
-    w84 = w97 + w84
-    w97 = w16 * w82
-    w97 = i_P_8 - w97
-    w87 = w73 * w87
-    w92 = w88 * w92
-    w92 = w87 - w92
-    w83 = w82 * w83
-    w83 = w92 - w83
-    w83 = w97 + w83
-    w97 = i_d_8 / i_P_0
-    w83 = w83 + w97
-    w92 = w1 * w83
-    w92 = i_x_5 + w92
-    w82 = w92 - i_d_2
-    w87 = w90 * w82
-    w87 = w84 - w87
-    w87 = i_d_3 * w87
-    w96 = w96 * w87
-    w84 = w86 * w90
-    w88 = w84 * w72
-    w73 = w85 * w77
-    w73 = w88 - w73
-    w88 = w73 * w76
-    w101 = w84 * w77
-    w102 = w85 * w72
-    w102 = w101 + w102
-    w101 = w102 * w91
-    w101 = w88 + w101
-    w88 = w86 * w78
-    w103 = w88 * w82
-    w103 = w101 + w103
-    w103 = i_d_3 * w103
-    w73 = w73 * w103
-    w73 = w96 + w73
-    w76 = w95 * w76
-    w77 = w93 * w77
-    w72 = w86 * w72
-    w72 = w77 - w72
-    w91 = w72 * w91
-    w91 = w76 + w91
-    w76 = w85 * w78
-    w82 = w76 * w82
-    w82 = w91 + w82
-    w82 = i_d_4 * w82
-    w95 = w95 * w82
-    w95 = w73 + w95
-    w95 = w94 + w95
-    w95 = w2 - w95
-    w94 = w1 * w95
-    w94 = i_x_3 + w94
-    w73 = w94 + w94
-    w73 = w89 + w73
-    w89 = 0.7071067811865476 * i_P_1
-    w91 = w65 + w41
-    w91 = w91 - w6
-    w91 = w91 - w71
-    w91 = w89 * w91
-    w77 = i_P_4 * i_x_11
-    w96 = i_x_10 * w77
-    w101 = i_P_3 * i_x_10
-    w104 = i_x_11 * w101
-    w104 = w96 - w104
-    w104 = w91 - w104
-    w96 = (w41 if (w41 > 0.0 or 0.0 != 0.0) else 0.0)
-    w96 = w96 / i_P_7
-    w96 = w96 + 1e-06
-    w96 = _m.sqrt(w96)
-    w105 = (w6 if (w6 > 0.0 or 0.0 != 0.0) else 0.0)
-    w105 = w105 / i_P_7
-    w105 = w105 + 1e-06
-    w105 = _m.sqrt(w105)
-    w106 = (w65 if (w65 > 0.0 or 0.0 != 0.0) else 0.0)
+    w77 = i_x_3 + w77
+    w90 = w77 + w77
+    w90 = i_x_3 + w90
+    w87 = w87 / w81
+    w87 = w87 * i_x_10
+    w87 = i_x_9 + w87
+    w75 = w75 / w81
+    w75 = w75 * i_x_11
+    w75 = w87 + w75
+    w87 = w1 * w75
+    w87 = i_x_6 + w87
+    w86 = _m.cos(w87)
+    w79 = w73 * i_x_10
+    w82 = w78 * i_x_11
+    w82 = w79 - w82
+    w79 = w1 * w82
+    w79 = i_x_7 + w79
+    w91 = _m.sin(w79)
+    w94 = w86 * w91
+    w78 = w78 / w81
+    w78 = w78 * i_x_10
+    w81 = w73 / w81
+    w81 = w81 * i_x_11
+    w81 = w78 + w81
+    w78 = w1 * w81
+    w78 = i_x_8 + w78
+    w73 = _m.cos(w78)
+    w95 = w94 * w73
+    w87 = _m.sin(w87)
+    w78 = _m.sin(w78)
+    w96 = w87 * w78
+    w96 = w95 + w96
+    w95 = w43 * w96
+    w79 = _m.cos(w79)
+    w97 = w79 * w73
+    w77 = w77 - i_d_0
+    w98 = w97 * w77
+    w99 = w79 * w78
+    w100 = i_d_7 / i_P_0
+    w101 = w43 * w76
+    w85 = w85 * w88
+    w92 = w92 * w93
+    w92 = w85 + w92
+    w76 = w76 * w84
+    w76 = w92 + w76
+    w76 = w101 + w76
+    w76 = w100 - w76
+    w101 = w1 * w76
+    w101 = i_x_4 + w101
+    w92 = w101 - i_d_1
+    w85 = w99 * w92
+    w85 = w98 + w85
+    w98 = w43 * w83
+    w98 = i_P_8 - w98
+    w88 = w74 * w88
+    w93 = w89 * w93
+    w93 = w88 - w93
+    w84 = w83 * w84
+    w84 = w93 - w84
+    w84 = w98 + w84
+    w98 = i_d_8 / i_P_0
+    w84 = w84 + w98
+    w93 = w1 * w84
+    w93 = i_x_5 + w93
+    w83 = w93 - i_d_2
+    w88 = w91 * w83
+    w88 = w85 - w88
+    w88 = i_d_3 * w88
+    w97 = w97 * w88
+    w85 = w87 * w91
+    w89 = w85 * w73
+    w74 = w86 * w78
+    w74 = w89 - w74
+    w89 = w74 * w77
+    w102 = w85 * w78
+    w103 = w86 * w73
+    w103 = w102 + w103
+    w102 = w103 * w92
+    w102 = w89 + w102
+    w89 = w87 * w79
+    w104 = w89 * w83
+    w104 = w102 + w104
+    w104 = i_d_3 * w104
+    w74 = w74 * w104
+    w74 = w97 + w74
+    w77 = w96 * w77
+    w78 = w94 * w78
+    w73 = w87 * w73
+    w73 = w78 - w73
+    w92 = w73 * w92
+    w92 = w77 + w92
+    w77 = w86 * w79
+    w83 = w77 * w83
+    w83 = w92 + w83
+    w83 = i_d_4 * w83
+    w96 = w96 * w83
+    w96 = w74 + w96
+    w96 = w95 + w96
+    w96 = w2 - w96
+    w95 = w1 * w96
+    w95 = i_x_3 + w95
+    w74 = w95 + w95
+    w74 = w90 + w74
+    w90 = 0.7071067811865476 * i_P_1
+    w92 = w5 + w69
+    w92 = w92 - w6
+    w92 = w92 - w72
+    w92 = w90 * w92
+    w78 = i_P_4 * i_x_11
+    w97 = i_x_10 * w78
+    w102 = i_P_3 * i_x_10
+    w105 = i_x_11 * w102
+    w105 = w97 - w105
+    w105 = w92 - w105
+    w97 = (w69 if (w69 > 0.0 or 0.0 != 0.0) else 0.0)
+    w97 = w97 / i_P_7
+    w97 = w97 + 1e-06
+    w97 = _m.sqrt(w97)
+    w106 = (w6 if (w6 > 0.0 or 0.0 != 0.0) else 0.0)
     w106 = w106 / i_P_7
     w106 = w106 + 1e-06
     w106 = _m.sqrt(w106)
-    w106 = w105 + w106
-    w106 = w96 - w106
-    w96 = (w71 if (w71 > 0.0 or 0.0 != 0.0) else 0.0)
-    w96 = w96 / i_P_7
-    w96 = w96 + 1e-06
-    w96 = _m.sqrt(w96)
-    w96 = w106 + w96
-    w96 = i_d_5 * w96
-    w106 = i_x_10 * w96
-    w106 = w104 - w106
-    w106 = w106 / i_P_2
-    w104 = w1 * w106
-    w104 = i_x_9 + w104
-    w84 = w84 / w78
-    w105 = w6 + w41
-    w105 = w105 - w65
-    w105 = w105 - w71
-    w105 = w89 * w105
-    w89 = i_P_2 * i_x_9
-    w107 = i_x_11 * w89
-    w77 = i_x_9 * w77
-    w77 = w107 - w77
-    w77 = w105 - w77
-    w107 = i_x_9 * w96
-    w107 = w77 + w107
-    w107 = w107 / i_P_3
-    w77 = w1 * w107
-    w77 = i_x_10 + w77
-    w84 = w84 * w77
-    w84 = w104 + w84
-    w93 = w93 / w78
-    w57 = w57 - w41
-    w57 = w57 - w71
-    w57 = i_P_6 * w57
-    w101 = i_x_9 * w101
-    w89 = i_x_10 * w89
-    w89 = w101 - w89
-    w89 = w57 - w89
-    w89 = w89 / i_P_4
-    w101 = w1 * w89
-    w101 = i_x_11 + w101
-    w93 = w93 * w101
-    w93 = w84 + w93
-    w84 = w1 * w93
-    w84 = i_x_6 + w84
-    w108 = _m.cos(w84)
-    w109 = w85 * w77
-    w110 = w86 * w101
-    w110 = w109 - w110
-    w109 = w1 * w110
-    w109 = i_x_7 + w109
-    w111 = _m.sin(w109)
-    w112 = w108 * w111
-    w86 = w86 / w78
-    w86 = w86 * w77
-    w78 = w85 / w78
-    w78 = w78 * w101
-    w78 = w86 + w78
-    w86 = w1 * w78
-    w86 = i_x_8 + w86
-    w85 = _m.cos(w86)
-    w113 = w112 * w85
-    w84 = _m.sin(w84)
-    w86 = _m.sin(w86)
-    w114 = w84 * w86
-    w114 = w113 + w114
-    w113 = w16 * w114
-    w109 = _m.cos(w109)
-    w115 = w109 * w85
-    w94 = w94 - i_d_0
-    w116 = w115 * w94
-    w117 = w109 * w86
-    w118 = w16 * w72
-    w98 = w98 * w87
-    w102 = w102 * w103
-    w102 = w98 + w102
-    w72 = w72 * w82
-    w72 = w102 + w72
-    w72 = w118 + w72
-    w72 = w99 - w72
-    w118 = w1 * w72
-    w118 = i_x_4 + w118
-    w102 = w118 - i_d_1
-    w98 = w117 * w102
-    w98 = w116 + w98
-    w116 = w16 * w76
-    w116 = i_P_8 - w116
-    w87 = w90 * w87
-    w103 = w88 * w103
-    w103 = w87 - w103
-    w82 = w76 * w82
-    w82 = w103 - w82
-    w82 = w116 + w82
-    w82 = w82 + w97
-    w116 = w1 * w82
-    w116 = i_x_5 + w116
-    w103 = w116 - i_d_2
-    w76 = w111 * w103
-    w76 = w98 - w76
-    w76 = i_d_3 * w76
-    w115 = w115 * w76
-    w98 = w84 * w111
-    w87 = w98 * w85
-    w88 = w108 * w86
-    w88 = w87 - w88
-    w87 = w88 * w94
-    w90 = w98 * w86
-    w119 = w108 * w85
-    w119 = w90 + w119
-    w90 = w119 * w102
-    w90 = w87 + w90
-    w87 = w84 * w109
-    w120 = w87 * w103
-    w120 = w90 + w120
-    w120 = i_d_3 * w120
-    w88 = w88 * w120
-    w88 = w115 + w88
-    w94 = w114 * w94
-    w86 = w112 * w86
-    w85 = w84 * w85
-    w85 = w86 - w85
-    w102 = w85 * w102
-    w102 = w94 + w102
-    w94 = w108 * w109
-    w103 = w94 * w103
-    w103 = w102 + w103
-    w103 = i_d_4 * w103
-    w114 = w114 * w103
-    w114 = w88 + w114
-    w114 = w113 + w114
-    w114 = w2 - w114
-    w113 = i_P_10 * w114
-    w113 = i_x_3 + w113
-    w73 = w73 + w113
-    w73 = w0 * w73
-    w73 = i_x_0 + w73
-    w100 = w100 + w100
-    w100 = i_x_4 + w100
-    w118 = w118 + w118
-    w118 = w100 + w118
-    w100 = w16 * w85
-    w117 = w117 * w76
-    w119 = w119 * w120
-    w119 = w117 + w119
-    w85 = w85 * w103
-    w85 = w119 + w85
-    w85 = w100 + w85
-    w85 = w99 - w85
-    w100 = i_P_10 * w85
-    w100 = i_x_4 + w100
-    w118 = w118 + w100
-    w118 = w0 * w118
-    w118 = i_x_1 + w118
-    w92 = w92 + w92
-    w92 = i_x_5 + w92
-    w116 = w116 + w116
-    w116 = w92 + w116
-    w92 = w16 * w94
-    w92 = i_P_8 - w92
-    w76 = w111 * w76
-    w120 = w87 * w120
-    w120 = w76 - w120
-    w103 = w94 * w103
-    w103 = w120 - w103
-    w103 = w92 + w103
-    w103 = w103 + w97
-    w92 = i_P_10 * w103
-    w92 = i_x_5 + w92
-    w116 = w116 + w92
-    w116 = w0 * w116
-    w116 = i_x_2 + w116
-    w120 = (w116 if (w116 < 0.0 or 0.0 != 0.0) else 0.0)
-    w116 = (1.0 if 0.0 <= w116 else 0.0)
-    w94 = (1.0 if w116 == 0.0 else 0.0)
-    w95 = w95 + w95
-    w95 = w79 + w95
-    w114 = w114 + w114
-    w114 = w95 + w114
-    w95 = i_P_4 * w101
-    w79 = w77 * w95
-    w76 = i_P_3 * w77
-    w87 = w101 * w76
-    w87 = w79 - w87
-    w87 = w91 - w87
-    w79 = w77 * w96
-    w79 = w87 - w79
-    w79 = w79 / i_P_2
+    w107 = (w5 if (w5 > 0.0 or 0.0 != 0.0) else 0.0)
+    w107 = w107 / i_P_7
+    w107 = w107 + 1e-06
+    w107 = _m.sqrt(w107)
+    w107 = w106 + w107
+    w107 = w97 - w107
+    w97 = (w72 if (w72 > 0.0 or 0.0 != 0.0) else 0.0)
+    w97 = w97 / i_P_7
+    w97 = w97 + 1e-06
+    w97 = _m.sqrt(w97)
+    w97 = w107 + w97
+    w97 = i_d_5 * w97
+    w107 = i_x_10 * w97
+    w107 = w105 - w107
+    w107 = w107 / i_P_2
+    w105 = w1 * w107
+    w105 = i_x_9 + w105
+    w85 = w85 / w79
+    w106 = w6 + w69
+    w106 = w106 - w5
+    w106 = w106 - w72
+    w106 = w90 * w106
+    w90 = i_P_2 * i_x_9
+    w108 = i_x_11 * w90
+    w78 = i_x_9 * w78
+    w78 = w108 - w78
+    w78 = w106 - w78
+    w108 = i_x_9 * w97
+    w108 = w78 + w108
+    w108 = w108 / i_P_3
+    w78 = w1 * w108
+    w78 = i_x_10 + w78
+    w85 = w85 * w78
+    w85 = w105 + w85
+    w94 = w94 / w79
+    w67 = w67 - w69
+    w67 = w67 - w72
+    w67 = i_P_6 * w67
+    w102 = i_x_9 * w102
+    w90 = i_x_10 * w90
+    w90 = w102 - w90
+    w90 = w67 - w90
+    w90 = w90 / i_P_4
+    w102 = w1 * w90
+    w102 = i_x_11 + w102
+    w94 = w94 * w102
+    w94 = w85 + w94
+    w85 = w1 * w94
+    w85 = i_x_6 + w85
+    w109 = _m.cos(w85)
+    w110 = w86 * w78
+    w111 = w87 * w102
+    w111 = w110 - w111
+    w110 = w1 * w111
+    w110 = i_x_7 + w110
+    w112 = _m.sin(w110)
+    w113 = w109 * w112
+    w87 = w87 / w79
+    w87 = w87 * w78
+    w79 = w86 / w79
+    w79 = w79 * w102
+    w79 = w87 + w79
     w87 = w1 * w79
-    w87 = i_x_9 + w87
-    w98 = w98 / w109
-    w111 = i_P_2 * w104
-    w101 = w101 * w111
-    w95 = w104 * w95
-    w95 = w101 - w95
-    w95 = w105 - w95
-    w101 = w104 * w96
-    w101 = w95 + w101
-    w101 = w101 / i_P_3
-    w95 = w1 * w101
-    w95 = i_x_10 + w95
-    w98 = w98 * w95
-    w98 = w87 + w98
-    w112 = w112 / w109
-    w76 = w104 * w76
-    w111 = w77 * w111
-    w111 = w76 - w111
-    w111 = w57 - w111
-    w111 = w111 / i_P_4
-    w1 = w1 * w111
-    w1 = i_x_11 + w1
-    w112 = w112 * w1
-    w112 = w98 + w112
-    w98 = i_P_10 * w112
-    w98 = i_x_6 + w98
-    w76 = _m.cos(w98)
-    w77 = w108 * w95
-    w104 = w84 * w1
-    w104 = w77 - w104
-    w77 = i_P_10 * w104
-    w77 = i_x_7 + w77
-    w119 = _m.sin(w77)
-    w117 = w76 * w119
-    w84 = w84 / w109
-    w84 = w84 * w95
-    w109 = w108 / w109
-    w109 = w109 * w1
-    w109 = w84 + w109
-    w84 = i_P_10 * w109
-    w84 = i_x_8 + w84
-    w108 = _m.cos(w84)
-    w88 = w117 * w108
-    w98 = _m.sin(w98)
-    w84 = _m.sin(w84)
-    w102 = w98 * w84
-    w102 = w88 + w102
-    w88 = w16 * w102
-    w77 = _m.cos(w77)
-    w86 = w77 * w108
-    w113 = w113 - i_d_0
-    w115 = w86 * w113
-    w90 = w77 * w84
-    w100 = w100 - i_d_1
-    w121 = w90 * w100
-    w121 = w115 + w121
-    w92 = w92 - i_d_2
-    w115 = w119 * w92
-    w115 = w121 - w115
-    w115 = i_d_3 * w115
-    w86 = w86 * w115
-    w121 = w98 * w119
-    w122 = w121 * w108
-    w123 = w76 * w84
-    w123 = w122 - w123
-    w122 = w123 * w113
-    w124 = w121 * w84
-    w125 = w76 * w108
-    w125 = w124 + w125
-    w124 = w125 * w100
-    w124 = w122 + w124
-    w122 = w98 * w77
-    w126 = w122 * w92
-    w126 = w124 + w126
-    w126 = i_d_3 * w126
-    w123 = w123 * w126
-    w123 = w86 + w123
-    w113 = w102 * w113
-    w84 = w117 * w84
-    w108 = w98 * w108
-    w108 = w84 - w108
-    w100 = w108 * w100
-    w100 = w113 + w100
-    w113 = w76 * w77
-    w92 = w113 * w92
-    w92 = w100 + w92
-    w92 = i_d_4 * w92
-    w102 = w102 * w92
-    w102 = w123 + w102
-    w102 = w88 + w102
-    w102 = w2 - w102
-    w102 = w114 + w102
-    w102 = w0 * w102
-    w102 = i_x_3 + w102
-    w102 = (w102 if w94 != 0.0 else 0.0)
-    w72 = w72 + w72
-    w72 = w75 + w72
-    w85 = w85 + w85
-    w85 = w72 + w85
-    w72 = w16 * w108
-    w90 = w90 * w115
-    w125 = w125 * w126
-    w125 = w90 + w125
-    w108 = w108 * w92
-    w108 = w125 + w108
-    w108 = w72 + w108
-    w108 = w99 - w108
-    w108 = w85 + w108
-    w108 = w0 * w108
-    w108 = i_x_4 + w108
-    w108 = (w108 if w94 != 0.0 else 0.0)
-    w82 = w82 + w82
-    w82 = w83 + w82
-    w103 = w103 + w103
-    w103 = w82 + w103
-    w16 = w16 * w113
-    w16 = i_P_8 - w16
-    w115 = w119 * w115
-    w126 = w122 * w126
-    w126 = w115 - w126
-    w92 = w113 * w92
-    w92 = w126 - w92
-    w92 = w16 + w92
-    w97 = w92 + w97
-    w97 = w103 + w97
-    w97 = w0 * w97
-    w97 = i_x_5 + w97
-    w103 = (w97 if (w97 < 0.0 or 0.0 != 0.0) else 0.0)
-    w103 = (w103 if w116 != 0.0 else 0.0)
-    w97 = (w97 if w94 != 0.0 else 0.0)
-    w97 = w103 + w97
-    w93 = w93 + w93
-    w93 = w74 + w93
-    w112 = w112 + w112
-    w112 = w93 + w112
-    w93 = i_P_4 * w1
-    w74 = w95 * w93
-    w103 = i_P_3 * w95
-    w116 = w1 * w103
-    w116 = w74 - w116
-    w116 = w91 - w116
-    w74 = w95 * w96
-    w74 = w116 - w74
-    w74 = w74 / i_P_2
-    w116 = i_P_10 * w74
-    w116 = i_x_9 + w116
-    w121 = w121 / w77
-    w92 = i_P_2 * w87
-    w1 = w1 * w92
-    w93 = w87 * w93
-    w93 = w1 - w93
-    w93 = w105 - w93
-    w1 = w87 * w96
-    w1 = w93 + w1
-    w1 = w1 / i_P_3
-    w93 = i_P_10 * w1
-    w93 = i_x_10 + w93
-    w121 = w121 * w93
-    w121 = w116 + w121
-    w117 = w117 / w77
-    w103 = w87 * w103
-    w92 = w95 * w92
-    w92 = w103 - w92
-    w92 = w57 - w92
-    w92 = w92 / i_P_4
-    w103 = i_P_10 * w92
-    w103 = i_x_11 + w103
-    w117 = w117 * w103
-    w117 = w121 + w117
-    w117 = w112 + w117
-    w117 = w0 * w117
-    w117 = i_x_6 + w117
-    w117 = (w117 if w94 != 0.0 else 0.0)
-    w110 = w110 + w110
-    w110 = w81 + w110
-    w104 = w104 + w104
-    w104 = w110 + w104
-    w110 = w76 * w93
-    w81 = w98 * w103
-    w81 = w110 - w81
-    w81 = w104 + w81
-    w81 = w0 * w81
-    w81 = i_x_7 + w81
-    w81 = (w81 if w94 != 0.0 else 0.0)
-    w78 = w78 + w78
-    w78 = w80 + w78
-    w109 = w109 + w109
-    w109 = w78 + w109
-    w98 = w98 / w77
-    w98 = w98 * w93
-    w77 = w76 / w77
-    w77 = w77 * w103
-    w77 = w98 + w77
-    w77 = w109 + w77
-    w77 = w0 * w77
-    w77 = i_x_8 + w77
-    w79 = w79 + w79
-    w79 = w106 + w79
-    w74 = w74 + w74
-    w74 = w79 + w74
-    w79 = i_P_4 * w103
-    w106 = w93 * w79
-    w109 = i_P_3 * w93
-    w98 = w103 * w109
-    w98 = w106 - w98
-    w98 = w91 - w98
-    w91 = w93 * w96
-    w91 = w98 - w91
-    w91 = w91 / i_P_2
-    w91 = w74 + w91
-    w91 = w0 * w91
-    w91 = i_x_9 + w91
-    w91 = (w91 if w94 != 0.0 else 0.0)
+    w87 = i_x_8 + w87
+    w86 = _m.cos(w87)
+    w114 = w113 * w86
+    w85 = _m.sin(w85)
+    w87 = _m.sin(w87)
+    w115 = w85 * w87
+    w115 = w114 + w115
+    w114 = w43 * w115
+    w110 = _m.cos(w110)
+    w116 = w110 * w86
+    w95 = w95 - i_d_0
+    w117 = w116 * w95
+    w118 = w110 * w87
+    w119 = w43 * w73
+    w99 = w99 * w88
+    w103 = w103 * w104
+    w103 = w99 + w103
+    w73 = w73 * w83
+    w73 = w103 + w73
+    w73 = w119 + w73
+    w73 = w100 - w73
+    w119 = w1 * w73
+    w119 = i_x_4 + w119
+    w103 = w119 - i_d_1
+    w99 = w118 * w103
+    w99 = w117 + w99
+    w117 = w43 * w77
+    w117 = i_P_8 - w117
+    w88 = w91 * w88
+    w104 = w89 * w104
+    w104 = w88 - w104
+    w83 = w77 * w83
+    w83 = w104 - w83
+    w83 = w117 + w83
+    w83 = w83 + w98
+    w117 = w1 * w83
+    w117 = i_x_5 + w117
+    w104 = w117 - i_d_2
+    w77 = w112 * w104
+    w77 = w99 - w77
+    w77 = i_d_3 * w77
+    w116 = w116 * w77
+    w99 = w85 * w112
+    w88 = w99 * w86
+    w89 = w109 * w87
+    w89 = w88 - w89
+    w88 = w89 * w95
+    w91 = w99 * w87
+    w120 = w109 * w86
+    w120 = w91 + w120
+    w91 = w120 * w103
+    w91 = w88 + w91
+    w88 = w85 * w110
+    w121 = w88 * w104
+    w121 = w91 + w121
+    w121 = i_d_3 * w121
+    w89 = w89 * w121
+    w89 = w116 + w89
+    w95 = w115 * w95
+    w87 = w113 * w87
+    w86 = w85 * w86
+    w86 = w87 - w86
+    w103 = w86 * w103
+    w103 = w95 + w103
+    w95 = w109 * w110
+    w104 = w95 * w104
+    w104 = w103 + w104
+    w104 = i_d_4 * w104
+    w115 = w115 * w104
+    w115 = w89 + w115
+    w115 = w114 + w115
+    w115 = w2 - w115
+    w114 = i_P_10 * w115
+    w114 = i_x_3 + w114
+    w74 = w74 + w114
+    w74 = w0 * w74
+    w74 = i_x_0 + w74
     w101 = w101 + w101
-    w101 = w107 + w101
-    w1 = w1 + w1
-    w1 = w101 + w1
-    w101 = i_P_2 * w116
-    w103 = w103 * w101
-    w79 = w116 * w79
-    w79 = w103 - w79
-    w79 = w105 - w79
-    w96 = w116 * w96
-    w96 = w79 + w96
-    w96 = w96 / i_P_3
-    w96 = w1 + w96
-    w96 = w0 * w96
+    w101 = i_x_4 + w101
+    w119 = w119 + w119
+    w119 = w101 + w119
+    w101 = w43 * w86
+    w118 = w118 * w77
+    w120 = w120 * w121
+    w120 = w118 + w120
+    w86 = w86 * w104
+    w86 = w120 + w86
+    w86 = w101 + w86
+    w86 = w100 - w86
+    w101 = i_P_10 * w86
+    w101 = i_x_4 + w101
+    w119 = w119 + w101
+    w119 = w0 * w119
+    w119 = i_x_1 + w119
+    w93 = w93 + w93
+    w93 = i_x_5 + w93
+    w117 = w117 + w117
+    w117 = w93 + w117
+    w93 = w43 * w95
+    w93 = i_P_8 - w93
+    w77 = w112 * w77
+    w121 = w88 * w121
+    w121 = w77 - w121
+    w104 = w95 * w104
+    w104 = w121 - w104
+    w104 = w93 + w104
+    w104 = w104 + w98
+    w93 = i_P_10 * w104
+    w93 = i_x_5 + w93
+    w117 = w117 + w93
+    w117 = w0 * w117
+    w117 = i_x_2 + w117
+    w121 = (w117 if (w117 < 0.0 or 0.0 != 0.0) else 0.0)
+    w117 = (1.0 if 0.0 <= w117 else 0.0)
+    w95 = (1.0 if w117 == 0.0 else 0.0)
+    w96 = w96 + w96
+    w96 = w80 + w96
+    w115 = w115 + w115
+    w115 = w96 + w115
+    w96 = i_P_4 * w102
+    w80 = w78 * w96
+    w77 = i_P_3 * w78
+    w88 = w102 * w77
+    w88 = w80 - w88
+    w88 = w92 - w88
+    w80 = w78 * w97
+    w80 = w88 - w80
+    w80 = w80 / i_P_2
+    w88 = w1 * w80
+    w88 = i_x_9 + w88
+    w99 = w99 / w110
+    w112 = i_P_2 * w105
+    w102 = w102 * w112
+    w96 = w105 * w96
+    w96 = w102 - w96
+    w96 = w106 - w96
+    w102 = w105 * w97
+    w102 = w96 + w102
+    w102 = w102 / i_P_3
+    w96 = w1 * w102
     w96 = i_x_10 + w96
-    w96 = (w96 if w94 != 0.0 else 0.0)
+    w99 = w99 * w96
+    w99 = w88 + w99
+    w113 = w113 / w110
+    w77 = w105 * w77
+    w112 = w78 * w112
+    w112 = w77 - w112
+    w112 = w67 - w112
+    w112 = w112 / i_P_4
+    w1 = w1 * w112
+    w1 = i_x_11 + w1
+    w113 = w113 * w1
+    w113 = w99 + w113
+    w99 = i_P_10 * w113
+    w99 = i_x_6 + w99
+    w77 = _m.cos(w99)
+    w78 = w109 * w96
+    w105 = w85 * w1
+    w105 = w78 - w105
+    w78 = i_P_10 * w105
+    w78 = i_x_7 + w78
+    w120 = _m.sin(w78)
+    w118 = w77 * w120
+    w85 = w85 / w110
+    w85 = w85 * w96
+    w110 = w109 / w110
+    w110 = w110 * w1
+    w110 = w85 + w110
+    w85 = i_P_10 * w110
+    w85 = i_x_8 + w85
+    w109 = _m.cos(w85)
+    w89 = w118 * w109
+    w99 = _m.sin(w99)
+    w85 = _m.sin(w85)
+    w103 = w99 * w85
+    w103 = w89 + w103
+    w89 = w43 * w103
+    w78 = _m.cos(w78)
+    w87 = w78 * w109
+    w114 = w114 - i_d_0
+    w116 = w87 * w114
+    w91 = w78 * w85
+    w101 = w101 - i_d_1
+    w122 = w91 * w101
+    w122 = w116 + w122
+    w93 = w93 - i_d_2
+    w116 = w120 * w93
+    w116 = w122 - w116
+    w116 = i_d_3 * w116
+    w87 = w87 * w116
+    w122 = w99 * w120
+    w123 = w122 * w109
+    w124 = w77 * w85
+    w124 = w123 - w124
+    w123 = w124 * w114
+    w125 = w122 * w85
+    w126 = w77 * w109
+    w126 = w125 + w126
+    w125 = w126 * w101
+    w125 = w123 + w125
+    w123 = w99 * w78
+    w127 = w123 * w93
+    w127 = w125 + w127
+    w127 = i_d_3 * w127
+    w124 = w124 * w127
+    w124 = w87 + w124
+    w114 = w103 * w114
+    w85 = w118 * w85
+    w109 = w99 * w109
+    w109 = w85 - w109
+    w101 = w109 * w101
+    w101 = w114 + w101
+    w114 = w77 * w78
+    w93 = w114 * w93
+    w93 = w101 + w93
+    w93 = i_d_4 * w93
+    w103 = w103 * w93
+    w103 = w124 + w103
+    w103 = w89 + w103
+    w103 = w2 - w103
+    w103 = w115 + w103
+    w103 = w0 * w103
+    w103 = i_x_3 + w103
+    w103 = (w103 if w95 != 0.0 else 0.0)
+    w73 = w73 + w73
+    w73 = w76 + w73
+    w86 = w86 + w86
+    w86 = w73 + w86
+    w73 = w43 * w109
+    w91 = w91 * w116
+    w126 = w126 * w127
+    w126 = w91 + w126
+    w109 = w109 * w93
+    w109 = w126 + w109
+    w109 = w73 + w109
+    w109 = w100 - w109
+    w109 = w86 + w109
+    w109 = w0 * w109
+    w109 = i_x_4 + w109
+    w109 = (w109 if w95 != 0.0 else 0.0)
+    w83 = w83 + w83
+    w83 = w84 + w83
+    w104 = w104 + w104
+    w104 = w83 + w104
+    w43 = w43 * w114
+    w43 = i_P_8 - w43
+    w116 = w120 * w116
+    w127 = w123 * w127
+    w127 = w116 - w127
+    w93 = w114 * w93
+    w93 = w127 - w93
+    w93 = w43 + w93
+    w98 = w93 + w98
+    w98 = w104 + w98
+    w98 = w0 * w98
+    w98 = i_x_5 + w98
+    w104 = (w98 if (w98 < 0.0 or 0.0 != 0.0) else 0.0)
+    w104 = (w104 if w117 != 0.0 else 0.0)
+    w98 = (w98 if w95 != 0.0 else 0.0)
+    w98 = w104 + w98
+    w94 = w94 + w94
+    w94 = w75 + w94
+    w113 = w113 + w113
+    w113 = w94 + w113
+    w94 = i_P_4 * w1
+    w75 = w96 * w94
+    w104 = i_P_3 * w96
+    w117 = w1 * w104
+    w117 = w75 - w117
+    w117 = w92 - w117
+    w75 = w96 * w97
+    w75 = w117 - w75
+    w75 = w75 / i_P_2
+    w117 = i_P_10 * w75
+    w117 = i_x_9 + w117
+    w122 = w122 / w78
+    w93 = i_P_2 * w88
+    w1 = w1 * w93
+    w94 = w88 * w94
+    w94 = w1 - w94
+    w94 = w106 - w94
+    w1 = w88 * w97
+    w1 = w94 + w1
+    w1 = w1 / i_P_3
+    w94 = i_P_10 * w1
+    w94 = i_x_10 + w94
+    w122 = w122 * w94
+    w122 = w117 + w122
+    w118 = w118 / w78
+    w104 = w88 * w104
+    w93 = w96 * w93
+    w93 = w104 - w93
+    w93 = w67 - w93
+    w93 = w93 / i_P_4
+    w104 = i_P_10 * w93
+    w104 = i_x_11 + w104
+    w118 = w118 * w104
+    w118 = w122 + w118
+    w118 = w113 + w118
+    w118 = w0 * w118
+    w118 = i_x_6 + w118
+    w118 = (w118 if w95 != 0.0 else 0.0)
     w111 = w111 + w111
-    w111 = w89 + w111
-    w92 = w92 + w92
-    w92 = w111 + w92
-    w109 = w116 * w109
-    w101 = w93 * w101
-    w101 = w109 - w101
-    w101 = w57 - w101
-    w101 = w101 / i_P_4
-    w101 = w92 + w101
-    w101 = w0 * w101
-    w101 = i_x_11 + w101
-    w101 = (w101 if w94 != 0.0 else 0.0)
-    w42 = (w42 if w30 != 0.0 else 0.0)
-    w26 = w42 + w26
-    w46 = (w46 if w39 != 0.0 else 0.0)
-    w35 = w46 + w35
-    w46 = w10 / w11
-    w46 = 1.0 + w46
-    w39 = 1.4142135623730951 * i_P_1
-    w39 = 2.0 / w39
-    w42 = w52 * w39
-    w42 = w42 / w11
-    w42 = -w42
-    w39 = w69 * w39
-    w39 = w39 / w11
-    w39 = -w39
-    w11 = i_P_6 * w11
-    w11 = w62 / w11
-    w30 = (1.0 if 0.5 < i_P_12 else 0.0)
-    w94 = w51 / i_P_5
-    w0 = (w94 if (w94 > 0.0 or 0.0 != 0.0) else 0.0)
+    w111 = w82 + w111
+    w105 = w105 + w105
+    w105 = w111 + w105
+    w111 = w77 * w94
+    w82 = w99 * w104
+    w82 = w111 - w82
+    w82 = w105 + w82
+    w82 = w0 * w82
+    w82 = i_x_7 + w82
+    w82 = (w82 if w95 != 0.0 else 0.0)
+    w79 = w79 + w79
+    w79 = w81 + w79
+    w110 = w110 + w110
+    w110 = w79 + w110
+    w99 = w99 / w78
+    w99 = w99 * w94
+    w78 = w77 / w78
+    w78 = w78 * w104
+    w78 = w99 + w78
+    w78 = w110 + w78
+    w78 = w0 * w78
+    w78 = i_x_8 + w78
+    w80 = w80 + w80
+    w80 = w107 + w80
+    w75 = w75 + w75
+    w75 = w80 + w75
+    w80 = i_P_4 * w104
+    w107 = w94 * w80
+    w110 = i_P_3 * w94
+    w99 = w104 * w110
+    w99 = w107 - w99
+    w99 = w92 - w99
+    w92 = w94 * w97
+    w92 = w99 - w92
+    w92 = w92 / i_P_2
+    w92 = w75 + w92
+    w92 = w0 * w92
+    w92 = i_x_9 + w92
+    w92 = (w92 if w95 != 0.0 else 0.0)
+    w102 = w102 + w102
+    w102 = w108 + w102
+    w1 = w1 + w1
+    w1 = w102 + w1
+    w102 = i_P_2 * w117
+    w104 = w104 * w102
+    w80 = w117 * w80
+    w80 = w104 - w80
+    w80 = w106 - w80
+    w97 = w117 * w97
+    w97 = w80 + w97
+    w97 = w97 / i_P_3
+    w97 = w1 + w97
+    w97 = w0 * w97
+    w97 = i_x_10 + w97
+    w97 = (w97 if w95 != 0.0 else 0.0)
+    w112 = w112 + w112
+    w112 = w90 + w112
+    w93 = w93 + w93
+    w93 = w112 + w93
+    w110 = w117 * w110
+    w102 = w94 * w102
+    w102 = w110 - w102
+    w102 = w67 - w102
+    w102 = w102 / i_P_4
+    w102 = w93 + w102
+    w102 = w0 * w102
+    w102 = i_x_11 + w102
+    w102 = (w102 if w95 != 0.0 else 0.0)
+    w44 = (w44 if w32 != 0.0 else 0.0)
+    w28 = w44 + w28
+    w48 = (w48 if w41 != 0.0 else 0.0)
+    w37 = w48 + w37
+    w48 = w10 / w12
+    w48 = 1.0 + w48
+    w41 = 1.4142135623730951 * i_P_1
+    w41 = 2.0 / w41
+    w44 = w54 * w41
+    w44 = w44 / w12
+    w44 = -w44
+    w41 = w71 * w41
+    w41 = w41 / w12
+    w41 = -w41
+    w12 = i_P_6 * w12
+    w12 = w64 / w12
+    w32 = (1.0 if 0.5 < i_P_12 else 0.0)
+    w95 = w14 / i_P_5
+    w0 = (w95 if (w95 > 0.0 or 0.0 != 0.0) else 0.0)
     w0 = _m.sqrt(w0)
-    w0 = (w0 if w30 != 0.0 else 0.0)
-    w92 = (1.0 if w30 == 0.0 else 0.0)
-    w94 = (w94 if w92 != 0.0 else 0.0)
-    w94 = w0 + w94
-    w94 = 1000.0 * w94
-    w94 = 1000.0 + w94
-    w0 = w5 / i_P_5
-    w57 = (w0 if (w0 > 0.0 or 0.0 != 0.0) else 0.0)
-    w57 = _m.sqrt(w57)
-    w57 = (w57 if w30 != 0.0 else 0.0)
-    w0 = (w0 if w92 != 0.0 else 0.0)
-    w0 = w57 + w0
+    w0 = (w0 if w32 != 0.0 else 0.0)
+    w93 = (1.0 if w32 == 0.0 else 0.0)
+    w95 = (w95 if w93 != 0.0 else 0.0)
+    w95 = w0 + w95
+    w95 = 1000.0 * w95
+    w95 = 1000.0 + w95
+    w0 = w56 / i_P_5
+    w67 = (w0 if (w0 > 0.0 or 0.0 != 0.0) else 0.0)
+    w67 = _m.sqrt(w67)
+    w67 = (w67 if w32 != 0.0 else 0.0)
+    w0 = (w0 if w93 != 0.0 else 0.0)
+    w0 = w67 + w0
     w0 = 1000.0 * w0
     w0 = 1000.0 + w0
-    w57 = w67 / i_P_5
-    w109 = (w57 if (w57 > 0.0 or 0.0 != 0.0) else 0.0)
-    w109 = _m.sqrt(w109)
-    w109 = (w109 if w30 != 0.0 else 0.0)
-    w57 = (w57 if w92 != 0.0 else 0.0)
-    w57 = w109 + w57
-    w57 = 1000.0 * w57
-    w57 = 1000.0 + w57
-    w109 = w70 / i_P_5
-    w93 = (w109 if (w109 > 0.0 or 0.0 != 0.0) else 0.0)
-    w93 = _m.sqrt(w93)
-    w93 = (w93 if w30 != 0.0 else 0.0)
-    w109 = (w109 if w92 != 0.0 else 0.0)
-    w109 = w93 + w109
-    w109 = 1000.0 * w109
-    w109 = 1000.0 + w109
-    w13 = (1.0 if w13 != 1.0 else 0.0)
-    w63 = (1.0 if w63 != 1.0 else 0.0)
-    w63 = (1.0 if (w13 != 0.0 or w63 != 0.0) else 0.0)
-    w12 = (1.0 if w66 != w12 else 0.0)
-    w12 = (1.0 if (w63 != 0.0 or w12 != 0.0) else 0.0)
-    w12 = (1.0 if w12 != 0.0 else 0.0)
-    w8 = (1.0 if w51 == w8 else 0.0)
-    w8 = (1.0 if (w49 != 0.0 and w8 != 0.0) else 0.0)
+    w67 = w9 / i_P_5
+    w110 = (w67 if (w67 > 0.0 or 0.0 != 0.0) else 0.0)
+    w110 = _m.sqrt(w110)
+    w110 = (w110 if w32 != 0.0 else 0.0)
+    w67 = (w67 if w93 != 0.0 else 0.0)
+    w67 = w110 + w67
+    w67 = 1000.0 * w67
+    w67 = 1000.0 + w67
+    w110 = w46 / i_P_5
+    w94 = (w110 if (w110 > 0.0 or 0.0 != 0.0) else 0.0)
+    w94 = _m.sqrt(w94)
+    w94 = (w94 if w32 != 0.0 else 0.0)
+    w110 = (w110 if w93 != 0.0 else 0.0)
+    w110 = w94 + w110
+    w110 = 1000.0 * w110
+    w110 = 1000.0 + w110
+    w21 = (1.0 if w21 != 1.0 else 0.0)
+    w65 = (1.0 if w65 != 1.0 else 0.0)
+    w65 = (1.0 if (w21 != 0.0 or w65 != 0.0) else 0.0)
+    w13 = (1.0 if w68 != w13 else 0.0)
+    w51 = (1.0 if w51 != 1.0 else 0.0)
+    w51 = (1.0 if (w13 != 0.0 or w51 != 0.0) else 0.0)
+    w51 = (1.0 if (w65 != 0.0 or w51 != 0.0) else 0.0)
+    w51 = (1.0 if w51 != 0.0 else 0.0)
+    w8 = (1.0 if w14 == w8 else 0.0)
+    w8 = (1.0 if (w53 != 0.0 and w8 != 0.0) else 0.0)
     w8 = (1.0 if w8 == 0.0 else 0.0)
     w8 = (1.0 if w8 != 0.0 else 0.0)
     w8 = (0.0 if (0.0 > w8 or w8 != w8) else w8)
-    w68 = (1.0 if w5 == w68 else 0.0)
-    w68 = (1.0 if (w54 != 0.0 and w68 != 0.0) else 0.0)
-    w68 = (1.0 if w68 == 0.0 else 0.0)
-    w68 = (1.0 if w68 != 0.0 else 0.0)
-    w68 = (w8 if (w8 > w68 or w68 != w68) else w68)
-    w55 = (1.0 if w67 == w55 else 0.0)
-    w55 = (1.0 if (w9 != 0.0 and w55 != 0.0) else 0.0)
-    w55 = (1.0 if w55 == 0.0 else 0.0)
-    w55 = (1.0 if w55 != 0.0 else 0.0)
-    w55 = (w68 if (w68 > w55 or w55 != w55) else w55)
-    w60 = (1.0 if w70 == w60 else 0.0)
-    w60 = (1.0 if (w44 != 0.0 and w60 != 0.0) else 0.0)
-    w60 = (1.0 if w60 == 0.0 else 0.0)
-    w60 = (1.0 if w60 != 0.0 else 0.0)
-    w60 = (w55 if (w55 > w60 or w60 != w60) else w60)
-    w60 = (w12 if (w12 > w60 or w60 != w60) else w60)
-    w27 = 1.0 - w27
-    w27 = (0.0 if (0.0 > w27 or w27 != w27) else w27)
-    w36 = 1.0 - w36
-    w36 = (w27 if (w27 > w36 or w36 != w36) else w36)
-    w18 = 1.0 - w18
-    w18 = (w36 if (w36 > w18 or w18 != w18) else w18)
-    w23 = 1.0 - w23
-    w23 = (w18 if (w18 > w23 or w23 != w23) else w23)
-    w32 = 1.0 - w32
-    w32 = (w23 if (w23 > w32 or w32 != w32) else w32)
-    w14 = 1.0 - w14
-    w14 = (w32 if (w32 > w14 or w14 != w14) else w14)
+    w70 = (1.0 if w56 == w70 else 0.0)
+    w70 = (1.0 if (w11 != 0.0 and w70 != 0.0) else 0.0)
+    w70 = (1.0 if w70 == 0.0 else 0.0)
+    w70 = (1.0 if w70 != 0.0 else 0.0)
+    w70 = (w8 if (w8 > w70 or w70 != w70) else w70)
+    w57 = (1.0 if w9 == w57 else 0.0)
+    w57 = (1.0 if (w59 != 0.0 and w57 != 0.0) else 0.0)
+    w57 = (1.0 if w57 == 0.0 else 0.0)
+    w57 = (1.0 if w57 != 0.0 else 0.0)
+    w57 = (w70 if (w70 > w57 or w57 != w57) else w57)
+    w62 = (1.0 if w46 == w62 else 0.0)
+    w62 = (1.0 if (w23 != 0.0 and w62 != 0.0) else 0.0)
+    w62 = (1.0 if w62 == 0.0 else 0.0)
+    w62 = (1.0 if w62 != 0.0 else 0.0)
+    w62 = (w57 if (w57 > w62 or w62 != w62) else w62)
+    w62 = (w51 if (w51 > w62 or w62 != w62) else w62)
+    w29 = 1.0 - w29
+    w29 = (0.0 if (0.0 > w29 or w29 != w29) else w29)
+    w38 = 1.0 - w38
+    w38 = (w29 if (w29 > w38 or w38 != w38) else w38)
+    w19 = 1.0 - w19
+    w19 = (w38 if (w38 > w19 or w19 != w19) else w19)
+    w25 = 1.0 - w25
+    w25 = (w19 if (w19 > w25 or w25 != w25) else w25)
+    w34 = 1.0 - w34
+    w34 = (w25 if (w25 > w34 or w34 != w34) else w34)
+    w15 = 1.0 - w15
+    w15 = (w34 if (w34 > w15 or w15 != w15) else w15)
     w4 = 1.0 - w4
-    w4 = (w14 if (w14 > w4 or w4 != w4) else w4)
+    w4 = (w15 if (w15 > w4 or w4 != w4) else w4)
     w7 = 1.0 - w7
     w7 = (w4 if (w4 > w7 or w7 != w7) else w7)
-    w20 = 1.0 - w20
-    w20 = (w7 if (w7 > w20 or w20 != w20) else w20)
-    w64 = 1.0 - w64
-    w64 = (w20 if (w20 > w64 or w64 != w64) else w64)
-    w50 = 1.0 - w50
-    w50 = (w64 if (w64 > w50 or w50 != w50) else w50)
-    w53 = 1.0 - w53
-    w53 = (w50 if (w50 > w53 or w53 != w53) else w53)
-    w24 = (1.0 if 100000.0 < w24 else 0.0)
-    w24 = (0.0 if (0.0 > w24 or w24 != w24) else w24)
-    w33 = (1.0 if 100000.0 < w33 else 0.0)
-    w33 = (w24 if (w24 > w33 or w33 != w33) else w33)
-    w15 = (1.0 if 100000.0 < w15 else 0.0)
-    w15 = (w33 if (w33 > w15 or w15 != w15) else w15)
-    w59 = (1.0 if 1000.0 < w59 else 0.0)
-    w59 = (w15 if (w15 > w59 or w59 != w59) else w59)
-    w28 = (1.0 if 100.0 < w28 else 0.0)
-    w28 = (w59 if (w59 > w28 or w28 != w28) else w28)
-    w37 = (1.0 if 100.0 < w37 else 0.0)
-    w37 = (w28 if (w28 > w37 or w37 != w37) else w37)
-    w19 = (1.0 if 100.0 < w19 else 0.0)
-    w19 = (w37 if (w37 > w19 or w19 != w19) else w19)
-    w29 = (1.0 if 100.0 < w29 else 0.0)
-    w29 = (w19 if (w19 > w29 or w29 != w29) else w29)
-    w38 = (1.0 if 100.0 < w38 else 0.0)
-    w38 = (w29 if (w29 > w38 or w38 != w38) else w38)
-    w21 = (1.0 if 100.0 < w21 else 0.0)
-    w21 = (w38 if (w38 > w21 or w21 != w21) else w21)
-    w31 = 1.0 - w31
-    w31 = (0.0 if (0.0 > w31 or w31 != w31) else w31)
-    w40 = 1.0 - w40
+    w17 = 1.0 - w17
+    w17 = (w7 if (w7 > w17 or w17 != w17) else w17)
+    w66 = 1.0 - w66
+    w66 = (w17 if (w17 > w66 or w66 != w66) else w66)
+    w52 = 1.0 - w52
+    w52 = (w66 if (w66 > w52 or w52 != w52) else w52)
+    w55 = 1.0 - w55
+    w55 = (w52 if (w52 > w55 or w55 != w55) else w55)
+    w26 = (1.0 if 100000.0 < w26 else 0.0)
+    w26 = (0.0 if (0.0 > w26 or w26 != w26) else w26)
+    w35 = (1.0 if 100000.0 < w35 else 0.0)
+    w35 = (w26 if (w26 > w35 or w35 != w35) else w35)
+    w16 = (1.0 if 100000.0 < w16 else 0.0)
+    w16 = (w35 if (w35 > w16 or w16 != w16) else w16)
+    w61 = (1.0 if 1000.0 < w61 else 0.0)
+    w61 = (w16 if (w16 > w61 or w61 != w61) else w61)
+    w30 = (1.0 if 100.0 < w30 else 0.0)
+    w30 = (w61 if (w61 > w30 or w30 != w30) else w30)
+    w39 = (1.0 if 100.0 < w39 else 0.0)
+    w39 = (w30 if (w30 > w39 or w39 != w39) else w39)
+    w20 = (1.0 if 100.0 < w20 else 0.0)
+    w20 = (w39 if (w39 > w20 or w20 != w20) else w20)
+    w31 = (1.0 if 100.0 < w31 else 0.0)
+    w31 = (w20 if (w20 > w31 or w31 != w31) else w31)
+    w40 = (1.0 if 100.0 < w40 else 0.0)
     w40 = (w31 if (w31 > w40 or w40 != w40) else w40)
-    w43 = 1.0 - w43
-    w43 = (w40 if (w40 > w43 or w43 != w43) else w43)
-    w56 = 1.0 - w56
-    w56 = (w43 if (w43 > w56 or w56 != w56) else w56)
-    w56 = (w21 if (w21 > w56 or w56 != w56) else w56)
-    w56 = (w53 if (w53 > w56 or w56 != w56) else w56)
-    _r0 = [w73, w118, w120, w102, w108, w97, w117, w81, w77, w91, w96, w101]
-    _r1 = [w6, w65, w41, w71]
-    _r2 = [w26, w35, w34, w58]
-    _r3 = [w51, w5, w67, w70]
+    w22 = (1.0 if 100.0 < w22 else 0.0)
+    w22 = (w40 if (w40 > w22 or w22 != w22) else w22)
+    w33 = 1.0 - w33
+    w33 = (0.0 if (0.0 > w33 or w33 != w33) else w33)
+    w42 = 1.0 - w42
+    w42 = (w33 if (w33 > w42 or w42 != w42) else w42)
+    w45 = 1.0 - w45
+    w45 = (w42 if (w42 > w45 or w45 != w45) else w45)
+    w58 = 1.0 - w58
+    w58 = (w45 if (w45 > w58 or w58 != w58) else w58)
+    w58 = (w22 if (w22 > w58 or w58 != w58) else w58)
+    w58 = (w55 if (w55 > w58 or w58 != w58) else w58)
+    _r0 = [w74, w119, w121, w103, w109, w98, w118, w82, w78, w92, w97, w102]
+    _r1 = [w6, w5, w69, w72]
+    _r2 = [w28, w37, w36, w60]
+    _r3 = [w14, w56, w9, w46]
     _r4 = [
-        w46, w42, w39, w11, w22, w25, w3, w47, w17, w45, w48, w61, w10, w52, w69, w62, w94, w0, w57,
-        w109, w60, w56,
+        w48, w44, w41, w12, w24, w27, w3, w49, w18, w47, w50, w63, w10, w54, w71, w64, w95, w0, w67,
+        w110, w62, w58,
     ]
     return (_r0, _r1, _r2, _r3, _r4,)
 
 
 def closed_loop_step(x, motors, ctrl_state, ref, gains, d, noise, lag, P):
-    """closed_loop_step(x (12), motors (4), ctrl_state (4), ref (10), gains (10), d (9), noise (12), lag (1), P (16)) -> x_next (12), motors_next (4), ctrl_state_next (4), T_cmd (4), aux (22); 1227 operations."""
+    """closed_loop_step(x (12), motors (4), ctrl_state (4), ref (10), gains (10), d (9), noise (12), lag (1), P (16)) -> x_next (12), motors_next (4), ctrl_state_next (4), T_cmd (4), aux (22); 1250 operations."""
     if 0 < np.shape(x)[0] <= SCALAR_MAX:
         try:
             _res = _scalar(_closed_loop_step_one, ((x, 12, 'x'), (motors, 4, 'motors'), (ctrl_state, 4, 'ctrl_state'), (ref, 10, 'ref'), (gains, 10, 'gains'), (d, 9, 'd'), (noise, 12, 'noise'), (lag, 1, 'lag'),), P, np.shape(x)[0], "closed_loop_step")
@@ -5673,13 +5742,13 @@ def closed_loop_step(x, motors, ctrl_state, ref, gains, d, noise, lag, P):
         o_aux_10, o_aux_11, o_aux_12, o_aux_13, o_aux_14, o_aux_15, o_aux_16, o_aux_17, o_aux_18,
         o_aux_19, o_aux_20, o_aux_21,
     ) = _o4
-    _w = np.empty((92, _n))
+    _w = np.empty((93, _n))
     (
         r0, r1, r2, r3, r4, r5, r6, r7, r8, r9, r10, r11, r12, r13, r14, r15, r16, r17, r18, r19, r20,
         r21, r22, r23, r24, r25, r26, r27, r28, r29, r30, r31, r32, r33, r34, r35, r36, r37, r38, r39,
         r40, r41, r42, r43, r44, r45, r46, r47, r48, r49, r50, r51, r52, r53, r54, r55, r56, r57, r58,
         r59, r60, r61, r62, r63, r64, r65, r66, r67, r68, r69, r70, r71, r72, r73, r74, r75, r76, r77,
-        r78, r79, r80, r81, r82, r83, r84, r85, r86, r87, r88, r89, r90, r91,
+        r78, r79, r80, r81, r82, r83, r84, r85, r86, r87, r88, r89, r90, r91, r92,
     ) = _w
     _b = np.empty((8, _n), dtype=bool)
     b0, b1, b2, b3, b4, b5, b6, b7 = _b
@@ -5699,1218 +5768,1241 @@ def closed_loop_step(x, motors, ctrl_state, ref, gains, d, noise, lag, P):
         np.cos(r4, r6)
         np.multiply(r3, r6, r7)
         np.less_equal(0.1, r7, b0)
-        s32 = np.multiply(4.0, i_P_5)
+        np.logical_not(b0, b1)
+        r8 = np.where(b1, 1.0, 0.0)
+        np.less(0.5, r8, b1)
+        s37 = np.multiply(4.0, i_P_5)
         np.fmax(r7, 0.1, r8)
-        np.multiply(s32, r8, r8)
+        np.multiply(s37, r8, r8)
         np.divide(i_P_0, r8, r8)
         np.add(i_x_5, i_noise_5, r9)
         np.absolute(r9, r10)
         np.less_equal(r10, 100.0, r10)
         np.absolute(i_ref_2, r11)
-        np.less_equal(r11, 100000.0, b1)
+        np.less_equal(r11, 100000.0, b2)
         np.add(i_x_2, i_noise_2, r12)
         np.absolute(r12, r13)
         np.less_equal(r13, 100000.0, r13)
-        np.logical_and(b1, r13, b1)
+        np.logical_and(b2, r13, b2)
         np.absolute(i_ref_6, r14)
-        np.less_equal(r14, 100.0, b2)
-        np.logical_or(b1, b2, b3)
-        np.logical_and(r10, b3, b3)
+        np.less_equal(r14, 100.0, b3)
+        np.logical_or(b2, b3, b4)
+        np.logical_and(r10, b4, b4)
         r12 = np.where(r13, r12, 0.0)
         np.subtract(i_ref_2, r12, r12)
         np.multiply(i_gains_0, r12, r12)
-        r12 = np.where(b1, r12, 0.0)
-        r15 = np.where(b2, i_ref_6, 0.0)
+        r12 = np.where(b2, r12, 0.0)
+        r15 = np.where(b3, i_ref_6, 0.0)
         np.add(r12, r15, r15)
-        r15 = np.where(b3, r15, 0.0)
-        s68 = np.negative(i_P_14)
-        np.fmax(r15, s68, r15)
+        r15 = np.where(b4, r15, 0.0)
+        s72 = np.negative(i_P_14)
+        np.fmax(r15, s72, r15)
         np.fmin(r15, i_P_15, r15)
         r9 = np.where(r10, r9, 0.0)
         np.subtract(r15, r9, r9)
         np.multiply(i_gains_1, r9, r9)
-        r9 = np.where(b3, r9, 0.0)
+        r9 = np.where(b4, r9, 0.0)
         np.absolute(i_ref_9, r15)
-        np.less_equal(r15, 100.0, b3)
-        r12 = np.where(b3, i_ref_9, 0.0)
+        np.less_equal(r15, 100.0, b4)
+        r12 = np.where(b4, i_ref_9, 0.0)
         np.add(r9, r12, r12)
         np.subtract(r12, i_P_8, r12)
         np.multiply(r8, r12, r12)
         np.subtract(1.0, r12, r12)
         np.subtract(r12, 1.0, r12)
-        np.multiply(s32, r12, r12)
+        np.multiply(s37, r12, r12)
         np.copyto(o_aux_12, np.where(b0, r12, 0.0))
         np.divide(o_aux_12, 4.0, r8)
-        s93 = np.multiply(0.05, i_P_0)
-        s94 = np.multiply(s93, i_P_8)
-        np.fmax(r12, s94, r12)
-        np.fmin(r12, s32, r12)
+        np.fmax(r8, 0.0, r9)
+        np.fmin(r9, i_P_5, r9)
+        s100 = np.multiply(0.05, i_P_0)
+        s101 = np.multiply(s100, i_P_8)
+        np.fmax(r12, s101, r12)
+        np.fmin(r12, s37, r12)
         np.divide(i_P_0, r12, r12)
-        np.add(i_x_8, i_noise_8, r9)
-        np.absolute(r9, r16)
-        np.less_equal(r16, 1000.0, r16)
-        r9 = np.where(r16, r9, 0.0)
-        np.cos(r9, r17)
-        np.add(i_x_3, i_noise_3, r18)
-        np.absolute(r18, r19)
-        np.less_equal(r19, 100.0, r19)
-        np.absolute(i_ref_0, r20)
-        np.less_equal(r20, 100000.0, b0)
-        np.add(i_x_0, i_noise_0, r21)
-        np.absolute(r21, r22)
-        np.less_equal(r22, 100000.0, r22)
-        np.logical_and(b0, r22, b0)
-        np.absolute(i_ref_4, r23)
-        np.less_equal(r23, 100.0, b3)
-        np.logical_or(b0, b3, b2)
-        np.logical_and(r19, b2, b2)
-        r24 = np.where(r22, r21, 0.0)
-        np.subtract(i_ref_0, r24, r24)
-        np.multiply(i_gains_2, r24, r24)
-        r24 = np.where(b0, r24, 0.0)
-        r25 = np.where(b3, i_ref_4, 0.0)
-        np.add(r24, r25, r25)
-        np.multiply(r25, r25, r24)
-        r24 = np.where(b2, r24, 0.0)
-        r24 = np.where(b2, r24, 0.0)
-        np.add(i_x_4, i_noise_4, r26)
-        np.absolute(r26, r27)
-        np.less_equal(r27, 100.0, r27)
-        np.absolute(i_ref_1, r28)
-        np.less_equal(r28, 100000.0, b3)
-        np.add(i_x_1, i_noise_1, r29)
-        np.absolute(r29, r30)
-        np.less_equal(r30, 100000.0, r30)
-        np.logical_and(b3, r30, b3)
-        np.absolute(i_ref_5, r31)
-        np.less_equal(r31, 100.0, b0)
-        np.logical_or(b3, b0, b1)
-        np.logical_and(r27, b1, b1)
-        r32 = np.where(r30, r29, 0.0)
-        np.subtract(i_ref_1, r32, r32)
-        np.multiply(i_gains_2, r32, r32)
-        r32 = np.where(b3, r32, 0.0)
-        r33 = np.where(b0, i_ref_5, 0.0)
-        np.add(r32, r33, r33)
-        np.multiply(r33, r33, r32)
-        r32 = np.where(b1, r32, 0.0)
-        r32 = np.where(b1, r32, 0.0)
-        np.add(r24, r32, r32)
-        np.add(r32, 1e-12, r32)
-        np.sqrt(r32, r32)
-        np.divide(i_P_13, r32, r32)
-        np.fmin(1.0, r32, r32)
-        np.multiply(r32, r25, r25)
-        r25 = np.where(b2, r25, 0.0)
-        r18 = np.where(r19, r18, 0.0)
-        np.subtract(r25, r18, r25)
-        np.multiply(i_gains_3, r25, r25)
-        np.multiply(i_gains_2, r21, r21)
-        np.negative(r21, r21)
-        r21 = np.where(r22, r21, 0.0)
-        r21 = np.where(r22, r21, 0.0)
-        np.subtract(r21, r18, r18)
-        r18 = np.where(b2, r18, 0.0)
+        np.add(i_x_8, i_noise_8, r16)
+        np.absolute(r16, r17)
+        np.less_equal(r17, 1000.0, r17)
+        r16 = np.where(r17, r16, 0.0)
+        np.cos(r16, r18)
+        np.add(i_x_3, i_noise_3, r19)
+        np.absolute(r19, r20)
+        np.less_equal(r20, 100.0, r20)
+        np.absolute(i_ref_0, r21)
+        np.less_equal(r21, 100000.0, b0)
+        np.add(i_x_0, i_noise_0, r22)
+        np.absolute(r22, r23)
+        np.less_equal(r23, 100000.0, r23)
+        np.logical_and(b0, r23, b0)
+        np.absolute(i_ref_4, r24)
+        np.less_equal(r24, 100.0, b4)
+        np.logical_or(b0, b4, b3)
+        np.logical_and(r20, b3, b3)
+        r25 = np.where(r23, r22, 0.0)
+        np.subtract(i_ref_0, r25, r25)
+        np.multiply(i_gains_2, r25, r25)
+        r25 = np.where(b0, r25, 0.0)
+        r26 = np.where(b4, i_ref_4, 0.0)
+        np.add(r25, r26, r26)
+        np.multiply(r26, r26, r25)
+        r25 = np.where(b3, r25, 0.0)
+        r25 = np.where(b3, r25, 0.0)
+        np.add(i_x_4, i_noise_4, r27)
+        np.absolute(r27, r28)
+        np.less_equal(r28, 100.0, r28)
+        np.absolute(i_ref_1, r29)
+        np.less_equal(r29, 100000.0, b4)
+        np.add(i_x_1, i_noise_1, r30)
+        np.absolute(r30, r31)
+        np.less_equal(r31, 100000.0, r31)
+        np.logical_and(b4, r31, b4)
+        np.absolute(i_ref_5, r32)
+        np.less_equal(r32, 100.0, b0)
+        np.logical_or(b4, b0, b2)
+        np.logical_and(r28, b2, b2)
+        r33 = np.where(r31, r30, 0.0)
+        np.subtract(i_ref_1, r33, r33)
+        np.multiply(i_gains_2, r33, r33)
+        r33 = np.where(b4, r33, 0.0)
+        r34 = np.where(b0, i_ref_5, 0.0)
+        np.add(r33, r34, r34)
+        np.multiply(r34, r34, r33)
+        r33 = np.where(b2, r33, 0.0)
+        r33 = np.where(b2, r33, 0.0)
+        np.add(r25, r33, r33)
+        np.add(r33, 1e-12, r33)
+        np.sqrt(r33, r33)
+        np.divide(i_P_13, r33, r33)
+        np.fmin(1.0, r33, r33)
+        np.multiply(r33, r26, r26)
+        r26 = np.where(b3, r26, 0.0)
+        r19 = np.where(r20, r19, 0.0)
+        np.subtract(r26, r19, r26)
+        np.multiply(i_gains_3, r26, r26)
+        np.multiply(i_gains_2, r22, r22)
+        np.negative(r22, r22)
+        r22 = np.where(r23, r22, 0.0)
+        r22 = np.where(r23, r22, 0.0)
+        np.subtract(r22, r19, r19)
+        r19 = np.where(b3, r19, 0.0)
+        np.logical_not(b3, b0)
+        np.absolute(i_ctrl_state_0, r22)
+        np.less_equal(r22, 1000000.0, r22)
+        r25 = np.where(r22, i_ctrl_state_0, 0.0)
+        r35 = np.where(b0, r25, 0.0)
+        np.add(r19, r35, r19)
+        s196 = np.multiply(i_P_9, i_P_10)
+        np.multiply(s196, r19, r36)
+        np.add(r25, r36, r36)
+        s199 = np.add(1.0, s196)
+        np.divide(r36, s199, r36)
+        np.subtract(r19, r36, r19)
+        np.multiply(i_P_9, r19, r19)
+        np.multiply(i_gains_4, r19, r19)
+        np.add(r26, r19, r19)
+        r19 = np.where(b3, r19, 0.0)
+        np.absolute(i_ref_7, r26)
+        np.less_equal(r26, 100.0, b0)
+        r25 = np.where(b0, i_ref_7, 0.0)
+        np.add(r19, r25, r25)
+        np.multiply(r18, r25, r19)
+        np.sin(r16, r37)
+        np.multiply(r33, r34, r34)
+        r34 = np.where(b2, r34, 0.0)
+        r27 = np.where(r28, r27, 0.0)
+        np.subtract(r34, r27, r34)
+        np.multiply(i_gains_3, r34, r34)
+        np.multiply(i_gains_2, r30, r30)
+        np.negative(r30, r30)
+        r30 = np.where(r31, r30, 0.0)
+        r30 = np.where(r31, r30, 0.0)
+        np.subtract(r30, r27, r27)
+        r27 = np.where(b2, r27, 0.0)
         np.logical_not(b2, b0)
-        np.absolute(i_ctrl_state_0, r21)
-        np.less_equal(r21, 1000000.0, r21)
-        r24 = np.where(r21, i_ctrl_state_0, 0.0)
-        r34 = np.where(b0, r24, 0.0)
-        np.add(r18, r34, r18)
-        s189 = np.multiply(i_P_9, i_P_10)
-        np.multiply(s189, r18, r35)
-        np.add(r24, r35, r35)
-        s192 = np.add(1.0, s189)
-        np.divide(r35, s192, r35)
-        np.subtract(r18, r35, r18)
-        np.multiply(i_P_9, r18, r18)
-        np.multiply(i_gains_4, r18, r18)
-        np.add(r25, r18, r18)
-        r18 = np.where(b2, r18, 0.0)
-        np.absolute(i_ref_7, r25)
-        np.less_equal(r25, 100.0, b0)
-        r24 = np.where(b0, i_ref_7, 0.0)
-        np.add(r18, r24, r24)
-        np.multiply(r17, r24, r18)
-        np.sin(r9, r36)
-        np.multiply(r32, r33, r33)
-        r33 = np.where(b1, r33, 0.0)
-        r26 = np.where(r27, r26, 0.0)
-        np.subtract(r33, r26, r33)
-        np.multiply(i_gains_3, r33, r33)
-        np.multiply(i_gains_2, r29, r29)
-        np.negative(r29, r29)
-        r29 = np.where(r30, r29, 0.0)
-        r29 = np.where(r30, r29, 0.0)
-        np.subtract(r29, r26, r26)
-        r26 = np.where(b1, r26, 0.0)
-        np.logical_not(b1, b0)
-        np.absolute(i_ctrl_state_1, r29)
-        np.less_equal(r29, 1000000.0, r29)
-        r32 = np.where(r29, i_ctrl_state_1, 0.0)
-        r37 = np.where(b0, r32, 0.0)
-        np.add(r26, r37, r26)
-        np.multiply(s189, r26, r38)
-        np.add(r32, r38, r38)
-        np.divide(r38, s192, r38)
-        np.subtract(r26, r38, r26)
-        np.multiply(i_P_9, r26, r26)
-        np.multiply(i_gains_4, r26, r26)
-        np.add(r33, r26, r26)
-        r26 = np.where(b1, r26, 0.0)
-        np.absolute(i_ref_8, r33)
-        np.less_equal(r33, 100.0, b0)
-        r32 = np.where(b0, i_ref_8, 0.0)
-        np.add(r26, r32, r32)
-        np.multiply(r36, r32, r26)
-        np.add(r18, r26, r26)
-        np.multiply(r12, r26, r26)
-        np.negative(r26, r26)
-        s242 = np.negative(i_P_11)
-        np.fmax(r26, s242, r26)
-        np.fmin(r26, i_P_11, o_aux_5)
+        np.absolute(i_ctrl_state_1, r30)
+        np.less_equal(r30, 1000000.0, r30)
+        r33 = np.where(r30, i_ctrl_state_1, 0.0)
+        r38 = np.where(b0, r33, 0.0)
+        np.add(r27, r38, r27)
+        np.multiply(s196, r27, r39)
+        np.add(r33, r39, r39)
+        np.divide(r39, s199, r39)
+        np.subtract(r27, r39, r27)
+        np.multiply(i_P_9, r27, r27)
+        np.multiply(i_gains_4, r27, r27)
+        np.add(r34, r27, r27)
+        r27 = np.where(b2, r27, 0.0)
+        np.absolute(i_ref_8, r34)
+        np.less_equal(r34, 100.0, b0)
+        r33 = np.where(b0, i_ref_8, 0.0)
+        np.add(r27, r33, r33)
+        np.multiply(r37, r33, r27)
+        np.add(r19, r27, r27)
+        np.multiply(r12, r27, r27)
+        np.negative(r27, r27)
+        s249 = np.negative(i_P_11)
+        np.fmax(r27, s249, r27)
+        np.fmin(r27, i_P_11, o_aux_5)
         np.subtract(o_aux_5, r4, o_aux_7)
-        np.multiply(i_gains_5, o_aux_7, r26)
-        np.add(i_x_10, i_noise_10, r18)
-        np.absolute(r18, r39)
-        np.less_equal(r39, 40.0, r39)
-        np.multiply(r3, r18, r40)
-        r40 = np.where(r39, r40, 0.0)
-        np.add(i_x_11, i_noise_11, r41)
-        np.absolute(r41, r42)
-        np.less_equal(r42, 40.0, r42)
-        np.sin(r1, r43)
-        np.multiply(r43, r41, r44)
-        np.negative(r44, r44)
-        r44 = np.where(r42, r44, 0.0)
-        np.add(r40, r44, r44)
-        np.subtract(r26, r44, r26)
-        np.multiply(i_gains_7, r26, r40)
-        np.absolute(i_ctrl_state_3, r45)
-        np.less_equal(r45, 1000000.0, r45)
-        r46 = np.where(r45, i_ctrl_state_3, 0.0)
-        np.multiply(s189, r26, r47)
-        np.add(r46, r47, r47)
-        np.divide(r47, s192, o_ctrl_state_next_3)
-        np.subtract(r26, o_ctrl_state_next_3, r26)
-        np.multiply(i_P_9, r26, r26)
-        np.multiply(i_gains_9, r26, r26)
-        np.add(r40, r26, o_aux_10)
-        np.multiply(r3, o_aux_10, r26)
-        np.multiply(r43, r6, r40)
-        np.absolute(i_ref_3, r47)
-        np.less_equal(r47, 1000.0, b0)
-        r46 = np.where(b0, i_ref_3, 0.0)
+        np.multiply(i_gains_5, o_aux_7, r27)
+        np.add(i_x_10, i_noise_10, r19)
+        np.absolute(r19, r40)
+        np.less_equal(r40, 40.0, r40)
+        np.multiply(r3, r19, r41)
+        r41 = np.where(r40, r41, 0.0)
+        np.add(i_x_11, i_noise_11, r42)
+        np.absolute(r42, r43)
+        np.less_equal(r43, 40.0, r43)
+        np.sin(r1, r44)
+        np.multiply(r44, r42, r45)
+        np.negative(r45, r45)
+        r45 = np.where(r43, r45, 0.0)
+        np.add(r41, r45, r45)
+        np.subtract(r27, r45, r27)
+        np.multiply(i_gains_7, r27, r41)
+        np.absolute(i_ctrl_state_3, r46)
+        np.less_equal(r46, 1000000.0, r46)
+        r47 = np.where(r46, i_ctrl_state_3, 0.0)
+        np.multiply(s196, r27, r48)
+        np.add(r47, r48, r48)
+        np.divide(r48, s199, o_ctrl_state_next_3)
+        np.subtract(r27, o_ctrl_state_next_3, r27)
+        np.multiply(i_P_9, r27, r27)
+        np.multiply(i_gains_9, r27, r27)
+        np.add(r41, r27, o_aux_10)
+        np.multiply(r3, o_aux_10, r27)
+        np.multiply(r44, r6, r41)
+        np.absolute(i_ref_3, r48)
+        np.less_equal(r48, 1000.0, b0)
+        r47 = np.where(b0, i_ref_3, 0.0)
         np.logical_not(b0, b0)
-        r48 = np.where(b0, r9, 0.0)
-        np.add(r46, r48, r48)
-        np.subtract(r48, r9, r9)
-        np.sin(r9, r48)
-        np.cos(r9, r9)
-        np.arctan2(r48, r9, r9)
-        np.less_equal(r9, -3.141592653589793, b0)
-        np.add(r9, 6.283185307179586, r48)
-        r48 = np.where(b0, r48, 0.0)
+        r49 = np.where(b0, r16, 0.0)
+        np.add(r47, r49, r49)
+        np.subtract(r49, r16, r16)
+        np.sin(r16, r49)
+        np.cos(r16, r16)
+        np.arctan2(r49, r16, r16)
+        np.less_equal(r16, -3.141592653589793, b0)
+        np.add(r16, 6.283185307179586, r49)
+        r49 = np.where(b0, r49, 0.0)
         np.logical_not(b0, b0)
-        r9 = np.where(b0, r9, 0.0)
-        np.add(r48, r9, o_aux_8)
-        np.multiply(i_gains_6, o_aux_8, r9)
+        r16 = np.where(b0, r16, 0.0)
+        np.add(r49, r16, o_aux_8)
+        np.multiply(i_gains_6, o_aux_8, r16)
         np.less_equal(0.0, r6, b0)
-        np.fmax(r6, 0.001, r48)
-        r48 = np.where(b0, r48, 0.0)
+        np.fmax(r6, 0.001, r49)
+        r49 = np.where(b0, r49, 0.0)
         np.logical_not(b0, b0)
-        np.fmin(r6, -0.001, r46)
-        r46 = np.where(b0, r46, 0.0)
-        np.add(r48, r46, r46)
-        np.divide(r43, r46, r48)
-        np.multiply(r48, r18, r48)
-        r48 = np.where(r39, r48, 0.0)
-        np.divide(r3, r46, r49)
-        np.multiply(r49, r41, r49)
-        r49 = np.where(r42, r49, 0.0)
-        np.add(r48, r49, r49)
-        np.subtract(r9, r49, r9)
-        np.multiply(i_gains_8, r9, o_aux_11)
-        np.multiply(r40, o_aux_11, r9)
-        np.add(r26, r9, r9)
-        np.add(i_x_9, i_noise_9, r26)
-        np.absolute(r26, r48)
-        np.less_equal(r48, 40.0, r48)
-        r50 = np.where(r48, r26, 0.0)
+        np.fmin(r6, -0.001, r47)
+        r47 = np.where(b0, r47, 0.0)
+        np.add(r49, r47, r47)
+        np.divide(r44, r47, r49)
+        np.multiply(r49, r19, r49)
+        r49 = np.where(r40, r49, 0.0)
+        np.divide(r3, r47, r50)
+        np.multiply(r50, r42, r50)
+        r50 = np.where(r43, r50, 0.0)
+        np.add(r49, r50, r50)
+        np.subtract(r16, r50, r16)
+        np.multiply(i_gains_8, r16, o_aux_11)
+        np.multiply(r41, o_aux_11, r16)
+        np.add(r27, r16, r16)
+        np.add(i_x_9, i_noise_9, r27)
+        np.absolute(r27, r49)
+        np.less_equal(r49, 40.0, r49)
+        r51 = np.where(r49, r27, 0.0)
         np.sin(r4, r4)
-        np.multiply(r43, r4, r51)
-        np.divide(r51, r46, r52)
-        np.multiply(r52, r18, r52)
-        r52 = np.where(r39, r52, 0.0)
-        np.add(r50, r52, r52)
-        np.multiply(r3, r4, r50)
-        np.divide(r50, r46, r46)
-        np.multiply(r46, r41, r46)
-        r46 = np.where(r42, r46, 0.0)
-        np.add(r52, r46, r46)
-        np.multiply(r7, r46, r52)
-        np.multiply(r51, r44, r51)
-        np.subtract(r52, r51, r51)
-        np.multiply(r51, r49, r51)
-        np.multiply(r43, r46, r52)
-        np.multiply(r52, r44, r52)
-        np.subtract(r51, r52, r52)
-        np.add(r9, r52, r52)
-        np.multiply(i_P_3, r52, r52)
-        np.multiply(i_P_2, r26, r9)
-        np.multiply(r41, r9, r51)
-        r51 = np.where(r42, r51, 0.0)
-        r51 = np.where(r48, r51, 0.0)
-        np.multiply(i_P_4, r41, r53)
-        np.multiply(r26, r53, r54)
-        r54 = np.where(r48, r54, 0.0)
-        r54 = np.where(r42, r54, 0.0)
-        np.subtract(r51, r54, r54)
-        np.add(r52, r54, o_aux_14)
-        s364 = np.multiply(2.8284271247461903, i_P_1)
-        np.divide(o_aux_14, s364, r54)
-        np.multiply(r36, r24, r24)
-        np.multiply(r17, r32, r32)
-        np.subtract(r24, r32, r32)
-        np.multiply(r12, r32, r32)
-        np.negative(r32, r32)
-        np.fmax(r32, s242, r32)
-        np.fmin(r32, i_P_11, o_aux_4)
+        np.multiply(r44, r4, r52)
+        np.divide(r52, r47, r53)
+        np.multiply(r53, r19, r53)
+        r53 = np.where(r40, r53, 0.0)
+        np.add(r51, r53, r53)
+        np.multiply(r3, r4, r51)
+        np.divide(r51, r47, r47)
+        np.multiply(r47, r42, r47)
+        r47 = np.where(r43, r47, 0.0)
+        np.add(r53, r47, r47)
+        np.multiply(r7, r47, r53)
+        np.multiply(r52, r45, r52)
+        np.subtract(r53, r52, r52)
+        np.multiply(r52, r50, r52)
+        np.multiply(r44, r47, r53)
+        np.multiply(r53, r45, r53)
+        np.subtract(r52, r53, r53)
+        np.add(r16, r53, r53)
+        np.multiply(i_P_3, r53, r53)
+        np.multiply(i_P_2, r27, r16)
+        np.multiply(r42, r16, r52)
+        r52 = np.where(r43, r52, 0.0)
+        r52 = np.where(r49, r52, 0.0)
+        np.multiply(i_P_4, r42, r54)
+        np.multiply(r27, r54, r55)
+        r55 = np.where(r49, r55, 0.0)
+        r55 = np.where(r43, r55, 0.0)
+        np.subtract(r52, r55, r55)
+        np.add(r53, r55, o_aux_14)
+        s370 = np.multiply(2.8284271247461903, i_P_1)
+        np.divide(o_aux_14, s370, r55)
+        np.multiply(r37, r25, r25)
+        np.multiply(r18, r33, r33)
+        np.subtract(r25, r33, r33)
+        np.multiply(r12, r33, r33)
+        np.negative(r33, r33)
+        np.fmax(r33, s249, r33)
+        np.fmin(r33, i_P_11, o_aux_4)
         np.subtract(o_aux_4, r1, o_aux_6)
         np.multiply(i_gains_5, o_aux_6, r1)
-        np.subtract(r1, r46, r1)
-        np.multiply(i_gains_7, r1, r32)
+        np.subtract(r1, r47, r1)
+        np.multiply(i_gains_7, r1, r33)
         np.absolute(i_ctrl_state_2, r12)
         np.less_equal(r12, 1000000.0, r12)
-        r24 = np.where(r12, i_ctrl_state_2, 0.0)
-        np.multiply(s189, r1, r17)
-        np.add(r24, r17, r17)
-        np.divide(r17, s192, o_ctrl_state_next_2)
+        r25 = np.where(r12, i_ctrl_state_2, 0.0)
+        np.multiply(s196, r1, r18)
+        np.add(r25, r18, r18)
+        np.divide(r18, s199, o_ctrl_state_next_2)
         np.subtract(r1, o_ctrl_state_next_2, r1)
         np.multiply(i_P_9, r1, r1)
         np.multiply(i_gains_9, r1, r1)
-        np.add(r32, r1, o_aux_9)
+        np.add(r33, r1, o_aux_9)
         np.multiply(r4, o_aux_11, r4)
         np.subtract(o_aux_9, r4, r4)
-        np.multiply(r6, r44, r6)
-        np.multiply(r6, r49, r6)
+        np.multiply(r6, r45, r6)
+        np.multiply(r6, r50, r6)
         np.subtract(r4, r6, r6)
         np.multiply(i_P_2, r6, r6)
-        np.multiply(r18, r53, r53)
-        r53 = np.where(r39, r53, 0.0)
-        r53 = np.where(r42, r53, 0.0)
-        np.multiply(i_P_3, r18, r4)
-        np.multiply(r41, r4, r41)
-        r41 = np.where(r42, r41, 0.0)
-        r41 = np.where(r39, r41, 0.0)
-        np.subtract(r53, r41, r41)
-        np.add(r6, r41, o_aux_13)
-        np.divide(o_aux_13, s364, r41)
-        np.subtract(r54, r41, r6)
-        np.subtract(r41, r54, r53)
-        np.fmax(r6, r53, r1)
-        np.add(r41, r54, r54)
-        np.fmax(r1, r54, r1)
-        np.negative(r54, r41)
-        np.fmax(r1, r41, r1)
-        np.fmin(r6, r53, r32)
-        np.fmin(r32, r54, r32)
-        np.fmin(r32, r41, r41)
-        np.subtract(r1, r41, r41)
-        np.less(i_P_5, r41, b0)
-        np.fmax(r41, 1e-12, r41)
-        np.divide(i_P_5, r41, r41)
-        r41 = np.where(b0, r41, 0.0)
+        np.multiply(r19, r54, r54)
+        r54 = np.where(r40, r54, 0.0)
+        r54 = np.where(r43, r54, 0.0)
+        np.multiply(i_P_3, r19, r4)
+        np.multiply(r42, r4, r42)
+        r42 = np.where(r43, r42, 0.0)
+        r42 = np.where(r40, r42, 0.0)
+        np.subtract(r54, r42, r42)
+        np.add(r6, r42, o_aux_13)
+        np.divide(o_aux_13, s370, r42)
+        np.subtract(r55, r42, r6)
+        np.subtract(r42, r55, r54)
+        np.fmax(r6, r54, r1)
+        np.add(r42, r55, r55)
+        np.fmax(r1, r55, r1)
+        np.negative(r55, r42)
+        np.fmax(r1, r42, r1)
+        np.fmin(r6, r54, r33)
+        np.fmin(r33, r55, r33)
+        np.fmin(r33, r42, r42)
+        np.subtract(r1, r42, r42)
+        np.less(i_P_5, r42, b0)
+        np.fmax(r42, 1e-12, r42)
+        np.divide(i_P_5, r42, r42)
+        r42 = np.where(b0, r42, 0.0)
         np.logical_not(b0, b0)
         r1 = np.where(b0, 1.0, 0.0)
-        np.add(r41, r1, r1)
+        np.add(r42, r1, r1)
         np.multiply(r1, r6, r6)
         np.multiply(r7, o_aux_11, r7)
-        np.multiply(r43, o_aux_10, r43)
-        np.subtract(r7, r43, r43)
-        np.multiply(r3, r46, r3)
-        np.multiply(r3, r44, r3)
-        np.multiply(r40, r46, r46)
-        np.multiply(r50, r44, r44)
-        np.add(r46, r44, r44)
-        np.multiply(r44, r49, r49)
-        np.add(r3, r49, r49)
-        np.subtract(r43, r49, r49)
-        np.multiply(i_P_4, r49, r49)
-        np.multiply(r26, r4, r4)
-        r4 = np.where(r48, r4, 0.0)
-        r4 = np.where(r39, r4, 0.0)
-        np.multiply(r18, r9, r9)
-        r9 = np.where(r39, r9, 0.0)
-        r9 = np.where(r48, r9, 0.0)
-        np.subtract(r4, r9, r9)
-        np.add(r49, r9, o_aux_15)
-        s444 = np.multiply(4.0, i_P_6)
-        np.divide(o_aux_15, s444, r9)
-        np.add(r9, r9, r49)
-        np.negative(r49, r4)
+        np.multiply(r44, o_aux_10, r44)
+        np.subtract(r7, r44, r44)
+        np.multiply(r3, r47, r3)
+        np.multiply(r3, r45, r3)
+        np.multiply(r41, r47, r47)
+        np.multiply(r51, r45, r45)
+        np.add(r47, r45, r45)
+        np.multiply(r45, r50, r50)
+        np.add(r3, r50, r50)
+        np.subtract(r44, r50, r50)
+        np.multiply(i_P_4, r50, r50)
+        np.multiply(r27, r4, r4)
+        r4 = np.where(r49, r4, 0.0)
+        r4 = np.where(r40, r4, 0.0)
+        np.multiply(r19, r16, r16)
+        r16 = np.where(r40, r16, 0.0)
+        r16 = np.where(r49, r16, 0.0)
+        np.subtract(r4, r16, r16)
+        np.add(r50, r16, o_aux_15)
+        s450 = np.multiply(4.0, i_P_6)
+        np.divide(o_aux_15, s450, r16)
+        np.add(r16, r16, r50)
+        np.negative(r50, r4)
         np.less(1e-12, r4, b0)
-        np.less(1e-12, r49, b3)
+        np.less(1e-12, r50, b4)
+        np.multiply(r1, r55, r55)
+        np.subtract(r6, r55, r19)
+        np.subtract(i_P_5, r19, r19)
+        np.fmax(r50, 1e-12, r50)
+        np.divide(r19, r50, r19)
+        np.fmin(1.0, r19, r19)
+        r19 = np.where(b4, r19, 0.0)
+        np.logical_not(b4, b5)
+        r27 = np.where(b5, 1.0, 0.0)
+        np.add(r19, r27, r27)
+        np.add(r6, r55, r19)
+        np.subtract(i_P_5, r19, r19)
+        np.divide(r19, r50, r19)
+        np.fmin(r27, r19, r19)
+        r19 = np.where(b4, r19, 0.0)
+        r27 = np.where(b5, r27, 0.0)
+        np.add(r19, r27, r27)
         np.multiply(r1, r54, r54)
-        np.subtract(r6, r54, r18)
-        np.subtract(i_P_5, r18, r18)
-        np.fmax(r49, 1e-12, r49)
-        np.divide(r18, r49, r18)
-        np.fmin(1.0, r18, r18)
-        r18 = np.where(b3, r18, 0.0)
-        np.logical_not(b3, b4)
-        r26 = np.where(b4, 1.0, 0.0)
-        np.add(r18, r26, r26)
-        np.add(r6, r54, r18)
-        np.subtract(i_P_5, r18, r18)
-        np.divide(r18, r49, r18)
-        np.fmin(r26, r18, r18)
-        r18 = np.where(b3, r18, 0.0)
-        r26 = np.where(b4, r26, 0.0)
-        np.add(r18, r26, r26)
-        np.multiply(r1, r53, r53)
-        np.subtract(r53, r54, r18)
-        np.subtract(i_P_5, r18, r18)
-        np.divide(r18, r49, r18)
-        np.fmin(r26, r18, r18)
-        r18 = np.where(b3, r18, 0.0)
-        r26 = np.where(b4, r26, 0.0)
-        np.add(r18, r26, r26)
-        np.add(r53, r54, r18)
-        np.subtract(i_P_5, r18, r18)
-        np.divide(r18, r49, r49)
-        np.fmin(r26, r49, r49)
-        r49 = np.where(b3, r49, 0.0)
-        r26 = np.where(b4, r26, 0.0)
-        np.add(r49, r26, r26)
-        np.subtract(r54, r6, r49)
-        np.subtract(i_P_5, r49, r49)
+        np.subtract(r54, r55, r19)
+        np.subtract(i_P_5, r19, r19)
+        np.divide(r19, r50, r19)
+        np.fmin(r27, r19, r19)
+        r19 = np.where(b4, r19, 0.0)
+        r27 = np.where(b5, r27, 0.0)
+        np.add(r19, r27, r27)
+        np.add(r54, r55, r19)
+        np.subtract(i_P_5, r19, r19)
+        np.divide(r19, r50, r50)
+        np.fmin(r27, r50, r50)
+        r50 = np.where(b4, r50, 0.0)
+        r27 = np.where(b5, r27, 0.0)
+        np.add(r50, r27, r27)
+        np.subtract(r55, r6, r50)
+        np.subtract(i_P_5, r50, r50)
         np.fmax(r4, 1e-12, r4)
-        np.divide(r49, r4, r49)
-        np.fmin(r26, r49, r49)
-        r49 = np.where(b0, r49, 0.0)
-        np.logical_not(b0, b4)
-        r26 = np.where(b4, r26, 0.0)
-        np.add(r49, r26, r26)
-        np.subtract(r54, r53, r49)
-        np.subtract(i_P_5, r49, r49)
-        np.divide(r49, r4, r49)
-        np.fmin(r26, r49, r49)
-        r49 = np.where(b0, r49, 0.0)
-        r26 = np.where(b4, r26, 0.0)
-        np.add(r49, r26, r26)
-        np.add(r54, r6, r49)
-        np.add(i_P_5, r49, r49)
-        np.divide(r49, r4, r49)
-        np.fmin(r26, r49, r49)
-        r49 = np.where(b0, r49, 0.0)
-        r26 = np.where(b4, r26, 0.0)
-        np.add(r49, r26, r26)
-        np.add(r54, r53, r49)
-        np.add(i_P_5, r49, r49)
-        np.divide(r49, r4, r4)
-        np.fmin(r26, r4, r4)
+        np.divide(r50, r4, r50)
+        np.fmin(r27, r50, r50)
+        r50 = np.where(b0, r50, 0.0)
+        np.logical_not(b0, b5)
+        r27 = np.where(b5, r27, 0.0)
+        np.add(r50, r27, r27)
+        np.subtract(r55, r54, r50)
+        np.subtract(i_P_5, r50, r50)
+        np.divide(r50, r4, r50)
+        np.fmin(r27, r50, r50)
+        r50 = np.where(b0, r50, 0.0)
+        r27 = np.where(b5, r27, 0.0)
+        np.add(r50, r27, r27)
+        np.add(r55, r6, r50)
+        np.add(i_P_5, r50, r50)
+        np.divide(r50, r4, r50)
+        np.fmin(r27, r50, r50)
+        r50 = np.where(b0, r50, 0.0)
+        r27 = np.where(b5, r27, 0.0)
+        np.add(r50, r27, r27)
+        np.add(r55, r54, r50)
+        np.add(i_P_5, r50, r50)
+        np.divide(r50, r4, r4)
+        np.fmin(r27, r4, r4)
         r4 = np.where(b0, r4, 0.0)
-        r26 = np.where(b4, r26, 0.0)
-        np.add(r4, r26, r26)
-        np.fmax(r26, 0.0, r26)
-        np.multiply(r26, r9, r9)
-        np.add(r6, r9, r6)
-        np.add(r53, r9, r53)
-        np.fmin(r6, r53, r4)
-        np.subtract(r54, r9, r49)
-        np.fmin(r4, r49, r4)
-        np.add(r54, r9, r9)
-        np.negative(r9, r54)
-        np.fmin(r4, r54, r4)
-        np.negative(r4, r4)
-        np.fmax(r8, r4, r4)
-        np.fmax(r6, r53, r18)
-        np.fmax(r18, r49, r18)
-        np.fmax(r18, r54, r54)
-        np.subtract(i_P_5, r54, r54)
-        np.fmin(r4, r54, r54)
-        np.add(r54, r6, r6)
-        np.absolute(r6, r4)
-        np.less(r4, 1e+30, b4)
-        np.fmax(r6, 0.0, r4)
-        np.fmin(r4, i_P_5, r4)
-        np.copyto(o_T_cmd_0, np.where(b4, r4, 0.0))
-        np.subtract(o_T_cmd_0, i_motors_0, r4)
-        np.multiply(i_lag_0, r4, r4)
-        np.add(i_motors_0, r4, o_motors_next_0)
-        np.add(r54, r53, r53)
-        np.absolute(r53, r4)
-        np.less(r4, 1e+30, b0)
-        np.fmax(r53, 0.0, r4)
-        np.fmin(r4, i_P_5, r4)
-        np.copyto(o_T_cmd_1, np.where(b0, r4, 0.0))
-        np.subtract(o_T_cmd_1, i_motors_1, r4)
-        np.multiply(i_lag_0, r4, r4)
-        np.add(i_motors_1, r4, o_motors_next_1)
-        np.add(o_motors_next_0, o_motors_next_1, r4)
-        np.add(r54, r49, r49)
-        np.absolute(r49, r18)
-        np.less(r18, 1e+30, b3)
-        np.fmax(r49, 0.0, r18)
-        np.fmin(r18, i_P_5, r18)
-        np.copyto(o_T_cmd_2, np.where(b3, r18, 0.0))
-        np.subtract(o_T_cmd_2, i_motors_2, r18)
-        np.multiply(i_lag_0, r18, r18)
-        np.add(i_motors_2, r18, o_motors_next_2)
-        np.add(r4, o_motors_next_2, r18)
-        np.subtract(r54, r9, r9)
-        np.absolute(r9, r43)
-        np.less(r43, 1e+30, b5)
-        np.fmax(r9, 0.0, r43)
-        np.fmin(r43, i_P_5, r43)
-        np.copyto(o_T_cmd_3, np.where(b5, r43, 0.0))
-        np.subtract(o_T_cmd_3, i_motors_3, r43)
-        np.multiply(i_lag_0, r43, r43)
-        np.add(i_motors_3, r43, o_motors_next_3)
-        np.add(r18, o_motors_next_3, r18)
-        np.divide(r18, i_P_0, r18)
-        np.cos(i_x_6, r43)
+        r27 = np.where(b5, r27, 0.0)
+        np.add(r4, r27, r27)
+        np.fmax(r27, 0.0, r27)
+        np.multiply(r27, r16, r16)
+        np.add(r6, r16, r6)
+        np.add(r54, r16, r54)
+        np.fmin(r6, r54, r4)
+        np.subtract(r55, r16, r50)
+        np.fmin(r4, r50, r4)
+        np.add(r55, r16, r16)
+        np.negative(r16, r55)
+        np.fmin(r4, r55, r4)
+        np.negative(r4, r19)
+        np.fmax(r9, r19, r44)
+        r44 = np.where(b1, r44, 0.0)
+        np.logical_not(b1, b1)
+        r9 = np.where(b1, r9, 0.0)
+        np.add(r44, r9, r9)
+        np.fmax(r6, r54, r44)
+        np.fmax(r44, r50, r44)
+        np.fmax(r44, r55, r55)
+        np.subtract(i_P_5, r55, r55)
+        np.fmin(r9, r55, r55)
+        np.add(r55, r4, r4)
+        np.less(r4, 0.0, b1)
+        np.fmax(r19, 1e-12, r19)
+        np.divide(r55, r19, r19)
+        r19 = np.where(b1, r19, 0.0)
+        np.logical_not(b1, b1)
+        r4 = np.where(b1, 1.0, 0.0)
+        np.add(r19, r4, r4)
+        np.multiply(r4, r6, r6)
+        np.add(r55, r6, r6)
+        np.absolute(r6, r19)
+        np.less(r19, 1e+30, b1)
+        np.fmax(r6, 0.0, r19)
+        np.fmin(r19, i_P_5, r19)
+        np.copyto(o_T_cmd_0, np.where(b1, r19, 0.0))
+        np.subtract(o_T_cmd_0, i_motors_0, r19)
+        np.multiply(i_lag_0, r19, r19)
+        np.add(i_motors_0, r19, o_motors_next_0)
+        np.multiply(r4, r54, r54)
+        np.add(r55, r54, r54)
+        np.absolute(r54, r19)
+        np.less(r19, 1e+30, b5)
+        np.fmax(r54, 0.0, r19)
+        np.fmin(r19, i_P_5, r19)
+        np.copyto(o_T_cmd_1, np.where(b5, r19, 0.0))
+        np.subtract(o_T_cmd_1, i_motors_1, r19)
+        np.multiply(i_lag_0, r19, r19)
+        np.add(i_motors_1, r19, o_motors_next_1)
+        np.add(o_motors_next_0, o_motors_next_1, r19)
+        np.multiply(r4, r50, r50)
+        np.add(r55, r50, r50)
+        np.absolute(r50, r9)
+        np.less(r9, 1e+30, b0)
+        np.fmax(r50, 0.0, r9)
+        np.fmin(r9, i_P_5, r9)
+        np.copyto(o_T_cmd_2, np.where(b0, r9, 0.0))
+        np.subtract(o_T_cmd_2, i_motors_2, r9)
+        np.multiply(i_lag_0, r9, r9)
+        np.add(i_motors_2, r9, o_motors_next_2)
+        np.add(r19, o_motors_next_2, r9)
+        np.multiply(r4, r16, r16)
+        np.subtract(r55, r16, r16)
+        np.absolute(r16, r44)
+        np.less(r44, 1e+30, b4)
+        np.fmax(r16, 0.0, r44)
+        np.fmin(r44, i_P_5, r44)
+        np.copyto(o_T_cmd_3, np.where(b4, r44, 0.0))
+        np.subtract(o_T_cmd_3, i_motors_3, r44)
+        np.multiply(i_lag_0, r44, r44)
+        np.add(i_motors_3, r44, o_motors_next_3)
+        np.add(r9, o_motors_next_3, r9)
+        np.divide(r9, i_P_0, r9)
+        np.cos(i_x_6, r44)
         np.sin(i_x_7, r3)
-        np.multiply(r43, r3, r44)
-        np.cos(i_x_8, r46)
-        np.multiply(r44, r46, r50)
-        np.sin(i_x_6, r40)
+        np.multiply(r44, r3, r45)
+        np.cos(i_x_8, r47)
+        np.multiply(r45, r47, r51)
+        np.sin(i_x_6, r41)
         np.sin(i_x_8, r7)
-        np.multiply(r40, r7, r41)
-        np.add(r50, r41, r41)
-        np.multiply(r18, r41, r50)
-        np.cos(i_x_7, r32)
-        np.multiply(r32, r46, r17)
-        np.subtract(i_x_3, i_d_0, r24)
-        np.multiply(r17, r24, r36)
-        np.multiply(r32, r7, r52)
-        np.subtract(i_x_4, i_d_1, r51)
-        np.multiply(r52, r51, r55)
-        np.add(r36, r55, r55)
-        np.subtract(i_x_5, i_d_2, r36)
-        np.multiply(r3, r36, r56)
-        np.subtract(r55, r56, r56)
-        np.multiply(i_d_3, r56, r56)
-        np.multiply(r17, r56, r17)
-        np.multiply(r40, r3, r55)
-        np.multiply(r55, r46, r57)
-        np.multiply(r43, r7, r58)
-        np.subtract(r57, r58, r58)
-        np.multiply(r58, r24, r57)
-        np.multiply(r55, r7, r59)
-        np.multiply(r43, r46, r60)
-        np.add(r59, r60, r60)
-        np.multiply(r60, r51, r59)
-        np.add(r57, r59, r59)
-        np.multiply(r40, r32, r57)
-        np.multiply(r57, r36, r61)
-        np.add(r59, r61, r61)
-        np.multiply(i_d_3, r61, r61)
-        np.multiply(r58, r61, r58)
-        np.add(r17, r58, r58)
-        np.multiply(r41, r24, r24)
-        np.multiply(r44, r7, r7)
-        np.multiply(r40, r46, r46)
-        np.subtract(r7, r46, r46)
-        np.multiply(r46, r51, r51)
-        np.add(r24, r51, r51)
-        np.multiply(r43, r32, r24)
-        np.multiply(r24, r36, r36)
-        np.add(r51, r36, r36)
-        np.multiply(i_d_4, r36, r36)
-        np.multiply(r41, r36, r41)
-        np.add(r58, r41, r41)
-        np.add(r50, r41, r41)
-        np.subtract(r0, r41, r41)
-        np.multiply(s6, r41, r50)
-        np.add(i_x_3, r50, r50)
-        np.add(r50, r50, r58)
-        np.add(i_x_3, r58, r58)
-        np.divide(r55, r32, r55)
-        np.multiply(r55, i_x_10, r55)
-        np.add(i_x_9, r55, r55)
-        np.divide(r44, r32, r44)
-        np.multiply(r44, i_x_11, r44)
-        np.add(r55, r44, r44)
-        np.multiply(s6, r44, r55)
-        np.add(i_x_6, r55, r55)
-        np.cos(r55, r51)
-        np.multiply(r43, i_x_10, r7)
-        np.multiply(r40, i_x_11, r17)
-        np.subtract(r7, r17, r17)
-        np.multiply(s6, r17, r7)
+        np.multiply(r41, r7, r42)
+        np.add(r51, r42, r42)
+        np.multiply(r9, r42, r51)
+        np.cos(i_x_7, r33)
+        np.multiply(r33, r47, r18)
+        np.subtract(i_x_3, i_d_0, r25)
+        np.multiply(r18, r25, r37)
+        np.multiply(r33, r7, r53)
+        np.subtract(i_x_4, i_d_1, r52)
+        np.multiply(r53, r52, r56)
+        np.add(r37, r56, r56)
+        np.subtract(i_x_5, i_d_2, r37)
+        np.multiply(r3, r37, r57)
+        np.subtract(r56, r57, r57)
+        np.multiply(i_d_3, r57, r57)
+        np.multiply(r18, r57, r18)
+        np.multiply(r41, r3, r56)
+        np.multiply(r56, r47, r58)
+        np.multiply(r44, r7, r59)
+        np.subtract(r58, r59, r59)
+        np.multiply(r59, r25, r58)
+        np.multiply(r56, r7, r60)
+        np.multiply(r44, r47, r61)
+        np.add(r60, r61, r61)
+        np.multiply(r61, r52, r60)
+        np.add(r58, r60, r60)
+        np.multiply(r41, r33, r58)
+        np.multiply(r58, r37, r62)
+        np.add(r60, r62, r62)
+        np.multiply(i_d_3, r62, r62)
+        np.multiply(r59, r62, r59)
+        np.add(r18, r59, r59)
+        np.multiply(r42, r25, r25)
+        np.multiply(r45, r7, r7)
+        np.multiply(r41, r47, r47)
+        np.subtract(r7, r47, r47)
+        np.multiply(r47, r52, r52)
+        np.add(r25, r52, r52)
+        np.multiply(r44, r33, r25)
+        np.multiply(r25, r37, r37)
+        np.add(r52, r37, r37)
+        np.multiply(i_d_4, r37, r37)
+        np.multiply(r42, r37, r42)
+        np.add(r59, r42, r42)
+        np.add(r51, r42, r42)
+        np.subtract(r0, r42, r42)
+        np.multiply(s6, r42, r51)
+        np.add(i_x_3, r51, r51)
+        np.add(r51, r51, r59)
+        np.add(i_x_3, r59, r59)
+        np.divide(r56, r33, r56)
+        np.multiply(r56, i_x_10, r56)
+        np.add(i_x_9, r56, r56)
+        np.divide(r45, r33, r45)
+        np.multiply(r45, i_x_11, r45)
+        np.add(r56, r45, r45)
+        np.multiply(s6, r45, r56)
+        np.add(i_x_6, r56, r56)
+        np.cos(r56, r52)
+        np.multiply(r44, i_x_10, r7)
+        np.multiply(r41, i_x_11, r18)
+        np.subtract(r7, r18, r18)
+        np.multiply(s6, r18, r7)
         np.add(i_x_7, r7, r7)
-        np.sin(r7, r59)
-        np.multiply(r51, r59, r62)
-        np.divide(r40, r32, r40)
-        np.multiply(r40, i_x_10, r40)
-        np.divide(r43, r32, r32)
-        np.multiply(r32, i_x_11, r32)
-        np.add(r40, r32, r32)
-        np.multiply(s6, r32, r40)
-        np.add(i_x_8, r40, r40)
-        np.cos(r40, r43)
-        np.multiply(r62, r43, r63)
-        np.sin(r55, r55)
-        np.sin(r40, r40)
-        np.multiply(r55, r40, r64)
-        np.add(r63, r64, r64)
-        np.multiply(r18, r64, r63)
+        np.sin(r7, r60)
+        np.multiply(r52, r60, r63)
+        np.divide(r41, r33, r41)
+        np.multiply(r41, i_x_10, r41)
+        np.divide(r44, r33, r33)
+        np.multiply(r33, i_x_11, r33)
+        np.add(r41, r33, r33)
+        np.multiply(s6, r33, r41)
+        np.add(i_x_8, r41, r41)
+        np.cos(r41, r44)
+        np.multiply(r63, r44, r64)
+        np.sin(r56, r56)
+        np.sin(r41, r41)
+        np.multiply(r56, r41, r65)
+        np.add(r64, r65, r65)
+        np.multiply(r9, r65, r64)
         np.cos(r7, r7)
-        np.multiply(r7, r43, r65)
-        np.subtract(r50, i_d_0, r50)
-        np.multiply(r65, r50, r66)
-        np.multiply(r7, r40, r67)
-        np.divide(i_d_7, i_P_0, r68)
-        np.multiply(r18, r46, r69)
-        np.multiply(r52, r56, r52)
-        np.multiply(r60, r61, r60)
-        np.add(r52, r60, r60)
-        np.multiply(r46, r36, r46)
-        np.add(r60, r46, r46)
-        np.add(r69, r46, r46)
-        np.subtract(r68, r46, r46)
-        np.multiply(s6, r46, r69)
-        np.add(i_x_4, r69, r69)
-        np.subtract(r69, i_d_1, r60)
-        np.multiply(r67, r60, r52)
-        np.add(r66, r52, r52)
-        np.multiply(r18, r24, r66)
-        np.subtract(i_P_8, r66, r66)
-        np.multiply(r3, r56, r56)
-        np.multiply(r57, r61, r61)
-        np.subtract(r56, r61, r61)
-        np.multiply(r24, r36, r36)
-        np.subtract(r61, r36, r36)
-        np.add(r66, r36, r36)
-        np.divide(i_d_8, i_P_0, r66)
-        np.add(r36, r66, r36)
-        np.multiply(s6, r36, r61)
-        np.add(i_x_5, r61, r61)
-        np.subtract(r61, i_d_2, r24)
-        np.multiply(r59, r24, r56)
-        np.subtract(r52, r56, r56)
-        np.multiply(i_d_3, r56, r56)
-        np.multiply(r65, r56, r65)
-        np.multiply(r55, r59, r52)
-        np.multiply(r52, r43, r57)
-        np.multiply(r51, r40, r3)
-        np.subtract(r57, r3, r3)
-        np.multiply(r3, r50, r57)
-        np.multiply(r52, r40, r70)
-        np.multiply(r51, r43, r71)
-        np.add(r70, r71, r71)
-        np.multiply(r71, r60, r70)
-        np.add(r57, r70, r70)
-        np.multiply(r55, r7, r57)
-        np.multiply(r57, r24, r72)
-        np.add(r70, r72, r72)
-        np.multiply(i_d_3, r72, r72)
-        np.multiply(r3, r72, r3)
-        np.add(r65, r3, r3)
-        np.multiply(r64, r50, r50)
-        np.multiply(r62, r40, r40)
-        np.multiply(r55, r43, r43)
-        np.subtract(r40, r43, r43)
-        np.multiply(r43, r60, r60)
-        np.add(r50, r60, r60)
-        np.multiply(r51, r7, r50)
-        np.multiply(r50, r24, r24)
-        np.add(r60, r24, r24)
-        np.multiply(i_d_4, r24, r24)
-        np.multiply(r64, r24, r64)
-        np.add(r3, r64, r64)
-        np.add(r63, r64, r64)
-        np.subtract(r0, r64, r64)
-        np.multiply(s6, r64, r63)
-        np.add(i_x_3, r63, r63)
-        np.add(r63, r63, r3)
-        np.add(r58, r3, r3)
-        s738 = np.multiply(0.7071067811865476, i_P_1)
-        np.add(o_motors_next_1, o_motors_next_2, r58)
-        np.subtract(r58, o_motors_next_0, r58)
-        np.subtract(r58, o_motors_next_3, r58)
-        np.multiply(s738, r58, r58)
-        np.multiply(i_P_4, i_x_11, r60)
-        np.multiply(i_x_10, r60, r40)
-        np.multiply(i_P_3, i_x_10, r65)
-        np.multiply(i_x_11, r65, r70)
-        np.subtract(r40, r70, r70)
-        np.subtract(r58, r70, r70)
-        np.fmax(o_motors_next_2, 0.0, r40)
-        np.divide(r40, i_P_7, r40)
-        np.add(r40, 1e-06, r40)
-        np.sqrt(r40, r40)
-        np.fmax(o_motors_next_0, 0.0, r73)
-        np.divide(r73, i_P_7, r73)
-        np.add(r73, 1e-06, r73)
-        np.sqrt(r73, r73)
-        np.fmax(o_motors_next_1, 0.0, r74)
+        np.multiply(r7, r44, r66)
+        np.subtract(r51, i_d_0, r51)
+        np.multiply(r66, r51, r67)
+        np.multiply(r7, r41, r68)
+        np.divide(i_d_7, i_P_0, r69)
+        np.multiply(r9, r47, r70)
+        np.multiply(r53, r57, r53)
+        np.multiply(r61, r62, r61)
+        np.add(r53, r61, r61)
+        np.multiply(r47, r37, r47)
+        np.add(r61, r47, r47)
+        np.add(r70, r47, r47)
+        np.subtract(r69, r47, r47)
+        np.multiply(s6, r47, r70)
+        np.add(i_x_4, r70, r70)
+        np.subtract(r70, i_d_1, r61)
+        np.multiply(r68, r61, r53)
+        np.add(r67, r53, r53)
+        np.multiply(r9, r25, r67)
+        np.subtract(i_P_8, r67, r67)
+        np.multiply(r3, r57, r57)
+        np.multiply(r58, r62, r62)
+        np.subtract(r57, r62, r62)
+        np.multiply(r25, r37, r37)
+        np.subtract(r62, r37, r37)
+        np.add(r67, r37, r37)
+        np.divide(i_d_8, i_P_0, r67)
+        np.add(r37, r67, r37)
+        np.multiply(s6, r37, r62)
+        np.add(i_x_5, r62, r62)
+        np.subtract(r62, i_d_2, r25)
+        np.multiply(r60, r25, r57)
+        np.subtract(r53, r57, r57)
+        np.multiply(i_d_3, r57, r57)
+        np.multiply(r66, r57, r66)
+        np.multiply(r56, r60, r53)
+        np.multiply(r53, r44, r58)
+        np.multiply(r52, r41, r3)
+        np.subtract(r58, r3, r3)
+        np.multiply(r3, r51, r58)
+        np.multiply(r53, r41, r71)
+        np.multiply(r52, r44, r72)
+        np.add(r71, r72, r72)
+        np.multiply(r72, r61, r71)
+        np.add(r58, r71, r71)
+        np.multiply(r56, r7, r58)
+        np.multiply(r58, r25, r73)
+        np.add(r71, r73, r73)
+        np.multiply(i_d_3, r73, r73)
+        np.multiply(r3, r73, r3)
+        np.add(r66, r3, r3)
+        np.multiply(r65, r51, r51)
+        np.multiply(r63, r41, r41)
+        np.multiply(r56, r44, r44)
+        np.subtract(r41, r44, r44)
+        np.multiply(r44, r61, r61)
+        np.add(r51, r61, r61)
+        np.multiply(r52, r7, r51)
+        np.multiply(r51, r25, r25)
+        np.add(r61, r25, r25)
+        np.multiply(i_d_4, r25, r25)
+        np.multiply(r65, r25, r65)
+        np.add(r3, r65, r65)
+        np.add(r64, r65, r65)
+        np.subtract(r0, r65, r65)
+        np.multiply(s6, r65, r64)
+        np.add(i_x_3, r64, r64)
+        np.add(r64, r64, r3)
+        np.add(r59, r3, r3)
+        s760 = np.multiply(0.7071067811865476, i_P_1)
+        np.add(o_motors_next_1, o_motors_next_2, r59)
+        np.subtract(r59, o_motors_next_0, r59)
+        np.subtract(r59, o_motors_next_3, r59)
+        np.multiply(s760, r59, r59)
+        np.multiply(i_P_4, i_x_11, r61)
+        np.multiply(i_x_10, r61, r41)
+        np.multiply(i_P_3, i_x_10, r66)
+        np.multiply(i_x_11, r66, r71)
+        np.subtract(r41, r71, r71)
+        np.subtract(r59, r71, r71)
+        np.fmax(o_motors_next_2, 0.0, r41)
+        np.divide(r41, i_P_7, r41)
+        np.add(r41, 1e-06, r41)
+        np.sqrt(r41, r41)
+        np.fmax(o_motors_next_0, 0.0, r74)
         np.divide(r74, i_P_7, r74)
         np.add(r74, 1e-06, r74)
         np.sqrt(r74, r74)
-        np.add(r73, r74, r74)
-        np.subtract(r40, r74, r74)
-        np.fmax(o_motors_next_3, 0.0, r40)
-        np.divide(r40, i_P_7, r40)
-        np.add(r40, 1e-06, r40)
-        np.sqrt(r40, r40)
-        np.add(r74, r40, r40)
-        np.multiply(i_d_5, r40, r40)
-        np.multiply(i_x_10, r40, r74)
-        np.subtract(r70, r74, r74)
-        np.divide(r74, i_P_2, r74)
-        np.multiply(s6, r74, r70)
-        np.add(i_x_9, r70, r70)
-        np.divide(r52, r7, r52)
-        np.add(o_motors_next_0, o_motors_next_2, r73)
-        np.subtract(r73, o_motors_next_1, r73)
-        np.subtract(r73, o_motors_next_3, r73)
-        np.multiply(s738, r73, r73)
-        np.multiply(i_P_2, i_x_9, r75)
-        np.multiply(i_x_11, r75, r76)
-        np.multiply(i_x_9, r60, r60)
-        np.subtract(r76, r60, r60)
-        np.subtract(r73, r60, r60)
-        np.multiply(i_x_9, r40, r76)
-        np.add(r60, r76, r76)
-        np.divide(r76, i_P_3, r76)
-        np.multiply(s6, r76, r60)
-        np.add(i_x_10, r60, r60)
-        np.multiply(r52, r60, r52)
-        np.add(r70, r52, r52)
-        np.divide(r62, r7, r62)
-        np.subtract(r4, o_motors_next_2, r4)
-        np.subtract(r4, o_motors_next_3, r4)
-        np.multiply(i_P_6, r4, r4)
-        np.multiply(i_x_9, r65, r65)
-        np.multiply(i_x_10, r75, r75)
-        np.subtract(r65, r75, r75)
-        np.subtract(r4, r75, r75)
-        np.divide(r75, i_P_4, r75)
-        np.multiply(s6, r75, r65)
-        np.add(i_x_11, r65, r65)
-        np.multiply(r62, r65, r62)
-        np.add(r52, r62, r62)
-        np.multiply(s6, r62, r52)
-        np.add(i_x_6, r52, r52)
-        np.cos(r52, r77)
-        np.multiply(r51, r60, r78)
-        np.multiply(r55, r65, r79)
-        np.subtract(r78, r79, r79)
-        np.multiply(s6, r79, r78)
-        np.add(i_x_7, r78, r78)
-        np.sin(r78, r80)
-        np.multiply(r77, r80, r81)
-        np.divide(r55, r7, r55)
-        np.multiply(r55, r60, r55)
-        np.divide(r51, r7, r7)
-        np.multiply(r7, r65, r7)
-        np.add(r55, r7, r7)
-        np.multiply(s6, r7, r55)
-        np.add(i_x_8, r55, r55)
-        np.cos(r55, r51)
-        np.multiply(r81, r51, r82)
-        np.sin(r52, r52)
-        np.sin(r55, r55)
-        np.multiply(r52, r55, r83)
-        np.add(r82, r83, r83)
-        np.multiply(r18, r83, r82)
-        np.cos(r78, r78)
-        np.multiply(r78, r51, r84)
-        np.subtract(r63, i_d_0, r63)
-        np.multiply(r84, r63, r85)
-        np.multiply(r78, r55, r86)
-        np.multiply(r18, r43, r87)
-        np.multiply(r67, r56, r67)
-        np.multiply(r71, r72, r71)
-        np.add(r67, r71, r71)
-        np.multiply(r43, r24, r43)
-        np.add(r71, r43, r43)
-        np.add(r87, r43, r43)
-        np.subtract(r68, r43, r43)
-        np.multiply(s6, r43, r87)
-        np.add(i_x_4, r87, r87)
-        np.subtract(r87, i_d_1, r71)
-        np.multiply(r86, r71, r67)
-        np.add(r85, r67, r67)
-        np.multiply(r18, r50, r85)
-        np.subtract(i_P_8, r85, r85)
-        np.multiply(r59, r56, r56)
-        np.multiply(r57, r72, r72)
-        np.subtract(r56, r72, r72)
-        np.multiply(r50, r24, r24)
-        np.subtract(r72, r24, r24)
-        np.add(r85, r24, r24)
-        np.add(r24, r66, r24)
-        np.multiply(s6, r24, r85)
-        np.add(i_x_5, r85, r85)
-        np.subtract(r85, i_d_2, r72)
-        np.multiply(r80, r72, r50)
-        np.subtract(r67, r50, r50)
-        np.multiply(i_d_3, r50, r50)
-        np.multiply(r84, r50, r84)
-        np.multiply(r52, r80, r67)
-        np.multiply(r67, r51, r56)
-        np.multiply(r77, r55, r57)
-        np.subtract(r56, r57, r57)
-        np.multiply(r57, r63, r56)
-        np.multiply(r67, r55, r59)
-        np.multiply(r77, r51, r88)
-        np.add(r59, r88, r88)
-        np.multiply(r88, r71, r59)
-        np.add(r56, r59, r59)
-        np.multiply(r52, r78, r56)
-        np.multiply(r56, r72, r89)
-        np.add(r59, r89, r89)
-        np.multiply(i_d_3, r89, r89)
-        np.multiply(r57, r89, r57)
-        np.add(r84, r57, r57)
-        np.multiply(r83, r63, r63)
-        np.multiply(r81, r55, r55)
-        np.multiply(r52, r51, r51)
-        np.subtract(r55, r51, r51)
-        np.multiply(r51, r71, r71)
-        np.add(r63, r71, r71)
-        np.multiply(r77, r78, r63)
-        np.multiply(r63, r72, r72)
-        np.add(r71, r72, r72)
-        np.multiply(i_d_4, r72, r72)
-        np.multiply(r83, r72, r83)
-        np.add(r57, r83, r83)
-        np.add(r82, r83, r83)
-        np.subtract(r0, r83, r83)
-        np.multiply(i_P_10, r83, r82)
-        np.add(i_x_3, r82, r82)
-        np.add(r3, r82, r3)
+        np.fmax(o_motors_next_1, 0.0, r75)
+        np.divide(r75, i_P_7, r75)
+        np.add(r75, 1e-06, r75)
+        np.sqrt(r75, r75)
+        np.add(r74, r75, r75)
+        np.subtract(r41, r75, r75)
+        np.fmax(o_motors_next_3, 0.0, r41)
+        np.divide(r41, i_P_7, r41)
+        np.add(r41, 1e-06, r41)
+        np.sqrt(r41, r41)
+        np.add(r75, r41, r41)
+        np.multiply(i_d_5, r41, r41)
+        np.multiply(i_x_10, r41, r75)
+        np.subtract(r71, r75, r75)
+        np.divide(r75, i_P_2, r75)
+        np.multiply(s6, r75, r71)
+        np.add(i_x_9, r71, r71)
+        np.divide(r53, r7, r53)
+        np.add(o_motors_next_0, o_motors_next_2, r74)
+        np.subtract(r74, o_motors_next_1, r74)
+        np.subtract(r74, o_motors_next_3, r74)
+        np.multiply(s760, r74, r74)
+        np.multiply(i_P_2, i_x_9, r76)
+        np.multiply(i_x_11, r76, r77)
+        np.multiply(i_x_9, r61, r61)
+        np.subtract(r77, r61, r61)
+        np.subtract(r74, r61, r61)
+        np.multiply(i_x_9, r41, r77)
+        np.add(r61, r77, r77)
+        np.divide(r77, i_P_3, r77)
+        np.multiply(s6, r77, r61)
+        np.add(i_x_10, r61, r61)
+        np.multiply(r53, r61, r53)
+        np.add(r71, r53, r53)
+        np.divide(r63, r7, r63)
+        np.subtract(r19, o_motors_next_2, r19)
+        np.subtract(r19, o_motors_next_3, r19)
+        np.multiply(i_P_6, r19, r19)
+        np.multiply(i_x_9, r66, r66)
+        np.multiply(i_x_10, r76, r76)
+        np.subtract(r66, r76, r76)
+        np.subtract(r19, r76, r76)
+        np.divide(r76, i_P_4, r76)
+        np.multiply(s6, r76, r66)
+        np.add(i_x_11, r66, r66)
+        np.multiply(r63, r66, r63)
+        np.add(r53, r63, r63)
+        np.multiply(s6, r63, r53)
+        np.add(i_x_6, r53, r53)
+        np.cos(r53, r78)
+        np.multiply(r52, r61, r79)
+        np.multiply(r56, r66, r80)
+        np.subtract(r79, r80, r80)
+        np.multiply(s6, r80, r79)
+        np.add(i_x_7, r79, r79)
+        np.sin(r79, r81)
+        np.multiply(r78, r81, r82)
+        np.divide(r56, r7, r56)
+        np.multiply(r56, r61, r56)
+        np.divide(r52, r7, r7)
+        np.multiply(r7, r66, r7)
+        np.add(r56, r7, r7)
+        np.multiply(s6, r7, r56)
+        np.add(i_x_8, r56, r56)
+        np.cos(r56, r52)
+        np.multiply(r82, r52, r83)
+        np.sin(r53, r53)
+        np.sin(r56, r56)
+        np.multiply(r53, r56, r84)
+        np.add(r83, r84, r84)
+        np.multiply(r9, r84, r83)
+        np.cos(r79, r79)
+        np.multiply(r79, r52, r85)
+        np.subtract(r64, i_d_0, r64)
+        np.multiply(r85, r64, r86)
+        np.multiply(r79, r56, r87)
+        np.multiply(r9, r44, r88)
+        np.multiply(r68, r57, r68)
+        np.multiply(r72, r73, r72)
+        np.add(r68, r72, r72)
+        np.multiply(r44, r25, r44)
+        np.add(r72, r44, r44)
+        np.add(r88, r44, r44)
+        np.subtract(r69, r44, r44)
+        np.multiply(s6, r44, r88)
+        np.add(i_x_4, r88, r88)
+        np.subtract(r88, i_d_1, r72)
+        np.multiply(r87, r72, r68)
+        np.add(r86, r68, r68)
+        np.multiply(r9, r51, r86)
+        np.subtract(i_P_8, r86, r86)
+        np.multiply(r60, r57, r57)
+        np.multiply(r58, r73, r73)
+        np.subtract(r57, r73, r73)
+        np.multiply(r51, r25, r25)
+        np.subtract(r73, r25, r25)
+        np.add(r86, r25, r25)
+        np.add(r25, r67, r25)
+        np.multiply(s6, r25, r86)
+        np.add(i_x_5, r86, r86)
+        np.subtract(r86, i_d_2, r73)
+        np.multiply(r81, r73, r51)
+        np.subtract(r68, r51, r51)
+        np.multiply(i_d_3, r51, r51)
+        np.multiply(r85, r51, r85)
+        np.multiply(r53, r81, r68)
+        np.multiply(r68, r52, r57)
+        np.multiply(r78, r56, r58)
+        np.subtract(r57, r58, r58)
+        np.multiply(r58, r64, r57)
+        np.multiply(r68, r56, r60)
+        np.multiply(r78, r52, r89)
+        np.add(r60, r89, r89)
+        np.multiply(r89, r72, r60)
+        np.add(r57, r60, r60)
+        np.multiply(r53, r79, r57)
+        np.multiply(r57, r73, r90)
+        np.add(r60, r90, r90)
+        np.multiply(i_d_3, r90, r90)
+        np.multiply(r58, r90, r58)
+        np.add(r85, r58, r58)
+        np.multiply(r84, r64, r64)
+        np.multiply(r82, r56, r56)
+        np.multiply(r53, r52, r52)
+        np.subtract(r56, r52, r52)
+        np.multiply(r52, r72, r72)
+        np.add(r64, r72, r72)
+        np.multiply(r78, r79, r64)
+        np.multiply(r64, r73, r73)
+        np.add(r72, r73, r73)
+        np.multiply(i_d_4, r73, r73)
+        np.multiply(r84, r73, r84)
+        np.add(r58, r84, r84)
+        np.add(r83, r84, r84)
+        np.subtract(r0, r84, r84)
+        np.multiply(i_P_10, r84, r83)
+        np.add(i_x_3, r83, r83)
+        np.add(r3, r83, r3)
         np.multiply(s3, r3, r3)
         np.add(i_x_0, r3, o_x_next_0)
-        np.add(r69, r69, r69)
-        np.add(i_x_4, r69, r69)
-        np.add(r87, r87, r87)
-        np.add(r69, r87, r87)
-        np.multiply(r18, r51, r69)
-        np.multiply(r86, r50, r86)
-        np.multiply(r88, r89, r88)
-        np.add(r86, r88, r88)
-        np.multiply(r51, r72, r51)
-        np.add(r88, r51, r51)
-        np.add(r69, r51, r51)
-        np.subtract(r68, r51, r51)
-        np.multiply(i_P_10, r51, r69)
-        np.add(i_x_4, r69, r69)
-        np.add(r87, r69, r87)
-        np.multiply(s3, r87, r87)
-        np.add(i_x_1, r87, o_x_next_1)
-        np.add(r61, r61, r61)
-        np.add(i_x_5, r61, r61)
-        np.add(r85, r85, r85)
-        np.add(r61, r85, r85)
-        np.multiply(r18, r63, r61)
-        np.subtract(i_P_8, r61, r61)
-        np.multiply(r80, r50, r50)
-        np.multiply(r56, r89, r89)
-        np.subtract(r50, r89, r89)
-        np.multiply(r63, r72, r72)
-        np.subtract(r89, r72, r72)
-        np.add(r61, r72, r72)
-        np.add(r72, r66, r72)
-        np.multiply(i_P_10, r72, r61)
-        np.add(i_x_5, r61, r61)
-        np.add(r85, r61, r85)
-        np.multiply(s3, r85, r85)
-        np.add(i_x_2, r85, r85)
-        np.fmin(r85, 0.0, o_x_next_2)
-        np.less_equal(0.0, r85, b6)
-        np.logical_not(b6, b7)
-        np.add(r64, r64, r64)
-        np.add(r41, r64, r64)
-        np.add(r83, r83, r83)
-        np.add(r64, r83, r83)
-        np.multiply(i_P_4, r65, r64)
-        np.multiply(r60, r64, r41)
-        np.multiply(i_P_3, r60, r85)
-        np.multiply(r65, r85, r89)
-        np.subtract(r41, r89, r89)
-        np.subtract(r58, r89, r89)
-        np.multiply(r60, r40, r41)
-        np.subtract(r89, r41, r41)
-        np.divide(r41, i_P_2, r41)
-        np.multiply(s6, r41, r89)
-        np.add(i_x_9, r89, r89)
-        np.divide(r67, r78, r67)
-        np.multiply(i_P_2, r70, r63)
-        np.multiply(r65, r63, r65)
-        np.multiply(r70, r64, r64)
-        np.subtract(r65, r64, r64)
-        np.subtract(r73, r64, r64)
-        np.multiply(r70, r40, r65)
-        np.add(r64, r65, r65)
-        np.divide(r65, i_P_3, r65)
-        np.multiply(s6, r65, r64)
-        np.add(i_x_10, r64, r64)
-        np.multiply(r67, r64, r67)
-        np.add(r89, r67, r67)
-        np.divide(r81, r78, r81)
-        np.multiply(r70, r85, r85)
-        np.multiply(r60, r63, r63)
-        np.subtract(r85, r63, r63)
-        np.subtract(r4, r63, r63)
-        np.divide(r63, i_P_4, r63)
-        np.multiply(s6, r63, r85)
-        np.add(i_x_11, r85, r85)
-        np.multiply(r81, r85, r81)
-        np.add(r67, r81, r81)
-        np.multiply(i_P_10, r81, r67)
-        np.add(i_x_6, r67, r67)
-        np.cos(r67, r60)
-        np.multiply(r77, r64, r70)
-        np.multiply(r52, r85, r50)
-        np.subtract(r70, r50, r50)
-        np.multiply(i_P_10, r50, r70)
-        np.add(i_x_7, r70, r70)
-        np.sin(r70, r56)
-        np.multiply(r60, r56, r80)
-        np.divide(r52, r78, r52)
-        np.multiply(r52, r64, r52)
-        np.divide(r77, r78, r78)
-        np.multiply(r78, r85, r78)
-        np.add(r52, r78, r78)
-        np.multiply(i_P_10, r78, r52)
-        np.add(i_x_8, r52, r52)
-        np.cos(r52, r77)
-        np.multiply(r80, r77, r87)
-        np.sin(r67, r67)
-        np.sin(r52, r52)
-        np.multiply(r67, r52, r88)
-        np.add(r87, r88, r88)
-        np.multiply(r18, r88, r87)
-        np.cos(r70, r70)
-        np.multiply(r70, r77, r86)
-        np.subtract(r82, i_d_0, r82)
-        np.multiply(r86, r82, r3)
-        np.multiply(r70, r52, r57)
-        np.subtract(r69, i_d_1, r69)
-        np.multiply(r57, r69, r71)
-        np.add(r3, r71, r71)
-        np.subtract(r61, i_d_2, r61)
-        np.multiply(r56, r61, r3)
-        np.subtract(r71, r3, r3)
-        np.multiply(i_d_3, r3, r3)
-        np.multiply(r86, r3, r86)
-        np.multiply(r67, r56, r71)
-        np.multiply(r71, r77, r55)
-        np.multiply(r60, r52, r84)
-        np.subtract(r55, r84, r84)
-        np.multiply(r84, r82, r55)
-        np.multiply(r71, r52, r59)
-        np.multiply(r60, r77, r90)
-        np.add(r59, r90, r90)
-        np.multiply(r90, r69, r59)
-        np.add(r55, r59, r59)
-        np.multiply(r67, r70, r55)
-        np.multiply(r55, r61, r91)
-        np.add(r59, r91, r91)
-        np.multiply(i_d_3, r91, r91)
-        np.multiply(r84, r91, r84)
-        np.add(r86, r84, r84)
-        np.multiply(r88, r82, r82)
-        np.multiply(r80, r52, r52)
-        np.multiply(r67, r77, r77)
-        np.subtract(r52, r77, r77)
-        np.multiply(r77, r69, r69)
-        np.add(r82, r69, r69)
-        np.multiply(r60, r70, r82)
-        np.multiply(r82, r61, r61)
-        np.add(r69, r61, r61)
-        np.multiply(i_d_4, r61, r61)
-        np.multiply(r88, r61, r88)
-        np.add(r84, r88, r88)
-        np.add(r87, r88, r88)
-        np.subtract(r0, r88, r88)
-        np.add(r83, r88, r88)
+        np.add(r70, r70, r70)
+        np.add(i_x_4, r70, r70)
+        np.add(r88, r88, r88)
+        np.add(r70, r88, r88)
+        np.multiply(r9, r52, r70)
+        np.multiply(r87, r51, r87)
+        np.multiply(r89, r90, r89)
+        np.add(r87, r89, r89)
+        np.multiply(r52, r73, r52)
+        np.add(r89, r52, r52)
+        np.add(r70, r52, r52)
+        np.subtract(r69, r52, r52)
+        np.multiply(i_P_10, r52, r70)
+        np.add(i_x_4, r70, r70)
+        np.add(r88, r70, r88)
         np.multiply(s3, r88, r88)
-        np.add(i_x_3, r88, r88)
-        np.copyto(o_x_next_3, np.where(b7, r88, 0.0))
-        np.add(r43, r43, r43)
-        np.add(r46, r43, r43)
-        np.add(r51, r51, r51)
-        np.add(r43, r51, r51)
-        np.multiply(r18, r77, r43)
-        np.multiply(r57, r3, r57)
-        np.multiply(r90, r91, r90)
-        np.add(r57, r90, r90)
-        np.multiply(r77, r61, r77)
-        np.add(r90, r77, r77)
-        np.add(r43, r77, r77)
-        np.subtract(r68, r77, r77)
-        np.add(r51, r77, r77)
-        np.multiply(s3, r77, r77)
-        np.add(i_x_4, r77, r77)
-        np.copyto(o_x_next_4, np.where(b7, r77, 0.0))
-        np.add(r24, r24, r24)
-        np.add(r36, r24, r24)
-        np.add(r72, r72, r72)
-        np.add(r24, r72, r72)
-        np.multiply(r18, r82, r18)
-        np.subtract(i_P_8, r18, r18)
-        np.multiply(r56, r3, r3)
-        np.multiply(r55, r91, r91)
-        np.subtract(r3, r91, r91)
-        np.multiply(r82, r61, r61)
-        np.subtract(r91, r61, r61)
-        np.add(r18, r61, r61)
-        np.add(r61, r66, r66)
-        np.add(r72, r66, r66)
-        np.multiply(s3, r66, r66)
-        np.add(i_x_5, r66, r66)
-        np.fmin(r66, 0.0, r72)
-        r72 = np.where(b6, r72, 0.0)
-        r66 = np.where(b7, r66, 0.0)
-        np.add(r72, r66, o_x_next_5)
+        np.add(i_x_1, r88, o_x_next_1)
         np.add(r62, r62, r62)
-        np.add(r44, r62, r62)
-        np.add(r81, r81, r81)
-        np.add(r62, r81, r81)
-        np.multiply(i_P_4, r85, r62)
-        np.multiply(r64, r62, r44)
-        np.multiply(i_P_3, r64, r66)
-        np.multiply(r85, r66, r72)
-        np.subtract(r44, r72, r72)
-        np.subtract(r58, r72, r72)
-        np.multiply(r64, r40, r44)
-        np.subtract(r72, r44, r44)
-        np.divide(r44, i_P_2, r44)
-        np.multiply(i_P_10, r44, r72)
-        np.add(i_x_9, r72, r72)
-        np.divide(r71, r70, r71)
-        np.multiply(i_P_2, r89, r61)
-        np.multiply(r85, r61, r85)
-        np.multiply(r89, r62, r62)
-        np.subtract(r85, r62, r62)
-        np.subtract(r73, r62, r62)
-        np.multiply(r89, r40, r85)
-        np.add(r62, r85, r85)
-        np.divide(r85, i_P_3, r85)
-        np.multiply(i_P_10, r85, r62)
-        np.add(i_x_10, r62, r62)
-        np.multiply(r71, r62, r71)
-        np.add(r72, r71, r71)
-        np.divide(r80, r70, r80)
-        np.multiply(r89, r66, r66)
-        np.multiply(r64, r61, r61)
-        np.subtract(r66, r61, r61)
-        np.subtract(r4, r61, r61)
-        np.divide(r61, i_P_4, r61)
-        np.multiply(i_P_10, r61, r66)
-        np.add(i_x_11, r66, r66)
-        np.multiply(r80, r66, r80)
-        np.add(r71, r80, r80)
-        np.add(r81, r80, r80)
-        np.multiply(s3, r80, r80)
-        np.add(i_x_6, r80, r80)
-        np.copyto(o_x_next_6, np.where(b7, r80, 0.0))
-        np.add(r79, r79, r79)
-        np.add(r17, r79, r79)
-        np.add(r50, r50, r50)
-        np.add(r79, r50, r50)
-        np.multiply(r60, r62, r79)
-        np.multiply(r67, r66, r17)
-        np.subtract(r79, r17, r17)
-        np.add(r50, r17, r17)
-        np.multiply(s3, r17, r17)
-        np.add(i_x_7, r17, r17)
-        np.copyto(o_x_next_7, np.where(b7, r17, 0.0))
-        np.add(r7, r7, r7)
-        np.add(r32, r7, r7)
-        np.add(r78, r78, r78)
-        np.add(r7, r78, r78)
-        np.divide(r67, r70, r67)
-        np.multiply(r67, r62, r67)
-        np.divide(r60, r70, r70)
-        np.multiply(r70, r66, r70)
-        np.add(r67, r70, r70)
-        np.add(r78, r70, r70)
-        np.multiply(s3, r70, r70)
-        np.add(i_x_8, r70, o_x_next_8)
-        np.add(r41, r41, r41)
-        np.add(r74, r41, r41)
-        np.add(r44, r44, r44)
-        np.add(r41, r44, r44)
-        np.multiply(i_P_4, r66, r41)
-        np.multiply(r62, r41, r74)
-        np.multiply(i_P_3, r62, r70)
-        np.multiply(r66, r70, r78)
-        np.subtract(r74, r78, r78)
-        np.subtract(r58, r78, r78)
-        np.multiply(r62, r40, r58)
-        np.subtract(r78, r58, r58)
-        np.divide(r58, i_P_2, r58)
-        np.add(r44, r58, r58)
-        np.multiply(s3, r58, r58)
-        np.add(i_x_9, r58, r58)
-        np.copyto(o_x_next_9, np.where(b7, r58, 0.0))
+        np.add(i_x_5, r62, r62)
+        np.add(r86, r86, r86)
+        np.add(r62, r86, r86)
+        np.multiply(r9, r64, r62)
+        np.subtract(i_P_8, r62, r62)
+        np.multiply(r81, r51, r51)
+        np.multiply(r57, r90, r90)
+        np.subtract(r51, r90, r90)
+        np.multiply(r64, r73, r73)
+        np.subtract(r90, r73, r73)
+        np.add(r62, r73, r73)
+        np.add(r73, r67, r73)
+        np.multiply(i_P_10, r73, r62)
+        np.add(i_x_5, r62, r62)
+        np.add(r86, r62, r86)
+        np.multiply(s3, r86, r86)
+        np.add(i_x_2, r86, r86)
+        np.fmin(r86, 0.0, o_x_next_2)
+        np.less_equal(0.0, r86, b6)
+        np.logical_not(b6, b7)
         np.add(r65, r65, r65)
-        np.add(r76, r65, r65)
-        np.add(r85, r85, r85)
-        np.add(r65, r85, r85)
-        np.multiply(i_P_2, r72, r65)
-        np.multiply(r66, r65, r66)
-        np.multiply(r72, r41, r41)
-        np.subtract(r66, r41, r41)
-        np.subtract(r73, r41, r41)
-        np.multiply(r72, r40, r40)
-        np.add(r41, r40, r40)
-        np.divide(r40, i_P_3, r40)
-        np.add(r85, r40, r40)
-        np.multiply(s3, r40, r40)
-        np.add(i_x_10, r40, r40)
-        np.copyto(o_x_next_10, np.where(b7, r40, 0.0))
+        np.add(r42, r65, r65)
+        np.add(r84, r84, r84)
+        np.add(r65, r84, r84)
+        np.multiply(i_P_4, r66, r65)
+        np.multiply(r61, r65, r42)
+        np.multiply(i_P_3, r61, r86)
+        np.multiply(r66, r86, r90)
+        np.subtract(r42, r90, r90)
+        np.subtract(r59, r90, r90)
+        np.multiply(r61, r41, r42)
+        np.subtract(r90, r42, r42)
+        np.divide(r42, i_P_2, r42)
+        np.multiply(s6, r42, r90)
+        np.add(i_x_9, r90, r90)
+        np.divide(r68, r79, r68)
+        np.multiply(i_P_2, r71, r64)
+        np.multiply(r66, r64, r66)
+        np.multiply(r71, r65, r65)
+        np.subtract(r66, r65, r65)
+        np.subtract(r74, r65, r65)
+        np.multiply(r71, r41, r66)
+        np.add(r65, r66, r66)
+        np.divide(r66, i_P_3, r66)
+        np.multiply(s6, r66, r65)
+        np.add(i_x_10, r65, r65)
+        np.multiply(r68, r65, r68)
+        np.add(r90, r68, r68)
+        np.divide(r82, r79, r82)
+        np.multiply(r71, r86, r86)
+        np.multiply(r61, r64, r64)
+        np.subtract(r86, r64, r64)
+        np.subtract(r19, r64, r64)
+        np.divide(r64, i_P_4, r64)
+        np.multiply(s6, r64, r86)
+        np.add(i_x_11, r86, r86)
+        np.multiply(r82, r86, r82)
+        np.add(r68, r82, r82)
+        np.multiply(i_P_10, r82, r68)
+        np.add(i_x_6, r68, r68)
+        np.cos(r68, r61)
+        np.multiply(r78, r65, r71)
+        np.multiply(r53, r86, r51)
+        np.subtract(r71, r51, r51)
+        np.multiply(i_P_10, r51, r71)
+        np.add(i_x_7, r71, r71)
+        np.sin(r71, r57)
+        np.multiply(r61, r57, r81)
+        np.divide(r53, r79, r53)
+        np.multiply(r53, r65, r53)
+        np.divide(r78, r79, r79)
+        np.multiply(r79, r86, r79)
+        np.add(r53, r79, r79)
+        np.multiply(i_P_10, r79, r53)
+        np.add(i_x_8, r53, r53)
+        np.cos(r53, r78)
+        np.multiply(r81, r78, r88)
+        np.sin(r68, r68)
+        np.sin(r53, r53)
+        np.multiply(r68, r53, r89)
+        np.add(r88, r89, r89)
+        np.multiply(r9, r89, r88)
+        np.cos(r71, r71)
+        np.multiply(r71, r78, r87)
+        np.subtract(r83, i_d_0, r83)
+        np.multiply(r87, r83, r3)
+        np.multiply(r71, r53, r58)
+        np.subtract(r70, i_d_1, r70)
+        np.multiply(r58, r70, r72)
+        np.add(r3, r72, r72)
+        np.subtract(r62, i_d_2, r62)
+        np.multiply(r57, r62, r3)
+        np.subtract(r72, r3, r3)
+        np.multiply(i_d_3, r3, r3)
+        np.multiply(r87, r3, r87)
+        np.multiply(r68, r57, r72)
+        np.multiply(r72, r78, r56)
+        np.multiply(r61, r53, r85)
+        np.subtract(r56, r85, r85)
+        np.multiply(r85, r83, r56)
+        np.multiply(r72, r53, r60)
+        np.multiply(r61, r78, r91)
+        np.add(r60, r91, r91)
+        np.multiply(r91, r70, r60)
+        np.add(r56, r60, r60)
+        np.multiply(r68, r71, r56)
+        np.multiply(r56, r62, r92)
+        np.add(r60, r92, r92)
+        np.multiply(i_d_3, r92, r92)
+        np.multiply(r85, r92, r85)
+        np.add(r87, r85, r85)
+        np.multiply(r89, r83, r83)
+        np.multiply(r81, r53, r53)
+        np.multiply(r68, r78, r78)
+        np.subtract(r53, r78, r78)
+        np.multiply(r78, r70, r70)
+        np.add(r83, r70, r70)
+        np.multiply(r61, r71, r83)
+        np.multiply(r83, r62, r62)
+        np.add(r70, r62, r62)
+        np.multiply(i_d_4, r62, r62)
+        np.multiply(r89, r62, r89)
+        np.add(r85, r89, r89)
+        np.add(r88, r89, r89)
+        np.subtract(r0, r89, r89)
+        np.add(r84, r89, r89)
+        np.multiply(s3, r89, r89)
+        np.add(i_x_3, r89, r89)
+        np.copyto(o_x_next_3, np.where(b7, r89, 0.0))
+        np.add(r44, r44, r44)
+        np.add(r47, r44, r44)
+        np.add(r52, r52, r52)
+        np.add(r44, r52, r52)
+        np.multiply(r9, r78, r44)
+        np.multiply(r58, r3, r58)
+        np.multiply(r91, r92, r91)
+        np.add(r58, r91, r91)
+        np.multiply(r78, r62, r78)
+        np.add(r91, r78, r78)
+        np.add(r44, r78, r78)
+        np.subtract(r69, r78, r78)
+        np.add(r52, r78, r78)
+        np.multiply(s3, r78, r78)
+        np.add(i_x_4, r78, r78)
+        np.copyto(o_x_next_4, np.where(b7, r78, 0.0))
+        np.add(r25, r25, r25)
+        np.add(r37, r25, r25)
+        np.add(r73, r73, r73)
+        np.add(r25, r73, r73)
+        np.multiply(r9, r83, r9)
+        np.subtract(i_P_8, r9, r9)
+        np.multiply(r57, r3, r3)
+        np.multiply(r56, r92, r92)
+        np.subtract(r3, r92, r92)
+        np.multiply(r83, r62, r62)
+        np.subtract(r92, r62, r62)
+        np.add(r9, r62, r62)
+        np.add(r62, r67, r67)
+        np.add(r73, r67, r67)
+        np.multiply(s3, r67, r67)
+        np.add(i_x_5, r67, r67)
+        np.fmin(r67, 0.0, r73)
+        r73 = np.where(b6, r73, 0.0)
+        r67 = np.where(b7, r67, 0.0)
+        np.add(r73, r67, o_x_next_5)
         np.add(r63, r63, r63)
-        np.add(r75, r63, r63)
-        np.add(r61, r61, r61)
-        np.add(r63, r61, r61)
-        np.multiply(r72, r70, r70)
-        np.multiply(r62, r65, r65)
-        np.subtract(r70, r65, r65)
-        np.subtract(r4, r65, r65)
-        np.divide(r65, i_P_4, r65)
-        np.add(r61, r65, r65)
-        np.multiply(s3, r65, r65)
-        np.add(i_x_11, r65, r65)
-        np.copyto(o_x_next_11, np.where(b7, r65, 0.0))
-        r35 = np.where(b2, r35, 0.0)
-        np.add(r35, r34, o_ctrl_state_next_0)
-        r38 = np.where(b1, r38, 0.0)
-        np.add(r38, r37, o_ctrl_state_next_1)
-        np.divide(o_aux_12, s32, r37)
-        np.add(1.0, r37, o_aux_0)
-        s1201 = np.multiply(1.4142135623730951, i_P_1)
-        s1202 = np.divide(2.0, s1201)
-        np.multiply(o_aux_13, s1202, r37)
-        np.divide(r37, s32, r37)
-        np.negative(r37, o_aux_1)
-        np.multiply(o_aux_14, s1202, r37)
-        np.divide(r37, s32, r37)
-        np.negative(r37, o_aux_2)
-        s1209 = np.multiply(i_P_6, s32)
-        np.divide(o_aux_15, s1209, o_aux_3)
-        s1213 = np.less(0.5, i_P_12) * 1.0
-        np.divide(o_T_cmd_0, i_P_5, r37)
-        np.fmax(r37, 0.0, r38)
-        np.sqrt(r38, r38)
-        r38 = np.where(s1213, r38, 0.0)
-        s1218 = np.equal(s1213, 0.0) * 1.0
-        r37 = np.where(s1218, r37, 0.0)
-        np.add(r38, r37, r37)
-        np.multiply(1000.0, r37, r37)
-        np.add(1000.0, r37, o_aux_16)
-        np.divide(o_T_cmd_1, i_P_5, r37)
-        np.fmax(r37, 0.0, r38)
-        np.sqrt(r38, r38)
-        r38 = np.where(s1213, r38, 0.0)
-        r37 = np.where(s1218, r37, 0.0)
-        np.add(r38, r37, r37)
-        np.multiply(1000.0, r37, r37)
-        np.add(1000.0, r37, o_aux_17)
-        np.divide(o_T_cmd_2, i_P_5, r37)
-        np.fmax(r37, 0.0, r38)
-        np.sqrt(r38, r38)
-        r38 = np.where(s1213, r38, 0.0)
-        r37 = np.where(s1218, r37, 0.0)
-        np.add(r38, r37, r37)
-        np.multiply(1000.0, r37, r37)
-        np.add(1000.0, r37, o_aux_18)
-        np.divide(o_T_cmd_3, i_P_5, r37)
-        np.fmax(r37, 0.0, r38)
-        np.sqrt(r38, r38)
-        r38 = np.where(s1213, r38, 0.0)
-        r37 = np.where(s1218, r37, 0.0)
-        np.add(r38, r37, r37)
-        np.multiply(1000.0, r37, r37)
-        np.add(1000.0, r37, o_aux_19)
-        np.not_equal(r1, 1.0, b1)
-        np.not_equal(r26, 1.0, b2)
-        np.logical_or(b1, b2, b2)
-        np.not_equal(r54, r8, b1)
-        np.logical_or(b2, b1, b1)
-        r8 = np.where(b1, 1.0, 0.0)
-        np.equal(o_T_cmd_0, r6, b1)
-        np.logical_and(b4, b1, b1)
-        np.logical_not(b1, b1)
-        r6 = np.where(b1, 1.0, 0.0)
+        np.add(r45, r63, r63)
+        np.add(r82, r82, r82)
+        np.add(r63, r82, r82)
+        np.multiply(i_P_4, r86, r63)
+        np.multiply(r65, r63, r45)
+        np.multiply(i_P_3, r65, r67)
+        np.multiply(r86, r67, r73)
+        np.subtract(r45, r73, r73)
+        np.subtract(r59, r73, r73)
+        np.multiply(r65, r41, r45)
+        np.subtract(r73, r45, r45)
+        np.divide(r45, i_P_2, r45)
+        np.multiply(i_P_10, r45, r73)
+        np.add(i_x_9, r73, r73)
+        np.divide(r72, r71, r72)
+        np.multiply(i_P_2, r90, r62)
+        np.multiply(r86, r62, r86)
+        np.multiply(r90, r63, r63)
+        np.subtract(r86, r63, r63)
+        np.subtract(r74, r63, r63)
+        np.multiply(r90, r41, r86)
+        np.add(r63, r86, r86)
+        np.divide(r86, i_P_3, r86)
+        np.multiply(i_P_10, r86, r63)
+        np.add(i_x_10, r63, r63)
+        np.multiply(r72, r63, r72)
+        np.add(r73, r72, r72)
+        np.divide(r81, r71, r81)
+        np.multiply(r90, r67, r67)
+        np.multiply(r65, r62, r62)
+        np.subtract(r67, r62, r62)
+        np.subtract(r19, r62, r62)
+        np.divide(r62, i_P_4, r62)
+        np.multiply(i_P_10, r62, r67)
+        np.add(i_x_11, r67, r67)
+        np.multiply(r81, r67, r81)
+        np.add(r72, r81, r81)
+        np.add(r82, r81, r81)
+        np.multiply(s3, r81, r81)
+        np.add(i_x_6, r81, r81)
+        np.copyto(o_x_next_6, np.where(b7, r81, 0.0))
+        np.add(r80, r80, r80)
+        np.add(r18, r80, r80)
+        np.add(r51, r51, r51)
+        np.add(r80, r51, r51)
+        np.multiply(r61, r63, r80)
+        np.multiply(r68, r67, r18)
+        np.subtract(r80, r18, r18)
+        np.add(r51, r18, r18)
+        np.multiply(s3, r18, r18)
+        np.add(i_x_7, r18, r18)
+        np.copyto(o_x_next_7, np.where(b7, r18, 0.0))
+        np.add(r7, r7, r7)
+        np.add(r33, r7, r7)
+        np.add(r79, r79, r79)
+        np.add(r7, r79, r79)
+        np.divide(r68, r71, r68)
+        np.multiply(r68, r63, r68)
+        np.divide(r61, r71, r71)
+        np.multiply(r71, r67, r71)
+        np.add(r68, r71, r71)
+        np.add(r79, r71, r71)
+        np.multiply(s3, r71, r71)
+        np.add(i_x_8, r71, o_x_next_8)
+        np.add(r42, r42, r42)
+        np.add(r75, r42, r42)
+        np.add(r45, r45, r45)
+        np.add(r42, r45, r45)
+        np.multiply(i_P_4, r67, r42)
+        np.multiply(r63, r42, r75)
+        np.multiply(i_P_3, r63, r71)
+        np.multiply(r67, r71, r79)
+        np.subtract(r75, r79, r79)
+        np.subtract(r59, r79, r79)
+        np.multiply(r63, r41, r59)
+        np.subtract(r79, r59, r59)
+        np.divide(r59, i_P_2, r59)
+        np.add(r45, r59, r59)
+        np.multiply(s3, r59, r59)
+        np.add(i_x_9, r59, r59)
+        np.copyto(o_x_next_9, np.where(b7, r59, 0.0))
+        np.add(r66, r66, r66)
+        np.add(r77, r66, r66)
+        np.add(r86, r86, r86)
+        np.add(r66, r86, r86)
+        np.multiply(i_P_2, r73, r66)
+        np.multiply(r67, r66, r67)
+        np.multiply(r73, r42, r42)
+        np.subtract(r67, r42, r42)
+        np.subtract(r74, r42, r42)
+        np.multiply(r73, r41, r41)
+        np.add(r42, r41, r41)
+        np.divide(r41, i_P_3, r41)
+        np.add(r86, r41, r41)
+        np.multiply(s3, r41, r41)
+        np.add(i_x_10, r41, r41)
+        np.copyto(o_x_next_10, np.where(b7, r41, 0.0))
+        np.add(r64, r64, r64)
+        np.add(r76, r64, r64)
+        np.add(r62, r62, r62)
+        np.add(r64, r62, r62)
+        np.multiply(r73, r71, r71)
+        np.multiply(r63, r66, r66)
+        np.subtract(r71, r66, r66)
+        np.subtract(r19, r66, r66)
+        np.divide(r66, i_P_4, r66)
+        np.add(r62, r66, r66)
+        np.multiply(s3, r66, r66)
+        np.add(i_x_11, r66, r66)
+        np.copyto(o_x_next_11, np.where(b7, r66, 0.0))
+        r36 = np.where(b3, r36, 0.0)
+        np.add(r36, r35, o_ctrl_state_next_0)
+        r39 = np.where(b2, r39, 0.0)
+        np.add(r39, r38, o_ctrl_state_next_1)
+        np.divide(o_aux_12, s37, r38)
+        np.add(1.0, r38, o_aux_0)
+        s1223 = np.multiply(1.4142135623730951, i_P_1)
+        s1224 = np.divide(2.0, s1223)
+        np.multiply(o_aux_13, s1224, r38)
+        np.divide(r38, s37, r38)
+        np.negative(r38, o_aux_1)
+        np.multiply(o_aux_14, s1224, r38)
+        np.divide(r38, s37, r38)
+        np.negative(r38, o_aux_2)
+        s1231 = np.multiply(i_P_6, s37)
+        np.divide(o_aux_15, s1231, o_aux_3)
+        s1234 = np.less(0.5, i_P_12) * 1.0
+        np.divide(o_T_cmd_0, i_P_5, r38)
+        np.fmax(r38, 0.0, r39)
+        np.sqrt(r39, r39)
+        r39 = np.where(s1234, r39, 0.0)
+        s1239 = np.equal(s1234, 0.0) * 1.0
+        r38 = np.where(s1239, r38, 0.0)
+        np.add(r39, r38, r38)
+        np.multiply(1000.0, r38, r38)
+        np.add(1000.0, r38, o_aux_16)
+        np.divide(o_T_cmd_1, i_P_5, r38)
+        np.fmax(r38, 0.0, r39)
+        np.sqrt(r39, r39)
+        r39 = np.where(s1234, r39, 0.0)
+        r38 = np.where(s1239, r38, 0.0)
+        np.add(r39, r38, r38)
+        np.multiply(1000.0, r38, r38)
+        np.add(1000.0, r38, o_aux_17)
+        np.divide(o_T_cmd_2, i_P_5, r38)
+        np.fmax(r38, 0.0, r39)
+        np.sqrt(r39, r39)
+        r39 = np.where(s1234, r39, 0.0)
+        r38 = np.where(s1239, r38, 0.0)
+        np.add(r39, r38, r38)
+        np.multiply(1000.0, r38, r38)
+        np.add(1000.0, r38, o_aux_18)
+        np.divide(o_T_cmd_3, i_P_5, r38)
+        np.fmax(r38, 0.0, r39)
+        np.sqrt(r39, r39)
+        r39 = np.where(s1234, r39, 0.0)
+        r38 = np.where(s1239, r38, 0.0)
+        np.add(r39, r38, r38)
+        np.multiply(1000.0, r38, r38)
+        np.add(1000.0, r38, o_aux_19)
+        np.not_equal(r1, 1.0, b2)
+        np.not_equal(r27, 1.0, b3)
+        np.logical_or(b2, b3, b3)
+        np.not_equal(r55, r8, b2)
+        np.not_equal(r4, 1.0, b7)
+        np.logical_or(b2, b7, b7)
+        np.logical_or(b3, b7, b7)
+        r4 = np.where(b7, 1.0, 0.0)
+        np.equal(o_T_cmd_0, r6, b7)
+        np.logical_and(b1, b7, b7)
+        np.logical_not(b7, b7)
+        r6 = np.where(b7, 1.0, 0.0)
         np.fmax(0.0, r6, r6)
-        np.equal(o_T_cmd_1, r53, b1)
-        np.logical_and(b0, b1, b1)
-        np.logical_not(b1, b1)
-        r53 = np.where(b1, 1.0, 0.0)
-        np.fmax(r6, r53, r53)
-        np.equal(o_T_cmd_2, r49, b1)
-        np.logical_and(b3, b1, b1)
-        np.logical_not(b1, b1)
-        r49 = np.where(b1, 1.0, 0.0)
-        np.fmax(r53, r49, r49)
-        np.equal(o_T_cmd_3, r9, b1)
-        np.logical_and(b5, b1, b1)
-        np.logical_not(b1, b1)
-        r9 = np.where(b1, 1.0, 0.0)
-        np.fmax(r49, r9, r9)
-        np.fmax(r8, r9, o_aux_20)
-        np.subtract(1.0, r22, r22)
-        np.fmax(0.0, r22, r22)
-        np.subtract(1.0, r30, r30)
-        np.fmax(r22, r30, r30)
+        np.equal(o_T_cmd_1, r54, b7)
+        np.logical_and(b5, b7, b7)
+        np.logical_not(b7, b7)
+        r54 = np.where(b7, 1.0, 0.0)
+        np.fmax(r6, r54, r54)
+        np.equal(o_T_cmd_2, r50, b7)
+        np.logical_and(b0, b7, b7)
+        np.logical_not(b7, b7)
+        r50 = np.where(b7, 1.0, 0.0)
+        np.fmax(r54, r50, r50)
+        np.equal(o_T_cmd_3, r16, b7)
+        np.logical_and(b4, b7, b7)
+        np.logical_not(b7, b7)
+        r16 = np.where(b7, 1.0, 0.0)
+        np.fmax(r50, r16, r16)
+        np.fmax(r4, r16, o_aux_20)
+        np.subtract(1.0, r23, r23)
+        np.fmax(0.0, r23, r23)
+        np.subtract(1.0, r31, r31)
+        np.fmax(r23, r31, r31)
         np.subtract(1.0, r13, r13)
-        np.fmax(r30, r13, r13)
-        np.subtract(1.0, r19, r19)
-        np.fmax(r13, r19, r19)
-        np.subtract(1.0, r27, r27)
-        np.fmax(r19, r27, r27)
+        np.fmax(r31, r13, r13)
+        np.subtract(1.0, r20, r20)
+        np.fmax(r13, r20, r20)
+        np.subtract(1.0, r28, r28)
+        np.fmax(r20, r28, r28)
         np.subtract(1.0, r10, r10)
-        np.fmax(r27, r10, r10)
+        np.fmax(r28, r10, r10)
         np.subtract(1.0, r2, r2)
         np.fmax(r10, r2, r2)
         np.subtract(1.0, r5, r5)
         np.fmax(r2, r5, r5)
-        np.subtract(1.0, r16, r16)
-        np.fmax(r5, r16, r16)
-        np.subtract(1.0, r48, r48)
-        np.fmax(r16, r48, r48)
-        np.subtract(1.0, r39, r39)
-        np.fmax(r48, r39, r39)
-        np.subtract(1.0, r42, r42)
-        np.fmax(r39, r42, r42)
-        np.less(100000.0, r20, r20)
-        np.fmax(0.0, r20, r20)
-        np.less(100000.0, r28, r28)
-        np.fmax(r20, r28, r28)
-        np.less(100000.0, r11, r11)
-        np.fmax(r28, r11, r11)
-        np.less(1000.0, r47, r47)
-        np.fmax(r11, r47, r47)
-        np.less(100.0, r23, r23)
-        np.fmax(r47, r23, r23)
-        np.less(100.0, r31, r31)
-        np.fmax(r23, r31, r31)
-        np.less(100.0, r14, r14)
-        np.fmax(r31, r14, r14)
-        np.less(100.0, r25, r25)
-        np.fmax(r14, r25, r25)
-        np.less(100.0, r33, r33)
-        np.fmax(r25, r33, r33)
-        np.less(100.0, r15, r15)
-        np.fmax(r33, r15, r15)
-        np.subtract(1.0, r21, r21)
+        np.subtract(1.0, r17, r17)
+        np.fmax(r5, r17, r17)
+        np.subtract(1.0, r49, r49)
+        np.fmax(r17, r49, r49)
+        np.subtract(1.0, r40, r40)
+        np.fmax(r49, r40, r40)
+        np.subtract(1.0, r43, r43)
+        np.fmax(r40, r43, r43)
+        np.less(100000.0, r21, r21)
         np.fmax(0.0, r21, r21)
-        np.subtract(1.0, r29, r29)
+        np.less(100000.0, r29, r29)
         np.fmax(r21, r29, r29)
+        np.less(100000.0, r11, r11)
+        np.fmax(r29, r11, r11)
+        np.less(1000.0, r48, r48)
+        np.fmax(r11, r48, r48)
+        np.less(100.0, r24, r24)
+        np.fmax(r48, r24, r24)
+        np.less(100.0, r32, r32)
+        np.fmax(r24, r32, r32)
+        np.less(100.0, r14, r14)
+        np.fmax(r32, r14, r14)
+        np.less(100.0, r26, r26)
+        np.fmax(r14, r26, r26)
+        np.less(100.0, r34, r34)
+        np.fmax(r26, r34, r34)
+        np.less(100.0, r15, r15)
+        np.fmax(r34, r15, r15)
+        np.subtract(1.0, r22, r22)
+        np.fmax(0.0, r22, r22)
+        np.subtract(1.0, r30, r30)
+        np.fmax(r22, r30, r30)
         np.subtract(1.0, r12, r12)
-        np.fmax(r29, r12, r12)
-        np.subtract(1.0, r45, r45)
-        np.fmax(r12, r45, r45)
-        np.fmax(r15, r45, r45)
-        np.fmax(r42, r45, o_aux_21)
+        np.fmax(r30, r12, r12)
+        np.subtract(1.0, r46, r46)
+        np.fmax(r12, r46, r46)
+        np.fmax(r15, r46, r46)
+        np.fmax(r43, r46, o_aux_21)
     return _o0.T, _o1.T, _o2.T, _o3.T, _o4.T
 
 

@@ -90,6 +90,19 @@ def load_envelope(checkpoint: Path) -> dict[str, np.ndarray]:
     return envelope_arrays(data)
 
 
+def guard_arrays(checkpoint: Path) -> dict[str, np.ndarray]:
+    """What the run-time guard of a deployed ``checkpoint`` reads: its stored envelope, or (none
+    stored) the unbounded one the actor's C gets, so that only the loop-health signals act."""
+    from quadgen.deploy.actor_export import ENVELOPE_SHAPES, NO_ENVELOPE_INV_HALFWIDTH
+
+    stored = load_envelope(checkpoint)
+    if stored:
+        return stored
+    return {"env_center": np.zeros(ENVELOPE_SHAPES["env_center"], dtype=np.float32),
+            "env_inv_halfwidth": np.full(ENVELOPE_SHAPES["env_inv_halfwidth"], NO_ENVELOPE_INV_HALFWIDTH,
+                                         dtype=np.float32)}
+
+
 def save_envelope(checkpoint: Path, envelope: Mapping[str, Any]) -> Path:
     """Write ``envelope`` beside ``checkpoint`` (atomically)."""
     from quadgen.io.atomic import write_text

@@ -108,7 +108,7 @@ def outer_loop(x: ca.SX, ref: ca.SX, gains: ca.SX, zf: ca.SX, c: Consts,
     phi_r = ca.fmin(ca.fmax(phi_r, -c.tilt_max), c.tilt_max)
     theta_r = ca.fmin(ca.fmax(theta_r, -c.tilt_max), c.tilt_max)
     return {"tau_T": tau_t, "T_total": total, "phi_r": phi_r, "theta_r": theta_r,
-            "zf": ca.vertcat(z_out[0], z_out[1])}
+            "zf": ca.vertcat(z_out[0], z_out[1]), "recover": ca.if_else(tilt_raw >= TILT_COS_MIN, 0.0, 1.0)}
 
 
 def inner_loop(eta: ca.SX, eta_dot: ca.SX, eta_r: ca.SX, gains: ca.SX, zf: ca.SX, c: Consts) -> dict[str, ca.SX]:
@@ -197,7 +197,7 @@ def controller_step(ctrl: ca.SX, x_meas: ca.SX, ref: ca.SX, gains: ca.SX, c: Con
     eta_r = ca.vertcat(outer["phi_r"], outer["theta_r"], psi_r)
     inner = inner_loop(eta, eta_dot, eta_r, gains, ctrl[2:4], c)
     moments = feedback_linearization(eta, eta_dot, omega, inner["v"], c)
-    thrusts, saturated = dynamics.desaturate(outer["T_total"], moments, c)
+    thrusts, saturated = dynamics.desaturate(outer["T_total"], moments, c, raise_collective=outer["recover"])
     aux = ca.vertcat(
         dynamics.virtual_inputs(outer["T_total"], moments, c),
         outer["phi_r"], outer["theta_r"], inner["e_eta"], inner["v"],

@@ -64,7 +64,7 @@ def _spread(values: list[ca.SX]) -> tuple[ca.SX, ca.SX]:
     return lo, hi
 
 
-def desaturate(total: ca.SX, moments: ca.SX, c: Consts) -> tuple[ca.SX, ca.SX]:
+def desaturate(total: ca.SX, moments: ca.SX, c: Consts, raise_collective: ca.SX | float = 0.0) -> tuple[ca.SX, ca.SX]:
     """Motor thrusts for [T, M_B] inside [0, Tmax] with attitude priority (docs/controller.md, "Mixer").
 
     The inverse of eq (5) splits each motor's thrust into a collective share T/4, a roll/pitch
@@ -74,7 +74,12 @@ def desaturate(total: ca.SX, moments: ca.SX, c: Consts) -> tuple[ca.SX, ca.SX]:
        torque is scaled down to fit;
     2. the yaw torque is scaled by the largest s in [0, 1] with spread(d_rp + s d_y) <= Tmax (with
        the scaled roll/pitch: yaw only where it fits, continuously in the command);
-    3. the collective is shifted into [-min d, Tmax - max d] (thrust gives way to attitude).
+    3. the collective T/4, limited to [0, Tmax], gives way to the torques at the top (shifted down
+       to Tmax - max d); at the bottom it is kept and the differentials are scaled down so that the
+       lowest motor is at 0 (PX4's desaturation with airmode off: the thrust is never raised above
+       its command, so a landing or grounded vehicle is not pushed up by its attitude loop).
+       With ``raise_collective`` (1: the controller's recovery beyond the tilt envelope) the
+       collective is instead raised to the least that realises the torques (PX4's airmode).
 
     Where the command is realisable nothing changes, so eq (5) holds exactly.  Returns the thrusts
     and 1.0 where any of the three steps changed the command.  A non-finite thrust or torque gives
@@ -98,8 +103,16 @@ def desaturate(total: ca.SX, moments: ca.SX, c: Consts) -> tuple[ca.SX, ca.SX]:
     diff = [a + yaw_scale * b for a, b in zip(d_rp, d_y, strict=True)]
     lo, hi = _spread(diff)
     share = total / 4
-    collective = ca.fmin(ca.fmax(share, -lo), c.Tmax - hi)
-    changed = ca.logic_or(ca.logic_or(rp_scale != 1.0, yaw_scale != 1.0), collective != share)
+    # The collective itself is feasible (0 <= T/4 <= Tmax); at the top it gives way to the torques
+    # (shifted down), at the bottom it is kept and the torques are scaled down to fit (PX4's mixer
+    # with airmode off: the thrust is never raised above the command, e.g. on the ground or landing).
+    base = ca.fmin(ca.fmax(share, 0.0), c.Tmax)
+    base = ca.if_else(raise_collective > 0.5, ca.fmax(base, -lo), base)
+    collective = ca.fmin(base, c.Tmax - hi)
+    low_scale = ca.if_else(collective + lo < 0.0, collective / ca.fmax(-lo, 1e-12), 1.0)
+    diff = [low_scale * v for v in diff]
+    changed = ca.logic_or(ca.logic_or(rp_scale != 1.0, yaw_scale != 1.0),
+                          ca.logic_or(collective != share, low_scale != 1.0))
     thrusts, clipped = saturate_thrusts(ca.vertcat(*[collective + v for v in diff]), c)
     return thrusts, ca.fmax(ca.if_else(changed, 1.0, 0.0), clipped)
 

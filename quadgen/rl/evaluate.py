@@ -58,10 +58,12 @@ def paired_change(values: np.ndarray, reference: np.ndarray, prefix: str) -> dic
 
 
 def evaluate(checkpoint: Path, scenario: str = "nominal", trajectory: str = "paper", seeds: Sequence[int] = (0,),
-             static_gains: Path | None = None, params=None, backend: str = "c", plant=None) -> dict:
+             static_gains: Path | None = None, params=None, backend: str = "c", plant=None,
+             guard: bool = True) -> dict:
     """Fly manual, static (optional) and tuned on the same seeds; metrics averaged over the seeds
     (``plant``: a :class:`quadgen.sim.plant_params.PlantSpec` of a simulated vehicle that differs from
-    the controller's model).
+    the controller's model).  The tuned flight goes through the deployed agent's run-time guard
+    (docs/guard.md) as the C autopilot flies it, unless ``guard`` is false (the raw policy).
 
     The checkpoint's actor and the static gains are read and checked (an actor for another
     observation vector is a CheckpointError) before anything flies."""
@@ -81,13 +83,18 @@ def evaluate(checkpoint: Path, scenario: str = "nominal", trajectory: str = "pap
     logs = {"manual": fly(flight, seeds, gains=params.gains.to_vector())}
     if static is not None:
         logs["static"] = fly(flight, seeds, gains=static)
-    logs["tuned"] = fly(flight, seeds, policy=actor_policy(actor))
+    from quadgen.deploy.envelope import guard_arrays
+
+    logs["tuned"] = fly(flight, seeds, policy=actor_policy(actor), guard=guard_arrays(checkpoint) if guard else None)
     out: dict = {"scenario": getattr(scenario, "name", scenario), "trajectory": str(trajectory), "seeds": seeds,
                  "checkpoint": str(checkpoint),
                  "paper_task": is_paper_task(scenario, trajectory, params) and (plant is None
                                                                                 or not plant.differs_from(params))}
     if plant is not None:
         out["plant_params"] = plant.source
+    out["guard"] = bool(guard)
+    if guard:
+        out["guard_engaged_share"] = float(np.mean(logs["tuned"].meta["guard_weight"] < 1.0 - 1e-3))
     per_seed = {name: np.asarray(rmse(log.agent_err.T), dtype=float) for name, log in logs.items()}
     for name, values in per_seed.items():
         out[f"{name}_rmse"] = float(np.mean(values))
@@ -192,6 +199,8 @@ def evaluate_main(argv: Sequence[str]) -> int:
                              "motor_tau_s); docs/robustness.md")
     parser.add_argument("--out", type=Path, metavar="DIR",
                         help="folder for fig6_error_norm.png, fig7_gains.png and params_used.toml")
+    parser.add_argument("--no-guard", action="store_true",
+                        help="fly the raw policy, without the deployed agent's run-time guard (docs/guard.md)")
     parser.add_argument("--json", action="store_true", help="print one JSON object (with a units map) instead")
     args = parser.parse_args(argv)
     # Every input, then the outputs, before any flight.
@@ -214,7 +223,7 @@ def evaluate_main(argv: Sequence[str]) -> int:
     if note:
         print(note, file=sys.stderr)
     res = evaluate(ckpt, args.scenario, args.trajectory, range(args.seed, args.seed + args.seeds), static, params,
-                   plant=plant)
+                   plant=plant, guard=not args.no_guard)
     files = []
     if args.out:
         files = write_figures(args.out, res)
