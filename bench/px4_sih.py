@@ -67,6 +67,8 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
     p.add_argument("--no-build", action="store_true", help="fly the module build as it is")
     p.add_argument("--no-sitl", action="store_true", help="skip the quadgen sitl comparison")
     p.add_argument("--repeat", type=int, default=1, help="fly each configuration N times (SIH runs differ)")
+    p.add_argument("--feedforward", default="full", choices=("full", "velocity", "none"),
+                   help="what the circle's setpoints carry besides position (default full: velocity and acceleration)")
     p.add_argument("--hold", type=float, default=6.0, help="seconds in Hold (default 6)")
     p.add_argument("--speed", type=float, default=1.0, help="PX4_SIM_SPEED_FACTOR (default 1)")
     p.add_argument("--instance", type=int, default=0, help="PX4 instance (MAVLink udp 14540+N)")
@@ -124,7 +126,8 @@ def main(argv: list[str] | None = None) -> int:
         signal.signal(s, on_signal)
 
     gains = {"both": ["manual", "agent"], "none": []}.get(a.gains, [a.gains])
-    cfg = MissionConfig(takeoff_alt_m=params.trajectory.altitude_m, hold_s=a.hold, speed=a.speed, instance=a.instance)
+    cfg = MissionConfig(takeoff_alt_m=params.trajectory.altitude_m, hold_s=a.hold, speed=a.speed, instance=a.instance,
+                        feedforward=a.feedforward)
     workroot = a.keep.resolve() if a.keep else Path(tempfile.mkdtemp(prefix="px4_sih-"))
     say(f"runs' working dirs in {workroot}")
     result: dict[str, Any] = {
@@ -197,17 +200,23 @@ def main(argv: list[str] | None = None) -> int:
 
 
 def compare(result: dict[str, Any]) -> list[dict[str, Any]]:
-    """SIH vs quadgen sitl: circle RMSE of ||e_eta|| for each quadgen run that flew the circle."""
+    """SIH vs quadgen sitl, circle RMSE of ||e_eta|| (whole window and its parts) for each quadgen run that
+    flew the circle, with the estimate errors SIH gave the controller (sitl measures exactly)."""
     sitl = {(s["gains"], s["motor_lag_s"]): s for s in result["sitl"]}
     out = []
     for r in result["runs"]:
         s = sitl.get((r["gains"], r["motor_lag_s"]))
         if s is None or r.get("att_err_rmse_rad") is None:
             continue
-        ratio = r["att_err_rmse_rad"] / s["att_err_rmse_rad"]
-        out.append({"gains": r["gains"], "motor_lag_s": r["motor_lag_s"], "sih_att_err_rmse_rad": r["att_err_rmse_rad"],
-                    "sitl_att_err_rmse_rad": round(s["att_err_rmse_rad"], 5), "sih_over_sitl": round(ratio, 3),
-                    "within_25pct": abs(ratio - 1.0) <= SITL_AGREEMENT})
+        row = {"gains": r["gains"], "motor_lag_s": r["motor_lag_s"], "sih_att_err_rmse_rad": r["att_err_rmse_rad"],
+               "sitl_att_err_rmse_rad": round(s["att_err_rmse_rad"], 5),
+               "sih_over_sitl": round(r["att_err_rmse_rad"] / s["att_err_rmse_rad"], 3),
+               "sih_parts_rad": r["circle"]["att_err_rmse_parts_rad"],
+               "sitl_parts_rad": {k: round(v, 5) for k, v in s["att_err_rmse_parts_rad"].items()}}
+        row["feedforward"] = r.get("mission", {}).get("phases", {}).get("circle", {}).get("feedforward")
+        row["sih_estimate_errors"] = r.get("flight", {}).get("estimate_errors")
+        row["within_25pct"] = abs(row["sih_over_sitl"] - 1.0) <= SITL_AGREEMENT
+        out.append(row)
     return out
 
 
@@ -228,8 +237,10 @@ def print_table(result: dict[str, Any]) -> None:
               f"{f(r['saturated_share'], '5.3f')} {f(r['rate_hz'], '5.0f')} {f(r['lost_control'], '>5')} "
               f"{f(r['disarmed_in_air'], '>7')} {f(r['landed_and_disarmed'], '>6')} {r['passed']}")
     for c in result["comparison"]:
-        print(f"SIH vs quadgen sitl, {c['gains']} lag {c['motor_lag_s']:g} s: {c['sih_att_err_rmse_rad']:.4g} vs "
-              f"{c['sitl_att_err_rmse_rad']:.4g} rad (x{c['sih_over_sitl']:.2f})")
+        sp, tp = c["sih_parts_rad"], c["sitl_parts_rad"]
+        print(f"SIH vs quadgen sitl, {c['gains']} lag {c['motor_lag_s']:g} s, feed-forward {c['feedforward']}: "
+              f"{c['sih_att_err_rmse_rad']:.4g} vs {c['sitl_att_err_rmse_rad']:.4g} rad (x{c['sih_over_sitl']:.2f}); "
+              + ", ".join(f"{k} {sp[k]:.4g} vs {tp[k]:.4g}" for k in ("hover", "lap", "lap_settled") if sp.get(k)))
 
 
 if __name__ == "__main__":

@@ -21,6 +21,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from scipy.signal import lfilter
 from scipy.spatial.transform import Rotation
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -125,6 +126,29 @@ def test_offboard_window_starts_at_the_anchor_and_after_the_corner() -> None:
     assert end.position == pytest.approx(anchor, abs=1e-9)
 
 
+def test_window_parts() -> None:
+    traj = get_trajectory("paper")
+    win = OffboardWindow.from_trajectory(traj)
+    t1, t2, t3, _, _ = traj.phase_times
+    parts = win.parts(settle_s=2.0)
+    assert parts["window"] == (0.0, win.duration)
+    assert parts["hover"] == (0.0, t2 - t1) and parts["lap"] == (t2 - t1, t3 - t1)
+    assert parts["lap_settled"] == (t2 - t1 + 2.0, t3 - t1)
+
+
+def test_setpoint_type_masks_match_mavlink() -> None:
+    """The ignore bits of SET_POSITION_TARGET_LOCAL_NED for each feed-forward choice, from pymavlink's enum."""
+    from px4.mission import TYPE_MASKS
+    from pymavlink.dialects.v20 import common as m
+
+    vel = m.POSITION_TARGET_TYPEMASK_VX_IGNORE | m.POSITION_TARGET_TYPEMASK_VY_IGNORE | \
+        m.POSITION_TARGET_TYPEMASK_VZ_IGNORE
+    acc = m.POSITION_TARGET_TYPEMASK_AX_IGNORE | m.POSITION_TARGET_TYPEMASK_AY_IGNORE | \
+        m.POSITION_TARGET_TYPEMASK_AZ_IGNORE
+    rate = m.POSITION_TARGET_TYPEMASK_YAW_RATE_IGNORE
+    assert {"full": rate, "velocity": rate | acc, "none": rate | acc | vel} == TYPE_MASKS
+
+
 def test_offboard_window_refuses_a_general_trajectory() -> None:
     csv = CsvTrajectory(np.array([0.0, 1.0]), np.zeros((2, 4)))
     with pytest.raises(ReferenceError, match="hover-circle-hover"):
@@ -162,6 +186,16 @@ def test_tilt_against_scipy() -> None:
     q = Rotation.random(500, random_state=1).as_quat()[:, [3, 0, 1, 2]]
     ez = Rotation.from_quat(q[:, [1, 2, 3, 0]]).apply([0, 0, 1])
     np.testing.assert_allclose(um.tilt_deg(q), np.degrees(np.arccos(np.clip(ez[:, 2], -1, 1))), atol=1e-6)
+
+
+def test_correlation_time_of_a_gauss_markov_process() -> None:
+    dt, tau = 0.02, 3.0
+    a = math.exp(-dt / tau)
+    rng = np.random.default_rng(3)
+    x = lfilter([math.sqrt(1 - a * a)], [1.0, -a], rng.standard_normal(500_000))   # x_k = a x_k-1 + ...
+    t = np.arange(x.size) * dt
+    assert um.correlation_time(t, x) == pytest.approx(tau, rel=0.15)
+    assert um.correlation_time(t, rng.standard_normal(x.size)) == pytest.approx(dt)
 
 
 def _independent_att_error(log, window_boot: tuple[float, float], period_s: float) -> np.ndarray:
@@ -245,6 +279,32 @@ def test_own_stock_flight_log(params) -> None:
     assert out["circle"]["agent_steps"] == ref.size == int(win.duration / params.agent.period_s) + 1
     assert out["att_err_rmse_rad"] == pytest.approx(math.sqrt(np.mean(ref ** 2)), rel=1e-3)
     assert out["max_position_error_m"] >= out["circle"]["position_rms_m"] > 0
+    parts = out["circle"]["att_err_rmse_parts_rad"]
+    assert parts["window"] == out["att_err_rmse_rad"] and parts["lap_settled"] < parts["lap"]
+    est = s["estimate_errors"]                  # SIH's EKF2 against SIH's ground truth
+    assert all(0 < v < 1.0 for v in est["pos_m"] + est["vel_mps"] + est["att_rad"] + est["rate_rps"])
+    assert min(est["pos_corr_s"]) > 0.5         # a drifting estimate, not white noise
+
+
+def test_run_checks() -> None:
+    """A run passes only with every phase flown, a steady >= 50 Hz stream and exactly one failsafe, the
+    link-loss one, inside the link-loss phase."""
+    from px4 import run
+
+    fs = {"t": 62.2, "nav_state": "AUTO_LOITER", "cause": [run.EXPECTED_FAILSAFE_CAUSE], "messages": []}
+    rec = {"result": "flown", "takeoff": True, "failsafes": [fs], "disarmed_in_air": False, "lost_control": False,
+           "landed_and_disarmed": True,
+           "mission": {"phases": {"circle": {"ok": True, "stream_hz": 61.0, "stream_max_gap_s": 0.03},
+                                  "hold": {"ok": True}, "land": {"ok": True},
+                                  "link_loss": {"ok": True, "t_loss": 61.2, "t_end": 75.0}}}}
+    assert all(run.checks(rec).values())
+    blip = dict(fs, t=35.6)                          # a stalled stream during the circle
+    assert not run.checks({**rec, "failsafes": [blip, fs]})["no_other_failsafe"]
+    gap = json.loads(json.dumps(rec))
+    gap["mission"]["phases"]["circle"]["stream_max_gap_s"] = 1.1
+    assert not run.checks(gap)["stream_ge_50hz"]
+    assert not run.checks({**rec, "failsafes": []})["link_loss_failsafe"]
+    assert run.checks({"result": "harness_error"}) == {"flown": False}
 
 
 # -- the command line ------------------------------------------------------------------------------

@@ -30,8 +30,9 @@ OFFBOARD = ("OFFBOARD", 6, 0)
 LOITER = ("LOITER", 4, 3)
 LAND = ("LAND", 4, 6)
 LANDED_STATES = {0: "UNDEFINED", 1: "ON_GROUND", 2: "IN_AIR", 3: "TAKEOFF", 4: "LANDING"}
-#: type_mask of SET_POSITION_TARGET_LOCAL_NED: use position, velocity, acceleration and yaw (ignore yaw rate).
-TYPE_MASK_PVA_YAW = 0b0000_1000_0000_0000
+#: type_mask of SET_POSITION_TARGET_LOCAL_NED by feed-forward: bits set = ignored (0-2 position,
+#: 3-5 velocity, 6-8 acceleration, 10 yaw, 11 yaw rate); yaw rate is never sent.
+TYPE_MASKS = {"full": 0b0000_1000_0000_0000, "velocity": 0b0000_1001_1100_0000, "none": 0b0000_1001_1111_1000}
 
 
 class MissionError(RuntimeError):
@@ -44,6 +45,8 @@ class MissionConfig:
 
     takeoff_alt_m: float = 2.0
     stream_hz: float = 60.0            # Offboard setpoint rate (PX4 needs >= 2 Hz; the benchmark asks >= 50)
+    feedforward: str = "full"          # what the circle's setpoints carry: full (velocity + acceleration),
+    #                                    velocity, or none (position only, as quadgen's reference today)
     hold_s: float = 6.0
     link_loss_hover_s: float = 3.0     # Offboard on a fixed setpoint before the stream stops
     link_loss_watch_s: float = 12.0    # observed after the stream stops (failsafe delay + action)
@@ -128,10 +131,10 @@ class Link:
             self.handle(msg)
             msg = self.mav.recv_match(blocking=False)
 
-    def send_setpoint(self, sp: Setpoint) -> None:
+    def send_setpoint(self, sp: Setpoint, feedforward: str = "full") -> None:
         self.mav.mav.set_position_target_local_ned_send(
-            int(self.t_boot * 1000) & 0xFFFFFFFF, self.sysid, 1, self.mavlink.MAV_FRAME_LOCAL_NED, TYPE_MASK_PVA_YAW,
-            *sp.position, *sp.velocity, *sp.acceleration, sp.yaw, 0.0)
+            int(self.t_boot * 1000) & 0xFFFFFFFF, self.sysid, 1, self.mavlink.MAV_FRAME_LOCAL_NED,
+            TYPE_MASKS[feedforward], *sp.position, *sp.velocity, *sp.acceleration, sp.yaw, 0.0)
 
     def command(self, cmd: int, params: list[float]) -> None:
         self.acks.pop(cmd, None)
@@ -147,6 +150,7 @@ class Mission:
         self.px4, self.window, self.cfg, self.say = px4, window, cfg, say
         self.link = Link.open(cfg.instance)
         self.stream: Callable[[float], Setpoint] | None = None
+        self.feedforward = "full"        # of the stream now; the circle's is cfg.feedforward
         self.sent: list[float] = []      # PX4 times of the setpoints sent
         self._next_send = 0.0
         self.z_ground: float | None = None
@@ -163,7 +167,7 @@ class Mission:
             # A fixed grid (not "now + period"), so that late sends do not lower the mean rate.
             self._next_send = max(self._next_send + period, now - period)
             t = self.t()
-            self.link.send_setpoint(self.stream(t))
+            self.link.send_setpoint(self.stream(t), self.feedforward)
             self.sent.append(t)
         if not self.px4.alive():
             raise MissionError(f"PX4 exited (rc={self.px4.proc.returncode}) during the mission")
@@ -227,6 +231,11 @@ class Mission:
             lk.close()
         return out
 
+    def _stream_max_gap(self) -> float | None:
+        """Longest interval between two setpoints sent since the stream of the circle started (PX4 time)."""
+        s = self.sent
+        return round(max(b - a for a, b in zip(s, s[1:], strict=False)), 3) if len(s) > 1 else None
+
     def _stream_rate(self) -> float | None:
         """Mean rate of the setpoints sent since the stream of the circle started (PX4 time)."""
         s = self.sent
@@ -282,6 +291,7 @@ class Mission:
         ph["circle"] = rec
         t0 = [math.inf]
         self.stream = lambda t: win.setpoint(max(0.0, t - t0[0]), anchor)
+        self.feedforward = self.cfg.feedforward
         self.sent.clear()
         self.sleep(1.5)
         if not self.set_mode(OFFBOARD):
@@ -299,7 +309,9 @@ class Mission:
             if lk.mode != "OFFBOARD":
                 completed, why = False, f"left Offboard: {lk.mode}"
                 break
-        rec.update(t_end=round(self.t(), 3), ok=completed, stream_hz=self._stream_rate())
+        rec.update(t_end=round(self.t(), 3), ok=completed, stream_hz=self._stream_rate(),
+                   stream_max_gap_s=self._stream_max_gap(), feedforward=self.feedforward)
+        self.feedforward = "full"
         if why:
             rec["why"] = why
         self.say(f"Offboard circle: {'completed' if completed else 'ABORTED: ' + why}")

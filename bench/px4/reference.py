@@ -87,6 +87,14 @@ class OffboardWindow:
         _, t2, t3, _, _ = self.traj.phase_times
         return t2 - self.t_start, t3 - self.t_start
 
+    def parts(self, settle_s: float = 2.0) -> dict[str, tuple[float, float]]:
+        """Named spans (window times) the attitude error is reported over, for SIH and sitl alike:
+        the whole window, the first hover (before the corner into the circle; noise floor), the lap,
+        and the lap from ``settle_s`` after its corner (the steady part of the turn)."""
+        c0, c1 = self.circle_span
+        return {"window": (0.0, self.duration), "hover": (0.0, c0), "lap": (c0, c1),
+                "lap_settled": (min(c0 + settle_s, c1), c1)}
+
     def offset(self, anchor_ned: tuple[float, float, float]) -> np.ndarray:
         """Add to trajectory positions to get PX4 local positions: the window starts at ``anchor_ned``
         (where PX4's take-off left the vehicle hovering, at the task's altitude above home)."""

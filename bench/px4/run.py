@@ -26,6 +26,8 @@ _KEEP = re.compile(r"\[(commander|failsafe|navigator|quadgen_rl|land_detector|fl
 _NOISE = ("IMU_GYRO_FFT_EN not found",)
 #: Parameters PX4 reads only at boot (set in the boot pass only).
 BOOT_ONLY = ("IMU_GYRO_RATEMAX", "IMU_INTEG_RATE", "SDLOG_PROFILE")
+#: Longest pause of the Offboard stream that still counts as streaming (PX4 SITL's timeout is 0.5 s).
+MAX_STREAM_GAP_S = 0.25
 #: The one failsafe the mission provokes.
 EXPECTED_FAILSAFE_CAUSE = "offboard_control_signal_lost"
 
@@ -121,7 +123,7 @@ def analyse(log: um.FlightLogFile, mission: dict[str, Any], window: OffboardWind
     out: dict[str, Any] = {k: s[k] for k in ("airborne_s", "max_tilt_deg", "saturated_share", "failsafes",
                                              "lost_control", "disarmed_in_air", "landed_and_disarmed", "rate_hz")}
     out["flight"] = {k: s[k] for k in ("armed_s", "rate_mean_hz", "disarms", "lost_control_reasons", "nav_states",
-                                       "saturation")}
+                                       "saturation", "estimate_errors")}
     phases = mission.get("phases", {})
     out["takeoff"] = bool(phases.get("takeoff", {}).get("ok"))
     circle = phases.get("circle", {})
@@ -131,15 +133,15 @@ def analyse(log: um.FlightLogFile, mission: dict[str, Any], window: OffboardWind
         t1 = min(circle["t_end"], t0 + window.duration)
         anchor = tuple(circle["anchor_ned"])
         e = um.window_attitude_error(log, (t0, t1), period_s)
-        c0, c1 = window.circle_span
-        e_lap = um.window_attitude_error(log, (t0 + c0, min(t1, t0 + c1)), period_s)
+        parts = {name: um.rmse(um.window_attitude_error(log, (t0 + a, min(t1, t0 + b)), period_s))
+                 for name, (a, b) in window.parts().items()}
         pos = um.position_errors(log, lambda t: window.setpoints(t - t0, anchor)[0], (t0, t1),
                                  origin_boot=phases.get("takeoff", {}).get("t_start"))
         out["att_err_rmse_rad"] = _r(um.rmse(e))
         out["max_position_error_m"] = _r(pos["max_m"], 3)
         out["circle"] = {"window_s": round(t1 - t0, 2), "completed": bool(circle.get("ok")),
                          "att_err_rmse_rad": _r(um.rmse(e)), "att_err_max_rad": _r(float(e.max()) if e.size else None),
-                         "att_err_rmse_lap_rad": _r(um.rmse(e_lap)), "agent_steps": int(e.size),
+                         "att_err_rmse_parts_rad": {k: _r(v) for k, v in parts.items()}, "agent_steps": int(e.size),
                          "stream_hz": circle.get("stream_hz"),
                          **{f"position_{k}": _r(v, 3) for k, v in pos.items()}}
     return out
@@ -151,14 +153,17 @@ def checks(rec: dict[str, Any]) -> dict[str, bool]:
     if rec.get("result") != "flown" or "failsafes" not in rec:
         return {"flown": False}
     fs = rec["failsafes"]
+    circle, loss = ph.get("circle", {}), ph.get("link_loss", {})
+    in_loss = [f for f in fs if loss.get("t_loss") is not None and loss["t_loss"] <= f["t"] <= loss["t_end"]]
     return {
         "takeoff": bool(rec.get("takeoff")),
-        "circle": bool(ph.get("circle", {}).get("ok")),
-        "stream_ge_50hz": (ph.get("circle", {}).get("stream_hz") or 0) >= 50.0,
+        "circle": bool(circle.get("ok")),
+        # >= 50 Hz on average and never a gap PX4 could take for a lost link
+        "stream_ge_50hz": (circle.get("stream_hz") or 0) >= 50.0
+        and (circle.get("stream_max_gap_s") or 1.0) <= MAX_STREAM_GAP_S,
         "hold": bool(ph.get("hold", {}).get("ok")),
-        "link_loss_failsafe": bool(ph.get("link_loss", {}).get("ok"))
-        and any(EXPECTED_FAILSAFE_CAUSE in f["cause"] for f in fs),
-        "no_other_failsafe": all(EXPECTED_FAILSAFE_CAUSE in f["cause"] for f in fs),
+        "link_loss_failsafe": bool(loss.get("ok")) and any(EXPECTED_FAILSAFE_CAUSE in f["cause"] for f in in_loss),
+        "no_other_failsafe": len(fs) == len(in_loss) == 1,
         "land": bool(ph.get("land", {}).get("ok")),
         "no_disarm_in_air": not rec.get("disarmed_in_air"),
         "no_loss_of_control": not rec.get("lost_control"),

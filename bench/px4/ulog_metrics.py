@@ -32,7 +32,8 @@ from quadgen.logs import segments as qs
 from quadgen.logs import signals
 from quadgen.logs.errors import LogError
 from quadgen.logs.reader import FlightLogFile, open_log
-from quadgen.sim.attitude import rotation_from_quat
+from quadgen.logs.resample import interp_quaternions
+from quadgen.sim.attitude import quat_to_euler_zyx, rotation_from_quat
 
 ARMED = 2                       # vehicle_status.arming_state
 NAV_TERMINATION = 13
@@ -43,7 +44,8 @@ LOST_CONTROL_TILT_DEG = 60.0
 IN_AIR_HEIGHT_M = 0.3
 TOPICS = ("vehicle_attitude", "vehicle_attitude_setpoint", "vehicle_status", "vehicle_land_detected",
           "actuator_armed", "actuator_motors", "failsafe_flags", "failure_detector_status",
-          "vehicle_local_position", "vehicle_local_position_groundtruth", "trajectory_setpoint")
+          "vehicle_local_position", "vehicle_local_position_groundtruth", "trajectory_setpoint",
+          "vehicle_attitude_groundtruth", "vehicle_angular_velocity", "vehicle_angular_velocity_groundtruth")
 
 __all__ = ["LogError", "TOPICS", "flight_summary", "load", "window_attitude_error", "position_errors"]
 
@@ -217,6 +219,50 @@ def position_errors(log: FlightLogFile, ref: Callable[[np.ndarray], np.ndarray],
     return out
 
 
+def correlation_time(t: np.ndarray, x: np.ndarray) -> float:
+    """Lag (s) where the autocorrelation of ``x`` (sampled at times ``t``) first falls below 1/e."""
+    x = x - x.mean()
+    if x.size < 3 or not np.any(x):
+        return 0.0
+    f = np.fft.rfft(x, 2 * x.size)                 # autocorrelation by FFT (zero-padded: not circular)
+    ac = np.fft.irfft(f * np.conj(f))[: x.size]
+    k = int(np.argmax(ac < ac[0] / np.e))
+    return float(k * np.median(np.diff(t)))
+
+
+def estimate_errors(log: FlightLogFile, spans: list[qs.Segment]) -> dict[str, list[float]] | None:
+    """Standard deviation per axis, over ``spans``, of what the controller is given minus SIH's ground
+    truth: position (m), velocity (m/s), attitude (ZYX, rad), body rates (rad/s), the mean (the EKF
+    origin's offset) removed; and the correlation time (s) of each error but the attitude's.  None
+    without ground truth (a log not from SIH)."""
+    pairs = {"pos_m": ("vehicle_local_position", "vehicle_local_position_groundtruth", ("x", "y", "z")),
+             "vel_mps": ("vehicle_local_position", "vehicle_local_position_groundtruth", ("vx", "vy", "vz")),
+             "rate_rps": ("vehicle_angular_velocity", "vehicle_angular_velocity_groundtruth", ("xyz[0]", "xyz[1]",
+                                                                                                "xyz[2]"))}
+    if not all(log.has(n) for n in ("vehicle_local_position_groundtruth", "vehicle_attitude_groundtruth",
+                                    "vehicle_angular_velocity_groundtruth", "vehicle_angular_velocity")):
+        return None
+    out: dict[str, list[float]] = {}
+    for key, (est, truth, cols) in pairs.items():
+        tt = log.times(truth)
+        tt = tt[qs.mask_of(spans, tt)]
+        te, de, dt = log.times(est), log.data(est), log.data(truth)
+        d = np.column_stack([np.interp(tt, te, de[c]) - np.interp(tt, log.times(truth), dt[c]) for c in cols])
+        out[key] = [round(float(v), 4) for v in np.std(d, axis=0)]
+        out[key.split("_")[0] + "_corr_s"] = [round(correlation_time(tt, d[:, j]), 2) for j in range(3)]
+    tt = log.times("vehicle_attitude_groundtruth")
+    m = qs.mask_of(spans, tt)
+    q_true = np.column_stack([np.asarray(log.data("vehicle_attitude_groundtruth")[f"q[{i}]"], float)
+                              for i in range(4)])[m]
+    att = signals.attitude(log)
+    q_est = interp_quaternions(att.t, att.values, tt[m], qm.MAX_GAP_S)
+    d = quat_to_euler_zyx(q_est) - quat_to_euler_zyx(q_true)
+    d[:, 2] = np.pi - np.mod(np.pi - d[:, 2], 2 * np.pi)
+    ok = np.all(np.isfinite(d), axis=1)
+    out["att_rad"] = [round(float(v), 4) for v in np.std(d[ok], axis=0)]
+    return out
+
+
 def flight_summary(log: FlightLogFile) -> dict[str, Any]:
     """The per-run figures that need no mission timeline (the whole flight)."""
     arm = qs.armed_segments(log)
@@ -245,6 +291,7 @@ def flight_summary(log: FlightLogFile) -> dict[str, Any]:
         "landed_and_disarmed": bool(dis) and not last_armed and not dis[-1]["in_air"]
         and (final_h is None or final_h < IN_AIR_HEIGHT_M),
         "nav_states": nav_states(log),
+        "estimate_errors": estimate_errors(log, air),
         "saturation": {k: v for k, v in sat.items() if k in ("share_upper", "share_lower", "samples", "note")},
     }
 

@@ -25,7 +25,9 @@ from quadgen.io.atomic import atomic_open  # noqa: E402
 
 #: Largest rate (Hz) kept of each continuous topic outside the full-rate window.
 MAX_HZ = {"vehicle_attitude": 25.0, "vehicle_attitude_setpoint": 25.0, "actuator_motors": 25.0,
-          "vehicle_local_position": 10.0, "vehicle_local_position_groundtruth": 10.0}
+          "vehicle_local_position": 10.0, "vehicle_local_position_groundtruth": 10.0,
+          "vehicle_attitude_groundtruth": 25.0, "vehicle_angular_velocity": 25.0,
+          "vehicle_angular_velocity_groundtruth": 25.0}
 
 
 def thin(t_s: np.ndarray, max_hz: float, full_rate: tuple[float, float] | None) -> np.ndarray:
