@@ -18,6 +18,8 @@ from px4.mission import Mission, MissionConfig
 from px4.process import Px4Process, boot_pass, pxh_lines
 from px4.reference import OffboardWindow
 from px4.vehicle import format_value, run_params
+from quadgen.logs import metrics as qm
+from quadgen.logs import segments as qs
 from quadgen.model.params import Params
 
 #: Console lines worth keeping in the record (commander, failsafe, navigator, module, warnings).
@@ -137,12 +139,16 @@ def analyse(log: um.FlightLogFile, mission: dict[str, Any], window: OffboardWind
                  for name, (a, b) in window.parts().items()}
         pos = um.position_errors(log, lambda t: window.setpoints(t - t0, anchor)[0], (t0, t1),
                                  origin_boot=phases.get("takeoff", {}).get("t_start"))
+        try:                     # saturation in the circle alone (the whole flight's includes touchdown)
+            sat_circle = qm.motor_saturation(log, [qs.Segment(um.log_s(log, t0), um.log_s(log, t1))])["share_any"]
+        except um.LogError:
+            sat_circle = None
         out["att_err_rmse_rad"] = _r(um.rmse(e))
         out["max_position_error_m"] = _r(pos["max_m"], 3)
         out["circle"] = {"window_s": round(t1 - t0, 2), "completed": bool(circle.get("ok")),
                          "att_err_rmse_rad": _r(um.rmse(e)), "att_err_max_rad": _r(float(e.max()) if e.size else None),
                          "att_err_rmse_parts_rad": {k: _r(v) for k, v in parts.items()}, "agent_steps": int(e.size),
-                         "stream_hz": circle.get("stream_hz"),
+                         "stream_hz": circle.get("stream_hz"), "saturated_share": _r(sat_circle, 4),
                          **{f"position_{k}": _r(v, 3) for k, v in pos.items()}}
     return out
 
