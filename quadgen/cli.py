@@ -107,6 +107,12 @@ def _identify(argv: Sequence[str]) -> int:
     return identify_main(argv)
 
 
+def _robustness(argv: Sequence[str]) -> int:
+    from quadgen.robustness.robustness_cli import robustness_main
+
+    return robustness_main(argv)
+
+
 def _run(argv: Sequence[str]) -> int:
     """The default end-to-end job of `make run`: self-check, one manual-gain flight with its figures,
     then the paper's table for the agent shipped for the scenario (manual vs static optimum vs RL)."""
@@ -151,6 +157,7 @@ COMMANDS: dict[str, tuple[Callable[[Sequence[str]], int], str]] = {
     "log": (_log, "the paper's metrics and figures on a PX4 flight log (ULog)"),
     "replay": (_replay, "fly a flight log's reference through the simulator: log vs simulation"),
     "identify": (_identify, "fit hover thrust, motor lag, inertias and drag of the plant to a flight log"),
+    "robustness": (_robustness, "conditions x trajectories x vehicle mismatch: manual vs static vs an agent"),
     "run": (_run, "the default end-to-end job (what `make run` does)"),
 }
 

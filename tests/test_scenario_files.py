@@ -143,3 +143,15 @@ def test_cli_bad_scenario_file(command, tmp_path, capsys, monkeypatch):
     assert rc == 2 and len(err.splitlines()) == 1 and str(path) in err and "'w20'" in err, err
     assert not (tmp_path / "runs").exists() and not (tmp_path / "out").exists()
 
+
+
+def test_base_scenario(tmp_path):
+    """``base = NAME``: the named scenario with the file's keys changed (the sweep files' form)."""
+    path = tmp_path / "gusty.toml"
+    path.write_text('base = "outdoor"\nw20 = 8.0\nmotor_tau = 0.04\n')
+    cfg = get_scenario(str(path))
+    assert cfg == OLD["outdoor"].replace(name="gusty", w20=8.0, motor_tau=0.04)
+    assert "outdoor" in cfg.description
+    path.write_text('base = "storm"\n')
+    with pytest.raises(ScenarioError, match="'base' must name a shipped scenario"):
+        get_scenario(str(path))

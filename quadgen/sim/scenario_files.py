@@ -1,7 +1,8 @@
 """Scenario files: every disturbance magnitude of a :class:`~quadgen.sim.scenarios.ScenarioConfig` in TOML.
 
 A scenario file holds the fields of ``ScenarioConfig`` as top-level keys (any subset: a key not given
-keeps the field's default, all disturbances off), the gusts as an array of tables ``[[gusts]]``::
+keeps the field's default, all disturbances off, or with ``base = "NAME"`` that named scenario's
+value, as in sweep files), the gusts as an array of tables ``[[gusts]]``::
 
     name = "wind5"                          # default: the file's stem
     description = "mean wind 5 m/s towards east, ..."
@@ -37,9 +38,10 @@ from quadgen.sim.scenarios import Gust, ScenarioConfig, ScenarioError
 
 __all__ = ["SCENARIO_KEYS", "read_scenario_file", "scenario_from_table", "scenario_toml", "shipped_scenarios"]
 
-#: Keys of a scenario file: the fields of ScenarioConfig and the mean wind as speed and direction.
+#: Keys of a scenario file: ``base`` (a named scenario the other keys change, as in sweep files), the
+#: fields of ScenarioConfig and the mean wind as speed and direction.
 WIND_KEYS: tuple[str, str] = ("mean_wind_speed_mps", "mean_wind_towards_deg")
-SCENARIO_KEYS: tuple[str, ...] = tuple(f.name for f in fields(ScenarioConfig)) + WIND_KEYS
+SCENARIO_KEYS: tuple[str, ...] = ("base",) + tuple(f.name for f in fields(ScenarioConfig)) + WIND_KEYS
 _GUST_KEYS: tuple[str, ...] = tuple(f.name for f in fields(Gust))
 _STRINGS = ("name", "description")
 _PACKAGE = "quadgen.data"
@@ -97,7 +99,15 @@ def scenario_from_table(data: dict[str, Any], default_name: str = "custom", sour
     unknown = [k for k in data if k not in SCENARIO_KEYS]
     if unknown:
         raise ScenarioError(f"{where}unknown key '{unknown[0]}' (valid keys: {', '.join(SCENARIO_KEYS)})")
-    values = {k: v for k, v in data.items() if k not in WIND_KEYS}
+    values = {k: v for k, v in data.items() if k not in WIND_KEYS and k != "base"}
+    base = None
+    if "base" in data:
+        from quadgen.sim.scenarios import get_scenario
+
+        if not isinstance(data["base"], str) or data["base"].strip().lower() not in shipped_scenarios():
+            raise ScenarioError(f"{where}'base' must name a shipped scenario ({', '.join(shipped_scenarios())}), "
+                                f"got {data['base']!r}")
+        base = get_scenario(data["base"])
     for key in _STRINGS:
         if key in values and not isinstance(values[key], str):
             raise ScenarioError(f"{where}'{key}' must be a string, got {values[key]!r}")
@@ -115,8 +125,11 @@ def scenario_from_table(data: dict[str, Any], default_name: str = "custom", sour
     if "gusts" in values:
         values["gusts"] = _gusts(where, values["gusts"])
     values.setdefault("name", default_name)
+    if base is not None:
+        changed = sorted(set(data) - {"base", "name", "description"})
+        values.setdefault("description", f"{base.name} with {', '.join(changed) or 'nothing'} changed")
     try:
-        return ScenarioConfig(**values)
+        return base.replace(**values) if base is not None else ScenarioConfig(**values)
     except ScenarioError as exc:
         raise ScenarioError(f"{where}{exc}") from None
 

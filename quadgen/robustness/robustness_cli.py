@@ -1,0 +1,134 @@
+"""`quadgen robustness [CHECKPOINT | GAINS.toml]`: the robustness matrix of an agent (or a gains file).
+
+Conditions x trajectories x vehicle mismatch, manual gains, a static gain set and the candidate on the
+same paired seeds per cell; writes ``DIR/robustness.json`` and ``DIR/robustness.png`` (a heat map)
+and prints the summary.  Definitions: docs/robustness.md.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+from collections.abc import Sequence
+from pathlib import Path
+
+__all__ = ["robustness_main"]
+
+
+def _names(text: str) -> list[str]:
+    names = [n.strip() for n in text.split(",") if n.strip()]
+    if not names:
+        raise argparse.ArgumentTypeError("give at least one name (comma-separated)")
+    return names
+
+
+def _parser() -> argparse.ArgumentParser:
+    from quadgen.io.inputs import positive_int, seed
+    from quadgen.robustness.matrix import CONDITIONS, MISMATCHES, SEED_BASE, SEEDS_PER_CELL, TRAJECTORIES
+
+    p = argparse.ArgumentParser(
+        prog="quadgen robustness",
+        description="The robustness matrix: conditions x trajectories x vehicle mismatch; in every cell manual "
+                    "gains, a static gain set and the candidate (an agent checkpoint through its run-time guard, as "
+                    "deployed, or a gains file) fly the same seeds; per cell the mean RMSE of ||e_eta|| and the "
+                    "paired change of the candidate vs manual and vs static (standard error, wins). Writes "
+                    "DIR/robustness.json and the heat map DIR/robustness.png.")
+    p.add_argument("candidate", nargs="?", type=Path, default=None,
+                   help="a quadgen train checkpoint, or a gains TOML (flown as fixed gains); default: the shipped "
+                        "default agent quadgen/data/default_agent.pt")
+    p.add_argument("--static", type=Path, default=None, metavar="FILE",
+                   help="the static gain set compared (default quadgen/data/static_nominal.toml)")
+    p.add_argument("--conditions", type=_names, default=None, metavar="A,B",
+                   help=f"scenario names or files (default: {','.join(CONDITIONS)})")
+    p.add_argument("--trajectories", type=_names, default=None, metavar="A,B",
+                   help=f"trajectory names or CSV files (default: {','.join(TRAJECTORIES)})")
+    p.add_argument("--mismatches", type=_names, default=None, metavar="A,B",
+                   help=f"vehicle mismatches (default: {','.join(MISMATCHES)})")
+    p.add_argument("--seeds", type=positive_int, default=None, metavar="K",
+                   help=f"paired seeds per cell (default {SEEDS_PER_CELL})")
+    p.add_argument("--first-seed", type=seed, default=SEED_BASE, metavar="N",
+                   help=f"first seed (default {SEED_BASE}: disjoint from the training, selection and "
+                        "optimize-gains seeds, docs/robustness.md)")
+    p.add_argument("--quick", action="store_true",
+                   help="a reduced matrix (nominal and motor_lag50, the paper's task, no mismatch and mass +20 %%, "
+                        "2 seeds) unless the options above say otherwise")
+    p.add_argument("--no-guard", action="store_true",
+                   help="fly the agent's raw policy, without its run-time guard")
+    p.add_argument("--params", type=Path, metavar="FILE", help="parameter TOML overriding the defaults")
+    p.add_argument("--out", type=Path, default=Path("out") / "robustness", metavar="DIR",
+                   help="folder for robustness.json and robustness.png (default out/robustness)")
+    p.add_argument("--json", action="store_true", help="print the JSON instead of the summary")
+    return p
+
+
+def robustness_main(argv: Sequence[str]) -> int:
+    """Entry of `quadgen robustness`: every input and the outputs checked before any flight."""
+    from quadgen.io import jsonout
+    from quadgen.io.atomic import write_text
+    from quadgen.io.inputs import InputError
+    from quadgen.io.outputs import check_output_dir
+    from quadgen.io.params_record import params_note
+    from quadgen.model.params import load_params
+    from quadgen.rl.shipped import shipped_static
+    from quadgen.robustness.matrix import FULL, QUICK, SEEDS_PER_CELL, matrix_seeds
+    from quadgen.robustness.report import heatmap, report
+    from quadgen.robustness.runner import load_candidate, run_matrix
+    from quadgen.sim.gains_file import load_gains
+    from quadgen.sim.scenarios import get_scenario
+    from quadgen.sim.user_inputs import flight_trajectory
+
+    args = _parser().parse_args(argv)
+    params = load_params(args.params)
+    base = QUICK if args.quick else FULL
+    count = args.seeds if args.seeds is not None else len(base.seeds)
+    try:
+        matrix = base.subset(args.conditions, args.trajectories, args.mismatches,
+                             matrix_seeds(count, args.first_seed))
+    except ValueError as exc:
+        raise InputError(str(exc)) from None
+    names = {c: get_scenario(c).name for c in matrix.conditions}
+    for t in matrix.trajectories:
+        flight_trajectory(t, params, quiet=True)
+    candidate = load_candidate(args.candidate, params, guard=not args.no_guard)
+    static_path = args.static if args.static is not None else shipped_static("nominal")
+    static = load_gains(static_path, params)
+    check_output_dir(args.out)
+    note = params_note(params)
+    if note:
+        print(note, file=sys.stderr)
+    if count < SEEDS_PER_CELL and not args.quick:
+        print(f"note: {count} seeds per cell, fewer than the matrix's {SEEDS_PER_CELL}", file=sys.stderr)
+    print(f"quadgen robustness: {candidate.name} on {matrix.cells} cells ({len(matrix.conditions)} conditions x "
+          f"{len(matrix.trajectories)} trajectories x {len(matrix.mismatches)} mismatches), {count} seeds each",
+          file=sys.stderr)
+    t0 = time.perf_counter()
+    groups = run_matrix(params, matrix, candidate, static, progress=lambda line: print(f"  {line}", file=sys.stderr))
+    result = report(groups, matrix, candidate, Path(static_path).name, time.perf_counter() - t0, names)
+    args.out.mkdir(parents=True, exist_ok=True)
+    json_path = write_text(args.out / "robustness.json", jsonout.dumps(result, indent=2) + "\n")
+    png_path = heatmap(result, args.out / "robustness.png")
+    if args.json:
+        print(jsonout.dumps({**result, "files": [str(json_path), str(png_path)]}))
+        return 0
+    s = result["summary"]
+    print(f"{candidate.name} vs manual over {s['cells']} cells: mean paired change "
+          f"{s['mean_agent_vs_manual_pct']:+.1f} %, worse than manual (mean > +1 % or > 2 standard errors) in "
+          f"{s['worse_than_manual']}, better (by > 2 standard errors) in {s['better_than_manual']}; vs "
+          f"{result['static']}: {s['mean_agent_vs_static_pct']:+.1f} %, worse in {s['worse_than_static']}")
+    w = s["worst_cell"]
+    print(f"  worst cell: {w['condition']} x {w['trajectory']} x {w['mismatch']}: {w['agent_vs_manual_pct']:+.1f} %")
+    print(f"  {'condition':14s} {'trajectory':15s} {'mismatch':16s} {'manual':>9s} {'static':>9s} {'agent':>9s} "
+          f"{'vs manual':>17s} {'vs static':>17s} wins")
+    for c in result["cells"]:
+        print(f"  {c['condition']:14s} {c['trajectory']:15s} {c['mismatch']:16s} {c['manual_rmse']:9.4g} "
+              f"{c['static_rmse']:9.4g} {c['agent_rmse']:9.4g} "
+              f"{c['agent_vs_manual_pct']:+8.1f} +- {c['agent_vs_manual_sem_pct'] or 0:5.1f} "
+              f"{c['agent_vs_static_pct']:+8.1f} +- {c['agent_vs_static_sem_pct'] or 0:5.1f} "
+              f"{c['agent_wins_vs_manual']}/{c['seeds']}")
+    print(f"  {result['wall_s']:.0f} s; {json_path}, {png_path}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(robustness_main(sys.argv[1:]))
