@@ -40,11 +40,11 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--static", type=Path, default=None, metavar="FILE",
                    help="the static gain set compared (default quadgen/data/static_nominal.toml)")
     p.add_argument("--conditions", type=_names, default=None, metavar="A,B",
-                   help=f"scenario names or files (default: {','.join(CONDITIONS)})")
+                   help=f"scenario names or files (default: {', '.join(CONDITIONS)})")
     p.add_argument("--trajectories", type=_names, default=None, metavar="A,B",
-                   help=f"trajectory names or CSV files (default: {','.join(TRAJECTORIES)})")
+                   help=f"trajectory names or CSV files (default: {', '.join(TRAJECTORIES)})")
     p.add_argument("--mismatches", type=_names, default=None, metavar="A,B",
-                   help=f"vehicle mismatches (default: {','.join(MISMATCHES)})")
+                   help=f"vehicle mismatches (default: {', '.join(MISMATCHES)})")
     p.add_argument("--seeds", type=positive_int, default=None, metavar="K",
                    help=f"paired seeds per cell (default {SEEDS_PER_CELL})")
     p.add_argument("--first-seed", type=seed, default=SEED_BASE, metavar="N",
