@@ -90,7 +90,12 @@ max_wall_s = 5.0
     t = next(t for t in plan.trials if t["id"] == "gusty-td3-gamma=0.9-seed4")
     assert (t["config"]["algorithm"], t["config"]["gamma"], t["config"]["seed"], t["config"]["max_wall_s"]) == \
         ("td3", 0.9, 4, 5.0)
-    assert t["scenario"]["fields"]["w20"] == 8.0 and t["scenario"]["base"] == "wind"
+    assert t["scenario"]["table"]["w20"] == 8.0 and t["scenario"]["base"] == "wind"
+    from quadgen.sim.scenarios import get_scenario
+    from quadgen.sweep.plan import scenario_config
+
+    scen = scenario_config(json.loads(json.dumps(t["scenario"])))  # as a worker gets it
+    assert scen == get_scenario(str(tmp_path / "gusty.toml")) and scen.w20 == 8.0 and scen.turbulence
     assert t["evaluation"]["static_source"] is None  # no static optimum is shipped for wind
     assert len({t["group"] for t in plan.trials}) == 8  # a group is a trial without its seed
 
@@ -100,6 +105,7 @@ max_wall_s = 5.0
     ("[grid]\nseeds = [0, 0]\n", "appears twice"),
     ("[grid]\nseeds = [-1]\n", "integer >= 0"),
     ("[grid]\nscenarios = [\"mars\"]\n", "unknown scenario 'mars'"),
+    ("[grid]\nscenarios = [\"none.toml\"]\n", "scenario file not found"),
     ("[grid]\nconfigs = [\"nowhere.toml\"]\n", "training config not found"),
     ("[grid.keys]\nseed = [1, 2]\n", "the training seed is the axis [grid].seeds"),
     ("[grid.keys]\ngama = [0.9]\n", "'gama' is not a training config key"),

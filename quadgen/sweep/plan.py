@@ -82,35 +82,35 @@ def _is_file(text: str) -> bool:
 
 
 def _scenario(spec: SweepSpec, entry: str) -> dict[str, Any]:
-    """``{"label", "name"}`` for a named scenario or ``{"label", "base", "fields", "file"}`` for a file."""
+    """``{"label", "name"}`` for a named scenario, ``{"label", "base", "table", "file"}`` for a scenario file
+    (the file's keys, read again on the worker by :func:`quadgen.sim.scenario_files.scenario_from_table`)."""
     from quadgen.model.params import read_toml
-    from quadgen.sim.scenarios import ScenarioConfig, ScenarioError, get_scenario
+    from quadgen.sim.scenario_files import scenario_from_table
+    from quadgen.sim.scenarios import ScenarioError, get_scenario
 
     if not _is_file(entry):
         try:
             scen = get_scenario(entry)
         except ScenarioError as exc:
-            raise SweepError(f"[grid].scenarios: {exc} (or give a scenario TOML file)") from None
+            raise SweepError(f"[grid].scenarios: {exc}") from None
         return {"label": scen.name, "name": scen.name}
     path = spec.resolve(entry)
-    data = read_toml(path, "scenario file", SweepError)
-    base = data.pop("base", None)
-    data.setdefault("name", path.stem)
+    table = read_toml(path, "scenario file", SweepError)
     try:
-        ScenarioConfig.from_dict(data, base=get_scenario(base) if base is not None else None)
-    except (ScenarioError, TypeError) as exc:
-        raise SweepError(f"scenario file {path}: {exc}") from None
-    return {"label": safe_name(path.stem), "base": base, "fields": data, "file": str(path)}
+        scenario_from_table(table, default_name=path.stem, source=str(path))
+    except ScenarioError as exc:
+        raise SweepError(str(exc)) from None
+    return {"label": safe_name(path.stem), "base": table.get("base"), "table": table, "file": str(path)}
 
 
 def scenario_config(entry: dict[str, Any]):
     """The :class:`ScenarioConfig` of a trial spec's scenario entry."""
-    from quadgen.sim.scenarios import ScenarioConfig, get_scenario
+    from quadgen.sim.scenario_files import scenario_from_table
+    from quadgen.sim.scenarios import get_scenario
 
     if "name" in entry:
         return get_scenario(entry["name"])
-    base = entry.get("base")
-    return ScenarioConfig.from_dict(entry["fields"], base=get_scenario(base) if base is not None else None)
+    return scenario_from_table(entry["table"], default_name=entry["label"], source=entry.get("file"))
 
 
 def _named_base(scen: dict[str, Any]) -> str | None:
