@@ -236,3 +236,13 @@ def test_c_backend_reads_strided_and_broadcast_inputs() -> None:
     np.testing.assert_allclose(c.plant_step(x, thrust, d), ref.plant_step(x, thrust, d), rtol=1e-12, atol=1e-12)
     with pytest.raises(ValueError, match=r"\(50, 4\)"):
         c.plant_step(x, thrust[:, :3], d)
+
+
+def test_codegen_out_a_file_is_one_line_before_any_work(tmp_path, capsys) -> None:
+    from quadgen.codegen.__main__ import main as codegen_main
+
+    target = tmp_path / "afile"
+    target.write_text("keep")
+    assert codegen_main(["--out", str(target)]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "not a folder" in err and target.read_text() == "keep"

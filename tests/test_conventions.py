@@ -109,7 +109,7 @@ def _help(capsys, name: str) -> str:
 
 #: The commands of the paper's tool chain (every one of them; commands added later join this list).
 TOOL_CHAIN = ("selfcheck", "codegen", "simulate", "train", "evaluate", "export", "sitl", "optimize-gains",
-              "linearize", "certify", "run", "robustness")
+              "linearize", "certify", "run", "robustness", "sweep", "log", "replay", "identify")
 
 
 def test_the_tool_chain_is_dispatched():

@@ -30,6 +30,15 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--params", type=Path, default=None, help="parameter TOML for the default initialisers")
     args = ap.parse_args(argv)
     out = args.out if args.out is not None else generated_dir()
+    if not args.check:
+        from quadgen.io.atomic import OutputError
+        from quadgen.io.outputs import check_output_dir
+
+        try:
+            check_output_dir(out)  # a file where the folder goes, unwritable, full disk: before any work
+        except OutputError as exc:
+            print(f"quadgen codegen: error: {exc}", file=sys.stderr)
+            return 2
     start = time.perf_counter()
     files = render_all(load_params(args.params))
     elapsed = time.perf_counter() - start

@@ -56,8 +56,9 @@ def replay_main(argv: Sequence[str]) -> int:
     parser.add_argument("--scenario", default="nominal", help="disturbance scenario of the simulation")
     window_args(parser)
     parser.add_argument("--out", type=Path, help="folder for replay_error_norm.png and replay_position.png")
-    parser.add_argument("--seed", type=int, default=0)
-    parser.add_argument("--backend", default="c", choices=["c", "numpy", "casadi"])
+    parser.add_argument("--seed", type=int, default=0, help="disturbance seed of the simulated flight (default 0)")
+    parser.add_argument("--backend", default="c", choices=["c", "numpy", "casadi"],
+                        help="simulator backend (default c)")
     parser.add_argument("--json", action="store_true", help="print one strict JSON object instead of a table")
     args = parser.parse_args(argv)
     if args.checkpoint is not None and args.gains is not None:
