@@ -45,7 +45,7 @@ REPO = Path(__file__).resolve().parents[1]
 PX4_APP = REPO / "px4_app"
 DEFAULT_OUT = REPO / "bench" / "results" / "px4_sih.json"
 MODULE_BUILD = "sitl_qg"
-SITL_AGREEMENT = 0.25     # the issue's acceptance: SIH within 25 % of quadgen sitl
+SITL_AGREEMENT = 0.25     # the benchmark's target: SIH within 25 % of quadgen sitl
 
 
 class UsageError(ValueError):
@@ -83,7 +83,7 @@ def write_json(path: Path, data: Any) -> None:
 
 
 def run_headline(rec: dict[str, Any]) -> dict[str, Any]:
-    """The run's record with the issue's fields first."""
+    """The run's record with the benchmark's headline fields first."""
     keys = ("gains", "motor_lag_s", "takeoff", "airborne_s", "max_position_error_m", "att_err_rmse_rad",
             "max_tilt_deg", "saturated_share", "failsafes", "lost_control", "disarmed_in_air",
             "landed_and_disarmed", "rate_hz", "passed")
