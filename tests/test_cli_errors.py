@@ -268,3 +268,14 @@ def test_top_level_errors_are_one_line(capsys, tmp_path, monkeypatch):
     monkeypatch.setitem(cli.COMMANDS, "selfcheck", (interrupted, "test"))
     rc, _, err = _run(capsys, ["selfcheck"])
     assert rc == 130 and err.strip() == "quadgen selfcheck: interrupted"
+
+
+def test_linearize_plot_onto_a_file_is_refused_before_the_work(tmp_path, capsys):
+    from quadgen.cli import main
+
+    target = tmp_path / "afile"
+    target.write_text("keep")
+    assert main(["linearize", "--plot", str(target)]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "not a folder" in err and "Traceback" not in err
+    assert target.read_text() == "keep"

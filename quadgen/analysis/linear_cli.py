@@ -354,6 +354,14 @@ def linearize_main(argv: Sequence[str] | None = None) -> int:
             return int(exc.code or 0)
         if args.save is not None:
             check_output_path(args.save)   # before any work
+        if args.plot is not None:
+            from quadgen.io.atomic import OutputError
+            from quadgen.io.outputs import check_output_dir
+
+            try:
+                check_output_dir(args.plot)  # a file where the folder goes, unwritable, full disk
+            except OutputError as exc:
+                raise InputError(str(exc)) from None
         params = _load_params(args.params)
         if args.action is not None and args.gains != "manual":
             raise InputError("use either --gains FILE or --action, not both (--action scales the manual gains)")
