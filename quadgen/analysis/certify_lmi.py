@@ -35,6 +35,10 @@ A_CERT_TOL = 0.01
 CHECK_GRID = 3
 
 
+#: Names of the motor states in the certificate's coordinates (thrust/torque, eq 5).
+MOTOR_COORDINATES: tuple[str, ...] = ("motors_T_total", "motors_M_p", "motors_M_q", "motors_M_r")
+
+
 def _motor_coordinates(ev) -> np.ndarray | None:
     """State transform putting the motor states in thrust/torque coordinates (the allocation of eq 5),
     which decouples the blocks at hover; None without motor states."""
@@ -47,17 +51,19 @@ def _motor_coordinates(ev) -> np.ndarray | None:
     return s
 
 
-def _lmi(ev, vertex_actions: np.ndarray, a: float):
+def _family(ev, vertex_actions: np.ndarray, a: float) -> tuple[np.ndarray, np.ndarray, np.ndarray, bool]:
+    """(vertex matrices, nominal, vertex matrices in the certificate's coordinates, all trimmed)."""
     a_v, ok = ev.matrices(vertex_actions, a)
-    if not np.all(ok):
-        return None, a_v
     a0, _ = ev.matrices(np.zeros((1, layout.N_TUNED)), a)
     s = _motor_coordinates(ev)
     if s is None:
-        return common_lyapunov(a_v, a0[0]), a_v
+        return a_v, a0[0], a_v, bool(np.all(ok))
     s_inv = np.linalg.inv(s)
-    res = common_lyapunov(s @ a_v @ s_inv, s @ a0[0] @ s_inv)
-    return res, a_v
+    return a_v, s @ a0[0] @ s_inv, s @ a_v @ s_inv, bool(np.all(ok))
+
+
+def _state_names(ev) -> tuple[str, ...]:
+    return ev.model.states[:N_CL] + (MOTOR_COORDINATES if ev.motors else ())
 
 
 def multiaffine_deviation(ev, vertex_actions: np.ndarray, a: float, grid: int = CHECK_GRID) -> float:
@@ -79,17 +85,23 @@ def lyapunov_certificate(ev, vertex_actions: np.ndarray, a: float, agent_steps: 
     """The certificate at one trim point (``ev``: a certify.BoxEvaluator) for gain-law range a, as a
     JSON-ready dict: ``certified``, ``claim`` (what holds, in words), ``rho`` (verified per-step
     decrease factor of sqrt(V)), ``blocks``, ``multiaffine_deviation``, and without a certificate
-    ``switching`` / ``switching_agent_dwell`` and ``max_certified_a``."""
+    ``switching`` / ``switching_agent_dwell`` and ``max_certified_a``.
+
+    The search for the largest certified a re-solves only the blocks that failed: the box of a
+    smaller a lies inside the hull of the larger box's vertices (multi-affinity), so a block
+    certified at a stays certified below it."""
     dev = multiaffine_deviation(ev, vertex_actions, a)
-    res, a_v = _lmi(ev, vertex_actions, a)
+    a_v, a0_t, a_v_t, trimmed = _family(ev, vertex_actions, a)
     out: dict = {"method": "common quadratic Lyapunov function, LMI over the 32 vertex matrices (cvxpy)",
                  "a": a, "multiaffine_deviation": dev if math.isfinite(dev) else None}
-    if res is None:
+    if not trimmed:
         out.update(certified=False, rho=None, blocks=[],
                    claim=f"NOT CERTIFIED at a = {a:g}: a vertex of the gain box cannot be trimmed")
         return out
+    res = common_lyapunov(a_v_t, a0_t)
+    names = _state_names(ev)
     out["solver"] = res.solver
-    out["blocks"] = [{"states": [ev.model.states[i] for i in b.states], "status": b.status, "rho": b.rho,
+    out["blocks"] = [{"states": [names[i] for i in b.states], "status": b.status, "rho": b.rho,
                       "condition_P": b.condition} for b in res.blocks]
     out["rho"] = res.rho
     hull_ok = math.isfinite(dev) and dev < 1e-8
@@ -124,12 +136,15 @@ def lyapunov_certificate(ev, vertex_actions: np.ndarray, a: float, agent_steps: 
                                                                " among the pairs tried (not a proof)"))
     claim = f"NOT CERTIFIED at a = {a:g}: no common quadratic Lyapunov function; {why}{agent}"
     if search_a:
+        failing = sorted({i for b in res.blocks if not b.status.startswith("verified") for i in b.states})
+        out["failing_states"] = [names[i] for i in failing]
+        sel = np.ix_(failing, failing)
         lo, hi, count = 0.0, a, 0
         while hi - lo > A_CERT_TOL:
             mid = 0.5 * (lo + hi)
-            r_mid, _ = _lmi(ev, vertex_actions, mid)
+            _, a0_m, a_v_m, ok_m = _family(ev, vertex_actions, mid)
             count += 1
-            if r_mid is not None and r_mid.certified:
+            if ok_m and common_lyapunov(a_v_m[:, failing][:, :, failing], a0_m[sel]).certified:
                 lo = mid
             else:
                 hi = mid

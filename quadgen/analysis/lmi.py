@@ -5,11 +5,13 @@ Given vertex matrices A_1..A_V (the closed loop linearised at the 32 corners of 
 
     P > 0,    A_v^T P A_v - P < 0    for every vertex v,
 
-a linear matrix inequality in P, solved here as a semidefinite programme with cvxpy (solver CLARABEL,
-SCS as a fall-back).  Then V(xi) = xi^T P xi decreases along xi_{k+1} = A xi_k for every A in the convex
-hull conv{A_v}, and also when A switches inside the hull at every step (quadratic stability).  It
-covers the whole gain box when A(k) is multi-affine in the gains (then A(k) is the multilinear
-interpolation of the vertex matrices, a convex combination): the caller checks that on its grid.
+a linear matrix inequality in P, solved here as a semidefinite programme with cvxpy and its interior-point
+solver Clarabel (a solver failure counts as no certificate; SCS, the other bundled SDP solver, takes
+minutes on these problems and returned unverifiable answers).  Then V(xi) = xi^T P xi decreases along xi_{k+1} = A xi_k
+for every A in the convex hull conv{A_v}, and also when A switches inside the hull at every step
+(quadratic stability).  It covers the whole gain box when A(k) is multi-affine in the gains (then
+A(k) is the multilinear interpolation of the vertex matrices, a convex combination): the caller
+checks that on its grid.
 
 Numerics.  The loops have spectral radii around 0.998 (400 Hz), so the decrease is small and the states'
 scales differ by orders of magnitude.  Decoupled blocks (connected components of the union of the
@@ -119,23 +121,16 @@ def _solve_block(vt: np.ndarray) -> tuple[np.ndarray | None, str, str]:
         m = a.T @ p @ a - p
         cons.append(0.5 * (m + m.T) << -LMI_MARGIN * eye)
     prob = cp.Problem(cp.Minimize(t), cons)
-    status, used = "not solved", ""
-    for solver in ("CLARABEL", "SCS"):
-        if solver not in cp.installed_solvers():
-            continue
-        used = solver
-        try:
-            with warnings.catch_warnings():
-                warnings.simplefilter("ignore")
-                prob.solve(solver=solver)
-        except cp.error.SolverError as exc:
-            status = f"solver error: {str(exc).splitlines()[0]}"
-            continue
-        status = str(prob.status)
-        if p.value is not None and status in ("optimal", "optimal_inaccurate"):
-            return np.asarray(p.value), status, used
-        if status == "infeasible":
-            break
+    status, used = "not solved", "CLARABEL"
+    try:
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            prob.solve(solver=used)
+    except cp.error.SolverError as exc:
+        return None, f"solver failed: {str(exc).splitlines()[0]}", used
+    status = str(prob.status)
+    if p.value is not None and status in ("optimal", "optimal_inaccurate"):
+        return np.asarray(p.value), status, used
     return None, status, used
 
 
