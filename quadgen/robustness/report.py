@@ -111,7 +111,7 @@ def heatmap(result: Mapping[str, Any], path: str | Path, clip_pct: float = 100.0
     conds, trajs, mism = result["conditions"], result["trajectories"], list(result["mismatches"])
     index = {(c["condition"], c["trajectory"], c["mismatch"]): c for c in result["cells"]}
     columns = [(t, m) for t in trajs for m in mism]
-    fig = Figure(figsize=(max(8.0, 0.62 * len(columns) + 3.0), 2 * (0.45 * len(conds) + 1.6)),
+    fig = Figure(figsize=(max(8.0, 0.62 * len(columns) + 3.0), 2 * (0.45 * len(conds) + 2.4)),
                  constrained_layout=True)
     FigureCanvasAgg(fig)
     axes = fig.subplots(2, 1)
