@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
+import json
 import signal
 import sys
 import tempfile
@@ -66,6 +67,9 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
                    help=f"module SITL build (default OUT/px4/build/{MODULE_BUILD})")
     p.add_argument("--no-build", action="store_true", help="fly the module build as it is")
     p.add_argument("--no-sitl", action="store_true", help="skip the quadgen sitl comparison")
+    p.add_argument("--sitl-only", action="store_true",
+                   help="no PX4: fly the quadgen sitl side again and recompute the comparison of the SIH runs "
+                        "already in --out")
     p.add_argument("--repeat", type=int, default=1, help="fly each configuration N times (SIH runs differ)")
     p.add_argument("--feedforward", default="full", choices=("full", "velocity", "none"),
                    help="what the circle's setpoints carry besides position (default full: velocity and acceleration)")
@@ -139,13 +143,22 @@ def main(argv: list[str] | None = None) -> int:
         "mission": dataclasses.asdict(cfg) | {"offboard_loss_action": "Hold (COM_OBL_RC_ACT 5)"},
         "runs": [], "sitl": [], "comparison": [],
     }
+    # The sitl side flies the same setpoints: velocity and acceleration feed-forward unless position only.
+    sitl_ff = a.feedforward != "none"
+    if a.sitl_only:
+        result = json.loads(a.out.read_text())
+        result["sitl"] = [sitl_run(params, g, lag, window, sitl_ff) for g in gains for lag in a.lag]
+        result["comparison"] = compare(result)
+        write_json(a.out, result)
+        print_table(result)
+        return 0
     try:
         if a.stock:
             result["px4"] = tree.version(tree.stock_build)
         if not a.no_sitl:
             for g in gains:
                 for lag in a.lag:
-                    r = sitl_run(params, g, lag, window)
+                    r = sitl_run(params, g, lag, window, sitl_ff)
                     result["sitl"].append(r)
                     say(f"quadgen sitl {g} lag {lag:g} s: circle RMSE ||e_eta|| {r['att_err_rmse_rad']:.4g} rad")
         build_dir = (a.build_dir or tree.src / "build" / MODULE_BUILD).resolve()

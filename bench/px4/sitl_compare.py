@@ -36,8 +36,12 @@ def baked_actor_source() -> Path | None:
     return path if path.is_file() else None
 
 
-def sitl_run(params: Params, gains: str, motor_lag_s: float, window: OffboardWindow) -> dict[str, Any]:
-    """Fly ``quadgen sitl`` once; RMSE of ||e_eta|| (rad) over the window's parts and the whole flight."""
+def sitl_run(params: Params, gains: str, motor_lag_s: float, window: OffboardWindow,
+             feedforward: bool = False) -> dict[str, Any]:
+    """Fly ``quadgen sitl`` once; RMSE of ||e_eta|| (rad) over the window's parts and the whole flight.
+
+    ``feedforward``: the reference carries the trajectory's velocity and acceleration, as the SIH
+    circle's setpoints do (``--feedforward full``): the same setpoints for the same controller."""
     from quadgen.deploy import actor_export as ax
     from quadgen.deploy.export_cli import load_actor_arrays
     from quadgen.deploy.sitl import run_sitl
@@ -50,13 +54,14 @@ def sitl_run(params: Params, gains: str, motor_lag_s: float, window: OffboardWin
     else:
         raise ValueError(f"quadgen sitl flies quadgen's controller: gains 'manual' or 'agent', not {gains!r}")
     scen = ScenarioConfig(name=f"motor_lag_{motor_lag_s:g}s", motor_lag=True, motor_tau=float(motor_lag_s))
-    res = run_sitl(arrays, params, scenario=scen, trajectory=window.traj, actor_enabled=gains == "agent")
+    res = run_sitl(arrays, params, scenario=scen, trajectory=window.traj, actor_enabled=gains == "agent",
+                   feedforward=feedforward)
 
     def part(a: float, b: float) -> np.ndarray:
         return res.err_norm[(res.t >= window.t_start + a) & (res.t <= window.t_start + b)]
     circle = part(0.0, window.duration)
     return {
-        "gains": gains, "actor": source, "motor_lag_s": motor_lag_s,
+        "gains": gains, "actor": source, "motor_lag_s": motor_lag_s, "feedforward": bool(feedforward),
         "att_err_rmse_rad": float(np.sqrt(np.mean(circle ** 2))),
         "att_err_rmse_parts_rad": {k: float(np.sqrt(np.mean(part(a, b) ** 2))) for k, (a, b) in window.parts().items()},
         "att_err_max_rad": float(circle.max()),
