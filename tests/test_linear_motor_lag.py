@@ -217,3 +217,45 @@ def test_linearize_cli_bad_motor_lag_input(argv, msg, capsys):
     assert linearize_main(argv) == 2
     err = capsys.readouterr().err
     assert msg in err and "Traceback" not in err
+
+
+# --------------------------------------------------------------------------------------------------
+# The shipped PX4 gain set and the position-step trajectory
+
+
+def test_px4_gain_set_is_robust_to_sih_motor_lag(params):
+    """quadgen/data/gains_px4.toml: the manual attitude gains (the agent's box unchanged) with a softer
+    altitude loop that keeps 6 dB / 45 degrees on every loop at SIH's 50 ms at every trim point."""
+    from importlib import resources
+
+    from quadgen.sim.gains_file import load_gains
+
+    path = resources.files("quadgen") / "data" / "gains_px4.toml"
+    k = load_gains(str(path), params)
+    manual = params.gains.to_vector()
+    np.testing.assert_array_equal(k[list(layout.TUNED_INDEX)], manual[list(layout.TUNED_INDEX)])
+    for at in ("hover", "forward", "banked"):
+        tp = trim_point(at, params, k, motor_tau=0.05)
+        assert linearize(tp, params).spectral_radius < 1
+        for ch in CHANNELS:
+            m = loop_margins(loop_transfer(tp, params, ch), ch)
+            assert m.phase_margin_deg >= 45 and min(m.upper_gain_margin_db, m.lower_gain_margin_db) >= 6, (at, ch)
+    assert max_motor_tau("hover", params, k, "margins").tau_max_s > 0.05
+
+
+def test_position_step_trajectory(params):
+    """bench/trajectories/position_steps.csv: steps of 1 and 2 m (one controller period long) in x, y
+    and z, 5 s apart, after a take-off ramp; it loads as a quadgen trajectory."""
+    from pathlib import Path
+
+    from quadgen.sim.trajectories import CsvTrajectory
+
+    csv = Path(__file__).resolve().parents[1] / "bench" / "trajectories" / "position_steps.csv"
+    traj = CsvTrajectory.from_file(csv)
+    t = traj.times
+    ref = traj.reference(t)
+    jumps = np.nonzero(np.diff(t) <= params.controller.dt + 1e-12)[0]
+    sizes = np.abs(ref[jumps + 1, 0:3] - ref[jumps, 0:3])
+    assert len(jumps) >= 8 and set(np.unique(sizes[sizes > 0])) == {1.0, 2.0}
+    assert {int(i) for i in np.nonzero(sizes.max(axis=0) == 2.0)[0]} == {0, 1, 2}     # 2 m in x, y and z
+    assert np.all(np.diff(t[jumps]) >= 5.0 - 1e-9) and np.all(ref[1:, 2] < 0)
