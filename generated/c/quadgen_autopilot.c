@@ -157,15 +157,15 @@ int quadgen_autopilot_measurement_valid(const quadgen_measurement_t *meas)
 void quadgen_autopilot_absorb_reset(const quadgen_autopilot_config_t *cfg, quadgen_autopilot_state_t *s,
                                     const quadgen_measurement_t *meas)
 {
-    /* At rest the backward-Euler filter state equals its input u = -k_P1,xy p - v
-     * (quadgen.model.controller.outer_loop): D = N (u - z) = 0 at the next step. */
+    /* The generated rest state (quadgen.model.controller.outer_filter_rest), with the gains that fly:
+     * the manual ones, or the compiled-in defaults when they are unusable. */
     const quadgen_gains_t defaults = QUADGEN_GAINS_DEFAULT;
-    const float kp1 = (cfg->manual.kP1_xy > 0.0f && cfg->manual.kP1_xy < 1e30f) ? cfg->manual.kP1_xy : defaults.kP1_xy;
-    const float zx = -kp1 * meas->x - meas->vx;
-    const float zy = -kp1 * meas->y - meas->vy;
-    /* An invalid measurement (or a result beyond the filter envelope) restarts that filter at 0. */
-    s->ctrl.zf_x = (fabsf(zx) <= 1000000.0f) ? zx : 0.0f;
-    s->ctrl.zf_y = (fabsf(zy) <= 1000000.0f) ? zy : 0.0f;
+    const int gains_ok = (quadgen_autopilot_config_check(cfg) & QUADGEN_CONFIG_GAINS_INVALID) == 0u;
+    float zf[2];
+
+    quadgen_outer_filter_rest(meas, gains_ok ? &cfg->manual : &defaults, zf);
+    s->ctrl.zf_x = zf[0];
+    s->ctrl.zf_y = zf[1];
 }
 
 void quadgen_autopilot_init(const quadgen_autopilot_config_t *cfg, quadgen_autopilot_state_t *s)

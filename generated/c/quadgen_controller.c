@@ -707,6 +707,39 @@ void quadgen_gain_law(const float k0[QUADGEN_N_TUNED_GAINS], const float n[QUADG
     k[4] = w4;
 }
 
+void quadgen_outer_filter_rest(const quadgen_measurement_t *meas, const quadgen_gains_t *gains, float zf_xy[2])
+{
+    float w0, w1, w2, w3;
+
+    w0 = fabsf(meas->x);
+    w0 = (w0 <= 100000.0f) ? 1.0f : 0.0f;
+    w1 = fabsf(meas->vx);
+    w1 = (w1 <= 100.0f) ? 1.0f : 0.0f;
+    w1 = (w0 != 0.0f && w1 != 0.0f) ? 1.0f : 0.0f;
+    w0 = gains->kP1_xy * meas->x;
+    w0 = w0 + meas->vx;
+    w2 = fabsf(w0);
+    w2 = (w2 <= 1000000.0f) ? 1.0f : 0.0f;
+    w2 = (w1 != 0.0f && w2 != 0.0f) ? 1.0f : 0.0f;
+    w0 = -w0;
+    w0 = (w2 != 0.0f) ? w0 : 0.0f;
+    w2 = fabsf(meas->y);
+    w2 = (w2 <= 100000.0f) ? 1.0f : 0.0f;
+    w1 = fabsf(meas->vy);
+    w1 = (w1 <= 100.0f) ? 1.0f : 0.0f;
+    w1 = (w2 != 0.0f && w1 != 0.0f) ? 1.0f : 0.0f;
+    w2 = gains->kP1_xy * meas->y;
+    w2 = w2 + meas->vy;
+    w3 = fabsf(w2);
+    w3 = (w3 <= 1000000.0f) ? 1.0f : 0.0f;
+    w3 = (w1 != 0.0f && w3 != 0.0f) ? 1.0f : 0.0f;
+    w2 = -w2;
+    w2 = (w3 != 0.0f) ? w2 : 0.0f;
+
+    zf_xy[0] = w0;
+    zf_xy[1] = w2;
+}
+
 int quadgen_agent_guard(const float obs_u[QUADGEN_N_OBS_U], float err_norm, float sat,
                         float guard_state[QUADGEN_N_GUARD_STATE], const float n[QUADGEN_N_TUNED_GAINS],
                         float n_eff[QUADGEN_N_TUNED_GAINS])

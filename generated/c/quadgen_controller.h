@@ -182,6 +182,12 @@ void quadgen_gain_law(const float k0[QUADGEN_N_TUNED_GAINS], const float n[QUADG
                       float k[QUADGEN_N_TUNED_GAINS]);
 
 /*
+ * The outer loop's derivative filters at rest for a measurement (quadgen.model.controller
+ * .outer_filter_rest): zf_xy = -k_P1,xy p - v per axis, 0 where invalid.
+ */
+void quadgen_outer_filter_rest(const quadgen_measurement_t *meas, const quadgen_gains_t *gains, float zf_xy[2]);
+
+/*
  * The run-time guard of the deployed agent (quadgen/model/guard.py), one agent step: obs_u is the
  * observation in training-envelope coordinates, err_norm = ||e_eta||, sat the desaturated share of
  * the controller steps; guard_state is updated in place; n_eff = w n.  Returns 1 while engaged.

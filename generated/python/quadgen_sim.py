@@ -31,6 +31,7 @@ __all__ = [
     "controller_step",
     "closed_loop_step",
     "agent_guard",
+    "outer_filter_rest",
 ]
 
 #: Inputs and outputs (name, size) of each function, in call order.
@@ -86,6 +87,10 @@ SIGNATURES: dict[str, tuple[tuple[tuple[str, int], ...], tuple[tuple[str, int], 
     "agent_guard": (
         (("obs_u", 12), ("err_norm", 1), ("sat", 1), ("guard_state", 3), ("n", 5),),
         (("n_eff", 5), ("guard_state_next", 3), ("engaged", 1),),
+    ),
+    "outer_filter_rest": (
+        (("x_meas", 12), ("gains", 10),),
+        (("zf_xy", 2),),
     ),
 }
 
@@ -7311,3 +7316,92 @@ def agent_guard(obs_u, err_norm, sat, guard_state, n):
         np.logical_or(b11, b0, b0)
         np.copyto(o_engaged_0, np.where(b0, 1.0, 0.0))
     return _o0.T, _o1.T, _o2.T
+
+
+def _outer_filter_rest_one(x_meas, gains):
+    """outer_filter_rest for one vehicle on Python floats (lists in, lists out)."""
+    (
+        i_x_meas_0, i_x_meas_1, i_x_meas_2, i_x_meas_3, i_x_meas_4, i_x_meas_5, i_x_meas_6, i_x_meas_7,
+        i_x_meas_8, i_x_meas_9, i_x_meas_10, i_x_meas_11,
+    ) = x_meas
+    (
+        i_gains_0, i_gains_1, i_gains_2, i_gains_3, i_gains_4, i_gains_5, i_gains_6, i_gains_7,
+        i_gains_8, i_gains_9,
+    ) = gains
+    w0 = abs(i_x_meas_0)
+    w0 = (1.0 if w0 <= 100000.0 else 0.0)
+    w1 = abs(i_x_meas_3)
+    w1 = (1.0 if w1 <= 100.0 else 0.0)
+    w1 = (1.0 if (w0 != 0.0 and w1 != 0.0) else 0.0)
+    w0 = i_gains_2 * i_x_meas_0
+    w0 = w0 + i_x_meas_3
+    w2 = abs(w0)
+    w2 = (1.0 if w2 <= 1000000.0 else 0.0)
+    w2 = (1.0 if (w1 != 0.0 and w2 != 0.0) else 0.0)
+    w0 = -w0
+    w0 = (w0 if w2 != 0.0 else 0.0)
+    w2 = abs(i_x_meas_1)
+    w2 = (1.0 if w2 <= 100000.0 else 0.0)
+    w1 = abs(i_x_meas_4)
+    w1 = (1.0 if w1 <= 100.0 else 0.0)
+    w1 = (1.0 if (w2 != 0.0 and w1 != 0.0) else 0.0)
+    w2 = i_gains_2 * i_x_meas_1
+    w2 = w2 + i_x_meas_4
+    w3 = abs(w2)
+    w3 = (1.0 if w3 <= 1000000.0 else 0.0)
+    w3 = (1.0 if (w1 != 0.0 and w3 != 0.0) else 0.0)
+    w2 = -w2
+    w2 = (w2 if w3 != 0.0 else 0.0)
+    _r0 = [w0, w2]
+    return (_r0,)
+
+
+def outer_filter_rest(x_meas, gains):
+    """outer_filter_rest(x_meas (12), gains (10)) -> zf_xy (2); 24 operations."""
+    if 0 < np.shape(x_meas)[0] <= SCALAR_MAX:
+        try:
+            _res = _scalar(_outer_filter_rest_one, ((x_meas, 12, 'x_meas'), (gains, 10, 'gains'),), None, np.shape(x_meas)[0], "outer_filter_rest")
+            return _res[0]
+        except (ArithmeticError, ValueError):
+            pass  # a Python float raised where IEEE gives inf/NaN: the array code below handles it
+    _n = _batch_size('outer_filter_rest', (x_meas, gains,))
+    (
+        i_x_meas_0, i_x_meas_1, i_x_meas_2, i_x_meas_3, i_x_meas_4, i_x_meas_5, i_x_meas_6, i_x_meas_7,
+        i_x_meas_8, i_x_meas_9, i_x_meas_10, i_x_meas_11,
+    ) = _rows(x_meas, 12, _n, 'outer_filter_rest', 'x_meas')
+    (
+        i_gains_0, i_gains_1, i_gains_2, i_gains_3, i_gains_4, i_gains_5, i_gains_6, i_gains_7,
+        i_gains_8, i_gains_9,
+    ) = _rows(gains, 10, _n, 'outer_filter_rest', 'gains')
+    _o0 = np.empty((2, _n))
+    o_zf_xy_0, o_zf_xy_1 = _o0
+    _w = np.empty((2, _n))
+    r0, r1 = _w
+    _b = np.empty((2, _n), dtype=bool)
+    b0, b1 = _b
+    with np.errstate(all="ignore"):
+        np.absolute(i_x_meas_0, r0)
+        np.less_equal(r0, 100000.0, b0)
+        np.absolute(i_x_meas_3, r0)
+        np.less_equal(r0, 100.0, b1)
+        np.logical_and(b0, b1, b1)
+        np.multiply(i_gains_2, i_x_meas_0, r0)
+        np.add(r0, i_x_meas_3, r0)
+        np.absolute(r0, r1)
+        np.less_equal(r1, 1000000.0, b0)
+        np.logical_and(b1, b0, b0)
+        np.negative(r0, r0)
+        np.copyto(o_zf_xy_0, np.where(b0, r0, 0.0))
+        np.absolute(i_x_meas_1, r0)
+        np.less_equal(r0, 100000.0, b0)
+        np.absolute(i_x_meas_4, r0)
+        np.less_equal(r0, 100.0, b1)
+        np.logical_and(b0, b1, b1)
+        np.multiply(i_gains_2, i_x_meas_1, r0)
+        np.add(r0, i_x_meas_4, r0)
+        np.absolute(r0, r1)
+        np.less_equal(r1, 1000000.0, b0)
+        np.logical_and(b1, b0, b0)
+        np.negative(r0, r0)
+        np.copyto(o_zf_xy_1, np.where(b0, r0, 0.0))
+    return _o0.T

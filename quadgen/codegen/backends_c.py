@@ -110,6 +110,20 @@ def _controller(ir: FunctionIR, manifest: dict[str, Any]) -> dict[str, Any]:
             "registers": code.registers}
 
 
+def _struct_function(ir: FunctionIR, manifest: dict[str, Any]) -> dict[str, Any]:
+    """A function of the target structs (TARGET_STRUCTS) writing a plain float array per output."""
+    layouts = manifest["layouts"]
+    by_port = {port: (arg, layouts[lay]) for port, _, arg, lay in TARGET_STRUCTS}
+
+    def access(port: int, nz: int) -> str:
+        arg, fields = by_port[ir.inputs[port].name]
+        return f"{arg}->{fields[nz]}"
+
+    code = print_c(ir, FLOAT, access)
+    writes = [f"{ir.outputs[r.port].name}[{r.nz}] = {code.result(r.port, r.nz)};" for r in ir.results]
+    return {"declarations": list(code.declarations), "statements": list(code.statements), "writes": writes}
+
+
 def _gain_law(ir: FunctionIR) -> dict[str, Any]:
     """A function over plain float arrays (scalars by value), e.g. the gain law and the agent guard."""
     def access(port: int, nz: int) -> str:
@@ -148,4 +162,5 @@ def target_context(irs: dict[str, FunctionIR], manifest: dict[str, Any]) -> dict
         "controller": _controller(irs["controller_step"], manifest),
         "gain_law": _gain_law(irs["gain_law"]),
         "agent_guard": _gain_law(irs["agent_guard"]),
+        "outer_filter_rest": _struct_function(irs["outer_filter_rest"], manifest),
     }

@@ -37,7 +37,7 @@ PORT_LAYOUTS: dict[str, str] = {
 }
 
 #: Backends each function is rendered for ("python" and "host" get every function).
-TARGET_FUNCTIONS: tuple[str, ...] = ("controller_step", "gain_law", "agent_guard")
+TARGET_FUNCTIONS: tuple[str, ...] = ("controller_step", "gain_law", "agent_guard", "outer_filter_rest")
 
 
 def port_layout(function: str, port: Port) -> str | None:

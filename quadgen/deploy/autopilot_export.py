@@ -117,7 +117,6 @@ def _context(params: Params) -> dict[str, object]:
         "params_fields": list(layout.PARAMS),
         "gain_fields": list(layout.GAINS),
         "guard_init": [_c_float(v) for v in GUARD_STATE_INIT],
-        "ctrl_bound": _c_float(envelope.CTRL_BOUND),
     }
 
 

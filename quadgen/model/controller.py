@@ -63,6 +63,25 @@ def _velocity_setpoints(x: ca.SX, ref: ca.SX, gains: ca.SX, c: Consts, x_ok: lis
     return {"vsp": [scale_xy * vsp[0], scale_xy * vsp[1], vz], "ctrl": ctrl}
 
 
+def outer_filter_input(x: ca.SX, gains: ca.SX, axis: int, pos_ok: ca.SX | float = 1.0) -> ca.SX:
+    """The input u = -k_P1,xy p - v of the outer loop's filtered derivative on x (0) or y (1): the
+    measured part of its rate error (setpoint weight 0); without a valid position, u = -v."""
+    return _pick(pos_ok, -gains[2] * x[axis], 0.0) - x[3 + axis]
+
+
+def outer_filter_rest(x: ca.SX, gains: ca.SX) -> ca.SX:
+    """The outer filter states at rest for the measurement x: z = u (then D = N (u - z) = 0).  An
+    invalid position or velocity, or a state beyond the filter envelope, restarts that filter at 0.
+    The autopilot's first step and the simulator's reset start the filters here (no derivative kick
+    when a flight starts away from the origin)."""
+    out = []
+    for i in range(2):
+        valid = ca.logic_and(_valid(x[i], envelope.STATE_BOUND[i]), _valid(x[3 + i], envelope.STATE_BOUND[3 + i]))
+        u = outer_filter_input(x, gains, i)
+        out.append(ca.if_else(ca.logic_and(valid, _valid(u, envelope.CTRL_BOUND)), u, 0.0))
+    return ca.vertcat(*out)
+
+
 def outer_loop(x: ca.SX, ref: ca.SX, gains: ca.SX, zf: ca.SX, c: Consts,
                x_ok: list[ca.SX] | None = None) -> dict[str, ca.SX]:
     """Eqs (9)-(11): altitude law -> tau_T, T; x-y laws -> (phi_r, theta_r) = F_B*^-1 V_xy.
@@ -72,8 +91,8 @@ def outer_loop(x: ca.SX, ref: ca.SX, gains: ca.SX, zf: ca.SX, c: Consts,
     paper's reference (feed-forward zero, every element given) this is eqs (9)-(11) as printed.
     An axis without a velocity loop contributes only its acceleration feed-forward (0 if NaN).
     ``x_ok``: validity of the six position and velocity measurements (default: from x itself)."""
-    kp2z, kp1xy, kp2xy, kdxy = gains[1], gains[2], gains[3], gains[4]
-    pos, vel, phi, theta, psi = x[0:3], x[3:6], x[6], x[7], x[8]
+    kp2z, kp2xy, kdxy = gains[1], gains[3], gains[4]
+    vel, phi, theta, psi = x[3:6], x[6], x[7], x[8]
     if x_ok is None:
         x_ok = [_valid(x[i], envelope.STATE_BOUND[i]) for i in range(6)]
     sp = _velocity_setpoints(x, ref, gains, c, x_ok)
@@ -86,7 +105,7 @@ def outer_loop(x: ca.SX, ref: ca.SX, gains: ca.SX, zf: ca.SX, c: Consts,
     # state (D = 0) on an axis without a velocity loop, and drops the position part without a position.
     d_out, z_out = [], []
     for i in range(2):
-        u = _pick(x_ok[i], -kp1xy * pos[i], 0.0) - vel[i]
+        u = outer_filter_input(x, gains, i, x_ok[i])
         d_i, z_i = filtered_derivative(ca.if_else(ctrl[i], u, zf[i]), zf[i], c)
         d_out.append(ca.if_else(ctrl[i], d_i, 0.0))
         z_out.append(ca.if_else(ctrl[i], z_i, zf[i]))

@@ -17,7 +17,7 @@ from quadgen.model.params import Params
 FUNCTION_NAMES: tuple[str, ...] = (
     "plant_rhs", "plant_step", "allocation", "motor_thrusts", "feedback_linearization",
     "feedback_linearization_el", "gain_law", "reward", "outer_loop", "inner_loop",
-    "controller_step", "closed_loop_step", "agent_guard",
+    "controller_step", "closed_loop_step", "agent_guard", "outer_filter_rest",
 )
 
 
@@ -97,6 +97,8 @@ def build(params: Params, parametric: bool = False) -> dict[str, ca.Function]:
         "agent_guard", [obs_u, err1, sat1, gstate, n_act], [g["n_eff"], g["state_next"], g["engaged"]],
         ["obs_u", "err_norm", "sat", "guard_state", "n"], ["n_eff", "guard_state_next", "engaged"],
     )
+    reg["outer_filter_rest"] = ca.Function(
+        "outer_filter_rest", [x, gvec], [controller.outer_filter_rest(x, gvec)], ["x_meas", "gains"], ["zf_xy"])
     missing = set(FUNCTION_NAMES) - set(reg)
     assert not missing, missing
     return {name: reg[name] for name in FUNCTION_NAMES}

@@ -26,6 +26,8 @@ from typing import Final
 
 import casadi as ca
 
+from quadgen.model.dynamics import is_finite
+
 ERR_TRIP_RAD: Final[float] = 0.35
 SAT_TRIP: Final[float] = 0.5
 ENERGY_TAU_S: Final[float] = 1.0
@@ -35,8 +37,7 @@ FADE_IN_TAU_S: Final[float] = 3.0
 GUARD_STATE_INIT: Final[tuple[float, ...]] = (0.0, 0.0, 1.0)
 
 
-def _finite(v: ca.SX) -> ca.SX:
-    return ca.fabs(v) < 1e30
+_finite = is_finite  # the model's finiteness rule (|v| < FINITE_BOUND)
 
 
 def agent_guard(u: ca.SX, err: ca.SX, sat: ca.SX, state: ca.SX, n: ca.SX, ts: float) -> dict[str, ca.SX]:

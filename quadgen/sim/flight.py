@@ -156,9 +156,7 @@ class BatchedFlight:
         # The outer derivative filters start at rest for the initial state (z = u = -k_P1,xy p - v), as
         # the autopilot's first step does (quadgen_autopilot_absorb_reset): a start away from the
         # origin does not kick the attitude reference.  At the origin this is zero (the paper's task).
-        kp1_xy = self.manual_gains[layout.GAINS.index("kP1_xy")]
-        self.ctrl[:, 0] = -kp1_xy * self.x[:, 0] - self.x[:, 3]
-        self.ctrl[:, 1] = -kp1_xy * self.x[:, 1] - self.x[:, 4]
+        self.ctrl[:, 0:2] = self.backend.call("outer_filter_rest", self.x, np.tile(self.manual_gains, (n, 1)))[0]
         self.gains = np.tile(self.manual_gains, (n, 1))
         if self.disturbance is None:
             self.disturbance = DisturbanceProcess(self.scenario, n, self.dt, list(seeds))

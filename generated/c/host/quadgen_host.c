@@ -8802,3 +8802,138 @@ double *n_eff, double *guard_state_next, double *engaged)
         quadgen_host_agent_guard(obs_u + qg_k * qg_s0, err_norm + qg_k * qg_s1, sat + qg_k * qg_s2, guard_state + qg_k * qg_s3, n + qg_k * qg_s4, n_eff + qg_k * 5u, guard_state_next + qg_k * 3u, engaged + qg_k * 1u);
     }
 }
+
+void quadgen_host_outer_filter_rest(const double *x_meas, const double *gains, double *zf_xy)
+{
+    double w0, w1, w2, w3;
+
+    w0 = fabs(x_meas[0]);
+    w0 = (w0 <= 100000.0) ? 1.0 : 0.0;
+    w1 = fabs(x_meas[3]);
+    w1 = (w1 <= 100.0) ? 1.0 : 0.0;
+    w1 = (w0 != 0.0 && w1 != 0.0) ? 1.0 : 0.0;
+    w0 = gains[2] * x_meas[0];
+    w0 = w0 + x_meas[3];
+    w2 = fabs(w0);
+    w2 = (w2 <= 1000000.0) ? 1.0 : 0.0;
+    w2 = (w1 != 0.0 && w2 != 0.0) ? 1.0 : 0.0;
+    w0 = -w0;
+    w0 = (w2 != 0.0) ? w0 : 0.0;
+    w2 = fabs(x_meas[1]);
+    w2 = (w2 <= 100000.0) ? 1.0 : 0.0;
+    w1 = fabs(x_meas[4]);
+    w1 = (w1 <= 100.0) ? 1.0 : 0.0;
+    w1 = (w2 != 0.0 && w1 != 0.0) ? 1.0 : 0.0;
+    w2 = gains[2] * x_meas[1];
+    w2 = w2 + x_meas[4];
+    w3 = fabs(w2);
+    w3 = (w3 <= 1000000.0) ? 1.0 : 0.0;
+    w3 = (w1 != 0.0 && w3 != 0.0) ? 1.0 : 0.0;
+    w2 = -w2;
+    w2 = (w3 != 0.0) ? w2 : 0.0;
+
+    zf_xy[0] = w0;
+    zf_xy[1] = w2;
+}
+
+#ifdef QUADGEN_HOST_VECTOR
+static void quadgen_host_outer_filter_rest_lanes(const double *x_meas, size_t qg_s0, const double *gains, size_t qg_s1, double *zf_xy)
+{
+    quadgen_v v0, v1, v2, v3;
+    const quadgen_v i0_0 = (quadgen_v){x_meas[0], x_meas[1u * qg_s0 + 0u], x_meas[2u * qg_s0 + 0u], x_meas[3u * qg_s0 + 0u]};
+    const quadgen_v i0_1 = (quadgen_v){x_meas[1], x_meas[1u * qg_s0 + 1u], x_meas[2u * qg_s0 + 1u], x_meas[3u * qg_s0 + 1u]};
+    const quadgen_v i0_3 = (quadgen_v){x_meas[3], x_meas[1u * qg_s0 + 3u], x_meas[2u * qg_s0 + 3u], x_meas[3u * qg_s0 + 3u]};
+    const quadgen_v i0_4 = (quadgen_v){x_meas[4], x_meas[1u * qg_s0 + 4u], x_meas[2u * qg_s0 + 4u], x_meas[3u * qg_s0 + 4u]};
+    const quadgen_v i1_2 = (quadgen_v){gains[2], gains[1u * qg_s1 + 2u], gains[2u * qg_s1 + 2u], gains[3u * qg_s1 + 2u]};
+
+    v0 = (quadgen_v)((quadgen_m)i0_0 & QUADGEN_ABS_BITS);
+    v0 = (quadgen_v)((v0 <= QUADGEN_V(100000.0)) & QUADGEN_ONE_BITS);
+    v1 = (quadgen_v)((quadgen_m)i0_3 & QUADGEN_ABS_BITS);
+    v1 = (quadgen_v)((v1 <= QUADGEN_V(100.0)) & QUADGEN_ONE_BITS);
+    v1 = (quadgen_v)(((v0 != QUADGEN_V(0.0)) & (v1 != QUADGEN_V(0.0))) & QUADGEN_ONE_BITS);
+    v0 = i1_2 * i0_0;
+    v0 = v0 + i0_3;
+    v2 = (quadgen_v)((quadgen_m)v0 & QUADGEN_ABS_BITS);
+    v2 = (quadgen_v)((v2 <= QUADGEN_V(1000000.0)) & QUADGEN_ONE_BITS);
+    v2 = (quadgen_v)(((v1 != QUADGEN_V(0.0)) & (v2 != QUADGEN_V(0.0))) & QUADGEN_ONE_BITS);
+    v0 = -v0;
+    v0 = (quadgen_v)((v2 != QUADGEN_V(0.0)) & (quadgen_m)v0);
+    v2 = (quadgen_v)((quadgen_m)i0_1 & QUADGEN_ABS_BITS);
+    v2 = (quadgen_v)((v2 <= QUADGEN_V(100000.0)) & QUADGEN_ONE_BITS);
+    v1 = (quadgen_v)((quadgen_m)i0_4 & QUADGEN_ABS_BITS);
+    v1 = (quadgen_v)((v1 <= QUADGEN_V(100.0)) & QUADGEN_ONE_BITS);
+    v1 = (quadgen_v)(((v2 != QUADGEN_V(0.0)) & (v1 != QUADGEN_V(0.0))) & QUADGEN_ONE_BITS);
+    v2 = i1_2 * i0_1;
+    v2 = v2 + i0_4;
+    v3 = (quadgen_v)((quadgen_m)v2 & QUADGEN_ABS_BITS);
+    v3 = (quadgen_v)((v3 <= QUADGEN_V(1000000.0)) & QUADGEN_ONE_BITS);
+    v3 = (quadgen_v)(((v1 != QUADGEN_V(0.0)) & (v3 != QUADGEN_V(0.0))) & QUADGEN_ONE_BITS);
+    v2 = -v2;
+    v2 = (quadgen_v)((v3 != QUADGEN_V(0.0)) & (quadgen_m)v2);
+
+    zf_xy[0] = v0[0];
+    zf_xy[2] = v0[1];
+    zf_xy[4] = v0[2];
+    zf_xy[6] = v0[3];
+    zf_xy[1] = v2[0];
+    zf_xy[3] = v2[1];
+    zf_xy[5] = v2[2];
+    zf_xy[7] = v2[3];
+}
+#endif
+
+void quadgen_host_outer_filter_rest_batch(int qg_n, const double *x_meas, const double *gains, const int *qg_stride,
+double *zf_xy)
+{
+    const size_t qg_s0 = (size_t)(qg_stride ? qg_stride[0] : 12);
+    const size_t qg_s1 = (size_t)(qg_stride ? qg_stride[1] : 10);
+    int qg_i = 0;
+#ifdef QUADGEN_HOST_VECTOR
+    const int qg_blocks = qg_n / QUADGEN_HOST_LANES;
+    int qg_b;
+#ifdef _OPENMP
+#pragma omp parallel for schedule(static) if (qg_n >= QUADGEN_HOST_OMP_MIN_BATCH)
+#endif
+    for (qg_b = 0; qg_b < qg_blocks; ++qg_b) {
+        const size_t qg_k = (size_t)qg_b * QUADGEN_HOST_LANES;
+        quadgen_host_outer_filter_rest_lanes(x_meas + qg_k * qg_s0, qg_s0, gains + qg_k * qg_s1, qg_s1, zf_xy + qg_k * 2u);
+    }
+    qg_i = qg_blocks * QUADGEN_HOST_LANES;
+    if (qg_i < qg_n) { /* the last n % LANES vehicles: through the same kernel, padded */
+        double qg_in0[QUADGEN_HOST_LANES * 12];
+        double qg_in1[QUADGEN_HOST_LANES * 10];
+        double qg_out0[QUADGEN_HOST_LANES * 2];
+        int qg_l, qg_j;
+        for (qg_l = 0; qg_l < QUADGEN_HOST_LANES; ++qg_l) {
+            const size_t qg_k = (size_t)(qg_i + qg_l < qg_n ? qg_i + qg_l : qg_n - 1);
+            for (qg_j = 0; qg_j < 12; ++qg_j) {
+                qg_in0[qg_l * 12 + qg_j] = x_meas[qg_k * qg_s0 + (size_t)qg_j];
+            }
+            for (qg_j = 0; qg_j < 10; ++qg_j) {
+                qg_in1[qg_l * 10 + qg_j] = gains[qg_k * qg_s1 + (size_t)qg_j];
+            }
+        }
+        quadgen_host_outer_filter_rest_lanes(qg_in0, 12u, qg_in1, 10u, qg_out0);
+        for (qg_l = 0; qg_i + qg_l < qg_n; ++qg_l) {
+            const size_t qg_k = (size_t)(qg_i + qg_l);
+            for (qg_j = 0; qg_j < 2; ++qg_j) {
+                zf_xy[qg_k * 2u + (size_t)qg_j] = qg_out0[qg_l * 2 + qg_j];
+            }
+        }
+    }
+    qg_i = qg_n;
+#else
+#ifdef _OPENMP
+#pragma omp parallel for schedule(static) if (qg_n >= QUADGEN_HOST_OMP_MIN_BATCH)
+#endif
+    for (qg_i = 0; qg_i < qg_n; ++qg_i) {
+        const size_t qg_k = (size_t)qg_i;
+        quadgen_host_outer_filter_rest(x_meas + qg_k * qg_s0, gains + qg_k * qg_s1, zf_xy + qg_k * 2u);
+    }
+    qg_i = qg_n;
+#endif
+    for (; qg_i < qg_n; ++qg_i) {
+        const size_t qg_k = (size_t)qg_i;
+        quadgen_host_outer_filter_rest(x_meas + qg_k * qg_s0, gains + qg_k * qg_s1, zf_xy + qg_k * 2u);
+    }
+}

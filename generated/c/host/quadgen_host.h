@@ -87,6 +87,11 @@ void quadgen_host_agent_guard(const double *obs_u, const double *err_norm, const
 void quadgen_host_agent_guard_batch(int qg_n, const double *obs_u, const double *err_norm, const double *sat, const double *guard_state, const double *n, const int *qg_stride,
 double *n_eff, double *guard_state_next, double *engaged);
 
+/* outer_filter_rest(x_meas[12], gains[10]) -> zf_xy[2] */
+void quadgen_host_outer_filter_rest(const double *x_meas, const double *gains, double *zf_xy);
+void quadgen_host_outer_filter_rest_batch(int qg_n, const double *x_meas, const double *gains, const int *qg_stride,
+double *zf_xy);
+
 #ifdef __cplusplus
 }
 #endif
