@@ -50,12 +50,19 @@ def test_the_flight_calls_the_generated_functions(params):
     for kind in layout.OBSERVATIONS:
         called.clear()
         flight = make_flight(params, "nominal", "paper", 2, backend, observation=kind)
+        flight.loop = "python"  # the reference loop: every registry function through the backend's call
 
         def policy(obs: np.ndarray) -> np.ndarray:
             return np.full((len(obs), layout.N_TUNED), 0.3)
 
         fly(flight, [0, 1], policy=policy)
         assert f"observation_{kind}" in called and "gains_from_action" in called and "wrap_angle" in called
+    # The C flight loop's agent step calls the same generated batch functions from C (its results are
+    # the reference loop's bit for bit: tests/test_flight_loop_c.py).
+    loop_c = (ROOT / "generated" / "c" / "host" / "quadgen_flight.c").read_text()
+    view = (ROOT / "quadgen" / "sim" / "agent_view.py").read_text()
+    assert all(f"quadgen_host_observation_{kind}_batch," in loop_c for kind in layout.OBSERVATIONS)
+    assert "quadgen_host_wrap_angle_batch(" in loop_c and "quadgen_host_gains_from_action_batch" in view
 
 
 def test_the_autopilot_calls_the_generated_functions():

@@ -43,8 +43,9 @@ SQUARED_ERROR_SCALE = 100.0
 
 
 def _squared(err_norm: np.ndarray) -> np.ndarray:
-    e = np.nan_to_num(np.asarray(err_norm, dtype=float), nan=10.0, posinf=10.0)
-    return e**2
+    """err_norm squared, a non-finite error counted as 10 rad (an error norm is never negative)."""
+    e = np.asarray(err_norm, dtype=float)
+    return np.where(e < np.inf, e, 10.0) ** 2  # NaN and +inf fail the test; -inf squares to +inf either way
 
 
 def step_reward(kind: str, err_norm: np.ndarray, backend: Any,
@@ -165,22 +166,27 @@ class GainTuningVecEnv(VectorEnv):
             zeros = np.zeros(self.num_envs)
             false = np.zeros(self.num_envs, dtype=bool)
             return obs, zeros, false, false, {}
+        flight = self.flight
         actions = np.clip(np.asarray(actions, dtype=float), -1.0, 1.0)
-        res = self.flight.agent_step(self.flight.gains_for_action(actions))
-        ref_err = None if self.reference is None else self.reference.agent_step(self.reference_gains).err_norm
-        reward = step_reward(self.reward_kind, res.err_norm, self.flight.backend, ref_err)
+        res = flight.agent_step(flight.gains_for_action(actions))
+        err = res.err_norm
+        if self.reward_kind == "eq26":
+            reward = res.reward  # eq (26), generated: the flight computes it with the observation
+        else:
+            ref_err = None if self.reference is None else self.reference.agent_step(self.reference_gains).err_norm
+            reward = step_reward(self.reward_kind, err, flight.backend, ref_err)
         self._ep_reward += reward
-        self._ep_sq_err += res.err_norm**2
-        truncated = np.full(self.num_envs, self.flight.done)
-        terminated = ~np.isfinite(res.err_norm) | ~np.all(np.isfinite(res.x), axis=1)
-        info: dict[str, Any] = {"err_norm": res.err_norm}
-        if self.flight.done or terminated.any():
+        self._ep_sq_err += err**2
+        terminated = res.diverged  # the error norm or the true state not finite
+        info: dict[str, Any] = {"err_norm": err}
+        if flight.done or terminated.any():
             self._needs_reset = True
-            truncated = np.ones(self.num_envs, dtype=bool) & ~terminated
+            truncated = ~terminated
             info["episode_reward"] = self._ep_reward.copy()
-            info["rmse"] = np.sqrt(self._ep_sq_err / max(self.flight.agent_k, 1))
-        obs = np.nan_to_num(res.obs, nan=0.0, posinf=0.0, neginf=0.0).astype(np.float32)
-        return obs, reward, terminated, truncated, info
+            info["rmse"] = np.sqrt(self._ep_sq_err / max(flight.agent_k, 1))
+        else:
+            truncated = np.zeros(self.num_envs, dtype=bool)
+        return res.obs_f32, reward, terminated, truncated, info
 
     def get_state(self) -> dict:
         """Seed and episode counter (enough to continue the same seed sequence after a resume)."""
@@ -216,10 +222,9 @@ class GainTuningEnv(gym.Env):
         action = np.clip(np.asarray(action, dtype=float).reshape(1, -1), -1.0, 1.0)
         res = self.flight.agent_step(self.flight.gains_for_action(action))
         err = float(res.err_norm[0])
-        terminated = not (np.isfinite(err) and np.all(np.isfinite(res.x)))
-        obs = np.nan_to_num(res.obs[0], nan=0.0, posinf=0.0, neginf=0.0).astype(np.float32)
-        reward = float(self.flight.backend.reward(np.array([[err]]))[0, 0])  # eq (26), generated
-        return obs, reward, terminated, self.flight.done, {"err_norm": err}
+        terminated = bool(res.diverged[0])  # the error norm or the true state not finite
+        reward = float(res.reward[0])  # eq (26), generated
+        return res.obs_f32[0], reward, terminated, self.flight.done, {"err_norm": err}
 
 
 def register() -> None:

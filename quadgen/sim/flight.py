@@ -33,6 +33,7 @@ import numpy as np
 
 from quadgen.model import layout
 from quadgen.model.params import Params
+from quadgen.sim.agent_view import AgentView
 from quadgen.sim.backend import load_backend
 from quadgen.sim.disturbance_process import DisturbanceProcess
 from quadgen.sim.flight_loop import CFlightLoop, Records, supports
@@ -59,6 +60,9 @@ class AgentStepResult:
     ref: np.ndarray        # reference at the end of the step (N, layout.N_REF)
     saturated: np.ndarray  # fraction of controller steps with a motor at a limit (N,)
     thrust: np.ndarray     # last motor thrust command (N, 4)
+    reward: np.ndarray     # eq (26) of err_norm, the generated reward (N,)
+    obs_f32: np.ndarray    # obs as float32 with its non-finite elements 0: what the agent's networks take (N, 12)
+    diverged: np.ndarray   # True where err_norm or an element of x is not finite (N,)
 
 
 class PlantMismatch:
@@ -115,6 +119,7 @@ class BatchedFlight:
         self.loop = "auto"
         self._loop_c: CFlightLoop | None = None
         self._prepared: dict[str, Any] = {}
+        self._view_c: AgentView | None = None
 
     # ------------------------------------------------------------------ plant and references
     def set_plant(self, plant_P: np.ndarray | None) -> None:
@@ -193,6 +198,9 @@ class BatchedFlight:
     def gains_for_action(self, action: np.ndarray) -> np.ndarray:
         """Eq (22) through the generated ``gains_from_action``: the full gain vector for each vehicle."""
         action = np.asarray(action, dtype=float).reshape(self.num_envs, layout.N_TUNED)
+        view = self._view()
+        if view is not None:  # the same batch function, called on bound buffers
+            return view.gains(self.manual_gains, action, self.a)
         manual = np.broadcast_to(self.manual_gains, (self.num_envs, layout.N_GAINS))
         return self._call("gains_from_action", manual, action, self.a)[0]
 
@@ -201,9 +209,9 @@ class BatchedFlight:
         if self.done:
             raise RuntimeError("episode is over: call reset()")
         self.gains = np.ascontiguousarray(gains, dtype=float)
-        if self._c_loop() is not None:  # the whole agent step in one call of the generated flight loop
-            rec = self._fly_c(1)
-            return self._result(rec.noise[0], rec.aux[0], rec.sat[0].copy(), rec.thrust[0].copy())
+        loop = self._c_loop()
+        if loop is not None:  # the whole agent step in one call of the generated flight loop
+            return self._agent_step_c(loop)
         n = self.num_envs
         sat = np.zeros(n)
         for _ in range(self.k_per_agent):
@@ -236,6 +244,55 @@ class BatchedFlight:
         return self._results(self._fly_c(int(count)), k0)
 
     # ------------------------------------------------------------------ the C flight loop
+    def _view(self) -> AgentView | None:
+        """The C gain law and end-of-step view (:mod:`quadgen.sim.agent_view`) where the C flight loop flies,
+        else None (the loop in Python calls every registry function through the backend)."""
+        if self._c_loop() is None:
+            return None
+        if self._view_c is None:
+            self._view_c = AgentView(self.backend, self.num_envs)
+        return self._view_c
+
+    def _bind_c(self, loop: CFlightLoop) -> None:
+        """Bind the state, gains, P and reference table the C flight loop flies."""
+        if not loop.bound_state(self.x, self.motors, self.ctrl):
+            for name in ("x", "motors", "ctrl"):  # the loop updates the state in place
+                a = getattr(self, name)
+                if a.dtype != np.float64 or not a.flags.c_contiguous or not a.flags.writeable:
+                    setattr(self, name, np.array(a, dtype=np.float64, order="C"))
+            loop.bind_state(self.x, self.motors, self.ctrl)
+        mismatch = self._step is not self.backend
+        view = self._view_c
+        known, address = view.last_gains if view is not None else (None, 0)
+        loop.bind_vehicles(self.gains, self.backend.P, self._plant.P if mismatch else None,
+                           address if known is self.gains else None)
+        loop.bind_reference(self.ref_table)
+
+    def _agent_step_c(self, loop: CFlightLoop) -> AgentStepResult:
+        """One agent step in the C flight loop (one call per segment of disturbances, one where nothing is
+        random) and its end-of-step view in one more call (:class:`quadgen.sim.agent_view.AgentView`):
+        what :meth:`_result` computes from the records, bit for bit, without the per-array Python."""
+        self._bind_c(loop)
+        view = self._view_c if self._view_c is not None else self._view()
+        assert view is not None
+        out, addresses = view.step_outputs()
+        noise_last, aux = loop.record_to(*addresses[7:10])
+        k_agent = self.k_per_agent
+        done = 0
+        while done < k_agent:
+            d, noise, lag = self.disturbance.segment((self.k + 1) * self.dt, self.x, k_agent - done)
+            loop.run(self.k, d, noise, lag, done, None, 0)
+            self.k += d.shape[0]
+            done += d.shape[0]
+        self.agent_k += 1
+        # The observation is measured at the start of the next controller step, with its noise.
+        ref, ref_vs = loop.reference_row(self.k)
+        view.observe_step(view.kind(self.observation), addresses[7], self._next_noise(), noise_last, ref, ref_vs,
+                          aux, addresses)
+        obs, e_eta, err, reward, obs_f32, diverged, ref_out, x, thrust, sat = out
+        return AgentStepResult(obs=obs, e_eta=e_eta, err_norm=err, x=x, ref=ref_out, saturated=sat, thrust=thrust,
+                               reward=reward, obs_f32=obs_f32, diverged=diverged)
+
     def _c_loop(self) -> CFlightLoop | None:
         """The generated flight loop for this flight, None where the loop in Python flies it."""
         plant = self._plant if self._step is not self.backend else None
@@ -249,14 +306,7 @@ class BatchedFlight:
         """``count`` agent steps in the C flight loop: one call per segment of disturbances."""
         loop = self._c_loop()
         assert loop is not None
-        for name in ("x", "motors", "ctrl"):  # the loop updates the state in place
-            a = getattr(self, name)
-            if a.dtype != np.float64 or not a.flags.c_contiguous or not a.flags.writeable:
-                setattr(self, name, np.array(a, dtype=np.float64, order="C"))
-        loop.bind_state(self.x, self.motors, self.ctrl)
-        mismatch = self._step is not self.backend
-        loop.bind_vehicles(self.gains, self.backend.P, self._plant.P if mismatch else None)
-        loop.bind_reference(self.ref_table)
+        self._bind_c(loop)
         k_agent, total = self.k_per_agent, count * self.k_per_agent
         rec = loop.single if count == 1 else Records.empty(count, self.num_envs)
         # The noise each agent step's observation is measured with: the next agent step's first.
@@ -276,24 +326,18 @@ class BatchedFlight:
         return rec
 
     def _results(self, rec: Records, k0: int) -> list[AgentStepResult]:
-        """:meth:`_result` of every agent step recorded after controller step ``k0``, in one call each of
-        the generated observation and wrap."""
-        count, n = rec.sat.shape
+        """:meth:`_result` of every agent step recorded after controller step ``k0``, in one call of the
+        generated view (observation, wrap, norm, reward; :class:`quadgen.sim.agent_view.AgentView`)."""
+        count = rec.sat.shape[0]
+        view = self._view()
+        assert view is not None
         ks = k0 + self.k_per_agent * np.arange(1, count + 1)
-        ref = np.ascontiguousarray(np.broadcast_to(
-            self.ref_table[ks] if self.ref_table.ndim == 3 else self.ref_table[ks][:, None, :],
-            (count, n, layout.N_REF)))
-        meas = rec.x + self._next_noises  # each observation measured at the start of the next step
-        obs = self.backend.call(f"observation_{self.observation}", meas.reshape(-1, layout.N_STATE),
-                                ref.reshape(-1, layout.N_REF), rec.aux[:, :, _E_ETA].reshape(-1, 3),
-                                np.zeros((count * n, 1)))[0].reshape(count, n, -1)
-        i_e = layout.OBSERVATIONS[self.observation].index("e_phi")
-        e_eta_meas = np.ascontiguousarray(obs[:, :, i_e:i_e + 3])
-        e_true = e_eta_meas + rec.noise[:, :, _ETA]
-        e_true[:, :, 2] = self.backend.call("wrap_angle", e_true[:, :, 2].reshape(-1, 1))[0].reshape(count, n)
-        err = np.linalg.norm(e_true, axis=2)
-        return [AgentStepResult(obs=obs[r], e_eta=e_eta_meas[r], err_norm=err[r], x=rec.x[r], ref=ref[r],
-                                saturated=rec.sat[r], thrust=rec.thrust[r]) for r in range(count)]
+        # Each observation is measured at the start of the next step, with that step's noise.
+        v = view.observe(view.kind(self.observation), 0.0, rec.x, self._next_noises, rec.noise, self.ref_table[ks],
+                         rec.aux)
+        return [AgentStepResult(obs=v["obs"][r], e_eta=v["e_eta"][r], err_norm=v["err_norm"][r], x=rec.x[r],
+                                ref=v["ref"][r], saturated=rec.sat[r], thrust=rec.thrust[r], reward=v["reward"][r],
+                                obs_f32=v["obs_f32"][r], diverged=v["diverged"][r]) for r in range(count)]
 
     # ------------------------------------------------------------------ observation
     def _call(self, fn: str, *args: np.ndarray) -> tuple[np.ndarray, ...]:
@@ -327,5 +371,9 @@ class BatchedFlight:
         # The controller's error uses the measured attitude; the reported error uses the true one.
         e_true = e_eta_meas + noise[:, _ETA]
         e_true[:, 2] = self._call("wrap_angle", e_true[:, 2:3])[0][:, 0]
-        return AgentStepResult(obs=obs, e_eta=e_eta_meas.copy(), err_norm=np.linalg.norm(e_true, axis=1),
-                               x=self.x.copy(), ref=ref, saturated=sat, thrust=thrust)
+        err = np.linalg.norm(e_true, axis=1)
+        x = self.x.copy()
+        return AgentStepResult(obs=obs, e_eta=e_eta_meas.copy(), err_norm=err, x=x, ref=ref, saturated=sat,
+                               thrust=thrust, reward=self.backend.reward(err[:, None]).ravel(),  # eq (26), generated
+                               obs_f32=np.nan_to_num(obs, nan=0.0, posinf=0.0, neginf=0.0).astype(np.float32),
+                               diverged=~np.isfinite(err) | ~np.all(np.isfinite(x), axis=1))

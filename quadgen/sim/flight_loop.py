@@ -111,6 +111,11 @@ class CFlightLoop:
     def _bound(self, field: str, a: Any) -> bool:
         return self._keep.get(field) is a
 
+    def bound_state(self, x: np.ndarray, motors: np.ndarray, ctrl: np.ndarray) -> bool:
+        """Whether these very arrays are the bound state (checked when they were bound)."""
+        keep = self._keep
+        return keep.get("x") is x and keep.get("motors") is motors and keep.get("ctrl_state") is ctrl
+
     def bind_state(self, x: np.ndarray, motors: np.ndarray, ctrl: np.ndarray) -> None:
         """The true state, motor thrusts and filter states: writeable C-contiguous float64 (N, k),
         updated in place by every call."""
@@ -122,9 +127,16 @@ class CFlightLoop:
                 raise ValueError(f"{field} must be a writeable C-contiguous float64 ({self.n}, {k}) array")
             self._set(field, a)
 
-    def bind_vehicles(self, gains: np.ndarray, P: np.ndarray, plant_P: np.ndarray | None) -> None:
+    def bind_vehicles(self, gains: np.ndarray, P: np.ndarray, plant_P: np.ndarray | None,
+                      gains_address: int | None = None) -> None:
         """The gains (N, 10) held over the next calls, the controller's P and the plant's (None: the same),
-        each (N, k) or (k,) shared."""
+        each (N, k) or (k,) shared.  ``gains_address``: the address of ``gains``, a C-contiguous float64
+        (N, 10) array, where the caller knows it (no lookup)."""
+        if gains_address is not None and self._keep.get("gains_source") is not gains:
+            if gains.shape != (self.n, layout.N_GAINS) or gains.dtype != _F64 or not gains.flags.c_contiguous:
+                raise ValueError(f"gains must be a C-contiguous float64 ({self.n}, {layout.N_GAINS}) array")
+            self._keep["gains"] = self._keep["gains_source"] = gains
+            self.args.gains, self.args.gains_vs = gains_address, layout.N_GAINS
         for field, a, k in (("gains", gains, layout.N_GAINS), ("P", P, layout.N_PARAMS)):
             if self._keep.get(f"{field}_source") is a:
                 continue
@@ -156,18 +168,35 @@ class CFlightLoop:
         self._ref_base, self._ref_rows = _address(rows), rows.shape[0]
         self.args.ref_ts, self.args.ref_vs = ts, vs
 
-    def run(self, k: int, d: np.ndarray, noise: np.ndarray, lag: np.ndarray, phase: int, records: Records,
+    def reference_row(self, k: int) -> tuple[int, int]:
+        """Address of row ``k`` of the bound reference table and its vehicle stride in doubles (0: one row
+        for every vehicle)."""
+        if not 0 <= k < self._ref_rows:
+            raise ValueError(f"row {k} outside the reference table of {self._ref_rows} rows")
+        return self._ref_base + 8 * k * self.args.ref_ts, self.args.ref_vs
+
+    def record_to(self, x: int, thrust: int, sat: int) -> tuple[int, int]:
+        """Record the end of the next agent step (a :meth:`run` with ``records=None``) at these addresses of
+        packed (N, 12), (N, 4) and (N,) float64 arrays; the noise and aux outputs go to :attr:`single`,
+        whose addresses of those two are returned."""
+        a = self.args
+        a.rec_x, a.rec_T, a.rec_sat = x, thrust, sat
+        a.rec_noise, a.rec_aux = self._single_addresses[1], self._single_addresses[3]
+        return self._single_addresses[1], self._single_addresses[3]
+
+    def run(self, k: int, d: np.ndarray, noise: np.ndarray, lag: np.ndarray, phase: int, records: Records | None,
             first_record: int) -> None:
         """Fly ``len(d)`` controller steps from controller step ``k`` on (its reference: table row k):
         ``d`` (steps, N, 9) and ``noise`` (steps, N, 12) with any non-negative strides (0: a row shared
         over steps or vehicles), ``lag`` (N, 1); ``phase`` controller steps of the current agent step
-        are behind; the agent steps that end in the segment go to ``records`` from row ``first_record`` on."""
+        are behind; the agent steps that end in the segment go to ``records`` from row ``first_record`` on
+        (None: to the addresses of the last :meth:`record_to`, one agent step at most)."""
         steps = d.shape[0]
         if d.shape != (steps, self.n, layout.N_DIST) or noise.shape != (steps, self.n, layout.N_STATE):
             raise ValueError(f"d {d.shape} and noise {noise.shape} are not ({steps}, {self.n}, 9 / 12)")
         if not (k >= 0 and k + steps <= self._ref_rows and 0 <= phase < self.period):
             raise ValueError(f"steps {k} .. {k + steps} or phase {phase} outside the reference table")
-        if (phase + steps) // self.period + first_record > records.sat.shape[0]:
+        if (phase + steps) // self.period + first_record > (1 if records is None else records.sat.shape[0]):
             raise ValueError("more agent steps end in this segment than the records hold")
         for field, a, size in (("d", d, layout.N_DIST), ("noise", noise, layout.N_STATE)):
             if self._bound(f"{field}_source", a):  # the same view as last time (a constant scenario)
@@ -183,7 +212,9 @@ class CFlightLoop:
             self._keep["lag_source"] = lag
             self.args.lag_vs = vs
         self.args.ref = self._ref_base + 8 * k * self.args.ref_ts
-        if records is self.single:
+        if records is None:
+            pass
+        elif records is self.single:
             for (field, _), address in zip(Records.FIELDS, self._single_addresses, strict=True):
                 setattr(self.args, field, address)
         else:

@@ -6,6 +6,9 @@
  * vehicles one by one through the scalar functions (the lanes are bit-identical to them, see
  * quadgen_host.c), so a vehicle flies bit for bit what a loop of quadgen_host_closed_loop_step_batch
  * calls flies.  Without vector lanes every vehicle takes the scalar functions.
+ *
+ * quadgen_flight_observe calls the same batch functions (observation_<kind>, wrap_angle, reward) that
+ * a caller would call on the same arrays, so its outputs are theirs bit for bit, in every build.
  */
 #include "quadgen_flight.h"
 #include "quadgen_host.c"
@@ -15,6 +18,11 @@
 #define QG_NC 4
 #define QG_NA 22
 #define QG_SAT 20 /* aux[saturated]: 1 when a motor command is at a limit */
+#define QG_NR 10
+#define QG_AUX_E 6 /* aux[e_phi .. e_psi]: the controller's attitude error */
+#define QG_ETA 6 /* x[phi .. psi] */
+#define QG_NO 12
+#define QG_VIEW_CHUNK 64 /* vehicles per batch call of quadgen_flight_observe (a multiple of the lanes) */
 
 #ifdef QUADGEN_HOST_VECTOR
 #define QG_LANES QUADGEN_HOST_LANES
@@ -25,6 +33,11 @@
 int64_t quadgen_flight_args_size(void)
 {
     return (int64_t)sizeof(quadgen_flight_args);
+}
+
+int64_t quadgen_flight_view_args_size(void)
+{
+    return (int64_t)sizeof(quadgen_flight_view_args);
 }
 
 /* One controller step of `width` vehicles (lane l at x + l QG_NX, ..., r + l sr, ...), the state
@@ -155,5 +168,98 @@ void quadgen_flight_run(const quadgen_flight_args *a)
 #else
         qg_run(a, b, 1, qg_step_1);
 #endif
+    }
+}
+
+/* The observation kinds: the registry's observation_<kind> batch functions, their names and where
+ * e_eta sits in each. */
+typedef void (*qg_observation_fn)(int n, const double *x_meas, const double *ref, const double *e_eta,
+    const double *first, const int *stride, double *obs, double *valid);
+static const qg_observation_fn qg_observations[] = {
+    quadgen_host_observation_paper_batch,
+    quadgen_host_observation_tracking_batch,
+};
+static const char *const qg_observation_names[] = {
+    "paper",
+    "tracking",
+};
+static const int qg_observation_e_phi[] = {
+    9,
+    3,
+};
+#define QG_KINDS 2
+
+const char *quadgen_flight_observation_name(int64_t k)
+{
+    return (k >= 0 && k < QG_KINDS) ? qg_observation_names[k] : NULL;
+}
+
+/* Vehicles i0 .. i0 + w - 1 of row r: the batch functions on a chunk of at most QG_VIEW_CHUNK. */
+static void qg_view_chunk(const quadgen_flight_view_args *a, int64_t r, int64_t i0, int w)
+{
+    double xm[QG_VIEW_CHUNK * QG_NX], valid[QG_VIEW_CHUNK], e[QG_VIEW_CHUNK * 3], wrapped[QG_VIEW_CHUNK];
+    const int e0 = qg_observation_e_phi[a->kind];
+    const int64_t out = r * a->n + i0; /* first output row */
+    const double *ref = a->ref + r * a->ref_ts + i0 * a->ref_vs;
+    const double *aux = a->aux + r * a->aux_ts + i0 * a->aux_vs + QG_AUX_E;
+    const int obs_stride[4] = {QG_NX, (int)a->ref_vs, (int)a->aux_vs, 0};
+    const int one[1] = {1}, three[1] = {3};
+    double *obs = a->obs + out * QG_NO, *e_eta = a->e_eta + out * 3, *err = a->err_norm + out;
+    int l, j;
+
+    for (l = 0; l < w; ++l) {
+        const double *x = a->x + r * a->x_ts + (i0 + l) * a->x_vs;
+        const double *nz = a->noise_meas + r * a->noise_meas_ts + (i0 + l) * a->noise_meas_vs;
+        for (j = 0; j < QG_NX; ++j) {
+            xm[l * QG_NX + j] = x[j] + nz[j];
+        }
+    }
+    qg_observations[a->kind](w, xm, ref, aux, &a->first, obs_stride, obs, valid);
+    for (l = 0; l < w; ++l) {
+        const double *nz = a->noise_last + r * a->noise_last_ts + (i0 + l) * a->noise_last_vs + QG_ETA;
+        for (j = 0; j < 3; ++j) {
+            e_eta[l * 3 + j] = obs[l * QG_NO + e0 + j];
+            e[l * 3 + j] = obs[l * QG_NO + e0 + j] + nz[j];
+        }
+    }
+    quadgen_host_wrap_angle_batch(w, e + 2, three, wrapped);
+    for (l = 0; l < w; ++l) {
+        e[l * 3 + 2] = wrapped[l];
+        err[l] = sqrt(e[l * 3] * e[l * 3] + e[l * 3 + 1] * e[l * 3 + 1] + e[l * 3 + 2] * e[l * 3 + 2]);
+    }
+    if (a->reward != NULL) {
+        quadgen_host_reward_batch(w, err, one, a->reward + out);
+    }
+    if (a->obs_f32 != NULL) {
+        for (l = 0; l < w * QG_NO; ++l) {
+            a->obs_f32[out * QG_NO + l] = isfinite(obs[l]) ? (float)obs[l] : 0.0f;
+        }
+    }
+    if (a->diverged != NULL) {
+        for (l = 0; l < w; ++l) {
+            const double *x = a->x + r * a->x_ts + (i0 + l) * a->x_vs;
+            int bad = !isfinite(err[l]);
+            for (j = 0; j < QG_NX; ++j) {
+                bad |= !isfinite(x[j]);
+            }
+            a->diverged[out + l] = (uint8_t)bad;
+        }
+    }
+    if (a->ref_out != NULL) {
+        for (l = 0; l < w; ++l) {
+            for (j = 0; j < QG_NR; ++j) {
+                a->ref_out[(out + l) * QG_NR + j] = ref[(int64_t)l * a->ref_vs + j];
+            }
+        }
+    }
+}
+
+void quadgen_flight_observe(const quadgen_flight_view_args *a)
+{
+    int64_t r, i0;
+    for (r = 0; r < a->rows; ++r) {
+        for (i0 = 0; i0 < a->n; i0 += QG_VIEW_CHUNK) {
+            qg_view_chunk(a, r, i0, (int)(a->n - i0 < QG_VIEW_CHUNK ? a->n - i0 : QG_VIEW_CHUNK));
+        }
     }
 }

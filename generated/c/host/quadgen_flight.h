@@ -69,6 +69,57 @@ int64_t quadgen_flight_args_size(void);
 /* Fly a->steps controller steps of a->n vehicles (see above). */
 void quadgen_flight_run(const quadgen_flight_args *a);
 
+/*
+ * What the agent sees and is scored on at the end of an agent step, for `rows` agent steps of n
+ * vehicles in one call (quadgen_flight_observe), through the registry's batch functions.  For row r
+ * and vehicle i (inputs X[r * X_ts + i * X_vs + j], strides in doubles; outputs packed (rows, n, k)):
+ *
+ *   m        = x + noise_meas                                 the measurement the agent observes
+ *   obs      = observation_<kind>(m, ref, aux[e_phi .. e_psi], first)
+ *   e_eta    = obs[e_phi .. e_psi]                            the controller's error, measured
+ *   e        = e_eta + noise_last[phi .. psi], e[2] = wrap_angle(e[2])   the true attitude's error
+ *   err_norm = sqrt((e0 e0 + e1 e1) + e2 e2)
+ *   reward   = reward(err_norm)                               eq (26)
+ *   obs_f32  = (float)obs where finite, else 0                what the agent's networks take
+ *   diverged = 1 where err_norm or an element of x is not finite, else 0
+ *   ref_out  = ref
+ *
+ * reward, obs_f32, diverged and ref_out may be NULL (not written).  `kind` indexes the observation
+ * kinds (quadgen_flight_observation_name).
+ */
+typedef struct quadgen_flight_view_args {
+    int64_t n;                 /* vehicles */
+    int64_t rows;              /* agent steps */
+    int64_t kind;              /* observation kind */
+    double first;              /* 1 before the controller's first step, else 0 */
+    const double *x;           /* (12) true state per row and vehicle */
+    int64_t x_ts, x_vs;
+    const double *noise_meas;  /* (12) the measurement noise of the observation */
+    int64_t noise_meas_ts, noise_meas_vs;
+    const double *noise_last;  /* (12) the noise of the agent step's last controller step */
+    int64_t noise_last_ts, noise_last_vs;
+    const double *ref;         /* (10) reference */
+    int64_t ref_ts, ref_vs;
+    const double *aux;         /* (22) aux outputs of the agent step's last controller step */
+    int64_t aux_ts, aux_vs;
+    double *obs;               /* (rows, n, 12) */
+    double *e_eta;             /* (rows, n, 3) */
+    double *err_norm;          /* (rows, n) */
+    double *reward;            /* (rows, n) or NULL */
+    float *obs_f32;            /* (rows, n, 12) or NULL */
+    uint8_t *diverged;         /* (rows, n) or NULL */
+    double *ref_out;           /* (rows, n, 10) or NULL */
+} quadgen_flight_view_args;
+
+/* Size of quadgen_flight_view_args in bytes. */
+int64_t quadgen_flight_view_args_size(void);
+
+/* Name of observation kind k (0, 1, ...), NULL past the last. */
+const char *quadgen_flight_observation_name(int64_t k);
+
+/* The agent's view of a->rows agent steps (see above). */
+void quadgen_flight_observe(const quadgen_flight_view_args *a);
+
 #ifdef __cplusplus
 }
 #endif
