@@ -45,7 +45,13 @@ from quadgen.rl.checkpoint import load_actor  # noqa: E402
 from quadgen.rl.config import load_train_config  # noqa: E402
 from quadgen.rl.shipped import shipped_static  # noqa: E402
 from quadgen.rl.train import train  # noqa: E402
-from quadgen.rl.training_task import env_factory, greedy_evaluator, manual_baseline, selection_seeds  # noqa: E402
+from quadgen.rl.training_task import (  # noqa: E402
+    env_factory,
+    greedy_evaluator,
+    manual_baseline,
+    selection_seeds,
+    warm_start_action,
+)
 from quadgen.sim.env import REWARDS  # noqa: E402
 from quadgen.sim.gains_file import load_gains  # noqa: E402
 
@@ -69,6 +75,17 @@ def time_within(curve: list[list[float]], static_change: float, within: float = 
     return t_ok
 
 
+def _delivered(path: Path, seen: list[tuple[int, dict]]) -> int:
+    """Index in ``seen`` of the best.pt at ``path`` now (read when it changed since the last call); -1 if none."""
+    try:
+        stamp = path.stat().st_mtime_ns
+    except FileNotFoundError:
+        return len(seen) - 1
+    if not seen or seen[-1][0] != stamp:
+        seen.append((stamp, load_actor(path).export_arrays()))
+    return len(seen) - 1
+
+
 def parse_config(entry: str) -> tuple[Path | None, str]:
     """``default`` or ``PATH``, optionally ``:REWARD`` -> (config file or None, reward); ValueError if bad."""
     path, _, reward = entry.partition(":")
@@ -89,6 +106,9 @@ def run_one(config: str, seed: int, budget: float | None, args: argparse.Namespa
     overrides: dict[str, Any] = {"seed": seed}
     if budget is not None:
         overrides["max_wall_s"] = budget
+    init_gains = args.init_gains_by_config.get(config)
+    if init_gains is not None:  # a warm start, as `quadgen train --init-gains FILE`
+        overrides["initial_action"] = warm_start_action(init_gains, params)
     path, reward = parse_config(config)
     cfg = load_train_config(path, overrides)
     out = Path(tempfile.mkdtemp(prefix="quadgen-ttq-"))
@@ -97,9 +117,13 @@ def run_one(config: str, seed: int, budget: float | None, args: argparse.Namespa
     load_before = os.getloadavg()
     t0 = time.perf_counter()
 
+    best_seen: list[tuple[int, dict]] = []  # (mtime_ns, arrays) of each best.pt the run published
+    best_at: list[int] = []  # per snapshot: index into best_seen of the best.pt at that time (-1: none yet)
+
     def snapshot(_wall: float, actor: Any, count: dict[str, int]) -> None:
         snaps.append((time.perf_counter() - t0, actor.export_arrays()))
         counts.append(count)
+        best_at.append(_delivered(out / "run" / "best.pt", best_seen))
 
     try:
         baseline, _ = manual_baseline(params, args.scenario, min(cfg.num_envs, 4), cfg.seed, reward,
@@ -111,21 +135,30 @@ def run_one(config: str, seed: int, budget: float | None, args: argparse.Namespa
         wall = time.perf_counter() - t0
         snaps.append((wall, res.actor.export_arrays()))  # the actor at the end of the run
         counts.append({"updates": res.updates, "env_steps": res.env_steps, "episodes": res.episodes})
-        best = load_actor(res.best_checkpoint).export_arrays() if res.best_checkpoint else None
+        best_at.append(_delivered(out / "run" / "best.pt", best_seen))
+        best = best_seen[best_at[-1]][1] if best_at[-1] >= 0 else None
     finally:
         shutil.rmtree(out, ignore_errors=True)
     load_after = os.getloadavg()
     kind = getattr(cfg, "observation", None)
     t_eval = time.perf_counter()
-    actors = [a for _, a in snaps] + ([best] if best is not None else [])
+    actors = [a for _, a in snaps] + [a for _, a in best_seen]
     rmse = greedy_rmse(actors, params, args.scenario, reference["eval_seeds"], observation=kind).mean(axis=1)
     eval_s = time.perf_counter() - t_eval
     manual, static = reference["manual_rmse"], reference["static_rmse"]
     curve = [[round(w, 3), _change(r, manual), _change(r, static)] for (w, _), r in zip(snaps, rmse, strict=False)]
+    best_rmse = rmse[len(snaps):]
+    # What the run hands over at each snapshot: its best.pt then (before the first one: the untrained actor).
+    delivered = [[c[0], *(curve[0][1:] if i < 0 else [_change(best_rmse[i], manual), _change(best_rmse[i], static)])]
+                 for c, i in zip(curve, best_at, strict=True)]
     row = {"config": config, "seed": seed, "reward": reward, "budget_s": cfg.max_wall_s, "curve": curve,
+           "init_gains": Path(init_gains).name if init_gains else None,
            "time_to_within_1pt_s": time_within(curve, reference["static_change_vs_manual_pct"]),
            "final_change_vs_manual_pct": curve[-1][1], "final_change_vs_static_pct": curve[-1][2],
-           "best_pt_change_vs_manual_pct": _change(rmse[-1], manual) if best is not None else None,
+           "best_pt_change_vs_manual_pct": _change(best_rmse[-1], manual) if best is not None else None,
+           "best_pt_curve": delivered,
+           "best_pt_time_to_within_1pt_s": time_within(delivered, reference["static_change_vs_manual_pct"]),
+           "best_pt_updates": len(best_seen),
            "wall_s": wall, "train_wall_s": res.wall_s, "stop_reason": res.stop_reason, "episodes": res.episodes,
            "env_steps": res.env_steps, "updates": res.updates, "updates_per_s": res.updates / res.wall_s,
            "env_steps_per_s": res.env_steps / res.wall_s, "snapshots": len(snaps), "offline_eval_s": eval_s,
@@ -163,6 +196,9 @@ def summary(runs: list[dict[str, Any]], configs: list[str]) -> dict[str, Any]:
                        "median_s": _median(times),
                        "median_at_least_s": statistics.median(bounded) if bounded else None,
                        "budgets_s": [r["budget_s"] for r in rows]}
+        delivered = [r.get("best_pt_time_to_within_1pt_s") for r in rows]
+        out[config].update({"best_pt_times_s": delivered, "best_pt_reached": sum(t is not None for t in delivered),
+                            "best_pt_median_s": _median(delivered)})
     return out
 
 
@@ -233,6 +269,8 @@ def main() -> None:
     parser.add_argument("--seeds", default="0,1,2", help="comma-separated training seeds")
     parser.add_argument("--budget", action="append", default=[], metavar="CONFIG=S",
                         help="max_wall_s of a config's runs (default: the config's own); repeatable")
+    parser.add_argument("--init-gains", action="append", default=[], metavar="CONFIG=FILE",
+                        help="warm start a config's runs at a gains TOML (as quadgen train --init-gains); repeatable")
     parser.add_argument("--scenario", default="nominal")
     parser.add_argument("--eval-seeds", type=int, default=1,
                         help="evaluation flights per snapshot, seeds 0..K-1 (nominal has no random part: 1)")
@@ -250,6 +288,13 @@ def main() -> None:
         unknown = set(budgets) - set(configs)
         if unknown:
             raise ValueError(f"--budget for configs not run: {', '.join(sorted(unknown))}")
+        args.init_gains_by_config = {k: v for k, v in (b.split("=", 1) for b in args.init_gains)}
+        unknown = set(args.init_gains_by_config) - set(configs)
+        if unknown:
+            raise ValueError(f"--init-gains for configs not run: {', '.join(sorted(unknown))}")
+        for gains_file in args.init_gains_by_config.values():
+            if not Path(gains_file).is_file():
+                raise ValueError(f"--init-gains: no such file {gains_file}")
     except (ValueError, OSError) as exc:
         parser.error(str(exc))
     params = load_params()

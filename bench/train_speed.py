@@ -30,9 +30,12 @@ medians and the paired ratio after/before.  Load average and CPU count are recor
 from __future__ import annotations
 
 import argparse
+import contextlib
+import json
 import os
 import shutil
 import statistics
+import subprocess
 import sys
 import tempfile
 import time
@@ -41,6 +44,7 @@ from typing import Any
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
+import _worktree  # noqa: E402
 import numpy as np  # noqa: E402
 import torch  # noqa: E402
 from _results import check_name, write_json  # noqa: E402
@@ -67,6 +71,11 @@ VARIANTS: dict[str, dict[str, Any]] = {
     "after": {},
     "after_overlap": {"learner": "fused", "overlap_env": True},
 }
+#: The variant run from the baseline commit's own code (``--baseline``), not from a switch of today's.
+TODAY = "today"
+#: The commit the learner work started from: the loop whose rates the speed-up is claimed against.
+BASELINE_COMMIT = "0d755b3"
+REPO = Path(__file__).resolve().parents[1]
 
 
 def _ring(obs_dim: int = 12, n: int = 50_000) -> ReplayBuffer:
@@ -141,20 +150,38 @@ def step_times(with_compile: bool, reps: int = 5, n: int = 60) -> list[dict[str,
     return rows
 
 
-def train_run(config: str | None, variant: dict[str, Any], budget: float, params: Any) -> dict[str, Any]:
-    """`quadgen train` (nominal, as the command runs it) for ``budget`` seconds: its rates."""
-    cfg = load_train_config(config, {"max_wall_s": budget, **variant})
+def _toml_value(v: Any) -> str:
+    return ("true" if v else "false") if isinstance(v, bool) else repr(v) if not isinstance(v, str) else f'"{v}"'
+
+
+def train_run(config: str | None, variant: dict[str, Any], budget: float, tree: Path | None = None) -> dict[str, Any]:
+    """`quadgen train --json` (nominal, as a user runs it) for ``budget`` seconds in a fresh process: its rates.
+
+    ``tree``: run the code of that checkout (a baseline worktree) instead of this one.  The run's config
+    is ``config`` (or the defaults) with the variant's keys, the budget and no reward stop."""
     out = Path(tempfile.mkdtemp(prefix="quadgen-speed-"))
     load = os.getloadavg()
     try:
-        baseline, _ = manual_baseline(params, "nominal", min(cfg.num_envs, 4), cfg.seed)
-        res = train(env_factory(params, "nominal", "eq26", cfg), cfg, out / "run", baseline_reward=baseline,
-                    progress=False, evaluator=greedy_evaluator(params, "nominal", selection_seeds("nominal")))
+        keys = {"max_wall_s": float(budget), "reward_margin": 1e12, **variant}
+        body = Path(config).read_text() if config else ""
+        body = "\n".join(line for line in body.splitlines() if line.split("=")[0].strip() not in keys)
+        cfg_file = out / "config.toml"
+        cfg_file.write_text(body + "\n" + "".join(f"{k} = {_toml_value(v)}\n" for k, v in keys.items()))
+        root = tree if tree is not None else REPO
+        env = {**os.environ, "PYTHONPATH": str(root)}
+        res = subprocess.run([sys.executable, "-m", "quadgen.cli", "train", "--config", str(cfg_file),
+                              "--out", str(out / "run"), "--json", "--no-progress"], cwd=root, env=env,
+                             capture_output=True, text=True, check=False, timeout=budget + 600)
+        if res.returncode != 0:
+            tail = (res.stderr or res.stdout).strip().splitlines()[-1:] or ["(no output)"]
+            raise RuntimeError(f"quadgen train failed (exit {res.returncode}): {tail[0]}")
+        summary = json.loads(res.stdout.strip().splitlines()[-1])
     finally:
         shutil.rmtree(out, ignore_errors=True)
-    return {"updates_per_s": res.updates / res.wall_s, "env_steps_per_s": res.env_steps / res.wall_s,
-            "updates": res.updates, "env_steps": res.env_steps, "wall_s": res.wall_s,
-            "loadavg_before": list(load), "loadavg_after": list(os.getloadavg())}
+    wall = summary["wall_s"]
+    return {"updates_per_s": summary["updates"] / wall, "env_steps_per_s": summary["env_steps"] / wall,
+            "updates": summary["updates"], "env_steps": summary["env_steps"], "wall_s": wall,
+            "stop_reason": summary["stop_reason"], "loadavg_before": list(load), "loadavg_after": list(os.getloadavg())}
 
 
 def side_by_side(args: argparse.Namespace) -> None:
@@ -164,30 +191,41 @@ def side_by_side(args: argparse.Namespace) -> None:
                             "torch": torch.__version__, "config": args.config or "default",
                             "budget_s": args.budget_s, "variants": {n: VARIANTS[n] for n in names},
                             "units": {"step_ms": "ms per gradient step", "updates_per_s": "1/s"}}
-    name = args.name or "train_speed.json"
-    if not args.no_steps:
-        data["step_ms"] = step_times(args.compile)
-        write_json(name, data)
-    params = load_params()
-    runs: dict[str, list[dict[str, Any]]] = {n: [] for n in names}
-    for rep in range(args.reps):
-        for variant in names:
-            row = train_run(args.config, VARIANTS[variant], args.budget_s, params)
-            runs[variant].append(row)
-            print(f"rep {rep} {variant}: {row['updates_per_s']:.1f} updates/s, {row['env_steps_per_s']:.0f} "
-                  f"env-steps/s, load {row['loadavg_after'][0]:.2f}", flush=True)
-            data["runs"] = runs
+    with contextlib.ExitStack() as stack:
+        tree = None
+        if args.baseline:
+            data["baseline_commit"] = _worktree.resolve(args.baseline)
+            tree = stack.enter_context(_worktree.checkout(args.baseline))
+            names = [TODAY, *names]
+            data["variants"][TODAY] = {"commit": data["baseline_commit"]}
+        name = args.name or "train_speed.json"
+        if not args.no_steps:
+            data["step_ms"] = step_times(args.compile)
             write_json(name, data)
+        runs: dict[str, list[dict[str, Any]]] = {n: [] for n in names}
+        for rep in range(args.reps):
+            for variant in names:
+                if variant == TODAY:
+                    row = train_run(None, {}, args.budget_s, tree)
+                else:
+                    row = train_run(args.config, VARIANTS[variant], args.budget_s)
+                runs[variant].append(row)
+                print(f"rep {rep} {variant}: {row['updates_per_s']:.1f} updates/s, {row['env_steps_per_s']:.0f} "
+                      f"env-steps/s, load {row['loadavg_after'][0]:.2f}", flush=True)
+                data["runs"] = runs
+                write_json(name, data)
     data["median_updates_per_s"] = {n: statistics.median(r["updates_per_s"] for r in rows)
                                     for n, rows in runs.items() if rows}
     data["median_env_steps_per_s"] = {n: statistics.median(r["env_steps_per_s"] for r in rows)
                                       for n, rows in runs.items() if rows}
-    if runs.get("before") and runs.get("after"):
-        ratios = [a["updates_per_s"] / b["updates_per_s"] for a, b in zip(runs["after"], runs["before"], strict=True)]
-        data["after_over_before_per_rep"] = ratios
-        data["after_over_before_median"] = statistics.median(ratios)
+    for ref in ("before", TODAY):
+        if runs.get(ref) and runs.get("after"):
+            ratios = [a["updates_per_s"] / b["updates_per_s"] for a, b in zip(runs["after"], runs[ref], strict=True)]
+            data[f"after_over_{ref}_per_rep"] = ratios
+            data[f"after_over_{ref}_median"] = statistics.median(ratios)
     data["loadavg_end"] = list(os.getloadavg())
-    print({k: data.get(k) for k in ("median_updates_per_s", "after_over_before_median", "loadavg_end")})
+    print({k: data.get(k) for k in ("median_updates_per_s", "after_over_before_median", f"after_over_{TODAY}_median",
+                                    "loadavg_end")})
     print(f"wrote {write_json(name, data)}")
 
 
@@ -212,6 +250,9 @@ def main() -> None:
     parser.add_argument("--variants", default=",".join(VARIANTS), help="--side-by-side: loop variants to run")
     parser.add_argument("--compile", action="store_true", help="--side-by-side: also time torch.compile's step")
     parser.add_argument("--no-steps", action="store_true", help="--side-by-side: skip timing the step alone")
+    parser.add_argument("--baseline", default=BASELINE_COMMIT, metavar="REV",
+                        help="--side-by-side: also run `quadgen train` of this commit's code (variant 'today'); "
+                             "'' to skip")
     args = parser.parse_args()
     if args.side_by_side:
         bad = [v for v in args.variants.split(",") if v and v not in VARIANTS]
@@ -222,6 +263,11 @@ def main() -> None:
                 check_name(args.name)
             except ValueError as exc:
                 parser.error(f"--name: {exc}")
+        if args.baseline:
+            try:
+                _worktree.resolve(args.baseline)
+            except ValueError as exc:
+                parser.error(f"--baseline: {exc}")
         side_by_side(args)
         return
     if args.name is not None:

@@ -60,6 +60,10 @@ def test_bench_writes_the_issue_schema(tmp_path: Path, monkeypatch) -> None:
     for _, vs_manual, vs_static in curve:
         assert 1 + vs_manual / 100 == pytest.approx((1 + vs_static / 100) * ratio, rel=1e-9)
     assert curve[0][1] == pytest.approx(0.0, abs=2.0)  # the untrained actor flies about the manual gains
+    delivered = run["best_pt_curve"]  # what the run hands over at each snapshot: its best.pt then
+    assert [p[0] for p in delivered] == [p[0] for p in curve] and run["best_pt_updates"] >= 1
+    assert delivered[0][1:] == curve[0][1:]  # no best.pt yet: the untrained actor
+    assert delivered[-1][1] == pytest.approx(run["best_pt_change_vs_manual_pct"])
     assert data["static_change_vs_manual_pct"] < -30  # the shipped static optimum on the paper's task
     assert (tmp_path / "ttq.png").stat().st_size > 10_000
 
