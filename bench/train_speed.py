@@ -20,11 +20,14 @@ every step) and ``"fused"`` (quadgen/rl/fused.py on views of the ring's torch st
 and 256, critic width 128 and 64, one torch thread and two; with ``--compile`` also torch.compile of
 the autograd step (its compile time and step time).
 
-Part 2, `quadgen train` on the paper's nominal task for ``--budget-s`` seconds per run (the default
-config unless ``--config``), alternating the variants rep by rep: ``before`` (learner autograd,
-overlap_env false: the loop of before), ``after`` (the config as shipped: the fused learner) and
-``after_overlap`` (fused, the env step in a worker thread).  Updates/s and env-steps/s per run, their
-medians and the paired ratio after/before.  Load average and CPU count are recorded.
+Part 2, `quadgen train --json` on the paper's nominal task for ``--budget-s`` seconds per run (the default
+config unless ``--config``, without its reward stop), each run a fresh process, alternating the variants
+rep by rep: ``today`` (the code of ``--baseline``, by default commit 0d755b3 where the learner work
+started, checked out in a temporary git worktree: the loop the speed-up is claimed against),
+``before`` (today's code with learner autograd, overlap_env false), ``after`` (the config as shipped:
+the fused learner) and ``after_overlap`` (fused, the env step in a worker thread).  Updates/s and
+env-steps/s per run, their medians and the paired ratios after/today and after/before.  Load average
+and CPU count are recorded.
 """
 
 from __future__ import annotations

@@ -73,6 +73,46 @@ def test_fused_anchored_actor_loss_matches_autograd() -> None:
         assert torch.allclose(a, b, rtol=1e-4, atol=1e-6)
 
 
+@pytest.mark.parametrize("kw", [
+    {"actor_smoothness": 0.5},
+    {"actor_smoothness": 0.2, "algorithm": "td3"},
+    {"actor_smoothness": 0.3, "actor_anchor": 0.4, "initial_action": [0.5, 0.2, -0.3, 0.9, 0.0]},
+])
+def test_fused_smoothness_term_matches_autograd(kw: dict[str, Any]) -> None:
+    """actor_smoothness's lambda ||mu(s) - mu(s')||^2 by hand (the actor on [s; s'], gradient into both).
+
+    At table 5's learning rate the two agree to float32 rounding after 20 steps (about 3e-8 here); at
+    1e-2 Adam amplifies the rounding of near-zero gradients into whole steps, so that is not compared."""
+    ref, ref_losses = run("autograd", 12, 20, **kw)
+    got, got_losses = run("fused", 12, 20, **kw)
+    assert [a is None for _, a in got_losses] == [a is None for _, a in ref_losses]
+    assert np.allclose([a for _, a in got_losses if a is not None], [a for _, a in ref_losses if a is not None],
+                       rtol=1e-5)
+    for a, b in zip(tensors(got), tensors(ref), strict=True):
+        assert torch.allclose(a, b, rtol=1e-5, atol=1e-7)
+
+
+def test_smoothness_term_changes_the_step_and_pulls_mu_s_and_mu_next_together() -> None:
+    """Not a no-op: with a large lambda, steps on a fixed minibatch shrink ||mu(s) - mu(s')|| more than
+    the plain step does, and the first step differs from the plain one."""
+    buf, rng = filled_buffer(12), np.random.default_rng(0)
+    b = {k: v.clone() for k, v in buf.sample_tensors(256, rng).items()}
+
+    def gap_after(lam: float, steps: int) -> tuple[float, list[torch.Tensor]]:
+        torch.manual_seed(0)
+        agent = DDPGAgent(TrainConfig(batch_size=256, actor_lr=1e-2, actor_final_init=0.5, actor_smoothness=lam),
+                          np.zeros(12), np.ones(12))
+        for _ in range(steps):
+            agent.update_tensors(b["obs"], b["act"], b["rew"], b["next_obs"], b["done"])
+        with torch.no_grad():
+            gap = (agent.actor(b["obs"]) - agent.actor(b["next_obs"])).pow(2).mean().item()
+        return gap, [p.detach().clone() for p in agent.actor.parameters()]
+
+    plain1, smooth1 = gap_after(0.0, 1)[1], gap_after(50.0, 1)[1]
+    assert any(not torch.equal(p, q) for p, q in zip(plain1, smooth1, strict=True))
+    assert gap_after(50.0, 40)[0] < 0.5 * gap_after(0.0, 40)[0]
+
+
 def test_fused_step_moves_the_networks_and_fits_a_fixed_batch() -> None:
     """Not a no-op: the critic loss on one repeated minibatch falls, the actor climbs Q."""
     torch.manual_seed(0)

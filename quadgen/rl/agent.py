@@ -18,6 +18,13 @@ the TD3+BC form (Fujimoto and Gu 2021, whose alpha = 2.5 is ``actor_anchor`` = 0
 ``n0`` (``initial_action``, else 0) in place of the data's action: a trust region around the start that
 does not depend on the scale of the rewards.
 
+``actor_smoothness`` > 0: the actor's loss (scaled as ``actor_anchor``'s) adds
+``actor_smoothness * mean (mu(s) - mu(s'))^2`` over the minibatch's transitions, the temporal
+smoothness term of CAPS (Mysore et al. 2021, "Regularizing action policies for smooth control with
+reinforcement learning"; docs/training_speed.md): it discourages gains that jump between the corners of
+the action box from one agent step to the next, which a ReLU critic (piecewise linear in the action)
+otherwise rewards.
+
 TD3 (``algorithm = "td3"``): twin critics with the minimum target, target-policy smoothing noise
 (``target_noise`` clipped to ``target_noise_clip``) and the actor and targets updated every
 ``policy_delay`` critic steps.
@@ -176,11 +183,20 @@ class DDPGAgent:
         actor_loss = None
         warm = self.n_updates > cfg.actor_warmup  # critic-only steps first (a warm-started actor)
         if warm and (not self.td3 or self.n_updates % cfg.policy_delay == 0):
-            mu = self.actor(obs)
+            smooth = cfg.actor_smoothness > 0
+            if smooth:  # one pass over [s; s'] for CAPS' temporal term
+                m = obs.shape[0]
+                mu_both = self.actor(torch.cat([obs, next_obs]))
+                mu, mu_next = mu_both[:m], mu_both[m:]
+            else:
+                mu = self.actor(obs)
             q = self.critics[0](obs, mu)
-            if cfg.actor_anchor > 0:  # TD3+BC-style: -Q / mean|Q| + anchor * ||mu - n0||^2 (per dimension)
-                loss = -q.mean() / q.abs().mean().detach().clamp_min(1e-6) + cfg.actor_anchor * (
-                    mu - self._anchor).pow(2).mean()
+            if cfg.actor_anchor > 0 or smooth:  # -Q / mean|Q| (TD3+BC's scale) + the regularisers
+                loss = -q.mean() / q.abs().mean().detach().clamp_min(1e-6)
+                if cfg.actor_anchor > 0:  # TD3+BC-style trust region: anchor * ||mu - n0||^2 (per dimension)
+                    loss = loss + cfg.actor_anchor * (mu - self._anchor).pow(2).mean()
+                if smooth:  # CAPS temporal smoothness: lambda_T * ||mu(s) - mu(s')||^2 (per dimension)
+                    loss = loss + cfg.actor_smoothness * (mu - mu_next).pow(2).mean()
             else:
                 loss = -q.mean()
             self.actor_opt.zero_grad(set_to_none=True)

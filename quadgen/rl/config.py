@@ -56,6 +56,7 @@ class TrainConfig:
     initial_action: tuple[float, ...] = ()
     actor_warmup: int = 0
     actor_anchor: float = 0.0
+    actor_smoothness: float = 0.0
     policy_delay: int = 2
     target_noise: float = 0.2
     target_noise_clip: float = 0.5
@@ -187,6 +188,7 @@ def _validate(c: TrainConfig) -> None:
     _check(all(-1.0 <= v <= 1.0 for v in c.initial_action), "initial_action", list(c.initial_action),
            "every entry must be in [-1, 1] (eq 22's normalised action)")
     _check(c.actor_anchor >= 0, "actor_anchor", c.actor_anchor, "must be >= 0")
+    _check(c.actor_smoothness >= 0, "actor_smoothness", c.actor_smoothness, "must be >= 0")
     _check(c.actor_warmup >= 0, "actor_warmup", c.actor_warmup, "must be >= 0")
     _check(c.policy_delay >= 1, "policy_delay", c.policy_delay, "must be >= 1")
     _check(c.target_noise >= 0, "target_noise", c.target_noise, "must be >= 0")

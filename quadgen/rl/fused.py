@@ -6,7 +6,8 @@ linear output on ``[normalised obs, action]``) the backward passes are short eno
 
 - critic, ``L = 1/(2M) sum (q - y)^2``: ``dq = (q - y) / M``, then for each layer
   ``dW = dz^T h_in``, ``db = sum dz``, ``dh_in = dz W`` and through a ReLU ``dz = dh [h > 0]``;
-- actor, ``L = -1/M sum Q(s, mu(s))`` (or the anchored form of ``actor_anchor``): the same chain
+- actor, ``L = -1/M sum Q(s, mu(s))`` (or the scaled form of ``actor_anchor`` / ``actor_smoothness``,
+  whose smoothness term runs the actor on ``[s; s']`` and sends its gradient into both halves): the same chain
   through the (just updated) critic down to ``dL/dmu = dz1 W1[:, obs:]`` (the critic's weights get no
   gradient), then through the actor with ``tanh' = 1 - tanh^2``.
 
@@ -70,6 +71,11 @@ class _Buffers:
         self.c1, self.c2 = z(m, critic_hidden), z(m, critic_hidden)
         self.dc1, self.dc2 = z(m, critic_hidden), z(m, critic_hidden)
         self.q, self.dq, self.y, self.q_next = z(m, 1), z(m, 1), z(m, 1), z(m, 1)
+        # actor_smoothness: the actor's pass over [s; s'] (2m rows) and the difference mu(s) - mu(s')
+        self.s_x, self.s_mu, self.s_dmu = z(2 * m, obs_dim), z(2 * m, act_dim), z(2 * m, act_dim)
+        self.s_a1, self.s_a2 = z(2 * m, actor_hidden), z(2 * m, actor_hidden)
+        self.s_da1, self.s_da2 = z(2 * m, actor_hidden), z(2 * m, actor_hidden)
+        self.s_diff = z(m, act_dim)
 
 
 class _AdamStep:
@@ -177,20 +183,22 @@ class FusedStep:
             torch.mm(b.dc1.t(), b.xin, out=gw[0])
             torch.sum(b.dc1, 0, out=gb[0])
 
-    def _actor_backward(self, b: _Buffers) -> None:
-        """dL/dmu in ``b.dmu`` -> the actor's ``.grad`` (tanh' = 1 - tanh^2 per layer)."""
+    def _actor_backward(self, x: torch.Tensor, a1: torch.Tensor, a2: torch.Tensor, mu: torch.Tensor,
+                        dmu: torch.Tensor, da1: torch.Tensor, da2: torch.Tensor) -> None:
+        """dL/dmu in ``dmu`` -> the actor's ``.grad`` (tanh' = 1 - tanh^2 per layer), for the actor's pass
+        on the normalised observations ``x`` with activations ``a1``, ``a2``, ``mu``."""
         w, gw, gb = self.actor.w, self.actor.gw, self.actor.gb
-        _tanh_grad(b.dmu, b.mu, grad_input=b.dmu)
-        torch.mm(b.dmu.t(), b.a2, out=gw[2])
-        torch.sum(b.dmu, 0, out=gb[2])
-        torch.mm(b.dmu, w[2], out=b.da2)
-        _tanh_grad(b.da2, b.a2, grad_input=b.da2)
-        torch.mm(b.da2.t(), b.a1, out=gw[1])
-        torch.sum(b.da2, 0, out=gb[1])
-        torch.mm(b.da2, w[1], out=b.da1)
-        _tanh_grad(b.da1, b.a1, grad_input=b.da1)
-        torch.mm(b.da1.t(), b.x_actor, out=gw[0])
-        torch.sum(b.da1, 0, out=gb[0])
+        _tanh_grad(dmu, mu, grad_input=dmu)
+        torch.mm(dmu.t(), a2, out=gw[2])
+        torch.sum(dmu, 0, out=gb[2])
+        torch.mm(dmu, w[2], out=da2)
+        _tanh_grad(da2, a2, grad_input=da2)
+        torch.mm(da2.t(), a1, out=gw[1])
+        torch.sum(da2, 0, out=gb[1])
+        torch.mm(da2, w[1], out=da1)
+        _tanh_grad(da1, a1, grad_input=da1)
+        torch.mm(da1.t(), x, out=gw[0])
+        torch.sum(da1, 0, out=gb[0])
 
     # -- the step ----------------------------------------------------------------------------------
     @torch.no_grad()
@@ -243,27 +251,43 @@ class FusedStep:
         if not warm or (a.td3 and a.n_updates % cfg.policy_delay):
             return critic_loss, None
         critic = self.critics[0]
-        self._normalise(self.actor, obs, b.x_actor)
-        mu = self._actor_forward(self.actor, b.x_actor, b.a1, b.a2, b.mu)
+        smooth = cfg.actor_smoothness > 0
+        if smooth:  # the actor on [s; s'] in one pass (agent.py's torch.cat)
+            self._normalise(self.actor, obs, b.s_x[:m])
+            self._normalise(self.actor, next_obs, b.s_x[m:])
+            passes = (b.s_x, b.s_a1, b.s_a2, b.s_mu, b.s_dmu, b.s_da1, b.s_da2)
+        else:
+            self._normalise(self.actor, obs, b.x_actor)
+            passes = (b.x_actor, b.a1, b.a2, b.mu, b.dmu, b.da1, b.da2)
+        mu = self._actor_forward(self.actor, *passes[:4])[:m]
+        dmu = passes[4][:m]
         if len(self.critics) > 1:  # the input columns hold the last twin's normalisation
             self._normalise(critic, obs, b.xin[:, :n_obs])
         b.xin[:, n_obs:].copy_(mu)
         q = self._critic_forward(critic, b.xin, b.c1, b.c2, b.q)
         w1_act = critic.w[0][:, n_obs:]
-        if cfg.actor_anchor > 0:  # -Q / mean|Q| + anchor * mean (mu - n0)^2  (agent.py)
+        if cfg.actor_anchor > 0 or smooth:  # -Q / mean|Q| + the regularisers (agent.py)
             scale = q.abs().mean().clamp_min(1e-6)
-            dev = mu - a._anchor
-            actor_loss = -q.mean() / scale + cfg.actor_anchor * dev.square().mean()
+            actor_loss = -q.mean() / scale
             b.dq.fill_(-1.0 / m).div_(scale)
             self._critic_backward(critic, b, b.dq, weights=False)
-            torch.mm(b.dc1, w1_act, out=b.dmu)
-            b.dmu.add_(dev, alpha=2.0 * cfg.actor_anchor / dev.numel())
+            torch.mm(b.dc1, w1_act, out=dmu)
+            if cfg.actor_anchor > 0:  # + anchor * mean (mu - n0)^2
+                dev = mu - a._anchor
+                actor_loss = actor_loss + cfg.actor_anchor * dev.square().mean()
+                dmu.add_(dev, alpha=2.0 * cfg.actor_anchor / dev.numel())
+            if smooth:  # + lambda_T * mean (mu(s) - mu(s'))^2, whose gradient reaches both halves of the pass
+                diff = torch.sub(mu, passes[3][m:], out=b.s_diff)
+                actor_loss = actor_loss + cfg.actor_smoothness * diff.square().mean()
+                k = 2.0 * cfg.actor_smoothness / diff.numel()
+                dmu.add_(diff, alpha=k)
+                torch.mul(diff, -k, out=passes[4][m:])
         else:
             actor_loss = -q.mean()
             b.dq.fill_(-1.0 / m)
             self._critic_backward(critic, b, b.dq, weights=False)
-            torch.mm(b.dc1, w1_act, out=b.dmu)
-        self._actor_backward(b)
+            torch.mm(b.dc1, w1_act, out=dmu)
+        self._actor_backward(*passes)
         self.actor_step()
         a.soft_update()
         return critic_loss, actor_loss
