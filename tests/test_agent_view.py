@@ -100,12 +100,17 @@ def test_gain_law_equals_the_registry_call(n, backend):
     rng = np.random.default_rng(10 + n)
     view = AgentView(backend, n)
     manual, a = PARAMS.gains.to_vector(), np.full((n, 1), PARAMS.agent.gain_law_a)
+    differs = 0
     for _ in range(20):
         action = _adversarial(rng, (n, layout.N_TUNED), 1.0)
         action[rng.uniform(size=action.shape) < 0.05] = 1e31  # finite but past the law's 1e30
         want = backend.call("gains_from_action", np.tile(manual, (n, 1)), action, a)[0]
         got = view.gains(manual, action, a)
         assert np.array_equal(got, want)
+        clipped = backend.call("gains_from_action", np.tile(manual, (n, 1)), np.clip(action, -1.0, 1.0), a)[0]
+        assert np.array_equal(view.gains(manual, action, a, clip=True), clipped)  # numpy.clip's, NaN kept
+        differs += not np.array_equal(clipped, want)  # infinities and |n| >= 1e30: manual unclipped, else 1
+    assert differs > 0
     with pytest.raises(ValueError, match="manual gains"):
         view.gains(manual[:5], action, a)
 

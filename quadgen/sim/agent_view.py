@@ -78,18 +78,20 @@ class Blocks:
         row_bytes = sum(int(np.prod(shape, dtype=np.int64)) * dt.itemsize for shape, dt in self._fields)
         self._rows = max(1, _BLOCK_BYTES // max(row_bytes, 1))
         self._next = self._rows
-        self._blocks: list[np.ndarray] = []
-        self._addresses: list[tuple[int, int]] = []  # (address of row 0, bytes per row) of each block
+        self._sets: list[tuple[np.ndarray, ...]] = []  # row i of every block
+        self._addresses: list[tuple[int, ...]] = []    # and their addresses
 
-    def take(self) -> tuple[list[np.ndarray], list[int]]:
+    def take(self) -> tuple[tuple[np.ndarray, ...], tuple[int, ...]]:
         """The next set of arrays (never handed out before) and their addresses."""
         i = self._next
-        if i == self._rows:
-            self._blocks = [np.empty((self._rows, *shape), dtype=dt) for shape, dt in self._fields]
-            self._addresses = [(_address(b), b.strides[0]) for b in self._blocks]
+        if i == self._rows:  # a new block of every field, its rows cut at once
+            blocks = [np.empty((self._rows, *shape), dtype=dt) for shape, dt in self._fields]
+            self._sets = list(zip(*(list(b) for b in blocks), strict=True))
+            self._addresses = list(zip(*(range(_address(b), _address(b) + b.nbytes, b.strides[0]) for b in blocks),
+                                       strict=True))
             i = 0
         self._next = i + 1
-        return [b[i] for b in self._blocks], [base + i * size for base, size in self._addresses]
+        return self._sets[i], self._addresses[i]
 
 
 def _strides(a: np.ndarray, k: int) -> tuple[np.ndarray, int, int]:
@@ -120,6 +122,7 @@ class AgentView:
         self.args.n = n
         self._pointer = ctypes.pointer(self.args)
         self._keep: dict[str, Any] = {}
+        self._step_fixed: tuple[int, int, int, int] | None = None
         # The gain law: the action copied into a bound buffer; manual gains and a bound when they change.
         self._action = np.zeros((n, layout.N_TUNED))
         self._fallback = np.empty((n, 1))  # the second output of gains_from_action: not used here
@@ -143,9 +146,10 @@ class AgentView:
                              f"({', '.join(self.kinds)}): regenerate (make codegen)") from None
 
     # ------------------------------------------------------------------ in: the gain law
-    def gains(self, manual: np.ndarray, action: np.ndarray, a: np.ndarray) -> np.ndarray:
+    def gains(self, manual: np.ndarray, action: np.ndarray, a: np.ndarray, clip: bool = False) -> np.ndarray:
         """Eq (22) through the generated ``gains_from_action`` batch function: ``manual`` (N_GAINS,) for
-        every vehicle, ``action`` (n, N_TUNED), ``a`` (n, 1); a fresh (n, N_GAINS) array."""
+        every vehicle, ``action`` (n, N_TUNED) float64 (``clip``: clipped to [-1, 1] first, as
+        ``numpy.clip`` does: NaN stays NaN), ``a`` (n, 1); a fresh (n, N_GAINS) array."""
         if self._gain_sources[0] is not manual or self._gain_sources[1] is not a:
             m = np.ascontiguousarray(manual, dtype=_F64)
             av = np.ascontiguousarray(a, dtype=_F64)
@@ -155,7 +159,10 @@ class AgentView:
             self._keep["manual"], self._keep["a"] = m, av
             self._gain_sources = (manual, a)
             self._gain_addresses = (_address(m), self._gain_addresses[1], _address(av), self._gain_addresses[3])
-        np.copyto(self._action, action)
+        if clip:  # numpy.clip's min(max(x, lo), hi), NaN propagated, into the bound buffer
+            np.minimum(np.maximum(action, -1.0, out=self._action), 1.0, out=self._action)
+        else:
+            np.copyto(self._action, action)
         (out,), (address,) = self._gain_blocks.take()
         manual_p, action_p, a_p, strides_p = self._gain_addresses
         self._gain_law(self.n, manual_p, action_p, a_p, strides_p, address, self._fallback_address)
@@ -163,13 +170,13 @@ class AgentView:
         return out
 
     # ------------------------------------------------------------------ out: what the agent sees
-    def step_outputs(self) -> tuple[list[np.ndarray], list[int]]:
+    def step_outputs(self) -> tuple[tuple[np.ndarray, ...], tuple[int, ...]]:
         """Fresh arrays (and their addresses) of one agent step, in :data:`STEP_FIELDS` order: the view's
         outputs and the records the flight loop writes (``x``, ``thrust``, ``saturated``)."""
         return self._step_blocks.take()
 
     def observe_step(self, kind: int, x: int, noise_meas: np.ndarray, noise_last: int, ref: int, ref_vs: int,
-                     aux: int, out: list[int]) -> None:
+                     aux: int, out: tuple[int, ...]) -> None:
         """One agent step: ``x``, ``noise_last`` and ``aux`` addresses of packed (n, k) rows, ``noise_meas``
         (n, 12) the observation's noise, ``ref`` the address of the reference row(s) (``ref_vs`` 0: one row
         for all), ``out`` the addresses of :meth:`step_outputs`."""
@@ -178,9 +185,14 @@ class AgentView:
             rows, _, vs = _strides(noise_meas, layout.N_STATE)
             self._keep["noise_meas_source"], self._keep["noise_meas"] = noise_meas, rows
             args.noise_meas, args.noise_meas_vs = _address(rows), vs
-        args.rows, args.kind, args.first = 1, kind, 0.0
-        args.x, args.x_vs, args.noise_last, args.noise_last_vs = x, layout.N_STATE, noise_last, layout.N_STATE
-        args.ref, args.ref_vs, args.aux, args.aux_vs = ref, ref_vs, aux, layout.N_AUX
+        fixed = (kind, noise_last, aux, ref_vs)
+        if self._step_fixed != fixed:  # what stays the same from step to step of a flight
+            args.rows, args.kind, args.first, args.x_vs = 1, kind, 0.0, layout.N_STATE
+            args.noise_last, args.noise_last_vs, args.aux, args.aux_vs = noise_last, layout.N_STATE, aux, layout.N_AUX
+            args.x_ts = args.noise_meas_ts = args.noise_last_ts = args.ref_ts = args.aux_ts = 0
+            args.ref_vs = ref_vs
+            self._step_fixed = fixed
+        args.x, args.ref = x, ref
         (args.obs, args.e_eta, args.err_norm, args.reward, args.obs_f32, args.diverged, args.ref_out) = out[:7]
         self._observe(self._pointer)
 
@@ -192,7 +204,8 @@ class AgentView:
         rows = x.shape[0] if x.ndim == 3 else 1
         lead = (rows, self.n) if x.ndim == 3 else (self.n,)
         args = self.args
-        self._keep.pop("noise_meas_source", None)  # observe_step binds its noise again
+        self._keep.pop("noise_meas_source", None)  # observe_step binds its noise and fixed fields again
+        self._step_fixed = None
         keep = []
         for name, a, k in (("x", x, layout.N_STATE), ("noise_meas", noise_meas, layout.N_STATE),
                            ("noise_last", noise_last, layout.N_STATE), ("aux", aux, layout.N_AUX)):

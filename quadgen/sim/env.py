@@ -167,8 +167,7 @@ class GainTuningVecEnv(VectorEnv):
             false = np.zeros(self.num_envs, dtype=bool)
             return obs, zeros, false, false, {}
         flight = self.flight
-        actions = np.clip(np.asarray(actions, dtype=float), -1.0, 1.0)
-        res = flight.agent_step(flight.gains_for_action(actions))
+        res = flight.agent_step(flight.gains_for_action(actions, clip=True))
         err = res.err_norm
         if self.reward_kind == "eq26":
             reward = res.reward  # eq (26), generated: the flight computes it with the observation
@@ -179,7 +178,7 @@ class GainTuningVecEnv(VectorEnv):
         self._ep_sq_err += err**2
         terminated = res.diverged  # the error norm or the true state not finite
         info: dict[str, Any] = {"err_norm": err}
-        if flight.done or terminated.any():
+        if flight.done or np.count_nonzero(terminated):
             self._needs_reset = True
             truncated = ~terminated
             info["episode_reward"] = self._ep_reward.copy()

@@ -49,7 +49,7 @@ def observation_kind(kind: str) -> str:
     return kind
 
 
-@dataclass
+@dataclass(slots=True)
 class AgentStepResult:
     """What one agent step returns, all (N, ...) arrays."""
 
@@ -195,12 +195,16 @@ class BatchedFlight:
         """True once the episode's last agent step has been flown."""
         return self.agent_k >= self.episode_steps
 
-    def gains_for_action(self, action: np.ndarray) -> np.ndarray:
-        """Eq (22) through the generated ``gains_from_action``: the full gain vector for each vehicle."""
+    def gains_for_action(self, action: np.ndarray, clip: bool = False) -> np.ndarray:
+        """Eq (22) through the generated ``gains_from_action``: the full gain vector for each vehicle
+        (``clip``: the action clipped to [-1, 1] first, as ``numpy.clip``, what an environment does to an
+        action outside its space)."""
         action = np.asarray(action, dtype=float).reshape(self.num_envs, layout.N_TUNED)
         view = self._view()
         if view is not None:  # the same batch function, called on bound buffers
-            return view.gains(self.manual_gains, action, self.a)
+            return view.gains(self.manual_gains, action, self.a, clip)
+        if clip:
+            action = np.clip(action, -1.0, 1.0)
         manual = np.broadcast_to(self.manual_gains, (self.num_envs, layout.N_GAINS))
         return self._call("gains_from_action", manual, action, self.a)[0]
 
