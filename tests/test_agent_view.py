@@ -13,7 +13,7 @@ import numpy as np
 import pytest
 
 from quadgen.model import layout, load_params
-from quadgen.sim.agent_view import AgentView, Blocks
+from quadgen.sim.agent_view import STEP_FIELDS, AgentView, Blocks
 from quadgen.sim.backend import CBackend, load_backend
 from quadgen.sim.disturbance_process import DisturbanceProcess
 from quadgen.sim.env import GainTuningVecEnv, make_flight
@@ -113,6 +113,10 @@ def test_gain_law_equals_the_registry_call(n, backend):
     assert differs > 0
     with pytest.raises(ValueError, match="manual gains"):
         view.gains(manual[:5], action, a)
+
+
+def test_step_outputs_are_the_result_fields_in_order():
+    assert STEP_FIELDS == RESULT_FIELDS  # the flight builds AgentStepResult(*outputs)
 
 
 def test_blocks_hand_out_every_row_once():

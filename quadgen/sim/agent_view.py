@@ -105,9 +105,10 @@ def _strides(a: np.ndarray, k: int) -> tuple[np.ndarray, int, int]:
     return (a, s[0], s[1]) if a.ndim == 3 else (a, 0, s[0])
 
 
-#: The arrays of one agent step, in the order :meth:`AgentView.step_outputs` returns them.
-STEP_FIELDS: tuple[str, ...] = ("obs", "e_eta", "err_norm", "reward", "obs_f32", "diverged", "ref", "x", "thrust",
-                                "saturated")
+#: The arrays of one agent step, in the order :meth:`AgentView.step_outputs` returns them (the fields of
+#: :class:`quadgen.sim.flight.AgentStepResult`): the view's outputs and the records the flight loop writes.
+STEP_FIELDS: tuple[str, ...] = ("obs", "e_eta", "err_norm", "x", "ref", "saturated", "thrust", "reward", "obs_f32",
+                                "diverged")
 
 
 class AgentView:
@@ -133,9 +134,11 @@ class AgentView:
         self._gain_blocks = Blocks([((n, layout.N_GAINS), _F64)])
         #: The last gains the gain law returned and their address (the flight binds them without asking numpy).
         self.last_gains: tuple[np.ndarray | None, int] = (None, 0)
-        self._step_blocks = Blocks([((n, layout.N_OBS), _F64), ((n, 3), _F64), ((n,), _F64), ((n,), _F64),
-                                    ((n, layout.N_OBS), np.float32), ((n,), np.bool_), ((n, layout.N_REF), _F64),
-                                    ((n, layout.N_STATE), _F64), ((n, layout.N_MOTORS), _F64), ((n,), _F64)])
+        shapes = {"obs": ((n, layout.N_OBS), _F64), "e_eta": ((n, 3), _F64), "err_norm": ((n,), _F64),
+                  "x": ((n, layout.N_STATE), _F64), "ref": ((n, layout.N_REF), _F64), "saturated": ((n,), _F64),
+                  "thrust": ((n, layout.N_MOTORS), _F64), "reward": ((n,), _F64),
+                  "obs_f32": ((n, layout.N_OBS), np.float32), "diverged": ((n,), np.bool_)}
+        self._step_blocks = Blocks([shapes[name] for name in STEP_FIELDS])
 
     def kind(self, observation: str) -> int:
         """Index of an observation kind in the generated code."""
@@ -172,7 +175,7 @@ class AgentView:
     # ------------------------------------------------------------------ out: what the agent sees
     def step_outputs(self) -> tuple[tuple[np.ndarray, ...], tuple[int, ...]]:
         """Fresh arrays (and their addresses) of one agent step, in :data:`STEP_FIELDS` order: the view's
-        outputs and the records the flight loop writes (``x``, ``thrust``, ``saturated``)."""
+        outputs and the records the flight loop writes (``x``, ``saturated``, ``thrust``)."""
         return self._step_blocks.take()
 
     def observe_step(self, kind: int, x: int, noise_meas: np.ndarray, noise_last: int, ref: int, ref_vs: int,
@@ -193,7 +196,8 @@ class AgentView:
             args.ref_vs = ref_vs
             self._step_fixed = fixed
         args.x, args.ref = x, ref
-        (args.obs, args.e_eta, args.err_norm, args.reward, args.obs_f32, args.diverged, args.ref_out) = out[:7]
+        args.obs, args.e_eta, args.err_norm, args.ref_out = out[0], out[1], out[2], out[4]
+        args.reward, args.obs_f32, args.diverged = out[7], out[8], out[9]
         self._observe(self._pointer)
 
     def observe(self, kind: int, first: float, x: np.ndarray, noise_meas: np.ndarray, noise_last: np.ndarray,

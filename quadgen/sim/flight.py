@@ -210,7 +210,7 @@ class BatchedFlight:
 
     def agent_step(self, gains: np.ndarray) -> AgentStepResult:
         """Fly one agent period with ``gains`` (N, 10) held."""
-        if self.done:
+        if self.agent_k >= self.episode_steps:
             raise RuntimeError("episode is over: call reset()")
         self.gains = np.ascontiguousarray(gains, dtype=float)
         loop = self._c_loop()
@@ -279,23 +279,21 @@ class BatchedFlight:
         self._bind_c(loop)
         view = self._view_c if self._view_c is not None else self._view()
         assert view is not None
-        out, addresses = view.step_outputs()
-        noise_last, aux = loop.record_to(*addresses[7:10])
-        k_agent = self.k_per_agent
+        out, addresses = view.step_outputs()  # fresh arrays: AgentStepResult's fields
+        noise_last, aux = loop.record_to(addresses[3], addresses[6], addresses[5])
+        k_agent, segment = self.k_per_agent, self.disturbance.segment
         done = 0
         while done < k_agent:
-            d, noise, lag = self.disturbance.segment((self.k + 1) * self.dt, self.x, k_agent - done)
+            d, noise, lag = segment((self.k + 1) * self.dt, self.x, k_agent - done)
             loop.run(self.k, d, noise, lag, done, None, 0)
             self.k += d.shape[0]
             done += d.shape[0]
         self.agent_k += 1
         # The observation is measured at the start of the next controller step, with its noise.
         ref, ref_vs = loop.reference_row(self.k)
-        view.observe_step(view.kind(self.observation), addresses[7], self._next_noise(), noise_last, ref, ref_vs,
+        view.observe_step(view.kind(self.observation), addresses[3], self._next_noise(), noise_last, ref, ref_vs,
                           aux, addresses)
-        obs, e_eta, err, reward, obs_f32, diverged, ref_out, x, thrust, sat = out
-        return AgentStepResult(obs=obs, e_eta=e_eta, err_norm=err, x=x, ref=ref_out, saturated=sat, thrust=thrust,
-                               reward=reward, obs_f32=obs_f32, diverged=diverged)
+        return AgentStepResult(*out)
 
     def _c_loop(self) -> CFlightLoop | None:
         """The generated flight loop for this flight, None where the loop in Python flies it."""

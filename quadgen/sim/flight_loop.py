@@ -102,7 +102,9 @@ class CFlightLoop:
         self._set("sat", self._sat)
         self.single = Records.empty(1, self.n)   # the records of one agent step, reused
         self._single_addresses = [_address(getattr(self.single, name)) for _, name in Records.FIELDS]
-        self._ref_base = 0
+        self._ref_base = self._ref_step = self._ref_rows = 0  # the reference table: address, bytes per row, rows
+        self._plant_bound = False
+        self._flight_run = backend.flight_run
 
     def _set(self, field: str, a: np.ndarray) -> None:
         self._keep[field] = a
@@ -132,26 +134,33 @@ class CFlightLoop:
         """The gains (N, 10) held over the next calls, the controller's P and the plant's (None: the same),
         each (N, k) or (k,) shared.  ``gains_address``: the address of ``gains``, a C-contiguous float64
         (N, 10) array, where the caller knows it (no lookup)."""
-        if gains_address is not None and self._keep.get("gains_source") is not gains:
-            if gains.shape != (self.n, layout.N_GAINS) or gains.dtype != _F64 or not gains.flags.c_contiguous:
-                raise ValueError(f"gains must be a C-contiguous float64 ({self.n}, {layout.N_GAINS}) array")
-            self._keep["gains"] = self._keep["gains_source"] = gains
-            self.args.gains, self.args.gains_vs = gains_address, layout.N_GAINS
-        for field, a, k in (("gains", gains, layout.N_GAINS), ("P", P, layout.N_PARAMS)):
-            if self._keep.get(f"{field}_source") is a:
-                continue
-            rows, vs = _per_vehicle(a, k, self.n)
-            self._set(field, rows)
-            self._keep[f"{field}_source"] = a
-            setattr(self.args, f"{field}_vs", vs)
+        keep = self._keep
+        if keep.get("P_source") is not P:
+            rows, vs = _per_vehicle(P, layout.N_PARAMS, self.n)
+            self._set("P", rows)
+            keep["P_source"], self.args.P_vs = P, vs
         if plant_P is None:
-            self._keep.pop("plant_P", None)
-            self.args.plant_P, self.args.plant_P_vs = None, 0
-        elif self._keep.get("plant_P_source") is not plant_P:
+            if self._plant_bound:
+                keep.pop("plant_P", None)
+                keep.pop("plant_P_source", None)
+                self.args.plant_P, self.args.plant_P_vs = None, 0
+                self._plant_bound = False
+        elif keep.get("plant_P_source") is not plant_P or not self._plant_bound:
             rows, vs = _per_vehicle(plant_P, layout.N_PARAMS, self.n)
             self._set("plant_P", rows)
-            self._keep["plant_P_source"] = plant_P
-            self.args.plant_P_vs = vs
+            keep["plant_P_source"], self.args.plant_P_vs = plant_P, vs
+            self._plant_bound = True
+        if keep.get("gains_source") is gains:
+            return
+        if gains_address is not None:
+            if gains.shape != (self.n, layout.N_GAINS) or gains.dtype != _F64 or not gains.flags.c_contiguous:
+                raise ValueError(f"gains must be a C-contiguous float64 ({self.n}, {layout.N_GAINS}) array")
+            keep["gains"] = keep["gains_source"] = gains
+            self.args.gains, self.args.gains_vs = gains_address, layout.N_GAINS
+            return
+        rows, vs = _per_vehicle(gains, layout.N_GAINS, self.n)
+        self._set("gains", rows)
+        keep["gains_source"], self.args.gains_vs = gains, vs
 
     def bind_reference(self, table: np.ndarray) -> None:
         """The reference table: row k (N_REF,) or (N, N_REF) is the reference of controller step k + 1."""
@@ -165,7 +174,7 @@ class CFlightLoop:
         else:
             raise ValueError(f"reference table of shape {table.shape} for {self.n} vehicles")
         self._keep["ref_source"], self._keep["ref"] = table, rows
-        self._ref_base, self._ref_rows = _address(rows), rows.shape[0]
+        self._ref_base, self._ref_rows, self._ref_step = _address(rows), rows.shape[0], 8 * ts
         self.args.ref_ts, self.args.ref_vs = ts, vs
 
     def reference_row(self, k: int) -> tuple[int, int]:
@@ -173,7 +182,7 @@ class CFlightLoop:
         for every vehicle)."""
         if not 0 <= k < self._ref_rows:
             raise ValueError(f"row {k} outside the reference table of {self._ref_rows} rows")
-        return self._ref_base + 8 * k * self.args.ref_ts, self.args.ref_vs
+        return self._ref_base + k * self._ref_step, self.args.ref_vs
 
     def record_to(self, x: int, thrust: int, sat: int) -> tuple[int, int]:
         """Record the end of the next agent step (a :meth:`run` with ``records=None``) at these addresses of
@@ -198,20 +207,20 @@ class CFlightLoop:
             raise ValueError(f"steps {k} .. {k + steps} or phase {phase} outside the reference table")
         if (phase + steps) // self.period + first_record > (1 if records is None else records.sat.shape[0]):
             raise ValueError("more agent steps end in this segment than the records hold")
-        for field, a, size in (("d", d, layout.N_DIST), ("noise", noise, layout.N_STATE)):
-            if self._bound(f"{field}_source", a):  # the same view as last time (a constant scenario)
-                continue
-            rows, ts, vs = _per_step(a, size)
-            self._set(field, rows)
-            self._keep[f"{field}_source"] = a
-            setattr(self.args, f"{field}_ts", ts)
-            setattr(self.args, f"{field}_vs", vs)
-        if not self._bound("lag_source", lag):
-            rows, vs = _per_vehicle(lag, 1, self.n)
+        keep = self._keep
+        if keep.get("d_source") is not d:  # else the same view as last time (a constant scenario)
+            rows, self.args.d_ts, self.args.d_vs = _per_step(d, layout.N_DIST)
+            self._set("d", rows)
+            keep["d_source"] = d
+        if keep.get("noise_source") is not noise:
+            rows, self.args.noise_ts, self.args.noise_vs = _per_step(noise, layout.N_STATE)
+            self._set("noise", rows)
+            keep["noise_source"] = noise
+        if keep.get("lag_source") is not lag:
+            rows, self.args.lag_vs = _per_vehicle(lag, 1, self.n)
             self._set("lag", rows)
-            self._keep["lag_source"] = lag
-            self.args.lag_vs = vs
-        self.args.ref = self._ref_base + 8 * k * self.args.ref_ts
+            keep["lag_source"] = lag
+        self.args.ref = self._ref_base + k * self._ref_step
         if records is None:
             pass
         elif records is self.single:
@@ -225,4 +234,4 @@ class CFlightLoop:
                 self._set(field, a[first_record:] if first_record < a.shape[0] else a)
         self.args.steps = steps
         self.args.phase = phase
-        self.backend.flight_run(self._pointer)
+        self._flight_run(self._pointer)
