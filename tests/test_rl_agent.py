@@ -112,3 +112,26 @@ def test_actor_anchor_keeps_the_policy_near_the_warm_start() -> None:
     assert moved[(0.0, 1.0)] > 0.6
     assert moved[(20.0, 1.0)] < 0.3 * moved[(0.0, 1.0)]
     assert moved[(20.0, 100.0)] == pytest.approx(moved[(20.0, 1.0)], rel=0.3)
+
+
+@pytest.mark.parametrize("kind", ["paper", "tracking"])
+def test_the_training_actor_flies_its_own_observation(kind: str) -> None:
+    """During training the greedy selection flights (best.pt) fly the actor on the observation it is
+    trained on, as flights of its saved checkpoint do (a tracking actor once got the paper's state)."""
+    from quadgen.model import load_params
+    from quadgen.rl.batched_eval import greedy_rmse
+    from quadgen.rl.training_task import greedy_evaluator
+    from quadgen.sim.env import GainTuningVecEnv
+
+    params = load_params()
+    env = GainTuningVecEnv(num_envs=1, scenario="nominal", params=params, backend="c", observation=kind)
+    n_obs = env.single_observation_space.shape[0]
+    torch.manual_seed(0)
+    agent = DDPGAgent(TrainConfig(observation=kind, actor_final_init=0.5), np.zeros(n_obs), np.full(n_obs, 0.3))
+    score = greedy_evaluator(params, "nominal", [0])(agent.actor)
+    arrays = agent.actor.export_arrays()
+    own = greedy_rmse([arrays], params, "nominal", [0], observation=kind)[0, 0]
+    other = greedy_rmse([arrays], params, "nominal", [0],
+                        observation="tracking" if kind == "paper" else "paper")[0, 0]
+    assert -score[0] == pytest.approx(own, rel=1e-5)
+    assert abs(own - other) > 1e-4 * own  # the kinds fly differently: the check can tell them apart

@@ -93,6 +93,9 @@ class DDPGAgent:
         self.device = torch.device(cfg.device)
         self.actor = Actor(obs_mean, obs_scale, act_dim, final_init=cfg.actor_final_init,
                            initial_action=cfg.initial_action or None).to(self.device)
+        # What the actor is trained on: its greedy flights during training (best.pt's selection, the
+        # evaluator) compute this observation kind, as flights of a loaded checkpoint do.
+        self.actor.observation = getattr(cfg, "observation", "paper")
         n_critics = 2 if self.td3 else 1
         self.critics = nn.ModuleList(Critic(obs_mean, obs_scale, act_dim, hidden=cfg.critic_hidden)
                                      for _ in range(n_critics))
