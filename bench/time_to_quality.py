@@ -25,6 +25,7 @@ seed, so load from other work falls on all of them alike; the load average and C
 from __future__ import annotations
 
 import argparse
+import json
 import math
 import os
 import shutil
@@ -222,7 +223,10 @@ def speedups(runs: list[dict[str, Any]], configs: list[str]) -> dict[str, Any]:
 
 
 def plot(data: dict[str, Any], path: Path) -> Path:
-    """Change vs manual over wall time (log axis), one line per run, the static optimum and its +1 pt band."""
+    """Change vs manual over wall time (log axis), one line per run: the raw actor (left) and what the run
+    hands over, its best.pt then (right); the static optimum and its +1 pt band."""
+    import io
+
     import matplotlib
 
     matplotlib.use("Agg")
@@ -230,33 +234,37 @@ def plot(data: dict[str, Any], path: Path) -> Path:
 
     from quadgen.io.atomic import write_bytes
 
-    fig, ax = plt.subplots(figsize=(8, 4.5))
+    fig, axes = plt.subplots(1, 2, figsize=(11, 4.5), sharey=True)
     colours = plt.rcParams["axes.prop_cycle"].by_key()["color"]
     configs = list(dict.fromkeys(r["config"] for r in data["runs"]))
-    for run in data["runs"]:
-        c = colours[configs.index(run["config"]) % len(colours)]
-        wall = [p[0] for p in run["curve"]]
-        change = [p[1] for p in run["curve"]]
-        first = all(r["config"] != run["config"] for r in data["runs"][:data["runs"].index(run)])
-        ax.plot(wall, change, color=c, lw=1.2, alpha=0.85, label=f"{run['config']}" if first else None)
-        if run["time_to_within_1pt_s"] is not None:
-            ax.axvline(run["time_to_within_1pt_s"], color=c, lw=0.6, ls=":")
     static = data["static_change_vs_manual_pct"]
-    ax.axhline(static, color="k", lw=1.0, label=f"static optimum ({static:+.1f} %)")
-    ax.axhline(static + WITHIN_PT, color="k", lw=0.8, ls="--", label=f"static + {WITHIN_PT:g} point")
-    ax.set_xscale("log")
-    ax.set_xlabel("wall time of quadgen train (s, log scale)")
-    ax.set_ylabel("greedy agent's RMSE change vs manual (%)")
-    ax.set_ylim(static - 3, 5)
-    ax.grid(True, which="both", alpha=0.3)
-    ax.legend(loc="upper right", fontsize=8)
-    ax.set_title(f"Time to a good agent, scenario '{data['scenario']}', {len(data['runs'])} runs "
-                 f"({data['cpu_count']} CPUs, load {data['loadavg_end'][0]:.1f} at the end)", fontsize=9)
+    panels = (("curve", "time_to_within_1pt_s", "the raw actor"),
+              ("best_pt_curve", "best_pt_time_to_within_1pt_s", "what the run hands over (its best.pt then)"))
+    for ax, (key, t_key, title) in zip(axes, panels, strict=True):
+        labelled: set[str] = set()
+        for run in data["runs"]:
+            if key not in run:
+                continue
+            c = colours[configs.index(run["config"]) % len(colours)]
+            label = None if run["config"] in labelled else run["config"]
+            labelled.add(run["config"])
+            ax.plot([p[0] for p in run[key]], [p[1] for p in run[key]], color=c, lw=1.2, alpha=0.85, label=label)
+            if run.get(t_key) is not None:
+                ax.axvline(run[t_key], color=c, lw=0.6, ls=":")
+        ax.axhline(static, color="k", lw=1.0, label=f"static optimum ({static:+.1f} %)")
+        ax.axhline(static + WITHIN_PT, color="k", lw=0.8, ls="--", label=f"static + {WITHIN_PT:g} point")
+        ax.set_xscale("log")
+        ax.set_xlabel("wall time of quadgen train (s, log scale)")
+        ax.set_ylim(static - 2, 5)
+        ax.grid(True, which="both", alpha=0.3)
+        ax.set_title(title, fontsize=9)
+    axes[0].set_ylabel("RMSE change vs manual gains (%)")
+    axes[1].legend(loc="upper right", fontsize=7)
+    fig.suptitle(f"Time to a good agent, scenario '{data['scenario']}', {len(data['runs'])} runs "
+                 f"({data['cpu_count']} CPUs, load {data['loadavg_end'][0]:.1f} at the end)", fontsize=10)
     fig.tight_layout()
-    import io
-
     buf = io.BytesIO()
-    fig.savefig(buf, format="png", dpi=120)
+    fig.savefig(buf, format="png", dpi=110)
     plt.close(fig)
     return write_bytes(path, buf.getvalue())
 
@@ -277,7 +285,17 @@ def main() -> None:
     parser.add_argument("--snapshot-every-s", type=float, default=5.0)
     parser.add_argument("--name", default="time_to_quality.json", help="results file in bench/results")
     parser.add_argument("--plot", action="store_true", help="also write the figure (same name, .png)")
+    parser.add_argument("--plot-only", action="store_true",
+                        help="no runs: draw the figure of the existing results file --name")
     args = parser.parse_args()
+    if args.plot_only:
+        try:
+            check_name(args.name)
+            data = json.loads((RESULTS_DIR / args.name).read_text())
+        except (ValueError, OSError) as exc:
+            parser.error(f"--plot-only: {exc}")
+        print(f"wrote {plot(data, RESULTS_DIR / (Path(args.name).stem + '.png'))}")
+        return
     try:
         check_name(args.name)
         configs = [c.strip() for c in args.configs.split(",") if c.strip()]

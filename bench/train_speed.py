@@ -25,9 +25,9 @@ config unless ``--config``, without its reward stop), each run a fresh process, 
 rep by rep: ``today`` (the code of ``--baseline``, by default commit 0d755b3 where the learner work
 started, checked out in a temporary git worktree: the loop the speed-up is claimed against),
 ``before`` (today's code with learner autograd, overlap_env false), ``after`` (the config as shipped:
-the fused learner) and ``after_overlap`` (fused, the env step in a worker thread).  Updates/s and
-env-steps/s per run, their medians and the paired ratios after/today and after/before.  Load average
-and CPU count are recorded.
+the fused learner), ``after_overlap`` (fused, the env step in a worker thread) and ``after_2threads``
+(two torch threads).  Updates/s and env-steps/s per run, their medians and the paired ratios of every
+variant against today and against before.  Load average and CPU count are recorded.
 """
 
 from __future__ import annotations
@@ -73,6 +73,7 @@ VARIANTS: dict[str, dict[str, Any]] = {
     "before": {"learner": "autograd", "overlap_env": False},
     "after": {},
     "after_overlap": {"learner": "fused", "overlap_env": True},
+    "after_2threads": {"torch_threads": 2},
 }
 #: The variant run from the baseline commit's own code (``--baseline``), not from a switch of today's.
 TODAY = "today"
@@ -222,10 +223,12 @@ def side_by_side(args: argparse.Namespace) -> None:
     data["median_env_steps_per_s"] = {n: statistics.median(r["env_steps_per_s"] for r in rows)
                                       for n, rows in runs.items() if rows}
     for ref in ("before", TODAY):
-        if runs.get(ref) and runs.get("after"):
-            ratios = [a["updates_per_s"] / b["updates_per_s"] for a, b in zip(runs["after"], runs[ref], strict=True)]
-            data[f"after_over_{ref}_per_rep"] = ratios
-            data[f"after_over_{ref}_median"] = statistics.median(ratios)
+        for variant in (v for v in names if v.startswith("after")):
+            if runs.get(ref) and runs.get(variant):
+                ratios = [a["updates_per_s"] / b["updates_per_s"]
+                          for a, b in zip(runs[variant], runs[ref], strict=True)]
+                data[f"{variant}_over_{ref}_per_rep"] = ratios
+                data[f"{variant}_over_{ref}_median"] = statistics.median(ratios)
     data["loadavg_end"] = list(os.getloadavg())
     print({k: data.get(k) for k in ("median_updates_per_s", "after_over_before_median", f"after_over_{TODAY}_median",
                                     "loadavg_end")})

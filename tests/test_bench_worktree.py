@@ -36,3 +36,20 @@ def test_checkout_runs_that_commits_code_and_leaves_nothing() -> None:
 def test_an_unknown_commit_is_one_clear_error() -> None:
     with pytest.raises(ValueError, match="no commit"):
         _worktree.resolve("no-such-commit-0123")
+
+
+def test_train_speed_runs_the_train_command_with_the_variant_and_budget(tmp_path: Path) -> None:
+    """bench/train_speed.py's side-by-side unit: `quadgen train --json` in a fresh process, the variant's
+    keys over the config, no reward stop, the wall budget as the stop."""
+    import importlib.util
+
+    spec = importlib.util.spec_from_file_location("train_speed", ROOT / "bench" / "train_speed.py")
+    train_speed = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(train_speed)
+    cfg = tmp_path / "small.toml"
+    cfg.write_text("num_envs = 2\nbatch_size = 1024\nlearning_starts = 64\nreward_margin = 5.0\n")
+    row = train_speed.train_run(str(cfg), {"batch_size": 64, "learner": "autograd"}, 3.0)
+    assert row["stop_reason"] == "max_wall_s" and row["updates"] > 0 and row["wall_s"] >= 3.0
+    assert row["updates_per_s"] == row["updates"] / row["wall_s"]
+    with pytest.raises(RuntimeError, match="quadgen train failed"):
+        train_speed.train_run(str(cfg), {"batch_size": 0}, 3.0)
