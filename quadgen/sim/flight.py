@@ -21,6 +21,8 @@ loop (:mod:`quadgen.sim.flight_loop`, generated/c/host/quadgen_flight.c): one ca
 with the gains held (:meth:`BatchedFlight.agent_steps`) one per block of disturbances (a whole episode
 where nothing is random).  It flies bit for bit what the loop in Python over ``closed_loop_step``
 flies, the readable reference that the NumPy and CasADi backends (and ``loop = "python"``) take.
+There the gain law and the end-of-step view (observation, errors, eq (26) reward) are one C call each
+too (:mod:`quadgen.sim.agent_view`), with the same results as :meth:`BatchedFlight._result`'s calls.
 """
 
 from __future__ import annotations
