@@ -42,6 +42,7 @@ import subprocess
 import sys
 import tempfile
 import time
+import tomllib
 from pathlib import Path
 from typing import Any
 
@@ -49,6 +50,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 import _worktree  # noqa: E402
 import numpy as np  # noqa: E402
+import tomli_w  # noqa: E402
 import torch  # noqa: E402
 from _results import check_name, write_json  # noqa: E402
 
@@ -154,10 +156,6 @@ def step_times(with_compile: bool, reps: int = 5, n: int = 60) -> list[dict[str,
     return rows
 
 
-def _toml_value(v: Any) -> str:
-    return ("true" if v else "false") if isinstance(v, bool) else repr(v) if not isinstance(v, str) else f'"{v}"'
-
-
 def train_run(config: str | None, variant: dict[str, Any], budget: float, tree: Path | None = None) -> dict[str, Any]:
     """`quadgen train --json` (nominal, as a user runs it) for ``budget`` seconds in a fresh process: its rates.
 
@@ -166,11 +164,10 @@ def train_run(config: str | None, variant: dict[str, Any], budget: float, tree: 
     out = Path(tempfile.mkdtemp(prefix="quadgen-speed-"))
     load = os.getloadavg()
     try:
-        keys = {"max_wall_s": float(budget), "reward_margin": 1e12, **variant}
-        body = Path(config).read_text() if config else ""
-        body = "\n".join(line for line in body.splitlines() if line.split("=")[0].strip() not in keys)
+        settings = tomllib.loads(Path(config).read_text()) if config else {}
+        settings.update({"max_wall_s": float(budget), "reward_margin": 1e12, **variant})
         cfg_file = out / "config.toml"
-        cfg_file.write_text(body + "\n" + "".join(f"{k} = {_toml_value(v)}\n" for k, v in keys.items()))
+        cfg_file.write_text(tomli_w.dumps(settings))  # tables (e.g. [randomize]) stay tables
         root = tree if tree is not None else REPO
         env = {**os.environ, "PYTHONPATH": str(root)}
         res = subprocess.run([sys.executable, "-m", "quadgen.cli", "train", "--config", str(cfg_file),

@@ -47,7 +47,9 @@ def test_train_speed_runs_the_train_command_with_the_variant_and_budget(tmp_path
     train_speed = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(train_speed)
     cfg = tmp_path / "small.toml"
-    cfg.write_text("num_envs = 2\nbatch_size = 1024\nlearning_starts = 64\nreward_margin = 5.0\n")
+    # a table last: the variant's keys and the budget must not land inside it
+    cfg.write_text("num_envs = 2\nbatch_size = 1024\nlearning_starts = 64\nreward_margin = 5.0\n"
+                   "[randomize]\nmass = [-0.1, 0.1]\n")
     row = train_speed.train_run(str(cfg), {"batch_size": 64, "learner": "autograd"}, 3.0)
     assert row["stop_reason"] == "max_wall_s" and row["updates"] > 0 and row["wall_s"] >= 3.0
     assert row["updates_per_s"] == row["updates"] / row["wall_s"]
