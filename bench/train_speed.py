@@ -24,10 +24,11 @@ Part 2, `quadgen train --json` on the paper's nominal task for ``--budget-s`` se
 config unless ``--config``, without its reward stop), each run a fresh process, alternating the variants
 rep by rep: ``today`` (the code of ``--baseline``, by default commit 0d755b3 where the learner work
 started, checked out in a temporary git worktree: the loop the speed-up is claimed against),
-``before`` (today's code with learner autograd, overlap_env false), ``after`` (the config as shipped:
-the fused learner), ``after_overlap`` (fused, the env step in a worker thread) and ``after_2threads``
-(two torch threads).  Updates/s and env-steps/s per run, their medians and the paired ratios of every
-variant against today and against before.  Load average and CPU count are recorded.
+``before`` (today's code with learner autograd, overlap_env false, one torch thread), ``after`` (the
+config as shipped: the fused learner on two torch threads), ``after_overlap`` (the env step in a worker
+thread as well) and ``after_1thread`` (one torch thread).  Updates/s and env-steps/s per run, their
+medians and the paired ratios of every variant against today and against before.
+Load average and CPU count are recorded.
 """
 
 from __future__ import annotations
@@ -58,6 +59,7 @@ from quadgen.deploy.envelope import guard_arrays  # noqa: E402
 from quadgen.model import load_params  # noqa: E402
 from quadgen.rl.agent import DDPGAgent  # noqa: E402
 from quadgen.rl.config import load_train_config  # noqa: E402
+from quadgen.rl.denormals import set_flush_denormal  # noqa: E402
 from quadgen.rl.evaluate import evaluate  # noqa: E402
 from quadgen.rl.replay import ReplayBuffer  # noqa: E402
 from quadgen.rl.shipped import shipped  # noqa: E402
@@ -72,10 +74,10 @@ from quadgen.rl.training_task import (  # noqa: E402
 from quadgen.sim.env import REWARDS  # noqa: E402
 
 VARIANTS: dict[str, dict[str, Any]] = {
-    "before": {"learner": "autograd", "overlap_env": False},
+    "before": {"learner": "autograd", "overlap_env": False, "torch_threads": 1},
     "after": {},
     "after_overlap": {"learner": "fused", "overlap_env": True},
-    "after_2threads": {"torch_threads": 2},
+    "after_1thread": {"torch_threads": 1},
 }
 #: The variant run from the baseline commit's own code (``--baseline``), not from a switch of today's.
 TODAY = "today"
@@ -111,9 +113,9 @@ def step_times(with_compile: bool, reps: int = 5, n: int = 60) -> list[dict[str,
     """Median ms per gradient step of each learner, interleaved rep by rep."""
     rows = []
     buf = _ring()
-    torch.set_flush_denormal(True)
     for threads in (1, 2):
         torch.set_num_threads(threads)
+        set_flush_denormal(True)  # on the intra-op pool's threads too, as training does
         for batch, hidden in ((1024, 128), (256, 128), (256, 64)):
             steps = {}
             for learner in ("autograd", "fused"):
@@ -152,7 +154,7 @@ def step_times(with_compile: bool, reps: int = 5, n: int = 60) -> list[dict[str,
                (time.perf_counter() - t) / n * 1e3, "compile_s": compile_s, "loadavg": list(os.getloadavg())}
         print(row, flush=True)
         rows.append(row)
-    torch.set_flush_denormal(False)
+    set_flush_denormal(False)
     return rows
 
 

@@ -109,3 +109,16 @@ def test_snapshots_come_at_the_requested_wall_interval(tmp_path: Path) -> None:
     assert len(few) == 1  # the first step only
     with pytest.raises(ValueError, match="snapshot_every_s"):
         train(ToyTrackingVecEnv, small_cfg(), tmp_path / "t", progress=False, snapshot=snapshot, snapshot_every_s=0)
+
+
+def test_two_torch_threads_at_table5_batch_are_reproducible(tmp_path: Path) -> None:
+    """The default torch_threads = 2 splits the batch-1024 products over two threads: a fixed seed still
+    gives the same agent, tensor for tensor."""
+    cfg = small_cfg(num_envs=16, batch_size=1024, learning_starts=1024, buffer_size=4096, max_episodes=0,
+                    max_env_steps=16 * 64 + 16 * 24)
+    assert cfg.torch_threads == 2
+    a = train(ToyTrackingVecEnv, cfg, tmp_path / "a", progress=False)
+    b = train(ToyTrackingVecEnv, cfg, tmp_path / "b", progress=False)
+    assert a.updates == b.updates > 20
+    for x, y in zip(actor_params(a.actor), actor_params(b.actor), strict=True):
+        assert torch.equal(x, y)

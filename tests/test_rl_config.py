@@ -17,7 +17,7 @@ def test_shipped_toml_equals_dataclass_defaults_and_table5() -> None:
               cfg.buffer_size)
     assert table5 == (0.05, 0.99, 1e-3, 1e-3, 1e-5, 1e-8, 1024, 1_000_000)
     assert (cfg.tau, cfg.ou_theta, cfg.ou_sigma, cfg.ou_mu) == (1e-3, 0.15, 0.3, 0.0)   # MATLAB defaults
-    assert cfg.algorithm == "ddpg" and cfg.num_envs == 16 and cfg.torch_threads == 1
+    assert cfg.algorithm == "ddpg" and cfg.num_envs == 16 and cfg.torch_threads == 2
 
 
 def test_user_file_overrides_subset_and_round_trips(tmp_path: Path) -> None:

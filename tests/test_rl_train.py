@@ -297,17 +297,24 @@ def test_evaluator_keeps_the_best_checkpoint(tmp_path: Path) -> None:
 
 def test_training_flushes_subnormals_and_restores_the_default(tmp_path: Path) -> None:
     """Subnormal weights made each update ~9x slower after a few thousand of them: train() flushes them."""
+    from quadgen.rl.denormals import _libgomp, pool_flushes
+
     tiny = torch.tensor([1e-39])
     flushed: list[bool] = []
+    pool: list[bool] = []
 
     def evaluator(actor) -> float:
         flushed.append(float((tiny * 1.0).item()) == 0.0)
+        pool.append(pool_flushes())  # torch_threads = 2: the intra-op pool's other thread too
         return 0.0
 
-    train(ToyTrackingVecEnv, small_cfg(max_episodes=4, checkpoint_every=2), tmp_path, progress=False,
-          evaluator=evaluator)
+    cfg = small_cfg(max_episodes=4, checkpoint_every=2)
+    assert cfg.torch_threads == 2
+    train(ToyTrackingVecEnv, cfg, tmp_path, progress=False, evaluator=evaluator)
     assert flushed and all(flushed)
+    assert all(pool) or _libgomp() is None
     assert float((tiny * 1.0).item()) != 0.0  # torch's default again after training
+    assert not pool_flushes()
 
 
 def test_initial_action_must_match_the_environment(tmp_path: Path) -> None:

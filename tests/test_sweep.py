@@ -66,8 +66,21 @@ def test_nominal_seeds_is_the_readme_study():
     from quadgen.rl.config import load_train_config
 
     for t in plan.trials:
-        assert t["config"] == load_train_config(None, {"seed": t["seed"]}).to_dict()
+        # the default config, on the one torch thread of a trial's one reserved CPU
+        assert t["config"] == load_train_config(None, {"seed": t["seed"], "torch_threads": 1}).to_dict()
         assert t["evaluation"]["seeds"] == [0] and t["evaluation"]["static_text"]
+
+
+@pytest.mark.parametrize(("cpus", "asked", "runs"), [(1, None, 1), (2, None, 2), (4, 3, 3), (2, 1, 1), (1.5, 2, 1)])
+def test_a_trial_runs_no_more_torch_threads_than_its_cpus(tmp_path, cpus, asked, runs):
+    text = (ROOT / "sweeps" / "nominal_seeds.toml").read_text().replace("\ncpus = 1 ", f"\ncpus = {cpus} ")
+    assert f"cpus = {cpus} " in text
+    if asked is not None:
+        (tmp_path / "threads.toml").write_text(f"torch_threads = {asked}\n")
+        text = text.replace('configs = ["default"]', 'configs = ["threads.toml"]')
+    (tmp_path / "sweep.toml").write_text(text)
+    plan = expand(load_sweep(tmp_path / "sweep.toml"))
+    assert {t["config"]["torch_threads"] for t in plan.trials} == {runs}
 
 
 def test_grid_is_the_product_of_its_axes(tmp_path):

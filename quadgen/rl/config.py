@@ -34,7 +34,7 @@ class TrainConfig:
     algorithm: str = "ddpg"
     seed: int = 0
     device: str = "cpu"
-    torch_threads: int = 1
+    torch_threads: int = 2
     num_envs: int = 16
     Ts: float = 0.05
     gamma: float = 0.99

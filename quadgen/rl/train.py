@@ -77,6 +77,7 @@ from quadgen.rl.config import (
     config_from_dict,
     save_train_config,
 )
+from quadgen.rl.denormals import flush_denormals
 from quadgen.rl.networks import ACT_DIM, Actor
 from quadgen.rl.noise import OUNoise
 from quadgen.rl.replay import ReplayBuffer
@@ -162,21 +163,6 @@ class _DeferredInterrupt:
     def __exit__(self, *exc: Any) -> None:
         for sig, previous in self._previous.items():
             signal.signal(sig, previous)
-
-
-@contextlib.contextmanager
-def _flush_denormals() -> Iterator[None]:
-    """Flush subnormal floats to zero while training (restored to torch's default afterwards).
-
-    After a few thousand updates some weights, gradients or Adam moments of the networks become
-    subnormal, and every operation on them takes the CPU's slow path: measured here, one TD3 update
-    on a 10-minute checkpoint took 93 ms instead of 10 ms.  Values below 1.2e-38 change nothing else.
-    """
-    torch.set_flush_denormal(True)
-    try:
-        yield
-    finally:
-        torch.set_flush_denormal(False)
 
 
 @contextlib.contextmanager
@@ -585,7 +571,7 @@ def _train_locked(env_factory: Callable[[int], Any], cfg: TrainConfig, out_dir: 
     learn = GradientSteps(agent, buffer, cfg, replay_rng)
     env_steps = EnvSteps(env, cfg.overlap_env)
     next_snapshot = time.perf_counter()
-    with _DeferredInterrupt() as interrupt, _closing(bar, logs, env_steps, env), _flush_denormals():
+    with _DeferredInterrupt() as interrupt, _closing(bar, logs, env_steps, env), flush_denormals():
         if evaluator is not None and cfg.select_confidence > 0 and loop.vec_steps == 0:
             checkpoint()  # the untrained (e.g. warm-started) actor is the first incumbent of best.pt
         try:

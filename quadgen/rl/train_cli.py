@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import signal
 import sys
 from collections.abc import Sequence
@@ -112,6 +113,14 @@ def _setting(name: str, given, recorded: dict, default, out: Path):
     return recorded[name]
 
 
+def available_cpus() -> int:
+    """CPUs this process may run on (its affinity mask where the system has one)."""
+    try:
+        return len(os.sched_getaffinity(0))
+    except (AttributeError, OSError):
+        return os.cpu_count() or 1
+
+
 def _plant(given: Path | None, params, resumed: Path | None):
     """The run's simulated vehicle: ``--plant-params``, else (resuming) the run's OUT/plant_params.toml, else
     None (the controller's model); a resumed run refuses a different one."""
@@ -187,6 +196,11 @@ def train_main(argv: Sequence[str]) -> int:
     note = params_note(params)
     if note:
         print(note, file=sys.stderr)
+    cpus = available_cpus()
+    if cfg.device == "cpu" and cfg.torch_threads > cpus:
+        print(f"quadgen train: note: torch_threads = {cfg.torch_threads} but this process may use {cpus} CPU"
+              f"{'s' if cpus > 1 else ''}; the threads will wait for each other (set torch_threads = {cpus} in "
+              "the config, which changes the float rounding of the run)", file=sys.stderr)
 
     # 3. The outputs, before the long work.
     check_output_dir(out)

@@ -219,6 +219,11 @@ def expand(spec: SweepSpec) -> Plan:
         where = f"trial {scen['label']} / {label}" + "".join(f" / {k} = {v!r}" for k, v in axis.items())
         try:
             cfg = load_train_config(path, overrides)
+            # a trial never runs more torch threads than the CPUs reserved for it: trials that run
+            # side by side would otherwise make each other's threads wait
+            threads = max(1, int(spec.resources.cpus))
+            if cfg.torch_threads > threads:
+                cfg = cfg.replace(torch_threads=threads)
         except ConfigError as exc:
             raise SweepError(f"{where}: {exc}") from None
         group = safe_name("-".join([scen["label"], label, *(f"{k}={fmt_value(v)}" for k, v in axis.items())]))
