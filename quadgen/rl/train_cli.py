@@ -113,7 +113,7 @@ def _setting(name: str, given, recorded: dict, default, out: Path):
     return recorded[name]
 
 
-def available_cpus() -> int:
+def _available_cpus() -> int:
     """CPUs this process may run on (its affinity mask where the system has one)."""
     try:
         return len(os.sched_getaffinity(0))
@@ -196,7 +196,7 @@ def train_main(argv: Sequence[str]) -> int:
     note = params_note(params)
     if note:
         print(note, file=sys.stderr)
-    cpus = available_cpus()
+    cpus = _available_cpus()
     if cfg.device == "cpu" and cfg.torch_threads > cpus:
         print(f"quadgen train: note: torch_threads = {cfg.torch_threads} but this process may use {cpus} CPU"
               f"{'s' if cpus > 1 else ''}; the threads will wait for each other (set torch_threads = {cpus} in "
