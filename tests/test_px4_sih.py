@@ -353,3 +353,23 @@ def test_stock_px4_flies_the_mission(tmp_path: Path) -> None:
     run = res["runs"][0]
     assert run["checks"] and all(run["checks"].values()), (run["checks"], r.stdout[-2000:])
     assert r.returncode == 0
+
+
+def test_sitl_side_flies_the_baked_agent_on_its_own_observation() -> None:
+    """The comparison's `quadgen sitl` flight builds the autopilot for the baked actor's observation kind:
+    given the paper state, the robust (tracking-observation) agent left its envelope and the guard held
+    the manual gains for 90 % of the flight, so its figure equalled the manual one to the last digit."""
+    from px4.sitl_compare import baked_actor_source, sitl_run
+
+    from quadgen.deploy.export import checkpoint_actor
+    from quadgen.model import load_params
+
+    params = load_params()
+    window = OffboardWindow.from_trajectory(get_trajectory("paper", params.trajectory))
+    kind = checkpoint_actor(baked_actor_source()).observation
+    agent = sitl_run(params, "agent", 0.005, window, feedforward=True)
+    manual = sitl_run(params, "manual", 0.005, window, feedforward=True)
+    assert agent["observation"] == kind and manual["observation"] == "paper"
+    controller_steps = agent["status_counts"]["agent_step"] * params.steps_per_agent
+    assert agent["status_counts"].get("guard", 0) < 0.5 * controller_steps
+    assert agent["att_err_rmse_rad"] != manual["att_err_rmse_rad"]

@@ -42,26 +42,30 @@ def sitl_run(params: Params, gains: str, motor_lag_s: float, window: OffboardWin
 
     ``feedforward``: the reference carries the trajectory's velocity and acceleration, as the SIH
     circle's setpoints do (``--feedforward full``): the same setpoints for the same controller."""
+    from quadgen.codegen.actor_weights import PAPER_OBSERVATION
     from quadgen.deploy import actor_export as ax
-    from quadgen.deploy.export import load_actor_arrays
+    from quadgen.deploy.export import checkpoint_actor
     from quadgen.deploy.sitl import run_sitl
     from quadgen.sim.scenarios import ScenarioConfig
 
-    if gains == "agent":
-        arrays, source = load_actor_arrays(baked_actor_source())
+    kind = PAPER_OBSERVATION
+    if gains == "agent":  # the observation kind it was trained on: the autopilot is rendered for it
+        actor = checkpoint_actor(baked_actor_source())
+        arrays, source, kind = actor.arrays, actor.source, actor.observation
     elif gains == "manual":
         arrays, source = ax.random_actor_arrays(0), "manual gains (actor off)"
     else:
         raise ValueError(f"quadgen sitl flies quadgen's controller: gains 'manual' or 'agent', not {gains!r}")
     scen = ScenarioConfig(name=f"motor_lag_{motor_lag_s:g}s", motor_lag=True, motor_tau=float(motor_lag_s))
     res = run_sitl(arrays, params, scenario=scen, trajectory=window.traj, actor_enabled=gains == "agent",
-                   feedforward=feedforward)
+                   feedforward=feedforward, observation=kind)
 
     def part(a: float, b: float) -> np.ndarray:
         return res.err_norm[(res.t >= window.t_start + a) & (res.t <= window.t_start + b)]
     circle = part(0.0, window.duration)
     return {
-        "gains": gains, "actor": source, "motor_lag_s": motor_lag_s, "feedforward": bool(feedforward),
+        "gains": gains, "actor": source, "observation": kind, "motor_lag_s": motor_lag_s,
+        "feedforward": bool(feedforward),
         "att_err_rmse_rad": float(np.sqrt(np.mean(circle ** 2))),
         "att_err_rmse_parts_rad": {k: float(np.sqrt(np.mean(part(a, b) ** 2))) for k, (a, b) in window.parts().items()},
         "att_err_max_rad": float(circle.max()),
