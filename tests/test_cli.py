@@ -177,3 +177,15 @@ def test_evaluate_without_checkpoint_takes_the_one_default_agent(capsys, tmp_pat
     for scenario, name in (("outdoor", "default_agent.pt"), ("nominal", "default_agent.pt")):
         rc, out, _ = _run(capsys, ["evaluate", "--scenario", scenario, "--trajectory", str(traj), "--json"])
         assert rc == 0 and Path(json.loads(out)["checkpoint"]).name == name
+
+
+@pytest.mark.parametrize("cpus", [1, 2])
+def test_train_cli_notes_more_torch_threads_than_cpus(tmp_path, capsys, monkeypatch, cpus):
+    """The default torch_threads = 2 on a process that may use one CPU: a note, and the run goes on."""
+    import quadgen.rl.train_cli as train_cli
+
+    monkeypatch.setattr(train_cli, "_available_cpus", lambda: cpus)
+    rc, _, err = _run(capsys, ["train", "--episodes", "16", "--max-wall-s", "1", "--no-progress",
+                               "--out", str(tmp_path / "run")])
+    assert rc == 0 and (tmp_path / "run" / "last.pt").is_file()
+    assert ("torch_threads = 2 but this process may use 1 CPU" in err) == (cpus == 1)

@@ -11,8 +11,8 @@ default config with two torch threads made 138-141 updates/s with the flag on th
 fewer than with one thread, and 265-276 with it on both.  :func:`flush_denormals` therefore also runs a
 parallel region of torch's own OpenMP runtime (libgomp's ``GOMP_parallel``, the entry point that
 ``#pragma omp parallel`` compiles to) in which every thread of the team sets the flag; its team is the
-pool that torch's kernels use when called from this thread.  Where torch is not built with libgomp the
-pool is left as it is (slower with subnormals, never wrong), and :func:`pool_flushes` reports it.
+pool that torch's kernels use when called from this thread, which :func:`pool_flushes` confirms.  Where
+torch is not built with libgomp the pool is left as it is (slower with subnormals, never wrong).
 """
 
 from __future__ import annotations
@@ -28,48 +28,73 @@ import torch
 _REGION = ctypes.CFUNCTYPE(None, ctypes.c_void_p)
 
 
-@functools.cache
-def _libgomp() -> ctypes.CDLL | None:
-    """Torch's OpenMP runtime when it is GNU libgomp: the copy in torch's lib folder, else the one mapped
-    into this process (it is already loaded, so this is the same instance torch's kernels use)."""
-    if "OpenMP" not in torch.__config__.parallel_info():
+def _load(path: Path) -> ctypes.CDLL | None:
+    try:
+        lib = ctypes.CDLL(str(path))
+        lib.GOMP_parallel.argtypes = [_REGION, ctypes.c_void_p, ctypes.c_uint, ctypes.c_uint]
+        lib.GOMP_parallel.restype = None
+        return lib
+    except (OSError, AttributeError):
         return None
-    candidates = sorted((Path(torch.__file__).parent / "lib").glob("libgomp*.so*"))
-    if not candidates:
-        try:
-            with open("/proc/self/maps") as maps:
-                candidates = sorted({Path(line.split()[-1]) for line in maps
-                                     if "libgomp" in line.rsplit("/", 1)[-1]})
-        except OSError:
-            return None
-    for path in candidates:
-        try:
-            lib = ctypes.CDLL(str(path))
-            lib.GOMP_parallel.argtypes = [_REGION, ctypes.c_void_p, ctypes.c_uint, ctypes.c_uint]
-            lib.GOMP_parallel.restype = None
-            return lib
-        except (OSError, AttributeError):
-            continue
-    return None
+
+
+@functools.cache
+def _candidates() -> tuple[ctypes.CDLL, ...]:
+    """The GNU OpenMP runtimes torch's kernels may use: those mapped into this process (torch loaded its
+    own; a C extension built with -fopenmp may have brought the system's), then the copy in torch's lib
+    folder.  Which one torch's pool belongs to is found by trying (:func:`set_flush_denormal`)."""
+    if "OpenMP" not in torch.__config__.parallel_info():
+        return ()
+    paths: list[Path] = []
+    try:
+        with open("/proc/self/maps") as maps:
+            paths += sorted({Path(line.split()[-1]) for line in maps if "libgomp" in line.rsplit("/", 1)[-1]})
+    except OSError:
+        pass
+    paths += sorted((Path(torch.__file__).parent / "lib").glob("libgomp*.so*"))
+    seen: set[Path] = set()
+    libs = []
+    for path in paths:
+        real = path.resolve()
+        if real not in seen and (lib := _load(real)) is not None:
+            seen.add(real)
+            libs.append(lib)
+    return tuple(libs)
+
+
+_pool_runtime: list[ctypes.CDLL] = []  # the runtime whose parallel region reached torch's pool
+
+
+def _libgomp() -> ctypes.CDLL | None:
+    """The runtime found to hold torch's pool, else the first candidate (None: no libgomp)."""
+    if _pool_runtime:
+        return _pool_runtime[0]
+    found = _candidates()
+    return found[0] if found else None
+
+
+def _region(lib: ctypes.CDLL, enabled: bool, threads: int) -> None:
+    def region(_: int | None) -> None:  # runs on each thread of the team, the calling one included
+        torch.set_flush_denormal(enabled)
+
+    lib.GOMP_parallel(_REGION(region), None, threads, 0)
 
 
 def set_flush_denormal(enabled: bool) -> bool:
     """Set the flag on this thread and on every thread of torch's intra-op pool (``torch.get_num_threads()``).
 
-    Returns False when the pool's threads could not be reached (not libgomp); this thread is set anyway."""
+    Returns False when the pool's threads could not be reached (no libgomp, or none whose parallel
+    region reached torch's pool, as :func:`pool_flushes` checks); this thread is set anyway."""
     torch.set_flush_denormal(enabled)
     threads = torch.get_num_threads()
     if threads == 1:
         return True
-    lib = _libgomp()
-    if lib is None:
-        return False
-
-    def region(_: int | None) -> None:  # runs on each thread of the team, the calling one included
-        torch.set_flush_denormal(enabled)
-
-    lib.GOMP_parallel(_REGION(region), None, threads, 0)
-    return True
+    for lib in _pool_runtime or _candidates():
+        _region(lib, enabled, threads)
+        if pool_flushes() == enabled:
+            _pool_runtime[:] = [lib]
+            return True
+    return False
 
 
 def pool_flushes() -> bool:
