@@ -89,12 +89,17 @@ def set_flush_denormal(enabled: bool) -> bool:
     threads = torch.get_num_threads()
     if threads == 1:
         return True
-    for lib in _pool_runtime or _candidates():
-        _region(lib, enabled, threads)
-        if pool_flushes() == enabled:
-            _pool_runtime[:] = [lib]
-            return True
-    return False
+    if enabled:  # the probe can tell only here which runtime reached the pool: the flag must show on it
+        for lib in _pool_runtime or _candidates():
+            _region(lib, True, threads)
+            if pool_flushes():
+                _pool_runtime[:] = [lib]
+                return True
+        return False
+    libs = _pool_runtime or _candidates()
+    for lib in libs:
+        _region(lib, False, threads)
+    return bool(libs) and not pool_flushes()
 
 
 def pool_flushes() -> bool:
