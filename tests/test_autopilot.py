@@ -21,7 +21,9 @@ from quadgen.deploy import actor_export as ax
 from quadgen.deploy import autopilot_export as apx
 from quadgen.deploy import export_cli, firmware_cli
 from quadgen.deploy.firmware import toolchain
+from quadgen.deploy.firmware.checks import shipped_observation
 from quadgen.model import layout
+from quadgen.model.observation import KINDS
 from quadgen.rl import shipped
 
 A = apx
@@ -269,8 +271,18 @@ def firmware(tmp_path_factory):
         pytest.fail(f"ARM toolchain/QEMU missing ({', '.join(missing)}): run `make toolchain`")
     build = tmp_path_factory.mktemp("firmware")
     rc = firmware_cli.firmware_check_main(["--build-dir", str(build), "--report", str(build / "report.json"),
-                                           "--checks", "controller_step,autopilot_step,autopilot_agent_step"])
+                                           "--checks", ",".join(["controller_step", *_AUTOPILOT_CHECKS])])
     return rc, json.loads((build / "report.json").read_text())
+
+
+def _autopilot_check_names() -> list[str]:
+    """The autopilot checks of every observation kind: the shipped kind's unsuffixed, the others named."""
+    shipped = shipped_observation()
+    return [f"{step}{'' if kind == shipped else '_' + kind}" for kind in KINDS
+            for step in ("autopilot_step", "autopilot_agent_step")]
+
+
+_AUTOPILOT_CHECKS = _autopilot_check_names()
 
 
 def test_controller_and_autopilot_on_cortex_m4f(firmware):
@@ -282,9 +294,12 @@ def test_controller_and_autopilot_on_cortex_m4f(firmware):
           f"{report['instr_autopilot_step']}; agent step (actor + gain law + controller) "
           f"{report['instr_autopilot_agent_step']}; flash {c['autopilot_step']['flash_bytes']} B")
     assert rc == 0 and report["pass"], c
-    for name in ("controller_step", "autopilot_step", "autopilot_agent_step"):
-        assert c[name]["status_match"] and c[name]["double_symbols"] == []
+    assert len(_AUTOPILOT_CHECKS) == 4 and {"autopilot_step", "autopilot_agent_step"} <= set(_AUTOPILOT_CHECKS)
+    for name in ("controller_step", *_AUTOPILOT_CHECKS):  # each observation kind's autopilot on the target
+        assert c[name]["passed"] and c[name]["status_match"] and c[name]["double_symbols"] == []
         assert c[name]["max_dev"] <= 1e-5
+        if "agent_step" in name:
+            assert c[name]["instructions_per_call"] <= MAX_AGENT_STEP_INSTR
     assert c["controller_step"]["max_dev_float64"] <= 1e-4
     assert report["instr_controller_step"] <= MAX_CONTROLLER_INSTR
     assert report["instr_autopilot_step"] <= MAX_AUTOPILOT_INSTR

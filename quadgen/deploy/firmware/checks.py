@@ -6,8 +6,10 @@ QEMU, compares with the host build of the same code and measures it.
 Report keys: ``actor`` (``instr_actor``), ``controller_step`` (``instr_controller_step``),
 ``autopilot_step`` (the 400 Hz autopilot call without the actor, ``instr_autopilot_step``) and
 ``autopilot_agent_step`` (observation, actor, gain law and controller step,
-``instr_autopilot_agent_step``).  Instruction counts include the harness adapter's unpacking and
-packing of the vectors (a few dozen instructions).
+``instr_autopilot_agent_step``), both with the autopilot rendered for the observation kind that
+generated/c flies (the shipped agent's); the same two for every other kind, named with the kind
+(``autopilot_agent_step_paper``, ...), so each observation's code is checked on the target.  Instruction
+counts include the harness adapter's unpacking and packing of the vectors (a few dozen instructions).
 
 Each check's harness adapter is rendered from its description in :mod:`quadgen.deploy.firmware.adapters`
 into the check's build folder, and the golden vectors and host references pack and unpack their rows
@@ -24,6 +26,7 @@ from pathlib import Path
 import numpy as np
 
 from quadgen.codegen.paths import generated_dir
+from quadgen.codegen.render import default_actor
 from quadgen.deploy import actor_export as ax
 from quadgen.deploy import autopilot_export as apx
 from quadgen.deploy.firmware.adapter_c import write_adapter
@@ -33,6 +36,7 @@ from quadgen.deploy.firmware.host_harness import HostHarness
 from quadgen.deploy.firmware.toolchain import cross_compile, double_symbols, max_stack_frame, size_of
 from quadgen.deploy.firmware.vectors import autopilot_inputs, controller_inputs
 from quadgen.model import layout
+from quadgen.model.observation import KINDS
 from quadgen.sim.backend import load_backend
 
 __all__ = ["CheckResult", "FirmwareCheck", "actor_check", "autopilot_checks", "controller_check", "default_checks",
@@ -222,13 +226,20 @@ def controller_check(n_vectors: int = 256) -> FirmwareCheck | None:
                          reference64=reference64)
 
 
+def shipped_observation() -> str:
+    """The observation kind generated/c's autopilot computes: the shipped agent's."""
+    return default_actor().observation
+
+
 def autopilot_checks(arrays: dict[str, np.ndarray] | None = None, source: str | None = None,
-                     n_vectors: int = 128) -> list[FirmwareCheck]:
+                     n_vectors: int = 128, observation: str | None = None) -> list[FirmwareCheck]:
     """The autopilot (controller + actor + gain law, quadgen_autopilot.c) on the target vs the host.
 
     Two checks of the same image: `autopilot_agent_step` (the instruction count over agent steps:
     observation, actor, gain law, controller step) and `autopilot_step` (over the controller steps
-    in between: the 400 Hz cost of the autopilot).  Empty while the generated controller is missing.
+    in between: the 400 Hz cost of the autopilot).  ``observation``: the kind the autopilot is rendered
+    for (default: :func:`shipped_observation`); another kind's checks carry it in their names.  Empty
+    while the generated controller is missing.
     """
     if not (_generated_c_dir() / "quadgen_controller.c").is_file():
         return []
@@ -236,12 +247,15 @@ def autopilot_checks(arrays: dict[str, np.ndarray] | None = None, source: str | 
         arrays = ax.random_actor_arrays(0)
         source = source or "quadgen.deploy.actor_export.random_actor_arrays(seed=0)"
     source = source or "quadgen.deploy.firmware.checks.autopilot_checks"
+    shipped = shipped_observation()
+    kind = observation or shipped
+    suffix = "" if kind == shipped else f"_{kind}"
 
     def make(name: str, agent_first: bool) -> FirmwareCheck:
         host: dict[str, HostHarness] = {}
 
         def prepare(src_dir: Path) -> tuple[list[Path], list[Path]]:
-            paths = apx.stage_sources(src_dir, arrays, actor_source=source)
+            paths = apx.stage_sources(src_dir, arrays, actor_source=source, observation=kind)
             sources = [paths[n] for n in ("quadgen_controller.c", "quadgen_actor.c", "quadgen_autopilot.c")]
             host["ref"] = HostHarness.build(sources, src_dir / AUTOPILOT.file_name, [src_dir], AUTOPILOT)
             return sources, [src_dir]
@@ -251,13 +265,14 @@ def autopilot_checks(arrays: dict[str, np.ndarray] | None = None, source: str | 
                              reference=lambda inputs: host["ref"](inputs), tolerance=1e-5, count_inputs=4,
                              count_reps=2 if agent_first else 4)
 
-    return [make("autopilot_agent_step", True), make("autopilot_step", False)]
+    return [make("autopilot_agent_step" + suffix, True), make("autopilot_step" + suffix, False)]
 
 
 def default_checks(actor_arrays: dict[str, np.ndarray] | None = None,
                    actor_source: str | None = None) -> list[FirmwareCheck]:
-    """Every check `make firmware-check` runs: the actor, the controller step and the autopilot
-    (the last two once generated/c/quadgen_controller.c exists).
+    """Every check `make firmware-check` runs: the actor, the controller step and the autopilot for
+    each observation kind, the shipped one first (the last two once generated/c/quadgen_controller.c
+    exists).
 
     `actor_arrays` (the contract's `Actor.export_arrays()` dict) replaces the fixed-seed random actor.
     """
@@ -265,5 +280,7 @@ def default_checks(actor_arrays: dict[str, np.ndarray] | None = None,
     ctrl = controller_check()
     if ctrl is not None:
         checks.append(ctrl)
-    checks.extend(autopilot_checks(actor_arrays, actor_source))
+    shipped = shipped_observation()
+    for kind in (shipped, *(k for k in KINDS if k != shipped)):
+        checks.extend(autopilot_checks(actor_arrays, actor_source, observation=kind))
     return checks
