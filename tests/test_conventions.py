@@ -219,7 +219,7 @@ def test_a_parameter_file_says_what_it_left_at_the_paper_values(capsys, tmp_path
 
 def test_sitl_export_and_evaluate_fly_the_same_agent_for_a_scenario(capsys, tmp_path, monkeypatch, hop):
     from quadgen.deploy import sitl
-    from quadgen.deploy.export import load_actor_arrays
+    from quadgen.deploy.export import checkpoint_actor, load_actor_arrays
     from quadgen.rl.shipped import shipped_agent
 
     outdoor = shipped_agent("outdoor")
@@ -227,7 +227,7 @@ def test_sitl_export_and_evaluate_fly_the_same_agent_for_a_scenario(capsys, tmp_
     flown = {}
 
     def fake_run_sitl(arrays, params, scenario, **kw):
-        flown["arrays"] = arrays
+        flown["arrays"], flown["observation"] = arrays, kw["observation"]
         raise ValueError("stop here")  # reported as one line; the flight itself is tested in test_sitl
 
     monkeypatch.setattr(sitl, "run_sitl", fake_run_sitl)
@@ -235,6 +235,7 @@ def test_sitl_export_and_evaluate_fly_the_same_agent_for_a_scenario(capsys, tmp_
     expected, _ = load_actor_arrays(outdoor)
     assert rc == 2 and "stop here" in err
     assert all(np.array_equal(flown["arrays"][k], expected[k]) for k in expected)
+    assert flown["observation"] == checkpoint_actor(outdoor).observation  # the kind it was trained on
     rc, out, _ = _run(capsys, ["export", "--scenario", "outdoor", "--out", str(tmp_path / "c")])
     assert rc == 0 and "default_agent.pt" in out
     assert "default_agent.pt" in (tmp_path / "c" / "quadgen_actor.c").read_text()

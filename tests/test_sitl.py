@@ -58,7 +58,7 @@ def checkpoint(actor, tmp_path_factory) -> Path:
 
 def test_sitl_equals_python_only_nominal(params, actor):
     py, log = _python_only(params, actor, "nominal")
-    res = sitl.run_sitl(actor.export_arrays(), params, scenario="nominal")
+    res = sitl.run_sitl(actor.export_arrays(), params, scenario="nominal", observation="paper")
     rel = abs(res.rmse - py.rmse) / py.rmse
     print(f"\nSITL (float C autopilot) RMSE {res.rmse:.9e} vs Python-only {py.rmse:.9e} rad: "
           f"relative difference {rel:.2e} ({res.wall_s:.1f} s for 18,000 steps); bins {res.bin_counts}")

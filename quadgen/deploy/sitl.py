@@ -69,13 +69,14 @@ class SitlResult:
 def run_sitl(actor_arrays: Mapping[str, np.ndarray], params: Params | None = None, scenario: str | Any = "nominal",
              seed: int = 0, backend: str = "c", actor_enabled: bool = True,
              trajectory: str | Any = "paper", autopilot: HostAutopilot | None = None,
-             feedforward: bool = False, plant: Any = None, observation: str = "paper") -> SitlResult:
+             feedforward: bool = False, plant: Any = None, *, observation: str) -> SitlResult:
     """Fly one episode with the compiled autopilot in the loop (see the module docstring).
 
     ``plant`` (a :class:`quadgen.sim.plant_params.PlantSpec`): the simulated vehicle, when it differs
     from the model the autopilot is generated for (``params``): the plant backend takes its P, the
     scenario its drag and motor lag.  ``observation``: the actor's observation kind (the checkpoint's;
-    the autopilot is rendered for it)."""
+    the autopilot is rendered for it).  It has no default: an actor flown on another kind's vector
+    leaves its envelope, and the guard silently flies the manual gains instead."""
     params = params if params is not None else load_params()
     scen = get_scenario(scenario) if isinstance(scenario, str) else scenario
     traj = get_trajectory(trajectory, params.trajectory) if isinstance(trajectory, str) else trajectory
