@@ -26,8 +26,9 @@ rep by rep: ``today`` (the code of ``--baseline``, by default commit 0d755b3 whe
 started, checked out in a temporary git worktree: the loop the speed-up is claimed against),
 ``before`` (today's code with learner autograd, overlap_env false, one torch thread), ``after`` (the
 config as shipped: the fused learner on two torch threads), ``after_overlap`` (the env step in a worker
-thread as well) and ``after_1thread`` (one torch thread).  Updates/s and env-steps/s per run, their
-medians and the paired ratios of every variant against today and against before.
+thread as well), ``after_1thread`` and ``after_2threads`` (one or two torch threads, whatever the config
+says).  Updates/s and env-steps/s per run, their medians and the paired ratios of every variant against
+today and against before.
 Load average and CPU count are recorded.
 """
 
@@ -78,6 +79,7 @@ VARIANTS: dict[str, dict[str, Any]] = {
     "after": {},
     "after_overlap": {"learner": "fused", "overlap_env": True},
     "after_1thread": {"torch_threads": 1},
+    "after_2threads": {"torch_threads": 2},
 }
 #: The variant run from the baseline commit's own code (``--baseline``), not from a switch of today's.
 TODAY = "today"

@@ -7,8 +7,9 @@ checkpoint took 93 ms instead of 10 ms.  Values below 1.2e-38 change nothing els
 ``torch.set_flush_denormal`` sets the flag (x86's MXCSR FTZ and DAZ bits) of the calling thread only.
 With ``torch_threads`` > 1 the matrix products also run on the worker threads of torch's OpenMP pool,
 which keep the flag they were created with: measured here (docs/training_speed.md, "Two cores"), the
-default config with two torch threads made 138-141 updates/s with the flag on the main thread alone,
-fewer than with one thread, and 265-276 with it on both.  :func:`flush_denormals` therefore also runs a
+default config with two torch threads made 87.6-89.5 updates/s with the flag on the main thread alone,
+against 152.8-156.2 with one thread (bench/results/train_speed_threads.json), and 260-272 with it on
+both (bench/results/train_speed.json).  :func:`flush_denormals` therefore also runs a
 parallel region of torch's own OpenMP runtime (libgomp's ``GOMP_parallel``, the entry point that
 ``#pragma omp parallel`` compiles to) in which every thread of the team sets the flag; its team is the
 pool that torch's kernels use when called from this thread, which :func:`pool_flushes` confirms.  Where
