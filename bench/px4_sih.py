@@ -31,7 +31,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 from px4 import run as px4run  # noqa: E402
 from px4.lock import exclusive  # noqa: E402
 from px4.mission import MissionConfig  # noqa: E402
-from px4.reference import OffboardWindow, ReferenceError  # noqa: E402
+from px4.reference import OffboardWindow, ReferenceError, StepWindow  # noqa: E402
 from px4.sitl_compare import sitl_run  # noqa: E402
 from px4.tree import Px4Tree, TreeError  # noqa: E402
 from px4.vehicle import SIH_T_TAU_MIN, VehicleError, sih_vehicle  # noqa: E402
@@ -77,6 +77,10 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
     p.add_argument("--hold", type=float, default=6.0, help="seconds in Hold (default 6)")
     p.add_argument("--speed", type=float, default=1.0, help="PX4_SIM_SPEED_FACTOR (default 1)")
     p.add_argument("--instance", type=int, default=0, help="PX4 instance (MAVLink udp 14540+N)")
+    p.add_argument("--mission", default="circle", choices=("circle", "square"),
+                   help="Offboard part: the paper's circle (default) or the 6 m square of position steps, each "
+                        "corner held --step-hold s (position only; no quadgen sitl side)")
+    p.add_argument("--step-hold", type=float, default=6.0, help="seconds each corner of the square is held")
     p.add_argument("--lock", type=Path, default=None, help="flock this file around each build and flight")
     p.add_argument("--keep", type=Path, default=None, help="folder for the runs' working dirs (ULog, console)")
     return p.parse_args(argv)
@@ -114,7 +118,13 @@ def main(argv: list[str] | None = None) -> int:
             if not a.radius > 0:
                 raise UsageError(f"--radius {a.radius:g} must be positive")
             params = dataclasses.replace(params, trajectory=dataclasses.replace(params.trajectory, radius_m=a.radius))
-        window = OffboardWindow.from_trajectory(get_trajectory("paper", params.trajectory))
+        if a.mission == "square":
+            if not a.step_hold > 3.0:
+                raise UsageError(f"--step-hold {a.step_hold:g}: more than the 3 s before a step's settled window")
+            window = StepWindow.square(hold_s=a.step_hold)
+            a.feedforward, a.no_sitl = "none", True
+        else:
+            window = OffboardWindow.from_trajectory(get_trajectory("paper", params.trajectory))
         sih_vehicle(params, a.lag[0])
         check_output_file(a.out)
         if a.keep is not None and not a.keep.is_dir():
@@ -138,9 +148,12 @@ def main(argv: list[str] | None = None) -> int:
     result: dict[str, Any] = {
         "px4": None, "warnings": None,
         "vehicle": sih_vehicle(params, a.lag[0]) | {"SIH_T_TAU": a.lag},
-        "trajectory": {"source": "quadgen.sim.trajectories paper", "radius_m": params.trajectory.radius_m,
-                       "altitude_m": params.trajectory.altitude_m, "offboard_window_s": [window.t_start, window.t_end],
-                       "circle_s": params.trajectory.circle_s},
+        "trajectory": ({"source": "quadgen.sim.trajectories paper", "radius_m": params.trajectory.radius_m,
+                        "altitude_m": params.trajectory.altitude_m,
+                        "offboard_window_s": [window.t_start, window.t_end], "circle_s": params.trajectory.circle_s}
+                       if a.mission == "circle" else
+                       {"source": "square", "corners_ned_m": [list(c) for c in window.corners],
+                        "hold_s": window.hold_s, "settle_s": window.settle_s}),
         "mission": dataclasses.asdict(cfg) | {"offboard_loss_action": "Hold (COM_OBL_RC_ACT 5)"},
         "runs": [], "sitl": [], "comparison": [],
     }
@@ -250,6 +263,10 @@ def print_table(result: dict[str, Any]) -> None:
               f"{f(r['max_tilt_deg'], '5.1f')} "
               f"{f(r['saturated_share'], '5.3f')} {f(r['rate_hz'], '5.0f')} {f(r['lost_control'], '>5')} "
               f"{f(r['disarmed_in_air'], '>7')} {f(r['landed_and_disarmed'], '>6')} {r['passed']}")
+        st = r.get("steps")
+        if st and st.get("steps"):
+            print(f"{'':15s}steps: time to 0.3 m {[s['time_to_0p3m_s'] for s in st['steps']]} s, settled RMSE "
+                  f"{st['median_settled_rmse_m']} m (truth {st['median_settled_rmse_truth_m']} m) median")
     for c in result["comparison"]:
         sp, tp = c["sih_parts_rad"], c["sitl_parts_rad"]
         print(f"SIH vs quadgen sitl, {c['gains']} lag {c['motor_lag_s']:g} s, feed-forward {c['feedforward']}: "

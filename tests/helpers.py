@@ -15,7 +15,7 @@ def fly_casadi(model: dict, params, x0: np.ndarray, ref, seconds: float) -> np.n
     hover = params.vehicle.m * params.vehicle.g / 4
     step = model["closed_loop_step"].mapaccum("fly", n, [0, 1, 2], [0, 1, 2])
     out = step(
-        x0, np.full(4, hover), np.zeros(4), np.tile(layout.full_reference(ref)[:, None], n),
+        x0, np.full(4, hover), np.zeros(layout.N_CTRL), np.tile(layout.full_reference(ref)[:, None], n),
         params.gains.to_vector(), np.zeros(layout.N_DIST), np.zeros(12), 1.0,
     )
     return np.array(out[0])

@@ -175,7 +175,7 @@ def test_actor_disabled_is_the_manual_controller(library, params):
     ap = apx.HostAutopilot(library, params, actor_enabled=False)
     backend = load_backend("c", params)
     rng = np.random.default_rng(7)
-    ctrl = np.zeros((1, 4))
+    ctrl = np.zeros((1, layout.N_CTRL))
     kp1 = params.gains.kP1_xy
     for i in range(45):
         meas = _flight_meas(rng)

@@ -80,7 +80,7 @@ def test_manifest_describes_the_registry(rendered: dict[str, str]) -> None:
     assert [f["name"] for f in man["functions"]] == list(FUNCTION_NAMES)
     step = next(f for f in man["functions"] if f["name"] == "closed_loop_step")
     assert [(p["name"], p["size"], p["layout"]) for p in step["inputs"]][:3] == [
-        ("x", 12, "STATE"), ("motors", 4, "MOTORS"), ("ctrl_state", 4, "CTRL_STATE"),
+        ("x", 12, "STATE"), ("motors", 4, "MOTORS"), ("ctrl_state", layout.N_CTRL, "CTRL_STATE"),
     ]
     assert man["layouts"]["AUX"] == list(layout.AUX)
     assert "target" in next(f for f in man["functions"] if f["name"] == "controller_step")["backends"]

@@ -39,9 +39,17 @@ def _with_feedforward(rng: np.random.Generator, pose: np.ndarray, nan_share: flo
     return ref
 
 
+def _with_integral(gains: np.ndarray) -> np.ndarray:
+    """Gains with the velocity loop's integral action on (the paper's k_I = 0 would leave the
+    integrators' code unexercised)."""
+    g = np.array(gains, dtype=float)
+    g[layout.GAINS.index("kI_z")], g[layout.GAINS.index("kI_xy")] = 1.5, 0.8
+    return g
+
+
 def port_sample(name: str, size: int, rng: np.random.Generator, n: int, x: np.ndarray) -> np.ndarray:
     """Random values of registry input ``name`` (x: the envelope states the references are relative to)."""
-    manual = PARAMS.gains.to_vector()
+    manual = _with_integral(PARAMS.gains.to_vector())
     samplers = {
         "x": lambda: x, "x_meas": lambda: x,
         "T": lambda: rng.uniform(0, TMAX, (n, 4)), "motors": lambda: rng.uniform(0, TMAX, (n, 4)),
@@ -49,7 +57,8 @@ def port_sample(name: str, size: int, rng: np.random.Generator, n: int, x: np.nd
             rng.uniform(-5, 5, (n, 3)), rng.uniform(0, 0.5, (n, 2)), rng.uniform(0, 1e-4, (n, 1)),
             rng.uniform(-2, 2, (n, 3)),
         ]),
-        "ctrl_state": lambda: rng.uniform(-2, 2, (n, 4)),
+        "ctrl_state": lambda: rng.uniform(-2, 2, (n, layout.N_CTRL)),
+        "i_vel": lambda: rng.uniform(-2, 2, (n, 3)),
         "ref": lambda: _with_feedforward(
             rng, np.column_stack([x[:, :3] + rng.uniform(-5, 5, (n, 3)), rng.uniform(-np.pi, np.pi, (n, 1))])),
         "gains": lambda: manual * rng.uniform(0.6, 1.4, (n, layout.N_GAINS)),
@@ -128,7 +137,7 @@ def near_hover(rng: np.random.Generator, n: int, c: Backend) -> list[np.ndarray]
     ])
     ref = layout.full_reference(
         np.column_stack([x[:, :3] + rng.uniform(-0.05, 0.05, (n, 3)), x[:, 8:9] + rng.uniform(-0.1, 0.1, (n, 1))]))
-    gains = PARAMS.gains.to_vector() * rng.uniform(0.6, 1.4, (n, layout.N_GAINS))
+    gains = _with_integral(PARAMS.gains.to_vector()) * rng.uniform(0.6, 1.4, (n, layout.N_GAINS))
     ctrl = np.zeros((n, layout.N_CTRL))
     for _ in range(40):  # the filters converge to their steady state z = u (no derivative kick)
         ctrl = c.controller_step(ctrl, x, ref, gains)[0]
@@ -137,7 +146,7 @@ def near_hover(rng: np.random.Generator, n: int, c: Backend) -> list[np.ndarray]
 
 def envelope_inputs(rng: np.random.Generator, n: int) -> list[np.ndarray]:
     x = envelope_state(rng, n)
-    ports = (("ctrl_state", 4), ("x_meas", 12), ("ref", layout.N_REF), ("gains", 10))
+    ports = (("ctrl_state", layout.N_CTRL), ("x_meas", 12), ("ref", layout.N_REF), ("gains", layout.N_GAINS))
     return [port_sample(p, k, rng, n, x) for p, k in ports]
 
 

@@ -55,8 +55,10 @@ def test_blocks_are_the_layouts() -> None:
     host = {name: vec.blocks[0].elements for name, vec in HOST_AUTOPILOT.vectors if name != "out"}
     assert host == {"meas": layout.STATE, "ref": layout.REF, "params": layout.PARAMS, "gains": layout.GAINS}
     # The Python packing everyone imports is the description's.
-    assert (vectors.CONTROLLER_N_IN, vectors.CONTROLLER_N_OUT) == (CONTROLLER.n_in, CONTROLLER.n_out) == (36, 11)
-    assert (vectors.AUTOPILOT_N_IN, vectors.AUTOPILOT_N_OUT) == (AUTOPILOT.n_in, AUTOPILOT.n_out) == (37, 17)
+    assert (vectors.CONTROLLER_N_IN, vectors.CONTROLLER_N_OUT) == (CONTROLLER.n_in, CONTROLLER.n_out) == (
+        layout.N_CTRL + layout.N_STATE + layout.N_REF + layout.N_GAINS, 3 + layout.N_CTRL + layout.N_MOTORS)
+    assert (vectors.AUTOPILOT_N_IN, vectors.AUTOPILOT_N_OUT) == (AUTOPILOT.n_in, AUTOPILOT.n_out) == (
+        layout.N_STATE + layout.N_REF + layout.N_CTRL + layout.N_TUNED + 3 + 3, 17)
     assert tuple((b.name, b.size) for b in HOST_AUTOPILOT.outputs.blocks) == apx.OUT_FIELDS
     assert apx.N_OUT == sum(k for _, k in apx.OUT_FIELDS) == 25
 
@@ -103,12 +105,13 @@ def test_rendered_source_is_the_description(adapter: adapters.Adapter) -> None:
 
 def test_coverage_check_finds_a_missing_or_repeated_element() -> None:
     text = adapter_c.render_adapter(CONTROLLER)
-    assert adapter_c.coverage_errors(CONTROLLER, text.replace("    meas.theta = in[11];\n", "")) == [
-        "harness_controller.c: in[11] (x_meas.theta) occurs 0 times"]
+    i = layout.N_CTRL + layout.STATE.index("theta")
+    assert adapter_c.coverage_errors(CONTROLLER, text.replace(f"    meas.theta = in[{i}];\n", "")) == [
+        f"harness_controller.c: in[{i}] (x_meas.theta) occurs 0 times"]
     doubled = text.replace("    out[5] = o.e_theta;\n", "    out[5] = o.e_theta;\n    out[5] = o.e_psi;\n")
     assert adapter_c.coverage_errors(CONTROLLER, doubled) == [
         "harness_controller.c: out[5] (e_eta.e_theta) occurs 2 times"]
-    beyond = text + "float qg_x(const float *in) { return in[36]; }\n"
+    beyond = text + f"float qg_x(const float *in) {{ return in[{CONTROLLER.n_in}]; }}\n"
     assert "outside" in adapter_c.coverage_errors(CONTROLLER, beyond)[0]
     actor = adapter_c.render_adapter(ACTOR)
     assert adapter_c.coverage_errors(ACTOR, actor.replace("in + 0", "in + 1")) != []

@@ -227,11 +227,11 @@ def test_segments_are_the_steps_of_the_process():
 def test_loop_checks_its_inputs(c_backend):
     loop = CFlightLoop(c_backend, 2, 20)
     with pytest.raises(ValueError, match="C-contiguous"):
-        loop.bind_state(np.zeros((2, 12)), np.zeros((3, 4)), np.zeros((2, 4)))
+        loop.bind_state(np.zeros((2, 12)), np.zeros((3, 4)), np.zeros((2, layout.N_CTRL)))
     with pytest.raises(ValueError, match="reference table"):
         loop.bind_reference(np.zeros((10, 3)))
-    loop.bind_state(np.zeros((2, 12)), np.zeros((2, 4)), np.zeros((2, 4)))
-    loop.bind_vehicles(np.zeros((2, 10)), PARAMS.to_vector(), None)
+    loop.bind_state(np.zeros((2, 12)), np.zeros((2, 4)), np.zeros((2, layout.N_CTRL)))
+    loop.bind_vehicles(np.zeros((2, layout.N_GAINS)), PARAMS.to_vector(), None)
     loop.bind_reference(np.zeros((21, layout.N_REF)))
     d, noise, lag = np.zeros((20, 2, 9)), np.zeros((20, 2, 12)), np.ones((2, 1))
     with pytest.raises(ValueError, match="outside the reference table"):

@@ -315,6 +315,8 @@ int main(int argc, char **argv)
             bad_in |= qg_bad_meas(s.ctrl.zf_x, QG_CTRL_BOUND) | qg_bad_meas(s.ctrl.zf_y, QG_CTRL_BOUND);
         }
         bad_in |= qg_bad_meas(s.ctrl.zf_phi, QG_CTRL_BOUND) | qg_bad_meas(s.ctrl.zf_theta, QG_CTRL_BOUND);
+        bad_in |= qg_bad_meas(s.ctrl.i_x, QG_CTRL_BOUND) | qg_bad_meas(s.ctrl.i_y, QG_CTRL_BOUND)
+                  | qg_bad_meas(s.ctrl.i_z, QG_CTRL_BOUND);
         config_bad = quadgen_autopilot_config_check(&cfg) != 0u;
         agent_due = quadgen_autopilot_agent_due(&s);
         if (agent_due) {

@@ -28,12 +28,13 @@ def backend(params):
 
 def _sim_step(backend, s, r, gains, lag):
     """The simulator's closed_loop_step on s = (x, ctrl, motors), no noise, no disturbance."""
-    n = layout.N_STATE
-    out = backend.closed_loop_step(s[None, :n], s[None, n + layout.N_CTRL:], s[None, n:n + layout.N_CTRL],
+    n, nf = layout.N_STATE, len(layout.FILTER_STATE)
+    ctrl = np.r_[s[n:n + nf], np.zeros(len(layout.INTEGRATOR_STATE))]  # the integrators held at 0
+    out = backend.closed_loop_step(s[None, :n], s[None, n + nf:], ctrl[None],
                                    r[None], gains[None], np.zeros((1, layout.N_DIST)), np.zeros((1, n)),
                                    np.full((1, 1), lag))
     x_next, m_next, c_next = (np.asarray(v)[0] for v in out[:3])
-    return np.concatenate([x_next, c_next, m_next])
+    return np.concatenate([x_next, c_next[:nf], m_next])
 
 
 def test_lag_factor_is_the_simulators(params):
@@ -154,7 +155,7 @@ def test_noise_gain_matches_a_noisy_flight(params, backend):
     n, steps = 64, 2000
     rng = np.random.default_rng(7)
     x = np.tile(tp.x, (n, 1))
-    ctrl = np.tile(tp.ctrl, (n, 1))
+    ctrl = np.tile(np.r_[tp.ctrl, np.zeros(len(layout.INTEGRATOR_STATE))], (n, 1))
     motors = np.tile(tp.thrusts, (n, 1))
     ref = np.tile(tp.ref, (n, 1))
     gains = np.tile(tp.gains, (n, 1))

@@ -160,9 +160,10 @@ def _closed_loop_numeric(params):
         backend = load_backend("numpy", params)
 
         def step(s, r, gains):
-            out = backend.closed_loop_step(s[None, :12], np.zeros((1, 4)), s[None, 12:], r[None], gains[None],
+            ctrl = np.r_[s[12:], np.zeros(len(layout.INTEGRATOR_STATE))][None]  # integrators held at 0
+            out = backend.closed_loop_step(s[None, :12], np.zeros((1, 4)), ctrl, r[None], gains[None],
                                            d, noise, lag)
-            return np.concatenate([np.asarray(out[0])[0], np.asarray(out[2])[0]])
+            return np.concatenate([np.asarray(out[0])[0], np.asarray(out[2])[0][:len(layout.FILTER_STATE)]])
 
         step(np.r_[np.zeros(12), np.zeros(4)], np.zeros(layout.N_REF), params.gains.to_vector())
         return step, "numpy"
@@ -172,8 +173,9 @@ def _closed_loop_numeric(params):
         fn = build(params)["closed_loop_step"]
 
         def step(s, r, gains):
-            out = fn(s[:12], np.zeros(4), s[12:], r, gains, d[0], noise[0], 1.0)
-            return np.concatenate([np.asarray(out[0]).ravel(), np.asarray(out[2]).ravel()])
+            ctrl = np.r_[s[12:], np.zeros(len(layout.INTEGRATOR_STATE))]
+            out = fn(s[:12], np.zeros(4), ctrl, r, gains, d[0], noise[0], 1.0)
+            return np.concatenate([np.asarray(out[0]).ravel(), np.asarray(out[2]).ravel()[:len(layout.FILTER_STATE)]])
 
         return step, "casadi"
 

@@ -19,7 +19,7 @@ def test_hover_is_an_equilibrium(model, params):
     np.testing.assert_allclose(xdot, 0.0, atol=1e-12)
     # and the controller, at the hover reference, commands exactly the hover thrust
     ref = layout.full_reference([0, 0, -2, 0])
-    _, thrusts, aux = model["controller_step"](np.zeros(4), x, ref, params.gains.to_vector())
+    _, thrusts, aux = model["controller_step"](np.zeros(layout.N_CTRL), x, ref, params.gains.to_vector())
     np.testing.assert_allclose(np.array(thrusts).ravel(), _hover_thrust(params), rtol=1e-12)
     assert float(aux[layout.AUX.index("saturated")]) == 0.0
 

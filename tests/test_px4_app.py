@@ -11,6 +11,7 @@ from pathlib import Path
 
 import pytest
 
+from quadgen.deploy.px4_params import CONTROLLER_PARAMS, gain_param, px4_values
 from quadgen.model import layout
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -102,12 +103,14 @@ def test_module_yaml_parameters(params):
     defs = _definitions()
     for name in defs:
         assert len(name) <= MAX_PARAM_NAME and re.fullmatch(r"[A-Z][A-Z0-9_]*", name), name
-    gains = {f"QG_{g.upper()}": g for g in layout.GAINS}
-    assert set(defs) == set(gains) | {"QG_GAIN_A", "QG_ACTOR_EN", "QG_SP_TIMEOUT", "QG_GUARD_EN"}
-    manual = params.gains
-    for pname, gname in gains.items():
+    gains = {gain_param(g): g for g in layout.GAINS}
+    assert set(defs) == set(gains) | set(CONTROLLER_PARAMS) | {"QG_GAIN_A", "QG_ACTOR_EN", "QG_SP_TIMEOUT",
+                                                               "QG_GUARD_EN"}
+    values = px4_values(params)
+    for pname in list(gains) + list(CONTROLLER_PARAMS):
         assert defs[pname]["type"] == "float"
-        assert float(defs[pname]["default"]) == pytest.approx(getattr(manual, gname)), pname
+        assert float(defs[pname]["default"]) == pytest.approx(values[pname]), pname
+        assert float(defs[pname]["min"]) <= values[pname] <= float(defs[pname]["max"]), pname
     assert float(defs["QG_GAIN_A"]["default"]) == pytest.approx(params.agent.gain_law_a)
     assert defs["QG_ACTOR_EN"]["type"] == "boolean" and int(defs["QG_ACTOR_EN"]["default"]) == 1
 
@@ -117,7 +120,9 @@ def test_glue_uses_every_parameter_and_maps_it():
     for name in _definitions():
         assert f"px4::params::{name}>" in cpp, name
     for g in layout.GAINS:
-        assert f"cfg.manual.{g} = _param_qg_{g.lower()}.get();" in cpp, g
+        assert f"cfg.manual.{g} = _param_{gain_param(g).lower()}.get();" in cpp, g
+    for name, field in CONTROLLER_PARAMS.items():
+        assert f"cfg.params.{field} = _param_{name.lower()}.get();" in cpp, name
     for name in PX4_PARAMS:
         assert f"px4::params::{name}>" in cpp, name
 
@@ -169,6 +174,14 @@ def test_readme_build_commands():
 
 
 # ------------------------------------------------------------------------------------ host builds
+
+def _stub_arity(n: int) -> str:
+    """The stub DEFINE_PARAMETERS for up to ``n`` parameters: pick QG_Pk by the argument count."""
+    args = ", ".join(f"_{k}" for k in range(1, n + 1))
+    picks = ", ".join(f"QG_P{k}" for k in range(n, 0, -1))
+    return (f"#define QG_NTH({args}, N, ...) N\n"
+            f"#define DEFINE_PARAMETERS(...) QG_NTH(__VA_ARGS__, {picks})(__VA_ARGS__)")
+
 
 STUBS: dict[str, str] = {
     "drivers/drv_hrt.h": """#pragma once
@@ -317,11 +330,25 @@ template<int P> struct ParamBool { bool get() const { return true; } };
 #define QG_P20(a, ...) QG_P1(a) QG_P19(__VA_ARGS__)
 #define QG_P21(a, ...) QG_P1(a) QG_P20(__VA_ARGS__)
 #define QG_P22(a, ...) QG_P1(a) QG_P21(__VA_ARGS__)
-#define QG_NTH(_1, _2, _3, _4, _5, _6, _7, _8, _9, _10, _11, _12, _13, _14, _15, _16, _17, _18, _19, _20, _21, \\
-	_22, N, ...) N
-#define DEFINE_PARAMETERS(...) QG_NTH(__VA_ARGS__, QG_P22, QG_P21, QG_P20, QG_P19, QG_P18, QG_P17, QG_P16, \\
-	QG_P15, QG_P14, QG_P13, QG_P12, QG_P11, QG_P10, QG_P9, QG_P8, QG_P7, QG_P6, QG_P5, QG_P4, QG_P3, QG_P2, \\
-	QG_P1)(__VA_ARGS__)
+#define QG_P23(a, ...) QG_P1(a) QG_P22(__VA_ARGS__)
+#define QG_P24(a, ...) QG_P1(a) QG_P23(__VA_ARGS__)
+#define QG_P25(a, ...) QG_P1(a) QG_P24(__VA_ARGS__)
+#define QG_P26(a, ...) QG_P1(a) QG_P25(__VA_ARGS__)
+#define QG_P27(a, ...) QG_P1(a) QG_P26(__VA_ARGS__)
+#define QG_P28(a, ...) QG_P1(a) QG_P27(__VA_ARGS__)
+#define QG_P29(a, ...) QG_P1(a) QG_P28(__VA_ARGS__)
+#define QG_P30(a, ...) QG_P1(a) QG_P29(__VA_ARGS__)
+#define QG_P31(a, ...) QG_P1(a) QG_P30(__VA_ARGS__)
+#define QG_P32(a, ...) QG_P1(a) QG_P31(__VA_ARGS__)
+#define QG_P33(a, ...) QG_P1(a) QG_P32(__VA_ARGS__)
+#define QG_P34(a, ...) QG_P1(a) QG_P33(__VA_ARGS__)
+#define QG_P35(a, ...) QG_P1(a) QG_P34(__VA_ARGS__)
+#define QG_P36(a, ...) QG_P1(a) QG_P35(__VA_ARGS__)
+#define QG_P37(a, ...) QG_P1(a) QG_P36(__VA_ARGS__)
+#define QG_P38(a, ...) QG_P1(a) QG_P37(__VA_ARGS__)
+#define QG_P39(a, ...) QG_P1(a) QG_P38(__VA_ARGS__)
+#define QG_P40(a, ...) QG_P1(a) QG_P39(__VA_ARGS__)
+""" + _stub_arity(40) + """
 #include "qg_params.h"
 """,
     "px4_platform_common/px4_work_queue/ScheduledWorkItem.hpp": """#pragma once

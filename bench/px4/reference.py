@@ -112,3 +112,52 @@ class OffboardWindow:
     def setpoint(self, s: float, anchor_ned: tuple[float, float, float]) -> Setpoint:
         p, v, a, yaw = self.setpoints(s, anchor_ned)
         return Setpoint(tuple(map(float, p[0])), tuple(map(float, v[0])), tuple(map(float, a[0])), float(yaw[0]))
+
+
+@dataclass(frozen=True)
+class StepWindow:
+    """Position steps flown in Offboard: each corner (NED offset from where Offboard starts, m) is
+    held ``hold_s``; position only (no feed-forward: a step has no finite derivative), yaw held at
+    ``yaw``.  The 6 m square of the PX4 comparison is :meth:`square`.  The settled window of a
+    step starts ``settle_s`` after its switch (docs/px4_sih.md, "Step missions")."""
+
+    corners: tuple[tuple[float, float, float], ...]
+    hold_s: float = 6.0
+    settle_s: float = 3.0
+    lead_s: float = 2.0                # hover at the start point before the first step
+    yaw: float = 0.0
+
+    @classmethod
+    def square(cls, side_m: float = 6.0, hold_s: float = 6.0) -> StepWindow:
+        s = float(side_m)
+        return cls(((s, 0.0, 0.0), (s, s, 0.0), (0.0, s, 0.0), (0.0, 0.0, 0.0)), hold_s)
+
+    @property
+    def duration(self) -> float:
+        return self.lead_s + self.hold_s * len(self.corners)
+
+    def switch_times(self) -> list[float]:
+        """Window times of the steps."""
+        return [self.lead_s + i * self.hold_s for i in range(len(self.corners))]
+
+    def parts(self, settle_s: float | None = None) -> dict[str, tuple[float, float]]:
+        """The whole window, the lead hover, and each step and its settled part."""
+        settle = self.settle_s if settle_s is None else settle_s
+        out = {"window": (0.0, self.duration), "hover": (0.0, self.lead_s)}
+        for i, t in enumerate(self.switch_times()):
+            out[f"step{i + 1}"] = (t, t + self.hold_s)
+            out[f"step{i + 1}_settled"] = (t + settle, t + self.hold_s)
+        return out
+
+    def setpoints(self, s: np.ndarray | float, anchor_ned: tuple[float, float, float]) -> tuple[np.ndarray, ...]:
+        ss = np.clip(np.atleast_1d(np.asarray(s, dtype=float)), 0.0, self.duration)
+        k = np.floor((ss - self.lead_s) / self.hold_s).astype(int)
+        offsets = np.vstack([np.zeros(3), np.asarray(self.corners, dtype=float)])
+        idx = np.clip(k + 1, 0, len(self.corners))
+        pos = np.asarray(anchor_ned, dtype=float) + offsets[idx]
+        zeros = np.zeros_like(pos)
+        return pos, zeros, zeros, np.full(ss.shape, self.yaw)
+
+    def setpoint(self, s: float, anchor_ned: tuple[float, float, float]) -> Setpoint:
+        p, v, a, yaw = self.setpoints(s, anchor_ned)
+        return Setpoint(tuple(map(float, p[0])), tuple(map(float, v[0])), tuple(map(float, a[0])), float(yaw[0]))

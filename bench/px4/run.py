@@ -3,6 +3,7 @@ controller, fly the mission, and turn the mission timeline and the ULog into the
 
 from __future__ import annotations
 
+import math
 import re
 import tempfile
 import time
@@ -145,12 +146,41 @@ def analyse(log: um.FlightLogFile, mission: dict[str, Any], window: OffboardWind
             sat_circle = None
         out["att_err_rmse_rad"] = _r(um.rmse(e))
         out["max_position_error_m"] = _r(pos["max_m"], 3)
+        if hasattr(window, "switch_times"):
+            out["steps"] = step_figures(log, window, t0, anchor, phases.get("takeoff", {}).get("t_start"))
         out["circle"] = {"window_s": round(t1 - t0, 2), "completed": bool(circle.get("ok")),
                          "att_err_rmse_rad": _r(um.rmse(e)), "att_err_max_rad": _r(float(e.max()) if e.size else None),
                          "att_err_rmse_parts_rad": {k: _r(v) for k, v in parts.items()}, "agent_steps": int(e.size),
                          "stream_hz": circle.get("stream_hz"), "saturated_share": _r(sat_circle, 4),
                          **{f"position_{k}": _r(v, 3) for k, v in pos.items()}}
     return out
+
+
+#: A step is reached when the estimate is this close to the corner for good (the PX4 comparison).
+STEP_RADIUS_M = 0.3
+
+
+def step_figures(log: um.FlightLogFile, window: Any, t0: float, anchor: tuple[float, ...],
+                 origin_boot: float | None) -> dict[str, Any]:
+    """Per step of a step window: time to within STEP_RADIUS_M for good, and the position RMSE over
+    its settled part (estimate and SIH truth); the medians over the steps."""
+    ref = lambda t: window.setpoints(t - t0, anchor)[0]  # noqa: E731
+    steps = []
+    for ts in window.switch_times():
+        t, e = um.position_error_series(log, ref, (t0 + ts, t0 + ts + window.hold_s))
+        settled = um.position_errors(log, ref, (t0 + ts + window.settle_s, t0 + ts + window.hold_s), origin_boot)
+        steps.append({"time_to_0p3m_s": _r(um.time_within(t, e, t0 + ts, STEP_RADIUS_M), 3),
+                      "settled_rmse_m": _r(settled["rms_m"], 4),
+                      "settled_rmse_truth_m": _r(settled.get("rms_true_m"), 4)})
+
+    def median(key: str) -> float | None:
+        vals = [s[key] for s in steps]
+        if key == "time_to_0p3m_s" and any(v is None for v in vals):
+            vals = [math.inf if v is None else v for v in vals]
+        vals = [v for v in vals if v is not None]
+        m = float(np.median(vals)) if vals else None
+        return None if m is None or not math.isfinite(m) else round(m, 4)
+    return {"steps": steps, **{f"median_{k}": median(k) for k in steps[0]}} if steps else {"steps": []}
 
 
 def checks(rec: dict[str, Any]) -> dict[str, bool]:

@@ -197,6 +197,28 @@ def lost_control(log: FlightLogFile, spans: list[qs.Segment]) -> list[str]:
     return why
 
 
+def position_error_series(log: FlightLogFile, ref: Callable[[np.ndarray], np.ndarray],
+                          window_boot: tuple[float, float]) -> tuple[np.ndarray, np.ndarray]:
+    """(boot times, distance of the estimate to ``ref(boot t) -> (n, 3)``) over a window (boot s)."""
+    a, b = (float(log_s(log, t)) for t in window_boot)
+    lp, t = log.data("vehicle_local_position"), log.times("vehicle_local_position")
+    m = (t >= a) & (t <= b)
+    p = np.column_stack([np.asarray(lp[k], dtype=float)[m] for k in "xyz"])
+    tb = np.asarray(boot_s(log, t[m]), dtype=float)
+    return tb, np.linalg.norm(p - ref(tb), axis=1)
+
+
+def time_within(t: np.ndarray, e: np.ndarray, t_switch: float, radius_m: float) -> float | None:
+    """Seconds from ``t_switch`` until ``e`` enters ``radius_m`` for good (None: not by the end)."""
+    outside = np.nonzero(e >= radius_m)[0]
+    if e.size == 0:
+        return None
+    if outside.size == 0:
+        return max(0.0, float(t[0] - t_switch))
+    last = int(outside[-1])
+    return None if last == e.size - 1 else float(t[last + 1] - t_switch)
+
+
 def position_errors(log: FlightLogFile, ref: Callable[[np.ndarray], np.ndarray], window_boot: tuple[float, float],
                     origin_boot: float | None = None) -> dict[str, float | None]:
     """Max and RMS distance to ``ref(boot t) -> (n, 3)`` (PX4 local NED) over a window (boot s): of the
@@ -204,9 +226,7 @@ def position_errors(log: FlightLogFile, ref: Callable[[np.ndarray], np.ndarray],
     the estimate - truth offset at ``origin_boot`` (e.g. take-off)."""
     a, b = (float(log_s(log, t)) for t in window_boot)
     lp, t = log.data("vehicle_local_position"), log.times("vehicle_local_position")
-    m = (t >= a) & (t <= b)
-    p = np.column_stack([np.asarray(lp[k], dtype=float)[m] for k in "xyz"])
-    e = np.linalg.norm(p - ref(boot_s(log, t[m])), axis=1)
+    _, e = position_error_series(log, ref, window_boot)
     out: dict[str, float | None] = {"max_m": float(e.max()) if e.size else None, "rms_m": rmse(e)}
     if log.has("vehicle_local_position_groundtruth"):
         gt, tg = log.data("vehicle_local_position_groundtruth"), log.times("vehicle_local_position_groundtruth")

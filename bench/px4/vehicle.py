@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import math
 
+from quadgen.deploy.px4_params import px4_values
 from quadgen.model.params import Params
 
 #: SIH's Euler step of the motor model diverges below about half its 2.5 ms step.
@@ -94,6 +95,7 @@ def run_params(params: Params, motor_lag_s: float, takeoff_alt_m: float, offboar
                 "COM_OF_LOSS_T": offboard_loss_s, "COM_OBL_RC_ACT": OFFBOARD_LOSS_HOLD})
     if actor_enabled is not None:
         out["QG_ACTOR_EN"] = 1 if actor_enabled else 0
+        out.update(px4_values(params))      # the gains and controller constants of these parameters
     return out
 
 

@@ -61,6 +61,12 @@ static int quadgen_autopilot_positive_(float v)
     return (v > 0.0f && v < 1e30f) ? 1 : 0;
 }
 
+/* The velocity loop's integral gains may be zero (no integral action, the paper's controller). */
+static int quadgen_autopilot_nonnegative_(float v)
+{
+    return (v >= 0.0f && v < 1e30f) ? 1 : 0;
+}
+
 uint32_t quadgen_autopilot_config_check(const quadgen_autopilot_config_t *cfg)
 {
     const quadgen_params_t *p = &cfg->params;
@@ -82,7 +88,10 @@ uint32_t quadgen_autopilot_config_check(const quadgen_autopilot_config_t *cfg)
           quadgen_autopilot_positive_(p->tilt_max) &&
           quadgen_autopilot_positive_(p->vel_max_xy) &&
           quadgen_autopilot_positive_(p->vel_max_up) &&
-          quadgen_autopilot_positive_(p->vel_max_down)
+          quadgen_autopilot_positive_(p->vel_max_down) &&
+          quadgen_autopilot_positive_(p->int_max_xy) &&
+          quadgen_autopilot_positive_(p->int_max_z) &&
+          quadgen_autopilot_positive_(p->acc_brake_xy)
           && p->tilt_max < 0.5f * QUADGEN_AUTOPILOT_PI && (p->quadratic_pwm == 0.0f || p->quadratic_pwm == 1.0f)
           && 4.0f * p->Tmax > p->m * p->g)) {
         bits |= QUADGEN_CONFIG_PARAMS_INVALID;
@@ -97,7 +106,9 @@ uint32_t quadgen_autopilot_config_check(const quadgen_autopilot_config_t *cfg)
           quadgen_autopilot_positive_(g->kP1_psi) &&
           quadgen_autopilot_positive_(g->kP2_att) &&
           quadgen_autopilot_positive_(g->kP2_psi) &&
-          quadgen_autopilot_positive_(g->kD_att)
+          quadgen_autopilot_positive_(g->kD_att) &&
+          quadgen_autopilot_nonnegative_(g->kI_z) &&
+          quadgen_autopilot_nonnegative_(g->kI_xy)
           )) {
         bits |= QUADGEN_CONFIG_GAINS_INVALID;
     }
@@ -114,7 +125,7 @@ const char *quadgen_autopilot_config_reason(uint32_t bits)
                "quadratic_pwm 0 or 1, and 4 Tmax above the weight m g";
     }
     if ((bits & QUADGEN_CONFIG_GAINS_INVALID) != 0u) {
-        return "manual gains invalid: each of the ten must be finite and positive";
+        return "manual gains invalid: each must be finite and positive (kI_z, kI_xy: zero or positive)";
     }
     if ((bits & QUADGEN_CONFIG_GAIN_LAW_INVALID) != 0u) {
         return "gain-law range a invalid: it must be in [0, 1)";

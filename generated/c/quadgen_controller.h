@@ -15,12 +15,12 @@ extern "C" {
 #endif
 
 #define QUADGEN_N_STATE 12
-#define QUADGEN_N_CTRL_STATE 4
+#define QUADGEN_N_CTRL_STATE 7
 #define QUADGEN_N_REF 10
-#define QUADGEN_N_GAINS 10
+#define QUADGEN_N_GAINS 12
 #define QUADGEN_N_TUNED_GAINS 5
 #define QUADGEN_N_DIST 9
-#define QUADGEN_N_PARAMS 16
+#define QUADGEN_N_PARAMS 19
 #define QUADGEN_N_AUX 22
 #define QUADGEN_N_MOTORS 4
 #define QUADGEN_N_ALLOCATION 4
@@ -33,7 +33,7 @@ extern "C" {
 #define QUADGEN_STATUS_BAD_INPUT ((uint32_t)1u << 1) /* aux "bad_input" was set */
 #define QUADGEN_STATUS_GAINS_FALLBACK ((uint32_t)1u << 2) /* quadgen_gains_from_action kept a manual gain */
 
-/* PARAMS (16 floats, SI units; quadratic_pwm is 0 or 1). */
+/* PARAMS (19 floats, SI units; quadratic_pwm is 0 or 1). */
 typedef struct {
     float m;
     float l;
@@ -51,9 +51,12 @@ typedef struct {
     float vel_max_xy;
     float vel_max_up;
     float vel_max_down;
+    float int_max_xy;
+    float int_max_z;
+    float acc_brake_xy;
 } quadgen_params_t;
 
-/* GAINS (10 floats). */
+/* GAINS (12 floats). */
 typedef struct {
     float kP1_z;
     float kP2_z;
@@ -65,6 +68,8 @@ typedef struct {
     float kP2_att;
     float kP2_psi;
     float kD_att;
+    float kI_z;
+    float kI_xy;
 } quadgen_gains_t;
 
 /* STATE (12 floats). */
@@ -97,12 +102,15 @@ typedef struct {
     float az_r;
 } quadgen_reference_t;
 
-/* CTRL_STATE (4 floats). */
+/* CTRL_STATE (7 floats). */
 typedef struct {
     float zf_x;
     float zf_y;
     float zf_phi;
     float zf_theta;
+    float i_x;
+    float i_y;
+    float i_z;
 } quadgen_ctrl_state_t;
 
 /* Outputs of one controller step. */
@@ -145,7 +153,10 @@ typedef struct {
     0.0f /* quadratic_pwm */, \
     12.0f /* vel_max_xy */, \
     3.0f /* vel_max_up */, \
-    1.5f /* vel_max_down */ \
+    1.5f /* vel_max_down */, \
+    2.0f /* int_max_xy */, \
+    5.0f /* int_max_z */, \
+    1000.0f /* acc_brake_xy */ \
 }
 
 /* Manual gains (table 4 of the paper), positional. */
@@ -159,11 +170,13 @@ typedef struct {
     2.0f /* kP1_psi */, \
     11.467f /* kP2_att */, \
     5.4801f /* kP2_psi */, \
-    0.81905f /* kD_att */ \
+    0.81905f /* kD_att */, \
+    0.0f /* kI_z */, \
+    0.0f /* kI_xy */ \
 }
 
 /* Controller state at rest (filters at zero). */
-#define QUADGEN_CTRL_STATE_INIT { 0.0f, 0.0f, 0.0f, 0.0f }
+#define QUADGEN_CTRL_STATE_INIT { 0.0f, 0.0f, 0.0f, 0.0f, 0.0f, 0.0f, 0.0f }
 
 /* Range a of the gain law k = k0 (1 + a n). */
 #define QUADGEN_GAIN_LAW_A 0.4f

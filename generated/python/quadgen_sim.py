@@ -41,27 +41,27 @@ __all__ = [
 #: Inputs and outputs (name, size) of each function, in call order.
 SIGNATURES: dict[str, tuple[tuple[tuple[str, int], ...], tuple[tuple[str, int], ...]]] = {
     "plant_rhs": (
-        (("x", 12), ("T", 4), ("d", 9), ("P", 16),),
+        (("x", 12), ("T", 4), ("d", 9), ("P", 19),),
         (("x_dot", 12),),
     ),
     "plant_step": (
-        (("x", 12), ("T", 4), ("d", 9), ("P", 16),),
+        (("x", 12), ("T", 4), ("d", 9), ("P", 19),),
         (("x_next", 12),),
     ),
     "allocation": (
-        (("T", 4), ("P", 16),),
+        (("T", 4), ("P", 19),),
         (("u", 4),),
     ),
     "motor_thrusts": (
-        (("T_total", 1), ("M", 3), ("P", 16),),
+        (("T_total", 1), ("M", 3), ("P", 19),),
         (("T", 4),),
     ),
     "feedback_linearization": (
-        (("eta", 3), ("eta_dot", 3), ("omega", 3), ("v", 3), ("P", 16),),
+        (("eta", 3), ("eta_dot", 3), ("omega", 3), ("v", 3), ("P", 19),),
         (("M_B", 3),),
     ),
     "feedback_linearization_el": (
-        (("eta", 3), ("eta_dot", 3), ("v", 3), ("P", 16),),
+        (("eta", 3), ("eta_dot", 3), ("v", 3), ("P", 19),),
         (("M_B", 3),),
     ),
     "gain_law": (
@@ -73,27 +73,27 @@ SIGNATURES: dict[str, tuple[tuple[tuple[str, int], ...], tuple[tuple[str, int], 
         (("r", 1),),
     ),
     "outer_loop": (
-        (("x", 12), ("ref", 10), ("gains", 10), ("zf_xy", 2), ("P", 16),),
-        (("tau_T", 1), ("T_total", 1), ("att_r", 2), ("zf_xy_next", 2),),
+        (("x", 12), ("ref", 10), ("gains", 12), ("zf_xy", 2), ("i_vel", 3), ("P", 19),),
+        (("tau_T", 1), ("T_total", 1), ("att_r", 2), ("zf_xy_next", 2), ("i_vel_next", 3),),
     ),
     "inner_loop": (
-        (("eta", 3), ("eta_dot", 3), ("eta_r", 3), ("gains", 10), ("zf_att", 2), ("P", 16),),
+        (("eta", 3), ("eta_dot", 3), ("eta_r", 3), ("gains", 12), ("zf_att", 2), ("P", 19),),
         (("v", 3), ("e_eta", 3), ("zf_att_next", 2),),
     ),
     "controller_step": (
-        (("ctrl_state", 4), ("x_meas", 12), ("ref", 10), ("gains", 10), ("P", 16),),
-        (("ctrl_state_next", 4), ("T", 4), ("aux", 22),),
+        (("ctrl_state", 7), ("x_meas", 12), ("ref", 10), ("gains", 12), ("P", 19),),
+        (("ctrl_state_next", 7), ("T", 4), ("aux", 22),),
     ),
     "closed_loop_step": (
-        (("x", 12), ("motors", 4), ("ctrl_state", 4), ("ref", 10), ("gains", 10), ("d", 9), ("noise", 12), ("lag", 1), ("P", 16),),
-        (("x_next", 12), ("motors_next", 4), ("ctrl_state_next", 4), ("T_cmd", 4), ("aux", 22),),
+        (("x", 12), ("motors", 4), ("ctrl_state", 7), ("ref", 10), ("gains", 12), ("d", 9), ("noise", 12), ("lag", 1), ("P", 19),),
+        (("x_next", 12), ("motors_next", 4), ("ctrl_state_next", 7), ("T_cmd", 4), ("aux", 22),),
     ),
     "agent_guard": (
         (("obs_u", 12), ("err_norm", 1), ("sat", 1), ("guard_state", 3), ("n", 5),),
         (("n_eff", 5), ("guard_state_next", 3), ("engaged", 1),),
     ),
     "outer_filter_rest": (
-        (("x_meas", 12), ("gains", 10),),
+        (("x_meas", 12), ("gains", 12),),
         (("zf_xy", 2),),
     ),
     "wrap_angle": (
@@ -101,8 +101,8 @@ SIGNATURES: dict[str, tuple[tuple[tuple[str, int], ...], tuple[tuple[str, int], 
         (("wrapped", 1),),
     ),
     "gains_from_action": (
-        (("manual", 10), ("n", 5), ("a", 1),),
-        (("gains", 10), ("fallback", 1),),
+        (("manual", 12), ("n", 5), ("a", 1),),
+        (("gains", 12), ("fallback", 1),),
     ),
     "observation_paper": (
         (("x_meas", 12), ("ref", 10), ("e_eta", 3), ("first", 1),),
@@ -175,7 +175,7 @@ def _plant_rhs_one(x, T, d, P):
     i_d_0, i_d_1, i_d_2, i_d_3, i_d_4, i_d_5, i_d_6, i_d_7, i_d_8 = d
     (
         i_P_0, i_P_1, i_P_2, i_P_3, i_P_4, i_P_5, i_P_6, i_P_7, i_P_8, i_P_9, i_P_10, i_P_11, i_P_12,
-        i_P_13, i_P_14, i_P_15,
+        i_P_13, i_P_14, i_P_15, i_P_16, i_P_17, i_P_18,
     ) = P
     w0 = i_d_6 / i_P_0
     w1 = i_T_0 + i_T_1
@@ -327,7 +327,7 @@ def _plant_rhs_one(x, T, d, P):
 
 
 def plant_rhs(x, T, d, P):
-    """plant_rhs(x (12), T (4), d (9), P (16)) -> x_dot (12); 145 operations."""
+    """plant_rhs(x (12), T (4), d (9), P (19)) -> x_dot (12); 145 operations."""
     if 0 < np.shape(x)[0] <= SCALAR_MAX:
         try:
             _res = _scalar(_plant_rhs_one, ((x, 12, 'x'), (T, 4, 'T'), (d, 9, 'd'),), P, np.shape(x)[0], "plant_rhs")
@@ -342,8 +342,8 @@ def plant_rhs(x, T, d, P):
     i_d_0, i_d_1, i_d_2, i_d_3, i_d_4, i_d_5, i_d_6, i_d_7, i_d_8 = _rows(d, 9, _n, 'plant_rhs', 'd')
     (
         i_P_0, i_P_1, i_P_2, i_P_3, i_P_4, i_P_5, i_P_6, i_P_7, i_P_8, i_P_9, i_P_10, i_P_11, i_P_12,
-        i_P_13, i_P_14, i_P_15,
-    ) = _params(P, 16, _n, 'plant_rhs', 'P')
+        i_P_13, i_P_14, i_P_15, i_P_16, i_P_17, i_P_18,
+    ) = _params(P, 19, _n, 'plant_rhs', 'P')
     _o0 = np.empty((12, _n))
     (
         o_x_dot_0, o_x_dot_1, o_x_dot_2, o_x_dot_3, o_x_dot_4, o_x_dot_5, o_x_dot_6, o_x_dot_7,
@@ -513,7 +513,7 @@ def _plant_step_one(x, T, d, P):
     i_d_0, i_d_1, i_d_2, i_d_3, i_d_4, i_d_5, i_d_6, i_d_7, i_d_8 = d
     (
         i_P_0, i_P_1, i_P_2, i_P_3, i_P_4, i_P_5, i_P_6, i_P_7, i_P_8, i_P_9, i_P_10, i_P_11, i_P_12,
-        i_P_13, i_P_14, i_P_15,
+        i_P_13, i_P_14, i_P_15, i_P_16, i_P_17, i_P_18,
     ) = P
     w0 = i_P_10 / 6.0
     w1 = i_P_10 / 2.0
@@ -1137,7 +1137,7 @@ def _plant_step_one(x, T, d, P):
 
 
 def plant_step(x, T, d, P):
-    """plant_step(x (12), T (4), d (9), P (16)) -> x_next (12); 617 operations."""
+    """plant_step(x (12), T (4), d (9), P (19)) -> x_next (12); 617 operations."""
     if 0 < np.shape(x)[0] <= SCALAR_MAX:
         try:
             _res = _scalar(_plant_step_one, ((x, 12, 'x'), (T, 4, 'T'), (d, 9, 'd'),), P, np.shape(x)[0], "plant_step")
@@ -1152,8 +1152,8 @@ def plant_step(x, T, d, P):
     i_d_0, i_d_1, i_d_2, i_d_3, i_d_4, i_d_5, i_d_6, i_d_7, i_d_8 = _rows(d, 9, _n, 'plant_step', 'd')
     (
         i_P_0, i_P_1, i_P_2, i_P_3, i_P_4, i_P_5, i_P_6, i_P_7, i_P_8, i_P_9, i_P_10, i_P_11, i_P_12,
-        i_P_13, i_P_14, i_P_15,
-    ) = _params(P, 16, _n, 'plant_step', 'P')
+        i_P_13, i_P_14, i_P_15, i_P_16, i_P_17, i_P_18,
+    ) = _params(P, 19, _n, 'plant_step', 'P')
     _o0 = np.empty((12, _n))
     (
         o_x_next_0, o_x_next_1, o_x_next_2, o_x_next_3, o_x_next_4, o_x_next_5, o_x_next_6, o_x_next_7,
@@ -1793,7 +1793,7 @@ def _allocation_one(T, P):
     i_T_0, i_T_1, i_T_2, i_T_3 = T
     (
         i_P_0, i_P_1, i_P_2, i_P_3, i_P_4, i_P_5, i_P_6, i_P_7, i_P_8, i_P_9, i_P_10, i_P_11, i_P_12,
-        i_P_13, i_P_14, i_P_15,
+        i_P_13, i_P_14, i_P_15, i_P_16, i_P_17, i_P_18,
     ) = P
     w0 = i_T_0 + i_T_1
     w1 = w0 + i_T_2
@@ -1815,7 +1815,7 @@ def _allocation_one(T, P):
 
 
 def allocation(T, P):
-    """allocation(T (4), P (16)) -> u (4); 15 operations."""
+    """allocation(T (4), P (19)) -> u (4); 15 operations."""
     if 0 < np.shape(T)[0] <= SCALAR_MAX:
         try:
             _res = _scalar(_allocation_one, ((T, 4, 'T'),), P, np.shape(T)[0], "allocation")
@@ -1826,8 +1826,8 @@ def allocation(T, P):
     i_T_0, i_T_1, i_T_2, i_T_3 = _rows(T, 4, _n, 'allocation', 'T')
     (
         i_P_0, i_P_1, i_P_2, i_P_3, i_P_4, i_P_5, i_P_6, i_P_7, i_P_8, i_P_9, i_P_10, i_P_11, i_P_12,
-        i_P_13, i_P_14, i_P_15,
-    ) = _params(P, 16, _n, 'allocation', 'P')
+        i_P_13, i_P_14, i_P_15, i_P_16, i_P_17, i_P_18,
+    ) = _params(P, 19, _n, 'allocation', 'P')
     _o0 = np.empty((4, _n))
     o_u_0, o_u_1, o_u_2, o_u_3 = _o0
     _w = np.empty((2, _n))
@@ -1857,7 +1857,7 @@ def _motor_thrusts_one(T_total, M, P):
     i_M_0, i_M_1, i_M_2 = M
     (
         i_P_0, i_P_1, i_P_2, i_P_3, i_P_4, i_P_5, i_P_6, i_P_7, i_P_8, i_P_9, i_P_10, i_P_11, i_P_12,
-        i_P_13, i_P_14, i_P_15,
+        i_P_13, i_P_14, i_P_15, i_P_16, i_P_17, i_P_18,
     ) = P
     w0 = i_T_total_0 / 4.0
     w1 = 2.8284271247461903 * i_P_1
@@ -1880,7 +1880,7 @@ def _motor_thrusts_one(T_total, M, P):
 
 
 def motor_thrusts(T_total, M, P):
-    """motor_thrusts(T_total (1), M (3), P (16)) -> T (4); 16 operations."""
+    """motor_thrusts(T_total (1), M (3), P (19)) -> T (4); 16 operations."""
     if 0 < np.shape(T_total)[0] <= SCALAR_MAX:
         try:
             _res = _scalar(_motor_thrusts_one, ((T_total, 1, 'T_total'), (M, 3, 'M'),), P, np.shape(T_total)[0], "motor_thrusts")
@@ -1892,8 +1892,8 @@ def motor_thrusts(T_total, M, P):
     i_M_0, i_M_1, i_M_2 = _rows(M, 3, _n, 'motor_thrusts', 'M')
     (
         i_P_0, i_P_1, i_P_2, i_P_3, i_P_4, i_P_5, i_P_6, i_P_7, i_P_8, i_P_9, i_P_10, i_P_11, i_P_12,
-        i_P_13, i_P_14, i_P_15,
-    ) = _params(P, 16, _n, 'motor_thrusts', 'P')
+        i_P_13, i_P_14, i_P_15, i_P_16, i_P_17, i_P_18,
+    ) = _params(P, 19, _n, 'motor_thrusts', 'P')
     _o0 = np.empty((4, _n))
     o_T_0, o_T_1, o_T_2, o_T_3 = _o0
     _w = np.empty((6, _n))
@@ -1926,7 +1926,7 @@ def _feedback_linearization_one(eta, eta_dot, omega, v, P):
     i_v_0, i_v_1, i_v_2 = v
     (
         i_P_0, i_P_1, i_P_2, i_P_3, i_P_4, i_P_5, i_P_6, i_P_7, i_P_8, i_P_9, i_P_10, i_P_11, i_P_12,
-        i_P_13, i_P_14, i_P_15,
+        i_P_13, i_P_14, i_P_15, i_P_16, i_P_17, i_P_18,
     ) = P
     w0 = _m.sin(i_eta_1)
     w1 = w0 * i_v_2
@@ -1986,7 +1986,7 @@ def _feedback_linearization_one(eta, eta_dot, omega, v, P):
 
 
 def feedback_linearization(eta, eta_dot, omega, v, P):
-    """feedback_linearization(eta (3), eta_dot (3), omega (3), v (3), P (16)) -> M_B (3); 53 operations."""
+    """feedback_linearization(eta (3), eta_dot (3), omega (3), v (3), P (19)) -> M_B (3); 53 operations."""
     if 0 < np.shape(eta)[0] <= SCALAR_MAX:
         try:
             _res = _scalar(_feedback_linearization_one, ((eta, 3, 'eta'), (eta_dot, 3, 'eta_dot'), (omega, 3, 'omega'), (v, 3, 'v'),), P, np.shape(eta)[0], "feedback_linearization")
@@ -2000,8 +2000,8 @@ def feedback_linearization(eta, eta_dot, omega, v, P):
     i_v_0, i_v_1, i_v_2 = _rows(v, 3, _n, 'feedback_linearization', 'v')
     (
         i_P_0, i_P_1, i_P_2, i_P_3, i_P_4, i_P_5, i_P_6, i_P_7, i_P_8, i_P_9, i_P_10, i_P_11, i_P_12,
-        i_P_13, i_P_14, i_P_15,
-    ) = _params(P, 16, _n, 'feedback_linearization', 'P')
+        i_P_13, i_P_14, i_P_15, i_P_16, i_P_17, i_P_18,
+    ) = _params(P, 19, _n, 'feedback_linearization', 'P')
     _o0 = np.empty((3, _n))
     o_M_B_0, o_M_B_1, o_M_B_2 = _o0
     _w = np.empty((10, _n))
@@ -2070,7 +2070,7 @@ def _feedback_linearization_el_one(eta, eta_dot, v, P):
     i_v_0, i_v_1, i_v_2 = v
     (
         i_P_0, i_P_1, i_P_2, i_P_3, i_P_4, i_P_5, i_P_6, i_P_7, i_P_8, i_P_9, i_P_10, i_P_11, i_P_12,
-        i_P_13, i_P_14, i_P_15,
+        i_P_13, i_P_14, i_P_15, i_P_16, i_P_17, i_P_18,
     ) = P
     w0 = i_P_2 * i_v_0
     w1 = _m.sin(i_eta_1)
@@ -2241,7 +2241,7 @@ def _feedback_linearization_el_one(eta, eta_dot, v, P):
 
 
 def feedback_linearization_el(eta, eta_dot, v, P):
-    """feedback_linearization_el(eta (3), eta_dot (3), v (3), P (16)) -> M_B (3); 164 operations."""
+    """feedback_linearization_el(eta (3), eta_dot (3), v (3), P (19)) -> M_B (3); 164 operations."""
     if 0 < np.shape(eta)[0] <= SCALAR_MAX:
         try:
             _res = _scalar(_feedback_linearization_el_one, ((eta, 3, 'eta'), (eta_dot, 3, 'eta_dot'), (v, 3, 'v'),), P, np.shape(eta)[0], "feedback_linearization_el")
@@ -2256,8 +2256,8 @@ def feedback_linearization_el(eta, eta_dot, v, P):
     i_v_0, i_v_1, i_v_2 = _rows(v, 3, _n, 'feedback_linearization_el', 'v')
     (
         i_P_0, i_P_1, i_P_2, i_P_3, i_P_4, i_P_5, i_P_6, i_P_7, i_P_8, i_P_9, i_P_10, i_P_11, i_P_12,
-        i_P_13, i_P_14, i_P_15,
-    ) = _params(P, 16, _n, 'feedback_linearization_el', 'P')
+        i_P_13, i_P_14, i_P_15, i_P_16, i_P_17, i_P_18,
+    ) = _params(P, 19, _n, 'feedback_linearization_el', 'P')
     _o0 = np.empty((3, _n))
     o_M_B_0, o_M_B_1, o_M_B_2 = _o0
     _w = np.empty((28, _n))
@@ -2633,18 +2633,19 @@ def reward(err_norm):
     return _o0.T
 
 
-def _outer_loop_one(x, ref, gains, zf_xy, P):
+def _outer_loop_one(x, ref, gains, zf_xy, i_vel, P):
     """outer_loop for one vehicle on Python floats (lists in, lists out)."""
     i_x_0, i_x_1, i_x_2, i_x_3, i_x_4, i_x_5, i_x_6, i_x_7, i_x_8, i_x_9, i_x_10, i_x_11 = x
     i_ref_0, i_ref_1, i_ref_2, i_ref_3, i_ref_4, i_ref_5, i_ref_6, i_ref_7, i_ref_8, i_ref_9 = ref
     (
         i_gains_0, i_gains_1, i_gains_2, i_gains_3, i_gains_4, i_gains_5, i_gains_6, i_gains_7,
-        i_gains_8, i_gains_9,
+        i_gains_8, i_gains_9, i_gains_10, i_gains_11,
     ) = gains
     i_zf_xy_0, i_zf_xy_1 = zf_xy
+    i_i_vel_0, i_i_vel_1, i_i_vel_2 = i_vel
     (
         i_P_0, i_P_1, i_P_2, i_P_3, i_P_4, i_P_5, i_P_6, i_P_7, i_P_8, i_P_9, i_P_10, i_P_11, i_P_12,
-        i_P_13, i_P_14, i_P_15,
+        i_P_13, i_P_14, i_P_15, i_P_16, i_P_17, i_P_18,
     ) = P
     w0 = 4.0 * i_P_5
     w1 = _m.cos(i_x_6)
@@ -2674,154 +2675,227 @@ def _outer_loop_one(x, ref, gains, zf_xy, P):
     w3 = (w4 if (w4 > w3 or w3 != w3) else w3)
     w3 = (w3 if (w3 < i_P_15 or i_P_15 != i_P_15) else i_P_15)
     w3 = w3 - i_x_5
-    w3 = i_gains_1 * w3
-    w3 = (w3 if w6 != 0.0 else 0.0)
-    w6 = abs(i_ref_9)
-    w6 = (1.0 if w6 <= 100.0 else 0.0)
-    w6 = (i_ref_9 if w6 != 0.0 else 0.0)
-    w6 = w3 + w6
-    w6 = w6 - i_P_8
-    w6 = w1 * w6
-    w6 = 1.0 - w6
+    w4 = i_gains_1 * w3
+    w4 = (w4 if w6 != 0.0 else 0.0)
+    w5 = abs(i_ref_9)
+    w5 = (1.0 if w5 <= 100.0 else 0.0)
+    w5 = (i_ref_9 if w5 != 0.0 else 0.0)
+    w5 = w4 + w5
+    w5 = w5 + i_i_vel_2
+    w5 = w5 - i_P_8
+    w5 = w1 * w5
+    w5 = 1.0 - w5
     w2 = (1.0 if 0.1 <= w2 else 0.0)
-    w1 = w6 - 1.0
+    w1 = w5 - 1.0
     w1 = w0 * w1
-    w2 = (w1 if w2 != 0.0 else 0.0)
-    w3 = 0.05 * i_P_0
-    w3 = w3 * i_P_8
-    w3 = (w1 if (w1 > w3 or w3 != w3) else w3)
-    w0 = (w3 if (w3 < w0 or w0 != w0) else w0)
-    w0 = i_P_0 / w0
-    w3 = _m.sin(i_x_8)
-    w1 = abs(i_x_3)
-    w1 = (1.0 if w1 <= 100.0 else 0.0)
-    w4 = abs(i_ref_0)
-    w4 = (1.0 if w4 <= 100000.0 else 0.0)
-    w5 = abs(i_x_0)
-    w5 = (1.0 if w5 <= 100000.0 else 0.0)
-    w4 = (1.0 if (w4 != 0.0 and w5 != 0.0) else 0.0)
-    w7 = abs(i_ref_4)
-    w7 = (1.0 if w7 <= 100.0 else 0.0)
-    w8 = (1.0 if (w4 != 0.0 or w7 != 0.0) else 0.0)
-    w8 = (1.0 if (w1 != 0.0 and w8 != 0.0) else 0.0)
-    w1 = i_ref_0 - i_x_0
-    w1 = i_gains_2 * w1
-    w1 = (w1 if w4 != 0.0 else 0.0)
-    w7 = (i_ref_4 if w7 != 0.0 else 0.0)
-    w7 = w1 + w7
-    w1 = w7 * w7
-    w1 = (w1 if w8 != 0.0 else 0.0)
-    w1 = (w1 if w8 != 0.0 else 0.0)
-    w4 = abs(i_x_4)
-    w4 = (1.0 if w4 <= 100.0 else 0.0)
-    w9 = abs(i_ref_1)
+    w4 = (w1 if w2 != 0.0 else 0.0)
+    w7 = 0.05 * i_P_0
+    w7 = w7 * i_P_8
+    w7 = (w1 if (w1 > w7 or w7 != w7) else w7)
+    w7 = (w7 if (w7 < w0 or w0 != w0) else w0)
+    w7 = i_P_0 / w7
+    w1 = _m.sin(i_x_8)
+    w8 = abs(i_x_3)
+    w8 = (1.0 if w8 <= 100.0 else 0.0)
+    w9 = abs(i_ref_0)
     w9 = (1.0 if w9 <= 100000.0 else 0.0)
-    w10 = abs(i_x_1)
+    w10 = abs(i_x_0)
     w10 = (1.0 if w10 <= 100000.0 else 0.0)
     w9 = (1.0 if (w9 != 0.0 and w10 != 0.0) else 0.0)
-    w11 = abs(i_ref_5)
+    w11 = abs(i_ref_4)
     w11 = (1.0 if w11 <= 100.0 else 0.0)
     w12 = (1.0 if (w9 != 0.0 or w11 != 0.0) else 0.0)
-    w12 = (1.0 if (w4 != 0.0 and w12 != 0.0) else 0.0)
-    w4 = i_ref_1 - i_x_1
-    w4 = i_gains_2 * w4
-    w4 = (w4 if w9 != 0.0 else 0.0)
-    w11 = (i_ref_5 if w11 != 0.0 else 0.0)
-    w11 = w4 + w11
-    w4 = w11 * w11
-    w4 = (w4 if w12 != 0.0 else 0.0)
-    w4 = (w4 if w12 != 0.0 else 0.0)
-    w4 = w1 + w4
-    w4 = w4 + 1e-12
-    w4 = _m.sqrt(w4)
-    w4 = i_P_13 / w4
-    w4 = (1.0 if (1.0 < w4 or w4 != w4) else w4)
-    w7 = w4 * w7
-    w7 = (w7 if w8 != 0.0 else 0.0)
-    w7 = w7 - i_x_3
-    w7 = i_gains_3 * w7
-    w1 = i_gains_2 * i_x_0
-    w1 = -w1
-    w1 = (w1 if w5 != 0.0 else 0.0)
-    w1 = w1 - i_x_3
-    w1 = (w1 if w8 != 0.0 else 0.0)
-    w5 = (1.0 if w8 == 0.0 else 0.0)
-    w5 = (i_zf_xy_0 if w5 != 0.0 else 0.0)
-    w1 = w1 + w5
-    w9 = i_P_9 * i_P_10
-    w13 = w9 * w1
-    w13 = i_zf_xy_0 + w13
-    w14 = 1.0 + w9
-    w13 = w13 / w14
-    w1 = w1 - w13
-    w1 = i_P_9 * w1
-    w1 = i_gains_4 * w1
-    w1 = w7 + w1
-    w1 = (w1 if w8 != 0.0 else 0.0)
-    w7 = abs(i_ref_7)
-    w7 = (1.0 if w7 <= 100.0 else 0.0)
-    w7 = (i_ref_7 if w7 != 0.0 else 0.0)
-    w7 = w1 + w7
-    w1 = w3 * w7
-    w15 = _m.cos(i_x_8)
-    w11 = w4 * w11
+    w12 = (1.0 if (w8 != 0.0 and w12 != 0.0) else 0.0)
+    w8 = i_P_18 + i_P_18
+    w13 = i_ref_0 - i_x_0
+    w13 = i_gains_2 * w13
+    w14 = w13 * w13
+    w14 = (w14 if w9 != 0.0 else 0.0)
+    w14 = (w14 if w9 != 0.0 else 0.0)
+    w15 = abs(i_ref_1)
+    w15 = (1.0 if w15 <= 100000.0 else 0.0)
+    w16 = abs(i_x_1)
+    w16 = (1.0 if w16 <= 100000.0 else 0.0)
+    w15 = (1.0 if (w15 != 0.0 and w16 != 0.0) else 0.0)
+    w17 = i_ref_1 - i_x_1
+    w17 = i_gains_2 * w17
+    w18 = w17 * w17
+    w18 = (w18 if w15 != 0.0 else 0.0)
+    w18 = (w18 if w15 != 0.0 else 0.0)
+    w18 = w14 + w18
+    w18 = w18 + 1e-12
+    w18 = _m.sqrt(w18)
+    w8 = w8 * w18
+    w8 = w8 / i_gains_2
+    w8 = _m.sqrt(w8)
+    w18 = w8 / w18
+    w18 = (1.0 if (1.0 < w18 or w18 != w18) else w18)
+    w13 = w18 * w13
+    w13 = (w13 if w9 != 0.0 else 0.0)
+    w11 = (i_ref_4 if w11 != 0.0 else 0.0)
+    w11 = w13 + w11
+    w13 = w11 * w11
+    w13 = (w13 if w12 != 0.0 else 0.0)
+    w13 = (w13 if w12 != 0.0 else 0.0)
+    w9 = abs(i_x_4)
+    w9 = (1.0 if w9 <= 100.0 else 0.0)
+    w8 = abs(i_ref_5)
+    w8 = (1.0 if w8 <= 100.0 else 0.0)
+    w14 = (1.0 if (w15 != 0.0 or w8 != 0.0) else 0.0)
+    w14 = (1.0 if (w9 != 0.0 and w14 != 0.0) else 0.0)
+    w17 = w18 * w17
+    w17 = (w17 if w15 != 0.0 else 0.0)
+    w8 = (i_ref_5 if w8 != 0.0 else 0.0)
+    w8 = w17 + w8
+    w17 = w8 * w8
+    w17 = (w17 if w14 != 0.0 else 0.0)
+    w17 = (w17 if w14 != 0.0 else 0.0)
+    w17 = w13 + w17
+    w17 = w17 + 1e-12
+    w17 = _m.sqrt(w17)
+    w17 = i_P_13 / w17
+    w17 = (1.0 if (1.0 < w17 or w17 != w17) else w17)
+    w11 = w17 * w11
     w11 = (w11 if w12 != 0.0 else 0.0)
-    w11 = w11 - i_x_4
-    w11 = i_gains_3 * w11
-    w4 = i_gains_2 * i_x_1
-    w4 = -w4
-    w4 = (w4 if w10 != 0.0 else 0.0)
-    w4 = w4 - i_x_4
-    w4 = (w4 if w12 != 0.0 else 0.0)
+    w11 = w11 - i_x_3
+    w13 = i_gains_3 * w11
+    w15 = i_gains_2 * i_x_0
+    w15 = -w15
+    w15 = (w15 if w10 != 0.0 else 0.0)
+    w15 = w15 - i_x_3
+    w15 = (w15 if w12 != 0.0 else 0.0)
     w10 = (1.0 if w12 == 0.0 else 0.0)
-    w10 = (i_zf_xy_1 if w10 != 0.0 else 0.0)
-    w4 = w4 + w10
-    w9 = w9 * w4
-    w9 = i_zf_xy_1 + w9
-    w14 = w9 / w14
-    w4 = w4 - w14
-    w4 = i_P_9 * w4
-    w4 = i_gains_4 * w4
-    w4 = w11 + w4
-    w4 = (w4 if w12 != 0.0 else 0.0)
-    w11 = abs(i_ref_8)
-    w11 = (1.0 if w11 <= 100.0 else 0.0)
-    w11 = (i_ref_8 if w11 != 0.0 else 0.0)
-    w11 = w4 + w11
-    w4 = w15 * w11
-    w4 = w1 - w4
-    w4 = w0 * w4
-    w4 = -w4
-    w1 = -i_P_11
-    w4 = (w4 if (w4 > w1 or w1 != w1) else w1)
-    w4 = (w4 if (w4 < i_P_11 or i_P_11 != i_P_11) else i_P_11)
-    w7 = w15 * w7
-    w11 = w3 * w11
-    w11 = w7 + w11
-    w11 = w0 * w11
-    w11 = -w11
-    w1 = (w11 if (w11 > w1 or w1 != w1) else w1)
-    w1 = (w1 if (w1 < i_P_11 or i_P_11 != i_P_11) else i_P_11)
-    w13 = (w13 if w8 != 0.0 else 0.0)
-    w5 = w13 + w5
-    w14 = (w14 if w12 != 0.0 else 0.0)
-    w10 = w14 + w10
-    _r0 = [w6]
-    _r1 = [w2]
-    _r2 = [w4, w1]
-    _r3 = [w5, w10]
-    return (_r0, _r1, _r2, _r3,)
+    w10 = (i_zf_xy_0 if w10 != 0.0 else 0.0)
+    w15 = w15 + w10
+    w18 = i_P_9 * i_P_10
+    w9 = w18 * w15
+    w9 = i_zf_xy_0 + w9
+    w19 = 1.0 + w18
+    w9 = w9 / w19
+    w15 = w15 - w9
+    w15 = i_P_9 * w15
+    w15 = i_gains_4 * w15
+    w15 = w13 + w15
+    w15 = (w15 if w12 != 0.0 else 0.0)
+    w13 = abs(i_ref_7)
+    w13 = (1.0 if w13 <= 100.0 else 0.0)
+    w13 = (i_ref_7 if w13 != 0.0 else 0.0)
+    w13 = w15 + w13
+    w13 = w13 + i_i_vel_0
+    w15 = w1 * w13
+    w20 = _m.cos(i_x_8)
+    w8 = w17 * w8
+    w8 = (w8 if w14 != 0.0 else 0.0)
+    w8 = w8 - i_x_4
+    w17 = i_gains_3 * w8
+    w21 = i_gains_2 * i_x_1
+    w21 = -w21
+    w21 = (w21 if w16 != 0.0 else 0.0)
+    w21 = w21 - i_x_4
+    w21 = (w21 if w14 != 0.0 else 0.0)
+    w16 = (1.0 if w14 == 0.0 else 0.0)
+    w16 = (i_zf_xy_1 if w16 != 0.0 else 0.0)
+    w21 = w21 + w16
+    w18 = w18 * w21
+    w18 = i_zf_xy_1 + w18
+    w19 = w18 / w19
+    w21 = w21 - w19
+    w21 = i_P_9 * w21
+    w21 = i_gains_4 * w21
+    w21 = w17 + w21
+    w21 = (w21 if w14 != 0.0 else 0.0)
+    w17 = abs(i_ref_8)
+    w17 = (1.0 if w17 <= 100.0 else 0.0)
+    w17 = (i_ref_8 if w17 != 0.0 else 0.0)
+    w17 = w21 + w17
+    w17 = w17 + i_i_vel_1
+    w21 = w20 * w17
+    w21 = w15 - w21
+    w21 = w7 * w21
+    w15 = -w21
+    w18 = -i_P_11
+    w15 = (w15 if (w15 > w18 or w18 != w18) else w18)
+    w15 = (w15 if (w15 < i_P_11 or i_P_11 != i_P_11) else i_P_11)
+    w13 = w20 * w13
+    w17 = w1 * w17
+    w17 = w13 + w17
+    w17 = w7 * w17
+    w7 = -w17
+    w18 = (w7 if (w7 > w18 or w18 != w18) else w18)
+    w18 = (w18 if (w18 < i_P_11 or i_P_11 != i_P_11) else i_P_11)
+    w9 = (w9 if w12 != 0.0 else 0.0)
+    w10 = w9 + w10
+    w19 = (w19 if w14 != 0.0 else 0.0)
+    w16 = w19 + w16
+    w21 = abs(w21)
+    w21 = (1.0 if i_P_11 <= w21 else 0.0)
+    w17 = abs(w17)
+    w17 = (1.0 if i_P_11 <= w17 else 0.0)
+    w17 = (1.0 if (w21 != 0.0 or w17 != 0.0) else 0.0)
+    w2 = (1.0 if w2 == 0.0 else 0.0)
+    w17 = (1.0 if (w17 != 0.0 or w2 != 0.0) else 0.0)
+    w17 = (1.0 if w17 == 0.0 else 0.0)
+    w21 = (1.0 if (w12 != 0.0 and w17 != 0.0) else 0.0)
+    w11 = i_gains_11 * w11
+    w11 = w11 * i_P_10
+    w11 = (w11 if w12 != 0.0 else 0.0)
+    w11 = i_i_vel_0 + w11
+    w12 = -i_P_16
+    w11 = (w11 if (w11 > w12 or w12 != w12) else w12)
+    w11 = (w11 if (w11 < i_P_16 or i_P_16 != i_P_16) else i_P_16)
+    w11 = (w11 if w21 != 0.0 else 0.0)
+    w21 = (1.0 if w21 == 0.0 else 0.0)
+    w21 = (i_i_vel_0 if w21 != 0.0 else 0.0)
+    w21 = w11 + w21
+    w17 = (1.0 if (w14 != 0.0 and w17 != 0.0) else 0.0)
+    w8 = i_gains_11 * w8
+    w8 = w8 * i_P_10
+    w8 = (w8 if w14 != 0.0 else 0.0)
+    w8 = i_i_vel_1 + w8
+    w12 = (w8 if (w8 > w12 or w12 != w12) else w12)
+    w12 = (w12 if (w12 < i_P_16 or i_P_16 != i_P_16) else i_P_16)
+    w12 = (w12 if w17 != 0.0 else 0.0)
+    w17 = (1.0 if w17 == 0.0 else 0.0)
+    w17 = (i_i_vel_1 if w17 != 0.0 else 0.0)
+    w17 = w12 + w17
+    w0 = (1.0 if w0 <= w4 else 0.0)
+    w3 = i_gains_10 * w3
+    w3 = w3 * i_P_10
+    w3 = (w3 if w6 != 0.0 else 0.0)
+    w12 = (1.0 if w3 < 0.0 else 0.0)
+    w12 = (1.0 if (w0 != 0.0 and w12 != 0.0) else 0.0)
+    w0 = (1.0 if w4 <= 0.0 else 0.0)
+    w8 = (1.0 if 0.0 < w3 else 0.0)
+    w8 = (1.0 if (w0 != 0.0 and w8 != 0.0) else 0.0)
+    w8 = (1.0 if (w12 != 0.0 or w8 != 0.0) else 0.0)
+    w8 = (1.0 if (w2 != 0.0 or w8 != 0.0) else 0.0)
+    w8 = (1.0 if w8 == 0.0 else 0.0)
+    w8 = (1.0 if (w6 != 0.0 and w8 != 0.0) else 0.0)
+    w3 = i_i_vel_2 + w3
+    w6 = -i_P_17
+    w6 = (w3 if (w3 > w6 or w6 != w6) else w6)
+    w6 = (w6 if (w6 < i_P_17 or i_P_17 != i_P_17) else i_P_17)
+    w6 = (w6 if w8 != 0.0 else 0.0)
+    w8 = (1.0 if w8 == 0.0 else 0.0)
+    w8 = (i_i_vel_2 if w8 != 0.0 else 0.0)
+    w8 = w6 + w8
+    _r0 = [w5]
+    _r1 = [w4]
+    _r2 = [w15, w18]
+    _r3 = [w10, w16]
+    _r4 = [w21, w17, w8]
+    return (_r0, _r1, _r2, _r3, _r4,)
 
 
-def outer_loop(x, ref, gains, zf_xy, P):
-    """outer_loop(x (12), ref (10), gains (10), zf_xy (2), P (16)) -> tau_T (1), T_total (1), att_r (2), zf_xy_next (2); 160 operations."""
+def outer_loop(x, ref, gains, zf_xy, i_vel, P):
+    """outer_loop(x (12), ref (10), gains (12), zf_xy (2), i_vel (3), P (19)) -> tau_T (1), T_total (1), att_r (2), zf_xy_next (2), i_vel_next (3); 232 operations."""
     if 0 < np.shape(x)[0] <= SCALAR_MAX:
         try:
-            _res = _scalar(_outer_loop_one, ((x, 12, 'x'), (ref, 10, 'ref'), (gains, 10, 'gains'), (zf_xy, 2, 'zf_xy'),), P, np.shape(x)[0], "outer_loop")
+            _res = _scalar(_outer_loop_one, ((x, 12, 'x'), (ref, 10, 'ref'), (gains, 12, 'gains'), (zf_xy, 2, 'zf_xy'), (i_vel, 3, 'i_vel'),), P, np.shape(x)[0], "outer_loop")
             return _res
         except (ArithmeticError, ValueError):
             pass  # a Python float raised where IEEE gives inf/NaN: the array code below handles it
-    _n = _batch_size('outer_loop', (x, ref, gains, zf_xy,))
+    _n = _batch_size('outer_loop', (x, ref, gains, zf_xy, i_vel,))
     (
         i_x_0, i_x_1, i_x_2, i_x_3, i_x_4, i_x_5, i_x_6, i_x_7, i_x_8, i_x_9, i_x_10, i_x_11,
     ) = _rows(x, 12, _n, 'outer_loop', 'x')
@@ -2830,13 +2904,14 @@ def outer_loop(x, ref, gains, zf_xy, P):
     ) = _rows(ref, 10, _n, 'outer_loop', 'ref')
     (
         i_gains_0, i_gains_1, i_gains_2, i_gains_3, i_gains_4, i_gains_5, i_gains_6, i_gains_7,
-        i_gains_8, i_gains_9,
-    ) = _rows(gains, 10, _n, 'outer_loop', 'gains')
+        i_gains_8, i_gains_9, i_gains_10, i_gains_11,
+    ) = _rows(gains, 12, _n, 'outer_loop', 'gains')
     i_zf_xy_0, i_zf_xy_1 = _rows(zf_xy, 2, _n, 'outer_loop', 'zf_xy')
+    i_i_vel_0, i_i_vel_1, i_i_vel_2 = _rows(i_vel, 3, _n, 'outer_loop', 'i_vel')
     (
         i_P_0, i_P_1, i_P_2, i_P_3, i_P_4, i_P_5, i_P_6, i_P_7, i_P_8, i_P_9, i_P_10, i_P_11, i_P_12,
-        i_P_13, i_P_14, i_P_15,
-    ) = _params(P, 16, _n, 'outer_loop', 'P')
+        i_P_13, i_P_14, i_P_15, i_P_16, i_P_17, i_P_18,
+    ) = _params(P, 19, _n, 'outer_loop', 'P')
     _o0 = np.empty((1, _n))
     (o_tau_T_0,) = _o0
     _o1 = np.empty((1, _n))
@@ -2845,10 +2920,12 @@ def outer_loop(x, ref, gains, zf_xy, P):
     o_att_r_0, o_att_r_1 = _o2
     _o3 = np.empty((2, _n))
     o_zf_xy_next_0, o_zf_xy_next_1 = _o3
-    _w = np.empty((11, _n))
-    r0, r1, r2, r3, r4, r5, r6, r7, r8, r9, r10 = _w
-    _b = np.empty((7, _n), dtype=bool)
-    b0, b1, b2, b3, b4, b5, b6 = _b
+    _o4 = np.empty((3, _n))
+    o_i_vel_next_0, o_i_vel_next_1, o_i_vel_next_2 = _o4
+    _w = np.empty((14, _n))
+    r0, r1, r2, r3, r4, r5, r6, r7, r8, r9, r10, r11, r12, r13 = _w
+    _b = np.empty((9, _n), dtype=bool)
+    b0, b1, b2, b3, b4, b5, b6, b7, b8 = _b
     with np.errstate(all="ignore"):
         s4 = np.multiply(4.0, i_P_5)
         np.cos(i_x_6, r0)
@@ -2878,139 +2955,211 @@ def outer_loop(x, ref, gains, zf_xy, P):
         np.fmax(r3, s40, r3)
         np.fmin(r3, i_P_15, r3)
         np.subtract(r3, i_x_5, r3)
-        np.multiply(i_gains_1, r3, r3)
-        r3 = np.where(b3, r3, 0.0)
-        np.absolute(i_ref_9, r2)
-        np.less_equal(r2, 100.0, b3)
-        r2 = np.where(b3, i_ref_9, 0.0)
-        np.add(r3, r2, r2)
-        np.subtract(r2, i_P_8, r2)
-        np.multiply(r0, r2, r2)
-        np.subtract(1.0, r2, o_tau_T_0)
-        np.less_equal(0.1, r1, b3)
+        np.multiply(i_gains_1, r3, r2)
+        r2 = np.where(b3, r2, 0.0)
+        np.absolute(i_ref_9, r4)
+        np.less_equal(r4, 100.0, b1)
+        r4 = np.where(b1, i_ref_9, 0.0)
+        np.add(r2, r4, r4)
+        np.add(r4, i_i_vel_2, r4)
+        np.subtract(r4, i_P_8, r4)
+        np.multiply(r0, r4, r4)
+        np.subtract(1.0, r4, o_tau_T_0)
+        np.less_equal(0.1, r1, b1)
         np.subtract(o_tau_T_0, 1.0, r1)
         np.multiply(s4, r1, r1)
-        np.copyto(o_T_total_0, np.where(b3, r1, 0.0))
-        s61 = np.multiply(0.05, i_P_0)
-        s62 = np.multiply(s61, i_P_8)
-        np.fmax(r1, s62, r1)
+        np.copyto(o_T_total_0, np.where(b1, r1, 0.0))
+        s63 = np.multiply(0.05, i_P_0)
+        s64 = np.multiply(s63, i_P_8)
+        np.fmax(r1, s64, r1)
         np.fmin(r1, s4, r1)
         np.divide(i_P_0, r1, r1)
-        np.sin(i_x_8, r2)
+        np.sin(i_x_8, r4)
         np.absolute(i_x_3, r0)
-        np.less_equal(r0, 100.0, b3)
+        np.less_equal(r0, 100.0, b2)
         np.absolute(i_ref_0, r0)
-        np.less_equal(r0, 100000.0, b1)
+        np.less_equal(r0, 100000.0, b0)
         np.absolute(i_x_0, r0)
-        np.less_equal(r0, 100000.0, b2)
-        np.logical_and(b1, b2, b1)
+        np.less_equal(r0, 100000.0, b4)
+        np.logical_and(b0, b4, b0)
         np.absolute(i_ref_4, r0)
-        np.less_equal(r0, 100.0, b0)
-        np.logical_or(b1, b0, b4)
-        np.logical_and(b3, b4, b4)
+        np.less_equal(r0, 100.0, b5)
+        np.logical_or(b0, b5, b6)
+        np.logical_and(b2, b6, b6)
+        s88 = np.add(i_P_18, i_P_18)
         np.subtract(i_ref_0, i_x_0, r0)
         np.multiply(i_gains_2, r0, r0)
-        r0 = np.where(b1, r0, 0.0)
-        r3 = np.where(b0, i_ref_4, 0.0)
-        np.add(r0, r3, r3)
-        np.multiply(r3, r3, r0)
-        r0 = np.where(b4, r0, 0.0)
-        r0 = np.where(b4, r0, 0.0)
-        np.absolute(i_x_4, r4)
-        np.less_equal(r4, 100.0, b0)
-        np.absolute(i_ref_1, r4)
-        np.less_equal(r4, 100000.0, b1)
-        np.absolute(i_x_1, r4)
-        np.less_equal(r4, 100000.0, b3)
-        np.logical_and(b1, b3, b1)
-        np.absolute(i_ref_5, r4)
-        np.less_equal(r4, 100.0, b5)
-        np.logical_or(b1, b5, b6)
-        np.logical_and(b0, b6, b6)
-        np.subtract(i_ref_1, i_x_1, r4)
-        np.multiply(i_gains_2, r4, r4)
-        r4 = np.where(b1, r4, 0.0)
-        r5 = np.where(b5, i_ref_5, 0.0)
-        np.add(r4, r5, r5)
-        np.multiply(r5, r5, r4)
-        r4 = np.where(b6, r4, 0.0)
-        r4 = np.where(b6, r4, 0.0)
-        np.add(r0, r4, r4)
-        np.add(r4, 1e-12, r4)
-        np.sqrt(r4, r4)
-        np.divide(i_P_13, r4, r4)
-        np.fmin(1.0, r4, r4)
-        np.multiply(r4, r3, r3)
-        r3 = np.where(b4, r3, 0.0)
-        np.subtract(r3, i_x_3, r3)
-        np.multiply(i_gains_3, r3, r3)
-        np.multiply(i_gains_2, i_x_0, r0)
-        np.negative(r0, r0)
-        r0 = np.where(b2, r0, 0.0)
-        np.subtract(r0, i_x_3, r0)
-        r0 = np.where(b4, r0, 0.0)
-        np.logical_not(b4, b2)
-        r6 = np.where(b2, i_zf_xy_0, 0.0)
-        np.add(r0, r6, r0)
-        s139 = np.multiply(i_P_9, i_P_10)
-        np.multiply(s139, r0, r7)
-        np.add(i_zf_xy_0, r7, r7)
-        s142 = np.add(1.0, s139)
-        np.divide(r7, s142, r7)
-        np.subtract(r0, r7, r0)
-        np.multiply(i_P_9, r0, r0)
-        np.multiply(i_gains_4, r0, r0)
-        np.add(r3, r0, r0)
-        r0 = np.where(b4, r0, 0.0)
-        np.absolute(i_ref_7, r3)
-        np.less_equal(r3, 100.0, b2)
-        r3 = np.where(b2, i_ref_7, 0.0)
-        np.add(r0, r3, r3)
-        np.multiply(r2, r3, r0)
-        np.cos(i_x_8, r8)
-        np.multiply(r4, r5, r5)
-        r5 = np.where(b6, r5, 0.0)
-        np.subtract(r5, i_x_4, r5)
-        np.multiply(i_gains_3, r5, r5)
-        np.multiply(i_gains_2, i_x_1, r4)
-        np.negative(r4, r4)
-        r4 = np.where(b3, r4, 0.0)
-        np.subtract(r4, i_x_4, r4)
-        r4 = np.where(b6, r4, 0.0)
-        np.logical_not(b6, b3)
-        r9 = np.where(b3, i_zf_xy_1, 0.0)
-        np.add(r4, r9, r4)
-        np.multiply(s139, r4, r10)
-        np.add(i_zf_xy_1, r10, r10)
-        np.divide(r10, s142, r10)
-        np.subtract(r4, r10, r4)
-        np.multiply(i_P_9, r4, r4)
-        np.multiply(i_gains_4, r4, r4)
-        np.add(r5, r4, r4)
-        r4 = np.where(b6, r4, 0.0)
-        np.absolute(i_ref_8, r5)
-        np.less_equal(r5, 100.0, b3)
-        r5 = np.where(b3, i_ref_8, 0.0)
-        np.add(r4, r5, r5)
-        np.multiply(r8, r5, r4)
-        np.subtract(r0, r4, r4)
-        np.multiply(r1, r4, r4)
-        np.negative(r4, r4)
-        s187 = np.negative(i_P_11)
-        np.fmax(r4, s187, r4)
-        np.fmin(r4, i_P_11, o_att_r_0)
-        np.multiply(r8, r3, r3)
-        np.multiply(r2, r5, r5)
-        np.add(r3, r5, r5)
-        np.multiply(r1, r5, r5)
-        np.negative(r5, r5)
-        np.fmax(r5, s187, r5)
-        np.fmin(r5, i_P_11, o_att_r_1)
+        np.multiply(r0, r0, r2)
+        r2 = np.where(b0, r2, 0.0)
+        r2 = np.where(b0, r2, 0.0)
+        np.absolute(i_ref_1, r5)
+        np.less_equal(r5, 100000.0, b2)
+        np.absolute(i_x_1, r5)
+        np.less_equal(r5, 100000.0, b7)
+        np.logical_and(b2, b7, b2)
+        np.subtract(i_ref_1, i_x_1, r5)
+        np.multiply(i_gains_2, r5, r5)
+        np.multiply(r5, r5, r6)
+        r6 = np.where(b2, r6, 0.0)
+        r6 = np.where(b2, r6, 0.0)
+        np.add(r2, r6, r6)
+        np.add(r6, 1e-12, r6)
+        np.sqrt(r6, r6)
+        np.multiply(s88, r6, r2)
+        np.divide(r2, i_gains_2, r2)
+        np.sqrt(r2, r2)
+        np.divide(r2, r6, r6)
+        np.fmin(1.0, r6, r6)
+        np.multiply(r6, r0, r0)
+        r0 = np.where(b0, r0, 0.0)
+        r2 = np.where(b5, i_ref_4, 0.0)
+        np.add(r0, r2, r2)
+        np.multiply(r2, r2, r0)
+        r0 = np.where(b6, r0, 0.0)
+        r0 = np.where(b6, r0, 0.0)
+        np.absolute(i_x_4, r7)
+        np.less_equal(r7, 100.0, b5)
+        np.absolute(i_ref_5, r7)
+        np.less_equal(r7, 100.0, b0)
+        np.logical_or(b2, b0, b8)
+        np.logical_and(b5, b8, b8)
+        np.multiply(r6, r5, r5)
+        r5 = np.where(b2, r5, 0.0)
+        r6 = np.where(b0, i_ref_5, 0.0)
+        np.add(r5, r6, r6)
+        np.multiply(r6, r6, r5)
+        r5 = np.where(b8, r5, 0.0)
+        r5 = np.where(b8, r5, 0.0)
+        np.add(r0, r5, r5)
+        np.add(r5, 1e-12, r5)
+        np.sqrt(r5, r5)
+        np.divide(i_P_13, r5, r5)
+        np.fmin(1.0, r5, r5)
+        np.multiply(r5, r2, r2)
+        r2 = np.where(b6, r2, 0.0)
+        np.subtract(r2, i_x_3, r2)
+        np.multiply(i_gains_3, r2, r0)
+        np.multiply(i_gains_2, i_x_0, r7)
+        np.negative(r7, r7)
         r7 = np.where(b4, r7, 0.0)
-        np.add(r7, r6, o_zf_xy_next_0)
-        r10 = np.where(b6, r10, 0.0)
-        np.add(r10, r9, o_zf_xy_next_1)
-    return _o0.T, _o1.T, _o2.T, _o3.T
+        np.subtract(r7, i_x_3, r7)
+        r7 = np.where(b6, r7, 0.0)
+        np.logical_not(b6, b4)
+        r8 = np.where(b4, i_zf_xy_0, 0.0)
+        np.add(r7, r8, r7)
+        s159 = np.multiply(i_P_9, i_P_10)
+        np.multiply(s159, r7, r9)
+        np.add(i_zf_xy_0, r9, r9)
+        s162 = np.add(1.0, s159)
+        np.divide(r9, s162, r9)
+        np.subtract(r7, r9, r7)
+        np.multiply(i_P_9, r7, r7)
+        np.multiply(i_gains_4, r7, r7)
+        np.add(r0, r7, r7)
+        r7 = np.where(b6, r7, 0.0)
+        np.absolute(i_ref_7, r0)
+        np.less_equal(r0, 100.0, b4)
+        r0 = np.where(b4, i_ref_7, 0.0)
+        np.add(r7, r0, r0)
+        np.add(r0, i_i_vel_0, r0)
+        np.multiply(r4, r0, r7)
+        np.cos(i_x_8, r10)
+        np.multiply(r5, r6, r6)
+        r6 = np.where(b8, r6, 0.0)
+        np.subtract(r6, i_x_4, r6)
+        np.multiply(i_gains_3, r6, r5)
+        np.multiply(i_gains_2, i_x_1, r11)
+        np.negative(r11, r11)
+        r11 = np.where(b7, r11, 0.0)
+        np.subtract(r11, i_x_4, r11)
+        r11 = np.where(b8, r11, 0.0)
+        np.logical_not(b8, b7)
+        r12 = np.where(b7, i_zf_xy_1, 0.0)
+        np.add(r11, r12, r11)
+        np.multiply(s159, r11, r13)
+        np.add(i_zf_xy_1, r13, r13)
+        np.divide(r13, s162, r13)
+        np.subtract(r11, r13, r11)
+        np.multiply(i_P_9, r11, r11)
+        np.multiply(i_gains_4, r11, r11)
+        np.add(r5, r11, r11)
+        r11 = np.where(b8, r11, 0.0)
+        np.absolute(i_ref_8, r5)
+        np.less_equal(r5, 100.0, b7)
+        r5 = np.where(b7, i_ref_8, 0.0)
+        np.add(r11, r5, r5)
+        np.add(r5, i_i_vel_1, r5)
+        np.multiply(r10, r5, r11)
+        np.subtract(r7, r11, r11)
+        np.multiply(r1, r11, r11)
+        np.negative(r11, r7)
+        s211 = np.negative(i_P_11)
+        np.fmax(r7, s211, r7)
+        np.fmin(r7, i_P_11, o_att_r_0)
+        np.multiply(r10, r0, r0)
+        np.multiply(r4, r5, r5)
+        np.add(r0, r5, r5)
+        np.multiply(r1, r5, r5)
+        np.negative(r5, r1)
+        np.fmax(r1, s211, r1)
+        np.fmin(r1, i_P_11, o_att_r_1)
+        r9 = np.where(b6, r9, 0.0)
+        np.add(r9, r8, o_zf_xy_next_0)
+        r13 = np.where(b8, r13, 0.0)
+        np.add(r13, r12, o_zf_xy_next_1)
+        np.absolute(r11, r11)
+        np.less_equal(i_P_11, r11, b7)
+        np.absolute(r5, r5)
+        np.less_equal(i_P_11, r5, b4)
+        np.logical_or(b7, b4, b4)
+        np.logical_not(b1, b1)
+        np.logical_or(b4, b1, b4)
+        np.logical_not(b4, b4)
+        np.logical_and(b6, b4, b7)
+        np.multiply(i_gains_11, r2, r2)
+        np.multiply(r2, i_P_10, r2)
+        r2 = np.where(b6, r2, 0.0)
+        np.add(i_i_vel_0, r2, r2)
+        s240 = np.negative(i_P_16)
+        np.fmax(r2, s240, r2)
+        np.fmin(r2, i_P_16, r2)
+        r2 = np.where(b7, r2, 0.0)
+        np.logical_not(b7, b7)
+        r5 = np.where(b7, i_i_vel_0, 0.0)
+        np.add(r2, r5, o_i_vel_next_0)
+        np.logical_and(b8, b4, b4)
+        np.multiply(i_gains_11, r6, r6)
+        np.multiply(r6, i_P_10, r6)
+        r6 = np.where(b8, r6, 0.0)
+        np.add(i_i_vel_1, r6, r6)
+        np.fmax(r6, s240, r6)
+        np.fmin(r6, i_P_16, r6)
+        r6 = np.where(b4, r6, 0.0)
+        np.logical_not(b4, b4)
+        r5 = np.where(b4, i_i_vel_1, 0.0)
+        np.add(r6, r5, o_i_vel_next_1)
+        np.less_equal(s4, o_T_total_0, b4)
+        np.multiply(i_gains_10, r3, r3)
+        np.multiply(r3, i_P_10, r3)
+        r3 = np.where(b3, r3, 0.0)
+        np.less(r3, 0.0, b8)
+        np.logical_and(b4, b8, b8)
+        np.less_equal(o_T_total_0, 0.0, b4)
+        np.less(0.0, r3, b7)
+        np.logical_and(b4, b7, b7)
+        np.logical_or(b8, b7, b7)
+        np.logical_or(b1, b7, b7)
+        np.logical_not(b7, b7)
+        np.logical_and(b3, b7, b7)
+        np.add(i_i_vel_2, r3, r3)
+        s275 = np.negative(i_P_17)
+        np.fmax(r3, s275, r3)
+        np.fmin(r3, i_P_17, r3)
+        r3 = np.where(b7, r3, 0.0)
+        np.logical_not(b7, b7)
+        r5 = np.where(b7, i_i_vel_2, 0.0)
+        np.add(r3, r5, o_i_vel_next_2)
+    return _o0.T, _o1.T, _o2.T, _o3.T, _o4.T
 
 
 def _inner_loop_one(eta, eta_dot, eta_r, gains, zf_att, P):
@@ -3020,12 +3169,12 @@ def _inner_loop_one(eta, eta_dot, eta_r, gains, zf_att, P):
     i_eta_r_0, i_eta_r_1, i_eta_r_2 = eta_r
     (
         i_gains_0, i_gains_1, i_gains_2, i_gains_3, i_gains_4, i_gains_5, i_gains_6, i_gains_7,
-        i_gains_8, i_gains_9,
+        i_gains_8, i_gains_9, i_gains_10, i_gains_11,
     ) = gains
     i_zf_att_0, i_zf_att_1 = zf_att
     (
         i_P_0, i_P_1, i_P_2, i_P_3, i_P_4, i_P_5, i_P_6, i_P_7, i_P_8, i_P_9, i_P_10, i_P_11, i_P_12,
-        i_P_13, i_P_14, i_P_15,
+        i_P_13, i_P_14, i_P_15, i_P_16, i_P_17, i_P_18,
     ) = P
     w0 = i_eta_r_0 - i_eta_0
     w1 = i_gains_5 * w0
@@ -3071,10 +3220,10 @@ def _inner_loop_one(eta, eta_dot, eta_r, gains, zf_att, P):
 
 
 def inner_loop(eta, eta_dot, eta_r, gains, zf_att, P):
-    """inner_loop(eta (3), eta_dot (3), eta_r (3), gains (10), zf_att (2), P (16)) -> v (3), e_eta (3), zf_att_next (2); 37 operations."""
+    """inner_loop(eta (3), eta_dot (3), eta_r (3), gains (12), zf_att (2), P (19)) -> v (3), e_eta (3), zf_att_next (2); 37 operations."""
     if 0 < np.shape(eta)[0] <= SCALAR_MAX:
         try:
-            _res = _scalar(_inner_loop_one, ((eta, 3, 'eta'), (eta_dot, 3, 'eta_dot'), (eta_r, 3, 'eta_r'), (gains, 10, 'gains'), (zf_att, 2, 'zf_att'),), P, np.shape(eta)[0], "inner_loop")
+            _res = _scalar(_inner_loop_one, ((eta, 3, 'eta'), (eta_dot, 3, 'eta_dot'), (eta_r, 3, 'eta_r'), (gains, 12, 'gains'), (zf_att, 2, 'zf_att'),), P, np.shape(eta)[0], "inner_loop")
             return _res
         except (ArithmeticError, ValueError):
             pass  # a Python float raised where IEEE gives inf/NaN: the array code below handles it
@@ -3084,13 +3233,13 @@ def inner_loop(eta, eta_dot, eta_r, gains, zf_att, P):
     i_eta_r_0, i_eta_r_1, i_eta_r_2 = _rows(eta_r, 3, _n, 'inner_loop', 'eta_r')
     (
         i_gains_0, i_gains_1, i_gains_2, i_gains_3, i_gains_4, i_gains_5, i_gains_6, i_gains_7,
-        i_gains_8, i_gains_9,
-    ) = _rows(gains, 10, _n, 'inner_loop', 'gains')
+        i_gains_8, i_gains_9, i_gains_10, i_gains_11,
+    ) = _rows(gains, 12, _n, 'inner_loop', 'gains')
     i_zf_att_0, i_zf_att_1 = _rows(zf_att, 2, _n, 'inner_loop', 'zf_att')
     (
         i_P_0, i_P_1, i_P_2, i_P_3, i_P_4, i_P_5, i_P_6, i_P_7, i_P_8, i_P_9, i_P_10, i_P_11, i_P_12,
-        i_P_13, i_P_14, i_P_15,
-    ) = _params(P, 16, _n, 'inner_loop', 'P')
+        i_P_13, i_P_14, i_P_15, i_P_16, i_P_17, i_P_18,
+    ) = _params(P, 19, _n, 'inner_loop', 'P')
     _o0 = np.empty((3, _n))
     o_v_0, o_v_1, o_v_2 = _o0
     _o1 = np.empty((3, _n))
@@ -3144,7 +3293,10 @@ def inner_loop(eta, eta_dot, eta_r, gains, zf_att, P):
 
 def _controller_step_one(ctrl_state, x_meas, ref, gains, P):
     """controller_step for one vehicle on Python floats (lists in, lists out)."""
-    i_ctrl_state_0, i_ctrl_state_1, i_ctrl_state_2, i_ctrl_state_3 = ctrl_state
+    (
+        i_ctrl_state_0, i_ctrl_state_1, i_ctrl_state_2, i_ctrl_state_3, i_ctrl_state_4, i_ctrl_state_5,
+        i_ctrl_state_6,
+    ) = ctrl_state
     (
         i_x_meas_0, i_x_meas_1, i_x_meas_2, i_x_meas_3, i_x_meas_4, i_x_meas_5, i_x_meas_6, i_x_meas_7,
         i_x_meas_8, i_x_meas_9, i_x_meas_10, i_x_meas_11,
@@ -3152,11 +3304,11 @@ def _controller_step_one(ctrl_state, x_meas, ref, gains, P):
     i_ref_0, i_ref_1, i_ref_2, i_ref_3, i_ref_4, i_ref_5, i_ref_6, i_ref_7, i_ref_8, i_ref_9 = ref
     (
         i_gains_0, i_gains_1, i_gains_2, i_gains_3, i_gains_4, i_gains_5, i_gains_6, i_gains_7,
-        i_gains_8, i_gains_9,
+        i_gains_8, i_gains_9, i_gains_10, i_gains_11,
     ) = gains
     (
         i_P_0, i_P_1, i_P_2, i_P_3, i_P_4, i_P_5, i_P_6, i_P_7, i_P_8, i_P_9, i_P_10, i_P_11, i_P_12,
-        i_P_13, i_P_14, i_P_15,
+        i_P_13, i_P_14, i_P_15, i_P_16, i_P_17, i_P_18,
     ) = P
     w0 = abs(i_x_meas_3)
     w0 = (1.0 if w0 <= 100.0 else 0.0)
@@ -3257,462 +3409,542 @@ def _controller_step_one(ctrl_state, x_meas, ref, gains, P):
     w44 = (w44 if (w44 < i_P_15 or i_P_15 != i_P_15) else i_P_15)
     w42 = (i_x_meas_5 if w37 != 0.0 else 0.0)
     w42 = w44 - w42
-    w42 = i_gains_1 * w42
-    w42 = (w42 if w43 != 0.0 else 0.0)
-    w43 = abs(i_ref_9)
-    w44 = (1.0 if w43 <= 100.0 else 0.0)
-    w44 = (i_ref_9 if w44 != 0.0 else 0.0)
-    w44 = w42 + w44
-    w44 = w44 - i_P_8
-    w44 = w36 * w44
-    w44 = 1.0 - w44
-    w44 = w44 - 1.0
-    w44 = w28 * w44
+    w44 = i_gains_1 * w42
+    w44 = (w44 if w43 != 0.0 else 0.0)
+    w39 = abs(i_ref_9)
+    w45 = (1.0 if w39 <= 100.0 else 0.0)
+    w45 = (i_ref_9 if w45 != 0.0 else 0.0)
+    w45 = w44 + w45
+    w44 = abs(i_ctrl_state_6)
+    w44 = (1.0 if w44 <= 1000000.0 else 0.0)
+    w46 = (i_ctrl_state_6 if w44 != 0.0 else 0.0)
+    w45 = w45 + w46
+    w45 = w45 - i_P_8
+    w45 = w36 * w45
+    w45 = 1.0 - w45
+    w45 = w45 - 1.0
+    w45 = w28 * w45
     w36 = 0.05 * i_P_0
     w36 = w36 * i_P_8
-    w36 = (w44 if (w44 > w36 or w36 != w36) else w36)
+    w36 = (w45 if (w45 > w36 or w36 != w36) else w36)
     w36 = (w36 if (w36 < w28 or w28 != w28) else w28)
     w36 = i_P_0 / w36
-    w42 = abs(i_x_meas_8)
-    w42 = (1.0 if w42 <= 1000.0 else 0.0)
-    w39 = (i_x_meas_8 if w42 != 0.0 else 0.0)
-    w45 = _m.sin(w39)
-    w46 = (i_x_meas_0 if w3 != 0.0 else 0.0)
-    w46 = i_ref_0 - w46
-    w46 = i_gains_2 * w46
-    w46 = (w46 if w2 != 0.0 else 0.0)
+    w47 = abs(i_x_meas_8)
+    w47 = (1.0 if w47 <= 1000.0 else 0.0)
+    w48 = (i_x_meas_8 if w47 != 0.0 else 0.0)
+    w49 = _m.sin(w48)
+    w50 = i_P_18 + i_P_18
+    w51 = (i_x_meas_0 if w3 != 0.0 else 0.0)
+    w51 = i_ref_0 - w51
+    w51 = i_gains_2 * w51
+    w52 = w51 * w51
+    w52 = (w52 if w2 != 0.0 else 0.0)
+    w52 = (w52 if w2 != 0.0 else 0.0)
+    w53 = (i_x_meas_1 if w17 != 0.0 else 0.0)
+    w53 = i_ref_1 - w53
+    w53 = i_gains_2 * w53
+    w54 = w53 * w53
+    w54 = (w54 if w16 != 0.0 else 0.0)
+    w54 = (w54 if w16 != 0.0 else 0.0)
+    w54 = w52 + w54
+    w54 = w54 + 1e-12
+    w54 = _m.sqrt(w54)
+    w50 = w50 * w54
+    w50 = w50 / i_gains_2
+    w50 = _m.sqrt(w50)
+    w54 = w50 / w54
+    w54 = (1.0 if (1.0 < w54 or w54 != w54) else w54)
+    w51 = w54 * w51
+    w51 = (w51 if w2 != 0.0 else 0.0)
     w5 = (i_ref_4 if w5 != 0.0 else 0.0)
-    w5 = w46 + w5
-    w46 = w5 * w5
-    w46 = (w46 if w6 != 0.0 else 0.0)
-    w46 = (w46 if w6 != 0.0 else 0.0)
-    w2 = (i_x_meas_1 if w17 != 0.0 else 0.0)
-    w2 = i_ref_1 - w2
-    w2 = i_gains_2 * w2
-    w2 = (w2 if w16 != 0.0 else 0.0)
+    w5 = w51 + w5
+    w51 = w5 * w5
+    w51 = (w51 if w6 != 0.0 else 0.0)
+    w51 = (w51 if w6 != 0.0 else 0.0)
+    w53 = w54 * w53
+    w53 = (w53 if w16 != 0.0 else 0.0)
     w19 = (i_ref_5 if w19 != 0.0 else 0.0)
-    w19 = w2 + w19
-    w2 = w19 * w19
-    w2 = (w2 if w20 != 0.0 else 0.0)
-    w2 = (w2 if w20 != 0.0 else 0.0)
-    w2 = w46 + w2
-    w2 = w2 + 1e-12
-    w2 = _m.sqrt(w2)
-    w2 = i_P_13 / w2
-    w2 = (1.0 if (1.0 < w2 or w2 != w2) else w2)
-    w5 = w2 * w5
+    w19 = w53 + w19
+    w53 = w19 * w19
+    w53 = (w53 if w20 != 0.0 else 0.0)
+    w53 = (w53 if w20 != 0.0 else 0.0)
+    w53 = w51 + w53
+    w53 = w53 + 1e-12
+    w53 = _m.sqrt(w53)
+    w53 = i_P_13 / w53
+    w53 = (1.0 if (1.0 < w53 or w53 != w53) else w53)
+    w5 = w53 * w5
     w5 = (w5 if w6 != 0.0 else 0.0)
     w11 = w5 - w11
-    w11 = i_gains_3 * w11
+    w5 = i_gains_3 * w11
     w13 = w10 - w13
     w13 = i_P_9 * w13
     w13 = i_gains_4 * w13
-    w13 = w11 + w13
+    w13 = w5 + w13
     w13 = (w13 if w6 != 0.0 else 0.0)
-    w6 = abs(i_ref_7)
-    w11 = (1.0 if w6 <= 100.0 else 0.0)
-    w11 = (i_ref_7 if w11 != 0.0 else 0.0)
-    w11 = w13 + w11
-    w13 = w45 * w11
-    w10 = _m.cos(w39)
-    w19 = w2 * w19
+    w5 = abs(i_ref_7)
+    w10 = (1.0 if w5 <= 100.0 else 0.0)
+    w10 = (i_ref_7 if w10 != 0.0 else 0.0)
+    w10 = w13 + w10
+    w13 = abs(i_ctrl_state_4)
+    w13 = (1.0 if w13 <= 1000000.0 else 0.0)
+    w51 = (i_ctrl_state_4 if w13 != 0.0 else 0.0)
+    w10 = w10 + w51
+    w16 = w49 * w10
+    w54 = _m.cos(w48)
+    w19 = w53 * w19
     w19 = (w19 if w20 != 0.0 else 0.0)
     w24 = w19 - w24
-    w24 = i_gains_3 * w24
+    w19 = i_gains_3 * w24
     w26 = w23 - w26
     w26 = i_P_9 * w26
     w26 = i_gains_4 * w26
-    w26 = w24 + w26
+    w26 = w19 + w26
     w26 = (w26 if w20 != 0.0 else 0.0)
-    w20 = abs(i_ref_8)
-    w24 = (1.0 if w20 <= 100.0 else 0.0)
-    w24 = (i_ref_8 if w24 != 0.0 else 0.0)
-    w24 = w26 + w24
-    w26 = w10 * w24
-    w26 = w13 - w26
-    w26 = w36 * w26
-    w26 = -w26
-    w13 = -i_P_11
-    w26 = (w26 if (w26 > w13 or w13 != w13) else w13)
-    w26 = (w26 if (w26 < i_P_11 or i_P_11 != i_P_11) else i_P_11)
-    w23 = w26 - w30
-    w19 = i_gains_5 * w23
-    w2 = abs(i_x_meas_9)
-    w2 = (1.0 if w2 <= 40.0 else 0.0)
-    w5 = (i_x_meas_9 if w2 != 0.0 else 0.0)
-    w46 = abs(i_x_meas_10)
-    w46 = (1.0 if w46 <= 40.0 else 0.0)
+    w19 = abs(i_ref_8)
+    w23 = (1.0 if w19 <= 100.0 else 0.0)
+    w23 = (i_ref_8 if w23 != 0.0 else 0.0)
+    w23 = w26 + w23
+    w26 = abs(i_ctrl_state_5)
+    w26 = (1.0 if w26 <= 1000000.0 else 0.0)
+    w53 = (i_ctrl_state_5 if w26 != 0.0 else 0.0)
+    w23 = w23 + w53
+    w2 = w54 * w23
+    w2 = w16 - w2
+    w2 = w36 * w2
+    w16 = -w2
+    w50 = -i_P_11
+    w16 = (w16 if (w16 > w50 or w50 != w50) else w50)
+    w16 = (w16 if (w16 < i_P_11 or i_P_11 != i_P_11) else i_P_11)
+    w52 = w16 - w30
+    w55 = i_gains_5 * w52
+    w56 = abs(i_x_meas_9)
+    w56 = (1.0 if w56 <= 40.0 else 0.0)
+    w57 = (i_x_meas_9 if w56 != 0.0 else 0.0)
+    w58 = abs(i_x_meas_10)
+    w58 = (1.0 if w58 <= 40.0 else 0.0)
     w30 = _m.sin(w30)
-    w16 = _m.sin(w33)
-    w47 = w30 * w16
-    w48 = (1.0 if 0.0 <= w34 else 0.0)
-    w49 = (w34 if (w34 > 0.001 or 0.001 != 0.001) else 0.001)
-    w49 = (w49 if w48 != 0.0 else 0.0)
-    w48 = (1.0 if w48 == 0.0 else 0.0)
-    w50 = (w34 if (w34 < (-0.001) or (-0.001) != (-0.001)) else (-0.001))
-    w50 = (w50 if w48 != 0.0 else 0.0)
-    w50 = w49 + w50
-    w49 = w47 / w50
-    w49 = w49 * i_x_meas_10
-    w49 = (w49 if w46 != 0.0 else 0.0)
-    w49 = w5 + w49
-    w5 = abs(i_x_meas_11)
-    w5 = (1.0 if w5 <= 40.0 else 0.0)
-    w48 = w31 * w16
-    w51 = w48 / w50
-    w51 = w51 * i_x_meas_11
-    w51 = (w51 if w5 != 0.0 else 0.0)
-    w51 = w49 + w51
-    w19 = w19 - w51
-    w49 = w9 * w19
-    w49 = w27 + w49
-    w49 = w49 / w8
+    w59 = _m.sin(w33)
+    w60 = w30 * w59
+    w61 = (1.0 if 0.0 <= w34 else 0.0)
+    w62 = (w34 if (w34 > 0.001 or 0.001 != 0.001) else 0.001)
+    w62 = (w62 if w61 != 0.0 else 0.0)
+    w61 = (1.0 if w61 == 0.0 else 0.0)
+    w63 = (w34 if (w34 < (-0.001) or (-0.001) != (-0.001)) else (-0.001))
+    w63 = (w63 if w61 != 0.0 else 0.0)
+    w63 = w62 + w63
+    w62 = w60 / w63
+    w62 = w62 * i_x_meas_10
+    w62 = (w62 if w58 != 0.0 else 0.0)
+    w62 = w57 + w62
+    w57 = abs(i_x_meas_11)
+    w57 = (1.0 if w57 <= 40.0 else 0.0)
+    w61 = w31 * w59
+    w64 = w61 / w63
+    w64 = w64 * i_x_meas_11
+    w64 = (w64 if w57 != 0.0 else 0.0)
+    w64 = w62 + w64
+    w55 = w55 - w64
+    w62 = w9 * w55
+    w62 = w27 + w62
+    w62 = w62 / w8
     w27 = abs(i_ctrl_state_3)
     w27 = (1.0 if w27 <= 1000000.0 else 0.0)
-    w52 = (i_ctrl_state_3 if w27 != 0.0 else 0.0)
-    w11 = w10 * w11
-    w24 = w45 * w24
-    w24 = w11 + w24
-    w24 = w36 * w24
-    w24 = -w24
-    w13 = (w24 if (w24 > w13 or w13 != w13) else w13)
-    w13 = (w13 if (w13 < i_P_11 or i_P_11 != i_P_11) else i_P_11)
-    w33 = w13 - w33
-    w24 = i_gains_5 * w33
-    w36 = w31 * i_x_meas_10
-    w36 = (w36 if w46 != 0.0 else 0.0)
-    w11 = w30 * i_x_meas_11
-    w11 = -w11
-    w11 = (w11 if w5 != 0.0 else 0.0)
-    w11 = w36 + w11
-    w24 = w24 - w11
-    w9 = w9 * w24
-    w9 = w52 + w9
+    w65 = (i_ctrl_state_3 if w27 != 0.0 else 0.0)
+    w10 = w54 * w10
+    w23 = w49 * w23
+    w23 = w10 + w23
+    w23 = w36 * w23
+    w36 = -w23
+    w50 = (w36 if (w36 > w50 or w50 != w50) else w50)
+    w50 = (w50 if (w50 < i_P_11 or i_P_11 != i_P_11) else i_P_11)
+    w33 = w50 - w33
+    w36 = i_gains_5 * w33
+    w10 = w31 * i_x_meas_10
+    w10 = (w10 if w58 != 0.0 else 0.0)
+    w49 = w30 * i_x_meas_11
+    w49 = -w49
+    w49 = (w49 if w57 != 0.0 else 0.0)
+    w49 = w10 + w49
+    w36 = w36 - w49
+    w9 = w9 * w36
+    w9 = w65 + w9
     w8 = w9 / w8
-    w9 = (1.0 if 0.1 <= w35 else 0.0)
-    w52 = (1.0 if w9 == 0.0 else 0.0)
-    w52 = (1.0 if w52 != 0.0 else 0.0)
-    w52 = (1.0 if 0.5 < w52 else 0.0)
-    w44 = (w44 if w9 != 0.0 else 0.0)
-    w9 = w44 / 4.0
-    w36 = (w9 if (w9 > 0.0 or 0.0 != 0.0) else 0.0)
-    w36 = (w36 if (w36 < i_P_5 or i_P_5 != i_P_5) else i_P_5)
-    w45 = i_gains_7 * w24
-    w24 = w24 - w8
-    w24 = i_P_9 * w24
-    w24 = i_gains_9 * w24
-    w24 = w45 + w24
-    w45 = w31 * w24
-    w10 = w30 * w34
-    w53 = abs(i_ref_3)
-    w54 = (1.0 if w53 <= 1000.0 else 0.0)
-    w55 = (i_ref_3 if w54 != 0.0 else 0.0)
-    w54 = (1.0 if w54 == 0.0 else 0.0)
-    w54 = (w39 if w54 != 0.0 else 0.0)
-    w54 = w55 + w54
-    w39 = w54 - w39
-    w54 = _m.sin(w39)
-    w39 = _m.cos(w39)
-    w39 = _m.atan2(w54, w39)
-    w54 = (1.0 if w39 <= (-3.141592653589793) else 0.0)
-    w55 = w39 + 6.283185307179586
-    w55 = (w55 if w54 != 0.0 else 0.0)
-    w54 = (1.0 if w54 == 0.0 else 0.0)
-    w39 = (w39 if w54 != 0.0 else 0.0)
-    w39 = w55 + w39
-    w55 = i_gains_6 * w39
-    w54 = w30 / w50
-    w54 = w54 * i_x_meas_10
-    w54 = (w54 if w46 != 0.0 else 0.0)
-    w50 = w31 / w50
-    w50 = w50 * i_x_meas_11
-    w50 = (w50 if w5 != 0.0 else 0.0)
-    w50 = w54 + w50
-    w55 = w55 - w50
-    w55 = i_gains_8 * w55
-    w54 = w10 * w55
-    w54 = w45 + w54
-    w45 = w35 * w51
-    w47 = w47 * w11
-    w47 = w45 - w47
-    w47 = w47 * w50
-    w45 = w30 * w51
-    w45 = w45 * w11
-    w45 = w47 - w45
-    w45 = w54 + w45
-    w45 = i_P_3 * w45
-    w54 = i_P_2 * i_x_meas_9
-    w47 = i_x_meas_11 * w54
-    w47 = (w47 if w5 != 0.0 else 0.0)
-    w47 = (w47 if w2 != 0.0 else 0.0)
-    w56 = i_P_4 * i_x_meas_11
-    w57 = i_x_meas_9 * w56
-    w57 = (w57 if w2 != 0.0 else 0.0)
-    w57 = (w57 if w5 != 0.0 else 0.0)
-    w57 = w47 - w57
-    w57 = w45 + w57
-    w45 = 2.8284271247461903 * i_P_1
-    w47 = w57 / w45
-    w58 = i_gains_7 * w19
-    w19 = w19 - w49
-    w19 = i_P_9 * w19
-    w19 = i_gains_9 * w19
-    w19 = w58 + w19
-    w16 = w16 * w55
-    w16 = w19 - w16
-    w34 = w34 * w11
-    w34 = w34 * w50
-    w34 = w16 - w34
-    w34 = i_P_2 * w34
-    w56 = i_x_meas_10 * w56
-    w56 = (w56 if w46 != 0.0 else 0.0)
-    w56 = (w56 if w5 != 0.0 else 0.0)
-    w16 = i_P_3 * i_x_meas_10
-    w58 = i_x_meas_11 * w16
-    w58 = (w58 if w5 != 0.0 else 0.0)
-    w58 = (w58 if w46 != 0.0 else 0.0)
-    w58 = w56 - w58
-    w58 = w34 + w58
-    w45 = w58 / w45
-    w34 = w47 - w45
-    w56 = w45 - w47
-    w59 = (w34 if (w34 > w56 or w56 != w56) else w56)
-    w47 = w45 + w47
-    w59 = (w59 if (w59 > w47 or w47 != w47) else w47)
-    w45 = -w47
-    w59 = (w59 if (w59 > w45 or w45 != w45) else w45)
-    w60 = (w34 if (w34 < w56 or w56 != w56) else w56)
-    w60 = (w60 if (w60 < w47 or w47 != w47) else w47)
-    w45 = (w60 if (w60 < w45 or w45 != w45) else w45)
-    w45 = w59 - w45
-    w59 = (1.0 if i_P_5 < w45 else 0.0)
-    w45 = (w45 if (w45 > 1e-12 or 1e-12 != 1e-12) else 1e-12)
-    w45 = i_P_5 / w45
-    w45 = (w45 if w59 != 0.0 else 0.0)
-    w59 = (1.0 if w59 == 0.0 else 0.0)
-    w59 = (1.0 if w59 != 0.0 else 0.0)
-    w59 = w45 + w59
-    w34 = w59 * w34
-    w35 = w35 * w55
-    w30 = w30 * w24
-    w30 = w35 - w30
-    w31 = w31 * w51
-    w31 = w31 * w11
-    w51 = w10 * w51
-    w11 = w48 * w11
+    w2 = abs(w2)
+    w2 = (1.0 if i_P_11 <= w2 else 0.0)
+    w23 = abs(w23)
+    w23 = (1.0 if i_P_11 <= w23 else 0.0)
+    w23 = (1.0 if (w2 != 0.0 or w23 != 0.0) else 0.0)
+    w2 = (1.0 if 0.1 <= w35 else 0.0)
+    w9 = (1.0 if w2 == 0.0 else 0.0)
+    w23 = (1.0 if (w23 != 0.0 or w9 != 0.0) else 0.0)
+    w23 = (1.0 if w23 == 0.0 else 0.0)
+    w65 = (1.0 if (w6 != 0.0 and w23 != 0.0) else 0.0)
+    w11 = i_gains_11 * w11
+    w11 = w11 * i_P_10
+    w11 = (w11 if w6 != 0.0 else 0.0)
     w11 = w51 + w11
-    w50 = w11 * w50
-    w50 = w31 + w50
-    w50 = w30 - w50
-    w50 = i_P_4 * w50
-    w16 = i_x_meas_9 * w16
-    w16 = (w16 if w2 != 0.0 else 0.0)
-    w16 = (w16 if w46 != 0.0 else 0.0)
-    w54 = i_x_meas_10 * w54
-    w54 = (w54 if w46 != 0.0 else 0.0)
-    w54 = (w54 if w2 != 0.0 else 0.0)
-    w54 = w16 - w54
-    w54 = w50 + w54
-    w50 = 4.0 * i_P_6
-    w50 = w54 / w50
-    w16 = w50 + w50
-    w30 = -w16
+    w6 = -i_P_16
+    w11 = (w11 if (w11 > w6 or w6 != w6) else w6)
+    w11 = (w11 if (w11 < i_P_16 or i_P_16 != i_P_16) else i_P_16)
+    w11 = (w11 if w65 != 0.0 else 0.0)
+    w65 = (1.0 if w65 == 0.0 else 0.0)
+    w51 = (w51 if w65 != 0.0 else 0.0)
+    w51 = w11 + w51
+    w23 = (1.0 if (w20 != 0.0 and w23 != 0.0) else 0.0)
+    w24 = i_gains_11 * w24
+    w24 = w24 * i_P_10
+    w24 = (w24 if w20 != 0.0 else 0.0)
+    w24 = w53 + w24
+    w6 = (w24 if (w24 > w6 or w6 != w6) else w6)
+    w6 = (w6 if (w6 < i_P_16 or i_P_16 != i_P_16) else i_P_16)
+    w6 = (w6 if w23 != 0.0 else 0.0)
+    w23 = (1.0 if w23 == 0.0 else 0.0)
+    w53 = (w53 if w23 != 0.0 else 0.0)
+    w53 = w6 + w53
+    w45 = (w45 if w2 != 0.0 else 0.0)
+    w2 = (1.0 if w28 <= w45 else 0.0)
+    w42 = i_gains_10 * w42
+    w42 = w42 * i_P_10
+    w42 = (w42 if w43 != 0.0 else 0.0)
+    w6 = (1.0 if w42 < 0.0 else 0.0)
+    w6 = (1.0 if (w2 != 0.0 and w6 != 0.0) else 0.0)
+    w2 = (1.0 if w45 <= 0.0 else 0.0)
+    w23 = (1.0 if 0.0 < w42 else 0.0)
+    w23 = (1.0 if (w2 != 0.0 and w23 != 0.0) else 0.0)
+    w23 = (1.0 if (w6 != 0.0 or w23 != 0.0) else 0.0)
+    w23 = (1.0 if (w9 != 0.0 or w23 != 0.0) else 0.0)
+    w23 = (1.0 if w23 == 0.0 else 0.0)
+    w23 = (1.0 if (w43 != 0.0 and w23 != 0.0) else 0.0)
+    w42 = w46 + w42
+    w43 = -i_P_17
+    w43 = (w42 if (w42 > w43 or w43 != w43) else w43)
+    w43 = (w43 if (w43 < i_P_17 or i_P_17 != i_P_17) else i_P_17)
+    w43 = (w43 if w23 != 0.0 else 0.0)
+    w23 = (1.0 if w23 == 0.0 else 0.0)
+    w46 = (w46 if w23 != 0.0 else 0.0)
+    w46 = w43 + w46
+    w9 = (1.0 if w9 != 0.0 else 0.0)
+    w9 = (1.0 if 0.5 < w9 else 0.0)
+    w43 = w45 / 4.0
+    w23 = (w43 if (w43 > 0.0 or 0.0 != 0.0) else 0.0)
+    w23 = (w23 if (w23 < i_P_5 or i_P_5 != i_P_5) else i_P_5)
+    w42 = i_gains_7 * w36
+    w36 = w36 - w8
+    w36 = i_P_9 * w36
+    w36 = i_gains_9 * w36
+    w36 = w42 + w36
+    w42 = w31 * w36
+    w6 = w30 * w34
+    w2 = abs(i_ref_3)
+    w24 = (1.0 if w2 <= 1000.0 else 0.0)
+    w20 = (i_ref_3 if w24 != 0.0 else 0.0)
+    w24 = (1.0 if w24 == 0.0 else 0.0)
+    w24 = (w48 if w24 != 0.0 else 0.0)
+    w24 = w20 + w24
+    w48 = w24 - w48
+    w24 = _m.sin(w48)
+    w48 = _m.cos(w48)
+    w48 = _m.atan2(w24, w48)
+    w24 = (1.0 if w48 <= (-3.141592653589793) else 0.0)
+    w20 = w48 + 6.283185307179586
+    w20 = (w20 if w24 != 0.0 else 0.0)
+    w24 = (1.0 if w24 == 0.0 else 0.0)
+    w48 = (w48 if w24 != 0.0 else 0.0)
+    w48 = w20 + w48
+    w20 = i_gains_6 * w48
+    w24 = w30 / w63
+    w24 = w24 * i_x_meas_10
+    w24 = (w24 if w58 != 0.0 else 0.0)
+    w63 = w31 / w63
+    w63 = w63 * i_x_meas_11
+    w63 = (w63 if w57 != 0.0 else 0.0)
+    w63 = w24 + w63
+    w20 = w20 - w63
+    w20 = i_gains_8 * w20
+    w24 = w6 * w20
+    w24 = w42 + w24
+    w42 = w35 * w64
+    w60 = w60 * w49
+    w60 = w42 - w60
+    w60 = w60 * w63
+    w42 = w30 * w64
+    w42 = w42 * w49
+    w42 = w60 - w42
+    w42 = w24 + w42
+    w42 = i_P_3 * w42
+    w24 = i_P_2 * i_x_meas_9
+    w60 = i_x_meas_11 * w24
+    w60 = (w60 if w57 != 0.0 else 0.0)
+    w60 = (w60 if w56 != 0.0 else 0.0)
+    w11 = i_P_4 * i_x_meas_11
+    w65 = i_x_meas_9 * w11
+    w65 = (w65 if w56 != 0.0 else 0.0)
+    w65 = (w65 if w57 != 0.0 else 0.0)
+    w65 = w60 - w65
+    w65 = w42 + w65
+    w42 = 2.8284271247461903 * i_P_1
+    w60 = w65 / w42
+    w10 = i_gains_7 * w55
+    w55 = w55 - w62
+    w55 = i_P_9 * w55
+    w55 = i_gains_9 * w55
+    w55 = w10 + w55
+    w59 = w59 * w20
+    w59 = w55 - w59
+    w34 = w34 * w49
+    w34 = w34 * w63
+    w34 = w59 - w34
+    w34 = i_P_2 * w34
+    w11 = i_x_meas_10 * w11
+    w11 = (w11 if w58 != 0.0 else 0.0)
+    w11 = (w11 if w57 != 0.0 else 0.0)
+    w59 = i_P_3 * i_x_meas_10
+    w10 = i_x_meas_11 * w59
+    w10 = (w10 if w57 != 0.0 else 0.0)
+    w10 = (w10 if w58 != 0.0 else 0.0)
+    w10 = w11 - w10
+    w10 = w34 + w10
+    w42 = w10 / w42
+    w34 = w60 - w42
+    w11 = w42 - w60
+    w54 = (w34 if (w34 > w11 or w11 != w11) else w11)
+    w60 = w42 + w60
+    w54 = (w54 if (w54 > w60 or w60 != w60) else w60)
+    w42 = -w60
+    w54 = (w54 if (w54 > w42 or w42 != w42) else w42)
+    w66 = (w34 if (w34 < w11 or w11 != w11) else w11)
+    w66 = (w66 if (w66 < w60 or w60 != w60) else w60)
+    w42 = (w66 if (w66 < w42 or w42 != w42) else w42)
+    w42 = w54 - w42
+    w54 = (1.0 if i_P_5 < w42 else 0.0)
+    w42 = (w42 if (w42 > 1e-12 or 1e-12 != 1e-12) else 1e-12)
+    w42 = i_P_5 / w42
+    w42 = (w42 if w54 != 0.0 else 0.0)
+    w54 = (1.0 if w54 == 0.0 else 0.0)
+    w54 = (1.0 if w54 != 0.0 else 0.0)
+    w54 = w42 + w54
+    w34 = w54 * w34
+    w35 = w35 * w20
+    w30 = w30 * w36
+    w30 = w35 - w30
+    w31 = w31 * w64
+    w31 = w31 * w49
+    w64 = w6 * w64
+    w49 = w61 * w49
+    w49 = w64 + w49
+    w63 = w49 * w63
+    w63 = w31 + w63
+    w63 = w30 - w63
+    w63 = i_P_4 * w63
+    w59 = i_x_meas_9 * w59
+    w59 = (w59 if w56 != 0.0 else 0.0)
+    w59 = (w59 if w58 != 0.0 else 0.0)
+    w24 = i_x_meas_10 * w24
+    w24 = (w24 if w58 != 0.0 else 0.0)
+    w24 = (w24 if w56 != 0.0 else 0.0)
+    w24 = w59 - w24
+    w24 = w63 + w24
+    w63 = 4.0 * i_P_6
+    w63 = w24 / w63
+    w59 = w63 + w63
+    w30 = -w59
     w31 = (1.0 if 1e-12 < w30 else 0.0)
-    w11 = (1.0 if 1e-12 < w16 else 0.0)
-    w47 = w59 * w47
-    w51 = w34 - w47
-    w51 = i_P_5 - w51
-    w16 = (w16 if (w16 > 1e-12 or 1e-12 != 1e-12) else 1e-12)
-    w51 = w51 / w16
-    w51 = (1.0 if (1.0 < w51 or w51 != w51) else w51)
-    w51 = (w51 if w11 != 0.0 else 0.0)
-    w48 = (1.0 if w11 == 0.0 else 0.0)
-    w10 = (1.0 if w48 != 0.0 else 0.0)
-    w10 = w51 + w10
-    w51 = w34 + w47
-    w51 = i_P_5 - w51
-    w51 = w51 / w16
-    w51 = (w10 if (w10 < w51 or w51 != w51) else w51)
-    w51 = (w51 if w11 != 0.0 else 0.0)
-    w10 = (w10 if w48 != 0.0 else 0.0)
-    w10 = w51 + w10
-    w56 = w59 * w56
-    w51 = w56 - w47
-    w51 = i_P_5 - w51
-    w51 = w51 / w16
-    w51 = (w10 if (w10 < w51 or w51 != w51) else w51)
-    w51 = (w51 if w11 != 0.0 else 0.0)
-    w10 = (w10 if w48 != 0.0 else 0.0)
-    w10 = w51 + w10
-    w51 = w56 + w47
-    w51 = i_P_5 - w51
-    w16 = w51 / w16
-    w16 = (w10 if (w10 < w16 or w16 != w16) else w16)
-    w16 = (w16 if w11 != 0.0 else 0.0)
-    w10 = (w10 if w48 != 0.0 else 0.0)
-    w10 = w16 + w10
-    w16 = w47 - w34
-    w16 = i_P_5 - w16
+    w49 = (1.0 if 1e-12 < w59 else 0.0)
+    w60 = w54 * w60
+    w64 = w34 - w60
+    w64 = i_P_5 - w64
+    w59 = (w59 if (w59 > 1e-12 or 1e-12 != 1e-12) else 1e-12)
+    w64 = w64 / w59
+    w64 = (1.0 if (1.0 < w64 or w64 != w64) else w64)
+    w64 = (w64 if w49 != 0.0 else 0.0)
+    w61 = (1.0 if w49 == 0.0 else 0.0)
+    w6 = (1.0 if w61 != 0.0 else 0.0)
+    w6 = w64 + w6
+    w64 = w34 + w60
+    w64 = i_P_5 - w64
+    w64 = w64 / w59
+    w64 = (w6 if (w6 < w64 or w64 != w64) else w64)
+    w64 = (w64 if w49 != 0.0 else 0.0)
+    w6 = (w6 if w61 != 0.0 else 0.0)
+    w6 = w64 + w6
+    w11 = w54 * w11
+    w64 = w11 - w60
+    w64 = i_P_5 - w64
+    w64 = w64 / w59
+    w64 = (w6 if (w6 < w64 or w64 != w64) else w64)
+    w64 = (w64 if w49 != 0.0 else 0.0)
+    w6 = (w6 if w61 != 0.0 else 0.0)
+    w6 = w64 + w6
+    w64 = w11 + w60
+    w64 = i_P_5 - w64
+    w59 = w64 / w59
+    w59 = (w6 if (w6 < w59 or w59 != w59) else w59)
+    w59 = (w59 if w49 != 0.0 else 0.0)
+    w6 = (w6 if w61 != 0.0 else 0.0)
+    w6 = w59 + w6
+    w59 = w60 - w34
+    w59 = i_P_5 - w59
     w30 = (w30 if (w30 > 1e-12 or 1e-12 != 1e-12) else 1e-12)
-    w16 = w16 / w30
-    w16 = (w10 if (w10 < w16 or w16 != w16) else w16)
-    w16 = (w16 if w31 != 0.0 else 0.0)
-    w48 = (1.0 if w31 == 0.0 else 0.0)
-    w10 = (w10 if w48 != 0.0 else 0.0)
-    w10 = w16 + w10
-    w16 = w47 - w56
-    w16 = i_P_5 - w16
-    w16 = w16 / w30
-    w16 = (w10 if (w10 < w16 or w16 != w16) else w16)
-    w16 = (w16 if w31 != 0.0 else 0.0)
-    w10 = (w10 if w48 != 0.0 else 0.0)
-    w10 = w16 + w10
-    w16 = w47 + w34
-    w16 = i_P_5 + w16
-    w16 = w16 / w30
-    w16 = (w10 if (w10 < w16 or w16 != w16) else w16)
-    w16 = (w16 if w31 != 0.0 else 0.0)
-    w10 = (w10 if w48 != 0.0 else 0.0)
-    w10 = w16 + w10
-    w16 = w47 + w56
-    w16 = i_P_5 + w16
-    w30 = w16 / w30
-    w30 = (w10 if (w10 < w30 or w30 != w30) else w30)
+    w59 = w59 / w30
+    w59 = (w6 if (w6 < w59 or w59 != w59) else w59)
+    w59 = (w59 if w31 != 0.0 else 0.0)
+    w61 = (1.0 if w31 == 0.0 else 0.0)
+    w6 = (w6 if w61 != 0.0 else 0.0)
+    w6 = w59 + w6
+    w59 = w60 - w11
+    w59 = i_P_5 - w59
+    w59 = w59 / w30
+    w59 = (w6 if (w6 < w59 or w59 != w59) else w59)
+    w59 = (w59 if w31 != 0.0 else 0.0)
+    w6 = (w6 if w61 != 0.0 else 0.0)
+    w6 = w59 + w6
+    w59 = w60 + w34
+    w59 = i_P_5 + w59
+    w59 = w59 / w30
+    w59 = (w6 if (w6 < w59 or w59 != w59) else w59)
+    w59 = (w59 if w31 != 0.0 else 0.0)
+    w6 = (w6 if w61 != 0.0 else 0.0)
+    w6 = w59 + w6
+    w59 = w60 + w11
+    w59 = i_P_5 + w59
+    w30 = w59 / w30
+    w30 = (w6 if (w6 < w30 or w30 != w30) else w30)
     w30 = (w30 if w31 != 0.0 else 0.0)
-    w10 = (w10 if w48 != 0.0 else 0.0)
-    w10 = w30 + w10
-    w10 = (w10 if (w10 > 0.0 or 0.0 != 0.0) else 0.0)
-    w50 = w10 * w50
-    w34 = w34 + w50
-    w56 = w56 + w50
-    w30 = (w34 if (w34 < w56 or w56 != w56) else w56)
-    w48 = w47 - w50
-    w30 = (w30 if (w30 < w48 or w48 != w48) else w48)
-    w50 = w47 + w50
-    w47 = -w50
-    w30 = (w30 if (w30 < w47 or w47 != w47) else w47)
+    w6 = (w6 if w61 != 0.0 else 0.0)
+    w6 = w30 + w6
+    w6 = (w6 if (w6 > 0.0 or 0.0 != 0.0) else 0.0)
+    w63 = w6 * w63
+    w34 = w34 + w63
+    w11 = w11 + w63
+    w30 = (w34 if (w34 < w11 or w11 != w11) else w11)
+    w61 = w60 - w63
+    w30 = (w30 if (w30 < w61 or w61 != w61) else w61)
+    w63 = w60 + w63
+    w60 = -w63
+    w30 = (w30 if (w30 < w60 or w60 != w60) else w60)
     w31 = -w30
-    w16 = (w36 if (w36 > w31 or w31 != w31) else w31)
-    w16 = (w16 if w52 != 0.0 else 0.0)
-    w52 = (1.0 if w52 == 0.0 else 0.0)
-    w36 = (w36 if w52 != 0.0 else 0.0)
-    w36 = w16 + w36
-    w16 = (w34 if (w34 > w56 or w56 != w56) else w56)
-    w16 = (w16 if (w16 > w48 or w48 != w48) else w48)
-    w47 = (w16 if (w16 > w47 or w47 != w47) else w47)
-    w47 = i_P_5 - w47
-    w47 = (w36 if (w36 < w47 or w47 != w47) else w47)
-    w30 = w47 + w30
+    w59 = (w23 if (w23 > w31 or w31 != w31) else w31)
+    w59 = (w59 if w9 != 0.0 else 0.0)
+    w9 = (1.0 if w9 == 0.0 else 0.0)
+    w23 = (w23 if w9 != 0.0 else 0.0)
+    w23 = w59 + w23
+    w59 = (w34 if (w34 > w11 or w11 != w11) else w11)
+    w59 = (w59 if (w59 > w61 or w61 != w61) else w61)
+    w60 = (w59 if (w59 > w60 or w60 != w60) else w60)
+    w60 = i_P_5 - w60
+    w60 = (w23 if (w23 < w60 or w60 != w60) else w60)
+    w30 = w60 + w30
     w30 = (1.0 if w30 < 0.0 else 0.0)
     w31 = (w31 if (w31 > 1e-12 or 1e-12 != 1e-12) else 1e-12)
-    w31 = w47 / w31
+    w31 = w60 / w31
     w31 = (w31 if w30 != 0.0 else 0.0)
     w30 = (1.0 if w30 == 0.0 else 0.0)
     w30 = (1.0 if w30 != 0.0 else 0.0)
     w30 = w31 + w30
     w34 = w30 * w34
-    w34 = w47 + w34
+    w34 = w60 + w34
     w31 = abs(w34)
     w31 = (1.0 if w31 < 1e+30 else 0.0)
-    w36 = (w34 if (w34 > 0.0 or 0.0 != 0.0) else 0.0)
-    w36 = (w36 if (w36 < i_P_5 or i_P_5 != i_P_5) else i_P_5)
-    w36 = (w36 if w31 != 0.0 else 0.0)
-    w56 = w30 * w56
-    w56 = w47 + w56
-    w16 = abs(w56)
-    w16 = (1.0 if w16 < 1e+30 else 0.0)
-    w52 = (w56 if (w56 > 0.0 or 0.0 != 0.0) else 0.0)
-    w52 = (w52 if (w52 < i_P_5 or i_P_5 != i_P_5) else i_P_5)
-    w52 = (w52 if w16 != 0.0 else 0.0)
-    w48 = w30 * w48
-    w48 = w47 + w48
-    w11 = abs(w48)
-    w11 = (1.0 if w11 < 1e+30 else 0.0)
-    w51 = (w48 if (w48 > 0.0 or 0.0 != 0.0) else 0.0)
-    w51 = (w51 if (w51 < i_P_5 or i_P_5 != i_P_5) else i_P_5)
-    w51 = (w51 if w11 != 0.0 else 0.0)
-    w50 = w30 * w50
-    w50 = w47 - w50
-    w35 = abs(w50)
+    w23 = (w34 if (w34 > 0.0 or 0.0 != 0.0) else 0.0)
+    w23 = (w23 if (w23 < i_P_5 or i_P_5 != i_P_5) else i_P_5)
+    w23 = (w23 if w31 != 0.0 else 0.0)
+    w11 = w30 * w11
+    w11 = w60 + w11
+    w59 = abs(w11)
+    w59 = (1.0 if w59 < 1e+30 else 0.0)
+    w9 = (w11 if (w11 > 0.0 or 0.0 != 0.0) else 0.0)
+    w9 = (w9 if (w9 < i_P_5 or i_P_5 != i_P_5) else i_P_5)
+    w9 = (w9 if w59 != 0.0 else 0.0)
+    w61 = w30 * w61
+    w61 = w60 + w61
+    w49 = abs(w61)
+    w49 = (1.0 if w49 < 1e+30 else 0.0)
+    w64 = (w61 if (w61 > 0.0 or 0.0 != 0.0) else 0.0)
+    w64 = (w64 if (w64 < i_P_5 or i_P_5 != i_P_5) else i_P_5)
+    w64 = (w64 if w49 != 0.0 else 0.0)
+    w63 = w30 * w63
+    w63 = w60 - w63
+    w35 = abs(w63)
     w35 = (1.0 if w35 < 1e+30 else 0.0)
-    w45 = (w50 if (w50 > 0.0 or 0.0 != 0.0) else 0.0)
-    w45 = (w45 if (w45 < i_P_5 or i_P_5 != i_P_5) else i_P_5)
-    w45 = (w45 if w35 != 0.0 else 0.0)
-    w60 = w44 / w28
-    w60 = 1.0 + w60
-    w61 = 1.4142135623730951 * i_P_1
-    w61 = 2.0 / w61
-    w62 = w58 * w61
-    w62 = w62 / w28
-    w62 = -w62
-    w61 = w57 * w61
-    w61 = w61 / w28
-    w61 = -w61
+    w42 = (w63 if (w63 > 0.0 or 0.0 != 0.0) else 0.0)
+    w42 = (w42 if (w42 < i_P_5 or i_P_5 != i_P_5) else i_P_5)
+    w42 = (w42 if w35 != 0.0 else 0.0)
+    w66 = w45 / w28
+    w66 = 1.0 + w66
+    w67 = 1.4142135623730951 * i_P_1
+    w67 = 2.0 / w67
+    w68 = w10 * w67
+    w68 = w68 / w28
+    w68 = -w68
+    w67 = w65 * w67
+    w67 = w67 / w28
+    w67 = -w67
     w28 = i_P_6 * w28
-    w28 = w54 / w28
-    w63 = (1.0 if 0.5 < i_P_12 else 0.0)
-    w64 = w36 / i_P_5
-    w65 = (w64 if (w64 > 0.0 or 0.0 != 0.0) else 0.0)
-    w65 = _m.sqrt(w65)
-    w65 = (w65 if w63 != 0.0 else 0.0)
-    w66 = (1.0 if w63 == 0.0 else 0.0)
-    w64 = (w64 if w66 != 0.0 else 0.0)
-    w64 = w65 + w64
-    w64 = 1000.0 * w64
-    w64 = 1000.0 + w64
-    w65 = w52 / i_P_5
-    w67 = (w65 if (w65 > 0.0 or 0.0 != 0.0) else 0.0)
-    w67 = _m.sqrt(w67)
-    w67 = (w67 if w63 != 0.0 else 0.0)
-    w65 = (w65 if w66 != 0.0 else 0.0)
-    w65 = w67 + w65
-    w65 = 1000.0 * w65
-    w65 = 1000.0 + w65
-    w67 = w51 / i_P_5
-    w68 = (w67 if (w67 > 0.0 or 0.0 != 0.0) else 0.0)
-    w68 = _m.sqrt(w68)
-    w68 = (w68 if w63 != 0.0 else 0.0)
-    w67 = (w67 if w66 != 0.0 else 0.0)
-    w67 = w68 + w67
-    w67 = 1000.0 * w67
-    w67 = 1000.0 + w67
-    w68 = w45 / i_P_5
-    w69 = (w68 if (w68 > 0.0 or 0.0 != 0.0) else 0.0)
-    w69 = _m.sqrt(w69)
-    w69 = (w69 if w63 != 0.0 else 0.0)
-    w68 = (w68 if w66 != 0.0 else 0.0)
-    w68 = w69 + w68
-    w68 = 1000.0 * w68
-    w68 = 1000.0 + w68
-    w59 = (1.0 if w59 != 1.0 else 0.0)
-    w10 = (1.0 if w10 != 1.0 else 0.0)
-    w10 = (1.0 if (w59 != 0.0 or w10 != 0.0) else 0.0)
-    w9 = (1.0 if w47 != w9 else 0.0)
+    w28 = w24 / w28
+    w69 = (1.0 if 0.5 < i_P_12 else 0.0)
+    w70 = w23 / i_P_5
+    w71 = (w70 if (w70 > 0.0 or 0.0 != 0.0) else 0.0)
+    w71 = _m.sqrt(w71)
+    w71 = (w71 if w69 != 0.0 else 0.0)
+    w72 = (1.0 if w69 == 0.0 else 0.0)
+    w70 = (w70 if w72 != 0.0 else 0.0)
+    w70 = w71 + w70
+    w70 = 1000.0 * w70
+    w70 = 1000.0 + w70
+    w71 = w9 / i_P_5
+    w73 = (w71 if (w71 > 0.0 or 0.0 != 0.0) else 0.0)
+    w73 = _m.sqrt(w73)
+    w73 = (w73 if w69 != 0.0 else 0.0)
+    w71 = (w71 if w72 != 0.0 else 0.0)
+    w71 = w73 + w71
+    w71 = 1000.0 * w71
+    w71 = 1000.0 + w71
+    w73 = w64 / i_P_5
+    w74 = (w73 if (w73 > 0.0 or 0.0 != 0.0) else 0.0)
+    w74 = _m.sqrt(w74)
+    w74 = (w74 if w69 != 0.0 else 0.0)
+    w73 = (w73 if w72 != 0.0 else 0.0)
+    w73 = w74 + w73
+    w73 = 1000.0 * w73
+    w73 = 1000.0 + w73
+    w74 = w42 / i_P_5
+    w75 = (w74 if (w74 > 0.0 or 0.0 != 0.0) else 0.0)
+    w75 = _m.sqrt(w75)
+    w75 = (w75 if w69 != 0.0 else 0.0)
+    w74 = (w74 if w72 != 0.0 else 0.0)
+    w74 = w75 + w74
+    w74 = 1000.0 * w74
+    w74 = 1000.0 + w74
+    w54 = (1.0 if w54 != 1.0 else 0.0)
+    w6 = (1.0 if w6 != 1.0 else 0.0)
+    w6 = (1.0 if (w54 != 0.0 or w6 != 0.0) else 0.0)
+    w43 = (1.0 if w60 != w43 else 0.0)
     w30 = (1.0 if w30 != 1.0 else 0.0)
-    w30 = (1.0 if (w9 != 0.0 or w30 != 0.0) else 0.0)
-    w30 = (1.0 if (w10 != 0.0 or w30 != 0.0) else 0.0)
+    w30 = (1.0 if (w43 != 0.0 or w30 != 0.0) else 0.0)
+    w30 = (1.0 if (w6 != 0.0 or w30 != 0.0) else 0.0)
     w30 = (1.0 if w30 != 0.0 else 0.0)
-    w34 = (1.0 if w36 == w34 else 0.0)
+    w34 = (1.0 if w23 == w34 else 0.0)
     w34 = (1.0 if (w31 != 0.0 and w34 != 0.0) else 0.0)
     w34 = (1.0 if w34 == 0.0 else 0.0)
     w34 = (1.0 if w34 != 0.0 else 0.0)
     w34 = (0.0 if (0.0 > w34 or w34 != w34) else w34)
-    w56 = (1.0 if w52 == w56 else 0.0)
-    w56 = (1.0 if (w16 != 0.0 and w56 != 0.0) else 0.0)
-    w56 = (1.0 if w56 == 0.0 else 0.0)
-    w56 = (1.0 if w56 != 0.0 else 0.0)
-    w56 = (w34 if (w34 > w56 or w56 != w56) else w56)
-    w48 = (1.0 if w51 == w48 else 0.0)
-    w48 = (1.0 if (w11 != 0.0 and w48 != 0.0) else 0.0)
-    w48 = (1.0 if w48 == 0.0 else 0.0)
-    w48 = (1.0 if w48 != 0.0 else 0.0)
-    w48 = (w56 if (w56 > w48 or w48 != w48) else w48)
-    w50 = (1.0 if w45 == w50 else 0.0)
-    w50 = (1.0 if (w35 != 0.0 and w50 != 0.0) else 0.0)
-    w50 = (1.0 if w50 == 0.0 else 0.0)
-    w50 = (1.0 if w50 != 0.0 else 0.0)
-    w50 = (w48 if (w48 > w50 or w50 != w50) else w50)
-    w50 = (w30 if (w30 > w50 or w50 != w50) else w50)
+    w11 = (1.0 if w9 == w11 else 0.0)
+    w11 = (1.0 if (w59 != 0.0 and w11 != 0.0) else 0.0)
+    w11 = (1.0 if w11 == 0.0 else 0.0)
+    w11 = (1.0 if w11 != 0.0 else 0.0)
+    w11 = (w34 if (w34 > w11 or w11 != w11) else w11)
+    w61 = (1.0 if w64 == w61 else 0.0)
+    w61 = (1.0 if (w49 != 0.0 and w61 != 0.0) else 0.0)
+    w61 = (1.0 if w61 == 0.0 else 0.0)
+    w61 = (1.0 if w61 != 0.0 else 0.0)
+    w61 = (w11 if (w11 > w61 or w61 != w61) else w61)
+    w63 = (1.0 if w42 == w63 else 0.0)
+    w63 = (1.0 if (w35 != 0.0 and w63 != 0.0) else 0.0)
+    w63 = (1.0 if w63 == 0.0 else 0.0)
+    w63 = (1.0 if w63 != 0.0 else 0.0)
+    w63 = (w61 if (w61 > w63 or w63 != w63) else w63)
+    w63 = (w30 if (w30 > w63 or w63 != w63) else w63)
     w3 = 1.0 - w3
     w3 = (0.0 if (0.0 > w3 or w3 != w3) else w3)
     w17 = 1.0 - w17
@@ -3729,34 +3961,34 @@ def _controller_step_one(ctrl_state, x_meas, ref, gains, P):
     w29 = (w37 if (w37 > w29 or w29 != w29) else w29)
     w32 = 1.0 - w32
     w32 = (w29 if (w29 > w32 or w32 != w32) else w32)
-    w42 = 1.0 - w42
-    w42 = (w32 if (w32 > w42 or w42 != w42) else w42)
-    w2 = 1.0 - w2
-    w2 = (w42 if (w42 > w2 or w2 != w2) else w2)
-    w46 = 1.0 - w46
-    w46 = (w2 if (w2 > w46 or w46 != w46) else w46)
-    w5 = 1.0 - w5
-    w5 = (w46 if (w46 > w5 or w5 != w5) else w5)
+    w47 = 1.0 - w47
+    w47 = (w32 if (w32 > w47 or w47 != w47) else w47)
+    w56 = 1.0 - w56
+    w56 = (w47 if (w47 > w56 or w56 != w56) else w56)
+    w58 = 1.0 - w58
+    w58 = (w56 if (w56 > w58 or w58 != w58) else w58)
+    w57 = 1.0 - w57
+    w57 = (w58 if (w58 > w57 or w57 != w57) else w57)
     w1 = (1.0 if 100000.0 < w1 else 0.0)
     w1 = (0.0 if (0.0 > w1 or w1 != w1) else w1)
     w15 = (1.0 if 100000.0 < w15 else 0.0)
     w15 = (w1 if (w1 > w15 or w15 != w15) else w15)
     w38 = (1.0 if 100000.0 < w38 else 0.0)
     w38 = (w15 if (w15 > w38 or w38 != w38) else w38)
-    w53 = (1.0 if 1000.0 < w53 else 0.0)
-    w53 = (w38 if (w38 > w53 or w53 != w53) else w53)
+    w2 = (1.0 if 1000.0 < w2 else 0.0)
+    w2 = (w38 if (w38 > w2 or w2 != w2) else w2)
     w4 = (1.0 if 100.0 < w4 else 0.0)
-    w4 = (w53 if (w53 > w4 or w4 != w4) else w4)
+    w4 = (w2 if (w2 > w4 or w4 != w4) else w4)
     w18 = (1.0 if 100.0 < w18 else 0.0)
     w18 = (w4 if (w4 > w18 or w18 != w18) else w18)
     w41 = (1.0 if 100.0 < w41 else 0.0)
     w41 = (w18 if (w18 > w41 or w41 != w41) else w41)
-    w6 = (1.0 if 100.0 < w6 else 0.0)
-    w6 = (w41 if (w41 > w6 or w6 != w6) else w6)
-    w20 = (1.0 if 100.0 < w20 else 0.0)
-    w20 = (w6 if (w6 > w20 or w20 != w20) else w20)
-    w43 = (1.0 if 100.0 < w43 else 0.0)
-    w43 = (w20 if (w20 > w43 or w43 != w43) else w43)
+    w5 = (1.0 if 100.0 < w5 else 0.0)
+    w5 = (w41 if (w41 > w5 or w5 != w5) else w5)
+    w19 = (1.0 if 100.0 < w19 else 0.0)
+    w19 = (w5 if (w5 > w19 or w19 != w19) else w19)
+    w39 = (1.0 if 100.0 < w39 else 0.0)
+    w39 = (w19 if (w19 > w39 or w39 != w39) else w39)
     w7 = 1.0 - w7
     w7 = (0.0 if (0.0 > w7 or w7 != w7) else w7)
     w21 = 1.0 - w21
@@ -3765,29 +3997,36 @@ def _controller_step_one(ctrl_state, x_meas, ref, gains, P):
     w22 = (w21 if (w21 > w22 or w22 != w22) else w22)
     w27 = 1.0 - w27
     w27 = (w22 if (w22 > w27 or w27 != w27) else w27)
-    w27 = (w43 if (w43 > w27 or w27 != w27) else w27)
-    w27 = (w5 if (w5 > w27 or w27 != w27) else w27)
-    _r0 = [w12, w25, w49, w8]
-    _r1 = [w36, w52, w51, w45]
+    w13 = 1.0 - w13
+    w13 = (w27 if (w27 > w13 or w13 != w13) else w13)
+    w26 = 1.0 - w26
+    w26 = (w13 if (w13 > w26 or w26 != w26) else w26)
+    w44 = 1.0 - w44
+    w44 = (w26 if (w26 > w44 or w44 != w44) else w44)
+    w44 = (w39 if (w39 > w44 or w44 != w44) else w44)
+    w44 = (w57 if (w57 > w44 or w44 != w44) else w44)
+    _r0 = [w12, w25, w62, w8, w51, w53, w46]
+    _r1 = [w23, w9, w64, w42]
     _r2 = [
-        w60, w62, w61, w28, w26, w13, w23, w33, w39, w19, w24, w55, w44, w58, w57, w54, w64, w65, w67,
-        w68, w50, w27,
+        w66, w68, w67, w28, w16, w50, w52, w33, w48, w55, w36, w20, w45, w10, w65, w24, w70, w71, w73,
+        w74, w63, w44,
     ]
     return (_r0, _r1, _r2,)
 
 
 def controller_step(ctrl_state, x_meas, ref, gains, P):
-    """controller_step(ctrl_state (4), x_meas (12), ref (10), gains (10), P (16)) -> ctrl_state_next (4), T (4), aux (22); 609 operations."""
+    """controller_step(ctrl_state (7), x_meas (12), ref (10), gains (12), P (19)) -> ctrl_state_next (7), T (4), aux (22); 695 operations."""
     if 0 < np.shape(ctrl_state)[0] <= SCALAR_MAX:
         try:
-            _res = _scalar(_controller_step_one, ((ctrl_state, 4, 'ctrl_state'), (x_meas, 12, 'x_meas'), (ref, 10, 'ref'), (gains, 10, 'gains'),), P, np.shape(ctrl_state)[0], "controller_step")
+            _res = _scalar(_controller_step_one, ((ctrl_state, 7, 'ctrl_state'), (x_meas, 12, 'x_meas'), (ref, 10, 'ref'), (gains, 12, 'gains'),), P, np.shape(ctrl_state)[0], "controller_step")
             return _res
         except (ArithmeticError, ValueError):
             pass  # a Python float raised where IEEE gives inf/NaN: the array code below handles it
     _n = _batch_size('controller_step', (ctrl_state, x_meas, ref, gains,))
     (
-        i_ctrl_state_0, i_ctrl_state_1, i_ctrl_state_2, i_ctrl_state_3,
-    ) = _rows(ctrl_state, 4, _n, 'controller_step', 'ctrl_state')
+        i_ctrl_state_0, i_ctrl_state_1, i_ctrl_state_2, i_ctrl_state_3, i_ctrl_state_4, i_ctrl_state_5,
+        i_ctrl_state_6,
+    ) = _rows(ctrl_state, 7, _n, 'controller_step', 'ctrl_state')
     (
         i_x_meas_0, i_x_meas_1, i_x_meas_2, i_x_meas_3, i_x_meas_4, i_x_meas_5, i_x_meas_6, i_x_meas_7,
         i_x_meas_8, i_x_meas_9, i_x_meas_10, i_x_meas_11,
@@ -3797,14 +4036,17 @@ def controller_step(ctrl_state, x_meas, ref, gains, P):
     ) = _rows(ref, 10, _n, 'controller_step', 'ref')
     (
         i_gains_0, i_gains_1, i_gains_2, i_gains_3, i_gains_4, i_gains_5, i_gains_6, i_gains_7,
-        i_gains_8, i_gains_9,
-    ) = _rows(gains, 10, _n, 'controller_step', 'gains')
+        i_gains_8, i_gains_9, i_gains_10, i_gains_11,
+    ) = _rows(gains, 12, _n, 'controller_step', 'gains')
     (
         i_P_0, i_P_1, i_P_2, i_P_3, i_P_4, i_P_5, i_P_6, i_P_7, i_P_8, i_P_9, i_P_10, i_P_11, i_P_12,
-        i_P_13, i_P_14, i_P_15,
-    ) = _params(P, 16, _n, 'controller_step', 'P')
-    _o0 = np.empty((4, _n))
-    o_ctrl_state_next_0, o_ctrl_state_next_1, o_ctrl_state_next_2, o_ctrl_state_next_3 = _o0
+        i_P_13, i_P_14, i_P_15, i_P_16, i_P_17, i_P_18,
+    ) = _params(P, 19, _n, 'controller_step', 'P')
+    _o0 = np.empty((7, _n))
+    (
+        o_ctrl_state_next_0, o_ctrl_state_next_1, o_ctrl_state_next_2, o_ctrl_state_next_3,
+        o_ctrl_state_next_4, o_ctrl_state_next_5, o_ctrl_state_next_6,
+    ) = _o0
     _o1 = np.empty((4, _n))
     o_T_0, o_T_1, o_T_2, o_T_3 = _o1
     _o2 = np.empty((22, _n))
@@ -3813,11 +4055,11 @@ def controller_step(ctrl_state, x_meas, ref, gains, P):
         o_aux_10, o_aux_11, o_aux_12, o_aux_13, o_aux_14, o_aux_15, o_aux_16, o_aux_17, o_aux_18,
         o_aux_19, o_aux_20, o_aux_21,
     ) = _o2
-    _w = np.empty((44, _n))
+    _w = np.empty((54, _n))
     (
         r0, r1, r2, r3, r4, r5, r6, r7, r8, r9, r10, r11, r12, r13, r14, r15, r16, r17, r18, r19, r20,
         r21, r22, r23, r24, r25, r26, r27, r28, r29, r30, r31, r32, r33, r34, r35, r36, r37, r38, r39,
-        r40, r41, r42, r43,
+        r40, r41, r42, r43, r44, r45, r46, r47, r48, r49, r50, r51, r52, r53,
     ) = _w
     _b = np.empty((9, _n), dtype=bool)
     b0, b1, b2, b3, b4, b5, b6, b7, b8 = _b
@@ -3921,462 +4163,542 @@ def controller_step(ctrl_state, x_meas, ref, gains, P):
         np.fmin(r31, i_P_15, r31)
         r30 = np.where(r26, i_x_meas_5, 0.0)
         np.subtract(r31, r30, r30)
-        np.multiply(i_gains_1, r30, r30)
-        r30 = np.where(b8, r30, 0.0)
-        np.absolute(i_ref_9, r31)
-        np.less_equal(r31, 100.0, b8)
-        r32 = np.where(b8, i_ref_9, 0.0)
-        np.add(r30, r32, r32)
-        np.subtract(r32, i_P_8, r32)
-        np.multiply(r25, r32, r32)
-        np.subtract(1.0, r32, r32)
-        np.subtract(r32, 1.0, r32)
-        np.multiply(s85, r32, r32)
-        s147 = np.multiply(0.05, i_P_0)
-        s148 = np.multiply(s147, i_P_8)
-        np.fmax(r32, s148, r25)
+        np.multiply(i_gains_1, r30, r31)
+        r31 = np.where(b8, r31, 0.0)
+        np.absolute(i_ref_9, r32)
+        np.less_equal(r32, 100.0, b7)
+        r33 = np.where(b7, i_ref_9, 0.0)
+        np.add(r31, r33, r33)
+        np.absolute(i_ctrl_state_6, r31)
+        np.less_equal(r31, 1000000.0, r31)
+        r34 = np.where(r31, i_ctrl_state_6, 0.0)
+        np.add(r33, r34, r33)
+        np.subtract(r33, i_P_8, r33)
+        np.multiply(r25, r33, r33)
+        np.subtract(1.0, r33, r33)
+        np.subtract(r33, 1.0, r33)
+        np.multiply(s85, r33, r33)
+        s152 = np.multiply(0.05, i_P_0)
+        s153 = np.multiply(s152, i_P_8)
+        np.fmax(r33, s153, r25)
         np.fmin(r25, s85, r25)
         np.divide(i_P_0, r25, r25)
-        np.absolute(i_x_meas_8, r30)
-        np.less_equal(r30, 1000.0, r30)
-        r33 = np.where(r30, i_x_meas_8, 0.0)
-        np.sin(r33, r34)
-        r35 = np.where(r2, i_x_meas_0, 0.0)
-        np.subtract(i_ref_0, r35, r35)
-        np.multiply(i_gains_2, r35, r35)
-        r35 = np.where(b0, r35, 0.0)
-        r36 = np.where(b1, i_ref_4, 0.0)
-        np.add(r35, r36, r36)
-        np.multiply(r36, r36, r35)
-        r35 = np.where(b2, r35, 0.0)
-        r35 = np.where(b2, r35, 0.0)
-        r37 = np.where(r10, i_x_meas_1, 0.0)
-        np.subtract(i_ref_1, r37, r37)
-        np.multiply(i_gains_2, r37, r37)
-        r37 = np.where(b3, r37, 0.0)
-        r38 = np.where(b4, i_ref_5, 0.0)
-        np.add(r37, r38, r38)
-        np.multiply(r38, r38, r37)
-        r37 = np.where(b5, r37, 0.0)
-        r37 = np.where(b5, r37, 0.0)
-        np.add(r35, r37, r37)
-        np.add(r37, 1e-12, r37)
-        np.sqrt(r37, r37)
-        np.divide(i_P_13, r37, r37)
-        np.fmin(1.0, r37, r37)
-        np.multiply(r37, r36, r36)
-        r36 = np.where(b2, r36, 0.0)
-        np.subtract(r36, r7, r7)
-        np.multiply(i_gains_3, r7, r7)
+        np.absolute(i_x_meas_8, r35)
+        np.less_equal(r35, 1000.0, r35)
+        r36 = np.where(r35, i_x_meas_8, 0.0)
+        np.sin(r36, r37)
+        s165 = np.add(i_P_18, i_P_18)
+        r38 = np.where(r2, i_x_meas_0, 0.0)
+        np.subtract(i_ref_0, r38, r38)
+        np.multiply(i_gains_2, r38, r38)
+        np.multiply(r38, r38, r39)
+        r39 = np.where(b0, r39, 0.0)
+        r39 = np.where(b0, r39, 0.0)
+        r40 = np.where(r10, i_x_meas_1, 0.0)
+        np.subtract(i_ref_1, r40, r40)
+        np.multiply(i_gains_2, r40, r40)
+        np.multiply(r40, r40, r41)
+        r41 = np.where(b3, r41, 0.0)
+        r41 = np.where(b3, r41, 0.0)
+        np.add(r39, r41, r41)
+        np.add(r41, 1e-12, r41)
+        np.sqrt(r41, r41)
+        np.multiply(s165, r41, r39)
+        np.divide(r39, i_gains_2, r39)
+        np.sqrt(r39, r39)
+        np.divide(r39, r41, r41)
+        np.fmin(1.0, r41, r41)
+        np.multiply(r41, r38, r38)
+        r38 = np.where(b0, r38, 0.0)
+        r39 = np.where(b1, i_ref_4, 0.0)
+        np.add(r38, r39, r39)
+        np.multiply(r39, r39, r38)
+        r38 = np.where(b2, r38, 0.0)
+        r38 = np.where(b2, r38, 0.0)
+        np.multiply(r41, r40, r40)
+        r40 = np.where(b3, r40, 0.0)
+        r41 = np.where(b4, i_ref_5, 0.0)
+        np.add(r40, r41, r41)
+        np.multiply(r41, r41, r40)
+        r40 = np.where(b5, r40, 0.0)
+        r40 = np.where(b5, r40, 0.0)
+        np.add(r38, r40, r40)
+        np.add(r40, 1e-12, r40)
+        np.sqrt(r40, r40)
+        np.divide(i_P_13, r40, r40)
+        np.fmin(1.0, r40, r40)
+        np.multiply(r40, r39, r39)
+        r39 = np.where(b2, r39, 0.0)
+        np.subtract(r39, r7, r7)
+        np.multiply(i_gains_3, r7, r39)
         np.subtract(r6, r9, r9)
         np.multiply(i_P_9, r9, r9)
         np.multiply(i_gains_4, r9, r9)
-        np.add(r7, r9, r9)
+        np.add(r39, r9, r9)
         r9 = np.where(b2, r9, 0.0)
-        np.absolute(i_ref_7, r7)
-        np.less_equal(r7, 100.0, b2)
-        r6 = np.where(b2, i_ref_7, 0.0)
+        np.absolute(i_ref_7, r39)
+        np.less_equal(r39, 100.0, b4)
+        r6 = np.where(b4, i_ref_7, 0.0)
         np.add(r9, r6, r6)
-        np.multiply(r34, r6, r9)
-        np.cos(r33, r36)
-        np.multiply(r37, r38, r38)
-        r38 = np.where(b5, r38, 0.0)
-        np.subtract(r38, r15, r15)
-        np.multiply(i_gains_3, r15, r15)
+        np.absolute(i_ctrl_state_4, r9)
+        np.less_equal(r9, 1000000.0, r9)
+        r38 = np.where(r9, i_ctrl_state_4, 0.0)
+        np.add(r6, r38, r6)
+        np.multiply(r37, r6, r42)
+        np.cos(r36, r43)
+        np.multiply(r40, r41, r41)
+        r41 = np.where(b5, r41, 0.0)
+        np.subtract(r41, r15, r15)
+        np.multiply(i_gains_3, r15, r41)
         np.subtract(r14, r17, r17)
         np.multiply(i_P_9, r17, r17)
         np.multiply(i_gains_4, r17, r17)
-        np.add(r15, r17, r17)
+        np.add(r41, r17, r17)
         r17 = np.where(b5, r17, 0.0)
-        np.absolute(i_ref_8, r15)
-        np.less_equal(r15, 100.0, b5)
-        r14 = np.where(b5, i_ref_8, 0.0)
+        np.absolute(i_ref_8, r41)
+        np.less_equal(r41, 100.0, b4)
+        r14 = np.where(b4, i_ref_8, 0.0)
         np.add(r17, r14, r14)
-        np.multiply(r36, r14, r17)
-        np.subtract(r9, r17, r17)
-        np.multiply(r25, r17, r17)
-        np.negative(r17, r17)
-        s219 = np.negative(i_P_11)
-        np.fmax(r17, s219, r17)
-        np.fmin(r17, i_P_11, o_aux_4)
+        np.absolute(i_ctrl_state_5, r17)
+        np.less_equal(r17, 1000000.0, r17)
+        r40 = np.where(r17, i_ctrl_state_5, 0.0)
+        np.add(r14, r40, r14)
+        np.multiply(r43, r14, r44)
+        np.subtract(r42, r44, r44)
+        np.multiply(r25, r44, r44)
+        np.negative(r44, r42)
+        s252 = np.negative(i_P_11)
+        np.fmax(r42, s252, r42)
+        np.fmin(r42, i_P_11, o_aux_4)
         np.subtract(o_aux_4, r19, o_aux_6)
-        np.multiply(i_gains_5, o_aux_6, r17)
-        np.absolute(i_x_meas_9, r9)
-        np.less_equal(r9, 40.0, r9)
-        r38 = np.where(r9, i_x_meas_9, 0.0)
-        np.absolute(i_x_meas_10, r37)
-        np.less_equal(r37, 40.0, r37)
+        np.multiply(i_gains_5, o_aux_6, r42)
+        np.absolute(i_x_meas_9, r45)
+        np.less_equal(r45, 40.0, r45)
+        r46 = np.where(r45, i_x_meas_9, 0.0)
+        np.absolute(i_x_meas_10, r47)
+        np.less_equal(r47, 40.0, r47)
         np.sin(r19, r19)
-        np.sin(r22, r35)
-        np.multiply(r19, r35, r39)
-        np.less_equal(0.0, r23, b5)
-        np.fmax(r23, 0.001, r40)
-        r40 = np.where(b5, r40, 0.0)
-        np.logical_not(b5, b5)
-        np.fmin(r23, -0.001, r41)
-        r41 = np.where(b5, r41, 0.0)
-        np.add(r40, r41, r41)
-        np.divide(r39, r41, r40)
-        np.multiply(r40, i_x_meas_10, r40)
-        r40 = np.where(r37, r40, 0.0)
-        np.add(r38, r40, r40)
-        np.absolute(i_x_meas_11, r38)
-        np.less_equal(r38, 40.0, r38)
-        np.multiply(r20, r35, r42)
-        np.divide(r42, r41, r43)
-        np.multiply(r43, i_x_meas_11, r43)
-        r43 = np.where(r38, r43, 0.0)
-        np.add(r40, r43, r43)
-        np.subtract(r17, r43, r17)
-        np.multiply(s24, r17, r40)
-        np.add(r13, r40, r40)
-        np.divide(r40, s39, o_ctrl_state_next_2)
-        np.absolute(i_ctrl_state_3, r40)
-        np.less_equal(r40, 1000000.0, r40)
-        r13 = np.where(r40, i_ctrl_state_3, 0.0)
-        np.multiply(r36, r6, r6)
-        np.multiply(r34, r14, r14)
+        np.sin(r22, r48)
+        np.multiply(r19, r48, r49)
+        np.less_equal(0.0, r23, b4)
+        np.fmax(r23, 0.001, r50)
+        r50 = np.where(b4, r50, 0.0)
+        np.logical_not(b4, b4)
+        np.fmin(r23, -0.001, r51)
+        r51 = np.where(b4, r51, 0.0)
+        np.add(r50, r51, r51)
+        np.divide(r49, r51, r50)
+        np.multiply(r50, i_x_meas_10, r50)
+        r50 = np.where(r47, r50, 0.0)
+        np.add(r46, r50, r50)
+        np.absolute(i_x_meas_11, r46)
+        np.less_equal(r46, 40.0, r46)
+        np.multiply(r20, r48, r52)
+        np.divide(r52, r51, r53)
+        np.multiply(r53, i_x_meas_11, r53)
+        r53 = np.where(r46, r53, 0.0)
+        np.add(r50, r53, r53)
+        np.subtract(r42, r53, r42)
+        np.multiply(s24, r42, r50)
+        np.add(r13, r50, r50)
+        np.divide(r50, s39, o_ctrl_state_next_2)
+        np.absolute(i_ctrl_state_3, r50)
+        np.less_equal(r50, 1000000.0, r50)
+        r13 = np.where(r50, i_ctrl_state_3, 0.0)
+        np.multiply(r43, r6, r6)
+        np.multiply(r37, r14, r14)
         np.add(r6, r14, r14)
         np.multiply(r25, r14, r14)
-        np.negative(r14, r14)
-        np.fmax(r14, s219, r14)
-        np.fmin(r14, i_P_11, o_aux_5)
+        np.negative(r14, r25)
+        np.fmax(r25, s252, r25)
+        np.fmin(r25, i_P_11, o_aux_5)
         np.subtract(o_aux_5, r22, o_aux_7)
         np.multiply(i_gains_5, o_aux_7, r22)
-        np.multiply(r20, i_x_meas_10, r14)
-        r14 = np.where(r37, r14, 0.0)
-        np.multiply(r19, i_x_meas_11, r25)
-        np.negative(r25, r25)
-        r25 = np.where(r38, r25, 0.0)
-        np.add(r14, r25, r25)
-        np.subtract(r22, r25, r22)
-        np.multiply(s24, r22, r14)
-        np.add(r13, r14, r14)
-        np.divide(r14, s39, o_ctrl_state_next_3)
-        np.less_equal(0.1, r24, b5)
-        np.logical_not(b5, b2)
-        r14 = np.where(b2, 1.0, 0.0)
-        np.less(0.5, r14, b2)
-        np.copyto(o_aux_12, np.where(b5, r32, 0.0))
-        np.divide(o_aux_12, 4.0, r32)
-        np.fmax(r32, 0.0, r14)
-        np.fmin(r14, i_P_5, r14)
-        np.multiply(i_gains_7, r22, r13)
+        np.multiply(r20, i_x_meas_10, r25)
+        r25 = np.where(r47, r25, 0.0)
+        np.multiply(r19, i_x_meas_11, r6)
+        np.negative(r6, r6)
+        r6 = np.where(r46, r6, 0.0)
+        np.add(r25, r6, r6)
+        np.subtract(r22, r6, r22)
+        np.multiply(s24, r22, r25)
+        np.add(r13, r25, r25)
+        np.divide(r25, s39, o_ctrl_state_next_3)
+        np.absolute(r44, r44)
+        np.less_equal(i_P_11, r44, b4)
+        np.absolute(r14, r14)
+        np.less_equal(i_P_11, r14, b3)
+        np.logical_or(b4, b3, b3)
+        np.less_equal(0.1, r24, b4)
+        np.logical_not(b4, b1)
+        np.logical_or(b3, b1, b3)
+        np.logical_not(b3, b3)
+        np.logical_and(b2, b3, b0)
+        np.multiply(i_gains_11, r7, r7)
+        np.multiply(r7, i_P_10, r7)
+        r7 = np.where(b2, r7, 0.0)
+        np.add(r38, r7, r7)
+        s333 = np.negative(i_P_16)
+        np.fmax(r7, s333, r7)
+        np.fmin(r7, i_P_16, r7)
+        r7 = np.where(b0, r7, 0.0)
+        np.logical_not(b0, b0)
+        r38 = np.where(b0, r38, 0.0)
+        np.add(r7, r38, o_ctrl_state_next_4)
+        np.logical_and(b5, b3, b3)
+        np.multiply(i_gains_11, r15, r15)
+        np.multiply(r15, i_P_10, r15)
+        r15 = np.where(b5, r15, 0.0)
+        np.add(r40, r15, r15)
+        np.fmax(r15, s333, r15)
+        np.fmin(r15, i_P_16, r15)
+        r15 = np.where(b3, r15, 0.0)
+        np.logical_not(b3, b3)
+        r40 = np.where(b3, r40, 0.0)
+        np.add(r15, r40, o_ctrl_state_next_5)
+        np.copyto(o_aux_12, np.where(b4, r33, 0.0))
+        np.less_equal(s85, o_aux_12, b4)
+        np.multiply(i_gains_10, r30, r30)
+        np.multiply(r30, i_P_10, r30)
+        r30 = np.where(b8, r30, 0.0)
+        np.less(r30, 0.0, b3)
+        np.logical_and(b4, b3, b3)
+        np.less_equal(o_aux_12, 0.0, b4)
+        np.less(0.0, r30, b5)
+        np.logical_and(b4, b5, b5)
+        np.logical_or(b3, b5, b5)
+        np.logical_or(b1, b5, b5)
+        np.logical_not(b5, b5)
+        np.logical_and(b8, b5, b5)
+        np.add(r34, r30, r30)
+        s368 = np.negative(i_P_17)
+        np.fmax(r30, s368, r30)
+        np.fmin(r30, i_P_17, r30)
+        r30 = np.where(b5, r30, 0.0)
+        np.logical_not(b5, b5)
+        r34 = np.where(b5, r34, 0.0)
+        np.add(r30, r34, o_ctrl_state_next_6)
+        r34 = np.where(b1, 1.0, 0.0)
+        np.less(0.5, r34, b1)
+        np.divide(o_aux_12, 4.0, r34)
+        np.fmax(r34, 0.0, r30)
+        np.fmin(r30, i_P_5, r30)
+        np.multiply(i_gains_7, r22, r33)
         np.subtract(r22, o_ctrl_state_next_3, r22)
         np.multiply(i_P_9, r22, r22)
         np.multiply(i_gains_9, r22, r22)
-        np.add(r13, r22, o_aux_10)
+        np.add(r33, r22, o_aux_10)
         np.multiply(r20, o_aux_10, r22)
-        np.multiply(r19, r23, r13)
-        np.absolute(i_ref_3, r6)
-        np.less_equal(r6, 1000.0, b5)
-        r34 = np.where(b5, i_ref_3, 0.0)
+        np.multiply(r19, r23, r33)
+        np.absolute(i_ref_3, r40)
+        np.less_equal(r40, 1000.0, b5)
+        r15 = np.where(b5, i_ref_3, 0.0)
         np.logical_not(b5, b5)
-        r36 = np.where(b5, r33, 0.0)
-        np.add(r34, r36, r36)
-        np.subtract(r36, r33, r33)
-        np.sin(r33, r36)
-        np.cos(r33, r33)
-        np.arctan2(r36, r33, r33)
-        np.less_equal(r33, -3.141592653589793, b5)
-        np.add(r33, 6.283185307179586, r36)
+        r38 = np.where(b5, r36, 0.0)
+        np.add(r15, r38, r38)
+        np.subtract(r38, r36, r36)
+        np.sin(r36, r38)
+        np.cos(r36, r36)
+        np.arctan2(r38, r36, r36)
+        np.less_equal(r36, -3.141592653589793, b5)
+        np.add(r36, 6.283185307179586, r38)
+        r38 = np.where(b5, r38, 0.0)
+        np.logical_not(b5, b5)
         r36 = np.where(b5, r36, 0.0)
-        np.logical_not(b5, b5)
-        r33 = np.where(b5, r33, 0.0)
-        np.add(r36, r33, o_aux_8)
-        np.multiply(i_gains_6, o_aux_8, r33)
-        np.divide(r19, r41, r36)
-        np.multiply(r36, i_x_meas_10, r36)
-        r36 = np.where(r37, r36, 0.0)
-        np.divide(r20, r41, r41)
-        np.multiply(r41, i_x_meas_11, r41)
-        r41 = np.where(r38, r41, 0.0)
-        np.add(r36, r41, r41)
-        np.subtract(r33, r41, r33)
-        np.multiply(i_gains_8, r33, o_aux_11)
-        np.multiply(r13, o_aux_11, r33)
-        np.add(r22, r33, r33)
-        np.multiply(r24, r43, r22)
-        np.multiply(r39, r25, r39)
-        np.subtract(r22, r39, r39)
-        np.multiply(r39, r41, r39)
-        np.multiply(r19, r43, r22)
-        np.multiply(r22, r25, r22)
-        np.subtract(r39, r22, r22)
-        np.add(r33, r22, r22)
+        np.add(r38, r36, o_aux_8)
+        np.multiply(i_gains_6, o_aux_8, r36)
+        np.divide(r19, r51, r38)
+        np.multiply(r38, i_x_meas_10, r38)
+        r38 = np.where(r47, r38, 0.0)
+        np.divide(r20, r51, r51)
+        np.multiply(r51, i_x_meas_11, r51)
+        r51 = np.where(r46, r51, 0.0)
+        np.add(r38, r51, r51)
+        np.subtract(r36, r51, r36)
+        np.multiply(i_gains_8, r36, o_aux_11)
+        np.multiply(r33, o_aux_11, r36)
+        np.add(r22, r36, r36)
+        np.multiply(r24, r53, r22)
+        np.multiply(r49, r6, r49)
+        np.subtract(r22, r49, r49)
+        np.multiply(r49, r51, r49)
+        np.multiply(r19, r53, r22)
+        np.multiply(r22, r6, r22)
+        np.subtract(r49, r22, r22)
+        np.add(r36, r22, r22)
         np.multiply(i_P_3, r22, r22)
-        np.multiply(i_P_2, i_x_meas_9, r33)
-        np.multiply(i_x_meas_11, r33, r39)
-        r39 = np.where(r38, r39, 0.0)
-        r39 = np.where(r9, r39, 0.0)
-        np.multiply(i_P_4, i_x_meas_11, r36)
-        np.multiply(i_x_meas_9, r36, r34)
-        r34 = np.where(r9, r34, 0.0)
-        r34 = np.where(r38, r34, 0.0)
-        np.subtract(r39, r34, r34)
-        np.add(r22, r34, o_aux_14)
-        s359 = np.multiply(2.8284271247461903, i_P_1)
-        np.divide(o_aux_14, s359, r34)
-        np.multiply(i_gains_7, r17, r22)
-        np.subtract(r17, o_ctrl_state_next_2, r17)
-        np.multiply(i_P_9, r17, r17)
-        np.multiply(i_gains_9, r17, r17)
-        np.add(r22, r17, o_aux_9)
-        np.multiply(r35, o_aux_11, r35)
-        np.subtract(o_aux_9, r35, r35)
-        np.multiply(r23, r25, r23)
-        np.multiply(r23, r41, r23)
-        np.subtract(r35, r23, r23)
+        np.multiply(i_P_2, i_x_meas_9, r36)
+        np.multiply(i_x_meas_11, r36, r49)
+        r49 = np.where(r46, r49, 0.0)
+        r49 = np.where(r45, r49, 0.0)
+        np.multiply(i_P_4, i_x_meas_11, r38)
+        np.multiply(i_x_meas_9, r38, r15)
+        r15 = np.where(r45, r15, 0.0)
+        r15 = np.where(r46, r15, 0.0)
+        np.subtract(r49, r15, r15)
+        np.add(r22, r15, o_aux_14)
+        s447 = np.multiply(2.8284271247461903, i_P_1)
+        np.divide(o_aux_14, s447, r15)
+        np.multiply(i_gains_7, r42, r22)
+        np.subtract(r42, o_ctrl_state_next_2, r42)
+        np.multiply(i_P_9, r42, r42)
+        np.multiply(i_gains_9, r42, r42)
+        np.add(r22, r42, o_aux_9)
+        np.multiply(r48, o_aux_11, r48)
+        np.subtract(o_aux_9, r48, r48)
+        np.multiply(r23, r6, r23)
+        np.multiply(r23, r51, r23)
+        np.subtract(r48, r23, r23)
         np.multiply(i_P_2, r23, r23)
-        np.multiply(i_x_meas_10, r36, r36)
-        r36 = np.where(r37, r36, 0.0)
-        r36 = np.where(r38, r36, 0.0)
-        np.multiply(i_P_3, i_x_meas_10, r35)
-        np.multiply(i_x_meas_11, r35, r17)
-        r17 = np.where(r38, r17, 0.0)
-        r17 = np.where(r37, r17, 0.0)
-        np.subtract(r36, r17, r17)
-        np.add(r23, r17, o_aux_13)
-        np.divide(o_aux_13, s359, r17)
-        np.subtract(r34, r17, r23)
-        np.subtract(r17, r34, r36)
-        np.fmax(r23, r36, r22)
-        np.add(r17, r34, r34)
-        np.fmax(r22, r34, r22)
-        np.negative(r34, r17)
-        np.fmax(r22, r17, r22)
-        np.fmin(r23, r36, r39)
-        np.fmin(r39, r34, r39)
-        np.fmin(r39, r17, r17)
-        np.subtract(r22, r17, r17)
-        np.less(i_P_5, r17, b5)
-        np.fmax(r17, 1e-12, r17)
-        np.divide(i_P_5, r17, r17)
-        r17 = np.where(b5, r17, 0.0)
+        np.multiply(i_x_meas_10, r38, r38)
+        r38 = np.where(r47, r38, 0.0)
+        r38 = np.where(r46, r38, 0.0)
+        np.multiply(i_P_3, i_x_meas_10, r48)
+        np.multiply(i_x_meas_11, r48, r42)
+        r42 = np.where(r46, r42, 0.0)
+        r42 = np.where(r47, r42, 0.0)
+        np.subtract(r38, r42, r42)
+        np.add(r23, r42, o_aux_13)
+        np.divide(o_aux_13, s447, r42)
+        np.subtract(r15, r42, r23)
+        np.subtract(r42, r15, r38)
+        np.fmax(r23, r38, r22)
+        np.add(r42, r15, r15)
+        np.fmax(r22, r15, r22)
+        np.negative(r15, r42)
+        np.fmax(r22, r42, r22)
+        np.fmin(r23, r38, r49)
+        np.fmin(r49, r15, r49)
+        np.fmin(r49, r42, r42)
+        np.subtract(r22, r42, r42)
+        np.less(i_P_5, r42, b5)
+        np.fmax(r42, 1e-12, r42)
+        np.divide(i_P_5, r42, r42)
+        r42 = np.where(b5, r42, 0.0)
         np.logical_not(b5, b5)
         r22 = np.where(b5, 1.0, 0.0)
-        np.add(r17, r22, r22)
+        np.add(r42, r22, r22)
         np.multiply(r22, r23, r23)
         np.multiply(r24, o_aux_11, r24)
         np.multiply(r19, o_aux_10, r19)
         np.subtract(r24, r19, r19)
-        np.multiply(r20, r43, r20)
-        np.multiply(r20, r25, r20)
-        np.multiply(r13, r43, r43)
-        np.multiply(r42, r25, r25)
-        np.add(r43, r25, r25)
-        np.multiply(r25, r41, r41)
-        np.add(r20, r41, r41)
-        np.subtract(r19, r41, r41)
-        np.multiply(i_P_4, r41, r41)
-        np.multiply(i_x_meas_9, r35, r35)
-        r35 = np.where(r9, r35, 0.0)
-        r35 = np.where(r37, r35, 0.0)
-        np.multiply(i_x_meas_10, r33, r33)
-        r33 = np.where(r37, r33, 0.0)
-        r33 = np.where(r9, r33, 0.0)
-        np.subtract(r35, r33, r33)
-        np.add(r41, r33, o_aux_15)
-        s422 = np.multiply(4.0, i_P_6)
-        np.divide(o_aux_15, s422, r33)
-        np.add(r33, r33, r41)
-        np.negative(r41, r35)
-        np.less(1e-12, r35, b5)
-        np.less(1e-12, r41, b4)
-        np.multiply(r22, r34, r34)
-        np.subtract(r23, r34, r19)
+        np.multiply(r20, r53, r20)
+        np.multiply(r20, r6, r20)
+        np.multiply(r33, r53, r53)
+        np.multiply(r52, r6, r6)
+        np.add(r53, r6, r6)
+        np.multiply(r6, r51, r51)
+        np.add(r20, r51, r51)
+        np.subtract(r19, r51, r51)
+        np.multiply(i_P_4, r51, r51)
+        np.multiply(i_x_meas_9, r48, r48)
+        r48 = np.where(r45, r48, 0.0)
+        r48 = np.where(r47, r48, 0.0)
+        np.multiply(i_x_meas_10, r36, r36)
+        r36 = np.where(r47, r36, 0.0)
+        r36 = np.where(r45, r36, 0.0)
+        np.subtract(r48, r36, r36)
+        np.add(r51, r36, o_aux_15)
+        s510 = np.multiply(4.0, i_P_6)
+        np.divide(o_aux_15, s510, r36)
+        np.add(r36, r36, r51)
+        np.negative(r51, r48)
+        np.less(1e-12, r48, b5)
+        np.less(1e-12, r51, b8)
+        np.multiply(r22, r15, r15)
+        np.subtract(r23, r15, r19)
         np.subtract(i_P_5, r19, r19)
-        np.fmax(r41, 1e-12, r41)
-        np.divide(r19, r41, r19)
+        np.fmax(r51, 1e-12, r51)
+        np.divide(r19, r51, r19)
         np.fmin(1.0, r19, r19)
-        r19 = np.where(b4, r19, 0.0)
-        np.logical_not(b4, b3)
+        r19 = np.where(b8, r19, 0.0)
+        np.logical_not(b8, b3)
         r20 = np.where(b3, 1.0, 0.0)
         np.add(r19, r20, r20)
-        np.add(r23, r34, r19)
+        np.add(r23, r15, r19)
         np.subtract(i_P_5, r19, r19)
-        np.divide(r19, r41, r19)
+        np.divide(r19, r51, r19)
         np.fmin(r20, r19, r19)
-        r19 = np.where(b4, r19, 0.0)
+        r19 = np.where(b8, r19, 0.0)
         r20 = np.where(b3, r20, 0.0)
         np.add(r19, r20, r20)
-        np.multiply(r22, r36, r36)
-        np.subtract(r36, r34, r19)
+        np.multiply(r22, r38, r38)
+        np.subtract(r38, r15, r19)
         np.subtract(i_P_5, r19, r19)
-        np.divide(r19, r41, r19)
+        np.divide(r19, r51, r19)
         np.fmin(r20, r19, r19)
-        r19 = np.where(b4, r19, 0.0)
+        r19 = np.where(b8, r19, 0.0)
         r20 = np.where(b3, r20, 0.0)
         np.add(r19, r20, r20)
-        np.add(r36, r34, r19)
+        np.add(r38, r15, r19)
         np.subtract(i_P_5, r19, r19)
-        np.divide(r19, r41, r41)
-        np.fmin(r20, r41, r41)
-        r41 = np.where(b4, r41, 0.0)
+        np.divide(r19, r51, r51)
+        np.fmin(r20, r51, r51)
+        r51 = np.where(b8, r51, 0.0)
         r20 = np.where(b3, r20, 0.0)
-        np.add(r41, r20, r20)
-        np.subtract(r34, r23, r41)
-        np.subtract(i_P_5, r41, r41)
-        np.fmax(r35, 1e-12, r35)
-        np.divide(r41, r35, r41)
-        np.fmin(r20, r41, r41)
-        r41 = np.where(b5, r41, 0.0)
+        np.add(r51, r20, r20)
+        np.subtract(r15, r23, r51)
+        np.subtract(i_P_5, r51, r51)
+        np.fmax(r48, 1e-12, r48)
+        np.divide(r51, r48, r51)
+        np.fmin(r20, r51, r51)
+        r51 = np.where(b5, r51, 0.0)
         np.logical_not(b5, b3)
         r20 = np.where(b3, r20, 0.0)
-        np.add(r41, r20, r20)
-        np.subtract(r34, r36, r41)
-        np.subtract(i_P_5, r41, r41)
-        np.divide(r41, r35, r41)
-        np.fmin(r20, r41, r41)
-        r41 = np.where(b5, r41, 0.0)
+        np.add(r51, r20, r20)
+        np.subtract(r15, r38, r51)
+        np.subtract(i_P_5, r51, r51)
+        np.divide(r51, r48, r51)
+        np.fmin(r20, r51, r51)
+        r51 = np.where(b5, r51, 0.0)
         r20 = np.where(b3, r20, 0.0)
-        np.add(r41, r20, r20)
-        np.add(r34, r23, r41)
-        np.add(i_P_5, r41, r41)
-        np.divide(r41, r35, r41)
-        np.fmin(r20, r41, r41)
-        r41 = np.where(b5, r41, 0.0)
+        np.add(r51, r20, r20)
+        np.add(r15, r23, r51)
+        np.add(i_P_5, r51, r51)
+        np.divide(r51, r48, r51)
+        np.fmin(r20, r51, r51)
+        r51 = np.where(b5, r51, 0.0)
         r20 = np.where(b3, r20, 0.0)
-        np.add(r41, r20, r20)
-        np.add(r34, r36, r41)
-        np.add(i_P_5, r41, r41)
-        np.divide(r41, r35, r35)
-        np.fmin(r20, r35, r35)
-        r35 = np.where(b5, r35, 0.0)
+        np.add(r51, r20, r20)
+        np.add(r15, r38, r51)
+        np.add(i_P_5, r51, r51)
+        np.divide(r51, r48, r48)
+        np.fmin(r20, r48, r48)
+        r48 = np.where(b5, r48, 0.0)
         r20 = np.where(b3, r20, 0.0)
-        np.add(r35, r20, r20)
+        np.add(r48, r20, r20)
         np.fmax(r20, 0.0, r20)
-        np.multiply(r20, r33, r33)
-        np.add(r23, r33, r23)
-        np.add(r36, r33, r36)
-        np.fmin(r23, r36, r35)
-        np.subtract(r34, r33, r41)
-        np.fmin(r35, r41, r35)
-        np.add(r34, r33, r33)
-        np.negative(r33, r34)
-        np.fmin(r35, r34, r35)
-        np.negative(r35, r19)
-        np.fmax(r14, r19, r25)
-        r25 = np.where(b2, r25, 0.0)
-        np.logical_not(b2, b2)
-        r14 = np.where(b2, r14, 0.0)
-        np.add(r25, r14, r14)
-        np.fmax(r23, r36, r25)
-        np.fmax(r25, r41, r25)
-        np.fmax(r25, r34, r34)
-        np.subtract(i_P_5, r34, r34)
-        np.fmin(r14, r34, r34)
-        np.add(r34, r35, r35)
-        np.less(r35, 0.0, b2)
+        np.multiply(r20, r36, r36)
+        np.add(r23, r36, r23)
+        np.add(r38, r36, r38)
+        np.fmin(r23, r38, r48)
+        np.subtract(r15, r36, r51)
+        np.fmin(r48, r51, r48)
+        np.add(r15, r36, r36)
+        np.negative(r36, r15)
+        np.fmin(r48, r15, r48)
+        np.negative(r48, r19)
+        np.fmax(r30, r19, r6)
+        r6 = np.where(b1, r6, 0.0)
+        np.logical_not(b1, b1)
+        r30 = np.where(b1, r30, 0.0)
+        np.add(r6, r30, r30)
+        np.fmax(r23, r38, r6)
+        np.fmax(r6, r51, r6)
+        np.fmax(r6, r15, r15)
+        np.subtract(i_P_5, r15, r15)
+        np.fmin(r30, r15, r15)
+        np.add(r15, r48, r48)
+        np.less(r48, 0.0, b1)
         np.fmax(r19, 1e-12, r19)
-        np.divide(r34, r19, r19)
-        r19 = np.where(b2, r19, 0.0)
-        np.logical_not(b2, b2)
-        r35 = np.where(b2, 1.0, 0.0)
-        np.add(r19, r35, r35)
-        np.multiply(r35, r23, r23)
-        np.add(r34, r23, r23)
+        np.divide(r15, r19, r19)
+        r19 = np.where(b1, r19, 0.0)
+        np.logical_not(b1, b1)
+        r48 = np.where(b1, 1.0, 0.0)
+        np.add(r19, r48, r48)
+        np.multiply(r48, r23, r23)
+        np.add(r15, r23, r23)
         np.absolute(r23, r19)
-        np.less(r19, 1e+30, b2)
+        np.less(r19, 1e+30, b1)
         np.fmax(r23, 0.0, r19)
         np.fmin(r19, i_P_5, r19)
-        np.copyto(o_T_0, np.where(b2, r19, 0.0))
-        np.multiply(r35, r36, r36)
-        np.add(r34, r36, r36)
-        np.absolute(r36, r19)
+        np.copyto(o_T_0, np.where(b1, r19, 0.0))
+        np.multiply(r48, r38, r38)
+        np.add(r15, r38, r38)
+        np.absolute(r38, r19)
         np.less(r19, 1e+30, b3)
-        np.fmax(r36, 0.0, r19)
+        np.fmax(r38, 0.0, r19)
         np.fmin(r19, i_P_5, r19)
         np.copyto(o_T_1, np.where(b3, r19, 0.0))
-        np.multiply(r35, r41, r41)
-        np.add(r34, r41, r41)
-        np.absolute(r41, r19)
+        np.multiply(r48, r51, r51)
+        np.add(r15, r51, r51)
+        np.absolute(r51, r19)
         np.less(r19, 1e+30, b5)
-        np.fmax(r41, 0.0, r19)
+        np.fmax(r51, 0.0, r19)
         np.fmin(r19, i_P_5, r19)
         np.copyto(o_T_2, np.where(b5, r19, 0.0))
-        np.multiply(r35, r33, r33)
-        np.subtract(r34, r33, r33)
-        np.absolute(r33, r19)
-        np.less(r19, 1e+30, b4)
-        np.fmax(r33, 0.0, r19)
+        np.multiply(r48, r36, r36)
+        np.subtract(r15, r36, r36)
+        np.absolute(r36, r19)
+        np.less(r19, 1e+30, b8)
+        np.fmax(r36, 0.0, r19)
         np.fmin(r19, i_P_5, r19)
-        np.copyto(o_T_3, np.where(b4, r19, 0.0))
+        np.copyto(o_T_3, np.where(b8, r19, 0.0))
         np.divide(o_aux_12, s85, r19)
         np.add(1.0, r19, o_aux_0)
-        s552 = np.multiply(1.4142135623730951, i_P_1)
-        s553 = np.divide(2.0, s552)
-        np.multiply(o_aux_13, s553, r19)
+        s640 = np.multiply(1.4142135623730951, i_P_1)
+        s641 = np.divide(2.0, s640)
+        np.multiply(o_aux_13, s641, r19)
         np.divide(r19, s85, r19)
         np.negative(r19, o_aux_1)
-        np.multiply(o_aux_14, s553, r19)
+        np.multiply(o_aux_14, s641, r19)
         np.divide(r19, s85, r19)
         np.negative(r19, o_aux_2)
-        s560 = np.multiply(i_P_6, s85)
-        np.divide(o_aux_15, s560, o_aux_3)
-        s563 = np.less(0.5, i_P_12) * 1.0
+        s648 = np.multiply(i_P_6, s85)
+        np.divide(o_aux_15, s648, o_aux_3)
+        s651 = np.less(0.5, i_P_12) * 1.0
         np.divide(o_T_0, i_P_5, r19)
-        np.fmax(r19, 0.0, r14)
-        np.sqrt(r14, r14)
-        r14 = np.where(s563, r14, 0.0)
-        s568 = np.equal(s563, 0.0) * 1.0
-        r19 = np.where(s568, r19, 0.0)
-        np.add(r14, r19, r19)
+        np.fmax(r19, 0.0, r30)
+        np.sqrt(r30, r30)
+        r30 = np.where(s651, r30, 0.0)
+        s656 = np.equal(s651, 0.0) * 1.0
+        r19 = np.where(s656, r19, 0.0)
+        np.add(r30, r19, r19)
         np.multiply(1000.0, r19, r19)
         np.add(1000.0, r19, o_aux_16)
         np.divide(o_T_1, i_P_5, r19)
-        np.fmax(r19, 0.0, r14)
-        np.sqrt(r14, r14)
-        r14 = np.where(s563, r14, 0.0)
-        r19 = np.where(s568, r19, 0.0)
-        np.add(r14, r19, r19)
+        np.fmax(r19, 0.0, r30)
+        np.sqrt(r30, r30)
+        r30 = np.where(s651, r30, 0.0)
+        r19 = np.where(s656, r19, 0.0)
+        np.add(r30, r19, r19)
         np.multiply(1000.0, r19, r19)
         np.add(1000.0, r19, o_aux_17)
         np.divide(o_T_2, i_P_5, r19)
-        np.fmax(r19, 0.0, r14)
-        np.sqrt(r14, r14)
-        r14 = np.where(s563, r14, 0.0)
-        r19 = np.where(s568, r19, 0.0)
-        np.add(r14, r19, r19)
+        np.fmax(r19, 0.0, r30)
+        np.sqrt(r30, r30)
+        r30 = np.where(s651, r30, 0.0)
+        r19 = np.where(s656, r19, 0.0)
+        np.add(r30, r19, r19)
         np.multiply(1000.0, r19, r19)
         np.add(1000.0, r19, o_aux_18)
         np.divide(o_T_3, i_P_5, r19)
-        np.fmax(r19, 0.0, r14)
-        np.sqrt(r14, r14)
-        r14 = np.where(s563, r14, 0.0)
-        r19 = np.where(s568, r19, 0.0)
-        np.add(r14, r19, r19)
+        np.fmax(r19, 0.0, r30)
+        np.sqrt(r30, r30)
+        r30 = np.where(s651, r30, 0.0)
+        r19 = np.where(s656, r19, 0.0)
+        np.add(r30, r19, r19)
         np.multiply(1000.0, r19, r19)
         np.add(1000.0, r19, o_aux_19)
-        np.not_equal(r22, 1.0, b1)
+        np.not_equal(r22, 1.0, b4)
         np.not_equal(r20, 1.0, b0)
-        np.logical_or(b1, b0, b0)
-        np.not_equal(r34, r32, b1)
-        np.not_equal(r35, 1.0, b8)
-        np.logical_or(b1, b8, b8)
-        np.logical_or(b0, b8, b8)
-        r35 = np.where(b8, 1.0, 0.0)
-        np.equal(o_T_0, r23, b8)
-        np.logical_and(b2, b8, b8)
-        np.logical_not(b8, b8)
-        r23 = np.where(b8, 1.0, 0.0)
+        np.logical_or(b4, b0, b0)
+        np.not_equal(r15, r34, b4)
+        np.not_equal(r48, 1.0, b2)
+        np.logical_or(b4, b2, b2)
+        np.logical_or(b0, b2, b2)
+        r48 = np.where(b2, 1.0, 0.0)
+        np.equal(o_T_0, r23, b2)
+        np.logical_and(b1, b2, b2)
+        np.logical_not(b2, b2)
+        r23 = np.where(b2, 1.0, 0.0)
         np.fmax(0.0, r23, r23)
-        np.equal(o_T_1, r36, b8)
-        np.logical_and(b3, b8, b8)
-        np.logical_not(b8, b8)
-        r36 = np.where(b8, 1.0, 0.0)
-        np.fmax(r23, r36, r36)
-        np.equal(o_T_2, r41, b8)
-        np.logical_and(b5, b8, b8)
-        np.logical_not(b8, b8)
-        r41 = np.where(b8, 1.0, 0.0)
-        np.fmax(r36, r41, r41)
-        np.equal(o_T_3, r33, b8)
-        np.logical_and(b4, b8, b8)
-        np.logical_not(b8, b8)
-        r33 = np.where(b8, 1.0, 0.0)
-        np.fmax(r41, r33, r33)
-        np.fmax(r35, r33, o_aux_20)
+        np.equal(o_T_1, r38, b2)
+        np.logical_and(b3, b2, b2)
+        np.logical_not(b2, b2)
+        r38 = np.where(b2, 1.0, 0.0)
+        np.fmax(r23, r38, r38)
+        np.equal(o_T_2, r51, b2)
+        np.logical_and(b5, b2, b2)
+        np.logical_not(b2, b2)
+        r51 = np.where(b2, 1.0, 0.0)
+        np.fmax(r38, r51, r51)
+        np.equal(o_T_3, r36, b2)
+        np.logical_and(b8, b2, b2)
+        np.logical_not(b2, b2)
+        r36 = np.where(b2, 1.0, 0.0)
+        np.fmax(r51, r36, r36)
+        np.fmax(r48, r36, o_aux_20)
         np.subtract(1.0, r2, r2)
         np.fmax(0.0, r2, r2)
         np.subtract(1.0, r10, r10)
@@ -4393,44 +4715,50 @@ def controller_step(ctrl_state, x_meas, ref, gains, P):
         np.fmax(r26, r18, r18)
         np.subtract(1.0, r21, r21)
         np.fmax(r18, r21, r21)
-        np.subtract(1.0, r30, r30)
-        np.fmax(r21, r30, r30)
-        np.subtract(1.0, r9, r9)
-        np.fmax(r30, r9, r9)
-        np.subtract(1.0, r37, r37)
-        np.fmax(r9, r37, r37)
-        np.subtract(1.0, r38, r38)
-        np.fmax(r37, r38, r38)
+        np.subtract(1.0, r35, r35)
+        np.fmax(r21, r35, r35)
+        np.subtract(1.0, r45, r45)
+        np.fmax(r35, r45, r45)
+        np.subtract(1.0, r47, r47)
+        np.fmax(r45, r47, r47)
+        np.subtract(1.0, r46, r46)
+        np.fmax(r47, r46, r46)
         np.less(100000.0, r1, r1)
         np.fmax(0.0, r1, r1)
         np.less(100000.0, r5, r5)
         np.fmax(r1, r5, r5)
         np.less(100000.0, r27, r27)
         np.fmax(r5, r27, r27)
-        np.less(1000.0, r6, r6)
-        np.fmax(r27, r6, r6)
+        np.less(1000.0, r40, r40)
+        np.fmax(r27, r40, r40)
         np.less(100.0, r3, r3)
-        np.fmax(r6, r3, r3)
+        np.fmax(r40, r3, r3)
         np.less(100.0, r11, r11)
         np.fmax(r3, r11, r11)
         np.less(100.0, r29, r29)
         np.fmax(r11, r29, r29)
-        np.less(100.0, r7, r7)
-        np.fmax(r29, r7, r7)
-        np.less(100.0, r15, r15)
-        np.fmax(r7, r15, r15)
-        np.less(100.0, r31, r31)
-        np.fmax(r15, r31, r31)
+        np.less(100.0, r39, r39)
+        np.fmax(r29, r39, r39)
+        np.less(100.0, r41, r41)
+        np.fmax(r39, r41, r41)
+        np.less(100.0, r32, r32)
+        np.fmax(r41, r32, r32)
         np.subtract(1.0, r4, r4)
         np.fmax(0.0, r4, r4)
         np.subtract(1.0, r12, r12)
         np.fmax(r4, r12, r12)
         np.subtract(1.0, r16, r16)
         np.fmax(r12, r16, r16)
-        np.subtract(1.0, r40, r40)
-        np.fmax(r16, r40, r40)
-        np.fmax(r31, r40, r40)
-        np.fmax(r38, r40, o_aux_21)
+        np.subtract(1.0, r50, r50)
+        np.fmax(r16, r50, r50)
+        np.subtract(1.0, r9, r9)
+        np.fmax(r50, r9, r9)
+        np.subtract(1.0, r17, r17)
+        np.fmax(r9, r17, r17)
+        np.subtract(1.0, r31, r31)
+        np.fmax(r17, r31, r31)
+        np.fmax(r32, r31, r31)
+        np.fmax(r46, r31, o_aux_21)
     return _o0.T, _o1.T, _o2.T
 
 
@@ -4438,11 +4766,14 @@ def _closed_loop_step_one(x, motors, ctrl_state, ref, gains, d, noise, lag, P):
     """closed_loop_step for one vehicle on Python floats (lists in, lists out)."""
     i_x_0, i_x_1, i_x_2, i_x_3, i_x_4, i_x_5, i_x_6, i_x_7, i_x_8, i_x_9, i_x_10, i_x_11 = x
     i_motors_0, i_motors_1, i_motors_2, i_motors_3 = motors
-    i_ctrl_state_0, i_ctrl_state_1, i_ctrl_state_2, i_ctrl_state_3 = ctrl_state
+    (
+        i_ctrl_state_0, i_ctrl_state_1, i_ctrl_state_2, i_ctrl_state_3, i_ctrl_state_4, i_ctrl_state_5,
+        i_ctrl_state_6,
+    ) = ctrl_state
     i_ref_0, i_ref_1, i_ref_2, i_ref_3, i_ref_4, i_ref_5, i_ref_6, i_ref_7, i_ref_8, i_ref_9 = ref
     (
         i_gains_0, i_gains_1, i_gains_2, i_gains_3, i_gains_4, i_gains_5, i_gains_6, i_gains_7,
-        i_gains_8, i_gains_9,
+        i_gains_8, i_gains_9, i_gains_10, i_gains_11,
     ) = gains
     i_d_0, i_d_1, i_d_2, i_d_3, i_d_4, i_d_5, i_d_6, i_d_7, i_d_8 = d
     (
@@ -4452,7 +4783,7 @@ def _closed_loop_step_one(x, motors, ctrl_state, ref, gains, d, noise, lag, P):
     (i_lag_0,) = lag
     (
         i_P_0, i_P_1, i_P_2, i_P_3, i_P_4, i_P_5, i_P_6, i_P_7, i_P_8, i_P_9, i_P_10, i_P_11, i_P_12,
-        i_P_13, i_P_14, i_P_15,
+        i_P_13, i_P_14, i_P_15, i_P_16, i_P_17, i_P_18,
     ) = P
     w0 = i_P_10 / 6.0
     w1 = i_P_10 / 2.0
@@ -4470,1256 +4801,1342 @@ def _closed_loop_step_one(x, motors, ctrl_state, ref, gains, d, noise, lag, P):
     w9 = w5 * w8
     w10 = (1.0 if 0.1 <= w9 else 0.0)
     w11 = (1.0 if w10 == 0.0 else 0.0)
-    w11 = (1.0 if w11 != 0.0 else 0.0)
-    w11 = (1.0 if 0.5 < w11 else 0.0)
-    w12 = 4.0 * i_P_5
-    w13 = (w9 if (w9 > 0.1 or 0.1 != 0.1) else 0.1)
-    w13 = w12 * w13
-    w13 = i_P_0 / w13
-    w14 = i_x_5 + i_noise_5
-    w15 = abs(w14)
-    w15 = (1.0 if w15 <= 100.0 else 0.0)
-    w16 = abs(i_ref_2)
-    w17 = (1.0 if w16 <= 100000.0 else 0.0)
-    w18 = i_x_2 + i_noise_2
-    w19 = abs(w18)
-    w19 = (1.0 if w19 <= 100000.0 else 0.0)
-    w17 = (1.0 if (w17 != 0.0 and w19 != 0.0) else 0.0)
-    w20 = abs(i_ref_6)
-    w21 = (1.0 if w20 <= 100.0 else 0.0)
-    w22 = (1.0 if (w17 != 0.0 or w21 != 0.0) else 0.0)
-    w22 = (1.0 if (w15 != 0.0 and w22 != 0.0) else 0.0)
-    w18 = (w18 if w19 != 0.0 else 0.0)
-    w18 = i_ref_2 - w18
-    w18 = i_gains_0 * w18
-    w18 = (w18 if w17 != 0.0 else 0.0)
-    w21 = (i_ref_6 if w21 != 0.0 else 0.0)
-    w21 = w18 + w21
-    w21 = (w21 if w22 != 0.0 else 0.0)
-    w18 = -i_P_14
-    w18 = (w21 if (w21 > w18 or w18 != w18) else w18)
-    w18 = (w18 if (w18 < i_P_15 or i_P_15 != i_P_15) else i_P_15)
-    w14 = (w14 if w15 != 0.0 else 0.0)
-    w14 = w18 - w14
-    w14 = i_gains_1 * w14
-    w14 = (w14 if w22 != 0.0 else 0.0)
+    w12 = (1.0 if w11 != 0.0 else 0.0)
+    w12 = (1.0 if 0.5 < w12 else 0.0)
+    w13 = 4.0 * i_P_5
+    w14 = (w9 if (w9 > 0.1 or 0.1 != 0.1) else 0.1)
+    w14 = w13 * w14
+    w14 = i_P_0 / w14
+    w15 = i_x_5 + i_noise_5
+    w16 = abs(w15)
+    w16 = (1.0 if w16 <= 100.0 else 0.0)
+    w17 = abs(i_ref_2)
+    w18 = (1.0 if w17 <= 100000.0 else 0.0)
+    w19 = i_x_2 + i_noise_2
+    w20 = abs(w19)
+    w20 = (1.0 if w20 <= 100000.0 else 0.0)
+    w18 = (1.0 if (w18 != 0.0 and w20 != 0.0) else 0.0)
+    w21 = abs(i_ref_6)
+    w22 = (1.0 if w21 <= 100.0 else 0.0)
+    w23 = (1.0 if (w18 != 0.0 or w22 != 0.0) else 0.0)
+    w23 = (1.0 if (w16 != 0.0 and w23 != 0.0) else 0.0)
+    w19 = (w19 if w20 != 0.0 else 0.0)
+    w19 = i_ref_2 - w19
+    w19 = i_gains_0 * w19
+    w19 = (w19 if w18 != 0.0 else 0.0)
+    w22 = (i_ref_6 if w22 != 0.0 else 0.0)
+    w22 = w19 + w22
+    w22 = (w22 if w23 != 0.0 else 0.0)
+    w19 = -i_P_14
+    w19 = (w22 if (w22 > w19 or w19 != w19) else w19)
+    w19 = (w19 if (w19 < i_P_15 or i_P_15 != i_P_15) else i_P_15)
+    w15 = (w15 if w16 != 0.0 else 0.0)
+    w15 = w19 - w15
+    w19 = i_gains_1 * w15
+    w19 = (w19 if w23 != 0.0 else 0.0)
     w22 = abs(i_ref_9)
     w18 = (1.0 if w22 <= 100.0 else 0.0)
     w18 = (i_ref_9 if w18 != 0.0 else 0.0)
-    w18 = w14 + w18
+    w18 = w19 + w18
+    w19 = abs(i_ctrl_state_6)
+    w19 = (1.0 if w19 <= 1000000.0 else 0.0)
+    w24 = (i_ctrl_state_6 if w19 != 0.0 else 0.0)
+    w18 = w18 + w24
     w18 = w18 - i_P_8
-    w18 = w13 * w18
+    w18 = w14 * w18
     w18 = 1.0 - w18
     w18 = w18 - 1.0
-    w18 = w12 * w18
+    w18 = w13 * w18
     w10 = (w18 if w10 != 0.0 else 0.0)
-    w13 = w10 / 4.0
-    w14 = (w13 if (w13 > 0.0 or 0.0 != 0.0) else 0.0)
-    w14 = (w14 if (w14 < i_P_5 or i_P_5 != i_P_5) else i_P_5)
-    w21 = 0.05 * i_P_0
-    w21 = w21 * i_P_8
-    w21 = (w18 if (w18 > w21 or w21 != w21) else w21)
-    w21 = (w21 if (w21 < w12 or w12 != w12) else w12)
-    w21 = i_P_0 / w21
+    w14 = w10 / 4.0
+    w25 = (w14 if (w14 > 0.0 or 0.0 != 0.0) else 0.0)
+    w25 = (w25 if (w25 < i_P_5 or i_P_5 != i_P_5) else i_P_5)
+    w26 = 0.05 * i_P_0
+    w26 = w26 * i_P_8
+    w26 = (w18 if (w18 > w26 or w26 != w26) else w26)
+    w26 = (w26 if (w26 < w13 or w13 != w13) else w13)
+    w26 = i_P_0 / w26
     w18 = i_x_8 + i_noise_8
-    w17 = abs(w18)
-    w17 = (1.0 if w17 <= 1000.0 else 0.0)
-    w18 = (w18 if w17 != 0.0 else 0.0)
-    w23 = _m.cos(w18)
-    w24 = i_x_3 + i_noise_3
-    w25 = abs(w24)
-    w25 = (1.0 if w25 <= 100.0 else 0.0)
-    w26 = abs(i_ref_0)
-    w27 = (1.0 if w26 <= 100000.0 else 0.0)
-    w28 = i_x_0 + i_noise_0
-    w29 = abs(w28)
-    w29 = (1.0 if w29 <= 100000.0 else 0.0)
-    w27 = (1.0 if (w27 != 0.0 and w29 != 0.0) else 0.0)
-    w30 = abs(i_ref_4)
-    w31 = (1.0 if w30 <= 100.0 else 0.0)
-    w32 = (1.0 if (w27 != 0.0 or w31 != 0.0) else 0.0)
-    w32 = (1.0 if (w25 != 0.0 and w32 != 0.0) else 0.0)
-    w33 = (w28 if w29 != 0.0 else 0.0)
-    w33 = i_ref_0 - w33
-    w33 = i_gains_2 * w33
-    w33 = (w33 if w27 != 0.0 else 0.0)
-    w31 = (i_ref_4 if w31 != 0.0 else 0.0)
-    w31 = w33 + w31
-    w33 = w31 * w31
-    w33 = (w33 if w32 != 0.0 else 0.0)
-    w33 = (w33 if w32 != 0.0 else 0.0)
-    w27 = i_x_4 + i_noise_4
-    w34 = abs(w27)
-    w34 = (1.0 if w34 <= 100.0 else 0.0)
-    w35 = abs(i_ref_1)
-    w36 = (1.0 if w35 <= 100000.0 else 0.0)
-    w37 = i_x_1 + i_noise_1
-    w38 = abs(w37)
-    w38 = (1.0 if w38 <= 100000.0 else 0.0)
-    w36 = (1.0 if (w36 != 0.0 and w38 != 0.0) else 0.0)
-    w39 = abs(i_ref_5)
-    w40 = (1.0 if w39 <= 100.0 else 0.0)
-    w41 = (1.0 if (w36 != 0.0 or w40 != 0.0) else 0.0)
-    w41 = (1.0 if (w34 != 0.0 and w41 != 0.0) else 0.0)
-    w42 = (w37 if w38 != 0.0 else 0.0)
-    w42 = i_ref_1 - w42
-    w42 = i_gains_2 * w42
-    w42 = (w42 if w36 != 0.0 else 0.0)
-    w40 = (i_ref_5 if w40 != 0.0 else 0.0)
-    w40 = w42 + w40
-    w42 = w40 * w40
-    w42 = (w42 if w41 != 0.0 else 0.0)
-    w42 = (w42 if w41 != 0.0 else 0.0)
-    w42 = w33 + w42
-    w42 = w42 + 1e-12
-    w42 = _m.sqrt(w42)
-    w42 = i_P_13 / w42
-    w42 = (1.0 if (1.0 < w42 or w42 != w42) else w42)
-    w31 = w42 * w31
-    w31 = (w31 if w32 != 0.0 else 0.0)
-    w24 = (w24 if w25 != 0.0 else 0.0)
-    w31 = w31 - w24
-    w31 = i_gains_3 * w31
-    w28 = i_gains_2 * w28
-    w28 = -w28
-    w28 = (w28 if w29 != 0.0 else 0.0)
-    w28 = (w28 if w29 != 0.0 else 0.0)
-    w24 = w28 - w24
-    w24 = (w24 if w32 != 0.0 else 0.0)
-    w28 = (1.0 if w32 == 0.0 else 0.0)
-    w33 = abs(i_ctrl_state_0)
-    w33 = (1.0 if w33 <= 1000000.0 else 0.0)
-    w36 = (i_ctrl_state_0 if w33 != 0.0 else 0.0)
-    w28 = (w36 if w28 != 0.0 else 0.0)
-    w24 = w24 + w28
-    w43 = i_P_9 * i_P_10
-    w44 = w43 * w24
-    w44 = w36 + w44
-    w36 = 1.0 + w43
-    w44 = w44 / w36
-    w24 = w24 - w44
-    w24 = i_P_9 * w24
-    w24 = i_gains_4 * w24
-    w24 = w31 + w24
-    w24 = (w24 if w32 != 0.0 else 0.0)
-    w31 = abs(i_ref_7)
-    w45 = (1.0 if w31 <= 100.0 else 0.0)
-    w45 = (i_ref_7 if w45 != 0.0 else 0.0)
-    w45 = w24 + w45
-    w24 = w23 * w45
-    w46 = _m.sin(w18)
-    w40 = w42 * w40
-    w40 = (w40 if w41 != 0.0 else 0.0)
-    w27 = (w27 if w34 != 0.0 else 0.0)
-    w40 = w40 - w27
-    w40 = i_gains_3 * w40
-    w37 = i_gains_2 * w37
-    w37 = -w37
-    w37 = (w37 if w38 != 0.0 else 0.0)
-    w37 = (w37 if w38 != 0.0 else 0.0)
-    w27 = w37 - w27
-    w27 = (w27 if w41 != 0.0 else 0.0)
-    w37 = (1.0 if w41 == 0.0 else 0.0)
-    w42 = abs(i_ctrl_state_1)
-    w42 = (1.0 if w42 <= 1000000.0 else 0.0)
-    w47 = (i_ctrl_state_1 if w42 != 0.0 else 0.0)
-    w37 = (w47 if w37 != 0.0 else 0.0)
-    w27 = w27 + w37
-    w48 = w43 * w27
-    w48 = w47 + w48
-    w48 = w48 / w36
-    w27 = w27 - w48
-    w27 = i_P_9 * w27
-    w27 = i_gains_4 * w27
-    w27 = w40 + w27
-    w27 = (w27 if w41 != 0.0 else 0.0)
-    w40 = abs(i_ref_8)
+    w27 = abs(w18)
+    w27 = (1.0 if w27 <= 1000.0 else 0.0)
+    w18 = (w18 if w27 != 0.0 else 0.0)
+    w28 = _m.cos(w18)
+    w29 = i_x_3 + i_noise_3
+    w30 = abs(w29)
+    w30 = (1.0 if w30 <= 100.0 else 0.0)
+    w31 = abs(i_ref_0)
+    w32 = (1.0 if w31 <= 100000.0 else 0.0)
+    w33 = i_x_0 + i_noise_0
+    w34 = abs(w33)
+    w34 = (1.0 if w34 <= 100000.0 else 0.0)
+    w32 = (1.0 if (w32 != 0.0 and w34 != 0.0) else 0.0)
+    w35 = abs(i_ref_4)
+    w36 = (1.0 if w35 <= 100.0 else 0.0)
+    w37 = (1.0 if (w32 != 0.0 or w36 != 0.0) else 0.0)
+    w37 = (1.0 if (w30 != 0.0 and w37 != 0.0) else 0.0)
+    w38 = i_P_18 + i_P_18
+    w39 = (w33 if w34 != 0.0 else 0.0)
+    w39 = i_ref_0 - w39
+    w39 = i_gains_2 * w39
+    w40 = w39 * w39
+    w40 = (w40 if w32 != 0.0 else 0.0)
+    w40 = (w40 if w32 != 0.0 else 0.0)
+    w41 = abs(i_ref_1)
+    w42 = (1.0 if w41 <= 100000.0 else 0.0)
+    w43 = i_x_1 + i_noise_1
+    w44 = abs(w43)
+    w44 = (1.0 if w44 <= 100000.0 else 0.0)
+    w42 = (1.0 if (w42 != 0.0 and w44 != 0.0) else 0.0)
+    w45 = (w43 if w44 != 0.0 else 0.0)
+    w45 = i_ref_1 - w45
+    w45 = i_gains_2 * w45
+    w46 = w45 * w45
+    w46 = (w46 if w42 != 0.0 else 0.0)
+    w46 = (w46 if w42 != 0.0 else 0.0)
+    w46 = w40 + w46
+    w46 = w46 + 1e-12
+    w46 = _m.sqrt(w46)
+    w38 = w38 * w46
+    w38 = w38 / i_gains_2
+    w38 = _m.sqrt(w38)
+    w46 = w38 / w46
+    w46 = (1.0 if (1.0 < w46 or w46 != w46) else w46)
+    w39 = w46 * w39
+    w39 = (w39 if w32 != 0.0 else 0.0)
+    w36 = (i_ref_4 if w36 != 0.0 else 0.0)
+    w36 = w39 + w36
+    w39 = w36 * w36
+    w39 = (w39 if w37 != 0.0 else 0.0)
+    w39 = (w39 if w37 != 0.0 else 0.0)
+    w32 = i_x_4 + i_noise_4
+    w38 = abs(w32)
+    w38 = (1.0 if w38 <= 100.0 else 0.0)
+    w40 = abs(i_ref_5)
     w47 = (1.0 if w40 <= 100.0 else 0.0)
-    w47 = (i_ref_8 if w47 != 0.0 else 0.0)
-    w47 = w27 + w47
-    w27 = w46 * w47
-    w27 = w24 + w27
-    w27 = w21 * w27
-    w27 = -w27
-    w24 = -i_P_11
-    w27 = (w27 if (w27 > w24 or w24 != w24) else w24)
-    w27 = (w27 if (w27 < i_P_11 or i_P_11 != i_P_11) else i_P_11)
-    w49 = w27 - w6
-    w50 = i_gains_5 * w49
-    w51 = i_x_10 + i_noise_10
-    w52 = abs(w51)
-    w52 = (1.0 if w52 <= 40.0 else 0.0)
-    w53 = w5 * w51
-    w53 = (w53 if w52 != 0.0 else 0.0)
-    w54 = i_x_11 + i_noise_11
-    w55 = abs(w54)
-    w55 = (1.0 if w55 <= 40.0 else 0.0)
-    w56 = _m.sin(w3)
-    w57 = w56 * w54
-    w57 = -w57
-    w57 = (w57 if w55 != 0.0 else 0.0)
-    w57 = w53 + w57
-    w50 = w50 - w57
-    w53 = i_gains_7 * w50
-    w58 = abs(i_ctrl_state_3)
-    w58 = (1.0 if w58 <= 1000000.0 else 0.0)
-    w59 = (i_ctrl_state_3 if w58 != 0.0 else 0.0)
-    w60 = w43 * w50
-    w60 = w59 + w60
-    w60 = w60 / w36
-    w50 = w50 - w60
-    w50 = i_P_9 * w50
-    w50 = i_gains_9 * w50
-    w50 = w53 + w50
-    w53 = w5 * w50
-    w59 = w56 * w8
-    w61 = abs(i_ref_3)
-    w62 = (1.0 if w61 <= 1000.0 else 0.0)
-    w63 = (i_ref_3 if w62 != 0.0 else 0.0)
-    w62 = (1.0 if w62 == 0.0 else 0.0)
-    w62 = (w18 if w62 != 0.0 else 0.0)
-    w62 = w63 + w62
-    w18 = w62 - w18
-    w62 = _m.sin(w18)
-    w18 = _m.cos(w18)
-    w18 = _m.atan2(w62, w18)
-    w62 = (1.0 if w18 <= (-3.141592653589793) else 0.0)
-    w63 = w18 + 6.283185307179586
-    w63 = (w63 if w62 != 0.0 else 0.0)
-    w62 = (1.0 if w62 == 0.0 else 0.0)
-    w18 = (w18 if w62 != 0.0 else 0.0)
-    w18 = w63 + w18
-    w63 = i_gains_6 * w18
-    w62 = (1.0 if 0.0 <= w8 else 0.0)
-    w64 = (w8 if (w8 > 0.001 or 0.001 != 0.001) else 0.001)
-    w64 = (w64 if w62 != 0.0 else 0.0)
-    w62 = (1.0 if w62 == 0.0 else 0.0)
-    w65 = (w8 if (w8 < (-0.001) or (-0.001) != (-0.001)) else (-0.001))
-    w65 = (w65 if w62 != 0.0 else 0.0)
-    w65 = w64 + w65
-    w64 = w56 / w65
-    w64 = w64 * w51
-    w64 = (w64 if w52 != 0.0 else 0.0)
-    w62 = w5 / w65
-    w62 = w62 * w54
-    w62 = (w62 if w55 != 0.0 else 0.0)
-    w62 = w64 + w62
-    w63 = w63 - w62
-    w63 = i_gains_8 * w63
-    w64 = w59 * w63
-    w64 = w53 + w64
-    w53 = i_x_9 + i_noise_9
-    w66 = abs(w53)
-    w66 = (1.0 if w66 <= 40.0 else 0.0)
-    w67 = (w53 if w66 != 0.0 else 0.0)
-    w6 = _m.sin(w6)
-    w68 = w56 * w6
-    w69 = w68 / w65
-    w69 = w69 * w51
-    w69 = (w69 if w52 != 0.0 else 0.0)
-    w69 = w67 + w69
-    w67 = w5 * w6
-    w65 = w67 / w65
-    w65 = w65 * w54
-    w65 = (w65 if w55 != 0.0 else 0.0)
-    w65 = w69 + w65
-    w69 = w9 * w65
-    w68 = w68 * w57
-    w68 = w69 - w68
-    w68 = w68 * w62
-    w69 = w56 * w65
-    w69 = w69 * w57
-    w69 = w68 - w69
-    w69 = w64 + w69
-    w69 = i_P_3 * w69
-    w64 = i_P_2 * w53
-    w68 = w54 * w64
-    w68 = (w68 if w55 != 0.0 else 0.0)
-    w68 = (w68 if w66 != 0.0 else 0.0)
-    w70 = i_P_4 * w54
-    w71 = w53 * w70
-    w71 = (w71 if w66 != 0.0 else 0.0)
-    w71 = (w71 if w55 != 0.0 else 0.0)
-    w71 = w68 - w71
-    w71 = w69 + w71
-    w69 = 2.8284271247461903 * i_P_1
-    w68 = w71 / w69
+    w48 = (1.0 if (w42 != 0.0 or w47 != 0.0) else 0.0)
+    w48 = (1.0 if (w38 != 0.0 and w48 != 0.0) else 0.0)
     w45 = w46 * w45
-    w47 = w23 * w47
-    w47 = w45 - w47
-    w47 = w21 * w47
-    w47 = -w47
-    w24 = (w47 if (w47 > w24 or w24 != w24) else w24)
-    w24 = (w24 if (w24 < i_P_11 or i_P_11 != i_P_11) else i_P_11)
-    w3 = w24 - w3
-    w47 = i_gains_5 * w3
-    w47 = w47 - w65
-    w21 = i_gains_7 * w47
-    w45 = abs(i_ctrl_state_2)
-    w45 = (1.0 if w45 <= 1000000.0 else 0.0)
-    w23 = (i_ctrl_state_2 if w45 != 0.0 else 0.0)
-    w43 = w43 * w47
-    w43 = w23 + w43
-    w36 = w43 / w36
-    w47 = w47 - w36
-    w47 = i_P_9 * w47
-    w47 = i_gains_9 * w47
-    w47 = w21 + w47
-    w6 = w6 * w63
-    w6 = w47 - w6
-    w8 = w8 * w57
-    w8 = w8 * w62
+    w45 = (w45 if w42 != 0.0 else 0.0)
+    w47 = (i_ref_5 if w47 != 0.0 else 0.0)
+    w47 = w45 + w47
+    w45 = w47 * w47
+    w45 = (w45 if w48 != 0.0 else 0.0)
+    w45 = (w45 if w48 != 0.0 else 0.0)
+    w45 = w39 + w45
+    w45 = w45 + 1e-12
+    w45 = _m.sqrt(w45)
+    w45 = i_P_13 / w45
+    w45 = (1.0 if (1.0 < w45 or w45 != w45) else w45)
+    w36 = w45 * w36
+    w36 = (w36 if w37 != 0.0 else 0.0)
+    w29 = (w29 if w30 != 0.0 else 0.0)
+    w36 = w36 - w29
+    w39 = i_gains_3 * w36
+    w33 = i_gains_2 * w33
+    w33 = -w33
+    w33 = (w33 if w34 != 0.0 else 0.0)
+    w33 = (w33 if w34 != 0.0 else 0.0)
+    w29 = w33 - w29
+    w29 = (w29 if w37 != 0.0 else 0.0)
+    w33 = (1.0 if w37 == 0.0 else 0.0)
+    w42 = abs(i_ctrl_state_0)
+    w42 = (1.0 if w42 <= 1000000.0 else 0.0)
+    w46 = (i_ctrl_state_0 if w42 != 0.0 else 0.0)
+    w33 = (w46 if w33 != 0.0 else 0.0)
+    w29 = w29 + w33
+    w49 = i_P_9 * i_P_10
+    w50 = w49 * w29
+    w50 = w46 + w50
+    w46 = 1.0 + w49
+    w50 = w50 / w46
+    w29 = w29 - w50
+    w29 = i_P_9 * w29
+    w29 = i_gains_4 * w29
+    w29 = w39 + w29
+    w29 = (w29 if w37 != 0.0 else 0.0)
+    w39 = abs(i_ref_7)
+    w51 = (1.0 if w39 <= 100.0 else 0.0)
+    w51 = (i_ref_7 if w51 != 0.0 else 0.0)
+    w51 = w29 + w51
+    w29 = abs(i_ctrl_state_4)
+    w29 = (1.0 if w29 <= 1000000.0 else 0.0)
+    w52 = (i_ctrl_state_4 if w29 != 0.0 else 0.0)
+    w51 = w51 + w52
+    w53 = w28 * w51
+    w54 = _m.sin(w18)
+    w47 = w45 * w47
+    w47 = (w47 if w48 != 0.0 else 0.0)
+    w32 = (w32 if w38 != 0.0 else 0.0)
+    w47 = w47 - w32
+    w45 = i_gains_3 * w47
+    w43 = i_gains_2 * w43
+    w43 = -w43
+    w43 = (w43 if w44 != 0.0 else 0.0)
+    w43 = (w43 if w44 != 0.0 else 0.0)
+    w32 = w43 - w32
+    w32 = (w32 if w48 != 0.0 else 0.0)
+    w43 = (1.0 if w48 == 0.0 else 0.0)
+    w55 = abs(i_ctrl_state_1)
+    w55 = (1.0 if w55 <= 1000000.0 else 0.0)
+    w56 = (i_ctrl_state_1 if w55 != 0.0 else 0.0)
+    w43 = (w56 if w43 != 0.0 else 0.0)
+    w32 = w32 + w43
+    w57 = w49 * w32
+    w57 = w56 + w57
+    w57 = w57 / w46
+    w32 = w32 - w57
+    w32 = i_P_9 * w32
+    w32 = i_gains_4 * w32
+    w32 = w45 + w32
+    w32 = (w32 if w48 != 0.0 else 0.0)
+    w45 = abs(i_ref_8)
+    w56 = (1.0 if w45 <= 100.0 else 0.0)
+    w56 = (i_ref_8 if w56 != 0.0 else 0.0)
+    w56 = w32 + w56
+    w32 = abs(i_ctrl_state_5)
+    w32 = (1.0 if w32 <= 1000000.0 else 0.0)
+    w58 = (i_ctrl_state_5 if w32 != 0.0 else 0.0)
+    w56 = w56 + w58
+    w59 = w54 * w56
+    w59 = w53 + w59
+    w59 = w26 * w59
+    w53 = -w59
+    w60 = -i_P_11
+    w53 = (w53 if (w53 > w60 or w60 != w60) else w60)
+    w53 = (w53 if (w53 < i_P_11 or i_P_11 != i_P_11) else i_P_11)
+    w61 = w53 - w6
+    w62 = i_gains_5 * w61
+    w63 = i_x_10 + i_noise_10
+    w64 = abs(w63)
+    w64 = (1.0 if w64 <= 40.0 else 0.0)
+    w65 = w5 * w63
+    w65 = (w65 if w64 != 0.0 else 0.0)
+    w66 = i_x_11 + i_noise_11
+    w67 = abs(w66)
+    w67 = (1.0 if w67 <= 40.0 else 0.0)
+    w68 = _m.sin(w3)
+    w69 = w68 * w66
+    w69 = -w69
+    w69 = (w69 if w67 != 0.0 else 0.0)
+    w69 = w65 + w69
+    w62 = w62 - w69
+    w65 = i_gains_7 * w62
+    w70 = abs(i_ctrl_state_3)
+    w70 = (1.0 if w70 <= 1000000.0 else 0.0)
+    w71 = (i_ctrl_state_3 if w70 != 0.0 else 0.0)
+    w72 = w49 * w62
+    w72 = w71 + w72
+    w72 = w72 / w46
+    w62 = w62 - w72
+    w62 = i_P_9 * w62
+    w62 = i_gains_9 * w62
+    w62 = w65 + w62
+    w65 = w5 * w62
+    w71 = w68 * w8
+    w73 = abs(i_ref_3)
+    w74 = (1.0 if w73 <= 1000.0 else 0.0)
+    w75 = (i_ref_3 if w74 != 0.0 else 0.0)
+    w74 = (1.0 if w74 == 0.0 else 0.0)
+    w74 = (w18 if w74 != 0.0 else 0.0)
+    w74 = w75 + w74
+    w18 = w74 - w18
+    w74 = _m.sin(w18)
+    w18 = _m.cos(w18)
+    w18 = _m.atan2(w74, w18)
+    w74 = (1.0 if w18 <= (-3.141592653589793) else 0.0)
+    w75 = w18 + 6.283185307179586
+    w75 = (w75 if w74 != 0.0 else 0.0)
+    w74 = (1.0 if w74 == 0.0 else 0.0)
+    w18 = (w18 if w74 != 0.0 else 0.0)
+    w18 = w75 + w18
+    w75 = i_gains_6 * w18
+    w74 = (1.0 if 0.0 <= w8 else 0.0)
+    w76 = (w8 if (w8 > 0.001 or 0.001 != 0.001) else 0.001)
+    w76 = (w76 if w74 != 0.0 else 0.0)
+    w74 = (1.0 if w74 == 0.0 else 0.0)
+    w77 = (w8 if (w8 < (-0.001) or (-0.001) != (-0.001)) else (-0.001))
+    w77 = (w77 if w74 != 0.0 else 0.0)
+    w77 = w76 + w77
+    w76 = w68 / w77
+    w76 = w76 * w63
+    w76 = (w76 if w64 != 0.0 else 0.0)
+    w74 = w5 / w77
+    w74 = w74 * w66
+    w74 = (w74 if w67 != 0.0 else 0.0)
+    w74 = w76 + w74
+    w75 = w75 - w74
+    w75 = i_gains_8 * w75
+    w76 = w71 * w75
+    w76 = w65 + w76
+    w65 = i_x_9 + i_noise_9
+    w78 = abs(w65)
+    w78 = (1.0 if w78 <= 40.0 else 0.0)
+    w79 = (w65 if w78 != 0.0 else 0.0)
+    w6 = _m.sin(w6)
+    w80 = w68 * w6
+    w81 = w80 / w77
+    w81 = w81 * w63
+    w81 = (w81 if w64 != 0.0 else 0.0)
+    w81 = w79 + w81
+    w79 = w5 * w6
+    w77 = w79 / w77
+    w77 = w77 * w66
+    w77 = (w77 if w67 != 0.0 else 0.0)
+    w77 = w81 + w77
+    w81 = w9 * w77
+    w80 = w80 * w69
+    w80 = w81 - w80
+    w80 = w80 * w74
+    w81 = w68 * w77
+    w81 = w81 * w69
+    w81 = w80 - w81
+    w81 = w76 + w81
+    w81 = i_P_3 * w81
+    w76 = i_P_2 * w65
+    w80 = w66 * w76
+    w80 = (w80 if w67 != 0.0 else 0.0)
+    w80 = (w80 if w78 != 0.0 else 0.0)
+    w82 = i_P_4 * w66
+    w83 = w65 * w82
+    w83 = (w83 if w78 != 0.0 else 0.0)
+    w83 = (w83 if w67 != 0.0 else 0.0)
+    w83 = w80 - w83
+    w83 = w81 + w83
+    w81 = 2.8284271247461903 * i_P_1
+    w80 = w83 / w81
+    w51 = w54 * w51
+    w56 = w28 * w56
+    w56 = w51 - w56
+    w56 = w26 * w56
+    w26 = -w56
+    w60 = (w26 if (w26 > w60 or w60 != w60) else w60)
+    w60 = (w60 if (w60 < i_P_11 or i_P_11 != i_P_11) else i_P_11)
+    w3 = w60 - w3
+    w26 = i_gains_5 * w3
+    w26 = w26 - w77
+    w51 = i_gains_7 * w26
+    w28 = abs(i_ctrl_state_2)
+    w28 = (1.0 if w28 <= 1000000.0 else 0.0)
+    w54 = (i_ctrl_state_2 if w28 != 0.0 else 0.0)
+    w49 = w49 * w26
+    w49 = w54 + w49
+    w46 = w49 / w46
+    w26 = w26 - w46
+    w26 = i_P_9 * w26
+    w26 = i_gains_9 * w26
+    w26 = w51 + w26
+    w6 = w6 * w75
+    w6 = w26 - w6
+    w8 = w8 * w69
+    w8 = w8 * w74
     w8 = w6 - w8
     w8 = i_P_2 * w8
-    w70 = w51 * w70
-    w70 = (w70 if w52 != 0.0 else 0.0)
-    w70 = (w70 if w55 != 0.0 else 0.0)
-    w6 = i_P_3 * w51
-    w54 = w54 * w6
-    w54 = (w54 if w55 != 0.0 else 0.0)
-    w54 = (w54 if w52 != 0.0 else 0.0)
-    w54 = w70 - w54
-    w54 = w8 + w54
-    w69 = w54 / w69
-    w8 = w68 - w69
-    w70 = w69 - w68
-    w21 = (w8 if (w8 > w70 or w70 != w70) else w70)
-    w68 = w69 + w68
-    w21 = (w21 if (w21 > w68 or w68 != w68) else w68)
-    w69 = -w68
-    w21 = (w21 if (w21 > w69 or w69 != w69) else w69)
-    w43 = (w8 if (w8 < w70 or w70 != w70) else w70)
-    w43 = (w43 if (w43 < w68 or w68 != w68) else w68)
-    w69 = (w43 if (w43 < w69 or w69 != w69) else w69)
-    w69 = w21 - w69
-    w21 = (1.0 if i_P_5 < w69 else 0.0)
-    w69 = (w69 if (w69 > 1e-12 or 1e-12 != 1e-12) else 1e-12)
-    w69 = i_P_5 / w69
-    w69 = (w69 if w21 != 0.0 else 0.0)
-    w21 = (1.0 if w21 == 0.0 else 0.0)
-    w21 = (1.0 if w21 != 0.0 else 0.0)
-    w21 = w69 + w21
-    w8 = w21 * w8
-    w9 = w9 * w63
-    w56 = w56 * w50
-    w56 = w9 - w56
-    w5 = w5 * w65
-    w5 = w5 * w57
-    w65 = w59 * w65
-    w57 = w67 * w57
-    w57 = w65 + w57
-    w62 = w57 * w62
-    w62 = w5 + w62
-    w62 = w56 - w62
-    w62 = i_P_4 * w62
-    w6 = w53 * w6
-    w6 = (w6 if w66 != 0.0 else 0.0)
-    w6 = (w6 if w52 != 0.0 else 0.0)
-    w64 = w51 * w64
-    w64 = (w64 if w52 != 0.0 else 0.0)
-    w64 = (w64 if w66 != 0.0 else 0.0)
-    w64 = w6 - w64
-    w64 = w62 + w64
-    w62 = 4.0 * i_P_6
-    w62 = w64 / w62
-    w6 = w62 + w62
-    w51 = -w6
-    w53 = (1.0 if 1e-12 < w51 else 0.0)
-    w56 = (1.0 if 1e-12 < w6 else 0.0)
-    w68 = w21 * w68
-    w5 = w8 - w68
+    w82 = w63 * w82
+    w82 = (w82 if w64 != 0.0 else 0.0)
+    w82 = (w82 if w67 != 0.0 else 0.0)
+    w6 = i_P_3 * w63
+    w66 = w66 * w6
+    w66 = (w66 if w67 != 0.0 else 0.0)
+    w66 = (w66 if w64 != 0.0 else 0.0)
+    w66 = w82 - w66
+    w66 = w8 + w66
+    w81 = w66 / w81
+    w8 = w80 - w81
+    w82 = w81 - w80
+    w51 = (w8 if (w8 > w82 or w82 != w82) else w82)
+    w80 = w81 + w80
+    w51 = (w51 if (w51 > w80 or w80 != w80) else w80)
+    w81 = -w80
+    w51 = (w51 if (w51 > w81 or w81 != w81) else w81)
+    w49 = (w8 if (w8 < w82 or w82 != w82) else w82)
+    w49 = (w49 if (w49 < w80 or w80 != w80) else w80)
+    w81 = (w49 if (w49 < w81 or w81 != w81) else w81)
+    w81 = w51 - w81
+    w51 = (1.0 if i_P_5 < w81 else 0.0)
+    w81 = (w81 if (w81 > 1e-12 or 1e-12 != 1e-12) else 1e-12)
+    w81 = i_P_5 / w81
+    w81 = (w81 if w51 != 0.0 else 0.0)
+    w51 = (1.0 if w51 == 0.0 else 0.0)
+    w51 = (1.0 if w51 != 0.0 else 0.0)
+    w51 = w81 + w51
+    w8 = w51 * w8
+    w9 = w9 * w75
+    w68 = w68 * w62
+    w68 = w9 - w68
+    w5 = w5 * w77
+    w5 = w5 * w69
+    w77 = w71 * w77
+    w69 = w79 * w69
+    w69 = w77 + w69
+    w74 = w69 * w74
+    w74 = w5 + w74
+    w74 = w68 - w74
+    w74 = i_P_4 * w74
+    w6 = w65 * w6
+    w6 = (w6 if w78 != 0.0 else 0.0)
+    w6 = (w6 if w64 != 0.0 else 0.0)
+    w76 = w63 * w76
+    w76 = (w76 if w64 != 0.0 else 0.0)
+    w76 = (w76 if w78 != 0.0 else 0.0)
+    w76 = w6 - w76
+    w76 = w74 + w76
+    w74 = 4.0 * i_P_6
+    w74 = w76 / w74
+    w6 = w74 + w74
+    w63 = -w6
+    w65 = (1.0 if 1e-12 < w63 else 0.0)
+    w68 = (1.0 if 1e-12 < w6 else 0.0)
+    w80 = w51 * w80
+    w5 = w8 - w80
     w5 = i_P_5 - w5
     w6 = (w6 if (w6 > 1e-12 or 1e-12 != 1e-12) else 1e-12)
     w5 = w5 / w6
     w5 = (1.0 if (1.0 < w5 or w5 != w5) else w5)
-    w5 = (w5 if w56 != 0.0 else 0.0)
-    w57 = (1.0 if w56 == 0.0 else 0.0)
-    w65 = (1.0 if w57 != 0.0 else 0.0)
-    w65 = w5 + w65
-    w5 = w8 + w68
+    w5 = (w5 if w68 != 0.0 else 0.0)
+    w69 = (1.0 if w68 == 0.0 else 0.0)
+    w77 = (1.0 if w69 != 0.0 else 0.0)
+    w77 = w5 + w77
+    w5 = w8 + w80
     w5 = i_P_5 - w5
     w5 = w5 / w6
-    w5 = (w65 if (w65 < w5 or w5 != w5) else w5)
-    w5 = (w5 if w56 != 0.0 else 0.0)
-    w65 = (w65 if w57 != 0.0 else 0.0)
-    w65 = w5 + w65
-    w70 = w21 * w70
-    w5 = w70 - w68
+    w5 = (w77 if (w77 < w5 or w5 != w5) else w5)
+    w5 = (w5 if w68 != 0.0 else 0.0)
+    w77 = (w77 if w69 != 0.0 else 0.0)
+    w77 = w5 + w77
+    w82 = w51 * w82
+    w5 = w82 - w80
     w5 = i_P_5 - w5
     w5 = w5 / w6
-    w5 = (w65 if (w65 < w5 or w5 != w5) else w5)
-    w5 = (w5 if w56 != 0.0 else 0.0)
-    w65 = (w65 if w57 != 0.0 else 0.0)
-    w65 = w5 + w65
-    w5 = w70 + w68
+    w5 = (w77 if (w77 < w5 or w5 != w5) else w5)
+    w5 = (w5 if w68 != 0.0 else 0.0)
+    w77 = (w77 if w69 != 0.0 else 0.0)
+    w77 = w5 + w77
+    w5 = w82 + w80
     w5 = i_P_5 - w5
     w6 = w5 / w6
-    w6 = (w65 if (w65 < w6 or w6 != w6) else w6)
-    w6 = (w6 if w56 != 0.0 else 0.0)
-    w65 = (w65 if w57 != 0.0 else 0.0)
-    w65 = w6 + w65
-    w6 = w68 - w8
+    w6 = (w77 if (w77 < w6 or w6 != w6) else w6)
+    w6 = (w6 if w68 != 0.0 else 0.0)
+    w77 = (w77 if w69 != 0.0 else 0.0)
+    w77 = w6 + w77
+    w6 = w80 - w8
     w6 = i_P_5 - w6
-    w51 = (w51 if (w51 > 1e-12 or 1e-12 != 1e-12) else 1e-12)
-    w6 = w6 / w51
-    w6 = (w65 if (w65 < w6 or w6 != w6) else w6)
-    w6 = (w6 if w53 != 0.0 else 0.0)
-    w57 = (1.0 if w53 == 0.0 else 0.0)
-    w65 = (w65 if w57 != 0.0 else 0.0)
-    w65 = w6 + w65
-    w6 = w68 - w70
+    w63 = (w63 if (w63 > 1e-12 or 1e-12 != 1e-12) else 1e-12)
+    w6 = w6 / w63
+    w6 = (w77 if (w77 < w6 or w6 != w6) else w6)
+    w6 = (w6 if w65 != 0.0 else 0.0)
+    w69 = (1.0 if w65 == 0.0 else 0.0)
+    w77 = (w77 if w69 != 0.0 else 0.0)
+    w77 = w6 + w77
+    w6 = w80 - w82
     w6 = i_P_5 - w6
-    w6 = w6 / w51
-    w6 = (w65 if (w65 < w6 or w6 != w6) else w6)
-    w6 = (w6 if w53 != 0.0 else 0.0)
-    w65 = (w65 if w57 != 0.0 else 0.0)
-    w65 = w6 + w65
-    w6 = w68 + w8
+    w6 = w6 / w63
+    w6 = (w77 if (w77 < w6 or w6 != w6) else w6)
+    w6 = (w6 if w65 != 0.0 else 0.0)
+    w77 = (w77 if w69 != 0.0 else 0.0)
+    w77 = w6 + w77
+    w6 = w80 + w8
     w6 = i_P_5 + w6
-    w6 = w6 / w51
-    w6 = (w65 if (w65 < w6 or w6 != w6) else w6)
-    w6 = (w6 if w53 != 0.0 else 0.0)
-    w65 = (w65 if w57 != 0.0 else 0.0)
-    w65 = w6 + w65
-    w6 = w68 + w70
+    w6 = w6 / w63
+    w6 = (w77 if (w77 < w6 or w6 != w6) else w6)
+    w6 = (w6 if w65 != 0.0 else 0.0)
+    w77 = (w77 if w69 != 0.0 else 0.0)
+    w77 = w6 + w77
+    w6 = w80 + w82
     w6 = i_P_5 + w6
-    w51 = w6 / w51
-    w51 = (w65 if (w65 < w51 or w51 != w51) else w51)
-    w51 = (w51 if w53 != 0.0 else 0.0)
-    w65 = (w65 if w57 != 0.0 else 0.0)
-    w65 = w51 + w65
-    w65 = (w65 if (w65 > 0.0 or 0.0 != 0.0) else 0.0)
-    w62 = w65 * w62
-    w8 = w8 + w62
-    w70 = w70 + w62
-    w51 = (w8 if (w8 < w70 or w70 != w70) else w70)
-    w57 = w68 - w62
-    w51 = (w51 if (w51 < w57 or w57 != w57) else w57)
-    w62 = w68 + w62
-    w68 = -w62
-    w51 = (w51 if (w51 < w68 or w68 != w68) else w68)
-    w53 = -w51
-    w6 = (w14 if (w14 > w53 or w53 != w53) else w53)
-    w6 = (w6 if w11 != 0.0 else 0.0)
-    w11 = (1.0 if w11 == 0.0 else 0.0)
-    w14 = (w14 if w11 != 0.0 else 0.0)
-    w14 = w6 + w14
-    w6 = (w8 if (w8 > w70 or w70 != w70) else w70)
-    w6 = (w6 if (w6 > w57 or w57 != w57) else w57)
-    w68 = (w6 if (w6 > w68 or w68 != w68) else w68)
-    w68 = i_P_5 - w68
-    w68 = (w14 if (w14 < w68 or w68 != w68) else w68)
-    w51 = w68 + w51
-    w51 = (1.0 if w51 < 0.0 else 0.0)
-    w53 = (w53 if (w53 > 1e-12 or 1e-12 != 1e-12) else 1e-12)
-    w53 = w68 / w53
-    w53 = (w53 if w51 != 0.0 else 0.0)
-    w51 = (1.0 if w51 == 0.0 else 0.0)
-    w51 = (1.0 if w51 != 0.0 else 0.0)
-    w51 = w53 + w51
-    w8 = w51 * w8
-    w8 = w68 + w8
-    w53 = abs(w8)
-    w53 = (1.0 if w53 < 1e+30 else 0.0)
-    w14 = (w8 if (w8 > 0.0 or 0.0 != 0.0) else 0.0)
-    w14 = (w14 if (w14 < i_P_5 or i_P_5 != i_P_5) else i_P_5)
-    w14 = (w14 if w53 != 0.0 else 0.0)
-    w6 = w14 - i_motors_0
+    w63 = w6 / w63
+    w63 = (w77 if (w77 < w63 or w63 != w63) else w63)
+    w63 = (w63 if w65 != 0.0 else 0.0)
+    w77 = (w77 if w69 != 0.0 else 0.0)
+    w77 = w63 + w77
+    w77 = (w77 if (w77 > 0.0 or 0.0 != 0.0) else 0.0)
+    w74 = w77 * w74
+    w8 = w8 + w74
+    w82 = w82 + w74
+    w63 = (w8 if (w8 < w82 or w82 != w82) else w82)
+    w69 = w80 - w74
+    w63 = (w63 if (w63 < w69 or w69 != w69) else w69)
+    w74 = w80 + w74
+    w80 = -w74
+    w63 = (w63 if (w63 < w80 or w80 != w80) else w80)
+    w65 = -w63
+    w6 = (w25 if (w25 > w65 or w65 != w65) else w65)
+    w6 = (w6 if w12 != 0.0 else 0.0)
+    w12 = (1.0 if w12 == 0.0 else 0.0)
+    w25 = (w25 if w12 != 0.0 else 0.0)
+    w25 = w6 + w25
+    w6 = (w8 if (w8 > w82 or w82 != w82) else w82)
+    w6 = (w6 if (w6 > w69 or w69 != w69) else w69)
+    w80 = (w6 if (w6 > w80 or w80 != w80) else w80)
+    w80 = i_P_5 - w80
+    w80 = (w25 if (w25 < w80 or w80 != w80) else w80)
+    w63 = w80 + w63
+    w63 = (1.0 if w63 < 0.0 else 0.0)
+    w65 = (w65 if (w65 > 1e-12 or 1e-12 != 1e-12) else 1e-12)
+    w65 = w80 / w65
+    w65 = (w65 if w63 != 0.0 else 0.0)
+    w63 = (1.0 if w63 == 0.0 else 0.0)
+    w63 = (1.0 if w63 != 0.0 else 0.0)
+    w63 = w65 + w63
+    w8 = w63 * w8
+    w8 = w80 + w8
+    w65 = abs(w8)
+    w65 = (1.0 if w65 < 1e+30 else 0.0)
+    w25 = (w8 if (w8 > 0.0 or 0.0 != 0.0) else 0.0)
+    w25 = (w25 if (w25 < i_P_5 or i_P_5 != i_P_5) else i_P_5)
+    w25 = (w25 if w65 != 0.0 else 0.0)
+    w6 = w25 - i_motors_0
     w6 = i_lag_0 * w6
     w6 = i_motors_0 + w6
-    w70 = w51 * w70
-    w70 = w68 + w70
-    w11 = abs(w70)
-    w11 = (1.0 if w11 < 1e+30 else 0.0)
-    w56 = (w70 if (w70 > 0.0 or 0.0 != 0.0) else 0.0)
-    w56 = (w56 if (w56 < i_P_5 or i_P_5 != i_P_5) else i_P_5)
-    w56 = (w56 if w11 != 0.0 else 0.0)
-    w5 = w56 - i_motors_1
+    w82 = w63 * w82
+    w82 = w80 + w82
+    w12 = abs(w82)
+    w12 = (1.0 if w12 < 1e+30 else 0.0)
+    w68 = (w82 if (w82 > 0.0 or 0.0 != 0.0) else 0.0)
+    w68 = (w68 if (w68 < i_P_5 or i_P_5 != i_P_5) else i_P_5)
+    w68 = (w68 if w12 != 0.0 else 0.0)
+    w5 = w68 - i_motors_1
     w5 = i_lag_0 * w5
     w5 = i_motors_1 + w5
-    w67 = w6 + w5
-    w57 = w51 * w57
-    w57 = w68 + w57
-    w59 = abs(w57)
-    w59 = (1.0 if w59 < 1e+30 else 0.0)
-    w9 = (w57 if (w57 > 0.0 or 0.0 != 0.0) else 0.0)
+    w79 = w6 + w5
+    w69 = w63 * w69
+    w69 = w80 + w69
+    w71 = abs(w69)
+    w71 = (1.0 if w71 < 1e+30 else 0.0)
+    w9 = (w69 if (w69 > 0.0 or 0.0 != 0.0) else 0.0)
     w9 = (w9 if (w9 < i_P_5 or i_P_5 != i_P_5) else i_P_5)
-    w9 = (w9 if w59 != 0.0 else 0.0)
-    w69 = w9 - i_motors_2
-    w69 = i_lag_0 * w69
-    w69 = i_motors_2 + w69
-    w43 = w67 + w69
-    w62 = w51 * w62
-    w62 = w68 - w62
-    w23 = abs(w62)
-    w23 = (1.0 if w23 < 1e+30 else 0.0)
-    w46 = (w62 if (w62 > 0.0 or 0.0 != 0.0) else 0.0)
-    w46 = (w46 if (w46 < i_P_5 or i_P_5 != i_P_5) else i_P_5)
-    w46 = (w46 if w23 != 0.0 else 0.0)
-    w72 = w46 - i_motors_3
-    w72 = i_lag_0 * w72
-    w72 = i_motors_3 + w72
-    w43 = w43 + w72
-    w43 = w43 / i_P_0
-    w73 = _m.cos(i_x_6)
-    w74 = _m.sin(i_x_7)
-    w75 = w73 * w74
-    w76 = _m.cos(i_x_8)
-    w77 = w75 * w76
-    w78 = _m.sin(i_x_6)
-    w79 = _m.sin(i_x_8)
-    w80 = w78 * w79
-    w80 = w77 + w80
-    w77 = w43 * w80
-    w81 = _m.cos(i_x_7)
-    w82 = w81 * w76
-    w83 = i_x_3 - i_d_0
-    w84 = w82 * w83
-    w85 = w81 * w79
-    w86 = i_x_4 - i_d_1
-    w87 = w85 * w86
-    w87 = w84 + w87
-    w84 = i_x_5 - i_d_2
-    w88 = w74 * w84
-    w88 = w87 - w88
-    w88 = i_d_3 * w88
-    w82 = w82 * w88
-    w87 = w78 * w74
-    w89 = w87 * w76
-    w90 = w73 * w79
-    w90 = w89 - w90
-    w89 = w90 * w83
-    w91 = w87 * w79
-    w92 = w73 * w76
-    w92 = w91 + w92
-    w91 = w92 * w86
-    w91 = w89 + w91
-    w89 = w78 * w81
-    w93 = w89 * w84
-    w93 = w91 + w93
-    w93 = i_d_3 * w93
-    w90 = w90 * w93
-    w90 = w82 + w90
-    w83 = w80 * w83
-    w79 = w75 * w79
-    w76 = w78 * w76
-    w76 = w79 - w76
-    w86 = w76 * w86
-    w86 = w83 + w86
-    w83 = w73 * w81
-    w84 = w83 * w84
-    w84 = w86 + w84
-    w84 = i_d_4 * w84
-    w80 = w80 * w84
-    w80 = w90 + w80
-    w80 = w77 + w80
-    w80 = w2 - w80
-    w77 = w1 * w80
-    w77 = i_x_3 + w77
-    w90 = w77 + w77
-    w90 = i_x_3 + w90
-    w87 = w87 / w81
-    w87 = w87 * i_x_10
-    w87 = i_x_9 + w87
-    w75 = w75 / w81
-    w75 = w75 * i_x_11
-    w75 = w87 + w75
-    w87 = w1 * w75
-    w87 = i_x_6 + w87
-    w86 = _m.cos(w87)
-    w79 = w73 * i_x_10
-    w82 = w78 * i_x_11
-    w82 = w79 - w82
-    w79 = w1 * w82
-    w79 = i_x_7 + w79
-    w91 = _m.sin(w79)
-    w94 = w86 * w91
-    w78 = w78 / w81
-    w78 = w78 * i_x_10
-    w81 = w73 / w81
-    w81 = w81 * i_x_11
-    w81 = w78 + w81
-    w78 = w1 * w81
-    w78 = i_x_8 + w78
-    w73 = _m.cos(w78)
-    w95 = w94 * w73
-    w87 = _m.sin(w87)
-    w78 = _m.sin(w78)
-    w96 = w87 * w78
-    w96 = w95 + w96
-    w95 = w43 * w96
-    w79 = _m.cos(w79)
-    w97 = w79 * w73
-    w77 = w77 - i_d_0
-    w98 = w97 * w77
-    w99 = w79 * w78
-    w100 = i_d_7 / i_P_0
-    w101 = w43 * w76
-    w85 = w85 * w88
-    w92 = w92 * w93
-    w92 = w85 + w92
-    w76 = w76 * w84
-    w76 = w92 + w76
-    w76 = w101 + w76
-    w76 = w100 - w76
-    w101 = w1 * w76
-    w101 = i_x_4 + w101
-    w92 = w101 - i_d_1
-    w85 = w99 * w92
-    w85 = w98 + w85
-    w98 = w43 * w83
-    w98 = i_P_8 - w98
-    w88 = w74 * w88
-    w93 = w89 * w93
-    w93 = w88 - w93
-    w84 = w83 * w84
-    w84 = w93 - w84
-    w84 = w98 + w84
-    w98 = i_d_8 / i_P_0
-    w84 = w84 + w98
-    w93 = w1 * w84
-    w93 = i_x_5 + w93
-    w83 = w93 - i_d_2
-    w88 = w91 * w83
-    w88 = w85 - w88
-    w88 = i_d_3 * w88
-    w97 = w97 * w88
-    w85 = w87 * w91
-    w89 = w85 * w73
-    w74 = w86 * w78
-    w74 = w89 - w74
-    w89 = w74 * w77
-    w102 = w85 * w78
-    w103 = w86 * w73
-    w103 = w102 + w103
-    w102 = w103 * w92
-    w102 = w89 + w102
-    w89 = w87 * w79
-    w104 = w89 * w83
+    w9 = (w9 if w71 != 0.0 else 0.0)
+    w81 = w9 - i_motors_2
+    w81 = i_lag_0 * w81
+    w81 = i_motors_2 + w81
+    w49 = w79 + w81
+    w74 = w63 * w74
+    w74 = w80 - w74
+    w54 = abs(w74)
+    w54 = (1.0 if w54 < 1e+30 else 0.0)
+    w84 = (w74 if (w74 > 0.0 or 0.0 != 0.0) else 0.0)
+    w84 = (w84 if (w84 < i_P_5 or i_P_5 != i_P_5) else i_P_5)
+    w84 = (w84 if w54 != 0.0 else 0.0)
+    w85 = w84 - i_motors_3
+    w85 = i_lag_0 * w85
+    w85 = i_motors_3 + w85
+    w49 = w49 + w85
+    w49 = w49 / i_P_0
+    w86 = _m.cos(i_x_6)
+    w87 = _m.sin(i_x_7)
+    w88 = w86 * w87
+    w89 = _m.cos(i_x_8)
+    w90 = w88 * w89
+    w91 = _m.sin(i_x_6)
+    w92 = _m.sin(i_x_8)
+    w93 = w91 * w92
+    w93 = w90 + w93
+    w90 = w49 * w93
+    w94 = _m.cos(i_x_7)
+    w95 = w94 * w89
+    w96 = i_x_3 - i_d_0
+    w97 = w95 * w96
+    w98 = w94 * w92
+    w99 = i_x_4 - i_d_1
+    w100 = w98 * w99
+    w100 = w97 + w100
+    w97 = i_x_5 - i_d_2
+    w101 = w87 * w97
+    w101 = w100 - w101
+    w101 = i_d_3 * w101
+    w95 = w95 * w101
+    w100 = w91 * w87
+    w102 = w100 * w89
+    w103 = w86 * w92
+    w103 = w102 - w103
+    w102 = w103 * w96
+    w104 = w100 * w92
+    w105 = w86 * w89
+    w105 = w104 + w105
+    w104 = w105 * w99
     w104 = w102 + w104
-    w104 = i_d_3 * w104
-    w74 = w74 * w104
-    w74 = w97 + w74
-    w77 = w96 * w77
-    w78 = w94 * w78
-    w73 = w87 * w73
-    w73 = w78 - w73
-    w92 = w73 * w92
-    w92 = w77 + w92
-    w77 = w86 * w79
-    w83 = w77 * w83
-    w83 = w92 + w83
-    w83 = i_d_4 * w83
-    w96 = w96 * w83
-    w96 = w74 + w96
-    w96 = w95 + w96
-    w96 = w2 - w96
-    w95 = w1 * w96
-    w95 = i_x_3 + w95
-    w74 = w95 + w95
-    w74 = w90 + w74
-    w90 = 0.7071067811865476 * i_P_1
-    w92 = w5 + w69
-    w92 = w92 - w6
-    w92 = w92 - w72
-    w92 = w90 * w92
-    w78 = i_P_4 * i_x_11
-    w97 = i_x_10 * w78
-    w102 = i_P_3 * i_x_10
-    w105 = i_x_11 * w102
-    w105 = w97 - w105
-    w105 = w92 - w105
-    w97 = (w69 if (w69 > 0.0 or 0.0 != 0.0) else 0.0)
-    w97 = w97 / i_P_7
-    w97 = w97 + 1e-06
-    w97 = _m.sqrt(w97)
-    w106 = (w6 if (w6 > 0.0 or 0.0 != 0.0) else 0.0)
-    w106 = w106 / i_P_7
-    w106 = w106 + 1e-06
-    w106 = _m.sqrt(w106)
-    w107 = (w5 if (w5 > 0.0 or 0.0 != 0.0) else 0.0)
-    w107 = w107 / i_P_7
-    w107 = w107 + 1e-06
-    w107 = _m.sqrt(w107)
-    w107 = w106 + w107
-    w107 = w97 - w107
-    w97 = (w72 if (w72 > 0.0 or 0.0 != 0.0) else 0.0)
-    w97 = w97 / i_P_7
-    w97 = w97 + 1e-06
-    w97 = _m.sqrt(w97)
-    w97 = w107 + w97
-    w97 = i_d_5 * w97
-    w107 = i_x_10 * w97
-    w107 = w105 - w107
-    w107 = w107 / i_P_2
-    w105 = w1 * w107
-    w105 = i_x_9 + w105
-    w85 = w85 / w79
-    w106 = w6 + w69
-    w106 = w106 - w5
-    w106 = w106 - w72
-    w106 = w90 * w106
-    w90 = i_P_2 * i_x_9
-    w108 = i_x_11 * w90
-    w78 = i_x_9 * w78
-    w78 = w108 - w78
-    w78 = w106 - w78
-    w108 = i_x_9 * w97
-    w108 = w78 + w108
-    w108 = w108 / i_P_3
-    w78 = w1 * w108
-    w78 = i_x_10 + w78
-    w85 = w85 * w78
-    w85 = w105 + w85
-    w94 = w94 / w79
-    w67 = w67 - w69
-    w67 = w67 - w72
-    w67 = i_P_6 * w67
-    w102 = i_x_9 * w102
-    w90 = i_x_10 * w90
-    w90 = w102 - w90
-    w90 = w67 - w90
-    w90 = w90 / i_P_4
-    w102 = w1 * w90
-    w102 = i_x_11 + w102
-    w94 = w94 * w102
-    w94 = w85 + w94
-    w85 = w1 * w94
-    w85 = i_x_6 + w85
-    w109 = _m.cos(w85)
-    w110 = w86 * w78
-    w111 = w87 * w102
-    w111 = w110 - w111
-    w110 = w1 * w111
-    w110 = i_x_7 + w110
-    w112 = _m.sin(w110)
-    w113 = w109 * w112
-    w87 = w87 / w79
-    w87 = w87 * w78
-    w79 = w86 / w79
-    w79 = w79 * w102
-    w79 = w87 + w79
-    w87 = w1 * w79
-    w87 = i_x_8 + w87
-    w86 = _m.cos(w87)
-    w114 = w113 * w86
-    w85 = _m.sin(w85)
-    w87 = _m.sin(w87)
-    w115 = w85 * w87
-    w115 = w114 + w115
-    w114 = w43 * w115
-    w110 = _m.cos(w110)
-    w116 = w110 * w86
-    w95 = w95 - i_d_0
-    w117 = w116 * w95
-    w118 = w110 * w87
-    w119 = w43 * w73
-    w99 = w99 * w88
-    w103 = w103 * w104
-    w103 = w99 + w103
-    w73 = w73 * w83
-    w73 = w103 + w73
-    w73 = w119 + w73
-    w73 = w100 - w73
-    w119 = w1 * w73
-    w119 = i_x_4 + w119
-    w103 = w119 - i_d_1
-    w99 = w118 * w103
-    w99 = w117 + w99
-    w117 = w43 * w77
-    w117 = i_P_8 - w117
-    w88 = w91 * w88
-    w104 = w89 * w104
-    w104 = w88 - w104
-    w83 = w77 * w83
-    w83 = w104 - w83
-    w83 = w117 + w83
-    w83 = w83 + w98
-    w117 = w1 * w83
-    w117 = i_x_5 + w117
-    w104 = w117 - i_d_2
-    w77 = w112 * w104
-    w77 = w99 - w77
-    w77 = i_d_3 * w77
-    w116 = w116 * w77
-    w99 = w85 * w112
-    w88 = w99 * w86
-    w89 = w109 * w87
-    w89 = w88 - w89
-    w88 = w89 * w95
-    w91 = w99 * w87
-    w120 = w109 * w86
-    w120 = w91 + w120
-    w91 = w120 * w103
-    w91 = w88 + w91
-    w88 = w85 * w110
-    w121 = w88 * w104
-    w121 = w91 + w121
-    w121 = i_d_3 * w121
-    w89 = w89 * w121
-    w89 = w116 + w89
-    w95 = w115 * w95
-    w87 = w113 * w87
-    w86 = w85 * w86
-    w86 = w87 - w86
-    w103 = w86 * w103
+    w102 = w91 * w94
+    w106 = w102 * w97
+    w106 = w104 + w106
+    w106 = i_d_3 * w106
+    w103 = w103 * w106
     w103 = w95 + w103
-    w95 = w109 * w110
-    w104 = w95 * w104
-    w104 = w103 + w104
-    w104 = i_d_4 * w104
-    w115 = w115 * w104
-    w115 = w89 + w115
-    w115 = w114 + w115
-    w115 = w2 - w115
-    w114 = i_P_10 * w115
-    w114 = i_x_3 + w114
-    w74 = w74 + w114
-    w74 = w0 * w74
-    w74 = i_x_0 + w74
-    w101 = w101 + w101
-    w101 = i_x_4 + w101
-    w119 = w119 + w119
-    w119 = w101 + w119
-    w101 = w43 * w86
-    w118 = w118 * w77
-    w120 = w120 * w121
-    w120 = w118 + w120
-    w86 = w86 * w104
-    w86 = w120 + w86
-    w86 = w101 + w86
-    w86 = w100 - w86
-    w101 = i_P_10 * w86
-    w101 = i_x_4 + w101
-    w119 = w119 + w101
-    w119 = w0 * w119
-    w119 = i_x_1 + w119
-    w93 = w93 + w93
-    w93 = i_x_5 + w93
-    w117 = w117 + w117
-    w117 = w93 + w117
-    w93 = w43 * w95
-    w93 = i_P_8 - w93
-    w77 = w112 * w77
-    w121 = w88 * w121
-    w121 = w77 - w121
-    w104 = w95 * w104
-    w104 = w121 - w104
-    w104 = w93 + w104
-    w104 = w104 + w98
-    w93 = i_P_10 * w104
-    w93 = i_x_5 + w93
-    w117 = w117 + w93
-    w117 = w0 * w117
-    w117 = i_x_2 + w117
-    w121 = (w117 if (w117 < 0.0 or 0.0 != 0.0) else 0.0)
-    w117 = (1.0 if 0.0 <= w117 else 0.0)
-    w95 = (1.0 if w117 == 0.0 else 0.0)
-    w96 = w96 + w96
-    w96 = w80 + w96
-    w115 = w115 + w115
-    w115 = w96 + w115
-    w96 = i_P_4 * w102
-    w80 = w78 * w96
-    w77 = i_P_3 * w78
-    w88 = w102 * w77
-    w88 = w80 - w88
-    w88 = w92 - w88
-    w80 = w78 * w97
-    w80 = w88 - w80
-    w80 = w80 / i_P_2
-    w88 = w1 * w80
-    w88 = i_x_9 + w88
-    w99 = w99 / w110
-    w112 = i_P_2 * w105
-    w102 = w102 * w112
-    w96 = w105 * w96
-    w96 = w102 - w96
-    w96 = w106 - w96
-    w102 = w105 * w97
-    w102 = w96 + w102
-    w102 = w102 / i_P_3
-    w96 = w1 * w102
-    w96 = i_x_10 + w96
-    w99 = w99 * w96
-    w99 = w88 + w99
-    w113 = w113 / w110
-    w77 = w105 * w77
-    w112 = w78 * w112
-    w112 = w77 - w112
-    w112 = w67 - w112
-    w112 = w112 / i_P_4
-    w1 = w1 * w112
-    w1 = i_x_11 + w1
-    w113 = w113 * w1
-    w113 = w99 + w113
-    w99 = i_P_10 * w113
-    w99 = i_x_6 + w99
-    w77 = _m.cos(w99)
-    w78 = w109 * w96
-    w105 = w85 * w1
-    w105 = w78 - w105
-    w78 = i_P_10 * w105
-    w78 = i_x_7 + w78
-    w120 = _m.sin(w78)
-    w118 = w77 * w120
-    w85 = w85 / w110
-    w85 = w85 * w96
-    w110 = w109 / w110
-    w110 = w110 * w1
-    w110 = w85 + w110
-    w85 = i_P_10 * w110
-    w85 = i_x_8 + w85
-    w109 = _m.cos(w85)
-    w89 = w118 * w109
-    w99 = _m.sin(w99)
-    w85 = _m.sin(w85)
-    w103 = w99 * w85
-    w103 = w89 + w103
-    w89 = w43 * w103
-    w78 = _m.cos(w78)
-    w87 = w78 * w109
-    w114 = w114 - i_d_0
-    w116 = w87 * w114
-    w91 = w78 * w85
-    w101 = w101 - i_d_1
-    w122 = w91 * w101
-    w122 = w116 + w122
-    w93 = w93 - i_d_2
-    w116 = w120 * w93
-    w116 = w122 - w116
-    w116 = i_d_3 * w116
-    w87 = w87 * w116
-    w122 = w99 * w120
-    w123 = w122 * w109
-    w124 = w77 * w85
-    w124 = w123 - w124
-    w123 = w124 * w114
-    w125 = w122 * w85
-    w126 = w77 * w109
-    w126 = w125 + w126
-    w125 = w126 * w101
-    w125 = w123 + w125
-    w123 = w99 * w78
-    w127 = w123 * w93
-    w127 = w125 + w127
-    w127 = i_d_3 * w127
-    w124 = w124 * w127
-    w124 = w87 + w124
-    w114 = w103 * w114
-    w85 = w118 * w85
-    w109 = w99 * w109
-    w109 = w85 - w109
-    w101 = w109 * w101
-    w101 = w114 + w101
-    w114 = w77 * w78
-    w93 = w114 * w93
-    w93 = w101 + w93
-    w93 = i_d_4 * w93
-    w103 = w103 * w93
-    w103 = w124 + w103
-    w103 = w89 + w103
-    w103 = w2 - w103
-    w103 = w115 + w103
-    w103 = w0 * w103
+    w96 = w93 * w96
+    w92 = w88 * w92
+    w89 = w91 * w89
+    w89 = w92 - w89
+    w99 = w89 * w99
+    w99 = w96 + w99
+    w96 = w86 * w94
+    w97 = w96 * w97
+    w97 = w99 + w97
+    w97 = i_d_4 * w97
+    w93 = w93 * w97
+    w93 = w103 + w93
+    w93 = w90 + w93
+    w93 = w2 - w93
+    w90 = w1 * w93
+    w90 = i_x_3 + w90
+    w103 = w90 + w90
     w103 = i_x_3 + w103
-    w103 = (w103 if w95 != 0.0 else 0.0)
-    w73 = w73 + w73
-    w73 = w76 + w73
-    w86 = w86 + w86
-    w86 = w73 + w86
-    w73 = w43 * w109
-    w91 = w91 * w116
-    w126 = w126 * w127
-    w126 = w91 + w126
-    w109 = w109 * w93
-    w109 = w126 + w109
-    w109 = w73 + w109
-    w109 = w100 - w109
-    w109 = w86 + w109
-    w109 = w0 * w109
-    w109 = i_x_4 + w109
-    w109 = (w109 if w95 != 0.0 else 0.0)
-    w83 = w83 + w83
-    w83 = w84 + w83
-    w104 = w104 + w104
-    w104 = w83 + w104
-    w43 = w43 * w114
-    w43 = i_P_8 - w43
-    w116 = w120 * w116
-    w127 = w123 * w127
-    w127 = w116 - w127
-    w93 = w114 * w93
-    w93 = w127 - w93
-    w93 = w43 + w93
-    w98 = w93 + w98
-    w98 = w104 + w98
-    w98 = w0 * w98
-    w98 = i_x_5 + w98
-    w104 = (w98 if (w98 < 0.0 or 0.0 != 0.0) else 0.0)
-    w104 = (w104 if w117 != 0.0 else 0.0)
-    w98 = (w98 if w95 != 0.0 else 0.0)
-    w98 = w104 + w98
-    w94 = w94 + w94
-    w94 = w75 + w94
-    w113 = w113 + w113
-    w113 = w94 + w113
-    w94 = i_P_4 * w1
-    w75 = w96 * w94
-    w104 = i_P_3 * w96
-    w117 = w1 * w104
-    w117 = w75 - w117
-    w117 = w92 - w117
-    w75 = w96 * w97
-    w75 = w117 - w75
-    w75 = w75 / i_P_2
-    w117 = i_P_10 * w75
-    w117 = i_x_9 + w117
-    w122 = w122 / w78
-    w93 = i_P_2 * w88
-    w1 = w1 * w93
-    w94 = w88 * w94
-    w94 = w1 - w94
-    w94 = w106 - w94
-    w1 = w88 * w97
-    w1 = w94 + w1
-    w1 = w1 / i_P_3
-    w94 = i_P_10 * w1
-    w94 = i_x_10 + w94
-    w122 = w122 * w94
-    w122 = w117 + w122
-    w118 = w118 / w78
-    w104 = w88 * w104
-    w93 = w96 * w93
-    w93 = w104 - w93
-    w93 = w67 - w93
-    w93 = w93 / i_P_4
-    w104 = i_P_10 * w93
-    w104 = i_x_11 + w104
-    w118 = w118 * w104
-    w118 = w122 + w118
-    w118 = w113 + w118
-    w118 = w0 * w118
-    w118 = i_x_6 + w118
-    w118 = (w118 if w95 != 0.0 else 0.0)
-    w111 = w111 + w111
-    w111 = w82 + w111
-    w105 = w105 + w105
-    w105 = w111 + w105
-    w111 = w77 * w94
-    w82 = w99 * w104
-    w82 = w111 - w82
-    w82 = w105 + w82
-    w82 = w0 * w82
-    w82 = i_x_7 + w82
-    w82 = (w82 if w95 != 0.0 else 0.0)
-    w79 = w79 + w79
-    w79 = w81 + w79
-    w110 = w110 + w110
-    w110 = w79 + w110
-    w99 = w99 / w78
-    w99 = w99 * w94
-    w78 = w77 / w78
-    w78 = w78 * w104
-    w78 = w99 + w78
-    w78 = w110 + w78
-    w78 = w0 * w78
-    w78 = i_x_8 + w78
-    w80 = w80 + w80
-    w80 = w107 + w80
-    w75 = w75 + w75
-    w75 = w80 + w75
-    w80 = i_P_4 * w104
-    w107 = w94 * w80
-    w110 = i_P_3 * w94
-    w99 = w104 * w110
-    w99 = w107 - w99
-    w99 = w92 - w99
-    w92 = w94 * w97
-    w92 = w99 - w92
-    w92 = w92 / i_P_2
-    w92 = w75 + w92
-    w92 = w0 * w92
-    w92 = i_x_9 + w92
-    w92 = (w92 if w95 != 0.0 else 0.0)
-    w102 = w102 + w102
-    w102 = w108 + w102
-    w1 = w1 + w1
-    w1 = w102 + w1
-    w102 = i_P_2 * w117
-    w104 = w104 * w102
-    w80 = w117 * w80
-    w80 = w104 - w80
-    w80 = w106 - w80
-    w97 = w117 * w97
-    w97 = w80 + w97
-    w97 = w97 / i_P_3
-    w97 = w1 + w97
-    w97 = w0 * w97
-    w97 = i_x_10 + w97
-    w97 = (w97 if w95 != 0.0 else 0.0)
-    w112 = w112 + w112
-    w112 = w90 + w112
-    w93 = w93 + w93
-    w93 = w112 + w93
-    w110 = w117 * w110
-    w102 = w94 * w102
-    w102 = w110 - w102
-    w102 = w67 - w102
-    w102 = w102 / i_P_4
-    w102 = w93 + w102
-    w102 = w0 * w102
-    w102 = i_x_11 + w102
-    w102 = (w102 if w95 != 0.0 else 0.0)
-    w44 = (w44 if w32 != 0.0 else 0.0)
-    w28 = w44 + w28
-    w48 = (w48 if w41 != 0.0 else 0.0)
-    w37 = w48 + w37
-    w48 = w10 / w12
-    w48 = 1.0 + w48
-    w41 = 1.4142135623730951 * i_P_1
-    w41 = 2.0 / w41
-    w44 = w54 * w41
-    w44 = w44 / w12
-    w44 = -w44
-    w41 = w71 * w41
-    w41 = w41 / w12
-    w41 = -w41
-    w12 = i_P_6 * w12
-    w12 = w64 / w12
-    w32 = (1.0 if 0.5 < i_P_12 else 0.0)
-    w95 = w14 / i_P_5
-    w0 = (w95 if (w95 > 0.0 or 0.0 != 0.0) else 0.0)
-    w0 = _m.sqrt(w0)
-    w0 = (w0 if w32 != 0.0 else 0.0)
-    w93 = (1.0 if w32 == 0.0 else 0.0)
-    w95 = (w95 if w93 != 0.0 else 0.0)
-    w95 = w0 + w95
-    w95 = 1000.0 * w95
-    w95 = 1000.0 + w95
-    w0 = w56 / i_P_5
-    w67 = (w0 if (w0 > 0.0 or 0.0 != 0.0) else 0.0)
-    w67 = _m.sqrt(w67)
-    w67 = (w67 if w32 != 0.0 else 0.0)
-    w0 = (w0 if w93 != 0.0 else 0.0)
-    w0 = w67 + w0
-    w0 = 1000.0 * w0
-    w0 = 1000.0 + w0
-    w67 = w9 / i_P_5
-    w110 = (w67 if (w67 > 0.0 or 0.0 != 0.0) else 0.0)
+    w100 = w100 / w94
+    w100 = w100 * i_x_10
+    w100 = i_x_9 + w100
+    w88 = w88 / w94
+    w88 = w88 * i_x_11
+    w88 = w100 + w88
+    w100 = w1 * w88
+    w100 = i_x_6 + w100
+    w99 = _m.cos(w100)
+    w92 = w86 * i_x_10
+    w95 = w91 * i_x_11
+    w95 = w92 - w95
+    w92 = w1 * w95
+    w92 = i_x_7 + w92
+    w104 = _m.sin(w92)
+    w107 = w99 * w104
+    w91 = w91 / w94
+    w91 = w91 * i_x_10
+    w94 = w86 / w94
+    w94 = w94 * i_x_11
+    w94 = w91 + w94
+    w91 = w1 * w94
+    w91 = i_x_8 + w91
+    w86 = _m.cos(w91)
+    w108 = w107 * w86
+    w100 = _m.sin(w100)
+    w91 = _m.sin(w91)
+    w109 = w100 * w91
+    w109 = w108 + w109
+    w108 = w49 * w109
+    w92 = _m.cos(w92)
+    w110 = w92 * w86
+    w90 = w90 - i_d_0
+    w111 = w110 * w90
+    w112 = w92 * w91
+    w113 = i_d_7 / i_P_0
+    w114 = w49 * w89
+    w98 = w98 * w101
+    w105 = w105 * w106
+    w105 = w98 + w105
+    w89 = w89 * w97
+    w89 = w105 + w89
+    w89 = w114 + w89
+    w89 = w113 - w89
+    w114 = w1 * w89
+    w114 = i_x_4 + w114
+    w105 = w114 - i_d_1
+    w98 = w112 * w105
+    w98 = w111 + w98
+    w111 = w49 * w96
+    w111 = i_P_8 - w111
+    w101 = w87 * w101
+    w106 = w102 * w106
+    w106 = w101 - w106
+    w97 = w96 * w97
+    w97 = w106 - w97
+    w97 = w111 + w97
+    w111 = i_d_8 / i_P_0
+    w97 = w97 + w111
+    w106 = w1 * w97
+    w106 = i_x_5 + w106
+    w96 = w106 - i_d_2
+    w101 = w104 * w96
+    w101 = w98 - w101
+    w101 = i_d_3 * w101
+    w110 = w110 * w101
+    w98 = w100 * w104
+    w102 = w98 * w86
+    w87 = w99 * w91
+    w87 = w102 - w87
+    w102 = w87 * w90
+    w115 = w98 * w91
+    w116 = w99 * w86
+    w116 = w115 + w116
+    w115 = w116 * w105
+    w115 = w102 + w115
+    w102 = w100 * w92
+    w117 = w102 * w96
+    w117 = w115 + w117
+    w117 = i_d_3 * w117
+    w87 = w87 * w117
+    w87 = w110 + w87
+    w90 = w109 * w90
+    w91 = w107 * w91
+    w86 = w100 * w86
+    w86 = w91 - w86
+    w105 = w86 * w105
+    w105 = w90 + w105
+    w90 = w99 * w92
+    w96 = w90 * w96
+    w96 = w105 + w96
+    w96 = i_d_4 * w96
+    w109 = w109 * w96
+    w109 = w87 + w109
+    w109 = w108 + w109
+    w109 = w2 - w109
+    w108 = w1 * w109
+    w108 = i_x_3 + w108
+    w87 = w108 + w108
+    w87 = w103 + w87
+    w103 = 0.7071067811865476 * i_P_1
+    w105 = w5 + w81
+    w105 = w105 - w6
+    w105 = w105 - w85
+    w105 = w103 * w105
+    w91 = i_P_4 * i_x_11
+    w110 = i_x_10 * w91
+    w115 = i_P_3 * i_x_10
+    w118 = i_x_11 * w115
+    w118 = w110 - w118
+    w118 = w105 - w118
+    w110 = (w81 if (w81 > 0.0 or 0.0 != 0.0) else 0.0)
+    w110 = w110 / i_P_7
+    w110 = w110 + 1e-06
     w110 = _m.sqrt(w110)
-    w110 = (w110 if w32 != 0.0 else 0.0)
-    w67 = (w67 if w93 != 0.0 else 0.0)
-    w67 = w110 + w67
-    w67 = 1000.0 * w67
-    w67 = 1000.0 + w67
-    w110 = w46 / i_P_5
-    w94 = (w110 if (w110 > 0.0 or 0.0 != 0.0) else 0.0)
-    w94 = _m.sqrt(w94)
-    w94 = (w94 if w32 != 0.0 else 0.0)
-    w110 = (w110 if w93 != 0.0 else 0.0)
-    w110 = w94 + w110
-    w110 = 1000.0 * w110
-    w110 = 1000.0 + w110
-    w21 = (1.0 if w21 != 1.0 else 0.0)
-    w65 = (1.0 if w65 != 1.0 else 0.0)
-    w65 = (1.0 if (w21 != 0.0 or w65 != 0.0) else 0.0)
-    w13 = (1.0 if w68 != w13 else 0.0)
+    w119 = (w6 if (w6 > 0.0 or 0.0 != 0.0) else 0.0)
+    w119 = w119 / i_P_7
+    w119 = w119 + 1e-06
+    w119 = _m.sqrt(w119)
+    w120 = (w5 if (w5 > 0.0 or 0.0 != 0.0) else 0.0)
+    w120 = w120 / i_P_7
+    w120 = w120 + 1e-06
+    w120 = _m.sqrt(w120)
+    w120 = w119 + w120
+    w120 = w110 - w120
+    w110 = (w85 if (w85 > 0.0 or 0.0 != 0.0) else 0.0)
+    w110 = w110 / i_P_7
+    w110 = w110 + 1e-06
+    w110 = _m.sqrt(w110)
+    w110 = w120 + w110
+    w110 = i_d_5 * w110
+    w120 = i_x_10 * w110
+    w120 = w118 - w120
+    w120 = w120 / i_P_2
+    w118 = w1 * w120
+    w118 = i_x_9 + w118
+    w98 = w98 / w92
+    w119 = w6 + w81
+    w119 = w119 - w5
+    w119 = w119 - w85
+    w119 = w103 * w119
+    w103 = i_P_2 * i_x_9
+    w121 = i_x_11 * w103
+    w91 = i_x_9 * w91
+    w91 = w121 - w91
+    w91 = w119 - w91
+    w121 = i_x_9 * w110
+    w121 = w91 + w121
+    w121 = w121 / i_P_3
+    w91 = w1 * w121
+    w91 = i_x_10 + w91
+    w98 = w98 * w91
+    w98 = w118 + w98
+    w107 = w107 / w92
+    w79 = w79 - w81
+    w79 = w79 - w85
+    w79 = i_P_6 * w79
+    w115 = i_x_9 * w115
+    w103 = i_x_10 * w103
+    w103 = w115 - w103
+    w103 = w79 - w103
+    w103 = w103 / i_P_4
+    w115 = w1 * w103
+    w115 = i_x_11 + w115
+    w107 = w107 * w115
+    w107 = w98 + w107
+    w98 = w1 * w107
+    w98 = i_x_6 + w98
+    w122 = _m.cos(w98)
+    w123 = w99 * w91
+    w124 = w100 * w115
+    w124 = w123 - w124
+    w123 = w1 * w124
+    w123 = i_x_7 + w123
+    w125 = _m.sin(w123)
+    w126 = w122 * w125
+    w100 = w100 / w92
+    w100 = w100 * w91
+    w92 = w99 / w92
+    w92 = w92 * w115
+    w92 = w100 + w92
+    w100 = w1 * w92
+    w100 = i_x_8 + w100
+    w99 = _m.cos(w100)
+    w127 = w126 * w99
+    w98 = _m.sin(w98)
+    w100 = _m.sin(w100)
+    w128 = w98 * w100
+    w128 = w127 + w128
+    w127 = w49 * w128
+    w123 = _m.cos(w123)
+    w129 = w123 * w99
+    w108 = w108 - i_d_0
+    w130 = w129 * w108
+    w131 = w123 * w100
+    w132 = w49 * w86
+    w112 = w112 * w101
+    w116 = w116 * w117
+    w116 = w112 + w116
+    w86 = w86 * w96
+    w86 = w116 + w86
+    w86 = w132 + w86
+    w86 = w113 - w86
+    w132 = w1 * w86
+    w132 = i_x_4 + w132
+    w116 = w132 - i_d_1
+    w112 = w131 * w116
+    w112 = w130 + w112
+    w130 = w49 * w90
+    w130 = i_P_8 - w130
+    w101 = w104 * w101
+    w117 = w102 * w117
+    w117 = w101 - w117
+    w96 = w90 * w96
+    w96 = w117 - w96
+    w96 = w130 + w96
+    w96 = w96 + w111
+    w130 = w1 * w96
+    w130 = i_x_5 + w130
+    w117 = w130 - i_d_2
+    w90 = w125 * w117
+    w90 = w112 - w90
+    w90 = i_d_3 * w90
+    w129 = w129 * w90
+    w112 = w98 * w125
+    w101 = w112 * w99
+    w102 = w122 * w100
+    w102 = w101 - w102
+    w101 = w102 * w108
+    w104 = w112 * w100
+    w133 = w122 * w99
+    w133 = w104 + w133
+    w104 = w133 * w116
+    w104 = w101 + w104
+    w101 = w98 * w123
+    w134 = w101 * w117
+    w134 = w104 + w134
+    w134 = i_d_3 * w134
+    w102 = w102 * w134
+    w102 = w129 + w102
+    w108 = w128 * w108
+    w100 = w126 * w100
+    w99 = w98 * w99
+    w99 = w100 - w99
+    w116 = w99 * w116
+    w116 = w108 + w116
+    w108 = w122 * w123
+    w117 = w108 * w117
+    w117 = w116 + w117
+    w117 = i_d_4 * w117
+    w128 = w128 * w117
+    w128 = w102 + w128
+    w128 = w127 + w128
+    w128 = w2 - w128
+    w127 = i_P_10 * w128
+    w127 = i_x_3 + w127
+    w87 = w87 + w127
+    w87 = w0 * w87
+    w87 = i_x_0 + w87
+    w114 = w114 + w114
+    w114 = i_x_4 + w114
+    w132 = w132 + w132
+    w132 = w114 + w132
+    w114 = w49 * w99
+    w131 = w131 * w90
+    w133 = w133 * w134
+    w133 = w131 + w133
+    w99 = w99 * w117
+    w99 = w133 + w99
+    w99 = w114 + w99
+    w99 = w113 - w99
+    w114 = i_P_10 * w99
+    w114 = i_x_4 + w114
+    w132 = w132 + w114
+    w132 = w0 * w132
+    w132 = i_x_1 + w132
+    w106 = w106 + w106
+    w106 = i_x_5 + w106
+    w130 = w130 + w130
+    w130 = w106 + w130
+    w106 = w49 * w108
+    w106 = i_P_8 - w106
+    w90 = w125 * w90
+    w134 = w101 * w134
+    w134 = w90 - w134
+    w117 = w108 * w117
+    w117 = w134 - w117
+    w117 = w106 + w117
+    w117 = w117 + w111
+    w106 = i_P_10 * w117
+    w106 = i_x_5 + w106
+    w130 = w130 + w106
+    w130 = w0 * w130
+    w130 = i_x_2 + w130
+    w134 = (w130 if (w130 < 0.0 or 0.0 != 0.0) else 0.0)
+    w130 = (1.0 if 0.0 <= w130 else 0.0)
+    w108 = (1.0 if w130 == 0.0 else 0.0)
+    w109 = w109 + w109
+    w109 = w93 + w109
+    w128 = w128 + w128
+    w128 = w109 + w128
+    w109 = i_P_4 * w115
+    w93 = w91 * w109
+    w90 = i_P_3 * w91
+    w101 = w115 * w90
+    w101 = w93 - w101
+    w101 = w105 - w101
+    w93 = w91 * w110
+    w93 = w101 - w93
+    w93 = w93 / i_P_2
+    w101 = w1 * w93
+    w101 = i_x_9 + w101
+    w112 = w112 / w123
+    w125 = i_P_2 * w118
+    w115 = w115 * w125
+    w109 = w118 * w109
+    w109 = w115 - w109
+    w109 = w119 - w109
+    w115 = w118 * w110
+    w115 = w109 + w115
+    w115 = w115 / i_P_3
+    w109 = w1 * w115
+    w109 = i_x_10 + w109
+    w112 = w112 * w109
+    w112 = w101 + w112
+    w126 = w126 / w123
+    w90 = w118 * w90
+    w125 = w91 * w125
+    w125 = w90 - w125
+    w125 = w79 - w125
+    w125 = w125 / i_P_4
+    w1 = w1 * w125
+    w1 = i_x_11 + w1
+    w126 = w126 * w1
+    w126 = w112 + w126
+    w112 = i_P_10 * w126
+    w112 = i_x_6 + w112
+    w90 = _m.cos(w112)
+    w91 = w122 * w109
+    w118 = w98 * w1
+    w118 = w91 - w118
+    w91 = i_P_10 * w118
+    w91 = i_x_7 + w91
+    w133 = _m.sin(w91)
+    w131 = w90 * w133
+    w98 = w98 / w123
+    w98 = w98 * w109
+    w123 = w122 / w123
+    w123 = w123 * w1
+    w123 = w98 + w123
+    w98 = i_P_10 * w123
+    w98 = i_x_8 + w98
+    w122 = _m.cos(w98)
+    w102 = w131 * w122
+    w112 = _m.sin(w112)
+    w98 = _m.sin(w98)
+    w116 = w112 * w98
+    w116 = w102 + w116
+    w102 = w49 * w116
+    w91 = _m.cos(w91)
+    w100 = w91 * w122
+    w127 = w127 - i_d_0
+    w129 = w100 * w127
+    w104 = w91 * w98
+    w114 = w114 - i_d_1
+    w135 = w104 * w114
+    w135 = w129 + w135
+    w106 = w106 - i_d_2
+    w129 = w133 * w106
+    w129 = w135 - w129
+    w129 = i_d_3 * w129
+    w100 = w100 * w129
+    w135 = w112 * w133
+    w136 = w135 * w122
+    w137 = w90 * w98
+    w137 = w136 - w137
+    w136 = w137 * w127
+    w138 = w135 * w98
+    w139 = w90 * w122
+    w139 = w138 + w139
+    w138 = w139 * w114
+    w138 = w136 + w138
+    w136 = w112 * w91
+    w140 = w136 * w106
+    w140 = w138 + w140
+    w140 = i_d_3 * w140
+    w137 = w137 * w140
+    w137 = w100 + w137
+    w127 = w116 * w127
+    w98 = w131 * w98
+    w122 = w112 * w122
+    w122 = w98 - w122
+    w114 = w122 * w114
+    w114 = w127 + w114
+    w127 = w90 * w91
+    w106 = w127 * w106
+    w106 = w114 + w106
+    w106 = i_d_4 * w106
+    w116 = w116 * w106
+    w116 = w137 + w116
+    w116 = w102 + w116
+    w116 = w2 - w116
+    w116 = w128 + w116
+    w116 = w0 * w116
+    w116 = i_x_3 + w116
+    w116 = (w116 if w108 != 0.0 else 0.0)
+    w86 = w86 + w86
+    w86 = w89 + w86
+    w99 = w99 + w99
+    w99 = w86 + w99
+    w86 = w49 * w122
+    w104 = w104 * w129
+    w139 = w139 * w140
+    w139 = w104 + w139
+    w122 = w122 * w106
+    w122 = w139 + w122
+    w122 = w86 + w122
+    w122 = w113 - w122
+    w122 = w99 + w122
+    w122 = w0 * w122
+    w122 = i_x_4 + w122
+    w122 = (w122 if w108 != 0.0 else 0.0)
+    w96 = w96 + w96
+    w96 = w97 + w96
+    w117 = w117 + w117
+    w117 = w96 + w117
+    w49 = w49 * w127
+    w49 = i_P_8 - w49
+    w129 = w133 * w129
+    w140 = w136 * w140
+    w140 = w129 - w140
+    w106 = w127 * w106
+    w106 = w140 - w106
+    w106 = w49 + w106
+    w111 = w106 + w111
+    w111 = w117 + w111
+    w111 = w0 * w111
+    w111 = i_x_5 + w111
+    w117 = (w111 if (w111 < 0.0 or 0.0 != 0.0) else 0.0)
+    w117 = (w117 if w130 != 0.0 else 0.0)
+    w111 = (w111 if w108 != 0.0 else 0.0)
+    w111 = w117 + w111
+    w107 = w107 + w107
+    w107 = w88 + w107
+    w126 = w126 + w126
+    w126 = w107 + w126
+    w107 = i_P_4 * w1
+    w88 = w109 * w107
+    w117 = i_P_3 * w109
+    w130 = w1 * w117
+    w130 = w88 - w130
+    w130 = w105 - w130
+    w88 = w109 * w110
+    w88 = w130 - w88
+    w88 = w88 / i_P_2
+    w130 = i_P_10 * w88
+    w130 = i_x_9 + w130
+    w135 = w135 / w91
+    w106 = i_P_2 * w101
+    w1 = w1 * w106
+    w107 = w101 * w107
+    w107 = w1 - w107
+    w107 = w119 - w107
+    w1 = w101 * w110
+    w1 = w107 + w1
+    w1 = w1 / i_P_3
+    w107 = i_P_10 * w1
+    w107 = i_x_10 + w107
+    w135 = w135 * w107
+    w135 = w130 + w135
+    w131 = w131 / w91
+    w117 = w101 * w117
+    w106 = w109 * w106
+    w106 = w117 - w106
+    w106 = w79 - w106
+    w106 = w106 / i_P_4
+    w117 = i_P_10 * w106
+    w117 = i_x_11 + w117
+    w131 = w131 * w117
+    w131 = w135 + w131
+    w131 = w126 + w131
+    w131 = w0 * w131
+    w131 = i_x_6 + w131
+    w131 = (w131 if w108 != 0.0 else 0.0)
+    w124 = w124 + w124
+    w124 = w95 + w124
+    w118 = w118 + w118
+    w118 = w124 + w118
+    w124 = w90 * w107
+    w95 = w112 * w117
+    w95 = w124 - w95
+    w95 = w118 + w95
+    w95 = w0 * w95
+    w95 = i_x_7 + w95
+    w95 = (w95 if w108 != 0.0 else 0.0)
+    w92 = w92 + w92
+    w92 = w94 + w92
+    w123 = w123 + w123
+    w123 = w92 + w123
+    w112 = w112 / w91
+    w112 = w112 * w107
+    w91 = w90 / w91
+    w91 = w91 * w117
+    w91 = w112 + w91
+    w91 = w123 + w91
+    w91 = w0 * w91
+    w91 = i_x_8 + w91
+    w93 = w93 + w93
+    w93 = w120 + w93
+    w88 = w88 + w88
+    w88 = w93 + w88
+    w93 = i_P_4 * w117
+    w120 = w107 * w93
+    w123 = i_P_3 * w107
+    w112 = w117 * w123
+    w112 = w120 - w112
+    w112 = w105 - w112
+    w105 = w107 * w110
+    w105 = w112 - w105
+    w105 = w105 / i_P_2
+    w105 = w88 + w105
+    w105 = w0 * w105
+    w105 = i_x_9 + w105
+    w105 = (w105 if w108 != 0.0 else 0.0)
+    w115 = w115 + w115
+    w115 = w121 + w115
+    w1 = w1 + w1
+    w1 = w115 + w1
+    w115 = i_P_2 * w130
+    w117 = w117 * w115
+    w93 = w130 * w93
+    w93 = w117 - w93
+    w93 = w119 - w93
+    w110 = w130 * w110
+    w110 = w93 + w110
+    w110 = w110 / i_P_3
+    w110 = w1 + w110
+    w110 = w0 * w110
+    w110 = i_x_10 + w110
+    w110 = (w110 if w108 != 0.0 else 0.0)
+    w125 = w125 + w125
+    w125 = w103 + w125
+    w106 = w106 + w106
+    w106 = w125 + w106
+    w123 = w130 * w123
+    w115 = w107 * w115
+    w115 = w123 - w115
+    w115 = w79 - w115
+    w115 = w115 / i_P_4
+    w115 = w106 + w115
+    w115 = w0 * w115
+    w115 = i_x_11 + w115
+    w115 = (w115 if w108 != 0.0 else 0.0)
+    w50 = (w50 if w37 != 0.0 else 0.0)
+    w33 = w50 + w33
+    w57 = (w57 if w48 != 0.0 else 0.0)
+    w43 = w57 + w43
+    w56 = abs(w56)
+    w56 = (1.0 if i_P_11 <= w56 else 0.0)
+    w59 = abs(w59)
+    w59 = (1.0 if i_P_11 <= w59 else 0.0)
+    w59 = (1.0 if (w56 != 0.0 or w59 != 0.0) else 0.0)
+    w59 = (1.0 if (w59 != 0.0 or w11 != 0.0) else 0.0)
+    w59 = (1.0 if w59 == 0.0 else 0.0)
+    w56 = (1.0 if (w37 != 0.0 and w59 != 0.0) else 0.0)
+    w36 = i_gains_11 * w36
+    w36 = w36 * i_P_10
+    w36 = (w36 if w37 != 0.0 else 0.0)
+    w36 = w52 + w36
+    w37 = -i_P_16
+    w36 = (w36 if (w36 > w37 or w37 != w37) else w37)
+    w36 = (w36 if (w36 < i_P_16 or i_P_16 != i_P_16) else i_P_16)
+    w36 = (w36 if w56 != 0.0 else 0.0)
+    w56 = (1.0 if w56 == 0.0 else 0.0)
+    w52 = (w52 if w56 != 0.0 else 0.0)
+    w52 = w36 + w52
+    w59 = (1.0 if (w48 != 0.0 and w59 != 0.0) else 0.0)
+    w47 = i_gains_11 * w47
+    w47 = w47 * i_P_10
+    w47 = (w47 if w48 != 0.0 else 0.0)
+    w47 = w58 + w47
+    w37 = (w47 if (w47 > w37 or w37 != w37) else w37)
+    w37 = (w37 if (w37 < i_P_16 or i_P_16 != i_P_16) else i_P_16)
+    w37 = (w37 if w59 != 0.0 else 0.0)
+    w59 = (1.0 if w59 == 0.0 else 0.0)
+    w58 = (w58 if w59 != 0.0 else 0.0)
+    w58 = w37 + w58
+    w37 = (1.0 if w13 <= w10 else 0.0)
+    w15 = i_gains_10 * w15
+    w15 = w15 * i_P_10
+    w15 = (w15 if w23 != 0.0 else 0.0)
+    w59 = (1.0 if w15 < 0.0 else 0.0)
+    w59 = (1.0 if (w37 != 0.0 and w59 != 0.0) else 0.0)
+    w37 = (1.0 if w10 <= 0.0 else 0.0)
+    w47 = (1.0 if 0.0 < w15 else 0.0)
+    w47 = (1.0 if (w37 != 0.0 and w47 != 0.0) else 0.0)
+    w47 = (1.0 if (w59 != 0.0 or w47 != 0.0) else 0.0)
+    w47 = (1.0 if (w11 != 0.0 or w47 != 0.0) else 0.0)
+    w47 = (1.0 if w47 == 0.0 else 0.0)
+    w47 = (1.0 if (w23 != 0.0 and w47 != 0.0) else 0.0)
+    w15 = w24 + w15
+    w23 = -i_P_17
+    w23 = (w15 if (w15 > w23 or w23 != w23) else w23)
+    w23 = (w23 if (w23 < i_P_17 or i_P_17 != i_P_17) else i_P_17)
+    w23 = (w23 if w47 != 0.0 else 0.0)
+    w47 = (1.0 if w47 == 0.0 else 0.0)
+    w24 = (w24 if w47 != 0.0 else 0.0)
+    w24 = w23 + w24
+    w23 = w10 / w13
+    w23 = 1.0 + w23
+    w47 = 1.4142135623730951 * i_P_1
+    w47 = 2.0 / w47
+    w15 = w66 * w47
+    w15 = w15 / w13
+    w15 = -w15
+    w47 = w83 * w47
+    w47 = w47 / w13
+    w47 = -w47
+    w13 = i_P_6 * w13
+    w13 = w76 / w13
+    w11 = (1.0 if 0.5 < i_P_12 else 0.0)
+    w59 = w25 / i_P_5
+    w37 = (w59 if (w59 > 0.0 or 0.0 != 0.0) else 0.0)
+    w37 = _m.sqrt(w37)
+    w37 = (w37 if w11 != 0.0 else 0.0)
+    w48 = (1.0 if w11 == 0.0 else 0.0)
+    w59 = (w59 if w48 != 0.0 else 0.0)
+    w59 = w37 + w59
+    w59 = 1000.0 * w59
+    w59 = 1000.0 + w59
+    w37 = w68 / i_P_5
+    w36 = (w37 if (w37 > 0.0 or 0.0 != 0.0) else 0.0)
+    w36 = _m.sqrt(w36)
+    w36 = (w36 if w11 != 0.0 else 0.0)
+    w37 = (w37 if w48 != 0.0 else 0.0)
+    w37 = w36 + w37
+    w37 = 1000.0 * w37
+    w37 = 1000.0 + w37
+    w36 = w9 / i_P_5
+    w56 = (w36 if (w36 > 0.0 or 0.0 != 0.0) else 0.0)
+    w56 = _m.sqrt(w56)
+    w56 = (w56 if w11 != 0.0 else 0.0)
+    w36 = (w36 if w48 != 0.0 else 0.0)
+    w36 = w56 + w36
+    w36 = 1000.0 * w36
+    w36 = 1000.0 + w36
+    w56 = w84 / i_P_5
+    w57 = (w56 if (w56 > 0.0 or 0.0 != 0.0) else 0.0)
+    w57 = _m.sqrt(w57)
+    w57 = (w57 if w11 != 0.0 else 0.0)
+    w56 = (w56 if w48 != 0.0 else 0.0)
+    w56 = w57 + w56
+    w56 = 1000.0 * w56
+    w56 = 1000.0 + w56
     w51 = (1.0 if w51 != 1.0 else 0.0)
-    w51 = (1.0 if (w13 != 0.0 or w51 != 0.0) else 0.0)
-    w51 = (1.0 if (w65 != 0.0 or w51 != 0.0) else 0.0)
-    w51 = (1.0 if w51 != 0.0 else 0.0)
-    w8 = (1.0 if w14 == w8 else 0.0)
-    w8 = (1.0 if (w53 != 0.0 and w8 != 0.0) else 0.0)
+    w77 = (1.0 if w77 != 1.0 else 0.0)
+    w77 = (1.0 if (w51 != 0.0 or w77 != 0.0) else 0.0)
+    w14 = (1.0 if w80 != w14 else 0.0)
+    w63 = (1.0 if w63 != 1.0 else 0.0)
+    w63 = (1.0 if (w14 != 0.0 or w63 != 0.0) else 0.0)
+    w63 = (1.0 if (w77 != 0.0 or w63 != 0.0) else 0.0)
+    w63 = (1.0 if w63 != 0.0 else 0.0)
+    w8 = (1.0 if w25 == w8 else 0.0)
+    w8 = (1.0 if (w65 != 0.0 and w8 != 0.0) else 0.0)
     w8 = (1.0 if w8 == 0.0 else 0.0)
     w8 = (1.0 if w8 != 0.0 else 0.0)
     w8 = (0.0 if (0.0 > w8 or w8 != w8) else w8)
-    w70 = (1.0 if w56 == w70 else 0.0)
-    w70 = (1.0 if (w11 != 0.0 and w70 != 0.0) else 0.0)
-    w70 = (1.0 if w70 == 0.0 else 0.0)
-    w70 = (1.0 if w70 != 0.0 else 0.0)
-    w70 = (w8 if (w8 > w70 or w70 != w70) else w70)
-    w57 = (1.0 if w9 == w57 else 0.0)
-    w57 = (1.0 if (w59 != 0.0 and w57 != 0.0) else 0.0)
-    w57 = (1.0 if w57 == 0.0 else 0.0)
-    w57 = (1.0 if w57 != 0.0 else 0.0)
-    w57 = (w70 if (w70 > w57 or w57 != w57) else w57)
-    w62 = (1.0 if w46 == w62 else 0.0)
-    w62 = (1.0 if (w23 != 0.0 and w62 != 0.0) else 0.0)
-    w62 = (1.0 if w62 == 0.0 else 0.0)
-    w62 = (1.0 if w62 != 0.0 else 0.0)
-    w62 = (w57 if (w57 > w62 or w62 != w62) else w62)
-    w62 = (w51 if (w51 > w62 or w62 != w62) else w62)
-    w29 = 1.0 - w29
-    w29 = (0.0 if (0.0 > w29 or w29 != w29) else w29)
-    w38 = 1.0 - w38
-    w38 = (w29 if (w29 > w38 or w38 != w38) else w38)
-    w19 = 1.0 - w19
-    w19 = (w38 if (w38 > w19 or w19 != w19) else w19)
-    w25 = 1.0 - w25
-    w25 = (w19 if (w19 > w25 or w25 != w25) else w25)
+    w82 = (1.0 if w68 == w82 else 0.0)
+    w82 = (1.0 if (w12 != 0.0 and w82 != 0.0) else 0.0)
+    w82 = (1.0 if w82 == 0.0 else 0.0)
+    w82 = (1.0 if w82 != 0.0 else 0.0)
+    w82 = (w8 if (w8 > w82 or w82 != w82) else w82)
+    w69 = (1.0 if w9 == w69 else 0.0)
+    w69 = (1.0 if (w71 != 0.0 and w69 != 0.0) else 0.0)
+    w69 = (1.0 if w69 == 0.0 else 0.0)
+    w69 = (1.0 if w69 != 0.0 else 0.0)
+    w69 = (w82 if (w82 > w69 or w69 != w69) else w69)
+    w74 = (1.0 if w84 == w74 else 0.0)
+    w74 = (1.0 if (w54 != 0.0 and w74 != 0.0) else 0.0)
+    w74 = (1.0 if w74 == 0.0 else 0.0)
+    w74 = (1.0 if w74 != 0.0 else 0.0)
+    w74 = (w69 if (w69 > w74 or w74 != w74) else w74)
+    w74 = (w63 if (w63 > w74 or w74 != w74) else w74)
     w34 = 1.0 - w34
-    w34 = (w25 if (w25 > w34 or w34 != w34) else w34)
-    w15 = 1.0 - w15
-    w15 = (w34 if (w34 > w15 or w15 != w15) else w15)
+    w34 = (0.0 if (0.0 > w34 or w34 != w34) else w34)
+    w44 = 1.0 - w44
+    w44 = (w34 if (w34 > w44 or w44 != w44) else w44)
+    w20 = 1.0 - w20
+    w20 = (w44 if (w44 > w20 or w20 != w20) else w20)
+    w30 = 1.0 - w30
+    w30 = (w20 if (w20 > w30 or w30 != w30) else w30)
+    w38 = 1.0 - w38
+    w38 = (w30 if (w30 > w38 or w38 != w38) else w38)
+    w16 = 1.0 - w16
+    w16 = (w38 if (w38 > w16 or w16 != w16) else w16)
     w4 = 1.0 - w4
-    w4 = (w15 if (w15 > w4 or w4 != w4) else w4)
+    w4 = (w16 if (w16 > w4 or w4 != w4) else w4)
     w7 = 1.0 - w7
     w7 = (w4 if (w4 > w7 or w7 != w7) else w7)
-    w17 = 1.0 - w17
-    w17 = (w7 if (w7 > w17 or w17 != w17) else w17)
-    w66 = 1.0 - w66
-    w66 = (w17 if (w17 > w66 or w66 != w66) else w66)
-    w52 = 1.0 - w52
-    w52 = (w66 if (w66 > w52 or w52 != w52) else w52)
-    w55 = 1.0 - w55
-    w55 = (w52 if (w52 > w55 or w55 != w55) else w55)
-    w26 = (1.0 if 100000.0 < w26 else 0.0)
-    w26 = (0.0 if (0.0 > w26 or w26 != w26) else w26)
-    w35 = (1.0 if 100000.0 < w35 else 0.0)
-    w35 = (w26 if (w26 > w35 or w35 != w35) else w35)
-    w16 = (1.0 if 100000.0 < w16 else 0.0)
-    w16 = (w35 if (w35 > w16 or w16 != w16) else w16)
-    w61 = (1.0 if 1000.0 < w61 else 0.0)
-    w61 = (w16 if (w16 > w61 or w61 != w61) else w61)
-    w30 = (1.0 if 100.0 < w30 else 0.0)
-    w30 = (w61 if (w61 > w30 or w30 != w30) else w30)
-    w39 = (1.0 if 100.0 < w39 else 0.0)
-    w39 = (w30 if (w30 > w39 or w39 != w39) else w39)
-    w20 = (1.0 if 100.0 < w20 else 0.0)
-    w20 = (w39 if (w39 > w20 or w20 != w20) else w20)
-    w31 = (1.0 if 100.0 < w31 else 0.0)
-    w31 = (w20 if (w20 > w31 or w31 != w31) else w31)
+    w27 = 1.0 - w27
+    w27 = (w7 if (w7 > w27 or w27 != w27) else w27)
+    w78 = 1.0 - w78
+    w78 = (w27 if (w27 > w78 or w78 != w78) else w78)
+    w64 = 1.0 - w64
+    w64 = (w78 if (w78 > w64 or w64 != w64) else w64)
+    w67 = 1.0 - w67
+    w67 = (w64 if (w64 > w67 or w67 != w67) else w67)
+    w31 = (1.0 if 100000.0 < w31 else 0.0)
+    w31 = (0.0 if (0.0 > w31 or w31 != w31) else w31)
+    w41 = (1.0 if 100000.0 < w41 else 0.0)
+    w41 = (w31 if (w31 > w41 or w41 != w41) else w41)
+    w17 = (1.0 if 100000.0 < w17 else 0.0)
+    w17 = (w41 if (w41 > w17 or w17 != w17) else w17)
+    w73 = (1.0 if 1000.0 < w73 else 0.0)
+    w73 = (w17 if (w17 > w73 or w73 != w73) else w73)
+    w35 = (1.0 if 100.0 < w35 else 0.0)
+    w35 = (w73 if (w73 > w35 or w35 != w35) else w35)
     w40 = (1.0 if 100.0 < w40 else 0.0)
-    w40 = (w31 if (w31 > w40 or w40 != w40) else w40)
+    w40 = (w35 if (w35 > w40 or w40 != w40) else w40)
+    w21 = (1.0 if 100.0 < w21 else 0.0)
+    w21 = (w40 if (w40 > w21 or w21 != w21) else w21)
+    w39 = (1.0 if 100.0 < w39 else 0.0)
+    w39 = (w21 if (w21 > w39 or w39 != w39) else w39)
+    w45 = (1.0 if 100.0 < w45 else 0.0)
+    w45 = (w39 if (w39 > w45 or w45 != w45) else w45)
     w22 = (1.0 if 100.0 < w22 else 0.0)
-    w22 = (w40 if (w40 > w22 or w22 != w22) else w22)
-    w33 = 1.0 - w33
-    w33 = (0.0 if (0.0 > w33 or w33 != w33) else w33)
+    w22 = (w45 if (w45 > w22 or w22 != w22) else w22)
     w42 = 1.0 - w42
-    w42 = (w33 if (w33 > w42 or w42 != w42) else w42)
-    w45 = 1.0 - w45
-    w45 = (w42 if (w42 > w45 or w45 != w45) else w45)
-    w58 = 1.0 - w58
-    w58 = (w45 if (w45 > w58 or w58 != w58) else w58)
-    w58 = (w22 if (w22 > w58 or w58 != w58) else w58)
-    w58 = (w55 if (w55 > w58 or w58 != w58) else w58)
-    _r0 = [w74, w119, w121, w103, w109, w98, w118, w82, w78, w92, w97, w102]
-    _r1 = [w6, w5, w69, w72]
-    _r2 = [w28, w37, w36, w60]
-    _r3 = [w14, w56, w9, w46]
+    w42 = (0.0 if (0.0 > w42 or w42 != w42) else w42)
+    w55 = 1.0 - w55
+    w55 = (w42 if (w42 > w55 or w55 != w55) else w55)
+    w28 = 1.0 - w28
+    w28 = (w55 if (w55 > w28 or w28 != w28) else w28)
+    w70 = 1.0 - w70
+    w70 = (w28 if (w28 > w70 or w70 != w70) else w70)
+    w29 = 1.0 - w29
+    w29 = (w70 if (w70 > w29 or w29 != w29) else w29)
+    w32 = 1.0 - w32
+    w32 = (w29 if (w29 > w32 or w32 != w32) else w32)
+    w19 = 1.0 - w19
+    w19 = (w32 if (w32 > w19 or w19 != w19) else w19)
+    w19 = (w22 if (w22 > w19 or w19 != w19) else w19)
+    w19 = (w67 if (w67 > w19 or w19 != w19) else w19)
+    _r0 = [w87, w132, w134, w116, w122, w111, w131, w95, w91, w105, w110, w115]
+    _r1 = [w6, w5, w81, w85]
+    _r2 = [w33, w43, w46, w72, w52, w58, w24]
+    _r3 = [w25, w68, w9, w84]
     _r4 = [
-        w48, w44, w41, w12, w24, w27, w3, w49, w18, w47, w50, w63, w10, w54, w71, w64, w95, w0, w67,
-        w110, w62, w58,
+        w23, w15, w47, w13, w60, w53, w3, w61, w18, w26, w62, w75, w10, w66, w83, w76, w59, w37, w36,
+        w56, w74, w19,
     ]
     return (_r0, _r1, _r2, _r3, _r4,)
 
 
 def closed_loop_step(x, motors, ctrl_state, ref, gains, d, noise, lag, P):
-    """closed_loop_step(x (12), motors (4), ctrl_state (4), ref (10), gains (10), d (9), noise (12), lag (1), P (16)) -> x_next (12), motors_next (4), ctrl_state_next (4), T_cmd (4), aux (22); 1250 operations."""
+    """closed_loop_step(x (12), motors (4), ctrl_state (7), ref (10), gains (12), d (9), noise (12), lag (1), P (19)) -> x_next (12), motors_next (4), ctrl_state_next (7), T_cmd (4), aux (22); 1336 operations."""
     if 0 < np.shape(x)[0] <= SCALAR_MAX:
         try:
-            _res = _scalar(_closed_loop_step_one, ((x, 12, 'x'), (motors, 4, 'motors'), (ctrl_state, 4, 'ctrl_state'), (ref, 10, 'ref'), (gains, 10, 'gains'), (d, 9, 'd'), (noise, 12, 'noise'), (lag, 1, 'lag'),), P, np.shape(x)[0], "closed_loop_step")
+            _res = _scalar(_closed_loop_step_one, ((x, 12, 'x'), (motors, 4, 'motors'), (ctrl_state, 7, 'ctrl_state'), (ref, 10, 'ref'), (gains, 12, 'gains'), (d, 9, 'd'), (noise, 12, 'noise'), (lag, 1, 'lag'),), P, np.shape(x)[0], "closed_loop_step")
             return _res
         except (ArithmeticError, ValueError):
             pass  # a Python float raised where IEEE gives inf/NaN: the array code below handles it
@@ -5729,15 +6146,16 @@ def closed_loop_step(x, motors, ctrl_state, ref, gains, d, noise, lag, P):
     ) = _rows(x, 12, _n, 'closed_loop_step', 'x')
     i_motors_0, i_motors_1, i_motors_2, i_motors_3 = _rows(motors, 4, _n, 'closed_loop_step', 'motors')
     (
-        i_ctrl_state_0, i_ctrl_state_1, i_ctrl_state_2, i_ctrl_state_3,
-    ) = _rows(ctrl_state, 4, _n, 'closed_loop_step', 'ctrl_state')
+        i_ctrl_state_0, i_ctrl_state_1, i_ctrl_state_2, i_ctrl_state_3, i_ctrl_state_4, i_ctrl_state_5,
+        i_ctrl_state_6,
+    ) = _rows(ctrl_state, 7, _n, 'closed_loop_step', 'ctrl_state')
     (
         i_ref_0, i_ref_1, i_ref_2, i_ref_3, i_ref_4, i_ref_5, i_ref_6, i_ref_7, i_ref_8, i_ref_9,
     ) = _rows(ref, 10, _n, 'closed_loop_step', 'ref')
     (
         i_gains_0, i_gains_1, i_gains_2, i_gains_3, i_gains_4, i_gains_5, i_gains_6, i_gains_7,
-        i_gains_8, i_gains_9,
-    ) = _rows(gains, 10, _n, 'closed_loop_step', 'gains')
+        i_gains_8, i_gains_9, i_gains_10, i_gains_11,
+    ) = _rows(gains, 12, _n, 'closed_loop_step', 'gains')
     (
         i_d_0, i_d_1, i_d_2, i_d_3, i_d_4, i_d_5, i_d_6, i_d_7, i_d_8,
     ) = _rows(d, 9, _n, 'closed_loop_step', 'd')
@@ -5748,8 +6166,8 @@ def closed_loop_step(x, motors, ctrl_state, ref, gains, d, noise, lag, P):
     (i_lag_0,) = _rows(lag, 1, _n, 'closed_loop_step', 'lag')
     (
         i_P_0, i_P_1, i_P_2, i_P_3, i_P_4, i_P_5, i_P_6, i_P_7, i_P_8, i_P_9, i_P_10, i_P_11, i_P_12,
-        i_P_13, i_P_14, i_P_15,
-    ) = _params(P, 16, _n, 'closed_loop_step', 'P')
+        i_P_13, i_P_14, i_P_15, i_P_16, i_P_17, i_P_18,
+    ) = _params(P, 19, _n, 'closed_loop_step', 'P')
     _o0 = np.empty((12, _n))
     (
         o_x_next_0, o_x_next_1, o_x_next_2, o_x_next_3, o_x_next_4, o_x_next_5, o_x_next_6, o_x_next_7,
@@ -5757,8 +6175,11 @@ def closed_loop_step(x, motors, ctrl_state, ref, gains, d, noise, lag, P):
     ) = _o0
     _o1 = np.empty((4, _n))
     o_motors_next_0, o_motors_next_1, o_motors_next_2, o_motors_next_3 = _o1
-    _o2 = np.empty((4, _n))
-    o_ctrl_state_next_0, o_ctrl_state_next_1, o_ctrl_state_next_2, o_ctrl_state_next_3 = _o2
+    _o2 = np.empty((7, _n))
+    (
+        o_ctrl_state_next_0, o_ctrl_state_next_1, o_ctrl_state_next_2, o_ctrl_state_next_3,
+        o_ctrl_state_next_4, o_ctrl_state_next_5, o_ctrl_state_next_6,
+    ) = _o2
     _o3 = np.empty((4, _n))
     o_T_cmd_0, o_T_cmd_1, o_T_cmd_2, o_T_cmd_3 = _o3
     _o4 = np.empty((22, _n))
@@ -5767,16 +6188,17 @@ def closed_loop_step(x, motors, ctrl_state, ref, gains, d, noise, lag, P):
         o_aux_10, o_aux_11, o_aux_12, o_aux_13, o_aux_14, o_aux_15, o_aux_16, o_aux_17, o_aux_18,
         o_aux_19, o_aux_20, o_aux_21,
     ) = _o4
-    _w = np.empty((93, _n))
+    _w = np.empty((104, _n))
     (
         r0, r1, r2, r3, r4, r5, r6, r7, r8, r9, r10, r11, r12, r13, r14, r15, r16, r17, r18, r19, r20,
         r21, r22, r23, r24, r25, r26, r27, r28, r29, r30, r31, r32, r33, r34, r35, r36, r37, r38, r39,
         r40, r41, r42, r43, r44, r45, r46, r47, r48, r49, r50, r51, r52, r53, r54, r55, r56, r57, r58,
         r59, r60, r61, r62, r63, r64, r65, r66, r67, r68, r69, r70, r71, r72, r73, r74, r75, r76, r77,
-        r78, r79, r80, r81, r82, r83, r84, r85, r86, r87, r88, r89, r90, r91, r92,
+        r78, r79, r80, r81, r82, r83, r84, r85, r86, r87, r88, r89, r90, r91, r92, r93, r94, r95, r96,
+        r97, r98, r99, r100, r101, r102, r103,
     ) = _w
-    _b = np.empty((8, _n), dtype=bool)
-    b0, b1, b2, b3, b4, b5, b6, b7 = _b
+    _b = np.empty((10, _n), dtype=bool)
+    b0, b1, b2, b3, b4, b5, b6, b7, b8, b9 = _b
     with np.errstate(all="ignore"):
         s3 = np.divide(i_P_10, 6.0)
         s6 = np.divide(i_P_10, 2.0)
@@ -5795,7 +6217,7 @@ def closed_loop_step(x, motors, ctrl_state, ref, gains, d, noise, lag, P):
         np.less_equal(0.1, r7, b0)
         np.logical_not(b0, b1)
         r8 = np.where(b1, 1.0, 0.0)
-        np.less(0.5, r8, b1)
+        np.less(0.5, r8, b2)
         s37 = np.multiply(4.0, i_P_5)
         np.fmax(r7, 0.1, r8)
         np.multiply(s37, r8, r8)
@@ -5804,1230 +6226,1316 @@ def closed_loop_step(x, motors, ctrl_state, ref, gains, d, noise, lag, P):
         np.absolute(r9, r10)
         np.less_equal(r10, 100.0, r10)
         np.absolute(i_ref_2, r11)
-        np.less_equal(r11, 100000.0, b2)
+        np.less_equal(r11, 100000.0, b3)
         np.add(i_x_2, i_noise_2, r12)
         np.absolute(r12, r13)
         np.less_equal(r13, 100000.0, r13)
-        np.logical_and(b2, r13, b2)
+        np.logical_and(b3, r13, b3)
         np.absolute(i_ref_6, r14)
-        np.less_equal(r14, 100.0, b3)
-        np.logical_or(b2, b3, b4)
-        np.logical_and(r10, b4, b4)
+        np.less_equal(r14, 100.0, b4)
+        np.logical_or(b3, b4, b5)
+        np.logical_and(r10, b5, b5)
         r12 = np.where(r13, r12, 0.0)
         np.subtract(i_ref_2, r12, r12)
         np.multiply(i_gains_0, r12, r12)
-        r12 = np.where(b2, r12, 0.0)
-        r15 = np.where(b3, i_ref_6, 0.0)
+        r12 = np.where(b3, r12, 0.0)
+        r15 = np.where(b4, i_ref_6, 0.0)
         np.add(r12, r15, r15)
-        r15 = np.where(b4, r15, 0.0)
+        r15 = np.where(b5, r15, 0.0)
         s72 = np.negative(i_P_14)
         np.fmax(r15, s72, r15)
         np.fmin(r15, i_P_15, r15)
         r9 = np.where(r10, r9, 0.0)
         np.subtract(r15, r9, r9)
-        np.multiply(i_gains_1, r9, r9)
-        r9 = np.where(b4, r9, 0.0)
-        np.absolute(i_ref_9, r15)
-        np.less_equal(r15, 100.0, b4)
-        r12 = np.where(b4, i_ref_9, 0.0)
-        np.add(r9, r12, r12)
-        np.subtract(r12, i_P_8, r12)
-        np.multiply(r8, r12, r12)
-        np.subtract(1.0, r12, r12)
-        np.subtract(r12, 1.0, r12)
-        np.multiply(s37, r12, r12)
-        np.copyto(o_aux_12, np.where(b0, r12, 0.0))
+        np.multiply(i_gains_1, r9, r15)
+        r15 = np.where(b5, r15, 0.0)
+        np.absolute(i_ref_9, r12)
+        np.less_equal(r12, 100.0, b4)
+        r16 = np.where(b4, i_ref_9, 0.0)
+        np.add(r15, r16, r16)
+        np.absolute(i_ctrl_state_6, r15)
+        np.less_equal(r15, 1000000.0, r15)
+        r17 = np.where(r15, i_ctrl_state_6, 0.0)
+        np.add(r16, r17, r16)
+        np.subtract(r16, i_P_8, r16)
+        np.multiply(r8, r16, r16)
+        np.subtract(1.0, r16, r16)
+        np.subtract(r16, 1.0, r16)
+        np.multiply(s37, r16, r16)
+        np.copyto(o_aux_12, np.where(b0, r16, 0.0))
         np.divide(o_aux_12, 4.0, r8)
-        np.fmax(r8, 0.0, r9)
-        np.fmin(r9, i_P_5, r9)
-        s100 = np.multiply(0.05, i_P_0)
-        s101 = np.multiply(s100, i_P_8)
-        np.fmax(r12, s101, r12)
-        np.fmin(r12, s37, r12)
-        np.divide(i_P_0, r12, r12)
-        np.add(i_x_8, i_noise_8, r16)
-        np.absolute(r16, r17)
-        np.less_equal(r17, 1000.0, r17)
-        r16 = np.where(r17, r16, 0.0)
-        np.cos(r16, r18)
-        np.add(i_x_3, i_noise_3, r19)
+        np.fmax(r8, 0.0, r18)
+        np.fmin(r18, i_P_5, r18)
+        s106 = np.multiply(0.05, i_P_0)
+        s107 = np.multiply(s106, i_P_8)
+        np.fmax(r16, s107, r16)
+        np.fmin(r16, s37, r16)
+        np.divide(i_P_0, r16, r16)
+        np.add(i_x_8, i_noise_8, r19)
         np.absolute(r19, r20)
-        np.less_equal(r20, 100.0, r20)
-        np.absolute(i_ref_0, r21)
-        np.less_equal(r21, 100000.0, b0)
-        np.add(i_x_0, i_noise_0, r22)
+        np.less_equal(r20, 1000.0, r20)
+        r19 = np.where(r20, r19, 0.0)
+        np.cos(r19, r21)
+        np.add(i_x_3, i_noise_3, r22)
         np.absolute(r22, r23)
-        np.less_equal(r23, 100000.0, r23)
-        np.logical_and(b0, r23, b0)
-        np.absolute(i_ref_4, r24)
-        np.less_equal(r24, 100.0, b4)
+        np.less_equal(r23, 100.0, r23)
+        np.absolute(i_ref_0, r24)
+        np.less_equal(r24, 100000.0, b0)
+        np.add(i_x_0, i_noise_0, r25)
+        np.absolute(r25, r26)
+        np.less_equal(r26, 100000.0, r26)
+        np.logical_and(b0, r26, b0)
+        np.absolute(i_ref_4, r27)
+        np.less_equal(r27, 100.0, b4)
         np.logical_or(b0, b4, b3)
-        np.logical_and(r20, b3, b3)
-        r25 = np.where(r23, r22, 0.0)
-        np.subtract(i_ref_0, r25, r25)
-        np.multiply(i_gains_2, r25, r25)
-        r25 = np.where(b0, r25, 0.0)
-        r26 = np.where(b4, i_ref_4, 0.0)
-        np.add(r25, r26, r26)
-        np.multiply(r26, r26, r25)
-        r25 = np.where(b3, r25, 0.0)
-        r25 = np.where(b3, r25, 0.0)
-        np.add(i_x_4, i_noise_4, r27)
-        np.absolute(r27, r28)
-        np.less_equal(r28, 100.0, r28)
-        np.absolute(i_ref_1, r29)
-        np.less_equal(r29, 100000.0, b4)
-        np.add(i_x_1, i_noise_1, r30)
-        np.absolute(r30, r31)
-        np.less_equal(r31, 100000.0, r31)
-        np.logical_and(b4, r31, b4)
-        np.absolute(i_ref_5, r32)
-        np.less_equal(r32, 100.0, b0)
-        np.logical_or(b4, b0, b2)
-        np.logical_and(r28, b2, b2)
-        r33 = np.where(r31, r30, 0.0)
+        np.logical_and(r23, b3, b3)
+        s138 = np.add(i_P_18, i_P_18)
+        r28 = np.where(r26, r25, 0.0)
+        np.subtract(i_ref_0, r28, r28)
+        np.multiply(i_gains_2, r28, r28)
+        np.multiply(r28, r28, r29)
+        r29 = np.where(b0, r29, 0.0)
+        r29 = np.where(b0, r29, 0.0)
+        np.absolute(i_ref_1, r30)
+        np.less_equal(r30, 100000.0, b6)
+        np.add(i_x_1, i_noise_1, r31)
+        np.absolute(r31, r32)
+        np.less_equal(r32, 100000.0, r32)
+        np.logical_and(b6, r32, b6)
+        r33 = np.where(r32, r31, 0.0)
         np.subtract(i_ref_1, r33, r33)
         np.multiply(i_gains_2, r33, r33)
-        r33 = np.where(b4, r33, 0.0)
-        r34 = np.where(b0, i_ref_5, 0.0)
+        np.multiply(r33, r33, r34)
+        r34 = np.where(b6, r34, 0.0)
+        r34 = np.where(b6, r34, 0.0)
+        np.add(r29, r34, r34)
+        np.add(r34, 1e-12, r34)
+        np.sqrt(r34, r34)
+        np.multiply(s138, r34, r29)
+        np.divide(r29, i_gains_2, r29)
+        np.sqrt(r29, r29)
+        np.divide(r29, r34, r34)
+        np.fmin(1.0, r34, r34)
+        np.multiply(r34, r28, r28)
+        r28 = np.where(b0, r28, 0.0)
+        r29 = np.where(b4, i_ref_4, 0.0)
+        np.add(r28, r29, r29)
+        np.multiply(r29, r29, r28)
+        r28 = np.where(b3, r28, 0.0)
+        r28 = np.where(b3, r28, 0.0)
+        np.add(i_x_4, i_noise_4, r35)
+        np.absolute(r35, r36)
+        np.less_equal(r36, 100.0, r36)
+        np.absolute(i_ref_5, r37)
+        np.less_equal(r37, 100.0, b4)
+        np.logical_or(b6, b4, b0)
+        np.logical_and(r36, b0, b0)
+        np.multiply(r34, r33, r33)
+        r33 = np.where(b6, r33, 0.0)
+        r34 = np.where(b4, i_ref_5, 0.0)
         np.add(r33, r34, r34)
         np.multiply(r34, r34, r33)
-        r33 = np.where(b2, r33, 0.0)
-        r33 = np.where(b2, r33, 0.0)
-        np.add(r25, r33, r33)
+        r33 = np.where(b0, r33, 0.0)
+        r33 = np.where(b0, r33, 0.0)
+        np.add(r28, r33, r33)
         np.add(r33, 1e-12, r33)
         np.sqrt(r33, r33)
         np.divide(i_P_13, r33, r33)
         np.fmin(1.0, r33, r33)
-        np.multiply(r33, r26, r26)
-        r26 = np.where(b3, r26, 0.0)
-        r19 = np.where(r20, r19, 0.0)
-        np.subtract(r26, r19, r26)
-        np.multiply(i_gains_3, r26, r26)
-        np.multiply(i_gains_2, r22, r22)
-        np.negative(r22, r22)
+        np.multiply(r33, r29, r29)
+        r29 = np.where(b3, r29, 0.0)
         r22 = np.where(r23, r22, 0.0)
-        r22 = np.where(r23, r22, 0.0)
-        np.subtract(r22, r19, r19)
-        r19 = np.where(b3, r19, 0.0)
-        np.logical_not(b3, b0)
-        np.absolute(i_ctrl_state_0, r22)
+        np.subtract(r29, r22, r29)
+        np.multiply(i_gains_3, r29, r28)
+        np.multiply(i_gains_2, r25, r25)
+        np.negative(r25, r25)
+        r25 = np.where(r26, r25, 0.0)
+        r25 = np.where(r26, r25, 0.0)
+        np.subtract(r25, r22, r22)
+        r22 = np.where(b3, r22, 0.0)
+        np.logical_not(b3, b4)
+        np.absolute(i_ctrl_state_0, r25)
+        np.less_equal(r25, 1000000.0, r25)
+        r38 = np.where(r25, i_ctrl_state_0, 0.0)
+        r39 = np.where(b4, r38, 0.0)
+        np.add(r22, r39, r22)
+        s219 = np.multiply(i_P_9, i_P_10)
+        np.multiply(s219, r22, r40)
+        np.add(r38, r40, r40)
+        s222 = np.add(1.0, s219)
+        np.divide(r40, s222, r40)
+        np.subtract(r22, r40, r22)
+        np.multiply(i_P_9, r22, r22)
+        np.multiply(i_gains_4, r22, r22)
+        np.add(r28, r22, r22)
+        r22 = np.where(b3, r22, 0.0)
+        np.absolute(i_ref_7, r28)
+        np.less_equal(r28, 100.0, b4)
+        r38 = np.where(b4, i_ref_7, 0.0)
+        np.add(r22, r38, r38)
+        np.absolute(i_ctrl_state_4, r22)
         np.less_equal(r22, 1000000.0, r22)
-        r25 = np.where(r22, i_ctrl_state_0, 0.0)
-        r35 = np.where(b0, r25, 0.0)
-        np.add(r19, r35, r19)
-        s196 = np.multiply(i_P_9, i_P_10)
-        np.multiply(s196, r19, r36)
-        np.add(r25, r36, r36)
-        s199 = np.add(1.0, s196)
-        np.divide(r36, s199, r36)
-        np.subtract(r19, r36, r19)
-        np.multiply(i_P_9, r19, r19)
-        np.multiply(i_gains_4, r19, r19)
-        np.add(r26, r19, r19)
-        r19 = np.where(b3, r19, 0.0)
-        np.absolute(i_ref_7, r26)
-        np.less_equal(r26, 100.0, b0)
-        r25 = np.where(b0, i_ref_7, 0.0)
-        np.add(r19, r25, r25)
-        np.multiply(r18, r25, r19)
-        np.sin(r16, r37)
+        r41 = np.where(r22, i_ctrl_state_4, 0.0)
+        np.add(r38, r41, r38)
+        np.multiply(r21, r38, r42)
+        np.sin(r19, r43)
         np.multiply(r33, r34, r34)
-        r34 = np.where(b2, r34, 0.0)
-        r27 = np.where(r28, r27, 0.0)
-        np.subtract(r34, r27, r34)
-        np.multiply(i_gains_3, r34, r34)
-        np.multiply(i_gains_2, r30, r30)
-        np.negative(r30, r30)
-        r30 = np.where(r31, r30, 0.0)
-        r30 = np.where(r31, r30, 0.0)
-        np.subtract(r30, r27, r27)
-        r27 = np.where(b2, r27, 0.0)
-        np.logical_not(b2, b0)
-        np.absolute(i_ctrl_state_1, r30)
-        np.less_equal(r30, 1000000.0, r30)
-        r33 = np.where(r30, i_ctrl_state_1, 0.0)
-        r38 = np.where(b0, r33, 0.0)
-        np.add(r27, r38, r27)
-        np.multiply(s196, r27, r39)
-        np.add(r33, r39, r39)
-        np.divide(r39, s199, r39)
-        np.subtract(r27, r39, r27)
-        np.multiply(i_P_9, r27, r27)
-        np.multiply(i_gains_4, r27, r27)
-        np.add(r34, r27, r27)
-        r27 = np.where(b2, r27, 0.0)
-        np.absolute(i_ref_8, r34)
-        np.less_equal(r34, 100.0, b0)
-        r33 = np.where(b0, i_ref_8, 0.0)
-        np.add(r27, r33, r33)
-        np.multiply(r37, r33, r27)
-        np.add(r19, r27, r27)
-        np.multiply(r12, r27, r27)
-        np.negative(r27, r27)
-        s249 = np.negative(i_P_11)
-        np.fmax(r27, s249, r27)
-        np.fmin(r27, i_P_11, o_aux_5)
+        r34 = np.where(b0, r34, 0.0)
+        r35 = np.where(r36, r35, 0.0)
+        np.subtract(r34, r35, r34)
+        np.multiply(i_gains_3, r34, r33)
+        np.multiply(i_gains_2, r31, r31)
+        np.negative(r31, r31)
+        r31 = np.where(r32, r31, 0.0)
+        r31 = np.where(r32, r31, 0.0)
+        np.subtract(r31, r35, r35)
+        r35 = np.where(b0, r35, 0.0)
+        np.logical_not(b0, b4)
+        np.absolute(i_ctrl_state_1, r31)
+        np.less_equal(r31, 1000000.0, r31)
+        r44 = np.where(r31, i_ctrl_state_1, 0.0)
+        r45 = np.where(b4, r44, 0.0)
+        np.add(r35, r45, r35)
+        np.multiply(s219, r35, r46)
+        np.add(r44, r46, r46)
+        np.divide(r46, s222, r46)
+        np.subtract(r35, r46, r35)
+        np.multiply(i_P_9, r35, r35)
+        np.multiply(i_gains_4, r35, r35)
+        np.add(r33, r35, r35)
+        r35 = np.where(b0, r35, 0.0)
+        np.absolute(i_ref_8, r33)
+        np.less_equal(r33, 100.0, b4)
+        r44 = np.where(b4, i_ref_8, 0.0)
+        np.add(r35, r44, r44)
+        np.absolute(i_ctrl_state_5, r35)
+        np.less_equal(r35, 1000000.0, r35)
+        r47 = np.where(r35, i_ctrl_state_5, 0.0)
+        np.add(r44, r47, r44)
+        np.multiply(r43, r44, r48)
+        np.add(r42, r48, r48)
+        np.multiply(r16, r48, r48)
+        np.negative(r48, r42)
+        s282 = np.negative(i_P_11)
+        np.fmax(r42, s282, r42)
+        np.fmin(r42, i_P_11, o_aux_5)
         np.subtract(o_aux_5, r4, o_aux_7)
-        np.multiply(i_gains_5, o_aux_7, r27)
-        np.add(i_x_10, i_noise_10, r19)
-        np.absolute(r19, r40)
-        np.less_equal(r40, 40.0, r40)
-        np.multiply(r3, r19, r41)
-        r41 = np.where(r40, r41, 0.0)
-        np.add(i_x_11, i_noise_11, r42)
-        np.absolute(r42, r43)
-        np.less_equal(r43, 40.0, r43)
-        np.sin(r1, r44)
-        np.multiply(r44, r42, r45)
-        np.negative(r45, r45)
-        r45 = np.where(r43, r45, 0.0)
-        np.add(r41, r45, r45)
-        np.subtract(r27, r45, r27)
-        np.multiply(i_gains_7, r27, r41)
-        np.absolute(i_ctrl_state_3, r46)
-        np.less_equal(r46, 1000000.0, r46)
-        r47 = np.where(r46, i_ctrl_state_3, 0.0)
-        np.multiply(s196, r27, r48)
-        np.add(r47, r48, r48)
-        np.divide(r48, s199, o_ctrl_state_next_3)
-        np.subtract(r27, o_ctrl_state_next_3, r27)
-        np.multiply(i_P_9, r27, r27)
-        np.multiply(i_gains_9, r27, r27)
-        np.add(r41, r27, o_aux_10)
-        np.multiply(r3, o_aux_10, r27)
-        np.multiply(r44, r6, r41)
-        np.absolute(i_ref_3, r48)
-        np.less_equal(r48, 1000.0, b0)
-        r47 = np.where(b0, i_ref_3, 0.0)
-        np.logical_not(b0, b0)
-        r49 = np.where(b0, r16, 0.0)
-        np.add(r47, r49, r49)
-        np.subtract(r49, r16, r16)
-        np.sin(r16, r49)
-        np.cos(r16, r16)
-        np.arctan2(r49, r16, r16)
-        np.less_equal(r16, -3.141592653589793, b0)
-        np.add(r16, 6.283185307179586, r49)
-        r49 = np.where(b0, r49, 0.0)
-        np.logical_not(b0, b0)
-        r16 = np.where(b0, r16, 0.0)
-        np.add(r49, r16, o_aux_8)
-        np.multiply(i_gains_6, o_aux_8, r16)
-        np.less_equal(0.0, r6, b0)
-        np.fmax(r6, 0.001, r49)
-        r49 = np.where(b0, r49, 0.0)
-        np.logical_not(b0, b0)
-        np.fmin(r6, -0.001, r47)
-        r47 = np.where(b0, r47, 0.0)
-        np.add(r49, r47, r47)
-        np.divide(r44, r47, r49)
-        np.multiply(r49, r19, r49)
-        r49 = np.where(r40, r49, 0.0)
-        np.divide(r3, r47, r50)
-        np.multiply(r50, r42, r50)
-        r50 = np.where(r43, r50, 0.0)
-        np.add(r49, r50, r50)
-        np.subtract(r16, r50, r16)
-        np.multiply(i_gains_8, r16, o_aux_11)
-        np.multiply(r41, o_aux_11, r16)
-        np.add(r27, r16, r16)
-        np.add(i_x_9, i_noise_9, r27)
-        np.absolute(r27, r49)
-        np.less_equal(r49, 40.0, r49)
-        r51 = np.where(r49, r27, 0.0)
+        np.multiply(i_gains_5, o_aux_7, r42)
+        np.add(i_x_10, i_noise_10, r49)
+        np.absolute(r49, r50)
+        np.less_equal(r50, 40.0, r50)
+        np.multiply(r3, r49, r51)
+        r51 = np.where(r50, r51, 0.0)
+        np.add(i_x_11, i_noise_11, r52)
+        np.absolute(r52, r53)
+        np.less_equal(r53, 40.0, r53)
+        np.sin(r1, r54)
+        np.multiply(r54, r52, r55)
+        np.negative(r55, r55)
+        r55 = np.where(r53, r55, 0.0)
+        np.add(r51, r55, r55)
+        np.subtract(r42, r55, r42)
+        np.multiply(i_gains_7, r42, r51)
+        np.absolute(i_ctrl_state_3, r56)
+        np.less_equal(r56, 1000000.0, r56)
+        r57 = np.where(r56, i_ctrl_state_3, 0.0)
+        np.multiply(s219, r42, r58)
+        np.add(r57, r58, r58)
+        np.divide(r58, s222, o_ctrl_state_next_3)
+        np.subtract(r42, o_ctrl_state_next_3, r42)
+        np.multiply(i_P_9, r42, r42)
+        np.multiply(i_gains_9, r42, r42)
+        np.add(r51, r42, o_aux_10)
+        np.multiply(r3, o_aux_10, r42)
+        np.multiply(r54, r6, r51)
+        np.absolute(i_ref_3, r58)
+        np.less_equal(r58, 1000.0, b4)
+        r57 = np.where(b4, i_ref_3, 0.0)
+        np.logical_not(b4, b4)
+        r59 = np.where(b4, r19, 0.0)
+        np.add(r57, r59, r59)
+        np.subtract(r59, r19, r19)
+        np.sin(r19, r59)
+        np.cos(r19, r19)
+        np.arctan2(r59, r19, r19)
+        np.less_equal(r19, -3.141592653589793, b4)
+        np.add(r19, 6.283185307179586, r59)
+        r59 = np.where(b4, r59, 0.0)
+        np.logical_not(b4, b4)
+        r19 = np.where(b4, r19, 0.0)
+        np.add(r59, r19, o_aux_8)
+        np.multiply(i_gains_6, o_aux_8, r19)
+        np.less_equal(0.0, r6, b4)
+        np.fmax(r6, 0.001, r59)
+        r59 = np.where(b4, r59, 0.0)
+        np.logical_not(b4, b4)
+        np.fmin(r6, -0.001, r57)
+        r57 = np.where(b4, r57, 0.0)
+        np.add(r59, r57, r57)
+        np.divide(r54, r57, r59)
+        np.multiply(r59, r49, r59)
+        r59 = np.where(r50, r59, 0.0)
+        np.divide(r3, r57, r60)
+        np.multiply(r60, r52, r60)
+        r60 = np.where(r53, r60, 0.0)
+        np.add(r59, r60, r60)
+        np.subtract(r19, r60, r19)
+        np.multiply(i_gains_8, r19, o_aux_11)
+        np.multiply(r51, o_aux_11, r19)
+        np.add(r42, r19, r19)
+        np.add(i_x_9, i_noise_9, r42)
+        np.absolute(r42, r59)
+        np.less_equal(r59, 40.0, r59)
+        r61 = np.where(r59, r42, 0.0)
         np.sin(r4, r4)
-        np.multiply(r44, r4, r52)
-        np.divide(r52, r47, r53)
-        np.multiply(r53, r19, r53)
-        r53 = np.where(r40, r53, 0.0)
-        np.add(r51, r53, r53)
-        np.multiply(r3, r4, r51)
-        np.divide(r51, r47, r47)
-        np.multiply(r47, r42, r47)
-        r47 = np.where(r43, r47, 0.0)
-        np.add(r53, r47, r47)
-        np.multiply(r7, r47, r53)
-        np.multiply(r52, r45, r52)
-        np.subtract(r53, r52, r52)
-        np.multiply(r52, r50, r52)
-        np.multiply(r44, r47, r53)
-        np.multiply(r53, r45, r53)
-        np.subtract(r52, r53, r53)
-        np.add(r16, r53, r53)
-        np.multiply(i_P_3, r53, r53)
-        np.multiply(i_P_2, r27, r16)
-        np.multiply(r42, r16, r52)
-        r52 = np.where(r43, r52, 0.0)
-        r52 = np.where(r49, r52, 0.0)
-        np.multiply(i_P_4, r42, r54)
-        np.multiply(r27, r54, r55)
-        r55 = np.where(r49, r55, 0.0)
-        r55 = np.where(r43, r55, 0.0)
-        np.subtract(r52, r55, r55)
-        np.add(r53, r55, o_aux_14)
-        s370 = np.multiply(2.8284271247461903, i_P_1)
-        np.divide(o_aux_14, s370, r55)
-        np.multiply(r37, r25, r25)
-        np.multiply(r18, r33, r33)
-        np.subtract(r25, r33, r33)
-        np.multiply(r12, r33, r33)
-        np.negative(r33, r33)
-        np.fmax(r33, s249, r33)
-        np.fmin(r33, i_P_11, o_aux_4)
+        np.multiply(r54, r4, r62)
+        np.divide(r62, r57, r63)
+        np.multiply(r63, r49, r63)
+        r63 = np.where(r50, r63, 0.0)
+        np.add(r61, r63, r63)
+        np.multiply(r3, r4, r61)
+        np.divide(r61, r57, r57)
+        np.multiply(r57, r52, r57)
+        r57 = np.where(r53, r57, 0.0)
+        np.add(r63, r57, r57)
+        np.multiply(r7, r57, r63)
+        np.multiply(r62, r55, r62)
+        np.subtract(r63, r62, r62)
+        np.multiply(r62, r60, r62)
+        np.multiply(r54, r57, r63)
+        np.multiply(r63, r55, r63)
+        np.subtract(r62, r63, r63)
+        np.add(r19, r63, r63)
+        np.multiply(i_P_3, r63, r63)
+        np.multiply(i_P_2, r42, r19)
+        np.multiply(r52, r19, r62)
+        r62 = np.where(r53, r62, 0.0)
+        r62 = np.where(r59, r62, 0.0)
+        np.multiply(i_P_4, r52, r64)
+        np.multiply(r42, r64, r65)
+        r65 = np.where(r59, r65, 0.0)
+        r65 = np.where(r53, r65, 0.0)
+        np.subtract(r62, r65, r65)
+        np.add(r63, r65, o_aux_14)
+        s403 = np.multiply(2.8284271247461903, i_P_1)
+        np.divide(o_aux_14, s403, r65)
+        np.multiply(r43, r38, r38)
+        np.multiply(r21, r44, r44)
+        np.subtract(r38, r44, r44)
+        np.multiply(r16, r44, r44)
+        np.negative(r44, r16)
+        np.fmax(r16, s282, r16)
+        np.fmin(r16, i_P_11, o_aux_4)
         np.subtract(o_aux_4, r1, o_aux_6)
         np.multiply(i_gains_5, o_aux_6, r1)
-        np.subtract(r1, r47, r1)
-        np.multiply(i_gains_7, r1, r33)
-        np.absolute(i_ctrl_state_2, r12)
-        np.less_equal(r12, 1000000.0, r12)
-        r25 = np.where(r12, i_ctrl_state_2, 0.0)
-        np.multiply(s196, r1, r18)
-        np.add(r25, r18, r18)
-        np.divide(r18, s199, o_ctrl_state_next_2)
+        np.subtract(r1, r57, r1)
+        np.multiply(i_gains_7, r1, r16)
+        np.absolute(i_ctrl_state_2, r38)
+        np.less_equal(r38, 1000000.0, r38)
+        r21 = np.where(r38, i_ctrl_state_2, 0.0)
+        np.multiply(s219, r1, r43)
+        np.add(r21, r43, r43)
+        np.divide(r43, s222, o_ctrl_state_next_2)
         np.subtract(r1, o_ctrl_state_next_2, r1)
         np.multiply(i_P_9, r1, r1)
         np.multiply(i_gains_9, r1, r1)
-        np.add(r33, r1, o_aux_9)
+        np.add(r16, r1, o_aux_9)
         np.multiply(r4, o_aux_11, r4)
         np.subtract(o_aux_9, r4, r4)
-        np.multiply(r6, r45, r6)
-        np.multiply(r6, r50, r6)
+        np.multiply(r6, r55, r6)
+        np.multiply(r6, r60, r6)
         np.subtract(r4, r6, r6)
         np.multiply(i_P_2, r6, r6)
-        np.multiply(r19, r54, r54)
-        r54 = np.where(r40, r54, 0.0)
-        r54 = np.where(r43, r54, 0.0)
-        np.multiply(i_P_3, r19, r4)
-        np.multiply(r42, r4, r42)
-        r42 = np.where(r43, r42, 0.0)
-        r42 = np.where(r40, r42, 0.0)
-        np.subtract(r54, r42, r42)
-        np.add(r6, r42, o_aux_13)
-        np.divide(o_aux_13, s370, r42)
-        np.subtract(r55, r42, r6)
-        np.subtract(r42, r55, r54)
-        np.fmax(r6, r54, r1)
-        np.add(r42, r55, r55)
-        np.fmax(r1, r55, r1)
-        np.negative(r55, r42)
-        np.fmax(r1, r42, r1)
-        np.fmin(r6, r54, r33)
-        np.fmin(r33, r55, r33)
-        np.fmin(r33, r42, r42)
-        np.subtract(r1, r42, r42)
-        np.less(i_P_5, r42, b0)
-        np.fmax(r42, 1e-12, r42)
-        np.divide(i_P_5, r42, r42)
-        r42 = np.where(b0, r42, 0.0)
-        np.logical_not(b0, b0)
-        r1 = np.where(b0, 1.0, 0.0)
-        np.add(r42, r1, r1)
+        np.multiply(r49, r64, r64)
+        r64 = np.where(r50, r64, 0.0)
+        r64 = np.where(r53, r64, 0.0)
+        np.multiply(i_P_3, r49, r4)
+        np.multiply(r52, r4, r52)
+        r52 = np.where(r53, r52, 0.0)
+        r52 = np.where(r50, r52, 0.0)
+        np.subtract(r64, r52, r52)
+        np.add(r6, r52, o_aux_13)
+        np.divide(o_aux_13, s403, r52)
+        np.subtract(r65, r52, r6)
+        np.subtract(r52, r65, r64)
+        np.fmax(r6, r64, r1)
+        np.add(r52, r65, r65)
+        np.fmax(r1, r65, r1)
+        np.negative(r65, r52)
+        np.fmax(r1, r52, r1)
+        np.fmin(r6, r64, r16)
+        np.fmin(r16, r65, r16)
+        np.fmin(r16, r52, r52)
+        np.subtract(r1, r52, r52)
+        np.less(i_P_5, r52, b4)
+        np.fmax(r52, 1e-12, r52)
+        np.divide(i_P_5, r52, r52)
+        r52 = np.where(b4, r52, 0.0)
+        np.logical_not(b4, b4)
+        r1 = np.where(b4, 1.0, 0.0)
+        np.add(r52, r1, r1)
         np.multiply(r1, r6, r6)
         np.multiply(r7, o_aux_11, r7)
-        np.multiply(r44, o_aux_10, r44)
-        np.subtract(r7, r44, r44)
-        np.multiply(r3, r47, r3)
-        np.multiply(r3, r45, r3)
-        np.multiply(r41, r47, r47)
-        np.multiply(r51, r45, r45)
-        np.add(r47, r45, r45)
-        np.multiply(r45, r50, r50)
-        np.add(r3, r50, r50)
-        np.subtract(r44, r50, r50)
-        np.multiply(i_P_4, r50, r50)
-        np.multiply(r27, r4, r4)
-        r4 = np.where(r49, r4, 0.0)
-        r4 = np.where(r40, r4, 0.0)
-        np.multiply(r19, r16, r16)
-        r16 = np.where(r40, r16, 0.0)
-        r16 = np.where(r49, r16, 0.0)
-        np.subtract(r4, r16, r16)
-        np.add(r50, r16, o_aux_15)
-        s450 = np.multiply(4.0, i_P_6)
-        np.divide(o_aux_15, s450, r16)
-        np.add(r16, r16, r50)
-        np.negative(r50, r4)
-        np.less(1e-12, r4, b0)
-        np.less(1e-12, r50, b4)
-        np.multiply(r1, r55, r55)
-        np.subtract(r6, r55, r19)
-        np.subtract(i_P_5, r19, r19)
-        np.fmax(r50, 1e-12, r50)
-        np.divide(r19, r50, r19)
-        np.fmin(1.0, r19, r19)
-        r19 = np.where(b4, r19, 0.0)
-        np.logical_not(b4, b5)
-        r27 = np.where(b5, 1.0, 0.0)
-        np.add(r19, r27, r27)
-        np.add(r6, r55, r19)
-        np.subtract(i_P_5, r19, r19)
-        np.divide(r19, r50, r19)
-        np.fmin(r27, r19, r19)
-        r19 = np.where(b4, r19, 0.0)
-        r27 = np.where(b5, r27, 0.0)
-        np.add(r19, r27, r27)
-        np.multiply(r1, r54, r54)
-        np.subtract(r54, r55, r19)
-        np.subtract(i_P_5, r19, r19)
-        np.divide(r19, r50, r19)
-        np.fmin(r27, r19, r19)
-        r19 = np.where(b4, r19, 0.0)
-        r27 = np.where(b5, r27, 0.0)
-        np.add(r19, r27, r27)
-        np.add(r54, r55, r19)
-        np.subtract(i_P_5, r19, r19)
-        np.divide(r19, r50, r50)
-        np.fmin(r27, r50, r50)
-        r50 = np.where(b4, r50, 0.0)
-        r27 = np.where(b5, r27, 0.0)
-        np.add(r50, r27, r27)
-        np.subtract(r55, r6, r50)
-        np.subtract(i_P_5, r50, r50)
+        np.multiply(r54, o_aux_10, r54)
+        np.subtract(r7, r54, r54)
+        np.multiply(r3, r57, r3)
+        np.multiply(r3, r55, r3)
+        np.multiply(r51, r57, r57)
+        np.multiply(r61, r55, r55)
+        np.add(r57, r55, r55)
+        np.multiply(r55, r60, r60)
+        np.add(r3, r60, r60)
+        np.subtract(r54, r60, r60)
+        np.multiply(i_P_4, r60, r60)
+        np.multiply(r42, r4, r4)
+        r4 = np.where(r59, r4, 0.0)
+        r4 = np.where(r50, r4, 0.0)
+        np.multiply(r49, r19, r19)
+        r19 = np.where(r50, r19, 0.0)
+        r19 = np.where(r59, r19, 0.0)
+        np.subtract(r4, r19, r19)
+        np.add(r60, r19, o_aux_15)
+        s483 = np.multiply(4.0, i_P_6)
+        np.divide(o_aux_15, s483, r19)
+        np.add(r19, r19, r60)
+        np.negative(r60, r4)
+        np.less(1e-12, r4, b4)
+        np.less(1e-12, r60, b6)
+        np.multiply(r1, r65, r65)
+        np.subtract(r6, r65, r49)
+        np.subtract(i_P_5, r49, r49)
+        np.fmax(r60, 1e-12, r60)
+        np.divide(r49, r60, r49)
+        np.fmin(1.0, r49, r49)
+        r49 = np.where(b6, r49, 0.0)
+        np.logical_not(b6, b7)
+        r42 = np.where(b7, 1.0, 0.0)
+        np.add(r49, r42, r42)
+        np.add(r6, r65, r49)
+        np.subtract(i_P_5, r49, r49)
+        np.divide(r49, r60, r49)
+        np.fmin(r42, r49, r49)
+        r49 = np.where(b6, r49, 0.0)
+        r42 = np.where(b7, r42, 0.0)
+        np.add(r49, r42, r42)
+        np.multiply(r1, r64, r64)
+        np.subtract(r64, r65, r49)
+        np.subtract(i_P_5, r49, r49)
+        np.divide(r49, r60, r49)
+        np.fmin(r42, r49, r49)
+        r49 = np.where(b6, r49, 0.0)
+        r42 = np.where(b7, r42, 0.0)
+        np.add(r49, r42, r42)
+        np.add(r64, r65, r49)
+        np.subtract(i_P_5, r49, r49)
+        np.divide(r49, r60, r60)
+        np.fmin(r42, r60, r60)
+        r60 = np.where(b6, r60, 0.0)
+        r42 = np.where(b7, r42, 0.0)
+        np.add(r60, r42, r42)
+        np.subtract(r65, r6, r60)
+        np.subtract(i_P_5, r60, r60)
         np.fmax(r4, 1e-12, r4)
-        np.divide(r50, r4, r50)
-        np.fmin(r27, r50, r50)
-        r50 = np.where(b0, r50, 0.0)
-        np.logical_not(b0, b5)
-        r27 = np.where(b5, r27, 0.0)
-        np.add(r50, r27, r27)
-        np.subtract(r55, r54, r50)
-        np.subtract(i_P_5, r50, r50)
-        np.divide(r50, r4, r50)
-        np.fmin(r27, r50, r50)
-        r50 = np.where(b0, r50, 0.0)
-        r27 = np.where(b5, r27, 0.0)
-        np.add(r50, r27, r27)
-        np.add(r55, r6, r50)
-        np.add(i_P_5, r50, r50)
-        np.divide(r50, r4, r50)
-        np.fmin(r27, r50, r50)
-        r50 = np.where(b0, r50, 0.0)
-        r27 = np.where(b5, r27, 0.0)
-        np.add(r50, r27, r27)
-        np.add(r55, r54, r50)
-        np.add(i_P_5, r50, r50)
-        np.divide(r50, r4, r4)
-        np.fmin(r27, r4, r4)
-        r4 = np.where(b0, r4, 0.0)
-        r27 = np.where(b5, r27, 0.0)
-        np.add(r4, r27, r27)
-        np.fmax(r27, 0.0, r27)
-        np.multiply(r27, r16, r16)
-        np.add(r6, r16, r6)
-        np.add(r54, r16, r54)
-        np.fmin(r6, r54, r4)
-        np.subtract(r55, r16, r50)
-        np.fmin(r4, r50, r4)
-        np.add(r55, r16, r16)
-        np.negative(r16, r55)
-        np.fmin(r4, r55, r4)
-        np.negative(r4, r19)
-        np.fmax(r9, r19, r44)
-        r44 = np.where(b1, r44, 0.0)
-        np.logical_not(b1, b1)
-        r9 = np.where(b1, r9, 0.0)
-        np.add(r44, r9, r9)
-        np.fmax(r6, r54, r44)
-        np.fmax(r44, r50, r44)
-        np.fmax(r44, r55, r55)
-        np.subtract(i_P_5, r55, r55)
-        np.fmin(r9, r55, r55)
-        np.add(r55, r4, r4)
-        np.less(r4, 0.0, b1)
-        np.fmax(r19, 1e-12, r19)
-        np.divide(r55, r19, r19)
-        r19 = np.where(b1, r19, 0.0)
-        np.logical_not(b1, b1)
-        r4 = np.where(b1, 1.0, 0.0)
-        np.add(r19, r4, r4)
+        np.divide(r60, r4, r60)
+        np.fmin(r42, r60, r60)
+        r60 = np.where(b4, r60, 0.0)
+        np.logical_not(b4, b7)
+        r42 = np.where(b7, r42, 0.0)
+        np.add(r60, r42, r42)
+        np.subtract(r65, r64, r60)
+        np.subtract(i_P_5, r60, r60)
+        np.divide(r60, r4, r60)
+        np.fmin(r42, r60, r60)
+        r60 = np.where(b4, r60, 0.0)
+        r42 = np.where(b7, r42, 0.0)
+        np.add(r60, r42, r42)
+        np.add(r65, r6, r60)
+        np.add(i_P_5, r60, r60)
+        np.divide(r60, r4, r60)
+        np.fmin(r42, r60, r60)
+        r60 = np.where(b4, r60, 0.0)
+        r42 = np.where(b7, r42, 0.0)
+        np.add(r60, r42, r42)
+        np.add(r65, r64, r60)
+        np.add(i_P_5, r60, r60)
+        np.divide(r60, r4, r4)
+        np.fmin(r42, r4, r4)
+        r4 = np.where(b4, r4, 0.0)
+        r42 = np.where(b7, r42, 0.0)
+        np.add(r4, r42, r42)
+        np.fmax(r42, 0.0, r42)
+        np.multiply(r42, r19, r19)
+        np.add(r6, r19, r6)
+        np.add(r64, r19, r64)
+        np.fmin(r6, r64, r4)
+        np.subtract(r65, r19, r60)
+        np.fmin(r4, r60, r4)
+        np.add(r65, r19, r19)
+        np.negative(r19, r65)
+        np.fmin(r4, r65, r4)
+        np.negative(r4, r49)
+        np.fmax(r18, r49, r54)
+        r54 = np.where(b2, r54, 0.0)
+        np.logical_not(b2, b2)
+        r18 = np.where(b2, r18, 0.0)
+        np.add(r54, r18, r18)
+        np.fmax(r6, r64, r54)
+        np.fmax(r54, r60, r54)
+        np.fmax(r54, r65, r65)
+        np.subtract(i_P_5, r65, r65)
+        np.fmin(r18, r65, r65)
+        np.add(r65, r4, r4)
+        np.less(r4, 0.0, b2)
+        np.fmax(r49, 1e-12, r49)
+        np.divide(r65, r49, r49)
+        r49 = np.where(b2, r49, 0.0)
+        np.logical_not(b2, b2)
+        r4 = np.where(b2, 1.0, 0.0)
+        np.add(r49, r4, r4)
         np.multiply(r4, r6, r6)
-        np.add(r55, r6, r6)
-        np.absolute(r6, r19)
-        np.less(r19, 1e+30, b1)
-        np.fmax(r6, 0.0, r19)
-        np.fmin(r19, i_P_5, r19)
-        np.copyto(o_T_cmd_0, np.where(b1, r19, 0.0))
-        np.subtract(o_T_cmd_0, i_motors_0, r19)
-        np.multiply(i_lag_0, r19, r19)
-        np.add(i_motors_0, r19, o_motors_next_0)
-        np.multiply(r4, r54, r54)
-        np.add(r55, r54, r54)
-        np.absolute(r54, r19)
-        np.less(r19, 1e+30, b5)
-        np.fmax(r54, 0.0, r19)
-        np.fmin(r19, i_P_5, r19)
-        np.copyto(o_T_cmd_1, np.where(b5, r19, 0.0))
-        np.subtract(o_T_cmd_1, i_motors_1, r19)
-        np.multiply(i_lag_0, r19, r19)
-        np.add(i_motors_1, r19, o_motors_next_1)
-        np.add(o_motors_next_0, o_motors_next_1, r19)
-        np.multiply(r4, r50, r50)
-        np.add(r55, r50, r50)
-        np.absolute(r50, r9)
-        np.less(r9, 1e+30, b0)
-        np.fmax(r50, 0.0, r9)
-        np.fmin(r9, i_P_5, r9)
-        np.copyto(o_T_cmd_2, np.where(b0, r9, 0.0))
-        np.subtract(o_T_cmd_2, i_motors_2, r9)
-        np.multiply(i_lag_0, r9, r9)
-        np.add(i_motors_2, r9, o_motors_next_2)
-        np.add(r19, o_motors_next_2, r9)
-        np.multiply(r4, r16, r16)
-        np.subtract(r55, r16, r16)
-        np.absolute(r16, r44)
-        np.less(r44, 1e+30, b4)
-        np.fmax(r16, 0.0, r44)
-        np.fmin(r44, i_P_5, r44)
-        np.copyto(o_T_cmd_3, np.where(b4, r44, 0.0))
-        np.subtract(o_T_cmd_3, i_motors_3, r44)
-        np.multiply(i_lag_0, r44, r44)
-        np.add(i_motors_3, r44, o_motors_next_3)
-        np.add(r9, o_motors_next_3, r9)
-        np.divide(r9, i_P_0, r9)
-        np.cos(i_x_6, r44)
+        np.add(r65, r6, r6)
+        np.absolute(r6, r49)
+        np.less(r49, 1e+30, b2)
+        np.fmax(r6, 0.0, r49)
+        np.fmin(r49, i_P_5, r49)
+        np.copyto(o_T_cmd_0, np.where(b2, r49, 0.0))
+        np.subtract(o_T_cmd_0, i_motors_0, r49)
+        np.multiply(i_lag_0, r49, r49)
+        np.add(i_motors_0, r49, o_motors_next_0)
+        np.multiply(r4, r64, r64)
+        np.add(r65, r64, r64)
+        np.absolute(r64, r49)
+        np.less(r49, 1e+30, b7)
+        np.fmax(r64, 0.0, r49)
+        np.fmin(r49, i_P_5, r49)
+        np.copyto(o_T_cmd_1, np.where(b7, r49, 0.0))
+        np.subtract(o_T_cmd_1, i_motors_1, r49)
+        np.multiply(i_lag_0, r49, r49)
+        np.add(i_motors_1, r49, o_motors_next_1)
+        np.add(o_motors_next_0, o_motors_next_1, r49)
+        np.multiply(r4, r60, r60)
+        np.add(r65, r60, r60)
+        np.absolute(r60, r18)
+        np.less(r18, 1e+30, b4)
+        np.fmax(r60, 0.0, r18)
+        np.fmin(r18, i_P_5, r18)
+        np.copyto(o_T_cmd_2, np.where(b4, r18, 0.0))
+        np.subtract(o_T_cmd_2, i_motors_2, r18)
+        np.multiply(i_lag_0, r18, r18)
+        np.add(i_motors_2, r18, o_motors_next_2)
+        np.add(r49, o_motors_next_2, r18)
+        np.multiply(r4, r19, r19)
+        np.subtract(r65, r19, r19)
+        np.absolute(r19, r54)
+        np.less(r54, 1e+30, b6)
+        np.fmax(r19, 0.0, r54)
+        np.fmin(r54, i_P_5, r54)
+        np.copyto(o_T_cmd_3, np.where(b6, r54, 0.0))
+        np.subtract(o_T_cmd_3, i_motors_3, r54)
+        np.multiply(i_lag_0, r54, r54)
+        np.add(i_motors_3, r54, o_motors_next_3)
+        np.add(r18, o_motors_next_3, r18)
+        np.divide(r18, i_P_0, r18)
+        np.cos(i_x_6, r54)
         np.sin(i_x_7, r3)
-        np.multiply(r44, r3, r45)
-        np.cos(i_x_8, r47)
-        np.multiply(r45, r47, r51)
-        np.sin(i_x_6, r41)
+        np.multiply(r54, r3, r55)
+        np.cos(i_x_8, r57)
+        np.multiply(r55, r57, r61)
+        np.sin(i_x_6, r51)
         np.sin(i_x_8, r7)
-        np.multiply(r41, r7, r42)
-        np.add(r51, r42, r42)
-        np.multiply(r9, r42, r51)
-        np.cos(i_x_7, r33)
-        np.multiply(r33, r47, r18)
-        np.subtract(i_x_3, i_d_0, r25)
-        np.multiply(r18, r25, r37)
-        np.multiply(r33, r7, r53)
-        np.subtract(i_x_4, i_d_1, r52)
-        np.multiply(r53, r52, r56)
-        np.add(r37, r56, r56)
-        np.subtract(i_x_5, i_d_2, r37)
-        np.multiply(r3, r37, r57)
-        np.subtract(r56, r57, r57)
-        np.multiply(i_d_3, r57, r57)
-        np.multiply(r18, r57, r18)
-        np.multiply(r41, r3, r56)
-        np.multiply(r56, r47, r58)
-        np.multiply(r44, r7, r59)
-        np.subtract(r58, r59, r59)
-        np.multiply(r59, r25, r58)
-        np.multiply(r56, r7, r60)
-        np.multiply(r44, r47, r61)
-        np.add(r60, r61, r61)
-        np.multiply(r61, r52, r60)
-        np.add(r58, r60, r60)
-        np.multiply(r41, r33, r58)
-        np.multiply(r58, r37, r62)
-        np.add(r60, r62, r62)
-        np.multiply(i_d_3, r62, r62)
-        np.multiply(r59, r62, r59)
-        np.add(r18, r59, r59)
-        np.multiply(r42, r25, r25)
-        np.multiply(r45, r7, r7)
-        np.multiply(r41, r47, r47)
-        np.subtract(r7, r47, r47)
-        np.multiply(r47, r52, r52)
-        np.add(r25, r52, r52)
-        np.multiply(r44, r33, r25)
-        np.multiply(r25, r37, r37)
-        np.add(r52, r37, r37)
-        np.multiply(i_d_4, r37, r37)
-        np.multiply(r42, r37, r42)
-        np.add(r59, r42, r42)
-        np.add(r51, r42, r42)
-        np.subtract(r0, r42, r42)
-        np.multiply(s6, r42, r51)
-        np.add(i_x_3, r51, r51)
-        np.add(r51, r51, r59)
-        np.add(i_x_3, r59, r59)
-        np.divide(r56, r33, r56)
-        np.multiply(r56, i_x_10, r56)
-        np.add(i_x_9, r56, r56)
-        np.divide(r45, r33, r45)
-        np.multiply(r45, i_x_11, r45)
-        np.add(r56, r45, r45)
-        np.multiply(s6, r45, r56)
-        np.add(i_x_6, r56, r56)
-        np.cos(r56, r52)
-        np.multiply(r44, i_x_10, r7)
-        np.multiply(r41, i_x_11, r18)
-        np.subtract(r7, r18, r18)
-        np.multiply(s6, r18, r7)
-        np.add(i_x_7, r7, r7)
-        np.sin(r7, r60)
-        np.multiply(r52, r60, r63)
-        np.divide(r41, r33, r41)
-        np.multiply(r41, i_x_10, r41)
-        np.divide(r44, r33, r33)
-        np.multiply(r33, i_x_11, r33)
-        np.add(r41, r33, r33)
-        np.multiply(s6, r33, r41)
-        np.add(i_x_8, r41, r41)
-        np.cos(r41, r44)
-        np.multiply(r63, r44, r64)
-        np.sin(r56, r56)
-        np.sin(r41, r41)
-        np.multiply(r56, r41, r65)
-        np.add(r64, r65, r65)
-        np.multiply(r9, r65, r64)
-        np.cos(r7, r7)
-        np.multiply(r7, r44, r66)
-        np.subtract(r51, i_d_0, r51)
-        np.multiply(r66, r51, r67)
-        np.multiply(r7, r41, r68)
-        np.divide(i_d_7, i_P_0, r69)
-        np.multiply(r9, r47, r70)
-        np.multiply(r53, r57, r53)
-        np.multiply(r61, r62, r61)
-        np.add(r53, r61, r61)
-        np.multiply(r47, r37, r47)
-        np.add(r61, r47, r47)
-        np.add(r70, r47, r47)
-        np.subtract(r69, r47, r47)
-        np.multiply(s6, r47, r70)
-        np.add(i_x_4, r70, r70)
-        np.subtract(r70, i_d_1, r61)
-        np.multiply(r68, r61, r53)
-        np.add(r67, r53, r53)
-        np.multiply(r9, r25, r67)
-        np.subtract(i_P_8, r67, r67)
-        np.multiply(r3, r57, r57)
-        np.multiply(r58, r62, r62)
-        np.subtract(r57, r62, r62)
-        np.multiply(r25, r37, r37)
-        np.subtract(r62, r37, r37)
-        np.add(r67, r37, r37)
-        np.divide(i_d_8, i_P_0, r67)
-        np.add(r37, r67, r37)
-        np.multiply(s6, r37, r62)
-        np.add(i_x_5, r62, r62)
-        np.subtract(r62, i_d_2, r25)
-        np.multiply(r60, r25, r57)
-        np.subtract(r53, r57, r57)
-        np.multiply(i_d_3, r57, r57)
-        np.multiply(r66, r57, r66)
-        np.multiply(r56, r60, r53)
-        np.multiply(r53, r44, r58)
-        np.multiply(r52, r41, r3)
-        np.subtract(r58, r3, r3)
-        np.multiply(r3, r51, r58)
-        np.multiply(r53, r41, r71)
-        np.multiply(r52, r44, r72)
+        np.multiply(r51, r7, r52)
+        np.add(r61, r52, r52)
+        np.multiply(r18, r52, r61)
+        np.cos(i_x_7, r16)
+        np.multiply(r16, r57, r43)
+        np.subtract(i_x_3, i_d_0, r21)
+        np.multiply(r43, r21, r63)
+        np.multiply(r16, r7, r62)
+        np.subtract(i_x_4, i_d_1, r66)
+        np.multiply(r62, r66, r67)
+        np.add(r63, r67, r67)
+        np.subtract(i_x_5, i_d_2, r63)
+        np.multiply(r3, r63, r68)
+        np.subtract(r67, r68, r68)
+        np.multiply(i_d_3, r68, r68)
+        np.multiply(r43, r68, r43)
+        np.multiply(r51, r3, r67)
+        np.multiply(r67, r57, r69)
+        np.multiply(r54, r7, r70)
+        np.subtract(r69, r70, r70)
+        np.multiply(r70, r21, r69)
+        np.multiply(r67, r7, r71)
+        np.multiply(r54, r57, r72)
         np.add(r71, r72, r72)
-        np.multiply(r72, r61, r71)
-        np.add(r58, r71, r71)
-        np.multiply(r56, r7, r58)
-        np.multiply(r58, r25, r73)
+        np.multiply(r72, r66, r71)
+        np.add(r69, r71, r71)
+        np.multiply(r51, r16, r69)
+        np.multiply(r69, r63, r73)
         np.add(r71, r73, r73)
         np.multiply(i_d_3, r73, r73)
-        np.multiply(r3, r73, r3)
-        np.add(r66, r3, r3)
-        np.multiply(r65, r51, r51)
-        np.multiply(r63, r41, r41)
-        np.multiply(r56, r44, r44)
-        np.subtract(r41, r44, r44)
-        np.multiply(r44, r61, r61)
-        np.add(r51, r61, r61)
-        np.multiply(r52, r7, r51)
-        np.multiply(r51, r25, r25)
-        np.add(r61, r25, r25)
-        np.multiply(i_d_4, r25, r25)
-        np.multiply(r65, r25, r65)
-        np.add(r3, r65, r65)
-        np.add(r64, r65, r65)
-        np.subtract(r0, r65, r65)
-        np.multiply(s6, r65, r64)
-        np.add(i_x_3, r64, r64)
-        np.add(r64, r64, r3)
-        np.add(r59, r3, r3)
-        s760 = np.multiply(0.7071067811865476, i_P_1)
-        np.add(o_motors_next_1, o_motors_next_2, r59)
-        np.subtract(r59, o_motors_next_0, r59)
-        np.subtract(r59, o_motors_next_3, r59)
-        np.multiply(s760, r59, r59)
-        np.multiply(i_P_4, i_x_11, r61)
-        np.multiply(i_x_10, r61, r41)
-        np.multiply(i_P_3, i_x_10, r66)
-        np.multiply(i_x_11, r66, r71)
-        np.subtract(r41, r71, r71)
-        np.subtract(r59, r71, r71)
-        np.fmax(o_motors_next_2, 0.0, r41)
-        np.divide(r41, i_P_7, r41)
-        np.add(r41, 1e-06, r41)
-        np.sqrt(r41, r41)
-        np.fmax(o_motors_next_0, 0.0, r74)
-        np.divide(r74, i_P_7, r74)
-        np.add(r74, 1e-06, r74)
-        np.sqrt(r74, r74)
-        np.fmax(o_motors_next_1, 0.0, r75)
-        np.divide(r75, i_P_7, r75)
-        np.add(r75, 1e-06, r75)
-        np.sqrt(r75, r75)
-        np.add(r74, r75, r75)
-        np.subtract(r41, r75, r75)
-        np.fmax(o_motors_next_3, 0.0, r41)
-        np.divide(r41, i_P_7, r41)
-        np.add(r41, 1e-06, r41)
-        np.sqrt(r41, r41)
-        np.add(r75, r41, r41)
-        np.multiply(i_d_5, r41, r41)
-        np.multiply(i_x_10, r41, r75)
-        np.subtract(r71, r75, r75)
-        np.divide(r75, i_P_2, r75)
-        np.multiply(s6, r75, r71)
-        np.add(i_x_9, r71, r71)
-        np.divide(r53, r7, r53)
-        np.add(o_motors_next_0, o_motors_next_2, r74)
-        np.subtract(r74, o_motors_next_1, r74)
-        np.subtract(r74, o_motors_next_3, r74)
-        np.multiply(s760, r74, r74)
-        np.multiply(i_P_2, i_x_9, r76)
-        np.multiply(i_x_11, r76, r77)
-        np.multiply(i_x_9, r61, r61)
-        np.subtract(r77, r61, r61)
-        np.subtract(r74, r61, r61)
-        np.multiply(i_x_9, r41, r77)
-        np.add(r61, r77, r77)
-        np.divide(r77, i_P_3, r77)
-        np.multiply(s6, r77, r61)
-        np.add(i_x_10, r61, r61)
-        np.multiply(r53, r61, r53)
-        np.add(r71, r53, r53)
-        np.divide(r63, r7, r63)
-        np.subtract(r19, o_motors_next_2, r19)
-        np.subtract(r19, o_motors_next_3, r19)
-        np.multiply(i_P_6, r19, r19)
-        np.multiply(i_x_9, r66, r66)
-        np.multiply(i_x_10, r76, r76)
-        np.subtract(r66, r76, r76)
-        np.subtract(r19, r76, r76)
-        np.divide(r76, i_P_4, r76)
-        np.multiply(s6, r76, r66)
-        np.add(i_x_11, r66, r66)
-        np.multiply(r63, r66, r63)
-        np.add(r53, r63, r63)
-        np.multiply(s6, r63, r53)
-        np.add(i_x_6, r53, r53)
-        np.cos(r53, r78)
-        np.multiply(r52, r61, r79)
-        np.multiply(r56, r66, r80)
-        np.subtract(r79, r80, r80)
-        np.multiply(s6, r80, r79)
-        np.add(i_x_7, r79, r79)
-        np.sin(r79, r81)
-        np.multiply(r78, r81, r82)
-        np.divide(r56, r7, r56)
-        np.multiply(r56, r61, r56)
-        np.divide(r52, r7, r7)
-        np.multiply(r7, r66, r7)
-        np.add(r56, r7, r7)
-        np.multiply(s6, r7, r56)
-        np.add(i_x_8, r56, r56)
-        np.cos(r56, r52)
-        np.multiply(r82, r52, r83)
-        np.sin(r53, r53)
-        np.sin(r56, r56)
-        np.multiply(r53, r56, r84)
-        np.add(r83, r84, r84)
-        np.multiply(r9, r84, r83)
-        np.cos(r79, r79)
-        np.multiply(r79, r52, r85)
-        np.subtract(r64, i_d_0, r64)
-        np.multiply(r85, r64, r86)
-        np.multiply(r79, r56, r87)
-        np.multiply(r9, r44, r88)
-        np.multiply(r68, r57, r68)
+        np.multiply(r70, r73, r70)
+        np.add(r43, r70, r70)
+        np.multiply(r52, r21, r21)
+        np.multiply(r55, r7, r7)
+        np.multiply(r51, r57, r57)
+        np.subtract(r7, r57, r57)
+        np.multiply(r57, r66, r66)
+        np.add(r21, r66, r66)
+        np.multiply(r54, r16, r21)
+        np.multiply(r21, r63, r63)
+        np.add(r66, r63, r63)
+        np.multiply(i_d_4, r63, r63)
+        np.multiply(r52, r63, r52)
+        np.add(r70, r52, r52)
+        np.add(r61, r52, r52)
+        np.subtract(r0, r52, r52)
+        np.multiply(s6, r52, r61)
+        np.add(i_x_3, r61, r61)
+        np.add(r61, r61, r70)
+        np.add(i_x_3, r70, r70)
+        np.divide(r67, r16, r67)
+        np.multiply(r67, i_x_10, r67)
+        np.add(i_x_9, r67, r67)
+        np.divide(r55, r16, r55)
+        np.multiply(r55, i_x_11, r55)
+        np.add(r67, r55, r55)
+        np.multiply(s6, r55, r67)
+        np.add(i_x_6, r67, r67)
+        np.cos(r67, r66)
+        np.multiply(r54, i_x_10, r7)
+        np.multiply(r51, i_x_11, r43)
+        np.subtract(r7, r43, r43)
+        np.multiply(s6, r43, r7)
+        np.add(i_x_7, r7, r7)
+        np.sin(r7, r71)
+        np.multiply(r66, r71, r74)
+        np.divide(r51, r16, r51)
+        np.multiply(r51, i_x_10, r51)
+        np.divide(r54, r16, r16)
+        np.multiply(r16, i_x_11, r16)
+        np.add(r51, r16, r16)
+        np.multiply(s6, r16, r51)
+        np.add(i_x_8, r51, r51)
+        np.cos(r51, r54)
+        np.multiply(r74, r54, r75)
+        np.sin(r67, r67)
+        np.sin(r51, r51)
+        np.multiply(r67, r51, r76)
+        np.add(r75, r76, r76)
+        np.multiply(r18, r76, r75)
+        np.cos(r7, r7)
+        np.multiply(r7, r54, r77)
+        np.subtract(r61, i_d_0, r61)
+        np.multiply(r77, r61, r78)
+        np.multiply(r7, r51, r79)
+        np.divide(i_d_7, i_P_0, r80)
+        np.multiply(r18, r57, r81)
+        np.multiply(r62, r68, r62)
         np.multiply(r72, r73, r72)
-        np.add(r68, r72, r72)
-        np.multiply(r44, r25, r44)
-        np.add(r72, r44, r44)
-        np.add(r88, r44, r44)
-        np.subtract(r69, r44, r44)
-        np.multiply(s6, r44, r88)
-        np.add(i_x_4, r88, r88)
-        np.subtract(r88, i_d_1, r72)
-        np.multiply(r87, r72, r68)
-        np.add(r86, r68, r68)
-        np.multiply(r9, r51, r86)
-        np.subtract(i_P_8, r86, r86)
-        np.multiply(r60, r57, r57)
-        np.multiply(r58, r73, r73)
-        np.subtract(r57, r73, r73)
-        np.multiply(r51, r25, r25)
-        np.subtract(r73, r25, r25)
-        np.add(r86, r25, r25)
-        np.add(r25, r67, r25)
-        np.multiply(s6, r25, r86)
-        np.add(i_x_5, r86, r86)
-        np.subtract(r86, i_d_2, r73)
-        np.multiply(r81, r73, r51)
-        np.subtract(r68, r51, r51)
-        np.multiply(i_d_3, r51, r51)
-        np.multiply(r85, r51, r85)
-        np.multiply(r53, r81, r68)
-        np.multiply(r68, r52, r57)
-        np.multiply(r78, r56, r58)
-        np.subtract(r57, r58, r58)
-        np.multiply(r58, r64, r57)
-        np.multiply(r68, r56, r60)
-        np.multiply(r78, r52, r89)
-        np.add(r60, r89, r89)
-        np.multiply(r89, r72, r60)
-        np.add(r57, r60, r60)
-        np.multiply(r53, r79, r57)
-        np.multiply(r57, r73, r90)
-        np.add(r60, r90, r90)
-        np.multiply(i_d_3, r90, r90)
-        np.multiply(r58, r90, r58)
-        np.add(r85, r58, r58)
-        np.multiply(r84, r64, r64)
-        np.multiply(r82, r56, r56)
-        np.multiply(r53, r52, r52)
-        np.subtract(r56, r52, r52)
-        np.multiply(r52, r72, r72)
-        np.add(r64, r72, r72)
-        np.multiply(r78, r79, r64)
-        np.multiply(r64, r73, r73)
-        np.add(r72, r73, r73)
-        np.multiply(i_d_4, r73, r73)
-        np.multiply(r84, r73, r84)
-        np.add(r58, r84, r84)
+        np.add(r62, r72, r72)
+        np.multiply(r57, r63, r57)
+        np.add(r72, r57, r57)
+        np.add(r81, r57, r57)
+        np.subtract(r80, r57, r57)
+        np.multiply(s6, r57, r81)
+        np.add(i_x_4, r81, r81)
+        np.subtract(r81, i_d_1, r72)
+        np.multiply(r79, r72, r62)
+        np.add(r78, r62, r62)
+        np.multiply(r18, r21, r78)
+        np.subtract(i_P_8, r78, r78)
+        np.multiply(r3, r68, r68)
+        np.multiply(r69, r73, r73)
+        np.subtract(r68, r73, r73)
+        np.multiply(r21, r63, r63)
+        np.subtract(r73, r63, r63)
+        np.add(r78, r63, r63)
+        np.divide(i_d_8, i_P_0, r78)
+        np.add(r63, r78, r63)
+        np.multiply(s6, r63, r73)
+        np.add(i_x_5, r73, r73)
+        np.subtract(r73, i_d_2, r21)
+        np.multiply(r71, r21, r68)
+        np.subtract(r62, r68, r68)
+        np.multiply(i_d_3, r68, r68)
+        np.multiply(r77, r68, r77)
+        np.multiply(r67, r71, r62)
+        np.multiply(r62, r54, r69)
+        np.multiply(r66, r51, r3)
+        np.subtract(r69, r3, r3)
+        np.multiply(r3, r61, r69)
+        np.multiply(r62, r51, r82)
+        np.multiply(r66, r54, r83)
+        np.add(r82, r83, r83)
+        np.multiply(r83, r72, r82)
+        np.add(r69, r82, r82)
+        np.multiply(r67, r7, r69)
+        np.multiply(r69, r21, r84)
+        np.add(r82, r84, r84)
+        np.multiply(i_d_3, r84, r84)
+        np.multiply(r3, r84, r3)
+        np.add(r77, r3, r3)
+        np.multiply(r76, r61, r61)
+        np.multiply(r74, r51, r51)
+        np.multiply(r67, r54, r54)
+        np.subtract(r51, r54, r54)
+        np.multiply(r54, r72, r72)
+        np.add(r61, r72, r72)
+        np.multiply(r66, r7, r61)
+        np.multiply(r61, r21, r21)
+        np.add(r72, r21, r21)
+        np.multiply(i_d_4, r21, r21)
+        np.multiply(r76, r21, r76)
+        np.add(r3, r76, r76)
+        np.add(r75, r76, r76)
+        np.subtract(r0, r76, r76)
+        np.multiply(s6, r76, r75)
+        np.add(i_x_3, r75, r75)
+        np.add(r75, r75, r3)
+        np.add(r70, r3, r3)
+        s793 = np.multiply(0.7071067811865476, i_P_1)
+        np.add(o_motors_next_1, o_motors_next_2, r70)
+        np.subtract(r70, o_motors_next_0, r70)
+        np.subtract(r70, o_motors_next_3, r70)
+        np.multiply(s793, r70, r70)
+        np.multiply(i_P_4, i_x_11, r72)
+        np.multiply(i_x_10, r72, r51)
+        np.multiply(i_P_3, i_x_10, r77)
+        np.multiply(i_x_11, r77, r82)
+        np.subtract(r51, r82, r82)
+        np.subtract(r70, r82, r82)
+        np.fmax(o_motors_next_2, 0.0, r51)
+        np.divide(r51, i_P_7, r51)
+        np.add(r51, 1e-06, r51)
+        np.sqrt(r51, r51)
+        np.fmax(o_motors_next_0, 0.0, r85)
+        np.divide(r85, i_P_7, r85)
+        np.add(r85, 1e-06, r85)
+        np.sqrt(r85, r85)
+        np.fmax(o_motors_next_1, 0.0, r86)
+        np.divide(r86, i_P_7, r86)
+        np.add(r86, 1e-06, r86)
+        np.sqrt(r86, r86)
+        np.add(r85, r86, r86)
+        np.subtract(r51, r86, r86)
+        np.fmax(o_motors_next_3, 0.0, r51)
+        np.divide(r51, i_P_7, r51)
+        np.add(r51, 1e-06, r51)
+        np.sqrt(r51, r51)
+        np.add(r86, r51, r51)
+        np.multiply(i_d_5, r51, r51)
+        np.multiply(i_x_10, r51, r86)
+        np.subtract(r82, r86, r86)
+        np.divide(r86, i_P_2, r86)
+        np.multiply(s6, r86, r82)
+        np.add(i_x_9, r82, r82)
+        np.divide(r62, r7, r62)
+        np.add(o_motors_next_0, o_motors_next_2, r85)
+        np.subtract(r85, o_motors_next_1, r85)
+        np.subtract(r85, o_motors_next_3, r85)
+        np.multiply(s793, r85, r85)
+        np.multiply(i_P_2, i_x_9, r87)
+        np.multiply(i_x_11, r87, r88)
+        np.multiply(i_x_9, r72, r72)
+        np.subtract(r88, r72, r72)
+        np.subtract(r85, r72, r72)
+        np.multiply(i_x_9, r51, r88)
+        np.add(r72, r88, r88)
+        np.divide(r88, i_P_3, r88)
+        np.multiply(s6, r88, r72)
+        np.add(i_x_10, r72, r72)
+        np.multiply(r62, r72, r62)
+        np.add(r82, r62, r62)
+        np.divide(r74, r7, r74)
+        np.subtract(r49, o_motors_next_2, r49)
+        np.subtract(r49, o_motors_next_3, r49)
+        np.multiply(i_P_6, r49, r49)
+        np.multiply(i_x_9, r77, r77)
+        np.multiply(i_x_10, r87, r87)
+        np.subtract(r77, r87, r87)
+        np.subtract(r49, r87, r87)
+        np.divide(r87, i_P_4, r87)
+        np.multiply(s6, r87, r77)
+        np.add(i_x_11, r77, r77)
+        np.multiply(r74, r77, r74)
+        np.add(r62, r74, r74)
+        np.multiply(s6, r74, r62)
+        np.add(i_x_6, r62, r62)
+        np.cos(r62, r89)
+        np.multiply(r66, r72, r90)
+        np.multiply(r67, r77, r91)
+        np.subtract(r90, r91, r91)
+        np.multiply(s6, r91, r90)
+        np.add(i_x_7, r90, r90)
+        np.sin(r90, r92)
+        np.multiply(r89, r92, r93)
+        np.divide(r67, r7, r67)
+        np.multiply(r67, r72, r67)
+        np.divide(r66, r7, r7)
+        np.multiply(r7, r77, r7)
+        np.add(r67, r7, r7)
+        np.multiply(s6, r7, r67)
+        np.add(i_x_8, r67, r67)
+        np.cos(r67, r66)
+        np.multiply(r93, r66, r94)
+        np.sin(r62, r62)
+        np.sin(r67, r67)
+        np.multiply(r62, r67, r95)
+        np.add(r94, r95, r95)
+        np.multiply(r18, r95, r94)
+        np.cos(r90, r90)
+        np.multiply(r90, r66, r96)
+        np.subtract(r75, i_d_0, r75)
+        np.multiply(r96, r75, r97)
+        np.multiply(r90, r67, r98)
+        np.multiply(r18, r54, r99)
+        np.multiply(r79, r68, r79)
+        np.multiply(r83, r84, r83)
+        np.add(r79, r83, r83)
+        np.multiply(r54, r21, r54)
+        np.add(r83, r54, r54)
+        np.add(r99, r54, r54)
+        np.subtract(r80, r54, r54)
+        np.multiply(s6, r54, r99)
+        np.add(i_x_4, r99, r99)
+        np.subtract(r99, i_d_1, r83)
+        np.multiply(r98, r83, r79)
+        np.add(r97, r79, r79)
+        np.multiply(r18, r61, r97)
+        np.subtract(i_P_8, r97, r97)
+        np.multiply(r71, r68, r68)
+        np.multiply(r69, r84, r84)
+        np.subtract(r68, r84, r84)
+        np.multiply(r61, r21, r21)
+        np.subtract(r84, r21, r21)
+        np.add(r97, r21, r21)
+        np.add(r21, r78, r21)
+        np.multiply(s6, r21, r97)
+        np.add(i_x_5, r97, r97)
+        np.subtract(r97, i_d_2, r84)
+        np.multiply(r92, r84, r61)
+        np.subtract(r79, r61, r61)
+        np.multiply(i_d_3, r61, r61)
+        np.multiply(r96, r61, r96)
+        np.multiply(r62, r92, r79)
+        np.multiply(r79, r66, r68)
+        np.multiply(r89, r67, r69)
+        np.subtract(r68, r69, r69)
+        np.multiply(r69, r75, r68)
+        np.multiply(r79, r67, r71)
+        np.multiply(r89, r66, r100)
+        np.add(r71, r100, r100)
+        np.multiply(r100, r83, r71)
+        np.add(r68, r71, r71)
+        np.multiply(r62, r90, r68)
+        np.multiply(r68, r84, r101)
+        np.add(r71, r101, r101)
+        np.multiply(i_d_3, r101, r101)
+        np.multiply(r69, r101, r69)
+        np.add(r96, r69, r69)
+        np.multiply(r95, r75, r75)
+        np.multiply(r93, r67, r67)
+        np.multiply(r62, r66, r66)
+        np.subtract(r67, r66, r66)
+        np.multiply(r66, r83, r83)
+        np.add(r75, r83, r83)
+        np.multiply(r89, r90, r75)
+        np.multiply(r75, r84, r84)
         np.add(r83, r84, r84)
-        np.subtract(r0, r84, r84)
-        np.multiply(i_P_10, r84, r83)
-        np.add(i_x_3, r83, r83)
-        np.add(r3, r83, r3)
+        np.multiply(i_d_4, r84, r84)
+        np.multiply(r95, r84, r95)
+        np.add(r69, r95, r95)
+        np.add(r94, r95, r95)
+        np.subtract(r0, r95, r95)
+        np.multiply(i_P_10, r95, r94)
+        np.add(i_x_3, r94, r94)
+        np.add(r3, r94, r3)
         np.multiply(s3, r3, r3)
         np.add(i_x_0, r3, o_x_next_0)
-        np.add(r70, r70, r70)
-        np.add(i_x_4, r70, r70)
-        np.add(r88, r88, r88)
-        np.add(r70, r88, r88)
-        np.multiply(r9, r52, r70)
-        np.multiply(r87, r51, r87)
-        np.multiply(r89, r90, r89)
-        np.add(r87, r89, r89)
-        np.multiply(r52, r73, r52)
-        np.add(r89, r52, r52)
-        np.add(r70, r52, r52)
-        np.subtract(r69, r52, r52)
-        np.multiply(i_P_10, r52, r70)
-        np.add(i_x_4, r70, r70)
-        np.add(r88, r70, r88)
-        np.multiply(s3, r88, r88)
-        np.add(i_x_1, r88, o_x_next_1)
-        np.add(r62, r62, r62)
-        np.add(i_x_5, r62, r62)
-        np.add(r86, r86, r86)
-        np.add(r62, r86, r86)
-        np.multiply(r9, r64, r62)
-        np.subtract(i_P_8, r62, r62)
-        np.multiply(r81, r51, r51)
-        np.multiply(r57, r90, r90)
-        np.subtract(r51, r90, r90)
-        np.multiply(r64, r73, r73)
-        np.subtract(r90, r73, r73)
-        np.add(r62, r73, r73)
-        np.add(r73, r67, r73)
-        np.multiply(i_P_10, r73, r62)
-        np.add(i_x_5, r62, r62)
-        np.add(r86, r62, r86)
-        np.multiply(s3, r86, r86)
-        np.add(i_x_2, r86, r86)
-        np.fmin(r86, 0.0, o_x_next_2)
-        np.less_equal(0.0, r86, b6)
-        np.logical_not(b6, b7)
-        np.add(r65, r65, r65)
-        np.add(r42, r65, r65)
-        np.add(r84, r84, r84)
-        np.add(r65, r84, r84)
-        np.multiply(i_P_4, r66, r65)
-        np.multiply(r61, r65, r42)
-        np.multiply(i_P_3, r61, r86)
-        np.multiply(r66, r86, r90)
-        np.subtract(r42, r90, r90)
-        np.subtract(r59, r90, r90)
-        np.multiply(r61, r41, r42)
-        np.subtract(r90, r42, r42)
-        np.divide(r42, i_P_2, r42)
-        np.multiply(s6, r42, r90)
-        np.add(i_x_9, r90, r90)
-        np.divide(r68, r79, r68)
-        np.multiply(i_P_2, r71, r64)
-        np.multiply(r66, r64, r66)
-        np.multiply(r71, r65, r65)
-        np.subtract(r66, r65, r65)
-        np.subtract(r74, r65, r65)
-        np.multiply(r71, r41, r66)
-        np.add(r65, r66, r66)
-        np.divide(r66, i_P_3, r66)
-        np.multiply(s6, r66, r65)
-        np.add(i_x_10, r65, r65)
-        np.multiply(r68, r65, r68)
-        np.add(r90, r68, r68)
-        np.divide(r82, r79, r82)
-        np.multiply(r71, r86, r86)
-        np.multiply(r61, r64, r64)
-        np.subtract(r86, r64, r64)
-        np.subtract(r19, r64, r64)
-        np.divide(r64, i_P_4, r64)
-        np.multiply(s6, r64, r86)
-        np.add(i_x_11, r86, r86)
-        np.multiply(r82, r86, r82)
-        np.add(r68, r82, r82)
-        np.multiply(i_P_10, r82, r68)
-        np.add(i_x_6, r68, r68)
-        np.cos(r68, r61)
-        np.multiply(r78, r65, r71)
-        np.multiply(r53, r86, r51)
-        np.subtract(r71, r51, r51)
-        np.multiply(i_P_10, r51, r71)
-        np.add(i_x_7, r71, r71)
-        np.sin(r71, r57)
-        np.multiply(r61, r57, r81)
-        np.divide(r53, r79, r53)
-        np.multiply(r53, r65, r53)
-        np.divide(r78, r79, r79)
-        np.multiply(r79, r86, r79)
-        np.add(r53, r79, r79)
-        np.multiply(i_P_10, r79, r53)
-        np.add(i_x_8, r53, r53)
-        np.cos(r53, r78)
-        np.multiply(r81, r78, r88)
-        np.sin(r68, r68)
-        np.sin(r53, r53)
-        np.multiply(r68, r53, r89)
-        np.add(r88, r89, r89)
-        np.multiply(r9, r89, r88)
-        np.cos(r71, r71)
-        np.multiply(r71, r78, r87)
-        np.subtract(r83, i_d_0, r83)
-        np.multiply(r87, r83, r3)
-        np.multiply(r71, r53, r58)
-        np.subtract(r70, i_d_1, r70)
-        np.multiply(r58, r70, r72)
-        np.add(r3, r72, r72)
-        np.subtract(r62, i_d_2, r62)
-        np.multiply(r57, r62, r3)
-        np.subtract(r72, r3, r3)
-        np.multiply(i_d_3, r3, r3)
-        np.multiply(r87, r3, r87)
-        np.multiply(r68, r57, r72)
-        np.multiply(r72, r78, r56)
-        np.multiply(r61, r53, r85)
-        np.subtract(r56, r85, r85)
-        np.multiply(r85, r83, r56)
-        np.multiply(r72, r53, r60)
-        np.multiply(r61, r78, r91)
-        np.add(r60, r91, r91)
-        np.multiply(r91, r70, r60)
-        np.add(r56, r60, r60)
-        np.multiply(r68, r71, r56)
-        np.multiply(r56, r62, r92)
-        np.add(r60, r92, r92)
-        np.multiply(i_d_3, r92, r92)
-        np.multiply(r85, r92, r85)
-        np.add(r87, r85, r85)
-        np.multiply(r89, r83, r83)
-        np.multiply(r81, r53, r53)
-        np.multiply(r68, r78, r78)
-        np.subtract(r53, r78, r78)
-        np.multiply(r78, r70, r70)
-        np.add(r83, r70, r70)
-        np.multiply(r61, r71, r83)
-        np.multiply(r83, r62, r62)
-        np.add(r70, r62, r62)
-        np.multiply(i_d_4, r62, r62)
-        np.multiply(r89, r62, r89)
-        np.add(r85, r89, r89)
-        np.add(r88, r89, r89)
-        np.subtract(r0, r89, r89)
-        np.add(r84, r89, r89)
-        np.multiply(s3, r89, r89)
-        np.add(i_x_3, r89, r89)
-        np.copyto(o_x_next_3, np.where(b7, r89, 0.0))
-        np.add(r44, r44, r44)
-        np.add(r47, r44, r44)
-        np.add(r52, r52, r52)
-        np.add(r44, r52, r52)
-        np.multiply(r9, r78, r44)
-        np.multiply(r58, r3, r58)
-        np.multiply(r91, r92, r91)
-        np.add(r58, r91, r91)
-        np.multiply(r78, r62, r78)
-        np.add(r91, r78, r78)
-        np.add(r44, r78, r78)
-        np.subtract(r69, r78, r78)
-        np.add(r52, r78, r78)
-        np.multiply(s3, r78, r78)
-        np.add(i_x_4, r78, r78)
-        np.copyto(o_x_next_4, np.where(b7, r78, 0.0))
-        np.add(r25, r25, r25)
-        np.add(r37, r25, r25)
+        np.add(r81, r81, r81)
+        np.add(i_x_4, r81, r81)
+        np.add(r99, r99, r99)
+        np.add(r81, r99, r99)
+        np.multiply(r18, r66, r81)
+        np.multiply(r98, r61, r98)
+        np.multiply(r100, r101, r100)
+        np.add(r98, r100, r100)
+        np.multiply(r66, r84, r66)
+        np.add(r100, r66, r66)
+        np.add(r81, r66, r66)
+        np.subtract(r80, r66, r66)
+        np.multiply(i_P_10, r66, r81)
+        np.add(i_x_4, r81, r81)
+        np.add(r99, r81, r99)
+        np.multiply(s3, r99, r99)
+        np.add(i_x_1, r99, o_x_next_1)
         np.add(r73, r73, r73)
-        np.add(r25, r73, r73)
-        np.multiply(r9, r83, r9)
-        np.subtract(i_P_8, r9, r9)
-        np.multiply(r57, r3, r3)
-        np.multiply(r56, r92, r92)
-        np.subtract(r3, r92, r92)
-        np.multiply(r83, r62, r62)
-        np.subtract(r92, r62, r62)
-        np.add(r9, r62, r62)
-        np.add(r62, r67, r67)
-        np.add(r73, r67, r67)
-        np.multiply(s3, r67, r67)
-        np.add(i_x_5, r67, r67)
-        np.fmin(r67, 0.0, r73)
-        r73 = np.where(b6, r73, 0.0)
-        r67 = np.where(b7, r67, 0.0)
-        np.add(r73, r67, o_x_next_5)
-        np.add(r63, r63, r63)
-        np.add(r45, r63, r63)
-        np.add(r82, r82, r82)
-        np.add(r63, r82, r82)
-        np.multiply(i_P_4, r86, r63)
-        np.multiply(r65, r63, r45)
-        np.multiply(i_P_3, r65, r67)
-        np.multiply(r86, r67, r73)
-        np.subtract(r45, r73, r73)
-        np.subtract(r59, r73, r73)
-        np.multiply(r65, r41, r45)
-        np.subtract(r73, r45, r45)
-        np.divide(r45, i_P_2, r45)
-        np.multiply(i_P_10, r45, r73)
-        np.add(i_x_9, r73, r73)
-        np.divide(r72, r71, r72)
-        np.multiply(i_P_2, r90, r62)
-        np.multiply(r86, r62, r86)
-        np.multiply(r90, r63, r63)
-        np.subtract(r86, r63, r63)
-        np.subtract(r74, r63, r63)
-        np.multiply(r90, r41, r86)
-        np.add(r63, r86, r86)
-        np.divide(r86, i_P_3, r86)
-        np.multiply(i_P_10, r86, r63)
-        np.add(i_x_10, r63, r63)
-        np.multiply(r72, r63, r72)
-        np.add(r73, r72, r72)
-        np.divide(r81, r71, r81)
-        np.multiply(r90, r67, r67)
-        np.multiply(r65, r62, r62)
-        np.subtract(r67, r62, r62)
-        np.subtract(r19, r62, r62)
-        np.divide(r62, i_P_4, r62)
-        np.multiply(i_P_10, r62, r67)
-        np.add(i_x_11, r67, r67)
-        np.multiply(r81, r67, r81)
-        np.add(r72, r81, r81)
-        np.add(r82, r81, r81)
-        np.multiply(s3, r81, r81)
-        np.add(i_x_6, r81, r81)
-        np.copyto(o_x_next_6, np.where(b7, r81, 0.0))
-        np.add(r80, r80, r80)
-        np.add(r18, r80, r80)
-        np.add(r51, r51, r51)
-        np.add(r80, r51, r51)
-        np.multiply(r61, r63, r80)
-        np.multiply(r68, r67, r18)
-        np.subtract(r80, r18, r18)
-        np.add(r51, r18, r18)
-        np.multiply(s3, r18, r18)
-        np.add(i_x_7, r18, r18)
-        np.copyto(o_x_next_7, np.where(b7, r18, 0.0))
-        np.add(r7, r7, r7)
-        np.add(r33, r7, r7)
-        np.add(r79, r79, r79)
-        np.add(r7, r79, r79)
-        np.divide(r68, r71, r68)
-        np.multiply(r68, r63, r68)
-        np.divide(r61, r71, r71)
-        np.multiply(r71, r67, r71)
-        np.add(r68, r71, r71)
-        np.add(r79, r71, r71)
-        np.multiply(s3, r71, r71)
-        np.add(i_x_8, r71, o_x_next_8)
-        np.add(r42, r42, r42)
-        np.add(r75, r42, r42)
-        np.add(r45, r45, r45)
-        np.add(r42, r45, r45)
-        np.multiply(i_P_4, r67, r42)
-        np.multiply(r63, r42, r75)
-        np.multiply(i_P_3, r63, r71)
-        np.multiply(r67, r71, r79)
-        np.subtract(r75, r79, r79)
-        np.subtract(r59, r79, r79)
-        np.multiply(r63, r41, r59)
-        np.subtract(r79, r59, r59)
-        np.divide(r59, i_P_2, r59)
-        np.add(r45, r59, r59)
-        np.multiply(s3, r59, r59)
-        np.add(i_x_9, r59, r59)
-        np.copyto(o_x_next_9, np.where(b7, r59, 0.0))
+        np.add(i_x_5, r73, r73)
+        np.add(r97, r97, r97)
+        np.add(r73, r97, r97)
+        np.multiply(r18, r75, r73)
+        np.subtract(i_P_8, r73, r73)
+        np.multiply(r92, r61, r61)
+        np.multiply(r68, r101, r101)
+        np.subtract(r61, r101, r101)
+        np.multiply(r75, r84, r84)
+        np.subtract(r101, r84, r84)
+        np.add(r73, r84, r84)
+        np.add(r84, r78, r84)
+        np.multiply(i_P_10, r84, r73)
+        np.add(i_x_5, r73, r73)
+        np.add(r97, r73, r97)
+        np.multiply(s3, r97, r97)
+        np.add(i_x_2, r97, r97)
+        np.fmin(r97, 0.0, o_x_next_2)
+        np.less_equal(0.0, r97, b8)
+        np.logical_not(b8, b9)
+        np.add(r76, r76, r76)
+        np.add(r52, r76, r76)
+        np.add(r95, r95, r95)
+        np.add(r76, r95, r95)
+        np.multiply(i_P_4, r77, r76)
+        np.multiply(r72, r76, r52)
+        np.multiply(i_P_3, r72, r97)
+        np.multiply(r77, r97, r101)
+        np.subtract(r52, r101, r101)
+        np.subtract(r70, r101, r101)
+        np.multiply(r72, r51, r52)
+        np.subtract(r101, r52, r52)
+        np.divide(r52, i_P_2, r52)
+        np.multiply(s6, r52, r101)
+        np.add(i_x_9, r101, r101)
+        np.divide(r79, r90, r79)
+        np.multiply(i_P_2, r82, r75)
+        np.multiply(r77, r75, r77)
+        np.multiply(r82, r76, r76)
+        np.subtract(r77, r76, r76)
+        np.subtract(r85, r76, r76)
+        np.multiply(r82, r51, r77)
+        np.add(r76, r77, r77)
+        np.divide(r77, i_P_3, r77)
+        np.multiply(s6, r77, r76)
+        np.add(i_x_10, r76, r76)
+        np.multiply(r79, r76, r79)
+        np.add(r101, r79, r79)
+        np.divide(r93, r90, r93)
+        np.multiply(r82, r97, r97)
+        np.multiply(r72, r75, r75)
+        np.subtract(r97, r75, r75)
+        np.subtract(r49, r75, r75)
+        np.divide(r75, i_P_4, r75)
+        np.multiply(s6, r75, r97)
+        np.add(i_x_11, r97, r97)
+        np.multiply(r93, r97, r93)
+        np.add(r79, r93, r93)
+        np.multiply(i_P_10, r93, r79)
+        np.add(i_x_6, r79, r79)
+        np.cos(r79, r72)
+        np.multiply(r89, r76, r82)
+        np.multiply(r62, r97, r61)
+        np.subtract(r82, r61, r61)
+        np.multiply(i_P_10, r61, r82)
+        np.add(i_x_7, r82, r82)
+        np.sin(r82, r68)
+        np.multiply(r72, r68, r92)
+        np.divide(r62, r90, r62)
+        np.multiply(r62, r76, r62)
+        np.divide(r89, r90, r90)
+        np.multiply(r90, r97, r90)
+        np.add(r62, r90, r90)
+        np.multiply(i_P_10, r90, r62)
+        np.add(i_x_8, r62, r62)
+        np.cos(r62, r89)
+        np.multiply(r92, r89, r99)
+        np.sin(r79, r79)
+        np.sin(r62, r62)
+        np.multiply(r79, r62, r100)
+        np.add(r99, r100, r100)
+        np.multiply(r18, r100, r99)
+        np.cos(r82, r82)
+        np.multiply(r82, r89, r98)
+        np.subtract(r94, i_d_0, r94)
+        np.multiply(r98, r94, r3)
+        np.multiply(r82, r62, r69)
+        np.subtract(r81, i_d_1, r81)
+        np.multiply(r69, r81, r83)
+        np.add(r3, r83, r83)
+        np.subtract(r73, i_d_2, r73)
+        np.multiply(r68, r73, r3)
+        np.subtract(r83, r3, r3)
+        np.multiply(i_d_3, r3, r3)
+        np.multiply(r98, r3, r98)
+        np.multiply(r79, r68, r83)
+        np.multiply(r83, r89, r67)
+        np.multiply(r72, r62, r96)
+        np.subtract(r67, r96, r96)
+        np.multiply(r96, r94, r67)
+        np.multiply(r83, r62, r71)
+        np.multiply(r72, r89, r102)
+        np.add(r71, r102, r102)
+        np.multiply(r102, r81, r71)
+        np.add(r67, r71, r71)
+        np.multiply(r79, r82, r67)
+        np.multiply(r67, r73, r103)
+        np.add(r71, r103, r103)
+        np.multiply(i_d_3, r103, r103)
+        np.multiply(r96, r103, r96)
+        np.add(r98, r96, r96)
+        np.multiply(r100, r94, r94)
+        np.multiply(r92, r62, r62)
+        np.multiply(r79, r89, r89)
+        np.subtract(r62, r89, r89)
+        np.multiply(r89, r81, r81)
+        np.add(r94, r81, r81)
+        np.multiply(r72, r82, r94)
+        np.multiply(r94, r73, r73)
+        np.add(r81, r73, r73)
+        np.multiply(i_d_4, r73, r73)
+        np.multiply(r100, r73, r100)
+        np.add(r96, r100, r100)
+        np.add(r99, r100, r100)
+        np.subtract(r0, r100, r100)
+        np.add(r95, r100, r100)
+        np.multiply(s3, r100, r100)
+        np.add(i_x_3, r100, r100)
+        np.copyto(o_x_next_3, np.where(b9, r100, 0.0))
+        np.add(r54, r54, r54)
+        np.add(r57, r54, r54)
         np.add(r66, r66, r66)
-        np.add(r77, r66, r66)
-        np.add(r86, r86, r86)
-        np.add(r66, r86, r86)
-        np.multiply(i_P_2, r73, r66)
-        np.multiply(r67, r66, r67)
-        np.multiply(r73, r42, r42)
-        np.subtract(r67, r42, r42)
-        np.subtract(r74, r42, r42)
-        np.multiply(r73, r41, r41)
-        np.add(r42, r41, r41)
-        np.divide(r41, i_P_3, r41)
-        np.add(r86, r41, r41)
-        np.multiply(s3, r41, r41)
-        np.add(i_x_10, r41, r41)
-        np.copyto(o_x_next_10, np.where(b7, r41, 0.0))
-        np.add(r64, r64, r64)
-        np.add(r76, r64, r64)
-        np.add(r62, r62, r62)
-        np.add(r64, r62, r62)
-        np.multiply(r73, r71, r71)
-        np.multiply(r63, r66, r66)
-        np.subtract(r71, r66, r66)
-        np.subtract(r19, r66, r66)
-        np.divide(r66, i_P_4, r66)
-        np.add(r62, r66, r66)
-        np.multiply(s3, r66, r66)
-        np.add(i_x_11, r66, r66)
-        np.copyto(o_x_next_11, np.where(b7, r66, 0.0))
-        r36 = np.where(b3, r36, 0.0)
-        np.add(r36, r35, o_ctrl_state_next_0)
-        r39 = np.where(b2, r39, 0.0)
-        np.add(r39, r38, o_ctrl_state_next_1)
-        np.divide(o_aux_12, s37, r38)
-        np.add(1.0, r38, o_aux_0)
-        s1223 = np.multiply(1.4142135623730951, i_P_1)
-        s1224 = np.divide(2.0, s1223)
-        np.multiply(o_aux_13, s1224, r38)
-        np.divide(r38, s37, r38)
-        np.negative(r38, o_aux_1)
-        np.multiply(o_aux_14, s1224, r38)
-        np.divide(r38, s37, r38)
-        np.negative(r38, o_aux_2)
-        s1231 = np.multiply(i_P_6, s37)
-        np.divide(o_aux_15, s1231, o_aux_3)
-        s1234 = np.less(0.5, i_P_12) * 1.0
-        np.divide(o_T_cmd_0, i_P_5, r38)
-        np.fmax(r38, 0.0, r39)
-        np.sqrt(r39, r39)
-        r39 = np.where(s1234, r39, 0.0)
-        s1239 = np.equal(s1234, 0.0) * 1.0
-        r38 = np.where(s1239, r38, 0.0)
-        np.add(r39, r38, r38)
-        np.multiply(1000.0, r38, r38)
-        np.add(1000.0, r38, o_aux_16)
-        np.divide(o_T_cmd_1, i_P_5, r38)
-        np.fmax(r38, 0.0, r39)
-        np.sqrt(r39, r39)
-        r39 = np.where(s1234, r39, 0.0)
-        r38 = np.where(s1239, r38, 0.0)
-        np.add(r39, r38, r38)
-        np.multiply(1000.0, r38, r38)
-        np.add(1000.0, r38, o_aux_17)
-        np.divide(o_T_cmd_2, i_P_5, r38)
-        np.fmax(r38, 0.0, r39)
-        np.sqrt(r39, r39)
-        r39 = np.where(s1234, r39, 0.0)
-        r38 = np.where(s1239, r38, 0.0)
-        np.add(r39, r38, r38)
-        np.multiply(1000.0, r38, r38)
-        np.add(1000.0, r38, o_aux_18)
-        np.divide(o_T_cmd_3, i_P_5, r38)
-        np.fmax(r38, 0.0, r39)
-        np.sqrt(r39, r39)
-        r39 = np.where(s1234, r39, 0.0)
-        r38 = np.where(s1239, r38, 0.0)
-        np.add(r39, r38, r38)
-        np.multiply(1000.0, r38, r38)
-        np.add(1000.0, r38, o_aux_19)
-        np.not_equal(r1, 1.0, b2)
-        np.not_equal(r27, 1.0, b3)
-        np.logical_or(b2, b3, b3)
-        np.not_equal(r55, r8, b2)
-        np.not_equal(r4, 1.0, b7)
-        np.logical_or(b2, b7, b7)
-        np.logical_or(b3, b7, b7)
-        r4 = np.where(b7, 1.0, 0.0)
-        np.equal(o_T_cmd_0, r6, b7)
-        np.logical_and(b1, b7, b7)
-        np.logical_not(b7, b7)
-        r6 = np.where(b7, 1.0, 0.0)
+        np.add(r54, r66, r66)
+        np.multiply(r18, r89, r54)
+        np.multiply(r69, r3, r69)
+        np.multiply(r102, r103, r102)
+        np.add(r69, r102, r102)
+        np.multiply(r89, r73, r89)
+        np.add(r102, r89, r89)
+        np.add(r54, r89, r89)
+        np.subtract(r80, r89, r89)
+        np.add(r66, r89, r89)
+        np.multiply(s3, r89, r89)
+        np.add(i_x_4, r89, r89)
+        np.copyto(o_x_next_4, np.where(b9, r89, 0.0))
+        np.add(r21, r21, r21)
+        np.add(r63, r21, r21)
+        np.add(r84, r84, r84)
+        np.add(r21, r84, r84)
+        np.multiply(r18, r94, r18)
+        np.subtract(i_P_8, r18, r18)
+        np.multiply(r68, r3, r3)
+        np.multiply(r67, r103, r103)
+        np.subtract(r3, r103, r103)
+        np.multiply(r94, r73, r73)
+        np.subtract(r103, r73, r73)
+        np.add(r18, r73, r73)
+        np.add(r73, r78, r78)
+        np.add(r84, r78, r78)
+        np.multiply(s3, r78, r78)
+        np.add(i_x_5, r78, r78)
+        np.fmin(r78, 0.0, r84)
+        r84 = np.where(b8, r84, 0.0)
+        r78 = np.where(b9, r78, 0.0)
+        np.add(r84, r78, o_x_next_5)
+        np.add(r74, r74, r74)
+        np.add(r55, r74, r74)
+        np.add(r93, r93, r93)
+        np.add(r74, r93, r93)
+        np.multiply(i_P_4, r97, r74)
+        np.multiply(r76, r74, r55)
+        np.multiply(i_P_3, r76, r78)
+        np.multiply(r97, r78, r84)
+        np.subtract(r55, r84, r84)
+        np.subtract(r70, r84, r84)
+        np.multiply(r76, r51, r55)
+        np.subtract(r84, r55, r55)
+        np.divide(r55, i_P_2, r55)
+        np.multiply(i_P_10, r55, r84)
+        np.add(i_x_9, r84, r84)
+        np.divide(r83, r82, r83)
+        np.multiply(i_P_2, r101, r73)
+        np.multiply(r97, r73, r97)
+        np.multiply(r101, r74, r74)
+        np.subtract(r97, r74, r74)
+        np.subtract(r85, r74, r74)
+        np.multiply(r101, r51, r97)
+        np.add(r74, r97, r97)
+        np.divide(r97, i_P_3, r97)
+        np.multiply(i_P_10, r97, r74)
+        np.add(i_x_10, r74, r74)
+        np.multiply(r83, r74, r83)
+        np.add(r84, r83, r83)
+        np.divide(r92, r82, r92)
+        np.multiply(r101, r78, r78)
+        np.multiply(r76, r73, r73)
+        np.subtract(r78, r73, r73)
+        np.subtract(r49, r73, r73)
+        np.divide(r73, i_P_4, r73)
+        np.multiply(i_P_10, r73, r78)
+        np.add(i_x_11, r78, r78)
+        np.multiply(r92, r78, r92)
+        np.add(r83, r92, r92)
+        np.add(r93, r92, r92)
+        np.multiply(s3, r92, r92)
+        np.add(i_x_6, r92, r92)
+        np.copyto(o_x_next_6, np.where(b9, r92, 0.0))
+        np.add(r91, r91, r91)
+        np.add(r43, r91, r91)
+        np.add(r61, r61, r61)
+        np.add(r91, r61, r61)
+        np.multiply(r72, r74, r91)
+        np.multiply(r79, r78, r43)
+        np.subtract(r91, r43, r43)
+        np.add(r61, r43, r43)
+        np.multiply(s3, r43, r43)
+        np.add(i_x_7, r43, r43)
+        np.copyto(o_x_next_7, np.where(b9, r43, 0.0))
+        np.add(r7, r7, r7)
+        np.add(r16, r7, r7)
+        np.add(r90, r90, r90)
+        np.add(r7, r90, r90)
+        np.divide(r79, r82, r79)
+        np.multiply(r79, r74, r79)
+        np.divide(r72, r82, r82)
+        np.multiply(r82, r78, r82)
+        np.add(r79, r82, r82)
+        np.add(r90, r82, r82)
+        np.multiply(s3, r82, r82)
+        np.add(i_x_8, r82, o_x_next_8)
+        np.add(r52, r52, r52)
+        np.add(r86, r52, r52)
+        np.add(r55, r55, r55)
+        np.add(r52, r55, r55)
+        np.multiply(i_P_4, r78, r52)
+        np.multiply(r74, r52, r86)
+        np.multiply(i_P_3, r74, r82)
+        np.multiply(r78, r82, r90)
+        np.subtract(r86, r90, r90)
+        np.subtract(r70, r90, r90)
+        np.multiply(r74, r51, r70)
+        np.subtract(r90, r70, r70)
+        np.divide(r70, i_P_2, r70)
+        np.add(r55, r70, r70)
+        np.multiply(s3, r70, r70)
+        np.add(i_x_9, r70, r70)
+        np.copyto(o_x_next_9, np.where(b9, r70, 0.0))
+        np.add(r77, r77, r77)
+        np.add(r88, r77, r77)
+        np.add(r97, r97, r97)
+        np.add(r77, r97, r97)
+        np.multiply(i_P_2, r84, r77)
+        np.multiply(r78, r77, r78)
+        np.multiply(r84, r52, r52)
+        np.subtract(r78, r52, r52)
+        np.subtract(r85, r52, r52)
+        np.multiply(r84, r51, r51)
+        np.add(r52, r51, r51)
+        np.divide(r51, i_P_3, r51)
+        np.add(r97, r51, r51)
+        np.multiply(s3, r51, r51)
+        np.add(i_x_10, r51, r51)
+        np.copyto(o_x_next_10, np.where(b9, r51, 0.0))
+        np.add(r75, r75, r75)
+        np.add(r87, r75, r75)
+        np.add(r73, r73, r73)
+        np.add(r75, r73, r73)
+        np.multiply(r84, r82, r82)
+        np.multiply(r74, r77, r77)
+        np.subtract(r82, r77, r77)
+        np.subtract(r49, r77, r77)
+        np.divide(r77, i_P_4, r77)
+        np.add(r73, r77, r77)
+        np.multiply(s3, r77, r77)
+        np.add(i_x_11, r77, r77)
+        np.copyto(o_x_next_11, np.where(b9, r77, 0.0))
+        r40 = np.where(b3, r40, 0.0)
+        np.add(r40, r39, o_ctrl_state_next_0)
+        r46 = np.where(b0, r46, 0.0)
+        np.add(r46, r45, o_ctrl_state_next_1)
+        np.absolute(r44, r44)
+        np.less_equal(i_P_11, r44, b9)
+        np.absolute(r48, r48)
+        np.less_equal(i_P_11, r48, b8)
+        np.logical_or(b9, b8, b8)
+        np.logical_or(b8, b1, b8)
+        np.logical_not(b8, b8)
+        np.logical_and(b3, b8, b9)
+        np.multiply(i_gains_11, r29, r29)
+        np.multiply(r29, i_P_10, r29)
+        r29 = np.where(b3, r29, 0.0)
+        np.add(r41, r29, r29)
+        s1267 = np.negative(i_P_16)
+        np.fmax(r29, s1267, r29)
+        np.fmin(r29, i_P_16, r29)
+        r29 = np.where(b9, r29, 0.0)
+        np.logical_not(b9, b9)
+        r41 = np.where(b9, r41, 0.0)
+        np.add(r29, r41, o_ctrl_state_next_4)
+        np.logical_and(b0, b8, b8)
+        np.multiply(i_gains_11, r34, r34)
+        np.multiply(r34, i_P_10, r34)
+        r34 = np.where(b0, r34, 0.0)
+        np.add(r47, r34, r34)
+        np.fmax(r34, s1267, r34)
+        np.fmin(r34, i_P_16, r34)
+        r34 = np.where(b8, r34, 0.0)
+        np.logical_not(b8, b8)
+        r47 = np.where(b8, r47, 0.0)
+        np.add(r34, r47, o_ctrl_state_next_5)
+        np.less_equal(s37, o_aux_12, b8)
+        np.multiply(i_gains_10, r9, r9)
+        np.multiply(r9, i_P_10, r9)
+        r9 = np.where(b5, r9, 0.0)
+        np.less(r9, 0.0, b0)
+        np.logical_and(b8, b0, b0)
+        np.less_equal(o_aux_12, 0.0, b8)
+        np.less(0.0, r9, b9)
+        np.logical_and(b8, b9, b9)
+        np.logical_or(b0, b9, b9)
+        np.logical_or(b1, b9, b9)
+        np.logical_not(b9, b9)
+        np.logical_and(b5, b9, b9)
+        np.add(r17, r9, r9)
+        s1301 = np.negative(i_P_17)
+        np.fmax(r9, s1301, r9)
+        np.fmin(r9, i_P_17, r9)
+        r9 = np.where(b9, r9, 0.0)
+        np.logical_not(b9, b9)
+        r17 = np.where(b9, r17, 0.0)
+        np.add(r9, r17, o_ctrl_state_next_6)
+        np.divide(o_aux_12, s37, r17)
+        np.add(1.0, r17, o_aux_0)
+        s1311 = np.multiply(1.4142135623730951, i_P_1)
+        s1312 = np.divide(2.0, s1311)
+        np.multiply(o_aux_13, s1312, r17)
+        np.divide(r17, s37, r17)
+        np.negative(r17, o_aux_1)
+        np.multiply(o_aux_14, s1312, r17)
+        np.divide(r17, s37, r17)
+        np.negative(r17, o_aux_2)
+        s1319 = np.multiply(i_P_6, s37)
+        np.divide(o_aux_15, s1319, o_aux_3)
+        s1322 = np.less(0.5, i_P_12) * 1.0
+        np.divide(o_T_cmd_0, i_P_5, r17)
+        np.fmax(r17, 0.0, r9)
+        np.sqrt(r9, r9)
+        r9 = np.where(s1322, r9, 0.0)
+        s1327 = np.equal(s1322, 0.0) * 1.0
+        r17 = np.where(s1327, r17, 0.0)
+        np.add(r9, r17, r17)
+        np.multiply(1000.0, r17, r17)
+        np.add(1000.0, r17, o_aux_16)
+        np.divide(o_T_cmd_1, i_P_5, r17)
+        np.fmax(r17, 0.0, r9)
+        np.sqrt(r9, r9)
+        r9 = np.where(s1322, r9, 0.0)
+        r17 = np.where(s1327, r17, 0.0)
+        np.add(r9, r17, r17)
+        np.multiply(1000.0, r17, r17)
+        np.add(1000.0, r17, o_aux_17)
+        np.divide(o_T_cmd_2, i_P_5, r17)
+        np.fmax(r17, 0.0, r9)
+        np.sqrt(r9, r9)
+        r9 = np.where(s1322, r9, 0.0)
+        r17 = np.where(s1327, r17, 0.0)
+        np.add(r9, r17, r17)
+        np.multiply(1000.0, r17, r17)
+        np.add(1000.0, r17, o_aux_18)
+        np.divide(o_T_cmd_3, i_P_5, r17)
+        np.fmax(r17, 0.0, r9)
+        np.sqrt(r9, r9)
+        r9 = np.where(s1322, r9, 0.0)
+        r17 = np.where(s1327, r17, 0.0)
+        np.add(r9, r17, r17)
+        np.multiply(1000.0, r17, r17)
+        np.add(1000.0, r17, o_aux_19)
+        np.not_equal(r1, 1.0, b9)
+        np.not_equal(r42, 1.0, b5)
+        np.logical_or(b9, b5, b5)
+        np.not_equal(r65, r8, b9)
+        np.not_equal(r4, 1.0, b1)
+        np.logical_or(b9, b1, b1)
+        np.logical_or(b5, b1, b1)
+        r4 = np.where(b1, 1.0, 0.0)
+        np.equal(o_T_cmd_0, r6, b1)
+        np.logical_and(b2, b1, b1)
+        np.logical_not(b1, b1)
+        r6 = np.where(b1, 1.0, 0.0)
         np.fmax(0.0, r6, r6)
-        np.equal(o_T_cmd_1, r54, b7)
-        np.logical_and(b5, b7, b7)
-        np.logical_not(b7, b7)
-        r54 = np.where(b7, 1.0, 0.0)
-        np.fmax(r6, r54, r54)
-        np.equal(o_T_cmd_2, r50, b7)
-        np.logical_and(b0, b7, b7)
-        np.logical_not(b7, b7)
-        r50 = np.where(b7, 1.0, 0.0)
-        np.fmax(r54, r50, r50)
-        np.equal(o_T_cmd_3, r16, b7)
-        np.logical_and(b4, b7, b7)
-        np.logical_not(b7, b7)
-        r16 = np.where(b7, 1.0, 0.0)
-        np.fmax(r50, r16, r16)
-        np.fmax(r4, r16, o_aux_20)
-        np.subtract(1.0, r23, r23)
-        np.fmax(0.0, r23, r23)
-        np.subtract(1.0, r31, r31)
-        np.fmax(r23, r31, r31)
+        np.equal(o_T_cmd_1, r64, b1)
+        np.logical_and(b7, b1, b1)
+        np.logical_not(b1, b1)
+        r64 = np.where(b1, 1.0, 0.0)
+        np.fmax(r6, r64, r64)
+        np.equal(o_T_cmd_2, r60, b1)
+        np.logical_and(b4, b1, b1)
+        np.logical_not(b1, b1)
+        r60 = np.where(b1, 1.0, 0.0)
+        np.fmax(r64, r60, r60)
+        np.equal(o_T_cmd_3, r19, b1)
+        np.logical_and(b6, b1, b1)
+        np.logical_not(b1, b1)
+        r19 = np.where(b1, 1.0, 0.0)
+        np.fmax(r60, r19, r19)
+        np.fmax(r4, r19, o_aux_20)
+        np.subtract(1.0, r26, r26)
+        np.fmax(0.0, r26, r26)
+        np.subtract(1.0, r32, r32)
+        np.fmax(r26, r32, r32)
         np.subtract(1.0, r13, r13)
-        np.fmax(r31, r13, r13)
-        np.subtract(1.0, r20, r20)
-        np.fmax(r13, r20, r20)
-        np.subtract(1.0, r28, r28)
-        np.fmax(r20, r28, r28)
+        np.fmax(r32, r13, r13)
+        np.subtract(1.0, r23, r23)
+        np.fmax(r13, r23, r23)
+        np.subtract(1.0, r36, r36)
+        np.fmax(r23, r36, r36)
         np.subtract(1.0, r10, r10)
-        np.fmax(r28, r10, r10)
+        np.fmax(r36, r10, r10)
         np.subtract(1.0, r2, r2)
         np.fmax(r10, r2, r2)
         np.subtract(1.0, r5, r5)
         np.fmax(r2, r5, r5)
-        np.subtract(1.0, r17, r17)
-        np.fmax(r5, r17, r17)
-        np.subtract(1.0, r49, r49)
-        np.fmax(r17, r49, r49)
-        np.subtract(1.0, r40, r40)
-        np.fmax(r49, r40, r40)
-        np.subtract(1.0, r43, r43)
-        np.fmax(r40, r43, r43)
-        np.less(100000.0, r21, r21)
-        np.fmax(0.0, r21, r21)
-        np.less(100000.0, r29, r29)
-        np.fmax(r21, r29, r29)
+        np.subtract(1.0, r20, r20)
+        np.fmax(r5, r20, r20)
+        np.subtract(1.0, r59, r59)
+        np.fmax(r20, r59, r59)
+        np.subtract(1.0, r50, r50)
+        np.fmax(r59, r50, r50)
+        np.subtract(1.0, r53, r53)
+        np.fmax(r50, r53, r53)
+        np.less(100000.0, r24, r24)
+        np.fmax(0.0, r24, r24)
+        np.less(100000.0, r30, r30)
+        np.fmax(r24, r30, r30)
         np.less(100000.0, r11, r11)
-        np.fmax(r29, r11, r11)
-        np.less(1000.0, r48, r48)
-        np.fmax(r11, r48, r48)
-        np.less(100.0, r24, r24)
-        np.fmax(r48, r24, r24)
-        np.less(100.0, r32, r32)
-        np.fmax(r24, r32, r32)
+        np.fmax(r30, r11, r11)
+        np.less(1000.0, r58, r58)
+        np.fmax(r11, r58, r58)
+        np.less(100.0, r27, r27)
+        np.fmax(r58, r27, r27)
+        np.less(100.0, r37, r37)
+        np.fmax(r27, r37, r37)
         np.less(100.0, r14, r14)
-        np.fmax(r32, r14, r14)
-        np.less(100.0, r26, r26)
-        np.fmax(r14, r26, r26)
-        np.less(100.0, r34, r34)
-        np.fmax(r26, r34, r34)
-        np.less(100.0, r15, r15)
-        np.fmax(r34, r15, r15)
+        np.fmax(r37, r14, r14)
+        np.less(100.0, r28, r28)
+        np.fmax(r14, r28, r28)
+        np.less(100.0, r33, r33)
+        np.fmax(r28, r33, r33)
+        np.less(100.0, r12, r12)
+        np.fmax(r33, r12, r12)
+        np.subtract(1.0, r25, r25)
+        np.fmax(0.0, r25, r25)
+        np.subtract(1.0, r31, r31)
+        np.fmax(r25, r31, r31)
+        np.subtract(1.0, r38, r38)
+        np.fmax(r31, r38, r38)
+        np.subtract(1.0, r56, r56)
+        np.fmax(r38, r56, r56)
         np.subtract(1.0, r22, r22)
-        np.fmax(0.0, r22, r22)
-        np.subtract(1.0, r30, r30)
-        np.fmax(r22, r30, r30)
-        np.subtract(1.0, r12, r12)
-        np.fmax(r30, r12, r12)
-        np.subtract(1.0, r46, r46)
-        np.fmax(r12, r46, r46)
-        np.fmax(r15, r46, r46)
-        np.fmax(r43, r46, o_aux_21)
+        np.fmax(r56, r22, r22)
+        np.subtract(1.0, r35, r35)
+        np.fmax(r22, r35, r35)
+        np.subtract(1.0, r15, r15)
+        np.fmax(r35, r15, r15)
+        np.fmax(r12, r15, r15)
+        np.fmax(r53, r15, o_aux_21)
     return _o0.T, _o1.T, _o2.T, _o3.T, _o4.T
 
 
@@ -7346,7 +7854,7 @@ def _outer_filter_rest_one(x_meas, gains):
     ) = x_meas
     (
         i_gains_0, i_gains_1, i_gains_2, i_gains_3, i_gains_4, i_gains_5, i_gains_6, i_gains_7,
-        i_gains_8, i_gains_9,
+        i_gains_8, i_gains_9, i_gains_10, i_gains_11,
     ) = gains
     w0 = abs(i_x_meas_0)
     w0 = (1.0 if w0 <= 100000.0 else 0.0)
@@ -7377,10 +7885,10 @@ def _outer_filter_rest_one(x_meas, gains):
 
 
 def outer_filter_rest(x_meas, gains):
-    """outer_filter_rest(x_meas (12), gains (10)) -> zf_xy (2); 24 operations."""
+    """outer_filter_rest(x_meas (12), gains (12)) -> zf_xy (2); 24 operations."""
     if 0 < np.shape(x_meas)[0] <= SCALAR_MAX:
         try:
-            _res = _scalar(_outer_filter_rest_one, ((x_meas, 12, 'x_meas'), (gains, 10, 'gains'),), None, np.shape(x_meas)[0], "outer_filter_rest")
+            _res = _scalar(_outer_filter_rest_one, ((x_meas, 12, 'x_meas'), (gains, 12, 'gains'),), None, np.shape(x_meas)[0], "outer_filter_rest")
             return _res[0]
         except (ArithmeticError, ValueError):
             pass  # a Python float raised where IEEE gives inf/NaN: the array code below handles it
@@ -7391,8 +7899,8 @@ def outer_filter_rest(x_meas, gains):
     ) = _rows(x_meas, 12, _n, 'outer_filter_rest', 'x_meas')
     (
         i_gains_0, i_gains_1, i_gains_2, i_gains_3, i_gains_4, i_gains_5, i_gains_6, i_gains_7,
-        i_gains_8, i_gains_9,
-    ) = _rows(gains, 10, _n, 'outer_filter_rest', 'gains')
+        i_gains_8, i_gains_9, i_gains_10, i_gains_11,
+    ) = _rows(gains, 12, _n, 'outer_filter_rest', 'gains')
     _o0 = np.empty((2, _n))
     o_zf_xy_0, o_zf_xy_1 = _o0
     _w = np.empty((2, _n))
@@ -7476,7 +7984,7 @@ def _gains_from_action_one(manual, n, a):
     """gains_from_action for one vehicle on Python floats (lists in, lists out)."""
     (
         i_manual_0, i_manual_1, i_manual_2, i_manual_3, i_manual_4, i_manual_5, i_manual_6, i_manual_7,
-        i_manual_8, i_manual_9,
+        i_manual_8, i_manual_9, i_manual_10, i_manual_11,
     ) = manual
     i_n_0, i_n_1, i_n_2, i_n_3, i_n_4 = n
     (i_a_0,) = a
@@ -7536,30 +8044,33 @@ def _gains_from_action_one(manual, n, a):
     w9 = (1.0 if (w1 != 0.0 and w9 != 0.0) else 0.0)
     w9 = (1.0 if w9 == 0.0 else 0.0)
     w9 = (1.0 if w9 != 0.0 else 0.0)
-    _r0 = [i_manual_0, i_manual_1, i_manual_2, i_manual_3, i_manual_4, w2, w4, w6, w8, w10]
+    _r0 = [
+        i_manual_0, i_manual_1, i_manual_2, i_manual_3, i_manual_4, w2, w4, w6, w8, w10, i_manual_10,
+        i_manual_11,
+    ]
     _r1 = [w9]
     return (_r0, _r1,)
 
 
 def gains_from_action(manual, n, a):
-    """gains_from_action(manual (10), n (5), a (1)) -> gains (10), fallback (1); 56 operations."""
+    """gains_from_action(manual (12), n (5), a (1)) -> gains (12), fallback (1); 56 operations."""
     if 0 < np.shape(manual)[0] <= SCALAR_MAX:
         try:
-            _res = _scalar(_gains_from_action_one, ((manual, 10, 'manual'), (n, 5, 'n'), (a, 1, 'a'),), None, np.shape(manual)[0], "gains_from_action")
+            _res = _scalar(_gains_from_action_one, ((manual, 12, 'manual'), (n, 5, 'n'), (a, 1, 'a'),), None, np.shape(manual)[0], "gains_from_action")
             return _res
         except (ArithmeticError, ValueError):
             pass  # a Python float raised where IEEE gives inf/NaN: the array code below handles it
     _n = _batch_size('gains_from_action', (manual, n, a,))
     (
         i_manual_0, i_manual_1, i_manual_2, i_manual_3, i_manual_4, i_manual_5, i_manual_6, i_manual_7,
-        i_manual_8, i_manual_9,
-    ) = _rows(manual, 10, _n, 'gains_from_action', 'manual')
+        i_manual_8, i_manual_9, i_manual_10, i_manual_11,
+    ) = _rows(manual, 12, _n, 'gains_from_action', 'manual')
     i_n_0, i_n_1, i_n_2, i_n_3, i_n_4 = _rows(n, 5, _n, 'gains_from_action', 'n')
     (i_a_0,) = _rows(a, 1, _n, 'gains_from_action', 'a')
-    _o0 = np.empty((10, _n))
+    _o0 = np.empty((12, _n))
     (
         o_gains_0, o_gains_1, o_gains_2, o_gains_3, o_gains_4, o_gains_5, o_gains_6, o_gains_7,
-        o_gains_8, o_gains_9,
+        o_gains_8, o_gains_9, o_gains_10, o_gains_11,
     ) = _o0
     _o1 = np.empty((1, _n))
     (o_fallback_0,) = _o1
@@ -7629,6 +8140,8 @@ def gains_from_action(manual, n, a):
         o_gains_2[...] = i_manual_2
         o_gains_3[...] = i_manual_3
         o_gains_4[...] = i_manual_4
+        o_gains_10[...] = i_manual_10
+        o_gains_11[...] = i_manual_11
     return _o0.T, _o1.T
 
 

@@ -72,8 +72,11 @@ from quadgen.sim.disturbances import motor_lag_factor
 
 #: Names of the trim points, in report order.
 TRIM_NAMES: tuple[str, ...] = ("hover", "forward", "banked")
-#: Closed-loop state without motor lag: plant state then controller (filter) state.
-CL_STATE: tuple[str, ...] = layout.STATE + layout.CTRL_STATE
+#: Closed-loop state without motor lag: plant state then controller filter state.  The velocity
+#: loop's integrators (layout.INTEGRATOR_STATE) are held at zero: the loop analysed is the one without
+#: integral action, exact for the paper's controller (k_I = 0) and the proportional part of the
+#: deployable one (its integrators act below k_I, docs/linear.md).
+CL_STATE: tuple[str, ...] = layout.STATE + layout.FILTER_STATE
 N_CL: int = len(CL_STATE)
 #: The motor thrust states appended with a motor lag (N).
 MOTOR_STATE: tuple[str, ...] = tuple(f"motor{i + 1}" for i in range(layout.N_MOTORS))
@@ -245,13 +248,15 @@ def closed_loop_expr(reg: dict[str, ca.Function], s: ca.SX, r: ca.SX, gains: ca.
 
     Returns its outputs by name plus ``s_next``.  Without motor states the motors enter as zeros with
     lag 1, so that motors_next = T_cmd (no lag)."""
-    x, ctrl = s[: layout.N_STATE], s[layout.N_STATE: N_CL]
+    x = s[: layout.N_STATE]
+    ctrl = ca.vertcat(s[layout.N_STATE: N_CL], ca.DM.zeros(len(layout.INTEGRATOR_STATE)))
     m = s[N_CL:] if motors else ca.DM.zeros(layout.N_MOTORS)
     out = reg["closed_loop_step"].call({
         "x": x, "motors": m, "ctrl_state": ctrl, "ref": r, "gains": gains, "d": d,
         "noise": ca.DM.zeros(layout.N_STATE) if noise is None else noise, "lag": lag if motors else 1.0,
     })
-    parts = [out["x_next"], out["ctrl_state_next"]] + ([out["motors_next"]] if motors else [])
+    parts = [out["x_next"], out["ctrl_state_next"][: len(layout.FILTER_STATE)]] + (
+        [out["motors_next"]] if motors else [])
     out = dict(out)
     out["s_next"] = ca.vertcat(*parts)
     return out

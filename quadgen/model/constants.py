@@ -35,6 +35,9 @@ class Consts:
     vel_max_xy: Any
     vel_max_up: Any
     vel_max_down: Any
+    int_max_xy: Any
+    int_max_z: Any
+    acc_brake_xy: Any
 
     def __init__(self, vector: Any) -> None:
         if isinstance(vector, np.ndarray):

@@ -48,14 +48,21 @@ def _velocity_setpoints(x: ca.SX, ref: ca.SX, gains: ca.SX, c: Consts, x_ok: lis
     (xy by its norm, z to [-vel_max_up, vel_max_down] in NED).  ``ctrl[i]`` is 1 where axis i has a
     velocity loop at all (its position or its velocity reference given, and the velocity measured)."""
     kp1 = [gains[2], gains[2], gains[0]]
-    vsp, ctrl = [], []
+    p_terms, v_ff, ctrl = [], [], []
     for i in range(3):
         pos_ok = ca.logic_and(_valid(ref[i], envelope.REF_BOUND[i]), x_ok[i])
         vff_ok = _valid(ref[4 + i], envelope.REF_BOUND[4 + i])
         vel_ok = x_ok[3 + i]
-        p_term = _pick(pos_ok, kp1[i] * (ref[i] - x[i]), 0.0)
-        vsp.append(p_term + _pick(vff_ok, ref[4 + i], 0.0))
+        p_terms.append(_pick(pos_ok, kp1[i] * (ref[i] - x[i]), 0.0))
+        v_ff.append(_pick(vff_ok, ref[4 + i], 0.0))
         ctrl.append(ca.logic_and(vel_ok, ca.logic_or(pos_ok, vff_ok)))
+    # Braking limit of the horizontal position term: |k_P1 e| <= sqrt(2 a_brake |e|), the speed from
+    # which a_brake stops the vehicle within the distance |e| left, so a long step arrives without
+    # an overshoot the tilt limit cannot prevent (k_P1 e itself within 2 a_brake / k_P1^2 of the
+    # setpoint: the linear loop there).  The paper's controller has a_brake large: the factor is 1.
+    p_norm = ca.sqrt(p_terms[0] ** 2 + p_terms[1] ** 2 + 1e-12)
+    brake = ca.fmin(1.0, ca.sqrt(2 * c.acc_brake_xy * p_norm / kp1[0]) / p_norm)
+    vsp = [brake * p_terms[0] + v_ff[0], brake * p_terms[1] + v_ff[1], p_terms[2] + v_ff[2]]
     vsp = [ca.if_else(ctrl[i], vsp[i], 0.0) for i in range(3)]
     norm_xy = ca.sqrt(vsp[0] ** 2 + vsp[1] ** 2 + 1e-12)
     scale_xy = ca.fmin(1.0, c.vel_max_xy / norm_xy)
@@ -82,16 +89,33 @@ def outer_filter_rest(x: ca.SX, gains: ca.SX) -> ca.SX:
     return ca.vertcat(*out)
 
 
+def _integrate(i_prev: ca.SX, rate: ca.SX, active: ca.SX, frozen: ca.SX, bound: ca.SX) -> ca.SX:
+    """One backward step of a velocity-loop integrator: i + k_I e dt, clamped to [-bound, bound];
+    held where the axis has no velocity loop (``active`` 0) or where moving would push further into
+    a saturation (``frozen`` 1: conditional integration, the anti-windup of docs/controller.md)."""
+    moved = ca.fmin(ca.fmax(i_prev + rate, -bound), bound)
+    return ca.if_else(ca.logic_and(active, ca.logic_not(frozen)), moved, i_prev)
+
+
 def outer_loop(x: ca.SX, ref: ca.SX, gains: ca.SX, zf: ca.SX, c: Consts,
-               x_ok: list[ca.SX] | None = None) -> dict[str, ca.SX]:
+               x_ok: list[ca.SX] | None = None, integ: ca.SX | None = None) -> dict[str, ca.SX]:
     """Eqs (9)-(11): altitude law -> tau_T, T; x-y laws -> (phi_r, theta_r) = F_B*^-1 V_xy.
 
     With PX4's reference semantics (layout.REF): the velocity error is e_d = v_sp - v with the limited
     setpoint of :func:`_velocity_setpoints`, and the acceleration feed-forward adds to V.  With the
     paper's reference (feed-forward zero, every element given) this is eqs (9)-(11) as printed.
     An axis without a velocity loop contributes only its acceleration feed-forward (0 if NaN).
-    ``x_ok``: validity of the six position and velocity measurements (default: from x itself)."""
+    ``x_ok``: validity of the six position and velocity measurements (default: from x itself).
+
+    Integral action (the deployable controller; k_I = 0 in the paper's, where it adds exactly 0):
+    ``integ`` = (i_x, i_y, i_z), the integrators' accelerations, add to V_x, V_y, V_z; each moves by
+    k_I e_d dt, stays within the anti-windup bounds int_max_xy / int_max_z and holds while the tilt
+    reference is at its limit (x, y), while the collective is at 0 or at 4 Tmax in the direction of
+    the move (z), and beyond the tilt envelope (all three)."""
     kp2z, kp2xy, kdxy = gains[1], gains[3], gains[4]
+    kiz, kixy = gains[10], gains[11]
+    if integ is None:
+        integ = ca.SX.zeros(3)
     vel, phi, theta, psi = x[3:6], x[6], x[7], x[8]
     if x_ok is None:
         x_ok = [_valid(x[i], envelope.STATE_BOUND[i]) for i in range(6)]
@@ -109,9 +133,9 @@ def outer_loop(x: ca.SX, ref: ca.SX, gains: ca.SX, zf: ca.SX, c: Consts,
         d_i, z_i = filtered_derivative(ca.if_else(ctrl[i], u, zf[i]), zf[i], c)
         d_out.append(ca.if_else(ctrl[i], d_i, 0.0))
         z_out.append(ca.if_else(ctrl[i], z_i, zf[i]))
-    v_x = kp2xy * e_xd + kdxy * d_out[0] + acc_ff[0]
-    v_y = kp2xy * e_yd + kdxy * d_out[1] + acc_ff[1]
-    v_z = kp2z * e_zd + acc_ff[2]
+    v_x = kp2xy * e_xd + kdxy * d_out[0] + acc_ff[0] + integ[0]
+    v_y = kp2xy * e_yd + kdxy * d_out[1] + acc_ff[1] + integ[1]
+    v_z = kp2z * e_zd + acc_ff[2] + integ[2]
     tilt_raw = ca.cos(phi) * ca.cos(theta)
     tilt = ca.fmax(tilt_raw, TILT_COS_MIN)
     tau_t = 1 - c.m / (4 * c.Tmax * tilt) * (-c.g + v_z)          # eq (9)
@@ -124,10 +148,22 @@ def outer_loop(x: ca.SX, ref: ca.SX, gains: ca.SX, zf: ca.SX, c: Consts,
     s, co = ca.sin(psi), ca.cos(psi)
     phi_r = -(c.m / t_pos) * (s * v_x - co * v_y)
     theta_r = -(c.m / t_pos) * (co * v_x + s * v_y)
+    upright = tilt_raw >= TILT_COS_MIN
+    tilt_limited = ca.logic_or(ca.fabs(phi_r) >= c.tilt_max, ca.fabs(theta_r) >= c.tilt_max)
     phi_r = ca.fmin(ca.fmax(phi_r, -c.tilt_max), c.tilt_max)
     theta_r = ca.fmin(ca.fmax(theta_r, -c.tilt_max), c.tilt_max)
+    i_xy_frozen = ca.logic_or(tilt_limited, ca.logic_not(upright))
+    move_z = kiz * e_zd * c.dt
+    # A negative move of i_z asks for more thrust (NED: V_z down), a positive one for less.
+    i_z_frozen = ca.logic_or(ca.logic_not(upright), ca.logic_or(
+        ca.logic_and(total >= 4 * c.Tmax, move_z < 0), ca.logic_and(total <= 0, move_z > 0)))
+    i_next = ca.vertcat(
+        _integrate(integ[0], kixy * e_xd * c.dt, ctrl[0], i_xy_frozen, c.int_max_xy),
+        _integrate(integ[1], kixy * e_yd * c.dt, ctrl[1], i_xy_frozen, c.int_max_xy),
+        _integrate(integ[2], move_z, ctrl[2], i_z_frozen, c.int_max_z),
+    )
     return {"tau_T": tau_t, "T_total": total, "phi_r": phi_r, "theta_r": theta_r,
-            "zf": ca.vertcat(z_out[0], z_out[1]), "recover": ca.if_else(tilt_raw >= TILT_COS_MIN, 0.0, 1.0)}
+            "zf": ca.vertcat(z_out[0], z_out[1]), "recover": ca.if_else(upright, 0.0, 1.0), "integ": i_next}
 
 
 def inner_loop(eta: ca.SX, eta_dot: ca.SX, eta_r: ca.SX, gains: ca.SX, zf: ca.SX, c: Consts) -> dict[str, ca.SX]:
@@ -211,7 +247,7 @@ def controller_step(ctrl: ca.SX, x_meas: ca.SX, ref: ca.SX, gains: ca.SX, c: Con
     bad_input = ca.fmax(bad_x, ca.fmax(ref_bad, bad_ctrl))
     eta, omega = x_safe[6:9], x_safe[9:12]
     eta_dot = ca.mtimes(euler_rate_matrix_inv_guarded(eta), omega)
-    outer = outer_loop(x_safe, ref, gains, ctrl[0:2], c, x_ok=x_ok[0:6])
+    outer = outer_loop(x_safe, ref, gains, ctrl[0:2], c, x_ok=x_ok[0:6], integ=ctrl[4:7])
     psi_r = _pick(_valid(ref[3], envelope.REF_BOUND[3]), ref[3], x_safe[8])
     eta_r = ca.vertcat(outer["phi_r"], outer["theta_r"], psi_r)
     inner = inner_loop(eta, eta_dot, eta_r, gains, ctrl[2:4], c)
@@ -222,4 +258,4 @@ def controller_step(ctrl: ca.SX, x_meas: ca.SX, ref: ca.SX, gains: ca.SX, c: Con
         outer["phi_r"], outer["theta_r"], inner["e_eta"], inner["v"],
         outer["T_total"], moments, dynamics.pwm(thrusts, c), saturated, bad_input,
     )
-    return {"ctrl_next": ca.vertcat(outer["zf"], inner["zf"]), "T": thrusts, "aux": aux}
+    return {"ctrl_next": ca.vertcat(outer["zf"], inner["zf"], outer["integ"]), "T": thrusts, "aux": aux}

@@ -66,12 +66,13 @@ def build(params: Params, parametric: bool = False) -> dict[str, ca.Function]:
         "gains_from_action", [manual, n, a], [full, fallback], ["manual", "n", "a"], ["gains", "fallback"])
     err = _sym("err_norm", 1)
     reg["reward"] = ca.Function("reward", [err], [reward.reward_expr(err)], ["err_norm"], ["r"])
-    zf_xy, zf_att = _sym("zf_xy", 2), _sym("zf_att", 2)
-    outer = controller.outer_loop(x, ref, gvec, zf_xy, c)
+    zf_xy, zf_att, i_vel = _sym("zf_xy", 2), _sym("zf_att", 2), _sym("i_vel", 3)
+    outer = controller.outer_loop(x, ref, gvec, zf_xy, c, integ=i_vel)
     reg["outer_loop"] = fn(
-        "outer_loop", [x, ref, gvec, zf_xy], ["x", "ref", "gains", "zf_xy"],
-        [outer["tau_T"], outer["T_total"], ca.vertcat(outer["phi_r"], outer["theta_r"]), outer["zf"]],
-        ["tau_T", "T_total", "att_r", "zf_xy_next"],
+        "outer_loop", [x, ref, gvec, zf_xy, i_vel], ["x", "ref", "gains", "zf_xy", "i_vel"],
+        [outer["tau_T"], outer["T_total"], ca.vertcat(outer["phi_r"], outer["theta_r"]), outer["zf"],
+         outer["integ"]],
+        ["tau_T", "T_total", "att_r", "zf_xy_next", "i_vel_next"],
     )
     eta_r = _sym("eta_r", 3)
     inner = controller.inner_loop(eta, eta_dot, eta_r, gvec, zf_att, c)

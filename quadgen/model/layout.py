@@ -16,8 +16,13 @@ STATE: Final[tuple[str, ...]] = (
     "x", "y", "z", "vx", "vy", "vz", "phi", "theta", "psi", "p", "q", "r",
 )
 #: Controller state: backward-Euler filter states of the four filtered derivatives (eq 11, eq 13):
-#: the outer loop's x and y rate errors and the inner loop's roll and pitch Euler-rate errors.
-CTRL_STATE: Final[tuple[str, ...]] = ("zf_x", "zf_y", "zf_phi", "zf_theta")
+#: the outer loop's x and y rate errors and the inner loop's roll and pitch Euler-rate errors; then
+#: the velocity loop's integrators (NED, m/s^2: the acceleration they add to V, docs/controller.md
+#: "Integral action"), zero and never moving for the paper's controller (k_I = 0).
+CTRL_STATE: Final[tuple[str, ...]] = ("zf_x", "zf_y", "zf_phi", "zf_theta", "i_x", "i_y", "i_z")
+#: The filter states and the integrator states of CTRL_STATE.
+FILTER_STATE: Final[tuple[str, ...]] = CTRL_STATE[:4]
+INTEGRATOR_STATE: Final[tuple[str, ...]] = CTRL_STATE[4:]
 #: Reference (PX4 trajectory_setpoint semantics, docs/controller.md): position (NED), yaw, then the
 #: velocity and acceleration feed-forward (NED).  NaN means "not controlled": a NaN position drops
 #: that axis's position term, a NaN velocity its feed-forward (and, with the position also NaN, the
@@ -28,10 +33,13 @@ REF: Final[tuple[str, ...]] = (
 )
 #: The paper's reference: position and yaw (the first four entries of REF).
 N_REF_POSE: Final[int] = 4
-#: Full gain vector (table 4).  The last five entries of the inner loop are the tuned ones.
+#: Full gain vector: table 4 (the inner loop's five are the tuned ones), then the integral gains of the
+#: velocity loop (1/s: acceleration per second per m/s of velocity error), zero in the paper's
+#: controller and set by the deployable one (quadgen/data/controllers/).
 GAINS: Final[tuple[str, ...]] = (
     "kP1_z", "kP2_z", "kP1_xy", "kP2_xy", "kD_xy",
     "kP1_att", "kP1_psi", "kP2_att", "kP2_psi", "kD_att",
+    "kI_z", "kI_xy",
 )
 #: Action order (docs/spec.md section 5): A = [n_P1,phi-theta, n_P1,psi, n_P2,phi-theta, n_P2,psi, n_D,phi-theta].
 TUNED_GAINS: Final[tuple[str, ...]] = ("kP1_att", "kP1_psi", "kP2_att", "kP2_psi", "kD_att")
@@ -45,7 +53,8 @@ DIST: Final[tuple[str, ...]] = (
 #: Model constants P (vehicle and controller), the trailing input of every parametric function.
 PARAMS: Final[tuple[str, ...]] = (
     "m", "l", "Ixx", "Iyy", "Izz", "Tmax", "cD_cL", "b", "g", "N", "dt", "tilt_max", "quadratic_pwm",
-    "vel_max_xy", "vel_max_up", "vel_max_down",
+    "vel_max_xy", "vel_max_up", "vel_max_down", "int_max_xy", "int_max_z",
+    "acc_brake_xy",
 )
 #: Auxiliary controller outputs.
 AUX: Final[tuple[str, ...]] = (

@@ -17,6 +17,9 @@ import numpy as np
 
 from quadgen.model import layout
 
+#: The velocity loop's integral gains: zero (no integral action, the paper's controller) is allowed.
+INTEGRAL_GAINS: tuple[str, ...] = ("kI_z", "kI_xy")
+
 
 class ParamsError(ValueError):
     """A parameter file is malformed or physically impossible."""
@@ -74,6 +77,8 @@ class Gains:
     kP2_att: float
     kP2_psi: float
     kD_att: float
+    kI_z: float
+    kI_xy: float
 
     def to_vector(self) -> np.ndarray:
         """Gains in the order of :data:`quadgen.model.layout.GAINS`."""
@@ -94,6 +99,9 @@ class Controller:
     vel_max_xy_mps: float
     vel_max_up_mps: float
     vel_max_down_mps: float
+    integral_max_xy_mps2: float
+    integral_max_z_mps2: float
+    brake_acc_xy_mps2: float
 
     @property
     def dt(self) -> float:
@@ -164,6 +172,8 @@ class Params:
             "cD_cL": v.cD_cL, "b": v.b, "g": v.g, "N": c.derivative_filter_N, "dt": c.dt,
             "tilt_max": math.radians(c.tilt_max_deg), "quadratic_pwm": float(v.quadratic_pwm),
             "vel_max_xy": c.vel_max_xy_mps, "vel_max_up": c.vel_max_up_mps, "vel_max_down": c.vel_max_down_mps,
+            "int_max_xy": c.integral_max_xy_mps2, "int_max_z": c.integral_max_z_mps2,
+            "acc_brake_xy": c.brake_acc_xy_mps2,
         }
         return np.array([values[n] for n in layout.PARAMS], dtype=float)
 
@@ -245,13 +255,18 @@ def _validate(p: Params) -> None:
             f"{v.m * v.g:.4g} N"
         )
     for n in layout.GAINS:
-        _positive(f"gains.{n}", getattr(p.gains, n))
+        if n in INTEGRAL_GAINS:
+            if not getattr(p.gains, n) >= 0:
+                raise ParamsError(f"'gains.{n}' must be zero or positive, got {getattr(p.gains, n)!r}")
+        else:
+            _positive(f"gains.{n}", getattr(p.gains, n))
     c = p.controller
     _positive("controller.rate_hz", c.rate_hz)
     _positive("controller.derivative_filter_N", c.derivative_filter_N)
     if not 0.0 < c.tilt_max_deg < 90.0:
         raise ParamsError(f"'controller.tilt_max_deg' must be in (0, 90), got {c.tilt_max_deg!r}")
-    for n in ("vel_max_xy_mps", "vel_max_up_mps", "vel_max_down_mps"):
+    for n in ("vel_max_xy_mps", "vel_max_up_mps", "vel_max_down_mps", "integral_max_xy_mps2",
+              "integral_max_z_mps2", "brake_acc_xy_mps2"):
         _positive(f"controller.{n}", getattr(c, n))
     a = p.agent
     _positive("agent.period_s", a.period_s)

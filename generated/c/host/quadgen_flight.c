@@ -15,7 +15,7 @@
 
 #define QG_NX 12
 #define QG_NM 4
-#define QG_NC 4
+#define QG_NC 7
 #define QG_NA 22
 #define QG_SAT 20 /* aux[saturated]: 1 when a motor command is at a limit */
 #define QG_NR 10

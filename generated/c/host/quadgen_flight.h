@@ -40,9 +40,9 @@ typedef struct quadgen_flight_args {
     int64_t phase;          /* controller steps of the current agent step flown before this call */
     double *x;              /* (n, 12) true state */
     double *motors;         /* (n, 4) motor thrusts */
-    double *ctrl_state;     /* (n, 4) controller filter states */
+    double *ctrl_state;     /* (n, 7) controller filter states */
     double *sat;            /* (n,) saturated controller steps of the current agent step so far */
-    const double *gains;    /* (10) per vehicle */
+    const double *gains;    /* (12) per vehicle */
     int64_t gains_vs;
     const double *ref;      /* (10) per step and vehicle */
     int64_t ref_ts, ref_vs;
@@ -52,9 +52,9 @@ typedef struct quadgen_flight_args {
     int64_t noise_ts, noise_vs;
     const double *lag;      /* (1) per vehicle */
     int64_t lag_vs;
-    const double *P;        /* (16) per vehicle: the controller's model */
+    const double *P;        /* (19) per vehicle: the controller's model */
     int64_t P_vs;
-    const double *plant_P;  /* (16) per vehicle: the simulated vehicle; NULL: P (one fused step) */
+    const double *plant_P;  /* (19) per vehicle: the simulated vehicle; NULL: P (one fused step) */
     int64_t plant_P_vs;
     double *rec_x;          /* (R, n, 12) */
     double *rec_noise;      /* (R, n, 12) */

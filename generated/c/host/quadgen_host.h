@@ -22,32 +22,32 @@ extern "C" {
 int quadgen_host_max_threads(void);
 void quadgen_host_set_threads(int n);
 
-/* plant_rhs(x[12], T[4], d[9], P[16]) -> x_dot[12] */
+/* plant_rhs(x[12], T[4], d[9], P[19]) -> x_dot[12] */
 void quadgen_host_plant_rhs(const double *x, const double *T, const double *d, const double *P, double *x_dot);
 void quadgen_host_plant_rhs_batch(int qg_n, const double *x, const double *T, const double *d, const double *P, const int *qg_stride,
 double *x_dot);
 
-/* plant_step(x[12], T[4], d[9], P[16]) -> x_next[12] */
+/* plant_step(x[12], T[4], d[9], P[19]) -> x_next[12] */
 void quadgen_host_plant_step(const double *x, const double *T, const double *d, const double *P, double *x_next);
 void quadgen_host_plant_step_batch(int qg_n, const double *x, const double *T, const double *d, const double *P, const int *qg_stride,
 double *x_next);
 
-/* allocation(T[4], P[16]) -> u[4] */
+/* allocation(T[4], P[19]) -> u[4] */
 void quadgen_host_allocation(const double *T, const double *P, double *u);
 void quadgen_host_allocation_batch(int qg_n, const double *T, const double *P, const int *qg_stride,
 double *u);
 
-/* motor_thrusts(T_total[1], M[3], P[16]) -> T[4] */
+/* motor_thrusts(T_total[1], M[3], P[19]) -> T[4] */
 void quadgen_host_motor_thrusts(const double *T_total, const double *M, const double *P, double *T);
 void quadgen_host_motor_thrusts_batch(int qg_n, const double *T_total, const double *M, const double *P, const int *qg_stride,
 double *T);
 
-/* feedback_linearization(eta[3], eta_dot[3], omega[3], v[3], P[16]) -> M_B[3] */
+/* feedback_linearization(eta[3], eta_dot[3], omega[3], v[3], P[19]) -> M_B[3] */
 void quadgen_host_feedback_linearization(const double *eta, const double *eta_dot, const double *omega, const double *v, const double *P, double *M_B);
 void quadgen_host_feedback_linearization_batch(int qg_n, const double *eta, const double *eta_dot, const double *omega, const double *v, const double *P, const int *qg_stride,
 double *M_B);
 
-/* feedback_linearization_el(eta[3], eta_dot[3], v[3], P[16]) -> M_B[3] */
+/* feedback_linearization_el(eta[3], eta_dot[3], v[3], P[19]) -> M_B[3] */
 void quadgen_host_feedback_linearization_el(const double *eta, const double *eta_dot, const double *v, const double *P, double *M_B);
 void quadgen_host_feedback_linearization_el_batch(int qg_n, const double *eta, const double *eta_dot, const double *v, const double *P, const int *qg_stride,
 double *M_B);
@@ -62,22 +62,22 @@ void quadgen_host_reward(const double *err_norm, double *r);
 void quadgen_host_reward_batch(int qg_n, const double *err_norm, const int *qg_stride,
 double *r);
 
-/* outer_loop(x[12], ref[10], gains[10], zf_xy[2], P[16]) -> tau_T[1], T_total[1], att_r[2], zf_xy_next[2] */
-void quadgen_host_outer_loop(const double *x, const double *ref, const double *gains, const double *zf_xy, const double *P, double *tau_T, double *T_total, double *att_r, double *zf_xy_next);
-void quadgen_host_outer_loop_batch(int qg_n, const double *x, const double *ref, const double *gains, const double *zf_xy, const double *P, const int *qg_stride,
-double *tau_T, double *T_total, double *att_r, double *zf_xy_next);
+/* outer_loop(x[12], ref[10], gains[12], zf_xy[2], i_vel[3], P[19]) -> tau_T[1], T_total[1], att_r[2], zf_xy_next[2], i_vel_next[3] */
+void quadgen_host_outer_loop(const double *x, const double *ref, const double *gains, const double *zf_xy, const double *i_vel, const double *P, double *tau_T, double *T_total, double *att_r, double *zf_xy_next, double *i_vel_next);
+void quadgen_host_outer_loop_batch(int qg_n, const double *x, const double *ref, const double *gains, const double *zf_xy, const double *i_vel, const double *P, const int *qg_stride,
+double *tau_T, double *T_total, double *att_r, double *zf_xy_next, double *i_vel_next);
 
-/* inner_loop(eta[3], eta_dot[3], eta_r[3], gains[10], zf_att[2], P[16]) -> v[3], e_eta[3], zf_att_next[2] */
+/* inner_loop(eta[3], eta_dot[3], eta_r[3], gains[12], zf_att[2], P[19]) -> v[3], e_eta[3], zf_att_next[2] */
 void quadgen_host_inner_loop(const double *eta, const double *eta_dot, const double *eta_r, const double *gains, const double *zf_att, const double *P, double *v, double *e_eta, double *zf_att_next);
 void quadgen_host_inner_loop_batch(int qg_n, const double *eta, const double *eta_dot, const double *eta_r, const double *gains, const double *zf_att, const double *P, const int *qg_stride,
 double *v, double *e_eta, double *zf_att_next);
 
-/* controller_step(ctrl_state[4], x_meas[12], ref[10], gains[10], P[16]) -> ctrl_state_next[4], T[4], aux[22] */
+/* controller_step(ctrl_state[7], x_meas[12], ref[10], gains[12], P[19]) -> ctrl_state_next[7], T[4], aux[22] */
 void quadgen_host_controller_step(const double *ctrl_state, const double *x_meas, const double *ref, const double *gains, const double *P, double *ctrl_state_next, double *T, double *aux);
 void quadgen_host_controller_step_batch(int qg_n, const double *ctrl_state, const double *x_meas, const double *ref, const double *gains, const double *P, const int *qg_stride,
 double *ctrl_state_next, double *T, double *aux);
 
-/* closed_loop_step(x[12], motors[4], ctrl_state[4], ref[10], gains[10], d[9], noise[12], lag[1], P[16]) -> x_next[12], motors_next[4], ctrl_state_next[4], T_cmd[4], aux[22] */
+/* closed_loop_step(x[12], motors[4], ctrl_state[7], ref[10], gains[12], d[9], noise[12], lag[1], P[19]) -> x_next[12], motors_next[4], ctrl_state_next[7], T_cmd[4], aux[22] */
 void quadgen_host_closed_loop_step(const double *x, const double *motors, const double *ctrl_state, const double *ref, const double *gains, const double *d, const double *noise, const double *lag, const double *P, double *x_next, double *motors_next, double *ctrl_state_next, double *T_cmd, double *aux);
 void quadgen_host_closed_loop_step_batch(int qg_n, const double *x, const double *motors, const double *ctrl_state, const double *ref, const double *gains, const double *d, const double *noise, const double *lag, const double *P, const int *qg_stride,
 double *x_next, double *motors_next, double *ctrl_state_next, double *T_cmd, double *aux);
@@ -87,7 +87,7 @@ void quadgen_host_agent_guard(const double *obs_u, const double *err_norm, const
 void quadgen_host_agent_guard_batch(int qg_n, const double *obs_u, const double *err_norm, const double *sat, const double *guard_state, const double *n, const int *qg_stride,
 double *n_eff, double *guard_state_next, double *engaged);
 
-/* outer_filter_rest(x_meas[12], gains[10]) -> zf_xy[2] */
+/* outer_filter_rest(x_meas[12], gains[12]) -> zf_xy[2] */
 void quadgen_host_outer_filter_rest(const double *x_meas, const double *gains, double *zf_xy);
 void quadgen_host_outer_filter_rest_batch(int qg_n, const double *x_meas, const double *gains, const int *qg_stride,
 double *zf_xy);
@@ -97,7 +97,7 @@ void quadgen_host_wrap_angle(const double *angle, double *wrapped);
 void quadgen_host_wrap_angle_batch(int qg_n, const double *angle, const int *qg_stride,
 double *wrapped);
 
-/* gains_from_action(manual[10], n[5], a[1]) -> gains[10], fallback[1] */
+/* gains_from_action(manual[12], n[5], a[1]) -> gains[12], fallback[1] */
 void quadgen_host_gains_from_action(const double *manual, const double *n, const double *a, double *gains, double *fallback);
 void quadgen_host_gains_from_action_batch(int qg_n, const double *manual, const double *n, const double *a, const int *qg_stride,
 double *gains, double *fallback);

@@ -18,11 +18,11 @@ void quadgen_target_gains_from_action_batch(int qg_n, const double *manual, cons
 void quadgen_target_controller_step_batch(int qg_n, const double *params, const double *gains, const double *meas, const double *ref, const double *state, const int *qg_stride,
                                           double *state_next, double *T, double *aux, uint32_t *status)
 {
-    const size_t s0 = (size_t)(qg_stride ? qg_stride[0] : 16);
-    const size_t s1 = (size_t)(qg_stride ? qg_stride[1] : 10);
+    const size_t s0 = (size_t)(qg_stride ? qg_stride[0] : 19);
+    const size_t s1 = (size_t)(qg_stride ? qg_stride[1] : 12);
     const size_t s2 = (size_t)(qg_stride ? qg_stride[2] : 12);
     const size_t s3 = (size_t)(qg_stride ? qg_stride[3] : 10);
-    const size_t s4 = (size_t)(qg_stride ? qg_stride[4] : 4);
+    const size_t s4 = (size_t)(qg_stride ? qg_stride[4] : 7);
     int i;
     for (i = 0; i < qg_n; ++i) {
         const size_t k = (size_t)i;
@@ -54,6 +54,9 @@ void quadgen_target_controller_step_batch(int qg_n, const double *params, const 
         params_f.vel_max_xy = (float)params_i[13];
         params_f.vel_max_up = (float)params_i[14];
         params_f.vel_max_down = (float)params_i[15];
+        params_f.int_max_xy = (float)params_i[16];
+        params_f.int_max_z = (float)params_i[17];
+        params_f.acc_brake_xy = (float)params_i[18];
         gains_f.kP1_z = (float)gains_i[0];
         gains_f.kP2_z = (float)gains_i[1];
         gains_f.kP1_xy = (float)gains_i[2];
@@ -64,6 +67,8 @@ void quadgen_target_controller_step_batch(int qg_n, const double *params, const 
         gains_f.kP2_att = (float)gains_i[7];
         gains_f.kP2_psi = (float)gains_i[8];
         gains_f.kD_att = (float)gains_i[9];
+        gains_f.kI_z = (float)gains_i[10];
+        gains_f.kI_xy = (float)gains_i[11];
         meas_f.x = (float)meas_i[0];
         meas_f.y = (float)meas_i[1];
         meas_f.z = (float)meas_i[2];
@@ -90,11 +95,17 @@ void quadgen_target_controller_step_batch(int qg_n, const double *params, const 
         state_f.zf_y = (float)state_i[1];
         state_f.zf_phi = (float)state_i[2];
         state_f.zf_theta = (float)state_i[3];
+        state_f.i_x = (float)state_i[4];
+        state_f.i_y = (float)state_i[5];
+        state_f.i_z = (float)state_i[6];
         quadgen_controller_step(&params_f, &gains_f, &meas_f, &ref_f, &state_f, &out);
-        state_next[k * 4u + 0u] = (double)state_f.zf_x;
-        state_next[k * 4u + 1u] = (double)state_f.zf_y;
-        state_next[k * 4u + 2u] = (double)state_f.zf_phi;
-        state_next[k * 4u + 3u] = (double)state_f.zf_theta;
+        state_next[k * 7u + 0u] = (double)state_f.zf_x;
+        state_next[k * 7u + 1u] = (double)state_f.zf_y;
+        state_next[k * 7u + 2u] = (double)state_f.zf_phi;
+        state_next[k * 7u + 3u] = (double)state_f.zf_theta;
+        state_next[k * 7u + 4u] = (double)state_f.i_x;
+        state_next[k * 7u + 5u] = (double)state_f.i_y;
+        state_next[k * 7u + 6u] = (double)state_f.i_z;
         T[k * 4u + 0u] = (double)out.T[0];
         T[k * 4u + 1u] = (double)out.T[1];
         T[k * 4u + 2u] = (double)out.T[2];
@@ -133,29 +144,33 @@ void quadgen_target_gains_from_action_batch(int qg_n, const double *manual, cons
         const size_t k = (size_t)i;
         quadgen_gains_t m, g;
         float act[QUADGEN_N_TUNED_GAINS];
-        m.kP1_z = (float)manual[k * 10u + 0u];
-        m.kP2_z = (float)manual[k * 10u + 1u];
-        m.kP1_xy = (float)manual[k * 10u + 2u];
-        m.kP2_xy = (float)manual[k * 10u + 3u];
-        m.kD_xy = (float)manual[k * 10u + 4u];
-        m.kP1_att = (float)manual[k * 10u + 5u];
-        m.kP1_psi = (float)manual[k * 10u + 6u];
-        m.kP2_att = (float)manual[k * 10u + 7u];
-        m.kP2_psi = (float)manual[k * 10u + 8u];
-        m.kD_att = (float)manual[k * 10u + 9u];
+        m.kP1_z = (float)manual[k * 12u + 0u];
+        m.kP2_z = (float)manual[k * 12u + 1u];
+        m.kP1_xy = (float)manual[k * 12u + 2u];
+        m.kP2_xy = (float)manual[k * 12u + 3u];
+        m.kD_xy = (float)manual[k * 12u + 4u];
+        m.kP1_att = (float)manual[k * 12u + 5u];
+        m.kP1_psi = (float)manual[k * 12u + 6u];
+        m.kP2_att = (float)manual[k * 12u + 7u];
+        m.kP2_psi = (float)manual[k * 12u + 8u];
+        m.kD_att = (float)manual[k * 12u + 9u];
+        m.kI_z = (float)manual[k * 12u + 10u];
+        m.kI_xy = (float)manual[k * 12u + 11u];
         for (j = 0; j < QUADGEN_N_TUNED_GAINS; ++j) {
             act[j] = (float)action[k * (size_t)QUADGEN_N_TUNED_GAINS + (size_t)j];
         }
         status[k] = quadgen_gains_from_action(&m, act, (float)a, &g);
-        gains[k * 10u + 0u] = (double)g.kP1_z;
-        gains[k * 10u + 1u] = (double)g.kP2_z;
-        gains[k * 10u + 2u] = (double)g.kP1_xy;
-        gains[k * 10u + 3u] = (double)g.kP2_xy;
-        gains[k * 10u + 4u] = (double)g.kD_xy;
-        gains[k * 10u + 5u] = (double)g.kP1_att;
-        gains[k * 10u + 6u] = (double)g.kP1_psi;
-        gains[k * 10u + 7u] = (double)g.kP2_att;
-        gains[k * 10u + 8u] = (double)g.kP2_psi;
-        gains[k * 10u + 9u] = (double)g.kD_att;
+        gains[k * 12u + 0u] = (double)g.kP1_z;
+        gains[k * 12u + 1u] = (double)g.kP2_z;
+        gains[k * 12u + 2u] = (double)g.kP1_xy;
+        gains[k * 12u + 3u] = (double)g.kP2_xy;
+        gains[k * 12u + 4u] = (double)g.kD_xy;
+        gains[k * 12u + 5u] = (double)g.kP1_att;
+        gains[k * 12u + 6u] = (double)g.kP1_psi;
+        gains[k * 12u + 7u] = (double)g.kP2_att;
+        gains[k * 12u + 8u] = (double)g.kP2_psi;
+        gains[k * 12u + 9u] = (double)g.kD_att;
+        gains[k * 12u + 10u] = (double)g.kI_z;
+        gains[k * 12u + 11u] = (double)g.kI_xy;
     }
 }

@@ -57,7 +57,9 @@ def controller_inputs(rng: np.random.Generator, n: int) -> np.ndarray:
     x1, r1, g1 = rows_of(half, 1.0)
     c1 = _settled_filters(np.zeros((half, layout.N_CTRL)), x1, r1, g1)
     x2, r2, g2 = rows_of(n - half, 5.0)
-    c2 = rng.normal(0.0, 0.1, (n - half, layout.N_CTRL))
+    # Rough filter states; the integrators at 0, where they stay with the shipped gains (k_I = 0).
+    c2 = np.concatenate([rng.normal(0.0, 0.1, (n - half, len(layout.FILTER_STATE))),
+                         np.zeros((n - half, len(layout.INTEGRATOR_STATE)))], axis=1)
     rows = CONTROLLER.inputs.pack({"ctrl_state": np.concatenate([c1, c2]), "x_meas": np.concatenate([x1, x2]),
                                    "ref": np.concatenate([r1, r2]), "gains": np.concatenate([g1, g2])},
                                   dtype=np.float32)
@@ -66,6 +68,7 @@ def controller_inputs(rng: np.random.Generator, n: int) -> np.ndarray:
     adversarial = [((meas, "x"), np.nan), ((meas, "z"), np.inf), ((meas, "phi"), np.nan),
                    ((meas, "theta"), -np.inf), ((meas, "p"), np.nan), ((ref, "x_r"), np.inf),
                    ((ref, "psi_r"), np.nan), ((ctrl, "zf_x"), np.nan), ((ctrl, "zf_theta"), np.inf),
+                   ((ctrl, "i_x"), np.nan), ((ctrl, "i_z"), -np.inf),
                    ((meas, "theta"), half_pi), ((meas, "theta"), -half_pi), ((meas, "phi"), 2.0),
                    ((meas, "phi"), -2.5), ((meas, "phi"), np.float32(np.pi)), ((meas, "r"), np.nan),
                    ((ref, "vx_r"), np.nan), ((ref, "az_r"), 1e20), ((meas, "p"), 1e3), ((meas, "x"), 1e29),

@@ -88,6 +88,8 @@ uint32_t QuadgenRl::build_config(quadgen_autopilot_config_t &cfg)
 	cfg.manual.kP2_att = _param_qg_kp2_att.get();
 	cfg.manual.kP2_psi = _param_qg_kp2_psi.get();
 	cfg.manual.kD_att = _param_qg_kd_att.get();
+	cfg.manual.kI_z = _param_qg_ki_z.get();
+	cfg.manual.kI_xy = _param_qg_ki_xy.get();
 	cfg.a = _param_qg_gain_a.get();
 	cfg.actor_enabled = _param_qg_actor_en.get() ? 1u : 0u;
 	cfg.guard_enabled = _param_qg_guard_en.get() ? 1u : 0u;
@@ -96,6 +98,10 @@ uint32_t QuadgenRl::build_config(quadgen_autopilot_config_t &cfg)
 	cfg.params.vel_max_up = _param_mpc_z_vel_max_up.get();
 	cfg.params.vel_max_down = _param_mpc_z_vel_max_dn.get();
 	cfg.params.tilt_max = math::radians(_param_mpc_tiltmax_air.get());
+	// The controller constants a user tunes per vehicle (quadgen/deploy/px4_params.py).
+	cfg.params.acc_brake_xy = _param_qg_brake_acc.get();
+	cfg.params.int_max_xy = _param_qg_imax_xy.get();
+	cfg.params.int_max_z = _param_qg_imax_z.get();
 	return quadgen_autopilot_config_check(&cfg);
 }
 

@@ -102,6 +102,56 @@ parameters:
         max: 10.0
         decimal: 5
         increment: 0.001
+      QG_KI_Z:
+        description:
+          short: Vertical velocity integral gain k_I,z
+          long: Integral action of the velocity loop (1/s), with anti-windup; 0 turns it off (the paper's controller).
+        type: float
+        default: 0.0
+        min: 0.0
+        max: 20.0
+        decimal: 3
+        increment: 0.01
+      QG_KI_XY:
+        description:
+          short: Horizontal velocity integral gain k_I,xy
+          long: Integral action of the velocity loop (1/s), with anti-windup; 0 turns it off (the paper's controller).
+        type: float
+        default: 0.0
+        min: 0.0
+        max: 20.0
+        decimal: 3
+        increment: 0.01
+      QG_BRAKE_ACC:
+        description:
+          short: Braking deceleration of a position step
+          long: The horizontal position term is limited to sqrt(2 a |e|) so that a long step arrives without overshoot (m/s^2).
+        type: float
+        default: 1000.0
+        min: 0.5
+        max: 1000.0
+        decimal: 2
+        increment: 0.1
+      QG_IMAX_XY:
+        description:
+          short: Anti-windup bound of the horizontal velocity integrators
+          long: The integrators' acceleration stays within this (m/s^2).
+        type: float
+        default: 2.0
+        min: 0.01
+        max: 10.0
+        decimal: 2
+        increment: 0.1
+      QG_IMAX_Z:
+        description:
+          short: Anti-windup bound of the vertical velocity integrator
+          long: The integrator's acceleration stays within this (m/s^2); about g times the hover-thrust error it may absorb.
+        type: float
+        default: 5.0
+        min: 0.01
+        max: 10.0
+        decimal: 2
+        increment: 0.1
       QG_GAIN_A:
         description:
           short: Gain-law range a

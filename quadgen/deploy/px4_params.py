@@ -1,0 +1,37 @@
+"""The PX4 parameters of the quadgen_rl module (px4_app/.../module.yaml) that carry quadgen's model.
+
+One home for the names: every gain of :data:`quadgen.model.layout.GAINS` is ``QG_<NAME>``; the
+controller constants of :data:`CONTROLLER_PARAMS` (model constants P, layout.PARAMS, that a user
+tunes per vehicle) have the PX4 names below.  ``px4_values(params)`` is what a run (or a user's
+``.params`` file) sets for a parameter set, e.g. the deployable controller's
+(quadgen/data/controllers/cascade.toml).
+"""
+
+from __future__ import annotations
+
+from typing import Final
+
+from quadgen.model import layout
+from quadgen.model.params import Params
+
+#: Model constants (layout.PARAMS) the module exposes as PX4 parameters, by PX4 name.
+CONTROLLER_PARAMS: Final[dict[str, str]] = {
+    "QG_BRAKE_ACC": "acc_brake_xy",
+    "QG_IMAX_XY": "int_max_xy",
+    "QG_IMAX_Z": "int_max_z",
+}
+
+
+def gain_param(gain: str) -> str:
+    """PX4 name of a gain of layout.GAINS (``kP1_att`` -> ``QG_KP1_ATT``)."""
+    if gain not in layout.GAINS:
+        raise KeyError(f"{gain!r} is not one of {', '.join(layout.GAINS)}")
+    return f"QG_{gain.upper()}"
+
+
+def px4_values(params: Params) -> dict[str, float]:
+    """The module's gain and controller parameters for ``params`` (PX4 name -> value)."""
+    out = {gain_param(g): float(v) for g, v in zip(layout.GAINS, params.gains.to_vector(), strict=True)}
+    p = params.to_vector()
+    out.update({name: float(p[layout.PARAMS.index(field)]) for name, field in CONTROLLER_PARAMS.items()})
+    return out

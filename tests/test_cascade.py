@@ -1,0 +1,135 @@
+"""The deployable controller (quadgen/data/controllers/cascade.toml): integral action with anti-windup,
+the braking limit of a position step, and the motor lag, flown in quadgen's simulator.
+
+The paper's controller is the same law with k_I = 0 and no braking limit; its figures are the
+reproduction's (tests/test_paper_table.py and friends) and must not move."""
+
+from __future__ import annotations
+
+import dataclasses
+from importlib import resources
+
+import numpy as np
+import pytest
+
+from quadgen.model import build, layout
+from quadgen.model.params import load_params
+from quadgen.sim.backend import load_backend
+from quadgen.sim.env import make_flight
+from quadgen.sim.plant_params import mismatch_backend, plant_from_dict
+from quadgen.sim.runner import fly
+from quadgen.sim.scenarios import get_scenario
+from quadgen.sim.trajectories import CsvTrajectory
+
+CASCADE = resources.files("quadgen.data").joinpath("controllers/cascade.toml")
+I_X, I_Z = layout.CTRL_STATE.index("i_x"), layout.CTRL_STATE.index("i_z")
+
+
+@pytest.fixture(scope="module")
+def cascade():
+    return load_params(str(CASCADE))
+
+
+def _square(hold_s: float = 6.0, side_m: float = 6.0, alt_m: float = 2.0) -> CsvTrajectory:
+    """Take-off ramp to alt_m, a hover, then the 6 m square of position steps (NED), the last held."""
+    t = np.arange(0.0, 8.0 + 4 * hold_s + 0.001, 0.01)
+    corners = np.array([[side_m, 0], [side_m, side_m], [0, side_m], [0, 0]], dtype=float)
+    k = np.clip(np.floor((t - 8.0) / hold_s).astype(int), -1, 3)
+    xy = np.where((k >= 0)[:, None], corners[np.maximum(k, 0)], 0.0)
+    z = -alt_m * np.clip(t / 5.0, 0.0, 1.0)
+    return CsvTrajectory(t, np.column_stack([xy, z, np.zeros_like(t)]), "square")
+
+
+def _hover(duration_s: float = 25.0, alt_m: float = 2.0) -> CsvTrajectory:
+    """Take-off ramp to alt_m, then hover at the origin."""
+    t = np.arange(0.0, duration_s + 0.001, 0.01)
+    z = -alt_m * np.clip(t / 5.0, 0.0, 1.0)
+    return CsvTrajectory(t, np.column_stack([np.zeros_like(t), np.zeros_like(t), z, np.zeros_like(t)]), "hover")
+
+
+def _fly(params, scenario, trajectory, plant=None):
+    pl = plant_from_dict(plant, params) if plant else None
+    if pl is not None:
+        scenario = pl.scenario(scenario)
+    backend = mismatch_backend(load_backend("c", params), pl)
+    log = fly(make_flight(params, scenario, trajectory, 1, backend), [0], gains=params.gains.to_vector())
+    return log.t, log.x[:, 0], log.ref[:, 0]
+
+
+def _lagged(tau: float):
+    return dataclasses.replace(get_scenario("nominal"), name=f"lag{tau}", motor_lag=True, motor_tau=tau)
+
+
+def test_paper_controller_has_no_integral_action():
+    p = load_params()
+    assert p.gains.kI_z == 0.0 and p.gains.kI_xy == 0.0
+    assert p.controller.brake_acc_xy_mps2 >= 1000.0
+
+
+def test_integrators_hold_without_integral_gain_and_move_with_it(cascade):
+    """k_I = 0: the integrators pass through unchanged (the paper's law exactly); k_I > 0: a velocity
+    error below its setpoint (vehicle sinking, NED v_z > 0) moves i_z negative (more thrust)."""
+    model = build(cascade)
+    x = np.zeros(12)
+    x[2], x[5] = -2.0, 0.5                     # 2 m up, sinking at 0.5 m/s
+    ref = layout.full_reference([0.0, 0.0, -2.0, 0.0])
+    ctrl = np.zeros(layout.N_CTRL)
+    ctrl[I_Z] = 0.25
+    paper = load_params().gains.to_vector()
+    nxt, _, _ = model["controller_step"](ctrl, x, ref, paper)
+    assert float(nxt[I_Z]) == 0.25
+    nxt, _, _ = model["controller_step"](ctrl, x, ref, cascade.gains.to_vector())
+    assert float(nxt[I_Z]) < 0.25
+
+
+def test_integral_action_removes_the_hover_error_of_a_heavier_vehicle(cascade):
+    """Mass +30 % (the controller told the nominal mass): with integral action the altitude error is
+    gone after the take-off; the same gains without it keep the proportional loops' steady error."""
+    traj = _square(hold_s=4.0)
+    heavy = {"vehicle": {"m": 1.3 * cascade.vehicle.m}}
+    no_int = dataclasses.replace(cascade, gains=dataclasses.replace(cascade.gains, kI_z=0.0, kI_xy=0.0))
+    t, x, r = _fly(cascade, get_scenario("nominal"), traj, heavy)
+    _, x0, r0 = _fly(no_int, get_scenario("nominal"), traj, heavy)
+    late = t > t[-1] - 2.0                     # the last corner, held 2 s and more
+    err = np.abs(x[late, 2] - r[late, 2]).max()
+    err0 = np.abs(x0[late, 2] - r0[late, 2]).mean()
+    assert err < 0.01 and err0 > 0.2, (err, err0)
+
+
+def test_integrator_opposes_a_constant_push(cascade):
+    """A constant 1 N push north: the x integrator settles at the acceleration that cancels it,
+    -F/m (NED), and the vehicle holds its position."""
+    scen = dataclasses.replace(get_scenario("nominal"), external_force=True, external_force_ned=(1.0, 0.0, 0.0))
+    no_int = dataclasses.replace(cascade, gains=dataclasses.replace(cascade.gains, kI_z=0.0, kI_xy=0.0))
+    t, x, r = _fly(cascade, scen, _hover())
+    _, x0, r0 = _fly(no_int, scen, _hover())
+    late = t > t[-1] - 2.0
+    # Pushed north without integral action (x > x_r); held with it.
+    assert (x0[late, 0] - r0[late, 0]).mean() > 0.05
+    assert np.abs(x[late, 0] - r[late, 0]).max() < 0.01
+
+
+@pytest.mark.parametrize("tau", [0.005, 0.05, 0.08, 0.12])
+def test_square_steps_arrive_fast_without_overshoot(cascade, tau):
+    """The 6 m square with motor lag tau: every corner within 0.3 m in under 2.5 s and for good, the
+    overshoot below 0.3 m, the tilt within its limit (45 deg) and a few degrees of transient."""
+    hold = 6.0
+    t, x, r = _fly(cascade, _lagged(tau), _square(hold_s=hold))
+    for k in range(4):
+        ts = 8.0 + k * hold
+        sel = (t >= ts) & (t < ts + hold)
+        e = np.linalg.norm(x[sel, :3] - r[sel, :3], axis=1)
+        outside = np.nonzero(e >= 0.3)[0]
+        assert outside.size and outside[-1] < e.size - 1
+        assert t[sel][outside[-1] + 1] - ts < 2.5, (tau, k)
+    tilt = np.degrees(np.arccos(np.cos(x[:, 6]) * np.cos(x[:, 7])))
+    assert tilt.max() < 50.0
+
+
+def test_paper_gains_crawl_into_the_corner(cascade):
+    """What the deployable controller fixes: the paper's gains take over 4 s to within 0.3 m."""
+    paper = load_params()
+    t, x, r = _fly(paper, _lagged(0.05), _square(hold_s=6.0))
+    sel = (t >= 8.0) & (t < 14.0)
+    e = np.linalg.norm(x[sel, :3] - r[sel, :3], axis=1)
+    assert t[sel][np.nonzero(e >= 0.3)[0][-1] + 1] - 8.0 > 4.0
