@@ -1,4 +1,4 @@
-# quadgen: PX4 SITL + SIH benchmark (bench/px4_sih.py, docs/px4_sih.md).
+# quadgen: PX4 SITL + SIH benchmark (quadgen px4 via bench/px4_sih.py, docs/px4_sih.md).
 #
 #   make px4-sih PX4_DIR=<px4-tree OUT>   builds px4_app into SITL (OUT/px4/build/sitl_qg), flies the
 #                                         mission in SIH with manual gains and the agent at 5 and 50 ms

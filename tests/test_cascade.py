@@ -2,32 +2,35 @@
 the braking limit of a position step, and the motor lag, flown in quadgen's simulator.
 
 The paper's controller is the same law with k_I = 0 and no braking limit; its figures are the
-reproduction's (tests/test_paper_table.py and friends) and must not move."""
+reproduction's (test_paper_manual_rmse_is_unchanged below) and must not move."""
 
 from __future__ import annotations
 
 import dataclasses
-from importlib import resources
 
 import numpy as np
 import pytest
 
+from quadgen.analysis.linearize import CHANNELS, linearize
+from quadgen.analysis.margins import loop_margins, loop_transfer
+from quadgen.analysis.motor_lag import max_motor_tau
+from quadgen.analysis.trim import trim_point
 from quadgen.model import build, layout
-from quadgen.model.params import load_params
+from quadgen.model.params import CONTROLLERS, DEPLOYED, ParamsError, controller_file, load_controller, load_params
 from quadgen.sim.backend import load_backend
 from quadgen.sim.env import make_flight
+from quadgen.sim.metrics import FlightMetrics
 from quadgen.sim.plant_params import mismatch_backend, plant_from_dict
 from quadgen.sim.runner import fly
 from quadgen.sim.scenarios import get_scenario
 from quadgen.sim.trajectories import CsvTrajectory
 
-CASCADE = resources.files("quadgen.data").joinpath("controllers/cascade.toml")
 I_X, I_Z = layout.CTRL_STATE.index("i_x"), layout.CTRL_STATE.index("i_z")
 
 
 @pytest.fixture(scope="module")
 def cascade():
-    return load_params(str(CASCADE))
+    return load_controller("cascade")
 
 
 def _square(hold_s: float = 6.0, side_m: float = 6.0, alt_m: float = 2.0) -> CsvTrajectory:
@@ -133,3 +136,36 @@ def test_paper_gains_crawl_into_the_corner(cascade):
     sel = (t >= 8.0) & (t < 14.0)
     e = np.linalg.norm(x[sel, :3] - r[sel, :3], axis=1)
     assert t[sel][np.nonzero(e >= 0.3)[0][-1] + 1] - 8.0 > 4.0
+
+
+def test_deployable_gains_keep_margins_with_the_motor_lag_they_were_designed_for(cascade):
+    """The claim of cascade.toml: at hover every loop cut at the plant input keeps 6 dB / 45 degrees
+    with 120 ms of motor lag, and the loop stays stable well beyond (the integrators held,
+    docs/linear.md); the paper's gains lose their margins below 20 ms."""
+    tp = trim_point("hover", cascade, cascade.gains.to_vector(), motor_tau=0.12)
+    assert linearize(tp, cascade).spectral_radius < 1
+    for ch in CHANNELS:
+        m = loop_margins(loop_transfer(tp, cascade, ch), ch)
+        assert m.phase_margin_deg >= 45 and min(m.upper_gain_margin_db, m.lower_gain_margin_db) >= 6, ch
+    assert max_motor_tau("hover", cascade, None, "stability").tau_max_s > 0.3
+    paper = load_params()
+    assert max_motor_tau("hover", paper, None, "margins").tau_max_s < 0.02
+
+
+def test_named_controllers():
+
+
+    assert controller_file("paper") is None and load_controller("paper") == load_params()
+    assert DEPLOYED in CONTROLLERS and controller_file(DEPLOYED).is_file()
+    with pytest.raises(ParamsError, match="unknown controller 'pid'"):
+        controller_file("pid")
+
+
+def test_paper_manual_rmse_is_unchanged():
+    """The reproduction: the paper's controller (table 4, no integral action, no braking limit) on
+    the nominal task flies 12.765e-3 rad RMSE of ||e_eta||, the figure before the deployable law."""
+
+
+    p = load_params()
+    log = fly(make_flight(p, "nominal", "paper", 1, "c"), [0])
+    assert FlightMetrics.from_errors(log.agent_err[:, 0]).rmse == pytest.approx(12.765e-3, abs=5e-7)

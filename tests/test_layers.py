@@ -37,7 +37,8 @@ PACKAGE_DIR = Path(__file__).resolve().parents[1] / "quadgen"
 #: fly or linearise the simulator.  ``logs``, ``robustness`` and ``sweep`` are studies: they compare
 #: what the layers below produce (a PX4 log against the simulator; the deployed agent, through its
 #: run-time guard, against static gains over a matrix of conditions; a grid of trainings and their
-#: tables), so they sit above ``deploy``.
+#: tables), so they sit above ``deploy``.  ``px4`` (the PX4 SITL + SIH harness of ``quadgen px4``)
+#: builds and flies the deployed module and reads its flight logs, so it sits above ``logs``.
 RANKS: dict[str, int] = {
     "quadgen": 0, "io": 0, "data": 0,
     "model": 1,
@@ -46,9 +47,10 @@ RANKS: dict[str, int] = {
     "rl": 4, "analysis": 4, "tuning": 4,
     "deploy": 5,
     "logs": 6, "robustness": 6, "sweep": 6,
+    "px4": 7,
 }
 #: Rank of the command-line modules (``*_cli``, ``__main__``) of any package, and of ``quadgen.cli``.
-CLI_RANK, TOP_RANK = 7, 8
+CLI_RANK, TOP_RANK = 8, 9
 TOP_CLI = "quadgen.cli"
 
 #: Third-party packages that may be imported inside a function: optional and heavy, needed only by

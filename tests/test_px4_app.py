@@ -13,6 +13,7 @@ import pytest
 
 from quadgen.deploy.px4_params import CONTROLLER_PARAMS, gain_param, px4_values
 from quadgen.model import layout
+from quadgen.model.params import DEPLOYED, load_controller
 
 ROOT = Path(__file__).resolve().parents[1]
 APP = ROOT / "px4_app"
@@ -106,13 +107,14 @@ def test_module_yaml_parameters(params):
     gains = {gain_param(g): g for g in layout.GAINS}
     assert set(defs) == set(gains) | set(CONTROLLER_PARAMS) | {"QG_GAIN_A", "QG_ACTOR_EN", "QG_SP_TIMEOUT",
                                                                "QG_GUARD_EN"}
-    values = px4_values(params)
+    values = px4_values(load_controller(DEPLOYED))      # the PX4 default is the deployable controller
     for pname in list(gains) + list(CONTROLLER_PARAMS):
         assert defs[pname]["type"] == "float"
         assert float(defs[pname]["default"]) == pytest.approx(values[pname]), pname
         assert float(defs[pname]["min"]) <= values[pname] <= float(defs[pname]["max"]), pname
     assert float(defs["QG_GAIN_A"]["default"]) == pytest.approx(params.agent.gain_law_a)
-    assert defs["QG_ACTOR_EN"]["type"] == "boolean" and int(defs["QG_ACTOR_EN"]["default"]) == 1
+    # The shipped agent was trained around the paper's gains: off by default on the deployable ones.
+    assert defs["QG_ACTOR_EN"]["type"] == "boolean" and int(defs["QG_ACTOR_EN"]["default"]) == 0
 
 
 def test_glue_uses_every_parameter_and_maps_it():

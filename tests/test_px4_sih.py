@@ -1,4 +1,4 @@
-"""The PX4 SITL + SIH benchmark harness (bench/px4_sih.py, bench/px4/).
+"""The PX4 SITL + SIH benchmark harness (`quadgen px4`, quadgen/px4/; bench/px4_sih.py runs it).
 
 Pure tests (always): the SIH vehicle against quadgen's mixer (eq 5), the Offboard reference against
 quadgen's trajectory, the build-log warning count, and the ULog analysis on real PX4 logs: the two
@@ -24,16 +24,15 @@ import pytest
 from scipy.signal import lfilter
 from scipy.spatial.transform import Rotation
 
+from quadgen.px4 import ulog_metrics as um
+from quadgen.px4.process import pxh_lines
+from quadgen.px4.reference import OffboardWindow, ReferenceError, circuit_state
+from quadgen.px4.tree import count_diagnostics
+from quadgen.px4.vehicle import VehicleError, run_params, sih_vehicle, stock_allocation
+from quadgen.sim.trajectories import CsvTrajectory, get_trajectory, helix_trajectory
+
 ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT / "bench"))
 
-from px4 import ulog_metrics as um  # noqa: E402
-from px4.process import pxh_lines  # noqa: E402
-from px4.reference import OffboardWindow, ReferenceError, circuit_state  # noqa: E402
-from px4.tree import count_diagnostics  # noqa: E402
-from px4.vehicle import VehicleError, run_params, sih_vehicle, stock_allocation  # noqa: E402
-
-from quadgen.sim.trajectories import CsvTrajectory, get_trajectory, helix_trajectory  # noqa: E402
 
 SHARED_ULOG = ROOT.parent / "shared" / "ulog"
 SAMPLE = SHARED_ULOG / "sample_px4_events.ulg"
@@ -138,8 +137,9 @@ def test_window_parts() -> None:
 
 def test_setpoint_type_masks_match_mavlink() -> None:
     """The ignore bits of SET_POSITION_TARGET_LOCAL_NED for each feed-forward choice, from pymavlink's enum."""
-    from px4.mission import TYPE_MASKS
     from pymavlink.dialects.v20 import common as m
+
+    from quadgen.px4.mission import TYPE_MASKS
 
     vel = m.POSITION_TARGET_TYPEMASK_VX_IGNORE | m.POSITION_TARGET_TYPEMASK_VY_IGNORE | \
         m.POSITION_TARGET_TYPEMASK_VZ_IGNORE
@@ -253,7 +253,7 @@ def test_old_or_foreign_logs() -> None:
 def test_own_stock_flight_log(params) -> None:
     """The harness's mission as flown by stock PX4 in SIH: every phase is in the log, PX4's one failsafe is
     the Offboard link loss, the loop ran at the IMU rate (400 Hz), and the run's figures follow."""
-    from px4 import run
+    from quadgen.px4 import run
 
     log = um.load(OWN_LOG)
     rec = json.loads(OWN_LOG_RUN.read_text())
@@ -289,7 +289,7 @@ def test_own_stock_flight_log(params) -> None:
 def test_run_checks() -> None:
     """A run passes only with every phase flown, a steady >= 50 Hz stream and exactly one failsafe, the
     link-loss one, inside the link-loss phase."""
-    from px4 import run
+    from quadgen.px4 import run
 
     fs = {"t": 62.2, "nav_state": "AUTO_LOITER", "cause": [run.EXPECTED_FAILSAFE_CAUSE], "messages": []}
     rec = {"result": "flown", "takeoff": True, "failsafes": [fs], "disarmed_in_air": False, "lost_control": False,
@@ -309,19 +309,57 @@ def test_run_checks() -> None:
 
 # -- the command line ------------------------------------------------------------------------------
 def test_cli_bad_input_is_one_line(tmp_path: Path) -> None:
-    script = ROOT / "bench" / "px4_sih.py"
+    """`quadgen px4` (and the bench script that runs it): a missing or wrong tree, a bad option: one
+    line, exit 2; --help without any tree."""
+    env = {k: v for k, v in os.environ.items() if k != "PX4_DIR"}
+    cmd = [sys.executable, "-m", "quadgen.cli", "px4"]
     for args, msg in ((["--px4", str(tmp_path)], "not a px4-tree OUT folder"),
+                      ([], "no PX4 tree"),
                       (["--px4", str(tmp_path), "--lag", "0.001"], "time constant"),
-                      (["--px4", str(tmp_path), "--gains", "none"], "nothing to fly")):
-        r = subprocess.run([sys.executable, str(script), *args], capture_output=True, text=True, timeout=120)
+                      (["--px4", str(tmp_path), "--gains", "none"], "nothing to fly"),
+                      (["--px4", str(tmp_path), "--mission", "square", "--step-hold", "2"], "--step-hold")):
+        r = subprocess.run([*cmd, *args], capture_output=True, text=True, timeout=120, env=env, cwd=tmp_path)
         assert r.returncode == 2, r.stderr
         assert msg in r.stderr and len(r.stderr.strip().splitlines()) == 1 and "Traceback" not in r.stderr
+    r = subprocess.run([sys.executable, str(ROOT / "bench" / "px4_sih.py"), "--px4", str(tmp_path)],
+                       capture_output=True, text=True, timeout=120, env=env)
+    assert r.returncode == 2 and "not a px4-tree OUT folder" in r.stderr
+    r = subprocess.run([*cmd, "--help"], capture_output=True, text=True, timeout=120, env=env, cwd=tmp_path)
+    assert r.returncode == 0 and "--controller" in r.stdout and "--mission" in r.stdout
+
+
+# -- the square of position steps --------------------------------------------------------------------
+def test_square_window_steps_and_parts() -> None:
+    from quadgen.px4.reference import StepWindow
+
+    w = StepWindow.square(6.0, hold_s=6.0)
+    anchor = (1.0, 2.0, -3.0)
+    assert w.duration == w.lead_s + 24.0 and w.switch_times() == [2.0, 8.0, 14.0, 20.0]
+    p, v, a, yaw = w.setpoints(np.array([0.0, 1.99, 2.0, 8.5, 14.0, 25.9, 99.0]), anchor)
+    np.testing.assert_allclose(p - anchor, [[0, 0, 0], [0, 0, 0], [6, 0, 0], [6, 6, 0], [0, 6, 0], [0, 0, 0],
+                                            [0, 0, 0]])
+    assert not v.any() and not a.any() and not yaw.any()          # position only: a step has no derivative
+    parts = w.parts()
+    assert parts["step2"] == (8.0, 14.0) and parts["step2_settled"] == (11.0, 14.0)
+    sp = w.setpoint(3.0, anchor)
+    assert sp.position == (7.0, 2.0, -3.0) and sp.velocity == (0.0, 0.0, 0.0)
+
+
+def test_time_within_a_radius() -> None:
+    t = np.arange(0.0, 6.0, 0.1)
+    e = np.maximum(6.0 - 4.0 * t, 0.1)          # arrives at 1.425 s
+    e[30] = 0.5                                   # a blip out at 3.0 s
+    assert um.time_within(t, e, 0.0, 0.3) == pytest.approx(3.1)
+    assert um.time_within(t, e, 0.0, 0.3, first=True) == pytest.approx(1.5)
+    assert um.time_within(t, np.full(t.size, 1.0), 0.0, 0.3) is None
+    assert um.time_within(t, np.full(t.size, 1.0), 0.0, 0.3, first=True) is None
+    assert um.time_within(t, np.zeros(t.size), 0.0, 0.3) == 0.0
 
 
 # -- with a PX4 tree -------------------------------------------------------------------------------
 @needs_px4
 def test_px4_tree_version() -> None:
-    from px4.tree import Px4Tree
+    from quadgen.px4.tree import Px4Tree
 
     tree = Px4Tree(PX4_DIR)
     assert tree.version(tree.stock_build).startswith("v1.14")
@@ -330,8 +368,8 @@ def test_px4_tree_version() -> None:
 @needs_px4
 def test_module_builds_into_sitl_without_warnings(tmp_path: Path) -> None:
     """px4_app builds into its own SITL build folder with PX4's flags, zero warnings, and links."""
-    from px4.lock import exclusive
-    from px4.tree import Px4Tree
+    from quadgen.px4.lock import exclusive
+    from quadgen.px4.tree import Px4Tree
 
     tree = Px4Tree(PX4_DIR)
     with exclusive(Path(PX4_LOCK) if PX4_LOCK else None):
@@ -359,10 +397,9 @@ def test_sitl_side_flies_the_baked_agent_on_its_own_observation() -> None:
     """The comparison's `quadgen sitl` flight builds the autopilot for the baked actor's observation kind:
     given the paper state, the robust (tracking-observation) agent left its envelope and the guard held
     the manual gains for 90 % of the flight, so its figure equalled the manual one to the last digit."""
-    from px4.sitl_compare import baked_actor_source, sitl_run
-
     from quadgen.deploy.export import checkpoint_actor
     from quadgen.model import load_params
+    from quadgen.px4.sitl_compare import baked_actor_source, sitl_run
 
     params = load_params()
     window = OffboardWindow.from_trajectory(get_trajectory("paper", params.trajectory))
@@ -373,3 +410,60 @@ def test_sitl_side_flies_the_baked_agent_on_its_own_observation() -> None:
     controller_steps = agent["status_counts"]["agent_step"] * params.steps_per_agent
     assert agent["status_counts"].get("guard", 0) < 0.5 * controller_steps
     assert agent["att_err_rmse_rad"] != manual["att_err_rmse_rad"]
+
+
+def test_cells_group_runs_and_take_medians(tmp_path: Path) -> None:
+    """The record's cells: runs grouped by controller and lag, medians over runs, a run that never
+    stays within 0.3 m counting as never in the median time; the ratio figure is written."""
+    from quadgen.px4.cells import cells
+    from quadgen.px4.figure import ratio_figure
+
+    def run(gains: str, lag: float, pos: float, t03: float | None, lost: bool = False) -> dict:
+        return {"gains": gains, "motor_lag_s": lag, "lost_control": lost, "landed_and_disarmed": not lost,
+                "passed": not lost, "att_err_rmse_rad": 0.02, "max_tilt_deg": 30.0, "saturated_share": 0.0,
+                "steps": {"steps": [{}], "median_settled_rmse_m": pos, "median_settled_rmse_truth_m": pos + 0.1,
+                          "median_time_to_0p3m_s": t03}}
+    res = {"runs": [run("stock", 0.05, 0.4, None), run("stock", 0.05, 0.5, 2.0), run("stock", 0.05, 0.3, None),
+                    run("cascade", 0.05, 0.2, 1.8), run("cascade", 0.05, 0.1, 1.6, lost=True),
+                    run("cascade", 0.05, 0.15, 2.2), {"gains": "agent", "motor_lag_s": 0.05, "skipped": "no build"}]}
+    got = {c["controller"]: c for c in cells(res, "square")}
+    assert set(got) == {"stock", "quadgen_static"}
+    s, q = got["stock"], got["quadgen_static"]
+    assert s["runs"] == 3 and s["position_rmse_m"] == 0.4 and s["time_to_0p3m_s"] is None
+    assert s["position_rmse_m_spread"] == [0.3, 0.5]
+    assert q["position_rmse_m"] == 0.15 and q["time_to_0p3m_s"] == 1.8 and q["lost_control_runs"] == 1
+    assert q["landed_and_disarmed_runs"] == 2 and q["vehicle"] == {"SIH_T_TAU": 0.05} and q["mission"] == "square"
+    png = ratio_figure(list(got.values()), tmp_path / "ratio.png")
+    assert png.stat().st_size > 1000
+
+
+def test_figure_eight_is_smooth_and_closes() -> None:
+    """The figure-eight window: two laps, back at the start, velocity and acceleration feed-forward
+    equal to the curve's derivatives and continuous (no jump at the ramps)."""
+    from quadgen.px4.reference import FigureEightWindow
+
+    w = FigureEightWindow()
+    s = np.linspace(0.0, w.duration, 40001)
+    p, v, a, _ = w.setpoints(s, (1.0, 2.0, -3.0))
+    np.testing.assert_allclose(p[0], (1.0, 2.0, -3.0), atol=1e-12)
+    np.testing.assert_allclose(p[-1], (1.0, 2.0, -3.0), atol=1e-9)
+    assert w._phase(np.array([w.duration]))[0] == pytest.approx(2 * np.pi * w.laps)
+    ds = s[1] - s[0]
+    np.testing.assert_allclose(np.gradient(p, ds, axis=0)[1:-1], v[1:-1], atol=2e-3)
+    assert np.abs(np.diff(v, axis=0)).max() / ds < 1.1 * np.abs(a).max()     # no velocity jump
+    assert np.abs(v).max() > 2.0 and np.abs(a).max() < 5.0
+
+
+def test_sih_overrides_are_checked() -> None:
+    """--sih NAME=VALUE: the flown vehicle's SIH parameters the controllers are not told."""
+    from quadgen.model.params import load_params
+    from quadgen.px4.benchmark import UsageError, parse_sih_overrides
+
+    known = sih_vehicle(load_params(), 0.05)
+    assert parse_sih_overrides(["SIH_MASS=1.56", "sih_kdv=0.2", "SIH_IXY=-0.001"], known) == {
+        "SIH_MASS": 1.56, "SIH_KDV": 0.2, "SIH_IXY": -0.001}
+    for bad, msg in (("SIH_MASS", "NAME=VALUE"), ("SIH_FOO=1", "NAME=VALUE"), ("SIH_T_TAU=0.1", "--lag"),
+                     ("SIH_MASS=x", "not a number"), ("SIH_MASS=0", "positive"), ("SIH_KDV=-1", "not negative"),
+                     ("SIH_IXX=nan", "positive")):
+        with pytest.raises(UsageError, match=msg):
+            parse_sih_overrides([bad], known)

@@ -2832,10 +2832,22 @@ def _outer_loop_one(x, ref, gains, zf_xy, i_vel, P):
     w17 = abs(w17)
     w17 = (1.0 if i_P_11 <= w17 else 0.0)
     w17 = (1.0 if (w21 != 0.0 or w17 != 0.0) else 0.0)
+    w21 = i_P_16 * i_P_16
+    w19 = w11 * w11
+    w19 = (w19 if w12 != 0.0 else 0.0)
+    w19 = (w19 if w12 != 0.0 else 0.0)
+    w9 = w8 * w8
+    w9 = (w9 if w14 != 0.0 else 0.0)
+    w9 = (w9 if w14 != 0.0 else 0.0)
+    w9 = w19 + w9
+    w19 = i_gains_3 * i_gains_3
+    w19 = w9 * w19
+    w19 = (1.0 if w21 < w19 else 0.0)
+    w19 = (1.0 if (w17 != 0.0 or w19 != 0.0) else 0.0)
     w2 = (1.0 if w2 == 0.0 else 0.0)
-    w17 = (1.0 if (w17 != 0.0 or w2 != 0.0) else 0.0)
-    w17 = (1.0 if w17 == 0.0 else 0.0)
-    w21 = (1.0 if (w12 != 0.0 and w17 != 0.0) else 0.0)
+    w19 = (1.0 if (w19 != 0.0 or w2 != 0.0) else 0.0)
+    w19 = (1.0 if w19 == 0.0 else 0.0)
+    w17 = (1.0 if (w12 != 0.0 and w19 != 0.0) else 0.0)
     w11 = i_gains_11 * w11
     w11 = w11 * i_P_10
     w11 = (w11 if w12 != 0.0 else 0.0)
@@ -2843,32 +2855,37 @@ def _outer_loop_one(x, ref, gains, zf_xy, i_vel, P):
     w12 = -i_P_16
     w11 = (w11 if (w11 > w12 or w12 != w12) else w12)
     w11 = (w11 if (w11 < i_P_16 or i_P_16 != i_P_16) else i_P_16)
-    w11 = (w11 if w21 != 0.0 else 0.0)
-    w21 = (1.0 if w21 == 0.0 else 0.0)
-    w21 = (i_i_vel_0 if w21 != 0.0 else 0.0)
-    w21 = w11 + w21
-    w17 = (1.0 if (w14 != 0.0 and w17 != 0.0) else 0.0)
+    w11 = (w11 if w17 != 0.0 else 0.0)
+    w17 = (1.0 if w17 == 0.0 else 0.0)
+    w17 = (i_i_vel_0 if w17 != 0.0 else 0.0)
+    w17 = w11 + w17
+    w19 = (1.0 if (w14 != 0.0 and w19 != 0.0) else 0.0)
     w8 = i_gains_11 * w8
     w8 = w8 * i_P_10
     w8 = (w8 if w14 != 0.0 else 0.0)
     w8 = i_i_vel_1 + w8
     w12 = (w8 if (w8 > w12 or w12 != w12) else w12)
     w12 = (w12 if (w12 < i_P_16 or i_P_16 != i_P_16) else i_P_16)
-    w12 = (w12 if w17 != 0.0 else 0.0)
-    w17 = (1.0 if w17 == 0.0 else 0.0)
-    w17 = (i_i_vel_1 if w17 != 0.0 else 0.0)
-    w17 = w12 + w17
+    w12 = (w12 if w19 != 0.0 else 0.0)
+    w19 = (1.0 if w19 == 0.0 else 0.0)
+    w19 = (i_i_vel_1 if w19 != 0.0 else 0.0)
+    w19 = w12 + w19
+    w12 = (w3 if w6 != 0.0 else 0.0)
+    w12 = abs(w12)
+    w12 = w12 * i_gains_1
+    w12 = (1.0 if i_P_17 < w12 else 0.0)
+    w12 = (1.0 if (w2 != 0.0 or w12 != 0.0) else 0.0)
     w0 = (1.0 if w0 <= w4 else 0.0)
     w3 = i_gains_10 * w3
     w3 = w3 * i_P_10
     w3 = (w3 if w6 != 0.0 else 0.0)
-    w12 = (1.0 if w3 < 0.0 else 0.0)
-    w12 = (1.0 if (w0 != 0.0 and w12 != 0.0) else 0.0)
+    w2 = (1.0 if w3 < 0.0 else 0.0)
+    w2 = (1.0 if (w0 != 0.0 and w2 != 0.0) else 0.0)
     w0 = (1.0 if w4 <= 0.0 else 0.0)
     w8 = (1.0 if 0.0 < w3 else 0.0)
     w8 = (1.0 if (w0 != 0.0 and w8 != 0.0) else 0.0)
-    w8 = (1.0 if (w12 != 0.0 or w8 != 0.0) else 0.0)
     w8 = (1.0 if (w2 != 0.0 or w8 != 0.0) else 0.0)
+    w8 = (1.0 if (w12 != 0.0 or w8 != 0.0) else 0.0)
     w8 = (1.0 if w8 == 0.0 else 0.0)
     w8 = (1.0 if (w6 != 0.0 and w8 != 0.0) else 0.0)
     w3 = i_i_vel_2 + w3
@@ -2883,12 +2900,12 @@ def _outer_loop_one(x, ref, gains, zf_xy, i_vel, P):
     _r1 = [w4]
     _r2 = [w15, w18]
     _r3 = [w10, w16]
-    _r4 = [w21, w17, w8]
+    _r4 = [w17, w19, w8]
     return (_r0, _r1, _r2, _r3, _r4,)
 
 
 def outer_loop(x, ref, gains, zf_xy, i_vel, P):
-    """outer_loop(x (12), ref (10), gains (12), zf_xy (2), i_vel (3), P (19)) -> tau_T (1), T_total (1), att_r (2), zf_xy_next (2), i_vel_next (3); 232 operations."""
+    """outer_loop(x (12), ref (10), gains (12), zf_xy (2), i_vel (3), P (19)) -> tau_T (1), T_total (1), att_r (2), zf_xy_next (2), i_vel_next (3); 249 operations."""
     if 0 < np.shape(x)[0] <= SCALAR_MAX:
         try:
             _res = _scalar(_outer_loop_one, ((x, 12, 'x'), (ref, 10, 'ref'), (gains, 12, 'gains'), (zf_xy, 2, 'zf_xy'), (i_vel, 3, 'i_vel'),), P, np.shape(x)[0], "outer_loop")
@@ -3112,52 +3129,69 @@ def outer_loop(x, ref, gains, zf_xy, i_vel, P):
         np.absolute(r5, r5)
         np.less_equal(i_P_11, r5, b4)
         np.logical_or(b7, b4, b4)
+        s231 = np.multiply(i_P_16, i_P_16)
+        np.multiply(r2, r2, r5)
+        r5 = np.where(b6, r5, 0.0)
+        r5 = np.where(b6, r5, 0.0)
+        np.multiply(r6, r6, r11)
+        r11 = np.where(b8, r11, 0.0)
+        r11 = np.where(b8, r11, 0.0)
+        np.add(r5, r11, r11)
+        np.multiply(i_gains_3, i_gains_3, r5)
+        np.multiply(r11, r5, r5)
+        np.less(s231, r5, b7)
+        np.logical_or(b4, b7, b7)
         np.logical_not(b1, b1)
-        np.logical_or(b4, b1, b4)
-        np.logical_not(b4, b4)
-        np.logical_and(b6, b4, b7)
+        np.logical_or(b7, b1, b7)
+        np.logical_not(b7, b7)
+        np.logical_and(b6, b7, b4)
         np.multiply(i_gains_11, r2, r2)
         np.multiply(r2, i_P_10, r2)
         r2 = np.where(b6, r2, 0.0)
         np.add(i_i_vel_0, r2, r2)
-        s240 = np.negative(i_P_16)
-        np.fmax(r2, s240, r2)
+        s252 = np.negative(i_P_16)
+        np.fmax(r2, s252, r2)
         np.fmin(r2, i_P_16, r2)
-        r2 = np.where(b7, r2, 0.0)
-        np.logical_not(b7, b7)
-        r5 = np.where(b7, i_i_vel_0, 0.0)
+        r2 = np.where(b4, r2, 0.0)
+        np.logical_not(b4, b4)
+        r5 = np.where(b4, i_i_vel_0, 0.0)
         np.add(r2, r5, o_i_vel_next_0)
-        np.logical_and(b8, b4, b4)
+        np.logical_and(b8, b7, b7)
         np.multiply(i_gains_11, r6, r6)
         np.multiply(r6, i_P_10, r6)
         r6 = np.where(b8, r6, 0.0)
         np.add(i_i_vel_1, r6, r6)
-        np.fmax(r6, s240, r6)
+        np.fmax(r6, s252, r6)
         np.fmin(r6, i_P_16, r6)
-        r6 = np.where(b4, r6, 0.0)
-        np.logical_not(b4, b4)
-        r5 = np.where(b4, i_i_vel_1, 0.0)
+        r6 = np.where(b7, r6, 0.0)
+        np.logical_not(b7, b7)
+        r5 = np.where(b7, i_i_vel_1, 0.0)
         np.add(r6, r5, o_i_vel_next_1)
-        np.less_equal(s4, o_T_total_0, b4)
+        r5 = np.where(b3, r3, 0.0)
+        np.absolute(r5, r5)
+        np.multiply(r5, i_gains_1, r5)
+        np.less(i_P_17, r5, b7)
+        np.logical_or(b1, b7, b7)
+        np.less_equal(s4, o_T_total_0, b1)
         np.multiply(i_gains_10, r3, r3)
         np.multiply(r3, i_P_10, r3)
         r3 = np.where(b3, r3, 0.0)
         np.less(r3, 0.0, b8)
-        np.logical_and(b4, b8, b8)
-        np.less_equal(o_T_total_0, 0.0, b4)
-        np.less(0.0, r3, b7)
-        np.logical_and(b4, b7, b7)
-        np.logical_or(b8, b7, b7)
-        np.logical_or(b1, b7, b7)
-        np.logical_not(b7, b7)
-        np.logical_and(b3, b7, b7)
+        np.logical_and(b1, b8, b8)
+        np.less_equal(o_T_total_0, 0.0, b1)
+        np.less(0.0, r3, b4)
+        np.logical_and(b1, b4, b4)
+        np.logical_or(b8, b4, b4)
+        np.logical_or(b7, b4, b4)
+        np.logical_not(b4, b4)
+        np.logical_and(b3, b4, b4)
         np.add(i_i_vel_2, r3, r3)
-        s275 = np.negative(i_P_17)
-        np.fmax(r3, s275, r3)
+        s292 = np.negative(i_P_17)
+        np.fmax(r3, s292, r3)
         np.fmin(r3, i_P_17, r3)
-        r3 = np.where(b7, r3, 0.0)
-        np.logical_not(b7, b7)
-        r5 = np.where(b7, i_i_vel_2, 0.0)
+        r3 = np.where(b4, r3, 0.0)
+        np.logical_not(b4, b4)
+        r5 = np.where(b4, i_i_vel_2, 0.0)
         np.add(r3, r5, o_i_vel_next_2)
     return _o0.T, _o1.T, _o2.T, _o3.T, _o4.T
 
@@ -3575,11 +3609,23 @@ def _controller_step_one(ctrl_state, x_meas, ref, gains, P):
     w23 = abs(w23)
     w23 = (1.0 if i_P_11 <= w23 else 0.0)
     w23 = (1.0 if (w2 != 0.0 or w23 != 0.0) else 0.0)
-    w2 = (1.0 if 0.1 <= w35 else 0.0)
-    w9 = (1.0 if w2 == 0.0 else 0.0)
-    w23 = (1.0 if (w23 != 0.0 or w9 != 0.0) else 0.0)
-    w23 = (1.0 if w23 == 0.0 else 0.0)
-    w65 = (1.0 if (w6 != 0.0 and w23 != 0.0) else 0.0)
+    w2 = i_P_16 * i_P_16
+    w9 = w11 * w11
+    w9 = (w9 if w6 != 0.0 else 0.0)
+    w9 = (w9 if w6 != 0.0 else 0.0)
+    w65 = w24 * w24
+    w65 = (w65 if w20 != 0.0 else 0.0)
+    w65 = (w65 if w20 != 0.0 else 0.0)
+    w65 = w9 + w65
+    w9 = i_gains_3 * i_gains_3
+    w9 = w65 * w9
+    w9 = (1.0 if w2 < w9 else 0.0)
+    w9 = (1.0 if (w23 != 0.0 or w9 != 0.0) else 0.0)
+    w23 = (1.0 if 0.1 <= w35 else 0.0)
+    w2 = (1.0 if w23 == 0.0 else 0.0)
+    w9 = (1.0 if (w9 != 0.0 or w2 != 0.0) else 0.0)
+    w9 = (1.0 if w9 == 0.0 else 0.0)
+    w65 = (1.0 if (w6 != 0.0 and w9 != 0.0) else 0.0)
     w11 = i_gains_11 * w11
     w11 = w11 * i_P_10
     w11 = (w11 if w6 != 0.0 else 0.0)
@@ -3591,44 +3637,49 @@ def _controller_step_one(ctrl_state, x_meas, ref, gains, P):
     w65 = (1.0 if w65 == 0.0 else 0.0)
     w51 = (w51 if w65 != 0.0 else 0.0)
     w51 = w11 + w51
-    w23 = (1.0 if (w20 != 0.0 and w23 != 0.0) else 0.0)
+    w9 = (1.0 if (w20 != 0.0 and w9 != 0.0) else 0.0)
     w24 = i_gains_11 * w24
     w24 = w24 * i_P_10
     w24 = (w24 if w20 != 0.0 else 0.0)
     w24 = w53 + w24
     w6 = (w24 if (w24 > w6 or w6 != w6) else w6)
     w6 = (w6 if (w6 < i_P_16 or i_P_16 != i_P_16) else i_P_16)
-    w6 = (w6 if w23 != 0.0 else 0.0)
-    w23 = (1.0 if w23 == 0.0 else 0.0)
-    w53 = (w53 if w23 != 0.0 else 0.0)
+    w6 = (w6 if w9 != 0.0 else 0.0)
+    w9 = (1.0 if w9 == 0.0 else 0.0)
+    w53 = (w53 if w9 != 0.0 else 0.0)
     w53 = w6 + w53
-    w45 = (w45 if w2 != 0.0 else 0.0)
-    w2 = (1.0 if w28 <= w45 else 0.0)
+    w6 = (w42 if w43 != 0.0 else 0.0)
+    w6 = abs(w6)
+    w6 = w6 * i_gains_1
+    w6 = (1.0 if i_P_17 < w6 else 0.0)
+    w6 = (1.0 if (w2 != 0.0 or w6 != 0.0) else 0.0)
+    w45 = (w45 if w23 != 0.0 else 0.0)
+    w23 = (1.0 if w28 <= w45 else 0.0)
     w42 = i_gains_10 * w42
     w42 = w42 * i_P_10
     w42 = (w42 if w43 != 0.0 else 0.0)
-    w6 = (1.0 if w42 < 0.0 else 0.0)
-    w6 = (1.0 if (w2 != 0.0 and w6 != 0.0) else 0.0)
-    w2 = (1.0 if w45 <= 0.0 else 0.0)
-    w23 = (1.0 if 0.0 < w42 else 0.0)
-    w23 = (1.0 if (w2 != 0.0 and w23 != 0.0) else 0.0)
-    w23 = (1.0 if (w6 != 0.0 or w23 != 0.0) else 0.0)
-    w23 = (1.0 if (w9 != 0.0 or w23 != 0.0) else 0.0)
-    w23 = (1.0 if w23 == 0.0 else 0.0)
-    w23 = (1.0 if (w43 != 0.0 and w23 != 0.0) else 0.0)
+    w9 = (1.0 if w42 < 0.0 else 0.0)
+    w9 = (1.0 if (w23 != 0.0 and w9 != 0.0) else 0.0)
+    w23 = (1.0 if w45 <= 0.0 else 0.0)
+    w24 = (1.0 if 0.0 < w42 else 0.0)
+    w24 = (1.0 if (w23 != 0.0 and w24 != 0.0) else 0.0)
+    w24 = (1.0 if (w9 != 0.0 or w24 != 0.0) else 0.0)
+    w24 = (1.0 if (w6 != 0.0 or w24 != 0.0) else 0.0)
+    w24 = (1.0 if w24 == 0.0 else 0.0)
+    w24 = (1.0 if (w43 != 0.0 and w24 != 0.0) else 0.0)
     w42 = w46 + w42
     w43 = -i_P_17
     w43 = (w42 if (w42 > w43 or w43 != w43) else w43)
     w43 = (w43 if (w43 < i_P_17 or i_P_17 != i_P_17) else i_P_17)
-    w43 = (w43 if w23 != 0.0 else 0.0)
-    w23 = (1.0 if w23 == 0.0 else 0.0)
-    w46 = (w46 if w23 != 0.0 else 0.0)
+    w43 = (w43 if w24 != 0.0 else 0.0)
+    w24 = (1.0 if w24 == 0.0 else 0.0)
+    w46 = (w46 if w24 != 0.0 else 0.0)
     w46 = w43 + w46
-    w9 = (1.0 if w9 != 0.0 else 0.0)
-    w9 = (1.0 if 0.5 < w9 else 0.0)
+    w2 = (1.0 if w2 != 0.0 else 0.0)
+    w2 = (1.0 if 0.5 < w2 else 0.0)
     w43 = w45 / 4.0
-    w23 = (w43 if (w43 > 0.0 or 0.0 != 0.0) else 0.0)
-    w23 = (w23 if (w23 < i_P_5 or i_P_5 != i_P_5) else i_P_5)
+    w24 = (w43 if (w43 > 0.0 or 0.0 != 0.0) else 0.0)
+    w24 = (w24 if (w24 < i_P_5 or i_P_5 != i_P_5) else i_P_5)
     w42 = i_gains_7 * w36
     w36 = w36 - w8
     w36 = i_P_9 * w36
@@ -3636,34 +3687,34 @@ def _controller_step_one(ctrl_state, x_meas, ref, gains, P):
     w36 = w42 + w36
     w42 = w31 * w36
     w6 = w30 * w34
-    w2 = abs(i_ref_3)
-    w24 = (1.0 if w2 <= 1000.0 else 0.0)
-    w20 = (i_ref_3 if w24 != 0.0 else 0.0)
-    w24 = (1.0 if w24 == 0.0 else 0.0)
-    w24 = (w48 if w24 != 0.0 else 0.0)
-    w24 = w20 + w24
-    w48 = w24 - w48
-    w24 = _m.sin(w48)
+    w9 = abs(i_ref_3)
+    w23 = (1.0 if w9 <= 1000.0 else 0.0)
+    w20 = (i_ref_3 if w23 != 0.0 else 0.0)
+    w23 = (1.0 if w23 == 0.0 else 0.0)
+    w23 = (w48 if w23 != 0.0 else 0.0)
+    w23 = w20 + w23
+    w48 = w23 - w48
+    w23 = _m.sin(w48)
     w48 = _m.cos(w48)
-    w48 = _m.atan2(w24, w48)
-    w24 = (1.0 if w48 <= (-3.141592653589793) else 0.0)
+    w48 = _m.atan2(w23, w48)
+    w23 = (1.0 if w48 <= (-3.141592653589793) else 0.0)
     w20 = w48 + 6.283185307179586
-    w20 = (w20 if w24 != 0.0 else 0.0)
-    w24 = (1.0 if w24 == 0.0 else 0.0)
-    w48 = (w48 if w24 != 0.0 else 0.0)
+    w20 = (w20 if w23 != 0.0 else 0.0)
+    w23 = (1.0 if w23 == 0.0 else 0.0)
+    w48 = (w48 if w23 != 0.0 else 0.0)
     w48 = w20 + w48
     w20 = i_gains_6 * w48
-    w24 = w30 / w63
-    w24 = w24 * i_x_meas_10
-    w24 = (w24 if w58 != 0.0 else 0.0)
+    w23 = w30 / w63
+    w23 = w23 * i_x_meas_10
+    w23 = (w23 if w58 != 0.0 else 0.0)
     w63 = w31 / w63
     w63 = w63 * i_x_meas_11
     w63 = (w63 if w57 != 0.0 else 0.0)
-    w63 = w24 + w63
+    w63 = w23 + w63
     w20 = w20 - w63
     w20 = i_gains_8 * w20
-    w24 = w6 * w20
-    w24 = w42 + w24
+    w23 = w6 * w20
+    w23 = w42 + w23
     w42 = w35 * w64
     w60 = w60 * w49
     w60 = w42 - w60
@@ -3671,10 +3722,10 @@ def _controller_step_one(ctrl_state, x_meas, ref, gains, P):
     w42 = w30 * w64
     w42 = w42 * w49
     w42 = w60 - w42
-    w42 = w24 + w42
+    w42 = w23 + w42
     w42 = i_P_3 * w42
-    w24 = i_P_2 * i_x_meas_9
-    w60 = i_x_meas_11 * w24
+    w23 = i_P_2 * i_x_meas_9
+    w60 = i_x_meas_11 * w23
     w60 = (w60 if w57 != 0.0 else 0.0)
     w60 = (w60 if w56 != 0.0 else 0.0)
     w11 = i_P_4 * i_x_meas_11
@@ -3740,13 +3791,13 @@ def _controller_step_one(ctrl_state, x_meas, ref, gains, P):
     w59 = i_x_meas_9 * w59
     w59 = (w59 if w56 != 0.0 else 0.0)
     w59 = (w59 if w58 != 0.0 else 0.0)
-    w24 = i_x_meas_10 * w24
-    w24 = (w24 if w58 != 0.0 else 0.0)
-    w24 = (w24 if w56 != 0.0 else 0.0)
-    w24 = w59 - w24
-    w24 = w63 + w24
+    w23 = i_x_meas_10 * w23
+    w23 = (w23 if w58 != 0.0 else 0.0)
+    w23 = (w23 if w56 != 0.0 else 0.0)
+    w23 = w59 - w23
+    w23 = w63 + w23
     w63 = 4.0 * i_P_6
-    w63 = w24 / w63
+    w63 = w23 / w63
     w59 = w63 + w63
     w30 = -w59
     w31 = (1.0 if 1e-12 < w30 else 0.0)
@@ -3824,16 +3875,16 @@ def _controller_step_one(ctrl_state, x_meas, ref, gains, P):
     w60 = -w63
     w30 = (w30 if (w30 < w60 or w60 != w60) else w60)
     w31 = -w30
-    w59 = (w23 if (w23 > w31 or w31 != w31) else w31)
-    w59 = (w59 if w9 != 0.0 else 0.0)
-    w9 = (1.0 if w9 == 0.0 else 0.0)
-    w23 = (w23 if w9 != 0.0 else 0.0)
-    w23 = w59 + w23
+    w59 = (w24 if (w24 > w31 or w31 != w31) else w31)
+    w59 = (w59 if w2 != 0.0 else 0.0)
+    w2 = (1.0 if w2 == 0.0 else 0.0)
+    w24 = (w24 if w2 != 0.0 else 0.0)
+    w24 = w59 + w24
     w59 = (w34 if (w34 > w11 or w11 != w11) else w11)
     w59 = (w59 if (w59 > w61 or w61 != w61) else w61)
     w60 = (w59 if (w59 > w60 or w60 != w60) else w60)
     w60 = i_P_5 - w60
-    w60 = (w23 if (w23 < w60 or w60 != w60) else w60)
+    w60 = (w24 if (w24 < w60 or w60 != w60) else w60)
     w30 = w60 + w30
     w30 = (1.0 if w30 < 0.0 else 0.0)
     w31 = (w31 if (w31 > 1e-12 or 1e-12 != 1e-12) else 1e-12)
@@ -3846,16 +3897,16 @@ def _controller_step_one(ctrl_state, x_meas, ref, gains, P):
     w34 = w60 + w34
     w31 = abs(w34)
     w31 = (1.0 if w31 < 1e+30 else 0.0)
-    w23 = (w34 if (w34 > 0.0 or 0.0 != 0.0) else 0.0)
-    w23 = (w23 if (w23 < i_P_5 or i_P_5 != i_P_5) else i_P_5)
-    w23 = (w23 if w31 != 0.0 else 0.0)
+    w24 = (w34 if (w34 > 0.0 or 0.0 != 0.0) else 0.0)
+    w24 = (w24 if (w24 < i_P_5 or i_P_5 != i_P_5) else i_P_5)
+    w24 = (w24 if w31 != 0.0 else 0.0)
     w11 = w30 * w11
     w11 = w60 + w11
     w59 = abs(w11)
     w59 = (1.0 if w59 < 1e+30 else 0.0)
-    w9 = (w11 if (w11 > 0.0 or 0.0 != 0.0) else 0.0)
-    w9 = (w9 if (w9 < i_P_5 or i_P_5 != i_P_5) else i_P_5)
-    w9 = (w9 if w59 != 0.0 else 0.0)
+    w2 = (w11 if (w11 > 0.0 or 0.0 != 0.0) else 0.0)
+    w2 = (w2 if (w2 < i_P_5 or i_P_5 != i_P_5) else i_P_5)
+    w2 = (w2 if w59 != 0.0 else 0.0)
     w61 = w30 * w61
     w61 = w60 + w61
     w49 = abs(w61)
@@ -3881,9 +3932,9 @@ def _controller_step_one(ctrl_state, x_meas, ref, gains, P):
     w67 = w67 / w28
     w67 = -w67
     w28 = i_P_6 * w28
-    w28 = w24 / w28
+    w28 = w23 / w28
     w69 = (1.0 if 0.5 < i_P_12 else 0.0)
-    w70 = w23 / i_P_5
+    w70 = w24 / i_P_5
     w71 = (w70 if (w70 > 0.0 or 0.0 != 0.0) else 0.0)
     w71 = _m.sqrt(w71)
     w71 = (w71 if w69 != 0.0 else 0.0)
@@ -3892,7 +3943,7 @@ def _controller_step_one(ctrl_state, x_meas, ref, gains, P):
     w70 = w71 + w70
     w70 = 1000.0 * w70
     w70 = 1000.0 + w70
-    w71 = w9 / i_P_5
+    w71 = w2 / i_P_5
     w73 = (w71 if (w71 > 0.0 or 0.0 != 0.0) else 0.0)
     w73 = _m.sqrt(w73)
     w73 = (w73 if w69 != 0.0 else 0.0)
@@ -3924,12 +3975,12 @@ def _controller_step_one(ctrl_state, x_meas, ref, gains, P):
     w30 = (1.0 if (w43 != 0.0 or w30 != 0.0) else 0.0)
     w30 = (1.0 if (w6 != 0.0 or w30 != 0.0) else 0.0)
     w30 = (1.0 if w30 != 0.0 else 0.0)
-    w34 = (1.0 if w23 == w34 else 0.0)
+    w34 = (1.0 if w24 == w34 else 0.0)
     w34 = (1.0 if (w31 != 0.0 and w34 != 0.0) else 0.0)
     w34 = (1.0 if w34 == 0.0 else 0.0)
     w34 = (1.0 if w34 != 0.0 else 0.0)
     w34 = (0.0 if (0.0 > w34 or w34 != w34) else w34)
-    w11 = (1.0 if w9 == w11 else 0.0)
+    w11 = (1.0 if w2 == w11 else 0.0)
     w11 = (1.0 if (w59 != 0.0 and w11 != 0.0) else 0.0)
     w11 = (1.0 if w11 == 0.0 else 0.0)
     w11 = (1.0 if w11 != 0.0 else 0.0)
@@ -3975,10 +4026,10 @@ def _controller_step_one(ctrl_state, x_meas, ref, gains, P):
     w15 = (w1 if (w1 > w15 or w15 != w15) else w15)
     w38 = (1.0 if 100000.0 < w38 else 0.0)
     w38 = (w15 if (w15 > w38 or w38 != w38) else w38)
-    w2 = (1.0 if 1000.0 < w2 else 0.0)
-    w2 = (w38 if (w38 > w2 or w2 != w2) else w2)
+    w9 = (1.0 if 1000.0 < w9 else 0.0)
+    w9 = (w38 if (w38 > w9 or w9 != w9) else w9)
     w4 = (1.0 if 100.0 < w4 else 0.0)
-    w4 = (w2 if (w2 > w4 or w4 != w4) else w4)
+    w4 = (w9 if (w9 > w4 or w4 != w4) else w4)
     w18 = (1.0 if 100.0 < w18 else 0.0)
     w18 = (w4 if (w4 > w18 or w18 != w18) else w18)
     w41 = (1.0 if 100.0 < w41 else 0.0)
@@ -4006,16 +4057,16 @@ def _controller_step_one(ctrl_state, x_meas, ref, gains, P):
     w44 = (w39 if (w39 > w44 or w44 != w44) else w44)
     w44 = (w57 if (w57 > w44 or w44 != w44) else w44)
     _r0 = [w12, w25, w62, w8, w51, w53, w46]
-    _r1 = [w23, w9, w64, w42]
+    _r1 = [w24, w2, w64, w42]
     _r2 = [
-        w66, w68, w67, w28, w16, w50, w52, w33, w48, w55, w36, w20, w45, w10, w65, w24, w70, w71, w73,
+        w66, w68, w67, w28, w16, w50, w52, w33, w48, w55, w36, w20, w45, w10, w65, w23, w70, w71, w73,
         w74, w63, w44,
     ]
     return (_r0, _r1, _r2,)
 
 
 def controller_step(ctrl_state, x_meas, ref, gains, P):
-    """controller_step(ctrl_state (7), x_meas (12), ref (10), gains (12), P (19)) -> ctrl_state_next (7), T (4), aux (22); 695 operations."""
+    """controller_step(ctrl_state (7), x_meas (12), ref (10), gains (12), P (19)) -> ctrl_state_next (7), T (4), aux (22); 712 operations."""
     if 0 < np.shape(ctrl_state)[0] <= SCALAR_MAX:
         try:
             _res = _scalar(_controller_step_one, ((ctrl_state, 7, 'ctrl_state'), (x_meas, 12, 'x_meas'), (ref, 10, 'ref'), (gains, 12, 'gains'),), P, np.shape(ctrl_state)[0], "controller_step")
@@ -4329,54 +4380,71 @@ def controller_step(ctrl_state, x_meas, ref, gains, P):
         np.absolute(r14, r14)
         np.less_equal(i_P_11, r14, b3)
         np.logical_or(b4, b3, b3)
-        np.less_equal(0.1, r24, b4)
-        np.logical_not(b4, b1)
-        np.logical_or(b3, b1, b3)
-        np.logical_not(b3, b3)
-        np.logical_and(b2, b3, b0)
+        s323 = np.multiply(i_P_16, i_P_16)
+        np.multiply(r7, r7, r14)
+        r14 = np.where(b2, r14, 0.0)
+        r14 = np.where(b2, r14, 0.0)
+        np.multiply(r15, r15, r44)
+        r44 = np.where(b5, r44, 0.0)
+        r44 = np.where(b5, r44, 0.0)
+        np.add(r14, r44, r44)
+        np.multiply(i_gains_3, i_gains_3, r14)
+        np.multiply(r44, r14, r14)
+        np.less(s323, r14, b4)
+        np.logical_or(b3, b4, b4)
+        np.less_equal(0.1, r24, b3)
+        np.logical_not(b3, b1)
+        np.logical_or(b4, b1, b4)
+        np.logical_not(b4, b4)
+        np.logical_and(b2, b4, b0)
         np.multiply(i_gains_11, r7, r7)
         np.multiply(r7, i_P_10, r7)
         r7 = np.where(b2, r7, 0.0)
         np.add(r38, r7, r7)
-        s333 = np.negative(i_P_16)
-        np.fmax(r7, s333, r7)
+        s345 = np.negative(i_P_16)
+        np.fmax(r7, s345, r7)
         np.fmin(r7, i_P_16, r7)
         r7 = np.where(b0, r7, 0.0)
         np.logical_not(b0, b0)
         r38 = np.where(b0, r38, 0.0)
         np.add(r7, r38, o_ctrl_state_next_4)
-        np.logical_and(b5, b3, b3)
+        np.logical_and(b5, b4, b4)
         np.multiply(i_gains_11, r15, r15)
         np.multiply(r15, i_P_10, r15)
         r15 = np.where(b5, r15, 0.0)
         np.add(r40, r15, r15)
-        np.fmax(r15, s333, r15)
+        np.fmax(r15, s345, r15)
         np.fmin(r15, i_P_16, r15)
-        r15 = np.where(b3, r15, 0.0)
-        np.logical_not(b3, b3)
-        r40 = np.where(b3, r40, 0.0)
+        r15 = np.where(b4, r15, 0.0)
+        np.logical_not(b4, b4)
+        r40 = np.where(b4, r40, 0.0)
         np.add(r15, r40, o_ctrl_state_next_5)
-        np.copyto(o_aux_12, np.where(b4, r33, 0.0))
-        np.less_equal(s85, o_aux_12, b4)
+        r40 = np.where(b8, r30, 0.0)
+        np.absolute(r40, r40)
+        np.multiply(r40, i_gains_1, r40)
+        np.less(i_P_17, r40, b4)
+        np.logical_or(b1, b4, b4)
+        np.copyto(o_aux_12, np.where(b3, r33, 0.0))
+        np.less_equal(s85, o_aux_12, b3)
         np.multiply(i_gains_10, r30, r30)
         np.multiply(r30, i_P_10, r30)
         r30 = np.where(b8, r30, 0.0)
-        np.less(r30, 0.0, b3)
-        np.logical_and(b4, b3, b3)
-        np.less_equal(o_aux_12, 0.0, b4)
-        np.less(0.0, r30, b5)
-        np.logical_and(b4, b5, b5)
-        np.logical_or(b3, b5, b5)
-        np.logical_or(b1, b5, b5)
-        np.logical_not(b5, b5)
-        np.logical_and(b8, b5, b5)
+        np.less(r30, 0.0, b5)
+        np.logical_and(b3, b5, b5)
+        np.less_equal(o_aux_12, 0.0, b3)
+        np.less(0.0, r30, b0)
+        np.logical_and(b3, b0, b0)
+        np.logical_or(b5, b0, b0)
+        np.logical_or(b4, b0, b0)
+        np.logical_not(b0, b0)
+        np.logical_and(b8, b0, b0)
         np.add(r34, r30, r30)
-        s368 = np.negative(i_P_17)
-        np.fmax(r30, s368, r30)
+        s385 = np.negative(i_P_17)
+        np.fmax(r30, s385, r30)
         np.fmin(r30, i_P_17, r30)
-        r30 = np.where(b5, r30, 0.0)
-        np.logical_not(b5, b5)
-        r34 = np.where(b5, r34, 0.0)
+        r30 = np.where(b0, r30, 0.0)
+        np.logical_not(b0, b0)
+        r34 = np.where(b0, r34, 0.0)
         np.add(r30, r34, o_ctrl_state_next_6)
         r34 = np.where(b1, 1.0, 0.0)
         np.less(0.5, r34, b1)
@@ -4391,20 +4459,20 @@ def controller_step(ctrl_state, x_meas, ref, gains, P):
         np.multiply(r20, o_aux_10, r22)
         np.multiply(r19, r23, r33)
         np.absolute(i_ref_3, r40)
-        np.less_equal(r40, 1000.0, b5)
-        r15 = np.where(b5, i_ref_3, 0.0)
-        np.logical_not(b5, b5)
-        r38 = np.where(b5, r36, 0.0)
+        np.less_equal(r40, 1000.0, b0)
+        r15 = np.where(b0, i_ref_3, 0.0)
+        np.logical_not(b0, b0)
+        r38 = np.where(b0, r36, 0.0)
         np.add(r15, r38, r38)
         np.subtract(r38, r36, r36)
         np.sin(r36, r38)
         np.cos(r36, r36)
         np.arctan2(r38, r36, r36)
-        np.less_equal(r36, -3.141592653589793, b5)
+        np.less_equal(r36, -3.141592653589793, b0)
         np.add(r36, 6.283185307179586, r38)
-        r38 = np.where(b5, r38, 0.0)
-        np.logical_not(b5, b5)
-        r36 = np.where(b5, r36, 0.0)
+        r38 = np.where(b0, r38, 0.0)
+        np.logical_not(b0, b0)
+        r36 = np.where(b0, r36, 0.0)
         np.add(r38, r36, o_aux_8)
         np.multiply(i_gains_6, o_aux_8, r36)
         np.divide(r19, r51, r38)
@@ -4437,8 +4505,8 @@ def controller_step(ctrl_state, x_meas, ref, gains, P):
         r15 = np.where(r46, r15, 0.0)
         np.subtract(r49, r15, r15)
         np.add(r22, r15, o_aux_14)
-        s447 = np.multiply(2.8284271247461903, i_P_1)
-        np.divide(o_aux_14, s447, r15)
+        s464 = np.multiply(2.8284271247461903, i_P_1)
+        np.divide(o_aux_14, s464, r15)
         np.multiply(i_gains_7, r42, r22)
         np.subtract(r42, o_ctrl_state_next_2, r42)
         np.multiply(i_P_9, r42, r42)
@@ -4459,7 +4527,7 @@ def controller_step(ctrl_state, x_meas, ref, gains, P):
         r42 = np.where(r47, r42, 0.0)
         np.subtract(r38, r42, r42)
         np.add(r23, r42, o_aux_13)
-        np.divide(o_aux_13, s447, r42)
+        np.divide(o_aux_13, s464, r42)
         np.subtract(r15, r42, r23)
         np.subtract(r42, r15, r38)
         np.fmax(r23, r38, r22)
@@ -4471,12 +4539,12 @@ def controller_step(ctrl_state, x_meas, ref, gains, P):
         np.fmin(r49, r15, r49)
         np.fmin(r49, r42, r42)
         np.subtract(r22, r42, r42)
-        np.less(i_P_5, r42, b5)
+        np.less(i_P_5, r42, b0)
         np.fmax(r42, 1e-12, r42)
         np.divide(i_P_5, r42, r42)
-        r42 = np.where(b5, r42, 0.0)
-        np.logical_not(b5, b5)
-        r22 = np.where(b5, 1.0, 0.0)
+        r42 = np.where(b0, r42, 0.0)
+        np.logical_not(b0, b0)
+        r22 = np.where(b0, 1.0, 0.0)
         np.add(r42, r22, r22)
         np.multiply(r22, r23, r23)
         np.multiply(r24, o_aux_11, r24)
@@ -4499,11 +4567,11 @@ def controller_step(ctrl_state, x_meas, ref, gains, P):
         r36 = np.where(r45, r36, 0.0)
         np.subtract(r48, r36, r36)
         np.add(r51, r36, o_aux_15)
-        s510 = np.multiply(4.0, i_P_6)
-        np.divide(o_aux_15, s510, r36)
+        s527 = np.multiply(4.0, i_P_6)
+        np.divide(o_aux_15, s527, r36)
         np.add(r36, r36, r51)
         np.negative(r51, r48)
-        np.less(1e-12, r48, b5)
+        np.less(1e-12, r48, b0)
         np.less(1e-12, r51, b8)
         np.multiply(r22, r15, r15)
         np.subtract(r23, r15, r19)
@@ -4512,15 +4580,15 @@ def controller_step(ctrl_state, x_meas, ref, gains, P):
         np.divide(r19, r51, r19)
         np.fmin(1.0, r19, r19)
         r19 = np.where(b8, r19, 0.0)
-        np.logical_not(b8, b3)
-        r20 = np.where(b3, 1.0, 0.0)
+        np.logical_not(b8, b4)
+        r20 = np.where(b4, 1.0, 0.0)
         np.add(r19, r20, r20)
         np.add(r23, r15, r19)
         np.subtract(i_P_5, r19, r19)
         np.divide(r19, r51, r19)
         np.fmin(r20, r19, r19)
         r19 = np.where(b8, r19, 0.0)
-        r20 = np.where(b3, r20, 0.0)
+        r20 = np.where(b4, r20, 0.0)
         np.add(r19, r20, r20)
         np.multiply(r22, r38, r38)
         np.subtract(r38, r15, r19)
@@ -4528,44 +4596,44 @@ def controller_step(ctrl_state, x_meas, ref, gains, P):
         np.divide(r19, r51, r19)
         np.fmin(r20, r19, r19)
         r19 = np.where(b8, r19, 0.0)
-        r20 = np.where(b3, r20, 0.0)
+        r20 = np.where(b4, r20, 0.0)
         np.add(r19, r20, r20)
         np.add(r38, r15, r19)
         np.subtract(i_P_5, r19, r19)
         np.divide(r19, r51, r51)
         np.fmin(r20, r51, r51)
         r51 = np.where(b8, r51, 0.0)
-        r20 = np.where(b3, r20, 0.0)
+        r20 = np.where(b4, r20, 0.0)
         np.add(r51, r20, r20)
         np.subtract(r15, r23, r51)
         np.subtract(i_P_5, r51, r51)
         np.fmax(r48, 1e-12, r48)
         np.divide(r51, r48, r51)
         np.fmin(r20, r51, r51)
-        r51 = np.where(b5, r51, 0.0)
-        np.logical_not(b5, b3)
-        r20 = np.where(b3, r20, 0.0)
+        r51 = np.where(b0, r51, 0.0)
+        np.logical_not(b0, b4)
+        r20 = np.where(b4, r20, 0.0)
         np.add(r51, r20, r20)
         np.subtract(r15, r38, r51)
         np.subtract(i_P_5, r51, r51)
         np.divide(r51, r48, r51)
         np.fmin(r20, r51, r51)
-        r51 = np.where(b5, r51, 0.0)
-        r20 = np.where(b3, r20, 0.0)
+        r51 = np.where(b0, r51, 0.0)
+        r20 = np.where(b4, r20, 0.0)
         np.add(r51, r20, r20)
         np.add(r15, r23, r51)
         np.add(i_P_5, r51, r51)
         np.divide(r51, r48, r51)
         np.fmin(r20, r51, r51)
-        r51 = np.where(b5, r51, 0.0)
-        r20 = np.where(b3, r20, 0.0)
+        r51 = np.where(b0, r51, 0.0)
+        r20 = np.where(b4, r20, 0.0)
         np.add(r51, r20, r20)
         np.add(r15, r38, r51)
         np.add(i_P_5, r51, r51)
         np.divide(r51, r48, r48)
         np.fmin(r20, r48, r48)
-        r48 = np.where(b5, r48, 0.0)
-        r20 = np.where(b3, r20, 0.0)
+        r48 = np.where(b0, r48, 0.0)
+        r20 = np.where(b4, r20, 0.0)
         np.add(r48, r20, r20)
         np.fmax(r20, 0.0, r20)
         np.multiply(r20, r36, r36)
@@ -4606,17 +4674,17 @@ def controller_step(ctrl_state, x_meas, ref, gains, P):
         np.multiply(r48, r38, r38)
         np.add(r15, r38, r38)
         np.absolute(r38, r19)
-        np.less(r19, 1e+30, b3)
+        np.less(r19, 1e+30, b4)
         np.fmax(r38, 0.0, r19)
         np.fmin(r19, i_P_5, r19)
-        np.copyto(o_T_1, np.where(b3, r19, 0.0))
+        np.copyto(o_T_1, np.where(b4, r19, 0.0))
         np.multiply(r48, r51, r51)
         np.add(r15, r51, r51)
         np.absolute(r51, r19)
-        np.less(r19, 1e+30, b5)
+        np.less(r19, 1e+30, b0)
         np.fmax(r51, 0.0, r19)
         np.fmin(r19, i_P_5, r19)
-        np.copyto(o_T_2, np.where(b5, r19, 0.0))
+        np.copyto(o_T_2, np.where(b0, r19, 0.0))
         np.multiply(r48, r36, r36)
         np.subtract(r15, r36, r36)
         np.absolute(r36, r19)
@@ -4626,57 +4694,57 @@ def controller_step(ctrl_state, x_meas, ref, gains, P):
         np.copyto(o_T_3, np.where(b8, r19, 0.0))
         np.divide(o_aux_12, s85, r19)
         np.add(1.0, r19, o_aux_0)
-        s640 = np.multiply(1.4142135623730951, i_P_1)
-        s641 = np.divide(2.0, s640)
-        np.multiply(o_aux_13, s641, r19)
+        s657 = np.multiply(1.4142135623730951, i_P_1)
+        s658 = np.divide(2.0, s657)
+        np.multiply(o_aux_13, s658, r19)
         np.divide(r19, s85, r19)
         np.negative(r19, o_aux_1)
-        np.multiply(o_aux_14, s641, r19)
+        np.multiply(o_aux_14, s658, r19)
         np.divide(r19, s85, r19)
         np.negative(r19, o_aux_2)
-        s648 = np.multiply(i_P_6, s85)
-        np.divide(o_aux_15, s648, o_aux_3)
-        s651 = np.less(0.5, i_P_12) * 1.0
+        s665 = np.multiply(i_P_6, s85)
+        np.divide(o_aux_15, s665, o_aux_3)
+        s668 = np.less(0.5, i_P_12) * 1.0
         np.divide(o_T_0, i_P_5, r19)
         np.fmax(r19, 0.0, r30)
         np.sqrt(r30, r30)
-        r30 = np.where(s651, r30, 0.0)
-        s656 = np.equal(s651, 0.0) * 1.0
-        r19 = np.where(s656, r19, 0.0)
+        r30 = np.where(s668, r30, 0.0)
+        s673 = np.equal(s668, 0.0) * 1.0
+        r19 = np.where(s673, r19, 0.0)
         np.add(r30, r19, r19)
         np.multiply(1000.0, r19, r19)
         np.add(1000.0, r19, o_aux_16)
         np.divide(o_T_1, i_P_5, r19)
         np.fmax(r19, 0.0, r30)
         np.sqrt(r30, r30)
-        r30 = np.where(s651, r30, 0.0)
-        r19 = np.where(s656, r19, 0.0)
+        r30 = np.where(s668, r30, 0.0)
+        r19 = np.where(s673, r19, 0.0)
         np.add(r30, r19, r19)
         np.multiply(1000.0, r19, r19)
         np.add(1000.0, r19, o_aux_17)
         np.divide(o_T_2, i_P_5, r19)
         np.fmax(r19, 0.0, r30)
         np.sqrt(r30, r30)
-        r30 = np.where(s651, r30, 0.0)
-        r19 = np.where(s656, r19, 0.0)
+        r30 = np.where(s668, r30, 0.0)
+        r19 = np.where(s673, r19, 0.0)
         np.add(r30, r19, r19)
         np.multiply(1000.0, r19, r19)
         np.add(1000.0, r19, o_aux_18)
         np.divide(o_T_3, i_P_5, r19)
         np.fmax(r19, 0.0, r30)
         np.sqrt(r30, r30)
-        r30 = np.where(s651, r30, 0.0)
-        r19 = np.where(s656, r19, 0.0)
+        r30 = np.where(s668, r30, 0.0)
+        r19 = np.where(s673, r19, 0.0)
         np.add(r30, r19, r19)
         np.multiply(1000.0, r19, r19)
         np.add(1000.0, r19, o_aux_19)
-        np.not_equal(r22, 1.0, b4)
-        np.not_equal(r20, 1.0, b0)
-        np.logical_or(b4, b0, b0)
-        np.not_equal(r15, r34, b4)
+        np.not_equal(r22, 1.0, b5)
+        np.not_equal(r20, 1.0, b3)
+        np.logical_or(b5, b3, b3)
+        np.not_equal(r15, r34, b5)
         np.not_equal(r48, 1.0, b2)
-        np.logical_or(b4, b2, b2)
-        np.logical_or(b0, b2, b2)
+        np.logical_or(b5, b2, b2)
+        np.logical_or(b3, b2, b2)
         r48 = np.where(b2, 1.0, 0.0)
         np.equal(o_T_0, r23, b2)
         np.logical_and(b1, b2, b2)
@@ -4684,12 +4752,12 @@ def controller_step(ctrl_state, x_meas, ref, gains, P):
         r23 = np.where(b2, 1.0, 0.0)
         np.fmax(0.0, r23, r23)
         np.equal(o_T_1, r38, b2)
-        np.logical_and(b3, b2, b2)
+        np.logical_and(b4, b2, b2)
         np.logical_not(b2, b2)
         r38 = np.where(b2, 1.0, 0.0)
         np.fmax(r23, r38, r38)
         np.equal(o_T_2, r51, b2)
-        np.logical_and(b5, b2, b2)
+        np.logical_and(b0, b2, b2)
         np.logical_not(b2, b2)
         r51 = np.where(b2, 1.0, 0.0)
         np.fmax(r38, r51, r51)
@@ -5940,9 +6008,21 @@ def _closed_loop_step_one(x, motors, ctrl_state, ref, gains, d, noise, lag, P):
     w59 = abs(w59)
     w59 = (1.0 if i_P_11 <= w59 else 0.0)
     w59 = (1.0 if (w56 != 0.0 or w59 != 0.0) else 0.0)
-    w59 = (1.0 if (w59 != 0.0 or w11 != 0.0) else 0.0)
-    w59 = (1.0 if w59 == 0.0 else 0.0)
-    w56 = (1.0 if (w37 != 0.0 and w59 != 0.0) else 0.0)
+    w56 = i_P_16 * i_P_16
+    w57 = w36 * w36
+    w57 = (w57 if w37 != 0.0 else 0.0)
+    w57 = (w57 if w37 != 0.0 else 0.0)
+    w50 = w47 * w47
+    w50 = (w50 if w48 != 0.0 else 0.0)
+    w50 = (w50 if w48 != 0.0 else 0.0)
+    w50 = w57 + w50
+    w57 = i_gains_3 * i_gains_3
+    w57 = w50 * w57
+    w57 = (1.0 if w56 < w57 else 0.0)
+    w57 = (1.0 if (w59 != 0.0 or w57 != 0.0) else 0.0)
+    w57 = (1.0 if (w57 != 0.0 or w11 != 0.0) else 0.0)
+    w57 = (1.0 if w57 == 0.0 else 0.0)
+    w59 = (1.0 if (w37 != 0.0 and w57 != 0.0) else 0.0)
     w36 = i_gains_11 * w36
     w36 = w36 * i_P_10
     w36 = (w36 if w37 != 0.0 else 0.0)
@@ -5950,32 +6030,37 @@ def _closed_loop_step_one(x, motors, ctrl_state, ref, gains, d, noise, lag, P):
     w37 = -i_P_16
     w36 = (w36 if (w36 > w37 or w37 != w37) else w37)
     w36 = (w36 if (w36 < i_P_16 or i_P_16 != i_P_16) else i_P_16)
-    w36 = (w36 if w56 != 0.0 else 0.0)
-    w56 = (1.0 if w56 == 0.0 else 0.0)
-    w52 = (w52 if w56 != 0.0 else 0.0)
+    w36 = (w36 if w59 != 0.0 else 0.0)
+    w59 = (1.0 if w59 == 0.0 else 0.0)
+    w52 = (w52 if w59 != 0.0 else 0.0)
     w52 = w36 + w52
-    w59 = (1.0 if (w48 != 0.0 and w59 != 0.0) else 0.0)
+    w57 = (1.0 if (w48 != 0.0 and w57 != 0.0) else 0.0)
     w47 = i_gains_11 * w47
     w47 = w47 * i_P_10
     w47 = (w47 if w48 != 0.0 else 0.0)
     w47 = w58 + w47
     w37 = (w47 if (w47 > w37 or w37 != w37) else w37)
     w37 = (w37 if (w37 < i_P_16 or i_P_16 != i_P_16) else i_P_16)
-    w37 = (w37 if w59 != 0.0 else 0.0)
-    w59 = (1.0 if w59 == 0.0 else 0.0)
-    w58 = (w58 if w59 != 0.0 else 0.0)
+    w37 = (w37 if w57 != 0.0 else 0.0)
+    w57 = (1.0 if w57 == 0.0 else 0.0)
+    w58 = (w58 if w57 != 0.0 else 0.0)
     w58 = w37 + w58
-    w37 = (1.0 if w13 <= w10 else 0.0)
+    w37 = (w15 if w23 != 0.0 else 0.0)
+    w37 = abs(w37)
+    w37 = w37 * i_gains_1
+    w37 = (1.0 if i_P_17 < w37 else 0.0)
+    w37 = (1.0 if (w11 != 0.0 or w37 != 0.0) else 0.0)
+    w11 = (1.0 if w13 <= w10 else 0.0)
     w15 = i_gains_10 * w15
     w15 = w15 * i_P_10
     w15 = (w15 if w23 != 0.0 else 0.0)
-    w59 = (1.0 if w15 < 0.0 else 0.0)
-    w59 = (1.0 if (w37 != 0.0 and w59 != 0.0) else 0.0)
-    w37 = (1.0 if w10 <= 0.0 else 0.0)
+    w57 = (1.0 if w15 < 0.0 else 0.0)
+    w57 = (1.0 if (w11 != 0.0 and w57 != 0.0) else 0.0)
+    w11 = (1.0 if w10 <= 0.0 else 0.0)
     w47 = (1.0 if 0.0 < w15 else 0.0)
-    w47 = (1.0 if (w37 != 0.0 and w47 != 0.0) else 0.0)
-    w47 = (1.0 if (w59 != 0.0 or w47 != 0.0) else 0.0)
-    w47 = (1.0 if (w11 != 0.0 or w47 != 0.0) else 0.0)
+    w47 = (1.0 if (w11 != 0.0 and w47 != 0.0) else 0.0)
+    w47 = (1.0 if (w57 != 0.0 or w47 != 0.0) else 0.0)
+    w47 = (1.0 if (w37 != 0.0 or w47 != 0.0) else 0.0)
     w47 = (1.0 if w47 == 0.0 else 0.0)
     w47 = (1.0 if (w23 != 0.0 and w47 != 0.0) else 0.0)
     w15 = w24 + w15
@@ -5998,40 +6083,40 @@ def _closed_loop_step_one(x, motors, ctrl_state, ref, gains, d, noise, lag, P):
     w47 = -w47
     w13 = i_P_6 * w13
     w13 = w76 / w13
-    w11 = (1.0 if 0.5 < i_P_12 else 0.0)
-    w59 = w25 / i_P_5
-    w37 = (w59 if (w59 > 0.0 or 0.0 != 0.0) else 0.0)
-    w37 = _m.sqrt(w37)
-    w37 = (w37 if w11 != 0.0 else 0.0)
-    w48 = (1.0 if w11 == 0.0 else 0.0)
-    w59 = (w59 if w48 != 0.0 else 0.0)
-    w59 = w37 + w59
-    w59 = 1000.0 * w59
-    w59 = 1000.0 + w59
-    w37 = w68 / i_P_5
-    w36 = (w37 if (w37 > 0.0 or 0.0 != 0.0) else 0.0)
+    w37 = (1.0 if 0.5 < i_P_12 else 0.0)
+    w57 = w25 / i_P_5
+    w11 = (w57 if (w57 > 0.0 or 0.0 != 0.0) else 0.0)
+    w11 = _m.sqrt(w11)
+    w11 = (w11 if w37 != 0.0 else 0.0)
+    w48 = (1.0 if w37 == 0.0 else 0.0)
+    w57 = (w57 if w48 != 0.0 else 0.0)
+    w57 = w11 + w57
+    w57 = 1000.0 * w57
+    w57 = 1000.0 + w57
+    w11 = w68 / i_P_5
+    w36 = (w11 if (w11 > 0.0 or 0.0 != 0.0) else 0.0)
     w36 = _m.sqrt(w36)
-    w36 = (w36 if w11 != 0.0 else 0.0)
-    w37 = (w37 if w48 != 0.0 else 0.0)
-    w37 = w36 + w37
-    w37 = 1000.0 * w37
-    w37 = 1000.0 + w37
+    w36 = (w36 if w37 != 0.0 else 0.0)
+    w11 = (w11 if w48 != 0.0 else 0.0)
+    w11 = w36 + w11
+    w11 = 1000.0 * w11
+    w11 = 1000.0 + w11
     w36 = w9 / i_P_5
-    w56 = (w36 if (w36 > 0.0 or 0.0 != 0.0) else 0.0)
-    w56 = _m.sqrt(w56)
-    w56 = (w56 if w11 != 0.0 else 0.0)
+    w59 = (w36 if (w36 > 0.0 or 0.0 != 0.0) else 0.0)
+    w59 = _m.sqrt(w59)
+    w59 = (w59 if w37 != 0.0 else 0.0)
     w36 = (w36 if w48 != 0.0 else 0.0)
-    w36 = w56 + w36
+    w36 = w59 + w36
     w36 = 1000.0 * w36
     w36 = 1000.0 + w36
-    w56 = w84 / i_P_5
-    w57 = (w56 if (w56 > 0.0 or 0.0 != 0.0) else 0.0)
-    w57 = _m.sqrt(w57)
-    w57 = (w57 if w11 != 0.0 else 0.0)
-    w56 = (w56 if w48 != 0.0 else 0.0)
-    w56 = w57 + w56
-    w56 = 1000.0 * w56
-    w56 = 1000.0 + w56
+    w59 = w84 / i_P_5
+    w56 = (w59 if (w59 > 0.0 or 0.0 != 0.0) else 0.0)
+    w56 = _m.sqrt(w56)
+    w56 = (w56 if w37 != 0.0 else 0.0)
+    w59 = (w59 if w48 != 0.0 else 0.0)
+    w59 = w56 + w59
+    w59 = 1000.0 * w59
+    w59 = 1000.0 + w59
     w51 = (1.0 if w51 != 1.0 else 0.0)
     w77 = (1.0 if w77 != 1.0 else 0.0)
     w77 = (1.0 if (w51 != 0.0 or w77 != 0.0) else 0.0)
@@ -6126,14 +6211,14 @@ def _closed_loop_step_one(x, motors, ctrl_state, ref, gains, d, noise, lag, P):
     _r2 = [w33, w43, w46, w72, w52, w58, w24]
     _r3 = [w25, w68, w9, w84]
     _r4 = [
-        w23, w15, w47, w13, w60, w53, w3, w61, w18, w26, w62, w75, w10, w66, w83, w76, w59, w37, w36,
-        w56, w74, w19,
+        w23, w15, w47, w13, w60, w53, w3, w61, w18, w26, w62, w75, w10, w66, w83, w76, w57, w11, w36,
+        w59, w74, w19,
     ]
     return (_r0, _r1, _r2, _r3, _r4,)
 
 
 def closed_loop_step(x, motors, ctrl_state, ref, gains, d, noise, lag, P):
-    """closed_loop_step(x (12), motors (4), ctrl_state (7), ref (10), gains (12), d (9), noise (12), lag (1), P (19)) -> x_next (12), motors_next (4), ctrl_state_next (7), T_cmd (4), aux (22); 1336 operations."""
+    """closed_loop_step(x (12), motors (4), ctrl_state (7), ref (10), gains (12), d (9), noise (12), lag (1), P (19)) -> x_next (12), motors_next (4), ctrl_state_next (7), T_cmd (4), aux (22); 1353 operations."""
     if 0 < np.shape(x)[0] <= SCALAR_MAX:
         try:
             _res = _scalar(_closed_loop_step_one, ((x, 12, 'x'), (motors, 4, 'motors'), (ctrl_state, 7, 'ctrl_state'), (ref, 10, 'ref'), (gains, 12, 'gains'), (d, 9, 'd'), (noise, 12, 'noise'), (lag, 1, 'lag'),), P, np.shape(x)[0], "closed_loop_step")
@@ -7355,125 +7440,142 @@ def closed_loop_step(x, motors, ctrl_state, ref, gains, d, noise, lag, P):
         np.absolute(r48, r48)
         np.less_equal(i_P_11, r48, b8)
         np.logical_or(b9, b8, b8)
-        np.logical_or(b8, b1, b8)
-        np.logical_not(b8, b8)
-        np.logical_and(b3, b8, b9)
+        s1259 = np.multiply(i_P_16, i_P_16)
+        np.multiply(r29, r29, r48)
+        r48 = np.where(b3, r48, 0.0)
+        r48 = np.where(b3, r48, 0.0)
+        np.multiply(r34, r34, r44)
+        r44 = np.where(b0, r44, 0.0)
+        r44 = np.where(b0, r44, 0.0)
+        np.add(r48, r44, r44)
+        np.multiply(i_gains_3, i_gains_3, r48)
+        np.multiply(r44, r48, r48)
+        np.less(s1259, r48, b9)
+        np.logical_or(b8, b9, b9)
+        np.logical_or(b9, b1, b9)
+        np.logical_not(b9, b9)
+        np.logical_and(b3, b9, b8)
         np.multiply(i_gains_11, r29, r29)
         np.multiply(r29, i_P_10, r29)
         r29 = np.where(b3, r29, 0.0)
         np.add(r41, r29, r29)
-        s1267 = np.negative(i_P_16)
-        np.fmax(r29, s1267, r29)
+        s1279 = np.negative(i_P_16)
+        np.fmax(r29, s1279, r29)
         np.fmin(r29, i_P_16, r29)
-        r29 = np.where(b9, r29, 0.0)
-        np.logical_not(b9, b9)
-        r41 = np.where(b9, r41, 0.0)
+        r29 = np.where(b8, r29, 0.0)
+        np.logical_not(b8, b8)
+        r41 = np.where(b8, r41, 0.0)
         np.add(r29, r41, o_ctrl_state_next_4)
-        np.logical_and(b0, b8, b8)
+        np.logical_and(b0, b9, b9)
         np.multiply(i_gains_11, r34, r34)
         np.multiply(r34, i_P_10, r34)
         r34 = np.where(b0, r34, 0.0)
         np.add(r47, r34, r34)
-        np.fmax(r34, s1267, r34)
+        np.fmax(r34, s1279, r34)
         np.fmin(r34, i_P_16, r34)
-        r34 = np.where(b8, r34, 0.0)
-        np.logical_not(b8, b8)
-        r47 = np.where(b8, r47, 0.0)
+        r34 = np.where(b9, r34, 0.0)
+        np.logical_not(b9, b9)
+        r47 = np.where(b9, r47, 0.0)
         np.add(r34, r47, o_ctrl_state_next_5)
-        np.less_equal(s37, o_aux_12, b8)
+        r47 = np.where(b5, r9, 0.0)
+        np.absolute(r47, r47)
+        np.multiply(r47, i_gains_1, r47)
+        np.less(i_P_17, r47, b9)
+        np.logical_or(b1, b9, b9)
+        np.less_equal(s37, o_aux_12, b1)
         np.multiply(i_gains_10, r9, r9)
         np.multiply(r9, i_P_10, r9)
         r9 = np.where(b5, r9, 0.0)
         np.less(r9, 0.0, b0)
-        np.logical_and(b8, b0, b0)
-        np.less_equal(o_aux_12, 0.0, b8)
-        np.less(0.0, r9, b9)
-        np.logical_and(b8, b9, b9)
-        np.logical_or(b0, b9, b9)
-        np.logical_or(b1, b9, b9)
-        np.logical_not(b9, b9)
-        np.logical_and(b5, b9, b9)
+        np.logical_and(b1, b0, b0)
+        np.less_equal(o_aux_12, 0.0, b1)
+        np.less(0.0, r9, b8)
+        np.logical_and(b1, b8, b8)
+        np.logical_or(b0, b8, b8)
+        np.logical_or(b9, b8, b8)
+        np.logical_not(b8, b8)
+        np.logical_and(b5, b8, b8)
         np.add(r17, r9, r9)
-        s1301 = np.negative(i_P_17)
-        np.fmax(r9, s1301, r9)
+        s1318 = np.negative(i_P_17)
+        np.fmax(r9, s1318, r9)
         np.fmin(r9, i_P_17, r9)
-        r9 = np.where(b9, r9, 0.0)
-        np.logical_not(b9, b9)
-        r17 = np.where(b9, r17, 0.0)
+        r9 = np.where(b8, r9, 0.0)
+        np.logical_not(b8, b8)
+        r17 = np.where(b8, r17, 0.0)
         np.add(r9, r17, o_ctrl_state_next_6)
         np.divide(o_aux_12, s37, r17)
         np.add(1.0, r17, o_aux_0)
-        s1311 = np.multiply(1.4142135623730951, i_P_1)
-        s1312 = np.divide(2.0, s1311)
-        np.multiply(o_aux_13, s1312, r17)
+        s1328 = np.multiply(1.4142135623730951, i_P_1)
+        s1329 = np.divide(2.0, s1328)
+        np.multiply(o_aux_13, s1329, r17)
         np.divide(r17, s37, r17)
         np.negative(r17, o_aux_1)
-        np.multiply(o_aux_14, s1312, r17)
+        np.multiply(o_aux_14, s1329, r17)
         np.divide(r17, s37, r17)
         np.negative(r17, o_aux_2)
-        s1319 = np.multiply(i_P_6, s37)
-        np.divide(o_aux_15, s1319, o_aux_3)
-        s1322 = np.less(0.5, i_P_12) * 1.0
+        s1336 = np.multiply(i_P_6, s37)
+        np.divide(o_aux_15, s1336, o_aux_3)
+        s1339 = np.less(0.5, i_P_12) * 1.0
         np.divide(o_T_cmd_0, i_P_5, r17)
         np.fmax(r17, 0.0, r9)
         np.sqrt(r9, r9)
-        r9 = np.where(s1322, r9, 0.0)
-        s1327 = np.equal(s1322, 0.0) * 1.0
-        r17 = np.where(s1327, r17, 0.0)
+        r9 = np.where(s1339, r9, 0.0)
+        s1344 = np.equal(s1339, 0.0) * 1.0
+        r17 = np.where(s1344, r17, 0.0)
         np.add(r9, r17, r17)
         np.multiply(1000.0, r17, r17)
         np.add(1000.0, r17, o_aux_16)
         np.divide(o_T_cmd_1, i_P_5, r17)
         np.fmax(r17, 0.0, r9)
         np.sqrt(r9, r9)
-        r9 = np.where(s1322, r9, 0.0)
-        r17 = np.where(s1327, r17, 0.0)
+        r9 = np.where(s1339, r9, 0.0)
+        r17 = np.where(s1344, r17, 0.0)
         np.add(r9, r17, r17)
         np.multiply(1000.0, r17, r17)
         np.add(1000.0, r17, o_aux_17)
         np.divide(o_T_cmd_2, i_P_5, r17)
         np.fmax(r17, 0.0, r9)
         np.sqrt(r9, r9)
-        r9 = np.where(s1322, r9, 0.0)
-        r17 = np.where(s1327, r17, 0.0)
+        r9 = np.where(s1339, r9, 0.0)
+        r17 = np.where(s1344, r17, 0.0)
         np.add(r9, r17, r17)
         np.multiply(1000.0, r17, r17)
         np.add(1000.0, r17, o_aux_18)
         np.divide(o_T_cmd_3, i_P_5, r17)
         np.fmax(r17, 0.0, r9)
         np.sqrt(r9, r9)
-        r9 = np.where(s1322, r9, 0.0)
-        r17 = np.where(s1327, r17, 0.0)
+        r9 = np.where(s1339, r9, 0.0)
+        r17 = np.where(s1344, r17, 0.0)
         np.add(r9, r17, r17)
         np.multiply(1000.0, r17, r17)
         np.add(1000.0, r17, o_aux_19)
-        np.not_equal(r1, 1.0, b9)
+        np.not_equal(r1, 1.0, b8)
         np.not_equal(r42, 1.0, b5)
-        np.logical_or(b9, b5, b5)
-        np.not_equal(r65, r8, b9)
-        np.not_equal(r4, 1.0, b1)
-        np.logical_or(b9, b1, b1)
-        np.logical_or(b5, b1, b1)
-        r4 = np.where(b1, 1.0, 0.0)
-        np.equal(o_T_cmd_0, r6, b1)
-        np.logical_and(b2, b1, b1)
-        np.logical_not(b1, b1)
-        r6 = np.where(b1, 1.0, 0.0)
+        np.logical_or(b8, b5, b5)
+        np.not_equal(r65, r8, b8)
+        np.not_equal(r4, 1.0, b9)
+        np.logical_or(b8, b9, b9)
+        np.logical_or(b5, b9, b9)
+        r4 = np.where(b9, 1.0, 0.0)
+        np.equal(o_T_cmd_0, r6, b9)
+        np.logical_and(b2, b9, b9)
+        np.logical_not(b9, b9)
+        r6 = np.where(b9, 1.0, 0.0)
         np.fmax(0.0, r6, r6)
-        np.equal(o_T_cmd_1, r64, b1)
-        np.logical_and(b7, b1, b1)
-        np.logical_not(b1, b1)
-        r64 = np.where(b1, 1.0, 0.0)
+        np.equal(o_T_cmd_1, r64, b9)
+        np.logical_and(b7, b9, b9)
+        np.logical_not(b9, b9)
+        r64 = np.where(b9, 1.0, 0.0)
         np.fmax(r6, r64, r64)
-        np.equal(o_T_cmd_2, r60, b1)
-        np.logical_and(b4, b1, b1)
-        np.logical_not(b1, b1)
-        r60 = np.where(b1, 1.0, 0.0)
+        np.equal(o_T_cmd_2, r60, b9)
+        np.logical_and(b4, b9, b9)
+        np.logical_not(b9, b9)
+        r60 = np.where(b9, 1.0, 0.0)
         np.fmax(r64, r60, r60)
-        np.equal(o_T_cmd_3, r19, b1)
-        np.logical_and(b6, b1, b1)
-        np.logical_not(b1, b1)
-        r19 = np.where(b1, 1.0, 0.0)
+        np.equal(o_T_cmd_3, r19, b9)
+        np.logical_and(b6, b9, b9)
+        np.logical_not(b9, b9)
+        r19 = np.where(b9, 1.0, 0.0)
         np.fmax(r60, r19, r19)
         np.fmax(r4, r19, o_aux_20)
         np.subtract(1.0, r26, r26)

@@ -111,7 +111,8 @@ def outer_loop(x: ca.SX, ref: ca.SX, gains: ca.SX, zf: ca.SX, c: Consts,
     ``integ`` = (i_x, i_y, i_z), the integrators' accelerations, add to V_x, V_y, V_z; each moves by
     k_I e_d dt, stays within the anti-windup bounds int_max_xy / int_max_z and holds while the tilt
     reference is at its limit (x, y), while the collective is at 0 or at 4 Tmax in the direction of
-    the move (z), and beyond the tilt envelope (all three)."""
+    the move (z), while the velocity error is a transient's (k_P2 |e_d| above the bound: x, y by
+    their norm, z), and beyond the tilt envelope (all three)."""
     kp2z, kp2xy, kdxy = gains[1], gains[3], gains[4]
     kiz, kixy = gains[10], gains[11]
     if integ is None:
@@ -152,10 +153,15 @@ def outer_loop(x: ca.SX, ref: ca.SX, gains: ca.SX, zf: ca.SX, c: Consts,
     tilt_limited = ca.logic_or(ca.fabs(phi_r) >= c.tilt_max, ca.fabs(theta_r) >= c.tilt_max)
     phi_r = ca.fmin(ca.fmax(phi_r, -c.tilt_max), c.tilt_max)
     theta_r = ca.fmin(ca.fmax(theta_r, -c.tilt_max), c.tilt_max)
-    i_xy_frozen = ca.logic_or(tilt_limited, ca.logic_not(upright))
+    # Integrate only near the steady state the integrators are for: a velocity error beyond the one
+    # whose proportional term spans the integrator's whole range (int_max / k_P2) is a transient,
+    # which the integrator would only wind up on (and give back as an overshoot or a stall).
+    transient_xy = (e_xd ** 2 + e_yd ** 2) * kp2xy ** 2 > c.int_max_xy ** 2
+    transient_z = ca.fabs(e_zd) * kp2z > c.int_max_z
+    i_xy_frozen = ca.logic_or(ca.logic_or(tilt_limited, transient_xy), ca.logic_not(upright))
     move_z = kiz * e_zd * c.dt
     # A negative move of i_z asks for more thrust (NED: V_z down), a positive one for less.
-    i_z_frozen = ca.logic_or(ca.logic_not(upright), ca.logic_or(
+    i_z_frozen = ca.logic_or(ca.logic_or(ca.logic_not(upright), transient_z), ca.logic_or(
         ca.logic_and(total >= 4 * c.Tmax, move_z < 0), ca.logic_and(total <= 0, move_z > 0)))
     i_next = ca.vertcat(
         _integrate(integ[0], kixy * e_xd * c.dt, ctrl[0], i_xy_frozen, c.int_max_xy),

@@ -327,3 +327,25 @@ def load_params(path: str | Path | None = None) -> Params:
         return params_from_dict(data, source=str(path))
     except ParamsError as exc:
         raise ParamsError(f"{path}: {exc}") from None
+
+
+#: The named controllers (docs/controller.md, "The two named controllers"): one law, two parameter
+#: sets.  ``paper`` is the defaults (the reproduction); the others are files under
+#: quadgen/data/controllers/ that override them.  DEPLOYED is the one the PX4 module ships with.
+CONTROLLERS: tuple[str, ...] = ("paper", "cascade")
+DEPLOYED: str = "cascade"
+
+
+def controller_file(name: str) -> Path | None:
+    """The parameter file of a named controller (None for ``paper``, the defaults)."""
+    if name not in CONTROLLERS:
+        raise ParamsError(f"unknown controller {name!r}; valid: {', '.join(CONTROLLERS)}")
+    if name == "paper":
+        return None
+    return Path(str(resources.files("quadgen.data").joinpath(f"controllers/{name}.toml")))
+
+
+def load_controller(name: str) -> Params:
+    """The parameters of a named controller (the defaults with its file over them)."""
+    path = controller_file(name)
+    return load_params(path)

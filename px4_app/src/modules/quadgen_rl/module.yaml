@@ -7,7 +7,7 @@ parameters:
           short: Altitude position gain k_P1,z
           long: Manual gain of the altitude law (eq 9), table 4 of the paper.
         type: float
-        default: 8.9
+        default: 1.2
         min: 0.0
         max: 100.0
         decimal: 3
@@ -17,7 +17,7 @@ parameters:
           short: Altitude velocity gain k_P2,z
           long: Manual gain of the altitude law (eq 9), table 4 of the paper.
         type: float
-        default: 19.8
+        default: 4.5
         min: 0.0
         max: 100.0
         decimal: 3
@@ -27,7 +27,7 @@ parameters:
           short: Horizontal position gain k_P1,xy
           long: Manual gain of the horizontal position law (eq 11), x and y alike.
         type: float
-        default: 0.6
+        default: 1.6
         min: 0.0
         max: 20.0
         decimal: 3
@@ -37,7 +37,7 @@ parameters:
           short: Horizontal velocity gain k_P2,xy
           long: Manual gain of the horizontal position law (eq 11), x and y alike.
         type: float
-        default: 3.9
+        default: 5.0
         min: 0.0
         max: 50.0
         decimal: 3
@@ -47,7 +47,7 @@ parameters:
           short: Horizontal derivative gain k_D,xy
           long: Gain of the filtered derivative of the horizontal law (eq 11).
         type: float
-        default: 0.29
+        default: 0.3
         min: 0.0
         max: 10.0
         decimal: 4
@@ -67,7 +67,7 @@ parameters:
           short: Yaw angle gain k_P1,psi
           long: Manual value; the actor rescales it online by (1 + a n) (eq 22).
         type: float
-        default: 2.0
+        default: 1.2
         min: 0.0
         max: 50.0
         decimal: 3
@@ -77,7 +77,7 @@ parameters:
           short: Roll/pitch rate gain k_P2,phi-theta
           long: Manual value; the actor rescales it online by (1 + a n) (eq 22).
         type: float
-        default: 11.467
+        default: 18.0
         min: 0.0
         max: 100.0
         decimal: 3
@@ -87,7 +87,7 @@ parameters:
           short: Yaw rate gain k_P2,psi
           long: Manual value; the actor rescales it online by (1 + a n) (eq 22).
         type: float
-        default: 5.4801
+        default: 4.0
         min: 0.0
         max: 100.0
         decimal: 4
@@ -97,7 +97,7 @@ parameters:
           short: Roll/pitch derivative gain k_D,phi-theta
           long: Manual value; the actor rescales it online by (1 + a n) (eq 22).
         type: float
-        default: 0.81905
+        default: 1.5
         min: 0.0
         max: 10.0
         decimal: 5
@@ -107,7 +107,7 @@ parameters:
           short: Vertical velocity integral gain k_I,z
           long: Integral action of the velocity loop (1/s), with anti-windup; 0 turns it off (the paper's controller).
         type: float
-        default: 0.0
+        default: 3.0
         min: 0.0
         max: 20.0
         decimal: 3
@@ -117,7 +117,7 @@ parameters:
           short: Horizontal velocity integral gain k_I,xy
           long: Integral action of the velocity loop (1/s), with anti-windup; 0 turns it off (the paper's controller).
         type: float
-        default: 0.0
+        default: 1.0
         min: 0.0
         max: 20.0
         decimal: 3
@@ -127,7 +127,7 @@ parameters:
           short: Braking deceleration of a position step
           long: The horizontal position term is limited to sqrt(2 a |e|) so that a long step arrives without overshoot (m/s^2).
         type: float
-        default: 1000.0
+        default: 4.0
         min: 0.5
         max: 1000.0
         decimal: 2
@@ -166,9 +166,9 @@ parameters:
       QG_ACTOR_EN:
         description:
           short: Online gain tuning by the actor
-          long: If disabled, the five tuned gains stay at their manual values (n = 0) and the status reports it.
+          long: If disabled, the five tuned gains stay at their manual values (n = 0) and the status reports it. Off by default, since the shipped agent was trained around the paper's gains, not the deployable controller's (the QG_* defaults).
         type: boolean
-        default: 1
+        default: 0
       QG_GUARD_EN:
         description:
           short: Run-time guard of the agent

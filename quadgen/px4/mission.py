@@ -2,7 +2,7 @@
 
 1. take-off by PX4 itself: the pxh command ``commander takeoff`` (NAV_TAKEOFF, then arm) to
    MIS_TAKEOFF_ALT; PX4 switches to Hold (AUTO_LOITER) when it is there;
-2. Offboard: the hover-circle-hover window of quadgen's task (:mod:`px4.reference`) streamed as
+2. Offboard: the hover-circle-hover window of quadgen's task (:mod:`quadgen.px4.reference`) streamed as
    SET_POSITION_TARGET_LOCAL_NED (position, velocity and acceleration feed-forward, yaw; NED) at
    ``stream_hz`` (>= 50 Hz), starting 1.5 s before the switch as PX4 requires;
 3. Hold (AUTO_LOITER) for ``hold_s``;
@@ -22,8 +22,8 @@ from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
 
-from px4.process import Px4Process
-from px4.reference import OffboardWindow, Setpoint
+from quadgen.px4.process import Px4Process
+from quadgen.px4.reference import OffboardWindow, Setpoint
 
 # PX4 custom modes (px4_custom_mode.h): main mode, sub mode.
 OFFBOARD = ("OFFBOARD", 6, 0)

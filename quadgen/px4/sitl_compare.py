@@ -1,10 +1,10 @@
 """The same controller on the other plant: ``quadgen sitl`` (the compiled flight C against quadgen's
 Python plant) on the trajectory and vehicle that SIH flies.
 
-Vehicle: the quadgen parameters SIH was set to (:mod:`px4.vehicle`); motor lag: quadgen's first-order
+Vehicle: the quadgen parameters SIH was set to (:mod:`quadgen.px4.vehicle`); motor lag: quadgen's first-order
 lag with SIH_T_TAU; no drag (SIH_KDV = SIH_KDW = 0), no noise.  Trajectory: the whole task (take-off
 ramp, hover, circle, hover, landing ramp); the circle figure is the RMSE of ||e_eta|| over the same
-window PX4 flies in Offboard (:class:`px4.reference.OffboardWindow`), sampled at the agent steps.
+window PX4 flies in Offboard (:class:`quadgen.px4.reference.OffboardWindow`), sampled at the agent steps.
 Actor: the one baked into generated/c (what the PX4 module flies), named in its header.
 """
 
@@ -16,8 +16,13 @@ from typing import Any
 
 import numpy as np
 
-from px4.reference import OffboardWindow
+from quadgen.codegen.actor_weights import PAPER_OBSERVATION
+from quadgen.deploy import actor_export as ax
+from quadgen.deploy.export import checkpoint_actor
+from quadgen.deploy.sitl import run_sitl
 from quadgen.model.params import Params
+from quadgen.px4.reference import OffboardWindow
+from quadgen.sim.scenarios import ScenarioConfig
 
 REPO = Path(__file__).resolve().parents[2]
 ACTOR_C = REPO / "generated" / "c" / "quadgen_actor.c"
@@ -42,12 +47,6 @@ def sitl_run(params: Params, gains: str, motor_lag_s: float, window: OffboardWin
 
     ``feedforward``: the reference carries the trajectory's velocity and acceleration, as the SIH
     circle's setpoints do (``--feedforward full``): the same setpoints for the same controller."""
-    from quadgen.codegen.actor_weights import PAPER_OBSERVATION
-    from quadgen.deploy import actor_export as ax
-    from quadgen.deploy.export import checkpoint_actor
-    from quadgen.deploy.sitl import run_sitl
-    from quadgen.sim.scenarios import ScenarioConfig
-
     kind = PAPER_OBSERVATION
     if gains == "agent":  # the observation kind it was trained on: the autopilot is rendered for it
         actor = checkpoint_actor(baked_actor_source())

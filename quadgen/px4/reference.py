@@ -161,3 +161,66 @@ class StepWindow:
     def setpoint(self, s: float, anchor_ned: tuple[float, float, float]) -> Setpoint:
         p, v, a, yaw = self.setpoints(s, anchor_ned)
         return Setpoint(tuple(map(float, p[0])), tuple(map(float, v[0])), tuple(map(float, a[0])), float(yaw[0]))
+
+
+@dataclass(frozen=True)
+class FigureEightWindow:
+    """A figure-eight (lemniscate of Gerono, x = A sin th, y = (A/2) sin 2th, NED offsets from where
+    Offboard starts) flown ``laps`` times in ``period_s`` each, with the velocity and acceleration
+    feed-forward of the curve itself; the phase rate ramps in and out smoothly over ``ramp_s`` so
+    that the reference has no velocity or acceleration jump.  Derivatives by central differences of
+    the (smooth) curve, step 1 ms."""
+
+    amplitude_m: float = 3.0
+    period_s: float = 8.0
+    laps: int = 2
+    ramp_s: float = 3.0
+    lead_s: float = 2.0
+    tail_s: float = 3.0
+    yaw: float = 0.0
+
+    @property
+    def duration(self) -> float:
+        return self.lead_s + self._curve_s + self.tail_s
+
+    @property
+    def _curve_s(self) -> float:
+        # The ramps lose half their length in phase each: the laps take period * laps plus one ramp.
+        return self.period_s * self.laps + self.ramp_s
+
+    def _phase(self, s: np.ndarray) -> np.ndarray:
+        """Phase th(s): the rate w = 2 pi / period times the smoothstep ramp S in, w, then S out, so
+        th = w r I(t / r) in the ramp-in (I(u) = integral_0^u S = u^4 (5/2 - 3u + u^2), I(1) = 1/2),
+        w r / 2 + w (t - r) on the plateau, and w (T - r) - w r I((T - t) / r) in the ramp-out: laps
+        * 2 pi at the end (T = laps * period + r)."""
+        w, r, big_t = 2.0 * np.pi / self.period_s, self.ramp_s, self._curve_s
+        t = np.clip(s - self.lead_s, 0.0, big_t)
+
+        def integ(u: np.ndarray) -> np.ndarray:
+            u = np.clip(u, 0.0, 1.0)
+            return u ** 4 * (2.5 + u * (-3.0 + u))
+        return np.select([t <= r, t <= big_t - r],
+                         [w * r * integ(t / r), w * r * 0.5 + w * (t - r)],
+                         w * (big_t - r) - w * r * integ((big_t - t) / r))
+
+    def _offset(self, s: np.ndarray) -> np.ndarray:
+        th = self._phase(s)
+        a = self.amplitude_m
+        return np.column_stack([a * np.sin(th), 0.5 * a * np.sin(2.0 * th), np.zeros_like(th)])
+
+    def parts(self, settle_s: float = 2.0) -> dict[str, tuple[float, float]]:
+        c0, c1 = self.lead_s, self.lead_s + self._curve_s
+        return {"window": (0.0, self.duration), "hover": (0.0, c0), "lap": (c0, c1),
+                "lap_settled": (min(c0 + self.ramp_s + settle_s, c1), c1 - self.ramp_s)}
+
+    def setpoints(self, s: np.ndarray | float, anchor_ned: tuple[float, float, float]) -> tuple[np.ndarray, ...]:
+        ss = np.clip(np.atleast_1d(np.asarray(s, dtype=float)), 0.0, self.duration)
+        h = 1e-3
+        p0, pp, pm = self._offset(ss), self._offset(ss + h), self._offset(ss - h)
+        vel = (pp - pm) / (2 * h)
+        acc = (pp - 2 * p0 + pm) / (h * h)
+        return np.asarray(anchor_ned, dtype=float) + p0, vel, acc, np.full(ss.shape, self.yaw)
+
+    def setpoint(self, s: float, anchor_ned: tuple[float, float, float]) -> Setpoint:
+        p, v, a, yaw = self.setpoints(s, anchor_ned)
+        return Setpoint(tuple(map(float, p[0])), tuple(map(float, v[0])), tuple(map(float, a[0])), float(yaw[0]))

@@ -33,6 +33,7 @@ from quadgen.logs import signals
 from quadgen.logs.errors import LogError
 from quadgen.logs.reader import FlightLogFile, open_log
 from quadgen.logs.resample import interp_quaternions
+from quadgen.sim.angles import wrap
 from quadgen.sim.attitude import quat_to_euler_zyx, rotation_from_quat
 
 ARMED = 2                       # vehicle_status.arming_state
@@ -208,11 +209,16 @@ def position_error_series(log: FlightLogFile, ref: Callable[[np.ndarray], np.nda
     return tb, np.linalg.norm(p - ref(tb), axis=1)
 
 
-def time_within(t: np.ndarray, e: np.ndarray, t_switch: float, radius_m: float) -> float | None:
-    """Seconds from ``t_switch`` until ``e`` enters ``radius_m`` for good (None: not by the end)."""
-    outside = np.nonzero(e >= radius_m)[0]
+def time_within(t: np.ndarray, e: np.ndarray, t_switch: float, radius_m: float,
+                first: bool = False) -> float | None:
+    """Seconds from ``t_switch`` until ``e`` enters ``radius_m`` for good, or with ``first`` for the
+    first time (None: not by the end)."""
     if e.size == 0:
         return None
+    if first:
+        inside = np.nonzero(e < radius_m)[0]
+        return None if inside.size == 0 else max(0.0, float(t[int(inside[0])] - t_switch))
+    outside = np.nonzero(e >= radius_m)[0]
     if outside.size == 0:
         return max(0.0, float(t[0] - t_switch))
     last = int(outside[-1])
@@ -277,7 +283,7 @@ def estimate_errors(log: FlightLogFile, spans: list[qs.Segment]) -> dict[str, li
     att = signals.attitude(log)
     q_est = interp_quaternions(att.t, att.values, tt[m], qm.MAX_GAP_S)
     d = quat_to_euler_zyx(q_est) - quat_to_euler_zyx(q_true)
-    d[:, 2] = np.pi - np.mod(np.pi - d[:, 2], 2 * np.pi)
+    d[:, 2] = wrap(d[:, 2])
     ok = np.all(np.isfinite(d), axis=1)
     out["att_rad"] = [round(float(v), 4) for v in np.std(d[ok], axis=0)]
     return out

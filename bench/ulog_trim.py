@@ -1,7 +1,7 @@
 """Make a small ULog test fixture from a benchmark flight: only the topics the analysis reads (and
 PX4's log messages), the continuous ones thinned out.
 
-    .venv/bin/python bench/px4/ulog_trim.py SRC.ulg DST.ulg [--full-rate T0 T1]
+    .venv/bin/python bench/ulog_trim.py SRC.ulg DST.ulg [--full-rate T0 T1]
 
 A high-rate flight log of bench/px4_sih.py is about 20 MB.  State topics (vehicle_status,
 failsafe_flags, vehicle_land_detected, ...) are kept sample for sample; the continuous ones are
@@ -18,10 +18,8 @@ from pathlib import Path
 
 import numpy as np
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-
-from px4.ulog_metrics import TOPICS, LogError  # noqa: E402
-from quadgen.io.atomic import atomic_open  # noqa: E402
+from quadgen.io.atomic import atomic_open
+from quadgen.px4.ulog_metrics import TOPICS, LogError
 
 #: Largest rate (Hz) kept of each continuous topic outside the full-rate window.
 MAX_HZ = {"vehicle_attitude": 25.0, "vehicle_attitude_setpoint": 25.0, "actuator_motors": 25.0,

@@ -8,20 +8,20 @@ import re
 import tempfile
 import time
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from px4 import ulog_metrics as um
-from px4.mission import Mission, MissionConfig
-from px4.process import Px4Process, boot_pass, pxh_lines
-from px4.reference import OffboardWindow
-from px4.vehicle import format_value, run_params
 from quadgen.logs import metrics as qm
 from quadgen.logs import segments as qs
 from quadgen.model.params import Params
+from quadgen.px4 import ulog_metrics as um
+from quadgen.px4.mission import Mission, MissionConfig
+from quadgen.px4.process import Px4Process, boot_pass, pxh_lines
+from quadgen.px4.reference import OffboardWindow
+from quadgen.px4.vehicle import format_value, run_params
 
 #: Console lines worth keeping in the record (commander, failsafe, navigator, module, warnings).
 _KEEP = re.compile(r"\[(commander|failsafe|navigator|quadgen_rl|land_detector|flight_mode_manager)\]"
@@ -37,17 +37,27 @@ EXPECTED_FAILSAFE_CAUSE = "offboard_control_signal_lost"
 
 @dataclass
 class RunSpec:
-    """What to fly: ``gains`` manual | agent (quadgen_rl) or stock (PX4's own controllers)."""
+    """What to fly: ``gains`` names the controller: ``stock`` (PX4's own controllers), ``agent`` (the
+    actor baked into generated/c on the run's parameters), or a quadgen controller with the actor off
+    (``manual``: the run's parameters; a name of quadgen.model.params.CONTROLLERS: its own).
+    ``params``: the quadgen parameters of this run (None: the benchmark's)."""
 
     gains: str
     motor_lag_s: float
     build_dir: Path
     startup: list[str]          # pxh lines that hand control to quadgen_rl (empty for stock)
     post: list[str]             # pxh lines after the flight (status of the module)
+    params: Params | None = None
+    sih: dict[str, float] = field(default_factory=dict)   # SIH_* overrides: the flown vehicle differs
 
     @property
     def name(self) -> str:
         return f"{self.gains}_lag{self.motor_lag_s * 1000:g}ms"
+
+    @property
+    def actor_enabled(self) -> bool | None:
+        """QG_ACTOR_EN of the run (None: stock, no QG_* parameters)."""
+        return None if self.gains == "stock" else self.gains == "agent"
 
 
 def _unchanged(param_set_output: str) -> bool:
@@ -76,10 +86,13 @@ def fly_run(spec: RunSpec, params: Params, window: OffboardWindow, cfg: MissionC
             say: Callable[[str], None] = print) -> tuple[dict[str, Any], Path | None]:
     """Fly one run in a fresh working dir under ``workroot``; (record, ULog path)."""
     work = Path(tempfile.mkdtemp(prefix=spec.name + "-", dir=workroot))
-    actor = None if spec.gains == "stock" else spec.gains == "agent"
+    params = spec.params if spec.params is not None else params
+    actor = spec.actor_enabled
     values = {k: format_value(v) for k, v in run_params(params, spec.motor_lag_s, cfg.takeoff_alt_m,
                                                           actor_enabled=actor).items()}
-    rec: dict[str, Any] = {"gains": spec.gains, "motor_lag_s": spec.motor_lag_s, "workdir": work.name}
+    values.update({k: format_value(v) for k, v in spec.sih.items()})
+    rec: dict[str, Any] = {"gains": spec.gains, "motor_lag_s": spec.motor_lag_s, "workdir": work.name,
+                           "sih_overrides": dict(spec.sih)}
     px4 = Px4Process(spec.build_dir, work, cfg.instance, cfg.speed, say)
     mission_out: dict[str, Any] = {}
     t_boot = time.time()
@@ -160,6 +173,20 @@ def analyse(log: um.FlightLogFile, mission: dict[str, Any], window: OffboardWind
 STEP_RADIUS_M = 0.3
 
 
+def overshoot(log: um.FlightLogFile, window: Any, t0: float, anchor: tuple[float, ...], ts: float) -> float | None:
+    """Largest distance beyond the corner along the step's direction (m, 0 if it never passed it)."""
+    before, after = (window.setpoints(np.array([s]), anchor)[0][0] for s in (ts - 0.01, ts + 0.01))
+    d = after - before
+    if not np.linalg.norm(d) > 0:
+        return None
+    u = d / np.linalg.norm(d)
+    lp, t = log.data("vehicle_local_position"), log.times("vehicle_local_position")
+    a, b = (float(um.log_s(log, x)) for x in (t0 + ts, t0 + ts + window.hold_s))
+    m = (t >= a) & (t <= b)
+    p = np.column_stack([np.asarray(lp[k], dtype=float)[m] for k in "xyz"])
+    return float(max(0.0, np.max((p - after) @ u))) if p.size else None
+
+
 def step_figures(log: um.FlightLogFile, window: Any, t0: float, anchor: tuple[float, ...],
                  origin_boot: float | None) -> dict[str, Any]:
     """Per step of a step window: time to within STEP_RADIUS_M for good, and the position RMSE over
@@ -170,12 +197,14 @@ def step_figures(log: um.FlightLogFile, window: Any, t0: float, anchor: tuple[fl
         t, e = um.position_error_series(log, ref, (t0 + ts, t0 + ts + window.hold_s))
         settled = um.position_errors(log, ref, (t0 + ts + window.settle_s, t0 + ts + window.hold_s), origin_boot)
         steps.append({"time_to_0p3m_s": _r(um.time_within(t, e, t0 + ts, STEP_RADIUS_M), 3),
+                      "first_within_0p3m_s": _r(um.time_within(t, e, t0 + ts, STEP_RADIUS_M, first=True), 3),
+                      "overshoot_m": _r(overshoot(log, window, t0, anchor, ts), 3),
                       "settled_rmse_m": _r(settled["rms_m"], 4),
                       "settled_rmse_truth_m": _r(settled.get("rms_true_m"), 4)})
 
     def median(key: str) -> float | None:
         vals = [s[key] for s in steps]
-        if key == "time_to_0p3m_s" and any(v is None for v in vals):
+        if key in ("time_to_0p3m_s", "first_within_0p3m_s") and any(v is None for v in vals):
             vals = [math.inf if v is None else v for v in vals]
         vals = [v for v in vals if v is not None]
         m = float(np.median(vals)) if vals else None

@@ -1,0 +1,74 @@
+"""The benchmark's runs grouped into cells (mission x vehicle x controller) with medians over runs:
+the record of the PX4 comparison (``bench/results/px4_vs_stock.json``, docs/px4_sih.md).
+
+A cell's figures are medians over its runs; ``time_to_0p3m_s`` is the median over runs of each
+run's median over its steps (None where the median run never stays within 0.3 m); the position
+RMSE is that of the steps' settled windows for a step mission (3 s after each switch to the next
+one), of the whole Offboard window for the circle.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+import numpy as np
+
+#: Benchmark run names -> the record's controller names.
+CONTROLLER_NAMES: dict[str, str] = {"stock": "stock", "cascade": "quadgen_static", "manual": "quadgen_static",
+                                    "agent": "quadgen_agent", "paper": "paper"}
+
+
+def _median(values: list[float | None], none_is_inf: bool = False) -> float | None:
+    vals = [math.inf if v is None else v for v in values] if none_is_inf else [v for v in values if v is not None]
+    if not vals:
+        return None
+    m = float(np.median(vals))
+    return round(m, 4) if math.isfinite(m) else None
+
+
+def _spread(values: list[float | None]) -> list[float] | None:
+    vals = [v for v in values if v is not None]
+    return [round(min(vals), 4), round(max(vals), 4)] if vals else None
+
+
+def run_figures(run: dict[str, Any]) -> dict[str, float | None]:
+    """One run's headline figures."""
+    steps = run.get("steps") or {}
+    circle = run.get("circle") or {}
+    if steps.get("steps"):
+        pos, truth = steps.get("median_settled_rmse_m"), steps.get("median_settled_rmse_truth_m")
+        t03 = steps.get("median_time_to_0p3m_s")
+    else:
+        pos, truth, t03 = circle.get("position_rms_m"), circle.get("position_rms_true_m"), None
+    return {"position_rmse_m": pos, "position_rmse_truth_m": truth, "time_to_0p3m_s": t03,
+            "att_err_rmse_rad": run.get("att_err_rmse_rad"), "max_tilt_deg": run.get("max_tilt_deg"),
+            "saturated_share": run.get("saturated_share")}
+
+
+def cells(result: dict[str, Any], mission: str) -> list[dict[str, Any]]:
+    """The runs of one benchmark result as cells of the record."""
+    groups: dict[tuple[str, float, tuple[tuple[str, float], ...]], list[dict[str, Any]]] = {}
+    for r in result.get("runs", []):
+        if "skipped" in r:
+            continue
+        key = (r["gains"], r["motor_lag_s"], tuple(sorted((r.get("sih_overrides") or {}).items())))
+        groups.setdefault(key, []).append(r)
+    out = []
+    for (gains, lag, sih), runs in groups.items():
+        figs = [run_figures(r) for r in runs]
+        cell: dict[str, Any] = {
+            "mission": mission, "vehicle": {"SIH_T_TAU": lag, **dict(sih)},
+            "controller": CONTROLLER_NAMES.get(gains, gains),
+            "runs": len(runs), "lost_control_runs": sum(bool(r.get("lost_control")) for r in runs),
+            "landed_and_disarmed_runs": sum(bool(r.get("landed_and_disarmed")) for r in runs),
+            "passed_runs": sum(bool(r.get("passed")) for r in runs),
+        }
+        for key in ("position_rmse_m", "position_rmse_truth_m", "att_err_rmse_rad", "max_tilt_deg",
+                    "saturated_share"):
+            cell[key] = _median([f[key] for f in figs])
+            cell[f"{key}_spread"] = _spread([f[key] for f in figs])
+        cell["time_to_0p3m_s"] = _median([f["time_to_0p3m_s"] for f in figs], none_is_inf=True)
+        cell["time_to_0p3m_s_runs"] = [f["time_to_0p3m_s"] for f in figs]
+        out.append(cell)
+    return out

@@ -1,0 +1,70 @@
+"""``quadgen px4``: build quadgen's PX4 module into a PX4 v1.14 tree and fly it and stock PX4 in
+SITL + SIH (quadgen.px4.benchmark; docs/px4_sih.md)."""
+
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+from collections.abc import Sequence
+from pathlib import Path
+
+from quadgen.model.params import CONTROLLERS
+from quadgen.px4.benchmark import CONTROLLER_CHOICES, MODULE_BUILD, run_benchmark
+
+DEFAULT_OUT = Path("px4_sih.json")
+
+
+def _parse(argv: Sequence[str] | None) -> argparse.Namespace:
+    p = argparse.ArgumentParser(
+        prog="quadgen px4", description="Build quadgen's PX4 module into a PX4 v1.14 tree and fly it and stock "
+                                        "PX4 in SITL + SIH, side by side (docs/px4_sih.md).")
+    p.add_argument("--px4", type=Path, default=os.environ.get("PX4_DIR") or None,
+                   help="the px4-tree OUT folder (OUT/px4, OUT/env.sh, OUT/venv); default $PX4_DIR")
+    p.add_argument("--controller", nargs="+", default=None, choices=CONTROLLER_CHOICES,
+                   help="what flies (instead of --gains/--stock): stock (PX4's own chain), agent (the baked actor), "
+                        f"or quadgen's named controllers with the actor off ({', '.join(CONTROLLERS)})")
+    p.add_argument("--gains", default="both", choices=("manual", "agent", "both", "none"),
+                   help="quadgen runs: manual gains (actor off), the baked agent, both (default), or none")
+    p.add_argument("--stock", action="store_true", help="also fly stock PX4 (its own controllers) on each lag")
+    p.add_argument("--lag", type=float, nargs="+", default=[0.005, 0.05], help="SIH motor time constants (s)")
+    p.add_argument("--out", type=Path, default=DEFAULT_OUT, help="result JSON (default px4_sih.json in this folder)")
+    p.add_argument("--params", type=Path, default=None, help="quadgen parameter TOML (vehicle, task)")
+    p.add_argument("--radius", type=float, default=None, help="circle radius (m), default the task's")
+    p.add_argument("--build-dir", type=Path, default=None,
+                   help=f"module SITL build (default OUT/px4/build/{MODULE_BUILD})")
+    p.add_argument("--no-build", action="store_true", help="fly the module build as it is")
+    p.add_argument("--no-sitl", action="store_true", help="skip the quadgen sitl comparison")
+    p.add_argument("--sitl-only", action="store_true",
+                   help="no PX4: fly the quadgen sitl side again and recompute the comparison of the SIH runs "
+                        "already in --out")
+    p.add_argument("--repeat", type=int, default=1, help="fly each configuration N times (SIH runs differ)")
+    p.add_argument("--feedforward", default="full", choices=("full", "velocity", "none"),
+                   help="what the circle's setpoints carry besides position (default full: velocity and acceleration)")
+    p.add_argument("--hold", type=float, default=6.0, help="seconds in Hold (default 6)")
+    p.add_argument("--speed", type=float, default=1.0, help="PX4_SIM_SPEED_FACTOR (default 1)")
+    p.add_argument("--instance", type=int, default=0, help="PX4 instance (MAVLink udp 14540+N)")
+    p.add_argument("--mission", default="circle", choices=("circle", "square", "figure8"),
+                   help="Offboard part: the paper's circle (default), the 6 m square of position steps, each "
+                        "corner held --step-hold s (position only), or a 6 x 3 m figure-eight in 8 s a lap "
+                        "with feed-forward (two laps); no quadgen sitl side for the last two")
+    p.add_argument("--sih", nargs="+", default=None, metavar="NAME=VALUE",
+                   help="SIH parameters of the flown vehicle that the controllers are not told, for every run "
+                        "(e.g. SIH_MASS=1.56 for +30 %%, SIH_IXX=0.0262, SIH_KDV=0.2 for drag)")
+    p.add_argument("--step-hold", type=float, default=6.0, help="seconds each corner of the square is held")
+    p.add_argument("--lock", type=Path, default=None, help="flock this file around each build and flight")
+    p.add_argument("--keep", type=Path, default=None, help="folder for the runs' working dirs (ULog, console)")
+    return p.parse_args(argv)
+
+
+def px4_main(argv: Sequence[str] | None = None) -> int:
+    """Entry point of ``quadgen px4`` (exit 0 all runs passed, 1 a run failed, 2 bad input)."""
+    a = _parse(list(argv) if argv is not None else None)
+    if a.px4 is None:
+        print("quadgen px4: error: no PX4 tree: give --px4 OUT (a px4-tree folder) or set PX4_DIR", file=sys.stderr)
+        return 2
+    return run_benchmark(a)
+
+
+if __name__ == "__main__":
+    sys.exit(px4_main(sys.argv[1:]))
