@@ -467,3 +467,21 @@ def test_sih_overrides_are_checked() -> None:
                      ("SIH_IXX=nan", "positive")):
         with pytest.raises(UsageError, match=msg):
             parse_sih_overrides([bad], known)
+
+
+def test_write_params_gives_a_qgc_file_of_the_controller(tmp_path: Path) -> None:
+    """`quadgen px4 --write-params FILE [--controller NAME]`: no PX4 needed; every QG_* value of that
+    controller, in QGroundControl's format; an unwritable path is one line, exit 2."""
+    from quadgen.deploy.px4_params import px4_values
+    from quadgen.model.params import load_controller
+    from quadgen.px4.px4_cli import px4_main
+
+    for name in ("cascade", "paper"):
+        out = tmp_path / f"{name}.params"
+        args = ["--write-params", str(out)] + (["--controller", "stock", name] if name == "paper" else [])
+        assert px4_main(args) == 0
+        rows = [ln.split("\t") for ln in out.read_text().splitlines() if not ln.startswith("#")]
+        got = {r[2]: float(r[3]) for r in rows}
+        assert all(r[:2] == ["1", "1"] and r[4] == "9" for r in rows)
+        assert got == pytest.approx(px4_values(load_controller(name)), rel=1e-8)
+    assert px4_main(["--write-params", str(tmp_path / "no" / "x.params")]) == 2

@@ -35,3 +35,16 @@ def px4_values(params: Params) -> dict[str, float]:
     p = params.to_vector()
     out.update({name: float(p[layout.PARAMS.index(field)]) for name, field in CONTROLLER_PARAMS.items()})
     return out
+
+
+#: MAV_PARAM_TYPE of a QGroundControl parameter file line: REAL32 (every QG_* value is a float).
+_REAL32 = 9
+
+
+def qgc_params_text(params: Params, name: str) -> str:
+    """The module's parameters for ``params`` as a QGroundControl parameter file (Parameters ->
+    Tools -> Load from file): ``vehicle-id component-id NAME VALUE TYPE`` lines, tab separated."""
+    lines = [f"# quadgen_rl parameters of the {name} controller (QGroundControl: Parameters, Tools, Load from file)",
+             "# Vehicle-Id\tComponent-Id\tName\tValue\tType"]
+    lines += [f"1\t1\t{k}\t{v:.9g}\t{_REAL32}" for k, v in px4_values(params).items()]
+    return "\n".join(lines) + "\n"

@@ -9,7 +9,10 @@ import sys
 from collections.abc import Sequence
 from pathlib import Path
 
-from quadgen.model.params import CONTROLLERS
+from quadgen.deploy.px4_params import qgc_params_text
+from quadgen.io.atomic import OutputError, write_text
+from quadgen.io.outputs import check_output_file
+from quadgen.model.params import CONTROLLERS, DEPLOYED, ParamsError, load_controller
 from quadgen.px4.benchmark import CONTROLLER_CHOICES, MODULE_BUILD, run_benchmark
 
 DEFAULT_OUT = Path("px4_sih.json")
@@ -48,6 +51,9 @@ def _parse(argv: Sequence[str] | None) -> argparse.Namespace:
                    help="Offboard part: the paper's circle (default), the 6 m square of position steps, each "
                         "corner held --step-hold s (position only), or a 6 x 3 m figure-eight in 8 s a lap "
                         "with feed-forward (two laps); no quadgen sitl side for the last two")
+    p.add_argument("--write-params", type=Path, default=None, metavar="FILE",
+                   help="write the QG_* parameters of the controller (the first quadgen one of --controller, "
+                        "default the deployed one) as a QGroundControl parameter file and exit (no PX4 needed)")
     p.add_argument("--sih", nargs="+", default=None, metavar="NAME=VALUE",
                    help="SIH parameters of the flown vehicle that the controllers are not told, for every run "
                         "(e.g. SIH_MASS=1.56 for +30 %%, SIH_IXX=0.0262, SIH_KDV=0.2 for drag)")
@@ -60,6 +66,16 @@ def _parse(argv: Sequence[str] | None) -> argparse.Namespace:
 def px4_main(argv: Sequence[str] | None = None) -> int:
     """Entry point of ``quadgen px4`` (exit 0 all runs passed, 1 a run failed, 2 bad input)."""
     a = _parse(list(argv) if argv is not None else None)
+    if a.write_params is not None:
+        name = next((c for c in (a.controller or []) if c in CONTROLLERS), DEPLOYED)
+        try:
+            check_output_file(a.write_params)
+            write_text(a.write_params, qgc_params_text(load_controller(name), name))
+        except (OutputError, ParamsError) as exc:
+            print(f"quadgen px4: error: {exc}", file=sys.stderr)
+            return 2
+        print(f"quadgen px4: wrote {a.write_params} (the {name} controller's QG_* parameters)")
+        return 0
     if a.px4 is None:
         print("quadgen px4: error: no PX4 tree: give --px4 OUT (a px4-tree folder) or set PX4_DIR", file=sys.stderr)
         return 2
