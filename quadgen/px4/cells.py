@@ -52,14 +52,15 @@ def cells(result: dict[str, Any], mission: str) -> list[dict[str, Any]]:
     for r in result.get("runs", []):
         if "skipped" in r:
             continue
-        key = (r["gains"], r["motor_lag_s"], tuple(sorted((r.get("sih_overrides") or {}).items())))
+        key = (CONTROLLER_NAMES.get(r["gains"], r["gains"]), r["motor_lag_s"],
+               tuple(sorted((r.get("sih_overrides") or {}).items())))
         groups.setdefault(key, []).append(r)
     out = []
-    for (gains, lag, sih), runs in groups.items():
+    for (controller, lag, sih), runs in groups.items():
         figs = [run_figures(r) for r in runs]
         cell: dict[str, Any] = {
             "mission": mission, "vehicle": {"SIH_T_TAU": lag, **dict(sih)},
-            "controller": CONTROLLER_NAMES.get(gains, gains),
+            "controller": controller,
             "runs": len(runs), "lost_control_runs": sum(bool(r.get("lost_control")) for r in runs),
             "landed_and_disarmed_runs": sum(bool(r.get("landed_and_disarmed")) for r in runs),
             "passed_runs": sum(bool(r.get("passed")) for r in runs),
