@@ -54,12 +54,14 @@ def main(argv: list[str]) -> int:
     ap = argparse.ArgumentParser(prog="bench/px4_vs_stock.py", description=__doc__.splitlines()[0])
     ap.add_argument("results", nargs="+", type=Path)
     ap.add_argument("--out", type=Path, default=RESULTS / "px4_vs_stock.json")
+    ap.add_argument("--note", action="append", default=[], help="a line for the record's notes (repeatable)")
     a = ap.parse_args(argv)
     for p in a.results:
         if not p.is_file():
             print(f"px4_vs_stock: error: {p}: no such result file", file=sys.stderr)
             return 2
     rec = merge(a.results)
+    rec["notes"] = a.note
     write_text(a.out, dumps(rec, indent=2) + "\n")
     ratio_figure(rec["cells"], a.out.with_suffix(".png"))
     for c in rec["cells"]:

@@ -168,4 +168,5 @@ def test_paper_manual_rmse_is_unchanged():
 
     p = load_params()
     log = fly(make_flight(p, "nominal", "paper", 1, "c"), [0])
-    assert FlightMetrics.from_errors(log.agent_err[:, 0]).rmse == pytest.approx(12.765e-3, abs=5e-7)
+    # 0.012764901064510843 in the records made before the deployable law (bench/results/*.json)
+    assert FlightMetrics.from_errors(log.agent_err[:, 0]).rmse == pytest.approx(0.012764901064510843, rel=1e-12)

@@ -4,7 +4,9 @@ the record of the PX4 comparison (``bench/results/px4_vs_stock.json``, docs/px4_
 A cell's figures are medians over its runs; ``time_to_0p3m_s`` is the median over runs of each
 run's median over its steps (None where the median run never stays within 0.3 m); the position
 RMSE is that of the steps' settled windows for a step mission (3 s after each switch to the next
-one), of the whole Offboard window for the circle.
+one), of the whole Offboard window for the circle and the figure-eight.  ``time_to_0p3m_s`` counts
+from the switch until the vehicle stays within 0.3 m; ``first_within_0p3m_s`` until it first gets
+there; ``overshoot_m`` is the median of the runs' median overshoot along the step.
 """
 
 from __future__ import annotations
@@ -38,10 +40,13 @@ def run_figures(run: dict[str, Any]) -> dict[str, float | None]:
     circle = run.get("circle") or {}
     if steps.get("steps"):
         pos, truth = steps.get("median_settled_rmse_m"), steps.get("median_settled_rmse_truth_m")
-        t03 = steps.get("median_time_to_0p3m_s")
+        t03, first, over = (steps.get(k) for k in ("median_time_to_0p3m_s", "median_first_within_0p3m_s",
+                                                    "median_overshoot_m"))
     else:
-        pos, truth, t03 = circle.get("position_rms_m"), circle.get("position_rms_true_m"), None
+        pos, truth = circle.get("position_rms_m"), circle.get("position_rms_true_m")
+        t03 = first = over = None
     return {"position_rmse_m": pos, "position_rmse_truth_m": truth, "time_to_0p3m_s": t03,
+            "first_within_0p3m_s": first, "overshoot_m": over,
             "att_err_rmse_rad": run.get("att_err_rmse_rad"), "max_tilt_deg": run.get("max_tilt_deg"),
             "saturated_share": run.get("saturated_share")}
 
@@ -66,10 +71,11 @@ def cells(result: dict[str, Any], mission: str) -> list[dict[str, Any]]:
             "passed_runs": sum(bool(r.get("passed")) for r in runs),
         }
         for key in ("position_rmse_m", "position_rmse_truth_m", "att_err_rmse_rad", "max_tilt_deg",
-                    "saturated_share"):
+                    "saturated_share", "overshoot_m"):
             cell[key] = _median([f[key] for f in figs])
             cell[f"{key}_spread"] = _spread([f[key] for f in figs])
         cell["time_to_0p3m_s"] = _median([f["time_to_0p3m_s"] for f in figs], none_is_inf=True)
         cell["time_to_0p3m_s_runs"] = [f["time_to_0p3m_s"] for f in figs]
+        cell["first_within_0p3m_s"] = _median([f["first_within_0p3m_s"] for f in figs], none_is_inf=True)
         out.append(cell)
     return out

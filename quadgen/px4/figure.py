@@ -10,8 +10,8 @@ from quadgen.io.atomic import write_with
 
 
 def _label(cell: dict[str, Any]) -> str:
-    vehicle = ", ".join(f"{k.removeprefix('SIH_')} {v:g}" for k, v in sorted(cell["vehicle"].items()))
-    return f"{cell['mission']}\n{vehicle}"
+    items = sorted(cell["vehicle"].items(), key=lambda kv: (kv[0] != "SIH_T_TAU", kv[0]))
+    return "\n".join([cell["mission"], *(f"{k.removeprefix('SIH_')} {v:g}" for k, v in items)])
 
 
 def ratio_figure(cells: list[dict[str, Any]], path: Path | str, key: str = "position_rmse_m") -> Path:
@@ -27,7 +27,7 @@ def ratio_figure(cells: list[dict[str, Any]], path: Path | str, key: str = "posi
     stock = {where(c): c.get(key) for c in cells if c["controller"] == "stock"}
     groups = sorted({where(c) for c in cells if c["controller"] != "stock" and stock.get(where(c))})
     ctrls = sorted({c["controller"] for c in cells if c["controller"] != "stock"})
-    fig, ax = plt.subplots(figsize=(max(6.0, 1.2 * len(groups) + 2), 4.0))
+    fig, ax = plt.subplots(figsize=(max(6.0, 1.2 * len(groups) + 2), 5.0))
     width = 0.8 / max(1, len(ctrls))
     for j, name in enumerate(ctrls):
         xs, ys = [], []
@@ -39,7 +39,7 @@ def ratio_figure(cells: list[dict[str, Any]], path: Path | str, key: str = "posi
         ax.bar(xs, ys, width=width, label=name)
     ax.axhline(1.0, color="k", lw=1, ls="--", label="stock PX4")
     ax.set_xticks(range(len(groups)))
-    ax.set_xticklabels([_label({"mission": g[0], "vehicle": dict(g[1])}) for g in groups], fontsize=8)
+    ax.set_xticklabels([_label({"mission": g[0], "vehicle": dict(g[1])}) for g in groups], fontsize=7)
     ax.set_ylabel(f"{key.replace('_', ' ')} / stock")
     ax.set_title("PX4 SITL + SIH: quadgen vs stock PX4 (median of runs)")
     ax.legend(fontsize=8)
