@@ -37,6 +37,13 @@ class Setpoint:
     yaw: float
 
 
+def first_setpoint(arrays: tuple[np.ndarray, ...]) -> Setpoint:
+    """The first row of a window's ``setpoints`` (positions, velocities, accelerations, yaw) as one
+    Setpoint: what the mission streams."""
+    p, v, a, yaw = arrays
+    return Setpoint(tuple(map(float, p[0])), tuple(map(float, v[0])), tuple(map(float, a[0])), float(yaw[0]))
+
+
 def circuit_state(traj: CircuitTrajectory, t: np.ndarray | float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Position, velocity and acceleration (each (n, 3), NED) of ``traj`` at times ``t``.
 
@@ -110,8 +117,7 @@ class OffboardWindow:
         return pos + self.offset(anchor_ned), vel, acc, yaw
 
     def setpoint(self, s: float, anchor_ned: tuple[float, float, float]) -> Setpoint:
-        p, v, a, yaw = self.setpoints(s, anchor_ned)
-        return Setpoint(tuple(map(float, p[0])), tuple(map(float, v[0])), tuple(map(float, a[0])), float(yaw[0]))
+        return first_setpoint(self.setpoints(s, anchor_ned))
 
 
 @dataclass(frozen=True)
@@ -159,8 +165,7 @@ class StepWindow:
         return pos, zeros, zeros, np.full(ss.shape, self.yaw)
 
     def setpoint(self, s: float, anchor_ned: tuple[float, float, float]) -> Setpoint:
-        p, v, a, yaw = self.setpoints(s, anchor_ned)
-        return Setpoint(tuple(map(float, p[0])), tuple(map(float, v[0])), tuple(map(float, a[0])), float(yaw[0]))
+        return first_setpoint(self.setpoints(s, anchor_ned))
 
 
 @dataclass(frozen=True)
@@ -222,5 +227,4 @@ class FigureEightWindow:
         return np.asarray(anchor_ned, dtype=float) + p0, vel, acc, np.full(ss.shape, self.yaw)
 
     def setpoint(self, s: float, anchor_ned: tuple[float, float, float]) -> Setpoint:
-        p, v, a, yaw = self.setpoints(s, anchor_ned)
-        return Setpoint(tuple(map(float, p[0])), tuple(map(float, v[0])), tuple(map(float, a[0])), float(yaw[0]))
+        return first_setpoint(self.setpoints(s, anchor_ned))
