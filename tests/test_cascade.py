@@ -23,6 +23,7 @@ from quadgen.sim.metrics import FlightMetrics
 from quadgen.sim.plant_params import mismatch_backend, plant_from_dict
 from quadgen.sim.runner import fly
 from quadgen.sim.scenarios import get_scenario
+from quadgen.sim.step_study import SquareSteps, tilt_deg
 from quadgen.sim.trajectories import CsvTrajectory
 
 I_X, I_Z = layout.CTRL_STATE.index("i_x"), layout.CTRL_STATE.index("i_z")
@@ -31,16 +32,6 @@ I_X, I_Z = layout.CTRL_STATE.index("i_x"), layout.CTRL_STATE.index("i_z")
 @pytest.fixture(scope="module")
 def cascade():
     return load_controller("cascade")
-
-
-def _square(hold_s: float = 6.0, side_m: float = 6.0, alt_m: float = 2.0) -> CsvTrajectory:
-    """Take-off ramp to alt_m, a hover, then the 6 m square of position steps (NED), the last held."""
-    t = np.arange(0.0, 8.0 + 4 * hold_s + 0.001, 0.01)
-    corners = np.array([[side_m, 0], [side_m, side_m], [0, side_m], [0, 0]], dtype=float)
-    k = np.clip(np.floor((t - 8.0) / hold_s).astype(int), -1, 3)
-    xy = np.where((k >= 0)[:, None], corners[np.maximum(k, 0)], 0.0)
-    z = -alt_m * np.clip(t / 5.0, 0.0, 1.0)
-    return CsvTrajectory(t, np.column_stack([xy, z, np.zeros_like(t)]), "square")
 
 
 def _hover(duration_s: float = 25.0, alt_m: float = 2.0) -> CsvTrajectory:
@@ -88,7 +79,7 @@ def test_integrators_hold_without_integral_gain_and_move_with_it(cascade):
 def test_integral_action_removes_the_hover_error_of_a_heavier_vehicle(cascade):
     """Mass +30 % (the controller told the nominal mass): with integral action the altitude error is
     gone after the take-off; the same gains without it keep the proportional loops' steady error."""
-    traj = _square(hold_s=4.0)
+    traj = SquareSteps(hold_s=4.0).trajectory()
     heavy = {"vehicle": {"m": 1.3 * cascade.vehicle.m}}
     no_int = dataclasses.replace(cascade, gains=dataclasses.replace(cascade.gains, kI_z=0.0, kI_xy=0.0))
     t, x, r = _fly(cascade, get_scenario("nominal"), traj, heavy)
@@ -100,8 +91,8 @@ def test_integral_action_removes_the_hover_error_of_a_heavier_vehicle(cascade):
 
 
 def test_integrator_opposes_a_constant_push(cascade):
-    """A constant 1 N push north: the x integrator settles at the acceleration that cancels it,
-    -F/m (NED), and the vehicle holds its position."""
+    """A constant 1 N push north: without integral action the vehicle is pushed off its position;
+    with it, it holds the position."""
     scen = dataclasses.replace(get_scenario("nominal"), external_force=True, external_force_ned=(1.0, 0.0, 0.0))
     no_int = dataclasses.replace(cascade, gains=dataclasses.replace(cascade.gains, kI_z=0.0, kI_xy=0.0))
     t, x, r = _fly(cascade, scen, _hover())
@@ -116,26 +107,20 @@ def test_integrator_opposes_a_constant_push(cascade):
 def test_square_steps_arrive_fast_without_overshoot(cascade, tau):
     """The 6 m square with motor lag tau: every corner within 0.3 m in under 2.5 s and for good, the
     overshoot below 0.3 m, the tilt within its limit (45 deg) and a few degrees of transient."""
-    hold = 6.0
-    t, x, r = _fly(cascade, _lagged(tau), _square(hold_s=hold))
-    for k in range(4):
-        ts = 8.0 + k * hold
-        sel = (t >= ts) & (t < ts + hold)
-        e = np.linalg.norm(x[sel, :3] - r[sel, :3], axis=1)
-        outside = np.nonzero(e >= 0.3)[0]
-        assert outside.size and outside[-1] < e.size - 1
-        assert t[sel][outside[-1] + 1] - ts < 2.5, (tau, k)
-    tilt = np.degrees(np.arccos(np.cos(x[:, 6]) * np.cos(x[:, 7])))
-    assert tilt.max() < 50.0
+    square = SquareSteps(hold_s=6.0)
+    t, x, r = _fly(cascade, _lagged(tau), square.trajectory())
+    for k, step in enumerate(square.figures(t, x, r)):
+        assert step["time_to_0p3m_s"] is not None and 0.5 < step["time_to_0p3m_s"] < 2.5, (tau, k, step)
+        assert step["overshoot_m"] < 0.3, (tau, k, step)
+    assert tilt_deg(x).max() < 50.0
 
 
 def test_paper_gains_crawl_into_the_corner(cascade):
     """What the deployable controller fixes: the paper's gains take over 4 s to within 0.3 m."""
-    paper = load_params()
-    t, x, r = _fly(paper, _lagged(0.05), _square(hold_s=6.0))
-    sel = (t >= 8.0) & (t < 14.0)
-    e = np.linalg.norm(x[sel, :3] - r[sel, :3], axis=1)
-    assert t[sel][np.nonzero(e >= 0.3)[0][-1] + 1] - 8.0 > 4.0
+    square = SquareSteps(hold_s=6.0)
+    t, x, r = _fly(load_params(), _lagged(0.05), square.trajectory())
+    first = square.figures(t, x, r)[0]["time_to_0p3m_s"]
+    assert first is not None and first > 4.0
 
 
 def test_deployable_gains_keep_margins_with_the_motor_lag_they_were_designed_for(cascade):

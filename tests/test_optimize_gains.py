@@ -6,7 +6,6 @@ import numpy as np
 import pytest
 
 from quadgen.model import layout
-from quadgen.model.params import INTEGRAL_GAINS
 from quadgen.sim.gains_file import load_gains
 from quadgen.sim.trajectories import CircuitTrajectory
 from quadgen.tuning.optimize_gains import optimize_static_gains
@@ -30,7 +29,7 @@ def test_cli_writes_a_gains_file_that_loads(tmp_path, params, capsys):
     out = tmp_path / "static.toml"
     assert optimize_gains_main(["--max-iter", "1", "--popsize", "2", "--out", str(out), "--json"]) == 0
     gains = load_gains(out, params)
-    integral = [layout.GAINS.index(n) for n in INTEGRAL_GAINS]
+    integral = [layout.GAINS.index(n) for n in layout.INTEGRAL_GAINS]
     assert gains.shape == (layout.N_GAINS,) and np.all(np.delete(gains, integral) > 0)
     assert np.all(gains[integral] >= 0)
     assert '"change_pct"' in capsys.readouterr().out

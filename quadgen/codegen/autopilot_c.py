@@ -20,7 +20,7 @@ from quadgen.model import envelope, layout
 from quadgen.model.controller import TILT_COS_MIN
 from quadgen.model.guard import GUARD_STATE_INIT
 from quadgen.model.kinematics import COS_THETA_MIN
-from quadgen.model.params import INTEGRAL_GAINS, Params, load_params
+from quadgen.model.params import Params, load_params
 
 HEADER_TEMPLATE = "c/quadgen_autopilot.h.j2"
 SOURCE_TEMPLATE = "c/quadgen_autopilot.c.j2"
@@ -54,7 +54,7 @@ def context(params: Params, observation: str = "paper") -> dict[str, object]:
         "state_bounds": [(name, float_literal(b)) for name, b in zip(layout.STATE, envelope.STATE_BOUND, strict=True)],
         "params_fields": list(layout.PARAMS),
         "gain_fields": list(layout.GAINS),
-        "integral_gains": list(INTEGRAL_GAINS),
+        "integral_gains": list(layout.INTEGRAL_GAINS),
         "guard_init": [float_literal(v) for v in GUARD_STATE_INIT],
         "observation_kind": observation,
     }

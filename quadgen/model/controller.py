@@ -114,7 +114,7 @@ def outer_loop(x: ca.SX, ref: ca.SX, gains: ca.SX, zf: ca.SX, c: Consts,
     the move (z), while the velocity error is a transient's (k_P2 |e_d| above the bound: x, y by
     their norm, z), and beyond the tilt envelope (all three)."""
     kp2z, kp2xy, kdxy = gains[1], gains[3], gains[4]
-    kiz, kixy = gains[10], gains[11]
+    kiz, kixy = (gains[layout.GAINS.index(n)] for n in layout.INTEGRAL_GAINS)
     if integ is None:
         integ = ca.SX.zeros(3)
     vel, phi, theta, psi = x[3:6], x[6], x[7], x[8]
@@ -253,7 +253,8 @@ def controller_step(ctrl: ca.SX, x_meas: ca.SX, ref: ca.SX, gains: ca.SX, c: Con
     bad_input = ca.fmax(bad_x, ca.fmax(ref_bad, bad_ctrl))
     eta, omega = x_safe[6:9], x_safe[9:12]
     eta_dot = ca.mtimes(euler_rate_matrix_inv_guarded(eta), omega)
-    outer = outer_loop(x_safe, ref, gains, ctrl[0:2], c, x_ok=x_ok[0:6], integ=ctrl[4:7])
+    n_filter = len(layout.FILTER_STATE)
+    outer = outer_loop(x_safe, ref, gains, ctrl[0:2], c, x_ok=x_ok[0:6], integ=ctrl[n_filter:])
     psi_r = _pick(_valid(ref[3], envelope.REF_BOUND[3]), ref[3], x_safe[8])
     eta_r = ca.vertcat(outer["phi_r"], outer["theta_r"], psi_r)
     inner = inner_loop(eta, eta_dot, eta_r, gains, ctrl[2:4], c)

@@ -36,11 +36,12 @@ N_REF_POSE: Final[int] = 4
 #: Full gain vector: table 4 (the inner loop's five are the tuned ones), then the integral gains of the
 #: velocity loop (1/s: acceleration per second per m/s of velocity error), zero in the paper's
 #: controller and set by the deployable one (quadgen/data/controllers/).
+#: The velocity loop's integral gains (the last of GAINS): zero is allowed (no integral action).
+INTEGRAL_GAINS: Final[tuple[str, ...]] = ("kI_z", "kI_xy")
 GAINS: Final[tuple[str, ...]] = (
     "kP1_z", "kP2_z", "kP1_xy", "kP2_xy", "kD_xy",
     "kP1_att", "kP1_psi", "kP2_att", "kP2_psi", "kD_att",
-    "kI_z", "kI_xy",
-)
+) + INTEGRAL_GAINS
 #: Action order (docs/spec.md section 5): A = [n_P1,phi-theta, n_P1,psi, n_P2,phi-theta, n_P2,psi, n_D,phi-theta].
 TUNED_GAINS: Final[tuple[str, ...]] = ("kP1_att", "kP1_psi", "kP2_att", "kP2_psi", "kD_att")
 TUNED_INDEX: Final[tuple[int, ...]] = tuple(GAINS.index(g) for g in TUNED_GAINS)

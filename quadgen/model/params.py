@@ -17,9 +17,6 @@ import numpy as np
 
 from quadgen.model import layout
 
-#: The velocity loop's integral gains: zero (no integral action, the paper's controller) is allowed.
-INTEGRAL_GAINS: tuple[str, ...] = ("kI_z", "kI_xy")
-
 
 class ParamsError(ValueError):
     """A parameter file is malformed or physically impossible."""
@@ -255,7 +252,7 @@ def _validate(p: Params) -> None:
             f"{v.m * v.g:.4g} N"
         )
     for n in layout.GAINS:
-        if n in INTEGRAL_GAINS:
+        if n in layout.INTEGRAL_GAINS:
             if not getattr(p.gains, n) >= 0:
                 raise ParamsError(f"'gains.{n}' must be zero or positive, got {getattr(p.gains, n)!r}")
         else:

@@ -21,7 +21,9 @@ CONTROLLER_NAMES: dict[str, str] = {"stock": "stock", "cascade": "quadgen_static
                                     "agent": "quadgen_agent", "paper": "paper"}
 
 
-def _median(values: list[float | None], none_is_inf: bool = False) -> float | None:
+def median_or_none(values: list[float | None], none_is_inf: bool = False) -> float | None:
+    """Median rounded to 4 digits; None entries dropped, or with ``none_is_inf`` counted as never
+    (then None when the median is never)."""
     vals = [math.inf if v is None else v for v in values] if none_is_inf else [v for v in values if v is not None]
     if not vals:
         return None
@@ -72,10 +74,10 @@ def cells(result: dict[str, Any], mission: str) -> list[dict[str, Any]]:
         }
         for key in ("position_rmse_m", "position_rmse_truth_m", "att_err_rmse_rad", "max_tilt_deg",
                     "saturated_share", "overshoot_m"):
-            cell[key] = _median([f[key] for f in figs])
+            cell[key] = median_or_none([f[key] for f in figs])
             cell[f"{key}_spread"] = _spread([f[key] for f in figs])
-        cell["time_to_0p3m_s"] = _median([f["time_to_0p3m_s"] for f in figs], none_is_inf=True)
+        cell["time_to_0p3m_s"] = median_or_none([f["time_to_0p3m_s"] for f in figs], none_is_inf=True)
         cell["time_to_0p3m_s_runs"] = [f["time_to_0p3m_s"] for f in figs]
-        cell["first_within_0p3m_s"] = _median([f["first_within_0p3m_s"] for f in figs], none_is_inf=True)
+        cell["first_within_0p3m_s"] = median_or_none([f["first_within_0p3m_s"] for f in figs], none_is_inf=True)
         out.append(cell)
     return out

@@ -20,6 +20,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from quadgen.sim.step_study import SquareSteps
 from quadgen.sim.trajectories import CircuitTrajectory
 
 
@@ -135,8 +136,8 @@ class StepWindow:
 
     @classmethod
     def square(cls, side_m: float = 6.0, hold_s: float = 6.0) -> StepWindow:
-        s = float(side_m)
-        return cls(((s, 0.0, 0.0), (s, s, 0.0), (0.0, s, 0.0), (0.0, 0.0, 0.0)), hold_s)
+        xy = SquareSteps(side_m=float(side_m)).corners()     # the simulator's square, the same corners
+        return cls(tuple((float(a), float(b), 0.0) for a, b in xy), hold_s)
 
     @property
     def duration(self) -> float:

@@ -3,7 +3,6 @@ controller, fly the mission, and turn the mission timeline and the ULog into the
 
 from __future__ import annotations
 
-import math
 import re
 import tempfile
 import time
@@ -18,10 +17,12 @@ from quadgen.logs import metrics as qm
 from quadgen.logs import segments as qs
 from quadgen.model.params import Params
 from quadgen.px4 import ulog_metrics as um
+from quadgen.px4.cells import median_or_none
 from quadgen.px4.mission import Mission, MissionConfig
 from quadgen.px4.process import Px4Process, boot_pass, pxh_lines
 from quadgen.px4.reference import OffboardWindow
 from quadgen.px4.vehicle import format_value, run_params
+from quadgen.sim.step_study import STEP_RADIUS_M
 
 #: Console lines worth keeping in the record (commander, failsafe, navigator, module, warnings).
 _KEEP = re.compile(r"\[(commander|failsafe|navigator|quadgen_rl|land_detector|flight_mode_manager)\]"
@@ -169,10 +170,6 @@ def analyse(log: um.FlightLogFile, mission: dict[str, Any], window: OffboardWind
     return out
 
 
-#: A step is reached when the estimate is this close to the corner for good (the PX4 comparison).
-STEP_RADIUS_M = 0.3
-
-
 def overshoot(log: um.FlightLogFile, window: Any, t0: float, anchor: tuple[float, ...], ts: float) -> float | None:
     """Largest distance beyond the corner along the step's direction (m, 0 if it never passed it)."""
     before, after = (window.setpoints(np.array([s]), anchor)[0][0] for s in (ts - 0.01, ts + 0.01))
@@ -180,10 +177,7 @@ def overshoot(log: um.FlightLogFile, window: Any, t0: float, anchor: tuple[float
     if not np.linalg.norm(d) > 0:
         return None
     u = d / np.linalg.norm(d)
-    lp, t = log.data("vehicle_local_position"), log.times("vehicle_local_position")
-    a, b = (float(um.log_s(log, x)) for x in (t0 + ts, t0 + ts + window.hold_s))
-    m = (t >= a) & (t <= b)
-    p = np.column_stack([np.asarray(lp[k], dtype=float)[m] for k in "xyz"])
+    _, p = um.local_positions(log, (t0 + ts, t0 + ts + window.hold_s))
     return float(max(0.0, np.max((p - after) @ u))) if p.size else None
 
 
@@ -202,14 +196,9 @@ def step_figures(log: um.FlightLogFile, window: Any, t0: float, anchor: tuple[fl
                       "settled_rmse_m": _r(settled["rms_m"], 4),
                       "settled_rmse_truth_m": _r(settled.get("rms_true_m"), 4)})
 
-    def median(key: str) -> float | None:
-        vals = [s[key] for s in steps]
-        if key in ("time_to_0p3m_s", "first_within_0p3m_s") and any(v is None for v in vals):
-            vals = [math.inf if v is None else v for v in vals]
-        vals = [v for v in vals if v is not None]
-        m = float(np.median(vals)) if vals else None
-        return None if m is None or not math.isfinite(m) else round(m, 4)
-    return {"steps": steps, **{f"median_{k}": median(k) for k in steps[0]}} if steps else {"steps": []}
+    never_is_inf = ("time_to_0p3m_s", "first_within_0p3m_s")   # a step not reached counts as never
+    return {"steps": steps, **{f"median_{k}": median_or_none([s[k] for s in steps], k in never_is_inf)
+                               for k in steps[0]}} if steps else {"steps": []}
 
 
 def checks(rec: dict[str, Any]) -> dict[str, bool]:

@@ -198,14 +198,19 @@ def lost_control(log: FlightLogFile, spans: list[qs.Segment]) -> list[str]:
     return why
 
 
-def position_error_series(log: FlightLogFile, ref: Callable[[np.ndarray], np.ndarray],
-                          window_boot: tuple[float, float]) -> tuple[np.ndarray, np.ndarray]:
-    """(boot times, distance of the estimate to ``ref(boot t) -> (n, 3)``) over a window (boot s)."""
+def local_positions(log: FlightLogFile, window_boot: tuple[float, float]) -> tuple[np.ndarray, np.ndarray]:
+    """(boot times, (n, 3) NED estimate) of vehicle_local_position over a window (boot s)."""
     a, b = (float(log_s(log, t)) for t in window_boot)
     lp, t = log.data("vehicle_local_position"), log.times("vehicle_local_position")
     m = (t >= a) & (t <= b)
     p = np.column_stack([np.asarray(lp[k], dtype=float)[m] for k in "xyz"])
-    tb = np.asarray(boot_s(log, t[m]), dtype=float)
+    return np.asarray(boot_s(log, t[m]), dtype=float), p
+
+
+def position_error_series(log: FlightLogFile, ref: Callable[[np.ndarray], np.ndarray],
+                          window_boot: tuple[float, float]) -> tuple[np.ndarray, np.ndarray]:
+    """(boot times, distance of the estimate to ``ref(boot t) -> (n, 3)``) over a window (boot s)."""
+    tb, p = local_positions(log, window_boot)
     return tb, np.linalg.norm(p - ref(tb), axis=1)
 
 
