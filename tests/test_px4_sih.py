@@ -273,13 +273,13 @@ def test_own_stock_flight_log(params) -> None:
     assert s["landed_and_disarmed"] and not s["disarmed_in_air"] and not s["lost_control"]
     win = OffboardWindow.from_trajectory(get_trajectory("paper"))
     out = run.analyse(log, rec["mission"], win, params.agent.period_s)
-    assert out["takeoff"] and out["circle"]["completed"]
-    c0 = rec["mission"]["phases"]["circle"]["t_start"]
+    assert out["takeoff"] and out["offboard"]["completed"]
+    c0 = rec["mission"]["phases"]["offboard"]["t_start"]
     ref = _independent_att_error(log, (c0, c0 + win.duration), params.agent.period_s)
-    assert out["circle"]["agent_steps"] == ref.size == int(win.duration / params.agent.period_s) + 1
+    assert out["offboard"]["agent_steps"] == ref.size == int(win.duration / params.agent.period_s) + 1
     assert out["att_err_rmse_rad"] == pytest.approx(math.sqrt(np.mean(ref ** 2)), rel=1e-3)
-    assert out["max_position_error_m"] >= out["circle"]["position_rms_m"] > 0
-    parts = out["circle"]["att_err_rmse_parts_rad"]
+    assert out["max_position_error_m"] >= out["offboard"]["position_rms_m"] > 0
+    parts = out["offboard"]["att_err_rmse_parts_rad"]
     assert parts["window"] == out["att_err_rmse_rad"] and parts["lap_settled"] < parts["lap"]
     est = s["estimate_errors"]                  # SIH's EKF2 against SIH's ground truth
     assert all(0 < v < 1.0 for v in est["pos_m"] + est["vel_mps"] + est["att_rad"] + est["rate_rps"])
@@ -294,14 +294,14 @@ def test_run_checks() -> None:
     fs = {"t": 62.2, "nav_state": "AUTO_LOITER", "cause": [run.EXPECTED_FAILSAFE_CAUSE], "messages": []}
     rec = {"result": "flown", "takeoff": True, "failsafes": [fs], "disarmed_in_air": False, "lost_control": False,
            "landed_and_disarmed": True,
-           "mission": {"phases": {"circle": {"ok": True, "stream_hz": 61.0, "stream_max_gap_s": 0.03},
+           "mission": {"phases": {"offboard": {"ok": True, "stream_hz": 61.0, "stream_max_gap_s": 0.03},
                                   "hold": {"ok": True}, "land": {"ok": True},
                                   "link_loss": {"ok": True, "t_loss": 61.2, "t_end": 75.0}}}}
     assert all(run.checks(rec).values())
     blip = dict(fs, t=35.6)                          # a stalled stream during the circle
     assert not run.checks({**rec, "failsafes": [blip, fs]})["no_other_failsafe"]
     gap = json.loads(json.dumps(rec))
-    gap["mission"]["phases"]["circle"]["stream_max_gap_s"] = 1.1
+    gap["mission"]["phases"]["offboard"]["stream_max_gap_s"] = 1.1
     assert not run.checks(gap)["stream_ge_50hz"]
     assert not run.checks({**rec, "failsafes": []})["link_loss_failsafe"]
     assert run.checks({"result": "harness_error"}) == {"flown": False}

@@ -32,12 +32,14 @@ from quadgen.model.params import CONTROLLERS, ParamsError, load_controller, load
 from quadgen.px4 import run as px4run
 from quadgen.px4.cells import cells
 from quadgen.px4.lock import exclusive
+from quadgen.px4.matrix import MatrixError, load_matrix
+from quadgen.px4.matrix_run import run_matrix, runs_folder
 from quadgen.px4.mission import MissionConfig
-from quadgen.px4.reference import FigureEightWindow, OffboardWindow, ReferenceError, StepWindow
+from quadgen.px4.missions import MissionPlan, MissionPlanError, get_mission
+from quadgen.px4.reference import ReferenceError, StepWindow
 from quadgen.px4.sitl_compare import sitl_run
 from quadgen.px4.tree import Px4Tree, TreeError
 from quadgen.px4.vehicle import SIH_T_TAU_MIN, VehicleError, sih_vehicle
-from quadgen.sim.trajectories import get_trajectory
 from quadgen.sim.trajectory_base import TrajectoryError
 
 #: The PX4 module's source: px4_app/ of the source checkout this package sits in.
@@ -47,6 +49,8 @@ SITL_AGREEMENT = 0.25     # the benchmark's target: SIH within 25 % of quadgen s
 #: What ``--controller`` names: PX4's own chain, the baked agent, and quadgen's named controllers
 #: with the actor off.
 CONTROLLER_CHOICES: tuple[str, ...] = ("stock", "agent", *CONTROLLERS)
+#: ``--out``'s default (the matrix writes px4_vs_stock.json instead unless told).
+DEFAULT_OUT_NAME = Path("px4_sih.json")
 
 
 class UsageError(ValueError):
@@ -81,12 +85,83 @@ def write_json(path: Path, data: Any) -> None:
     write_text(path, dumps(data, indent=2) + "\n")
 
 
+def window_record(plan: MissionPlan, window: Any, params: Any) -> dict[str, Any] | None:
+    """What the record says of a mission's Offboard window (None: the mission has none)."""
+    if window is None:
+        return None
+    if plan.window == "circle":
+        return {"source": "quadgen.sim.trajectories paper", "radius_m": params.trajectory.radius_m,
+                "altitude_m": params.trajectory.altitude_m, "offboard_window_s": [window.t_start, window.t_end],
+                "circle_s": params.trajectory.circle_s}
+    if isinstance(window, StepWindow):
+        return {"source": plan.window, "corners_ned_m": [list(c) for c in window.corners],
+                "hold_s": window.hold_s, "settle_s": window.settle_s}
+    return {"source": plan.window, **dataclasses.asdict(window)}
+
+
 def run_headline(rec: dict[str, Any]) -> dict[str, Any]:
     """The run's record with the benchmark's headline fields first."""
     keys = ("gains", "motor_lag_s", "takeoff", "airborne_s", "max_position_error_m", "att_err_rmse_rad",
             "max_tilt_deg", "saturated_share", "failsafes", "lost_control", "disarmed_in_air",
             "landed_and_disarmed", "rate_hz", "passed")
     return {**{k: rec.get(k) for k in keys}, **{k: v for k, v in rec.items() if k not in keys}}
+
+
+def build_module(tree: Px4Tree, build_dir: Path, a: Any, say: Any) -> tuple[bool, dict[str, Any], int | None]:
+    """Build the module into ``build_dir`` (or with ``a.no_build`` take it as it is): (ok, the build's
+    record, its warnings)."""
+    if a.no_build:
+        ok = (build_dir / "bin" / "px4").is_file()
+        return ok, {"ok": ok, "skipped": "--no-build"}, None
+    with exclusive(a.lock, say):
+        b = tree.build(build_dir, PX4_APP, say)
+    say(f"module build: {'ok' if b.ok else 'FAILED'}, {len(b.warnings)} warnings ({b.seconds:.0f} s)")
+    for line in b.errors[:10]:
+        say(f"  {line}")
+    return b.ok, b.to_json(), len(b.warnings)
+
+
+def run_matrix_command(a: Any) -> int:
+    """``quadgen px4 --matrix [FILE]``: check everything, build the module once, fly the matrix."""
+    say = lambda s: print(f"quadgen px4: {s}", flush=True)  # noqa: E731
+    try:
+        if a.speed is not None and not a.speed > 0:
+            raise UsageError(f"--speed {a.speed:g} must be positive")
+        if importlib.util.find_spec("pymavlink") is None:
+            raise UsageError("pymavlink is not installed: the mission talks MAVLink to PX4 "
+                             "(pip install 'quadgen[px4]')")
+        params = load_params(a.params)
+        matrix = load_matrix(Path(a.matrix), sih_vehicle(params, 0.05), CONTROLLER_CHOICES)
+        tree = Px4Tree(a.px4)
+        out = a.out if a.out != DEFAULT_OUT_NAME else Path("px4_vs_stock.json")
+        check_output_file(out)
+        if a.keep is not None and not a.keep.is_dir():
+            raise UsageError(f"--keep {a.keep}: not a folder")
+        if any(c.controller == "stock" for c in matrix.cells):
+            tree.px4_binary(tree.stock_build)
+    except (UsageError, TreeError, ParamsError, VehicleError, OutputError, MatrixError) as exc:
+        print(f"quadgen px4: error: {exc}", file=sys.stderr)
+        return 2
+    for s in (signal.SIGTERM, signal.SIGHUP):
+        signal.signal(s, _raise_interrupt)
+    try:
+        build_dir = (a.build_dir or tree.src / "build" / MODULE_BUILD).resolve()
+        quadgen = any(c.controller != "stock" for c in matrix.cells)
+        module_ok = quadgen and build_module(tree, build_dir, a, say)[0]
+        version = tree.version(build_dir if module_ok else tree.stock_build)
+        startup = px4run.module_startup(PX4_APP / "init" / "extras.txt")
+        return run_matrix(matrix, tree, build_dir, module_ok, startup, params, out, a, version)
+    except KeyboardInterrupt:
+        print(f"quadgen px4: interrupted; the runs flown are kept in {runs_folder(out)}, the record in {out}; "
+              "the same command resumes", file=sys.stderr)
+        return 2
+    except TreeError as exc:
+        print(f"quadgen px4: error: {exc}", file=sys.stderr)
+        return 2
+
+
+def _raise_interrupt(signum: int, _frame: object) -> None:
+    raise KeyboardInterrupt(f"signal {signum}")
 
 
 def run_benchmark(a: Any) -> int:
@@ -100,7 +175,8 @@ def run_benchmark(a: Any) -> int:
             raise UsageError("nothing to fly: --gains none without --stock")
         if a.repeat < 1:
             raise UsageError(f"--repeat {a.repeat}: at least 1")
-        if a.speed <= 0:
+        a.speed = 1.0 if a.speed is None else a.speed
+        if not a.speed > 0:
             raise UsageError(f"--speed {a.speed:g} must be positive")
         if importlib.util.find_spec("pymavlink") is None:
             raise UsageError("pymavlink is not installed: the mission talks MAVLink to PX4 "
@@ -110,16 +186,14 @@ def run_benchmark(a: Any) -> int:
             if not a.radius > 0:
                 raise UsageError(f"--radius {a.radius:g} must be positive")
             params = dataclasses.replace(params, trajectory=dataclasses.replace(params.trajectory, radius_m=a.radius))
-        if a.mission == "square":
-            if not a.step_hold > 3.0:
-                raise UsageError(f"--step-hold {a.step_hold:g}: more than the 3 s before a step's settled window")
-            window = StepWindow.square(hold_s=a.step_hold)
-            a.feedforward, a.no_sitl = "none", True
-        elif a.mission == "figure8":
-            window = FigureEightWindow()
-            a.no_sitl = True
-        else:
-            window = OffboardWindow.from_trajectory(get_trajectory("paper", params.trajectory))
+        plan = get_mission(a.mission)
+        if plan.window == "square" and not a.step_hold > 3.0:
+            raise UsageError(f"--step-hold {a.step_hold:g}: more than the 3 s before a step's settled window")
+        window = plan.offboard_window(params, a.step_hold)
+        if plan.window != "circle":
+            a.no_sitl = True             # quadgen sitl flies the paper's task only
+        if plan.feedforward != "full":
+            a.feedforward = plan.feedforward
         known = sih_vehicle(params, a.lag[0])
         sih = parse_sih_overrides(a.sih or [], known)
         tree = Px4Tree(a.px4)
@@ -128,35 +202,30 @@ def run_benchmark(a: Any) -> int:
             raise UsageError(f"--keep {a.keep}: not a folder")
         if a.stock:
             tree.px4_binary(tree.stock_build)
-    except (UsageError, TreeError, ParamsError, TrajectoryError, ReferenceError, VehicleError, OutputError) as exc:
+    except (UsageError, TreeError, ParamsError, TrajectoryError, ReferenceError, VehicleError, OutputError,
+            MissionPlanError) as exc:
         print(f"quadgen px4: error: {exc}", file=sys.stderr)
         return 2
 
-    def on_signal(signum: int, _frame: object) -> None:
-        raise KeyboardInterrupt(f"signal {signum}")
     for s in (signal.SIGTERM, signal.SIGHUP):
-        signal.signal(s, on_signal)
+        signal.signal(s, _raise_interrupt)
 
     gains = {"both": ["manual", "agent"], "none": []}.get(a.gains, [a.gains])
     if a.controller:
         gains = [c for c in a.controller if c != "stock"]
         a.stock = "stock" in a.controller
     spec_params = {g: load_controller(g) for g in gains if g in CONTROLLERS}
-    cfg = MissionConfig(takeoff_alt_m=params.trajectory.altitude_m, hold_s=a.hold, speed=a.speed, instance=a.instance,
+    cfg = MissionConfig(takeoff_alt_m=plan.takeoff_alt(params), hold_s=a.hold, speed=a.speed, instance=a.instance,
                         feedforward=a.feedforward)
     workroot = a.keep.resolve() if a.keep else Path(tempfile.mkdtemp(prefix="px4_sih-"))
     say(f"runs' working dirs in {workroot}")
     result: dict[str, Any] = {
         "px4": None, "warnings": None,
         "vehicle": sih_vehicle(params, a.lag[0]) | sih | {"SIH_T_TAU": a.lag}, "sih_overrides": sih,
-        "trajectory": ({"source": "quadgen.sim.trajectories paper", "radius_m": params.trajectory.radius_m,
-                        "altitude_m": params.trajectory.altitude_m,
-                        "offboard_window_s": [window.t_start, window.t_end], "circle_s": params.trajectory.circle_s}
-                       if a.mission == "circle" else
-                       {"source": "square", "corners_ned_m": [list(c) for c in window.corners],
-                        "hold_s": window.hold_s, "settle_s": window.settle_s} if a.mission == "square" else
-                       {"source": "figure8", **dataclasses.asdict(window)}),
-        "mission": dataclasses.asdict(cfg) | {"offboard_loss_action": "Hold (COM_OBL_RC_ACT 5)"},
+        "trajectory": window_record(plan, window, params),
+        "mission": dataclasses.asdict(cfg) | {"name": plan.name, "phases": list(plan.phases),
+                                              "description": plan.description, "px4_params": plan.px4_params,
+                                              "offboard_loss_action": "Hold (COM_OBL_RC_ACT 5)"},
         "runs": [], "sitl": [], "comparison": [],
     }
     # The sitl side flies the same setpoints: velocity and acceleration feed-forward unless position only.
@@ -180,18 +249,7 @@ def run_benchmark(a: Any) -> int:
         build_dir = (a.build_dir or tree.src / "build" / MODULE_BUILD).resolve()
         module_ok = False
         if gains:
-            if a.no_build:
-                module_ok = (build_dir / "bin" / "px4").is_file()
-                result["build"] = {"ok": module_ok, "skipped": "--no-build"}
-            else:
-                with exclusive(a.lock, say):
-                    b = tree.build(build_dir, PX4_APP, say)
-                result["build"] = b.to_json()
-                result["warnings"] = len(b.warnings)
-                module_ok = b.ok
-                say(f"module build: {'ok' if b.ok else 'FAILED'}, {len(b.warnings)} warnings ({b.seconds:.0f} s)")
-                for line in b.errors[:10]:
-                    say(f"  {line}")
+            module_ok, result["build"], result["warnings"] = build_module(tree, build_dir, a, say)
             if module_ok:
                 result["px4"] = result["px4"] or tree.version(build_dir)
         write_json(a.out, result)
@@ -207,7 +265,7 @@ def run_benchmark(a: Any) -> int:
                 continue
             say(f"run {spec.name}")
             with exclusive(a.lock, say):
-                rec, ulog = px4run.fly_run(spec, params, window, cfg, workroot, say)
+                rec, ulog = px4run.fly_run(spec, params, window, cfg, workroot, say, plan)
             result["runs"].append(run_headline(rec))
             if ulog is not None:
                 say(f"  ULog {ulog}")
@@ -242,9 +300,9 @@ def compare(result: dict[str, Any]) -> list[dict[str, Any]]:
         row = {"gains": r["gains"], "motor_lag_s": r["motor_lag_s"], "sih_att_err_rmse_rad": r["att_err_rmse_rad"],
                "sitl_att_err_rmse_rad": round(s["att_err_rmse_rad"], 5),
                "sih_over_sitl": round(r["att_err_rmse_rad"] / s["att_err_rmse_rad"], 3),
-               "sih_parts_rad": r["circle"]["att_err_rmse_parts_rad"],
+               "sih_parts_rad": r["offboard"]["att_err_rmse_parts_rad"],
                "sitl_parts_rad": {k: round(v, 5) for k, v in s["att_err_rmse_parts_rad"].items()}}
-        row["feedforward"] = r.get("mission", {}).get("phases", {}).get("circle", {}).get("feedforward")
+        row["feedforward"] = r.get("mission", {}).get("phases", {}).get("offboard", {}).get("feedforward")
         row["sih_estimate_errors"] = r.get("flight", {}).get("estimate_errors")
         row["within_25pct"] = abs(row["sih_over_sitl"] - 1.0) <= SITL_AGREEMENT
         out.append(row)

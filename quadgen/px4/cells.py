@@ -2,11 +2,14 @@
 the record of the PX4 comparison (``bench/results/px4_vs_stock.json``, docs/px4_sih.md).
 
 A cell's figures are medians over its runs; ``time_to_0p3m_s`` is the median over runs of each
-run's median over its steps (None where the median run never stays within 0.3 m); the position
-RMSE is that of the steps' settled windows for a step mission (3 s after each switch to the next
-one), of the whole Offboard window for the circle and the figure-eight.  ``time_to_0p3m_s`` counts
-from the switch until the vehicle stays within 0.3 m; ``first_within_0p3m_s`` until it first gets
-there; ``overshoot_m`` is the median of the runs' median overshoot along the step.
+run's median over its steps (None where the median run never stays within 0.3 m, and for a
+mission without steps); the position RMSE is that of the steps' settled windows for a step mission
+(3 s after each switch to the next one), of the whole Offboard window for the circle and the
+figure-eight, and of the tracking of PX4's own setpoint in the scored phase otherwise (Hold after
+take-off; the link loss from Offboard to the failsafe's Hold), from 2 s after the phase starts.
+``time_to_0p3m_s`` counts from the switch until the vehicle stays within 0.3 m;
+``first_within_0p3m_s`` until it first gets there; ``overshoot_m`` is the median of the runs'
+median overshoot along the step.
 """
 
 from __future__ import annotations
@@ -15,6 +18,8 @@ import math
 from typing import Any
 
 import numpy as np
+
+from quadgen.px4.missions import MISSIONS
 
 #: Benchmark run names -> the record's controller names.
 CONTROLLER_NAMES: dict[str, str] = {"stock": "stock", "cascade": "quadgen_static", "manual": "quadgen_static",
@@ -37,10 +42,15 @@ def _spread(values: list[float | None]) -> list[float] | None:
 
 
 def run_figures(run: dict[str, Any]) -> dict[str, float | None]:
-    """One run's headline figures."""
+    """One run's headline figures (the mission's ``score`` part, quadgen.px4.missions)."""
     steps = run.get("steps") or {}
-    circle = run.get("circle") or {}
-    if steps.get("steps"):
+    circle = run.get("offboard") or run.get("circle") or {}    # "circle": records made before missions
+    plan = MISSIONS.get(run.get("mission_name", "circle"))
+    phase = (run.get("phase_figures") or {}).get(plan.score) if plan is not None and plan.score != "window" else None
+    if phase is not None:
+        pos, truth = phase.get("position_rmse_m"), phase.get("position_rmse_truth_m")
+        t03 = first = over = None
+    elif steps.get("steps"):
         pos, truth = steps.get("median_settled_rmse_m"), steps.get("median_settled_rmse_truth_m")
         t03, first, over = (steps.get(k) for k in ("median_time_to_0p3m_s", "median_first_within_0p3m_s",
                                                     "median_overshoot_m"))
@@ -53,20 +63,22 @@ def run_figures(run: dict[str, Any]) -> dict[str, float | None]:
             "saturated_share": run.get("saturated_share")}
 
 
-def cells(result: dict[str, Any], mission: str) -> list[dict[str, Any]]:
-    """The runs of one benchmark result as cells of the record."""
-    groups: dict[tuple[str, float, tuple[tuple[str, float], ...]], list[dict[str, Any]]] = {}
+def cells(result: dict[str, Any], mission: str | None = None) -> list[dict[str, Any]]:
+    """The runs of benchmark results as cells of the record; ``mission`` names the mission of runs
+    that do not say (records made before missions had names)."""
+    groups: dict[tuple[str, str, float, tuple[tuple[str, float], ...]], list[dict[str, Any]]] = {}
     for r in result.get("runs", []):
-        if "skipped" in r:
+        if "skipped" in r or r.get("discarded"):
             continue
-        key = (CONTROLLER_NAMES.get(r["gains"], r["gains"]), r["motor_lag_s"],
-               tuple(sorted((r.get("sih_overrides") or {}).items())))
+        key = (r.get("mission_name") or mission or "circle", CONTROLLER_NAMES.get(r["gains"], r["gains"]),
+               r["motor_lag_s"], tuple(sorted((r.get("sih_overrides") or {}).items())))
         groups.setdefault(key, []).append(r)
     out = []
-    for (controller, lag, sih), runs in groups.items():
+    for (mission, controller, lag, sih), runs in groups.items():
         figs = [run_figures(r) for r in runs]
         cell: dict[str, Any] = {
             "mission": mission, "vehicle": {"SIH_T_TAU": lag, **dict(sih)},
+            **({"variant": runs[0]["variant"]} if runs[0].get("variant") else {}),
             "controller": controller,
             "runs": len(runs), "lost_control_runs": sum(bool(r.get("lost_control")) for r in runs),
             "landed_and_disarmed_runs": sum(bool(r.get("landed_and_disarmed")) for r in runs),

@@ -1,14 +1,16 @@
-"""The scripted PX4 mission over MAVLink (pymavlink), on loopback to one SITL instance.
+"""The scripted PX4 mission over MAVLink (pymavlink), on loopback to one SITL instance: the phases
+of a named mission (:mod:`quadgen.px4.missions`), in order:
 
-1. take-off by PX4 itself: the pxh command ``commander takeoff`` (NAV_TAKEOFF, then arm) to
-   MIS_TAKEOFF_ALT; PX4 switches to Hold (AUTO_LOITER) when it is there;
-2. Offboard: the hover-circle-hover window of quadgen's task (:mod:`quadgen.px4.reference`) streamed as
-   SET_POSITION_TARGET_LOCAL_NED (position, velocity and acceleration feed-forward, yaw; NED) at
-   ``stream_hz`` (>= 50 Hz), starting 1.5 s before the switch as PX4 requires;
-3. Hold (AUTO_LOITER) for ``hold_s``;
-4. Offboard link loss: back to Offboard on a fixed hover setpoint, then the stream stops; PX4's
-   failsafe (COM_OF_LOSS_T, COM_OBL_RC_ACT) must take over and fly on;
-5. Land (AUTO_LAND) until PX4 disarms on the ground.
+- ``takeoff`` by PX4 itself: the pxh command ``commander takeoff`` (NAV_TAKEOFF, then arm) to
+  MIS_TAKEOFF_ALT; PX4 switches to Hold (AUTO_LOITER) when it is there;
+- ``offboard``: the mission's window (:mod:`quadgen.px4.reference`) streamed as
+  SET_POSITION_TARGET_LOCAL_NED (position, velocity and acceleration feed-forward, yaw; NED) at
+  ``stream_hz`` (>= 50 Hz), starting 1.5 s before the switch as PX4 requires;
+- ``hold``: Hold (AUTO_LOITER) for ``hold_s``;
+- ``link_loss``: back to Offboard on a fixed hover setpoint, then the stream stops; PX4's
+  failsafe (COM_OF_LOSS_T, COM_OBL_RC_ACT) must take over and fly on;
+- ``land``: Land (AUTO_LAND) until PX4 disarms on the ground; ``rtl``: Return (AUTO_RTL), which
+  flies home and lands, until PX4 disarms.
 
 Every phase is recorded with PX4's boot time (s, the clock of the ULog) so that the ULog analysis
 can take its windows; a phase that fails ends the mission with Land if the vehicle is still armed.
@@ -29,10 +31,15 @@ from quadgen.px4.reference import OffboardWindow, Setpoint
 OFFBOARD = ("OFFBOARD", 6, 0)
 LOITER = ("LOITER", 4, 3)
 LAND = ("LAND", 4, 6)
+RTL = ("RTL", 4, 5)
 LANDED_STATES = {0: "UNDEFINED", 1: "ON_GROUND", 2: "IN_AIR", 3: "TAKEOFF", 4: "LANDING"}
 #: type_mask of SET_POSITION_TARGET_LOCAL_NED by feed-forward: bits set = ignored (0-2 position,
 #: 3-5 velocity, 6-8 acceleration, 10 yaw, 11 yaw rate); yaw rate is never sent.
 TYPE_MASKS = {"full": 0b0000_1000_0000_0000, "velocity": 0b0000_1001_1100_0000, "none": 0b0000_1001_1111_1000}
+
+
+#: The phases of the paper's circle mission (quadgen.px4.missions has them all).
+CIRCLE_PHASES = ("takeoff", "offboard", "hold", "link_loss", "land")
 
 
 class MissionError(RuntimeError):
@@ -70,6 +77,7 @@ class Link:
     mode: str | None = None
     landed: int | None = None
     home_z: float | None = None      # HOME_POSITION z (local NED): PX4 sets home where it arms
+    home_xy: tuple[float, float] | None = None
     acks: dict[int, int] = field(default_factory=dict)
     statustext: list[dict] = field(default_factory=list)
     modes: list[dict] = field(default_factory=list)
@@ -117,7 +125,7 @@ class Link:
                 self.modes.append({"t": round(self.t_boot, 2), "mode": mode, "armed": armed})
                 self.mode = mode
         elif typ == "HOME_POSITION":
-            self.home_z = msg.z
+            self.home_z, self.home_xy = msg.z, (msg.x, msg.y)
         elif typ == "EXTENDED_SYS_STATE":
             self.landed = msg.landed_state
         elif typ == "STATUSTEXT":
@@ -145,9 +153,9 @@ class Link:
 class Mission:
     """Fly the scripted mission on a booted PX4; :meth:`fly` returns the timeline of the phases."""
 
-    def __init__(self, px4: Px4Process, window: OffboardWindow, cfg: MissionConfig,
-                 say: Callable[[str], None] = print) -> None:
-        self.px4, self.window, self.cfg, self.say = px4, window, cfg, say
+    def __init__(self, px4: Px4Process, window: OffboardWindow | None, cfg: MissionConfig,
+                 say: Callable[[str], None] = print, phases: tuple[str, ...] = CIRCLE_PHASES) -> None:
+        self.px4, self.window, self.cfg, self.say, self.phases = px4, window, cfg, say, phases
         self.link = Link.open(cfg.instance)
         self.stream: Callable[[float], Setpoint] | None = None
         self.feedforward = "full"        # of the stream now; the circle's is cfg.feedforward
@@ -215,16 +223,22 @@ class Mission:
         ph = out["phases"]
         try:
             self._connect(out)
-            ok = self._takeoff(ph)
-            if ok:
-                ok = self._circle(ph)
-            if ok and cfg.hold_s > 0:
-                ok = self._hold(ph)
-            if ok:
-                ok = self._link_loss(ph)
+            t_first, wall_first = self.t(), time.monotonic()
+            steps = {"takeoff": self._takeoff, "offboard": self._offboard, "hold": self._hold,
+                     "link_loss": self._link_loss, "rtl": self._rtl}
+            ok = True
+            for phase in self.phases:
+                if phase == "land" or not ok:
+                    break
+                if phase == "hold" and cfg.hold_s <= 0:
+                    continue
+                ok = steps[phase](ph)
             if lk.armed:
-                self._land(ph)
+                self._land(ph)          # the mission's ending, or the way down after a failed phase
             self.sleep(1.0)
+            # PX4 seconds per wall second from take-off on (lockstep: below the speed factor when the
+            # machine cannot keep up).
+            out["achieved_speed"] = round((self.t() - t_first) / max(1e-6, time.monotonic() - wall_first), 2)
         finally:
             out.update(modes=lk.modes, armings=lk.armings, statustext=lk.statustext[:80],
                        home_z=self.z_ground, t_end=round(self.t(), 3))
@@ -232,12 +246,12 @@ class Mission:
         return out
 
     def _stream_max_gap(self) -> float | None:
-        """Longest interval between two setpoints sent since the stream of the circle started (PX4 time)."""
+        """Longest interval between two setpoints sent since the stream of the window started (PX4 time)."""
         s = self.sent
         return round(max(b - a for a, b in zip(s, s[1:], strict=False)), 3) if len(s) > 1 else None
 
     def _stream_rate(self) -> float | None:
-        """Mean rate of the setpoints sent since the stream of the circle started (PX4 time)."""
+        """Mean rate of the setpoints sent since the stream of the window started (PX4 time)."""
         s = self.sent
         if len(s) < 3 or s[-1] <= s[0]:
             return None
@@ -284,11 +298,11 @@ class Mission:
         self.say(f"take-off: {'ok' if rec['ok'] else 'FAILED'} (max height {best[0]:.2f} m)")
         return rec["ok"]
 
-    def _circle(self, ph: dict) -> bool:
+    def _offboard(self, ph: dict) -> bool:
         lk, win = self.link, self.window
         anchor = lk.pos                   # the window starts where the take-off left the vehicle
         rec: dict[str, Any] = {"anchor_ned": [round(v, 4) for v in anchor], "window_s": round(win.duration, 3)}
-        ph["circle"] = rec
+        ph["offboard"] = rec
         t0 = [math.inf]
         self.stream = lambda t: win.setpoint(max(0.0, t - t0[0]), anchor)
         self.feedforward = self.cfg.feedforward
@@ -314,7 +328,7 @@ class Mission:
         self.feedforward = "full"
         if why:
             rec["why"] = why
-        self.say(f"Offboard circle: {'completed' if completed else 'ABORTED: ' + why}")
+        self.say(f"Offboard window: {'completed' if completed else 'ABORTED: ' + why}")
         return completed
 
     def _hold(self, ph: dict) -> bool:
@@ -343,6 +357,7 @@ class Mission:
         self.stream = lambda t: hold
         self.sleep(1.5)
         rec["offboard_entered"] = self.set_mode(OFFBOARD)
+        rec["t_start"] = round(self.t(), 3)
         if not rec["offboard_entered"]:
             self.stream = None
             rec["ok"] = False
@@ -382,3 +397,20 @@ class Mission:
         # On the ground by PX4's land detector (the estimate's height above home drifts by decimetres).
         rec["ok"] = bool(rec["disarmed"] and (lk.landed == 1 or (h is not None and h < 0.3)))
         self.say(f"land: {'landed and disarmed' if rec['ok'] else 'NOT landed/disarmed'}")
+
+    def _rtl(self, ph: dict) -> bool:
+        """Return: PX4 flies home at RTL_RETURN_ALT and lands there; done when it disarms on the ground."""
+        lk = self.link
+        self.stream = None
+        rec: dict[str, Any] = {"t_start": round(self.t(), 3)}
+        ph["rtl"] = rec
+        rec["entered"] = self.set_mode(RTL)
+        rec["disarmed"] = rec["entered"] and self.wait(lambda: not lk.armed, self.cfg.land_timeout_s + 30.0)
+        h = self.height()
+        rec.update(t_end=round(self.t(), 3), height_m=None if h is None else round(h, 3),
+                   landed_state=LANDED_STATES.get(lk.landed, lk.landed),
+                   home_distance_m=None if lk.pos is None or lk.home_xy is None
+                   else round(math.dist(lk.home_xy, lk.pos[:2]), 3))
+        rec["ok"] = bool(rec["disarmed"] and (lk.landed == 1 or (h is not None and h < 0.3)))
+        self.say(f"RTL: {'home, landed and disarmed' if rec['ok'] else 'NOT landed/disarmed'}")
+        return rec["ok"]

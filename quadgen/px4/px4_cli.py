@@ -13,9 +13,9 @@ from quadgen.deploy.px4_params import qgc_params_text
 from quadgen.io.atomic import OutputError, write_text
 from quadgen.io.outputs import check_output_file
 from quadgen.model.params import CONTROLLERS, DEPLOYED, ParamsError, load_controller
-from quadgen.px4.benchmark import CONTROLLER_CHOICES, MODULE_BUILD, run_benchmark
-
-DEFAULT_OUT = Path("px4_sih.json")
+from quadgen.px4.benchmark import CONTROLLER_CHOICES, DEFAULT_OUT_NAME, MODULE_BUILD, run_benchmark, run_matrix_command
+from quadgen.px4.matrix import DEFAULT_MATRIX
+from quadgen.px4.missions import MISSIONS
 
 
 def _parse(argv: Sequence[str] | None) -> argparse.Namespace:
@@ -31,7 +31,8 @@ def _parse(argv: Sequence[str] | None) -> argparse.Namespace:
                    help="quadgen runs: manual gains (actor off), the baked agent, both (default), or none")
     p.add_argument("--stock", action="store_true", help="also fly stock PX4 (its own controllers) on each lag")
     p.add_argument("--lag", type=float, nargs="+", default=[0.005, 0.05], help="SIH motor time constants (s)")
-    p.add_argument("--out", type=Path, default=DEFAULT_OUT, help="result JSON (default px4_sih.json in this folder)")
+    p.add_argument("--out", type=Path, default=DEFAULT_OUT_NAME,
+                   help="result JSON (default px4_sih.json in this folder; px4_vs_stock.json with --matrix)")
     p.add_argument("--params", type=Path, default=None, help="quadgen parameter TOML (vehicle, task)")
     p.add_argument("--radius", type=float, default=None, help="circle radius (m), default the task's")
     p.add_argument("--build-dir", type=Path, default=None,
@@ -45,12 +46,16 @@ def _parse(argv: Sequence[str] | None) -> argparse.Namespace:
     p.add_argument("--feedforward", default="full", choices=("full", "velocity", "none"),
                    help="what the circle's setpoints carry besides position (default full: velocity and acceleration)")
     p.add_argument("--hold", type=float, default=6.0, help="seconds in Hold (default 6)")
-    p.add_argument("--speed", type=float, default=1.0, help="PX4_SIM_SPEED_FACTOR (default 1)")
+    p.add_argument("--speed", type=float, default=None,
+                   help="PX4_SIM_SPEED_FACTOR (default 1; with --matrix the matrix file's)")
     p.add_argument("--instance", type=int, default=0, help="PX4 instance (MAVLink udp 14540+N)")
-    p.add_argument("--mission", default="circle", choices=("circle", "square", "figure8"),
-                   help="Offboard part: the paper's circle (default), the 6 m square of position steps, each "
-                        "corner held --step-hold s (position only), or a 6 x 3 m figure-eight in 8 s a lap "
-                        "with feed-forward (two laps); no quadgen sitl side for the last two")
+    p.add_argument("--mission", default="circle", choices=tuple(MISSIONS),
+                   help="what PX4 flies: " + "; ".join(f"{m.name}: {m.description}" for m in MISSIONS.values())
+                   + " (quadgen sitl flies the circle alongside)")
+    p.add_argument("--matrix", nargs="?", const=str(DEFAULT_MATRIX), default=None, metavar="FILE",
+                   help="fly the whole comparison matrix (missions x vehicles x controllers, N runs a cell; default "
+                        "the shipped px4_matrix.toml) unattended into --out and its _runs/ folder; resumes where "
+                        "an interrupted one stopped")
     p.add_argument("--write-params", type=Path, default=None, metavar="FILE",
                    help="write the QG_* parameters of the controller (the first quadgen one of --controller, "
                         "default the deployed one) as a QGroundControl parameter file and exit (no PX4 needed)")
@@ -79,7 +84,7 @@ def px4_main(argv: Sequence[str] | None = None) -> int:
     if a.px4 is None:
         print("quadgen px4: error: no PX4 tree: give --px4 OUT (a px4-tree folder) or set PX4_DIR", file=sys.stderr)
         return 2
-    return run_benchmark(a)
+    return run_matrix_command(a) if a.matrix is not None else run_benchmark(a)
 
 
 if __name__ == "__main__":

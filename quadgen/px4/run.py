@@ -19,6 +19,7 @@ from quadgen.model.params import Params
 from quadgen.px4 import ulog_metrics as um
 from quadgen.px4.cells import median_or_none
 from quadgen.px4.mission import Mission, MissionConfig
+from quadgen.px4.missions import MISSIONS, MissionPlan
 from quadgen.px4.process import Px4Process, boot_pass, pxh_lines
 from quadgen.px4.reference import OffboardWindow
 from quadgen.px4.vehicle import format_value, run_params
@@ -34,6 +35,8 @@ BOOT_ONLY = ("IMU_GYRO_RATEMAX", "IMU_INTEG_RATE", "SDLOG_PROFILE")
 MAX_STREAM_GAP_S = 0.25
 #: The one failsafe the mission provokes.
 EXPECTED_FAILSAFE_CAUSE = "offboard_control_signal_lost"
+#: Seconds after a phase starts before its setpoint tracking counts (PX4's own braking into Hold).
+PHASE_SETTLE_S = 2.0
 
 
 @dataclass
@@ -83,17 +86,19 @@ def flight_ulog(workdir: Path, since: float) -> Path | None:
     return max(logs, key=lambda p: p.stat().st_size) if logs else None
 
 
-def fly_run(spec: RunSpec, params: Params, window: OffboardWindow, cfg: MissionConfig, workroot: Path,
-            say: Callable[[str], None] = print) -> tuple[dict[str, Any], Path | None]:
-    """Fly one run in a fresh working dir under ``workroot``; (record, ULog path)."""
+def fly_run(spec: RunSpec, params: Params, window: OffboardWindow | None, cfg: MissionConfig, workroot: Path,
+            say: Callable[[str], None] = print,
+            plan: MissionPlan = MISSIONS["circle"]) -> tuple[dict[str, Any], Path | None]:
+    """Fly one run of mission ``plan`` in a fresh working dir under ``workroot``; (record, ULog path)."""
     work = Path(tempfile.mkdtemp(prefix=spec.name + "-", dir=workroot))
     params = spec.params if spec.params is not None else params
     actor = spec.actor_enabled
     values = {k: format_value(v) for k, v in run_params(params, spec.motor_lag_s, cfg.takeoff_alt_m,
                                                           actor_enabled=actor).items()}
+    values.update({k: format_value(v) for k, v in plan.px4_params.items()})
     values.update({k: format_value(v) for k, v in spec.sih.items()})
-    rec: dict[str, Any] = {"gains": spec.gains, "motor_lag_s": spec.motor_lag_s, "workdir": work.name,
-                           "sih_overrides": dict(spec.sih)}
+    rec: dict[str, Any] = {"gains": spec.gains, "motor_lag_s": spec.motor_lag_s, "mission_name": plan.name,
+                           "workdir": work.name, "sih_overrides": dict(spec.sih), "speed": cfg.speed}
     px4 = Px4Process(spec.build_dir, work, cfg.instance, cfg.speed, say)
     mission_out: dict[str, Any] = {}
     t_boot = time.time()
@@ -108,8 +113,9 @@ def fly_run(spec: RunSpec, params: Params, window: OffboardWindow, cfg: MissionC
         rec["params_reset_by_rcS"] = [r["output"] for r in again if "->" in r["output"]
                                       and not _unchanged(r["output"])]
         rec["startup"] = [px4.pxh(line) for line in spec.startup]
-        mission = Mission(px4, window, cfg, say)
+        mission = Mission(px4, window, cfg, say, plan.phases)
         mission_out = mission.fly()
+        rec["achieved_speed"] = mission_out.get("achieved_speed")
         rec["post"] = [px4.pxh(line, strict=False) for line in spec.post]
         rec["result"] = "flown"
     except Exception as exc:  # noqa: BLE001 - recorded; PX4 is stopped below whatever happened
@@ -127,15 +133,37 @@ def fly_run(spec: RunSpec, params: Params, window: OffboardWindow, cfg: MissionC
             rec.update(analyse(um.load(ulog), mission_out, window, params.agent.period_s))
         except um.LogError as exc:
             rec["ulog_error"] = str(exc)
-    rec["checks"] = checks(rec)
+    rec["checks"] = checks(rec, plan)
     rec["passed"] = bool(rec["checks"]) and all(rec["checks"].values())
     return rec, ulog
 
 
-def analyse(log: um.FlightLogFile, mission: dict[str, Any], window: OffboardWindow,
+def phase_figures(log: um.FlightLogFile, phases: dict[str, Any], period_s: float) -> dict[str, Any]:
+    """Per flown phase: ||e_eta|| RMSE over the phase, and the position error to PX4's own setpoint
+    (trajectory_setpoint, where it sets a position) from PHASE_SETTLE_S after the phase starts, of
+    the estimate and of SIH's truth."""
+    out: dict[str, Any] = {}
+    ref = um.setpoint_reference(log) if log.has("trajectory_setpoint") else None
+    origin = phases.get("takeoff", {}).get("t_start")
+    for name, ph in phases.items():
+        t0, t1 = ph.get("t_start"), ph.get("t_end")
+        if t0 is None or t1 is None or not t1 > t0:
+            continue
+        fig: dict[str, Any] = {"span_s": [t0, t1], "att_err_rmse_rad": _r(um.rmse(um.window_attitude_error(
+            log, (t0, t1), period_s)))}
+        if ref is not None and t1 > t0 + PHASE_SETTLE_S:
+            pos = um.position_errors(log, ref, (t0 + PHASE_SETTLE_S, t1), origin)
+            fig.update(position_rmse_m=_r(pos["rms_m"], 4), position_max_m=_r(pos["max_m"], 4),
+                       position_rmse_truth_m=_r(pos.get("rms_true_m"), 4))
+        out[name] = fig
+    return out
+
+
+def analyse(log: um.FlightLogFile, mission: dict[str, Any], window: OffboardWindow | None,
             period_s: float) -> dict[str, Any]:
-    """The run's figures: the whole flight from :func:`um.flight_summary`, the circle over the Offboard
-    window; ||e_eta|| at the agent steps (every ``period_s``), as ``quadgen sitl`` samples it."""
+    """The run's figures: the whole flight from :func:`um.flight_summary`, every phase's
+    (:func:`phase_figures`), the Offboard window's against its analytic reference; ||e_eta|| at the
+    agent steps (every ``period_s``), as ``quadgen sitl`` samples it."""
     s = um.flight_summary(log)
     out: dict[str, Any] = {k: s[k] for k in ("airborne_s", "max_tilt_deg", "saturated_share", "failsafes",
                                              "lost_control", "disarmed_in_air", "landed_and_disarmed", "rate_hz")}
@@ -143,9 +171,10 @@ def analyse(log: um.FlightLogFile, mission: dict[str, Any], window: OffboardWind
                                        "saturation", "estimate_errors")}
     phases = mission.get("phases", {})
     out["takeoff"] = bool(phases.get("takeoff", {}).get("ok"))
-    circle = phases.get("circle", {})
+    out["phase_figures"] = phase_figures(log, phases, period_s)
+    circle = phases.get("offboard", {})
     out["att_err_rmse_rad"] = out["max_position_error_m"] = None
-    if "t_start" in circle:
+    if "t_start" in circle and window is not None:
         t0 = circle["t_start"]
         t1 = min(circle["t_end"], t0 + window.duration)
         anchor = tuple(circle["anchor_ned"])
@@ -162,7 +191,7 @@ def analyse(log: um.FlightLogFile, mission: dict[str, Any], window: OffboardWind
         out["max_position_error_m"] = _r(pos["max_m"], 3)
         if hasattr(window, "switch_times"):
             out["steps"] = step_figures(log, window, t0, anchor, phases.get("takeoff", {}).get("t_start"))
-        out["circle"] = {"window_s": round(t1 - t0, 2), "completed": bool(circle.get("ok")),
+        out["offboard"] = {"window_s": round(t1 - t0, 2), "completed": bool(circle.get("ok")),
                          "att_err_rmse_rad": _r(um.rmse(e)), "att_err_max_rad": _r(float(e.max()) if e.size else None),
                          "att_err_rmse_parts_rad": {k: _r(v) for k, v in parts.items()}, "agent_steps": int(e.size),
                          "stream_hz": circle.get("stream_hz"), "saturated_share": _r(sat_circle, 4),
@@ -201,28 +230,33 @@ def step_figures(log: um.FlightLogFile, window: Any, t0: float, anchor: tuple[fl
                                for k in steps[0]}} if steps else {"steps": []}
 
 
-def checks(rec: dict[str, Any]) -> dict[str, bool]:
-    """The acceptance of one run: every phase flown, the one expected failsafe, safe landing."""
+def checks(rec: dict[str, Any], plan: MissionPlan = MISSIONS["circle"]) -> dict[str, bool]:
+    """The acceptance of one run of ``plan``: each of its phases flown, the one failsafe it provokes
+    (if it has a link loss) and no other, safe landing, no loss of control."""
     ph = rec.get("mission", {}).get("phases", {})
     if rec.get("result") != "flown" or "failsafes" not in rec:
         return {"flown": False}
     fs = rec["failsafes"]
-    circle, loss = ph.get("circle", {}), ph.get("link_loss", {})
+    window, loss = ph.get("offboard", {}), ph.get("link_loss", {})
     in_loss = [f for f in fs if loss.get("t_loss") is not None and loss["t_loss"] <= f["t"] <= loss["t_end"]]
-    return {
-        "takeoff": bool(rec.get("takeoff")),
-        "circle": bool(circle.get("ok")),
+    out = {"takeoff": bool(rec.get("takeoff"))}
+    if plan.has_offboard:
+        out["offboard"] = bool(window.get("ok"))
         # >= 50 Hz on average and never a gap PX4 could take for a lost link
-        "stream_ge_50hz": (circle.get("stream_hz") or 0) >= 50.0
-        and (circle.get("stream_max_gap_s") or 1.0) <= MAX_STREAM_GAP_S,
-        "hold": bool(ph.get("hold", {}).get("ok")),
-        "link_loss_failsafe": bool(loss.get("ok")) and any(EXPECTED_FAILSAFE_CAUSE in f["cause"] for f in in_loss),
-        "no_other_failsafe": len(fs) == len(in_loss) == 1,
-        "land": bool(ph.get("land", {}).get("ok")),
-        "no_disarm_in_air": not rec.get("disarmed_in_air"),
-        "no_loss_of_control": not rec.get("lost_control"),
-        "landed_and_disarmed": bool(rec.get("landed_and_disarmed")),
-    }
+        out["stream_ge_50hz"] = (window.get("stream_hz") or 0) >= 50.0 \
+            and (window.get("stream_max_gap_s") or 1.0) <= MAX_STREAM_GAP_S
+    if "hold" in plan.phases:
+        out["hold"] = bool(ph.get("hold", {}).get("ok"))
+    expected = int("link_loss" in plan.phases)
+    if expected:
+        out["link_loss_failsafe"] = bool(loss.get("ok")) \
+            and any(EXPECTED_FAILSAFE_CAUSE in f["cause"] for f in in_loss)
+    out["no_other_failsafe"] = len(fs) == len(in_loss) == expected
+    ending = "rtl" if "rtl" in plan.phases else "land"
+    out[ending] = bool(ph.get(ending, {}).get("ok"))
+    out.update(no_disarm_in_air=not rec.get("disarmed_in_air"), no_loss_of_control=not rec.get("lost_control"),
+               landed_and_disarmed=bool(rec.get("landed_and_disarmed")))
+    return out
 
 
 def _r(x: float | None, n: int = 5) -> float | None:

@@ -209,9 +209,22 @@ def local_positions(log: FlightLogFile, window_boot: tuple[float, float]) -> tup
 
 def position_error_series(log: FlightLogFile, ref: Callable[[np.ndarray], np.ndarray],
                           window_boot: tuple[float, float]) -> tuple[np.ndarray, np.ndarray]:
-    """(boot times, distance of the estimate to ``ref(boot t) -> (n, 3)``) over a window (boot s)."""
+    """(boot times, distance of the estimate to ``ref(boot t) -> (n, 3)``) over a window (boot s);
+    samples where the reference is not finite (PX4 set no position) are left out."""
     tb, p = local_positions(log, window_boot)
-    return tb, np.linalg.norm(p - ref(tb), axis=1)
+    e = np.linalg.norm(p - ref(tb), axis=1)
+    m = np.isfinite(e)
+    return tb[m], e[m]
+
+
+def setpoint_reference(log: FlightLogFile) -> Callable[[np.ndarray], np.ndarray]:
+    """PX4's own position setpoint (``trajectory_setpoint.position``, held) as a reference of boot
+    times, (n, 3) NED: what the controller was asked to hold in every mode; NaN where PX4 set only a
+    velocity (take-off, landing)."""
+    def ref(tb: np.ndarray) -> np.ndarray:
+        t = log_s(log, np.asarray(tb, dtype=float))
+        return np.column_stack([held(log, "trajectory_setpoint", f"position[{i}]", t) for i in range(3)])
+    return ref
 
 
 def time_within(t: np.ndarray, e: np.ndarray, t_switch: float, radius_m: float,
@@ -246,6 +259,7 @@ def position_errors(log: FlightLogFile, ref: Callable[[np.ndarray], np.ndarray],
         mg = (tg >= a) & (tg <= b)
         g = np.column_stack([np.asarray(gt[k], dtype=float)[mg] for k in "xyz"]) + off
         eg = np.linalg.norm(g - ref(boot_s(log, tg[mg])), axis=1)
+        eg = eg[np.isfinite(eg)]
         out.update(max_true_m=float(eg.max()) if eg.size else None, rms_true_m=rmse(eg))
     return out
 

@@ -1,0 +1,114 @@
+"""The named missions of ``quadgen px4``: which phases PX4 flies, in which order, with which Offboard
+window, take-off height and PX4 parameters (docs/px4_sih.md, "Missions").
+
+Every mission starts with PX4's own take-off (``commander takeoff``) and ends on the ground,
+disarmed (Land, or RTL, which lands).  The phases (executed by :class:`quadgen.px4.mission.Mission`):
+
+- ``takeoff``: ``commander takeoff`` to the mission's height, then Hold;
+- ``offboard``: the mission's window streamed as SET_POSITION_TARGET_LOCAL_NED;
+- ``hold``: Hold (AUTO_LOITER) for the benchmark's hold time;
+- ``link_loss``: Offboard on a fixed setpoint, then the stream stops; PX4's failsafe takes over;
+- ``land``: Land until PX4 disarms; ``rtl``: Return, which flies home and lands.
+
+The figures of a mission (quadgen.px4.cells.run_figures) come from its ``score`` part: the step
+figures of a step window, the position error over the whole window of a curve, or the tracking of
+PX4's own setpoint (``trajectory_setpoint``) in a phase's settled part (Hold after take-off, the
+failsafe after a link loss).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Any
+
+from quadgen.model.params import Params
+from quadgen.px4.reference import FigureEightWindow, OffboardWindow, StepWindow
+from quadgen.sim.trajectories import get_trajectory
+
+#: Every phase a mission may have, in the only order they may come.
+PHASES = ("takeoff", "offboard", "hold", "link_loss", "land", "rtl")
+#: The phases that end a mission on the ground.
+ENDINGS = ("land", "rtl")
+
+
+class MissionPlanError(ValueError):
+    """A mission plan that cannot be flown (unknown phase, wrong order, no ending)."""
+
+
+@dataclass(frozen=True)
+class MissionPlan:
+    """One named mission.  ``window`` names the Offboard window (``circle``: the paper's task,
+    ``square``: the 6 m square of steps, ``figure8``, ``step``: one step of ``step_m`` north);
+    ``takeoff_alt_m`` None flies at the task's altitude; ``score`` names where the mission's
+    position figures come from (``window`` or a phase); ``px4_params`` are set for every run of it."""
+
+    name: str
+    description: str
+    phases: tuple[str, ...]
+    window: str | None = None
+    feedforward: str = "full"
+    takeoff_alt_m: float | None = None
+    step_m: float = 8.0
+    step_hold_s: float = 8.0
+    score: str = "window"
+    px4_params: dict[str, float] = field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        order = [PHASES.index(p) for p in self.phases if p in PHASES]
+        if len(order) != len(self.phases) or order != sorted(order) or len(set(order)) != len(order):
+            raise MissionPlanError(f"mission {self.name}: phases {self.phases} must be distinct, in the order {PHASES}")
+        if not self.phases or self.phases[0] != "takeoff" or self.phases[-1] not in ENDINGS \
+                or sum(p in ENDINGS for p in self.phases) != 1:
+            raise MissionPlanError(f"mission {self.name}: must start with takeoff and end with one of {ENDINGS}")
+        if ("offboard" in self.phases) != (self.window is not None):
+            raise MissionPlanError(f"mission {self.name}: an Offboard phase needs a window, and a window a phase")
+        if self.score != "window" and self.score not in self.phases:
+            raise MissionPlanError(f"mission {self.name}: scored on {self.score!r}, not one of its phases")
+
+    @property
+    def has_offboard(self) -> bool:
+        return "offboard" in self.phases
+
+    def offboard_window(self, params: Params, step_hold_s: float = 6.0) -> Any:
+        """The Offboard window of this mission (None without one); ``step_hold_s``: the square's
+        corners' hold time."""
+        if self.window == "circle":
+            return OffboardWindow.from_trajectory(get_trajectory("paper", params.trajectory))
+        if self.window == "square":
+            return StepWindow.square(hold_s=step_hold_s)
+        if self.window == "figure8":
+            return FigureEightWindow()
+        if self.window == "step":
+            return StepWindow(((self.step_m, 0.0, 0.0),), hold_s=self.step_hold_s)
+        return None
+
+    def takeoff_alt(self, params: Params) -> float:
+        return self.takeoff_alt_m if self.takeoff_alt_m is not None else params.trajectory.altitude_m
+
+
+_FULL = ("takeoff", "offboard", "hold", "link_loss", "land")
+#: RTL home at the height it flies (no climb to PX4's default 60 m), land from there at once.
+_RTL_PARAMS = {"RTL_RETURN_ALT": 10.0, "RTL_DESCEND_ALT": 10.0, "RTL_LAND_DELAY": 0.0, "RTL_TYPE": 0}
+
+MISSIONS: dict[str, MissionPlan] = {p.name: p for p in (
+    MissionPlan("circle", "the paper's hover-circle-hover with velocity and acceleration feed-forward, "
+                "then Hold, an Offboard link loss and Land", _FULL, window="circle"),
+    MissionPlan("square", "the 6 m square of Offboard position steps (position only), then Hold, an "
+                "Offboard link loss and Land", _FULL, window="square", feedforward="none"),
+    MissionPlan("figure8", "a 6 x 3 m figure-eight, 8 s a lap, two laps, with feed-forward, then Hold, "
+                "an Offboard link loss and Land", _FULL, window="figure8"),
+    MissionPlan("takeoff_land", "take-off, Hold, Land: PX4's own setpoints only",
+                ("takeoff", "hold", "land"), score="hold"),
+    MissionPlan("step_rtl", "take-off to 10 m, an 8 m Offboard position step held 8 s, then RTL (lands)",
+                ("takeoff", "offboard", "rtl"), window="step", feedforward="none", takeoff_alt_m=10.0,
+                px4_params=_RTL_PARAMS),
+    MissionPlan("link_loss", "take-off, Offboard on a fixed setpoint, the stream stops (PX4's failsafe: "
+                "Hold), Land", ("takeoff", "link_loss", "land"), score="link_loss"),
+)}
+
+
+def get_mission(name: str) -> MissionPlan:
+    try:
+        return MISSIONS[name]
+    except KeyError:
+        raise MissionPlanError(f"unknown mission {name!r}: one of {', '.join(MISSIONS)}") from None
