@@ -16,7 +16,7 @@ import pytest
 from quadgen.model.params import load_params
 from quadgen.px4 import matrix_run
 from quadgen.px4 import run as px4run
-from quadgen.px4.benchmark import CONTROLLER_CHOICES
+from quadgen.px4.cells import CONTROLLER_CHOICES
 from quadgen.px4.matrix import DEFAULT_MATRIX, MatrixError, load_matrix
 from quadgen.px4.mission import Mission
 from quadgen.px4.missions import MISSIONS, PHASES, MissionPlan, MissionPlanError, get_mission
@@ -228,3 +228,4 @@ def test_matrix_loop_resumes_and_reflies_a_lost_start(tmp_path: Path, monkeypatc
     gone.unlink()
     matrix_run.run_matrix(m, tree, tmp_path / "qg", True, [], load_params(), out, args, None)
     assert flown == [("square", "stock", 0.08, 4.0)]
+

@@ -30,7 +30,7 @@ from quadgen.io.jsonout import dumps
 from quadgen.io.outputs import check_output_file
 from quadgen.model.params import CONTROLLERS, ParamsError, load_controller, load_params
 from quadgen.px4 import run as px4run
-from quadgen.px4.cells import cells
+from quadgen.px4.cells import CONTROLLER_CHOICES, cells
 from quadgen.px4.lock import exclusive
 from quadgen.px4.matrix import MatrixError, load_matrix
 from quadgen.px4.matrix_run import run_matrix, runs_folder
@@ -38,19 +38,13 @@ from quadgen.px4.mission import MissionConfig
 from quadgen.px4.missions import MissionPlan, MissionPlanError, get_mission
 from quadgen.px4.reference import ReferenceError, StepWindow
 from quadgen.px4.sitl_compare import sitl_run
-from quadgen.px4.tree import Px4Tree, TreeError
+from quadgen.px4.tree import MODULE_BUILD, Px4Tree, TreeError
 from quadgen.px4.vehicle import SIH_T_TAU_MIN, VehicleError, sih_vehicle
 from quadgen.sim.trajectory_base import TrajectoryError
 
 #: The PX4 module's source: px4_app/ of the source checkout this package sits in.
 PX4_APP = Path(__file__).resolve().parents[2] / "px4_app"
-MODULE_BUILD = "sitl_qg"
 SITL_AGREEMENT = 0.25     # the benchmark's target: SIH within 25 % of quadgen sitl
-#: What ``--controller`` names: PX4's own chain, the baked agent, and quadgen's named controllers
-#: with the actor off.
-CONTROLLER_CHOICES: tuple[str, ...] = ("stock", "agent", *CONTROLLERS)
-#: ``--out``'s default (the matrix writes px4_vs_stock.json instead unless told).
-DEFAULT_OUT_NAME = Path("px4_sih.json")
 
 
 class UsageError(ValueError):
@@ -133,7 +127,7 @@ def run_matrix_command(a: Any) -> int:
         params = load_params(a.params)
         matrix = load_matrix(Path(a.matrix), sih_vehicle(params, 0.05), CONTROLLER_CHOICES)
         tree = Px4Tree(a.px4)
-        out = a.out if a.out != DEFAULT_OUT_NAME else Path("px4_vs_stock.json")
+        out = a.out or Path("px4_vs_stock.json")
         check_output_file(out)
         if a.keep is not None and not a.keep.is_dir():
             raise UsageError(f"--keep {a.keep}: not a folder")
@@ -197,6 +191,7 @@ def run_benchmark(a: Any) -> int:
         known = sih_vehicle(params, a.lag[0])
         sih = parse_sih_overrides(a.sih or [], known)
         tree = Px4Tree(a.px4)
+        a.out = a.out or Path("px4_sih.json")
         check_output_file(a.out)
         if a.keep is not None and not a.keep.is_dir():
             raise UsageError(f"--keep {a.keep}: not a folder")

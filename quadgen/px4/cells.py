@@ -19,8 +19,12 @@ from typing import Any
 
 import numpy as np
 
+from quadgen.model.params import CONTROLLERS
 from quadgen.px4.missions import MISSIONS
 
+#: What ``--controller`` names: PX4's own chain, the baked agent, and quadgen's named controllers
+#: with the actor off.
+CONTROLLER_CHOICES: tuple[str, ...] = ("stock", "agent", *CONTROLLERS)
 #: Benchmark run names -> the record's controller names.
 CONTROLLER_NAMES: dict[str, str] = {"stock": "stock", "cascade": "quadgen_static", "manual": "quadgen_static",
                                     "agent": "quadgen_agent", "paper": "paper"}

@@ -13,9 +13,11 @@ from quadgen.deploy.px4_params import qgc_params_text
 from quadgen.io.atomic import OutputError, write_text
 from quadgen.io.outputs import check_output_file
 from quadgen.model.params import CONTROLLERS, DEPLOYED, ParamsError, load_controller
-from quadgen.px4.benchmark import CONTROLLER_CHOICES, DEFAULT_OUT_NAME, MODULE_BUILD, run_benchmark, run_matrix_command
+from quadgen.px4.benchmark import run_benchmark, run_matrix_command
+from quadgen.px4.cells import CONTROLLER_CHOICES
 from quadgen.px4.matrix import DEFAULT_MATRIX
 from quadgen.px4.missions import MISSIONS
+from quadgen.px4.tree import MODULE_BUILD
 
 
 def _parse(argv: Sequence[str] | None) -> argparse.Namespace:
@@ -31,7 +33,7 @@ def _parse(argv: Sequence[str] | None) -> argparse.Namespace:
                    help="quadgen runs: manual gains (actor off), the baked agent, both (default), or none")
     p.add_argument("--stock", action="store_true", help="also fly stock PX4 (its own controllers) on each lag")
     p.add_argument("--lag", type=float, nargs="+", default=[0.005, 0.05], help="SIH motor time constants (s)")
-    p.add_argument("--out", type=Path, default=DEFAULT_OUT_NAME,
+    p.add_argument("--out", type=Path, default=None,
                    help="result JSON (default px4_sih.json in this folder; px4_vs_stock.json with --matrix)")
     p.add_argument("--params", type=Path, default=None, help="quadgen parameter TOML (vehicle, task)")
     p.add_argument("--radius", type=float, default=None, help="circle radius (m), default the task's")

@@ -20,6 +20,8 @@ from pathlib import Path
 BOARD = "px4_sitl_default"
 STOCK_BUILD = Path("build") / BOARD
 MODULE_NAME = "quadgen_rl"
+#: The module's SITL build folder in the tree (never the stock one).
+MODULE_BUILD = "sitl_qg"
 MODULE_TARGET = "modules__" + MODULE_NAME
 #: A ninja status line: "[12/884] Building CXX object ...".
 _EDGE = re.compile(r"^\[\d+/\d+\] (.*)$")
