@@ -85,14 +85,17 @@ def test_checks_follow_the_mission() -> None:
 # -- the matrix file ------------------------------------------------------------------------------------
 def test_the_shipped_matrix_is_the_comparison() -> None:
     """Every mission on the nominal vehicle with stock, both quadgen controllers and the agent; the square
-    and the circle on the eight variants (lag 5/80/120 ms, mass x1.3/x0.7, inertia x0.5/x2, drag)."""
+    and the circle on the ten variants (lag 5/80/120 ms, mass x1.3/x0.7, inertia x0.5/x2, drag, and two
+    that change in flight: a payload, battery sag with slower motors)."""
     m = load_matrix(DEFAULT_MATRIX, NOMINAL, CONTROLLER_CHOICES)
     assert m.runs == 3 and m.speed >= 1.0
     nominal = [c for c in m.cells if c.variant.name == "nominal"]
     assert {c.mission for c in nominal} == set(MISSIONS) and {c.controller for c in nominal} == {
         "stock", "cascade", "agent", "paper"}
     variants = {c.variant.name: c.variant for c in m.cells if c.variant.name != "nominal"}
-    assert len(variants) == 8 and len(m.cells) == 6 * 4 + 8 * 2 * 3
+    assert len(variants) == 10 and len(m.cells) == 6 * 4 + 10 * 2 * 3
+    changing = {n for n, v in variants.items() if v.changes}
+    assert changing == {"payload +30% at 12 s", "battery sag, hot ESC"}
     assert sorted(v.lag_s for v in variants.values() if v.lag_s != 0.05) == [0.005, 0.08, 0.12]
     heavy = variants["mass x1.3"].overrides(NOMINAL)
     assert heavy == {"SIH_MASS": pytest.approx(1.3 * NOMINAL["SIH_MASS"])}

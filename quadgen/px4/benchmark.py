@@ -31,6 +31,7 @@ from quadgen.io.outputs import check_output_file
 from quadgen.model.params import CONTROLLERS, ParamsError, load_controller, load_params
 from quadgen.px4 import run as px4run
 from quadgen.px4.cells import CONTROLLER_CHOICES, cells
+from quadgen.px4.changes import ChangeError, parse_change
 from quadgen.px4.lock import exclusive
 from quadgen.px4.matrix import MatrixError, load_matrix
 from quadgen.px4.matrix_run import run_matrix, runs_folder
@@ -190,6 +191,7 @@ def run_benchmark(a: Any) -> int:
             a.feedforward = plan.feedforward
         known = sih_vehicle(params, a.lag[0])
         sih = parse_sih_overrides(a.sih or [], known)
+        changes = tuple(parse_change(c) for c in a.change or [])
         tree = Px4Tree(a.px4)
         a.out = a.out or Path("px4_sih.json")
         check_output_file(a.out)
@@ -198,7 +200,7 @@ def run_benchmark(a: Any) -> int:
         if a.stock:
             tree.px4_binary(tree.stock_build)
     except (UsageError, TreeError, ParamsError, TrajectoryError, ReferenceError, VehicleError, OutputError,
-            MissionPlanError) as exc:
+            MissionPlanError, ChangeError) as exc:
         print(f"quadgen px4: error: {exc}", file=sys.stderr)
         return 2
 
@@ -217,6 +219,7 @@ def run_benchmark(a: Any) -> int:
     result: dict[str, Any] = {
         "px4": None, "warnings": None,
         "vehicle": sih_vehicle(params, a.lag[0]) | sih | {"SIH_T_TAU": a.lag}, "sih_overrides": sih,
+        "changes": [c.label for c in changes],
         "trajectory": window_record(plan, window, params),
         "mission": dataclasses.asdict(cfg) | {"name": plan.name, "phases": list(plan.phases),
                                               "description": plan.description, "px4_params": plan.px4_params,
@@ -248,9 +251,10 @@ def run_benchmark(a: Any) -> int:
             if module_ok:
                 result["px4"] = result["px4"] or tree.version(build_dir)
         write_json(a.out, result)
-        specs = [px4run.RunSpec("stock", lag, tree.stock_build, [], [], sih=sih) for lag in a.lag] if a.stock else []
+        specs = [px4run.RunSpec("stock", lag, tree.stock_build, [], [], sih=sih, changes=changes)
+                 for lag in a.lag] if a.stock else []
         startup = px4run.module_startup(PX4_APP / "init" / "extras.txt") if gains else []
-        specs += [px4run.RunSpec(g, lag, build_dir, startup, ["quadgen_rl status"], spec_params.get(g), sih)
+        specs += [px4run.RunSpec(g, lag, build_dir, startup, ["quadgen_rl status"], spec_params.get(g), sih, changes)
                   for g in gains for lag in a.lag]
         specs = [spec for spec in specs for _ in range(a.repeat)]
         for spec in specs:

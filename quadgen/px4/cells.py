@@ -74,8 +74,9 @@ def cells(result: dict[str, Any], mission: str | None = None) -> list[dict[str, 
     for r in result.get("runs", []):
         if "skipped" in r or r.get("discarded"):
             continue
+        changes = (("changes", "; ".join(r["changes"])),) if r.get("changes") else ()
         key = (r.get("mission_name") or mission or "circle", CONTROLLER_NAMES.get(r["gains"], r["gains"]),
-               r["motor_lag_s"], tuple(sorted((r.get("sih_overrides") or {}).items())))
+               r["motor_lag_s"], tuple(sorted((r.get("sih_overrides") or {}).items())) + changes)
         groups.setdefault(key, []).append(r)
     out = []
     for (mission, controller, lag, sih), runs in groups.items():

@@ -11,7 +11,8 @@ from quadgen.io.atomic import write_with
 
 def _label(cell: dict[str, Any]) -> str:
     items = sorted(cell["vehicle"].items(), key=lambda kv: (kv[0] != "SIH_T_TAU", kv[0]))
-    return "\n".join([cell["mission"], *(f"{k.removeprefix('SIH_')} {v:g}" for k, v in items)])
+    return "\n".join([cell["mission"], *(f"{k.removeprefix('SIH_')} {v:g}" if isinstance(v, (int, float))
+                                          else f"{k} {v}" for k, v in items)])
 
 
 def ratio_figure(cells: list[dict[str, Any]], path: Path | str, key: str = "position_rmse_m") -> Path:

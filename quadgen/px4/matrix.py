@@ -5,7 +5,10 @@ flies, read from a TOML file (the shipped one is ``quadgen/data/px4_matrix.toml`
 Every mission on the nominal vehicle with the nominal controllers, and the variant missions on
 every variant with the variant controllers.  A variant changes the flown vehicle only (SIH's
 parameters; the controllers are told the nominal one): ``lag_s`` replaces the motor time constant,
-``scale`` multiplies SIH parameters of the nominal vehicle, ``set`` gives SIH parameters outright.
+``scale`` multiplies SIH parameters of the nominal vehicle, ``set`` gives SIH parameters outright;
+``changes`` are SIH parameters set during the flight (quadgen.px4.changes), each a table with ``at_s``
+(after the take-off reached its height), optional ``ramp_s``, and ``set`` and/or ``scale`` (of the
+nominal vehicle's value).
 """
 
 from __future__ import annotations
@@ -16,6 +19,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+from quadgen.px4.changes import ChangeError, ParamChange
 from quadgen.px4.missions import MISSIONS
 from quadgen.px4.vehicle import SIH_T_TAU_MIN
 
@@ -23,7 +27,8 @@ from quadgen.px4.vehicle import SIH_T_TAU_MIN
 DEFAULT_MATRIX = Path(__file__).resolve().parents[1] / "data" / "px4_matrix.toml"
 _TOP_KEYS = {"runs", "speed", "lag_s", "nominal", "variants", "variant"}
 _GROUP_KEYS = {"missions", "controllers"}
-_VARIANT_KEYS = {"name", "lag_s", "scale", "set"}
+_VARIANT_KEYS = {"name", "lag_s", "scale", "set", "changes"}
+_CHANGE_KEYS = {"at_s", "ramp_s", "scale", "set"}
 
 
 class MatrixError(ValueError):
@@ -38,6 +43,7 @@ class Variant:
     lag_s: float
     scale: tuple[tuple[str, float], ...] = ()
     set: tuple[tuple[str, float], ...] = ()
+    changes: tuple[ParamChange, ...] = ()
 
     def overrides(self, nominal: dict[str, float]) -> dict[str, float]:
         """SIH parameters that differ from the nominal vehicle ``nominal`` (sih_vehicle's)."""
@@ -85,12 +91,13 @@ def _names(where: str, value: Any, known: tuple[str, ...]) -> tuple[str, ...]:
     return tuple(dict.fromkeys(value))
 
 
-def _sih_table(where: str, value: Any, known: dict[str, float], factor: bool) -> tuple[tuple[str, float], ...]:
+def _sih_table(where: str, value: Any, known: dict[str, float], factor: bool,
+               allow_lag: bool = False) -> tuple[tuple[str, float], ...]:
     if not isinstance(value, dict):
         raise MatrixError(f"{where}: give a table of SIH parameters")
     out = []
     for k, v in value.items():
-        if k not in known or k == "SIH_T_TAU":
+        if k not in known or (k == "SIH_T_TAU" and not allow_lag):
             raise MatrixError(f"{where}: {k!r} is not an SIH vehicle parameter (the motor lag is lag_s)")
         signed = k in ("SIH_IXY", "SIH_IXZ", "SIH_IYZ") and not factor
         drag = k in ("SIH_KDV", "SIH_KDW") and not factor
@@ -98,6 +105,26 @@ def _sih_table(where: str, value: Any, known: dict[str, float], factor: bool) ->
         if drag and x < 0:
             raise MatrixError(f"{where}.{k}: {v!r} must not be negative")
         out.append((k, x))
+    return tuple(out)
+
+
+def _changes(where: str, value: Any, nominal: dict[str, float]) -> tuple[ParamChange, ...]:
+    """The in-flight changes of a variant; ``scale`` multiplies the nominal vehicle's value."""
+    if not isinstance(value, list) or not all(isinstance(c, dict) and set(c) <= _CHANGE_KEYS and "at_s" in c
+                                              for c in value):
+        raise MatrixError(f"{where}: give a list of tables with at_s and set and/or scale (and ramp_s)")
+    out = []
+    for i, c in enumerate(value):
+        w = f"{where}[{i}]"
+        scaled = {k: nominal[k] * f for k, f in _sih_table(f"{w}.scale", c.get("scale", {}), nominal, True,
+                                                           allow_lag=True)}
+        scaled.update(_sih_table(f"{w}.set", c.get("set", {}), nominal, False, allow_lag=True))
+        try:
+            out.append(ParamChange(_number(f"{w}.at_s", c["at_s"], positive=False),
+                                   tuple((k, round(v, 9)) for k, v in scaled.items()),
+                                   _number(f"{w}.ramp_s", c.get("ramp_s", 0.0), positive=False)))
+        except ChangeError as exc:
+            raise MatrixError(f"{w}: {exc}") from None
     return tuple(out)
 
 
@@ -137,8 +164,9 @@ def load_matrix(path: Path, nominal_sih: dict[str, float], controllers: tuple[st
         if vl < SIH_T_TAU_MIN:
             raise MatrixError(f"{where}.lag_s = {vl:g}: SIH's motor model needs >= {SIH_T_TAU_MIN} s")
         var = Variant(v["name"], vl, _sih_table(f"{where}.scale", v.get("scale", {}), nominal_sih, True),
-                      _sih_table(f"{where}.set", v.get("set", {}), nominal_sih, False))
-        if var.lag_s == lag and not var.scale and not var.set:
+                      _sih_table(f"{where}.set", v.get("set", {}), nominal_sih, False),
+                      _changes(f"{where}.changes", v.get("changes", []), nominal_sih | {"SIH_T_TAU": vl}))
+        if var.lag_s == lag and not var.scale and not var.set and not var.changes:
             raise MatrixError(f"{where} ({var.name}): the nominal vehicle again")
         variants.append(var)
     names = [v.name for v in variants]

@@ -75,9 +75,10 @@ def spec_of(cell: CellSpec, build: Path, stock_build: Path, startup: list[str], 
     """The RunSpec of one run of ``cell``."""
     sih = cell.variant.overrides(nominal_sih)
     if cell.controller == "stock":
-        return px4run.RunSpec("stock", cell.variant.lag_s, stock_build, [], [], sih=sih)
+        return px4run.RunSpec("stock", cell.variant.lag_s, stock_build, [], [], sih=sih, changes=cell.variant.changes)
     own = load_controller(cell.controller) if cell.controller in CONTROLLERS else None
-    return px4run.RunSpec(cell.controller, cell.variant.lag_s, build, startup, ["quadgen_rl status"], own, sih)
+    return px4run.RunSpec(cell.controller, cell.variant.lag_s, build, startup, ["quadgen_rl status"], own, sih,
+                          cell.variant.changes)
 
 
 def run_matrix(matrix: Matrix, tree: Px4Tree, build: Path, module_ok: bool, startup: list[str], params: Params,

@@ -60,6 +60,9 @@ class MissionConfig:
     land_timeout_s: float = 60.0
     speed: float = 1.0                 # PX4_SIM_SPEED_FACTOR
     instance: int = 0
+    #: SIH parameters set in flight: (s after the take-off reached its height, name, value), in time
+    #: order (quadgen.px4.changes.merged_schedule).
+    param_schedule: tuple[tuple[float, str, float], ...] = ()
 
 
 @dataclass
@@ -82,6 +85,7 @@ class Link:
     statustext: list[dict] = field(default_factory=list)
     modes: list[dict] = field(default_factory=list)
     armings: list[dict] = field(default_factory=list)
+    param_values: dict[str, float] = field(default_factory=dict)   # PARAM_VALUE echoes, by name
 
     @classmethod
     def open(cls, instance: int) -> Link:
@@ -132,6 +136,9 @@ class Link:
             self.statustext.append({"t": round(self.t_boot, 2), "severity": msg.severity, "text": msg.text})
         elif typ == "COMMAND_ACK":
             self.acks[msg.command] = msg.result
+        elif typ == "PARAM_VALUE":
+            name = msg.param_id if isinstance(msg.param_id, str) else msg.param_id.decode("ascii", "replace")
+            self.param_values[name.rstrip("\x00")] = msg.param_value
 
     def pump(self, wait_s: float = 0.002) -> None:
         msg = self.mav.recv_match(blocking=True, timeout=wait_s)
@@ -143,6 +150,11 @@ class Link:
         self.mav.mav.set_position_target_local_ned_send(
             int(self.t_boot * 1000) & 0xFFFFFFFF, self.sysid, 1, self.mavlink.MAV_FRAME_LOCAL_NED,
             TYPE_MASKS[feedforward], *sp.position, *sp.velocity, *sp.acceleration, sp.yaw, 0.0)
+
+    def param_set(self, name: str, value: float) -> None:
+        """PARAM_SET of a float parameter (PX4 answers with PARAM_VALUE)."""
+        self.mav.mav.param_set_send(self.sysid, 1, name.encode("ascii"), float(value),
+                                    self.mavlink.MAV_PARAM_TYPE_REAL32)
 
     def command(self, cmd: int, params: list[float]) -> None:
         self.acks.pop(cmd, None)
@@ -162,6 +174,9 @@ class Mission:
         self.sent: list[float] = []      # PX4 times of the setpoints sent
         self._next_send = 0.0
         self.z_ground: float | None = None
+        self._schedule = list(cfg.param_schedule)
+        self._t_changes: float | None = None   # PX4 time the schedule counts from (take-off reached)
+        self.changes_sent: list[dict[str, Any]] = []
 
     # -- low-level waiting --------------------------------------------------------------------------
     def t(self) -> float:
@@ -177,6 +192,12 @@ class Mission:
             t = self.t()
             self.link.send_setpoint(self.stream(t), self.feedforward)
             self.sent.append(t)
+        if self._t_changes is not None and self.link.sysid is not None:
+            while self._schedule and self.t() - self._t_changes >= self._schedule[0][0]:
+                at, name, value = self._schedule.pop(0)
+                self.link.param_set(name, value)
+                self.changes_sent.append({"t": round(self.t(), 3), "at_s": round(at, 3), "name": name,
+                                          "value": round(value, 6)})
         if not self.px4.alive():
             raise MissionError(f"PX4 exited (rc={self.px4.proc.returncode}) during the mission")
 
@@ -240,8 +261,14 @@ class Mission:
             # machine cannot keep up).
             out["achieved_speed"] = round((self.t() - t_first) / max(1e-6, time.monotonic() - wall_first), 2)
         finally:
+            last = {c["name"]: c["value"] for c in self.changes_sent}
+            # PX4's echo (PARAM_VALUE) of the last value of each parameter set in flight
+            echoed = {k: k in lk.param_values and math.isclose(lk.param_values[k], v, rel_tol=1e-5, abs_tol=1e-7)
+                      for k, v in last.items()}
+            out.update(param_changes_echoed=echoed)
             out.update(modes=lk.modes, armings=lk.armings, statustext=lk.statustext[:80],
-                       home_z=self.z_ground, t_end=round(self.t(), 3))
+                       home_z=self.z_ground, t_end=round(self.t(), 3), param_changes=self.changes_sent,
+                       param_changes_unsent=len(self._schedule))
             lk.close()
         return out
 
@@ -294,6 +321,7 @@ class Mission:
         rec["t_end"] = round(self.t(), 3)
         rec["ok"] = bool(rec["reached"])
         if rec["ok"]:
+            self._t_changes = rec["t_end"]   # the in-flight changes count from here
             self.sleep(3.0)              # settle in Hold before Offboard
         self.say(f"take-off: {'ok' if rec['ok'] else 'FAILED'} (max height {best[0]:.2f} m)")
         return rec["ok"]

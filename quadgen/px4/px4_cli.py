@@ -64,6 +64,10 @@ def _parse(argv: Sequence[str] | None) -> argparse.Namespace:
     p.add_argument("--sih", nargs="+", default=None, metavar="NAME=VALUE",
                    help="SIH parameters of the flown vehicle that the controllers are not told, for every run "
                         "(e.g. SIH_MASS=1.56 for +30 %%, SIH_IXX=0.0262, SIH_KDV=0.2 for drag)")
+    p.add_argument("--change", nargs="+", default=None, metavar="AT[+RAMP]:NAME=VALUE[,...]",
+                   help="SIH parameters set during the flight, the controllers not told: seconds after the take-off "
+                        "reached its height, e.g. 10:SIH_MASS=1.56 (a payload at 10 s) or 5+20:SIH_T_MAX=7.2 "
+                        "(battery sag over 20 s); sent as MAVLink PARAM_SET (docs/px4_sih.md)")
     p.add_argument("--step-hold", type=float, default=6.0, help="seconds each corner of the square is held")
     p.add_argument("--lock", type=Path, default=None, help="flock this file around each build and flight")
     p.add_argument("--keep", type=Path, default=None, help="folder for the runs' working dirs (ULog, console)")

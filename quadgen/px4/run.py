@@ -3,6 +3,7 @@ controller, fly the mission, and turn the mission timeline and the ULog into the
 
 from __future__ import annotations
 
+import dataclasses
 import re
 import tempfile
 import time
@@ -18,6 +19,7 @@ from quadgen.logs import segments as qs
 from quadgen.model.params import Params
 from quadgen.px4 import ulog_metrics as um
 from quadgen.px4.cells import median_or_none
+from quadgen.px4.changes import ParamChange, merged_schedule
 from quadgen.px4.mission import Mission, MissionConfig
 from quadgen.px4.missions import MISSIONS, MissionPlan
 from quadgen.px4.process import Px4Process, boot_pass, pxh_lines
@@ -53,6 +55,7 @@ class RunSpec:
     post: list[str]             # pxh lines after the flight (status of the module)
     params: Params | None = None
     sih: dict[str, float] = field(default_factory=dict)   # SIH_* overrides: the flown vehicle differs
+    changes: tuple[ParamChange, ...] = ()                 # SIH_* set in flight (quadgen.px4.changes)
 
     @property
     def name(self) -> str:
@@ -93,12 +96,16 @@ def fly_run(spec: RunSpec, params: Params, window: OffboardWindow | None, cfg: M
     work = Path(tempfile.mkdtemp(prefix=spec.name + "-", dir=workroot))
     params = spec.params if spec.params is not None else params
     actor = spec.actor_enabled
-    values = {k: format_value(v) for k, v in run_params(params, spec.motor_lag_s, cfg.takeoff_alt_m,
-                                                          actor_enabled=actor).items()}
+    numbers = run_params(params, spec.motor_lag_s, cfg.takeoff_alt_m, actor_enabled=actor)
+    values = {k: format_value(v) for k, v in numbers.items()}
+    if spec.changes:          # each ramp starts from the vehicle this run flies
+        vehicle = {k: float(v) for k, v in numbers.items() if k.startswith("SIH_")} | dict(spec.sih)
+        cfg = dataclasses.replace(cfg, param_schedule=tuple(merged_schedule(spec.changes, vehicle)))
     values.update({k: format_value(v) for k, v in plan.px4_params.items()})
     values.update({k: format_value(v) for k, v in spec.sih.items()})
     rec: dict[str, Any] = {"gains": spec.gains, "motor_lag_s": spec.motor_lag_s, "mission_name": plan.name,
-                           "workdir": work.name, "sih_overrides": dict(spec.sih), "speed": cfg.speed}
+                           "workdir": work.name, "sih_overrides": dict(spec.sih), "speed": cfg.speed,
+                           "changes": [c.label for c in spec.changes]}
     px4 = Px4Process(spec.build_dir, work, cfg.instance, cfg.speed, say)
     mission_out: dict[str, Any] = {}
     t_boot = time.time()
@@ -254,6 +261,10 @@ def checks(rec: dict[str, Any], plan: MissionPlan = MISSIONS["circle"]) -> dict[
     out["no_other_failsafe"] = len(fs) == len(in_loss) == expected
     ending = "rtl" if "rtl" in plan.phases else "land"
     out[ending] = bool(ph.get(ending, {}).get("ok"))
+    if rec.get("changes"):       # every in-flight change sent, and PX4 took the last value of each
+        m = rec.get("mission", {})
+        out["changes_applied"] = m.get("param_changes_unsent") == 0 and bool(m.get("param_changes_echoed")) \
+            and all(m["param_changes_echoed"].values())
     out.update(no_disarm_in_air=not rec.get("disarmed_in_air"), no_loss_of_control=not rec.get("lost_control"),
                landed_and_disarmed=bool(rec.get("landed_and_disarmed")))
     return out
