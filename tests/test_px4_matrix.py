@@ -182,9 +182,10 @@ def test_phase_scored_missions_take_the_phase_figures() -> None:
     from quadgen.px4.cells import run_figures
 
     r = {"mission_name": "takeoff_land", "phase_figures": {"hold": {"position_rmse_m": 0.07,
-                                                                    "position_rmse_truth_m": 0.09}}}
+                                                                    "position_rmse_truth_m": 0.09, "att_err_rmse_rad": 0.03}}}
     got = run_figures(r)
     assert got["position_rmse_m"] == 0.07 and got["position_rmse_truth_m"] == 0.09 and got["time_to_0p3m_s"] is None
+    assert got["att_err_rmse_rad"] == 0.03
 
 
 # -- the unattended loop ------------------------------------------------------------------------------------

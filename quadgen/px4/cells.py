@@ -46,13 +46,16 @@ def _spread(values: list[float | None]) -> list[float] | None:
 
 
 def run_figures(run: dict[str, Any]) -> dict[str, float | None]:
-    """One run's headline figures (the mission's ``score`` part, quadgen.px4.missions)."""
+    """One run's headline figures (the mission's ``score`` part, quadgen.px4.missions; the attitude
+    error over the same part: the Offboard window, or the scored phase)."""
     steps = run.get("steps") or {}
     circle = run.get("offboard") or run.get("circle") or {}    # "circle": records made before missions
     plan = MISSIONS.get(run.get("mission_name", "circle"))
     phase = (run.get("phase_figures") or {}).get(plan.score) if plan is not None and plan.score != "window" else None
+    att = run.get("att_err_rmse_rad")
     if phase is not None:
         pos, truth = phase.get("position_rmse_m"), phase.get("position_rmse_truth_m")
+        att = phase.get("att_err_rmse_rad")
         t03 = first = over = None
     elif steps.get("steps"):
         pos, truth = steps.get("median_settled_rmse_m"), steps.get("median_settled_rmse_truth_m")
@@ -63,7 +66,7 @@ def run_figures(run: dict[str, Any]) -> dict[str, float | None]:
         t03 = first = over = None
     return {"position_rmse_m": pos, "position_rmse_truth_m": truth, "time_to_0p3m_s": t03,
             "first_within_0p3m_s": first, "overshoot_m": over,
-            "att_err_rmse_rad": run.get("att_err_rmse_rad"), "max_tilt_deg": run.get("max_tilt_deg"),
+            "att_err_rmse_rad": att, "max_tilt_deg": run.get("max_tilt_deg"),
             "saturated_share": run.get("saturated_share")}
 
 
