@@ -171,18 +171,21 @@ def test_record_ratios_and_acceptance() -> None:
     assert not acc["shipped_rmse_le_stock_every_cell"]["holds"] and not acc["every_quadgen_run_landed_and_disarmed"][
         "holds"]
     assert acc["shipped_median_ratio"]["value"] == 0.875 and not acc["shipped_median_ratio"]["holds"]
-    assert acc["agent_le_static_median"] == {"holds": True, "value": 0.9, "cells": 1}
+    assert acc["agent_vs_shipped_median"] == {"holds": True, "value": 0.9, "cells": 1, "static": SHIPPED}
+    assert acc["agent_le_static_median"]["cells"] == 0          # no paper cell here: not measured
     assert acc["shipped_time_to_0p3m_le_stock"]["holds"]
     good = build_record([_run("stock", 0.4), _run("cascade", 0.2)], None)["acceptance"]
-    assert all(v["holds"] for k, v in good.items() if k != "agent_le_static_median")
+    assert all(v["holds"] for k, v in good.items() if not k.startswith("agent_"))
+    paired = build_record([_run("paper", 0.5), _run("agent", 0.4), _run("stock", 0.4)], None)["acceptance"]
+    assert paired["agent_le_static_median"] == {"holds": True, "value": 0.8, "cells": 1, "static": "paper"}
 
 
 def test_phase_scored_missions_take_the_phase_figures() -> None:
     """takeoff_land is scored on Hold's tracking of PX4's own setpoint, not on a window it does not have."""
     from quadgen.px4.cells import run_figures
 
-    r = {"mission_name": "takeoff_land", "phase_figures": {"hold": {"position_rmse_m": 0.07,
-                                                                    "position_rmse_truth_m": 0.09, "att_err_rmse_rad": 0.03}}}
+    hold = {"position_rmse_m": 0.07, "position_rmse_truth_m": 0.09, "att_err_rmse_rad": 0.03}
+    r = {"mission_name": "takeoff_land", "phase_figures": {"hold": hold}}
     got = run_figures(r)
     assert got["position_rmse_m"] == 0.07 and got["position_rmse_truth_m"] == 0.09 and got["time_to_0p3m_s"] is None
     assert got["att_err_rmse_rad"] == 0.03
