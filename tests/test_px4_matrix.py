@@ -90,7 +90,8 @@ def test_the_shipped_matrix_is_the_comparison() -> None:
     m = load_matrix(DEFAULT_MATRIX, NOMINAL, CONTROLLER_CHOICES)
     assert m.runs == 3 and m.speed >= 1.0
     nominal = [c for c in m.cells if c.variant.name == "nominal"]
-    assert {c.mission for c in nominal} == set(MISSIONS) and {c.controller for c in nominal} == {
+    comparison = {"takeoff_land", "square", "circle", "figure8", "step_rtl", "link_loss"}   # not the ident flight
+    assert {c.mission for c in nominal} == comparison and {c.controller for c in nominal} == {
         "stock", "cascade", "agent", "paper"}
     variants = {c.variant.name: c.variant for c in m.cells if c.variant.name != "nominal"}
     assert len(variants) == 10 and len(m.cells) == 6 * 4 + 10 * 2 * 3
@@ -236,3 +237,39 @@ def test_matrix_loop_resumes_and_reflies_a_lost_start(tmp_path: Path, monkeypatc
     matrix_run.run_matrix(m, tree, tmp_path / "qg", True, [], load_params(), out, args, None)
     assert flown == [("square", "stock", 0.08, 4.0)]
 
+
+
+def test_identification_flight_excites_every_axis() -> None:
+    """The ident mission: logged for `quadgen identify` (SDLOG_PROFILE with system identification and high
+    rate); its window steps x, y and z and yaw, then circles, starts and ends where it began, and is
+    continuous but for the steps (feed-forward of the circle its derivative)."""
+    import numpy as np
+
+    from quadgen.px4.missions import SDLOG_PROFILE_IDENT
+
+    plan = MISSIONS["ident"]
+    assert plan.px4_params["SDLOG_PROFILE"] == SDLOG_PROFILE_IDENT and SDLOG_PROFILE_IDENT & 8
+    w = plan.offboard_window(load_params())
+    s = np.linspace(0.0, w.duration, 40001)
+    p, v, a, yaw = w.setpoints(s, (1.0, 2.0, -3.0))
+    np.testing.assert_allclose(p[0], (1.0, 2.0, -3.0), atol=1e-12)
+    np.testing.assert_allclose(p[-1], (1.0, 2.0, -3.0), atol=1e-9)
+    span = p.max(axis=0) - p.min(axis=0)
+    assert span[0] >= 2.0 and span[1] >= 2.0 and span[2] >= 1.5 and yaw.max() - yaw.min() >= 1.5
+    jumps = np.linalg.norm(np.diff(p, axis=0), axis=1) > 0.01
+    assert jumps.sum() == 5                                   # the five steps, nothing else
+    c0, c1 = w.spans()[1]
+    on = (s > c0 + 0.01) & (s < c1 - 0.01)
+    ds = s[1] - s[0]
+    np.testing.assert_allclose(np.gradient(p[on], ds, axis=0)[1:-1], v[on][1:-1], atol=2e-3)
+    assert np.abs(v).max() > 2.0
+
+
+def test_a_starved_stream_is_the_harness_not_the_controller() -> None:
+    """A run whose Offboard stream paused longer than PX4 tolerates was lost to the harness (the machine
+    starved it): re-flown, not counted against the controller; a steady stream is the controller's."""
+    rec = {"result": "flown", "mission": {"phases": {"takeoff": {"ok": True},
+                                                     "offboard": {"stream_max_gap_s": 1.4}}}, "load_1min": 4.9}
+    assert "paused 1.4 s" in matrix_run.sim_start_failure(rec)
+    rec["mission"]["phases"]["offboard"]["stream_max_gap_s"] = 0.03
+    assert matrix_run.sim_start_failure(rec) is None

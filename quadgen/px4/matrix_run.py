@@ -44,9 +44,17 @@ def runs_folder(out: Path) -> Path:
 
 
 def sim_start_failure(rec: dict[str, Any]) -> str | None:
-    """Why a run was lost to the simulation before the controller flew it (None: it was not)."""
+    """Why a run was lost to the simulation or to this harness rather than flown by the controller
+    (None: it was flown): the harness could not run PX4; the estimator lost its position before the
+    take-off left the ground; or the harness's own Offboard stream paused (the machine starved it)
+    long enough for PX4 to count the link as lost, so the controller was given a failsafe instead of
+    the mission."""
     if rec.get("result") == "harness_error":
         return f"harness: {rec.get('error')}"
+    window = rec.get("mission", {}).get("phases", {}).get("offboard", {})
+    gap = window.get("stream_max_gap_s")
+    if gap is not None and gap > px4run.MAX_STREAM_GAP_S:
+        return f"the harness's Offboard stream paused {gap} s (PX4 time; the machine's load was {rec.get('load_1min')})"
     takeoff = rec.get("mission", {}).get("phases", {}).get("takeoff", {})
     if takeoff.get("ok") or (takeoff.get("max_height_m") or 0.0) >= START_HEIGHT_M:
         return None
@@ -93,6 +101,13 @@ def run_matrix(matrix: Matrix, tree: Px4Tree, build: Path, module_ok: bool, star
     nominal_sih = sih_vehicle(params, 0.05)
     speed = a.speed if a.speed is not None else matrix.speed
     runs = load_runs(folder)
+    for r in runs:              # runs kept by an older harness that this one counts as lost to it
+        why = None if r.get("discarded") else sim_start_failure(r)
+        if why is not None and "__discarded" not in r["_file"]:
+            name = r["_file"].replace(".json", "__discarded_reclassified.json")
+            (folder / r["_file"]).rename(folder / name)
+            r.update(discarded=why, _file=name)
+            say(f"{name}: discarded ({why}), flown again")
 
     def write_record() -> dict[str, Any]:
         kept = [r for r in runs if not r.get("discarded")]

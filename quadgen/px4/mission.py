@@ -18,13 +18,15 @@ can take its windows; a phase that fails ends the mission with Land if the vehic
 
 from __future__ import annotations
 
+import contextlib
 import math
+import os
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
 
-from quadgen.px4.process import Px4Process
+from quadgen.px4.process import BASE_NICE, Px4Process
 from quadgen.px4.reference import OffboardWindow, Setpoint
 
 # PX4 custom modes (px4_custom_mode.h): main mode, sub mode.
@@ -38,6 +40,10 @@ LANDED_STATES = {0: "UNDEFINED", 1: "ON_GROUND", 2: "IN_AIR", 3: "TAKEOFF", 4: "
 TYPE_MASKS = {"full": 0b0000_1000_0000_0000, "velocity": 0b0000_1001_1100_0000, "none": 0b0000_1001_1111_1000}
 
 
+#: How much the harness raises its own priority while it flies (niceness below the one it started
+#: with; allowed to root only): PX4 in lockstep slows down under load and its figures stay the same,
+#: but a setpoint stream starved for 1 s of PX4 time is a lost link to PX4.
+STREAM_PRIORITY_BOOST = 5
 #: The phases of the paper's circle mission (quadgen.px4.missions has them all).
 CIRCLE_PHASES = ("takeoff", "offboard", "hold", "link_loss", "land")
 
@@ -162,6 +168,13 @@ class Link:
         self.mav.mav.command_long_send(self.sysid, 1, cmd, 0, *p)
 
 
+def raise_priority() -> int:
+    """Raise this process's priority by STREAM_PRIORITY_BOOST where allowed; its niceness now."""
+    with contextlib.suppress(PermissionError, OSError):
+        os.setpriority(os.PRIO_PROCESS, 0, BASE_NICE - STREAM_PRIORITY_BOOST)
+    return os.getpriority(os.PRIO_PROCESS, 0)
+
+
 class Mission:
     """Fly the scripted mission on a booted PX4; :meth:`fly` returns the timeline of the phases."""
 
@@ -242,6 +255,7 @@ class Mission:
         cfg, lk = self.cfg, self.link
         out: dict[str, Any] = {"phases": {}}
         ph = out["phases"]
+        out["harness_nice"] = raise_priority()
         try:
             self._connect(out)
             t_first, wall_first = self.t(), time.monotonic()

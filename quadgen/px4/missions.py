@@ -22,7 +22,7 @@ from dataclasses import dataclass, field
 from typing import Any
 
 from quadgen.model.params import Params
-from quadgen.px4.reference import FigureEightWindow, OffboardWindow, StepWindow
+from quadgen.px4.reference import ChainWindow, FigureEightWindow, OffboardWindow, StepWindow
 from quadgen.sim.trajectories import get_trajectory
 
 #: Every phase a mission may have, in the only order they may come.
@@ -80,6 +80,8 @@ class MissionPlan:
             return FigureEightWindow()
         if self.window == "step":
             return StepWindow(((self.step_m, 0.0, 0.0),), hold_s=self.step_hold_s)
+        if self.window == "ident":
+            return identification_window()
         return None
 
     def takeoff_alt(self, params: Params) -> float:
@@ -87,6 +89,22 @@ class MissionPlan:
 
 
 _FULL = ("takeoff", "offboard", "hold", "link_loss", "land")
+#: SDLOG_PROFILE of the identification flight: default set (1), system identification (8: the
+#: IMU, rates and motor commands at full rate), high rate (16).
+SDLOG_PROFILE_IDENT = 1 | 8 | 16
+
+
+def identification_window() -> ChainWindow:
+    """The identification flight's Offboard part (docs/px4_sih.md, "The identification flight"):
+    position steps of 2 m along x, then y with a yaw step of 0.8 rad, a climb of 1.5 m with a yaw
+    step back through zero, back down and home, 4 s each (thrust, roll, pitch and yaw excited one
+    after the other), then two laps of a 2 m circle in 6 s each (2.1 m/s, 2.2 m/s^2: sustained tilt
+    and thrust changes) with feed-forward."""
+    steps = StepWindow(((2.0, 0.0, 0.0), (2.0, 2.0, 0.0), (0.0, 2.0, -1.5), (0.0, 0.0, -1.5), (0.0, 0.0, 0.0)),
+                       hold_s=4.0, lead_s=3.0, yaws=(0.0, 0.8, -0.8, 0.0, 0.0))
+    circle = FigureEightWindow(amplitude_m=2.0, period_s=6.0, laps=2, ramp_s=2.0, lead_s=1.0, tail_s=2.0,
+                               shape="circle")
+    return ChainWindow((steps, circle))
 #: RTL home at the height it flies (no climb to PX4's default 60 m), land from there at once.
 _RTL_PARAMS = {"RTL_RETURN_ALT": 10.0, "RTL_DESCEND_ALT": 10.0, "RTL_LAND_DELAY": 0.0, "RTL_TYPE": 0}
 
@@ -102,6 +120,10 @@ MISSIONS: dict[str, MissionPlan] = {p.name: p for p in (
     MissionPlan("step_rtl", "take-off to 10 m, an 8 m Offboard position step held 8 s, then RTL (lands)",
                 ("takeoff", "offboard", "rtl"), window="step", feedforward="none", takeoff_alt_m=10.0,
                 px4_params=_RTL_PARAMS),
+    MissionPlan("ident", "the identification flight for `quadgen identify`: 2 m steps in x, y and z with "
+                "yaw steps, then a 2 m circle, logged at the control rate (SDLOG_PROFILE 25), Hold, Land",
+                ("takeoff", "offboard", "hold", "land"), window="ident",
+                px4_params={"SDLOG_PROFILE": SDLOG_PROFILE_IDENT}),
     MissionPlan("link_loss", "take-off, Offboard on a fixed setpoint, the stream stops (PX4's failsafe: "
                 "Hold), Land", ("takeoff", "link_loss", "land"), score="link_loss"),
 )}

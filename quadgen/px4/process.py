@@ -20,6 +20,9 @@ from collections.abc import Callable, Iterable, Mapping
 from pathlib import Path
 
 ANSI = re.compile(r"\x1b\[[0-9;]*[A-Za-z]")
+#: The niceness this process started with: PX4 always runs at it, whatever the harness's own
+#: (quadgen.px4.mission raises the harness's priority so that its setpoint stream is not starved).
+BASE_NICE = os.getpriority(os.PRIO_PROCESS, 0)
 BOOT_DONE = "Startup script returned"
 SIH_AIRFRAME = "10040"
 
@@ -36,6 +39,12 @@ def pxh_lines(text: str) -> list[str]:
             if part.strip():
                 out.append(part.strip())
     return out
+
+
+def _base_priority() -> None:
+    """In the child before exec: PX4 at the niceness the harness started with (lockstep: PX4 only slows
+    down when it gets less CPU; the harness's stream must not)."""
+    os.setpriority(os.PRIO_PROCESS, 0, BASE_NICE)
 
 
 class Px4Process:
@@ -63,7 +72,7 @@ class Px4Process:
         self._logf = open(self.log_path, "wb")  # noqa: SIM115 - PX4 writes to it until stop()
         cmd = [str(self.bin / "px4"), "-i", str(self.instance), "-d", str(self.build / "etc"), "-w", str(self.work)]
         self.proc = subprocess.Popen(cmd, cwd=self.work, env=self.env, stdin=subprocess.DEVNULL, stdout=self._logf,
-                                     stderr=subprocess.STDOUT, start_new_session=True)
+                                     stderr=subprocess.STDOUT, start_new_session=True, preexec_fn=_base_priority)
         self.say(f"started PX4 pid {self.proc.pid} ({log_name})")
 
     def alive(self) -> bool:

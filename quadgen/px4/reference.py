@@ -133,6 +133,7 @@ class StepWindow:
     settle_s: float = 3.0
     lead_s: float = 2.0                # hover at the start point before the first step
     yaw: float = 0.0
+    yaws: tuple[float, ...] = ()       # a yaw per corner (rad); empty: ``yaw`` throughout
 
     @classmethod
     def square(cls, side_m: float = 6.0, hold_s: float = 6.0) -> StepWindow:
@@ -163,7 +164,8 @@ class StepWindow:
         idx = np.clip(k + 1, 0, len(self.corners))
         pos = np.asarray(anchor_ned, dtype=float) + offsets[idx]
         zeros = np.zeros_like(pos)
-        return pos, zeros, zeros, np.full(ss.shape, self.yaw)
+        yaw = np.asarray((self.yaw, *self.yaws), dtype=float)[idx] if self.yaws else np.full(ss.shape, self.yaw)
+        return pos, zeros, zeros, yaw
 
     def setpoint(self, s: float, anchor_ned: tuple[float, float, float]) -> Setpoint:
         return first_setpoint(self.setpoints(s, anchor_ned))
@@ -172,7 +174,8 @@ class StepWindow:
 @dataclass(frozen=True)
 class FigureEightWindow:
     """A figure-eight (lemniscate of Gerono, x = A sin th, y = (A/2) sin 2th, NED offsets from where
-    Offboard starts) flown ``laps`` times in ``period_s`` each, with the velocity and acceleration
+    Offboard starts; with ``shape = "circle"`` a circle of radius A through the start) flown ``laps``
+    times in ``period_s`` each, with the velocity and acceleration
     feed-forward of the curve itself; the phase rate ramps in and out smoothly over ``ramp_s`` so
     that the reference has no velocity or acceleration jump.  Derivatives by central differences of
     the (smooth) curve, step 1 ms."""
@@ -184,6 +187,7 @@ class FigureEightWindow:
     lead_s: float = 2.0
     tail_s: float = 3.0
     yaw: float = 0.0
+    shape: str = "eight"               # or "circle": x = A sin th, y = A (1 - cos th)
 
     @property
     def duration(self) -> float:
@@ -212,7 +216,8 @@ class FigureEightWindow:
     def _offset(self, s: np.ndarray) -> np.ndarray:
         th = self._phase(s)
         a = self.amplitude_m
-        return np.column_stack([a * np.sin(th), 0.5 * a * np.sin(2.0 * th), np.zeros_like(th)])
+        y = a * (1.0 - np.cos(th)) if self.shape == "circle" else 0.5 * a * np.sin(2.0 * th)
+        return np.column_stack([a * np.sin(th), y, np.zeros_like(th)])
 
     def parts(self, settle_s: float = 2.0) -> dict[str, tuple[float, float]]:
         c0, c1 = self.lead_s, self.lead_s + self._curve_s
@@ -226,6 +231,43 @@ class FigureEightWindow:
         vel = (pp - pm) / (2 * h)
         acc = (pp - 2 * p0 + pm) / (h * h)
         return np.asarray(anchor_ned, dtype=float) + p0, vel, acc, np.full(ss.shape, self.yaw)
+
+    def setpoint(self, s: float, anchor_ned: tuple[float, float, float]) -> Setpoint:
+        return first_setpoint(self.setpoints(s, anchor_ned))
+
+
+@dataclass(frozen=True)
+class ChainWindow:
+    """Windows flown one after the other in one Offboard phase: each starts where the one before
+    ended (its last setpoint), e.g. the identification flight's steps, then its circle."""
+
+    pieces: tuple[StepWindow | FigureEightWindow, ...]
+
+    @property
+    def duration(self) -> float:
+        return sum(p.duration for p in self.pieces)
+
+    def _starts(self) -> list[float]:
+        return [sum(p.duration for p in self.pieces[:i]) for i in range(len(self.pieces))]
+
+    def spans(self) -> list[tuple[float, float]]:
+        return [(t, t + p.duration) for t, p in zip(self._starts(), self.pieces, strict=True)]
+
+    def parts(self, settle_s: float = 2.0) -> dict[str, tuple[float, float]]:
+        return {"window": (0.0, self.duration), "hover": (0.0, getattr(self.pieces[0], "lead_s", 0.0)),
+                **{f"part{i + 1}": span for i, span in enumerate(self.spans())}}
+
+    def setpoints(self, s: np.ndarray | float, anchor_ned: tuple[float, float, float]) -> tuple[np.ndarray, ...]:
+        ss = np.clip(np.atleast_1d(np.asarray(s, dtype=float)), 0.0, self.duration)
+        out = [np.zeros((ss.size, 3)), np.zeros((ss.size, 3)), np.zeros((ss.size, 3)), np.zeros(ss.size)]
+        anchor = np.asarray(anchor_ned, dtype=float)
+        for (a, b), part in zip(self.spans(), self.pieces, strict=True):
+            m = (ss >= a) & ((ss < b) | (b == self.duration))
+            if m.any():
+                for arr, val in zip(out, part.setpoints(ss[m] - a, tuple(anchor)), strict=True):
+                    arr[m] = val
+            anchor = part.setpoints(part.duration, tuple(anchor))[0][0]     # the next part starts here
+        return tuple(out)
 
     def setpoint(self, s: float, anchor_ned: tuple[float, float, float]) -> Setpoint:
         return first_setpoint(self.setpoints(s, anchor_ned))

@@ -186,8 +186,9 @@ def analyse(log: um.FlightLogFile, mission: dict[str, Any], window: OffboardWind
         t1 = min(circle["t_end"], t0 + window.duration)
         anchor = tuple(circle["anchor_ned"])
         e = um.window_attitude_error(log, (t0, t1), period_s)
+        # parts the window did not reach (an aborted Offboard) have no figure
         parts = {name: um.rmse(um.window_attitude_error(log, (t0 + a, min(t1, t0 + b)), period_s))
-                 for name, (a, b) in window.parts().items()}
+                 if t0 + a < t1 else None for name, (a, b) in window.parts().items()}
         pos = um.position_errors(log, lambda t: window.setpoints(t - t0, anchor)[0], (t0, t1),
                                  origin_boot=phases.get("takeoff", {}).get("t_start"))
         try:                     # saturation in the circle alone (the whole flight's includes touchdown)
