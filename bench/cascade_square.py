@@ -39,7 +39,7 @@ FAIL_TILT_DEG = 60.0
 def flight(controller: str, tau: float, mass: float, inertia: float, square: SquareSteps) -> dict:
     params = load_controller(controller)
     plant = scaled_plant(params, mass, inertia) if (mass, inertia) != (1.0, 1.0) else None
-    scen = dataclasses.replace(get_scenario("nominal"), name=f"lag{tau:g}", motor_lag=True, motor_tau=tau)
+    scen = dataclasses.replace(get_scenario("nominal"), name=f"lag{tau:g}", motor_tau_s=tau)
     if plant is not None:
         scen = plant.scenario(scen)
     backend = mismatch_backend(load_backend("c", params), plant)

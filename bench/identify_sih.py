@@ -10,7 +10,7 @@ here: quadgen's plant has none).  Against quadgen's plant (eq 5, linear thrust m
     roll_inertia_ratio   = SIH_IXX / (SIH_L_ROLL SIH_T_MAX)       (s^2)
     pitch_inertia_ratio  = SIH_IYY / (SIH_L_PITCH SIH_T_MAX)
     yaw_inertia_ratio    = SIH_IZZ / SIH_Q_MAX
-    tau_s                = SIH_T_TAU;   drag_xy = drag_z = SIH_KDV / SIH_MASS
+    motor_tau_s          = SIH_T_TAU;   drag_xy = drag_z = SIH_KDV / SIH_MASS
 
 read from the parameters each log records.  Targets: hover ratio within 5 %, motor time constant
 within 25 %, inertia ratios within 20 %.
@@ -70,7 +70,7 @@ FLIGHTS: tuple[tuple[str, str, float, float], ...] = (
     ("quadgen_tau50", "quadgen", 0.05, 120.0),
     ("second_tau80", "second", 0.08, 120.0),
 )
-TARGETS = {"hover_ratio": 0.05, "tau_s": 0.25, "roll_inertia_ratio": 0.20, "pitch_inertia_ratio": 0.20,
+TARGETS = {"hover_ratio": 0.05, "motor_tau_s": 0.25, "roll_inertia_ratio": 0.20, "pitch_inertia_ratio": 0.20,
            "yaw_inertia_ratio": 0.20}
 
 
@@ -102,7 +102,7 @@ def truth_of(p: dict[str, Any]) -> dict[str, float]:
     """The identifiable quantities of the SIH vehicle from a log's parameters."""
     return {
         "hover_ratio": p["SIH_MASS"] * G_SIH / (4 * p["SIH_T_MAX"]),
-        "tau_s": p["SIH_T_TAU"],
+        "motor_tau_s": p["SIH_T_TAU"],
         "roll_inertia_ratio": p["SIH_IXX"] / (p["SIH_L_ROLL"] * p["SIH_T_MAX"]),
         "pitch_inertia_ratio": p["SIH_IYY"] / (p["SIH_L_PITCH"] * p["SIH_T_MAX"]),
         "yaw_inertia_ratio": p["SIH_IZZ"] / p["SIH_Q_MAX"],

@@ -83,7 +83,7 @@ def linear_figures(params, gains: np.ndarray) -> dict:
     for at in TRIM_NAMES:
         out["tau_limits"][at] = {c: max_motor_tau(at, params, gains, c).as_dict() for c in ("stability", "margins")}
     for tau in TAUS_TABLE:
-        tp = trim_point("hover", params, gains, motor_tau=tau)
+        tp = trim_point("hover", params, gains, motor_tau_s=tau)
         mar = all_loop_margins(tp, params)
         out["margins_hover"].append({"motor_tau_s": tau, **{ch: {"pm_deg": m.phase_margin_deg,
                                                                  "gm_up_db": m.upper_gain_margin_db,
@@ -95,7 +95,7 @@ def linear_figures(params, gains: np.ndarray) -> dict:
     for tau in (0.0, 0.05):
         row = {}
         for label, k in (("with_derivative", gains), ("without_derivative", no_d)):
-            ng = noise_gains(trim_point("hover", params, k, motor_tau=tau), params)
+            ng = noise_gains(trim_point("hover", params, k, motor_tau_s=tau), params)
             att_rates = sensor_noise_std("sensor_noise")
             att_rates[: layout.STATE.index("phi")] = 0.0
             row[label] = {"per_channel_N_per_unit": ng.per_channel(),
@@ -150,9 +150,9 @@ def main(argv: list[str] | None = None) -> int:
     lag = get_scenario("motor_lag")
     cases = {
         "no_lag": (get_scenario("nominal"), [0]),
-        "lag_5ms": (lag.replace(motor_tau=0.005), [0]),
-        "lag_50ms": (lag.replace(motor_tau=0.05), [0]),
-        "sensor_noise_lag_50ms": (get_scenario("sensor_noise").replace(motor_lag=True, motor_tau=0.05), seeds),
+        "lag_5ms": (lag.replace(motor_tau_s=0.005), [0]),
+        "lag_50ms": (lag.replace(motor_tau_s=0.05), [0]),
+        "sensor_noise_lag_50ms": (get_scenario("sensor_noise").replace(motor_tau_s=0.05), seeds),
     }
     out: dict = {"steps_csv": str(STEPS_CSV.relative_to(ROOT)), "seeds": seeds,
                  "attitude_failure_if": f"max tilt > {FAIL_TILT_DEG:g} deg",

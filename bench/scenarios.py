@@ -29,14 +29,17 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 from _results import write_json  # noqa: E402
 
 from quadgen.model import load_params  # noqa: E402
+from quadgen.sim import disturbances as dist  # noqa: E402
 from quadgen.sim.env import make_flight  # noqa: E402
 from quadgen.sim.metrics import rmse  # noqa: E402
 from quadgen.sim.runner import FlightLog, fly  # noqa: E402
 from quadgen.sim.scenario_config import ScenarioConfig  # noqa: E402
 from quadgen.sim.scenarios import get_scenario, scenario_names  # noqa: E402
 
-#: Effects of ``outdoor`` that can be switched off on their own (drag carries the wind).
-ABLATED = ("gyro", "mean_wind", "turbulence", "gust", "sensor_noise", "gps", "motor_lag")
+#: Effects of ``outdoor`` that can be switched off on their own (drag carries the wind), and the change
+#: that switches each off.
+ABLATED = {**{f: {f: False} for f in ("gyro", "mean_wind", "turbulence", "gust", "sensor_noise", "gps")},
+           "motor_lag": {"motor_tau_s": 0.0}}
 
 
 def fly_manual(params, scenario: ScenarioConfig, seeds: list[int]) -> FlightLog:
@@ -89,13 +92,14 @@ def main() -> None:
               f" | {r['max_err']:.3f} | {r['saturated_pct']:.1f} %")
 
     outdoor = get_scenario("outdoor")
-    variants = {f"outdoor without {f}": outdoor.replace(name=f"outdoor-{f}", **{f: False}) for f in ABLATED}
+    variants = {f"outdoor without {f}": outdoor.replace(name=f"outdoor-{f}", **off) for f, off in ABLATED.items()}
     variants["outdoor without vertical estimate errors"] = outdoor.replace(
         name="outdoor-no-z-noise", pos_noise=(*outdoor.pos_noise[:2], 0.0), vel_noise=(*outdoor.vel_noise[:2], 0.0),
         gps_walk=(*outdoor.gps_walk[:2], 0.0))
     variants["outdoor without attitude and rate noise"] = outdoor.replace(
         name="outdoor-no-att-noise", att_noise=(0.0, 0.0, 0.0), rate_noise=(0.0, 0.0, 0.0))
-    variants["sensor_noise + motor_lag"] = get_scenario("sensor_noise").replace(name="sensor+lag", motor_lag=True)
+    variants["sensor_noise + motor_lag"] = get_scenario("sensor_noise").replace(name="sensor+lag",
+                                                                               motor_tau_s=dist.MOTOR_TAU_S)
     variants["outdoor, GPS origin in true coordinates"] = outdoor.replace(name="outdoor-true-origin",
                                                                          gps_origin_at_arming=False)
     base = named["outdoor"]["rmse_mean"]

@@ -51,7 +51,7 @@ def _fly(params, scenario, trajectory, plant=None):
 
 
 def _lagged(tau: float):
-    return dataclasses.replace(get_scenario("nominal"), name=f"lag{tau}", motor_lag=True, motor_tau=tau)
+    return dataclasses.replace(get_scenario("nominal"), name=f"lag{tau}", motor_tau_s=tau)
 
 
 def test_paper_controller_has_no_integral_action():
@@ -127,7 +127,7 @@ def test_deployable_gains_keep_margins_with_the_motor_lag_they_were_designed_for
     """The claim of cascade.toml: at hover every loop cut at the plant input keeps 6 dB / 45 degrees
     with 120 ms of motor lag, and the loop stays stable well beyond (the integrators held,
     docs/linear.md); the paper's gains lose their margins below 20 ms."""
-    tp = trim_point("hover", cascade, cascade.gains.to_vector(), motor_tau=0.12)
+    tp = trim_point("hover", cascade, cascade.gains.to_vector(), motor_tau_s=0.12)
     assert linearize(tp, cascade).spectral_radius < 1
     for ch in CHANNELS:
         m = loop_margins(loop_transfer(tp, cascade, ch), ch)

@@ -159,18 +159,18 @@ def test_largest_motor_time_constant_over_the_box(params, coarse):
     assert 0 < bad - tau <= TAU_BOX_TOL
     assert c["max_safe_motor_tau_limited_by"]["mode_state"] in ("z", "vz")
     actions = action_points(3)
-    ev = BoxEvaluator(params, "hover", motor_tau=tau)
+    ev = BoxEvaluator(params, "hover", motor_tau_s=tau)
     assert ev.box_stable(actions, 0.4)
-    ev.set_motor_tau(bad)
+    ev.set_motor_tau_s(bad)
     assert not ev.box_stable(actions, 0.4)
     with pytest.raises(ValueError, match="motor states"):
-        ev.set_motor_tau(0.0)
+        ev.set_motor_tau_s(0.0)
 
 
 def test_certify_with_motor_lag(params):
-    ok = certify_point(params, "hover", grid=2, motor_tau=0.05, lmi=False, tau_search=False, bisect=False)
+    ok = certify_point(params, "hover", grid=2, motor_tau_s=0.05, lmi=False, tau_search=False, bisect=False)
     assert ok["stable"] and ok["motor_tau_s"] == 0.05 and "motor tau 0.05 s" in ok["verdict"]
     assert ok["trim"]["motor_tau_s"] == 0.05
     assert "thrust" in ok["margin_channels"]
-    slow = certify_point(params, "hover", grid=2, motor_tau=0.2, lmi=False, tau_search=False, bisect=False)
+    slow = certify_point(params, "hover", grid=2, motor_tau_s=0.2, lmi=False, tau_search=False, bisect=False)
     assert not slow["stable"] and slow["worst_spectral_radius"] > 1.0

@@ -9,6 +9,7 @@ import numpy as np
 import pytest
 
 from quadgen.model import layout
+from quadgen.model.motor import motor_lag_factor
 from quadgen.sim import disturbances as dist
 from quadgen.sim.disturbance_process import DisturbanceProcess
 from quadgen.sim.disturbances import Gust
@@ -136,8 +137,8 @@ def test_gps_bias_and_random_walk():
 
 
 def test_motor_lag_and_sensor_std():
-    assert dist.motor_lag_factor(DT, 0.0) == 1.0
-    assert dist.motor_lag_factor(DT, 0.025) == pytest.approx(1.0 - math.exp(-0.1))
+    assert motor_lag_factor(DT, 0.0) == 1.0
+    assert motor_lag_factor(DT, 0.025) == pytest.approx(1.0 - math.exp(-0.1))
     std = dist.sensor_noise_std()
     assert std.shape == (12,)
     assert std[layout.STATE.index("theta")] == dist.ATT_NOISE_RAD[1]
@@ -155,7 +156,7 @@ def test_scenario_registry():
     assert get_scenario("nominal").is_nominal
     outdoor = get_scenario("outdoor")
     assert outdoor.drag and outdoor.gyro and outdoor.turbulence and outdoor.gust and outdoor.mean_wind
-    assert outdoor.sensor_noise and outdoor.gps and outdoor.motor_lag
+    assert outdoor.sensor_noise and outdoor.gps and outdoor.motor_tau_s == dist.MOTOR_TAU_S
     with pytest.raises(ScenarioError, match="rotor drag is off"):
         ScenarioConfig(turbulence=True)
     with pytest.raises(ScenarioError, match="randomize"):
@@ -189,7 +190,7 @@ def test_every_scenario_steps(name):
     assert np.any(d[..., 0:3] != 0) == cfg.has_wind
     assert np.any(noise != 0) == (cfg.sensor_noise or cfg.gps)
     assert np.any(noise[..., 3:] != 0) == cfg.sensor_noise      # GPS touches position only
-    assert np.all(lag < 1.0) == cfg.motor_lag
+    assert np.all(lag < 1.0) == bool(cfg.motor_tau_s)      # None (the vehicle's, 0 here) or 0: no lag
 
 
 def test_drag_gyro_and_lag_values():

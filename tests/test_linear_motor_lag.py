@@ -16,7 +16,7 @@ from quadgen.analysis.motor_lag import CHANNELS, max_motor_tau, search_tau
 from quadgen.analysis.noise_gain import noise_gains, sensor_noise_std
 from quadgen.analysis.trim import MOTOR_STATE, check_motor_tau, lag_factor, trim_point
 from quadgen.model import layout
-from quadgen.sim.disturbances import motor_lag_factor
+from quadgen.model.motor import motor_lag_factor
 
 
 @pytest.fixture(scope="module")
@@ -51,7 +51,7 @@ def test_lag_factor_is_the_simulators(params):
 def test_lagged_linearisation_matches_the_simulator(params, backend, name):
     """The 20-state A of the lagged loop equals central differences of the generated simulator's own
     closed_loop_step (its motor lag included) at the trim, and the trim is its fixed point."""
-    tp = trim_point(name, params, motor_tau=0.05)
+    tp = trim_point(name, params, motor_tau_s=0.05)
     assert tp.states[-4:] == MOTOR_STATE and np.allclose(tp.motors, tp.thrusts, atol=1e-12)
     lin = linearize(tp, params)
     assert lin.A.shape == (20, 20) and lin.sys.dt == params.controller.dt
@@ -71,7 +71,7 @@ def test_lagged_linearisation_matches_the_simulator(params, backend, name):
 def test_a_vanishing_lag_leaves_the_unlagged_poles(params):
     """tau -> 0: the 20 poles are the 16 without lag plus four at exp(-dt/tau) (about 0 here)."""
     z0 = np.linalg.eigvals(linearize(trim_point("hover", params), params).A)
-    z = np.linalg.eigvals(linearize(trim_point("hover", params, motor_tau=1e-4), params).A)
+    z = np.linalg.eigvals(linearize(trim_point("hover", params, motor_tau_s=1e-4), params).A)
     small = np.abs(z) < 1e-3
     assert int(np.sum(small)) == 4
     big = z[~small]
@@ -85,15 +85,15 @@ def test_manual_gains_motor_lag_limits(params):
     stab = max_motor_tau("hover", params, criterion="stability")
     assert 0.10 < stab.tau_max_s < 0.12 and not stab.capped
     assert stab.limited_by.startswith("unstable mode (") and stab.limited_by.split("(")[1].split(",")[0] in ("z", "vz")
-    assert linearize(trim_point("hover", params, motor_tau=stab.tau_max_s), params).spectral_radius < 1
-    over = linearize(trim_point("hover", params, motor_tau=stab.tau_fail_s), params)
+    assert linearize(trim_point("hover", params, motor_tau_s=stab.tau_max_s), params).spectral_radius < 1
+    over = linearize(trim_point("hover", params, motor_tau_s=stab.tau_fail_s), params)
     assert over.spectral_radius >= 1 and modes(over.A, over.dt)[0].state in ("z", "vz")
     mar = max_motor_tau("hover", params, criterion="margins", min_gm_db=6.0, min_pm_deg=45.0)
     assert 0.015 < mar.tau_max_s < 0.025 and mar.limited_by.startswith("thrust loop: PM")
-    at_max = trim_point("hover", params, motor_tau=mar.tau_max_s)
+    at_max = trim_point("hover", params, motor_tau_s=mar.tau_max_s)
     assert loop_margins(loop_transfer(at_max, params, "thrust"), "thrust").phase_margin_deg >= 45.0 - 0.05
     # the attitude loops keep their margins at SIH's 50 ms: the inner loop is not what limits
-    tp = trim_point("hover", params, motor_tau=0.05)
+    tp = trim_point("hover", params, motor_tau_s=0.05)
     for ch in ("roll", "pitch"):
         m = loop_margins(loop_transfer(tp, params, ch), ch)
         assert m.phase_margin_deg > 60 and m.lower_gain_margin_db > 6
@@ -180,7 +180,7 @@ def test_noise_gain_matches_a_noisy_flight(params, backend):
 
 
 def test_unstable_loop_has_no_noise_gain(params):
-    tp = trim_point("hover", params, motor_tau=0.2)
+    tp = trim_point("hover", params, motor_tau_s=0.2)
     with pytest.raises(ValueError, match="not stable"):
         noise_gains(tp, params)
 
@@ -237,7 +237,7 @@ def test_px4_gain_set_is_robust_to_sih_motor_lag(params):
     manual = params.gains.to_vector()
     np.testing.assert_array_equal(k[list(layout.TUNED_INDEX)], manual[list(layout.TUNED_INDEX)])
     for at in ("hover", "forward", "banked"):
-        tp = trim_point(at, params, k, motor_tau=0.05)
+        tp = trim_point(at, params, k, motor_tau_s=0.05)
         assert linearize(tp, params).spectral_radius < 1
         for ch in CHANNELS:
             m = loop_margins(loop_transfer(tp, params, ch), ch)

@@ -31,7 +31,7 @@ def test_closed_loop_statespace_api(params):
     assert sys.C[0, CL_STATE.index("x")] == 1.0 and np.all(sys.D == 0)
     dc = control.dcgain(sys)
     assert dc[DEFAULT_OUTPUTS.index("x"), layout.REF.index("x_r")] == pytest.approx(1.0, abs=1e-6)
-    lagged = closed_loop_statespace("banked", params, motor_tau=0.05, outputs=("psi", "motor1"))
+    lagged = closed_loop_statespace("banked", params, motor_tau_s=0.05, outputs=("psi", "motor1"))
     assert list(lagged.state_labels) == list(CL_STATE + MOTOR_STATE) and lagged.nstates == 20
     assert list(lagged.output_labels) == ["psi", "motor1"]
     with pytest.raises(ValueError, match="unknown output"):
@@ -40,7 +40,7 @@ def test_closed_loop_statespace_api(params):
 
 @pytest.mark.parametrize("ext", [".npz", ".mat"])
 def test_save_round_trip(params, tmp_path, ext):
-    sys = closed_loop_statespace("forward", params, motor_tau=0.025)
+    sys = closed_loop_statespace("forward", params, motor_tau_s=0.025)
     path = save_state_space(tmp_path / f"cl{ext}", sys, {"trim": "forward", "motor_tau_s": 0.025})
     if ext == ".npz":
         z = np.load(path)

@@ -54,16 +54,16 @@ def trims(params):
 # Trim points
 
 
-@pytest.mark.parametrize("motor_tau, feedforward", [(0.0, False), (0.05, False), (0.0, True)])
-def test_trims_are_relative_equilibria_of_the_nonlinear_loop(params, trims, motor_tau, feedforward):
+@pytest.mark.parametrize("motor_tau_s, feedforward", [(0.0, False), (0.05, False), (0.0, True)])
+def test_trims_are_relative_equilibria_of_the_nonlinear_loop(params, trims, motor_tau_s, feedforward):
     """Fly the nonlinear discrete closed loop from each trim with the reference advanced along the
     manoeuvre (r_k = g^k r*): the state must stay on s_k = g^k s* (one second, 400 steps); also with a
     motor lag (motor states) and with the manoeuvre's feed-forward in the reference."""
     for name in TRIM_NAMES:
-        tp = trims[name] if motor_tau == 0 and not feedforward else trim_point(
-            name, params, motor_tau=motor_tau, feedforward=feedforward)
+        tp = trims[name] if motor_tau_s == 0 and not feedforward else trim_point(
+            name, params, motor_tau_s=motor_tau_s, feedforward=feedforward)
         model = closed_loop_model(params, motors=tp.has_motors)
-        assert len(tp.s) == (20 if motor_tau else 16) and tp.residual < 1e-11
+        assert len(tp.s) == (20 if motor_tau_s else 16) and tp.residual < 1e-11
         s, r = tp.s, tp.ref
         for k in range(1, 401):
             s = np.asarray(model.step(s, r, tp.gains, tp.lag)[0]).ravel()
@@ -211,8 +211,8 @@ def test_split_assembly_matches_the_full_jacobian(params, trims):
 
     for name in ("hover", "banked"):
         for tau in (0.0, 0.05):
-            ev = BoxEvaluator(params, name, motor_tau=tau)
-            tp = trims[name] if tau == 0 else trim_point(name, params, motor_tau=tau)
+            ev = BoxEvaluator(params, name, motor_tau_s=tau)
+            tp = trims[name] if tau == 0 else trim_point(name, params, motor_tau_s=tau)
             k_s, k_r, _ = (np.asarray(v)[None] for v in ev.fns.ctrl(tp.s, tp.ref, tp.gains, tp.lag))
             a_mat, b_mat = ev.assemble(k_s, k_r)
             a_ref, b_ref, _ = ev.fns.ab(tp.s, tp.ref, tp.gains, tp.rotation, tp.lag)

@@ -46,7 +46,7 @@ def test_recovers_the_plant(flight_log, tmp_path, capsys):
     r = json.loads(capsys.readouterr().out)
     fit = {k: f["value"] for k, f in r["fit"].items()}
     assert fit["hover_ratio"] == pytest.approx(v.m * v.g / (4 * v.Tmax), rel=0.01)
-    assert fit["tau_s"] == pytest.approx(TAU, rel=0.1)
+    assert fit["motor_tau_s"] == pytest.approx(TAU, rel=0.1)
     assert fit["roll_inertia_ratio"] == pytest.approx(v.Ixx / (arm * v.Tmax), rel=0.03)
     assert fit["pitch_inertia_ratio"] == pytest.approx(v.Iyy / (arm * v.Tmax), rel=0.03)
     assert fit["yaw_inertia_ratio"] == pytest.approx(v.Izz / (v.cD_cL * v.Tmax), rel=0.05)
@@ -59,7 +59,7 @@ def test_recovers_the_plant(flight_log, tmp_path, capsys):
     assert fitted.vehicle.Ixx == pytest.approx(v.Ixx, rel=0.04)
     assert fitted.vehicle.Izz == pytest.approx(v.Izz, rel=0.06)
     assert fitted.vehicle.m == v.m and fitted.gains == load_params().gains
-    assert "tau_s" in out.read_text().split("\n\n")[0]  # the fit's comments head the file
+    assert "motor_tau_s" in out.read_text().split("\n\n")[0]  # the fit's comments head the file
     gen = subprocess.run([sys.executable, "-m", "quadgen.codegen", "--params", str(out), "--out", str(tmp_path / "g")],
                          capture_output=True, text=True)
     assert gen.returncode == 0, gen.stderr

@@ -28,7 +28,7 @@ def test_identify_meets_the_targets_on_sih(name):
     g = 9.80665  # SIH's gravity
     truth = {
         "hover_ratio": p["SIH_MASS"] * g / (4 * p["SIH_T_MAX"]),
-        "tau_s": p["SIH_T_TAU"],
+        "motor_tau_s": p["SIH_T_TAU"],
         "roll_inertia_ratio": p["SIH_IXX"] / (p["SIH_L_ROLL"] * p["SIH_T_MAX"]),
         "pitch_inertia_ratio": p["SIH_IYY"] / (p["SIH_L_PITCH"] * p["SIH_T_MAX"]),
         "yaw_inertia_ratio": p["SIH_IZZ"] / p["SIH_Q_MAX"],
@@ -40,7 +40,7 @@ def test_identify_meets_the_targets_on_sih(name):
     fit = {k: v["value"] for k, v in report["fit"].items()}
     assert report["used_s"] >= 25
     assert fit["hover_ratio"] == pytest.approx(truth["hover_ratio"], rel=0.05)
-    assert fit["tau_s"] == pytest.approx(truth["tau_s"], rel=0.25)
+    assert fit["motor_tau_s"] == pytest.approx(truth["motor_tau_s"], rel=0.25)
     for axis in ("roll", "pitch", "yaw"):
         key = f"{axis}_inertia_ratio"
         assert fit[key] == pytest.approx(truth[key], rel=0.20), key

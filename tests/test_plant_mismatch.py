@@ -105,7 +105,7 @@ def test_plant_table_sets_drag_and_motor_lag(params, tmp_path):
     from quadgen.sim.scenarios import get_scenario
 
     scen = plant.scenario(get_scenario("nominal"))
-    assert scen.drag and scen.drag_xy == 0.2 and scen.drag_z == 0.07 and scen.motor_lag and scen.motor_tau == 0.04
+    assert scen.drag and scen.drag_xy == 0.2 and scen.drag_z == 0.07 and scen.motor_tau_s == 0.04
     assert plant.differs_from(params)
     back = tmp_path / "back.toml"
     back.write_text(plant_toml(plant))

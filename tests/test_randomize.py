@@ -11,8 +11,8 @@ import pytest
 
 from quadgen.cli import main
 from quadgen.model import layout
+from quadgen.model.motor import motor_lag_factor
 from quadgen.rl.config import ConfigError, config_from_dict, load_train_config
-from quadgen.sim import disturbances as dist
 from quadgen.sim.env import GainTuningVecEnv
 from quadgen.sim.randomize import PARTS, DomainRandomizer, randomize_from_dict
 from quadgen.sim.scenarios import get_scenario
@@ -97,7 +97,7 @@ def test_the_draw_reaches_the_flight(params):
     d, f = env.last_draw, env.flight
     for flight in (f, env.reference):
         np.testing.assert_array_equal(flight.disturbance.mean_wind_ned, d.overrides.mean_wind_ned)
-        np.testing.assert_allclose(flight.disturbance.lag[:, 0], dist.motor_lag_factor(f.dt, d.motor_tau_s))
+        np.testing.assert_allclose(flight.disturbance.lag[:, 0], motor_lag_factor(f.dt, d.motor_tau_s))
         np.testing.assert_array_equal(flight.plant_P, d.plant_P)
         assert flight.mismatch
     disturbance, _, _ = f.disturbance.step(f.dt, np.full(4, 2.0), np.ones(4))

@@ -26,9 +26,9 @@ OLD = {
     "wind": ScenarioConfig(name="wind", drag=True, mean_wind=True, turbulence=True, gust=True, gusts=_GUSTS),
     "sensor_noise": ScenarioConfig(name="sensor_noise", sensor_noise=True),
     "gps_bias": ScenarioConfig(name="gps_bias", gps=True),
-    "motor_lag": ScenarioConfig(name="motor_lag", motor_lag=True),
+    "motor_lag": ScenarioConfig(name="motor_lag", motor_tau_s=0.025),
     "outdoor": ScenarioConfig(name="outdoor", drag=True, gyro=True, mean_wind=True, turbulence=True, gust=True,
-                              sensor_noise=True, gps=True, motor_lag=True),
+                              sensor_noise=True, gps=True, motor_tau_s=0.025),
 }
 
 
@@ -49,7 +49,7 @@ def test_new_scenarios_say_what_they_are():
     assert wind3 == OLD["wind"].replace(name="wind3")
     assert wind5 == OLD["wind"].replace(name="wind5", mean_wind_ned=(0.0, 5.0, 0.0))
     assert get_scenario("motor_lag25") == OLD["motor_lag"].replace(name="motor_lag25")
-    assert get_scenario("motor_lag50") == OLD["motor_lag"].replace(name="motor_lag50", motor_tau=0.05)
+    assert get_scenario("motor_lag50") == OLD["motor_lag"].replace(name="motor_lag50", motor_tau_s=0.05)
     walk = get_scenario("gps_walk")
     assert walk.gps and walk.gps_bias_std == (0.0, 0.0, 0.0) and walk.gps_walk == OLD["gps_bias"].gps_walk
 
@@ -150,10 +150,29 @@ def test_cli_bad_scenario_file(command, tmp_path, capsys, monkeypatch):
 def test_base_scenario(tmp_path):
     """``base = NAME``: the named scenario with the file's keys changed (the sweep files' form)."""
     path = tmp_path / "gusty.toml"
-    path.write_text('base = "outdoor"\nw20 = 8.0\nmotor_tau = 0.04\n')
+    path.write_text('base = "outdoor"\nw20 = 8.0\nmotor_tau_s = 0.04\n')
     cfg = get_scenario(str(path))
-    assert cfg == OLD["outdoor"].replace(name="gusty", w20=8.0, motor_tau=0.04)
+    assert cfg == OLD["outdoor"].replace(name="gusty", w20=8.0, motor_tau_s=0.04)
     assert "outdoor" in cfg.description
     path.write_text('base = "storm"\n')
     with pytest.raises(ScenarioError, match="'base' must name a shipped scenario"):
         get_scenario(str(path))
+
+
+def test_the_former_motor_keys_are_read(tmp_path):
+    """Scenario files and checkpoints written before the motor lag became ``motor_tau_s`` hold the
+    switch ``motor_lag`` and the time constant ``motor_tau``: they read as the same scenario."""
+    old = {"motor_lag": True, "motor_tau": 0.05}
+    assert scenario_from_table(old) == ScenarioConfig(motor_tau_s=0.05) == ScenarioConfig(**old)
+    assert scenario_from_table({"motor_lag": False, "motor_tau": 0.025}).motor_tau_s == 0.0
+    assert ScenarioConfig(motor_lag=True).motor_tau_s == 0.025
+    assert get_scenario("motor_lag").replace(motor_tau=0.05) == get_scenario("motor_lag50").replace(name="motor_lag")
+    assert get_scenario("nominal").replace(motor_tau=0.05).motor_tau_s is None   # a lag that is off stays off
+    with pytest.raises(ScenarioError, match="give 'motor_tau_s' only"):
+        scenario_from_table({"motor_lag": True, "motor_tau_s": 0.05})
+    with pytest.raises(ScenarioError, match="'motor_tau_s' must be a finite number >= 0"):
+        scenario_from_table({"motor_tau_s": -0.01})
+    # No key: the vehicle's; the file written for it leaves the key out and reads back the same.
+    path = tmp_path / "plain.toml"
+    path.write_text(scenario_toml(get_scenario("wind")))
+    assert "\nmotor_tau_s" not in path.read_text() and get_scenario(str(path)) == get_scenario("wind")

@@ -36,6 +36,9 @@ __all__ = [
     "gains_from_action",
     "observation_paper",
     "observation_tracking",
+    "motor_rate",
+    "motor_lag_factor",
+    "motor_step",
 ]
 
 #: Inputs and outputs (name, size) of each function, in call order.
@@ -111,6 +114,18 @@ SIGNATURES: dict[str, tuple[tuple[tuple[str, int], ...], tuple[tuple[str, int], 
     "observation_tracking": (
         (("x_meas", 12), ("ref", 10), ("e_eta", 3), ("first", 1),),
         (("obs", 12), ("valid", 1),),
+    ),
+    "motor_rate": (
+        (("T", 4), ("T_cmd", 4), ("motor_tau_s", 1),),
+        (("T_dot", 4),),
+    ),
+    "motor_lag_factor": (
+        (("motor_tau_s", 1), ("dt", 1),),
+        (("lag", 1),),
+    ),
+    "motor_step": (
+        (("T", 4), ("T_cmd", 4), ("lag", 1),),
+        (("T_next", 4),),
     ),
 }
 
@@ -8795,3 +8810,148 @@ def observation_tracking(x_meas, ref, e_eta, first):
         np.logical_and(b7, b8, b8)
         np.copyto(o_valid_0, np.where(b8, 1.0, 0.0))
     return _o0.T, _o1.T
+
+
+def _motor_rate_one(T, T_cmd, motor_tau_s):
+    """motor_rate for one vehicle on Python floats (lists in, lists out)."""
+    i_T_0, i_T_1, i_T_2, i_T_3 = T
+    i_T_cmd_0, i_T_cmd_1, i_T_cmd_2, i_T_cmd_3 = T_cmd
+    (i_motor_tau_s_0,) = motor_tau_s
+    w0 = i_T_cmd_0 - i_T_0
+    w0 = w0 / i_motor_tau_s_0
+    w1 = i_T_cmd_1 - i_T_1
+    w1 = w1 / i_motor_tau_s_0
+    w2 = i_T_cmd_2 - i_T_2
+    w2 = w2 / i_motor_tau_s_0
+    w3 = i_T_cmd_3 - i_T_3
+    w3 = w3 / i_motor_tau_s_0
+    _r0 = [w0, w1, w2, w3]
+    return (_r0,)
+
+
+def motor_rate(T, T_cmd, motor_tau_s):
+    """motor_rate(T (4), T_cmd (4), motor_tau_s (1)) -> T_dot (4); 8 operations."""
+    if 0 < np.shape(T)[0] <= SCALAR_MAX:
+        try:
+            _res = _scalar(_motor_rate_one, ((T, 4, 'T'), (T_cmd, 4, 'T_cmd'), (motor_tau_s, 1, 'motor_tau_s'),), None, np.shape(T)[0], "motor_rate")
+            return _res[0]
+        except (ArithmeticError, ValueError):
+            pass  # a Python float raised where IEEE gives inf/NaN: the array code below handles it
+    _n = _batch_size('motor_rate', (T, T_cmd, motor_tau_s,))
+    i_T_0, i_T_1, i_T_2, i_T_3 = _rows(T, 4, _n, 'motor_rate', 'T')
+    i_T_cmd_0, i_T_cmd_1, i_T_cmd_2, i_T_cmd_3 = _rows(T_cmd, 4, _n, 'motor_rate', 'T_cmd')
+    (i_motor_tau_s_0,) = _rows(motor_tau_s, 1, _n, 'motor_rate', 'motor_tau_s')
+    _o0 = np.empty((4, _n))
+    o_T_dot_0, o_T_dot_1, o_T_dot_2, o_T_dot_3 = _o0
+    _w = np.empty((1, _n))
+    (r0,) = _w
+    with np.errstate(all="ignore"):
+        np.subtract(i_T_cmd_0, i_T_0, r0)
+        np.divide(r0, i_motor_tau_s_0, o_T_dot_0)
+        np.subtract(i_T_cmd_1, i_T_1, r0)
+        np.divide(r0, i_motor_tau_s_0, o_T_dot_1)
+        np.subtract(i_T_cmd_2, i_T_2, r0)
+        np.divide(r0, i_motor_tau_s_0, o_T_dot_2)
+        np.subtract(i_T_cmd_3, i_T_3, r0)
+        np.divide(r0, i_motor_tau_s_0, o_T_dot_3)
+    return _o0.T
+
+
+def _motor_lag_factor_one(motor_tau_s, dt):
+    """motor_lag_factor for one vehicle on Python floats (lists in, lists out)."""
+    (i_motor_tau_s_0,) = motor_tau_s
+    (i_dt_0,) = dt
+    w0 = (1.0 if 0.0 < i_motor_tau_s_0 else 0.0)
+    w1 = i_dt_0 / i_motor_tau_s_0
+    w1 = -w1
+    w1 = _m.expm1(w1)
+    w1 = -w1
+    w1 = (w1 if w0 != 0.0 else 0.0)
+    w0 = (1.0 if w0 == 0.0 else 0.0)
+    w0 = (1.0 if w0 != 0.0 else 0.0)
+    w0 = w1 + w0
+    _r0 = [w0]
+    return (_r0,)
+
+
+def motor_lag_factor(motor_tau_s, dt):
+    """motor_lag_factor(motor_tau_s (1), dt (1)) -> lag (1); 9 operations."""
+    if 0 < np.shape(motor_tau_s)[0] <= SCALAR_MAX:
+        try:
+            _res = _scalar(_motor_lag_factor_one, ((motor_tau_s, 1, 'motor_tau_s'), (dt, 1, 'dt'),), None, np.shape(motor_tau_s)[0], "motor_lag_factor")
+            return _res[0]
+        except (ArithmeticError, ValueError):
+            pass  # a Python float raised where IEEE gives inf/NaN: the array code below handles it
+    _n = _batch_size('motor_lag_factor', (motor_tau_s, dt,))
+    (i_motor_tau_s_0,) = _rows(motor_tau_s, 1, _n, 'motor_lag_factor', 'motor_tau_s')
+    (i_dt_0,) = _rows(dt, 1, _n, 'motor_lag_factor', 'dt')
+    _o0 = np.empty((1, _n))
+    (o_lag_0,) = _o0
+    _w = np.empty((2, _n))
+    r0, r1 = _w
+    _b = np.empty((1, _n), dtype=bool)
+    (b0,) = _b
+    with np.errstate(all="ignore"):
+        np.less(0.0, i_motor_tau_s_0, b0)
+        np.divide(i_dt_0, i_motor_tau_s_0, r0)
+        np.negative(r0, r0)
+        np.expm1(r0, r0)
+        np.negative(r0, r0)
+        r0 = np.where(b0, r0, 0.0)
+        np.logical_not(b0, b0)
+        r1 = np.where(b0, 1.0, 0.0)
+        np.add(r0, r1, o_lag_0)
+    return _o0.T
+
+
+def _motor_step_one(T, T_cmd, lag):
+    """motor_step for one vehicle on Python floats (lists in, lists out)."""
+    i_T_0, i_T_1, i_T_2, i_T_3 = T
+    i_T_cmd_0, i_T_cmd_1, i_T_cmd_2, i_T_cmd_3 = T_cmd
+    (i_lag_0,) = lag
+    w0 = i_T_cmd_0 - i_T_0
+    w0 = i_lag_0 * w0
+    w0 = i_T_0 + w0
+    w1 = i_T_cmd_1 - i_T_1
+    w1 = i_lag_0 * w1
+    w1 = i_T_1 + w1
+    w2 = i_T_cmd_2 - i_T_2
+    w2 = i_lag_0 * w2
+    w2 = i_T_2 + w2
+    w3 = i_T_cmd_3 - i_T_3
+    w3 = i_lag_0 * w3
+    w3 = i_T_3 + w3
+    _r0 = [w0, w1, w2, w3]
+    return (_r0,)
+
+
+def motor_step(T, T_cmd, lag):
+    """motor_step(T (4), T_cmd (4), lag (1)) -> T_next (4); 12 operations."""
+    if 0 < np.shape(T)[0] <= SCALAR_MAX:
+        try:
+            _res = _scalar(_motor_step_one, ((T, 4, 'T'), (T_cmd, 4, 'T_cmd'), (lag, 1, 'lag'),), None, np.shape(T)[0], "motor_step")
+            return _res[0]
+        except (ArithmeticError, ValueError):
+            pass  # a Python float raised where IEEE gives inf/NaN: the array code below handles it
+    _n = _batch_size('motor_step', (T, T_cmd, lag,))
+    i_T_0, i_T_1, i_T_2, i_T_3 = _rows(T, 4, _n, 'motor_step', 'T')
+    i_T_cmd_0, i_T_cmd_1, i_T_cmd_2, i_T_cmd_3 = _rows(T_cmd, 4, _n, 'motor_step', 'T_cmd')
+    (i_lag_0,) = _rows(lag, 1, _n, 'motor_step', 'lag')
+    _o0 = np.empty((4, _n))
+    o_T_next_0, o_T_next_1, o_T_next_2, o_T_next_3 = _o0
+    _w = np.empty((1, _n))
+    (r0,) = _w
+    with np.errstate(all="ignore"):
+        np.subtract(i_T_cmd_0, i_T_0, r0)
+        np.multiply(i_lag_0, r0, r0)
+        np.add(i_T_0, r0, o_T_next_0)
+        np.subtract(i_T_cmd_1, i_T_1, r0)
+        np.multiply(i_lag_0, r0, r0)
+        np.add(i_T_1, r0, o_T_next_1)
+        np.subtract(i_T_cmd_2, i_T_2, r0)
+        np.multiply(i_lag_0, r0, r0)
+        np.add(i_T_2, r0, o_T_next_2)
+        np.subtract(i_T_cmd_3, i_T_3, r0)
+        np.multiply(i_lag_0, r0, r0)
+        np.add(i_T_3, r0, o_T_next_3)
+    return _o0.T

@@ -158,35 +158,35 @@ class BoxEvaluation:
 class BoxEvaluator:
     """Batched evaluation of one trim point over gain vectors: trims, A, eigenvalues, margins.
 
-    ``motor_tau`` (s): the motor time constant of the closed loop (0 = no lag, 16 states; > 0: the
-    motor thrusts are states, 20); :meth:`set_motor_tau` changes it (to another value > 0 when the
+    ``motor_tau_s`` (s): the motor time constant of the closed loop (0 = no lag, 16 states; > 0: the
+    motor thrusts are states, 20); :meth:`set_motor_tau_s` changes it (to another value > 0 when the
     evaluator was built with one) without rebuilding the mapped functions."""
 
     def __init__(self, params: Params, name: str, threads: int | None = None, d: np.ndarray | None = None,
-                 motor_tau: float = 0.0) -> None:
+                 motor_tau_s: float = 0.0) -> None:
         self.params = params
         self.name = name
         self.d = d
         self.spec = trim_spec(name, params)
-        self.motors = check_motor_tau(motor_tau) > 0.0
+        self.motors = check_motor_tau(motor_tau_s) > 0.0
         self.fns = jacobian_functions(params, d, self.motors)
         self.model = self.fns.model
         self.n_s = self.model.n_s
         self.threads = max(1, min(4, os.cpu_count() or 1)) if threads is None else max(1, threads)
         self.g_inv = frame_linear_part(-self.spec.rotation, self.n_s)
         self._maps: dict[tuple[str, int], BufferedMap] = {}
-        self.set_motor_tau(motor_tau)
+        self.set_motor_tau_s(motor_tau_s)
 
-    def set_motor_tau(self, motor_tau: float) -> None:
+    def set_motor_tau_s(self, motor_tau_s: float) -> None:
         """Re-solve the nominal trim (raises TrimError when unreachable) and its plant jacobians for a
         motor time constant (> 0 exactly when the evaluator has motor states)."""
-        tau = check_motor_tau(motor_tau)
+        tau = check_motor_tau(motor_tau_s)
         if (tau > 0.0) != self.motors:
             raise ValueError(f"this evaluator was built {'with' if self.motors else 'without'} motor states; "
-                             f"motor_tau = {tau:g} needs {'none' if self.motors else 'them'}")
-        self.motor_tau = tau
+                             f"motor_tau_s = {tau:g} needs {'none' if self.motors else 'them'}")
+        self.motor_tau_s = tau
         self.lag = lag_factor(self.params, tau)
-        self.nominal = trim_point(self.name, self.params, d=self.d, motor_tau=tau)
+        self.nominal = trim_point(self.name, self.params, d=self.d, motor_tau_s=tau)
         self.w0 = np.concatenate([self.nominal.s, self.nominal.ref])
         p_x, p_t, _ = (np.asarray(v) for v in self.fns.plant_step(self.nominal.x, self.nominal.thrusts))
         self.p_x, self.p_t = p_x, p_t
@@ -382,14 +382,14 @@ def max_safe_tau(params: Params, name: str, actions: np.ndarray, a: float, d: np
     """Largest motor time constant (to ``tol``) with every action point stable at gain-law range a:
     doubling from TAU_BOX_START until a point is unstable (or the trim is lost), then bisection.
     Assumes tau = 0 stable (the caller's sampled check)."""
-    ev = BoxEvaluator(params, name, d=d, motor_tau=TAU_BOX_START)
+    ev = BoxEvaluator(params, name, d=d, motor_tau_s=TAU_BOX_START)
     count = 0
 
     def stable(tau: float) -> bool:
         nonlocal count
         count += 1
         try:
-            ev.set_motor_tau(tau)
+            ev.set_motor_tau_s(tau)
         except TrimError:
             return False
         return ev.box_stable(actions, a)
@@ -408,7 +408,7 @@ def max_safe_tau(params: Params, name: str, actions: np.ndarray, a: float, d: np
             hi = mid
     limited: dict | None = None
     try:
-        ev.set_motor_tau(hi)
+        ev.set_motor_tau_s(hi)
         over = ev.evaluate(actions, a)
         j = int(np.argmax(over.rho))
         limited = _where(actions, over.gains, j, motor_tau_s=hi, spectral_radius=_finite(float(over.rho[j])),
@@ -420,7 +420,7 @@ def max_safe_tau(params: Params, name: str, actions: np.ndarray, a: float, d: np
 
 def certify_point(params: Params, name: str, grid: int = 5, a: float | None = None,
                   margin_grid: int | None = None, bisect: bool = True, d: np.ndarray | None = None,
-                  motor_tau: float = 0.0, lmi: bool = True, tau_search: bool = True) -> dict:
+                  motor_tau_s: float = 0.0, lmi: bool = True, tau_search: bool = True) -> dict:
     """Sampled check and certificate of one trim point (see module docstring) as a JSON-ready dict.
 
     Sampled check (eigenvalues and margins at 32 vertices + the grid, each gain vector held fixed):
@@ -431,14 +431,14 @@ def certify_point(params: Params, name: str, grid: int = 5, a: float | None = No
     gains), ``stable``/``verdict`` (of the sampled check), ``max_safe_motor_tau_s`` (the largest motor
     time constant with every sampled point stable).  Certificate (``lmi``): ``lyapunov``, see
     :func:`quadgen.analysis.certify_lmi.lyapunov_certificate`.  ``d`` is the plant disturbance input
-    of the trims (default none: the nominal model); ``motor_tau`` the motor time constant (s) of the
+    of the trims (default none: the nominal model); ``motor_tau_s`` the motor time constant (s) of the
     closed loop."""
     t0 = time.perf_counter()
     a = params.agent.gain_law_a if a is None else float(a)
     if not 0.0 <= a < 1.0:
         raise ValueError(f"the gain-law range a must be in [0, 1), got {a!r}")
-    tau = check_motor_tau(motor_tau)
-    ev = BoxEvaluator(params, name, d=d, motor_tau=tau)
+    tau = check_motor_tau(motor_tau_s)
+    ev = BoxEvaluator(params, name, d=d, motor_tau_s=tau)
     actions = action_points(grid)
     box = ev.evaluate(actions, a)
     stable = bool(np.all(box.stable))
@@ -536,18 +536,18 @@ def certify_point(params: Params, name: str, grid: int = 5, a: float | None = No
 
 def certify(params: Params, grid: int = 5, a: float | None = None, margin_grid: int | None = None,
             trims: tuple[str, ...] = TRIM_NAMES, bisect: bool = True, d: np.ndarray | None = None,
-            motor_tau: float = 0.0, lmi: bool = True, tau_search: bool = True) -> dict[str, dict]:
+            motor_tau_s: float = 0.0, lmi: bool = True, tau_search: bool = True) -> dict[str, dict]:
     """The sampled check and the certificate at every trim point: {"hover": {...}, "forward": {...},
-    "banked": {...}}, with a motor time constant ``motor_tau`` (s) in the closed loop.
+    "banked": {...}}, with a motor time constant ``motor_tau_s`` (s) in the closed loop.
 
     Raises :class:`TrimError` when a trim point is unreachable with the manual gains (before any
     evaluation), ValueError for a bad grid, a or motor time constant."""
     action_points(grid)
     if margin_grid is not None:
         action_points(margin_grid)
-    tau = check_motor_tau(motor_tau)
+    tau = check_motor_tau(motor_tau_s)
     for name in trims:
-        trim_point(name, params, d=d, motor_tau=tau)      # fail fast on unreachable manoeuvres
+        trim_point(name, params, d=d, motor_tau_s=tau)      # fail fast on unreachable manoeuvres
     return {name: certify_point(params, name, grid, a, margin_grid, bisect, d, tau, lmi, tau_search)
             for name in trims}
 

@@ -112,7 +112,7 @@ def lyapunov_certificate(ev, vertex_actions: np.ndarray, a: float, agent_steps: 
         out["certified"] = hull_ok
         out["claim"] = (f"{'CERTIFIED' if hull_ok else 'CERTIFIED FOR THE HULL'} at a = {a:g}: a common quadratic "
                         f"Lyapunov function V = xi^T P xi of the linearised loop at {ev.name} (motor tau "
-                        f"{ev.motor_tau:g} s) decreases, sqrt(V) by at least a factor {res.rho:.9f} per step, for "
+                        f"{ev.motor_tau_s:g} s) decreases, sqrt(V) by at least a factor {res.rho:.9f} per step, for "
                         f"{scope}")
         return out
     out["certified"] = False

@@ -88,6 +88,11 @@ def _motor_tau_arg(text: str) -> float:
         raise argparse.ArgumentTypeError(str(exc)) from None
 
 
+def _tau(args: argparse.Namespace, params: Params) -> float:
+    """--motor-tau, else the vehicle's motor time constant."""
+    return params.vehicle.motor_tau_s if args.motor_tau_s is None else args.motor_tau_s
+
+
 def _nonneg_arg(text: str) -> float:
     try:
         v = float(text)
@@ -107,9 +112,9 @@ def _linearize_parser() -> argparse.ArgumentParser:
     p.add_argument("--action", default=None,
                    help="five numbers n1,...,n5 in [-1, 1]: gains by eq (22) around the manual gains")
     p.add_argument("--at", default="hover", choices=("hover", "forward", "banked"), help="trim point")
-    p.add_argument("--motor-tau", type=_motor_tau_arg, default=0.0, metavar="S",
-                   help="first-order motor time constant in the closed loop, seconds (default 0: no lag; "
-                        "PX4 SIH's default is 0.05)")
+    p.add_argument("--motor-tau", dest="motor_tau_s", type=_motor_tau_arg, default=None, metavar="S",
+                   help="first-order motor time constant in the closed loop, seconds (default: the vehicle's "
+                        "[vehicle] motor_tau_s, 0 = no lag in the shipped parameters; PX4 SIH's default is 0.05)")
     p.add_argument("--feedforward", action="store_true",
                    help="trim with the manoeuvre's velocity/acceleration feed-forward in the reference "
                         "(default: zero feed-forward, as the paper's task flies)")
@@ -153,7 +158,7 @@ def linearize_main(argv: Sequence[str] | None = None) -> int:
         else:
             gains = load_gains_file(args.gains, params)
         try:
-            rep = linearize_report(params, gains, args.at, args.plot, motor_tau=args.motor_tau,
+            rep = linearize_report(params, gains, args.at, args.plot, motor_tau_s=_tau(args, params),
                                    feedforward=args.feedforward, tau_search=not args.no_tau_search,
                                    min_gm_db=args.min_gm, min_pm_deg=args.min_pm, save=args.save)
         except OSError as exc:
@@ -180,8 +185,9 @@ def _certify_parser() -> argparse.ArgumentParser:
     p.add_argument("--grid", type=int, default=5, metavar="K", help="grid points per action axis (K^5 + 32 vertices)")
     p.add_argument("--margin-grid", type=int, default=None, metavar="K",
                    help="grid for the loop margins (default: the same K)")
-    p.add_argument("--motor-tau", type=_motor_tau_arg, default=0.0, metavar="S",
-                   help="first-order motor time constant in the closed loop, seconds (default 0: no lag)")
+    p.add_argument("--motor-tau", dest="motor_tau_s", type=_motor_tau_arg, default=None, metavar="S",
+                   help="first-order motor time constant in the closed loop, seconds (default: the vehicle's "
+                        "[vehicle] motor_tau_s, 0 = no lag in the shipped parameters)")
     p.add_argument("--at", default=None, metavar="NAMES",
                    help="comma-separated trim points to certify (default: hover,forward,banked)")
     p.add_argument("--no-lmi", action="store_true", help="skip the Lyapunov certificate (the LMI)")
@@ -219,7 +225,7 @@ def certify_main(argv: Sequence[str] | None = None) -> int:
             raise InputError(f"--at: unknown trim point(s) {', '.join(unknown) or repr(args.at)}: choose from "
                              f"{', '.join(TRIM_NAMES)}")
         t0 = time.perf_counter()
-        cert = certify(params, grid=args.grid, margin_grid=args.margin_grid, motor_tau=args.motor_tau,
+        cert = certify(params, grid=args.grid, margin_grid=args.margin_grid, motor_tau_s=_tau(args, params),
                        lmi=not args.no_lmi, tau_search=not args.no_tau_search, trims=trims)
         seconds = time.perf_counter() - t0
     except (InputError, TrimError) as exc:

@@ -99,7 +99,7 @@ def step_figure(lin: Linearization, seconds: float = 8.0) -> Figure:
         ax.set_xlabel("t (s)")
         ax.grid(True, alpha=0.3)
         ax.legend(fontsize=8)
-    lag = f", motor tau {lin.trim.motor_tau * 1e3:g} ms" if lin.trim.motor_tau > 0 else ""
+    lag = f", motor tau {lin.trim.motor_tau_s * 1e3:g} ms" if lin.trim.motor_tau_s > 0 else ""
     fig.suptitle(f"closed loop at {lin.trim.name} (discrete, dt = {lin.dt:g} s, moving frame{lag})")
     fig.tight_layout()
     return fig
@@ -137,7 +137,7 @@ def pole_figure(lin: Linearization) -> Figure:
         ax.grid(True, alpha=0.3)
         ax.set_xlabel("Re z")
     ax1.set_ylabel("Im z")
-    lag = f", tau {lin.trim.motor_tau * 1e3:g} ms" if lin.trim.motor_tau > 0 else ""
+    lag = f", tau {lin.trim.motor_tau_s * 1e3:g} ms" if lin.trim.motor_tau_s > 0 else ""
     ax1.set_title(f"poles at {lin.trim.name}{lag}, spectral radius {np.max(np.abs(z)):.6f}")
     ax2.set_xlim(0.95, 1.005)
     ax2.set_ylim(-0.03, 0.03)
@@ -151,7 +151,7 @@ def write_figures(directory: str | Path, lin: Linearization, loops: dict[str, co
     """All figures of one linearisation into ``directory``; returns the paths written."""
     d = Path(directory)
     name = lin.trim.name
-    lag = f", motor tau {lin.trim.motor_tau * 1e3:g} ms" if lin.trim.motor_tau > 0 else ""
+    lag = f", motor tau {lin.trim.motor_tau_s * 1e3:g} ms" if lin.trim.motor_tau_s > 0 else ""
     out = [
         save_figure(bode_figure(loops, margins, f"loops cut at the plant input (torques, thrust), {name}{lag}"),
                     d / f"bode_{name}.png"),

@@ -28,14 +28,14 @@ def fmt(v: float | None, spec: str = ".4f") -> str:
 
 
 def linearize_report(params: Params, gains: np.ndarray, at: str, plot_dir: str | None = None,
-                     motor_tau: float = 0.0, feedforward: bool = False, tau_search: bool = True,
+                     motor_tau_s: float = 0.0, feedforward: bool = False, tau_search: bool = True,
                      min_gm_db: float | None = None, min_pm_deg: float | None = None,
                      save: str | None = None) -> dict:
     """Everything ``quadgen linearize`` reports, as a JSON-ready dict (raises TrimError); with ``save``
     the state-space model is written there (.npz or .mat, :mod:`quadgen.analysis.statespace_io`)."""
     min_gm_db = MIN_GM_DB if min_gm_db is None else min_gm_db
     min_pm_deg = MIN_PM_DEG if min_pm_deg is None else min_pm_deg
-    trim = trim_point(at, params, gains, motor_tau=motor_tau, feedforward=feedforward)
+    trim = trim_point(at, params, gains, motor_tau_s=motor_tau_s, feedforward=feedforward)
     lin = linearize(trim, params)
     mode_list = modes(lin.A, lin.dt)
     margins = all_loop_margins(trim, params)
@@ -44,7 +44,7 @@ def linearize_report(params: Params, gains: np.ndarray, at: str, plot_dir: str |
     sys = lin.sys
     report: dict = {
         "at": at,
-        "motor_tau_s": trim.motor_tau,
+        "motor_tau_s": trim.motor_tau_s,
         "trim": trim.summary(),
         "gains": {n: float(gains[i]) for i, n in enumerate(layout.GAINS)},
         "dt": lin.dt,
@@ -86,7 +86,7 @@ def linearize_report(params: Params, gains: np.ndarray, at: str, plot_dir: str |
         report["figures"] = [str(p) for p in write_figures(plot_dir, lin, loops, margins, att)]
     if save is not None:
         path = save_state_space(save, sys, {
-            "trim": at, "motor_tau_s": float(trim.motor_tau), "gains": np.asarray(gains, dtype=float),
+            "trim": at, "motor_tau_s": float(trim.motor_tau_s), "gains": np.asarray(gains, dtype=float),
             "gain_names": np.array(list(layout.GAINS), dtype=object), "trim_state": trim.s, "trim_ref": trim.ref})
         report["saved"] = str(path)
     return report

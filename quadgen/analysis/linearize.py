@@ -7,9 +7,9 @@ Discrete closed loop (one controller period dt, see :mod:`quadgen.analysis.trim`
 
 F is the registry's closed_loop_step without noise: the motor thrusts T(s, r) of controller_step
 (outer loop eqs 9-11, inner loop eq 13 with the backward-Euler filtered derivative, feedback
-linearisation eq 12, mixer eq 5) through the first-order motor lag (motors_{k+1} = motors_k + lag
-(T - motors_k), lag = 1 - exp(-dt/tau); no lag and no motor states for tau = 0) into plant_step, the
-lagged thrusts held over the period.  At a trim (s*, r*) with rigid motion g (linear part G) the
+linearisation eq 12, mixer eq 5) through the motor law (``motor_step``, eq M3 of
+quadgen/model/motor.py, with the factor ``lag`` of eq M2; no lag and no motor states for tau = 0)
+into plant_step, the lagged thrusts held over the period.  At a trim (s*, r*) with rigid motion g (linear part G) the
 moving-frame linearisation is
 
     A = G^-1 dF/ds,   B = G^-1 dF/dr   (G = I at hover and in forward flight),
@@ -43,6 +43,7 @@ from quadgen.analysis.trim import (
 )
 from quadgen.model import layout
 from quadgen.model.functions import build
+from quadgen.model.motor import rate_jacobians
 from quadgen.model.params import Params, load_params
 
 #: Default outputs of the closed-loop StateSpace: position and Euler angles.
@@ -69,7 +70,7 @@ def channel_vector(channel: str) -> np.ndarray:
 @dataclass(frozen=True)
 class JacobianFunctions:
     """CasADi functions behind the linearisation (SX, one parameter set and disturbance, with or without
-    motor states; ``lag`` = 1 - exp(-dt/tau) is an input of each closed-loop function).
+    motor states; ``lag``, the factor of eq M2, is an input of each closed-loop function).
 
     - ``ab(s, r, gains, alpha, lag) -> (A, B, s_next)``: moving-frame discrete closed loop, alpha = g's
       rotation per period (0 for hover / forward), and F(s, r) itself.
@@ -231,7 +232,7 @@ def linearize(trim: TrimPoint, params: Params, gains: np.ndarray | None = None,
               outputs: tuple[str, ...] = DEFAULT_OUTPUTS) -> Linearization:
     """CasADi jacobians of the discrete closed loop at ``trim`` -> ``control.StateSpace(A, B, C, 0, dt)``.
 
-    The motor lag is the trim's (``trim_point(..., motor_tau=tau)``).  ``gains`` default to the trim's
+    The motor lag is the trim's (``trim_point(..., motor_tau_s=tau)``).  ``gains`` default to the trim's
     own; a trim whose equilibrium depends on the gains (the turn's yaw lag) should be re-solved for
     other gains (``trim_point(name, params, gains)``)."""
     fns = trim_jacobians(trim, params)
@@ -248,13 +249,13 @@ def linearize(trim: TrimPoint, params: Params, gains: np.ndarray | None = None,
 
 
 def closed_loop_statespace(at: str = "hover", params: Params | None = None, gains: np.ndarray | None = None,
-                           motor_tau: float = 0.0, outputs: tuple[str, ...] = DEFAULT_OUTPUTS,
+                           motor_tau_s: float = 0.0, outputs: tuple[str, ...] = DEFAULT_OUTPUTS,
                            feedforward: bool = False, d: np.ndarray | None = None) -> control.StateSpace:
     """The discrete closed loop at a trim point as a ``control.StateSpace``, in one call.
 
     ``at``: ``"hover"``, ``"forward"`` or ``"banked"`` (:mod:`quadgen.analysis.trim`); ``params``:
     default the shipped parameters; ``gains``: full gain vector (layout.GAINS), default the manual
-    gains; ``motor_tau``: first-order motor time constant (s), 0 = no lag (16 states), > 0 adds the
+    gains; ``motor_tau_s``: first-order motor time constant (s), 0 = no lag (16 states), > 0 adds the
     four motor thrusts as states (20); ``outputs``: closed-loop state names.
 
     The result is discrete (``sys.dt`` = the controller period) with named states (layout.STATE,
@@ -263,13 +264,13 @@ def closed_loop_statespace(at: str = "hover", params: Params | None = None, gain
 
         from quadgen.analysis.linearize import closed_loop_statespace
         import control
-        sys = closed_loop_statespace("hover", motor_tau=0.05)
+        sys = closed_loop_statespace("hover", motor_tau_s=0.05)
         control.poles(sys); control.step_response(sys[sys.output_labels.index("z"), 2])
 
     Raises :class:`quadgen.analysis.trim.TrimError` for an unreachable trim and ValueError for bad
     gains, motor time constant or output names."""
     params = load_params() if params is None else params
-    trim = trim_point(at, params, gains, d=d, motor_tau=motor_tau, feedforward=feedforward)
+    trim = trim_point(at, params, gains, d=d, motor_tau_s=motor_tau_s, feedforward=feedforward)
     return linearize(trim, params, outputs=outputs).sys
 
 
@@ -330,7 +331,8 @@ def continuous_plant(trim: TrimPoint, params: Params) -> control.StateSpace:
     In the rotating frame of the turn the generator of the rotation is subtracted (A_c - Omega S, with
     S the infinitesimal rotation of (x, y) and (vx, vy)); at hover and in forward flight A_c = df/dx.
     The open-loop plant has the rigid-body integrators (poles at 0).  With a motor lag (the trim's
-    motor_tau > 0) the motor thrusts are states, tau T_dot = T_cmd - T, and the inputs the commands."""
+    motor_tau_s > 0) the motor thrusts are states of the continuous motor law (eq M1, its Jacobians:
+    :func:`quadgen.model.motor.rate_jacobians`), and the inputs the commands."""
     fns = trim_jacobians(trim, params)
     a_dm, b_dm = fns.plant(trim.x, trim.thrusts, trim.d)
     a_c, b_c = np.asarray(a_dm), np.asarray(b_dm)
@@ -344,9 +346,9 @@ def continuous_plant(trim: TrimPoint, params: Params) -> control.StateSpace:
     states = list(layout.STATE)
     inputs = [f"T{i + 1}" for i in range(nm)]
     if trim.has_motors:
-        tau = trim.motor_tau
-        a_c = np.block([[a_c, b_c], [np.zeros((nm, layout.N_STATE)), -np.eye(nm) / tau]])
-        b_c = np.vstack([np.zeros((layout.N_STATE, nm)), np.eye(nm) / tau])
+        a_m, b_m = rate_jacobians(trim.motor_tau_s)
+        a_c = np.block([[a_c, b_c], [np.zeros((nm, layout.N_STATE)), a_m]])
+        b_c = np.vstack([np.zeros((layout.N_STATE, nm)), b_m])
         states += list(closed_loop_states(True)[N_CL:])
         inputs = [f"T{i + 1}_cmd" for i in range(nm)]
     n = len(states)

@@ -1,7 +1,7 @@
 """The largest first-order motor time constant a gain set tolerates, at a trim point.
 
-The closed loop with a motor lag tau (motors_{k+1} = motors_k + (1 - exp(-dt/tau)) (T_cmd,k -
-motors_k), :mod:`quadgen.analysis.trim`) is linearised for increasing tau; two criteria:
+The closed loop with a motor lag tau (the motor law, eqs M1-M3 of quadgen/model/motor.py, in
+:mod:`quadgen.analysis.trim`) is linearised for increasing tau; two criteria:
 
 - ``stability``: the spectral radius of the discrete closed loop below 1;
 - ``margins``: stable, and every loop cut at the plant input (roll, pitch, yaw torque and collective
@@ -83,7 +83,7 @@ def tau_check(at: str, params: Params, gains: np.ndarray | None, criterion: str,
 
     def check(tau: float) -> tuple[bool, str | None]:
         try:
-            trim: TrimPoint = trim_point(at, params, gains, d=d, motor_tau=tau, feedforward=feedforward)
+            trim: TrimPoint = trim_point(at, params, gains, d=d, motor_tau_s=tau, feedforward=feedforward)
         except TrimError as exc:
             return False, f"no trim: {exc}"
         lin = linearize(trim, params)
@@ -145,7 +145,7 @@ def margin_table(at: str, params: Params, gains: np.ndarray | None, taus: tuple[
     """Spectral radius and loop margins at each motor time constant of ``taus`` (for reports)."""
     rows = []
     for tau in taus:
-        trim = trim_point(at, params, gains, d=d, motor_tau=tau)
+        trim = trim_point(at, params, gains, d=d, motor_tau_s=tau)
         lin = linearize(trim, params)
         mar = all_loop_margins(trim, params)
         rows.append({"motor_tau_s": float(tau), "spectral_radius": lin.spectral_radius,

@@ -8,9 +8,9 @@ made of the registry's ``closed_loop_step`` (controller_step: outer loop eqs 9-1
 feedback linearisation eq 12, mixer eq 5, saturation; the first-order motor lag; plant_step: RK4 over
 dt) with no measurement noise.  Without motor lag (tau = 0) the motors follow the command within the
 period and s = (x, ctrl_state) has 16 entries; with a motor time constant tau > 0 the four motor
-thrusts are states too (20 entries), ``motors_{k+1} = motors_k + lag (T_cmd,k - motors_k)``,
-``lag = 1 - exp(-dt / tau)``: the exact zero-order-hold discretisation of tau dT/dt = T_cmd - T at the
-controller rate, the same one the simulator flies (docs/CONTRACTS.md).
+thrusts are states too (20 entries), stepped by the motor law ``motor_step`` (eq M3 of
+quadgen/model/motor.py: the exact zero-order-hold discretisation of eq M1 at the controller rate,
+with the factor ``lag`` of eq M2), the same one the simulator flies (docs/CONTRACTS.md).
 
 Hover is an ordinary fixed point.  Forward flight and the turn are not: the vehicle moves.  They are
 *relative equilibria*: the closed loop is equivariant under a rigid motion g of the horizontal plane,
@@ -67,8 +67,8 @@ import numpy as np
 
 from quadgen.model import layout
 from quadgen.model.functions import build
+from quadgen.model.motor import MOTOR_TAU_MAX_S, motor_lag_factor
 from quadgen.model.params import Params
-from quadgen.sim.disturbances import motor_lag_factor
 
 #: Names of the trim points, in report order.
 TRIM_NAMES: tuple[str, ...] = ("hover", "forward", "banked")
@@ -86,8 +86,8 @@ PIN_INDEX: tuple[int, ...] = tuple(layout.STATE.index(n) for n in ("x", "y", "z"
 POSE_REF: tuple[str, ...] = ("x_r", "y_r", "z_r", "psi_r")
 POSE_INDEX: tuple[int, ...] = tuple(layout.REF.index(n) for n in POSE_REF)
 FF_INDEX: tuple[int, ...] = tuple(i for i, n in enumerate(layout.REF) if n not in POSE_REF)
-#: Largest motor time constant any analysis accepts (s).
-MOTOR_TAU_MAX = 10.0
+#: Largest motor time constant any analysis accepts (s): a vehicle's limit (quadgen.model.motor).
+MOTOR_TAU_MAX = MOTOR_TAU_MAX_S
 
 _KP1_XY = layout.GAINS.index("kP1_xy")
 _IXR, _IYR, _IZR, _IPSIR = POSE_INDEX
@@ -133,8 +133,8 @@ def check_motor_tau(tau: float) -> float:
 
 
 def lag_factor(params: Params, tau: float) -> float:
-    """Per-period motor-lag factor 1 - exp(-dt / tau) (1.0 for tau = 0), the simulator's own
-    (:func:`quadgen.sim.disturbances.motor_lag_factor`)."""
+    """Per-period motor-lag factor of eq (M2) (1.0 for tau = 0), the simulator's own
+    (:func:`quadgen.model.motor.motor_lag_factor`)."""
     return float(motor_lag_factor(params.controller.dt, check_motor_tau(tau)))
 
 
@@ -208,8 +208,8 @@ def frame_linear_part_sx(alpha: ca.SX, n_s: int = N_CL) -> ca.SX:
 class ClosedLoopModel:
     """CasADi functions of the discrete closed loop for one parameter set and disturbance d.
 
-    ``motors``: whether the motor thrusts are states (a motor lag, tau > 0); the lag factor
-    1 - exp(-dt/tau) is an input of every function (ignored without motor states), so one model
+    ``motors``: whether the motor thrusts are states (a motor lag, tau > 0); the lag factor of eq M2
+    is an input of every function (ignored without motor states), so one model
     serves every tau.
 
     ``step(s, r, gains, lag) -> (s_next, T, aux)``: the registry's closed_loop_step without noise: the
@@ -360,13 +360,13 @@ class TrimPoint:
     dt: float
     residual: float       # max |F(s*, r*) - g s*|
     aux: np.ndarray = field(repr=False)
-    motor_tau: float = 0.0                     # motor time constant (s); 0 = no lag
+    motor_tau_s: float = 0.0                     # motor time constant (s); 0 = no lag
     motors: np.ndarray = field(default_factory=lambda: np.zeros(0))  # motor states (4 with a lag, else none)
 
     @property
     def lag(self) -> float:
-        """Per-period motor-lag factor 1 - exp(-dt / tau) (1 without lag)."""
-        return float(motor_lag_factor(self.dt, self.motor_tau))
+        """Per-period motor-lag factor of eq (M2) (1 without lag)."""
+        return float(motor_lag_factor(self.dt, self.motor_tau_s))
 
     @property
     def has_motors(self) -> bool:
@@ -418,7 +418,7 @@ class TrimPoint:
             "feedforward": self.spec.feedforward,
             "thrusts_N": self.thrusts.tolist(),
             "T_total_N": float(np.sum(self.thrusts)),
-            "motor_tau_s": self.motor_tau,
+            "motor_tau_s": self.motor_tau_s,
             "e_psi_rad": a["e_psi"],
             "residual": self.residual,
         }
@@ -546,14 +546,14 @@ def trim_jacobian(a_mat: np.ndarray, b_mat: np.ndarray, spec: TrimSpec) -> np.nd
 
 
 def trim_point(name: str, params: Params, gains: np.ndarray | None = None, d: np.ndarray | None = None,
-               motor_tau: float = 0.0, feedforward: bool = False) -> TrimPoint:
+               motor_tau_s: float = 0.0, feedforward: bool = False) -> TrimPoint:
     """Solve trim point ``name`` (hover | forward | banked) for ``gains`` (default: the manual gains),
-    with a motor time constant ``motor_tau`` (s; 0 = no lag) and the reference's feed-forward zero or
+    with a motor time constant ``motor_tau_s`` (s; 0 = no lag) and the reference's feed-forward zero or
     (``feedforward``) the manoeuvre's.
 
     Raises :class:`TrimError` when the manoeuvre is out of reach (see module docstring), ValueError for
     bad gains or a bad motor time constant."""
-    tau = check_motor_tau(motor_tau)
+    tau = check_motor_tau(motor_tau_s)
     spec = trim_spec(name, params, feedforward)
     gains = params.gains.to_vector() if gains is None else np.asarray(gains, dtype=float).reshape(-1)
     if gains.shape != (layout.N_GAINS,) or not np.all(np.isfinite(gains)):
@@ -586,12 +586,12 @@ def trim_point(name: str, params: Params, gains: np.ndarray | None = None, d: np
     return TrimPoint(
         name=name, x=s[: layout.N_STATE].copy(), ctrl=s[layout.N_STATE: N_CL].copy(), ref=r.copy(),
         thrusts=thrusts, gains=gains.copy(), d=dvec.copy(), spec=spec, dt=params.controller.dt,
-        residual=res, aux=aux, motor_tau=tau, motors=s[N_CL:].copy(),
+        residual=res, aux=aux, motor_tau_s=tau, motors=s[N_CL:].copy(),
     )
 
 
-def all_trims(params: Params, gains: np.ndarray | None = None, motor_tau: float = 0.0,
+def all_trims(params: Params, gains: np.ndarray | None = None, motor_tau_s: float = 0.0,
               feedforward: bool = False) -> dict[str, TrimPoint]:
     """The three trim points (hover, forward, banked) for ``gains``."""
-    return {name: trim_point(name, params, gains, motor_tau=motor_tau, feedforward=feedforward)
+    return {name: trim_point(name, params, gains, motor_tau_s=motor_tau_s, feedforward=feedforward)
             for name in TRIM_NAMES}

@@ -30,7 +30,8 @@ LAYOUTS: dict[str, tuple[str, ...]] = {
 #: Layout of each port name used in the registry (ports not listed are plain small vectors).
 PORT_LAYOUTS: dict[str, str] = {
     "x": "STATE", "x_meas": "STATE", "noise": "STATE", "x_next": "STATE", "x_dot": "STATE",
-    "T": "MOTORS", "motors": "MOTORS", "motors_next": "MOTORS", "T_cmd": "MOTORS",
+    "T": "MOTORS", "motors": "MOTORS", "motors_next": "MOTORS", "T_cmd": "MOTORS", "T_next": "MOTORS",
+    "T_dot": "MOTORS",
     "d": "DIST", "ctrl_state": "CTRL_STATE", "ctrl_state_next": "CTRL_STATE", "ref": "REF",
     "gains": "GAINS", "P": "PARAMS", "aux": "AUX", "k0": "TUNED_GAINS", "n": "TUNED_GAINS",
     "k": "TUNED_GAINS", "u": "ALLOCATION", "guard_state": "GUARD_STATE", "guard_state_next": "GUARD_STATE",

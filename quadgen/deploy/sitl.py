@@ -4,8 +4,9 @@ Python plant.
 `quadgen sitl [CHECKPOINT] [--scenario S] [--json]` flies the 45 s task (the `paper` trajectory of
 the parameters) with
 
-- the plant: the generated `plant_step` of a simulator backend (`quadgen.sim.backend`, double), with
-  the scenario's disturbance, measurement noise and first-order motor lag from
+- the plant: the generated `motor_step` (the motor law, eq M3) and `plant_step` of a simulator
+  backend (`quadgen.sim.backend`, double), with the scenario's disturbance, measurement noise and
+  motor-lag factor (the vehicle's motor time constant, or the scenario's) from
   `quadgen.sim.disturbance_process.DisturbanceProcess`, stepped exactly as `quadgen.sim.flight.BatchedFlight`
   steps it (same reset, same reference sample, same disturbance call order);
 - the controller: `quadgen_autopilot_step` of the flight C, single precision, built with the host C
@@ -103,8 +104,8 @@ def run_sitl(actor_arrays: Mapping[str, np.ndarray], params: Params | None = Non
     x[2] = min(ref_table[0, 2], 0.0)
     x[8] = ref_table[0, 3]
     hover = params.vehicle.m * params.vehicle.g / 4
-    motors = np.full(4, hover)
-    dist = DisturbanceProcess(scen, 1, dt, [int(seed)])
+    motors = np.full((1, 4), hover)
+    dist = DisturbanceProcess(scen, 1, dt, [int(seed)], vehicle_motor_tau_s=plant_params.vehicle.motor_tau_s)
     mean_wind = dist.mean_wind_ned[0]
 
     err = np.zeros(n_agent)
@@ -121,8 +122,8 @@ def run_sitl(actor_arrays: Mapping[str, np.ndarray], params: Params | None = Non
         for bit in bit_counts:
             if status & bit:
                 bit_counts[bit] += 1
-        motors = motors + lag[0, 0] * (out["T"] - motors)
-        x_b = plant_be.plant_step(x_b, motors.reshape(1, 4), d)
+        motors = plant_be.motor_step(motors, np.reshape(out["T"], (1, 4)), lag)
+        x_b = plant_be.plant_step(x_b, motors, d)
         if k % k_agent == 0:
             j = k // k_agent - 1
             e = out["e_eta"] + noise[0, _ETA]

@@ -39,8 +39,8 @@ def sitl_main(argv: Sequence[str] | None = None) -> int:
     p.add_argument("--params", type=Path, default=None, help="parameter TOML overriding the defaults")
     p.add_argument("--plant-params", type=Path, default=None, metavar="FILE",
                    help="plant-parameter TOML: the simulated vehicle differs from the model the autopilot is "
-                        "generated for ([vehicle] mass, inertia, arm, Tmax over --params; [plant] drag_xy, drag_z, "
-                        "motor_tau_s); docs/robustness.md")
+                        "generated for ([vehicle] mass, inertia, arm, Tmax, motor_tau_s over --params; [plant] "
+                        "drag_xy, drag_z, motor_tau_s); docs/robustness.md")
     who = p.add_mutually_exclusive_group()
     who.add_argument("--random-actor", action="store_true",
                      help="a fixed-seed random actor instead of a checkpoint (for checking the loop)")

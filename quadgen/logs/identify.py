@@ -6,8 +6,9 @@ only what changes the motion it records, so the fitted quantities are:
 
 - ``hover_ratio`` h = m g / (4 Tmax): the motor command that holds the weight (the mass is the
   base parameters' value; Tmax follows as m g / (4 h));
-- ``tau_s``: the first-order motor time constant (``tau dT/dt = T_cmd - T``, as the ``motor_lag``
-  scenario), and ``delay_s``, a pure delay from the logged command to the thrust;
+- ``motor_tau_s``: the first-order motor time constant of the motor law (eq M1 of
+  quadgen/model/motor.py, the vehicle's ``[vehicle] motor_tau_s``), and ``delay_s``, a pure delay
+  from the logged command to the thrust;
 - ``roll_/pitch_/yaw_inertia_ratio``: Ixx / (a Tmax), Iyy / (a Tmax), Izz / (cD_cL Tmax) with
   a = l sqrt(2)/2, the inertias relative to eq (5)'s torque map (s^2); with the base parameters' arm
   l and yaw ratio cD_cL they give Ixx, Iyy, Izz;
@@ -46,16 +47,17 @@ from quadgen.logs.errors import LogError
 from quadgen.logs.identify_data import IdentData
 from quadgen.model import build, layout
 from quadgen.model.kinematics import rotation
+from quadgen.model.motor import motor_lag_factor, step_coefficients
 from quadgen.model.params import Params
 
 __all__ = ["FIT_NAMES", "FIT_UNITS", "IdentResult", "PlantModel", "fit", "lagged"]
 
 FIT_NAMES: tuple[str, ...] = (
-    "tau_s", "delay_s", "hover_ratio", "roll_inertia_ratio", "pitch_inertia_ratio", "yaw_inertia_ratio",
+    "motor_tau_s", "delay_s", "hover_ratio", "roll_inertia_ratio", "pitch_inertia_ratio", "yaw_inertia_ratio",
     "drag_xy", "drag_z", "bias_p", "bias_q", "bias_r",
 )
 FIT_UNITS: dict[str, str] = {
-    "tau_s": "s", "delay_s": "s", "hover_ratio": "1", "roll_inertia_ratio": "s^2 (Ixx / (l sqrt(2)/2 Tmax))",
+    "motor_tau_s": "s", "delay_s": "s", "hover_ratio": "1", "roll_inertia_ratio": "s^2 (Ixx / (l sqrt(2)/2 Tmax))",
     "pitch_inertia_ratio": "s^2 (Iyy / (l sqrt(2)/2 Tmax))", "yaw_inertia_ratio": "s^2 (Izz / (cD_cL Tmax))",
     "drag_xy": "1/s", "drag_z": "1/s", "bias_p": "rad/s^2", "bias_q": "rad/s^2", "bias_r": "rad/s^2",
     "Tmax": "N", "Ixx": "kg m^2", "Iyy": "kg m^2", "Izz": "kg m^2",
@@ -66,12 +68,14 @@ _N_PHYS = 6  # hover_ratio .. drag_z, the inputs of the CasADi model
 
 
 def lagged(u: np.ndarray, dt: float, tau: float, delay: float) -> np.ndarray:
-    """First-order lag (time constant ``tau``, exact for commands held over ``dt``) then a pure
-    ``delay`` (linear interpolation on the grid; the first value before the start, the last after
-    the end).  A negative delay (at most a sample or so) is an advance: it absorbs the half-sample
-    ambiguity of when a logged command starts to act."""
-    a = -math.expm1(-dt / tau)
-    y = signal.lfilter([a], [1.0, a - 1.0], u, axis=0, zi=((1.0 - a) * u[0])[None, :])[0]
+    """The motor law (eqs M2-M3 of quadgen/model/motor.py: time constant ``tau``, exact for commands
+    held over ``dt``) from rest at the first command, then a pure ``delay`` (linear interpolation on
+    the grid; the first value before the start, the last after the end).  A negative delay (at most a
+    sample or so) is an advance: it absorbs the half-sample ambiguity of when a logged command starts
+    to act.  The law is linear, y_k = a y_k-1 + b u_k with (a, b) its own coefficients
+    (:func:`~quadgen.model.motor.step_coefficients`), run as one filter over the whole log."""
+    a, b = step_coefficients(float(motor_lag_factor(dt, tau)))
+    y = signal.lfilter([b], [1.0, -a], u, axis=0, zi=(a * u[0])[None, :])[0]
     if delay == 0:
         return y
     n = u.shape[0]

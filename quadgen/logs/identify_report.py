@@ -2,11 +2,11 @@
 
 The parameter file is the base parameters with the fitted vehicle constants.
 
-``[vehicle]`` Tmax, Ixx, Iyy, Izz are replaced by the fit (m, l and cD_cL stay the base values: a
-flight determines only ratios of them); every other field is the base file's, written out in full so
-that ``quadgen codegen --params FILE`` and every ``--params`` option read it as it is.  What the
-file format has no field for (the motor time constant, the delay, the drag coefficients, the
-residuals and uncertainties) is written as comments at its top and in the JSON report.
+``[vehicle]`` Tmax, Ixx, Iyy, Izz and motor_tau_s are replaced by the fit (m, l and cD_cL stay the
+base values: a flight determines only ratios of them); every other field is the base file's, written
+out in full so that ``quadgen codegen --params FILE`` and every ``--params`` option read it as it
+is.  What the file format has no field for (the delay, the drag coefficients, the residuals and
+uncertainties) is written as comments at its top and in the JSON report.
 """
 
 from __future__ import annotations
@@ -29,10 +29,12 @@ __all__ = ["fitted_params", "identify_log", "params_text", "write_params"]
 
 
 def fitted_params(result: IdentResult, base: Params) -> Params:
-    """``base`` with Tmax, Ixx, Iyy, Izz from the fit, validated (LogError if physically impossible)."""
+    """``base`` with Tmax, Ixx, Iyy, Izz and motor_tau_s from the fit, validated (LogError if
+    physically impossible)."""
     data = params_dict(base)
     for key in ("Tmax", "Ixx", "Iyy", "Izz"):
         data["vehicle"][key] = result.derived[key]
+    data["vehicle"]["motor_tau_s"] = result.values["motor_tau_s"]
     try:
         return params_from_dict(data, source="quadgen identify")
     except ParamsError as exc:
@@ -45,15 +47,16 @@ def params_text(result: IdentResult, base: Params, log_name: str) -> str:
     lines = [
         f"# quadgen identify: the vehicle fitted to {log_name} ({result.used_s:.1f} s of flight, "
         f"{result.samples} samples)",
-        f"# over the base parameters {base.source}; m, l and cD_cL are the base values, Tmax, Ixx, Iyy, Izz the fit.",
+        f"# over the base parameters {base.source}; m, l and cD_cL are the base values, Tmax, Ixx, Iyy, Izz and "
+        "motor_tau_s the fit.",
         "# fit (value +- one standard deviation, cluster-robust; model error not included):",
     ]
     for name, value in result.values.items():
         lines.append(f"#   {name:20s} {value:12.6g} +- {result.sigma[name]:.3g}  {FIT_UNITS[name]}")
     for name, value in result.derived.items():
         lines.append(f"#   {name:20s} {value:12.6g} +- {result.derived_sigma[name]:.3g}  {FIT_UNITS[name]}")
-    lines.append("# not fields of this file: tau_s is the motor_lag scenario's time constant, drag_xy and drag_z")
-    lines.append("# the plant's drag coefficients (scenarios drag_gyro, wind), delay_s and bias_* are not modelled.")
+    lines.append("# not fields of this file: drag_xy and drag_z are the plant's drag coefficients (scenarios")
+    lines.append("# drag_gyro, wind; a plant file's [plant]), delay_s and bias_* are not modelled.")
     rms = ", ".join(f"{k} {v:.3g}" for k, v in result.residual_rms.items())
     lines.append(f"# residual RMS: {rms} (rad/s for p, q, r; m/s^2 for fx, fy, fz)")
     return "\n".join(lines) + "\n\n" + tomli_w.dumps(params_dict(fitted))

@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import casadi as ca
 
-from quadgen.model import controller, dynamics, gains, guard, kinematics, layout, observation, reward
+from quadgen.model import controller, dynamics, gains, guard, kinematics, layout, motor, observation, reward
 from quadgen.model.constants import Consts
 from quadgen.model.params import Params
 
@@ -18,7 +18,7 @@ FUNCTION_NAMES: tuple[str, ...] = (
     "plant_rhs", "plant_step", "allocation", "motor_thrusts", "feedback_linearization",
     "feedback_linearization_el", "gain_law", "reward", "outer_loop", "inner_loop",
     "controller_step", "closed_loop_step", "agent_guard", "outer_filter_rest", "wrap_angle", "gains_from_action",
-) + tuple(f"observation_{kind}" for kind in layout.OBSERVATIONS)
+) + tuple(f"observation_{kind}" for kind in layout.OBSERVATIONS) + motor.MOTOR_FUNCTIONS
 
 
 def _sym(name: str, n: int) -> ca.SX:
@@ -49,6 +49,8 @@ def build(params: Params, parametric: bool = False) -> dict[str, ca.Function]:
     reg["motor_thrusts"] = fn(
         "motor_thrusts", [total, moments], ["T_total", "M"], [dynamics.motor_thrusts(total, moments, c)], ["T"]
     )
+    # The motor law, eqs (M1)-(M3) (quadgen/model/motor.py); it holds no vehicle constant: never P.
+    reg.update(motor.functions())
     reg["feedback_linearization"] = fn(
         "feedback_linearization", [eta, eta_dot, omega, v], ["eta", "eta_dot", "omega", "v"],
         [controller.feedback_linearization(eta, eta_dot, omega, v, c)], ["M_B"],
@@ -87,7 +89,7 @@ def build(params: Params, parametric: bool = False) -> dict[str, ca.Function]:
     )
     motors, noise, lag = _sym("motors", 4), _sym("noise", layout.N_STATE), _sym("lag", 1)
     meas = controller.controller_step(ctrl, x + noise, ref, gvec, c)
-    motors_next = motors + lag * (meas["T"] - motors)
+    motors_next = motor.motor_step(motors, meas["T"], lag)
     reg["closed_loop_step"] = fn(
         "closed_loop_step", [x, motors, ctrl, ref, gvec, d, noise, lag],
         ["x", "motors", "ctrl_state", "ref", "gains", "d", "noise", "lag"],

@@ -16,6 +16,7 @@ from typing import Any
 import numpy as np
 
 from quadgen.model import layout
+from quadgen.model.motor import MOTOR_TAU_MAX_S
 
 
 class ParamsError(ValueError):
@@ -38,7 +39,9 @@ class MassDistribution:
 
 @dataclass(frozen=True)
 class Vehicle:
-    """Table 3: rigid body, arm, motor and propeller constants."""
+    """Table 3: rigid body, arm, motor and propeller constants; ``motor_tau_s`` the first-order motor
+    time constant of eq (M1) (s, 0 = no lag; not in the paper), which a scenario or a plant file may
+    override for a flight."""
 
     m: float
     l: float
@@ -50,6 +53,7 @@ class Vehicle:
     k_motor: float
     cD_cL: float
     b: float
+    motor_tau_s: float
     g: float
     quadratic_pwm: bool
     mass_distribution: MassDistribution
@@ -240,6 +244,9 @@ def _validate(p: Params) -> None:
             raise ParamsError(
                 f"inertia is not positive definite: 'vehicle.{n}' = {getattr(v, n)!r} must be positive"
             )
+    if not 0.0 <= v.motor_tau_s <= MOTOR_TAU_MAX_S:
+        raise ParamsError(f"'vehicle.motor_tau_s' must be in [0, {MOTOR_TAU_MAX_S:g}] s (0 = no motor lag), "
+                          f"got {v.motor_tau_s!r}")
     # A diagonal inertia of a rigid body also obeys the triangle inequality.
     ixx, iyy, izz = v.Ixx, v.Iyy, v.Izz
     if ixx + iyy < izz or iyy + izz < ixx or izz + ixx < iyy:

@@ -63,7 +63,7 @@ def _parser():
                    help="parameter TOML overriding the defaults (with --resume: default OUT/params.toml)")
     p.add_argument("--plant-params", type=Path, metavar="FILE",
                    help="plant-parameter TOML: the simulated vehicle differs from the controller's model ([vehicle] "
-                        "mass, inertia, arm, Tmax over --params; [plant] drag_xy, drag_z, motor_tau_s; "
+                        "mass, inertia, arm, Tmax, motor_tau_s over --params; [plant] drag_xy, drag_z, motor_tau_s; "
                         "docs/robustness.md; with --resume: default OUT/plant_params.toml)")
     p.add_argument("--out", type=Path, metavar="DIR",
                    help="run folder (default: a new runs/train-NNN; with --resume: the newest runs/train-NNN)")

@@ -109,6 +109,10 @@ class Backend(ABC):
         """(ctrl_state_next, T, aux) of one controller step."""
         return self.call("controller_step", ctrl, x_meas, ref, gains)
 
+    def motor_step(self, motors: Any, T_cmd: Any, lag: Any) -> np.ndarray:
+        """Eq (M3), the motor law: the thrusts (N, 4) one period later, ``lag`` (N, 1) of eq (M2)."""
+        return self.call("motor_step", motors, T_cmd, lag)[0]
+
     def plant_step(self, x: Any, thrusts: Any, d: Any) -> np.ndarray:
         """x_next after one controller period of RK4 with the thrusts held."""
         return self.call("plant_step", x, thrusts, d)[0]

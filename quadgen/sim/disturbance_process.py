@@ -3,7 +3,8 @@
 :class:`DisturbanceProcess` turns a scenario (:class:`~quadgen.sim.scenario_config.ScenarioConfig`)
 into, at each controller step, the plant disturbance ``d`` (N, 9) (layout.DIST), the measurement
 noise (N, 12) (layout.STATE, added to the true state) and the motor-lag factor (N, 1) that
-``closed_loop_step`` takes; the disturbance blocks themselves are in :mod:`quadgen.sim.disturbances`.
+``closed_loop_step`` takes (eq M2 of the motor law, :func:`quadgen.model.motor.motor_lag_factor`);
+the disturbance blocks themselves are in :mod:`quadgen.sim.disturbances`.
 """
 
 from __future__ import annotations
@@ -15,6 +16,7 @@ from typing import Any, Final
 import numpy as np
 
 from quadgen.model import layout
+from quadgen.model.motor import motor_lag_factor
 from quadgen.sim import disturbances as dist
 from quadgen.sim.scenario_config import FACTORS, EpisodeOverrides, ScenarioConfig, ScenarioError
 from quadgen.sim.scenarios import get_scenario
@@ -73,7 +75,10 @@ class DisturbanceProcess:
     - ``airspeed`` (N,) the speed relative to the mean air, ``|v - mean_wind_ned|`` (m/s), for the
       Dryden time scales (:attr:`mean_wind_ned` gives the mean wind of each vehicle);
     - ``d`` the plant disturbance (layout.DIST), ``noise`` the measurement noise (layout.STATE) to
-      add to the true state, ``lag`` the motor-lag factor ``1 - exp(-dt/tau)`` (1 = no lag).
+      add to the true state, ``lag`` the motor-lag factor of eq (M2) (1 = no lag) of the motor time
+      constant: the scenario's ``motor_tau_s``, or where it sets none ``vehicle_motor_tau_s`` (the
+      flown vehicle's ``[vehicle] motor_tau_s``), times the scenario's ``randomize`` factor, or an
+      episode's per-vehicle override.
 
     :meth:`step_state` takes the true state (N, 12) instead and derives both.  ``rng_seeds``: one
     non-negative integer per vehicle (an int seeds all through ``SeedSequence(int).spawn(N)``;
@@ -102,8 +107,14 @@ class DisturbanceProcess:
     """
 
     def __init__(self, scenario: ScenarioConfig | str, num_envs: int, dt: float,
-                 rng_seeds: Sequence[int] | int | None = None, block_steps: int = 40) -> None:
+                 rng_seeds: Sequence[int] | int | None = None, block_steps: int = 40,
+                 vehicle_motor_tau_s: float = 0.0) -> None:
         self.scenario = get_scenario(scenario)
+        #: The motor time constant flown (s): the scenario's, else the vehicle's.
+        self.motor_tau_s = float(self.scenario.motor_tau_s if self.scenario.motor_tau_s is not None
+                                 else vehicle_motor_tau_s)
+        if not (math.isfinite(self.motor_tau_s) and self.motor_tau_s >= 0):
+            raise ScenarioError(f"motor time constant must be finite and >= 0, got {vehicle_motor_tau_s!r}")
         if isinstance(num_envs, bool) or not isinstance(num_envs, (int, np.integer)) or num_envs < 1:
             raise ScenarioError(f"num_envs must be a positive integer, got {num_envs!r}")
         if not (isinstance(dt, (int, float)) and math.isfinite(dt) and dt > 0):
@@ -217,10 +228,9 @@ class DisturbanceProcess:
         if cfg.external_force:
             d[:, 6:9] = np.asarray(cfg.external_force_ned) * self._factor("external_force")[:, None]
         if over is not None and over.motor_tau_s is not None:
-            self._lag[:] = dist.motor_lag_factor(self.dt, over.motor_tau_s)[:, None]
+            self._lag[:] = motor_lag_factor(self.dt, over.motor_tau_s)[:, None]
         else:
-            self._lag[:] = (dist.motor_lag_factor(self.dt, cfg.motor_tau * self._factor("motor_tau"))[:, None]
-                            if cfg.motor_lag else 1.0)
+            self._lag[:] = motor_lag_factor(self.dt, self.motor_tau_s * self._factor("motor_tau_s"))[:, None]
         if self._constant:
             return
         # Turbulence axes follow the mean wind (MIL-F-8785C); without mean wind, the heading offset.

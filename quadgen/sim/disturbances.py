@@ -3,7 +3,7 @@
 Each block produces part of the plant disturbance vector ``d`` (:data:`quadgen.model.layout.DIST`:
 wind_n, wind_e, wind_d, drag_xy, drag_z, rotor_inertia, f_n, f_e, f_d), of the measurement noise
 (an ``(N, 12)`` array in the :data:`quadgen.model.layout.STATE` layout, added to the true state to
-form the controller's measurement), or the motor-lag factor.  Random blocks take their standard
+form the controller's measurement).  Random blocks take their standard
 normal draws as arguments, so the caller (:class:`quadgen.sim.disturbance_process.DisturbanceProcess`) owns
 the per-vehicle generators and can draw many controller steps at once.
 
@@ -15,7 +15,8 @@ Models and default magnitudes (the sources are cited where each constant is defi
 - Steady mean wind: a constant NED vector (set by the scenario).
 - Sensor noise: white Gaussian on position, velocity, attitude and body rates: :func:`sensor_noise_std`.
 - GPS: constant bias plus random walk on position only: :class:`GpsError`.
-- Motor lag: first-order, :func:`motor_lag_factor`.
+- Motor lag: first-order, the motor law of :mod:`quadgen.model.motor` (eqs M1-M3); the time constant
+  of the ``motor_lag`` scenarios is :data:`MOTOR_TAU_S`.
 - Linear rotor drag and rotor inertia: constants :data:`ROTOR_DRAG_XY`, :data:`ROTOR_DRAG_Z`,
   :data:`ROTOR_INERTIA`.
 
@@ -69,7 +70,8 @@ ROTOR_DRAG_Z: Final[float] = 0.05
 ROTOR_INERTIA: Final[float] = 3.0e-5
 #: Motor time constant (s): PX4's SITL Gazebo motor model for the x500/Iris class (10-inch props)
 #: uses timeConstantUp = 0.0125 s and timeConstantDown = 0.025 s (PX4-gazebo-models,
-#: MulticopterMotorModel); quadgen uses the slower one for both directions.
+#: MulticopterMotorModel); quadgen uses the slower one for both directions.  The vehicle's own
+#: (``[vehicle] motor_tau_s``) is 0; this is the value of the ``motor_lag`` and ``outdoor`` scenarios.
 MOTOR_TAU_S: Final[float] = 0.025
 
 #: White noise on the estimated position (m, per axis, each controller step).  The controller sees
@@ -408,7 +410,7 @@ class GustField:
 
 
 # --------------------------------------------------------------------------------------------------
-# Sensor noise, GPS error, motor lag
+# Sensor noise, GPS error
 # --------------------------------------------------------------------------------------------------
 
 
@@ -466,16 +468,3 @@ class GpsError:
         if not self.origin_at_arming:
             walk += self.bias
         return walk
-
-
-def motor_lag_factor(dt: float, tau_s: np.ndarray | float) -> np.ndarray:
-    """Per-step factor of the first-order motor lag: ``1 - exp(-dt / tau)``; 1.0 (no lag) for tau = 0.
-
-    ``motors_next = motors + lag * (T_cmd - motors)`` is the exact discretisation of
-    ``tau dT/dt = T_cmd - T`` with the command held over the step (docs/CONTRACTS.md).
-    """
-    tau = np.asarray(tau_s, dtype=float)
-    if np.any(tau < 0) or not np.all(np.isfinite(tau)):
-        raise ValueError(f"motor time constant must be finite and >= 0, got {tau_s!r}")
-    safe = np.where(tau > 0, tau, 1.0)
-    return np.where(tau > 0, -np.expm1(-dt / safe), 1.0)

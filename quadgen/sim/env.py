@@ -132,9 +132,11 @@ class GainTuningVecEnv(VectorEnv):
         if cfg.scenario is not None and isinstance(plant, PlantSpec):
             cfg = dataclasses.replace(cfg, scenario=plant.scenario(cfg.scenario))
         f = self.flight
-        self.randomizer = DomainRandomizer(cfg, f.params, f.scenario, f.trajectory, f.plant_P)
+        self.randomizer = DomainRandomizer(cfg, f.params, f.scenario, f.trajectory, f.plant_P,
+                                           vehicle_motor_tau_s=f.vehicle_motor_tau_s)
         self.flight = BatchedFlight(f.params, f.trajectory, self.randomizer.scenario, f.num_envs, f.backend,
                                     feedforward=f.feedforward)
+        self.flight.vehicle_motor_tau_s = f.vehicle_motor_tau_s   # the plant's motor, P set per draw
 
     def _seeds(self) -> list[int]:
         # vehicle i of episode e: a seed of its own, reproducible from the env seed

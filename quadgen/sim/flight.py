@@ -9,8 +9,9 @@ vehicle) makes the simulated vehicle differ from the controller's model (mass, i
 The symbolic model is unchanged: where the plant's P differs from the controller's, each controller
 period calls the backend's ``controller_step`` with the controller's P and ``plant_step`` with the
 plant's P (a second backend of the same kind bound to it), with the motor lag and the measurement
-noise applied exactly as ``closed_loop_step`` does (``motors_next = motors + lag (T - motors)``,
-the controller measuring ``x + noise``).  Where they are equal the fused ``closed_loop_step`` call stays.
+noise applied exactly as ``closed_loop_step`` does (the backend's ``motor_step``, eq M3 of the motor
+law in quadgen/model/motor.py; the controller measuring ``x + noise``).  Where they are equal the
+fused ``closed_loop_step`` call stays.
 
 Per-vehicle references.  :meth:`BatchedFlight.set_reference_table` gives each vehicle its own
 reference (all of one duration, so the episode still ends for every vehicle together): what domain
@@ -69,10 +70,9 @@ class AgentStepResult:
 
 class PlantMismatch:
     """A backend whose ``closed_loop_step`` runs the controller on ``controller``'s P and the plant on
-    ``plant``'s P: ``controller_step`` on the measurement ``x + noise``, the motor lag
-    ``motors + lag (T - motors)``, then ``plant_step`` with the lagged thrusts (the registry's
-    ``closed_loop_step``, quadgen/model/functions.py, in two calls).  Everything else is the
-    controller's backend."""
+    ``plant``'s P: ``controller_step`` on the measurement ``x + noise``, the motor law ``motor_step``
+    (eq M3), then ``plant_step`` with the lagged thrusts (the registry's ``closed_loop_step``,
+    quadgen/model/functions.py, in three calls).  Everything else is the controller's backend."""
 
     def __init__(self, controller: Any, plant: Any) -> None:
         self.controller = controller
@@ -83,7 +83,7 @@ class PlantMismatch:
 
     def closed_loop_step(self, x, motors, ctrl, ref, gains, d, noise, lag):  # the Backend's signature
         ctrl_next, thrust, aux = self.controller.controller_step(ctrl, x + noise, ref, gains)
-        motors_next = motors + lag * (thrust - motors)
+        motors_next = self.plant.motor_step(motors, thrust, lag)
         return self.plant.plant_step(x, motors_next, d), motors_next, ctrl_next, thrust, aux
 
 
@@ -109,6 +109,8 @@ class BatchedFlight:
         self.manual_gains = params.gains.to_vector()
         self.a = np.full((self.num_envs, 1), params.agent.gain_law_a)
         self.hover = params.vehicle.m * params.vehicle.g / 4
+        #: The flown vehicle's motor time constant (s, eq M1): the plant's, where the scenario sets none.
+        self.vehicle_motor_tau_s = (plant_params if plant_params is not None else params).vehicle.motor_tau_s
         self.disturbance = None
         # Only Dryden turbulence uses the airspeed (its time scales); skip the work otherwise.
         self._needs_airspeed = bool(getattr(scenario, "turbulence", True))
@@ -176,7 +178,8 @@ class BatchedFlight:
         self.ctrl = np.zeros((n, layout.N_CTRL))
         self.gains = np.tile(self.manual_gains, (n, 1))
         if self.disturbance is None:
-            self.disturbance = DisturbanceProcess(self.scenario, n, self.dt, list(seeds))
+            self.disturbance = DisturbanceProcess(self.scenario, n, self.dt, list(seeds),
+                                                  vehicle_motor_tau_s=self.vehicle_motor_tau_s)
             if overrides is not None:
                 self.disturbance.reset(list(seeds), overrides)
         else:

@@ -4,17 +4,19 @@
 "mass +20 %" there is known to the feedback linearisation and changes nothing about the mismatch.
 ``--plant-params FILE`` sets the plant alone::
 
-    [vehicle]            # any field of the parameter file's [vehicle] table (mass, inertia, arm, Tmax, ...)
-    m = 1.44
+    [vehicle]            # any field of the parameter file's [vehicle] table (mass, inertia, arm, Tmax,
+    m = 1.44             # motor_tau_s, ...)
     Ixx = 0.01703
     [plant]              # optional: what the simulated vehicle has that the controller's model has not
     drag_xy = 0.2        # linear rotor drag, 1/s (turns the scenario's rotor drag on with these values)
     drag_z = 0.07
-    motor_tau_s = 0.04   # first-order motor time constant, s (turns the motor lag on; 0 = none)
+    motor_tau_s = 0.04   # first-order motor time constant, s (0 = none), over the scenario's too
 
 The ``[vehicle]`` keys override the controller's model (``--params``, else the shipped defaults), so
 the file states only what differs; the result is validated exactly like a parameter file (every key
-known, positive mass and inertia, the triangle inequality, 4 Tmax > m g, ...).  Other tables of the
+known, positive mass and inertia, the triangle inequality, 4 Tmax > m g, ...).  The motor time
+constant flown: ``[plant] motor_tau_s`` where given, else the scenario's ``motor_tau_s`` where it sets
+one, else the plant's ``[vehicle] motor_tau_s`` (the model's unless this file changes it).  Other tables of the
 parameter file (gains, controller, agent, ...) belong to the controller and are refused.  The flight
 then runs the controller on the model's P and the plant on this one (``quadgen.sim.flight``).
 """
@@ -61,7 +63,7 @@ class PlantSpec:
             if self.drag_z is not None:
                 changes["drag_z"] = self.drag_z
         if self.motor_tau_s is not None:
-            changes.update(motor_lag=self.motor_tau_s > 0, motor_tau=self.motor_tau_s)
+            changes["motor_tau_s"] = self.motor_tau_s
         return scenario.replace(**changes) if changes else scenario
 
     def differs_from(self, model: Params) -> bool:

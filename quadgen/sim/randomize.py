@@ -12,7 +12,7 @@ one).  Every range is ``[low, high]`` and drawn uniformly, independently per veh
                                     # W20, gust amplitudes, sensor noise, GPS bias and walk, external force)
     wind_speed_mps = [0.0, 6.0]     # mean wind speed (turns the mean wind and the rotor drag on)
     wind_towards_deg = [0.0, 360.0] # direction it blows towards (gusts and turbulence axes turn with it)
-    motor_tau_s = [0.0, 0.05]       # motor time constant (turns the motor lag on; 0 = none)
+    motor_tau_s = [0.0, 0.05]       # motor time constant, s (replaces the vehicle's and the scenario's; 0 = none)
     mass = [-0.2, 0.2]              # plant mass relative to the controller's model (+-20 %)
     inertia = [-0.3, 0.3]           # plant Ixx, Iyy, Izz (one factor) relative to the model (+-30 %)
     trajectories = ["paper", "circle", "figure8", "waypoints"]   # families, drawn with equal probability
@@ -61,11 +61,12 @@ __all__ = ["FAMILIES", "PARTS", "RANDOMIZE_KEY", "Draw", "DomainRandomizer", "Ra
 RANDOMIZE_KEY: Final[int] = 7
 #: Trajectory families a vehicle may draw.
 FAMILIES: Final[tuple[str, ...]] = ("paper", "circle", "figure8", "waypoints")
-#: Disturbance parts of a scenario (switches of ScenarioConfig) and the factors of their magnitudes.
+#: Disturbance parts of a scenario (switches of ScenarioConfig; ``motor_lag``: a motor time constant
+#: above 0, the scenario's or the vehicle's) and the factors of their magnitudes.
 PARTS: Final[dict[str, tuple[str, ...]]] = {
     "drag": ("drag_xy", "drag_z"), "gyro": ("rotor_inertia",), "mean_wind": ("mean_wind",),
     "turbulence": ("w20",), "gust": ("gust",), "sensor_noise": ("sensor",), "gps": ("gps",),
-    "motor_lag": ("motor_tau",), "external_force": ("external_force",),
+    "motor_lag": ("motor_tau_s",), "external_force": ("external_force",),
 }
 _WIND_PARTS = ("mean_wind", "turbulence", "gust")
 _RANGES = ("magnitude", "wind_speed_mps", "wind_towards_deg", "motor_tau_s", "mass", "inertia", "radius_m",
@@ -73,7 +74,7 @@ _RANGES = ("magnitude", "wind_speed_mps", "wind_towards_deg", "motor_tau_s", "ma
 # Uniform draws per vehicle and episode, by use (fixed, whatever the configuration).
 _U_PART, _U_FACTOR = 0, len(PARTS)
 _U = {name: _U_FACTOR + len(FACTORS) + i for i, name in enumerate(
-    ("wind_speed", "wind_towards", "motor_tau", "mass", "inertia", "family", "yaw", "radius", "speed", "size",
+    ("wind_speed", "wind_towards", "motor_tau_s", "mass", "inertia", "family", "yaw", "radius", "speed", "size",
      "legs", "seed"))}
 _N_U: Final[int] = max(_U.values()) + 1
 
@@ -156,6 +157,8 @@ def _scenario_table(cfg: ScenarioConfig) -> dict[str, Any]:
     table: dict[str, Any] = {}
     for f in fields(cfg):
         value = getattr(cfg, f.name)
+        if value is None:            # motor_tau_s unset (the vehicle's): no key, as in a scenario file
+            continue
         if f.name == "gusts":
             table[f.name] = [{"amplitude_mps": g.amplitude_mps, "start_s": g.start_s, "duration_s": g.duration_s,
                               "direction_ned": list(g.direction_ned)} for g in value]
@@ -238,9 +241,12 @@ class DomainRandomizer:
     """Draws :class:`Draw` for the vehicles of a flight (``draw(seeds)``) and applies it (``apply``)."""
 
     def __init__(self, config: RandomizeConfig, params: Any, scenario: ScenarioConfig, trajectory: Any,
-                 plant_P: np.ndarray | None = None) -> None:
+                 plant_P: np.ndarray | None = None, vehicle_motor_tau_s: float | None = None) -> None:
         self.config = config
         self.params = params
+        #: The flown vehicle's motor time constant where the scenario sets none (default: the model's).
+        self.vehicle_motor_tau_s = float(params.vehicle.motor_tau_s if vehicle_motor_tau_s is None
+                                         else vehicle_motor_tau_s)
         self.base = config.scenario if config.scenario is not None else scenario
         self.scenario = self._process_scenario(self.base)
         self.trajectory = trajectory
@@ -265,9 +271,15 @@ class DomainRandomizer:
         changes: dict[str, Any] = {"name": f"{base.name}+randomized", "randomize": 0.0, "random_wind_heading": False}
         if c.wind_speed_mps is not None:
             changes.update(mean_wind=True, drag=True)
-        if c.motor_tau_s is not None:
-            changes["motor_lag"] = True
         return base.replace(**changes)
+
+    def _present(self, part: str) -> bool:
+        """Whether the base scenario has ``part`` (the motor lag: a time constant above 0, the
+        scenario's or else the flown vehicle's)."""
+        if part == "motor_lag":
+            tau = self.base.motor_tau_s
+            return (self.vehicle_motor_tau_s if tau is None else tau) > 0
+        return bool(getattr(self.base, part))
 
     def draw(self, seeds: Sequence[int], tables: bool = True) -> Draw:
         """The conditions of one episode for vehicles with these (per-vehicle episode) seeds (``tables``:
@@ -280,7 +292,7 @@ class DomainRandomizer:
             g = np.random.Generator(np.random.PCG64(np.random.SeedSequence(s, spawn_key=(RANDOMIZE_KEY,))))
             u[i] = g.random(_N_U)
         # Disturbance parts: on with part_probability where the base has them; magnitudes times a factor.
-        parts_on = {p: (u[:, _U_PART + j] < c.part_probability) & bool(getattr(base, p)) for j, p in enumerate(PARTS)}
+        parts_on = {p: (u[:, _U_PART + j] < c.part_probability) & self._present(p) for j, p in enumerate(PARTS)}
         wind_on = np.any([parts_on[p] for p in _WIND_PARTS], axis=0) | (c.wind_speed_mps is not None)
         parts_on["drag"] = parts_on["drag"] | (wind_on & bool(self.scenario.drag))
         factors: dict[str, np.ndarray] = {}
@@ -290,7 +302,9 @@ class DomainRandomizer:
                 scale = _uniform(u[:, k], c.magnitude) if c.magnitude is not None else np.ones(n)
                 if part == "drag":
                     scale = np.where(parts_on["drag"] & ~np.asarray(base.drag), 1.0, scale)  # drag put on for wind
-                factors[name] = np.where(parts_on[part], scale, 0.0)
+                # Off: factor 0, but a lag the scenario lacks is the flown vehicle's own: left alone.
+                off = 1.0 if part == "motor_lag" and not self._present(part) else 0.0
+                factors[name] = np.where(parts_on[part], scale, off)
         speed = towards = heading = mean_wind = tau = None
         if c.wind_speed_mps is not None:
             speed = _uniform(u[:, _U["wind_speed"]], c.wind_speed_mps)
@@ -303,7 +317,7 @@ class DomainRandomizer:
             towards = _uniform(u[:, _U["wind_towards"]], c.wind_towards_deg)
             heading = np.radians(towards) - self._base_heading
         if c.motor_tau_s is not None:
-            tau = _uniform(u[:, _U["motor_tau"]], c.motor_tau_s)
+            tau = _uniform(u[:, _U["motor_tau_s"]], c.motor_tau_s)
         overrides = EpisodeOverrides(factors=factors, mean_wind_ned=mean_wind, wind_heading_rad=heading,
                                      motor_tau_s=tau)
         mass = 1.0 + (_uniform(u[:, _U["mass"]], c.mass) if c.mass is not None else np.zeros(n))

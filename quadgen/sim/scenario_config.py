@@ -11,7 +11,7 @@ turns a configuration into the disturbances the simulator flies.
 from __future__ import annotations
 
 import math
-from dataclasses import asdict, dataclass, field, fields, replace
+from dataclasses import InitVar, asdict, dataclass, field, fields, replace
 from typing import Any, Final
 
 import numpy as np
@@ -39,7 +39,7 @@ DEFAULT_GUSTS: Final[tuple[Gust, ...]] = (
 #: Index of each randomisation factor in the per-vehicle episode draws.
 _FACTOR: Final[dict[str, int]] = {
     "drag_xy": 0, "drag_z": 1, "rotor_inertia": 2, "mean_wind": 3, "w20": 4, "gust": 5,
-    "sensor": 6, "gps": 7, "motor_tau": 8, "external_force": 9,
+    "sensor": 6, "gps": 7, "motor_tau_s": 8, "external_force": 9,
 }
 #: The magnitudes a per-vehicle factor scales (``randomize``, :class:`EpisodeOverrides`): rotor drag xy
 #: and z, rotor inertia, mean wind, Dryden W20, gust amplitudes, sensor noise, GPS bias and walk, motor
@@ -53,8 +53,8 @@ class EpisodeOverrides:
     scenario's ``randomize`` factor; 0 switches a part off for that vehicle); ``mean_wind_ned`` (N, 3)
     the mean wind (m/s, NED; felt through the rotor drag, so the scenario must have ``drag``);
     ``wind_heading_rad`` (N,) the rotation of the gusts (and of the turbulence axes where there is no
-    mean wind) about the down axis; ``motor_tau_s`` (N,) the motor time constant (s, 0 = no lag).
-    None keeps the scenario's."""
+    mean wind) about the down axis; ``motor_tau_s`` (N,) the motor time constant (s, 0 = no lag;
+    instead of the scenario's or the vehicle's).  None keeps the scenario's."""
 
     factors: dict[str, np.ndarray] = field(default_factory=dict)
     mean_wind_ned: np.ndarray | None = None
@@ -100,6 +100,13 @@ class ScenarioConfig:
     domain randomisation: each vehicle, at each reset, scales every magnitude by its own factor
     uniform in [1 - randomize, 1 + randomize]; ``random_wind_heading`` rotates the whole wind field
     (mean wind, turbulence axes, gusts) of each vehicle by its own uniform heading.
+
+    ``motor_tau_s``: the motor time constant (s) the scenario flies instead of the vehicle's
+    (``[vehicle] motor_tau_s`` of the parameters, eq M1); None (the default) keeps the vehicle's, 0
+    flies without lag.  The former pair ``motor_lag`` (switch) and ``motor_tau`` (time constant) is
+    still read, as keyword arguments and in scenario tables (old files, checkpoints): ``motor_lag =
+    true`` gives ``motor_tau_s = motor_tau`` (default :data:`quadgen.sim.disturbances.MOTOR_TAU_S`),
+    ``false`` gives 0; a ``motor_tau`` alone changes the time constant of a lag that is on.
     """
 
     name: str = "custom"
@@ -129,9 +136,8 @@ class ScenarioConfig:
     # PX4 sets the local origin at the estimated position on arming: the constant bias cancels
     # (dist.GpsError); false puts the take-off setpoint in true coordinates, off by the bias.
     gps_origin_at_arming: bool = True
-    # Motor lag and a constant external force on the airframe.
-    motor_lag: bool = False
-    motor_tau: float = dist.MOTOR_TAU_S
+    # The motor time constant (None: the vehicle's) and a constant external force on the airframe.
+    motor_tau_s: float | None = None
     external_force: bool = False
     external_force_ned: Vec3 = (0.0, 0.0, 0.0)
     # Domain randomisation and the Dryden model's floors.
@@ -140,8 +146,12 @@ class ScenarioConfig:
     min_airspeed: float = dist.DRYDEN_MIN_AIRSPEED_MPS
     min_altitude: float = dist.DRYDEN_MIN_ALTITUDE_M
     description: str = field(default="", compare=False)
+    # The former names (read, never stored): see the class docstring.
+    motor_lag: InitVar[bool | None] = None
+    motor_tau: InitVar[float | None] = None
 
-    def __post_init__(self) -> None:
+    def __post_init__(self, motor_lag: bool | None, motor_tau: float | None) -> None:
+        self._legacy_motor(motor_lag, motor_tau)
         for f in fields(self):
             value = getattr(self, f.name)
             if f.type in ("bool", bool):
@@ -155,9 +165,14 @@ class ScenarioConfig:
                 object.__setattr__(self, f.name, _vec3(f.name, value))
         if not self.estimate_corr_s > 0:
             raise ScenarioError(f"'estimate_corr_s' must be positive, got {self.estimate_corr_s!r}")
-        for n in ("drag_xy", "drag_z", "rotor_inertia", "w20", "motor_tau"):
+        for n in ("drag_xy", "drag_z", "rotor_inertia", "w20"):
             if getattr(self, n) < 0:
                 raise ScenarioError(f"'{n}' must not be negative, got {getattr(self, n)!r}")
+        if self.motor_tau_s is not None:
+            tau = self.motor_tau_s
+            if isinstance(tau, bool) or not isinstance(tau, (int, float)) or not (math.isfinite(tau) and tau >= 0):
+                raise ScenarioError(f"'motor_tau_s' must be a finite number >= 0 (s; 0 = no motor lag), got {tau!r}")
+            object.__setattr__(self, "motor_tau_s", float(tau))
         for n in ("pos_noise", "vel_noise", "att_noise", "rate_noise", "gps_bias_std", "gps_walk"):
             if any(v < 0 for v in getattr(self, n)):
                 raise ScenarioError(f"'{n}' must not be negative, got {getattr(self, n)!r}")
@@ -177,6 +192,20 @@ class ScenarioConfig:
                 "through the rotor drag (a = -R D R^T (v - wind)), so turn 'drag' on"
             )
 
+    def _legacy_motor(self, motor_lag: bool | None, motor_tau: float | None) -> None:
+        """``motor_tau_s`` from the former ``motor_lag`` / ``motor_tau`` (see the class docstring)."""
+        if motor_lag is None and motor_tau is None:
+            return
+        if motor_lag is not None and not isinstance(motor_lag, bool):
+            raise ScenarioError(f"'motor_lag' must be true or false, got {motor_lag!r}")
+        if motor_lag is None:        # a time constant alone: the lag's, where the lag is on
+            on = self.motor_tau_s is not None and not isinstance(self.motor_tau_s, bool) and self.motor_tau_s != 0
+            if on:
+                object.__setattr__(self, "motor_tau_s", motor_tau)
+            return
+        tau = dist.MOTOR_TAU_S if motor_tau is None else motor_tau
+        object.__setattr__(self, "motor_tau_s", tau if motor_lag else 0.0)
+
     @property
     def has_wind(self) -> bool:
         """Any wind component on."""
@@ -186,7 +215,7 @@ class ScenarioConfig:
     def is_nominal(self) -> bool:
         """Nothing on: the process returns constant zeros (and lag 1)."""
         return not (self.drag or self.gyro or self.has_wind or self.sensor_noise or self.gps
-                    or self.motor_lag or self.external_force)
+                    or (self.motor_tau_s or 0.0) > 0 or self.external_force)
 
     @property
     def is_random(self) -> bool:

@@ -12,6 +12,7 @@ value, as in sweep files), the gusts as an array of tables ``[[gusts]]``::
     turbulence = true
     w20 = 5.0
     gust = true
+    motor_tau_s = 0.05                      # the motor time constant, s, instead of the vehicle's
     [[gusts]]
     amplitude_mps = 2.5
     start_s = 17.5
@@ -42,7 +43,10 @@ __all__ = ["SCENARIO_KEYS", "read_scenario_file", "scenario_from_table", "scenar
 #: Keys of a scenario file: ``base`` (a named scenario the other keys change, as in sweep files), the
 #: fields of ScenarioConfig and the mean wind as speed and direction.
 WIND_KEYS: tuple[str, str] = ("mean_wind_speed_mps", "mean_wind_towards_deg")
-SCENARIO_KEYS: tuple[str, ...] = ("base",) + tuple(f.name for f in fields(ScenarioConfig)) + WIND_KEYS
+#: The former motor-lag keys, still read (ScenarioConfig's docstring): a switch and a time constant.
+LEGACY_MOTOR_KEYS: tuple[str, str] = ("motor_lag", "motor_tau")
+SCENARIO_KEYS: tuple[str, ...] = (("base",) + tuple(f.name for f in fields(ScenarioConfig)) + WIND_KEYS
+                                  + LEGACY_MOTOR_KEYS)
 _GUST_KEYS: tuple[str, ...] = tuple(f.name for f in fields(Gust))
 _STRINGS = ("name", "description")
 _PACKAGE = "quadgen.data"
@@ -100,6 +104,10 @@ def scenario_from_table(data: dict[str, Any], default_name: str = "custom", sour
     unknown = [k for k in data if k not in SCENARIO_KEYS]
     if unknown:
         raise ScenarioError(f"{where}unknown key '{unknown[0]}' (valid keys: {', '.join(SCENARIO_KEYS)})")
+    legacy = [k for k in LEGACY_MOTOR_KEYS if k in data]
+    if legacy and "motor_tau_s" in data:
+        raise ScenarioError(f"{where}'{legacy[0]}' and 'motor_tau_s' both give the motor lag: give 'motor_tau_s' "
+                            "only (the motor time constant, s; 0 = no lag)")
     values = {k: v for k, v in data.items() if k not in WIND_KEYS and k != "base"}
     base = None
     if "base" in data:
@@ -161,7 +169,8 @@ _GROUPS: tuple[tuple[str, str], ...] = (
                      "rad, body rates rad/s; position and velocity errors coloured with estimate_corr_s"),
     ("gps", "GPS: constant bias (std, m) and random walk (m/sqrt(s)) on position; origin at arming: the "
             "bias cancels"),
-    ("motor_lag", "First-order motor lag (time constant, s) and a constant external force (NED, N)"),
+    ("motor_tau_s", "First-order motor lag: the time constant (s; 0 = none) instead of the vehicle's "
+                    "([vehicle] motor_tau_s; no key: the vehicle's), and a constant external force (NED, N)"),
     ("randomize", "Per-vehicle randomisation of every magnitude (factor in 1 +- randomize), wind heading, "
                   "Dryden floors"),
 )
@@ -177,7 +186,11 @@ def scenario_toml(cfg: ScenarioConfig) -> str:
             continue
         if f.name in comments:
             lines += ["", f"# {comments[f.name]}"]
-        lines.append(f"{f.name} = {_toml_value(getattr(cfg, f.name))}")
+        value = getattr(cfg, f.name)
+        if value is None:                       # TOML has no null: the key left out (the default)
+            lines.append(f"# {f.name}: not set")
+            continue
+        lines.append(f"{f.name} = {_toml_value(value)}")
     for g in cfg.gusts:
         lines += ["", "[[gusts]]  # peak amplitude (m/s), start and duration (s), direction (NED)"]
         lines += [f"{k} = {_toml_value(getattr(g, k))}" for k in _GUST_KEYS]

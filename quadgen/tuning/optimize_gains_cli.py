@@ -43,7 +43,7 @@ def optimize_gains_main(argv: Sequence[str]) -> int:
     parser.add_argument("--params", type=Path, metavar="FILE", help="parameter TOML overriding the defaults")
     parser.add_argument("--plant-params", type=Path, metavar="FILE",
                         help="plant-parameter TOML: the simulated vehicle differs from the controller's model "
-                             "([vehicle] mass, inertia, arm, Tmax over --params; [plant] drag_xy, drag_z, "
+                             "([vehicle] mass, inertia, arm, Tmax, motor_tau_s over --params; [plant] drag_xy, drag_z, "
                              "motor_tau_s); docs/robustness.md")
     parser.add_argument("--out", type=Path, default=None, metavar="FILE",
                         help="gains TOML to write (default out/static_<scenario>.toml)")

@@ -47,17 +47,6 @@ typedef void (*qg_step_fn)(double *x, double *m, double *c, const double *r, siz
     const double *dd, size_t sdd, const double *nz, size_t snz, const double *lag, size_t slag, const double *P,
     size_t sP, const double *pP, size_t spP, double *T, double *aux);
 
-/* The motor lag of the two-call step: motors + lag (T - motors), as quadgen.sim.flight.PlantMismatch. */
-static void qg_motor_lag(int width, double *m, const double *T, const double *lag, size_t slag)
-{
-    int l, j;
-    for (l = 0; l < width; ++l) {
-        for (j = 0; j < QG_NM; ++j) {
-            m[l * QG_NM + j] = m[l * QG_NM + j] + lag[(size_t)l * slag] * (T[l * QG_NM + j] - m[l * QG_NM + j]);
-        }
-    }
-}
-
 /* The measurement of the two-call step: x + noise. */
 static void qg_measure(int width, double *xm, const double *x, const double *nz, size_t snz)
 {
@@ -75,15 +64,15 @@ static void qg_step_1(double *x, double *m, double *c, const double *r, size_t s
     size_t sP, const double *pP, size_t spP, double *T, double *aux)
 {
     double xm[QG_NX];
-    (void)sr; (void)sg; (void)sdd; (void)sP; (void)spP;
+    (void)sr; (void)sg; (void)sdd; (void)sP; (void)spP; (void)slag;
     if (pP == NULL) {
-        (void)slag;
         quadgen_host_closed_loop_step(x, m, c, r, g, dd, nz, lag, P, x, m, c, T, aux);
         return;
     }
     qg_measure(1, xm, x, nz, snz);
     quadgen_host_controller_step(c, xm, r, g, P, c, T, aux);
-    qg_motor_lag(1, m, T, lag, slag);
+    /* The motor law, eq (M3) (the registry's motor_step), as quadgen.sim.flight.PlantMismatch. */
+    quadgen_host_motor_step(m, T, lag, m);
     quadgen_host_plant_step(x, m, dd, pP, x);
 }
 
@@ -93,7 +82,7 @@ static void qg_step_lanes(double *x, double *m, double *c, const double *r, size
     const double *dd, size_t sdd, const double *nz, size_t snz, const double *lag, size_t slag, const double *P,
     size_t sP, const double *pP, size_t spP, double *T, double *aux)
 {
-    const size_t sx = QG_NX, sm = QG_NM, sc = QG_NC, sxm = QG_NX;
+    const size_t sx = QG_NX, sm = QG_NM, sc = QG_NC, sxm = QG_NX, sT = QG_NM;
     double xm[QG_LANES * QG_NX];
     if (pP == NULL) {
         quadgen_host_closed_loop_step_lanes(x, sx, m, sm, c, sc, r, sr, g, sg, dd, sdd, nz, snz, lag, slag, P, sP, x, m, c, T, aux);
@@ -101,7 +90,7 @@ static void qg_step_lanes(double *x, double *m, double *c, const double *r, size
     }
     qg_measure(QG_LANES, xm, x, nz, snz);
     quadgen_host_controller_step_lanes(c, sc, xm, sxm, r, sr, g, sg, P, sP, c, T, aux);
-    qg_motor_lag(QG_LANES, m, T, lag, slag);
+    quadgen_host_motor_step_lanes(m, sm, T, sT, lag, slag, m);
     quadgen_host_plant_step_lanes(x, sx, m, sm, dd, sdd, pP, spP, x);
 }
 #endif

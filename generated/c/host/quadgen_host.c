@@ -10780,3 +10780,352 @@ double *obs, double *valid)
         quadgen_host_observation_tracking(x_meas + qg_k * qg_s0, ref + qg_k * qg_s1, e_eta + qg_k * qg_s2, first + qg_k * qg_s3, obs + qg_k * 12u, valid + qg_k * 1u);
     }
 }
+
+void quadgen_host_motor_rate(const double *T, const double *T_cmd, const double *motor_tau_s, double *T_dot)
+{
+    double w0, w1, w2, w3;
+
+    w0 = T_cmd[0] - T[0];
+    w0 = w0 / motor_tau_s[0];
+    w1 = T_cmd[1] - T[1];
+    w1 = w1 / motor_tau_s[0];
+    w2 = T_cmd[2] - T[2];
+    w2 = w2 / motor_tau_s[0];
+    w3 = T_cmd[3] - T[3];
+    w3 = w3 / motor_tau_s[0];
+
+    T_dot[0] = w0;
+    T_dot[1] = w1;
+    T_dot[2] = w2;
+    T_dot[3] = w3;
+}
+
+#ifdef QUADGEN_HOST_VECTOR
+static void quadgen_host_motor_rate_lanes(const double *T, size_t qg_s0, const double *T_cmd, size_t qg_s1, const double *motor_tau_s, size_t qg_s2, double *T_dot)
+{
+    quadgen_v v0, v1, v2, v3;
+    const quadgen_v i0_0 = (quadgen_v){T[0], T[1u * qg_s0 + 0u], T[2u * qg_s0 + 0u], T[3u * qg_s0 + 0u]};
+    const quadgen_v i0_1 = (quadgen_v){T[1], T[1u * qg_s0 + 1u], T[2u * qg_s0 + 1u], T[3u * qg_s0 + 1u]};
+    const quadgen_v i0_2 = (quadgen_v){T[2], T[1u * qg_s0 + 2u], T[2u * qg_s0 + 2u], T[3u * qg_s0 + 2u]};
+    const quadgen_v i0_3 = (quadgen_v){T[3], T[1u * qg_s0 + 3u], T[2u * qg_s0 + 3u], T[3u * qg_s0 + 3u]};
+    const quadgen_v i1_0 = (quadgen_v){T_cmd[0], T_cmd[1u * qg_s1 + 0u], T_cmd[2u * qg_s1 + 0u], T_cmd[3u * qg_s1 + 0u]};
+    const quadgen_v i1_1 = (quadgen_v){T_cmd[1], T_cmd[1u * qg_s1 + 1u], T_cmd[2u * qg_s1 + 1u], T_cmd[3u * qg_s1 + 1u]};
+    const quadgen_v i1_2 = (quadgen_v){T_cmd[2], T_cmd[1u * qg_s1 + 2u], T_cmd[2u * qg_s1 + 2u], T_cmd[3u * qg_s1 + 2u]};
+    const quadgen_v i1_3 = (quadgen_v){T_cmd[3], T_cmd[1u * qg_s1 + 3u], T_cmd[2u * qg_s1 + 3u], T_cmd[3u * qg_s1 + 3u]};
+    const quadgen_v i2_0 = (quadgen_v){motor_tau_s[0], motor_tau_s[1u * qg_s2 + 0u], motor_tau_s[2u * qg_s2 + 0u], motor_tau_s[3u * qg_s2 + 0u]};
+
+    v0 = i1_0 - i0_0;
+    v0 = v0 / i2_0;
+    v1 = i1_1 - i0_1;
+    v1 = v1 / i2_0;
+    v2 = i1_2 - i0_2;
+    v2 = v2 / i2_0;
+    v3 = i1_3 - i0_3;
+    v3 = v3 / i2_0;
+
+    T_dot[0] = v0[0];
+    T_dot[4] = v0[1];
+    T_dot[8] = v0[2];
+    T_dot[12] = v0[3];
+    T_dot[1] = v1[0];
+    T_dot[5] = v1[1];
+    T_dot[9] = v1[2];
+    T_dot[13] = v1[3];
+    T_dot[2] = v2[0];
+    T_dot[6] = v2[1];
+    T_dot[10] = v2[2];
+    T_dot[14] = v2[3];
+    T_dot[3] = v3[0];
+    T_dot[7] = v3[1];
+    T_dot[11] = v3[2];
+    T_dot[15] = v3[3];
+}
+#endif
+
+void quadgen_host_motor_rate_batch(int qg_n, const double *T, const double *T_cmd, const double *motor_tau_s, const int *qg_stride,
+double *T_dot)
+{
+    const size_t qg_s0 = (size_t)(qg_stride ? qg_stride[0] : 4);
+    const size_t qg_s1 = (size_t)(qg_stride ? qg_stride[1] : 4);
+    const size_t qg_s2 = (size_t)(qg_stride ? qg_stride[2] : 1);
+    int qg_i = 0;
+#ifdef QUADGEN_HOST_VECTOR
+    const int qg_blocks = qg_n / QUADGEN_HOST_LANES;
+    int qg_b;
+#ifdef _OPENMP
+#pragma omp parallel for schedule(static) if (qg_n >= QUADGEN_HOST_OMP_MIN_BATCH)
+#endif
+    for (qg_b = 0; qg_b < qg_blocks; ++qg_b) {
+        const size_t qg_k = (size_t)qg_b * QUADGEN_HOST_LANES;
+        quadgen_host_motor_rate_lanes(T + qg_k * qg_s0, qg_s0, T_cmd + qg_k * qg_s1, qg_s1, motor_tau_s + qg_k * qg_s2, qg_s2, T_dot + qg_k * 4u);
+    }
+    qg_i = qg_blocks * QUADGEN_HOST_LANES;
+    if (qg_i < qg_n) { /* the last n % LANES vehicles: through the same kernel, padded */
+        double qg_in0[QUADGEN_HOST_LANES * 4];
+        double qg_in1[QUADGEN_HOST_LANES * 4];
+        double qg_in2[QUADGEN_HOST_LANES * 1];
+        double qg_out0[QUADGEN_HOST_LANES * 4];
+        int qg_l, qg_j;
+        for (qg_l = 0; qg_l < QUADGEN_HOST_LANES; ++qg_l) {
+            const size_t qg_k = (size_t)(qg_i + qg_l < qg_n ? qg_i + qg_l : qg_n - 1);
+            for (qg_j = 0; qg_j < 4; ++qg_j) {
+                qg_in0[qg_l * 4 + qg_j] = T[qg_k * qg_s0 + (size_t)qg_j];
+            }
+            for (qg_j = 0; qg_j < 4; ++qg_j) {
+                qg_in1[qg_l * 4 + qg_j] = T_cmd[qg_k * qg_s1 + (size_t)qg_j];
+            }
+            for (qg_j = 0; qg_j < 1; ++qg_j) {
+                qg_in2[qg_l * 1 + qg_j] = motor_tau_s[qg_k * qg_s2 + (size_t)qg_j];
+            }
+        }
+        quadgen_host_motor_rate_lanes(qg_in0, 4u, qg_in1, 4u, qg_in2, 1u, qg_out0);
+        for (qg_l = 0; qg_i + qg_l < qg_n; ++qg_l) {
+            const size_t qg_k = (size_t)(qg_i + qg_l);
+            for (qg_j = 0; qg_j < 4; ++qg_j) {
+                T_dot[qg_k * 4u + (size_t)qg_j] = qg_out0[qg_l * 4 + qg_j];
+            }
+        }
+    }
+    qg_i = qg_n;
+#else
+#ifdef _OPENMP
+#pragma omp parallel for schedule(static) if (qg_n >= QUADGEN_HOST_OMP_MIN_BATCH)
+#endif
+    for (qg_i = 0; qg_i < qg_n; ++qg_i) {
+        const size_t qg_k = (size_t)qg_i;
+        quadgen_host_motor_rate(T + qg_k * qg_s0, T_cmd + qg_k * qg_s1, motor_tau_s + qg_k * qg_s2, T_dot + qg_k * 4u);
+    }
+    qg_i = qg_n;
+#endif
+    for (; qg_i < qg_n; ++qg_i) {
+        const size_t qg_k = (size_t)qg_i;
+        quadgen_host_motor_rate(T + qg_k * qg_s0, T_cmd + qg_k * qg_s1, motor_tau_s + qg_k * qg_s2, T_dot + qg_k * 4u);
+    }
+}
+
+void quadgen_host_motor_lag_factor(const double *motor_tau_s, const double *dt, double *lag)
+{
+    double w0, w1;
+
+    w0 = (0.0 < motor_tau_s[0]) ? 1.0 : 0.0;
+    w1 = dt[0] / motor_tau_s[0];
+    w1 = -w1;
+    w1 = expm1(w1);
+    w1 = -w1;
+    w1 = (w0 != 0.0) ? w1 : 0.0;
+    w0 = (w0 == 0.0) ? 1.0 : 0.0;
+    w0 = (w0 != 0.0) ? 1.0 : 0.0;
+    w0 = w1 + w0;
+
+    lag[0] = w0;
+}
+
+#ifdef QUADGEN_HOST_VECTOR
+static void quadgen_host_motor_lag_factor_lanes(const double *motor_tau_s, size_t qg_s0, const double *dt, size_t qg_s1, double *lag)
+{
+    quadgen_v v0, v1;
+    const quadgen_v i0_0 = (quadgen_v){motor_tau_s[0], motor_tau_s[1u * qg_s0 + 0u], motor_tau_s[2u * qg_s0 + 0u], motor_tau_s[3u * qg_s0 + 0u]};
+    const quadgen_v i1_0 = (quadgen_v){dt[0], dt[1u * qg_s1 + 0u], dt[2u * qg_s1 + 0u], dt[3u * qg_s1 + 0u]};
+
+    v0 = (quadgen_v)((QUADGEN_V(0.0) < i0_0) & QUADGEN_ONE_BITS);
+    v1 = i1_0 / i0_0;
+    v1 = -v1;
+    v1 = (quadgen_v){expm1(v1[0]), expm1(v1[1]), expm1(v1[2]), expm1(v1[3])};
+    v1 = -v1;
+    v1 = (quadgen_v)((v0 != QUADGEN_V(0.0)) & (quadgen_m)v1);
+    v0 = (quadgen_v)((v0 == QUADGEN_V(0.0)) & QUADGEN_ONE_BITS);
+    v0 = (quadgen_v)((v0 != QUADGEN_V(0.0)) & (quadgen_m)QUADGEN_V(1.0));
+    v0 = v1 + v0;
+
+    lag[0] = v0[0];
+    lag[1] = v0[1];
+    lag[2] = v0[2];
+    lag[3] = v0[3];
+}
+#endif
+
+void quadgen_host_motor_lag_factor_batch(int qg_n, const double *motor_tau_s, const double *dt, const int *qg_stride,
+double *lag)
+{
+    const size_t qg_s0 = (size_t)(qg_stride ? qg_stride[0] : 1);
+    const size_t qg_s1 = (size_t)(qg_stride ? qg_stride[1] : 1);
+    int qg_i = 0;
+#ifdef QUADGEN_HOST_VECTOR
+    const int qg_blocks = qg_n / QUADGEN_HOST_LANES;
+    int qg_b;
+#ifdef _OPENMP
+#pragma omp parallel for schedule(static) if (qg_n >= QUADGEN_HOST_OMP_MIN_BATCH)
+#endif
+    for (qg_b = 0; qg_b < qg_blocks; ++qg_b) {
+        const size_t qg_k = (size_t)qg_b * QUADGEN_HOST_LANES;
+        quadgen_host_motor_lag_factor_lanes(motor_tau_s + qg_k * qg_s0, qg_s0, dt + qg_k * qg_s1, qg_s1, lag + qg_k * 1u);
+    }
+    qg_i = qg_blocks * QUADGEN_HOST_LANES;
+    if (qg_i < qg_n) { /* the last n % LANES vehicles: through the same kernel, padded */
+        double qg_in0[QUADGEN_HOST_LANES * 1];
+        double qg_in1[QUADGEN_HOST_LANES * 1];
+        double qg_out0[QUADGEN_HOST_LANES * 1];
+        int qg_l, qg_j;
+        for (qg_l = 0; qg_l < QUADGEN_HOST_LANES; ++qg_l) {
+            const size_t qg_k = (size_t)(qg_i + qg_l < qg_n ? qg_i + qg_l : qg_n - 1);
+            for (qg_j = 0; qg_j < 1; ++qg_j) {
+                qg_in0[qg_l * 1 + qg_j] = motor_tau_s[qg_k * qg_s0 + (size_t)qg_j];
+            }
+            for (qg_j = 0; qg_j < 1; ++qg_j) {
+                qg_in1[qg_l * 1 + qg_j] = dt[qg_k * qg_s1 + (size_t)qg_j];
+            }
+        }
+        quadgen_host_motor_lag_factor_lanes(qg_in0, 1u, qg_in1, 1u, qg_out0);
+        for (qg_l = 0; qg_i + qg_l < qg_n; ++qg_l) {
+            const size_t qg_k = (size_t)(qg_i + qg_l);
+            for (qg_j = 0; qg_j < 1; ++qg_j) {
+                lag[qg_k * 1u + (size_t)qg_j] = qg_out0[qg_l * 1 + qg_j];
+            }
+        }
+    }
+    qg_i = qg_n;
+#else
+#ifdef _OPENMP
+#pragma omp parallel for schedule(static) if (qg_n >= QUADGEN_HOST_OMP_MIN_BATCH)
+#endif
+    for (qg_i = 0; qg_i < qg_n; ++qg_i) {
+        const size_t qg_k = (size_t)qg_i;
+        quadgen_host_motor_lag_factor(motor_tau_s + qg_k * qg_s0, dt + qg_k * qg_s1, lag + qg_k * 1u);
+    }
+    qg_i = qg_n;
+#endif
+    for (; qg_i < qg_n; ++qg_i) {
+        const size_t qg_k = (size_t)qg_i;
+        quadgen_host_motor_lag_factor(motor_tau_s + qg_k * qg_s0, dt + qg_k * qg_s1, lag + qg_k * 1u);
+    }
+}
+
+void quadgen_host_motor_step(const double *T, const double *T_cmd, const double *lag, double *T_next)
+{
+    double w0, w1, w2, w3;
+
+    w0 = T_cmd[0] - T[0];
+    w0 = lag[0] * w0;
+    w0 = T[0] + w0;
+    w1 = T_cmd[1] - T[1];
+    w1 = lag[0] * w1;
+    w1 = T[1] + w1;
+    w2 = T_cmd[2] - T[2];
+    w2 = lag[0] * w2;
+    w2 = T[2] + w2;
+    w3 = T_cmd[3] - T[3];
+    w3 = lag[0] * w3;
+    w3 = T[3] + w3;
+
+    T_next[0] = w0;
+    T_next[1] = w1;
+    T_next[2] = w2;
+    T_next[3] = w3;
+}
+
+#ifdef QUADGEN_HOST_VECTOR
+static void quadgen_host_motor_step_lanes(const double *T, size_t qg_s0, const double *T_cmd, size_t qg_s1, const double *lag, size_t qg_s2, double *T_next)
+{
+    quadgen_v v0, v1, v2, v3;
+    const quadgen_v i0_0 = (quadgen_v){T[0], T[1u * qg_s0 + 0u], T[2u * qg_s0 + 0u], T[3u * qg_s0 + 0u]};
+    const quadgen_v i0_1 = (quadgen_v){T[1], T[1u * qg_s0 + 1u], T[2u * qg_s0 + 1u], T[3u * qg_s0 + 1u]};
+    const quadgen_v i0_2 = (quadgen_v){T[2], T[1u * qg_s0 + 2u], T[2u * qg_s0 + 2u], T[3u * qg_s0 + 2u]};
+    const quadgen_v i0_3 = (quadgen_v){T[3], T[1u * qg_s0 + 3u], T[2u * qg_s0 + 3u], T[3u * qg_s0 + 3u]};
+    const quadgen_v i1_0 = (quadgen_v){T_cmd[0], T_cmd[1u * qg_s1 + 0u], T_cmd[2u * qg_s1 + 0u], T_cmd[3u * qg_s1 + 0u]};
+    const quadgen_v i1_1 = (quadgen_v){T_cmd[1], T_cmd[1u * qg_s1 + 1u], T_cmd[2u * qg_s1 + 1u], T_cmd[3u * qg_s1 + 1u]};
+    const quadgen_v i1_2 = (quadgen_v){T_cmd[2], T_cmd[1u * qg_s1 + 2u], T_cmd[2u * qg_s1 + 2u], T_cmd[3u * qg_s1 + 2u]};
+    const quadgen_v i1_3 = (quadgen_v){T_cmd[3], T_cmd[1u * qg_s1 + 3u], T_cmd[2u * qg_s1 + 3u], T_cmd[3u * qg_s1 + 3u]};
+    const quadgen_v i2_0 = (quadgen_v){lag[0], lag[1u * qg_s2 + 0u], lag[2u * qg_s2 + 0u], lag[3u * qg_s2 + 0u]};
+
+    v0 = i1_0 - i0_0;
+    v0 = i2_0 * v0;
+    v0 = i0_0 + v0;
+    v1 = i1_1 - i0_1;
+    v1 = i2_0 * v1;
+    v1 = i0_1 + v1;
+    v2 = i1_2 - i0_2;
+    v2 = i2_0 * v2;
+    v2 = i0_2 + v2;
+    v3 = i1_3 - i0_3;
+    v3 = i2_0 * v3;
+    v3 = i0_3 + v3;
+
+    T_next[0] = v0[0];
+    T_next[4] = v0[1];
+    T_next[8] = v0[2];
+    T_next[12] = v0[3];
+    T_next[1] = v1[0];
+    T_next[5] = v1[1];
+    T_next[9] = v1[2];
+    T_next[13] = v1[3];
+    T_next[2] = v2[0];
+    T_next[6] = v2[1];
+    T_next[10] = v2[2];
+    T_next[14] = v2[3];
+    T_next[3] = v3[0];
+    T_next[7] = v3[1];
+    T_next[11] = v3[2];
+    T_next[15] = v3[3];
+}
+#endif
+
+void quadgen_host_motor_step_batch(int qg_n, const double *T, const double *T_cmd, const double *lag, const int *qg_stride,
+double *T_next)
+{
+    const size_t qg_s0 = (size_t)(qg_stride ? qg_stride[0] : 4);
+    const size_t qg_s1 = (size_t)(qg_stride ? qg_stride[1] : 4);
+    const size_t qg_s2 = (size_t)(qg_stride ? qg_stride[2] : 1);
+    int qg_i = 0;
+#ifdef QUADGEN_HOST_VECTOR
+    const int qg_blocks = qg_n / QUADGEN_HOST_LANES;
+    int qg_b;
+#ifdef _OPENMP
+#pragma omp parallel for schedule(static) if (qg_n >= QUADGEN_HOST_OMP_MIN_BATCH)
+#endif
+    for (qg_b = 0; qg_b < qg_blocks; ++qg_b) {
+        const size_t qg_k = (size_t)qg_b * QUADGEN_HOST_LANES;
+        quadgen_host_motor_step_lanes(T + qg_k * qg_s0, qg_s0, T_cmd + qg_k * qg_s1, qg_s1, lag + qg_k * qg_s2, qg_s2, T_next + qg_k * 4u);
+    }
+    qg_i = qg_blocks * QUADGEN_HOST_LANES;
+    if (qg_i < qg_n) { /* the last n % LANES vehicles: through the same kernel, padded */
+        double qg_in0[QUADGEN_HOST_LANES * 4];
+        double qg_in1[QUADGEN_HOST_LANES * 4];
+        double qg_in2[QUADGEN_HOST_LANES * 1];
+        double qg_out0[QUADGEN_HOST_LANES * 4];
+        int qg_l, qg_j;
+        for (qg_l = 0; qg_l < QUADGEN_HOST_LANES; ++qg_l) {
+            const size_t qg_k = (size_t)(qg_i + qg_l < qg_n ? qg_i + qg_l : qg_n - 1);
+            for (qg_j = 0; qg_j < 4; ++qg_j) {
+                qg_in0[qg_l * 4 + qg_j] = T[qg_k * qg_s0 + (size_t)qg_j];
+            }
+            for (qg_j = 0; qg_j < 4; ++qg_j) {
+                qg_in1[qg_l * 4 + qg_j] = T_cmd[qg_k * qg_s1 + (size_t)qg_j];
+            }
+            for (qg_j = 0; qg_j < 1; ++qg_j) {
+                qg_in2[qg_l * 1 + qg_j] = lag[qg_k * qg_s2 + (size_t)qg_j];
+            }
+        }
+        quadgen_host_motor_step_lanes(qg_in0, 4u, qg_in1, 4u, qg_in2, 1u, qg_out0);
+        for (qg_l = 0; qg_i + qg_l < qg_n; ++qg_l) {
+            const size_t qg_k = (size_t)(qg_i + qg_l);
+            for (qg_j = 0; qg_j < 4; ++qg_j) {
+                T_next[qg_k * 4u + (size_t)qg_j] = qg_out0[qg_l * 4 + qg_j];
+            }
+        }
+    }
+    qg_i = qg_n;
+#else
+#ifdef _OPENMP
+#pragma omp parallel for schedule(static) if (qg_n >= QUADGEN_HOST_OMP_MIN_BATCH)
+#endif
+    for (qg_i = 0; qg_i < qg_n; ++qg_i) {
+        const size_t qg_k = (size_t)qg_i;
+        quadgen_host_motor_step(T + qg_k * qg_s0, T_cmd + qg_k * qg_s1, lag + qg_k * qg_s2, T_next + qg_k * 4u);
+    }
+    qg_i = qg_n;
+#endif
+    for (; qg_i < qg_n; ++qg_i) {
+        const size_t qg_k = (size_t)qg_i;
+        quadgen_host_motor_step(T + qg_k * qg_s0, T_cmd + qg_k * qg_s1, lag + qg_k * qg_s2, T_next + qg_k * 4u);
+    }
+}

@@ -112,6 +112,21 @@ void quadgen_host_observation_tracking(const double *x_meas, const double *ref, 
 void quadgen_host_observation_tracking_batch(int qg_n, const double *x_meas, const double *ref, const double *e_eta, const double *first, const int *qg_stride,
 double *obs, double *valid);
 
+/* motor_rate(T[4], T_cmd[4], motor_tau_s[1]) -> T_dot[4] */
+void quadgen_host_motor_rate(const double *T, const double *T_cmd, const double *motor_tau_s, double *T_dot);
+void quadgen_host_motor_rate_batch(int qg_n, const double *T, const double *T_cmd, const double *motor_tau_s, const int *qg_stride,
+double *T_dot);
+
+/* motor_lag_factor(motor_tau_s[1], dt[1]) -> lag[1] */
+void quadgen_host_motor_lag_factor(const double *motor_tau_s, const double *dt, double *lag);
+void quadgen_host_motor_lag_factor_batch(int qg_n, const double *motor_tau_s, const double *dt, const int *qg_stride,
+double *lag);
+
+/* motor_step(T[4], T_cmd[4], lag[1]) -> T_next[4] */
+void quadgen_host_motor_step(const double *T, const double *T_cmd, const double *lag, double *T_next);
+void quadgen_host_motor_step_batch(int qg_n, const double *T, const double *T_cmd, const double *lag, const int *qg_stride,
+double *T_next);
+
 #ifdef __cplusplus
 }
 #endif
