@@ -55,7 +55,7 @@ def sitl_run(params: Params, gains: str, motor_lag_s: float, window: OffboardWin
         arrays, source = ax.random_actor_arrays(0), "manual gains (actor off)"
     else:
         raise ValueError(f"quadgen sitl flies quadgen's controller: gains 'manual' or 'agent', not {gains!r}")
-    scen = ScenarioConfig(name=f"motor_lag_{motor_lag_s:g}s", motor_lag=True, motor_tau=float(motor_lag_s))
+    scen = ScenarioConfig(name=f"motor_lag_{motor_lag_s:g}s", motor_tau_s=float(motor_lag_s))
     res = run_sitl(arrays, params, scenario=scen, trajectory=window.traj, actor_enabled=gains == "agent",
                    feedforward=feedforward, observation=kind)
 
