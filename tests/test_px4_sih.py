@@ -485,3 +485,24 @@ def test_write_params_gives_a_qgc_file_of_the_controller(tmp_path: Path) -> None
         assert all(r[:2] == ["1", "1"] and r[4] == "9" for r in rows)
         assert got == pytest.approx(px4_values(load_controller(name)), rel=1e-8)
     assert px4_main(["--write-params", str(tmp_path / "no" / "x.params")]) == 2
+
+
+def test_write_params_tells_the_module_another_vehicle(tmp_path: Path) -> None:
+    """`--write-params FILE --params VEHICLE`: the deployed controller's gains, told that vehicle through
+    QG_MASS ... QG_CD_CL (no new firmware for another vehicle); every vehicle constant the module takes
+    maps to the model's parameter of that name."""
+    from quadgen.deploy.px4_params import CONTROLLER_PARAMS
+    from quadgen.model import layout
+    from quadgen.model.params import DEPLOYED, load_controller
+    from quadgen.px4.px4_cli import px4_main
+
+    veh = tmp_path / "heavy.toml"
+    veh.write_text("[vehicle]\nm = 2.5\nIxx = 0.04\nIyy = 0.05\nIzz = 0.08\nTmax = 15.0\n")
+    out = tmp_path / "heavy.params"
+    assert px4_main(["--write-params", str(out), "--params", str(veh)]) == 0
+    got = {r.split("\t")[2]: float(r.split("\t")[3]) for r in out.read_text().splitlines() if not r.startswith("#")}
+    told = tuple(got[k] for k in ("QG_MASS", "QG_IXX", "QG_IYY", "QG_IZZ", "QG_TMAX"))
+    assert told == (2.5, 0.04, 0.05, 0.08, 15.0)
+    cascade = load_controller(DEPLOYED)
+    assert got["QG_KP1_XY"] == pytest.approx(cascade.gains.kP1_xy) and got["QG_ARM"] == pytest.approx(cascade.vehicle.l)
+    assert {"m", "l", "Ixx", "Iyy", "Izz", "Tmax", "cD_cL"} <= set(CONTROLLER_PARAMS.values()) <= set(layout.PARAMS)

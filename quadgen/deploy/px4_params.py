@@ -14,11 +14,21 @@ from typing import Final
 from quadgen.model import layout
 from quadgen.model.params import Params
 
-#: Model constants (layout.PARAMS) the module exposes as PX4 parameters, by PX4 name.
+#: Model constants (layout.PARAMS) the module exposes as PX4 parameters, by PX4 name: the
+#: controller constants a user tunes per vehicle, and the vehicle the controller is told (eqs 1-5:
+#: mass, arm, inertia, motor thrust, yaw torque ratio), so that another vehicle flies without new
+#: firmware (``quadgen px4 --write-params`` or the identified vehicle's .params file).
 CONTROLLER_PARAMS: Final[dict[str, str]] = {
     "QG_BRAKE_ACC": "acc_brake_xy",
     "QG_IMAX_XY": "int_max_xy",
     "QG_IMAX_Z": "int_max_z",
+    "QG_MASS": "m",
+    "QG_ARM": "l",
+    "QG_IXX": "Ixx",
+    "QG_IYY": "Iyy",
+    "QG_IZZ": "Izz",
+    "QG_TMAX": "Tmax",
+    "QG_CD_CL": "cD_cL",
 }
 
 

@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import math
 import tomllib
-from dataclasses import dataclass, field, fields
+from dataclasses import dataclass, field, fields, replace
 from importlib import resources
 from pathlib import Path
 from typing import Any
@@ -349,7 +349,9 @@ def controller_file(name: str) -> Path | None:
     return Path(str(resources.files("quadgen.data").joinpath(f"controllers/{name}.toml")))
 
 
-def load_controller(name: str) -> Params:
-    """The parameters of a named controller (the defaults with its file over them)."""
+def load_controller(name: str, vehicle: Vehicle | None = None) -> Params:
+    """The parameters of a named controller (the defaults with its file over them), told ``vehicle``
+    (e.g. an identified one's) instead of the defaults' vehicle when given."""
     path = controller_file(name)
-    return load_params(path)
+    out = load_params(path)
+    return out if vehicle is None else replace(out, vehicle=vehicle)

@@ -211,7 +211,8 @@ def run_benchmark(a: Any) -> int:
     if a.controller:
         gains = [c for c in a.controller if c != "stock"]
         a.stock = "stock" in a.controller
-    spec_params = {g: load_controller(g) for g in gains if g in CONTROLLERS}
+    # named controllers fly their gains told the vehicle of --params (the defaults' without it)
+    spec_params = {g: load_controller(g, params.vehicle) for g in gains if g in CONTROLLERS}
     cfg = MissionConfig(takeoff_alt_m=plan.takeoff_alt(params), hold_s=a.hold, speed=a.speed, instance=a.instance,
                         feedforward=a.feedforward)
     workroot = a.keep.resolve() if a.keep else Path(tempfile.mkdtemp(prefix="px4_sih-"))

@@ -84,7 +84,7 @@ def spec_of(cell: CellSpec, build: Path, stock_build: Path, startup: list[str], 
     sih = cell.variant.overrides(nominal_sih)
     if cell.controller == "stock":
         return px4run.RunSpec("stock", cell.variant.lag_s, stock_build, [], [], sih=sih, changes=cell.variant.changes)
-    own = load_controller(cell.controller) if cell.controller in CONTROLLERS else None
+    own = load_controller(cell.controller, params.vehicle) if cell.controller in CONTROLLERS else None
     return px4run.RunSpec(cell.controller, cell.variant.lag_s, build, startup, ["quadgen_rl status"], own, sih,
                           cell.variant.changes)
 

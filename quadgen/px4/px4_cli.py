@@ -12,7 +12,7 @@ from pathlib import Path
 from quadgen.deploy.px4_params import qgc_params_text
 from quadgen.io.atomic import OutputError, write_text
 from quadgen.io.outputs import check_output_file
-from quadgen.model.params import CONTROLLERS, DEPLOYED, ParamsError, load_controller
+from quadgen.model.params import CONTROLLERS, DEPLOYED, ParamsError, load_controller, load_params
 from quadgen.px4.benchmark import run_benchmark, run_matrix_command
 from quadgen.px4.cells import CONTROLLER_CHOICES
 from quadgen.px4.matrix import DEFAULT_MATRIX
@@ -60,7 +60,8 @@ def _parse(argv: Sequence[str] | None) -> argparse.Namespace:
                         "an interrupted one stopped")
     p.add_argument("--write-params", type=Path, default=None, metavar="FILE",
                    help="write the QG_* parameters of the controller (the first quadgen one of --controller, "
-                        "default the deployed one) as a QGroundControl parameter file and exit (no PX4 needed)")
+                        "default the deployed one; told the vehicle of --params if given) as a QGroundControl "
+                        "parameter file and exit (no PX4 needed)")
     p.add_argument("--sih", nargs="+", default=None, metavar="NAME=VALUE",
                    help="SIH parameters of the flown vehicle that the controllers are not told, for every run "
                         "(e.g. SIH_MASS=1.56 for +30 %%, SIH_IXX=0.0262, SIH_KDV=0.2 for drag)")
@@ -81,11 +82,13 @@ def px4_main(argv: Sequence[str] | None = None) -> int:
         name = next((c for c in (a.controller or []) if c in CONTROLLERS), DEPLOYED)
         try:
             check_output_file(a.write_params)
-            write_text(a.write_params, qgc_params_text(load_controller(name), name))
+            vehicle = load_params(a.params).vehicle if a.params is not None else None
+            write_text(a.write_params, qgc_params_text(load_controller(name, vehicle), name))
         except (OutputError, ParamsError) as exc:
             print(f"quadgen px4: error: {exc}", file=sys.stderr)
             return 2
-        print(f"quadgen px4: wrote {a.write_params} (the {name} controller's QG_* parameters)")
+        told = f", told the vehicle of {a.params}" if a.params is not None else ""
+        print(f"quadgen px4: wrote {a.write_params} (the {name} controller's QG_* parameters{told})")
         return 0
     if a.px4 is None:
         print("quadgen px4: error: no PX4 tree: give --px4 OUT (a px4-tree folder) or set PX4_DIR", file=sys.stderr)

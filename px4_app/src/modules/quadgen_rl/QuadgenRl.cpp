@@ -102,6 +102,14 @@ uint32_t QuadgenRl::build_config(quadgen_autopilot_config_t &cfg)
 	cfg.params.acc_brake_xy = _param_qg_brake_acc.get();
 	cfg.params.int_max_xy = _param_qg_imax_xy.get();
 	cfg.params.int_max_z = _param_qg_imax_z.get();
+	// The vehicle the controller is told (the identified one, or the nominal of the build).
+	cfg.params.m = _param_qg_mass.get();
+	cfg.params.l = _param_qg_arm.get();
+	cfg.params.Ixx = _param_qg_ixx.get();
+	cfg.params.Iyy = _param_qg_iyy.get();
+	cfg.params.Izz = _param_qg_izz.get();
+	cfg.params.Tmax = _param_qg_tmax.get();
+	cfg.params.cD_cL = _param_qg_cd_cl.get();
 	return quadgen_autopilot_config_check(&cfg);
 }
 

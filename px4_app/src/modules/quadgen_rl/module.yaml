@@ -152,6 +152,76 @@ parameters:
         max: 10.0
         decimal: 2
         increment: 0.1
+      QG_MASS:
+        description:
+          short: Vehicle mass told to the controller
+          long: Total mass (kg) of eqs (1)-(2), for the hover thrust m g and the position loops' feed-forward.
+        type: float
+        default: 1.2
+        min: 0.05
+        max: 50.0
+        decimal: 3
+        increment: 0.01
+      QG_ARM:
+        description:
+          short: Arm length told to the controller
+          long: Centre to rotor (m) of the X frame's torque map, eq (5).
+        type: float
+        default: 0.225
+        min: 0.02
+        max: 2.0
+        decimal: 3
+        increment: 0.005
+      QG_IXX:
+        description:
+          short: Roll inertia told to the controller
+          long: Ixx (kg m^2) of the feedback linearisation, eq (13).
+        type: float
+        default: 0.0131
+        min: 1e-05
+        max: 5.0
+        decimal: 5
+        increment: 0.0001
+      QG_IYY:
+        description:
+          short: Pitch inertia told to the controller
+          long: Iyy (kg m^2) of the feedback linearisation, eq (13).
+        type: float
+        default: 0.0131
+        min: 1e-05
+        max: 5.0
+        decimal: 5
+        increment: 0.0001
+      QG_IZZ:
+        description:
+          short: Yaw inertia told to the controller
+          long: Izz (kg m^2) of the feedback linearisation, eq (13).
+        type: float
+        default: 0.0234
+        min: 1e-05
+        max: 10.0
+        decimal: 5
+        increment: 0.0001
+      QG_TMAX:
+        description:
+          short: Maximum thrust of one motor told to the controller
+          long: Thrust (N) at full command, the motor command being T / QG_TMAX (linear map).
+        type: float
+        default: 8.43
+        min: 0.1
+        max: 500.0
+        decimal: 2
+        increment: 0.01
+      QG_CD_CL:
+        description:
+          short: Yaw torque per newton of thrust told to the controller
+          long: cD/cL (m) of eq (5), the yaw torque per unit thrust difference.
+        type: float
+        default: 0.0237
+        min: 0.0001
+        max: 0.5
+        decimal: 4
+        increment: 0.0001
       QG_GAIN_A:
         description:
           short: Gain-law range a
