@@ -63,6 +63,7 @@ _replay = _command("quadgen.logs.replay_cli", "replay_main")
 _identify = _command("quadgen.logs.identify_cli", "identify_main")
 _robustness = _command("quadgen.robustness.robustness_cli", "robustness_main")
 _px4 = _command("quadgen.px4.px4_cli", "px4_main")
+_vehicle = _command("quadgen.vehicle.vehicle_cli", "vehicle_main")
 
 
 def _run(argv: Sequence[str]) -> int:
@@ -107,6 +108,7 @@ COMMANDS: dict[str, tuple[Callable[[Sequence[str]], int], str]] = {
     "identify": (_identify, "fit hover thrust, motor lag, inertias and drag of the plant to a flight log"),
     "robustness": (_robustness, "conditions x trajectories x vehicle mismatch: manual vs static vs an agent"),
     "px4": (_px4, "build the PX4 module into a PX4 v1.14 tree; fly it and stock PX4 in SITL + SIH, side by side"),
+    "vehicle": (_vehicle, "your vehicle from its flight log: the vehicle file and the PX4 parameters that fly it"),
     "run": (_run, "the default end-to-end job (what `make run` does)"),
 }
 

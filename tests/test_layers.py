@@ -39,6 +39,8 @@ PACKAGE_DIR = Path(__file__).resolve().parents[1] / "quadgen"
 #: run-time guard, against static gains over a matrix of conditions; a grid of trainings and their
 #: tables), so they sit above ``deploy``.  ``px4`` (the PX4 SITL + SIH harness of ``quadgen px4``)
 #: builds and flies the deployed module and reads its flight logs, so it sits above ``logs``.
+#: ``vehicle`` (``quadgen vehicle``: a user's vehicle from its log to the files that fly it) chains
+#: identification, the controller and the PX4 parameters, so it sits above ``px4``.
 RANKS: dict[str, int] = {
     "quadgen": 0, "io": 0, "data": 0,
     "model": 1,
@@ -48,9 +50,10 @@ RANKS: dict[str, int] = {
     "deploy": 5,
     "logs": 6, "robustness": 6, "sweep": 6,
     "px4": 7,
+    "vehicle": 8,
 }
 #: Rank of the command-line modules (``*_cli``, ``__main__``) of any package, and of ``quadgen.cli``.
-CLI_RANK, TOP_RANK = 8, 9
+CLI_RANK, TOP_RANK = 9, 10
 TOP_CLI = "quadgen.cli"
 
 #: Third-party packages that may be imported inside a function: optional and heavy, needed only by

@@ -187,6 +187,6 @@ def vehicle_toml(vf: VehicleFile) -> str:
     for key in [*REQUIRED, *(k for k in values if k not in REQUIRED)]:
         value = values[key]
         text = ("true" if value else "false") if isinstance(value, bool) else repr(float(value))
-        lines.append(f"{key} = {text}".ljust(28) + f"# {_unit(key)}")
+        lines.append(f"{key} = {text}".ljust(27) + f" # {_unit(key)}")
     lines += ["", "[vehicle.mass_distribution]", tomli_w.dumps(v["mass_distribution"]).strip()]
     return "\n".join(lines) + "\n"

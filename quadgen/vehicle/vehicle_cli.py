@@ -1,0 +1,62 @@
+"""``quadgen vehicle fit LOG --mass KG --out DIR``: a vehicle file and its PX4 parameters from one
+flight log (docs/vehicle.md); resumable, one line per stage with its time."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from collections.abc import Sequence
+from pathlib import Path
+
+from quadgen.io.atomic import OutputError
+from quadgen.io.outputs import check_output_dir
+from quadgen.logs.errors import LogError
+from quadgen.logs.segments import Window, add_window_args
+from quadgen.model.params import ParamsError, load_params
+from quadgen.vehicle.fit import VehicleFitError
+from quadgen.vehicle.pipeline import run_pipeline
+from quadgen.vehicle.stages import identify_stage, px4_params_stage
+
+__all__ = ["vehicle_main"]
+
+
+def _parse(argv: Sequence[str]) -> argparse.Namespace:
+    p = argparse.ArgumentParser(prog="quadgen vehicle", description="Your vehicle, end to end: from a flight log "
+                                "to the files that fly it (docs/vehicle.md).")
+    sub = p.add_subparsers(dest="stage", required=True)
+    fit = sub.add_parser("fit", help="identify the vehicle from a log of stock PX4 flying it; write the vehicle "
+                                     "file and the PX4 parameters into DIR (resumable)")
+    fit.add_argument("log", type=Path, help="the flight log (.ulg, SDLOG_PROFILE with system identification; "
+                                           "quadgen px4 --mission ident flies one in SIH)")
+    fit.add_argument("--mass", type=float, required=True, help="the vehicle's mass as weighed (kg)")
+    fit.add_argument("--arm", type=float, default=None, help="centre to rotor (m; default the base parameters')")
+    fit.add_argument("--cd-cl", type=float, default=None, help="yaw torque per newton of thrust (m; default the "
+                                                                "base parameters')")
+    fit.add_argument("--name", default="", help="a name for the vehicle file")
+    fit.add_argument("--params", default=None, help="base parameter TOML (gains, rates; default shipped)")
+    fit.add_argument("--out", type=Path, required=True, metavar="DIR", help="the vehicle's folder")
+    add_window_args(fit)
+    return p.parse_args(list(argv))
+
+
+def vehicle_main(argv: Sequence[str]) -> int:
+    """Entry of ``quadgen vehicle``: 0 done, 2 bad input (one line)."""
+    a = _parse(argv)
+    try:
+        base = load_params(a.params)
+        check_output_dir(a.out)
+        if not a.log.is_file():
+            raise LogError(f"{a.log}: no such log file")
+        stages = [identify_stage(a.log, a.mass, base, a.arm, a.cd_cl, Window(a.t_from, a.t_to), a.name),
+                  px4_params_stage(base)]
+        state = run_pipeline(a.out, stages, lambda s: print(f"quadgen vehicle: {s}", flush=True))
+    except (VehicleFitError, LogError, ParamsError, OutputError) as exc:
+        print(f"quadgen vehicle: error: {exc}", file=sys.stderr)
+        return 2
+    print(f"quadgen vehicle: {a.out} ready ({state['total_wall_s']} s of stages): vehicle.toml, quadgen.params "
+          "(QGroundControl: Parameters, Tools, Load from file)")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(vehicle_main(sys.argv[1:]))

@@ -1,0 +1,71 @@
+"""`quadgen vehicle fit` (quadgen/vehicle/): a vehicle file and the PX4 parameters from a real PX4 SITL
+log of an SIH vehicle whose truth the log records; the stages resume; bad input is one line."""
+
+from __future__ import annotations
+
+import json
+import math
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from quadgen.logs.reader import open_log
+from quadgen.model.vehicle_file import load_vehicle_file
+from quadgen.vehicle.fit import VehicleFitError, check_identified
+from quadgen.vehicle.vehicle_cli import vehicle_main
+
+LOG = Path(__file__).resolve().parent / "data" / "sih_second_tau80.ulg.gz"
+
+
+def test_fit_writes_the_vehicle_and_its_params(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    """From the log and the weighed mass (arm and yaw ratio measured): Tmax, inertias and the motor lag of
+    SIH's truth within the identification targets, a vehicle file that reads back, the module's
+    parameters told that vehicle, stock's allocator for it; a second call keeps every stage."""
+    p = open_log(LOG).params()
+    out = tmp_path / "veh"
+    args = ["fit", str(LOG), "--mass", str(p["SIH_MASS"]), "--arm", str(p["SIH_L_ROLL"] / math.sqrt(0.5)),
+            "--cd-cl", str(p["SIH_Q_MAX"] / p["SIH_T_MAX"]), "--name", "second", "--out", str(out)]
+    assert vehicle_main(args) == 0
+    v = load_vehicle_file(out / "vehicle.toml").vehicle
+    assert v.m == p["SIH_MASS"] and v.Tmax == pytest.approx(p["SIH_T_MAX"], rel=0.05)
+    assert v.Ixx == pytest.approx(p["SIH_IXX"], rel=0.25) and v.Izz == pytest.approx(p["SIH_IZZ"], rel=0.25)
+    assert v.motor_tau_s == pytest.approx(p["SIH_T_TAU"], rel=0.25)
+    unc = json.loads((out / "vehicle_uncertainty.json").read_text())
+    assert unc["Tmax"][0] == pytest.approx(v.Tmax) and unc["Tmax"][1] > 0
+    rows = {ln.split("\t")[2]: float(ln.split("\t")[3]) for ln in (out / "quadgen.params").read_text().splitlines()
+            if not ln.startswith("#")}
+    assert rows["QG_MASS"] == pytest.approx(p["SIH_MASS"]) and rows["QG_TMAX"] == pytest.approx(v.Tmax, rel=1e-6)
+    stock = (out / "stock_allocation.params").read_text()
+    assert "MPC_THR_HOVER" in stock and "CA_ROTOR3_PY" in stock
+    state = json.loads((out / "pipeline.json").read_text())
+    assert list(state["stages"]) == ["identify", "px4_params"]
+    assert all(s["wall_s"] >= 0 for s in state["stages"].values())
+    capsys.readouterr()
+    assert vehicle_main(args) == 0
+    assert capsys.readouterr().out.count("done before") == 2
+    (out / "quadgen.params").unlink()                      # a lost output: that stage (and later) again
+    assert vehicle_main(args) == 0
+    assert (out / "quadgen.params").is_file()
+
+
+def test_an_unidentified_quantity_is_refused() -> None:
+    with pytest.raises(VehicleFitError, match="does not identify Ixx"):
+        check_identified({"Tmax": [8.0, 0.1], "Ixx": [0.01, 0.02], "Iyy": [0.01, 0.001], "Izz": [0.02, 0.001],
+                          "motor_tau_s": [0.05, 0.004]})
+    check_identified({"Tmax": [8.0, 0.1], "Ixx": [0.01, 0.001], "Iyy": [0.01, 0.001], "Izz": [0.02, 0.001],
+                      "motor_tau_s": [0.004, 0.004]})        # a fast motor: its small sigma is enough
+
+
+@pytest.mark.parametrize("args, msg", [
+    (["--mass", "0"], "--mass 0.0"), (["--mass", "nan"], "--mass nan"), (["--mass", "1", "--arm", "-1"], "--arm"),
+    (["--mass", "1", "LOGMISSING"], "no such log")])
+def test_bad_input_is_one_line(tmp_path: Path, args: list[str], msg: str) -> None:
+    log = str(tmp_path / "none.ulg") if "LOGMISSING" in args else str(LOG)
+    args = [a for a in args if a != "LOGMISSING"]
+    proc = subprocess.run([sys.executable, "-m", "quadgen.cli", "vehicle", "fit", log, *args, "--out",
+                           str(tmp_path / "o")], capture_output=True, text=True, timeout=300)
+    assert proc.returncode == 2, proc.stderr
+    lines = proc.stderr.strip().splitlines()
+    assert len(lines) == 1 and msg in lines[0] and "Traceback" not in proc.stderr
