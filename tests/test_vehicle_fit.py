@@ -40,11 +40,11 @@ def test_fit_writes_the_vehicle_and_its_params(tmp_path: Path, capsys: pytest.Ca
     stock = (out / "stock_allocation.params").read_text()
     assert "MPC_THR_HOVER" in stock and "CA_ROTOR3_PY" in stock
     state = json.loads((out / "pipeline.json").read_text())
-    assert list(state["stages"]) == ["identify", "px4_params"]
+    assert list(state["stages"]) == ["identify", "margins", "px4_params"]
     assert all(s["wall_s"] >= 0 for s in state["stages"].values())
     capsys.readouterr()
     assert vehicle_main(args) == 0
-    assert capsys.readouterr().out.count("done before") == 2
+    assert capsys.readouterr().out.count("done before") == 3
     (out / "quadgen.params").unlink()                      # a lost output: that stage (and later) again
     assert vehicle_main(args) == 0
     assert (out / "quadgen.params").is_file()

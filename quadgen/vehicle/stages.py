@@ -1,10 +1,13 @@
-"""The stages of ``quadgen vehicle fit`` (docs/vehicle.md): identify the vehicle from its log, and the
-PX4 parameters that tell quadgen's module and stock PX4's allocator that vehicle."""
+"""The stages of ``quadgen vehicle fit`` (docs/vehicle.md): identify the vehicle from its log, check the
+deployed controller's loop margins on it, and the PX4 parameters that tell quadgen's module and
+stock PX4's allocator that vehicle."""
 
 from __future__ import annotations
 
+import json
 from pathlib import Path
 
+from quadgen.analysis.motor_lag import MIN_GM_DB, MIN_PM_DEG, max_motor_tau, tau_check
 from quadgen.deploy.px4_params import qgc_params_text
 from quadgen.io.atomic import write_text
 from quadgen.io.jsonout import dumps
@@ -41,3 +44,26 @@ def px4_params_stage(base: Params) -> Stage:
                    "Load from file)\n# Vehicle-Id\tComponent-Id\tName\tValue\tType\n" + stock)
         return ["quadgen.params", "stock_allocation.params"]
     return Stage("px4_params", f"the PX4 parameters: quadgen_rl's {DEPLOYED} told this vehicle, stock's allocator", run)
+
+
+#: Standard deviations above the identified motor lag the margins must still hold at.
+LAG_SIGMAS = 2.0
+MARGINS_FILE = "margins.json"
+
+
+def margins_stage(base: Params) -> Stage:
+    """The deployed controller told this vehicle, linearised at hover (quadgen linearize): does it keep
+    6 dB / 45 deg on every loop at the identified motor lag plus LAG_SIGMAS sigma, and up to which lag."""
+    def run(folder: Path) -> list[str]:
+        told = load_controller(DEPLOYED, load_vehicle_file(folder / VEHICLE_FILE).params(base).vehicle)
+        tau, sigma = json.loads((folder / "vehicle_uncertainty.json").read_text())["motor_tau_s"]
+        upper = tau + LAG_SIGMAS * sigma
+        ok, why = tau_check("hover", told, None, "margins")(upper)
+        rec = {"controller": DEPLOYED, "motor_tau_s": tau, "motor_tau_sigma_s": sigma, "checked_at_s": upper,
+               "requirement": {"gain_margin_db": MIN_GM_DB, "phase_margin_deg": MIN_PM_DEG},
+               "meets_requirement": ok, "limited_by": why,
+               "max_motor_tau": {c: max_motor_tau("hover", told, criterion=c).as_dict()
+                                 for c in ("margins", "stability")}}
+        write_text(folder / MARGINS_FILE, dumps(rec, indent=2) + "\n")
+        return [MARGINS_FILE]
+    return Stage("margins", f"the {DEPLOYED} controller's loop margins on this vehicle (quadgen linearize)", run)

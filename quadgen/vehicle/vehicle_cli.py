@@ -4,6 +4,7 @@ flight log (docs/vehicle.md); resumable, one line per stage with its time."""
 from __future__ import annotations
 
 import argparse
+import json
 import sys
 from collections.abc import Sequence
 from pathlib import Path
@@ -15,7 +16,7 @@ from quadgen.logs.segments import Window, add_window_args
 from quadgen.model.params import ParamsError, load_params
 from quadgen.vehicle.fit import VehicleFitError
 from quadgen.vehicle.pipeline import run_pipeline
-from quadgen.vehicle.stages import identify_stage, px4_params_stage
+from quadgen.vehicle.stages import MARGINS_FILE, identify_stage, margins_stage, px4_params_stage
 
 __all__ = ["vehicle_main"]
 
@@ -40,7 +41,8 @@ def _parse(argv: Sequence[str]) -> argparse.Namespace:
 
 
 def vehicle_main(argv: Sequence[str]) -> int:
-    """Entry of ``quadgen vehicle``: 0 done, 2 bad input (one line)."""
+    """Entry of ``quadgen vehicle``: 0 done, 1 done but the deployed controller misses its loop margins on
+    this vehicle (margins.json), 2 bad input (one line)."""
     a = _parse(argv)
     try:
         base = load_params(a.params)
@@ -48,14 +50,20 @@ def vehicle_main(argv: Sequence[str]) -> int:
         if not a.log.is_file():
             raise LogError(f"{a.log}: no such log file")
         stages = [identify_stage(a.log, a.mass, base, a.arm, a.cd_cl, Window(a.t_from, a.t_to), a.name),
-                  px4_params_stage(base)]
+                  margins_stage(base), px4_params_stage(base)]
         state = run_pipeline(a.out, stages, lambda s: print(f"quadgen vehicle: {s}", flush=True))
     except (VehicleFitError, LogError, ParamsError, OutputError) as exc:
         print(f"quadgen vehicle: error: {exc}", file=sys.stderr)
         return 2
+    margins = json.loads((a.out / MARGINS_FILE).read_text())
+    if not margins["meets_requirement"]:
+        print(f"quadgen vehicle: WARNING: the {margins['controller']} controller does not keep "
+              f"{margins['requirement']['gain_margin_db']:g} dB / {margins['requirement']['phase_margin_deg']:g} deg "
+              f"on this vehicle at a motor lag of {margins['checked_at_s']:.3f} s ({margins['limited_by']}); "
+              "see margins.json before flying", file=sys.stderr)
     print(f"quadgen vehicle: {a.out} ready ({state['total_wall_s']} s of stages): vehicle.toml, quadgen.params "
           "(QGroundControl: Parameters, Tools, Load from file)")
-    return 0
+    return 0 if margins["meets_requirement"] else 1
 
 
 if __name__ == "__main__":
