@@ -12,6 +12,7 @@ from pathlib import Path
 import pytest
 
 from quadgen.logs.reader import open_log
+from quadgen.model.params import load_params
 from quadgen.model.vehicle_file import load_vehicle_file
 from quadgen.vehicle.fit import VehicleFitError, check_identified
 from quadgen.vehicle.vehicle_cli import vehicle_main
@@ -30,6 +31,7 @@ def test_fit_writes_the_vehicle_and_its_params(tmp_path: Path, capsys: pytest.Ca
     assert vehicle_main(args) == 0
     v = load_vehicle_file(out / "vehicle.toml").vehicle
     assert v.m == p["SIH_MASS"] and v.Tmax == pytest.approx(p["SIH_T_MAX"], rel=0.05)
+    assert load_params(out / "params.toml").vehicle == v          # --params of any command
     assert v.Ixx == pytest.approx(p["SIH_IXX"], rel=0.25) and v.Izz == pytest.approx(p["SIH_IZZ"], rel=0.25)
     assert v.motor_tau_s == pytest.approx(p["SIH_T_TAU"], rel=0.25)
     unc = json.loads((out / "vehicle_uncertainty.json").read_text())

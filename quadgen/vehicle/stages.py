@@ -15,10 +15,12 @@ from quadgen.logs.segments import Window
 from quadgen.model.params import DEPLOYED, Params, load_controller
 from quadgen.model.vehicle_file import load_vehicle_file, vehicle_toml
 from quadgen.px4.vehicle import stock_allocation
+from quadgen.sim.params_record import params_toml
 from quadgen.vehicle.fit import fit_vehicle
 from quadgen.vehicle.pipeline import Stage
 
 VEHICLE_FILE = "vehicle.toml"
+PARAMS_FILE = "params.toml"
 
 
 def identify_stage(log: Path, mass_kg: float, base: Params, arm_m: float | None, cd_cl_m: float | None,
@@ -28,7 +30,8 @@ def identify_stage(log: Path, mass_kg: float, base: Params, arm_m: float | None,
         write_text(folder / "identify.json", dumps(report, indent=2) + "\n")
         write_text(folder / "vehicle_uncertainty.json", dumps(report["vehicle_uncertainty"], indent=2) + "\n")
         write_text(folder / VEHICLE_FILE, vehicle_toml(vf))
-        return ["identify.json", "vehicle_uncertainty.json", VEHICLE_FILE]
+        write_text(folder / PARAMS_FILE, params_toml(vf.params(base)))    # --params of any command
+        return ["identify.json", "vehicle_uncertainty.json", VEHICLE_FILE, PARAMS_FILE]
     return Stage("identify", f"fit the vehicle to {Path(log).name} (quadgen identify, mass {mass_kg:g} kg)", run)
 
 
