@@ -84,7 +84,7 @@ def test_checks_follow_the_mission() -> None:
 
 # -- the matrix file ------------------------------------------------------------------------------------
 def test_the_shipped_matrix_is_the_comparison() -> None:
-    """Every mission on the nominal vehicle with stock, both quadgen controllers and the agent; the square
+    """Every mission on the nominal vehicle with stock, both quadgen controllers and both agents; the square
     and the circle on the ten variants (lag 5/80/120 ms, mass x1.3/x0.7, inertia x0.5/x2, drag, and two
     that change in flight: a payload, battery sag with slower motors)."""
     m = load_matrix(DEFAULT_MATRIX, NOMINAL, CONTROLLER_CHOICES)
@@ -92,9 +92,10 @@ def test_the_shipped_matrix_is_the_comparison() -> None:
     nominal = [c for c in m.cells if c.variant.name == "nominal"]
     comparison = {"takeoff_land", "square", "circle", "figure8", "step_rtl", "link_loss"}   # not the ident flight
     assert {c.mission for c in nominal} == comparison and {c.controller for c in nominal} == {
-        "stock", "cascade", "agent", "paper"}
+        "stock", "cascade", "agent+cascade", "paper", "agent"}
     variants = {c.variant.name: c.variant for c in m.cells if c.variant.name != "nominal"}
-    assert len(variants) == 10 and len(m.cells) == 6 * 4 + 10 * 2 * 3
+    assert len(variants) == 10 and len(m.cells) == 6 * 5 + 10 * 2 * 3
+    assert {c.controller for c in m.cells if c.variant.name != "nominal"} == {"stock", "cascade", "agent+cascade"}
     changing = {n for n, v in variants.items() if v.changes}
     assert changing == {"payload +30% at 12 s", "battery sag, hot ESC"}
     assert sorted(v.lag_s for v in variants.values() if v.lag_s != 0.05) == [0.005, 0.08, 0.12]
@@ -159,7 +160,7 @@ def _run(gains: str, pos: float, lag: float = 0.05, name: str = "square", lost: 
 def test_record_ratios_and_acceptance() -> None:
     """Ratios to stock per mission and vehicle; the acceptance names the cells that break it: a quadgen
     loss at 120 ms, a shipped cell worse than stock; a discarded run counts nowhere."""
-    runs = [_run("stock", 0.4), _run("cascade", 0.2, t03=1.6), _run("agent", 0.18),
+    runs = [_run("stock", 0.4), _run("cascade", 0.2, t03=1.6), _run("agent+cascade", 0.18),
             _run("stock", 0.4, lag=0.12), _run("cascade", 0.5, lag=0.12, lost=True),
             _run("cascade", 9.9, discarded="estimator lost the position at take-off")]
     rec = build_record(runs, "v1.14.0")
@@ -172,13 +173,15 @@ def test_record_ratios_and_acceptance() -> None:
     assert not acc["shipped_rmse_le_stock_every_cell"]["holds"] and not acc["every_quadgen_run_landed_and_disarmed"][
         "holds"]
     assert acc["shipped_median_ratio"]["value"] == 0.875 and not acc["shipped_median_ratio"]["holds"]
-    assert acc["agent_vs_shipped_median"] == {"holds": True, "value": 0.9, "cells": 1, "static": SHIPPED}
-    assert acc["agent_le_static_median"]["cells"] == 0          # no paper cell here: not measured
+    assert acc["agent_le_static_median"] == {"holds": True, "value": 0.9, "cells": 1, "agent": "quadgen_agent",
+                                             "static": SHIPPED}
+    assert acc["paper_agent_le_paper_median"]["cells"] == 0     # no paper cell here: not measured
     assert acc["shipped_time_to_0p3m_le_stock"]["holds"]
     good = build_record([_run("stock", 0.4), _run("cascade", 0.2)], None)["acceptance"]
-    assert all(v["holds"] for k, v in good.items() if not k.startswith("agent_"))
+    assert all(v["holds"] for k, v in good.items() if "agent" not in k)
     paired = build_record([_run("paper", 0.5), _run("agent", 0.4), _run("stock", 0.4)], None)["acceptance"]
-    assert paired["agent_le_static_median"] == {"holds": True, "value": 0.8, "cells": 1, "static": "paper"}
+    assert paired["paper_agent_le_paper_median"] == {"holds": True, "value": 0.8, "cells": 1, "agent": "paper_agent",
+                                                     "static": "paper"}
 
 
 def test_phase_scored_missions_take_the_phase_figures() -> None:

@@ -30,7 +30,7 @@ from quadgen.io.jsonout import dumps
 from quadgen.io.outputs import check_output_file
 from quadgen.model.params import CONTROLLERS, ParamsError, load_controller, load_params
 from quadgen.px4 import run as px4run
-from quadgen.px4.cells import CONTROLLER_CHOICES, cells
+from quadgen.px4.cells import CONTROLLER_CHOICES, agent_base, cells
 from quadgen.px4.changes import ChangeError, parse_change
 from quadgen.px4.lock import exclusive
 from quadgen.px4.matrix import MatrixError, load_matrix
@@ -212,7 +212,8 @@ def run_benchmark(a: Any) -> int:
         gains = [c for c in a.controller if c != "stock"]
         a.stock = "stock" in a.controller
     # named controllers fly their gains told the vehicle of --params (the defaults' without it)
-    spec_params = {g: load_controller(g, params.vehicle) for g in gains if g in CONTROLLERS}
+    spec_params = {g: load_controller(agent_base(g) or g, params.vehicle) for g in gains
+                   if g in CONTROLLERS or agent_base(g) is not None}
     cfg = MissionConfig(takeoff_alt_m=plan.takeoff_alt(params), hold_s=a.hold, speed=a.speed, instance=a.instance,
                         feedforward=a.feedforward)
     workroot = a.keep.resolve() if a.keep else Path(tempfile.mkdtemp(prefix="px4_sih-"))

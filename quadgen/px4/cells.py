@@ -19,15 +19,27 @@ from typing import Any
 
 import numpy as np
 
-from quadgen.model.params import CONTROLLERS
+from quadgen.model.params import CONTROLLERS, DEPLOYED
 from quadgen.px4.missions import MISSIONS
 
-#: What ``--controller`` names: PX4's own chain, the baked agent, and quadgen's named controllers
-#: with the actor off.
-CONTROLLER_CHOICES: tuple[str, ...] = ("stock", "agent", *CONTROLLERS)
-#: Benchmark run names -> the record's controller names.
-CONTROLLER_NAMES: dict[str, str] = {"stock": "stock", "cascade": "quadgen_static", "manual": "quadgen_static",
-                                    "agent": "quadgen_agent", "paper": "paper"}
+#: ``agent+NAME``: the baked actor on top of the named controller NAME's gains (the module with
+#: those QG_* values and QG_ACTOR_EN 1); plain ``agent``: on the ``--params`` gains (the paper's by
+#: default, the gains the shipped actor was trained around).
+AGENT_ON = "agent+"
+#: What ``--controller`` names: PX4's own chain, the baked agent, quadgen's named controllers with
+#: the actor off, and the agent on each of them but the paper's.
+CONTROLLER_CHOICES: tuple[str, ...] = ("stock", "agent", *CONTROLLERS,
+                                       *(AGENT_ON + c for c in CONTROLLERS if c != "paper"))
+#: Benchmark run names -> the record's controller names: ``quadgen_static`` and ``quadgen_agent`` are
+#: the deployed controller without and with the actor; ``paper`` and ``paper_agent`` the paper's.
+CONTROLLER_NAMES: dict[str, str] = {"stock": "stock", DEPLOYED: "quadgen_static", "manual": "quadgen_static",
+                                    AGENT_ON + DEPLOYED: "quadgen_agent", "agent": "paper_agent",
+                                    "paper": "paper"}
+
+
+def agent_base(name: str) -> str | None:
+    """The named controller an ``agent+NAME`` run flies the actor on (None: not such a run)."""
+    return name.removeprefix(AGENT_ON) if name.startswith(AGENT_ON) else None
 
 
 def median_or_none(values: list[float | None], none_is_inf: bool = False) -> float | None:

@@ -23,7 +23,7 @@ from quadgen.io.atomic import write_text
 from quadgen.io.jsonout import dumps
 from quadgen.model.params import CONTROLLERS, Params, load_controller
 from quadgen.px4 import run as px4run
-from quadgen.px4.cells import median_or_none
+from quadgen.px4.cells import agent_base, median_or_none
 from quadgen.px4.figure import ratio_figure
 from quadgen.px4.lock import exclusive
 from quadgen.px4.matrix import CellSpec, Matrix
@@ -84,7 +84,8 @@ def spec_of(cell: CellSpec, build: Path, stock_build: Path, startup: list[str], 
     sih = cell.variant.overrides(nominal_sih)
     if cell.controller == "stock":
         return px4run.RunSpec("stock", cell.variant.lag_s, stock_build, [], [], sih=sih, changes=cell.variant.changes)
-    own = load_controller(cell.controller, params.vehicle) if cell.controller in CONTROLLERS else None
+    named = agent_base(cell.controller) or cell.controller
+    own = load_controller(named, params.vehicle) if named in CONTROLLERS else None
     return px4run.RunSpec(cell.controller, cell.variant.lag_s, build, startup, ["quadgen_rl status"], own, sih,
                           cell.variant.changes)
 

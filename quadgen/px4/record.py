@@ -14,9 +14,8 @@ from quadgen.px4.cells import CONTROLLER_NAMES, cells
 
 #: The record's name of the controller quadgen deploys (the module's defaults).
 SHIPPED = CONTROLLER_NAMES[DEPLOYED]
-#: The static set the shipped agent flies around (its actor was trained on the paper's gains: the
-#: ``agent`` runs fly the default parameters with the actor on), the pair of "agent <= static".
-AGENT_STATIC = CONTROLLER_NAMES["paper"]
+#: Each agent and the static set it flies on (the pairs of "agent <= static of the same controller").
+AGENT_PAIRS = {"quadgen_agent": SHIPPED, "paper_agent": CONTROLLER_NAMES["paper"]}
 #: Motor lags at which no quadgen run may lose control at all (s).
 HARD_LAGS_S = (0.08, 0.12)
 #: The median over cells of quadgen / stock position RMSE the comparison asks for.
@@ -71,14 +70,17 @@ def acceptance(cell_list: list[dict[str, Any]]) -> dict[str, Any]:
     out["shipped_time_to_0p3m_le_stock"] = item(
         [c for c in stepped if c["time_to_0p3m_s"] is None
          or (c["stock_time_to_0p3m_s"] is not None and c["time_to_0p3m_s"] > c["stock_time_to_0p3m_s"])])
-    for key, static in (("agent_le_static_median", AGENT_STATIC), ("agent_vs_shipped_median", SHIPPED)):
+    for key, agent_name in (("agent_le_static_median", "quadgen_agent"), ("paper_agent_le_paper_median",
+                                                                          "paper_agent")):
+        static = AGENT_PAIRS[agent_name]
         pairs = []
-        for a in (c for c in quadgen if c["controller"] == "quadgen_agent" and c["position_rmse_m"] is not None):
+        for a in (c for c in quadgen if c["controller"] == agent_name and c["position_rmse_m"] is not None):
             s = next((c for c in quadgen if c["controller"] == static and _same_cell(a, c)), None)
             if s is not None and s["position_rmse_m"]:
                 pairs.append(a["position_rmse_m"] / s["position_rmse_m"])
         med = _median(pairs)
-        out[key] = {"holds": med is not None and med <= 1.0, "value": med, "cells": len(pairs), "static": static}
+        out[key] = {"holds": med is not None and med <= 1.0, "value": med, "cells": len(pairs), "agent": agent_name,
+                    "static": static}
     return out
 
 

@@ -18,7 +18,7 @@ from quadgen.logs import metrics as qm
 from quadgen.logs import segments as qs
 from quadgen.model.params import Params
 from quadgen.px4 import ulog_metrics as um
-from quadgen.px4.cells import median_or_none
+from quadgen.px4.cells import agent_base, median_or_none
 from quadgen.px4.changes import ParamChange, merged_schedule
 from quadgen.px4.mission import Mission, MissionConfig
 from quadgen.px4.missions import MISSIONS, MissionPlan
@@ -64,7 +64,7 @@ class RunSpec:
     @property
     def actor_enabled(self) -> bool | None:
         """QG_ACTOR_EN of the run (None: stock, no QG_* parameters)."""
-        return None if self.gains == "stock" else self.gains == "agent"
+        return None if self.gains == "stock" else self.gains == "agent" or agent_base(self.gains) is not None
 
 
 def _unchanged(param_set_output: str) -> bool:
