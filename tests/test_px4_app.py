@@ -580,12 +580,15 @@ def test_glue_compiles_against_stub_px4_headers(stubs, generated_c):
 
 
 def test_generated_c_builds_with_px4_flags(generated_c, tmp_path):
-    """PX4's own flags plus the module's per-file overrides (QUADGEN_C_FLAGS of its CMakeLists)."""
+    """PX4's own flags plus the module's per-file overrides (QUADGEN_C_FLAGS of its CMakeLists), for the
+    generated C and the module's own C unit (quadgen_modes.c)."""
     text = (MODULE / "CMakeLists.txt").read_text()
     overrides = shlex.split(re.search(r'set\(QUADGEN_C_FLAGS "([^"]*)"\)', text).group(1))
     assert "-ffp-contract=off" in overrides and "-fno-unsafe-math-optimizations" in overrides
-    for name in ("quadgen_controller.c", "quadgen_actor.c", "quadgen_autopilot.c"):
+    sources = [generated_c / n for n in ("quadgen_controller.c", "quadgen_actor.c", "quadgen_autopilot.c")]
+    for src in [*sources, MODULE / "quadgen_modes.c"]:          # and the module's flight-mode unit
+        name = src.name
         cmd = ["gcc", "-std=gnu11", "-O2", *PX4_OPT, *PX4_WARNINGS, *PX4_C_ONLY, *overrides, f"-I{generated_c}",
-               "-c", str(generated_c / name), "-o", str(tmp_path / (name + ".o"))]
+               "-c", str(src), "-o", str(tmp_path / (name + ".o"))]
         proc = subprocess.run(cmd, capture_output=True, text=True)
         assert proc.returncode == 0, f"{name}: {proc.stderr}"

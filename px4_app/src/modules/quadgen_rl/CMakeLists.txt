@@ -29,7 +29,7 @@ endforeach()
 # no contraction or re-association (PX4 builds with unsafe-math optimisations), and the generated
 # guards compare floats with == on purpose (PX4 warns with -Wfloat-equal).
 set(QUADGEN_C_FLAGS "-fno-unsafe-math-optimizations -fno-fast-math -ffp-contract=off -Wno-float-equal")
-set_source_files_properties(${QUADGEN_C_SOURCES} PROPERTIES COMPILE_FLAGS "${QUADGEN_C_FLAGS}")
+set_source_files_properties(${QUADGEN_C_SOURCES} quadgen_modes.c PROPERTIES COMPILE_FLAGS "${QUADGEN_C_FLAGS}")
 
 px4_add_module(
 	MODULE modules__quadgen_rl
@@ -40,6 +40,8 @@ px4_add_module(
 	SRCS
 		QuadgenRl.cpp
 		QuadgenRl.hpp
+		quadgen_modes.c
+		quadgen_modes.h
 		${QUADGEN_C_SOURCES}
 	MODULE_CONFIG
 		module.yaml

@@ -47,6 +47,7 @@ QuadgenRl::QuadgenRl() :
 	ModuleParams(nullptr),
 	ScheduledWorkItem(MODULE_NAME, px4::wq_configurations::rate_ctrl)
 {
+	qg_modes_init(&_modes);
 	_takeoff_status_pub.advertise();
 }
 
@@ -209,8 +210,7 @@ void QuadgenRl::update_inputs(hrt_abstime now)
 				_setpoint.position[1] += lp.delta_xy[1];
 			}
 
-			_hold[0] += lp.delta_xy[0];
-			_hold[1] += lp.delta_xy[1];
+			qg_modes_shift(&_modes, lp.delta_xy[0], lp.delta_xy[1], 0.f, 0.f);
 			_reset_pending = true;
 		}
 
@@ -219,7 +219,7 @@ void QuadgenRl::update_inputs(hrt_abstime now)
 				_setpoint.position[2] += lp.delta_z;
 			}
 
-			_hold[2] += lp.delta_z;
+			qg_modes_shift(&_modes, 0.f, 0.f, lp.delta_z, 0.f);
 		}
 
 		if (lp.vxy_reset_counter != _vxy_reset_counter) {
@@ -236,8 +236,7 @@ void QuadgenRl::update_inputs(hrt_abstime now)
 				_setpoint.yaw = matrix::wrap_pi(_setpoint.yaw + lp.delta_heading);
 			}
 
-			_hold[3] = matrix::wrap_pi(_hold[3] + lp.delta_heading);
-			_yaw_hold = matrix::wrap_pi(_yaw_hold + lp.delta_heading);
+			qg_modes_shift(&_modes, 0.f, 0.f, 0.f, lp.delta_heading);
 		}
 
 		if (any_reset) {
@@ -255,8 +254,7 @@ void QuadgenRl::update_inputs(hrt_abstime now)
 		const float delta_yaw = matrix::Eulerf(matrix::Quatf(_attitude.delta_q_reset)).psi();
 
 		if (PX4_ISFINITE(delta_yaw) && _quat_counter_known) {
-			_yaw_hold = matrix::wrap_pi(_yaw_hold + delta_yaw);
-			_hold[3] = matrix::wrap_pi(_hold[3] + delta_yaw);
+			qg_modes_shift(&_modes, 0.f, 0.f, 0.f, delta_yaw);
 		}
 
 		_quat_reset_counter = _attitude.quat_reset_counter;
@@ -292,157 +290,95 @@ void QuadgenRl::measurement(const vehicle_angular_velocity_s &rates, quadgen_mea
 	meas.r = rates.xyz[2];
 }
 
-void QuadgenRl::latch_hold(const quadgen_measurement_t &meas)
+static_assert(QG_TAKEOFF_DISARMED == takeoff_status_s::TAKEOFF_STATE_DISARMED
+	      && QG_TAKEOFF_SPOOLUP == takeoff_status_s::TAKEOFF_STATE_SPOOLUP
+	      && QG_TAKEOFF_READY == takeoff_status_s::TAKEOFF_STATE_READY_FOR_TAKEOFF
+	      && QG_TAKEOFF_RAMPUP == takeoff_status_s::TAKEOFF_STATE_RAMPUP
+	      && QG_TAKEOFF_FLIGHT == takeoff_status_s::TAKEOFF_STATE_FLIGHT, "quadgen_modes numbers takeoff_status");
+
+qg_modes_input_t QuadgenRl::modes_input(hrt_abstime now, float dt) const
 {
-	_hold[0] = meas.x;
-	_hold[1] = meas.y;
-	_hold[2] = meas.z;
-	_hold[3] = PX4_ISFINITE(meas.psi) ? meas.psi : NAN;
-	_holding = true;
+	qg_modes_input_t in{};
+	in.flown_mode = _control_mode.flag_multicopter_position_control_enabled;
+	in.offboard = _control_mode.flag_control_offboard_enabled;
+	in.armed = _control_mode.flag_armed;
+	in.nav_state = _vehicle_status.nav_state;
+	in.setpoint_fresh = _setpoint_fresh;
+	in.task_want_takeoff = _constraints.want_takeoff;
+	in.landed = _land_detected.landed;
+	in.now_us = now;
+	in.dt = dt;
+	in.spoolup_s = _param_com_spoolup_time.get();
+	in.ramp_s = _param_mpc_tko_ramp_t.get();
+	return in;
+}
+
+qg_setpoint_t QuadgenRl::modes_setpoint() const
+{
+	qg_setpoint_t sp{};
+
+	for (int i = 0; i < 3; i++) {
+		sp.position[i] = _setpoint.position[i];
+		sp.velocity[i] = _setpoint.velocity[i];
+		sp.acceleration[i] = _setpoint.acceleration[i];
+	}
+
+	sp.yaw = _setpoint.yaw;
+	sp.yawspeed = _setpoint.yawspeed;
+	sp.timestamp_us = _setpoint.timestamp;
+	return sp;
 }
 
 void QuadgenRl::reference(const quadgen_measurement_t &meas, float dt, quadgen_reference_t &ref)
 {
-	const bool flown_mode = _control_mode.flag_multicopter_position_control_enabled;
+	const qg_modes_input_t in = modes_input(_last_step, dt);
+	const qg_setpoint_t sp = modes_setpoint();
+	const float pos[3] {meas.x, meas.y, meas.z};
+	qg_modes_ref_t r{};
+	const uint32_t events = qg_modes_reference(&_modes, &in, &sp, pos, meas.psi, &r);
 
-	if (_vehicle_status.nav_state != _last_nav_state) {
-		_last_nav_state = _vehicle_status.nav_state;
-
-		if (!flown_mode && _control_mode.flag_armed) {
-			mavlink_log_critical(&_mavlink_log_pub, "quadgen_rl: mode %d is not flown by quadgen (attitude, rate "
-					     "or manual); holding position\t", (int)_vehicle_status.nav_state);
-		}
-
-		_holding = false;
+	if (events & QG_MODES_UNFLOWN_MODE) {
+		mavlink_log_critical(&_mavlink_log_pub, "quadgen_rl: mode %d is not flown by quadgen (attitude, rate "
+				     "or manual); holding position\t", (int)_vehicle_status.nav_state);
 	}
 
-	if (flown_mode && _setpoint_fresh) {
-		_holding = false;
-		ref.x_r = _setpoint.position[0];
-		ref.y_r = _setpoint.position[1];
-		ref.z_r = _setpoint.position[2];
-		ref.vx_r = _setpoint.velocity[0];
-		ref.vy_r = _setpoint.velocity[1];
-		ref.vz_r = _setpoint.velocity[2];
-		ref.ax_r = _setpoint.acceleration[0];
-		ref.ay_r = _setpoint.acceleration[1];
-		ref.az_r = _setpoint.acceleration[2];
-
-		if (PX4_ISFINITE(_setpoint.yaw)) {
-			ref.psi_r = _setpoint.yaw;
-			_yaw_hold_valid = false;
-
-		} else {
-			// NaN yaw: hold the heading of the moment it became NaN, turned by the yawspeed setpoint.
-			if (!_yaw_hold_valid && PX4_ISFINITE(meas.psi)) {
-				_yaw_hold = meas.psi;
-				_yaw_hold_valid = true;
-			}
-
-			if (_yaw_hold_valid && PX4_ISFINITE(_setpoint.yawspeed)) {
-				_yaw_hold = matrix::wrap_pi(_yaw_hold + _setpoint.yawspeed * dt);
-			}
-
-			ref.psi_r = _yaw_hold_valid ? _yaw_hold : NAN;
-		}
-
-		return;
+	if (events & QG_MODES_SETPOINT_TIMEOUT) {
+		_setpoint_timeouts++;
+		mavlink_log_critical(&_mavlink_log_pub, "quadgen_rl: no trajectory_setpoint for %.1f s; holding position\t",
+				     (double)_param_qg_sp_timeout.get());
 	}
 
-	// A mode quadgen does not fly, or no fresh setpoint: hold the point where this began.
-	if (!_holding) {
-		latch_hold(meas);
-
-		if (flown_mode && _control_mode.flag_armed) {
-			_setpoint_timeouts++;
-			mavlink_log_critical(&_mavlink_log_pub, "quadgen_rl: no trajectory_setpoint for %.1f s; holding position\t",
-					     (double)_param_qg_sp_timeout.get());
-		}
-	}
-
-	ref.x_r = _hold[0];
-	ref.y_r = _hold[1];
-	ref.z_r = _hold[2];
-	ref.psi_r = _hold[3];
-	// Hold = velocity and acceleration zero where the position is unknown too.
-	ref.vx_r = PX4_ISFINITE(_hold[0]) ? NAN : 0.f;
-	ref.vy_r = PX4_ISFINITE(_hold[1]) ? NAN : 0.f;
-	ref.vz_r = PX4_ISFINITE(_hold[2]) ? NAN : 0.f;
-	ref.ax_r = NAN;
-	ref.ay_r = NAN;
-	ref.az_r = NAN;
+	ref.x_r = r.position[0];
+	ref.y_r = r.position[1];
+	ref.z_r = r.position[2];
+	ref.vx_r = r.velocity[0];
+	ref.vy_r = r.velocity[1];
+	ref.vz_r = r.velocity[2];
+	ref.ax_r = r.acceleration[0];
+	ref.ay_r = r.acceleration[1];
+	ref.az_r = r.acceleration[2];
+	ref.psi_r = r.yaw;
 }
 
 bool QuadgenRl::want_takeoff(const quadgen_measurement_t &meas, hrt_abstime now) const
 {
-	if (!_control_mode.flag_multicopter_position_control_enabled || !_setpoint_fresh) {
-		return false;
-	}
-
-	if (_control_mode.flag_control_offboard_enabled) {
-		// mc_pos_control's rule for Offboard: an upward setpoint of position, velocity or acceleration.
-		const bool recent = now < _setpoint.timestamp + 1_s;
-		return recent && ((PX4_ISFINITE(_setpoint.position[2]) && PX4_ISFINITE(meas.z) && _setpoint.position[2] < meas.z)
-				  || (PX4_ISFINITE(_setpoint.velocity[2]) && _setpoint.velocity[2] < 0.f)
-				  || (PX4_ISFINITE(_setpoint.acceleration[2]) && _setpoint.acceleration[2] < 0.f));
-	}
-
-	// Other modes: the flight task says (vehicle_constraints.want_takeoff).
-	return _constraints.want_takeoff;
+	const qg_modes_input_t in = modes_input(now, 0.f);
+	const qg_setpoint_t sp = modes_setpoint();
+	return qg_modes_want_takeoff(&in, &sp, meas.z) != 0;
 }
 
 QuadgenRl::Takeoff QuadgenRl::update_takeoff(bool armed, bool want, hrt_abstime now, float dt)
 {
-	if (!armed) {
-		_takeoff = Takeoff::disarmed;
-		return _takeoff;
-	}
+	qg_modes_input_t in = modes_input(now, dt);
+	in.armed = armed;
+	uint32_t events = 0u;
+	qg_modes_update_takeoff(&_modes, &in, want, &events);
 
-	switch (_takeoff) {
-	case Takeoff::disarmed:
-		_armed_since = now;
-		_takeoff = Takeoff::spoolup;
-
-	// FALLTHROUGH
-	case Takeoff::spoolup:
-		if (now < _armed_since + (hrt_abstime)(math::max(_param_com_spoolup_time.get(), 0.f) * 1e6f)) {
-			break;
-		}
-
-		_takeoff = Takeoff::ready_for_takeoff;
-
-	// FALLTHROUGH
-	case Takeoff::ready_for_takeoff:
-		if (!want) {
-			break;
-		}
-
-		_takeoff = Takeoff::rampup;
-		_ramp_progress = 0.f;
+	if (events & QG_MODES_RAMP_START) {
 		quadgen_autopilot_init(&_cfg, &_state);	// filters at rest at the start of the climb
-
-	// FALLTHROUGH
-	case Takeoff::rampup: {
-			const float ramp_t = _param_mpc_tko_ramp_t.get();
-			_ramp_progress = (ramp_t > dt) ? math::min(_ramp_progress + dt / ramp_t, 1.f) : 1.f;
-
-			if (_ramp_progress < 1.f) {
-				break;
-			}
-
-			_takeoff = Takeoff::flight;
-		}
-
-	// FALLTHROUGH
-	case Takeoff::flight:
-		if (_land_detected.landed) {
-			_takeoff = Takeoff::ready_for_takeoff;
-		}
-
-		break;
 	}
 
-	return _takeoff;
+	return takeoff_state();
 }
 
 void QuadgenRl::publish_motors_stopped(hrt_abstime timestamp_sample)
@@ -543,8 +479,8 @@ void QuadgenRl::publish(const quadgen_output_t *out, const quadgen_reference_t &
 
 void QuadgenRl::publish_takeoff_status()
 {
-	const uint8_t state = static_cast<uint8_t>(_takeoff);
-	const float tilt = (_takeoff < Takeoff::flight) ? math::radians(_param_mpc_tiltmax_lnd.get()) : _cfg.params.tilt_max;
+	const uint8_t state = static_cast<uint8_t>(takeoff_state());
+	const float tilt = (takeoff_state() < Takeoff::flight) ? math::radians(_param_mpc_tiltmax_lnd.get()) : _cfg.params.tilt_max;
 
 	if (state != _takeoff_status_pub.get().takeoff_state || fabsf(tilt - _takeoff_status_pub.get().tilt_limit) > FLT_EPSILON) {
 		_takeoff_status_pub.get().takeoff_state = state;
@@ -647,15 +583,14 @@ void QuadgenRl::Run()
 
 	if (!armed) {
 		// Disarmed: filters at rest, manual gains, no gain result from before survives (new epoch).
-		if (_takeoff != Takeoff::disarmed) {
+		if (takeoff_state() != Takeoff::disarmed) {
 			_epoch++;
 		}
 
 		update_takeoff(false, false, now, dt);
 		quadgen_autopilot_init(&_cfg, &_state);
 		_tuned_ready.store(false);
-		_holding = false;
-		_yaw_hold_valid = false;
+		qg_modes_disarm(&_modes);
 		_reset_pending = false;
 		publish_motors_stopped(now);
 		publish_takeoff_status();
@@ -685,7 +620,7 @@ void QuadgenRl::Run()
 	quadgen_autopilot_config_t cfg = _cfg;
 
 	if (takeoff == Takeoff::rampup) {
-		cfg.params.vel_max_up = math::max(_cfg.params.vel_max_up * _ramp_progress, 0.05f);
+		cfg.params.vel_max_up = math::max(_cfg.params.vel_max_up * _modes.ramp_progress, 0.05f);
 		cfg.params.tilt_max = math::radians(math::constrain(_param_mpc_tiltmax_lnd.get(), 1.f, 89.f));
 	}
 
@@ -810,12 +745,12 @@ int QuadgenRl::bench(int iterations)
 int QuadgenRl::print_status()
 {
 	static const char *const takeoff_names[] = {"uninitialized", "disarmed", "spoolup", "ready_for_takeoff", "rampup", "flight"};
-	const unsigned t = static_cast<unsigned>(_takeoff);
+	const unsigned t = static_cast<unsigned>(_modes.takeoff);
 	PX4_INFO("%s: controller at %.0f Hz (generated for %.0f Hz), actor %s, a = %.2f",
 		 _operational ? "running" : "start-up check", (double)_rate_hz, (double)QUADGEN_AUTOPILOT_RATE_HZ,
 		 _cfg.actor_enabled ? "on" : "off", (double)_cfg.a);
 	PX4_INFO("takeoff state %s, nav_state %d, %s", t < 6 ? takeoff_names[t] : "?", (int)_vehicle_status.nav_state,
-		 _holding ? "holding (mode not flown or setpoint timeout)" : "flying trajectory_setpoint");
+		 _modes.holding ? "holding (mode not flown or setpoint timeout)" : "flying trajectory_setpoint");
 	PX4_INFO("status 0x%05x: saturated %d, bad input %d, attitude limit %d, actor fallback %d, config fallback %d, "
 		 "guard %d (agent weight %.2f)", (unsigned)_status, (_status & QUADGEN_AUTOPILOT_SATURATED) != 0,
 		 (_status & QUADGEN_AUTOPILOT_BAD_INPUT) != 0, (_status & QUADGEN_AUTOPILOT_ATTITUDE_LIMIT) != 0,

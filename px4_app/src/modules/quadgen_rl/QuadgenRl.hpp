@@ -58,6 +58,7 @@
 #include <uORB/topics/vehicle_torque_setpoint.h>
 
 #include "quadgen_autopilot.h"
+#include "quadgen_modes.h"
 
 using namespace time_literals;
 
@@ -129,8 +130,13 @@ private:
 	/** The reference of this step (trajectory_setpoint or the latched hold), PX4 semantics. */
 	void reference(const quadgen_measurement_t &meas, float dt, quadgen_reference_t &ref);
 
-	/** Latch the hold point (position and heading now) for a mode quadgen does not fly or a timeout. */
-	void latch_hold(const quadgen_measurement_t &meas);
+	/** What PX4 says this step, for quadgen_modes (at ``now``, ``dt`` since the last step). */
+	qg_modes_input_t modes_input(hrt_abstime now, float dt) const;
+
+	/** trajectory_setpoint for quadgen_modes. */
+	qg_setpoint_t modes_setpoint() const;
+
+	Takeoff takeoff_state() const { return static_cast<Takeoff>(_modes.takeoff); }
 
 	/** mc_pos_control's takeoff state machine; returns the state after this step. */
 	Takeoff update_takeoff(bool armed, bool want_takeoff, hrt_abstime now, float dt);
@@ -213,18 +219,10 @@ private:
 	bool _reset_pending{false};		///< a position/velocity reset to absorb at this step
 	uint32_t _resets_absorbed{0};
 
-	// The hold point (modes not flown, setpoint timeout) and the held yaw of a NaN yaw setpoint.
-	bool _holding{false};
-	float _hold[4] {NAN, NAN, NAN, NAN};	///< x, y, z, yaw
-	bool _yaw_hold_valid{false};
-	float _yaw_hold{0.f};
+	// The flight-mode logic (quadgen_modes.c, no uORB): the hold point (modes not flown, setpoint
+	// timeout), the held yaw of a NaN yaw setpoint, and the take-off state machine.
+	qg_modes_state_t _modes{};
 	uint32_t _setpoint_timeouts{0};
-	uint8_t _last_nav_state{0xFF};
-
-	// Takeoff.
-	Takeoff _takeoff{Takeoff::disarmed};
-	hrt_abstime _armed_since{0};
-	float _ramp_progress{0.f};
 
 	// Rate loop timing: steps run at the generated rate, decimated from the gyro.
 	hrt_abstime _started{0};
