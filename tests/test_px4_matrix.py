@@ -239,6 +239,20 @@ def test_matrix_loop_resumes_and_reflies_a_lost_start(tmp_path: Path, monkeypatc
     gone.unlink()
     matrix_run.run_matrix(m, tree, tmp_path / "qg", True, [], load_params(), out, args, None)
     assert flown == [("square", "stock", 0.08, 4.0)]
+    # a kept run an older harness counted, whose stream paused: discarded in its file too, flown again
+    starved = next(p for p in matrix_run.runs_folder(out).glob("takeoff_land*stock__0.json"))
+    rec = json.loads(starved.read_text())
+    rec["mission"]["phases"]["offboard"] = {"stream_max_gap_s": 2.0}
+    starved.write_text(json.dumps(rec))
+    flown.clear()
+    matrix_run.run_matrix(m, tree, tmp_path / "qg", True, [], load_params(), out, args, None)
+    assert flown == [("takeoff_land", "stock", 0.05, 4.0)]
+    assert "offboard" not in json.loads(starved.read_text())["mission"]["phases"]       # the new run's file
+    moved = json.loads(next(matrix_run.runs_folder(out).glob("takeoff_land*stock__0__discarded_re*")).read_text())
+    assert "paused 2.0 s" in moved["discarded"]
+    flown.clear()
+    matrix_run.run_matrix(m, tree, tmp_path / "qg", True, [], load_params(), out, args, None)
+    assert flown == [] and json.loads(out.read_text())["flown_runs"] == 6
 
 
 

@@ -74,6 +74,8 @@ def load_runs(folder: Path) -> list[dict[str, Any]]:
             print(f"quadgen px4: {p.name}: unreadable ({exc}), flown again", file=sys.stderr)
             continue
         rec["_file"] = p.name
+        if "__discarded" in p.name and not rec.get("discarded"):
+            rec["discarded"] = "discarded (by its file name)"
         out.append(rec)
     return out
 
@@ -106,7 +108,9 @@ def run_matrix(matrix: Matrix, tree: Px4Tree, build: Path, module_ok: bool, star
         why = None if r.get("discarded") else sim_start_failure(r)
         if why is not None and "__discarded" not in r["_file"]:
             name = r["_file"].replace(".json", "__discarded_reclassified.json")
-            (folder / r["_file"]).rename(folder / name)
+            old = r.pop("_file")
+            write_text(folder / name, dumps(r | {"discarded": why}, indent=1) + "\n")
+            (folder / old).unlink()
             r.update(discarded=why, _file=name)
             say(f"{name}: discarded ({why}), flown again")
 
