@@ -179,6 +179,11 @@ def test_record_ratios_and_acceptance() -> None:
     assert acc["shipped_time_to_0p3m_le_stock"]["holds"]
     good = build_record([_run("stock", 0.4), _run("cascade", 0.2)], None)["acceptance"]
     assert all(v["holds"] for k, v in good.items() if "agent" not in k)
+    assert good["reproduction_controllers_lost_control"]["holds"]
+    repro = build_record([_run("stock", 0.4, lag=0.08), _run("cascade", 0.2, lag=0.08),
+                          _run("agent", 2.0, lag=0.08, lost=True)], None)["acceptance"]
+    assert repro["no_quadgen_loss_at_80_120ms"]["holds"]            # the paper's gains are the reproduction
+    assert repro["reproduction_controllers_lost_control"]["failing_cells"] == ["square {'SIH_T_TAU': 0.08} paper_agent"]
     paired = build_record([_run("paper", 0.5), _run("agent", 0.4), _run("stock", 0.4)], None)["acceptance"]
     assert paired["paper_agent_le_paper_median"] == {"holds": True, "value": 0.8, "cells": 1, "agent": "paper_agent",
                                                      "static": "paper"}

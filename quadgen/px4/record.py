@@ -14,6 +14,9 @@ from quadgen.px4.cells import CONTROLLER_NAMES, cells
 
 #: The record's name of the controller quadgen deploys (the module's defaults).
 SHIPPED = CONTROLLER_NAMES[DEPLOYED]
+#: The record's names of the deployed controller, without and with the actor: the runs the
+#: comparison's acceptance is about.
+DEPLOYED_NAMES = (SHIPPED, "quadgen_agent")
 #: Each agent and the static set it flies on (the pairs of "agent <= static of the same controller").
 AGENT_PAIRS = {"quadgen_agent": SHIPPED, "paper_agent": CONTROLLER_NAMES["paper"]}
 #: Motor lags at which no quadgen run may lose control at all (s).
@@ -47,11 +50,15 @@ def with_ratios(cell_list: list[dict[str, Any]]) -> list[dict[str, Any]]:
 def acceptance(cell_list: list[dict[str, Any]]) -> dict[str, Any]:
     """The comparison's acceptance, as measured on these cells (each item: holds, and where not, the
     cells that break it)."""
-    quadgen = [c for c in cell_list if c["controller"] != "stock"]
+    # The deployed controller, with and without the actor; the paper's (the reproduction) is reported apart.
+    quadgen = [c for c in cell_list if c["controller"] in DEPLOYED_NAMES]
+    reproduction = [c for c in cell_list if c["controller"] not in DEPLOYED_NAMES and c["controller"] != "stock"]
 
     def item(bad: list[dict[str, Any]]) -> dict[str, Any]:
         return {"holds": not bad, "failing_cells": [f"{c['mission']} {c['vehicle']} {c['controller']}" for c in bad]}
     out = {
+        "reproduction_controllers_lost_control": item([c for c in reproduction if c["lost_control_runs"]])
+        | {"note": "the paper's gains (paper, paper_agent): reported, not required"},
         "every_quadgen_run_landed_and_disarmed": item(
             [c for c in quadgen if c["landed_and_disarmed_runs"] < c["runs"]]),
         "no_quadgen_loss_where_stock_holds": item(
@@ -74,8 +81,8 @@ def acceptance(cell_list: list[dict[str, Any]]) -> dict[str, Any]:
                                                                           "paper_agent")):
         static = AGENT_PAIRS[agent_name]
         pairs = []
-        for a in (c for c in quadgen if c["controller"] == agent_name and c["position_rmse_m"] is not None):
-            s = next((c for c in quadgen if c["controller"] == static and _same_cell(a, c)), None)
+        for a in (c for c in cell_list if c["controller"] == agent_name and c["position_rmse_m"] is not None):
+            s = next((c for c in cell_list if c["controller"] == static and _same_cell(a, c)), None)
             if s is not None and s["position_rmse_m"]:
                 pairs.append(a["position_rmse_m"] / s["position_rmse_m"])
         med = _median(pairs)
