@@ -18,15 +18,13 @@ can take its windows; a phase that fails ends the mission with Land if the vehic
 
 from __future__ import annotations
 
-import contextlib
 import math
-import os
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
 
-from quadgen.px4.process import BASE_NICE, Px4Process
+from quadgen.px4.process import Px4Process, raise_priority
 from quadgen.px4.reference import OffboardWindow, Setpoint
 
 # PX4 custom modes (px4_custom_mode.h): main mode, sub mode.
@@ -40,10 +38,6 @@ LANDED_STATES = {0: "UNDEFINED", 1: "ON_GROUND", 2: "IN_AIR", 3: "TAKEOFF", 4: "
 TYPE_MASKS = {"full": 0b0000_1000_0000_0000, "velocity": 0b0000_1001_1100_0000, "none": 0b0000_1001_1111_1000}
 
 
-#: How much the harness raises its own priority while it flies (niceness below the one it started
-#: with; allowed to root only): PX4 in lockstep slows down under load and its figures stay the same,
-#: but a setpoint stream starved for 1 s of PX4 time is a lost link to PX4.
-STREAM_PRIORITY_BOOST = 5
 #: The phases of the paper's circle mission (quadgen.px4.missions has them all).
 CIRCLE_PHASES = ("takeoff", "offboard", "hold", "link_loss", "land")
 
@@ -166,13 +160,6 @@ class Link:
         self.acks.pop(cmd, None)
         p = list(params) + [0.0] * (7 - len(params))
         self.mav.mav.command_long_send(self.sysid, 1, cmd, 0, *p)
-
-
-def raise_priority() -> int:
-    """Raise this process's priority by STREAM_PRIORITY_BOOST where allowed; its niceness now."""
-    with contextlib.suppress(PermissionError, OSError):
-        os.setpriority(os.PRIO_PROCESS, 0, BASE_NICE - STREAM_PRIORITY_BOOST)
-    return os.getpriority(os.PRIO_PROCESS, 0)
 
 
 class Mission:

@@ -20,9 +20,13 @@ from collections.abc import Callable, Iterable, Mapping
 from pathlib import Path
 
 ANSI = re.compile(r"\x1b\[[0-9;]*[A-Za-z]")
-#: The niceness this process started with: PX4 always runs at it, whatever the harness's own
-#: (quadgen.px4.mission raises the harness's priority so that its setpoint stream is not starved).
+#: The niceness this process started with.
 BASE_NICE = os.getpriority(os.PRIO_PROCESS, 0)
+#: How much the harness raises its own priority and PX4's while a run flies (niceness below the
+#: one it started with; allowed to root only): PX4 in lockstep slows down under load and its
+#: figures stay the same, but its MAVLink threads and the harness's setpoint stream are not in
+#: lockstep, and starved for 1 s of PX4 time they are a lost link to PX4.
+PRIORITY_BOOST = 5
 BOOT_DONE = "Startup script returned"
 SIH_AIRFRAME = "10040"
 
@@ -41,10 +45,11 @@ def pxh_lines(text: str) -> list[str]:
     return out
 
 
-def _base_priority() -> None:
-    """In the child before exec: PX4 at the niceness the harness started with (lockstep: PX4 only slows
-    down when it gets less CPU; the harness's stream must not)."""
-    os.setpriority(os.PRIO_PROCESS, 0, BASE_NICE)
+def raise_priority() -> int:
+    """Raise this process's priority by PRIORITY_BOOST where allowed; its niceness now."""
+    with contextlib.suppress(PermissionError, OSError):
+        os.setpriority(os.PRIO_PROCESS, 0, BASE_NICE - PRIORITY_BOOST)
+    return os.getpriority(os.PRIO_PROCESS, 0)
 
 
 class Px4Process:
@@ -72,7 +77,7 @@ class Px4Process:
         self._logf = open(self.log_path, "wb")  # noqa: SIM115 - PX4 writes to it until stop()
         cmd = [str(self.bin / "px4"), "-i", str(self.instance), "-d", str(self.build / "etc"), "-w", str(self.work)]
         self.proc = subprocess.Popen(cmd, cwd=self.work, env=self.env, stdin=subprocess.DEVNULL, stdout=self._logf,
-                                     stderr=subprocess.STDOUT, start_new_session=True, preexec_fn=_base_priority)
+                                     stderr=subprocess.STDOUT, start_new_session=True, preexec_fn=raise_priority)
         self.say(f"started PX4 pid {self.proc.pid} ({log_name})")
 
     def alive(self) -> bool:
