@@ -1,13 +1,21 @@
 """quadgen: one symbolic quadrotor model -> a batched simulator, embedded C and DDPG gain tuning for PX4.
 
-Importing ``quadgen`` registers its gymnasium environment, so that after ``import quadgen``
-``gymnasium.make("quadgen/GainTuning-v0")`` works (the single-vehicle
-:class:`quadgen.sim.env.GainTuningEnv`; keyword arguments of ``make`` go to its constructor).
+The gymnasium environment ``quadgen/GainTuning-v0`` (the single-vehicle
+:class:`quadgen.sim.env.GainTuningEnv`; keyword arguments of ``make`` go to its constructor) is
+registered by :func:`register_envs`, which runs
+
+- when ``import quadgen`` finds gymnasium already imported: ``gymnasium.make("quadgen:quadgen/GainTuning-v0")``
+  (gymnasium's "module:id" form imports ``quadgen`` first), or ``import gymnasium`` before ``import quadgen``;
+- on ``import gymnasium`` for gymnasium versions that load the ``gymnasium.envs`` entry point plugins (0.29;
+  1.x dropped them), through the entry point this package declares;
+- when the environments are first built (:mod:`quadgen.sim.env`), or when called.
+
+Importing ``quadgen`` itself imports no gymnasium, so that every ``quadgen`` command starts without it.
 """
 
 from __future__ import annotations
 
-import gymnasium
+import sys
 
 __all__ = ["ENV_ID", "register_envs"]
 
@@ -17,8 +25,12 @@ ENV_ID = "quadgen/GainTuning-v0"
 
 def register_envs() -> None:
     """Register :data:`ENV_ID` with gymnasium (idempotent; nothing of quadgen is imported until ``make``)."""
-    if ENV_ID not in gymnasium.registry:
-        gymnasium.register(id=ENV_ID, entry_point="quadgen.sim.env:GainTuningEnv")
+    # the registration module, not the package: a gymnasium 0.29 plugin runs while `gymnasium` is being imported
+    from gymnasium.envs.registration import register, registry
+
+    if ENV_ID not in registry:
+        register(id=ENV_ID, entry_point="quadgen.sim.env:GainTuningEnv")
 
 
-register_envs()
+if "gymnasium" in sys.modules:
+    register_envs()

@@ -55,10 +55,15 @@ RANKS: dict[str, int] = {
 #: Rank of the command-line modules (``*_cli``, ``__main__``) of any package, and of ``quadgen.cli``.
 CLI_RANK, TOP_RANK = 9, 10
 TOP_CLI = "quadgen.cli"
+#: ``python -m quadgen``: the dispatcher under another name, the one module above it (it imports
+#: :data:`TOP_CLI`).
+MAIN_ALIAS, MAIN_RANK = "quadgen.__main__", TOP_RANK + 1
 
-#: Third-party packages that may be imported inside a function: optional and heavy, needed only by
-#: the commands that use them.
-DEFERRED_OK = frozenset({"torch", "ray", "optuna", "cvxpy", "matplotlib", "pyulog", "pymavlink"})
+#: Third-party packages that may be imported inside a function: heavy (a tenth of a second to
+#: seconds to import) and needed only by the commands that use them, so that ``quadgen --help``,
+#: every ``quadgen COMMAND --help`` and an input error come without them (tests/test_fast_start.py).
+DEFERRED_OK = frozenset({"torch", "gymnasium", "ray", "optuna", "cvxpy", "matplotlib", "control", "scipy", "cma",
+                         "pyulog", "pymavlink"})
 
 # Known exceptions, each named (docs/architecture.md lists them).  The tables can only shrink: an entry
 # that no longer occurs fails test_known_exceptions_only_shrink.
@@ -185,6 +190,8 @@ def package_of(name: str) -> str:
 
 
 def rank(name: str) -> int:
+    if name == MAIN_ALIAS:
+        return MAIN_RANK
     if name == TOP_CLI:
         return TOP_RANK
     if is_cli(name):
@@ -236,7 +243,7 @@ def layer_violations() -> set[tuple[str, str]]:
     for imp in internal_imports():
         src, dst = imp.source, imp.target
         if is_cli(dst):
-            if src != TOP_CLI:
+            if src != TOP_CLI and (src, dst) != (MAIN_ALIAS, TOP_CLI):
                 bad.add((src, dst))
             continue
         if package_of(src) == package_of(dst) and not is_cli(src):
@@ -274,7 +281,7 @@ def deferred_violations() -> set[tuple[str, str]]:
 
 
 def test_every_package_has_a_rank():
-    unranked = sorted({package_of(m) for m in modules() if m != TOP_CLI} - set(RANKS))
+    unranked = sorted({package_of(m) for m in modules() if m not in (TOP_CLI, MAIN_ALIAS)} - set(RANKS))
     assert not unranked, f"packages without a layer rank (add them to RANKS and docs/architecture.md): {unranked}"
 
 

@@ -8,14 +8,16 @@ from __future__ import annotations
 import math
 import os
 from pathlib import Path
+from typing import TYPE_CHECKING
 
-import control
 import numpy as np
-from matplotlib.backends.backend_agg import FigureCanvasAgg
-from matplotlib.figure import Figure
 
 from quadgen.analysis.linearize import CHANNELS, Linearization
 from quadgen.analysis.margins import Margins, batch_frequency_response, frequency_grid
+
+if TYPE_CHECKING:
+    import control
+    from matplotlib.figure import Figure
 
 _COLOURS = {"roll": "tab:blue", "pitch": "tab:orange", "yaw": "tab:green", "thrust": "tab:red"}
 
@@ -26,6 +28,8 @@ def _db(v: float) -> str:
 
 def save_figure(fig: Figure, path: str | Path, dpi: int = 120) -> Path:
     """Write ``fig`` as PNG to ``path`` atomically (temporary file + os.replace)."""
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
@@ -42,6 +46,8 @@ def save_figure(fig: Figure, path: str | Path, dpi: int = 120) -> Path:
 def bode_figure(loops: dict[str, control.StateSpace], margins: dict[str, Margins], title: str) -> Figure:
     """Magnitude and phase of L_j(e^{j w dt}) for the roll, pitch, yaw and collective-thrust loops,
     margins marked."""
+    from matplotlib.figure import Figure
+
     fig = Figure(figsize=(8.0, 6.5))
     ax_m, ax_p = fig.subplots(2, 1, sharex=True)
     for ch in CHANNELS:
@@ -81,6 +87,9 @@ def bode_figure(loops: dict[str, control.StateSpace], margins: dict[str, Margins
 def step_figure(lin: Linearization, seconds: float = 8.0) -> Figure:
     """Unit-step responses of the discrete closed loop: x_r -> x, y_r -> y, z_r -> z, psi_r -> psi,
     with the attitude each position step asks for."""
+    import control
+    from matplotlib.figure import Figure
+
     sys = lin.sys
     n = int(round(seconds / lin.dt))
     t = np.arange(n + 1) * lin.dt
@@ -107,6 +116,9 @@ def step_figure(lin: Linearization, seconds: float = 8.0) -> Figure:
 
 def attitude_step_figure(attitude: control.StateSpace, seconds: float = 3.0) -> Figure:
     """Unit-step responses of the continuous attitude loop (phi_r -> phi, psi_r -> psi)."""
+    import control
+    from matplotlib.figure import Figure
+
     t = np.linspace(0.0, seconds, 600)
     fig = Figure(figsize=(7.0, 4.0))
     ax = fig.subplots()
@@ -126,6 +138,8 @@ def attitude_step_figure(attitude: control.StateSpace, seconds: float = 3.0) -> 
 
 def pole_figure(lin: Linearization) -> Figure:
     """Closed-loop poles in the z-plane with the unit circle, and a zoom near z = 1."""
+    from matplotlib.figure import Figure
+
     z = np.linalg.eigvals(lin.A)
     fig = Figure(figsize=(9.0, 4.5))
     ax1, ax2 = fig.subplots(1, 2)

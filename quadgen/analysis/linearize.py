@@ -25,9 +25,9 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 from functools import lru_cache
+from typing import TYPE_CHECKING
 
 import casadi as ca
-import control
 import numpy as np
 
 from quadgen.analysis.trim import (
@@ -45,6 +45,9 @@ from quadgen.model import layout
 from quadgen.model.functions import build
 from quadgen.model.motor import rate_jacobians
 from quadgen.model.params import Params, load_params
+
+if TYPE_CHECKING:
+    import control
 
 #: Default outputs of the closed-loop StateSpace: position and Euler angles.
 DEFAULT_OUTPUTS: tuple[str, ...] = ("x", "y", "z", "phi", "theta", "psi")
@@ -235,6 +238,8 @@ def linearize(trim: TrimPoint, params: Params, gains: np.ndarray | None = None,
     The motor lag is the trim's (``trim_point(..., motor_tau_s=tau)``).  ``gains`` default to the trim's
     own; a trim whose equilibrium depends on the gains (the turn's yaw lag) should be re-solved for
     other gains (``trim_point(name, params, gains)``)."""
+    import control
+
     fns = trim_jacobians(trim, params)
     k = trim.gains if gains is None else np.asarray(gains, dtype=float)
     a_dm, b_dm, _ = fns.ab(trim.s, trim.ref, k, trim.rotation, trim.lag)
@@ -333,6 +338,8 @@ def continuous_plant(trim: TrimPoint, params: Params) -> control.StateSpace:
     The open-loop plant has the rigid-body integrators (poles at 0).  With a motor lag (the trim's
     motor_tau_s > 0) the motor thrusts are states of the continuous motor law (eq M1, its Jacobians:
     :func:`quadgen.model.motor.rate_jacobians`), and the inputs the commands."""
+    import control
+
     fns = trim_jacobians(trim, params)
     a_dm, b_dm = fns.plant(trim.x, trim.thrusts, trim.d)
     a_c, b_c = np.asarray(a_dm), np.asarray(b_dm)
@@ -402,6 +409,8 @@ def continuous_attitude_loop(params: Params, gains: np.ndarray | None = None,
     Under exact feedback linearisation eta_dd = v, so the loop is linear: per roll/pitch axis its poles
     are the roots of s^3 + (N + k_P2 + k_D N) s^2 + (k_P1 (k_P2 + k_D N) + k_P2 N) s + k_P1 k_P2 N,
     for yaw of s^2 + k_P2 s + k_P1 k_P2 (derivation in tests/test_linearize.py)."""
+    import control
+
     k = params.gains.to_vector() if gains is None else np.asarray(gains, dtype=float)
     xa = np.zeros(8)
     if eta is not None:

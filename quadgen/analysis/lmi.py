@@ -41,8 +41,6 @@ import warnings
 from dataclasses import dataclass, field
 
 import numpy as np
-import scipy.linalg as sla
-from scipy.sparse.csgraph import connected_components
 
 #: Strict margin of the LMI in the scaled coordinates.
 LMI_MARGIN = 1e-6
@@ -76,6 +74,8 @@ class LyapunovResult:
 def decoupled_blocks(vertices: np.ndarray, tol: float = 1e-13) -> list[np.ndarray]:
     """Index sets of the states that no vertex matrix couples (connected components of the union of
     the sparsity patterns, entries below ``tol`` times the largest counting as zero)."""
+    from scipy.sparse.csgraph import connected_components
+
     mag = np.max(np.abs(vertices), axis=0)
     pattern = mag > tol * max(1.0, float(np.max(mag)))
     n_comp, labels = connected_components(pattern | pattern.T, directed=False)
@@ -85,6 +85,8 @@ def decoupled_blocks(vertices: np.ndarray, tol: float = 1e-13) -> list[np.ndarra
 def verify(vertices: np.ndarray, p: np.ndarray) -> float:
     """The decay rho of V = xi^T P xi over the vertices: sqrt(max_v lambda_max(A_v^T P A_v, P)), inf
     when P is not positive definite."""
+    import scipy.linalg as sla
+
     p = 0.5 * (p + p.T)
     if not np.all(np.isfinite(p)) or np.linalg.eigvalsh(p)[0] <= 0:
         return math.inf
@@ -98,6 +100,8 @@ def verify(vertices: np.ndarray, p: np.ndarray) -> float:
 def _scaling(nominal: np.ndarray) -> np.ndarray | None:
     """T with T^T T = P_0, the nominal loop's Lyapunov matrix (A_0^T P_0 A_0 - P_0 = -I); None when
     the nominal loop is not stable."""
+    import scipy.linalg as sla
+
     if np.max(np.abs(np.linalg.eigvals(nominal))) >= 1.0:
         return None
     p0 = sla.solve_discrete_lyapunov(nominal.T, np.eye(nominal.shape[0]))

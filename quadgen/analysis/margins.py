@@ -16,13 +16,16 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
-import control
 import numpy as np
 
 from quadgen.analysis.linearize import CHANNELS, channel_vector, trim_jacobians
 from quadgen.analysis.trim import TrimPoint
 from quadgen.model.params import Params
+
+if TYPE_CHECKING:
+    import control
 
 
 def loop_state_space(trim: TrimPoint, params: Params, channel: str, gains: np.ndarray | None = None
@@ -41,6 +44,8 @@ def loop_transfer(trim: TrimPoint, params: Params, channel: str, gains: np.ndarr
                   ) -> control.StateSpace:
     """L_j(z) = -C_o (zI - A_o)^-1 B_o, the loop broken at the plant input in ``channel`` (see module
     docstring), negative-feedback convention (closed loop 1 / (1 + L_j)), discrete with dt."""
+    import control
+
     a_o, b_o, c_o = loop_state_space(trim, params, channel, gains)
     sym = "T" if channel == "thrust" else "M"
     return control.StateSpace(a_o, b_o, -c_o, np.zeros((1, 1)), trim.dt, inputs=[f"{sym}_{channel}_in"],
@@ -294,6 +299,8 @@ def loop_margins(loop: control.StateSpace, channel: str, n_grid: int = 4000) -> 
     ``control.stability_margins`` as (mag, phase, omega) data, its frequency-response method.  Its
     brackets cannot see a phase crossover exactly at the Nyquist frequency, where L is real; that
     crossing (L(-1) < 0) is added from L(-1) directly."""
+    import control
+
     w = frequency_grid(loop.dt, n_grid, nyquist=False)
     a, b, c = loop.A[None], loop.B[:, 0][None], -loop.C[0][None]
     resp = batch_frequency_response(a, b, c, np.exp(1j * w * loop.dt))[0]

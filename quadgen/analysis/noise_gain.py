@@ -26,7 +26,6 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-import scipy.linalg as sla
 
 from quadgen.analysis.linearize import trim_jacobians
 from quadgen.analysis.trim import TrimPoint
@@ -58,6 +57,8 @@ class NoiseGains:
 def noise_gains(trim: TrimPoint, params: Params, gains: np.ndarray | None = None) -> NoiseGains:
     """The noise gains of the closed loop at ``trim`` (see module docstring).  ValueError when the
     linearised loop is not stable (no stationary covariance)."""
+    import scipy.linalg as sla
+
     fns = trim_jacobians(trim, params)
     k = trim.gains if gains is None else np.asarray(gains, dtype=float)
     a_mat = np.asarray(fns.ab(trim.s, trim.ref, k, trim.rotation, trim.lag)[0])

@@ -11,11 +11,12 @@ from __future__ import annotations
 import os
 import tempfile
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
-import control
 import numpy as np
-from scipy.io import savemat
+
+if TYPE_CHECKING:
+    import control
 
 #: File extensions ``save_state_space`` writes, and the format of each.
 FORMATS: dict[str, str] = {".npz": "numpy", ".mat": "MATLAB"}
@@ -57,6 +58,8 @@ def save_state_space(path: str | Path, sys: control.StateSpace, extra: dict[str,
     """Write ``sys`` (and ``extra`` variables) to ``path`` (.npz or .mat by extension), atomically:
     a temporary file in the same folder, then ``os.replace``.  Raises SaveError for a bad path and
     OSError (e.g. a full disk) with nothing left behind."""
+    from scipy.io import savemat
+
     path = check_output_path(path)
     data = state_space_arrays(sys)
     for k, v in (extra or {}).items():

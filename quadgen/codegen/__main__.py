@@ -14,7 +14,7 @@ import time
 from pathlib import Path
 
 from quadgen.codegen.actor_weights import WeightsError
-from quadgen.codegen.paths import generated_dir
+from quadgen.codegen.paths import generated_dir, generated_is_shipped
 from quadgen.codegen.render import render_all
 from quadgen.codegen.writer import differences, write
 from quadgen.io.atomic import OutputError
@@ -31,12 +31,19 @@ def main(argv: list[str] | None = None) -> int:
                     "simulator, the host double C, the target float C, the autopilot, the actor C and the manifest "
                     "(also `make codegen`). With --check it writes nothing and exits 1 when any generated file is "
                     "missing or differs from what the sources give.")
-    ap.add_argument("--out", type=Path, default=None, help="output directory (default: generated/ of the repo)")
+    ap.add_argument("--out", type=Path, default=None, metavar="DIR",
+                    help="output directory, any folder (default: generated/ of the source checkout, or "
+                         "$QUADGEN_GENERATED_DIR; an installed package's own copy is only checked, never rewritten)")
     ap.add_argument("--check", action="store_true", help="compare with the files on disk, write nothing")
     ap.add_argument("--params", type=Path, default=None, help="parameter TOML for the default initialisers")
     args = ap.parse_args(argv)
     out = args.out if args.out is not None else generated_dir()
     prog = "quadgen codegen" + (" --check" if args.check else "")
+    if not args.check and args.out is None and generated_is_shipped():
+        print(f"{prog}: error: this quadgen is an installed package: its generated code ({out}) is what it was "
+              "built with and is not rewritten; write a tree with --out DIR (and fly it with "
+              "QUADGEN_GENERATED_DIR=DIR), or check the installed one with --check", file=sys.stderr)
+        return 2
     if not args.check:
         try:
             check_output_dir(out)  # a file where the folder goes, unwritable, full disk: before any work

@@ -1,9 +1,16 @@
-"""Where the repository's trees live: the one root, the templates, the generated tree, the shipped data.
+"""Where quadgen's trees live: the templates, the generated tree, the shipped configs, the firmware harness.
 
-``ROOT`` is the repository top level (the folder holding ``quadgen/``, ``templates/``, ``generated/``
-and ``firmware/``); every module that needs a repository path takes it from here.
-``QUADGEN_GENERATED_DIR`` overrides the generated tree (an installed package without the repository
-can point it at a copy of ``generated/``).
+Two layouts, found in this order:
+
+- a **source checkout**: the ``quadgen`` package beside ``templates/``, ``generated/``, ``configs/``
+  and ``firmware/`` at the repository top level (:data:`ROOT`);
+  ``make codegen`` writes ``generated/`` and ``codegen --check`` guards it there;
+- an **installed package** (a wheel): the same trees inside the package, as ``quadgen/_templates``,
+  ``quadgen/_generated``, ``quadgen/_configs`` and ``quadgen/_firmware`` (``setup.py`` copies them
+  in when the wheel is built), read where the package is installed.
+
+``QUADGEN_GENERATED_DIR`` overrides the generated tree in both (a tree written by
+``quadgen codegen --out DIR``).  Every module that needs one of these paths takes it from here.
 """
 
 from __future__ import annotations
@@ -13,10 +20,27 @@ from pathlib import Path
 
 import quadgen
 
-#: The quadgen package folder and the repository top level above it.
+#: The quadgen package folder and the folder above it (the repository top level in a checkout,
+#: ``site-packages`` when installed: file names relative to it read ``quadgen/data/...`` in both).
 PACKAGE = Path(quadgen.__file__).resolve().parent
 ROOT = PACKAGE.parent
-TEMPLATES = ROOT / "templates"
+#: The trees shipped beside the package in a checkout and inside it when installed (``_`` + name).
+TREES: tuple[str, ...] = ("generated", "templates", "configs", "firmware")
+#: Whether the package runs from a source checkout (its trees at :data:`ROOT`) rather than installed:
+#: the checkout's ``templates/`` first, then the installed copy; with neither, the checkout's layout
+#: (whose messages say what is missing).
+CHECKOUT = (ROOT / "templates").is_dir() or not (PACKAGE / "_templates").is_dir()
+
+
+def tree(name: str) -> Path:
+    """The folder of tree ``name`` (one of :data:`TREES`): ``ROOT/name`` in a checkout, else
+    ``PACKAGE/_name`` of the installed package."""
+    if name not in TREES:
+        raise ValueError(f"unknown tree {name!r}; known: {', '.join(TREES)}")
+    return ROOT / name if CHECKOUT else PACKAGE / f"_{name}"
+
+
+TEMPLATES = tree("templates")
 #: The files shipped with the package (agents, their envelopes and actor weights, parameters).
 DATA = PACKAGE / "data"
 #: The shipped nominal agent, whose actor ``make codegen`` bakes into generated/c.
@@ -24,27 +48,40 @@ DEFAULT_AGENT = DATA / "default_agent.pt"
 
 
 def generated_dir() -> Path:
-    """The generated tree (``generated/`` of the repository unless ``QUADGEN_GENERATED_DIR`` is set)."""
+    """The generated tree: ``QUADGEN_GENERATED_DIR`` when set, else the checkout's ``generated/`` or
+    the installed package's copy."""
     env = os.environ.get("QUADGEN_GENERATED_DIR")
-    return Path(env) if env else ROOT / "generated"
+    return Path(env) if env else tree("generated")
+
+
+def generated_is_shipped() -> bool:
+    """Whether :func:`generated_dir` is the installed package's own copy (not a checkout's tree, not
+    ``QUADGEN_GENERATED_DIR``): a tree that ``codegen`` and ``export --ship`` do not rewrite."""
+    return not CHECKOUT and not os.environ.get("QUADGEN_GENERATED_DIR")
 
 
 def templates_dir() -> Path:
-    """The template tree (``templates/`` of the repository)."""
+    """The template tree (``templates/`` of the checkout, or the installed package's copy)."""
     if not TEMPLATES.is_dir():
         raise FileNotFoundError(
-            f"templates not found at {TEMPLATES}: code generation runs from a quadgen source checkout"
+            f"templates not found at {TEMPLATES}: the quadgen package is incomplete (reinstall it, or run "
+            "from a source checkout)"
         )
     return TEMPLATES
 
 
+def configs_dir() -> Path:
+    """The shipped training configs (``configs/`` of the checkout, or the installed package's copy)."""
+    return tree("configs")
+
+
 def firmware_dir() -> Path:
-    """The target harness sources (``firmware/`` of the repository)."""
-    return ROOT / "firmware"
+    """The target harness sources (``firmware/`` of the checkout, or the installed package's copy)."""
+    return tree("firmware")
 
 
 def repo_relative(path: str | Path) -> str:
-    """``path`` as generated files and records name it: relative to the repository when inside it
+    """``path`` as generated files and records name it: relative to :data:`ROOT` when inside it
     (posix separators), else only its file name, so that no path of this machine is written."""
     p = Path(path).resolve()
     try:

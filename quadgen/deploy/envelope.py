@@ -24,7 +24,8 @@ from quadgen.deploy.actor_export import ENVELOPE_SHAPES, NO_ENVELOPE_INV_HALFWID
 from quadgen.io.atomic import write_text
 from quadgen.model import layout
 from quadgen.model.params import load_params
-from quadgen.sim.env import GainTuningVecEnv, make_flight
+from quadgen.sim import env as vec_env
+from quadgen.sim.env import make_flight
 from quadgen.sim.runner import fly
 
 #: Absolute margin of each observation element by what it is: position 1 m, attitude 0.1 rad,
@@ -104,8 +105,8 @@ def measure_envelope_randomized(arrays: Mapping[str, np.ndarray], randomize: Map
     in training (seeds from ``seed * 1_000_003``, disjoint from training and the matrix), flown by the
     actor (its float64 reference)."""
     params = params if params is not None else load_params()
-    env = GainTuningVecEnv(num_envs=num_envs, params=params, backend="c", seed=seed, randomize=dict(randomize),
-                           observation=observation)
+    env = vec_env.GainTuningVecEnv(num_envs=num_envs, params=params, backend="c", seed=seed,
+                                   randomize=dict(randomize), observation=observation)
     observations: list[np.ndarray] = []
     for _ in range(episodes):
         obs, _ = env.reset()

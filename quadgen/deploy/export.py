@@ -31,7 +31,7 @@ import numpy as np
 from quadgen.codegen import actor_weights
 from quadgen.codegen.actor_arrays import ActorArraysError, check_arrays
 from quadgen.codegen.actor_weights import PAPER_OBSERVATION, ActorWeights, WeightsError
-from quadgen.codegen.paths import DATA, generated_dir, is_inside, repo_relative
+from quadgen.codegen.paths import DATA, generated_dir, generated_is_shipped, is_inside, repo_relative
 from quadgen.codegen.render import render_all, render_flight
 from quadgen.codegen.writer import write
 from quadgen.deploy.actor_export import write_files
@@ -196,6 +196,10 @@ def ship_agent(checkpoint: Path, data_dir: Path | None = None, generated: Path |
     (default generated/) is rendered with the default parameters.
     """
     checkpoint = Path(checkpoint)
+    if data_dir is None and generated is None and generated_is_shipped():
+        raise ExportError("--ship replaces the shipped agent of a quadgen source checkout (quadgen/data and "
+                          "generated/, committed together); this quadgen is an installed package: export the "
+                          "agent's C set with --out DIR instead")
     data_dir = Path(data_dir) if data_dir is not None else DATA
     generated = Path(generated) if generated is not None else generated_dir()
     target = data_dir / SHIPPED_NAME

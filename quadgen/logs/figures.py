@@ -6,8 +6,6 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-from matplotlib.backends.backend_agg import FigureCanvasAgg
-from matplotlib.figure import Figure
 
 from quadgen.sim.figures import save_figure
 
@@ -17,6 +15,9 @@ __all__ = ["plot_position_overlay"]
 def plot_position_overlay(t: Any, ref: Any, logged: Any, simulated: Any, path: str | Path,
                           title: str = "Position: log and simulation", dpi: int = 150) -> Path:
     """x, y and altitude (-z) of the reference, the logged and the simulated vehicle, (T, 3) each."""
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
+
     t = np.asarray(t, dtype=float)
     series = {"reference (m)": np.asarray(ref, float)[:, :3], "log (m)": np.asarray(logged, float)[:, :3],
               "simulation (m)": np.asarray(simulated, float)[:, :3]}

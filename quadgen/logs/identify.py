@@ -41,7 +41,6 @@ from typing import Any
 
 import casadi as ca
 import numpy as np
-from scipy import optimize, signal
 
 from quadgen.logs.errors import LogError
 from quadgen.logs.identify_data import IdentData
@@ -74,6 +73,8 @@ def lagged(u: np.ndarray, dt: float, tau: float, delay: float) -> np.ndarray:
     sample or so) is an advance: it absorbs the half-sample ambiguity of when a logged command starts
     to act.  The law is linear, y_k = a y_k-1 + b u_k with (a, b) its own coefficients
     (:func:`~quadgen.model.motor.step_coefficients`), run as one filter over the whole log."""
+    from scipy import signal
+
     a, b = step_coefficients(float(motor_lag_factor(dt, tau)))
     y = signal.lfilter([b], [1.0, -a], u, axis=0, zi=(a * u[0])[None, :])[0]
     if delay == 0:
@@ -282,6 +283,8 @@ def _derived(theta: np.ndarray, params: Params) -> np.ndarray:
 
 def fit(data: IdentData, params: Params, max_nfev: int = 60) -> IdentResult:
     """Fit the plant to ``data`` (mass, arm and cD_cL of ``params``); LogError when the fit fails."""
+    from scipy import optimize
+
     model = PlantModel(params)
     prob = _Problem(data, model)
     x = _initial(data, params)

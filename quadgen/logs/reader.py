@@ -195,14 +195,14 @@ class FlightLogFile:
 
 def open_log(path: str | Path, topics: Sequence[str] | None = None) -> FlightLogFile:
     """Parse the ULog at ``path`` (only ``topics`` when given); LogError for anything unreadable."""
-    from pyulog import ULog
-    from pyulog.core import ULogException
-
     path = Path(path)
     if not path.exists():
         raise LogError(f"{path}: no such file")
     if path.is_dir():
         raise LogError(f"{path}: is a folder, not a ULog file")
+    from pyulog import ULog  # after the checks a missing file fails without it
+    from pyulog.core import ULogException
+
     try:
         raw = path.read_bytes()
     except OSError as exc:

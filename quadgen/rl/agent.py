@@ -40,14 +40,17 @@ from __future__ import annotations
 
 import copy
 from collections.abc import Iterable, Sequence
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
-import torch
-from torch import nn
 
+from quadgen.rl import networks
 from quadgen.rl.config import TrainConfig
-from quadgen.rl.networks import ACT_DIM, Actor, Critic, actor_forward_numpy
+from quadgen.rl.networks import ACT_DIM, actor_forward_numpy
+
+if TYPE_CHECKING:
+    import torch
+    from torch import nn
 
 
 def _param_groups(modules: Iterable[nn.Module], l2: float) -> list[dict[str, Any]]:
@@ -61,6 +64,8 @@ def _param_groups(modules: Iterable[nn.Module], l2: float) -> list[dict[str, Any
 
 def _adam(groups: list[dict[str, Any]], lr: float, eps: float) -> torch.optim.Adam:
     """Adam, fused where this torch supports it on the parameters' device (a few % faster), else foreach."""
+    import torch
+
     try:
         return torch.optim.Adam(groups, lr=lr, eps=eps, fused=True)
     except (RuntimeError, TypeError, ValueError):
@@ -69,6 +74,8 @@ def _adam(groups: list[dict[str, Any]], lr: float, eps: float) -> torch.optim.Ad
 
 def _check_shapes(expected: dict[str, Any], got: dict[str, Any], what: str) -> None:
     """Refuse a state dict whose tensor names or shapes differ from this network's (clear message)."""
+    import torch
+
     if set(expected) != set(got):
         raise ValueError(f"{what}: keys differ (expected {sorted(expected)}, got {sorted(got)})")
     for key, value in expected.items():
@@ -88,16 +95,19 @@ class DDPGAgent:
         obs_scale: Sequence[float] | np.ndarray,
         act_dim: int = ACT_DIM,
     ) -> None:
+        import torch
+        from torch import nn
+
         self.cfg = cfg
         self.td3 = cfg.algorithm == "td3"
         self.device = torch.device(cfg.device)
-        self.actor = Actor(obs_mean, obs_scale, act_dim, final_init=cfg.actor_final_init,
-                           initial_action=cfg.initial_action or None).to(self.device)
+        self.actor = networks.Actor(obs_mean, obs_scale, act_dim, final_init=cfg.actor_final_init,
+                                    initial_action=cfg.initial_action or None).to(self.device)
         # What the actor is trained on: its greedy flights during training (best.pt's selection, the
         # evaluator) compute this observation kind, as flights of a loaded checkpoint do.
         self.actor.observation = getattr(cfg, "observation", "paper")
         n_critics = 2 if self.td3 else 1
-        self.critics = nn.ModuleList(Critic(obs_mean, obs_scale, act_dim, hidden=cfg.critic_hidden)
+        self.critics = nn.ModuleList(networks.Critic(obs_mean, obs_scale, act_dim, hidden=cfg.critic_hidden)
                                      for _ in range(n_critics))
         self.critics.to(self.device)
         self.actor_target = copy.deepcopy(self.actor).requires_grad_(False)
@@ -118,7 +128,6 @@ class DDPGAgent:
 
             self._fused = FusedStep(self)
 
-    @torch.no_grad()
     def act(self, obs: np.ndarray) -> np.ndarray:
         """Deterministic action mu(s) in [-1, 1] for a batch of observations (float64 out).
 
@@ -127,8 +136,11 @@ class DDPGAgent:
         as fast as torch's eager forward, whose per-op overhead dominates at this size.
         """
         if self.device.type != "cpu":
-            obs_t = torch.as_tensor(obs, dtype=torch.float32, device=self.device)
-            return self.actor(obs_t).cpu().numpy().astype(np.float64)
+            import torch
+
+            with torch.no_grad():
+                obs_t = torch.as_tensor(obs, dtype=torch.float32, device=self.device)
+                return self.actor(obs_t).cpu().numpy().astype(np.float64)
         tensors = self.actor.export_tensors()
         key = tuple(t.data_ptr() for t in tensors.values())
         if key != self._views_key:
@@ -137,6 +149,8 @@ class DDPGAgent:
         return actor_forward_numpy(self._views, obs).astype(np.float64)
 
     def _tensors(self, batch: dict[str, np.ndarray]) -> tuple[torch.Tensor, ...]:
+        import torch
+
         f = lambda a: torch.as_tensor(a, dtype=torch.float32, device=self.device)  # noqa: E731
         return (f(batch["obs"]), f(batch["act"]), f(batch["rew"]).unsqueeze(1),
                 f(batch["next_obs"]), f(batch["done"]).unsqueeze(1))
@@ -165,6 +179,8 @@ class DDPGAgent:
     def _autograd_update(self, obs: torch.Tensor, act: torch.Tensor, rew: torch.Tensor, next_obs: torch.Tensor,
                          done: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor | None]:
         """The step by torch autograd on the modules (``learner = "autograd"``)."""
+        import torch
+
         cfg = self.cfg
         with torch.no_grad():
             next_act = self.actor_target(next_obs)
@@ -217,10 +233,12 @@ class DDPGAgent:
             for group in opt.param_groups:
                 group["lr"] = lr * frac
 
-    @torch.no_grad()
     def soft_update(self) -> None:
         """Target smoothing theta' <- theta' + tau (theta - theta') for actor and critic(s)."""
-        torch._foreach_lerp_(self._targets, self._online, self.cfg.tau)
+        import torch
+
+        with torch.no_grad():
+            torch._foreach_lerp_(self._targets, self._online, self.cfg.tau)
 
     def state_dict(self) -> dict[str, Any]:
         """Networks, targets, optimiser states and the update counter."""

@@ -16,13 +16,16 @@ from __future__ import annotations
 import pickle
 import zipfile
 from pathlib import Path
-from typing import Any
-
-import torch
+from typing import TYPE_CHECKING, Any
 
 from quadgen.io.atomic import OutputError, describe, replace_by_link, write_with
 from quadgen.model import layout
-from quadgen.rl.networks import Actor
+from quadgen.rl import networks
+
+if TYPE_CHECKING:
+    import torch
+
+    from quadgen.rl.networks import Actor
 
 FORMAT = "quadgen.rl.checkpoint"
 FORMAT_VERSION = 1
@@ -45,6 +48,8 @@ def checkpoint_name(episodes: int) -> str:
 
 def save_checkpoint(path: str | Path, payload: dict[str, Any]) -> Path:
     """Write ``payload`` (tagged with the format and version) to ``path`` atomically."""
+    import torch
+
     path = Path(path)
     data = {"format": FORMAT, "format_version": FORMAT_VERSION, **payload}
     try:
@@ -76,6 +81,8 @@ def load_checkpoint(path: str | Path, map_location: str | torch.device = "cpu") 
         raise CheckpointError(path, "is a folder, not a checkpoint file")
     if not path.is_file():
         raise CheckpointError(path, "no such file")
+    import torch  # after the checks: a missing file is refused without it
+
     try:
         data = torch.load(path, map_location=map_location, weights_only=False)
     except (RuntimeError, EOFError, OSError, ValueError, pickle.UnpicklingError, zipfile.BadZipFile,
@@ -120,8 +127,8 @@ def actor_from_checkpoint(data: dict[str, Any], path: str | Path) -> Actor:
     require(data, path, "agent", "config", "act_dim")
     state = data["agent"]["actor"]
     try:
-        actor = Actor(state["obs_mean"], state["obs_scale"], act_dim=int(data["act_dim"]),
-                      hidden=int(state["fc1.weight"].shape[0]), final_init=0.0)
+        actor = networks.Actor(state["obs_mean"], state["obs_scale"], act_dim=int(data["act_dim"]),
+                               hidden=int(state["fc1.weight"].shape[0]), final_init=0.0)
         actor.load_state_dict(state)
     except (KeyError, RuntimeError, ValueError) as exc:
         raise CheckpointError(path, f"actor state does not fit the actor network: {exc}") from exc

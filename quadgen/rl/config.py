@@ -7,6 +7,7 @@ file override any subset of it.  Unknown keys are refused and every check names 
 from __future__ import annotations
 
 import math
+import re
 import tomllib
 from dataclasses import dataclass, field, fields
 from importlib import resources
@@ -14,13 +15,17 @@ from pathlib import Path
 from typing import Any
 
 import tomli_w
-import torch
 
+from quadgen.codegen.paths import configs_dir
 from quadgen.io.atomic import write_text
 from quadgen.model import layout
 from quadgen.model.params import read_toml
 from quadgen.sim.randomize import randomize_from_dict
 from quadgen.sim.scenario_config import ScenarioError
+
+#: The torch devices a config may name (checked without torch; :func:`check_device` asks torch whether
+#: this machine has it).
+_DEVICE = re.compile(r"(cpu|cuda|mps)(:\d+)?")
 
 
 class ConfigError(ValueError):
@@ -161,10 +166,8 @@ def _validate(c: TrainConfig) -> None:
     _check(0.0 <= c.lr_decay_final <= 1.0, "lr_decay_final", c.lr_decay_final, "must be in [0, 1]")
     _check(c.observation in layout.OBSERVATIONS, "observation", c.observation,
            f"must be one of {', '.join(repr(k) for k in layout.OBSERVATIONS)}")
-    try:
-        torch.device(c.device)
-    except (RuntimeError, TypeError) as exc:
-        raise ConfigError(f"'device' = {c.device!r}: not a torch device ({exc})") from None
+    if not (isinstance(c.device, str) and _DEVICE.fullmatch(c.device)):
+        raise ConfigError(f"'device' = {c.device!r}: not a device quadgen trains on (cpu, cuda, cuda:N or mps)")
     _check(c.seed >= 0, "seed", c.seed, "must be >= 0")
     _check(c.torch_threads >= 1, "torch_threads", c.torch_threads, "must be >= 1")
     _check(c.num_envs >= 1, "num_envs", c.num_envs, "must be >= 1")
@@ -231,12 +234,29 @@ def config_from_dict(
         raise ConfigError(f"{source}: {exc}") from None
 
 
+def shipped_configs() -> dict[str, Path]:
+    """The training configs shipped with quadgen (``configs/`` of a checkout, or the installed package's
+    copy), by name: ``fast`` -> ``.../configs/fast.toml``."""
+    folder = configs_dir()
+    return {p.stem: p for p in sorted(folder.glob("*.toml"))} if folder.is_dir() else {}
+
+
+def config_file(name: str | Path) -> Path:
+    """The file of a training config named on the command line: a TOML file, or, where no such file
+    exists and ``name`` is a bare name, the shipped config of that name (``fast``, ``td3``, ...)."""
+    path = Path(name)
+    if not path.exists() and path.parent == Path(".") and not path.suffix:
+        return shipped_configs().get(path.name, path)
+    return path
+
+
 def load_train_config(path: str | Path | None = None, overrides: dict[str, Any] | None = None) -> TrainConfig:
-    """The shipped defaults, overridden by the TOML file at ``path`` and then by ``overrides``."""
+    """The shipped defaults, overridden by the TOML file at ``path`` (or the shipped config of that
+    name, :func:`config_file`) and then by ``overrides``."""
     data: dict[str, Any] = {}
     source = "<defaults>"
     if path is not None:
-        path = Path(path)
+        path = config_file(path)
         source = str(path)
         data = read_toml(path, "training config", ConfigError)
     cfg = config_from_dict(data, source=source)
@@ -255,6 +275,8 @@ def check_device(cfg: TrainConfig) -> None:
 
     Kept out of the field validation so that a checkpoint trained on a GPU still loads on a CPU
     machine (``device`` may change on resume)."""
+    import torch
+
     kind = torch.device(cfg.device).type
     if kind == "cuda" and not torch.cuda.is_available():
         raise ConfigError(f"'device' = {cfg.device!r}: torch sees no CUDA device on this machine "
@@ -277,6 +299,6 @@ def config_differences(
 
 
 __all__ = [
-    "ConfigError", "TrainConfig", "RESUMABLE_FIELDS", "check_device", "config_from_dict", "load_train_config",
-    "save_train_config", "config_differences",
+    "ConfigError", "TrainConfig", "RESUMABLE_FIELDS", "check_device", "config_file", "config_from_dict",
+    "load_train_config", "save_train_config", "config_differences", "shipped_configs",
 ]

@@ -24,8 +24,6 @@ import functools
 from collections.abc import Iterator
 from pathlib import Path
 
-import torch
-
 _REGION = ctypes.CFUNCTYPE(None, ctypes.c_void_p)
 
 
@@ -44,6 +42,8 @@ def _candidates() -> tuple[ctypes.CDLL, ...]:
     """The GNU OpenMP runtimes torch's kernels may use: those mapped into this process (torch loaded its
     own; a C extension built with -fopenmp may have brought the system's), then the copy in torch's lib
     folder.  Which one torch's pool belongs to is found by trying (:func:`set_flush_denormal`)."""
+    import torch
+
     if "OpenMP" not in torch.__config__.parallel_info():
         return ()
     paths: list[Path] = []
@@ -75,6 +75,8 @@ def _libgomp() -> ctypes.CDLL | None:
 
 
 def _region(lib: ctypes.CDLL, enabled: bool, threads: int) -> None:
+    import torch
+
     def region(_: int | None) -> None:  # runs on each thread of the team, the calling one included
         torch.set_flush_denormal(enabled)
 
@@ -86,6 +88,8 @@ def set_flush_denormal(enabled: bool) -> bool:
 
     Returns False when the pool's threads could not be reached (no libgomp, or none whose parallel
     region reached torch's pool, as :func:`pool_flushes` checks); this thread is set anyway."""
+    import torch
+
     torch.set_flush_denormal(enabled)
     threads = torch.get_num_threads()
     if threads == 1:
@@ -107,6 +111,8 @@ def pool_flushes() -> bool:
     """True when every torch thread treats a subnormal input as zero: a multiply large enough for
     torch to split it over its threads turns a subnormal (written as its bit pattern, 2^-127) into 0 in
     every part."""
+    import torch
+
     n = 64 * 1024 * max(1, torch.get_num_threads())
     x = torch.full((n,), 0x00400000, dtype=torch.int32).view(torch.float32)
     return bool((x * 1.0 == 0).all())

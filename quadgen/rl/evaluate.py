@@ -9,9 +9,9 @@ from __future__ import annotations
 
 from collections.abc import Mapping, Sequence
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
-import torch
 
 from quadgen.model import layout
 from quadgen.model.params import load_params
@@ -23,6 +23,9 @@ from quadgen.sim.metrics import rmse
 from quadgen.sim.runner import fly
 from quadgen.sim.user_inputs import is_paper_task
 
+if TYPE_CHECKING:
+    import torch
+
 __all__ = ["UNITS", "actor_policy", "evaluate", "format_table", "paired_change"]
 
 #: Units of the keys of the JSON report (every RMSE is of ||e_eta||).
@@ -33,6 +36,8 @@ UNITS = {"manual_rmse": "rad", "static_rmse": "rad", "tuned_rmse": "rad", "per_s
 
 def actor_policy(actor: torch.nn.Module):
     """Observations (N, 12) -> actions (N, 5), the float32 torch actor."""
+    import torch
+
 
     @torch.no_grad()
     def policy(obs: np.ndarray) -> np.ndarray:

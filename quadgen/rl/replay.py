@@ -12,10 +12,12 @@ batch tensor and hands out its column views: no numpy-to-torch copy, no allocati
 
 from __future__ import annotations
 
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
-import torch
+
+if TYPE_CHECKING:
+    import torch
 
 _FIELDS = ("obs", "act", "rew", "next_obs", "done")
 
@@ -28,6 +30,8 @@ class ReplayBuffer:
 
     def __init__(self, capacity: int, obs_dim: int, act_dim: int, dtype: type = np.float32,
                  device: str | torch.device = "cpu") -> None:
+        import torch
+
         if capacity < 1:
             raise ValueError(f"replay capacity must be >= 1, got {capacity}")
         if np.dtype(dtype) != np.float32:
@@ -101,6 +105,8 @@ class ReplayBuffer:
         ``obs`` ``(M, obs_dim)``, ``act`` ``(M, act_dim)``, ``rew`` and ``done`` ``(M, 1)``, ``next_obs``,
         float32 on ``device``.  They are views of one batch tensor that the next call overwrites.
         """
+        import torch
+
         if self.size == 0:
             raise ValueError("cannot sample from an empty replay buffer")
         index = torch.from_numpy(rng.integers(0, self.size, size=batch_size)).to(self.device)

@@ -20,7 +20,6 @@ from concurrent.futures import Future, ThreadPoolExecutor
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
-import torch
 
 if TYPE_CHECKING:
     from quadgen.rl.agent import DDPGAgent
@@ -32,6 +31,8 @@ class GradientSteps:
     """``updates_per_step`` gradient steps per vector-environment step (fractions accumulate)."""
 
     def __init__(self, agent: DDPGAgent, buffer: ReplayBuffer, cfg: TrainConfig, rng: np.random.Generator) -> None:
+        import torch
+
         self.agent, self.buffer, self.cfg, self.rng = agent, buffer, cfg, rng
         self.fused = cfg.learner == "fused"
         self._critic = torch.zeros((), device=agent.device)

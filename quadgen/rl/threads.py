@@ -11,12 +11,12 @@ from __future__ import annotations
 import contextlib
 from collections.abc import Iterator
 
-import torch
-
 
 @contextlib.contextmanager
 def one_torch_thread() -> Iterator[None]:
     """``torch.set_num_threads(1)`` inside the block, the previous count restored after it."""
+    import torch
+
     before = torch.get_num_threads()
     torch.set_num_threads(1)
     try:

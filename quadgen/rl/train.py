@@ -48,11 +48,9 @@ from collections import deque
 from collections.abc import Callable, Iterator, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
-import torch
-from torch.utils.tensorboard import SummaryWriter
 from tqdm import tqdm
 
 from quadgen.io.atomic import OutputError, describe, write_text
@@ -78,12 +76,15 @@ from quadgen.rl.config import (
     save_train_config,
 )
 from quadgen.rl.denormals import flush_denormals
-from quadgen.rl.networks import ACT_DIM, Actor
+from quadgen.rl.networks import ACT_DIM
 from quadgen.rl.noise import OUNoise
 from quadgen.rl.replay import ReplayBuffer
 from quadgen.rl.run_folder import RunFolderError, clear_run, lock_run_folder, remove_stale_run_temps, run_files
 from quadgen.rl.selection import improves
 from quadgen.rl.steps import EnvSteps, GradientSteps
+
+if TYPE_CHECKING:
+    from quadgen.rl.networks import Actor
 
 CSV_NAME = "episodes.csv"
 CSV_COLUMNS = ("episode", "env_steps", "wall_s", "reward", "rmse_rad", "critic_loss", "actor_loss")
@@ -232,6 +233,8 @@ class _Logs:
     """CSV (one row per finished episode) and TensorBoard scalars in ``out_dir``."""
 
     def __init__(self, out_dir: Path, resume_episode: int | None, purge_step: int | None) -> None:
+        from torch.utils.tensorboard import SummaryWriter
+
         path = self.path = out_dir / CSV_NAME
         if resume_episode is not None and path.exists():
             with open(path, newline="") as f:  # drop rows written after the checkpoint we resume from
@@ -279,6 +282,8 @@ class _Logs:
 
 def _payload(cfg: TrainConfig, agent: DDPGAgent, buffer: ReplayBuffer, noise: OUNoise,
              replay_rng: np.random.Generator, loop: LoopState, env: Any, baseline: float | None) -> dict:
+    import torch
+
     return {
         "config": cfg.to_dict(),
         "obs_dim": buffer.obs_dim,
@@ -306,6 +311,8 @@ def _restore(path: Path, data: dict, cfg: TrainConfig, agent: DDPGAgent, buffer:
     or the checkpoint lies between episodes for every env (nothing in flight to lose), "state" when
     it restored a state that may miss the running episodes (e.g. only a seed sequence), else "none".
     """
+    import torch
+
     require(data, path, "config", "obs_dim", "act_dim", "agent", "replay", "noise", "rng", "loop")
     try:
         # keys newer than the checkpoint take their shipped defaults (each default is the old behaviour)
@@ -478,6 +485,8 @@ def _train_locked(env_factory: Callable[[int], Any], cfg: TrainConfig, out_dir: 
                   snapshot: Callable[[float, Actor, dict[str, int]], None] | None = None,
                   snapshot_every_s: float = 5.0) -> TrainResult:
     """:func:`train` in a folder this process holds locked."""
+    import torch
+
     torch.set_num_threads(cfg.torch_threads)
     random.seed(cfg.seed)
     torch.manual_seed(cfg.seed)

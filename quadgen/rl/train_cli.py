@@ -17,7 +17,7 @@ from quadgen.io.inputs import InputError, nonneg_float, positive_int, seed
 from quadgen.io.outputs import check_output_dir
 from quadgen.model.params import load_params
 from quadgen.rl.checkpoint import load_checkpoint
-from quadgen.rl.config import ConfigError, check_device, load_train_config
+from quadgen.rl.config import ConfigError, check_device, load_train_config, shipped_configs
 from quadgen.rl.run_folder import RunFolderError, latest_run_dir, next_run_dir, run_files
 from quadgen.rl.train import spent_budget, train
 from quadgen.rl.training_task import (
@@ -53,8 +53,8 @@ def _parser():
                "free runs/train-NNN; an --out that holds a run needs --resume (continue it) or --force (replace "
                "it). Ctrl-C saves a checkpoint and exits with status 130.")
     p.add_argument("--config", type=Path, metavar="FILE",
-                   help="training TOML overriding quadgen/data/default_train.toml "
-                        "(with --resume: default OUT/config.toml)")
+                   help="training TOML overriding quadgen/data/default_train.toml, or the name of a shipped "
+                        f"one: {', '.join(shipped_configs())} (with --resume: default OUT/config.toml)")
     p.add_argument("--scenario", default=None,
                    help=f"disturbance scenario: {', '.join(scenario_names())} "
                         "or a scenario TOML file (default nominal; with --resume: "

@@ -14,7 +14,8 @@ import numpy as np
 
 from quadgen.model import layout
 from quadgen.rl.evaluate import actor_policy
-from quadgen.sim.env import GainTuningVecEnv, make_flight, step_reward
+from quadgen.sim import env as vec_env
+from quadgen.sim.env import make_flight, step_reward
 from quadgen.sim.gains_file import action_for_gains, load_gains
 from quadgen.sim.metrics import rmse
 from quadgen.sim.plant_params import plant_toml
@@ -43,11 +44,11 @@ def env_factory(params, scenario: str, reward: str, cfg, plant=None):
     """``n -> GainTuningVecEnv`` on the C backend; the paired reward's reference is the warm start (else manual);
     ``plant``: the simulated vehicle where it differs from the controller's model (a PlantSpec); the
     config's ``[randomize]`` table: what each vehicle draws per episode (empty: nothing)."""
-    def factory(n: int) -> GainTuningVecEnv:
-        return GainTuningVecEnv(num_envs=n, scenario=scenario, params=params, backend="c", reward=reward,
-                                reference_action=cfg.initial_action or None, plant=plant,
-                                randomize=getattr(cfg, "randomize", None) or None,
-                                observation=getattr(cfg, "observation", "paper"))
+    def factory(n: int) -> vec_env.GainTuningVecEnv:
+        return vec_env.GainTuningVecEnv(num_envs=n, scenario=scenario, params=params, backend="c", reward=reward,
+                                        reference_action=cfg.initial_action or None, plant=plant,
+                                        randomize=getattr(cfg, "randomize", None) or None,
+                                        observation=getattr(cfg, "observation", "paper"))
 
     return factory
 

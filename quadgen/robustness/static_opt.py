@@ -18,7 +18,6 @@ import time
 from collections.abc import Sequence
 from dataclasses import dataclass
 
-import cma
 import numpy as np
 
 from quadgen.model import layout
@@ -115,6 +114,8 @@ def optimize_matrix_static(params: Params, matrix: Matrix, popsize: int = 8, max
                            backend: str = "c", verbose: bool = True) -> MatrixStatic:
     """CMA-ES on the matrix's mean relative RMSE (module docstring); ``matrix.seeds`` are the search's
     seeds (pass training seeds, e.g. ``matrix.subset(seeds=range(1000, 1002))``)."""
+    import cma
+
     t0 = time.perf_counter()
     batches = [_ConditionBatch(params, c, matrix, popsize, backend) for c in matrix.conditions]
     manual_batches = [_ConditionBatch(params, c, matrix, 1, backend) for c in matrix.conditions]

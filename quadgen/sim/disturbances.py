@@ -33,7 +33,6 @@ from dataclasses import dataclass
 from typing import Final
 
 import numpy as np
-from scipy.special import gammainc
 
 # --------------------------------------------------------------------------------------------------
 # Constants and their sources
@@ -231,6 +230,8 @@ class DrydenTurbulence:
         Returns (g1, g2, g_a): ``c += g1 * xi[0:3] + g2 * xi[2:5]`` and ``a += g_a * xi[1:3]``,
         from the Cholesky factor [[l11, 0], [l21, l22]] of ``I - Phi Phi^T`` of each pair.
         """
+        from scipy.special import gammainc
+
         xs = x[..., 1:]
         y = 2.0 * xs
         q11 = gammainc(3.0, y)

@@ -33,7 +33,6 @@ from collections.abc import Callable
 from typing import Any
 
 import numpy as np
-from scipy.interpolate import CubicSpline
 
 from quadgen.model.params import Trajectory as TrajectoryParams
 from quadgen.model.params import load_params
@@ -218,6 +217,8 @@ def figure8_trajectory(length_m: float = 6.0, speed_mps: float | None = None, lo
 def waypoint_path(points: np.ndarray) -> tuple[Path, float]:
     """A C2 path through ``points`` (K + 1, 2) (a natural cubic spline in normalised chord length) and
     its chord length (m)."""
+    from scipy.interpolate import CubicSpline
+
     pts = np.asarray(points, dtype=float)
     if pts.ndim != 2 or pts.shape[1] != 2 or pts.shape[0] < 2 or not np.all(np.isfinite(pts)):
         raise TrajectoryError(f"waypoints must be at least two finite (north, east) pairs, got shape {pts.shape}")

@@ -14,7 +14,6 @@ import time
 from collections.abc import Sequence
 from dataclasses import dataclass
 
-import cma
 import numpy as np
 
 from quadgen.model import layout
@@ -56,6 +55,8 @@ def optimize_static_gains(params: Params, scenario: str = "nominal", seeds: Sequ
                           backend: str = "c", verbose: bool = True, trajectory="paper", plant=None) -> StaticOptimum:
     """CMA-ES on the box [-1, 1]^5; returns the best static action found and its cost (``plant``: a
     :class:`quadgen.sim.plant_params.PlantSpec` of a simulated vehicle that differs from the model)."""
+    import cma
+
     t0 = time.perf_counter()
     seeds = list(seeds)
     flight = make_flight(params, scenario, trajectory, popsize * len(seeds), backend, plant=plant)
