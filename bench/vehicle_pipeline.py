@@ -1,0 +1,165 @@
+"""Your vehicle, end to end, on SIH vehicles quadgen was never told about: bench/results/vehicle_pipeline.json
+(docs/vehicle.md, "Measured on SIH vehicles").
+
+    .venv/bin/python bench/vehicle_pipeline.py --px4 PX4_TREE_OUT [--runs 3] [--vehicles NAME ...]
+
+For each vehicle below (SIH parameters: the truth, used to fly and to score, never given to quadgen):
+
+1. stock PX4 flies the identification flight (``quadgen px4 --mission ident --controller stock``);
+2. ``quadgen vehicle fit`` on that log's identification manoeuvres (``--from``/``--to``: the Offboard
+   window) with the mass and the arm (what a user weighs and measures);
+3. stock PX4 and quadgen's deployed controller told the identified vehicle (``--params`` the fit's
+   params.toml; stock gets its allocator geometry and hover thrust from it too) fly the square and
+   the circle, ``--runs`` runs each, on the true vehicle (``--sih``).
+
+Each step's output is kept under bench/results/vehicle_pipeline_runs/<vehicle>/ (the flights' working
+folders and ULogs under ``--scratch``) and a step whose output is there is not done again (resumable).
+Not here: stock after PX4's autotune and the agent.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import sys
+import tempfile
+import time
+from pathlib import Path
+from typing import Any
+
+from quadgen.io.atomic import write_text
+from quadgen.io.jsonout import dumps
+from quadgen.model.vehicle_file import load_vehicle_file
+from quadgen.px4 import ulog_metrics as um
+from quadgen.px4.cells import cells
+from quadgen.px4.matrix_run import sim_start_failure
+from quadgen.px4.px4_cli import px4_main
+from quadgen.px4.record import with_ratios
+from quadgen.vehicle.vehicle_cli import vehicle_main
+
+RESULTS = Path(__file__).resolve().parent / "results"
+RUNS = RESULTS / "vehicle_pipeline_runs"
+G_SIH = 9.80665
+
+#: The SIH vehicles: (name, motor lag s, SIH parameters).  X frames (L_ROLL = L_PITCH = arm / sqrt 2).
+VEHICLES: list[tuple[str, float, dict[str, float]]] = [
+    ("small_0.8kg_20ms", 0.02, {"SIH_MASS": 0.8, "SIH_IXX": 0.005, "SIH_IYY": 0.005, "SIH_IZZ": 0.009,
+                                "SIH_T_MAX": 5.0, "SIH_Q_MAX": 0.0237 * 5.0, "SIH_L_ROLL": 0.12,
+                                "SIH_L_PITCH": 0.12, "SIH_KDV": 0.0, "SIH_KDW": 0.0}),
+    ("heavy_2.5kg_3x_inertia_80ms", 0.08, {"SIH_MASS": 2.5, "SIH_IXX": 0.0393, "SIH_IYY": 0.0393,
+                                           "SIH_IZZ": 0.0702, "SIH_T_MAX": 14.0, "SIH_Q_MAX": 0.0237 * 14.0,
+                                           "SIH_L_ROLL": 0.2, "SIH_L_PITCH": 0.2, "SIH_KDV": 0.0,
+                                           "SIH_KDW": 0.0}),
+    ("unequal_inertia_drag_40ms", 0.04, {"SIH_MASS": 1.4, "SIH_IXX": 0.012, "SIH_IYY": 0.02, "SIH_IZZ": 0.03,
+                                         "SIH_T_MAX": 9.0, "SIH_Q_MAX": 0.03 * 9.0, "SIH_L_ROLL": 0.16,
+                                         "SIH_L_PITCH": 0.16, "SIH_KDV": 0.25, "SIH_KDW": 0.0}),
+]
+MISSIONS = ("square", "circle")
+
+
+def truth(lag: float, sih: dict[str, float]) -> dict[str, float]:
+    """What identification should find, in the vehicle file's terms (the yaw inertia as Izz / cD_cL, the
+    only combination a log determines without the yaw torque ratio)."""
+    return {"Tmax": sih["SIH_T_MAX"], "Ixx": sih["SIH_IXX"], "Iyy": sih["SIH_IYY"],
+            "Izz_over_cD_cL": sih["SIH_IZZ"] / (sih["SIH_Q_MAX"] / sih["SIH_T_MAX"]), "motor_tau_s": lag,
+            "drag_xy": sih["SIH_KDV"] / sih["SIH_MASS"]}
+
+
+def step(out: Path, argv: list[str], main: Any, stages: list[dict[str, Any]], name: str) -> int:
+    """Run one step unless its output is there; its wall time into ``stages``."""
+    if out.exists():
+        stages.append({"name": name, "wall_s": None, "kept": True})
+        return 0
+    t0 = time.monotonic()
+    code = main(argv)
+    stages.append({"name": name, "wall_s": round(time.monotonic() - t0, 1)})
+    return code
+
+
+def one_vehicle(px4: str, name: str, lag: float, sih: dict[str, float], runs: int, instance: int,
+                scratch: Path) -> dict[str, Any]:
+    work = RUNS / name                     # the results (JSON, the vehicle folder); ULogs under scratch
+    work.mkdir(parents=True, exist_ok=True)
+    logs = scratch / name
+    logs.mkdir(parents=True, exist_ok=True)
+    sih_args = [f"{k}={v:g}" for k, v in sih.items()]
+    common = ["--px4", px4, "--lag", f"{lag:g}", "--sih", *sih_args, "--speed", "4", "--no-build",
+              "--instance", str(instance)]
+    stages: list[dict[str, Any]] = []
+    ident = work / "ident.json"
+    code = step(ident, [*common, "--controller", "stock", "--mission", "ident", "--keep", str(logs), "--out",
+                        str(ident)], px4_main, stages, "identification flight (stock PX4, SIH)")
+    if code == 2:
+        raise SystemExit(2)
+    rec = json.loads(ident.read_text())["runs"][0]
+    found = list((logs / rec["workdir"]).rglob(rec["ulog"] or "-"))
+    if not found:
+        raise SystemExit(f"{name}: the identification flight's ULog is gone from {logs}: delete {ident} to fly "
+                         "it again")
+    ulog = found[0]
+    arm = sih["SIH_L_ROLL"] * math.sqrt(2.0)
+    # The identification manoeuvres (the Offboard window), in seconds of the log: what a user gives
+    # with --from/--to (the take-off and the landing, in ground contact, are no part of the fit).
+    window = rec["mission"]["phases"]["offboard"]
+    t0 = um.load(ulog).t0_us / 1e6
+    fit_dir = work / "vehicle"
+    fit_code = step(fit_dir / "pipeline.json", ["fit", str(ulog), "--mass", f"{sih['SIH_MASS']:g}", "--arm",
+                                                f"{arm:g}", "--name", name, "--from", f"{window['t_start'] - t0:.2f}",
+                                                "--to", f"{window['t_end'] - t0:.2f}", "--out", str(fit_dir)],
+                    vehicle_main, stages, "quadgen vehicle fit")
+    if fit_code == 2:
+        raise SystemExit(f"{name}: quadgen vehicle fit refused the flight (see above)")
+    unc = json.loads((fit_dir / "vehicle_uncertainty.json").read_text())
+    vf = load_vehicle_file(fit_dir / "vehicle.toml")
+    got = {"Tmax": vf.vehicle.Tmax, "Ixx": vf.vehicle.Ixx, "Iyy": vf.vehicle.Iyy,
+           "Izz_over_cD_cL": vf.vehicle.Izz / vf.vehicle.cD_cL, "motor_tau_s": vf.vehicle.motor_tau_s,
+           "drag_xy": vf.drag_xy}
+    true = truth(lag, sih)
+    err = {k: round(100.0 * (got[k] - true[k]) / true[k], 1) if true[k] else None for k in true}
+    all_runs: list[dict[str, Any]] = []
+    for mission in MISSIONS:
+        res = work / f"{mission}.json"
+        step(res, [*common, "--controller", "stock", "cascade", "--mission", mission, "--repeat", str(runs),
+                   "--params", str(fit_dir / "params.toml"), "--keep", str(logs), "--out", str(res)], px4_main, stages,
+             f"{mission}: stock and quadgen told the identified vehicle, {runs} runs each")
+        for r in json.loads(res.read_text())["runs"]:
+            why = sim_start_failure(r)        # lost to the harness (a starved stream), not flown: not counted
+            all_runs.append(r | {"mission_name": mission} | ({"discarded": why} if why else {}))
+    return {"name": name, "sih": {**sih, "SIH_T_TAU": lag}, "identified": unc, "identified_error_pct": err,
+               "margins_met": fit_code == 0, "stages": stages,
+               "pipeline_wall_s": round(sum(s["wall_s"] or 0.0 for s in stages), 1),
+               "discarded_runs": [{"mission": r["mission_name"], "controller": r["gains"], "why": r["discarded"]}
+                                  for r in all_runs if r.get("discarded")],
+               "cells": with_ratios(cells({"runs": all_runs}))}
+
+
+def main(argv: list[str]) -> int:
+    ap = argparse.ArgumentParser(prog="bench/vehicle_pipeline.py", description=__doc__.splitlines()[0])
+    ap.add_argument("--px4", required=True, help="the px4-tree OUT folder")
+    ap.add_argument("--runs", type=int, default=3)
+    ap.add_argument("--vehicles", nargs="+", default=[v[0] for v in VEHICLES], choices=[v[0] for v in VEHICLES])
+    ap.add_argument("--out", type=Path, default=RESULTS / "vehicle_pipeline.json")
+    ap.add_argument("--instance", type=int, default=0, help="PX4 instance (another one may fly beside it)")
+    ap.add_argument("--scratch", type=Path, default=Path(tempfile.gettempdir()) / "quadgen_vehicle_pipeline",
+                    help="where the runs' working folders and ULogs go (not the results)")
+    a = ap.parse_args(argv)
+    out: dict[str, Any] = {"vehicles": [], "not_measured": ["stock after mc_autotune_attitude_control",
+                                                             "quadgen_agent (no agent trained per vehicle yet)"]}
+    for name, lag, sih in VEHICLES:
+        if name not in a.vehicles:
+            continue
+        v = one_vehicle(a.px4, name, lag, sih, a.runs, a.instance, a.scratch)
+        out["vehicles"].append(v)
+        write_text(a.out, dumps(out, indent=2) + "\n")
+        for c in v["cells"]:
+            print(f"{name} {c['mission']:7s} {c['controller']:14s} runs {c['runs']} lost {c['lost_control_runs']} "
+                  f"pos {c['position_rmse_m']} m" + (f" x{c['position_rmse_vs_stock']}" if "position_rmse_vs_stock"
+                                                     in c else ""))
+        print(f"{name}: identified error % {v['identified_error_pct']}")
+    print(f"wrote {a.out}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main(sys.argv[1:]))
