@@ -295,3 +295,5 @@ def test_a_starved_stream_is_the_harness_not_the_controller() -> None:
     assert "paused 1.4 s" in matrix_run.sim_start_failure(rec)
     rec["mission"]["phases"]["offboard"]["stream_max_gap_s"] = 0.03
     assert matrix_run.sim_start_failure(rec) is None
+    rec["mission"]["phases"]["offboard"]["stream_hz"] = 41.0          # steady but slow: the harness's too
+    assert "ran at 41.0 Hz" in matrix_run.sim_start_failure(rec)

@@ -52,9 +52,12 @@ def sim_start_failure(rec: dict[str, Any]) -> str | None:
     if rec.get("result") == "harness_error":
         return f"harness: {rec.get('error')}"
     window = rec.get("mission", {}).get("phases", {}).get("offboard", {})
-    gap = window.get("stream_max_gap_s")
+    gap, rate = window.get("stream_max_gap_s"), window.get("stream_hz")
+    load = f"(PX4 time; the machine's load was {rec.get('load_1min')})"
     if gap is not None and gap > px4run.MAX_STREAM_GAP_S:
-        return f"the harness's Offboard stream paused {gap} s (PX4 time; the machine's load was {rec.get('load_1min')})"
+        return f"the harness's Offboard stream paused {gap} s {load}"
+    if rate is not None and rate < px4run.MIN_STREAM_HZ:
+        return f"the harness's Offboard stream ran at {rate} Hz {load}"
     takeoff = rec.get("mission", {}).get("phases", {}).get("takeoff", {})
     if takeoff.get("ok") or (takeoff.get("max_height_m") or 0.0) >= START_HEIGHT_M:
         return None
@@ -129,6 +132,8 @@ def run_matrix(matrix: Matrix, tree: Px4Tree, build: Path, module_ok: bool, star
 
     todo = [(cell, i) for cell in matrix.cells for i in range(matrix.runs)
             if not any(r.get("_file", "").startswith(f"{cell.key}__{i}.") for r in runs)]
+    if getattr(a, "record_only", False):
+        todo = []                    # the record of the runs there, nothing flown
     say(f"matrix {matrix.source}: {len(matrix.cells)} cells x {matrix.runs} runs, {len(todo)} runs to fly "
         f"at speed {speed:g}; runs in {folder}")
     for n, (cell, i) in enumerate(todo, 1):

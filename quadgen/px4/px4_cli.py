@@ -58,6 +58,8 @@ def _parse(argv: Sequence[str] | None) -> argparse.Namespace:
                    help="fly the whole comparison matrix (missions x vehicles x controllers, N runs a cell; default "
                         "the shipped px4_matrix.toml) unattended into --out and its _runs/ folder; resumes where "
                         "an interrupted one stopped")
+    p.add_argument("--record-only", action="store_true",
+                   help="with --matrix: fly nothing, write the record (and figure) of the runs already flown")
     p.add_argument("--write-params", type=Path, default=None, metavar="FILE",
                    help="write the QG_* parameters of the controller (the first quadgen one of --controller, "
                         "default the deployed one; told the vehicle of --params if given) as a QGroundControl "

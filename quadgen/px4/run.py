@@ -35,6 +35,8 @@ _NOISE = ("IMU_GYRO_FFT_EN not found",)
 BOOT_ONLY = ("IMU_GYRO_RATEMAX", "IMU_INTEG_RATE", "SDLOG_PROFILE")
 #: Longest pause of the Offboard stream that still counts as streaming (PX4 SITL's timeout is 0.5 s).
 MAX_STREAM_GAP_S = 0.25
+#: The benchmark's least mean rate of the Offboard stream (PX4 time).
+MIN_STREAM_HZ = 50.0
 #: The one failsafe the mission provokes.
 EXPECTED_FAILSAFE_CAUSE = "offboard_control_signal_lost"
 #: Seconds after a phase starts before its setpoint tracking counts (PX4's own braking into Hold).
@@ -251,7 +253,7 @@ def checks(rec: dict[str, Any], plan: MissionPlan = MISSIONS["circle"]) -> dict[
     if plan.has_offboard:
         out["offboard"] = bool(window.get("ok"))
         # >= 50 Hz on average and never a gap PX4 could take for a lost link
-        out["stream_ge_50hz"] = (window.get("stream_hz") or 0) >= 50.0 \
+        out["stream_ge_50hz"] = (window.get("stream_hz") or 0) >= MIN_STREAM_HZ \
             and (window.get("stream_max_gap_s") or 1.0) <= MAX_STREAM_GAP_S
     if "hold" in plan.phases:
         out["hold"] = bool(ph.get("hold", {}).get("ok"))
