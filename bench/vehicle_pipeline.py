@@ -110,6 +110,9 @@ def one_vehicle(px4: str, name: str, lag: float, sih: dict[str, float], runs: in
                     vehicle_main, stages, "quadgen vehicle fit")
     if fit_code == 2:
         raise SystemExit(f"{name}: quadgen vehicle fit refused the flight (see above)")
+    for f in ("identify.json", "params.toml"):     # the committed results name no path of this machine
+        p = fit_dir / f
+        p.write_text(p.read_text().replace(str(scratch), "<scratch>"))
     unc = json.loads((fit_dir / "vehicle_uncertainty.json").read_text())
     vf = load_vehicle_file(fit_dir / "vehicle.toml")
     got = {"Tmax": vf.vehicle.Tmax, "Ixx": vf.vehicle.Ixx, "Iyy": vf.vehicle.Iyy,
