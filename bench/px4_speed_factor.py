@@ -37,7 +37,7 @@ FIGURES = {"position_rmse_m": ("steps", "median_settled_rmse_m"),
 
 
 def _figure(run: dict[str, Any], where: tuple[str | None, str]) -> float | None:
-    block = run.get(where[0]) or {} if where[0] else run
+    block = (run.get(where[0]) or {}) if where[0] else run
     return block.get(where[1])
 
 

@@ -9,6 +9,7 @@ tunes per vehicle) have the PX4 names below.  ``px4_values(params)`` is what a r
 
 from __future__ import annotations
 
+from collections.abc import Collection, Mapping
 from typing import Final
 
 from quadgen.model import layout
@@ -47,14 +48,20 @@ def px4_values(params: Params) -> dict[str, float]:
     return out
 
 
-#: MAV_PARAM_TYPE of a QGroundControl parameter file line: REAL32 (every QG_* value is a float).
-_REAL32 = 9
+#: MAV_PARAM_TYPE of a QGroundControl parameter file line: REAL32 (every QG_* value), INT32.
+_REAL32, _INT32 = 9, 6
+
+
+def qgc_text(values: Mapping[str, float], title: str, int_names: Collection[str] = ()) -> str:
+    """``values`` as a QGroundControl parameter file (Parameters -> Tools -> Load from file):
+    ``vehicle-id component-id NAME VALUE TYPE`` lines, tab separated, after a ``# title`` line; the
+    names of ``int_names`` INT32, the others REAL32."""
+    lines = [f"# {title} (QGroundControl: Parameters, Tools, Load from file)",
+             "# Vehicle-Id\tComponent-Id\tName\tValue\tType"]
+    lines += [f"1\t1\t{k}\t{v:.9g}\t{_INT32 if k in int_names else _REAL32}" for k, v in values.items()]
+    return "\n".join(lines) + "\n"
 
 
 def qgc_params_text(params: Params, name: str) -> str:
-    """The module's parameters for ``params`` as a QGroundControl parameter file (Parameters ->
-    Tools -> Load from file): ``vehicle-id component-id NAME VALUE TYPE`` lines, tab separated."""
-    lines = [f"# quadgen_rl parameters of the {name} controller (QGroundControl: Parameters, Tools, Load from file)",
-             "# Vehicle-Id\tComponent-Id\tName\tValue\tType"]
-    lines += [f"1\t1\t{k}\t{v:.9g}\t{_REAL32}" for k, v in px4_values(params).items()]
-    return "\n".join(lines) + "\n"
+    """The module's parameters for ``params`` as a QGroundControl parameter file (:func:`qgc_text`)."""
+    return qgc_text(px4_values(params), f"quadgen_rl parameters of the {name} controller")

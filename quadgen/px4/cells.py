@@ -42,14 +42,14 @@ def agent_base(name: str) -> str | None:
     return name.removeprefix(AGENT_ON) if name.startswith(AGENT_ON) else None
 
 
-def median_or_none(values: list[float | None], none_is_inf: bool = False) -> float | None:
-    """Median rounded to 4 digits; None entries dropped, or with ``none_is_inf`` counted as never
+def median_or_none(values: list[float | None], none_is_inf: bool = False, digits: int = 4) -> float | None:
+    """Median rounded to ``digits``; None entries dropped, or with ``none_is_inf`` counted as never
     (then None when the median is never)."""
     vals = [math.inf if v is None else v for v in values] if none_is_inf else [v for v in values if v is not None]
     if not vals:
         return None
     m = float(np.median(vals))
-    return round(m, 4) if math.isfinite(m) else None
+    return round(m, digits) if math.isfinite(m) else None
 
 
 def _spread(values: list[float | None]) -> list[float] | None:

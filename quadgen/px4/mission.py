@@ -414,32 +414,28 @@ class Mission:
         return rec["ok"]
 
     def _land(self, ph: dict) -> None:
-        lk = self.link
-        self.stream = None
-        rec: dict[str, Any] = {"t_start": round(self.t(), 3)}
-        ph["land"] = rec
-        rec["entered"] = self.set_mode(LAND)
-        rec["disarmed"] = self.wait(lambda: not lk.armed, self.cfg.land_timeout_s)
-        h = self.height()
-        rec.update(t_end=round(self.t(), 3), height_m=None if h is None else round(h, 3),
-                   landed_state=LANDED_STATES.get(lk.landed, lk.landed))
-        # On the ground by PX4's land detector (the estimate's height above home drifts by decimetres).
-        rec["ok"] = bool(rec["disarmed"] and (lk.landed == 1 or (h is not None and h < 0.3)))
-        self.say(f"land: {'landed and disarmed' if rec['ok'] else 'NOT landed/disarmed'}")
+        """Land until PX4 disarms (also when Land is already the failsafe's mode)."""
+        self._to_ground(ph, "land", LAND, self.cfg.land_timeout_s, need_mode=False)
 
     def _rtl(self, ph: dict) -> bool:
         """Return: PX4 flies home at RTL_RETURN_ALT and lands there; done when it disarms on the ground."""
+        return self._to_ground(ph, "rtl", RTL, self.cfg.land_timeout_s + 30.0, need_mode=True)
+
+    def _to_ground(self, ph: dict, key: str, mode: tuple[str, int, int], timeout_s: float, need_mode: bool) -> bool:
+        """Switch to ``mode`` and wait until PX4 disarms (not at all when ``need_mode`` and the mode was
+        refused); ok when disarmed on the ground by PX4's land detector (the estimate's height above
+        home drifts by decimetres)."""
         lk = self.link
         self.stream = None
         rec: dict[str, Any] = {"t_start": round(self.t(), 3)}
-        ph["rtl"] = rec
-        rec["entered"] = self.set_mode(RTL)
-        rec["disarmed"] = rec["entered"] and self.wait(lambda: not lk.armed, self.cfg.land_timeout_s + 30.0)
+        ph[key] = rec
+        rec["entered"] = self.set_mode(mode)
+        rec["disarmed"] = (rec["entered"] or not need_mode) and self.wait(lambda: not lk.armed, timeout_s)
         h = self.height()
         rec.update(t_end=round(self.t(), 3), height_m=None if h is None else round(h, 3),
                    landed_state=LANDED_STATES.get(lk.landed, lk.landed),
                    home_distance_m=None if lk.pos is None or lk.home_xy is None
                    else round(math.dist(lk.home_xy, lk.pos[:2]), 3))
         rec["ok"] = bool(rec["disarmed"] and (lk.landed == 1 or (h is not None and h < 0.3)))
-        self.say(f"RTL: {'home, landed and disarmed' if rec['ok'] else 'NOT landed/disarmed'}")
+        self.say(f"{mode[0]}: {'landed and disarmed' if rec['ok'] else 'NOT landed/disarmed'}")
         return rec["ok"]

@@ -7,10 +7,8 @@ from __future__ import annotations
 
 from typing import Any
 
-import numpy as np
-
 from quadgen.model.params import DEPLOYED
-from quadgen.px4.cells import CONTROLLER_NAMES, cells
+from quadgen.px4.cells import CONTROLLER_NAMES, cells, median_or_none
 
 #: The record's name of the controller quadgen deploys (the module's defaults).
 SHIPPED = CONTROLLER_NAMES[DEPLOYED]
@@ -23,10 +21,6 @@ AGENT_PAIRS = {"quadgen_agent": SHIPPED, "paper_agent": CONTROLLER_NAMES["paper"
 HARD_LAGS_S = (0.08, 0.12)
 #: The median over cells of quadgen / stock position RMSE the comparison asks for.
 TARGET_MEDIAN_RATIO = 0.8
-
-
-def _median(values: list[float]) -> float | None:
-    return round(float(np.median(values)), 3) if values else None
 
 
 def _same_cell(a: dict[str, Any], b: dict[str, Any]) -> bool:
@@ -70,7 +64,7 @@ def acceptance(cell_list: list[dict[str, Any]]) -> dict[str, Any]:
     out["shipped_rmse_le_stock_every_cell"] = item(
         [c for c in shipped if c.get("position_rmse_vs_stock") is None or c["position_rmse_vs_stock"] > 1.0])
     ratios = [c["position_rmse_vs_stock"] for c in shipped if c.get("position_rmse_vs_stock") is not None]
-    med = _median(ratios)
+    med = median_or_none(ratios, digits=3)
     out["shipped_median_ratio"] = {"holds": med is not None and med <= TARGET_MEDIAN_RATIO, "value": med,
                                    "target": TARGET_MEDIAN_RATIO, "cells": len(ratios)}
     stepped = [c for c in shipped if c.get("stock_time_to_0p3m_s") is not None or c["time_to_0p3m_s"] is not None]
@@ -85,7 +79,7 @@ def acceptance(cell_list: list[dict[str, Any]]) -> dict[str, Any]:
             s = next((c for c in cell_list if c["controller"] == static and _same_cell(a, c)), None)
             if s is not None and s["position_rmse_m"]:
                 pairs.append(a["position_rmse_m"] / s["position_rmse_m"])
-        med = _median(pairs)
+        med = median_or_none(pairs, digits=3)
         out[key] = {"holds": med is not None and med <= 1.0, "value": med, "cells": len(pairs), "agent": agent_name,
                     "static": static}
     return out
@@ -97,4 +91,4 @@ def build_record(runs: list[dict[str, Any]], px4: str | None, **extra: Any) -> d
     shipped = [c["position_rmse_vs_stock"] for c in cell_list
                if c["controller"] == SHIPPED and "position_rmse_vs_stock" in c]
     return {"px4": px4, **extra, "shipped_controller": SHIPPED, "cells": cell_list,
-            "median_position_rmse_vs_stock": _median(shipped), "acceptance": acceptance(cell_list)}
+            "median_position_rmse_vs_stock": median_or_none(shipped, digits=3), "acceptance": acceptance(cell_list)}

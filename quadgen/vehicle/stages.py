@@ -8,7 +8,7 @@ import json
 from pathlib import Path
 
 from quadgen.analysis.motor_lag import MIN_GM_DB, MIN_PM_DEG, max_motor_tau, tau_check
-from quadgen.deploy.px4_params import qgc_params_text
+from quadgen.deploy.px4_params import qgc_params_text, qgc_text
 from quadgen.io.atomic import write_text
 from quadgen.io.jsonout import dumps
 from quadgen.logs.segments import Window
@@ -40,11 +40,9 @@ def px4_params_stage(base: Params) -> Stage:
         vehicle = load_vehicle_file(folder / VEHICLE_FILE).params(base)
         told = load_controller(DEPLOYED, vehicle.vehicle)
         write_text(folder / "quadgen.params", qgc_params_text(told, f"{DEPLOYED} told this vehicle"))
-        stock = "".join(f"1\t1\t{k}\t{v:.9g}\t{6 if k == 'CA_ROTOR_COUNT' else 9}\n"
-                        for k, v in stock_allocation(vehicle).items())
         write_text(folder / "stock_allocation.params",
-                   "# stock PX4's allocator and hover thrust for this vehicle (QGroundControl: Parameters, Tools, "
-                   "Load from file)\n# Vehicle-Id\tComponent-Id\tName\tValue\tType\n" + stock)
+                   qgc_text(stock_allocation(vehicle), "stock PX4's allocator and hover thrust for this vehicle",
+                            int_names=("CA_ROTOR_COUNT",)))
         return ["quadgen.params", "stock_allocation.params"]
     return Stage("px4_params", f"the PX4 parameters: quadgen_rl's {DEPLOYED} told this vehicle, stock's allocator", run)
 
