@@ -35,7 +35,6 @@ from quadgen.px4.changes import ChangeError, parse_change
 from quadgen.px4.lock import exclusive
 from quadgen.px4.matrix import MatrixError, load_matrix
 from quadgen.px4.matrix_run import run_matrix, runs_folder
-from quadgen.px4.mission import MissionConfig
 from quadgen.px4.missions import MissionPlan, MissionPlanError, get_mission
 from quadgen.px4.reference import ReferenceError, StepWindow
 from quadgen.px4.sitl_compare import sitl_run
@@ -214,8 +213,7 @@ def run_benchmark(a: Any) -> int:
     # named controllers fly their gains told the vehicle of --params (the defaults' without it)
     spec_params = {g: load_controller(agent_base(g) or g, params.vehicle) for g in gains
                    if g in CONTROLLERS or agent_base(g) is not None}
-    cfg = MissionConfig(takeoff_alt_m=plan.takeoff_alt(params), hold_s=a.hold, speed=a.speed, instance=a.instance,
-                        feedforward=a.feedforward)
+    cfg = plan.mission_config(params, a.hold, a.speed, a.instance, a.feedforward)
     workroot = a.keep.resolve() if a.keep else Path(tempfile.mkdtemp(prefix="px4_sih-"))
     say(f"runs' working dirs in {workroot}")
     result: dict[str, Any] = {

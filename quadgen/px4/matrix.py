@@ -150,6 +150,9 @@ def load_matrix(path: Path, nominal_sih: dict[str, float], controllers: tuple[st
     groups = {}
     for g in ("nominal", "variants"):
         tbl = raw.get(g)
+        if g == "variants" and tbl is None and not raw.get("variant"):
+            groups[g] = ((), ())           # a matrix of the nominal vehicle only
+            continue
         if not isinstance(tbl, dict) or set(tbl) - _GROUP_KEYS or not set(tbl) >= _GROUP_KEYS:
             raise MatrixError(f"{path}: [{g}] needs exactly missions = [...] and controllers = [...]")
         groups[g] = (_names(f"{path}: {g}.missions", tbl["missions"], tuple(MISSIONS)),

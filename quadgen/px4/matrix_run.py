@@ -24,10 +24,10 @@ from quadgen.io.jsonout import dumps
 from quadgen.model.params import CONTROLLERS, Params, load_controller
 from quadgen.px4 import run as px4run
 from quadgen.px4.cells import agent_base, median_or_none
+from quadgen.px4.faults_record import faults_record
 from quadgen.px4.figure import ratio_figure
 from quadgen.px4.lock import exclusive
 from quadgen.px4.matrix import CellSpec, Matrix
-from quadgen.px4.mission import MissionConfig
 from quadgen.px4.missions import MISSIONS
 from quadgen.px4.record import build_record
 from quadgen.px4.tree import Px4Tree
@@ -117,9 +117,12 @@ def run_matrix(matrix: Matrix, tree: Px4Tree, build: Path, module_ok: bool, star
             r.update(discarded=why, _file=name)
             say(f"{name}: discarded ({why}), flown again")
 
+    fault_matrix = all(MISSIONS[c.mission].fault for c in matrix.cells)
+    builder = faults_record if fault_matrix else build_record
+
     def write_record() -> dict[str, Any]:
         kept = [r for r in runs if not r.get("discarded")]
-        rec = build_record(runs, px4_version, matrix=Path(matrix.source).name, runs_per_cell=matrix.runs,
+        rec = builder(runs, px4_version, matrix=Path(matrix.source).name, runs_per_cell=matrix.runs,
                            speed=speed, runs_folder=folder.name, flown_runs=len(kept),
                            discarded_runs=[{"file": r.get("_file"), "why": r["discarded"]}
                                            for r in runs if r.get("discarded")],
@@ -142,8 +145,7 @@ def run_matrix(matrix: Matrix, tree: Px4Tree, build: Path, module_ok: bool, star
             continue
         plan = MISSIONS[cell.mission]
         window = plan.offboard_window(params)
-        cfg = MissionConfig(takeoff_alt_m=plan.takeoff_alt(params), hold_s=a.hold, speed=speed,
-                            instance=a.instance, feedforward=plan.feedforward)
+        cfg = plan.mission_config(params, a.hold, speed, a.instance)
         spec = spec_of(cell, build, tree.stock_build, startup, nominal_sih, params)
         for attempt in range(RETRIES + 1):
             say(f"[{n}/{len(todo)}] {cell.mission} / {cell.variant.name} / {cell.controller}, run {i + 1}"
@@ -167,6 +169,15 @@ def run_matrix(matrix: Matrix, tree: Px4Tree, build: Path, module_ok: bool, star
                 say(f"  {'passed' if rec['passed'] else f'FAILED {failed}'} ({rec['wall_s']} s wall)")
                 break
     record = write_record()
+    kept = [r for r in runs if not r.get("discarded")]
+    if fault_matrix:
+        for row in record["faults"]:
+            say(f"{row['fault']:9s} {row['phase']:10s} {row['controller']:8s} runs {row['runs']} failsafe "
+                f"{row['failsafe']}; lost {row['lost_control_runs']} landed {row['landed_and_disarmed_runs']} "
+                f"max tilt {row['max_tilt_deg']} deg")
+        acc = record["acceptance"]["quadgen_survives_every_fault_stock_survives"]
+        say(f"quadgen survives every fault stock survives: {'yes' if acc['holds'] else 'NO'}; wrote {out}")
+        return 0 if kept and all(r.get("passed") for r in kept) else 1
     ratio_figure(record["cells"], out.with_suffix(".png"))
     for c in record["cells"]:
         say(f"{c['mission']:12s} {c.get('variant', 'nominal'):12s} {c['controller']:14s} runs {c['runs']} "

@@ -19,6 +19,7 @@ can take its windows; a phase that fails ends the mission with Land if the vehic
 from __future__ import annotations
 
 import math
+import threading
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -42,6 +43,10 @@ TYPE_MASKS = {"full": 0b0000_1000_0000_0000, "velocity": 0b0000_1001_1100_0000, 
 CIRCLE_PHASES = ("takeoff", "offboard", "hold", "link_loss", "land")
 
 
+#: After a phase that a fault did not end: seconds more to see whether PX4 reacts before the harness lands.
+FAULT_GRACE_S = 12.0
+
+
 class MissionError(RuntimeError):
     """The harness could not talk to PX4 (no heartbeat, port busy, PX4 died)."""
 
@@ -63,6 +68,12 @@ class MissionConfig:
     #: SIH parameters set in flight: (s after the take-off reached its height, name, value), in time
     #: order (quadgen.px4.changes.merged_schedule).
     param_schedule: tuple[tuple[float, str, float], ...] = ()
+    #: A fault (quadgen.px4.faults.Fault) injected ``fault_after_s`` into the phase ``fault_phase``;
+    #: after it the harness commands nothing for up to ``fault_watch_s`` while PX4's failsafe acts.
+    fault: Any = None
+    fault_phase: str | None = None
+    fault_after_s: float = 4.0
+    fault_watch_s: float = 90.0
 
 
 @dataclass
@@ -151,6 +162,11 @@ class Link:
             int(self.t_boot * 1000) & 0xFFFFFFFF, self.sysid, 1, self.mavlink.MAV_FRAME_LOCAL_NED,
             TYPE_MASKS[feedforward], *sp.position, *sp.velocity, *sp.acceleration, sp.yaw, 0.0)
 
+    def heartbeat(self) -> None:
+        """HEARTBEAT as a ground station (PX4 counts the data link as up while these arrive)."""
+        self.mav.mav.heartbeat_send(self.mavlink.MAV_TYPE_GCS, self.mavlink.MAV_AUTOPILOT_INVALID, 0, 0,
+                                    self.mavlink.MAV_STATE_ACTIVE)
+
     def param_set(self, name: str, value: float) -> None:
         """PARAM_SET of a float parameter (PX4 answers with PARAM_VALUE)."""
         self.mav.mav.param_set_send(self.sysid, 1, name.encode("ascii"), float(value),
@@ -177,6 +193,12 @@ class Mission:
         self._schedule = list(cfg.param_schedule)
         self._t_changes: float | None = None   # PX4 time the schedule counts from (take-off reached)
         self.changes_sent: list[dict[str, Any]] = []
+        self.phase: str | None = None           # the phase flying now, and since when (PX4 time)
+        self._phase_t0 = 0.0
+        self.fault_rec: dict[str, Any] | None = None
+        self._link_cut = False                  # a data-link fault: nothing is sent from then on
+        self._next_heartbeat = 0.0
+        self._fault_thread: threading.Thread | None = None
 
     # -- low-level waiting --------------------------------------------------------------------------
     def t(self) -> float:
@@ -185,6 +207,13 @@ class Mission:
     def pump(self) -> None:
         self.link.pump()
         now = time.monotonic()
+        if self._link_cut:
+            self.stream = None
+        elif getattr(self.cfg.fault, "gcs_heartbeat", False) and self.link.sysid is not None \
+                and now >= self._next_heartbeat:
+            self._next_heartbeat = now + 1.0 / self.cfg.speed        # 1 Hz of PX4 time, as a GCS
+            self.link.heartbeat()
+        self._maybe_inject()
         if self.stream is not None and now >= self._next_send and self.link.sysid is not None:
             period = 1.0 / (self.cfg.stream_hz * self.cfg.speed)
             # A fixed grid (not "now + period"), so that late sends do not lower the mean rate.
@@ -214,6 +243,56 @@ class Mission:
 
     def sleep(self, sim_s: float) -> None:
         self.wait(lambda: False, sim_s)
+
+    # -- faults (quadgen.px4.faults) ----------------------------------------------------------------
+    def _maybe_inject(self) -> None:
+        """Inject the configured fault once its phase has run ``fault_after_s``."""
+        f = self.cfg.fault
+        if f is None or self.fault_rec is not None or self.phase != self.cfg.fault_phase \
+                or self.t() - self._phase_t0 < self.cfg.fault_after_s:
+            return
+        self.fault_rec = {"fault": f.name, "phase": self.phase, "t": round(self.t(), 3), "mode_before": self.link.mode,
+                          "commands": list(f.commands)}
+        self.say(f"fault {f.name} injected in {self.phase} at t = {self.t():.1f} s")
+        if f.cut_link:
+            self._link_cut = True
+            self.stream = None
+        if f.commands:     # the pxh client blocks: run it beside the pump, which keeps streaming
+            out = self.fault_rec.setdefault("outputs", [])
+            self._fault_thread = threading.Thread(
+                target=lambda: out.extend(self.px4.pxh(c, strict=False) for c in f.commands), daemon=True)
+            self._fault_thread.start()
+
+    def _fault_watch(self, ph: dict) -> None:
+        """After a fault: command nothing while PX4's failsafe acts, until it disarms (or the watch
+        time passes); record the modes it went through."""
+        lk, rec = self.link, self.fault_rec or {}
+        ph["fault"] = rec
+        before = rec.get("mode_before")
+        reacted = lambda: lk.mode != before or not lk.armed  # noqa: E731
+        if not self._link_cut and not reacted():
+            # the phase ended without a failsafe: hold where it is a while longer (still streaming in
+            # Offboard, so the end of the stream is not taken for the fault's failsafe)
+            hold = self.hold_point()
+            self.stream = (lambda t: hold) if before == "OFFBOARD" else None
+            if not self.wait(reacted, FAULT_GRACE_S):
+                rec.update(t_end=round(self.t(), 3), disarmed_by_px4=False, modes_after=[],
+                           landed_state=LANDED_STATES.get(lk.landed, lk.landed))
+                self.say(f"no failsafe {FAULT_GRACE_S:g} s after the phase: Land")
+                self.stream = None
+                return
+        self.stream = None
+        landed = self.wait(lambda: not lk.armed, self.cfg.fault_watch_s)
+        if self._fault_thread is not None:
+            self._fault_thread.join(timeout=10.0)
+        t_f = rec.get("t", 0.0)
+        rec.update(t_end=round(self.t(), 3), disarmed_by_px4=landed,
+                   modes_after=[m["mode"] for m in lk.modes if m["t"] >= t_f - 0.05 and m["armed"]],
+                   landed_state=LANDED_STATES.get(lk.landed, lk.landed))
+        self.say(f"after the fault PX4 flew {' -> '.join(rec['modes_after']) or 'on'}"
+                 f"{', landed and disarmed' if landed else ', still armed: Land'}")
+        if not landed:
+            self._link_cut = False           # the harness takes the vehicle back down
 
     def height(self) -> float | None:
         if self.link.pos is None or self.z_ground is None:
@@ -250,11 +329,15 @@ class Mission:
                      "link_loss": self._link_loss, "rtl": self._rtl}
             ok = True
             for phase in self.phases:
-                if phase == "land" or not ok:
+                if phase == "land" or not ok or self.fault_rec is not None:
                     break
                 if phase == "hold" and cfg.hold_s <= 0:
                     continue
+                self.phase, self._phase_t0 = phase, self.t()
                 ok = steps[phase](ph)
+            self.phase = None
+            if self.fault_rec is not None:
+                self._fault_watch(ph)
             if lk.armed:
                 self._land(ph)          # the mission's ending, or the way down after a failed phase
             self.sleep(1.0)

@@ -22,6 +22,8 @@ from dataclasses import dataclass, field
 from typing import Any
 
 from quadgen.model.params import Params
+from quadgen.px4.faults import CONTEXTS, FAULTS
+from quadgen.px4.mission import MissionConfig
 from quadgen.px4.reference import ChainWindow, FigureEightWindow, OffboardWindow, StepWindow
 from quadgen.sim.trajectories import get_trajectory
 
@@ -52,8 +54,18 @@ class MissionPlan:
     step_hold_s: float = 8.0
     score: str = "window"
     px4_params: dict[str, float] = field(default_factory=dict)
+    #: A fault injected during the mission (quadgen.px4.faults.FAULTS) and where (CONTEXTS); after it,
+    #: the harness commands nothing until PX4's failsafe has landed (or a watch time has passed).
+    fault: str | None = None
+    fault_context: str | None = None
+    hold_s: float | None = None       # this mission's Hold time (None: the benchmark's --hold)
 
     def __post_init__(self) -> None:
+        if (self.fault is None) != (self.fault_context is None) or (
+                self.fault is not None and (self.fault not in FAULTS or self.fault_context not in CONTEXTS
+                                            or CONTEXTS[self.fault_context][0] not in self.phases)):
+            raise MissionPlanError(f"mission {self.name}: a fault needs a known fault and a context whose "
+                                   "phase the mission has")
         order = [PHASES.index(p) for p in self.phases if p in PHASES]
         if len(order) != len(self.phases) or order != sorted(order) or len(set(order)) != len(order):
             raise MissionPlanError(f"mission {self.name}: phases {self.phases} must be distinct, in the order {PHASES}")
@@ -86,6 +98,15 @@ class MissionPlan:
 
     def takeoff_alt(self, params: Params) -> float:
         return self.takeoff_alt_m if self.takeoff_alt_m is not None else params.trajectory.altitude_m
+
+    def mission_config(self, params: Params, hold_s: float, speed: float, instance: int,
+                       feedforward: str | None = None) -> MissionConfig:
+        """The harness's MissionConfig of this mission (``hold_s``: the benchmark's, unless the mission
+        has its own; ``feedforward``: the benchmark's choice, else the mission's)."""
+        fault = dict(fault=FAULTS[self.fault], fault_phase=CONTEXTS[self.fault_context][0],
+                     fault_after_s=CONTEXTS[self.fault_context][1]) if self.fault and self.fault_context else {}
+        return MissionConfig(takeoff_alt_m=self.takeoff_alt(params), hold_s=self.hold_s or hold_s, speed=speed,
+                             instance=instance, feedforward=feedforward or self.feedforward, **fault)
 
 
 _FULL = ("takeoff", "offboard", "hold", "link_loss", "land")
@@ -127,6 +148,24 @@ MISSIONS: dict[str, MissionPlan] = {p.name: p for p in (
     MissionPlan("link_loss", "take-off, Offboard on a fixed setpoint, the stream stops (PX4's failsafe: "
                 "Hold), Land", ("takeoff", "link_loss", "land"), score="link_loss"),
 )}
+#: Hold time of a fault mission in hover: the fault 4 s in, then PX4's failsafe has the rest.
+FAULT_HOLD_S = 30.0
+
+
+def fault_mission(fault: str, context: str) -> MissionPlan:
+    """``fault_<fault>_<context>``: take-off to 5 m, then Hold (hover) or the paper's circle in Offboard
+    (manoeuvre) with the fault injected in it (quadgen.px4.faults)."""
+    f = FAULTS[fault]
+    phase, after = CONTEXTS[context]
+    where = "in Hold" if phase == "hold" else "while tracking the paper's circle in Offboard"
+    phases = ("takeoff", "hold", "land") if phase == "hold" else ("takeoff", "offboard", "land")
+    return MissionPlan(f"fault_{fault}_{context}", f"{f.description}; {after:g} s {where}; PX4's failsafe lands",
+                       phases, window="circle" if phase == "offboard" else None, takeoff_alt_m=5.0,
+                       score="hold" if phase == "hold" else "window", px4_params=dict(f.px4_params), fault=fault,
+                       fault_context=context, hold_s=FAULT_HOLD_S if phase == "hold" else None)
+
+
+MISSIONS.update({m.name: m for m in (fault_mission(f, c) for f in FAULTS for c in CONTEXTS)})
 
 
 def get_mission(name: str) -> MissionPlan:

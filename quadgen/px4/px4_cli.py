@@ -23,7 +23,8 @@ from quadgen.px4.tree import MODULE_BUILD
 def _parse(argv: Sequence[str] | None) -> argparse.Namespace:
     p = argparse.ArgumentParser(
         prog="quadgen px4", description="Build quadgen's PX4 module into a PX4 v1.14 tree and fly it and stock "
-                                        "PX4 in SITL + SIH, side by side (docs/px4_sih.md).")
+                                        "PX4 in SITL + SIH, side by side (docs/px4_sih.md). `quadgen px4 firmware "
+                                        "--help`: complete NuttX images for Pixhawk boards (docs/firmware_px4.md).")
     p.add_argument("--px4", type=Path, default=os.environ.get("PX4_DIR") or None,
                    help="the px4-tree OUT folder (OUT/px4, OUT/env.sh, OUT/venv); default $PX4_DIR")
     p.add_argument("--controller", nargs="+", default=None, choices=CONTROLLER_CHOICES,
@@ -79,7 +80,11 @@ def _parse(argv: Sequence[str] | None) -> argparse.Namespace:
 
 def px4_main(argv: Sequence[str] | None = None) -> int:
     """Entry point of ``quadgen px4`` (exit 0 all runs passed, 1 a run failed, 2 bad input)."""
-    a = _parse(list(argv) if argv is not None else None)
+    args = list(sys.argv[1:] if argv is None else argv)
+    if args[:1] == ["firmware"]:
+        from quadgen.px4.firmware_cli import firmware_main  # NuttX images: its own options
+        return firmware_main(args[1:])
+    a = _parse(args)
     if a.write_params is not None:
         name = next((c for c in (a.controller or []) if c in CONTROLLERS), DEPLOYED)
         try:

@@ -247,6 +247,10 @@ def checks(rec: dict[str, Any], plan: MissionPlan = MISSIONS["circle"]) -> dict[
     if rec.get("result") != "flown" or "failsafes" not in rec:
         return {"flown": False}
     fs = rec["failsafes"]
+    if plan.fault is not None:   # a fault mission: PX4's failsafe, not the phases, brings it down
+        return {"takeoff": bool(rec.get("takeoff")), "fault_injected": "fault" in ph,
+                "no_disarm_in_air": not rec.get("disarmed_in_air"), "no_loss_of_control": not rec.get("lost_control"),
+                "landed_and_disarmed": bool(rec.get("landed_and_disarmed"))}
     window, loss = ph.get("offboard", {}), ph.get("link_loss", {})
     in_loss = [f for f in fs if loss.get("t_loss") is not None and loss["t_loss"] <= f["t"] <= loss["t_end"]]
     out = {"takeoff": bool(rec.get("takeoff"))}

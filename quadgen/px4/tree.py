@@ -106,8 +106,9 @@ class Px4Tree:
         return m.group(1).strip() if m else None
 
     def build(self, build_dir: Path, external: Path | None, say: Callable[[str], None] = print,
-              jobs: int | None = None) -> BuildResult:
-        """Configure (if needed) and build SITL in ``build_dir``, with ``external`` as EXTERNAL_MODULES_LOCATION.
+              jobs: int | None = None, board: str = BOARD, cmake_args: tuple[str, ...] = ()) -> BuildResult:
+        """Configure (if needed) and build ``board`` (SITL by default) in ``build_dir``, with ``external``
+        as EXTERNAL_MODULES_LOCATION; ``cmake_args`` are passed at configure time (a change reconfigures).
 
         Refuses to put a module into the stock build folder.
         """
@@ -121,18 +122,22 @@ class Px4Tree:
         t0 = time.monotonic()
         configured = False
         with open(log, "w") as logf:
-            want_ext = ext
-            if (not (build_dir / "build.ninja").exists() or self._cache_value(build_dir, "CONFIG") != BOARD
-                    or (self._cache_value(build_dir, "EXTERNAL_MODULES_LOCATION") or "") != want_ext):
-                say(f"configuring {build_dir.name} (EXTERNAL_MODULES_LOCATION={ext or 'none'})")
-                cmd = ["cmake", "-S", str(self.src), "-B", str(build_dir), "-G", "Ninja", f"-DCONFIG={BOARD}",
+            stamp = build_dir / "quadgen-px4-config"
+            want = "\n".join([board, ext, *cmake_args])
+            have = stamp.read_text() if stamp.is_file() else None
+            if (not (build_dir / "build.ninja").exists() or self._cache_value(build_dir, "CONFIG") != board
+                    or (self._cache_value(build_dir, "EXTERNAL_MODULES_LOCATION") or "") != ext
+                    or (have is not None and have != want) or (have is None and cmake_args)):
+                say(f"configuring {build_dir.name} ({board}, EXTERNAL_MODULES_LOCATION={ext or 'none'})")
+                cmd = ["cmake", "-S", str(self.src), "-B", str(build_dir), "-G", "Ninja", f"-DCONFIG={board}",
                        f"-DEXTERNAL_MODULES_LOCATION={ext}",
-                       f"-DPYTHON_EXECUTABLE={self.out / 'venv' / 'bin' / 'python3'}"]
+                       f"-DPYTHON_EXECUTABLE={self.out / 'venv' / 'bin' / 'python3'}", *cmake_args]
                 rc, text = _run_logged(cmd, env, logf)
                 configured = True
                 if rc != 0:
                     return BuildResult(False, build_dir, log, time.monotonic() - t0, configured,
                                        errors=_cmake_errors(text))
+                stamp.write_text(want)
             if external is not None:
                 for obj in build_dir.glob(f"external_modules/**/{MODULE_TARGET}.dir/**/*.o"):
                     obj.unlink()           # recompile the module: its diagnostics are counted every build
