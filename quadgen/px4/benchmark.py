@@ -38,12 +38,10 @@ from quadgen.px4.matrix_run import run_matrix, runs_folder
 from quadgen.px4.missions import MissionPlan, MissionPlanError, get_mission
 from quadgen.px4.reference import ReferenceError, StepWindow
 from quadgen.px4.sitl_compare import sitl_run
-from quadgen.px4.tree import MODULE_BUILD, Px4Tree, TreeError
+from quadgen.px4.tree import MODULE_BUILD, PX4_APP, Px4Tree, TreeError
 from quadgen.px4.vehicle import SIH_T_TAU_MIN, VehicleError, sih_vehicle
 from quadgen.sim.trajectory_base import TrajectoryError
 
-#: The PX4 module's source: px4_app/ of the source checkout this package sits in.
-PX4_APP = Path(__file__).resolve().parents[2] / "px4_app"
 SITL_AGREEMENT = 0.25     # the benchmark's target: SIH within 25 % of quadgen sitl
 
 

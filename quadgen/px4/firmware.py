@@ -51,9 +51,10 @@ BOARDS: dict[str, Board] = {b.config: b for b in (
 CPI_ASSUMED = 1.6
 #: The controller's rate on the vehicle (docs/spec.md: 400 Hz IMU and control loop).
 RATE_HZ = 400.0
-#: Warnings GCC >= 12 raises as errors in PX4 v1.14.0's own sources; the launcher keeps them warnings.
+#: Warnings GCC >= 12 raises as errors in PX4 v1.14.0's own sources (and NuttX's: ``irq.h``'s
+#: ``primask`` in the STM32H7 UAVCAN driver is -Werror=uninitialized); the launcher keeps them warnings.
 GCC12_RELAXED = ("dangling-pointer", "array-bounds", "stringop-overflow", "use-after-free",
-                 "maybe-uninitialized", "stringop-truncation", "address", "stringop-overread")
+                 "maybe-uninitialized", "uninitialized", "stringop-truncation", "address", "stringop-overread")
 _GYRO_FFT_TABLE = "src/modules/gyro_fft/CMSIS_5/CMSIS/DSP/Source/CommonTables/arm_common_tables.c"
 _FFT_ON = re.compile(r"^CONFIG_MODULES_GYRO_FFT=y$", re.M)
 

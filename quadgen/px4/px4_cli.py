@@ -11,13 +11,17 @@ from pathlib import Path
 
 from quadgen.deploy.px4_params import qgc_params_text
 from quadgen.io.atomic import OutputError, write_text
+from quadgen.io.jsonout import dumps
 from quadgen.io.outputs import check_output_file
 from quadgen.model.params import CONTROLLERS, DEPLOYED, ParamsError, load_controller, load_params
+from quadgen.px4 import firmware as fw
 from quadgen.px4.benchmark import run_benchmark, run_matrix_command
 from quadgen.px4.cells import CONTROLLER_CHOICES
+from quadgen.px4.firmware_record import merge_record, read_check_report
+from quadgen.px4.firmware_run import build_board
 from quadgen.px4.matrix import DEFAULT_MATRIX
 from quadgen.px4.missions import MISSIONS
-from quadgen.px4.tree import MODULE_BUILD
+from quadgen.px4.tree import MODULE_BUILD, PX4_APP, Px4Tree, TreeError
 
 
 def _parse(argv: Sequence[str] | None) -> argparse.Namespace:
@@ -82,8 +86,7 @@ def px4_main(argv: Sequence[str] | None = None) -> int:
     """Entry point of ``quadgen px4`` (exit 0 all runs passed, 1 a run failed, 2 bad input)."""
     args = list(sys.argv[1:] if argv is None else argv)
     if args[:1] == ["firmware"]:
-        from quadgen.px4.firmware_cli import firmware_main  # NuttX images: its own options
-        return firmware_main(args[1:])
+        return _firmware(args[1:])
     a = _parse(args)
     if a.write_params is not None:
         name = next((c for c in (a.controller or []) if c in CONTROLLERS), DEPLOYED)
@@ -101,6 +104,71 @@ def px4_main(argv: Sequence[str] | None = None) -> int:
         print("quadgen px4: error: no PX4 tree: give --px4 OUT (a px4-tree folder) or set PX4_DIR", file=sys.stderr)
         return 2
     return run_matrix_command(a) if a.matrix is not None else run_benchmark(a)
+
+FIRMWARE_PROG = "quadgen px4 firmware"
+#: `make firmware-check`'s report: the instruction counts of the CPU estimate.
+DEFAULT_CHECK_REPORT = Path("build") / "firmware" / "report.json"
+
+
+def _parse_firmware(argv: Sequence[str]) -> argparse.Namespace:
+    p = argparse.ArgumentParser(prog=FIRMWARE_PROG, description=(
+        "Build complete PX4 v1.14 NuttX firmware with quadgen's module (and the stock image of the same "
+        "board beside it) and report flash, RAM and CPU (docs/firmware_px4.md). Exit 0 every board "
+        "linked, 1 a build failed, 2 bad input."))
+    p.add_argument("--board", nargs="+", default=["px4_fmu-v3_default"], metavar="CONFIG",
+                   help=f"PX4 board configs (known: {', '.join(fw.BOARDS)})")
+    p.add_argument("--px4", type=Path, default=os.environ.get("PX4_DIR") or None,
+                   help="the px4-tree OUT folder (OUT/px4, OUT/env.sh, OUT/venv); default $PX4_DIR")
+    p.add_argument("--out", type=Path, default=Path("build") / "firmware_px4",
+                   help="where the images, the .params and each board's size report go")
+    p.add_argument("--record", type=Path, default=None,
+                   help="merge the boards' rows into this record (bench/results/firmware_boards.json)")
+    p.add_argument("--check-report", type=Path, default=DEFAULT_CHECK_REPORT,
+                   help="`make firmware-check`'s report.json (instructions for the CPU estimate)")
+    p.add_argument("--no-stock", action="store_true", help="do not build the stock image for comparison")
+    return p.parse_args(list(argv))
+
+
+def _firmware(argv: Sequence[str]) -> int:
+    """``quadgen px4 firmware``: NuttX images for Pixhawk boards (quadgen/px4/firmware_run.py)."""
+    a = _parse_firmware(argv)
+    try:
+        boards = [fw.board(b) for b in a.board]
+        if a.px4 is None:
+            raise fw.FirmwareError("no PX4 tree: give --px4 OUT (a px4-tree folder) or set PX4_DIR")
+        tree = Px4Tree(a.px4)
+        if not (PX4_APP / "src" / "CMakeLists.txt").is_file():
+            raise fw.FirmwareError(f"the PX4 module source {PX4_APP} is missing (a source checkout is needed)")
+        params_text = qgc_params_text(load_controller(DEPLOYED), DEPLOYED)
+        if a.record is not None:
+            check_output_file(a.record)
+    except (TreeError, ParamsError, OutputError) as exc:
+        print(f"{FIRMWARE_PROG}: error: {exc}", file=sys.stderr)
+        return 2
+    check = read_check_report(a.check_report)
+    if check is None:
+        print(f"{FIRMWARE_PROG}: note: no {a.check_report} (run `make firmware-check`): the CPU estimate is null")
+    rows, failed = [], False
+    for b in boards:
+        say = lambda msg, b=b: print(f"{FIRMWARE_PROG}: {b.config}: {msg}", flush=True)  # noqa: E731
+        try:
+            row = build_board(tree, b, a.out, check, params_text, a.no_stock, say)
+        except (TreeError, OutputError, OSError) as exc:
+            print(f"{FIRMWARE_PROG}: {b.config}: FAILED: {exc}", file=sys.stderr)
+            failed = True
+            continue
+        rows.append(row)
+        say(f"image {row['image_b']} B; flash {row['flash_used_b']} / {row['flash_total_b']} B (stock "
+            f"{row['stock_flash_used_b']}); module text {row['module_text_b']} + data {row['module_data_b']} B "
+            f"(actor weights {row['actor_weights_b']}); CPU at 400 Hz {row['cpu_share_400hz_pct']} %")
+    if a.record is not None and rows:
+        try:
+            write_text(a.record, dumps(merge_record(a.record, rows), indent=2) + "\n")
+        except OutputError as exc:
+            print(f"{FIRMWARE_PROG}: error: {exc}", file=sys.stderr)
+            return 2
+        print(f"{FIRMWARE_PROG}: wrote {a.record}")
+    return 1 if failed else 0
 
 
 if __name__ == "__main__":

@@ -17,6 +17,8 @@ from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 
+#: The PX4 module's source: px4_app/ of the source checkout this package sits in.
+PX4_APP = Path(__file__).resolve().parents[2] / "px4_app"
 BOARD = "px4_sitl_default"
 STOCK_BUILD = Path("build") / BOARD
 MODULE_NAME = "quadgen_rl"
