@@ -3,16 +3,18 @@
 from __future__ import annotations
 
 import argparse
+import contextlib
 import importlib
 import sys
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Iterator, Sequence
 from importlib.metadata import PackageNotFoundError, version
 from pathlib import Path
 
-from quadgen.io.inputs import seed
+from quadgen.io import jsonout
+from quadgen.io.inputs import error_line, raise_usage_error, seed
 from quadgen.io.outputs import check_output_dir
 from quadgen.model import build, load_params
-from quadgen.model.selfcheck import report
+from quadgen.model.selfcheck import record, report
 from quadgen.sim.params_record import params_note
 from quadgen.sim.scenarios import get_scenario, scenario_names
 
@@ -23,12 +25,15 @@ def _selfcheck(argv: Sequence[str]) -> int:
         description="Model self-check: the hover trim (motor thrusts, PWM) and the closed-loop attitude poles with "
                     "the manual gains.")
     parser.add_argument("--params", metavar="FILE", help="parameter TOML overriding the defaults")
+    parser.add_argument("--json", action="store_true",
+                        help="print one strict JSON object (the trim, the poles with |z|, stable) instead of the text")
     args = parser.parse_args(argv)
     params = load_params(args.params)
     note = params_note(params)
     if note:
         print(note, file=sys.stderr)
-    print(report(build(params), params))
+    model = build(params)
+    print(jsonout.dumps(record(model, params)) if args.json else report(model, params))
     return 0
 
 
@@ -120,34 +125,58 @@ def _version() -> str:
         return "unknown (not installed)"
 
 
+USAGE = "usage: quadgen [--version] COMMAND [options]"
+
+
+@contextlib.contextmanager
+def _usage_errors_as_input_errors() -> Iterator[None]:
+    """While a command runs, argparse's errors (an unknown option, a bad value, a missing argument) raise
+    :class:`~quadgen.io.inputs.InputError`, which :func:`main` prints as the one line of every user
+    error, instead of argparse's usage lines and ``PROG: error: ...``.  Every command's parser is an
+    ``argparse.ArgumentParser``, so this one hook covers them all; it is undone when the command returns."""
+    real = argparse.ArgumentParser.error
+    argparse.ArgumentParser.error = raise_usage_error  # type: ignore[assignment]
+    try:
+        yield
+    finally:
+        argparse.ArgumentParser.error = real  # type: ignore[method-assign]
+
+
 def main(argv: Sequence[str] | None = None) -> int:
-    """Dispatch `quadgen COMMAND ...`; errors in user input exit with status 2 and one clear line,
-    Ctrl-C with status 130 (after the command saved what it could)."""
+    """Dispatch `quadgen COMMAND ...`; errors in user input exit with status 2 and one line
+    ``quadgen COMMAND: error: ...`` (:func:`quadgen.io.inputs.error_line`), Ctrl-C with status 130
+    (after the command saved what it could)."""
     argv = list(sys.argv[1:] if argv is None else argv)
     if argv and argv[0] in ("-V", "--version"):
         print(f"quadgen {_version()}")
         return 0
-    if not argv or argv[0] in ("-h", "--help"):
-        print("usage: quadgen [--version] COMMAND [options]\n\n"
-              "`quadgen COMMAND --help` describes each command.\n\ncommands:")
+    if not argv:
+        print(f"{USAGE}\n{error_line('quadgen', 'no command given; `quadgen --help` lists the commands')}",
+              file=sys.stderr)
+        return 2
+    if argv[0] in ("-h", "--help"):
+        print(f"{USAGE}\n\n`quadgen COMMAND --help` describes each command.\n\ncommands:")
         for name, (_, text) in COMMANDS.items():
             print(f"  {name:16s} {text}")
-        return 0 if argv else 2
+        return 0
     name, rest = argv[0], argv[1:]
     if name not in COMMANDS:
-        print(f"quadgen: unknown command {name!r}; valid commands: {', '.join(COMMANDS)}", file=sys.stderr)
+        print(error_line("quadgen", f"unknown command {name!r}; valid commands: {', '.join(COMMANDS)}"),
+              file=sys.stderr)
         return 2
+    prog = f"quadgen {name}"
     try:
-        return COMMANDS[name][0](rest)
+        with _usage_errors_as_input_errors():
+            return COMMANDS[name][0](rest)
     except _user_errors() as exc:
-        print(f"quadgen {name}: error: {exc}", file=sys.stderr)
+        print(error_line(prog, exc), file=sys.stderr)
         return 2
     except KeyboardInterrupt:
-        print(f"quadgen {name}: interrupted", file=sys.stderr)
+        print(f"{prog}: interrupted", file=sys.stderr)
         return 130
     except OSError as exc:  # a file the command could not read or write: the system's reason, one line
         where = f"{exc.filename}: " if getattr(exc, "filename", None) else ""
-        print(f"quadgen {name}: error: {where}{exc.strerror or exc}", file=sys.stderr)
+        print(error_line(prog, f"{where}{exc.strerror or exc}"), file=sys.stderr)
         return 2
 
 

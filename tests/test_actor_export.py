@@ -1,9 +1,10 @@
-"""The deployed actor C (templates/c/quadgen_actor.*.j2) on the host: exact weights, strict build,
-float64 agreement, non-finite handling and the accuracy of its own tanh."""
+"""The deployed actor C (templates/c/quadgen_actor.*.j2) on the host: its compressed weights exactly as
+quadgen.codegen.actor_quant stores them, strict build, agreement with the compressed reference and
+with the float actor within the derived bounds (quadgen.codegen.actor_bound), non-finite handling
+and the accuracy of its own tanh."""
 
 from __future__ import annotations
 
-import re
 import shutil
 import struct
 import tempfile
@@ -12,6 +13,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from quadgen.codegen import actor_quant as aq
+from quadgen.codegen.actor_bound import TANH_MAX_ERROR, float_bound, quantization_bound
+from quadgen.codegen.actor_integrity import embedded_digest, parse_arrays
 from quadgen.codegen.paths import ROOT
 from quadgen.deploy import actor_export as ax
 
@@ -37,16 +41,6 @@ def host(arrays, tmp_path_factory) -> ax.HostActor:
     return ax.HostActor.build(d / "c", d / "build")
 
 
-def _float_literals(c_text: str, name: str) -> np.ndarray:
-    """The literals of `static const float <name>[...] = {...};` in order, parsed as C would (float32)."""
-    m = re.search(rf"static const float {name}(?:\[\d+\])+ = (\{{.*?\}});", c_text, re.S)
-    assert m, f"{name} not found"
-    body = m.group(1)
-    values = re.findall(r"(-?[0-9][0-9.e+\-]*)f\b", body)
-    # Decimal -> float32 via float64 is exact here: 9 significant digits sit far from a float32 midpoint.
-    return np.array([np.float32(float(v)) for v in values], dtype=np.float32)
-
-
 def test_render_deterministic_and_labelled(arrays, rendered):
     again = ax.render_actor_c({k: v.copy() for k, v in arrays.items()}, SOURCE)
     assert set(rendered) == {"quadgen_actor.h", "quadgen_actor.c"}
@@ -58,21 +52,38 @@ def test_render_deterministic_and_labelled(arrays, rendered):
             assert local not in text, f"{name} names a path of this machine"
         assert text.endswith("\n")
     assert "#define QUADGEN_ACTOR_NUM_PARAMS 18821" in rendered["quadgen_actor.h"]
+    assert embedded_digest(rendered["quadgen_actor.h"]) == ("sha256-arrays-v1", aq.compress(arrays).digest)
 
 
-def test_weights_round_trip_exactly(arrays, rendered):
-    c = rendered["quadgen_actor.c"]
-    expected = {
-        "quadgen_actor_obs_mean": arrays["obs_mean"], "quadgen_actor_obs_scale": arrays["obs_scale"],
-        "quadgen_actor_w1": arrays["W1"], "quadgen_actor_b1": arrays["b1"],
-        "quadgen_actor_w2": arrays["W2"], "quadgen_actor_b2": arrays["b2"],
-        "quadgen_actor_w3t": arrays["W3"].T, "quadgen_actor_b3": arrays["b3"],
-    }
-    for name, want in expected.items():
-        got = _float_literals(c, name)
-        want = np.ascontiguousarray(want, dtype=np.float32).ravel()
-        assert got.shape == want.shape, name
-        assert np.array_equal(got.view(np.uint32), want.view(np.uint32)), f"{name} does not round-trip"
+def test_stored_arrays_read_back_exactly(arrays, rendered):
+    """Every array of the C, parsed as C reads it, is bit for bit what the compression stores."""
+    got = parse_arrays(rendered["quadgen_actor.c"])
+    want = aq.compress(arrays).stored()
+    assert set(got) == set(want)
+    for name, w in want.items():
+        assert got[name].dtype == w.dtype and got[name].shape == w.shape, name
+        bits = (lambda a: a.view(np.uint32)) if w.dtype == np.float32 else (lambda a: a)
+        assert np.array_equal(bits(got[name]), bits(w)), f"{name} does not round-trip"
+    assert aq.compress(arrays).data_bytes() == 20_840  # 18,560 int8 + 570 float32
+
+
+def test_compression_is_deterministic_and_within_half_a_step(arrays):
+    """int8 rows scaled to their largest weight: every weight within half a step, the largest at
+    +-127; a pure function of the float arrays; an all-zero row is exact."""
+    c = aq.compress(arrays)
+    again = aq.compress({k: v.copy() for k, v in arrays.items()})
+    deq = aq.dequantized(c)
+    for name, unit in aq.LAYERS.items():
+        assert np.array_equal(c.q[name], again.q[name]) and np.array_equal(c.scale[name], again.scale[name])
+        assert c.q[name].dtype == np.int8 and np.abs(c.q[name].astype(int)).max() <= aq.Q_MAX
+        assert np.all(np.abs(c.q[name].astype(int)).max(axis=1) == aq.Q_MAX)
+        w = arrays[name].astype(np.float64)
+        half = 0.5 * c.scale[name].astype(np.float64)[:, None] * unit
+        assert np.all(np.abs(deq[name] - w) <= half * (1 + 1e-6)), name
+    zero = {**arrays, "W2": arrays["W2"].copy()}
+    zero["W2"][5] = 0.0
+    z = aq.compress(zero)
+    assert z.scale["W2"][5] == 0.0 and not np.any(z.q["W2"][5]) and np.all(np.isfinite(aq.dequantized(z)["W2"]))
 
 
 @pytest.mark.parametrize("value", [1.0, -0.0, 0.1, 1e-45, 1.17549435e-38, 3.4028235e38, -2.5e-7, 123456789.0])
@@ -93,16 +104,46 @@ def test_nonfinite_parameters_rejected(arrays):
         ax.render_actor_c({**arrays, "W1": arrays["W1"][:, :11]}, SOURCE)
 
 
-def test_host_matches_float64_on_10000_observations(arrays, host):
-    obs = ax.random_observations(10_000, seed=7)
-    got, status = host.infer(obs)
-    ref = ax.actor_forward_numpy(arrays, obs)
-    dev = float(np.max(np.abs(got.astype(np.float64) - ref)))
-    print(f"\nhost C float vs numpy float64: max abs deviation {dev:.3g} over 10,000 observations")
-    assert np.all(status == 0)
-    assert dev <= 1e-6
-    assert np.all(np.abs(got) <= 1.0)
+@pytest.mark.parametrize(("name", "value"), [("W2", 2.4e24), ("obs_scale", -3.0e38), ("env_center", 1.0001e4)])
+def test_implausible_parameters_rejected(arrays, name, value):
+    """Finite but beyond the plausibility bound (a flipped exponent bit): refused, naming the element."""
+    bad = {k: v.copy() for k, v in ax.check_arrays(arrays).items()}
+    bad[name].flat[3] = value
+    with pytest.raises(aq.ImplausibleWeights, match=rf"{name}\[.*\] = .* beyond the plausibility bound"):
+        ax.render_actor_c(bad, SOURCE)
+    bad[name].flat[3] = 9999.0  # within the bound: rendered
+    assert "quadgen_actor.c" in ax.render_actor_c(bad, SOURCE)
+
+
+def test_host_matches_compressed_reference_within_bound(arrays, host):
+    """10,000 observations (and 2,000 far outside any training range): the C within the derived float
+    bound of the compressed reference, and within the quantisation bound of the float actor."""
+    for obs in (ax.random_observations(10_000, seed=7), ax.random_observations(2_000, seed=8, spread=50.0)):
+        got, status = host.infer(obs)
+        assert np.all(status == 0) and np.all(np.abs(got) <= 1.0)
+        got = got.astype(np.float64)
+        ref = aq.compressed_forward_numpy(arrays, obs)
+        fb = float_bound(arrays, obs)
+        flt = ax.actor_forward_numpy(arrays, obs)
+        qb = quantization_bound(arrays, obs)
+        dev, dev_float = np.abs(got - ref), np.abs(got - flt)
+        print(f"\nhost C vs compressed reference: max {dev.max():.3g} (bound max {fb.max():.3g}, largest "
+              f"share {np.max(dev / fb):.2f}); vs the float actor: max {dev_float.max():.3g} (bound median "
+              f"{np.median(qb):.3g}, max {qb.max():.3g})")
+        assert np.all(dev <= fb)
+        assert np.all(dev_float <= qb + fb)
     assert host.num_params() == ax.num_params(arrays) == 18821
+
+
+def test_bounds_do_not_hold_for_a_wrong_actor(arrays):
+    """Negative control: the bounds are tight enough to catch a scheme that is not the one rendered
+    (the float actor is no closer to the compressed bound than its own quantisation allows)."""
+    obs = ax.random_observations(2_000, seed=9)
+    ref = aq.compressed_forward_numpy(arrays, obs)
+    flt = ax.actor_forward_numpy(arrays, obs)
+    assert np.any(np.abs(flt - ref) > float_bound(arrays, obs))
+    other = aq.compressed_forward_numpy(ax.random_actor_arrays(1), obs)
+    assert np.any(np.abs(other - flt) > quantization_bound(arrays, obs))
 
 
 def test_nonfinite_observations_fall_back_to_zero(host):
@@ -122,29 +163,33 @@ def test_nonfinite_observations_fall_back_to_zero(host):
         assert np.all(np.abs(got[4]) <= 1.0)
 
 
-def test_overflow_inside_network_sets_output_flag(arrays, tmp_path):
-    """inf - inf inside layer 1 (huge weights of both signs) -> NaN -> zeros and BAD_OUTPUT."""
-    big = {k: v.copy() for k, v in arrays.items()}
-    big["obs_mean"][:] = 0.0
-    big["obs_scale"][:] = 1.0
-    big["W1"][:, 0] = 3e38
-    big["W1"][:, 1] = -3e38
-    ax.write_actor_c(big, tmp_path / "c", SOURCE)
+def test_extreme_finite_observations_stay_finite(arrays, tmp_path):
+    """Observations near the float range, of both signs (which made inf - inf in a float layer 1):
+    the observation's integers scale with its largest element, so every layer stays finite; the C
+    and the reference agree within the bound."""
+    unit = {k: v.copy() for k, v in arrays.items()}
+    unit["obs_mean"][:] = 0.0
+    unit["obs_scale"][:] = 1.0
+    ax.write_actor_c(unit, tmp_path / "c", SOURCE)
     h = ax.HostActor.build(tmp_path / "c", tmp_path / "build")
-    obs = np.zeros((2, ax.N_OBS), dtype=np.float32)
-    obs[0, :2] = 10.0  # +inf and -inf terms in every row
+    obs = np.zeros((4, ax.N_OBS), dtype=np.float32)
+    obs[0, :2] = (3e38, -3e38)
+    obs[1, :] = 3.4e38
+    obs[2, 5] = -1e-40  # subnormal, the rest 0
     got, status = h.infer(obs)
-    assert status[0] == ax.STATUS_BAD_OUTPUT and np.all(got[0] == 0.0)
-    assert status[1] == 0 and np.all(np.isfinite(got[1]))
+    assert np.all(status == 0) and np.all(np.isfinite(got)) and np.all(np.abs(got) <= 1.0)
+    ref = aq.compressed_forward_numpy(unit, obs)
+    assert np.all(np.abs(got - ref) <= float_bound(unit, obs))
 
 
 def test_tanhf_accuracy(host):
     x = np.linspace(-12.0, 12.0, 2_000_001, dtype=np.float64).astype(np.float32)
     x = np.concatenate([x, np.float32(2.0) ** -np.arange(1, 130, dtype=np.float32),
                         -(np.float32(2.0) ** -np.arange(1, 130, dtype=np.float32))])
+    x = np.concatenate([x, np.random.default_rng(0).uniform(-10.0, 10.0, 2_000_000).astype(np.float32)])
     err = float(np.max(np.abs(host.tanhf(x).astype(np.float64) - np.tanh(x.astype(np.float64)))))
     print(f"\nquadgen_actor_tanhf max abs error vs double tanh: {err:.3g}")
-    assert err < 1e-6
+    assert err < TANH_MAX_ERROR  # the bound quadgen.codegen.actor_bound takes
     special = host.tanhf(np.array([np.inf, -np.inf, np.nan, 0.0, 1e30, -1e30], dtype=np.float32))
     assert special[0] == 1.0 and special[1] == -1.0 and np.isnan(special[2])
     assert special[3] == 0.0 and special[4] == 1.0 and special[5] == -1.0

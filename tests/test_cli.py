@@ -124,17 +124,21 @@ def test_evaluate_refuses_a_corrupt_checkpoint(capsys, tmp_path):
 
 
 def test_train_cli_refuses_init_gains_outside_the_box(tmp_path, capsys):
-    bad = tmp_path / "bad.toml"
-    bad.write_text("[gains]\nkP1_att = 100.0\n")
+    from quadgen.model import layout
+    from quadgen.model.params import load_params
+
+    manual = load_params().gains
+    bad = tmp_path / "bad.toml"  # a complete gains file (every gain of the paper's controller), kP1_att far out
+    bad.write_text("[gains]\n" + "".join(f"{n} = {100.0 if n == 'kP1_att' else getattr(manual, n)!r}\n"
+                                         for n in layout.GAINS if n not in layout.INTEGRAL_GAINS))
     assert main(["train", "--init-gains", str(bad), "--out", str(tmp_path / "run")]) == 2
     assert "outside the" in capsys.readouterr().err
     assert not (tmp_path / "run").exists()
 
 
 def test_train_cli_refuses_zero_selection_flights(tmp_path, capsys):
-    with pytest.raises(SystemExit) as exc:
-        main(["train", "--eval-seeds", "0", "--out", str(tmp_path / "run")])
-    assert exc.value.code == 2 and "--eval-seeds: 0: must be at least 1" in capsys.readouterr().err
+    rc = main(["train", "--eval-seeds", "0", "--out", str(tmp_path / "run")])  # argparse's error: one line, exit 2
+    assert rc == 2 and "--eval-seeds: 0: must be at least 1" in capsys.readouterr().err
     assert not (tmp_path / "run").exists()
 
 

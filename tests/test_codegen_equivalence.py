@@ -231,14 +231,18 @@ def test_non_finite_inputs_never_reach_the_motors(bad: float, backends: dict[str
             assert np.array_equal((rest[0] & 2) != 0, flagged), "QUADGEN_STATUS_BAD_INPUT wrong"
 
 
-def test_non_finite_gains_switch_the_motors_off_and_flag(
+def test_non_finite_gains_fly_the_default_gains_and_flag(
     target: TargetController, backends: dict[str, Backend]
 ) -> None:
+    """The float step never flies an unusable gain: the compiled-in gains fly, QUADGEN_STATUS_GAINS_INVALID
+    (bit 4) set (templates/c/quadgen_controller.c.j2; tests/test_c_input_contract.py for every gain)."""
     rng = np.random.default_rng(12)
     ctrl, x, ref, gains = near_hover(rng, 100, backends["c"])
+    expect = target.controller_step(ctrl, x, ref, np.tile(PARAMS.gains.to_vector(), (100, 1)))
     gains[:, 7] = np.nan
-    _, thrust, aux, status = target.controller_step(ctrl, x, ref, gains)
-    assert np.all(np.isfinite(thrust)) and np.all(status & 1) and np.all(aux[:, AUX["saturated"]] == 1)
+    _, thrust, _, status = target.controller_step(ctrl, x, ref, gains)
+    assert np.all(np.isfinite(thrust)) and np.all(status & 16) and np.array_equal(status ^ 16, expect[3])
+    np.testing.assert_array_equal(thrust, expect[1])
 
 
 def test_gains_from_action_falls_back_to_manual(target: TargetController) -> None:

@@ -2,8 +2,9 @@
 
 The set (controller, autopilot, actor, their headers and the actor's weights data) is rendered by
 code generation for the checkpoint's actor; it compiles with the strict host flags and for the
-Cortex-M4F, its actor and its autopilot's actor step match the torch actor to 1e-6, and the
-committed generated/ tree is left as it was (codegen --check still passes).
+Cortex-M4F, its actor and its autopilot's actor step match the compressed reference of the
+checkpoint's actor within the derived bound (and the torch actor within the quantisation bound), and
+the committed generated/ tree is left as it was (codegen --check still passes).
 """
 
 from __future__ import annotations
@@ -19,6 +20,8 @@ import torch
 from quadgen.codegen import actor_weights, cbuild
 from quadgen.codegen.__main__ import main as codegen_main
 from quadgen.codegen.actor_arrays import random_observations
+from quadgen.codegen.actor_bound import float_bound, quantization_bound
+from quadgen.codegen.actor_quant import compressed_forward_numpy
 from quadgen.codegen.paths import generated_dir
 from quadgen.codegen.render import FLIGHT_FILES
 from quadgen.deploy import autopilot_export as apx
@@ -84,12 +87,16 @@ def test_the_set_compiles_and_its_actor_matches_torch(exported, agent, tmp_path)
     _, actor = agent
     obs = random_observations(10_000, seed=11, spread=2.0)
     with torch.no_grad():
-        ref = actor(torch.as_tensor(obs)).numpy().astype(np.float64)
+        flt = actor(torch.as_tensor(obs)).numpy().astype(np.float64)
+    arrays = actor_weights.read(exported / export.EXPORT_WEIGHTS).arrays
+    ref = compressed_forward_numpy(arrays, obs)  # the compressed actor the C computes
+    bound = float_bound(arrays, obs)
     got, status = HostActor.build(exported, tmp_path).infer(obs)
-    dev = float(np.max(np.abs(got.astype(np.float64) - ref)))
+    dev = float(np.max(np.abs(got.astype(np.float64) - flt)))
     print(f"\nexported actor C vs torch: max abs deviation {dev:.3g} over 10,000 observations")
-    assert np.all(status == 0) and dev <= 1e-6
-    assert float(np.max(np.abs(ref))) > 0.1  # a non-trivial actor: the comparison can fail
+    assert np.all(status == 0) and np.all(np.abs(got - ref) <= bound)
+    assert np.all(np.abs(got - flt) <= quantization_bound(arrays, obs) + bound + 1e-6)
+    assert float(np.max(np.abs(flt))) > 0.1  # a non-trivial actor: the comparison can fail
 
     # The whole set (controller + actor + autopilot) builds with the strict flight flags and its
     # autopilot's agent step gives the same actions.
@@ -100,9 +107,9 @@ def test_the_set_compiles_and_its_actor_matches_torch(exported, agent, tmp_path)
                                exported / "quadgen_autopilot.c", shim],
                               flags=cbuild.FLIGHT_HOST_FLAGS, include_dirs=[exported])
     ap = apx.HostAutopilot(lib, load_params())
-    for o, r in zip(obs[:64], ref[:64], strict=True):
+    for o, r, b in zip(obs[:64], ref[:64], bound[:64], strict=True):
         _, n, _ = ap.tune(o.astype(np.float64))
-        assert np.max(np.abs(n - r)) <= 1e-6
+        assert np.all(np.abs(n - r) <= b)
 
     # ... and for the Cortex-M4F (compile only; make firmware-check runs the images under QEMU).
     missing = toolchain.missing_tools()

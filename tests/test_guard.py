@@ -121,13 +121,11 @@ def shipped():
 
 
 def _policy(arrays, kind):
-    from quadgen.deploy.actor_export import actor_forward_numpy
+    """The shipped actor as the C autopilot flies it (compressed, quadgen.codegen.actor_quant); the
+    flight computes the observation kind it was trained on."""
+    from quadgen.codegen.actor_quant import policy
 
-    def policy(obs):
-        return actor_forward_numpy(arrays, obs)
-
-    policy.observation = kind  # the flight computes the observation the actor was trained on
-    return policy
+    return policy(arrays, observation=kind)
 
 
 def test_flight_falls_back_to_the_manual_gains_off_the_envelope(params, shipped):

@@ -42,7 +42,7 @@ from quadgen.analysis.trim import (
 )
 from quadgen.io.inputs import InputError
 from quadgen.model import layout
-from quadgen.model.params import params_from_dict
+from quadgen.model.params import load_params, params_from_dict
 
 
 @pytest.fixture(scope="module")
@@ -410,23 +410,34 @@ def test_parse_action():
             parse_action(bad)
 
 
+def _gains_toml(params, **changes) -> str:
+    """A gains file setting every gain of the paper's controller (the ten of table 4), with ``changes``."""
+    values = {n: getattr(params.gains, n) for n in layout.GAINS if n not in layout.INTEGRAL_GAINS}
+    values.update(changes)
+    return "[gains]\n" + "".join(f"{k} = {v!r}\n" for k, v in values.items())
+
+
 def test_gains_file(params, tmp_path):
     good = tmp_path / "g.toml"
-    good.write_text("[gains]\nkP1_att = 5.0\nkD_att = 0.6\nkP1_xy = 0.7\n")
+    good.write_text(_gains_toml(params, kP1_att=5.0, kD_att=0.6, kP1_xy=0.7))
     k = load_gains_file(good, params)
     assert k[layout.GAINS.index("kP1_att")] == 5.0 and k[layout.GAINS.index("kP1_xy")] == 0.7
     assert k[layout.GAINS.index("kP2_att")] == params.gains.kP2_att
-    for text, msg in (("[gains]\nkP1_att = 6.0\n", "outside the gain law's box"),
-                      ("[gains]\nkD_att = 0.1\n", "outside the gain law's box"),
-                      ("[gains]\nk_bogus = 1.0\n", "unknown gain"),
-                      ("[gains]\nkP2_z = -1.0\n", "positive"),
-                      ("[gains]\nkP2_z = 'x'\n", "finite number"),
-                      ("kP1_att = 4.0\n", r"\[gains\] table"),
+    for text, msg in ((_gains_toml(params, kP1_att=6.0), "outside the gain law's box"),
+                      (_gains_toml(params, kD_att=0.1), "outside the gain law's box"),
+                      (_gains_toml(params, kP2_z=500.0), "kP2_z = 500, ratio 25.25 is outside the plausible"),
+                      (_gains_toml(params) + "k_bogus = 1.0\n", "unknown key 'gains.k_bogus'"),
+                      (_gains_toml(params, kP2_z=-1.0), "positive"),
+                      (_gains_toml(params, kP2_z="x"), "must be a number"),
+                      ("[gains]\nkP1_att = 5.0\n", "sets 1 of the 10 gains"),
+                      ("kP1_att = 4.0\n", r"\[gains\]"),
                       ("[gains\n", "not valid TOML")):
         bad = tmp_path / "bad.toml"
         bad.write_text(text)
         with pytest.raises(InputError, match=msg):
             load_gains_file(bad, params)
+    bad.write_text(_gains_toml(params, kP1_att=6.0))
+    assert load_gains_file(bad, params, force=True)[layout.GAINS.index("kP1_att")] == 6.0  # --force
 
 
 def test_linearize_cli_json(capsys):
@@ -460,12 +471,12 @@ def test_linearize_cli_bad_input(argv, msg, capsys):
 
 def test_linearize_cli_gains_file(tmp_path, capsys):
     good = tmp_path / "tuned.toml"
-    good.write_text("[gains]\nkP1_att = 5.2\nkP2_psi = 4.0\n")
+    good.write_text(_gains_toml(load_params(), kP1_att=5.2, kP2_psi=4.0))
     assert linearize_main(["--gains", str(good), "--at", "forward", "--json"]) == 0
     rep = json.loads(capsys.readouterr().out)
     assert rep["gains"]["kP1_att"] == 5.2 and rep["gains"]["kP2_psi"] == 4.0 and rep["at"] == "forward"
     bad = tmp_path / "wild.toml"
-    bad.write_text("[gains]\nkP2_att = 20.0\n")
+    bad.write_text(_gains_toml(load_params(), kP2_att=20.0))
     assert linearize_main(["--gains", str(bad)]) == 2
     assert "outside the gain law's box" in capsys.readouterr().err
 

@@ -11,6 +11,7 @@ from pathlib import Path
 
 import pytest
 
+from quadgen.codegen.autopilot_c import gain_box
 from quadgen.deploy.px4_params import CONTROLLER_PARAMS, gain_param, px4_values
 from quadgen.model import layout
 from quadgen.model.params import DEPLOYED, load_controller
@@ -115,6 +116,17 @@ def test_module_yaml_parameters(params):
     assert float(defs["QG_GAIN_A"]["default"]) == pytest.approx(params.agent.gain_law_a)
     # The shipped agent was trained around the paper's gains: off by default on the deployable ones.
     assert defs["QG_ACTOR_EN"]["type"] == "boolean" and int(defs["QG_ACTOR_EN"]["default"]) == 0
+
+
+def test_module_yaml_gain_ranges_are_the_generated_config_check_box():
+    """PX4 accepts a QG_* gain only inside the box the generated config_check holds the manual gains
+    to (quadgen/model/plausibility.py, rendered by autopilot_c.gain_box): no value QGC lets a user
+    set is refused by the module at start or at a parameter update."""
+    defs = _definitions()
+    for name, lo, hi in gain_box():
+        d = defs[gain_param(name)]
+        assert float(d["min"]) == pytest.approx(float(lo.rstrip("f"))), name
+        assert float(d["max"]) == pytest.approx(float(hi.rstrip("f"))), name
 
 
 def test_glue_uses_every_parameter_and_maps_it():

@@ -13,7 +13,7 @@ import numpy as np
 import pytest
 import torch
 
-from quadgen.rl import CheckpointError, TrainConfig, load_checkpoint, train
+from quadgen.rl import CheckpointError, TrainConfig, load_checkpoint, save_checkpoint, train
 from quadgen.rl.checkpoint import LAST, load_actor, publish_last
 
 
@@ -180,7 +180,7 @@ def test_resume_refuses_mismatched_checkpoints(tmp_path: Path) -> None:
         train(ToyTrackingVecEnv, other, tmp_path, resume=True, progress=False)
     data = load_checkpoint(last)
     data["agent"]["actor"]["fc1.weight"] = torch.zeros(64, 12)
-    torch.save(data, last)
+    save_checkpoint(last, data)  # with a fresh digest: the shape check, not the digest, refuses it
     with pytest.raises(CheckpointError, match=r"last\.pt: does not fit this run: .*'fc1\.weight' has shape"):
         train(ToyTrackingVecEnv, cfg.replace(max_episodes=4), tmp_path, resume=True, progress=False)
     last.write_bytes(good[:1000])

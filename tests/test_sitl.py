@@ -1,6 +1,7 @@
 """Software in the loop: the compiled float flight C (controller + actor + autopilot) flying the Python
 plant gives the same score as the Python-only evaluation with the same actor (quadgen.sim.runner.fly
-with the float32 torch actor), and `quadgen sitl` reports it."""
+with the compressed actor the C computes, quadgen.codegen.actor_quant.policy), and `quadgen sitl`
+reports it."""
 
 from __future__ import annotations
 
@@ -12,6 +13,7 @@ import numpy as np
 import pytest
 import torch
 
+from quadgen.codegen.actor_quant import policy as compressed_policy
 from quadgen.deploy import sitl, sitl_cli
 from quadgen.rl.networks import Actor
 from quadgen.sim.env import make_flight
@@ -36,10 +38,8 @@ def actor() -> Iterator[Actor]:
 
 
 def _policy(actor: Actor):
-    def policy(obs: np.ndarray) -> np.ndarray:
-        with torch.no_grad():
-            return actor(torch.as_tensor(obs, dtype=torch.float32)).numpy()
-    return policy
+    """The actor as the flight C flies it: compressed (int8 weights, quadgen.codegen.actor_quant)."""
+    return compressed_policy(actor.export_arrays(), observation="paper")
 
 
 def _python_only(params, actor: Actor, scenario: str) -> FlightMetrics:

@@ -15,7 +15,6 @@ typedef char quadgen_autopilot_obs_size_check[(QUADGEN_ACTOR_NUM_OBS == QUADGEN_
 typedef char quadgen_autopilot_act_size_check[(QUADGEN_ACTOR_NUM_ACTIONS == QUADGEN_AUTOPILOT_N_ACTIONS &&
                                                QUADGEN_N_TUNED_GAINS == QUADGEN_AUTOPILOT_N_ACTIONS) ? 1 : -1];
 
-#define QUADGEN_AUTOPILOT_PI 3.1415927f
 /* PWM map of the model (quadgen.model.dynamics.pwm): 1000 us at zero thrust, 2000 us at Tmax. */
 #define QUADGEN_AUTOPILOT_PWM_MIN 1000.0f
 #define QUADGEN_AUTOPILOT_PWM_SPAN 1000.0f
@@ -56,61 +55,39 @@ void quadgen_autopilot_config_default(quadgen_autopilot_config_t *cfg)
     cfg->guard_enabled = 1u;
 }
 
-static int quadgen_autopilot_positive_(float v)
-{
-    return (v > 0.0f && v < 1e30f) ? 1 : 0;
-}
+/* The parts of a configuration that make the gains unusable (the compiled-in defaults fly). */
+#define QUADGEN_AUTOPILOT_GAINS_UNUSABLE (QUADGEN_CONFIG_GAINS_INVALID | QUADGEN_CONFIG_GAINS_OUT_OF_BOX)
 
-/* The velocity loop's integral gains may be zero (no integral action, the paper's controller). */
-static int quadgen_autopilot_nonnegative_(float v)
+/* The plausible manual gains (quadgen/model/plausibility.py, a parameter file's gains: x0.1 .. x10 of the nominal controller's gains, kI_z, kI_xy x0 .. x10 (of the cascade controller's where the nominal's is 0)). */
+static int quadgen_autopilot_gains_in_box_(const quadgen_gains_t *g)
 {
-    return (v >= 0.0f && v < 1e30f) ? 1 : 0;
+    return (
+        g->kP1_z >= 0.89f && g->kP1_z <= 89.0f &&
+        g->kP2_z >= 1.98f && g->kP2_z <= 198.0f &&
+        g->kP1_xy >= 0.06f && g->kP1_xy <= 6.0f &&
+        g->kP2_xy >= 0.39f && g->kP2_xy <= 39.0f &&
+        g->kD_xy >= 0.029f && g->kD_xy <= 2.9f &&
+        g->kP1_att >= 0.4f && g->kP1_att <= 40.0f &&
+        g->kP1_psi >= 0.2f && g->kP1_psi <= 20.0f &&
+        g->kP2_att >= 1.1467f && g->kP2_att <= 114.67f &&
+        g->kP2_psi >= 0.54801f && g->kP2_psi <= 54.801f &&
+        g->kD_att >= 0.081905f && g->kD_att <= 8.1905f &&
+        g->kI_z >= 0.0f && g->kI_z <= 30.0f &&
+        g->kI_xy >= 0.0f && g->kI_xy <= 10.0f
+        ) ? 1 : 0;
 }
 
 uint32_t quadgen_autopilot_config_check(const quadgen_autopilot_config_t *cfg)
 {
-    const quadgen_params_t *p = &cfg->params;
-    const quadgen_gains_t *g = &cfg->manual;
     uint32_t bits = 0u;
 
-    if (!(
-          quadgen_autopilot_positive_(p->m) &&
-          quadgen_autopilot_positive_(p->l) &&
-          quadgen_autopilot_positive_(p->Ixx) &&
-          quadgen_autopilot_positive_(p->Iyy) &&
-          quadgen_autopilot_positive_(p->Izz) &&
-          quadgen_autopilot_positive_(p->Tmax) &&
-          quadgen_autopilot_positive_(p->cD_cL) &&
-          quadgen_autopilot_positive_(p->b) &&
-          quadgen_autopilot_positive_(p->g) &&
-          quadgen_autopilot_positive_(p->N) &&
-          quadgen_autopilot_positive_(p->dt) &&
-          quadgen_autopilot_positive_(p->tilt_max) &&
-          quadgen_autopilot_positive_(p->vel_max_xy) &&
-          quadgen_autopilot_positive_(p->vel_max_up) &&
-          quadgen_autopilot_positive_(p->vel_max_down) &&
-          quadgen_autopilot_positive_(p->int_max_xy) &&
-          quadgen_autopilot_positive_(p->int_max_z) &&
-          quadgen_autopilot_positive_(p->acc_brake_xy)
-          && p->tilt_max < 0.5f * QUADGEN_AUTOPILOT_PI && (p->quadratic_pwm == 0.0f || p->quadratic_pwm == 1.0f)
-          && 4.0f * p->Tmax > p->m * p->g)) {
+    if (!quadgen_params_valid(&cfg->params)) {
         bits |= QUADGEN_CONFIG_PARAMS_INVALID;
     }
-    if (!(
-          quadgen_autopilot_positive_(g->kP1_z) &&
-          quadgen_autopilot_positive_(g->kP2_z) &&
-          quadgen_autopilot_positive_(g->kP1_xy) &&
-          quadgen_autopilot_positive_(g->kP2_xy) &&
-          quadgen_autopilot_positive_(g->kD_xy) &&
-          quadgen_autopilot_positive_(g->kP1_att) &&
-          quadgen_autopilot_positive_(g->kP1_psi) &&
-          quadgen_autopilot_positive_(g->kP2_att) &&
-          quadgen_autopilot_positive_(g->kP2_psi) &&
-          quadgen_autopilot_positive_(g->kD_att) &&
-          quadgen_autopilot_nonnegative_(g->kI_z) &&
-          quadgen_autopilot_nonnegative_(g->kI_xy)
-          )) {
+    if (!quadgen_gains_valid(&cfg->manual)) {
         bits |= QUADGEN_CONFIG_GAINS_INVALID;
+    } else if (!quadgen_autopilot_gains_in_box_(&cfg->manual)) {
+        bits |= QUADGEN_CONFIG_GAINS_OUT_OF_BOX;
     }
     if (!(cfg->a >= 0.0f && cfg->a < 1.0f)) {
         bits |= QUADGEN_CONFIG_GAIN_LAW_INVALID;
@@ -118,14 +95,42 @@ uint32_t quadgen_autopilot_config_check(const quadgen_autopilot_config_t *cfg)
     return bits;
 }
 
+/*
+ * 1 when the held tuned gains lie within the agent's box of cfg, k0 (1 - a) .. k0 (1 + a) (eq 22 at
+ * n = -1 and n = +1, a taken as 0 outside [0, 1) as gains_from_action does), else 0.  The corners are
+ * written out rather than called through quadgen_gain_law, whose clip costs ten library calls on the
+ * Cortex-M4F (about 900 instructions a step); they round exactly as it does (a n = -+a exactly), which
+ * tests/test_c_input_contract.py checks, so every gain the actor and the guard give lies within.
+ */
+static int quadgen_autopilot_held_in_box_(const quadgen_autopilot_config_t *cfg, const quadgen_autopilot_state_t *s)
+{
+    const float a = (cfg->a >= 0.0f && cfg->a < 1.0f) ? cfg->a : 0.0f;
+    const float down = 1.0f + a * -1.0f;
+    const float up = 1.0f + a * 1.0f;
+    float k0[QUADGEN_N_TUNED_GAINS];
+    int ok = 1;
+    int i;
+
+    quadgen_autopilot_tuned_(&cfg->manual, k0);
+    for (i = 0; i < QUADGEN_N_TUNED_GAINS; ++i) {
+        ok = ok && s->k[i] >= k0[i] * down && s->k[i] <= k0[i] * up;
+    }
+    return ok;
+}
+
 const char *quadgen_autopilot_config_reason(uint32_t bits)
 {
     if ((bits & QUADGEN_CONFIG_PARAMS_INVALID) != 0u) {
-        return "vehicle constants invalid: each must be finite and positive, tilt_max below 90 deg, "
+        return "vehicle constants invalid: each must be finite, positive and not subnormal, tilt_max below 90 deg, "
                "quadratic_pwm 0 or 1, and 4 Tmax above the weight m g";
     }
     if ((bits & QUADGEN_CONFIG_GAINS_INVALID) != 0u) {
-        return "manual gains invalid: each must be finite and positive (kI_z, kI_xy: zero or positive)";
+        return "manual gains invalid: each must be finite, positive and not subnormal "
+               "(kI_z, kI_xy: zero or that)";
+    }
+    if ((bits & QUADGEN_CONFIG_GAINS_OUT_OF_BOX) != 0u) {
+        return "manual gains implausible (quadgen/model/plausibility.py): each must lie in "
+               "x0.1 .. x10 of the nominal controller's gains, kI_z, kI_xy x0 .. x10 (of the cascade controller's where the nominal's is 0)";
     }
     if ((bits & QUADGEN_CONFIG_GAIN_LAW_INVALID) != 0u) {
         return "gain-law range a invalid: it must be in [0, 1)";
@@ -151,18 +156,25 @@ int quadgen_autopilot_measurement_valid(const quadgen_measurement_t *meas)
         ) ? 1 : 0;
 }
 
-void quadgen_autopilot_absorb_reset(const quadgen_autopilot_config_t *cfg, quadgen_autopilot_state_t *s,
-                                    const quadgen_measurement_t *meas)
+/* quadgen_autopilot_absorb_reset() for the configuration-check bits of cfg already at hand. */
+static void quadgen_autopilot_absorb_reset_(const quadgen_autopilot_config_t *cfg, quadgen_autopilot_state_t *s,
+                                            const quadgen_measurement_t *meas, uint32_t config_bits)
 {
     /* The generated rest state (quadgen.model.controller.outer_filter_rest), with the gains that fly:
      * the manual ones, or the compiled-in defaults when they are unusable. */
     const quadgen_gains_t defaults = QUADGEN_GAINS_DEFAULT;
-    const int gains_ok = (quadgen_autopilot_config_check(cfg) & QUADGEN_CONFIG_GAINS_INVALID) == 0u;
+    const int gains_ok = (config_bits & QUADGEN_AUTOPILOT_GAINS_UNUSABLE) == 0u;
     float zf[2];
 
     quadgen_outer_filter_rest(meas, gains_ok ? &cfg->manual : &defaults, zf);
     s->ctrl.zf_x = zf[0];
     s->ctrl.zf_y = zf[1];
+}
+
+void quadgen_autopilot_absorb_reset(const quadgen_autopilot_config_t *cfg, quadgen_autopilot_state_t *s,
+                                    const quadgen_measurement_t *meas)
+{
+    quadgen_autopilot_absorb_reset_(cfg, s, meas, quadgen_autopilot_config_check(cfg));
 }
 
 void quadgen_autopilot_init(const quadgen_autopilot_config_t *cfg, quadgen_autopilot_state_t *s)
@@ -320,23 +332,35 @@ uint32_t quadgen_autopilot_control(const quadgen_autopilot_config_t *cfg, quadge
     uint32_t config_bits;
     float c_theta;
     float c_phi;
+    int i;
 
     config_bits = quadgen_autopilot_config_check(cfg);
     if (s->step == 0u) {
         /* The first step since init: the outer derivative filters start at rest for this measurement. */
-        quadgen_autopilot_absorb_reset(cfg, s, meas);
+        quadgen_autopilot_absorb_reset_(cfg, s, meas, config_bits);
     }
-    if ((config_bits & (QUADGEN_CONFIG_PARAMS_INVALID | QUADGEN_CONFIG_GAINS_INVALID)) == 0u) {
+    if ((config_bits & QUADGEN_AUTOPILOT_GAINS_UNUSABLE) == 0u) {
+        /* Held tuned gains outside the agent's box of cfg (a corrupted hold, or one computed from the
+         * manual gains before a parameter update) never fly: the manual gains do, flagged as a gain-law
+         * fallback until the next agent step. */
+        if (!quadgen_autopilot_held_in_box_(cfg, s)) {
+            for (i = 0; i < QUADGEN_N_TUNED_GAINS; ++i) {
+                s->n[i] = 0.0f;
+            }
+            quadgen_autopilot_tuned_(&cfg->manual, s->k);
+            s->actor_status |= QUADGEN_AUTOPILOT_ACTOR_FALLBACK | QUADGEN_AUTOPILOT_GAIN_LAW_INVALID;
+        }
+    }
+    if ((config_bits & (QUADGEN_CONFIG_PARAMS_INVALID | QUADGEN_AUTOPILOT_GAINS_UNUSABLE)) == 0u) {
         quadgen_autopilot_gains(cfg, s, &gains);
-        quadgen_controller_step(&cfg->params, &gains, meas, ref, &s->ctrl, out);
+        quadgen_controller_step_unchecked(&cfg->params, &gains, meas, ref, &s->ctrl, out);
     } else {
         /* Never fly an unusable part of the configuration: the compiled-in default of that part. */
         const quadgen_params_t default_params = QUADGEN_PARAMS_DEFAULT;
         const quadgen_gains_t default_gains = QUADGEN_GAINS_DEFAULT;
         const int params_ok = (config_bits & QUADGEN_CONFIG_PARAMS_INVALID) == 0u;
-        int i;
 
-        if ((config_bits & QUADGEN_CONFIG_GAINS_INVALID) != 0u) {
+        if ((config_bits & QUADGEN_AUTOPILOT_GAINS_UNUSABLE) != 0u) {
             gains = default_gains;
             for (i = 0; i < QUADGEN_N_TUNED_GAINS; ++i) {
                 s->n[i] = 0.0f;
@@ -345,7 +369,8 @@ uint32_t quadgen_autopilot_control(const quadgen_autopilot_config_t *cfg, quadge
         } else {
             quadgen_autopilot_gains(cfg, s, &gains);
         }
-        quadgen_controller_step(params_ok ? &cfg->params : &default_params, &gains, meas, ref, &s->ctrl, out);
+        quadgen_controller_step_unchecked(params_ok ? &cfg->params : &default_params, &gains, meas, ref, &s->ctrl,
+                                          out);
     }
     s->e_eta[0] = out->e_phi;
     s->e_eta[1] = out->e_theta;

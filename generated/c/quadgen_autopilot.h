@@ -49,13 +49,16 @@ extern "C" {
  * set while its (manual) gains are held.
  */
 #define QUADGEN_AUTOPILOT_SATURATED QUADGEN_STATUS_SATURATED /* a motor thrust was clipped to [0, Tmax] */
-#define QUADGEN_AUTOPILOT_BAD_INPUT QUADGEN_STATUS_BAD_INPUT /* a measurement/reference/filter state was not finite */
+#define QUADGEN_AUTOPILOT_BAD_INPUT QUADGEN_STATUS_BAD_INPUT /* a measurement/filter state invalid, a reference
+                                                              * element beyond its bound or an axis with no
+                                                              * reference at all (quadgen_controller_step) */
 #define QUADGEN_AUTOPILOT_ATTITUDE_LIMIT ((uint32_t)1u << 8)  /* |cos theta| or cos phi cos theta below the envelope (or unknown) */
 #define QUADGEN_AUTOPILOT_ACTOR_FALLBACK ((uint32_t)1u << 9)  /* manual gains held (n = 0): one of the next four bits */
 #define QUADGEN_AUTOPILOT_ACTOR_BAD_INPUT ((uint32_t)1u << 10) /* the observation was not finite */
 #define QUADGEN_AUTOPILOT_ACTOR_BAD_OUTPUT ((uint32_t)1u << 11) /* the network produced a NaN */
 #define QUADGEN_AUTOPILOT_ACTOR_DISABLED ((uint32_t)1u << 12)  /* actor_enabled is 0 */
-#define QUADGEN_AUTOPILOT_GAIN_LAW_INVALID ((uint32_t)1u << 13) /* a outside [0, 1) or a tuned gain not finite */
+#define QUADGEN_AUTOPILOT_GAIN_LAW_INVALID ((uint32_t)1u << 13) /* a outside [0, 1), a tuned gain not finite, or
+                                                                 * held tuned gains outside the agent's box */
 #define QUADGEN_AUTOPILOT_AGENT_STEP ((uint32_t)1u << 14)     /* this call ran the agent step */
 #define QUADGEN_AUTOPILOT_GUARD ((uint32_t)1u << 16)          /* the run-time guard is fading the agent
                                                                  * out (or holding it out): quadgen_autopilot_guard() */
@@ -92,21 +95,32 @@ typedef struct {
 void quadgen_autopilot_config_default(quadgen_autopilot_config_t *cfg);
 
 /*
- * Bits of quadgen_autopilot_config_check(): which part of a configuration is unusable.  The vehicle
- * constants must be finite and positive (tilt_max in (0, pi/2), quadratic_pwm 0 or 1, 4 Tmax > m g);
- * every manual gain finite and positive; a in [0, 1).
+ * Bits of quadgen_autopilot_config_check(): which part of a configuration is unusable, one bit each.
+ *  - PARAMS_INVALID: params fail quadgen_params_valid() (a constant that is not a finite, positive,
+ *    normal float: a subnormal is refused; tilt_max not below pi/2, quadratic_pwm not 0 or 1, or
+ *    4 Tmax not above m g);
+ *  - GAINS_INVALID: the manual gains fail quadgen_gains_valid() (a gain that is not a finite,
+ *    positive, normal float; kI_z, kI_xy: zero or that);
+ *  - GAIN_LAW_INVALID: a outside [0, 1);
+ *  - GAINS_OUT_OF_BOX: a valid manual gain outside the plausible box of quadgen/model/plausibility.py
+ *    for a parameter file's gains:
+ *    x0.1 .. x10 of the nominal controller's gains, kI_z, kI_xy x0 .. x10 (of the cascade controller's where the nominal's is 0).
  */
 #define QUADGEN_CONFIG_PARAMS_INVALID ((uint32_t)1u << 0)
 #define QUADGEN_CONFIG_GAINS_INVALID ((uint32_t)1u << 1)
 #define QUADGEN_CONFIG_GAIN_LAW_INVALID ((uint32_t)1u << 2)
+#define QUADGEN_CONFIG_GAINS_OUT_OF_BOX ((uint32_t)1u << 3)
 
 /* 0 when cfg can fly, else the QUADGEN_CONFIG_* bits.  A flight stack refuses to start on a non-zero
  * result (quadgen_autopilot_config_reason() says why); quadgen_autopilot_control() itself never flies
- * an unusable part: it takes the compiled-in default of that part and sets CONFIG_FALLBACK (an invalid
- * a falls back to the manual gains as before). */
+ * an unusable part: it takes the compiled-in default of that part (QUADGEN_PARAMS_DEFAULT for
+ * PARAMS_INVALID, QUADGEN_GAINS_DEFAULT for GAINS_INVALID or GAINS_OUT_OF_BOX) and sets CONFIG_FALLBACK
+ * (an invalid a falls back to the manual gains as before).  Held tuned gains outside the box
+ * k0 (1 +- a) of a usable cfg fly as the manual gains (ACTOR_FALLBACK | GAIN_LAW_INVALID). */
 uint32_t quadgen_autopilot_config_check(const quadgen_autopilot_config_t *cfg);
 
-/* A one-line English reason for quadgen_autopilot_config_check() bits (a static string). */
+/* A one-line English reason for quadgen_autopilot_config_check() bits (a static string; the first of
+ * params, gains, box, a that is set). */
 const char *quadgen_autopilot_config_reason(uint32_t bits);
 
 /*

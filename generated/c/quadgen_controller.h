@@ -32,6 +32,10 @@ extern "C" {
 #define QUADGEN_STATUS_SATURATED ((uint32_t)1u << 0) /* aux "saturated" was set */
 #define QUADGEN_STATUS_BAD_INPUT ((uint32_t)1u << 1) /* aux "bad_input" was set */
 #define QUADGEN_STATUS_GAINS_FALLBACK ((uint32_t)1u << 2) /* quadgen_gains_from_action kept a manual gain */
+#define QUADGEN_STATUS_PARAMS_INVALID ((uint32_t)1u << 3) /* params failed quadgen_params_valid():
+                                                    * QUADGEN_PARAMS_DEFAULT flew instead */
+#define QUADGEN_STATUS_GAINS_INVALID ((uint32_t)1u << 4)  /* gains failed quadgen_gains_valid():
+                                                    * QUADGEN_GAINS_DEFAULT flew instead */
 
 /* PARAMS (19 floats, SI units; quadratic_pwm is 0 or 1). */
 typedef struct {
@@ -183,13 +187,48 @@ typedef struct {
 
 /*
  * One controller step at the controller rate.  Reads params, gains, meas, ref and *state; writes the
- * next filter state into *state and the step's outputs into *out.  Non-finite measurements,
- * references or filter states are replaced and flagged (QUADGEN_STATUS_BAD_INPUT); motor thrusts
- * are always finite and within [0, Tmax] (QUADGEN_STATUS_SATURATED when clipped).
+ * next filter state into *state and the step's outputs into *out.  Its input contract
+ * (docs/controller.md, "Input validity"; quadgen/model/envelope.py):
+ *  - a measurement or filter state that is not finite or beyond its bound is replaced (its axis drops
+ *    the loops that need it) and flagged QUADGEN_STATUS_BAD_INPUT;
+ *  - a NaN reference element means "not controlled" (PX4 trajectory_setpoint: a NaN position flies
+ *    the velocity, a NaN yaw holds the heading) and is not flagged; a finite or infinite reference
+ *    element beyond its bound counts as NaN and is flagged, and so is a reference that leaves an axis
+ *    (x, y or z) with neither position, velocity nor acceleration (an all-NaN reference);
+ *  - params failing quadgen_params_valid() are not flown: QUADGEN_PARAMS_DEFAULT is, flagged
+ *    QUADGEN_STATUS_PARAMS_INVALID; gains failing quadgen_gains_valid() neither: QUADGEN_GAINS_DEFAULT
+ *    is, flagged QUADGEN_STATUS_GAINS_INVALID (the autopilot's configuration fallback, per step; the
+ *    autopilot itself checks its configuration first and never passes either on).
+ * Motor thrusts are always finite and within [0, Tmax] (QUADGEN_STATUS_SATURATED when clipped), PWM
+ * within [1000, 2000] us.
  */
 void quadgen_controller_step(const quadgen_params_t *params, const quadgen_gains_t *gains,
                              const quadgen_measurement_t *meas, const quadgen_reference_t *ref,
                              quadgen_ctrl_state_t *state, quadgen_output_t *out);
+
+/*
+ * quadgen_controller_step() without the check of params and gains: for a caller that has checked
+ * them itself (quadgen_autopilot_control() after quadgen_autopilot_config_check()).  Params failing
+ * quadgen_params_valid() give NaN PWM here (Tmax = 0 or NaN), gains failing quadgen_gains_valid()
+ * fly as given (a NaN k_P1,z climbs at full thrust).  The measurement, reference and state contract
+ * is the same.
+ */
+void quadgen_controller_step_unchecked(const quadgen_params_t *params, const quadgen_gains_t *gains,
+                                       const quadgen_measurement_t *meas, const quadgen_reference_t *ref,
+                                       quadgen_ctrl_state_t *state, quadgen_output_t *out);
+
+/*
+ * 1 when params can fly: every constant finite by the model's rule (below 1.0e+30f), positive and
+ * a normal float (a subnormal flies as zero where the FPU flushes them), tilt_max below pi/2,
+ * quadratic_pwm 0 or 1 and 4 Tmax above the weight m g (quadgen/model/params.py); else 0.
+ */
+int quadgen_params_valid(const quadgen_params_t *params);
+
+/*
+ * 1 when every gain is finite by the model's rule, positive and a normal float (kI_z, kI_xy:
+ * zero or that, no integral action at zero); else 0.
+ */
+int quadgen_gains_valid(const quadgen_gains_t *gains);
 
 /* Gain law eq (22), element-wise: k = k0 (1 + a clip(n, -1, 1)); a non-finite n counts as 0. */
 void quadgen_gain_law(const float k0[QUADGEN_N_TUNED_GAINS], const float n[QUADGEN_N_TUNED_GAINS], float a,

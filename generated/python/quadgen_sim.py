@@ -3365,723 +3365,733 @@ def _controller_step_one(ctrl_state, x_meas, ref, gains, P):
     w2 = (1.0 if w1 <= 100000.0 else 0.0)
     w3 = abs(i_x_meas_0)
     w3 = (1.0 if w3 <= 100000.0 else 0.0)
-    w2 = (1.0 if (w2 != 0.0 and w3 != 0.0) else 0.0)
-    w4 = abs(i_ref_4)
-    w5 = (1.0 if w4 <= 100.0 else 0.0)
-    w6 = (1.0 if (w2 != 0.0 or w5 != 0.0) else 0.0)
-    w6 = (1.0 if (w0 != 0.0 and w6 != 0.0) else 0.0)
-    w7 = abs(i_ctrl_state_0)
-    w7 = (1.0 if w7 <= 1000000.0 else 0.0)
-    w8 = (i_ctrl_state_0 if w7 != 0.0 else 0.0)
-    w9 = i_P_9 * i_P_10
-    w10 = i_gains_2 * i_x_meas_0
-    w10 = -w10
-    w10 = (w10 if w3 != 0.0 else 0.0)
-    w10 = (w10 if w3 != 0.0 else 0.0)
-    w11 = (i_x_meas_3 if w0 != 0.0 else 0.0)
-    w10 = w10 - w11
-    w10 = (w10 if w6 != 0.0 else 0.0)
-    w12 = (1.0 if w6 == 0.0 else 0.0)
-    w12 = (w8 if w12 != 0.0 else 0.0)
-    w10 = w10 + w12
-    w13 = w9 * w10
-    w13 = w8 + w13
-    w8 = 1.0 + w9
-    w13 = w13 / w8
-    w14 = (w13 if w6 != 0.0 else 0.0)
-    w12 = w14 + w12
-    w14 = abs(i_x_meas_4)
-    w14 = (1.0 if w14 <= 100.0 else 0.0)
-    w15 = abs(i_ref_1)
-    w16 = (1.0 if w15 <= 100000.0 else 0.0)
-    w17 = abs(i_x_meas_1)
-    w17 = (1.0 if w17 <= 100000.0 else 0.0)
-    w16 = (1.0 if (w16 != 0.0 and w17 != 0.0) else 0.0)
-    w18 = abs(i_ref_5)
-    w19 = (1.0 if w18 <= 100.0 else 0.0)
-    w20 = (1.0 if (w16 != 0.0 or w19 != 0.0) else 0.0)
-    w20 = (1.0 if (w14 != 0.0 and w20 != 0.0) else 0.0)
-    w21 = abs(i_ctrl_state_1)
-    w21 = (1.0 if w21 <= 1000000.0 else 0.0)
-    w22 = (i_ctrl_state_1 if w21 != 0.0 else 0.0)
-    w23 = i_gains_2 * i_x_meas_1
-    w23 = -w23
-    w23 = (w23 if w17 != 0.0 else 0.0)
-    w23 = (w23 if w17 != 0.0 else 0.0)
-    w24 = (i_x_meas_4 if w14 != 0.0 else 0.0)
-    w23 = w23 - w24
-    w23 = (w23 if w20 != 0.0 else 0.0)
-    w25 = (1.0 if w20 == 0.0 else 0.0)
-    w25 = (w22 if w25 != 0.0 else 0.0)
-    w23 = w23 + w25
-    w26 = w9 * w23
-    w26 = w22 + w26
-    w26 = w26 / w8
-    w22 = (w26 if w20 != 0.0 else 0.0)
-    w25 = w22 + w25
-    w22 = abs(i_ctrl_state_2)
-    w22 = (1.0 if w22 <= 1000000.0 else 0.0)
-    w27 = (i_ctrl_state_2 if w22 != 0.0 else 0.0)
-    w28 = 4.0 * i_P_5
-    w29 = abs(i_x_meas_6)
-    w29 = (1.0 if w29 <= 1000.0 else 0.0)
-    w30 = (i_x_meas_6 if w29 != 0.0 else 0.0)
-    w31 = _m.cos(w30)
-    w32 = abs(i_x_meas_7)
-    w32 = (1.0 if w32 <= 1000.0 else 0.0)
-    w33 = (i_x_meas_7 if w32 != 0.0 else 0.0)
-    w34 = _m.cos(w33)
-    w35 = w31 * w34
-    w36 = (w35 if (w35 > 0.1 or 0.1 != 0.1) else 0.1)
-    w36 = w28 * w36
-    w36 = i_P_0 / w36
-    w37 = abs(i_x_meas_5)
-    w37 = (1.0 if w37 <= 100.0 else 0.0)
-    w38 = abs(i_ref_2)
-    w39 = (1.0 if w38 <= 100000.0 else 0.0)
-    w40 = abs(i_x_meas_2)
-    w40 = (1.0 if w40 <= 100000.0 else 0.0)
-    w39 = (1.0 if (w39 != 0.0 and w40 != 0.0) else 0.0)
-    w41 = abs(i_ref_6)
-    w42 = (1.0 if w41 <= 100.0 else 0.0)
-    w43 = (1.0 if (w39 != 0.0 or w42 != 0.0) else 0.0)
-    w43 = (1.0 if (w37 != 0.0 and w43 != 0.0) else 0.0)
-    w44 = (i_x_meas_2 if w40 != 0.0 else 0.0)
-    w44 = i_ref_2 - w44
-    w44 = i_gains_0 * w44
-    w44 = (w44 if w39 != 0.0 else 0.0)
-    w42 = (i_ref_6 if w42 != 0.0 else 0.0)
-    w42 = w44 + w42
-    w42 = (w42 if w43 != 0.0 else 0.0)
-    w44 = -i_P_14
-    w44 = (w42 if (w42 > w44 or w44 != w44) else w44)
-    w44 = (w44 if (w44 < i_P_15 or i_P_15 != i_P_15) else i_P_15)
-    w42 = (i_x_meas_5 if w37 != 0.0 else 0.0)
-    w42 = w44 - w42
-    w44 = i_gains_1 * w42
-    w44 = (w44 if w43 != 0.0 else 0.0)
-    w39 = abs(i_ref_9)
-    w45 = (1.0 if w39 <= 100.0 else 0.0)
-    w45 = (i_ref_9 if w45 != 0.0 else 0.0)
-    w45 = w44 + w45
-    w44 = abs(i_ctrl_state_6)
-    w44 = (1.0 if w44 <= 1000000.0 else 0.0)
-    w46 = (i_ctrl_state_6 if w44 != 0.0 else 0.0)
-    w45 = w45 + w46
-    w45 = w45 - i_P_8
-    w45 = w36 * w45
-    w45 = 1.0 - w45
-    w45 = w45 - 1.0
-    w45 = w28 * w45
-    w36 = 0.05 * i_P_0
-    w36 = w36 * i_P_8
-    w36 = (w45 if (w45 > w36 or w36 != w36) else w36)
-    w36 = (w36 if (w36 < w28 or w28 != w28) else w28)
-    w36 = i_P_0 / w36
-    w47 = abs(i_x_meas_8)
-    w47 = (1.0 if w47 <= 1000.0 else 0.0)
-    w48 = (i_x_meas_8 if w47 != 0.0 else 0.0)
-    w49 = _m.sin(w48)
-    w50 = i_P_18 + i_P_18
-    w51 = (i_x_meas_0 if w3 != 0.0 else 0.0)
-    w51 = i_ref_0 - w51
-    w51 = i_gains_2 * w51
-    w52 = w51 * w51
-    w52 = (w52 if w2 != 0.0 else 0.0)
-    w52 = (w52 if w2 != 0.0 else 0.0)
-    w53 = (i_x_meas_1 if w17 != 0.0 else 0.0)
-    w53 = i_ref_1 - w53
-    w53 = i_gains_2 * w53
-    w54 = w53 * w53
-    w54 = (w54 if w16 != 0.0 else 0.0)
-    w54 = (w54 if w16 != 0.0 else 0.0)
-    w54 = w52 + w54
-    w54 = w54 + 1e-12
-    w54 = _m.sqrt(w54)
-    w50 = w50 * w54
-    w50 = w50 / i_gains_2
-    w50 = _m.sqrt(w50)
-    w54 = w50 / w54
-    w54 = (1.0 if (1.0 < w54 or w54 != w54) else w54)
-    w51 = w54 * w51
-    w51 = (w51 if w2 != 0.0 else 0.0)
-    w5 = (i_ref_4 if w5 != 0.0 else 0.0)
-    w5 = w51 + w5
-    w51 = w5 * w5
-    w51 = (w51 if w6 != 0.0 else 0.0)
-    w51 = (w51 if w6 != 0.0 else 0.0)
-    w53 = w54 * w53
-    w53 = (w53 if w16 != 0.0 else 0.0)
-    w19 = (i_ref_5 if w19 != 0.0 else 0.0)
-    w19 = w53 + w19
-    w53 = w19 * w19
-    w53 = (w53 if w20 != 0.0 else 0.0)
-    w53 = (w53 if w20 != 0.0 else 0.0)
-    w53 = w51 + w53
-    w53 = w53 + 1e-12
-    w53 = _m.sqrt(w53)
-    w53 = i_P_13 / w53
-    w53 = (1.0 if (1.0 < w53 or w53 != w53) else w53)
-    w5 = w53 * w5
-    w5 = (w5 if w6 != 0.0 else 0.0)
-    w11 = w5 - w11
-    w5 = i_gains_3 * w11
-    w13 = w10 - w13
-    w13 = i_P_9 * w13
-    w13 = i_gains_4 * w13
-    w13 = w5 + w13
-    w13 = (w13 if w6 != 0.0 else 0.0)
-    w5 = abs(i_ref_7)
-    w10 = (1.0 if w5 <= 100.0 else 0.0)
-    w10 = (i_ref_7 if w10 != 0.0 else 0.0)
-    w10 = w13 + w10
-    w13 = abs(i_ctrl_state_4)
-    w13 = (1.0 if w13 <= 1000000.0 else 0.0)
-    w51 = (i_ctrl_state_4 if w13 != 0.0 else 0.0)
-    w10 = w10 + w51
-    w16 = w49 * w10
-    w54 = _m.cos(w48)
-    w19 = w53 * w19
-    w19 = (w19 if w20 != 0.0 else 0.0)
-    w24 = w19 - w24
-    w19 = i_gains_3 * w24
-    w26 = w23 - w26
-    w26 = i_P_9 * w26
-    w26 = i_gains_4 * w26
-    w26 = w19 + w26
-    w26 = (w26 if w20 != 0.0 else 0.0)
+    w4 = (1.0 if (w2 != 0.0 and w3 != 0.0) else 0.0)
+    w5 = abs(i_ref_4)
+    w6 = (1.0 if w5 <= 100.0 else 0.0)
+    w7 = (1.0 if (w4 != 0.0 or w6 != 0.0) else 0.0)
+    w7 = (1.0 if (w0 != 0.0 and w7 != 0.0) else 0.0)
+    w8 = abs(i_ctrl_state_0)
+    w8 = (1.0 if w8 <= 1000000.0 else 0.0)
+    w9 = (i_ctrl_state_0 if w8 != 0.0 else 0.0)
+    w10 = i_P_9 * i_P_10
+    w11 = i_gains_2 * i_x_meas_0
+    w11 = -w11
+    w11 = (w11 if w3 != 0.0 else 0.0)
+    w11 = (w11 if w3 != 0.0 else 0.0)
+    w12 = (i_x_meas_3 if w0 != 0.0 else 0.0)
+    w11 = w11 - w12
+    w11 = (w11 if w7 != 0.0 else 0.0)
+    w13 = (1.0 if w7 == 0.0 else 0.0)
+    w13 = (w9 if w13 != 0.0 else 0.0)
+    w11 = w11 + w13
+    w14 = w10 * w11
+    w14 = w9 + w14
+    w9 = 1.0 + w10
+    w14 = w14 / w9
+    w15 = (w14 if w7 != 0.0 else 0.0)
+    w13 = w15 + w13
+    w15 = abs(i_x_meas_4)
+    w15 = (1.0 if w15 <= 100.0 else 0.0)
+    w16 = abs(i_ref_1)
+    w17 = (1.0 if w16 <= 100000.0 else 0.0)
+    w18 = abs(i_x_meas_1)
+    w18 = (1.0 if w18 <= 100000.0 else 0.0)
+    w19 = (1.0 if (w17 != 0.0 and w18 != 0.0) else 0.0)
+    w20 = abs(i_ref_5)
+    w21 = (1.0 if w20 <= 100.0 else 0.0)
+    w22 = (1.0 if (w19 != 0.0 or w21 != 0.0) else 0.0)
+    w22 = (1.0 if (w15 != 0.0 and w22 != 0.0) else 0.0)
+    w23 = abs(i_ctrl_state_1)
+    w23 = (1.0 if w23 <= 1000000.0 else 0.0)
+    w24 = (i_ctrl_state_1 if w23 != 0.0 else 0.0)
+    w25 = i_gains_2 * i_x_meas_1
+    w25 = -w25
+    w25 = (w25 if w18 != 0.0 else 0.0)
+    w25 = (w25 if w18 != 0.0 else 0.0)
+    w26 = (i_x_meas_4 if w15 != 0.0 else 0.0)
+    w25 = w25 - w26
+    w25 = (w25 if w22 != 0.0 else 0.0)
+    w27 = (1.0 if w22 == 0.0 else 0.0)
+    w27 = (w24 if w27 != 0.0 else 0.0)
+    w25 = w25 + w27
+    w28 = w10 * w25
+    w28 = w24 + w28
+    w28 = w28 / w9
+    w24 = (w28 if w22 != 0.0 else 0.0)
+    w27 = w24 + w27
+    w24 = abs(i_ctrl_state_2)
+    w24 = (1.0 if w24 <= 1000000.0 else 0.0)
+    w29 = (i_ctrl_state_2 if w24 != 0.0 else 0.0)
+    w30 = 4.0 * i_P_5
+    w31 = abs(i_x_meas_6)
+    w31 = (1.0 if w31 <= 1000.0 else 0.0)
+    w32 = (i_x_meas_6 if w31 != 0.0 else 0.0)
+    w33 = _m.cos(w32)
+    w34 = abs(i_x_meas_7)
+    w34 = (1.0 if w34 <= 1000.0 else 0.0)
+    w35 = (i_x_meas_7 if w34 != 0.0 else 0.0)
+    w36 = _m.cos(w35)
+    w37 = w33 * w36
+    w38 = (w37 if (w37 > 0.1 or 0.1 != 0.1) else 0.1)
+    w38 = w30 * w38
+    w38 = i_P_0 / w38
+    w39 = abs(i_x_meas_5)
+    w39 = (1.0 if w39 <= 100.0 else 0.0)
+    w40 = abs(i_ref_2)
+    w41 = (1.0 if w40 <= 100000.0 else 0.0)
+    w42 = abs(i_x_meas_2)
+    w42 = (1.0 if w42 <= 100000.0 else 0.0)
+    w43 = (1.0 if (w41 != 0.0 and w42 != 0.0) else 0.0)
+    w44 = abs(i_ref_6)
+    w45 = (1.0 if w44 <= 100.0 else 0.0)
+    w46 = (1.0 if (w43 != 0.0 or w45 != 0.0) else 0.0)
+    w46 = (1.0 if (w39 != 0.0 and w46 != 0.0) else 0.0)
+    w47 = (i_x_meas_2 if w42 != 0.0 else 0.0)
+    w47 = i_ref_2 - w47
+    w47 = i_gains_0 * w47
+    w47 = (w47 if w43 != 0.0 else 0.0)
+    w43 = (i_ref_6 if w45 != 0.0 else 0.0)
+    w43 = w47 + w43
+    w43 = (w43 if w46 != 0.0 else 0.0)
+    w47 = -i_P_14
+    w47 = (w43 if (w43 > w47 or w47 != w47) else w47)
+    w47 = (w47 if (w47 < i_P_15 or i_P_15 != i_P_15) else i_P_15)
+    w43 = (i_x_meas_5 if w39 != 0.0 else 0.0)
+    w43 = w47 - w43
+    w47 = i_gains_1 * w43
+    w47 = (w47 if w46 != 0.0 else 0.0)
+    w48 = abs(i_ref_9)
+    w49 = (1.0 if w48 <= 100.0 else 0.0)
+    w50 = (i_ref_9 if w49 != 0.0 else 0.0)
+    w50 = w47 + w50
+    w47 = abs(i_ctrl_state_6)
+    w47 = (1.0 if w47 <= 1000000.0 else 0.0)
+    w51 = (i_ctrl_state_6 if w47 != 0.0 else 0.0)
+    w50 = w50 + w51
+    w50 = w50 - i_P_8
+    w50 = w38 * w50
+    w50 = 1.0 - w50
+    w50 = w50 - 1.0
+    w50 = w30 * w50
+    w38 = 0.05 * i_P_0
+    w38 = w38 * i_P_8
+    w38 = (w50 if (w50 > w38 or w38 != w38) else w38)
+    w38 = (w38 if (w38 < w30 or w30 != w30) else w30)
+    w38 = i_P_0 / w38
+    w52 = abs(i_x_meas_8)
+    w52 = (1.0 if w52 <= 1000.0 else 0.0)
+    w53 = (i_x_meas_8 if w52 != 0.0 else 0.0)
+    w54 = _m.sin(w53)
+    w55 = i_P_18 + i_P_18
+    w56 = (i_x_meas_0 if w3 != 0.0 else 0.0)
+    w56 = i_ref_0 - w56
+    w56 = i_gains_2 * w56
+    w57 = w56 * w56
+    w57 = (w57 if w4 != 0.0 else 0.0)
+    w57 = (w57 if w4 != 0.0 else 0.0)
+    w58 = (i_x_meas_1 if w18 != 0.0 else 0.0)
+    w58 = i_ref_1 - w58
+    w58 = i_gains_2 * w58
+    w59 = w58 * w58
+    w59 = (w59 if w19 != 0.0 else 0.0)
+    w59 = (w59 if w19 != 0.0 else 0.0)
+    w59 = w57 + w59
+    w59 = w59 + 1e-12
+    w59 = _m.sqrt(w59)
+    w55 = w55 * w59
+    w55 = w55 / i_gains_2
+    w55 = _m.sqrt(w55)
+    w59 = w55 / w59
+    w59 = (1.0 if (1.0 < w59 or w59 != w59) else w59)
+    w56 = w59 * w56
+    w56 = (w56 if w4 != 0.0 else 0.0)
+    w4 = (i_ref_4 if w6 != 0.0 else 0.0)
+    w4 = w56 + w4
+    w56 = w4 * w4
+    w56 = (w56 if w7 != 0.0 else 0.0)
+    w56 = (w56 if w7 != 0.0 else 0.0)
+    w58 = w59 * w58
+    w58 = (w58 if w19 != 0.0 else 0.0)
+    w19 = (i_ref_5 if w21 != 0.0 else 0.0)
+    w19 = w58 + w19
+    w58 = w19 * w19
+    w58 = (w58 if w22 != 0.0 else 0.0)
+    w58 = (w58 if w22 != 0.0 else 0.0)
+    w58 = w56 + w58
+    w58 = w58 + 1e-12
+    w58 = _m.sqrt(w58)
+    w58 = i_P_13 / w58
+    w58 = (1.0 if (1.0 < w58 or w58 != w58) else w58)
+    w4 = w58 * w4
+    w4 = (w4 if w7 != 0.0 else 0.0)
+    w12 = w4 - w12
+    w4 = i_gains_3 * w12
+    w14 = w11 - w14
+    w14 = i_P_9 * w14
+    w14 = i_gains_4 * w14
+    w14 = w4 + w14
+    w14 = (w14 if w7 != 0.0 else 0.0)
+    w4 = abs(i_ref_7)
+    w11 = (1.0 if w4 <= 100.0 else 0.0)
+    w56 = (i_ref_7 if w11 != 0.0 else 0.0)
+    w56 = w14 + w56
+    w14 = abs(i_ctrl_state_4)
+    w14 = (1.0 if w14 <= 1000000.0 else 0.0)
+    w59 = (i_ctrl_state_4 if w14 != 0.0 else 0.0)
+    w56 = w56 + w59
+    w55 = w54 * w56
+    w57 = _m.cos(w53)
+    w19 = w58 * w19
+    w19 = (w19 if w22 != 0.0 else 0.0)
+    w26 = w19 - w26
+    w19 = i_gains_3 * w26
+    w28 = w25 - w28
+    w28 = i_P_9 * w28
+    w28 = i_gains_4 * w28
+    w28 = w19 + w28
+    w28 = (w28 if w22 != 0.0 else 0.0)
     w19 = abs(i_ref_8)
-    w23 = (1.0 if w19 <= 100.0 else 0.0)
-    w23 = (i_ref_8 if w23 != 0.0 else 0.0)
-    w23 = w26 + w23
-    w26 = abs(i_ctrl_state_5)
-    w26 = (1.0 if w26 <= 1000000.0 else 0.0)
-    w53 = (i_ctrl_state_5 if w26 != 0.0 else 0.0)
-    w23 = w23 + w53
-    w2 = w54 * w23
-    w2 = w16 - w2
-    w2 = w36 * w2
-    w16 = -w2
-    w50 = -i_P_11
-    w16 = (w16 if (w16 > w50 or w50 != w50) else w50)
-    w16 = (w16 if (w16 < i_P_11 or i_P_11 != i_P_11) else i_P_11)
-    w52 = w16 - w30
-    w55 = i_gains_5 * w52
-    w56 = abs(i_x_meas_9)
-    w56 = (1.0 if w56 <= 40.0 else 0.0)
-    w57 = (i_x_meas_9 if w56 != 0.0 else 0.0)
-    w58 = abs(i_x_meas_10)
-    w58 = (1.0 if w58 <= 40.0 else 0.0)
-    w30 = _m.sin(w30)
-    w59 = _m.sin(w33)
-    w60 = w30 * w59
-    w61 = (1.0 if 0.0 <= w34 else 0.0)
-    w62 = (w34 if (w34 > 0.001 or 0.001 != 0.001) else 0.001)
-    w62 = (w62 if w61 != 0.0 else 0.0)
-    w61 = (1.0 if w61 == 0.0 else 0.0)
-    w63 = (w34 if (w34 < (-0.001) or (-0.001) != (-0.001)) else (-0.001))
-    w63 = (w63 if w61 != 0.0 else 0.0)
-    w63 = w62 + w63
-    w62 = w60 / w63
-    w62 = w62 * i_x_meas_10
-    w62 = (w62 if w58 != 0.0 else 0.0)
-    w62 = w57 + w62
-    w57 = abs(i_x_meas_11)
-    w57 = (1.0 if w57 <= 40.0 else 0.0)
-    w61 = w31 * w59
-    w64 = w61 / w63
-    w64 = w64 * i_x_meas_11
-    w64 = (w64 if w57 != 0.0 else 0.0)
-    w64 = w62 + w64
-    w55 = w55 - w64
-    w62 = w9 * w55
-    w62 = w27 + w62
-    w62 = w62 / w8
-    w27 = abs(i_ctrl_state_3)
-    w27 = (1.0 if w27 <= 1000000.0 else 0.0)
-    w65 = (i_ctrl_state_3 if w27 != 0.0 else 0.0)
-    w10 = w54 * w10
-    w23 = w49 * w23
-    w23 = w10 + w23
-    w23 = w36 * w23
-    w36 = -w23
-    w50 = (w36 if (w36 > w50 or w50 != w50) else w50)
-    w50 = (w50 if (w50 < i_P_11 or i_P_11 != i_P_11) else i_P_11)
-    w33 = w50 - w33
-    w36 = i_gains_5 * w33
-    w10 = w31 * i_x_meas_10
-    w10 = (w10 if w58 != 0.0 else 0.0)
-    w49 = w30 * i_x_meas_11
-    w49 = -w49
-    w49 = (w49 if w57 != 0.0 else 0.0)
-    w49 = w10 + w49
-    w36 = w36 - w49
-    w9 = w9 * w36
-    w9 = w65 + w9
-    w8 = w9 / w8
-    w2 = abs(w2)
-    w2 = (1.0 if i_P_11 <= w2 else 0.0)
-    w23 = abs(w23)
-    w23 = (1.0 if i_P_11 <= w23 else 0.0)
-    w23 = (1.0 if (w2 != 0.0 or w23 != 0.0) else 0.0)
-    w2 = i_P_16 * i_P_16
-    w9 = w11 * w11
-    w9 = (w9 if w6 != 0.0 else 0.0)
-    w9 = (w9 if w6 != 0.0 else 0.0)
-    w65 = w24 * w24
-    w65 = (w65 if w20 != 0.0 else 0.0)
-    w65 = (w65 if w20 != 0.0 else 0.0)
-    w65 = w9 + w65
-    w9 = i_gains_3 * i_gains_3
-    w9 = w65 * w9
-    w9 = (1.0 if w2 < w9 else 0.0)
-    w9 = (1.0 if (w23 != 0.0 or w9 != 0.0) else 0.0)
-    w23 = (1.0 if 0.1 <= w35 else 0.0)
-    w2 = (1.0 if w23 == 0.0 else 0.0)
-    w9 = (1.0 if (w9 != 0.0 or w2 != 0.0) else 0.0)
-    w9 = (1.0 if w9 == 0.0 else 0.0)
-    w65 = (1.0 if (w6 != 0.0 and w9 != 0.0) else 0.0)
-    w11 = i_gains_11 * w11
-    w11 = w11 * i_P_10
-    w11 = (w11 if w6 != 0.0 else 0.0)
-    w11 = w51 + w11
-    w6 = -i_P_16
-    w11 = (w11 if (w11 > w6 or w6 != w6) else w6)
-    w11 = (w11 if (w11 < i_P_16 or i_P_16 != i_P_16) else i_P_16)
-    w11 = (w11 if w65 != 0.0 else 0.0)
-    w65 = (1.0 if w65 == 0.0 else 0.0)
-    w51 = (w51 if w65 != 0.0 else 0.0)
-    w51 = w11 + w51
-    w9 = (1.0 if (w20 != 0.0 and w9 != 0.0) else 0.0)
-    w24 = i_gains_11 * w24
-    w24 = w24 * i_P_10
-    w24 = (w24 if w20 != 0.0 else 0.0)
-    w24 = w53 + w24
-    w6 = (w24 if (w24 > w6 or w6 != w6) else w6)
-    w6 = (w6 if (w6 < i_P_16 or i_P_16 != i_P_16) else i_P_16)
-    w6 = (w6 if w9 != 0.0 else 0.0)
-    w9 = (1.0 if w9 == 0.0 else 0.0)
-    w53 = (w53 if w9 != 0.0 else 0.0)
-    w53 = w6 + w53
-    w6 = (w42 if w43 != 0.0 else 0.0)
-    w6 = abs(w6)
-    w6 = w6 * i_gains_1
-    w6 = (1.0 if i_P_17 < w6 else 0.0)
-    w6 = (1.0 if (w2 != 0.0 or w6 != 0.0) else 0.0)
-    w45 = (w45 if w23 != 0.0 else 0.0)
-    w23 = (1.0 if w28 <= w45 else 0.0)
-    w42 = i_gains_10 * w42
-    w42 = w42 * i_P_10
-    w42 = (w42 if w43 != 0.0 else 0.0)
-    w9 = (1.0 if w42 < 0.0 else 0.0)
-    w9 = (1.0 if (w23 != 0.0 and w9 != 0.0) else 0.0)
-    w23 = (1.0 if w45 <= 0.0 else 0.0)
-    w24 = (1.0 if 0.0 < w42 else 0.0)
-    w24 = (1.0 if (w23 != 0.0 and w24 != 0.0) else 0.0)
-    w24 = (1.0 if (w9 != 0.0 or w24 != 0.0) else 0.0)
-    w24 = (1.0 if (w6 != 0.0 or w24 != 0.0) else 0.0)
-    w24 = (1.0 if w24 == 0.0 else 0.0)
-    w24 = (1.0 if (w43 != 0.0 and w24 != 0.0) else 0.0)
-    w42 = w46 + w42
-    w43 = -i_P_17
-    w43 = (w42 if (w42 > w43 or w43 != w43) else w43)
-    w43 = (w43 if (w43 < i_P_17 or i_P_17 != i_P_17) else i_P_17)
-    w43 = (w43 if w24 != 0.0 else 0.0)
-    w24 = (1.0 if w24 == 0.0 else 0.0)
-    w46 = (w46 if w24 != 0.0 else 0.0)
-    w46 = w43 + w46
-    w2 = (1.0 if w2 != 0.0 else 0.0)
-    w2 = (1.0 if 0.5 < w2 else 0.0)
-    w43 = w45 / 4.0
-    w24 = (w43 if (w43 > 0.0 or 0.0 != 0.0) else 0.0)
-    w24 = (w24 if (w24 < i_P_5 or i_P_5 != i_P_5) else i_P_5)
-    w42 = i_gains_7 * w36
-    w36 = w36 - w8
-    w36 = i_P_9 * w36
-    w36 = i_gains_9 * w36
-    w36 = w42 + w36
-    w42 = w31 * w36
-    w6 = w30 * w34
-    w9 = abs(i_ref_3)
-    w23 = (1.0 if w9 <= 1000.0 else 0.0)
-    w20 = (i_ref_3 if w23 != 0.0 else 0.0)
-    w23 = (1.0 if w23 == 0.0 else 0.0)
-    w23 = (w48 if w23 != 0.0 else 0.0)
-    w23 = w20 + w23
-    w48 = w23 - w48
-    w23 = _m.sin(w48)
-    w48 = _m.cos(w48)
-    w48 = _m.atan2(w23, w48)
-    w23 = (1.0 if w48 <= (-3.141592653589793) else 0.0)
-    w20 = w48 + 6.283185307179586
-    w20 = (w20 if w23 != 0.0 else 0.0)
-    w23 = (1.0 if w23 == 0.0 else 0.0)
-    w48 = (w48 if w23 != 0.0 else 0.0)
-    w48 = w20 + w48
-    w20 = i_gains_6 * w48
-    w23 = w30 / w63
-    w23 = w23 * i_x_meas_10
-    w23 = (w23 if w58 != 0.0 else 0.0)
-    w63 = w31 / w63
-    w63 = w63 * i_x_meas_11
-    w63 = (w63 if w57 != 0.0 else 0.0)
-    w63 = w23 + w63
-    w20 = w20 - w63
-    w20 = i_gains_8 * w20
-    w23 = w6 * w20
-    w23 = w42 + w23
-    w42 = w35 * w64
-    w60 = w60 * w49
-    w60 = w42 - w60
-    w60 = w60 * w63
-    w42 = w30 * w64
-    w42 = w42 * w49
-    w42 = w60 - w42
-    w42 = w23 + w42
-    w42 = i_P_3 * w42
-    w23 = i_P_2 * i_x_meas_9
-    w60 = i_x_meas_11 * w23
-    w60 = (w60 if w57 != 0.0 else 0.0)
-    w60 = (w60 if w56 != 0.0 else 0.0)
-    w11 = i_P_4 * i_x_meas_11
-    w65 = i_x_meas_9 * w11
-    w65 = (w65 if w56 != 0.0 else 0.0)
-    w65 = (w65 if w57 != 0.0 else 0.0)
-    w65 = w60 - w65
-    w65 = w42 + w65
-    w42 = 2.8284271247461903 * i_P_1
-    w60 = w65 / w42
-    w10 = i_gains_7 * w55
-    w55 = w55 - w62
-    w55 = i_P_9 * w55
-    w55 = i_gains_9 * w55
-    w55 = w10 + w55
-    w59 = w59 * w20
-    w59 = w55 - w59
-    w34 = w34 * w49
-    w34 = w34 * w63
-    w34 = w59 - w34
-    w34 = i_P_2 * w34
-    w11 = i_x_meas_10 * w11
-    w11 = (w11 if w58 != 0.0 else 0.0)
-    w11 = (w11 if w57 != 0.0 else 0.0)
-    w59 = i_P_3 * i_x_meas_10
-    w10 = i_x_meas_11 * w59
-    w10 = (w10 if w57 != 0.0 else 0.0)
-    w10 = (w10 if w58 != 0.0 else 0.0)
-    w10 = w11 - w10
-    w10 = w34 + w10
-    w42 = w10 / w42
-    w34 = w60 - w42
-    w11 = w42 - w60
-    w54 = (w34 if (w34 > w11 or w11 != w11) else w11)
-    w60 = w42 + w60
-    w54 = (w54 if (w54 > w60 or w60 != w60) else w60)
-    w42 = -w60
-    w54 = (w54 if (w54 > w42 or w42 != w42) else w42)
-    w66 = (w34 if (w34 < w11 or w11 != w11) else w11)
-    w66 = (w66 if (w66 < w60 or w60 != w60) else w60)
-    w42 = (w66 if (w66 < w42 or w42 != w42) else w42)
-    w42 = w54 - w42
-    w54 = (1.0 if i_P_5 < w42 else 0.0)
-    w42 = (w42 if (w42 > 1e-12 or 1e-12 != 1e-12) else 1e-12)
-    w42 = i_P_5 / w42
-    w42 = (w42 if w54 != 0.0 else 0.0)
-    w54 = (1.0 if w54 == 0.0 else 0.0)
-    w54 = (1.0 if w54 != 0.0 else 0.0)
-    w54 = w42 + w54
-    w34 = w54 * w34
-    w35 = w35 * w20
-    w30 = w30 * w36
-    w30 = w35 - w30
-    w31 = w31 * w64
-    w31 = w31 * w49
-    w64 = w6 * w64
-    w49 = w61 * w49
-    w49 = w64 + w49
-    w63 = w49 * w63
-    w63 = w31 + w63
-    w63 = w30 - w63
-    w63 = i_P_4 * w63
-    w59 = i_x_meas_9 * w59
-    w59 = (w59 if w56 != 0.0 else 0.0)
-    w59 = (w59 if w58 != 0.0 else 0.0)
-    w23 = i_x_meas_10 * w23
-    w23 = (w23 if w58 != 0.0 else 0.0)
-    w23 = (w23 if w56 != 0.0 else 0.0)
-    w23 = w59 - w23
-    w23 = w63 + w23
-    w63 = 4.0 * i_P_6
-    w63 = w23 / w63
-    w59 = w63 + w63
-    w30 = -w59
-    w31 = (1.0 if 1e-12 < w30 else 0.0)
-    w49 = (1.0 if 1e-12 < w59 else 0.0)
-    w60 = w54 * w60
-    w64 = w34 - w60
-    w64 = i_P_5 - w64
-    w59 = (w59 if (w59 > 1e-12 or 1e-12 != 1e-12) else 1e-12)
-    w64 = w64 / w59
-    w64 = (1.0 if (1.0 < w64 or w64 != w64) else w64)
-    w64 = (w64 if w49 != 0.0 else 0.0)
-    w61 = (1.0 if w49 == 0.0 else 0.0)
-    w6 = (1.0 if w61 != 0.0 else 0.0)
-    w6 = w64 + w6
-    w64 = w34 + w60
-    w64 = i_P_5 - w64
-    w64 = w64 / w59
-    w64 = (w6 if (w6 < w64 or w64 != w64) else w64)
-    w64 = (w64 if w49 != 0.0 else 0.0)
-    w6 = (w6 if w61 != 0.0 else 0.0)
-    w6 = w64 + w6
-    w11 = w54 * w11
-    w64 = w11 - w60
-    w64 = i_P_5 - w64
-    w64 = w64 / w59
-    w64 = (w6 if (w6 < w64 or w64 != w64) else w64)
-    w64 = (w64 if w49 != 0.0 else 0.0)
-    w6 = (w6 if w61 != 0.0 else 0.0)
-    w6 = w64 + w6
-    w64 = w11 + w60
-    w64 = i_P_5 - w64
-    w59 = w64 / w59
-    w59 = (w6 if (w6 < w59 or w59 != w59) else w59)
-    w59 = (w59 if w49 != 0.0 else 0.0)
-    w6 = (w6 if w61 != 0.0 else 0.0)
-    w6 = w59 + w6
-    w59 = w60 - w34
-    w59 = i_P_5 - w59
-    w30 = (w30 if (w30 > 1e-12 or 1e-12 != 1e-12) else 1e-12)
-    w59 = w59 / w30
-    w59 = (w6 if (w6 < w59 or w59 != w59) else w59)
-    w59 = (w59 if w31 != 0.0 else 0.0)
-    w61 = (1.0 if w31 == 0.0 else 0.0)
-    w6 = (w6 if w61 != 0.0 else 0.0)
-    w6 = w59 + w6
-    w59 = w60 - w11
-    w59 = i_P_5 - w59
-    w59 = w59 / w30
-    w59 = (w6 if (w6 < w59 or w59 != w59) else w59)
-    w59 = (w59 if w31 != 0.0 else 0.0)
-    w6 = (w6 if w61 != 0.0 else 0.0)
-    w6 = w59 + w6
-    w59 = w60 + w34
-    w59 = i_P_5 + w59
-    w59 = w59 / w30
-    w59 = (w6 if (w6 < w59 or w59 != w59) else w59)
-    w59 = (w59 if w31 != 0.0 else 0.0)
-    w6 = (w6 if w61 != 0.0 else 0.0)
-    w6 = w59 + w6
-    w59 = w60 + w11
-    w59 = i_P_5 + w59
-    w30 = w59 / w30
-    w30 = (w6 if (w6 < w30 or w30 != w30) else w30)
-    w30 = (w30 if w31 != 0.0 else 0.0)
-    w6 = (w6 if w61 != 0.0 else 0.0)
-    w6 = w30 + w6
-    w6 = (w6 if (w6 > 0.0 or 0.0 != 0.0) else 0.0)
-    w63 = w6 * w63
-    w34 = w34 + w63
-    w11 = w11 + w63
-    w30 = (w34 if (w34 < w11 or w11 != w11) else w11)
-    w61 = w60 - w63
-    w30 = (w30 if (w30 < w61 or w61 != w61) else w61)
-    w63 = w60 + w63
-    w60 = -w63
-    w30 = (w30 if (w30 < w60 or w60 != w60) else w60)
-    w31 = -w30
-    w59 = (w24 if (w24 > w31 or w31 != w31) else w31)
-    w59 = (w59 if w2 != 0.0 else 0.0)
-    w2 = (1.0 if w2 == 0.0 else 0.0)
-    w24 = (w24 if w2 != 0.0 else 0.0)
-    w24 = w59 + w24
-    w59 = (w34 if (w34 > w11 or w11 != w11) else w11)
-    w59 = (w59 if (w59 > w61 or w61 != w61) else w61)
-    w60 = (w59 if (w59 > w60 or w60 != w60) else w60)
-    w60 = i_P_5 - w60
-    w60 = (w24 if (w24 < w60 or w60 != w60) else w60)
-    w30 = w60 + w30
-    w30 = (1.0 if w30 < 0.0 else 0.0)
-    w31 = (w31 if (w31 > 1e-12 or 1e-12 != 1e-12) else 1e-12)
-    w31 = w60 / w31
-    w31 = (w31 if w30 != 0.0 else 0.0)
-    w30 = (1.0 if w30 == 0.0 else 0.0)
-    w30 = (1.0 if w30 != 0.0 else 0.0)
-    w30 = w31 + w30
-    w34 = w30 * w34
-    w34 = w60 + w34
-    w31 = abs(w34)
-    w31 = (1.0 if w31 < 1e+30 else 0.0)
-    w24 = (w34 if (w34 > 0.0 or 0.0 != 0.0) else 0.0)
-    w24 = (w24 if (w24 < i_P_5 or i_P_5 != i_P_5) else i_P_5)
-    w24 = (w24 if w31 != 0.0 else 0.0)
-    w11 = w30 * w11
-    w11 = w60 + w11
-    w59 = abs(w11)
-    w59 = (1.0 if w59 < 1e+30 else 0.0)
-    w2 = (w11 if (w11 > 0.0 or 0.0 != 0.0) else 0.0)
-    w2 = (w2 if (w2 < i_P_5 or i_P_5 != i_P_5) else i_P_5)
-    w2 = (w2 if w59 != 0.0 else 0.0)
-    w61 = w30 * w61
-    w61 = w60 + w61
-    w49 = abs(w61)
-    w49 = (1.0 if w49 < 1e+30 else 0.0)
-    w64 = (w61 if (w61 > 0.0 or 0.0 != 0.0) else 0.0)
-    w64 = (w64 if (w64 < i_P_5 or i_P_5 != i_P_5) else i_P_5)
-    w64 = (w64 if w49 != 0.0 else 0.0)
-    w63 = w30 * w63
-    w63 = w60 - w63
-    w35 = abs(w63)
-    w35 = (1.0 if w35 < 1e+30 else 0.0)
-    w42 = (w63 if (w63 > 0.0 or 0.0 != 0.0) else 0.0)
-    w42 = (w42 if (w42 < i_P_5 or i_P_5 != i_P_5) else i_P_5)
-    w42 = (w42 if w35 != 0.0 else 0.0)
-    w66 = w45 / w28
-    w66 = 1.0 + w66
-    w67 = 1.4142135623730951 * i_P_1
-    w67 = 2.0 / w67
-    w68 = w10 * w67
-    w68 = w68 / w28
-    w68 = -w68
-    w67 = w65 * w67
-    w67 = w67 / w28
-    w67 = -w67
-    w28 = i_P_6 * w28
-    w28 = w23 / w28
-    w69 = (1.0 if 0.5 < i_P_12 else 0.0)
-    w70 = w24 / i_P_5
-    w71 = (w70 if (w70 > 0.0 or 0.0 != 0.0) else 0.0)
-    w71 = _m.sqrt(w71)
-    w71 = (w71 if w69 != 0.0 else 0.0)
-    w72 = (1.0 if w69 == 0.0 else 0.0)
-    w70 = (w70 if w72 != 0.0 else 0.0)
-    w70 = w71 + w70
-    w70 = 1000.0 * w70
-    w70 = 1000.0 + w70
-    w71 = w2 / i_P_5
-    w73 = (w71 if (w71 > 0.0 or 0.0 != 0.0) else 0.0)
-    w73 = _m.sqrt(w73)
-    w73 = (w73 if w69 != 0.0 else 0.0)
-    w71 = (w71 if w72 != 0.0 else 0.0)
-    w71 = w73 + w71
-    w71 = 1000.0 * w71
-    w71 = 1000.0 + w71
-    w73 = w64 / i_P_5
-    w74 = (w73 if (w73 > 0.0 or 0.0 != 0.0) else 0.0)
-    w74 = _m.sqrt(w74)
-    w74 = (w74 if w69 != 0.0 else 0.0)
-    w73 = (w73 if w72 != 0.0 else 0.0)
-    w73 = w74 + w73
-    w73 = 1000.0 * w73
-    w73 = 1000.0 + w73
-    w74 = w42 / i_P_5
-    w75 = (w74 if (w74 > 0.0 or 0.0 != 0.0) else 0.0)
-    w75 = _m.sqrt(w75)
-    w75 = (w75 if w69 != 0.0 else 0.0)
-    w74 = (w74 if w72 != 0.0 else 0.0)
-    w74 = w75 + w74
-    w74 = 1000.0 * w74
-    w74 = 1000.0 + w74
-    w54 = (1.0 if w54 != 1.0 else 0.0)
-    w6 = (1.0 if w6 != 1.0 else 0.0)
-    w6 = (1.0 if (w54 != 0.0 or w6 != 0.0) else 0.0)
-    w43 = (1.0 if w60 != w43 else 0.0)
-    w30 = (1.0 if w30 != 1.0 else 0.0)
-    w30 = (1.0 if (w43 != 0.0 or w30 != 0.0) else 0.0)
-    w30 = (1.0 if (w6 != 0.0 or w30 != 0.0) else 0.0)
-    w30 = (1.0 if w30 != 0.0 else 0.0)
-    w34 = (1.0 if w24 == w34 else 0.0)
-    w34 = (1.0 if (w31 != 0.0 and w34 != 0.0) else 0.0)
-    w34 = (1.0 if w34 == 0.0 else 0.0)
-    w34 = (1.0 if w34 != 0.0 else 0.0)
-    w34 = (0.0 if (0.0 > w34 or w34 != w34) else w34)
-    w11 = (1.0 if w2 == w11 else 0.0)
-    w11 = (1.0 if (w59 != 0.0 and w11 != 0.0) else 0.0)
-    w11 = (1.0 if w11 == 0.0 else 0.0)
-    w11 = (1.0 if w11 != 0.0 else 0.0)
-    w11 = (w34 if (w34 > w11 or w11 != w11) else w11)
-    w61 = (1.0 if w64 == w61 else 0.0)
-    w61 = (1.0 if (w49 != 0.0 and w61 != 0.0) else 0.0)
-    w61 = (1.0 if w61 == 0.0 else 0.0)
+    w25 = (1.0 if w19 <= 100.0 else 0.0)
+    w58 = (i_ref_8 if w25 != 0.0 else 0.0)
+    w58 = w28 + w58
+    w28 = abs(i_ctrl_state_5)
+    w28 = (1.0 if w28 <= 1000000.0 else 0.0)
+    w60 = (i_ctrl_state_5 if w28 != 0.0 else 0.0)
+    w58 = w58 + w60
+    w61 = w57 * w58
+    w61 = w55 - w61
+    w61 = w38 * w61
+    w55 = -w61
+    w62 = -i_P_11
+    w55 = (w55 if (w55 > w62 or w62 != w62) else w62)
+    w55 = (w55 if (w55 < i_P_11 or i_P_11 != i_P_11) else i_P_11)
+    w63 = w55 - w32
+    w64 = i_gains_5 * w63
+    w65 = abs(i_x_meas_9)
+    w65 = (1.0 if w65 <= 40.0 else 0.0)
+    w66 = (i_x_meas_9 if w65 != 0.0 else 0.0)
+    w67 = abs(i_x_meas_10)
+    w67 = (1.0 if w67 <= 40.0 else 0.0)
+    w32 = _m.sin(w32)
+    w68 = _m.sin(w35)
+    w69 = w32 * w68
+    w70 = (1.0 if 0.0 <= w36 else 0.0)
+    w71 = (w36 if (w36 > 0.001 or 0.001 != 0.001) else 0.001)
+    w71 = (w71 if w70 != 0.0 else 0.0)
+    w70 = (1.0 if w70 == 0.0 else 0.0)
+    w72 = (w36 if (w36 < (-0.001) or (-0.001) != (-0.001)) else (-0.001))
+    w72 = (w72 if w70 != 0.0 else 0.0)
+    w72 = w71 + w72
+    w71 = w69 / w72
+    w71 = w71 * i_x_meas_10
+    w71 = (w71 if w67 != 0.0 else 0.0)
+    w71 = w66 + w71
+    w66 = abs(i_x_meas_11)
+    w66 = (1.0 if w66 <= 40.0 else 0.0)
+    w70 = w33 * w68
+    w73 = w70 / w72
+    w73 = w73 * i_x_meas_11
+    w73 = (w73 if w66 != 0.0 else 0.0)
+    w73 = w71 + w73
+    w64 = w64 - w73
+    w71 = w10 * w64
+    w71 = w29 + w71
+    w71 = w71 / w9
+    w29 = abs(i_ctrl_state_3)
+    w29 = (1.0 if w29 <= 1000000.0 else 0.0)
+    w74 = (i_ctrl_state_3 if w29 != 0.0 else 0.0)
+    w56 = w57 * w56
+    w58 = w54 * w58
+    w58 = w56 + w58
+    w58 = w38 * w58
+    w38 = -w58
+    w62 = (w38 if (w38 > w62 or w62 != w62) else w62)
+    w62 = (w62 if (w62 < i_P_11 or i_P_11 != i_P_11) else i_P_11)
+    w35 = w62 - w35
+    w38 = i_gains_5 * w35
+    w56 = w33 * i_x_meas_10
+    w56 = (w56 if w67 != 0.0 else 0.0)
+    w54 = w32 * i_x_meas_11
+    w54 = -w54
+    w54 = (w54 if w66 != 0.0 else 0.0)
+    w54 = w56 + w54
+    w38 = w38 - w54
+    w10 = w10 * w38
+    w10 = w74 + w10
+    w9 = w10 / w9
+    w61 = abs(w61)
+    w61 = (1.0 if i_P_11 <= w61 else 0.0)
+    w58 = abs(w58)
+    w58 = (1.0 if i_P_11 <= w58 else 0.0)
+    w58 = (1.0 if (w61 != 0.0 or w58 != 0.0) else 0.0)
+    w61 = i_P_16 * i_P_16
+    w10 = w12 * w12
+    w10 = (w10 if w7 != 0.0 else 0.0)
+    w10 = (w10 if w7 != 0.0 else 0.0)
+    w74 = w26 * w26
+    w74 = (w74 if w22 != 0.0 else 0.0)
+    w74 = (w74 if w22 != 0.0 else 0.0)
+    w74 = w10 + w74
+    w10 = i_gains_3 * i_gains_3
+    w10 = w74 * w10
+    w10 = (1.0 if w61 < w10 else 0.0)
+    w10 = (1.0 if (w58 != 0.0 or w10 != 0.0) else 0.0)
+    w58 = (1.0 if 0.1 <= w37 else 0.0)
+    w61 = (1.0 if w58 == 0.0 else 0.0)
+    w10 = (1.0 if (w10 != 0.0 or w61 != 0.0) else 0.0)
+    w10 = (1.0 if w10 == 0.0 else 0.0)
+    w74 = (1.0 if (w7 != 0.0 and w10 != 0.0) else 0.0)
+    w12 = i_gains_11 * w12
+    w12 = w12 * i_P_10
+    w12 = (w12 if w7 != 0.0 else 0.0)
+    w12 = w59 + w12
+    w7 = -i_P_16
+    w12 = (w12 if (w12 > w7 or w7 != w7) else w7)
+    w12 = (w12 if (w12 < i_P_16 or i_P_16 != i_P_16) else i_P_16)
+    w12 = (w12 if w74 != 0.0 else 0.0)
+    w74 = (1.0 if w74 == 0.0 else 0.0)
+    w59 = (w59 if w74 != 0.0 else 0.0)
+    w59 = w12 + w59
+    w10 = (1.0 if (w22 != 0.0 and w10 != 0.0) else 0.0)
+    w26 = i_gains_11 * w26
+    w26 = w26 * i_P_10
+    w26 = (w26 if w22 != 0.0 else 0.0)
+    w26 = w60 + w26
+    w7 = (w26 if (w26 > w7 or w7 != w7) else w7)
+    w7 = (w7 if (w7 < i_P_16 or i_P_16 != i_P_16) else i_P_16)
+    w7 = (w7 if w10 != 0.0 else 0.0)
+    w10 = (1.0 if w10 == 0.0 else 0.0)
+    w60 = (w60 if w10 != 0.0 else 0.0)
+    w60 = w7 + w60
+    w7 = (w43 if w46 != 0.0 else 0.0)
+    w7 = abs(w7)
+    w7 = w7 * i_gains_1
+    w7 = (1.0 if i_P_17 < w7 else 0.0)
+    w7 = (1.0 if (w61 != 0.0 or w7 != 0.0) else 0.0)
+    w50 = (w50 if w58 != 0.0 else 0.0)
+    w58 = (1.0 if w30 <= w50 else 0.0)
+    w43 = i_gains_10 * w43
+    w43 = w43 * i_P_10
+    w43 = (w43 if w46 != 0.0 else 0.0)
+    w10 = (1.0 if w43 < 0.0 else 0.0)
+    w10 = (1.0 if (w58 != 0.0 and w10 != 0.0) else 0.0)
+    w58 = (1.0 if w50 <= 0.0 else 0.0)
+    w26 = (1.0 if 0.0 < w43 else 0.0)
+    w26 = (1.0 if (w58 != 0.0 and w26 != 0.0) else 0.0)
+    w26 = (1.0 if (w10 != 0.0 or w26 != 0.0) else 0.0)
+    w26 = (1.0 if (w7 != 0.0 or w26 != 0.0) else 0.0)
+    w26 = (1.0 if w26 == 0.0 else 0.0)
+    w26 = (1.0 if (w46 != 0.0 and w26 != 0.0) else 0.0)
+    w43 = w51 + w43
+    w46 = -i_P_17
+    w46 = (w43 if (w43 > w46 or w46 != w46) else w46)
+    w46 = (w46 if (w46 < i_P_17 or i_P_17 != i_P_17) else i_P_17)
+    w46 = (w46 if w26 != 0.0 else 0.0)
+    w26 = (1.0 if w26 == 0.0 else 0.0)
+    w51 = (w51 if w26 != 0.0 else 0.0)
+    w51 = w46 + w51
     w61 = (1.0 if w61 != 0.0 else 0.0)
-    w61 = (w11 if (w11 > w61 or w61 != w61) else w61)
-    w63 = (1.0 if w42 == w63 else 0.0)
-    w63 = (1.0 if (w35 != 0.0 and w63 != 0.0) else 0.0)
-    w63 = (1.0 if w63 == 0.0 else 0.0)
-    w63 = (1.0 if w63 != 0.0 else 0.0)
-    w63 = (w61 if (w61 > w63 or w63 != w63) else w63)
-    w63 = (w30 if (w30 > w63 or w63 != w63) else w63)
+    w61 = (1.0 if 0.5 < w61 else 0.0)
+    w46 = w50 / 4.0
+    w26 = (w46 if (w46 > 0.0 or 0.0 != 0.0) else 0.0)
+    w26 = (w26 if (w26 < i_P_5 or i_P_5 != i_P_5) else i_P_5)
+    w43 = i_gains_7 * w38
+    w38 = w38 - w9
+    w38 = i_P_9 * w38
+    w38 = i_gains_9 * w38
+    w38 = w43 + w38
+    w43 = w33 * w38
+    w7 = w32 * w36
+    w10 = abs(i_ref_3)
+    w58 = (1.0 if w10 <= 1000.0 else 0.0)
+    w22 = (i_ref_3 if w58 != 0.0 else 0.0)
+    w58 = (1.0 if w58 == 0.0 else 0.0)
+    w58 = (w53 if w58 != 0.0 else 0.0)
+    w58 = w22 + w58
+    w53 = w58 - w53
+    w58 = _m.sin(w53)
+    w53 = _m.cos(w53)
+    w53 = _m.atan2(w58, w53)
+    w58 = (1.0 if w53 <= (-3.141592653589793) else 0.0)
+    w22 = w53 + 6.283185307179586
+    w22 = (w22 if w58 != 0.0 else 0.0)
+    w58 = (1.0 if w58 == 0.0 else 0.0)
+    w53 = (w53 if w58 != 0.0 else 0.0)
+    w53 = w22 + w53
+    w22 = i_gains_6 * w53
+    w58 = w32 / w72
+    w58 = w58 * i_x_meas_10
+    w58 = (w58 if w67 != 0.0 else 0.0)
+    w72 = w33 / w72
+    w72 = w72 * i_x_meas_11
+    w72 = (w72 if w66 != 0.0 else 0.0)
+    w72 = w58 + w72
+    w22 = w22 - w72
+    w22 = i_gains_8 * w22
+    w58 = w7 * w22
+    w58 = w43 + w58
+    w43 = w37 * w73
+    w69 = w69 * w54
+    w69 = w43 - w69
+    w69 = w69 * w72
+    w43 = w32 * w73
+    w43 = w43 * w54
+    w43 = w69 - w43
+    w43 = w58 + w43
+    w43 = i_P_3 * w43
+    w58 = i_P_2 * i_x_meas_9
+    w69 = i_x_meas_11 * w58
+    w69 = (w69 if w66 != 0.0 else 0.0)
+    w69 = (w69 if w65 != 0.0 else 0.0)
+    w12 = i_P_4 * i_x_meas_11
+    w74 = i_x_meas_9 * w12
+    w74 = (w74 if w65 != 0.0 else 0.0)
+    w74 = (w74 if w66 != 0.0 else 0.0)
+    w74 = w69 - w74
+    w74 = w43 + w74
+    w43 = 2.8284271247461903 * i_P_1
+    w69 = w74 / w43
+    w56 = i_gains_7 * w64
+    w64 = w64 - w71
+    w64 = i_P_9 * w64
+    w64 = i_gains_9 * w64
+    w64 = w56 + w64
+    w68 = w68 * w22
+    w68 = w64 - w68
+    w36 = w36 * w54
+    w36 = w36 * w72
+    w36 = w68 - w36
+    w36 = i_P_2 * w36
+    w12 = i_x_meas_10 * w12
+    w12 = (w12 if w67 != 0.0 else 0.0)
+    w12 = (w12 if w66 != 0.0 else 0.0)
+    w68 = i_P_3 * i_x_meas_10
+    w56 = i_x_meas_11 * w68
+    w56 = (w56 if w66 != 0.0 else 0.0)
+    w56 = (w56 if w67 != 0.0 else 0.0)
+    w56 = w12 - w56
+    w56 = w36 + w56
+    w43 = w56 / w43
+    w36 = w69 - w43
+    w12 = w43 - w69
+    w57 = (w36 if (w36 > w12 or w12 != w12) else w12)
+    w69 = w43 + w69
+    w57 = (w57 if (w57 > w69 or w69 != w69) else w69)
+    w43 = -w69
+    w57 = (w57 if (w57 > w43 or w43 != w43) else w43)
+    w75 = (w36 if (w36 < w12 or w12 != w12) else w12)
+    w75 = (w75 if (w75 < w69 or w69 != w69) else w69)
+    w43 = (w75 if (w75 < w43 or w43 != w43) else w43)
+    w43 = w57 - w43
+    w57 = (1.0 if i_P_5 < w43 else 0.0)
+    w43 = (w43 if (w43 > 1e-12 or 1e-12 != 1e-12) else 1e-12)
+    w43 = i_P_5 / w43
+    w43 = (w43 if w57 != 0.0 else 0.0)
+    w57 = (1.0 if w57 == 0.0 else 0.0)
+    w57 = (1.0 if w57 != 0.0 else 0.0)
+    w57 = w43 + w57
+    w36 = w57 * w36
+    w37 = w37 * w22
+    w32 = w32 * w38
+    w32 = w37 - w32
+    w33 = w33 * w73
+    w33 = w33 * w54
+    w73 = w7 * w73
+    w54 = w70 * w54
+    w54 = w73 + w54
+    w72 = w54 * w72
+    w72 = w33 + w72
+    w72 = w32 - w72
+    w72 = i_P_4 * w72
+    w68 = i_x_meas_9 * w68
+    w68 = (w68 if w65 != 0.0 else 0.0)
+    w68 = (w68 if w67 != 0.0 else 0.0)
+    w58 = i_x_meas_10 * w58
+    w58 = (w58 if w67 != 0.0 else 0.0)
+    w58 = (w58 if w65 != 0.0 else 0.0)
+    w58 = w68 - w58
+    w58 = w72 + w58
+    w72 = 4.0 * i_P_6
+    w72 = w58 / w72
+    w68 = w72 + w72
+    w32 = -w68
+    w33 = (1.0 if 1e-12 < w32 else 0.0)
+    w54 = (1.0 if 1e-12 < w68 else 0.0)
+    w69 = w57 * w69
+    w73 = w36 - w69
+    w73 = i_P_5 - w73
+    w68 = (w68 if (w68 > 1e-12 or 1e-12 != 1e-12) else 1e-12)
+    w73 = w73 / w68
+    w73 = (1.0 if (1.0 < w73 or w73 != w73) else w73)
+    w73 = (w73 if w54 != 0.0 else 0.0)
+    w70 = (1.0 if w54 == 0.0 else 0.0)
+    w7 = (1.0 if w70 != 0.0 else 0.0)
+    w7 = w73 + w7
+    w73 = w36 + w69
+    w73 = i_P_5 - w73
+    w73 = w73 / w68
+    w73 = (w7 if (w7 < w73 or w73 != w73) else w73)
+    w73 = (w73 if w54 != 0.0 else 0.0)
+    w7 = (w7 if w70 != 0.0 else 0.0)
+    w7 = w73 + w7
+    w12 = w57 * w12
+    w73 = w12 - w69
+    w73 = i_P_5 - w73
+    w73 = w73 / w68
+    w73 = (w7 if (w7 < w73 or w73 != w73) else w73)
+    w73 = (w73 if w54 != 0.0 else 0.0)
+    w7 = (w7 if w70 != 0.0 else 0.0)
+    w7 = w73 + w7
+    w73 = w12 + w69
+    w73 = i_P_5 - w73
+    w68 = w73 / w68
+    w68 = (w7 if (w7 < w68 or w68 != w68) else w68)
+    w68 = (w68 if w54 != 0.0 else 0.0)
+    w7 = (w7 if w70 != 0.0 else 0.0)
+    w7 = w68 + w7
+    w68 = w69 - w36
+    w68 = i_P_5 - w68
+    w32 = (w32 if (w32 > 1e-12 or 1e-12 != 1e-12) else 1e-12)
+    w68 = w68 / w32
+    w68 = (w7 if (w7 < w68 or w68 != w68) else w68)
+    w68 = (w68 if w33 != 0.0 else 0.0)
+    w70 = (1.0 if w33 == 0.0 else 0.0)
+    w7 = (w7 if w70 != 0.0 else 0.0)
+    w7 = w68 + w7
+    w68 = w69 - w12
+    w68 = i_P_5 - w68
+    w68 = w68 / w32
+    w68 = (w7 if (w7 < w68 or w68 != w68) else w68)
+    w68 = (w68 if w33 != 0.0 else 0.0)
+    w7 = (w7 if w70 != 0.0 else 0.0)
+    w7 = w68 + w7
+    w68 = w69 + w36
+    w68 = i_P_5 + w68
+    w68 = w68 / w32
+    w68 = (w7 if (w7 < w68 or w68 != w68) else w68)
+    w68 = (w68 if w33 != 0.0 else 0.0)
+    w7 = (w7 if w70 != 0.0 else 0.0)
+    w7 = w68 + w7
+    w68 = w69 + w12
+    w68 = i_P_5 + w68
+    w32 = w68 / w32
+    w32 = (w7 if (w7 < w32 or w32 != w32) else w32)
+    w32 = (w32 if w33 != 0.0 else 0.0)
+    w7 = (w7 if w70 != 0.0 else 0.0)
+    w7 = w32 + w7
+    w7 = (w7 if (w7 > 0.0 or 0.0 != 0.0) else 0.0)
+    w72 = w7 * w72
+    w36 = w36 + w72
+    w12 = w12 + w72
+    w32 = (w36 if (w36 < w12 or w12 != w12) else w12)
+    w70 = w69 - w72
+    w32 = (w32 if (w32 < w70 or w70 != w70) else w70)
+    w72 = w69 + w72
+    w69 = -w72
+    w32 = (w32 if (w32 < w69 or w69 != w69) else w69)
+    w33 = -w32
+    w68 = (w26 if (w26 > w33 or w33 != w33) else w33)
+    w68 = (w68 if w61 != 0.0 else 0.0)
+    w61 = (1.0 if w61 == 0.0 else 0.0)
+    w26 = (w26 if w61 != 0.0 else 0.0)
+    w26 = w68 + w26
+    w68 = (w36 if (w36 > w12 or w12 != w12) else w12)
+    w68 = (w68 if (w68 > w70 or w70 != w70) else w70)
+    w69 = (w68 if (w68 > w69 or w69 != w69) else w69)
+    w69 = i_P_5 - w69
+    w69 = (w26 if (w26 < w69 or w69 != w69) else w69)
+    w32 = w69 + w32
+    w32 = (1.0 if w32 < 0.0 else 0.0)
+    w33 = (w33 if (w33 > 1e-12 or 1e-12 != 1e-12) else 1e-12)
+    w33 = w69 / w33
+    w33 = (w33 if w32 != 0.0 else 0.0)
+    w32 = (1.0 if w32 == 0.0 else 0.0)
+    w32 = (1.0 if w32 != 0.0 else 0.0)
+    w32 = w33 + w32
+    w36 = w32 * w36
+    w36 = w69 + w36
+    w33 = abs(w36)
+    w33 = (1.0 if w33 < 1e+30 else 0.0)
+    w26 = (w36 if (w36 > 0.0 or 0.0 != 0.0) else 0.0)
+    w26 = (w26 if (w26 < i_P_5 or i_P_5 != i_P_5) else i_P_5)
+    w26 = (w26 if w33 != 0.0 else 0.0)
+    w12 = w32 * w12
+    w12 = w69 + w12
+    w68 = abs(w12)
+    w68 = (1.0 if w68 < 1e+30 else 0.0)
+    w61 = (w12 if (w12 > 0.0 or 0.0 != 0.0) else 0.0)
+    w61 = (w61 if (w61 < i_P_5 or i_P_5 != i_P_5) else i_P_5)
+    w61 = (w61 if w68 != 0.0 else 0.0)
+    w70 = w32 * w70
+    w70 = w69 + w70
+    w54 = abs(w70)
+    w54 = (1.0 if w54 < 1e+30 else 0.0)
+    w73 = (w70 if (w70 > 0.0 or 0.0 != 0.0) else 0.0)
+    w73 = (w73 if (w73 < i_P_5 or i_P_5 != i_P_5) else i_P_5)
+    w73 = (w73 if w54 != 0.0 else 0.0)
+    w72 = w32 * w72
+    w72 = w69 - w72
+    w37 = abs(w72)
+    w37 = (1.0 if w37 < 1e+30 else 0.0)
+    w43 = (w72 if (w72 > 0.0 or 0.0 != 0.0) else 0.0)
+    w43 = (w43 if (w43 < i_P_5 or i_P_5 != i_P_5) else i_P_5)
+    w43 = (w43 if w37 != 0.0 else 0.0)
+    w75 = w50 / w30
+    w75 = 1.0 + w75
+    w76 = 1.4142135623730951 * i_P_1
+    w76 = 2.0 / w76
+    w77 = w56 * w76
+    w77 = w77 / w30
+    w77 = -w77
+    w76 = w74 * w76
+    w76 = w76 / w30
+    w76 = -w76
+    w30 = i_P_6 * w30
+    w30 = w58 / w30
+    w78 = (1.0 if 0.5 < i_P_12 else 0.0)
+    w79 = w26 / i_P_5
+    w80 = (w79 if (w79 > 0.0 or 0.0 != 0.0) else 0.0)
+    w80 = _m.sqrt(w80)
+    w80 = (w80 if w78 != 0.0 else 0.0)
+    w81 = (1.0 if w78 == 0.0 else 0.0)
+    w79 = (w79 if w81 != 0.0 else 0.0)
+    w79 = w80 + w79
+    w79 = 1000.0 * w79
+    w79 = 1000.0 + w79
+    w80 = w61 / i_P_5
+    w82 = (w80 if (w80 > 0.0 or 0.0 != 0.0) else 0.0)
+    w82 = _m.sqrt(w82)
+    w82 = (w82 if w78 != 0.0 else 0.0)
+    w80 = (w80 if w81 != 0.0 else 0.0)
+    w80 = w82 + w80
+    w80 = 1000.0 * w80
+    w80 = 1000.0 + w80
+    w82 = w73 / i_P_5
+    w83 = (w82 if (w82 > 0.0 or 0.0 != 0.0) else 0.0)
+    w83 = _m.sqrt(w83)
+    w83 = (w83 if w78 != 0.0 else 0.0)
+    w82 = (w82 if w81 != 0.0 else 0.0)
+    w82 = w83 + w82
+    w82 = 1000.0 * w82
+    w82 = 1000.0 + w82
+    w83 = w43 / i_P_5
+    w84 = (w83 if (w83 > 0.0 or 0.0 != 0.0) else 0.0)
+    w84 = _m.sqrt(w84)
+    w84 = (w84 if w78 != 0.0 else 0.0)
+    w83 = (w83 if w81 != 0.0 else 0.0)
+    w83 = w84 + w83
+    w83 = 1000.0 * w83
+    w83 = 1000.0 + w83
+    w57 = (1.0 if w57 != 1.0 else 0.0)
+    w7 = (1.0 if w7 != 1.0 else 0.0)
+    w7 = (1.0 if (w57 != 0.0 or w7 != 0.0) else 0.0)
+    w46 = (1.0 if w69 != w46 else 0.0)
+    w32 = (1.0 if w32 != 1.0 else 0.0)
+    w32 = (1.0 if (w46 != 0.0 or w32 != 0.0) else 0.0)
+    w32 = (1.0 if (w7 != 0.0 or w32 != 0.0) else 0.0)
+    w32 = (1.0 if w32 != 0.0 else 0.0)
+    w36 = (1.0 if w26 == w36 else 0.0)
+    w36 = (1.0 if (w33 != 0.0 and w36 != 0.0) else 0.0)
+    w36 = (1.0 if w36 == 0.0 else 0.0)
+    w36 = (1.0 if w36 != 0.0 else 0.0)
+    w36 = (0.0 if (0.0 > w36 or w36 != w36) else w36)
+    w12 = (1.0 if w61 == w12 else 0.0)
+    w12 = (1.0 if (w68 != 0.0 and w12 != 0.0) else 0.0)
+    w12 = (1.0 if w12 == 0.0 else 0.0)
+    w12 = (1.0 if w12 != 0.0 else 0.0)
+    w12 = (w36 if (w36 > w12 or w12 != w12) else w12)
+    w70 = (1.0 if w73 == w70 else 0.0)
+    w70 = (1.0 if (w54 != 0.0 and w70 != 0.0) else 0.0)
+    w70 = (1.0 if w70 == 0.0 else 0.0)
+    w70 = (1.0 if w70 != 0.0 else 0.0)
+    w70 = (w12 if (w12 > w70 or w70 != w70) else w70)
+    w72 = (1.0 if w43 == w72 else 0.0)
+    w72 = (1.0 if (w37 != 0.0 and w72 != 0.0) else 0.0)
+    w72 = (1.0 if w72 == 0.0 else 0.0)
+    w72 = (1.0 if w72 != 0.0 else 0.0)
+    w72 = (w70 if (w70 > w72 or w72 != w72) else w72)
+    w72 = (w32 if (w32 > w72 or w72 != w72) else w72)
     w3 = 1.0 - w3
     w3 = (0.0 if (0.0 > w3 or w3 != w3) else w3)
-    w17 = 1.0 - w17
-    w17 = (w3 if (w3 > w17 or w17 != w17) else w17)
-    w40 = 1.0 - w40
-    w40 = (w17 if (w17 > w40 or w40 != w40) else w40)
+    w18 = 1.0 - w18
+    w18 = (w3 if (w3 > w18 or w18 != w18) else w18)
+    w42 = 1.0 - w42
+    w42 = (w18 if (w18 > w42 or w42 != w42) else w42)
     w0 = 1.0 - w0
-    w0 = (w40 if (w40 > w0 or w0 != w0) else w0)
-    w14 = 1.0 - w14
-    w14 = (w0 if (w0 > w14 or w14 != w14) else w14)
-    w37 = 1.0 - w37
-    w37 = (w14 if (w14 > w37 or w37 != w37) else w37)
-    w29 = 1.0 - w29
-    w29 = (w37 if (w37 > w29 or w29 != w29) else w29)
-    w32 = 1.0 - w32
-    w32 = (w29 if (w29 > w32 or w32 != w32) else w32)
-    w47 = 1.0 - w47
-    w47 = (w32 if (w32 > w47 or w47 != w47) else w47)
-    w56 = 1.0 - w56
-    w56 = (w47 if (w47 > w56 or w56 != w56) else w56)
-    w58 = 1.0 - w58
-    w58 = (w56 if (w56 > w58 or w58 != w58) else w58)
-    w57 = 1.0 - w57
-    w57 = (w58 if (w58 > w57 or w57 != w57) else w57)
+    w0 = (w42 if (w42 > w0 or w0 != w0) else w0)
+    w15 = 1.0 - w15
+    w15 = (w0 if (w0 > w15 or w15 != w15) else w15)
+    w39 = 1.0 - w39
+    w39 = (w15 if (w15 > w39 or w39 != w39) else w39)
+    w31 = 1.0 - w31
+    w31 = (w39 if (w39 > w31 or w31 != w31) else w31)
+    w34 = 1.0 - w34
+    w34 = (w31 if (w31 > w34 or w34 != w34) else w34)
+    w52 = 1.0 - w52
+    w52 = (w34 if (w34 > w52 or w52 != w52) else w52)
+    w65 = 1.0 - w65
+    w65 = (w52 if (w52 > w65 or w65 != w65) else w65)
+    w67 = 1.0 - w67
+    w67 = (w65 if (w65 > w67 or w67 != w67) else w67)
+    w66 = 1.0 - w66
+    w66 = (w67 if (w67 > w66 or w66 != w66) else w66)
     w1 = (1.0 if 100000.0 < w1 else 0.0)
     w1 = (0.0 if (0.0 > w1 or w1 != w1) else w1)
-    w15 = (1.0 if 100000.0 < w15 else 0.0)
-    w15 = (w1 if (w1 > w15 or w15 != w15) else w15)
-    w38 = (1.0 if 100000.0 < w38 else 0.0)
-    w38 = (w15 if (w15 > w38 or w38 != w38) else w38)
-    w9 = (1.0 if 1000.0 < w9 else 0.0)
-    w9 = (w38 if (w38 > w9 or w9 != w9) else w9)
-    w4 = (1.0 if 100.0 < w4 else 0.0)
-    w4 = (w9 if (w9 > w4 or w4 != w4) else w4)
-    w18 = (1.0 if 100.0 < w18 else 0.0)
-    w18 = (w4 if (w4 > w18 or w18 != w18) else w18)
-    w41 = (1.0 if 100.0 < w41 else 0.0)
-    w41 = (w18 if (w18 > w41 or w41 != w41) else w41)
+    w16 = (1.0 if 100000.0 < w16 else 0.0)
+    w16 = (w1 if (w1 > w16 or w16 != w16) else w16)
+    w40 = (1.0 if 100000.0 < w40 else 0.0)
+    w40 = (w16 if (w16 > w40 or w40 != w40) else w40)
+    w10 = (1.0 if 1000.0 < w10 else 0.0)
+    w10 = (w40 if (w40 > w10 or w10 != w10) else w10)
     w5 = (1.0 if 100.0 < w5 else 0.0)
-    w5 = (w41 if (w41 > w5 or w5 != w5) else w5)
+    w5 = (w10 if (w10 > w5 or w5 != w5) else w5)
+    w20 = (1.0 if 100.0 < w20 else 0.0)
+    w20 = (w5 if (w5 > w20 or w20 != w20) else w20)
+    w44 = (1.0 if 100.0 < w44 else 0.0)
+    w44 = (w20 if (w20 > w44 or w44 != w44) else w44)
+    w4 = (1.0 if 100.0 < w4 else 0.0)
+    w4 = (w44 if (w44 > w4 or w4 != w4) else w4)
     w19 = (1.0 if 100.0 < w19 else 0.0)
-    w19 = (w5 if (w5 > w19 or w19 != w19) else w19)
-    w39 = (1.0 if 100.0 < w39 else 0.0)
-    w39 = (w19 if (w19 > w39 or w39 != w39) else w39)
-    w7 = 1.0 - w7
-    w7 = (0.0 if (0.0 > w7 or w7 != w7) else w7)
-    w21 = 1.0 - w21
-    w21 = (w7 if (w7 > w21 or w21 != w21) else w21)
-    w22 = 1.0 - w22
-    w22 = (w21 if (w21 > w22 or w22 != w22) else w22)
-    w27 = 1.0 - w27
-    w27 = (w22 if (w22 > w27 or w27 != w27) else w27)
-    w13 = 1.0 - w13
-    w13 = (w27 if (w27 > w13 or w13 != w13) else w13)
-    w26 = 1.0 - w26
-    w26 = (w13 if (w13 > w26 or w26 != w26) else w26)
-    w44 = 1.0 - w44
-    w44 = (w26 if (w26 > w44 or w44 != w44) else w44)
-    w44 = (w39 if (w39 > w44 or w44 != w44) else w44)
-    w44 = (w57 if (w57 > w44 or w44 != w44) else w44)
-    _r0 = [w12, w25, w62, w8, w51, w53, w46]
-    _r1 = [w24, w2, w64, w42]
+    w19 = (w4 if (w4 > w19 or w19 != w19) else w19)
+    w48 = (1.0 if 100.0 < w48 else 0.0)
+    w48 = (w19 if (w19 > w48 or w48 != w48) else w48)
+    w6 = w2 + w6
+    w11 = w6 + w11
+    w21 = w17 + w21
+    w25 = w21 + w25
+    w25 = w11 * w25
+    w45 = w41 + w45
+    w49 = w45 + w49
+    w49 = w25 * w49
+    w49 = (1.0 if w49 == 0.0 else 0.0)
+    w49 = (w48 if (w48 > w49 or w49 != w49) else w49)
+    w8 = 1.0 - w8
+    w8 = (0.0 if (0.0 > w8 or w8 != w8) else w8)
+    w23 = 1.0 - w23
+    w23 = (w8 if (w8 > w23 or w23 != w23) else w23)
+    w24 = 1.0 - w24
+    w24 = (w23 if (w23 > w24 or w24 != w24) else w24)
+    w29 = 1.0 - w29
+    w29 = (w24 if (w24 > w29 or w29 != w29) else w29)
+    w14 = 1.0 - w14
+    w14 = (w29 if (w29 > w14 or w14 != w14) else w14)
+    w28 = 1.0 - w28
+    w28 = (w14 if (w14 > w28 or w28 != w28) else w28)
+    w47 = 1.0 - w47
+    w47 = (w28 if (w28 > w47 or w47 != w47) else w47)
+    w47 = (w49 if (w49 > w47 or w47 != w47) else w47)
+    w47 = (w66 if (w66 > w47 or w47 != w47) else w47)
+    _r0 = [w13, w27, w71, w9, w59, w60, w51]
+    _r1 = [w26, w61, w73, w43]
     _r2 = [
-        w66, w68, w67, w28, w16, w50, w52, w33, w48, w55, w36, w20, w45, w10, w65, w23, w70, w71, w73,
-        w74, w63, w44,
+        w75, w77, w76, w30, w55, w62, w63, w35, w53, w64, w38, w22, w50, w56, w74, w58, w79, w80, w82,
+        w83, w72, w47,
     ]
     return (_r0, _r1, _r2,)
 
 
 def controller_step(ctrl_state, x_meas, ref, gains, P):
-    """controller_step(ctrl_state (7), x_meas (12), ref (10), gains (12), P (19)) -> ctrl_state_next (7), T (4), aux (22); 712 operations."""
+    """controller_step(ctrl_state (7), x_meas (12), ref (10), gains (12), P (19)) -> ctrl_state_next (7), T (4), aux (22); 722 operations."""
     if 0 < np.shape(ctrl_state)[0] <= SCALAR_MAX:
         try:
             _res = _scalar(_controller_step_one, ((ctrl_state, 7, 'ctrl_state'), (x_meas, 12, 'x_meas'), (ref, 10, 'ref'), (gains, 12, 'gains'),), P, np.shape(ctrl_state)[0], "controller_step")
@@ -4121,727 +4131,738 @@ def controller_step(ctrl_state, x_meas, ref, gains, P):
         o_aux_10, o_aux_11, o_aux_12, o_aux_13, o_aux_14, o_aux_15, o_aux_16, o_aux_17, o_aux_18,
         o_aux_19, o_aux_20, o_aux_21,
     ) = _o2
-    _w = np.empty((54, _n))
+    _w = np.empty((63, _n))
     (
         r0, r1, r2, r3, r4, r5, r6, r7, r8, r9, r10, r11, r12, r13, r14, r15, r16, r17, r18, r19, r20,
         r21, r22, r23, r24, r25, r26, r27, r28, r29, r30, r31, r32, r33, r34, r35, r36, r37, r38, r39,
-        r40, r41, r42, r43, r44, r45, r46, r47, r48, r49, r50, r51, r52, r53,
+        r40, r41, r42, r43, r44, r45, r46, r47, r48, r49, r50, r51, r52, r53, r54, r55, r56, r57, r58,
+        r59, r60, r61, r62,
     ) = _w
-    _b = np.empty((9, _n), dtype=bool)
-    b0, b1, b2, b3, b4, b5, b6, b7, b8 = _b
+    _b = np.empty((7, _n), dtype=bool)
+    b0, b1, b2, b3, b4, b5, b6 = _b
     with np.errstate(all="ignore"):
         np.absolute(i_x_meas_3, r0)
         np.less_equal(r0, 100.0, r0)
         np.absolute(i_ref_0, r1)
-        np.less_equal(r1, 100000.0, b0)
-        np.absolute(i_x_meas_0, r2)
-        np.less_equal(r2, 100000.0, r2)
-        np.logical_and(b0, r2, b0)
-        np.absolute(i_ref_4, r3)
-        np.less_equal(r3, 100.0, b1)
-        np.logical_or(b0, b1, b2)
-        np.logical_and(r0, b2, b2)
-        np.absolute(i_ctrl_state_0, r4)
-        np.less_equal(r4, 1000000.0, r4)
-        r5 = np.where(r4, i_ctrl_state_0, 0.0)
+        np.less_equal(r1, 100000.0, r2)
+        np.absolute(i_x_meas_0, r3)
+        np.less_equal(r3, 100000.0, r3)
+        np.logical_and(r2, r3, b0)
+        np.absolute(i_ref_4, r4)
+        np.less_equal(r4, 100.0, r5)
+        np.logical_or(b0, r5, b1)
+        np.logical_and(r0, b1, b1)
+        np.absolute(i_ctrl_state_0, r6)
+        np.less_equal(r6, 1000000.0, r6)
+        r7 = np.where(r6, i_ctrl_state_0, 0.0)
         s24 = np.multiply(i_P_9, i_P_10)
-        np.multiply(i_gains_2, i_x_meas_0, r6)
-        np.negative(r6, r6)
-        r6 = np.where(r2, r6, 0.0)
-        r6 = np.where(r2, r6, 0.0)
-        r7 = np.where(r0, i_x_meas_3, 0.0)
-        np.subtract(r6, r7, r6)
-        r6 = np.where(b2, r6, 0.0)
-        np.logical_not(b2, b3)
-        r8 = np.where(b3, r5, 0.0)
-        np.add(r6, r8, r6)
-        np.multiply(s24, r6, r9)
-        np.add(r5, r9, r9)
+        np.multiply(i_gains_2, i_x_meas_0, r8)
+        np.negative(r8, r8)
+        r8 = np.where(r3, r8, 0.0)
+        r8 = np.where(r3, r8, 0.0)
+        r9 = np.where(r0, i_x_meas_3, 0.0)
+        np.subtract(r8, r9, r8)
+        r8 = np.where(b1, r8, 0.0)
+        np.logical_not(b1, b2)
+        r10 = np.where(b2, r7, 0.0)
+        np.add(r8, r10, r8)
+        np.multiply(s24, r8, r11)
+        np.add(r7, r11, r11)
         s39 = np.add(1.0, s24)
-        np.divide(r9, s39, r9)
-        r5 = np.where(b2, r9, 0.0)
-        np.add(r5, r8, o_ctrl_state_next_0)
-        np.absolute(i_x_meas_4, r8)
-        np.less_equal(r8, 100.0, r8)
-        np.absolute(i_ref_1, r5)
-        np.less_equal(r5, 100000.0, b3)
-        np.absolute(i_x_meas_1, r10)
-        np.less_equal(r10, 100000.0, r10)
-        np.logical_and(b3, r10, b3)
-        np.absolute(i_ref_5, r11)
-        np.less_equal(r11, 100.0, b4)
-        np.logical_or(b3, b4, b5)
-        np.logical_and(r8, b5, b5)
-        np.absolute(i_ctrl_state_1, r12)
-        np.less_equal(r12, 1000000.0, r12)
-        r13 = np.where(r12, i_ctrl_state_1, 0.0)
-        np.multiply(i_gains_2, i_x_meas_1, r14)
-        np.negative(r14, r14)
-        r14 = np.where(r10, r14, 0.0)
-        r14 = np.where(r10, r14, 0.0)
-        r15 = np.where(r8, i_x_meas_4, 0.0)
-        np.subtract(r14, r15, r14)
-        r14 = np.where(b5, r14, 0.0)
-        np.logical_not(b5, b6)
-        r16 = np.where(b6, r13, 0.0)
-        np.add(r14, r16, r14)
-        np.multiply(s24, r14, r17)
-        np.add(r13, r17, r17)
-        np.divide(r17, s39, r17)
-        r13 = np.where(b5, r17, 0.0)
-        np.add(r13, r16, o_ctrl_state_next_1)
-        np.absolute(i_ctrl_state_2, r16)
+        np.divide(r11, s39, r11)
+        r7 = np.where(b1, r11, 0.0)
+        np.add(r7, r10, o_ctrl_state_next_0)
+        np.absolute(i_x_meas_4, r10)
+        np.less_equal(r10, 100.0, r10)
+        np.absolute(i_ref_1, r7)
+        np.less_equal(r7, 100000.0, r12)
+        np.absolute(i_x_meas_1, r13)
+        np.less_equal(r13, 100000.0, r13)
+        np.logical_and(r12, r13, b2)
+        np.absolute(i_ref_5, r14)
+        np.less_equal(r14, 100.0, r15)
+        np.logical_or(b2, r15, b3)
+        np.logical_and(r10, b3, b3)
+        np.absolute(i_ctrl_state_1, r16)
         np.less_equal(r16, 1000000.0, r16)
-        r13 = np.where(r16, i_ctrl_state_2, 0.0)
+        r17 = np.where(r16, i_ctrl_state_1, 0.0)
+        np.multiply(i_gains_2, i_x_meas_1, r18)
+        np.negative(r18, r18)
+        r18 = np.where(r13, r18, 0.0)
+        r18 = np.where(r13, r18, 0.0)
+        r19 = np.where(r10, i_x_meas_4, 0.0)
+        np.subtract(r18, r19, r18)
+        r18 = np.where(b3, r18, 0.0)
+        np.logical_not(b3, b4)
+        r20 = np.where(b4, r17, 0.0)
+        np.add(r18, r20, r18)
+        np.multiply(s24, r18, r21)
+        np.add(r17, r21, r21)
+        np.divide(r21, s39, r21)
+        r17 = np.where(b3, r21, 0.0)
+        np.add(r17, r20, o_ctrl_state_next_1)
+        np.absolute(i_ctrl_state_2, r20)
+        np.less_equal(r20, 1000000.0, r20)
+        r17 = np.where(r20, i_ctrl_state_2, 0.0)
         s85 = np.multiply(4.0, i_P_5)
-        np.absolute(i_x_meas_6, r18)
-        np.less_equal(r18, 1000.0, r18)
-        r19 = np.where(r18, i_x_meas_6, 0.0)
-        np.cos(r19, r20)
-        np.absolute(i_x_meas_7, r21)
-        np.less_equal(r21, 1000.0, r21)
-        r22 = np.where(r21, i_x_meas_7, 0.0)
-        np.cos(r22, r23)
-        np.multiply(r20, r23, r24)
-        np.fmax(r24, 0.1, r25)
-        np.multiply(s85, r25, r25)
-        np.divide(i_P_0, r25, r25)
-        np.absolute(i_x_meas_5, r26)
-        np.less_equal(r26, 100.0, r26)
-        np.absolute(i_ref_2, r27)
-        np.less_equal(r27, 100000.0, b6)
-        np.absolute(i_x_meas_2, r28)
-        np.less_equal(r28, 100000.0, r28)
-        np.logical_and(b6, r28, b6)
-        np.absolute(i_ref_6, r29)
-        np.less_equal(r29, 100.0, b7)
-        np.logical_or(b6, b7, b8)
-        np.logical_and(r26, b8, b8)
-        r30 = np.where(r28, i_x_meas_2, 0.0)
-        np.subtract(i_ref_2, r30, r30)
-        np.multiply(i_gains_0, r30, r30)
-        r30 = np.where(b6, r30, 0.0)
-        r31 = np.where(b7, i_ref_6, 0.0)
-        np.add(r30, r31, r31)
-        r31 = np.where(b8, r31, 0.0)
+        np.absolute(i_x_meas_6, r22)
+        np.less_equal(r22, 1000.0, r22)
+        r23 = np.where(r22, i_x_meas_6, 0.0)
+        np.cos(r23, r24)
+        np.absolute(i_x_meas_7, r25)
+        np.less_equal(r25, 1000.0, r25)
+        r26 = np.where(r25, i_x_meas_7, 0.0)
+        np.cos(r26, r27)
+        np.multiply(r24, r27, r28)
+        np.fmax(r28, 0.1, r29)
+        np.multiply(s85, r29, r29)
+        np.divide(i_P_0, r29, r29)
+        np.absolute(i_x_meas_5, r30)
+        np.less_equal(r30, 100.0, r30)
+        np.absolute(i_ref_2, r31)
+        np.less_equal(r31, 100000.0, r32)
+        np.absolute(i_x_meas_2, r33)
+        np.less_equal(r33, 100000.0, r33)
+        np.logical_and(r32, r33, b4)
+        np.absolute(i_ref_6, r34)
+        np.less_equal(r34, 100.0, r35)
+        np.logical_or(b4, r35, b5)
+        np.logical_and(r30, b5, b5)
+        r36 = np.where(r33, i_x_meas_2, 0.0)
+        np.subtract(i_ref_2, r36, r36)
+        np.multiply(i_gains_0, r36, r36)
+        r36 = np.where(b4, r36, 0.0)
+        r37 = np.where(r35, i_ref_6, 0.0)
+        np.add(r36, r37, r37)
+        r37 = np.where(b5, r37, 0.0)
         s127 = np.negative(i_P_14)
-        np.fmax(r31, s127, r31)
-        np.fmin(r31, i_P_15, r31)
-        r30 = np.where(r26, i_x_meas_5, 0.0)
-        np.subtract(r31, r30, r30)
-        np.multiply(i_gains_1, r30, r31)
-        r31 = np.where(b8, r31, 0.0)
-        np.absolute(i_ref_9, r32)
-        np.less_equal(r32, 100.0, b7)
-        r33 = np.where(b7, i_ref_9, 0.0)
-        np.add(r31, r33, r33)
-        np.absolute(i_ctrl_state_6, r31)
-        np.less_equal(r31, 1000000.0, r31)
-        r34 = np.where(r31, i_ctrl_state_6, 0.0)
-        np.add(r33, r34, r33)
-        np.subtract(r33, i_P_8, r33)
-        np.multiply(r25, r33, r33)
-        np.subtract(1.0, r33, r33)
-        np.subtract(r33, 1.0, r33)
-        np.multiply(s85, r33, r33)
+        np.fmax(r37, s127, r37)
+        np.fmin(r37, i_P_15, r37)
+        r36 = np.where(r30, i_x_meas_5, 0.0)
+        np.subtract(r37, r36, r36)
+        np.multiply(i_gains_1, r36, r37)
+        r37 = np.where(b5, r37, 0.0)
+        np.absolute(i_ref_9, r38)
+        np.less_equal(r38, 100.0, r39)
+        r40 = np.where(r39, i_ref_9, 0.0)
+        np.add(r37, r40, r40)
+        np.absolute(i_ctrl_state_6, r37)
+        np.less_equal(r37, 1000000.0, r37)
+        r41 = np.where(r37, i_ctrl_state_6, 0.0)
+        np.add(r40, r41, r40)
+        np.subtract(r40, i_P_8, r40)
+        np.multiply(r29, r40, r40)
+        np.subtract(1.0, r40, r40)
+        np.subtract(r40, 1.0, r40)
+        np.multiply(s85, r40, r40)
         s152 = np.multiply(0.05, i_P_0)
         s153 = np.multiply(s152, i_P_8)
-        np.fmax(r33, s153, r25)
-        np.fmin(r25, s85, r25)
-        np.divide(i_P_0, r25, r25)
-        np.absolute(i_x_meas_8, r35)
-        np.less_equal(r35, 1000.0, r35)
-        r36 = np.where(r35, i_x_meas_8, 0.0)
-        np.sin(r36, r37)
+        np.fmax(r40, s153, r29)
+        np.fmin(r29, s85, r29)
+        np.divide(i_P_0, r29, r29)
+        np.absolute(i_x_meas_8, r42)
+        np.less_equal(r42, 1000.0, r42)
+        r43 = np.where(r42, i_x_meas_8, 0.0)
+        np.sin(r43, r44)
         s165 = np.add(i_P_18, i_P_18)
-        r38 = np.where(r2, i_x_meas_0, 0.0)
-        np.subtract(i_ref_0, r38, r38)
-        np.multiply(i_gains_2, r38, r38)
-        np.multiply(r38, r38, r39)
-        r39 = np.where(b0, r39, 0.0)
-        r39 = np.where(b0, r39, 0.0)
-        r40 = np.where(r10, i_x_meas_1, 0.0)
-        np.subtract(i_ref_1, r40, r40)
-        np.multiply(i_gains_2, r40, r40)
-        np.multiply(r40, r40, r41)
-        r41 = np.where(b3, r41, 0.0)
-        r41 = np.where(b3, r41, 0.0)
-        np.add(r39, r41, r41)
-        np.add(r41, 1e-12, r41)
-        np.sqrt(r41, r41)
-        np.multiply(s165, r41, r39)
-        np.divide(r39, i_gains_2, r39)
-        np.sqrt(r39, r39)
-        np.divide(r39, r41, r41)
-        np.fmin(1.0, r41, r41)
-        np.multiply(r41, r38, r38)
-        r38 = np.where(b0, r38, 0.0)
-        r39 = np.where(b1, i_ref_4, 0.0)
-        np.add(r38, r39, r39)
-        np.multiply(r39, r39, r38)
-        r38 = np.where(b2, r38, 0.0)
-        r38 = np.where(b2, r38, 0.0)
-        np.multiply(r41, r40, r40)
-        r40 = np.where(b3, r40, 0.0)
-        r41 = np.where(b4, i_ref_5, 0.0)
-        np.add(r40, r41, r41)
-        np.multiply(r41, r41, r40)
-        r40 = np.where(b5, r40, 0.0)
-        r40 = np.where(b5, r40, 0.0)
-        np.add(r38, r40, r40)
-        np.add(r40, 1e-12, r40)
-        np.sqrt(r40, r40)
-        np.divide(i_P_13, r40, r40)
-        np.fmin(1.0, r40, r40)
-        np.multiply(r40, r39, r39)
-        r39 = np.where(b2, r39, 0.0)
-        np.subtract(r39, r7, r7)
-        np.multiply(i_gains_3, r7, r39)
-        np.subtract(r6, r9, r9)
-        np.multiply(i_P_9, r9, r9)
-        np.multiply(i_gains_4, r9, r9)
-        np.add(r39, r9, r9)
-        r9 = np.where(b2, r9, 0.0)
-        np.absolute(i_ref_7, r39)
-        np.less_equal(r39, 100.0, b4)
-        r6 = np.where(b4, i_ref_7, 0.0)
-        np.add(r9, r6, r6)
-        np.absolute(i_ctrl_state_4, r9)
-        np.less_equal(r9, 1000000.0, r9)
-        r38 = np.where(r9, i_ctrl_state_4, 0.0)
-        np.add(r6, r38, r6)
-        np.multiply(r37, r6, r42)
-        np.cos(r36, r43)
-        np.multiply(r40, r41, r41)
-        r41 = np.where(b5, r41, 0.0)
-        np.subtract(r41, r15, r15)
-        np.multiply(i_gains_3, r15, r41)
-        np.subtract(r14, r17, r17)
-        np.multiply(i_P_9, r17, r17)
-        np.multiply(i_gains_4, r17, r17)
-        np.add(r41, r17, r17)
-        r17 = np.where(b5, r17, 0.0)
-        np.absolute(i_ref_8, r41)
-        np.less_equal(r41, 100.0, b4)
-        r14 = np.where(b4, i_ref_8, 0.0)
-        np.add(r17, r14, r14)
-        np.absolute(i_ctrl_state_5, r17)
-        np.less_equal(r17, 1000000.0, r17)
-        r40 = np.where(r17, i_ctrl_state_5, 0.0)
-        np.add(r14, r40, r14)
-        np.multiply(r43, r14, r44)
-        np.subtract(r42, r44, r44)
-        np.multiply(r25, r44, r44)
-        np.negative(r44, r42)
+        r45 = np.where(r3, i_x_meas_0, 0.0)
+        np.subtract(i_ref_0, r45, r45)
+        np.multiply(i_gains_2, r45, r45)
+        np.multiply(r45, r45, r46)
+        r46 = np.where(b0, r46, 0.0)
+        r46 = np.where(b0, r46, 0.0)
+        r47 = np.where(r13, i_x_meas_1, 0.0)
+        np.subtract(i_ref_1, r47, r47)
+        np.multiply(i_gains_2, r47, r47)
+        np.multiply(r47, r47, r48)
+        r48 = np.where(b2, r48, 0.0)
+        r48 = np.where(b2, r48, 0.0)
+        np.add(r46, r48, r48)
+        np.add(r48, 1e-12, r48)
+        np.sqrt(r48, r48)
+        np.multiply(s165, r48, r46)
+        np.divide(r46, i_gains_2, r46)
+        np.sqrt(r46, r46)
+        np.divide(r46, r48, r48)
+        np.fmin(1.0, r48, r48)
+        np.multiply(r48, r45, r45)
+        r45 = np.where(b0, r45, 0.0)
+        r46 = np.where(r5, i_ref_4, 0.0)
+        np.add(r45, r46, r46)
+        np.multiply(r46, r46, r45)
+        r45 = np.where(b1, r45, 0.0)
+        r45 = np.where(b1, r45, 0.0)
+        np.multiply(r48, r47, r47)
+        r47 = np.where(b2, r47, 0.0)
+        r48 = np.where(r15, i_ref_5, 0.0)
+        np.add(r47, r48, r48)
+        np.multiply(r48, r48, r47)
+        r47 = np.where(b3, r47, 0.0)
+        r47 = np.where(b3, r47, 0.0)
+        np.add(r45, r47, r47)
+        np.add(r47, 1e-12, r47)
+        np.sqrt(r47, r47)
+        np.divide(i_P_13, r47, r47)
+        np.fmin(1.0, r47, r47)
+        np.multiply(r47, r46, r46)
+        r46 = np.where(b1, r46, 0.0)
+        np.subtract(r46, r9, r9)
+        np.multiply(i_gains_3, r9, r46)
+        np.subtract(r8, r11, r11)
+        np.multiply(i_P_9, r11, r11)
+        np.multiply(i_gains_4, r11, r11)
+        np.add(r46, r11, r11)
+        r11 = np.where(b1, r11, 0.0)
+        np.absolute(i_ref_7, r46)
+        np.less_equal(r46, 100.0, r8)
+        r45 = np.where(r8, i_ref_7, 0.0)
+        np.add(r11, r45, r45)
+        np.absolute(i_ctrl_state_4, r11)
+        np.less_equal(r11, 1000000.0, r11)
+        r49 = np.where(r11, i_ctrl_state_4, 0.0)
+        np.add(r45, r49, r45)
+        np.multiply(r44, r45, r50)
+        np.cos(r43, r51)
+        np.multiply(r47, r48, r48)
+        r48 = np.where(b3, r48, 0.0)
+        np.subtract(r48, r19, r19)
+        np.multiply(i_gains_3, r19, r48)
+        np.subtract(r18, r21, r21)
+        np.multiply(i_P_9, r21, r21)
+        np.multiply(i_gains_4, r21, r21)
+        np.add(r48, r21, r21)
+        r21 = np.where(b3, r21, 0.0)
+        np.absolute(i_ref_8, r48)
+        np.less_equal(r48, 100.0, r18)
+        r47 = np.where(r18, i_ref_8, 0.0)
+        np.add(r21, r47, r47)
+        np.absolute(i_ctrl_state_5, r21)
+        np.less_equal(r21, 1000000.0, r21)
+        r52 = np.where(r21, i_ctrl_state_5, 0.0)
+        np.add(r47, r52, r47)
+        np.multiply(r51, r47, r53)
+        np.subtract(r50, r53, r53)
+        np.multiply(r29, r53, r53)
+        np.negative(r53, r50)
         s252 = np.negative(i_P_11)
-        np.fmax(r42, s252, r42)
-        np.fmin(r42, i_P_11, o_aux_4)
-        np.subtract(o_aux_4, r19, o_aux_6)
-        np.multiply(i_gains_5, o_aux_6, r42)
-        np.absolute(i_x_meas_9, r45)
-        np.less_equal(r45, 40.0, r45)
-        r46 = np.where(r45, i_x_meas_9, 0.0)
-        np.absolute(i_x_meas_10, r47)
-        np.less_equal(r47, 40.0, r47)
-        np.sin(r19, r19)
-        np.sin(r22, r48)
-        np.multiply(r19, r48, r49)
-        np.less_equal(0.0, r23, b4)
-        np.fmax(r23, 0.001, r50)
-        r50 = np.where(b4, r50, 0.0)
-        np.logical_not(b4, b4)
-        np.fmin(r23, -0.001, r51)
-        r51 = np.where(b4, r51, 0.0)
-        np.add(r50, r51, r51)
-        np.divide(r49, r51, r50)
-        np.multiply(r50, i_x_meas_10, r50)
-        r50 = np.where(r47, r50, 0.0)
-        np.add(r46, r50, r50)
-        np.absolute(i_x_meas_11, r46)
-        np.less_equal(r46, 40.0, r46)
-        np.multiply(r20, r48, r52)
-        np.divide(r52, r51, r53)
-        np.multiply(r53, i_x_meas_11, r53)
-        r53 = np.where(r46, r53, 0.0)
-        np.add(r50, r53, r53)
-        np.subtract(r42, r53, r42)
-        np.multiply(s24, r42, r50)
-        np.add(r13, r50, r50)
-        np.divide(r50, s39, o_ctrl_state_next_2)
-        np.absolute(i_ctrl_state_3, r50)
-        np.less_equal(r50, 1000000.0, r50)
-        r13 = np.where(r50, i_ctrl_state_3, 0.0)
-        np.multiply(r43, r6, r6)
-        np.multiply(r37, r14, r14)
-        np.add(r6, r14, r14)
-        np.multiply(r25, r14, r14)
-        np.negative(r14, r25)
-        np.fmax(r25, s252, r25)
-        np.fmin(r25, i_P_11, o_aux_5)
-        np.subtract(o_aux_5, r22, o_aux_7)
-        np.multiply(i_gains_5, o_aux_7, r22)
-        np.multiply(r20, i_x_meas_10, r25)
-        r25 = np.where(r47, r25, 0.0)
-        np.multiply(r19, i_x_meas_11, r6)
-        np.negative(r6, r6)
-        r6 = np.where(r46, r6, 0.0)
-        np.add(r25, r6, r6)
-        np.subtract(r22, r6, r22)
-        np.multiply(s24, r22, r25)
-        np.add(r13, r25, r25)
-        np.divide(r25, s39, o_ctrl_state_next_3)
-        np.absolute(r44, r44)
-        np.less_equal(i_P_11, r44, b4)
-        np.absolute(r14, r14)
-        np.less_equal(i_P_11, r14, b3)
-        np.logical_or(b4, b3, b3)
+        np.fmax(r50, s252, r50)
+        np.fmin(r50, i_P_11, o_aux_4)
+        np.subtract(o_aux_4, r23, o_aux_6)
+        np.multiply(i_gains_5, o_aux_6, r50)
+        np.absolute(i_x_meas_9, r54)
+        np.less_equal(r54, 40.0, r54)
+        r55 = np.where(r54, i_x_meas_9, 0.0)
+        np.absolute(i_x_meas_10, r56)
+        np.less_equal(r56, 40.0, r56)
+        np.sin(r23, r23)
+        np.sin(r26, r57)
+        np.multiply(r23, r57, r58)
+        np.less_equal(0.0, r27, b2)
+        np.fmax(r27, 0.001, r59)
+        r59 = np.where(b2, r59, 0.0)
+        np.logical_not(b2, b2)
+        np.fmin(r27, -0.001, r60)
+        r60 = np.where(b2, r60, 0.0)
+        np.add(r59, r60, r60)
+        np.divide(r58, r60, r59)
+        np.multiply(r59, i_x_meas_10, r59)
+        r59 = np.where(r56, r59, 0.0)
+        np.add(r55, r59, r59)
+        np.absolute(i_x_meas_11, r55)
+        np.less_equal(r55, 40.0, r55)
+        np.multiply(r24, r57, r61)
+        np.divide(r61, r60, r62)
+        np.multiply(r62, i_x_meas_11, r62)
+        r62 = np.where(r55, r62, 0.0)
+        np.add(r59, r62, r62)
+        np.subtract(r50, r62, r50)
+        np.multiply(s24, r50, r59)
+        np.add(r17, r59, r59)
+        np.divide(r59, s39, o_ctrl_state_next_2)
+        np.absolute(i_ctrl_state_3, r59)
+        np.less_equal(r59, 1000000.0, r59)
+        r17 = np.where(r59, i_ctrl_state_3, 0.0)
+        np.multiply(r51, r45, r45)
+        np.multiply(r44, r47, r47)
+        np.add(r45, r47, r47)
+        np.multiply(r29, r47, r47)
+        np.negative(r47, r29)
+        np.fmax(r29, s252, r29)
+        np.fmin(r29, i_P_11, o_aux_5)
+        np.subtract(o_aux_5, r26, o_aux_7)
+        np.multiply(i_gains_5, o_aux_7, r26)
+        np.multiply(r24, i_x_meas_10, r29)
+        r29 = np.where(r56, r29, 0.0)
+        np.multiply(r23, i_x_meas_11, r45)
+        np.negative(r45, r45)
+        r45 = np.where(r55, r45, 0.0)
+        np.add(r29, r45, r45)
+        np.subtract(r26, r45, r26)
+        np.multiply(s24, r26, r29)
+        np.add(r17, r29, r29)
+        np.divide(r29, s39, o_ctrl_state_next_3)
+        np.absolute(r53, r53)
+        np.less_equal(i_P_11, r53, b2)
+        np.absolute(r47, r47)
+        np.less_equal(i_P_11, r47, b0)
+        np.logical_or(b2, b0, b0)
         s323 = np.multiply(i_P_16, i_P_16)
-        np.multiply(r7, r7, r14)
-        r14 = np.where(b2, r14, 0.0)
-        r14 = np.where(b2, r14, 0.0)
-        np.multiply(r15, r15, r44)
-        r44 = np.where(b5, r44, 0.0)
-        r44 = np.where(b5, r44, 0.0)
-        np.add(r14, r44, r44)
-        np.multiply(i_gains_3, i_gains_3, r14)
-        np.multiply(r44, r14, r14)
-        np.less(s323, r14, b4)
-        np.logical_or(b3, b4, b4)
-        np.less_equal(0.1, r24, b3)
-        np.logical_not(b3, b1)
-        np.logical_or(b4, b1, b4)
-        np.logical_not(b4, b4)
-        np.logical_and(b2, b4, b0)
-        np.multiply(i_gains_11, r7, r7)
-        np.multiply(r7, i_P_10, r7)
-        r7 = np.where(b2, r7, 0.0)
-        np.add(r38, r7, r7)
-        s345 = np.negative(i_P_16)
-        np.fmax(r7, s345, r7)
-        np.fmin(r7, i_P_16, r7)
-        r7 = np.where(b0, r7, 0.0)
-        np.logical_not(b0, b0)
-        r38 = np.where(b0, r38, 0.0)
-        np.add(r7, r38, o_ctrl_state_next_4)
-        np.logical_and(b5, b4, b4)
-        np.multiply(i_gains_11, r15, r15)
-        np.multiply(r15, i_P_10, r15)
-        r15 = np.where(b5, r15, 0.0)
-        np.add(r40, r15, r15)
-        np.fmax(r15, s345, r15)
-        np.fmin(r15, i_P_16, r15)
-        r15 = np.where(b4, r15, 0.0)
-        np.logical_not(b4, b4)
-        r40 = np.where(b4, r40, 0.0)
-        np.add(r15, r40, o_ctrl_state_next_5)
-        r40 = np.where(b8, r30, 0.0)
-        np.absolute(r40, r40)
-        np.multiply(r40, i_gains_1, r40)
-        np.less(i_P_17, r40, b4)
-        np.logical_or(b1, b4, b4)
-        np.copyto(o_aux_12, np.where(b3, r33, 0.0))
-        np.less_equal(s85, o_aux_12, b3)
-        np.multiply(i_gains_10, r30, r30)
-        np.multiply(r30, i_P_10, r30)
-        r30 = np.where(b8, r30, 0.0)
-        np.less(r30, 0.0, b5)
-        np.logical_and(b3, b5, b5)
-        np.less_equal(o_aux_12, 0.0, b3)
-        np.less(0.0, r30, b0)
-        np.logical_and(b3, b0, b0)
-        np.logical_or(b5, b0, b0)
-        np.logical_or(b4, b0, b0)
-        np.logical_not(b0, b0)
-        np.logical_and(b8, b0, b0)
-        np.add(r34, r30, r30)
-        s385 = np.negative(i_P_17)
-        np.fmax(r30, s385, r30)
-        np.fmin(r30, i_P_17, r30)
-        r30 = np.where(b0, r30, 0.0)
-        np.logical_not(b0, b0)
-        r34 = np.where(b0, r34, 0.0)
-        np.add(r30, r34, o_ctrl_state_next_6)
-        r34 = np.where(b1, 1.0, 0.0)
-        np.less(0.5, r34, b1)
-        np.divide(o_aux_12, 4.0, r34)
-        np.fmax(r34, 0.0, r30)
-        np.fmin(r30, i_P_5, r30)
-        np.multiply(i_gains_7, r22, r33)
-        np.subtract(r22, o_ctrl_state_next_3, r22)
-        np.multiply(i_P_9, r22, r22)
-        np.multiply(i_gains_9, r22, r22)
-        np.add(r33, r22, o_aux_10)
-        np.multiply(r20, o_aux_10, r22)
-        np.multiply(r19, r23, r33)
-        np.absolute(i_ref_3, r40)
-        np.less_equal(r40, 1000.0, b0)
-        r15 = np.where(b0, i_ref_3, 0.0)
-        np.logical_not(b0, b0)
-        r38 = np.where(b0, r36, 0.0)
-        np.add(r15, r38, r38)
-        np.subtract(r38, r36, r36)
-        np.sin(r36, r38)
-        np.cos(r36, r36)
-        np.arctan2(r38, r36, r36)
-        np.less_equal(r36, -3.141592653589793, b0)
-        np.add(r36, 6.283185307179586, r38)
-        r38 = np.where(b0, r38, 0.0)
-        np.logical_not(b0, b0)
-        r36 = np.where(b0, r36, 0.0)
-        np.add(r38, r36, o_aux_8)
-        np.multiply(i_gains_6, o_aux_8, r36)
-        np.divide(r19, r51, r38)
-        np.multiply(r38, i_x_meas_10, r38)
-        r38 = np.where(r47, r38, 0.0)
-        np.divide(r20, r51, r51)
-        np.multiply(r51, i_x_meas_11, r51)
-        r51 = np.where(r46, r51, 0.0)
-        np.add(r38, r51, r51)
-        np.subtract(r36, r51, r36)
-        np.multiply(i_gains_8, r36, o_aux_11)
-        np.multiply(r33, o_aux_11, r36)
-        np.add(r22, r36, r36)
-        np.multiply(r24, r53, r22)
-        np.multiply(r49, r6, r49)
-        np.subtract(r22, r49, r49)
-        np.multiply(r49, r51, r49)
-        np.multiply(r19, r53, r22)
-        np.multiply(r22, r6, r22)
-        np.subtract(r49, r22, r22)
-        np.add(r36, r22, r22)
-        np.multiply(i_P_3, r22, r22)
-        np.multiply(i_P_2, i_x_meas_9, r36)
-        np.multiply(i_x_meas_11, r36, r49)
-        r49 = np.where(r46, r49, 0.0)
-        r49 = np.where(r45, r49, 0.0)
-        np.multiply(i_P_4, i_x_meas_11, r38)
-        np.multiply(i_x_meas_9, r38, r15)
-        r15 = np.where(r45, r15, 0.0)
-        r15 = np.where(r46, r15, 0.0)
-        np.subtract(r49, r15, r15)
-        np.add(r22, r15, o_aux_14)
-        s464 = np.multiply(2.8284271247461903, i_P_1)
-        np.divide(o_aux_14, s464, r15)
-        np.multiply(i_gains_7, r42, r22)
-        np.subtract(r42, o_ctrl_state_next_2, r42)
-        np.multiply(i_P_9, r42, r42)
-        np.multiply(i_gains_9, r42, r42)
-        np.add(r22, r42, o_aux_9)
-        np.multiply(r48, o_aux_11, r48)
-        np.subtract(o_aux_9, r48, r48)
-        np.multiply(r23, r6, r23)
-        np.multiply(r23, r51, r23)
-        np.subtract(r48, r23, r23)
-        np.multiply(i_P_2, r23, r23)
-        np.multiply(i_x_meas_10, r38, r38)
-        r38 = np.where(r47, r38, 0.0)
-        r38 = np.where(r46, r38, 0.0)
-        np.multiply(i_P_3, i_x_meas_10, r48)
-        np.multiply(i_x_meas_11, r48, r42)
-        r42 = np.where(r46, r42, 0.0)
-        r42 = np.where(r47, r42, 0.0)
-        np.subtract(r38, r42, r42)
-        np.add(r23, r42, o_aux_13)
-        np.divide(o_aux_13, s464, r42)
-        np.subtract(r15, r42, r23)
-        np.subtract(r42, r15, r38)
-        np.fmax(r23, r38, r22)
-        np.add(r42, r15, r15)
-        np.fmax(r22, r15, r22)
-        np.negative(r15, r42)
-        np.fmax(r22, r42, r22)
-        np.fmin(r23, r38, r49)
-        np.fmin(r49, r15, r49)
-        np.fmin(r49, r42, r42)
-        np.subtract(r22, r42, r42)
-        np.less(i_P_5, r42, b0)
-        np.fmax(r42, 1e-12, r42)
-        np.divide(i_P_5, r42, r42)
-        r42 = np.where(b0, r42, 0.0)
-        np.logical_not(b0, b0)
-        r22 = np.where(b0, 1.0, 0.0)
-        np.add(r42, r22, r22)
-        np.multiply(r22, r23, r23)
-        np.multiply(r24, o_aux_11, r24)
-        np.multiply(r19, o_aux_10, r19)
-        np.subtract(r24, r19, r19)
-        np.multiply(r20, r53, r20)
-        np.multiply(r20, r6, r20)
-        np.multiply(r33, r53, r53)
-        np.multiply(r52, r6, r6)
-        np.add(r53, r6, r6)
-        np.multiply(r6, r51, r51)
-        np.add(r20, r51, r51)
-        np.subtract(r19, r51, r51)
-        np.multiply(i_P_4, r51, r51)
-        np.multiply(i_x_meas_9, r48, r48)
-        r48 = np.where(r45, r48, 0.0)
-        r48 = np.where(r47, r48, 0.0)
-        np.multiply(i_x_meas_10, r36, r36)
-        r36 = np.where(r47, r36, 0.0)
-        r36 = np.where(r45, r36, 0.0)
-        np.subtract(r48, r36, r36)
-        np.add(r51, r36, o_aux_15)
-        s527 = np.multiply(4.0, i_P_6)
-        np.divide(o_aux_15, s527, r36)
-        np.add(r36, r36, r51)
-        np.negative(r51, r48)
-        np.less(1e-12, r48, b0)
-        np.less(1e-12, r51, b8)
-        np.multiply(r22, r15, r15)
-        np.subtract(r23, r15, r19)
-        np.subtract(i_P_5, r19, r19)
-        np.fmax(r51, 1e-12, r51)
-        np.divide(r19, r51, r19)
-        np.fmin(1.0, r19, r19)
-        r19 = np.where(b8, r19, 0.0)
-        np.logical_not(b8, b4)
-        r20 = np.where(b4, 1.0, 0.0)
-        np.add(r19, r20, r20)
-        np.add(r23, r15, r19)
-        np.subtract(i_P_5, r19, r19)
-        np.divide(r19, r51, r19)
-        np.fmin(r20, r19, r19)
-        r19 = np.where(b8, r19, 0.0)
-        r20 = np.where(b4, r20, 0.0)
-        np.add(r19, r20, r20)
-        np.multiply(r22, r38, r38)
-        np.subtract(r38, r15, r19)
-        np.subtract(i_P_5, r19, r19)
-        np.divide(r19, r51, r19)
-        np.fmin(r20, r19, r19)
-        r19 = np.where(b8, r19, 0.0)
-        r20 = np.where(b4, r20, 0.0)
-        np.add(r19, r20, r20)
-        np.add(r38, r15, r19)
-        np.subtract(i_P_5, r19, r19)
-        np.divide(r19, r51, r51)
-        np.fmin(r20, r51, r51)
-        r51 = np.where(b8, r51, 0.0)
-        r20 = np.where(b4, r20, 0.0)
-        np.add(r51, r20, r20)
-        np.subtract(r15, r23, r51)
-        np.subtract(i_P_5, r51, r51)
-        np.fmax(r48, 1e-12, r48)
-        np.divide(r51, r48, r51)
-        np.fmin(r20, r51, r51)
-        r51 = np.where(b0, r51, 0.0)
+        np.multiply(r9, r9, r47)
+        r47 = np.where(b1, r47, 0.0)
+        r47 = np.where(b1, r47, 0.0)
+        np.multiply(r19, r19, r53)
+        r53 = np.where(b3, r53, 0.0)
+        r53 = np.where(b3, r53, 0.0)
+        np.add(r47, r53, r53)
+        np.multiply(i_gains_3, i_gains_3, r47)
+        np.multiply(r53, r47, r47)
+        np.less(s323, r47, b2)
+        np.logical_or(b0, b2, b2)
+        np.less_equal(0.1, r28, b0)
         np.logical_not(b0, b4)
-        r20 = np.where(b4, r20, 0.0)
-        np.add(r51, r20, r20)
-        np.subtract(r15, r38, r51)
-        np.subtract(i_P_5, r51, r51)
-        np.divide(r51, r48, r51)
-        np.fmin(r20, r51, r51)
-        r51 = np.where(b0, r51, 0.0)
-        r20 = np.where(b4, r20, 0.0)
-        np.add(r51, r20, r20)
-        np.add(r15, r23, r51)
-        np.add(i_P_5, r51, r51)
-        np.divide(r51, r48, r51)
-        np.fmin(r20, r51, r51)
-        r51 = np.where(b0, r51, 0.0)
-        r20 = np.where(b4, r20, 0.0)
-        np.add(r51, r20, r20)
-        np.add(r15, r38, r51)
-        np.add(i_P_5, r51, r51)
-        np.divide(r51, r48, r48)
-        np.fmin(r20, r48, r48)
-        r48 = np.where(b0, r48, 0.0)
-        r20 = np.where(b4, r20, 0.0)
-        np.add(r48, r20, r20)
-        np.fmax(r20, 0.0, r20)
-        np.multiply(r20, r36, r36)
-        np.add(r23, r36, r23)
-        np.add(r38, r36, r38)
-        np.fmin(r23, r38, r48)
-        np.subtract(r15, r36, r51)
-        np.fmin(r48, r51, r48)
-        np.add(r15, r36, r36)
-        np.negative(r36, r15)
-        np.fmin(r48, r15, r48)
-        np.negative(r48, r19)
-        np.fmax(r30, r19, r6)
-        r6 = np.where(b1, r6, 0.0)
-        np.logical_not(b1, b1)
-        r30 = np.where(b1, r30, 0.0)
-        np.add(r6, r30, r30)
-        np.fmax(r23, r38, r6)
-        np.fmax(r6, r51, r6)
-        np.fmax(r6, r15, r15)
-        np.subtract(i_P_5, r15, r15)
-        np.fmin(r30, r15, r15)
-        np.add(r15, r48, r48)
-        np.less(r48, 0.0, b1)
-        np.fmax(r19, 1e-12, r19)
-        np.divide(r15, r19, r19)
-        r19 = np.where(b1, r19, 0.0)
-        np.logical_not(b1, b1)
-        r48 = np.where(b1, 1.0, 0.0)
-        np.add(r19, r48, r48)
-        np.multiply(r48, r23, r23)
-        np.add(r15, r23, r23)
-        np.absolute(r23, r19)
-        np.less(r19, 1e+30, b1)
-        np.fmax(r23, 0.0, r19)
-        np.fmin(r19, i_P_5, r19)
-        np.copyto(o_T_0, np.where(b1, r19, 0.0))
-        np.multiply(r48, r38, r38)
-        np.add(r15, r38, r38)
-        np.absolute(r38, r19)
-        np.less(r19, 1e+30, b4)
-        np.fmax(r38, 0.0, r19)
-        np.fmin(r19, i_P_5, r19)
-        np.copyto(o_T_1, np.where(b4, r19, 0.0))
-        np.multiply(r48, r51, r51)
-        np.add(r15, r51, r51)
-        np.absolute(r51, r19)
-        np.less(r19, 1e+30, b0)
-        np.fmax(r51, 0.0, r19)
-        np.fmin(r19, i_P_5, r19)
-        np.copyto(o_T_2, np.where(b0, r19, 0.0))
-        np.multiply(r48, r36, r36)
-        np.subtract(r15, r36, r36)
-        np.absolute(r36, r19)
-        np.less(r19, 1e+30, b8)
-        np.fmax(r36, 0.0, r19)
-        np.fmin(r19, i_P_5, r19)
-        np.copyto(o_T_3, np.where(b8, r19, 0.0))
-        np.divide(o_aux_12, s85, r19)
-        np.add(1.0, r19, o_aux_0)
+        np.logical_or(b2, b4, b2)
+        np.logical_not(b2, b2)
+        np.logical_and(b1, b2, b6)
+        np.multiply(i_gains_11, r9, r9)
+        np.multiply(r9, i_P_10, r9)
+        r9 = np.where(b1, r9, 0.0)
+        np.add(r49, r9, r9)
+        s345 = np.negative(i_P_16)
+        np.fmax(r9, s345, r9)
+        np.fmin(r9, i_P_16, r9)
+        r9 = np.where(b6, r9, 0.0)
+        np.logical_not(b6, b6)
+        r49 = np.where(b6, r49, 0.0)
+        np.add(r9, r49, o_ctrl_state_next_4)
+        np.logical_and(b3, b2, b2)
+        np.multiply(i_gains_11, r19, r19)
+        np.multiply(r19, i_P_10, r19)
+        r19 = np.where(b3, r19, 0.0)
+        np.add(r52, r19, r19)
+        np.fmax(r19, s345, r19)
+        np.fmin(r19, i_P_16, r19)
+        r19 = np.where(b2, r19, 0.0)
+        np.logical_not(b2, b2)
+        r52 = np.where(b2, r52, 0.0)
+        np.add(r19, r52, o_ctrl_state_next_5)
+        r52 = np.where(b5, r36, 0.0)
+        np.absolute(r52, r52)
+        np.multiply(r52, i_gains_1, r52)
+        np.less(i_P_17, r52, b2)
+        np.logical_or(b4, b2, b2)
+        np.copyto(o_aux_12, np.where(b0, r40, 0.0))
+        np.less_equal(s85, o_aux_12, b0)
+        np.multiply(i_gains_10, r36, r36)
+        np.multiply(r36, i_P_10, r36)
+        r36 = np.where(b5, r36, 0.0)
+        np.less(r36, 0.0, b3)
+        np.logical_and(b0, b3, b3)
+        np.less_equal(o_aux_12, 0.0, b0)
+        np.less(0.0, r36, b6)
+        np.logical_and(b0, b6, b6)
+        np.logical_or(b3, b6, b6)
+        np.logical_or(b2, b6, b6)
+        np.logical_not(b6, b6)
+        np.logical_and(b5, b6, b6)
+        np.add(r41, r36, r36)
+        s385 = np.negative(i_P_17)
+        np.fmax(r36, s385, r36)
+        np.fmin(r36, i_P_17, r36)
+        r36 = np.where(b6, r36, 0.0)
+        np.logical_not(b6, b6)
+        r41 = np.where(b6, r41, 0.0)
+        np.add(r36, r41, o_ctrl_state_next_6)
+        r41 = np.where(b4, 1.0, 0.0)
+        np.less(0.5, r41, b4)
+        np.divide(o_aux_12, 4.0, r41)
+        np.fmax(r41, 0.0, r36)
+        np.fmin(r36, i_P_5, r36)
+        np.multiply(i_gains_7, r26, r40)
+        np.subtract(r26, o_ctrl_state_next_3, r26)
+        np.multiply(i_P_9, r26, r26)
+        np.multiply(i_gains_9, r26, r26)
+        np.add(r40, r26, o_aux_10)
+        np.multiply(r24, o_aux_10, r26)
+        np.multiply(r23, r27, r40)
+        np.absolute(i_ref_3, r52)
+        np.less_equal(r52, 1000.0, b6)
+        r19 = np.where(b6, i_ref_3, 0.0)
+        np.logical_not(b6, b6)
+        r49 = np.where(b6, r43, 0.0)
+        np.add(r19, r49, r49)
+        np.subtract(r49, r43, r43)
+        np.sin(r43, r49)
+        np.cos(r43, r43)
+        np.arctan2(r49, r43, r43)
+        np.less_equal(r43, -3.141592653589793, b6)
+        np.add(r43, 6.283185307179586, r49)
+        r49 = np.where(b6, r49, 0.0)
+        np.logical_not(b6, b6)
+        r43 = np.where(b6, r43, 0.0)
+        np.add(r49, r43, o_aux_8)
+        np.multiply(i_gains_6, o_aux_8, r43)
+        np.divide(r23, r60, r49)
+        np.multiply(r49, i_x_meas_10, r49)
+        r49 = np.where(r56, r49, 0.0)
+        np.divide(r24, r60, r60)
+        np.multiply(r60, i_x_meas_11, r60)
+        r60 = np.where(r55, r60, 0.0)
+        np.add(r49, r60, r60)
+        np.subtract(r43, r60, r43)
+        np.multiply(i_gains_8, r43, o_aux_11)
+        np.multiply(r40, o_aux_11, r43)
+        np.add(r26, r43, r43)
+        np.multiply(r28, r62, r26)
+        np.multiply(r58, r45, r58)
+        np.subtract(r26, r58, r58)
+        np.multiply(r58, r60, r58)
+        np.multiply(r23, r62, r26)
+        np.multiply(r26, r45, r26)
+        np.subtract(r58, r26, r26)
+        np.add(r43, r26, r26)
+        np.multiply(i_P_3, r26, r26)
+        np.multiply(i_P_2, i_x_meas_9, r43)
+        np.multiply(i_x_meas_11, r43, r58)
+        r58 = np.where(r55, r58, 0.0)
+        r58 = np.where(r54, r58, 0.0)
+        np.multiply(i_P_4, i_x_meas_11, r49)
+        np.multiply(i_x_meas_9, r49, r19)
+        r19 = np.where(r54, r19, 0.0)
+        r19 = np.where(r55, r19, 0.0)
+        np.subtract(r58, r19, r19)
+        np.add(r26, r19, o_aux_14)
+        s464 = np.multiply(2.8284271247461903, i_P_1)
+        np.divide(o_aux_14, s464, r19)
+        np.multiply(i_gains_7, r50, r26)
+        np.subtract(r50, o_ctrl_state_next_2, r50)
+        np.multiply(i_P_9, r50, r50)
+        np.multiply(i_gains_9, r50, r50)
+        np.add(r26, r50, o_aux_9)
+        np.multiply(r57, o_aux_11, r57)
+        np.subtract(o_aux_9, r57, r57)
+        np.multiply(r27, r45, r27)
+        np.multiply(r27, r60, r27)
+        np.subtract(r57, r27, r27)
+        np.multiply(i_P_2, r27, r27)
+        np.multiply(i_x_meas_10, r49, r49)
+        r49 = np.where(r56, r49, 0.0)
+        r49 = np.where(r55, r49, 0.0)
+        np.multiply(i_P_3, i_x_meas_10, r57)
+        np.multiply(i_x_meas_11, r57, r50)
+        r50 = np.where(r55, r50, 0.0)
+        r50 = np.where(r56, r50, 0.0)
+        np.subtract(r49, r50, r50)
+        np.add(r27, r50, o_aux_13)
+        np.divide(o_aux_13, s464, r50)
+        np.subtract(r19, r50, r27)
+        np.subtract(r50, r19, r49)
+        np.fmax(r27, r49, r26)
+        np.add(r50, r19, r19)
+        np.fmax(r26, r19, r26)
+        np.negative(r19, r50)
+        np.fmax(r26, r50, r26)
+        np.fmin(r27, r49, r58)
+        np.fmin(r58, r19, r58)
+        np.fmin(r58, r50, r50)
+        np.subtract(r26, r50, r50)
+        np.less(i_P_5, r50, b6)
+        np.fmax(r50, 1e-12, r50)
+        np.divide(i_P_5, r50, r50)
+        r50 = np.where(b6, r50, 0.0)
+        np.logical_not(b6, b6)
+        r26 = np.where(b6, 1.0, 0.0)
+        np.add(r50, r26, r26)
+        np.multiply(r26, r27, r27)
+        np.multiply(r28, o_aux_11, r28)
+        np.multiply(r23, o_aux_10, r23)
+        np.subtract(r28, r23, r23)
+        np.multiply(r24, r62, r24)
+        np.multiply(r24, r45, r24)
+        np.multiply(r40, r62, r62)
+        np.multiply(r61, r45, r45)
+        np.add(r62, r45, r45)
+        np.multiply(r45, r60, r60)
+        np.add(r24, r60, r60)
+        np.subtract(r23, r60, r60)
+        np.multiply(i_P_4, r60, r60)
+        np.multiply(i_x_meas_9, r57, r57)
+        r57 = np.where(r54, r57, 0.0)
+        r57 = np.where(r56, r57, 0.0)
+        np.multiply(i_x_meas_10, r43, r43)
+        r43 = np.where(r56, r43, 0.0)
+        r43 = np.where(r54, r43, 0.0)
+        np.subtract(r57, r43, r43)
+        np.add(r60, r43, o_aux_15)
+        s527 = np.multiply(4.0, i_P_6)
+        np.divide(o_aux_15, s527, r43)
+        np.add(r43, r43, r60)
+        np.negative(r60, r57)
+        np.less(1e-12, r57, b6)
+        np.less(1e-12, r60, b5)
+        np.multiply(r26, r19, r19)
+        np.subtract(r27, r19, r23)
+        np.subtract(i_P_5, r23, r23)
+        np.fmax(r60, 1e-12, r60)
+        np.divide(r23, r60, r23)
+        np.fmin(1.0, r23, r23)
+        r23 = np.where(b5, r23, 0.0)
+        np.logical_not(b5, b2)
+        r24 = np.where(b2, 1.0, 0.0)
+        np.add(r23, r24, r24)
+        np.add(r27, r19, r23)
+        np.subtract(i_P_5, r23, r23)
+        np.divide(r23, r60, r23)
+        np.fmin(r24, r23, r23)
+        r23 = np.where(b5, r23, 0.0)
+        r24 = np.where(b2, r24, 0.0)
+        np.add(r23, r24, r24)
+        np.multiply(r26, r49, r49)
+        np.subtract(r49, r19, r23)
+        np.subtract(i_P_5, r23, r23)
+        np.divide(r23, r60, r23)
+        np.fmin(r24, r23, r23)
+        r23 = np.where(b5, r23, 0.0)
+        r24 = np.where(b2, r24, 0.0)
+        np.add(r23, r24, r24)
+        np.add(r49, r19, r23)
+        np.subtract(i_P_5, r23, r23)
+        np.divide(r23, r60, r60)
+        np.fmin(r24, r60, r60)
+        r60 = np.where(b5, r60, 0.0)
+        r24 = np.where(b2, r24, 0.0)
+        np.add(r60, r24, r24)
+        np.subtract(r19, r27, r60)
+        np.subtract(i_P_5, r60, r60)
+        np.fmax(r57, 1e-12, r57)
+        np.divide(r60, r57, r60)
+        np.fmin(r24, r60, r60)
+        r60 = np.where(b6, r60, 0.0)
+        np.logical_not(b6, b2)
+        r24 = np.where(b2, r24, 0.0)
+        np.add(r60, r24, r24)
+        np.subtract(r19, r49, r60)
+        np.subtract(i_P_5, r60, r60)
+        np.divide(r60, r57, r60)
+        np.fmin(r24, r60, r60)
+        r60 = np.where(b6, r60, 0.0)
+        r24 = np.where(b2, r24, 0.0)
+        np.add(r60, r24, r24)
+        np.add(r19, r27, r60)
+        np.add(i_P_5, r60, r60)
+        np.divide(r60, r57, r60)
+        np.fmin(r24, r60, r60)
+        r60 = np.where(b6, r60, 0.0)
+        r24 = np.where(b2, r24, 0.0)
+        np.add(r60, r24, r24)
+        np.add(r19, r49, r60)
+        np.add(i_P_5, r60, r60)
+        np.divide(r60, r57, r57)
+        np.fmin(r24, r57, r57)
+        r57 = np.where(b6, r57, 0.0)
+        r24 = np.where(b2, r24, 0.0)
+        np.add(r57, r24, r24)
+        np.fmax(r24, 0.0, r24)
+        np.multiply(r24, r43, r43)
+        np.add(r27, r43, r27)
+        np.add(r49, r43, r49)
+        np.fmin(r27, r49, r57)
+        np.subtract(r19, r43, r60)
+        np.fmin(r57, r60, r57)
+        np.add(r19, r43, r43)
+        np.negative(r43, r19)
+        np.fmin(r57, r19, r57)
+        np.negative(r57, r23)
+        np.fmax(r36, r23, r45)
+        r45 = np.where(b4, r45, 0.0)
+        np.logical_not(b4, b4)
+        r36 = np.where(b4, r36, 0.0)
+        np.add(r45, r36, r36)
+        np.fmax(r27, r49, r45)
+        np.fmax(r45, r60, r45)
+        np.fmax(r45, r19, r19)
+        np.subtract(i_P_5, r19, r19)
+        np.fmin(r36, r19, r19)
+        np.add(r19, r57, r57)
+        np.less(r57, 0.0, b4)
+        np.fmax(r23, 1e-12, r23)
+        np.divide(r19, r23, r23)
+        r23 = np.where(b4, r23, 0.0)
+        np.logical_not(b4, b4)
+        r57 = np.where(b4, 1.0, 0.0)
+        np.add(r23, r57, r57)
+        np.multiply(r57, r27, r27)
+        np.add(r19, r27, r27)
+        np.absolute(r27, r23)
+        np.less(r23, 1e+30, b4)
+        np.fmax(r27, 0.0, r23)
+        np.fmin(r23, i_P_5, r23)
+        np.copyto(o_T_0, np.where(b4, r23, 0.0))
+        np.multiply(r57, r49, r49)
+        np.add(r19, r49, r49)
+        np.absolute(r49, r23)
+        np.less(r23, 1e+30, b2)
+        np.fmax(r49, 0.0, r23)
+        np.fmin(r23, i_P_5, r23)
+        np.copyto(o_T_1, np.where(b2, r23, 0.0))
+        np.multiply(r57, r60, r60)
+        np.add(r19, r60, r60)
+        np.absolute(r60, r23)
+        np.less(r23, 1e+30, b6)
+        np.fmax(r60, 0.0, r23)
+        np.fmin(r23, i_P_5, r23)
+        np.copyto(o_T_2, np.where(b6, r23, 0.0))
+        np.multiply(r57, r43, r43)
+        np.subtract(r19, r43, r43)
+        np.absolute(r43, r23)
+        np.less(r23, 1e+30, b5)
+        np.fmax(r43, 0.0, r23)
+        np.fmin(r23, i_P_5, r23)
+        np.copyto(o_T_3, np.where(b5, r23, 0.0))
+        np.divide(o_aux_12, s85, r23)
+        np.add(1.0, r23, o_aux_0)
         s657 = np.multiply(1.4142135623730951, i_P_1)
         s658 = np.divide(2.0, s657)
-        np.multiply(o_aux_13, s658, r19)
-        np.divide(r19, s85, r19)
-        np.negative(r19, o_aux_1)
-        np.multiply(o_aux_14, s658, r19)
-        np.divide(r19, s85, r19)
-        np.negative(r19, o_aux_2)
+        np.multiply(o_aux_13, s658, r23)
+        np.divide(r23, s85, r23)
+        np.negative(r23, o_aux_1)
+        np.multiply(o_aux_14, s658, r23)
+        np.divide(r23, s85, r23)
+        np.negative(r23, o_aux_2)
         s665 = np.multiply(i_P_6, s85)
         np.divide(o_aux_15, s665, o_aux_3)
         s668 = np.less(0.5, i_P_12) * 1.0
-        np.divide(o_T_0, i_P_5, r19)
-        np.fmax(r19, 0.0, r30)
-        np.sqrt(r30, r30)
-        r30 = np.where(s668, r30, 0.0)
+        np.divide(o_T_0, i_P_5, r23)
+        np.fmax(r23, 0.0, r36)
+        np.sqrt(r36, r36)
+        r36 = np.where(s668, r36, 0.0)
         s673 = np.equal(s668, 0.0) * 1.0
-        r19 = np.where(s673, r19, 0.0)
-        np.add(r30, r19, r19)
-        np.multiply(1000.0, r19, r19)
-        np.add(1000.0, r19, o_aux_16)
-        np.divide(o_T_1, i_P_5, r19)
-        np.fmax(r19, 0.0, r30)
-        np.sqrt(r30, r30)
-        r30 = np.where(s668, r30, 0.0)
-        r19 = np.where(s673, r19, 0.0)
-        np.add(r30, r19, r19)
-        np.multiply(1000.0, r19, r19)
-        np.add(1000.0, r19, o_aux_17)
-        np.divide(o_T_2, i_P_5, r19)
-        np.fmax(r19, 0.0, r30)
-        np.sqrt(r30, r30)
-        r30 = np.where(s668, r30, 0.0)
-        r19 = np.where(s673, r19, 0.0)
-        np.add(r30, r19, r19)
-        np.multiply(1000.0, r19, r19)
-        np.add(1000.0, r19, o_aux_18)
-        np.divide(o_T_3, i_P_5, r19)
-        np.fmax(r19, 0.0, r30)
-        np.sqrt(r30, r30)
-        r30 = np.where(s668, r30, 0.0)
-        r19 = np.where(s673, r19, 0.0)
-        np.add(r30, r19, r19)
-        np.multiply(1000.0, r19, r19)
-        np.add(1000.0, r19, o_aux_19)
-        np.not_equal(r22, 1.0, b5)
-        np.not_equal(r20, 1.0, b3)
-        np.logical_or(b5, b3, b3)
-        np.not_equal(r15, r34, b5)
-        np.not_equal(r48, 1.0, b2)
-        np.logical_or(b5, b2, b2)
-        np.logical_or(b3, b2, b2)
-        r48 = np.where(b2, 1.0, 0.0)
-        np.equal(o_T_0, r23, b2)
-        np.logical_and(b1, b2, b2)
-        np.logical_not(b2, b2)
-        r23 = np.where(b2, 1.0, 0.0)
-        np.fmax(0.0, r23, r23)
-        np.equal(o_T_1, r38, b2)
-        np.logical_and(b4, b2, b2)
-        np.logical_not(b2, b2)
-        r38 = np.where(b2, 1.0, 0.0)
-        np.fmax(r23, r38, r38)
-        np.equal(o_T_2, r51, b2)
-        np.logical_and(b0, b2, b2)
-        np.logical_not(b2, b2)
-        r51 = np.where(b2, 1.0, 0.0)
-        np.fmax(r38, r51, r51)
-        np.equal(o_T_3, r36, b2)
-        np.logical_and(b8, b2, b2)
-        np.logical_not(b2, b2)
-        r36 = np.where(b2, 1.0, 0.0)
-        np.fmax(r51, r36, r36)
-        np.fmax(r48, r36, o_aux_20)
-        np.subtract(1.0, r2, r2)
-        np.fmax(0.0, r2, r2)
-        np.subtract(1.0, r10, r10)
-        np.fmax(r2, r10, r10)
-        np.subtract(1.0, r28, r28)
-        np.fmax(r10, r28, r28)
+        r23 = np.where(s673, r23, 0.0)
+        np.add(r36, r23, r23)
+        np.multiply(1000.0, r23, r23)
+        np.add(1000.0, r23, o_aux_16)
+        np.divide(o_T_1, i_P_5, r23)
+        np.fmax(r23, 0.0, r36)
+        np.sqrt(r36, r36)
+        r36 = np.where(s668, r36, 0.0)
+        r23 = np.where(s673, r23, 0.0)
+        np.add(r36, r23, r23)
+        np.multiply(1000.0, r23, r23)
+        np.add(1000.0, r23, o_aux_17)
+        np.divide(o_T_2, i_P_5, r23)
+        np.fmax(r23, 0.0, r36)
+        np.sqrt(r36, r36)
+        r36 = np.where(s668, r36, 0.0)
+        r23 = np.where(s673, r23, 0.0)
+        np.add(r36, r23, r23)
+        np.multiply(1000.0, r23, r23)
+        np.add(1000.0, r23, o_aux_18)
+        np.divide(o_T_3, i_P_5, r23)
+        np.fmax(r23, 0.0, r36)
+        np.sqrt(r36, r36)
+        r36 = np.where(s668, r36, 0.0)
+        r23 = np.where(s673, r23, 0.0)
+        np.add(r36, r23, r23)
+        np.multiply(1000.0, r23, r23)
+        np.add(1000.0, r23, o_aux_19)
+        np.not_equal(r26, 1.0, b3)
+        np.not_equal(r24, 1.0, b0)
+        np.logical_or(b3, b0, b0)
+        np.not_equal(r19, r41, b3)
+        np.not_equal(r57, 1.0, b1)
+        np.logical_or(b3, b1, b1)
+        np.logical_or(b0, b1, b1)
+        r57 = np.where(b1, 1.0, 0.0)
+        np.equal(o_T_0, r27, b1)
+        np.logical_and(b4, b1, b1)
+        np.logical_not(b1, b1)
+        r27 = np.where(b1, 1.0, 0.0)
+        np.fmax(0.0, r27, r27)
+        np.equal(o_T_1, r49, b1)
+        np.logical_and(b2, b1, b1)
+        np.logical_not(b1, b1)
+        r49 = np.where(b1, 1.0, 0.0)
+        np.fmax(r27, r49, r49)
+        np.equal(o_T_2, r60, b1)
+        np.logical_and(b6, b1, b1)
+        np.logical_not(b1, b1)
+        r60 = np.where(b1, 1.0, 0.0)
+        np.fmax(r49, r60, r60)
+        np.equal(o_T_3, r43, b1)
+        np.logical_and(b5, b1, b1)
+        np.logical_not(b1, b1)
+        r43 = np.where(b1, 1.0, 0.0)
+        np.fmax(r60, r43, r43)
+        np.fmax(r57, r43, o_aux_20)
+        np.subtract(1.0, r3, r3)
+        np.fmax(0.0, r3, r3)
+        np.subtract(1.0, r13, r13)
+        np.fmax(r3, r13, r13)
+        np.subtract(1.0, r33, r33)
+        np.fmax(r13, r33, r33)
         np.subtract(1.0, r0, r0)
-        np.fmax(r28, r0, r0)
-        np.subtract(1.0, r8, r8)
-        np.fmax(r0, r8, r8)
-        np.subtract(1.0, r26, r26)
-        np.fmax(r8, r26, r26)
-        np.subtract(1.0, r18, r18)
-        np.fmax(r26, r18, r18)
-        np.subtract(1.0, r21, r21)
-        np.fmax(r18, r21, r21)
-        np.subtract(1.0, r35, r35)
-        np.fmax(r21, r35, r35)
-        np.subtract(1.0, r45, r45)
-        np.fmax(r35, r45, r45)
-        np.subtract(1.0, r47, r47)
-        np.fmax(r45, r47, r47)
-        np.subtract(1.0, r46, r46)
-        np.fmax(r47, r46, r46)
+        np.fmax(r33, r0, r0)
+        np.subtract(1.0, r10, r10)
+        np.fmax(r0, r10, r10)
+        np.subtract(1.0, r30, r30)
+        np.fmax(r10, r30, r30)
+        np.subtract(1.0, r22, r22)
+        np.fmax(r30, r22, r22)
+        np.subtract(1.0, r25, r25)
+        np.fmax(r22, r25, r25)
+        np.subtract(1.0, r42, r42)
+        np.fmax(r25, r42, r42)
+        np.subtract(1.0, r54, r54)
+        np.fmax(r42, r54, r54)
+        np.subtract(1.0, r56, r56)
+        np.fmax(r54, r56, r56)
+        np.subtract(1.0, r55, r55)
+        np.fmax(r56, r55, r55)
         np.less(100000.0, r1, r1)
         np.fmax(0.0, r1, r1)
-        np.less(100000.0, r5, r5)
-        np.fmax(r1, r5, r5)
-        np.less(100000.0, r27, r27)
-        np.fmax(r5, r27, r27)
-        np.less(1000.0, r40, r40)
-        np.fmax(r27, r40, r40)
-        np.less(100.0, r3, r3)
-        np.fmax(r40, r3, r3)
-        np.less(100.0, r11, r11)
-        np.fmax(r3, r11, r11)
-        np.less(100.0, r29, r29)
-        np.fmax(r11, r29, r29)
-        np.less(100.0, r39, r39)
-        np.fmax(r29, r39, r39)
-        np.less(100.0, r41, r41)
-        np.fmax(r39, r41, r41)
-        np.less(100.0, r32, r32)
-        np.fmax(r41, r32, r32)
-        np.subtract(1.0, r4, r4)
-        np.fmax(0.0, r4, r4)
-        np.subtract(1.0, r12, r12)
-        np.fmax(r4, r12, r12)
+        np.less(100000.0, r7, r7)
+        np.fmax(r1, r7, r7)
+        np.less(100000.0, r31, r31)
+        np.fmax(r7, r31, r31)
+        np.less(1000.0, r52, r52)
+        np.fmax(r31, r52, r52)
+        np.less(100.0, r4, r4)
+        np.fmax(r52, r4, r4)
+        np.less(100.0, r14, r14)
+        np.fmax(r4, r14, r14)
+        np.less(100.0, r34, r34)
+        np.fmax(r14, r34, r34)
+        np.less(100.0, r46, r46)
+        np.fmax(r34, r46, r46)
+        np.less(100.0, r48, r48)
+        np.fmax(r46, r48, r48)
+        np.less(100.0, r38, r38)
+        np.fmax(r48, r38, r38)
+        np.add(r2, r5, r5)
+        np.add(r5, r8, r8)
+        np.add(r12, r15, r15)
+        np.add(r15, r18, r18)
+        np.multiply(r8, r18, r18)
+        np.add(r32, r35, r35)
+        np.add(r35, r39, r39)
+        np.multiply(r18, r39, r39)
+        np.equal(r39, 0.0, r39)
+        np.fmax(r38, r39, r39)
+        np.subtract(1.0, r6, r6)
+        np.fmax(0.0, r6, r6)
         np.subtract(1.0, r16, r16)
-        np.fmax(r12, r16, r16)
-        np.subtract(1.0, r50, r50)
-        np.fmax(r16, r50, r50)
-        np.subtract(1.0, r9, r9)
-        np.fmax(r50, r9, r9)
-        np.subtract(1.0, r17, r17)
-        np.fmax(r9, r17, r17)
-        np.subtract(1.0, r31, r31)
-        np.fmax(r17, r31, r31)
-        np.fmax(r32, r31, r31)
-        np.fmax(r46, r31, o_aux_21)
+        np.fmax(r6, r16, r16)
+        np.subtract(1.0, r20, r20)
+        np.fmax(r16, r20, r20)
+        np.subtract(1.0, r59, r59)
+        np.fmax(r20, r59, r59)
+        np.subtract(1.0, r11, r11)
+        np.fmax(r59, r11, r11)
+        np.subtract(1.0, r21, r21)
+        np.fmax(r11, r21, r21)
+        np.subtract(1.0, r37, r37)
+        np.fmax(r21, r37, r37)
+        np.fmax(r39, r37, r37)
+        np.fmax(r55, r37, o_aux_21)
     return _o0.T, _o1.T, _o2.T
 
 
@@ -4898,1342 +4919,1352 @@ def _closed_loop_step_one(x, motors, ctrl_state, ref, gains, d, noise, lag, P):
     w19 = i_x_2 + i_noise_2
     w20 = abs(w19)
     w20 = (1.0 if w20 <= 100000.0 else 0.0)
-    w18 = (1.0 if (w18 != 0.0 and w20 != 0.0) else 0.0)
-    w21 = abs(i_ref_6)
-    w22 = (1.0 if w21 <= 100.0 else 0.0)
-    w23 = (1.0 if (w18 != 0.0 or w22 != 0.0) else 0.0)
-    w23 = (1.0 if (w16 != 0.0 and w23 != 0.0) else 0.0)
+    w21 = (1.0 if (w18 != 0.0 and w20 != 0.0) else 0.0)
+    w22 = abs(i_ref_6)
+    w23 = (1.0 if w22 <= 100.0 else 0.0)
+    w24 = (1.0 if (w21 != 0.0 or w23 != 0.0) else 0.0)
+    w24 = (1.0 if (w16 != 0.0 and w24 != 0.0) else 0.0)
     w19 = (w19 if w20 != 0.0 else 0.0)
     w19 = i_ref_2 - w19
     w19 = i_gains_0 * w19
-    w19 = (w19 if w18 != 0.0 else 0.0)
-    w22 = (i_ref_6 if w22 != 0.0 else 0.0)
-    w22 = w19 + w22
-    w22 = (w22 if w23 != 0.0 else 0.0)
+    w19 = (w19 if w21 != 0.0 else 0.0)
+    w21 = (i_ref_6 if w23 != 0.0 else 0.0)
+    w21 = w19 + w21
+    w21 = (w21 if w24 != 0.0 else 0.0)
     w19 = -i_P_14
-    w19 = (w22 if (w22 > w19 or w19 != w19) else w19)
+    w19 = (w21 if (w21 > w19 or w19 != w19) else w19)
     w19 = (w19 if (w19 < i_P_15 or i_P_15 != i_P_15) else i_P_15)
     w15 = (w15 if w16 != 0.0 else 0.0)
     w15 = w19 - w15
     w19 = i_gains_1 * w15
-    w19 = (w19 if w23 != 0.0 else 0.0)
-    w22 = abs(i_ref_9)
-    w18 = (1.0 if w22 <= 100.0 else 0.0)
-    w18 = (i_ref_9 if w18 != 0.0 else 0.0)
-    w18 = w19 + w18
+    w19 = (w19 if w24 != 0.0 else 0.0)
+    w21 = abs(i_ref_9)
+    w25 = (1.0 if w21 <= 100.0 else 0.0)
+    w26 = (i_ref_9 if w25 != 0.0 else 0.0)
+    w26 = w19 + w26
     w19 = abs(i_ctrl_state_6)
     w19 = (1.0 if w19 <= 1000000.0 else 0.0)
-    w24 = (i_ctrl_state_6 if w19 != 0.0 else 0.0)
-    w18 = w18 + w24
-    w18 = w18 - i_P_8
-    w18 = w14 * w18
-    w18 = 1.0 - w18
-    w18 = w18 - 1.0
-    w18 = w13 * w18
-    w10 = (w18 if w10 != 0.0 else 0.0)
+    w27 = (i_ctrl_state_6 if w19 != 0.0 else 0.0)
+    w26 = w26 + w27
+    w26 = w26 - i_P_8
+    w26 = w14 * w26
+    w26 = 1.0 - w26
+    w26 = w26 - 1.0
+    w26 = w13 * w26
+    w10 = (w26 if w10 != 0.0 else 0.0)
     w14 = w10 / 4.0
-    w25 = (w14 if (w14 > 0.0 or 0.0 != 0.0) else 0.0)
-    w25 = (w25 if (w25 < i_P_5 or i_P_5 != i_P_5) else i_P_5)
-    w26 = 0.05 * i_P_0
-    w26 = w26 * i_P_8
-    w26 = (w18 if (w18 > w26 or w26 != w26) else w26)
-    w26 = (w26 if (w26 < w13 or w13 != w13) else w13)
-    w26 = i_P_0 / w26
-    w18 = i_x_8 + i_noise_8
-    w27 = abs(w18)
-    w27 = (1.0 if w27 <= 1000.0 else 0.0)
-    w18 = (w18 if w27 != 0.0 else 0.0)
-    w28 = _m.cos(w18)
-    w29 = i_x_3 + i_noise_3
-    w30 = abs(w29)
-    w30 = (1.0 if w30 <= 100.0 else 0.0)
-    w31 = abs(i_ref_0)
-    w32 = (1.0 if w31 <= 100000.0 else 0.0)
-    w33 = i_x_0 + i_noise_0
-    w34 = abs(w33)
-    w34 = (1.0 if w34 <= 100000.0 else 0.0)
-    w32 = (1.0 if (w32 != 0.0 and w34 != 0.0) else 0.0)
-    w35 = abs(i_ref_4)
-    w36 = (1.0 if w35 <= 100.0 else 0.0)
-    w37 = (1.0 if (w32 != 0.0 or w36 != 0.0) else 0.0)
-    w37 = (1.0 if (w30 != 0.0 and w37 != 0.0) else 0.0)
-    w38 = i_P_18 + i_P_18
-    w39 = (w33 if w34 != 0.0 else 0.0)
-    w39 = i_ref_0 - w39
-    w39 = i_gains_2 * w39
-    w40 = w39 * w39
-    w40 = (w40 if w32 != 0.0 else 0.0)
-    w40 = (w40 if w32 != 0.0 else 0.0)
-    w41 = abs(i_ref_1)
-    w42 = (1.0 if w41 <= 100000.0 else 0.0)
-    w43 = i_x_1 + i_noise_1
-    w44 = abs(w43)
-    w44 = (1.0 if w44 <= 100000.0 else 0.0)
-    w42 = (1.0 if (w42 != 0.0 and w44 != 0.0) else 0.0)
-    w45 = (w43 if w44 != 0.0 else 0.0)
-    w45 = i_ref_1 - w45
-    w45 = i_gains_2 * w45
-    w46 = w45 * w45
-    w46 = (w46 if w42 != 0.0 else 0.0)
-    w46 = (w46 if w42 != 0.0 else 0.0)
-    w46 = w40 + w46
-    w46 = w46 + 1e-12
-    w46 = _m.sqrt(w46)
-    w38 = w38 * w46
-    w38 = w38 / i_gains_2
-    w38 = _m.sqrt(w38)
-    w46 = w38 / w46
-    w46 = (1.0 if (1.0 < w46 or w46 != w46) else w46)
-    w39 = w46 * w39
-    w39 = (w39 if w32 != 0.0 else 0.0)
-    w36 = (i_ref_4 if w36 != 0.0 else 0.0)
-    w36 = w39 + w36
-    w39 = w36 * w36
-    w39 = (w39 if w37 != 0.0 else 0.0)
-    w39 = (w39 if w37 != 0.0 else 0.0)
-    w32 = i_x_4 + i_noise_4
-    w38 = abs(w32)
-    w38 = (1.0 if w38 <= 100.0 else 0.0)
-    w40 = abs(i_ref_5)
-    w47 = (1.0 if w40 <= 100.0 else 0.0)
-    w48 = (1.0 if (w42 != 0.0 or w47 != 0.0) else 0.0)
-    w48 = (1.0 if (w38 != 0.0 and w48 != 0.0) else 0.0)
-    w45 = w46 * w45
-    w45 = (w45 if w42 != 0.0 else 0.0)
-    w47 = (i_ref_5 if w47 != 0.0 else 0.0)
-    w47 = w45 + w47
-    w45 = w47 * w47
-    w45 = (w45 if w48 != 0.0 else 0.0)
-    w45 = (w45 if w48 != 0.0 else 0.0)
-    w45 = w39 + w45
-    w45 = w45 + 1e-12
-    w45 = _m.sqrt(w45)
-    w45 = i_P_13 / w45
-    w45 = (1.0 if (1.0 < w45 or w45 != w45) else w45)
-    w36 = w45 * w36
-    w36 = (w36 if w37 != 0.0 else 0.0)
-    w29 = (w29 if w30 != 0.0 else 0.0)
-    w36 = w36 - w29
-    w39 = i_gains_3 * w36
-    w33 = i_gains_2 * w33
-    w33 = -w33
-    w33 = (w33 if w34 != 0.0 else 0.0)
-    w33 = (w33 if w34 != 0.0 else 0.0)
-    w29 = w33 - w29
-    w29 = (w29 if w37 != 0.0 else 0.0)
-    w33 = (1.0 if w37 == 0.0 else 0.0)
-    w42 = abs(i_ctrl_state_0)
-    w42 = (1.0 if w42 <= 1000000.0 else 0.0)
-    w46 = (i_ctrl_state_0 if w42 != 0.0 else 0.0)
-    w33 = (w46 if w33 != 0.0 else 0.0)
-    w29 = w29 + w33
-    w49 = i_P_9 * i_P_10
-    w50 = w49 * w29
-    w50 = w46 + w50
-    w46 = 1.0 + w49
-    w50 = w50 / w46
-    w29 = w29 - w50
-    w29 = i_P_9 * w29
-    w29 = i_gains_4 * w29
-    w29 = w39 + w29
-    w29 = (w29 if w37 != 0.0 else 0.0)
-    w39 = abs(i_ref_7)
-    w51 = (1.0 if w39 <= 100.0 else 0.0)
-    w51 = (i_ref_7 if w51 != 0.0 else 0.0)
-    w51 = w29 + w51
-    w29 = abs(i_ctrl_state_4)
-    w29 = (1.0 if w29 <= 1000000.0 else 0.0)
-    w52 = (i_ctrl_state_4 if w29 != 0.0 else 0.0)
-    w51 = w51 + w52
-    w53 = w28 * w51
-    w54 = _m.sin(w18)
-    w47 = w45 * w47
-    w47 = (w47 if w48 != 0.0 else 0.0)
-    w32 = (w32 if w38 != 0.0 else 0.0)
-    w47 = w47 - w32
-    w45 = i_gains_3 * w47
+    w28 = (w14 if (w14 > 0.0 or 0.0 != 0.0) else 0.0)
+    w28 = (w28 if (w28 < i_P_5 or i_P_5 != i_P_5) else i_P_5)
+    w29 = 0.05 * i_P_0
+    w29 = w29 * i_P_8
+    w29 = (w26 if (w26 > w29 or w29 != w29) else w29)
+    w29 = (w29 if (w29 < w13 or w13 != w13) else w13)
+    w29 = i_P_0 / w29
+    w26 = i_x_8 + i_noise_8
+    w30 = abs(w26)
+    w30 = (1.0 if w30 <= 1000.0 else 0.0)
+    w26 = (w26 if w30 != 0.0 else 0.0)
+    w31 = _m.cos(w26)
+    w32 = i_x_3 + i_noise_3
+    w33 = abs(w32)
+    w33 = (1.0 if w33 <= 100.0 else 0.0)
+    w34 = abs(i_ref_0)
+    w35 = (1.0 if w34 <= 100000.0 else 0.0)
+    w36 = i_x_0 + i_noise_0
+    w37 = abs(w36)
+    w37 = (1.0 if w37 <= 100000.0 else 0.0)
+    w38 = (1.0 if (w35 != 0.0 and w37 != 0.0) else 0.0)
+    w39 = abs(i_ref_4)
+    w40 = (1.0 if w39 <= 100.0 else 0.0)
+    w41 = (1.0 if (w38 != 0.0 or w40 != 0.0) else 0.0)
+    w41 = (1.0 if (w33 != 0.0 and w41 != 0.0) else 0.0)
+    w42 = i_P_18 + i_P_18
+    w43 = (w36 if w37 != 0.0 else 0.0)
+    w43 = i_ref_0 - w43
     w43 = i_gains_2 * w43
-    w43 = -w43
-    w43 = (w43 if w44 != 0.0 else 0.0)
-    w43 = (w43 if w44 != 0.0 else 0.0)
-    w32 = w43 - w32
-    w32 = (w32 if w48 != 0.0 else 0.0)
-    w43 = (1.0 if w48 == 0.0 else 0.0)
-    w55 = abs(i_ctrl_state_1)
-    w55 = (1.0 if w55 <= 1000000.0 else 0.0)
-    w56 = (i_ctrl_state_1 if w55 != 0.0 else 0.0)
-    w43 = (w56 if w43 != 0.0 else 0.0)
-    w32 = w32 + w43
-    w57 = w49 * w32
-    w57 = w56 + w57
-    w57 = w57 / w46
+    w44 = w43 * w43
+    w44 = (w44 if w38 != 0.0 else 0.0)
+    w44 = (w44 if w38 != 0.0 else 0.0)
+    w45 = abs(i_ref_1)
+    w46 = (1.0 if w45 <= 100000.0 else 0.0)
+    w47 = i_x_1 + i_noise_1
+    w48 = abs(w47)
+    w48 = (1.0 if w48 <= 100000.0 else 0.0)
+    w49 = (1.0 if (w46 != 0.0 and w48 != 0.0) else 0.0)
+    w50 = (w47 if w48 != 0.0 else 0.0)
+    w50 = i_ref_1 - w50
+    w50 = i_gains_2 * w50
+    w51 = w50 * w50
+    w51 = (w51 if w49 != 0.0 else 0.0)
+    w51 = (w51 if w49 != 0.0 else 0.0)
+    w51 = w44 + w51
+    w51 = w51 + 1e-12
+    w51 = _m.sqrt(w51)
+    w42 = w42 * w51
+    w42 = w42 / i_gains_2
+    w42 = _m.sqrt(w42)
+    w51 = w42 / w51
+    w51 = (1.0 if (1.0 < w51 or w51 != w51) else w51)
+    w43 = w51 * w43
+    w43 = (w43 if w38 != 0.0 else 0.0)
+    w38 = (i_ref_4 if w40 != 0.0 else 0.0)
+    w38 = w43 + w38
+    w43 = w38 * w38
+    w43 = (w43 if w41 != 0.0 else 0.0)
+    w43 = (w43 if w41 != 0.0 else 0.0)
+    w42 = i_x_4 + i_noise_4
+    w44 = abs(w42)
+    w44 = (1.0 if w44 <= 100.0 else 0.0)
+    w52 = abs(i_ref_5)
+    w53 = (1.0 if w52 <= 100.0 else 0.0)
+    w54 = (1.0 if (w49 != 0.0 or w53 != 0.0) else 0.0)
+    w54 = (1.0 if (w44 != 0.0 and w54 != 0.0) else 0.0)
+    w50 = w51 * w50
+    w50 = (w50 if w49 != 0.0 else 0.0)
+    w49 = (i_ref_5 if w53 != 0.0 else 0.0)
+    w49 = w50 + w49
+    w50 = w49 * w49
+    w50 = (w50 if w54 != 0.0 else 0.0)
+    w50 = (w50 if w54 != 0.0 else 0.0)
+    w50 = w43 + w50
+    w50 = w50 + 1e-12
+    w50 = _m.sqrt(w50)
+    w50 = i_P_13 / w50
+    w50 = (1.0 if (1.0 < w50 or w50 != w50) else w50)
+    w38 = w50 * w38
+    w38 = (w38 if w41 != 0.0 else 0.0)
+    w32 = (w32 if w33 != 0.0 else 0.0)
+    w38 = w38 - w32
+    w43 = i_gains_3 * w38
+    w36 = i_gains_2 * w36
+    w36 = -w36
+    w36 = (w36 if w37 != 0.0 else 0.0)
+    w36 = (w36 if w37 != 0.0 else 0.0)
+    w32 = w36 - w32
+    w32 = (w32 if w41 != 0.0 else 0.0)
+    w36 = (1.0 if w41 == 0.0 else 0.0)
+    w51 = abs(i_ctrl_state_0)
+    w51 = (1.0 if w51 <= 1000000.0 else 0.0)
+    w55 = (i_ctrl_state_0 if w51 != 0.0 else 0.0)
+    w36 = (w55 if w36 != 0.0 else 0.0)
+    w32 = w32 + w36
+    w56 = i_P_9 * i_P_10
+    w57 = w56 * w32
+    w57 = w55 + w57
+    w55 = 1.0 + w56
+    w57 = w57 / w55
     w32 = w32 - w57
     w32 = i_P_9 * w32
     w32 = i_gains_4 * w32
-    w32 = w45 + w32
-    w32 = (w32 if w48 != 0.0 else 0.0)
-    w45 = abs(i_ref_8)
-    w56 = (1.0 if w45 <= 100.0 else 0.0)
-    w56 = (i_ref_8 if w56 != 0.0 else 0.0)
-    w56 = w32 + w56
-    w32 = abs(i_ctrl_state_5)
+    w32 = w43 + w32
+    w32 = (w32 if w41 != 0.0 else 0.0)
+    w43 = abs(i_ref_7)
+    w58 = (1.0 if w43 <= 100.0 else 0.0)
+    w59 = (i_ref_7 if w58 != 0.0 else 0.0)
+    w59 = w32 + w59
+    w32 = abs(i_ctrl_state_4)
     w32 = (1.0 if w32 <= 1000000.0 else 0.0)
-    w58 = (i_ctrl_state_5 if w32 != 0.0 else 0.0)
-    w56 = w56 + w58
-    w59 = w54 * w56
-    w59 = w53 + w59
-    w59 = w26 * w59
-    w53 = -w59
-    w60 = -i_P_11
-    w53 = (w53 if (w53 > w60 or w60 != w60) else w60)
-    w53 = (w53 if (w53 < i_P_11 or i_P_11 != i_P_11) else i_P_11)
-    w61 = w53 - w6
-    w62 = i_gains_5 * w61
-    w63 = i_x_10 + i_noise_10
-    w64 = abs(w63)
-    w64 = (1.0 if w64 <= 40.0 else 0.0)
-    w65 = w5 * w63
-    w65 = (w65 if w64 != 0.0 else 0.0)
-    w66 = i_x_11 + i_noise_11
-    w67 = abs(w66)
-    w67 = (1.0 if w67 <= 40.0 else 0.0)
-    w68 = _m.sin(w3)
-    w69 = w68 * w66
-    w69 = -w69
-    w69 = (w69 if w67 != 0.0 else 0.0)
-    w69 = w65 + w69
-    w62 = w62 - w69
-    w65 = i_gains_7 * w62
-    w70 = abs(i_ctrl_state_3)
-    w70 = (1.0 if w70 <= 1000000.0 else 0.0)
-    w71 = (i_ctrl_state_3 if w70 != 0.0 else 0.0)
-    w72 = w49 * w62
-    w72 = w71 + w72
-    w72 = w72 / w46
-    w62 = w62 - w72
-    w62 = i_P_9 * w62
-    w62 = i_gains_9 * w62
-    w62 = w65 + w62
-    w65 = w5 * w62
-    w71 = w68 * w8
-    w73 = abs(i_ref_3)
-    w74 = (1.0 if w73 <= 1000.0 else 0.0)
-    w75 = (i_ref_3 if w74 != 0.0 else 0.0)
-    w74 = (1.0 if w74 == 0.0 else 0.0)
-    w74 = (w18 if w74 != 0.0 else 0.0)
-    w74 = w75 + w74
-    w18 = w74 - w18
-    w74 = _m.sin(w18)
-    w18 = _m.cos(w18)
-    w18 = _m.atan2(w74, w18)
-    w74 = (1.0 if w18 <= (-3.141592653589793) else 0.0)
-    w75 = w18 + 6.283185307179586
-    w75 = (w75 if w74 != 0.0 else 0.0)
-    w74 = (1.0 if w74 == 0.0 else 0.0)
-    w18 = (w18 if w74 != 0.0 else 0.0)
-    w18 = w75 + w18
-    w75 = i_gains_6 * w18
-    w74 = (1.0 if 0.0 <= w8 else 0.0)
-    w76 = (w8 if (w8 > 0.001 or 0.001 != 0.001) else 0.001)
-    w76 = (w76 if w74 != 0.0 else 0.0)
-    w74 = (1.0 if w74 == 0.0 else 0.0)
-    w77 = (w8 if (w8 < (-0.001) or (-0.001) != (-0.001)) else (-0.001))
-    w77 = (w77 if w74 != 0.0 else 0.0)
-    w77 = w76 + w77
-    w76 = w68 / w77
-    w76 = w76 * w63
-    w76 = (w76 if w64 != 0.0 else 0.0)
-    w74 = w5 / w77
-    w74 = w74 * w66
-    w74 = (w74 if w67 != 0.0 else 0.0)
-    w74 = w76 + w74
-    w75 = w75 - w74
-    w75 = i_gains_8 * w75
-    w76 = w71 * w75
-    w76 = w65 + w76
-    w65 = i_x_9 + i_noise_9
-    w78 = abs(w65)
-    w78 = (1.0 if w78 <= 40.0 else 0.0)
-    w79 = (w65 if w78 != 0.0 else 0.0)
+    w60 = (i_ctrl_state_4 if w32 != 0.0 else 0.0)
+    w59 = w59 + w60
+    w61 = w31 * w59
+    w62 = _m.sin(w26)
+    w49 = w50 * w49
+    w49 = (w49 if w54 != 0.0 else 0.0)
+    w42 = (w42 if w44 != 0.0 else 0.0)
+    w49 = w49 - w42
+    w50 = i_gains_3 * w49
+    w47 = i_gains_2 * w47
+    w47 = -w47
+    w47 = (w47 if w48 != 0.0 else 0.0)
+    w47 = (w47 if w48 != 0.0 else 0.0)
+    w42 = w47 - w42
+    w42 = (w42 if w54 != 0.0 else 0.0)
+    w47 = (1.0 if w54 == 0.0 else 0.0)
+    w63 = abs(i_ctrl_state_1)
+    w63 = (1.0 if w63 <= 1000000.0 else 0.0)
+    w64 = (i_ctrl_state_1 if w63 != 0.0 else 0.0)
+    w47 = (w64 if w47 != 0.0 else 0.0)
+    w42 = w42 + w47
+    w65 = w56 * w42
+    w65 = w64 + w65
+    w65 = w65 / w55
+    w42 = w42 - w65
+    w42 = i_P_9 * w42
+    w42 = i_gains_4 * w42
+    w42 = w50 + w42
+    w42 = (w42 if w54 != 0.0 else 0.0)
+    w50 = abs(i_ref_8)
+    w64 = (1.0 if w50 <= 100.0 else 0.0)
+    w66 = (i_ref_8 if w64 != 0.0 else 0.0)
+    w66 = w42 + w66
+    w42 = abs(i_ctrl_state_5)
+    w42 = (1.0 if w42 <= 1000000.0 else 0.0)
+    w67 = (i_ctrl_state_5 if w42 != 0.0 else 0.0)
+    w66 = w66 + w67
+    w68 = w62 * w66
+    w68 = w61 + w68
+    w68 = w29 * w68
+    w61 = -w68
+    w69 = -i_P_11
+    w61 = (w61 if (w61 > w69 or w69 != w69) else w69)
+    w61 = (w61 if (w61 < i_P_11 or i_P_11 != i_P_11) else i_P_11)
+    w70 = w61 - w6
+    w71 = i_gains_5 * w70
+    w72 = i_x_10 + i_noise_10
+    w73 = abs(w72)
+    w73 = (1.0 if w73 <= 40.0 else 0.0)
+    w74 = w5 * w72
+    w74 = (w74 if w73 != 0.0 else 0.0)
+    w75 = i_x_11 + i_noise_11
+    w76 = abs(w75)
+    w76 = (1.0 if w76 <= 40.0 else 0.0)
+    w77 = _m.sin(w3)
+    w78 = w77 * w75
+    w78 = -w78
+    w78 = (w78 if w76 != 0.0 else 0.0)
+    w78 = w74 + w78
+    w71 = w71 - w78
+    w74 = i_gains_7 * w71
+    w79 = abs(i_ctrl_state_3)
+    w79 = (1.0 if w79 <= 1000000.0 else 0.0)
+    w80 = (i_ctrl_state_3 if w79 != 0.0 else 0.0)
+    w81 = w56 * w71
+    w81 = w80 + w81
+    w81 = w81 / w55
+    w71 = w71 - w81
+    w71 = i_P_9 * w71
+    w71 = i_gains_9 * w71
+    w71 = w74 + w71
+    w74 = w5 * w71
+    w80 = w77 * w8
+    w82 = abs(i_ref_3)
+    w83 = (1.0 if w82 <= 1000.0 else 0.0)
+    w84 = (i_ref_3 if w83 != 0.0 else 0.0)
+    w83 = (1.0 if w83 == 0.0 else 0.0)
+    w83 = (w26 if w83 != 0.0 else 0.0)
+    w83 = w84 + w83
+    w26 = w83 - w26
+    w83 = _m.sin(w26)
+    w26 = _m.cos(w26)
+    w26 = _m.atan2(w83, w26)
+    w83 = (1.0 if w26 <= (-3.141592653589793) else 0.0)
+    w84 = w26 + 6.283185307179586
+    w84 = (w84 if w83 != 0.0 else 0.0)
+    w83 = (1.0 if w83 == 0.0 else 0.0)
+    w26 = (w26 if w83 != 0.0 else 0.0)
+    w26 = w84 + w26
+    w84 = i_gains_6 * w26
+    w83 = (1.0 if 0.0 <= w8 else 0.0)
+    w85 = (w8 if (w8 > 0.001 or 0.001 != 0.001) else 0.001)
+    w85 = (w85 if w83 != 0.0 else 0.0)
+    w83 = (1.0 if w83 == 0.0 else 0.0)
+    w86 = (w8 if (w8 < (-0.001) or (-0.001) != (-0.001)) else (-0.001))
+    w86 = (w86 if w83 != 0.0 else 0.0)
+    w86 = w85 + w86
+    w85 = w77 / w86
+    w85 = w85 * w72
+    w85 = (w85 if w73 != 0.0 else 0.0)
+    w83 = w5 / w86
+    w83 = w83 * w75
+    w83 = (w83 if w76 != 0.0 else 0.0)
+    w83 = w85 + w83
+    w84 = w84 - w83
+    w84 = i_gains_8 * w84
+    w85 = w80 * w84
+    w85 = w74 + w85
+    w74 = i_x_9 + i_noise_9
+    w87 = abs(w74)
+    w87 = (1.0 if w87 <= 40.0 else 0.0)
+    w88 = (w74 if w87 != 0.0 else 0.0)
     w6 = _m.sin(w6)
-    w80 = w68 * w6
-    w81 = w80 / w77
-    w81 = w81 * w63
-    w81 = (w81 if w64 != 0.0 else 0.0)
-    w81 = w79 + w81
-    w79 = w5 * w6
-    w77 = w79 / w77
-    w77 = w77 * w66
-    w77 = (w77 if w67 != 0.0 else 0.0)
-    w77 = w81 + w77
-    w81 = w9 * w77
-    w80 = w80 * w69
-    w80 = w81 - w80
-    w80 = w80 * w74
-    w81 = w68 * w77
-    w81 = w81 * w69
-    w81 = w80 - w81
-    w81 = w76 + w81
-    w81 = i_P_3 * w81
-    w76 = i_P_2 * w65
-    w80 = w66 * w76
-    w80 = (w80 if w67 != 0.0 else 0.0)
-    w80 = (w80 if w78 != 0.0 else 0.0)
-    w82 = i_P_4 * w66
-    w83 = w65 * w82
-    w83 = (w83 if w78 != 0.0 else 0.0)
-    w83 = (w83 if w67 != 0.0 else 0.0)
-    w83 = w80 - w83
-    w83 = w81 + w83
-    w81 = 2.8284271247461903 * i_P_1
-    w80 = w83 / w81
-    w51 = w54 * w51
-    w56 = w28 * w56
-    w56 = w51 - w56
-    w56 = w26 * w56
-    w26 = -w56
-    w60 = (w26 if (w26 > w60 or w60 != w60) else w60)
-    w60 = (w60 if (w60 < i_P_11 or i_P_11 != i_P_11) else i_P_11)
-    w3 = w60 - w3
-    w26 = i_gains_5 * w3
-    w26 = w26 - w77
-    w51 = i_gains_7 * w26
-    w28 = abs(i_ctrl_state_2)
-    w28 = (1.0 if w28 <= 1000000.0 else 0.0)
-    w54 = (i_ctrl_state_2 if w28 != 0.0 else 0.0)
-    w49 = w49 * w26
-    w49 = w54 + w49
-    w46 = w49 / w46
-    w26 = w26 - w46
-    w26 = i_P_9 * w26
-    w26 = i_gains_9 * w26
-    w26 = w51 + w26
-    w6 = w6 * w75
-    w6 = w26 - w6
-    w8 = w8 * w69
-    w8 = w8 * w74
+    w89 = w77 * w6
+    w90 = w89 / w86
+    w90 = w90 * w72
+    w90 = (w90 if w73 != 0.0 else 0.0)
+    w90 = w88 + w90
+    w88 = w5 * w6
+    w86 = w88 / w86
+    w86 = w86 * w75
+    w86 = (w86 if w76 != 0.0 else 0.0)
+    w86 = w90 + w86
+    w90 = w9 * w86
+    w89 = w89 * w78
+    w89 = w90 - w89
+    w89 = w89 * w83
+    w90 = w77 * w86
+    w90 = w90 * w78
+    w90 = w89 - w90
+    w90 = w85 + w90
+    w90 = i_P_3 * w90
+    w85 = i_P_2 * w74
+    w89 = w75 * w85
+    w89 = (w89 if w76 != 0.0 else 0.0)
+    w89 = (w89 if w87 != 0.0 else 0.0)
+    w91 = i_P_4 * w75
+    w92 = w74 * w91
+    w92 = (w92 if w87 != 0.0 else 0.0)
+    w92 = (w92 if w76 != 0.0 else 0.0)
+    w92 = w89 - w92
+    w92 = w90 + w92
+    w90 = 2.8284271247461903 * i_P_1
+    w89 = w92 / w90
+    w59 = w62 * w59
+    w66 = w31 * w66
+    w66 = w59 - w66
+    w66 = w29 * w66
+    w29 = -w66
+    w69 = (w29 if (w29 > w69 or w69 != w69) else w69)
+    w69 = (w69 if (w69 < i_P_11 or i_P_11 != i_P_11) else i_P_11)
+    w3 = w69 - w3
+    w29 = i_gains_5 * w3
+    w29 = w29 - w86
+    w59 = i_gains_7 * w29
+    w31 = abs(i_ctrl_state_2)
+    w31 = (1.0 if w31 <= 1000000.0 else 0.0)
+    w62 = (i_ctrl_state_2 if w31 != 0.0 else 0.0)
+    w56 = w56 * w29
+    w56 = w62 + w56
+    w55 = w56 / w55
+    w29 = w29 - w55
+    w29 = i_P_9 * w29
+    w29 = i_gains_9 * w29
+    w29 = w59 + w29
+    w6 = w6 * w84
+    w6 = w29 - w6
+    w8 = w8 * w78
+    w8 = w8 * w83
     w8 = w6 - w8
     w8 = i_P_2 * w8
-    w82 = w63 * w82
-    w82 = (w82 if w64 != 0.0 else 0.0)
-    w82 = (w82 if w67 != 0.0 else 0.0)
-    w6 = i_P_3 * w63
-    w66 = w66 * w6
-    w66 = (w66 if w67 != 0.0 else 0.0)
-    w66 = (w66 if w64 != 0.0 else 0.0)
-    w66 = w82 - w66
-    w66 = w8 + w66
-    w81 = w66 / w81
-    w8 = w80 - w81
-    w82 = w81 - w80
-    w51 = (w8 if (w8 > w82 or w82 != w82) else w82)
-    w80 = w81 + w80
-    w51 = (w51 if (w51 > w80 or w80 != w80) else w80)
-    w81 = -w80
-    w51 = (w51 if (w51 > w81 or w81 != w81) else w81)
-    w49 = (w8 if (w8 < w82 or w82 != w82) else w82)
-    w49 = (w49 if (w49 < w80 or w80 != w80) else w80)
-    w81 = (w49 if (w49 < w81 or w81 != w81) else w81)
-    w81 = w51 - w81
-    w51 = (1.0 if i_P_5 < w81 else 0.0)
-    w81 = (w81 if (w81 > 1e-12 or 1e-12 != 1e-12) else 1e-12)
-    w81 = i_P_5 / w81
-    w81 = (w81 if w51 != 0.0 else 0.0)
-    w51 = (1.0 if w51 == 0.0 else 0.0)
-    w51 = (1.0 if w51 != 0.0 else 0.0)
-    w51 = w81 + w51
-    w8 = w51 * w8
-    w9 = w9 * w75
-    w68 = w68 * w62
-    w68 = w9 - w68
-    w5 = w5 * w77
-    w5 = w5 * w69
-    w77 = w71 * w77
-    w69 = w79 * w69
-    w69 = w77 + w69
-    w74 = w69 * w74
-    w74 = w5 + w74
-    w74 = w68 - w74
-    w74 = i_P_4 * w74
-    w6 = w65 * w6
-    w6 = (w6 if w78 != 0.0 else 0.0)
-    w6 = (w6 if w64 != 0.0 else 0.0)
-    w76 = w63 * w76
-    w76 = (w76 if w64 != 0.0 else 0.0)
-    w76 = (w76 if w78 != 0.0 else 0.0)
-    w76 = w6 - w76
-    w76 = w74 + w76
-    w74 = 4.0 * i_P_6
-    w74 = w76 / w74
-    w6 = w74 + w74
-    w63 = -w6
-    w65 = (1.0 if 1e-12 < w63 else 0.0)
-    w68 = (1.0 if 1e-12 < w6 else 0.0)
-    w80 = w51 * w80
-    w5 = w8 - w80
+    w91 = w72 * w91
+    w91 = (w91 if w73 != 0.0 else 0.0)
+    w91 = (w91 if w76 != 0.0 else 0.0)
+    w6 = i_P_3 * w72
+    w75 = w75 * w6
+    w75 = (w75 if w76 != 0.0 else 0.0)
+    w75 = (w75 if w73 != 0.0 else 0.0)
+    w75 = w91 - w75
+    w75 = w8 + w75
+    w90 = w75 / w90
+    w8 = w89 - w90
+    w91 = w90 - w89
+    w59 = (w8 if (w8 > w91 or w91 != w91) else w91)
+    w89 = w90 + w89
+    w59 = (w59 if (w59 > w89 or w89 != w89) else w89)
+    w90 = -w89
+    w59 = (w59 if (w59 > w90 or w90 != w90) else w90)
+    w56 = (w8 if (w8 < w91 or w91 != w91) else w91)
+    w56 = (w56 if (w56 < w89 or w89 != w89) else w89)
+    w90 = (w56 if (w56 < w90 or w90 != w90) else w90)
+    w90 = w59 - w90
+    w59 = (1.0 if i_P_5 < w90 else 0.0)
+    w90 = (w90 if (w90 > 1e-12 or 1e-12 != 1e-12) else 1e-12)
+    w90 = i_P_5 / w90
+    w90 = (w90 if w59 != 0.0 else 0.0)
+    w59 = (1.0 if w59 == 0.0 else 0.0)
+    w59 = (1.0 if w59 != 0.0 else 0.0)
+    w59 = w90 + w59
+    w8 = w59 * w8
+    w9 = w9 * w84
+    w77 = w77 * w71
+    w77 = w9 - w77
+    w5 = w5 * w86
+    w5 = w5 * w78
+    w86 = w80 * w86
+    w78 = w88 * w78
+    w78 = w86 + w78
+    w83 = w78 * w83
+    w83 = w5 + w83
+    w83 = w77 - w83
+    w83 = i_P_4 * w83
+    w6 = w74 * w6
+    w6 = (w6 if w87 != 0.0 else 0.0)
+    w6 = (w6 if w73 != 0.0 else 0.0)
+    w85 = w72 * w85
+    w85 = (w85 if w73 != 0.0 else 0.0)
+    w85 = (w85 if w87 != 0.0 else 0.0)
+    w85 = w6 - w85
+    w85 = w83 + w85
+    w83 = 4.0 * i_P_6
+    w83 = w85 / w83
+    w6 = w83 + w83
+    w72 = -w6
+    w74 = (1.0 if 1e-12 < w72 else 0.0)
+    w77 = (1.0 if 1e-12 < w6 else 0.0)
+    w89 = w59 * w89
+    w5 = w8 - w89
     w5 = i_P_5 - w5
     w6 = (w6 if (w6 > 1e-12 or 1e-12 != 1e-12) else 1e-12)
     w5 = w5 / w6
     w5 = (1.0 if (1.0 < w5 or w5 != w5) else w5)
-    w5 = (w5 if w68 != 0.0 else 0.0)
-    w69 = (1.0 if w68 == 0.0 else 0.0)
-    w77 = (1.0 if w69 != 0.0 else 0.0)
-    w77 = w5 + w77
-    w5 = w8 + w80
+    w5 = (w5 if w77 != 0.0 else 0.0)
+    w78 = (1.0 if w77 == 0.0 else 0.0)
+    w86 = (1.0 if w78 != 0.0 else 0.0)
+    w86 = w5 + w86
+    w5 = w8 + w89
     w5 = i_P_5 - w5
     w5 = w5 / w6
-    w5 = (w77 if (w77 < w5 or w5 != w5) else w5)
-    w5 = (w5 if w68 != 0.0 else 0.0)
-    w77 = (w77 if w69 != 0.0 else 0.0)
-    w77 = w5 + w77
-    w82 = w51 * w82
-    w5 = w82 - w80
+    w5 = (w86 if (w86 < w5 or w5 != w5) else w5)
+    w5 = (w5 if w77 != 0.0 else 0.0)
+    w86 = (w86 if w78 != 0.0 else 0.0)
+    w86 = w5 + w86
+    w91 = w59 * w91
+    w5 = w91 - w89
     w5 = i_P_5 - w5
     w5 = w5 / w6
-    w5 = (w77 if (w77 < w5 or w5 != w5) else w5)
-    w5 = (w5 if w68 != 0.0 else 0.0)
-    w77 = (w77 if w69 != 0.0 else 0.0)
-    w77 = w5 + w77
-    w5 = w82 + w80
+    w5 = (w86 if (w86 < w5 or w5 != w5) else w5)
+    w5 = (w5 if w77 != 0.0 else 0.0)
+    w86 = (w86 if w78 != 0.0 else 0.0)
+    w86 = w5 + w86
+    w5 = w91 + w89
     w5 = i_P_5 - w5
     w6 = w5 / w6
-    w6 = (w77 if (w77 < w6 or w6 != w6) else w6)
-    w6 = (w6 if w68 != 0.0 else 0.0)
-    w77 = (w77 if w69 != 0.0 else 0.0)
-    w77 = w6 + w77
-    w6 = w80 - w8
+    w6 = (w86 if (w86 < w6 or w6 != w6) else w6)
+    w6 = (w6 if w77 != 0.0 else 0.0)
+    w86 = (w86 if w78 != 0.0 else 0.0)
+    w86 = w6 + w86
+    w6 = w89 - w8
     w6 = i_P_5 - w6
-    w63 = (w63 if (w63 > 1e-12 or 1e-12 != 1e-12) else 1e-12)
-    w6 = w6 / w63
-    w6 = (w77 if (w77 < w6 or w6 != w6) else w6)
-    w6 = (w6 if w65 != 0.0 else 0.0)
-    w69 = (1.0 if w65 == 0.0 else 0.0)
-    w77 = (w77 if w69 != 0.0 else 0.0)
-    w77 = w6 + w77
-    w6 = w80 - w82
+    w72 = (w72 if (w72 > 1e-12 or 1e-12 != 1e-12) else 1e-12)
+    w6 = w6 / w72
+    w6 = (w86 if (w86 < w6 or w6 != w6) else w6)
+    w6 = (w6 if w74 != 0.0 else 0.0)
+    w78 = (1.0 if w74 == 0.0 else 0.0)
+    w86 = (w86 if w78 != 0.0 else 0.0)
+    w86 = w6 + w86
+    w6 = w89 - w91
     w6 = i_P_5 - w6
-    w6 = w6 / w63
-    w6 = (w77 if (w77 < w6 or w6 != w6) else w6)
-    w6 = (w6 if w65 != 0.0 else 0.0)
-    w77 = (w77 if w69 != 0.0 else 0.0)
-    w77 = w6 + w77
-    w6 = w80 + w8
+    w6 = w6 / w72
+    w6 = (w86 if (w86 < w6 or w6 != w6) else w6)
+    w6 = (w6 if w74 != 0.0 else 0.0)
+    w86 = (w86 if w78 != 0.0 else 0.0)
+    w86 = w6 + w86
+    w6 = w89 + w8
     w6 = i_P_5 + w6
-    w6 = w6 / w63
-    w6 = (w77 if (w77 < w6 or w6 != w6) else w6)
-    w6 = (w6 if w65 != 0.0 else 0.0)
-    w77 = (w77 if w69 != 0.0 else 0.0)
-    w77 = w6 + w77
-    w6 = w80 + w82
+    w6 = w6 / w72
+    w6 = (w86 if (w86 < w6 or w6 != w6) else w6)
+    w6 = (w6 if w74 != 0.0 else 0.0)
+    w86 = (w86 if w78 != 0.0 else 0.0)
+    w86 = w6 + w86
+    w6 = w89 + w91
     w6 = i_P_5 + w6
-    w63 = w6 / w63
-    w63 = (w77 if (w77 < w63 or w63 != w63) else w63)
-    w63 = (w63 if w65 != 0.0 else 0.0)
-    w77 = (w77 if w69 != 0.0 else 0.0)
-    w77 = w63 + w77
-    w77 = (w77 if (w77 > 0.0 or 0.0 != 0.0) else 0.0)
-    w74 = w77 * w74
-    w8 = w8 + w74
-    w82 = w82 + w74
-    w63 = (w8 if (w8 < w82 or w82 != w82) else w82)
-    w69 = w80 - w74
-    w63 = (w63 if (w63 < w69 or w69 != w69) else w69)
-    w74 = w80 + w74
-    w80 = -w74
-    w63 = (w63 if (w63 < w80 or w80 != w80) else w80)
-    w65 = -w63
-    w6 = (w25 if (w25 > w65 or w65 != w65) else w65)
+    w72 = w6 / w72
+    w72 = (w86 if (w86 < w72 or w72 != w72) else w72)
+    w72 = (w72 if w74 != 0.0 else 0.0)
+    w86 = (w86 if w78 != 0.0 else 0.0)
+    w86 = w72 + w86
+    w86 = (w86 if (w86 > 0.0 or 0.0 != 0.0) else 0.0)
+    w83 = w86 * w83
+    w8 = w8 + w83
+    w91 = w91 + w83
+    w72 = (w8 if (w8 < w91 or w91 != w91) else w91)
+    w78 = w89 - w83
+    w72 = (w72 if (w72 < w78 or w78 != w78) else w78)
+    w83 = w89 + w83
+    w89 = -w83
+    w72 = (w72 if (w72 < w89 or w89 != w89) else w89)
+    w74 = -w72
+    w6 = (w28 if (w28 > w74 or w74 != w74) else w74)
     w6 = (w6 if w12 != 0.0 else 0.0)
     w12 = (1.0 if w12 == 0.0 else 0.0)
-    w25 = (w25 if w12 != 0.0 else 0.0)
-    w25 = w6 + w25
-    w6 = (w8 if (w8 > w82 or w82 != w82) else w82)
-    w6 = (w6 if (w6 > w69 or w69 != w69) else w69)
-    w80 = (w6 if (w6 > w80 or w80 != w80) else w80)
-    w80 = i_P_5 - w80
-    w80 = (w25 if (w25 < w80 or w80 != w80) else w80)
-    w63 = w80 + w63
-    w63 = (1.0 if w63 < 0.0 else 0.0)
-    w65 = (w65 if (w65 > 1e-12 or 1e-12 != 1e-12) else 1e-12)
-    w65 = w80 / w65
-    w65 = (w65 if w63 != 0.0 else 0.0)
-    w63 = (1.0 if w63 == 0.0 else 0.0)
-    w63 = (1.0 if w63 != 0.0 else 0.0)
-    w63 = w65 + w63
-    w8 = w63 * w8
-    w8 = w80 + w8
-    w65 = abs(w8)
-    w65 = (1.0 if w65 < 1e+30 else 0.0)
-    w25 = (w8 if (w8 > 0.0 or 0.0 != 0.0) else 0.0)
-    w25 = (w25 if (w25 < i_P_5 or i_P_5 != i_P_5) else i_P_5)
-    w25 = (w25 if w65 != 0.0 else 0.0)
-    w6 = w25 - i_motors_0
+    w28 = (w28 if w12 != 0.0 else 0.0)
+    w28 = w6 + w28
+    w6 = (w8 if (w8 > w91 or w91 != w91) else w91)
+    w6 = (w6 if (w6 > w78 or w78 != w78) else w78)
+    w89 = (w6 if (w6 > w89 or w89 != w89) else w89)
+    w89 = i_P_5 - w89
+    w89 = (w28 if (w28 < w89 or w89 != w89) else w89)
+    w72 = w89 + w72
+    w72 = (1.0 if w72 < 0.0 else 0.0)
+    w74 = (w74 if (w74 > 1e-12 or 1e-12 != 1e-12) else 1e-12)
+    w74 = w89 / w74
+    w74 = (w74 if w72 != 0.0 else 0.0)
+    w72 = (1.0 if w72 == 0.0 else 0.0)
+    w72 = (1.0 if w72 != 0.0 else 0.0)
+    w72 = w74 + w72
+    w8 = w72 * w8
+    w8 = w89 + w8
+    w74 = abs(w8)
+    w74 = (1.0 if w74 < 1e+30 else 0.0)
+    w28 = (w8 if (w8 > 0.0 or 0.0 != 0.0) else 0.0)
+    w28 = (w28 if (w28 < i_P_5 or i_P_5 != i_P_5) else i_P_5)
+    w28 = (w28 if w74 != 0.0 else 0.0)
+    w6 = w28 - i_motors_0
     w6 = i_lag_0 * w6
     w6 = i_motors_0 + w6
-    w82 = w63 * w82
-    w82 = w80 + w82
-    w12 = abs(w82)
+    w91 = w72 * w91
+    w91 = w89 + w91
+    w12 = abs(w91)
     w12 = (1.0 if w12 < 1e+30 else 0.0)
-    w68 = (w82 if (w82 > 0.0 or 0.0 != 0.0) else 0.0)
-    w68 = (w68 if (w68 < i_P_5 or i_P_5 != i_P_5) else i_P_5)
-    w68 = (w68 if w12 != 0.0 else 0.0)
-    w5 = w68 - i_motors_1
+    w77 = (w91 if (w91 > 0.0 or 0.0 != 0.0) else 0.0)
+    w77 = (w77 if (w77 < i_P_5 or i_P_5 != i_P_5) else i_P_5)
+    w77 = (w77 if w12 != 0.0 else 0.0)
+    w5 = w77 - i_motors_1
     w5 = i_lag_0 * w5
     w5 = i_motors_1 + w5
-    w79 = w6 + w5
-    w69 = w63 * w69
-    w69 = w80 + w69
-    w71 = abs(w69)
-    w71 = (1.0 if w71 < 1e+30 else 0.0)
-    w9 = (w69 if (w69 > 0.0 or 0.0 != 0.0) else 0.0)
+    w88 = w6 + w5
+    w78 = w72 * w78
+    w78 = w89 + w78
+    w80 = abs(w78)
+    w80 = (1.0 if w80 < 1e+30 else 0.0)
+    w9 = (w78 if (w78 > 0.0 or 0.0 != 0.0) else 0.0)
     w9 = (w9 if (w9 < i_P_5 or i_P_5 != i_P_5) else i_P_5)
-    w9 = (w9 if w71 != 0.0 else 0.0)
-    w81 = w9 - i_motors_2
-    w81 = i_lag_0 * w81
-    w81 = i_motors_2 + w81
-    w49 = w79 + w81
-    w74 = w63 * w74
-    w74 = w80 - w74
-    w54 = abs(w74)
-    w54 = (1.0 if w54 < 1e+30 else 0.0)
-    w84 = (w74 if (w74 > 0.0 or 0.0 != 0.0) else 0.0)
-    w84 = (w84 if (w84 < i_P_5 or i_P_5 != i_P_5) else i_P_5)
-    w84 = (w84 if w54 != 0.0 else 0.0)
-    w85 = w84 - i_motors_3
-    w85 = i_lag_0 * w85
-    w85 = i_motors_3 + w85
-    w49 = w49 + w85
-    w49 = w49 / i_P_0
-    w86 = _m.cos(i_x_6)
-    w87 = _m.sin(i_x_7)
-    w88 = w86 * w87
-    w89 = _m.cos(i_x_8)
-    w90 = w88 * w89
-    w91 = _m.sin(i_x_6)
-    w92 = _m.sin(i_x_8)
-    w93 = w91 * w92
-    w93 = w90 + w93
-    w90 = w49 * w93
-    w94 = _m.cos(i_x_7)
-    w95 = w94 * w89
-    w96 = i_x_3 - i_d_0
+    w9 = (w9 if w80 != 0.0 else 0.0)
+    w90 = w9 - i_motors_2
+    w90 = i_lag_0 * w90
+    w90 = i_motors_2 + w90
+    w56 = w88 + w90
+    w83 = w72 * w83
+    w83 = w89 - w83
+    w62 = abs(w83)
+    w62 = (1.0 if w62 < 1e+30 else 0.0)
+    w93 = (w83 if (w83 > 0.0 or 0.0 != 0.0) else 0.0)
+    w93 = (w93 if (w93 < i_P_5 or i_P_5 != i_P_5) else i_P_5)
+    w93 = (w93 if w62 != 0.0 else 0.0)
+    w94 = w93 - i_motors_3
+    w94 = i_lag_0 * w94
+    w94 = i_motors_3 + w94
+    w56 = w56 + w94
+    w56 = w56 / i_P_0
+    w95 = _m.cos(i_x_6)
+    w96 = _m.sin(i_x_7)
     w97 = w95 * w96
-    w98 = w94 * w92
-    w99 = i_x_4 - i_d_1
-    w100 = w98 * w99
-    w100 = w97 + w100
-    w97 = i_x_5 - i_d_2
-    w101 = w87 * w97
-    w101 = w100 - w101
-    w101 = i_d_3 * w101
-    w95 = w95 * w101
-    w100 = w91 * w87
-    w102 = w100 * w89
-    w103 = w86 * w92
-    w103 = w102 - w103
-    w102 = w103 * w96
-    w104 = w100 * w92
-    w105 = w86 * w89
-    w105 = w104 + w105
-    w104 = w105 * w99
-    w104 = w102 + w104
-    w102 = w91 * w94
-    w106 = w102 * w97
-    w106 = w104 + w106
-    w106 = i_d_3 * w106
-    w103 = w103 * w106
-    w103 = w95 + w103
-    w96 = w93 * w96
-    w92 = w88 * w92
-    w89 = w91 * w89
-    w89 = w92 - w89
-    w99 = w89 * w99
-    w99 = w96 + w99
-    w96 = w86 * w94
-    w97 = w96 * w97
-    w97 = w99 + w97
-    w97 = i_d_4 * w97
-    w93 = w93 * w97
-    w93 = w103 + w93
-    w93 = w90 + w93
-    w93 = w2 - w93
-    w90 = w1 * w93
-    w90 = i_x_3 + w90
-    w103 = w90 + w90
-    w103 = i_x_3 + w103
-    w100 = w100 / w94
+    w98 = _m.cos(i_x_8)
+    w99 = w97 * w98
+    w100 = _m.sin(i_x_6)
+    w101 = _m.sin(i_x_8)
+    w102 = w100 * w101
+    w102 = w99 + w102
+    w99 = w56 * w102
+    w103 = _m.cos(i_x_7)
+    w104 = w103 * w98
+    w105 = i_x_3 - i_d_0
+    w106 = w104 * w105
+    w107 = w103 * w101
+    w108 = i_x_4 - i_d_1
+    w109 = w107 * w108
+    w109 = w106 + w109
+    w106 = i_x_5 - i_d_2
+    w110 = w96 * w106
+    w110 = w109 - w110
+    w110 = i_d_3 * w110
+    w104 = w104 * w110
+    w109 = w100 * w96
+    w111 = w109 * w98
+    w112 = w95 * w101
+    w112 = w111 - w112
+    w111 = w112 * w105
+    w113 = w109 * w101
+    w114 = w95 * w98
+    w114 = w113 + w114
+    w113 = w114 * w108
+    w113 = w111 + w113
+    w111 = w100 * w103
+    w115 = w111 * w106
+    w115 = w113 + w115
+    w115 = i_d_3 * w115
+    w112 = w112 * w115
+    w112 = w104 + w112
+    w105 = w102 * w105
+    w101 = w97 * w101
+    w98 = w100 * w98
+    w98 = w101 - w98
+    w108 = w98 * w108
+    w108 = w105 + w108
+    w105 = w95 * w103
+    w106 = w105 * w106
+    w106 = w108 + w106
+    w106 = i_d_4 * w106
+    w102 = w102 * w106
+    w102 = w112 + w102
+    w102 = w99 + w102
+    w102 = w2 - w102
+    w99 = w1 * w102
+    w99 = i_x_3 + w99
+    w112 = w99 + w99
+    w112 = i_x_3 + w112
+    w109 = w109 / w103
+    w109 = w109 * i_x_10
+    w109 = i_x_9 + w109
+    w97 = w97 / w103
+    w97 = w97 * i_x_11
+    w97 = w109 + w97
+    w109 = w1 * w97
+    w109 = i_x_6 + w109
+    w108 = _m.cos(w109)
+    w101 = w95 * i_x_10
+    w104 = w100 * i_x_11
+    w104 = w101 - w104
+    w101 = w1 * w104
+    w101 = i_x_7 + w101
+    w113 = _m.sin(w101)
+    w116 = w108 * w113
+    w100 = w100 / w103
     w100 = w100 * i_x_10
-    w100 = i_x_9 + w100
-    w88 = w88 / w94
-    w88 = w88 * i_x_11
-    w88 = w100 + w88
-    w100 = w1 * w88
-    w100 = i_x_6 + w100
-    w99 = _m.cos(w100)
-    w92 = w86 * i_x_10
-    w95 = w91 * i_x_11
-    w95 = w92 - w95
-    w92 = w1 * w95
-    w92 = i_x_7 + w92
-    w104 = _m.sin(w92)
-    w107 = w99 * w104
-    w91 = w91 / w94
-    w91 = w91 * i_x_10
-    w94 = w86 / w94
-    w94 = w94 * i_x_11
-    w94 = w91 + w94
-    w91 = w1 * w94
-    w91 = i_x_8 + w91
-    w86 = _m.cos(w91)
-    w108 = w107 * w86
+    w103 = w95 / w103
+    w103 = w103 * i_x_11
+    w103 = w100 + w103
+    w100 = w1 * w103
+    w100 = i_x_8 + w100
+    w95 = _m.cos(w100)
+    w117 = w116 * w95
+    w109 = _m.sin(w109)
     w100 = _m.sin(w100)
-    w91 = _m.sin(w91)
-    w109 = w100 * w91
-    w109 = w108 + w109
-    w108 = w49 * w109
-    w92 = _m.cos(w92)
-    w110 = w92 * w86
-    w90 = w90 - i_d_0
-    w111 = w110 * w90
-    w112 = w92 * w91
-    w113 = i_d_7 / i_P_0
-    w114 = w49 * w89
-    w98 = w98 * w101
-    w105 = w105 * w106
-    w105 = w98 + w105
-    w89 = w89 * w97
-    w89 = w105 + w89
-    w89 = w114 + w89
-    w89 = w113 - w89
-    w114 = w1 * w89
-    w114 = i_x_4 + w114
-    w105 = w114 - i_d_1
-    w98 = w112 * w105
-    w98 = w111 + w98
-    w111 = w49 * w96
-    w111 = i_P_8 - w111
-    w101 = w87 * w101
-    w106 = w102 * w106
-    w106 = w101 - w106
-    w97 = w96 * w97
-    w97 = w106 - w97
-    w97 = w111 + w97
-    w111 = i_d_8 / i_P_0
-    w97 = w97 + w111
-    w106 = w1 * w97
-    w106 = i_x_5 + w106
-    w96 = w106 - i_d_2
-    w101 = w104 * w96
-    w101 = w98 - w101
-    w101 = i_d_3 * w101
-    w110 = w110 * w101
-    w98 = w100 * w104
-    w102 = w98 * w86
-    w87 = w99 * w91
-    w87 = w102 - w87
-    w102 = w87 * w90
-    w115 = w98 * w91
-    w116 = w99 * w86
-    w116 = w115 + w116
-    w115 = w116 * w105
-    w115 = w102 + w115
-    w102 = w100 * w92
-    w117 = w102 * w96
-    w117 = w115 + w117
-    w117 = i_d_3 * w117
-    w87 = w87 * w117
-    w87 = w110 + w87
-    w90 = w109 * w90
-    w91 = w107 * w91
-    w86 = w100 * w86
-    w86 = w91 - w86
-    w105 = w86 * w105
-    w105 = w90 + w105
-    w90 = w99 * w92
-    w96 = w90 * w96
-    w96 = w105 + w96
-    w96 = i_d_4 * w96
-    w109 = w109 * w96
-    w109 = w87 + w109
-    w109 = w108 + w109
-    w109 = w2 - w109
-    w108 = w1 * w109
-    w108 = i_x_3 + w108
-    w87 = w108 + w108
-    w87 = w103 + w87
-    w103 = 0.7071067811865476 * i_P_1
-    w105 = w5 + w81
-    w105 = w105 - w6
-    w105 = w105 - w85
-    w105 = w103 * w105
-    w91 = i_P_4 * i_x_11
-    w110 = i_x_10 * w91
-    w115 = i_P_3 * i_x_10
-    w118 = i_x_11 * w115
-    w118 = w110 - w118
-    w118 = w105 - w118
-    w110 = (w81 if (w81 > 0.0 or 0.0 != 0.0) else 0.0)
-    w110 = w110 / i_P_7
-    w110 = w110 + 1e-06
-    w110 = _m.sqrt(w110)
-    w119 = (w6 if (w6 > 0.0 or 0.0 != 0.0) else 0.0)
+    w118 = w109 * w100
+    w118 = w117 + w118
+    w117 = w56 * w118
+    w101 = _m.cos(w101)
+    w119 = w101 * w95
+    w99 = w99 - i_d_0
+    w120 = w119 * w99
+    w121 = w101 * w100
+    w122 = i_d_7 / i_P_0
+    w123 = w56 * w98
+    w107 = w107 * w110
+    w114 = w114 * w115
+    w114 = w107 + w114
+    w98 = w98 * w106
+    w98 = w114 + w98
+    w98 = w123 + w98
+    w98 = w122 - w98
+    w123 = w1 * w98
+    w123 = i_x_4 + w123
+    w114 = w123 - i_d_1
+    w107 = w121 * w114
+    w107 = w120 + w107
+    w120 = w56 * w105
+    w120 = i_P_8 - w120
+    w110 = w96 * w110
+    w115 = w111 * w115
+    w115 = w110 - w115
+    w106 = w105 * w106
+    w106 = w115 - w106
+    w106 = w120 + w106
+    w120 = i_d_8 / i_P_0
+    w106 = w106 + w120
+    w115 = w1 * w106
+    w115 = i_x_5 + w115
+    w105 = w115 - i_d_2
+    w110 = w113 * w105
+    w110 = w107 - w110
+    w110 = i_d_3 * w110
+    w119 = w119 * w110
+    w107 = w109 * w113
+    w111 = w107 * w95
+    w96 = w108 * w100
+    w96 = w111 - w96
+    w111 = w96 * w99
+    w124 = w107 * w100
+    w125 = w108 * w95
+    w125 = w124 + w125
+    w124 = w125 * w114
+    w124 = w111 + w124
+    w111 = w109 * w101
+    w126 = w111 * w105
+    w126 = w124 + w126
+    w126 = i_d_3 * w126
+    w96 = w96 * w126
+    w96 = w119 + w96
+    w99 = w118 * w99
+    w100 = w116 * w100
+    w95 = w109 * w95
+    w95 = w100 - w95
+    w114 = w95 * w114
+    w114 = w99 + w114
+    w99 = w108 * w101
+    w105 = w99 * w105
+    w105 = w114 + w105
+    w105 = i_d_4 * w105
+    w118 = w118 * w105
+    w118 = w96 + w118
+    w118 = w117 + w118
+    w118 = w2 - w118
+    w117 = w1 * w118
+    w117 = i_x_3 + w117
+    w96 = w117 + w117
+    w96 = w112 + w96
+    w112 = 0.7071067811865476 * i_P_1
+    w114 = w5 + w90
+    w114 = w114 - w6
+    w114 = w114 - w94
+    w114 = w112 * w114
+    w100 = i_P_4 * i_x_11
+    w119 = i_x_10 * w100
+    w124 = i_P_3 * i_x_10
+    w127 = i_x_11 * w124
+    w127 = w119 - w127
+    w127 = w114 - w127
+    w119 = (w90 if (w90 > 0.0 or 0.0 != 0.0) else 0.0)
     w119 = w119 / i_P_7
     w119 = w119 + 1e-06
     w119 = _m.sqrt(w119)
-    w120 = (w5 if (w5 > 0.0 or 0.0 != 0.0) else 0.0)
-    w120 = w120 / i_P_7
-    w120 = w120 + 1e-06
-    w120 = _m.sqrt(w120)
-    w120 = w119 + w120
-    w120 = w110 - w120
-    w110 = (w85 if (w85 > 0.0 or 0.0 != 0.0) else 0.0)
-    w110 = w110 / i_P_7
-    w110 = w110 + 1e-06
-    w110 = _m.sqrt(w110)
-    w110 = w120 + w110
-    w110 = i_d_5 * w110
-    w120 = i_x_10 * w110
-    w120 = w118 - w120
-    w120 = w120 / i_P_2
-    w118 = w1 * w120
-    w118 = i_x_9 + w118
-    w98 = w98 / w92
-    w119 = w6 + w81
-    w119 = w119 - w5
-    w119 = w119 - w85
-    w119 = w103 * w119
-    w103 = i_P_2 * i_x_9
-    w121 = i_x_11 * w103
-    w91 = i_x_9 * w91
-    w91 = w121 - w91
-    w91 = w119 - w91
-    w121 = i_x_9 * w110
-    w121 = w91 + w121
-    w121 = w121 / i_P_3
-    w91 = w1 * w121
-    w91 = i_x_10 + w91
-    w98 = w98 * w91
-    w98 = w118 + w98
-    w107 = w107 / w92
-    w79 = w79 - w81
-    w79 = w79 - w85
-    w79 = i_P_6 * w79
-    w115 = i_x_9 * w115
-    w103 = i_x_10 * w103
-    w103 = w115 - w103
-    w103 = w79 - w103
-    w103 = w103 / i_P_4
-    w115 = w1 * w103
-    w115 = i_x_11 + w115
-    w107 = w107 * w115
-    w107 = w98 + w107
-    w98 = w1 * w107
-    w98 = i_x_6 + w98
-    w122 = _m.cos(w98)
-    w123 = w99 * w91
-    w124 = w100 * w115
-    w124 = w123 - w124
-    w123 = w1 * w124
-    w123 = i_x_7 + w123
-    w125 = _m.sin(w123)
-    w126 = w122 * w125
-    w100 = w100 / w92
-    w100 = w100 * w91
-    w92 = w99 / w92
-    w92 = w92 * w115
-    w92 = w100 + w92
-    w100 = w1 * w92
-    w100 = i_x_8 + w100
-    w99 = _m.cos(w100)
-    w127 = w126 * w99
-    w98 = _m.sin(w98)
-    w100 = _m.sin(w100)
-    w128 = w98 * w100
-    w128 = w127 + w128
-    w127 = w49 * w128
-    w123 = _m.cos(w123)
-    w129 = w123 * w99
-    w108 = w108 - i_d_0
-    w130 = w129 * w108
-    w131 = w123 * w100
-    w132 = w49 * w86
-    w112 = w112 * w101
-    w116 = w116 * w117
-    w116 = w112 + w116
-    w86 = w86 * w96
-    w86 = w116 + w86
-    w86 = w132 + w86
-    w86 = w113 - w86
-    w132 = w1 * w86
-    w132 = i_x_4 + w132
-    w116 = w132 - i_d_1
-    w112 = w131 * w116
-    w112 = w130 + w112
-    w130 = w49 * w90
-    w130 = i_P_8 - w130
-    w101 = w104 * w101
-    w117 = w102 * w117
-    w117 = w101 - w117
-    w96 = w90 * w96
-    w96 = w117 - w96
-    w96 = w130 + w96
-    w96 = w96 + w111
-    w130 = w1 * w96
-    w130 = i_x_5 + w130
-    w117 = w130 - i_d_2
-    w90 = w125 * w117
-    w90 = w112 - w90
-    w90 = i_d_3 * w90
-    w129 = w129 * w90
-    w112 = w98 * w125
-    w101 = w112 * w99
-    w102 = w122 * w100
-    w102 = w101 - w102
-    w101 = w102 * w108
-    w104 = w112 * w100
-    w133 = w122 * w99
-    w133 = w104 + w133
-    w104 = w133 * w116
-    w104 = w101 + w104
-    w101 = w98 * w123
-    w134 = w101 * w117
-    w134 = w104 + w134
-    w134 = i_d_3 * w134
-    w102 = w102 * w134
-    w102 = w129 + w102
-    w108 = w128 * w108
-    w100 = w126 * w100
-    w99 = w98 * w99
-    w99 = w100 - w99
-    w116 = w99 * w116
-    w116 = w108 + w116
-    w108 = w122 * w123
-    w117 = w108 * w117
-    w117 = w116 + w117
-    w117 = i_d_4 * w117
-    w128 = w128 * w117
-    w128 = w102 + w128
-    w128 = w127 + w128
-    w128 = w2 - w128
-    w127 = i_P_10 * w128
-    w127 = i_x_3 + w127
-    w87 = w87 + w127
-    w87 = w0 * w87
-    w87 = i_x_0 + w87
-    w114 = w114 + w114
-    w114 = i_x_4 + w114
-    w132 = w132 + w132
-    w132 = w114 + w132
-    w114 = w49 * w99
-    w131 = w131 * w90
-    w133 = w133 * w134
-    w133 = w131 + w133
-    w99 = w99 * w117
-    w99 = w133 + w99
-    w99 = w114 + w99
-    w99 = w113 - w99
-    w114 = i_P_10 * w99
-    w114 = i_x_4 + w114
-    w132 = w132 + w114
-    w132 = w0 * w132
-    w132 = i_x_1 + w132
-    w106 = w106 + w106
-    w106 = i_x_5 + w106
-    w130 = w130 + w130
-    w130 = w106 + w130
-    w106 = w49 * w108
-    w106 = i_P_8 - w106
-    w90 = w125 * w90
-    w134 = w101 * w134
-    w134 = w90 - w134
-    w117 = w108 * w117
-    w117 = w134 - w117
-    w117 = w106 + w117
-    w117 = w117 + w111
-    w106 = i_P_10 * w117
-    w106 = i_x_5 + w106
-    w130 = w130 + w106
-    w130 = w0 * w130
-    w130 = i_x_2 + w130
-    w134 = (w130 if (w130 < 0.0 or 0.0 != 0.0) else 0.0)
-    w130 = (1.0 if 0.0 <= w130 else 0.0)
-    w108 = (1.0 if w130 == 0.0 else 0.0)
-    w109 = w109 + w109
-    w109 = w93 + w109
-    w128 = w128 + w128
-    w128 = w109 + w128
-    w109 = i_P_4 * w115
-    w93 = w91 * w109
-    w90 = i_P_3 * w91
-    w101 = w115 * w90
-    w101 = w93 - w101
-    w101 = w105 - w101
-    w93 = w91 * w110
-    w93 = w101 - w93
-    w93 = w93 / i_P_2
-    w101 = w1 * w93
-    w101 = i_x_9 + w101
-    w112 = w112 / w123
-    w125 = i_P_2 * w118
-    w115 = w115 * w125
-    w109 = w118 * w109
-    w109 = w115 - w109
-    w109 = w119 - w109
-    w115 = w118 * w110
-    w115 = w109 + w115
-    w115 = w115 / i_P_3
-    w109 = w1 * w115
-    w109 = i_x_10 + w109
-    w112 = w112 * w109
-    w112 = w101 + w112
-    w126 = w126 / w123
-    w90 = w118 * w90
-    w125 = w91 * w125
-    w125 = w90 - w125
-    w125 = w79 - w125
-    w125 = w125 / i_P_4
-    w1 = w1 * w125
-    w1 = i_x_11 + w1
-    w126 = w126 * w1
-    w126 = w112 + w126
-    w112 = i_P_10 * w126
-    w112 = i_x_6 + w112
-    w90 = _m.cos(w112)
-    w91 = w122 * w109
-    w118 = w98 * w1
-    w118 = w91 - w118
-    w91 = i_P_10 * w118
-    w91 = i_x_7 + w91
-    w133 = _m.sin(w91)
-    w131 = w90 * w133
-    w98 = w98 / w123
-    w98 = w98 * w109
-    w123 = w122 / w123
-    w123 = w123 * w1
-    w123 = w98 + w123
-    w98 = i_P_10 * w123
-    w98 = i_x_8 + w98
-    w122 = _m.cos(w98)
-    w102 = w131 * w122
-    w112 = _m.sin(w112)
-    w98 = _m.sin(w98)
-    w116 = w112 * w98
-    w116 = w102 + w116
-    w102 = w49 * w116
-    w91 = _m.cos(w91)
-    w100 = w91 * w122
-    w127 = w127 - i_d_0
-    w129 = w100 * w127
-    w104 = w91 * w98
-    w114 = w114 - i_d_1
-    w135 = w104 * w114
-    w135 = w129 + w135
-    w106 = w106 - i_d_2
-    w129 = w133 * w106
-    w129 = w135 - w129
-    w129 = i_d_3 * w129
-    w100 = w100 * w129
-    w135 = w112 * w133
-    w136 = w135 * w122
-    w137 = w90 * w98
-    w137 = w136 - w137
-    w136 = w137 * w127
-    w138 = w135 * w98
-    w139 = w90 * w122
-    w139 = w138 + w139
-    w138 = w139 * w114
-    w138 = w136 + w138
-    w136 = w112 * w91
-    w140 = w136 * w106
-    w140 = w138 + w140
-    w140 = i_d_3 * w140
-    w137 = w137 * w140
-    w137 = w100 + w137
-    w127 = w116 * w127
-    w98 = w131 * w98
-    w122 = w112 * w122
-    w122 = w98 - w122
-    w114 = w122 * w114
-    w114 = w127 + w114
-    w127 = w90 * w91
-    w106 = w127 * w106
-    w106 = w114 + w106
-    w106 = i_d_4 * w106
-    w116 = w116 * w106
-    w116 = w137 + w116
-    w116 = w102 + w116
-    w116 = w2 - w116
-    w116 = w128 + w116
-    w116 = w0 * w116
-    w116 = i_x_3 + w116
-    w116 = (w116 if w108 != 0.0 else 0.0)
-    w86 = w86 + w86
-    w86 = w89 + w86
-    w99 = w99 + w99
-    w99 = w86 + w99
-    w86 = w49 * w122
-    w104 = w104 * w129
-    w139 = w139 * w140
-    w139 = w104 + w139
-    w122 = w122 * w106
-    w122 = w139 + w122
-    w122 = w86 + w122
-    w122 = w113 - w122
-    w122 = w99 + w122
-    w122 = w0 * w122
-    w122 = i_x_4 + w122
-    w122 = (w122 if w108 != 0.0 else 0.0)
-    w96 = w96 + w96
-    w96 = w97 + w96
-    w117 = w117 + w117
-    w117 = w96 + w117
-    w49 = w49 * w127
-    w49 = i_P_8 - w49
-    w129 = w133 * w129
-    w140 = w136 * w140
-    w140 = w129 - w140
-    w106 = w127 * w106
-    w106 = w140 - w106
-    w106 = w49 + w106
-    w111 = w106 + w111
-    w111 = w117 + w111
-    w111 = w0 * w111
-    w111 = i_x_5 + w111
-    w117 = (w111 if (w111 < 0.0 or 0.0 != 0.0) else 0.0)
-    w117 = (w117 if w130 != 0.0 else 0.0)
-    w111 = (w111 if w108 != 0.0 else 0.0)
-    w111 = w117 + w111
-    w107 = w107 + w107
-    w107 = w88 + w107
-    w126 = w126 + w126
-    w126 = w107 + w126
-    w107 = i_P_4 * w1
-    w88 = w109 * w107
-    w117 = i_P_3 * w109
-    w130 = w1 * w117
-    w130 = w88 - w130
-    w130 = w105 - w130
-    w88 = w109 * w110
-    w88 = w130 - w88
-    w88 = w88 / i_P_2
-    w130 = i_P_10 * w88
-    w130 = i_x_9 + w130
-    w135 = w135 / w91
-    w106 = i_P_2 * w101
-    w1 = w1 * w106
-    w107 = w101 * w107
-    w107 = w1 - w107
-    w107 = w119 - w107
-    w1 = w101 * w110
-    w1 = w107 + w1
-    w1 = w1 / i_P_3
-    w107 = i_P_10 * w1
-    w107 = i_x_10 + w107
-    w135 = w135 * w107
-    w135 = w130 + w135
-    w131 = w131 / w91
-    w117 = w101 * w117
-    w106 = w109 * w106
-    w106 = w117 - w106
-    w106 = w79 - w106
-    w106 = w106 / i_P_4
-    w117 = i_P_10 * w106
-    w117 = i_x_11 + w117
-    w131 = w131 * w117
-    w131 = w135 + w131
-    w131 = w126 + w131
-    w131 = w0 * w131
-    w131 = i_x_6 + w131
-    w131 = (w131 if w108 != 0.0 else 0.0)
-    w124 = w124 + w124
-    w124 = w95 + w124
-    w118 = w118 + w118
-    w118 = w124 + w118
-    w124 = w90 * w107
-    w95 = w112 * w117
-    w95 = w124 - w95
-    w95 = w118 + w95
-    w95 = w0 * w95
-    w95 = i_x_7 + w95
-    w95 = (w95 if w108 != 0.0 else 0.0)
-    w92 = w92 + w92
-    w92 = w94 + w92
+    w128 = (w6 if (w6 > 0.0 or 0.0 != 0.0) else 0.0)
+    w128 = w128 / i_P_7
+    w128 = w128 + 1e-06
+    w128 = _m.sqrt(w128)
+    w129 = (w5 if (w5 > 0.0 or 0.0 != 0.0) else 0.0)
+    w129 = w129 / i_P_7
+    w129 = w129 + 1e-06
+    w129 = _m.sqrt(w129)
+    w129 = w128 + w129
+    w129 = w119 - w129
+    w119 = (w94 if (w94 > 0.0 or 0.0 != 0.0) else 0.0)
+    w119 = w119 / i_P_7
+    w119 = w119 + 1e-06
+    w119 = _m.sqrt(w119)
+    w119 = w129 + w119
+    w119 = i_d_5 * w119
+    w129 = i_x_10 * w119
+    w129 = w127 - w129
+    w129 = w129 / i_P_2
+    w127 = w1 * w129
+    w127 = i_x_9 + w127
+    w107 = w107 / w101
+    w128 = w6 + w90
+    w128 = w128 - w5
+    w128 = w128 - w94
+    w128 = w112 * w128
+    w112 = i_P_2 * i_x_9
+    w130 = i_x_11 * w112
+    w100 = i_x_9 * w100
+    w100 = w130 - w100
+    w100 = w128 - w100
+    w130 = i_x_9 * w119
+    w130 = w100 + w130
+    w130 = w130 / i_P_3
+    w100 = w1 * w130
+    w100 = i_x_10 + w100
+    w107 = w107 * w100
+    w107 = w127 + w107
+    w116 = w116 / w101
+    w88 = w88 - w90
+    w88 = w88 - w94
+    w88 = i_P_6 * w88
+    w124 = i_x_9 * w124
+    w112 = i_x_10 * w112
+    w112 = w124 - w112
+    w112 = w88 - w112
+    w112 = w112 / i_P_4
+    w124 = w1 * w112
+    w124 = i_x_11 + w124
+    w116 = w116 * w124
+    w116 = w107 + w116
+    w107 = w1 * w116
+    w107 = i_x_6 + w107
+    w131 = _m.cos(w107)
+    w132 = w108 * w100
+    w133 = w109 * w124
+    w133 = w132 - w133
+    w132 = w1 * w133
+    w132 = i_x_7 + w132
+    w134 = _m.sin(w132)
+    w135 = w131 * w134
+    w109 = w109 / w101
+    w109 = w109 * w100
+    w101 = w108 / w101
+    w101 = w101 * w124
+    w101 = w109 + w101
+    w109 = w1 * w101
+    w109 = i_x_8 + w109
+    w108 = _m.cos(w109)
+    w136 = w135 * w108
+    w107 = _m.sin(w107)
+    w109 = _m.sin(w109)
+    w137 = w107 * w109
+    w137 = w136 + w137
+    w136 = w56 * w137
+    w132 = _m.cos(w132)
+    w138 = w132 * w108
+    w117 = w117 - i_d_0
+    w139 = w138 * w117
+    w140 = w132 * w109
+    w141 = w56 * w95
+    w121 = w121 * w110
+    w125 = w125 * w126
+    w125 = w121 + w125
+    w95 = w95 * w105
+    w95 = w125 + w95
+    w95 = w141 + w95
+    w95 = w122 - w95
+    w141 = w1 * w95
+    w141 = i_x_4 + w141
+    w125 = w141 - i_d_1
+    w121 = w140 * w125
+    w121 = w139 + w121
+    w139 = w56 * w99
+    w139 = i_P_8 - w139
+    w110 = w113 * w110
+    w126 = w111 * w126
+    w126 = w110 - w126
+    w105 = w99 * w105
+    w105 = w126 - w105
+    w105 = w139 + w105
+    w105 = w105 + w120
+    w139 = w1 * w105
+    w139 = i_x_5 + w139
+    w126 = w139 - i_d_2
+    w99 = w134 * w126
+    w99 = w121 - w99
+    w99 = i_d_3 * w99
+    w138 = w138 * w99
+    w121 = w107 * w134
+    w110 = w121 * w108
+    w111 = w131 * w109
+    w111 = w110 - w111
+    w110 = w111 * w117
+    w113 = w121 * w109
+    w142 = w131 * w108
+    w142 = w113 + w142
+    w113 = w142 * w125
+    w113 = w110 + w113
+    w110 = w107 * w132
+    w143 = w110 * w126
+    w143 = w113 + w143
+    w143 = i_d_3 * w143
+    w111 = w111 * w143
+    w111 = w138 + w111
+    w117 = w137 * w117
+    w109 = w135 * w109
+    w108 = w107 * w108
+    w108 = w109 - w108
+    w125 = w108 * w125
+    w125 = w117 + w125
+    w117 = w131 * w132
+    w126 = w117 * w126
+    w126 = w125 + w126
+    w126 = i_d_4 * w126
+    w137 = w137 * w126
+    w137 = w111 + w137
+    w137 = w136 + w137
+    w137 = w2 - w137
+    w136 = i_P_10 * w137
+    w136 = i_x_3 + w136
+    w96 = w96 + w136
+    w96 = w0 * w96
+    w96 = i_x_0 + w96
     w123 = w123 + w123
-    w123 = w92 + w123
-    w112 = w112 / w91
-    w112 = w112 * w107
-    w91 = w90 / w91
-    w91 = w91 * w117
-    w91 = w112 + w91
-    w91 = w123 + w91
-    w91 = w0 * w91
-    w91 = i_x_8 + w91
-    w93 = w93 + w93
-    w93 = w120 + w93
-    w88 = w88 + w88
-    w88 = w93 + w88
-    w93 = i_P_4 * w117
-    w120 = w107 * w93
-    w123 = i_P_3 * w107
-    w112 = w117 * w123
-    w112 = w120 - w112
-    w112 = w105 - w112
-    w105 = w107 * w110
-    w105 = w112 - w105
-    w105 = w105 / i_P_2
-    w105 = w88 + w105
-    w105 = w0 * w105
-    w105 = i_x_9 + w105
-    w105 = (w105 if w108 != 0.0 else 0.0)
+    w123 = i_x_4 + w123
+    w141 = w141 + w141
+    w141 = w123 + w141
+    w123 = w56 * w108
+    w140 = w140 * w99
+    w142 = w142 * w143
+    w142 = w140 + w142
+    w108 = w108 * w126
+    w108 = w142 + w108
+    w108 = w123 + w108
+    w108 = w122 - w108
+    w123 = i_P_10 * w108
+    w123 = i_x_4 + w123
+    w141 = w141 + w123
+    w141 = w0 * w141
+    w141 = i_x_1 + w141
     w115 = w115 + w115
-    w115 = w121 + w115
-    w1 = w1 + w1
-    w1 = w115 + w1
-    w115 = i_P_2 * w130
-    w117 = w117 * w115
-    w93 = w130 * w93
-    w93 = w117 - w93
-    w93 = w119 - w93
-    w110 = w130 * w110
-    w110 = w93 + w110
-    w110 = w110 / i_P_3
-    w110 = w1 + w110
-    w110 = w0 * w110
-    w110 = i_x_10 + w110
-    w110 = (w110 if w108 != 0.0 else 0.0)
-    w125 = w125 + w125
-    w125 = w103 + w125
-    w106 = w106 + w106
-    w106 = w125 + w106
-    w123 = w130 * w123
-    w115 = w107 * w115
-    w115 = w123 - w115
-    w115 = w79 - w115
+    w115 = i_x_5 + w115
+    w139 = w139 + w139
+    w139 = w115 + w139
+    w115 = w56 * w117
+    w115 = i_P_8 - w115
+    w99 = w134 * w99
+    w143 = w110 * w143
+    w143 = w99 - w143
+    w126 = w117 * w126
+    w126 = w143 - w126
+    w126 = w115 + w126
+    w126 = w126 + w120
+    w115 = i_P_10 * w126
+    w115 = i_x_5 + w115
+    w139 = w139 + w115
+    w139 = w0 * w139
+    w139 = i_x_2 + w139
+    w143 = (w139 if (w139 < 0.0 or 0.0 != 0.0) else 0.0)
+    w139 = (1.0 if 0.0 <= w139 else 0.0)
+    w117 = (1.0 if w139 == 0.0 else 0.0)
+    w118 = w118 + w118
+    w118 = w102 + w118
+    w137 = w137 + w137
+    w137 = w118 + w137
+    w118 = i_P_4 * w124
+    w102 = w100 * w118
+    w99 = i_P_3 * w100
+    w110 = w124 * w99
+    w110 = w102 - w110
+    w110 = w114 - w110
+    w102 = w100 * w119
+    w102 = w110 - w102
+    w102 = w102 / i_P_2
+    w110 = w1 * w102
+    w110 = i_x_9 + w110
+    w121 = w121 / w132
+    w134 = i_P_2 * w127
+    w124 = w124 * w134
+    w118 = w127 * w118
+    w118 = w124 - w118
+    w118 = w128 - w118
+    w124 = w127 * w119
+    w124 = w118 + w124
+    w124 = w124 / i_P_3
+    w118 = w1 * w124
+    w118 = i_x_10 + w118
+    w121 = w121 * w118
+    w121 = w110 + w121
+    w135 = w135 / w132
+    w99 = w127 * w99
+    w134 = w100 * w134
+    w134 = w99 - w134
+    w134 = w88 - w134
+    w134 = w134 / i_P_4
+    w1 = w1 * w134
+    w1 = i_x_11 + w1
+    w135 = w135 * w1
+    w135 = w121 + w135
+    w121 = i_P_10 * w135
+    w121 = i_x_6 + w121
+    w99 = _m.cos(w121)
+    w100 = w131 * w118
+    w127 = w107 * w1
+    w127 = w100 - w127
+    w100 = i_P_10 * w127
+    w100 = i_x_7 + w100
+    w142 = _m.sin(w100)
+    w140 = w99 * w142
+    w107 = w107 / w132
+    w107 = w107 * w118
+    w132 = w131 / w132
+    w132 = w132 * w1
+    w132 = w107 + w132
+    w107 = i_P_10 * w132
+    w107 = i_x_8 + w107
+    w131 = _m.cos(w107)
+    w111 = w140 * w131
+    w121 = _m.sin(w121)
+    w107 = _m.sin(w107)
+    w125 = w121 * w107
+    w125 = w111 + w125
+    w111 = w56 * w125
+    w100 = _m.cos(w100)
+    w109 = w100 * w131
+    w136 = w136 - i_d_0
+    w138 = w109 * w136
+    w113 = w100 * w107
+    w123 = w123 - i_d_1
+    w144 = w113 * w123
+    w144 = w138 + w144
+    w115 = w115 - i_d_2
+    w138 = w142 * w115
+    w138 = w144 - w138
+    w138 = i_d_3 * w138
+    w109 = w109 * w138
+    w144 = w121 * w142
+    w145 = w144 * w131
+    w146 = w99 * w107
+    w146 = w145 - w146
+    w145 = w146 * w136
+    w147 = w144 * w107
+    w148 = w99 * w131
+    w148 = w147 + w148
+    w147 = w148 * w123
+    w147 = w145 + w147
+    w145 = w121 * w100
+    w149 = w145 * w115
+    w149 = w147 + w149
+    w149 = i_d_3 * w149
+    w146 = w146 * w149
+    w146 = w109 + w146
+    w136 = w125 * w136
+    w107 = w140 * w107
+    w131 = w121 * w131
+    w131 = w107 - w131
+    w123 = w131 * w123
+    w123 = w136 + w123
+    w136 = w99 * w100
+    w115 = w136 * w115
+    w115 = w123 + w115
+    w115 = i_d_4 * w115
+    w125 = w125 * w115
+    w125 = w146 + w125
+    w125 = w111 + w125
+    w125 = w2 - w125
+    w125 = w137 + w125
+    w125 = w0 * w125
+    w125 = i_x_3 + w125
+    w125 = (w125 if w117 != 0.0 else 0.0)
+    w95 = w95 + w95
+    w95 = w98 + w95
+    w108 = w108 + w108
+    w108 = w95 + w108
+    w95 = w56 * w131
+    w113 = w113 * w138
+    w148 = w148 * w149
+    w148 = w113 + w148
+    w131 = w131 * w115
+    w131 = w148 + w131
+    w131 = w95 + w131
+    w131 = w122 - w131
+    w131 = w108 + w131
+    w131 = w0 * w131
+    w131 = i_x_4 + w131
+    w131 = (w131 if w117 != 0.0 else 0.0)
+    w105 = w105 + w105
+    w105 = w106 + w105
+    w126 = w126 + w126
+    w126 = w105 + w126
+    w56 = w56 * w136
+    w56 = i_P_8 - w56
+    w138 = w142 * w138
+    w149 = w145 * w149
+    w149 = w138 - w149
+    w115 = w136 * w115
+    w115 = w149 - w115
+    w115 = w56 + w115
+    w120 = w115 + w120
+    w120 = w126 + w120
+    w120 = w0 * w120
+    w120 = i_x_5 + w120
+    w126 = (w120 if (w120 < 0.0 or 0.0 != 0.0) else 0.0)
+    w126 = (w126 if w139 != 0.0 else 0.0)
+    w120 = (w120 if w117 != 0.0 else 0.0)
+    w120 = w126 + w120
+    w116 = w116 + w116
+    w116 = w97 + w116
+    w135 = w135 + w135
+    w135 = w116 + w135
+    w116 = i_P_4 * w1
+    w97 = w118 * w116
+    w126 = i_P_3 * w118
+    w139 = w1 * w126
+    w139 = w97 - w139
+    w139 = w114 - w139
+    w97 = w118 * w119
+    w97 = w139 - w97
+    w97 = w97 / i_P_2
+    w139 = i_P_10 * w97
+    w139 = i_x_9 + w139
+    w144 = w144 / w100
+    w115 = i_P_2 * w110
+    w1 = w1 * w115
+    w116 = w110 * w116
+    w116 = w1 - w116
+    w116 = w128 - w116
+    w1 = w110 * w119
+    w1 = w116 + w1
+    w1 = w1 / i_P_3
+    w116 = i_P_10 * w1
+    w116 = i_x_10 + w116
+    w144 = w144 * w116
+    w144 = w139 + w144
+    w140 = w140 / w100
+    w126 = w110 * w126
+    w115 = w118 * w115
+    w115 = w126 - w115
+    w115 = w88 - w115
     w115 = w115 / i_P_4
-    w115 = w106 + w115
-    w115 = w0 * w115
-    w115 = i_x_11 + w115
-    w115 = (w115 if w108 != 0.0 else 0.0)
-    w50 = (w50 if w37 != 0.0 else 0.0)
-    w33 = w50 + w33
-    w57 = (w57 if w48 != 0.0 else 0.0)
-    w43 = w57 + w43
-    w56 = abs(w56)
-    w56 = (1.0 if i_P_11 <= w56 else 0.0)
-    w59 = abs(w59)
-    w59 = (1.0 if i_P_11 <= w59 else 0.0)
-    w59 = (1.0 if (w56 != 0.0 or w59 != 0.0) else 0.0)
-    w56 = i_P_16 * i_P_16
-    w57 = w36 * w36
-    w57 = (w57 if w37 != 0.0 else 0.0)
-    w57 = (w57 if w37 != 0.0 else 0.0)
-    w50 = w47 * w47
-    w50 = (w50 if w48 != 0.0 else 0.0)
-    w50 = (w50 if w48 != 0.0 else 0.0)
-    w50 = w57 + w50
-    w57 = i_gains_3 * i_gains_3
-    w57 = w50 * w57
-    w57 = (1.0 if w56 < w57 else 0.0)
-    w57 = (1.0 if (w59 != 0.0 or w57 != 0.0) else 0.0)
-    w57 = (1.0 if (w57 != 0.0 or w11 != 0.0) else 0.0)
-    w57 = (1.0 if w57 == 0.0 else 0.0)
-    w59 = (1.0 if (w37 != 0.0 and w57 != 0.0) else 0.0)
-    w36 = i_gains_11 * w36
-    w36 = w36 * i_P_10
-    w36 = (w36 if w37 != 0.0 else 0.0)
-    w36 = w52 + w36
-    w37 = -i_P_16
-    w36 = (w36 if (w36 > w37 or w37 != w37) else w37)
-    w36 = (w36 if (w36 < i_P_16 or i_P_16 != i_P_16) else i_P_16)
-    w36 = (w36 if w59 != 0.0 else 0.0)
-    w59 = (1.0 if w59 == 0.0 else 0.0)
-    w52 = (w52 if w59 != 0.0 else 0.0)
-    w52 = w36 + w52
-    w57 = (1.0 if (w48 != 0.0 and w57 != 0.0) else 0.0)
-    w47 = i_gains_11 * w47
-    w47 = w47 * i_P_10
-    w47 = (w47 if w48 != 0.0 else 0.0)
-    w47 = w58 + w47
-    w37 = (w47 if (w47 > w37 or w37 != w37) else w37)
-    w37 = (w37 if (w37 < i_P_16 or i_P_16 != i_P_16) else i_P_16)
-    w37 = (w37 if w57 != 0.0 else 0.0)
-    w57 = (1.0 if w57 == 0.0 else 0.0)
-    w58 = (w58 if w57 != 0.0 else 0.0)
-    w58 = w37 + w58
-    w37 = (w15 if w23 != 0.0 else 0.0)
-    w37 = abs(w37)
-    w37 = w37 * i_gains_1
-    w37 = (1.0 if i_P_17 < w37 else 0.0)
-    w37 = (1.0 if (w11 != 0.0 or w37 != 0.0) else 0.0)
+    w126 = i_P_10 * w115
+    w126 = i_x_11 + w126
+    w140 = w140 * w126
+    w140 = w144 + w140
+    w140 = w135 + w140
+    w140 = w0 * w140
+    w140 = i_x_6 + w140
+    w140 = (w140 if w117 != 0.0 else 0.0)
+    w133 = w133 + w133
+    w133 = w104 + w133
+    w127 = w127 + w127
+    w127 = w133 + w127
+    w133 = w99 * w116
+    w104 = w121 * w126
+    w104 = w133 - w104
+    w104 = w127 + w104
+    w104 = w0 * w104
+    w104 = i_x_7 + w104
+    w104 = (w104 if w117 != 0.0 else 0.0)
+    w101 = w101 + w101
+    w101 = w103 + w101
+    w132 = w132 + w132
+    w132 = w101 + w132
+    w121 = w121 / w100
+    w121 = w121 * w116
+    w100 = w99 / w100
+    w100 = w100 * w126
+    w100 = w121 + w100
+    w100 = w132 + w100
+    w100 = w0 * w100
+    w100 = i_x_8 + w100
+    w102 = w102 + w102
+    w102 = w129 + w102
+    w97 = w97 + w97
+    w97 = w102 + w97
+    w102 = i_P_4 * w126
+    w129 = w116 * w102
+    w132 = i_P_3 * w116
+    w121 = w126 * w132
+    w121 = w129 - w121
+    w121 = w114 - w121
+    w114 = w116 * w119
+    w114 = w121 - w114
+    w114 = w114 / i_P_2
+    w114 = w97 + w114
+    w114 = w0 * w114
+    w114 = i_x_9 + w114
+    w114 = (w114 if w117 != 0.0 else 0.0)
+    w124 = w124 + w124
+    w124 = w130 + w124
+    w1 = w1 + w1
+    w1 = w124 + w1
+    w124 = i_P_2 * w139
+    w126 = w126 * w124
+    w102 = w139 * w102
+    w102 = w126 - w102
+    w102 = w128 - w102
+    w119 = w139 * w119
+    w119 = w102 + w119
+    w119 = w119 / i_P_3
+    w119 = w1 + w119
+    w119 = w0 * w119
+    w119 = i_x_10 + w119
+    w119 = (w119 if w117 != 0.0 else 0.0)
+    w134 = w134 + w134
+    w134 = w112 + w134
+    w115 = w115 + w115
+    w115 = w134 + w115
+    w132 = w139 * w132
+    w124 = w116 * w124
+    w124 = w132 - w124
+    w124 = w88 - w124
+    w124 = w124 / i_P_4
+    w124 = w115 + w124
+    w124 = w0 * w124
+    w124 = i_x_11 + w124
+    w124 = (w124 if w117 != 0.0 else 0.0)
+    w57 = (w57 if w41 != 0.0 else 0.0)
+    w36 = w57 + w36
+    w65 = (w65 if w54 != 0.0 else 0.0)
+    w47 = w65 + w47
+    w66 = abs(w66)
+    w66 = (1.0 if i_P_11 <= w66 else 0.0)
+    w68 = abs(w68)
+    w68 = (1.0 if i_P_11 <= w68 else 0.0)
+    w68 = (1.0 if (w66 != 0.0 or w68 != 0.0) else 0.0)
+    w66 = i_P_16 * i_P_16
+    w65 = w38 * w38
+    w65 = (w65 if w41 != 0.0 else 0.0)
+    w65 = (w65 if w41 != 0.0 else 0.0)
+    w57 = w49 * w49
+    w57 = (w57 if w54 != 0.0 else 0.0)
+    w57 = (w57 if w54 != 0.0 else 0.0)
+    w57 = w65 + w57
+    w65 = i_gains_3 * i_gains_3
+    w65 = w57 * w65
+    w65 = (1.0 if w66 < w65 else 0.0)
+    w65 = (1.0 if (w68 != 0.0 or w65 != 0.0) else 0.0)
+    w65 = (1.0 if (w65 != 0.0 or w11 != 0.0) else 0.0)
+    w65 = (1.0 if w65 == 0.0 else 0.0)
+    w68 = (1.0 if (w41 != 0.0 and w65 != 0.0) else 0.0)
+    w38 = i_gains_11 * w38
+    w38 = w38 * i_P_10
+    w38 = (w38 if w41 != 0.0 else 0.0)
+    w38 = w60 + w38
+    w41 = -i_P_16
+    w38 = (w38 if (w38 > w41 or w41 != w41) else w41)
+    w38 = (w38 if (w38 < i_P_16 or i_P_16 != i_P_16) else i_P_16)
+    w38 = (w38 if w68 != 0.0 else 0.0)
+    w68 = (1.0 if w68 == 0.0 else 0.0)
+    w60 = (w60 if w68 != 0.0 else 0.0)
+    w60 = w38 + w60
+    w65 = (1.0 if (w54 != 0.0 and w65 != 0.0) else 0.0)
+    w49 = i_gains_11 * w49
+    w49 = w49 * i_P_10
+    w49 = (w49 if w54 != 0.0 else 0.0)
+    w49 = w67 + w49
+    w41 = (w49 if (w49 > w41 or w41 != w41) else w41)
+    w41 = (w41 if (w41 < i_P_16 or i_P_16 != i_P_16) else i_P_16)
+    w41 = (w41 if w65 != 0.0 else 0.0)
+    w65 = (1.0 if w65 == 0.0 else 0.0)
+    w67 = (w67 if w65 != 0.0 else 0.0)
+    w67 = w41 + w67
+    w41 = (w15 if w24 != 0.0 else 0.0)
+    w41 = abs(w41)
+    w41 = w41 * i_gains_1
+    w41 = (1.0 if i_P_17 < w41 else 0.0)
+    w41 = (1.0 if (w11 != 0.0 or w41 != 0.0) else 0.0)
     w11 = (1.0 if w13 <= w10 else 0.0)
     w15 = i_gains_10 * w15
     w15 = w15 * i_P_10
-    w15 = (w15 if w23 != 0.0 else 0.0)
-    w57 = (1.0 if w15 < 0.0 else 0.0)
-    w57 = (1.0 if (w11 != 0.0 and w57 != 0.0) else 0.0)
+    w15 = (w15 if w24 != 0.0 else 0.0)
+    w65 = (1.0 if w15 < 0.0 else 0.0)
+    w65 = (1.0 if (w11 != 0.0 and w65 != 0.0) else 0.0)
     w11 = (1.0 if w10 <= 0.0 else 0.0)
-    w47 = (1.0 if 0.0 < w15 else 0.0)
-    w47 = (1.0 if (w11 != 0.0 and w47 != 0.0) else 0.0)
-    w47 = (1.0 if (w57 != 0.0 or w47 != 0.0) else 0.0)
-    w47 = (1.0 if (w37 != 0.0 or w47 != 0.0) else 0.0)
-    w47 = (1.0 if w47 == 0.0 else 0.0)
-    w47 = (1.0 if (w23 != 0.0 and w47 != 0.0) else 0.0)
-    w15 = w24 + w15
-    w23 = -i_P_17
-    w23 = (w15 if (w15 > w23 or w23 != w23) else w23)
-    w23 = (w23 if (w23 < i_P_17 or i_P_17 != i_P_17) else i_P_17)
-    w23 = (w23 if w47 != 0.0 else 0.0)
-    w47 = (1.0 if w47 == 0.0 else 0.0)
-    w24 = (w24 if w47 != 0.0 else 0.0)
-    w24 = w23 + w24
-    w23 = w10 / w13
-    w23 = 1.0 + w23
-    w47 = 1.4142135623730951 * i_P_1
-    w47 = 2.0 / w47
-    w15 = w66 * w47
+    w49 = (1.0 if 0.0 < w15 else 0.0)
+    w49 = (1.0 if (w11 != 0.0 and w49 != 0.0) else 0.0)
+    w49 = (1.0 if (w65 != 0.0 or w49 != 0.0) else 0.0)
+    w49 = (1.0 if (w41 != 0.0 or w49 != 0.0) else 0.0)
+    w49 = (1.0 if w49 == 0.0 else 0.0)
+    w49 = (1.0 if (w24 != 0.0 and w49 != 0.0) else 0.0)
+    w15 = w27 + w15
+    w24 = -i_P_17
+    w24 = (w15 if (w15 > w24 or w24 != w24) else w24)
+    w24 = (w24 if (w24 < i_P_17 or i_P_17 != i_P_17) else i_P_17)
+    w24 = (w24 if w49 != 0.0 else 0.0)
+    w49 = (1.0 if w49 == 0.0 else 0.0)
+    w27 = (w27 if w49 != 0.0 else 0.0)
+    w27 = w24 + w27
+    w24 = w10 / w13
+    w24 = 1.0 + w24
+    w49 = 1.4142135623730951 * i_P_1
+    w49 = 2.0 / w49
+    w15 = w75 * w49
     w15 = w15 / w13
     w15 = -w15
-    w47 = w83 * w47
-    w47 = w47 / w13
-    w47 = -w47
+    w49 = w92 * w49
+    w49 = w49 / w13
+    w49 = -w49
     w13 = i_P_6 * w13
-    w13 = w76 / w13
-    w37 = (1.0 if 0.5 < i_P_12 else 0.0)
-    w57 = w25 / i_P_5
-    w11 = (w57 if (w57 > 0.0 or 0.0 != 0.0) else 0.0)
+    w13 = w85 / w13
+    w41 = (1.0 if 0.5 < i_P_12 else 0.0)
+    w65 = w28 / i_P_5
+    w11 = (w65 if (w65 > 0.0 or 0.0 != 0.0) else 0.0)
     w11 = _m.sqrt(w11)
-    w11 = (w11 if w37 != 0.0 else 0.0)
-    w48 = (1.0 if w37 == 0.0 else 0.0)
-    w57 = (w57 if w48 != 0.0 else 0.0)
-    w57 = w11 + w57
-    w57 = 1000.0 * w57
-    w57 = 1000.0 + w57
-    w11 = w68 / i_P_5
-    w36 = (w11 if (w11 > 0.0 or 0.0 != 0.0) else 0.0)
-    w36 = _m.sqrt(w36)
-    w36 = (w36 if w37 != 0.0 else 0.0)
-    w11 = (w11 if w48 != 0.0 else 0.0)
-    w11 = w36 + w11
+    w11 = (w11 if w41 != 0.0 else 0.0)
+    w54 = (1.0 if w41 == 0.0 else 0.0)
+    w65 = (w65 if w54 != 0.0 else 0.0)
+    w65 = w11 + w65
+    w65 = 1000.0 * w65
+    w65 = 1000.0 + w65
+    w11 = w77 / i_P_5
+    w38 = (w11 if (w11 > 0.0 or 0.0 != 0.0) else 0.0)
+    w38 = _m.sqrt(w38)
+    w38 = (w38 if w41 != 0.0 else 0.0)
+    w11 = (w11 if w54 != 0.0 else 0.0)
+    w11 = w38 + w11
     w11 = 1000.0 * w11
     w11 = 1000.0 + w11
-    w36 = w9 / i_P_5
-    w59 = (w36 if (w36 > 0.0 or 0.0 != 0.0) else 0.0)
-    w59 = _m.sqrt(w59)
-    w59 = (w59 if w37 != 0.0 else 0.0)
-    w36 = (w36 if w48 != 0.0 else 0.0)
-    w36 = w59 + w36
-    w36 = 1000.0 * w36
-    w36 = 1000.0 + w36
-    w59 = w84 / i_P_5
-    w56 = (w59 if (w59 > 0.0 or 0.0 != 0.0) else 0.0)
-    w56 = _m.sqrt(w56)
-    w56 = (w56 if w37 != 0.0 else 0.0)
-    w59 = (w59 if w48 != 0.0 else 0.0)
-    w59 = w56 + w59
-    w59 = 1000.0 * w59
-    w59 = 1000.0 + w59
-    w51 = (1.0 if w51 != 1.0 else 0.0)
-    w77 = (1.0 if w77 != 1.0 else 0.0)
-    w77 = (1.0 if (w51 != 0.0 or w77 != 0.0) else 0.0)
-    w14 = (1.0 if w80 != w14 else 0.0)
-    w63 = (1.0 if w63 != 1.0 else 0.0)
-    w63 = (1.0 if (w14 != 0.0 or w63 != 0.0) else 0.0)
-    w63 = (1.0 if (w77 != 0.0 or w63 != 0.0) else 0.0)
-    w63 = (1.0 if w63 != 0.0 else 0.0)
-    w8 = (1.0 if w25 == w8 else 0.0)
-    w8 = (1.0 if (w65 != 0.0 and w8 != 0.0) else 0.0)
+    w38 = w9 / i_P_5
+    w68 = (w38 if (w38 > 0.0 or 0.0 != 0.0) else 0.0)
+    w68 = _m.sqrt(w68)
+    w68 = (w68 if w41 != 0.0 else 0.0)
+    w38 = (w38 if w54 != 0.0 else 0.0)
+    w38 = w68 + w38
+    w38 = 1000.0 * w38
+    w38 = 1000.0 + w38
+    w68 = w93 / i_P_5
+    w66 = (w68 if (w68 > 0.0 or 0.0 != 0.0) else 0.0)
+    w66 = _m.sqrt(w66)
+    w66 = (w66 if w41 != 0.0 else 0.0)
+    w68 = (w68 if w54 != 0.0 else 0.0)
+    w68 = w66 + w68
+    w68 = 1000.0 * w68
+    w68 = 1000.0 + w68
+    w59 = (1.0 if w59 != 1.0 else 0.0)
+    w86 = (1.0 if w86 != 1.0 else 0.0)
+    w86 = (1.0 if (w59 != 0.0 or w86 != 0.0) else 0.0)
+    w14 = (1.0 if w89 != w14 else 0.0)
+    w72 = (1.0 if w72 != 1.0 else 0.0)
+    w72 = (1.0 if (w14 != 0.0 or w72 != 0.0) else 0.0)
+    w72 = (1.0 if (w86 != 0.0 or w72 != 0.0) else 0.0)
+    w72 = (1.0 if w72 != 0.0 else 0.0)
+    w8 = (1.0 if w28 == w8 else 0.0)
+    w8 = (1.0 if (w74 != 0.0 and w8 != 0.0) else 0.0)
     w8 = (1.0 if w8 == 0.0 else 0.0)
     w8 = (1.0 if w8 != 0.0 else 0.0)
     w8 = (0.0 if (0.0 > w8 or w8 != w8) else w8)
-    w82 = (1.0 if w68 == w82 else 0.0)
-    w82 = (1.0 if (w12 != 0.0 and w82 != 0.0) else 0.0)
-    w82 = (1.0 if w82 == 0.0 else 0.0)
-    w82 = (1.0 if w82 != 0.0 else 0.0)
-    w82 = (w8 if (w8 > w82 or w82 != w82) else w82)
-    w69 = (1.0 if w9 == w69 else 0.0)
-    w69 = (1.0 if (w71 != 0.0 and w69 != 0.0) else 0.0)
-    w69 = (1.0 if w69 == 0.0 else 0.0)
-    w69 = (1.0 if w69 != 0.0 else 0.0)
-    w69 = (w82 if (w82 > w69 or w69 != w69) else w69)
-    w74 = (1.0 if w84 == w74 else 0.0)
-    w74 = (1.0 if (w54 != 0.0 and w74 != 0.0) else 0.0)
-    w74 = (1.0 if w74 == 0.0 else 0.0)
-    w74 = (1.0 if w74 != 0.0 else 0.0)
-    w74 = (w69 if (w69 > w74 or w74 != w74) else w74)
-    w74 = (w63 if (w63 > w74 or w74 != w74) else w74)
-    w34 = 1.0 - w34
-    w34 = (0.0 if (0.0 > w34 or w34 != w34) else w34)
-    w44 = 1.0 - w44
-    w44 = (w34 if (w34 > w44 or w44 != w44) else w44)
+    w91 = (1.0 if w77 == w91 else 0.0)
+    w91 = (1.0 if (w12 != 0.0 and w91 != 0.0) else 0.0)
+    w91 = (1.0 if w91 == 0.0 else 0.0)
+    w91 = (1.0 if w91 != 0.0 else 0.0)
+    w91 = (w8 if (w8 > w91 or w91 != w91) else w91)
+    w78 = (1.0 if w9 == w78 else 0.0)
+    w78 = (1.0 if (w80 != 0.0 and w78 != 0.0) else 0.0)
+    w78 = (1.0 if w78 == 0.0 else 0.0)
+    w78 = (1.0 if w78 != 0.0 else 0.0)
+    w78 = (w91 if (w91 > w78 or w78 != w78) else w78)
+    w83 = (1.0 if w93 == w83 else 0.0)
+    w83 = (1.0 if (w62 != 0.0 and w83 != 0.0) else 0.0)
+    w83 = (1.0 if w83 == 0.0 else 0.0)
+    w83 = (1.0 if w83 != 0.0 else 0.0)
+    w83 = (w78 if (w78 > w83 or w83 != w83) else w83)
+    w83 = (w72 if (w72 > w83 or w83 != w83) else w83)
+    w37 = 1.0 - w37
+    w37 = (0.0 if (0.0 > w37 or w37 != w37) else w37)
+    w48 = 1.0 - w48
+    w48 = (w37 if (w37 > w48 or w48 != w48) else w48)
     w20 = 1.0 - w20
-    w20 = (w44 if (w44 > w20 or w20 != w20) else w20)
-    w30 = 1.0 - w30
-    w30 = (w20 if (w20 > w30 or w30 != w30) else w30)
-    w38 = 1.0 - w38
-    w38 = (w30 if (w30 > w38 or w38 != w38) else w38)
+    w20 = (w48 if (w48 > w20 or w20 != w20) else w20)
+    w33 = 1.0 - w33
+    w33 = (w20 if (w20 > w33 or w33 != w33) else w33)
+    w44 = 1.0 - w44
+    w44 = (w33 if (w33 > w44 or w44 != w44) else w44)
     w16 = 1.0 - w16
-    w16 = (w38 if (w38 > w16 or w16 != w16) else w16)
+    w16 = (w44 if (w44 > w16 or w16 != w16) else w16)
     w4 = 1.0 - w4
     w4 = (w16 if (w16 > w4 or w4 != w4) else w4)
     w7 = 1.0 - w7
     w7 = (w4 if (w4 > w7 or w7 != w7) else w7)
-    w27 = 1.0 - w27
-    w27 = (w7 if (w7 > w27 or w27 != w27) else w27)
-    w78 = 1.0 - w78
-    w78 = (w27 if (w27 > w78 or w78 != w78) else w78)
-    w64 = 1.0 - w64
-    w64 = (w78 if (w78 > w64 or w64 != w64) else w64)
-    w67 = 1.0 - w67
-    w67 = (w64 if (w64 > w67 or w67 != w67) else w67)
-    w31 = (1.0 if 100000.0 < w31 else 0.0)
-    w31 = (0.0 if (0.0 > w31 or w31 != w31) else w31)
-    w41 = (1.0 if 100000.0 < w41 else 0.0)
-    w41 = (w31 if (w31 > w41 or w41 != w41) else w41)
+    w30 = 1.0 - w30
+    w30 = (w7 if (w7 > w30 or w30 != w30) else w30)
+    w87 = 1.0 - w87
+    w87 = (w30 if (w30 > w87 or w87 != w87) else w87)
+    w73 = 1.0 - w73
+    w73 = (w87 if (w87 > w73 or w73 != w73) else w73)
+    w76 = 1.0 - w76
+    w76 = (w73 if (w73 > w76 or w76 != w76) else w76)
+    w34 = (1.0 if 100000.0 < w34 else 0.0)
+    w34 = (0.0 if (0.0 > w34 or w34 != w34) else w34)
+    w45 = (1.0 if 100000.0 < w45 else 0.0)
+    w45 = (w34 if (w34 > w45 or w45 != w45) else w45)
     w17 = (1.0 if 100000.0 < w17 else 0.0)
-    w17 = (w41 if (w41 > w17 or w17 != w17) else w17)
-    w73 = (1.0 if 1000.0 < w73 else 0.0)
-    w73 = (w17 if (w17 > w73 or w73 != w73) else w73)
-    w35 = (1.0 if 100.0 < w35 else 0.0)
-    w35 = (w73 if (w73 > w35 or w35 != w35) else w35)
-    w40 = (1.0 if 100.0 < w40 else 0.0)
-    w40 = (w35 if (w35 > w40 or w40 != w40) else w40)
-    w21 = (1.0 if 100.0 < w21 else 0.0)
-    w21 = (w40 if (w40 > w21 or w21 != w21) else w21)
+    w17 = (w45 if (w45 > w17 or w17 != w17) else w17)
+    w82 = (1.0 if 1000.0 < w82 else 0.0)
+    w82 = (w17 if (w17 > w82 or w82 != w82) else w82)
     w39 = (1.0 if 100.0 < w39 else 0.0)
-    w39 = (w21 if (w21 > w39 or w39 != w39) else w39)
-    w45 = (1.0 if 100.0 < w45 else 0.0)
-    w45 = (w39 if (w39 > w45 or w45 != w45) else w45)
+    w39 = (w82 if (w82 > w39 or w39 != w39) else w39)
+    w52 = (1.0 if 100.0 < w52 else 0.0)
+    w52 = (w39 if (w39 > w52 or w52 != w52) else w52)
     w22 = (1.0 if 100.0 < w22 else 0.0)
-    w22 = (w45 if (w45 > w22 or w22 != w22) else w22)
-    w42 = 1.0 - w42
-    w42 = (0.0 if (0.0 > w42 or w42 != w42) else w42)
-    w55 = 1.0 - w55
-    w55 = (w42 if (w42 > w55 or w55 != w55) else w55)
-    w28 = 1.0 - w28
-    w28 = (w55 if (w55 > w28 or w28 != w28) else w28)
-    w70 = 1.0 - w70
-    w70 = (w28 if (w28 > w70 or w70 != w70) else w70)
-    w29 = 1.0 - w29
-    w29 = (w70 if (w70 > w29 or w29 != w29) else w29)
+    w22 = (w52 if (w52 > w22 or w22 != w22) else w22)
+    w43 = (1.0 if 100.0 < w43 else 0.0)
+    w43 = (w22 if (w22 > w43 or w43 != w43) else w43)
+    w50 = (1.0 if 100.0 < w50 else 0.0)
+    w50 = (w43 if (w43 > w50 or w50 != w50) else w50)
+    w21 = (1.0 if 100.0 < w21 else 0.0)
+    w21 = (w50 if (w50 > w21 or w21 != w21) else w21)
+    w40 = w35 + w40
+    w58 = w40 + w58
+    w53 = w46 + w53
+    w64 = w53 + w64
+    w64 = w58 * w64
+    w23 = w18 + w23
+    w25 = w23 + w25
+    w25 = w64 * w25
+    w25 = (1.0 if w25 == 0.0 else 0.0)
+    w25 = (w21 if (w21 > w25 or w25 != w25) else w25)
+    w51 = 1.0 - w51
+    w51 = (0.0 if (0.0 > w51 or w51 != w51) else w51)
+    w63 = 1.0 - w63
+    w63 = (w51 if (w51 > w63 or w63 != w63) else w63)
+    w31 = 1.0 - w31
+    w31 = (w63 if (w63 > w31 or w31 != w31) else w31)
+    w79 = 1.0 - w79
+    w79 = (w31 if (w31 > w79 or w79 != w79) else w79)
     w32 = 1.0 - w32
-    w32 = (w29 if (w29 > w32 or w32 != w32) else w32)
+    w32 = (w79 if (w79 > w32 or w32 != w32) else w32)
+    w42 = 1.0 - w42
+    w42 = (w32 if (w32 > w42 or w42 != w42) else w42)
     w19 = 1.0 - w19
-    w19 = (w32 if (w32 > w19 or w19 != w19) else w19)
-    w19 = (w22 if (w22 > w19 or w19 != w19) else w19)
-    w19 = (w67 if (w67 > w19 or w19 != w19) else w19)
-    _r0 = [w87, w132, w134, w116, w122, w111, w131, w95, w91, w105, w110, w115]
-    _r1 = [w6, w5, w81, w85]
-    _r2 = [w33, w43, w46, w72, w52, w58, w24]
-    _r3 = [w25, w68, w9, w84]
+    w19 = (w42 if (w42 > w19 or w19 != w19) else w19)
+    w19 = (w25 if (w25 > w19 or w19 != w19) else w19)
+    w19 = (w76 if (w76 > w19 or w19 != w19) else w19)
+    _r0 = [w96, w141, w143, w125, w131, w120, w140, w104, w100, w114, w119, w124]
+    _r1 = [w6, w5, w90, w94]
+    _r2 = [w36, w47, w55, w81, w60, w67, w27]
+    _r3 = [w28, w77, w9, w93]
     _r4 = [
-        w23, w15, w47, w13, w60, w53, w3, w61, w18, w26, w62, w75, w10, w66, w83, w76, w57, w11, w36,
-        w59, w74, w19,
+        w24, w15, w49, w13, w69, w61, w3, w70, w26, w29, w71, w84, w10, w75, w92, w85, w65, w11, w38,
+        w68, w83, w19,
     ]
     return (_r0, _r1, _r2, _r3, _r4,)
 
 
 def closed_loop_step(x, motors, ctrl_state, ref, gains, d, noise, lag, P):
-    """closed_loop_step(x (12), motors (4), ctrl_state (7), ref (10), gains (12), d (9), noise (12), lag (1), P (19)) -> x_next (12), motors_next (4), ctrl_state_next (7), T_cmd (4), aux (22); 1353 operations."""
+    """closed_loop_step(x (12), motors (4), ctrl_state (7), ref (10), gains (12), d (9), noise (12), lag (1), P (19)) -> x_next (12), motors_next (4), ctrl_state_next (7), T_cmd (4), aux (22); 1363 operations."""
     if 0 < np.shape(x)[0] <= SCALAR_MAX:
         try:
             _res = _scalar(_closed_loop_step_one, ((x, 12, 'x'), (motors, 4, 'motors'), (ctrl_state, 7, 'ctrl_state'), (ref, 10, 'ref'), (gains, 12, 'gains'), (d, 9, 'd'), (noise, 12, 'noise'), (lag, 1, 'lag'),), P, np.shape(x)[0], "closed_loop_step")
@@ -6288,14 +6319,14 @@ def closed_loop_step(x, motors, ctrl_state, ref, gains, d, noise, lag, P):
         o_aux_10, o_aux_11, o_aux_12, o_aux_13, o_aux_14, o_aux_15, o_aux_16, o_aux_17, o_aux_18,
         o_aux_19, o_aux_20, o_aux_21,
     ) = _o4
-    _w = np.empty((104, _n))
+    _w = np.empty((113, _n))
     (
         r0, r1, r2, r3, r4, r5, r6, r7, r8, r9, r10, r11, r12, r13, r14, r15, r16, r17, r18, r19, r20,
         r21, r22, r23, r24, r25, r26, r27, r28, r29, r30, r31, r32, r33, r34, r35, r36, r37, r38, r39,
         r40, r41, r42, r43, r44, r45, r46, r47, r48, r49, r50, r51, r52, r53, r54, r55, r56, r57, r58,
         r59, r60, r61, r62, r63, r64, r65, r66, r67, r68, r69, r70, r71, r72, r73, r74, r75, r76, r77,
         r78, r79, r80, r81, r82, r83, r84, r85, r86, r87, r88, r89, r90, r91, r92, r93, r94, r95, r96,
-        r97, r98, r99, r100, r101, r102, r103,
+        r97, r98, r99, r100, r101, r102, r103, r104, r105, r106, r107, r108, r109, r110, r111, r112,
     ) = _w
     _b = np.empty((10, _n), dtype=bool)
     b0, b1, b2, b3, b4, b5, b6, b7, b8, b9 = _b
@@ -6326,1181 +6357,1181 @@ def closed_loop_step(x, motors, ctrl_state, ref, gains, d, noise, lag, P):
         np.absolute(r9, r10)
         np.less_equal(r10, 100.0, r10)
         np.absolute(i_ref_2, r11)
-        np.less_equal(r11, 100000.0, b3)
-        np.add(i_x_2, i_noise_2, r12)
-        np.absolute(r12, r13)
-        np.less_equal(r13, 100000.0, r13)
-        np.logical_and(b3, r13, b3)
-        np.absolute(i_ref_6, r14)
-        np.less_equal(r14, 100.0, b4)
-        np.logical_or(b3, b4, b5)
-        np.logical_and(r10, b5, b5)
-        r12 = np.where(r13, r12, 0.0)
-        np.subtract(i_ref_2, r12, r12)
-        np.multiply(i_gains_0, r12, r12)
-        r12 = np.where(b3, r12, 0.0)
-        r15 = np.where(b4, i_ref_6, 0.0)
-        np.add(r12, r15, r15)
-        r15 = np.where(b5, r15, 0.0)
+        np.less_equal(r11, 100000.0, r12)
+        np.add(i_x_2, i_noise_2, r13)
+        np.absolute(r13, r14)
+        np.less_equal(r14, 100000.0, r14)
+        np.logical_and(r12, r14, b3)
+        np.absolute(i_ref_6, r15)
+        np.less_equal(r15, 100.0, r16)
+        np.logical_or(b3, r16, b4)
+        np.logical_and(r10, b4, b4)
+        r13 = np.where(r14, r13, 0.0)
+        np.subtract(i_ref_2, r13, r13)
+        np.multiply(i_gains_0, r13, r13)
+        r13 = np.where(b3, r13, 0.0)
+        r17 = np.where(r16, i_ref_6, 0.0)
+        np.add(r13, r17, r17)
+        r17 = np.where(b4, r17, 0.0)
         s72 = np.negative(i_P_14)
-        np.fmax(r15, s72, r15)
-        np.fmin(r15, i_P_15, r15)
+        np.fmax(r17, s72, r17)
+        np.fmin(r17, i_P_15, r17)
         r9 = np.where(r10, r9, 0.0)
-        np.subtract(r15, r9, r9)
-        np.multiply(i_gains_1, r9, r15)
-        r15 = np.where(b5, r15, 0.0)
-        np.absolute(i_ref_9, r12)
-        np.less_equal(r12, 100.0, b4)
-        r16 = np.where(b4, i_ref_9, 0.0)
-        np.add(r15, r16, r16)
-        np.absolute(i_ctrl_state_6, r15)
-        np.less_equal(r15, 1000000.0, r15)
-        r17 = np.where(r15, i_ctrl_state_6, 0.0)
-        np.add(r16, r17, r16)
-        np.subtract(r16, i_P_8, r16)
-        np.multiply(r8, r16, r16)
-        np.subtract(1.0, r16, r16)
-        np.subtract(r16, 1.0, r16)
-        np.multiply(s37, r16, r16)
-        np.copyto(o_aux_12, np.where(b0, r16, 0.0))
+        np.subtract(r17, r9, r9)
+        np.multiply(i_gains_1, r9, r17)
+        r17 = np.where(b4, r17, 0.0)
+        np.absolute(i_ref_9, r13)
+        np.less_equal(r13, 100.0, r18)
+        r19 = np.where(r18, i_ref_9, 0.0)
+        np.add(r17, r19, r19)
+        np.absolute(i_ctrl_state_6, r17)
+        np.less_equal(r17, 1000000.0, r17)
+        r20 = np.where(r17, i_ctrl_state_6, 0.0)
+        np.add(r19, r20, r19)
+        np.subtract(r19, i_P_8, r19)
+        np.multiply(r8, r19, r19)
+        np.subtract(1.0, r19, r19)
+        np.subtract(r19, 1.0, r19)
+        np.multiply(s37, r19, r19)
+        np.copyto(o_aux_12, np.where(b0, r19, 0.0))
         np.divide(o_aux_12, 4.0, r8)
-        np.fmax(r8, 0.0, r18)
-        np.fmin(r18, i_P_5, r18)
+        np.fmax(r8, 0.0, r21)
+        np.fmin(r21, i_P_5, r21)
         s106 = np.multiply(0.05, i_P_0)
         s107 = np.multiply(s106, i_P_8)
-        np.fmax(r16, s107, r16)
-        np.fmin(r16, s37, r16)
-        np.divide(i_P_0, r16, r16)
-        np.add(i_x_8, i_noise_8, r19)
-        np.absolute(r19, r20)
-        np.less_equal(r20, 1000.0, r20)
-        r19 = np.where(r20, r19, 0.0)
-        np.cos(r19, r21)
-        np.add(i_x_3, i_noise_3, r22)
+        np.fmax(r19, s107, r19)
+        np.fmin(r19, s37, r19)
+        np.divide(i_P_0, r19, r19)
+        np.add(i_x_8, i_noise_8, r22)
         np.absolute(r22, r23)
-        np.less_equal(r23, 100.0, r23)
-        np.absolute(i_ref_0, r24)
-        np.less_equal(r24, 100000.0, b0)
-        np.add(i_x_0, i_noise_0, r25)
+        np.less_equal(r23, 1000.0, r23)
+        r22 = np.where(r23, r22, 0.0)
+        np.cos(r22, r24)
+        np.add(i_x_3, i_noise_3, r25)
         np.absolute(r25, r26)
-        np.less_equal(r26, 100000.0, r26)
-        np.logical_and(b0, r26, b0)
-        np.absolute(i_ref_4, r27)
-        np.less_equal(r27, 100.0, b4)
-        np.logical_or(b0, b4, b3)
-        np.logical_and(r23, b3, b3)
+        np.less_equal(r26, 100.0, r26)
+        np.absolute(i_ref_0, r27)
+        np.less_equal(r27, 100000.0, r28)
+        np.add(i_x_0, i_noise_0, r29)
+        np.absolute(r29, r30)
+        np.less_equal(r30, 100000.0, r30)
+        np.logical_and(r28, r30, b0)
+        np.absolute(i_ref_4, r31)
+        np.less_equal(r31, 100.0, r32)
+        np.logical_or(b0, r32, b3)
+        np.logical_and(r26, b3, b3)
         s138 = np.add(i_P_18, i_P_18)
-        r28 = np.where(r26, r25, 0.0)
-        np.subtract(i_ref_0, r28, r28)
-        np.multiply(i_gains_2, r28, r28)
-        np.multiply(r28, r28, r29)
-        r29 = np.where(b0, r29, 0.0)
-        r29 = np.where(b0, r29, 0.0)
-        np.absolute(i_ref_1, r30)
-        np.less_equal(r30, 100000.0, b6)
-        np.add(i_x_1, i_noise_1, r31)
-        np.absolute(r31, r32)
-        np.less_equal(r32, 100000.0, r32)
-        np.logical_and(b6, r32, b6)
-        r33 = np.where(r32, r31, 0.0)
-        np.subtract(i_ref_1, r33, r33)
+        r33 = np.where(r30, r29, 0.0)
+        np.subtract(i_ref_0, r33, r33)
         np.multiply(i_gains_2, r33, r33)
         np.multiply(r33, r33, r34)
-        r34 = np.where(b6, r34, 0.0)
-        r34 = np.where(b6, r34, 0.0)
-        np.add(r29, r34, r34)
-        np.add(r34, 1e-12, r34)
+        r34 = np.where(b0, r34, 0.0)
+        r34 = np.where(b0, r34, 0.0)
+        np.absolute(i_ref_1, r35)
+        np.less_equal(r35, 100000.0, r36)
+        np.add(i_x_1, i_noise_1, r37)
+        np.absolute(r37, r38)
+        np.less_equal(r38, 100000.0, r38)
+        np.logical_and(r36, r38, b5)
+        r39 = np.where(r38, r37, 0.0)
+        np.subtract(i_ref_1, r39, r39)
+        np.multiply(i_gains_2, r39, r39)
+        np.multiply(r39, r39, r40)
+        r40 = np.where(b5, r40, 0.0)
+        r40 = np.where(b5, r40, 0.0)
+        np.add(r34, r40, r40)
+        np.add(r40, 1e-12, r40)
+        np.sqrt(r40, r40)
+        np.multiply(s138, r40, r34)
+        np.divide(r34, i_gains_2, r34)
         np.sqrt(r34, r34)
-        np.multiply(s138, r34, r29)
-        np.divide(r29, i_gains_2, r29)
-        np.sqrt(r29, r29)
-        np.divide(r29, r34, r34)
-        np.fmin(1.0, r34, r34)
-        np.multiply(r34, r28, r28)
-        r28 = np.where(b0, r28, 0.0)
-        r29 = np.where(b4, i_ref_4, 0.0)
-        np.add(r28, r29, r29)
-        np.multiply(r29, r29, r28)
-        r28 = np.where(b3, r28, 0.0)
-        r28 = np.where(b3, r28, 0.0)
-        np.add(i_x_4, i_noise_4, r35)
-        np.absolute(r35, r36)
-        np.less_equal(r36, 100.0, r36)
-        np.absolute(i_ref_5, r37)
-        np.less_equal(r37, 100.0, b4)
-        np.logical_or(b6, b4, b0)
-        np.logical_and(r36, b0, b0)
-        np.multiply(r34, r33, r33)
-        r33 = np.where(b6, r33, 0.0)
-        r34 = np.where(b4, i_ref_5, 0.0)
+        np.divide(r34, r40, r40)
+        np.fmin(1.0, r40, r40)
+        np.multiply(r40, r33, r33)
+        r33 = np.where(b0, r33, 0.0)
+        r34 = np.where(r32, i_ref_4, 0.0)
         np.add(r33, r34, r34)
         np.multiply(r34, r34, r33)
-        r33 = np.where(b0, r33, 0.0)
-        r33 = np.where(b0, r33, 0.0)
-        np.add(r28, r33, r33)
-        np.add(r33, 1e-12, r33)
-        np.sqrt(r33, r33)
-        np.divide(i_P_13, r33, r33)
-        np.fmin(1.0, r33, r33)
-        np.multiply(r33, r29, r29)
-        r29 = np.where(b3, r29, 0.0)
-        r22 = np.where(r23, r22, 0.0)
-        np.subtract(r29, r22, r29)
-        np.multiply(i_gains_3, r29, r28)
-        np.multiply(i_gains_2, r25, r25)
-        np.negative(r25, r25)
+        r33 = np.where(b3, r33, 0.0)
+        r33 = np.where(b3, r33, 0.0)
+        np.add(i_x_4, i_noise_4, r41)
+        np.absolute(r41, r42)
+        np.less_equal(r42, 100.0, r42)
+        np.absolute(i_ref_5, r43)
+        np.less_equal(r43, 100.0, r44)
+        np.logical_or(b5, r44, b0)
+        np.logical_and(r42, b0, b0)
+        np.multiply(r40, r39, r39)
+        r39 = np.where(b5, r39, 0.0)
+        r40 = np.where(r44, i_ref_5, 0.0)
+        np.add(r39, r40, r40)
+        np.multiply(r40, r40, r39)
+        r39 = np.where(b0, r39, 0.0)
+        r39 = np.where(b0, r39, 0.0)
+        np.add(r33, r39, r39)
+        np.add(r39, 1e-12, r39)
+        np.sqrt(r39, r39)
+        np.divide(i_P_13, r39, r39)
+        np.fmin(1.0, r39, r39)
+        np.multiply(r39, r34, r34)
+        r34 = np.where(b3, r34, 0.0)
         r25 = np.where(r26, r25, 0.0)
-        r25 = np.where(r26, r25, 0.0)
-        np.subtract(r25, r22, r22)
-        r22 = np.where(b3, r22, 0.0)
-        np.logical_not(b3, b4)
-        np.absolute(i_ctrl_state_0, r25)
-        np.less_equal(r25, 1000000.0, r25)
-        r38 = np.where(r25, i_ctrl_state_0, 0.0)
-        r39 = np.where(b4, r38, 0.0)
-        np.add(r22, r39, r22)
-        s219 = np.multiply(i_P_9, i_P_10)
-        np.multiply(s219, r22, r40)
-        np.add(r38, r40, r40)
-        s222 = np.add(1.0, s219)
-        np.divide(r40, s222, r40)
-        np.subtract(r22, r40, r22)
-        np.multiply(i_P_9, r22, r22)
-        np.multiply(i_gains_4, r22, r22)
-        np.add(r28, r22, r22)
-        r22 = np.where(b3, r22, 0.0)
-        np.absolute(i_ref_7, r28)
-        np.less_equal(r28, 100.0, b4)
-        r38 = np.where(b4, i_ref_7, 0.0)
-        np.add(r22, r38, r38)
-        np.absolute(i_ctrl_state_4, r22)
-        np.less_equal(r22, 1000000.0, r22)
-        r41 = np.where(r22, i_ctrl_state_4, 0.0)
-        np.add(r38, r41, r38)
-        np.multiply(r21, r38, r42)
-        np.sin(r19, r43)
-        np.multiply(r33, r34, r34)
-        r34 = np.where(b0, r34, 0.0)
-        r35 = np.where(r36, r35, 0.0)
-        np.subtract(r34, r35, r34)
+        np.subtract(r34, r25, r34)
         np.multiply(i_gains_3, r34, r33)
-        np.multiply(i_gains_2, r31, r31)
-        np.negative(r31, r31)
-        r31 = np.where(r32, r31, 0.0)
-        r31 = np.where(r32, r31, 0.0)
-        np.subtract(r31, r35, r35)
-        r35 = np.where(b0, r35, 0.0)
-        np.logical_not(b0, b4)
-        np.absolute(i_ctrl_state_1, r31)
-        np.less_equal(r31, 1000000.0, r31)
-        r44 = np.where(r31, i_ctrl_state_1, 0.0)
-        r45 = np.where(b4, r44, 0.0)
-        np.add(r35, r45, r35)
-        np.multiply(s219, r35, r46)
-        np.add(r44, r46, r46)
-        np.divide(r46, s222, r46)
-        np.subtract(r35, r46, r35)
-        np.multiply(i_P_9, r35, r35)
-        np.multiply(i_gains_4, r35, r35)
-        np.add(r33, r35, r35)
-        r35 = np.where(b0, r35, 0.0)
-        np.absolute(i_ref_8, r33)
-        np.less_equal(r33, 100.0, b4)
-        r44 = np.where(b4, i_ref_8, 0.0)
-        np.add(r35, r44, r44)
-        np.absolute(i_ctrl_state_5, r35)
-        np.less_equal(r35, 1000000.0, r35)
-        r47 = np.where(r35, i_ctrl_state_5, 0.0)
-        np.add(r44, r47, r44)
-        np.multiply(r43, r44, r48)
-        np.add(r42, r48, r48)
-        np.multiply(r16, r48, r48)
-        np.negative(r48, r42)
+        np.multiply(i_gains_2, r29, r29)
+        np.negative(r29, r29)
+        r29 = np.where(r30, r29, 0.0)
+        r29 = np.where(r30, r29, 0.0)
+        np.subtract(r29, r25, r25)
+        r25 = np.where(b3, r25, 0.0)
+        np.logical_not(b3, b5)
+        np.absolute(i_ctrl_state_0, r29)
+        np.less_equal(r29, 1000000.0, r29)
+        r45 = np.where(r29, i_ctrl_state_0, 0.0)
+        r46 = np.where(b5, r45, 0.0)
+        np.add(r25, r46, r25)
+        s219 = np.multiply(i_P_9, i_P_10)
+        np.multiply(s219, r25, r47)
+        np.add(r45, r47, r47)
+        s222 = np.add(1.0, s219)
+        np.divide(r47, s222, r47)
+        np.subtract(r25, r47, r25)
+        np.multiply(i_P_9, r25, r25)
+        np.multiply(i_gains_4, r25, r25)
+        np.add(r33, r25, r25)
+        r25 = np.where(b3, r25, 0.0)
+        np.absolute(i_ref_7, r33)
+        np.less_equal(r33, 100.0, r45)
+        r48 = np.where(r45, i_ref_7, 0.0)
+        np.add(r25, r48, r48)
+        np.absolute(i_ctrl_state_4, r25)
+        np.less_equal(r25, 1000000.0, r25)
+        r49 = np.where(r25, i_ctrl_state_4, 0.0)
+        np.add(r48, r49, r48)
+        np.multiply(r24, r48, r50)
+        np.sin(r22, r51)
+        np.multiply(r39, r40, r40)
+        r40 = np.where(b0, r40, 0.0)
+        r41 = np.where(r42, r41, 0.0)
+        np.subtract(r40, r41, r40)
+        np.multiply(i_gains_3, r40, r39)
+        np.multiply(i_gains_2, r37, r37)
+        np.negative(r37, r37)
+        r37 = np.where(r38, r37, 0.0)
+        r37 = np.where(r38, r37, 0.0)
+        np.subtract(r37, r41, r41)
+        r41 = np.where(b0, r41, 0.0)
+        np.logical_not(b0, b5)
+        np.absolute(i_ctrl_state_1, r37)
+        np.less_equal(r37, 1000000.0, r37)
+        r52 = np.where(r37, i_ctrl_state_1, 0.0)
+        r53 = np.where(b5, r52, 0.0)
+        np.add(r41, r53, r41)
+        np.multiply(s219, r41, r54)
+        np.add(r52, r54, r54)
+        np.divide(r54, s222, r54)
+        np.subtract(r41, r54, r41)
+        np.multiply(i_P_9, r41, r41)
+        np.multiply(i_gains_4, r41, r41)
+        np.add(r39, r41, r41)
+        r41 = np.where(b0, r41, 0.0)
+        np.absolute(i_ref_8, r39)
+        np.less_equal(r39, 100.0, r52)
+        r55 = np.where(r52, i_ref_8, 0.0)
+        np.add(r41, r55, r55)
+        np.absolute(i_ctrl_state_5, r41)
+        np.less_equal(r41, 1000000.0, r41)
+        r56 = np.where(r41, i_ctrl_state_5, 0.0)
+        np.add(r55, r56, r55)
+        np.multiply(r51, r55, r57)
+        np.add(r50, r57, r57)
+        np.multiply(r19, r57, r57)
+        np.negative(r57, r50)
         s282 = np.negative(i_P_11)
-        np.fmax(r42, s282, r42)
-        np.fmin(r42, i_P_11, o_aux_5)
+        np.fmax(r50, s282, r50)
+        np.fmin(r50, i_P_11, o_aux_5)
         np.subtract(o_aux_5, r4, o_aux_7)
-        np.multiply(i_gains_5, o_aux_7, r42)
-        np.add(i_x_10, i_noise_10, r49)
-        np.absolute(r49, r50)
-        np.less_equal(r50, 40.0, r50)
-        np.multiply(r3, r49, r51)
-        r51 = np.where(r50, r51, 0.0)
-        np.add(i_x_11, i_noise_11, r52)
-        np.absolute(r52, r53)
-        np.less_equal(r53, 40.0, r53)
-        np.sin(r1, r54)
-        np.multiply(r54, r52, r55)
-        np.negative(r55, r55)
-        r55 = np.where(r53, r55, 0.0)
-        np.add(r51, r55, r55)
-        np.subtract(r42, r55, r42)
-        np.multiply(i_gains_7, r42, r51)
-        np.absolute(i_ctrl_state_3, r56)
-        np.less_equal(r56, 1000000.0, r56)
-        r57 = np.where(r56, i_ctrl_state_3, 0.0)
-        np.multiply(s219, r42, r58)
-        np.add(r57, r58, r58)
-        np.divide(r58, s222, o_ctrl_state_next_3)
-        np.subtract(r42, o_ctrl_state_next_3, r42)
-        np.multiply(i_P_9, r42, r42)
-        np.multiply(i_gains_9, r42, r42)
-        np.add(r51, r42, o_aux_10)
-        np.multiply(r3, o_aux_10, r42)
-        np.multiply(r54, r6, r51)
-        np.absolute(i_ref_3, r58)
-        np.less_equal(r58, 1000.0, b4)
-        r57 = np.where(b4, i_ref_3, 0.0)
-        np.logical_not(b4, b4)
-        r59 = np.where(b4, r19, 0.0)
-        np.add(r57, r59, r59)
-        np.subtract(r59, r19, r19)
-        np.sin(r19, r59)
-        np.cos(r19, r19)
-        np.arctan2(r59, r19, r19)
-        np.less_equal(r19, -3.141592653589793, b4)
-        np.add(r19, 6.283185307179586, r59)
-        r59 = np.where(b4, r59, 0.0)
-        np.logical_not(b4, b4)
-        r19 = np.where(b4, r19, 0.0)
-        np.add(r59, r19, o_aux_8)
-        np.multiply(i_gains_6, o_aux_8, r19)
-        np.less_equal(0.0, r6, b4)
-        np.fmax(r6, 0.001, r59)
-        r59 = np.where(b4, r59, 0.0)
-        np.logical_not(b4, b4)
-        np.fmin(r6, -0.001, r57)
-        r57 = np.where(b4, r57, 0.0)
-        np.add(r59, r57, r57)
-        np.divide(r54, r57, r59)
-        np.multiply(r59, r49, r59)
-        r59 = np.where(r50, r59, 0.0)
-        np.divide(r3, r57, r60)
-        np.multiply(r60, r52, r60)
-        r60 = np.where(r53, r60, 0.0)
-        np.add(r59, r60, r60)
-        np.subtract(r19, r60, r19)
-        np.multiply(i_gains_8, r19, o_aux_11)
-        np.multiply(r51, o_aux_11, r19)
-        np.add(r42, r19, r19)
-        np.add(i_x_9, i_noise_9, r42)
-        np.absolute(r42, r59)
+        np.multiply(i_gains_5, o_aux_7, r50)
+        np.add(i_x_10, i_noise_10, r58)
+        np.absolute(r58, r59)
         np.less_equal(r59, 40.0, r59)
-        r61 = np.where(r59, r42, 0.0)
+        np.multiply(r3, r58, r60)
+        r60 = np.where(r59, r60, 0.0)
+        np.add(i_x_11, i_noise_11, r61)
+        np.absolute(r61, r62)
+        np.less_equal(r62, 40.0, r62)
+        np.sin(r1, r63)
+        np.multiply(r63, r61, r64)
+        np.negative(r64, r64)
+        r64 = np.where(r62, r64, 0.0)
+        np.add(r60, r64, r64)
+        np.subtract(r50, r64, r50)
+        np.multiply(i_gains_7, r50, r60)
+        np.absolute(i_ctrl_state_3, r65)
+        np.less_equal(r65, 1000000.0, r65)
+        r66 = np.where(r65, i_ctrl_state_3, 0.0)
+        np.multiply(s219, r50, r67)
+        np.add(r66, r67, r67)
+        np.divide(r67, s222, o_ctrl_state_next_3)
+        np.subtract(r50, o_ctrl_state_next_3, r50)
+        np.multiply(i_P_9, r50, r50)
+        np.multiply(i_gains_9, r50, r50)
+        np.add(r60, r50, o_aux_10)
+        np.multiply(r3, o_aux_10, r50)
+        np.multiply(r63, r6, r60)
+        np.absolute(i_ref_3, r67)
+        np.less_equal(r67, 1000.0, b5)
+        r66 = np.where(b5, i_ref_3, 0.0)
+        np.logical_not(b5, b5)
+        r68 = np.where(b5, r22, 0.0)
+        np.add(r66, r68, r68)
+        np.subtract(r68, r22, r22)
+        np.sin(r22, r68)
+        np.cos(r22, r22)
+        np.arctan2(r68, r22, r22)
+        np.less_equal(r22, -3.141592653589793, b5)
+        np.add(r22, 6.283185307179586, r68)
+        r68 = np.where(b5, r68, 0.0)
+        np.logical_not(b5, b5)
+        r22 = np.where(b5, r22, 0.0)
+        np.add(r68, r22, o_aux_8)
+        np.multiply(i_gains_6, o_aux_8, r22)
+        np.less_equal(0.0, r6, b5)
+        np.fmax(r6, 0.001, r68)
+        r68 = np.where(b5, r68, 0.0)
+        np.logical_not(b5, b5)
+        np.fmin(r6, -0.001, r66)
+        r66 = np.where(b5, r66, 0.0)
+        np.add(r68, r66, r66)
+        np.divide(r63, r66, r68)
+        np.multiply(r68, r58, r68)
+        r68 = np.where(r59, r68, 0.0)
+        np.divide(r3, r66, r69)
+        np.multiply(r69, r61, r69)
+        r69 = np.where(r62, r69, 0.0)
+        np.add(r68, r69, r69)
+        np.subtract(r22, r69, r22)
+        np.multiply(i_gains_8, r22, o_aux_11)
+        np.multiply(r60, o_aux_11, r22)
+        np.add(r50, r22, r22)
+        np.add(i_x_9, i_noise_9, r50)
+        np.absolute(r50, r68)
+        np.less_equal(r68, 40.0, r68)
+        r70 = np.where(r68, r50, 0.0)
         np.sin(r4, r4)
-        np.multiply(r54, r4, r62)
-        np.divide(r62, r57, r63)
-        np.multiply(r63, r49, r63)
-        r63 = np.where(r50, r63, 0.0)
-        np.add(r61, r63, r63)
-        np.multiply(r3, r4, r61)
-        np.divide(r61, r57, r57)
-        np.multiply(r57, r52, r57)
-        r57 = np.where(r53, r57, 0.0)
-        np.add(r63, r57, r57)
-        np.multiply(r7, r57, r63)
-        np.multiply(r62, r55, r62)
-        np.subtract(r63, r62, r62)
-        np.multiply(r62, r60, r62)
-        np.multiply(r54, r57, r63)
-        np.multiply(r63, r55, r63)
-        np.subtract(r62, r63, r63)
-        np.add(r19, r63, r63)
-        np.multiply(i_P_3, r63, r63)
-        np.multiply(i_P_2, r42, r19)
-        np.multiply(r52, r19, r62)
-        r62 = np.where(r53, r62, 0.0)
-        r62 = np.where(r59, r62, 0.0)
-        np.multiply(i_P_4, r52, r64)
-        np.multiply(r42, r64, r65)
-        r65 = np.where(r59, r65, 0.0)
-        r65 = np.where(r53, r65, 0.0)
-        np.subtract(r62, r65, r65)
-        np.add(r63, r65, o_aux_14)
+        np.multiply(r63, r4, r71)
+        np.divide(r71, r66, r72)
+        np.multiply(r72, r58, r72)
+        r72 = np.where(r59, r72, 0.0)
+        np.add(r70, r72, r72)
+        np.multiply(r3, r4, r70)
+        np.divide(r70, r66, r66)
+        np.multiply(r66, r61, r66)
+        r66 = np.where(r62, r66, 0.0)
+        np.add(r72, r66, r66)
+        np.multiply(r7, r66, r72)
+        np.multiply(r71, r64, r71)
+        np.subtract(r72, r71, r71)
+        np.multiply(r71, r69, r71)
+        np.multiply(r63, r66, r72)
+        np.multiply(r72, r64, r72)
+        np.subtract(r71, r72, r72)
+        np.add(r22, r72, r72)
+        np.multiply(i_P_3, r72, r72)
+        np.multiply(i_P_2, r50, r22)
+        np.multiply(r61, r22, r71)
+        r71 = np.where(r62, r71, 0.0)
+        r71 = np.where(r68, r71, 0.0)
+        np.multiply(i_P_4, r61, r73)
+        np.multiply(r50, r73, r74)
+        r74 = np.where(r68, r74, 0.0)
+        r74 = np.where(r62, r74, 0.0)
+        np.subtract(r71, r74, r74)
+        np.add(r72, r74, o_aux_14)
         s403 = np.multiply(2.8284271247461903, i_P_1)
-        np.divide(o_aux_14, s403, r65)
-        np.multiply(r43, r38, r38)
-        np.multiply(r21, r44, r44)
-        np.subtract(r38, r44, r44)
-        np.multiply(r16, r44, r44)
-        np.negative(r44, r16)
-        np.fmax(r16, s282, r16)
-        np.fmin(r16, i_P_11, o_aux_4)
+        np.divide(o_aux_14, s403, r74)
+        np.multiply(r51, r48, r48)
+        np.multiply(r24, r55, r55)
+        np.subtract(r48, r55, r55)
+        np.multiply(r19, r55, r55)
+        np.negative(r55, r19)
+        np.fmax(r19, s282, r19)
+        np.fmin(r19, i_P_11, o_aux_4)
         np.subtract(o_aux_4, r1, o_aux_6)
         np.multiply(i_gains_5, o_aux_6, r1)
-        np.subtract(r1, r57, r1)
-        np.multiply(i_gains_7, r1, r16)
-        np.absolute(i_ctrl_state_2, r38)
-        np.less_equal(r38, 1000000.0, r38)
-        r21 = np.where(r38, i_ctrl_state_2, 0.0)
-        np.multiply(s219, r1, r43)
-        np.add(r21, r43, r43)
-        np.divide(r43, s222, o_ctrl_state_next_2)
+        np.subtract(r1, r66, r1)
+        np.multiply(i_gains_7, r1, r19)
+        np.absolute(i_ctrl_state_2, r48)
+        np.less_equal(r48, 1000000.0, r48)
+        r24 = np.where(r48, i_ctrl_state_2, 0.0)
+        np.multiply(s219, r1, r51)
+        np.add(r24, r51, r51)
+        np.divide(r51, s222, o_ctrl_state_next_2)
         np.subtract(r1, o_ctrl_state_next_2, r1)
         np.multiply(i_P_9, r1, r1)
         np.multiply(i_gains_9, r1, r1)
-        np.add(r16, r1, o_aux_9)
+        np.add(r19, r1, o_aux_9)
         np.multiply(r4, o_aux_11, r4)
         np.subtract(o_aux_9, r4, r4)
-        np.multiply(r6, r55, r6)
-        np.multiply(r6, r60, r6)
+        np.multiply(r6, r64, r6)
+        np.multiply(r6, r69, r6)
         np.subtract(r4, r6, r6)
         np.multiply(i_P_2, r6, r6)
-        np.multiply(r49, r64, r64)
-        r64 = np.where(r50, r64, 0.0)
-        r64 = np.where(r53, r64, 0.0)
-        np.multiply(i_P_3, r49, r4)
-        np.multiply(r52, r4, r52)
-        r52 = np.where(r53, r52, 0.0)
-        r52 = np.where(r50, r52, 0.0)
-        np.subtract(r64, r52, r52)
-        np.add(r6, r52, o_aux_13)
-        np.divide(o_aux_13, s403, r52)
-        np.subtract(r65, r52, r6)
-        np.subtract(r52, r65, r64)
-        np.fmax(r6, r64, r1)
-        np.add(r52, r65, r65)
-        np.fmax(r1, r65, r1)
-        np.negative(r65, r52)
-        np.fmax(r1, r52, r1)
-        np.fmin(r6, r64, r16)
-        np.fmin(r16, r65, r16)
-        np.fmin(r16, r52, r52)
-        np.subtract(r1, r52, r52)
-        np.less(i_P_5, r52, b4)
-        np.fmax(r52, 1e-12, r52)
-        np.divide(i_P_5, r52, r52)
-        r52 = np.where(b4, r52, 0.0)
-        np.logical_not(b4, b4)
-        r1 = np.where(b4, 1.0, 0.0)
-        np.add(r52, r1, r1)
+        np.multiply(r58, r73, r73)
+        r73 = np.where(r59, r73, 0.0)
+        r73 = np.where(r62, r73, 0.0)
+        np.multiply(i_P_3, r58, r4)
+        np.multiply(r61, r4, r61)
+        r61 = np.where(r62, r61, 0.0)
+        r61 = np.where(r59, r61, 0.0)
+        np.subtract(r73, r61, r61)
+        np.add(r6, r61, o_aux_13)
+        np.divide(o_aux_13, s403, r61)
+        np.subtract(r74, r61, r6)
+        np.subtract(r61, r74, r73)
+        np.fmax(r6, r73, r1)
+        np.add(r61, r74, r74)
+        np.fmax(r1, r74, r1)
+        np.negative(r74, r61)
+        np.fmax(r1, r61, r1)
+        np.fmin(r6, r73, r19)
+        np.fmin(r19, r74, r19)
+        np.fmin(r19, r61, r61)
+        np.subtract(r1, r61, r61)
+        np.less(i_P_5, r61, b5)
+        np.fmax(r61, 1e-12, r61)
+        np.divide(i_P_5, r61, r61)
+        r61 = np.where(b5, r61, 0.0)
+        np.logical_not(b5, b5)
+        r1 = np.where(b5, 1.0, 0.0)
+        np.add(r61, r1, r1)
         np.multiply(r1, r6, r6)
         np.multiply(r7, o_aux_11, r7)
-        np.multiply(r54, o_aux_10, r54)
-        np.subtract(r7, r54, r54)
-        np.multiply(r3, r57, r3)
-        np.multiply(r3, r55, r3)
-        np.multiply(r51, r57, r57)
-        np.multiply(r61, r55, r55)
-        np.add(r57, r55, r55)
-        np.multiply(r55, r60, r60)
-        np.add(r3, r60, r60)
-        np.subtract(r54, r60, r60)
-        np.multiply(i_P_4, r60, r60)
-        np.multiply(r42, r4, r4)
+        np.multiply(r63, o_aux_10, r63)
+        np.subtract(r7, r63, r63)
+        np.multiply(r3, r66, r3)
+        np.multiply(r3, r64, r3)
+        np.multiply(r60, r66, r66)
+        np.multiply(r70, r64, r64)
+        np.add(r66, r64, r64)
+        np.multiply(r64, r69, r69)
+        np.add(r3, r69, r69)
+        np.subtract(r63, r69, r69)
+        np.multiply(i_P_4, r69, r69)
+        np.multiply(r50, r4, r4)
+        r4 = np.where(r68, r4, 0.0)
         r4 = np.where(r59, r4, 0.0)
-        r4 = np.where(r50, r4, 0.0)
-        np.multiply(r49, r19, r19)
-        r19 = np.where(r50, r19, 0.0)
-        r19 = np.where(r59, r19, 0.0)
-        np.subtract(r4, r19, r19)
-        np.add(r60, r19, o_aux_15)
+        np.multiply(r58, r22, r22)
+        r22 = np.where(r59, r22, 0.0)
+        r22 = np.where(r68, r22, 0.0)
+        np.subtract(r4, r22, r22)
+        np.add(r69, r22, o_aux_15)
         s483 = np.multiply(4.0, i_P_6)
-        np.divide(o_aux_15, s483, r19)
-        np.add(r19, r19, r60)
-        np.negative(r60, r4)
-        np.less(1e-12, r4, b4)
-        np.less(1e-12, r60, b6)
-        np.multiply(r1, r65, r65)
-        np.subtract(r6, r65, r49)
-        np.subtract(i_P_5, r49, r49)
-        np.fmax(r60, 1e-12, r60)
-        np.divide(r49, r60, r49)
-        np.fmin(1.0, r49, r49)
-        r49 = np.where(b6, r49, 0.0)
+        np.divide(o_aux_15, s483, r22)
+        np.add(r22, r22, r69)
+        np.negative(r69, r4)
+        np.less(1e-12, r4, b5)
+        np.less(1e-12, r69, b6)
+        np.multiply(r1, r74, r74)
+        np.subtract(r6, r74, r58)
+        np.subtract(i_P_5, r58, r58)
+        np.fmax(r69, 1e-12, r69)
+        np.divide(r58, r69, r58)
+        np.fmin(1.0, r58, r58)
+        r58 = np.where(b6, r58, 0.0)
         np.logical_not(b6, b7)
-        r42 = np.where(b7, 1.0, 0.0)
-        np.add(r49, r42, r42)
-        np.add(r6, r65, r49)
-        np.subtract(i_P_5, r49, r49)
-        np.divide(r49, r60, r49)
-        np.fmin(r42, r49, r49)
-        r49 = np.where(b6, r49, 0.0)
-        r42 = np.where(b7, r42, 0.0)
-        np.add(r49, r42, r42)
-        np.multiply(r1, r64, r64)
-        np.subtract(r64, r65, r49)
-        np.subtract(i_P_5, r49, r49)
-        np.divide(r49, r60, r49)
-        np.fmin(r42, r49, r49)
-        r49 = np.where(b6, r49, 0.0)
-        r42 = np.where(b7, r42, 0.0)
-        np.add(r49, r42, r42)
-        np.add(r64, r65, r49)
-        np.subtract(i_P_5, r49, r49)
-        np.divide(r49, r60, r60)
-        np.fmin(r42, r60, r60)
-        r60 = np.where(b6, r60, 0.0)
-        r42 = np.where(b7, r42, 0.0)
-        np.add(r60, r42, r42)
-        np.subtract(r65, r6, r60)
-        np.subtract(i_P_5, r60, r60)
+        r50 = np.where(b7, 1.0, 0.0)
+        np.add(r58, r50, r50)
+        np.add(r6, r74, r58)
+        np.subtract(i_P_5, r58, r58)
+        np.divide(r58, r69, r58)
+        np.fmin(r50, r58, r58)
+        r58 = np.where(b6, r58, 0.0)
+        r50 = np.where(b7, r50, 0.0)
+        np.add(r58, r50, r50)
+        np.multiply(r1, r73, r73)
+        np.subtract(r73, r74, r58)
+        np.subtract(i_P_5, r58, r58)
+        np.divide(r58, r69, r58)
+        np.fmin(r50, r58, r58)
+        r58 = np.where(b6, r58, 0.0)
+        r50 = np.where(b7, r50, 0.0)
+        np.add(r58, r50, r50)
+        np.add(r73, r74, r58)
+        np.subtract(i_P_5, r58, r58)
+        np.divide(r58, r69, r69)
+        np.fmin(r50, r69, r69)
+        r69 = np.where(b6, r69, 0.0)
+        r50 = np.where(b7, r50, 0.0)
+        np.add(r69, r50, r50)
+        np.subtract(r74, r6, r69)
+        np.subtract(i_P_5, r69, r69)
         np.fmax(r4, 1e-12, r4)
-        np.divide(r60, r4, r60)
-        np.fmin(r42, r60, r60)
-        r60 = np.where(b4, r60, 0.0)
-        np.logical_not(b4, b7)
-        r42 = np.where(b7, r42, 0.0)
-        np.add(r60, r42, r42)
-        np.subtract(r65, r64, r60)
-        np.subtract(i_P_5, r60, r60)
-        np.divide(r60, r4, r60)
-        np.fmin(r42, r60, r60)
-        r60 = np.where(b4, r60, 0.0)
-        r42 = np.where(b7, r42, 0.0)
-        np.add(r60, r42, r42)
-        np.add(r65, r6, r60)
-        np.add(i_P_5, r60, r60)
-        np.divide(r60, r4, r60)
-        np.fmin(r42, r60, r60)
-        r60 = np.where(b4, r60, 0.0)
-        r42 = np.where(b7, r42, 0.0)
-        np.add(r60, r42, r42)
-        np.add(r65, r64, r60)
-        np.add(i_P_5, r60, r60)
-        np.divide(r60, r4, r4)
-        np.fmin(r42, r4, r4)
-        r4 = np.where(b4, r4, 0.0)
-        r42 = np.where(b7, r42, 0.0)
-        np.add(r4, r42, r42)
-        np.fmax(r42, 0.0, r42)
-        np.multiply(r42, r19, r19)
-        np.add(r6, r19, r6)
-        np.add(r64, r19, r64)
-        np.fmin(r6, r64, r4)
-        np.subtract(r65, r19, r60)
-        np.fmin(r4, r60, r4)
-        np.add(r65, r19, r19)
-        np.negative(r19, r65)
-        np.fmin(r4, r65, r4)
-        np.negative(r4, r49)
-        np.fmax(r18, r49, r54)
-        r54 = np.where(b2, r54, 0.0)
+        np.divide(r69, r4, r69)
+        np.fmin(r50, r69, r69)
+        r69 = np.where(b5, r69, 0.0)
+        np.logical_not(b5, b7)
+        r50 = np.where(b7, r50, 0.0)
+        np.add(r69, r50, r50)
+        np.subtract(r74, r73, r69)
+        np.subtract(i_P_5, r69, r69)
+        np.divide(r69, r4, r69)
+        np.fmin(r50, r69, r69)
+        r69 = np.where(b5, r69, 0.0)
+        r50 = np.where(b7, r50, 0.0)
+        np.add(r69, r50, r50)
+        np.add(r74, r6, r69)
+        np.add(i_P_5, r69, r69)
+        np.divide(r69, r4, r69)
+        np.fmin(r50, r69, r69)
+        r69 = np.where(b5, r69, 0.0)
+        r50 = np.where(b7, r50, 0.0)
+        np.add(r69, r50, r50)
+        np.add(r74, r73, r69)
+        np.add(i_P_5, r69, r69)
+        np.divide(r69, r4, r4)
+        np.fmin(r50, r4, r4)
+        r4 = np.where(b5, r4, 0.0)
+        r50 = np.where(b7, r50, 0.0)
+        np.add(r4, r50, r50)
+        np.fmax(r50, 0.0, r50)
+        np.multiply(r50, r22, r22)
+        np.add(r6, r22, r6)
+        np.add(r73, r22, r73)
+        np.fmin(r6, r73, r4)
+        np.subtract(r74, r22, r69)
+        np.fmin(r4, r69, r4)
+        np.add(r74, r22, r22)
+        np.negative(r22, r74)
+        np.fmin(r4, r74, r4)
+        np.negative(r4, r58)
+        np.fmax(r21, r58, r63)
+        r63 = np.where(b2, r63, 0.0)
         np.logical_not(b2, b2)
-        r18 = np.where(b2, r18, 0.0)
-        np.add(r54, r18, r18)
-        np.fmax(r6, r64, r54)
-        np.fmax(r54, r60, r54)
-        np.fmax(r54, r65, r65)
-        np.subtract(i_P_5, r65, r65)
-        np.fmin(r18, r65, r65)
-        np.add(r65, r4, r4)
+        r21 = np.where(b2, r21, 0.0)
+        np.add(r63, r21, r21)
+        np.fmax(r6, r73, r63)
+        np.fmax(r63, r69, r63)
+        np.fmax(r63, r74, r74)
+        np.subtract(i_P_5, r74, r74)
+        np.fmin(r21, r74, r74)
+        np.add(r74, r4, r4)
         np.less(r4, 0.0, b2)
-        np.fmax(r49, 1e-12, r49)
-        np.divide(r65, r49, r49)
-        r49 = np.where(b2, r49, 0.0)
+        np.fmax(r58, 1e-12, r58)
+        np.divide(r74, r58, r58)
+        r58 = np.where(b2, r58, 0.0)
         np.logical_not(b2, b2)
         r4 = np.where(b2, 1.0, 0.0)
-        np.add(r49, r4, r4)
+        np.add(r58, r4, r4)
         np.multiply(r4, r6, r6)
-        np.add(r65, r6, r6)
-        np.absolute(r6, r49)
-        np.less(r49, 1e+30, b2)
-        np.fmax(r6, 0.0, r49)
-        np.fmin(r49, i_P_5, r49)
-        np.copyto(o_T_cmd_0, np.where(b2, r49, 0.0))
-        np.subtract(o_T_cmd_0, i_motors_0, r49)
-        np.multiply(i_lag_0, r49, r49)
-        np.add(i_motors_0, r49, o_motors_next_0)
-        np.multiply(r4, r64, r64)
-        np.add(r65, r64, r64)
-        np.absolute(r64, r49)
-        np.less(r49, 1e+30, b7)
-        np.fmax(r64, 0.0, r49)
-        np.fmin(r49, i_P_5, r49)
-        np.copyto(o_T_cmd_1, np.where(b7, r49, 0.0))
-        np.subtract(o_T_cmd_1, i_motors_1, r49)
-        np.multiply(i_lag_0, r49, r49)
-        np.add(i_motors_1, r49, o_motors_next_1)
-        np.add(o_motors_next_0, o_motors_next_1, r49)
-        np.multiply(r4, r60, r60)
-        np.add(r65, r60, r60)
-        np.absolute(r60, r18)
-        np.less(r18, 1e+30, b4)
-        np.fmax(r60, 0.0, r18)
-        np.fmin(r18, i_P_5, r18)
-        np.copyto(o_T_cmd_2, np.where(b4, r18, 0.0))
-        np.subtract(o_T_cmd_2, i_motors_2, r18)
-        np.multiply(i_lag_0, r18, r18)
-        np.add(i_motors_2, r18, o_motors_next_2)
-        np.add(r49, o_motors_next_2, r18)
-        np.multiply(r4, r19, r19)
-        np.subtract(r65, r19, r19)
-        np.absolute(r19, r54)
-        np.less(r54, 1e+30, b6)
-        np.fmax(r19, 0.0, r54)
-        np.fmin(r54, i_P_5, r54)
-        np.copyto(o_T_cmd_3, np.where(b6, r54, 0.0))
-        np.subtract(o_T_cmd_3, i_motors_3, r54)
-        np.multiply(i_lag_0, r54, r54)
-        np.add(i_motors_3, r54, o_motors_next_3)
-        np.add(r18, o_motors_next_3, r18)
-        np.divide(r18, i_P_0, r18)
-        np.cos(i_x_6, r54)
+        np.add(r74, r6, r6)
+        np.absolute(r6, r58)
+        np.less(r58, 1e+30, b2)
+        np.fmax(r6, 0.0, r58)
+        np.fmin(r58, i_P_5, r58)
+        np.copyto(o_T_cmd_0, np.where(b2, r58, 0.0))
+        np.subtract(o_T_cmd_0, i_motors_0, r58)
+        np.multiply(i_lag_0, r58, r58)
+        np.add(i_motors_0, r58, o_motors_next_0)
+        np.multiply(r4, r73, r73)
+        np.add(r74, r73, r73)
+        np.absolute(r73, r58)
+        np.less(r58, 1e+30, b7)
+        np.fmax(r73, 0.0, r58)
+        np.fmin(r58, i_P_5, r58)
+        np.copyto(o_T_cmd_1, np.where(b7, r58, 0.0))
+        np.subtract(o_T_cmd_1, i_motors_1, r58)
+        np.multiply(i_lag_0, r58, r58)
+        np.add(i_motors_1, r58, o_motors_next_1)
+        np.add(o_motors_next_0, o_motors_next_1, r58)
+        np.multiply(r4, r69, r69)
+        np.add(r74, r69, r69)
+        np.absolute(r69, r21)
+        np.less(r21, 1e+30, b5)
+        np.fmax(r69, 0.0, r21)
+        np.fmin(r21, i_P_5, r21)
+        np.copyto(o_T_cmd_2, np.where(b5, r21, 0.0))
+        np.subtract(o_T_cmd_2, i_motors_2, r21)
+        np.multiply(i_lag_0, r21, r21)
+        np.add(i_motors_2, r21, o_motors_next_2)
+        np.add(r58, o_motors_next_2, r21)
+        np.multiply(r4, r22, r22)
+        np.subtract(r74, r22, r22)
+        np.absolute(r22, r63)
+        np.less(r63, 1e+30, b6)
+        np.fmax(r22, 0.0, r63)
+        np.fmin(r63, i_P_5, r63)
+        np.copyto(o_T_cmd_3, np.where(b6, r63, 0.0))
+        np.subtract(o_T_cmd_3, i_motors_3, r63)
+        np.multiply(i_lag_0, r63, r63)
+        np.add(i_motors_3, r63, o_motors_next_3)
+        np.add(r21, o_motors_next_3, r21)
+        np.divide(r21, i_P_0, r21)
+        np.cos(i_x_6, r63)
         np.sin(i_x_7, r3)
-        np.multiply(r54, r3, r55)
-        np.cos(i_x_8, r57)
-        np.multiply(r55, r57, r61)
-        np.sin(i_x_6, r51)
+        np.multiply(r63, r3, r64)
+        np.cos(i_x_8, r66)
+        np.multiply(r64, r66, r70)
+        np.sin(i_x_6, r60)
         np.sin(i_x_8, r7)
-        np.multiply(r51, r7, r52)
-        np.add(r61, r52, r52)
-        np.multiply(r18, r52, r61)
-        np.cos(i_x_7, r16)
-        np.multiply(r16, r57, r43)
-        np.subtract(i_x_3, i_d_0, r21)
-        np.multiply(r43, r21, r63)
-        np.multiply(r16, r7, r62)
-        np.subtract(i_x_4, i_d_1, r66)
-        np.multiply(r62, r66, r67)
-        np.add(r63, r67, r67)
-        np.subtract(i_x_5, i_d_2, r63)
-        np.multiply(r3, r63, r68)
-        np.subtract(r67, r68, r68)
-        np.multiply(i_d_3, r68, r68)
-        np.multiply(r43, r68, r43)
-        np.multiply(r51, r3, r67)
-        np.multiply(r67, r57, r69)
-        np.multiply(r54, r7, r70)
-        np.subtract(r69, r70, r70)
-        np.multiply(r70, r21, r69)
-        np.multiply(r67, r7, r71)
-        np.multiply(r54, r57, r72)
-        np.add(r71, r72, r72)
-        np.multiply(r72, r66, r71)
-        np.add(r69, r71, r71)
-        np.multiply(r51, r16, r69)
-        np.multiply(r69, r63, r73)
-        np.add(r71, r73, r73)
-        np.multiply(i_d_3, r73, r73)
-        np.multiply(r70, r73, r70)
-        np.add(r43, r70, r70)
-        np.multiply(r52, r21, r21)
-        np.multiply(r55, r7, r7)
-        np.multiply(r51, r57, r57)
-        np.subtract(r7, r57, r57)
-        np.multiply(r57, r66, r66)
-        np.add(r21, r66, r66)
-        np.multiply(r54, r16, r21)
-        np.multiply(r21, r63, r63)
-        np.add(r66, r63, r63)
-        np.multiply(i_d_4, r63, r63)
-        np.multiply(r52, r63, r52)
-        np.add(r70, r52, r52)
-        np.add(r61, r52, r52)
-        np.subtract(r0, r52, r52)
-        np.multiply(s6, r52, r61)
-        np.add(i_x_3, r61, r61)
-        np.add(r61, r61, r70)
+        np.multiply(r60, r7, r61)
+        np.add(r70, r61, r61)
+        np.multiply(r21, r61, r70)
+        np.cos(i_x_7, r19)
+        np.multiply(r19, r66, r51)
+        np.subtract(i_x_3, i_d_0, r24)
+        np.multiply(r51, r24, r72)
+        np.multiply(r19, r7, r71)
+        np.subtract(i_x_4, i_d_1, r75)
+        np.multiply(r71, r75, r76)
+        np.add(r72, r76, r76)
+        np.subtract(i_x_5, i_d_2, r72)
+        np.multiply(r3, r72, r77)
+        np.subtract(r76, r77, r77)
+        np.multiply(i_d_3, r77, r77)
+        np.multiply(r51, r77, r51)
+        np.multiply(r60, r3, r76)
+        np.multiply(r76, r66, r78)
+        np.multiply(r63, r7, r79)
+        np.subtract(r78, r79, r79)
+        np.multiply(r79, r24, r78)
+        np.multiply(r76, r7, r80)
+        np.multiply(r63, r66, r81)
+        np.add(r80, r81, r81)
+        np.multiply(r81, r75, r80)
+        np.add(r78, r80, r80)
+        np.multiply(r60, r19, r78)
+        np.multiply(r78, r72, r82)
+        np.add(r80, r82, r82)
+        np.multiply(i_d_3, r82, r82)
+        np.multiply(r79, r82, r79)
+        np.add(r51, r79, r79)
+        np.multiply(r61, r24, r24)
+        np.multiply(r64, r7, r7)
+        np.multiply(r60, r66, r66)
+        np.subtract(r7, r66, r66)
+        np.multiply(r66, r75, r75)
+        np.add(r24, r75, r75)
+        np.multiply(r63, r19, r24)
+        np.multiply(r24, r72, r72)
+        np.add(r75, r72, r72)
+        np.multiply(i_d_4, r72, r72)
+        np.multiply(r61, r72, r61)
+        np.add(r79, r61, r61)
+        np.add(r70, r61, r61)
+        np.subtract(r0, r61, r61)
+        np.multiply(s6, r61, r70)
         np.add(i_x_3, r70, r70)
-        np.divide(r67, r16, r67)
-        np.multiply(r67, i_x_10, r67)
-        np.add(i_x_9, r67, r67)
-        np.divide(r55, r16, r55)
-        np.multiply(r55, i_x_11, r55)
-        np.add(r67, r55, r55)
-        np.multiply(s6, r55, r67)
-        np.add(i_x_6, r67, r67)
-        np.cos(r67, r66)
-        np.multiply(r54, i_x_10, r7)
-        np.multiply(r51, i_x_11, r43)
-        np.subtract(r7, r43, r43)
-        np.multiply(s6, r43, r7)
+        np.add(r70, r70, r79)
+        np.add(i_x_3, r79, r79)
+        np.divide(r76, r19, r76)
+        np.multiply(r76, i_x_10, r76)
+        np.add(i_x_9, r76, r76)
+        np.divide(r64, r19, r64)
+        np.multiply(r64, i_x_11, r64)
+        np.add(r76, r64, r64)
+        np.multiply(s6, r64, r76)
+        np.add(i_x_6, r76, r76)
+        np.cos(r76, r75)
+        np.multiply(r63, i_x_10, r7)
+        np.multiply(r60, i_x_11, r51)
+        np.subtract(r7, r51, r51)
+        np.multiply(s6, r51, r7)
         np.add(i_x_7, r7, r7)
-        np.sin(r7, r71)
-        np.multiply(r66, r71, r74)
-        np.divide(r51, r16, r51)
-        np.multiply(r51, i_x_10, r51)
-        np.divide(r54, r16, r16)
-        np.multiply(r16, i_x_11, r16)
-        np.add(r51, r16, r16)
-        np.multiply(s6, r16, r51)
-        np.add(i_x_8, r51, r51)
-        np.cos(r51, r54)
-        np.multiply(r74, r54, r75)
-        np.sin(r67, r67)
-        np.sin(r51, r51)
-        np.multiply(r67, r51, r76)
-        np.add(r75, r76, r76)
-        np.multiply(r18, r76, r75)
+        np.sin(r7, r80)
+        np.multiply(r75, r80, r83)
+        np.divide(r60, r19, r60)
+        np.multiply(r60, i_x_10, r60)
+        np.divide(r63, r19, r19)
+        np.multiply(r19, i_x_11, r19)
+        np.add(r60, r19, r19)
+        np.multiply(s6, r19, r60)
+        np.add(i_x_8, r60, r60)
+        np.cos(r60, r63)
+        np.multiply(r83, r63, r84)
+        np.sin(r76, r76)
+        np.sin(r60, r60)
+        np.multiply(r76, r60, r85)
+        np.add(r84, r85, r85)
+        np.multiply(r21, r85, r84)
         np.cos(r7, r7)
-        np.multiply(r7, r54, r77)
-        np.subtract(r61, i_d_0, r61)
-        np.multiply(r77, r61, r78)
-        np.multiply(r7, r51, r79)
-        np.divide(i_d_7, i_P_0, r80)
-        np.multiply(r18, r57, r81)
-        np.multiply(r62, r68, r62)
-        np.multiply(r72, r73, r72)
-        np.add(r62, r72, r72)
-        np.multiply(r57, r63, r57)
-        np.add(r72, r57, r57)
-        np.add(r81, r57, r57)
-        np.subtract(r80, r57, r57)
-        np.multiply(s6, r57, r81)
-        np.add(i_x_4, r81, r81)
-        np.subtract(r81, i_d_1, r72)
-        np.multiply(r79, r72, r62)
-        np.add(r78, r62, r62)
-        np.multiply(r18, r21, r78)
-        np.subtract(i_P_8, r78, r78)
-        np.multiply(r3, r68, r68)
-        np.multiply(r69, r73, r73)
-        np.subtract(r68, r73, r73)
-        np.multiply(r21, r63, r63)
-        np.subtract(r73, r63, r63)
-        np.add(r78, r63, r63)
-        np.divide(i_d_8, i_P_0, r78)
-        np.add(r63, r78, r63)
-        np.multiply(s6, r63, r73)
-        np.add(i_x_5, r73, r73)
-        np.subtract(r73, i_d_2, r21)
-        np.multiply(r71, r21, r68)
-        np.subtract(r62, r68, r68)
-        np.multiply(i_d_3, r68, r68)
-        np.multiply(r77, r68, r77)
-        np.multiply(r67, r71, r62)
-        np.multiply(r62, r54, r69)
-        np.multiply(r66, r51, r3)
-        np.subtract(r69, r3, r3)
-        np.multiply(r3, r61, r69)
-        np.multiply(r62, r51, r82)
-        np.multiply(r66, r54, r83)
-        np.add(r82, r83, r83)
-        np.multiply(r83, r72, r82)
-        np.add(r69, r82, r82)
-        np.multiply(r67, r7, r69)
-        np.multiply(r69, r21, r84)
-        np.add(r82, r84, r84)
-        np.multiply(i_d_3, r84, r84)
-        np.multiply(r3, r84, r3)
-        np.add(r77, r3, r3)
-        np.multiply(r76, r61, r61)
-        np.multiply(r74, r51, r51)
-        np.multiply(r67, r54, r54)
-        np.subtract(r51, r54, r54)
-        np.multiply(r54, r72, r72)
-        np.add(r61, r72, r72)
-        np.multiply(r66, r7, r61)
-        np.multiply(r61, r21, r21)
-        np.add(r72, r21, r21)
-        np.multiply(i_d_4, r21, r21)
-        np.multiply(r76, r21, r76)
-        np.add(r3, r76, r76)
-        np.add(r75, r76, r76)
-        np.subtract(r0, r76, r76)
-        np.multiply(s6, r76, r75)
-        np.add(i_x_3, r75, r75)
-        np.add(r75, r75, r3)
-        np.add(r70, r3, r3)
+        np.multiply(r7, r63, r86)
+        np.subtract(r70, i_d_0, r70)
+        np.multiply(r86, r70, r87)
+        np.multiply(r7, r60, r88)
+        np.divide(i_d_7, i_P_0, r89)
+        np.multiply(r21, r66, r90)
+        np.multiply(r71, r77, r71)
+        np.multiply(r81, r82, r81)
+        np.add(r71, r81, r81)
+        np.multiply(r66, r72, r66)
+        np.add(r81, r66, r66)
+        np.add(r90, r66, r66)
+        np.subtract(r89, r66, r66)
+        np.multiply(s6, r66, r90)
+        np.add(i_x_4, r90, r90)
+        np.subtract(r90, i_d_1, r81)
+        np.multiply(r88, r81, r71)
+        np.add(r87, r71, r71)
+        np.multiply(r21, r24, r87)
+        np.subtract(i_P_8, r87, r87)
+        np.multiply(r3, r77, r77)
+        np.multiply(r78, r82, r82)
+        np.subtract(r77, r82, r82)
+        np.multiply(r24, r72, r72)
+        np.subtract(r82, r72, r72)
+        np.add(r87, r72, r72)
+        np.divide(i_d_8, i_P_0, r87)
+        np.add(r72, r87, r72)
+        np.multiply(s6, r72, r82)
+        np.add(i_x_5, r82, r82)
+        np.subtract(r82, i_d_2, r24)
+        np.multiply(r80, r24, r77)
+        np.subtract(r71, r77, r77)
+        np.multiply(i_d_3, r77, r77)
+        np.multiply(r86, r77, r86)
+        np.multiply(r76, r80, r71)
+        np.multiply(r71, r63, r78)
+        np.multiply(r75, r60, r3)
+        np.subtract(r78, r3, r3)
+        np.multiply(r3, r70, r78)
+        np.multiply(r71, r60, r91)
+        np.multiply(r75, r63, r92)
+        np.add(r91, r92, r92)
+        np.multiply(r92, r81, r91)
+        np.add(r78, r91, r91)
+        np.multiply(r76, r7, r78)
+        np.multiply(r78, r24, r93)
+        np.add(r91, r93, r93)
+        np.multiply(i_d_3, r93, r93)
+        np.multiply(r3, r93, r3)
+        np.add(r86, r3, r3)
+        np.multiply(r85, r70, r70)
+        np.multiply(r83, r60, r60)
+        np.multiply(r76, r63, r63)
+        np.subtract(r60, r63, r63)
+        np.multiply(r63, r81, r81)
+        np.add(r70, r81, r81)
+        np.multiply(r75, r7, r70)
+        np.multiply(r70, r24, r24)
+        np.add(r81, r24, r24)
+        np.multiply(i_d_4, r24, r24)
+        np.multiply(r85, r24, r85)
+        np.add(r3, r85, r85)
+        np.add(r84, r85, r85)
+        np.subtract(r0, r85, r85)
+        np.multiply(s6, r85, r84)
+        np.add(i_x_3, r84, r84)
+        np.add(r84, r84, r3)
+        np.add(r79, r3, r3)
         s793 = np.multiply(0.7071067811865476, i_P_1)
-        np.add(o_motors_next_1, o_motors_next_2, r70)
-        np.subtract(r70, o_motors_next_0, r70)
-        np.subtract(r70, o_motors_next_3, r70)
-        np.multiply(s793, r70, r70)
-        np.multiply(i_P_4, i_x_11, r72)
-        np.multiply(i_x_10, r72, r51)
-        np.multiply(i_P_3, i_x_10, r77)
-        np.multiply(i_x_11, r77, r82)
-        np.subtract(r51, r82, r82)
-        np.subtract(r70, r82, r82)
-        np.fmax(o_motors_next_2, 0.0, r51)
-        np.divide(r51, i_P_7, r51)
-        np.add(r51, 1e-06, r51)
-        np.sqrt(r51, r51)
-        np.fmax(o_motors_next_0, 0.0, r85)
-        np.divide(r85, i_P_7, r85)
-        np.add(r85, 1e-06, r85)
-        np.sqrt(r85, r85)
-        np.fmax(o_motors_next_1, 0.0, r86)
-        np.divide(r86, i_P_7, r86)
-        np.add(r86, 1e-06, r86)
-        np.sqrt(r86, r86)
-        np.add(r85, r86, r86)
-        np.subtract(r51, r86, r86)
-        np.fmax(o_motors_next_3, 0.0, r51)
-        np.divide(r51, i_P_7, r51)
-        np.add(r51, 1e-06, r51)
-        np.sqrt(r51, r51)
-        np.add(r86, r51, r51)
-        np.multiply(i_d_5, r51, r51)
-        np.multiply(i_x_10, r51, r86)
-        np.subtract(r82, r86, r86)
-        np.divide(r86, i_P_2, r86)
-        np.multiply(s6, r86, r82)
-        np.add(i_x_9, r82, r82)
-        np.divide(r62, r7, r62)
-        np.add(o_motors_next_0, o_motors_next_2, r85)
-        np.subtract(r85, o_motors_next_1, r85)
-        np.subtract(r85, o_motors_next_3, r85)
-        np.multiply(s793, r85, r85)
-        np.multiply(i_P_2, i_x_9, r87)
-        np.multiply(i_x_11, r87, r88)
-        np.multiply(i_x_9, r72, r72)
-        np.subtract(r88, r72, r72)
-        np.subtract(r85, r72, r72)
-        np.multiply(i_x_9, r51, r88)
-        np.add(r72, r88, r88)
-        np.divide(r88, i_P_3, r88)
-        np.multiply(s6, r88, r72)
-        np.add(i_x_10, r72, r72)
-        np.multiply(r62, r72, r62)
-        np.add(r82, r62, r62)
-        np.divide(r74, r7, r74)
-        np.subtract(r49, o_motors_next_2, r49)
-        np.subtract(r49, o_motors_next_3, r49)
-        np.multiply(i_P_6, r49, r49)
-        np.multiply(i_x_9, r77, r77)
-        np.multiply(i_x_10, r87, r87)
-        np.subtract(r77, r87, r87)
-        np.subtract(r49, r87, r87)
-        np.divide(r87, i_P_4, r87)
-        np.multiply(s6, r87, r77)
-        np.add(i_x_11, r77, r77)
-        np.multiply(r74, r77, r74)
-        np.add(r62, r74, r74)
-        np.multiply(s6, r74, r62)
-        np.add(i_x_6, r62, r62)
-        np.cos(r62, r89)
-        np.multiply(r66, r72, r90)
-        np.multiply(r67, r77, r91)
-        np.subtract(r90, r91, r91)
-        np.multiply(s6, r91, r90)
-        np.add(i_x_7, r90, r90)
-        np.sin(r90, r92)
-        np.multiply(r89, r92, r93)
-        np.divide(r67, r7, r67)
-        np.multiply(r67, r72, r67)
-        np.divide(r66, r7, r7)
-        np.multiply(r7, r77, r7)
-        np.add(r67, r7, r7)
-        np.multiply(s6, r7, r67)
-        np.add(i_x_8, r67, r67)
-        np.cos(r67, r66)
-        np.multiply(r93, r66, r94)
-        np.sin(r62, r62)
-        np.sin(r67, r67)
-        np.multiply(r62, r67, r95)
+        np.add(o_motors_next_1, o_motors_next_2, r79)
+        np.subtract(r79, o_motors_next_0, r79)
+        np.subtract(r79, o_motors_next_3, r79)
+        np.multiply(s793, r79, r79)
+        np.multiply(i_P_4, i_x_11, r81)
+        np.multiply(i_x_10, r81, r60)
+        np.multiply(i_P_3, i_x_10, r86)
+        np.multiply(i_x_11, r86, r91)
+        np.subtract(r60, r91, r91)
+        np.subtract(r79, r91, r91)
+        np.fmax(o_motors_next_2, 0.0, r60)
+        np.divide(r60, i_P_7, r60)
+        np.add(r60, 1e-06, r60)
+        np.sqrt(r60, r60)
+        np.fmax(o_motors_next_0, 0.0, r94)
+        np.divide(r94, i_P_7, r94)
+        np.add(r94, 1e-06, r94)
+        np.sqrt(r94, r94)
+        np.fmax(o_motors_next_1, 0.0, r95)
+        np.divide(r95, i_P_7, r95)
+        np.add(r95, 1e-06, r95)
+        np.sqrt(r95, r95)
         np.add(r94, r95, r95)
-        np.multiply(r18, r95, r94)
-        np.cos(r90, r90)
-        np.multiply(r90, r66, r96)
-        np.subtract(r75, i_d_0, r75)
-        np.multiply(r96, r75, r97)
-        np.multiply(r90, r67, r98)
-        np.multiply(r18, r54, r99)
-        np.multiply(r79, r68, r79)
-        np.multiply(r83, r84, r83)
-        np.add(r79, r83, r83)
-        np.multiply(r54, r21, r54)
-        np.add(r83, r54, r54)
-        np.add(r99, r54, r54)
-        np.subtract(r80, r54, r54)
-        np.multiply(s6, r54, r99)
-        np.add(i_x_4, r99, r99)
-        np.subtract(r99, i_d_1, r83)
-        np.multiply(r98, r83, r79)
-        np.add(r97, r79, r79)
-        np.multiply(r18, r61, r97)
-        np.subtract(i_P_8, r97, r97)
-        np.multiply(r71, r68, r68)
-        np.multiply(r69, r84, r84)
-        np.subtract(r68, r84, r84)
-        np.multiply(r61, r21, r21)
-        np.subtract(r84, r21, r21)
-        np.add(r97, r21, r21)
-        np.add(r21, r78, r21)
-        np.multiply(s6, r21, r97)
-        np.add(i_x_5, r97, r97)
-        np.subtract(r97, i_d_2, r84)
-        np.multiply(r92, r84, r61)
-        np.subtract(r79, r61, r61)
-        np.multiply(i_d_3, r61, r61)
-        np.multiply(r96, r61, r96)
-        np.multiply(r62, r92, r79)
-        np.multiply(r79, r66, r68)
-        np.multiply(r89, r67, r69)
-        np.subtract(r68, r69, r69)
-        np.multiply(r69, r75, r68)
-        np.multiply(r79, r67, r71)
-        np.multiply(r89, r66, r100)
-        np.add(r71, r100, r100)
-        np.multiply(r100, r83, r71)
-        np.add(r68, r71, r71)
-        np.multiply(r62, r90, r68)
-        np.multiply(r68, r84, r101)
-        np.add(r71, r101, r101)
-        np.multiply(i_d_3, r101, r101)
-        np.multiply(r69, r101, r69)
-        np.add(r96, r69, r69)
-        np.multiply(r95, r75, r75)
-        np.multiply(r93, r67, r67)
-        np.multiply(r62, r66, r66)
-        np.subtract(r67, r66, r66)
-        np.multiply(r66, r83, r83)
-        np.add(r75, r83, r83)
-        np.multiply(r89, r90, r75)
-        np.multiply(r75, r84, r84)
-        np.add(r83, r84, r84)
-        np.multiply(i_d_4, r84, r84)
-        np.multiply(r95, r84, r95)
-        np.add(r69, r95, r95)
-        np.add(r94, r95, r95)
-        np.subtract(r0, r95, r95)
-        np.multiply(i_P_10, r95, r94)
-        np.add(i_x_3, r94, r94)
-        np.add(r3, r94, r3)
+        np.subtract(r60, r95, r95)
+        np.fmax(o_motors_next_3, 0.0, r60)
+        np.divide(r60, i_P_7, r60)
+        np.add(r60, 1e-06, r60)
+        np.sqrt(r60, r60)
+        np.add(r95, r60, r60)
+        np.multiply(i_d_5, r60, r60)
+        np.multiply(i_x_10, r60, r95)
+        np.subtract(r91, r95, r95)
+        np.divide(r95, i_P_2, r95)
+        np.multiply(s6, r95, r91)
+        np.add(i_x_9, r91, r91)
+        np.divide(r71, r7, r71)
+        np.add(o_motors_next_0, o_motors_next_2, r94)
+        np.subtract(r94, o_motors_next_1, r94)
+        np.subtract(r94, o_motors_next_3, r94)
+        np.multiply(s793, r94, r94)
+        np.multiply(i_P_2, i_x_9, r96)
+        np.multiply(i_x_11, r96, r97)
+        np.multiply(i_x_9, r81, r81)
+        np.subtract(r97, r81, r81)
+        np.subtract(r94, r81, r81)
+        np.multiply(i_x_9, r60, r97)
+        np.add(r81, r97, r97)
+        np.divide(r97, i_P_3, r97)
+        np.multiply(s6, r97, r81)
+        np.add(i_x_10, r81, r81)
+        np.multiply(r71, r81, r71)
+        np.add(r91, r71, r71)
+        np.divide(r83, r7, r83)
+        np.subtract(r58, o_motors_next_2, r58)
+        np.subtract(r58, o_motors_next_3, r58)
+        np.multiply(i_P_6, r58, r58)
+        np.multiply(i_x_9, r86, r86)
+        np.multiply(i_x_10, r96, r96)
+        np.subtract(r86, r96, r96)
+        np.subtract(r58, r96, r96)
+        np.divide(r96, i_P_4, r96)
+        np.multiply(s6, r96, r86)
+        np.add(i_x_11, r86, r86)
+        np.multiply(r83, r86, r83)
+        np.add(r71, r83, r83)
+        np.multiply(s6, r83, r71)
+        np.add(i_x_6, r71, r71)
+        np.cos(r71, r98)
+        np.multiply(r75, r81, r99)
+        np.multiply(r76, r86, r100)
+        np.subtract(r99, r100, r100)
+        np.multiply(s6, r100, r99)
+        np.add(i_x_7, r99, r99)
+        np.sin(r99, r101)
+        np.multiply(r98, r101, r102)
+        np.divide(r76, r7, r76)
+        np.multiply(r76, r81, r76)
+        np.divide(r75, r7, r7)
+        np.multiply(r7, r86, r7)
+        np.add(r76, r7, r7)
+        np.multiply(s6, r7, r76)
+        np.add(i_x_8, r76, r76)
+        np.cos(r76, r75)
+        np.multiply(r102, r75, r103)
+        np.sin(r71, r71)
+        np.sin(r76, r76)
+        np.multiply(r71, r76, r104)
+        np.add(r103, r104, r104)
+        np.multiply(r21, r104, r103)
+        np.cos(r99, r99)
+        np.multiply(r99, r75, r105)
+        np.subtract(r84, i_d_0, r84)
+        np.multiply(r105, r84, r106)
+        np.multiply(r99, r76, r107)
+        np.multiply(r21, r63, r108)
+        np.multiply(r88, r77, r88)
+        np.multiply(r92, r93, r92)
+        np.add(r88, r92, r92)
+        np.multiply(r63, r24, r63)
+        np.add(r92, r63, r63)
+        np.add(r108, r63, r63)
+        np.subtract(r89, r63, r63)
+        np.multiply(s6, r63, r108)
+        np.add(i_x_4, r108, r108)
+        np.subtract(r108, i_d_1, r92)
+        np.multiply(r107, r92, r88)
+        np.add(r106, r88, r88)
+        np.multiply(r21, r70, r106)
+        np.subtract(i_P_8, r106, r106)
+        np.multiply(r80, r77, r77)
+        np.multiply(r78, r93, r93)
+        np.subtract(r77, r93, r93)
+        np.multiply(r70, r24, r24)
+        np.subtract(r93, r24, r24)
+        np.add(r106, r24, r24)
+        np.add(r24, r87, r24)
+        np.multiply(s6, r24, r106)
+        np.add(i_x_5, r106, r106)
+        np.subtract(r106, i_d_2, r93)
+        np.multiply(r101, r93, r70)
+        np.subtract(r88, r70, r70)
+        np.multiply(i_d_3, r70, r70)
+        np.multiply(r105, r70, r105)
+        np.multiply(r71, r101, r88)
+        np.multiply(r88, r75, r77)
+        np.multiply(r98, r76, r78)
+        np.subtract(r77, r78, r78)
+        np.multiply(r78, r84, r77)
+        np.multiply(r88, r76, r80)
+        np.multiply(r98, r75, r109)
+        np.add(r80, r109, r109)
+        np.multiply(r109, r92, r80)
+        np.add(r77, r80, r80)
+        np.multiply(r71, r99, r77)
+        np.multiply(r77, r93, r110)
+        np.add(r80, r110, r110)
+        np.multiply(i_d_3, r110, r110)
+        np.multiply(r78, r110, r78)
+        np.add(r105, r78, r78)
+        np.multiply(r104, r84, r84)
+        np.multiply(r102, r76, r76)
+        np.multiply(r71, r75, r75)
+        np.subtract(r76, r75, r75)
+        np.multiply(r75, r92, r92)
+        np.add(r84, r92, r92)
+        np.multiply(r98, r99, r84)
+        np.multiply(r84, r93, r93)
+        np.add(r92, r93, r93)
+        np.multiply(i_d_4, r93, r93)
+        np.multiply(r104, r93, r104)
+        np.add(r78, r104, r104)
+        np.add(r103, r104, r104)
+        np.subtract(r0, r104, r104)
+        np.multiply(i_P_10, r104, r103)
+        np.add(i_x_3, r103, r103)
+        np.add(r3, r103, r3)
         np.multiply(s3, r3, r3)
         np.add(i_x_0, r3, o_x_next_0)
-        np.add(r81, r81, r81)
-        np.add(i_x_4, r81, r81)
-        np.add(r99, r99, r99)
-        np.add(r81, r99, r99)
-        np.multiply(r18, r66, r81)
-        np.multiply(r98, r61, r98)
-        np.multiply(r100, r101, r100)
-        np.add(r98, r100, r100)
-        np.multiply(r66, r84, r66)
-        np.add(r100, r66, r66)
-        np.add(r81, r66, r66)
-        np.subtract(r80, r66, r66)
-        np.multiply(i_P_10, r66, r81)
-        np.add(i_x_4, r81, r81)
-        np.add(r99, r81, r99)
-        np.multiply(s3, r99, r99)
-        np.add(i_x_1, r99, o_x_next_1)
-        np.add(r73, r73, r73)
-        np.add(i_x_5, r73, r73)
-        np.add(r97, r97, r97)
-        np.add(r73, r97, r97)
-        np.multiply(r18, r75, r73)
-        np.subtract(i_P_8, r73, r73)
-        np.multiply(r92, r61, r61)
-        np.multiply(r68, r101, r101)
-        np.subtract(r61, r101, r101)
-        np.multiply(r75, r84, r84)
-        np.subtract(r101, r84, r84)
-        np.add(r73, r84, r84)
-        np.add(r84, r78, r84)
-        np.multiply(i_P_10, r84, r73)
-        np.add(i_x_5, r73, r73)
-        np.add(r97, r73, r97)
-        np.multiply(s3, r97, r97)
-        np.add(i_x_2, r97, r97)
-        np.fmin(r97, 0.0, o_x_next_2)
-        np.less_equal(0.0, r97, b8)
-        np.logical_not(b8, b9)
-        np.add(r76, r76, r76)
-        np.add(r52, r76, r76)
-        np.add(r95, r95, r95)
-        np.add(r76, r95, r95)
-        np.multiply(i_P_4, r77, r76)
-        np.multiply(r72, r76, r52)
-        np.multiply(i_P_3, r72, r97)
-        np.multiply(r77, r97, r101)
-        np.subtract(r52, r101, r101)
-        np.subtract(r70, r101, r101)
-        np.multiply(r72, r51, r52)
-        np.subtract(r101, r52, r52)
-        np.divide(r52, i_P_2, r52)
-        np.multiply(s6, r52, r101)
-        np.add(i_x_9, r101, r101)
-        np.divide(r79, r90, r79)
-        np.multiply(i_P_2, r82, r75)
-        np.multiply(r77, r75, r77)
-        np.multiply(r82, r76, r76)
-        np.subtract(r77, r76, r76)
-        np.subtract(r85, r76, r76)
-        np.multiply(r82, r51, r77)
-        np.add(r76, r77, r77)
-        np.divide(r77, i_P_3, r77)
-        np.multiply(s6, r77, r76)
-        np.add(i_x_10, r76, r76)
-        np.multiply(r79, r76, r79)
-        np.add(r101, r79, r79)
-        np.divide(r93, r90, r93)
-        np.multiply(r82, r97, r97)
-        np.multiply(r72, r75, r75)
-        np.subtract(r97, r75, r75)
-        np.subtract(r49, r75, r75)
-        np.divide(r75, i_P_4, r75)
-        np.multiply(s6, r75, r97)
-        np.add(i_x_11, r97, r97)
-        np.multiply(r93, r97, r93)
-        np.add(r79, r93, r93)
-        np.multiply(i_P_10, r93, r79)
-        np.add(i_x_6, r79, r79)
-        np.cos(r79, r72)
-        np.multiply(r89, r76, r82)
-        np.multiply(r62, r97, r61)
-        np.subtract(r82, r61, r61)
-        np.multiply(i_P_10, r61, r82)
-        np.add(i_x_7, r82, r82)
-        np.sin(r82, r68)
-        np.multiply(r72, r68, r92)
-        np.divide(r62, r90, r62)
-        np.multiply(r62, r76, r62)
-        np.divide(r89, r90, r90)
-        np.multiply(r90, r97, r90)
-        np.add(r62, r90, r90)
-        np.multiply(i_P_10, r90, r62)
-        np.add(i_x_8, r62, r62)
-        np.cos(r62, r89)
-        np.multiply(r92, r89, r99)
-        np.sin(r79, r79)
-        np.sin(r62, r62)
-        np.multiply(r79, r62, r100)
-        np.add(r99, r100, r100)
-        np.multiply(r18, r100, r99)
-        np.cos(r82, r82)
-        np.multiply(r82, r89, r98)
-        np.subtract(r94, i_d_0, r94)
-        np.multiply(r98, r94, r3)
-        np.multiply(r82, r62, r69)
-        np.subtract(r81, i_d_1, r81)
-        np.multiply(r69, r81, r83)
-        np.add(r3, r83, r83)
-        np.subtract(r73, i_d_2, r73)
-        np.multiply(r68, r73, r3)
-        np.subtract(r83, r3, r3)
-        np.multiply(i_d_3, r3, r3)
-        np.multiply(r98, r3, r98)
-        np.multiply(r79, r68, r83)
-        np.multiply(r83, r89, r67)
-        np.multiply(r72, r62, r96)
-        np.subtract(r67, r96, r96)
-        np.multiply(r96, r94, r67)
-        np.multiply(r83, r62, r71)
-        np.multiply(r72, r89, r102)
-        np.add(r71, r102, r102)
-        np.multiply(r102, r81, r71)
-        np.add(r67, r71, r71)
-        np.multiply(r79, r82, r67)
-        np.multiply(r67, r73, r103)
-        np.add(r71, r103, r103)
-        np.multiply(i_d_3, r103, r103)
-        np.multiply(r96, r103, r96)
-        np.add(r98, r96, r96)
-        np.multiply(r100, r94, r94)
-        np.multiply(r92, r62, r62)
-        np.multiply(r79, r89, r89)
-        np.subtract(r62, r89, r89)
-        np.multiply(r89, r81, r81)
-        np.add(r94, r81, r81)
-        np.multiply(r72, r82, r94)
-        np.multiply(r94, r73, r73)
-        np.add(r81, r73, r73)
-        np.multiply(i_d_4, r73, r73)
-        np.multiply(r100, r73, r100)
-        np.add(r96, r100, r100)
-        np.add(r99, r100, r100)
-        np.subtract(r0, r100, r100)
-        np.add(r95, r100, r100)
-        np.multiply(s3, r100, r100)
-        np.add(i_x_3, r100, r100)
-        np.copyto(o_x_next_3, np.where(b9, r100, 0.0))
-        np.add(r54, r54, r54)
-        np.add(r57, r54, r54)
-        np.add(r66, r66, r66)
-        np.add(r54, r66, r66)
-        np.multiply(r18, r89, r54)
-        np.multiply(r69, r3, r69)
-        np.multiply(r102, r103, r102)
-        np.add(r69, r102, r102)
-        np.multiply(r89, r73, r89)
-        np.add(r102, r89, r89)
-        np.add(r54, r89, r89)
-        np.subtract(r80, r89, r89)
-        np.add(r66, r89, r89)
-        np.multiply(s3, r89, r89)
-        np.add(i_x_4, r89, r89)
-        np.copyto(o_x_next_4, np.where(b9, r89, 0.0))
-        np.add(r21, r21, r21)
-        np.add(r63, r21, r21)
-        np.add(r84, r84, r84)
-        np.add(r21, r84, r84)
-        np.multiply(r18, r94, r18)
-        np.subtract(i_P_8, r18, r18)
-        np.multiply(r68, r3, r3)
-        np.multiply(r67, r103, r103)
-        np.subtract(r3, r103, r103)
-        np.multiply(r94, r73, r73)
-        np.subtract(r103, r73, r73)
-        np.add(r18, r73, r73)
-        np.add(r73, r78, r78)
-        np.add(r84, r78, r78)
-        np.multiply(s3, r78, r78)
-        np.add(i_x_5, r78, r78)
-        np.fmin(r78, 0.0, r84)
-        r84 = np.where(b8, r84, 0.0)
-        r78 = np.where(b9, r78, 0.0)
-        np.add(r84, r78, o_x_next_5)
-        np.add(r74, r74, r74)
-        np.add(r55, r74, r74)
-        np.add(r93, r93, r93)
-        np.add(r74, r93, r93)
-        np.multiply(i_P_4, r97, r74)
-        np.multiply(r76, r74, r55)
-        np.multiply(i_P_3, r76, r78)
-        np.multiply(r97, r78, r84)
-        np.subtract(r55, r84, r84)
-        np.subtract(r70, r84, r84)
-        np.multiply(r76, r51, r55)
-        np.subtract(r84, r55, r55)
-        np.divide(r55, i_P_2, r55)
-        np.multiply(i_P_10, r55, r84)
-        np.add(i_x_9, r84, r84)
-        np.divide(r83, r82, r83)
-        np.multiply(i_P_2, r101, r73)
-        np.multiply(r97, r73, r97)
-        np.multiply(r101, r74, r74)
-        np.subtract(r97, r74, r74)
-        np.subtract(r85, r74, r74)
-        np.multiply(r101, r51, r97)
-        np.add(r74, r97, r97)
-        np.divide(r97, i_P_3, r97)
-        np.multiply(i_P_10, r97, r74)
-        np.add(i_x_10, r74, r74)
-        np.multiply(r83, r74, r83)
-        np.add(r84, r83, r83)
-        np.divide(r92, r82, r92)
-        np.multiply(r101, r78, r78)
-        np.multiply(r76, r73, r73)
-        np.subtract(r78, r73, r73)
-        np.subtract(r49, r73, r73)
-        np.divide(r73, i_P_4, r73)
-        np.multiply(i_P_10, r73, r78)
-        np.add(i_x_11, r78, r78)
-        np.multiply(r92, r78, r92)
-        np.add(r83, r92, r92)
-        np.add(r93, r92, r92)
-        np.multiply(s3, r92, r92)
-        np.add(i_x_6, r92, r92)
-        np.copyto(o_x_next_6, np.where(b9, r92, 0.0))
-        np.add(r91, r91, r91)
-        np.add(r43, r91, r91)
-        np.add(r61, r61, r61)
-        np.add(r91, r61, r61)
-        np.multiply(r72, r74, r91)
-        np.multiply(r79, r78, r43)
-        np.subtract(r91, r43, r43)
-        np.add(r61, r43, r43)
-        np.multiply(s3, r43, r43)
-        np.add(i_x_7, r43, r43)
-        np.copyto(o_x_next_7, np.where(b9, r43, 0.0))
-        np.add(r7, r7, r7)
-        np.add(r16, r7, r7)
         np.add(r90, r90, r90)
-        np.add(r7, r90, r90)
-        np.divide(r79, r82, r79)
-        np.multiply(r79, r74, r79)
-        np.divide(r72, r82, r82)
-        np.multiply(r82, r78, r82)
-        np.add(r79, r82, r82)
+        np.add(i_x_4, r90, r90)
+        np.add(r108, r108, r108)
+        np.add(r90, r108, r108)
+        np.multiply(r21, r75, r90)
+        np.multiply(r107, r70, r107)
+        np.multiply(r109, r110, r109)
+        np.add(r107, r109, r109)
+        np.multiply(r75, r93, r75)
+        np.add(r109, r75, r75)
+        np.add(r90, r75, r75)
+        np.subtract(r89, r75, r75)
+        np.multiply(i_P_10, r75, r90)
+        np.add(i_x_4, r90, r90)
+        np.add(r108, r90, r108)
+        np.multiply(s3, r108, r108)
+        np.add(i_x_1, r108, o_x_next_1)
+        np.add(r82, r82, r82)
+        np.add(i_x_5, r82, r82)
+        np.add(r106, r106, r106)
+        np.add(r82, r106, r106)
+        np.multiply(r21, r84, r82)
+        np.subtract(i_P_8, r82, r82)
+        np.multiply(r101, r70, r70)
+        np.multiply(r77, r110, r110)
+        np.subtract(r70, r110, r110)
+        np.multiply(r84, r93, r93)
+        np.subtract(r110, r93, r93)
+        np.add(r82, r93, r93)
+        np.add(r93, r87, r93)
+        np.multiply(i_P_10, r93, r82)
+        np.add(i_x_5, r82, r82)
+        np.add(r106, r82, r106)
+        np.multiply(s3, r106, r106)
+        np.add(i_x_2, r106, r106)
+        np.fmin(r106, 0.0, o_x_next_2)
+        np.less_equal(0.0, r106, b8)
+        np.logical_not(b8, b9)
+        np.add(r85, r85, r85)
+        np.add(r61, r85, r85)
+        np.add(r104, r104, r104)
+        np.add(r85, r104, r104)
+        np.multiply(i_P_4, r86, r85)
+        np.multiply(r81, r85, r61)
+        np.multiply(i_P_3, r81, r106)
+        np.multiply(r86, r106, r110)
+        np.subtract(r61, r110, r110)
+        np.subtract(r79, r110, r110)
+        np.multiply(r81, r60, r61)
+        np.subtract(r110, r61, r61)
+        np.divide(r61, i_P_2, r61)
+        np.multiply(s6, r61, r110)
+        np.add(i_x_9, r110, r110)
+        np.divide(r88, r99, r88)
+        np.multiply(i_P_2, r91, r84)
+        np.multiply(r86, r84, r86)
+        np.multiply(r91, r85, r85)
+        np.subtract(r86, r85, r85)
+        np.subtract(r94, r85, r85)
+        np.multiply(r91, r60, r86)
+        np.add(r85, r86, r86)
+        np.divide(r86, i_P_3, r86)
+        np.multiply(s6, r86, r85)
+        np.add(i_x_10, r85, r85)
+        np.multiply(r88, r85, r88)
+        np.add(r110, r88, r88)
+        np.divide(r102, r99, r102)
+        np.multiply(r91, r106, r106)
+        np.multiply(r81, r84, r84)
+        np.subtract(r106, r84, r84)
+        np.subtract(r58, r84, r84)
+        np.divide(r84, i_P_4, r84)
+        np.multiply(s6, r84, r106)
+        np.add(i_x_11, r106, r106)
+        np.multiply(r102, r106, r102)
+        np.add(r88, r102, r102)
+        np.multiply(i_P_10, r102, r88)
+        np.add(i_x_6, r88, r88)
+        np.cos(r88, r81)
+        np.multiply(r98, r85, r91)
+        np.multiply(r71, r106, r70)
+        np.subtract(r91, r70, r70)
+        np.multiply(i_P_10, r70, r91)
+        np.add(i_x_7, r91, r91)
+        np.sin(r91, r77)
+        np.multiply(r81, r77, r101)
+        np.divide(r71, r99, r71)
+        np.multiply(r71, r85, r71)
+        np.divide(r98, r99, r99)
+        np.multiply(r99, r106, r99)
+        np.add(r71, r99, r99)
+        np.multiply(i_P_10, r99, r71)
+        np.add(i_x_8, r71, r71)
+        np.cos(r71, r98)
+        np.multiply(r101, r98, r108)
+        np.sin(r88, r88)
+        np.sin(r71, r71)
+        np.multiply(r88, r71, r109)
+        np.add(r108, r109, r109)
+        np.multiply(r21, r109, r108)
+        np.cos(r91, r91)
+        np.multiply(r91, r98, r107)
+        np.subtract(r103, i_d_0, r103)
+        np.multiply(r107, r103, r3)
+        np.multiply(r91, r71, r78)
+        np.subtract(r90, i_d_1, r90)
+        np.multiply(r78, r90, r92)
+        np.add(r3, r92, r92)
+        np.subtract(r82, i_d_2, r82)
+        np.multiply(r77, r82, r3)
+        np.subtract(r92, r3, r3)
+        np.multiply(i_d_3, r3, r3)
+        np.multiply(r107, r3, r107)
+        np.multiply(r88, r77, r92)
+        np.multiply(r92, r98, r76)
+        np.multiply(r81, r71, r105)
+        np.subtract(r76, r105, r105)
+        np.multiply(r105, r103, r76)
+        np.multiply(r92, r71, r80)
+        np.multiply(r81, r98, r111)
+        np.add(r80, r111, r111)
+        np.multiply(r111, r90, r80)
+        np.add(r76, r80, r80)
+        np.multiply(r88, r91, r76)
+        np.multiply(r76, r82, r112)
+        np.add(r80, r112, r112)
+        np.multiply(i_d_3, r112, r112)
+        np.multiply(r105, r112, r105)
+        np.add(r107, r105, r105)
+        np.multiply(r109, r103, r103)
+        np.multiply(r101, r71, r71)
+        np.multiply(r88, r98, r98)
+        np.subtract(r71, r98, r98)
+        np.multiply(r98, r90, r90)
+        np.add(r103, r90, r90)
+        np.multiply(r81, r91, r103)
+        np.multiply(r103, r82, r82)
         np.add(r90, r82, r82)
-        np.multiply(s3, r82, r82)
-        np.add(i_x_8, r82, o_x_next_8)
-        np.add(r52, r52, r52)
-        np.add(r86, r52, r52)
-        np.add(r55, r55, r55)
-        np.add(r52, r55, r55)
-        np.multiply(i_P_4, r78, r52)
-        np.multiply(r74, r52, r86)
-        np.multiply(i_P_3, r74, r82)
-        np.multiply(r78, r82, r90)
-        np.subtract(r86, r90, r90)
-        np.subtract(r70, r90, r90)
-        np.multiply(r74, r51, r70)
-        np.subtract(r90, r70, r70)
-        np.divide(r70, i_P_2, r70)
-        np.add(r55, r70, r70)
-        np.multiply(s3, r70, r70)
-        np.add(i_x_9, r70, r70)
-        np.copyto(o_x_next_9, np.where(b9, r70, 0.0))
-        np.add(r77, r77, r77)
-        np.add(r88, r77, r77)
-        np.add(r97, r97, r97)
-        np.add(r77, r97, r97)
-        np.multiply(i_P_2, r84, r77)
-        np.multiply(r78, r77, r78)
-        np.multiply(r84, r52, r52)
-        np.subtract(r78, r52, r52)
-        np.subtract(r85, r52, r52)
-        np.multiply(r84, r51, r51)
-        np.add(r52, r51, r51)
-        np.divide(r51, i_P_3, r51)
-        np.add(r97, r51, r51)
-        np.multiply(s3, r51, r51)
-        np.add(i_x_10, r51, r51)
-        np.copyto(o_x_next_10, np.where(b9, r51, 0.0))
+        np.multiply(i_d_4, r82, r82)
+        np.multiply(r109, r82, r109)
+        np.add(r105, r109, r109)
+        np.add(r108, r109, r109)
+        np.subtract(r0, r109, r109)
+        np.add(r104, r109, r109)
+        np.multiply(s3, r109, r109)
+        np.add(i_x_3, r109, r109)
+        np.copyto(o_x_next_3, np.where(b9, r109, 0.0))
+        np.add(r63, r63, r63)
+        np.add(r66, r63, r63)
         np.add(r75, r75, r75)
-        np.add(r87, r75, r75)
-        np.add(r73, r73, r73)
-        np.add(r75, r73, r73)
-        np.multiply(r84, r82, r82)
-        np.multiply(r74, r77, r77)
-        np.subtract(r82, r77, r77)
-        np.subtract(r49, r77, r77)
-        np.divide(r77, i_P_4, r77)
-        np.add(r73, r77, r77)
-        np.multiply(s3, r77, r77)
-        np.add(i_x_11, r77, r77)
-        np.copyto(o_x_next_11, np.where(b9, r77, 0.0))
-        r40 = np.where(b3, r40, 0.0)
-        np.add(r40, r39, o_ctrl_state_next_0)
-        r46 = np.where(b0, r46, 0.0)
-        np.add(r46, r45, o_ctrl_state_next_1)
-        np.absolute(r44, r44)
-        np.less_equal(i_P_11, r44, b9)
-        np.absolute(r48, r48)
-        np.less_equal(i_P_11, r48, b8)
+        np.add(r63, r75, r75)
+        np.multiply(r21, r98, r63)
+        np.multiply(r78, r3, r78)
+        np.multiply(r111, r112, r111)
+        np.add(r78, r111, r111)
+        np.multiply(r98, r82, r98)
+        np.add(r111, r98, r98)
+        np.add(r63, r98, r98)
+        np.subtract(r89, r98, r98)
+        np.add(r75, r98, r98)
+        np.multiply(s3, r98, r98)
+        np.add(i_x_4, r98, r98)
+        np.copyto(o_x_next_4, np.where(b9, r98, 0.0))
+        np.add(r24, r24, r24)
+        np.add(r72, r24, r24)
+        np.add(r93, r93, r93)
+        np.add(r24, r93, r93)
+        np.multiply(r21, r103, r21)
+        np.subtract(i_P_8, r21, r21)
+        np.multiply(r77, r3, r3)
+        np.multiply(r76, r112, r112)
+        np.subtract(r3, r112, r112)
+        np.multiply(r103, r82, r82)
+        np.subtract(r112, r82, r82)
+        np.add(r21, r82, r82)
+        np.add(r82, r87, r87)
+        np.add(r93, r87, r87)
+        np.multiply(s3, r87, r87)
+        np.add(i_x_5, r87, r87)
+        np.fmin(r87, 0.0, r93)
+        r93 = np.where(b8, r93, 0.0)
+        r87 = np.where(b9, r87, 0.0)
+        np.add(r93, r87, o_x_next_5)
+        np.add(r83, r83, r83)
+        np.add(r64, r83, r83)
+        np.add(r102, r102, r102)
+        np.add(r83, r102, r102)
+        np.multiply(i_P_4, r106, r83)
+        np.multiply(r85, r83, r64)
+        np.multiply(i_P_3, r85, r87)
+        np.multiply(r106, r87, r93)
+        np.subtract(r64, r93, r93)
+        np.subtract(r79, r93, r93)
+        np.multiply(r85, r60, r64)
+        np.subtract(r93, r64, r64)
+        np.divide(r64, i_P_2, r64)
+        np.multiply(i_P_10, r64, r93)
+        np.add(i_x_9, r93, r93)
+        np.divide(r92, r91, r92)
+        np.multiply(i_P_2, r110, r82)
+        np.multiply(r106, r82, r106)
+        np.multiply(r110, r83, r83)
+        np.subtract(r106, r83, r83)
+        np.subtract(r94, r83, r83)
+        np.multiply(r110, r60, r106)
+        np.add(r83, r106, r106)
+        np.divide(r106, i_P_3, r106)
+        np.multiply(i_P_10, r106, r83)
+        np.add(i_x_10, r83, r83)
+        np.multiply(r92, r83, r92)
+        np.add(r93, r92, r92)
+        np.divide(r101, r91, r101)
+        np.multiply(r110, r87, r87)
+        np.multiply(r85, r82, r82)
+        np.subtract(r87, r82, r82)
+        np.subtract(r58, r82, r82)
+        np.divide(r82, i_P_4, r82)
+        np.multiply(i_P_10, r82, r87)
+        np.add(i_x_11, r87, r87)
+        np.multiply(r101, r87, r101)
+        np.add(r92, r101, r101)
+        np.add(r102, r101, r101)
+        np.multiply(s3, r101, r101)
+        np.add(i_x_6, r101, r101)
+        np.copyto(o_x_next_6, np.where(b9, r101, 0.0))
+        np.add(r100, r100, r100)
+        np.add(r51, r100, r100)
+        np.add(r70, r70, r70)
+        np.add(r100, r70, r70)
+        np.multiply(r81, r83, r100)
+        np.multiply(r88, r87, r51)
+        np.subtract(r100, r51, r51)
+        np.add(r70, r51, r51)
+        np.multiply(s3, r51, r51)
+        np.add(i_x_7, r51, r51)
+        np.copyto(o_x_next_7, np.where(b9, r51, 0.0))
+        np.add(r7, r7, r7)
+        np.add(r19, r7, r7)
+        np.add(r99, r99, r99)
+        np.add(r7, r99, r99)
+        np.divide(r88, r91, r88)
+        np.multiply(r88, r83, r88)
+        np.divide(r81, r91, r91)
+        np.multiply(r91, r87, r91)
+        np.add(r88, r91, r91)
+        np.add(r99, r91, r91)
+        np.multiply(s3, r91, r91)
+        np.add(i_x_8, r91, o_x_next_8)
+        np.add(r61, r61, r61)
+        np.add(r95, r61, r61)
+        np.add(r64, r64, r64)
+        np.add(r61, r64, r64)
+        np.multiply(i_P_4, r87, r61)
+        np.multiply(r83, r61, r95)
+        np.multiply(i_P_3, r83, r91)
+        np.multiply(r87, r91, r99)
+        np.subtract(r95, r99, r99)
+        np.subtract(r79, r99, r99)
+        np.multiply(r83, r60, r79)
+        np.subtract(r99, r79, r79)
+        np.divide(r79, i_P_2, r79)
+        np.add(r64, r79, r79)
+        np.multiply(s3, r79, r79)
+        np.add(i_x_9, r79, r79)
+        np.copyto(o_x_next_9, np.where(b9, r79, 0.0))
+        np.add(r86, r86, r86)
+        np.add(r97, r86, r86)
+        np.add(r106, r106, r106)
+        np.add(r86, r106, r106)
+        np.multiply(i_P_2, r93, r86)
+        np.multiply(r87, r86, r87)
+        np.multiply(r93, r61, r61)
+        np.subtract(r87, r61, r61)
+        np.subtract(r94, r61, r61)
+        np.multiply(r93, r60, r60)
+        np.add(r61, r60, r60)
+        np.divide(r60, i_P_3, r60)
+        np.add(r106, r60, r60)
+        np.multiply(s3, r60, r60)
+        np.add(i_x_10, r60, r60)
+        np.copyto(o_x_next_10, np.where(b9, r60, 0.0))
+        np.add(r84, r84, r84)
+        np.add(r96, r84, r84)
+        np.add(r82, r82, r82)
+        np.add(r84, r82, r82)
+        np.multiply(r93, r91, r91)
+        np.multiply(r83, r86, r86)
+        np.subtract(r91, r86, r86)
+        np.subtract(r58, r86, r86)
+        np.divide(r86, i_P_4, r86)
+        np.add(r82, r86, r86)
+        np.multiply(s3, r86, r86)
+        np.add(i_x_11, r86, r86)
+        np.copyto(o_x_next_11, np.where(b9, r86, 0.0))
+        r47 = np.where(b3, r47, 0.0)
+        np.add(r47, r46, o_ctrl_state_next_0)
+        r54 = np.where(b0, r54, 0.0)
+        np.add(r54, r53, o_ctrl_state_next_1)
+        np.absolute(r55, r55)
+        np.less_equal(i_P_11, r55, b9)
+        np.absolute(r57, r57)
+        np.less_equal(i_P_11, r57, b8)
         np.logical_or(b9, b8, b8)
         s1259 = np.multiply(i_P_16, i_P_16)
-        np.multiply(r29, r29, r48)
-        r48 = np.where(b3, r48, 0.0)
-        r48 = np.where(b3, r48, 0.0)
-        np.multiply(r34, r34, r44)
-        r44 = np.where(b0, r44, 0.0)
-        r44 = np.where(b0, r44, 0.0)
-        np.add(r48, r44, r44)
-        np.multiply(i_gains_3, i_gains_3, r48)
-        np.multiply(r44, r48, r48)
-        np.less(s1259, r48, b9)
+        np.multiply(r34, r34, r57)
+        r57 = np.where(b3, r57, 0.0)
+        r57 = np.where(b3, r57, 0.0)
+        np.multiply(r40, r40, r55)
+        r55 = np.where(b0, r55, 0.0)
+        r55 = np.where(b0, r55, 0.0)
+        np.add(r57, r55, r55)
+        np.multiply(i_gains_3, i_gains_3, r57)
+        np.multiply(r55, r57, r57)
+        np.less(s1259, r57, b9)
         np.logical_or(b8, b9, b9)
         np.logical_or(b9, b1, b9)
         np.logical_not(b9, b9)
         np.logical_and(b3, b9, b8)
-        np.multiply(i_gains_11, r29, r29)
-        np.multiply(r29, i_P_10, r29)
-        r29 = np.where(b3, r29, 0.0)
-        np.add(r41, r29, r29)
-        s1279 = np.negative(i_P_16)
-        np.fmax(r29, s1279, r29)
-        np.fmin(r29, i_P_16, r29)
-        r29 = np.where(b8, r29, 0.0)
-        np.logical_not(b8, b8)
-        r41 = np.where(b8, r41, 0.0)
-        np.add(r29, r41, o_ctrl_state_next_4)
-        np.logical_and(b0, b9, b9)
         np.multiply(i_gains_11, r34, r34)
         np.multiply(r34, i_P_10, r34)
-        r34 = np.where(b0, r34, 0.0)
-        np.add(r47, r34, r34)
+        r34 = np.where(b3, r34, 0.0)
+        np.add(r49, r34, r34)
+        s1279 = np.negative(i_P_16)
         np.fmax(r34, s1279, r34)
         np.fmin(r34, i_P_16, r34)
-        r34 = np.where(b9, r34, 0.0)
+        r34 = np.where(b8, r34, 0.0)
+        np.logical_not(b8, b8)
+        r49 = np.where(b8, r49, 0.0)
+        np.add(r34, r49, o_ctrl_state_next_4)
+        np.logical_and(b0, b9, b9)
+        np.multiply(i_gains_11, r40, r40)
+        np.multiply(r40, i_P_10, r40)
+        r40 = np.where(b0, r40, 0.0)
+        np.add(r56, r40, r40)
+        np.fmax(r40, s1279, r40)
+        np.fmin(r40, i_P_16, r40)
+        r40 = np.where(b9, r40, 0.0)
         np.logical_not(b9, b9)
-        r47 = np.where(b9, r47, 0.0)
-        np.add(r34, r47, o_ctrl_state_next_5)
-        r47 = np.where(b5, r9, 0.0)
-        np.absolute(r47, r47)
-        np.multiply(r47, i_gains_1, r47)
-        np.less(i_P_17, r47, b9)
+        r56 = np.where(b9, r56, 0.0)
+        np.add(r40, r56, o_ctrl_state_next_5)
+        r56 = np.where(b4, r9, 0.0)
+        np.absolute(r56, r56)
+        np.multiply(r56, i_gains_1, r56)
+        np.less(i_P_17, r56, b9)
         np.logical_or(b1, b9, b9)
         np.less_equal(s37, o_aux_12, b1)
         np.multiply(i_gains_10, r9, r9)
         np.multiply(r9, i_P_10, r9)
-        r9 = np.where(b5, r9, 0.0)
+        r9 = np.where(b4, r9, 0.0)
         np.less(r9, 0.0, b0)
         np.logical_and(b1, b0, b0)
         np.less_equal(o_aux_12, 0.0, b1)
@@ -7509,150 +7540,160 @@ def closed_loop_step(x, motors, ctrl_state, ref, gains, d, noise, lag, P):
         np.logical_or(b0, b8, b8)
         np.logical_or(b9, b8, b8)
         np.logical_not(b8, b8)
-        np.logical_and(b5, b8, b8)
-        np.add(r17, r9, r9)
+        np.logical_and(b4, b8, b8)
+        np.add(r20, r9, r9)
         s1318 = np.negative(i_P_17)
         np.fmax(r9, s1318, r9)
         np.fmin(r9, i_P_17, r9)
         r9 = np.where(b8, r9, 0.0)
         np.logical_not(b8, b8)
-        r17 = np.where(b8, r17, 0.0)
-        np.add(r9, r17, o_ctrl_state_next_6)
-        np.divide(o_aux_12, s37, r17)
-        np.add(1.0, r17, o_aux_0)
+        r20 = np.where(b8, r20, 0.0)
+        np.add(r9, r20, o_ctrl_state_next_6)
+        np.divide(o_aux_12, s37, r20)
+        np.add(1.0, r20, o_aux_0)
         s1328 = np.multiply(1.4142135623730951, i_P_1)
         s1329 = np.divide(2.0, s1328)
-        np.multiply(o_aux_13, s1329, r17)
-        np.divide(r17, s37, r17)
-        np.negative(r17, o_aux_1)
-        np.multiply(o_aux_14, s1329, r17)
-        np.divide(r17, s37, r17)
-        np.negative(r17, o_aux_2)
+        np.multiply(o_aux_13, s1329, r20)
+        np.divide(r20, s37, r20)
+        np.negative(r20, o_aux_1)
+        np.multiply(o_aux_14, s1329, r20)
+        np.divide(r20, s37, r20)
+        np.negative(r20, o_aux_2)
         s1336 = np.multiply(i_P_6, s37)
         np.divide(o_aux_15, s1336, o_aux_3)
         s1339 = np.less(0.5, i_P_12) * 1.0
-        np.divide(o_T_cmd_0, i_P_5, r17)
-        np.fmax(r17, 0.0, r9)
+        np.divide(o_T_cmd_0, i_P_5, r20)
+        np.fmax(r20, 0.0, r9)
         np.sqrt(r9, r9)
         r9 = np.where(s1339, r9, 0.0)
         s1344 = np.equal(s1339, 0.0) * 1.0
-        r17 = np.where(s1344, r17, 0.0)
-        np.add(r9, r17, r17)
-        np.multiply(1000.0, r17, r17)
-        np.add(1000.0, r17, o_aux_16)
-        np.divide(o_T_cmd_1, i_P_5, r17)
-        np.fmax(r17, 0.0, r9)
+        r20 = np.where(s1344, r20, 0.0)
+        np.add(r9, r20, r20)
+        np.multiply(1000.0, r20, r20)
+        np.add(1000.0, r20, o_aux_16)
+        np.divide(o_T_cmd_1, i_P_5, r20)
+        np.fmax(r20, 0.0, r9)
         np.sqrt(r9, r9)
         r9 = np.where(s1339, r9, 0.0)
-        r17 = np.where(s1344, r17, 0.0)
-        np.add(r9, r17, r17)
-        np.multiply(1000.0, r17, r17)
-        np.add(1000.0, r17, o_aux_17)
-        np.divide(o_T_cmd_2, i_P_5, r17)
-        np.fmax(r17, 0.0, r9)
+        r20 = np.where(s1344, r20, 0.0)
+        np.add(r9, r20, r20)
+        np.multiply(1000.0, r20, r20)
+        np.add(1000.0, r20, o_aux_17)
+        np.divide(o_T_cmd_2, i_P_5, r20)
+        np.fmax(r20, 0.0, r9)
         np.sqrt(r9, r9)
         r9 = np.where(s1339, r9, 0.0)
-        r17 = np.where(s1344, r17, 0.0)
-        np.add(r9, r17, r17)
-        np.multiply(1000.0, r17, r17)
-        np.add(1000.0, r17, o_aux_18)
-        np.divide(o_T_cmd_3, i_P_5, r17)
-        np.fmax(r17, 0.0, r9)
+        r20 = np.where(s1344, r20, 0.0)
+        np.add(r9, r20, r20)
+        np.multiply(1000.0, r20, r20)
+        np.add(1000.0, r20, o_aux_18)
+        np.divide(o_T_cmd_3, i_P_5, r20)
+        np.fmax(r20, 0.0, r9)
         np.sqrt(r9, r9)
         r9 = np.where(s1339, r9, 0.0)
-        r17 = np.where(s1344, r17, 0.0)
-        np.add(r9, r17, r17)
-        np.multiply(1000.0, r17, r17)
-        np.add(1000.0, r17, o_aux_19)
+        r20 = np.where(s1344, r20, 0.0)
+        np.add(r9, r20, r20)
+        np.multiply(1000.0, r20, r20)
+        np.add(1000.0, r20, o_aux_19)
         np.not_equal(r1, 1.0, b8)
-        np.not_equal(r42, 1.0, b5)
-        np.logical_or(b8, b5, b5)
-        np.not_equal(r65, r8, b8)
+        np.not_equal(r50, 1.0, b4)
+        np.logical_or(b8, b4, b4)
+        np.not_equal(r74, r8, b8)
         np.not_equal(r4, 1.0, b9)
         np.logical_or(b8, b9, b9)
-        np.logical_or(b5, b9, b9)
+        np.logical_or(b4, b9, b9)
         r4 = np.where(b9, 1.0, 0.0)
         np.equal(o_T_cmd_0, r6, b9)
         np.logical_and(b2, b9, b9)
         np.logical_not(b9, b9)
         r6 = np.where(b9, 1.0, 0.0)
         np.fmax(0.0, r6, r6)
-        np.equal(o_T_cmd_1, r64, b9)
+        np.equal(o_T_cmd_1, r73, b9)
         np.logical_and(b7, b9, b9)
         np.logical_not(b9, b9)
-        r64 = np.where(b9, 1.0, 0.0)
-        np.fmax(r6, r64, r64)
-        np.equal(o_T_cmd_2, r60, b9)
-        np.logical_and(b4, b9, b9)
+        r73 = np.where(b9, 1.0, 0.0)
+        np.fmax(r6, r73, r73)
+        np.equal(o_T_cmd_2, r69, b9)
+        np.logical_and(b5, b9, b9)
         np.logical_not(b9, b9)
-        r60 = np.where(b9, 1.0, 0.0)
-        np.fmax(r64, r60, r60)
-        np.equal(o_T_cmd_3, r19, b9)
+        r69 = np.where(b9, 1.0, 0.0)
+        np.fmax(r73, r69, r69)
+        np.equal(o_T_cmd_3, r22, b9)
         np.logical_and(b6, b9, b9)
         np.logical_not(b9, b9)
-        r19 = np.where(b9, 1.0, 0.0)
-        np.fmax(r60, r19, r19)
-        np.fmax(r4, r19, o_aux_20)
+        r22 = np.where(b9, 1.0, 0.0)
+        np.fmax(r69, r22, r22)
+        np.fmax(r4, r22, o_aux_20)
+        np.subtract(1.0, r30, r30)
+        np.fmax(0.0, r30, r30)
+        np.subtract(1.0, r38, r38)
+        np.fmax(r30, r38, r38)
+        np.subtract(1.0, r14, r14)
+        np.fmax(r38, r14, r14)
         np.subtract(1.0, r26, r26)
-        np.fmax(0.0, r26, r26)
-        np.subtract(1.0, r32, r32)
-        np.fmax(r26, r32, r32)
-        np.subtract(1.0, r13, r13)
-        np.fmax(r32, r13, r13)
-        np.subtract(1.0, r23, r23)
-        np.fmax(r13, r23, r23)
-        np.subtract(1.0, r36, r36)
-        np.fmax(r23, r36, r36)
+        np.fmax(r14, r26, r26)
+        np.subtract(1.0, r42, r42)
+        np.fmax(r26, r42, r42)
         np.subtract(1.0, r10, r10)
-        np.fmax(r36, r10, r10)
+        np.fmax(r42, r10, r10)
         np.subtract(1.0, r2, r2)
         np.fmax(r10, r2, r2)
         np.subtract(1.0, r5, r5)
         np.fmax(r2, r5, r5)
-        np.subtract(1.0, r20, r20)
-        np.fmax(r5, r20, r20)
+        np.subtract(1.0, r23, r23)
+        np.fmax(r5, r23, r23)
+        np.subtract(1.0, r68, r68)
+        np.fmax(r23, r68, r68)
         np.subtract(1.0, r59, r59)
-        np.fmax(r20, r59, r59)
-        np.subtract(1.0, r50, r50)
-        np.fmax(r59, r50, r50)
-        np.subtract(1.0, r53, r53)
-        np.fmax(r50, r53, r53)
-        np.less(100000.0, r24, r24)
-        np.fmax(0.0, r24, r24)
-        np.less(100000.0, r30, r30)
-        np.fmax(r24, r30, r30)
+        np.fmax(r68, r59, r59)
+        np.subtract(1.0, r62, r62)
+        np.fmax(r59, r62, r62)
+        np.less(100000.0, r27, r27)
+        np.fmax(0.0, r27, r27)
+        np.less(100000.0, r35, r35)
+        np.fmax(r27, r35, r35)
         np.less(100000.0, r11, r11)
-        np.fmax(r30, r11, r11)
-        np.less(1000.0, r58, r58)
-        np.fmax(r11, r58, r58)
-        np.less(100.0, r27, r27)
-        np.fmax(r58, r27, r27)
-        np.less(100.0, r37, r37)
-        np.fmax(r27, r37, r37)
-        np.less(100.0, r14, r14)
-        np.fmax(r37, r14, r14)
-        np.less(100.0, r28, r28)
-        np.fmax(r14, r28, r28)
+        np.fmax(r35, r11, r11)
+        np.less(1000.0, r67, r67)
+        np.fmax(r11, r67, r67)
+        np.less(100.0, r31, r31)
+        np.fmax(r67, r31, r31)
+        np.less(100.0, r43, r43)
+        np.fmax(r31, r43, r43)
+        np.less(100.0, r15, r15)
+        np.fmax(r43, r15, r15)
         np.less(100.0, r33, r33)
-        np.fmax(r28, r33, r33)
-        np.less(100.0, r12, r12)
-        np.fmax(r33, r12, r12)
+        np.fmax(r15, r33, r33)
+        np.less(100.0, r39, r39)
+        np.fmax(r33, r39, r39)
+        np.less(100.0, r13, r13)
+        np.fmax(r39, r13, r13)
+        np.add(r28, r32, r32)
+        np.add(r32, r45, r45)
+        np.add(r36, r44, r44)
+        np.add(r44, r52, r52)
+        np.multiply(r45, r52, r52)
+        np.add(r12, r16, r16)
+        np.add(r16, r18, r18)
+        np.multiply(r52, r18, r18)
+        np.equal(r18, 0.0, r18)
+        np.fmax(r13, r18, r18)
+        np.subtract(1.0, r29, r29)
+        np.fmax(0.0, r29, r29)
+        np.subtract(1.0, r37, r37)
+        np.fmax(r29, r37, r37)
+        np.subtract(1.0, r48, r48)
+        np.fmax(r37, r48, r48)
+        np.subtract(1.0, r65, r65)
+        np.fmax(r48, r65, r65)
         np.subtract(1.0, r25, r25)
-        np.fmax(0.0, r25, r25)
-        np.subtract(1.0, r31, r31)
-        np.fmax(r25, r31, r31)
-        np.subtract(1.0, r38, r38)
-        np.fmax(r31, r38, r38)
-        np.subtract(1.0, r56, r56)
-        np.fmax(r38, r56, r56)
-        np.subtract(1.0, r22, r22)
-        np.fmax(r56, r22, r22)
-        np.subtract(1.0, r35, r35)
-        np.fmax(r22, r35, r35)
-        np.subtract(1.0, r15, r15)
-        np.fmax(r35, r15, r15)
-        np.fmax(r12, r15, r15)
-        np.fmax(r53, r15, o_aux_21)
+        np.fmax(r65, r25, r25)
+        np.subtract(1.0, r41, r41)
+        np.fmax(r25, r41, r41)
+        np.subtract(1.0, r17, r17)
+        np.fmax(r41, r17, r17)
+        np.fmax(r18, r17, r17)
+        np.fmax(r62, r17, o_aux_21)
     return _o0.T, _o1.T, _o2.T, _o3.T, _o4.T
 
 

@@ -27,19 +27,21 @@ from collections.abc import Sequence
 from quadgen.analysis.action_box import action_points
 from quadgen.analysis.certify import certify
 from quadgen.analysis.certify_report import certificate_text
-from quadgen.analysis.linear_inputs import load_gains_file, parse_action
+from quadgen.analysis.linear_inputs import check_linearize_inputs, load_gains_file, parse_action
 from quadgen.analysis.linear_report import linearize_report, linearize_text
 from quadgen.analysis.linearize import gains_from_action
 from quadgen.analysis.statespace_io import SaveError, check_output_path
 from quadgen.analysis.trim import TRIM_NAMES, TrimError, check_motor_tau
 from quadgen.io import jsonout
 from quadgen.io.atomic import OutputError
-from quadgen.io.inputs import InputError
+from quadgen.io.inputs import InputError, OneLineParser, error_line
 from quadgen.io.outputs import check_output_dir
 from quadgen.model.params import Params, ParamsError, load_params
 
 __all__ = ["certify_main", "linearize_main"]
 
+#: The two commands' names: their parsers' ``prog`` and the start of their one-line errors.
+LINEARIZE, CERTIFY = "quadgen linearize", "quadgen certify"
 #: Largest grid per action axis ``quadgen certify`` accepts (12^5 = 248832 gain vectors).
 MAX_GRID = 12
 
@@ -64,13 +66,6 @@ def _merge_negative_values(argv: list[str], options: tuple[str, ...]) -> list[st
         out.append(tok)
         i += 1
     return out
-
-
-class _Parser(argparse.ArgumentParser):
-    """ArgumentParser whose errors become InputError (exit 2 with one clear line)."""
-
-    def error(self, message: str) -> None:  # type: ignore[override]
-        raise InputError(f"{self.prog}: {message}")
 
 
 # --------------------------------------------------------------------------------------------------
@@ -104,7 +99,7 @@ def _nonneg_arg(text: str) -> float:
 
 
 def _linearize_parser() -> argparse.ArgumentParser:
-    p = _Parser(prog="quadgen linearize",
+    p = OneLineParser(prog=LINEARIZE,
                 description="Linearise the discrete closed loop at a trim point: poles, damping, loop margins, "
                             "the largest motor time constant the gains tolerate, the noise gain.")
     p.add_argument("--gains", default="manual",
@@ -130,6 +125,9 @@ def _linearize_parser() -> argparse.ArgumentParser:
     p.add_argument("--plot", default=None, metavar="DIR", help="write Bode, step and pole figures to DIR")
     p.add_argument("--json", action="store_true", help="print JSON instead of text")
     p.add_argument("--params", default=None, metavar="FILE", help="parameter TOML overriding the defaults")
+    p.add_argument("--force", action="store_true",
+                   help="linearise inputs beyond the plausible envelope (docs/plausibility.md: gains outside the "
+                        "optimiser's box, a motor lag, vehicle or rate beyond it), noting each")
     return p
 
 
@@ -149,6 +147,7 @@ def linearize_main(argv: Sequence[str] | None = None) -> int:
             except OutputError as exc:
                 raise InputError(str(exc)) from None
         params = _load_params(args.params)
+        check_linearize_inputs(params, args.motor_tau_s, force=args.force)
         if args.action is not None and args.gains != "manual":
             raise InputError("use either --gains FILE or --action, not both (--action scales the manual gains)")
         if args.action is not None:
@@ -156,7 +155,7 @@ def linearize_main(argv: Sequence[str] | None = None) -> int:
         elif args.gains == "manual":
             gains = params.gains.to_vector()
         else:
-            gains = load_gains_file(args.gains, params)
+            gains = load_gains_file(args.gains, params, force=args.force)
         try:
             rep = linearize_report(params, gains, args.at, args.plot, motor_tau_s=_tau(args, params),
                                    feedforward=args.feedforward, tau_search=not args.no_tau_search,
@@ -165,7 +164,7 @@ def linearize_main(argv: Sequence[str] | None = None) -> int:
             raise InputError(f"cannot write {exc.filename or args.save or args.plot}: "
                              f"{exc.strerror or exc}") from None
     except (InputError, TrimError, SaveError) as exc:
-        print(f"error: {exc}", file=sys.stderr)
+        print(error_line(LINEARIZE, exc), file=sys.stderr)
         return 2
     if args.json:
         print(jsonout.dumps(rep, indent=2))
@@ -179,7 +178,7 @@ def linearize_main(argv: Sequence[str] | None = None) -> int:
 
 
 def _certify_parser() -> argparse.ArgumentParser:
-    p = _Parser(prog="quadgen certify",
+    p = OneLineParser(prog=CERTIFY,
                 description="Sampled stability check and Lyapunov certificate over the whole action box "
                             "[-1, 1]^5 at every trim point.")
     p.add_argument("--grid", type=int, default=5, metavar="K", help="grid points per action axis (K^5 + 32 vertices)")
@@ -229,7 +228,7 @@ def certify_main(argv: Sequence[str] | None = None) -> int:
                        lmi=not args.no_lmi, tau_search=not args.no_tau_search, trims=trims)
         seconds = time.perf_counter() - t0
     except (InputError, TrimError) as exc:
-        print(f"error: {exc}", file=sys.stderr)
+        print(error_line(CERTIFY, exc), file=sys.stderr)
         return 2
     if args.json:
         print(jsonout.dumps(cert, indent=2))

@@ -1,24 +1,31 @@
-"""The gains ``quadgen linearize`` takes: an action of eq (22) (``--action n1,...,n5``) or a gains file.
+"""The gains ``quadgen linearize`` takes: an action of eq (22) (``--action n1,...,n5``) or a gains file,
+and its inputs against the plausible envelope (docs/plausibility.md).
 
-A gains file is a TOML table ``[gains]`` with any of the names of ``layout.GAINS``; missing names keep
-the manual gains.  The five tuned gains must lie inside the gain law's box k0 (1 +- a) around the
-manual gains (eq 22), the others must be positive.  Bad input raises
+A gains file is read as every command reads one (:func:`quadgen.sim.gains_file.load_gains`: a TOML
+table ``[gains]`` that sets every gain of the controller), then checked against the envelope
+(:func:`quadgen.model.plausibility.gains_violations`): the five tuned gains inside the gain law's box
+k0 (1 +- a) around the controller's manual gains (eq 22), the others within a ratio of the
+controller's.  ``--force`` linearises beyond the envelope (with a note per value).  Bad input raises
 :class:`quadgen.io.inputs.InputError` (one line).
 """
 
 from __future__ import annotations
 
-import math
-import tomllib
+import sys
 from pathlib import Path
 
 import numpy as np
 
 from quadgen.io.inputs import InputError
-from quadgen.model import layout
-from quadgen.model.params import Params
+from quadgen.model import layout, plausibility
+from quadgen.model.params import Params, ParamsError
+from quadgen.sim.gains_file import load_gains
 
-__all__ = ["load_gains_file", "parse_action"]
+__all__ = ["check_linearize_inputs", "load_gains_file", "parse_action"]
+
+
+def _note(line: str) -> None:
+    print(line, file=sys.stderr)
 
 
 def parse_action(text: str) -> np.ndarray:
@@ -41,39 +48,23 @@ def parse_action(text: str) -> np.ndarray:
     return vals
 
 
-def load_gains_file(path: str | Path, params: Params) -> np.ndarray:
-    """Full gain vector (10) from a TOML file with a ``[gains]`` table (see module docstring)."""
-    path = Path(path)
+def load_gains_file(path: str | Path, params: Params, force: bool = False) -> np.ndarray:
+    """Full gain vector (layout.GAINS) of a gains file for the controller of ``params`` (see the module
+    docstring); InputError for a malformed or incomplete file and, unless ``force``, for gains beyond the
+    envelope."""
     try:
-        data = tomllib.loads(path.read_text())
-    except FileNotFoundError:
-        raise InputError(f"gains file not found: {path}") from None
-    except (OSError, UnicodeDecodeError) as exc:
-        raise InputError(f"gains file {path}: cannot read it: {exc}") from None
-    except tomllib.TOMLDecodeError as exc:
-        raise InputError(f"gains file {path}: not valid TOML: {exc}") from None
-    table = data.get("gains")
-    if not isinstance(table, dict):
-        raise InputError(f"gains file {path}: needs a [gains] table with any of {', '.join(layout.GAINS)}")
-    unknown = sorted(set(table) - set(layout.GAINS))
-    if unknown:
-        raise InputError(f"gains file {path}: unknown gain(s) {', '.join(unknown)} (valid: {', '.join(layout.GAINS)})")
-    k0 = params.gains.to_vector()
-    k = k0.copy()
-    a = params.agent.gain_law_a
-    for name, value in table.items():
-        if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(float(value)):
-            raise InputError(f"gains file {path}: '{name}' must be a finite number, got {value!r}")
-        i = layout.GAINS.index(name)
-        value = float(value)
-        if not value > 0:
-            raise InputError(f"gains file {path}: '{name}' must be positive, got {value!r}")
-        if i in layout.TUNED_INDEX:
-            lo, hi = k0[i] * (1 - a), k0[i] * (1 + a)
-            if not lo * (1 - 1e-12) <= value <= hi * (1 + 1e-12):
-                raise InputError(
-                    f"gains file {path}: tuned gain '{name}' = {value:g} lies outside the gain law's box "
-                    f"[{lo:g}, {hi:g}] = {k0[i]:g} (1 +- {a:g}) around the manual gain (eq 22)"
-                )
-        k[i] = value
-    return k
+        gains = load_gains(Path(path), params)
+    except ParamsError as exc:
+        raise InputError(str(exc)) from None
+    plausibility.refuse(plausibility.gains_violations(gains, params), f"gains file {path}", InputError, force,
+                        _note)
+    return gains
+
+
+def check_linearize_inputs(params: Params, motor_tau_s: float | None, force: bool = False) -> None:
+    """The parameter file and ``--motor-tau`` (None: not given) against the envelope (InputError unless ``force``)."""
+    plausibility.refuse(plausibility.params_violations(params), f"--params {params.source}", InputError, force,
+                        _note)
+    if motor_tau_s is not None:
+        plausibility.refuse(plausibility.value_violations("motor_tau", motor_tau_s, "motor time constant"),
+                            "--motor-tau", InputError, force, _note)

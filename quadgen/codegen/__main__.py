@@ -3,7 +3,11 @@
 Renders the batched NumPy simulator, the host double C, the target float C, the autopilot, the
 actor (from the shipped weights data, ``quadgen/data/default_agent.pt.actor.json``: no torch, no
 unpickling) and the manifest from the symbolic model into ``generated/``.  ``--check`` writes nothing
-and exits 1 when any generated file is missing or differs from what the sources give.
+and exits 1 when any generated file is missing or differs from what the sources give, when the tree
+holds a file codegen does not write (bytecode caches aside), or, first and in one line, when the
+weights the actor's C carries are not the compression of the shipped weights whose digest it names
+(:mod:`quadgen.codegen.actor_integrity`).  Weights that cannot be rendered (non-finite, or beyond the
+plausibility bound of :data:`quadgen.codegen.actor_arrays.PLAUSIBLE_ABS`) are one line too.
 """
 
 from __future__ import annotations
@@ -13,10 +17,12 @@ import sys
 import time
 from pathlib import Path
 
-from quadgen.codegen.actor_weights import WeightsError
-from quadgen.codegen.paths import generated_dir, generated_is_shipped
-from quadgen.codegen.render import render_all
-from quadgen.codegen.writer import differences, write
+from quadgen.codegen.actor_arrays import ActorArraysError
+from quadgen.codegen.actor_integrity import check_actor_c
+from quadgen.codegen.actor_weights import WeightsError, weights_path
+from quadgen.codegen.paths import DEFAULT_AGENT, generated_dir, generated_is_shipped, repo_relative
+from quadgen.codegen.render import default_actor, render_all
+from quadgen.codegen.writer import differences, extra_files, write
 from quadgen.io.atomic import OutputError
 from quadgen.io.outputs import check_output_dir
 from quadgen.model import load_params
@@ -52,21 +58,34 @@ def main(argv: list[str] | None = None) -> int:
             return 2
     start = time.perf_counter()
     try:
-        files = render_all(load_params(args.params))
-    except WeightsError as exc:  # the shipped actor's weights are stale or unreadable
+        actor = default_actor()
+        files = render_all(load_params(args.params), actor)
+    except (WeightsError, ActorArraysError) as exc:  # the shipped weights: stale, unreadable, implausible
         print(f"{prog}: error: {exc}", file=sys.stderr)
         return 1 if args.check else 2
     except ParamsError as exc:
         print(f"{prog}: error: {exc}", file=sys.stderr)
         return 2
     elapsed = time.perf_counter() - start
+    extra = extra_files(files, out)
     if args.check:
+        weights_name = repo_relative(weights_path(DEFAULT_AGENT)) if actor.checkpoint_sha256 else actor.source
+        problem = check_actor_c(out / "c", actor, weights_name)
+        if problem:
+            print(f"{prog}: {problem}", file=sys.stderr)
+            return 1
         diff = differences(files, out)
-        if diff:
-            print(f"{prog}: {len(diff)} file(s) out of date under {out}:", file=sys.stderr)
-            for rel in diff:
-                print(f"  {rel}", file=sys.stderr)
-            print("run `make codegen` and commit the result", file=sys.stderr)
+        if diff or extra:
+            if diff:
+                print(f"{prog}: {len(diff)} file(s) out of date under {out}:", file=sys.stderr)
+                for rel in diff:
+                    print(f"  {rel}", file=sys.stderr)
+            if extra:
+                print(f"{prog}: {len(extra)} file(s) under {out} that codegen does not write:", file=sys.stderr)
+                for rel in extra:
+                    print(f"  {rel}", file=sys.stderr)
+            print("run `make codegen`" + (", remove the files codegen does not write" if extra else "")
+                  + " and commit the result", file=sys.stderr)
             return 1
         print(f"{prog}: {len(files)} files up to date ({elapsed:.2f} s)")
         return 0
@@ -78,6 +97,8 @@ def main(argv: list[str] | None = None) -> int:
     print(f"{prog}: {len(files)} files under {out}, {len(changed)} changed ({elapsed:.2f} s)")
     for rel in changed:
         print(f"  wrote {rel}")
+    for rel in extra:
+        print(f"{prog}: note: {rel} is not written by codegen (--check fails until it is removed)", file=sys.stderr)
     return 0
 
 

@@ -4,7 +4,8 @@ The actor is the 12-128-128-5 network of the paper's DDPG agent (eqs 24-25 of th
 observation, two tanh hidden layers, a tanh output clipped to [-1, 1]).  ``Actor.export_arrays()``
 (quadgen.rl) gives these arrays from a checkpoint; the weights data file
 (:mod:`quadgen.codegen.actor_weights`) stores them; the actor backend
-(:mod:`quadgen.codegen.actor_c`) prints them as C.  Only numpy here: code generation needs no torch.
+(:mod:`quadgen.codegen.actor_c`) prints them, compressed (:mod:`quadgen.codegen.actor_quant`), as C.
+Only numpy here: code generation needs no torch.
 """
 
 from __future__ import annotations
@@ -32,6 +33,13 @@ ENVELOPE_SHAPES: dict[str, tuple[int, ...]] = {"env_center": (N_OBS,), "env_inv_
 NO_ENVELOPE_INV_HALFWIDTH = 1e-6
 #: Every array the actor's C is rendered from, in the order the weights file lists them.
 ALL_SHAPES: dict[str, tuple[int, ...]] = {**ARRAY_SHAPES, **ENVELOPE_SHAPES}
+#: Plausibility bound of every parameter of a deployed actor (weights, biases, normalisation,
+#: envelope): |x| <= 1e4.  Trained weights are O(1) (the shipped agent's largest is 2.72, an output
+#: bias; Adam moves a weight by about the learning rate per update) and tanh saturates past 10; the
+#: normalisation and envelope constants are means and inverse spreads of observations in SI units.  A
+#: larger value is corruption (a flipped exponent bit gives 1e24), and an int8 row scaled to it would
+#: lose every other weight of its row: the actor's C refuses it (quadgen.codegen.actor_quant).
+PLAUSIBLE_ABS = 1e4
 
 
 class ActorArraysError(ValueError):
@@ -103,8 +111,10 @@ def actor_forward_numpy(arrays: Mapping[str, np.ndarray], obs: np.ndarray,
     to actions in [-1, 1], from the arrays of ``Actor.export_arrays()``.
 
     By default the float32 parameters and observations are widened exactly to float64 and all
-    arithmetic is double, so this is the exact value the float32 network and the deployed C
-    approximate (any network width; the shapes are not checked here).  ``dtype=np.float32`` computes
+    arithmetic is double, so this is the exact value the float32 network approximates (any network
+    width; the shapes are not checked here); the deployed C computes the compressed network of
+    :func:`quadgen.codegen.actor_quant.compressed_forward_numpy`, within the bound of
+    :mod:`quadgen.codegen.actor_bound` of this one.  ``dtype=np.float32`` computes
     in single precision, as the torch network does (about twice as fast, for the training loop's
     action selection; within about 1e-7 of the double result).
     """

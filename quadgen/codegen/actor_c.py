@@ -1,20 +1,25 @@
-"""Backend of the deployed actor: its arrays printed as single-precision C for the flight controller.
+"""Backend of the deployed actor: its compressed arrays printed as C for the flight controller.
 
-``render_actor_c(arrays, source)`` turns the arrays of ``Actor.export_arrays()`` (docs/CONTRACTS.md,
+``render_actor_c(arrays, source)`` turns the float arrays of ``Actor.export_arrays()`` (docs/CONTRACTS.md,
 checked by :func:`quadgen.codegen.actor_arrays.check_arrays`) into ``quadgen_actor.h`` /
-``quadgen_actor.c`` through the jinja2 templates ``templates/c/quadgen_actor.*.j2``.  Every weight is
-a ``static const float`` printed with ``%.9g`` of its float32 value and an ``f`` suffix, which reads
-back bit-exactly.  The C mirrors the network of eqs 24-25: normalise, three tanh layers, clip to
-[-1, 1]; non-finite inputs or outputs give zeros (manual gains) and a status bit.
+``quadgen_actor.c`` through the jinja2 templates ``templates/c/quadgen_actor.*.j2``.  The weights are
+stored compressed (:mod:`quadgen.codegen.actor_quant`: int8 with one float scale per row, the first
+hidden layer in Q15): each int8 as a decimal, each float as ``%.9g`` of its float32 value with an ``f``
+suffix, which reads back bit-exactly.  The header carries the digest of the float arrays the file was
+rendered from (``QUADGEN_ACTOR_WEIGHTS_DIGEST``), which ``quadgen codegen --check`` verifies the stored
+arrays against (:mod:`quadgen.codegen.actor_integrity`).  The C mirrors the network of eqs 24-25:
+normalise, three tanh layers, clip to [-1, 1]; non-finite inputs or outputs give zeros (manual gains)
+and a status bit.
 """
 
 from __future__ import annotations
 
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 
 import numpy as np
 
-from quadgen.codegen.actor_arrays import N_ACT, N_H1, N_H2, N_OBS, check_arrays, num_params
+from quadgen.codegen.actor_arrays import N_ACT, N_H1, N_H2, N_OBS, num_params
+from quadgen.codegen.actor_quant import H1_LEVELS, PASS_ROWS, Z_BITS, Z_EMIN, CompressedActor, compress, h1_slot
 from quadgen.codegen.header import actor_source, do_not_edit
 from quadgen.codegen.templating import environment
 
@@ -23,15 +28,13 @@ SOURCE_TEMPLATE = "c/quadgen_actor.c.j2"
 #: Status bits of quadgen_actor_infer (quadgen_actor.h).
 STATUS_BAD_INPUT = 1
 STATUS_BAD_OUTPUT = 2
-#: Inner-product unroll of the portable-C layer-2 loop (must divide the hidden width; the M4F
-#: assembly loop takes 16 columns per iteration).
-LAYER2_UNROLL = 32
-#: Output rows computed per pass (accumulators held in registers): layer 1, layer 2 in the M4F
-#: assembly path (4: GCC allows 30 asm operands) and in the portable C path.
-LAYER1_ROWS = 8
-LAYER2_ROWS_ASM = 4
-LAYER2_ROWS_C = 8
-_VALUES_PER_LINE = 6
+#: Groups of 4 columns per iteration of the inner loop of layers 2 and 3 (16 columns).
+LAYER2_GROUPS = 4
+#: Values per line of the float and of the int8 initialisers.
+_FLOATS_PER_LINE = 6
+_INTS_PER_LINE = 16
+#: The C type of each dtype the compressed actor stores (its arrays: CompressedActor.stored()).
+C_TYPES: dict[np.dtype, str] = {np.dtype(np.int8): "int8_t", np.dtype(np.float32): "float"}
 
 
 def c_float(value: float | np.floating) -> str:
@@ -45,55 +48,57 @@ def c_float(value: float | np.floating) -> str:
     return text + "f"
 
 
-def c_initializer(array: np.ndarray, indent: str = "") -> str:
-    """A nested-brace C initializer for a 1-D or 2-D float32 array (one brace level per dimension)."""
+def c_int(value: int | np.integer) -> str:
+    """One integer as a C literal."""
+    return str(int(value))
+
+
+def c_initializer(array: np.ndarray, indent: str = "", literal: Callable[[object], str] | None = None,
+                  per_line: int | None = None) -> str:
+    """A nested-brace C initializer for a 1-D or 2-D array (one brace level per dimension): float32
+    literals by default, integers for an integer array."""
+    if literal is None:
+        integer = np.issubdtype(np.asarray(array).dtype, np.integer)
+        literal = c_int if integer else c_float  # type: ignore[assignment]
+        per_line = per_line or (_INTS_PER_LINE if integer else _FLOATS_PER_LINE)
+    per_line = per_line or _FLOATS_PER_LINE
     if array.ndim == 1:
-        values = [c_float(v) for v in array]
-        if len(values) <= _VALUES_PER_LINE:
+        values = [literal(v) for v in array]  # type: ignore[misc]
+        if len(values) <= per_line:
             return "{" + ", ".join(values) + "}"
-        lines = [
-            indent + "    " + ", ".join(values[i : i + _VALUES_PER_LINE])
-            for i in range(0, len(values), _VALUES_PER_LINE)
-        ]
+        lines = [indent + "    " + ", ".join(values[i : i + per_line]) for i in range(0, len(values), per_line)]
         return "{\n" + ",\n".join(lines) + "\n" + indent + "}"
     if array.ndim == 2:
-        rows = [indent + "    " + c_initializer(row, indent + "    ") for row in array]
+        rows = [indent + "    " + c_initializer(row, indent + "    ", literal, per_line) for row in array]
         return "{\n" + ",\n".join(rows) + "\n" + indent + "}"
     raise ValueError(f"only 1-D and 2-D arrays are printed, got shape {array.shape}")
 
 
+def _context(c: CompressedActor) -> dict[str, object]:
+    stored = c.stored()
+    assert N_OBS % 4 == 0 and N_H1 % (4 * LAYER2_GROUPS) == 0 and N_H2 % (4 * LAYER2_GROUPS) == 0
+    assert PASS_ROWS == 4  # the rows of a pass are one group of h1_slot
+    return {
+        "n_obs": N_OBS, "n_h1": N_H1, "n_h2": N_H2, "n_act": N_ACT,
+        "num_params": num_params({**c.floats, **c.q}),
+        "rows2": PASS_ROWS, "groups2": LAYER2_GROUPS, "h1_levels": H1_LEVELS, "z_bits": Z_BITS,
+        "z_emin": Z_EMIN, "slot": h1_slot, "digest": c.digest, "digest_kind": c.digest_kind,
+        "data_bytes": c.data_bytes(),
+        "arrays": {name: {"type": C_TYPES[a.dtype], "dims": "".join(f"[{d}]" for d in a.shape),
+                          "init": c_initializer(a)} for name, a in stored.items()},
+    }
+
+
 def render_actor_c(arrays: Mapping[str, np.ndarray], source: str) -> dict[str, str]:
-    """``{"quadgen_actor.h": ..., "quadgen_actor.c": ...}`` for the given actor arrays.
+    """``{"quadgen_actor.h": ..., "quadgen_actor.c": ...}`` for the given float actor arrays.
 
     ``source`` names the checkpoint the weights came from (a repository-relative path, a file name
-    or a description, on one line); it is written into the do-not-edit line of each file.
+    or a description, on one line); it is written into the do-not-edit line of each file.  Non-finite
+    or implausible parameters are refused (:func:`quadgen.codegen.actor_quant.compress`).
     Deterministic byte for byte.
     """
-    a = check_arrays(arrays)
-    assert N_H1 % 16 == 0 and N_H1 % LAYER2_UNROLL == 0 and N_H1 % LAYER1_ROWS == 0
-    assert N_H2 % LAYER2_ROWS_ASM == 0 and N_H2 % LAYER2_ROWS_C == 0
+    context = _context(compress(arrays))
     origin = actor_source(source)
-    context = {
-        "n_obs": N_OBS,
-        "n_h1": N_H1,
-        "n_h2": N_H2,
-        "n_act": N_ACT,
-        "num_params": num_params(a),
-        "unroll": LAYER2_UNROLL,
-        "rows1": LAYER1_ROWS,
-        "rows2_asm": LAYER2_ROWS_ASM,
-        "rows2_c": LAYER2_ROWS_C,
-        "obs_mean": c_initializer(a["obs_mean"]),
-        "obs_scale": c_initializer(a["obs_scale"]),
-        "env_center": c_initializer(a["env_center"]),
-        "env_inv_halfwidth": c_initializer(a["env_inv_halfwidth"]),
-        "W1": c_initializer(a["W1"]),
-        "b1": c_initializer(a["b1"]),
-        "W2": c_initializer(a["W2"]),
-        "b2": c_initializer(a["b2"]),
-        "W3T": c_initializer(np.ascontiguousarray(a["W3"].T)),
-        "b3": c_initializer(a["b3"]),
-    }
     env = environment()
     return {
         "quadgen_actor.h": env.get_template(HEADER_TEMPLATE).render(

@@ -3,11 +3,13 @@
 ``quadgen export`` writes it from a checkpoint; ``make codegen`` reads the one shipped beside the
 default agent, ``quadgen/data/default_agent.pt.actor.json``.  The format (docs/codegen.md):
 
-- JSON, UTF-8, keys in a fixed order: ``format`` ("quadgen-actor-weights"), ``version`` (1),
+- JSON, UTF-8, keys in a fixed order: ``format`` ("quadgen-actor-weights"), ``version`` (2),
   ``network`` ("12-128-128-5"), ``observation`` (the kind of observation vector the actor was
   trained on, quadgen/model/observation.py; the autopilot computes that one), ``source`` (the
   checkpoint, repository-relative or its file name), ``checkpoint_sha256`` and ``envelope_sha256``
-  (SHA-256 of the checkpoint's bytes and of its ``.envelope.json``, or null), ``arrays``;
+  (SHA-256 of the checkpoint's bytes and of its ``.envelope.json``, or null), ``digest_kind`` and
+  ``arrays_digest`` (:func:`quadgen.io.digest.arrays_digest` of the float32 arrays below: the digest
+  the generated C carries, checked when the file is read), ``arrays``;
 - ``arrays``: every array of :data:`quadgen.codegen.actor_arrays.ALL_SHAPES` (the network of eqs
   24-25 and the training envelope of the run-time guard), vectors as one JSON list, matrices one row
   per line;
@@ -15,7 +17,9 @@ default agent, ``quadgen/data/default_agent.pt.actor.json``.  The format (docs/c
   network (checked when written), so the bytes are a pure function of the weights.
 
 The two hashes tie the file to the checkpoint it was exported from without unpickling it:
-:func:`shipped_weights` refuses a weights file whose checkpoint or envelope has been replaced since.
+:func:`shipped_weights` refuses a weights file whose checkpoint or envelope has been replaced since;
+the arrays' digest ties the numbers to themselves (a hand-edited weight is refused when read) and to
+the C rendered from them (``quadgen codegen --check``, :mod:`quadgen.codegen.actor_integrity`).
 """
 
 from __future__ import annotations
@@ -32,9 +36,11 @@ import numpy as np
 
 from quadgen.codegen.actor_arrays import ALL_SHAPES, N_ACT, N_H1, N_H2, N_OBS, ActorArraysError, check_arrays
 from quadgen.codegen.paths import DEFAULT_AGENT, repo_relative
+from quadgen.io.digest import DIGEST_KIND, arrays_digest
 
 FORMAT = "quadgen-actor-weights"
-VERSION = 1
+#: 2: the arrays' digest recorded (version 1 files are exported again with `quadgen export`).
+VERSION = 2
 NETWORK = f"{N_OBS}-{N_H1}-{N_H2}-{N_ACT}"
 SUFFIX = ".actor.json"
 ENVELOPE_SUFFIX = ".envelope.json"
@@ -62,6 +68,11 @@ class ActorWeights:
     def __post_init__(self) -> None:
         if not isinstance(self.observation, str) or not _KIND.fullmatch(self.observation):
             raise WeightsError(f"observation kind {self.observation!r} is not a name (a-z, 0-9, _)")
+
+    @property
+    def digest(self) -> str:
+        """:func:`quadgen.io.digest.arrays_digest` of every float32 array of the actor's C."""
+        return arrays_digest(check_arrays(self.arrays))
 
 
 def weights_path(checkpoint: str | Path) -> Path:
@@ -110,6 +121,7 @@ def dumps(weights: ActorWeights) -> str:
         "format": FORMAT, "version": VERSION, "network": NETWORK, "observation": weights.observation,
         "source": weights.source,
         "checkpoint_sha256": weights.checkpoint_sha256, "envelope_sha256": weights.envelope_sha256,
+        "digest_kind": DIGEST_KIND, "arrays_digest": arrays_digest(arrays),
     }
     lines = ["{"] + [f"  {json.dumps(k)}: {json.dumps(v)}," for k, v in head.items()] + ['  "arrays": {']
     names = list(ALL_SHAPES)
@@ -136,7 +148,8 @@ def loads(text: str, name: str = "actor weights") -> ActorWeights:
     if not isinstance(data, dict) or data.get("format") != FORMAT:
         raise WeightsError(f"{name} is not a quadgen actor weights file (format {FORMAT!r})")
     if data.get("version") != VERSION:
-        raise WeightsError(f"{name} has version {data.get('version')!r}; this quadgen reads version {VERSION}")
+        raise WeightsError(f"{name} has version {data.get('version')!r}; this quadgen reads version {VERSION} "
+                           "(export the checkpoint again with `quadgen export`)")
     if data.get("network") != NETWORK:
         raise WeightsError(f"{name} holds a {data.get('network')} network; the deployed actor is {NETWORK}")
     raw = data.get("arrays")
@@ -146,6 +159,12 @@ def loads(text: str, name: str = "actor weights") -> ActorWeights:
         arrays = check_arrays({k: np.array(v, dtype=np.float64).astype(np.float32) for k, v in raw.items()})
     except (ActorArraysError, TypeError, ValueError) as exc:
         raise WeightsError(f"{name}: {exc}") from None
+    if data.get("digest_kind") != DIGEST_KIND:
+        raise WeightsError(f"{name} has digest kind {data.get('digest_kind')!r}; this quadgen reads {DIGEST_KIND!r}")
+    digest = arrays_digest(arrays)
+    if data.get("arrays_digest") != digest:
+        raise WeightsError(f"{name}: its arrays do not match their recorded digest {data.get('arrays_digest')!r} "
+                           f"(they give {digest}): edited by hand? export the checkpoint again with `quadgen export`")
     return ActorWeights(arrays, str(data.get("source", "")), data.get("checkpoint_sha256"),
                         data.get("envelope_sha256"), data.get("observation", PAPER_OBSERVATION))
 

@@ -20,10 +20,36 @@ from quadgen.model import envelope, layout
 from quadgen.model.controller import TILT_COS_MIN
 from quadgen.model.guard import GUARD_STATE_INIT
 from quadgen.model.kinematics import COS_THETA_MIN
-from quadgen.model.params import Params, load_params
+from quadgen.model.params import DEPLOYED, Params, load_controller, load_params
+from quadgen.model.plausibility import INPUT_BOUNDS
 
 HEADER_TEMPLATE = "c/quadgen_autopilot.h.j2"
 SOURCE_TEMPLATE = "c/quadgen_autopilot.c.j2"
+
+
+def gain_box() -> list[tuple[str, str, str]]:
+    """(gain, low, high) of each manual gain (layout.GAINS order) as C literals: the plausible range of
+    a parameter file's gains in :mod:`quadgen.model.plausibility` (``INPUT_BOUNDS["gain"]``: a ratio to
+    the nominal controller's gain; ``INPUT_BOUNDS["integral_gain"]``: the same ratio of the nominal's,
+    or of the deployed controller's where the nominal has none), the box the generated
+    ``quadgen_autopilot_config_check`` holds the manual gains to."""
+    nominal = load_params().gains.to_vector()
+    deployed = load_controller(DEPLOYED).gains.to_vector()
+    out = []
+    for i, name in enumerate(layout.GAINS):
+        if name in layout.INTEGRAL_GAINS:
+            bound, ref = INPUT_BOUNDS["integral_gain"], nominal[i] if nominal[i] > 0 else deployed[i]
+        else:
+            bound, ref = INPUT_BOUNDS["gain"], nominal[i]
+        out.append((name, float_literal(bound.low * ref), float_literal(bound.high * ref)))
+    return out
+
+
+def gain_box_rule() -> str:
+    """The box of :func:`gain_box` in words, for the generated comments and the refusal reason."""
+    gain, integral = INPUT_BOUNDS["gain"], INPUT_BOUNDS["integral_gain"]
+    return (f"{gain.range()} of the nominal controller's gains, {', '.join(layout.INTEGRAL_GAINS)} "
+            f"{integral.range()} (of the {DEPLOYED} controller's where the nominal's is 0)")
 
 
 def context(params: Params, observation: str = "paper") -> dict[str, object]:
@@ -41,7 +67,6 @@ def context(params: Params, observation: str = "paper") -> dict[str, object]:
         "gain_law_a_c": float_literal(params.agent.gain_law_a),
         "tilt_cos_min_c": float_literal(TILT_COS_MIN),
         "cos_theta_min_c": float_literal(COS_THETA_MIN),
-        "pi_c": float_literal(math.pi),
         "two_pi_c": float_literal(2 * math.pi),
         "n_obs": layout.N_OBS,
         "n_tuned": layout.N_TUNED,
@@ -52,9 +77,9 @@ def context(params: Params, observation: str = "paper") -> dict[str, object]:
         "yaw_ref": layout.REF[3],
         # One validity rule (quadgen.model.envelope) for the controller and the actor's observation.
         "state_bounds": [(name, float_literal(b)) for name, b in zip(layout.STATE, envelope.STATE_BOUND, strict=True)],
-        "params_fields": list(layout.PARAMS),
-        "gain_fields": list(layout.GAINS),
         "integral_gains": list(layout.INTEGRAL_GAINS),
+        "gain_box": gain_box(),
+        "gain_box_rule": gain_box_rule(),
         "guard_init": [float_literal(v) for v in GUARD_STATE_INIT],
         "observation_kind": observation,
     }

@@ -3,7 +3,9 @@
 
 from __future__ import annotations
 
+import math
 import re
+import struct
 from typing import Any
 
 from quadgen.codegen.cprinter import DOUBLE, FLOAT, CCode, print_c
@@ -11,7 +13,7 @@ from quadgen.codegen.cvector import LANES, print_c_vector
 from quadgen.codegen.ir import FunctionIR
 from quadgen.codegen.literals import float_literal
 from quadgen.model.dynamics import FINITE_BOUND
-from quadgen.model.layout import N_OBS
+from quadgen.model.layout import INTEGRAL_GAINS, N_OBS
 
 #: C struct of each target input / in-out port: (port name, type, argument name, layout).
 TARGET_STRUCTS: tuple[tuple[str, str, str, str], ...] = (
@@ -174,7 +176,12 @@ def target_context(irs: dict[str, FunctionIR], manifest: dict[str, Any]) -> dict
         "tuned": tuned,
         "ctrl_fields": layouts["CTRL_STATE"],
         "gains_fields": layouts["GAINS"],
+        # The validity rule of params and gains (quadgen_params_valid / quadgen_gains_valid).
+        "params_fields": layouts["PARAMS"],
+        "integral_gains": list(INTEGRAL_GAINS),
+        "half_pi": float_literal(0.5 * math.pi),
         "finite_bound": float_literal(FINITE_BOUND),
+        "finite_bound_bits": f"0x{struct.unpack('<I', struct.pack('<f', FINITE_BOUND))[0]:08X}u",
         "param_defaults": [(n, float_literal(v)) for n, v in defaults["params"].items()],
         "gain_defaults": [(n, float_literal(v)) for n, v in defaults["gains"].items()],
         "gain_law_a": float_literal(defaults["gain_law_a"]),

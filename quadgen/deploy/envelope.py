@@ -7,7 +7,10 @@ rounded outward to 1e-3. Outside it the network extrapolates: the guard fades th
 (docs/guard.md).
 
 It is stored beside the checkpoint as ``<checkpoint>.envelope.json`` (so ``make codegen`` needs no
-flight) and baked into the actor's C as ``env_center`` and ``env_inv_halfwidth``.
+flight) and baked into the actor's C as ``env_center`` and ``env_inv_halfwidth``.  A sealed
+checkpoint also carries that record itself, under its digest (quadgen.rl.checkpoint; the shipped
+agents do): :func:`stored_envelope` then refuses a different file beside it, and restores the record
+where the file is missing.
 """
 
 from __future__ import annotations
@@ -24,6 +27,7 @@ from quadgen.deploy.actor_export import ENVELOPE_SHAPES, NO_ENVELOPE_INV_HALFWID
 from quadgen.io.atomic import write_text
 from quadgen.model import layout
 from quadgen.model.params import load_params
+from quadgen.rl.checkpoint import CheckpointError, load_checkpoint, observation_kind
 from quadgen.sim import env as vec_env
 from quadgen.sim.env import make_flight
 from quadgen.sim.runner import fly
@@ -130,24 +134,63 @@ def envelope_arrays(envelope: Mapping[str, Any]) -> dict[str, np.ndarray]:
     return {"env_center": center, "env_inv_halfwidth": (1.0 / half).astype(np.float32)}
 
 
-def load_envelope(checkpoint: Path) -> dict[str, np.ndarray]:
-    """The envelope arrays stored beside ``checkpoint``; empty (no envelope) when there is none."""
-    path = envelope_path(checkpoint)
-    if not path.is_file():
+def stored_envelope(checkpoint: Path, data: Mapping[str, Any] | None = None) -> dict[str, Any] | None:
+    """The envelope record of ``checkpoint`` (as its ``.envelope.json`` holds it), or None without one.
+
+    The file beside the checkpoint; when the checkpoint carries an envelope, the file must be that
+    one, and without the file the carried one is the record.  Either way it must have been measured
+    on the observation kind the actor flies on.  ``data``: the checkpoint as already read (else it is
+    read here).  CheckpointError for an unreadable or mismatched envelope."""
+    checkpoint = Path(checkpoint)
+    data = load_checkpoint(checkpoint) if data is None else data
+    carried, path = data.get("envelope"), envelope_path(checkpoint)
+    if path.is_file():
+        try:
+            record = json.loads(path.read_text())
+        except (OSError, ValueError) as exc:
+            raise CheckpointError(checkpoint, f"its training envelope {path.name} cannot be read: {exc}") from None
+        if not isinstance(record, dict):
+            raise CheckpointError(checkpoint, f"its training envelope {path.name} is not a JSON object")
+        if carried is not None and record != carried:
+            raise CheckpointError(checkpoint, f"its training envelope {path.name} is not the one the checkpoint "
+                                              "carries (it was sealed with its envelope): put the measured one back "
+                                              "or remove the file (the carried one is then used)")
+    elif carried is not None:
+        record = dict(carried)
+    else:
+        return None
+    kind, flies = record.get("observation_kind", "paper"), observation_kind(data)
+    if kind != flies:
+        raise CheckpointError(checkpoint, f"its training envelope {path.name} was measured on the {kind!r} "
+                                          f"observation, the actor flies on {flies!r}")
+    return record
+
+
+def load_envelope(checkpoint: Path, data: Mapping[str, Any] | None = None) -> dict[str, np.ndarray]:
+    """The envelope arrays of ``checkpoint`` (:func:`stored_envelope`); empty (no envelope) when there is none."""
+    record = stored_envelope(checkpoint, data)
+    if record is None:
         return {}
-    data = json.loads(path.read_text())
-    return envelope_arrays(data)
+    try:
+        return envelope_arrays(record)
+    except (KeyError, TypeError, ValueError) as exc:
+        raise CheckpointError(checkpoint, f"its training envelope {envelope_path(checkpoint).name}: {exc}") from None
 
 
 def guard_arrays(checkpoint: Path) -> dict[str, np.ndarray]:
-    """What the run-time guard of a deployed ``checkpoint`` reads: its stored envelope, or (none
-    stored) the unbounded one the actor's C gets, so that only the loop-health signals act."""
+    """What the run-time guard of a deployed ``checkpoint`` reads: its envelope (:func:`load_envelope`), or
+    (none stored) the unbounded one the actor's C gets, so that only the loop-health signals act."""
     stored = load_envelope(checkpoint)
     if stored:
         return stored
     return {"env_center": np.zeros(ENVELOPE_SHAPES["env_center"], dtype=np.float32),
             "env_inv_halfwidth": np.full(ENVELOPE_SHAPES["env_inv_halfwidth"], NO_ENVELOPE_INV_HALFWIDTH,
                                          dtype=np.float32)}
+
+
+def envelope_json(record: Mapping[str, Any]) -> str:
+    """The text of an ``.envelope.json`` holding ``record``."""
+    return json.dumps(dict(record), indent=2) + "\n"
 
 
 def save_envelope(checkpoint: Path, envelope: Mapping[str, Any]) -> Path:
@@ -165,5 +208,5 @@ def save_envelope(checkpoint: Path, envelope: Mapping[str, Any]) -> Path:
     }
     assert all(math.isfinite(v) for v in data["center"] + data["halfwidth"])
     path = envelope_path(checkpoint)
-    write_text(path, json.dumps(data, indent=2) + "\n")
+    write_text(path, envelope_json(data))
     return path

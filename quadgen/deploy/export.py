@@ -8,18 +8,22 @@
   ``generated/``: the committed tree stays what ``make codegen`` gives.
 - :func:`ship_agent`: replace the shipped default agent: the checkpoint and its envelope copied to
   ``quadgen/data/default_agent.pt(.envelope.json)``, its weights data written beside them, and
-  ``generated/`` rendered again, so that ``quadgen codegen --check`` passes afterwards.
+  ``generated/`` rendered again, so that ``quadgen codegen --check`` passes afterwards.  Only a
+  checkpoint that carries the digest of its tensors is shipped (quadgen.rl.checkpoint).
+- :func:`seal`: a copy of a checkpoint that carries its digest and its envelope (``quadgen export
+  CHECKPOINT --seal OUT``), for a checkpoint written before the digest.
 
-Every check comes before the first write (the checkpoint loads and fits the deployed network, the
-envelope is valid, everything renders, every output folder is writable) and every file is written
-through :mod:`quadgen.io.atomic`.  Between two files a crash leaves a state that ``codegen --check``
-names (the weights file records the hashes of the checkpoint and envelope it belongs to), and
-running the same command again completes it.
+Every checkpoint is read through quadgen.rl.checkpoint, which verifies it (its archive, its digest,
+its actor's weights finite and plausible).  Every check comes before the first write (the checkpoint
+loads, verifies and fits the deployed network, the envelope is valid and its own, everything
+renders, every output folder is writable) and every file is written through :mod:`quadgen.io.atomic`.
+``--ship`` is all-or-nothing (:class:`quadgen.io.rollback.Rollback`): a refused checkpoint writes
+nothing, and a write that fails puts every file it replaced back as it was.
 """
 
 from __future__ import annotations
 
-import json
+import hashlib
 import os
 from collections.abc import Mapping
 from dataclasses import dataclass, field
@@ -30,27 +34,30 @@ import numpy as np
 
 from quadgen.codegen import actor_weights
 from quadgen.codegen.actor_arrays import ActorArraysError, check_arrays
-from quadgen.codegen.actor_weights import PAPER_OBSERVATION, ActorWeights, WeightsError
+from quadgen.codegen.actor_weights import PAPER_OBSERVATION, ActorWeights, WeightsError, sha256_file
 from quadgen.codegen.paths import DATA, generated_dir, generated_is_shipped, is_inside, repo_relative
 from quadgen.codegen.render import render_all, render_flight
 from quadgen.codegen.writer import write
 from quadgen.deploy.actor_export import write_files
 from quadgen.deploy.envelope import (
     envelope_arrays,
+    envelope_json,
     envelope_path,
     load_envelope,
     measure_envelope,
     measure_envelope_randomized,
     save_envelope,
+    stored_envelope,
 )
-from quadgen.io.atomic import copy_file, write_text
+from quadgen.io.atomic import copy_file, write_bytes, write_text
 from quadgen.io.outputs import check_output_dir
+from quadgen.io.rollback import Rollback
 from quadgen.model.params import Params, load_params
-from quadgen.rl.checkpoint import CheckpointError, load_actor, load_checkpoint
+from quadgen.rl.checkpoint import CheckpointError, actor_from_checkpoint, load_checkpoint, seal_checkpoint
 from quadgen.rl.shipped import shipped_agent
 
 __all__ = ["DEFAULT_OUT", "EXPORT_WEIGHTS", "CheckpointActor", "ExportError", "ShipResult", "checkpoint_actor",
-           "export_set", "load_actor_arrays", "load_network", "ship_agent"]
+           "export_set", "load_actor_arrays", "load_network", "seal", "ship_agent"]
 
 #: Where ``quadgen export`` writes without ``--out`` (relative to the working folder).
 DEFAULT_OUT = Path("build") / "export"
@@ -64,11 +71,19 @@ class ExportError(RuntimeError):
     """The actor cannot be loaded, rendered or written; the message says what and where."""
 
 
-def load_network(checkpoint: Path) -> tuple[dict[str, np.ndarray], str]:
-    """The actor arrays of a checkpoint (without its envelope), checked against the deployed network,
-    and the observation kind it was trained on."""
+def _read(checkpoint: Path, require_digest: bool = False) -> dict[str, Any]:
+    """The checkpoint, read and verified (quadgen.rl.checkpoint.load_checkpoint)."""
     try:
-        actor = load_actor(checkpoint)
+        return load_checkpoint(checkpoint, require_digest=require_digest)
+    except CheckpointError as exc:
+        raise ExportError(str(exc)) from None
+
+
+def _network(data: dict[str, Any], checkpoint: Path) -> tuple[dict[str, np.ndarray], str]:
+    """The actor arrays of checkpoint ``data`` (without its envelope), checked against the deployed
+    network, and the observation kind it was trained on."""
+    try:
+        actor = actor_from_checkpoint(data, checkpoint)
         arrays = actor.export_arrays()
         kind = str(getattr(actor, "observation", PAPER_OBSERVATION))
         return {k: v for k, v in check_arrays(arrays).items() if k in arrays}, kind
@@ -79,29 +94,25 @@ def load_network(checkpoint: Path) -> tuple[dict[str, np.ndarray], str]:
             from None
 
 
-def _trained_randomize(checkpoint: Path) -> dict[str, Any]:
+def load_network(checkpoint: Path) -> tuple[dict[str, np.ndarray], str]:
+    """The actor arrays of a checkpoint (without its envelope), checked against the deployed network,
+    and the observation kind it was trained on."""
+    return _network(_read(checkpoint), checkpoint)
+
+
+def _trained_randomize(data: Mapping[str, Any]) -> dict[str, Any]:
     """The ``[randomize]`` table the checkpoint was trained with ({} for none or an older checkpoint)."""
-    try:
-        data = load_checkpoint(checkpoint)
-    except CheckpointError as exc:
-        raise ExportError(str(exc)) from None
     table = (data.get("config") or {}).get("randomize") or {}
     return dict(table) if isinstance(table, Mapping) else {}
 
 
-def _envelope(checkpoint: Path, observation: str) -> dict[str, np.ndarray]:
-    """The envelope arrays stored beside ``checkpoint`` (empty without one), which must be measured
-    on the actor's observation kind."""
-    path = envelope_path(checkpoint)
+def _envelope(checkpoint: Path, data: dict[str, Any]) -> tuple[dict[str, np.ndarray], dict[str, Any] | None]:
+    """The envelope arrays of ``checkpoint`` (empty without one) and its record
+    (quadgen.deploy.envelope.stored_envelope: its own, measured on the actor's observation kind)."""
     try:
-        arrays = load_envelope(checkpoint)
-        kind = json.loads(path.read_text()).get("observation_kind", PAPER_OBSERVATION) if arrays else observation
-    except (OSError, ValueError, KeyError, TypeError, AttributeError) as exc:
-        raise ExportError(f"training envelope {path} cannot be read: {exc}") from None
-    if kind != observation:
-        raise ExportError(f"training envelope {path} was measured on the {kind!r} observation, the actor "
-                          f"flies on {observation!r}")
-    return arrays
+        return load_envelope(checkpoint, data), stored_envelope(checkpoint, data)
+    except CheckpointError as exc:
+        raise ExportError(str(exc)) from None
 
 
 @dataclass(frozen=True)
@@ -127,9 +138,10 @@ def checkpoint_actor(checkpoint: Path | str | None = None, scenario: str = "nomi
         raise ExportError(
             f"no default agent shipped at {repo_relative(path)}: pass a checkpoint "
             "(e.g. runs/<name>/last.pt from `quadgen train`)")
-    network, kind = load_network(path)
+    data = _read(path)
+    network, kind = _network(data, path)
     try:
-        arrays = check_arrays({**network, **_envelope(path, kind)})
+        arrays = check_arrays({**network, **_envelope(path, data)[0]})
     except ActorArraysError as exc:
         raise ExportError(f"training envelope {envelope_path(path)}: {exc}") from None
     return CheckpointActor(arrays, repo_relative(path), kind, path)
@@ -189,11 +201,13 @@ def ship_agent(checkpoint: Path, data_dir: Path | None = None, generated: Path |
                measure: Mapping[str, Any] | None = None) -> ShipResult:
     """Make ``checkpoint`` the shipped default agent and render ``generated/`` from it.
 
-    ``data_dir`` (default quadgen/data) receives ``default_agent.pt``, its ``.envelope.json`` (copied
-    from beside the checkpoint, or, where there is none, measured by flying the agent: ``measure``
-    gives the conditions, default the nominal scenario on the paper's trajectory, seed 0, as the
-    shipped envelopes were) and its weights data ``default_agent.pt.actor.json``; ``generated``
-    (default generated/) is rendered with the default parameters.
+    ``data_dir`` (default quadgen/data) receives ``default_agent.pt`` (the checkpoint's bytes, which
+    must carry their digest), its ``.envelope.json`` (copied from beside the checkpoint, else the one
+    the checkpoint carries, else measured by flying the agent: ``measure`` gives the conditions,
+    default the nominal scenario on the paper's trajectory, seed 0, as the shipped envelopes were) and
+    its weights data ``default_agent.pt.actor.json``; ``generated`` (default generated/) is rendered
+    with the default parameters.  All or nothing: every check before the first write, and a failed
+    write puts back every file already replaced.
     """
     checkpoint = Path(checkpoint)
     if data_dir is None and generated is None and generated_is_shipped():
@@ -205,14 +219,15 @@ def ship_agent(checkpoint: Path, data_dir: Path | None = None, generated: Path |
     target = data_dir / SHIPPED_NAME
     if not checkpoint.is_file():
         raise ExportError(f"checkpoint not found: {checkpoint}")
-    # -- every check before the first write
-    network, kind = load_network(checkpoint)
+    # -- every check before the first write, on the bytes that will be shipped
+    raw = checkpoint.read_bytes()
+    data = _read(checkpoint, require_digest=True)
+    network, kind = _network(data, checkpoint)
+    env, record = _envelope(checkpoint, data)
     src_env = envelope_path(checkpoint)
     measured: dict[str, Any] | None = None
-    if src_env.is_file():
-        env = _envelope(checkpoint, kind)
-    else:
-        randomize = _trained_randomize(checkpoint)
+    if record is None:
+        randomize = _trained_randomize(data)
         if randomize and measure is None:
             # A domain-randomised agent: the envelope of the distribution it was trained on.
             measured = measure_envelope_randomized(network, randomize, kind)
@@ -227,17 +242,47 @@ def ship_agent(checkpoint: Path, data_dir: Path | None = None, generated: Path |
     files = render_all(load_params(), ActorWeights(arrays, source, observation=kind))
     check_output_dir(data_dir)
     check_output_dir(generated)
+    if hashlib.sha256(raw).hexdigest() != sha256_file(checkpoint):
+        raise ExportError(f"checkpoint {checkpoint} changed while it was checked: ship it again")
     # -- writes: checkpoint, envelope, then the weights that record both hashes, then generated/
     result = ShipResult(target, actor_weights.weights_path(target), envelope_path(target), measured is not None,
                         envelope_randomized=measured is not None and "randomize" in measured.get("measured_in", {}))
-    if not _same_file(checkpoint, target):
-        copy_file(checkpoint, target)
-        result.copied.append(target)
-    if measured is not None:
-        save_envelope(target, measured)
-    elif not _same_file(src_env, envelope_path(target)):
-        copy_file(src_env, envelope_path(target))
-        result.copied.append(envelope_path(target))
-    write_text(result.weights, actor_weights.dumps(actor_weights.of_checkpoint(arrays, target, source, kind)))
-    result.generated_changed = write(files, generated)
+    with Rollback([target, envelope_path(target), result.weights, *(generated / rel for rel in files)]):
+        if not _same_file(checkpoint, target):
+            write_bytes(target, raw)
+            result.copied.append(target)
+        if measured is not None:
+            save_envelope(target, measured)
+        elif not src_env.is_file():  # the envelope the checkpoint carries
+            write_text(envelope_path(target), envelope_json(record or {}))
+            result.copied.append(envelope_path(target))
+        elif not _same_file(src_env, envelope_path(target)):
+            copy_file(src_env, envelope_path(target))
+            result.copied.append(envelope_path(target))
+        write_text(result.weights, actor_weights.dumps(actor_weights.of_checkpoint(arrays, target, source, kind)))
+        result.generated_changed = write(files, generated)
     return result
+
+
+def seal(checkpoint: Path, out: Path) -> Path:
+    """Write ``out``: ``checkpoint`` with the digest of its tensors and the envelope beside it (or the
+    one it carries) sealed in, the envelope file written beside ``out`` too.  For a checkpoint written
+    before the digest: it is read through the same checks as every checkpoint (its archive, its
+    actor's weights finite and plausible, the deployed network, its envelope), and its tensors are
+    written as they were read.  ``out`` may be ``checkpoint`` itself."""
+    checkpoint, out = Path(checkpoint), Path(out)
+    if not checkpoint.is_file():
+        raise ExportError(f"checkpoint not found: {checkpoint}")
+    data = _read(checkpoint)
+    _network(data, checkpoint)
+    _, record = _envelope(checkpoint, data)
+    check_output_dir(out.parent)
+    paths = [out] if record is None else [out, envelope_path(out)]
+    with Rollback(paths):
+        try:
+            seal_checkpoint(data, out, envelope=record)
+        except CheckpointError as exc:
+            raise ExportError(str(exc)) from None
+        if record is not None:
+            write_text(envelope_path(out), envelope_json(record))
+    return out

@@ -1,4 +1,4 @@
-"""``quadgen export [CHECKPOINT] [--scenario S] [--params P] [--out DIR | --ship]``: the deployable C.
+"""``quadgen export [CHECKPOINT] [--scenario S] [--params P] [--out DIR | --ship | --seal OUT]``: the deployable C.
 
 Without ``--ship``: renders the complete deployable C set for the actor of CHECKPOINT (default: the
 agent shipped for the scenario, as ``evaluate`` and ``sitl``) into DIR (default ``build/export``):
@@ -8,8 +8,14 @@ still passes; the PX4 module builds the set with ``-DQUADGEN_GENERATED_DIR=DIR``
 
 With ``--ship``: CHECKPOINT (required) becomes the shipped default agent: it and its envelope are
 copied into quadgen/data, its weights data written beside them and ``generated/`` rendered again
-(quadgen.deploy.export.ship_agent).  Bad input is one line and exit status 2, before anything is
-written.  Details in docs/cli.md and docs/codegen.md.
+(quadgen.deploy.export.ship_agent), all or nothing; only a checkpoint that carries the digest of its
+tensors is shipped.
+
+With ``--seal OUT``: a copy of CHECKPOINT (one written before checkpoints carried a digest) with its
+digest and envelope sealed in (quadgen.deploy.export.seal), which ``--ship`` then takes.
+
+Every checkpoint is verified as it is read (quadgen.rl.checkpoint).  Bad input is one line and exit
+status 2, before anything is written.  Details in docs/cli.md and docs/codegen.md.
 """
 
 from __future__ import annotations
@@ -22,9 +28,11 @@ from pathlib import Path
 from quadgen.codegen.actor_arrays import num_params
 from quadgen.codegen.actor_weights import WeightsError
 from quadgen.codegen.paths import repo_relative
-from quadgen.deploy.export import DEFAULT_OUT, ExportError, checkpoint_actor, export_set, ship_agent
+from quadgen.deploy.envelope import envelope_path
+from quadgen.deploy.export import DEFAULT_OUT, ExportError, checkpoint_actor, export_set, seal, ship_agent
 from quadgen.io.atomic import OutputError
 from quadgen.model.params import ParamsError, load_params
+from quadgen.rl.checkpoint import CheckpointError
 from quadgen.sim.scenarios import ScenarioError, get_scenario, scenario_names
 
 
@@ -47,7 +55,12 @@ def _parser() -> argparse.ArgumentParser:
                        help=f"output folder (default: {DEFAULT_OUT.as_posix()}; never generated/)")
     where.add_argument("--ship", action="store_true",
                        help="replace the shipped default agent (quadgen/data/default_agent.pt, its envelope and "
-                            "actor weights) by CHECKPOINT and render generated/ from it")
+                            "actor weights) by CHECKPOINT and render generated/ from it; all or nothing, and only "
+                            "a checkpoint that carries the digest of its tensors")
+    where.add_argument("--seal", type=Path, default=None, metavar="OUT",
+                       help="write OUT: CHECKPOINT (e.g. one written before checkpoints carried a digest) with the "
+                            "digest of its tensors and its envelope sealed in, after the checks every checkpoint "
+                            "passes (its archive, its actor's weights finite and plausible); OUT may be CHECKPOINT")
     return p
 
 
@@ -72,6 +85,18 @@ def _ship(args: argparse.Namespace) -> int:
     return 0
 
 
+def _seal(args: argparse.Namespace) -> int:
+    if args.checkpoint is None:
+        raise ExportError("--seal writes a sealed copy of a checkpoint: name it (quadgen export OLD.pt --seal NEW.pt)")
+    if args.scenario is not None or args.params is not None:
+        raise ExportError("--seal copies the checkpoint: --scenario and --params do not apply")
+    out = seal(args.checkpoint, args.seal)
+    print(f"quadgen export: sealed {args.checkpoint} -> {out} (the digest of its tensors"
+          f"{' and its envelope' if envelope_path(out).is_file() else ''} sealed in; ship it with "
+          f"quadgen export {out} --ship)")
+    return 0
+
+
 def _export(args: argparse.Namespace) -> int:
     scenario = get_scenario(args.scenario or "nominal").name
     actor = checkpoint_actor(args.checkpoint, scenario)
@@ -87,12 +112,15 @@ def export_main(argv: Sequence[str] | None = None) -> int:
     """Entry point of ``quadgen export``; returns the exit status (2 for bad input or an unwritable output)."""
     args = _parser().parse_args(list(sys.argv[1:] if argv is None else argv))
     try:
-        return _ship(args) if args.ship else _export(args)
-    except (ExportError, ScenarioError, ParamsError, WeightsError, OutputError) as exc:
+        if args.ship:
+            return _ship(args)
+        return _seal(args) if args.seal is not None else _export(args)
+    except (ExportError, ScenarioError, ParamsError, WeightsError, OutputError, CheckpointError) as exc:
         print(f"quadgen export: error: {exc}", file=sys.stderr)
         return 2
-    except OSError as exc:
-        print(f"quadgen export: error: {exc.filename or ''}: {exc.strerror or exc}", file=sys.stderr)
+    except OSError as exc:  # the file's name where the system gives one, then its reason (or the message)
+        where = f"{exc.filename}: " if exc.filename else ""
+        print(f"quadgen export: error: {where}{exc.strerror or exc}", file=sys.stderr)
         return 2
 
 

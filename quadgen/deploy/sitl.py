@@ -17,8 +17,9 @@ The score is the one of `quadgen.sim.metrics`: the RMSE of ||e_eta|| of the true
 sampled at the 900 agent steps (the controller's e_eta of the last controller step of each agent
 period, corrected by the attitude noise, yaw wrapped), its maximum, the six eq (26) bin counts and
 their reward sum.  With the same actor, this equals the Python-only evaluation
-(`quadgen.sim.runner.fly` with the float32 torch actor) to float precision (tests/test_sitl.py:
-3e-7 relative on `nominal` and `motor_lag`).  With measurement noise the two agree statistically,
+(`quadgen.sim.runner.fly` with the compressed actor the C computes,
+`quadgen.codegen.actor_quant.policy`) to float precision (tests/test_sitl.py: 1.1e-6 relative on
+`nominal`).  With measurement noise the two agree statistically,
 not sample for sample: the flight code builds the actor's observation from the measurement of the
 controller step it runs in, the Python environment from the previous step's (one noise draw apart).
 """

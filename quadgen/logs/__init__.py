@@ -2,6 +2,7 @@
 simulator, and a vehicle model fitted to it (`quadgen log`, `quadgen replay`, `quadgen identify`).
 
 - :mod:`reader`: parsing (pyulog), clear refusals, topics on one time base;
+- :mod:`integrity`: what a damaged log lost (truncation, corruption, dropouts), its refusal and ``--force``;
 - :mod:`signals`: attitude, references, position, motors from the standard PX4 topics;
 - :mod:`resample`: sample-and-hold and interpolation onto a uniform grid with gap limits;
 - :mod:`segments`: armed and airborne intervals, ``--from``/``--to`` windows;

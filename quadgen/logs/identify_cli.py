@@ -1,4 +1,4 @@
-"""`quadgen identify FILE.ulg [--out params.toml] [--params BASE] [--from T0 --to T1] [--json]`."""
+"""`quadgen identify FILE.ulg [--out params.toml] [--params BASE] [--from T0 --to T1] [--force] [--json]`."""
 
 from __future__ import annotations
 
@@ -11,6 +11,7 @@ from typing import Any
 from quadgen.io.atomic import write_text
 from quadgen.io.jsonout import dumps
 from quadgen.io.outputs import check_output_file
+from quadgen.logs import integrity
 from quadgen.logs.identify_report import identify_log
 from quadgen.logs.segments import Window, add_window_args
 from quadgen.model.params import load_params
@@ -46,6 +47,7 @@ def identify_main(argv: Sequence[str]) -> int:
                     "to a ULog.")
     parser.add_argument("file", type=Path, help="the flight log (.ulg), logged at the control rate (SDLOG_PROFILE)")
     add_window_args(parser)
+    integrity.add_force_arg(parser)
     parser.add_argument("--out", type=Path, help="write the fitted parameters to this TOML file")
     parser.add_argument("--params", help="base parameter TOML: the vehicle's mass, arm and cD_cL (default: shipped)")
     parser.add_argument("--window", type=float, default=1.0, help="integration window of the rate residuals, s")
@@ -55,7 +57,7 @@ def identify_main(argv: Sequence[str]) -> int:
     window = Window(args.t_from, args.t_to)
     if args.out is not None:
         check_output_file(args.out)
-    report, text = identify_log(args.file, window, base, args.window)
+    report, text = identify_log(args.file, window, base, args.window, refuse_damaged=not args.force)
     if args.out is not None:
         report["params_file"] = str(write_text(args.out, text))
     print(dumps(report) if args.json else _text(report))

@@ -17,6 +17,7 @@ from typing import Any
 import tomli_w
 
 from quadgen.io.atomic import write_text
+from quadgen.logs import integrity
 from quadgen.logs.errors import LogError
 from quadgen.logs.identify import FIT_UNITS, IdentResult, fit
 from quadgen.logs.identify_data import prepare
@@ -67,16 +68,22 @@ def write_params(path: str | Path, result: IdentResult, base: Params, log_name: 
     return write_text(path, params_text(result, base, log_name))
 
 
-def identify_log(path: str | Path, window: Window, base: Params, window_s: float = 1.0) -> tuple[dict[str, Any], str]:
+def identify_log(path: str | Path, window: Window, base: Params, window_s: float = 1.0,
+                 refuse_damaged: bool = False) -> tuple[dict[str, Any], str]:
     """(JSON-ready report, parameter-file text) of the fit to the log at ``path`` inside ``window``.
 
-    The text is built (and the fitted vehicle validated) before anything is written."""
+    A corrupt or truncated log is refused with ``refuse_damaged`` (``quadgen identify`` without
+    ``--force``), else fitted on what could be read, its damage in the warnings and in any refusal
+    (:mod:`quadgen.logs.integrity`).  The text is built (and the fitted vehicle validated) before
+    anything is written."""
     if not 0.05 <= window_s <= 10.0:
         raise LogError(f"the integration window must be between 0.05 and 10 s, got {window_s}")
     path = Path(path)
     log = open_log(path)
-    data = prepare(log, window.bounds(log), window_s=window_s)
-    result = fit(data, base)
+    integrity.check(log, force=not refuse_damaged)
+    with integrity.explain(log):
+        data = prepare(log, window.bounds(log), window_s=window_s)
+        result = fit(data, base)
     text = params_text(result, base, path.name)
     report = {"file": str(path), "segment": data.segment.to_dict(), "warnings": log.warnings + data.notes,
               "sources": data.sources, "base_params": base.source, **result.to_dict()}

@@ -1,4 +1,4 @@
-"""`quadgen log FILE.ulg [--from T0 --to T1] [--out DIR] [--json]`: the paper's metrics on a flight log."""
+"""`quadgen log FILE.ulg [--from T0 --to T1] [--out DIR] [--force] [--json]`: the paper's metrics on a flight log."""
 
 from __future__ import annotations
 
@@ -10,6 +10,7 @@ from typing import Any
 
 from quadgen.io.jsonout import dumps
 from quadgen.io.outputs import check_output_dir
+from quadgen.logs import integrity
 from quadgen.logs.reader import open_log
 from quadgen.logs.report import analyse_log, write_log_outputs
 from quadgen.logs.segments import Window, add_window_args
@@ -62,6 +63,7 @@ def log_main(argv: Sequence[str]) -> int:
     parser = argparse.ArgumentParser(prog="quadgen log", description="The paper's metrics and figures on a PX4 ULog.")
     parser.add_argument("file", type=Path, help="the flight log (.ulg)")
     add_window_args(parser)
+    integrity.add_force_arg(parser)
     parser.add_argument("--out", type=Path, help="folder for error_norm.png, position.png and reference.csv")
     parser.add_argument("--params", help="parameter TOML (its agent period sets the eq-26 rate)")
     parser.add_argument("--json", action="store_true", help="print one strict JSON object instead of a table")
@@ -71,7 +73,9 @@ def log_main(argv: Sequence[str]) -> int:
     if args.out is not None:
         check_output_dir(args.out)
     log = open_log(args.file)
-    report, arrays = analyse_log(log, window, params)
+    integrity.check(log, args.force)
+    with integrity.explain(log):
+        report, arrays = analyse_log(log, window, params)
     if args.out is not None:
         report["files"] = [str(p) for p in write_log_outputs(args.out, log, report, arrays)]
     print(dumps(report) if args.json else _text(report))

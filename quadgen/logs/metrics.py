@@ -165,6 +165,8 @@ def motor_saturation(log: FlightLogFile, segments: list[Segment]) -> dict[str, A
     if u.shape[0] == 0:
         raise LogError(f"{log.path}: actuator_motors has no sample in the airborne segments")
     finite = np.isfinite(u)
+    count = finite.sum(axis=0)
+    mean = np.where(count > 0, np.where(finite, u, 0.0).sum(axis=0) / np.maximum(count, 1), np.nan)  # NaN: no sample
     upper = finite & (u >= 1.0 - SAT_EPS)
     lower = finite & (u <= SAT_EPS)
     return {
@@ -173,7 +175,7 @@ def motor_saturation(log: FlightLogFile, segments: list[Segment]) -> dict[str, A
         "share_lower": float(np.mean(np.any(lower, axis=1))),
         "share_upper_per_motor": [float(v) for v in np.mean(upper, axis=0)],
         "share_lower_per_motor": [float(v) for v in np.mean(lower, axis=0)],
-        "mean_command": [float(v) for v in np.nanmean(np.where(finite, u, np.nan), axis=0)],
+        "mean_command": [float(v) for v in mean],
         "motors": int(u.shape[1]),
         "samples": int(u.shape[0]),
         "rate_hz": float(u.shape[0] / max(total_s(segments), 1e-9)),

@@ -3,7 +3,9 @@
 :func:`open_log` parses a ``.ulg`` file and checks it: a missing file, a file that is not a ULog
 (wrong magic bytes), one cut inside its header or message definitions, and one without any data
 are :class:`~quadgen.logs.errors.LogError`; a file cut in the middle of its data (a log whose writer
-stopped, e.g. on a crash) is read up to the cut and carries a warning.  A gzip-compressed log
+stopped, e.g. on a crash) or corrupt in it is read as far as pyulog can, and carries its
+:class:`~quadgen.logs.integrity.Integrity` and a warning (the commands refuse it without ``--force``:
+:func:`quadgen.logs.integrity.check`).  A gzip-compressed log
 (``.ulg.gz``) is read as the log it holds.  Times are seconds since the
 log's start (``ulog.start_timestamp``), the time base of ``--from``/``--to``.
 
@@ -26,12 +28,12 @@ from typing import Any
 import numpy as np
 
 from quadgen.logs.errors import LogError
+from quadgen.logs.integrity import HEADER_SIZE, Integrity, assess, walk_frames
 
 __all__ = ["FlightLogFile", "MAV_TYPE_NAMES", "open_log", "scan_messages"]
 
 #: The 7 magic bytes that start every ULog file ("ULog" 0x01 0x12 0x35), then a version byte.
 ULOG_MAGIC = b"\x55\x4c\x6f\x67\x01\x12\x35"
-_HEADER_SIZE = 16
 
 #: MAVLink MAV_TYPE values a log may name (the parameter MAV_TYPE; vehicle_status.vehicle_type differs).
 MAV_TYPE_NAMES: dict[int, str] = {
@@ -42,20 +44,10 @@ MAV_TYPE_NAMES: dict[int, str] = {
 
 
 def scan_messages(data: bytes) -> tuple[int, int]:
-    """Walk the ULog message frames after the 16-byte header: (bytes in whole messages, total bytes).
-
-    Each message is a 3-byte header (uint16 size, uint8 type) and ``size`` bytes.  The first value
-    is the end of the last complete message; it is less than the file size when the file was cut.
-    """
-    n = len(data)
-    pos = _HEADER_SIZE
-    while pos + 3 <= n:
-        (size,) = struct.unpack_from("<H", data, pos)
-        end = pos + 3 + size
-        if end > n:
-            break
-        pos = end
-    return pos, n
+    """(bytes in whole messages, total bytes) of a ULog's message frames
+    (:func:`quadgen.logs.integrity.walk_frames`): the first is less than the second when the file was cut."""
+    walk = walk_frames(data)
+    return walk.whole, walk.size
 
 
 @dataclass
@@ -65,6 +57,9 @@ class FlightLogFile:
     path: Path
     ulog: Any
     warnings: list[str] = field(default_factory=list)
+    integrity: Integrity = field(default_factory=lambda: Integrity(size=0, whole=0))
+    #: The latest timestamp (µs) once damaged samples were dropped; None: pyulog's ``last_timestamp``.
+    last_us: int | None = None
 
     # ------------------------------------------------------------------ time and topics
     @property
@@ -75,7 +70,8 @@ class FlightLogFile:
     @property
     def duration_s(self) -> float:
         """Seconds from the log's start to its last timestamp."""
-        return max(0.0, (int(self.ulog.last_timestamp) - self.t0_us) / 1e6)
+        last = self.ulog.last_timestamp if self.last_us is None else self.last_us
+        return max(0.0, (int(last) - self.t0_us) / 1e6)
 
     def topics(self) -> list[str]:
         """Names of the logged topics that hold data (instance 0 or any)."""
@@ -216,7 +212,7 @@ def open_log(path: str | Path, topics: Sequence[str] | None = None) -> FlightLog
         raise LogError(f"{path}: empty file, not a ULog file")
     if raw[: len(ULOG_MAGIC)] != ULOG_MAGIC[: len(raw)]:
         raise LogError(f"{path}: not a ULog file (it does not start with the ULog magic bytes)")
-    if len(raw) < _HEADER_SIZE:
+    if len(raw) < HEADER_SIZE:
         raise LogError(f"{path}: truncated ULog file ({len(raw)} bytes, shorter than the 16-byte header)")
     sink = io.StringIO()
     try:
@@ -224,18 +220,12 @@ def open_log(path: str | Path, topics: Sequence[str] | None = None) -> FlightLog
             ulog = ULog(io.BytesIO(raw), list(topics) if topics is not None else None)
     except (ULogException, struct.error, IndexError, KeyError, ValueError, UnicodeDecodeError) as exc:
         raise LogError(f"{path}: not a readable ULog file ({type(exc).__name__}: {exc})") from None
-    log = FlightLogFile(path=path, ulog=ulog)
-    whole, size = scan_messages(raw)
     if not ulog.data_list:
+        whole, size = scan_messages(raw)
         cut = f"; the file is cut after {whole} of {size} bytes" if whole < size else ""
         raise LogError(f"{path}: the ULog file holds no logged data (empty, or truncated in its header or "
                        f"message definitions){cut}")
-    if whole < size:
-        log.warnings.append(f"the file is truncated: its last message is cut at byte {whole} of {size}; "
-                            f"read {log.duration_s:.1f} s of data up to the cut")
-    if ulog.file_corruption:
-        log.warnings.append("pyulog found corrupt data in the file and skipped it")
-    if ulog.dropouts:
-        lost = sum(int(d.duration) for d in ulog.dropouts) / 1e3
-        log.warnings.append(f"the logger dropped data {len(ulog.dropouts)} times ({lost:.2f} s in all)")
+    integrity, last_us = assess(raw, ulog)
+    log = FlightLogFile(path=path, ulog=ulog, integrity=integrity, last_us=last_us)
+    log.warnings += integrity.problems(log.duration_s) + integrity.notes()
     return log

@@ -1,4 +1,4 @@
-"""`quadgen replay FILE.ulg [CHECKPOINT | --gains G] [--params P] [--scenario S] [--out DIR] [--json]`."""
+"""`quadgen replay FILE.ulg [CHECKPOINT | --gains G] [--params P] [--scenario S] [--out DIR] [--force] [--json]`."""
 
 from __future__ import annotations
 
@@ -8,8 +8,10 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
+from quadgen.io.inputs import seed
 from quadgen.io.jsonout import dumps
 from quadgen.io.outputs import check_output_dir
+from quadgen.logs import integrity
 from quadgen.logs.errors import LogError
 from quadgen.logs.reader import open_log
 from quadgen.logs.replay import replay, write_replay_outputs
@@ -55,8 +57,9 @@ def replay_main(argv: Sequence[str]) -> int:
     parser.add_argument("--params", help="parameter TOML of the simulated vehicle (e.g. from quadgen identify)")
     parser.add_argument("--scenario", default="nominal", help="disturbance scenario of the simulation")
     add_window_args(parser)
+    integrity.add_force_arg(parser)
     parser.add_argument("--out", type=Path, help="folder for replay_error_norm.png and replay_position.png")
-    parser.add_argument("--seed", type=int, default=0, help="disturbance seed of the simulated flight (default 0)")
+    parser.add_argument("--seed", type=seed, default=0, help="disturbance seed of the simulated flight (default 0)")
     parser.add_argument("--backend", default="c", choices=["c", "numpy", "casadi"],
                         help="simulator backend (default c)")
     parser.add_argument("--json", action="store_true", help="print one strict JSON object instead of a table")
@@ -74,8 +77,10 @@ def replay_main(argv: Sequence[str]) -> int:
     if args.out is not None:
         check_output_dir(args.out)
     log = open_log(args.file)
-    report, arrays = replay(log, window, params, args.scenario, gains=gains, policy=policy,
-                            backend=args.backend, seed=args.seed)
+    integrity.check(log, args.force)
+    with integrity.explain(log):
+        report, arrays = replay(log, window, params, args.scenario, gains=gains, policy=policy,
+                                backend=args.backend, seed=args.seed)
     report["controller"] = controller
     if args.out is not None:
         report["files"] = [str(p) for p in write_replay_outputs(args.out, report, arrays)]

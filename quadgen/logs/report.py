@@ -55,6 +55,7 @@ def analyse_log(log: FlightLogFile, window: Window, params: Params) -> tuple[dic
         "log": log.info(),
         "window": bounds.to_dict(),
         "warnings": list(log.warnings),
+        "integrity": log.integrity.to_dict(),
         "segments": {"armed": [s.to_dict() for s in armed], "airborne": [s.to_dict() for s in airborne],
                      "armed_s": total_s(armed), "airborne_s": total_s(airborne)},
     }

@@ -16,6 +16,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from quadgen.io.inputs import nonneg_float
 from quadgen.logs.errors import LogError
 from quadgen.logs.reader import FlightLogFile
 
@@ -61,10 +62,15 @@ class Window:
 
     def __post_init__(self) -> None:
         for name, v in (("--from", self.start), ("--to", self.end)):
-            if v is not None and not np.isfinite(v):
-                raise LogError(f"{name} must be a finite number of seconds, got {v!r}")
+            if v is not None and not (np.isfinite(v) and v >= 0):
+                raise LogError(f"{name} must be a finite number of seconds >= 0 (since the log's start), got {v!r}")
         if self.start is not None and self.end is not None and not self.end > self.start:
-            raise LogError(f"--to ({self.end} s) must be after --from ({self.start} s)")
+            raise LogError(f"--to ({self.end:g} s) must be after --from ({self.start:g} s)")
+
+    def describe(self) -> str:
+        """The window as the user gave it: ``--from 5 --to 20 s``, ``--from 100 s``, ``the whole log``."""
+        given = [f"{name} {v:g}" for name, v in (("--from", self.start), ("--to", self.end)) if v is not None]
+        return " ".join(given) + " s" if given else "the whole log"
 
     def bounds(self, log: FlightLogFile) -> Segment:
         """The window clipped to the log; LogError when it lies outside the log."""
@@ -72,7 +78,7 @@ class Window:
         hi = log.duration_s if self.end is None else float(self.end)
         lo, hi = max(lo, 0.0), min(hi, log.duration_s)
         if not hi > lo:
-            raise LogError(f"{log.path}: the window --from {self.start} --to {self.end} s holds no data "
+            raise LogError(f"{log.path}: the window {self.describe()} holds no data "
                            f"(the log spans 0 to {log.duration_s:.1f} s)")
         return Segment(lo, hi)
 
@@ -161,7 +167,7 @@ def total_s(segments: list[Segment]) -> float:
 
 def add_window_args(parser: argparse.ArgumentParser) -> None:
     """--from / --to (seconds since the log's start), the window of the three log commands (:class:`Window`)."""
-    parser.add_argument("--from", dest="t_from", type=float, metavar="T0",
-                        help="start of the analysed window, s since the log's start")
-    parser.add_argument("--to", dest="t_to", type=float, metavar="T1",
-                        help="end of the analysed window, s since the log's start")
+    parser.add_argument("--from", dest="t_from", type=nonneg_float, metavar="T0",
+                        help="start of the analysed window, s since the log's start (>= 0)")
+    parser.add_argument("--to", dest="t_to", type=nonneg_float, metavar="T1",
+                        help="end of the analysed window, s since the log's start (after --from)")

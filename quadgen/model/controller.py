@@ -240,15 +240,21 @@ def controller_step(ctrl: ca.SX, x_meas: ca.SX, ref: ca.SX, gains: ca.SX, c: Con
     Input validity is one rule (model/envelope.py): a measurement that is not finite or beyond its
     bound is replaced by 0 and flagged ``bad_input``; its axis drops the loops that need it (a
     position, a velocity).  A NaN reference element means "not controlled" (layout.REF); a finite
-    reference beyond its bound counts as NaN and is flagged.  The yaw reference falls back to the
-    measured yaw (no yaw error).  The mixer desaturates with attitude priority
-    (:func:`dynamics.desaturate`): motor thrusts are always finite and within [0, Tmax]."""
+    reference beyond its bound counts as NaN and is flagged, and so is a reference that leaves an axis
+    with nothing to control (its position, velocity and acceleration all NaN: PX4's invalid setpoint,
+    e.g. an all-NaN reference).  The yaw reference falls back to the measured yaw (no yaw error).
+    The mixer desaturates with attitude priority (:func:`dynamics.desaturate`): motor thrusts are
+    always finite and within [0, Tmax]."""
     x_ok = [_valid(v, envelope.STATE_BOUND[i]) for i, v in enumerate(ca.vertsplit(x_meas))]
     x_safe, bad_x = _sanitize(x_meas, ca.DM.zeros(layout.N_STATE), envelope.STATE_BOUND)
     ref_elems = ca.vertsplit(ref)
     ref_bad = ca.SX(0)
     for i, r in enumerate(ref_elems):
         ref_bad = ca.fmax(ref_bad, ca.fabs(r) > envelope.REF_BOUND[i])  # NaN compares false: not bad
+    # An axis (x, y, z) with no valid position, velocity or acceleration reference (layout.REF): the
+    # product of the three axes' counts of valid elements is 0 (small integers, exact in float).
+    given = [sum(_valid(ref[j], envelope.REF_BOUND[j]) for j in (axis, 4 + axis, 7 + axis)) for axis in range(3)]
+    ref_bad = ca.fmax(ref_bad, given[0] * given[1] * given[2] == 0)
     ctrl, bad_ctrl = _sanitize(ctrl, ca.DM.zeros(layout.N_CTRL), envelope.CTRL_BOUND)
     bad_input = ca.fmax(bad_x, ca.fmax(ref_bad, bad_ctrl))
     eta, omega = x_safe[6:9], x_safe[9:12]

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Any
 
 import casadi as ca
 import numpy as np
@@ -59,16 +60,42 @@ def attitude_poles(model: dict[str, ca.Function], params: Params) -> dict[str, n
     return {axis: np.linalg.eigvals(jac[np.ix_(idx, idx)]) for axis, idx in ATTITUDE_AXES.items()}
 
 
-def report(model: dict[str, ca.Function], params: Params) -> str:
-    """Human-readable self-check: hover trim and attitude poles (z and s = log(z)/dt)."""
-    trim = hover_trim(model, params)
-    lines = ["quadgen model self-check", "", "Hover trim (2 m, manual gains):"]
-    for i, (t, p) in enumerate(zip(trim.thrusts, trim.pwm, strict=True), start=1):
-        lines.append(f"  motor {i}: T = {t:.4f} N   PWM = {p:.1f} us")
-    lines += ["", f"Closed-loop attitude poles (discrete z at {params.controller.rate_hz:.0f} Hz, and s = ln(z)/dt):"]
+#: Units of :func:`record`'s values.
+UNITS = {"altitude_m": "m", "thrust_N": "N", "pwm_us": "us", "rate_hz": "Hz", "z_real": "1", "z_imag": "1",
+         "abs_z": "1", "s_real": "rad/s", "s_imag": "rad/s"}
+
+
+def record(model: dict[str, ca.Function], params: Params, altitude: float = 2.0) -> dict[str, Any]:
+    """The self-check as data (``quadgen selfcheck --json``): the hover trim at ``altitude`` and, per
+    attitude axis, the discrete poles z (sorted by |z|) with s = ln(z)/dt; ``stable`` when every |z| < 1."""
+    trim = hover_trim(model, params, altitude)
     dt = params.controller.dt
-    for axis, poles in attitude_poles(model, params).items():
-        for z in sorted(poles, key=lambda v: abs(v)):
+    poles: dict[str, list[dict[str, float]]] = {}
+    for axis, zs in attitude_poles(model, params).items():
+        poles[axis] = []
+        for z in sorted(zs, key=lambda v: abs(v)):
             s = np.log(complex(z)) / dt
-            lines.append(f"  {axis:5s} z = {z.real:+.6f}{z.imag:+.6f}j   s = {s.real:+9.3f}{s.imag:+9.3f}j rad/s")
+            poles[axis].append({"z_real": float(z.real), "z_imag": float(z.imag), "abs_z": float(abs(z)),
+                                "s_real": float(s.real), "s_imag": float(s.imag)})
+    return {
+        "params": params.source, "gains": "manual",
+        "hover_trim": {"altitude_m": altitude, "thrust_N": [float(t) for t in trim.thrusts],
+                       "pwm_us": [float(p) for p in trim.pwm]},
+        "rate_hz": float(params.controller.rate_hz), "attitude_poles": poles,
+        "stable": all(p["abs_z"] < 1.0 for ps in poles.values() for p in ps), "units": dict(UNITS),
+    }
+
+
+def report(model: dict[str, ca.Function], params: Params) -> str:
+    """Human-readable self-check (the text of :func:`record`): hover trim and attitude poles (z and s = log(z)/dt)."""
+    rec = record(model, params)
+    trim = rec["hover_trim"]
+    lines = ["quadgen model self-check", "", f"Hover trim ({trim['altitude_m']:g} m, manual gains):"]
+    for i, (t, p) in enumerate(zip(trim["thrust_N"], trim["pwm_us"], strict=True), start=1):
+        lines.append(f"  motor {i}: T = {t:.4f} N   PWM = {p:.1f} us")
+    lines += ["", f"Closed-loop attitude poles (discrete z at {rec['rate_hz']:.0f} Hz, and s = ln(z)/dt):"]
+    for axis, poles in rec["attitude_poles"].items():
+        for z in poles:
+            lines.append(f"  {axis:5s} z = {z['z_real']:+.6f}{z['z_imag']:+.6f}j   "
+                         f"s = {z['s_real']:+9.3f}{z['s_imag']:+9.3f}j rad/s")
     return "\n".join(lines)

@@ -114,11 +114,13 @@ def build_image(tree: Px4Tree, config: str, build_dir: Path, external: Path | No
     if not (tree.src / "platforms" / "nuttx" / "NuttX" / "nuttx" / ".git").exists():
         raise FirmwareError(f"NuttX is not in {tree.src}: run px4-tree without --sitl-only")
     build_dir = Path(build_dir)
+    tool = str(launcher(build_dir))          # (re)written: its flags may have changed since
     cache = build_dir / "CMakeCache.txt"
-    if cache.is_file() and re.search(r"^CMAKE_CXX_COMPILER_LAUNCHER:\w+=\S", cache.read_text(errors="replace"), re.M):
-        args: tuple[str, ...] = ()     # configured with a launcher already (this one, or px4-build's own)
+    m = re.search(r"^CMAKE_CXX_COMPILER_LAUNCHER:\w+=(\S+)", cache.read_text(errors="replace"), re.M) \
+        if cache.is_file() else None
+    if m and m.group(1) != tool:
+        args: tuple[str, ...] = ()     # configured with another launcher (px4-build's own): kept
     else:
-        tool = str(launcher(build_dir))
         args = (f"-DCMAKE_C_COMPILER_LAUNCHER={tool}", f"-DCMAKE_CXX_COMPILER_LAUNCHER={tool}")
     return tree.build(build_dir, external, say=say, board=config, cmake_args=args)
 

@@ -3,6 +3,11 @@
 Manual gains, the static-optimal gains (when a gains file is given or shipped for the scenario) and the
 tuned gains of the agent fly the same scenario with the same seeds; the RMSE of ||e_eta|| (true
 attitude) over the flight is compared.
+
+A flight that diverged (left the flight envelope, :mod:`quadgen.sim.divergence`) has no RMSE: its
+per-seed value is null, and so is the mean of its gain setting (and every change computed from it),
+so that a lost vehicle never averages into a plausible figure; ``diverged`` lists, per setting, the
+seed, time and reason of each.
 """
 
 from __future__ import annotations
@@ -17,6 +22,7 @@ from quadgen.model import layout
 from quadgen.model.params import load_params
 from quadgen.rl.checkpoint import load_actor
 from quadgen.rl.threads import one_torch_thread
+from quadgen.sim.divergence import summary_line
 from quadgen.sim.env import make_flight
 from quadgen.sim.gains_file import load_gains
 from quadgen.sim.metrics import rmse
@@ -97,9 +103,14 @@ def evaluate(checkpoint: Path, scenario: str = "nominal", trajectory: str = "pap
     out["guard"] = guard is not None
     if guard is not None:
         out["guard_engaged_share"] = float(np.mean(logs["tuned"].meta["guard_weight"] < 1.0 - 1e-3))
-    per_seed = {name: np.asarray(rmse(log.agent_err.T), dtype=float) for name, log in logs.items()}
+    per_seed = {name: np.where(log.diverged, np.nan, np.asarray(rmse(log.agent_err.T), dtype=float))
+                for name, log in logs.items()}
+    out["diverged"] = {name: [{"seed": s, **d.to_dict()} for s, d in zip(seeds, log.divergence, strict=True)
+                              if d is not None] for name, log in logs.items()}
+    out["_diverged_lines"] = {name: summary_line(name, log.divergence, seeds) for name, log in logs.items()
+                              if log.diverged.any()}
     for name, values in per_seed.items():
-        out[f"{name}_rmse"] = float(np.mean(values))
+        out[f"{name}_rmse"] = float(np.mean(values))  # NaN (null) where a seed diverged
     out["per_seed_rmse"] = {name: values.tolist() for name, values in per_seed.items()}
     out["change_pct"] = _change_pct(out["tuned_rmse"], out["manual_rmse"])
     if "static_rmse" in out:
@@ -114,22 +125,31 @@ def evaluate(checkpoint: Path, scenario: str = "nominal", trajectory: str = "pap
     return out
 
 
+def _row(label: str, value: float, pct: float, diverged: str | None) -> str:
+    if diverged is not None:
+        return f"  {label:16s} {'-':>12s} {'-':>9s}   {diverged}"
+    change = f"{pct:+8.1f} %" if np.isfinite(pct) else f"{'-':>8s}  "
+    return f"  {label:16s} {value:12.5e} {change}"
+
+
 def format_table(res: dict) -> str:
-    """The paper's table: RMSE manual, [static,] tuned, change in %."""
-    rows = [("manual gains", res["manual_rmse"], 0.0)]
+    """The paper's table: RMSE manual, [static,] tuned, change in %; a setting with a diverged flight
+    says so instead of a figure."""
+    lost = res.get("_diverged_lines", {})
+    rows = [("manual gains", "manual", res["manual_rmse"], 0.0)]
     if "static_rmse" in res:
-        rows.append(("static optimum", res["static_rmse"], res["static_change_pct"]))
-    rows.append(("RL fine-tuned", res["tuned_rmse"], res["change_pct"]))
+        rows.append(("static optimum", "static", res["static_rmse"], res["static_change_pct"]))
+    rows.append(("RL fine-tuned", "tuned", res["tuned_rmse"], res["change_pct"]))
     lines = [f"RMSE of ||e_eta|| over the flight, scenario '{res['scenario']}', trajectory {res['trajectory']} "
              f"(seeds {res['seeds']})", f"  agent: {res['checkpoint']}",
              f"  {'gains':16s} {'RMSE (rad)':>12s} {'change':>9s}"]
-    lines += [f"  {name:16s} {value:12.5e} {pct:+8.1f} %" for name, value, pct in rows]
-    if "tuned_vs_static_pct" in res:
+    lines += [_row(label, value, pct, lost.get(name)) for label, name, value, pct in rows]
+    if "tuned_vs_static_pct" in res and not {"tuned", "static"} & set(lost):
         line = f"  RL fine-tuned vs static optimum: {res['tuned_vs_static_pct']:+.2f} %"
         if res.get("tuned_vs_static_seeds", 0) > 1:
             line += (f" (per seed {res['tuned_vs_static_mean_pct']:+.2f} +- {res['tuned_vs_static_sem_pct']:.2f} %,"
                      f" better on {res['tuned_vs_static_wins']} of {res['tuned_vs_static_seeds']})")
         lines.append(line)
-    if res.get("paper_task"):
+    if res.get("paper_task") and not lost:
         lines.append("  (paper, simulation: 12.75e-3 manual vs 11.17e-3 tuned, -12.4 %)")
     return "\n".join(lines)

@@ -1,5 +1,10 @@
 """`quadgen evaluate`: the paper's table (section 5.2-5.3) and figures 6-7, plus the static baseline,
-for the agent as deployed (through its run-time guard, docs/guard.md)."""
+for the agent as deployed (through its run-time guard, docs/guard.md).
+
+Exit status: 0, 2 for bad input (an input beyond the plausible envelope included, docs/plausibility.md,
+unless ``--force``; more than :data:`quadgen.io.inputs.MAX_SEEDS` seeds), and
+:data:`quadgen.sim.divergence.EXIT_DIVERGED` (3) when any flight diverged (the table and the figures
+are written; the diverged settings' numbers are null)."""
 
 from __future__ import annotations
 
@@ -11,7 +16,7 @@ from pathlib import Path
 from quadgen.deploy.envelope import guard_arrays
 from quadgen.io import jsonout
 from quadgen.io.atomic import write_text
-from quadgen.io.inputs import positive_int, seed
+from quadgen.io.inputs import check_batch, seed, seed_count
 from quadgen.io.outputs import check_output_dir
 from quadgen.model import layout
 from quadgen.model.params import load_params
@@ -19,7 +24,9 @@ from quadgen.rl.checkpoint import load_actor
 from quadgen.rl.evaluate import evaluate, format_table
 from quadgen.rl.evaluate_figures import write_figures
 from quadgen.rl.shipped import shipped_agent, shipped_static
+from quadgen.sim.divergence import EXIT_DIVERGED
 from quadgen.sim.gains_file import load_gains
+from quadgen.sim.input_envelope import check_flight_inputs
 from quadgen.sim.params_record import params_note, params_summary, params_toml
 from quadgen.sim.plant_params import load_plant_params, plant_toml
 from quadgen.sim.scenarios import get_scenario, scenario_names
@@ -43,8 +50,8 @@ def evaluate_main(argv: Sequence[str]) -> int:
     parser.add_argument("--trajectory", default="paper",
                         help="paper (default), helix, or a CSV file with columns t,x,y,z,yaw (NED, m, rad)")
     parser.add_argument("--seed", type=seed, default=0, help="first disturbance seed (default 0)")
-    parser.add_argument("--seeds", type=positive_int, default=1, metavar="K",
-                        help="number of seeded flights averaged, seeds SEED to SEED+K-1 (default 1)")
+    parser.add_argument("--seeds", type=seed_count, default=1, metavar="K",
+                        help="number of seeded flights averaged, seeds SEED to SEED+K-1 (default 1, at most 1000)")
     parser.add_argument("--static", default="auto",
                         help="static gains TOML to compare, 'auto' (quadgen/data/static_<scenario>.toml where "
                              "shipped; default) or 'none'")
@@ -57,22 +64,34 @@ def evaluate_main(argv: Sequence[str]) -> int:
                         help="folder for fig6_error_norm.png, fig7_gains.png and params_used.toml")
     parser.add_argument("--no-guard", action="store_true",
                         help="fly the raw policy, without the deployed agent's run-time guard (docs/guard.md)")
+    parser.add_argument("--force", action="store_true",
+                        help="fly inputs beyond the plausible envelope (docs/plausibility.md: wind, motor lag, mass "
+                             "and inertia ratios, rates, static gains outside the optimiser's box), noting each")
     parser.add_argument("--json", action="store_true", help="print one JSON object (with a units map) instead")
     args = parser.parse_args(argv)
     # Every input, then the outputs, before any flight.
     params = load_params(args.params)
     scen = get_scenario(args.scenario)  # a name or a scenario file; its name picks the shipped agent
     plant = load_plant_params(args.plant_params, params) if args.plant_params is not None else None
-    flight_trajectory(args.trajectory, params)
+    trajectory = flight_trajectory(args.trajectory, params)
+    check_batch(args.seeds, int(round(trajectory.duration / params.agent.period_s)))
     ckpt = args.checkpoint if args.checkpoint is not None else shipped_agent(scen)
     load_actor(ckpt, obs_dim=layout.N_OBS, act_dim=layout.N_TUNED)
+    static_gains = None
     if args.static == "auto":
         static = shipped_static(scen)
+        if static is not None and params.gains != load_params().gains:
+            # The shipped static optima were searched in the box of the paper's manual gains: not this controller's.
+            print(f"note: {static.name} is the optimum around the paper's manual gains, not those of {params.source}: "
+                  "no static comparison (--static FILE gives one)", file=sys.stderr)
+            static = None
     elif args.static == "none":
         static = None
     else:
         static = Path(args.static)
-        load_gains(static, params)
+    if static is not None:
+        static_gains = load_gains(static, params)
+    check_flight_inputs(params, scen, args.scenario, plant, static_gains, str(static), force=args.force)
     if args.out is not None:
         check_output_dir(args.out)
     note = params_note(params)
@@ -96,6 +115,10 @@ def evaluate_main(argv: Sequence[str]) -> int:
         print(format_table(res))
         if files:
             print(f"  figures in {args.out}/")
+    if res["_diverged_lines"]:
+        for line in res["_diverged_lines"].values():
+            print(f"quadgen evaluate: {line}", file=sys.stderr)
+        return EXIT_DIVERGED
     return 0
 
 

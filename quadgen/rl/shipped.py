@@ -4,7 +4,8 @@ One rule for every command that flies an agent without being given one (``evalua
 ``export``, the robustness matrix) and for the actor baked into ``generated/c``: the one shipped
 default agent, ``quadgen/data/default_agent.pt``, robust-trained for every scenario
 (docs/robustness.md).  Per-scenario agents (``agent_outdoor.pt``) remain as extras, flown only when
-their path is given.
+their path is given.  Both are sealed checkpoints: they carry the digest of their tensors and the
+envelope beside them (quadgen.rl.checkpoint), so every command that flies them verifies them first.
 """
 
 from __future__ import annotations

@@ -16,7 +16,11 @@ stored as non-terminal so the critic bootstraps through it; only ``terminated`` 
 Training stops when the mean reward of the last ``reward_window`` episodes exceeds
 ``baseline_reward + reward_margin`` (the manual-gain episode reward, docs/spec.md section 5), or at a budget.
 Resuming a run whose budget is already spent (or whose reward rule already fired) is refused
-(:class:`BudgetSpent`) before anything is written.
+(:class:`BudgetSpent`) before anything is written.  A resume reads ``out_dir/last.pt``, or the
+checkpoint ``resume_from`` names (e.g. a ``ckpt_XXXXXX.pt`` of the run when ``last.pt`` is damaged:
+the error for a damaged one names the intact numbered checkpoints beside it,
+:func:`load_resume_checkpoint`); the episodes logged after that checkpoint are dropped, and the
+numbered checkpoints after it are replaced as the run reaches them.
 Ctrl-C (or SIGTERM) finishes the current step, writes a checkpoint and returns with
 ``stop_reason = "interrupted"`` and the signal; ``resume=True`` then continues
 exactly (bitwise, same machine and thread count) when the env offers ``get_state()/set_state()`` and
@@ -60,6 +64,7 @@ from quadgen.rl.checkpoint import (
     LAST,
     CheckpointError,
     checkpoint_name,
+    intact_checkpoints,
     load_checkpoint,
     prune_checkpoints,
     publish_last,
@@ -373,6 +378,30 @@ _SPENT = {
 }
 
 
+def _same_file(a: Path, b: Path) -> bool:
+    """Whether ``a`` and ``b`` are one file (``last.pt`` is a hard link to its numbered checkpoint)."""
+    try:
+        return a.samefile(b)
+    except OSError:
+        return False
+
+
+def load_resume_checkpoint(path: str | Path, map_location: Any = "cpu") -> dict[str, Any]:
+    """:func:`~quadgen.rl.checkpoint.load_checkpoint` for a resume: when the checkpoint is missing or
+    damaged, the CheckpointError also names the intact numbered checkpoints beside it (newest first)
+    and how to continue from one."""
+    path = Path(path)
+    try:
+        return load_checkpoint(path, map_location=map_location)
+    except CheckpointError as exc:
+        intact = [p for p in intact_checkpoints(path.parent) if p.name != path.name and not _same_file(p, path)]
+        if not intact:
+            raise
+        names = ", ".join(p.name for p in intact[:3]) + (f" and {len(intact) - 3} older" if len(intact) > 3 else "")
+        raise CheckpointError(exc.path, f"{exc.problem}; intact beside it: {names}: continue the run from the newest "
+                                        f"with --resume-from {intact[0]}") from exc
+
+
 def spent_budget(cfg: TrainConfig, checkpoint: Mapping[str, Any], out_dir: str | Path = "") -> None:
     """BudgetSpent when the run whose checkpoint data this is has nothing left to do under ``cfg``'s
     budgets (checked before a resume flies anything; the reward rule is checked by :func:`train`)."""
@@ -425,12 +454,14 @@ def train(
     extra_files: Mapping[str, str] | None = None,
     snapshot: Callable[[float, Actor, dict[str, int]], None] | None = None,
     snapshot_every_s: float = 5.0,
+    resume_from: str | Path | None = None,
 ) -> TrainResult:
     """Train a DDPG/TD3 agent on ``env_factory(cfg.num_envs)``; write logs and checkpoints to ``out_dir``.
 
     ``baseline_reward``: the manual-gain episode reward; None disables the reward stop rule.
     ``resume``: continue from ``out_dir/last.pt`` (budget, stop and checkpoint fields of ``cfg`` may
     differ from the checkpoint's, nothing else); :class:`BudgetSpent` when nothing is left to do.
+    ``resume_from``: with ``resume``, the checkpoint to continue from instead of ``out_dir/last.pt``.
     ``overwrite``: a fresh run into a folder holding another run deletes the old run's files first
     (else :class:`~quadgen.rl.run_folder.RunFolderError`, before anything is written).
     ``evaluator``: scores the deterministic actor (higher is better, e.g. minus the RMSE of a greedy
@@ -451,9 +482,10 @@ def train(
     check_device(cfg)
     if out_dir.exists() and not out_dir.is_dir():
         raise RunFolderError(f"{out_dir}: exists and is a file, not a folder")
+    source = Path(resume_from) if resume_from is not None else out_dir / LAST
     if resume:
-        if not (out_dir / LAST).is_file():
-            load_checkpoint(out_dir / LAST)  # the reason, in one CheckpointError (missing, a folder)
+        if not source.is_file():
+            load_resume_checkpoint(source)  # the reason, in one CheckpointError (missing, a folder)
     elif run_files(out_dir) and not overwrite:
         raise RunFolderError(
             f"{out_dir} already holds a training run ({', '.join(p.name for p in run_files(out_dir)[:4])}"
@@ -467,8 +499,8 @@ def train(
     try:
         with lock_run_folder(out_dir):
             remove_stale_run_temps(out_dir)
-            return _train_locked(env_factory, cfg, out_dir, baseline_reward, resume, progress, evaluator,
-                                 overwrite, dict(extra_files or {}), snapshot, snapshot_every_s)
+            return _train_locked(env_factory, cfg, out_dir, baseline_reward, source if resume else None, progress,
+                                 evaluator, overwrite, dict(extra_files or {}), snapshot, snapshot_every_s)
     except BaseException:
         if created:  # nothing of the run was written: leave no empty folder behind
             with contextlib.suppress(OSError):
@@ -479,14 +511,16 @@ def train(
 
 
 def _train_locked(env_factory: Callable[[int], Any], cfg: TrainConfig, out_dir: Path,
-                  baseline_reward: float | None, resume: bool, progress: bool,
+                  baseline_reward: float | None, source: Path | None, progress: bool,
                   evaluator: Callable[[Actor], float] | None, overwrite: bool,
                   extra_files: dict[str, str],
                   snapshot: Callable[[float, Actor, dict[str, int]], None] | None = None,
                   snapshot_every_s: float = 5.0) -> TrainResult:
-    """:func:`train` in a folder this process holds locked."""
+    """:func:`train` in a folder this process holds locked; ``source``: the checkpoint a resume continues
+    from (None: a fresh run)."""
     import torch
 
+    resume = source is not None
     torch.set_num_threads(cfg.torch_threads)
     random.seed(cfg.seed)
     torch.manual_seed(cfg.seed)
@@ -511,10 +545,9 @@ def _train_locked(env_factory: Callable[[int], Any], cfg: TrainConfig, out_dir: 
     loop = LoopState(obs=obs, ep_return=np.zeros(n_envs), ep_len=np.zeros(n_envs, dtype=np.int64),
                      autoreset=np.zeros(n_envs, dtype=bool))
 
-    if resume:
-        path = out_dir / LAST
-        data = load_checkpoint(path, map_location=agent.device)
-        restored = _restore(path, data, cfg, agent, buffer, noise, replay_rng, loop, env)
+    if source is not None:
+        data = load_resume_checkpoint(source, map_location=agent.device)
+        restored = _restore(source, data, cfg, agent, buffer, noise, replay_rng, loop, env)
         spent = _stop_reason(cfg, loop, deque(loop.window, maxlen=cfg.reward_window), baseline_reward,
                              loop.wall_s)
         if spent:

@@ -16,10 +16,10 @@ from quadgen.io import jsonout
 from quadgen.io.inputs import InputError, nonneg_float, positive_int, seed
 from quadgen.io.outputs import check_output_dir
 from quadgen.model.params import load_params
-from quadgen.rl.checkpoint import load_checkpoint
+from quadgen.rl.checkpoint import LAST
 from quadgen.rl.config import ConfigError, check_device, load_train_config, shipped_configs
 from quadgen.rl.run_folder import RunFolderError, latest_run_dir, next_run_dir, run_files
-from quadgen.rl.train import spent_budget, train
+from quadgen.rl.train import load_resume_checkpoint, spent_budget, train
 from quadgen.rl.training_task import (
     env_factory,
     greedy_evaluator,
@@ -51,7 +51,8 @@ def _parser():
                     "the checkpoints ckpt_NNNNNN.pt, last.pt and best.pt into its own folder.",
         epilog="A fresh run never writes into a folder that holds another run: without --out it takes the next "
                "free runs/train-NNN; an --out that holds a run needs --resume (continue it) or --force (replace "
-               "it). Ctrl-C saves a checkpoint and exits with status 130.")
+               "it). --resume-from OUT/ckpt_NNNNNN.pt continues it from that checkpoint (when last.pt is damaged). "
+               "Ctrl-C saves a checkpoint and exits with status 130.")
     p.add_argument("--config", type=Path, metavar="FILE",
                    help="training TOML overriding quadgen/data/default_train.toml, or the name of a shipped "
                         f"one: {', '.join(shipped_configs())} (with --resume: default OUT/config.toml)")
@@ -70,6 +71,10 @@ def _parser():
     p.add_argument("--seed", type=seed, default=None, metavar="N",
                    help="random seed of the networks, noise and training flights (default: the config's, 0)")
     p.add_argument("--resume", action="store_true", help="continue the run in OUT exactly from OUT/last.pt")
+    p.add_argument("--resume-from", type=Path, default=None, metavar="CKPT",
+                   help="continue the run in CKPT's folder (OUT) from CKPT instead of last.pt, e.g. an intact "
+                        "OUT/ckpt_NNNNNN.pt when last.pt is damaged; the episodes after it are dropped from the "
+                        "log (implies --resume)")
     p.add_argument("--force", action="store_true",
                    help="start a fresh run in an --out that holds another run, deleting that run's files")
     p.add_argument("--episodes", type=positive_int, default=None, metavar="N",
@@ -136,23 +141,38 @@ def _plant(given: Path | None, params, resumed: Path | None):
     return before if plant is None else plant
 
 
-def train_main(argv: Sequence[str]) -> int:
-    """Entry of `quadgen train`."""
-    args = _parser().parse_args(argv)
-    # 1. The run folder.
-    if args.resume and args.force:
-        raise InputError("--resume continues the run in OUT, --force replaces it: give one of them")
+def _run_folder(args: argparse.Namespace) -> tuple[Path, Path | None]:
+    """The run folder and, resuming, the checkpoint the run continues from (OUT/last.pt or --resume-from)."""
+    resume = args.resume or args.resume_from is not None
+    if resume and args.force:
+        flag = "--resume-from" if args.resume_from is not None else "--resume"
+        raise InputError(f"{flag} continues the run in OUT, --force replaces it: give one of them")
+    if args.resume_from is not None:
+        folder = args.resume_from.parent
+        if args.out is not None and args.out.resolve() != folder.resolve():
+            raise InputError(f"--resume-from {args.resume_from} is a checkpoint of the run in {folder}, not of "
+                             f"--out {args.out}: a run continues in its own folder")
+        return (args.out if args.out is not None else folder), args.resume_from
     if args.out is not None:
         out = args.out
-    elif args.resume:
+    elif resume:
         out = latest_run_dir()
         if out is None:
             raise InputError("--resume without --out: no runs/train-NNN with a last.pt to continue; give --out DIR")
     else:
         out = next_run_dir()
+    return out, (out / LAST if resume else None)
+
+
+def train_main(argv: Sequence[str]) -> int:
+    """Entry of `quadgen train`."""
+    args = _parser().parse_args(argv)
+    # 1. The run folder.
+    out, source = _run_folder(args)
+    args.resume = source is not None
     recorded = _recorded(out) if args.resume else {}
-    if args.resume and not (out / "last.pt").is_file():
-        load_checkpoint(out / "last.pt")  # the reason, in one line
+    if source is not None and not source.is_file():
+        load_resume_checkpoint(source)  # the reason, in one line
     if not args.resume and not args.force and run_files(out):
         raise RunFolderError(f"{out} already holds a training run: continue it with --resume, replace it with "
                              "--force, or choose another --out")
@@ -180,9 +200,8 @@ def train_main(argv: Sequence[str]) -> int:
         config_file = out / "config.toml"
     cfg = load_train_config(config_file, overrides)
     check_device(cfg)
-    if args.resume:  # a spent budget is refused now, before the baseline flights
-
-        spent_budget(cfg, load_checkpoint(out / "last.pt"), out)
+    if source is not None:  # a spent budget is refused now, before the baseline flights
+        spent_budget(cfg, load_resume_checkpoint(source), out)
     if abs(cfg.Ts - params.agent.period_s) > 1e-12:
         raise ConfigError(f"'Ts' = {cfg.Ts:g} s in the training config, but the environment's agent period is "
                           f"{params.agent.period_s:g} s (parameter agent.period_s): the OU noise would be scaled "
@@ -204,7 +223,9 @@ def train_main(argv: Sequence[str]) -> int:
 
     # 3. The outputs, before the long work.
     check_output_dir(out)
-    print(f"quadgen train: {'resuming' if args.resume else 'training into'} {out}", file=sys.stderr)
+    start = f"resuming {out} from {source.name}" if source is not None and source.name != LAST else (
+        f"resuming {out}" if source is not None else f"training into {out}")
+    print(f"quadgen train: {start}", file=sys.stderr)
     run = {"format": "quadgen.train.run", "scenario": scenario, "reward": reward, "eval_seeds": eval_seeds,
            "init_gains": str(args.init_gains) if args.init_gains else recorded.get("init_gains"),
            "params": params_summary(params)}
@@ -223,7 +244,7 @@ def train_main(argv: Sequence[str]) -> int:
     res = train(env_factory(params, scenario, reward, cfg, plant), cfg, out, baseline_reward=baseline,
                 resume=args.resume, progress=not args.no_progress,
                 evaluator=greedy_evaluator(params, scenario, eval_seeds, plant), overwrite=args.force,
-                extra_files=extra)
+                extra_files=extra, resume_from=source)
     summary = {"stop_reason": res.stop_reason, "episodes": res.episodes, "env_steps": res.env_steps,
                "updates": res.updates, "wall_s": res.wall_s, "mean_reward": res.mean_reward,
                "baseline_reward": baseline, "manual_rmse": manual_rmse, "out": str(out),

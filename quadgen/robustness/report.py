@@ -4,7 +4,9 @@ summary, the JSON and the heat map.
 A cell's ``agent_vs_manual_pct`` is the mean over its seeds of the per-seed change of the RMSE of
 ||e_eta|| (``100 (agent / manual - 1)``, the same disturbance realisation seed by seed), its
 ``_sem_pct`` the standard error of that mean, ``agent_wins_vs_manual`` the seeds where the agent's
-RMSE is lower (:func:`quadgen.rl.evaluate.paired_change`).
+RMSE is lower (:func:`quadgen.rl.evaluate.paired_change`).  A flight that diverged has no RMSE (NaN,
+:mod:`quadgen.sim.divergence`): its cell's means and changes are null and ``diverged`` counts such
+flights per gain setting.
 """
 
 from __future__ import annotations
@@ -24,12 +26,13 @@ __all__ = ["CELL_KEYS", "UNITS", "cell_records", "heatmap", "report", "summary"]
 CELL_KEYS: tuple[str, ...] = (
     "condition", "trajectory", "mismatch", "seeds", "manual_rmse", "static_rmse", "agent_rmse",
     "agent_vs_manual_pct", "agent_vs_manual_sem_pct", "agent_vs_static_pct", "agent_vs_static_sem_pct",
-    "agent_wins_vs_manual",
+    "agent_wins_vs_manual", "diverged",
 )
 UNITS = {"manual_rmse": "rad", "static_rmse": "rad", "agent_rmse": "rad", "agent_vs_manual_pct": "%",
          "agent_vs_manual_sem_pct": "%", "agent_vs_static_pct": "%", "agent_vs_static_sem_pct": "%",
          "agent_wins_vs_manual": "seeds", "seeds": "seeds per cell", "wall_s": "s",
-         "worse_than_manual": "cells", "mean_agent_vs_manual_pct": "%", "mean_agent_vs_static_pct": "%"}
+         "worse_than_manual": "cells", "mean_agent_vs_manual_pct": "%", "mean_agent_vs_static_pct": "%",
+         "diverged": "flights", "diverged_cells": "cells"}
 
 
 def cell_records(groups: Sequence[GroupResult], mismatch_names: Sequence[str],
@@ -48,6 +51,7 @@ def cell_records(groups: Sequence[GroupResult], mismatch_names: Sequence[str],
                 "agent_vs_manual_pct": vm["x_mean_pct"], "agent_vs_manual_sem_pct": vm["x_sem_pct"],
                 "agent_vs_static_pct": vs["x_mean_pct"], "agent_vs_static_sem_pct": vs["x_sem_pct"],
                 "agent_wins_vs_manual": vm["x_wins"],
+                "diverged": {k: int(np.count_nonzero(np.isnan(g.rmse[k][j]))) for k in ("manual", "static", "agent")},
             })
     return cells
 
@@ -60,6 +64,12 @@ def _worse(cell: Mapping[str, Any], against: str) -> bool:
     return bool(pct > 1.0 or (sem is not None and np.isfinite(sem) and pct > 2.0 * sem))
 
 
+def _nanmean(values: np.ndarray) -> float:
+    """The mean of the finite values, NaN where none is (every cell's flights diverged), without a warning."""
+    finite = values[np.isfinite(values)]
+    return float(finite.mean()) if finite.size else float("nan")
+
+
 def summary(cells: Sequence[Mapping[str, Any]]) -> dict[str, Any]:
     """Over all cells: mean paired changes, the worst cell, cells worse than manual and than static
     (mean change above +1 % or more than two standard errors above 0)."""
@@ -68,13 +78,13 @@ def summary(cells: Sequence[Mapping[str, Any]]) -> dict[str, Any]:
     worst = int(np.nanargmax(vm)) if np.isfinite(vm).any() else 0
     best = int(np.nanargmin(vm)) if np.isfinite(vm).any() else 0
     return {
-        "cells": len(cells), "mean_agent_vs_manual_pct": float(np.nanmean(vm)),
-        "mean_agent_vs_static_pct": float(np.nanmean(vs)),
+        "cells": len(cells), "mean_agent_vs_manual_pct": _nanmean(vm), "mean_agent_vs_static_pct": _nanmean(vs),
         "worse_than_manual": sum(_worse(c, "manual") for c in cells),
         "worse_than_static": sum(_worse(c, "static") for c in cells),
         "better_than_manual": sum(bool(c["agent_vs_manual_pct"] < 0
                                        and c["agent_vs_manual_pct"] < -2.0 * (c["agent_vs_manual_sem_pct"] or 0.0))
                                   for c in cells),
+        "diverged_cells": sum(any(c["diverged"].values()) for c in cells),
         "worst_cell": {k: cells[worst][k] for k in ("condition", "trajectory", "mismatch", "agent_vs_manual_pct")},
         "best_cell": {k: cells[best][k] for k in ("condition", "trajectory", "mismatch", "agent_vs_manual_pct")},
     }
@@ -82,7 +92,8 @@ def summary(cells: Sequence[Mapping[str, Any]]) -> dict[str, Any]:
 
 def report(groups: Sequence[GroupResult], matrix: Any, candidate: Any, static_name: str, wall_s: float,
            condition_names: Mapping[str, str] | None = None) -> dict[str, Any]:
-    """The JSON of a matrix run: ``{"agent", "static", "cells": [...], ...}`` with a units map."""
+    """The JSON of a matrix run: ``{"agent", "static", "cells": [...], ...}`` with a units map (the
+    summary None while no group has finished)."""
     cells = cell_records(groups, list(matrix.mismatches), condition_names)
     walls = {k: sum(g.wall_s[k] for g in groups) for k in ("manual", "static", "agent")}
     return {
@@ -92,7 +103,7 @@ def report(groups: Sequence[GroupResult], matrix: Any, candidate: Any, static_na
         "trajectories": list(matrix.trajectories),
         "mismatches": {k: {"mass_factor": v[0], "inertia_factor": v[1]} for k, v in matrix.mismatches.items()},
         "seed_list": [int(s) for s in matrix.seeds],
-        "cells": cells, "summary": summary(cells),
+        "cells": cells, "summary": summary(cells) if cells else None,
         "wall_s": round(wall_s, 1), "flight_wall_s": {k: round(v, 1) for k, v in walls.items()},
         "units": UNITS,
     }

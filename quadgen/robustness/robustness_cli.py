@@ -1,20 +1,22 @@
 """`quadgen robustness [CHECKPOINT | GAINS.toml]`: the robustness matrix of an agent (or a gains file).
 
 Conditions x trajectories x vehicle mismatch, manual gains, a static gain set and the candidate on the
-same paired seeds per cell; writes ``DIR/robustness.json`` and ``DIR/robustness.png`` (a heat map)
-and prints the summary.  Definitions: docs/robustness.md.
+same paired seeds per cell; writes ``DIR/robustness.json`` after every group (marked partial until the
+last, :mod:`quadgen.robustness.progress`; ``--resume`` flies only what it lacks), then
+``DIR/robustness.png`` (a heat map), and prints the summary.  Definitions: docs/robustness.md.
 """
 
 from __future__ import annotations
 
 import argparse
+import contextlib
 import sys
 import time
 from collections.abc import Sequence
 from pathlib import Path
+from typing import Any
 
 from quadgen.io import jsonout
-from quadgen.io.atomic import write_text
 from quadgen.io.inputs import InputError, positive_int, seed
 from quadgen.io.outputs import check_output_dir
 from quadgen.model.params import load_params
@@ -29,8 +31,10 @@ from quadgen.robustness.matrix import (
     TRAJECTORIES,
     matrix_seeds,
 )
-from quadgen.robustness.report import heatmap, report
-from quadgen.robustness.runner import load_candidate, run_matrix
+from quadgen.robustness.progress import RECORD, load_resumable, record, run_config, write_record
+from quadgen.robustness.report import heatmap
+from quadgen.robustness.runner import GroupResult, load_candidate, run_matrix
+from quadgen.sim.divergence import EXIT_DIVERGED
 from quadgen.sim.gains_file import load_gains
 from quadgen.sim.params_record import params_note
 from quadgen.sim.scenarios import get_scenario
@@ -53,7 +57,8 @@ def _parser() -> argparse.ArgumentParser:
                     "gains, a static gain set and the candidate (an agent checkpoint through its run-time guard, as "
                     "deployed, or a gains file) fly the same seeds; per cell the mean RMSE of ||e_eta|| and the "
                     "paired change of the candidate vs manual and vs static (standard error, wins). Writes "
-                    "DIR/robustness.json and the heat map DIR/robustness.png.")
+                    "DIR/robustness.json after every group (marked partial until the last; --resume continues it) "
+                    "and, at the end, the heat map DIR/robustness.png.")
     p.add_argument("candidate", nargs="?", type=Path, default=None,
                    help="a quadgen train checkpoint, or a gains TOML (flown as fixed gains); default: the shipped "
                         "default agent quadgen/data/default_agent.pt")
@@ -79,6 +84,10 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--params", type=Path, metavar="FILE", help="parameter TOML overriding the defaults")
     p.add_argument("--out", type=Path, default=Path("out") / "robustness", metavar="DIR",
                    help="folder for robustness.json and robustness.png (default out/robustness)")
+    p.add_argument("--resume", action="store_true",
+                   help="continue the run recorded in DIR/robustness.json (after a Ctrl-C or a crash): fly only the "
+                        "groups it lacks; refused when its candidate, static set, parameters, conditions, "
+                        "trajectories, mismatches or seeds differ from this run's")
     p.add_argument("--json", action="store_true", help="print the JSON instead of the summary")
     return p
 
@@ -101,23 +110,45 @@ def robustness_main(argv: Sequence[str]) -> int:
     static_path = args.static if args.static is not None else shipped_static("matrix")
     static = load_gains(static_path, params)
     check_output_dir(args.out)
+    config = run_config(matrix, candidate, static_path, static, params)
+    json_path = args.out / RECORD
+    done, earlier_s = load_resumable(json_path, config) if args.resume else ({}, 0.0)
     note = params_note(params)
     if note:
         print(note, file=sys.stderr)
     if count < SEEDS_PER_CELL and not args.quick:
         print(f"note: {count} seeds per cell, fewer than the matrix's {SEEDS_PER_CELL}", file=sys.stderr)
+    resumed = f"; {len(done) * len(matrix.mismatches)} cells from {json_path}" if done else ""
     print(f"quadgen robustness: {candidate.name} on {matrix.cells} cells ({len(matrix.conditions)} conditions x "
-          f"{len(matrix.trajectories)} trajectories x {len(matrix.mismatches)} mismatches), {count} seeds each",
-          file=sys.stderr)
+          f"{len(matrix.trajectories)} trajectories x {len(matrix.mismatches)} mismatches), {count} seeds each"
+          f"{resumed}", file=sys.stderr)
     t0 = time.perf_counter()
-    groups = run_matrix(params, matrix, candidate, static, progress=lambda line: print(f"  {line}", file=sys.stderr))
-    result = report(groups, matrix, candidate, Path(static_path).name, time.perf_counter() - t0, names)
+    saved: dict[str, Any] = {}
+
+    def save(groups: list[GroupResult]) -> dict[str, Any]:
+        saved.update(record(groups, matrix, candidate, Path(static_path).name, earlier_s + time.perf_counter() - t0,
+                            names, config))
+        write_record(json_path, saved)
+        return saved
+
     args.out.mkdir(parents=True, exist_ok=True)
-    json_path = write_text(args.out / "robustness.json", jsonout.dumps(result, indent=2) + "\n")
+    with contextlib.suppress(FileNotFoundError):  # the heat map comes at the end: none of another run meanwhile
+        (args.out / "robustness.png").unlink()
+    finished = [done[k] for k in ((c, t) for c in matrix.conditions for t in matrix.trajectories) if k in done]
+    save(finished)  # before the first flight: the folder shows this run (partial), not the previous one
+    try:
+        groups = run_matrix(params, matrix, candidate, static, done=done, on_group=save,
+                            progress=lambda line: print(f"  {line}", file=sys.stderr))
+    except KeyboardInterrupt:
+        print(f"quadgen robustness: {saved['cells_done']} of {matrix.cells} cells kept in {json_path} (marked "
+              "partial); --resume with the same options flies the rest", file=sys.stderr)
+        raise
+    result = save(groups)
     png_path = heatmap(result, args.out / "robustness.png")
+    lost = result["summary"]["diverged_cells"]
     if args.json:
         print(jsonout.dumps({**result, "files": [str(json_path), str(png_path)]}))
-        return 0
+        return EXIT_DIVERGED if lost else 0
     s = result["summary"]
     print(f"{candidate.name} vs manual over {s['cells']} cells: mean paired change "
           f"{s['mean_agent_vs_manual_pct']:+.1f} %, worse than manual (mean > +1 % or > 2 standard errors) in "
@@ -132,8 +163,14 @@ def robustness_main(argv: Sequence[str]) -> int:
               f"{c['static_rmse']:9.4g} {c['agent_rmse']:9.4g} "
               f"{c['agent_vs_manual_pct']:+8.1f} +- {c['agent_vs_manual_sem_pct'] or 0:5.1f} "
               f"{c['agent_vs_static_pct']:+8.1f} +- {c['agent_vs_static_sem_pct'] or 0:5.1f} "
-              f"{c['agent_wins_vs_manual']}/{c['seeds']}")
+              f"{c['agent_wins_vs_manual']}/{c['seeds']}"
+              + ("  DIVERGED (manual/static/agent flights: {manual}/{static}/{agent})".format(**c["diverged"])
+                 if any(c["diverged"].values()) else ""))
     print(f"  {result['wall_s']:.0f} s; {json_path}, {png_path}")
+    if lost:
+        print(f"quadgen robustness: flights diverged in {lost} of {s['cells']} cells (marked DIVERGED; their RMSE "
+              "is null)", file=sys.stderr)
+        return EXIT_DIVERGED
     return 0
 
 

@@ -95,7 +95,8 @@ def fly_group(params: Params, condition: str, trajectory: str, matrix: Matrix, c
         t0 = time.perf_counter()
         log = fly(flight, seeds, **kwargs)
         walls[name] = time.perf_counter() - t0
-        out[name] = np.asarray(rmse(log.agent_err.T), dtype=float).reshape(m, k)
+        # A diverged flight has no RMSE (quadgen.sim.divergence): NaN, which the report marks and never averages.
+        out[name] = np.where(log.diverged, np.nan, np.asarray(rmse(log.agent_err.T), dtype=float)).reshape(m, k)
     return GroupResult(condition=condition, trajectory=trajectory, rmse=out, wall_s=walls)
 
 
@@ -115,17 +116,29 @@ def one_torch_thread() -> Iterator[None]:
 
 
 def run_matrix(params: Params, matrix: Matrix, candidate: Candidate, static: np.ndarray, backend: str = "c",
-               progress: Callable[[str], None] | None = None) -> list[GroupResult]:
-    """Every group of the matrix, condition-major; ``progress`` gets one line per finished group."""
-    groups = []
+               progress: Callable[[str], None] | None = None,
+               done: Mapping[tuple[str, str], GroupResult] | None = None,
+               on_group: Callable[[list[GroupResult]], None] | None = None) -> list[GroupResult]:
+    """Every group of the matrix, condition-major; ``progress`` gets one line per group.
+
+    ``done``: groups already flown, by (condition, trajectory) as the matrix names them (a resumed
+    run, :mod:`quadgen.robustness.progress`), taken as they are; ``on_group`` gets the groups so far,
+    in matrix order, after each group that was flown (to write the record)."""
+    done = done or {}
+    groups: list[GroupResult] = []
     total = len(matrix.conditions) * len(matrix.trajectories)
     t0 = time.perf_counter()
     with one_torch_thread():
         for condition in matrix.conditions:
             for trajectory in matrix.trajectories:
-                groups.append(fly_group(params, condition, trajectory, matrix, candidate, static, backend))
+                kept = done.get((condition, trajectory))
+                groups.append(kept if kept is not None else
+                              fly_group(params, condition, trajectory, matrix, candidate, static, backend))
                 if progress is not None:
                     g = groups[-1]
+                    how = "from the record" if kept is not None else f"{sum(g.wall_s.values()):.1f} s"
                     progress(f"group {len(groups)}/{total}: {condition} x {trajectory} "
-                             f"({sum(g.wall_s.values()):.1f} s, {time.perf_counter() - t0:.0f} s in all)")
+                             f"({how}, {time.perf_counter() - t0:.0f} s in all)")
+                if kept is None and on_group is not None:
+                    on_group(list(groups))
     return groups

@@ -5,6 +5,11 @@ next-step autoreset); ``GainTuningEnv`` is the single-vehicle gymnasium.Env regi
 ``quadgen/GainTuning-v0``.  Observation S = [p, eta, e_p, e_eta] (12), action n in [-1, 1]^5 through
 the gain law eq (22), reward eq (26) on ||e_eta|| at each agent step, 900 steps an episode.
 
+An action with a NaN or infinite element is refused (ValueError, :func:`finite_action`): the generated
+gain law would fly it as the manual gains (its fallback for the deployed autopilot), so a policy that
+produced NaN would have trained and scored as if it had chosen n = 0.  A finite action outside [-1, 1]
+is clipped (numpy.clip, the action space's bounds).
+
 Both classes and the spaces (``OBS_SPACE``, ``ACT_SPACE``) are defined when first used, with gymnasium
 imported then; :func:`make_flight`, :data:`REWARDS` and :func:`step_reward` need no gymnasium.
 """
@@ -62,6 +67,17 @@ def step_reward(kind: str, err_norm: np.ndarray, backend: Any,
             raise ValueError("the paired reward needs the reference vehicles' error")
         return -SQUARED_ERROR_SCALE * (_squared(err_norm) - _squared(reference_err))
     return -SQUARED_ERROR_SCALE * _squared(err_norm)
+
+
+def finite_action(action: Any, num_envs: int) -> np.ndarray:
+    """``action`` as a float (num_envs, 5) array; ValueError naming the vehicles and elements that are not finite."""
+    a = np.asarray(action, dtype=float).reshape(num_envs, layout.N_TUNED)
+    bad = np.argwhere(~np.isfinite(a))
+    if bad.size:
+        where = ", ".join(f"vehicle {i} {layout.TUNED_GAINS[j]} = {a[i, j]}" for i, j in bad[:3])
+        raise ValueError(f"action not finite ({where}{', ...' if len(bad) > 3 else ''}): a NaN or infinite action "
+                         "has no gains (eq 22); the environment refuses it rather than fly the manual gains")
+    return a
 
 
 def make_flight(params: Params | None, scenario: str | Any, trajectory: str | Any, num_envs: int,
@@ -188,7 +204,7 @@ def _gymnasium_classes() -> dict[str, Any]:
                 false = np.zeros(self.num_envs, dtype=bool)
                 return obs, zeros, false, false, {}
             flight = self.flight
-            res = flight.agent_step(flight.gains_for_action(actions, clip=True))
+            res = flight.agent_step(flight.gains_for_action(finite_action(actions, self.num_envs), clip=True))
             err = res.err_norm
             if self.reward_kind == "eq26":
                 reward = res.reward  # eq (26), generated: the flight computes it with the observation
@@ -239,7 +255,7 @@ def _gymnasium_classes() -> dict[str, Any]:
             return res.obs[0].astype(np.float32), {}
 
         def step(self, action):
-            action = np.clip(np.asarray(action, dtype=float).reshape(1, -1), -1.0, 1.0)
+            action = np.clip(finite_action(action, 1), -1.0, 1.0)
             res = self.flight.agent_step(self.flight.gains_for_action(action))
             err = float(res.err_norm[0])
             terminated = bool(res.diverged[0])  # the error norm or the true state not finite

@@ -15,7 +15,12 @@ from quadgen.sim.controller_log import ControllerLog, unit_suffix
 from quadgen.sim.metrics import write_timeseries_csv
 from quadgen.sim.runner import FlightLog
 
-__all__ = ["agent_rate_columns", "write_flight_outputs"]
+__all__ = ["OUTPUT_NAMES", "agent_rate_columns", "write_flight_outputs"]
+
+#: Every file :func:`write_flight_outputs` may write: the agent-rate CSV, the controller-rate CSV, the figures.
+TIMESERIES, CONTROLLER_CSV = "timeseries.csv", "timeseries_controller.csv"
+FIGURES: tuple[str, ...] = ("error_norm.png", "position.png", "path3d.png")
+OUTPUT_NAMES: tuple[str, ...] = (TIMESERIES, CONTROLLER_CSV, *FIGURES)
 
 
 def agent_rate_columns(log: FlightLog, ctrl: ControllerLog | None, k_per_agent: int) -> dict[str, np.ndarray]:
@@ -44,10 +49,10 @@ def write_flight_outputs(out: Path, log: FlightLog, label: str = "manual", title
     """The time series CSV(s) and the figures of one single-vehicle flight, each written atomically."""
     out.mkdir(parents=True, exist_ok=True)
     x, ref = log.x[:, 0], log.ref[:, 0]
-    paths = [out / "timeseries.csv", out / "error_norm.png", out / "position.png", out / "path3d.png"]
+    paths = [out / TIMESERIES, *(out / name for name in FIGURES)]
     write_timeseries_csv(paths[0], agent_rate_columns(log, ctrl, k_per_agent))
     if controller_csv and ctrl is not None:
-        paths.append(write_timeseries_csv(out / "timeseries_controller.csv", ctrl.columns()))
+        paths.append(write_timeseries_csv(out / CONTROLLER_CSV, ctrl.columns()))
     sub = f"\n{title}" if title else ""
     figures.plot_error_norm(log.t[1:], {label: log.agent_err[:, 0]}, paths[1], corners=corners,
                             title=f"Attitude error norm{sub}")

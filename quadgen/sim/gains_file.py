@@ -1,7 +1,14 @@
-"""Gain files: a TOML table ``[gains]`` with any of the ten gain names of table 4.
+"""Gain files: a TOML table ``[gains]`` that sets every gain of the controller it is for.
 
-Values not given keep the manual gains of the parameter file; every value is validated like the
-parameter file itself (positive, finite, known name)."""
+The controller is the parameter file's (``--params``, else the paper's): its gains are every name of
+``layout.GAINS``, except the velocity loop's integral gains ``kI_z``, ``kI_xy`` where the controller
+has none (both 0, the paper's): a file for the paper's controller sets the ten gains of table 4, one
+for the cascade controller all twelve.  A file that leaves one out is refused, naming what it set
+and what it left out ("sets 9 of the 10 gains ...", as a parameter file's note says "sets N of 46
+parameters"): a gain silently taken from the defaults made a file of one gain fly as if it were a
+gain set.  Every value is validated like the parameter file itself (positive, finite, known name);
+whether the gains are plausible for the controller is :func:`quadgen.model.plausibility.gains_violations`.
+"""
 
 from __future__ import annotations
 
@@ -17,20 +24,37 @@ from quadgen.model.gains import gain_law
 from quadgen.model.params import Params, ParamsError, params_from_dict, read_toml
 
 
+def controller_gains(params: Params) -> tuple[str, ...]:
+    """The gains a gains file for the controller of ``params`` must set (see the module docstring)."""
+    integral = any(getattr(params.gains, n) != 0.0 for n in layout.INTEGRAL_GAINS)
+    return tuple(n for n in layout.GAINS if integral or n not in layout.INTEGRAL_GAINS)
+
+
+def _controller_name(params: Params) -> str:
+    return "the paper's controller" if params.source.startswith("<") else f"the controller of {params.source}"
+
+
 def load_gains(spec: str | Path, params: Params) -> np.ndarray:
-    """``"manual"`` or a TOML file -> the full gain vector (layout.GAINS order)."""
+    """``"manual"`` or a TOML file -> the full gain vector (layout.GAINS order); ParamsError (one line,
+    naming the file) for a file that is malformed or leaves out a gain of the controller."""
     if str(spec) == "manual":
         return params.gains.to_vector()
     path = Path(spec)
     data = read_toml(path, "gains file")
     extra = set(data) - {"gains"}
-    if extra or "gains" not in data:
+    if extra or "gains" not in data or not isinstance(data["gains"], dict):
         raise ParamsError(f"{path}: a gains file holds one table [gains]; found {sorted(data) or 'nothing'}")
     base = {name: getattr(params.gains, name) for name in layout.GAINS}
     try:
         merged = params_from_dict({"gains": {**base, **data["gains"]}})
     except ParamsError as exc:
         raise ParamsError(f"{path}: {exc}") from None
+    needed = controller_gains(params)
+    missing = [n for n in needed if n not in data["gains"]]
+    if missing:
+        given = len(needed) - len(missing)
+        raise ParamsError(f"{path}: sets {given} of the {len(needed)} gains of {_controller_name(params)}; missing "
+                          f"{', '.join(missing)} (a gains file gives every gain; --params names the controller)")
     return merged.gains.to_vector()
 
 

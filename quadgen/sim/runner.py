@@ -1,4 +1,7 @@
-"""Fly whole episodes and log them: one place for `simulate`, `evaluate`, `optimize-gains` and tests."""
+"""Fly whole episodes and log them: one place for `simulate`, `evaluate`, `optimize-gains` and tests.
+
+Every flight is checked against the flight envelope here, once, whichever backend flew it
+(:mod:`quadgen.sim.divergence`): :attr:`FlightLog.divergence` says, per vehicle, where it diverged."""
 
 from __future__ import annotations
 
@@ -9,6 +12,7 @@ import numpy as np
 
 from quadgen.model import layout
 from quadgen.model.guard import GUARD_STATE_INIT
+from quadgen.sim.divergence import Divergence, divergences
 from quadgen.sim.flight import BatchedFlight
 
 #: A policy maps observations (N, 12) to actions (N, 5) in [-1, 1]; one with an ``observation``
@@ -29,11 +33,18 @@ class FlightLog:
     thrust: np.ndarray     # (T, N, 4) last motor command of each agent step
     saturated: np.ndarray  # (T, N) fraction of controller steps with a motor at a limit
     meta: dict = field(default_factory=dict)
+    #: Per vehicle, where its flight left the flight envelope (None: it did not; quadgen.sim.divergence).
+    divergence: list[Divergence | None] = field(default_factory=list)
 
     @property
     def agent_err(self) -> np.ndarray:
         """||e_eta|| at the end of each of the T agent steps (T, N): what eq (26) rewards."""
         return self.err_norm[1:]
+
+    @property
+    def diverged(self) -> np.ndarray:
+        """(N,) True where the vehicle's flight diverged."""
+        return np.array([d is not None for d in self.divergence], dtype=bool)
 
 
 def fly(flight: BatchedFlight, seeds: list[int], policy: Policy | None = None,
@@ -85,5 +96,7 @@ def fly(flight: BatchedFlight, seeds: list[int], policy: Policy | None = None,
             prev_sat = np.asarray(res.saturated, dtype=float)
     t = np.arange(steps + 1) * flight.params.agent.period_s
     meta = {"guard_weight": np.array(weights)} if guard is not None else {}
-    return FlightLog(t=t, x=np.array(xs), ref=np.array(refs), err_norm=np.array(errs), gains=np.array(gain_log),
-                     actions=np.array(act_log), thrust=np.array(thrust_log), saturated=np.array(sat_log), meta=meta)
+    x, ref, err = np.array(xs), np.array(refs), np.array(errs)
+    return FlightLog(t=t, x=x, ref=ref, err_norm=err, gains=np.array(gain_log), actions=np.array(act_log),
+                     thrust=np.array(thrust_log), saturated=np.array(sat_log), meta=meta,
+                     divergence=divergences(t, x, ref, err))

@@ -1,4 +1,10 @@
-"""`quadgen simulate`: one flight, its metrics, its time series and the paper's figures."""
+"""`quadgen simulate`: one flight, its metrics, its time series and the paper's figures.
+
+Exit status: 0, 2 for bad input (an input beyond the plausible envelope included, docs/plausibility.md,
+unless ``--force``), :data:`quadgen.sim.divergence.EXIT_DIVERGED` (3) when the flight diverged (the
+report and ``--out`` are written, the metrics null).  ``--out DIR`` ends with ``DIR/run.json`` (the
+command line, scenario, seed, controller, quadgen's version, the files) and removes an earlier run's
+files this one does not rewrite (:mod:`quadgen.sim.run_record`)."""
 
 from __future__ import annotations
 
@@ -14,12 +20,15 @@ from quadgen.io.outputs import check_output_dir
 from quadgen.model.params import load_params
 from quadgen.sim.backend import load_backend
 from quadgen.sim.controller_log import ControllerLog
+from quadgen.sim.divergence import EXIT_DIVERGED
 from quadgen.sim.env import make_flight
-from quadgen.sim.flight_outputs import write_flight_outputs
+from quadgen.sim.flight_outputs import OUTPUT_NAMES, write_flight_outputs
 from quadgen.sim.gains_file import load_gains
+from quadgen.sim.input_envelope import check_flight_inputs
 from quadgen.sim.metrics import FlightMetrics
 from quadgen.sim.params_record import params_note, params_summary, params_toml
 from quadgen.sim.plant_params import load_plant_params, mismatch_backend, plant_toml
+from quadgen.sim.run_record import RUN_JSON, command_line, controller_name, finish_run, quadgen_version, start_run
 from quadgen.sim.runner import fly
 from quadgen.sim.scenarios import get_scenario, scenario_names
 from quadgen.sim.user_inputs import flight_trajectory, is_paper_task
@@ -28,6 +37,9 @@ __all__ = ["simulate_main"]
 
 UNITS = {"rmse": "rad", "max_err": "rad", "mean_err": "rad", "reward": "eq 26 reward units",
          "reward_sum": "eq 26 reward units", "bin_counts": "agent steps", "n_steps": "agent steps"}
+#: Every file ``simulate --out`` may write (an earlier run's that this one does not rewrite are removed).
+PLANT_USED = "plant_params_used.toml"
+SIMULATE_FILES: tuple[str, ...] = (*OUTPUT_NAMES, "params_used.toml", PLANT_USED, RUN_JSON)
 
 
 def simulate_main(argv: Sequence[str]) -> int:
@@ -61,6 +73,9 @@ def simulate_main(argv: Sequence[str]) -> int:
                              "trajectory_setpoint (the paper's controller has none: off by default); "
                         "numerical derivatives, so "
                         "the trajectory should be smooth: a velocity jump is an acceleration spike")
+    parser.add_argument("--force", action="store_true",
+                        help="fly inputs beyond the plausible envelope (docs/plausibility.md: wind, motor lag, mass "
+                             "and inertia ratios, rates, gains outside the optimiser's box), with a note for each")
     parser.add_argument("--json", action="store_true",
                         help="print one JSON object (with a units map) instead of a table")
     args = parser.parse_args(argv)
@@ -70,10 +85,12 @@ def simulate_main(argv: Sequence[str]) -> int:
     params = load_params(args.params)
     scenario = get_scenario(args.scenario)
     plant = load_plant_params(args.plant_params, params) if args.plant_params is not None else None
-    if plant is not None:
-        scenario = plant.scenario(scenario)
     trajectory = flight_trajectory(args.trajectory, params)
     gains = load_gains(args.gains, params)
+    check_flight_inputs(params, scenario, args.scenario, plant, None if str(args.gains) == "manual" else gains,
+                        str(args.gains), force=args.force)
+    if plant is not None:
+        scenario = plant.scenario(scenario)
     if args.out is not None:
         check_output_dir(args.out)
     note = params_note(params)
@@ -85,37 +102,55 @@ def simulate_main(argv: Sequence[str]) -> int:
                          feedforward=args.feedforward)
     log = fly(flight, [args.seed], gains=gains)
     metrics = FlightMetrics.from_errors(log.agent_err[:, 0])
+    diverged = log.divergence[0]
     paper = (is_paper_task(args.scenario, args.trajectory, params) and str(args.gains) == "manual"
-             and (plant is None or not plant.differs_from(params)))
+             and (plant is None or not plant.differs_from(params)) and diverged is None)
     result = {**metrics.to_dict(), "reward": metrics.reward_sum, "scenario": args.scenario,
               "trajectory": str(args.trajectory), "gains": str(args.gains), "seed": args.seed, "paper_task": paper,
-              "params": params_summary(params), "units": UNITS}
+              "diverged": None if diverged is None else diverged.to_dict(), "params": params_summary(params),
+              "units": UNITS}
+    if diverged is not None:  # a lost flight has no tracking figures
+        result.update(rmse=None, max_err=None, mean_err=None)
     if plant is not None:
         result["plant_params"] = plant.source
     if args.out is not None:
+        start_run(args.out)
         title = (f"scenario {args.scenario}, trajectory {Path(str(args.trajectory)).name}, seed {args.seed}, "
-                 f"gains {Path(str(args.gains)).name}")
+                 f"gains {Path(str(args.gains)).name}" + ("" if diverged is None else f"; {diverged.text()}"))
         files = write_flight_outputs(args.out, log, label=f"{Path(str(args.gains)).name} gains", title=title,
                                      ctrl=ctrl, k_per_agent=params.steps_per_agent,
                                      controller_csv=args.controller_log,
                                      corners=getattr(trajectory, "corner_times", None))
         files.append(write_text(args.out / "params_used.toml", params_toml(params)))
         if plant is not None:
-            files.append(write_text(args.out / "plant_params_used.toml", plant_toml(plant)))
+            files.append(write_text(args.out / PLANT_USED, plant_toml(plant)))
+        record = {"command": command_line("simulate", argv), "quadgen_version": quadgen_version(),
+                  "scenario": args.scenario, "scenario_flown": scenario.to_dict(), "trajectory": str(args.trajectory),
+                  "seed": args.seed, "controller": controller_name(params), "gains": str(args.gains),
+                  "plant_params": None if plant is None else plant.source, "backend": args.backend,
+                  "feedforward": args.feedforward, "force": args.force,
+                  **{k: result[k] for k in ("rmse", "max_err", "bin_counts", "reward", "diverged", "units")}}
+        files.append(finish_run(args.out, SIMULATE_FILES, files, record))
         result["files"] = [str(p) for p in files]
     if args.json:
         print(jsonout.dumps(result))
     else:
         print(f"quadgen simulate: scenario {args.scenario}, trajectory {args.trajectory}, gains {args.gains}, "
               f"seed {args.seed}")
-        print(f"  RMSE ||e_eta||   {metrics.rmse * 1e3:8.3f} e-3 rad" + ("   (paper, manual gains: 12.75 e-3)"
-                                                                        if paper else ""))
-        print(f"  max ||e_eta||    {metrics.max_err:8.4f} rad")
+        if diverged is not None:
+            print(f"  flight           {diverged.text()}: no tracking figures (docs/plausibility.md)")
+        else:
+            print(f"  RMSE ||e_eta||   {metrics.rmse * 1e3:8.3f} e-3 rad" + ("   (paper, manual gains: 12.75 e-3)"
+                                                                            if paper else ""))
+            print(f"  max ||e_eta||    {metrics.max_err:8.4f} rad")
         print(f"  bin counts       {list(metrics.bin_counts)}" + ("   (paper: [28, 24, 41, 350, 143, 345])"
                                                                  if paper else ""))
         print(f"  reward (eq 26)   {metrics.reward_sum:8.0f}")
         if args.out is not None:
             print(f"  figures and time series in {args.out}/")
+    if diverged is not None:
+        print(f"quadgen simulate: the flight {diverged.text()}", file=sys.stderr)
+        return EXIT_DIVERGED
     return 0
 
 

@@ -251,7 +251,7 @@ def _search(data: Any) -> Search:
 
 def parse_sweep(data: dict[str, Any], path: Path, text: str = "") -> SweepSpec:
     """A :class:`SweepSpec` from the TOML's dict; SweepError naming the first problem."""
-    data = _table(data, str(path), _TOP)
+    data = _table(data, "the top level", _TOP)  # load_sweep puts the path in front
     grid = _table(data.get("grid", {}), "[grid]", _GRID)
     train = _table(data.get("train", {}), "[train]", _TRAIN)
     keys = _free_table(grid.get("keys", {}), "[grid.keys]")

@@ -25,6 +25,8 @@ from pathlib import Path
 
 import numpy as np
 
+from quadgen.codegen.actor_bound import float_bound
+from quadgen.codegen.actor_quant import compress, compressed_forward_numpy
 from quadgen.codegen.paths import generated_dir
 from quadgen.codegen.render import default_actor
 from quadgen.deploy import actor_export as ax
@@ -56,6 +58,9 @@ class FirmwareCheck:
     stack and double-symbol scan.  `make_inputs(rng)` gives golden input vectors and
     `reference(inputs)` the host results (outputs (N, n_out), status (N,)) to match within
     `tolerance`.  `count_inputs` is how many of the inputs the instruction count cycles over.
+    `reference64(inputs)` is the exact value the code approximates (reported as ``max_dev_float64``
+    over the vectors with status 0) and `bound64(inputs)` a bound (N, n_out) of the target's distance
+    to it: the check fails where the distance exceeds the bound (``max_dev_over_bound64`` > 1).
     """
 
     name: str
@@ -67,6 +72,7 @@ class FirmwareCheck:
     count_inputs: int = 4
     count_reps: int = 4
     reference64: Callable[[np.ndarray], np.ndarray] | None = None
+    bound64: Callable[[np.ndarray], np.ndarray] | None = None
 
     @property
     def n_in(self) -> int:
@@ -100,6 +106,8 @@ class CheckResult:
     #: flash and RAM of each flight-code object (by file name), so that checks sharing code (the
     #: autopilot links the actor and the controller) are counted once in the report.
     object_sizes: dict[str, dict[str, int]] = field(default_factory=dict)
+    #: largest |target - reference64| / bound64 (None without a bound): at most 1 to pass.
+    max_dev_over_bound64: float | None = None
 
     def to_json(self) -> dict[str, object]:
         """A JSON-ready dict."""
@@ -129,11 +137,14 @@ def run_check(check: FirmwareCheck, build_dir: Path, seed: int = 0,
     finite = np.isfinite(got).all() and np.isfinite(ref).all()
     max_dev = float(np.max(np.abs(got.astype(np.float64) - ref))) if finite else float("inf")
     status_match = bool(np.array_equal(got_status, np.asarray(ref_status)))
-    dev64 = None
+    dev64 = over64 = None
     if check.reference64 is not None:
         ok = got_status == 0
         exact = np.asarray(check.reference64(inputs[ok]), dtype=np.float64)
-        dev64 = float(np.max(np.abs(got[ok].astype(np.float64) - exact), initial=0.0))
+        dist = np.abs(got[ok].astype(np.float64) - exact)
+        dev64 = float(np.max(dist, initial=0.0))
+        if check.bound64 is not None:
+            over64 = float(np.max(dist / np.asarray(check.bound64(inputs[ok]), dtype=np.float64), initial=0.0))
 
     instr = None
     if count_instructions:
@@ -144,18 +155,26 @@ def run_check(check: FirmwareCheck, build_dir: Path, seed: int = 0,
         notes.append(f"double-precision helpers in flight code: {doubles}")
     if not status_match:
         notes.append("status words differ from the host")
-    passed = bool(max_dev <= check.tolerance and status_match and not doubles)
+    if over64 is not None and not over64 <= 1.0:
+        notes.append(f"deviation from the exact reference {over64:.3g} times its bound")
+    passed = bool(max_dev <= check.tolerance and status_match and not doubles and (over64 is None or over64 <= 1.0))
     return CheckResult(
         name=check.name, passed=passed, max_dev=max_dev, max_dev_float64=dev64, status_match=status_match,
         n_vectors=int(inputs.shape[0]), flash_bytes=sizes["flash"], ram_bytes=sizes["ram"],
         max_stack_bytes=stack, max_stack_function=stack_fn, double_symbols=doubles,
         instructions_per_call=instr, image=size_of([build.elf]), notes=notes, object_sizes=object_sizes,
+        max_dev_over_bound64=over64,
     )
 
 
 def actor_check(arrays: dict[str, np.ndarray] | None = None, source: str | None = None,
                 n_vectors: int = 256) -> FirmwareCheck:
-    """The actor: rendered from `arrays` (default: the fixed-seed random actor), checked vs host C."""
+    """The actor: rendered from `arrays` (default: the fixed-seed random actor), checked vs host C.
+
+    The actor's C computes the same bits on every build (its integer layers are exact, its float
+    steps fused multiply-adds everywhere: quadgen_actor.c.j2), so the target must equal the host
+    exactly (tolerance 0); against the compressed reference it must stay within the derived bound
+    (:func:`quadgen.codegen.actor_bound.float_bound`)."""
     if arrays is None:
         arrays = ax.random_actor_arrays(0)
         source = source or "quadgen.deploy.actor_export.random_actor_arrays(seed=0)"
@@ -180,9 +199,11 @@ def actor_check(arrays: dict[str, np.ndarray] | None = None, source: str | None 
     def reference(inputs: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         return host["actor"].infer(inputs)
 
+    compressed = compress(arrays)
     return FirmwareCheck(name="actor", adapter=ACTOR, prepare=prepare, make_inputs=make_inputs, reference=reference,
-                         tolerance=1e-5, count_inputs=4,
-                         reference64=lambda x: ax.actor_forward_numpy(arrays, x))
+                         tolerance=0.0, count_inputs=4,
+                         reference64=lambda x: compressed_forward_numpy(compressed, x),
+                         bound64=lambda x: float_bound(compressed, x))
 
 
 def _generated_c_dir() -> Path:

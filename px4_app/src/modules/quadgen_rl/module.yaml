@@ -8,8 +8,8 @@ parameters:
           long: Manual gain of the altitude law (eq 9), table 4 of the paper.
         type: float
         default: 1.2
-        min: 0.0
-        max: 100.0
+        min: 0.89
+        max: 89
         decimal: 3
         increment: 0.1
       QG_KP2_Z:
@@ -18,8 +18,8 @@ parameters:
           long: Manual gain of the altitude law (eq 9), table 4 of the paper.
         type: float
         default: 4.5
-        min: 0.0
-        max: 100.0
+        min: 1.98
+        max: 198
         decimal: 3
         increment: 0.1
       QG_KP1_XY:
@@ -28,8 +28,8 @@ parameters:
           long: Manual gain of the horizontal position law (eq 11), x and y alike.
         type: float
         default: 1.6
-        min: 0.0
-        max: 20.0
+        min: 0.06
+        max: 6
         decimal: 3
         increment: 0.01
       QG_KP2_XY:
@@ -38,8 +38,8 @@ parameters:
           long: Manual gain of the horizontal position law (eq 11), x and y alike.
         type: float
         default: 5.0
-        min: 0.0
-        max: 50.0
+        min: 0.39
+        max: 39
         decimal: 3
         increment: 0.01
       QG_KD_XY:
@@ -48,8 +48,8 @@ parameters:
           long: Gain of the filtered derivative of the horizontal law (eq 11).
         type: float
         default: 0.3
-        min: 0.0
-        max: 10.0
+        min: 0.029
+        max: 2.9
         decimal: 4
         increment: 0.01
       QG_KP1_ATT:
@@ -58,8 +58,8 @@ parameters:
           long: Manual value; the actor rescales it online by (1 + a n) (eq 22).
         type: float
         default: 4.0
-        min: 0.0
-        max: 50.0
+        min: 0.4
+        max: 40
         decimal: 3
         increment: 0.01
       QG_KP1_PSI:
@@ -68,8 +68,8 @@ parameters:
           long: Manual value; the actor rescales it online by (1 + a n) (eq 22).
         type: float
         default: 1.2
-        min: 0.0
-        max: 50.0
+        min: 0.2
+        max: 20
         decimal: 3
         increment: 0.01
       QG_KP2_ATT:
@@ -78,8 +78,8 @@ parameters:
           long: Manual value; the actor rescales it online by (1 + a n) (eq 22).
         type: float
         default: 18.0
-        min: 0.0
-        max: 100.0
+        min: 1.1467
+        max: 114.67
         decimal: 3
         increment: 0.01
       QG_KP2_PSI:
@@ -88,8 +88,8 @@ parameters:
           long: Manual value; the actor rescales it online by (1 + a n) (eq 22).
         type: float
         default: 4.0
-        min: 0.0
-        max: 100.0
+        min: 0.54801
+        max: 54.801
         decimal: 4
         increment: 0.01
       QG_KD_ATT:
@@ -98,8 +98,8 @@ parameters:
           long: Manual value; the actor rescales it online by (1 + a n) (eq 22).
         type: float
         default: 1.5
-        min: 0.0
-        max: 10.0
+        min: 0.081905
+        max: 8.1905
         decimal: 5
         increment: 0.001
       QG_KI_Z:
@@ -108,8 +108,8 @@ parameters:
           long: Integral action of the velocity loop (1/s), with anti-windup; 0 turns it off (the paper's controller).
         type: float
         default: 3.0
-        min: 0.0
-        max: 20.0
+        min: 0
+        max: 30
         decimal: 3
         increment: 0.01
       QG_KI_XY:
@@ -118,8 +118,8 @@ parameters:
           long: Integral action of the velocity loop (1/s), with anti-windup; 0 turns it off (the paper's controller).
         type: float
         default: 1.0
-        min: 0.0
-        max: 20.0
+        min: 0
+        max: 10
         decimal: 3
         increment: 0.01
       QG_BRAKE_ACC:

@@ -1,0 +1,227 @@
+"""The deployed actor compressed for the flight controller: int8 weights, one float scale per row.
+
+The scheme (docs/codegen.md, "The actor in int8"), a pure and deterministic function of the float32
+arrays of the weights file (:mod:`quadgen.codegen.actor_weights`, still the source of truth):
+
+- each weight matrix of eqs 24-25 (``W1`` 128x12, ``W2`` 128x128, ``W3`` 5x128) is stored as int8
+  ``q`` in [-127, 127] with one float32 scale per output row: ``W_ji ~ scale_j unit q_ji`` with
+  ``scale_j = float32(max_i |W_ji| / (127 unit))`` and ``q_ji = clip(rint(W_ji / (scale_j unit)), -127,
+  127)`` (in double, round half to even; an all-zero row gets scale 0);
+- the inputs of the two integer layers are integers too: the normalised observation ``z`` (float32, as
+  the C computes it) is rounded to ``zq = rint(z 2^(14 - e))`` with ``2^e`` the power of two above
+  ``max_i |z_i|`` (per call; ``|zq| <= 2^14``), and the first hidden layer ``h1`` (a tanh) to
+  ``k = rint(32767 h1)`` (Q15), and so the second ``h2``: every layer is an exact integer dot product
+  of int8 weights and int16 inputs (two per ``smlad`` on the Cortex-M4F), scaled once per row (layer
+  1 by ``scale_j 2^(e - 14)``, layers 2 and 3 by ``scale_j``, their unit being 32767);
+- biases, the observation normalisation and the training envelope stay float32 (570 numbers).
+
+:func:`compressed_forward_numpy` is the reference of what the C computes (the integers exactly, the
+rest in double) and :func:`policy` the same as a policy the simulator flies;
+:mod:`quadgen.codegen.actor_bound` bounds how far it is from the float actor and the C from it.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass
+
+import numpy as np
+
+from quadgen.codegen.actor_arrays import (
+    ALL_SHAPES,
+    PLAUSIBLE_ABS,
+    ActorArraysError,
+    actor_forward_numpy,
+    check_arrays,
+)
+from quadgen.codegen.actor_weights import PAPER_OBSERVATION, WeightsError
+from quadgen.io.digest import DIGEST_KIND, arrays_digest
+
+__all__ = ["H1_LEVELS", "LAYERS", "PASS_ROWS", "Q_MAX", "Z_BITS", "Z_EMIN", "CompressedActor",
+           "Forward", "ImplausibleWeights", "check_plausible", "compress", "compressed_forward_numpy",
+           "dequantized", "forward", "h1_slot", "interleaved", "policy", "quantize_rows", "z_exponent"]
+
+#: The int8 range used (symmetric: -128 is never stored).
+Q_MAX = 127
+#: Levels of the hidden layers' Q15 rounding: h -> rint(32767 h) / 32767.
+H1_LEVELS = 32767
+#: The normalised observation in integers below 2^14 (an int16 with room for the rounding up).
+Z_BITS = 14
+#: The smallest exponent e of the observation's power of two (below it every zq is 0 anyway).
+Z_EMIN = -100
+#: Layer-2 rows the C computes per pass (one group of :func:`h1_slot`; its weights interleaved by it).
+PASS_ROWS = 4
+#: The quantised matrices and the unit of the input each multiplies (1: z as a real; H1_LEVELS: the Q15
+#: integers of h1 and h2), in the order of the network.
+LAYERS: dict[str, float] = {"W1": 1.0, "W2": float(H1_LEVELS), "W3": float(H1_LEVELS)}
+
+
+class ImplausibleWeights(WeightsError, ActorArraysError):
+    """Actor parameters beyond :data:`~quadgen.codegen.actor_arrays.PLAUSIBLE_ABS` (refused when
+    rendering the C)."""
+
+
+def check_plausible(arrays: Mapping[str, np.ndarray]) -> None:
+    """Raise :class:`ImplausibleWeights` naming the first parameter with |x| > :data:`PLAUSIBLE_ABS`."""
+    for name in ALL_SHAPES:
+        a = np.asarray(arrays[name], dtype=np.float64)
+        bad = np.flatnonzero(~(np.abs(a) <= PLAUSIBLE_ABS))
+        if bad.size:
+            where = "".join(f"[{i}]" for i in np.unravel_index(bad[0], a.shape))
+            raise ImplausibleWeights(f"actor parameter {name}{where} = {a.flat[bad[0]]:.6g} is beyond the "
+                                     f"plausibility bound |x| <= {PLAUSIBLE_ABS:g} (docs/codegen.md)")
+
+
+def quantize_rows(w: np.ndarray, unit: float = 1.0) -> tuple[np.ndarray, np.ndarray]:
+    """``(q int8 (rows, cols), scale float32 (rows,))`` of a float32 matrix, one scale per row (see
+    the module docstring): ``w_ji ~ scale_j * unit * q_ji`` within ``scale_j * unit / 2``."""
+    w64 = np.asarray(w, dtype=np.float32).astype(np.float64)
+    peak = np.max(np.abs(w64), axis=1)
+    scale = (peak / (Q_MAX * unit)).astype(np.float32)
+    step = scale.astype(np.float64) * unit
+    safe = np.where(step > 0, step, 1.0)
+    q = np.where(step[:, None] > 0, np.rint(w64 / safe[:, None]), 0.0)
+    return np.clip(q, -Q_MAX, Q_MAX).astype(np.int8), scale
+
+
+def h1_slot(j: int | np.ndarray) -> int | np.ndarray:
+    """The storage order of the first hidden layer: bits 0 and 1 of the index swapped (its own
+    inverse).  The C computes unit ``h1_slot(m)`` as its m-th (the rows of ``w1``, ``s1``, ``b1`` are
+    stored in that order), so that its 32-bit words hold the pairs (h_4g, h_4g+2) and (h_4g+1, h_4g+3)
+    that ``sxtb16`` and ``sxtb16 ror #8`` unpack from four consecutive int8 weights of layer 2; the
+    observation's integers are stored in the same order."""
+    return (j & ~3) | ((j & 1) << 1) | ((j >> 1) & 1)
+
+
+def interleaved(q: np.ndarray, rows: int) -> np.ndarray:
+    """``q`` (R, C) stored ``rows`` rows at a time, interleaved by groups of 4 columns: row ``p`` of the
+    result (R / rows, C rows) holds, for each group ``g``, the 4 weights of rows ``p rows ... p rows +
+    rows - 1`` in turn, so that the C loads the words of two rows at once (``ldrd``)."""
+    n_rows, n_cols = q.shape
+    return np.ascontiguousarray(
+        q.reshape(n_rows // rows, rows, n_cols // 4, 4).transpose(0, 2, 1, 3).reshape(n_rows // rows, n_cols * rows))
+
+
+@dataclass(frozen=True)
+class CompressedActor:
+    """What the actor's C stores: per matrix the int8 ``q`` and its row scales (network order), the
+    float32 rest, and the digest of the float arrays it was made from."""
+
+    q: dict[str, np.ndarray]        # "W1", "W2", "W3" -> int8 (rows, cols)
+    scale: dict[str, np.ndarray]    # "W1", "W2", "W3" -> float32 (rows,)
+    floats: dict[str, np.ndarray]   # obs_mean, obs_scale, b1, b2, b3, env_center, env_inv_halfwidth
+    digest: str
+    digest_kind: str = DIGEST_KIND
+
+    def stored(self) -> dict[str, np.ndarray]:
+        """Every array exactly as the C stores it, by its C name's suffix (``quadgen_actor_<name>``):
+        ``w1``, ``s1``, ``b1`` with their rows in :func:`h1_slot` order, ``w2`` (:func:`interleaved`
+        by :data:`PASS_ROWS`), ``s2``, ``b2``, ``w3`` (its 5 rows interleaved), ``s3``, ``b3`` and the
+        normalisation and envelope."""
+        slots = h1_slot(np.arange(self.q["W1"].shape[0]))
+        f = self.floats
+        return {
+            "obs_mean": f["obs_mean"], "obs_scale": f["obs_scale"],
+            "env_center": f["env_center"], "env_inv_halfwidth": f["env_inv_halfwidth"],
+            "w1": self.q["W1"][slots], "s1": self.scale["W1"][slots], "b1": f["b1"][slots],
+            "w2": interleaved(self.q["W2"], PASS_ROWS), "s2": self.scale["W2"], "b2": f["b2"],
+            "w3": interleaved(self.q["W3"], self.q["W3"].shape[0]), "s3": self.scale["W3"], "b3": f["b3"],
+        }
+
+    def data_bytes(self) -> int:
+        """Bytes of the stored arrays (int8 and float32)."""
+        return int(sum(a.nbytes for a in self.stored().values()))
+
+
+def compress(arrays: Mapping[str, np.ndarray]) -> CompressedActor:
+    """The compressed actor of the float arrays (validated, then refused when implausible)."""
+    a = check_arrays(arrays)
+    check_plausible(a)
+    q, scale = {}, {}
+    for name, unit in LAYERS.items():
+        q[name], scale[name] = quantize_rows(a[name], unit)
+    floats = {k: v for k, v in a.items() if k not in LAYERS}
+    return CompressedActor(q, scale, floats, arrays_digest(a))
+
+
+def dequantized(actor: CompressedActor) -> dict[str, np.ndarray]:
+    """The float64 weights ``scale_j unit q_ji`` (exact) of the compressed network, acting on ``zq
+    2^(e - 14)`` and the Q15 hidden layers ``k / 32767``, with the float32 rest."""
+    out: dict[str, np.ndarray] = dict(actor.floats)
+    for name, unit in LAYERS.items():
+        out[name] = actor.scale[name].astype(np.float64)[:, None] * unit * actor.q[name].astype(np.float64)
+    return out
+
+
+def z_exponent(z: np.ndarray) -> np.ndarray:
+    """``e`` of each row of float32 ``z`` (B, 12): ``2^e`` is the power of two above ``max_i |z_i|``
+    (from the exponent field, as the C reads it), at least ``2^Z_EMIN``."""
+    zmax = np.max(np.abs(np.asarray(z, dtype=np.float32)), axis=-1)
+    biased = (zmax.view(np.uint32) >> 23).astype(np.int64)
+    return np.maximum(biased - 126, Z_EMIN)
+
+
+@dataclass(frozen=True)
+class Forward:
+    """The compressed actor's pass on a batch, every intermediate value (network order, float64 but
+    for the integers): what :mod:`quadgen.codegen.actor_bound` walks."""
+
+    z: np.ndarray       # (B, 12) the normalised observation, float32 arithmetic as the C
+    e: np.ndarray       # (B,) its exponent
+    zq: np.ndarray      # (B, 12) its integers
+    a1: np.ndarray      # (B, 128) layer-1 pre-activation
+    k1: np.ndarray      # (B, 128) Q15 integers of h1 = tanh(a1)
+    a2: np.ndarray      # (B, 128)
+    k2: np.ndarray      # (B, 128) Q15 integers of h2 = tanh(a2)
+    a3: np.ndarray      # (B, 5)
+    out: np.ndarray     # (B, 5) actions, NaN for a non-finite normalised observation
+
+
+def forward(actor: CompressedActor, obs: np.ndarray) -> Forward:
+    """The compressed network of the module docstring on ``(B, 12)`` observations (see :class:`Forward`)."""
+    f = actor.floats
+    x = np.atleast_2d(np.asarray(obs, dtype=np.float32))
+    with np.errstate(all="ignore"):
+        z = (x - f["obs_mean"]) * f["obs_scale"]  # float32, two roundings, as the C
+        finite = np.all(np.isfinite(z), axis=1)
+        e = z_exponent(np.where(finite[:, None], z, 0.0).astype(np.float32))
+        zq = np.rint(z.astype(np.float64) * np.ldexp(1.0, Z_BITS - e)[:, None])
+        s1 = actor.scale["W1"].astype(np.float64)[None, :] * np.ldexp(1.0, e - Z_BITS)[:, None]
+        a1 = s1 * (zq @ actor.q["W1"].T.astype(np.float64)) + f["b1"]
+        k1 = np.rint(np.tanh(a1) * H1_LEVELS)
+        a2 = actor.scale["W2"].astype(np.float64) * (k1 @ actor.q["W2"].T.astype(np.float64)) + f["b2"]
+        k2 = np.rint(np.tanh(a2) * H1_LEVELS)
+        a3 = actor.scale["W3"].astype(np.float64) * (k2 @ actor.q["W3"].T.astype(np.float64)) + f["b3"]
+        out = np.where(finite[:, None], np.clip(np.tanh(a3), -1.0, 1.0), np.nan)
+    return Forward(z, e, zq, a1, k1, a2, k2, a3, out)
+
+
+def compressed_forward_numpy(actor: CompressedActor | Mapping[str, np.ndarray], obs: np.ndarray) -> np.ndarray:
+    """The compressed actor's actions for ``(12,)`` or ``(B, 12)`` observations: the reference of what
+    the C computes (its integers exactly, the rest in double: the C is within
+    :func:`quadgen.codegen.actor_bound.float_bound` of it).  ``actor``: a :class:`CompressedActor` or
+    the float arrays (compressed first)."""
+    c = actor if isinstance(actor, CompressedActor) else compress(actor)
+    out = forward(c, obs).out
+    return out[0] if np.ndim(obs) == 1 else out
+
+
+def policy(arrays: Mapping[str, np.ndarray], observation: str = PAPER_OBSERVATION,
+           compressed: bool = True) -> Callable[[np.ndarray], np.ndarray]:
+    """Observations (N, 12) -> actions (N, 5) of the deployed actor, for :func:`quadgen.sim.runner.fly`:
+    the compressed actor the C flies (``compressed``, :func:`compressed_forward_numpy`), else the float
+    one (:func:`~quadgen.codegen.actor_arrays.actor_forward_numpy`).  ``observation``: the kind the
+    actor was trained on (the flight computes it)."""
+    if compressed:
+        c = compress(arrays)
+
+        def act(obs: np.ndarray) -> np.ndarray:
+            return compressed_forward_numpy(c, obs)
+    else:
+        floats = check_arrays(arrays)
+
+        def act(obs: np.ndarray) -> np.ndarray:
+            return actor_forward_numpy(floats, obs)
+
+    act.observation = observation  # type: ignore[attr-defined]
+    return act
