@@ -84,7 +84,8 @@ def test_board_row_fields_and_cpu_estimate():
     share = fw.module_share(MAP)
     image = {"image_b": 1_800_000, "flash_used_b": 2_000_000, "flash_total_b": 2_080_768, "ram_used_b": 29_000,
              "ram_total_b": 262_144}
-    check = {"instr_autopilot_agent_step": 42000.0, "instr_actor": 33000.0, "max_stack_bytes": 608, "checks": {}}
+    check = {"instr_autopilot_agent_step": 42000.0, "instr_autopilot_step": 5400.0, "instr_actor": 33000.0,
+             "max_stack_bytes": 608, "checks": {}}
     row = board_row(fw.board("px4_fmu-v3_default"), "v1.14.0", image, {**image, "flash_used_b": 1_958_929},
                     share, [], check, [], {})
     for key in ("board", "linked", "image_b", "flash_used_b", "flash_total_b", "ram_used_b", "ram_total_b",
@@ -92,7 +93,10 @@ def test_board_row_fields_and_cpu_estimate():
         assert key in row
     assert row["actor_weights_b"] == 0x10000            # the actor object's read-only data
     assert row["module_text_b"] == 0x898 + 0x10000 + 0x5A0 and row["module_data_b"] == 4
-    assert row["cpu_share_400hz_pct"] == pytest.approx(100 * 42000 * fw.CPI_ASSUMED * 400 / 168e6, abs=1e-3)
+    mean = (19 * 5400 + 42000) / 20            # the actor once every 20 periods (0.05 s at 400 Hz)
+    assert row["cpu_share_400hz_pct"] == pytest.approx(100 * mean * fw.CPI_ASSUMED * 400 / 168e6, abs=1e-3)
+    assert row["cpu_estimate"]["worst_period_pct"] == pytest.approx(100 * 42000 * fw.CPI_ASSUMED * 400 / 168e6,
+                                                                    abs=1e-3)
     assert cpu_share_pct(None, 168e6) is None
 
 
@@ -121,8 +125,9 @@ def test_gyro_fft_turned_off_only_when_its_table_is_missing(tmp_path):
     f.write_text("CONFIG_MODULES_GPS=y\nCONFIG_MODULES_GYRO_FFT=y\n")
     note = fw.disable_gyro_fft(_Tree(tmp_path), "px4_fmu-v6c_default")
     assert "CONFIG_MODULES_GYRO_FFT=n" in f.read_text() and "GYRO_FFT=y" not in f.read_text()
-    assert note and "fmu-v6c" in note
-    assert fw.disable_gyro_fft(_Tree(tmp_path), "px4_fmu-v6c_default") is None     # already off
+    assert note and "fmu-v6c" in note and "set now" in note
+    again = fw.disable_gyro_fft(_Tree(tmp_path), "px4_fmu-v6c_default")          # already off: still said
+    assert again and "set now" not in again and "GYRO_FFT=n" in again
     table = tmp_path / "src/modules/gyro_fft/CMSIS_5/CMSIS/DSP/Source/CommonTables/arm_common_tables.c"
     table.parent.mkdir(parents=True)
     table.write_text("")

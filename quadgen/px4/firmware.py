@@ -80,16 +80,17 @@ def board_file(tree: Px4Tree, config: str) -> Path:
 
 def disable_gyro_fft(tree: Px4Tree, config: str) -> str | None:
     """Turn off ``CONFIG_MODULES_GYRO_FFT`` in the board's ``.px4board`` when the tree lacks its CMSIS
-    table (it cannot compile without it); returns what was changed, or None."""
+    table (it cannot compile without it).  Returns what the board file holds for it then (whether
+    changed now, on an earlier run, or by px4-tree), or None when the table is there."""
     path = board_file(tree, config)
     if (tree.src / _GYRO_FFT_TABLE).is_file():
         return None
     text = path.read_text()
-    if not _FFT_ON.search(text):
-        return None
-    path.write_text(_FFT_ON.sub("CONFIG_MODULES_GYRO_FFT=n", text))
-    return (f"{path.relative_to(tree.src)}: CONFIG_MODULES_GYRO_FFT=n (the tree lacks {Path(_GYRO_FFT_TABLE).name}; "
-            "only the optional FFT notch estimator is lost)")
+    changed = bool(_FFT_ON.search(text))
+    if changed:
+        path.write_text(_FFT_ON.sub("CONFIG_MODULES_GYRO_FFT=n", text))
+    return (f"{path.relative_to(tree.src)}: CONFIG_MODULES_GYRO_FFT=n{' (set now)' if changed else ''}: the tree "
+            f"lacks {Path(_GYRO_FFT_TABLE).name}; only the optional FFT notch estimator is lost")
 
 
 def launcher(build_dir: Path) -> Path:

@@ -12,8 +12,9 @@ from quadgen.px4.firmware import CPI_ASSUMED, RATE_HZ, Board
 
 #: The generated object whose read-only data are the actor's weights (templates/c/quadgen_actor.c.j2).
 ACTOR_OBJECT = "quadgen_actor.c.obj"
-#: The firmware-check key of one whole autopilot step with the actor (controller + actor + gain law).
-STEP_KEY = "instr_autopilot_agent_step"
+#: The firmware-check keys of one autopilot step without and with the actor (controller, observation,
+#: gain law, guard; the actor's inference in the second).
+STEP_KEY, AGENT_STEP_KEY = "instr_autopilot_step", "instr_autopilot_agent_step"
 #: How many of the module's largest symbols the record lists.
 TOP_SYMBOLS = 25
 
@@ -24,6 +25,14 @@ def cpu_share_pct(instructions: float | None, clock_hz: float, cpi: float = CPI_
     if instructions is None:
         return None
     return round(100.0 * instructions * cpi * rate_hz / clock_hz, 3)
+
+
+def mean_step_instructions(check: dict[str, Any] | None, steps_per_agent: int) -> float | None:
+    """Instructions of the average controller period: the actor runs once every ``steps_per_agent``
+    periods (the agent period, 0.05 s = 20 periods at 400 Hz), the autopilot step every period."""
+    if not check or check.get(STEP_KEY) is None or check.get(AGENT_STEP_KEY) is None:
+        return None
+    return ((steps_per_agent - 1) * check[STEP_KEY] + check[AGENT_STEP_KEY]) / steps_per_agent
 
 
 def read_check_report(path: Path | None) -> dict[str, Any] | None:
@@ -38,8 +47,9 @@ def read_check_report(path: Path | None) -> dict[str, Any] | None:
 
 def board_row(board: Board, px4: str, image: dict[str, Any], stock: dict[str, Any] | None,
               share: dict[str, Any], doubles: list[str], check: dict[str, Any] | None,
-              tree_changes: list[str], builds: dict[str, Any]) -> dict[str, Any]:
-    """One row of the record (the issue's fields first, then what explains them)."""
+              tree_changes: list[str], builds: dict[str, Any], steps_per_agent: int = 20) -> dict[str, Any]:
+    """One row of the record (the issue's fields first, then what explains them).  The CPU share is
+    of the average period (:func:`mean_step_instructions`); the worst period is the one the actor runs in."""
     objects = share["objects"]
     text = sum(o["text"] for o in objects.values())
     data = sum(o["data"] for o in objects.values())
@@ -56,13 +66,14 @@ def board_row(board: Board, px4: str, image: dict[str, Any], stock: dict[str, An
         "ram_used_b": image["ram_used_b"], "ram_total_b": image["ram_total_b"],
         "stock_flash_used_b": stock["flash_used_b"] if stock else None,
         "module_text_b": text, "module_data_b": data, "actor_weights_b": weights,
-        "cpu_share_400hz_pct": cpu_share_pct(instr(STEP_KEY), board.clock_hz),
+        "cpu_share_400hz_pct": cpu_share_pct(mean_step_instructions(check, steps_per_agent), board.clock_hz),
         "px4": px4, "mcu": board.mcu, "clock_hz": board.clock_hz,
         "stock_ram_used_b": stock["ram_used_b"] if stock else None,
         "stock_image_b": stock["image_b"] if stock else None,
         "module_bss_b": bss, "module_flash_b": text + data,
         "module_flash_budget_b": 40960,
-        "cpu_estimate": {"cpi_assumed": CPI_ASSUMED, "rate_hz": RATE_HZ,
+        "cpu_estimate": {"cpi_assumed": CPI_ASSUMED, "rate_hz": RATE_HZ, "steps_per_agent": steps_per_agent,
+                         "worst_period_pct": cpu_share_pct(instr(AGENT_STEP_KEY), board.clock_hz),
                          "instructions_source": "make firmware-check (Cortex-M4F under QEMU)" if check else None,
                          **{k: cpu_share_pct(instr(f"instr_{k}"), board.clock_hz)
                             for k in ("controller_step", "actor", "autopilot_step", "autopilot_agent_step")},

@@ -11,6 +11,7 @@ from pathlib import Path
 
 from quadgen.io.atomic import write_text
 from quadgen.io.jsonout import dumps
+from quadgen.model.params import load_params
 from quadgen.px4 import firmware as fw
 from quadgen.px4.firmware_record import board_row
 from quadgen.px4.tree import PX4_APP, Px4Tree
@@ -40,7 +41,8 @@ def build_board(tree: Px4Tree, b: fw.Board, out_root: Path, check: dict | None, 
     qg = images["qg"]
     share = fw.module_share(qg["map"].read_text(errors="replace"))
     doubles = fw.double_helpers(fw.archive_undefined(fw.module_archive(qg["dir"])))
-    row = board_row(b, tree.version(qg["dir"]), qg, images.get("stock"), share, doubles, check, changes, builds)
+    row = board_row(b, tree.version(qg["dir"]), qg, images.get("stock"), share, doubles, check, changes, builds,
+                    load_params().steps_per_agent)
     out = out_root / b.config
     out.mkdir(parents=True, exist_ok=True)
     shutil.copyfile(qg["image"], out / f"quadgen_{b.config}.px4")
