@@ -15,8 +15,9 @@ from quadgen.io.inputs import error_line, raise_usage_error, seed
 from quadgen.io.outputs import check_output_dir
 from quadgen.model import build, load_params
 from quadgen.model.selfcheck import record, report
+from quadgen.sim.cli_options import add_params_option, add_scenario_option
 from quadgen.sim.params_record import params_note
-from quadgen.sim.scenarios import get_scenario, scenario_names
+from quadgen.sim.scenarios import get_scenario
 
 
 def _selfcheck(argv: Sequence[str]) -> int:
@@ -24,7 +25,7 @@ def _selfcheck(argv: Sequence[str]) -> int:
         prog="quadgen selfcheck",
         description="Model self-check: the hover trim (motor thrusts, PWM) and the closed-loop attitude poles with "
                     "the manual gains.")
-    parser.add_argument("--params", metavar="FILE", help="parameter TOML overriding the defaults")
+    add_params_option(parser)
     parser.add_argument("--json", action="store_true",
                         help="print one strict JSON object (the trim, the poles with |z|, stable) instead of the text")
     args = parser.parse_args(argv)
@@ -79,9 +80,7 @@ def _run(argv: Sequence[str]) -> int:
         description="The default end-to-end job (what `make run` does): quadgen selfcheck, quadgen simulate "
                     "(manual gains, figures in DIR/simulate) and quadgen evaluate (the paper's table and "
                     "figures 6-7 in DIR/evaluate) on one scenario.")
-    parser.add_argument("--scenario", default="nominal",
-                        help=f"disturbance scenario of both flights: {', '.join(scenario_names())} "
-                             "or a scenario TOML file (default nominal)")
+    add_scenario_option(parser, note="both flights fly it")
     parser.add_argument("--seed", type=seed, default=0, help="disturbance seed of both flights (default 0)")
     parser.add_argument("--out", type=Path, default=Path("out"), metavar="DIR",
                         help="folder for the results: DIR/simulate and DIR/evaluate (default out)")

@@ -73,9 +73,7 @@ KNOWN_UPWARD: frozenset[tuple[str, str]] = frozenset()
 #: Import cycles, each named by its modules.
 KNOWN_CYCLES: frozenset[frozenset[str]] = frozenset()
 #: Imports inside functions: (module, imported module).
-KNOWN_DEFERRED: frozenset[tuple[str, str]] = frozenset({
-    ("quadgen.rl.agent", "quadgen.rl.fused"),  # the fused learner step, built by the agent
-})
+KNOWN_DEFERRED: frozenset[tuple[str, str]] = frozenset()
 #: ``main``/``*_main`` functions outside command-line modules, and public helpers inside them:
 #: (module, function).
 KNOWN_CLI_SHAPE: frozenset[tuple[str, str]] = frozenset({

@@ -92,7 +92,7 @@ def test_module_cmake():
     # DEPENDS on it fails configuration for every board (the library is linked anyway).
     assert "px4_work_queue" not in words and "DEPENDS" not in words
     assert "QuadgenRl.cpp" in words and "${QUADGEN_C_SOURCES}" in words
-    for name in ("quadgen_controller.c", "quadgen_actor.c", "quadgen_autopilot.c"):
+    for name in ("quadgen_controller.c", "quadgen_actor.c", "quadgen_autopilot.c", "quadgen_modes.c"):
         assert f"${{QUADGEN_GENERATED_DIR}}/{name}" in text
     # The default location is the checkout's generated/c (four levels up), relative, never absolute.
     assert "${CMAKE_CURRENT_LIST_DIR}/../../../../generated/c" in text
@@ -560,12 +560,14 @@ ORB_DECLARE(vehicle_torque_setpoint);
 @pytest.fixture(scope="module")
 def generated_c(tmp_path_factory) -> Path:
     """generated/c as the module builds it: controller (make codegen), actor (quadgen export; here the
-    fixed-seed random actor), autopilot."""
+    fixed-seed random actor), autopilot, and the flight-mode unit (make codegen)."""
     from quadgen.deploy import actor_export as ax
     from quadgen.deploy import autopilot_export as apx
 
     d = tmp_path_factory.mktemp("generated_c")
     apx.stage_sources(d, ax.random_actor_arrays(0), actor_source="random actor (seed 0)")
+    for name in ("quadgen_modes.h", "quadgen_modes.c"):
+        shutil.copyfile(ROOT / "generated" / "c" / name, d / name)
     return d
 
 
@@ -598,7 +600,7 @@ def test_generated_c_builds_with_px4_flags(generated_c, tmp_path):
     overrides = shlex.split(re.search(r'set\(QUADGEN_C_FLAGS "([^"]*)"\)', text).group(1))
     assert "-ffp-contract=off" in overrides and "-fno-unsafe-math-optimizations" in overrides
     sources = [generated_c / n for n in ("quadgen_controller.c", "quadgen_actor.c", "quadgen_autopilot.c")]
-    for src in [*sources, MODULE / "quadgen_modes.c"]:          # and the module's flight-mode unit
+    for src in [*sources, generated_c / "quadgen_modes.c"]:     # and the module's flight-mode unit
         name = src.name
         cmd = ["gcc", "-std=gnu11", "-O2", *PX4_OPT, *PX4_WARNINGS, *PX4_C_ONLY, *overrides, f"-I{generated_c}",
                "-c", str(src), "-o", str(tmp_path / (name + ".o"))]

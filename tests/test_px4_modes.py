@@ -1,4 +1,5 @@
-"""The PX4 module's flight-mode logic without PX4 (px4_app/.../quadgen_modes.c, no uORB): compiled on the
+"""The PX4 module's flight-mode logic without PX4 (quadgen_modes.c, no uORB; one source in
+templates/c/quadgen_modes.*.j2, built by the module and by `quadgen sitl` from generated/c): compiled on the
 host and driven through ctypes: the reference in every mode (setpoint, held heading turned by yawspeed,
 the hold point of a mode quadgen does not fly or of a setpoint timeout, once), mc_pos_control's take-off
 state machine and its Offboard take-off rule, and estimator resets moving what is held."""
@@ -11,9 +12,11 @@ import shutil
 import subprocess
 from pathlib import Path
 
+import numpy as np
 import pytest
 
-MODULE = Path(__file__).resolve().parents[1] / "px4_app" / "src" / "modules" / "quadgen_rl"
+#: Where the module (px4_app/.../CMakeLists.txt) and SITL build the unit from.
+GENERATED_C = Path(__file__).resolve().parents[1] / "generated" / "c"
 NAN = float("nan")
 DISARMED, SPOOLUP, READY, RAMPUP, FLIGHT = 1, 2, 3, 4, 5
 UNFLOWN, TIMEOUT, RAMP_START = 1, 2, 4
@@ -41,13 +44,14 @@ class State(C.Structure):
                 ("armed_since_us", C.c_uint64), ("ramp_progress", C.c_float)]
 
 
-@pytest.fixture(scope="module")
-def lib(tmp_path_factory: pytest.TempPathFactory) -> C.CDLL:
+def build_modes_library(so: Path) -> C.CDLL:
+    """quadgen_modes.c alone (no shim) compiled with gcc into ``so``, its functions declared on these
+    structs: the test's own binding, independent of quadgen's (quadgen/deploy/sitl_modes.py)."""
     if shutil.which("gcc") is None:
         pytest.fail("host gcc not found (apt-get install gcc)")
-    so = tmp_path_factory.mktemp("modes") / "libqgmodes.so"
     subprocess.run(["gcc", "-std=c99", "-O2", "-Wall", "-Wextra", "-Wdouble-promotion", "-Wfloat-conversion",
-                    "-Werror", "-shared", "-fPIC", str(MODULE / "quadgen_modes.c"), "-lm", "-o", str(so)], check=True)
+                    "-ffp-contract=off", "-Werror", "-shared", "-fPIC", str(GENERATED_C / "quadgen_modes.c"), "-lm",
+                    "-o", str(so)], check=True)
     lib = C.CDLL(str(so))
     lib.qg_modes_reference.restype = C.c_uint32
     lib.qg_modes_reference.argtypes = [C.POINTER(State), C.POINTER(Inputs), C.POINTER(Setpoint),
@@ -60,6 +64,11 @@ def lib(tmp_path_factory: pytest.TempPathFactory) -> C.CDLL:
     lib.qg_modes_wrap_pi.restype = C.c_float
     lib.qg_modes_wrap_pi.argtypes = [C.c_float]
     return lib
+
+
+@pytest.fixture(scope="module")
+def lib(tmp_path_factory: pytest.TempPathFactory) -> C.CDLL:
+    return build_modes_library(tmp_path_factory.mktemp("modes") / "libqgmodes.so")
 
 
 def _state(lib: C.CDLL) -> State:
@@ -150,3 +159,17 @@ def test_offboard_takeoff_rule(lib: C.CDLL) -> None:
     for a in (4.0, -4.0, 1e30, -3.141592653589793):
         w = lib.qg_modes_wrap_pi(a)
         assert -math.pi - 1e-6 <= w < math.pi + 1e-6
+
+
+def test_wrap_pi_leaves_an_angle_in_range_alone_as_px4(lib: C.CDLL) -> None:
+    """matrix::wrap_pi returns an angle already in [-pi, pi) unchanged (PX4's wrap_floating), so a heading
+    held with a zero yawspeed stays exactly where it was latched, step after step."""
+    for a in (0.1, 0.3, 1.0, -1.1377, 3.1, -3.14159):
+        f = float(np.float32(a))
+        assert lib.qg_modes_wrap_pi(f) == f
+    s = _state(lib)
+    sp = Setpoint((0.0, 0.0, -2.0), (NAN,) * 3, (NAN,) * 3, NAN, 0.0, 1)   # NaN yaw, yawspeed 0
+    inp = Inputs(flown_mode=1, armed=1, nav_state=14, setpoint_fresh=1, dt=0.0025)
+    held = float(np.float32(0.3))
+    refs = {_step(lib, s, inp, sp, (0.0, 0.0, -2.0), held if k == 0 else 1.0)[1].yaw for k in range(4000)}
+    assert refs == {held}

@@ -139,7 +139,7 @@ def test_setpoint_type_masks_match_mavlink() -> None:
     """The ignore bits of SET_POSITION_TARGET_LOCAL_NED for each feed-forward choice, from pymavlink's enum."""
     from pymavlink.dialects.v20 import common as m
 
-    from quadgen.px4.mission import TYPE_MASKS
+    from quadgen.deploy.offboard import TYPE_MASKS
 
     vel = m.POSITION_TARGET_TYPEMASK_VX_IGNORE | m.POSITION_TARGET_TYPEMASK_VY_IGNORE | \
         m.POSITION_TARGET_TYPEMASK_VZ_IGNORE

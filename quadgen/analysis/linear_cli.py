@@ -34,6 +34,7 @@ from quadgen.analysis.statespace_io import SaveError, check_output_path
 from quadgen.analysis.trim import TRIM_NAMES, TrimError, check_motor_tau
 from quadgen.io import jsonout
 from quadgen.io.atomic import OutputError
+from quadgen.io.cli_options import add_params_option
 from quadgen.io.inputs import InputError, OneLineParser, error_line
 from quadgen.io.outputs import check_output_dir
 from quadgen.model.params import Params, ParamsError, load_params
@@ -124,7 +125,7 @@ def _linearize_parser() -> argparse.ArgumentParser:
                    help="skip the search for the largest motor time constant (faster)")
     p.add_argument("--plot", default=None, metavar="DIR", help="write Bode, step and pole figures to DIR")
     p.add_argument("--json", action="store_true", help="print JSON instead of text")
-    p.add_argument("--params", default=None, metavar="FILE", help="parameter TOML overriding the defaults")
+    add_params_option(p)
     p.add_argument("--force", action="store_true",
                    help="linearise inputs beyond the plausible envelope (docs/plausibility.md: gains outside the "
                         "optimiser's box, a motor lag, vehicle or rate beyond it), noting each")
@@ -195,7 +196,7 @@ def _certify_parser() -> argparse.ArgumentParser:
     p.add_argument("--require-certificate", action="store_true",
                    help="exit 1 unless the Lyapunov certificate holds at every trim point")
     p.add_argument("--json", action="store_true", help="print JSON instead of text")
-    p.add_argument("--params", default=None, metavar="FILE", help="parameter TOML overriding the defaults")
+    add_params_option(p)
     return p
 
 

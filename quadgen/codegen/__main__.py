@@ -24,6 +24,7 @@ from quadgen.codegen.paths import DEFAULT_AGENT, generated_dir, generated_is_shi
 from quadgen.codegen.render import default_actor, render_all
 from quadgen.codegen.writer import differences, extra_files, write
 from quadgen.io.atomic import OutputError
+from quadgen.io.cli_options import add_params_option
 from quadgen.io.outputs import check_output_dir
 from quadgen.model import load_params
 from quadgen.model.params import ParamsError
@@ -41,7 +42,7 @@ def main(argv: list[str] | None = None) -> int:
                     help="output directory, any folder (default: generated/ of the source checkout, or "
                          "$QUADGEN_GENERATED_DIR; an installed package's own copy is only checked, never rewritten)")
     ap.add_argument("--check", action="store_true", help="compare with the files on disk, write nothing")
-    ap.add_argument("--params", type=Path, default=None, help="parameter TOML for the default initialisers")
+    add_params_option(ap, note="its values become the generated code's default initialisers")
     args = ap.parse_args(argv)
     out = args.out if args.out is not None else generated_dir()
     prog = "quadgen codegen" + (" --check" if args.check else "")

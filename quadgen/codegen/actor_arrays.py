@@ -34,11 +34,13 @@ NO_ENVELOPE_INV_HALFWIDTH = 1e-6
 #: Every array the actor's C is rendered from, in the order the weights file lists them.
 ALL_SHAPES: dict[str, tuple[int, ...]] = {**ARRAY_SHAPES, **ENVELOPE_SHAPES}
 #: Plausibility bound of every parameter of a deployed actor (weights, biases, normalisation,
-#: envelope): |x| <= 1e4.  Trained weights are O(1) (the shipped agent's largest is 2.72, an output
-#: bias; Adam moves a weight by about the learning rate per update) and tanh saturates past 10; the
-#: normalisation and envelope constants are means and inverse spreads of observations in SI units.  A
-#: larger value is corruption (a flipped exponent bit gives 1e24), and an int8 row scaled to it would
-#: lose every other weight of its row: the actor's C refuses it (quadgen.codegen.actor_quant).
+#: envelope): |x| <= 1e4, the one bound of the checkpoint check (quadgen.rl.checkpoint.check_plausible)
+#: and of the actor's C.  Trained weights are O(1) (the shipped agent's largest is 2.72, an output
+#: bias; Adam moves a weight by about the learning rate per update, 1e-4 x 1e6 updates = 100 at most)
+#: and tanh saturates past 10; the normalisation and envelope constants are means and inverse spreads
+#: of observations in SI units.  A larger value is corruption (a flipped exponent bit gives 1e24), never
+#: training, and an int8 row scaled to it would lose every other weight of its row: a checkpoint holding
+#: one is refused, and the actor's C refuses it (quadgen.codegen.actor_quant).
 PLAUSIBLE_ABS = 1e4
 
 

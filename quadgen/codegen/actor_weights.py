@@ -36,14 +36,15 @@ import numpy as np
 
 from quadgen.codegen.actor_arrays import ALL_SHAPES, N_ACT, N_H1, N_H2, N_OBS, ActorArraysError, check_arrays
 from quadgen.codegen.paths import DEFAULT_AGENT, repo_relative
+from quadgen.data.artefacts import ENVELOPE_SUFFIX, WEIGHTS_SUFFIX
 from quadgen.io.digest import DIGEST_KIND, arrays_digest
 
 FORMAT = "quadgen-actor-weights"
 #: 2: the arrays' digest recorded (version 1 files are exported again with `quadgen export`).
 VERSION = 2
 NETWORK = f"{N_OBS}-{N_H1}-{N_H2}-{N_ACT}"
-SUFFIX = ".actor.json"
-ENVELOPE_SUFFIX = ".envelope.json"
+#: What follows a checkpoint's name in the names of its weights data and of its envelope (quadgen/data/artefacts.py).
+SUFFIX = WEIGHTS_SUFFIX
 #: The source named in generated files when no agent is shipped (a fresh fork without one).
 RANDOM_SOURCE = "a fixed-seed random actor, no trained agent shipped"
 #: The paper's observation vector, the kind of every checkpoint that does not name one.

@@ -19,6 +19,7 @@ import os
 from pathlib import Path
 
 import quadgen
+from quadgen.data import artefacts
 
 #: The quadgen package folder and the folder above it (the repository top level in a checkout,
 #: ``site-packages`` when installed: file names relative to it read ``quadgen/data/...`` in both).
@@ -41,10 +42,11 @@ def tree(name: str) -> Path:
 
 
 TEMPLATES = tree("templates")
-#: The files shipped with the package (agents, their envelopes and actor weights, parameters).
-DATA = PACKAGE / "data"
+#: The files shipped with the package (agents, their envelopes and actor weights, parameters; their names:
+#: quadgen/data/artefacts.py).
+DATA = artefacts.DATA_DIR
 #: The shipped nominal agent, whose actor ``make codegen`` bakes into generated/c.
-DEFAULT_AGENT = DATA / "default_agent.pt"
+DEFAULT_AGENT = artefacts.shipped_path(artefacts.DEFAULT_AGENT)
 
 
 def generated_dir() -> Path:

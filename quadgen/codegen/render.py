@@ -1,9 +1,9 @@
 """Collect the registry once, print it per backend, render the jinja2 templates into a file map.
 
 ``render_all()`` returns ``{relative path: text}`` for every file of ``generated/``; ``render_flight()``
-the deployable C set alone (controller, autopilot, actor and their headers) for any parameters and
-actor.  Nothing here touches the disk (see :mod:`quadgen.codegen.writer`) and nothing needs torch:
-the actor comes from its weights data (:mod:`quadgen.codegen.actor_weights`).  Output is
+the deployable C set alone (controller, autopilot, actor, the PX4 module's flight-mode unit and their
+headers) for any parameters and actor.  Nothing here touches the disk (see :mod:`quadgen.codegen.writer`)
+and nothing needs torch: the actor comes from its weights data (:mod:`quadgen.codegen.actor_weights`).  Output is
 deterministic byte for byte: the registry and its IR are walked in order, literals are shortest
 round-trip reprs, the manifest keeps insertion order, and no time stamp or hash is printed.
 """
@@ -25,8 +25,11 @@ from quadgen.codegen.templating import environment
 from quadgen.model import build, load_params
 from quadgen.model.params import Params
 
-__all__ = ["FLIGHT_FILES", "TEMPLATES", "Collected", "collect", "default_actor", "environment", "render_all",
-           "render_flight"]
+__all__ = ["FLIGHT_FILES", "MODES_SOURCE", "SOURCES", "TEMPLATES", "Collected", "collect", "default_actor",
+           "environment", "render_all", "render_flight"]
+
+#: The source of the flight-mode unit: PX4's rules for the reference in each mode (hand-written).
+MODES_SOURCE = "the flight-mode rules of PX4's mc_pos_control and trajectory_setpoint (hand-written C)"
 
 #: (template under templates/, output under generated/, context builder key)
 TEMPLATES: tuple[tuple[str, str, str], ...] = (
@@ -38,10 +41,20 @@ TEMPLATES: tuple[tuple[str, str, str], ...] = (
     ("c/host/quadgen_target_shim.c.j2", "c/host/quadgen_target_shim.c", "target"),
     ("c/host/quadgen_flight.h.j2", "c/host/quadgen_flight.h", "host"),
     ("c/host/quadgen_flight.c.j2", "c/host/quadgen_flight.c", "host"),
+    ("c/quadgen_modes.h.j2", "c/quadgen_modes.h", "target"),
+    ("c/quadgen_modes.c.j2", "c/quadgen_modes.c", "target"),
+    ("c/host/quadgen_modes_shim.c.j2", "c/host/quadgen_modes_shim.c", "target"),
 )
+#: The source named in the do-not-edit line of the templates whose content is not the model's: the PX4
+#: module's flight-mode unit (hand-written C, one home in templates/, built by the module and SITL).
+SOURCES: dict[str, str] = {
+    "c/quadgen_modes.h.j2": MODES_SOURCE,
+    "c/quadgen_modes.c.j2": MODES_SOURCE,
+}
 #: The deployable C set (what flies): file names, flat in one folder.
 FLIGHT_FILES: tuple[str, ...] = ("quadgen_controller.h", "quadgen_controller.c", "quadgen_autopilot.h",
-                                 "quadgen_autopilot.c", "quadgen_actor.h", "quadgen_actor.c")
+                                 "quadgen_autopilot.c", "quadgen_actor.h", "quadgen_actor.c",
+                                 "quadgen_modes.h", "quadgen_modes.c")
 
 
 @dataclass(frozen=True)
@@ -79,7 +92,8 @@ def _model_files(col: Collected, keys: tuple[str, ...]) -> dict[str, str]:
     files: dict[str, str] = {}
     for template, output, key in TEMPLATES:
         if key in contexts:
-            ctx = dict(contexts[key], header=do_not_edit(template), manifest=col.manifest)
+            header = do_not_edit(template, SOURCES[template]) if template in SOURCES else do_not_edit(template)
+            ctx = dict(contexts[key], header=header, manifest=col.manifest)
             files[output] = env.get_template(template).render(**ctx)
     return files
 
@@ -103,7 +117,8 @@ def render_flight(params: Params | None = None, actor: ActorWeights | None = Non
     actor = actor if actor is not None else default_actor()
     col = collect(params)
     model = _model_files(col, ("target",))
-    files = {name: model[f"c/{name}"] for name in ("quadgen_controller.h", "quadgen_controller.c")}
+    files = {name: model[f"c/{name}"] for name in ("quadgen_controller.h", "quadgen_controller.c",
+                                                   "quadgen_modes.h", "quadgen_modes.c")}
     files.update(render_autopilot_c(col.params, actor.observation))
     files.update(render_actor_c(actor.arrays, actor.source))
     assert set(files) == set(FLIGHT_FILES)

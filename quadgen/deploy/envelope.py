@@ -23,6 +23,7 @@ from typing import Any
 
 import numpy as np
 
+from quadgen.data.artefacts import ENVELOPE_SUFFIX
 from quadgen.deploy.actor_export import ENVELOPE_SHAPES, NO_ENVELOPE_INV_HALFWIDTH, actor_forward_numpy
 from quadgen.io.atomic import write_text
 from quadgen.model import layout
@@ -64,7 +65,7 @@ _GRID = 1e-3
 def envelope_path(checkpoint: Path) -> Path:
     """Where the envelope of ``checkpoint`` is stored."""
     checkpoint = Path(checkpoint)
-    return checkpoint.with_name(checkpoint.name + ".envelope.json")
+    return checkpoint.with_name(checkpoint.name + ENVELOPE_SUFFIX)
 
 
 def envelope_from_observations(obs: np.ndarray, observation: str = "paper") -> dict[str, np.ndarray]:

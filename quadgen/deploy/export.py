@@ -38,6 +38,7 @@ from quadgen.codegen.actor_weights import PAPER_OBSERVATION, ActorWeights, Weigh
 from quadgen.codegen.paths import DATA, generated_dir, generated_is_shipped, is_inside, repo_relative
 from quadgen.codegen.render import render_all, render_flight
 from quadgen.codegen.writer import write
+from quadgen.data import artefacts
 from quadgen.deploy.actor_export import write_files
 from quadgen.deploy.envelope import (
     envelope_arrays,
@@ -64,7 +65,7 @@ DEFAULT_OUT = Path("build") / "export"
 #: The weights data file written next to an exported C set.
 EXPORT_WEIGHTS = "quadgen_actor.json"
 #: The name of the shipped default agent in quadgen/data.
-SHIPPED_NAME = "default_agent.pt"
+SHIPPED_NAME = artefacts.DEFAULT_AGENT
 
 
 class ExportError(RuntimeError):

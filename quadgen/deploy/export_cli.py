@@ -28,12 +28,14 @@ from pathlib import Path
 from quadgen.codegen.actor_arrays import num_params
 from quadgen.codegen.actor_weights import WeightsError
 from quadgen.codegen.paths import repo_relative
+from quadgen.data.artefacts import DEFAULT_AGENT, shown
 from quadgen.deploy.envelope import envelope_path
 from quadgen.deploy.export import DEFAULT_OUT, ExportError, checkpoint_actor, export_set, seal, ship_agent
 from quadgen.io.atomic import OutputError
 from quadgen.model.params import ParamsError, load_params
 from quadgen.rl.checkpoint import CheckpointError
-from quadgen.sim.scenarios import ScenarioError, get_scenario, scenario_names
+from quadgen.sim.cli_options import add_params_option, add_scenario_option
+from quadgen.sim.scenarios import ScenarioError, get_scenario
 
 
 def _parser() -> argparse.ArgumentParser:
@@ -44,17 +46,14 @@ def _parser() -> argparse.ArgumentParser:
                     "shipped default agent and render generated/ from it. Every file is written atomically.")
     p.add_argument("checkpoint", nargs="?", type=Path, default=None,
                    help="quadgen.rl checkpoint (default: the agent shipped for --scenario, "
-                        "quadgen/data/agent_<scenario>.pt, else quadgen/data/default_agent.pt; --ship needs it)")
-    p.add_argument("--scenario", default=None,
-                   help=f"which shipped agent to export without CHECKPOINT: {', '.join(scenario_names())} "
-                        "or a scenario TOML file (default nominal)")
-    p.add_argument("--params", type=Path, default=None,
-                   help="parameter TOML of the vehicle the C is rendered for (default: the paper's)")
+                        f"quadgen/data/agent_<scenario>.pt, else {shown(DEFAULT_AGENT)}; --ship needs it)")
+    add_scenario_option(p, default=None, note="without CHECKPOINT: the one whose shipped agent is exported")
+    add_params_option(p, note="the vehicle the C is rendered for")
     where = p.add_mutually_exclusive_group()
     where.add_argument("--out", type=Path, default=None,
                        help=f"output folder (default: {DEFAULT_OUT.as_posix()}; never generated/)")
     where.add_argument("--ship", action="store_true",
-                       help="replace the shipped default agent (quadgen/data/default_agent.pt, its envelope and "
+                       help=f"replace the shipped default agent ({shown(DEFAULT_AGENT)}, its envelope and "
                             "actor weights) by CHECKPOINT and render generated/ from it; all or nothing, and only "
                             "a checkpoint that carries the digest of its tensors")
     where.add_argument("--seal", type=Path, default=None, metavar="OUT",

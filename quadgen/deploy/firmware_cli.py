@@ -14,6 +14,7 @@ from pathlib import Path
 import numpy as np
 
 from quadgen.deploy.firmware.checks import default_checks, run_check
+from quadgen.deploy.firmware.emulator import MACHINE
 from quadgen.deploy.firmware.report import build_report, write_report
 from quadgen.deploy.firmware.toolchain import ToolchainMissing, require_toolchain
 
@@ -57,8 +58,18 @@ def firmware_check_main(argv: Sequence[str] | None = None) -> int:
         print(f"{r.name}: {'PASS' if r.passed else 'FAIL'} max_dev={r.max_dev:.3g} "
               f"instr/call={r.instructions_per_call} flash={r.flash_bytes} B ram={r.ram_bytes} B "
               f"stack={r.max_stack_bytes} B ({r.max_stack_function}) {' '.join(r.notes)}")
-    print(f"report: {args.report} pass={report['pass']}")
+    print(_summary(results, args.report))
     return 0 if report["pass"] else 1
+
+
+def _summary(results: Sequence, report: Path) -> str:
+    """The last line: how many checks passed on the target (each: the float C's outputs under QEMU against
+    the host's, docs/firmware.md), which failed, and where the report is."""
+    failed = [r.name for r in results if not r.passed]
+    return (f"firmware-check: {len(results) - len(failed)} of {len(results)} checks passed on the Cortex-M4F "
+            f"(QEMU {MACHINE}: the target's outputs against the host's, max_dev)"
+            + (f"; failed: {', '.join(failed)}" if failed else "")
+            + f"; report: {report} (sizes and instruction counts; docs/firmware.md)")
 
 
 if __name__ == "__main__":

@@ -9,6 +9,14 @@ the parameters) with
   motor-lag factor (the vehicle's motor time constant, or the scenario's) from
   `quadgen.sim.disturbance_process.DisturbanceProcess`, stepped exactly as `quadgen.sim.flight.BatchedFlight`
   steps it (same reset, same reference sample, same disturbance call order);
+- the reference: the trajectory streamed as the trajectory_setpoint PX4 receives in Offboard
+  (:mod:`quadgen.deploy.sitl_setpoints`: position and yaw, velocity and acceleration as the feed-forward
+  choice of the PX4 harness sends them, NaN where it does not; by default a fresh setpoint every
+  controller step, or at ``stream_hz``), passed through the PX4 module's flight-mode unit
+  (``quadgen_modes.c``, :mod:`quadgen.deploy.sitl_modes`) exactly as ``QuadgenRl::reference()`` calls
+  it: Offboard, armed, a mode quadgen flies, the setpoint fresh while younger than QG_SP_TIMEOUT.
+  What the autopilot gets is the unit's output: the setpoint, a held heading where its yaw is NaN,
+  the hold point when the setpoints stop;
 - the controller: `quadgen_autopilot_step` of the flight C, single precision, built with the host C
   compiler into the per-user build cache and called through ctypes once per controller step.  It
   measures `x + noise`, runs the actor every agent step and holds the tuned gains in between.
@@ -19,8 +27,9 @@ period, corrected by the attitude noise, yaw wrapped), its maximum, the six eq (
 their reward sum.  With the same actor, this equals the Python-only evaluation
 (`quadgen.sim.runner.fly` with the compressed actor the C computes,
 `quadgen.codegen.actor_quant.policy`) to float precision (tests/test_sitl.py: 1.1e-6 relative on
-`nominal`).  With measurement noise the two agree statistically,
-not sample for sample: the flight code builds the actor's observation from the measurement of the
+`nominal`): the paper's reference has no feed-forward (NaN in the setpoint, zero to the controller)
+and a fresh setpoint every step, which the unit passes through.  With measurement noise the two agree
+statistically, not sample for sample: the flight code builds the actor's observation from the measurement of the
 controller step it runs in, the Python environment from the previous step's (one noise draw apart).
 """
 
@@ -34,6 +43,8 @@ from typing import Any
 import numpy as np
 
 from quadgen.deploy.autopilot_export import STATUS_NAMES, HostAutopilot
+from quadgen.deploy.sitl_modes import POSE, SP_TIMEOUT_S, OffboardModes
+from quadgen.deploy.sitl_setpoints import SetpointStream, feedforward_name, offboard_stream, step_times_us
 from quadgen.model import layout
 from quadgen.model.params import Params, load_params
 from quadgen.sim import metrics
@@ -60,19 +71,32 @@ class SitlResult:
     actions: np.ndarray    # (T, 5)
     status_counts: dict[str, int] = field(default_factory=dict)  # controller steps with each status bit
     wall_s: float = 0.0
+    feedforward: str = "none"  # the harness's feed-forward choice the setpoints were streamed with
+    setpoints: SetpointStream | None = None  # the trajectory_setpoint stream flown
+    reference: np.ndarray | None = None  # (S, N_REF) the flight-mode unit's reference of each controller step
+    pose: np.ndarray | None = None       # (S, 4) the measured x, y, z, psi the unit was given at each step
+    mode_events: dict[str, int] = field(default_factory=dict)  # the unit's events (quadgen_modes.h), counted
 
     def to_json(self) -> dict[str, Any]:
         """The `--json` report."""
         return {"rmse": self.rmse, "max_err": self.max_err, "bin_counts": self.bin_counts,
                 "reward": self.reward, "scenario": self.scenario, "n_steps": int(self.err_norm.size),
-                "status_counts": self.status_counts, "wall_s": round(self.wall_s, 3)}
+                "status_counts": self.status_counts, "feedforward": self.feedforward,
+                "mode_events": {k: v for k, v in self.mode_events.items() if v}, "wall_s": round(self.wall_s, 3)}
 
 
 def run_sitl(actor_arrays: Mapping[str, np.ndarray], params: Params | None = None, scenario: str | Any = "nominal",
              seed: int = 0, backend: str = "c", actor_enabled: bool = True,
              trajectory: str | Any = "paper", autopilot: HostAutopilot | None = None,
-             feedforward: bool = False, plant: Any = None, *, observation: str) -> SitlResult:
+             feedforward: bool | str = False, plant: Any = None, *, observation: str,
+             stream_hz: float | None = None, setpoints: SetpointStream | None = None,
+             sp_timeout_s: float = SP_TIMEOUT_S) -> SitlResult:
     """Fly one episode with the compiled autopilot in the loop (see the module docstring).
+
+    ``feedforward``: the harness's choice (``full``, ``velocity``, ``none``; True is ``full``, False
+    ``none``).  ``stream_hz``: the setpoint rate (None: one per controller step).  ``setpoints``: fly
+    this stream instead of the trajectory's (times from the first controller step; the trajectory still
+    gives the start point).  ``sp_timeout_s``: QG_SP_TIMEOUT.
 
     ``plant`` (a :class:`quadgen.sim.plant_params.PlantSpec`): the simulated vehicle, when it differs
     from the model the autopilot is generated for (``params``): the plant backend takes its P, the
@@ -97,13 +121,18 @@ def run_sitl(actor_arrays: Mapping[str, np.ndarray], params: Params | None = Non
                          f"{params.steps_per_agent}")
     n_agent = int(round(traj.duration / params.agent.period_s))
     n_ctrl = n_agent * k_agent
-    ref_table = np.ascontiguousarray(traj.reference_table(np.arange(n_ctrl + 1) * dt, feedforward), dtype=float)
+    ff = feedforward_name(feedforward)
+    stream = setpoints if setpoints is not None else offboard_stream(traj, n_ctrl, dt, ff, stream_hz)
+    modes = OffboardModes(stream, dt, sp_timeout_s)
+    now_us = step_times_us(n_ctrl, dt)
+    latest = stream.latest(now_us)
 
     # Initial condition as BatchedFlight.reset: at rest on the ground below the start point.
+    start_pose = np.asarray(traj.reference(np.zeros(1)), dtype=float)[0]
     x = np.zeros(layout.N_STATE)
-    x[0:3] = ref_table[0, 0:3]
-    x[2] = min(ref_table[0, 2], 0.0)
-    x[8] = ref_table[0, 3]
+    x[0:3] = start_pose[0:3]
+    x[2] = min(start_pose[2], 0.0)
+    x[8] = start_pose[3]
     hover = params.vehicle.m * params.vehicle.g / 4
     motors = np.full((1, 4), hover)
     dist = DisturbanceProcess(scen, 1, dt, [int(seed)], vehicle_motor_tau_s=plant_params.vehicle.motor_tau_s)
@@ -112,14 +141,18 @@ def run_sitl(actor_arrays: Mapping[str, np.ndarray], params: Params | None = Non
     err = np.zeros(n_agent)
     gains = np.zeros((n_agent, layout.N_TUNED))
     actions = np.zeros((n_agent, layout.N_TUNED))
+    refs = np.zeros((n_ctrl, layout.N_REF))
+    poses = np.zeros((n_ctrl, len(POSE)))
     bit_counts = dict.fromkeys(STATUS_NAMES, 0)
     x_b = x.reshape(1, -1)
     start = time.perf_counter()
     for k in range(1, n_ctrl + 1):
-        ref = ref_table[k - 1]
         airspeed = np.array([np.linalg.norm(x_b[0, 3:6] - mean_wind)])
         d, noise, lag = dist.step(k * dt, -x_b[:, 2], airspeed)
-        status, out = ap.step(x_b[0] + noise[0], ref)
+        meas = x_b[0] + noise[0]
+        _, ref = modes.step(int(now_us[k - 1]), int(latest[k - 1]), meas)
+        refs[k - 1], poses[k - 1] = ref, meas[list(POSE)]
+        status, out = ap.step(meas, ref)
         for bit in bit_counts:
             if status & bit:
                 bit_counts[bit] += 1
@@ -137,5 +170,5 @@ def run_sitl(actor_arrays: Mapping[str, np.ndarray], params: Params | None = Non
         scenario=scen.name, rmse=fm.rmse, max_err=fm.max_err, bin_counts=list(fm.bin_counts),
         reward=fm.reward_sum, t=np.arange(1, n_agent + 1) * params.agent.period_s, err_norm=err,
         gains=gains, actions=actions, status_counts={STATUS_NAMES[b]: c for b, c in bit_counts.items() if c},
-        wall_s=wall,
+        wall_s=wall, feedforward=ff, setpoints=stream, reference=refs, pose=poses, mode_events=modes.event_counts,
     )

@@ -9,6 +9,7 @@ from pathlib import Path
 from typing import Any
 
 from quadgen.io.atomic import write_text
+from quadgen.io.cli_options import add_params_option
 from quadgen.io.jsonout import dumps
 from quadgen.io.outputs import check_output_file
 from quadgen.logs import integrity
@@ -49,7 +50,7 @@ def identify_main(argv: Sequence[str]) -> int:
     add_window_args(parser)
     integrity.add_force_arg(parser)
     parser.add_argument("--out", type=Path, help="write the fitted parameters to this TOML file")
-    parser.add_argument("--params", help="base parameter TOML: the vehicle's mass, arm and cD_cL (default: shipped)")
+    add_params_option(parser, note="the base of the fit: the vehicle's mass, arm and cD_cL")
     parser.add_argument("--window", type=float, default=1.0, help="integration window of the rate residuals, s")
     parser.add_argument("--json", action="store_true", help="print one strict JSON object instead of a table")
     args = parser.parse_args(argv)

@@ -8,6 +8,7 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
+from quadgen.io.cli_options import add_params_option
 from quadgen.io.jsonout import dumps
 from quadgen.io.outputs import check_output_dir
 from quadgen.logs import integrity
@@ -65,7 +66,7 @@ def log_main(argv: Sequence[str]) -> int:
     add_window_args(parser)
     integrity.add_force_arg(parser)
     parser.add_argument("--out", type=Path, help="folder for error_norm.png, position.png and reference.csv")
-    parser.add_argument("--params", help="parameter TOML (its agent period sets the eq-26 rate)")
+    add_params_option(parser, note="its agent period sets the eq-26 rate")
     parser.add_argument("--json", action="store_true", help="print one strict JSON object instead of a table")
     args = parser.parse_args(argv)
     params = load_params(args.params)

@@ -19,6 +19,7 @@ from quadgen.logs.segments import Window, add_window_args
 from quadgen.model.params import load_params
 from quadgen.rl.checkpoint import load_actor
 from quadgen.rl.evaluate import actor_policy
+from quadgen.sim.cli_options import add_params_option, add_scenario_option
 from quadgen.sim.gains_file import load_gains
 from quadgen.sim.scenarios import get_scenario
 
@@ -54,8 +55,8 @@ def replay_main(argv: Sequence[str]) -> int:
     parser.add_argument("file", type=Path, help="the flight log (.ulg)")
     parser.add_argument("checkpoint", nargs="?", type=Path, help="an agent checkpoint to fly (else fixed --gains)")
     parser.add_argument("--gains", default=None, help="manual (default), or a TOML file with a [gains] table")
-    parser.add_argument("--params", help="parameter TOML of the simulated vehicle (e.g. from quadgen identify)")
-    parser.add_argument("--scenario", default="nominal", help="disturbance scenario of the simulation")
+    add_params_option(parser, note="the simulated vehicle, e.g. from quadgen identify")
+    add_scenario_option(parser, note="the simulation's")
     add_window_args(parser)
     integrity.add_force_arg(parser)
     parser.add_argument("--out", type=Path, help="folder for replay_error_norm.png and replay_position.png")

@@ -15,6 +15,7 @@ from typing import Any
 
 import numpy as np
 
+from quadgen.data import artefacts
 from quadgen.model import layout
 from quadgen.model.motor import MOTOR_TAU_MAX_S
 
@@ -186,7 +187,7 @@ _SECTIONS: dict[str, type] = {
 
 
 def _default_dict() -> dict[str, Any]:
-    text = resources.files("quadgen.data").joinpath("default_params.toml").read_text()
+    text = resources.files("quadgen.data").joinpath(artefacts.DEFAULT_PARAMS).read_text()
     return tomllib.loads(text)
 
 
@@ -346,7 +347,7 @@ def controller_file(name: str) -> Path | None:
         raise ParamsError(f"unknown controller {name!r}; valid: {', '.join(CONTROLLERS)}")
     if name == "paper":
         return None
-    return Path(str(resources.files("quadgen.data").joinpath(f"controllers/{name}.toml")))
+    return Path(str(resources.files("quadgen.data").joinpath(f"{artefacts.CONTROLLERS}/{name}.toml")))
 
 
 def load_controller(name: str, vehicle: Vehicle | None = None) -> Params:

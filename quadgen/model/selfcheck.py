@@ -98,4 +98,9 @@ def report(model: dict[str, ca.Function], params: Params) -> str:
         for z in poles:
             lines.append(f"  {axis:5s} z = {z['z_real']:+.6f}{z['z_imag']:+.6f}j   "
                          f"s = {z['s_real']:+9.3f}{z['s_imag']:+9.3f}j rad/s")
+    abs_z = [z["abs_z"] for poles in rec["attitude_poles"].values() for z in poles]
+    outside = sum(a >= 1.0 for a in abs_z)
+    where = f"All {len(abs_z)} poles inside" if rec["stable"] else f"{outside} of {len(abs_z)} poles on or outside"
+    lines += ["", f"{where} the unit circle (largest |z| = {max(abs_z):.6f}): the attitude loop with the manual "
+                  f"gains is {'stable' if rec['stable'] else 'NOT stable'}."]
     return "\n".join(lines)

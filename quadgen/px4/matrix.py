@@ -19,12 +19,13 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+from quadgen.data.artefacts import PX4_MATRIX, shipped_path
 from quadgen.px4.changes import ChangeError, ParamChange
 from quadgen.px4.missions import MISSIONS
 from quadgen.px4.vehicle import SIH_T_TAU_MIN
 
 #: The matrix the package ships.
-DEFAULT_MATRIX = Path(__file__).resolve().parents[1] / "data" / "px4_matrix.toml"
+DEFAULT_MATRIX = shipped_path(PX4_MATRIX)
 _TOP_KEYS = {"runs", "speed", "lag_s", "nominal", "variants", "variant"}
 _GROUP_KEYS = {"missions", "controllers"}
 _VARIANT_KEYS = {"name", "lag_s", "scale", "set", "changes"}

@@ -25,6 +25,7 @@ from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
 
+from quadgen.deploy.offboard import TYPE_MASKS
 from quadgen.px4.process import Px4Process, raise_priority
 from quadgen.px4.reference import OffboardWindow, Setpoint
 
@@ -34,9 +35,6 @@ LOITER = ("LOITER", 4, 3)
 LAND = ("LAND", 4, 6)
 RTL = ("RTL", 4, 5)
 LANDED_STATES = {0: "UNDEFINED", 1: "ON_GROUND", 2: "IN_AIR", 3: "TAKEOFF", 4: "LANDING"}
-#: type_mask of SET_POSITION_TARGET_LOCAL_NED by feed-forward: bits set = ignored (0-2 position,
-#: 3-5 velocity, 6-8 acceleration, 10 yaw, 11 yaw rate); yaw rate is never sent.
-TYPE_MASKS = {"full": 0b0000_1000_0000_0000, "velocity": 0b0000_1001_1100_0000, "none": 0b0000_1001_1111_1000}
 
 
 #: The phases of the paper's circle mission (quadgen.px4.missions has them all).

@@ -11,6 +11,7 @@ from pathlib import Path
 
 from quadgen.deploy.px4_params import qgc_params_text
 from quadgen.io.atomic import OutputError, write_text
+from quadgen.io.cli_options import add_params_option
 from quadgen.io.jsonout import dumps
 from quadgen.io.outputs import check_output_file
 from quadgen.model.params import CONTROLLERS, DEPLOYED, ParamsError, load_controller, load_params
@@ -40,7 +41,7 @@ def _parse(argv: Sequence[str] | None) -> argparse.Namespace:
     p.add_argument("--lag", type=float, nargs="+", default=[0.005, 0.05], help="SIH motor time constants (s)")
     p.add_argument("--out", type=Path, default=None,
                    help="result JSON (default px4_sih.json in this folder; px4_vs_stock.json with --matrix)")
-    p.add_argument("--params", type=Path, default=None, help="quadgen parameter TOML (vehicle, task)")
+    add_params_option(p)
     p.add_argument("--radius", type=float, default=None, help="circle radius (m), default the task's")
     p.add_argument("--build-dir", type=Path, default=None,
                    help=f"module SITL build (default OUT/px4/build/{MODULE_BUILD})")

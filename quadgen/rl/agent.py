@@ -32,44 +32,26 @@ TD3 (``algorithm = "td3"``): twin critics with the minimum target, target-policy
 Two implementations of the same step (``learner``): ``"fused"`` (default) writes the backward passes out
 by hand into preallocated buffers (:mod:`quadgen.rl.fused`, docs/training_speed.md), ``"autograd"`` is
 torch's autograd on the modules (the step of before, kept for comparison and as the reference the fused
-step is tested against).  :meth:`DDPGAgent.update_tensors` takes the minibatch as tensors (views of the
-replay buffer's torch storage) and returns the losses as 0-d tensors, so no step waits on the host.
+step is tested against).  Both work on the networks and optimisers of
+:class:`~quadgen.rl.learner_nets.LearnerNets`, which the agent is.  :meth:`DDPGAgent.update_tensors` takes
+the minibatch as tensors (views of the replay buffer's torch storage) and returns the losses as 0-d
+tensors, so no step waits on the host.
 """
 
 from __future__ import annotations
 
-import copy
-from collections.abc import Iterable, Sequence
+from collections.abc import Sequence
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from quadgen.rl import networks
 from quadgen.rl.config import TrainConfig
+from quadgen.rl.fused import FusedStep
+from quadgen.rl.learner_nets import LearnerNets
 from quadgen.rl.networks import ACT_DIM, actor_forward_numpy
 
 if TYPE_CHECKING:
     import torch
-    from torch import nn
-
-
-def _param_groups(modules: Iterable[nn.Module], l2: float) -> list[dict[str, Any]]:
-    """Weights get the L2 factor, biases none (MATLAB WeightL2Factor 1, BiasL2Factor 0)."""
-    params = [p for m in modules for p in m.parameters()]
-    return [
-        {"params": [p for p in params if p.ndim > 1], "weight_decay": l2},
-        {"params": [p for p in params if p.ndim <= 1], "weight_decay": 0.0},
-    ]
-
-
-def _adam(groups: list[dict[str, Any]], lr: float, eps: float) -> torch.optim.Adam:
-    """Adam, fused where this torch supports it on the parameters' device (a few % faster), else foreach."""
-    import torch
-
-    try:
-        return torch.optim.Adam(groups, lr=lr, eps=eps, fused=True)
-    except (RuntimeError, TypeError, ValueError):
-        return torch.optim.Adam(groups, lr=lr, eps=eps, foreach=True)
 
 
 def _check_shapes(expected: dict[str, Any], got: dict[str, Any], what: str) -> None:
@@ -85,8 +67,9 @@ def _check_shapes(expected: dict[str, Any], got: dict[str, Any], what: str) -> N
             raise ValueError(f"{what}: '{key}' has shape {shape}, this network needs {tuple(value.shape)}")
 
 
-class DDPGAgent:
-    """Actor, critic(s), their targets and optimisers; ``update`` is one gradient step."""
+class DDPGAgent(LearnerNets):
+    """Actor, critic(s), their targets and optimisers (:class:`~quadgen.rl.learner_nets.LearnerNets`);
+    ``update`` is one gradient step."""
 
     def __init__(
         self,
@@ -95,38 +78,10 @@ class DDPGAgent:
         obs_scale: Sequence[float] | np.ndarray,
         act_dim: int = ACT_DIM,
     ) -> None:
-        import torch
-        from torch import nn
-
-        self.cfg = cfg
-        self.td3 = cfg.algorithm == "td3"
-        self.device = torch.device(cfg.device)
-        self.actor = networks.Actor(obs_mean, obs_scale, act_dim, final_init=cfg.actor_final_init,
-                                    initial_action=cfg.initial_action or None).to(self.device)
-        # What the actor is trained on: its greedy flights during training (best.pt's selection, the
-        # evaluator) compute this observation kind, as flights of a loaded checkpoint do.
-        self.actor.observation = getattr(cfg, "observation", "paper")
-        n_critics = 2 if self.td3 else 1
-        self.critics = nn.ModuleList(networks.Critic(obs_mean, obs_scale, act_dim, hidden=cfg.critic_hidden)
-                                     for _ in range(n_critics))
-        self.critics.to(self.device)
-        self.actor_target = copy.deepcopy(self.actor).requires_grad_(False)
-        self.critic_targets = copy.deepcopy(self.critics).requires_grad_(False)
-        self.actor_opt = _adam(_param_groups([self.actor], cfg.l2), cfg.actor_lr, cfg.adam_eps)
-        self.critic_opt = _adam(_param_groups(self.critics, cfg.l2), cfg.critic_lr, cfg.adam_eps)
-        self._actor_params = list(self.actor.parameters())
-        self._online = self._actor_params + list(self.critics.parameters())
-        self._targets = list(self.actor_target.parameters()) + list(self.critic_targets.parameters())
-        with torch.no_grad():  # the anchor of actor_anchor: the untrained actor's action, n0 (or 0)
-            self._anchor = torch.tanh(self.actor.fc3.bias).detach().clone()
-        self.n_updates = 0
+        super().__init__(cfg, obs_mean, obs_scale, act_dim)
         self._views: dict[str, np.ndarray] = {}
         self._views_key: tuple[int, ...] = ()
-        self._fused = None
-        if cfg.learner == "fused":
-            from quadgen.rl.fused import FusedStep
-
-            self._fused = FusedStep(self)
+        self._fused = FusedStep(self) if cfg.learner == "fused" else None
 
     def act(self, obs: np.ndarray) -> np.ndarray:
         """Deterministic action mu(s) in [-1, 1] for a batch of observations (float64 out).
@@ -213,7 +168,7 @@ class DDPGAgent:
             if cfg.actor_anchor > 0 or smooth:  # -Q / mean|Q| (TD3+BC's scale) + the regularisers
                 loss = -q.mean() / q.abs().mean().detach().clamp_min(1e-6)
                 if cfg.actor_anchor > 0:  # TD3+BC-style trust region: anchor * ||mu - n0||^2 (per dimension)
-                    loss = loss + cfg.actor_anchor * (mu - self._anchor).pow(2).mean()
+                    loss = loss + cfg.actor_anchor * (mu - self.anchor).pow(2).mean()
                 if smooth:  # CAPS temporal smoothness: lambda_T * ||mu(s) - mu(s')||^2 (per dimension)
                     loss = loss + cfg.actor_smoothness * (mu - mu_next).pow(2).mean()
             else:
@@ -232,13 +187,6 @@ class DDPGAgent:
         for opt, lr in ((self.actor_opt, cfg.actor_lr), (self.critic_opt, cfg.critic_lr)):
             for group in opt.param_groups:
                 group["lr"] = lr * frac
-
-    def soft_update(self) -> None:
-        """Target smoothing theta' <- theta' + tau (theta - theta') for actor and critic(s)."""
-        import torch
-
-        with torch.no_grad():
-            torch._foreach_lerp_(self._targets, self._online, self.cfg.tau)
 
     def state_dict(self) -> dict[str, Any]:
         """Networks, targets, optimiser states and the update counter."""

@@ -24,7 +24,8 @@ reads a checkpoint through (:func:`load_checkpoint`, :func:`actor_from_checkpoin
    digest of the actor's arrays as the weights file and the C hold them.  :func:`verify_integrity`
    recomputes it: a tensor altered and saved again is refused;
 3. the actor: :func:`actor_from_checkpoint` refuses NaN or infinite values and values beyond
-   :data:`MAX_ABS_WEIGHT` in any of its arrays.
+   :data:`quadgen.codegen.actor_arrays.PLAUSIBLE_ABS` (the bound the actor's C applies too) in any of
+   its arrays.
 
 A checkpoint written before the digest (no ``integrity`` record) passes 1 and 3 and is read with one
 note on stderr; where a digest is required (``load_checkpoint(..., require_digest=True)``: ``quadgen
@@ -45,6 +46,7 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
+from quadgen.codegen.actor_arrays import PLAUSIBLE_ABS
 from quadgen.io.atomic import OutputError, describe, replace_by_link, write_with
 from quadgen.io.digest import DIGEST_KIND, arrays_digest, as_array
 from quadgen.model import layout
@@ -61,11 +63,6 @@ LAST = "last.pt"
 BEST = "best.pt"
 #: The key of the integrity record (module docstring, point 2).
 INTEGRITY = "integrity"
-#: The largest magnitude any array of a plausible actor holds (weights, biases, observation mean and
-#: scale).  Training moves a weight by about ``actor_lr`` per update (Adam), 1e-4 x 1e6 updates = 100
-#: at most; the shipped agents' largest value is 2.8 (a bias of the last layer) and tanh saturates past
-#: 10.  A value past 1e4 is corruption (a flipped exponent bit gives 1e24), never training.
-MAX_ABS_WEIGHT = 1e4
 #: The payload entries the digest covers as canonical JSON (their values are not arrays).
 _RECORDED = ("config", "act_dim", "obs_dim", "envelope", "meta", "policy_only")
 _ZIP_MAGIC = b"PK\x03\x04"
@@ -330,16 +327,17 @@ def check_actor_fits(actor: Actor, path: str | Path, obs_dim: int | None, act_di
 
 
 def check_plausible(arrays: Mapping[str, np.ndarray], path: str | Path) -> None:
-    """CheckpointError unless every actor array is finite and within :data:`MAX_ABS_WEIGHT`."""
+    """CheckpointError unless every actor array is finite and within
+    :data:`~quadgen.codegen.actor_arrays.PLAUSIBLE_ABS`."""
     for name, value in arrays.items():
         a = np.asarray(value, dtype=np.float64)
         bad = int(np.count_nonzero(~np.isfinite(a)))
         if bad:
             raise CheckpointError(path, f"its actor's {name} holds {bad} NaN or infinite value(s): refused")
         top = float(np.max(np.abs(a))) if a.size else 0.0
-        if top > MAX_ABS_WEIGHT:
+        if top > PLAUSIBLE_ABS:
             raise CheckpointError(path, f"its actor's {name} holds {top:.6g}, beyond the plausible bound "
-                                        f"{MAX_ABS_WEIGHT:g} of a trained actor (corrupted): refused")
+                                        f"{PLAUSIBLE_ABS:g} of a trained actor (corrupted): refused")
 
 
 def actor_from_checkpoint(data: dict[str, Any], path: str | Path) -> Actor:

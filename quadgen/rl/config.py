@@ -17,6 +17,7 @@ from typing import Any
 import tomli_w
 
 from quadgen.codegen.paths import configs_dir
+from quadgen.data import artefacts
 from quadgen.io.atomic import write_text
 from quadgen.model import layout
 from quadgen.model.params import read_toml
@@ -212,7 +213,7 @@ def _validate(c: TrainConfig) -> None:
 
 
 def _default_dict() -> dict[str, Any]:
-    text = resources.files("quadgen.data").joinpath("default_train.toml").read_text()
+    text = resources.files("quadgen.data").joinpath(artefacts.DEFAULT_TRAIN).read_text()
     return tomllib.loads(text)
 
 

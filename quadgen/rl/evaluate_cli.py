@@ -13,6 +13,7 @@ import sys
 from collections.abc import Sequence
 from pathlib import Path
 
+from quadgen.data.artefacts import DEFAULT_AGENT, shown, static_set
 from quadgen.deploy.envelope import guard_arrays
 from quadgen.io import jsonout
 from quadgen.io.atomic import write_text
@@ -24,12 +25,18 @@ from quadgen.rl.checkpoint import load_actor
 from quadgen.rl.evaluate import evaluate, format_table
 from quadgen.rl.evaluate_figures import write_figures
 from quadgen.rl.shipped import shipped_agent, shipped_static
+from quadgen.sim.cli_options import (
+    add_params_option,
+    add_plant_params_option,
+    add_scenario_option,
+    add_trajectory_option,
+)
 from quadgen.sim.divergence import EXIT_DIVERGED
 from quadgen.sim.gains_file import load_gains
 from quadgen.sim.input_envelope import check_flight_inputs
 from quadgen.sim.params_record import params_note, params_summary, params_toml
 from quadgen.sim.plant_params import load_plant_params, plant_toml
-from quadgen.sim.scenarios import get_scenario, scenario_names
+from quadgen.sim.scenarios import get_scenario
 from quadgen.sim.user_inputs import flight_trajectory
 
 __all__ = ["evaluate_main"]
@@ -42,24 +49,18 @@ def evaluate_main(argv: Sequence[str]) -> int:
         description="The paper's table (RMSE of ||e_eta||: manual gains, static optimum, RL fine-tuned) and "
                     "figures 6-7: every gain setting flies the same scenario with the same seeds.")
     parser.add_argument("checkpoint", nargs="?", type=Path,
-                        help="a quadgen train checkpoint (default: the agent shipped for the scenario, "
-                             "quadgen/data/agent_<scenario>.pt, else quadgen/data/default_agent.pt)")
-    parser.add_argument("--scenario", default="nominal",
-                        help=f"disturbance scenario: {', '.join(scenario_names())} "
-                             "or a scenario TOML file (default nominal)")
-    parser.add_argument("--trajectory", default="paper",
-                        help="paper (default), helix, or a CSV file with columns t,x,y,z,yaw (NED, m, rad)")
+                        help=f"a quadgen train checkpoint (default: the one shipped agent, {shown(DEFAULT_AGENT)}, "
+                             "whatever the scenario)")
+    add_scenario_option(parser)
+    add_trajectory_option(parser)
     parser.add_argument("--seed", type=seed, default=0, help="first disturbance seed (default 0)")
     parser.add_argument("--seeds", type=seed_count, default=1, metavar="K",
                         help="number of seeded flights averaged, seeds SEED to SEED+K-1 (default 1, at most 1000)")
     parser.add_argument("--static", default="auto",
-                        help="static gains TOML to compare, 'auto' (quadgen/data/static_<scenario>.toml where "
+                        help=f"static gains TOML to compare, 'auto' ({shown(static_set('<scenario>'))} where "
                              "shipped; default) or 'none'")
-    parser.add_argument("--params", type=Path, metavar="FILE", help="parameter TOML overriding the defaults")
-    parser.add_argument("--plant-params", type=Path, metavar="FILE",
-                        help="plant-parameter TOML: the simulated vehicle differs from the controller's model "
-                             "([vehicle] mass, inertia, arm, Tmax, motor_tau_s over --params; [plant] drag_xy, drag_z, "
-                             "motor_tau_s); docs/robustness.md")
+    add_params_option(parser)
+    add_plant_params_option(parser)
     parser.add_argument("--out", type=Path, metavar="DIR",
                         help="folder for fig6_error_norm.png, fig7_gains.png and params_used.toml")
     parser.add_argument("--no-guard", action="store_true",
@@ -114,7 +115,7 @@ def evaluate_main(argv: Sequence[str]) -> int:
     else:
         print(format_table(res))
         if files:
-            print(f"  figures in {args.out}/")
+            print(f"  written to {args.out}/: {', '.join(p.name for p in files)}")
     if res["_diverged_lines"]:
         for line in res["_diverged_lines"].values():
             print(f"quadgen evaluate: {line}", file=sys.stderr)

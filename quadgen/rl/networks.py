@@ -10,22 +10,22 @@ paper's clipped output layer, [Q, N] = [-1, 1]); tanh already lies inside that i
 The critic follows MATLAB's default DDPG critic (ReLU hidden layers, two of 128 per docs/spec.md section 5) on
 the concatenation of the normalised observation and the action.
 
-torch is imported when a network is first made (``Actor``, ``Critic``: defined then, PEP 562), not when this
-module is imported, so that the commands which never touch a network start without it.
+torch is imported when a network is first made (``Actor``, ``Critic``: defined then, PEP 562, by
+:func:`quadgen.io.lazy.lazy_attributes`), not when this module is imported, so that the commands which never
+touch a network start without it.
 """
 
 from __future__ import annotations
 
-import functools
-import threading
 from collections.abc import Sequence
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 # The reference forward pass of the exported arrays (what the deployed C computes), defined once with
 # the deployed actor's arrays.
 from quadgen.codegen.actor_arrays import actor_forward_numpy as actor_forward_numpy
+from quadgen.io.lazy import lazy_attributes
 
 #: Hidden width of both networks (docs/spec.md section 5: 12 -> 128 -> 128 -> 5).
 HIDDEN = 128
@@ -39,7 +39,7 @@ ArrayLike = Sequence[float] | np.ndarray
 if TYPE_CHECKING:
     import torch
 
-#: The torch classes of this module, defined on first use (:func:`_torch_classes`).
+#: The torch classes of this module, defined on first use (:func:`_torch_classes`, through ``__getattr__``).
 LAZY_CLASSES = ("Actor", "Critic")
 
 
@@ -54,15 +54,12 @@ def _buffer(values: Sequence[float] | np.ndarray | torch.Tensor, name: str) -> t
     return t
 
 
-_DEFINING = threading.RLock()
-
-
-@functools.cache
 def _torch_classes() -> dict[str, type]:
     """Define the networks (``torch.nn.Module`` subclasses): imports torch, once, when one is first used.
 
-    The classes are named and placed as if written at the top of this module (``__module__``,
-    ``__qualname__``), so pickling, ``repr`` and ``isinstance`` see ``quadgen.rl.networks.Actor``.
+    :func:`~quadgen.io.lazy.lazy_attributes` names and places them as if written at the top of this module
+    (``__module__``, ``__qualname__``), so pickling, ``repr`` and ``isinstance`` see
+    ``quadgen.rl.networks.Actor``.
     """
     import torch
     from torch import nn
@@ -181,16 +178,8 @@ def _torch_classes() -> dict[str, type]:
             h = torch.relu(self.fc2(h))
             return self.fc3(h)
 
-    classes: dict[str, type] = {"_Normalised": _Normalised, "Actor": Actor, "Critic": Critic}
-    for name, cls in classes.items():
-        cls.__module__, cls.__qualname__ = __name__, name
-    globals().update(classes)
-    return classes
+    return {"_Normalised": _Normalised, "Actor": Actor, "Critic": Critic}
 
 
-def __getattr__(name: str) -> Any:
-    """``Actor`` and ``Critic`` (PEP 562): defined, with torch imported, on first access."""
-    if name in LAZY_CLASSES:
-        with _DEFINING:  # one definition, also when threads ask at once
-            return _torch_classes()[name]
-    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+#: ``Actor`` and ``Critic`` (PEP 562): defined, with torch imported, on first access.
+__getattr__ = lazy_attributes(__name__, LAZY_CLASSES, _torch_classes)

@@ -13,10 +13,12 @@ from __future__ import annotations
 from importlib import resources
 from pathlib import Path
 
+from quadgen.data import artefacts
+
 __all__ = ["DEFAULT_AGENT", "shipped", "shipped_agent", "shipped_static"]
 
-#: The shipped nominal agent (a quadgen.rl checkpoint holding the actor).
-DEFAULT_AGENT = Path(__file__).resolve().parents[1] / "data" / "default_agent.pt"
+#: The shipped nominal agent (a quadgen.rl checkpoint holding the actor; its name: quadgen/data/artefacts.py).
+DEFAULT_AGENT = artefacts.shipped_path(artefacts.DEFAULT_AGENT)
 
 
 def shipped(name: str) -> Path | None:
@@ -38,4 +40,4 @@ def shipped_agent(scenario: object = "nominal") -> Path:
 
 def shipped_static(scenario: object = "nominal") -> Path | None:
     """The static-optimum gains shipped for ``scenario`` (``static_<scenario>.toml``), or None."""
-    return shipped(f"static_{_key(scenario)}.toml")
+    return shipped(artefacts.static_set(_key(scenario)))

@@ -5,19 +5,20 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import shlex
 import signal
 import sys
 from collections.abc import Sequence
 from pathlib import Path
 
-import numpy as np
-
+from quadgen.data.artefacts import DEFAULT_TRAIN, shown
 from quadgen.io import jsonout
 from quadgen.io.inputs import InputError, nonneg_float, positive_int, seed
 from quadgen.io.outputs import check_output_dir
 from quadgen.model.params import load_params
 from quadgen.rl.checkpoint import LAST
 from quadgen.rl.config import ConfigError, check_device, load_train_config, shipped_configs
+from quadgen.rl.config import config_file as config_path
 from quadgen.rl.run_folder import RunFolderError, latest_run_dir, next_run_dir, run_files
 from quadgen.rl.train import load_resume_checkpoint, spent_budget, train
 from quadgen.rl.training_task import (
@@ -28,10 +29,11 @@ from quadgen.rl.training_task import (
     selection_seeds,
     warm_start_action,
 )
-from quadgen.sim.env import REWARDS
+from quadgen.sim.cli_options import add_params_option, add_plant_params_option, add_scenario_option
 from quadgen.sim.params_record import params_dict, params_note, params_summary, params_toml
 from quadgen.sim.plant_params import load_plant_params, plant_toml
-from quadgen.sim.scenarios import get_scenario, scenario_names
+from quadgen.sim.rewards import DEFAULT_REWARD, REWARD_HELP, REWARD_KINDS
+from quadgen.sim.scenarios import get_scenario
 
 __all__ = ["train_main"]
 
@@ -54,18 +56,11 @@ def _parser():
                "it). --resume-from OUT/ckpt_NNNNNN.pt continues it from that checkpoint (when last.pt is damaged). "
                "Ctrl-C saves a checkpoint and exits with status 130.")
     p.add_argument("--config", type=Path, metavar="FILE",
-                   help="training TOML overriding quadgen/data/default_train.toml, or the name of a shipped "
+                   help=f"training TOML overriding {shown(DEFAULT_TRAIN)}, or the name of a shipped "
                         f"one: {', '.join(shipped_configs())} (with --resume: default OUT/config.toml)")
-    p.add_argument("--scenario", default=None,
-                   help=f"disturbance scenario: {', '.join(scenario_names())} "
-                        "or a scenario TOML file (default nominal; with --resume: "
-                        "the run's)")
-    p.add_argument("--params", type=Path, metavar="FILE",
-                   help="parameter TOML overriding the defaults (with --resume: default OUT/params.toml)")
-    p.add_argument("--plant-params", type=Path, metavar="FILE",
-                   help="plant-parameter TOML: the simulated vehicle differs from the controller's model ([vehicle] "
-                        "mass, inertia, arm, Tmax, motor_tau_s over --params; [plant] drag_xy, drag_z, motor_tau_s; "
-                        "docs/robustness.md; with --resume: default OUT/plant_params.toml)")
+    add_scenario_option(p, default=None, note="with --resume: the run's")
+    add_params_option(p, note=f"with --resume: default OUT/{PARAMS_TOML}")
+    add_plant_params_option(p, note=f"with --resume: default OUT/{PLANT_TOML}")
     p.add_argument("--out", type=Path, metavar="DIR",
                    help="run folder (default: a new runs/train-NNN; with --resume: the newest runs/train-NNN)")
     p.add_argument("--seed", type=seed, default=None, metavar="N",
@@ -82,10 +77,7 @@ def _parser():
     p.add_argument("--max-wall-s", type=nonneg_float, default=None, metavar="S",
                    help="stop after S seconds of training (max_wall_s, default 600; 0 = no time limit)")
     p.add_argument("--device", default=None, help="torch device: cpu or cuda (default: the config's, cpu)")
-    p.add_argument("--reward", default=None, choices=list(REWARDS),
-                   help="eq26: the paper's binned reward (default); squared_error: -100 ||e_eta||^2 per step; "
-                        "paired_squared_error: that minus the same of a reference vehicle flying the "
-                        "--init-gains (else manual) gains through the same disturbances")
+    p.add_argument("--reward", default=None, choices=list(REWARD_KINDS), help=REWARD_HELP)
     p.add_argument("--init-gains", type=Path, default=None, metavar="FILE",
                    help="warm start: a gains TOML (e.g. from quadgen optimize-gains) the actor starts from")
     p.add_argument("--eval-seeds", type=positive_int, default=None, metavar="K",
@@ -164,6 +156,65 @@ def _run_folder(args: argparse.Namespace) -> tuple[Path, Path | None]:
     return out, (out / LAST if resume else None)
 
 
+def _budget(cfg) -> str:
+    """The run's budgets in words (the config's max_* after the command line's)."""
+    parts = [f"{cfg.max_wall_s:g} s of wall time" if cfg.max_wall_s else "",
+             f"{cfg.max_episodes} episode{'s' if cfg.max_episodes != 1 else ''}" if cfg.max_episodes else "",
+             f"{cfg.max_env_steps} env steps" if cfg.max_env_steps else ""]
+    return ", ".join(p for p in parts if p)
+
+
+def _plan(cfg, params) -> str:
+    """What the run does, said before it starts: vehicles, episode length, budget (a budget that ends
+    before the first episodes do logs no episode, ``_summary_text``)."""
+    return (f"{cfg.algorithm}, {cfg.num_envs} vehicles in parallel, episodes of {params.episode_steps} agent steps "
+            f"({params.trajectory.duration_s:g} s flights) ending {cfg.num_envs} at a time; budget {_budget(cfg)}")
+
+
+#: The stop rules of quadgen.rl.train in words.
+_STOPPED = {"reward": "the reward rule (mean of the last {cfg.reward_window} episodes above the manual baseline + "
+                      "{cfg.reward_margin:g})",
+            "max_episodes": "the episode budget ({cfg.max_episodes})",
+            "max_env_steps": "the env-step budget ({cfg.max_env_steps})",
+            "max_wall_s": "the wall-clock budget ({cfg.max_wall_s:g} s)", "interrupted": "a signal"}
+
+
+def _task_options(scenario: str, params_file: Path | None, plant) -> str:
+    """The options that give `quadgen evaluate` the run's task (scenario, parameters, simulated vehicle)."""
+    options = [("--scenario", scenario if scenario != "nominal" else None), ("--params", params_file),
+               ("--plant-params", plant.source if plant is not None else None)]
+    return "".join(f" {flag} {shlex.quote(str(value))}" for flag, value in options if value is not None)
+
+
+def _summary_text(res, cfg, params, baseline: float, manual_rmse: float, task: str, out: Path,
+                  fast_config: bool) -> str:
+    """The end of `quadgen train`: what was trained and where, how it compares with the manual gains, and
+    what to run next (``task``: the options of the run's task, for `quadgen evaluate`); a run that finished no
+    episode says why and what to change (``fast_config``: the run already uses the shipped fast config)."""
+    head = (f"quadgen train: stopped by {_STOPPED.get(res.stop_reason, res.stop_reason).format(cfg=cfg)} after "
+            f"{res.episodes} episodes ({res.env_steps} env steps, {res.updates} gradient steps) in {res.wall_s:.0f} s")
+    lines = [head]
+    if res.episodes:
+        lines.append(f"  mean episode reward of the last {min(res.episodes, cfg.reward_window)}: "
+                     f"{res.mean_reward:.0f} (manual gains: {baseline:.0f})")
+    else:
+        fast = "" if fast_config else ", or --config fast (the one-minute recipe, docs/training_speed.md)"
+        step = res.env_steps // cfg.num_envs  # every vehicle flies its first episode until the first end
+        where = (f"were at agent step {step} of {params.episode_steps}" if step < params.episode_steps
+                 else f"had not finished their {params.episode_steps}-step episodes")
+        lines.append(f"  no episode finished: the {cfg.num_envs} vehicles {where} when the budget ended; give a "
+                     f"larger --max-wall-s{fast}")
+    if res.best_checkpoint:
+        lines.append(f"  best.pt: greedy RMSE {-res.best_score * 1e3:.3f} e-3 rad vs manual {manual_rmse * 1e3:.3f} "
+                     f"e-3 rad (baseline flights): {res.best_checkpoint} (last.pt, episodes.csv and TensorBoard events "
+                     "beside it)")
+        lines.append(f"  next: quadgen evaluate {res.best_checkpoint}{task} --seeds 4 (manual vs static optimum "
+                     f"vs this agent); tensorboard --logdir {out}")
+    else:
+        lines.append(f"  no best.pt (no evaluation flight ran); last checkpoint: {res.checkpoint}")
+    return "\n".join(lines)
+
+
 def train_main(argv: Sequence[str]) -> int:
     """Entry of `quadgen train`."""
     args = _parser().parse_args(argv)
@@ -188,7 +239,7 @@ def train_main(argv: Sequence[str]) -> int:
                          "a resumed run goes on with the same vehicle")
     plant = _plant(args.plant_params, params, out if args.resume else None)
     scenario = _setting("scenario", args.scenario, recorded, "nominal", out)
-    reward = _setting("reward", args.reward, recorded, "eq26", out)
+    reward = _setting("reward", args.reward, recorded, DEFAULT_REWARD, out)
     get_scenario(scenario)
     overrides: dict = {k: v for k, v in (("seed", args.seed), ("device", args.device),
                                          ("max_episodes", args.episodes), ("max_wall_s", args.max_wall_s))
@@ -225,7 +276,7 @@ def train_main(argv: Sequence[str]) -> int:
     check_output_dir(out)
     start = f"resuming {out} from {source.name}" if source is not None and source.name != LAST else (
         f"resuming {out}" if source is not None else f"training into {out}")
-    print(f"quadgen train: {start}", file=sys.stderr)
+    print(f"quadgen train: {start}: {_plan(cfg, params)}", file=sys.stderr)
     run = {"format": "quadgen.train.run", "scenario": scenario, "reward": reward, "eval_seeds": eval_seeds,
            "init_gains": str(args.init_gains) if args.init_gains else recorded.get("init_gains"),
            "params": params_summary(params)}
@@ -251,13 +302,10 @@ def train_main(argv: Sequence[str]) -> int:
                "checkpoint": str(res.checkpoint) if res.checkpoint else None, "scenario": scenario,
                "best_checkpoint": str(res.best_checkpoint) if res.best_checkpoint else None,
                "best_rmse": -res.best_score if res.best_checkpoint else None, "units": _UNITS}
-    best = (f"best greedy RMSE {-res.best_score * 1e3:.3f} e-3 rad in {res.best_checkpoint}"
-            if res.best_checkpoint else "no best.pt (no evaluation flight ran)")
     print(jsonout.dumps(summary) if args.json else
-          f"stopped ({res.stop_reason}) after {res.episodes} episodes, {res.env_steps} env steps, "
-          f"{res.wall_s:.0f} s; " + (f"mean reward {res.mean_reward:.0f} vs baseline {baseline:.0f}; "
-                                     if np.isfinite(res.mean_reward) else "no episode finished; ") +
-          f"checkpoint {res.checkpoint}; {best}")
+          _summary_text(res, cfg, params, baseline, manual_rmse, _task_options(scenario, params_file, plant), out,
+                        config_file is not None and Path(config_path(config_file)).resolve()
+                        == Path(shipped_configs().get("fast", "")).resolve()))
     if res.stop_reason == "interrupted":
         sig = res.interrupt_signal or signal.SIGINT
         print(f"quadgen train: interrupted by {signal.Signals(sig).name}; checkpoint saved, continue with: "

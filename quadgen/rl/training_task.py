@@ -15,10 +15,11 @@ import numpy as np
 from quadgen.model import layout
 from quadgen.rl.evaluate import actor_policy
 from quadgen.sim import env as vec_env
-from quadgen.sim.env import make_flight, step_reward
+from quadgen.sim.env import make_flight
 from quadgen.sim.gains_file import action_for_gains, load_gains
 from quadgen.sim.metrics import rmse
 from quadgen.sim.plant_params import plant_toml
+from quadgen.sim.rewards import DEFAULT_REWARD, check_reward, step_reward
 from quadgen.sim.runner import fly
 from quadgen.sim.scenarios import get_scenario
 
@@ -53,7 +54,7 @@ def env_factory(params, scenario: str, reward: str, cfg, plant=None):
     return factory
 
 
-def manual_baseline(params, scenario: str, num_envs: int, seed: int, reward: str = "eq26",
+def manual_baseline(params, scenario: str, num_envs: int, seed: int, reward: str = DEFAULT_REWARD,
                     reference_action: Sequence[float] | None = None, plant=None) -> tuple[float, float]:
     """Mean episode reward (of the env's ``reward``) and RMSE of the manual gains over seeded flights.
 
@@ -63,7 +64,7 @@ def manual_baseline(params, scenario: str, num_envs: int, seed: int, reward: str
     seeds = [seed * 1_000_003 + i for i in range(num_envs)]
     log = fly(flight, seeds, gains=params.gains.to_vector())
     ref_err = [None] * len(log.agent_err)
-    if reward == "paired_squared_error":
+    if check_reward(reward).paired:
         n_ref = np.zeros(layout.N_TUNED) if not reference_action else np.asarray(reference_action, dtype=float)
         ref_err = list(fly(flight, seeds, gains=flight.gains_for_action(np.tile(n_ref, (num_envs, 1)))).agent_err)
     rewards = np.array([step_reward(reward, e, flight.backend, r)

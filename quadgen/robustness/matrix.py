@@ -1,8 +1,9 @@
 """What the robustness matrix holds: conditions, trajectories, vehicle mismatches and seeds.
 
 - Conditions: shipped scenario files (``quadgen/data/scenarios``), any scenario name or file works.
-- Trajectories: named trajectories (``quadgen.sim.trajectories.get_trajectory``): the paper's task,
-  the smooth circle with yaw following the path, a figure-eight, a random waypoint path.
+- Trajectories: named trajectories (``quadgen.sim.trajectories.get_trajectory``): the paper's task and
+  one of each smooth family (its ``representative`` in ``quadgen.sim.trajectory_families.REGISTRY``):
+  the circle with yaw following the path, a figure-eight, a random waypoint path.
 - Mismatches: the simulated vehicle against the controller's model, as factors on its mass and on
   its three inertias (:func:`quadgen.sim.plant_params.scaled_plant`).
 - Seeds: ``SEED_BASE + i``, the same for every cell (paired: manual, static and the agent fly the same
@@ -28,19 +29,26 @@ from __future__ import annotations
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 
-__all__ = ["CONDITIONS", "FULL", "MISMATCHES", "QUICK", "SEED_BASE", "TRAJECTORIES", "Matrix", "matrix_seeds"]
+from quadgen.sim.trajectory_families import REGISTRY
+
+__all__ = ["CONDITIONS", "FULL", "MATRIX_STATIC", "MISMATCHES", "QUICK", "SEED_BASE", "TRAJECTORIES", "Matrix",
+           "matrix_seeds"]
 
 #: First seed of the matrix (see the module docstring for the seeds used elsewhere).
 SEED_BASE = 4_000_000_000
 #: Conditions of the full matrix (scenario names).
 CONDITIONS: tuple[str, ...] = ("nominal", "drag_gyro", "wind3", "wind5", "sensor_noise", "gps_walk",
                                "motor_lag25", "motor_lag50", "outdoor")
-#: Trajectories of the full matrix (named trajectories, 45 s each).
-TRAJECTORIES: tuple[str, ...] = ("paper", "circle_heading", "figure8", "waypoints")
+#: Trajectories of the full matrix (named trajectories, 45 s each): the paper's task and the representative
+#: of each smooth family (quadgen.sim.trajectory_families.REGISTRY).
+TRAJECTORIES: tuple[str, ...] = ("paper", *(family.representative for family in REGISTRY.values()))
 #: Vehicle mismatch: name -> (mass factor, inertia factor) of the plant against the controller's model.
 MISMATCHES: dict[str, tuple[float, float]] = {
     "none": (1.0, 1.0), "mass+20": (1.2, 1.0), "inertia+30": (1.0, 1.3), "mass_inertia-15": (0.85, 0.85),
 }
+#: The static gain set the matrix compares by default: ``quadgen/data/static_matrix.toml``
+#: (quadgen.data.artefacts.static_set), the best single static set for the whole matrix.
+MATRIX_STATIC = "matrix"
 #: Seeds per cell of the full matrix.
 SEEDS_PER_CELL = 8
 

@@ -16,7 +16,9 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
+from quadgen.data.artefacts import DEFAULT_AGENT, shown, static_set
 from quadgen.io import jsonout
+from quadgen.io.cli_options import add_params_option
 from quadgen.io.inputs import InputError, positive_int, seed
 from quadgen.io.outputs import check_output_dir
 from quadgen.model.params import load_params
@@ -24,6 +26,7 @@ from quadgen.rl.shipped import shipped_static
 from quadgen.robustness.matrix import (
     CONDITIONS,
     FULL,
+    MATRIX_STATIC,
     MISMATCHES,
     QUICK,
     SEED_BASE,
@@ -61,9 +64,9 @@ def _parser() -> argparse.ArgumentParser:
                     "and, at the end, the heat map DIR/robustness.png.")
     p.add_argument("candidate", nargs="?", type=Path, default=None,
                    help="a quadgen train checkpoint, or a gains TOML (flown as fixed gains); default: the shipped "
-                        "default agent quadgen/data/default_agent.pt")
+                        f"default agent {shown(DEFAULT_AGENT)}")
     p.add_argument("--static", type=Path, default=None, metavar="FILE",
-                   help="the static gain set compared (default quadgen/data/static_matrix.toml: the best single "
+                   help=f"the static gain set compared (default {shown(static_set(MATRIX_STATIC))}: the best single "
                         "static set for the whole matrix, bench/static_matrix.py)")
     p.add_argument("--conditions", type=_names, default=None, metavar="A,B",
                    help=f"scenario names or files (default: {', '.join(CONDITIONS)})")
@@ -81,7 +84,7 @@ def _parser() -> argparse.ArgumentParser:
                         "2 seeds) unless the options above say otherwise")
     p.add_argument("--no-guard", action="store_true",
                    help="fly the agent's raw policy, without its run-time guard")
-    p.add_argument("--params", type=Path, metavar="FILE", help="parameter TOML overriding the defaults")
+    add_params_option(p)
     p.add_argument("--out", type=Path, default=Path("out") / "robustness", metavar="DIR",
                    help="folder for robustness.json and robustness.png (default out/robustness)")
     p.add_argument("--resume", action="store_true",
@@ -107,7 +110,7 @@ def robustness_main(argv: Sequence[str]) -> int:
     for t in matrix.trajectories:
         flight_trajectory(t, params, quiet=True)
     candidate = load_candidate(args.candidate, params, guard=not args.no_guard)
-    static_path = args.static if args.static is not None else shipped_static("matrix")
+    static_path = args.static if args.static is not None else shipped_static(MATRIX_STATIC)
     static = load_gains(static_path, params)
     check_output_dir(args.out)
     config = run_config(matrix, candidate, static_path, static, params)

@@ -11,25 +11,26 @@ produced NaN would have trained and scored as if it had chosen n = 0.  A finite 
 is clipped (numpy.clip, the action space's bounds).
 
 Both classes and the spaces (``OBS_SPACE``, ``ACT_SPACE``) are defined when first used, with gymnasium
-imported then; :func:`make_flight`, :data:`REWARDS` and :func:`step_reward` need no gymnasium.
+imported then (:func:`quadgen.io.lazy.lazy_attributes`); :func:`make_flight`, :data:`REWARDS` and
+:func:`step_reward` need no gymnasium.
 """
 
 from __future__ import annotations
 
 import dataclasses
-import functools
-import threading
 from typing import Any
 
 import numpy as np
 
 from quadgen import register_envs
+from quadgen.io.lazy import lazy_attributes
 from quadgen.model import layout
 from quadgen.model.params import Params, load_params
 from quadgen.sim.backend import load_backend
 from quadgen.sim.flight import BatchedFlight, observation_kind
 from quadgen.sim.plant_params import PlantSpec
 from quadgen.sim.randomize import DomainRandomizer, RandomizeConfig, randomize_from_dict
+from quadgen.sim.rewards import DEFAULT_REWARD, REWARD_KINDS, check_reward, step_reward
 from quadgen.sim.scenarios import get_scenario
 from quadgen.sim.trajectories import get_trajectory
 
@@ -38,35 +39,9 @@ from quadgen.sim.trajectories import get_trajectory
 LAZY = ("GainTuningVecEnv", "GainTuningEnv", "OBS_SPACE", "ACT_SPACE")
 
 
-#: Rewards the vector environment offers: the paper's eq (26), or minus the squared error norm
-#: (scaled: -100 ||e_eta||^2), whose episode sum is what the RMSE measures.  Eq (26) saturates when
-#: most steps exceed 0.04 rad (outdoors: about 600 of 900 steps), leaving the agent little signal.
-#: ``paired_squared_error`` is the squared-error reward minus that of a *reference vehicle*: a shadow
-#: copy of each vehicle that flies fixed reference gains through the same disturbance realisation
-#: (same seed: same wind, gusts, sensor noise and GPS error).  The shadow's error does not depend on
-#: the agent's actions, so the optimal policy is unchanged, but the common part of the two errors
-#: (outdoors, in a one-off measurement: a per-step correlation of 0.97) drops out of the
-#: critic's targets: common random numbers, a simulation-only variance reduction.
-REWARDS: tuple[str, ...] = ("eq26", "squared_error", "paired_squared_error")
-SQUARED_ERROR_SCALE = 100.0
-
-
-def _squared(err_norm: np.ndarray) -> np.ndarray:
-    """err_norm squared, a non-finite error counted as 10 rad (an error norm is never negative)."""
-    e = np.asarray(err_norm, dtype=float)
-    return np.where(e < np.inf, e, 10.0) ** 2  # NaN and +inf fail the test; -inf squares to +inf either way
-
-
-def step_reward(kind: str, err_norm: np.ndarray, backend: Any,
-                reference_err: np.ndarray | None = None) -> np.ndarray:
-    """Per-step reward of each vehicle for ``kind`` in REWARDS (``reference_err``: the shadow's, paired only)."""
-    if kind == "eq26":
-        return backend.reward(np.asarray(err_norm, dtype=float)[:, None]).ravel()  # eq (26), generated
-    if kind == "paired_squared_error":
-        if reference_err is None:
-            raise ValueError("the paired reward needs the reference vehicles' error")
-        return -SQUARED_ERROR_SCALE * (_squared(err_norm) - _squared(reference_err))
-    return -SQUARED_ERROR_SCALE * _squared(err_norm)
+#: Rewards the vector environment offers: the names of quadgen.sim.rewards.REWARD_KINDS (the paper's eq 26,
+#: the squared error, the squared error paired with a reference vehicle's; the default DEFAULT_REWARD).
+REWARDS: tuple[str, ...] = tuple(REWARD_KINDS)
 
 
 def finite_action(action: Any, num_envs: int) -> np.ndarray:
@@ -99,15 +74,11 @@ def make_flight(params: Params | None, scenario: str | Any, trajectory: str | An
                          observation=observation)
 
 
-_DEFINING = threading.RLock()
-
-
-@functools.cache
 def _gymnasium_classes() -> dict[str, Any]:
     """Define the environments and their spaces: imports gymnasium, once, when one is first used.
 
     Named and placed as if written at the top of this module (``quadgen.sim.env.GainTuningEnv``: the
-    entry point gymnasium's registry names)."""
+    entry point gymnasium's registry names) by :func:`~quadgen.io.lazy.lazy_attributes`."""
     import gymnasium as gym
     from gymnasium.vector import AutoresetMode, VectorEnv
 
@@ -121,7 +92,7 @@ def _gymnasium_classes() -> dict[str, Any]:
 
         def __init__(self, num_envs: int = 16, scenario: str | Any = "nominal", params: Params | None = None,
                      backend: str | Any = "c", trajectory: str | Any = "paper", seed: int | None = None,
-                     reward: str = "eq26", reference_action: Any = None, plant: Any = None,
+                     reward: str = DEFAULT_REWARD, reference_action: Any = None, plant: Any = None,
                      randomize: Any = None, observation: str = "paper") -> None:
             """``reference_action`` (5 numbers, default 0 = the manual gains): the fixed action of the
             reference vehicles of ``reward="paired_squared_error"``; ``plant``: a
@@ -129,8 +100,7 @@ def _gymnasium_classes() -> dict[str, Any]:
             ``randomize``: a ``[randomize]`` table or :class:`quadgen.sim.randomize.RandomizeConfig`, the
             conditions each vehicle draws per episode (None or empty: none, the flights of before);
             ``observation``: the agent's observation kind (layout.OBSERVATIONS, quadgen/model/observation.py)."""
-            if reward not in REWARDS:
-                raise ValueError(f"unknown reward {reward!r}; valid: {', '.join(REWARDS)}")
+            kind = check_reward(reward)
             self.reward_kind = reward
             self.flight = make_flight(params, scenario, trajectory, num_envs, backend, plant=plant)
             self.randomizer: Any = None
@@ -138,7 +108,7 @@ def _gymnasium_classes() -> dict[str, Any]:
             if randomize:
                 self._randomize(randomize, plant)
             self.reference: BatchedFlight | None = None
-            if reward == "paired_squared_error":
+            if kind.paired:
                 f = self.flight
                 self.reference = make_flight(f.params, f.scenario, f.trajectory, num_envs, f.backend,
                                              plant=None if f.plant_P is None else plant)
@@ -206,7 +176,7 @@ def _gymnasium_classes() -> dict[str, Any]:
             flight = self.flight
             res = flight.agent_step(flight.gains_for_action(finite_action(actions, self.num_envs), clip=True))
             err = res.err_norm
-            if self.reward_kind == "eq26":
+            if REWARD_KINDS[self.reward_kind].generated:
                 reward = res.reward  # eq (26), generated: the flight computes it with the observation
             else:
                 ref_err = None if self.reference is None else self.reference.agent_step(self.reference_gains).err_norm
@@ -262,21 +232,13 @@ def _gymnasium_classes() -> dict[str, Any]:
             reward = float(res.reward[0])  # eq (26), generated
             return res.obs_f32[0], reward, terminated, self.flight.done, {"err_norm": err}
 
-    for cls in (GainTuningVecEnv, GainTuningEnv):
-        cls.__module__, cls.__qualname__ = __name__, cls.__name__
-    found = {"GainTuningVecEnv": GainTuningVecEnv, "GainTuningEnv": GainTuningEnv,
-             "OBS_SPACE": OBS_SPACE, "ACT_SPACE": ACT_SPACE}
-    globals().update(found)
     register_envs()
-    return found
+    return {"GainTuningVecEnv": GainTuningVecEnv, "GainTuningEnv": GainTuningEnv,
+            "OBS_SPACE": OBS_SPACE, "ACT_SPACE": ACT_SPACE}
 
 
-def __getattr__(name: str) -> Any:
-    """The environments and spaces of :data:`LAZY` (PEP 562): defined, with gymnasium imported, on first access."""
-    if name in LAZY:
-        with _DEFINING:  # one definition, also when threads ask at once
-            return _gymnasium_classes()[name]
-    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+#: The environments and spaces of :data:`LAZY` (PEP 562): defined, with gymnasium imported, on first access.
+__getattr__ = lazy_attributes(__name__, LAZY, _gymnasium_classes)
 
 
 def register() -> None:

@@ -16,6 +16,7 @@ from typing import Any
 
 import tomli_w
 
+from quadgen.data import artefacts
 from quadgen.model.params import Params, load_params, read_toml
 
 __all__ = ["params_dict", "params_note", "params_summary", "params_toml", "set_and_defaulted"]
@@ -57,7 +58,7 @@ def params_note(params: Params) -> str | None:
     given, defaulted = set_and_defaulted(params)
     shown = ", ".join(given[:6]) + (", ..." if len(given) > 6 else "")
     return (f"note: {params.source} sets {len(given)} of {len(given) + len(defaulted)} parameters ({shown}); "
-            f"the other {len(defaulted)} keep the paper's values (quadgen/data/default_params.toml)")
+            f"the other {len(defaulted)} keep the paper's values ({artefacts.shown(artefacts.DEFAULT_PARAMS)})")
 
 
 def params_summary(params: Params) -> dict[str, Any]:

@@ -29,7 +29,10 @@ plant feels wind only through it).  The vehicle's mass and inertia go into a per
 Trajectories: one :class:`~quadgen.sim.flight.BatchedFlight` flies one trajectory, so the vehicles'
 references are a per-vehicle table (:meth:`~quadgen.sim.flight.BatchedFlight.set_reference_table`)
 rebuilt at each reset, every family on the paper's phases (45 s: take-off, hover, 20 s of path, hover,
-landing), so that all vehicles end their episode together as the next-step autoreset requires.
+landing), so that all vehicles end their episode together as the next-step autoreset requires.  The
+families are those of quadgen.sim.trajectory_families.REGISTRY: each entry's generator builds the
+vehicle's trajectory and its ``draw`` says which of the ranges above shape it (``radius_m``,
+``size_m``, ``legs``); yaw and speed are drawn for every family.
 
 Draws.  Vehicle i's draws are a pure function of its seed (the environment's per-vehicle episode seed)
 through its own generator (``SeedSequence(seed, spawn_key=(RANDOMIZE_KEY,))``, apart from the
@@ -52,15 +55,15 @@ from quadgen.sim.scenario_config import FACTORS, EpisodeOverrides, ScenarioConfi
 from quadgen.sim.scenario_files import scenario_from_table
 from quadgen.sim.scenarios import get_scenario
 from quadgen.sim.trajectory_base import TrajectoryError
-from quadgen.sim.trajectory_families import circle_trajectory
 
 __all__ = ["FAMILIES", "PARTS", "RANDOMIZE_KEY", "Draw", "DomainRandomizer", "RandomizeConfig",
            "randomize_from_dict"]
 
 #: Spawn key of the randomisation generator (the disturbance process uses 1-4).
 RANDOMIZE_KEY: Final[int] = 7
-#: Trajectory families a vehicle may draw.
-FAMILIES: Final[tuple[str, ...]] = ("paper", "circle", "figure8", "waypoints")
+#: Trajectory families a vehicle may draw: the run's own trajectory and the smooth families of
+#: quadgen.sim.trajectory_families.REGISTRY.
+FAMILIES: Final[tuple[str, ...]] = ("paper", *tf.REGISTRY)
 #: Disturbance parts of a scenario (switches of ScenarioConfig; ``motor_lag``: a motor time constant
 #: above 0, the scenario's or the vehicle's) and the factors of their magnitudes.
 PARTS: Final[dict[str, tuple[str, ...]]] = {
@@ -255,7 +258,7 @@ class DomainRandomizer:
         self.plant_P = self.model_P if plant_P is None else self.fixed_plant_P
         self.dt = params.controller.dt
         self.steps = int(round(trajectory.duration / params.agent.period_s)) * params.steps_per_agent
-        if config.randomizes_trajectory and abs(circle_trajectory(params=params.trajectory).duration
+        if config.randomizes_trajectory and abs(tf.circle_trajectory(params=params.trajectory).duration
                                                  - trajectory.duration) > 1e-9:
             raise RandomizeError(f"'randomize.trajectories': the families fly the paper's phases "
                                  f"({params.trajectory.duration_s:g} s) but the run's trajectory lasts "
@@ -347,28 +350,22 @@ class DomainRandomizer:
         for i in range(n):
             family = names[min(int(u[i, _U["family"]] * len(names)), len(names) - 1)]
             what: dict[str, Any] = {"family": family}
-            if family == "paper":
+            smooth = tf.REGISTRY.get(family)
+            if smooth is None:  # "paper": the run's own trajectory
                 traj = self.trajectory
             else:
                 what["yaw"] = "path" if u[i, _U["yaw"]] < c.yaw_follows_path else "fixed"
                 what["speed_mps"] = float(_uniform(u[i, _U["speed"]], c.speed_mps))
-                if family == "circle":
-                    what["radius_m"] = float(_uniform(u[i, _U["radius"]], c.radius_m))
-                    traj = tf.circle_trajectory(params=phases, **_kw(what))
-                elif family == "figure8":
-                    what["length_m"] = float(_uniform(u[i, _U["size"]], c.size_m))
-                    traj = tf.figure8_trajectory(params=phases, **_kw(what))
-                else:
-                    lo, hi = int(c.legs[0]), int(c.legs[1])
-                    what["legs"] = lo + min(int(u[i, _U["legs"]] * (hi - lo + 1)), hi - lo)
-                    what["seed"] = int(u[i, _U["seed"]] * 2**31)
-                    try:
-                        traj = tf.random_waypoint_trajectory(params=phases, **_kw(what))
-                    except TrajectoryError:  # a tangent that vanishes has no heading: the yaw stays fixed
-                        what["yaw"] = "fixed"
-                        traj = tf.random_waypoint_trajectory(params=phases, **_kw(what))
+                what.update(smooth.draw(lambda name, row=u[i]: row[_U[name]], c))
+                try:
+                    traj = smooth.generator(params=phases, **_kw(what))
+                except TrajectoryError:  # a tangent that vanishes has no heading: the yaw stays fixed
+                    if what["yaw"] != "path":
+                        raise
+                    what["yaw"] = "fixed"
+                    traj = smooth.generator(params=phases, **_kw(what))
             if table is not None:
-                table[:, i, :] = self._base_table if family == "paper" else traj.reference_table(self._t)
+                table[:, i, :] = self._base_table if smooth is None else traj.reference_table(self._t)
             trajectories.append(traj)
             described.append(what)
         return trajectories, described, table

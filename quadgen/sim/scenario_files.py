@@ -34,6 +34,7 @@ from importlib import resources
 from pathlib import Path
 from typing import Any
 
+from quadgen.data import artefacts
 from quadgen.model.params import read_toml
 from quadgen.sim.disturbances import Gust
 from quadgen.sim.scenario_config import ScenarioConfig, ScenarioError
@@ -50,7 +51,7 @@ SCENARIO_KEYS: tuple[str, ...] = (("base",) + tuple(f.name for f in fields(Scena
 _GUST_KEYS: tuple[str, ...] = tuple(f.name for f in fields(Gust))
 _STRINGS = ("name", "description")
 _PACKAGE = "quadgen.data"
-_FOLDER = "scenarios"
+_FOLDER = artefacts.SCENARIOS
 
 
 def _towards(speed: float, deg: float) -> tuple[float, float, float]:

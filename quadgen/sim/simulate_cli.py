@@ -19,6 +19,12 @@ from quadgen.io.inputs import seed
 from quadgen.io.outputs import check_output_dir
 from quadgen.model.params import load_params
 from quadgen.sim.backend import load_backend
+from quadgen.sim.cli_options import (
+    add_params_option,
+    add_plant_params_option,
+    add_scenario_option,
+    add_trajectory_option,
+)
 from quadgen.sim.controller_log import ControllerLog
 from quadgen.sim.divergence import EXIT_DIVERGED
 from quadgen.sim.env import make_flight
@@ -30,7 +36,7 @@ from quadgen.sim.params_record import params_note, params_summary, params_toml
 from quadgen.sim.plant_params import load_plant_params, mismatch_backend, plant_toml
 from quadgen.sim.run_record import RUN_JSON, command_line, controller_name, finish_run, quadgen_version, start_run
 from quadgen.sim.runner import fly
-from quadgen.sim.scenarios import get_scenario, scenario_names
+from quadgen.sim.scenarios import get_scenario
 from quadgen.sim.user_inputs import flight_trajectory, is_paper_task
 
 __all__ = ["simulate_main"]
@@ -48,18 +54,12 @@ def simulate_main(argv: Sequence[str]) -> int:
         prog="quadgen simulate",
         description="Fly one task with fixed gains and report it: RMSE and maximum of ||e_eta||, the eq (26) bin "
                     "counts and reward; with --out also timeseries.csv and the error-norm, position and 3-D figures.")
-    parser.add_argument("--scenario", default="nominal",
-                        help=f"disturbance scenario: {', '.join(scenario_names())} "
-                             "or a scenario TOML file (default nominal)")
-    parser.add_argument("--trajectory", default="paper",
-                        help="paper (default), helix, or a CSV file with columns t,x,y,z,yaw (NED, m, rad)")
+    add_scenario_option(parser)
+    add_trajectory_option(parser)
     parser.add_argument("--gains", default="manual",
                         help="manual (table 4, default), or a TOML file with a [gains] table")
-    parser.add_argument("--params", type=Path, metavar="FILE", help="parameter TOML overriding the defaults")
-    parser.add_argument("--plant-params", type=Path, metavar="FILE",
-                        help="plant-parameter TOML: the simulated vehicle differs from the controller's model "
-                             "([vehicle] mass, inertia, arm, Tmax, motor_tau_s over --params; [plant] drag_xy, drag_z, "
-                             "motor_tau_s); docs/robustness.md")
+    add_params_option(parser)
+    add_plant_params_option(parser)
     parser.add_argument("--out", type=Path, metavar="DIR",
                         help="folder for timeseries.csv (agent rate), the figures and params_used.toml")
     parser.add_argument("--controller-log", action="store_true",
@@ -147,7 +147,7 @@ def simulate_main(argv: Sequence[str]) -> int:
                                                                  if paper else ""))
         print(f"  reward (eq 26)   {metrics.reward_sum:8.0f}")
         if args.out is not None:
-            print(f"  figures and time series in {args.out}/")
+            print(f"  written to {args.out}/: {', '.join(Path(f).name for f in result['files'])}")
     if diverged is not None:
         print(f"quadgen simulate: the flight {diverged.text()}", file=sys.stderr)
         return EXIT_DIVERGED

@@ -36,7 +36,7 @@ from tqdm import tqdm
 from quadgen.model.params import Trajectory as TrajectoryParams
 from quadgen.model.params import load_params
 from quadgen.sim.trajectory_base import Trajectory, TrajectoryError, as_times
-from quadgen.sim.trajectory_families import named_family
+from quadgen.sim.trajectory_families import FAMILIES, named_family
 
 __all__ = [
     "CallableTrajectory",
@@ -571,9 +571,9 @@ def _family(name: str) -> Callable[[Any], Trajectory]:
     return make
 
 
-#: The smooth families (quadgen.sim.trajectory_families.FAMILIES) by name.
-_BUILTIN.update({name: _family(name) for name in
-                 ("circle", "circle_heading", "figure8", "figure8_heading", "waypoints")})
+#: The named trajectories of the smooth families (quadgen.sim.trajectory_families.FAMILIES, derived from
+#: its REGISTRY).
+_BUILTIN.update({name: _family(name) for name in FAMILIES})
 
 
 def trajectory_names() -> tuple[str, ...]:

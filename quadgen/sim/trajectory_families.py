@@ -24,12 +24,18 @@ Paths (horizontal, NED north/east, each starting at the origin, sigma in [0, 1])
   ``loops`` times;
 - :func:`random_waypoint_trajectory`: ``legs`` straight-line legs of random headings (turns of at most
   ``max_turn_deg``), joined by a natural cubic spline through the waypoints (C2) in chord length.
+
+:data:`REGISTRY` is the one list of the families: each with its generator, its named trajectories
+(``circle``, ``circle_heading``, ...), the one a study of one trajectory per family flies, and what a
+randomised episode draws for it.  Every other list of their names derives from it; a new family is one
+entry there (docs/architecture.md, "The four changes a newcomer makes most").
 """
 
 from __future__ import annotations
 
 import math
-from collections.abc import Callable
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
@@ -39,8 +45,8 @@ from quadgen.model.params import load_params
 from quadgen.sim.angles import wrap
 from quadgen.sim.trajectory_base import Trajectory, TrajectoryError, as_times
 
-__all__ = ["FAMILIES", "SmoothPathTrajectory", "circle_trajectory", "family_names", "figure8_trajectory",
-           "named_family", "random_waypoint_trajectory"]
+__all__ = ["FAMILIES", "REGISTRY", "Family", "SmoothPathTrajectory", "circle_trajectory", "family_names",
+           "figure8_trajectory", "named_family", "random_waypoint_trajectory"]
 
 #: Perimeter of one loop of the lemniscate of Gerono with a = 1: integral of sqrt(cos^2 th + cos^2 2th).
 GERONO_PERIMETER = 6.097223470104916
@@ -258,14 +264,73 @@ def random_waypoint_trajectory(seed: int = 0, legs: int = 5, speed_mps: float = 
                                 length_m=length, **ph)
 
 
-#: Named trajectories of the families (``quadgen simulate --trajectory NAME``), the paper's phases.
-FAMILIES: dict[str, Callable[[TrajectoryParams | None], SmoothPathTrajectory]] = {
-    "circle": lambda p: circle_trajectory(params=p),
-    "circle_heading": lambda p: circle_trajectory(yaw="path", params=p),
-    "figure8": lambda p: figure8_trajectory(params=p),
-    "figure8_heading": lambda p: figure8_trajectory(yaw="path", params=p),
-    "waypoints": lambda p: random_waypoint_trajectory(params=p),
+#: The uniform in [0, 1) of a named draw of one vehicle's episode (quadgen.sim.randomize: ``"radius"``,
+#: ``"size"``, ``"legs"``, ``"seed"``, ...).
+Uniform = Callable[[str], float]
+
+
+def _scaled(u: float, bounds: Any) -> float:
+    """``u`` in [0, 1) mapped uniformly onto ``[low, high]``."""
+    return float(bounds[0] + (bounds[1] - bounds[0]) * u)
+
+
+def _draw_circle(u: Uniform, ranges: Any) -> dict[str, Any]:
+    return {"radius_m": _scaled(u("radius"), ranges.radius_m)}
+
+
+def _draw_figure8(u: Uniform, ranges: Any) -> dict[str, Any]:
+    return {"length_m": _scaled(u("size"), ranges.size_m)}
+
+
+def _draw_waypoints(u: Uniform, ranges: Any) -> dict[str, Any]:
+    lo, hi = int(ranges.legs[0]), int(ranges.legs[1])
+    return {"legs": lo + min(int(u("legs") * (hi - lo + 1)), hi - lo), "seed": int(u("seed") * 2**31)}
+
+
+@dataclass(frozen=True)
+class Family:
+    """One smooth family: its generator, its named trajectories and what a randomised episode draws.
+
+    - ``generator(params=..., yaw=..., speed_mps=..., **drawn)`` builds one of the family (the paper's
+      phases from ``params``, a :class:`quadgen.model.params.Trajectory`);
+    - ``named``: the named trajectories it offers (``quadgen simulate --trajectory NAME``), each the
+      generator's keywords besides ``params``;
+    - ``representative``: the one of them a study that flies one trajectory per family flies (the
+      robustness matrix, :data:`quadgen.robustness.matrix.TRAJECTORIES`);
+    - ``draw(u, ranges)``: the keywords of the family's own shape that a vehicle draws per episode
+      (quadgen.sim.randomize; ``u(name)`` the episode's uniform of that name, ``ranges`` the
+      ``[randomize]`` table's ``[low, high]`` ranges by key); yaw and speed are drawn for every family.
+    """
+
+    generator: Callable[..., SmoothPathTrajectory]
+    named: Mapping[str, Mapping[str, Any]]
+    representative: str
+    draw: Callable[[Uniform, Any], dict[str, Any]]
+
+
+#: The smooth families by name: the one list of them (docs/architecture.md, "Registries").  The named
+#: trajectories (:data:`FAMILIES`, ``get_trajectory``), the families a vehicle may draw
+#: (``quadgen.sim.randomize.FAMILIES``) and the robustness matrix's trajectories are derived from it.
+REGISTRY: dict[str, Family] = {
+    "circle": Family(circle_trajectory, {"circle": {}, "circle_heading": {"yaw": "path"}}, "circle_heading",
+                     _draw_circle),
+    "figure8": Family(figure8_trajectory, {"figure8": {}, "figure8_heading": {"yaw": "path"}}, "figure8",
+                      _draw_figure8),
+    "waypoints": Family(random_waypoint_trajectory, {"waypoints": {}}, "waypoints", _draw_waypoints),
 }
+
+
+def _named(family: Family, keywords: Mapping[str, Any]) -> Callable[[TrajectoryParams | None], SmoothPathTrajectory]:
+    def make(p: TrajectoryParams | None) -> SmoothPathTrajectory:
+        return family.generator(params=p, **keywords)
+
+    return make
+
+
+#: Named trajectories of the families (``quadgen simulate --trajectory NAME``), the paper's phases:
+#: derived from :data:`REGISTRY`.
+FAMILIES: dict[str, Callable[[TrajectoryParams | None], SmoothPathTrajectory]] = {
+    name: _named(family, keywords) for family in REGISTRY.values() for name, keywords in family.named.items()}
 
 
 def family_names() -> tuple[str, ...]:

@@ -18,6 +18,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+from quadgen.data.artefacts import static_set
 from quadgen.model.params import load_params, read_toml
 from quadgen.rl.config import ConfigError, TrainConfig, config_from_dict, load_train_config
 from quadgen.rl.shipped import shipped
@@ -125,7 +126,7 @@ def _static_file(spec: SweepSpec, scen: dict[str, Any], choice: str) -> Path | N
         return None
     if choice == "auto":
         base = _named_base(scen)
-        return shipped(f"static_{base}.toml") if base else None
+        return shipped(static_set(base)) if base else None
     return spec.resolve(choice)
 
 

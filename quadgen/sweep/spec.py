@@ -14,6 +14,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from quadgen.sim.rewards import DEFAULT_REWARD
+
 EVALUATION_KINDS = ("table",)
 CHECKPOINTS = ("best", "last")
 #: Trial figures a search may optimise (see quadgen.sweep.trial.FIGURES).
@@ -264,7 +266,7 @@ def parse_sweep(data: dict[str, Any], path: Path, text: str = "") -> SweepSpec:
         scenarios=_list(grid.get("scenarios", ["nominal"]), "[grid].scenarios", _string),
         configs=_list(grid.get("configs", ["default"]), "[grid].configs", _string),
         keys={k: _list(v, f"[grid.keys].{k}", _any) for k, v in keys.items()},
-        reward=_string(train.get("reward", "eq26"), "[train].reward"),
+        reward=_string(train.get("reward", DEFAULT_REWARD), "[train].reward"),
         init_gains=_string(train["init_gains"], "[train].init_gains") if "init_gains" in train else None,
         select_seeds=None if select is None else _int(select, "[train].select_seeds", 1),
         params=_string(train["params"], "[train].params") if "params" in train else None,

@@ -10,15 +10,17 @@ from pathlib import Path
 
 import numpy as np
 
+from quadgen.data.artefacts import static_set
 from quadgen.io import jsonout
 from quadgen.io.inputs import positive_int, seed
 from quadgen.io.outputs import check_output_file
 from quadgen.model import layout
 from quadgen.model.params import load_params
+from quadgen.sim.cli_options import add_params_option, add_plant_params_option, add_scenario_option
 from quadgen.sim.gains_file import save_gains
 from quadgen.sim.params_record import params_note, params_summary
 from quadgen.sim.plant_params import load_plant_params
-from quadgen.sim.scenarios import get_scenario, scenario_names
+from quadgen.sim.scenarios import get_scenario
 from quadgen.tuning.optimize_gains import UNITS, optimize_static_gains
 
 __all__ = ["optimize_gains_main"]
@@ -30,9 +32,7 @@ def optimize_gains_main(argv: Sequence[str]) -> int:
         prog="quadgen optimize-gains",
         description="Best static inner-loop gains in the agent's +-a box (eq 22 with a constant action), by "
                     "CMA-ES on the mean RMSE of ||e_eta|| over seeded flights; writes a gains TOML.")
-    parser.add_argument("--scenario", default="nominal",
-                        help=f"disturbance scenario: {', '.join(scenario_names())} "
-                             "or a scenario TOML file (default nominal)")
+    add_scenario_option(parser)
     parser.add_argument("--seeds", type=positive_int, default=None, metavar="K",
                         help="flights per candidate, seeds 1000 to 999+K (default 1 on nominal, 4 otherwise)")
     parser.add_argument("--popsize", type=positive_int, default=10, metavar="N",
@@ -40,13 +40,10 @@ def optimize_gains_main(argv: Sequence[str]) -> int:
     parser.add_argument("--max-iter", type=positive_int, default=25, metavar="G",
                         help="most CMA-ES generations (default 25; it may stop earlier when converged)")
     parser.add_argument("--seed", type=seed, default=0, help="seed of the CMA-ES sampler (default 0)")
-    parser.add_argument("--params", type=Path, metavar="FILE", help="parameter TOML overriding the defaults")
-    parser.add_argument("--plant-params", type=Path, metavar="FILE",
-                        help="plant-parameter TOML: the simulated vehicle differs from the controller's model "
-                             "([vehicle] mass, inertia, arm, Tmax, motor_tau_s over --params; [plant] drag_xy, drag_z, "
-                             "motor_tau_s); docs/robustness.md")
+    add_params_option(parser)
+    add_plant_params_option(parser)
     parser.add_argument("--out", type=Path, default=None, metavar="FILE",
-                        help="gains TOML to write (default out/static_<scenario>.toml)")
+                        help=f"gains TOML to write (default out/{static_set('<scenario>')})")
     parser.add_argument("--json", action="store_true", help="print one JSON object (with a units map) at the end")
     args = parser.parse_args(argv)
     params = load_params(args.params)
@@ -56,7 +53,7 @@ def optimize_gains_main(argv: Sequence[str]) -> int:
         parser.error("--popsize must be at least 2")
     n_seeds = args.seeds if args.seeds is not None else (1 if scen.is_nominal else 4)
     seeds = [1000 + i for i in range(n_seeds)]
-    out = args.out or Path("out") / f"static_{scen.name}.toml"
+    out = args.out or Path("out") / static_set(scen.name)
     check_output_file(out)  # before the search, not after it
     note = params_note(params)
     if note:

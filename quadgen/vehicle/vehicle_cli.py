@@ -10,6 +10,7 @@ from collections.abc import Sequence
 from pathlib import Path
 
 from quadgen.io.atomic import OutputError
+from quadgen.io.cli_options import add_params_option
 from quadgen.io.outputs import check_output_dir
 from quadgen.logs.errors import LogError
 from quadgen.logs.segments import Window, add_window_args
@@ -34,7 +35,7 @@ def _parse(argv: Sequence[str]) -> argparse.Namespace:
     fit.add_argument("--cd-cl", type=float, default=None, help="yaw torque per newton of thrust (m; default the "
                                                                 "base parameters')")
     fit.add_argument("--name", default="", help="a name for the vehicle file")
-    fit.add_argument("--params", default=None, help="base parameter TOML (gains, rates; default shipped)")
+    add_params_option(fit, note="the base of the vehicle: its gains and rates")
     fit.add_argument("--out", type=Path, required=True, metavar="DIR", help="the vehicle's folder")
     add_window_args(fit)
     return p.parse_args(list(argv))

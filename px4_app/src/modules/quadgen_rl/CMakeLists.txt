@@ -1,6 +1,7 @@
 ############################################################################
 #
-# quadgen_rl: the generated quadgen controller, baked actor and gain law (C99, float) in a thin
+# quadgen_rl: the generated quadgen controller, baked actor and gain law (C99, float) and the
+# flight-mode unit quadgen_modes (the reference in each mode, the take-off state machine) in a thin
 # PX4 work-queue wrapper.  The C files are not copied into this tree: they are compiled straight
 # from the quadgen checkout's generated/c (written by `make codegen` and `quadgen export`), so the
 # code that flies is the code the host tests, SITL, the fuzzer and the QEMU check ran.  Point
@@ -16,12 +17,13 @@ set(QUADGEN_C_SOURCES
 	${QUADGEN_GENERATED_DIR}/quadgen_controller.c
 	${QUADGEN_GENERATED_DIR}/quadgen_actor.c
 	${QUADGEN_GENERATED_DIR}/quadgen_autopilot.c
+	${QUADGEN_GENERATED_DIR}/quadgen_modes.c
 	)
 
 foreach(src ${QUADGEN_C_SOURCES})
 	if(NOT EXISTS ${src})
 		message(FATAL_ERROR "quadgen_rl: ${src} not found; in the quadgen checkout run `make codegen` "
-			"(controller, autopilot) and `quadgen export [CHECKPOINT]` (actor), or set QUADGEN_GENERATED_DIR")
+			"(controller, autopilot, modes) and `quadgen export [CHECKPOINT]` (actor), or set QUADGEN_GENERATED_DIR")
 	endif()
 endforeach()
 
@@ -29,7 +31,7 @@ endforeach()
 # no contraction or re-association (PX4 builds with unsafe-math optimisations), and the generated
 # guards compare floats with == on purpose (PX4 warns with -Wfloat-equal).
 set(QUADGEN_C_FLAGS "-fno-unsafe-math-optimizations -fno-fast-math -ffp-contract=off -Wno-float-equal")
-set_source_files_properties(${QUADGEN_C_SOURCES} quadgen_modes.c PROPERTIES COMPILE_FLAGS "${QUADGEN_C_FLAGS}")
+set_source_files_properties(${QUADGEN_C_SOURCES} PROPERTIES COMPILE_FLAGS "${QUADGEN_C_FLAGS}")
 
 px4_add_module(
 	MODULE modules__quadgen_rl
@@ -40,8 +42,6 @@ px4_add_module(
 	SRCS
 		QuadgenRl.cpp
 		QuadgenRl.hpp
-		quadgen_modes.c
-		quadgen_modes.h
 		${QUADGEN_C_SOURCES}
 	MODULE_CONFIG
 		module.yaml
