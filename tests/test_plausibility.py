@@ -258,7 +258,7 @@ def test_a_robustness_cell_with_a_diverged_flight_is_marked_and_exits_3(capsys, 
     g = _gains_file(tmp_path / "wild.toml", kP1_att=1e300)
     out = tmp_path / "rob"
     rc, stdout, err = _run(capsys, ["robustness", str(g), "--quick", "--conditions", "nominal", "--trajectories",
-                                    hop, "--mismatches", "none", "--seeds", "1", "--out", str(out)])
+                                    hop, "--mismatches", "none", "--seeds", "1", "--force", "--out", str(out)])
     assert rc == EXIT_DIVERGED, err
     assert "DIVERGED (manual/static/agent flights: 0/0/1)" in stdout, stdout
     cell = json.loads((out / "robustness.json").read_text())["cells"][0]

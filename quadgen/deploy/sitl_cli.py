@@ -24,6 +24,7 @@ from quadgen.sim.cli_options import (
     add_scenario_option,
     add_trajectory_option,
 )
+from quadgen.sim.input_envelope import add_force_option, check_flight_inputs
 from quadgen.sim.params_record import params_note
 from quadgen.sim.plant_params import load_plant_params
 from quadgen.sim.scenarios import get_scenario
@@ -60,11 +61,14 @@ def sitl_main(argv: Sequence[str] | None = None) -> int:
     p.add_argument("--stream-hz", type=nonneg_float, default=None, metavar="HZ",
                    help="setpoint rate (the PX4 harness streams 60 Hz); the controller flies the latest one "
                         "(default: a fresh setpoint every controller step)")
+    add_force_option(p)
     p.add_argument("--json", action="store_true", help="print the metrics as JSON")
     args = p.parse_args(list(sys.argv[1:] if argv is None else argv))
     try:
         params = load_params(args.params)
         plant = load_plant_params(args.plant_params, params) if args.plant_params is not None else None
+        scenario = get_scenario(args.scenario)
+        check_flight_inputs(params, scenario, args.scenario, plant, force=args.force)
         note = params_note(params)
         if note:
             print(note, file=sys.stderr)
@@ -73,7 +77,7 @@ def sitl_main(argv: Sequence[str] | None = None) -> int:
             arrays, source = ax.random_actor_arrays(0), "random actor (seed 0)"
         else:
             actor = checkpoint_actor(args.checkpoint if args.checkpoint is not None
-                                     else shipped_agent(get_scenario(args.scenario)))
+                                     else shipped_agent(scenario))
             arrays, source, kind = actor.arrays, actor.source, actor.observation
 
         trajectory = flight_trajectory(args.trajectory, params)

@@ -21,6 +21,7 @@ from quadgen.rl.checkpoint import load_actor
 from quadgen.rl.evaluate import actor_policy
 from quadgen.sim.cli_options import add_params_option, add_scenario_option
 from quadgen.sim.gains_file import load_gains
+from quadgen.sim.input_envelope import add_force_option, check_flight_inputs
 from quadgen.sim.scenarios import get_scenario
 
 __all__ = ["replay_main"]
@@ -58,7 +59,8 @@ def replay_main(argv: Sequence[str]) -> int:
     add_params_option(parser, note="the simulated vehicle, e.g. from quadgen identify")
     add_scenario_option(parser, note="the simulation's")
     add_window_args(parser)
-    integrity.add_force_arg(parser)
+    add_force_option(parser, also="analyse a corrupt or truncated log (what could be read, under a warning) "
+                                  "instead of refusing it")
     parser.add_argument("--out", type=Path, help="folder for replay_error_norm.png and replay_position.png")
     parser.add_argument("--seed", type=seed, default=0, help="disturbance seed of the simulated flight (default 0)")
     parser.add_argument("--backend", default="c", choices=["c", "numpy", "casadi"],
@@ -68,13 +70,15 @@ def replay_main(argv: Sequence[str]) -> int:
     if args.checkpoint is not None and args.gains is not None:
         raise LogError("give either a CHECKPOINT or --gains, not both")
     params = load_params(args.params)
-    get_scenario(args.scenario)
+    scenario = get_scenario(args.scenario)
     window = Window(args.t_from, args.t_to)
     policy, gains, controller = None, None, f"{args.gains or 'manual'} gains"
     if args.checkpoint is not None:
         policy, controller = actor_policy(load_actor(args.checkpoint)), f"the agent {args.checkpoint}"
     else:
         gains = load_gains(args.gains or "manual", params)
+    check_flight_inputs(params, scenario, args.scenario, None, None if gains is None or args.gains in (None, "manual")
+                        else gains, str(args.gains), force=args.force)
     if args.out is not None:
         check_output_dir(args.out)
     log = open_log(args.file)

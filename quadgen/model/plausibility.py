@@ -95,7 +95,7 @@ GAIN_RATIO: Final[tuple[float, float]] = (0.1, 10.0)
 TILT_MAX_DEG: Final[float] = 90.0
 DISTANCE_MAX_M: Final[float] = 100.0
 
-_SCEN = "--scenario"
+_SCEN = "--scenario, robustness --conditions"
 _PARAMS = "--params"
 _PLANT = "--plant-params"
 _GAINS = "gains files"

@@ -30,6 +30,8 @@ from quadgen.rl.training_task import (
     warm_start_action,
 )
 from quadgen.sim.cli_options import add_params_option, add_plant_params_option, add_scenario_option
+from quadgen.sim.gains_file import load_gains
+from quadgen.sim.input_envelope import add_force_option, check_flight_inputs
 from quadgen.sim.params_record import params_dict, params_note, params_summary, params_toml
 from quadgen.sim.plant_params import load_plant_params, plant_toml
 from quadgen.sim.rewards import DEFAULT_REWARD, REWARD_HELP, REWARD_KINDS
@@ -72,6 +74,7 @@ def _parser():
                         "log (implies --resume)")
     p.add_argument("--force", action="store_true",
                    help="start a fresh run in an --out that holds another run, deleting that run's files")
+    add_force_option(p, "--force-envelope")
     p.add_argument("--episodes", type=positive_int, default=None, metavar="N",
                    help="stop after N episodes (max_episodes; episodes end num_envs at a time)")
     p.add_argument("--max-wall-s", type=nonneg_float, default=None, metavar="S",
@@ -240,7 +243,9 @@ def train_main(argv: Sequence[str]) -> int:
     plant = _plant(args.plant_params, params, out if args.resume else None)
     scenario = _setting("scenario", args.scenario, recorded, "nominal", out)
     reward = _setting("reward", args.reward, recorded, DEFAULT_REWARD, out)
-    get_scenario(scenario)
+    init_gains = load_gains(args.init_gains, params) if args.init_gains is not None else None
+    check_flight_inputs(params, get_scenario(scenario), scenario, plant, init_gains, str(args.init_gains),
+                        force=args.force_envelope)
     overrides: dict = {k: v for k, v in (("seed", args.seed), ("device", args.device),
                                          ("max_episodes", args.episodes), ("max_wall_s", args.max_wall_s))
                        if v is not None}

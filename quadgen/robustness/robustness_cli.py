@@ -19,7 +19,7 @@ from typing import Any
 from quadgen.data.artefacts import DEFAULT_AGENT, shown, static_set
 from quadgen.io import jsonout
 from quadgen.io.cli_options import add_params_option
-from quadgen.io.inputs import InputError, positive_int, seed
+from quadgen.io.inputs import InputError, check_batch, seed, seed_count
 from quadgen.io.outputs import check_output_dir
 from quadgen.model.params import load_params
 from quadgen.rl.shipped import shipped_static
@@ -39,6 +39,7 @@ from quadgen.robustness.report import heatmap
 from quadgen.robustness.runner import GroupResult, load_candidate, run_matrix
 from quadgen.sim.divergence import EXIT_DIVERGED
 from quadgen.sim.gains_file import load_gains
+from quadgen.sim.input_envelope import add_force_option, check_flight_inputs, check_gains, check_scenario
 from quadgen.sim.params_record import params_note
 from quadgen.sim.scenarios import get_scenario
 from quadgen.sim.user_inputs import flight_trajectory
@@ -74,7 +75,7 @@ def _parser() -> argparse.ArgumentParser:
                    help=f"trajectory names or CSV files (default: {', '.join(TRAJECTORIES)})")
     p.add_argument("--mismatches", type=_names, default=None, metavar="A,B",
                    help=f"vehicle mismatches (default: {', '.join(MISMATCHES)})")
-    p.add_argument("--seeds", type=positive_int, default=None, metavar="K",
+    p.add_argument("--seeds", type=seed_count, default=None, metavar="K",
                    help=f"paired seeds per cell (default {SEEDS_PER_CELL})")
     p.add_argument("--first-seed", type=seed, default=SEED_BASE, metavar="N",
                    help=f"first seed (default {SEED_BASE}: disjoint from the training, selection and "
@@ -91,6 +92,7 @@ def _parser() -> argparse.ArgumentParser:
                    help="continue the run recorded in DIR/robustness.json (after a Ctrl-C or a crash): fly only the "
                         "groups it lacks; refused when its candidate, static set, parameters, conditions, "
                         "trajectories, mismatches or seeds differ from this run's")
+    add_force_option(p)
     p.add_argument("--json", action="store_true", help="print the JSON instead of the summary")
     return p
 
@@ -106,12 +108,21 @@ def robustness_main(argv: Sequence[str]) -> int:
                              matrix_seeds(count, args.first_seed))
     except ValueError as exc:
         raise InputError(str(exc)) from None
-    names = {c: get_scenario(c).name for c in matrix.conditions}
+    scenarios = {c: get_scenario(c) for c in matrix.conditions}
+    names = {c: s.name for c, s in scenarios.items()}
+    # every cell flies each gain setting as one batch: all mismatches x seeds
     for t in matrix.trajectories:
-        flight_trajectory(t, params, quiet=True)
+        steps = int(round(flight_trajectory(t, params, quiet=True).duration / params.agent.period_s))
+        check_batch(len(matrix.mismatches) * count, steps, "--seeds x --mismatches")
     candidate = load_candidate(args.candidate, params, guard=not args.no_guard)
     static_path = args.static if args.static is not None else shipped_static(MATRIX_STATIC)
     static = load_gains(static_path, params)
+    first, *others = matrix.conditions
+    check_flight_inputs(params, scenarios[first], first, None, candidate.gains, str(candidate.path), force=args.force)
+    for c in others:
+        check_scenario(params, scenarios[c], c, force=args.force)
+    if args.static is not None:  # the shipped set is checked by tests/test_plausibility.py, for the paper's controller
+        check_gains(params, static, str(static_path), force=args.force)
     check_output_dir(args.out)
     config = run_config(matrix, candidate, static_path, static, params)
     json_path = args.out / RECORD

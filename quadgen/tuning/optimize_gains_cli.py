@@ -12,15 +12,17 @@ import numpy as np
 
 from quadgen.data.artefacts import static_set
 from quadgen.io import jsonout
-from quadgen.io.inputs import positive_int, seed
+from quadgen.io.inputs import check_batch, positive_int, seed, seed_count
 from quadgen.io.outputs import check_output_file
 from quadgen.model import layout
 from quadgen.model.params import load_params
 from quadgen.sim.cli_options import add_params_option, add_plant_params_option, add_scenario_option
 from quadgen.sim.gains_file import save_gains
+from quadgen.sim.input_envelope import add_force_option, check_flight_inputs
 from quadgen.sim.params_record import params_note, params_summary
 from quadgen.sim.plant_params import load_plant_params
 from quadgen.sim.scenarios import get_scenario
+from quadgen.sim.user_inputs import flight_trajectory
 from quadgen.tuning.optimize_gains import UNITS, optimize_static_gains
 
 __all__ = ["optimize_gains_main"]
@@ -33,7 +35,7 @@ def optimize_gains_main(argv: Sequence[str]) -> int:
         description="Best static inner-loop gains in the agent's +-a box (eq 22 with a constant action), by "
                     "CMA-ES on the mean RMSE of ||e_eta|| over seeded flights; writes a gains TOML.")
     add_scenario_option(parser)
-    parser.add_argument("--seeds", type=positive_int, default=None, metavar="K",
+    parser.add_argument("--seeds", type=seed_count, default=None, metavar="K",
                         help="flights per candidate, seeds 1000 to 999+K (default 1 on nominal, 4 otherwise)")
     parser.add_argument("--popsize", type=positive_int, default=10, metavar="N",
                         help="CMA-ES population: candidates per generation (at least 2, default 10)")
@@ -44,14 +46,19 @@ def optimize_gains_main(argv: Sequence[str]) -> int:
     add_plant_params_option(parser)
     parser.add_argument("--out", type=Path, default=None, metavar="FILE",
                         help=f"gains TOML to write (default out/{static_set('<scenario>')})")
+    add_force_option(parser)
     parser.add_argument("--json", action="store_true", help="print one JSON object (with a units map) at the end")
     args = parser.parse_args(argv)
     params = load_params(args.params)
     scen = get_scenario(args.scenario)
     plant = load_plant_params(args.plant_params, params) if args.plant_params is not None else None
+    check_flight_inputs(params, scen, args.scenario, plant, force=args.force)
     if args.popsize < 2:
         parser.error("--popsize must be at least 2")
     n_seeds = args.seeds if args.seeds is not None else (1 if scen.is_nominal else 4)
+    # one generation is one batch of popsize x seeds vehicles on the paper's task
+    check_batch(args.popsize * n_seeds, int(round(flight_trajectory("paper", params, quiet=True).duration
+                                                  / params.agent.period_s)), "--popsize x --seeds")
     seeds = [1000 + i for i in range(n_seeds)]
     out = args.out or Path("out") / static_set(scen.name)
     check_output_file(out)  # before the search, not after it

@@ -12,7 +12,9 @@ from pathlib import Path
 from quadgen.io.atomic import OutputError
 from quadgen.io.cli_options import add_params_option
 from quadgen.io.outputs import check_output_dir
+from quadgen.logs import integrity
 from quadgen.logs.errors import LogError
+from quadgen.logs.reader import open_log
 from quadgen.logs.segments import Window, add_window_args
 from quadgen.model.params import ParamsError, load_params
 from quadgen.vehicle.fit import VehicleFitError
@@ -38,6 +40,7 @@ def _parse(argv: Sequence[str]) -> argparse.Namespace:
     add_params_option(fit, note="the base of the vehicle: its gains and rates")
     fit.add_argument("--out", type=Path, required=True, metavar="DIR", help="the vehicle's folder")
     add_window_args(fit)
+    integrity.add_force_arg(fit)
     return p.parse_args(list(argv))
 
 
@@ -50,6 +53,7 @@ def vehicle_main(argv: Sequence[str]) -> int:
         check_output_dir(a.out)
         if not a.log.is_file():
             raise LogError(f"{a.log}: no such log file")
+        integrity.check(open_log(a.log), a.force)  # a damaged log is refused, as quadgen identify does
         stages = [identify_stage(a.log, a.mass, base, a.arm, a.cd_cl, Window(a.t_from, a.t_to), a.name),
                   margins_stage(base), px4_params_stage(base)]
         state = run_pipeline(a.out, stages, lambda s: print(f"quadgen vehicle: {s}", flush=True))
