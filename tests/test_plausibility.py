@@ -213,7 +213,7 @@ def test_evaluate_seeds_are_bounded(capsys, tmp_path):
     long = tmp_path / "long.csv"
     long.write_text("t,x,y,z,yaw\n0,0,0,0,0\n1000,0,0,-1,0\n")  # 20000 agent steps: at most 50 seeds
     rc, _, err = _run(capsys, ["evaluate", "--seeds", "60", "--trajectory", str(long)])
-    assert rc == 2 and "at most 50 seeds on this trajectory" in _error_line(err)
+    assert rc == 2 and "at most 50 flights on this trajectory" in _error_line(err)
 
 
 # ----------------------------------------------------------------------------- divergence

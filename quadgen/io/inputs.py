@@ -76,13 +76,15 @@ def seed_count(text: str) -> int:
     return value
 
 
-def check_batch(seeds: int, agent_steps: int, option: str = "--seeds") -> None:
-    """InputError when ``seeds`` flights of ``agent_steps`` agent steps exceed :data:`MAX_VEHICLE_STEPS`."""
+def check_batch(seeds: int, agent_steps: int, option: str = "--seeds",
+                hint: str = "split the rest over calls with --seed") -> None:
+    """InputError when ``seeds`` flights of ``agent_steps`` agent steps exceed :data:`MAX_VEHICLE_STEPS`
+    (``hint``: what the user does about it, for the command's own options)."""
     if seeds * agent_steps > MAX_VEHICLE_STEPS:
         most = max(1, MAX_VEHICLE_STEPS // max(agent_steps, 1))
         raise InputError(f"{option} {seeds}: {seeds} flights of {agent_steps} agent steps are more than one call "
-                         f"holds ({MAX_VEHICLE_STEPS:.0e} vehicle agent-steps); at most {most} seeds on this "
-                         "trajectory, split the rest over calls with --seed")
+                         f"holds ({MAX_VEHICLE_STEPS:.0e} vehicle agent-steps); at most {most} flights on this "
+                         f"trajectory: {hint}")
 
 
 def nonneg_int(text: str) -> int:

@@ -113,7 +113,8 @@ def robustness_main(argv: Sequence[str]) -> int:
     # every cell flies each gain setting as one batch: all mismatches x seeds
     for t in matrix.trajectories:
         steps = int(round(flight_trajectory(t, params, quiet=True).duration / params.agent.period_s))
-        check_batch(len(matrix.mismatches) * count, steps, "--seeds x --mismatches")
+        check_batch(len(matrix.mismatches) * count, steps, "--seeds x --mismatches",
+                    "fewer --seeds or --mismatches (each trajectory flies them all in one batch)")
     candidate = load_candidate(args.candidate, params, guard=not args.no_guard)
     static_path = args.static if args.static is not None else shipped_static(MATRIX_STATIC)
     static = load_gains(static_path, params)

@@ -58,7 +58,8 @@ def optimize_gains_main(argv: Sequence[str]) -> int:
     n_seeds = args.seeds if args.seeds is not None else (1 if scen.is_nominal else 4)
     # one generation is one batch of popsize x seeds vehicles on the paper's task
     check_batch(args.popsize * n_seeds, int(round(flight_trajectory("paper", params, quiet=True).duration
-                                                  / params.agent.period_s)), "--popsize x --seeds")
+                                                  / params.agent.period_s)), "--popsize x --seeds",
+                "a smaller --popsize or fewer --seeds (one generation flies them all in one batch)")
     seeds = [1000 + i for i in range(n_seeds)]
     out = args.out or Path("out") / static_set(scen.name)
     check_output_file(out)  # before the search, not after it
