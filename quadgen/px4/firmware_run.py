@@ -23,7 +23,7 @@ def build_board(tree: Px4Tree, b: fw.Board, out_root: Path, check: dict | None, 
     size report into ``out_root/<board>``, and return the board's row of the record."""
     changes = [c for c in [fw.disable_gyro_fft(tree, b.config)] if c]
     for c in changes:
-        say(f"tree change: {c}")
+        say(f"board file: {c}")
     builds: dict[str, dict] = {}
     images: dict[str, dict] = {}
     kinds = (("qg", PX4_APP),) if no_stock else (("stock", None), ("qg", PX4_APP))
