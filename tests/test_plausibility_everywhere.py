@@ -13,8 +13,8 @@ from pathlib import Path
 import pytest
 
 from quadgen.cli import main
-from quadgen.model import layout
 from quadgen.model.params import load_params
+from tests.test_plausibility import _gains_file
 
 ROOT = Path(__file__).resolve().parents[1]
 MANUAL = load_params().gains
@@ -37,13 +37,6 @@ def _refused(rc: int, err: str, command: str) -> str:
     assert rc == 2 and len(lines) == 1 and "Traceback" not in err, (rc, err)
     assert lines[0].startswith(f"quadgen {command}: error: "), lines[0]
     return lines[0]
-
-
-def _gains_file(path: Path, **changes: float) -> Path:
-    values = {n: getattr(MANUAL, n) for n in layout.GAINS if n not in layout.INTEGRAL_GAINS}
-    values.update(changes)
-    path.write_text("[gains]\n" + "".join(f"{k} = {v!r}\n" for k, v in values.items()))
-    return path
 
 
 @pytest.fixture(scope="module")

@@ -11,10 +11,6 @@ from quadgen.px4.cells import median_or_none
 from quadgen.px4.faults import NOT_INJECTABLE, fault_of
 from quadgen.px4.missions import MISSIONS
 
-#: The record's controller names (the matrix's cascade is quadgen's deployed default).
-RECORD_NAMES = {"stock": "stock"}
-
-
 #: Seconds before the harness's fault time that a failsafe in the ULog still counts as its reaction
 #: (the ULog's clock and the MAVLink time the harness reads differ by up to a stream period or two).
 CLOCK_SLACK_S = 0.5
@@ -41,7 +37,7 @@ def fault_rows(runs: list[dict[str, Any]]) -> list[dict[str, Any]]:
         plan = MISSIONS.get(r.get("mission_name", ""))
         if plan is None or plan.fault is None:
             continue
-        controller = RECORD_NAMES.get(r.get("gains", ""), "quadgen")
+        controller = "stock" if r.get("gains") == "stock" else "quadgen"   # quadgen: what the module flew
         groups.setdefault((plan.fault, str(plan.fault_context), controller), []).append(r)
     rows = []
     for (fault, context, controller), rs in sorted(groups.items()):
