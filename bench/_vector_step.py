@@ -23,8 +23,8 @@ import numpy as np
 
 import quadgen
 from quadgen.model import layout, load_params
-from quadgen.sim.backend import load_backend
-from quadgen.sim.env import GainTuningVecEnv, make_flight
+from quadgen.sim.engine.backend import load_backend
+from quadgen.sim.learning.env import GainTuningVecEnv, make_flight
 
 VEHICLES = 16
 CALLS = ("BatchedFlight.agent_step", "GainTuningVecEnv.step")

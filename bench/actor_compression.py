@@ -42,10 +42,10 @@ from quadgen.io import jsonout  # noqa: E402
 from quadgen.model import load_params  # noqa: E402
 from quadgen.robustness.matrix import FULL, QUICK  # noqa: E402
 from quadgen.robustness.runner import _plant_P, load_candidate  # noqa: E402
-from quadgen.sim.env import make_flight  # noqa: E402
-from quadgen.sim.metrics import rmse  # noqa: E402
-from quadgen.sim.runner import fly  # noqa: E402
-from quadgen.sim.scenarios import get_scenario  # noqa: E402
+from quadgen.sim.conditions.scenarios import get_scenario  # noqa: E402
+from quadgen.sim.engine.runner import fly  # noqa: E402
+from quadgen.sim.learning.env import make_flight  # noqa: E402
+from quadgen.sim.scoring.metrics import rmse  # noqa: E402
 
 #: The acceptance: relative RMSE difference in every cell, in %.
 ACCEPT_PCT = 0.1

@@ -35,10 +35,10 @@ from _results import write_json  # noqa: E402
 from quadgen.model import load_params  # noqa: E402
 from quadgen.rl.evaluate import paired_change  # noqa: E402
 from quadgen.rl.shipped import shipped  # noqa: E402
-from quadgen.sim.env import make_flight  # noqa: E402
-from quadgen.sim.gains_file import action_for_gains, load_gains  # noqa: E402
-from quadgen.sim.metrics import rmse  # noqa: E402
-from quadgen.sim.runner import fly  # noqa: E402
+from quadgen.sim.conditions.gains_file import action_for_gains, load_gains  # noqa: E402
+from quadgen.sim.engine.runner import fly  # noqa: E402
+from quadgen.sim.learning.env import make_flight  # noqa: E402
+from quadgen.sim.scoring.metrics import rmse  # noqa: E402
 
 SEGMENTS = 9
 

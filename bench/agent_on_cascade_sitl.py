@@ -20,8 +20,8 @@ from quadgen.deploy.export import checkpoint_actor  # noqa: E402
 from quadgen.deploy.sitl import run_sitl  # noqa: E402
 from quadgen.model.params import load_controller  # noqa: E402
 from quadgen.px4.sitl_compare import baked_actor_source  # noqa: E402
-from quadgen.sim.scenarios import ScenarioConfig  # noqa: E402
-from quadgen.sim.trajectories import get_trajectory  # noqa: E402
+from quadgen.sim.conditions.scenarios import ScenarioConfig  # noqa: E402
+from quadgen.sim.reference.trajectories import get_trajectory  # noqa: E402
 
 LAGS_S = (0.05, 0.08, 0.12)
 

@@ -22,12 +22,13 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 from _results import write_json  # noqa: E402
 
 from quadgen.model.params import load_controller  # noqa: E402
-from quadgen.sim.backend import load_backend  # noqa: E402
-from quadgen.sim.env import make_flight  # noqa: E402
-from quadgen.sim.plant_params import mismatch_backend, scaled_plant  # noqa: E402
-from quadgen.sim.runner import fly  # noqa: E402
-from quadgen.sim.scenarios import get_scenario  # noqa: E402
-from quadgen.sim.step_study import SquareSteps, tilt_deg  # noqa: E402
+from quadgen.sim.conditions.plant_params import scaled_plant  # noqa: E402
+from quadgen.sim.conditions.scenarios import get_scenario  # noqa: E402
+from quadgen.sim.engine.backend import load_backend  # noqa: E402
+from quadgen.sim.engine.flight import mismatch_backend
+from quadgen.sim.engine.runner import fly  # noqa: E402
+from quadgen.sim.learning.env import make_flight  # noqa: E402
+from quadgen.sim.reference.step_study import SquareSteps, tilt_deg  # noqa: E402
 
 LAGS_S = (0.005, 0.05, 0.08, 0.12)
 PLANTS = {"nominal": (1.0, 1.0), "mass x1.3": (1.3, 1.0), "mass x0.7": (0.7, 1.0),

@@ -29,10 +29,10 @@ from quadgen.model import load_params  # noqa: E402
 from quadgen.rl.checkpoint import BEST, actor_from_checkpoint, load_checkpoint  # noqa: E402
 from quadgen.rl.evaluate import paired_change  # noqa: E402
 from quadgen.rl.shipped import shipped  # noqa: E402
-from quadgen.sim.env import make_flight  # noqa: E402
-from quadgen.sim.gains_file import load_gains  # noqa: E402
-from quadgen.sim.metrics import rmse  # noqa: E402
-from quadgen.sim.runner import fly  # noqa: E402
+from quadgen.sim.conditions.gains_file import load_gains  # noqa: E402
+from quadgen.sim.engine.runner import fly  # noqa: E402
+from quadgen.sim.learning.env import make_flight  # noqa: E402
+from quadgen.sim.scoring.metrics import rmse  # noqa: E402
 
 
 def main() -> None:

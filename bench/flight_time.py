@@ -2,7 +2,7 @@
 flight loop against the loop in Python, and the vector step against the code of an earlier commit, side
 by side in one run (docs/simulator_speed.md).
 
-- ``flight``: one 45 s flight of the paper's task with the manual gains (``quadgen.sim.runner.fly``)
+- ``flight``: one 45 s flight of the paper's task with the manual gains (``quadgen.sim.engine.runner.fly``)
   on the C backend, the C flight loop (``loop = "auto"``, the whole episode in as few calls as the
   disturbances allow) and the Python loop over ``closed_loop_step`` (``loop = "python"``, the
   readable reference), nominal and outdoor; the NumPy backend (its loop in Python) nominal.  Target:
@@ -43,9 +43,9 @@ from _results import write_json  # noqa: E402
 from _vector_step import CALLS, VEHICLES, cases, timed  # noqa: E402
 
 from quadgen.model import load_params  # noqa: E402
-from quadgen.sim.backend import load_backend  # noqa: E402
-from quadgen.sim.env import make_flight  # noqa: E402
-from quadgen.sim.runner import fly  # noqa: E402
+from quadgen.sim.engine.backend import load_backend  # noqa: E402
+from quadgen.sim.engine.runner import fly  # noqa: E402
+from quadgen.sim.learning.env import make_flight  # noqa: E402
 
 LOOPS = ("auto", "python")
 #: The commit the speed target was filed against.

@@ -52,12 +52,12 @@ from quadgen.model import layout, load_params  # noqa: E402
 from quadgen.rl.checkpoint import load_actor  # noqa: E402
 from quadgen.rl.evaluate import actor_policy  # noqa: E402
 from quadgen.rl.shipped import DEFAULT_AGENT  # noqa: E402
-from quadgen.sim.env import make_flight  # noqa: E402
-from quadgen.sim.gains_file import load_gains  # noqa: E402
-from quadgen.sim.metrics import rmse  # noqa: E402
-from quadgen.sim.runner import fly  # noqa: E402
-from quadgen.sim.scenarios import get_scenario  # noqa: E402
-from quadgen.sim.trajectories import CsvTrajectory  # noqa: E402
+from quadgen.sim.conditions.gains_file import load_gains  # noqa: E402
+from quadgen.sim.conditions.scenarios import get_scenario  # noqa: E402
+from quadgen.sim.engine.runner import fly  # noqa: E402
+from quadgen.sim.learning.env import make_flight  # noqa: E402
+from quadgen.sim.reference.trajectories import CsvTrajectory  # noqa: E402
+from quadgen.sim.scoring.metrics import rmse  # noqa: E402
 
 HERE = Path(__file__).resolve().parent
 ROOT = HERE.parent

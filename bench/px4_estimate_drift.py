@@ -22,8 +22,8 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 from _results import write_json  # noqa: E402
 
 from quadgen.px4 import ulog_metrics as um  # noqa: E402
-from quadgen.sim.angles import wrap  # noqa: E402
-from quadgen.sim.attitude import quat_to_euler_zyx  # noqa: E402
+from quadgen.sim.engine.attitude import quat_to_euler_zyx  # noqa: E402
+from quadgen.sim.reference.angles import wrap  # noqa: E402
 
 RUNS = Path(__file__).resolve().parent / "results" / "px4_vs_stock_runs"
 TIMES_S = (1.0, 3.0, 5.0, 7.0, 9.0, 10.0)

@@ -28,8 +28,8 @@ from quadgen.rl.shipped import shipped_static  # noqa: E402
 from quadgen.robustness.matrix import FULL, QUICK  # noqa: E402
 from quadgen.robustness.report import heatmap, report  # noqa: E402
 from quadgen.robustness.runner import load_candidate, run_matrix  # noqa: E402
-from quadgen.sim.gains_file import load_gains  # noqa: E402
-from quadgen.sim.scenarios import get_scenario  # noqa: E402
+from quadgen.sim.conditions.gains_file import load_gains  # noqa: E402
+from quadgen.sim.conditions.scenarios import get_scenario  # noqa: E402
 
 
 def main() -> int:

@@ -29,12 +29,12 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 from _results import write_json  # noqa: E402
 
 from quadgen.model import load_params  # noqa: E402
-from quadgen.sim import disturbances as dist  # noqa: E402
-from quadgen.sim.env import make_flight  # noqa: E402
-from quadgen.sim.metrics import rmse  # noqa: E402
-from quadgen.sim.runner import FlightLog, fly  # noqa: E402
-from quadgen.sim.scenario_config import ScenarioConfig  # noqa: E402
-from quadgen.sim.scenarios import get_scenario, scenario_names  # noqa: E402
+from quadgen.sim.conditions import disturbances as dist  # noqa: E402
+from quadgen.sim.conditions.scenario_config import ScenarioConfig  # noqa: E402
+from quadgen.sim.conditions.scenarios import get_scenario, scenario_names  # noqa: E402
+from quadgen.sim.engine.runner import FlightLog, fly  # noqa: E402
+from quadgen.sim.learning.env import make_flight  # noqa: E402
+from quadgen.sim.scoring.metrics import rmse  # noqa: E402
 
 #: Effects of ``outdoor`` that can be switched off on their own (drag carries the wind), and the change
 #: that switches each off.

@@ -2,7 +2,7 @@
 
 Two ways to step: one batch call per controller step from Python (``closed_loop_step``, the path of
 before) and the generated flight loop (``*_loop``: 20 controller steps, one agent step, per call,
-quadgen/sim/flight_loop.py).  Backends: the generated host C (``c``: one thread, bit-identical to
+quadgen/sim/engine/flight_loop.py).  Backends: the generated host C (``c``: one thread, bit-identical to
 CasADi; ``c_fast``: glibc's vector sin/cos in the lane kernels, within 4 ulp each, see
 docs/simulator_speed.md; ``*_omp``: on every core with OpenMP, when the compiler supports it), the
 generated NumPy module (``numpy``) and the CasADi function's own ``map(N, "serial")`` of the same
@@ -31,8 +31,8 @@ import numpy as np
 
 from quadgen.codegen import cbuild
 from quadgen.model import layout, load_params
-from quadgen.sim.backend import Backend, load_backend
-from quadgen.sim.flight_loop import CFlightLoop
+from quadgen.sim.engine.backend import Backend, load_backend
+from quadgen.sim.engine.flight_loop import CFlightLoop
 
 LOOP_STEPS = 20  # controller steps per call of the flight loop: one agent step
 

@@ -31,10 +31,10 @@ from quadgen.rl.evaluate import actor_policy  # noqa: E402
 from quadgen.rl.shipped import DEFAULT_AGENT  # noqa: E402
 from quadgen.robustness.matrix import MISMATCHES, SEED_BASE  # noqa: E402
 from quadgen.robustness.runner import one_torch_thread  # noqa: E402
-from quadgen.sim.env import make_flight  # noqa: E402
-from quadgen.sim.metrics import rmse  # noqa: E402
-from quadgen.sim.plant_params import scaled_plant  # noqa: E402
-from quadgen.sim.runner import fly  # noqa: E402
+from quadgen.sim.conditions.plant_params import scaled_plant  # noqa: E402
+from quadgen.sim.engine.runner import fly  # noqa: E402
+from quadgen.sim.learning.env import make_flight  # noqa: E402
+from quadgen.sim.scoring.metrics import rmse  # noqa: E402
 
 #: The cells flown: one per trajectory, across conditions and mismatches.
 CELLS = (

@@ -25,7 +25,7 @@ from _results import write_json  # noqa: E402
 from quadgen.model import layout, load_params  # noqa: E402
 from quadgen.robustness.matrix import FULL, QUICK  # noqa: E402
 from quadgen.robustness.static_opt import TRAINING_SEED_BASE, optimize_matrix_static  # noqa: E402
-from quadgen.sim.gains_file import save_gains  # noqa: E402
+from quadgen.sim.conditions.gains_file import save_gains  # noqa: E402
 
 GAINS_FILE = Path(__file__).resolve().parents[1] / "quadgen" / "data" / "static_matrix.toml"
 

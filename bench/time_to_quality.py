@@ -53,8 +53,8 @@ from quadgen.rl.training_task import (  # noqa: E402
     selection_seeds,
     warm_start_action,
 )
-from quadgen.sim.env import REWARDS  # noqa: E402
-from quadgen.sim.gains_file import load_gains  # noqa: E402
+from quadgen.sim.conditions.gains_file import load_gains  # noqa: E402
+from quadgen.sim.learning.env import REWARDS  # noqa: E402
 
 #: Percentage points of change vs manual within which an agent counts as "as good as static".
 WITHIN_PT = 1.0

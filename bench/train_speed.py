@@ -72,7 +72,7 @@ from quadgen.rl.training_task import (  # noqa: E402
     selection_seeds,
     warm_start_action,
 )
-from quadgen.sim.env import REWARDS  # noqa: E402
+from quadgen.sim.learning.env import REWARDS  # noqa: E402
 
 VARIANTS: dict[str, dict[str, Any]] = {
     "before": {"learner": "autograd", "overlap_env": False, "torch_threads": 1},

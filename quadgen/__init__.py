@@ -1,14 +1,14 @@
 """quadgen: one symbolic quadrotor model -> a batched simulator, embedded C and DDPG gain tuning for PX4.
 
 The gymnasium environment ``quadgen/GainTuning-v0`` (the single-vehicle
-:class:`quadgen.sim.env.GainTuningEnv`; keyword arguments of ``make`` go to its constructor) is
+:class:`quadgen.sim.learning.env.GainTuningEnv`; keyword arguments of ``make`` go to its constructor) is
 registered by :func:`register_envs`, which runs
 
 - when ``import quadgen`` finds gymnasium already imported: ``gymnasium.make("quadgen:quadgen/GainTuning-v0")``
   (gymnasium's "module:id" form imports ``quadgen`` first), or ``import gymnasium`` before ``import quadgen``;
 - on ``import gymnasium`` for gymnasium versions that load the ``gymnasium.envs`` entry point plugins (0.29;
   1.x dropped them), through the entry point this package declares;
-- when the environments are first built (:mod:`quadgen.sim.env`), or when called.
+- when the environments are first built (:mod:`quadgen.sim.learning.env`), or when called.
 
 Importing ``quadgen`` itself imports no gymnasium, so that every ``quadgen`` command starts without it.
 """
@@ -29,7 +29,7 @@ def register_envs() -> None:
     from gymnasium.envs.registration import register, registry
 
     if ENV_ID not in registry:
-        register(id=ENV_ID, entry_point="quadgen.sim.env:GainTuningEnv")
+        register(id=ENV_ID, entry_point="quadgen.sim.learning.env:GainTuningEnv")
 
 
 if "gymnasium" in sys.modules:

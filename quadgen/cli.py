@@ -15,9 +15,9 @@ from quadgen.io.inputs import error_line, raise_usage_error, seed
 from quadgen.io.outputs import check_output_dir
 from quadgen.model import build, load_params
 from quadgen.model.selfcheck import record, report
-from quadgen.sim.cli_options import add_params_option, add_scenario_option
-from quadgen.sim.params_record import params_note
-from quadgen.sim.scenarios import get_scenario
+from quadgen.sim.conditions.cli_options import add_params_option, add_scenario_option
+from quadgen.sim.conditions.params_record import params_note
+from quadgen.sim.conditions.scenarios import get_scenario
 
 
 def _selfcheck(argv: Sequence[str]) -> int:
@@ -181,8 +181,8 @@ def main(argv: Sequence[str] | None = None) -> int:
 
 #: Exceptions that mean bad user input (a file, a name, a value), reported in one line: module, class.
 USER_ERRORS: tuple[tuple[str, str], ...] = (
-    ("quadgen.model.params", "ParamsError"), ("quadgen.sim.scenarios", "ScenarioError"),
-    ("quadgen.sim.trajectory_base", "TrajectoryError"), ("quadgen.sim.backend", "BackendError"),
+    ("quadgen.model.params", "ParamsError"), ("quadgen.sim.conditions.scenarios", "ScenarioError"),
+    ("quadgen.sim.reference.trajectory_base", "TrajectoryError"), ("quadgen.sim.engine.backend", "BackendError"),
     ("quadgen.io.inputs", "InputError"), ("quadgen.io.atomic", "OutputError"), ("quadgen.logs.errors", "LogError"),
     ("quadgen.rl.checkpoint", "CheckpointError"), ("quadgen.rl.config", "ConfigError"),
 )

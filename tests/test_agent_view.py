@@ -1,4 +1,4 @@
-"""The agent step's gain law and end-of-step view in generated C (quadgen/sim/agent_view.py,
+"""The agent step's gain law and end-of-step view in generated C (quadgen/sim/engine/agent_view.py,
 ``quadgen_flight_observe`` of generated/c/host/quadgen_flight.c) equal, bit for bit, what the loop in
 Python computes from the same numbers through the registry's calls: on adversarial inputs (NaN,
 infinities, values past the envelope, overflowing norms), for tails of the lanes and of the 64-vehicle
@@ -13,12 +13,12 @@ import numpy as np
 import pytest
 
 from quadgen.model import layout, load_params
-from quadgen.sim.agent_view import STEP_FIELDS, AgentView, Blocks
-from quadgen.sim.backend import CBackend, load_backend
-from quadgen.sim.disturbance_process import DisturbanceProcess
-from quadgen.sim.env import GainTuningVecEnv, make_flight
-from quadgen.sim.flight import AgentStepResult
-from quadgen.sim.trajectories import CircuitTrajectory
+from quadgen.sim.conditions.disturbance_process import DisturbanceProcess
+from quadgen.sim.engine.agent_view import STEP_FIELDS, AgentView, Blocks
+from quadgen.sim.engine.backend import CBackend, load_backend
+from quadgen.sim.engine.flight import AgentStepResult
+from quadgen.sim.learning.env import GainTuningVecEnv, make_flight
+from quadgen.sim.reference.trajectories import CircuitTrajectory
 
 PARAMS = load_params()
 RESULT_FIELDS = tuple(f.name for f in dataclasses.fields(AgentStepResult))

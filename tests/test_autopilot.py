@@ -170,7 +170,7 @@ def test_observation_and_gain_law(ap, params, host_actor):
 def test_actor_disabled_is_the_manual_controller(library, params):
     """Actor off: n = 0, the manual gains, the disabled + fallback flags; thrusts equal the double
     model's controller step to float precision."""
-    from quadgen.sim.backend import load_backend
+    from quadgen.sim.engine.backend import load_backend
 
     ap = apx.HostAutopilot(library, params, actor_enabled=False)
     backend = load_backend("c", params)

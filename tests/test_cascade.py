@@ -17,14 +17,15 @@ from quadgen.analysis.motor_lag import max_motor_tau
 from quadgen.analysis.trim import trim_point
 from quadgen.model import build, layout
 from quadgen.model.params import CONTROLLERS, DEPLOYED, ParamsError, controller_file, load_controller, load_params
-from quadgen.sim.backend import load_backend
-from quadgen.sim.env import make_flight
-from quadgen.sim.metrics import FlightMetrics
-from quadgen.sim.plant_params import mismatch_backend, plant_from_dict
-from quadgen.sim.runner import fly
-from quadgen.sim.scenarios import get_scenario
-from quadgen.sim.step_study import SquareSteps, tilt_deg
-from quadgen.sim.trajectories import CsvTrajectory
+from quadgen.sim.conditions.plant_params import plant_from_dict
+from quadgen.sim.conditions.scenarios import get_scenario
+from quadgen.sim.engine.backend import load_backend
+from quadgen.sim.engine.flight import mismatch_backend
+from quadgen.sim.engine.runner import fly
+from quadgen.sim.learning.env import make_flight
+from quadgen.sim.reference.step_study import SquareSteps, tilt_deg
+from quadgen.sim.reference.trajectories import CsvTrajectory
+from quadgen.sim.scoring.metrics import FlightMetrics
 
 I_X, I_Z = layout.CTRL_STATE.index("i_x"), layout.CTRL_STATE.index("i_z")
 

@@ -1,6 +1,6 @@
 """The options several commands take (``--params``, ``--scenario``, ``--plant-params``, ``--trajectory``)
 are declared once: one help text, one type and one metavar each (quadgen/io/cli_options.py for the two
-file options, which ``quadgen codegen`` takes without importing the simulator; quadgen/sim/cli_options.py
+file options, which ``quadgen codegen`` takes without importing the simulator; quadgen/sim/conditions/cli_options.py
 for the two that list the simulator's registries, and the re-exported file options).
 
 Every command's parser is caught as it parses (``ArgumentParser.parse_args`` replaced by one that hands
@@ -17,7 +17,7 @@ from pathlib import Path
 import pytest
 
 from quadgen import cli
-from quadgen.sim import cli_options
+from quadgen.sim.conditions import cli_options
 
 PACKAGE = Path(__file__).resolve().parents[1] / "quadgen"
 #: Commands that declare the options themselves, in modules that are other engineers' at present
@@ -92,7 +92,7 @@ def test_the_commands_that_take_them(parsers):
 
 def _own_declarations() -> set[tuple[str, str]]:
     flags = {flag for flag, *_ in SHARED}
-    homes = (PACKAGE / "io" / "cli_options.py", PACKAGE / "sim" / "cli_options.py")
+    homes = (PACKAGE / "io" / "cli_options.py", PACKAGE / "sim" / "conditions" / "cli_options.py")
     found = set()
     for path in sorted(PACKAGE.rglob("*.py")):
         if path in homes:
@@ -106,7 +106,7 @@ def _own_declarations() -> set[tuple[str, str]]:
 
 def test_no_command_declares_them_itself():
     found = _own_declarations() - KNOWN_OWN_DECLARATIONS
-    assert not found, "declared by hand (use quadgen.io.cli_options or quadgen.sim.cli_options): " + \
+    assert not found, "declared by hand (use quadgen.io.cli_options or quadgen.sim.conditions.cli_options): " + \
         ", ".join(map(str, sorted(found)))
 
 

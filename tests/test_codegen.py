@@ -23,7 +23,7 @@ from quadgen.codegen.ops import OP_NAMES, UnsupportedOpError
 from quadgen.codegen.paths import ROOT, generated_dir
 from quadgen.codegen.render import SOURCES, TEMPLATES, render_all
 from quadgen.model import FUNCTION_NAMES, layout
-from quadgen.sim.backend import BackendError, load_backend
+from quadgen.sim.engine.backend import BackendError, load_backend
 
 
 @pytest.fixture(scope="module")

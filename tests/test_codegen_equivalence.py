@@ -11,7 +11,7 @@ from quadgen.codegen.errorbound import U_FLOAT, float_error_bound
 from quadgen.codegen.render import collect
 from quadgen.codegen.target_host import TargetController
 from quadgen.model import FUNCTION_NAMES, layout, load_params
-from quadgen.sim.backend import Backend, load_backend
+from quadgen.sim.engine.backend import Backend, load_backend
 
 N = 10_000
 DEG = np.pi / 180
@@ -292,7 +292,7 @@ def test_per_vehicle_parameters(n: int, backends: dict[str, Backend]) -> None:
     """P as (N, N_PARAMS): each vehicle its own mass and inertia, in the NumPy module and the host C."""
     import ctypes
 
-    from quadgen.sim.backend import NumpyBackend
+    from quadgen.sim.engine.backend import NumpyBackend
 
     rng = np.random.default_rng(21)
     x = envelope_state(rng, n)

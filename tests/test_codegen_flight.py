@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from quadgen.model import layout, load_params
-from quadgen.sim.backend import Backend, load_backend
+from quadgen.sim.engine.backend import Backend, load_backend
 
 PARAMS = load_params()
 DT = PARAMS.controller.dt

@@ -74,7 +74,7 @@ def test_evaluate_json_with_one_seed_is_strict_and_has_units(capsys, hop):
 
 
 def test_simulate_time_series_columns_units_and_the_controller_log(capsys, tmp_path, hop):
-    from quadgen.sim.metrics import read_timeseries_csv
+    from quadgen.sim.scoring.metrics import read_timeseries_csv
 
     out = tmp_path / "sim"
     rc, text, _ = _run(capsys, ["simulate", "--trajectory", str(hop), "--out", str(out), "--controller-log",
@@ -147,7 +147,7 @@ def test_every_help_is_complete(capsys, name):
 
 
 def test_scenario_lists_are_complete(capsys):
-    from quadgen.sim.scenarios import scenario_names
+    from quadgen.sim.conditions.scenarios import scenario_names
 
     for name in ("simulate", "train", "evaluate", "optimize-gains", "sitl", "export", "run"):
         text = " ".join(_help(capsys, name).split())
@@ -255,8 +255,8 @@ def test_optimize_gains_prints_generation_of_total(capsys, tmp_path, hop, monkey
 
 def test_long_and_huge_trajectories(capsys, tmp_path, monkeypatch):
     from quadgen.model.params import load_params
-    from quadgen.sim import trajectories
-    from quadgen.sim.user_inputs import flight_trajectory
+    from quadgen.sim.conditions.user_inputs import flight_trajectory
+    from quadgen.sim.reference import trajectories
 
     long = tmp_path / "long.csv"
     long.write_text("t,x,y,z,yaw\n0,0,0,0,0\n900,0,0,-1,0\n")
@@ -294,7 +294,7 @@ def test_train_budget_flags_reach_the_config(capsys, tmp_path, monkeypatch):
 
 
 def test_figures_name_what_was_flown_and_draw_no_offsets():
-    from quadgen.sim import figures
+    from quadgen.sim.scoring import figures
 
     t = np.arange(1, 101) * 0.05
     flat = np.full((100, 5), 2.0000001)

@@ -5,10 +5,10 @@ from __future__ import annotations
 import numpy as np
 
 from quadgen.model import layout
-from quadgen.sim.env import make_flight
-from quadgen.sim.runner import fly
-from quadgen.sim.scenarios import get_scenario
-from quadgen.sim.trajectories import CallableTrajectory
+from quadgen.sim.conditions.scenarios import get_scenario
+from quadgen.sim.engine.runner import fly
+from quadgen.sim.learning.env import make_flight
+from quadgen.sim.reference.trajectories import CallableTrajectory
 
 D = {name: i for i, name in enumerate(layout.DIST)}
 

@@ -10,11 +10,11 @@ import pytest
 
 from quadgen.model import layout
 from quadgen.model.motor import motor_lag_factor
-from quadgen.sim import disturbances as dist
-from quadgen.sim.disturbance_process import DisturbanceProcess
-from quadgen.sim.disturbances import Gust
-from quadgen.sim.scenario_config import ScenarioConfig, ScenarioError
-from quadgen.sim.scenarios import get_scenario, scenario_names
+from quadgen.sim.conditions import disturbances as dist
+from quadgen.sim.conditions.disturbance_process import DisturbanceProcess
+from quadgen.sim.conditions.disturbances import Gust
+from quadgen.sim.conditions.scenario_config import ScenarioConfig, ScenarioError
+from quadgen.sim.conditions.scenarios import get_scenario, scenario_names
 
 DT = 1.0 / 400.0
 

@@ -7,8 +7,8 @@ import numpy as np
 import pytest
 from gymnasium.utils.env_checker import check_env
 
-from quadgen.sim.env import GainTuningEnv, GainTuningVecEnv, register
-from quadgen.sim.trajectories import CircuitTrajectory
+from quadgen.sim.learning.env import GainTuningEnv, GainTuningVecEnv, register
+from quadgen.sim.reference.trajectories import CircuitTrajectory
 
 
 def _short_trajectory():
@@ -91,8 +91,8 @@ def test_squared_error_reward_option():
 def test_paired_reward_is_the_squared_error_minus_the_reference_vehicles():
     """Same seeds, same disturbances: flying the reference action earns exactly 0 at every step, and
     any other policy earns -100 (e^2 - e_ref^2) against a separate flight of the reference gains."""
-    from quadgen.sim.env import make_flight
-    from quadgen.sim.runner import fly
+    from quadgen.sim.engine.runner import fly
+    from quadgen.sim.learning.env import make_flight
 
     n_ref = np.array([-1.0, 0.9, 1.0, 0.9, -1.0])
     traj = _short_trajectory()

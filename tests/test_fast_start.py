@@ -114,7 +114,7 @@ def test_command_modules_import_no_heavy_package():
     """Every command's module (what its parser and its library need at import) and the packages
     whose classes subclass a heavy library's."""
     modules = sorted({entry.module for entry, _ in cli.COMMANDS.values() if hasattr(entry, "module")})
-    code = ("import json, sys\nimport quadgen, quadgen.rl, quadgen.sim.env, quadgen.rl.networks\n"
+    code = ("import json, sys\nimport quadgen, quadgen.rl, quadgen.sim.learning.env, quadgen.rl.networks\n"
             f"for m in {modules!r}:\n    __import__(m)\n"
             f"print(json.dumps([h for h in {HEAVY!r} if h in sys.modules]))")
     res = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120, env=_env())
@@ -126,8 +126,9 @@ def test_command_modules_import_no_heavy_package():
     ("from quadgen.rl import Actor; Actor([0.0] * 12, [1.0] * 12)", "torch"),
     ("from quadgen.rl.networks import Critic; import pickle, quadgen.rl.networks as n; "
      "assert pickle.loads(pickle.dumps(Critic([0.0] * 12, [1.0] * 12))).__class__ is n.Critic", "torch"),
-    ("from quadgen.sim.env import GainTuningEnv, OBS_SPACE; import quadgen, gymnasium; "
-     "assert quadgen.ENV_ID in gymnasium.registry and GainTuningEnv.__module__ == 'quadgen.sim.env'", "gymnasium"),
+    ("from quadgen.sim.learning.env import GainTuningEnv, OBS_SPACE; import quadgen, gymnasium; "
+     "assert quadgen.ENV_ID in gymnasium.registry"
+     " and GainTuningEnv.__module__ == 'quadgen.sim.learning.env'", "gymnasium"),
 ])
 def test_lazy_classes_import_their_library_on_first_use(code, loads):
     res = subprocess.run([sys.executable, "-c", f"{code}\nimport sys\nprint({loads!r} in sys.modules)"],

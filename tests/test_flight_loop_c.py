@@ -1,4 +1,4 @@
-"""The generated C flight loop (generated/c/host/quadgen_flight.c, quadgen/sim/flight_loop.py) flies what
+"""The generated C flight loop (generated/c/host/quadgen_flight.c, quadgen/sim/engine/flight_loop.py) flies what
 the loop in Python over ``closed_loop_step`` flies, bit for bit: every scenario kind (constant,
 random, turbulence, gusts), a tail of n % 4 vehicles, per-vehicle plants and references, disturbance
 blocks that split an agent step, the OpenMP and the scalar builds, whole episodes per call; and the
@@ -13,15 +13,15 @@ import pytest
 
 from quadgen.codegen import cbuild
 from quadgen.model import layout, load_params
-from quadgen.sim import backend as backend_mod
-from quadgen.sim.backend import CBackend, load_backend
-from quadgen.sim.controller_log import ControllerLog
-from quadgen.sim.disturbance_process import DisturbanceProcess
-from quadgen.sim.env import GainTuningVecEnv, make_flight
-from quadgen.sim.flight_loop import CFlightLoop, Records
-from quadgen.sim.runner import fly
-from quadgen.sim.scenario_config import ScenarioError
-from quadgen.sim.scenarios import get_scenario
+from quadgen.sim.conditions.disturbance_process import DisturbanceProcess
+from quadgen.sim.conditions.scenario_config import ScenarioError
+from quadgen.sim.conditions.scenarios import get_scenario
+from quadgen.sim.engine import backend as backend_mod
+from quadgen.sim.engine.backend import CBackend, load_backend
+from quadgen.sim.engine.controller_log import ControllerLog
+from quadgen.sim.engine.flight_loop import CFlightLoop, Records
+from quadgen.sim.engine.runner import fly
+from quadgen.sim.learning.env import GainTuningVecEnv, make_flight
 
 PARAMS = load_params()
 FIELDS = ("obs", "e_eta", "err_norm", "x", "ref", "saturated", "thrust")

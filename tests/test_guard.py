@@ -1,5 +1,5 @@
 """The run-time guard of the deployed agent (quadgen/model/guard.py, docs/guard.md): its law, the
-same law in the flight loop (quadgen.sim.runner.fly) and in the generated C autopilot (SITL)."""
+same law in the flight loop (quadgen.sim.engine.runner.fly) and in the generated C autopilot (SITL)."""
 
 from __future__ import annotations
 
@@ -14,10 +14,10 @@ from quadgen.deploy.export import checkpoint_actor
 from quadgen.deploy.sitl import run_sitl
 from quadgen.model import guard, layout, load_params
 from quadgen.rl.shipped import DEFAULT_AGENT
-from quadgen.sim.backend import load_backend
-from quadgen.sim.env import make_flight
-from quadgen.sim.runner import fly
-from quadgen.sim.trajectories import CallableTrajectory, get_trajectory
+from quadgen.sim.engine.backend import load_backend
+from quadgen.sim.engine.runner import fly
+from quadgen.sim.learning.env import make_flight
+from quadgen.sim.reference.trajectories import CallableTrajectory, get_trajectory
 
 TS = 0.05
 

@@ -59,6 +59,12 @@ TOP_CLI = "quadgen.cli"
 #: :data:`TOP_CLI`).
 MAIN_ALIAS, MAIN_RANK = "quadgen.__main__", TOP_RANK + 1
 
+#: Rank of each subpackage of ``quadgen.sim`` (the simulator, split by concern): a reference trajectory
+#: knows nothing of the conditions it is flown in; the conditions (disturbances, plant and gain files)
+#: nothing of the flight that meets them; the engine flies both; scoring reads what a flight logged;
+#: learning (the environments) sits on top of all four.  Command-line modules stay at ``quadgen.sim``.
+SIM_RANKS: dict[str, int] = {"reference": 0, "conditions": 1, "engine": 2, "scoring": 3, "learning": 3}
+
 #: Third-party packages that may be imported inside a function: heavy (a tenth of a second to
 #: seconds to import) and needed only by the commands that use them, so that ``quadgen --help``,
 #: every ``quadgen COMMAND --help`` and an input error come without them (tests/test_fast_start.py).
@@ -94,7 +100,8 @@ class Import:
 
 
 def module_name(path: Path) -> str:
-    """``quadgen/sim/metrics.py`` -> ``quadgen.sim.metrics``; a package's ``__init__`` is the package."""
+    """``quadgen/sim/scoring/metrics.py`` -> ``quadgen.sim.scoring.metrics``;
+    a package's ``__init__`` is the package."""
     parts = list(path.relative_to(PACKAGE_DIR.parent).with_suffix("").parts)
     return ".".join(parts[:-1] if parts[-1] == "__init__" else parts)
 
@@ -182,7 +189,7 @@ def is_cli(name: str) -> bool:
 
 
 def package_of(name: str) -> str:
-    """``quadgen.sim.metrics`` -> ``sim``; ``quadgen`` -> ``quadgen``."""
+    """``quadgen.sim.scoring.metrics`` -> ``sim``; ``quadgen`` -> ``quadgen``."""
     parts = name.split(".")
     return parts[1] if len(parts) > 1 else parts[0]
 
@@ -276,6 +283,26 @@ def deferred_violations() -> set[tuple[str, str]]:
 
 
 # ----------------------------------------------------------------------------------------- tests
+
+
+def sim_part(name: str) -> str | None:
+    """``quadgen.sim.engine.flight`` -> ``engine``; None outside a subpackage of ``quadgen.sim``."""
+    parts = name.split(".")
+    return parts[2] if len(parts) > 3 and parts[:2] == ["quadgen", "sim"] else None
+
+
+def test_the_simulator_is_split_by_concern():
+    """Every library module of quadgen.sim sits in a ranked subpackage, and imports only its own or a lower one."""
+    loose = sorted(m for m, p in modules().items() if package_of(m) == "sim" and m != "quadgen.sim"
+                   and sim_part(m) is None and not is_cli(m) and p.name != "__init__.py")
+    assert not loose, f"quadgen.sim modules outside a subpackage (docs/architecture.md): {loose}"
+    parts = {sim_part(m) for m in modules()} - {None}
+    assert parts == set(SIM_RANKS), f"unranked or vanished subpackages of quadgen.sim: {parts ^ set(SIM_RANKS)}"
+    bad = [str(i) for i in internal_imports() if sim_part(i.source) and sim_part(i.target)
+           and sim_part(i.source) != sim_part(i.target)
+           and SIM_RANKS[sim_part(i.target)] >= SIM_RANKS[sim_part(i.source)]]
+    assert not bad, "imports against quadgen.sim's subpackage order:\n" + "\n".join(bad)
+
 
 
 def test_every_package_has_a_rank():

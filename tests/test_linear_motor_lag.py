@@ -21,7 +21,7 @@ from quadgen.model.motor import motor_lag_factor
 
 @pytest.fixture(scope="module")
 def backend(params):
-    from quadgen.sim.backend import load_backend
+    from quadgen.sim.engine.backend import load_backend
 
     return load_backend("numpy", params)
 
@@ -230,7 +230,7 @@ def test_px4_gain_set_is_robust_to_sih_motor_lag(params):
     altitude loop that keeps 6 dB / 45 degrees on every loop at SIH's 50 ms at every trim point."""
     from importlib import resources
 
-    from quadgen.sim.gains_file import load_gains
+    from quadgen.sim.conditions.gains_file import load_gains
 
     path = resources.files("quadgen") / "data" / "gains_px4.toml"
     k = load_gains(str(path), params)
@@ -250,7 +250,7 @@ def test_position_step_trajectory(params):
     and z, 5 s apart, after a take-off ramp; it loads as a quadgen trajectory."""
     from pathlib import Path
 
-    from quadgen.sim.trajectories import CsvTrajectory
+    from quadgen.sim.reference.trajectories import CsvTrajectory
 
     csv = Path(__file__).resolve().parents[1] / "bench" / "trajectories" / "position_steps.csv"
     traj = CsvTrajectory.from_file(csv)

@@ -152,10 +152,10 @@ def test_unreachable_trims_raise_clear_errors():
 
 def _closed_loop_numeric(params):
     """One closed-loop step s -> F(s, r) evaluated numerically: the generated NumPy simulator when it is
-    there (quadgen.sim.backend "numpy", generated/python/quadgen_sim.py), else the CasADi registry."""
+    there (quadgen.sim.engine.backend "numpy", generated/python/quadgen_sim.py), else the CasADi registry."""
     d, noise, lag = np.zeros((1, layout.N_DIST)), np.zeros((1, 12)), np.ones((1, 1))
     try:
-        from quadgen.sim.backend import load_backend
+        from quadgen.sim.engine.backend import load_backend
 
         backend = load_backend("numpy", params)
 

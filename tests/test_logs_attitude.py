@@ -1,4 +1,4 @@
-"""Quaternions and ZYX Euler angles (quadgen.sim.attitude) against the model's R(eta) (eq 3)."""
+"""Quaternions and ZYX Euler angles (quadgen.sim.engine.attitude) against the model's R(eta) (eq 3)."""
 
 from __future__ import annotations
 
@@ -7,7 +7,7 @@ import numpy as np
 
 from quadgen.logs.resample import hold, interp_linear, interp_quaternions, uniform_grid
 from quadgen.model.kinematics import rotation
-from quadgen.sim.attitude import euler_zyx_to_quat, quat_to_euler_zyx, rotation_from_quat, unit_quaternions
+from quadgen.sim.engine.attitude import euler_zyx_to_quat, quat_to_euler_zyx, rotation_from_quat, unit_quaternions
 
 _R = ca.Function("R", [eta := ca.SX.sym("eta", 3)], [rotation(eta)])
 

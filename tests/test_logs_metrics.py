@@ -12,8 +12,8 @@ from quadgen.logs.reader import open_log
 from quadgen.logs.report import analyse_log
 from quadgen.logs.segments import Window
 from quadgen.model import build
-from quadgen.sim.attitude import euler_zyx_to_quat
-from quadgen.sim.trajectories import CsvTrajectory
+from quadgen.sim.engine.attitude import euler_zyx_to_quat
+from quadgen.sim.reference.trajectories import CsvTrajectory
 from tests import ulog_synth as S
 from tests.ulog_writer import write_ulog
 
@@ -66,7 +66,7 @@ def test_known_errors(tmp_path, params):
 def test_reward_agrees_with_the_registry(params):
     err = np.array([0.0, 1e-4, 2e-4, 5e-4, 1e-3, 0.01, 0.04, 0.5])
     r = np.asarray(build(params)["reward"].map(err.size)(err.reshape(1, -1))).ravel()
-    from quadgen.sim.metrics import reward_sum
+    from quadgen.sim.scoring.metrics import reward_sum
 
     assert r.sum() == reward_sum(err)
 

@@ -9,7 +9,7 @@ from quadgen.logs import signals
 from quadgen.logs.errors import LogError
 from quadgen.logs.reader import open_log, scan_messages
 from quadgen.logs.segments import Window, airborne_segments, armed_segments, intervals_of
-from quadgen.sim.attitude import euler_zyx_to_quat
+from quadgen.sim.engine.attitude import euler_zyx_to_quat
 from tests import ulog_synth as S
 from tests.ulog_writer import ulog_bytes
 

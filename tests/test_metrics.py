@@ -10,8 +10,8 @@ import numpy as np
 import pytest
 
 from quadgen.model.reward import BIN_LOWER, BIN_REWARD, bin_index
-from quadgen.sim import metrics
-from quadgen.sim.metrics import FlightMetrics
+from quadgen.sim.scoring import metrics
+from quadgen.sim.scoring.metrics import FlightMetrics
 
 PAPER_COUNTS = [28, 24, 41, 350, 143, 345]
 
@@ -93,8 +93,8 @@ def test_write_timeseries_csv_atomic(tmp_path):
 
 
 def test_figures_write_files(tmp_path):
-    from quadgen.sim import figures
-    from quadgen.sim.trajectories import get_trajectory
+    from quadgen.sim.reference.trajectories import get_trajectory
+    from quadgen.sim.scoring import figures
 
     t, ref = get_trajectory("paper").sample(0.05)
     pos = ref[:, :3] + 0.05 * np.sin(t)[:, None]

@@ -31,12 +31,12 @@ from quadgen.model.motor import (
     step_coefficients,
 )
 from quadgen.model.params import ParamsError, params_from_dict
-from quadgen.sim.backend import load_backend
-from quadgen.sim.env import make_flight
-from quadgen.sim.plant_params import plant_from_dict
-from quadgen.sim.runner import fly
-from quadgen.sim.scenarios import get_scenario
-from quadgen.sim.trajectories import CircuitTrajectory
+from quadgen.sim.conditions.plant_params import plant_from_dict
+from quadgen.sim.conditions.scenarios import get_scenario
+from quadgen.sim.engine.backend import load_backend
+from quadgen.sim.engine.runner import fly
+from quadgen.sim.learning.env import make_flight
+from quadgen.sim.reference.trajectories import CircuitTrajectory
 
 ROOT = Path(__file__).resolve().parents[1]
 DT = 0.0025
@@ -201,12 +201,12 @@ _FORMULA = re.compile(r"expm1\(\s*-+\s*\(?\s*dt|exp\(\s*-\s*dt\s*/|\blag(\w*|\[[
 #: The five places the law was written before it had a home (each must be caught).
 _OLD = (
     'motors_next = motors + lag * (meas["T"] - motors)',                                # model/functions.py
-    "motors_next = motors + lag * (thrust - motors)",                                   # sim/flight.py
+    "motors_next = motors + lag * (thrust - motors)",                                   # sim/engine/flight.py
     "m[l * QG_NM + j] = m[l * QG_NM + j] + lag[(size_t)l * slag] * (T[l * QG_NM + j] - m[l * QG_NM + j]);",
     'motors = motors + lag[0, 0] * (out["T"] - motors)',                                # deploy/sitl.py
     "a_c = np.block([[a_c, b_c], [np.zeros((nm, layout.N_STATE)), -np.eye(nm) / tau]])",  # analysis/linearize.py
     "a = -math.expm1(-dt / tau)",                                                       # logs/identify.py
-    "return np.where(tau > 0, -np.expm1(-dt / safe), 1.0)",                             # sim/disturbances.py
+    "return np.where(tau > 0, -np.expm1(-dt / safe), 1.0)",                             # sim/conditions/disturbances.py
 )
 #: Where a formula may stand: the law itself, and (described, not computed) PX4 SIH's own Euler motor
 #: model in the docstring of the SIH vehicle mapping.

@@ -15,7 +15,7 @@ import numpy as np
 import pytest
 
 from quadgen.model import layout
-from quadgen.sim.backend import load_backend
+from quadgen.sim.engine.backend import load_backend
 
 KINDS = tuple(layout.OBSERVATIONS)
 
@@ -138,9 +138,9 @@ def test_host_c_matches_numpy(numpy_backend, c_backend, kind):
 
 def test_flight_uses_the_generated_observation(params, c_backend):
     """BatchedFlight's observation is the registry's for its kind, at every agent step."""
-    from quadgen.sim.flight import BatchedFlight
-    from quadgen.sim.scenarios import get_scenario
-    from quadgen.sim.trajectories import get_trajectory
+    from quadgen.sim.conditions.scenarios import get_scenario
+    from quadgen.sim.engine.flight import BatchedFlight
+    from quadgen.sim.reference.trajectories import get_trajectory
 
     for kind in KINDS:
         flight = BatchedFlight(params, get_trajectory("circle_heading", params.trajectory), get_scenario("nominal"),

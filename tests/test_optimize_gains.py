@@ -6,8 +6,8 @@ import numpy as np
 import pytest
 
 from quadgen.model import layout
-from quadgen.sim.gains_file import load_gains
-from quadgen.sim.trajectories import CircuitTrajectory
+from quadgen.sim.conditions.gains_file import load_gains
+from quadgen.sim.reference.trajectories import CircuitTrajectory
 from quadgen.tuning.optimize_gains import optimize_static_gains
 from quadgen.tuning.optimize_gains_cli import optimize_gains_main
 
@@ -38,8 +38,8 @@ def test_cli_writes_a_gains_file_that_loads(tmp_path, params, capsys):
 def test_action_for_gains_inverts_the_gain_law(params, tmp_path):
     """The warm start of `quadgen train --init-gains`: gains -> n of eq (22) -> the same gains."""
     from quadgen.model.params import ParamsError
-    from quadgen.sim.env import make_flight
-    from quadgen.sim.gains_file import action_for_gains, save_gains
+    from quadgen.sim.conditions.gains_file import action_for_gains, save_gains
+    from quadgen.sim.learning.env import make_flight
 
     n = np.array([-1.0, 0.93, 0.25, -0.4, 1.0])
     flight = make_flight(params, "nominal", "paper", 1, "numpy")

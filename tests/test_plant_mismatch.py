@@ -15,12 +15,12 @@ import pytest
 from quadgen.cli import main
 from quadgen.model import layout
 from quadgen.model.params import ParamsError
-from quadgen.sim.backend import load_backend
-from quadgen.sim.env import make_flight
-from quadgen.sim.flight import PlantMismatch
-from quadgen.sim.plant_params import PlantSpec, load_plant_params, plant_toml, scaled_plant
-from quadgen.sim.runner import fly
-from quadgen.sim.trajectories import CircuitTrajectory
+from quadgen.sim.conditions.plant_params import PlantSpec, load_plant_params, plant_toml, scaled_plant
+from quadgen.sim.engine.backend import load_backend
+from quadgen.sim.engine.flight import PlantMismatch
+from quadgen.sim.engine.runner import fly
+from quadgen.sim.learning.env import make_flight
+from quadgen.sim.reference.trajectories import CircuitTrajectory
 
 SHORT = CircuitTrajectory(takeoff_s=1.0, hover1_s=0.5, circle_s=2.0, hover2_s=0.5, landing_s=1.0,
                           altitude_m=1.0, radius_m=1.0)
@@ -90,7 +90,7 @@ def test_per_vehicle_plant(params, backend):
 
 
 def _with(params, **factors):
-    from quadgen.sim.plant_params import plant_from_dict
+    from quadgen.sim.conditions.plant_params import plant_from_dict
 
     v = params.vehicle
     return plant_from_dict({"vehicle": {k: getattr(v, k) * f for k, f in factors.items()}}, params).params
@@ -102,7 +102,7 @@ def test_plant_table_sets_drag_and_motor_lag(params, tmp_path):
     plant = load_plant_params(path, params)
     assert plant.params.vehicle.Tmax == 9.0 and plant.params.vehicle.m == params.vehicle.m
     assert plant.params.gains == params.gains and plant.params.controller == params.controller
-    from quadgen.sim.scenarios import get_scenario
+    from quadgen.sim.conditions.scenarios import get_scenario
 
     scen = plant.scenario(get_scenario("nominal"))
     assert scen.drag and scen.drag_xy == 0.2 and scen.drag_z == 0.07 and scen.motor_tau_s == 0.04

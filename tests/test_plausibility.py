@@ -64,7 +64,7 @@ def storm(tmp_path_factory):
 
 def test_docs_hold_the_envelope_table_of_the_code():
     from quadgen.model import plausibility
-    from quadgen.sim import divergence
+    from quadgen.sim.engine import divergence
 
     assert divergence.EXIT_DIVERGED == EXIT_DIVERGED
     text = (ROOT / "docs" / "plausibility.md").read_text()
@@ -78,8 +78,8 @@ def test_the_shipped_inputs_lie_inside_the_envelope():
     from quadgen.model import plausibility
     from quadgen.model.params import CONTROLLERS, load_controller
     from quadgen.rl.shipped import shipped_static
-    from quadgen.sim.gains_file import load_gains
-    from quadgen.sim.scenarios import get_scenario, scenario_names
+    from quadgen.sim.conditions.gains_file import load_gains
+    from quadgen.sim.conditions.scenarios import get_scenario, scenario_names
 
     params = load_params()
     for name in scenario_names():
@@ -184,7 +184,7 @@ def test_a_gains_file_missing_a_gain_is_refused(capsys, tmp_path, argv):
 
 def test_a_controller_with_integral_gains_needs_them_in_its_gains_file(tmp_path):
     from quadgen.model.params import ParamsError, load_controller
-    from quadgen.sim.gains_file import controller_gains, load_gains
+    from quadgen.sim.conditions.gains_file import controller_gains, load_gains
 
     cascade = load_controller("cascade")
     assert controller_gains(cascade) == layout.GAINS and len(controller_gains(load_params())) == 10
@@ -220,7 +220,7 @@ def test_evaluate_seeds_are_bounded(capsys, tmp_path):
 
 
 def test_divergence_names_the_first_sample_outside_and_why():
-    from quadgen.sim.divergence import divergences
+    from quadgen.sim.engine.divergence import divergences
 
     t = np.arange(5) * 0.05
     x = np.zeros((5, 5, layout.N_STATE))
@@ -240,9 +240,9 @@ def test_divergence_names_the_first_sample_outside_and_why():
 
 
 def test_every_backend_reports_the_same_divergence(hop):
-    from quadgen.sim.env import make_flight
-    from quadgen.sim.runner import fly
-    from quadgen.sim.trajectories import get_trajectory
+    from quadgen.sim.engine.runner import fly
+    from quadgen.sim.learning.env import make_flight
+    from quadgen.sim.reference.trajectories import get_trajectory
 
     params = load_params()
     gains = params.gains.to_vector()
@@ -270,8 +270,8 @@ def test_a_robustness_cell_with_a_diverged_flight_is_marked_and_exits_3(capsys, 
 
 
 def test_the_environments_refuse_a_nan_action(hop):
-    from quadgen.sim.env import GainTuningEnv, GainTuningVecEnv
-    from quadgen.sim.trajectories import get_trajectory
+    from quadgen.sim.learning.env import GainTuningEnv, GainTuningVecEnv
+    from quadgen.sim.reference.trajectories import get_trajectory
 
     traj = get_trajectory(hop, load_params().trajectory)
     env = GainTuningEnv(trajectory=traj)

@@ -29,7 +29,7 @@ from quadgen.px4.process import pxh_lines
 from quadgen.px4.reference import OffboardWindow, ReferenceError, circuit_state
 from quadgen.px4.tree import count_diagnostics
 from quadgen.px4.vehicle import VehicleError, run_params, sih_vehicle, stock_allocation
-from quadgen.sim.trajectories import CsvTrajectory, get_trajectory, helix_trajectory
+from quadgen.sim.reference.trajectories import CsvTrajectory, get_trajectory, helix_trajectory
 
 ROOT = Path(__file__).resolve().parents[1]
 

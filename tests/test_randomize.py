@@ -13,10 +13,10 @@ from quadgen.cli import main
 from quadgen.model import layout
 from quadgen.model.motor import motor_lag_factor
 from quadgen.rl.config import ConfigError, config_from_dict, load_train_config
-from quadgen.sim.env import GainTuningVecEnv
-from quadgen.sim.randomize import PARTS, DomainRandomizer, randomize_from_dict
-from quadgen.sim.scenarios import get_scenario
-from quadgen.sim.trajectories import get_trajectory
+from quadgen.sim.conditions.scenarios import get_scenario
+from quadgen.sim.learning.env import GainTuningVecEnv
+from quadgen.sim.learning.randomize import PARTS, DomainRandomizer, randomize_from_dict
+from quadgen.sim.reference.trajectories import get_trajectory
 
 FULL = {"scenario": "outdoor", "part_probability": 0.5, "magnitude": [0.5, 1.5], "wind_speed_mps": [0.0, 6.0],
         "wind_towards_deg": [0.0, 360.0], "motor_tau_s": [0.0, 0.05], "mass": [-0.2, 0.2], "inertia": [-0.3, 0.3],

@@ -21,9 +21,9 @@ import pytest
 
 from quadgen.data import artefacts
 from quadgen.robustness import matrix
-from quadgen.sim import randomize, rewards
-from quadgen.sim import trajectory_families as tf
-from quadgen.sim.trajectories import get_trajectory, trajectory_names
+from quadgen.sim.learning import randomize, rewards
+from quadgen.sim.reference import trajectory_families as tf
+from quadgen.sim.reference.trajectories import get_trajectory, trajectory_names
 
 PACKAGE = Path(__file__).resolve().parents[1] / "quadgen"
 #: Where PX4's own names live (quadgen/px4/missions.py: Offboard missions called ``circle``,
@@ -94,7 +94,7 @@ def test_the_trajectory_lists_are_the_registry():
 
 
 def test_the_trajectory_help_lists_the_registry():
-    from quadgen.sim import cli_options
+    from quadgen.sim.conditions import cli_options
 
     text = cli_options.TRAJECTORY_HELP
     assert all(name in text for name in trajectory_names())
@@ -102,13 +102,13 @@ def test_the_trajectory_help_lists_the_registry():
 
 def test_no_second_list_of_family_names():
     names = set(tf.FAMILIES) | set(tf.REGISTRY)
-    found = _lists_of(names, PACKAGE / "sim" / "trajectory_families.py", skip=(PX4,))
+    found = _lists_of(names, PACKAGE / "sim" / "reference" / "trajectory_families.py", skip=(PX4,))
     assert not found, "family names written by hand (derive them from trajectory_families.REGISTRY):\n" + \
         "\n".join(found)
 
 
 def test_the_randomiser_draws_every_family_of_the_registry(params):
-    from quadgen.sim.scenarios import get_scenario
+    from quadgen.sim.conditions.scenarios import get_scenario
 
     cfg = randomize.randomize_from_dict({"trajectories": list(randomize.FAMILIES), "yaw_follows_path": 0.5})
     r = randomize.DomainRandomizer(cfg, params, get_scenario("nominal"), get_trajectory("paper"))
@@ -126,7 +126,7 @@ def test_the_randomiser_draws_every_family_of_the_registry(params):
 
 def test_the_reward_lists_are_the_registry():
     from quadgen.rl import training_task
-    from quadgen.sim import env
+    from quadgen.sim.learning import env
 
     assert tuple(rewards.REWARD_KINDS) == env.REWARDS
     assert rewards.DEFAULT_REWARD in rewards.REWARD_KINDS
@@ -147,10 +147,11 @@ def test_the_train_reward_option_is_the_registry(capsys, monkeypatch):
 
 
 def test_no_second_list_of_reward_names():
-    found = _lists_of(set(rewards.REWARD_KINDS), PACKAGE / "sim" / "rewards.py")
-    consts = [f"{_where(p, c)}: {c.value!r}" for p, tree in _trees().items() if p != PACKAGE / "sim" / "rewards.py"
+    found = _lists_of(set(rewards.REWARD_KINDS), PACKAGE / "sim" / "learning" / "rewards.py")
+    consts = [f"{_where(p, c)}: {c.value!r}" for p, tree in _trees().items()
+              if p != PACKAGE / "sim" / "learning" / "rewards.py"
               for c in _strings(tree) if c.value in rewards.REWARD_KINDS]
-    assert not found + consts, "reward kinds written by hand (derive them from sim/rewards.py):\n" + \
+    assert not found + consts, "reward kinds written by hand (derive them from sim/learning/rewards.py):\n" + \
         "\n".join(found + consts)
 
 

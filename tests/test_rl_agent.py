@@ -121,7 +121,7 @@ def test_the_training_actor_flies_its_own_observation(kind: str) -> None:
     from quadgen.model import load_params
     from quadgen.rl.batched_eval import greedy_rmse
     from quadgen.rl.training_task import greedy_evaluator
-    from quadgen.sim.env import GainTuningVecEnv
+    from quadgen.sim.learning.env import GainTuningVecEnv
 
     params = load_params()
     env = GainTuningVecEnv(num_envs=1, scenario="nominal", params=params, backend="c", observation=kind)

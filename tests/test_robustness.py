@@ -14,11 +14,11 @@ from quadgen.rl.evaluate import actor_policy, paired_change
 from quadgen.robustness.matrix import FULL, MISMATCHES, SEED_BASE, Matrix, matrix_seeds
 from quadgen.robustness.report import CELL_KEYS, heatmap, report
 from quadgen.robustness.runner import load_candidate, run_matrix
-from quadgen.sim.env import make_flight
-from quadgen.sim.gains_file import load_gains
-from quadgen.sim.metrics import rmse
-from quadgen.sim.plant_params import scaled_plant
-from quadgen.sim.runner import fly
+from quadgen.sim.conditions.gains_file import load_gains
+from quadgen.sim.conditions.plant_params import scaled_plant
+from quadgen.sim.engine.runner import fly
+from quadgen.sim.learning.env import make_flight
+from quadgen.sim.scoring.metrics import rmse
 
 STATIC = "quadgen/data/static_nominal.toml"
 

@@ -10,12 +10,17 @@ import numpy as np
 import pytest
 
 from quadgen.cli import main
-from quadgen.sim.disturbances import Gust
-from quadgen.sim.env import make_flight
-from quadgen.sim.runner import fly
-from quadgen.sim.scenario_config import ScenarioConfig, ScenarioError
-from quadgen.sim.scenario_files import read_scenario_file, scenario_from_table, scenario_toml, shipped_scenarios
-from quadgen.sim.scenarios import get_scenario, scenario_names
+from quadgen.sim.conditions.disturbances import Gust
+from quadgen.sim.conditions.scenario_config import ScenarioConfig, ScenarioError
+from quadgen.sim.conditions.scenario_files import (
+    read_scenario_file,
+    scenario_from_table,
+    scenario_toml,
+    shipped_scenarios,
+)
+from quadgen.sim.conditions.scenarios import get_scenario, scenario_names
+from quadgen.sim.engine.runner import fly
+from quadgen.sim.learning.env import make_flight
 
 # The named scenarios as they were defined in code before they became shipped files.
 _GUSTS = (Gust(amplitude_mps=2.5, start_s=17.5, duration_s=2.0, direction_ned=(0.0, 1.0, 0.0)),

@@ -6,7 +6,7 @@ the learner's step beside the agent without an import circle (docs/architecture.
   past it;
 - :func:`quadgen.io.lazy.lazy_attributes` defines a module's heavy classes on first access, once
   (also when threads ask at once), named as if written at the module's top; ``rl/networks.py`` and
-  ``sim/env.py`` use it, and no module carries its own copy of the pattern;
+  ``sim/learning/env.py`` use it, and no module carries its own copy of the pattern;
 - ``rl/agent.py`` and ``rl/fused.py`` import each other in no way, not even for annotations.
 """
 
@@ -104,7 +104,7 @@ def test_no_module_keeps_its_own_copy_of_the_lazy_pattern():
 
 def test_the_networks_and_environments_are_lazy_through_the_helper():
     from quadgen.rl import networks
-    from quadgen.sim import env
+    from quadgen.sim.learning import env
 
     for mod in (networks, env):
         assert getattr(mod.__getattr__, "lazy_names", None), mod.__name__

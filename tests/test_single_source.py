@@ -16,9 +16,9 @@ from pathlib import Path
 import numpy as np
 
 from quadgen.model import layout
-from quadgen.sim.backend import load_backend
-from quadgen.sim.env import make_flight
-from quadgen.sim.runner import fly
+from quadgen.sim.engine.backend import load_backend
+from quadgen.sim.engine.runner import fly
+from quadgen.sim.learning.env import make_flight
 
 ROOT = Path(__file__).resolve().parents[1]
 #: Hand-written wrap formulas (numpy and C) that the registry's wrap_angle replaces.
@@ -60,7 +60,7 @@ def test_the_flight_calls_the_generated_functions(params):
     # The C flight loop's agent step calls the same generated batch functions from C (its results are
     # the reference loop's bit for bit: tests/test_flight_loop_c.py).
     loop_c = (ROOT / "generated" / "c" / "host" / "quadgen_flight.c").read_text()
-    view = (ROOT / "quadgen" / "sim" / "agent_view.py").read_text()
+    view = (ROOT / "quadgen" / "sim" / "engine" / "agent_view.py").read_text()
     assert all(f"quadgen_host_observation_{kind}_batch," in loop_c for kind in layout.OBSERVATIONS)
     assert "quadgen_host_wrap_angle_batch(" in loop_c and "quadgen_host_gains_from_action_batch" in view
 

@@ -1,5 +1,5 @@
 """Software in the loop: the compiled float flight C (controller + actor + autopilot) flying the Python
-plant gives the same score as the Python-only evaluation with the same actor (quadgen.sim.runner.fly
+plant gives the same score as the Python-only evaluation with the same actor (quadgen.sim.engine.runner.fly
 with the compressed actor the C computes, quadgen.codegen.actor_quant.policy), and `quadgen sitl`
 reports it."""
 
@@ -16,9 +16,9 @@ import torch
 from quadgen.codegen.actor_quant import policy as compressed_policy
 from quadgen.deploy import sitl, sitl_cli
 from quadgen.rl.networks import Actor
-from quadgen.sim.env import make_flight
-from quadgen.sim.metrics import FlightMetrics
-from quadgen.sim.runner import fly
+from quadgen.sim.engine.runner import fly
+from quadgen.sim.learning.env import make_flight
+from quadgen.sim.scoring.metrics import FlightMetrics
 
 #: Acceptance: SITL RMSE == Python-only RMSE within 1e-4 relative (same actor, nominal).
 REL_TOL = 1e-4

@@ -26,7 +26,7 @@ from quadgen.deploy import sitl, sitl_cli, sitl_modes
 from quadgen.deploy import sitl_setpoints as ssp
 from quadgen.model import layout
 from quadgen.px4.mission import MissionConfig
-from quadgen.sim.trajectories import CsvTrajectory
+from quadgen.sim.reference.trajectories import CsvTrajectory
 from tests.test_px4_modes import Inputs, Ref, Setpoint, State, build_modes_library
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -138,7 +138,7 @@ def test_at_the_harness_rate_the_latest_setpoint_is_flown(params, hop, modes_lib
 
 
 def test_each_feedforward_choice_leaves_out_what_the_harness_mask_ignores(params):
-    from quadgen.sim.trajectories import get_trajectory
+    from quadgen.sim.reference.trajectories import get_trajectory
 
     paper = get_trajectory("paper", params.trajectory)
     t = np.arange(0.0, paper.duration, 0.05)

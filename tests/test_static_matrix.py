@@ -10,10 +10,10 @@ import pytest
 from quadgen.model import layout
 from quadgen.robustness.matrix import MISMATCHES, Matrix
 from quadgen.robustness.static_opt import matrix_cost, optimize_matrix_static
-from quadgen.sim.env import make_flight
-from quadgen.sim.metrics import rmse
-from quadgen.sim.plant_params import scaled_plant
-from quadgen.sim.runner import fly
+from quadgen.sim.conditions.plant_params import scaled_plant
+from quadgen.sim.engine.runner import fly
+from quadgen.sim.learning.env import make_flight
+from quadgen.sim.scoring.metrics import rmse
 
 
 @pytest.fixture(scope="module")

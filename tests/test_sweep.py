@@ -104,7 +104,7 @@ max_wall_s = 5.0
     assert (t["config"]["algorithm"], t["config"]["gamma"], t["config"]["seed"], t["config"]["max_wall_s"]) == \
         ("td3", 0.9, 4, 5.0)
     assert t["scenario"]["table"]["w20"] == 8.0 and t["scenario"]["base"] == "wind"
-    from quadgen.sim.scenarios import get_scenario
+    from quadgen.sim.conditions.scenarios import get_scenario
     from quadgen.sweep.plan import scenario_config
 
     scen = scenario_config(json.loads(json.dumps(t["scenario"])))  # as a worker gets it

@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from quadgen.model.params import load_params
-from quadgen.sim.trajectories import (
+from quadgen.sim.reference.trajectories import (
     CallableTrajectory,
     CsvTrajectory,
     HelixParams,
@@ -17,7 +17,7 @@ from quadgen.sim.trajectories import (
     helix_trajectory,
     trajectory_names,
 )
-from quadgen.sim.trajectory_base import TrajectoryError
+from quadgen.sim.reference.trajectory_base import TrajectoryError
 
 DT = 1e-4
 

@@ -6,9 +6,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from quadgen.sim.trajectories import get_trajectory
-from quadgen.sim.trajectory_base import TrajectoryError
-from quadgen.sim.trajectory_families import (
+from quadgen.sim.reference.trajectories import get_trajectory
+from quadgen.sim.reference.trajectory_base import TrajectoryError
+from quadgen.sim.reference.trajectory_families import (
     FAMILIES,
     SmoothPathTrajectory,
     circle_trajectory,
@@ -108,8 +108,8 @@ def test_bad_parameters(make, match):
 def test_feedforward_is_meaningful_on_a_smooth_family(params):
     """The paper's controller has no feed-forward and lags kP1_xy = 0.6 1/s behind a moving reference
     (metres); with the smooth family's velocity and acceleration fed forward it follows within decimetres."""
-    from quadgen.sim.env import make_flight
-    from quadgen.sim.runner import fly
+    from quadgen.sim.engine.runner import fly
+    from quadgen.sim.learning.env import make_flight
 
     lag = {}
     for ff in (False, True):

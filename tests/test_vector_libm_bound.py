@@ -22,7 +22,7 @@ from quadgen.codegen import cbuild
 from quadgen.codegen.errorbound import float_error_bound
 from quadgen.codegen.render import collect
 from quadgen.model import FUNCTION_NAMES, layout, load_params
-from quadgen.sim.backend import load_backend
+from quadgen.sim.engine.backend import load_backend
 from tests.test_codegen_equivalence import envelope_state, port_sample
 
 PARAMS = load_params()

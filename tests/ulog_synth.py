@@ -9,7 +9,7 @@ import numpy as np
 
 from quadgen.model import layout
 from quadgen.model.params import Params
-from quadgen.sim.attitude import euler_zyx_to_quat
+from quadgen.sim.engine.attitude import euler_zyx_to_quat
 from tests.ulog_writer import Topic, write_ulog
 
 
@@ -67,7 +67,7 @@ def closed_loop_flight(params: Params, tau: float, drag_xy: float, drag_z: float
     and measurement noise (which the controller sees, as on a real vehicle): every controller step's
     time, true state, commanded thrust (before the lag) and specific force."""
     from quadgen.model import build
-    from quadgen.sim.env import make_flight
+    from quadgen.sim.learning.env import make_flight
 
     flight = make_flight(params, "nominal", "paper", 1, "c")
     be = flight.backend
@@ -96,7 +96,7 @@ def closed_loop_flight(params: Params, tau: float, drag_xy: float, drag_z: float
     xs, cmds, thrusts, noises = map(np.array, (xs, cmds, thrusts, noises))
     rhs = build(params)["plant_rhs"].map(n)
     xdot = np.asarray(rhs(xs.T, thrusts.T, np.repeat(d.T, n, axis=1))).T
-    from quadgen.sim.attitude import rotation_from_quat
+    from quadgen.sim.engine.attitude import rotation_from_quat
 
     q = euler_zyx_to_quat(xs[:, 6:9])
     r = rotation_from_quat(q)

@@ -1,7 +1,7 @@
 """The gains ``quadgen linearize`` takes: an action of eq (22) (``--action n1,...,n5``) or a gains file,
 and its inputs against the plausible envelope (docs/plausibility.md).
 
-A gains file is read as every command reads one (:func:`quadgen.sim.gains_file.load_gains`: a TOML
+A gains file is read as every command reads one (:func:`quadgen.sim.conditions.gains_file.load_gains`: a TOML
 table ``[gains]`` that sets every gain of the controller), then checked against the envelope
 (:func:`quadgen.model.plausibility.gains_violations`): the five tuned gains inside the gain law's box
 k0 (1 +- a) around the controller's manual gains (eq 22), the others within a ratio of the
@@ -19,7 +19,7 @@ import numpy as np
 from quadgen.io.inputs import InputError
 from quadgen.model import layout, plausibility
 from quadgen.model.params import Params, ParamsError
-from quadgen.sim.gains_file import load_gains
+from quadgen.sim.conditions.gains_file import load_gains
 
 __all__ = ["check_linearize_inputs", "load_gains_file", "parse_action"]
 

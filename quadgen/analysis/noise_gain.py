@@ -14,7 +14,7 @@ attitude and rate noise with gain about k_P1 (k_P2 + k_D N / (1 + N dt)) and k_P
 in the first sample, which D_T carries.  The command is the one before the motor lag (the lag filters
 what the rotors deliver, not what the controller asks).
 
-Noise levels: quadgen's ``sensor_noise`` scenario (:mod:`quadgen.sim.disturbances`; its position and
+Noise levels: quadgen's ``sensor_noise`` scenario (:mod:`quadgen.sim.conditions.disturbances`; its position and
 velocity errors are coloured, a Gauss-Markov process of 0.5 s, so the white-noise figures are for its
 attitude and rate channels) and PX4 SIH's IMU model (v1.14 ``sih.cpp``: gyro noise 0.14, 0.07, 0.03
 rad/s per sample on x, y, z; PX4's own gyro low-pass, IMU_GYRO_CUTOFF, filters it before a controller
@@ -31,7 +31,7 @@ from quadgen.analysis.linearize import trim_jacobians
 from quadgen.analysis.trim import TrimPoint
 from quadgen.model import layout
 from quadgen.model.params import Params
-from quadgen.sim import disturbances as dist
+from quadgen.sim.conditions import disturbances as dist
 
 #: PX4 v1.14 SIH gyro noise (rad/s, standard deviation per IMU sample, body x, y, z).
 SIH_GYRO_NOISE_RPS: tuple[float, float, float] = (0.14, 0.07, 0.03)

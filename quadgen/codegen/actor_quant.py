@@ -208,7 +208,7 @@ def compressed_forward_numpy(actor: CompressedActor | Mapping[str, np.ndarray], 
 
 def policy(arrays: Mapping[str, np.ndarray], observation: str = PAPER_OBSERVATION,
            compressed: bool = True) -> Callable[[np.ndarray], np.ndarray]:
-    """Observations (N, 12) -> actions (N, 5) of the deployed actor, for :func:`quadgen.sim.runner.fly`:
+    """Observations (N, 12) -> actions (N, 5) of the deployed actor, for :func:`quadgen.sim.engine.runner.fly`:
     the compressed actor the C flies (``compressed``, :func:`compressed_forward_numpy`), else the float
     one (:func:`~quadgen.codegen.actor_arrays.actor_forward_numpy`).  ``observation``: the kind the
     actor was trained on (the flight computes it)."""

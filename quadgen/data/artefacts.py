@@ -68,7 +68,7 @@ SCENARIOS: Final = "scenarios"
 CONTROLLERS: Final = "controllers"
 #: Folders of files looked up by name: the scenario TOMLs (with order.txt) and the named controllers.
 FOLDERS: Final[dict[str, str]] = {
-    SCENARIOS: "the shipped disturbance scenarios (quadgen/sim/scenario_files.py)",
+    SCENARIOS: "the shipped disturbance scenarios (quadgen/sim/conditions/scenario_files.py)",
     CONTROLLERS: "the named controllers (quadgen/model/params.py, docs/controller.md)",
 }
 

@@ -29,9 +29,9 @@ from quadgen.io.atomic import write_text
 from quadgen.model import layout
 from quadgen.model.params import load_params
 from quadgen.rl.checkpoint import CheckpointError, load_checkpoint, observation_kind
-from quadgen.sim import env as vec_env
-from quadgen.sim.env import make_flight
-from quadgen.sim.runner import fly
+from quadgen.sim.engine.runner import fly
+from quadgen.sim.learning import env as vec_env
+from quadgen.sim.learning.env import make_flight
 
 #: Absolute margin of each observation element by what it is: position 1 m, attitude 0.1 rad,
 #: position error 0.5 m, attitude error 0.05 rad, velocity 0.5 m/s, body rate 0.5 rad/s.

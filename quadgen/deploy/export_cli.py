@@ -34,8 +34,8 @@ from quadgen.deploy.export import DEFAULT_OUT, ExportError, checkpoint_actor, ex
 from quadgen.io.atomic import OutputError
 from quadgen.model.params import ParamsError, load_params
 from quadgen.rl.checkpoint import CheckpointError
-from quadgen.sim.cli_options import add_params_option, add_scenario_option
-from quadgen.sim.scenarios import ScenarioError, get_scenario
+from quadgen.sim.conditions.cli_options import add_params_option, add_scenario_option
+from quadgen.sim.conditions.scenarios import ScenarioError, get_scenario
 
 
 def _parser() -> argparse.ArgumentParser:

@@ -5,9 +5,10 @@ Python plant.
 the parameters) with
 
 - the plant: the generated `motor_step` (the motor law, eq M3) and `plant_step` of a simulator
-  backend (`quadgen.sim.backend`, double), with the scenario's disturbance, measurement noise and
+  backend (`quadgen.sim.engine.backend`, double), with the scenario's disturbance, measurement noise and
   motor-lag factor (the vehicle's motor time constant, or the scenario's) from
-  `quadgen.sim.disturbance_process.DisturbanceProcess`, stepped exactly as `quadgen.sim.flight.BatchedFlight`
+  `quadgen.sim.conditions.disturbance_process.DisturbanceProcess`,
+  stepped exactly as `quadgen.sim.engine.flight.BatchedFlight`
   steps it (same reset, same reference sample, same disturbance call order);
 - the reference: the trajectory streamed as the trajectory_setpoint PX4 receives in Offboard
   (:mod:`quadgen.deploy.sitl_setpoints`: position and yaw, velocity and acceleration as the feed-forward
@@ -21,11 +22,11 @@ the parameters) with
   compiler into the per-user build cache and called through ctypes once per controller step.  It
   measures `x + noise`, runs the actor every agent step and holds the tuned gains in between.
 
-The score is the one of `quadgen.sim.metrics`: the RMSE of ||e_eta|| of the true attitude,
+The score is the one of `quadgen.sim.scoring.metrics`: the RMSE of ||e_eta|| of the true attitude,
 sampled at the 900 agent steps (the controller's e_eta of the last controller step of each agent
 period, corrected by the attitude noise, yaw wrapped), its maximum, the six eq (26) bin counts and
 their reward sum.  With the same actor, this equals the Python-only evaluation
-(`quadgen.sim.runner.fly` with the compressed actor the C computes,
+(`quadgen.sim.engine.runner.fly` with the compressed actor the C computes,
 `quadgen.codegen.actor_quant.policy`) to float precision (tests/test_sitl.py: 1.1e-6 relative on
 `nominal`): the paper's reference has no feed-forward (NaN in the setpoint, zero to the controller)
 and a fresh setpoint every step, which the unit passes through.  With measurement noise the two agree
@@ -47,11 +48,11 @@ from quadgen.deploy.sitl_modes import POSE, SP_TIMEOUT_S, OffboardModes
 from quadgen.deploy.sitl_setpoints import SetpointStream, feedforward_name, offboard_stream, step_times_us
 from quadgen.model import layout
 from quadgen.model.params import Params, load_params
-from quadgen.sim import metrics
-from quadgen.sim.backend import load_backend
-from quadgen.sim.disturbance_process import DisturbanceProcess
-from quadgen.sim.scenarios import get_scenario
-from quadgen.sim.trajectories import get_trajectory
+from quadgen.sim.conditions.disturbance_process import DisturbanceProcess
+from quadgen.sim.conditions.scenarios import get_scenario
+from quadgen.sim.engine.backend import load_backend
+from quadgen.sim.reference.trajectories import get_trajectory
+from quadgen.sim.scoring import metrics
 
 _ETA = slice(6, 9)
 
@@ -98,7 +99,7 @@ def run_sitl(actor_arrays: Mapping[str, np.ndarray], params: Params | None = Non
     this stream instead of the trajectory's (times from the first controller step; the trajectory still
     gives the start point).  ``sp_timeout_s``: QG_SP_TIMEOUT.
 
-    ``plant`` (a :class:`quadgen.sim.plant_params.PlantSpec`): the simulated vehicle, when it differs
+    ``plant`` (a :class:`quadgen.sim.conditions.plant_params.PlantSpec`): the simulated vehicle, when it differs
     from the model the autopilot is generated for (``params``): the plant backend takes its P, the
     scenario its drag and motor lag.  ``observation``: the actor's observation kind (the checkpoint's;
     the autopilot is rendered for it).  It has no default: an actor flown on another kind's vector

@@ -18,17 +18,17 @@ from quadgen.io import jsonout
 from quadgen.io.inputs import nonneg_float, seed
 from quadgen.model.params import ParamsError, load_params
 from quadgen.rl.shipped import shipped_agent
-from quadgen.sim.cli_options import (
+from quadgen.sim.conditions.cli_options import (
     add_params_option,
     add_plant_params_option,
     add_scenario_option,
     add_trajectory_option,
 )
-from quadgen.sim.input_envelope import add_force_option, check_flight_inputs
-from quadgen.sim.params_record import params_note
-from quadgen.sim.plant_params import load_plant_params
-from quadgen.sim.scenarios import get_scenario
-from quadgen.sim.user_inputs import flight_trajectory
+from quadgen.sim.conditions.input_envelope import add_force_option, check_flight_inputs
+from quadgen.sim.conditions.params_record import params_note
+from quadgen.sim.conditions.plant_params import load_plant_params
+from quadgen.sim.conditions.scenarios import get_scenario
+from quadgen.sim.conditions.user_inputs import flight_trajectory
 
 
 def sitl_main(argv: Sequence[str] | None = None) -> int:

@@ -7,8 +7,8 @@ ignored by the message's ``type_mask`` (:data:`quadgen.deploy.offboard.TYPE_MASK
 field into NaN in trajectory_setpoint, and the module's flight-mode unit reads NaN as "not set"
 (``quadgen_modes.h``).  The derivatives are the ones the harness sends: for a take-off / circle /
 landing trajectory (paper, helix) the trajectory's own, analytically, right-hand at the corners
-(:func:`quadgen.sim.circuit_state.circuit_state`); for any other trajectory (a CSV) the central
-differences of :meth:`quadgen.sim.trajectory_base.Trajectory.reference_table` on the stream's times.
+(:func:`quadgen.sim.reference.circuit_state.circuit_state`); for any other trajectory (a CSV) the central
+differences of :meth:`quadgen.sim.reference.trajectory_base.Trajectory.reference_table` on the stream's times.
 
 A stream is a list of setpoints, each with the time (us from the first controller step) at which
 PX4 receives it; the module flies the latest one received (:meth:`SetpointStream.latest`).
@@ -24,8 +24,8 @@ import numpy as np
 
 from quadgen.deploy.offboard import TYPE_MASKS
 from quadgen.model import layout
-from quadgen.sim.circuit_state import circuit_state
-from quadgen.sim.trajectories import CircuitTrajectory
+from quadgen.sim.reference.circuit_state import circuit_state
+from quadgen.sim.reference.trajectories import CircuitTrajectory
 
 #: The feed-forward choices, named as the harness names them (MissionConfig.feedforward).
 FEEDFORWARD: tuple[str, ...] = tuple(TYPE_MASKS)

@@ -6,7 +6,7 @@ option means a little more for one command (``quadgen train --resume`` reads the
 takes the eq-26 rate from the parameters), the command passes a ``note``, which the help adds in
 parentheses.  They need nothing but argparse, so every command may take them (``quadgen codegen``
 imports nothing of the simulator); the options that list names of the simulator's registries
-(``--scenario``, ``--trajectory``) are in :mod:`quadgen.sim.cli_options`.  ``tests/test_cli_options.py``
+(``--scenario``, ``--trajectory``) are in :mod:`quadgen.sim.conditions.cli_options`.  ``tests/test_cli_options.py``
 checks that every command declares them through here.
 """
 

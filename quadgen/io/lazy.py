@@ -11,7 +11,7 @@ The first access to one of the names (``networks.Actor``) runs the function once
 at once, binds everything it returned in the module (later accesses are plain attribute lookups) and
 names each class it defined as if written at the module's top (``__module__``, ``__qualname__``: what
 pickling, ``repr`` and gymnasium's entry points see).  Used by ``quadgen/rl/networks.py`` and
-``quadgen/sim/env.py`` (docs/architecture.md, "Imports at the top").
+``quadgen/sim/learning/env.py`` (docs/architecture.md, "Imports at the top").
 """
 
 from __future__ import annotations

@@ -7,7 +7,7 @@ from typing import Any
 
 import numpy as np
 
-from quadgen.sim.figures import save_figure
+from quadgen.sim.scoring.figures import save_figure
 
 __all__ = ["plot_position_overlay"]
 

@@ -28,7 +28,7 @@ from quadgen.logs.reader import FlightLogFile
 from quadgen.logs.reference import flight_segment
 from quadgen.logs.resample import hold, interp_linear, interp_quaternions, uniform_grid
 from quadgen.logs.segments import Segment, flying_mask
-from quadgen.sim.attitude import quat_to_euler_zyx
+from quadgen.sim.engine.attitude import quat_to_euler_zyx
 
 __all__ = ["IDENTIFY_NEEDS", "MIN_RATE_HZ", "IdentData", "check_vehicle", "prepare"]
 

@@ -24,7 +24,7 @@ from quadgen.logs.identify_data import prepare
 from quadgen.logs.reader import open_log
 from quadgen.logs.segments import Window
 from quadgen.model.params import Params, ParamsError, params_from_dict
-from quadgen.sim.params_record import params_dict
+from quadgen.sim.conditions.params_record import params_dict
 
 __all__ = ["fitted_params", "identify_log", "params_text", "write_params"]
 

@@ -2,10 +2,10 @@
 the agent rate, position tracking error, motor saturation share.
 
 Attitude (tables 6-7 of the paper, docs/spec.md section 5): e_eta = eta_r - eta with the yaw error wrapped to
-(-pi, pi], both in ZYX Euler angles of the logged quaternions (:mod:`quadgen.sim.attitude`).  The
+(-pi, pi], both in ZYX Euler angles of the logged quaternions (:mod:`quadgen.sim.engine.attitude`).  The
 estimate is interpolated and the reference held (sample-and-hold, as the controller sees it) at
 the agent steps: every ``agent.period_s`` (0.05 s, 20 Hz) of each airborne segment.  RMSE, maximum,
-eq (26) bin counts and reward come from :mod:`quadgen.sim.metrics` and the model registry's
+eq (26) bin counts and reward come from :mod:`quadgen.sim.scoring.metrics` and the model registry's
 ``reward`` function (one definition of eq 26).  An agent step without a valid estimate or reference
 (a gap in the log, a reference not published for ``MAX_SETPOINT_AGE_S``) is left out and counted.
 
@@ -30,9 +30,9 @@ from quadgen.logs.resample import hold, interp_linear, interp_quaternions
 from quadgen.logs.segments import Segment, mask_of, total_s
 from quadgen.model import build
 from quadgen.model.params import Params
-from quadgen.sim.angles import wrap
-from quadgen.sim.attitude import quat_to_euler_zyx
-from quadgen.sim.metrics import FlightMetrics
+from quadgen.sim.engine.attitude import quat_to_euler_zyx
+from quadgen.sim.reference.angles import wrap
+from quadgen.sim.scoring.metrics import FlightMetrics
 
 __all__ = [
     "AgentGrid",
@@ -56,7 +56,7 @@ SAT_EPS = 1e-3
 
 
 def _wrap(a: np.ndarray) -> np.ndarray:
-    """The registry's angle wrap (quadgen/sim/angles.py)."""
+    """The registry's angle wrap (quadgen/sim/reference/angles.py)."""
     return wrap(a)
 
 

@@ -7,7 +7,7 @@ take-off or landing, a yaw left free) the estimated position (or heading) stands
 vehicle actually flew there.  The origin is the estimated position at the segment's start, so a flight
 that starts on the ground starts at (0, 0, 0) with z = 0 the ground, as quadgen's simulator expects
 (NED, z down: an altitude of 2 m is z = -2); z is kept at or above the ground (z <= 0).  The file is the format
-:class:`quadgen.sim.trajectories.CsvTrajectory` reads (``quadgen simulate --trajectory FILE.csv``).
+:class:`quadgen.sim.reference.trajectories.CsvTrajectory` reads (``quadgen simulate --trajectory FILE.csv``).
 """
 
 from __future__ import annotations
@@ -24,9 +24,9 @@ from quadgen.logs.metrics import MAX_GAP_S, position_errors
 from quadgen.logs.reader import FlightLogFile
 from quadgen.logs.resample import interp_quaternions
 from quadgen.logs.segments import Segment, airborne_segments, armed_segments, clip_segments, total_s
-from quadgen.sim.attitude import quat_to_euler_zyx
-from quadgen.sim.metrics import write_timeseries_csv
-from quadgen.sim.trajectories import CSV_COLUMNS, CsvTrajectory
+from quadgen.sim.engine.attitude import quat_to_euler_zyx
+from quadgen.sim.reference.trajectories import CSV_COLUMNS, CsvTrajectory
+from quadgen.sim.scoring.metrics import write_timeseries_csv
 
 __all__ = ["FlownReference", "extract_reference", "flight_segment"]
 

@@ -24,10 +24,10 @@ from quadgen.logs.reader import FlightLogFile
 from quadgen.logs.reference import FlownReference, extract_reference
 from quadgen.logs.segments import Window, airborne_segments, clip_segments, mask_of
 from quadgen.model.params import Params
-from quadgen.sim import figures
-from quadgen.sim.env import make_flight
-from quadgen.sim.metrics import FlightMetrics
-from quadgen.sim.runner import fly
+from quadgen.sim.engine.runner import fly
+from quadgen.sim.learning.env import make_flight
+from quadgen.sim.scoring import figures
+from quadgen.sim.scoring.metrics import FlightMetrics
 
 __all__ = ["replay", "write_replay_outputs"]
 

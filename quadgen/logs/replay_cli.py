@@ -19,10 +19,10 @@ from quadgen.logs.segments import Window, add_window_args
 from quadgen.model.params import load_params
 from quadgen.rl.checkpoint import load_actor
 from quadgen.rl.evaluate import actor_policy
-from quadgen.sim.cli_options import add_params_option, add_scenario_option
-from quadgen.sim.gains_file import load_gains
-from quadgen.sim.input_envelope import add_force_option, check_flight_inputs
-from quadgen.sim.scenarios import get_scenario
+from quadgen.sim.conditions.cli_options import add_params_option, add_scenario_option
+from quadgen.sim.conditions.gains_file import load_gains
+from quadgen.sim.conditions.input_envelope import add_force_option, check_flight_inputs
+from quadgen.sim.conditions.scenarios import get_scenario
 
 __all__ = ["replay_main"]
 

@@ -21,7 +21,7 @@ from quadgen.logs.reader import FlightLogFile
 from quadgen.logs.reference import FlownReference, extract_reference
 from quadgen.logs.segments import Window, airborne_segments, armed_segments, clip_segments, total_s
 from quadgen.model.params import Params
-from quadgen.sim import figures
+from quadgen.sim.scoring import figures
 
 __all__ = ["UNITS", "analyse_log", "write_log_outputs"]
 

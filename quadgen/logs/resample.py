@@ -12,7 +12,7 @@ from typing import Any
 
 import numpy as np
 
-from quadgen.sim.attitude import unit_quaternions
+from quadgen.sim.engine.attitude import unit_quaternions
 
 __all__ = ["hold", "interp_linear", "interp_quaternions", "uniform_grid"]
 

@@ -21,7 +21,7 @@ import numpy as np
 
 from quadgen.logs.errors import LogError
 from quadgen.logs.reader import FlightLogFile
-from quadgen.sim.attitude import euler_zyx_to_quat, quat_to_euler_zyx
+from quadgen.sim.engine.attitude import euler_zyx_to_quat, quat_to_euler_zyx
 
 __all__ = [
     "ATTITUDE_NEEDS",

@@ -14,7 +14,7 @@ to a figure that looks like any other.
   functions return one line per value outside (an empty list: inside); :func:`refuse` turns them
   into the caller's error (one line) unless the command was given ``--force``.
 - **Flight** (:data:`FLIGHT_BOUNDS`): the tilt, the distance from the reference and the speed a
-  flight may reach, and a finite state; :mod:`quadgen.sim.divergence` checks every flight against
+  flight may reach, and a finite state; :mod:`quadgen.sim.engine.divergence` checks every flight against
   them at every agent step.
 
 Every number is here once; the docs' table is :func:`envelope_markdown` (tests/test_plausibility.py
@@ -91,7 +91,7 @@ AGENT_PERIOD_S: Final[tuple[float, float]] = (0.01, 0.5)
 #: A gain neither the optimiser nor the agent tunes, against the controller's (or the nominal controller's).
 GAIN_RATIO: Final[tuple[float, float]] = (0.1, 10.0)
 
-#: The flight envelope: a flight that leaves it has diverged (quadgen.sim.divergence).
+#: The flight envelope: a flight that leaves it has diverged (quadgen.sim.engine.divergence).
 TILT_MAX_DEG: Final[float] = 90.0
 DISTANCE_MAX_M: Final[float] = 100.0
 
@@ -169,7 +169,7 @@ def value_violations(name: str, value: float, what: str = "", against: str = "")
 
 
 def scenario_violations(scenario: Any, params: Params) -> list[str]:
-    """The disturbances of a scenario (a :class:`quadgen.sim.scenario_config.ScenarioConfig`) that are on
+    """The disturbances of a scenario (a :class:`quadgen.sim.conditions.scenario_config.ScenarioConfig`) that are on
     and beyond the envelope, each at its largest per-vehicle draw (``randomize`` scales it by up to 1 + r)."""
     r = 1.0 + float(scenario.randomize)
     out: list[str] = []

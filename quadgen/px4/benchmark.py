@@ -40,7 +40,7 @@ from quadgen.px4.reference import ReferenceError, StepWindow
 from quadgen.px4.sitl_compare import sitl_run
 from quadgen.px4.tree import MODULE_BUILD, PX4_APP, Px4Tree, TreeError
 from quadgen.px4.vehicle import SIH_T_TAU_MIN, VehicleError, sih_vehicle
-from quadgen.sim.trajectory_base import TrajectoryError
+from quadgen.sim.reference.trajectory_base import TrajectoryError
 
 SITL_AGREEMENT = 0.25     # the benchmark's target: SIH within 25 % of quadgen sitl
 
@@ -82,7 +82,7 @@ def window_record(plan: MissionPlan, window: Any, params: Any) -> dict[str, Any]
     if window is None:
         return None
     if plan.window == "circle":
-        return {"source": "quadgen.sim.trajectories paper", "radius_m": params.trajectory.radius_m,
+        return {"source": "quadgen.sim.reference.trajectories paper", "radius_m": params.trajectory.radius_m,
                 "altitude_m": params.trajectory.altitude_m, "offboard_window_s": [window.t_start, window.t_end],
                 "circle_s": params.trajectory.circle_s}
     if isinstance(window, StepWindow):

@@ -25,7 +25,7 @@ from quadgen.model.params import Params
 from quadgen.px4.faults import CONTEXTS, FAULTS
 from quadgen.px4.mission import MissionConfig
 from quadgen.px4.reference import ChainWindow, FigureEightWindow, OffboardWindow, StepWindow
-from quadgen.sim.trajectories import get_trajectory
+from quadgen.sim.reference.trajectories import get_trajectory
 
 #: Every phase a mission may have, in the only order they may come.
 PHASES = ("takeoff", "offboard", "hold", "link_loss", "land", "rtl")

@@ -1,6 +1,6 @@
 """The part of quadgen's task that PX4 flies in Offboard, with velocity and acceleration feed-forward.
 
-The paper's task (section 5; :class:`quadgen.sim.trajectories.CircuitTrajectory`) is take-off ramp,
+The paper's task (section 5; :class:`quadgen.sim.reference.trajectories.CircuitTrajectory`) is take-off ramp,
 hover, circle, hover, landing ramp.  In the PX4 mission PX4 itself takes off (``commander takeoff``)
 and lands (Land mode); Offboard streams the middle: first hover, the lap, second hover, i.e. the
 trajectory from the end of the take-off ramp to the end of the second hover, shifted so that its first
@@ -19,9 +19,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from quadgen.sim.circuit_state import circuit_state as circuit_state
-from quadgen.sim.step_study import SquareSteps
-from quadgen.sim.trajectories import CircuitTrajectory
+from quadgen.sim.reference.circuit_state import circuit_state as circuit_state
+from quadgen.sim.reference.step_study import SquareSteps
+from quadgen.sim.reference.trajectories import CircuitTrajectory
 
 
 class ReferenceError(ValueError):

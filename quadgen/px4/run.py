@@ -25,7 +25,7 @@ from quadgen.px4.missions import MISSIONS, MissionPlan
 from quadgen.px4.process import Px4Process, boot_pass, pxh_lines
 from quadgen.px4.reference import OffboardWindow
 from quadgen.px4.vehicle import format_value, run_params
-from quadgen.sim.step_study import STEP_RADIUS_M
+from quadgen.sim.reference.step_study import STEP_RADIUS_M
 
 #: Console lines worth keeping in the record (commander, failsafe, navigator, module, warnings).
 _KEEP = re.compile(r"\[(commander|failsafe|navigator|quadgen_rl|land_detector|flight_mode_manager)\]"

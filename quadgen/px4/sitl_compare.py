@@ -22,7 +22,7 @@ from quadgen.deploy.export import checkpoint_actor
 from quadgen.deploy.sitl import run_sitl
 from quadgen.model.params import Params
 from quadgen.px4.reference import OffboardWindow
-from quadgen.sim.scenarios import ScenarioConfig
+from quadgen.sim.conditions.scenarios import ScenarioConfig
 
 REPO = Path(__file__).resolve().parents[2]
 ACTOR_C = REPO / "generated" / "c" / "quadgen_actor.c"

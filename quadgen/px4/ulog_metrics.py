@@ -33,8 +33,8 @@ from quadgen.logs import signals
 from quadgen.logs.errors import LogError
 from quadgen.logs.reader import FlightLogFile, open_log
 from quadgen.logs.resample import interp_quaternions
-from quadgen.sim.angles import wrap
-from quadgen.sim.attitude import quat_to_euler_zyx, rotation_from_quat
+from quadgen.sim.engine.attitude import quat_to_euler_zyx, rotation_from_quat
+from quadgen.sim.reference.angles import wrap
 
 ARMED = 2                       # vehicle_status.arming_state
 NAV_TERMINATION = 13

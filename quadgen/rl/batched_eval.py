@@ -1,7 +1,7 @@
 """Greedy flights of many actors in one batched flight on the C backend (learning curves, recipe search).
 
 K actors (e.g. the snapshots of one training run) x S seeds are K*S vehicles of one
-:class:`~quadgen.sim.flight.BatchedFlight`; at every agent step each actor computes the actions of its
+:class:`~quadgen.sim.engine.flight.BatchedFlight`; at every agent step each actor computes the actions of its
 own S vehicles (eqs 24-25 as :func:`quadgen.rl.networks.actor_forward_numpy`, float32, as batched
 matrix products).  One flight of 120 vehicles costs about what one of a single vehicle costs, because
 the simulator's time goes into the per-step Python, not the vehicles.  The raw policy flies (no
@@ -16,9 +16,9 @@ from typing import Any
 import numpy as np
 
 from quadgen.model import layout
-from quadgen.sim.env import make_flight
-from quadgen.sim.metrics import rmse
-from quadgen.sim.runner import fly
+from quadgen.sim.engine.runner import fly
+from quadgen.sim.learning.env import make_flight
+from quadgen.sim.scoring.metrics import rmse
 
 _KEYS = ("obs_mean", "obs_scale", "W1", "b1", "W2", "b2", "W3", "b3")
 

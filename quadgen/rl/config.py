@@ -21,8 +21,8 @@ from quadgen.data import artefacts
 from quadgen.io.atomic import write_text
 from quadgen.model import layout
 from quadgen.model.params import read_toml
-from quadgen.sim.randomize import randomize_from_dict
-from quadgen.sim.scenario_config import ScenarioError
+from quadgen.sim.conditions.scenario_config import ScenarioError
+from quadgen.sim.learning.randomize import randomize_from_dict
 
 #: The torch devices a config may name (checked without torch; :func:`check_device` asks torch whether
 #: this machine has it).
@@ -84,7 +84,7 @@ class TrainConfig:
     critic_hidden: int = 128
     lr_decay_updates: int = 0
     lr_decay_final: float = 0.1
-    # Domain randomisation: the [randomize] table (quadgen.sim.randomize), normalised; {} = none.
+    # Domain randomisation: the [randomize] table (quadgen.sim.learning.randomize), normalised; {} = none.
     randomize: dict = field(default_factory=dict)
 
     def __post_init__(self) -> None:

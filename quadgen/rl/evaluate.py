@@ -4,7 +4,7 @@ Manual gains, the static-optimal gains (when a gains file is given or shipped fo
 tuned gains of the agent fly the same scenario with the same seeds; the RMSE of ||e_eta|| (true
 attitude) over the flight is compared.
 
-A flight that diverged (left the flight envelope, :mod:`quadgen.sim.divergence`) has no RMSE: its
+A flight that diverged (left the flight envelope, :mod:`quadgen.sim.engine.divergence`) has no RMSE: its
 per-seed value is null, and so is the mean of its gain setting (and every change computed from it),
 so that a lost vehicle never averages into a plausible figure; ``diverged`` lists, per setting, the
 seed, time and reason of each.
@@ -22,12 +22,12 @@ from quadgen.model import layout
 from quadgen.model.params import load_params
 from quadgen.rl.checkpoint import load_actor
 from quadgen.rl.threads import one_torch_thread
-from quadgen.sim.divergence import summary_line
-from quadgen.sim.env import make_flight
-from quadgen.sim.gains_file import load_gains
-from quadgen.sim.metrics import rmse
-from quadgen.sim.runner import fly
-from quadgen.sim.user_inputs import is_paper_task
+from quadgen.sim.conditions.gains_file import load_gains
+from quadgen.sim.conditions.user_inputs import is_paper_task
+from quadgen.sim.engine.divergence import summary_line
+from quadgen.sim.engine.runner import fly
+from quadgen.sim.learning.env import make_flight
+from quadgen.sim.scoring.metrics import rmse
 
 if TYPE_CHECKING:
     import torch
@@ -77,7 +77,7 @@ def evaluate(checkpoint: Path, scenario: str = "nominal", trajectory: str = "pap
              static_gains: Path | None = None, params=None, backend: str = "c", plant=None,
              guard: Mapping[str, np.ndarray] | None = None) -> dict:
     """Fly manual, static (optional) and tuned on the same seeds; metrics averaged over the seeds
-    (``plant``: a :class:`quadgen.sim.plant_params.PlantSpec` of a simulated vehicle that differs from
+    (``plant``: a :class:`quadgen.sim.conditions.plant_params.PlantSpec` of a simulated vehicle that differs from
     the controller's model).  ``guard``: the arrays of the run-time guard (docs/guard.md) the tuned
     flight goes through, as the C autopilot flies it; for the deployed agent they are
     ``quadgen.deploy.envelope.guard_arrays(checkpoint)``.  None flies the raw policy.

@@ -3,7 +3,7 @@ for the agent as deployed (through its run-time guard, docs/guard.md).
 
 Exit status: 0, 2 for bad input (an input beyond the plausible envelope included, docs/plausibility.md,
 unless ``--force``; more than :data:`quadgen.io.inputs.MAX_SEEDS` seeds), and
-:data:`quadgen.sim.divergence.EXIT_DIVERGED` (3) when any flight diverged (the table and the figures
+:data:`quadgen.sim.engine.divergence.EXIT_DIVERGED` (3) when any flight diverged (the table and the figures
 are written; the diverged settings' numbers are null)."""
 
 from __future__ import annotations
@@ -25,19 +25,19 @@ from quadgen.rl.checkpoint import load_actor
 from quadgen.rl.evaluate import evaluate, format_table
 from quadgen.rl.evaluate_figures import write_figures
 from quadgen.rl.shipped import shipped_agent, shipped_static
-from quadgen.sim.cli_options import (
+from quadgen.sim.conditions.cli_options import (
     add_params_option,
     add_plant_params_option,
     add_scenario_option,
     add_trajectory_option,
 )
-from quadgen.sim.divergence import EXIT_DIVERGED
-from quadgen.sim.gains_file import load_gains
-from quadgen.sim.input_envelope import check_flight_inputs
-from quadgen.sim.params_record import params_note, params_summary, params_toml
-from quadgen.sim.plant_params import load_plant_params, plant_toml
-from quadgen.sim.scenarios import get_scenario
-from quadgen.sim.user_inputs import flight_trajectory
+from quadgen.sim.conditions.gains_file import load_gains
+from quadgen.sim.conditions.input_envelope import check_flight_inputs
+from quadgen.sim.conditions.params_record import params_note, params_summary, params_toml
+from quadgen.sim.conditions.plant_params import load_plant_params, plant_toml
+from quadgen.sim.conditions.scenarios import get_scenario
+from quadgen.sim.conditions.user_inputs import flight_trajectory
+from quadgen.sim.engine.divergence import EXIT_DIVERGED
 
 __all__ = ["evaluate_main"]
 

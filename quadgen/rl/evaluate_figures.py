@@ -7,7 +7,7 @@ from collections.abc import Sequence
 from pathlib import Path
 
 from quadgen.model import layout
-from quadgen.sim import figures
+from quadgen.sim.scoring import figures
 
 __all__ = ["write_figures"]
 

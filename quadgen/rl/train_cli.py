@@ -29,13 +29,13 @@ from quadgen.rl.training_task import (
     selection_seeds,
     warm_start_action,
 )
-from quadgen.sim.cli_options import add_params_option, add_plant_params_option, add_scenario_option
-from quadgen.sim.gains_file import load_gains
-from quadgen.sim.input_envelope import add_force_option, check_flight_inputs
-from quadgen.sim.params_record import params_dict, params_note, params_summary, params_toml
-from quadgen.sim.plant_params import load_plant_params, plant_toml
-from quadgen.sim.rewards import DEFAULT_REWARD, REWARD_HELP, REWARD_KINDS
-from quadgen.sim.scenarios import get_scenario
+from quadgen.sim.conditions.cli_options import add_params_option, add_plant_params_option, add_scenario_option
+from quadgen.sim.conditions.gains_file import load_gains
+from quadgen.sim.conditions.input_envelope import add_force_option, check_flight_inputs
+from quadgen.sim.conditions.params_record import params_dict, params_note, params_summary, params_toml
+from quadgen.sim.conditions.plant_params import load_plant_params, plant_toml
+from quadgen.sim.conditions.scenarios import get_scenario
+from quadgen.sim.learning.rewards import DEFAULT_REWARD, REWARD_HELP, REWARD_KINDS
 
 __all__ = ["train_main"]
 

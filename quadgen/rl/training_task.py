@@ -14,14 +14,14 @@ import numpy as np
 
 from quadgen.model import layout
 from quadgen.rl.evaluate import actor_policy
-from quadgen.sim import env as vec_env
-from quadgen.sim.env import make_flight
-from quadgen.sim.gains_file import action_for_gains, load_gains
-from quadgen.sim.metrics import rmse
-from quadgen.sim.plant_params import plant_toml
-from quadgen.sim.rewards import DEFAULT_REWARD, check_reward, step_reward
-from quadgen.sim.runner import fly
-from quadgen.sim.scenarios import get_scenario
+from quadgen.sim.conditions.gains_file import action_for_gains, load_gains
+from quadgen.sim.conditions.plant_params import plant_toml
+from quadgen.sim.conditions.scenarios import get_scenario
+from quadgen.sim.engine.runner import fly
+from quadgen.sim.learning import env as vec_env
+from quadgen.sim.learning.env import make_flight
+from quadgen.sim.learning.rewards import DEFAULT_REWARD, check_reward, step_reward
+from quadgen.sim.scoring.metrics import rmse
 
 __all__ = ["env_factory", "greedy_evaluator", "manual_baseline", "plant_toml_body", "selection_seeds",
            "warm_start_action"]

@@ -1,11 +1,11 @@
 """What the robustness matrix holds: conditions, trajectories, vehicle mismatches and seeds.
 
 - Conditions: shipped scenario files (``quadgen/data/scenarios``), any scenario name or file works.
-- Trajectories: named trajectories (``quadgen.sim.trajectories.get_trajectory``): the paper's task and
-  one of each smooth family (its ``representative`` in ``quadgen.sim.trajectory_families.REGISTRY``):
+- Trajectories: named trajectories (``quadgen.sim.reference.trajectories.get_trajectory``): the paper's task and
+  one of each smooth family (its ``representative`` in ``quadgen.sim.reference.trajectory_families.REGISTRY``):
   the circle with yaw following the path, a figure-eight, a random waypoint path.
 - Mismatches: the simulated vehicle against the controller's model, as factors on its mass and on
-  its three inertias (:func:`quadgen.sim.plant_params.scaled_plant`).
+  its three inertias (:func:`quadgen.sim.conditions.plant_params.scaled_plant`).
 - Seeds: ``SEED_BASE + i``, the same for every cell (paired: manual, static and the agent fly the same
   disturbance realisations seed by seed).  They are disjoint from the seeds used elsewhere:
 
@@ -13,7 +13,7 @@
   where                         seeds
   ============================  ==================================================================
   training episodes             ``s * 1_000_003 + e * num_envs + i`` for config seed s, episode e
-                                (quadgen/sim/env.py): below 4e9 for every s < 3999 (a run of fewer
+                                (quadgen/sim/learning/env.py): below 4e9 for every s < 3999 (a run of fewer
                                 than 1_000_003 vehicle-episodes, i.e. 0.9e9 agent steps)
   manual baseline of training   ``s * 1_000_003 + i`` (quadgen/rl/train_cli.py)
   selection of best.pt          ``10_000 + i`` (train_cli.selection_seeds)
@@ -29,7 +29,7 @@ from __future__ import annotations
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 
-from quadgen.sim.trajectory_families import REGISTRY
+from quadgen.sim.reference.trajectory_families import REGISTRY
 
 __all__ = ["CONDITIONS", "FULL", "MATRIX_STATIC", "MISMATCHES", "QUICK", "SEED_BASE", "TRAJECTORIES", "Matrix",
            "matrix_seeds"]
@@ -40,7 +40,7 @@ SEED_BASE = 4_000_000_000
 CONDITIONS: tuple[str, ...] = ("nominal", "drag_gyro", "wind3", "wind5", "sensor_noise", "gps_walk",
                                "motor_lag25", "motor_lag50", "outdoor")
 #: Trajectories of the full matrix (named trajectories, 45 s each): the paper's task and the representative
-#: of each smooth family (quadgen.sim.trajectory_families.REGISTRY).
+#: of each smooth family (quadgen.sim.reference.trajectory_families.REGISTRY).
 TRAJECTORIES: tuple[str, ...] = ("paper", *(family.representative for family in REGISTRY.values()))
 #: Vehicle mismatch: name -> (mass factor, inertia factor) of the plant against the controller's model.
 MISMATCHES: dict[str, tuple[float, float]] = {

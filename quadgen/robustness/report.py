@@ -5,7 +5,7 @@ A cell's ``agent_vs_manual_pct`` is the mean over its seeds of the per-seed chan
 ||e_eta|| (``100 (agent / manual - 1)``, the same disturbance realisation seed by seed), its
 ``_sem_pct`` the standard error of that mean, ``agent_wins_vs_manual`` the seeds where the agent's
 RMSE is lower (:func:`quadgen.rl.evaluate.paired_change`).  A flight that diverged has no RMSE (NaN,
-:mod:`quadgen.sim.divergence`): its cell's means and changes are null and ``diverged`` counts such
+:mod:`quadgen.sim.engine.divergence`): its cell's means and changes are null and ``diverged`` counts such
 flights per gain setting.
 """
 
@@ -19,7 +19,7 @@ import numpy as np
 
 from quadgen.rl.evaluate import paired_change
 from quadgen.robustness.runner import GroupResult
-from quadgen.sim.figures import save_figure
+from quadgen.sim.scoring.figures import save_figure
 
 __all__ = ["CELL_KEYS", "UNITS", "cell_records", "heatmap", "report", "summary"]
 

@@ -37,12 +37,12 @@ from quadgen.robustness.matrix import (
 from quadgen.robustness.progress import RECORD, load_resumable, record, run_config, write_record
 from quadgen.robustness.report import heatmap
 from quadgen.robustness.runner import GroupResult, load_candidate, run_matrix
-from quadgen.sim.divergence import EXIT_DIVERGED
-from quadgen.sim.gains_file import load_gains
-from quadgen.sim.input_envelope import add_force_option, check_flight_inputs, check_gains, check_scenario
-from quadgen.sim.params_record import params_note
-from quadgen.sim.scenarios import get_scenario
-from quadgen.sim.user_inputs import flight_trajectory
+from quadgen.sim.conditions.gains_file import load_gains
+from quadgen.sim.conditions.input_envelope import add_force_option, check_flight_inputs, check_gains, check_scenario
+from quadgen.sim.conditions.params_record import params_note
+from quadgen.sim.conditions.scenarios import get_scenario
+from quadgen.sim.conditions.user_inputs import flight_trajectory
+from quadgen.sim.engine.divergence import EXIT_DIVERGED
 
 __all__ = ["robustness_main"]
 

@@ -1,8 +1,8 @@
 """The robustness matrix's flights: per-seed RMSE of ||e_eta|| for manual, static and the candidate.
 
-One :class:`~quadgen.sim.flight.BatchedFlight` per condition, trajectory and gain setting holds every
+One :class:`~quadgen.sim.engine.flight.BatchedFlight` per condition, trajectory and gain setting holds every
 mismatch and seed of that group (vehicles ordered mismatch-major; each mismatch its own plant P, the
-controller always the model's), flown by :func:`quadgen.sim.runner.fly` exactly as ``quadgen
+controller always the model's), flown by :func:`quadgen.sim.engine.runner.fly` exactly as ``quadgen
 evaluate`` flies it: a cell's numbers are those of ``quadgen evaluate --scenario C --trajectory T
 --plant-params M --seed S --seeds K`` (to 1e-12: the matrix's "none" rows take the two-call step).
 """
@@ -25,11 +25,11 @@ from quadgen.rl.checkpoint import load_actor
 from quadgen.rl.evaluate import actor_policy
 from quadgen.rl.shipped import DEFAULT_AGENT
 from quadgen.robustness.matrix import Matrix
-from quadgen.sim.env import make_flight
-from quadgen.sim.gains_file import load_gains
-from quadgen.sim.metrics import rmse
-from quadgen.sim.plant_params import scaled_plant
-from quadgen.sim.runner import fly
+from quadgen.sim.conditions.gains_file import load_gains
+from quadgen.sim.conditions.plant_params import scaled_plant
+from quadgen.sim.engine.runner import fly
+from quadgen.sim.learning.env import make_flight
+from quadgen.sim.scoring.metrics import rmse
 
 __all__ = ["Candidate", "GroupResult", "fly_group", "load_candidate", "run_matrix"]
 
@@ -95,7 +95,7 @@ def fly_group(params: Params, condition: str, trajectory: str, matrix: Matrix, c
         t0 = time.perf_counter()
         log = fly(flight, seeds, **kwargs)
         walls[name] = time.perf_counter() - t0
-        # A diverged flight has no RMSE (quadgen.sim.divergence): NaN, which the report marks and never averages.
+        # A diverged flight has no RMSE (quadgen.sim.engine.divergence): NaN, which the report marks and never averages.
         out[name] = np.where(log.diverged, np.nan, np.asarray(rmse(log.agent_err.T), dtype=float)).reshape(m, k)
     return GroupResult(condition=condition, trajectory=trajectory, rmse=out, wall_s=walls)
 

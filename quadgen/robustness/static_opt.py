@@ -24,10 +24,10 @@ from quadgen.model import layout
 from quadgen.model.params import Params
 from quadgen.robustness.matrix import Matrix
 from quadgen.robustness.runner import _plant_P
-from quadgen.sim.env import make_flight
-from quadgen.sim.metrics import rmse
-from quadgen.sim.runner import fly
-from quadgen.sim.trajectories import get_trajectory
+from quadgen.sim.engine.runner import fly
+from quadgen.sim.learning.env import make_flight
+from quadgen.sim.reference.trajectories import get_trajectory
+from quadgen.sim.scoring.metrics import rmse
 
 __all__ = ["TRAINING_SEED_BASE", "MatrixStatic", "matrix_cost", "optimize_matrix_static", "policy_cost"]
 
@@ -87,7 +87,7 @@ class _ConditionBatch:
 
 
     def rmse_policy(self, policy, guard=None) -> np.ndarray:
-        """(T, M) mean-over-seeds RMSE of a policy (one row), through ``guard`` if given (sim.runner.fly)."""
+        """(T, M) mean-over-seeds RMSE of a policy (one row), through ``guard`` if given (sim.engine.runner.fly)."""
         if self.rows != 1:
             raise ValueError("a policy flies a one-row batch")
         log = fly(self.flight, self.seeds, policy=policy, guard=guard)

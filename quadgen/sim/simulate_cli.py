@@ -1,10 +1,10 @@
 """`quadgen simulate`: one flight, its metrics, its time series and the paper's figures.
 
 Exit status: 0, 2 for bad input (an input beyond the plausible envelope included, docs/plausibility.md,
-unless ``--force``), :data:`quadgen.sim.divergence.EXIT_DIVERGED` (3) when the flight diverged (the
+unless ``--force``), :data:`quadgen.sim.engine.divergence.EXIT_DIVERGED` (3) when the flight diverged (the
 report and ``--out`` are written, the metrics null).  ``--out DIR`` ends with ``DIR/run.json`` (the
 command line, scenario, seed, controller, quadgen's version, the files) and removes an earlier run's
-files this one does not rewrite (:mod:`quadgen.sim.run_record`)."""
+files this one does not rewrite (:mod:`quadgen.sim.scoring.run_record`)."""
 
 from __future__ import annotations
 
@@ -18,26 +18,34 @@ from quadgen.io.atomic import write_text
 from quadgen.io.inputs import seed
 from quadgen.io.outputs import check_output_dir
 from quadgen.model.params import load_params
-from quadgen.sim.backend import load_backend
-from quadgen.sim.cli_options import (
+from quadgen.sim.conditions.cli_options import (
     add_params_option,
     add_plant_params_option,
     add_scenario_option,
     add_trajectory_option,
 )
-from quadgen.sim.controller_log import ControllerLog
-from quadgen.sim.divergence import EXIT_DIVERGED
-from quadgen.sim.env import make_flight
-from quadgen.sim.flight_outputs import OUTPUT_NAMES, write_flight_outputs
-from quadgen.sim.gains_file import load_gains
-from quadgen.sim.input_envelope import check_flight_inputs
-from quadgen.sim.metrics import FlightMetrics
-from quadgen.sim.params_record import params_note, params_summary, params_toml
-from quadgen.sim.plant_params import load_plant_params, mismatch_backend, plant_toml
-from quadgen.sim.run_record import RUN_JSON, command_line, controller_name, finish_run, quadgen_version, start_run
-from quadgen.sim.runner import fly
-from quadgen.sim.scenarios import get_scenario
-from quadgen.sim.user_inputs import flight_trajectory, is_paper_task
+from quadgen.sim.conditions.gains_file import load_gains
+from quadgen.sim.conditions.input_envelope import check_flight_inputs
+from quadgen.sim.conditions.params_record import params_note, params_summary, params_toml
+from quadgen.sim.conditions.plant_params import load_plant_params, plant_toml
+from quadgen.sim.conditions.scenarios import get_scenario
+from quadgen.sim.conditions.user_inputs import flight_trajectory, is_paper_task
+from quadgen.sim.engine.backend import load_backend
+from quadgen.sim.engine.controller_log import ControllerLog
+from quadgen.sim.engine.divergence import EXIT_DIVERGED
+from quadgen.sim.engine.flight import mismatch_backend
+from quadgen.sim.engine.runner import fly
+from quadgen.sim.learning.env import make_flight
+from quadgen.sim.scoring.flight_outputs import OUTPUT_NAMES, write_flight_outputs
+from quadgen.sim.scoring.metrics import FlightMetrics
+from quadgen.sim.scoring.run_record import (
+    RUN_JSON,
+    command_line,
+    controller_name,
+    finish_run,
+    quadgen_version,
+    start_run,
+)
 
 __all__ = ["simulate_main"]
 

@@ -23,11 +23,11 @@ from quadgen.model.params import load_params, read_toml
 from quadgen.rl.config import ConfigError, TrainConfig, config_from_dict, load_train_config
 from quadgen.rl.shipped import shipped
 from quadgen.rl.training_task import warm_start_action
-from quadgen.sim.env import REWARDS
-from quadgen.sim.gains_file import load_gains
-from quadgen.sim.scenario_config import ScenarioError
-from quadgen.sim.scenario_files import scenario_from_table
-from quadgen.sim.scenarios import get_scenario
+from quadgen.sim.conditions.gains_file import load_gains
+from quadgen.sim.conditions.scenario_config import ScenarioError
+from quadgen.sim.conditions.scenario_files import scenario_from_table
+from quadgen.sim.conditions.scenarios import get_scenario
+from quadgen.sim.learning.env import REWARDS
 from quadgen.sweep.spec import SearchDim, SweepError, SweepSpec
 
 _SAFE = re.compile(r"[^A-Za-z0-9._=+-]")
@@ -93,7 +93,7 @@ def _is_file(text: str) -> bool:
 
 def _scenario(spec: SweepSpec, entry: str) -> dict[str, Any]:
     """``{"label", "name"}`` for a named scenario, ``{"label", "base", "table", "file"}`` for a scenario file
-    (the file's keys, read again on the worker by :func:`quadgen.sim.scenario_files.scenario_from_table`)."""
+    (the file's keys, read again on the worker by :func:`quadgen.sim.conditions.scenario_files.scenario_from_table`)."""
     if not _is_file(entry):
         try:
             scen = get_scenario(entry)

@@ -14,7 +14,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from quadgen.sim.rewards import DEFAULT_REWARD
+from quadgen.sim.learning.rewards import DEFAULT_REWARD
 
 EVALUATION_KINDS = ("table",)
 CHECKPOINTS = ("best", "last")

@@ -18,9 +18,9 @@ import numpy as np
 
 from quadgen.model import layout
 from quadgen.model.params import Params
-from quadgen.sim.env import make_flight
-from quadgen.sim.metrics import rmse
-from quadgen.sim.runner import fly
+from quadgen.sim.engine.runner import fly
+from quadgen.sim.learning.env import make_flight
+from quadgen.sim.scoring.metrics import rmse
 
 __all__ = ["UNITS", "StaticOptimum", "optimize_static_gains"]
 
@@ -54,7 +54,7 @@ def optimize_static_gains(params: Params, scenario: str = "nominal", seeds: Sequ
                           popsize: int = 10, max_iter: int = 25, sigma0: float = 0.4, seed: int = 0,
                           backend: str = "c", verbose: bool = True, trajectory="paper", plant=None) -> StaticOptimum:
     """CMA-ES on the box [-1, 1]^5; returns the best static action found and its cost (``plant``: a
-    :class:`quadgen.sim.plant_params.PlantSpec` of a simulated vehicle that differs from the model)."""
+    :class:`quadgen.sim.conditions.plant_params.PlantSpec` of a simulated vehicle that differs from the model)."""
     import cma
 
     t0 = time.perf_counter()

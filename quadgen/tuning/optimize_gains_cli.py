@@ -16,13 +16,13 @@ from quadgen.io.inputs import check_batch, positive_int, seed, seed_count
 from quadgen.io.outputs import check_output_file
 from quadgen.model import layout
 from quadgen.model.params import load_params
-from quadgen.sim.cli_options import add_params_option, add_plant_params_option, add_scenario_option
-from quadgen.sim.gains_file import save_gains
-from quadgen.sim.input_envelope import add_force_option, check_flight_inputs
-from quadgen.sim.params_record import params_note, params_summary
-from quadgen.sim.plant_params import load_plant_params
-from quadgen.sim.scenarios import get_scenario
-from quadgen.sim.user_inputs import flight_trajectory
+from quadgen.sim.conditions.cli_options import add_params_option, add_plant_params_option, add_scenario_option
+from quadgen.sim.conditions.gains_file import save_gains
+from quadgen.sim.conditions.input_envelope import add_force_option, check_flight_inputs
+from quadgen.sim.conditions.params_record import params_note, params_summary
+from quadgen.sim.conditions.plant_params import load_plant_params
+from quadgen.sim.conditions.scenarios import get_scenario
+from quadgen.sim.conditions.user_inputs import flight_trajectory
 from quadgen.tuning.optimize_gains import UNITS, optimize_static_gains
 
 __all__ = ["optimize_gains_main"]

@@ -21,7 +21,7 @@ from quadgen.logs.identify_report import identify_log
 from quadgen.logs.segments import Window
 from quadgen.model.params import Params, ParamsError, params_from_dict
 from quadgen.model.vehicle_file import VehicleFile
-from quadgen.sim.params_record import params_dict
+from quadgen.sim.conditions.params_record import params_dict
 
 #: Largest relative one-sigma uncertainty of an identified quantity (above: not identified).
 MAX_REL_SIGMA = 0.25

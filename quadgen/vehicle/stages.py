@@ -15,7 +15,7 @@ from quadgen.logs.segments import Window
 from quadgen.model.params import DEPLOYED, Params, load_controller
 from quadgen.model.vehicle_file import load_vehicle_file, vehicle_toml
 from quadgen.px4.vehicle import stock_allocation
-from quadgen.sim.params_record import params_toml
+from quadgen.sim.conditions.params_record import params_toml
 from quadgen.vehicle.fit import fit_vehicle
 from quadgen.vehicle.pipeline import Stage
 

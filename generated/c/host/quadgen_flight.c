@@ -71,7 +71,7 @@ static void qg_step_1(double *x, double *m, double *c, const double *r, size_t s
     }
     qg_measure(1, xm, x, nz, snz);
     quadgen_host_controller_step(c, xm, r, g, P, c, T, aux);
-    /* The motor law, eq (M3) (the registry's motor_step), as quadgen.sim.flight.PlantMismatch. */
+    /* The motor law, eq (M3) (the registry's motor_step), as quadgen.sim.engine.flight.PlantMismatch. */
     quadgen_host_motor_step(m, T, lag, m);
     quadgen_host_plant_step(x, m, dd, pP, x);
 }

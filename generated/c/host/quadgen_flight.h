@@ -5,7 +5,7 @@
  * (controller on the measured state x + noise, motor lag, RK4 plant, ground contact), or, where the
  * simulated vehicle differs from the controller's model (plant_P != NULL), controller_step with P,
  * the motor law motor_step (eq M3 of docs/spec.md) and plant_step with plant_P: the same two-call step as
- * quadgen.sim.flight.PlantMismatch.  The per-step inputs come from buffers: the reference table, the
+ * quadgen.sim.engine.flight.PlantMismatch.  The per-step inputs come from buffers: the reference table, the
  * disturbance d and the measurement noise of every step (drawn beforehand by the caller), so one call
  * flies what the caller's loop would fly step by step, bit for bit.
  *

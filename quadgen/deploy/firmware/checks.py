@@ -39,7 +39,7 @@ from quadgen.deploy.firmware.toolchain import cross_compile, double_symbols, max
 from quadgen.deploy.firmware.vectors import autopilot_inputs, controller_inputs
 from quadgen.model import layout
 from quadgen.model.observation import KINDS
-from quadgen.sim.backend import load_backend
+from quadgen.sim.engine.backend import load_backend
 
 __all__ = ["CheckResult", "FirmwareCheck", "actor_check", "autopilot_checks", "controller_check", "default_checks",
            "run_check"]
@@ -223,7 +223,7 @@ def controller_check(n_vectors: int = 256) -> FirmwareCheck | None:
 
     Golden vectors from Python (`controller_inputs`); the host reference runs the rendered
     harness_controller.c + generated/c/quadgen_controller.c compiled with the host gcc; the float64
-    figure compares with the double host backend (the CasADi model, quadgen.sim.backend "c").
+    figure compares with the double host backend (the CasADi model, quadgen.sim.engine.backend "c").
     None while generated/c/quadgen_controller.c does not exist.
     """
     if not (_generated_c_dir() / "quadgen_controller.c").is_file():

@@ -11,7 +11,7 @@ import numpy as np
 from quadgen.deploy.firmware.adapters import AUTOPILOT, CONTROLLER
 from quadgen.model import layout
 from quadgen.model.params import load_params
-from quadgen.sim.backend import load_backend
+from quadgen.sim.engine.backend import load_backend
 
 __all__ = ["AUTOPILOT_N_IN", "AUTOPILOT_N_OUT", "CONTROLLER_N_IN", "CONTROLLER_N_OUT", "autopilot_inputs",
            "controller_inputs"]

@@ -1,6 +1,6 @@
 """Reference trajectories: position (NED) and yaw as functions of time.
 
-Every trajectory is a :class:`~quadgen.sim.trajectory_base.Trajectory`: a ``duration`` (s) and
+Every trajectory is a :class:`~quadgen.sim.reference.trajectory_base.Trajectory`: a ``duration`` (s) and
 ``reference(t)`` returning an ``(len(t), 4)`` array ``[x_r, y_r, z_r, psi_r]`` in the layout
 :data:`quadgen.model.layout.REF`.
 Positions are NED (docs/spec.md section 1): z points down, so an altitude h above the ground is ``z_r = -h``.
@@ -13,7 +13,7 @@ Built in (:func:`get_trajectory`):
 - ``helix``: the climbing circle of the authors' earlier paper (Sonmez et al. 2024), with the
   documented defaults of :class:`HelixParams` (the paper gives none).
 - ``circle``, ``circle_heading`` (yaw following the path), ``figure8``, ``figure8_heading``,
-  ``waypoints``: the smooth (C2) families of :mod:`quadgen.sim.trajectory_families` with the paper's
+  ``waypoints``: the smooth (C2) families of :mod:`quadgen.sim.reference.trajectory_families` with the paper's
   phase durations (generators with parameters: radius, speed, size, loops, random waypoints).
 
 User trajectories: :class:`CsvTrajectory` (a CSV of ``t, x, y, z, yaw``) and
@@ -35,8 +35,8 @@ from tqdm import tqdm
 
 from quadgen.model.params import Trajectory as TrajectoryParams
 from quadgen.model.params import load_params
-from quadgen.sim.trajectory_base import Trajectory, TrajectoryError, as_times
-from quadgen.sim.trajectory_families import FAMILIES, named_family
+from quadgen.sim.reference.trajectory_base import Trajectory, TrajectoryError, as_times
+from quadgen.sim.reference.trajectory_families import FAMILIES, named_family
 
 __all__ = [
     "CallableTrajectory",
@@ -571,7 +571,7 @@ def _family(name: str) -> Callable[[Any], Trajectory]:
     return make
 
 
-#: The named trajectories of the smooth families (quadgen.sim.trajectory_families.FAMILIES, derived from
+#: The named trajectories of the smooth families (quadgen.sim.reference.trajectory_families.FAMILIES, derived from
 #: its REGISTRY).
 _BUILTIN.update({name: _family(name) for name in FAMILIES})
 

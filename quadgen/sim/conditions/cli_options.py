@@ -1,6 +1,7 @@
 """The options several commands take that name the simulator's registries, declared once: ``--scenario``
 and ``--trajectory`` (one help text each, the names listed in it from
-:func:`quadgen.sim.scenarios.scenario_names` and :func:`quadgen.sim.trajectories.trajectory_names`).
+:func:`quadgen.sim.conditions.scenarios.scenario_names` and
+:func:`quadgen.sim.reference.trajectories.trajectory_names`).
 
 ``--params`` and ``--plant-params`` are declared in :mod:`quadgen.io.cli_options` (they need no
 registry, so ``quadgen codegen`` takes them without importing the simulator) and re-exported here, so
@@ -14,8 +15,8 @@ from __future__ import annotations
 import argparse
 
 from quadgen.io.cli_options import PARAMS_HELP, PLANT_PARAMS_HELP, add_params_option, add_plant_params_option
-from quadgen.sim.scenarios import scenario_names
-from quadgen.sim.trajectories import trajectory_names
+from quadgen.sim.conditions.scenarios import scenario_names
+from quadgen.sim.reference.trajectories import trajectory_names
 
 __all__ = ["PARAMS_HELP", "PLANT_PARAMS_HELP", "SCENARIO_HELP", "TRAJECTORY_HELP", "add_params_option",
            "add_plant_params_option", "add_scenario_option", "add_trajectory_option"]

@@ -21,9 +21,7 @@ from __future__ import annotations
 
 import ctypes
 import functools
-import importlib.util
 import json
-import sys
 from abc import ABC, abstractmethod
 from collections.abc import Callable
 from functools import lru_cache
@@ -35,7 +33,7 @@ import numpy as np
 
 from quadgen.codegen import cbuild
 from quadgen.codegen.cload import load_library
-from quadgen.codegen.paths import generated_dir
+from quadgen.codegen.pyload import GeneratedCodeMissing, generated_file, load_python
 from quadgen.model import build, layout
 from quadgen.model.params import Params, load_params
 
@@ -161,13 +159,10 @@ class CasadiBackend(Backend):
 
 @lru_cache(maxsize=4)
 def _load_module(path: Path) -> ModuleType:
-    spec = importlib.util.spec_from_file_location("quadgen_generated_sim", path)
-    if spec is None or spec.loader is None:  # pragma: no cover - a .py path always has a loader
-        raise BackendError(f"cannot import {path}")
-    mod = importlib.util.module_from_spec(spec)
-    sys.modules.setdefault("quadgen_generated_sim", mod)
-    spec.loader.exec_module(mod)
-    return mod
+    try:
+        return load_python(path)
+    except ImportError as exc:  # pragma: no cover - a .py path always has a loader
+        raise BackendError(str(exc)) from exc
 
 
 class NumpyBackend(Backend):
@@ -189,13 +184,10 @@ class NumpyBackend(Backend):
 
 
 def _generated(rel: str) -> Path:
-    path = generated_dir() / rel
-    if not path.exists():
-        raise BackendError(
-            f"generated code not found: {path}; run `make codegen` (python -m quadgen.codegen) in a "
-            "quadgen checkout, or set QUADGEN_GENERATED_DIR to a generated/ tree"
-        )
-    return path
+    try:
+        return generated_file(rel)
+    except GeneratedCodeMissing as exc:
+        raise BackendError(str(exc)) from exc
 
 
 def host_library(openmp: bool = False, exact: bool = True) -> Path:
@@ -276,7 +268,7 @@ class PreparedCall:
 
 class CBackend(Backend):
     """The generated host C (double), one ctypes call per batch; :meth:`flight_run` flies many
-    controller steps in one call (the generated flight loop, :mod:`quadgen.sim.flight_loop`)."""
+    controller steps in one call (the generated flight loop, :mod:`quadgen.sim.engine.flight_loop`)."""
 
     name = "c"
 

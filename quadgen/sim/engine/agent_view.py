@@ -6,7 +6,7 @@ controller steps) and, around it, what the agent gives and gets: the full gain v
 attitude errors, the eq (26) reward and the checks of the environment.  :class:`AgentView` makes
 each of these one ctypes call of the generated C (generated/c/host/quadgen_flight.c,
 ``quadgen_flight_observe``: the registry's ``observation_<kind>``, ``wrap_angle`` and ``reward``
-batch functions, the same that :meth:`quadgen.sim.flight.BatchedFlight._result` calls one by one, so
+batch functions, the same that :meth:`quadgen.sim.engine.flight.BatchedFlight._result` calls one by one, so
 the results are bit for bit theirs).
 
 The outputs are fresh arrays for every agent step (a caller may keep them), cut from blocks that
@@ -106,7 +106,7 @@ def _strides(a: np.ndarray, k: int) -> tuple[np.ndarray, int, int]:
 
 
 #: The arrays of one agent step, in the order :meth:`AgentView.step_outputs` returns them (the fields of
-#: :class:`quadgen.sim.flight.AgentStepResult`): the view's outputs and the records the flight loop writes.
+#: :class:`quadgen.sim.engine.flight.AgentStepResult`): the view's outputs and the records the flight loop writes.
 STEP_FIELDS: tuple[str, ...] = ("obs", "e_eta", "err_norm", "x", "ref", "saturated", "thrust", "reward", "obs_f32",
                                 "diverged")
 

@@ -24,13 +24,13 @@ one).  Every range is ``[low, high]`` and drawn uniformly, independently per veh
 
 Wind parts (mean wind, turbulence, gusts) that are on turn the rotor drag on for that vehicle (the
 plant feels wind only through it).  The vehicle's mass and inertia go into a per-vehicle plant P
-(:meth:`quadgen.sim.flight.BatchedFlight.set_plant`): the controller keeps the model's.
+(:meth:`quadgen.sim.engine.flight.BatchedFlight.set_plant`): the controller keeps the model's.
 
-Trajectories: one :class:`~quadgen.sim.flight.BatchedFlight` flies one trajectory, so the vehicles'
-references are a per-vehicle table (:meth:`~quadgen.sim.flight.BatchedFlight.set_reference_table`)
+Trajectories: one :class:`~quadgen.sim.engine.flight.BatchedFlight` flies one trajectory, so the vehicles'
+references are a per-vehicle table (:meth:`~quadgen.sim.engine.flight.BatchedFlight.set_reference_table`)
 rebuilt at each reset, every family on the paper's phases (45 s: take-off, hover, 20 s of path, hover,
 landing), so that all vehicles end their episode together as the next-step autoreset requires.  The
-families are those of quadgen.sim.trajectory_families.REGISTRY: each entry's generator builds the
+families are those of quadgen.sim.reference.trajectory_families.REGISTRY: each entry's generator builds the
 vehicle's trajectory and its ``draw`` says which of the ranges above shape it (``radius_m``,
 ``size_m``, ``legs``); yaw and speed are drawn for every family.
 
@@ -50,11 +50,11 @@ from typing import Any, Final
 import numpy as np
 
 from quadgen.model import layout
-from quadgen.sim import trajectory_families as tf
-from quadgen.sim.scenario_config import FACTORS, EpisodeOverrides, ScenarioConfig, ScenarioError
-from quadgen.sim.scenario_files import scenario_from_table
-from quadgen.sim.scenarios import get_scenario
-from quadgen.sim.trajectory_base import TrajectoryError
+from quadgen.sim.conditions.scenario_config import FACTORS, EpisodeOverrides, ScenarioConfig, ScenarioError
+from quadgen.sim.conditions.scenario_files import scenario_from_table
+from quadgen.sim.conditions.scenarios import get_scenario
+from quadgen.sim.reference import trajectory_families as tf
+from quadgen.sim.reference.trajectory_base import TrajectoryError
 
 __all__ = ["FAMILIES", "PARTS", "RANDOMIZE_KEY", "Draw", "DomainRandomizer", "RandomizeConfig",
            "randomize_from_dict"]
@@ -62,7 +62,7 @@ __all__ = ["FAMILIES", "PARTS", "RANDOMIZE_KEY", "Draw", "DomainRandomizer", "Ra
 #: Spawn key of the randomisation generator (the disturbance process uses 1-4).
 RANDOMIZE_KEY: Final[int] = 7
 #: Trajectory families a vehicle may draw: the run's own trajectory and the smooth families of
-#: quadgen.sim.trajectory_families.REGISTRY.
+#: quadgen.sim.reference.trajectory_families.REGISTRY.
 FAMILIES: Final[tuple[str, ...]] = ("paper", *tf.REGISTRY)
 #: Disturbance parts of a scenario (switches of ScenarioConfig; ``motor_lag``: a motor time constant
 #: above 0, the scenario's or the vehicle's) and the factors of their magnitudes.

@@ -4,7 +4,7 @@ Each block produces part of the plant disturbance vector ``d`` (:data:`quadgen.m
 wind_n, wind_e, wind_d, drag_xy, drag_z, rotor_inertia, f_n, f_e, f_d), of the measurement noise
 (an ``(N, 12)`` array in the :data:`quadgen.model.layout.STATE` layout, added to the true state to
 form the controller's measurement).  Random blocks take their standard
-normal draws as arguments, so the caller (:class:`quadgen.sim.disturbance_process.DisturbanceProcess`) owns
+normal draws as arguments, so the caller (:class:`quadgen.sim.conditions.disturbance_process.DisturbanceProcess`) owns
 the per-vehicle generators and can draw many controller steps at once.
 
 Models and default magnitudes (the sources are cited where each constant is defined):

@@ -42,8 +42,8 @@ import numpy as np
 
 from quadgen.model.params import Trajectory as TrajectoryParams
 from quadgen.model.params import load_params
-from quadgen.sim.angles import wrap
-from quadgen.sim.trajectory_base import Trajectory, TrajectoryError, as_times
+from quadgen.sim.reference.angles import wrap
+from quadgen.sim.reference.trajectory_base import Trajectory, TrajectoryError, as_times
 
 __all__ = ["FAMILIES", "REGISTRY", "Family", "SmoothPathTrajectory", "circle_trajectory", "family_names",
            "figure8_trajectory", "named_family", "random_waypoint_trajectory"]
@@ -264,7 +264,7 @@ def random_waypoint_trajectory(seed: int = 0, legs: int = 5, speed_mps: float = 
                                 length_m=length, **ph)
 
 
-#: The uniform in [0, 1) of a named draw of one vehicle's episode (quadgen.sim.randomize: ``"radius"``,
+#: The uniform in [0, 1) of a named draw of one vehicle's episode (quadgen.sim.learning.randomize: ``"radius"``,
 #: ``"size"``, ``"legs"``, ``"seed"``, ...).
 Uniform = Callable[[str], float]
 
@@ -298,7 +298,7 @@ class Family:
     - ``representative``: the one of them a study that flies one trajectory per family flies (the
       robustness matrix, :data:`quadgen.robustness.matrix.TRAJECTORIES`);
     - ``draw(u, ranges)``: the keywords of the family's own shape that a vehicle draws per episode
-      (quadgen.sim.randomize; ``u(name)`` the episode's uniform of that name, ``ranges`` the
+      (quadgen.sim.learning.randomize; ``u(name)`` the episode's uniform of that name, ``ranges`` the
       ``[randomize]`` table's ``[low, high]`` ranges by key); yaw and speed are drawn for every family.
     """
 
@@ -310,7 +310,7 @@ class Family:
 
 #: The smooth families by name: the one list of them (docs/architecture.md, "Registries").  The named
 #: trajectories (:data:`FAMILIES`, ``get_trajectory``), the families a vehicle may draw
-#: (``quadgen.sim.randomize.FAMILIES``) and the robustness matrix's trajectories are derived from it.
+#: (``quadgen.sim.learning.randomize.FAMILIES``) and the robustness matrix's trajectories are derived from it.
 REGISTRY: dict[str, Family] = {
     "circle": Family(circle_trajectory, {"circle": {}, "circle_heading": {"yaw": "path"}}, "circle_heading",
                      _draw_circle),

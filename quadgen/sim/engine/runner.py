@@ -1,7 +1,7 @@
 """Fly whole episodes and log them: one place for `simulate`, `evaluate`, `optimize-gains` and tests.
 
 Every flight is checked against the flight envelope here, once, whichever backend flew it
-(:mod:`quadgen.sim.divergence`): :attr:`FlightLog.divergence` says, per vehicle, where it diverged."""
+(:mod:`quadgen.sim.engine.divergence`): :attr:`FlightLog.divergence` says, per vehicle, where it diverged."""
 
 from __future__ import annotations
 
@@ -12,8 +12,8 @@ import numpy as np
 
 from quadgen.model import layout
 from quadgen.model.guard import GUARD_STATE_INIT
-from quadgen.sim.divergence import Divergence, divergences
-from quadgen.sim.flight import BatchedFlight
+from quadgen.sim.engine.divergence import Divergence, divergences
+from quadgen.sim.engine.flight import BatchedFlight
 
 #: A policy maps observations (N, 12) to actions (N, 5) in [-1, 1]; one with an ``observation``
 #: attribute (an observation kind, layout.OBSERVATIONS) gets that kind's observation.
@@ -33,7 +33,7 @@ class FlightLog:
     thrust: np.ndarray     # (T, N, 4) last motor command of each agent step
     saturated: np.ndarray  # (T, N) fraction of controller steps with a motor at a limit
     meta: dict = field(default_factory=dict)
-    #: Per vehicle, where its flight left the flight envelope (None: it did not; quadgen.sim.divergence).
+    #: Per vehicle, where its flight left the flight envelope (None: it did not; quadgen.sim.engine.divergence).
     divergence: list[Divergence | None] = field(default_factory=list)
 
     @property

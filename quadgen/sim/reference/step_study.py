@@ -8,7 +8,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from quadgen.sim.trajectories import CsvTrajectory
+from quadgen.sim.reference.trajectories import CsvTrajectory
 
 #: A step is reached when the vehicle is this close to the corner for good.
 STEP_RADIUS_M = 0.3

@@ -18,12 +18,12 @@ reference (all of one duration, so the episode still ends for every vehicle toge
 randomisation uses to fly different trajectories in one batch.
 
 The flight loop.  On the C backend the controller steps of an agent step run in the generated flight
-loop (:mod:`quadgen.sim.flight_loop`, generated/c/host/quadgen_flight.c): one call per agent step, or
+loop (:mod:`quadgen.sim.engine.flight_loop`, generated/c/host/quadgen_flight.c): one call per agent step, or
 with the gains held (:meth:`BatchedFlight.agent_steps`) one per block of disturbances (a whole episode
 where nothing is random).  It flies bit for bit what the loop in Python over ``closed_loop_step``
 flies, the readable reference that the NumPy and CasADi backends (and ``loop = "python"``) take.
 There the gain law and the end-of-step view (observation, errors, eq (26) reward) are one C call each
-too (:mod:`quadgen.sim.agent_view`), with the same results as :meth:`BatchedFlight._result`'s calls.
+too (:mod:`quadgen.sim.engine.agent_view`), with the same results as :meth:`BatchedFlight._result`'s calls.
 """
 
 from __future__ import annotations
@@ -36,10 +36,11 @@ import numpy as np
 
 from quadgen.model import layout
 from quadgen.model.params import Params
-from quadgen.sim.agent_view import AgentView
-from quadgen.sim.backend import load_backend
-from quadgen.sim.disturbance_process import DisturbanceProcess
-from quadgen.sim.flight_loop import CFlightLoop, Records, supports
+from quadgen.sim.conditions.disturbance_process import DisturbanceProcess
+from quadgen.sim.conditions.plant_params import PlantSpec
+from quadgen.sim.engine.agent_view import AgentView
+from quadgen.sim.engine.backend import load_backend
+from quadgen.sim.engine.flight_loop import CFlightLoop, Records, supports
 
 _ETA = slice(6, 9)
 _E_ETA = slice(layout.AUX.index("e_phi"), layout.AUX.index("e_psi") + 1)
@@ -254,7 +255,7 @@ class BatchedFlight:
 
     # ------------------------------------------------------------------ the C flight loop
     def _view(self) -> AgentView | None:
-        """The C gain law and end-of-step view (:mod:`quadgen.sim.agent_view`) where the C flight loop flies,
+        """The C gain law and end-of-step view (:mod:`quadgen.sim.engine.agent_view`) where the C flight loop flies,
         else None (the loop in Python calls every registry function through the backend)."""
         if self._c_loop() is None:
             return None
@@ -279,7 +280,7 @@ class BatchedFlight:
 
     def _agent_step_c(self, loop: CFlightLoop) -> AgentStepResult:
         """One agent step in the C flight loop (one call per segment of disturbances, one where nothing is
-        random) and its end-of-step view in one more call (:class:`quadgen.sim.agent_view.AgentView`):
+        random) and its end-of-step view in one more call (:class:`quadgen.sim.engine.agent_view.AgentView`):
         what :meth:`_result` computes from the records, bit for bit, without the per-array Python."""
         self._bind_c(loop)
         view = self._view_c if self._view_c is not None else self._view()
@@ -334,7 +335,7 @@ class BatchedFlight:
 
     def _results(self, rec: Records, k0: int) -> list[AgentStepResult]:
         """:meth:`_result` of every agent step recorded after controller step ``k0``, in one call of the
-        generated view (observation, wrap, norm, reward; :class:`quadgen.sim.agent_view.AgentView`)."""
+        generated view (observation, wrap, norm, reward; :class:`quadgen.sim.engine.agent_view.AgentView`)."""
         count = rec.sat.shape[0]
         view = self._view()
         assert view is not None
@@ -384,3 +385,14 @@ class BatchedFlight:
                                thrust=thrust, reward=self.backend.reward(err[:, None]).ravel(),  # eq (26), generated
                                obs_f32=np.nan_to_num(obs, nan=0.0, posinf=0.0, neginf=0.0).astype(np.float32),
                                diverged=~np.isfinite(err) | ~np.all(np.isfinite(x), axis=1))
+
+
+def mismatch_backend(backend: Any, plant: PlantSpec | None) -> Any:
+    """``backend`` itself when the plant has the controller's P, else a
+    :class:`PlantMismatch` of it and a backend of the same kind bound to the plant's P
+    (what a controller log wraps, so that it records the two-call step)."""
+    if plant is None or np.array_equal(plant.params.to_vector(), np.asarray(backend.P)):
+        return backend
+
+    return PlantMismatch(backend, load_backend(backend.name, plant.params, threads=getattr(backend, "threads", 1),
+                                               exact=getattr(backend, "exact", True)))

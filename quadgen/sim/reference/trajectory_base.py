@@ -1,6 +1,6 @@
 """What every reference trajectory is (:class:`Trajectory`: position (NED) and yaw as functions of
 time, docs/spec.md section 1) and the error a bad one raises.  The trajectories themselves are in
-:mod:`quadgen.sim.trajectories` and :mod:`quadgen.sim.trajectory_families`.
+:mod:`quadgen.sim.reference.trajectories` and :mod:`quadgen.sim.reference.trajectory_families`.
 """
 
 from __future__ import annotations

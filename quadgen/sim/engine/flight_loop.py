@@ -1,9 +1,10 @@
-"""The generated flight loop (generated/c/host/quadgen_flight.c) flying a :class:`~quadgen.sim.flight.BatchedFlight`.
+"""The generated flight loop (generated/c/host/quadgen_flight.c) flying a
+:class:`~quadgen.sim.engine.flight.BatchedFlight`.
 
 One call flies a segment of controller steps of every vehicle with the gains held: the reference
 rows, the disturbances and the measurement noise of the whole segment go to C as buffers (the
 disturbance process draws them in numpy,
-:meth:`~quadgen.sim.disturbance_process.DisturbanceProcess.segment`), the state stays in C for the
+:meth:`~quadgen.sim.conditions.disturbance_process.DisturbanceProcess.segment`), the state stays in C for the
 segment, and the state, noise, thrust command, aux outputs and saturation share at the end of each
 agent step come back as :class:`Records`.  A segment ends where a block of disturbances ends (the
 Dryden scales of the next block come from the state there), so a scenario without turbulence flies a
@@ -27,7 +28,7 @@ from typing import Any
 import numpy as np
 
 from quadgen.model import layout
-from quadgen.sim.backend import CBackend, FlightArgs
+from quadgen.sim.engine.backend import CBackend, FlightArgs
 
 __all__ = ["CFlightLoop", "Records", "supports"]
 

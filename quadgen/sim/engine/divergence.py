@@ -1,7 +1,7 @@
 """A flight that left the flight envelope has diverged: where, when and why (docs/plausibility.md).
 
 :func:`divergences` checks the logged agent-rate samples of a batched flight (every vehicle, every
-agent step, 20 Hz: what :func:`quadgen.sim.runner.fly` records for every backend) against
+agent step, 20 Hz: what :func:`quadgen.sim.engine.runner.fly` records for every backend) against
 :data:`quadgen.model.plausibility.FLIGHT_BOUNDS`: a state or attitude error that is not finite, a
 tilt of the thrust axis beyond 90 degrees, a distance from the reference beyond 100 m or a speed
 beyond 100 m/s.  The first sample outside gives the time and the reason(s); a flight that never
@@ -18,7 +18,7 @@ from typing import Any, Final
 import numpy as np
 
 from quadgen.model.plausibility import FLIGHT_BOUNDS
-from quadgen.sim.step_study import tilt_deg
+from quadgen.sim.reference.step_study import tilt_deg
 
 __all__ = ["EXIT_DIVERGED", "Divergence", "divergences", "summary_line"]
 

@@ -1,4 +1,5 @@
-"""Scenario files: every disturbance magnitude of a :class:`~quadgen.sim.scenario_config.ScenarioConfig` in TOML.
+"""Scenario files: every disturbance magnitude of a :class:`~quadgen.sim.conditions.scenario_config.ScenarioConfig`
+in TOML.
 
 A scenario file holds the fields of ``ScenarioConfig`` as top-level keys (any subset: a key not given
 keeps the field's default, all disturbances off, or with ``base = "NAME"`` that named scenario's
@@ -36,8 +37,8 @@ from typing import Any
 
 from quadgen.data import artefacts
 from quadgen.model.params import read_toml
-from quadgen.sim.disturbances import Gust
-from quadgen.sim.scenario_config import ScenarioConfig, ScenarioError
+from quadgen.sim.conditions.disturbances import Gust
+from quadgen.sim.conditions.scenario_config import ScenarioConfig, ScenarioError
 
 __all__ = ["SCENARIO_KEYS", "read_scenario_file", "scenario_from_table", "scenario_toml", "shipped_scenarios"]
 

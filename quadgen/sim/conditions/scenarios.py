@@ -1,9 +1,9 @@
 """Disturbance scenarios by name (docs/spec.md section 7).
 
-A :class:`~quadgen.sim.scenario_config.ScenarioConfig` switches each disturbance on or off and holds
-its magnitudes (defaults and their sources: :mod:`quadgen.sim.disturbances`).  Named scenarios
+A :class:`~quadgen.sim.conditions.scenario_config.ScenarioConfig` switches each disturbance on or off and holds
+its magnitudes (defaults and their sources: :mod:`quadgen.sim.conditions.disturbances`).  Named scenarios
 (:func:`get_scenario`) are TOML files shipped in ``quadgen/data/scenarios/``
-(:mod:`quadgen.sim.scenario_files`; a user's file is given by its path wherever a scenario name is
+(:mod:`quadgen.sim.conditions.scenario_files`; a user's file is given by its path wherever a scenario name is
 taken):
 
 - ``nominal``: everything off (the paper's training conditions).
@@ -20,7 +20,7 @@ taken):
 - ``wind3``, ``wind5``: ``wind`` with a mean wind of 3 and 5 m/s; ``motor_lag25``, ``motor_lag50``:
   tau = 25 and 50 ms; ``gps_walk``: the GPS random walk without a bias (the robustness matrix).
 
-:class:`quadgen.sim.disturbance_process.DisturbanceProcess` turns a scenario into the disturbances
+:class:`quadgen.sim.conditions.disturbance_process.DisturbanceProcess` turns a scenario into the disturbances
 the simulator flies.
 """
 
@@ -28,8 +28,8 @@ from __future__ import annotations
 
 from typing import Any
 
-from quadgen.sim.scenario_config import ScenarioConfig, ScenarioError
-from quadgen.sim.scenario_files import read_scenario_file, shipped_scenarios
+from quadgen.sim.conditions.scenario_config import ScenarioConfig, ScenarioError
+from quadgen.sim.conditions.scenario_files import read_scenario_file, shipped_scenarios
 
 __all__ = ["get_scenario", "scenario_names"]
 
@@ -54,7 +54,7 @@ def get_scenario(name: str | ScenarioConfig) -> ScenarioConfig:
     """A named scenario, or the scenario file at a path (a :class:`ScenarioConfig` is returned as is).
 
     A name is one of :func:`scenario_names`; anything ending in ``.toml`` or holding a path separator
-    is read as a scenario file (:func:`quadgen.sim.scenario_files.read_scenario_file`)."""
+    is read as a scenario file (:func:`quadgen.sim.conditions.scenario_files.read_scenario_file`)."""
     if isinstance(name, ScenarioConfig):
         return name
     if not isinstance(name, str):

@@ -1,4 +1,4 @@
-"""The analytic state of a take-off/circle/landing trajectory (the paper's task, quadgen.sim.trajectories):
+"""The analytic state of a take-off/circle/landing trajectory (the paper's task, quadgen.sim.reference.trajectories):
 position, velocity and acceleration at any time, the feed-forward an Offboard setpoint stream carries
 (the PX4 harness, quadgen/px4/reference.py, and quadgen sitl, quadgen/deploy/sitl_setpoints.py)."""
 
@@ -8,7 +8,7 @@ import math
 
 import numpy as np
 
-from quadgen.sim.trajectories import CircuitTrajectory
+from quadgen.sim.reference.trajectories import CircuitTrajectory
 
 
 def circuit_state(traj: CircuitTrajectory, t: np.ndarray | float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:

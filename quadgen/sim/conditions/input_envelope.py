@@ -19,7 +19,7 @@ import numpy as np
 
 from quadgen.model import plausibility
 from quadgen.model.params import Params, ParamsError
-from quadgen.sim.scenario_config import ScenarioError
+from quadgen.sim.conditions.scenario_config import ScenarioError
 
 __all__ = ["ENVELOPE_FORCE_HELP", "add_force_option", "check_flight_inputs", "check_gains", "check_scenario"]
 
@@ -42,7 +42,7 @@ def check_flight_inputs(params: Params, scenario: Any, scenario_name: str, plant
                         gains: np.ndarray | None = None, gains_source: str = "", force: bool = False) -> None:
     """Refuse (or with ``force`` note) the inputs beyond the envelope: ``params`` (``--params``), the
     ``scenario`` (a ScenarioConfig, as read: before a plant file adds its drag and lag), ``plant`` (a
-    :class:`quadgen.sim.plant_params.PlantSpec` or None), ``gains`` (a gain vector read from the file
+    :class:`quadgen.sim.conditions.plant_params.PlantSpec` or None), ``gains`` (a gain vector read from the file
     ``gains_source``, None for the manual gains)."""
     plausibility.refuse(plausibility.params_violations(params), str(params.source), ParamsError, force, _note)
     check_scenario(params, scenario, scenario_name, force)

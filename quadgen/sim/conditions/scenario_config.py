@@ -1,10 +1,11 @@
 """A disturbance scenario's configuration (docs/spec.md section 7): which disturbances are on and
-their magnitudes (:class:`ScenarioConfig`, defaults and their sources in :mod:`quadgen.sim.disturbances`),
+their magnitudes (:class:`ScenarioConfig`, defaults and their sources in :mod:`quadgen.sim.conditions.disturbances`),
 and the per-vehicle values that replace them for one episode (:class:`EpisodeOverrides`, domain
 randomisation).
 
-Named scenarios are looked up with :func:`quadgen.sim.scenarios.get_scenario`; a scenario in TOML is
-read by :mod:`quadgen.sim.scenario_files`; :class:`quadgen.sim.disturbance_process.DisturbanceProcess`
+Named scenarios are looked up with :func:`quadgen.sim.conditions.scenarios.get_scenario`; a scenario in TOML is
+read by :mod:`quadgen.sim.conditions.scenario_files`;
+:class:`quadgen.sim.conditions.disturbance_process.DisturbanceProcess`
 turns a configuration into the disturbances the simulator flies.
 """
 
@@ -16,8 +17,8 @@ from typing import Any, Final
 
 import numpy as np
 
-from quadgen.sim import disturbances as dist
-from quadgen.sim.disturbances import Gust
+from quadgen.sim.conditions import disturbances as dist
+from quadgen.sim.conditions.disturbances import Gust
 
 __all__ = ["DEFAULT_GUSTS", "FACTORS", "EpisodeOverrides", "ScenarioConfig", "ScenarioError"]
 
@@ -105,7 +106,7 @@ class ScenarioConfig:
     (``[vehicle] motor_tau_s`` of the parameters, eq M1); None (the default) keeps the vehicle's, 0
     flies without lag.  The former pair ``motor_lag`` (switch) and ``motor_tau`` (time constant) is
     still read, as keyword arguments and in scenario tables (old files, checkpoints): ``motor_lag =
-    true`` gives ``motor_tau_s = motor_tau`` (default :data:`quadgen.sim.disturbances.MOTOR_TAU_S`),
+    true`` gives ``motor_tau_s = motor_tau`` (default :data:`quadgen.sim.conditions.disturbances.MOTOR_TAU_S`),
     ``false`` gives 0; a ``motor_tau`` alone changes the time constant of a lag that is on.
     """
 

@@ -26,20 +26,20 @@ from quadgen import register_envs
 from quadgen.io.lazy import lazy_attributes
 from quadgen.model import layout
 from quadgen.model.params import Params, load_params
-from quadgen.sim.backend import load_backend
-from quadgen.sim.flight import BatchedFlight, observation_kind
-from quadgen.sim.plant_params import PlantSpec
-from quadgen.sim.randomize import DomainRandomizer, RandomizeConfig, randomize_from_dict
-from quadgen.sim.rewards import DEFAULT_REWARD, REWARD_KINDS, check_reward, step_reward
-from quadgen.sim.scenarios import get_scenario
-from quadgen.sim.trajectories import get_trajectory
+from quadgen.sim.conditions.plant_params import PlantSpec
+from quadgen.sim.conditions.scenarios import get_scenario
+from quadgen.sim.engine.backend import load_backend
+from quadgen.sim.engine.flight import BatchedFlight, observation_kind
+from quadgen.sim.learning.randomize import DomainRandomizer, RandomizeConfig, randomize_from_dict
+from quadgen.sim.learning.rewards import DEFAULT_REWARD, REWARD_KINDS, check_reward, step_reward
+from quadgen.sim.reference.trajectories import get_trajectory
 
 #: What this module defines on first access (PEP 562), with gymnasium imported then (:func:`_gymnasium_classes`):
 #: the environments subclass gymnasium's, and the commands that never build one start without gymnasium.
 LAZY = ("GainTuningVecEnv", "GainTuningEnv", "OBS_SPACE", "ACT_SPACE")
 
 
-#: Rewards the vector environment offers: the names of quadgen.sim.rewards.REWARD_KINDS (the paper's eq 26,
+#: Rewards the vector environment offers: the names of quadgen.sim.learning.rewards.REWARD_KINDS (the paper's eq 26,
 #: the squared error, the squared error paired with a reference vehicle's; the default DEFAULT_REWARD).
 REWARDS: tuple[str, ...] = tuple(REWARD_KINDS)
 
@@ -60,7 +60,7 @@ def make_flight(params: Params | None, scenario: str | Any, trajectory: str | An
                 observation: str = "paper") -> BatchedFlight:
     """A BatchedFlight from names (or ready objects) of scenario, trajectory and backend
     (``feedforward``: fly the trajectory's velocity and acceleration too, as PX4 streams them;
-    ``plant``: a :class:`quadgen.sim.plant_params.PlantSpec` or Params of a simulated vehicle that
+    ``plant``: a :class:`quadgen.sim.conditions.plant_params.PlantSpec` or Params of a simulated vehicle that
     differs from the controller's model, None for the model itself)."""
     params = params or load_params()
     scen = get_scenario(scenario) if isinstance(scenario, str) else scenario
@@ -77,7 +77,7 @@ def make_flight(params: Params | None, scenario: str | Any, trajectory: str | An
 def _gymnasium_classes() -> dict[str, Any]:
     """Define the environments and their spaces: imports gymnasium, once, when one is first used.
 
-    Named and placed as if written at the top of this module (``quadgen.sim.env.GainTuningEnv``: the
+    Named and placed as if written at the top of this module (``quadgen.sim.learning.env.GainTuningEnv``: the
     entry point gymnasium's registry names) by :func:`~quadgen.io.lazy.lazy_attributes`."""
     import gymnasium as gym
     from gymnasium.vector import AutoresetMode, VectorEnv
@@ -96,8 +96,8 @@ def _gymnasium_classes() -> dict[str, Any]:
                      randomize: Any = None, observation: str = "paper") -> None:
             """``reference_action`` (5 numbers, default 0 = the manual gains): the fixed action of the
             reference vehicles of ``reward="paired_squared_error"``; ``plant``: a
-            :class:`quadgen.sim.plant_params.PlantSpec` of a simulated vehicle that differs from the model;
-            ``randomize``: a ``[randomize]`` table or :class:`quadgen.sim.randomize.RandomizeConfig`, the
+            :class:`quadgen.sim.conditions.plant_params.PlantSpec` of a simulated vehicle that differs from the model;
+            ``randomize``: a ``[randomize]`` table or :class:`quadgen.sim.learning.randomize.RandomizeConfig`, the
             conditions each vehicle draws per episode (None or empty: none, the flights of before);
             ``observation``: the agent's observation kind (layout.OBSERVATIONS, quadgen/model/observation.py)."""
             kind = check_reward(reward)

@@ -1,6 +1,6 @@
 """A controller-rate (400 Hz) log of one vehicle's flight, recorded around a simulator backend.
 
-:class:`ControllerLog` wraps a :class:`quadgen.sim.backend.Backend` and records, at every
+:class:`ControllerLog` wraps a :class:`quadgen.sim.engine.backend.Backend` and records, at every
 ``closed_loop_step`` of vehicle 0, the state the controller measured from (true state and noise),
 the reference, the tuned gains, its commands and auxiliary outputs (attitude references phi_r and
 theta_r of eq 10, thrust commands, PWM, status) and the lagged thrust the plant received.  Nothing
@@ -17,7 +17,7 @@ from typing import Any
 import numpy as np
 
 from quadgen.model import layout
-from quadgen.sim.angles import wrap
+from quadgen.sim.reference.angles import wrap
 
 __all__ = ["ControllerLog", "unit_suffix"]
 

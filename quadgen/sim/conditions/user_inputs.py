@@ -1,7 +1,7 @@
 """The flight inputs every command takes (scenario, trajectory, parameters), checked once, the same way.
 
 ``flight_trajectory`` refuses a trajectory that is too short to fly (less than one agent step) or
-longer than :data:`quadgen.sim.trajectories.MAX_DURATION_S`, and notes a long one on stderr.
+longer than :data:`quadgen.sim.reference.trajectories.MAX_DURATION_S`, and notes a long one on stderr.
 ``is_paper_task`` says whether a flight is the paper's nominal task (so that the paper's figures
 are printed beside it, and beside nothing else).
 """
@@ -12,9 +12,9 @@ import sys
 from typing import Any
 
 from quadgen.model.params import Params, load_params
-from quadgen.sim.scenarios import get_scenario
-from quadgen.sim.trajectories import check_duration, get_trajectory
-from quadgen.sim.trajectory_base import Trajectory
+from quadgen.sim.conditions.scenarios import get_scenario
+from quadgen.sim.reference.trajectories import check_duration, get_trajectory
+from quadgen.sim.reference.trajectory_base import Trajectory
 
 __all__ = ["LONG_FLIGHT_S", "flight_trajectory", "is_paper_task"]
 

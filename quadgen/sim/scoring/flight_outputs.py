@@ -10,10 +10,10 @@ from pathlib import Path
 import numpy as np
 
 from quadgen.model import layout
-from quadgen.sim import figures
-from quadgen.sim.controller_log import ControllerLog, unit_suffix
-from quadgen.sim.metrics import write_timeseries_csv
-from quadgen.sim.runner import FlightLog
+from quadgen.sim.engine.controller_log import ControllerLog, unit_suffix
+from quadgen.sim.engine.runner import FlightLog
+from quadgen.sim.scoring import figures
+from quadgen.sim.scoring.metrics import write_timeseries_csv
 
 __all__ = ["OUTPUT_NAMES", "agent_rate_columns", "write_flight_outputs"]
 

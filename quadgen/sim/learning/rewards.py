@@ -14,7 +14,7 @@ Each vehicle's reward per agent step is one of:
   measurement: a per-step correlation of 0.97) drops out of the critic's targets: common random numbers,
   a simulation-only variance reduction.
 
-The environment (quadgen/sim/env.py), ``quadgen train --reward`` (its choices and help), the manual-gain
+The environment (quadgen/sim/learning/env.py), ``quadgen train --reward`` (its choices and help), the manual-gain
 baseline (quadgen/rl/training_task.py) and a sweep's ``[train].reward`` take the names, the default and
 the per-step rewards from :data:`REWARD_KINDS`; a new kind is one entry here.
 """

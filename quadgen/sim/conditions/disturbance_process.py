@@ -1,10 +1,10 @@
 """The batched, per-vehicle-seeded disturbance process the simulator runs (docs/spec.md section 7).
 
-:class:`DisturbanceProcess` turns a scenario (:class:`~quadgen.sim.scenario_config.ScenarioConfig`)
+:class:`DisturbanceProcess` turns a scenario (:class:`~quadgen.sim.conditions.scenario_config.ScenarioConfig`)
 into, at each controller step, the plant disturbance ``d`` (N, 9) (layout.DIST), the measurement
 noise (N, 12) (layout.STATE, added to the true state) and the motor-lag factor (N, 1) that
 ``closed_loop_step`` takes (eq M2 of the motor law, :func:`quadgen.model.motor.motor_lag_factor`);
-the disturbance blocks themselves are in :mod:`quadgen.sim.disturbances`.
+the disturbance blocks themselves are in :mod:`quadgen.sim.conditions.disturbances`.
 """
 
 from __future__ import annotations
@@ -17,9 +17,9 @@ import numpy as np
 
 from quadgen.model import layout
 from quadgen.model.motor import motor_lag_factor
-from quadgen.sim import disturbances as dist
-from quadgen.sim.scenario_config import FACTORS, EpisodeOverrides, ScenarioConfig, ScenarioError
-from quadgen.sim.scenarios import get_scenario
+from quadgen.sim.conditions import disturbances as dist
+from quadgen.sim.conditions.scenario_config import FACTORS, EpisodeOverrides, ScenarioConfig, ScenarioError
+from quadgen.sim.conditions.scenarios import get_scenario
 
 __all__ = ["DisturbanceProcess"]
 
@@ -288,7 +288,7 @@ class DisturbanceProcess:
         does (the state at later steps is never needed: a segment ends where the block ends).  A
         scenario with nothing time-varying returns its constants for all ``max_steps`` (a stride-0 view
         over time).  Read-only views, valid until the next call; the flight loop of
-        :class:`quadgen.sim.flight.BatchedFlight` takes the whole segment to C in one call."""
+        :class:`quadgen.sim.engine.flight.BatchedFlight` takes the whole segment to C in one call."""
         if isinstance(max_steps, bool) or not isinstance(max_steps, (int, np.integer)) or max_steps < 1:
             raise ScenarioError(f"max_steps must be a positive integer, got {max_steps!r}")
         if self._constant:

@@ -18,7 +18,7 @@ known, positive mass and inertia, the triangle inequality, 4 Tmax > m g, ...).  
 constant flown: ``[plant] motor_tau_s`` where given, else the scenario's ``motor_tau_s`` where it sets
 one, else the plant's ``[vehicle] motor_tau_s`` (the model's unless this file changes it).  Other tables of the
 parameter file (gains, controller, agent, ...) belong to the controller and are refused.  The flight
-then runs the controller on the model's P and the plant on this one (``quadgen.sim.flight``).
+then runs the controller on the model's P and the plant on this one (``quadgen.sim.engine.flight``).
 """
 
 from __future__ import annotations
@@ -28,15 +28,12 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-import numpy as np
 import tomli_w
 
 from quadgen.model.params import Params, ParamsError, params_from_dict, read_toml
-from quadgen.sim.backend import load_backend
-from quadgen.sim.flight import PlantMismatch
-from quadgen.sim.params_record import params_dict
+from quadgen.sim.conditions.params_record import params_dict
 
-__all__ = ["PLANT_KEYS", "PlantSpec", "load_plant_params", "mismatch_backend", "plant_from_dict", "plant_toml",
+__all__ = ["PLANT_KEYS", "PlantSpec", "load_plant_params", "plant_from_dict", "plant_toml",
            "scaled_plant"]
 
 #: Keys of the optional [plant] table.
@@ -137,14 +134,3 @@ def plant_toml(spec: PlantSpec) -> str:
     if plant:
         data["plant"] = plant
     return f"# The simulated vehicle (plant parameters), from {spec.source}.\n" + tomli_w.dumps(data)
-
-
-def mismatch_backend(backend: Any, plant: PlantSpec | None) -> Any:
-    """``backend`` itself when the plant has the controller's P, else a
-    :class:`quadgen.sim.flight.PlantMismatch` of it and a backend of the same kind bound to the plant's P
-    (what a controller log wraps, so that it records the two-call step)."""
-    if plant is None or np.array_equal(plant.params.to_vector(), np.asarray(backend.P)):
-        return backend
-
-    return PlantMismatch(backend, load_backend(backend.name, plant.params, threads=getattr(backend, "threads", 1),
-                                               exact=getattr(backend, "exact", True)))

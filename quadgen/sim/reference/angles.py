@@ -7,11 +7,13 @@ continuity, controller logs) calls this or the backend's ``wrap_angle``; nothing
 
 from __future__ import annotations
 
+from functools import cache
+from types import ModuleType
 from typing import Any
 
 import numpy as np
 
-from quadgen.sim.backend import _generated, _load_module
+from quadgen.codegen.pyload import generated_file, load_python
 
 __all__ = ["wrap"]
 
@@ -22,5 +24,10 @@ def wrap(a: Any) -> np.ndarray:
     flat = np.ascontiguousarray(arr.reshape(-1, 1))
     if flat.shape[0] == 0:
         return arr.copy()
-    module = _load_module(_generated("python/quadgen_sim.py"))
+    module = _generated_sim()
     return np.asarray(module.wrap_angle(flat), dtype=float).reshape(arr.shape)
+
+
+@cache
+def _generated_sim() -> ModuleType:
+    return load_python(generated_file("python/quadgen_sim.py"))
