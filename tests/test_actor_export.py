@@ -64,19 +64,20 @@ def test_stored_arrays_read_back_exactly(arrays, rendered):
         assert got[name].dtype == w.dtype and got[name].shape == w.shape, name
         bits = (lambda a: a.view(np.uint32)) if w.dtype == np.float32 else (lambda a: a)
         assert np.array_equal(bits(got[name]), bits(w)), f"{name} does not round-trip"
-    assert aq.compress(arrays).data_bytes() == 20_840  # 18,560 int8 + 570 float32
+    assert aq.compress(arrays).data_bytes() == 12_648  # 2,176 int8 + 16,384 int4 + 570 float32
 
 
 def test_compression_is_deterministic_and_within_half_a_step(arrays):
-    """int8 rows scaled to their largest weight: every weight within half a step, the largest at
-    +-127; a pure function of the float arrays; an all-zero row is exact."""
+    """Rows scaled to their largest weight: every weight within half a step, the largest at +-q_max
+    (127 for the int8 layers, 7 for the int4 one); a pure function of the float arrays; an all-zero row
+    is exact."""
     c = aq.compress(arrays)
     again = aq.compress({k: v.copy() for k, v in arrays.items()})
     deq = aq.dequantized(c)
     for name, unit in aq.LAYERS.items():
         assert np.array_equal(c.q[name], again.q[name]) and np.array_equal(c.scale[name], again.scale[name])
-        assert c.q[name].dtype == np.int8 and np.abs(c.q[name].astype(int)).max() <= aq.Q_MAX
-        assert np.all(np.abs(c.q[name].astype(int)).max(axis=1) == aq.Q_MAX)
+        assert c.q[name].dtype == np.int8 and np.abs(c.q[name].astype(int)).max() <= aq.q_max(name)
+        assert np.all(np.abs(c.q[name].astype(int)).max(axis=1) == aq.q_max(name))
         w = arrays[name].astype(np.float64)
         half = 0.5 * c.scale[name].astype(np.float64)[:, None] * unit
         assert np.all(np.abs(deq[name] - w) <= half * (1 + 1e-6)), name
@@ -84,6 +85,52 @@ def test_compression_is_deterministic_and_within_half_a_step(arrays):
     zero["W2"][5] = 0.0
     z = aq.compress(zero)
     assert z.scale["W2"][5] == 0.0 and not np.any(z.q["W2"][5]) and np.all(np.isfinite(aq.dequantized(z)["W2"]))
+
+
+def _sxtb16(word: int, ror: int = 0) -> tuple[int, int]:
+    """The Cortex-M4 ``sxtb16``: bytes 0 and 2 of ``word`` rotated right by ``ror``, sign-extended."""
+    w = ((word >> ror) | (word << (32 - ror))) & 0xFFFFFFFF if ror else word
+    return tuple(((w >> s) & 0xFF) - (256 if (w >> s) & 0x80 else 0) for s in (0, 16))
+
+
+def test_int4_packing_is_what_the_m4_kernel_unpacks(arrays):
+    """The packed W2 read back, and its words multiplied as the assembly kernel does (sxtb16 and smlad
+    of each word whole and masked to its high nibbles, emulated on 32-bit words): the exact dot
+    products of both rows of each pair with h1 stored in h1_slot order."""
+    c = aq.compress(arrays)
+    q = c.q["W2"]
+    assert np.abs(q.astype(int)).max() == aq.q_max("W2") == 7
+    stored = aq.pack_int4(q)
+    assert stored.shape == (32, 256) and np.array_equal(aq.unpack_int4(stored, 128), q)
+    rng = np.random.default_rng(3)
+    h = rng.integers(-32767, 32768, 128)              # h1 in network order
+    h_stored = h[aq.h1_slot(np.arange(128))]          # as the C stores it
+    hsum = int(h.sum())
+    words = stored.view(np.uint8).reshape(32, -1, 4).astype(np.int64)
+    words = words[..., 0] | words[..., 1] << 8 | words[..., 2] << 16 | words[..., 3] << 24
+    for j in (0, 13, 31):
+        e, m = [0, 0], [0, 0]
+        for g in range(32):
+            ha, hb = h_stored[4 * g: 4 * g + 2], h_stored[4 * g + 2: 4 * g + 4]
+            for p in range(2):
+                x = int(words[j, 2 * g + p])
+                for acc, word in ((e, x), (m, x & 0xF0F0F0F0)):
+                    for ror, pair in ((0, ha), (8, hb)):
+                        t0, t1 = _sxtb16(word, ror)
+                        acc[p] += t0 * int(pair[0]) + t1 * int(pair[1])
+        for p in range(2):
+            even, odd = 4 * j + 2 * p, 4 * j + 2 * p + 1
+            assert m[p] % 16 == 0 and m[p] // 16 == int(q[even].astype(np.int64) @ h)
+            assert e[p] - m[p] - aq.INT4_OFFSET * hsum == int(q[odd].astype(np.int64) @ h)
+
+
+def test_int4_packing_refuses_what_does_not_fit():
+    with pytest.raises(ValueError, match="int4"):
+        aq.pack_int4(np.full((4, 8), 8, dtype=np.int8))
+    with pytest.raises(ValueError, match="int4"):
+        aq.pack_int4(np.zeros((4, 10), dtype=np.int8))
+    with pytest.raises(ValueError, match="int4"):
+        aq.pack_int4(np.zeros((6, 8), dtype=np.int8))
 
 
 @pytest.mark.parametrize("value", [1.0, -0.0, 0.1, 1e-45, 1.17549435e-38, 3.4028235e38, -2.5e-7, 123456789.0])

@@ -96,23 +96,25 @@ def test_instructions_stack_and_size(firmware):
 
 def test_assembly_kernel_equals_portable_c(firmware, tmp_path):
     """The M4F DSP path (sxtb16/smlad) gives exactly the integers, and so the bits, of the portable C."""
-    _, _, build = firmware
+    _, report, build = firmware
     src = build / "actor" / "src"
     inputs = ax.random_observations(64, seed=11)
-    outs = []
+    outs, elves = [], {}
     # -Os is PX4's optimisation: another register allocation of the same assembly.
     for name, flags in (("asm", ()), ("portable", ("-DQUADGEN_ACTOR_PORTABLE_C",)), ("asm_os", ("-Os",))):
         fw = tools.cross_compile([src / "quadgen_actor.c", src / "harness_actor.c"],
                                 tmp_path / name, [src], name=name, extra_cflags=flags)
+        elves[name] = fw.elf
         outs.append(emulator.run_vectors(fw.elf, inputs, ax.N_ACT, tmp_path / f"run_{name}"))
     for other in outs[1:]:
         assert np.array_equal(outs[0][0].view(np.uint32), other[0].view(np.uint32))
         assert np.array_equal(outs[0][1], other[1])
     # The portable path is the host's: on an M4F (a compiler without GNU asm) it costs more than the
-    # budget, since each int8 weight is then loaded and multiplied on its own (docs/firmware.md).
-    n = emulator.instructions_per_call(fw.elf, inputs[:2], ax.N_ACT, tmp_path / "count_portable", reps=2)
-    print(f"\nportable-C actor on Cortex-M4F: {n} instructions/inference")
-    assert n > MAX_INSTRUCTIONS / 2
+    # assembly, since each weight is then loaded (and, in int4, unpacked) and multiplied on its own.
+    n = {name: emulator.instructions_per_call(elves[name], inputs[:2], ax.N_ACT, tmp_path / f"count_{name}", reps=2)
+         for name in ("portable", "asm_os")}
+    print(f"\nactor on Cortex-M4F: portable C {n['portable']}, assembly with -Os {n['asm_os']} instructions/inference")
+    assert n["portable"] > report["instr_actor"]
 
 
 NOP_ADAPTER = r"""

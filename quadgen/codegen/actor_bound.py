@@ -6,15 +6,16 @@ perturbs it (the way :mod:`quadgen.codegen.errorbound` bounds the float controll
 - :func:`quantization_bound`: the compressed actor (:mod:`quadgen.codegen.actor_quant`, exact
   arithmetic) against the float actor (:func:`~quadgen.codegen.actor_arrays.actor_forward_numpy`).
   Layer by layer, with ``x`` the float actor's input of the layer, ``x~`` the compressed one's and
-  ``dW = W~ - W`` the weight error (|dW_ji| <= scale_j unit / 2):
+  ``dW = W~ - W`` the weight error (|dW_ji| <= scale_j unit / 2), both known exactly, so that the
+  first term of ``a~ - a = dW x~ + W (x~ - x)`` is computed, not bounded:
 
-      |a~ - a| <= E = |dW| |x~| + |W| |x~ - x|
+      |a~ - a| <= E = |dW x~| + |W| |x~ - x|
       |tanh(a~) - tanh(a)| <= D = E (1 - tanh(max(0, |a| - E))^2)      (mean value theorem)
       |x~' - x'| <= D + 1 / (2 * 32767)                                (the Q15 rounding)
 
   with ``|x~ - x|`` for the observation its rounding to ``zq 2^(e - 14)`` (half a step) and the
   float32 rounding of the normalisation; exact (no first-order term dropped), as loose as the
-  triangle inequality over 128 terms is (about 10-30 times the deviation measured).
+  triangle inequality over 128 terms of ``|W| |x~ - x|`` is.
 - :func:`float_bound`: the C (float32, its own tanh within :data:`TANH_MAX_ERROR`, every multiply-add
   fused) against the compressed reference.  The integer dot products are exact; each row's scaling
   rounds the integer's conversion and the fused multiply-add (``u |.|``, u = 2^-24); a Q15 rounding
@@ -72,16 +73,16 @@ def quantization_bound(arrays: Mapping[str, np.ndarray], obs: np.ndarray,
         zt = fw.zq * step
         dz = 0.5 * step + 2.0 * U_FLOAT * (1.0 + U_FLOAT) * np.abs(z)  # rounding to zq, float32 normalisation
         half_q = 0.5 / H1_LEVELS
-        x_err, x_c = dz, np.abs(zt)
+        x_err, x_c = dz, zt
         bound = np.full_like(a3, np.nan)
         for name, a_f, x_next in (("W1", a1, fw.k1), ("W2", a2, fw.k2), ("W3", a3, None)):
-            dw = np.abs(deq[name] - w[name])
-            e = (x_c @ dw.T + x_err @ np.abs(w[name]).T) * _SLACK
+            dw = deq[name] - w[name]
+            e = (np.abs(x_c @ dw.T) + x_err @ np.abs(w[name]).T) * _SLACK
             d = e * _tanh_slope(a_f, e)
             if x_next is None:
                 bound = d
             else:
-                x_err, x_c = d + half_q, np.abs(x_next) / H1_LEVELS
+                x_err, x_c = d + half_q, x_next / H1_LEVELS
     return np.where(np.isfinite(fw.out), bound, np.nan)
 
 

@@ -3,13 +3,13 @@
 ``render_actor_c(arrays, source)`` turns the float arrays of ``Actor.export_arrays()`` (docs/CONTRACTS.md,
 checked by :func:`quadgen.codegen.actor_arrays.check_arrays`) into ``quadgen_actor.h`` /
 ``quadgen_actor.c`` through the jinja2 templates ``templates/c/quadgen_actor.*.j2``.  The weights are
-stored compressed (:mod:`quadgen.codegen.actor_quant`: int8 with one float scale per row, the first
-hidden layer in Q15): each int8 as a decimal, each float as ``%.9g`` of its float32 value with an ``f``
-suffix, which reads back bit-exactly.  The header carries the digest of the float arrays the file was
-rendered from (``QUADGEN_ACTOR_WEIGHTS_DIGEST``), which ``quadgen codegen --check`` verifies the stored
-arrays against (:mod:`quadgen.codegen.actor_integrity`).  The C mirrors the network of eqs 24-25:
-normalise, three tanh layers, clip to [-1, 1]; non-finite inputs or outputs give zeros (manual gains)
-and a status bit.
+stored compressed (:mod:`quadgen.codegen.actor_quant`: int8, and int4 two a byte for layer 2, with one
+float scale per row, the hidden layers in Q15): each stored byte as a decimal, each float as ``%.9g``
+of its float32 value with an ``f`` suffix, which reads back bit-exactly.  The header carries the
+digest of the float arrays the file was rendered from (``QUADGEN_ACTOR_WEIGHTS_DIGEST``), which
+``quadgen codegen --check`` verifies the stored arrays against (:mod:`quadgen.codegen.actor_integrity`).
+The C mirrors the network of eqs 24-25: normalise, three tanh layers, clip to [-1, 1]; non-finite
+inputs or outputs give zeros (manual gains) and a status bit.
 """
 
 from __future__ import annotations
@@ -19,7 +19,17 @@ from collections.abc import Callable, Mapping
 import numpy as np
 
 from quadgen.codegen.actor_arrays import N_ACT, N_H1, N_H2, N_OBS, num_params
-from quadgen.codegen.actor_quant import H1_LEVELS, PASS_ROWS, Z_BITS, Z_EMIN, CompressedActor, compress, h1_slot
+from quadgen.codegen.actor_quant import (
+    H1_LEVELS,
+    INT4_OFFSET,
+    INT4_PASS_PAIRS,
+    PASS_ROWS,
+    Z_BITS,
+    Z_EMIN,
+    CompressedActor,
+    compress,
+    h1_slot,
+)
 from quadgen.codegen.header import actor_source, do_not_edit
 from quadgen.codegen.templating import environment
 
@@ -28,8 +38,9 @@ SOURCE_TEMPLATE = "c/quadgen_actor.c.j2"
 #: Status bits of quadgen_actor_infer (quadgen_actor.h).
 STATUS_BAD_INPUT = 1
 STATUS_BAD_OUTPUT = 2
-#: Groups of 4 columns per iteration of the inner loop of layers 2 and 3 (16 columns).
+#: Groups of 4 columns per iteration of the inner loop of the int8 layer 3 (16 columns).
 LAYER2_GROUPS = 4
+
 #: Values per line of the float and of the int8 initialisers.
 _FLOATS_PER_LINE = 6
 _INTS_PER_LINE = 16
@@ -78,10 +89,12 @@ def _context(c: CompressedActor) -> dict[str, object]:
     stored = c.stored()
     assert N_OBS % 4 == 0 and N_H1 % (4 * LAYER2_GROUPS) == 0 and N_H2 % (4 * LAYER2_GROUPS) == 0
     assert PASS_ROWS == 4  # the rows of a pass are one group of h1_slot
+    assert INT4_PASS_PAIRS * 2 == PASS_ROWS  # the int4 layer's pass: two pairs of rows
     return {
         "n_obs": N_OBS, "n_h1": N_H1, "n_h2": N_H2, "n_act": N_ACT,
         "num_params": num_params({**c.floats, **c.q}),
-        "rows2": PASS_ROWS, "groups2": LAYER2_GROUPS, "h1_levels": H1_LEVELS, "z_bits": Z_BITS,
+        "rows2": PASS_ROWS, "groups2": LAYER2_GROUPS, "int4_offset": INT4_OFFSET, "h1_levels": H1_LEVELS,
+        "z_bits": Z_BITS,
         "z_emin": Z_EMIN, "slot": h1_slot, "digest": c.digest, "digest_kind": c.digest_kind,
         "data_bytes": c.data_bytes(),
         "arrays": {name: {"type": C_TYPES[a.dtype], "dims": "".join(f"[{d}]" for d in a.shape),

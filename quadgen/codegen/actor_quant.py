@@ -1,18 +1,21 @@
-"""The deployed actor compressed for the flight controller: int8 weights, one float scale per row.
+"""The deployed actor compressed for the flight controller: int8 and int4 weights, one float scale per row.
 
-The scheme (docs/codegen.md, "The actor in int8"), a pure and deterministic function of the float32
-arrays of the weights file (:mod:`quadgen.codegen.actor_weights`, still the source of truth):
+The scheme (docs/codegen.md, "The actor in int8 and int4"), a pure and deterministic function of the
+float32 arrays of the weights file (:mod:`quadgen.codegen.actor_weights`, still the source of truth):
 
-- each weight matrix of eqs 24-25 (``W1`` 128x12, ``W2`` 128x128, ``W3`` 5x128) is stored as int8
-  ``q`` in [-127, 127] with one float32 scale per output row: ``W_ji ~ scale_j unit q_ji`` with
-  ``scale_j = float32(max_i |W_ji| / (127 unit))`` and ``q_ji = clip(rint(W_ji / (scale_j unit)), -127,
-  127)`` (in double, round half to even; an all-zero row gets scale 0);
-- the inputs of the two integer layers are integers too: the normalised observation ``z`` (float32, as
-  the C computes it) is rounded to ``zq = rint(z 2^(14 - e))`` with ``2^e`` the power of two above
+- each weight matrix of eqs 24-25 (``W1`` 128x12, ``W2`` 128x128, ``W3`` 5x128) is stored as
+  integers ``q`` in [-Q, Q] with one float32 scale per output row: ``W_ji ~ scale_j unit q_ji`` with
+  ``scale_j = float32(max_i |W_ji| / (Q unit))`` and ``q_ji = clip(rint(W_ji / (scale_j unit)), -Q,
+  Q)`` (in double, round half to even; an all-zero row gets scale 0); ``Q`` is 127 (int8) for the
+  first and last layers and 7 (int4, the weights of two rows in a byte: :func:`pack_int4`) for
+  ``W2``, 87 % of the weights (:data:`BITS`; the robustness matrix flown with it differs from the float actor by
+  under 0.01 % RMSE in every cell, bench/results/actor_compression.json);
+- the inputs of the three integer layers are integers too: the normalised observation ``z`` (float32,
+  as the C computes it) is rounded to ``zq = rint(z 2^(14 - e))`` with ``2^e`` the power of two above
   ``max_i |z_i|`` (per call; ``|zq| <= 2^14``), and the first hidden layer ``h1`` (a tanh) to
   ``k = rint(32767 h1)`` (Q15), and so the second ``h2``: every layer is an exact integer dot product
-  of int8 weights and int16 inputs (two per ``smlad`` on the Cortex-M4F), scaled once per row (layer
-  1 by ``scale_j 2^(e - 14)``, layers 2 and 3 by ``scale_j``, their unit being 32767);
+  of small integer weights and int16 inputs (two per ``smlad`` on the Cortex-M4F), scaled once per row
+  (layer 1 by ``scale_j 2^(e - 14)``, layers 2 and 3 by ``scale_j``, their unit being 32767);
 - biases, the observation normalisation and the training envelope stay float32 (570 numbers).
 
 :func:`compressed_forward_numpy` is the reference of what the C computes (the integers exactly, the
@@ -37,9 +40,10 @@ from quadgen.codegen.actor_arrays import (
 from quadgen.codegen.actor_weights import PAPER_OBSERVATION, WeightsError
 from quadgen.io.digest import DIGEST_KIND, arrays_digest
 
-__all__ = ["H1_LEVELS", "LAYERS", "PASS_ROWS", "Q_MAX", "Z_BITS", "Z_EMIN", "CompressedActor",
-           "Forward", "ImplausibleWeights", "check_plausible", "compress", "compressed_forward_numpy",
-           "dequantized", "forward", "h1_slot", "interleaved", "policy", "quantize_rows", "z_exponent"]
+__all__ = ["BITS", "H1_LEVELS", "INT4_OFFSET", "INT4_PASS_PAIRS", "LAYERS", "PASS_ROWS", "Q_MAX", "Z_BITS", "Z_EMIN",
+           "CompressedActor", "Forward", "ImplausibleWeights", "check_plausible", "compress",
+           "compressed_forward_numpy", "dequantized", "forward", "h1_slot", "interleaved", "pack_int4", "policy",
+           "q_max", "quantize_rows", "unpack_int4", "z_exponent"]
 
 #: The int8 range used (symmetric: -128 is never stored).
 Q_MAX = 127
@@ -49,11 +53,23 @@ H1_LEVELS = 32767
 Z_BITS = 14
 #: The smallest exponent e of the observation's power of two (below it every zq is 0 anyway).
 Z_EMIN = -100
-#: Layer-2 rows the C computes per pass (one group of :func:`h1_slot`; its weights interleaved by it).
+#: Layer-2 rows the C computes per pass of its outer loop (one group of :func:`h1_slot`).
 PASS_ROWS = 4
+#: Pairs of rows of an int4 matrix one inner loop computes (the :data:`PASS_ROWS` rows of a pass;
+#: their bytes interleaved by them, :func:`pack_int4`).
+INT4_PASS_PAIRS = PASS_ROWS // 2
 #: The quantised matrices and the unit of the input each multiplies (1: z as a real; H1_LEVELS: the Q15
 #: integers of h1 and h2), in the order of the network.
 LAYERS: dict[str, float] = {"W1": 1.0, "W2": float(H1_LEVELS), "W3": float(H1_LEVELS)}
+#: Bits of each quantised matrix.  W2 holds 16,384 of the 18,560 weights; in int4 it costs the flights
+#: of the robustness matrix under 0.01 % RMSE against the float actor (int8 everywhere: 0.004 %), and
+#: the module 8 KB less flash.  W1 (the observation's layer) in int4 costs 0.06 %: it stays int8.
+BITS: dict[str, int] = {"W1": 8, "W2": 4, "W3": 8}
+
+
+def q_max(name: str) -> int:
+    """The largest |q| of matrix ``name``: 2^(bits - 1) - 1 (symmetric: the most negative code unused)."""
+    return 2 ** (BITS[name] - 1) - 1
 
 
 class ImplausibleWeights(WeightsError, ActorArraysError):
@@ -72,16 +88,16 @@ def check_plausible(arrays: Mapping[str, np.ndarray]) -> None:
                                      f"plausibility bound |x| <= {PLAUSIBLE_ABS:g} (docs/codegen.md)")
 
 
-def quantize_rows(w: np.ndarray, unit: float = 1.0) -> tuple[np.ndarray, np.ndarray]:
-    """``(q int8 (rows, cols), scale float32 (rows,))`` of a float32 matrix, one scale per row (see
-    the module docstring): ``w_ji ~ scale_j * unit * q_ji`` within ``scale_j * unit / 2``."""
+def quantize_rows(w: np.ndarray, unit: float = 1.0, qmax: int = Q_MAX) -> tuple[np.ndarray, np.ndarray]:
+    """``(q int8 (rows, cols) in [-qmax, qmax], scale float32 (rows,))`` of a float32 matrix, one scale
+    per row (see the module docstring): ``w_ji ~ scale_j * unit * q_ji`` within ``scale_j * unit / 2``."""
     w64 = np.asarray(w, dtype=np.float32).astype(np.float64)
     peak = np.max(np.abs(w64), axis=1)
-    scale = (peak / (Q_MAX * unit)).astype(np.float32)
+    scale = (peak / (qmax * unit)).astype(np.float32)
     step = scale.astype(np.float64) * unit
     safe = np.where(step > 0, step, 1.0)
     q = np.where(step[:, None] > 0, np.rint(w64 / safe[:, None]), 0.0)
-    return np.clip(q, -Q_MAX, Q_MAX).astype(np.int8), scale
+    return np.clip(q, -qmax, qmax).astype(np.int8), scale
 
 
 def h1_slot(j: int | np.ndarray) -> int | np.ndarray:
@@ -102,12 +118,43 @@ def interleaved(q: np.ndarray, rows: int) -> np.ndarray:
         q.reshape(n_rows // rows, rows, n_cols // 4, 4).transpose(0, 2, 1, 3).reshape(n_rows // rows, n_cols * rows))
 
 
+#: The offset of the odd row's int4 weight in its byte (stored unsigned, 1 ... 15).
+INT4_OFFSET = 8
+
+
+def pack_int4(q: np.ndarray, pairs: int = INT4_PASS_PAIRS) -> np.ndarray:
+    """An int4 matrix ``q`` (R, C; values in [-7, 7]) as the C stores it: one byte per column for each
+    pair of rows (2k, 2k + 1), ``16 q[2k] + q[2k + 1] + 8`` (high nibble signed, low nibble offset to
+    1 ... 15: a valid int8), the pairs ``pairs`` at a time interleaved by groups of 4 columns
+    (:func:`interleaved`), as the int8 layers store rows.  The C multiplies each word with the Q15 input
+    twice through ``sxtb16``: masked to its high nibbles (``16 q[2k]``) and whole (``16 q[2k] + q[2k + 1]
+    + 8``), so the odd row's dot product is the difference less ``8 sum(h)``, with no unpacking."""
+    q = np.asarray(q, dtype=np.int64)
+    n_rows, n_cols = q.shape
+    if n_cols % 4 or n_rows % (2 * pairs) or np.abs(q).max(initial=0) > 7:
+        raise ValueError(f"an int4 matrix is ({2 * pairs}k, 4m) with |q| <= 7, got {q.shape}")
+    by_pair = 16 * q[0::2] + q[1::2] + INT4_OFFSET
+    return interleaved(by_pair.astype(np.int8), pairs)
+
+
+def unpack_int4(stored: np.ndarray, n_rows: int, pairs: int = INT4_PASS_PAIRS) -> np.ndarray:
+    """The inverse of :func:`pack_int4`: the int8 matrix of the stored bytes."""
+    n_cols = stored.shape[1] // pairs
+    by_pair = (np.asarray(stored, dtype=np.int64).reshape(n_rows // (2 * pairs), n_cols // 4, pairs, 4)
+               .transpose(0, 2, 1, 3).reshape(n_rows // 2, n_cols))
+    low = (by_pair & 0xF) - INT4_OFFSET
+    high = (by_pair - (by_pair & 0xF)) // 16
+    q = np.empty((n_rows, n_cols), dtype=np.int64)
+    q[0::2], q[1::2] = high, low
+    return q.astype(np.int8)
+
+
 @dataclass(frozen=True)
 class CompressedActor:
     """What the actor's C stores: per matrix the int8 ``q`` and its row scales (network order), the
     float32 rest, and the digest of the float arrays it was made from."""
 
-    q: dict[str, np.ndarray]        # "W1", "W2", "W3" -> int8 (rows, cols)
+    q: dict[str, np.ndarray]        # "W1", "W2", "W3" -> int8 (rows, cols), within +-q_max(name)
     scale: dict[str, np.ndarray]    # "W1", "W2", "W3" -> float32 (rows,)
     floats: dict[str, np.ndarray]   # obs_mean, obs_scale, b1, b2, b3, env_center, env_inv_halfwidth
     digest: str
@@ -115,8 +162,8 @@ class CompressedActor:
 
     def stored(self) -> dict[str, np.ndarray]:
         """Every array exactly as the C stores it, by its C name's suffix (``quadgen_actor_<name>``):
-        ``w1``, ``s1``, ``b1`` with their rows in :func:`h1_slot` order, ``w2`` (:func:`interleaved`
-        by :data:`PASS_ROWS`), ``s2``, ``b2``, ``w3`` (its 5 rows interleaved), ``s3``, ``b3`` and the
+        ``w1``, ``s1``, ``b1`` with their rows in :func:`h1_slot` order, ``w2`` (int4,
+        :func:`pack_int4`), ``s2``, ``b2``, ``w3`` (its 5 rows interleaved), ``s3``, ``b3`` and the
         normalisation and envelope."""
         slots = h1_slot(np.arange(self.q["W1"].shape[0]))
         f = self.floats
@@ -124,12 +171,12 @@ class CompressedActor:
             "obs_mean": f["obs_mean"], "obs_scale": f["obs_scale"],
             "env_center": f["env_center"], "env_inv_halfwidth": f["env_inv_halfwidth"],
             "w1": self.q["W1"][slots], "s1": self.scale["W1"][slots], "b1": f["b1"][slots],
-            "w2": interleaved(self.q["W2"], PASS_ROWS), "s2": self.scale["W2"], "b2": f["b2"],
+            "w2": pack_int4(self.q["W2"]), "s2": self.scale["W2"], "b2": f["b2"],
             "w3": interleaved(self.q["W3"], self.q["W3"].shape[0]), "s3": self.scale["W3"], "b3": f["b3"],
         }
 
     def data_bytes(self) -> int:
-        """Bytes of the stored arrays (int8 and float32)."""
+        """Bytes of the stored arrays (int8, packed int4 and float32)."""
         return int(sum(a.nbytes for a in self.stored().values()))
 
 
@@ -139,7 +186,7 @@ def compress(arrays: Mapping[str, np.ndarray]) -> CompressedActor:
     check_plausible(a)
     q, scale = {}, {}
     for name, unit in LAYERS.items():
-        q[name], scale[name] = quantize_rows(a[name], unit)
+        q[name], scale[name] = quantize_rows(a[name], unit, q_max(name))
     floats = {k: v for k, v in a.items() if k not in LAYERS}
     return CompressedActor(q, scale, floats, arrays_digest(a))
 
