@@ -1,9 +1,10 @@
 """Build hook of the wheel: the trees beside the package go into it (docs/architecture.md, "Packaging").
 
-The metadata is in pyproject.toml.  A source checkout keeps ``generated/``, ``templates/``, ``configs/``
-and ``firmware/`` at the top level, where ``make codegen`` writes and ``codegen --check`` guards them;
-``build_py`` copies each into the built package as ``quadgen/_<name>`` (quadgen/codegen/paths.py reads
-them there when quadgen runs installed).  Byte copies: the wheel flies the committed generated code.
+The metadata is in pyproject.toml.  A source checkout keeps ``generated/``, ``templates/``, ``configs/``,
+``firmware/`` and ``px4_app/`` (the PX4 module's source) at the top level, where ``make codegen`` writes
+and ``codegen --check`` guards them; ``build_py`` copies each into the built package as ``quadgen/_<name>``
+(quadgen/codegen/paths.py reads them there when quadgen runs installed).  Byte copies: the wheel flies
+the committed generated code.
 """
 
 import os
@@ -13,7 +14,7 @@ from setuptools import setup
 from setuptools.command.build_py import build_py
 
 #: The trees copied into the package (quadgen.codegen.paths.TREES).
-TREES = ("generated", "templates", "configs", "firmware")
+TREES = ("generated", "templates", "configs", "firmware", "px4_app")
 #: What is never copied (caches and compiled files next to the sources).
 SKIP = shutil.ignore_patterns("__pycache__", "*.pyc", "*.o", "*.so", ".*")
 

@@ -41,7 +41,7 @@ from quadgen.codegen.render import default_actor  # noqa: E402
 from quadgen.io import jsonout  # noqa: E402
 from quadgen.model import load_params  # noqa: E402
 from quadgen.robustness.matrix import FULL, QUICK  # noqa: E402
-from quadgen.robustness.runner import _plant_P, load_candidate  # noqa: E402
+from quadgen.robustness.runner import load_candidate, mismatch_plants  # noqa: E402
 from quadgen.sim.conditions.scenarios import get_scenario  # noqa: E402
 from quadgen.sim.engine.runner import fly  # noqa: E402
 from quadgen.sim.learning.env import make_flight  # noqa: E402
@@ -88,7 +88,7 @@ def main() -> int:
     t0, c0 = time.perf_counter(), time.process_time()
     for condition, trajectory in groups:
         flight = make_flight(params, condition, trajectory, m * k, "c")
-        flight.set_plant(_plant_P(params, matrix.mismatches, k))
+        flight.set_plant(mismatch_plants(params, matrix.mismatches, k))
         out = {}
         for name, pol in policies.items():
             seen: list[np.ndarray] = []

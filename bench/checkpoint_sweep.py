@@ -26,7 +26,8 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 from _results import check_name, write_json  # noqa: E402
 
 from quadgen.model import load_params  # noqa: E402
-from quadgen.rl.checkpoint import BEST, actor_from_checkpoint, load_checkpoint  # noqa: E402
+from quadgen.rl import load_checkpoint  # noqa: E402
+from quadgen.rl.checkpoint import BEST, actor_from_checkpoint  # noqa: E402
 from quadgen.rl.evaluate import paired_change  # noqa: E402
 from quadgen.rl.shipped import shipped  # noqa: E402
 from quadgen.sim.conditions.gains_file import load_gains  # noqa: E402

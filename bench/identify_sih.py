@@ -50,7 +50,8 @@ from _results import write_json  # noqa: E402
 from quadgen.logs.identify_report import identify_log  # noqa: E402
 from quadgen.logs.reader import open_log  # noqa: E402
 from quadgen.logs.segments import Window  # noqa: E402
-from quadgen.model.params import Params, load_params, params_from_dict  # noqa: E402
+from quadgen.model import Params, load_params  # noqa: E402
+from quadgen.model.params import params_from_dict  # noqa: E402
 
 G_SIH = 9.80665
 #: quadgen's vehicle (quadgen/data/default_params.toml) in SIH's terms, and a second, different one.

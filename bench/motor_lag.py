@@ -49,7 +49,7 @@ from quadgen.analysis.noise_gain import noise_gains, sensor_noise_std  # noqa: E
 from quadgen.analysis.trim import TRIM_NAMES, trim_point  # noqa: E402
 from quadgen.deploy.envelope import guard_arrays  # noqa: E402
 from quadgen.model import layout, load_params  # noqa: E402
-from quadgen.rl.checkpoint import load_actor  # noqa: E402
+from quadgen.rl import load_actor  # noqa: E402
 from quadgen.rl.evaluate import actor_policy  # noqa: E402
 from quadgen.rl.shipped import DEFAULT_AGENT  # noqa: E402
 from quadgen.sim.conditions.gains_file import load_gains  # noqa: E402

@@ -11,14 +11,14 @@ from __future__ import annotations
 import sys
 from pathlib import Path
 
-from quadgen.px4.px4_cli import px4_main
+from quadgen.cli import main as quadgen_main
 
 DEFAULT_OUT = Path(__file__).resolve().parent / "results" / "px4_sih.json"
 
 
 def main(argv: list[str]) -> int:
     has_out = any(a == "--out" or a.startswith("--out=") for a in argv)
-    return px4_main(argv if has_out else [*argv, "--out", str(DEFAULT_OUT)])
+    return quadgen_main(["px4", *argv] if has_out else ["px4", *argv, "--out", str(DEFAULT_OUT)])
 
 
 if __name__ == "__main__":

@@ -22,11 +22,11 @@ import time
 from pathlib import Path
 from typing import Any
 
+from quadgen.cli import main as quadgen_main
 from quadgen.io.atomic import write_text
 from quadgen.io.jsonout import dumps
 from quadgen.model.params import DEPLOYED
 from quadgen.px4.cells import median_or_none
-from quadgen.px4.px4_cli import px4_main
 
 RESULTS = Path(__file__).resolve().parent / "results"
 RUNS = RESULTS / "px4_speed_factor_runs"
@@ -73,9 +73,9 @@ def main(argv: list[str]) -> int:
         for s in a.speeds:
             out = RUNS / f"speed{s:g}.json"
             t0 = time.monotonic()
-            code = px4_main([*(["--px4", a.px4] if a.px4 else []), "--controller", "stock", DEPLOYED,
-                             "--mission", "square", "--lag", "0.05", "--speed", f"{s:g}", "--repeat",
-                             str(a.repeat), "--no-build", "--out", str(out)])
+            code = quadgen_main(["px4", *(["--px4", a.px4] if a.px4 else []), "--controller", "stock", DEPLOYED,
+                                 "--mission", "square", "--lag", "0.05", "--speed", f"{s:g}", "--repeat",
+                                 str(a.repeat), "--no-build", "--out", str(out)])
             if code == 2:
                 return 2
             res = json.loads(out.read_text())

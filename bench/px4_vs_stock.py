@@ -13,7 +13,7 @@ from __future__ import annotations
 import sys
 from pathlib import Path
 
-from quadgen.px4.px4_cli import px4_main
+from quadgen.cli import main as quadgen_main
 
 DEFAULT_OUT = Path(__file__).resolve().parent / "results" / "px4_vs_stock.json"
 
@@ -24,7 +24,7 @@ def main(argv: list[str]) -> int:
         args += ["--out", str(DEFAULT_OUT)]
     if not any(a == "--matrix" or a.startswith("--matrix=") for a in args):
         args.append("--matrix")
-    return px4_main(args)
+    return quadgen_main(["px4", *args])
 
 
 if __name__ == "__main__":

@@ -29,7 +29,7 @@ from _results import check_name, write_json  # noqa: E402
 
 from quadgen.deploy.envelope import guard_arrays  # noqa: E402
 from quadgen.model import layout, load_params  # noqa: E402
-from quadgen.rl.checkpoint import load_actor  # noqa: E402
+from quadgen.rl import load_actor  # noqa: E402
 from quadgen.rl.evaluate import actor_policy  # noqa: E402
 from quadgen.robustness.matrix import FULL  # noqa: E402
 from quadgen.robustness.runner import one_torch_thread  # noqa: E402

@@ -26,7 +26,7 @@ from quadgen.deploy.envelope import guard_arrays  # noqa: E402
 from quadgen.deploy.export import checkpoint_actor  # noqa: E402
 from quadgen.deploy.sitl import run_sitl  # noqa: E402
 from quadgen.model import layout, load_params  # noqa: E402
-from quadgen.rl.checkpoint import load_actor  # noqa: E402
+from quadgen.rl import load_actor  # noqa: E402
 from quadgen.rl.evaluate import actor_policy  # noqa: E402
 from quadgen.rl.shipped import DEFAULT_AGENT  # noqa: E402
 from quadgen.robustness.matrix import MISMATCHES, SEED_BASE  # noqa: E402

@@ -41,11 +41,9 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 from _results import RESULTS_DIR, check_name, write_json  # noqa: E402
 
 from quadgen.model import load_params  # noqa: E402
+from quadgen.rl import load_actor, load_train_config, train  # noqa: E402
 from quadgen.rl.batched_eval import fixed_gains_rmse, greedy_rmse  # noqa: E402
-from quadgen.rl.checkpoint import load_actor  # noqa: E402
-from quadgen.rl.config import load_train_config  # noqa: E402
 from quadgen.rl.shipped import shipped_static  # noqa: E402
-from quadgen.rl.train import train  # noqa: E402
 from quadgen.rl.training_task import (  # noqa: E402
     env_factory,
     greedy_evaluator,

@@ -58,13 +58,10 @@ from _results import check_name, write_json  # noqa: E402
 
 from quadgen.deploy.envelope import guard_arrays  # noqa: E402
 from quadgen.model import load_params  # noqa: E402
-from quadgen.rl.agent import DDPGAgent  # noqa: E402
-from quadgen.rl.config import load_train_config  # noqa: E402
+from quadgen.rl import DDPGAgent, ReplayBuffer, load_train_config, train  # noqa: E402
 from quadgen.rl.denormals import set_flush_denormal  # noqa: E402
 from quadgen.rl.evaluate import evaluate  # noqa: E402
-from quadgen.rl.replay import ReplayBuffer  # noqa: E402
 from quadgen.rl.shipped import shipped  # noqa: E402
-from quadgen.rl.train import train  # noqa: E402
 from quadgen.rl.training_task import (  # noqa: E402
     env_factory,
     greedy_evaluator,

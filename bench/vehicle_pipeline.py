@@ -28,15 +28,14 @@ import time
 from pathlib import Path
 from typing import Any
 
+from quadgen.cli import main as quadgen_main
 from quadgen.io.atomic import write_text
 from quadgen.io.jsonout import dumps
 from quadgen.model.vehicle_file import load_vehicle_file
 from quadgen.px4 import ulog_metrics as um
 from quadgen.px4.cells import cells
 from quadgen.px4.matrix_run import sim_start_failure
-from quadgen.px4.px4_cli import px4_main
 from quadgen.px4.record import with_ratios
-from quadgen.vehicle.vehicle_cli import vehicle_main
 
 RESULTS = Path(__file__).resolve().parent / "results"
 RUNS = RESULTS / "vehicle_pipeline_runs"
@@ -66,13 +65,13 @@ def truth(lag: float, sih: dict[str, float]) -> dict[str, float]:
             "drag_xy": sih["SIH_KDV"] / sih["SIH_MASS"]}
 
 
-def step(out: Path, argv: list[str], main: Any, stages: list[dict[str, Any]], name: str) -> int:
-    """Run one step unless its output is there; its wall time into ``stages``."""
+def step(out: Path, argv: list[str], command: str, stages: list[dict[str, Any]], name: str) -> int:
+    """Run ``quadgen COMMAND ARGV`` unless its output is there; its wall time into ``stages``."""
     if out.exists():
         stages.append({"name": name, "wall_s": None, "kept": True})
         return 0
     t0 = time.monotonic()
-    code = main(argv)
+    code = quadgen_main([command, *argv])
     stages.append({"name": name, "wall_s": round(time.monotonic() - t0, 1)})
     return code
 
@@ -89,7 +88,7 @@ def one_vehicle(px4: str, name: str, lag: float, sih: dict[str, float], runs: in
     stages: list[dict[str, Any]] = []
     ident = work / "ident.json"
     code = step(ident, [*common, "--controller", "stock", "--mission", "ident", "--keep", str(logs), "--out",
-                        str(ident)], px4_main, stages, "identification flight (stock PX4, SIH)")
+                        str(ident)], "px4", stages, "identification flight (stock PX4, SIH)")
     if code == 2:
         raise SystemExit(2)
     rec = json.loads(ident.read_text())["runs"][0]
@@ -107,7 +106,7 @@ def one_vehicle(px4: str, name: str, lag: float, sih: dict[str, float], runs: in
     fit_code = step(fit_dir / "pipeline.json", ["fit", str(ulog), "--mass", f"{sih['SIH_MASS']:g}", "--arm",
                                                 f"{arm:g}", "--name", name, "--from", f"{window['t_start'] - t0:.2f}",
                                                 "--to", f"{window['t_end'] - t0:.2f}", "--out", str(fit_dir)],
-                    vehicle_main, stages, "quadgen vehicle fit")
+                    "vehicle", stages, "quadgen vehicle fit")
     if fit_code == 2:
         raise SystemExit(f"{name}: quadgen vehicle fit refused the flight (see above)")
     for f in ("identify.json", "params.toml"):     # the committed results name no path of this machine
@@ -124,7 +123,7 @@ def one_vehicle(px4: str, name: str, lag: float, sih: dict[str, float], runs: in
     for mission in MISSIONS:
         res = work / f"{mission}.json"
         step(res, [*common, "--controller", "stock", "cascade", "--mission", mission, "--repeat", str(runs),
-                   "--params", str(fit_dir / "params.toml"), "--keep", str(logs), "--out", str(res)], px4_main, stages,
+                   "--params", str(fit_dir / "params.toml"), "--keep", str(logs), "--out", str(res)], "px4", stages,
              f"{mission}: stock and quadgen told the identified vehicle, {runs} runs each")
         for r in json.loads(res.read_text())["runs"]:
             why = sim_start_failure(r)        # lost to the harness (a starved stream), not flown: not counted

@@ -8,10 +8,10 @@ import sys
 import time
 from pathlib import Path
 
-ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT / "bench"))
+from tests.bench_loader import bench_module
 
-import flight_time  # noqa: E402
+ROOT = Path(__file__).resolve().parents[1]
+flight_time = bench_module("flight_time")
 
 
 def test_worker_times_its_trees_vector_step() -> None:

@@ -4,15 +4,14 @@ temporary git worktree that is removed afterwards."""
 from __future__ import annotations
 
 import subprocess
-import sys
 from pathlib import Path
 
 import pytest
 
-ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT / "bench"))
+from tests.bench_loader import bench_module
 
-import _worktree  # noqa: E402
+ROOT = Path(__file__).resolve().parents[1]
+_worktree = bench_module("_worktree")
 
 
 def _git(*args: str) -> str:
@@ -41,11 +40,7 @@ def test_an_unknown_commit_is_one_clear_error() -> None:
 def test_train_speed_runs_the_train_command_with_the_variant_and_budget(tmp_path: Path) -> None:
     """bench/train_speed.py's side-by-side unit: `quadgen train --json` in a fresh process, the variant's
     keys over the config, no reward stop, the wall budget as the stop."""
-    import importlib.util
-
-    spec = importlib.util.spec_from_file_location("train_speed", ROOT / "bench" / "train_speed.py")
-    train_speed = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(train_speed)
+    train_speed = bench_module("train_speed")
     cfg = tmp_path / "small.toml"
     # a table last: the variant's keys and the budget must not land inside it
     cfg.write_text("num_envs = 2\nbatch_size = 1024\nlearning_starts = 64\nreward_margin = 5.0\n"

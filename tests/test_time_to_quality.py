@@ -3,7 +3,6 @@ fast recipe on the paper's task and with domain randomisation (short real runs).
 
 from __future__ import annotations
 
-import importlib.util
 import json
 import sys
 import tomllib
@@ -13,16 +12,13 @@ import pytest
 
 from quadgen.cli import main as cli_main
 from quadgen.rl.config import load_train_config
+from tests import bench_loader
 
 ROOT = Path(__file__).resolve().parents[1]
 
 
 def bench_module():
-    sys.path.insert(0, str(ROOT / "bench"))
-    spec = importlib.util.spec_from_file_location("time_to_quality", ROOT / "bench" / "time_to_quality.py")
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
+    return bench_loader.bench_module("time_to_quality")
 
 
 def test_within_one_point_means_reached_and_never_left() -> None:

@@ -12,6 +12,7 @@ from __future__ import annotations
 import filecmp
 import importlib.util
 import os
+import re
 import shutil
 import site
 import subprocess
@@ -22,10 +23,11 @@ from pathlib import Path
 
 import pytest
 
+from quadgen.codegen.paths import TREES
+
 ROOT = Path(__file__).resolve().parents[1]
 #: What the wheel is built from (the package, its metadata and the trees setup.py copies into it).
-SOURCES = ("pyproject.toml", "setup.py", "MANIFEST.in", "README.md", "quadgen", "generated", "templates", "configs",
-           "firmware")
+SOURCES = ("pyproject.toml", "setup.py", "MANIFEST.in", "README.md", "quadgen", *TREES)
 
 
 def _wheel_tooling() -> bool:
@@ -97,6 +99,25 @@ def test_the_installed_package_is_not_the_checkout(installed):
     assert Path(file).parent == package and checkout == "False"
     assert Path(generated) == package / "_generated" and Path(templates) == package / "_templates"
     assert "fast" in configs and (package / "py.typed").is_file() and (package / "_firmware" / "link.ld").is_file()
+
+
+def test_the_px4_module_source_is_in_the_package(installed):
+    """px4_app/ is in the wheel, byte for byte, `quadgen px4` builds it from there and tells its CMake the
+    package's generated C (whose files the module compiles are there too)."""
+    out = _run([str(installed["python"]), "-c",
+                "import quadgen.px4.tree as t\nprint(t.PX4_APP); print(t.module_cmake_args()[0])"],
+               cwd=installed["empty"], env=_env())
+    app, generated = out.strip().splitlines()
+    package = installed["purelib"] / "quadgen"
+    assert Path(app) == package / "_px4_app" and (package / "_px4_app/src/modules/quadgen_rl/QuadgenRl.cpp").is_file()
+    files = sorted(str(p.relative_to(ROOT / "px4_app")) for p in (ROOT / "px4_app").rglob("*") if p.is_file())
+    assert files == sorted(str(p.relative_to(Path(app))) for p in Path(app).rglob("*") if p.is_file())
+    _, mismatch, errors = filecmp.cmpfiles(ROOT / "px4_app", app, files, shallow=False)
+    assert not mismatch and not errors
+    assert generated == f"-DQUADGEN_GENERATED_DIR={package / '_generated' / 'c'}"
+    cmake = (Path(app) / "src" / "modules" / "quadgen_rl" / "CMakeLists.txt").read_text()
+    compiled = re.findall(r"\$\{QUADGEN_GENERATED_DIR\}/(\w+\.c)\b", cmake)
+    assert compiled and all((package / "_generated" / "c" / name).is_file() for name in compiled), compiled
 
 
 def test_version(installed):

@@ -1,13 +1,14 @@
-"""Where quadgen's trees live: the templates, the generated tree, the shipped configs, the firmware harness.
+"""Where quadgen's trees live: the templates, the generated tree, the shipped configs, the firmware harness
+and the PX4 module's source.
 
 Two layouts, found in this order:
 
-- a **source checkout**: the ``quadgen`` package beside ``templates/``, ``generated/``, ``configs/``
-  and ``firmware/`` at the repository top level (:data:`ROOT`);
+- a **source checkout**: the ``quadgen`` package beside ``templates/``, ``generated/``, ``configs/``,
+  ``firmware/`` and ``px4_app/`` at the repository top level (:data:`ROOT`);
   ``make codegen`` writes ``generated/`` and ``codegen --check`` guards it there;
 - an **installed package** (a wheel): the same trees inside the package, as ``quadgen/_templates``,
-  ``quadgen/_generated``, ``quadgen/_configs`` and ``quadgen/_firmware`` (``setup.py`` copies them
-  in when the wheel is built), read where the package is installed.
+  ``quadgen/_generated``, ``quadgen/_configs``, ``quadgen/_firmware`` and ``quadgen/_px4_app``
+  (``setup.py`` copies them in when the wheel is built), read where the package is installed.
 
 ``QUADGEN_GENERATED_DIR`` overrides the generated tree in both (a tree written by
 ``quadgen codegen --out DIR``).  Every module that needs one of these paths takes it from here.
@@ -26,7 +27,7 @@ from quadgen.data import artefacts
 PACKAGE = Path(quadgen.__file__).resolve().parent
 ROOT = PACKAGE.parent
 #: The trees shipped beside the package in a checkout and inside it when installed (``_`` + name).
-TREES: tuple[str, ...] = ("generated", "templates", "configs", "firmware")
+TREES: tuple[str, ...] = ("generated", "templates", "configs", "firmware", "px4_app")
 #: Whether the package runs from a source checkout (its trees at :data:`ROOT`) rather than installed:
 #: the checkout's ``templates/`` first, then the installed copy; with neither, the checkout's layout
 #: (whose messages say what is missing).
@@ -80,6 +81,12 @@ def configs_dir() -> Path:
 def firmware_dir() -> Path:
     """The target harness sources (``firmware/`` of the checkout, or the installed package's copy)."""
     return tree("firmware")
+
+
+def px4_app_dir() -> Path:
+    """The PX4 external module tree that ``quadgen px4`` builds into PX4 (``px4_app/`` of the checkout, or
+    the installed package's copy); its CMake is told :func:`generated_dir`'s C (quadgen.px4.tree)."""
+    return tree("px4_app")
 
 
 def repo_relative(path: str | Path) -> str:

@@ -139,7 +139,8 @@ def _firmware(argv: Sequence[str]) -> int:
             raise fw.FirmwareError("no PX4 tree: give --px4 OUT (a px4-tree folder) or set PX4_DIR")
         tree = Px4Tree(a.px4)
         if not (PX4_APP / "src" / "CMakeLists.txt").is_file():
-            raise fw.FirmwareError(f"the PX4 module source {PX4_APP} is missing (a source checkout is needed)")
+            raise fw.FirmwareError(f"the PX4 module source {PX4_APP} is missing (reinstall quadgen, or run from "
+                                   "a source checkout)")
         params_text = qgc_params_text(load_controller(DEPLOYED), DEPLOYED)
         if a.record is not None:
             check_output_file(a.record)

@@ -17,6 +17,7 @@ from typing import Any
 import numpy as np
 
 from quadgen.codegen.actor_weights import PAPER_OBSERVATION
+from quadgen.codegen.paths import ROOT, generated_dir
 from quadgen.deploy import actor_export as ax
 from quadgen.deploy.export import checkpoint_actor
 from quadgen.deploy.sitl import run_sitl
@@ -24,20 +25,19 @@ from quadgen.model.params import Params
 from quadgen.px4.reference import OffboardWindow
 from quadgen.sim.conditions.scenarios import ScenarioConfig
 
-REPO = Path(__file__).resolve().parents[2]
-ACTOR_C = REPO / "generated" / "c" / "quadgen_actor.c"
-
 
 def baked_actor_source() -> Path | None:
-    """The checkpoint generated/c/quadgen_actor.c was exported from (its header), if it is in the repository."""
+    """The checkpoint generated/c/quadgen_actor.c (of :func:`~quadgen.codegen.paths.generated_dir`, the C the
+    PX4 module builds) was exported from (its header names it relative to the checkout or site-packages),
+    if it is there."""
     try:
-        head = ACTOR_C.read_text().splitlines()[0]
+        head = (generated_dir() / "c" / "quadgen_actor.c").read_text().splitlines()[0]
     except (OSError, IndexError):
         return None
     m = re.search(r"\(source: ([^)]+)\)", head)
     if not m:
         return None
-    path = REPO / m.group(1)
+    path = ROOT / m.group(1)
     return path if path.is_file() else None
 
 

@@ -17,8 +17,10 @@ from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 
-#: The PX4 module's source: px4_app/ of the source checkout this package sits in.
-PX4_APP = Path(__file__).resolve().parents[2] / "px4_app"
+from quadgen.codegen.paths import generated_dir, px4_app_dir
+
+#: The PX4 module's source: px4_app/ of the checkout, or the installed package's copy.
+PX4_APP = px4_app_dir()
 BOARD = "px4_sitl_default"
 STOCK_BUILD = Path("build") / BOARD
 MODULE_NAME = "quadgen_rl"
@@ -110,7 +112,8 @@ class Px4Tree:
     def build(self, build_dir: Path, external: Path | None, say: Callable[[str], None] = print,
               jobs: int | None = None, board: str = BOARD, cmake_args: tuple[str, ...] = ()) -> BuildResult:
         """Configure (if needed) and build ``board`` (SITL by default) in ``build_dir``, with ``external``
-        as EXTERNAL_MODULES_LOCATION; ``cmake_args`` are passed at configure time (a change reconfigures).
+        as EXTERNAL_MODULES_LOCATION; ``cmake_args`` are passed at configure time (a change reconfigures),
+        after :func:`module_cmake_args` when there is a module.
 
         Refuses to put a module into the stock build folder.
         """
@@ -118,6 +121,8 @@ class Px4Tree:
         if external is not None and build_dir == self.stock_build.resolve():
             raise TreeError(f"{build_dir} is the stock SITL build: give the module build its own folder")
         build_dir.mkdir(parents=True, exist_ok=True)
+        if external is not None:
+            cmake_args = (*module_cmake_args(), *cmake_args)
         log = build_dir / "quadgen-px4-build.log"
         ext = str(Path(external).resolve()) if external is not None else ""
         env = self.env()
@@ -150,6 +155,14 @@ class Px4Tree:
         if rc != 0 and not errors:
             errors = [line for line in text.splitlines() if "FAILED:" in line or "error" in line.lower()][:20]
         return BuildResult(rc == 0, build_dir, log, time.monotonic() - t0, configured, warnings, errors)
+
+
+def module_cmake_args() -> tuple[str, ...]:
+    """The configure arguments of a build with quadgen's module: the generated C it compiles, ``c/`` of
+    :func:`~quadgen.codegen.paths.generated_dir` (the checkout's, the installed package's or
+    ``QUADGEN_GENERATED_DIR``'s), as the module CMakeLists' ``QUADGEN_GENERATED_DIR``, whose own default
+    (``generated/c`` beside px4_app/) exists in a source checkout only."""
+    return (f"-DQUADGEN_GENERATED_DIR={(generated_dir() / 'c').resolve()}",)
 
 
 def _run_logged(cmd: list[str], env: dict[str, str], logf) -> tuple[int, str]:

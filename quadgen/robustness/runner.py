@@ -31,7 +31,7 @@ from quadgen.sim.engine.runner import fly
 from quadgen.sim.learning.env import make_flight
 from quadgen.sim.scoring.metrics import rmse
 
-__all__ = ["Candidate", "GroupResult", "fly_group", "load_candidate", "run_matrix"]
+__all__ = ["Candidate", "GroupResult", "fly_group", "load_candidate", "mismatch_plants", "run_matrix"]
 
 
 @dataclass
@@ -73,7 +73,10 @@ class GroupResult:
     wall_s: dict[str, float] = field(default_factory=dict)
 
 
-def _plant_P(params: Params, mismatches: Mapping[str, tuple[float, float]], seeds: int) -> np.ndarray:
+def mismatch_plants(params: Params, mismatches: Mapping[str, tuple[float, float]], seeds: int) -> np.ndarray:
+    """The plant-parameter vectors P of a group's vehicles, (M * seeds, P) in :func:`fly_group`'s order
+    (mismatch-major): each mismatch's vehicle (the model's mass and inertias times its two factors,
+    :func:`~quadgen.sim.conditions.plant_params.scaled_plant`) once per seed; the controller keeps the model's."""
     rows = [np.tile(scaled_plant(params, m, i).params.to_vector(), (seeds, 1)) for m, i in mismatches.values()]
     return np.vstack(rows)
 
@@ -83,7 +86,7 @@ def fly_group(params: Params, condition: str, trajectory: str, matrix: Matrix, c
     """The three batched flights of one condition and trajectory (every mismatch and seed in each)."""
     m, k = len(matrix.mismatches), len(matrix.seeds)
     flight = make_flight(params, condition, trajectory, m * k, backend)
-    flight.set_plant(_plant_P(params, matrix.mismatches, k))
+    flight.set_plant(mismatch_plants(params, matrix.mismatches, k))
     seeds = [int(s) for s in matrix.seeds] * m
     settings: dict[str, dict[str, Any]] = {
         "manual": {"gains": params.gains.to_vector()}, "static": {"gains": static},

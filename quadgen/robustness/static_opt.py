@@ -23,7 +23,7 @@ import numpy as np
 from quadgen.model import layout
 from quadgen.model.params import Params
 from quadgen.robustness.matrix import Matrix
-from quadgen.robustness.runner import _plant_P
+from quadgen.robustness.runner import mismatch_plants
 from quadgen.sim.engine.runner import fly
 from quadgen.sim.learning.env import make_flight
 from quadgen.sim.reference.trajectories import get_trajectory
@@ -73,7 +73,7 @@ class _ConditionBatch:
         per_traj = np.stack(tables, axis=1)                                   # (steps, T, REF)
         table = np.repeat(per_traj, self.m_count * self.k_count, axis=1)       # (steps, T*M*K, REF)
         self.flight.set_reference_table(np.tile(table, (1, rows, 1)))
-        plant = _plant_P(params, matrix.mismatches, self.k_count)              # (M*K, P)
+        plant = mismatch_plants(params, matrix.mismatches, self.k_count)       # (M*K, P)
         self.flight.set_plant(np.tile(plant, (rows * self.t_count, 1)))
         self.seeds = [int(s) for s in matrix.seeds] * (rows * self.t_count * self.m_count)
 
