@@ -12,6 +12,8 @@ from pathlib import Path
 import pytest
 
 from quadgen.codegen.autopilot_c import gain_box
+from quadgen.codegen.px4_module import HEADER, YAML
+from quadgen.codegen.px4_module_params import MAX_NAME, MODULE_NAME, param_names
 from quadgen.deploy.px4_params import CONTROLLER_PARAMS, gain_param, px4_values
 from quadgen.model import layout
 from quadgen.model.params import DEPLOYED, load_controller
@@ -20,8 +22,10 @@ ROOT = Path(__file__).resolve().parents[1]
 APP = ROOT / "px4_app"
 MODULE = APP / "src" / "modules" / "quadgen_rl"
 GLUE = (MODULE / "QuadgenRl.hpp", MODULE / "QuadgenRl.cpp")
-#: PX4's parameter name limit (param_get etc. use 16 characters plus the terminator).
-MAX_PARAM_NAME = 16
+#: The module's PX4 parameter definitions (MODULE_CONFIG) and the table of the fields they fill, both
+#: generated from quadgen.codegen.px4_module_params.
+MODULE_YAML = ROOT / "generated" / YAML
+PARAMS_HEADER = ROOT / "generated" / HEADER
 #: Include roots of PX4 headers (src/, src/lib, src/include of PX4-Autopilot and the build's uORB).
 PX4_INCLUDE_ROOTS = ("drivers/", "lib/", "px4_platform_common/", "uORB/", "mathlib/", "matrix/", "systemlib/")
 #: PX4's own parameters the module reads (mc_pos_control's limits, commander's spool-up time).
@@ -64,7 +68,7 @@ def _mini_yaml(text: str) -> dict:
 
 
 def _definitions() -> dict[str, dict]:
-    data = _yaml(MODULE / "module.yaml")
+    data = _yaml(MODULE_YAML)
     defs: dict[str, dict] = {}
     for group in data["parameters"]:
         defs.update(group["definitions"])
@@ -73,9 +77,11 @@ def _definitions() -> dict[str, dict]:
 
 def test_tree_layout():
     for rel in ("CMakeLists.txt", "src/CMakeLists.txt", "src/modules/quadgen_rl/CMakeLists.txt",
-                "src/modules/quadgen_rl/module.yaml", "src/modules/quadgen_rl/QuadgenRl.hpp",
-                "src/modules/quadgen_rl/QuadgenRl.cpp", "init/extras.txt", "README.md"):
+                "src/modules/quadgen_rl/QuadgenRl.hpp", "src/modules/quadgen_rl/QuadgenRl.cpp", "init/extras.txt",
+                "README.md"):
         assert (APP / rel).is_file(), rel
+    # The parameter definitions are generated (generated/px4/module.yaml), never kept by hand here.
+    assert not list(APP.rglob("*.yaml")) and MODULE_YAML.is_file() and PARAMS_HEADER.is_file()
     src = (APP / "src" / "CMakeLists.txt").read_text()
     assert re.search(r"set\(config_module_list_external\s+modules/quadgen_rl\s+PARENT_SCOPE", src)
     assert "add_subdirectory(src)" in (APP / "CMakeLists.txt").read_text()
@@ -87,7 +93,11 @@ def test_module_cmake():
     words = body.split()
     assert words[words.index("MODULE") + 1] == "modules__quadgen_rl"
     assert words[words.index("MAIN") + 1] == "quadgen_rl"
-    assert "EXTERNAL" in words and "MODULE_CONFIG" in words and "module.yaml" in words
+    assert "EXTERNAL" in words and words[words.index("MODULE_CONFIG") + 1] == "${QUADGEN_MODULE_CONFIG}"
+    # PX4 prepends the module's folder to a MODULE_CONFIG entry: the generated file's path relative to it.
+    assert "file(RELATIVE_PATH QUADGEN_MODULE_CONFIG ${CMAKE_CURRENT_SOURCE_DIR} ${QUADGEN_MODULE_YAML})" in text
+    for path in ("${QUADGEN_GENERATED_DIR}/../px4/module.yaml", "${QUADGEN_GENERATED_DIR}/quadgen_px4_params.h"):
+        assert path in text, path
     # PX4 adds external modules before platforms/, where the px4_work_queue target is defined: a
     # DEPENDS on it fails configuration for every board (the library is linked anyway).
     assert "px4_work_queue" not in words and "DEPENDS" not in words
@@ -100,11 +110,11 @@ def test_module_cmake():
 
 
 def test_module_yaml_parameters(params):
-    data = _yaml(MODULE / "module.yaml")
-    assert data["module_name"] == "quadgen_rl"
+    data = _yaml(MODULE_YAML)
+    assert data["module_name"] == MODULE_NAME == "quadgen_rl"
     defs = _definitions()
     for name in defs:
-        assert len(name) <= MAX_PARAM_NAME and re.fullmatch(r"[A-Z][A-Z0-9_]*", name), name
+        assert len(name) <= MAX_NAME == 16 and re.fullmatch(r"[A-Z][A-Z0-9_]*", name), name
     gains = {gain_param(g): g for g in layout.GAINS}
     assert set(defs) == set(gains) | set(CONTROLLER_PARAMS) | {"QG_GAIN_A", "QG_ACTOR_EN", "QG_SP_TIMEOUT",
                                                                "QG_GUARD_EN"}
@@ -129,16 +139,20 @@ def test_module_yaml_gain_ranges_are_the_generated_config_check_box():
         assert float(d["max"]) == pytest.approx(float(hi.rstrip("f"))), name
 
 
-def test_glue_uses_every_parameter_and_maps_it():
-    cpp = "\n".join(p.read_text() for p in GLUE)
-    for name in _definitions():
-        assert f"px4::params::{name}>" in cpp, name
-    for g in layout.GAINS:
-        assert f"cfg.manual.{g} = _param_{gain_param(g).lower()}.get();" in cpp, g
-    for name, field in CONTROLLER_PARAMS.items():
-        assert f"cfg.params.{field} = _param_{name.lower()}.get();" in cpp, name
+def test_glue_reads_every_parameter_through_the_generated_table():
+    """The glue finds and reads quadgen's parameters in one loop over the generated table
+    (quadgen_px4_params.h); PX4's own (PX4_PARAMS) stay DEFINE_PARAMETERS; no QG_* name is in the glue."""
+    hpp, cpp = (p.read_text() for p in GLUE)
+    assert '#include "quadgen_px4_params.h"' in hpp
+    assert "param_t _quadgen_params[QUADGEN_PX4_N_PARAMS]" in hpp and "quadgen_px4_module_params_t _own" in hpp
+    assert "_quadgen_params[i] = param_find(QUADGEN_PX4_PARAMS[i].name);" in cpp
+    assert cpp.count("param_get(_quadgen_params[i], ") == 2        # float, and int32 / boolean
+    for kind in ("QUADGEN_PX4_TYPE_FLOAT", "QUADGEN_PX4_TYPE_BOOLEAN", "QUADGEN_PX4_TARGET_CONFIG"):
+        assert kind in cpp, kind
+    assert "if (!find_quadgen_params()) {" in cpp and "read_quadgen_params(cfg);" in cpp
+    assert "px4::params::QG_" not in hpp + cpp and "_param_qg_" not in hpp + cpp
     for name in PX4_PARAMS:
-        assert f"px4::params::{name}>" in cpp, name
+        assert f"px4::params::{name}>" in hpp, name
 
 
 def test_glue_includes_only_generated_and_px4_headers():
@@ -309,14 +323,15 @@ template<class T> px4::atomic<T *> ModuleBase<T>::_object{nullptr};
 template<class T> int ModuleBase<T>::_task_id = -1;
 """,
     "px4_platform_common/module_params.h": """#pragma once
+#include <stdint.h>
 class ModuleParams {
 public:
 	explicit ModuleParams(ModuleParams *parent) {}
 	virtual ~ModuleParams() = default;
 	void updateParams() {}
 };
-typedef int param_t;
-#define PARAM_INVALID (-1)
+typedef uint16_t param_t;
+#define PARAM_INVALID ((uint16_t)0xffff)
 param_t param_find(const char *name);
 int param_get(param_t param, void *val);
 template<int P> struct ParamFloat { float get() const { return 0.f; } };
@@ -566,7 +581,7 @@ def generated_c(tmp_path_factory) -> Path:
 
     d = tmp_path_factory.mktemp("generated_c")
     apx.stage_sources(d, ax.random_actor_arrays(0), actor_source="random actor (seed 0)")
-    for name in ("quadgen_modes.h", "quadgen_modes.c"):
+    for name in ("quadgen_modes.h", "quadgen_modes.c", PARAMS_HEADER.name):
         shutil.copyfile(ROOT / "generated" / "c" / name, d / name)
     return d
 
@@ -577,8 +592,10 @@ def stubs(tmp_path_factory) -> Path:
     for rel, text in STUBS.items():
         (d / rel).parent.mkdir(parents=True, exist_ok=True)
         (d / rel).write_text(text)
-    # px4::params from module.yaml, as PX4 generates it.
-    names = sorted(_definitions()) + list(PX4_PARAMS)
+    # px4::params, as PX4 generates it: here PX4's own parameters only, so that a QG_* name the glue took
+    # from px4::params (not the generated table) fails to compile.
+    names = list(PX4_PARAMS)
+    assert not set(names) & set(param_names())
     (d / "px4_platform_common" / "qg_params.h").write_text(
         "#pragma once\nnamespace px4 { namespace params { enum { " + ", ".join(names) + " }; } }\n")
     return d

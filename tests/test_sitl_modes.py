@@ -166,11 +166,11 @@ def test_glue_constants_are_the_module_s():
     header = (ROOT / "generated" / "c" / "quadgen_modes.h").read_text()
     defines = {int(v.rstrip("u")): k for k, v in re.findall(r"#define (QG_MODES_\w+) (\w+)", header)}
     assert {bit: name.removeprefix("QG_MODES_").lower() for bit, name in defines.items()} == sitl_modes.EVENTS
-    yaml = (MODULE / "module.yaml").read_text()
+    yaml = (ROOT / "generated" / "px4" / "module.yaml").read_text()     # generated: make codegen
     block = yaml[yaml.index("QG_SP_TIMEOUT:"):]
     assert float(re.search(r"default: ([0-9.]+)", block).group(1)) == sitl_modes.SP_TIMEOUT_S
     cpp = (MODULE / "QuadgenRl.cpp").read_text()
-    assert "math::max(_param_qg_sp_timeout.get(), 0.1f)" in cpp and sitl_modes.SP_TIMEOUT_FLOOR_S == 0.1
+    assert "math::max(_own.sp_timeout, 0.1f)" in cpp and sitl_modes.SP_TIMEOUT_FLOOR_S == 0.1
     assert "qg_modes_reference(&_modes, &in, &sp, pos, meas.psi, &r)" in cpp
 
 

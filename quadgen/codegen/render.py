@@ -1,11 +1,13 @@
 """Collect the registry once, print it per backend, render the jinja2 templates into a file map.
 
 ``render_all()`` returns ``{relative path: text}`` for every file of ``generated/``; ``render_flight()``
-the deployable C set alone (controller, autopilot, actor, the PX4 module's flight-mode unit and their
-headers) for any parameters and actor.  Nothing here touches the disk (see :mod:`quadgen.codegen.writer`)
-and nothing needs torch: the actor comes from its weights data (:mod:`quadgen.codegen.actor_weights`).  Output is
-deterministic byte for byte: the registry and its IR are walked in order, literals are shortest
-round-trip reprs, the manifest keeps insertion order, and no time stamp or hash is printed.
+the deployable C set alone (controller, autopilot, actor, the PX4 module's flight-mode unit, its parameter
+table and their headers) for any parameters and actor; ``generated/px4/module.yaml`` is the PX4 module's
+parameter definitions (:mod:`quadgen.codegen.px4_module`).  Nothing here touches the disk (see
+:mod:`quadgen.codegen.writer`) and nothing needs torch: the actor comes from its weights data
+(:mod:`quadgen.codegen.actor_weights`).  Output is deterministic byte for byte: the registry and its IR
+are walked in order, literals are shortest round-trip reprs, the manifest keeps insertion order, and no
+time stamp or hash is printed.
 """
 
 from __future__ import annotations
@@ -21,6 +23,8 @@ from quadgen.codegen.autopilot_c import render_autopilot_c
 from quadgen.codegen.header import do_not_edit
 from quadgen.codegen.ir import FunctionIR, lower
 from quadgen.codegen.manifest import build_manifest, dumps
+from quadgen.codegen.px4_module import HEADER_NAME as PX4_PARAMS_HEADER
+from quadgen.codegen.px4_module import render_params_header, render_px4_module
 from quadgen.codegen.templating import environment
 from quadgen.model import build, load_params
 from quadgen.model.params import Params
@@ -54,7 +58,7 @@ SOURCES: dict[str, str] = {
 #: The deployable C set (what flies): file names, flat in one folder.
 FLIGHT_FILES: tuple[str, ...] = ("quadgen_controller.h", "quadgen_controller.c", "quadgen_autopilot.h",
                                  "quadgen_autopilot.c", "quadgen_actor.h", "quadgen_actor.c",
-                                 "quadgen_modes.h", "quadgen_modes.c")
+                                 "quadgen_modes.h", "quadgen_modes.c", PX4_PARAMS_HEADER)
 
 
 @dataclass(frozen=True)
@@ -108,6 +112,7 @@ def render_all(params: Params | None = None, actor: ActorWeights | None = None) 
     files.update({f"c/{name}": text for name, text in sorted(render_actor_c(actor.arrays, actor.source).items())})
     autopilot = render_autopilot_c(col.params, actor.observation)
     files.update({f"c/{name}": text for name, text in sorted(autopilot.items())})
+    files.update(render_px4_module())
     return files
 
 
@@ -121,5 +126,6 @@ def render_flight(params: Params | None = None, actor: ActorWeights | None = Non
                                                    "quadgen_modes.h", "quadgen_modes.c")}
     files.update(render_autopilot_c(col.params, actor.observation))
     files.update(render_actor_c(actor.arrays, actor.source))
+    files[PX4_PARAMS_HEADER] = render_params_header()
     assert set(files) == set(FLIGHT_FILES)
     return {name: files[name] for name in FLIGHT_FILES}

@@ -30,13 +30,15 @@ import numpy as np
 from quadgen.codegen import cbuild
 from quadgen.codegen.cload import load_library
 from quadgen.codegen.paths import generated_dir
+from quadgen.codegen.px4_module_params import param_for
 from quadgen.deploy.sitl_setpoints import N_SP, SetpointStream
 from quadgen.model import layout
 
 #: vehicle_status.nav_state of Offboard (PX4's NAVIGATION_STATE_OFFBOARD).
 NAV_STATE_OFFBOARD = 14
-#: QG_SP_TIMEOUT: its default (px4_app/.../module.yaml) and the floor the module puts under it.
-SP_TIMEOUT_S = 1.0
+#: QG_SP_TIMEOUT: its default (the module's parameter description, generated/px4/module.yaml) and the
+#: floor the module puts under it.
+SP_TIMEOUT_S = float(param_for("sp_timeout").default)
 SP_TIMEOUT_FLOOR_S = 0.1
 #: Events of qg_modes_reference (QG_MODES_* of quadgen_modes.h).
 EVENTS: dict[int, str] = {1: "unflown_mode", 2: "setpoint_timeout", 4: "ramp_start"}

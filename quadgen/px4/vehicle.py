@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import math
 
+from quadgen.codegen.px4_module_params import param_for
 from quadgen.deploy.px4_params import px4_values
 from quadgen.model.params import Params
 
@@ -94,7 +95,7 @@ def run_params(params: Params, motor_lag_s: float, takeoff_alt_m: float, offboar
                 "NAV_MC_ALT_RAD": TAKEOFF_ALT_ACCEPT_M,
                 "COM_OF_LOSS_T": offboard_loss_s, "COM_OBL_RC_ACT": OFFBOARD_LOSS_HOLD})
     if actor_enabled is not None:
-        out["QG_ACTOR_EN"] = 1 if actor_enabled else 0
+        out[param_for("actor_enabled").name] = 1 if actor_enabled else 0
         out.update(px4_values(params))      # the gains and controller constants of these parameters
     return out
 

@@ -5,7 +5,11 @@
 # PX4 work-queue wrapper.  The C files are not copied into this tree: they are compiled straight
 # from the quadgen checkout's generated/c (written by `make codegen` and `quadgen export`), so the
 # code that flies is the code the host tests, SITL, the fuzzer and the QEMU check ran.  Point
-# QUADGEN_GENERATED_DIR elsewhere (cmake -DQUADGEN_GENERATED_DIR=...) to fly another copy.
+# QUADGEN_GENERATED_DIR elsewhere (cmake -DQUADGEN_GENERATED_DIR=...) to fly another copy.  The
+# module's PX4 parameters (QGroundControl's names, defaults and ranges) are generated too, from the one
+# description the generated table of quadgen_px4_params.h comes from: generated/px4/module.yaml beside
+# generated/c (make codegen), or for a set exported elsewhere (its folder has no ../px4), the quadgen
+# checkout's own (its content does not depend on the exported parameters or actor).
 #
 ############################################################################
 
@@ -20,10 +24,19 @@ set(QUADGEN_C_SOURCES
 	${QUADGEN_GENERATED_DIR}/quadgen_modes.c
 	)
 
-foreach(src ${QUADGEN_C_SOURCES})
+# PX4's px4_add_module prepends ${CMAKE_CURRENT_SOURCE_DIR}/ to each MODULE_CONFIG entry: a relative path.
+set(QUADGEN_MODULE_YAML ${QUADGEN_GENERATED_DIR}/../px4/module.yaml)
+if(NOT EXISTS ${QUADGEN_MODULE_YAML})
+	set(QUADGEN_MODULE_YAML ${CMAKE_CURRENT_LIST_DIR}/../../../../generated/px4/module.yaml)
+endif()
+get_filename_component(QUADGEN_MODULE_YAML ${QUADGEN_MODULE_YAML} ABSOLUTE)
+file(RELATIVE_PATH QUADGEN_MODULE_CONFIG ${CMAKE_CURRENT_SOURCE_DIR} ${QUADGEN_MODULE_YAML})
+
+foreach(src ${QUADGEN_C_SOURCES} ${QUADGEN_GENERATED_DIR}/quadgen_px4_params.h ${QUADGEN_MODULE_YAML})
 	if(NOT EXISTS ${src})
 		message(FATAL_ERROR "quadgen_rl: ${src} not found; in the quadgen checkout run `make codegen` "
-			"(controller, autopilot, modes) and `quadgen export [CHECKPOINT]` (actor), or set QUADGEN_GENERATED_DIR")
+			"(controller, autopilot, modes, parameters) and `quadgen export [CHECKPOINT]` (actor), or set "
+			"QUADGEN_GENERATED_DIR")
 	endif()
 endforeach()
 
@@ -44,6 +57,6 @@ px4_add_module(
 		QuadgenRl.hpp
 		${QUADGEN_C_SOURCES}
 	MODULE_CONFIG
-		module.yaml
+		${QUADGEN_MODULE_CONFIG}
 	EXTERNAL
 	)

@@ -75,42 +75,64 @@ QuadgenRl::~QuadgenRl()
 	perf_free(_agent_perf);
 }
 
+bool QuadgenRl::find_quadgen_params()
+{
+	for (int i = 0; i < QUADGEN_PX4_N_PARAMS; i++) {
+		_quadgen_params[i] = param_find(QUADGEN_PX4_PARAMS[i].name);
+
+		if (_quadgen_params[i] == PARAM_INVALID) {
+			PX4_ERR("not started: parameter %s is not in this build (the module's MODULE_CONFIG, "
+				"generated/px4/module.yaml, and generated/c/quadgen_px4_params.h are from different "
+				"quadgen versions: run `make codegen` and rebuild)", QUADGEN_PX4_PARAMS[i].name);
+			return false;
+		}
+	}
+
+	return true;
+}
+
+void QuadgenRl::read_quadgen_params(quadgen_autopilot_config_t &cfg)
+{
+	// The generated table: each parameter's value type and the offset of the field it fills (a float,
+	// an int32_t, or a uint32_t of 0 or 1 for a boolean); a parameter that cannot be read keeps its field.
+	for (int i = 0; i < QUADGEN_PX4_N_PARAMS; i++) {
+		const quadgen_px4_param_t &p = QUADGEN_PX4_PARAMS[i];
+		unsigned char *base = (p.target == QUADGEN_PX4_TARGET_CONFIG) ? reinterpret_cast<unsigned char *>(&cfg)
+				      : reinterpret_cast<unsigned char *>(&_own);
+		unsigned char *field = base + p.offset;
+		float f = 0.f;
+		int32_t n = 0;
+
+		if (p.type == QUADGEN_PX4_TYPE_FLOAT) {
+			if (param_get(_quadgen_params[i], &f) == PX4_OK) {
+				memcpy(field, &f, sizeof(f));
+			}
+
+		} else if (param_get(_quadgen_params[i], &n) == PX4_OK) {
+			const uint32_t flag = (n != 0) ? 1u : 0u;
+
+			if (p.type == QUADGEN_PX4_TYPE_BOOLEAN) {
+				memcpy(field, &flag, sizeof(flag));
+
+			} else {
+				memcpy(field, &n, sizeof(n));
+			}
+		}
+	}
+}
+
 uint32_t QuadgenRl::build_config(quadgen_autopilot_config_t &cfg)
 {
-	// Vehicle and controller constants as generated (QUADGEN_PARAMS_DEFAULT), then the parameters.
+	// Vehicle and controller constants as generated (QUADGEN_PARAMS_DEFAULT), then quadgen's parameters
+	// (the gains, the controller constants a user tunes per vehicle, the vehicle the controller is told,
+	// a and the switches: quadgen_px4_params.h) and PX4's own limits of a position controller
+	// (mc_pos_control's parameters).  The module's own parameters take effect at once (no check applies).
 	quadgen_autopilot_config_default(&cfg);
-	cfg.manual.kP1_z = _param_qg_kp1_z.get();
-	cfg.manual.kP2_z = _param_qg_kp2_z.get();
-	cfg.manual.kP1_xy = _param_qg_kp1_xy.get();
-	cfg.manual.kP2_xy = _param_qg_kp2_xy.get();
-	cfg.manual.kD_xy = _param_qg_kd_xy.get();
-	cfg.manual.kP1_att = _param_qg_kp1_att.get();
-	cfg.manual.kP1_psi = _param_qg_kp1_psi.get();
-	cfg.manual.kP2_att = _param_qg_kp2_att.get();
-	cfg.manual.kP2_psi = _param_qg_kp2_psi.get();
-	cfg.manual.kD_att = _param_qg_kd_att.get();
-	cfg.manual.kI_z = _param_qg_ki_z.get();
-	cfg.manual.kI_xy = _param_qg_ki_xy.get();
-	cfg.a = _param_qg_gain_a.get();
-	cfg.actor_enabled = _param_qg_actor_en.get() ? 1u : 0u;
-	cfg.guard_enabled = _param_qg_guard_en.get() ? 1u : 0u;
-	// PX4's own limits of a position controller (mc_pos_control's parameters).
+	read_quadgen_params(cfg);
 	cfg.params.vel_max_xy = _param_mpc_xy_vel_max.get();
 	cfg.params.vel_max_up = _param_mpc_z_vel_max_up.get();
 	cfg.params.vel_max_down = _param_mpc_z_vel_max_dn.get();
 	cfg.params.tilt_max = math::radians(_param_mpc_tiltmax_air.get());
-	// The controller constants a user tunes per vehicle (quadgen/deploy/px4_params.py).
-	cfg.params.acc_brake_xy = _param_qg_brake_acc.get();
-	cfg.params.int_max_xy = _param_qg_imax_xy.get();
-	cfg.params.int_max_z = _param_qg_imax_z.get();
-	// The vehicle the controller is told (the identified one, or the nominal of the build).
-	cfg.params.m = _param_qg_mass.get();
-	cfg.params.l = _param_qg_arm.get();
-	cfg.params.Ixx = _param_qg_ixx.get();
-	cfg.params.Iyy = _param_qg_iyy.get();
-	cfg.params.Izz = _param_qg_izz.get();
-	cfg.params.Tmax = _param_qg_tmax.get();
-	cfg.params.cD_cL = _param_qg_cd_cl.get();
 	return quadgen_autopilot_config_check(&cfg);
 }
 
@@ -133,6 +155,10 @@ void QuadgenRl::parameters_updated()
 
 bool QuadgenRl::init()
 {
+	if (!find_quadgen_params()) {
+		return false;
+	}
+
 	quadgen_autopilot_config_t cfg;
 	const uint32_t bits = build_config(cfg);
 
@@ -263,7 +289,7 @@ void QuadgenRl::update_inputs(hrt_abstime now)
 
 	_attitude_fresh = _attitude.timestamp != 0 && now < _attitude.timestamp_sample + ATTITUDE_TIMEOUT;
 	_position_fresh = _local_position.timestamp != 0 && now < _local_position.timestamp_sample + POSITION_TIMEOUT;
-	const hrt_abstime sp_timeout = (hrt_abstime)(math::max(_param_qg_sp_timeout.get(), 0.1f) * 1e6f);
+	const hrt_abstime sp_timeout = (hrt_abstime)(math::max(_own.sp_timeout, 0.1f) * 1e6f);
 	_setpoint_fresh = _setpoint.timestamp != 0 && now < _setpoint.timestamp + sp_timeout;
 }
 
@@ -345,7 +371,7 @@ void QuadgenRl::reference(const quadgen_measurement_t &meas, float dt, quadgen_r
 	if (events & QG_MODES_SETPOINT_TIMEOUT) {
 		_setpoint_timeouts++;
 		mavlink_log_critical(&_mavlink_log_pub, "quadgen_rl: no trajectory_setpoint for %.1f s; holding position\t",
-				     (double)_param_qg_sp_timeout.get());
+				     (double)_own.sp_timeout);
 	}
 
 	ref.x_r = r.position[0];

@@ -59,6 +59,7 @@
 
 #include "quadgen_autopilot.h"
 #include "quadgen_modes.h"
+#include "quadgen_px4_params.h"
 
 using namespace time_literals;
 
@@ -116,7 +117,13 @@ public:
 private:
 	void Run() override;
 
-	/** Read the QG_* and PX4 limit parameters into cfg; returns quadgen_autopilot_config_check(cfg). */
+	/** Find every parameter of the generated table (quadgen_px4_params.h) once; false: one is not in this build. */
+	bool find_quadgen_params();
+
+	/** Every parameter of the generated table into its field: of cfg, or of the module's own (_own). */
+	void read_quadgen_params(quadgen_autopilot_config_t &cfg);
+
+	/** Read quadgen's and PX4's limit parameters into cfg; returns quadgen_autopilot_config_check(cfg). */
 	uint32_t build_config(quadgen_autopilot_config_t &cfg);
 
 	void parameters_updated();
@@ -156,6 +163,8 @@ private:
 	QuadgenRlAgent _agent{*this};
 
 	quadgen_autopilot_config_t _cfg{};	///< vehicle constants (generated) + parameters
+	quadgen_px4_module_params_t _own{};	///< the module's own parameters (generated table)
+	param_t _quadgen_params[QUADGEN_PX4_N_PARAMS] {};	///< handles of QUADGEN_PX4_PARAMS, by index
 	quadgen_autopilot_state_t _state{};	///< everything the generated autopilot remembers
 
 	// Single-producer single-consumer hand-off with the agent work item.  The rate loop writes
@@ -249,33 +258,8 @@ private:
 	perf_counter_t _loop_interval_perf{perf_alloc(PC_INTERVAL, MODULE_NAME": interval")};
 	perf_counter_t _agent_perf{perf_alloc(PC_ELAPSED, MODULE_NAME": actor")};
 
+	// PX4's own parameters the module reads (quadgen's own are the generated table's, quadgen_px4_params.h).
 	DEFINE_PARAMETERS(
-		(ParamFloat<px4::params::QG_KP1_Z>) _param_qg_kp1_z,
-		(ParamFloat<px4::params::QG_KP2_Z>) _param_qg_kp2_z,
-		(ParamFloat<px4::params::QG_KP1_XY>) _param_qg_kp1_xy,
-		(ParamFloat<px4::params::QG_KP2_XY>) _param_qg_kp2_xy,
-		(ParamFloat<px4::params::QG_KD_XY>) _param_qg_kd_xy,
-		(ParamFloat<px4::params::QG_KP1_ATT>) _param_qg_kp1_att,
-		(ParamFloat<px4::params::QG_KP1_PSI>) _param_qg_kp1_psi,
-		(ParamFloat<px4::params::QG_KP2_ATT>) _param_qg_kp2_att,
-		(ParamFloat<px4::params::QG_KP2_PSI>) _param_qg_kp2_psi,
-		(ParamFloat<px4::params::QG_KD_ATT>) _param_qg_kd_att,
-		(ParamFloat<px4::params::QG_KI_Z>) _param_qg_ki_z,
-		(ParamFloat<px4::params::QG_KI_XY>) _param_qg_ki_xy,
-		(ParamFloat<px4::params::QG_BRAKE_ACC>) _param_qg_brake_acc,
-		(ParamFloat<px4::params::QG_MASS>) _param_qg_mass,
-		(ParamFloat<px4::params::QG_ARM>) _param_qg_arm,
-		(ParamFloat<px4::params::QG_IXX>) _param_qg_ixx,
-		(ParamFloat<px4::params::QG_IYY>) _param_qg_iyy,
-		(ParamFloat<px4::params::QG_IZZ>) _param_qg_izz,
-		(ParamFloat<px4::params::QG_TMAX>) _param_qg_tmax,
-		(ParamFloat<px4::params::QG_CD_CL>) _param_qg_cd_cl,
-		(ParamFloat<px4::params::QG_IMAX_XY>) _param_qg_imax_xy,
-		(ParamFloat<px4::params::QG_IMAX_Z>) _param_qg_imax_z,
-		(ParamFloat<px4::params::QG_GAIN_A>) _param_qg_gain_a,
-		(ParamBool<px4::params::QG_ACTOR_EN>) _param_qg_actor_en,
-		(ParamBool<px4::params::QG_GUARD_EN>) _param_qg_guard_en,
-		(ParamFloat<px4::params::QG_SP_TIMEOUT>) _param_qg_sp_timeout,
 		(ParamFloat<px4::params::MPC_XY_VEL_MAX>) _param_mpc_xy_vel_max,
 		(ParamFloat<px4::params::MPC_Z_VEL_MAX_UP>) _param_mpc_z_vel_max_up,
 		(ParamFloat<px4::params::MPC_Z_VEL_MAX_DN>) _param_mpc_z_vel_max_dn,
