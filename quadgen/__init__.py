@@ -6,8 +6,6 @@ registered by :func:`register_envs`, which runs
 
 - when ``import quadgen`` finds gymnasium already imported: ``gymnasium.make("quadgen:quadgen/GainTuning-v0")``
   (gymnasium's "module:id" form imports ``quadgen`` first), or ``import gymnasium`` before ``import quadgen``;
-- on ``import gymnasium`` for gymnasium versions that load the ``gymnasium.envs`` entry point plugins (0.29;
-  1.x dropped them), through the entry point this package declares;
 - when the environments are first built (:mod:`quadgen.sim.learning.env`), or when called.
 
 Importing ``quadgen`` itself imports no gymnasium, so that every ``quadgen`` command starts without it.
@@ -25,7 +23,7 @@ ENV_ID = "quadgen/GainTuning-v0"
 
 def register_envs() -> None:
     """Register :data:`ENV_ID` with gymnasium (idempotent; nothing of quadgen is imported until ``make``)."""
-    # the registration module, not the package: a gymnasium 0.29 plugin runs while `gymnasium` is being imported
+    # the registration module alone: all that registering needs
     from gymnasium.envs.registration import register, registry
 
     if ENV_ID not in registry:

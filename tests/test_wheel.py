@@ -149,8 +149,8 @@ def test_export_out_and_gymnasium(installed):
     q, python, cwd = str(installed["quadgen"]), str(installed["python"]), installed["empty"]
     _run([q, "export", "--out", "exp"], cwd, _env())
     assert (cwd / "exp" / "quadgen_actor.c").is_file() and (cwd / "exp" / "quadgen_autopilot.c").is_file()
-    out = _run([python, "-c", "import gymnasium, importlib.metadata as m\n"
-                "env = gymnasium.make('quadgen:quadgen/GainTuning-v0'); print(env.reset(seed=0)[0].shape)\n"
-                "print(sorted(e.value for e in m.entry_points(group='gymnasium.envs')))"], cwd, _env())
-    shape, entry_points = out.strip().splitlines()
-    assert shape == "(12,)" and "quadgen:register_envs" in entry_points
+    out = _run([python, "-c", "import sys, gymnasium\n"
+                "assert 'quadgen' not in sys.modules\n"
+                "env = gymnasium.make('quadgen:quadgen/GainTuning-v0'); print(env.reset(seed=0)[0].shape)"],
+               cwd, _env())
+    assert out.strip() == "(12,)"
