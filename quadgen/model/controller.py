@@ -230,7 +230,7 @@ def _sanitize(values: ca.SX, fallback: ca.SX, bounds: tuple[float, ...] | float)
         bound = bounds[i] if isinstance(bounds, tuple) else bounds
         ok = _valid(vi, bound)
         out.append(_pick(ok, vi, fallback[i]))
-        flag = ca.fmax(flag, 1 - ok)
+        flag = ca.logic_or(flag, ca.logic_not(ok))  # 0/1: a logic value (an int condition in C)
     return ca.vertcat(*out), flag
 
 
@@ -250,13 +250,13 @@ def controller_step(ctrl: ca.SX, x_meas: ca.SX, ref: ca.SX, gains: ca.SX, c: Con
     ref_elems = ca.vertsplit(ref)
     ref_bad = ca.SX(0)
     for i, r in enumerate(ref_elems):
-        ref_bad = ca.fmax(ref_bad, ca.fabs(r) > envelope.REF_BOUND[i])  # NaN compares false: not bad
+        ref_bad = ca.logic_or(ref_bad, ca.fabs(r) > envelope.REF_BOUND[i])  # NaN compares false: not bad
     # An axis (x, y, z) with no valid position, velocity or acceleration reference (layout.REF): the
     # product of the three axes' counts of valid elements is 0 (small integers, exact in float).
     given = [sum(_valid(ref[j], envelope.REF_BOUND[j]) for j in (axis, 4 + axis, 7 + axis)) for axis in range(3)]
-    ref_bad = ca.fmax(ref_bad, given[0] * given[1] * given[2] == 0)
+    ref_bad = ca.logic_or(ref_bad, given[0] * given[1] * given[2] == 0)
     ctrl, bad_ctrl = _sanitize(ctrl, ca.DM.zeros(layout.N_CTRL), envelope.CTRL_BOUND)
-    bad_input = ca.fmax(bad_x, ca.fmax(ref_bad, bad_ctrl))
+    bad_input = ca.logic_or(bad_x, ca.logic_or(ref_bad, bad_ctrl))
     eta, omega = x_safe[6:9], x_safe[9:12]
     eta_dot = ca.mtimes(euler_rate_matrix_inv_guarded(eta), omega)
     n_filter = len(layout.FILTER_STATE)

@@ -126,7 +126,7 @@ def saturate_thrusts(thrusts: ca.SX, c: Consts) -> tuple[ca.SX, ca.SX]:
     flag = ca.SX(0)
     for t, ok in zip(ca.vertsplit(thrusts), finite, strict=True):
         sat = ca.if_else(ok, ca.fmin(ca.fmax(t, 0), c.Tmax), 0)
-        flag = ca.fmax(flag, ca.if_else(ca.logic_and(ok, sat == t), 0, 1))
+        flag = ca.logic_or(flag, ca.logic_not(ca.logic_and(ok, sat == t)))
         clipped.append(sat)
     return ca.vertcat(*clipped), flag
 
