@@ -140,16 +140,16 @@ def test_module_yaml_gain_ranges_are_the_generated_config_check_box():
 
 
 def test_glue_reads_every_parameter_through_the_generated_table():
-    """The glue finds and reads quadgen's parameters in one loop over the generated table
-    (quadgen_px4_params.h); PX4's own (PX4_PARAMS) stay DEFINE_PARAMETERS; no QG_* name is in the glue."""
+    """The glue reads quadgen's parameters in one loop over the generated table (quadgen_px4_params.h),
+    their handles from PX4's parameter enum through the table's names (QUADGEN_PX4_PARAM_NAMES); PX4's
+    own (PX4_PARAMS) stay DEFINE_PARAMETERS; no QG_* name is written in the glue."""
     hpp, cpp = (p.read_text() for p in GLUE)
-    assert '#include "quadgen_px4_params.h"' in hpp
-    assert "param_t _quadgen_params[QUADGEN_PX4_N_PARAMS]" in hpp and "quadgen_px4_module_params_t _own" in hpp
-    assert "_quadgen_params[i] = param_find(QUADGEN_PX4_PARAMS[i].name);" in cpp
-    assert cpp.count("param_get(_quadgen_params[i], ") == 2        # float, and int32 / boolean
+    assert '#include "quadgen_px4_params.h"' in hpp and "quadgen_px4_module_params_t _own" in hpp
+    assert "constexpr px4::params QUADGEN_PARAMS[] = {QUADGEN_PX4_PARAM_NAMES(QUADGEN_PX4_ENUM)};" in cpp
+    assert cpp.count("param_get(param_handle(QUADGEN_PARAMS[i]), ") == 2        # float, and int32 / boolean
     for kind in ("QUADGEN_PX4_TYPE_FLOAT", "QUADGEN_PX4_TYPE_BOOLEAN", "QUADGEN_PX4_TARGET_CONFIG"):
         assert kind in cpp, kind
-    assert "if (!find_quadgen_params()) {" in cpp and "read_quadgen_params(cfg);" in cpp
+    assert "read_quadgen_params(cfg);" in cpp and "QUADGEN_PX4_PARAMS[i].name" not in cpp
     assert "px4::params::QG_" not in hpp + cpp and "_param_qg_" not in hpp + cpp
     for name in PX4_PARAMS:
         assert f"px4::params::{name}>" in hpp, name
@@ -324,6 +324,7 @@ template<class T> int ModuleBase<T>::_task_id = -1;
 """,
     "px4_platform_common/module_params.h": """#pragma once
 #include <stdint.h>
+#include "qg_params.h"
 class ModuleParams {
 public:
 	explicit ModuleParams(ModuleParams *parent) {}
@@ -334,8 +335,9 @@ typedef uint16_t param_t;
 #define PARAM_INVALID ((uint16_t)0xffff)
 param_t param_find(const char *name);
 int param_get(param_t param, void *val);
-template<int P> struct ParamFloat { float get() const { return 0.f; } };
-template<int P> struct ParamBool { bool get() const { return true; } };
+inline static param_t param_handle(px4::params p) { return (param_t)p; }
+template<px4::params P> struct ParamFloat { float get() const { return 0.f; } };
+template<px4::params P> struct ParamBool { bool get() const { return true; } };
 #define QG_EAT(...) __VA_ARGS__
 #define QG_P1(a) QG_EAT a;
 #define QG_P2(a, ...) QG_P1(a) QG_P1(__VA_ARGS__)
@@ -378,7 +380,6 @@ template<int P> struct ParamBool { bool get() const { return true; } };
 #define QG_P39(a, ...) QG_P1(a) QG_P38(__VA_ARGS__)
 #define QG_P40(a, ...) QG_P1(a) QG_P39(__VA_ARGS__)
 """ + _stub_arity(40) + """
-#include "qg_params.h"
 """,
     "px4_platform_common/px4_work_queue/ScheduledWorkItem.hpp": """#pragma once
 #include <stdint.h>
@@ -592,12 +593,12 @@ def stubs(tmp_path_factory) -> Path:
     for rel, text in STUBS.items():
         (d / rel).parent.mkdir(parents=True, exist_ok=True)
         (d / rel).write_text(text)
-    # px4::params, as PX4 generates it: here PX4's own parameters only, so that a QG_* name the glue took
-    # from px4::params (not the generated table) fails to compile.
-    names = list(PX4_PARAMS)
-    assert not set(names) & set(param_names())
+    # px4::params, as PX4 generates it (px4_parameters.hpp: an enum class of every parameter of the
+    # build): PX4's own parameters and the module's (generated/px4/module.yaml).
+    names = [*PX4_PARAMS, *param_names()]
     (d / "px4_platform_common" / "qg_params.h").write_text(
-        "#pragma once\nnamespace px4 { namespace params { enum { " + ", ".join(names) + " }; } }\n")
+        "#pragma once\n#include <stdint.h>\nnamespace px4 { enum class params : uint16_t { " + ", ".join(names)
+        + " }; }\n")
     return d
 
 

@@ -115,11 +115,13 @@ def test_the_description_is_derived_from_the_model():
 
 def test_the_header_table_is_the_description(rendered):
     header = rendered[px4_module.HEADER]
-    rows = re.findall(r'\{"(\w+)", QUADGEN_PX4_TYPE_(\w+), QUADGEN_PX4_KIND_(\w+), QUADGEN_PX4_TARGET_(\w+),\s*'
-                      r'offsetof\((\w+), ([\w.]+)\)\}', header)
+    rows = re.findall(r'\{QUADGEN_PX4_TYPE_(\w+), QUADGEN_PX4_KIND_(\w+), QUADGEN_PX4_TARGET_(\w+), '
+                      r'offsetof\((\w+), ([\w.]+)\)\},  /\* (\w+) \*/', header)
     structs = {"config": "quadgen_autopilot_config_t", "module": "quadgen_px4_module_params_t"}
-    assert rows == [(p.name, p.type.upper(), p.kind.upper(), p.target.upper(), structs[p.target], p.field)
+    assert rows == [(p.type.upper(), p.kind.upper(), p.target.upper(), structs[p.target], p.field, p.name)
                     for p in module_params()]
+    names = re.search(r"#define QUADGEN_PX4_PARAM_NAMES\(X\) \\\n((?:    X\(\w+\)(?: \\)?\n)+)", header).group(1)
+    assert re.findall(r"X\((\w+)\)", names) == [p.name for p in module_params()]
     assert f"#define QUADGEN_PX4_N_PARAMS {len(module_params())}" in header
     own = [p for p in module_params() if p.target == "module"]
     for p in own:

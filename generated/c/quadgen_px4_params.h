@@ -2,9 +2,11 @@
 /*
  * quadgen_px4_params: every PX4 parameter of the quadgen_rl module (generated/px4/module.yaml, rendered
  * from the same description) and the field of the generated C it fills, as data.  The module's glue
- * (px4_app/.../QuadgenRl.cpp) finds each by name once (param_find) and, at start and on every parameter
- * update, reads each with param_get into its field in one loop over QUADGEN_PX4_PARAMS: a float into a
- * float, an int32 into an int32_t, a boolean (PX4: an int32 of 0 or 1) into a uint32_t of 0 or 1.
+ * (px4_app/.../QuadgenRl.cpp) takes each one's handle from PX4's generated parameter enum
+ * (param_handle(px4::params::NAME) over QUADGEN_PX4_PARAM_NAMES: a name missing from the build is a
+ * compile error, and no name is stored as a string) and, at start and on every parameter update, reads
+ * each with param_get into its field in one loop over QUADGEN_PX4_PARAMS: a float into a float, an
+ * int32 into an int32_t, a boolean (PX4: an int32 of 0 or 1) into a uint32_t of 0 or 1.
  * No PX4 header is needed here; C99 or C++.
  */
 #ifndef QUADGEN_PX4_PARAMS_H
@@ -41,7 +43,6 @@ typedef struct {
 } quadgen_px4_module_params_t;
 
 typedef struct {
-    const char *name;  /* PX4 parameter name */
     uint8_t type;      /* QUADGEN_PX4_TYPE_* */
     uint8_t kind;      /* QUADGEN_PX4_KIND_* */
     uint8_t target;    /* QUADGEN_PX4_TARGET_*: the struct of the field */
@@ -50,59 +51,62 @@ typedef struct {
 
 #define QUADGEN_PX4_N_PARAMS 26
 
+/* The PX4 names, in the order of QUADGEN_PX4_PARAMS: X(NAME) for each. */
+#define QUADGEN_PX4_PARAM_NAMES(X) \
+    X(QG_KP1_Z) \
+    X(QG_KP2_Z) \
+    X(QG_KP1_XY) \
+    X(QG_KP2_XY) \
+    X(QG_KD_XY) \
+    X(QG_KP1_ATT) \
+    X(QG_KP1_PSI) \
+    X(QG_KP2_ATT) \
+    X(QG_KP2_PSI) \
+    X(QG_KD_ATT) \
+    X(QG_KI_Z) \
+    X(QG_KI_XY) \
+    X(QG_BRAKE_ACC) \
+    X(QG_IMAX_XY) \
+    X(QG_IMAX_Z) \
+    X(QG_MASS) \
+    X(QG_ARM) \
+    X(QG_IXX) \
+    X(QG_IYY) \
+    X(QG_IZZ) \
+    X(QG_TMAX) \
+    X(QG_CD_CL) \
+    X(QG_GAIN_A) \
+    X(QG_ACTOR_EN) \
+    X(QG_GUARD_EN) \
+    X(QG_SP_TIMEOUT)
+
 static const quadgen_px4_param_t QUADGEN_PX4_PARAMS[QUADGEN_PX4_N_PARAMS] = {
-    {"QG_KP1_Z", QUADGEN_PX4_TYPE_FLOAT, QUADGEN_PX4_KIND_GAIN, QUADGEN_PX4_TARGET_CONFIG,
-     offsetof(quadgen_autopilot_config_t, manual.kP1_z)},
-    {"QG_KP2_Z", QUADGEN_PX4_TYPE_FLOAT, QUADGEN_PX4_KIND_GAIN, QUADGEN_PX4_TARGET_CONFIG,
-     offsetof(quadgen_autopilot_config_t, manual.kP2_z)},
-    {"QG_KP1_XY", QUADGEN_PX4_TYPE_FLOAT, QUADGEN_PX4_KIND_GAIN, QUADGEN_PX4_TARGET_CONFIG,
-     offsetof(quadgen_autopilot_config_t, manual.kP1_xy)},
-    {"QG_KP2_XY", QUADGEN_PX4_TYPE_FLOAT, QUADGEN_PX4_KIND_GAIN, QUADGEN_PX4_TARGET_CONFIG,
-     offsetof(quadgen_autopilot_config_t, manual.kP2_xy)},
-    {"QG_KD_XY", QUADGEN_PX4_TYPE_FLOAT, QUADGEN_PX4_KIND_GAIN, QUADGEN_PX4_TARGET_CONFIG,
-     offsetof(quadgen_autopilot_config_t, manual.kD_xy)},
-    {"QG_KP1_ATT", QUADGEN_PX4_TYPE_FLOAT, QUADGEN_PX4_KIND_GAIN, QUADGEN_PX4_TARGET_CONFIG,
-     offsetof(quadgen_autopilot_config_t, manual.kP1_att)},
-    {"QG_KP1_PSI", QUADGEN_PX4_TYPE_FLOAT, QUADGEN_PX4_KIND_GAIN, QUADGEN_PX4_TARGET_CONFIG,
-     offsetof(quadgen_autopilot_config_t, manual.kP1_psi)},
-    {"QG_KP2_ATT", QUADGEN_PX4_TYPE_FLOAT, QUADGEN_PX4_KIND_GAIN, QUADGEN_PX4_TARGET_CONFIG,
-     offsetof(quadgen_autopilot_config_t, manual.kP2_att)},
-    {"QG_KP2_PSI", QUADGEN_PX4_TYPE_FLOAT, QUADGEN_PX4_KIND_GAIN, QUADGEN_PX4_TARGET_CONFIG,
-     offsetof(quadgen_autopilot_config_t, manual.kP2_psi)},
-    {"QG_KD_ATT", QUADGEN_PX4_TYPE_FLOAT, QUADGEN_PX4_KIND_GAIN, QUADGEN_PX4_TARGET_CONFIG,
-     offsetof(quadgen_autopilot_config_t, manual.kD_att)},
-    {"QG_KI_Z", QUADGEN_PX4_TYPE_FLOAT, QUADGEN_PX4_KIND_GAIN, QUADGEN_PX4_TARGET_CONFIG,
-     offsetof(quadgen_autopilot_config_t, manual.kI_z)},
-    {"QG_KI_XY", QUADGEN_PX4_TYPE_FLOAT, QUADGEN_PX4_KIND_GAIN, QUADGEN_PX4_TARGET_CONFIG,
-     offsetof(quadgen_autopilot_config_t, manual.kI_xy)},
-    {"QG_BRAKE_ACC", QUADGEN_PX4_TYPE_FLOAT, QUADGEN_PX4_KIND_CONSTANT, QUADGEN_PX4_TARGET_CONFIG,
-     offsetof(quadgen_autopilot_config_t, params.acc_brake_xy)},
-    {"QG_IMAX_XY", QUADGEN_PX4_TYPE_FLOAT, QUADGEN_PX4_KIND_CONSTANT, QUADGEN_PX4_TARGET_CONFIG,
-     offsetof(quadgen_autopilot_config_t, params.int_max_xy)},
-    {"QG_IMAX_Z", QUADGEN_PX4_TYPE_FLOAT, QUADGEN_PX4_KIND_CONSTANT, QUADGEN_PX4_TARGET_CONFIG,
-     offsetof(quadgen_autopilot_config_t, params.int_max_z)},
-    {"QG_MASS", QUADGEN_PX4_TYPE_FLOAT, QUADGEN_PX4_KIND_CONSTANT, QUADGEN_PX4_TARGET_CONFIG,
-     offsetof(quadgen_autopilot_config_t, params.m)},
-    {"QG_ARM", QUADGEN_PX4_TYPE_FLOAT, QUADGEN_PX4_KIND_CONSTANT, QUADGEN_PX4_TARGET_CONFIG,
-     offsetof(quadgen_autopilot_config_t, params.l)},
-    {"QG_IXX", QUADGEN_PX4_TYPE_FLOAT, QUADGEN_PX4_KIND_CONSTANT, QUADGEN_PX4_TARGET_CONFIG,
-     offsetof(quadgen_autopilot_config_t, params.Ixx)},
-    {"QG_IYY", QUADGEN_PX4_TYPE_FLOAT, QUADGEN_PX4_KIND_CONSTANT, QUADGEN_PX4_TARGET_CONFIG,
-     offsetof(quadgen_autopilot_config_t, params.Iyy)},
-    {"QG_IZZ", QUADGEN_PX4_TYPE_FLOAT, QUADGEN_PX4_KIND_CONSTANT, QUADGEN_PX4_TARGET_CONFIG,
-     offsetof(quadgen_autopilot_config_t, params.Izz)},
-    {"QG_TMAX", QUADGEN_PX4_TYPE_FLOAT, QUADGEN_PX4_KIND_CONSTANT, QUADGEN_PX4_TARGET_CONFIG,
-     offsetof(quadgen_autopilot_config_t, params.Tmax)},
-    {"QG_CD_CL", QUADGEN_PX4_TYPE_FLOAT, QUADGEN_PX4_KIND_CONSTANT, QUADGEN_PX4_TARGET_CONFIG,
-     offsetof(quadgen_autopilot_config_t, params.cD_cL)},
-    {"QG_GAIN_A", QUADGEN_PX4_TYPE_FLOAT, QUADGEN_PX4_KIND_GAIN_LAW, QUADGEN_PX4_TARGET_CONFIG,
-     offsetof(quadgen_autopilot_config_t, a)},
-    {"QG_ACTOR_EN", QUADGEN_PX4_TYPE_BOOLEAN, QUADGEN_PX4_KIND_FLAG, QUADGEN_PX4_TARGET_CONFIG,
-     offsetof(quadgen_autopilot_config_t, actor_enabled)},
-    {"QG_GUARD_EN", QUADGEN_PX4_TYPE_BOOLEAN, QUADGEN_PX4_KIND_FLAG, QUADGEN_PX4_TARGET_CONFIG,
-     offsetof(quadgen_autopilot_config_t, guard_enabled)},
-    {"QG_SP_TIMEOUT", QUADGEN_PX4_TYPE_FLOAT, QUADGEN_PX4_KIND_MODULE, QUADGEN_PX4_TARGET_MODULE,
-     offsetof(quadgen_px4_module_params_t, sp_timeout)},
+    {QUADGEN_PX4_TYPE_FLOAT, QUADGEN_PX4_KIND_GAIN, QUADGEN_PX4_TARGET_CONFIG, offsetof(quadgen_autopilot_config_t, manual.kP1_z)},  /* QG_KP1_Z */
+    {QUADGEN_PX4_TYPE_FLOAT, QUADGEN_PX4_KIND_GAIN, QUADGEN_PX4_TARGET_CONFIG, offsetof(quadgen_autopilot_config_t, manual.kP2_z)},  /* QG_KP2_Z */
+    {QUADGEN_PX4_TYPE_FLOAT, QUADGEN_PX4_KIND_GAIN, QUADGEN_PX4_TARGET_CONFIG, offsetof(quadgen_autopilot_config_t, manual.kP1_xy)},  /* QG_KP1_XY */
+    {QUADGEN_PX4_TYPE_FLOAT, QUADGEN_PX4_KIND_GAIN, QUADGEN_PX4_TARGET_CONFIG, offsetof(quadgen_autopilot_config_t, manual.kP2_xy)},  /* QG_KP2_XY */
+    {QUADGEN_PX4_TYPE_FLOAT, QUADGEN_PX4_KIND_GAIN, QUADGEN_PX4_TARGET_CONFIG, offsetof(quadgen_autopilot_config_t, manual.kD_xy)},  /* QG_KD_XY */
+    {QUADGEN_PX4_TYPE_FLOAT, QUADGEN_PX4_KIND_GAIN, QUADGEN_PX4_TARGET_CONFIG, offsetof(quadgen_autopilot_config_t, manual.kP1_att)},  /* QG_KP1_ATT */
+    {QUADGEN_PX4_TYPE_FLOAT, QUADGEN_PX4_KIND_GAIN, QUADGEN_PX4_TARGET_CONFIG, offsetof(quadgen_autopilot_config_t, manual.kP1_psi)},  /* QG_KP1_PSI */
+    {QUADGEN_PX4_TYPE_FLOAT, QUADGEN_PX4_KIND_GAIN, QUADGEN_PX4_TARGET_CONFIG, offsetof(quadgen_autopilot_config_t, manual.kP2_att)},  /* QG_KP2_ATT */
+    {QUADGEN_PX4_TYPE_FLOAT, QUADGEN_PX4_KIND_GAIN, QUADGEN_PX4_TARGET_CONFIG, offsetof(quadgen_autopilot_config_t, manual.kP2_psi)},  /* QG_KP2_PSI */
+    {QUADGEN_PX4_TYPE_FLOAT, QUADGEN_PX4_KIND_GAIN, QUADGEN_PX4_TARGET_CONFIG, offsetof(quadgen_autopilot_config_t, manual.kD_att)},  /* QG_KD_ATT */
+    {QUADGEN_PX4_TYPE_FLOAT, QUADGEN_PX4_KIND_GAIN, QUADGEN_PX4_TARGET_CONFIG, offsetof(quadgen_autopilot_config_t, manual.kI_z)},  /* QG_KI_Z */
+    {QUADGEN_PX4_TYPE_FLOAT, QUADGEN_PX4_KIND_GAIN, QUADGEN_PX4_TARGET_CONFIG, offsetof(quadgen_autopilot_config_t, manual.kI_xy)},  /* QG_KI_XY */
+    {QUADGEN_PX4_TYPE_FLOAT, QUADGEN_PX4_KIND_CONSTANT, QUADGEN_PX4_TARGET_CONFIG, offsetof(quadgen_autopilot_config_t, params.acc_brake_xy)},  /* QG_BRAKE_ACC */
+    {QUADGEN_PX4_TYPE_FLOAT, QUADGEN_PX4_KIND_CONSTANT, QUADGEN_PX4_TARGET_CONFIG, offsetof(quadgen_autopilot_config_t, params.int_max_xy)},  /* QG_IMAX_XY */
+    {QUADGEN_PX4_TYPE_FLOAT, QUADGEN_PX4_KIND_CONSTANT, QUADGEN_PX4_TARGET_CONFIG, offsetof(quadgen_autopilot_config_t, params.int_max_z)},  /* QG_IMAX_Z */
+    {QUADGEN_PX4_TYPE_FLOAT, QUADGEN_PX4_KIND_CONSTANT, QUADGEN_PX4_TARGET_CONFIG, offsetof(quadgen_autopilot_config_t, params.m)},  /* QG_MASS */
+    {QUADGEN_PX4_TYPE_FLOAT, QUADGEN_PX4_KIND_CONSTANT, QUADGEN_PX4_TARGET_CONFIG, offsetof(quadgen_autopilot_config_t, params.l)},  /* QG_ARM */
+    {QUADGEN_PX4_TYPE_FLOAT, QUADGEN_PX4_KIND_CONSTANT, QUADGEN_PX4_TARGET_CONFIG, offsetof(quadgen_autopilot_config_t, params.Ixx)},  /* QG_IXX */
+    {QUADGEN_PX4_TYPE_FLOAT, QUADGEN_PX4_KIND_CONSTANT, QUADGEN_PX4_TARGET_CONFIG, offsetof(quadgen_autopilot_config_t, params.Iyy)},  /* QG_IYY */
+    {QUADGEN_PX4_TYPE_FLOAT, QUADGEN_PX4_KIND_CONSTANT, QUADGEN_PX4_TARGET_CONFIG, offsetof(quadgen_autopilot_config_t, params.Izz)},  /* QG_IZZ */
+    {QUADGEN_PX4_TYPE_FLOAT, QUADGEN_PX4_KIND_CONSTANT, QUADGEN_PX4_TARGET_CONFIG, offsetof(quadgen_autopilot_config_t, params.Tmax)},  /* QG_TMAX */
+    {QUADGEN_PX4_TYPE_FLOAT, QUADGEN_PX4_KIND_CONSTANT, QUADGEN_PX4_TARGET_CONFIG, offsetof(quadgen_autopilot_config_t, params.cD_cL)},  /* QG_CD_CL */
+    {QUADGEN_PX4_TYPE_FLOAT, QUADGEN_PX4_KIND_GAIN_LAW, QUADGEN_PX4_TARGET_CONFIG, offsetof(quadgen_autopilot_config_t, a)},  /* QG_GAIN_A */
+    {QUADGEN_PX4_TYPE_BOOLEAN, QUADGEN_PX4_KIND_FLAG, QUADGEN_PX4_TARGET_CONFIG, offsetof(quadgen_autopilot_config_t, actor_enabled)},  /* QG_ACTOR_EN */
+    {QUADGEN_PX4_TYPE_BOOLEAN, QUADGEN_PX4_KIND_FLAG, QUADGEN_PX4_TARGET_CONFIG, offsetof(quadgen_autopilot_config_t, guard_enabled)},  /* QG_GUARD_EN */
+    {QUADGEN_PX4_TYPE_FLOAT, QUADGEN_PX4_KIND_MODULE, QUADGEN_PX4_TARGET_MODULE, offsetof(quadgen_px4_module_params_t, sp_timeout)},  /* QG_SP_TIMEOUT */
 };
 
 /* Each field has the C type its parameter's value is written as (a compile error otherwise: distinct

@@ -1,7 +1,8 @@
 """Backend of the PX4 module's parameters: ``module.yaml`` (PX4's parameter definitions, which PX4's
 Tools/module_config/generate_params.py turns into its parameters) and ``quadgen_px4_params.h`` (the
-mapping as data: each parameter's name, type, kind and the offset of the generated C field it fills, which
-the module's glue reads with ``param_find``/``param_get`` in one loop), both rendered from the one
+mapping as data: each parameter's type, kind and the offset of the generated C field it fills, and the
+names as an X-macro, which the module's glue turns into PX4's parameter enum and reads with
+``param_get`` in one loop), both rendered from the one
 description :func:`quadgen.codegen.px4_module_params.module_params`.
 """
 

@@ -30,6 +30,14 @@ constexpr hrt_abstime POSITION_TIMEOUT = 500_ms;
 constexpr hrt_abstime STARTUP_CHECK = 1_s;
 // Sqrt(2)/2: the Quad-X arm projection of eq (5).
 constexpr float SQRT2_2 = 0.70710678f;
+// The parameters of the generated table (quadgen_px4_params.h), in its order, from PX4's generated enum
+// of this build's parameters: a name missing from the build (the module's MODULE_CONFIG,
+// generated/px4/module.yaml, from another quadgen version) does not compile, and no name is a string.
+#define QUADGEN_PX4_ENUM(name) px4::params::name,
+constexpr px4::params QUADGEN_PARAMS[] = {QUADGEN_PX4_PARAM_NAMES(QUADGEN_PX4_ENUM)};
+#undef QUADGEN_PX4_ENUM
+static_assert(sizeof(QUADGEN_PARAMS) / sizeof(QUADGEN_PARAMS[0]) == QUADGEN_PX4_N_PARAMS,
+	      "one PX4 parameter per entry of the generated table");
 }
 
 QuadgenRlAgent::QuadgenRlAgent(QuadgenRl &owner) :
@@ -75,22 +83,6 @@ QuadgenRl::~QuadgenRl()
 	perf_free(_agent_perf);
 }
 
-bool QuadgenRl::find_quadgen_params()
-{
-	for (int i = 0; i < QUADGEN_PX4_N_PARAMS; i++) {
-		_quadgen_params[i] = param_find(QUADGEN_PX4_PARAMS[i].name);
-
-		if (_quadgen_params[i] == PARAM_INVALID) {
-			PX4_ERR("not started: parameter %s is not in this build (the module's MODULE_CONFIG, "
-				"generated/px4/module.yaml, and generated/c/quadgen_px4_params.h are from different "
-				"quadgen versions: run `make codegen` and rebuild)", QUADGEN_PX4_PARAMS[i].name);
-			return false;
-		}
-	}
-
-	return true;
-}
-
 void QuadgenRl::read_quadgen_params(quadgen_autopilot_config_t &cfg)
 {
 	// The generated table: each parameter's value type and the offset of the field it fills (a float,
@@ -104,11 +96,11 @@ void QuadgenRl::read_quadgen_params(quadgen_autopilot_config_t &cfg)
 		int32_t n = 0;
 
 		if (p.type == QUADGEN_PX4_TYPE_FLOAT) {
-			if (param_get(_quadgen_params[i], &f) == PX4_OK) {
+			if (param_get(param_handle(QUADGEN_PARAMS[i]), &f) == PX4_OK) {
 				memcpy(field, &f, sizeof(f));
 			}
 
-		} else if (param_get(_quadgen_params[i], &n) == PX4_OK) {
+		} else if (param_get(param_handle(QUADGEN_PARAMS[i]), &n) == PX4_OK) {
 			const uint32_t flag = (n != 0) ? 1u : 0u;
 
 			if (p.type == QUADGEN_PX4_TYPE_BOOLEAN) {
@@ -155,10 +147,6 @@ void QuadgenRl::parameters_updated()
 
 bool QuadgenRl::init()
 {
-	if (!find_quadgen_params()) {
-		return false;
-	}
-
 	quadgen_autopilot_config_t cfg;
 	const uint32_t bits = build_config(cfg);
 

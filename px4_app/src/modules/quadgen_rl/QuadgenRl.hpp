@@ -117,9 +117,6 @@ public:
 private:
 	void Run() override;
 
-	/** Find every parameter of the generated table (quadgen_px4_params.h) once; false: one is not in this build. */
-	bool find_quadgen_params();
-
 	/** Every parameter of the generated table into its field: of cfg, or of the module's own (_own). */
 	void read_quadgen_params(quadgen_autopilot_config_t &cfg);
 
@@ -164,7 +161,6 @@ private:
 
 	quadgen_autopilot_config_t _cfg{};	///< vehicle constants (generated) + parameters
 	quadgen_px4_module_params_t _own{};	///< the module's own parameters (generated table)
-	param_t _quadgen_params[QUADGEN_PX4_N_PARAMS] {};	///< handles of QUADGEN_PX4_PARAMS, by index
 	quadgen_autopilot_state_t _state{};	///< everything the generated autopilot remembers
 
 	// Single-producer single-consumer hand-off with the agent work item.  The rate loop writes
