@@ -43,6 +43,7 @@ BENCH_API: frozenset[str] = frozenset({
     "quadgen.model", "quadgen.model.layout", "quadgen.model.params", "quadgen.model.vehicle_file",
     "quadgen.codegen.actor_arrays", "quadgen.codegen.actor_quant", "quadgen.codegen.cbuild", "quadgen.codegen.render",
     "quadgen.sim.reference.angles", "quadgen.sim.reference.step_study", "quadgen.sim.reference.trajectories",
+    "quadgen.sim.conditions.changes",
     "quadgen.sim.conditions.disturbances", "quadgen.sim.conditions.gains_file", "quadgen.sim.conditions.plant_params",
     "quadgen.sim.conditions.scenario_config", "quadgen.sim.conditions.scenarios",
     "quadgen.sim.engine.attitude", "quadgen.sim.engine.backend", "quadgen.sim.engine.flight",

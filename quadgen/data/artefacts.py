@@ -22,9 +22,9 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Final
 
-__all__ = ["CONTROLLERS", "DATA_DIR", "DEFAULT_AGENT", "DEFAULT_PARAMS", "DEFAULT_TRAIN", "ENVELOPE_SUFFIX",
-           "FOLDERS", "GAINS_PX4", "OUTDOOR_AGENT", "PX4_FAULTS", "PX4_MATRIX", "SCENARIOS", "SHIPPED", "STATIC_SETS",
-           "WEIGHTS_SUFFIX", "shipped_path", "shown", "static_set"]
+__all__ = ["CONDITIONS", "CONTROLLERS", "DATA_DIR", "DEFAULT_AGENT", "DEFAULT_PARAMS", "DEFAULT_TRAIN",
+           "ENVELOPE_SUFFIX", "FOLDERS", "GAINS_PX4", "OUTDOOR_AGENT", "PX4_FAULTS", "PX4_MATRIX", "SCENARIOS",
+           "SHIPPED", "STATIC_SETS", "WEIGHTS_SUFFIX", "shipped_path", "shown", "static_set"]
 
 #: The folder of the shipped files (inside the package, in a checkout and installed alike).
 DATA_DIR: Final[Path] = Path(__file__).resolve().parent
@@ -66,10 +66,12 @@ SHIPPED: Final[dict[str, str]] = {
 }
 SCENARIOS: Final = "scenarios"
 CONTROLLERS: Final = "controllers"
+CONDITIONS: Final = "conditions"
 #: Folders of files looked up by name: the scenario TOMLs (with order.txt) and the named controllers.
 FOLDERS: Final[dict[str, str]] = {
     SCENARIOS: "the shipped disturbance scenarios (quadgen/sim/conditions/scenario_files.py)",
     CONTROLLERS: "the named controllers (quadgen/model/params.py, docs/controller.md)",
+    CONDITIONS: "conditions that change during a flight (quadgen/sim/conditions/changes.py)",
 }
 
 

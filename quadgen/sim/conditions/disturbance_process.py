@@ -131,6 +131,7 @@ class DisturbanceProcess:
         self._needs_rng = self._random or (cfg.randomize > 0) or cfg.random_wind_heading
         self._d_const = np.zeros((n, layout.N_DIST))
         self._lag = np.ones((n, 1))
+        self._tau = np.zeros(n)
         self._mean_wind = np.zeros((n, 3))
         self._d_const_ro = _readonly(self._d_const)
         self._lag_ro = _readonly(self._lag)
@@ -228,9 +229,10 @@ class DisturbanceProcess:
         if cfg.external_force:
             d[:, 6:9] = np.asarray(cfg.external_force_ned) * self._factor("external_force")[:, None]
         if over is not None and over.motor_tau_s is not None:
-            self._lag[:] = motor_lag_factor(self.dt, over.motor_tau_s)[:, None]
+            self._tau = np.broadcast_to(np.asarray(over.motor_tau_s, dtype=float), (n,)).copy()
         else:
-            self._lag[:] = motor_lag_factor(self.dt, self.motor_tau_s * self._factor("motor_tau_s"))[:, None]
+            self._tau = self.motor_tau_s * self._factor("motor_tau_s")
+        self._lag[:] = motor_lag_factor(self.dt, self._tau)[:, None]
         if self._constant:
             return
         # Turbulence axes follow the mean wind (MIL-F-8785C); without mean wind, the heading offset.
@@ -266,6 +268,18 @@ class DisturbanceProcess:
     def lag(self) -> np.ndarray:
         """Motor-lag factor (N, 1) of this episode (read-only)."""
         return self._lag_ro
+
+    @property
+    def episode_motor_tau_s(self) -> np.ndarray:
+        """Each vehicle's motor time constant this episode (N,), s (a copy)."""
+        return np.array(self._tau, dtype=float)
+
+    def set_motor_tau(self, tau_s: np.ndarray) -> None:
+        """A new motor time constant for each vehicle (N,), s, from the next step on (a condition that
+        changes during the flight, quadgen/sim/conditions/changes.py); the lag factor in place, so the
+        views handed out see it."""
+        tau = np.broadcast_to(np.asarray(tau_s, dtype=float), (self.num_envs,))
+        self._lag[:] = motor_lag_factor(self.dt, tau)[:, None]
 
     def step(self, t: float, altitude: np.ndarray, airspeed: np.ndarray
              ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:

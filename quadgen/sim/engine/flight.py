@@ -36,6 +36,7 @@ import numpy as np
 
 from quadgen.model import layout
 from quadgen.model.params import Params
+from quadgen.sim.conditions import changes as changes_mod
 from quadgen.sim.conditions.disturbance_process import DisturbanceProcess
 from quadgen.sim.conditions.plant_params import PlantSpec
 from quadgen.sim.engine.agent_view import AgentView
@@ -125,6 +126,10 @@ class BatchedFlight:
         self._loop_c: CFlightLoop | None = None
         self._prepared: dict[str, Any] = {}
         self._view_c: AgentView | None = None
+        #: A condition that changes during the flight (quadgen/sim/conditions/changes.py), None: none.
+        self.changes: changes_mod.Condition | None = None
+        self._draw: changes_mod.ChangeDraw | None = None
+        self._applied: dict[str, np.ndarray] = {}
 
     # ------------------------------------------------------------------ plant and references
     def set_plant(self, plant_P: np.ndarray | None) -> None:
@@ -149,6 +154,33 @@ class BatchedFlight:
         # Each backend takes a per-vehicle P: (N, k) rows for C and NumPy, (k, N) columns for CasADi's map.
         self._plant.P = np.ascontiguousarray(P.T if (P.ndim == 2 and self._plant.name == "casadi") else P)
         self._step = PlantMismatch(self.backend, self._plant)
+
+    def set_changes(self, condition: changes_mod.Condition | None) -> None:
+        """Fly ``condition`` from the next :meth:`reset` on (None: the vehicle stays as it is): each
+        vehicle draws its change times and factors from its seed, and at every agent step (0.05 s) the
+        plant's P (mass, Tmax) and the motor time constant follow them; the controller is not told."""
+        self.changes = condition
+        self._draw = None
+
+    def _apply_changes(self) -> None:
+        """The plant and the motor lag of the current agent step under the drawn changes."""
+        draw = self._draw
+        assert draw is not None
+        mult = draw.multipliers(self.agent_k * self.params.agent.period_s)
+        if self._applied and all(np.array_equal(mult[q], self._applied[q]) for q in mult):
+            return
+        self._applied = mult
+        P = self._base_P.copy()
+        plant_changed = False
+        for quantity, m in mult.items():
+            powers = changes_mod.plant_powers(quantity)
+            if not powers:
+                self.disturbance.set_motor_tau(self._base_tau * m)
+            for i, power in powers:
+                P[:, i] *= m ** power
+                plant_changed = True
+        if plant_changed:
+            self.set_plant(P)
 
     @property
     def mismatch(self) -> bool:
@@ -187,6 +219,14 @@ class BatchedFlight:
             self.disturbance.reset(list(seeds), overrides)
         self.k = 0
         self.agent_k = 0
+        if self.changes is not None:
+            n_p = np.asarray(self.backend.P).size
+            if self._draw is None:  # the plant before any change: the one set_plant was given
+                self._base_P = np.array(np.broadcast_to(self.plant_P if self.plant_P is not None
+                                                        else self.backend.P, (n, n_p)), dtype=float)
+            self._draw = changes_mod.draw(self.changes, list(seeds))
+            self._base_tau = self.disturbance.episode_motor_tau_s
+            self._applied = {}
         # The outer derivative filters start at rest for the first measurement (z = u = -k_P1,xy p - v),
         # as the autopilot's first step does (quadgen_autopilot_absorb_reset, on the measurement of that
         # step: the initial state with the first step's sensor noise): a start away from the origin
@@ -218,6 +258,8 @@ class BatchedFlight:
         """Fly one agent period with ``gains`` (N, 10) held."""
         if self.agent_k >= self.episode_steps:
             raise RuntimeError("episode is over: call reset()")
+        if self._draw is not None:
+            self._apply_changes()
         self.gains = np.ascontiguousarray(gains, dtype=float)
         loop = self._c_loop()
         if loop is not None:  # the whole agent step in one call of the generated flight loop
@@ -247,7 +289,7 @@ class BatchedFlight:
         if isinstance(count, bool) or not isinstance(count, (int, np.integer)) or \
                 not 0 < count <= self.episode_steps - self.agent_k:
             raise ValueError(f"count must be 1 .. {self.episode_steps - self.agent_k} agent steps, got {count!r}")
-        if self._c_loop() is None:
+        if self._c_loop() is None or self._draw is not None:  # a changing plant: one agent step at a time
             return [self.agent_step(gains) for _ in range(int(count))]
         self.gains = np.ascontiguousarray(gains, dtype=float)
         k0 = self.k

@@ -1,0 +1,181 @@
+"""Where online gain adaptation can pay: conditions that change during a flight, and the headroom.
+
+A single static gain set must compromise where the vehicle changes in flight (quadgen/data/conditions:
+a payload picked up or dropped, battery sag, a hot ESC; quadgen/sim/conditions/changes.py).  Per
+cell (a condition pinned to one named change, :func:`quadgen.sim.conditions.changes.pinned`, on a
+scenario and a trajectory of the paper's controller), on the same ``--seeds`` evaluation seeds:
+
+- ``static``: the matrix-wide static set (quadgen/data/static_matrix.toml), what the agent must beat;
+- ``cell_static``: the best single static set for the cell (CMA-ES, 5 actions, on ``--train-seeds``
+  other seeds): what knowing the condition, but not its time, is worth;
+- ``oracle``: the best static set for each phase, switched at the true time of each vehicle's change
+  (for a ramp, its middle): CMA-ES over 2 x 5 actions from the cell's static optimum, on the train
+  seeds.  It bounds what an adaptation that notices the change can win with piecewise-static gains;
+- ``agent``: the shipped agent (quadgen/data/default_agent.pt, through its run-time guard, as deployed;
+  trained on stationary conditions, not these), and ``manual``.
+
+Each figure is the mean over the seeds of the per-seed RMSE of ||e_eta||; the changes are paired per
+seed (``quadgen.rl.evaluate.paired_change``): headroom_pct = oracle vs static, agent_vs_static_pct
+(with its standard error), share_of_headroom = (static - agent) / (static - oracle).  Writes
+bench/results/adaptation_varying.json (``sih``: the same in PX4 SITL + SIH, not flown yet: []).
+
+    .venv/bin/python bench/adaptation_varying.py [--seeds 16] [--train-seeds 8] [--iters 25] [--quick]
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import os
+import sys
+import time
+from pathlib import Path
+
+import cma
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+
+from _results import write_json  # noqa: E402
+
+from quadgen.model import layout, load_params  # noqa: E402
+from quadgen.rl.evaluate import actor_policy, paired_change  # noqa: E402
+from quadgen.rl.shipped import shipped  # noqa: E402
+from quadgen.robustness.runner import load_candidate  # noqa: E402
+from quadgen.sim.conditions import changes  # noqa: E402
+from quadgen.sim.conditions.gains_file import action_for_gains, load_gains  # noqa: E402
+from quadgen.sim.engine.runner import fly  # noqa: E402
+from quadgen.sim.learning.env import make_flight  # noqa: E402
+from quadgen.sim.scoring.metrics import rmse  # noqa: E402
+
+#: (condition, scenario, the flown vehicle's motor time constant in s): every cell in Dryden turbulence
+#: with gusts (``wind``: the seeds differ), the hot ESC on a vehicle with a 50 ms motor lag (0.08-0.11 s
+#: once hot; the paper's vehicle has none).  Each condition pinned to the end of its range farthest
+#: from 1 (changes.pinned).
+CONDITIONS: tuple[tuple[str, str, float], ...] = (
+    ("payload_pickup", "wind", 0.0),
+    ("payload_drop", "wind", 0.0),
+    ("battery_sag", "wind", 0.0),
+    ("hot_esc", "wind", 0.05),
+)
+TRAJECTORIES: tuple[str, ...] = ("paper", "figure8")
+EVAL_SEED0, TRAIN_SEED0 = 200, 1000
+
+
+def _switch_steps(flight, condition: changes.Condition, seeds: list[int]) -> np.ndarray:
+    """The agent step of each vehicle's change (its first change; a ramp's middle)."""
+    d = changes.draw(condition, seeds)
+    c = condition.changes[0]
+    t = d.at_s[0] + 0.5 * c.ramp_s
+    return np.round(t / flight.params.agent.period_s).astype(int)
+
+
+def fly_phases(flight, condition: changes.Condition, seeds: list[int], n1: np.ndarray, n2: np.ndarray) -> np.ndarray:
+    """Per-vehicle RMSE with actions ``n1`` (N, 5) before each vehicle's change and ``n2`` after."""
+    switch = _switch_steps(flight, condition, seeds)
+    res = flight.reset(seeds)
+    g1, g2 = flight.gains_for_action(n1), flight.gains_for_action(n2)
+    errs = [res.err_norm]
+    for k in range(flight.episode_steps):
+        res = flight.agent_step(np.where((k >= switch)[:, None], g2, g1))
+        errs.append(res.err_norm)
+    return rmse(np.stack(errs)[1:].T)
+
+
+def search(objective, x0: np.ndarray, iters: int, popsize: int = 10) -> np.ndarray:
+    """CMA-ES over actions in [-1, 1] (clipped) from ``x0``; the best mean RMSE found."""
+    es = cma.CMAEvolutionStrategy(x0, 0.25, {"popsize": popsize, "maxiter": iters, "seed": 1, "verbose": -9,
+                                             "bounds": [-1.0, 1.0]})
+    while not es.stop():
+        xs = np.array(es.ask())
+        es.tell(list(xs), list(objective(xs)))
+    return np.array(es.result.xbest)
+
+
+def cell(params, name: str, scenario: str, motor_tau_s: float, trajectory: str, eval_seeds: list[int],
+         train_seeds: list[int], iters: int, static_n: np.ndarray, agent) -> dict:
+    cond = changes.pinned(changes.get_condition(name))
+    params = dataclasses.replace(params, vehicle=dataclasses.replace(params.vehicle, motor_tau_s=motor_tau_s))
+    t0 = time.perf_counter()
+    popsize, k = 10, len(train_seeds)
+
+    def flight(n: int):
+        f = make_flight(params, scenario, trajectory, n, "c")
+        f.set_changes(cond)
+        return f
+
+    train = flight(popsize * k)
+    seeds_pop = [s for _ in range(popsize) for s in train_seeds]
+
+    def static_objective(xs: np.ndarray) -> np.ndarray:
+        n = np.repeat(xs, k, axis=0)
+        return fly_phases(train, cond, seeds_pop, n, n).reshape(popsize, k).mean(axis=1)
+
+    cell_n = search(static_objective, static_n.copy(), iters)
+
+    def oracle_objective(xs: np.ndarray) -> np.ndarray:
+        n = np.repeat(xs, k, axis=0)
+        return fly_phases(train, cond, seeds_pop, n[:, :5], n[:, 5:]).reshape(popsize, k).mean(axis=1)
+
+    oracle_n = search(oracle_objective, np.concatenate([cell_n, cell_n]), iters)
+    m = len(eval_seeds)
+    ev = flight(m)
+    tile = lambda n: np.tile(n, (m, 1))  # noqa: E731
+    out = {"static": fly_phases(ev, cond, eval_seeds, tile(static_n), tile(static_n)),
+           "manual": fly_phases(ev, cond, eval_seeds, tile(np.zeros(5)), tile(np.zeros(5))),
+           "cell_static": fly_phases(ev, cond, eval_seeds, tile(cell_n), tile(cell_n)),
+           "oracle": fly_phases(ev, cond, eval_seeds, tile(oracle_n[:5]), tile(oracle_n[5:]))}
+    log = fly(ev, eval_seeds, policy=actor_policy(agent.actor), guard=agent.guard)
+    out["agent"] = rmse(log.agent_err.T)
+    head = paired_change(out["oracle"], out["static"], "h")
+    ag = paired_change(out["agent"], out["static"], "a")
+    gap = out["static"].mean() - out["oracle"].mean()
+    c = cond.changes[0]
+    row = {"condition": name, "scenario": scenario, "trajectory": trajectory, "seeds": m, "motor_tau_s": motor_tau_s,
+           "change": {"quantity": c.quantity, "at_s": c.at_s[0], "factor": c.factor[0], "ramp_s": c.ramp_s},
+           **{f"{key}_rmse": float(v.mean()) for key, v in out.items()},
+           "headroom_pct": -head["h_mean_pct"], "headroom_sem_pct": head["h_sem_pct"],
+           "cell_static_vs_static_pct": paired_change(out["cell_static"], out["static"], "c")["c_mean_pct"],
+           "agent_vs_static_pct": ag["a_mean_pct"], "agent_vs_static_sem_pct": ag["a_sem_pct"],
+           "agent_vs_manual_pct": paired_change(out["agent"], out["manual"], "m")["m_mean_pct"],
+           "share_of_headroom": float((out["static"].mean() - out["agent"].mean()) / gap) if gap > 0 else None,
+           "oracle_actions": [oracle_n[:5].tolist(), oracle_n[5:].tolist()], "cell_static_action": cell_n.tolist(),
+           "diverged": {key: int(np.sum(~np.isfinite(v) | (v > 1.0))) for key, v in out.items()},
+           "wall_s": round(time.perf_counter() - t0, 1)}
+    return row
+
+
+def main() -> None:
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--seeds", type=int, default=16, help="evaluation seeds (200, 201, ...)")
+    p.add_argument("--train-seeds", type=int, default=8, help="search seeds (1000, 1001, ...)")
+    p.add_argument("--iters", type=int, default=25, help="CMA-ES iterations per search")
+    p.add_argument("--quick", action="store_true", help="one cell, few seeds: a check of the script")
+    args = p.parse_args()
+    params = load_params()
+    static_n = action_for_gains(load_gains(shipped("static_matrix.toml"), params), params)
+    agent = load_candidate(None, params)
+    eval_seeds = list(range(EVAL_SEED0, EVAL_SEED0 + (4 if args.quick else args.seeds)))
+    train_seeds = list(range(TRAIN_SEED0, TRAIN_SEED0 + (2 if args.quick else args.train_seeds)))
+    cells = [(c, t) for c in CONDITIONS for t in TRAJECTORIES][: 1 if args.quick else None]
+    rows, t0 = [], time.perf_counter()
+    for (name, scenario, tau), trajectory in cells:
+        row = cell(params, name, scenario, tau, trajectory, eval_seeds, train_seeds,
+                   3 if args.quick else args.iters, static_n, agent)
+        rows.append(row)
+        print(f"{name} x {trajectory}: static {row['static_rmse']:.5f}, oracle {row['oracle_rmse']:.5f} "
+              f"(headroom {row['headroom_pct']:+.2f} %), cell static {row['cell_static_rmse']:.5f}, agent "
+              f"{row['agent_rmse']:.5f} ({row['agent_vs_static_pct']:+.2f} +- {row['agent_vs_static_sem_pct']:.2f} %),"
+              f" manual {row['manual_rmse']:.5f}; {row['wall_s']} s", flush=True)
+    assert layout.N_TUNED == 5
+    result = {"matrix": "quick" if args.quick else "full", "static_set": "quadgen/data/static_matrix.toml",
+              "agent": "quadgen/data/default_agent.pt", "train_seeds": train_seeds, "cells": rows, "sih": [],
+              "sih_note": "not flown: SIH parameters changed mid-flight through param set are not built yet",
+              "timing": {"wall_s": round(time.perf_counter() - t0, 1), "load_average_1_5_15": list(os.getloadavg()),
+                         "cpus": os.cpu_count()}}
+    name = "adaptation_varying_quick.json" if args.quick else "adaptation_varying.json"
+    print(f"wrote {write_json(name, result)}")
+
+
+if __name__ == "__main__":
+    main()

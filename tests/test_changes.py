@@ -1,0 +1,120 @@
+"""Conditions that change during a flight (quadgen/sim/conditions/changes.py) and the flight that flies
+them (quadgen/sim/engine/flight.py): the draws, the multipliers over time, the plant and motor lag
+changed under the controller at the drawn time, and bad condition files refused in one line."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from quadgen.model import layout, load_params
+from quadgen.model.motor import motor_lag_factor
+from quadgen.sim.conditions import changes
+from quadgen.sim.engine.runner import fly
+from quadgen.sim.learning.env import make_flight
+from quadgen.sim.scoring.metrics import rmse
+
+PARAMS = load_params()
+
+
+def test_shipped_conditions_load_and_draw_within_their_ranges():
+    names = changes.condition_names()
+    assert {"payload_pickup", "payload_drop", "battery_sag", "hot_esc"} <= set(names)
+    for name in names:
+        cond = changes.get_condition(name)
+        d = changes.draw(cond, list(range(50)))
+        for i, c in enumerate(cond.changes):
+            assert np.all((c.at_s[0] <= d.at_s[i]) & (d.at_s[i] <= c.at_s[1]))
+            assert np.all((c.factor[0] <= d.factor[i]) & (d.factor[i] <= c.factor[1]))
+        again = changes.draw(cond, list(range(50)))
+        assert np.array_equal(d.at_s, again.at_s) and np.array_equal(d.factor, again.factor)  # seeded
+
+
+def test_multipliers_step_and_ramp():
+    step = changes.Condition("s", (changes.Change("mass", (10.0, 10.0), (1.3, 1.3)),))
+    d = changes.draw(step, [0, 1])
+    assert np.all(d.multipliers(9.99)["mass"] == 1.0) and np.allclose(d.multipliers(10.0)["mass"], 1.3)
+    ramp = changes.Condition("r", (changes.Change("thrust", (0.0, 0.0), (0.8, 0.8), ramp_s=40.0),))
+    r = changes.draw(ramp, [0])
+    assert np.allclose([r.multipliers(t)["thrust"][0] for t in (0.0, 20.0, 40.0, 50.0)], [1.0, 0.9, 0.8, 0.8])
+
+
+def test_pinned_fixes_every_change_at_the_far_end():
+    cond = changes.pinned(changes.get_condition("payload_drop"))
+    (c,) = cond.changes
+    assert c.at_s == (20.0, 20.0) and c.factor == (0.7, 0.7)
+
+
+@pytest.mark.parametrize("bad, match", [
+    ({"change": [{"quantity": "wings", "at_s": 1.0, "factor": 1.2}]}, "quantities are"),
+    ({"change": [{"quantity": "mass", "at_s": [5.0, 1.0], "factor": 1.2}]}, "low <= high"),
+    ({"change": [{"quantity": "mass", "at_s": 1.0, "factor": 40.0}]}, "outside"),
+    ({"change": [{"quantity": "mass", "at_s": 1.0}]}, "needs quantity, at_s and factor"),
+    ({"change": []}, "at least one"),
+    ({"changes": []}, "unknown key"),
+])
+def test_bad_conditions_refused(bad, match):
+    with pytest.raises(changes.ConditionError, match=match):
+        changes.condition_from_dict(bad, "bad")
+
+
+def test_unreadable_condition_file_is_one_line(tmp_path):
+    p = tmp_path / "c.toml"
+    p.write_text("[[change]\n")
+    with pytest.raises(changes.ConditionError, match="cannot read condition file"):
+        changes.get_condition(str(p))
+    with pytest.raises(changes.ConditionError, match="unknown condition"):
+        changes.get_condition("no_such_condition")
+
+
+def _plant_mass(flight) -> np.ndarray:
+    P = flight.plant_P if flight.plant_P is not None else np.broadcast_to(flight.backend.P, (flight.num_envs, -1))
+    return np.broadcast_to(P, (flight.num_envs, layout.N_PARAMS))[:, layout.PARAMS.index("m")]
+
+
+def test_the_plant_changes_at_the_drawn_time_and_not_before():
+    """A payload drop at 20 s: identical to the unchanged flight up to 20 s, the plant's mass 0.7 m
+    after (the controller's P untouched), and a different flight from there on."""
+    cond = changes.pinned(changes.get_condition("payload_drop"))
+    seeds = [3, 4]
+    plain = fly(make_flight(PARAMS, "nominal", "paper", 2, "c"), seeds)
+    flight = make_flight(PARAMS, "nominal", "paper", 2, "c")
+    flight.set_changes(cond)
+    changed = fly(flight, seeds)
+    k = int(round(20.0 / PARAMS.agent.period_s))
+    assert np.array_equal(plain.x[:k + 1], changed.x[:k + 1])
+    assert not np.allclose(plain.x[k + 2:], changed.x[k + 2:])
+    assert np.allclose(_plant_mass(flight), 0.7 * PARAMS.vehicle.m)
+    assert np.asarray(flight.backend.P)[layout.PARAMS.index("m")] == PARAMS.vehicle.m
+    # a second episode starts on the unchanged vehicle again
+    again = fly(flight, seeds)
+    assert np.array_equal(again.x, changed.x)
+
+
+def test_battery_sag_is_less_thrust_for_the_same_command():
+    """eta = 0.8 from the start: the plant has m / 0.8 and I / 0.8; the vehicle hovers lower on the
+    take-off (less acceleration for the same thrust) than the unchanged one."""
+    cond = changes.Condition("sag", (changes.Change("thrust", (0.0, 0.0), (0.8, 0.8)),))
+    flight = make_flight(PARAMS, "nominal", "paper", 1, "c")
+    flight.set_changes(cond)
+    log = fly(flight, [0])
+    P = np.asarray(flight.plant_P).reshape(-1)
+    for name in ("m", "Ixx", "Iyy", "Izz"):
+        assert np.isclose(P[layout.PARAMS.index(name)], getattr(PARAMS.vehicle, name) / 0.8)
+    plain = fly(make_flight(PARAMS, "nominal", "paper", 1, "c"), [0])
+    k = int(round(2.0 / PARAMS.agent.period_s))
+    assert -log.x[k, 0, 2] < -plain.x[k, 0, 2]  # NED: lower after 2 s of climbing
+
+
+def test_hot_esc_grows_the_motor_lag_under_the_controller():
+    """50 ms doubled over 10 s from 17.5 s: the lag factor of 100 ms at the end, 50 ms before."""
+    cond = changes.pinned(changes.get_condition("hot_esc"), factor=2.0)
+    flight = make_flight(PARAMS, "motor_lag50", "paper", 2, "c")
+    flight.set_changes(cond)
+    flight.reset([0, 1])
+    for _ in range(int(round(17.0 / PARAMS.agent.period_s))):
+        flight.agent_step(np.tile(flight.manual_gains, (2, 1)))
+    assert np.allclose(flight.disturbance.lag[:, 0], motor_lag_factor(PARAMS.controller.dt, np.full(2, 0.05)))
+    log = fly(flight, [0, 1])
+    assert np.allclose(flight.disturbance.lag[:, 0], motor_lag_factor(PARAMS.controller.dt, np.full(2, 0.1)))
+    assert not log.diverged.any() and np.all(np.isfinite(rmse(log.agent_err.T)))
