@@ -94,3 +94,25 @@ def test_a_module_build_configures_with_the_generated_c(monkeypatch, tmp_path):
     assert f"-DQUADGEN_GENERATED_DIR={(ROOT / 'generated' / 'c').resolve()}" in lines[0].split()
     assert f"-DQUADGEN_GENERATED_DIR={(tmp_path / 'other' / 'c').resolve()}" in lines[1].split()
     assert "QUADGEN_GENERATED_DIR" not in lines[2]
+
+
+def test_every_shipped_data_file_is_package_data():
+    """Each file git tracks under quadgen/data matches a package-data pattern of pyproject.toml (a data
+    folder added without its pattern would be missing from the wheel)."""
+    import fnmatch
+    import subprocess
+    import tomllib
+
+    patterns = tomllib.loads((ROOT / "pyproject.toml").read_text())["tool"]["setuptools"]["package-data"]["quadgen"]
+    tracked = subprocess.run(["git", "-C", str(ROOT), "ls-files", "quadgen/data"], capture_output=True, text=True,
+                             check=True).stdout.split()
+    if not tracked:
+        pytest.skip("not a git checkout")
+    data = [p.removeprefix("quadgen/") for p in tracked if not p.endswith(".py")]
+
+    def ships(path: str, pattern: str) -> bool:  # setuptools' glob: a * never crosses a folder
+        parts, pats = path.split("/"), pattern.split("/")
+        return len(parts) == len(pats) and all(fnmatch.fnmatchcase(a, b) for a, b in zip(parts, pats, strict=True))
+
+    missing = [p for p in data if not any(ships(p, pat) for pat in patterns)]
+    assert not missing, f"quadgen/data files no package-data pattern ships: {missing}"
