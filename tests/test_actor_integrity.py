@@ -74,16 +74,19 @@ def test_check_passes_on_a_fresh_tree(tree, capsys):
     assert rc == 0, err
 
 
-@pytest.mark.parametrize(("array", "token"), [("w2", "int"), ("w1", "int"), ("s2", "float"), ("b3", "float")])
+@pytest.mark.parametrize(("array", "token"), [("w2", "int"), ("w1", "int"), ("sb2", "word"), ("b3", "float")])
 def test_flipped_weight_fails_check_in_one_line(copy, capsys, array, token):
     """One number of the actor's C changed: --check names it (and nothing else) in one line."""
     path = copy / "c" / "quadgen_actor.c"
     text = path.read_text()
-    m = re.search(rf"quadgen_actor_{array}\[[^=]*= \{{\s*\{{?\s*(-?[0-9][0-9.e+-]*f?)", text)
+    m = re.search(rf"quadgen_actor_{array}\[[^=]*= \{{\s*\{{?\s*(0x[0-9A-F]{{8}}u|-?[0-9][0-9.e+-]*f?)", text)
     assert m, array
     old = m.group(1)
-    new = str(int(old) + (1 if int(old) < 127 else -1)) if token == "int" else \
-        repr(float(np.nextafter(np.float32(float(old[:-1])), np.float32(np.inf)))) + "f"
+    if token == "word":  # the lowest bit of the scale's half
+        new = f"0x{int(old[2:-1], 16) ^ 1:08X}u"
+    else:
+        new = str(int(old) + (1 if int(old) < 127 else -1)) if token == "int" else \
+            repr(float(np.nextafter(np.float32(float(old[:-1])), np.float32(np.inf)))) + "f"
     path.write_text(text[:m.start(1)] + new + text[m.end(1):])
     rc, err = _check(copy, capsys)
     assert rc == 1 and len(err) == 1, err

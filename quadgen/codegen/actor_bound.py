@@ -7,9 +7,9 @@ perturbs it (the way :mod:`quadgen.codegen.errorbound` bounds the float controll
   arithmetic) against the float actor (:func:`~quadgen.codegen.actor_arrays.actor_forward_numpy`).
   Layer by layer, with ``x`` the float actor's input of the layer, ``x~`` the compressed one's and
   ``dW = W~ - W`` the weight error (|dW_ji| <= scale_j unit / 2), both known exactly, so that the
-  first term of ``a~ - a = dW x~ + W (x~ - x)`` is computed, not bounded:
+  first term of ``a~ - a = dW x~ + W (x~ - x) + (b~ - b)`` is computed, not bounded:
 
-      |a~ - a| <= E = |dW x~| + |W| |x~ - x|
+      |a~ - a| <= E = |dW x~| + |W| |x~ - x| + |b~ - b|     (b~: the bias as stored, a half for layers 1-2)
       |tanh(a~) - tanh(a)| <= D = E (1 - tanh(max(0, |a| - E))^2)      (mean value theorem)
       |x~' - x'| <= D + 1 / (2 * 32767)                                (the Q15 rounding)
 
@@ -75,9 +75,10 @@ def quantization_bound(arrays: Mapping[str, np.ndarray], obs: np.ndarray,
         half_q = 0.5 / H1_LEVELS
         x_err, x_c = dz, zt
         bound = np.full_like(a3, np.nan)
-        for name, a_f, x_next in (("W1", a1, fw.k1), ("W2", a2, fw.k2), ("W3", a3, None)):
+        for name, bias, a_f, x_next in (("W1", "b1", a1, fw.k1), ("W2", "b2", a2, fw.k2), ("W3", "b3", a3, None)):
             dw = deq[name] - w[name]
-            e = (np.abs(x_c @ dw.T) + x_err @ np.abs(w[name]).T) * _SLACK
+            db = np.abs(np.asarray(c.floats[bias], dtype=np.float64) - w[bias])  # a bias stored as a half
+            e = (np.abs(x_c @ dw.T) + x_err @ np.abs(w[name]).T + db) * _SLACK
             d = e * _tanh_slope(a_f, e)
             if x_next is None:
                 bound = d

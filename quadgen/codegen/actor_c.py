@@ -45,7 +45,8 @@ LAYER2_GROUPS = 4
 _FLOATS_PER_LINE = 6
 _INTS_PER_LINE = 16
 #: The C type of each dtype the compressed actor stores (its arrays: CompressedActor.stored()).
-C_TYPES: dict[np.dtype, str] = {np.dtype(np.int8): "int8_t", np.dtype(np.float32): "float"}
+C_TYPES: dict[np.dtype, str] = {np.dtype(np.int8): "int8_t", np.dtype(np.uint32): "uint32_t",
+                                 np.dtype(np.float32): "float"}
 
 
 def c_float(value: float | np.floating) -> str:
@@ -64,13 +65,19 @@ def c_int(value: int | np.integer) -> str:
     return str(int(value))
 
 
+def c_word(value: int | np.integer) -> str:
+    """One 32-bit word as an unsigned hex literal (two packed halves, actor_quant.pack_halves)."""
+    return f"0x{int(value) & 0xFFFFFFFF:08X}u"
+
+
 def c_initializer(array: np.ndarray, indent: str = "", literal: Callable[[object], str] | None = None,
                   per_line: int | None = None) -> str:
     """A nested-brace C initializer for a 1-D or 2-D array (one brace level per dimension): float32
     literals by default, integers for an integer array."""
     if literal is None:
-        integer = np.issubdtype(np.asarray(array).dtype, np.integer)
-        literal = c_int if integer else c_float  # type: ignore[assignment]
+        dtype = np.asarray(array).dtype
+        integer = np.issubdtype(dtype, np.integer)
+        literal = (c_word if dtype == np.uint32 else c_int) if integer else c_float  # type: ignore[assignment]
         per_line = per_line or (_INTS_PER_LINE if integer else _FLOATS_PER_LINE)
     per_line = per_line or _FLOATS_PER_LINE
     if array.ndim == 1:
@@ -95,7 +102,9 @@ def _context(c: CompressedActor) -> dict[str, object]:
         "num_params": num_params({**c.floats, **c.q}),
         "rows2": PASS_ROWS, "groups2": LAYER2_GROUPS, "int4_offset": INT4_OFFSET, "h1_levels": H1_LEVELS,
         "z_bits": Z_BITS,
-        "z_emin": Z_EMIN, "slot": h1_slot, "digest": c.digest, "digest_kind": c.digest_kind,
+        "z_emin": Z_EMIN, "slot": h1_slot,
+        "sb1_unit": c_float(2.0 ** -c.shift["W1"]), "sb2_unit": c_float(2.0 ** -c.shift["W2"]),
+        "digest": c.digest, "digest_kind": c.digest_kind,
         "data_bytes": c.data_bytes(),
         "arrays": {name: {"type": C_TYPES[a.dtype], "dims": "".join(f"[{d}]" for d in a.shape),
                           "init": c_initializer(a)} for name, a in stored.items()},

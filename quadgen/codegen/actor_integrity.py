@@ -27,10 +27,11 @@ from quadgen.codegen.paths import repo_relative
 
 __all__ = ["ActorCError", "check_actor_c", "embedded_digest", "parse_arrays"]
 
-_ARRAY = re.compile(r"static const (int8_t|float) quadgen_actor_(\w+)((?:\[\d+\])+)(?: QUADGEN_ACTOR_WORD_ALIGNED)?"
-                    r" = (\{[^;]*\});")
+_ARRAY = re.compile(r"static const (int8_t|uint32_t|float) quadgen_actor_(\w+)((?:\[\d+\])+)"
+                    r"(?: QUADGEN_ACTOR_WORD_ALIGNED)? = (\{[^;]*\});")
 _DIGEST = re.compile(r'#define QUADGEN_ACTOR_WEIGHTS_DIGEST(_KIND)? "([^"]*)"')
 _INT = re.compile(r"^-?\d+$")
+_HEX = re.compile(r"^0x[0-9A-F]{8}u$")
 _FLOAT = re.compile(r"^-?(\d+\.?\d*|\.\d+)(e[-+]?\d+)?f$")
 
 
@@ -45,7 +46,7 @@ def embedded_digest(header: str) -> tuple[str | None, str | None]:
 
 
 def parse_arrays(source: str) -> dict[str, np.ndarray]:
-    """Every ``static const int8_t|float quadgen_actor_<name>[..]`` of the actor's C, as C reads it."""
+    """Every ``static const int8_t|uint32_t|float quadgen_actor_<name>[..]`` of the actor's C, as C reads it."""
     out: dict[str, np.ndarray] = {}
     for ctype, name, dims, body in _ARRAY.findall(source):
         shape = tuple(int(d) for d in re.findall(r"\d+", dims))
@@ -57,6 +58,10 @@ def parse_arrays(source: str) -> dict[str, np.ndarray]:
             if values.size and (values.min() < -128 or values.max() > 127):
                 raise ActorCError(f"quadgen_actor_{name} holds a value outside int8")
             array = values.astype(np.int8)
+        elif ctype == "uint32_t":
+            if not all(_HEX.match(t) for t in tokens):
+                raise ActorCError(f"quadgen_actor_{name} holds a value that is not a 32-bit hex literal")
+            array = np.array([int(t[2:-1], 16) for t in tokens], dtype=np.uint32)
         else:
             if not all(_FLOAT.match(t) for t in tokens):
                 raise ActorCError(f"quadgen_actor_{name} holds a value that is not a float literal")

@@ -16,7 +16,13 @@ float32 arrays of the weights file (:mod:`quadgen.codegen.actor_weights`, still 
   ``k = rint(32767 h1)`` (Q15), and so the second ``h2``: every layer is an exact integer dot product
   of small integer weights and int16 inputs (two per ``smlad`` on the Cortex-M4F), scaled once per row
   (layer 1 by ``scale_j 2^(e - 14)``, layers 2 and 3 by ``scale_j``, their unit being 32767);
-- biases, the observation normalisation and the training envelope stay float32 (570 numbers).
+- the row scales and biases of layers 1 and 2 are IEEE half precision, a row's pair in one 32-bit
+  word (:func:`pack_halves`; the M4F converts both with ``vcvtb``/``vcvtt``): each scale rounded *up*
+  to a half after a power-of-two shift of its layer (:func:`half_shift`, so that the quantised weights
+  stay within half a step and every scale is a normal half), each bias rounded to the nearest half
+  (0 below 2^-14: no subnormal is stored); the robustness matrix flown with them moves less than the
+  int4 weights do.  Layer 3's scales and biases, the observation normalisation and the training
+  envelope stay float32 (202 numbers).
 
 :func:`compressed_forward_numpy` is the reference of what the C computes (the integers exactly, the
 rest in double) and :func:`policy` the same as a policy the simulator flies;
@@ -26,7 +32,7 @@ rest in double) and :func:`policy` the same as a policy the simulator flies;
 from __future__ import annotations
 
 from collections.abc import Callable, Mapping
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -40,10 +46,11 @@ from quadgen.codegen.actor_arrays import (
 from quadgen.codegen.actor_weights import PAPER_OBSERVATION, WeightsError
 from quadgen.io.digest import DIGEST_KIND, arrays_digest
 
-__all__ = ["BITS", "H1_LEVELS", "INT4_OFFSET", "INT4_PASS_PAIRS", "LAYERS", "PASS_ROWS", "Q_MAX", "Z_BITS", "Z_EMIN",
-           "CompressedActor", "Forward", "ImplausibleWeights", "check_plausible", "compress",
-           "compressed_forward_numpy", "dequantized", "forward", "h1_slot", "interleaved", "pack_int4", "policy",
-           "q_max", "quantize_rows", "unpack_int4", "z_exponent"]
+__all__ = ["BITS", "H1_LEVELS", "HALF_BIAS", "HALF_LAYERS", "HALF_TINY", "INT4_OFFSET", "INT4_PASS_PAIRS", "LAYERS",
+           "PASS_ROWS", "Q_MAX", "Z_BITS", "Z_EMIN", "CompressedActor", "Forward", "ImplausibleWeights",
+           "check_plausible", "compress", "compressed_forward_numpy", "dequantized", "forward", "h1_slot",
+           "half_nearest", "half_shift", "half_up", "interleaved", "pack_halves", "pack_int4", "policy", "q_max",
+           "quantize_rows", "unpack_halves", "unpack_int4", "z_exponent"]
 
 #: The int8 range used (symmetric: -128 is never stored).
 Q_MAX = 127
@@ -61,10 +68,51 @@ INT4_PASS_PAIRS = PASS_ROWS // 2
 #: The quantised matrices and the unit of the input each multiplies (1: z as a real; H1_LEVELS: the Q15
 #: integers of h1 and h2), in the order of the network.
 LAYERS: dict[str, float] = {"W1": 1.0, "W2": float(H1_LEVELS), "W3": float(H1_LEVELS)}
+#: The layers whose row scales and biases are stored as half precision (:func:`pack_halves`).
+HALF_LAYERS: tuple[str, ...] = ("W1", "W2")
+#: Their biases by layer.
+HALF_BIAS: dict[str, str] = {"W1": "b1", "W2": "b2"}
+#: The smallest normal half, 2^-14: a bias below it is stored as 0, a scale below it as 2^-14.
+HALF_TINY = 2.0 ** -14
+
 #: Bits of each quantised matrix.  W2 holds 16,384 of the 18,560 weights; in int4 it costs the flights
 #: of the robustness matrix under 0.01 % RMSE against the float actor (int8 everywhere: 0.004 %), and
 #: the module 8 KB less flash.  W1 (the observation's layer) in int4 costs 0.06 %: it stays int8.
 BITS: dict[str, int] = {"W1": 8, "W2": 4, "W3": 8}
+
+
+def half_shift(scale: np.ndarray) -> int:
+    """The power of two ``k`` a layer's scales are stored at (``scale 2^k`` as halves): the largest
+    scale in [2^14, 2^15), far below the half's largest value, the others normal halves down to 2^-29
+    of it; 0 for an all-zero layer."""
+    peak = float(np.max(np.abs(np.asarray(scale, dtype=np.float64))))
+    return 0 if peak == 0.0 else 14 - int(np.floor(np.log2(peak)))
+
+
+def half_up(x: np.ndarray) -> np.ndarray:
+    """Each value (>= 0) rounded up to a half (at least :data:`HALF_TINY` where it is positive)."""
+    x = np.asarray(x, dtype=np.float64)
+    h = x.astype(np.float16)
+    h = np.where(h.astype(np.float64) < x, np.nextafter(h, np.float16(np.inf)), h)
+    return np.where((x > 0) & (h.astype(np.float64) < HALF_TINY), np.float16(HALF_TINY), h).astype(np.float16)
+
+
+def half_nearest(x: np.ndarray) -> np.ndarray:
+    """Each value rounded to the nearest half, 0 where it is below :data:`HALF_TINY` in magnitude."""
+    h = np.asarray(x, dtype=np.float64).astype(np.float16)
+    return np.where(np.abs(h.astype(np.float64)) < HALF_TINY, np.float16(0.0), h).astype(np.float16)
+
+
+def pack_halves(lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
+    """(rows,) uint32 words: the bits of half ``lo`` in the low 16 bits, of ``hi`` in the high 16."""
+    return (np.asarray(lo, dtype=np.float16).view(np.uint16).astype(np.uint32)
+            | (np.asarray(hi, dtype=np.float16).view(np.uint16).astype(np.uint32) << 16))
+
+
+def unpack_halves(words: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The inverse of :func:`pack_halves`: (lo, hi) as float16."""
+    w = np.asarray(words, dtype=np.uint32)
+    return (w & 0xFFFF).astype(np.uint16).view(np.float16), (w >> 16).astype(np.uint16).view(np.float16)
 
 
 def q_max(name: str) -> int:
@@ -155,28 +203,35 @@ class CompressedActor:
     float32 rest, and the digest of the float arrays it was made from."""
 
     q: dict[str, np.ndarray]        # "W1", "W2", "W3" -> int8 (rows, cols), within +-q_max(name)
-    scale: dict[str, np.ndarray]    # "W1", "W2", "W3" -> float32 (rows,)
-    floats: dict[str, np.ndarray]   # obs_mean, obs_scale, b1, b2, b3, env_center, env_inv_halfwidth
+    scale: dict[str, np.ndarray]    # "W1", "W2", "W3" -> float32 (rows,); for HALF_LAYERS a half 2^-shift
+    floats: dict[str, np.ndarray]   # obs_mean, obs_scale, b1, b2 (halves), b3, env_center, env_inv_halfwidth
     digest: str
+    shift: dict[str, int] = field(default_factory=dict)  # HALF_LAYERS -> the power of two of their scales
     digest_kind: str = DIGEST_KIND
+
+    def halves(self, name: str) -> np.ndarray:
+        """The words of layer ``name`` (of :data:`HALF_LAYERS`): per row its scale 2^shift and its bias."""
+        k = self.shift[name]
+        lo = (self.scale[name].astype(np.float64) * 2.0 ** k).astype(np.float16)
+        return pack_halves(lo, self.floats[HALF_BIAS[name]].astype(np.float16))
 
     def stored(self) -> dict[str, np.ndarray]:
         """Every array exactly as the C stores it, by its C name's suffix (``quadgen_actor_<name>``):
-        ``w1``, ``s1``, ``b1`` with their rows in :func:`h1_slot` order, ``w2`` (int4,
-        :func:`pack_int4`), ``s2``, ``b2``, ``w3`` (its 5 rows interleaved), ``s3``, ``b3`` and the
-        normalisation and envelope."""
+        ``w1`` and ``sb1`` (the rows' scale and bias halves, :meth:`halves`) in :func:`h1_slot` order,
+        ``w2`` (int4, :func:`pack_int4`), ``sb2``, ``w3`` (its 5 rows interleaved), ``s3``, ``b3`` and
+        the normalisation and envelope."""
         slots = h1_slot(np.arange(self.q["W1"].shape[0]))
         f = self.floats
         return {
             "obs_mean": f["obs_mean"], "obs_scale": f["obs_scale"],
             "env_center": f["env_center"], "env_inv_halfwidth": f["env_inv_halfwidth"],
-            "w1": self.q["W1"][slots], "s1": self.scale["W1"][slots], "b1": f["b1"][slots],
-            "w2": pack_int4(self.q["W2"]), "s2": self.scale["W2"], "b2": f["b2"],
+            "w1": self.q["W1"][slots], "sb1": self.halves("W1")[slots],
+            "w2": pack_int4(self.q["W2"]), "sb2": self.halves("W2"),
             "w3": interleaved(self.q["W3"], self.q["W3"].shape[0]), "s3": self.scale["W3"], "b3": f["b3"],
         }
 
     def data_bytes(self) -> int:
-        """Bytes of the stored arrays (int8, packed int4 and float32)."""
+        """Bytes of the stored arrays (int8, packed int4, packed halves and float32)."""
         return int(sum(a.nbytes for a in self.stored().values()))
 
 
@@ -184,11 +239,25 @@ def compress(arrays: Mapping[str, np.ndarray]) -> CompressedActor:
     """The compressed actor of the float arrays (validated, then refused when implausible)."""
     a = check_arrays(arrays)
     check_plausible(a)
-    q, scale = {}, {}
+    q, scale, shift = {}, {}, {}
+    floats = {k: v for k, v in a.items() if k not in LAYERS}
     for name, unit in LAYERS.items():
         q[name], scale[name] = quantize_rows(a[name], unit, q_max(name))
-    floats = {k: v for k, v in a.items() if k not in LAYERS}
-    return CompressedActor(q, scale, floats, arrays_digest(a))
+        if name in HALF_LAYERS:  # the scale rounded up to a half, the weights quantised again with it
+            k = shift[name] = half_shift(scale[name])
+            s = (half_up(scale[name].astype(np.float64) * 2.0 ** k).astype(np.float64) * 2.0 ** -k).astype(np.float32)
+            q[name], scale[name] = _quantize_with(a[name], unit, q_max(name), s), s
+            floats[HALF_BIAS[name]] = half_nearest(a[HALF_BIAS[name]]).astype(np.float32)
+    return CompressedActor(q, scale, floats, arrays_digest(a), shift)
+
+
+def _quantize_with(w: np.ndarray, unit: float, qmax: int, scale: np.ndarray) -> np.ndarray:
+    """``q`` of a float32 matrix for given row scales (at least those of :func:`quantize_rows`)."""
+    step = scale.astype(np.float64) * unit
+    safe = np.where(step > 0, step, 1.0)
+    w64 = np.asarray(w, dtype=np.float32).astype(np.float64)
+    q = np.where(step[:, None] > 0, np.rint(w64 / safe[:, None]), 0.0)
+    return np.clip(q, -qmax, qmax).astype(np.int8)
 
 
 def dequantized(actor: CompressedActor) -> dict[str, np.ndarray]:
