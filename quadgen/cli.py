@@ -185,6 +185,7 @@ USER_ERRORS: tuple[tuple[str, str], ...] = (
     ("quadgen.sim.reference.trajectory_base", "TrajectoryError"), ("quadgen.sim.engine.backend", "BackendError"),
     ("quadgen.io.inputs", "InputError"), ("quadgen.io.atomic", "OutputError"), ("quadgen.logs.errors", "LogError"),
     ("quadgen.rl.checkpoint", "CheckpointError"), ("quadgen.rl.config", "ConfigError"),
+    ("quadgen.sim.conditions.changes", "ConditionError"),
 )
 
 

@@ -4,6 +4,8 @@ changed under the controller at the drawn time, and bad condition files refused 
 
 from __future__ import annotations
 
+import json
+
 import numpy as np
 import pytest
 
@@ -118,3 +120,17 @@ def test_hot_esc_grows_the_motor_lag_under_the_controller():
     log = fly(flight, [0, 1])
     assert np.allclose(flight.disturbance.lag[:, 0], motor_lag_factor(PARAMS.controller.dt, np.full(2, 0.1)))
     assert not log.diverged.any() and np.all(np.isfinite(rmse(log.agent_err.T)))
+
+
+def test_simulate_flies_a_condition_and_refuses_a_bad_one(tmp_path, capsys):
+    from quadgen.cli import main
+    assert main(["simulate", "--json"]) == 0
+    plain = json.loads(capsys.readouterr().out)
+    assert main(["simulate", "--json", "--condition", "payload_drop", "--seed", "3"]) == 0
+    dropped = json.loads(capsys.readouterr().out)
+    assert dropped["condition"] == "payload_drop" and dropped["rmse"] != plain["rmse"]
+    bad = tmp_path / "bad.toml"
+    bad.write_text('[[change]]\nquantity = "wings"\nat_s = 1.0\nfactor = 1.2\n')
+    assert main(["simulate", "--condition", str(bad)]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "quadgen simulate: error:" in err[0] and "quantities are" in err[0]

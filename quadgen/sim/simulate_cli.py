@@ -18,6 +18,7 @@ from quadgen.io.atomic import write_text
 from quadgen.io.inputs import seed
 from quadgen.io.outputs import check_output_dir
 from quadgen.model.params import load_params
+from quadgen.sim.conditions.changes import condition_names, get_condition
 from quadgen.sim.conditions.cli_options import (
     add_params_option,
     add_plant_params_option,
@@ -64,6 +65,10 @@ def simulate_main(argv: Sequence[str]) -> int:
                     "counts and reward; with --out also timeseries.csv and the error-norm, position and 3-D figures.")
     add_scenario_option(parser)
     add_trajectory_option(parser)
+    parser.add_argument("--condition", metavar="NAME|FILE",
+                        help="a change during the flight, unknown to the controller: "
+                             f"{', '.join(condition_names())} (quadgen/data/conditions) or a condition file; "
+                             "its time and size drawn from --seed (docs/adaptation.md)")
     parser.add_argument("--gains", default="manual",
                         help="manual (table 4, default), or a TOML file with a [gains] table")
     add_params_option(parser)
@@ -95,6 +100,7 @@ def simulate_main(argv: Sequence[str]) -> int:
     plant = load_plant_params(args.plant_params, params) if args.plant_params is not None else None
     trajectory = flight_trajectory(args.trajectory, params)
     gains = load_gains(args.gains, params)
+    condition = get_condition(args.condition) if args.condition is not None else None
     check_flight_inputs(params, scenario, args.scenario, plant, None if str(args.gains) == "manual" else gains,
                         str(args.gains), force=args.force)
     if plant is not None:
@@ -108,6 +114,7 @@ def simulate_main(argv: Sequence[str]) -> int:
     ctrl = ControllerLog(backend, params.controller.dt) if args.out is not None else None
     flight = make_flight(params, scenario, trajectory, 1, ctrl if ctrl is not None else backend,
                          feedforward=args.feedforward)
+    flight.set_changes(condition)
     log = fly(flight, [args.seed], gains=gains)
     metrics = FlightMetrics.from_errors(log.agent_err[:, 0])
     diverged = log.divergence[0]
@@ -121,6 +128,8 @@ def simulate_main(argv: Sequence[str]) -> int:
         result.update(rmse=None, max_err=None, mean_err=None)
     if plant is not None:
         result["plant_params"] = plant.source
+    if condition is not None:
+        result["condition"] = args.condition
     if args.out is not None:
         start_run(args.out)
         title = (f"scenario {args.scenario}, trajectory {Path(str(args.trajectory)).name}, seed {args.seed}, "
