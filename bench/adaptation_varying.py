@@ -17,7 +17,10 @@ scenario and a trajectory of the paper's controller), on the same ``--seeds`` ev
 Each figure is the mean over the seeds of the per-seed RMSE of ||e_eta||; the changes are paired per
 seed (``quadgen.rl.evaluate.paired_change``): headroom_pct = oracle vs static, agent_vs_static_pct
 (with its standard error), share_of_headroom = (static - agent) / (static - oracle).  Writes
-bench/results/adaptation_varying.json (``sih``: the same in PX4 SITL + SIH, not flown yet: []).
+bench/results/adaptation_varying.json; its ``sih`` list: the cells of the PX4 comparison
+(bench/results/px4_vs_stock.json, ``quadgen px4 --matrix``) whose SIH vehicle changes during the
+flight (``--change``: a payload, battery sag with hotter motors), stock PX4 against the deployed
+controller static and with the agent (``--sih-only`` rewrites that list alone).
 
     .venv/bin/python bench/adaptation_varying.py [--seeds 16] [--train-seeds 8] [--iters 25] [--quick]
 """
@@ -26,6 +29,7 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
+import json
 import os
 import sys
 import time
@@ -60,6 +64,9 @@ CONDITIONS: tuple[tuple[str, str, float], ...] = (
 )
 TRAJECTORIES: tuple[str, ...] = ("paper", "figure8")
 EVAL_SEED0, TRAIN_SEED0 = 200, 1000
+SIH_NOTE = ("from bench/results/px4_vs_stock.json (PX4 v1.14.0 SITL + SIH, 3 runs a cell, medians): the "
+            "deployed cascade controller with the actor off (quadgen_static) and on (quadgen_agent) against stock "
+            "PX4; position RMSE in m over the settled windows (docs/px4_sih.md)")
 
 
 def _switch_steps(flight, condition: changes.Condition, seeds: list[int]) -> np.ndarray:
@@ -145,13 +152,49 @@ def cell(params, name: str, scenario: str, motor_tau_s: float, trajectory: str, 
     return row
 
 
+def sih_cells(matrix: Path) -> list[dict]:
+    """The changing-vehicle cells of the PX4 comparison record: per mission and change, each
+    controller's medians over its runs, and the agent against the static set (position RMSE)."""
+    if not matrix.is_file():
+        return []
+    cells = [c for c in json.loads(matrix.read_text())["cells"] if "changes" in (c.get("vehicle") or {})]
+    keys = ("runs", "lost_control_runs", "position_rmse_m", "position_rmse_truth_m", "att_err_rmse_rad",
+            "max_tilt_deg")
+    rows: dict[tuple[str, str], dict] = {}
+    for c in cells:
+        row = rows.setdefault((c["mission"], c["vehicle"]["changes"]),
+                              {"mission": c["mission"], "vehicle": c["vehicle"], "controllers": {}})
+        row["controllers"][c["controller"]] = {k: c.get(k) for k in keys}
+    out = []
+    for row in rows.values():
+        ctl = row["controllers"]
+        agent, static = ctl.get("quadgen_agent", {}), ctl.get("quadgen_static", {})
+        if agent.get("position_rmse_m") and static.get("position_rmse_m"):
+            row["agent_vs_static_position_pct"] = round((agent["position_rmse_m"] / static["position_rmse_m"] - 1)
+                                                        * 100, 1)
+        if ctl.get("stock", {}).get("position_rmse_m") and static.get("position_rmse_m"):
+            row["static_vs_stock_position_pct"] = round((static["position_rmse_m"] / ctl["stock"]["position_rmse_m"]
+                                                         - 1) * 100, 1)
+        out.append(row)
+    return out
+
+
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--seeds", type=int, default=16, help="evaluation seeds (200, 201, ...)")
     p.add_argument("--train-seeds", type=int, default=8, help="search seeds (1000, 1001, ...)")
     p.add_argument("--iters", type=int, default=25, help="CMA-ES iterations per search")
     p.add_argument("--quick", action="store_true", help="one cell, few seeds: a check of the script")
+    p.add_argument("--sih-only", action="store_true", help="rewrite only the record's sih list (from the PX4 record)")
     args = p.parse_args()
+    matrix = Path(__file__).resolve().parent / "results" / "px4_vs_stock.json"
+    if args.sih_only:
+        path = Path(__file__).resolve().parent / "results" / "adaptation_varying.json"
+        result = json.loads(path.read_text())
+        result["sih"] = sih_cells(matrix)
+        result["sih_note"] = SIH_NOTE
+        print(f"wrote {write_json(path.name, result)}")
+        return
     params = load_params()
     static_n = action_for_gains(load_gains(shipped("static_matrix.toml"), params), params)
     agent = load_candidate(None, params)
@@ -169,8 +212,8 @@ def main() -> None:
               f" manual {row['manual_rmse']:.5f}; {row['wall_s']} s", flush=True)
     assert layout.N_TUNED == 5
     result = {"matrix": "quick" if args.quick else "full", "static_set": "quadgen/data/static_matrix.toml",
-              "agent": "quadgen/data/default_agent.pt", "train_seeds": train_seeds, "cells": rows, "sih": [],
-              "sih_note": "not flown: SIH parameters changed mid-flight through param set are not built yet",
+              "agent": "quadgen/data/default_agent.pt", "train_seeds": train_seeds, "cells": rows,
+              "sih": sih_cells(matrix), "sih_note": SIH_NOTE,
               "timing": {"wall_s": round(time.perf_counter() - t0, 1), "load_average_1_5_15": list(os.getloadavg()),
                          "cpus": os.cpu_count()}}
     name = "adaptation_varying_quick.json" if args.quick else "adaptation_varying.json"
