@@ -129,6 +129,7 @@ def test_simulate_flies_a_condition_and_refuses_a_bad_one(tmp_path, capsys):
     assert main(["simulate", "--json", "--condition", "payload_drop", "--seed", "3"]) == 0
     dropped = json.loads(capsys.readouterr().out)
     assert dropped["condition"] == "payload_drop" and dropped["rmse"] != plain["rmse"]
+    assert plain["paper_task"] and not dropped["paper_task"]  # a changing vehicle is not the paper's task
     bad = tmp_path / "bad.toml"
     bad.write_text('[[change]]\nquantity = "wings"\nat_s = 1.0\nfactor = 1.2\n')
     assert main(["simulate", "--condition", str(bad)]) == 2

@@ -119,7 +119,7 @@ def simulate_main(argv: Sequence[str]) -> int:
     metrics = FlightMetrics.from_errors(log.agent_err[:, 0])
     diverged = log.divergence[0]
     paper = (is_paper_task(args.scenario, args.trajectory, params) and str(args.gains) == "manual"
-             and (plant is None or not plant.differs_from(params)) and diverged is None)
+             and (plant is None or not plant.differs_from(params)) and condition is None and diverged is None)
     result = {**metrics.to_dict(), "reward": metrics.reward_sum, "scenario": args.scenario,
               "trajectory": str(args.trajectory), "gains": str(args.gains), "seed": args.seed, "paper_task": paper,
               "diverged": None if diverged is None else diverged.to_dict(), "params": params_summary(params),
