@@ -48,6 +48,7 @@ from quadgen.rl.shipped import shipped  # noqa: E402
 from quadgen.robustness.runner import load_candidate  # noqa: E402
 from quadgen.sim.conditions import changes  # noqa: E402
 from quadgen.sim.conditions.gains_file import action_for_gains, load_gains  # noqa: E402
+from quadgen.sim.engine.divergence import divergences  # noqa: E402
 from quadgen.sim.engine.runner import fly  # noqa: E402
 from quadgen.sim.learning.env import make_flight  # noqa: E402
 from quadgen.sim.scoring.metrics import rmse  # noqa: E402
@@ -69,24 +70,28 @@ SIH_NOTE = ("from bench/results/px4_vs_stock.json (PX4 v1.14.0 SITL + SIH, 3 run
             "PX4; position RMSE in m over the settled windows (docs/px4_sih.md)")
 
 
-def _switch_steps(flight, condition: changes.Condition, seeds: list[int]) -> np.ndarray:
-    """The agent step of each vehicle's change (its first change; a ramp's middle)."""
-    d = changes.draw(condition, seeds)
-    c = condition.changes[0]
-    t = d.at_s[0] + 0.5 * c.ramp_s
+def _switch_steps(flight) -> np.ndarray:
+    """The agent step of each vehicle's change this episode (its first change; a ramp's middle)."""
+    d = flight.change_draw
+    t = d.at_s[0] + 0.5 * d.condition.changes[0].ramp_s
     return np.round(t / flight.params.agent.period_s).astype(int)
 
 
-def fly_phases(flight, condition: changes.Condition, seeds: list[int], n1: np.ndarray, n2: np.ndarray) -> np.ndarray:
-    """Per-vehicle RMSE with actions ``n1`` (N, 5) before each vehicle's change and ``n2`` after."""
-    switch = _switch_steps(flight, condition, seeds)
+def fly_phases(flight, seeds: list[int], n1: np.ndarray, n2: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Per-vehicle RMSE with actions ``n1`` (N, 5) before each vehicle's change and ``n2`` after, and
+    per vehicle whether its flight diverged (quadgen.sim.engine.divergence, as every flight is checked)."""
     res = flight.reset(seeds)
+    switch = _switch_steps(flight)
     g1, g2 = flight.gains_for_action(n1), flight.gains_for_action(n2)
-    errs = [res.err_norm]
+    xs, refs, errs = [res.x], [res.ref], [res.err_norm]
     for k in range(flight.episode_steps):
         res = flight.agent_step(np.where((k >= switch)[:, None], g2, g1))
+        xs.append(res.x)
+        refs.append(res.ref)
         errs.append(res.err_norm)
-    return rmse(np.stack(errs)[1:].T)
+    t = np.arange(len(errs)) * flight.params.agent.period_s
+    lost = np.array([d is not None for d in divergences(t, np.stack(xs), np.stack(refs), np.stack(errs))])
+    return rmse(np.stack(errs)[1:].T), lost
 
 
 def search(objective, x0: np.ndarray, iters: int, popsize: int = 10) -> np.ndarray:
@@ -116,24 +121,25 @@ def cell(params, name: str, scenario: str, motor_tau_s: float, trajectory: str, 
 
     def static_objective(xs: np.ndarray) -> np.ndarray:
         n = np.repeat(xs, k, axis=0)
-        return fly_phases(train, cond, seeds_pop, n, n).reshape(popsize, k).mean(axis=1)
+        return fly_phases(train, seeds_pop, n, n)[0].reshape(popsize, k).mean(axis=1)
 
     cell_n = search(static_objective, static_n.copy(), iters)
 
     def oracle_objective(xs: np.ndarray) -> np.ndarray:
         n = np.repeat(xs, k, axis=0)
-        return fly_phases(train, cond, seeds_pop, n[:, :5], n[:, 5:]).reshape(popsize, k).mean(axis=1)
+        return fly_phases(train, seeds_pop, n[:, :5], n[:, 5:])[0].reshape(popsize, k).mean(axis=1)
 
     oracle_n = search(oracle_objective, np.concatenate([cell_n, cell_n]), iters)
     m = len(eval_seeds)
     ev = flight(m)
     tile = lambda n: np.tile(n, (m, 1))  # noqa: E731
-    out = {"static": fly_phases(ev, cond, eval_seeds, tile(static_n), tile(static_n)),
-           "manual": fly_phases(ev, cond, eval_seeds, tile(np.zeros(5)), tile(np.zeros(5))),
-           "cell_static": fly_phases(ev, cond, eval_seeds, tile(cell_n), tile(cell_n)),
-           "oracle": fly_phases(ev, cond, eval_seeds, tile(oracle_n[:5]), tile(oracle_n[5:]))}
+    flown = {"static": fly_phases(ev, eval_seeds, tile(static_n), tile(static_n)),
+             "manual": fly_phases(ev, eval_seeds, tile(np.zeros(5)), tile(np.zeros(5))),
+             "cell_static": fly_phases(ev, eval_seeds, tile(cell_n), tile(cell_n)),
+             "oracle": fly_phases(ev, eval_seeds, tile(oracle_n[:5]), tile(oracle_n[5:]))}
     log = fly(ev, eval_seeds, policy=actor_policy(agent.actor), guard=agent.guard)
-    out["agent"] = rmse(log.agent_err.T)
+    flown["agent"] = (rmse(log.agent_err.T), log.diverged)
+    out = {key: v[0] for key, v in flown.items()}
     head = paired_change(out["oracle"], out["static"], "h")
     ag = paired_change(out["agent"], out["static"], "a")
     gap = out["static"].mean() - out["oracle"].mean()
@@ -147,7 +153,7 @@ def cell(params, name: str, scenario: str, motor_tau_s: float, trajectory: str, 
            "agent_vs_manual_pct": paired_change(out["agent"], out["manual"], "m")["m_mean_pct"],
            "share_of_headroom": float((out["static"].mean() - out["agent"].mean()) / gap) if gap > 0 else None,
            "oracle_actions": [oracle_n[:5].tolist(), oracle_n[5:].tolist()], "cell_static_action": cell_n.tolist(),
-           "diverged": {key: int(np.sum(~np.isfinite(v) | (v > 1.0))) for key, v in out.items()},
+           "diverged": {key: int(np.sum(v[1])) for key, v in flown.items()},
            "wall_s": round(time.perf_counter() - t0, 1)}
     return row
 

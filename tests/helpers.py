@@ -19,3 +19,19 @@ def fly_casadi(model: dict, params, x0: np.ndarray, ref, seconds: float) -> np.n
         params.gains.to_vector(), np.zeros(layout.N_DIST), np.zeros(12), 1.0,
     )
     return np.array(out[0])
+
+
+def run_cli(capsys, argv, exits: bool = True) -> tuple[int, str, str]:
+    """``quadgen ARGV`` in this process: (exit status, stdout, stderr).  ``exits``: an argparse
+    ``SystemExit`` that escaped the dispatcher counts as its status (1 for a non-integer code);
+    without it, one fails the test."""
+    from quadgen.cli import main
+
+    try:
+        rc = main(argv)
+    except SystemExit as exc:
+        if not exits:
+            raise
+        rc = exc.code if isinstance(exc.code, int) else 1
+    out = capsys.readouterr()
+    return rc, out.out, out.err

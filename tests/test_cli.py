@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+from functools import partial
 from pathlib import Path
 
 import numpy as np
@@ -10,12 +11,10 @@ import pytest
 
 from quadgen.cli import main
 from quadgen.rl.checkpoint import save_policy
+from tests.helpers import run_cli
 
-
-def _run(capsys, argv):
-    rc = main(argv)
-    out = capsys.readouterr()
-    return rc, out.out, out.err
+#: The CLI in this process; an argparse exit escaping the dispatcher fails the test.
+_run = partial(run_cli, exits=False)
 
 
 def test_unknown_command_and_help(capsys):

@@ -12,20 +12,12 @@ import json
 
 import pytest
 
-from quadgen.cli import COMMANDS, main
-
-
-def _run(capsys, argv) -> tuple[int, str, str]:
-    try:
-        rc = main(argv)
-    except SystemExit as exc:  # an argparse exit that escaped the dispatcher
-        rc = exc.code if isinstance(exc.code, int) else 1
-    out = capsys.readouterr()
-    return rc, out.out, out.err
+from quadgen.cli import COMMANDS
+from tests.helpers import run_cli
 
 
 def _one_error_line(capsys, argv, command: str) -> str:
-    rc, _, err = _run(capsys, argv)
+    rc, _, err = run_cli(capsys, argv)
     lines = [line for line in err.splitlines() if line.strip()]
     assert rc == 2, (argv, rc, err)
     assert len(lines) == 1, (argv, err)
@@ -94,16 +86,16 @@ def test_log_windows(capsys, command, window, needle, absent):
 
 
 def test_no_command_prints_the_usage_and_a_hint_to_stderr(capsys):
-    rc, out, err = _run(capsys, [])
+    rc, out, err = run_cli(capsys, [])
     assert rc == 2 and out == ""
     lines = err.splitlines()
     assert len(lines) == 2 and lines[0].startswith("usage: quadgen") and "quadgen --help" in lines[1], err
-    rc, out, err = _run(capsys, ["--help"])
+    rc, out, err = run_cli(capsys, ["--help"])
     assert rc == 0 and "selfcheck" in out and err == ""
 
 
 def test_selfcheck_json(capsys):
-    rc, out, _ = _run(capsys, ["selfcheck", "--json"])
+    rc, out, _ = run_cli(capsys, ["selfcheck", "--json"])
     assert rc == 0
     rec = json.loads(out, parse_constant=lambda c: pytest.fail(f"non-strict JSON {c}"))
     trim = rec["hover_trim"]
@@ -112,5 +104,5 @@ def test_selfcheck_json(capsys):
     for poles in rec["attitude_poles"].values():
         assert all({"z_real", "z_imag", "s_real", "s_imag", "abs_z"} <= set(p) and p["abs_z"] < 1 for p in poles)
     assert rec["units"]["thrust_N"] == "N" and rec["stable"] is True
-    rc, text, _ = _run(capsys, ["selfcheck"])
+    rc, text, _ = run_cli(capsys, ["selfcheck"])
     assert rc == 0 and "2.9430 N" in text and "1349.1 us" in text

@@ -18,6 +18,7 @@ import numpy as np
 import pytest
 
 from quadgen.cli import main
+from tests.helpers import run_cli
 
 # ----------------------------------------------------------------------------------------- helpers
 
@@ -31,18 +32,10 @@ def _snapshot(folder: Path) -> dict[str, tuple[int, bytes]]:
     return out
 
 
-def _run(capsys, argv) -> tuple[int, str, str]:
-    try:
-        rc = main(argv)
-    except SystemExit as exc:  # argparse
-        rc = exc.code if isinstance(exc.code, int) else 1
-    out = capsys.readouterr()
-    return rc, out.out, out.err
-
 
 def _fails_cleanly(capsys, argv, root: Path, needle: str | None = None) -> str:
     before = _snapshot(root)
-    rc, _, err = _run(capsys, argv)
+    rc, _, err = run_cli(capsys, argv)
     lines = [line for line in err.splitlines() if line.strip() and not line.startswith("note: ")]
     assert rc not in (0, None), (argv, rc, err)
     assert "Traceback" not in err, err
@@ -213,7 +206,7 @@ def test_trajectory_below_the_ground_is_refused(capsys, tmp_path, command):
     (["train", "--max-wall-s", "-5"], "--max-wall-s"),
 ])
 def test_bad_numbers_are_refused_by_name(capsys, argv, option):
-    rc, _, err = _run(capsys, argv)
+    rc, _, err = run_cli(capsys, argv)
     assert rc == 2 and option in err and "Traceback" not in err, err
 
 
@@ -229,7 +222,7 @@ def test_actor_with_another_observation_count_is_refused(capsys, tmp_path):
     policy = save_policy(full, tmp_path / "ten.pt")
     line = _fails_cleanly(capsys, ["evaluate", str(policy), "--out", str(tmp_path / "o")], tmp_path)
     assert "10 observations" in line and "12" in line
-    rc, _, err = _run(capsys, ["sitl", str(policy)])
+    rc, _, err = run_cli(capsys, ["sitl", str(policy)])
     assert rc == 2 and len(err.strip().splitlines()) == 1 and "ten.pt" in err
 
 
@@ -263,15 +256,14 @@ def test_top_level_errors_are_one_line(capsys, tmp_path, monkeypatch):
         raise KeyboardInterrupt
 
     monkeypatch.setitem(cli.COMMANDS, "selfcheck", (broken, "test"))
-    rc, _, err = _run(capsys, ["selfcheck"])
+    rc, _, err = run_cli(capsys, ["selfcheck"])
     assert rc == 2 and err.strip() == f"quadgen selfcheck: error: {tmp_path / 'x'}: Permission denied"
     monkeypatch.setitem(cli.COMMANDS, "selfcheck", (interrupted, "test"))
-    rc, _, err = _run(capsys, ["selfcheck"])
+    rc, _, err = run_cli(capsys, ["selfcheck"])
     assert rc == 130 and err.strip() == "quadgen selfcheck: interrupted"
 
 
 def test_linearize_plot_onto_a_file_is_refused_before_the_work(tmp_path, capsys):
-    from quadgen.cli import main
 
     target = tmp_path / "afile"
     target.write_text("keep")

@@ -13,18 +13,11 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from quadgen.cli import COMMANDS, main
+from quadgen.cli import COMMANDS
+from tests.helpers import run_cli
 
 ROOT = Path(__file__).resolve().parents[1]
 
-
-def _run(capsys, argv):
-    try:
-        rc = main(argv)
-    except SystemExit as exc:
-        rc = exc.code
-    out = capsys.readouterr()
-    return rc, out.out, out.err
 
 
 def _strict(text: str):
@@ -65,7 +58,7 @@ def test_import_quadgen_registers_the_environment_and_check_env_passes():
 
 
 def test_evaluate_json_with_one_seed_is_strict_and_has_units(capsys, hop):
-    rc, out, _ = _run(capsys, ["evaluate", "--trajectory", str(hop), "--json"])
+    rc, out, _ = run_cli(capsys, ["evaluate", "--trajectory", str(hop), "--json"])
     assert rc == 0
     data = _strict(out)
     assert data["tuned_vs_static_seeds"] == 1 and data["tuned_vs_static_sem_pct"] is None  # was NaN
@@ -77,7 +70,7 @@ def test_simulate_time_series_columns_units_and_the_controller_log(capsys, tmp_p
     from quadgen.sim.scoring.metrics import read_timeseries_csv
 
     out = tmp_path / "sim"
-    rc, text, _ = _run(capsys, ["simulate", "--trajectory", str(hop), "--out", str(out), "--controller-log",
+    rc, text, _ = run_cli(capsys, ["simulate", "--trajectory", str(hop), "--out", str(out), "--controller-log",
                                 "--json"])
     assert rc == 0 and _strict(text)["units"]["rmse"] == "rad"
     lines = (out / "timeseries.csv").read_text().splitlines()
@@ -102,7 +95,7 @@ def test_simulate_time_series_columns_units_and_the_controller_log(capsys, tmp_p
 
 
 def _help(capsys, name: str) -> str:
-    rc, out, _ = _run(capsys, [name, "--help"])
+    rc, out, _ = run_cli(capsys, [name, "--help"])
     assert rc == 0, name
     return out
 
@@ -137,7 +130,7 @@ def test_every_help_is_complete(capsys, name):
 
     argparse.ArgumentParser.parse_args = spy
     try:
-        _run(capsys, [name, "--help"])
+        run_cli(capsys, [name, "--help"])
     finally:
         argparse.ArgumentParser.parse_args = real
     assert captured, name
@@ -157,7 +150,7 @@ def test_scenario_lists_are_complete(capsys):
 def test_version_and_run_help(capsys, monkeypatch):
     from importlib.metadata import version
 
-    rc, out, _ = _run(capsys, ["--version"])
+    rc, out, _ = run_cli(capsys, ["--version"])
     assert rc == 0 and out.strip() == f"quadgen {version('quadgen')}"
     import quadgen.cli as cli
 
@@ -174,7 +167,7 @@ def test_run_honours_its_scenario(capsys, monkeypatch, tmp_path):
     calls: dict[str, list[str]] = {}
     for fn in ("_selfcheck", "_simulate", "_evaluate"):
         monkeypatch.setattr(cli, fn, lambda argv, fn=fn: calls.setdefault(fn, list(argv)) and 0)
-    rc, _, _ = _run(capsys, ["run", "--scenario", "outdoor", "--seed", "3", "--out", str(tmp_path / "o")])
+    rc, _, _ = run_cli(capsys, ["run", "--scenario", "outdoor", "--seed", "3", "--out", str(tmp_path / "o")])
     assert rc == 0
     for fn in ("_simulate", "_evaluate"):
         argv = calls[fn]
@@ -186,15 +179,15 @@ def test_run_honours_its_scenario(capsys, monkeypatch, tmp_path):
 
 
 def test_paper_lines_only_beside_the_paper_task(capsys, hop, tmp_path):
-    rc, out, _ = _run(capsys, ["simulate", "--trajectory", str(hop)])
+    rc, out, _ = run_cli(capsys, ["simulate", "--trajectory", str(hop)])
     assert rc == 0 and "paper" not in out.replace("trajectory paper", "")
-    rc, out, _ = _run(capsys, ["evaluate", "--trajectory", str(hop)])
+    rc, out, _ = run_cli(capsys, ["evaluate", "--trajectory", str(hop)])
     assert rc == 0 and "(paper" not in out
     params = tmp_path / "heavy.toml"
     params.write_text("[vehicle]\nm = 1.3\n")
-    rc, out, err = _run(capsys, ["simulate", "--params", str(params), "--trajectory", str(hop)])
+    rc, out, err = run_cli(capsys, ["simulate", "--params", str(params), "--trajectory", str(hop)])
     assert rc == 0 and "(paper" not in out
-    rc, out, _ = _run(capsys, ["simulate"])
+    rc, out, _ = run_cli(capsys, ["simulate"])
     assert rc == 0 and "(paper, manual gains: 12.75 e-3)" in out
 
 
@@ -204,7 +197,7 @@ def test_a_parameter_file_says_what_it_left_at_the_paper_values(capsys, tmp_path
     params = tmp_path / "heavy.toml"
     params.write_text("[vehicle]\nm = 1.3\n[gains]\nkP1_att = 4.2\n")
     out = tmp_path / "sim"
-    rc, text, err = _run(capsys, ["simulate", "--params", str(params), "--trajectory", str(hop), "--out",
+    rc, text, err = run_cli(capsys, ["simulate", "--params", str(params), "--trajectory", str(hop), "--out",
                                   str(out), "--json"])
     assert rc == 0
     assert f"note: {params} sets 2 of" in err and "vehicle.m, gains.kP1_att" in err and "keep the paper's" in err
@@ -231,15 +224,15 @@ def test_sitl_export_and_evaluate_fly_the_same_agent_for_a_scenario(capsys, tmp_
         raise ValueError("stop here")  # reported as one line; the flight itself is tested in test_sitl
 
     monkeypatch.setattr(sitl, "run_sitl", fake_run_sitl)
-    rc, _, err = _run(capsys, ["sitl", "--scenario", "outdoor"])
+    rc, _, err = run_cli(capsys, ["sitl", "--scenario", "outdoor"])
     expected, _ = load_actor_arrays(outdoor)
     assert rc == 2 and "stop here" in err
     assert all(np.array_equal(flown["arrays"][k], expected[k]) for k in expected)
     assert flown["observation"] == checkpoint_actor(outdoor).observation  # the kind it was trained on
-    rc, out, _ = _run(capsys, ["export", "--scenario", "outdoor", "--out", str(tmp_path / "c")])
+    rc, out, _ = run_cli(capsys, ["export", "--scenario", "outdoor", "--out", str(tmp_path / "c")])
     assert rc == 0 and "default_agent.pt" in out
     assert "default_agent.pt" in (tmp_path / "c" / "quadgen_actor.c").read_text()
-    rc, out, _ = _run(capsys, ["evaluate", "--scenario", "outdoor", "--trajectory", str(hop), "--json"])
+    rc, out, _ = run_cli(capsys, ["evaluate", "--scenario", "outdoor", "--trajectory", str(hop), "--json"])
     assert rc == 0 and Path(_strict(out)["checkpoint"]).name == "default_agent.pt"
 
 
@@ -247,7 +240,7 @@ def test_sitl_export_and_evaluate_fly_the_same_agent_for_a_scenario(capsys, tmp_
 
 
 def test_optimize_gains_prints_generation_of_total(capsys, tmp_path, hop, monkeypatch):
-    rc, _, err = _run(capsys, ["optimize-gains", "--popsize", "2", "--max-iter", "1", "--out",
+    rc, _, err = run_cli(capsys, ["optimize-gains", "--popsize", "2", "--max-iter", "1", "--out",
                                str(tmp_path / "g.toml"), "--seed", "1"])
     assert rc == 0 and "generation   1/1" in err
     assert not [p for p in tmp_path.iterdir() if ".tmp" in p.name]
@@ -264,7 +257,7 @@ def test_long_and_huge_trajectories(capsys, tmp_path, monkeypatch):
     assert "lasts 900 s (18000 agent steps), 20 times the paper's" in capsys.readouterr().err
     ten_hours = tmp_path / "ten_hours.csv"
     ten_hours.write_text("t,x,y,z,yaw\n0,0,0,0,0\n36000,0,0,-1,0\n")
-    rc, _, err = _run(capsys, ["simulate", "--trajectory", str(ten_hours)])
+    rc, _, err = run_cli(capsys, ["simulate", "--trajectory", str(ten_hours)])
     assert rc == 2 and "ten_hours.csv:3:" in err and "longest flight" in err
     # a large file shows its progress while it is read
     monkeypatch.setattr(trajectories, "_PROGRESS_BYTES", 100)
@@ -286,7 +279,7 @@ def test_train_budget_flags_reach_the_config(capsys, tmp_path, monkeypatch):
 
     monkeypatch.setattr(tc, "manual_baseline", lambda *a, **k: (-2340.0, 0.0128))
     monkeypatch.setattr(tc, "train", fake_train)
-    rc, _, err = _run(capsys, ["train", "--episodes", "48", "--max-wall-s", "0", "--out", str(tmp_path / "r")])
+    rc, _, err = run_cli(capsys, ["train", "--episodes", "48", "--max-wall-s", "0", "--out", str(tmp_path / "r")])
     assert rc == 130 and seen["cfg"].max_episodes == 48 and seen["cfg"].max_wall_s == 0.0
 
 

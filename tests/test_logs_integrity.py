@@ -9,13 +9,17 @@ places of its data, and the file cut before the take-off.
 from __future__ import annotations
 
 import json
+from functools import partial
 from pathlib import Path
 
 import numpy as np
 import pytest
 
-from quadgen.cli import main
 from quadgen.logs.reader import open_log
+from tests.helpers import run_cli
+
+#: The CLI in this process; an argparse exit escaping the dispatcher fails the test.
+_run = partial(run_cli, exits=False)
 
 LOG = Path(__file__).resolve().parent / "data" / "px4_sih_stock.ulg"
 
@@ -34,11 +38,6 @@ def _damaged(tmp_path: Path, kind: str) -> Path:
     path.write_bytes(bytes(data))
     return path
 
-
-def _run(capsys, argv) -> tuple[int, str, str]:
-    rc = main(argv)
-    out = capsys.readouterr()
-    return rc, out.out, out.err
 
 
 def test_the_intact_log_is_clean():

@@ -11,23 +11,15 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from quadgen.cli import main
 from quadgen.model import layout
 from quadgen.model.params import load_params
+from tests.helpers import run_cli
 
 ROOT = Path(__file__).resolve().parents[1]
 MANUAL = load_params().gains
 #: The documented exit status of a command whose flight diverged (docs/plausibility.md).
 EXIT_DIVERGED = 3
 
-
-def _run(capsys, argv):
-    try:
-        rc = main(argv)
-    except SystemExit as exc:  # argparse
-        rc = exc.code if isinstance(exc.code, int) else 1
-    out = capsys.readouterr()
-    return rc, out.out, out.err
 
 
 def _error_line(err: str) -> str:
@@ -99,11 +91,11 @@ def test_the_shipped_inputs_lie_inside_the_envelope():
 def test_simulate_refuses_a_wind_of_1e6_and_with_force_reports_the_divergence(capsys, tmp_path, storm):
     """Was: exit 0 and RMSE 8.50e-3 rad (better than nominal) with the vehicle 3.8e7 m away."""
     out = tmp_path / "never"
-    rc, _, err = _run(capsys, ["simulate", "--scenario", storm, "--out", str(out)])
+    rc, _, err = run_cli(capsys, ["simulate", "--scenario", storm, "--out", str(out)])
     line = _error_line(err)
     assert rc == 2 and "mean wind 1e+06 m/s" in line and "--force" in line, line
     assert not out.exists()
-    rc, stdout, err = _run(capsys, ["simulate", "--scenario", storm, "--force", "--json"])
+    rc, stdout, err = run_cli(capsys, ["simulate", "--scenario", storm, "--force", "--json"])
     assert rc == EXIT_DIVERGED, err
     data = json.loads(stdout)
     assert data["rmse"] is None and data["max_err"] is None
@@ -114,10 +106,10 @@ def test_simulate_refuses_a_wind_of_1e6_and_with_force_reports_the_divergence(ca
 def test_simulate_refuses_gains_outside_the_box_and_with_force_says_the_vehicle_flipped(capsys, tmp_path, hop):
     """Was: kP1_att = 1e300 flew (the vehicle flipped, phi -5.6 rad) with exit 0."""
     g = _gains_file(tmp_path / "wild.toml", kP1_att=1e300)
-    rc, _, err = _run(capsys, ["simulate", "--gains", str(g), "--trajectory", hop])
+    rc, _, err = run_cli(capsys, ["simulate", "--gains", str(g), "--trajectory", hop])
     line = _error_line(err)
     assert rc == 2 and "kP1_att" in line and "outside the gain law's box" in line, line
-    rc, stdout, err = _run(capsys, ["simulate", "--gains", str(g), "--trajectory", hop, "--force"])
+    rc, stdout, err = run_cli(capsys, ["simulate", "--gains", str(g), "--trajectory", hop, "--force"])
     assert rc == EXIT_DIVERGED
     assert "diverged at t = 3.50 s (tilt" in stdout and "RMSE" not in stdout, stdout
 
@@ -125,13 +117,13 @@ def test_simulate_refuses_gains_outside_the_box_and_with_force_says_the_vehicle_
 def test_evaluate_static_outside_the_box_is_refused_and_never_a_percentage(capsys, tmp_path, hop):
     """Was: `evaluate --static` labelled the flipped flight "+8153.9 %"."""
     g = _gains_file(tmp_path / "wild.toml", kP1_att=1e300)
-    rc, _, err = _run(capsys, ["evaluate", "--static", str(g), "--trajectory", hop])
+    rc, _, err = run_cli(capsys, ["evaluate", "--static", str(g), "--trajectory", hop])
     assert rc == 2 and "outside the gain law's box" in _error_line(err)
-    rc, stdout, err = _run(capsys, ["evaluate", "--static", str(g), "--trajectory", hop, "--seeds", "2", "--force"])
+    rc, stdout, err = run_cli(capsys, ["evaluate", "--static", str(g), "--trajectory", hop, "--seeds", "2", "--force"])
     assert rc == EXIT_DIVERGED, err
     static_row = next(line for line in stdout.splitlines() if "static optimum" in line)
     assert "%" not in static_row and "diverged on 2 of 2 flights" in static_row, static_row
-    rc, stdout, _ = _run(capsys, ["evaluate", "--static", str(g), "--trajectory", hop, "--force", "--json"])
+    rc, stdout, _ = run_cli(capsys, ["evaluate", "--static", str(g), "--trajectory", hop, "--force", "--json"])
     data = json.loads(stdout)
     assert rc == EXIT_DIVERGED and data["static_rmse"] is None and data["static_change_pct"] is None
     assert data["per_seed_rmse"]["static"] == [None] and data["manual_rmse"] > 0
@@ -155,16 +147,16 @@ def test_simulate_refuses_each_kind_of_absurd_input(capsys, tmp_path, hop, what,
     path = tmp_path / "input.toml"
     path.write_text(file)
     out = tmp_path / "never"
-    rc, _, err = _run(capsys, ["simulate", what, str(path), "--trajectory", hop, "--out", str(out)])
+    rc, _, err = run_cli(capsys, ["simulate", what, str(path), "--trajectory", hop, "--out", str(out)])
     line = _error_line(err)
     assert rc == 2 and needle in line and "input.toml" in line, line
     assert not out.exists()
 
 
 def test_linearize_refuses_a_motor_lag_beyond_the_envelope_unless_forced(capsys):
-    rc, _, err = _run(capsys, ["linearize", "--motor-tau", "0.5", "--no-tau-search"])
+    rc, _, err = run_cli(capsys, ["linearize", "--motor-tau", "0.5", "--no-tau-search"])
     assert rc == 2 and "motor time constant 0.5 s" in _error_line(err)
-    rc, _, err = _run(capsys, ["linearize", "--motor-tau", "0.5", "--no-tau-search", "--force", "--json"])
+    rc, _, err = run_cli(capsys, ["linearize", "--motor-tau", "0.5", "--no-tau-search", "--force", "--json"])
     assert rc == 0 and "flown anyway: --force" in err
 
 
@@ -176,7 +168,7 @@ def test_a_gains_file_missing_a_gain_is_refused(capsys, tmp_path, argv):
     """Was: the missing gains silently came from the defaults."""
     path = tmp_path / "one.toml"
     path.write_text("[gains]\nkP1_att = 5.0\n")
-    rc, _, err = _run(capsys, [*argv, str(path)])
+    rc, _, err = run_cli(capsys, [*argv, str(path)])
     line = _error_line(err)
     assert rc == 2 and "sets 1 of the 10 gains of the paper's controller" in line, line
     assert "missing kP1_z, kP2_z, kP1_xy, kP2_xy, kD_xy, kP1_psi, kP2_att, kP2_psi, kD_att" in line
@@ -198,7 +190,7 @@ def test_evaluate_auto_static_skips_the_paper_optimum_for_another_controller(cap
     """The shipped static gains are the optimum around the paper's manual gains: for the cascade controller
     (integral gains, another box) they would now be refused, so `--static auto` leaves them out, with a note."""
     cascade = ROOT / "quadgen" / "data" / "controllers" / "cascade.toml"
-    rc, stdout, err = _run(capsys, ["evaluate", "--params", str(cascade), "--trajectory", hop])
+    rc, stdout, err = run_cli(capsys, ["evaluate", "--params", str(cascade), "--trajectory", hop])
     assert rc == 0 and "no static comparison" in err and "static optimum" not in stdout, err
 
 
@@ -207,12 +199,12 @@ def test_evaluate_auto_static_skips_the_paper_optimum_for_another_controller(cap
 
 def test_evaluate_seeds_are_bounded(capsys, tmp_path):
     """Was: `evaluate --seeds 100000000000` ended in a MemoryError traceback."""
-    rc, _, err = _run(capsys, ["evaluate", "--seeds", "100000000000"])
+    rc, _, err = run_cli(capsys, ["evaluate", "--seeds", "100000000000"])
     line = _error_line(err)
     assert rc == 2 and "--seeds" in line and "at most 1000" in line, line
     long = tmp_path / "long.csv"
     long.write_text("t,x,y,z,yaw\n0,0,0,0,0\n1000,0,0,-1,0\n")  # 20000 agent steps: at most 50 seeds
-    rc, _, err = _run(capsys, ["evaluate", "--seeds", "60", "--trajectory", str(long)])
+    rc, _, err = run_cli(capsys, ["evaluate", "--seeds", "60", "--trajectory", str(long)])
     assert rc == 2 and "at most 50 flights on this trajectory" in _error_line(err)
 
 
@@ -257,7 +249,7 @@ def test_every_backend_reports_the_same_divergence(hop):
 def test_a_robustness_cell_with_a_diverged_flight_is_marked_and_exits_3(capsys, tmp_path, hop):
     g = _gains_file(tmp_path / "wild.toml", kP1_att=1e300)
     out = tmp_path / "rob"
-    rc, stdout, err = _run(capsys, ["robustness", str(g), "--quick", "--conditions", "nominal", "--trajectories",
+    rc, stdout, err = run_cli(capsys, ["robustness", str(g), "--quick", "--conditions", "nominal", "--trajectories",
                                     hop, "--mismatches", "none", "--seeds", "1", "--force", "--out", str(out)])
     assert rc == EXIT_DIVERGED, err
     assert "DIVERGED (manual/static/agent flights: 0/0/1)" in stdout, stdout

@@ -50,7 +50,7 @@ __all__ = ["BITS", "H1_LEVELS", "HALF_BIAS", "HALF_LAYERS", "HALF_TINY", "INT4_O
            "PASS_ROWS", "Q_MAX", "Z_BITS", "Z_EMIN", "CompressedActor", "Forward", "ImplausibleWeights",
            "check_plausible", "compress", "compressed_forward_numpy", "dequantized", "forward", "h1_slot",
            "half_nearest", "half_shift", "half_up", "interleaved", "pack_halves", "pack_int4", "policy", "q_max",
-           "quantize_rows", "unpack_halves", "unpack_int4", "z_exponent"]
+           "quantize_rows", "quantize_with", "unpack_halves", "unpack_int4", "z_exponent"]
 
 #: The int8 range used (symmetric: -128 is never stored).
 Q_MAX = 127
@@ -77,7 +77,7 @@ HALF_TINY = 2.0 ** -14
 
 #: Bits of each quantised matrix.  W2 holds 16,384 of the 18,560 weights; in int4 it costs the flights
 #: of the robustness matrix under 0.01 % RMSE against the float actor (int8 everywhere: 0.004 %), and
-#: the module 8 KB less flash.  W1 (the observation's layer) in int4 costs 0.06 %: it stays int8.
+#: the module 8 KB less flash.  Every layer in int4 (W1, the observation's, too) cost 0.058 %: W1 and W3 stay int8.
 BITS: dict[str, int] = {"W1": 8, "W2": 4, "W3": 8}
 
 
@@ -139,13 +139,20 @@ def check_plausible(arrays: Mapping[str, np.ndarray]) -> None:
 def quantize_rows(w: np.ndarray, unit: float = 1.0, qmax: int = Q_MAX) -> tuple[np.ndarray, np.ndarray]:
     """``(q int8 (rows, cols) in [-qmax, qmax], scale float32 (rows,))`` of a float32 matrix, one scale
     per row (see the module docstring): ``w_ji ~ scale_j * unit * q_ji`` within ``scale_j * unit / 2``."""
-    w64 = np.asarray(w, dtype=np.float32).astype(np.float64)
-    peak = np.max(np.abs(w64), axis=1)
+    peak = np.max(np.abs(np.asarray(w, dtype=np.float32).astype(np.float64)), axis=1)
     scale = (peak / (qmax * unit)).astype(np.float32)
-    step = scale.astype(np.float64) * unit
+    return quantize_with(w, unit, qmax, scale), scale
+
+
+def quantize_with(w: np.ndarray, unit: float, qmax: int, scale: np.ndarray) -> np.ndarray:
+    """``q`` (int8 in [-qmax, qmax]) of a float32 matrix for given row scales: ``rint(w / (scale unit))``,
+    0 in a row of scale 0; within half a step wherever the scales are at least those of
+    :func:`quantize_rows`."""
+    step = np.asarray(scale, dtype=np.float32).astype(np.float64) * unit
     safe = np.where(step > 0, step, 1.0)
+    w64 = np.asarray(w, dtype=np.float32).astype(np.float64)
     q = np.where(step[:, None] > 0, np.rint(w64 / safe[:, None]), 0.0)
-    return np.clip(q, -qmax, qmax).astype(np.int8), scale
+    return np.clip(q, -qmax, qmax).astype(np.int8)
 
 
 def h1_slot(j: int | np.ndarray) -> int | np.ndarray:
@@ -246,18 +253,10 @@ def compress(arrays: Mapping[str, np.ndarray]) -> CompressedActor:
         if name in HALF_LAYERS:  # the scale rounded up to a half, the weights quantised again with it
             k = shift[name] = half_shift(scale[name])
             s = (half_up(scale[name].astype(np.float64) * 2.0 ** k).astype(np.float64) * 2.0 ** -k).astype(np.float32)
-            q[name], scale[name] = _quantize_with(a[name], unit, q_max(name), s), s
+            q[name], scale[name] = quantize_with(a[name], unit, q_max(name), s), s
             floats[HALF_BIAS[name]] = half_nearest(a[HALF_BIAS[name]]).astype(np.float32)
     return CompressedActor(q, scale, floats, arrays_digest(a), shift)
 
-
-def _quantize_with(w: np.ndarray, unit: float, qmax: int, scale: np.ndarray) -> np.ndarray:
-    """``q`` of a float32 matrix for given row scales (at least those of :func:`quantize_rows`)."""
-    step = scale.astype(np.float64) * unit
-    safe = np.where(step > 0, step, 1.0)
-    w64 = np.asarray(w, dtype=np.float32).astype(np.float64)
-    q = np.where(step[:, None] > 0, np.rint(w64 / safe[:, None]), 0.0)
-    return np.clip(q, -qmax, qmax).astype(np.int8)
 
 
 def dequantized(actor: CompressedActor) -> dict[str, np.ndarray]:

@@ -232,7 +232,7 @@ class DisturbanceProcess:
             self._tau = np.broadcast_to(np.asarray(over.motor_tau_s, dtype=float), (n,)).copy()
         else:
             self._tau = self.motor_tau_s * self._factor("motor_tau_s")
-        self._lag[:] = motor_lag_factor(self.dt, self._tau)[:, None]
+        self.set_motor_tau(self._tau)
         if self._constant:
             return
         # Turbulence axes follow the mean wind (MIL-F-8785C); without mean wind, the heading offset.

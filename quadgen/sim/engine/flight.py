@@ -162,6 +162,11 @@ class BatchedFlight:
         self.changes = condition
         self._draw = None
 
+    @property
+    def change_draw(self) -> changes_mod.ChangeDraw | None:
+        """This episode's drawn changes (each vehicle's times and factors), None without a condition."""
+        return self._draw
+
     def _apply_changes(self) -> None:
         """The plant and the motor lag of the current agent step under the drawn changes."""
         draw = self._draw
