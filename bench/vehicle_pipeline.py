@@ -8,13 +8,16 @@ For each vehicle below (SIH parameters: the truth, used to fly and to score, nev
 1. stock PX4 flies the identification flight (``quadgen px4 --mission ident --controller stock``);
 2. ``quadgen vehicle fit`` on that log's identification manoeuvres (``--from``/``--to``: the Offboard
    window) with the mass and the arm (what a user weighs and measures);
-3. stock PX4 and quadgen's deployed controller told the identified vehicle (``--params`` the fit's
-   params.toml; stock gets its allocator geometry and hover thrust from it too) fly the square and
-   the circle, ``--runs`` runs each, on the true vehicle (``--sih``).
+3. stock PX4 runs its own attitude autotuner on the true vehicle (``--mission autotune``; told the
+   identified allocator geometry and hover thrust, as in 4), the gains it writes into a .params file;
+4. stock PX4 (with its default gains, and with the autotuned ones where the tuner converged) and
+   quadgen's deployed controller told the identified vehicle (``--params`` the fit's params.toml;
+   stock gets its allocator geometry and hover thrust from it too) fly the square and the circle,
+   ``--runs`` runs each, on the true vehicle (``--sih``).
 
 Each step's output is kept under bench/results/vehicle_pipeline_runs/<vehicle>/ (the flights' working
 folders and ULogs under ``--scratch``) and a step whose output is there is not done again (resumable).
-Not here: stock after PX4's autotune and the agent.
+``pipeline_wall_s`` is quadgen's side: every stage but stock's autotune.  Not here: the agent.
 """
 
 from __future__ import annotations
@@ -55,6 +58,8 @@ VEHICLES: list[tuple[str, float, dict[str, float]]] = [
                                          "SIH_L_PITCH": 0.16, "SIH_KDV": 0.25, "SIH_KDW": 0.0}),
 ]
 MISSIONS = ("square", "circle")
+#: The stage of stock's own tuning (PX4's autotune): a comparison, not part of quadgen's pipeline time.
+AUTOTUNE_STAGE = "autotune: stock PX4's mc_autotune_attitude_control in SIH"
 
 
 def truth(lag: float, sih: dict[str, float]) -> dict[str, float]:
@@ -119,18 +124,37 @@ def one_vehicle(px4: str, name: str, lag: float, sih: dict[str, float], runs: in
            "drag_xy": vf.drag_xy}
     true = truth(lag, sih)
     err = {k: round(100.0 * (got[k] - true[k]) / true[k], 1) if true[k] else None for k in true}
+    # stock's own tuning of the same vehicle: PX4's autotune in SIH, stock told the identified
+    # allocation and hover thrust as in the flights below (not part of quadgen's pipeline)
+    tune = work / "autotune.json"
+    tuned = work / "autotune.params"
+    step(tune, [*common, "--controller", "stock", "--mission", "autotune", "--params", str(fit_dir / "params.toml"),
+                "--keep", str(logs), "--out", str(tune), "--autotune-out", str(tuned)], "px4", stages,
+         AUTOTUNE_STAGE)
+    autotune = json.loads(tune.read_text()).get("autotune") or {}
     all_runs: list[dict[str, Any]] = []
     for mission in MISSIONS:
         res = work / f"{mission}.json"
         step(res, [*common, "--controller", "stock", "cascade", "--mission", mission, "--repeat", str(runs),
                    "--params", str(fit_dir / "params.toml"), "--keep", str(logs), "--out", str(res)], "px4", stages,
              f"{mission}: stock and quadgen told the identified vehicle, {runs} runs each")
-        for r in json.loads(res.read_text())["runs"]:
+        flown = json.loads(res.read_text())["runs"]
+        if tuned.exists():
+            res_at = work / f"{mission}_autotune.json"
+            step(res_at, [*common, "--controller", "stock_autotune", "--autotuned", str(tuned), "--mission", mission,
+                          "--repeat", str(runs), "--params", str(fit_dir / "params.toml"), "--keep", str(logs),
+                          "--out", str(res_at)], "px4", stages,
+                 f"{mission}: stock with PX4's autotuned gains, {runs} runs")
+            flown += json.loads(res_at.read_text())["runs"]
+        for r in flown:
             why = sim_start_failure(r)        # lost to the harness (a starved stream), not flown: not counted
             all_runs.append(r | {"mission_name": mission} | ({"discarded": why} if why else {}))
     return {"name": name, "sih": {**sih, "SIH_T_TAU": lag}, "identified": unc, "identified_error_pct": err,
                "margins_met": fit_code == 0, "stages": stages,
-               "pipeline_wall_s": round(sum(s["wall_s"] or 0.0 for s in stages), 1),
+               "pipeline_wall_s": round(sum(s["wall_s"] or 0.0 for s in stages if s["name"] != AUTOTUNE_STAGE), 1),
+               "autotune": {k: autotune.get(k) for k in ("converged_runs", "gains", "summary")}
+               | {"runs": [{k: r.get(k) for k in ("outcome", "last_stage", "tune_s")}
+                           for r in autotune.get("runs", [])]},
                "discarded_runs": [{"mission": r["mission_name"], "controller": r["gains"], "why": r["discarded"]}
                                   for r in all_runs if r.get("discarded")],
                "cells": with_ratios(cells({"runs": all_runs}))}
@@ -146,8 +170,7 @@ def main(argv: list[str]) -> int:
     ap.add_argument("--scratch", type=Path, default=Path(tempfile.gettempdir()) / "quadgen_vehicle_pipeline",
                     help="where the runs' working folders and ULogs go (not the results)")
     a = ap.parse_args(argv)
-    out: dict[str, Any] = {"vehicles": [], "not_measured": ["stock after mc_autotune_attitude_control",
-                                                             "quadgen_agent (no agent trained per vehicle yet)"]}
+    out: dict[str, Any] = {"vehicles": [], "not_measured": ["quadgen_agent (no agent trained per vehicle yet)"]}
     for name, lag, sih in VEHICLES:
         if name not in a.vehicles:
             continue

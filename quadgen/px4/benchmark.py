@@ -30,7 +30,8 @@ from quadgen.io.jsonout import dumps
 from quadgen.io.outputs import check_output_file
 from quadgen.model.params import CONTROLLERS, ParamsError, load_controller, load_params
 from quadgen.px4 import run as px4run
-from quadgen.px4.cells import CONTROLLER_CHOICES, agent_base, cells
+from quadgen.px4.autotune import AutotuneError, autotune_result, read_autotuned
+from quadgen.px4.cells import CONTROLLER_CHOICES, STOCK_AUTOTUNE, STOCK_CONTROLLERS, agent_base, cells
 from quadgen.px4.changes import ChangeError, parse_change
 from quadgen.px4.lock import exclusive
 from quadgen.px4.matrix import MatrixError, load_matrix
@@ -189,15 +190,26 @@ def run_benchmark(a: Any) -> int:
         known = sih_vehicle(params, a.lag[0])
         sih = parse_sih_overrides(a.sih or [], known)
         changes = tuple(parse_change(c) for c in a.change or [])
-        tree = Px4Tree(a.px4)
         a.out = a.out or Path("px4_sih.json")
+        autotuned = {}
+        if STOCK_AUTOTUNE in (a.controller or []):
+            if a.autotuned is None:
+                raise UsageError(f"--controller {STOCK_AUTOTUNE} flies the gains of --autotuned FILE (what "
+                                 "--mission autotune writes)")
+            autotuned = read_autotuned(a.autotuned)
+        if a.autotune_out is not None and plan.name != "autotune":
+            raise UsageError("--autotune-out is for --mission autotune")
+        if plan.name == "autotune":
+            a.autotune_out = a.autotune_out or a.out.with_suffix(".params")
+            check_output_file(a.autotune_out)
+        tree = Px4Tree(a.px4)
         check_output_file(a.out)
         if a.keep is not None and not a.keep.is_dir():
             raise UsageError(f"--keep {a.keep}: not a folder")
-        if a.stock:
+        if a.stock or set(a.controller or []) & set(STOCK_CONTROLLERS):
             tree.px4_binary(tree.stock_build)
     except (UsageError, TreeError, ParamsError, TrajectoryError, ReferenceError, VehicleError, OutputError,
-            MissionPlanError, ChangeError) as exc:
+            MissionPlanError, ChangeError, AutotuneError) as exc:
         print(f"quadgen px4: error: {exc}", file=sys.stderr)
         return 2
 
@@ -206,7 +218,7 @@ def run_benchmark(a: Any) -> int:
 
     gains = {"both": ["manual", "agent"], "none": []}.get(a.gains, [a.gains])
     if a.controller:
-        gains = [c for c in a.controller if c != "stock"]
+        gains = [c for c in a.controller if c not in STOCK_CONTROLLERS]
         a.stock = "stock" in a.controller
     # named controllers fly their gains told the vehicle of --params (the defaults' without it)
     spec_params = {g: load_controller(agent_base(g) or g, params.vehicle) for g in gains
@@ -251,12 +263,14 @@ def run_benchmark(a: Any) -> int:
         write_json(a.out, result)
         specs = [px4run.RunSpec("stock", lag, tree.stock_build, [], [], sih=sih, changes=changes)
                  for lag in a.lag] if a.stock else []
+        specs += [px4run.RunSpec(STOCK_AUTOTUNE, lag, tree.stock_build, [], [], sih=sih, changes=changes,
+                                 px4_params=autotuned) for lag in a.lag] if autotuned else []
         startup = px4run.module_startup(PX4_APP / "init" / "extras.txt") if gains else []
         specs += [px4run.RunSpec(g, lag, build_dir, startup, ["quadgen_rl status"], spec_params.get(g), sih, changes)
                   for g in gains for lag in a.lag]
         specs = [spec for spec in specs for _ in range(a.repeat)]
         for spec in specs:
-            if spec.gains != "stock" and not module_ok:
+            if spec.gains not in STOCK_CONTROLLERS and not module_ok:
                 result["runs"].append({"gains": spec.gains, "motor_lag_s": spec.motor_lag_s, "passed": False,
                                        "skipped": "the module did not build"})
                 continue
@@ -271,6 +285,9 @@ def run_benchmark(a: Any) -> int:
             write_json(a.out, result)
         result["comparison"] = compare(result)
         result["cells"] = cells(result, a.mission)
+        if plan.name == "autotune":
+            result["autotune"] = autotune_result(result["runs"], a.autotune_out, sih)
+            say(result["autotune"]["summary"])
         write_json(a.out, result)
     except KeyboardInterrupt as exc:
         write_json(a.out, result | {"interrupted": str(exc) or "interrupted"})

@@ -30,9 +30,14 @@ AGENT_ON = "agent+"
 #: the actor off, and the agent on each of them but the paper's.
 CONTROLLER_CHOICES: tuple[str, ...] = ("stock", "agent", *CONTROLLERS,
                                        *(AGENT_ON + c for c in CONTROLLERS if c != "paper"))
+#: PX4's own chain with the gains of its attitude autotuner (``--autotuned FILE``; quadgen.px4.autotune).
+STOCK_AUTOTUNE = "stock_autotune"
+#: The controllers that are PX4's own chain (no quadgen module, no QG_* parameters).
+STOCK_CONTROLLERS: tuple[str, ...] = ("stock", STOCK_AUTOTUNE)
 #: Benchmark run names -> the record's controller names: ``quadgen_static`` and ``quadgen_agent`` are
 #: the deployed controller without and with the actor; ``paper`` and ``paper_agent`` the paper's.
-CONTROLLER_NAMES: dict[str, str] = {"stock": "stock", DEPLOYED: "quadgen_static", "manual": "quadgen_static",
+CONTROLLER_NAMES: dict[str, str] = {"stock": "stock", STOCK_AUTOTUNE: STOCK_AUTOTUNE,
+                                    DEPLOYED: "quadgen_static", "manual": "quadgen_static",
                                     AGENT_ON + DEPLOYED: "quadgen_agent", "agent": "paper_agent",
                                     "paper": "paper"}
 

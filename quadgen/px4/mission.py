@@ -3,6 +3,7 @@ of a named mission (:mod:`quadgen.px4.missions`), in order:
 
 - ``takeoff`` by PX4 itself: the pxh command ``commander takeoff`` (NAV_TAKEOFF, then arm) to
   MIS_TAKEOFF_ALT; PX4 switches to Hold (AUTO_LOITER) when it is there;
+- ``autotune``: PX4's attitude autotuner run in Hold (quadgen.px4.autotune);
 - ``offboard``: the mission's window (:mod:`quadgen.px4.reference`) streamed as
   SET_POSITION_TARGET_LOCAL_NED (position, velocity and acceleration feed-forward, yaw; NED) at
   ``stream_hz`` (>= 50 Hz), starting 1.5 s before the switch as PX4 requires;
@@ -26,6 +27,7 @@ from dataclasses import dataclass, field
 from typing import Any
 
 from quadgen.deploy.offboard import TYPE_MASKS
+from quadgen.px4.autotune import AUTOTUNE_TIMEOUT_S, CONVERGED_PROGRESS, stage
 from quadgen.px4.process import Px4Process, raise_priority
 from quadgen.px4.reference import OffboardWindow, Setpoint
 
@@ -40,6 +42,9 @@ LANDED_STATES = {0: "UNDEFINED", 1: "ON_GROUND", 2: "IN_AIR", 3: "TAKEOFF", 4: "
 #: The phases of the paper's circle mission (quadgen.px4.missions has them all).
 CIRCLE_PHASES = ("takeoff", "offboard", "hold", "link_loss", "land")
 
+
+#: PX4 time after the disarm before the parameters are read (the autotuner writes its gains on disarm).
+PARAMS_AFTER_DISARM_S = 2.0
 
 #: After a phase that a fault did not end: seconds more to see whether PX4 reacts before the harness lands.
 FAULT_GRACE_S = 12.0
@@ -72,6 +77,8 @@ class MissionConfig:
     fault_phase: str | None = None
     fault_after_s: float = 4.0
     fault_watch_s: float = 90.0
+    #: PX4 parameters read over MAVLink (PARAM_REQUEST_READ) before the take-off and after the landing.
+    read_params: tuple[str, ...] = ()
 
 
 @dataclass
@@ -91,6 +98,7 @@ class Link:
     home_z: float | None = None      # HOME_POSITION z (local NED): PX4 sets home where it arms
     home_xy: tuple[float, float] | None = None
     acks: dict[int, int] = field(default_factory=dict)
+    ack_progress: dict[int, int] = field(default_factory=dict)   # COMMAND_ACK progress (IN_PROGRESS answers)
     statustext: list[dict] = field(default_factory=list)
     modes: list[dict] = field(default_factory=list)
     armings: list[dict] = field(default_factory=list)
@@ -145,6 +153,7 @@ class Link:
             self.statustext.append({"t": round(self.t_boot, 2), "severity": msg.severity, "text": msg.text})
         elif typ == "COMMAND_ACK":
             self.acks[msg.command] = msg.result
+            self.ack_progress[msg.command] = getattr(msg, "progress", None)
         elif typ == "PARAM_VALUE":
             name = msg.param_id if isinstance(msg.param_id, str) else msg.param_id.decode("ascii", "replace")
             self.param_values[name.rstrip("\x00")] = msg.param_value
@@ -165,6 +174,10 @@ class Link:
         self.mav.mav.heartbeat_send(self.mavlink.MAV_TYPE_GCS, self.mavlink.MAV_AUTOPILOT_INVALID, 0, 0,
                                     self.mavlink.MAV_STATE_ACTIVE)
 
+    def param_request(self, name: str) -> None:
+        """PARAM_REQUEST_READ by name (PX4 answers with PARAM_VALUE, the float at full precision)."""
+        self.mav.mav.param_request_read_send(self.sysid, 1, name.encode("ascii"), -1)
+
     def param_set(self, name: str, value: float) -> None:
         """PARAM_SET of a float parameter (PX4 answers with PARAM_VALUE)."""
         self.mav.mav.param_set_send(self.sysid, 1, name.encode("ascii"), float(value),
@@ -172,6 +185,7 @@ class Link:
 
     def command(self, cmd: int, params: list[float]) -> None:
         self.acks.pop(cmd, None)
+        self.ack_progress.pop(cmd, None)
         p = list(params) + [0.0] * (7 - len(params))
         self.mav.mav.command_long_send(self.sysid, 1, cmd, 0, *p)
 
@@ -322,9 +336,11 @@ class Mission:
         out["harness_nice"] = raise_priority()
         try:
             self._connect(out)
+            if cfg.read_params:
+                out["params_before"] = self.read_params(cfg.read_params)
             t_first, wall_first = self.t(), time.monotonic()
-            steps = {"takeoff": self._takeoff, "offboard": self._offboard, "hold": self._hold,
-                     "link_loss": self._link_loss, "rtl": self._rtl}
+            steps = {"takeoff": self._takeoff, "autotune": self._autotune, "offboard": self._offboard,
+                     "hold": self._hold, "link_loss": self._link_loss, "rtl": self._rtl}
             ok = True
             for phase in self.phases:
                 if phase == "land" or not ok or self.fault_rec is not None:
@@ -339,6 +355,9 @@ class Mission:
             if lk.armed:
                 self._land(ph)          # the mission's ending, or the way down after a failed phase
             self.sleep(1.0)
+            if cfg.read_params:         # what PX4 wrote on disarm (the autotune's gains)
+                self.sleep(PARAMS_AFTER_DISARM_S)
+                out["params_after"] = self.read_params(cfg.read_params)
             # PX4 seconds per wall second from take-off on (lockstep: below the speed factor when the
             # machine cannot keep up).
             out["achieved_speed"] = round((self.t() - t_first) / max(1e-6, time.monotonic() - wall_first), 2)
@@ -353,6 +372,17 @@ class Mission:
                        param_changes_unsent=len(self._schedule))
             lk.close()
         return out
+
+    def read_params(self, names: tuple[str, ...]) -> dict[str, float]:
+        """The values of ``names`` as PX4 has them now (a name PX4 does not answer is left out)."""
+        lk = self.link
+        for name in names:
+            lk.param_values.pop(name, None)
+        for _ in range(3):
+            for name in (n for n in names if n not in lk.param_values):
+                lk.param_request(name)
+            self.wait(lambda: all(n in lk.param_values for n in names), 2.0)
+        return {n: lk.param_values[n] for n in names if n in lk.param_values}
 
     def _stream_max_gap(self) -> float | None:
         """Longest interval between two setpoints sent since the stream of the window started (PX4 time)."""
@@ -406,6 +436,41 @@ class Mission:
             self._t_changes = rec["t_end"]   # the in-flight changes count from here
             self.sleep(3.0)              # settle in Hold before Offboard
         self.say(f"take-off: {'ok' if rec['ok'] else 'FAILED'} (max height {best[0]:.2f} m)")
+        return rec["ok"]
+
+    def _autotune(self, ph: dict) -> bool:
+        """PX4's attitude autotuner in Hold (quadgen.px4.autotune): DO_AUTOTUNE_ENABLE every second of
+        PX4 time, as QGroundControl sends it, until PX4 answers that the gains are computed and
+        verified, that it failed, or :data:`AUTOTUNE_TIMEOUT_S` passed; each stage PX4 reported, with
+        its time.  No setpoints are sent: PX4's Hold keeps the vehicle in place."""
+        lk = self.link
+        cmd = lk.mavlink.MAV_CMD_DO_AUTOTUNE_ENABLE
+        rec: dict[str, Any] = {"t_start": round(self.t(), 3), "stages": []}
+        ph["autotune"] = rec
+        outcome = "timeout"
+        while self.t() - rec["t_start"] < AUTOTUNE_TIMEOUT_S:
+            lk.command(cmd, [1.0, 0.0])            # enable, all axes
+            self.wait(lambda: cmd in lk.acks, 1.0)
+            result, progress = lk.acks.get(cmd), lk.ack_progress.get(cmd)
+            if result is not None and (not rec["stages"] or rec["stages"][-1]["stage"] != stage(progress)):
+                rec["stages"].append({"t": round(self.t(), 3), "stage": stage(progress)})
+            if result == lk.mavlink.MAV_RESULT_FAILED:
+                outcome = "failed"
+            elif result == lk.mavlink.MAV_RESULT_UNSUPPORTED:
+                outcome = "unsupported"
+            elif result == lk.mavlink.MAV_RESULT_ACCEPTED or (progress or 0) >= CONVERGED_PROGRESS:
+                outcome = "converged"
+            elif not lk.armed or lk.mode != "LOITER":
+                outcome = f"left Hold ({lk.mode}, {'armed' if lk.armed else 'disarmed'})"
+            if outcome != "timeout":
+                break
+            self.sleep(1.0)
+        # the stage it failed in: the last one reached before the failure
+        reached = [s["stage"] for s in rec["stages"] if s["stage"] not in ("init", "none")]
+        rec.update(t_end=round(self.t(), 3), outcome=outcome, last_stage=reached[-1] if reached else None,
+                   ok=outcome == "converged")
+        self.say(f"autotune: {outcome} after {rec['t_end'] - rec['t_start']:.0f} s"
+                 + (f" (last stage {rec['last_stage']})" if outcome != "converged" else ""))
         return rec["ok"]
 
     def _offboard(self, ph: dict) -> bool:

@@ -5,6 +5,8 @@ Every mission starts with PX4's own take-off (``commander takeoff``) and ends on
 disarmed (Land, or RTL, which lands).  The phases (executed by :class:`quadgen.px4.mission.Mission`):
 
 - ``takeoff``: ``commander takeoff`` to the mission's height, then Hold;
+- ``autotune``: PX4's attitude autotuner in Hold until it has the gains (quadgen.px4.autotune),
+  which PX4 writes when it disarms after the landing and the run reads then;
 - ``offboard``: the mission's window streamed as SET_POSITION_TARGET_LOCAL_NED;
 - ``hold``: Hold (AUTO_LOITER) for the benchmark's hold time;
 - ``link_loss``: Offboard on a fixed setpoint, then the stream stops; PX4's failsafe takes over;
@@ -22,13 +24,14 @@ from dataclasses import dataclass, field
 from typing import Any
 
 from quadgen.model.params import Params
+from quadgen.px4.autotune import AUTOTUNE_GAINS, AUTOTUNE_PX4_PARAMS
 from quadgen.px4.faults import CONTEXTS, FAULTS
 from quadgen.px4.mission import MissionConfig
 from quadgen.px4.reference import ChainWindow, FigureEightWindow, OffboardWindow, StepWindow
 from quadgen.sim.reference.trajectories import get_trajectory
 
 #: Every phase a mission may have, in the only order they may come.
-PHASES = ("takeoff", "offboard", "hold", "link_loss", "land", "rtl")
+PHASES = ("takeoff", "autotune", "offboard", "hold", "link_loss", "land", "rtl")
 #: The phases that end a mission on the ground.
 ENDINGS = ("land", "rtl")
 
@@ -59,6 +62,8 @@ class MissionPlan:
     fault: str | None = None
     fault_context: str | None = None
     hold_s: float | None = None       # this mission's Hold time (None: the benchmark's --hold)
+    #: PX4 parameters read before the take-off and after the landing, once PX4 has disarmed.
+    read_params: tuple[str, ...] = ()
 
     def __post_init__(self) -> None:
         if (self.fault is None) != (self.fault_context is None) or (
@@ -106,7 +111,8 @@ class MissionPlan:
         fault = dict(fault=FAULTS[self.fault], fault_phase=CONTEXTS[self.fault_context][0],
                      fault_after_s=CONTEXTS[self.fault_context][1]) if self.fault and self.fault_context else {}
         return MissionConfig(takeoff_alt_m=self.takeoff_alt(params), hold_s=self.hold_s or hold_s, speed=speed,
-                             instance=instance, feedforward=feedforward or self.feedforward, **fault)
+                             instance=instance, feedforward=feedforward or self.feedforward,
+                             read_params=self.read_params, **fault)
 
 
 _FULL = ("takeoff", "offboard", "hold", "link_loss", "land")
@@ -145,6 +151,10 @@ MISSIONS: dict[str, MissionPlan] = {p.name: p for p in (
                 "yaw steps, then a 2 m circle, logged at the control rate (SDLOG_PROFILE 25), Hold, Land",
                 ("takeoff", "offboard", "hold", "land"), window="ident",
                 px4_params={"SDLOG_PROFILE": SDLOG_PROFILE_IDENT}),
+    MissionPlan("autotune", "take-off to 5 m, PX4's mc_autotune_attitude_control in Hold (roll, pitch, yaw), "
+                "Land; the gains PX4 writes on disarm are read and written as a .params file for --controller "
+                "stock_autotune", ("takeoff", "autotune", "land"), takeoff_alt_m=5.0, score="autotune",
+                px4_params=dict(AUTOTUNE_PX4_PARAMS), read_params=AUTOTUNE_GAINS),
     MissionPlan("link_loss", "take-off, Offboard on a fixed setpoint, the stream stops (PX4's failsafe: "
                 "Hold), Land", ("takeoff", "link_loss", "land"), score="link_loss"),
 )}

@@ -17,7 +17,7 @@ from quadgen.io.outputs import check_output_file
 from quadgen.model.params import CONTROLLERS, DEPLOYED, ParamsError, load_controller, load_params
 from quadgen.px4 import firmware as fw
 from quadgen.px4.benchmark import run_benchmark, run_matrix_command
-from quadgen.px4.cells import CONTROLLER_CHOICES
+from quadgen.px4.cells import CONTROLLER_CHOICES, STOCK_AUTOTUNE
 from quadgen.px4.firmware_record import merge_record, read_check_report
 from quadgen.px4.firmware_run import build_board
 from quadgen.px4.matrix import DEFAULT_MATRIX
@@ -32,9 +32,16 @@ def _parse(argv: Sequence[str] | None) -> argparse.Namespace:
                                         "--help`: complete NuttX images for Pixhawk boards (docs/firmware_px4.md).")
     p.add_argument("--px4", type=Path, default=os.environ.get("PX4_DIR") or None,
                    help="the px4-tree OUT folder (OUT/px4, OUT/env.sh, OUT/venv); default $PX4_DIR")
-    p.add_argument("--controller", nargs="+", default=None, choices=CONTROLLER_CHOICES,
-                   help="what flies (instead of --gains/--stock): stock (PX4's own chain), agent (the baked actor), "
-                        f"or quadgen's named controllers with the actor off ({', '.join(CONTROLLERS)})")
+    p.add_argument("--controller", nargs="+", default=None, choices=(*CONTROLLER_CHOICES, STOCK_AUTOTUNE),
+                   help="what flies (instead of --gains/--stock): stock (PX4's own chain), stock_autotune (the same "
+                        "with the gains of --autotuned), agent (the baked actor), or quadgen's named controllers "
+                        f"with the actor off ({', '.join(CONTROLLERS)})")
+    p.add_argument("--autotuned", type=Path, default=None, metavar="FILE",
+                   help="the .params file of PX4's autotune (what --mission autotune writes) that stock_autotune "
+                        "flies with")
+    p.add_argument("--autotune-out", type=Path, default=None, metavar="FILE",
+                   help="with --mission autotune: where the gains PX4's autotune found go (a QGroundControl "
+                        ".params file; default beside --out)")
     p.add_argument("--gains", default="both", choices=("manual", "agent", "both", "none"),
                    help="quadgen runs: manual gains (actor off), the baked agent, both (default), or none")
     p.add_argument("--stock", action="store_true", help="also fly stock PX4 (its own controllers) on each lag")

@@ -18,7 +18,8 @@ from quadgen.logs import metrics as qm
 from quadgen.logs import segments as qs
 from quadgen.model.params import Params
 from quadgen.px4 import ulog_metrics as um
-from quadgen.px4.cells import agent_base, median_or_none
+from quadgen.px4.autotune import AUTOTUNE_GAINS
+from quadgen.px4.cells import STOCK_CONTROLLERS, agent_base, median_or_none
 from quadgen.px4.changes import ParamChange, merged_schedule
 from quadgen.px4.mission import Mission, MissionConfig
 from quadgen.px4.missions import MISSIONS, MissionPlan
@@ -45,10 +46,11 @@ PHASE_SETTLE_S = 2.0
 
 @dataclass
 class RunSpec:
-    """What to fly: ``gains`` names the controller: ``stock`` (PX4's own controllers), ``agent`` (the
-    actor baked into generated/c on the run's parameters), or a quadgen controller with the actor off
-    (``manual``: the run's parameters; a name of quadgen.model.params.CONTROLLERS: its own).
-    ``params``: the quadgen parameters of this run (None: the benchmark's)."""
+    """What to fly: ``gains`` names the controller: ``stock`` (PX4's own controllers; ``stock_autotune``
+    the same with the gains of PX4's autotune in ``px4_params``), ``agent`` (the actor baked into
+    generated/c on the run's parameters), or a quadgen controller with the actor off (``manual``: the
+    run's parameters; a name of quadgen.model.params.CONTROLLERS: its own).  ``params``: the quadgen
+    parameters of this run (None: the benchmark's)."""
 
     gains: str
     motor_lag_s: float
@@ -58,6 +60,7 @@ class RunSpec:
     params: Params | None = None
     sih: dict[str, float] = field(default_factory=dict)   # SIH_* overrides: the flown vehicle differs
     changes: tuple[ParamChange, ...] = ()                 # SIH_* set in flight (quadgen.px4.changes)
+    px4_params: dict[str, float] = field(default_factory=dict)   # more PX4 parameters (stock_autotune's gains)
 
     @property
     def name(self) -> str:
@@ -66,7 +69,7 @@ class RunSpec:
     @property
     def actor_enabled(self) -> bool | None:
         """QG_ACTOR_EN of the run (None: stock, no QG_* parameters)."""
-        return None if self.gains == "stock" else self.gains == "agent" or agent_base(self.gains) is not None
+        return None if self.gains in STOCK_CONTROLLERS else self.gains == "agent" or agent_base(self.gains) is not None
 
 
 def _unchanged(param_set_output: str) -> bool:
@@ -105,6 +108,7 @@ def fly_run(spec: RunSpec, params: Params, window: OffboardWindow | None, cfg: M
         cfg = dataclasses.replace(cfg, param_schedule=tuple(merged_schedule(spec.changes, vehicle)))
     values.update({k: format_value(v) for k, v in plan.px4_params.items()})
     values.update({k: format_value(v) for k, v in spec.sih.items()})
+    values.update({k: format_value(v) for k, v in spec.px4_params.items()})
     rec: dict[str, Any] = {"gains": spec.gains, "motor_lag_s": spec.motor_lag_s, "mission_name": plan.name,
                            "workdir": work.name, "sih_overrides": dict(spec.sih), "speed": cfg.speed,
                            "changes": [c.label for c in spec.changes]}
@@ -266,6 +270,11 @@ def checks(rec: dict[str, Any], plan: MissionPlan = MISSIONS["circle"]) -> dict[
         out["link_loss_failsafe"] = bool(loss.get("ok")) \
             and any(EXPECTED_FAILSAFE_CAUSE in f["cause"] for f in in_loss)
     out["no_other_failsafe"] = len(fs) == len(in_loss) == expected
+    if "autotune" in plan.phases:   # converged in the air, and PX4 wrote every gain on disarm
+        out["autotune"] = bool(ph.get("autotune", {}).get("ok"))
+        m = rec.get("mission", {})
+        before, after = m.get("params_before") or {}, m.get("params_after") or {}
+        out["autotuned_gains_written"] = set(after) == set(AUTOTUNE_GAINS) and after != before
     ending = "rtl" if "rtl" in plan.phases else "land"
     out[ending] = bool(ph.get(ending, {}).get("ok"))
     if rec.get("changes"):       # every in-flight change sent, and PX4 took the last value of each
