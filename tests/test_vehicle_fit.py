@@ -62,10 +62,12 @@ def test_an_unidentified_quantity_is_refused() -> None:
 
 @pytest.mark.parametrize("args, msg", [
     (["--mass", "0"], "--mass 0.0"), (["--mass", "nan"], "--mass nan"), (["--mass", "1", "--arm", "-1"], "--arm"),
-    (["--mass", "1", "LOGMISSING"], "no such log")])
+    (["--mass", "1", "LOGMISSING"], "no such log"),
+    (["--mass", "1", "--board", "px4_fmu-v3_default"], "--board needs --px4"),
+    (["--mass", "1", "--px4", "TMP/no_tree"], "is not a px4-tree OUT folder")])
 def test_bad_input_is_one_line(tmp_path: Path, args: list[str], msg: str) -> None:
     log = str(tmp_path / "none.ulg") if "LOGMISSING" in args else str(LOG)
-    args = [a for a in args if a != "LOGMISSING"]
+    args = [a.replace("TMP/", f"{tmp_path}/") for a in args if a != "LOGMISSING"]
     proc = subprocess.run([sys.executable, "-m", "quadgen.cli", "vehicle", "fit", log, *args, "--out",
                            str(tmp_path / "o")], capture_output=True, text=True, timeout=300)
     assert proc.returncode == 2, proc.stderr

@@ -1,6 +1,6 @@
 """The stages of ``quadgen vehicle fit`` (docs/vehicle.md): identify the vehicle from its log, check the
-deployed controller's loop margins on it, and the PX4 parameters that tell quadgen's module and
-stock PX4's allocator that vehicle."""
+deployed controller's loop margins on it, the PX4 parameters that tell quadgen's module and stock
+PX4's allocator that vehicle, and with a PX4 tree the module built for SITL and NuttX boards."""
 
 from __future__ import annotations
 
@@ -14,9 +14,12 @@ from quadgen.io.jsonout import dumps
 from quadgen.logs.segments import Window
 from quadgen.model.params import DEPLOYED, Params, load_controller
 from quadgen.model.vehicle_file import load_vehicle_file, vehicle_toml
+from quadgen.px4 import firmware as fw
+from quadgen.px4.firmware_run import build_board
+from quadgen.px4.tree import MODULE_BUILD, PX4_APP, Px4Tree, TreeError
 from quadgen.px4.vehicle import stock_allocation
 from quadgen.sim.conditions.params_record import params_toml
-from quadgen.vehicle.fit import fit_vehicle
+from quadgen.vehicle.fit import VehicleFitError, fit_vehicle
 from quadgen.vehicle.pipeline import Stage
 
 VEHICLE_FILE = "vehicle.toml"
@@ -68,3 +71,38 @@ def margins_stage(base: Params) -> Stage:
         write_text(folder / MARGINS_FILE, dumps(rec, indent=2) + "\n")
         return [MARGINS_FILE]
     return Stage("margins", f"the {DEPLOYED} controller's loop margins on this vehicle (quadgen linearize)", run)
+
+
+#: Where the module builds of a vehicle folder go, and their record.
+FIRMWARE_DIR = "firmware"
+
+
+def sitl_stage(tree: Px4Tree) -> Stage:
+    """quadgen's PX4 module built into PX4 SITL (the tree's build/sitl_qg, as ``quadgen px4``), to fly the
+    vehicle in SIH (``quadgen px4 --params DIR/params.toml``).  The image is the same for every vehicle:
+    the vehicle is the QG_* parameters of quadgen.params, read at run time."""
+    def run(folder: Path) -> list[str]:
+        b = tree.build(tree.src / "build" / MODULE_BUILD, PX4_APP)
+        if not b.ok:
+            raise VehicleFitError(f"the SITL module build failed ({'; '.join(b.errors[:2]) or 'see ' + str(b.log)})")
+        rec = {"build_dir": b.build_dir.name, "px4": tree.version(b.build_dir), "seconds": round(b.seconds, 1),
+               "warnings": len(b.warnings)}
+        write_text(folder / FIRMWARE_DIR / "sitl.json", dumps(rec, indent=2) + "\n")
+        return [f"{FIRMWARE_DIR}/sitl.json"]
+    return Stage("sitl", "quadgen's PX4 module built for SITL (px4_sitl_default + quadgen_rl)", run)
+
+
+def firmware_stage(tree: Px4Tree, board: str) -> Stage:
+    """A complete NuttX image of ``board`` with quadgen_rl (``quadgen px4 firmware``, without the stock
+    image beside it) and this vehicle's quadgen.params, under DIR/firmware/BOARD."""
+    def run(folder: Path) -> list[str]:
+        b = fw.board(board)
+        text = (folder / "quadgen.params").read_text()
+        try:
+            row = build_board(tree, b, folder / FIRMWARE_DIR, None, text, no_stock=True)
+        except (fw.FirmwareError, TreeError, OSError) as exc:
+            raise VehicleFitError(f"the {board} build failed: {exc}") from None
+        out = f"{FIRMWARE_DIR}/{b.config}"
+        write_text(folder / out / "row.json", dumps(row, indent=2) + "\n")
+        return [f"{out}/quadgen_{b.config}.px4", f"{out}/quadgen.params", f"{out}/row.json"]
+    return Stage(f"firmware_{board}", f"the NuttX image for {board} with quadgen_rl (quadgen px4 firmware)", run)

@@ -17,9 +17,18 @@ from quadgen.logs.errors import LogError
 from quadgen.logs.reader import open_log
 from quadgen.logs.segments import Window, add_window_args
 from quadgen.model.params import ParamsError, load_params
+from quadgen.px4 import firmware as fw
+from quadgen.px4.tree import Px4Tree, TreeError
 from quadgen.vehicle.fit import VehicleFitError
 from quadgen.vehicle.pipeline import run_pipeline
-from quadgen.vehicle.stages import MARGINS_FILE, identify_stage, margins_stage, px4_params_stage
+from quadgen.vehicle.stages import (
+    MARGINS_FILE,
+    firmware_stage,
+    identify_stage,
+    margins_stage,
+    px4_params_stage,
+    sitl_stage,
+)
 
 __all__ = ["vehicle_main"]
 
@@ -39,6 +48,10 @@ def _parse(argv: Sequence[str]) -> argparse.Namespace:
     fit.add_argument("--name", default="", help="a name for the vehicle file")
     add_params_option(fit, note="the base of the vehicle: its gains and rates")
     fit.add_argument("--out", type=Path, required=True, metavar="DIR", help="the vehicle's folder")
+    fit.add_argument("--px4", type=Path, default=None, metavar="OUT",
+                     help="a px4-tree OUT folder: also build quadgen's module into its SITL (and --board images)")
+    fit.add_argument("--board", nargs="+", default=[], metavar="CONFIG",
+                     help=f"with --px4: NuttX images with quadgen_rl for these boards (known: {', '.join(fw.BOARDS)})")
     add_window_args(fit)
     integrity.add_force_arg(fit)
     return p.parse_args(list(argv))
@@ -56,8 +69,14 @@ def vehicle_main(argv: Sequence[str]) -> int:
         integrity.check(open_log(a.log), a.force)  # a damaged log is refused, as quadgen identify does
         stages = [identify_stage(a.log, a.mass, base, a.arm, a.cd_cl, Window(a.t_from, a.t_to), a.name),
                   margins_stage(base), px4_params_stage(base)]
+        if a.board and a.px4 is None:
+            raise VehicleFitError("--board needs --px4 OUT (the PX4 tree to build in)")
+        if a.px4 is not None:
+            tree = Px4Tree(a.px4)
+            boards = [fw.board(b).config for b in a.board]
+            stages += [sitl_stage(tree), *(firmware_stage(tree, b) for b in boards)]
         state = run_pipeline(a.out, stages, lambda s: print(f"quadgen vehicle: {s}", flush=True))
-    except (VehicleFitError, LogError, ParamsError, OutputError) as exc:
+    except (VehicleFitError, LogError, ParamsError, OutputError, TreeError, fw.FirmwareError) as exc:
         print(f"quadgen vehicle: error: {exc}", file=sys.stderr)
         return 2
     margins = json.loads((a.out / MARGINS_FILE).read_text())
