@@ -1,7 +1,8 @@
 """Where online gain adaptation can pay: conditions that change during a flight, and the headroom.
 
 A single static gain set must compromise where the vehicle changes in flight (quadgen/data/conditions:
-a payload picked up or dropped, battery sag, a hot ESC; quadgen/sim/conditions/changes.py).  Per
+a payload picked up or dropped, battery sag, a hot ESC, one motor weaker; quadgen/sim/conditions/changes.py)
+or the task does (``hover_fast_switch``: the hovers and the circle of the paper's circuit as two phases).  Per
 cell (a condition pinned to one named change, :func:`quadgen.sim.conditions.changes.pinned`, on a
 scenario and a trajectory of the paper's controller), on the same ``--seeds`` evaluation seeds:
 
@@ -62,30 +63,43 @@ CONDITIONS: tuple[tuple[str, str, float], ...] = (
     ("payload_drop", "wind", 0.0),
     ("battery_sag", "wind", 0.0),
     ("hot_esc", "wind", 0.05),
+    ("weak_motor", "wind", 0.0),
+    ("hover_fast_switch", "wind", 0.0),
 )
 TRAJECTORIES: tuple[str, ...] = ("paper", "figure8")
+#: Not a change of the vehicle: the switch between hovering and tracking the circle within the paper's
+#: circuit (its corners), the vehicle as it is; flown on the paper's circuit only.
+HOVER_FAST = "hover_fast_switch"
 EVAL_SEED0, TRAIN_SEED0 = 200, 1000
 SIH_NOTE = ("from bench/results/px4_vs_stock.json (PX4 v1.14.0 SITL + SIH, 3 runs a cell, medians): the "
             "deployed cascade controller with the actor off (quadgen_static) and on (quadgen_agent) against stock "
             "PX4; position RMSE in m over the settled windows (docs/px4_sih.md)")
 
 
-def _switch_steps(flight) -> np.ndarray:
-    """The agent step of each vehicle's change this episode (its first change; a ramp's middle)."""
+def second_phase(flight) -> np.ndarray:
+    """(agent steps, N): True where each vehicle flies its second phase this episode.  For a condition:
+    from its change on (its first change; a ramp's middle).  For :data:`HOVER_FAST`: on the circle of
+    the paper's circuit (between its corners), the hovers, the take-off and the landing the first."""
+    k = np.arange(flight.episode_steps)[:, None]
+    period = flight.params.agent.period_s
     d = flight.change_draw
+    if d is None:
+        t2, t3 = flight.trajectory.corner_times
+        return np.broadcast_to((k * period >= t2) & (k * period < t3), (flight.episode_steps, flight.num_envs))
     t = d.at_s[0] + 0.5 * d.condition.changes[0].ramp_s
-    return np.round(t / flight.params.agent.period_s).astype(int)
+    return k >= np.round(t / period).astype(int)[None, :]
 
 
 def fly_phases(flight, seeds: list[int], n1: np.ndarray, n2: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Per-vehicle RMSE with actions ``n1`` (N, 5) before each vehicle's change and ``n2`` after, and
-    per vehicle whether its flight diverged (quadgen.sim.engine.divergence, as every flight is checked)."""
+    """Per-vehicle RMSE with actions ``n1`` (N, 5) in each vehicle's first phase and ``n2`` in its
+    second (:func:`second_phase`), and per vehicle whether its flight diverged
+    (quadgen.sim.engine.divergence, as every flight is checked)."""
     res = flight.reset(seeds)
-    switch = _switch_steps(flight)
+    phase2 = second_phase(flight)
     g1, g2 = flight.gains_for_action(n1), flight.gains_for_action(n2)
     xs, refs, errs = [res.x], [res.ref], [res.err_norm]
     for k in range(flight.episode_steps):
-        res = flight.agent_step(np.where((k >= switch)[:, None], g2, g1))
+        res = flight.agent_step(np.where(phase2[k][:, None], g2, g1))
         xs.append(res.x)
         refs.append(res.ref)
         errs.append(res.err_norm)
@@ -106,14 +120,15 @@ def search(objective, x0: np.ndarray, iters: int, popsize: int = 10) -> np.ndarr
 
 def cell(params, name: str, scenario: str, motor_tau_s: float, trajectory: str, eval_seeds: list[int],
          train_seeds: list[int], iters: int, static_n: np.ndarray, agent) -> dict:
-    cond = changes.pinned(changes.get_condition(name))
+    cond = None if name == HOVER_FAST else changes.pinned(changes.get_condition(name))
     params = dataclasses.replace(params, vehicle=dataclasses.replace(params.vehicle, motor_tau_s=motor_tau_s))
     t0 = time.perf_counter()
     popsize, k = 10, len(train_seeds)
 
     def flight(n: int):
         f = make_flight(params, scenario, trajectory, n, "c")
-        f.set_changes(cond)
+        if cond is not None:
+            f.set_changes(cond)
         return f
 
     train = flight(popsize * k)
@@ -143,9 +158,16 @@ def cell(params, name: str, scenario: str, motor_tau_s: float, trajectory: str, 
     head = paired_change(out["oracle"], out["static"], "h")
     ag = paired_change(out["agent"], out["static"], "a")
     gap = out["static"].mean() - out["oracle"].mean()
-    c = cond.changes[0]
+    if cond is None:
+        change = {"quantity": "trajectory", "phases": "take-off, hover, hover and landing | the circle",
+                  "at_s": list(ev.trajectory.corner_times)}
+    else:
+        c = cond.changes[0]
+        change = {"quantity": c.quantity, "at_s": c.at_s[0], "factor": c.factor[0], "ramp_s": c.ramp_s}
+        if c.quantity == "motor_thrust":
+            change["motor"] = "drawn per seed" if not c.motor else c.motor
     row = {"condition": name, "scenario": scenario, "trajectory": trajectory, "seeds": m, "motor_tau_s": motor_tau_s,
-           "change": {"quantity": c.quantity, "at_s": c.at_s[0], "factor": c.factor[0], "ramp_s": c.ramp_s},
+           "change": change,
            **{f"{key}_rmse": float(v.mean()) for key, v in out.items()},
            "headroom_pct": -head["h_mean_pct"], "headroom_sem_pct": head["h_sem_pct"],
            "cell_static_vs_static_pct": paired_change(out["cell_static"], out["static"], "c")["c_mean_pct"],
@@ -191,6 +213,9 @@ def main() -> None:
     p.add_argument("--train-seeds", type=int, default=8, help="search seeds (1000, 1001, ...)")
     p.add_argument("--iters", type=int, default=25, help="CMA-ES iterations per search")
     p.add_argument("--quick", action="store_true", help="one cell, few seeds: a check of the script")
+    p.add_argument("--conditions", nargs="+", default=None, choices=[c[0] for c in CONDITIONS],
+                   help="fly only these conditions' cells and put them into the record in place of their old "
+                        "rows (the other rows kept)")
     p.add_argument("--sih-only", action="store_true", help="rewrite only the record's sih list (from the PX4 record)")
     args = p.parse_args()
     matrix = Path(__file__).resolve().parent / "results" / "px4_vs_stock.json"
@@ -206,7 +231,9 @@ def main() -> None:
     agent = load_candidate(None, params)
     eval_seeds = list(range(EVAL_SEED0, EVAL_SEED0 + (4 if args.quick else args.seeds)))
     train_seeds = list(range(TRAIN_SEED0, TRAIN_SEED0 + (2 if args.quick else args.train_seeds)))
-    cells = [(c, t) for c in CONDITIONS for t in TRAJECTORIES][: 1 if args.quick else None]
+    chosen = [c for c in CONDITIONS if args.conditions is None or c[0] in args.conditions]
+    cells = [(c, t) for c in chosen for t in TRAJECTORIES if c[0] != HOVER_FAST or t == "paper"][
+        : 1 if args.quick else None]
     rows, t0 = [], time.perf_counter()
     for (name, scenario, tau), trajectory in cells:
         row = cell(params, name, scenario, tau, trajectory, eval_seeds, train_seeds,
@@ -217,12 +244,22 @@ def main() -> None:
               f"{row['agent_rmse']:.5f} ({row['agent_vs_static_pct']:+.2f} +- {row['agent_vs_static_sem_pct']:.2f} %),"
               f" manual {row['manual_rmse']:.5f}; {row['wall_s']} s", flush=True)
     assert layout.N_TUNED == 5
+    name = "adaptation_varying_quick.json" if args.quick else "adaptation_varying.json"
+    if args.conditions is not None and not args.quick:     # the other conditions' rows as they were
+        before = json.loads((Path(__file__).resolve().parent / "results" / name).read_text())
+        earlier = before.get("earlier_timing", []) + [before["timing"]]
+        old = before["cells"]
+        flown = {(r["condition"], r["trajectory"]) for r in rows}
+        order = {(c[0], t): i for i, (c, t) in enumerate((c, t) for c in CONDITIONS for t in TRAJECTORIES)}
+        rows = sorted([r for r in old if (r["condition"], r["trajectory"]) not in flown] + rows,
+                      key=lambda r: order.get((r["condition"], r["trajectory"]), len(order)))
     result = {"matrix": "quick" if args.quick else "full", "static_set": "quadgen/data/static_matrix.toml",
               "agent": "quadgen/data/default_agent.pt", "train_seeds": train_seeds, "cells": rows,
               "sih": sih_cells(matrix), "sih_note": SIH_NOTE,
               "timing": {"wall_s": round(time.perf_counter() - t0, 1), "load_average_1_5_15": list(os.getloadavg()),
-                         "cpus": os.cpu_count()}}
-    name = "adaptation_varying_quick.json" if args.quick else "adaptation_varying.json"
+                         "cpus": os.cpu_count(), "conditions": [c[0] for c in chosen]}}
+    if args.conditions is not None and not args.quick:
+        result["earlier_timing"] = earlier
     print(f"wrote {write_json(name, result)}")
 
 

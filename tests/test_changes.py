@@ -135,3 +135,64 @@ def test_simulate_flies_a_condition_and_refuses_a_bad_one(tmp_path, capsys):
     assert main(["simulate", "--condition", str(bad)]) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "quadgen simulate: error:" in err[0] and "quantities are" in err[0]
+
+
+def test_a_lost_share_of_one_motor_is_its_thrust_and_its_torques():
+    """plant_rhs with loss_i: the same as commanding (1 - loss_i) T_i of a healthy motor.  Motor 1 (PX4
+    Quad-X: front right, counter-clockwise) weaker: the right side loses lift, so the vehicle rolls
+    right wing down (p_dot > 0, FRD), the front loses lift, nose down (q_dot < 0), and the reaction
+    torque of its counter-clockwise rotor (clockwise on the airframe: positive yaw in FRD) is smaller,
+    so it yaws counter-clockwise (r_dot < 0)."""
+    import casadi as ca
+
+    from quadgen.model.functions import build
+    reg = build(PARAMS)
+    x = np.zeros(layout.N_STATE)
+    hover = np.full(4, PARAMS.vehicle.m * PARAMS.vehicle.g / 4)
+    d = np.zeros(layout.N_DIST)
+    d[layout.DIST.index("loss_1")] = 0.2
+    weak = np.array(reg["plant_rhs"](x, hover, d)).ravel()
+    same = np.array(reg["plant_rhs"](x, hover * np.array([0.8, 1, 1, 1]), np.zeros(layout.N_DIST))).ravel()
+    assert np.allclose(weak, same, atol=1e-12)
+    pdot, qdot, rdot = weak[9:12]
+    # eq (5): M_p = arm (T2 + T3 - T1 - T4), M_q = arm (T1 + T3 - T2 - T4), M_r = cD_cL (T1 + T2 - T3 - T4)
+    assert pdot > 0 and qdot < 0 and rdot < 0
+    assert ca.DM(weak).shape[0] == layout.N_STATE
+
+
+def test_weak_motor_condition_draws_a_motor_and_sets_its_loss():
+    """weak_motor: one motor per vehicle (drawn from its seed, all four appear), its loss 1 - factor
+    from the drawn time on, the other three healthy; the flight stays bit for bit the unchanged one
+    before and flies on without diverging after."""
+    cond = changes.get_condition("weak_motor")
+    d = changes.draw(cond, list(range(40)))
+    assert set(d.motor[0]) == {0, 1, 2, 3}
+    f = d.motor_thrust(100.0)
+    assert np.allclose(np.sort(f, axis=1)[:, 1:], 1.0) and np.allclose(f.min(axis=1), d.factor[0])
+    assert np.all(d.motor_thrust(0.0) == 1.0) and "motor_thrust" not in d.multipliers(50.0)
+    pin = changes.pinned(cond)
+    assert pin.changes[0].motor == 0 and pin.changes[0].factor == (0.75, 0.75)
+    seeds = [5, 6]
+    plain = fly(make_flight(PARAMS, "nominal", "paper", 2, "c"), seeds)
+    flight = make_flight(PARAMS, "nominal", "paper", 2, "c")
+    flight.set_changes(pin)
+    log = fly(flight, seeds)
+    k = int(round(20.0 / PARAMS.agent.period_s))
+    assert np.array_equal(plain.x[:k + 1], log.x[:k + 1]) and not np.allclose(plain.x[k + 2:], log.x[k + 2:])
+    loss = flight.disturbance.step(0.0, np.zeros(2), np.zeros(2))[0][:, 9:13]
+    drawn = flight.change_draw.motor[0]
+    assert np.allclose(loss[np.arange(2), drawn], 0.25) and np.count_nonzero(loss) == 2
+    assert not log.diverged.any()
+    flight.reset(seeds)                         # a new episode: healthy motors again until the change
+    assert np.all(flight.disturbance.step(0.0, np.zeros(2), np.zeros(2))[0][:, 9:13] == 0.0)
+
+
+@pytest.mark.parametrize("bad, match", [
+    ({"change": [{"quantity": "motor_thrust", "at_s": 1.0, "factor": 1.2}]}, "factor <= 1"),
+    ({"change": [{"quantity": "motor_thrust", "at_s": 1.0, "factor": 0.8, "motor": 5}]}, "motor 1-4"),
+    ({"change": [{"quantity": "mass", "at_s": 1.0, "factor": 1.2, "motor": 2}]}, "motor_thrust only"),
+    ({"change": [{"quantity": "motor_thrust", "at_s": 1.0, "factor": 0.8, "motor": "front"}]}, "motor must be"),
+])
+def test_bad_motor_changes_refused(bad, match):
+    with pytest.raises(changes.ConditionError, match=match):
+        changes.condition_from_dict(bad, "bad")

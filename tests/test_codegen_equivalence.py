@@ -55,7 +55,7 @@ def port_sample(name: str, size: int, rng: np.random.Generator, n: int, x: np.nd
         "T": lambda: rng.uniform(0, TMAX, (n, 4)), "motors": lambda: rng.uniform(0, TMAX, (n, 4)),
         "d": lambda: np.column_stack([
             rng.uniform(-5, 5, (n, 3)), rng.uniform(0, 0.5, (n, 2)), rng.uniform(0, 1e-4, (n, 1)),
-            rng.uniform(-2, 2, (n, 3)),
+            rng.uniform(-2, 2, (n, 3)), rng.uniform(0, 0.3, (n, 4)),       # wind, drag, gyro, force, motor loss
         ]),
         "ctrl_state": lambda: rng.uniform(-2, 2, (n, layout.N_CTRL)),
         "i_vel": lambda: rng.uniform(-2, 2, (n, 3)),
@@ -308,7 +308,7 @@ def test_per_vehicle_parameters(n: int, backends: dict[str, Backend]) -> None:
     _assert_close(numpy_backend.module.plant_step(x, thrust, d, p), ref, "numpy per-vehicle P")
     c = backends["c"]
     out = np.empty((n, layout.N_STATE))
-    stride = np.array([12, 4, 9, layout.N_PARAMS], dtype=np.intc)
+    stride = np.array([layout.N_STATE, layout.N_MOTORS, layout.N_DIST, layout.N_PARAMS], dtype=np.intc)
     arrays = [np.ascontiguousarray(a) for a in (x, thrust, d, p)]
     c._lib.quadgen_host_plant_step_batch(  # type: ignore[attr-defined]
         n, *(ctypes.c_void_p(a.ctypes.data) for a in arrays), ctypes.c_void_p(stride.ctypes.data),

@@ -49,7 +49,7 @@ def flights() -> dict[str, np.ndarray]:
     rng = np.random.default_rng(3)
     # Vehicle 0 nominal; vehicle 1 with wind, rotor drag, gyroscopic torque, motor lag and sensor noise.
     d = np.zeros((2, layout.N_DIST))
-    d[1] = [1.5, -1.0, 0.0, 0.3, 0.1, 3e-5, 0.0, 0.0, 0.0]
+    d[1, :9] = [1.5, -1.0, 0.0, 0.3, 0.1, 3e-5, 0.0, 0.0, 0.0]
     lag = np.array([[1.0], [1 - np.exp(-DT / 0.02)]])
     noise = np.zeros((steps, 2, layout.N_STATE))
     noise[:, 1, 0:3] = rng.normal(0, 0.01, (steps, 3))

@@ -22,7 +22,7 @@ DT = 1.0 / 400.0
 def run_process(proc: DisturbanceProcess, steps: int, altitude=2.0, airspeed=3.0, t0: float = 0.0):
     n = proc.num_envs
     alt, spd = np.full(n, altitude), np.full(n, airspeed)
-    d, noise = np.empty((steps, n, 9)), np.empty((steps, n, 12))
+    d, noise = np.empty((steps, n, layout.N_DIST)), np.empty((steps, n, 12))
     for k in range(steps):
         dk, nk, lag = proc.step(t0 + k * proc.dt, alt, spd)
         d[k], noise[k] = dk, nk
@@ -171,7 +171,7 @@ def test_scenario_registry():
 def test_nominal_is_constant_zero():
     proc = DisturbanceProcess("nominal", 3, DT, [0, 1, 2])
     d, noise, lag = proc.step(0.0, np.zeros(3), np.zeros(3))
-    assert d.shape == (3, 9) and noise.shape == (3, 12) and lag.shape == (3, 1)
+    assert d.shape == (3, layout.N_DIST) and noise.shape == (3, 12) and lag.shape == (3, 1)
     assert not d.any() and not noise.any() and np.all(lag == 1.0)
     assert not d.flags.writeable and not noise.flags.writeable
     assert proc.step(1.0, np.zeros(3), np.zeros(3))[0] is d          # the same constant array
@@ -195,7 +195,7 @@ def test_every_scenario_steps(name):
 
 def test_drag_gyro_and_lag_values():
     d, _, _ = run_process(DisturbanceProcess("drag_gyro", 1, DT, [0]), 2)
-    expected = [0, 0, 0, dist.ROTOR_DRAG_XY, dist.ROTOR_DRAG_Z, dist.ROTOR_INERTIA, 0, 0, 0]
+    expected = [0, 0, 0, dist.ROTOR_DRAG_XY, dist.ROTOR_DRAG_Z, dist.ROTOR_INERTIA, 0, 0, 0, 0, 0, 0, 0]
     np.testing.assert_array_equal(d[0, 0], expected)
     _, _, lag = run_process(DisturbanceProcess("motor_lag", 1, DT, [0]), 2)
     assert lag[0, 0] == pytest.approx(1.0 - math.exp(-DT / dist.MOTOR_TAU_S))

@@ -233,13 +233,13 @@ def test_loop_checks_its_inputs(c_backend):
     loop.bind_state(np.zeros((2, 12)), np.zeros((2, 4)), np.zeros((2, layout.N_CTRL)))
     loop.bind_vehicles(np.zeros((2, layout.N_GAINS)), PARAMS.to_vector(), None)
     loop.bind_reference(np.zeros((21, layout.N_REF)))
-    d, noise, lag = np.zeros((20, 2, 9)), np.zeros((20, 2, 12)), np.ones((2, 1))
+    d, noise, lag = np.zeros((20, 2, layout.N_DIST)), np.zeros((20, 2, 12)), np.ones((2, 1))
     with pytest.raises(ValueError, match="outside the reference table"):
         loop.run(2, d, noise, lag, 0, loop.single, 0)
     with pytest.raises(ValueError, match="records"):
-        loop.run(0, np.zeros((20, 2, 9)), np.zeros((20, 2, 12)), lag, 1, Records.empty(0, 2), 0)
+        loop.run(0, np.zeros((20, 2, layout.N_DIST)), np.zeros((20, 2, 12)), lag, 1, Records.empty(0, 2), 0)
     with pytest.raises(ValueError, match="not"):
-        loop.run(0, np.zeros((20, 3, 9)), noise, lag, 0, loop.single, 0)
+        loop.run(0, np.zeros((20, 3, layout.N_DIST)), noise, lag, 0, loop.single, 0)
 
 
 def test_prepared_call_equals_call(c_backend):

@@ -115,7 +115,7 @@ def test_closed_loop_step_applies_the_law(params):
     lag = rng.uniform(0.01, 1, (n, 1))
     ref = np.tile([0.3, -0.2, -2.1, 0.1], (n, 1))
     out = be.closed_loop_step(x, motors, np.zeros((n, layout.N_CTRL)), ref, np.tile(params.gains.to_vector(), (n, 1)),
-                              np.zeros((n, 9)), np.zeros((n, 12)), lag)
+                              np.zeros((n, layout.N_DIST)), np.zeros((n, 12)), lag)
     np.testing.assert_array_equal(out[1], be.motor_step(motors, out[3], lag))
 
 

@@ -19,7 +19,7 @@ extern "C" {
 #define QUADGEN_N_REF 10
 #define QUADGEN_N_GAINS 12
 #define QUADGEN_N_TUNED_GAINS 5
-#define QUADGEN_N_DIST 9
+#define QUADGEN_N_DIST 13
 #define QUADGEN_N_PARAMS 19
 #define QUADGEN_N_AUX 22
 #define QUADGEN_N_MOTORS 4

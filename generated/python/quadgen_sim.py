@@ -44,11 +44,11 @@ __all__ = [
 #: Inputs and outputs (name, size) of each function, in call order.
 SIGNATURES: dict[str, tuple[tuple[tuple[str, int], ...], tuple[tuple[str, int], ...]]] = {
     "plant_rhs": (
-        (("x", 12), ("T", 4), ("d", 9), ("P", 19),),
+        (("x", 12), ("T", 4), ("d", 13), ("P", 19),),
         (("x_dot", 12),),
     ),
     "plant_step": (
-        (("x", 12), ("T", 4), ("d", 9), ("P", 19),),
+        (("x", 12), ("T", 4), ("d", 13), ("P", 19),),
         (("x_next", 12),),
     ),
     "allocation": (
@@ -88,7 +88,7 @@ SIGNATURES: dict[str, tuple[tuple[tuple[str, int], ...], tuple[tuple[str, int], 
         (("ctrl_state_next", 7), ("T", 4), ("aux", 22),),
     ),
     "closed_loop_step": (
-        (("x", 12), ("motors", 4), ("ctrl_state", 7), ("ref", 10), ("gains", 12), ("d", 9), ("noise", 12), ("lag", 1), ("P", 19),),
+        (("x", 12), ("motors", 4), ("ctrl_state", 7), ("ref", 10), ("gains", 12), ("d", 13), ("noise", 12), ("lag", 1), ("P", 19),),
         (("x_next", 12), ("motors_next", 4), ("ctrl_state_next", 7), ("T_cmd", 4), ("aux", 22),),
     ),
     "agent_guard": (
@@ -187,165 +187,173 @@ def _plant_rhs_one(x, T, d, P):
     """plant_rhs for one vehicle on Python floats (lists in, lists out)."""
     i_x_0, i_x_1, i_x_2, i_x_3, i_x_4, i_x_5, i_x_6, i_x_7, i_x_8, i_x_9, i_x_10, i_x_11 = x
     i_T_0, i_T_1, i_T_2, i_T_3 = T
-    i_d_0, i_d_1, i_d_2, i_d_3, i_d_4, i_d_5, i_d_6, i_d_7, i_d_8 = d
+    i_d_0, i_d_1, i_d_2, i_d_3, i_d_4, i_d_5, i_d_6, i_d_7, i_d_8, i_d_9, i_d_10, i_d_11, i_d_12 = d
     (
         i_P_0, i_P_1, i_P_2, i_P_3, i_P_4, i_P_5, i_P_6, i_P_7, i_P_8, i_P_9, i_P_10, i_P_11, i_P_12,
         i_P_13, i_P_14, i_P_15, i_P_16, i_P_17, i_P_18,
     ) = P
     w0 = i_d_6 / i_P_0
-    w1 = i_T_0 + i_T_1
-    w2 = w1 + i_T_2
-    w2 = w2 + i_T_3
-    w2 = w2 / i_P_0
-    w3 = _m.cos(i_x_6)
-    w4 = _m.sin(i_x_7)
-    w5 = w3 * w4
-    w6 = _m.cos(i_x_8)
-    w7 = w5 * w6
-    w8 = _m.sin(i_x_6)
-    w9 = _m.sin(i_x_8)
-    w10 = w8 * w9
-    w10 = w7 + w10
-    w7 = w2 * w10
-    w11 = _m.cos(i_x_7)
-    w12 = w11 * w6
-    w13 = i_x_3 - i_d_0
+    w1 = 1.0 - i_d_9
+    w1 = i_T_0 * w1
+    w2 = 1.0 - i_d_10
+    w2 = i_T_1 * w2
+    w3 = w1 + w2
+    w4 = 1.0 - i_d_11
+    w4 = i_T_2 * w4
+    w5 = w3 + w4
+    w6 = 1.0 - i_d_12
+    w6 = i_T_3 * w6
+    w5 = w5 + w6
+    w5 = w5 / i_P_0
+    w7 = _m.cos(i_x_6)
+    w8 = _m.sin(i_x_7)
+    w9 = w7 * w8
+    w10 = _m.cos(i_x_8)
+    w11 = w9 * w10
+    w12 = _m.sin(i_x_6)
+    w13 = _m.sin(i_x_8)
     w14 = w12 * w13
-    w15 = w11 * w9
-    w16 = i_x_4 - i_d_1
-    w17 = w15 * w16
-    w17 = w14 + w17
-    w14 = i_x_5 - i_d_2
-    w18 = w4 * w14
-    w18 = w17 - w18
-    w18 = i_d_3 * w18
-    w12 = w12 * w18
-    w17 = w8 * w4
-    w19 = w17 * w6
-    w20 = w3 * w9
-    w20 = w19 - w20
-    w19 = w20 * w13
-    w21 = w17 * w9
-    w22 = w3 * w6
-    w22 = w21 + w22
-    w21 = w22 * w16
-    w21 = w19 + w21
-    w19 = w8 * w11
-    w23 = w19 * w14
-    w23 = w21 + w23
-    w23 = i_d_3 * w23
-    w20 = w20 * w23
-    w20 = w12 + w20
-    w13 = w10 * w13
-    w9 = w5 * w9
-    w6 = w8 * w6
-    w6 = w9 - w6
-    w16 = w6 * w16
-    w16 = w13 + w16
-    w13 = w3 * w11
-    w14 = w13 * w14
-    w14 = w16 + w14
-    w14 = i_d_4 * w14
-    w10 = w10 * w14
-    w10 = w20 + w10
-    w10 = w7 + w10
-    w10 = w0 - w10
+    w14 = w11 + w14
+    w11 = w5 * w14
+    w15 = _m.cos(i_x_7)
+    w16 = w15 * w10
+    w17 = i_x_3 - i_d_0
+    w18 = w16 * w17
+    w19 = w15 * w13
+    w20 = i_x_4 - i_d_1
+    w21 = w19 * w20
+    w21 = w18 + w21
+    w18 = i_x_5 - i_d_2
+    w22 = w8 * w18
+    w22 = w21 - w22
+    w22 = i_d_3 * w22
+    w16 = w16 * w22
+    w21 = w12 * w8
+    w23 = w21 * w10
+    w24 = w7 * w13
+    w24 = w23 - w24
+    w23 = w24 * w17
+    w25 = w21 * w13
+    w26 = w7 * w10
+    w26 = w25 + w26
+    w25 = w26 * w20
+    w25 = w23 + w25
+    w23 = w12 * w15
+    w27 = w23 * w18
+    w27 = w25 + w27
+    w27 = i_d_3 * w27
+    w24 = w24 * w27
+    w24 = w16 + w24
+    w17 = w14 * w17
+    w13 = w9 * w13
+    w10 = w12 * w10
+    w10 = w13 - w10
+    w20 = w10 * w20
+    w20 = w17 + w20
+    w17 = w7 * w15
+    w18 = w17 * w18
+    w18 = w20 + w18
+    w18 = i_d_4 * w18
+    w14 = w14 * w18
+    w14 = w24 + w14
+    w14 = w11 + w14
+    w14 = w0 - w14
     w0 = i_d_7 / i_P_0
-    w7 = w2 * w6
-    w15 = w15 * w18
-    w22 = w22 * w23
-    w22 = w15 + w22
-    w6 = w6 * w14
-    w6 = w22 + w6
-    w6 = w7 + w6
-    w6 = w0 - w6
-    w2 = w2 * w13
-    w2 = i_P_8 - w2
-    w18 = w4 * w18
-    w23 = w19 * w23
-    w23 = w18 - w23
-    w14 = w13 * w14
-    w14 = w23 - w14
-    w14 = w2 + w14
-    w2 = i_d_8 / i_P_0
-    w2 = w14 + w2
-    w17 = w17 / w11
-    w17 = w17 * i_x_10
-    w17 = i_x_9 + w17
-    w5 = w5 / w11
-    w5 = w5 * i_x_11
-    w5 = w17 + w5
-    w17 = w3 * i_x_10
-    w14 = w8 * i_x_11
-    w14 = w17 - w14
-    w8 = w8 / w11
-    w8 = w8 * i_x_10
-    w11 = w3 / w11
-    w11 = w11 * i_x_11
-    w11 = w8 + w11
-    w8 = 0.7071067811865476 * i_P_1
-    w3 = i_T_1 + i_T_2
-    w3 = w3 - i_T_0
-    w3 = w3 - i_T_3
-    w3 = w8 * w3
-    w17 = i_P_4 * i_x_11
-    w23 = i_x_10 * w17
-    w13 = i_P_3 * i_x_10
-    w18 = i_x_11 * w13
-    w18 = w23 - w18
-    w18 = w3 - w18
-    w3 = (i_T_2 if (i_T_2 > 0.0 or 0.0 != 0.0) else 0.0)
-    w3 = w3 / i_P_7
-    w3 = w3 + 1e-06
-    w3 = _m.sqrt(w3)
-    w23 = (i_T_0 if (i_T_0 > 0.0 or 0.0 != 0.0) else 0.0)
+    w11 = w5 * w10
+    w19 = w19 * w22
+    w26 = w26 * w27
+    w26 = w19 + w26
+    w10 = w10 * w18
+    w10 = w26 + w10
+    w10 = w11 + w10
+    w10 = w0 - w10
+    w5 = w5 * w17
+    w5 = i_P_8 - w5
+    w22 = w8 * w22
+    w27 = w23 * w27
+    w27 = w22 - w27
+    w18 = w17 * w18
+    w18 = w27 - w18
+    w18 = w5 + w18
+    w5 = i_d_8 / i_P_0
+    w5 = w18 + w5
+    w21 = w21 / w15
+    w21 = w21 * i_x_10
+    w21 = i_x_9 + w21
+    w9 = w9 / w15
+    w9 = w9 * i_x_11
+    w9 = w21 + w9
+    w21 = w7 * i_x_10
+    w18 = w12 * i_x_11
+    w18 = w21 - w18
+    w12 = w12 / w15
+    w12 = w12 * i_x_10
+    w15 = w7 / w15
+    w15 = w15 * i_x_11
+    w15 = w12 + w15
+    w12 = 0.7071067811865476 * i_P_1
+    w7 = w2 + w4
+    w7 = w7 - w1
+    w7 = w7 - w6
+    w7 = w12 * w7
+    w21 = i_P_4 * i_x_11
+    w27 = i_x_10 * w21
+    w17 = i_P_3 * i_x_10
+    w22 = i_x_11 * w17
+    w22 = w27 - w22
+    w22 = w7 - w22
+    w7 = (w4 if (w4 > 0.0 or 0.0 != 0.0) else 0.0)
+    w7 = w7 / i_P_7
+    w7 = w7 + 1e-06
+    w7 = _m.sqrt(w7)
+    w27 = (w1 if (w1 > 0.0 or 0.0 != 0.0) else 0.0)
+    w27 = w27 / i_P_7
+    w27 = w27 + 1e-06
+    w27 = _m.sqrt(w27)
+    w23 = (w2 if (w2 > 0.0 or 0.0 != 0.0) else 0.0)
     w23 = w23 / i_P_7
     w23 = w23 + 1e-06
     w23 = _m.sqrt(w23)
-    w19 = (i_T_1 if (i_T_1 > 0.0 or 0.0 != 0.0) else 0.0)
-    w19 = w19 / i_P_7
-    w19 = w19 + 1e-06
-    w19 = _m.sqrt(w19)
-    w19 = w23 + w19
-    w19 = w3 - w19
-    w3 = (i_T_3 if (i_T_3 > 0.0 or 0.0 != 0.0) else 0.0)
-    w3 = w3 / i_P_7
-    w3 = w3 + 1e-06
-    w3 = _m.sqrt(w3)
-    w3 = w19 + w3
-    w3 = i_d_5 * w3
-    w19 = i_x_10 * w3
-    w19 = w18 - w19
-    w19 = w19 / i_P_2
-    w18 = i_T_0 + i_T_2
-    w18 = w18 - i_T_1
-    w18 = w18 - i_T_3
-    w18 = w8 * w18
-    w8 = i_P_2 * i_x_9
-    w23 = i_x_11 * w8
+    w23 = w27 + w23
+    w23 = w7 - w23
+    w7 = (w6 if (w6 > 0.0 or 0.0 != 0.0) else 0.0)
+    w7 = w7 / i_P_7
+    w7 = w7 + 1e-06
+    w7 = _m.sqrt(w7)
+    w7 = w23 + w7
+    w7 = i_d_5 * w7
+    w23 = i_x_10 * w7
+    w23 = w22 - w23
+    w23 = w23 / i_P_2
+    w1 = w1 + w4
+    w2 = w1 - w2
+    w2 = w2 - w6
+    w2 = w12 * w2
+    w12 = i_P_2 * i_x_9
+    w1 = i_x_11 * w12
+    w21 = i_x_9 * w21
+    w21 = w1 - w21
+    w21 = w2 - w21
+    w7 = i_x_9 * w7
+    w7 = w21 + w7
+    w7 = w7 / i_P_3
+    w4 = w3 - w4
+    w6 = w4 - w6
+    w6 = i_P_6 * w6
     w17 = i_x_9 * w17
-    w17 = w23 - w17
-    w17 = w18 - w17
-    w3 = i_x_9 * w3
-    w3 = w17 + w3
-    w3 = w3 / i_P_3
-    w1 = w1 - i_T_2
-    w1 = w1 - i_T_3
-    w1 = i_P_6 * w1
-    w13 = i_x_9 * w13
-    w8 = i_x_10 * w8
-    w8 = w13 - w8
-    w8 = w1 - w8
-    w8 = w8 / i_P_4
-    _r0 = [i_x_3, i_x_4, i_x_5, w10, w6, w2, w5, w14, w11, w19, w3, w8]
+    w12 = i_x_10 * w12
+    w12 = w17 - w12
+    w12 = w6 - w12
+    w12 = w12 / i_P_4
+    _r0 = [i_x_3, i_x_4, i_x_5, w14, w10, w5, w9, w18, w15, w23, w7, w12]
     return (_r0,)
 
 
 def plant_rhs(x, T, d, P):
-    """plant_rhs(x (12), T (4), d (9), P (19)) -> x_dot (12); 145 operations."""
+    """plant_rhs(x (12), T (4), d (13), P (19)) -> x_dot (12); 153 operations."""
     if 0 < np.shape(x)[0] <= SCALAR_MAX:
         try:
-            _res = _scalar(_plant_rhs_one, ((x, 12, 'x'), (T, 4, 'T'), (d, 9, 'd'),), P, np.shape(x)[0], "plant_rhs")
+            _res = _scalar(_plant_rhs_one, ((x, 12, 'x'), (T, 4, 'T'), (d, 13, 'd'),), P, np.shape(x)[0], "plant_rhs")
             return _res[0]
         except (ArithmeticError, ValueError):
             pass  # a Python float raised where IEEE gives inf/NaN: the array code below handles it
@@ -354,7 +362,9 @@ def plant_rhs(x, T, d, P):
         i_x_0, i_x_1, i_x_2, i_x_3, i_x_4, i_x_5, i_x_6, i_x_7, i_x_8, i_x_9, i_x_10, i_x_11,
     ) = _rows(x, 12, _n, 'plant_rhs', 'x')
     i_T_0, i_T_1, i_T_2, i_T_3 = _rows(T, 4, _n, 'plant_rhs', 'T')
-    i_d_0, i_d_1, i_d_2, i_d_3, i_d_4, i_d_5, i_d_6, i_d_7, i_d_8 = _rows(d, 9, _n, 'plant_rhs', 'd')
+    (
+        i_d_0, i_d_1, i_d_2, i_d_3, i_d_4, i_d_5, i_d_6, i_d_7, i_d_8, i_d_9, i_d_10, i_d_11, i_d_12,
+    ) = _rows(d, 13, _n, 'plant_rhs', 'd')
     (
         i_P_0, i_P_1, i_P_2, i_P_3, i_P_4, i_P_5, i_P_6, i_P_7, i_P_8, i_P_9, i_P_10, i_P_11, i_P_12,
         i_P_13, i_P_14, i_P_15, i_P_16, i_P_17, i_P_18,
@@ -364,157 +374,165 @@ def plant_rhs(x, T, d, P):
         o_x_dot_0, o_x_dot_1, o_x_dot_2, o_x_dot_3, o_x_dot_4, o_x_dot_5, o_x_dot_6, o_x_dot_7,
         o_x_dot_8, o_x_dot_9, o_x_dot_10, o_x_dot_11,
     ) = _o0
-    _w = np.empty((24, _n))
+    _w = np.empty((28, _n))
     (
         r0, r1, r2, r3, r4, r5, r6, r7, r8, r9, r10, r11, r12, r13, r14, r15, r16, r17, r18, r19, r20,
-        r21, r22, r23,
+        r21, r22, r23, r24, r25, r26, r27,
     ) = _w
     with np.errstate(all="ignore"):
         np.divide(i_d_6, i_P_0, r0)
-        np.add(i_T_0, i_T_1, r1)
-        np.add(r1, i_T_2, r2)
-        np.add(r2, i_T_3, r2)
-        np.divide(r2, i_P_0, r2)
-        np.cos(i_x_6, r3)
-        np.sin(i_x_7, r4)
-        np.multiply(r3, r4, r5)
-        np.cos(i_x_8, r6)
-        np.multiply(r5, r6, r7)
-        np.sin(i_x_6, r8)
-        np.sin(i_x_8, r9)
-        np.multiply(r8, r9, r10)
-        np.add(r7, r10, r10)
-        np.multiply(r2, r10, r7)
-        np.cos(i_x_7, r11)
-        np.multiply(r11, r6, r12)
-        np.subtract(i_x_3, i_d_0, r13)
+        np.subtract(1.0, i_d_9, r1)
+        np.multiply(i_T_0, r1, r1)
+        np.subtract(1.0, i_d_10, r2)
+        np.multiply(i_T_1, r2, r2)
+        np.add(r1, r2, r3)
+        np.subtract(1.0, i_d_11, r4)
+        np.multiply(i_T_2, r4, r4)
+        np.add(r3, r4, r5)
+        np.subtract(1.0, i_d_12, r6)
+        np.multiply(i_T_3, r6, r6)
+        np.add(r5, r6, r5)
+        np.divide(r5, i_P_0, r5)
+        np.cos(i_x_6, r7)
+        np.sin(i_x_7, r8)
+        np.multiply(r7, r8, r9)
+        np.cos(i_x_8, r10)
+        np.multiply(r9, r10, r11)
+        np.sin(i_x_6, r12)
+        np.sin(i_x_8, r13)
         np.multiply(r12, r13, r14)
-        np.multiply(r11, r9, r15)
-        np.subtract(i_x_4, i_d_1, r16)
-        np.multiply(r15, r16, r17)
-        np.add(r14, r17, r17)
-        np.subtract(i_x_5, i_d_2, r14)
-        np.multiply(r4, r14, r18)
-        np.subtract(r17, r18, r18)
-        np.multiply(i_d_3, r18, r18)
-        np.multiply(r12, r18, r12)
-        np.multiply(r8, r4, r17)
-        np.multiply(r17, r6, r19)
-        np.multiply(r3, r9, r20)
-        np.subtract(r19, r20, r20)
-        np.multiply(r20, r13, r19)
-        np.multiply(r17, r9, r21)
-        np.multiply(r3, r6, r22)
-        np.add(r21, r22, r22)
-        np.multiply(r22, r16, r21)
-        np.add(r19, r21, r21)
-        np.multiply(r8, r11, r19)
-        np.multiply(r19, r14, r23)
-        np.add(r21, r23, r23)
-        np.multiply(i_d_3, r23, r23)
-        np.multiply(r20, r23, r20)
-        np.add(r12, r20, r20)
-        np.multiply(r10, r13, r13)
-        np.multiply(r5, r9, r9)
-        np.multiply(r8, r6, r6)
-        np.subtract(r9, r6, r6)
-        np.multiply(r6, r16, r16)
-        np.add(r13, r16, r16)
-        np.multiply(r3, r11, r13)
-        np.multiply(r13, r14, r14)
-        np.add(r16, r14, r14)
-        np.multiply(i_d_4, r14, r14)
-        np.multiply(r10, r14, r10)
-        np.add(r20, r10, r10)
-        np.add(r7, r10, r10)
-        np.subtract(r0, r10, o_x_dot_3)
-        np.divide(i_d_7, i_P_0, r10)
-        np.multiply(r2, r6, r0)
-        np.multiply(r15, r18, r15)
-        np.multiply(r22, r23, r22)
-        np.add(r15, r22, r22)
-        np.multiply(r6, r14, r6)
-        np.add(r22, r6, r6)
-        np.add(r0, r6, r6)
-        np.subtract(r10, r6, o_x_dot_4)
-        np.multiply(r2, r13, r2)
-        np.subtract(i_P_8, r2, r2)
-        np.multiply(r4, r18, r18)
-        np.multiply(r19, r23, r23)
-        np.subtract(r18, r23, r23)
-        np.multiply(r13, r14, r14)
-        np.subtract(r23, r14, r14)
-        np.add(r2, r14, r14)
-        np.divide(i_d_8, i_P_0, r2)
-        np.add(r14, r2, o_x_dot_5)
-        np.divide(r17, r11, r17)
-        np.multiply(r17, i_x_10, r17)
-        np.add(i_x_9, r17, r17)
-        np.divide(r5, r11, r5)
-        np.multiply(r5, i_x_11, r5)
-        np.add(r17, r5, o_x_dot_6)
-        np.multiply(r3, i_x_10, r5)
-        np.multiply(r8, i_x_11, r17)
-        np.subtract(r5, r17, o_x_dot_7)
-        np.divide(r8, r11, r8)
-        np.multiply(r8, i_x_10, r8)
-        np.divide(r3, r11, r11)
-        np.multiply(r11, i_x_11, r11)
-        np.add(r8, r11, o_x_dot_8)
-        s116 = np.multiply(0.7071067811865476, i_P_1)
-        np.add(i_T_1, i_T_2, r11)
-        np.subtract(r11, i_T_0, r11)
-        np.subtract(r11, i_T_3, r11)
-        np.multiply(s116, r11, r11)
-        np.multiply(i_P_4, i_x_11, r8)
-        np.multiply(i_x_10, r8, r3)
-        np.multiply(i_P_3, i_x_10, r17)
-        np.multiply(i_x_11, r17, r5)
-        np.subtract(r3, r5, r5)
-        np.subtract(r11, r5, r5)
-        np.fmax(i_T_2, 0.0, r11)
-        np.divide(r11, i_P_7, r11)
-        np.add(r11, 1e-06, r11)
-        np.sqrt(r11, r11)
-        np.fmax(i_T_0, 0.0, r3)
-        np.divide(r3, i_P_7, r3)
-        np.add(r3, 1e-06, r3)
-        np.sqrt(r3, r3)
-        np.fmax(i_T_1, 0.0, r2)
-        np.divide(r2, i_P_7, r2)
-        np.add(r2, 1e-06, r2)
-        np.sqrt(r2, r2)
-        np.add(r3, r2, r2)
-        np.subtract(r11, r2, r2)
-        np.fmax(i_T_3, 0.0, r11)
-        np.divide(r11, i_P_7, r11)
-        np.add(r11, 1e-06, r11)
-        np.sqrt(r11, r11)
-        np.add(r2, r11, r11)
-        np.multiply(i_d_5, r11, r11)
-        np.multiply(i_x_10, r11, r2)
-        np.subtract(r5, r2, r2)
-        np.divide(r2, i_P_2, o_x_dot_9)
-        np.add(i_T_0, i_T_2, r2)
-        np.subtract(r2, i_T_1, r2)
-        np.subtract(r2, i_T_3, r2)
-        np.multiply(s116, r2, r2)
-        np.multiply(i_P_2, i_x_9, r5)
-        np.multiply(i_x_11, r5, r3)
-        np.multiply(i_x_9, r8, r8)
-        np.subtract(r3, r8, r8)
-        np.subtract(r2, r8, r8)
-        np.multiply(i_x_9, r11, r11)
-        np.add(r8, r11, r11)
-        np.divide(r11, i_P_3, o_x_dot_10)
-        np.subtract(r1, i_T_2, r1)
-        np.subtract(r1, i_T_3, r1)
-        np.multiply(i_P_6, r1, r1)
-        np.multiply(i_x_9, r17, r17)
-        np.multiply(i_x_10, r5, r5)
-        np.subtract(r17, r5, r5)
-        np.subtract(r1, r5, r5)
-        np.divide(r5, i_P_4, o_x_dot_11)
+        np.add(r11, r14, r14)
+        np.multiply(r5, r14, r11)
+        np.cos(i_x_7, r15)
+        np.multiply(r15, r10, r16)
+        np.subtract(i_x_3, i_d_0, r17)
+        np.multiply(r16, r17, r18)
+        np.multiply(r15, r13, r19)
+        np.subtract(i_x_4, i_d_1, r20)
+        np.multiply(r19, r20, r21)
+        np.add(r18, r21, r21)
+        np.subtract(i_x_5, i_d_2, r18)
+        np.multiply(r8, r18, r22)
+        np.subtract(r21, r22, r22)
+        np.multiply(i_d_3, r22, r22)
+        np.multiply(r16, r22, r16)
+        np.multiply(r12, r8, r21)
+        np.multiply(r21, r10, r23)
+        np.multiply(r7, r13, r24)
+        np.subtract(r23, r24, r24)
+        np.multiply(r24, r17, r23)
+        np.multiply(r21, r13, r25)
+        np.multiply(r7, r10, r26)
+        np.add(r25, r26, r26)
+        np.multiply(r26, r20, r25)
+        np.add(r23, r25, r25)
+        np.multiply(r12, r15, r23)
+        np.multiply(r23, r18, r27)
+        np.add(r25, r27, r27)
+        np.multiply(i_d_3, r27, r27)
+        np.multiply(r24, r27, r24)
+        np.add(r16, r24, r24)
+        np.multiply(r14, r17, r17)
+        np.multiply(r9, r13, r13)
+        np.multiply(r12, r10, r10)
+        np.subtract(r13, r10, r10)
+        np.multiply(r10, r20, r20)
+        np.add(r17, r20, r20)
+        np.multiply(r7, r15, r17)
+        np.multiply(r17, r18, r18)
+        np.add(r20, r18, r18)
+        np.multiply(i_d_4, r18, r18)
+        np.multiply(r14, r18, r14)
+        np.add(r24, r14, r14)
+        np.add(r11, r14, r14)
+        np.subtract(r0, r14, o_x_dot_3)
+        np.divide(i_d_7, i_P_0, r14)
+        np.multiply(r5, r10, r0)
+        np.multiply(r19, r22, r19)
+        np.multiply(r26, r27, r26)
+        np.add(r19, r26, r26)
+        np.multiply(r10, r18, r10)
+        np.add(r26, r10, r10)
+        np.add(r0, r10, r10)
+        np.subtract(r14, r10, o_x_dot_4)
+        np.multiply(r5, r17, r5)
+        np.subtract(i_P_8, r5, r5)
+        np.multiply(r8, r22, r22)
+        np.multiply(r23, r27, r27)
+        np.subtract(r22, r27, r27)
+        np.multiply(r17, r18, r18)
+        np.subtract(r27, r18, r18)
+        np.add(r5, r18, r18)
+        np.divide(i_d_8, i_P_0, r5)
+        np.add(r18, r5, o_x_dot_5)
+        np.divide(r21, r15, r21)
+        np.multiply(r21, i_x_10, r21)
+        np.add(i_x_9, r21, r21)
+        np.divide(r9, r15, r9)
+        np.multiply(r9, i_x_11, r9)
+        np.add(r21, r9, o_x_dot_6)
+        np.multiply(r7, i_x_10, r9)
+        np.multiply(r12, i_x_11, r21)
+        np.subtract(r9, r21, o_x_dot_7)
+        np.divide(r12, r15, r12)
+        np.multiply(r12, i_x_10, r12)
+        np.divide(r7, r15, r15)
+        np.multiply(r15, i_x_11, r15)
+        np.add(r12, r15, o_x_dot_8)
+        s129 = np.multiply(0.7071067811865476, i_P_1)
+        np.add(r2, r4, r15)
+        np.subtract(r15, r1, r15)
+        np.subtract(r15, r6, r15)
+        np.multiply(s129, r15, r15)
+        np.multiply(i_P_4, i_x_11, r12)
+        np.multiply(i_x_10, r12, r7)
+        np.multiply(i_P_3, i_x_10, r21)
+        np.multiply(i_x_11, r21, r9)
+        np.subtract(r7, r9, r9)
+        np.subtract(r15, r9, r9)
+        np.fmax(r4, 0.0, r15)
+        np.divide(r15, i_P_7, r15)
+        np.add(r15, 1e-06, r15)
+        np.sqrt(r15, r15)
+        np.fmax(r1, 0.0, r7)
+        np.divide(r7, i_P_7, r7)
+        np.add(r7, 1e-06, r7)
+        np.sqrt(r7, r7)
+        np.fmax(r2, 0.0, r5)
+        np.divide(r5, i_P_7, r5)
+        np.add(r5, 1e-06, r5)
+        np.sqrt(r5, r5)
+        np.add(r7, r5, r5)
+        np.subtract(r15, r5, r5)
+        np.fmax(r6, 0.0, r15)
+        np.divide(r15, i_P_7, r15)
+        np.add(r15, 1e-06, r15)
+        np.sqrt(r15, r15)
+        np.add(r5, r15, r15)
+        np.multiply(i_d_5, r15, r15)
+        np.multiply(i_x_10, r15, r5)
+        np.subtract(r9, r5, r5)
+        np.divide(r5, i_P_2, o_x_dot_9)
+        np.add(r1, r4, r1)
+        np.subtract(r1, r2, r2)
+        np.subtract(r2, r6, r2)
+        np.multiply(s129, r2, r2)
+        np.multiply(i_P_2, i_x_9, r1)
+        np.multiply(i_x_11, r1, r5)
+        np.multiply(i_x_9, r12, r12)
+        np.subtract(r5, r12, r12)
+        np.subtract(r2, r12, r12)
+        np.multiply(i_x_9, r15, r15)
+        np.add(r12, r15, r15)
+        np.divide(r15, i_P_3, o_x_dot_10)
+        np.subtract(r3, r4, r4)
+        np.subtract(r4, r6, r6)
+        np.multiply(i_P_6, r6, r6)
+        np.multiply(i_x_9, r21, r21)
+        np.multiply(i_x_10, r1, r1)
+        np.subtract(r21, r1, r1)
+        np.subtract(r6, r1, r1)
+        np.divide(r1, i_P_4, o_x_dot_11)
         o_x_dot_0[...] = i_x_3
         o_x_dot_1[...] = i_x_4
         o_x_dot_2[...] = i_x_5
@@ -525,7 +543,7 @@ def _plant_step_one(x, T, d, P):
     """plant_step for one vehicle on Python floats (lists in, lists out)."""
     i_x_0, i_x_1, i_x_2, i_x_3, i_x_4, i_x_5, i_x_6, i_x_7, i_x_8, i_x_9, i_x_10, i_x_11 = x
     i_T_0, i_T_1, i_T_2, i_T_3 = T
-    i_d_0, i_d_1, i_d_2, i_d_3, i_d_4, i_d_5, i_d_6, i_d_7, i_d_8 = d
+    i_d_0, i_d_1, i_d_2, i_d_3, i_d_4, i_d_5, i_d_6, i_d_7, i_d_8, i_d_9, i_d_10, i_d_11, i_d_12 = d
     (
         i_P_0, i_P_1, i_P_2, i_P_3, i_P_4, i_P_5, i_P_6, i_P_7, i_P_8, i_P_9, i_P_10, i_P_11, i_P_12,
         i_P_13, i_P_14, i_P_15, i_P_16, i_P_17, i_P_18,
@@ -533,629 +551,637 @@ def _plant_step_one(x, T, d, P):
     w0 = i_P_10 / 6.0
     w1 = i_P_10 / 2.0
     w2 = i_d_6 / i_P_0
-    w3 = i_T_0 + i_T_1
-    w4 = w3 + i_T_2
-    w4 = w4 + i_T_3
-    w4 = w4 / i_P_0
-    w5 = _m.cos(i_x_6)
-    w6 = _m.sin(i_x_7)
-    w7 = w5 * w6
-    w8 = _m.cos(i_x_8)
-    w9 = w7 * w8
-    w10 = _m.sin(i_x_6)
-    w11 = _m.sin(i_x_8)
-    w12 = w10 * w11
-    w12 = w9 + w12
-    w9 = w4 * w12
-    w13 = _m.cos(i_x_7)
-    w14 = w13 * w8
-    w15 = i_x_3 - i_d_0
+    w3 = 1.0 - i_d_9
+    w3 = i_T_0 * w3
+    w4 = 1.0 - i_d_10
+    w4 = i_T_1 * w4
+    w5 = w3 + w4
+    w6 = 1.0 - i_d_11
+    w6 = i_T_2 * w6
+    w7 = w5 + w6
+    w8 = 1.0 - i_d_12
+    w8 = i_T_3 * w8
+    w7 = w7 + w8
+    w7 = w7 / i_P_0
+    w9 = _m.cos(i_x_6)
+    w10 = _m.sin(i_x_7)
+    w11 = w9 * w10
+    w12 = _m.cos(i_x_8)
+    w13 = w11 * w12
+    w14 = _m.sin(i_x_6)
+    w15 = _m.sin(i_x_8)
     w16 = w14 * w15
-    w17 = w13 * w11
-    w18 = i_x_4 - i_d_1
-    w19 = w17 * w18
-    w19 = w16 + w19
-    w16 = i_x_5 - i_d_2
-    w20 = w6 * w16
-    w20 = w19 - w20
-    w20 = i_d_3 * w20
-    w14 = w14 * w20
-    w19 = w10 * w6
-    w21 = w19 * w8
-    w22 = w5 * w11
-    w22 = w21 - w22
-    w21 = w22 * w15
-    w23 = w19 * w11
-    w24 = w5 * w8
-    w24 = w23 + w24
-    w23 = w24 * w18
-    w23 = w21 + w23
-    w21 = w10 * w13
-    w25 = w21 * w16
-    w25 = w23 + w25
-    w25 = i_d_3 * w25
-    w22 = w22 * w25
-    w22 = w14 + w22
-    w15 = w12 * w15
-    w11 = w7 * w11
-    w8 = w10 * w8
-    w8 = w11 - w8
-    w18 = w8 * w18
-    w18 = w15 + w18
-    w15 = w5 * w13
-    w16 = w15 * w16
-    w16 = w18 + w16
-    w16 = i_d_4 * w16
-    w12 = w12 * w16
-    w12 = w22 + w12
-    w12 = w9 + w12
-    w12 = w2 - w12
-    w9 = w1 * w12
-    w9 = i_x_3 + w9
-    w22 = w9 + w9
-    w22 = i_x_3 + w22
-    w19 = w19 / w13
-    w19 = w19 * i_x_10
-    w19 = i_x_9 + w19
-    w7 = w7 / w13
-    w7 = w7 * i_x_11
-    w7 = w19 + w7
-    w19 = w1 * w7
-    w19 = i_x_6 + w19
-    w18 = _m.cos(w19)
-    w11 = w5 * i_x_10
-    w14 = w10 * i_x_11
-    w14 = w11 - w14
-    w11 = w1 * w14
-    w11 = i_x_7 + w11
-    w23 = _m.sin(w11)
-    w26 = w18 * w23
-    w10 = w10 / w13
-    w10 = w10 * i_x_10
-    w13 = w5 / w13
-    w13 = w13 * i_x_11
-    w13 = w10 + w13
-    w10 = w1 * w13
-    w10 = i_x_8 + w10
-    w5 = _m.cos(w10)
-    w27 = w26 * w5
-    w19 = _m.sin(w19)
-    w10 = _m.sin(w10)
-    w28 = w19 * w10
-    w28 = w27 + w28
-    w27 = w4 * w28
-    w11 = _m.cos(w11)
-    w29 = w11 * w5
-    w9 = w9 - i_d_0
-    w30 = w29 * w9
-    w31 = w11 * w10
-    w32 = i_d_7 / i_P_0
-    w33 = w4 * w8
-    w17 = w17 * w20
-    w24 = w24 * w25
-    w24 = w17 + w24
-    w8 = w8 * w16
-    w8 = w24 + w8
-    w8 = w33 + w8
-    w8 = w32 - w8
-    w33 = w1 * w8
-    w33 = i_x_4 + w33
-    w24 = w33 - i_d_1
-    w17 = w31 * w24
-    w17 = w30 + w17
-    w30 = w4 * w15
-    w30 = i_P_8 - w30
-    w20 = w6 * w20
-    w25 = w21 * w25
-    w25 = w20 - w25
-    w16 = w15 * w16
-    w16 = w25 - w16
-    w16 = w30 + w16
-    w30 = i_d_8 / i_P_0
-    w16 = w16 + w30
-    w25 = w1 * w16
-    w25 = i_x_5 + w25
-    w15 = w25 - i_d_2
-    w20 = w23 * w15
-    w20 = w17 - w20
-    w20 = i_d_3 * w20
-    w29 = w29 * w20
-    w17 = w19 * w23
-    w21 = w17 * w5
-    w6 = w18 * w10
-    w6 = w21 - w6
-    w21 = w6 * w9
-    w34 = w17 * w10
-    w35 = w18 * w5
-    w35 = w34 + w35
-    w34 = w35 * w24
-    w34 = w21 + w34
-    w21 = w19 * w11
-    w36 = w21 * w15
-    w36 = w34 + w36
-    w36 = i_d_3 * w36
-    w6 = w6 * w36
-    w6 = w29 + w6
-    w9 = w28 * w9
-    w10 = w26 * w10
-    w5 = w19 * w5
-    w5 = w10 - w5
-    w24 = w5 * w24
-    w24 = w9 + w24
-    w9 = w18 * w11
-    w15 = w9 * w15
-    w15 = w24 + w15
-    w15 = i_d_4 * w15
-    w28 = w28 * w15
-    w28 = w6 + w28
-    w28 = w27 + w28
-    w28 = w2 - w28
-    w27 = w1 * w28
-    w27 = i_x_3 + w27
-    w6 = w27 + w27
-    w6 = w22 + w6
-    w22 = 0.7071067811865476 * i_P_1
-    w24 = i_T_1 + i_T_2
-    w24 = w24 - i_T_0
-    w24 = w24 - i_T_3
-    w24 = w22 * w24
-    w10 = i_P_4 * i_x_11
-    w29 = i_x_10 * w10
-    w34 = i_P_3 * i_x_10
-    w37 = i_x_11 * w34
-    w37 = w29 - w37
-    w37 = w24 - w37
-    w29 = (i_T_2 if (i_T_2 > 0.0 or 0.0 != 0.0) else 0.0)
-    w29 = w29 / i_P_7
-    w29 = w29 + 1e-06
-    w29 = _m.sqrt(w29)
-    w38 = (i_T_0 if (i_T_0 > 0.0 or 0.0 != 0.0) else 0.0)
-    w38 = w38 / i_P_7
-    w38 = w38 + 1e-06
-    w38 = _m.sqrt(w38)
-    w39 = (i_T_1 if (i_T_1 > 0.0 or 0.0 != 0.0) else 0.0)
-    w39 = w39 / i_P_7
-    w39 = w39 + 1e-06
-    w39 = _m.sqrt(w39)
-    w39 = w38 + w39
-    w39 = w29 - w39
-    w29 = (i_T_3 if (i_T_3 > 0.0 or 0.0 != 0.0) else 0.0)
-    w29 = w29 / i_P_7
-    w29 = w29 + 1e-06
-    w29 = _m.sqrt(w29)
-    w29 = w39 + w29
-    w29 = i_d_5 * w29
-    w39 = i_x_10 * w29
-    w39 = w37 - w39
-    w39 = w39 / i_P_2
-    w37 = w1 * w39
-    w37 = i_x_9 + w37
-    w17 = w17 / w11
-    w38 = i_T_0 + i_T_2
-    w38 = w38 - i_T_1
-    w38 = w38 - i_T_3
-    w38 = w22 * w38
-    w22 = i_P_2 * i_x_9
-    w40 = i_x_11 * w22
-    w10 = i_x_9 * w10
-    w10 = w40 - w10
-    w10 = w38 - w10
-    w40 = i_x_9 * w29
-    w40 = w10 + w40
-    w40 = w40 / i_P_3
-    w10 = w1 * w40
-    w10 = i_x_10 + w10
-    w17 = w17 * w10
-    w17 = w37 + w17
-    w26 = w26 / w11
-    w3 = w3 - i_T_2
-    w3 = w3 - i_T_3
-    w3 = i_P_6 * w3
-    w34 = i_x_9 * w34
-    w22 = i_x_10 * w22
-    w22 = w34 - w22
-    w22 = w3 - w22
-    w22 = w22 / i_P_4
-    w34 = w1 * w22
-    w34 = i_x_11 + w34
-    w26 = w26 * w34
-    w26 = w17 + w26
-    w17 = w1 * w26
-    w17 = i_x_6 + w17
-    w41 = _m.cos(w17)
-    w42 = w18 * w10
-    w43 = w19 * w34
-    w43 = w42 - w43
-    w42 = w1 * w43
-    w42 = i_x_7 + w42
-    w44 = _m.sin(w42)
-    w45 = w41 * w44
-    w19 = w19 / w11
-    w19 = w19 * w10
-    w11 = w18 / w11
-    w11 = w11 * w34
-    w11 = w19 + w11
-    w19 = w1 * w11
-    w19 = i_x_8 + w19
-    w18 = _m.cos(w19)
-    w46 = w45 * w18
-    w17 = _m.sin(w17)
-    w19 = _m.sin(w19)
-    w47 = w17 * w19
-    w47 = w46 + w47
-    w46 = w4 * w47
-    w42 = _m.cos(w42)
-    w48 = w42 * w18
-    w27 = w27 - i_d_0
-    w49 = w48 * w27
-    w50 = w42 * w19
-    w51 = w4 * w5
-    w31 = w31 * w20
-    w35 = w35 * w36
-    w35 = w31 + w35
-    w5 = w5 * w15
-    w5 = w35 + w5
-    w5 = w51 + w5
-    w5 = w32 - w5
-    w51 = w1 * w5
-    w51 = i_x_4 + w51
-    w35 = w51 - i_d_1
-    w31 = w50 * w35
-    w31 = w49 + w31
-    w49 = w4 * w9
-    w49 = i_P_8 - w49
-    w20 = w23 * w20
-    w36 = w21 * w36
-    w36 = w20 - w36
-    w15 = w9 * w15
-    w15 = w36 - w15
-    w15 = w49 + w15
-    w15 = w15 + w30
-    w49 = w1 * w15
-    w49 = i_x_5 + w49
-    w36 = w49 - i_d_2
-    w9 = w44 * w36
-    w9 = w31 - w9
-    w9 = i_d_3 * w9
-    w48 = w48 * w9
-    w31 = w17 * w44
-    w20 = w31 * w18
-    w21 = w41 * w19
-    w21 = w20 - w21
-    w20 = w21 * w27
-    w23 = w31 * w19
-    w52 = w41 * w18
-    w52 = w23 + w52
-    w23 = w52 * w35
+    w16 = w13 + w16
+    w13 = w7 * w16
+    w17 = _m.cos(i_x_7)
+    w18 = w17 * w12
+    w19 = i_x_3 - i_d_0
+    w20 = w18 * w19
+    w21 = w17 * w15
+    w22 = i_x_4 - i_d_1
+    w23 = w21 * w22
     w23 = w20 + w23
-    w20 = w17 * w42
-    w53 = w20 * w36
-    w53 = w23 + w53
+    w20 = i_x_5 - i_d_2
+    w24 = w10 * w20
+    w24 = w23 - w24
+    w24 = i_d_3 * w24
+    w18 = w18 * w24
+    w23 = w14 * w10
+    w25 = w23 * w12
+    w26 = w9 * w15
+    w26 = w25 - w26
+    w25 = w26 * w19
+    w27 = w23 * w15
+    w28 = w9 * w12
+    w28 = w27 + w28
+    w27 = w28 * w22
+    w27 = w25 + w27
+    w25 = w14 * w17
+    w29 = w25 * w20
+    w29 = w27 + w29
+    w29 = i_d_3 * w29
+    w26 = w26 * w29
+    w26 = w18 + w26
+    w19 = w16 * w19
+    w15 = w11 * w15
+    w12 = w14 * w12
+    w12 = w15 - w12
+    w22 = w12 * w22
+    w22 = w19 + w22
+    w19 = w9 * w17
+    w20 = w19 * w20
+    w20 = w22 + w20
+    w20 = i_d_4 * w20
+    w16 = w16 * w20
+    w16 = w26 + w16
+    w16 = w13 + w16
+    w16 = w2 - w16
+    w13 = w1 * w16
+    w13 = i_x_3 + w13
+    w26 = w13 + w13
+    w26 = i_x_3 + w26
+    w23 = w23 / w17
+    w23 = w23 * i_x_10
+    w23 = i_x_9 + w23
+    w11 = w11 / w17
+    w11 = w11 * i_x_11
+    w11 = w23 + w11
+    w23 = w1 * w11
+    w23 = i_x_6 + w23
+    w22 = _m.cos(w23)
+    w15 = w9 * i_x_10
+    w18 = w14 * i_x_11
+    w18 = w15 - w18
+    w15 = w1 * w18
+    w15 = i_x_7 + w15
+    w27 = _m.sin(w15)
+    w30 = w22 * w27
+    w14 = w14 / w17
+    w14 = w14 * i_x_10
+    w17 = w9 / w17
+    w17 = w17 * i_x_11
+    w17 = w14 + w17
+    w14 = w1 * w17
+    w14 = i_x_8 + w14
+    w9 = _m.cos(w14)
+    w31 = w30 * w9
+    w23 = _m.sin(w23)
+    w14 = _m.sin(w14)
+    w32 = w23 * w14
+    w32 = w31 + w32
+    w31 = w7 * w32
+    w15 = _m.cos(w15)
+    w33 = w15 * w9
+    w13 = w13 - i_d_0
+    w34 = w33 * w13
+    w35 = w15 * w14
+    w36 = i_d_7 / i_P_0
+    w37 = w7 * w12
+    w21 = w21 * w24
+    w28 = w28 * w29
+    w28 = w21 + w28
+    w12 = w12 * w20
+    w12 = w28 + w12
+    w12 = w37 + w12
+    w12 = w36 - w12
+    w37 = w1 * w12
+    w37 = i_x_4 + w37
+    w28 = w37 - i_d_1
+    w21 = w35 * w28
+    w21 = w34 + w21
+    w34 = w7 * w19
+    w34 = i_P_8 - w34
+    w24 = w10 * w24
+    w29 = w25 * w29
+    w29 = w24 - w29
+    w20 = w19 * w20
+    w20 = w29 - w20
+    w20 = w34 + w20
+    w34 = i_d_8 / i_P_0
+    w20 = w20 + w34
+    w29 = w1 * w20
+    w29 = i_x_5 + w29
+    w19 = w29 - i_d_2
+    w24 = w27 * w19
+    w24 = w21 - w24
+    w24 = i_d_3 * w24
+    w33 = w33 * w24
+    w21 = w23 * w27
+    w25 = w21 * w9
+    w10 = w22 * w14
+    w10 = w25 - w10
+    w25 = w10 * w13
+    w38 = w21 * w14
+    w39 = w22 * w9
+    w39 = w38 + w39
+    w38 = w39 * w28
+    w38 = w25 + w38
+    w25 = w23 * w15
+    w40 = w25 * w19
+    w40 = w38 + w40
+    w40 = i_d_3 * w40
+    w10 = w10 * w40
+    w10 = w33 + w10
+    w13 = w32 * w13
+    w14 = w30 * w14
+    w9 = w23 * w9
+    w9 = w14 - w9
+    w28 = w9 * w28
+    w28 = w13 + w28
+    w13 = w22 * w15
+    w19 = w13 * w19
+    w19 = w28 + w19
+    w19 = i_d_4 * w19
+    w32 = w32 * w19
+    w32 = w10 + w32
+    w32 = w31 + w32
+    w32 = w2 - w32
+    w31 = w1 * w32
+    w31 = i_x_3 + w31
+    w10 = w31 + w31
+    w10 = w26 + w10
+    w26 = 0.7071067811865476 * i_P_1
+    w28 = w4 + w6
+    w28 = w28 - w3
+    w28 = w28 - w8
+    w28 = w26 * w28
+    w14 = i_P_4 * i_x_11
+    w33 = i_x_10 * w14
+    w38 = i_P_3 * i_x_10
+    w41 = i_x_11 * w38
+    w41 = w33 - w41
+    w41 = w28 - w41
+    w33 = (w6 if (w6 > 0.0 or 0.0 != 0.0) else 0.0)
+    w33 = w33 / i_P_7
+    w33 = w33 + 1e-06
+    w33 = _m.sqrt(w33)
+    w42 = (w3 if (w3 > 0.0 or 0.0 != 0.0) else 0.0)
+    w42 = w42 / i_P_7
+    w42 = w42 + 1e-06
+    w42 = _m.sqrt(w42)
+    w43 = (w4 if (w4 > 0.0 or 0.0 != 0.0) else 0.0)
+    w43 = w43 / i_P_7
+    w43 = w43 + 1e-06
+    w43 = _m.sqrt(w43)
+    w43 = w42 + w43
+    w43 = w33 - w43
+    w33 = (w8 if (w8 > 0.0 or 0.0 != 0.0) else 0.0)
+    w33 = w33 / i_P_7
+    w33 = w33 + 1e-06
+    w33 = _m.sqrt(w33)
+    w33 = w43 + w33
+    w33 = i_d_5 * w33
+    w43 = i_x_10 * w33
+    w43 = w41 - w43
+    w43 = w43 / i_P_2
+    w41 = w1 * w43
+    w41 = i_x_9 + w41
+    w21 = w21 / w15
+    w3 = w3 + w6
+    w4 = w3 - w4
+    w4 = w4 - w8
+    w4 = w26 * w4
+    w26 = i_P_2 * i_x_9
+    w3 = i_x_11 * w26
+    w14 = i_x_9 * w14
+    w14 = w3 - w14
+    w14 = w4 - w14
+    w3 = i_x_9 * w33
+    w3 = w14 + w3
+    w3 = w3 / i_P_3
+    w14 = w1 * w3
+    w14 = i_x_10 + w14
+    w21 = w21 * w14
+    w21 = w41 + w21
+    w30 = w30 / w15
+    w6 = w5 - w6
+    w8 = w6 - w8
+    w8 = i_P_6 * w8
+    w38 = i_x_9 * w38
+    w26 = i_x_10 * w26
+    w26 = w38 - w26
+    w26 = w8 - w26
+    w26 = w26 / i_P_4
+    w38 = w1 * w26
+    w38 = i_x_11 + w38
+    w30 = w30 * w38
+    w30 = w21 + w30
+    w21 = w1 * w30
+    w21 = i_x_6 + w21
+    w6 = _m.cos(w21)
+    w5 = w22 * w14
+    w42 = w23 * w38
+    w42 = w5 - w42
+    w5 = w1 * w42
+    w5 = i_x_7 + w5
+    w44 = _m.sin(w5)
+    w45 = w6 * w44
+    w23 = w23 / w15
+    w23 = w23 * w14
+    w15 = w22 / w15
+    w15 = w15 * w38
+    w15 = w23 + w15
+    w23 = w1 * w15
+    w23 = i_x_8 + w23
+    w22 = _m.cos(w23)
+    w46 = w45 * w22
+    w21 = _m.sin(w21)
+    w23 = _m.sin(w23)
+    w47 = w21 * w23
+    w47 = w46 + w47
+    w46 = w7 * w47
+    w5 = _m.cos(w5)
+    w48 = w5 * w22
+    w31 = w31 - i_d_0
+    w49 = w48 * w31
+    w50 = w5 * w23
+    w51 = w7 * w9
+    w35 = w35 * w24
+    w39 = w39 * w40
+    w39 = w35 + w39
+    w9 = w9 * w19
+    w9 = w39 + w9
+    w9 = w51 + w9
+    w9 = w36 - w9
+    w51 = w1 * w9
+    w51 = i_x_4 + w51
+    w39 = w51 - i_d_1
+    w35 = w50 * w39
+    w35 = w49 + w35
+    w49 = w7 * w13
+    w49 = i_P_8 - w49
+    w24 = w27 * w24
+    w40 = w25 * w40
+    w40 = w24 - w40
+    w19 = w13 * w19
+    w19 = w40 - w19
+    w19 = w49 + w19
+    w19 = w19 + w34
+    w49 = w1 * w19
+    w49 = i_x_5 + w49
+    w40 = w49 - i_d_2
+    w13 = w44 * w40
+    w13 = w35 - w13
+    w13 = i_d_3 * w13
+    w48 = w48 * w13
+    w35 = w21 * w44
+    w24 = w35 * w22
+    w25 = w6 * w23
+    w25 = w24 - w25
+    w24 = w25 * w31
+    w27 = w35 * w23
+    w52 = w6 * w22
+    w52 = w27 + w52
+    w27 = w52 * w39
+    w27 = w24 + w27
+    w24 = w21 * w5
+    w53 = w24 * w40
+    w53 = w27 + w53
     w53 = i_d_3 * w53
-    w21 = w21 * w53
-    w21 = w48 + w21
-    w27 = w47 * w27
-    w19 = w45 * w19
-    w18 = w17 * w18
-    w18 = w19 - w18
-    w35 = w18 * w35
-    w35 = w27 + w35
-    w27 = w41 * w42
-    w36 = w27 * w36
-    w36 = w35 + w36
-    w36 = i_d_4 * w36
-    w47 = w47 * w36
-    w47 = w21 + w47
+    w25 = w25 * w53
+    w25 = w48 + w25
+    w31 = w47 * w31
+    w23 = w45 * w23
+    w22 = w21 * w22
+    w22 = w23 - w22
+    w39 = w22 * w39
+    w39 = w31 + w39
+    w31 = w6 * w5
+    w40 = w31 * w40
+    w40 = w39 + w40
+    w40 = i_d_4 * w40
+    w47 = w47 * w40
+    w47 = w25 + w47
     w47 = w46 + w47
     w47 = w2 - w47
     w46 = i_P_10 * w47
     w46 = i_x_3 + w46
-    w6 = w6 + w46
-    w6 = w0 * w6
-    w6 = i_x_0 + w6
-    w33 = w33 + w33
-    w33 = i_x_4 + w33
+    w10 = w10 + w46
+    w10 = w0 * w10
+    w10 = i_x_0 + w10
+    w37 = w37 + w37
+    w37 = i_x_4 + w37
     w51 = w51 + w51
-    w51 = w33 + w51
-    w33 = w4 * w18
-    w50 = w50 * w9
+    w51 = w37 + w51
+    w37 = w7 * w22
+    w50 = w50 * w13
     w52 = w52 * w53
     w52 = w50 + w52
-    w18 = w18 * w36
-    w18 = w52 + w18
-    w18 = w33 + w18
-    w18 = w32 - w18
-    w33 = i_P_10 * w18
-    w33 = i_x_4 + w33
-    w51 = w51 + w33
+    w22 = w22 * w40
+    w22 = w52 + w22
+    w22 = w37 + w22
+    w22 = w36 - w22
+    w37 = i_P_10 * w22
+    w37 = i_x_4 + w37
+    w51 = w51 + w37
     w51 = w0 * w51
     w51 = i_x_1 + w51
-    w25 = w25 + w25
-    w25 = i_x_5 + w25
+    w29 = w29 + w29
+    w29 = i_x_5 + w29
     w49 = w49 + w49
-    w49 = w25 + w49
-    w25 = w4 * w27
-    w25 = i_P_8 - w25
-    w9 = w44 * w9
-    w53 = w20 * w53
-    w53 = w9 - w53
-    w36 = w27 * w36
-    w36 = w53 - w36
-    w36 = w25 + w36
-    w36 = w36 + w30
-    w25 = i_P_10 * w36
-    w25 = i_x_5 + w25
-    w49 = w49 + w25
+    w49 = w29 + w49
+    w29 = w7 * w31
+    w29 = i_P_8 - w29
+    w13 = w44 * w13
+    w53 = w24 * w53
+    w53 = w13 - w53
+    w40 = w31 * w40
+    w40 = w53 - w40
+    w40 = w29 + w40
+    w40 = w40 + w34
+    w29 = i_P_10 * w40
+    w29 = i_x_5 + w29
+    w49 = w49 + w29
     w49 = w0 * w49
     w49 = i_x_2 + w49
     w53 = (w49 if (w49 < 0.0 or 0.0 != 0.0) else 0.0)
     w49 = (1.0 if 0.0 <= w49 else 0.0)
-    w27 = (1.0 if w49 == 0.0 else 0.0)
-    w28 = w28 + w28
-    w28 = w12 + w28
+    w31 = (1.0 if w49 == 0.0 else 0.0)
+    w32 = w32 + w32
+    w32 = w16 + w32
     w47 = w47 + w47
-    w47 = w28 + w47
-    w28 = i_P_4 * w34
-    w12 = w10 * w28
-    w9 = i_P_3 * w10
-    w20 = w34 * w9
-    w20 = w12 - w20
-    w20 = w24 - w20
-    w12 = w10 * w29
-    w12 = w20 - w12
-    w12 = w12 / i_P_2
-    w20 = w1 * w12
-    w20 = i_x_9 + w20
-    w31 = w31 / w42
-    w44 = i_P_2 * w37
-    w34 = w34 * w44
-    w28 = w37 * w28
-    w28 = w34 - w28
-    w28 = w38 - w28
-    w34 = w37 * w29
-    w34 = w28 + w34
-    w34 = w34 / i_P_3
-    w28 = w1 * w34
-    w28 = i_x_10 + w28
-    w31 = w31 * w28
-    w31 = w20 + w31
-    w45 = w45 / w42
-    w9 = w37 * w9
-    w44 = w10 * w44
-    w44 = w9 - w44
-    w44 = w3 - w44
+    w47 = w32 + w47
+    w32 = i_P_4 * w38
+    w16 = w14 * w32
+    w13 = i_P_3 * w14
+    w24 = w38 * w13
+    w24 = w16 - w24
+    w24 = w28 - w24
+    w16 = w14 * w33
+    w16 = w24 - w16
+    w16 = w16 / i_P_2
+    w24 = w1 * w16
+    w24 = i_x_9 + w24
+    w35 = w35 / w5
+    w44 = i_P_2 * w41
+    w38 = w38 * w44
+    w32 = w41 * w32
+    w32 = w38 - w32
+    w32 = w4 - w32
+    w38 = w41 * w33
+    w38 = w32 + w38
+    w38 = w38 / i_P_3
+    w32 = w1 * w38
+    w32 = i_x_10 + w32
+    w35 = w35 * w32
+    w35 = w24 + w35
+    w45 = w45 / w5
+    w13 = w41 * w13
+    w44 = w14 * w44
+    w44 = w13 - w44
+    w44 = w8 - w44
     w44 = w44 / i_P_4
     w1 = w1 * w44
     w1 = i_x_11 + w1
     w45 = w45 * w1
-    w45 = w31 + w45
-    w31 = i_P_10 * w45
-    w31 = i_x_6 + w31
-    w9 = _m.cos(w31)
-    w10 = w41 * w28
-    w37 = w17 * w1
-    w37 = w10 - w37
-    w10 = i_P_10 * w37
-    w10 = i_x_7 + w10
-    w52 = _m.sin(w10)
-    w50 = w9 * w52
-    w17 = w17 / w42
-    w17 = w17 * w28
-    w42 = w41 / w42
-    w42 = w42 * w1
-    w42 = w17 + w42
-    w17 = i_P_10 * w42
-    w17 = i_x_8 + w17
-    w41 = _m.cos(w17)
-    w21 = w50 * w41
-    w31 = _m.sin(w31)
-    w17 = _m.sin(w17)
-    w35 = w31 * w17
-    w35 = w21 + w35
-    w21 = w4 * w35
-    w10 = _m.cos(w10)
-    w19 = w10 * w41
+    w45 = w35 + w45
+    w35 = i_P_10 * w45
+    w35 = i_x_6 + w35
+    w13 = _m.cos(w35)
+    w14 = w6 * w32
+    w41 = w21 * w1
+    w41 = w14 - w41
+    w14 = i_P_10 * w41
+    w14 = i_x_7 + w14
+    w52 = _m.sin(w14)
+    w50 = w13 * w52
+    w21 = w21 / w5
+    w21 = w21 * w32
+    w5 = w6 / w5
+    w5 = w5 * w1
+    w5 = w21 + w5
+    w21 = i_P_10 * w5
+    w21 = i_x_8 + w21
+    w6 = _m.cos(w21)
+    w25 = w50 * w6
+    w35 = _m.sin(w35)
+    w21 = _m.sin(w21)
+    w39 = w35 * w21
+    w39 = w25 + w39
+    w25 = w7 * w39
+    w14 = _m.cos(w14)
+    w23 = w14 * w6
     w46 = w46 - i_d_0
-    w48 = w19 * w46
-    w23 = w10 * w17
-    w33 = w33 - i_d_1
-    w54 = w23 * w33
+    w48 = w23 * w46
+    w27 = w14 * w21
+    w37 = w37 - i_d_1
+    w54 = w27 * w37
     w54 = w48 + w54
-    w25 = w25 - i_d_2
-    w48 = w52 * w25
+    w29 = w29 - i_d_2
+    w48 = w52 * w29
     w48 = w54 - w48
     w48 = i_d_3 * w48
-    w19 = w19 * w48
-    w54 = w31 * w52
-    w55 = w54 * w41
-    w56 = w9 * w17
+    w23 = w23 * w48
+    w54 = w35 * w52
+    w55 = w54 * w6
+    w56 = w13 * w21
     w56 = w55 - w56
     w55 = w56 * w46
-    w57 = w54 * w17
-    w58 = w9 * w41
+    w57 = w54 * w21
+    w58 = w13 * w6
     w58 = w57 + w58
-    w57 = w58 * w33
+    w57 = w58 * w37
     w57 = w55 + w57
-    w55 = w31 * w10
-    w59 = w55 * w25
+    w55 = w35 * w14
+    w59 = w55 * w29
     w59 = w57 + w59
     w59 = i_d_3 * w59
     w56 = w56 * w59
-    w56 = w19 + w56
-    w46 = w35 * w46
-    w17 = w50 * w17
-    w41 = w31 * w41
-    w41 = w17 - w41
-    w33 = w41 * w33
-    w33 = w46 + w33
-    w46 = w9 * w10
-    w25 = w46 * w25
-    w25 = w33 + w25
-    w25 = i_d_4 * w25
-    w35 = w35 * w25
-    w35 = w56 + w35
-    w35 = w21 + w35
-    w35 = w2 - w35
-    w35 = w47 + w35
-    w35 = w0 * w35
-    w35 = i_x_3 + w35
-    w35 = (w35 if w27 != 0.0 else 0.0)
-    w5 = w5 + w5
-    w5 = w8 + w5
-    w18 = w18 + w18
-    w18 = w5 + w18
-    w5 = w4 * w41
-    w23 = w23 * w48
+    w56 = w23 + w56
+    w46 = w39 * w46
+    w21 = w50 * w21
+    w6 = w35 * w6
+    w6 = w21 - w6
+    w37 = w6 * w37
+    w37 = w46 + w37
+    w46 = w13 * w14
+    w29 = w46 * w29
+    w29 = w37 + w29
+    w29 = i_d_4 * w29
+    w39 = w39 * w29
+    w39 = w56 + w39
+    w39 = w25 + w39
+    w39 = w2 - w39
+    w39 = w47 + w39
+    w39 = w0 * w39
+    w39 = i_x_3 + w39
+    w39 = (w39 if w31 != 0.0 else 0.0)
+    w9 = w9 + w9
+    w9 = w12 + w9
+    w22 = w22 + w22
+    w22 = w9 + w22
+    w9 = w7 * w6
+    w27 = w27 * w48
     w58 = w58 * w59
-    w58 = w23 + w58
-    w41 = w41 * w25
-    w41 = w58 + w41
-    w41 = w5 + w41
-    w41 = w32 - w41
-    w41 = w18 + w41
-    w41 = w0 * w41
-    w41 = i_x_4 + w41
-    w41 = (w41 if w27 != 0.0 else 0.0)
-    w15 = w15 + w15
-    w15 = w16 + w15
-    w36 = w36 + w36
-    w36 = w15 + w36
-    w4 = w4 * w46
-    w4 = i_P_8 - w4
+    w58 = w27 + w58
+    w6 = w6 * w29
+    w6 = w58 + w6
+    w6 = w9 + w6
+    w6 = w36 - w6
+    w6 = w22 + w6
+    w6 = w0 * w6
+    w6 = i_x_4 + w6
+    w6 = (w6 if w31 != 0.0 else 0.0)
+    w19 = w19 + w19
+    w19 = w20 + w19
+    w40 = w40 + w40
+    w40 = w19 + w40
+    w7 = w7 * w46
+    w7 = i_P_8 - w7
     w48 = w52 * w48
     w59 = w55 * w59
     w59 = w48 - w59
-    w25 = w46 * w25
-    w25 = w59 - w25
-    w25 = w4 + w25
-    w30 = w25 + w30
-    w30 = w36 + w30
-    w30 = w0 * w30
-    w30 = i_x_5 + w30
-    w36 = (w30 if (w30 < 0.0 or 0.0 != 0.0) else 0.0)
-    w36 = (w36 if w49 != 0.0 else 0.0)
-    w30 = (w30 if w27 != 0.0 else 0.0)
-    w30 = w36 + w30
-    w26 = w26 + w26
-    w26 = w7 + w26
+    w29 = w46 * w29
+    w29 = w59 - w29
+    w29 = w7 + w29
+    w34 = w29 + w34
+    w34 = w40 + w34
+    w34 = w0 * w34
+    w34 = i_x_5 + w34
+    w40 = (w34 if (w34 < 0.0 or 0.0 != 0.0) else 0.0)
+    w40 = (w40 if w49 != 0.0 else 0.0)
+    w34 = (w34 if w31 != 0.0 else 0.0)
+    w34 = w40 + w34
+    w30 = w30 + w30
+    w30 = w11 + w30
     w45 = w45 + w45
-    w45 = w26 + w45
-    w26 = i_P_4 * w1
-    w7 = w28 * w26
-    w36 = i_P_3 * w28
-    w49 = w1 * w36
-    w49 = w7 - w49
-    w49 = w24 - w49
-    w7 = w28 * w29
-    w7 = w49 - w7
-    w7 = w7 / i_P_2
-    w49 = i_P_10 * w7
+    w45 = w30 + w45
+    w30 = i_P_4 * w1
+    w11 = w32 * w30
+    w40 = i_P_3 * w32
+    w49 = w1 * w40
+    w49 = w11 - w49
+    w49 = w28 - w49
+    w11 = w32 * w33
+    w11 = w49 - w11
+    w11 = w11 / i_P_2
+    w49 = i_P_10 * w11
     w49 = i_x_9 + w49
-    w54 = w54 / w10
-    w25 = i_P_2 * w20
-    w1 = w1 * w25
-    w26 = w20 * w26
-    w26 = w1 - w26
-    w26 = w38 - w26
-    w1 = w20 * w29
-    w1 = w26 + w1
+    w54 = w54 / w14
+    w29 = i_P_2 * w24
+    w1 = w1 * w29
+    w30 = w24 * w30
+    w30 = w1 - w30
+    w30 = w4 - w30
+    w1 = w24 * w33
+    w1 = w30 + w1
     w1 = w1 / i_P_3
-    w26 = i_P_10 * w1
-    w26 = i_x_10 + w26
-    w54 = w54 * w26
+    w30 = i_P_10 * w1
+    w30 = i_x_10 + w30
+    w54 = w54 * w30
     w54 = w49 + w54
-    w50 = w50 / w10
-    w36 = w20 * w36
-    w25 = w28 * w25
-    w25 = w36 - w25
-    w25 = w3 - w25
-    w25 = w25 / i_P_4
-    w36 = i_P_10 * w25
-    w36 = i_x_11 + w36
-    w50 = w50 * w36
+    w50 = w50 / w14
+    w40 = w24 * w40
+    w29 = w32 * w29
+    w29 = w40 - w29
+    w29 = w8 - w29
+    w29 = w29 / i_P_4
+    w40 = i_P_10 * w29
+    w40 = i_x_11 + w40
+    w50 = w50 * w40
     w50 = w54 + w50
     w50 = w45 + w50
     w50 = w0 * w50
     w50 = i_x_6 + w50
-    w50 = (w50 if w27 != 0.0 else 0.0)
-    w43 = w43 + w43
-    w43 = w14 + w43
-    w37 = w37 + w37
-    w37 = w43 + w37
-    w43 = w9 * w26
-    w14 = w31 * w36
-    w14 = w43 - w14
-    w14 = w37 + w14
-    w14 = w0 * w14
-    w14 = i_x_7 + w14
-    w14 = (w14 if w27 != 0.0 else 0.0)
-    w11 = w11 + w11
-    w11 = w13 + w11
+    w50 = (w50 if w31 != 0.0 else 0.0)
     w42 = w42 + w42
-    w42 = w11 + w42
-    w31 = w31 / w10
-    w31 = w31 * w26
-    w10 = w9 / w10
-    w10 = w10 * w36
-    w10 = w31 + w10
-    w10 = w42 + w10
-    w10 = w0 * w10
-    w10 = i_x_8 + w10
-    w12 = w12 + w12
-    w12 = w39 + w12
-    w7 = w7 + w7
-    w7 = w12 + w7
-    w12 = i_P_4 * w36
-    w39 = w26 * w12
-    w42 = i_P_3 * w26
-    w31 = w36 * w42
-    w31 = w39 - w31
-    w31 = w24 - w31
-    w24 = w26 * w29
-    w24 = w31 - w24
-    w24 = w24 / i_P_2
-    w24 = w7 + w24
-    w24 = w0 * w24
-    w24 = i_x_9 + w24
-    w24 = (w24 if w27 != 0.0 else 0.0)
-    w34 = w34 + w34
-    w34 = w40 + w34
+    w42 = w18 + w42
+    w41 = w41 + w41
+    w41 = w42 + w41
+    w42 = w13 * w30
+    w18 = w35 * w40
+    w18 = w42 - w18
+    w18 = w41 + w18
+    w18 = w0 * w18
+    w18 = i_x_7 + w18
+    w18 = (w18 if w31 != 0.0 else 0.0)
+    w15 = w15 + w15
+    w15 = w17 + w15
+    w5 = w5 + w5
+    w5 = w15 + w5
+    w35 = w35 / w14
+    w35 = w35 * w30
+    w14 = w13 / w14
+    w14 = w14 * w40
+    w14 = w35 + w14
+    w14 = w5 + w14
+    w14 = w0 * w14
+    w14 = i_x_8 + w14
+    w16 = w16 + w16
+    w16 = w43 + w16
+    w11 = w11 + w11
+    w11 = w16 + w11
+    w16 = i_P_4 * w40
+    w43 = w30 * w16
+    w5 = i_P_3 * w30
+    w35 = w40 * w5
+    w35 = w43 - w35
+    w35 = w28 - w35
+    w28 = w30 * w33
+    w28 = w35 - w28
+    w28 = w28 / i_P_2
+    w28 = w11 + w28
+    w28 = w0 * w28
+    w28 = i_x_9 + w28
+    w28 = (w28 if w31 != 0.0 else 0.0)
+    w38 = w38 + w38
+    w38 = w3 + w38
     w1 = w1 + w1
-    w1 = w34 + w1
-    w34 = i_P_2 * w49
-    w36 = w36 * w34
-    w12 = w49 * w12
-    w12 = w36 - w12
-    w12 = w38 - w12
-    w29 = w49 * w29
-    w29 = w12 + w29
-    w29 = w29 / i_P_3
-    w29 = w1 + w29
-    w29 = w0 * w29
-    w29 = i_x_10 + w29
-    w29 = (w29 if w27 != 0.0 else 0.0)
+    w1 = w38 + w1
+    w38 = i_P_2 * w49
+    w40 = w40 * w38
+    w16 = w49 * w16
+    w16 = w40 - w16
+    w16 = w4 - w16
+    w33 = w49 * w33
+    w33 = w16 + w33
+    w33 = w33 / i_P_3
+    w33 = w1 + w33
+    w33 = w0 * w33
+    w33 = i_x_10 + w33
+    w33 = (w33 if w31 != 0.0 else 0.0)
     w44 = w44 + w44
-    w44 = w22 + w44
-    w25 = w25 + w25
-    w25 = w44 + w25
-    w42 = w49 * w42
-    w34 = w26 * w34
-    w34 = w42 - w34
-    w34 = w3 - w34
-    w34 = w34 / i_P_4
-    w34 = w25 + w34
-    w34 = w0 * w34
-    w34 = i_x_11 + w34
-    w34 = (w34 if w27 != 0.0 else 0.0)
-    _r0 = [w6, w51, w53, w35, w41, w30, w50, w14, w10, w24, w29, w34]
+    w44 = w26 + w44
+    w29 = w29 + w29
+    w29 = w44 + w29
+    w5 = w49 * w5
+    w38 = w30 * w38
+    w38 = w5 - w38
+    w38 = w8 - w38
+    w38 = w38 / i_P_4
+    w38 = w29 + w38
+    w38 = w0 * w38
+    w38 = i_x_11 + w38
+    w38 = (w38 if w31 != 0.0 else 0.0)
+    _r0 = [w10, w51, w53, w39, w6, w34, w50, w18, w14, w28, w33, w38]
     return (_r0,)
 
 
 def plant_step(x, T, d, P):
-    """plant_step(x (12), T (4), d (9), P (19)) -> x_next (12); 617 operations."""
+    """plant_step(x (12), T (4), d (13), P (19)) -> x_next (12); 625 operations."""
     if 0 < np.shape(x)[0] <= SCALAR_MAX:
         try:
-            _res = _scalar(_plant_step_one, ((x, 12, 'x'), (T, 4, 'T'), (d, 9, 'd'),), P, np.shape(x)[0], "plant_step")
+            _res = _scalar(_plant_step_one, ((x, 12, 'x'), (T, 4, 'T'), (d, 13, 'd'),), P, np.shape(x)[0], "plant_step")
             return _res[0]
         except (ArithmeticError, ValueError):
             pass  # a Python float raised where IEEE gives inf/NaN: the array code below handles it
@@ -1164,7 +1190,9 @@ def plant_step(x, T, d, P):
         i_x_0, i_x_1, i_x_2, i_x_3, i_x_4, i_x_5, i_x_6, i_x_7, i_x_8, i_x_9, i_x_10, i_x_11,
     ) = _rows(x, 12, _n, 'plant_step', 'x')
     i_T_0, i_T_1, i_T_2, i_T_3 = _rows(T, 4, _n, 'plant_step', 'T')
-    i_d_0, i_d_1, i_d_2, i_d_3, i_d_4, i_d_5, i_d_6, i_d_7, i_d_8 = _rows(d, 9, _n, 'plant_step', 'd')
+    (
+        i_d_0, i_d_1, i_d_2, i_d_3, i_d_4, i_d_5, i_d_6, i_d_7, i_d_8, i_d_9, i_d_10, i_d_11, i_d_12,
+    ) = _rows(d, 13, _n, 'plant_step', 'd')
     (
         i_P_0, i_P_1, i_P_2, i_P_3, i_P_4, i_P_5, i_P_6, i_P_7, i_P_8, i_P_9, i_P_10, i_P_11, i_P_12,
         i_P_13, i_P_14, i_P_15, i_P_16, i_P_17, i_P_18,
@@ -1186,466 +1214,474 @@ def plant_step(x, T, d, P):
         s3 = np.divide(i_P_10, 6.0)
         s6 = np.divide(i_P_10, 2.0)
         np.divide(i_d_6, i_P_0, r0)
-        np.add(i_T_0, i_T_1, r1)
-        np.add(r1, i_T_2, r2)
-        np.add(r2, i_T_3, r2)
-        np.divide(r2, i_P_0, r2)
-        np.cos(i_x_6, r3)
-        np.sin(i_x_7, r4)
-        np.multiply(r3, r4, r5)
-        np.cos(i_x_8, r6)
-        np.multiply(r5, r6, r7)
-        np.sin(i_x_6, r8)
-        np.sin(i_x_8, r9)
-        np.multiply(r8, r9, r10)
-        np.add(r7, r10, r10)
-        np.multiply(r2, r10, r7)
-        np.cos(i_x_7, r11)
-        np.multiply(r11, r6, r12)
-        np.subtract(i_x_3, i_d_0, r13)
+        np.subtract(1.0, i_d_9, r1)
+        np.multiply(i_T_0, r1, r1)
+        np.subtract(1.0, i_d_10, r2)
+        np.multiply(i_T_1, r2, r2)
+        np.add(r1, r2, r3)
+        np.subtract(1.0, i_d_11, r4)
+        np.multiply(i_T_2, r4, r4)
+        np.add(r3, r4, r5)
+        np.subtract(1.0, i_d_12, r6)
+        np.multiply(i_T_3, r6, r6)
+        np.add(r5, r6, r5)
+        np.divide(r5, i_P_0, r5)
+        np.cos(i_x_6, r7)
+        np.sin(i_x_7, r8)
+        np.multiply(r7, r8, r9)
+        np.cos(i_x_8, r10)
+        np.multiply(r9, r10, r11)
+        np.sin(i_x_6, r12)
+        np.sin(i_x_8, r13)
         np.multiply(r12, r13, r14)
-        np.multiply(r11, r9, r15)
-        np.subtract(i_x_4, i_d_1, r16)
-        np.multiply(r15, r16, r17)
-        np.add(r14, r17, r17)
-        np.subtract(i_x_5, i_d_2, r14)
-        np.multiply(r4, r14, r18)
-        np.subtract(r17, r18, r18)
-        np.multiply(i_d_3, r18, r18)
-        np.multiply(r12, r18, r12)
-        np.multiply(r8, r4, r17)
-        np.multiply(r17, r6, r19)
-        np.multiply(r3, r9, r20)
-        np.subtract(r19, r20, r20)
-        np.multiply(r20, r13, r19)
-        np.multiply(r17, r9, r21)
-        np.multiply(r3, r6, r22)
-        np.add(r21, r22, r22)
-        np.multiply(r22, r16, r21)
-        np.add(r19, r21, r21)
-        np.multiply(r8, r11, r19)
-        np.multiply(r19, r14, r23)
-        np.add(r21, r23, r23)
-        np.multiply(i_d_3, r23, r23)
-        np.multiply(r20, r23, r20)
-        np.add(r12, r20, r20)
-        np.multiply(r10, r13, r13)
-        np.multiply(r5, r9, r9)
-        np.multiply(r8, r6, r6)
-        np.subtract(r9, r6, r6)
-        np.multiply(r6, r16, r16)
-        np.add(r13, r16, r16)
-        np.multiply(r3, r11, r13)
-        np.multiply(r13, r14, r14)
-        np.add(r16, r14, r14)
-        np.multiply(i_d_4, r14, r14)
-        np.multiply(r10, r14, r10)
-        np.add(r20, r10, r10)
-        np.add(r7, r10, r10)
-        np.subtract(r0, r10, r10)
-        np.multiply(s6, r10, r7)
-        np.add(i_x_3, r7, r7)
-        np.add(r7, r7, r20)
-        np.add(i_x_3, r20, r20)
-        np.divide(r17, r11, r17)
-        np.multiply(r17, i_x_10, r17)
-        np.add(i_x_9, r17, r17)
-        np.divide(r5, r11, r5)
-        np.multiply(r5, i_x_11, r5)
-        np.add(r17, r5, r5)
-        np.multiply(s6, r5, r17)
-        np.add(i_x_6, r17, r17)
-        np.cos(r17, r16)
-        np.multiply(r3, i_x_10, r9)
-        np.multiply(r8, i_x_11, r12)
-        np.subtract(r9, r12, r12)
-        np.multiply(s6, r12, r9)
-        np.add(i_x_7, r9, r9)
-        np.sin(r9, r21)
-        np.multiply(r16, r21, r24)
-        np.divide(r8, r11, r8)
-        np.multiply(r8, i_x_10, r8)
-        np.divide(r3, r11, r11)
-        np.multiply(r11, i_x_11, r11)
-        np.add(r8, r11, r11)
-        np.multiply(s6, r11, r8)
-        np.add(i_x_8, r8, r8)
-        np.cos(r8, r3)
-        np.multiply(r24, r3, r25)
-        np.sin(r17, r17)
-        np.sin(r8, r8)
-        np.multiply(r17, r8, r26)
-        np.add(r25, r26, r26)
-        np.multiply(r2, r26, r25)
-        np.cos(r9, r9)
-        np.multiply(r9, r3, r27)
-        np.subtract(r7, i_d_0, r7)
-        np.multiply(r27, r7, r28)
-        np.multiply(r9, r8, r29)
-        np.divide(i_d_7, i_P_0, r30)
-        np.multiply(r2, r6, r31)
-        np.multiply(r15, r18, r15)
-        np.multiply(r22, r23, r22)
-        np.add(r15, r22, r22)
-        np.multiply(r6, r14, r6)
-        np.add(r22, r6, r6)
-        np.add(r31, r6, r6)
-        np.subtract(r30, r6, r6)
-        np.multiply(s6, r6, r31)
-        np.add(i_x_4, r31, r31)
-        np.subtract(r31, i_d_1, r22)
-        np.multiply(r29, r22, r15)
-        np.add(r28, r15, r15)
-        np.multiply(r2, r13, r28)
-        np.subtract(i_P_8, r28, r28)
-        np.multiply(r4, r18, r18)
-        np.multiply(r19, r23, r23)
-        np.subtract(r18, r23, r23)
-        np.multiply(r13, r14, r14)
-        np.subtract(r23, r14, r14)
-        np.add(r28, r14, r14)
-        np.divide(i_d_8, i_P_0, r28)
-        np.add(r14, r28, r14)
-        np.multiply(s6, r14, r23)
-        np.add(i_x_5, r23, r23)
-        np.subtract(r23, i_d_2, r13)
-        np.multiply(r21, r13, r18)
-        np.subtract(r15, r18, r18)
-        np.multiply(i_d_3, r18, r18)
-        np.multiply(r27, r18, r27)
-        np.multiply(r17, r21, r15)
-        np.multiply(r15, r3, r19)
-        np.multiply(r16, r8, r4)
-        np.subtract(r19, r4, r4)
-        np.multiply(r4, r7, r19)
-        np.multiply(r15, r8, r32)
-        np.multiply(r16, r3, r33)
-        np.add(r32, r33, r33)
-        np.multiply(r33, r22, r32)
-        np.add(r19, r32, r32)
-        np.multiply(r17, r9, r19)
-        np.multiply(r19, r13, r34)
-        np.add(r32, r34, r34)
-        np.multiply(i_d_3, r34, r34)
-        np.multiply(r4, r34, r4)
-        np.add(r27, r4, r4)
-        np.multiply(r26, r7, r7)
-        np.multiply(r24, r8, r8)
-        np.multiply(r17, r3, r3)
-        np.subtract(r8, r3, r3)
-        np.multiply(r3, r22, r22)
-        np.add(r7, r22, r22)
-        np.multiply(r16, r9, r7)
-        np.multiply(r7, r13, r13)
-        np.add(r22, r13, r13)
-        np.multiply(i_d_4, r13, r13)
-        np.multiply(r26, r13, r26)
-        np.add(r4, r26, r26)
-        np.add(r25, r26, r26)
-        np.subtract(r0, r26, r26)
-        np.multiply(s6, r26, r25)
-        np.add(i_x_3, r25, r25)
-        np.add(r25, r25, r4)
-        np.add(r20, r4, r4)
-        s193 = np.multiply(0.7071067811865476, i_P_1)
-        np.add(i_T_1, i_T_2, r20)
-        np.subtract(r20, i_T_0, r20)
-        np.subtract(r20, i_T_3, r20)
-        np.multiply(s193, r20, r20)
-        np.multiply(i_P_4, i_x_11, r22)
-        np.multiply(i_x_10, r22, r8)
-        np.multiply(i_P_3, i_x_10, r27)
-        np.multiply(i_x_11, r27, r32)
-        np.subtract(r8, r32, r32)
-        np.subtract(r20, r32, r32)
-        np.fmax(i_T_2, 0.0, r8)
-        np.divide(r8, i_P_7, r8)
-        np.add(r8, 1e-06, r8)
-        np.sqrt(r8, r8)
-        np.fmax(i_T_0, 0.0, r35)
-        np.divide(r35, i_P_7, r35)
-        np.add(r35, 1e-06, r35)
-        np.sqrt(r35, r35)
-        np.fmax(i_T_1, 0.0, r36)
-        np.divide(r36, i_P_7, r36)
-        np.add(r36, 1e-06, r36)
-        np.sqrt(r36, r36)
-        np.add(r35, r36, r36)
-        np.subtract(r8, r36, r36)
-        np.fmax(i_T_3, 0.0, r8)
-        np.divide(r8, i_P_7, r8)
-        np.add(r8, 1e-06, r8)
-        np.sqrt(r8, r8)
-        np.add(r36, r8, r8)
-        np.multiply(i_d_5, r8, r8)
-        np.multiply(i_x_10, r8, r36)
-        np.subtract(r32, r36, r36)
-        np.divide(r36, i_P_2, r36)
-        np.multiply(s6, r36, r32)
-        np.add(i_x_9, r32, r32)
-        np.divide(r15, r9, r15)
-        np.add(i_T_0, i_T_2, r35)
-        np.subtract(r35, i_T_1, r35)
-        np.subtract(r35, i_T_3, r35)
-        np.multiply(s193, r35, r35)
-        np.multiply(i_P_2, i_x_9, r37)
-        np.multiply(i_x_11, r37, r38)
-        np.multiply(i_x_9, r22, r22)
-        np.subtract(r38, r22, r22)
-        np.subtract(r35, r22, r22)
-        np.multiply(i_x_9, r8, r38)
-        np.add(r22, r38, r38)
-        np.divide(r38, i_P_3, r38)
-        np.multiply(s6, r38, r22)
-        np.add(i_x_10, r22, r22)
-        np.multiply(r15, r22, r15)
-        np.add(r32, r15, r15)
-        np.divide(r24, r9, r24)
-        np.subtract(r1, i_T_2, r1)
-        np.subtract(r1, i_T_3, r1)
-        np.multiply(i_P_6, r1, r1)
-        np.multiply(i_x_9, r27, r27)
-        np.multiply(i_x_10, r37, r37)
-        np.subtract(r27, r37, r37)
-        np.subtract(r1, r37, r37)
-        np.divide(r37, i_P_4, r37)
-        np.multiply(s6, r37, r27)
-        np.add(i_x_11, r27, r27)
-        np.multiply(r24, r27, r24)
-        np.add(r15, r24, r24)
-        np.multiply(s6, r24, r15)
-        np.add(i_x_6, r15, r15)
-        np.cos(r15, r39)
-        np.multiply(r16, r22, r40)
-        np.multiply(r17, r27, r41)
-        np.subtract(r40, r41, r41)
-        np.multiply(s6, r41, r40)
-        np.add(i_x_7, r40, r40)
-        np.sin(r40, r42)
-        np.multiply(r39, r42, r43)
-        np.divide(r17, r9, r17)
-        np.multiply(r17, r22, r17)
-        np.divide(r16, r9, r9)
-        np.multiply(r9, r27, r9)
-        np.add(r17, r9, r9)
-        np.multiply(s6, r9, r17)
-        np.add(i_x_8, r17, r17)
-        np.cos(r17, r16)
-        np.multiply(r43, r16, r44)
-        np.sin(r15, r15)
-        np.sin(r17, r17)
-        np.multiply(r15, r17, r45)
-        np.add(r44, r45, r45)
-        np.multiply(r2, r45, r44)
-        np.cos(r40, r40)
-        np.multiply(r40, r16, r46)
-        np.subtract(r25, i_d_0, r25)
-        np.multiply(r46, r25, r47)
-        np.multiply(r40, r17, r48)
-        np.multiply(r2, r3, r49)
-        np.multiply(r29, r18, r29)
-        np.multiply(r33, r34, r33)
-        np.add(r29, r33, r33)
-        np.multiply(r3, r13, r3)
-        np.add(r33, r3, r3)
-        np.add(r49, r3, r3)
-        np.subtract(r30, r3, r3)
-        np.multiply(s6, r3, r49)
-        np.add(i_x_4, r49, r49)
-        np.subtract(r49, i_d_1, r33)
-        np.multiply(r48, r33, r29)
-        np.add(r47, r29, r29)
-        np.multiply(r2, r7, r47)
-        np.subtract(i_P_8, r47, r47)
-        np.multiply(r21, r18, r18)
-        np.multiply(r19, r34, r34)
-        np.subtract(r18, r34, r34)
-        np.multiply(r7, r13, r13)
-        np.subtract(r34, r13, r13)
-        np.add(r47, r13, r13)
-        np.add(r13, r28, r13)
-        np.multiply(s6, r13, r47)
-        np.add(i_x_5, r47, r47)
-        np.subtract(r47, i_d_2, r34)
-        np.multiply(r42, r34, r7)
-        np.subtract(r29, r7, r7)
-        np.multiply(i_d_3, r7, r7)
-        np.multiply(r46, r7, r46)
-        np.multiply(r15, r42, r29)
-        np.multiply(r29, r16, r18)
-        np.multiply(r39, r17, r19)
-        np.subtract(r18, r19, r19)
-        np.multiply(r19, r25, r18)
-        np.multiply(r29, r17, r21)
-        np.multiply(r39, r16, r50)
-        np.add(r21, r50, r50)
-        np.multiply(r50, r33, r21)
+        np.add(r11, r14, r14)
+        np.multiply(r5, r14, r11)
+        np.cos(i_x_7, r15)
+        np.multiply(r15, r10, r16)
+        np.subtract(i_x_3, i_d_0, r17)
+        np.multiply(r16, r17, r18)
+        np.multiply(r15, r13, r19)
+        np.subtract(i_x_4, i_d_1, r20)
+        np.multiply(r19, r20, r21)
         np.add(r18, r21, r21)
-        np.multiply(r15, r40, r18)
-        np.multiply(r18, r34, r51)
-        np.add(r21, r51, r51)
+        np.subtract(i_x_5, i_d_2, r18)
+        np.multiply(r8, r18, r22)
+        np.subtract(r21, r22, r22)
+        np.multiply(i_d_3, r22, r22)
+        np.multiply(r16, r22, r16)
+        np.multiply(r12, r8, r21)
+        np.multiply(r21, r10, r23)
+        np.multiply(r7, r13, r24)
+        np.subtract(r23, r24, r24)
+        np.multiply(r24, r17, r23)
+        np.multiply(r21, r13, r25)
+        np.multiply(r7, r10, r26)
+        np.add(r25, r26, r26)
+        np.multiply(r26, r20, r25)
+        np.add(r23, r25, r25)
+        np.multiply(r12, r15, r23)
+        np.multiply(r23, r18, r27)
+        np.add(r25, r27, r27)
+        np.multiply(i_d_3, r27, r27)
+        np.multiply(r24, r27, r24)
+        np.add(r16, r24, r24)
+        np.multiply(r14, r17, r17)
+        np.multiply(r9, r13, r13)
+        np.multiply(r12, r10, r10)
+        np.subtract(r13, r10, r10)
+        np.multiply(r10, r20, r20)
+        np.add(r17, r20, r20)
+        np.multiply(r7, r15, r17)
+        np.multiply(r17, r18, r18)
+        np.add(r20, r18, r18)
+        np.multiply(i_d_4, r18, r18)
+        np.multiply(r14, r18, r14)
+        np.add(r24, r14, r14)
+        np.add(r11, r14, r14)
+        np.subtract(r0, r14, r14)
+        np.multiply(s6, r14, r11)
+        np.add(i_x_3, r11, r11)
+        np.add(r11, r11, r24)
+        np.add(i_x_3, r24, r24)
+        np.divide(r21, r15, r21)
+        np.multiply(r21, i_x_10, r21)
+        np.add(i_x_9, r21, r21)
+        np.divide(r9, r15, r9)
+        np.multiply(r9, i_x_11, r9)
+        np.add(r21, r9, r9)
+        np.multiply(s6, r9, r21)
+        np.add(i_x_6, r21, r21)
+        np.cos(r21, r20)
+        np.multiply(r7, i_x_10, r13)
+        np.multiply(r12, i_x_11, r16)
+        np.subtract(r13, r16, r16)
+        np.multiply(s6, r16, r13)
+        np.add(i_x_7, r13, r13)
+        np.sin(r13, r25)
+        np.multiply(r20, r25, r28)
+        np.divide(r12, r15, r12)
+        np.multiply(r12, i_x_10, r12)
+        np.divide(r7, r15, r15)
+        np.multiply(r15, i_x_11, r15)
+        np.add(r12, r15, r15)
+        np.multiply(s6, r15, r12)
+        np.add(i_x_8, r12, r12)
+        np.cos(r12, r7)
+        np.multiply(r28, r7, r29)
+        np.sin(r21, r21)
+        np.sin(r12, r12)
+        np.multiply(r21, r12, r30)
+        np.add(r29, r30, r30)
+        np.multiply(r5, r30, r29)
+        np.cos(r13, r13)
+        np.multiply(r13, r7, r31)
+        np.subtract(r11, i_d_0, r11)
+        np.multiply(r31, r11, r32)
+        np.multiply(r13, r12, r33)
+        np.divide(i_d_7, i_P_0, r34)
+        np.multiply(r5, r10, r35)
+        np.multiply(r19, r22, r19)
+        np.multiply(r26, r27, r26)
+        np.add(r19, r26, r26)
+        np.multiply(r10, r18, r10)
+        np.add(r26, r10, r10)
+        np.add(r35, r10, r10)
+        np.subtract(r34, r10, r10)
+        np.multiply(s6, r10, r35)
+        np.add(i_x_4, r35, r35)
+        np.subtract(r35, i_d_1, r26)
+        np.multiply(r33, r26, r19)
+        np.add(r32, r19, r19)
+        np.multiply(r5, r17, r32)
+        np.subtract(i_P_8, r32, r32)
+        np.multiply(r8, r22, r22)
+        np.multiply(r23, r27, r27)
+        np.subtract(r22, r27, r27)
+        np.multiply(r17, r18, r18)
+        np.subtract(r27, r18, r18)
+        np.add(r32, r18, r18)
+        np.divide(i_d_8, i_P_0, r32)
+        np.add(r18, r32, r18)
+        np.multiply(s6, r18, r27)
+        np.add(i_x_5, r27, r27)
+        np.subtract(r27, i_d_2, r17)
+        np.multiply(r25, r17, r22)
+        np.subtract(r19, r22, r22)
+        np.multiply(i_d_3, r22, r22)
+        np.multiply(r31, r22, r31)
+        np.multiply(r21, r25, r19)
+        np.multiply(r19, r7, r23)
+        np.multiply(r20, r12, r8)
+        np.subtract(r23, r8, r8)
+        np.multiply(r8, r11, r23)
+        np.multiply(r19, r12, r36)
+        np.multiply(r20, r7, r37)
+        np.add(r36, r37, r37)
+        np.multiply(r37, r26, r36)
+        np.add(r23, r36, r36)
+        np.multiply(r21, r13, r23)
+        np.multiply(r23, r17, r38)
+        np.add(r36, r38, r38)
+        np.multiply(i_d_3, r38, r38)
+        np.multiply(r8, r38, r8)
+        np.add(r31, r8, r8)
+        np.multiply(r30, r11, r11)
+        np.multiply(r28, r12, r12)
+        np.multiply(r21, r7, r7)
+        np.subtract(r12, r7, r7)
+        np.multiply(r7, r26, r26)
+        np.add(r11, r26, r26)
+        np.multiply(r20, r13, r11)
+        np.multiply(r11, r17, r17)
+        np.add(r26, r17, r17)
+        np.multiply(i_d_4, r17, r17)
+        np.multiply(r30, r17, r30)
+        np.add(r8, r30, r30)
+        np.add(r29, r30, r30)
+        np.subtract(r0, r30, r30)
+        np.multiply(s6, r30, r29)
+        np.add(i_x_3, r29, r29)
+        np.add(r29, r29, r8)
+        np.add(r24, r8, r8)
+        s206 = np.multiply(0.7071067811865476, i_P_1)
+        np.add(r2, r4, r24)
+        np.subtract(r24, r1, r24)
+        np.subtract(r24, r6, r24)
+        np.multiply(s206, r24, r24)
+        np.multiply(i_P_4, i_x_11, r26)
+        np.multiply(i_x_10, r26, r12)
+        np.multiply(i_P_3, i_x_10, r31)
+        np.multiply(i_x_11, r31, r36)
+        np.subtract(r12, r36, r36)
+        np.subtract(r24, r36, r36)
+        np.fmax(r4, 0.0, r12)
+        np.divide(r12, i_P_7, r12)
+        np.add(r12, 1e-06, r12)
+        np.sqrt(r12, r12)
+        np.fmax(r1, 0.0, r39)
+        np.divide(r39, i_P_7, r39)
+        np.add(r39, 1e-06, r39)
+        np.sqrt(r39, r39)
+        np.fmax(r2, 0.0, r40)
+        np.divide(r40, i_P_7, r40)
+        np.add(r40, 1e-06, r40)
+        np.sqrt(r40, r40)
+        np.add(r39, r40, r40)
+        np.subtract(r12, r40, r40)
+        np.fmax(r6, 0.0, r12)
+        np.divide(r12, i_P_7, r12)
+        np.add(r12, 1e-06, r12)
+        np.sqrt(r12, r12)
+        np.add(r40, r12, r12)
+        np.multiply(i_d_5, r12, r12)
+        np.multiply(i_x_10, r12, r40)
+        np.subtract(r36, r40, r40)
+        np.divide(r40, i_P_2, r40)
+        np.multiply(s6, r40, r36)
+        np.add(i_x_9, r36, r36)
+        np.divide(r19, r13, r19)
+        np.add(r1, r4, r1)
+        np.subtract(r1, r2, r2)
+        np.subtract(r2, r6, r2)
+        np.multiply(s206, r2, r2)
+        np.multiply(i_P_2, i_x_9, r1)
+        np.multiply(i_x_11, r1, r39)
+        np.multiply(i_x_9, r26, r26)
+        np.subtract(r39, r26, r26)
+        np.subtract(r2, r26, r26)
+        np.multiply(i_x_9, r12, r39)
+        np.add(r26, r39, r39)
+        np.divide(r39, i_P_3, r39)
+        np.multiply(s6, r39, r26)
+        np.add(i_x_10, r26, r26)
+        np.multiply(r19, r26, r19)
+        np.add(r36, r19, r19)
+        np.divide(r28, r13, r28)
+        np.subtract(r3, r4, r4)
+        np.subtract(r4, r6, r6)
+        np.multiply(i_P_6, r6, r6)
+        np.multiply(i_x_9, r31, r31)
+        np.multiply(i_x_10, r1, r1)
+        np.subtract(r31, r1, r1)
+        np.subtract(r6, r1, r1)
+        np.divide(r1, i_P_4, r1)
+        np.multiply(s6, r1, r31)
+        np.add(i_x_11, r31, r31)
+        np.multiply(r28, r31, r28)
+        np.add(r19, r28, r28)
+        np.multiply(s6, r28, r19)
+        np.add(i_x_6, r19, r19)
+        np.cos(r19, r4)
+        np.multiply(r20, r26, r3)
+        np.multiply(r21, r31, r41)
+        np.subtract(r3, r41, r41)
+        np.multiply(s6, r41, r3)
+        np.add(i_x_7, r3, r3)
+        np.sin(r3, r42)
+        np.multiply(r4, r42, r43)
+        np.divide(r21, r13, r21)
+        np.multiply(r21, r26, r21)
+        np.divide(r20, r13, r13)
+        np.multiply(r13, r31, r13)
+        np.add(r21, r13, r13)
+        np.multiply(s6, r13, r21)
+        np.add(i_x_8, r21, r21)
+        np.cos(r21, r20)
+        np.multiply(r43, r20, r44)
+        np.sin(r19, r19)
+        np.sin(r21, r21)
+        np.multiply(r19, r21, r45)
+        np.add(r44, r45, r45)
+        np.multiply(r5, r45, r44)
+        np.cos(r3, r3)
+        np.multiply(r3, r20, r46)
+        np.subtract(r29, i_d_0, r29)
+        np.multiply(r46, r29, r47)
+        np.multiply(r3, r21, r48)
+        np.multiply(r5, r7, r49)
+        np.multiply(r33, r22, r33)
+        np.multiply(r37, r38, r37)
+        np.add(r33, r37, r37)
+        np.multiply(r7, r17, r7)
+        np.add(r37, r7, r7)
+        np.add(r49, r7, r7)
+        np.subtract(r34, r7, r7)
+        np.multiply(s6, r7, r49)
+        np.add(i_x_4, r49, r49)
+        np.subtract(r49, i_d_1, r37)
+        np.multiply(r48, r37, r33)
+        np.add(r47, r33, r33)
+        np.multiply(r5, r11, r47)
+        np.subtract(i_P_8, r47, r47)
+        np.multiply(r25, r22, r22)
+        np.multiply(r23, r38, r38)
+        np.subtract(r22, r38, r38)
+        np.multiply(r11, r17, r17)
+        np.subtract(r38, r17, r17)
+        np.add(r47, r17, r17)
+        np.add(r17, r32, r17)
+        np.multiply(s6, r17, r47)
+        np.add(i_x_5, r47, r47)
+        np.subtract(r47, i_d_2, r38)
+        np.multiply(r42, r38, r11)
+        np.subtract(r33, r11, r11)
+        np.multiply(i_d_3, r11, r11)
+        np.multiply(r46, r11, r46)
+        np.multiply(r19, r42, r33)
+        np.multiply(r33, r20, r22)
+        np.multiply(r4, r21, r23)
+        np.subtract(r22, r23, r23)
+        np.multiply(r23, r29, r22)
+        np.multiply(r33, r21, r25)
+        np.multiply(r4, r20, r50)
+        np.add(r25, r50, r50)
+        np.multiply(r50, r37, r25)
+        np.add(r22, r25, r25)
+        np.multiply(r19, r3, r22)
+        np.multiply(r22, r38, r51)
+        np.add(r25, r51, r51)
         np.multiply(i_d_3, r51, r51)
-        np.multiply(r19, r51, r19)
-        np.add(r46, r19, r19)
-        np.multiply(r45, r25, r25)
-        np.multiply(r43, r17, r17)
-        np.multiply(r15, r16, r16)
-        np.subtract(r17, r16, r16)
-        np.multiply(r16, r33, r33)
-        np.add(r25, r33, r33)
-        np.multiply(r39, r40, r25)
-        np.multiply(r25, r34, r34)
-        np.add(r33, r34, r34)
-        np.multiply(i_d_4, r34, r34)
-        np.multiply(r45, r34, r45)
-        np.add(r19, r45, r45)
+        np.multiply(r23, r51, r23)
+        np.add(r46, r23, r23)
+        np.multiply(r45, r29, r29)
+        np.multiply(r43, r21, r21)
+        np.multiply(r19, r20, r20)
+        np.subtract(r21, r20, r20)
+        np.multiply(r20, r37, r37)
+        np.add(r29, r37, r37)
+        np.multiply(r4, r3, r29)
+        np.multiply(r29, r38, r38)
+        np.add(r37, r38, r38)
+        np.multiply(i_d_4, r38, r38)
+        np.multiply(r45, r38, r45)
+        np.add(r23, r45, r45)
         np.add(r44, r45, r45)
         np.subtract(r0, r45, r45)
         np.multiply(i_P_10, r45, r44)
         np.add(i_x_3, r44, r44)
-        np.add(r4, r44, r4)
-        np.multiply(s3, r4, r4)
-        np.add(i_x_0, r4, o_x_next_0)
-        np.add(r31, r31, r31)
-        np.add(i_x_4, r31, r31)
+        np.add(r8, r44, r8)
+        np.multiply(s3, r8, r8)
+        np.add(i_x_0, r8, o_x_next_0)
+        np.add(r35, r35, r35)
+        np.add(i_x_4, r35, r35)
         np.add(r49, r49, r49)
-        np.add(r31, r49, r49)
-        np.multiply(r2, r16, r31)
-        np.multiply(r48, r7, r48)
+        np.add(r35, r49, r49)
+        np.multiply(r5, r20, r35)
+        np.multiply(r48, r11, r48)
         np.multiply(r50, r51, r50)
         np.add(r48, r50, r50)
-        np.multiply(r16, r34, r16)
-        np.add(r50, r16, r16)
-        np.add(r31, r16, r16)
-        np.subtract(r30, r16, r16)
-        np.multiply(i_P_10, r16, r31)
-        np.add(i_x_4, r31, r31)
-        np.add(r49, r31, r49)
+        np.multiply(r20, r38, r20)
+        np.add(r50, r20, r20)
+        np.add(r35, r20, r20)
+        np.subtract(r34, r20, r20)
+        np.multiply(i_P_10, r20, r35)
+        np.add(i_x_4, r35, r35)
+        np.add(r49, r35, r49)
         np.multiply(s3, r49, r49)
         np.add(i_x_1, r49, o_x_next_1)
-        np.add(r23, r23, r23)
-        np.add(i_x_5, r23, r23)
+        np.add(r27, r27, r27)
+        np.add(i_x_5, r27, r27)
         np.add(r47, r47, r47)
-        np.add(r23, r47, r47)
-        np.multiply(r2, r25, r23)
-        np.subtract(i_P_8, r23, r23)
-        np.multiply(r42, r7, r7)
-        np.multiply(r18, r51, r51)
-        np.subtract(r7, r51, r51)
-        np.multiply(r25, r34, r34)
-        np.subtract(r51, r34, r34)
-        np.add(r23, r34, r34)
-        np.add(r34, r28, r34)
-        np.multiply(i_P_10, r34, r23)
-        np.add(i_x_5, r23, r23)
-        np.add(r47, r23, r47)
+        np.add(r27, r47, r47)
+        np.multiply(r5, r29, r27)
+        np.subtract(i_P_8, r27, r27)
+        np.multiply(r42, r11, r11)
+        np.multiply(r22, r51, r51)
+        np.subtract(r11, r51, r51)
+        np.multiply(r29, r38, r38)
+        np.subtract(r51, r38, r38)
+        np.add(r27, r38, r38)
+        np.add(r38, r32, r38)
+        np.multiply(i_P_10, r38, r27)
+        np.add(i_x_5, r27, r27)
+        np.add(r47, r27, r47)
         np.multiply(s3, r47, r47)
         np.add(i_x_2, r47, r47)
         np.fmin(r47, 0.0, o_x_next_2)
         np.less_equal(0.0, r47, b0)
         np.logical_not(b0, b1)
-        np.add(r26, r26, r26)
-        np.add(r10, r26, r26)
+        np.add(r30, r30, r30)
+        np.add(r14, r30, r30)
         np.add(r45, r45, r45)
-        np.add(r26, r45, r45)
-        np.multiply(i_P_4, r27, r26)
-        np.multiply(r22, r26, r10)
-        np.multiply(i_P_3, r22, r47)
-        np.multiply(r27, r47, r51)
-        np.subtract(r10, r51, r51)
-        np.subtract(r20, r51, r51)
-        np.multiply(r22, r8, r10)
-        np.subtract(r51, r10, r10)
-        np.divide(r10, i_P_2, r10)
-        np.multiply(s6, r10, r51)
+        np.add(r30, r45, r45)
+        np.multiply(i_P_4, r31, r30)
+        np.multiply(r26, r30, r14)
+        np.multiply(i_P_3, r26, r47)
+        np.multiply(r31, r47, r51)
+        np.subtract(r14, r51, r51)
+        np.subtract(r24, r51, r51)
+        np.multiply(r26, r12, r14)
+        np.subtract(r51, r14, r14)
+        np.divide(r14, i_P_2, r14)
+        np.multiply(s6, r14, r51)
         np.add(i_x_9, r51, r51)
-        np.divide(r29, r40, r29)
-        np.multiply(i_P_2, r32, r25)
-        np.multiply(r27, r25, r27)
-        np.multiply(r32, r26, r26)
-        np.subtract(r27, r26, r26)
-        np.subtract(r35, r26, r26)
-        np.multiply(r32, r8, r27)
-        np.add(r26, r27, r27)
-        np.divide(r27, i_P_3, r27)
-        np.multiply(s6, r27, r26)
-        np.add(i_x_10, r26, r26)
-        np.multiply(r29, r26, r29)
-        np.add(r51, r29, r29)
-        np.divide(r43, r40, r43)
-        np.multiply(r32, r47, r47)
-        np.multiply(r22, r25, r25)
-        np.subtract(r47, r25, r25)
-        np.subtract(r1, r25, r25)
-        np.divide(r25, i_P_4, r25)
-        np.multiply(s6, r25, r47)
+        np.divide(r33, r3, r33)
+        np.multiply(i_P_2, r36, r29)
+        np.multiply(r31, r29, r31)
+        np.multiply(r36, r30, r30)
+        np.subtract(r31, r30, r30)
+        np.subtract(r2, r30, r30)
+        np.multiply(r36, r12, r31)
+        np.add(r30, r31, r31)
+        np.divide(r31, i_P_3, r31)
+        np.multiply(s6, r31, r30)
+        np.add(i_x_10, r30, r30)
+        np.multiply(r33, r30, r33)
+        np.add(r51, r33, r33)
+        np.divide(r43, r3, r43)
+        np.multiply(r36, r47, r47)
+        np.multiply(r26, r29, r29)
+        np.subtract(r47, r29, r29)
+        np.subtract(r6, r29, r29)
+        np.divide(r29, i_P_4, r29)
+        np.multiply(s6, r29, r47)
         np.add(i_x_11, r47, r47)
         np.multiply(r43, r47, r43)
-        np.add(r29, r43, r43)
-        np.multiply(i_P_10, r43, r29)
-        np.add(i_x_6, r29, r29)
-        np.cos(r29, r22)
-        np.multiply(r39, r26, r32)
-        np.multiply(r15, r47, r7)
-        np.subtract(r32, r7, r7)
-        np.multiply(i_P_10, r7, r32)
-        np.add(i_x_7, r32, r32)
-        np.sin(r32, r18)
-        np.multiply(r22, r18, r42)
-        np.divide(r15, r40, r15)
-        np.multiply(r15, r26, r15)
-        np.divide(r39, r40, r40)
-        np.multiply(r40, r47, r40)
-        np.add(r15, r40, r40)
-        np.multiply(i_P_10, r40, r15)
-        np.add(i_x_8, r15, r15)
-        np.cos(r15, r39)
-        np.multiply(r42, r39, r49)
-        np.sin(r29, r29)
-        np.sin(r15, r15)
-        np.multiply(r29, r15, r50)
+        np.add(r33, r43, r43)
+        np.multiply(i_P_10, r43, r33)
+        np.add(i_x_6, r33, r33)
+        np.cos(r33, r26)
+        np.multiply(r4, r30, r36)
+        np.multiply(r19, r47, r11)
+        np.subtract(r36, r11, r11)
+        np.multiply(i_P_10, r11, r36)
+        np.add(i_x_7, r36, r36)
+        np.sin(r36, r22)
+        np.multiply(r26, r22, r42)
+        np.divide(r19, r3, r19)
+        np.multiply(r19, r30, r19)
+        np.divide(r4, r3, r3)
+        np.multiply(r3, r47, r3)
+        np.add(r19, r3, r3)
+        np.multiply(i_P_10, r3, r19)
+        np.add(i_x_8, r19, r19)
+        np.cos(r19, r4)
+        np.multiply(r42, r4, r49)
+        np.sin(r33, r33)
+        np.sin(r19, r19)
+        np.multiply(r33, r19, r50)
         np.add(r49, r50, r50)
-        np.multiply(r2, r50, r49)
-        np.cos(r32, r32)
-        np.multiply(r32, r39, r48)
+        np.multiply(r5, r50, r49)
+        np.cos(r36, r36)
+        np.multiply(r36, r4, r48)
         np.subtract(r44, i_d_0, r44)
-        np.multiply(r48, r44, r4)
-        np.multiply(r32, r15, r19)
-        np.subtract(r31, i_d_1, r31)
-        np.multiply(r19, r31, r33)
-        np.add(r4, r33, r33)
-        np.subtract(r23, i_d_2, r23)
-        np.multiply(r18, r23, r4)
-        np.subtract(r33, r4, r4)
-        np.multiply(i_d_3, r4, r4)
-        np.multiply(r48, r4, r48)
-        np.multiply(r29, r18, r33)
-        np.multiply(r33, r39, r17)
-        np.multiply(r22, r15, r46)
-        np.subtract(r17, r46, r46)
-        np.multiply(r46, r44, r17)
-        np.multiply(r33, r15, r21)
-        np.multiply(r22, r39, r52)
-        np.add(r21, r52, r52)
-        np.multiply(r52, r31, r21)
-        np.add(r17, r21, r21)
-        np.multiply(r29, r32, r17)
-        np.multiply(r17, r23, r53)
-        np.add(r21, r53, r53)
+        np.multiply(r48, r44, r8)
+        np.multiply(r36, r19, r23)
+        np.subtract(r35, i_d_1, r35)
+        np.multiply(r23, r35, r37)
+        np.add(r8, r37, r37)
+        np.subtract(r27, i_d_2, r27)
+        np.multiply(r22, r27, r8)
+        np.subtract(r37, r8, r8)
+        np.multiply(i_d_3, r8, r8)
+        np.multiply(r48, r8, r48)
+        np.multiply(r33, r22, r37)
+        np.multiply(r37, r4, r21)
+        np.multiply(r26, r19, r46)
+        np.subtract(r21, r46, r46)
+        np.multiply(r46, r44, r21)
+        np.multiply(r37, r19, r25)
+        np.multiply(r26, r4, r52)
+        np.add(r25, r52, r52)
+        np.multiply(r52, r35, r25)
+        np.add(r21, r25, r25)
+        np.multiply(r33, r36, r21)
+        np.multiply(r21, r27, r53)
+        np.add(r25, r53, r53)
         np.multiply(i_d_3, r53, r53)
         np.multiply(r46, r53, r46)
         np.add(r48, r46, r46)
         np.multiply(r50, r44, r44)
-        np.multiply(r42, r15, r15)
-        np.multiply(r29, r39, r39)
-        np.subtract(r15, r39, r39)
-        np.multiply(r39, r31, r31)
-        np.add(r44, r31, r31)
-        np.multiply(r22, r32, r44)
-        np.multiply(r44, r23, r23)
-        np.add(r31, r23, r23)
-        np.multiply(i_d_4, r23, r23)
-        np.multiply(r50, r23, r50)
+        np.multiply(r42, r19, r19)
+        np.multiply(r33, r4, r4)
+        np.subtract(r19, r4, r4)
+        np.multiply(r4, r35, r35)
+        np.add(r44, r35, r35)
+        np.multiply(r26, r36, r44)
+        np.multiply(r44, r27, r27)
+        np.add(r35, r27, r27)
+        np.multiply(i_d_4, r27, r27)
+        np.multiply(r50, r27, r50)
         np.add(r46, r50, r50)
         np.add(r49, r50, r50)
         np.subtract(r0, r50, r50)
@@ -1653,153 +1689,153 @@ def plant_step(x, T, d, P):
         np.multiply(s3, r50, r50)
         np.add(i_x_3, r50, r50)
         np.copyto(o_x_next_3, np.where(b1, r50, 0.0))
-        np.add(r3, r3, r3)
-        np.add(r6, r3, r3)
-        np.add(r16, r16, r16)
-        np.add(r3, r16, r16)
-        np.multiply(r2, r39, r3)
-        np.multiply(r19, r4, r19)
+        np.add(r7, r7, r7)
+        np.add(r10, r7, r7)
+        np.add(r20, r20, r20)
+        np.add(r7, r20, r20)
+        np.multiply(r5, r4, r7)
+        np.multiply(r23, r8, r23)
         np.multiply(r52, r53, r52)
-        np.add(r19, r52, r52)
-        np.multiply(r39, r23, r39)
-        np.add(r52, r39, r39)
-        np.add(r3, r39, r39)
-        np.subtract(r30, r39, r39)
-        np.add(r16, r39, r39)
-        np.multiply(s3, r39, r39)
-        np.add(i_x_4, r39, r39)
-        np.copyto(o_x_next_4, np.where(b1, r39, 0.0))
-        np.add(r13, r13, r13)
-        np.add(r14, r13, r13)
-        np.add(r34, r34, r34)
-        np.add(r13, r34, r34)
-        np.multiply(r2, r44, r2)
-        np.subtract(i_P_8, r2, r2)
-        np.multiply(r18, r4, r4)
-        np.multiply(r17, r53, r53)
-        np.subtract(r4, r53, r53)
-        np.multiply(r44, r23, r23)
-        np.subtract(r53, r23, r23)
-        np.add(r2, r23, r23)
-        np.add(r23, r28, r28)
-        np.add(r34, r28, r28)
-        np.multiply(s3, r28, r28)
-        np.add(i_x_5, r28, r28)
-        np.fmin(r28, 0.0, r34)
-        r34 = np.where(b0, r34, 0.0)
-        r28 = np.where(b1, r28, 0.0)
-        np.add(r34, r28, o_x_next_5)
-        np.add(r24, r24, r24)
-        np.add(r5, r24, r24)
+        np.add(r23, r52, r52)
+        np.multiply(r4, r27, r4)
+        np.add(r52, r4, r4)
+        np.add(r7, r4, r4)
+        np.subtract(r34, r4, r4)
+        np.add(r20, r4, r4)
+        np.multiply(s3, r4, r4)
+        np.add(i_x_4, r4, r4)
+        np.copyto(o_x_next_4, np.where(b1, r4, 0.0))
+        np.add(r17, r17, r17)
+        np.add(r18, r17, r17)
+        np.add(r38, r38, r38)
+        np.add(r17, r38, r38)
+        np.multiply(r5, r44, r5)
+        np.subtract(i_P_8, r5, r5)
+        np.multiply(r22, r8, r8)
+        np.multiply(r21, r53, r53)
+        np.subtract(r8, r53, r53)
+        np.multiply(r44, r27, r27)
+        np.subtract(r53, r27, r27)
+        np.add(r5, r27, r27)
+        np.add(r27, r32, r32)
+        np.add(r38, r32, r32)
+        np.multiply(s3, r32, r32)
+        np.add(i_x_5, r32, r32)
+        np.fmin(r32, 0.0, r38)
+        r38 = np.where(b0, r38, 0.0)
+        r32 = np.where(b1, r32, 0.0)
+        np.add(r38, r32, o_x_next_5)
+        np.add(r28, r28, r28)
+        np.add(r9, r28, r28)
         np.add(r43, r43, r43)
-        np.add(r24, r43, r43)
-        np.multiply(i_P_4, r47, r24)
-        np.multiply(r26, r24, r5)
-        np.multiply(i_P_3, r26, r28)
-        np.multiply(r47, r28, r34)
-        np.subtract(r5, r34, r34)
-        np.subtract(r20, r34, r34)
-        np.multiply(r26, r8, r5)
-        np.subtract(r34, r5, r5)
-        np.divide(r5, i_P_2, r5)
-        np.multiply(i_P_10, r5, r34)
-        np.add(i_x_9, r34, r34)
-        np.divide(r33, r32, r33)
-        np.multiply(i_P_2, r51, r23)
-        np.multiply(r47, r23, r47)
-        np.multiply(r51, r24, r24)
-        np.subtract(r47, r24, r24)
-        np.subtract(r35, r24, r24)
-        np.multiply(r51, r8, r47)
-        np.add(r24, r47, r47)
-        np.divide(r47, i_P_3, r47)
-        np.multiply(i_P_10, r47, r24)
-        np.add(i_x_10, r24, r24)
-        np.multiply(r33, r24, r33)
-        np.add(r34, r33, r33)
-        np.divide(r42, r32, r42)
+        np.add(r28, r43, r43)
+        np.multiply(i_P_4, r47, r28)
+        np.multiply(r30, r28, r9)
+        np.multiply(i_P_3, r30, r32)
+        np.multiply(r47, r32, r38)
+        np.subtract(r9, r38, r38)
+        np.subtract(r24, r38, r38)
+        np.multiply(r30, r12, r9)
+        np.subtract(r38, r9, r9)
+        np.divide(r9, i_P_2, r9)
+        np.multiply(i_P_10, r9, r38)
+        np.add(i_x_9, r38, r38)
+        np.divide(r37, r36, r37)
+        np.multiply(i_P_2, r51, r27)
+        np.multiply(r47, r27, r47)
         np.multiply(r51, r28, r28)
-        np.multiply(r26, r23, r23)
-        np.subtract(r28, r23, r23)
-        np.subtract(r1, r23, r23)
-        np.divide(r23, i_P_4, r23)
-        np.multiply(i_P_10, r23, r28)
-        np.add(i_x_11, r28, r28)
-        np.multiply(r42, r28, r42)
-        np.add(r33, r42, r42)
+        np.subtract(r47, r28, r28)
+        np.subtract(r2, r28, r28)
+        np.multiply(r51, r12, r47)
+        np.add(r28, r47, r47)
+        np.divide(r47, i_P_3, r47)
+        np.multiply(i_P_10, r47, r28)
+        np.add(i_x_10, r28, r28)
+        np.multiply(r37, r28, r37)
+        np.add(r38, r37, r37)
+        np.divide(r42, r36, r42)
+        np.multiply(r51, r32, r32)
+        np.multiply(r30, r27, r27)
+        np.subtract(r32, r27, r27)
+        np.subtract(r6, r27, r27)
+        np.divide(r27, i_P_4, r27)
+        np.multiply(i_P_10, r27, r32)
+        np.add(i_x_11, r32, r32)
+        np.multiply(r42, r32, r42)
+        np.add(r37, r42, r42)
         np.add(r43, r42, r42)
         np.multiply(s3, r42, r42)
         np.add(i_x_6, r42, r42)
         np.copyto(o_x_next_6, np.where(b1, r42, 0.0))
         np.add(r41, r41, r41)
-        np.add(r12, r41, r41)
-        np.add(r7, r7, r7)
-        np.add(r41, r7, r7)
-        np.multiply(r22, r24, r41)
-        np.multiply(r29, r28, r12)
-        np.subtract(r41, r12, r12)
-        np.add(r7, r12, r12)
-        np.multiply(s3, r12, r12)
-        np.add(i_x_7, r12, r12)
-        np.copyto(o_x_next_7, np.where(b1, r12, 0.0))
+        np.add(r16, r41, r41)
+        np.add(r11, r11, r11)
+        np.add(r41, r11, r11)
+        np.multiply(r26, r28, r41)
+        np.multiply(r33, r32, r16)
+        np.subtract(r41, r16, r16)
+        np.add(r11, r16, r16)
+        np.multiply(s3, r16, r16)
+        np.add(i_x_7, r16, r16)
+        np.copyto(o_x_next_7, np.where(b1, r16, 0.0))
+        np.add(r13, r13, r13)
+        np.add(r15, r13, r13)
+        np.add(r3, r3, r3)
+        np.add(r13, r3, r3)
+        np.divide(r33, r36, r33)
+        np.multiply(r33, r28, r33)
+        np.divide(r26, r36, r36)
+        np.multiply(r36, r32, r36)
+        np.add(r33, r36, r36)
+        np.add(r3, r36, r36)
+        np.multiply(s3, r36, r36)
+        np.add(i_x_8, r36, o_x_next_8)
+        np.add(r14, r14, r14)
+        np.add(r40, r14, r14)
         np.add(r9, r9, r9)
-        np.add(r11, r9, r9)
-        np.add(r40, r40, r40)
-        np.add(r9, r40, r40)
-        np.divide(r29, r32, r29)
-        np.multiply(r29, r24, r29)
-        np.divide(r22, r32, r32)
-        np.multiply(r32, r28, r32)
-        np.add(r29, r32, r32)
-        np.add(r40, r32, r32)
-        np.multiply(s3, r32, r32)
-        np.add(i_x_8, r32, o_x_next_8)
-        np.add(r10, r10, r10)
-        np.add(r36, r10, r10)
-        np.add(r5, r5, r5)
-        np.add(r10, r5, r5)
-        np.multiply(i_P_4, r28, r10)
-        np.multiply(r24, r10, r36)
-        np.multiply(i_P_3, r24, r32)
-        np.multiply(r28, r32, r40)
-        np.subtract(r36, r40, r40)
-        np.subtract(r20, r40, r40)
-        np.multiply(r24, r8, r20)
-        np.subtract(r40, r20, r20)
-        np.divide(r20, i_P_2, r20)
-        np.add(r5, r20, r20)
-        np.multiply(s3, r20, r20)
-        np.add(i_x_9, r20, r20)
-        np.copyto(o_x_next_9, np.where(b1, r20, 0.0))
-        np.add(r27, r27, r27)
-        np.add(r38, r27, r27)
+        np.add(r14, r9, r9)
+        np.multiply(i_P_4, r32, r14)
+        np.multiply(r28, r14, r40)
+        np.multiply(i_P_3, r28, r36)
+        np.multiply(r32, r36, r3)
+        np.subtract(r40, r3, r3)
+        np.subtract(r24, r3, r3)
+        np.multiply(r28, r12, r24)
+        np.subtract(r3, r24, r24)
+        np.divide(r24, i_P_2, r24)
+        np.add(r9, r24, r24)
+        np.multiply(s3, r24, r24)
+        np.add(i_x_9, r24, r24)
+        np.copyto(o_x_next_9, np.where(b1, r24, 0.0))
+        np.add(r31, r31, r31)
+        np.add(r39, r31, r31)
         np.add(r47, r47, r47)
-        np.add(r27, r47, r47)
-        np.multiply(i_P_2, r34, r27)
-        np.multiply(r28, r27, r28)
-        np.multiply(r34, r10, r10)
-        np.subtract(r28, r10, r10)
-        np.subtract(r35, r10, r10)
-        np.multiply(r34, r8, r8)
-        np.add(r10, r8, r8)
-        np.divide(r8, i_P_3, r8)
-        np.add(r47, r8, r8)
-        np.multiply(s3, r8, r8)
-        np.add(i_x_10, r8, r8)
-        np.copyto(o_x_next_10, np.where(b1, r8, 0.0))
-        np.add(r25, r25, r25)
-        np.add(r37, r25, r25)
-        np.add(r23, r23, r23)
-        np.add(r25, r23, r23)
-        np.multiply(r34, r32, r32)
-        np.multiply(r24, r27, r27)
-        np.subtract(r32, r27, r27)
-        np.subtract(r1, r27, r27)
-        np.divide(r27, i_P_4, r27)
-        np.add(r23, r27, r27)
-        np.multiply(s3, r27, r27)
-        np.add(i_x_11, r27, r27)
-        np.copyto(o_x_next_11, np.where(b1, r27, 0.0))
+        np.add(r31, r47, r47)
+        np.multiply(i_P_2, r38, r31)
+        np.multiply(r32, r31, r32)
+        np.multiply(r38, r14, r14)
+        np.subtract(r32, r14, r14)
+        np.subtract(r2, r14, r14)
+        np.multiply(r38, r12, r12)
+        np.add(r14, r12, r12)
+        np.divide(r12, i_P_3, r12)
+        np.add(r47, r12, r12)
+        np.multiply(s3, r12, r12)
+        np.add(i_x_10, r12, r12)
+        np.copyto(o_x_next_10, np.where(b1, r12, 0.0))
+        np.add(r29, r29, r29)
+        np.add(r1, r29, r29)
+        np.add(r27, r27, r27)
+        np.add(r29, r27, r27)
+        np.multiply(r38, r36, r36)
+        np.multiply(r28, r31, r31)
+        np.subtract(r36, r31, r31)
+        np.subtract(r6, r31, r31)
+        np.divide(r31, i_P_4, r31)
+        np.add(r27, r31, r31)
+        np.multiply(s3, r31, r31)
+        np.add(i_x_11, r31, r31)
+        np.copyto(o_x_next_11, np.where(b1, r31, 0.0))
     return _o0.T
 
 
@@ -4873,7 +4909,7 @@ def _closed_loop_step_one(x, motors, ctrl_state, ref, gains, d, noise, lag, P):
         i_gains_0, i_gains_1, i_gains_2, i_gains_3, i_gains_4, i_gains_5, i_gains_6, i_gains_7,
         i_gains_8, i_gains_9, i_gains_10, i_gains_11,
     ) = gains
-    i_d_0, i_d_1, i_d_2, i_d_3, i_d_4, i_d_5, i_d_6, i_d_7, i_d_8 = d
+    i_d_0, i_d_1, i_d_2, i_d_3, i_d_4, i_d_5, i_d_6, i_d_7, i_d_8, i_d_9, i_d_10, i_d_11, i_d_12 = d
     (
         i_noise_0, i_noise_1, i_noise_2, i_noise_3, i_noise_4, i_noise_5, i_noise_6, i_noise_7,
         i_noise_8, i_noise_9, i_noise_10, i_noise_11,
@@ -5385,650 +5421,658 @@ def _closed_loop_step_one(x, motors, ctrl_state, ref, gains, d, noise, lag, P):
     w6 = w28 - i_motors_0
     w6 = i_lag_0 * w6
     w6 = i_motors_0 + w6
+    w12 = 1.0 - i_d_9
+    w12 = w6 * w12
     w91 = w72 * w91
     w91 = w89 + w91
-    w12 = abs(w91)
-    w12 = (1.0 if w12 < 1e+30 else 0.0)
-    w77 = (w91 if (w91 > 0.0 or 0.0 != 0.0) else 0.0)
-    w77 = (w77 if (w77 < i_P_5 or i_P_5 != i_P_5) else i_P_5)
-    w77 = (w77 if w12 != 0.0 else 0.0)
-    w5 = w77 - i_motors_1
-    w5 = i_lag_0 * w5
-    w5 = i_motors_1 + w5
-    w88 = w6 + w5
+    w77 = abs(w91)
+    w77 = (1.0 if w77 < 1e+30 else 0.0)
+    w5 = (w91 if (w91 > 0.0 or 0.0 != 0.0) else 0.0)
+    w5 = (w5 if (w5 < i_P_5 or i_P_5 != i_P_5) else i_P_5)
+    w5 = (w5 if w77 != 0.0 else 0.0)
+    w88 = w5 - i_motors_1
+    w88 = i_lag_0 * w88
+    w88 = i_motors_1 + w88
+    w80 = 1.0 - i_d_10
+    w80 = w88 * w80
+    w9 = w12 + w80
     w78 = w72 * w78
     w78 = w89 + w78
-    w80 = abs(w78)
-    w80 = (1.0 if w80 < 1e+30 else 0.0)
-    w9 = (w78 if (w78 > 0.0 or 0.0 != 0.0) else 0.0)
-    w9 = (w9 if (w9 < i_P_5 or i_P_5 != i_P_5) else i_P_5)
-    w9 = (w9 if w80 != 0.0 else 0.0)
-    w90 = w9 - i_motors_2
-    w90 = i_lag_0 * w90
-    w90 = i_motors_2 + w90
-    w56 = w88 + w90
+    w90 = abs(w78)
+    w90 = (1.0 if w90 < 1e+30 else 0.0)
+    w56 = (w78 if (w78 > 0.0 or 0.0 != 0.0) else 0.0)
+    w56 = (w56 if (w56 < i_P_5 or i_P_5 != i_P_5) else i_P_5)
+    w56 = (w56 if w90 != 0.0 else 0.0)
+    w62 = w56 - i_motors_2
+    w62 = i_lag_0 * w62
+    w62 = i_motors_2 + w62
+    w93 = 1.0 - i_d_11
+    w93 = w62 * w93
+    w94 = w9 + w93
     w83 = w72 * w83
     w83 = w89 - w83
-    w62 = abs(w83)
-    w62 = (1.0 if w62 < 1e+30 else 0.0)
-    w93 = (w83 if (w83 > 0.0 or 0.0 != 0.0) else 0.0)
-    w93 = (w93 if (w93 < i_P_5 or i_P_5 != i_P_5) else i_P_5)
-    w93 = (w93 if w62 != 0.0 else 0.0)
-    w94 = w93 - i_motors_3
-    w94 = i_lag_0 * w94
-    w94 = i_motors_3 + w94
-    w56 = w56 + w94
-    w56 = w56 / i_P_0
-    w95 = _m.cos(i_x_6)
-    w96 = _m.sin(i_x_7)
-    w97 = w95 * w96
-    w98 = _m.cos(i_x_8)
-    w99 = w97 * w98
-    w100 = _m.sin(i_x_6)
-    w101 = _m.sin(i_x_8)
-    w102 = w100 * w101
-    w102 = w99 + w102
-    w99 = w56 * w102
-    w103 = _m.cos(i_x_7)
-    w104 = w103 * w98
-    w105 = i_x_3 - i_d_0
+    w95 = abs(w83)
+    w95 = (1.0 if w95 < 1e+30 else 0.0)
+    w96 = (w83 if (w83 > 0.0 or 0.0 != 0.0) else 0.0)
+    w96 = (w96 if (w96 < i_P_5 or i_P_5 != i_P_5) else i_P_5)
+    w96 = (w96 if w95 != 0.0 else 0.0)
+    w97 = w96 - i_motors_3
+    w97 = i_lag_0 * w97
+    w97 = i_motors_3 + w97
+    w98 = 1.0 - i_d_12
+    w98 = w97 * w98
+    w94 = w94 + w98
+    w94 = w94 / i_P_0
+    w99 = _m.cos(i_x_6)
+    w100 = _m.sin(i_x_7)
+    w101 = w99 * w100
+    w102 = _m.cos(i_x_8)
+    w103 = w101 * w102
+    w104 = _m.sin(i_x_6)
+    w105 = _m.sin(i_x_8)
     w106 = w104 * w105
-    w107 = w103 * w101
-    w108 = i_x_4 - i_d_1
-    w109 = w107 * w108
-    w109 = w106 + w109
-    w106 = i_x_5 - i_d_2
-    w110 = w96 * w106
-    w110 = w109 - w110
-    w110 = i_d_3 * w110
-    w104 = w104 * w110
-    w109 = w100 * w96
-    w111 = w109 * w98
-    w112 = w95 * w101
-    w112 = w111 - w112
-    w111 = w112 * w105
-    w113 = w109 * w101
-    w114 = w95 * w98
-    w114 = w113 + w114
-    w113 = w114 * w108
-    w113 = w111 + w113
-    w111 = w100 * w103
-    w115 = w111 * w106
-    w115 = w113 + w115
-    w115 = i_d_3 * w115
-    w112 = w112 * w115
-    w112 = w104 + w112
-    w105 = w102 * w105
-    w101 = w97 * w101
-    w98 = w100 * w98
-    w98 = w101 - w98
-    w108 = w98 * w108
-    w108 = w105 + w108
-    w105 = w95 * w103
-    w106 = w105 * w106
-    w106 = w108 + w106
-    w106 = i_d_4 * w106
-    w102 = w102 * w106
-    w102 = w112 + w102
-    w102 = w99 + w102
-    w102 = w2 - w102
-    w99 = w1 * w102
-    w99 = i_x_3 + w99
-    w112 = w99 + w99
-    w112 = i_x_3 + w112
-    w109 = w109 / w103
-    w109 = w109 * i_x_10
-    w109 = i_x_9 + w109
-    w97 = w97 / w103
-    w97 = w97 * i_x_11
-    w97 = w109 + w97
-    w109 = w1 * w97
-    w109 = i_x_6 + w109
-    w108 = _m.cos(w109)
-    w101 = w95 * i_x_10
-    w104 = w100 * i_x_11
-    w104 = w101 - w104
-    w101 = w1 * w104
-    w101 = i_x_7 + w101
-    w113 = _m.sin(w101)
-    w116 = w108 * w113
-    w100 = w100 / w103
-    w100 = w100 * i_x_10
-    w103 = w95 / w103
-    w103 = w103 * i_x_11
-    w103 = w100 + w103
-    w100 = w1 * w103
-    w100 = i_x_8 + w100
-    w95 = _m.cos(w100)
-    w117 = w116 * w95
-    w109 = _m.sin(w109)
-    w100 = _m.sin(w100)
-    w118 = w109 * w100
-    w118 = w117 + w118
-    w117 = w56 * w118
-    w101 = _m.cos(w101)
-    w119 = w101 * w95
-    w99 = w99 - i_d_0
-    w120 = w119 * w99
-    w121 = w101 * w100
-    w122 = i_d_7 / i_P_0
-    w123 = w56 * w98
-    w107 = w107 * w110
-    w114 = w114 * w115
-    w114 = w107 + w114
-    w98 = w98 * w106
-    w98 = w114 + w98
-    w98 = w123 + w98
-    w98 = w122 - w98
-    w123 = w1 * w98
-    w123 = i_x_4 + w123
-    w114 = w123 - i_d_1
-    w107 = w121 * w114
-    w107 = w120 + w107
-    w120 = w56 * w105
-    w120 = i_P_8 - w120
-    w110 = w96 * w110
-    w115 = w111 * w115
-    w115 = w110 - w115
-    w106 = w105 * w106
-    w106 = w115 - w106
-    w106 = w120 + w106
-    w120 = i_d_8 / i_P_0
-    w106 = w106 + w120
-    w115 = w1 * w106
-    w115 = i_x_5 + w115
-    w105 = w115 - i_d_2
-    w110 = w113 * w105
-    w110 = w107 - w110
-    w110 = i_d_3 * w110
-    w119 = w119 * w110
-    w107 = w109 * w113
-    w111 = w107 * w95
-    w96 = w108 * w100
-    w96 = w111 - w96
-    w111 = w96 * w99
-    w124 = w107 * w100
-    w125 = w108 * w95
-    w125 = w124 + w125
-    w124 = w125 * w114
-    w124 = w111 + w124
-    w111 = w109 * w101
-    w126 = w111 * w105
-    w126 = w124 + w126
-    w126 = i_d_3 * w126
-    w96 = w96 * w126
-    w96 = w119 + w96
-    w99 = w118 * w99
-    w100 = w116 * w100
-    w95 = w109 * w95
-    w95 = w100 - w95
-    w114 = w95 * w114
-    w114 = w99 + w114
-    w99 = w108 * w101
-    w105 = w99 * w105
-    w105 = w114 + w105
-    w105 = i_d_4 * w105
-    w118 = w118 * w105
-    w118 = w96 + w118
-    w118 = w117 + w118
-    w118 = w2 - w118
-    w117 = w1 * w118
-    w117 = i_x_3 + w117
-    w96 = w117 + w117
-    w96 = w112 + w96
-    w112 = 0.7071067811865476 * i_P_1
-    w114 = w5 + w90
-    w114 = w114 - w6
-    w114 = w114 - w94
-    w114 = w112 * w114
-    w100 = i_P_4 * i_x_11
-    w119 = i_x_10 * w100
-    w124 = i_P_3 * i_x_10
-    w127 = i_x_11 * w124
-    w127 = w119 - w127
-    w127 = w114 - w127
-    w119 = (w90 if (w90 > 0.0 or 0.0 != 0.0) else 0.0)
-    w119 = w119 / i_P_7
-    w119 = w119 + 1e-06
-    w119 = _m.sqrt(w119)
-    w128 = (w6 if (w6 > 0.0 or 0.0 != 0.0) else 0.0)
-    w128 = w128 / i_P_7
-    w128 = w128 + 1e-06
-    w128 = _m.sqrt(w128)
-    w129 = (w5 if (w5 > 0.0 or 0.0 != 0.0) else 0.0)
-    w129 = w129 / i_P_7
-    w129 = w129 + 1e-06
-    w129 = _m.sqrt(w129)
-    w129 = w128 + w129
-    w129 = w119 - w129
-    w119 = (w94 if (w94 > 0.0 or 0.0 != 0.0) else 0.0)
-    w119 = w119 / i_P_7
-    w119 = w119 + 1e-06
-    w119 = _m.sqrt(w119)
-    w119 = w129 + w119
-    w119 = i_d_5 * w119
-    w129 = i_x_10 * w119
-    w129 = w127 - w129
-    w129 = w129 / i_P_2
-    w127 = w1 * w129
-    w127 = i_x_9 + w127
-    w107 = w107 / w101
-    w128 = w6 + w90
-    w128 = w128 - w5
-    w128 = w128 - w94
-    w128 = w112 * w128
-    w112 = i_P_2 * i_x_9
-    w130 = i_x_11 * w112
-    w100 = i_x_9 * w100
-    w100 = w130 - w100
-    w100 = w128 - w100
-    w130 = i_x_9 * w119
-    w130 = w100 + w130
-    w130 = w130 / i_P_3
-    w100 = w1 * w130
-    w100 = i_x_10 + w100
-    w107 = w107 * w100
-    w107 = w127 + w107
-    w116 = w116 / w101
-    w88 = w88 - w90
-    w88 = w88 - w94
-    w88 = i_P_6 * w88
-    w124 = i_x_9 * w124
-    w112 = i_x_10 * w112
-    w112 = w124 - w112
-    w112 = w88 - w112
-    w112 = w112 / i_P_4
-    w124 = w1 * w112
-    w124 = i_x_11 + w124
-    w116 = w116 * w124
-    w116 = w107 + w116
-    w107 = w1 * w116
-    w107 = i_x_6 + w107
-    w131 = _m.cos(w107)
-    w132 = w108 * w100
-    w133 = w109 * w124
-    w133 = w132 - w133
-    w132 = w1 * w133
-    w132 = i_x_7 + w132
-    w134 = _m.sin(w132)
-    w135 = w131 * w134
-    w109 = w109 / w101
-    w109 = w109 * w100
-    w101 = w108 / w101
-    w101 = w101 * w124
-    w101 = w109 + w101
-    w109 = w1 * w101
-    w109 = i_x_8 + w109
-    w108 = _m.cos(w109)
-    w136 = w135 * w108
-    w107 = _m.sin(w107)
-    w109 = _m.sin(w109)
-    w137 = w107 * w109
-    w137 = w136 + w137
-    w136 = w56 * w137
-    w132 = _m.cos(w132)
-    w138 = w132 * w108
-    w117 = w117 - i_d_0
-    w139 = w138 * w117
-    w140 = w132 * w109
-    w141 = w56 * w95
-    w121 = w121 * w110
-    w125 = w125 * w126
-    w125 = w121 + w125
-    w95 = w95 * w105
-    w95 = w125 + w95
-    w95 = w141 + w95
-    w95 = w122 - w95
-    w141 = w1 * w95
-    w141 = i_x_4 + w141
-    w125 = w141 - i_d_1
-    w121 = w140 * w125
-    w121 = w139 + w121
-    w139 = w56 * w99
-    w139 = i_P_8 - w139
-    w110 = w113 * w110
-    w126 = w111 * w126
-    w126 = w110 - w126
-    w105 = w99 * w105
-    w105 = w126 - w105
-    w105 = w139 + w105
-    w105 = w105 + w120
-    w139 = w1 * w105
-    w139 = i_x_5 + w139
-    w126 = w139 - i_d_2
-    w99 = w134 * w126
-    w99 = w121 - w99
-    w99 = i_d_3 * w99
-    w138 = w138 * w99
-    w121 = w107 * w134
-    w110 = w121 * w108
-    w111 = w131 * w109
-    w111 = w110 - w111
-    w110 = w111 * w117
-    w113 = w121 * w109
-    w142 = w131 * w108
-    w142 = w113 + w142
-    w113 = w142 * w125
+    w106 = w103 + w106
+    w103 = w94 * w106
+    w107 = _m.cos(i_x_7)
+    w108 = w107 * w102
+    w109 = i_x_3 - i_d_0
+    w110 = w108 * w109
+    w111 = w107 * w105
+    w112 = i_x_4 - i_d_1
+    w113 = w111 * w112
     w113 = w110 + w113
-    w110 = w107 * w132
-    w143 = w110 * w126
-    w143 = w113 + w143
+    w110 = i_x_5 - i_d_2
+    w114 = w100 * w110
+    w114 = w113 - w114
+    w114 = i_d_3 * w114
+    w108 = w108 * w114
+    w113 = w104 * w100
+    w115 = w113 * w102
+    w116 = w99 * w105
+    w116 = w115 - w116
+    w115 = w116 * w109
+    w117 = w113 * w105
+    w118 = w99 * w102
+    w118 = w117 + w118
+    w117 = w118 * w112
+    w117 = w115 + w117
+    w115 = w104 * w107
+    w119 = w115 * w110
+    w119 = w117 + w119
+    w119 = i_d_3 * w119
+    w116 = w116 * w119
+    w116 = w108 + w116
+    w109 = w106 * w109
+    w105 = w101 * w105
+    w102 = w104 * w102
+    w102 = w105 - w102
+    w112 = w102 * w112
+    w112 = w109 + w112
+    w109 = w99 * w107
+    w110 = w109 * w110
+    w110 = w112 + w110
+    w110 = i_d_4 * w110
+    w106 = w106 * w110
+    w106 = w116 + w106
+    w106 = w103 + w106
+    w106 = w2 - w106
+    w103 = w1 * w106
+    w103 = i_x_3 + w103
+    w116 = w103 + w103
+    w116 = i_x_3 + w116
+    w113 = w113 / w107
+    w113 = w113 * i_x_10
+    w113 = i_x_9 + w113
+    w101 = w101 / w107
+    w101 = w101 * i_x_11
+    w101 = w113 + w101
+    w113 = w1 * w101
+    w113 = i_x_6 + w113
+    w112 = _m.cos(w113)
+    w105 = w99 * i_x_10
+    w108 = w104 * i_x_11
+    w108 = w105 - w108
+    w105 = w1 * w108
+    w105 = i_x_7 + w105
+    w117 = _m.sin(w105)
+    w120 = w112 * w117
+    w104 = w104 / w107
+    w104 = w104 * i_x_10
+    w107 = w99 / w107
+    w107 = w107 * i_x_11
+    w107 = w104 + w107
+    w104 = w1 * w107
+    w104 = i_x_8 + w104
+    w99 = _m.cos(w104)
+    w121 = w120 * w99
+    w113 = _m.sin(w113)
+    w104 = _m.sin(w104)
+    w122 = w113 * w104
+    w122 = w121 + w122
+    w121 = w94 * w122
+    w105 = _m.cos(w105)
+    w123 = w105 * w99
+    w103 = w103 - i_d_0
+    w124 = w123 * w103
+    w125 = w105 * w104
+    w126 = i_d_7 / i_P_0
+    w127 = w94 * w102
+    w111 = w111 * w114
+    w118 = w118 * w119
+    w118 = w111 + w118
+    w102 = w102 * w110
+    w102 = w118 + w102
+    w102 = w127 + w102
+    w102 = w126 - w102
+    w127 = w1 * w102
+    w127 = i_x_4 + w127
+    w118 = w127 - i_d_1
+    w111 = w125 * w118
+    w111 = w124 + w111
+    w124 = w94 * w109
+    w124 = i_P_8 - w124
+    w114 = w100 * w114
+    w119 = w115 * w119
+    w119 = w114 - w119
+    w110 = w109 * w110
+    w110 = w119 - w110
+    w110 = w124 + w110
+    w124 = i_d_8 / i_P_0
+    w110 = w110 + w124
+    w119 = w1 * w110
+    w119 = i_x_5 + w119
+    w109 = w119 - i_d_2
+    w114 = w117 * w109
+    w114 = w111 - w114
+    w114 = i_d_3 * w114
+    w123 = w123 * w114
+    w111 = w113 * w117
+    w115 = w111 * w99
+    w100 = w112 * w104
+    w100 = w115 - w100
+    w115 = w100 * w103
+    w128 = w111 * w104
+    w129 = w112 * w99
+    w129 = w128 + w129
+    w128 = w129 * w118
+    w128 = w115 + w128
+    w115 = w113 * w105
+    w130 = w115 * w109
+    w130 = w128 + w130
+    w130 = i_d_3 * w130
+    w100 = w100 * w130
+    w100 = w123 + w100
+    w103 = w122 * w103
+    w104 = w120 * w104
+    w99 = w113 * w99
+    w99 = w104 - w99
+    w118 = w99 * w118
+    w118 = w103 + w118
+    w103 = w112 * w105
+    w109 = w103 * w109
+    w109 = w118 + w109
+    w109 = i_d_4 * w109
+    w122 = w122 * w109
+    w122 = w100 + w122
+    w122 = w121 + w122
+    w122 = w2 - w122
+    w121 = w1 * w122
+    w121 = i_x_3 + w121
+    w100 = w121 + w121
+    w100 = w116 + w100
+    w116 = 0.7071067811865476 * i_P_1
+    w118 = w80 + w93
+    w118 = w118 - w12
+    w118 = w118 - w98
+    w118 = w116 * w118
+    w104 = i_P_4 * i_x_11
+    w123 = i_x_10 * w104
+    w128 = i_P_3 * i_x_10
+    w131 = i_x_11 * w128
+    w131 = w123 - w131
+    w131 = w118 - w131
+    w123 = (w93 if (w93 > 0.0 or 0.0 != 0.0) else 0.0)
+    w123 = w123 / i_P_7
+    w123 = w123 + 1e-06
+    w123 = _m.sqrt(w123)
+    w132 = (w12 if (w12 > 0.0 or 0.0 != 0.0) else 0.0)
+    w132 = w132 / i_P_7
+    w132 = w132 + 1e-06
+    w132 = _m.sqrt(w132)
+    w133 = (w80 if (w80 > 0.0 or 0.0 != 0.0) else 0.0)
+    w133 = w133 / i_P_7
+    w133 = w133 + 1e-06
+    w133 = _m.sqrt(w133)
+    w133 = w132 + w133
+    w133 = w123 - w133
+    w123 = (w98 if (w98 > 0.0 or 0.0 != 0.0) else 0.0)
+    w123 = w123 / i_P_7
+    w123 = w123 + 1e-06
+    w123 = _m.sqrt(w123)
+    w123 = w133 + w123
+    w123 = i_d_5 * w123
+    w133 = i_x_10 * w123
+    w133 = w131 - w133
+    w133 = w133 / i_P_2
+    w131 = w1 * w133
+    w131 = i_x_9 + w131
+    w111 = w111 / w105
+    w12 = w12 + w93
+    w80 = w12 - w80
+    w80 = w80 - w98
+    w80 = w116 * w80
+    w116 = i_P_2 * i_x_9
+    w12 = i_x_11 * w116
+    w104 = i_x_9 * w104
+    w104 = w12 - w104
+    w104 = w80 - w104
+    w12 = i_x_9 * w123
+    w12 = w104 + w12
+    w12 = w12 / i_P_3
+    w104 = w1 * w12
+    w104 = i_x_10 + w104
+    w111 = w111 * w104
+    w111 = w131 + w111
+    w120 = w120 / w105
+    w93 = w9 - w93
+    w98 = w93 - w98
+    w98 = i_P_6 * w98
+    w128 = i_x_9 * w128
+    w116 = i_x_10 * w116
+    w116 = w128 - w116
+    w116 = w98 - w116
+    w116 = w116 / i_P_4
+    w128 = w1 * w116
+    w128 = i_x_11 + w128
+    w120 = w120 * w128
+    w120 = w111 + w120
+    w111 = w1 * w120
+    w111 = i_x_6 + w111
+    w93 = _m.cos(w111)
+    w9 = w112 * w104
+    w132 = w113 * w128
+    w132 = w9 - w132
+    w9 = w1 * w132
+    w9 = i_x_7 + w9
+    w134 = _m.sin(w9)
+    w135 = w93 * w134
+    w113 = w113 / w105
+    w113 = w113 * w104
+    w105 = w112 / w105
+    w105 = w105 * w128
+    w105 = w113 + w105
+    w113 = w1 * w105
+    w113 = i_x_8 + w113
+    w112 = _m.cos(w113)
+    w136 = w135 * w112
+    w111 = _m.sin(w111)
+    w113 = _m.sin(w113)
+    w137 = w111 * w113
+    w137 = w136 + w137
+    w136 = w94 * w137
+    w9 = _m.cos(w9)
+    w138 = w9 * w112
+    w121 = w121 - i_d_0
+    w139 = w138 * w121
+    w140 = w9 * w113
+    w141 = w94 * w99
+    w125 = w125 * w114
+    w129 = w129 * w130
+    w129 = w125 + w129
+    w99 = w99 * w109
+    w99 = w129 + w99
+    w99 = w141 + w99
+    w99 = w126 - w99
+    w141 = w1 * w99
+    w141 = i_x_4 + w141
+    w129 = w141 - i_d_1
+    w125 = w140 * w129
+    w125 = w139 + w125
+    w139 = w94 * w103
+    w139 = i_P_8 - w139
+    w114 = w117 * w114
+    w130 = w115 * w130
+    w130 = w114 - w130
+    w109 = w103 * w109
+    w109 = w130 - w109
+    w109 = w139 + w109
+    w109 = w109 + w124
+    w139 = w1 * w109
+    w139 = i_x_5 + w139
+    w130 = w139 - i_d_2
+    w103 = w134 * w130
+    w103 = w125 - w103
+    w103 = i_d_3 * w103
+    w138 = w138 * w103
+    w125 = w111 * w134
+    w114 = w125 * w112
+    w115 = w93 * w113
+    w115 = w114 - w115
+    w114 = w115 * w121
+    w117 = w125 * w113
+    w142 = w93 * w112
+    w142 = w117 + w142
+    w117 = w142 * w129
+    w117 = w114 + w117
+    w114 = w111 * w9
+    w143 = w114 * w130
+    w143 = w117 + w143
     w143 = i_d_3 * w143
-    w111 = w111 * w143
-    w111 = w138 + w111
-    w117 = w137 * w117
-    w109 = w135 * w109
-    w108 = w107 * w108
-    w108 = w109 - w108
-    w125 = w108 * w125
-    w125 = w117 + w125
-    w117 = w131 * w132
-    w126 = w117 * w126
-    w126 = w125 + w126
-    w126 = i_d_4 * w126
-    w137 = w137 * w126
-    w137 = w111 + w137
+    w115 = w115 * w143
+    w115 = w138 + w115
+    w121 = w137 * w121
+    w113 = w135 * w113
+    w112 = w111 * w112
+    w112 = w113 - w112
+    w129 = w112 * w129
+    w129 = w121 + w129
+    w121 = w93 * w9
+    w130 = w121 * w130
+    w130 = w129 + w130
+    w130 = i_d_4 * w130
+    w137 = w137 * w130
+    w137 = w115 + w137
     w137 = w136 + w137
     w137 = w2 - w137
     w136 = i_P_10 * w137
     w136 = i_x_3 + w136
-    w96 = w96 + w136
-    w96 = w0 * w96
-    w96 = i_x_0 + w96
-    w123 = w123 + w123
-    w123 = i_x_4 + w123
+    w100 = w100 + w136
+    w100 = w0 * w100
+    w100 = i_x_0 + w100
+    w127 = w127 + w127
+    w127 = i_x_4 + w127
     w141 = w141 + w141
-    w141 = w123 + w141
-    w123 = w56 * w108
-    w140 = w140 * w99
+    w141 = w127 + w141
+    w127 = w94 * w112
+    w140 = w140 * w103
     w142 = w142 * w143
     w142 = w140 + w142
-    w108 = w108 * w126
-    w108 = w142 + w108
-    w108 = w123 + w108
-    w108 = w122 - w108
-    w123 = i_P_10 * w108
-    w123 = i_x_4 + w123
-    w141 = w141 + w123
+    w112 = w112 * w130
+    w112 = w142 + w112
+    w112 = w127 + w112
+    w112 = w126 - w112
+    w127 = i_P_10 * w112
+    w127 = i_x_4 + w127
+    w141 = w141 + w127
     w141 = w0 * w141
     w141 = i_x_1 + w141
-    w115 = w115 + w115
-    w115 = i_x_5 + w115
+    w119 = w119 + w119
+    w119 = i_x_5 + w119
     w139 = w139 + w139
-    w139 = w115 + w139
-    w115 = w56 * w117
-    w115 = i_P_8 - w115
-    w99 = w134 * w99
-    w143 = w110 * w143
-    w143 = w99 - w143
-    w126 = w117 * w126
-    w126 = w143 - w126
-    w126 = w115 + w126
-    w126 = w126 + w120
-    w115 = i_P_10 * w126
-    w115 = i_x_5 + w115
-    w139 = w139 + w115
+    w139 = w119 + w139
+    w119 = w94 * w121
+    w119 = i_P_8 - w119
+    w103 = w134 * w103
+    w143 = w114 * w143
+    w143 = w103 - w143
+    w130 = w121 * w130
+    w130 = w143 - w130
+    w130 = w119 + w130
+    w130 = w130 + w124
+    w119 = i_P_10 * w130
+    w119 = i_x_5 + w119
+    w139 = w139 + w119
     w139 = w0 * w139
     w139 = i_x_2 + w139
     w143 = (w139 if (w139 < 0.0 or 0.0 != 0.0) else 0.0)
     w139 = (1.0 if 0.0 <= w139 else 0.0)
-    w117 = (1.0 if w139 == 0.0 else 0.0)
-    w118 = w118 + w118
-    w118 = w102 + w118
+    w121 = (1.0 if w139 == 0.0 else 0.0)
+    w122 = w122 + w122
+    w122 = w106 + w122
     w137 = w137 + w137
-    w137 = w118 + w137
-    w118 = i_P_4 * w124
-    w102 = w100 * w118
-    w99 = i_P_3 * w100
-    w110 = w124 * w99
-    w110 = w102 - w110
-    w110 = w114 - w110
-    w102 = w100 * w119
-    w102 = w110 - w102
-    w102 = w102 / i_P_2
-    w110 = w1 * w102
-    w110 = i_x_9 + w110
-    w121 = w121 / w132
-    w134 = i_P_2 * w127
-    w124 = w124 * w134
-    w118 = w127 * w118
-    w118 = w124 - w118
-    w118 = w128 - w118
-    w124 = w127 * w119
-    w124 = w118 + w124
-    w124 = w124 / i_P_3
-    w118 = w1 * w124
-    w118 = i_x_10 + w118
-    w121 = w121 * w118
-    w121 = w110 + w121
-    w135 = w135 / w132
-    w99 = w127 * w99
-    w134 = w100 * w134
-    w134 = w99 - w134
-    w134 = w88 - w134
+    w137 = w122 + w137
+    w122 = i_P_4 * w128
+    w106 = w104 * w122
+    w103 = i_P_3 * w104
+    w114 = w128 * w103
+    w114 = w106 - w114
+    w114 = w118 - w114
+    w106 = w104 * w123
+    w106 = w114 - w106
+    w106 = w106 / i_P_2
+    w114 = w1 * w106
+    w114 = i_x_9 + w114
+    w125 = w125 / w9
+    w134 = i_P_2 * w131
+    w128 = w128 * w134
+    w122 = w131 * w122
+    w122 = w128 - w122
+    w122 = w80 - w122
+    w128 = w131 * w123
+    w128 = w122 + w128
+    w128 = w128 / i_P_3
+    w122 = w1 * w128
+    w122 = i_x_10 + w122
+    w125 = w125 * w122
+    w125 = w114 + w125
+    w135 = w135 / w9
+    w103 = w131 * w103
+    w134 = w104 * w134
+    w134 = w103 - w134
+    w134 = w98 - w134
     w134 = w134 / i_P_4
     w1 = w1 * w134
     w1 = i_x_11 + w1
     w135 = w135 * w1
-    w135 = w121 + w135
-    w121 = i_P_10 * w135
-    w121 = i_x_6 + w121
-    w99 = _m.cos(w121)
-    w100 = w131 * w118
-    w127 = w107 * w1
-    w127 = w100 - w127
-    w100 = i_P_10 * w127
-    w100 = i_x_7 + w100
-    w142 = _m.sin(w100)
-    w140 = w99 * w142
-    w107 = w107 / w132
-    w107 = w107 * w118
-    w132 = w131 / w132
-    w132 = w132 * w1
-    w132 = w107 + w132
-    w107 = i_P_10 * w132
-    w107 = i_x_8 + w107
-    w131 = _m.cos(w107)
-    w111 = w140 * w131
-    w121 = _m.sin(w121)
-    w107 = _m.sin(w107)
-    w125 = w121 * w107
-    w125 = w111 + w125
-    w111 = w56 * w125
-    w100 = _m.cos(w100)
-    w109 = w100 * w131
+    w135 = w125 + w135
+    w125 = i_P_10 * w135
+    w125 = i_x_6 + w125
+    w103 = _m.cos(w125)
+    w104 = w93 * w122
+    w131 = w111 * w1
+    w131 = w104 - w131
+    w104 = i_P_10 * w131
+    w104 = i_x_7 + w104
+    w142 = _m.sin(w104)
+    w140 = w103 * w142
+    w111 = w111 / w9
+    w111 = w111 * w122
+    w9 = w93 / w9
+    w9 = w9 * w1
+    w9 = w111 + w9
+    w111 = i_P_10 * w9
+    w111 = i_x_8 + w111
+    w93 = _m.cos(w111)
+    w115 = w140 * w93
+    w125 = _m.sin(w125)
+    w111 = _m.sin(w111)
+    w129 = w125 * w111
+    w129 = w115 + w129
+    w115 = w94 * w129
+    w104 = _m.cos(w104)
+    w113 = w104 * w93
     w136 = w136 - i_d_0
-    w138 = w109 * w136
-    w113 = w100 * w107
-    w123 = w123 - i_d_1
-    w144 = w113 * w123
+    w138 = w113 * w136
+    w117 = w104 * w111
+    w127 = w127 - i_d_1
+    w144 = w117 * w127
     w144 = w138 + w144
-    w115 = w115 - i_d_2
-    w138 = w142 * w115
+    w119 = w119 - i_d_2
+    w138 = w142 * w119
     w138 = w144 - w138
     w138 = i_d_3 * w138
-    w109 = w109 * w138
-    w144 = w121 * w142
-    w145 = w144 * w131
-    w146 = w99 * w107
+    w113 = w113 * w138
+    w144 = w125 * w142
+    w145 = w144 * w93
+    w146 = w103 * w111
     w146 = w145 - w146
     w145 = w146 * w136
-    w147 = w144 * w107
-    w148 = w99 * w131
+    w147 = w144 * w111
+    w148 = w103 * w93
     w148 = w147 + w148
-    w147 = w148 * w123
+    w147 = w148 * w127
     w147 = w145 + w147
-    w145 = w121 * w100
-    w149 = w145 * w115
+    w145 = w125 * w104
+    w149 = w145 * w119
     w149 = w147 + w149
     w149 = i_d_3 * w149
     w146 = w146 * w149
-    w146 = w109 + w146
-    w136 = w125 * w136
-    w107 = w140 * w107
-    w131 = w121 * w131
-    w131 = w107 - w131
-    w123 = w131 * w123
-    w123 = w136 + w123
-    w136 = w99 * w100
-    w115 = w136 * w115
-    w115 = w123 + w115
-    w115 = i_d_4 * w115
-    w125 = w125 * w115
-    w125 = w146 + w125
-    w125 = w111 + w125
-    w125 = w2 - w125
-    w125 = w137 + w125
-    w125 = w0 * w125
-    w125 = i_x_3 + w125
-    w125 = (w125 if w117 != 0.0 else 0.0)
-    w95 = w95 + w95
-    w95 = w98 + w95
-    w108 = w108 + w108
-    w108 = w95 + w108
-    w95 = w56 * w131
-    w113 = w113 * w138
+    w146 = w113 + w146
+    w136 = w129 * w136
+    w111 = w140 * w111
+    w93 = w125 * w93
+    w93 = w111 - w93
+    w127 = w93 * w127
+    w127 = w136 + w127
+    w136 = w103 * w104
+    w119 = w136 * w119
+    w119 = w127 + w119
+    w119 = i_d_4 * w119
+    w129 = w129 * w119
+    w129 = w146 + w129
+    w129 = w115 + w129
+    w129 = w2 - w129
+    w129 = w137 + w129
+    w129 = w0 * w129
+    w129 = i_x_3 + w129
+    w129 = (w129 if w121 != 0.0 else 0.0)
+    w99 = w99 + w99
+    w99 = w102 + w99
+    w112 = w112 + w112
+    w112 = w99 + w112
+    w99 = w94 * w93
+    w117 = w117 * w138
     w148 = w148 * w149
-    w148 = w113 + w148
-    w131 = w131 * w115
-    w131 = w148 + w131
-    w131 = w95 + w131
-    w131 = w122 - w131
-    w131 = w108 + w131
-    w131 = w0 * w131
-    w131 = i_x_4 + w131
-    w131 = (w131 if w117 != 0.0 else 0.0)
-    w105 = w105 + w105
-    w105 = w106 + w105
-    w126 = w126 + w126
-    w126 = w105 + w126
-    w56 = w56 * w136
-    w56 = i_P_8 - w56
+    w148 = w117 + w148
+    w93 = w93 * w119
+    w93 = w148 + w93
+    w93 = w99 + w93
+    w93 = w126 - w93
+    w93 = w112 + w93
+    w93 = w0 * w93
+    w93 = i_x_4 + w93
+    w93 = (w93 if w121 != 0.0 else 0.0)
+    w109 = w109 + w109
+    w109 = w110 + w109
+    w130 = w130 + w130
+    w130 = w109 + w130
+    w94 = w94 * w136
+    w94 = i_P_8 - w94
     w138 = w142 * w138
     w149 = w145 * w149
     w149 = w138 - w149
-    w115 = w136 * w115
-    w115 = w149 - w115
-    w115 = w56 + w115
-    w120 = w115 + w120
-    w120 = w126 + w120
-    w120 = w0 * w120
-    w120 = i_x_5 + w120
-    w126 = (w120 if (w120 < 0.0 or 0.0 != 0.0) else 0.0)
-    w126 = (w126 if w139 != 0.0 else 0.0)
-    w120 = (w120 if w117 != 0.0 else 0.0)
-    w120 = w126 + w120
-    w116 = w116 + w116
-    w116 = w97 + w116
+    w119 = w136 * w119
+    w119 = w149 - w119
+    w119 = w94 + w119
+    w124 = w119 + w124
+    w124 = w130 + w124
+    w124 = w0 * w124
+    w124 = i_x_5 + w124
+    w130 = (w124 if (w124 < 0.0 or 0.0 != 0.0) else 0.0)
+    w130 = (w130 if w139 != 0.0 else 0.0)
+    w124 = (w124 if w121 != 0.0 else 0.0)
+    w124 = w130 + w124
+    w120 = w120 + w120
+    w120 = w101 + w120
     w135 = w135 + w135
-    w135 = w116 + w135
-    w116 = i_P_4 * w1
-    w97 = w118 * w116
-    w126 = i_P_3 * w118
-    w139 = w1 * w126
-    w139 = w97 - w139
-    w139 = w114 - w139
-    w97 = w118 * w119
-    w97 = w139 - w97
-    w97 = w97 / i_P_2
-    w139 = i_P_10 * w97
+    w135 = w120 + w135
+    w120 = i_P_4 * w1
+    w101 = w122 * w120
+    w130 = i_P_3 * w122
+    w139 = w1 * w130
+    w139 = w101 - w139
+    w139 = w118 - w139
+    w101 = w122 * w123
+    w101 = w139 - w101
+    w101 = w101 / i_P_2
+    w139 = i_P_10 * w101
     w139 = i_x_9 + w139
-    w144 = w144 / w100
-    w115 = i_P_2 * w110
-    w1 = w1 * w115
-    w116 = w110 * w116
-    w116 = w1 - w116
-    w116 = w128 - w116
-    w1 = w110 * w119
-    w1 = w116 + w1
+    w144 = w144 / w104
+    w119 = i_P_2 * w114
+    w1 = w1 * w119
+    w120 = w114 * w120
+    w120 = w1 - w120
+    w120 = w80 - w120
+    w1 = w114 * w123
+    w1 = w120 + w1
     w1 = w1 / i_P_3
-    w116 = i_P_10 * w1
-    w116 = i_x_10 + w116
-    w144 = w144 * w116
+    w120 = i_P_10 * w1
+    w120 = i_x_10 + w120
+    w144 = w144 * w120
     w144 = w139 + w144
-    w140 = w140 / w100
-    w126 = w110 * w126
-    w115 = w118 * w115
-    w115 = w126 - w115
-    w115 = w88 - w115
-    w115 = w115 / i_P_4
-    w126 = i_P_10 * w115
-    w126 = i_x_11 + w126
-    w140 = w140 * w126
+    w140 = w140 / w104
+    w130 = w114 * w130
+    w119 = w122 * w119
+    w119 = w130 - w119
+    w119 = w98 - w119
+    w119 = w119 / i_P_4
+    w130 = i_P_10 * w119
+    w130 = i_x_11 + w130
+    w140 = w140 * w130
     w140 = w144 + w140
     w140 = w135 + w140
     w140 = w0 * w140
     w140 = i_x_6 + w140
-    w140 = (w140 if w117 != 0.0 else 0.0)
-    w133 = w133 + w133
-    w133 = w104 + w133
-    w127 = w127 + w127
-    w127 = w133 + w127
-    w133 = w99 * w116
-    w104 = w121 * w126
-    w104 = w133 - w104
-    w104 = w127 + w104
-    w104 = w0 * w104
-    w104 = i_x_7 + w104
-    w104 = (w104 if w117 != 0.0 else 0.0)
-    w101 = w101 + w101
-    w101 = w103 + w101
+    w140 = (w140 if w121 != 0.0 else 0.0)
     w132 = w132 + w132
-    w132 = w101 + w132
-    w121 = w121 / w100
-    w121 = w121 * w116
-    w100 = w99 / w100
-    w100 = w100 * w126
-    w100 = w121 + w100
-    w100 = w132 + w100
-    w100 = w0 * w100
-    w100 = i_x_8 + w100
-    w102 = w102 + w102
-    w102 = w129 + w102
-    w97 = w97 + w97
-    w97 = w102 + w97
-    w102 = i_P_4 * w126
-    w129 = w116 * w102
-    w132 = i_P_3 * w116
-    w121 = w126 * w132
-    w121 = w129 - w121
-    w121 = w114 - w121
-    w114 = w116 * w119
-    w114 = w121 - w114
-    w114 = w114 / i_P_2
-    w114 = w97 + w114
-    w114 = w0 * w114
-    w114 = i_x_9 + w114
-    w114 = (w114 if w117 != 0.0 else 0.0)
-    w124 = w124 + w124
-    w124 = w130 + w124
+    w132 = w108 + w132
+    w131 = w131 + w131
+    w131 = w132 + w131
+    w132 = w103 * w120
+    w108 = w125 * w130
+    w108 = w132 - w108
+    w108 = w131 + w108
+    w108 = w0 * w108
+    w108 = i_x_7 + w108
+    w108 = (w108 if w121 != 0.0 else 0.0)
+    w105 = w105 + w105
+    w105 = w107 + w105
+    w9 = w9 + w9
+    w9 = w105 + w9
+    w125 = w125 / w104
+    w125 = w125 * w120
+    w104 = w103 / w104
+    w104 = w104 * w130
+    w104 = w125 + w104
+    w104 = w9 + w104
+    w104 = w0 * w104
+    w104 = i_x_8 + w104
+    w106 = w106 + w106
+    w106 = w133 + w106
+    w101 = w101 + w101
+    w101 = w106 + w101
+    w106 = i_P_4 * w130
+    w133 = w120 * w106
+    w9 = i_P_3 * w120
+    w125 = w130 * w9
+    w125 = w133 - w125
+    w125 = w118 - w125
+    w118 = w120 * w123
+    w118 = w125 - w118
+    w118 = w118 / i_P_2
+    w118 = w101 + w118
+    w118 = w0 * w118
+    w118 = i_x_9 + w118
+    w118 = (w118 if w121 != 0.0 else 0.0)
+    w128 = w128 + w128
+    w128 = w12 + w128
     w1 = w1 + w1
-    w1 = w124 + w1
-    w124 = i_P_2 * w139
-    w126 = w126 * w124
-    w102 = w139 * w102
-    w102 = w126 - w102
-    w102 = w128 - w102
-    w119 = w139 * w119
-    w119 = w102 + w119
-    w119 = w119 / i_P_3
-    w119 = w1 + w119
-    w119 = w0 * w119
-    w119 = i_x_10 + w119
-    w119 = (w119 if w117 != 0.0 else 0.0)
+    w1 = w128 + w1
+    w128 = i_P_2 * w139
+    w130 = w130 * w128
+    w106 = w139 * w106
+    w106 = w130 - w106
+    w106 = w80 - w106
+    w123 = w139 * w123
+    w123 = w106 + w123
+    w123 = w123 / i_P_3
+    w123 = w1 + w123
+    w123 = w0 * w123
+    w123 = i_x_10 + w123
+    w123 = (w123 if w121 != 0.0 else 0.0)
     w134 = w134 + w134
-    w134 = w112 + w134
-    w115 = w115 + w115
-    w115 = w134 + w115
-    w132 = w139 * w132
-    w124 = w116 * w124
-    w124 = w132 - w124
-    w124 = w88 - w124
-    w124 = w124 / i_P_4
-    w124 = w115 + w124
-    w124 = w0 * w124
-    w124 = i_x_11 + w124
-    w124 = (w124 if w117 != 0.0 else 0.0)
+    w134 = w116 + w134
+    w119 = w119 + w119
+    w119 = w134 + w119
+    w9 = w139 * w9
+    w128 = w120 * w128
+    w128 = w9 - w128
+    w128 = w98 - w128
+    w128 = w128 / i_P_4
+    w128 = w119 + w128
+    w128 = w0 * w128
+    w128 = i_x_11 + w128
+    w128 = (w128 if w121 != 0.0 else 0.0)
     w57 = (w57 if w41 != 0.0 else 0.0)
     w36 = w57 + w36
     w65 = (w65 if w54 != 0.0 else 0.0)
@@ -6123,7 +6167,7 @@ def _closed_loop_step_one(x, motors, ctrl_state, ref, gains, d, noise, lag, P):
     w65 = w11 + w65
     w65 = 1000.0 * w65
     w65 = 1000.0 + w65
-    w11 = w77 / i_P_5
+    w11 = w5 / i_P_5
     w38 = (w11 if (w11 > 0.0 or 0.0 != 0.0) else 0.0)
     w38 = _m.sqrt(w38)
     w38 = (w38 if w41 != 0.0 else 0.0)
@@ -6131,7 +6175,7 @@ def _closed_loop_step_one(x, motors, ctrl_state, ref, gains, d, noise, lag, P):
     w11 = w38 + w11
     w11 = 1000.0 * w11
     w11 = 1000.0 + w11
-    w38 = w9 / i_P_5
+    w38 = w56 / i_P_5
     w68 = (w38 if (w38 > 0.0 or 0.0 != 0.0) else 0.0)
     w68 = _m.sqrt(w68)
     w68 = (w68 if w41 != 0.0 else 0.0)
@@ -6139,7 +6183,7 @@ def _closed_loop_step_one(x, motors, ctrl_state, ref, gains, d, noise, lag, P):
     w38 = w68 + w38
     w38 = 1000.0 * w38
     w38 = 1000.0 + w38
-    w68 = w93 / i_P_5
+    w68 = w96 / i_P_5
     w66 = (w68 if (w68 > 0.0 or 0.0 != 0.0) else 0.0)
     w66 = _m.sqrt(w66)
     w66 = (w66 if w41 != 0.0 else 0.0)
@@ -6159,16 +6203,16 @@ def _closed_loop_step_one(x, motors, ctrl_state, ref, gains, d, noise, lag, P):
     w8 = (1.0 if (w74 != 0.0 and w8 != 0.0) else 0.0)
     w8 = (1.0 if w8 == 0.0 else 0.0)
     w8 = (1.0 if (0.0 != 0.0 or w8 != 0.0) else 0.0)
-    w91 = (1.0 if w77 == w91 else 0.0)
-    w91 = (1.0 if (w12 != 0.0 and w91 != 0.0) else 0.0)
+    w91 = (1.0 if w5 == w91 else 0.0)
+    w91 = (1.0 if (w77 != 0.0 and w91 != 0.0) else 0.0)
     w91 = (1.0 if w91 == 0.0 else 0.0)
     w91 = (1.0 if (w8 != 0.0 or w91 != 0.0) else 0.0)
-    w78 = (1.0 if w9 == w78 else 0.0)
-    w78 = (1.0 if (w80 != 0.0 and w78 != 0.0) else 0.0)
+    w78 = (1.0 if w56 == w78 else 0.0)
+    w78 = (1.0 if (w90 != 0.0 and w78 != 0.0) else 0.0)
     w78 = (1.0 if w78 == 0.0 else 0.0)
     w78 = (1.0 if (w91 != 0.0 or w78 != 0.0) else 0.0)
-    w83 = (1.0 if w93 == w83 else 0.0)
-    w83 = (1.0 if (w62 != 0.0 and w83 != 0.0) else 0.0)
+    w83 = (1.0 if w96 == w83 else 0.0)
+    w83 = (1.0 if (w95 != 0.0 and w83 != 0.0) else 0.0)
     w83 = (1.0 if w83 == 0.0 else 0.0)
     w83 = (1.0 if (w78 != 0.0 or w83 != 0.0) else 0.0)
     w83 = (w72 if (w72 > w83 or w83 != w83) else w83)
@@ -6242,10 +6286,10 @@ def _closed_loop_step_one(x, motors, ctrl_state, ref, gains, d, noise, lag, P):
     w19 = (1.0 if (w42 != 0.0 or w19 != 0.0) else 0.0)
     w19 = (1.0 if (w25 != 0.0 or w19 != 0.0) else 0.0)
     w19 = (1.0 if (w76 != 0.0 or w19 != 0.0) else 0.0)
-    _r0 = [w96, w141, w143, w125, w131, w120, w140, w104, w100, w114, w119, w124]
-    _r1 = [w6, w5, w90, w94]
+    _r0 = [w100, w141, w143, w129, w93, w124, w140, w108, w104, w118, w123, w128]
+    _r1 = [w6, w88, w62, w97]
     _r2 = [w36, w47, w55, w81, w60, w67, w27]
-    _r3 = [w28, w77, w9, w93]
+    _r3 = [w28, w5, w56, w96]
     _r4 = [
         w24, w15, w49, w13, w69, w61, w3, w70, w26, w29, w71, w84, w10, w75, w92, w85, w65, w11, w38,
         w68, w83, w19,
@@ -6254,10 +6298,10 @@ def _closed_loop_step_one(x, motors, ctrl_state, ref, gains, d, noise, lag, P):
 
 
 def closed_loop_step(x, motors, ctrl_state, ref, gains, d, noise, lag, P):
-    """closed_loop_step(x (12), motors (4), ctrl_state (7), ref (10), gains (12), d (9), noise (12), lag (1), P (19)) -> x_next (12), motors_next (4), ctrl_state_next (7), T_cmd (4), aux (22); 1359 operations."""
+    """closed_loop_step(x (12), motors (4), ctrl_state (7), ref (10), gains (12), d (13), noise (12), lag (1), P (19)) -> x_next (12), motors_next (4), ctrl_state_next (7), T_cmd (4), aux (22); 1367 operations."""
     if 0 < np.shape(x)[0] <= SCALAR_MAX:
         try:
-            _res = _scalar(_closed_loop_step_one, ((x, 12, 'x'), (motors, 4, 'motors'), (ctrl_state, 7, 'ctrl_state'), (ref, 10, 'ref'), (gains, 12, 'gains'), (d, 9, 'd'), (noise, 12, 'noise'), (lag, 1, 'lag'),), P, np.shape(x)[0], "closed_loop_step")
+            _res = _scalar(_closed_loop_step_one, ((x, 12, 'x'), (motors, 4, 'motors'), (ctrl_state, 7, 'ctrl_state'), (ref, 10, 'ref'), (gains, 12, 'gains'), (d, 13, 'd'), (noise, 12, 'noise'), (lag, 1, 'lag'),), P, np.shape(x)[0], "closed_loop_step")
             return _res
         except (ArithmeticError, ValueError):
             pass  # a Python float raised where IEEE gives inf/NaN: the array code below handles it
@@ -6278,8 +6322,8 @@ def closed_loop_step(x, motors, ctrl_state, ref, gains, d, noise, lag, P):
         i_gains_8, i_gains_9, i_gains_10, i_gains_11,
     ) = _rows(gains, 12, _n, 'closed_loop_step', 'gains')
     (
-        i_d_0, i_d_1, i_d_2, i_d_3, i_d_4, i_d_5, i_d_6, i_d_7, i_d_8,
-    ) = _rows(d, 9, _n, 'closed_loop_step', 'd')
+        i_d_0, i_d_1, i_d_2, i_d_3, i_d_4, i_d_5, i_d_6, i_d_7, i_d_8, i_d_9, i_d_10, i_d_11, i_d_12,
+    ) = _rows(d, 13, _n, 'closed_loop_step', 'd')
     (
         i_noise_0, i_noise_1, i_noise_2, i_noise_3, i_noise_4, i_noise_5, i_noise_6, i_noise_7,
         i_noise_8, i_noise_9, i_noise_10, i_noise_11,
@@ -6825,496 +6869,504 @@ def closed_loop_step(x, motors, ctrl_state, ref, gains, d, noise, lag, P):
         np.subtract(o_T_cmd_0, i_motors_0, r44)
         np.multiply(i_lag_0, r44, r44)
         np.add(i_motors_0, r44, o_motors_next_0)
+        np.subtract(1.0, i_d_9, r44)
+        np.multiply(o_motors_next_0, r44, r44)
         np.multiply(r3, r55, r55)
         np.add(r56, r55, r55)
-        np.absolute(r55, r44)
-        np.less(r44, 1e+30, b26)
-        np.fmax(r55, 0.0, r44)
-        np.fmin(r44, i_P_5, r44)
-        np.copyto(o_T_cmd_1, np.where(b26, r44, 0.0))
-        np.subtract(o_T_cmd_1, i_motors_1, r44)
-        np.multiply(i_lag_0, r44, r44)
-        np.add(i_motors_1, r44, o_motors_next_1)
-        np.add(o_motors_next_0, o_motors_next_1, r44)
+        np.absolute(r55, r16)
+        np.less(r16, 1e+30, b26)
+        np.fmax(r55, 0.0, r16)
+        np.fmin(r16, i_P_5, r16)
+        np.copyto(o_T_cmd_1, np.where(b26, r16, 0.0))
+        np.subtract(o_T_cmd_1, i_motors_1, r16)
+        np.multiply(i_lag_0, r16, r16)
+        np.add(i_motors_1, r16, o_motors_next_1)
+        np.subtract(1.0, i_d_10, r16)
+        np.multiply(o_motors_next_1, r16, r16)
+        np.add(r44, r16, r47)
         np.multiply(r3, r52, r52)
         np.add(r56, r52, r52)
-        np.absolute(r52, r16)
-        np.less(r16, 1e+30, b24)
-        np.fmax(r52, 0.0, r16)
-        np.fmin(r16, i_P_5, r16)
-        np.copyto(o_T_cmd_2, np.where(b24, r16, 0.0))
-        np.subtract(o_T_cmd_2, i_motors_2, r16)
-        np.multiply(i_lag_0, r16, r16)
-        np.add(i_motors_2, r16, o_motors_next_2)
-        np.add(r44, o_motors_next_2, r16)
+        np.absolute(r52, r2)
+        np.less(r2, 1e+30, b24)
+        np.fmax(r52, 0.0, r2)
+        np.fmin(r2, i_P_5, r2)
+        np.copyto(o_T_cmd_2, np.where(b24, r2, 0.0))
+        np.subtract(o_T_cmd_2, i_motors_2, r2)
+        np.multiply(i_lag_0, r2, r2)
+        np.add(i_motors_2, r2, o_motors_next_2)
+        np.subtract(1.0, i_d_11, r2)
+        np.multiply(o_motors_next_2, r2, r2)
+        np.add(r47, r2, r48)
         np.multiply(r3, r17, r17)
         np.subtract(r56, r17, r17)
-        np.absolute(r17, r47)
-        np.less(r47, 1e+30, b25)
-        np.fmax(r17, 0.0, r47)
-        np.fmin(r47, i_P_5, r47)
-        np.copyto(o_T_cmd_3, np.where(b25, r47, 0.0))
-        np.subtract(o_T_cmd_3, i_motors_3, r47)
-        np.multiply(i_lag_0, r47, r47)
-        np.add(i_motors_3, r47, o_motors_next_3)
-        np.add(r16, o_motors_next_3, r16)
-        np.divide(r16, i_P_0, r16)
-        np.cos(i_x_6, r47)
-        np.sin(i_x_7, r2)
-        np.multiply(r47, r2, r48)
-        np.cos(i_x_8, r49)
-        np.multiply(r48, r49, r51)
-        np.sin(i_x_6, r45)
-        np.sin(i_x_8, r5)
-        np.multiply(r45, r5, r46)
-        np.add(r51, r46, r46)
-        np.multiply(r16, r46, r51)
-        np.cos(i_x_7, r15)
-        np.multiply(r15, r49, r18)
-        np.subtract(i_x_3, i_d_0, r37)
+        np.absolute(r17, r49)
+        np.less(r49, 1e+30, b25)
+        np.fmax(r17, 0.0, r49)
+        np.fmin(r49, i_P_5, r49)
+        np.copyto(o_T_cmd_3, np.where(b25, r49, 0.0))
+        np.subtract(o_T_cmd_3, i_motors_3, r49)
+        np.multiply(i_lag_0, r49, r49)
+        np.add(i_motors_3, r49, o_motors_next_3)
+        np.subtract(1.0, i_d_12, r49)
+        np.multiply(o_motors_next_3, r49, r49)
+        np.add(r48, r49, r48)
+        np.divide(r48, i_P_0, r48)
+        np.cos(i_x_6, r51)
+        np.sin(i_x_7, r45)
+        np.multiply(r51, r45, r5)
+        np.cos(i_x_8, r46)
+        np.multiply(r5, r46, r15)
+        np.sin(i_x_6, r18)
+        np.sin(i_x_8, r37)
         np.multiply(r18, r37, r39)
-        np.multiply(r15, r5, r54)
-        np.subtract(i_x_4, i_d_1, r53)
-        np.multiply(r54, r53, r57)
-        np.add(r39, r57, r57)
-        np.subtract(i_x_5, i_d_2, r39)
-        np.multiply(r2, r39, r58)
-        np.subtract(r57, r58, r58)
-        np.multiply(i_d_3, r58, r58)
-        np.multiply(r18, r58, r18)
-        np.multiply(r45, r2, r57)
-        np.multiply(r57, r49, r59)
-        np.multiply(r47, r5, r60)
-        np.subtract(r59, r60, r60)
-        np.multiply(r60, r37, r59)
-        np.multiply(r57, r5, r61)
-        np.multiply(r47, r49, r62)
-        np.add(r61, r62, r62)
-        np.multiply(r62, r53, r61)
-        np.add(r59, r61, r61)
-        np.multiply(r45, r15, r59)
-        np.multiply(r59, r39, r63)
-        np.add(r61, r63, r63)
-        np.multiply(i_d_3, r63, r63)
-        np.multiply(r60, r63, r60)
-        np.add(r18, r60, r60)
-        np.multiply(r46, r37, r37)
-        np.multiply(r48, r5, r5)
-        np.multiply(r45, r49, r49)
-        np.subtract(r5, r49, r49)
-        np.multiply(r49, r53, r53)
-        np.add(r37, r53, r53)
-        np.multiply(r47, r15, r37)
-        np.multiply(r37, r39, r39)
-        np.add(r53, r39, r39)
-        np.multiply(i_d_4, r39, r39)
-        np.multiply(r46, r39, r46)
-        np.add(r60, r46, r46)
-        np.add(r51, r46, r46)
-        np.subtract(r0, r46, r46)
-        np.multiply(s6, r46, r51)
-        np.add(i_x_3, r51, r51)
-        np.add(r51, r51, r60)
-        np.add(i_x_3, r60, r60)
-        np.divide(r57, r15, r57)
-        np.multiply(r57, i_x_10, r57)
-        np.add(i_x_9, r57, r57)
-        np.divide(r48, r15, r48)
-        np.multiply(r48, i_x_11, r48)
-        np.add(r57, r48, r48)
-        np.multiply(s6, r48, r57)
-        np.add(i_x_6, r57, r57)
-        np.cos(r57, r53)
-        np.multiply(r47, i_x_10, r5)
-        np.multiply(r45, i_x_11, r18)
-        np.subtract(r5, r18, r18)
-        np.multiply(s6, r18, r5)
-        np.add(i_x_7, r5, r5)
-        np.sin(r5, r61)
-        np.multiply(r53, r61, r64)
-        np.divide(r45, r15, r45)
-        np.multiply(r45, i_x_10, r45)
-        np.divide(r47, r15, r15)
-        np.multiply(r15, i_x_11, r15)
-        np.add(r45, r15, r15)
-        np.multiply(s6, r15, r45)
-        np.add(i_x_8, r45, r45)
-        np.cos(r45, r47)
-        np.multiply(r64, r47, r65)
-        np.sin(r57, r57)
-        np.sin(r45, r45)
-        np.multiply(r57, r45, r66)
-        np.add(r65, r66, r66)
-        np.multiply(r16, r66, r65)
-        np.cos(r5, r5)
-        np.multiply(r5, r47, r67)
-        np.subtract(r51, i_d_0, r51)
-        np.multiply(r67, r51, r68)
-        np.multiply(r5, r45, r69)
-        np.divide(i_d_7, i_P_0, r70)
-        np.multiply(r16, r49, r71)
-        np.multiply(r54, r58, r54)
-        np.multiply(r62, r63, r62)
-        np.add(r54, r62, r62)
-        np.multiply(r49, r39, r49)
-        np.add(r62, r49, r49)
-        np.add(r71, r49, r49)
-        np.subtract(r70, r49, r49)
-        np.multiply(s6, r49, r71)
-        np.add(i_x_4, r71, r71)
-        np.subtract(r71, i_d_1, r62)
-        np.multiply(r69, r62, r54)
-        np.add(r68, r54, r54)
-        np.multiply(r16, r37, r68)
-        np.subtract(i_P_8, r68, r68)
-        np.multiply(r2, r58, r58)
-        np.multiply(r59, r63, r63)
-        np.subtract(r58, r63, r63)
-        np.multiply(r37, r39, r39)
-        np.subtract(r63, r39, r39)
-        np.add(r68, r39, r39)
-        np.divide(i_d_8, i_P_0, r68)
-        np.add(r39, r68, r39)
-        np.multiply(s6, r39, r63)
-        np.add(i_x_5, r63, r63)
-        np.subtract(r63, i_d_2, r37)
-        np.multiply(r61, r37, r58)
-        np.subtract(r54, r58, r58)
-        np.multiply(i_d_3, r58, r58)
-        np.multiply(r67, r58, r67)
-        np.multiply(r57, r61, r54)
-        np.multiply(r54, r47, r59)
-        np.multiply(r53, r45, r2)
-        np.subtract(r59, r2, r2)
-        np.multiply(r2, r51, r59)
-        np.multiply(r54, r45, r72)
-        np.multiply(r53, r47, r73)
-        np.add(r72, r73, r73)
-        np.multiply(r73, r62, r72)
-        np.add(r59, r72, r72)
-        np.multiply(r57, r5, r59)
-        np.multiply(r59, r37, r74)
-        np.add(r72, r74, r74)
-        np.multiply(i_d_3, r74, r74)
-        np.multiply(r2, r74, r2)
-        np.add(r67, r2, r2)
-        np.multiply(r66, r51, r51)
-        np.multiply(r64, r45, r45)
-        np.multiply(r57, r47, r47)
-        np.subtract(r45, r47, r47)
-        np.multiply(r47, r62, r62)
-        np.add(r51, r62, r62)
-        np.multiply(r53, r5, r51)
-        np.multiply(r51, r37, r37)
-        np.add(r62, r37, r37)
-        np.multiply(i_d_4, r37, r37)
-        np.multiply(r66, r37, r66)
-        np.add(r2, r66, r66)
-        np.add(r65, r66, r66)
-        np.subtract(r0, r66, r66)
-        np.multiply(s6, r66, r65)
-        np.add(i_x_3, r65, r65)
-        np.add(r65, r65, r2)
-        np.add(r60, r2, r2)
-        s793 = np.multiply(0.7071067811865476, i_P_1)
-        np.add(o_motors_next_1, o_motors_next_2, r60)
-        np.subtract(r60, o_motors_next_0, r60)
-        np.subtract(r60, o_motors_next_3, r60)
-        np.multiply(s793, r60, r60)
-        np.multiply(i_P_4, i_x_11, r62)
-        np.multiply(i_x_10, r62, r45)
-        np.multiply(i_P_3, i_x_10, r67)
-        np.multiply(i_x_11, r67, r72)
-        np.subtract(r45, r72, r72)
-        np.subtract(r60, r72, r72)
-        np.fmax(o_motors_next_2, 0.0, r45)
-        np.divide(r45, i_P_7, r45)
-        np.add(r45, 1e-06, r45)
-        np.sqrt(r45, r45)
-        np.fmax(o_motors_next_0, 0.0, r75)
-        np.divide(r75, i_P_7, r75)
-        np.add(r75, 1e-06, r75)
-        np.sqrt(r75, r75)
-        np.fmax(o_motors_next_1, 0.0, r76)
-        np.divide(r76, i_P_7, r76)
-        np.add(r76, 1e-06, r76)
-        np.sqrt(r76, r76)
-        np.add(r75, r76, r76)
-        np.subtract(r45, r76, r76)
-        np.fmax(o_motors_next_3, 0.0, r45)
-        np.divide(r45, i_P_7, r45)
-        np.add(r45, 1e-06, r45)
-        np.sqrt(r45, r45)
-        np.add(r76, r45, r45)
-        np.multiply(i_d_5, r45, r45)
-        np.multiply(i_x_10, r45, r76)
-        np.subtract(r72, r76, r76)
-        np.divide(r76, i_P_2, r76)
-        np.multiply(s6, r76, r72)
-        np.add(i_x_9, r72, r72)
-        np.divide(r54, r5, r54)
-        np.add(o_motors_next_0, o_motors_next_2, r75)
-        np.subtract(r75, o_motors_next_1, r75)
-        np.subtract(r75, o_motors_next_3, r75)
-        np.multiply(s793, r75, r75)
-        np.multiply(i_P_2, i_x_9, r77)
-        np.multiply(i_x_11, r77, r78)
-        np.multiply(i_x_9, r62, r62)
-        np.subtract(r78, r62, r62)
-        np.subtract(r75, r62, r62)
-        np.multiply(i_x_9, r45, r78)
-        np.add(r62, r78, r78)
-        np.divide(r78, i_P_3, r78)
-        np.multiply(s6, r78, r62)
-        np.add(i_x_10, r62, r62)
-        np.multiply(r54, r62, r54)
-        np.add(r72, r54, r54)
-        np.divide(r64, r5, r64)
-        np.subtract(r44, o_motors_next_2, r44)
-        np.subtract(r44, o_motors_next_3, r44)
-        np.multiply(i_P_6, r44, r44)
-        np.multiply(i_x_9, r67, r67)
-        np.multiply(i_x_10, r77, r77)
-        np.subtract(r67, r77, r77)
-        np.subtract(r44, r77, r77)
-        np.divide(r77, i_P_4, r77)
-        np.multiply(s6, r77, r67)
-        np.add(i_x_11, r67, r67)
-        np.multiply(r64, r67, r64)
-        np.add(r54, r64, r64)
-        np.multiply(s6, r64, r54)
-        np.add(i_x_6, r54, r54)
-        np.cos(r54, r79)
-        np.multiply(r53, r62, r80)
-        np.multiply(r57, r67, r81)
-        np.subtract(r80, r81, r81)
-        np.multiply(s6, r81, r80)
-        np.add(i_x_7, r80, r80)
-        np.sin(r80, r82)
-        np.multiply(r79, r82, r83)
-        np.divide(r57, r5, r57)
-        np.multiply(r57, r62, r57)
-        np.divide(r53, r5, r5)
-        np.multiply(r5, r67, r5)
-        np.add(r57, r5, r5)
-        np.multiply(s6, r5, r57)
-        np.add(i_x_8, r57, r57)
-        np.cos(r57, r53)
-        np.multiply(r83, r53, r84)
-        np.sin(r54, r54)
-        np.sin(r57, r57)
-        np.multiply(r54, r57, r85)
-        np.add(r84, r85, r85)
-        np.multiply(r16, r85, r84)
-        np.cos(r80, r80)
-        np.multiply(r80, r53, r86)
-        np.subtract(r65, i_d_0, r65)
-        np.multiply(r86, r65, r87)
-        np.multiply(r80, r57, r88)
-        np.multiply(r16, r47, r89)
-        np.multiply(r69, r58, r69)
-        np.multiply(r73, r74, r73)
-        np.add(r69, r73, r73)
-        np.multiply(r47, r37, r47)
-        np.add(r73, r47, r47)
-        np.add(r89, r47, r47)
-        np.subtract(r70, r47, r47)
-        np.multiply(s6, r47, r89)
-        np.add(i_x_4, r89, r89)
-        np.subtract(r89, i_d_1, r73)
-        np.multiply(r88, r73, r69)
-        np.add(r87, r69, r69)
-        np.multiply(r16, r51, r87)
-        np.subtract(i_P_8, r87, r87)
-        np.multiply(r61, r58, r58)
-        np.multiply(r59, r74, r74)
-        np.subtract(r58, r74, r74)
-        np.multiply(r51, r37, r37)
-        np.subtract(r74, r37, r37)
-        np.add(r87, r37, r37)
-        np.add(r37, r68, r37)
-        np.multiply(s6, r37, r87)
-        np.add(i_x_5, r87, r87)
-        np.subtract(r87, i_d_2, r74)
-        np.multiply(r82, r74, r51)
-        np.subtract(r69, r51, r51)
-        np.multiply(i_d_3, r51, r51)
-        np.multiply(r86, r51, r86)
-        np.multiply(r54, r82, r69)
-        np.multiply(r69, r53, r58)
-        np.multiply(r79, r57, r59)
-        np.subtract(r58, r59, r59)
-        np.multiply(r59, r65, r58)
-        np.multiply(r69, r57, r61)
-        np.multiply(r79, r53, r90)
-        np.add(r61, r90, r90)
-        np.multiply(r90, r73, r61)
+        np.add(r15, r39, r39)
+        np.multiply(r48, r39, r15)
+        np.cos(i_x_7, r54)
+        np.multiply(r54, r46, r53)
+        np.subtract(i_x_3, i_d_0, r57)
+        np.multiply(r53, r57, r58)
+        np.multiply(r54, r37, r59)
+        np.subtract(i_x_4, i_d_1, r60)
+        np.multiply(r59, r60, r61)
         np.add(r58, r61, r61)
-        np.multiply(r54, r80, r58)
-        np.multiply(r58, r74, r91)
-        np.add(r61, r91, r91)
+        np.subtract(i_x_5, i_d_2, r58)
+        np.multiply(r45, r58, r62)
+        np.subtract(r61, r62, r62)
+        np.multiply(i_d_3, r62, r62)
+        np.multiply(r53, r62, r53)
+        np.multiply(r18, r45, r61)
+        np.multiply(r61, r46, r63)
+        np.multiply(r51, r37, r64)
+        np.subtract(r63, r64, r64)
+        np.multiply(r64, r57, r63)
+        np.multiply(r61, r37, r65)
+        np.multiply(r51, r46, r66)
+        np.add(r65, r66, r66)
+        np.multiply(r66, r60, r65)
+        np.add(r63, r65, r65)
+        np.multiply(r18, r54, r63)
+        np.multiply(r63, r58, r67)
+        np.add(r65, r67, r67)
+        np.multiply(i_d_3, r67, r67)
+        np.multiply(r64, r67, r64)
+        np.add(r53, r64, r64)
+        np.multiply(r39, r57, r57)
+        np.multiply(r5, r37, r37)
+        np.multiply(r18, r46, r46)
+        np.subtract(r37, r46, r46)
+        np.multiply(r46, r60, r60)
+        np.add(r57, r60, r60)
+        np.multiply(r51, r54, r57)
+        np.multiply(r57, r58, r58)
+        np.add(r60, r58, r58)
+        np.multiply(i_d_4, r58, r58)
+        np.multiply(r39, r58, r39)
+        np.add(r64, r39, r39)
+        np.add(r15, r39, r39)
+        np.subtract(r0, r39, r39)
+        np.multiply(s6, r39, r15)
+        np.add(i_x_3, r15, r15)
+        np.add(r15, r15, r64)
+        np.add(i_x_3, r64, r64)
+        np.divide(r61, r54, r61)
+        np.multiply(r61, i_x_10, r61)
+        np.add(i_x_9, r61, r61)
+        np.divide(r5, r54, r5)
+        np.multiply(r5, i_x_11, r5)
+        np.add(r61, r5, r5)
+        np.multiply(s6, r5, r61)
+        np.add(i_x_6, r61, r61)
+        np.cos(r61, r60)
+        np.multiply(r51, i_x_10, r37)
+        np.multiply(r18, i_x_11, r53)
+        np.subtract(r37, r53, r53)
+        np.multiply(s6, r53, r37)
+        np.add(i_x_7, r37, r37)
+        np.sin(r37, r65)
+        np.multiply(r60, r65, r68)
+        np.divide(r18, r54, r18)
+        np.multiply(r18, i_x_10, r18)
+        np.divide(r51, r54, r54)
+        np.multiply(r54, i_x_11, r54)
+        np.add(r18, r54, r54)
+        np.multiply(s6, r54, r18)
+        np.add(i_x_8, r18, r18)
+        np.cos(r18, r51)
+        np.multiply(r68, r51, r69)
+        np.sin(r61, r61)
+        np.sin(r18, r18)
+        np.multiply(r61, r18, r70)
+        np.add(r69, r70, r70)
+        np.multiply(r48, r70, r69)
+        np.cos(r37, r37)
+        np.multiply(r37, r51, r71)
+        np.subtract(r15, i_d_0, r15)
+        np.multiply(r71, r15, r72)
+        np.multiply(r37, r18, r73)
+        np.divide(i_d_7, i_P_0, r74)
+        np.multiply(r48, r46, r75)
+        np.multiply(r59, r62, r59)
+        np.multiply(r66, r67, r66)
+        np.add(r59, r66, r66)
+        np.multiply(r46, r58, r46)
+        np.add(r66, r46, r46)
+        np.add(r75, r46, r46)
+        np.subtract(r74, r46, r46)
+        np.multiply(s6, r46, r75)
+        np.add(i_x_4, r75, r75)
+        np.subtract(r75, i_d_1, r66)
+        np.multiply(r73, r66, r59)
+        np.add(r72, r59, r59)
+        np.multiply(r48, r57, r72)
+        np.subtract(i_P_8, r72, r72)
+        np.multiply(r45, r62, r62)
+        np.multiply(r63, r67, r67)
+        np.subtract(r62, r67, r67)
+        np.multiply(r57, r58, r58)
+        np.subtract(r67, r58, r58)
+        np.add(r72, r58, r58)
+        np.divide(i_d_8, i_P_0, r72)
+        np.add(r58, r72, r58)
+        np.multiply(s6, r58, r67)
+        np.add(i_x_5, r67, r67)
+        np.subtract(r67, i_d_2, r57)
+        np.multiply(r65, r57, r62)
+        np.subtract(r59, r62, r62)
+        np.multiply(i_d_3, r62, r62)
+        np.multiply(r71, r62, r71)
+        np.multiply(r61, r65, r59)
+        np.multiply(r59, r51, r63)
+        np.multiply(r60, r18, r45)
+        np.subtract(r63, r45, r45)
+        np.multiply(r45, r15, r63)
+        np.multiply(r59, r18, r76)
+        np.multiply(r60, r51, r77)
+        np.add(r76, r77, r77)
+        np.multiply(r77, r66, r76)
+        np.add(r63, r76, r76)
+        np.multiply(r61, r37, r63)
+        np.multiply(r63, r57, r78)
+        np.add(r76, r78, r78)
+        np.multiply(i_d_3, r78, r78)
+        np.multiply(r45, r78, r45)
+        np.add(r71, r45, r45)
+        np.multiply(r70, r15, r15)
+        np.multiply(r68, r18, r18)
+        np.multiply(r61, r51, r51)
+        np.subtract(r18, r51, r51)
+        np.multiply(r51, r66, r66)
+        np.add(r15, r66, r66)
+        np.multiply(r60, r37, r15)
+        np.multiply(r15, r57, r57)
+        np.add(r66, r57, r57)
+        np.multiply(i_d_4, r57, r57)
+        np.multiply(r70, r57, r70)
+        np.add(r45, r70, r70)
+        np.add(r69, r70, r70)
+        np.subtract(r0, r70, r70)
+        np.multiply(s6, r70, r69)
+        np.add(i_x_3, r69, r69)
+        np.add(r69, r69, r45)
+        np.add(r64, r45, r45)
+        s805 = np.multiply(0.7071067811865476, i_P_1)
+        np.add(r16, r2, r64)
+        np.subtract(r64, r44, r64)
+        np.subtract(r64, r49, r64)
+        np.multiply(s805, r64, r64)
+        np.multiply(i_P_4, i_x_11, r66)
+        np.multiply(i_x_10, r66, r18)
+        np.multiply(i_P_3, i_x_10, r71)
+        np.multiply(i_x_11, r71, r76)
+        np.subtract(r18, r76, r76)
+        np.subtract(r64, r76, r76)
+        np.fmax(r2, 0.0, r18)
+        np.divide(r18, i_P_7, r18)
+        np.add(r18, 1e-06, r18)
+        np.sqrt(r18, r18)
+        np.fmax(r44, 0.0, r79)
+        np.divide(r79, i_P_7, r79)
+        np.add(r79, 1e-06, r79)
+        np.sqrt(r79, r79)
+        np.fmax(r16, 0.0, r80)
+        np.divide(r80, i_P_7, r80)
+        np.add(r80, 1e-06, r80)
+        np.sqrt(r80, r80)
+        np.add(r79, r80, r80)
+        np.subtract(r18, r80, r80)
+        np.fmax(r49, 0.0, r18)
+        np.divide(r18, i_P_7, r18)
+        np.add(r18, 1e-06, r18)
+        np.sqrt(r18, r18)
+        np.add(r80, r18, r18)
+        np.multiply(i_d_5, r18, r18)
+        np.multiply(i_x_10, r18, r80)
+        np.subtract(r76, r80, r80)
+        np.divide(r80, i_P_2, r80)
+        np.multiply(s6, r80, r76)
+        np.add(i_x_9, r76, r76)
+        np.divide(r59, r37, r59)
+        np.add(r44, r2, r44)
+        np.subtract(r44, r16, r16)
+        np.subtract(r16, r49, r16)
+        np.multiply(s805, r16, r16)
+        np.multiply(i_P_2, i_x_9, r44)
+        np.multiply(i_x_11, r44, r79)
+        np.multiply(i_x_9, r66, r66)
+        np.subtract(r79, r66, r66)
+        np.subtract(r16, r66, r66)
+        np.multiply(i_x_9, r18, r79)
+        np.add(r66, r79, r79)
+        np.divide(r79, i_P_3, r79)
+        np.multiply(s6, r79, r66)
+        np.add(i_x_10, r66, r66)
+        np.multiply(r59, r66, r59)
+        np.add(r76, r59, r59)
+        np.divide(r68, r37, r68)
+        np.subtract(r47, r2, r2)
+        np.subtract(r2, r49, r49)
+        np.multiply(i_P_6, r49, r49)
+        np.multiply(i_x_9, r71, r71)
+        np.multiply(i_x_10, r44, r44)
+        np.subtract(r71, r44, r44)
+        np.subtract(r49, r44, r44)
+        np.divide(r44, i_P_4, r44)
+        np.multiply(s6, r44, r71)
+        np.add(i_x_11, r71, r71)
+        np.multiply(r68, r71, r68)
+        np.add(r59, r68, r68)
+        np.multiply(s6, r68, r59)
+        np.add(i_x_6, r59, r59)
+        np.cos(r59, r2)
+        np.multiply(r60, r66, r47)
+        np.multiply(r61, r71, r81)
+        np.subtract(r47, r81, r81)
+        np.multiply(s6, r81, r47)
+        np.add(i_x_7, r47, r47)
+        np.sin(r47, r82)
+        np.multiply(r2, r82, r83)
+        np.divide(r61, r37, r61)
+        np.multiply(r61, r66, r61)
+        np.divide(r60, r37, r37)
+        np.multiply(r37, r71, r37)
+        np.add(r61, r37, r37)
+        np.multiply(s6, r37, r61)
+        np.add(i_x_8, r61, r61)
+        np.cos(r61, r60)
+        np.multiply(r83, r60, r84)
+        np.sin(r59, r59)
+        np.sin(r61, r61)
+        np.multiply(r59, r61, r85)
+        np.add(r84, r85, r85)
+        np.multiply(r48, r85, r84)
+        np.cos(r47, r47)
+        np.multiply(r47, r60, r86)
+        np.subtract(r69, i_d_0, r69)
+        np.multiply(r86, r69, r87)
+        np.multiply(r47, r61, r88)
+        np.multiply(r48, r51, r89)
+        np.multiply(r73, r62, r73)
+        np.multiply(r77, r78, r77)
+        np.add(r73, r77, r77)
+        np.multiply(r51, r57, r51)
+        np.add(r77, r51, r51)
+        np.add(r89, r51, r51)
+        np.subtract(r74, r51, r51)
+        np.multiply(s6, r51, r89)
+        np.add(i_x_4, r89, r89)
+        np.subtract(r89, i_d_1, r77)
+        np.multiply(r88, r77, r73)
+        np.add(r87, r73, r73)
+        np.multiply(r48, r15, r87)
+        np.subtract(i_P_8, r87, r87)
+        np.multiply(r65, r62, r62)
+        np.multiply(r63, r78, r78)
+        np.subtract(r62, r78, r78)
+        np.multiply(r15, r57, r57)
+        np.subtract(r78, r57, r57)
+        np.add(r87, r57, r57)
+        np.add(r57, r72, r57)
+        np.multiply(s6, r57, r87)
+        np.add(i_x_5, r87, r87)
+        np.subtract(r87, i_d_2, r78)
+        np.multiply(r82, r78, r15)
+        np.subtract(r73, r15, r15)
+        np.multiply(i_d_3, r15, r15)
+        np.multiply(r86, r15, r86)
+        np.multiply(r59, r82, r73)
+        np.multiply(r73, r60, r62)
+        np.multiply(r2, r61, r63)
+        np.subtract(r62, r63, r63)
+        np.multiply(r63, r69, r62)
+        np.multiply(r73, r61, r65)
+        np.multiply(r2, r60, r90)
+        np.add(r65, r90, r90)
+        np.multiply(r90, r77, r65)
+        np.add(r62, r65, r65)
+        np.multiply(r59, r47, r62)
+        np.multiply(r62, r78, r91)
+        np.add(r65, r91, r91)
         np.multiply(i_d_3, r91, r91)
-        np.multiply(r59, r91, r59)
-        np.add(r86, r59, r59)
-        np.multiply(r85, r65, r65)
-        np.multiply(r83, r57, r57)
-        np.multiply(r54, r53, r53)
-        np.subtract(r57, r53, r53)
-        np.multiply(r53, r73, r73)
-        np.add(r65, r73, r73)
-        np.multiply(r79, r80, r65)
-        np.multiply(r65, r74, r74)
-        np.add(r73, r74, r74)
-        np.multiply(i_d_4, r74, r74)
-        np.multiply(r85, r74, r85)
-        np.add(r59, r85, r85)
+        np.multiply(r63, r91, r63)
+        np.add(r86, r63, r63)
+        np.multiply(r85, r69, r69)
+        np.multiply(r83, r61, r61)
+        np.multiply(r59, r60, r60)
+        np.subtract(r61, r60, r60)
+        np.multiply(r60, r77, r77)
+        np.add(r69, r77, r77)
+        np.multiply(r2, r47, r69)
+        np.multiply(r69, r78, r78)
+        np.add(r77, r78, r78)
+        np.multiply(i_d_4, r78, r78)
+        np.multiply(r85, r78, r85)
+        np.add(r63, r85, r85)
         np.add(r84, r85, r85)
         np.subtract(r0, r85, r85)
         np.multiply(i_P_10, r85, r84)
         np.add(i_x_3, r84, r84)
-        np.add(r2, r84, r2)
-        np.multiply(s3, r2, r2)
-        np.add(i_x_0, r2, o_x_next_0)
-        np.add(r71, r71, r71)
-        np.add(i_x_4, r71, r71)
+        np.add(r45, r84, r45)
+        np.multiply(s3, r45, r45)
+        np.add(i_x_0, r45, o_x_next_0)
+        np.add(r75, r75, r75)
+        np.add(i_x_4, r75, r75)
         np.add(r89, r89, r89)
-        np.add(r71, r89, r89)
-        np.multiply(r16, r53, r71)
-        np.multiply(r88, r51, r88)
+        np.add(r75, r89, r89)
+        np.multiply(r48, r60, r75)
+        np.multiply(r88, r15, r88)
         np.multiply(r90, r91, r90)
         np.add(r88, r90, r90)
-        np.multiply(r53, r74, r53)
-        np.add(r90, r53, r53)
-        np.add(r71, r53, r53)
-        np.subtract(r70, r53, r53)
-        np.multiply(i_P_10, r53, r71)
-        np.add(i_x_4, r71, r71)
-        np.add(r89, r71, r89)
+        np.multiply(r60, r78, r60)
+        np.add(r90, r60, r60)
+        np.add(r75, r60, r60)
+        np.subtract(r74, r60, r60)
+        np.multiply(i_P_10, r60, r75)
+        np.add(i_x_4, r75, r75)
+        np.add(r89, r75, r89)
         np.multiply(s3, r89, r89)
         np.add(i_x_1, r89, o_x_next_1)
-        np.add(r63, r63, r63)
-        np.add(i_x_5, r63, r63)
+        np.add(r67, r67, r67)
+        np.add(i_x_5, r67, r67)
         np.add(r87, r87, r87)
-        np.add(r63, r87, r87)
-        np.multiply(r16, r65, r63)
-        np.subtract(i_P_8, r63, r63)
-        np.multiply(r82, r51, r51)
-        np.multiply(r58, r91, r91)
-        np.subtract(r51, r91, r91)
-        np.multiply(r65, r74, r74)
-        np.subtract(r91, r74, r74)
-        np.add(r63, r74, r74)
-        np.add(r74, r68, r74)
-        np.multiply(i_P_10, r74, r63)
-        np.add(i_x_5, r63, r63)
-        np.add(r87, r63, r87)
+        np.add(r67, r87, r87)
+        np.multiply(r48, r69, r67)
+        np.subtract(i_P_8, r67, r67)
+        np.multiply(r82, r15, r15)
+        np.multiply(r62, r91, r91)
+        np.subtract(r15, r91, r91)
+        np.multiply(r69, r78, r78)
+        np.subtract(r91, r78, r78)
+        np.add(r67, r78, r78)
+        np.add(r78, r72, r78)
+        np.multiply(i_P_10, r78, r67)
+        np.add(i_x_5, r67, r67)
+        np.add(r87, r67, r87)
         np.multiply(s3, r87, r87)
         np.add(i_x_2, r87, r87)
         np.fmin(r87, 0.0, o_x_next_2)
         np.less_equal(0.0, r87, b27)
         np.logical_not(b27, b28)
-        np.add(r66, r66, r66)
-        np.add(r46, r66, r66)
+        np.add(r70, r70, r70)
+        np.add(r39, r70, r70)
         np.add(r85, r85, r85)
-        np.add(r66, r85, r85)
-        np.multiply(i_P_4, r67, r66)
-        np.multiply(r62, r66, r46)
-        np.multiply(i_P_3, r62, r87)
-        np.multiply(r67, r87, r91)
-        np.subtract(r46, r91, r91)
-        np.subtract(r60, r91, r91)
-        np.multiply(r62, r45, r46)
-        np.subtract(r91, r46, r46)
-        np.divide(r46, i_P_2, r46)
-        np.multiply(s6, r46, r91)
+        np.add(r70, r85, r85)
+        np.multiply(i_P_4, r71, r70)
+        np.multiply(r66, r70, r39)
+        np.multiply(i_P_3, r66, r87)
+        np.multiply(r71, r87, r91)
+        np.subtract(r39, r91, r91)
+        np.subtract(r64, r91, r91)
+        np.multiply(r66, r18, r39)
+        np.subtract(r91, r39, r39)
+        np.divide(r39, i_P_2, r39)
+        np.multiply(s6, r39, r91)
         np.add(i_x_9, r91, r91)
-        np.divide(r69, r80, r69)
-        np.multiply(i_P_2, r72, r65)
-        np.multiply(r67, r65, r67)
-        np.multiply(r72, r66, r66)
-        np.subtract(r67, r66, r66)
-        np.subtract(r75, r66, r66)
-        np.multiply(r72, r45, r67)
-        np.add(r66, r67, r67)
-        np.divide(r67, i_P_3, r67)
-        np.multiply(s6, r67, r66)
-        np.add(i_x_10, r66, r66)
-        np.multiply(r69, r66, r69)
-        np.add(r91, r69, r69)
-        np.divide(r83, r80, r83)
-        np.multiply(r72, r87, r87)
-        np.multiply(r62, r65, r65)
-        np.subtract(r87, r65, r65)
-        np.subtract(r44, r65, r65)
-        np.divide(r65, i_P_4, r65)
-        np.multiply(s6, r65, r87)
+        np.divide(r73, r47, r73)
+        np.multiply(i_P_2, r76, r69)
+        np.multiply(r71, r69, r71)
+        np.multiply(r76, r70, r70)
+        np.subtract(r71, r70, r70)
+        np.subtract(r16, r70, r70)
+        np.multiply(r76, r18, r71)
+        np.add(r70, r71, r71)
+        np.divide(r71, i_P_3, r71)
+        np.multiply(s6, r71, r70)
+        np.add(i_x_10, r70, r70)
+        np.multiply(r73, r70, r73)
+        np.add(r91, r73, r73)
+        np.divide(r83, r47, r83)
+        np.multiply(r76, r87, r87)
+        np.multiply(r66, r69, r69)
+        np.subtract(r87, r69, r69)
+        np.subtract(r49, r69, r69)
+        np.divide(r69, i_P_4, r69)
+        np.multiply(s6, r69, r87)
         np.add(i_x_11, r87, r87)
         np.multiply(r83, r87, r83)
-        np.add(r69, r83, r83)
-        np.multiply(i_P_10, r83, r69)
-        np.add(i_x_6, r69, r69)
-        np.cos(r69, r62)
-        np.multiply(r79, r66, r72)
-        np.multiply(r54, r87, r51)
-        np.subtract(r72, r51, r51)
-        np.multiply(i_P_10, r51, r72)
-        np.add(i_x_7, r72, r72)
-        np.sin(r72, r58)
-        np.multiply(r62, r58, r82)
-        np.divide(r54, r80, r54)
-        np.multiply(r54, r66, r54)
-        np.divide(r79, r80, r80)
-        np.multiply(r80, r87, r80)
-        np.add(r54, r80, r80)
-        np.multiply(i_P_10, r80, r54)
-        np.add(i_x_8, r54, r54)
-        np.cos(r54, r79)
-        np.multiply(r82, r79, r89)
-        np.sin(r69, r69)
-        np.sin(r54, r54)
-        np.multiply(r69, r54, r90)
+        np.add(r73, r83, r83)
+        np.multiply(i_P_10, r83, r73)
+        np.add(i_x_6, r73, r73)
+        np.cos(r73, r66)
+        np.multiply(r2, r70, r76)
+        np.multiply(r59, r87, r15)
+        np.subtract(r76, r15, r15)
+        np.multiply(i_P_10, r15, r76)
+        np.add(i_x_7, r76, r76)
+        np.sin(r76, r62)
+        np.multiply(r66, r62, r82)
+        np.divide(r59, r47, r59)
+        np.multiply(r59, r70, r59)
+        np.divide(r2, r47, r47)
+        np.multiply(r47, r87, r47)
+        np.add(r59, r47, r47)
+        np.multiply(i_P_10, r47, r59)
+        np.add(i_x_8, r59, r59)
+        np.cos(r59, r2)
+        np.multiply(r82, r2, r89)
+        np.sin(r73, r73)
+        np.sin(r59, r59)
+        np.multiply(r73, r59, r90)
         np.add(r89, r90, r90)
-        np.multiply(r16, r90, r89)
-        np.cos(r72, r72)
-        np.multiply(r72, r79, r88)
+        np.multiply(r48, r90, r89)
+        np.cos(r76, r76)
+        np.multiply(r76, r2, r88)
         np.subtract(r84, i_d_0, r84)
-        np.multiply(r88, r84, r2)
-        np.multiply(r72, r54, r59)
-        np.subtract(r71, i_d_1, r71)
-        np.multiply(r59, r71, r73)
-        np.add(r2, r73, r73)
-        np.subtract(r63, i_d_2, r63)
-        np.multiply(r58, r63, r2)
-        np.subtract(r73, r2, r2)
-        np.multiply(i_d_3, r2, r2)
-        np.multiply(r88, r2, r88)
-        np.multiply(r69, r58, r73)
-        np.multiply(r73, r79, r57)
-        np.multiply(r62, r54, r86)
-        np.subtract(r57, r86, r86)
-        np.multiply(r86, r84, r57)
-        np.multiply(r73, r54, r61)
-        np.multiply(r62, r79, r92)
-        np.add(r61, r92, r92)
-        np.multiply(r92, r71, r61)
-        np.add(r57, r61, r61)
-        np.multiply(r69, r72, r57)
-        np.multiply(r57, r63, r93)
-        np.add(r61, r93, r93)
+        np.multiply(r88, r84, r45)
+        np.multiply(r76, r59, r63)
+        np.subtract(r75, i_d_1, r75)
+        np.multiply(r63, r75, r77)
+        np.add(r45, r77, r77)
+        np.subtract(r67, i_d_2, r67)
+        np.multiply(r62, r67, r45)
+        np.subtract(r77, r45, r45)
+        np.multiply(i_d_3, r45, r45)
+        np.multiply(r88, r45, r88)
+        np.multiply(r73, r62, r77)
+        np.multiply(r77, r2, r61)
+        np.multiply(r66, r59, r86)
+        np.subtract(r61, r86, r86)
+        np.multiply(r86, r84, r61)
+        np.multiply(r77, r59, r65)
+        np.multiply(r66, r2, r92)
+        np.add(r65, r92, r92)
+        np.multiply(r92, r75, r65)
+        np.add(r61, r65, r65)
+        np.multiply(r73, r76, r61)
+        np.multiply(r61, r67, r93)
+        np.add(r65, r93, r93)
         np.multiply(i_d_3, r93, r93)
         np.multiply(r86, r93, r86)
         np.add(r88, r86, r86)
         np.multiply(r90, r84, r84)
-        np.multiply(r82, r54, r54)
-        np.multiply(r69, r79, r79)
-        np.subtract(r54, r79, r79)
-        np.multiply(r79, r71, r71)
-        np.add(r84, r71, r71)
-        np.multiply(r62, r72, r84)
-        np.multiply(r84, r63, r63)
-        np.add(r71, r63, r63)
-        np.multiply(i_d_4, r63, r63)
-        np.multiply(r90, r63, r90)
+        np.multiply(r82, r59, r59)
+        np.multiply(r73, r2, r2)
+        np.subtract(r59, r2, r2)
+        np.multiply(r2, r75, r75)
+        np.add(r84, r75, r75)
+        np.multiply(r66, r76, r84)
+        np.multiply(r84, r67, r67)
+        np.add(r75, r67, r67)
+        np.multiply(i_d_4, r67, r67)
+        np.multiply(r90, r67, r90)
         np.add(r86, r90, r90)
         np.add(r89, r90, r90)
         np.subtract(r0, r90, r90)
@@ -7322,153 +7374,153 @@ def closed_loop_step(x, motors, ctrl_state, ref, gains, d, noise, lag, P):
         np.multiply(s3, r90, r90)
         np.add(i_x_3, r90, r90)
         np.copyto(o_x_next_3, np.where(b28, r90, 0.0))
-        np.add(r47, r47, r47)
-        np.add(r49, r47, r47)
-        np.add(r53, r53, r53)
-        np.add(r47, r53, r53)
-        np.multiply(r16, r79, r47)
-        np.multiply(r59, r2, r59)
+        np.add(r51, r51, r51)
+        np.add(r46, r51, r51)
+        np.add(r60, r60, r60)
+        np.add(r51, r60, r60)
+        np.multiply(r48, r2, r51)
+        np.multiply(r63, r45, r63)
         np.multiply(r92, r93, r92)
-        np.add(r59, r92, r92)
-        np.multiply(r79, r63, r79)
-        np.add(r92, r79, r79)
-        np.add(r47, r79, r79)
-        np.subtract(r70, r79, r79)
-        np.add(r53, r79, r79)
-        np.multiply(s3, r79, r79)
-        np.add(i_x_4, r79, r79)
-        np.copyto(o_x_next_4, np.where(b28, r79, 0.0))
-        np.add(r37, r37, r37)
-        np.add(r39, r37, r37)
-        np.add(r74, r74, r74)
-        np.add(r37, r74, r74)
-        np.multiply(r16, r84, r16)
-        np.subtract(i_P_8, r16, r16)
-        np.multiply(r58, r2, r2)
-        np.multiply(r57, r93, r93)
-        np.subtract(r2, r93, r93)
-        np.multiply(r84, r63, r63)
-        np.subtract(r93, r63, r63)
-        np.add(r16, r63, r63)
-        np.add(r63, r68, r68)
-        np.add(r74, r68, r68)
-        np.multiply(s3, r68, r68)
-        np.add(i_x_5, r68, r68)
-        np.fmin(r68, 0.0, r74)
-        r74 = np.where(b27, r74, 0.0)
-        r68 = np.where(b28, r68, 0.0)
-        np.add(r74, r68, o_x_next_5)
-        np.add(r64, r64, r64)
-        np.add(r48, r64, r64)
+        np.add(r63, r92, r92)
+        np.multiply(r2, r67, r2)
+        np.add(r92, r2, r2)
+        np.add(r51, r2, r2)
+        np.subtract(r74, r2, r2)
+        np.add(r60, r2, r2)
+        np.multiply(s3, r2, r2)
+        np.add(i_x_4, r2, r2)
+        np.copyto(o_x_next_4, np.where(b28, r2, 0.0))
+        np.add(r57, r57, r57)
+        np.add(r58, r57, r57)
+        np.add(r78, r78, r78)
+        np.add(r57, r78, r78)
+        np.multiply(r48, r84, r48)
+        np.subtract(i_P_8, r48, r48)
+        np.multiply(r62, r45, r45)
+        np.multiply(r61, r93, r93)
+        np.subtract(r45, r93, r93)
+        np.multiply(r84, r67, r67)
+        np.subtract(r93, r67, r67)
+        np.add(r48, r67, r67)
+        np.add(r67, r72, r72)
+        np.add(r78, r72, r72)
+        np.multiply(s3, r72, r72)
+        np.add(i_x_5, r72, r72)
+        np.fmin(r72, 0.0, r78)
+        r78 = np.where(b27, r78, 0.0)
+        r72 = np.where(b28, r72, 0.0)
+        np.add(r78, r72, o_x_next_5)
+        np.add(r68, r68, r68)
+        np.add(r5, r68, r68)
         np.add(r83, r83, r83)
-        np.add(r64, r83, r83)
-        np.multiply(i_P_4, r87, r64)
-        np.multiply(r66, r64, r48)
-        np.multiply(i_P_3, r66, r68)
-        np.multiply(r87, r68, r74)
-        np.subtract(r48, r74, r74)
-        np.subtract(r60, r74, r74)
-        np.multiply(r66, r45, r48)
-        np.subtract(r74, r48, r48)
-        np.divide(r48, i_P_2, r48)
-        np.multiply(i_P_10, r48, r74)
-        np.add(i_x_9, r74, r74)
-        np.divide(r73, r72, r73)
-        np.multiply(i_P_2, r91, r63)
-        np.multiply(r87, r63, r87)
-        np.multiply(r91, r64, r64)
-        np.subtract(r87, r64, r64)
-        np.subtract(r75, r64, r64)
-        np.multiply(r91, r45, r87)
-        np.add(r64, r87, r87)
-        np.divide(r87, i_P_3, r87)
-        np.multiply(i_P_10, r87, r64)
-        np.add(i_x_10, r64, r64)
-        np.multiply(r73, r64, r73)
-        np.add(r74, r73, r73)
-        np.divide(r82, r72, r82)
+        np.add(r68, r83, r83)
+        np.multiply(i_P_4, r87, r68)
+        np.multiply(r70, r68, r5)
+        np.multiply(i_P_3, r70, r72)
+        np.multiply(r87, r72, r78)
+        np.subtract(r5, r78, r78)
+        np.subtract(r64, r78, r78)
+        np.multiply(r70, r18, r5)
+        np.subtract(r78, r5, r5)
+        np.divide(r5, i_P_2, r5)
+        np.multiply(i_P_10, r5, r78)
+        np.add(i_x_9, r78, r78)
+        np.divide(r77, r76, r77)
+        np.multiply(i_P_2, r91, r67)
+        np.multiply(r87, r67, r87)
         np.multiply(r91, r68, r68)
-        np.multiply(r66, r63, r63)
-        np.subtract(r68, r63, r63)
-        np.subtract(r44, r63, r63)
-        np.divide(r63, i_P_4, r63)
-        np.multiply(i_P_10, r63, r68)
-        np.add(i_x_11, r68, r68)
-        np.multiply(r82, r68, r82)
-        np.add(r73, r82, r82)
+        np.subtract(r87, r68, r68)
+        np.subtract(r16, r68, r68)
+        np.multiply(r91, r18, r87)
+        np.add(r68, r87, r87)
+        np.divide(r87, i_P_3, r87)
+        np.multiply(i_P_10, r87, r68)
+        np.add(i_x_10, r68, r68)
+        np.multiply(r77, r68, r77)
+        np.add(r78, r77, r77)
+        np.divide(r82, r76, r82)
+        np.multiply(r91, r72, r72)
+        np.multiply(r70, r67, r67)
+        np.subtract(r72, r67, r67)
+        np.subtract(r49, r67, r67)
+        np.divide(r67, i_P_4, r67)
+        np.multiply(i_P_10, r67, r72)
+        np.add(i_x_11, r72, r72)
+        np.multiply(r82, r72, r82)
+        np.add(r77, r82, r82)
         np.add(r83, r82, r82)
         np.multiply(s3, r82, r82)
         np.add(i_x_6, r82, r82)
         np.copyto(o_x_next_6, np.where(b28, r82, 0.0))
         np.add(r81, r81, r81)
-        np.add(r18, r81, r81)
-        np.add(r51, r51, r51)
-        np.add(r81, r51, r51)
-        np.multiply(r62, r64, r81)
-        np.multiply(r69, r68, r18)
-        np.subtract(r81, r18, r18)
-        np.add(r51, r18, r18)
-        np.multiply(s3, r18, r18)
-        np.add(i_x_7, r18, r18)
-        np.copyto(o_x_next_7, np.where(b28, r18, 0.0))
+        np.add(r53, r81, r81)
+        np.add(r15, r15, r15)
+        np.add(r81, r15, r15)
+        np.multiply(r66, r68, r81)
+        np.multiply(r73, r72, r53)
+        np.subtract(r81, r53, r53)
+        np.add(r15, r53, r53)
+        np.multiply(s3, r53, r53)
+        np.add(i_x_7, r53, r53)
+        np.copyto(o_x_next_7, np.where(b28, r53, 0.0))
+        np.add(r37, r37, r37)
+        np.add(r54, r37, r37)
+        np.add(r47, r47, r47)
+        np.add(r37, r47, r47)
+        np.divide(r73, r76, r73)
+        np.multiply(r73, r68, r73)
+        np.divide(r66, r76, r76)
+        np.multiply(r76, r72, r76)
+        np.add(r73, r76, r76)
+        np.add(r47, r76, r76)
+        np.multiply(s3, r76, r76)
+        np.add(i_x_8, r76, o_x_next_8)
+        np.add(r39, r39, r39)
+        np.add(r80, r39, r39)
         np.add(r5, r5, r5)
-        np.add(r15, r5, r5)
-        np.add(r80, r80, r80)
-        np.add(r5, r80, r80)
-        np.divide(r69, r72, r69)
-        np.multiply(r69, r64, r69)
-        np.divide(r62, r72, r72)
-        np.multiply(r72, r68, r72)
-        np.add(r69, r72, r72)
-        np.add(r80, r72, r72)
-        np.multiply(s3, r72, r72)
-        np.add(i_x_8, r72, o_x_next_8)
-        np.add(r46, r46, r46)
-        np.add(r76, r46, r46)
-        np.add(r48, r48, r48)
-        np.add(r46, r48, r48)
-        np.multiply(i_P_4, r68, r46)
-        np.multiply(r64, r46, r76)
-        np.multiply(i_P_3, r64, r72)
-        np.multiply(r68, r72, r80)
-        np.subtract(r76, r80, r80)
-        np.subtract(r60, r80, r80)
-        np.multiply(r64, r45, r60)
-        np.subtract(r80, r60, r60)
-        np.divide(r60, i_P_2, r60)
-        np.add(r48, r60, r60)
-        np.multiply(s3, r60, r60)
-        np.add(i_x_9, r60, r60)
-        np.copyto(o_x_next_9, np.where(b28, r60, 0.0))
-        np.add(r67, r67, r67)
-        np.add(r78, r67, r67)
+        np.add(r39, r5, r5)
+        np.multiply(i_P_4, r72, r39)
+        np.multiply(r68, r39, r80)
+        np.multiply(i_P_3, r68, r76)
+        np.multiply(r72, r76, r47)
+        np.subtract(r80, r47, r47)
+        np.subtract(r64, r47, r47)
+        np.multiply(r68, r18, r64)
+        np.subtract(r47, r64, r64)
+        np.divide(r64, i_P_2, r64)
+        np.add(r5, r64, r64)
+        np.multiply(s3, r64, r64)
+        np.add(i_x_9, r64, r64)
+        np.copyto(o_x_next_9, np.where(b28, r64, 0.0))
+        np.add(r71, r71, r71)
+        np.add(r79, r71, r71)
         np.add(r87, r87, r87)
-        np.add(r67, r87, r87)
-        np.multiply(i_P_2, r74, r67)
-        np.multiply(r68, r67, r68)
-        np.multiply(r74, r46, r46)
-        np.subtract(r68, r46, r46)
-        np.subtract(r75, r46, r46)
-        np.multiply(r74, r45, r45)
-        np.add(r46, r45, r45)
-        np.divide(r45, i_P_3, r45)
-        np.add(r87, r45, r45)
-        np.multiply(s3, r45, r45)
-        np.add(i_x_10, r45, r45)
-        np.copyto(o_x_next_10, np.where(b28, r45, 0.0))
-        np.add(r65, r65, r65)
-        np.add(r77, r65, r65)
-        np.add(r63, r63, r63)
-        np.add(r65, r63, r63)
-        np.multiply(r74, r72, r72)
-        np.multiply(r64, r67, r67)
-        np.subtract(r72, r67, r67)
-        np.subtract(r44, r67, r67)
-        np.divide(r67, i_P_4, r67)
-        np.add(r63, r67, r67)
-        np.multiply(s3, r67, r67)
-        np.add(i_x_11, r67, r67)
-        np.copyto(o_x_next_11, np.where(b28, r67, 0.0))
+        np.add(r71, r87, r87)
+        np.multiply(i_P_2, r78, r71)
+        np.multiply(r72, r71, r72)
+        np.multiply(r78, r39, r39)
+        np.subtract(r72, r39, r39)
+        np.subtract(r16, r39, r39)
+        np.multiply(r78, r18, r18)
+        np.add(r39, r18, r18)
+        np.divide(r18, i_P_3, r18)
+        np.add(r87, r18, r18)
+        np.multiply(s3, r18, r18)
+        np.add(i_x_10, r18, r18)
+        np.copyto(o_x_next_10, np.where(b28, r18, 0.0))
+        np.add(r69, r69, r69)
+        np.add(r44, r69, r69)
+        np.add(r67, r67, r67)
+        np.add(r69, r67, r67)
+        np.multiply(r78, r76, r76)
+        np.multiply(r68, r71, r71)
+        np.subtract(r76, r71, r71)
+        np.subtract(r49, r71, r71)
+        np.divide(r71, i_P_4, r71)
+        np.add(r67, r71, r71)
+        np.multiply(s3, r71, r71)
+        np.add(i_x_11, r71, r71)
+        np.copyto(o_x_next_11, np.where(b28, r71, 0.0))
         r36 = np.where(b12, r36, 0.0)
         np.add(r36, r35, o_ctrl_state_next_0)
         r41 = np.where(b15, r41, 0.0)
@@ -7478,7 +7530,7 @@ def closed_loop_step(x, motors, ctrl_state, ref, gains, d, noise, lag, P):
         np.absolute(r43, r43)
         np.less_equal(i_P_11, r43, b27)
         np.logical_or(b28, b27, b27)
-        s1259 = np.multiply(i_P_16, i_P_16)
+        s1271 = np.multiply(i_P_16, i_P_16)
         np.multiply(r26, r26, r43)
         r43 = np.where(b12, r43, 0.0)
         r43 = np.where(b12, r43, 0.0)
@@ -7488,7 +7540,7 @@ def closed_loop_step(x, motors, ctrl_state, ref, gains, d, noise, lag, P):
         np.add(r43, r42, r42)
         np.multiply(i_gains_3, i_gains_3, r43)
         np.multiply(r42, r43, r43)
-        np.less(s1259, r43, b28)
+        np.less(s1271, r43, b28)
         np.logical_or(b27, b28, b28)
         np.logical_or(b28, b3, b28)
         np.logical_not(b28, b28)
@@ -7497,8 +7549,8 @@ def closed_loop_step(x, motors, ctrl_state, ref, gains, d, noise, lag, P):
         np.multiply(r26, i_P_10, r26)
         r26 = np.where(b12, r26, 0.0)
         np.add(r19, r26, r26)
-        s1279 = np.negative(i_P_16)
-        np.fmax(r26, s1279, r26)
+        s1291 = np.negative(i_P_16)
+        np.fmax(r26, s1291, r26)
         np.fmin(r26, i_P_16, r26)
         r26 = np.where(b27, r26, 0.0)
         np.logical_not(b27, b27)
@@ -7509,7 +7561,7 @@ def closed_loop_step(x, motors, ctrl_state, ref, gains, d, noise, lag, P):
         np.multiply(r31, i_P_10, r31)
         r31 = np.where(b15, r31, 0.0)
         np.add(r32, r31, r31)
-        np.fmax(r31, s1279, r31)
+        np.fmax(r31, s1291, r31)
         np.fmin(r31, i_P_16, r31)
         r31 = np.where(b28, r31, 0.0)
         np.logical_not(b28, b28)
@@ -7534,8 +7586,8 @@ def closed_loop_step(x, motors, ctrl_state, ref, gains, d, noise, lag, P):
         np.logical_not(b27, b27)
         np.logical_and(b8, b27, b27)
         np.add(r13, r7, r7)
-        s1318 = np.negative(i_P_17)
-        np.fmax(r7, s1318, r7)
+        s1330 = np.negative(i_P_17)
+        np.fmax(r7, s1330, r7)
         np.fmin(r7, i_P_17, r7)
         r7 = np.where(b27, r7, 0.0)
         np.logical_not(b27, b27)
@@ -7543,47 +7595,47 @@ def closed_loop_step(x, motors, ctrl_state, ref, gains, d, noise, lag, P):
         np.add(r7, r13, o_ctrl_state_next_6)
         np.divide(o_aux_12, s37, r13)
         np.add(1.0, r13, o_aux_0)
-        s1328 = np.multiply(1.4142135623730951, i_P_1)
-        s1329 = np.divide(2.0, s1328)
-        np.multiply(o_aux_13, s1329, r13)
+        s1340 = np.multiply(1.4142135623730951, i_P_1)
+        s1341 = np.divide(2.0, s1340)
+        np.multiply(o_aux_13, s1341, r13)
         np.divide(r13, s37, r13)
         np.negative(r13, o_aux_1)
-        np.multiply(o_aux_14, s1329, r13)
+        np.multiply(o_aux_14, s1341, r13)
         np.divide(r13, s37, r13)
         np.negative(r13, o_aux_2)
-        s1336 = np.multiply(i_P_6, s37)
-        np.divide(o_aux_15, s1336, o_aux_3)
-        s1339 = np.less(0.5, i_P_12) * 1.0
+        s1348 = np.multiply(i_P_6, s37)
+        np.divide(o_aux_15, s1348, o_aux_3)
+        s1351 = np.less(0.5, i_P_12) * 1.0
         np.divide(o_T_cmd_0, i_P_5, r13)
         np.fmax(r13, 0.0, r7)
         np.sqrt(r7, r7)
-        r7 = np.where(s1339, r7, 0.0)
-        s1344 = np.equal(s1339, 0.0) * 1.0
-        r13 = np.where(s1344, r13, 0.0)
+        r7 = np.where(s1351, r7, 0.0)
+        s1356 = np.equal(s1351, 0.0) * 1.0
+        r13 = np.where(s1356, r13, 0.0)
         np.add(r7, r13, r13)
         np.multiply(1000.0, r13, r13)
         np.add(1000.0, r13, o_aux_16)
         np.divide(o_T_cmd_1, i_P_5, r13)
         np.fmax(r13, 0.0, r7)
         np.sqrt(r7, r7)
-        r7 = np.where(s1339, r7, 0.0)
-        r13 = np.where(s1344, r13, 0.0)
+        r7 = np.where(s1351, r7, 0.0)
+        r13 = np.where(s1356, r13, 0.0)
         np.add(r7, r13, r13)
         np.multiply(1000.0, r13, r13)
         np.add(1000.0, r13, o_aux_17)
         np.divide(o_T_cmd_2, i_P_5, r13)
         np.fmax(r13, 0.0, r7)
         np.sqrt(r7, r7)
-        r7 = np.where(s1339, r7, 0.0)
-        r13 = np.where(s1344, r13, 0.0)
+        r7 = np.where(s1351, r7, 0.0)
+        r13 = np.where(s1356, r13, 0.0)
         np.add(r7, r13, r13)
         np.multiply(1000.0, r13, r13)
         np.add(1000.0, r13, o_aux_18)
         np.divide(o_T_cmd_3, i_P_5, r13)
         np.fmax(r13, 0.0, r7)
         np.sqrt(r7, r7)
-        r7 = np.where(s1339, r7, 0.0)
-        r13 = np.where(s1344, r13, 0.0)
+        r7 = np.where(s1351, r7, 0.0)
+        r13 = np.where(s1356, r13, 0.0)
         np.add(r7, r13, r13)
         np.multiply(1000.0, r13, r13)
         np.add(1000.0, r13, o_aux_19)

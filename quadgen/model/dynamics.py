@@ -144,10 +144,12 @@ def plant_rhs(x: ca.SX, thrusts: ca.SX, d: ca.SX, c: Consts) -> ca.SX:
     p_dd = g e3 - (T/m) R e3 + R a_drag,B + f_ext/m, with linear rotor drag on the airspeed
     (v - wind) in body axes; eta_dot = W^-1 omega; I omega_dot = -omega x (I omega) + M_B + M_gyro,
     with M_gyro = -omega x h_r the rotors' gyroscopic torque (h_r = J_r (-O1 - O2 + O3 + O4) e3,
-    motors 1, 2 counter-clockwise seen from above, O_i = sqrt(T_i / b)).
+    motors 1, 2 counter-clockwise seen from above, O_i = sqrt(T_i / b)).  Motor i gives (1 - loss_i) of
+    the thrust T_i it is commanded (and its torque with it: the rotor turns slower).
     """
     vel, eta, omega = x[3:6], x[6:9], x[9:12]
     wind, drag_xy, drag_z, rotor_inertia, f_ext = d[0:3], d[3], d[4], d[5], d[6:9]
+    thrusts = thrusts * (1 - d[9:13])
     u = allocation(thrusts, c)
     rot = rotation(eta)
     v_rel_body = ca.mtimes(rot.T, vel - wind)

@@ -47,10 +47,15 @@ TUNED_GAINS: Final[tuple[str, ...]] = ("kP1_att", "kP1_psi", "kP2_att", "kP2_psi
 TUNED_INDEX: Final[tuple[int, ...]] = tuple(GAINS.index(g) for g in TUNED_GAINS)
 #: Disturbance input d of the plant (docs/spec.md section 7): wind velocity (NED, m/s), linear rotor-drag
 #: coefficients (acceleration per airspeed, 1/s) in the body xy plane and along body z, rotor inertia
-#: for the gyroscopic torque (kg m^2), and an external force on the airframe (NED, N).
+#: for the gyroscopic torque (kg m^2), an external force on the airframe (NED, N), and the share of
+#: each motor's thrust lost (motors in PX4 Quad-X order; 0 a healthy motor, 0.2 one that gives 80 % of
+#: the thrust commanded of it: a damaged propeller or a weak ESC).
 DIST: Final[tuple[str, ...]] = (
     "wind_n", "wind_e", "wind_d", "drag_xy", "drag_z", "rotor_inertia", "f_n", "f_e", "f_d",
+    "loss_1", "loss_2", "loss_3", "loss_4",
 )
+#: The per-motor thrust losses of DIST.
+MOTOR_LOSS: Final[tuple[str, ...]] = DIST[9:13]
 #: Model constants P (vehicle and controller), the trailing input of every parametric function.
 PARAMS: Final[tuple[str, ...]] = (
     "m", "l", "Ixx", "Iyy", "Izz", "Tmax", "cD_cL", "b", "g", "N", "dt", "tilt_max", "quadratic_pwm",

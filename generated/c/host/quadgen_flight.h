@@ -46,7 +46,7 @@ typedef struct quadgen_flight_args {
     int64_t gains_vs;
     const double *ref;      /* (10) per step and vehicle */
     int64_t ref_ts, ref_vs;
-    const double *d;        /* (9) per step and vehicle */
+    const double *d;        /* (13) per step and vehicle */
     int64_t d_ts, d_vs;
     const double *noise;    /* (12) per step and vehicle */
     int64_t noise_ts, noise_vs;

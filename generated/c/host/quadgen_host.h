@@ -22,12 +22,12 @@ extern "C" {
 int quadgen_host_max_threads(void);
 void quadgen_host_set_threads(int n);
 
-/* plant_rhs(x[12], T[4], d[9], P[19]) -> x_dot[12] */
+/* plant_rhs(x[12], T[4], d[13], P[19]) -> x_dot[12] */
 void quadgen_host_plant_rhs(const double *x, const double *T, const double *d, const double *P, double *x_dot);
 void quadgen_host_plant_rhs_batch(int qg_n, const double *x, const double *T, const double *d, const double *P, const int *qg_stride,
 double *x_dot);
 
-/* plant_step(x[12], T[4], d[9], P[19]) -> x_next[12] */
+/* plant_step(x[12], T[4], d[13], P[19]) -> x_next[12] */
 void quadgen_host_plant_step(const double *x, const double *T, const double *d, const double *P, double *x_next);
 void quadgen_host_plant_step_batch(int qg_n, const double *x, const double *T, const double *d, const double *P, const int *qg_stride,
 double *x_next);
@@ -77,7 +77,7 @@ void quadgen_host_controller_step(const double *ctrl_state, const double *x_meas
 void quadgen_host_controller_step_batch(int qg_n, const double *ctrl_state, const double *x_meas, const double *ref, const double *gains, const double *P, const int *qg_stride,
 double *ctrl_state_next, double *T, double *aux);
 
-/* closed_loop_step(x[12], motors[4], ctrl_state[7], ref[10], gains[12], d[9], noise[12], lag[1], P[19]) -> x_next[12], motors_next[4], ctrl_state_next[7], T_cmd[4], aux[22] */
+/* closed_loop_step(x[12], motors[4], ctrl_state[7], ref[10], gains[12], d[13], noise[12], lag[1], P[19]) -> x_next[12], motors_next[4], ctrl_state_next[7], T_cmd[4], aux[22] */
 void quadgen_host_closed_loop_step(const double *x, const double *motors, const double *ctrl_state, const double *ref, const double *gains, const double *d, const double *noise, const double *lag, const double *P, double *x_next, double *motors_next, double *ctrl_state_next, double *T_cmd, double *aux);
 void quadgen_host_closed_loop_step_batch(int qg_n, const double *x, const double *motors, const double *ctrl_state, const double *ref, const double *gains, const double *d, const double *noise, const double *lag, const double *P, const int *qg_stride,
 double *x_next, double *motors_next, double *ctrl_state_next, double *T_cmd, double *aux);

@@ -11,10 +11,11 @@ A condition is one or more changes, each a ``[[change]]`` table::
     ramp_s = 0.0             # 0: a step at at_s; > 0: linear from at_s over ramp_s
 
 The controller is never told: the plant (the flown vehicle's P, :data:`QUANTITIES`) or the motor law
-(``motor_tau_s``, eq M1) changes under it (quadgen/sim/engine/flight.py applies it at agent steps,
-0.05 s).  Randomised ranges are for training; an evaluation cell pins each to one value
-(:func:`pinned`).  What is not modelled here (one motor weaker than the others, wind that starts or
-turns) needs a per-motor thrust factor and a time-varying mean wind in the plant; neither exists yet.
+(``motor_tau_s``, eq M1) or one motor's thrust (``motor_thrust``: the plant disturbance's loss of
+that motor, ``motor = 1..4`` or 0 for one drawn per vehicle) changes under it
+(quadgen/sim/engine/flight.py applies it at agent steps, 0.05 s).  Randomised ranges are for
+training; an evaluation cell pins each to one value (:func:`pinned`).  Wind that starts or turns is
+not modelled here (it needs a mean wind that varies in time in the disturbance process).
 """
 
 from __future__ import annotations
@@ -43,7 +44,9 @@ QUANTITIES: Final[dict[str, tuple[tuple[str, int], ...]]] = {
     "mass": (("m", 1),),                                           # a payload picked up (> 1) or dropped
     "thrust": (("m", -1), ("Ixx", -1), ("Iyy", -1), ("Izz", -1)),  # battery sag (< 1)
     "motor_tau": (),                                               # a hot ESC (> 1)
+    "motor_thrust": (),                                            # one motor weaker (< 1): its loss_i
 }
+
 #: Factors outside this are not a flight condition but a broken vehicle (and would fly nothing).
 FACTOR_RANGE: Final[tuple[float, float]] = (0.3, 5.0)
 #: The shipped condition files.
@@ -73,10 +76,18 @@ class Change:
     at_s: tuple[float, float]
     factor: tuple[float, float]
     ramp_s: float = 0.0
+    #: For ``motor_thrust``: which motor (1-4, PX4 Quad-X order), 0 for one drawn per vehicle.
+    motor: int = 0
 
     def __post_init__(self) -> None:
         if self.quantity not in QUANTITIES:
             raise ConditionError(f"change of {self.quantity!r}: the quantities are {', '.join(QUANTITIES)}")
+        if self.quantity == "motor_thrust" and not (self.factor[1] <= 1.0 and 0 <= self.motor <= layout.N_MOTORS):
+            raise ConditionError(f"change of motor_thrust: a factor <= 1 (the thrust the motor still gives) and "
+                                 f"motor 1-{layout.N_MOTORS} or 0 (drawn), got factor {self.factor}, motor "
+                                 f"{self.motor}")
+        if self.quantity != "motor_thrust" and self.motor:
+            raise ConditionError(f"change of {self.quantity}: motor is for motor_thrust only")
         if self.at_s[0] < 0:
             raise ConditionError(f"change of {self.quantity}: at_s must be >= 0, got {self.at_s}")
         lo, hi = FACTOR_RANGE
@@ -102,17 +113,37 @@ class ChangeDraw:
     condition: Condition
     at_s: np.ndarray      # (changes, N)
     factor: np.ndarray    # (changes, N)
+    motor: np.ndarray     # (changes, N) the motor (0-3) of a motor_thrust change; -1 for the others
+
+    def _multiplier(self, i: int, t: float) -> np.ndarray:
+        change = self.condition.changes[i]
+        if change.ramp_s > 0:
+            done = np.clip((t - self.at_s[i]) / change.ramp_s, 0.0, 1.0)
+        else:
+            done = (t >= self.at_s[i]).astype(float)
+        return 1.0 + (self.factor[i] - 1.0) * done
 
     def multipliers(self, t: float) -> dict[str, np.ndarray]:
-        """Per quantity, each vehicle's multiplier of its value at time ``t`` (N,); 1 before a change."""
+        """Per quantity but ``motor_thrust``, each vehicle's multiplier of its value at time ``t`` (N,);
+        1 before a change."""
         n = self.at_s.shape[1]
-        out = {q: np.ones(n) for q in {c.quantity for c in self.condition.changes}}
+        out = {q: np.ones(n) for q in {c.quantity for c in self.condition.changes} if q != "motor_thrust"}
         for i, change in enumerate(self.condition.changes):
-            if change.ramp_s > 0:
-                done = np.clip((t - self.at_s[i]) / change.ramp_s, 0.0, 1.0)
-            else:
-                done = (t >= self.at_s[i]).astype(float)
-            out[change.quantity] = out[change.quantity] * (1.0 + (self.factor[i] - 1.0) * done)
+            if change.quantity != "motor_thrust":
+                out[change.quantity] = out[change.quantity] * self._multiplier(i, t)
+        return out
+
+    @property
+    def has_motor_thrust(self) -> bool:
+        return any(c.quantity == "motor_thrust" for c in self.condition.changes)
+
+    def motor_thrust(self, t: float) -> np.ndarray:
+        """Each vehicle's thrust factor of each motor at time ``t`` (N, 4): 1 for a healthy motor."""
+        n = self.at_s.shape[1]
+        out = np.ones((n, layout.N_MOTORS))
+        for i, change in enumerate(self.condition.changes):
+            if change.quantity == "motor_thrust":
+                out[np.arange(n), self.motor[i]] *= self._multiplier(i, t)
         return out
 
 
@@ -121,12 +152,15 @@ def draw(condition: Condition, seeds: list[int]) -> ChangeDraw:
     n = len(seeds)
     at = np.empty((len(condition.changes), n))
     fac = np.empty_like(at)
+    motor = np.full(at.shape, -1, dtype=int)
     for j, seed in enumerate(seeds):
         rng = np.random.default_rng(np.random.SeedSequence(int(seed), spawn_key=(7,)))
         for i, c in enumerate(condition.changes):
             at[i, j] = rng.uniform(*c.at_s)
             fac[i, j] = rng.uniform(*c.factor)
-    return ChangeDraw(condition, at, fac)
+            if c.quantity == "motor_thrust":
+                motor[i, j] = c.motor - 1 if c.motor else int(rng.integers(layout.N_MOTORS))
+    return ChangeDraw(condition, at, fac, motor)
 
 
 def pinned(condition: Condition, at_s: float | None = None, factor: float | None = None) -> Condition:
@@ -150,15 +184,17 @@ def condition_from_dict(data: dict[str, Any], name: str) -> Condition:
         raise ConditionError(f"condition {name}: at least one [[change]] table is needed")
     changes = []
     for k, t in enumerate(tables):
-        unknown = [key for key in t if key not in ("quantity", "at_s", "factor", "ramp_s")]
+        unknown = [key for key in t if key not in ("quantity", "at_s", "factor", "ramp_s", "motor")]
         if unknown or "quantity" not in t or "at_s" not in t or "factor" not in t:
             raise ConditionError(f"condition {name}: change {k + 1} needs quantity, at_s and factor "
-                                 f"(and may set ramp_s){'; unknown ' + unknown[0] if unknown else ''}")
-        ramp = t.get("ramp_s", 0.0)
+                                 f"(and may set ramp_s, motor){'; unknown ' + unknown[0] if unknown else ''}")
+        ramp, motor = t.get("ramp_s", 0.0), t.get("motor", 0)
         if not isinstance(ramp, (int, float)) or isinstance(ramp, bool):
             raise ConditionError(f"condition {name}: change {k + 1}: ramp_s must be a number")
+        if not isinstance(motor, int) or isinstance(motor, bool):
+            raise ConditionError(f"condition {name}: change {k + 1}: motor must be 1-4, or 0 for one drawn")
         changes.append(Change(str(t["quantity"]), _range(t["at_s"], "at_s"), _range(t["factor"], "factor"),
-                              float(ramp)))
+                              float(ramp), motor))
     return Condition(name, tuple(changes), str(data.get("description", "")))
 
 
@@ -190,6 +226,6 @@ def get_condition(name: str) -> Condition:
 
 
 def plant_powers(quantity: str) -> tuple[tuple[int, int], ...]:
-    """(layout.PARAMS index, power of the factor) of each P entry a quantity scales; () for the motor
-    time constant."""
+    """(layout.PARAMS index, power of the factor) of each P entry a quantity scales; () for the motor's
+    (``motor_tau``: eq M1; ``motor_thrust``: the disturbance's loss_i, layout.MOTOR_LOSS)."""
     return tuple((layout.PARAMS.index(name), power) for name, power in QUANTITIES[quantity])

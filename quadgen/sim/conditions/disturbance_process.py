@@ -1,7 +1,7 @@
 """The batched, per-vehicle-seeded disturbance process the simulator runs (docs/spec.md section 7).
 
 :class:`DisturbanceProcess` turns a scenario (:class:`~quadgen.sim.conditions.scenario_config.ScenarioConfig`)
-into, at each controller step, the plant disturbance ``d`` (N, 9) (layout.DIST), the measurement
+into, at each controller step, the plant disturbance ``d`` (N, 13) (layout.DIST), the measurement
 noise (N, 12) (layout.STATE, added to the true state) and the motor-lag factor (N, 1) that
 ``closed_loop_step`` takes (eq M2 of the motor law, :func:`quadgen.model.motor.motor_lag_factor`);
 the disturbance blocks themselves are in :mod:`quadgen.sim.conditions.disturbances`.
@@ -280,6 +280,16 @@ class DisturbanceProcess:
         views handed out see it."""
         tau = np.broadcast_to(np.asarray(tau_s, dtype=float), (self.num_envs,))
         self._lag[:] = motor_lag_factor(self.dt, tau)[:, None]
+
+    def set_motor_loss(self, loss: np.ndarray) -> None:
+        """Each vehicle's share of each motor's thrust lost (N, 4) (layout.MOTOR_LOSS), from the next step
+        on (a condition that changes during the flight); in place, so the views handed out see it.  A new
+        episode starts with healthy motors."""
+        loss = np.broadcast_to(np.asarray(loss, dtype=float), (self.num_envs, layout.N_MOTORS))
+        cols = slice(layout.DIST.index(layout.MOTOR_LOSS[0]), layout.DIST.index(layout.MOTOR_LOSS[-1]) + 1)
+        self._d_const[:, cols] = loss
+        if not self._constant:
+            self._d_block[:, :, cols] = loss[None, :, :]
 
     def step(self, t: float, altitude: np.ndarray, airspeed: np.ndarray
              ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:

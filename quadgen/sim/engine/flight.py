@@ -171,17 +171,21 @@ class BatchedFlight:
         """The plant and the motor lag of the current agent step under the drawn changes."""
         draw = self._draw
         assert draw is not None
-        mult = draw.multipliers(self.agent_k * self.params.agent.period_s)
+        t = self.agent_k * self.params.agent.period_s
+        mult = draw.multipliers(t)
+        if draw.has_motor_thrust:
+            mult["motor_thrust"] = draw.motor_thrust(t)
         if self._applied and all(np.array_equal(mult[q], self._applied[q]) for q in mult):
             return
         self._applied = mult
         P = self._base_P.copy()
         plant_changed = False
         for quantity, m in mult.items():
-            powers = changes_mod.plant_powers(quantity)
-            if not powers:
+            if quantity == "motor_tau":
                 self.disturbance.set_motor_tau(self._base_tau * m)
-            for i, power in powers:
+            elif quantity == "motor_thrust":
+                self.disturbance.set_motor_loss(1.0 - m)
+            for i, power in changes_mod.plant_powers(quantity):
                 P[:, i] *= m ** power
                 plant_changed = True
         if plant_changed:
