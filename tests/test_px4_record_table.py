@@ -15,7 +15,8 @@ def test_the_page_shows_the_record() -> None:
     record = json.loads((ROOT / "bench" / "results" / "px4_vs_stock.json").read_text())
     table = markdown_table(record)
     page = (ROOT / "docs" / "px4_sih.md").read_text()
-    assert table in page + "\n", "docs/px4_sih.md's table differs: python -m quadgen.px4.record_table"
+    assert table in page + "\n", "docs/px4_sih.md's table differs from the record's (bench/results/px4_vs_stock.md)"
+    assert (ROOT / "bench" / "results" / "px4_vs_stock.md").read_text() == table
     rows = table.splitlines()[2:]
     assert len(rows) == 26 and all(r.count("|") == 11 for r in rows)
 

@@ -30,6 +30,7 @@ from quadgen.px4.lock import exclusive
 from quadgen.px4.matrix import CellSpec, Matrix
 from quadgen.px4.missions import MISSIONS
 from quadgen.px4.record import build_record
+from quadgen.px4.record_table import markdown_table
 from quadgen.px4.tree import Px4Tree
 from quadgen.px4.vehicle import sih_vehicle
 
@@ -179,6 +180,7 @@ def run_matrix(matrix: Matrix, tree: Px4Tree, build: Path, module_ok: bool, star
         say(f"quadgen survives every fault stock survives: {'yes' if acc['holds'] else 'NO'}; wrote {out}")
         return 0 if kept and all(r.get("passed") for r in kept) else 1
     ratio_figure(record["cells"], out.with_suffix(".png"))
+    write_text(out.with_suffix(".md"), markdown_table(record, Path(matrix.source)))
     for c in record["cells"]:
         say(f"{c['mission']:12s} {c.get('variant', 'nominal'):12s} {c['controller']:14s} runs {c['runs']} "
             f"lost {c['lost_control_runs']} landed {c['landed_and_disarmed_runs']} pos {c['position_rmse_m']} m "
@@ -186,7 +188,7 @@ def run_matrix(matrix: Matrix, tree: Px4Tree, build: Path, module_ok: bool, star
                                                else ""))
     say(f"median quadgen / stock position RMSE: {record['median_position_rmse_vs_stock']}; acceptance: "
         + ", ".join(f"{k} {'yes' if v['holds'] else 'NO'}" for k, v in record["acceptance"].items()))
-    say(f"wrote {out} and {out.with_suffix('.png')}")
+    say(f"wrote {out}, {out.with_suffix('.png')} and {out.with_suffix('.md')}")
     kept = [r for r in runs if not r.get("discarded")]
     return 0 if kept and all(r.get("passed") for r in kept) else 1
 

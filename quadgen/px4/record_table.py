@@ -10,8 +10,6 @@ runs that lost control and the runs per cell.
 
 from __future__ import annotations
 
-import json
-import sys
 from pathlib import Path
 from typing import Any
 
@@ -74,14 +72,3 @@ def markdown_table(record: dict[str, Any], matrix: Path = DEFAULT_MATRIX) -> str
         rows.append(f"| {variant} | {mission} | {_m(stock)} | {_m(static, True)} | {_m(agent, True)} | "
                     f"{_m(got.get('paper'))} | {_m(got.get('paper_agent'))} | {times} | {lost} | {runs} |")
     return "\n".join(rows) + "\n"
-
-
-def main(argv: list[str] | None = None) -> int:
-    args = sys.argv[1:] if argv is None else argv
-    path = Path(args[0]) if args else Path("bench") / "results" / "px4_vs_stock.json"
-    sys.stdout.write(markdown_table(json.loads(path.read_text())))
-    return 0
-
-
-if __name__ == "__main__":
-    sys.exit(main())
