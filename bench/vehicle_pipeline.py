@@ -8,16 +8,22 @@ For each vehicle below (SIH parameters: the truth, used to fly and to score, nev
 1. stock PX4 flies the identification flight (``quadgen px4 --mission ident --controller stock``);
 2. ``quadgen vehicle fit`` on that log's identification manoeuvres (``--from``/``--to``: the Offboard
    window) with the mass and the arm (what a user weighs and measures);
-3. stock PX4 runs its own attitude autotuner on the true vehicle (``--mission autotune``; told the
+3. ``quadgen vehicle fit --agent --px4``: the same fit kept, the agent trained for the vehicle (the
+   robust recipe on the deployed controller told it, its motor lag randomised over the identified
+   range), exported and built into SITL;
+4. stock PX4 runs its own attitude autotuner on the true vehicle (``--mission autotune``; told the
    identified allocator geometry and hover thrust, as in 4), the gains it writes into a .params file;
-4. stock PX4 (with its default gains, and with the autotuned ones where the tuner converged) and
+5. stock PX4 (with its default gains, and with the autotuned ones where the tuner converged) and
    quadgen's deployed controller told the identified vehicle (``--params`` the fit's params.toml;
-   stock gets its allocator geometry and hover thrust from it too) fly the square and the circle,
-   ``--runs`` runs each, on the true vehicle (``--sih``).
+   stock gets its allocator geometry and hover thrust from it too), without and with the vehicle's
+   agent (``--generated`` its export), fly the square and the circle, ``--runs`` runs each, on the
+   true vehicle (``--sih``).
 
 Each step's output is kept under bench/results/vehicle_pipeline_runs/<vehicle>/ (the flights' working
 folders and ULogs under ``--scratch``) and a step whose output is there is not done again (resumable).
-``pipeline_wall_s`` is quadgen's side: every stage but stock's autotune.  Not here: the agent.
+``pipeline_wall_s`` is quadgen's pipeline (the identification flight and ``quadgen vehicle fit``
+with the agent and the SITL build), ``bench_wall_s`` every step with the comparison flights (None where
+a kept step's time is not known: :data:`TIMES` keeps each step's time from when it ran).
 """
 
 from __future__ import annotations
@@ -41,6 +47,7 @@ from quadgen.px4.matrix_run import sim_start_failure
 from quadgen.px4.record import with_ratios
 
 RESULTS = Path(__file__).resolve().parent / "results"
+ROOT = RESULTS.parent.parent
 RUNS = RESULTS / "vehicle_pipeline_runs"
 G_SIH = 9.80665
 
@@ -58,8 +65,12 @@ VEHICLES: list[tuple[str, float, dict[str, float]]] = [
                                          "SIH_L_PITCH": 0.16, "SIH_KDV": 0.25, "SIH_KDW": 0.0}),
 ]
 MISSIONS = ("square", "circle")
-#: The stage of stock's own tuning (PX4's autotune): a comparison, not part of quadgen's pipeline time.
+#: The stage of stock's own tuning (PX4's autotune), a comparison.
 AUTOTUNE_STAGE = "autotune: stock PX4's mc_autotune_attitude_control in SIH"
+#: The stages of quadgen's pipeline proper, from the flight that makes the log to the files that fly
+#: the vehicle (``pipeline_wall_s``); the comparison flights and stock's autotune are ``bench_wall_s``.
+AGENT_STAGE = "quadgen vehicle fit --agent --px4: the agent trained for the vehicle, exported, built into SITL"
+PIPELINE_STAGES = ("identification flight (stock PX4, SIH)", "quadgen vehicle fit", AGENT_STAGE)
 
 
 def truth(lag: float, sih: dict[str, float]) -> dict[str, float]:
@@ -70,14 +81,26 @@ def truth(lag: float, sih: dict[str, float]) -> dict[str, float]:
             "drag_xy": sih["SIH_KDV"] / sih["SIH_MASS"]}
 
 
-def step(out: Path, argv: list[str], command: str, stages: list[dict[str, Any]], name: str) -> int:
-    """Run ``quadgen COMMAND ARGV`` unless its output is there; its wall time into ``stages``."""
+#: Per vehicle folder: the wall time each step took when it ran ({output file name: s}), so that a
+#: resumed bench reports the time of a step it keeps.
+TIMES = "stage_times.json"
+
+
+def step(work: Path, out: Path, argv: list[str], command: str, stages: list[dict[str, Any]], name: str) -> int:
+    """Run ``quadgen COMMAND ARGV`` unless its output ``out`` (in the vehicle's folder ``work``) is there;
+    its wall time into ``stages`` (a kept step's from when it ran, :data:`TIMES`; None if not known)."""
+    times_file = work / TIMES
+    times = json.loads(times_file.read_text()) if times_file.exists() else {}
+    key = out.relative_to(work).as_posix()
     if out.exists():
-        stages.append({"name": name, "wall_s": None, "kept": True})
+        stages.append({"name": name, "wall_s": times.get(key), "kept": True})
         return 0
     t0 = time.monotonic()
     code = quadgen_main([command, *argv])
-    stages.append({"name": name, "wall_s": round(time.monotonic() - t0, 1)})
+    wall = round(time.monotonic() - t0, 1)
+    stages.append({"name": name, "wall_s": wall})
+    if out.exists():
+        write_text(times_file, dumps(times | {key: wall}, indent=2) + "\n")
     return code
 
 
@@ -88,11 +111,11 @@ def one_vehicle(px4: str, name: str, lag: float, sih: dict[str, float], runs: in
     logs = scratch / name
     logs.mkdir(parents=True, exist_ok=True)
     sih_args = [f"{k}={v:g}" for k, v in sih.items()]
-    common = ["--px4", px4, "--lag", f"{lag:g}", "--sih", *sih_args, "--speed", "4", "--no-build",
-              "--instance", str(instance)]
+    # the module is built (incrementally: seconds) for every call, from the C it is to fly
+    common = ["--px4", px4, "--lag", f"{lag:g}", "--sih", *sih_args, "--speed", "4", "--instance", str(instance)]
     stages: list[dict[str, Any]] = []
     ident = work / "ident.json"
-    code = step(ident, [*common, "--controller", "stock", "--mission", "ident", "--keep", str(logs), "--out",
+    code = step(work, ident, [*common, "--controller", "stock", "--mission", "ident", "--keep", str(logs), "--out",
                         str(ident)], "px4", stages, "identification flight (stock PX4, SIH)")
     if code == 2:
         raise SystemExit(2)
@@ -108,12 +131,17 @@ def one_vehicle(px4: str, name: str, lag: float, sih: dict[str, float], runs: in
     window = rec["mission"]["phases"]["offboard"]
     t0 = um.load(ulog).t0_us / 1e6
     fit_dir = work / "vehicle"
-    fit_code = step(fit_dir / "pipeline.json", ["fit", str(ulog), "--mass", f"{sih['SIH_MASS']:g}", "--arm",
-                                                f"{arm:g}", "--name", name, "--from", f"{window['t_start'] - t0:.2f}",
-                                                "--to", f"{window['t_end'] - t0:.2f}", "--out", str(fit_dir)],
-                    "vehicle", stages, "quadgen vehicle fit")
+    fit_args = ["fit", str(ulog), "--mass", f"{sih['SIH_MASS']:g}", "--arm", f"{arm:g}", "--name", name, "--from",
+                f"{window['t_start'] - t0:.2f}", "--to", f"{window['t_end'] - t0:.2f}", "--out", str(fit_dir)]
+    fit_code = step(work, fit_dir / "pipeline.json", fit_args, "vehicle", stages, "quadgen vehicle fit")
     if fit_code == 2:
         raise SystemExit(f"{name}: quadgen vehicle fit refused the flight (see above)")
+    # the same command with the agent and the module stages: the kept stages stay, the agent is trained
+    # for this vehicle, exported and built into SITL
+    agent_code = step(work, fit_dir / "export" / "quadgen_actor.c", [*fit_args, "--agent", "--px4", px4], "vehicle",
+                      stages, AGENT_STAGE)
+    if agent_code == 2:
+        raise SystemExit(f"{name}: quadgen vehicle fit --agent failed (see above)")
     for f in ("identify.json", "params.toml"):     # the committed results name no path of this machine
         p = fit_dir / f
         p.write_text(p.read_text().replace(str(scratch), "<scratch>"))
@@ -128,30 +156,38 @@ def one_vehicle(px4: str, name: str, lag: float, sih: dict[str, float], runs: in
     # allocation and hover thrust as in the flights below (not part of quadgen's pipeline)
     tune = work / "autotune.json"
     tuned = work / "autotune.params"
-    step(tune, [*common, "--controller", "stock", "--mission", "autotune", "--params", str(fit_dir / "params.toml"),
-                "--keep", str(logs), "--out", str(tune), "--autotune-out", str(tuned)], "px4", stages,
-         AUTOTUNE_STAGE)
+    params_arg = ["--params", str(fit_dir / "params.toml"), "--keep", str(logs)]
+    step(work, tune, [*common, "--controller", "stock", "--mission", "autotune", *params_arg, "--out", str(tune),
+                      "--autotune-out", str(tuned)], "px4", stages, AUTOTUNE_STAGE)
+    tune.write_text(tune.read_text().replace(f"{ROOT}/", ""))     # the committed record names no path here
     autotune = json.loads(tune.read_text()).get("autotune") or {}
     all_runs: list[dict[str, Any]] = []
     for mission in MISSIONS:
         res = work / f"{mission}.json"
-        step(res, [*common, "--controller", "stock", "cascade", "--mission", mission, "--repeat", str(runs),
-                   "--params", str(fit_dir / "params.toml"), "--keep", str(logs), "--out", str(res)], "px4", stages,
+        step(work, res, [*common, "--controller", "stock", "cascade", "--mission", mission, "--repeat", str(runs),
+                         *params_arg, "--out", str(res)], "px4", stages,
              f"{mission}: stock and quadgen told the identified vehicle, {runs} runs each")
         flown = json.loads(res.read_text())["runs"]
         if tuned.exists():
             res_at = work / f"{mission}_autotune.json"
-            step(res_at, [*common, "--controller", "stock_autotune", "--autotuned", str(tuned), "--mission", mission,
-                          "--repeat", str(runs), "--params", str(fit_dir / "params.toml"), "--keep", str(logs),
-                          "--out", str(res_at)], "px4", stages,
+            step(work, res_at, [*common, "--controller", "stock_autotune", "--autotuned", str(tuned), "--mission",
+                                mission, "--repeat", str(runs), *params_arg, "--out", str(res_at)], "px4", stages,
                  f"{mission}: stock with PX4's autotuned gains, {runs} runs")
             flown += json.loads(res_at.read_text())["runs"]
+        res_ag = work / f"{mission}_agent.json"
+        step(work, res_ag, [*common, "--controller", "agent+cascade", "--generated", str(fit_dir / "export"),
+                            "--mission", mission, "--repeat", str(runs), *params_arg, "--out", str(res_ag)], "px4",
+             stages, f"{mission}: quadgen with the agent trained for the vehicle, {runs} runs")
+        flown += json.loads(res_ag.read_text())["runs"]
         for r in flown:
             why = sim_start_failure(r)        # lost to the harness (a starved stream), not flown: not counted
             all_runs.append(r | {"mission_name": mission} | ({"discarded": why} if why else {}))
+    ours = [s["wall_s"] for s in stages if s["name"] in PIPELINE_STAGES]    # log to firmware (None: not known)
+    every = [s["wall_s"] for s in stages]
     return {"name": name, "sih": {**sih, "SIH_T_TAU": lag}, "identified": unc, "identified_error_pct": err,
                "margins_met": fit_code == 0, "stages": stages,
-               "pipeline_wall_s": round(sum(s["wall_s"] or 0.0 for s in stages if s["name"] != AUTOTUNE_STAGE), 1),
+               "pipeline_wall_s": None if None in ours else round(sum(ours), 1),
+               "bench_wall_s": None if None in every else round(sum(every), 1),
                "autotune": {k: autotune.get(k) for k in ("converged_runs", "gains", "summary")}
                | {"runs": [{k: r.get(k) for k in ("outcome", "last_stage", "tune_s")}
                            for r in autotune.get("runs", [])]},
@@ -170,7 +206,7 @@ def main(argv: list[str]) -> int:
     ap.add_argument("--scratch", type=Path, default=Path(tempfile.gettempdir()) / "quadgen_vehicle_pipeline",
                     help="where the runs' working folders and ULogs go (not the results)")
     a = ap.parse_args(argv)
-    out: dict[str, Any] = {"vehicles": [], "not_measured": ["quadgen_agent (no agent trained per vehicle yet)"]}
+    out: dict[str, Any] = {"vehicles": []}
     for name, lag, sih in VEHICLES:
         if name not in a.vehicles:
             continue

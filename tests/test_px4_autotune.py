@@ -162,3 +162,38 @@ def test_cli_stock_autotune_needs_its_file(tmp_path: Path) -> None:
                            capture_output=True, text=True, timeout=120)
         lines = p.stderr.strip().splitlines()
         assert p.returncode == 2 and len(lines) == 1 and msg in lines[0], p.stderr
+
+
+def test_an_exported_set_is_checked_before_it_is_built(tmp_path: Path) -> None:
+    """--generated DIR must hold an exported C set; the module build's configure argument names it last,
+    so it wins over the package's; a --no-build flight refuses a build compiled from another set."""
+    from quadgen.px4.tree import EXPORTED_C, TreeError, built_from, generated_args, module_cmake_args
+
+    with pytest.raises(TreeError, match="is not an exported C set"):
+        generated_args(tmp_path)
+    for f in EXPORTED_C:
+        (tmp_path / f).write_text("x")
+    args = (*module_cmake_args(), *generated_args(tmp_path))
+    assert built_from(args) == str(tmp_path.resolve()) and built_from(()) is None
+    assert generated_args(None) == ()
+    p = subprocess.run([sys.executable, "-m", "quadgen.cli", "px4", "--px4", str(tmp_path / "t"), "--generated",
+                        str(tmp_path / "none")], capture_output=True, text=True, timeout=120)
+    assert p.returncode == 2 and len(p.stderr.strip().splitlines()) == 1
+
+
+def test_no_build_refuses_a_module_compiled_from_other_c(tmp_path: Path) -> None:
+    from quadgen.px4.benchmark import build_module
+    from quadgen.px4.tree import EXPORTED_C, TreeError, module_cmake_args
+
+    (tmp_path / "bin").mkdir()
+    (tmp_path / "bin" / "px4").write_text("")
+    other = tmp_path / "exported"
+    other.mkdir()
+    for f in EXPORTED_C:
+        (other / f).write_text("x")
+    stamp = ["px4_sitl_default", "px4_app", *module_cmake_args()]
+    tree = SimpleNamespace(config_stamp=lambda d: stamp)
+    a = SimpleNamespace(no_build=True, generated=None, lock=None)
+    assert build_module(tree, tmp_path, a, print)[0]                 # built from the package's C: flown
+    with pytest.raises(TreeError, match="was compiled from"):
+        build_module(tree, tmp_path, SimpleNamespace(no_build=True, generated=other, lock=None), print)

@@ -73,3 +73,51 @@ def test_bad_input_is_one_line(tmp_path: Path, args: list[str], msg: str) -> Non
     assert proc.returncode == 2, proc.stderr
     lines = proc.stderr.strip().splitlines()
     assert len(lines) == 1 and msg in lines[0] and "Traceback" not in proc.stderr
+
+
+def test_agent_stages_train_around_the_identified_lag_and_export(tmp_path: Path,
+                                                                  monkeypatch: pytest.MonkeyPatch) -> None:
+    """--agent: the deployed controller told the fitted vehicle is what the agent trains on, its motor lag
+    drawn over the identified value +- 2 sigma (the rest of the robust recipe as shipped), 112 episodes,
+    then the export of best.pt for that controller; a failing command is one VehicleFitError."""
+    import tomllib
+
+    from quadgen.model.params import DEPLOYED, load_controller
+    from quadgen.rl.config import shipped_configs
+    from quadgen.vehicle import stages
+
+    p = open_log(LOG).params()
+    out = tmp_path / "veh"
+    assert vehicle_main(["fit", str(LOG), "--mass", str(p["SIH_MASS"]), "--out", str(out)]) == 0
+    calls: list[list[str]] = []
+
+    def fake(args: list[str], what: str) -> None:
+        calls.append(args)
+        if args[0] == "train":
+            (out / "agent").mkdir()
+            (out / "agent" / "best.pt").write_text("x")
+        else:
+            (out / "export").mkdir()
+            for f in stages.EXPORTED_C:
+                (out / "export" / f).write_text("x")
+    monkeypatch.setattr(stages, "_quadgen", fake)
+    base = load_params()
+    for stage in (stages.agent_stage(base), stages.export_stage()):
+        assert all((out / f).is_file() for f in stage.run(out))
+    told = load_params(out / stages.CONTROLLER_FILE)
+    vehicle = load_vehicle_file(out / "vehicle.toml").vehicle
+    assert told.vehicle == vehicle and told.gains == load_controller(DEPLOYED, vehicle).gains
+    tau, sigma = json.loads((out / "vehicle_uncertainty.json").read_text())["motor_tau_s"]
+    cfg = tomllib.loads((out / stages.TRAIN_CONFIG).read_text())
+    shipped = tomllib.loads(shipped_configs()["robust"].read_text())
+    assert cfg["randomize"]["motor_tau_s"] == pytest.approx([tau - 2 * sigma, tau + 2 * sigma], abs=1e-4)
+    assert {k: v for k, v in cfg["randomize"].items() if k != "motor_tau_s"} == \
+        {k: v for k, v in shipped["randomize"].items() if k != "motor_tau_s"}
+    train, export = calls
+    assert train[:2] == ["train", "--config"] and train[train.index("--episodes") + 1] == "112"
+    assert train[train.index("--params") + 1] == str(out / stages.CONTROLLER_FILE)
+    assert export[:2] == ["export", str(out / "agent" / "best.pt")]
+    assert stages._exported(out) == out / "export"
+    monkeypatch.undo()
+    with pytest.raises(VehicleFitError, match="exporting the agent failed"):
+        stages._quadgen(["export", str(tmp_path / "none.pt"), "--out", str(tmp_path / "e")], "exporting the agent")

@@ -39,7 +39,15 @@ from quadgen.px4.matrix_run import run_matrix, runs_folder
 from quadgen.px4.missions import MissionPlan, MissionPlanError, get_mission
 from quadgen.px4.reference import ReferenceError, StepWindow
 from quadgen.px4.sitl_compare import sitl_run
-from quadgen.px4.tree import MODULE_BUILD, PX4_APP, Px4Tree, TreeError
+from quadgen.px4.tree import (
+    MODULE_BUILD,
+    PX4_APP,
+    Px4Tree,
+    TreeError,
+    built_from,
+    generated_args,
+    module_cmake_args,
+)
 from quadgen.px4.vehicle import SIH_T_TAU_MIN, VehicleError, sih_vehicle
 from quadgen.sim.reference.trajectory_base import TrajectoryError
 
@@ -105,9 +113,14 @@ def build_module(tree: Px4Tree, build_dir: Path, a: Any, say: Any) -> tuple[bool
     record, its warnings)."""
     if a.no_build:
         ok = (build_dir / "bin" / "px4").is_file()
-        return ok, {"ok": ok, "skipped": "--no-build"}, None
+        want = built_from(generated_args(getattr(a, "generated", None)) or module_cmake_args())
+        have = built_from(tuple(tree.config_stamp(build_dir)))
+        if ok and have is not None and have != want:
+            raise TreeError(f"the module build {build_dir.name} was compiled from {have}, not {want}: drop --no-build "
+                            "(or give the --generated it was built with)")
+        return ok, {"ok": ok, "skipped": "--no-build", "module_c": have}, None
     with exclusive(a.lock, say):
-        b = tree.build(build_dir, PX4_APP, say)
+        b = tree.build(build_dir, PX4_APP, say, cmake_args=generated_args(getattr(a, "generated", None)))
     say(f"module build: {'ok' if b.ok else 'FAILED'}, {len(b.warnings)} warnings ({b.seconds:.0f} s)")
     for line in b.errors[:10]:
         say(f"  {line}")
@@ -203,6 +216,7 @@ def run_benchmark(a: Any) -> int:
             a.autotune_out = a.autotune_out or a.out.with_suffix(".params")
             check_output_file(a.autotune_out)
         tree = Px4Tree(a.px4)
+        generated_args(a.generated)          # an exported set that is not one: one line, before any flight
         check_output_file(a.out)
         if a.keep is not None and not a.keep.is_dir():
             raise UsageError(f"--keep {a.keep}: not a folder")
@@ -234,6 +248,7 @@ def run_benchmark(a: Any) -> int:
         "mission": dataclasses.asdict(cfg) | {"name": plan.name, "phases": list(plan.phases),
                                               "description": plan.description, "px4_params": plan.px4_params,
                                               "offboard_loss_action": "Hold (COM_OBL_RC_ACT 5)"},
+        "module_c": str(a.generated) if a.generated is not None else "generated/c",
         "runs": [], "sitl": [], "comparison": [],
     }
     # The sitl side flies the same setpoints: velocity and acceleration feed-forward unless position only.

@@ -27,7 +27,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from quadgen.px4.tree import MODULE_NAME, BuildResult, Px4Tree, TreeError
+from quadgen.px4.tree import MODULE_NAME, BuildResult, Px4Tree, TreeError, generated_args
 
 
 @dataclass(frozen=True)
@@ -106,8 +106,9 @@ def launcher(build_dir: Path) -> Path:
 
 
 def build_image(tree: Px4Tree, config: str, build_dir: Path, external: Path | None,
-                say: Callable[[str], None] = print) -> BuildResult:
-    """Build the whole firmware of ``config`` in ``build_dir`` (``external``: px4_app, or None for stock)."""
+                say: Callable[[str], None] = print, generated_c: Path | None = None) -> BuildResult:
+    """Build the whole firmware of ``config`` in ``build_dir`` (``external``: px4_app, or None for stock;
+    ``generated_c``: the module compiles this exported C set instead of the package's generated/c)."""
     if shutil.which("arm-none-eabi-gcc") is None:
         raise FirmwareError("arm-none-eabi-gcc not found: `make toolchain` (or apt-get install -y gcc-arm-none-eabi)")
     if shutil.which("genromfs") is None:
@@ -123,7 +124,7 @@ def build_image(tree: Px4Tree, config: str, build_dir: Path, external: Path | No
         args: tuple[str, ...] = ()     # configured with another launcher (px4-build's own): kept
     else:
         args = (f"-DCMAKE_C_COMPILER_LAUNCHER={tool}", f"-DCMAKE_CXX_COMPILER_LAUNCHER={tool}")
-    return tree.build(build_dir, external, say=say, board=config, cmake_args=args)
+    return tree.build(build_dir, external, say=say, board=config, cmake_args=args + generated_args(generated_c))
 
 
 def build_name(config: str, kind: str) -> str:

@@ -18,9 +18,10 @@ from quadgen.px4.tree import PX4_APP, Px4Tree
 
 
 def build_board(tree: Px4Tree, b: fw.Board, out_root: Path, check: dict | None, params_text: str,
-                no_stock: bool = False, say: Callable[[str], None] = print) -> dict:
-    """Build ``b``'s images (stock and with quadgen_rl), copy them with the .params, extras.txt and the
-    size report into ``out_root/<board>``, and return the board's row of the record."""
+                no_stock: bool = False, say: Callable[[str], None] = print, generated_c: Path | None = None) -> dict:
+    """Build ``b``'s images (stock and with quadgen_rl, compiled from ``generated_c`` when given: an
+    exported C set), copy them with the .params, extras.txt and the size report into
+    ``out_root/<board>``, and return the board's row of the record."""
     changes = [c for c in [fw.disable_gyro_fft(tree, b.config)] if c]
     for c in changes:
         say(f"board file: {c}")
@@ -31,7 +32,7 @@ def build_board(tree: Px4Tree, b: fw.Board, out_root: Path, check: dict | None, 
         bdir = tree.src / "build" / fw.build_name(b.config, kind)
         t0 = time.monotonic()
         say(f"building {'with quadgen_rl' if external else 'stock'} in {bdir.name}")
-        res = fw.build_image(tree, b.config, bdir, external, say)
+        res = fw.build_image(tree, b.config, bdir, external, say, generated_c if external else None)
         builds[kind] = {**res.to_json(), "seconds": round(time.monotonic() - t0, 1)}
         if not res.ok:
             raise fw.FirmwareError(f"{kind} build failed ({'; '.join(res.errors[:3]) or 'see ' + str(res.log)})")

@@ -53,6 +53,9 @@ def _parse(argv: Sequence[str] | None) -> argparse.Namespace:
     p.add_argument("--build-dir", type=Path, default=None,
                    help=f"module SITL build (default OUT/px4/build/{MODULE_BUILD})")
     p.add_argument("--no-build", action="store_true", help="fly the module build as it is")
+    p.add_argument("--generated", type=Path, default=None, metavar="DIR",
+                   help="build the module from this exported C set (`quadgen export CHECKPOINT --out DIR`: e.g. "
+                        "an agent trained for your vehicle) instead of the package's generated/c")
     p.add_argument("--no-sitl", action="store_true", help="skip the quadgen sitl comparison")
     p.add_argument("--sitl-only", action="store_true",
                    help="no PX4: fly the quadgen sitl side again and recompute the comparison of the SIH runs "

@@ -109,6 +109,12 @@ class Px4Tree:
         m = re.search(rf"^{re.escape(key)}:[A-Z]+=(.*)$", text, re.M)
         return m.group(1).strip() if m else None
 
+    @staticmethod
+    def config_stamp(build_dir: Path) -> list[str]:
+        """What ``build_dir`` was last configured with (board, external, cmake arguments); [] if unknown."""
+        stamp = Path(build_dir) / CONFIG_STAMP
+        return stamp.read_text().splitlines() if stamp.is_file() else []
+
     def build(self, build_dir: Path, external: Path | None, say: Callable[[str], None] = print,
               jobs: int | None = None, board: str = BOARD, cmake_args: tuple[str, ...] = ()) -> BuildResult:
         """Configure (if needed) and build ``board`` (SITL by default) in ``build_dir``, with ``external``
@@ -129,7 +135,7 @@ class Px4Tree:
         t0 = time.monotonic()
         configured = False
         with open(log, "w") as logf:
-            stamp = build_dir / "quadgen-px4-config"
+            stamp = build_dir / CONFIG_STAMP
             want = "\n".join([board, ext, *cmake_args])
             have = stamp.read_text() if stamp.is_file() else None
             if (not (build_dir / "build.ninja").exists() or self._cache_value(build_dir, "CONFIG") != board
@@ -163,6 +169,33 @@ def module_cmake_args() -> tuple[str, ...]:
     ``QUADGEN_GENERATED_DIR``'s), as the module CMakeLists' ``QUADGEN_GENERATED_DIR``, whose own default
     (``generated/c`` beside px4_app/) exists in a source checkout only."""
     return (f"-DQUADGEN_GENERATED_DIR={(generated_dir() / 'c').resolve()}",)
+
+
+#: The file in a build folder that records what it was configured with (board, external, cmake arguments).
+CONFIG_STAMP = "quadgen-px4-config"
+#: The files an exported C set (``quadgen export --out DIR``) must hold for the module to build from it.
+EXPORTED_C = ("quadgen_controller.c", "quadgen_actor.c", "quadgen_autopilot.c", "quadgen_modes.c",
+              "quadgen_px4_params.h")
+
+
+def generated_args(generated_c: Path | None) -> tuple[str, ...]:
+    """The configure argument that makes the module compile ``generated_c`` (an exported C set, e.g. an
+    agent trained for one vehicle) instead of the package's generated/c; () for None.  It comes after
+    :func:`module_cmake_args`, so it wins.  TreeError when the folder is not such a set."""
+    if generated_c is None:
+        return ()
+    missing = [f for f in EXPORTED_C if not (Path(generated_c) / f).is_file()]
+    if missing:
+        raise TreeError(f"{generated_c} is not an exported C set (missing {', '.join(missing)}): write one with "
+                        "`quadgen export CHECKPOINT --out DIR`")
+    return (f"-DQUADGEN_GENERATED_DIR={Path(generated_c).resolve()}",)
+
+
+def built_from(cmake_args: tuple[str, ...]) -> str | None:
+    """The C folder a module build with these configure arguments compiles (the last
+    QUADGEN_GENERATED_DIR wins, as in CMake); None when they name none."""
+    dirs = [a.split("=", 1)[1] for a in cmake_args if a.startswith("-DQUADGEN_GENERATED_DIR=")]
+    return dirs[-1] if dirs else None
 
 
 def _run_logged(cmd: list[str], env: dict[str, str], logf) -> tuple[int, str]:

@@ -5,7 +5,13 @@ PX4's allocator that vehicle, and with a PX4 tree the module built for SITL and 
 from __future__ import annotations
 
 import json
+import subprocess
+import sys
+import tomllib
+from collections.abc import Callable
 from pathlib import Path
+
+import tomli_w
 
 from quadgen.analysis.motor_lag import MIN_GM_DB, MIN_PM_DEG, max_motor_tau, tau_check
 from quadgen.deploy.px4_params import qgc_params_text, qgc_text
@@ -16,9 +22,12 @@ from quadgen.model.params import DEPLOYED, Params, load_controller
 from quadgen.model.vehicle_file import load_vehicle_file, vehicle_toml
 from quadgen.px4 import firmware as fw
 from quadgen.px4.firmware_run import build_board
-from quadgen.px4.tree import MODULE_BUILD, PX4_APP, Px4Tree, TreeError
+from quadgen.px4.tree import EXPORTED_C, MODULE_BUILD, PX4_APP, Px4Tree, TreeError, generated_args
 from quadgen.px4.vehicle import stock_allocation
+from quadgen.rl.config import shipped_configs
+from quadgen.sim.conditions.gains_file import save_gains
 from quadgen.sim.conditions.params_record import params_toml
+from quadgen.sim.learning.rewards import PAIRED_REWARD
 from quadgen.vehicle.fit import VehicleFitError, fit_vehicle
 from quadgen.vehicle.pipeline import Stage
 
@@ -77,29 +86,92 @@ def margins_stage(base: Params) -> Stage:
 FIRMWARE_DIR = "firmware"
 
 
-def sitl_stage(tree: Px4Tree) -> Stage:
-    """quadgen's PX4 module built into PX4 SITL (the tree's build/sitl_qg, as ``quadgen px4``), to fly the
-    vehicle in SIH (``quadgen px4 --params DIR/params.toml``).  The image is the same for every vehicle:
-    the vehicle is the QG_* parameters of quadgen.params, read at run time."""
+#: The agent stages' files: the deployed controller told this vehicle (the training's --params), the
+#: training config, the run, and the exported C set the module is built from.
+CONTROLLER_FILE = "controller.toml"
+WARM_START_FILE = "warm_start_gains.toml"
+TRAIN_CONFIG = "train_config.toml"
+TRAIN_DIR = "agent"
+EXPORT_DIR = "export"
+#: The robust recipe (configs/robust.toml) at the length the shipped agent was trained for
+#: (bench/results/robust_training.json).
+AGENT_RECIPE, AGENT_EPISODES = "robust", 112
+
+
+def _quadgen(args: list[str], what: str) -> None:
+    """Run ``quadgen ARGS`` as its own process (its output shown as it comes); VehicleFitError if it fails."""
+    rc = subprocess.run([sys.executable, "-m", "quadgen", *args], check=False).returncode
+    if rc != 0:
+        raise VehicleFitError(f"{what} failed (quadgen {args[0]} exited {rc}; its message is above)")
+
+
+def agent_stage(base: Params) -> Stage:
+    """The robust recipe retrained for this vehicle: the deployed controller told it (its gains the
+    neutral action), the motor lag randomised over the identified value +- LAG_SIGMAS sigma, the rest of
+    the recipe's randomisation (wind, mass +-20 %, inertia +-30 %, trajectories) as shipped; best.pt as
+    ``quadgen train`` chooses it."""
     def run(folder: Path) -> list[str]:
-        b = tree.build(tree.src / "build" / MODULE_BUILD, PX4_APP)
+        told = load_controller(DEPLOYED, load_vehicle_file(folder / VEHICLE_FILE).params(base).vehicle)
+        write_text(folder / CONTROLLER_FILE, params_toml(told))
+        # the warm start: the controller's own gains (action 0), as the shipped agent starts from its set
+        save_gains(folder / WARM_START_FILE, told.gains.to_vector(), f"{DEPLOYED} told this vehicle")
+        tau, sigma = json.loads((folder / "vehicle_uncertainty.json").read_text())["motor_tau_s"]
+        cfg = tomllib.loads(shipped_configs()[AGENT_RECIPE].read_text())
+        cfg["randomize"]["motor_tau_s"] = [round(max(0.0, tau - LAG_SIGMAS * sigma), 4),
+                                           round(tau + LAG_SIGMAS * sigma, 4)]
+        write_text(folder / TRAIN_CONFIG, tomli_w.dumps(cfg))
+        _quadgen(["train", "--config", str(folder / TRAIN_CONFIG), "--params", str(folder / CONTROLLER_FILE),
+                  "--init-gains", str(folder / WARM_START_FILE),
+                  "--reward", PAIRED_REWARD, "--seed", "0", "--episodes", str(AGENT_EPISODES),
+                  "--out", str(folder / TRAIN_DIR), "--force", "--no-progress"], "training the agent")
+        return [CONTROLLER_FILE, WARM_START_FILE, TRAIN_CONFIG, f"{TRAIN_DIR}/best.pt"]
+    return Stage("agent", f"the agent trained for this vehicle ({AGENT_RECIPE} recipe, {AGENT_EPISODES} episodes, "
+                          f"the {DEPLOYED} controller told it)", run)
+
+
+def export_stage() -> Stage:
+    """The deployable C of the vehicle's agent (``quadgen export``) that the module stages build from."""
+    def run(folder: Path) -> list[str]:
+        out = folder / EXPORT_DIR
+        _quadgen(["export", str(folder / TRAIN_DIR / "best.pt"), "--params", str(folder / CONTROLLER_FILE),
+                  "--out", str(out)], "exporting the agent")
+        return [f"{EXPORT_DIR}/{f}" for f in EXPORTED_C]
+    return Stage("export", "the flight C with this vehicle's agent baked in (quadgen export)", run)
+
+
+def _exported(folder: Path) -> Path | None:
+    """The vehicle's exported C set when the agent stages made one (else the package's generated/c)."""
+    out = folder / EXPORT_DIR
+    return out if all((out / f).is_file() for f in EXPORTED_C) else None
+
+
+def sitl_stage(tree: Px4Tree, say: Callable[[str], None] = print) -> Stage:
+    """quadgen's PX4 module built into PX4 SITL (the tree's build/sitl_qg, as ``quadgen px4``), to fly the
+    vehicle in SIH (``quadgen px4 --params DIR/params.toml``; ``--generated DIR/export`` with the
+    vehicle's agent).  Without the agent stages the image is the same for every vehicle: the vehicle is
+    the QG_* parameters of quadgen.params, read at run time."""
+    def run(folder: Path) -> list[str]:
+        exported = _exported(folder)
+        b = tree.build(tree.src / "build" / MODULE_BUILD, PX4_APP, say, cmake_args=generated_args(exported))
+        (folder / FIRMWARE_DIR).mkdir(parents=True, exist_ok=True)
         if not b.ok:
             raise VehicleFitError(f"the SITL module build failed ({'; '.join(b.errors[:2]) or 'see ' + str(b.log)})")
         rec = {"build_dir": b.build_dir.name, "px4": tree.version(b.build_dir), "seconds": round(b.seconds, 1),
-               "warnings": len(b.warnings)}
+               "warnings": len(b.warnings), "module_c": f"{EXPORT_DIR}/" if exported else "generated/c"}
         write_text(folder / FIRMWARE_DIR / "sitl.json", dumps(rec, indent=2) + "\n")
         return [f"{FIRMWARE_DIR}/sitl.json"]
     return Stage("sitl", "quadgen's PX4 module built for SITL (px4_sitl_default + quadgen_rl)", run)
 
 
-def firmware_stage(tree: Px4Tree, board: str) -> Stage:
+def firmware_stage(tree: Px4Tree, board: str, say: Callable[[str], None] = print) -> Stage:
     """A complete NuttX image of ``board`` with quadgen_rl (``quadgen px4 firmware``, without the stock
     image beside it) and this vehicle's quadgen.params, under DIR/firmware/BOARD."""
     def run(folder: Path) -> list[str]:
         b = fw.board(board)
         text = (folder / "quadgen.params").read_text()
         try:
-            row = build_board(tree, b, folder / FIRMWARE_DIR, None, text, no_stock=True)
+            row = build_board(tree, b, folder / FIRMWARE_DIR, None, text, no_stock=True, say=say,
+                              generated_c=_exported(folder))
         except (fw.FirmwareError, TreeError, OSError) as exc:
             raise VehicleFitError(f"the {board} build failed: {exc}") from None
         out = f"{FIRMWARE_DIR}/{b.config}"

@@ -23,6 +23,8 @@ from quadgen.vehicle.fit import VehicleFitError
 from quadgen.vehicle.pipeline import run_pipeline
 from quadgen.vehicle.stages import (
     MARGINS_FILE,
+    agent_stage,
+    export_stage,
     firmware_stage,
     identify_stage,
     margins_stage,
@@ -48,6 +50,10 @@ def _parse(argv: Sequence[str]) -> argparse.Namespace:
     fit.add_argument("--name", default="", help="a name for the vehicle file")
     add_params_option(fit, note="the base of the vehicle: its gains and rates")
     fit.add_argument("--out", type=Path, required=True, metavar="DIR", help="the vehicle's folder")
+    fit.add_argument("--agent", action="store_true",
+                     help="also train the agent for this vehicle (the robust recipe on the deployed controller told "
+                          "it, the motor lag randomised over its identified range; minutes) and export its flight C, "
+                          "which the --px4 stages then build")
     fit.add_argument("--px4", type=Path, default=None, metavar="OUT",
                      help="a px4-tree OUT folder: also build quadgen's module into its SITL (and --board images)")
     fit.add_argument("--board", nargs="+", default=[], metavar="CONFIG",
@@ -61,6 +67,7 @@ def vehicle_main(argv: Sequence[str]) -> int:
     """Entry of ``quadgen vehicle``: 0 done, 1 done but the deployed controller misses its loop margins on
     this vehicle (margins.json), 2 bad input (one line)."""
     a = _parse(argv)
+    say = lambda s: print(f"quadgen vehicle: {s}", flush=True)  # noqa: E731
     try:
         base = load_params(a.params)
         check_output_dir(a.out)
@@ -69,13 +76,15 @@ def vehicle_main(argv: Sequence[str]) -> int:
         integrity.check(open_log(a.log), a.force)  # a damaged log is refused, as quadgen identify does
         stages = [identify_stage(a.log, a.mass, base, a.arm, a.cd_cl, Window(a.t_from, a.t_to), a.name),
                   margins_stage(base), px4_params_stage(base)]
+        if a.agent:
+            stages += [agent_stage(base), export_stage()]
         if a.board and a.px4 is None:
             raise VehicleFitError("--board needs --px4 OUT (the PX4 tree to build in)")
         if a.px4 is not None:
             tree = Px4Tree(a.px4)
             boards = [fw.board(b).config for b in a.board]
-            stages += [sitl_stage(tree), *(firmware_stage(tree, b) for b in boards)]
-        state = run_pipeline(a.out, stages, lambda s: print(f"quadgen vehicle: {s}", flush=True))
+            stages += [sitl_stage(tree, say), *(firmware_stage(tree, b, say) for b in boards)]
+        state = run_pipeline(a.out, stages, say)
     except (VehicleFitError, LogError, ParamsError, OutputError, TreeError, fw.FirmwareError) as exc:
         print(f"quadgen vehicle: error: {exc}", file=sys.stderr)
         return 2

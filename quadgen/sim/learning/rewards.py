@@ -65,13 +65,14 @@ class RewardKind:
     paired: bool = False
 
 
+#: The paired reward, the robust recipe's (configs/robust.toml).
+PAIRED_REWARD = "paired_squared_error"
 #: The reward kinds by name (see the module docstring).
 REWARD_KINDS: dict[str, RewardKind] = {
     "eq26": RewardKind("the paper's binned reward", _eq26, generated=True),
     "squared_error": RewardKind("-100 ||e_eta||^2 per step", _squared_error),
-    "paired_squared_error": RewardKind("that minus the same of a reference vehicle flying the --init-gains (else "
-                                       "manual) gains through the same disturbances", _paired_squared_error,
-                                       paired=True),
+    PAIRED_REWARD: RewardKind("that minus the same of a reference vehicle flying the --init-gains (else "
+                              "manual) gains through the same disturbances", _paired_squared_error, paired=True),
 }
 #: The reward a training flies unless told otherwise: the paper's.
 DEFAULT_REWARD = "eq26"
