@@ -98,6 +98,8 @@ def step(work: Path, out: Path, argv: list[str], command: str, stages: list[dict
     t0 = time.monotonic()
     code = quadgen_main([command, *argv])
     wall = round(time.monotonic() - t0, 1)
+    if out.suffix == ".json" and out.exists():       # the committed record names no path of this machine
+        out.write_text(out.read_text().replace(f"{ROOT}/", ""))
     stages.append({"name": name, "wall_s": wall})
     if out.exists():
         write_text(times_file, dumps(times | {key: wall}, indent=2) + "\n")
@@ -159,7 +161,6 @@ def one_vehicle(px4: str, name: str, lag: float, sih: dict[str, float], runs: in
     params_arg = ["--params", str(fit_dir / "params.toml"), "--keep", str(logs)]
     step(work, tune, [*common, "--controller", "stock", "--mission", "autotune", *params_arg, "--out", str(tune),
                       "--autotune-out", str(tuned)], "px4", stages, AUTOTUNE_STAGE)
-    tune.write_text(tune.read_text().replace(f"{ROOT}/", ""))     # the committed record names no path here
     autotune = json.loads(tune.read_text()).get("autotune") or {}
     all_runs: list[dict[str, Any]] = []
     for mission in MISSIONS:

@@ -53,3 +53,16 @@ def test_missing_and_malformed_files(tmp_path):
     bad.write_text("[vehicle\nm=")
     with pytest.raises(ParamsError, match="not valid TOML"):
         load_params(bad)
+
+
+def test_the_note_names_what_a_file_left_to_the_papers_values(tmp_path):
+    from quadgen.sim.conditions.params_record import params_note, params_toml
+
+    assert params_note(load_params()) is None
+    part = tmp_path / "part.toml"
+    part.write_text("[vehicle]\nm = 1.3\n")
+    note = params_note(load_params(part))
+    assert note is not None and "sets 1 of" in note and "keep the paper's values" in note
+    full = tmp_path / "full.toml"
+    full.write_text(params_toml(load_params(part)))
+    assert params_note(load_params(full)) is None          # every field set: nothing left to say

@@ -26,7 +26,7 @@ from quadgen.px4.tree import EXPORTED_C, MODULE_BUILD, PX4_APP, Px4Tree, TreeErr
 from quadgen.px4.vehicle import stock_allocation
 from quadgen.rl.config import shipped_configs
 from quadgen.sim.conditions.gains_file import save_gains
-from quadgen.sim.conditions.params_record import params_toml
+from quadgen.sim.conditions.params_record import params_dict, params_toml
 from quadgen.sim.learning.rewards import PAIRED_REWARD
 from quadgen.vehicle.fit import VehicleFitError, fit_vehicle
 from quadgen.vehicle.pipeline import Stage
@@ -112,7 +112,9 @@ def agent_stage(base: Params) -> Stage:
     ``quadgen train`` chooses it."""
     def run(folder: Path) -> list[str]:
         told = load_controller(DEPLOYED, load_vehicle_file(folder / VEHICLE_FILE).params(base).vehicle)
-        write_text(folder / CONTROLLER_FILE, params_toml(told))
+        head = (f"# The {DEPLOYED} controller told this vehicle ({VEHICLE_FILE}): what its agent trains and is "
+                "exported for, every field written out.\n")
+        write_text(folder / CONTROLLER_FILE, head + tomli_w.dumps(params_dict(told)))
         # the warm start: the controller's own gains (action 0), as the shipped agent starts from its set
         save_gains(folder / WARM_START_FILE, told.gains.to_vector(), f"{DEPLOYED} told this vehicle")
         tau, sigma = json.loads((folder / "vehicle_uncertainty.json").read_text())["motor_tau_s"]

@@ -52,10 +52,13 @@ def _is_file(params: Params) -> bool:
 
 
 def params_note(params: Params) -> str | None:
-    """One line on what a parameter file set and left at the paper's values (None for the defaults)."""
+    """One line on what a parameter file set and left at the paper's values (None for the defaults, and
+    for a complete file: nothing is left to the paper's values)."""
     if not _is_file(params):
         return None
     given, defaulted = set_and_defaulted(params)
+    if not defaulted:
+        return None
     shown = ", ".join(given[:6]) + (", ..." if len(given) > 6 else "")
     return (f"note: {params.source} sets {len(given)} of {len(given) + len(defaulted)} parameters ({shown}); "
             f"the other {len(defaulted)} keep the paper's values ({artefacts.shown(artefacts.DEFAULT_PARAMS)})")
