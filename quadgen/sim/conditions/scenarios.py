@@ -18,7 +18,9 @@ taken):
 - ``motor_lag``: first-order motor lag, tau = 25 ms.
 - ``outdoor``: all of the above (the paper's outdoor flight).
 - ``wind3``, ``wind5``: ``wind`` with a mean wind of 3 and 5 m/s; ``motor_lag25``, ``motor_lag50``:
-  tau = 25 and 50 ms; ``gps_walk``: the GPS random walk without a bias (the robustness matrix).
+  tau = 25 and 50 ms; ``gps_walk``: the GPS random walk without a bias (the robustness matrix);
+- ``sih_estimator``: the errors PX4's EKF2 hands the controller in SIH, measured in the PX4 record's
+  runs (bench/sim_ranking.py): per-axis standard deviations, position and velocity coloured.
 
 :class:`quadgen.sim.conditions.disturbance_process.DisturbanceProcess` turns a scenario into the disturbances
 the simulator flies.
