@@ -57,3 +57,38 @@ def test_action_for_gains_inverts_the_gain_law(params, tmp_path):
     with pytest.raises(ParamsError, match="does not tune \\(kP1_z\\)"):
         action_for_gains(untuned, params)
 
+
+
+def test_all_gains_search_moves_every_gain_within_its_span_and_respects_the_requirement():
+    """--all-gains: every gain within x0.5-x2 of the controller's own, the cost never above the start's,
+    a candidate the requirement refuses never chosen; the position figures of both missions and lags."""
+    from quadgen.model.params import load_controller
+    from quadgen.tuning.optimize_all_gains import SPAN, optimize_all_gains
+
+    params = load_controller("cascade")
+    k0 = params.gains.to_vector()
+    res = optimize_all_gains(params, "nominal", seeds=[0], motor_lags_s=[0.05], popsize=4, max_iter=2,
+                             verbose=False)
+    assert res.cost_m <= res.start_cost_m + 1e-12 and set(res.parts_m) == {"square_lag50ms", "circle_lag50ms"}
+    g = np.array([res.gains[n] for n in layout.GAINS])
+    assert np.all(g >= k0 / SPAN - 1e-12) and np.all(g <= k0 * SPAN + 1e-12)
+    refused = optimize_all_gains(params, "nominal", seeds=[0], motor_lags_s=[0.05], popsize=4, max_iter=2,
+                                 verbose=False, feasible=lambda gains: False)
+    assert refused.gains == refused.start_gains and refused.change_pct == pytest.approx(0.0)
+
+
+def test_cli_all_gains_writes_a_parameter_file(tmp_path, capsys):
+    """The parameter file is the controller with the found gains (loads; the cascade's limits kept); bad
+    --lags are one line and exit 2."""
+    from quadgen.model.params import load_controller, load_params
+
+    out = tmp_path / "all.toml"
+    cascade = "quadgen/data/controllers/cascade.toml"
+    assert optimize_gains_main(["--all-gains", "--params", cascade, "--max-iter", "1", "--popsize", "2",
+                                "--seeds", "1", "--lags", "0.05", "--out", str(out), "--json"]) == 0
+    got = load_params(out)
+    assert got.controller == load_controller("cascade").controller and got.vehicle == load_controller("cascade").vehicle
+    assert '"cost_m"' in capsys.readouterr().out
+    with pytest.raises(SystemExit) as exc:
+        optimize_gains_main(["--all-gains", "--lags", "0.05,-1", "--out", str(tmp_path / "x.toml")])
+    assert exc.value.code == 2
