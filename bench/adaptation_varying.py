@@ -1,7 +1,8 @@
 """Where online gain adaptation can pay: conditions that change during a flight, and the headroom.
 
 A single static gain set must compromise where the vehicle changes in flight (quadgen/data/conditions:
-a payload picked up or dropped, battery sag, a hot ESC, one motor weaker; quadgen/sim/conditions/changes.py)
+a payload picked up or dropped, battery sag, a hot ESC, one motor weaker, wind that starts, doubles or
+turns; quadgen/sim/conditions/changes.py)
 or the task does (``hover_fast_switch``: the hovers and the circle of the paper's circuit as two phases).  Per
 cell (a condition pinned to one named change, :func:`quadgen.sim.conditions.changes.pinned`, on a
 scenario and a trajectory of the paper's controller), on the same ``--seeds`` evaluation seeds:
@@ -64,6 +65,9 @@ CONDITIONS: tuple[tuple[str, str, float], ...] = (
     ("battery_sag", "wind", 0.0),
     ("hot_esc", "wind", 0.05),
     ("weak_motor", "wind", 0.0),
+    ("wind_starts", "wind", 0.0),
+    ("wind_doubles", "wind", 0.0),
+    ("wind_turns", "wind", 0.0),
     ("hover_fast_switch", "wind", 0.0),
 )
 TRAJECTORIES: tuple[str, ...] = ("paper", "figure8")
@@ -166,6 +170,8 @@ def cell(params, name: str, scenario: str, motor_tau_s: float, trajectory: str, 
         change = {"quantity": c.quantity, "at_s": c.at_s[0], "factor": c.factor[0], "ramp_s": c.ramp_s}
         if c.quantity == "motor_thrust":
             change["motor"] = "drawn per seed" if not c.motor else c.motor
+        if c.quantity == "wind":
+            change.update(initial=c.initial, turn_deg=c.turn_deg[0])
     row = {"condition": name, "scenario": scenario, "trajectory": trajectory, "seeds": m, "motor_tau_s": motor_tau_s,
            "change": change,
            **{f"{key}_rmse": float(v.mean()) for key, v in out.items()},

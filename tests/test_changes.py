@@ -196,3 +196,39 @@ def test_weak_motor_condition_draws_a_motor_and_sets_its_loss():
 def test_bad_motor_changes_refused(bad, match):
     with pytest.raises(changes.ConditionError, match=match):
         changes.condition_from_dict(bad, "bad")
+
+
+def test_wind_changes_scale_and_turn_the_mean_wind_under_the_controller():
+    """wind: before the change the flight is the unchanged one (doubles, turns) or calm (starts); after
+    it the disturbance's mean wind is the episode's scaled by the factor and turned clockwise by the
+    drawn angle, and the wind columns of the plant disturbance carry it."""
+    seeds = [2, 3]
+    plain = fly(make_flight(PARAMS, "wind", "paper", 2, "c"), seeds)
+    flight = make_flight(PARAMS, "wind", "paper", 2, "c")
+    base = None
+    for name, speed, turn in (("wind_doubles", 2.2, 0.0), ("wind_turns", 1.0, np.pi)):
+        flight.set_changes(changes.pinned(changes.get_condition(name)))
+        log = fly(flight, seeds)
+        base = flight._base_wind if base is None else base
+        k = int(round(17.5 / PARAMS.agent.period_s))
+        assert np.array_equal(plain.x[:k + 1], log.x[:k + 1]) and not np.allclose(plain.x[k + 2:], log.x[k + 2:])
+        c, s = np.cos(turn), np.sin(turn)
+        want = speed * np.column_stack([c * base[:, 0] - s * base[:, 1], s * base[:, 0] + c * base[:, 1], base[:, 2]])
+        assert np.allclose(flight.disturbance.mean_wind_ned, want) and not log.diverged.any()
+    flight.set_changes(changes.pinned(changes.get_condition("wind_starts")))
+    flight.reset(seeds)
+    flight.agent_step(np.tile(flight.manual_gains, (2, 1)))
+    assert np.allclose(flight.disturbance.mean_wind_ned, 0.0)          # calm until it starts
+    d, _, _ = flight.disturbance.step(1.0, np.ones(2), np.ones(2))
+    turbulence_only = d[:, 0:3]
+    assert np.all(np.abs(turbulence_only) < np.linalg.norm(base, axis=1)[:, None] + 5.0)
+
+
+@pytest.mark.parametrize("bad, match", [
+    ({"change": [{"quantity": "wind", "at_s": 1.0, "factor": 1.0, "turn_deg": 400.0}]}, "turn_deg"),
+    ({"change": [{"quantity": "wind", "at_s": 1.0, "factor": 1.0, "initial": -1.0}]}, "initial"),
+    ({"change": [{"quantity": "mass", "at_s": 1.0, "factor": 1.2, "initial": 0.0}]}, "for wind only"),
+])
+def test_bad_wind_changes_refused(bad, match):
+    with pytest.raises(changes.ConditionError, match=match):
+        changes.condition_from_dict(bad, "bad")

@@ -14,8 +14,10 @@ The controller is never told: the plant (the flown vehicle's P, :data:`QUANTITIE
 (``motor_tau_s``, eq M1) or one motor's thrust (``motor_thrust``: the plant disturbance's loss of
 that motor, ``motor = 1..4`` or 0 for one drawn per vehicle) changes under it
 (quadgen/sim/engine/flight.py applies it at agent steps, 0.05 s).  Randomised ranges are for
-training; an evaluation cell pins each to one value (:func:`pinned`).  Wind that starts or turns is
-not modelled here (it needs a mean wind that varies in time in the disturbance process).
+training; an evaluation cell pins each to one value (:func:`pinned`).  ``wind`` changes the mean
+wind of the scenario: its speed from ``initial`` (0: calm until the change) to ``factor`` times the
+scenario's, its direction turned by ``turn_deg`` (the disturbance process's mean wind; the turbulence
+and the gusts stay as drawn).
 """
 
 from __future__ import annotations
@@ -45,6 +47,7 @@ QUANTITIES: Final[dict[str, tuple[tuple[str, int], ...]]] = {
     "thrust": (("m", -1), ("Ixx", -1), ("Iyy", -1), ("Izz", -1)),  # battery sag (< 1)
     "motor_tau": (),                                               # a hot ESC (> 1)
     "motor_thrust": (),                                            # one motor weaker (< 1): its loss_i
+    "wind": (),                                                    # the mean wind: its speed x factor, turned
 }
 
 #: Factors outside this are not a flight condition but a broken vehicle (and would fly nothing).
@@ -78,6 +81,10 @@ class Change:
     ramp_s: float = 0.0
     #: For ``motor_thrust``: which motor (1-4, PX4 Quad-X order), 0 for one drawn per vehicle.
     motor: int = 0
+    #: For ``wind``: the multiplier before the change (0: calm until it starts), and the turn of the mean
+    #: wind's direction (deg, clockwise seen from above, a range drawn per vehicle) at its end.
+    initial: float = 1.0
+    turn_deg: tuple[float, float] = (0.0, 0.0)
 
     def __post_init__(self) -> None:
         if self.quantity not in QUANTITIES:
@@ -88,6 +95,13 @@ class Change:
                                  f"{self.motor}")
         if self.quantity != "motor_thrust" and self.motor:
             raise ConditionError(f"change of {self.quantity}: motor is for motor_thrust only")
+        if self.quantity == "wind":
+            if not (math.isfinite(self.initial) and 0.0 <= self.initial <= FACTOR_RANGE[1]):
+                raise ConditionError(f"change of wind: initial {self.initial!r} outside [0, {FACTOR_RANGE[1]}]")
+            if not all(math.isfinite(v) and -180.0 <= v <= 180.0 for v in self.turn_deg):
+                raise ConditionError(f"change of wind: turn_deg {self.turn_deg} outside [-180, 180]")
+        elif self.initial != 1.0 or self.turn_deg != (0.0, 0.0):
+            raise ConditionError(f"change of {self.quantity}: initial and turn_deg are for wind only")
         if self.at_s[0] < 0:
             raise ConditionError(f"change of {self.quantity}: at_s must be >= 0, got {self.at_s}")
         lo, hi = FACTOR_RANGE
@@ -114,24 +128,42 @@ class ChangeDraw:
     at_s: np.ndarray      # (changes, N)
     factor: np.ndarray    # (changes, N)
     motor: np.ndarray     # (changes, N) the motor (0-3) of a motor_thrust change; -1 for the others
+    turn: np.ndarray      # (changes, N) the turn (rad) of a wind change; 0 for the others
 
-    def _multiplier(self, i: int, t: float) -> np.ndarray:
+    def _done(self, i: int, t: float) -> np.ndarray:
         change = self.condition.changes[i]
         if change.ramp_s > 0:
-            done = np.clip((t - self.at_s[i]) / change.ramp_s, 0.0, 1.0)
-        else:
-            done = (t >= self.at_s[i]).astype(float)
-        return 1.0 + (self.factor[i] - 1.0) * done
+            return np.clip((t - self.at_s[i]) / change.ramp_s, 0.0, 1.0)
+        return (t >= self.at_s[i]).astype(float)
+
+    def _multiplier(self, i: int, t: float) -> np.ndarray:
+        start = self.condition.changes[i].initial
+        return start + (self.factor[i] - start) * self._done(i, t)
 
     def multipliers(self, t: float) -> dict[str, np.ndarray]:
         """Per quantity but ``motor_thrust``, each vehicle's multiplier of its value at time ``t`` (N,);
         1 before a change."""
         n = self.at_s.shape[1]
-        out = {q: np.ones(n) for q in {c.quantity for c in self.condition.changes} if q != "motor_thrust"}
+        own = ("motor_thrust", "wind")        # per motor (motor_thrust), speed and turn (wind): below
+        out = {q: np.ones(n) for q in {c.quantity for c in self.condition.changes} if q not in own}
         for i, change in enumerate(self.condition.changes):
-            if change.quantity != "motor_thrust":
+            if change.quantity not in own:
                 out[change.quantity] = out[change.quantity] * self._multiplier(i, t)
         return out
+
+    @property
+    def has_wind(self) -> bool:
+        return any(c.quantity == "wind" for c in self.condition.changes)
+
+    def wind(self, t: float) -> tuple[np.ndarray, np.ndarray]:
+        """Each vehicle's multiplier of its mean wind's speed and the turn of its direction (rad) at ``t``."""
+        n = self.at_s.shape[1]
+        speed, turn = np.ones(n), np.zeros(n)
+        for i, change in enumerate(self.condition.changes):
+            if change.quantity == "wind":
+                speed = speed * self._multiplier(i, t)
+                turn = turn + self.turn[i] * self._done(i, t)
+        return speed, turn
 
     @property
     def has_motor_thrust(self) -> bool:
@@ -153,6 +185,7 @@ def draw(condition: Condition, seeds: list[int]) -> ChangeDraw:
     at = np.empty((len(condition.changes), n))
     fac = np.empty_like(at)
     motor = np.full(at.shape, -1, dtype=int)
+    turn = np.zeros(at.shape)
     for j, seed in enumerate(seeds):
         rng = np.random.default_rng(np.random.SeedSequence(int(seed), spawn_key=(7,)))
         for i, c in enumerate(condition.changes):
@@ -160,7 +193,9 @@ def draw(condition: Condition, seeds: list[int]) -> ChangeDraw:
             fac[i, j] = rng.uniform(*c.factor)
             if c.quantity == "motor_thrust":
                 motor[i, j] = c.motor - 1 if c.motor else int(rng.integers(layout.N_MOTORS))
-    return ChangeDraw(condition, at, fac, motor)
+            if c.quantity == "wind":
+                turn[i, j] = math.radians(rng.uniform(*c.turn_deg))
+    return ChangeDraw(condition, at, fac, motor, turn)
 
 
 def pinned(condition: Condition, at_s: float | None = None, factor: float | None = None) -> Condition:
@@ -168,8 +203,9 @@ def pinned(condition: Condition, at_s: float | None = None, factor: float | None
     ``factor`` (else the end of its range farthest from 1): a named evaluation cell."""
     def fix(c: Change) -> Change:
         t = at_s if at_s is not None else 0.5 * (c.at_s[0] + c.at_s[1])
-        f = factor if factor is not None else max(c.factor, key=lambda v: abs(v - 1.0))
-        return replace(c, at_s=(t, t), factor=(f, f))
+        f = factor if factor is not None else max(c.factor, key=lambda v: abs(v - c.initial))
+        turn = max(c.turn_deg, key=abs)
+        return replace(c, at_s=(t, t), factor=(f, f), turn_deg=(turn, turn))
     return replace(condition, changes=tuple(fix(c) for c in condition.changes))
 
 
@@ -184,17 +220,21 @@ def condition_from_dict(data: dict[str, Any], name: str) -> Condition:
         raise ConditionError(f"condition {name}: at least one [[change]] table is needed")
     changes = []
     for k, t in enumerate(tables):
-        unknown = [key for key in t if key not in ("quantity", "at_s", "factor", "ramp_s", "motor")]
+        unknown = [key for key in t if key not in ("quantity", "at_s", "factor", "ramp_s", "motor", "initial",
+                                                   "turn_deg")]
         if unknown or "quantity" not in t or "at_s" not in t or "factor" not in t:
-            raise ConditionError(f"condition {name}: change {k + 1} needs quantity, at_s and factor "
-                                 f"(and may set ramp_s, motor){'; unknown ' + unknown[0] if unknown else ''}")
+            raise ConditionError(f"condition {name}: change {k + 1} needs quantity, at_s and factor (and may set "
+                                 f"ramp_s, motor, initial, turn_deg){'; unknown ' + unknown[0] if unknown else ''}")
+        initial = t.get("initial", 1.0)
+        if not isinstance(initial, (int, float)) or isinstance(initial, bool):
+            raise ConditionError(f"condition {name}: change {k + 1}: initial must be a number")
         ramp, motor = t.get("ramp_s", 0.0), t.get("motor", 0)
         if not isinstance(ramp, (int, float)) or isinstance(ramp, bool):
             raise ConditionError(f"condition {name}: change {k + 1}: ramp_s must be a number")
         if not isinstance(motor, int) or isinstance(motor, bool):
             raise ConditionError(f"condition {name}: change {k + 1}: motor must be 1-4, or 0 for one drawn")
         changes.append(Change(str(t["quantity"]), _range(t["at_s"], "at_s"), _range(t["factor"], "factor"),
-                              float(ramp), motor))
+                              float(ramp), motor, float(initial), _range(t.get("turn_deg", 0.0), "turn_deg")))
     return Condition(name, tuple(changes), str(data.get("description", "")))
 
 
@@ -227,5 +267,5 @@ def get_condition(name: str) -> Condition:
 
 def plant_powers(quantity: str) -> tuple[tuple[int, int], ...]:
     """(layout.PARAMS index, power of the factor) of each P entry a quantity scales; () for the motor's
-    (``motor_tau``: eq M1; ``motor_thrust``: the disturbance's loss_i, layout.MOTOR_LOSS)."""
+    (``motor_tau``: eq M1; ``motor_thrust``: the disturbance's loss_i, layout.MOTOR_LOSS) and the wind's."""
     return tuple((layout.PARAMS.index(name), power) for name, power in QUANTITIES[quantity])

@@ -291,6 +291,18 @@ class DisturbanceProcess:
         if not self._constant:
             self._d_block[:, :, cols] = loss[None, :, :]
 
+    def set_mean_wind(self, mean_ned: np.ndarray) -> None:
+        """A new mean wind for each vehicle (N, 3), NED, m/s, from the next step on (a condition that
+        changes during the flight): the steps already drawn carry it too, the turbulence and the gusts
+        stay as drawn (their axes follow the episode's first mean wind), and the airspeed the Dryden
+        scales are taken from is relative to the new one."""
+        mean = np.array(np.broadcast_to(np.asarray(mean_ned, dtype=float), (self.num_envs, 3)))
+        delta = mean - self._mean_wind
+        self._mean_wind = mean
+        self._d_const[:, 0:3] = mean
+        if not self._constant:
+            self._d_block[:, :, 0:3] += delta[None, :, :]
+
     def step(self, t: float, altitude: np.ndarray, airspeed: np.ndarray
              ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Disturbance, measurement noise and motor lag for the controller step at time ``t``."""

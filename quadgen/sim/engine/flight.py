@@ -175,6 +175,9 @@ class BatchedFlight:
         mult = draw.multipliers(t)
         if draw.has_motor_thrust:
             mult["motor_thrust"] = draw.motor_thrust(t)
+        if draw.has_wind:
+            speed, turn = draw.wind(t)
+            mult["wind"] = np.column_stack([speed, turn])
         if self._applied and all(np.array_equal(mult[q], self._applied[q]) for q in mult):
             return
         self._applied = mult
@@ -185,6 +188,11 @@ class BatchedFlight:
                 self.disturbance.set_motor_tau(self._base_tau * m)
             elif quantity == "motor_thrust":
                 self.disturbance.set_motor_loss(1.0 - m)
+            elif quantity == "wind":              # the episode's mean wind, its speed scaled, turned about z
+                c, sn = np.cos(m[:, 1]), np.sin(m[:, 1])
+                w = self._base_wind
+                self.disturbance.set_mean_wind(m[:, :1] * np.column_stack([c * w[:, 0] - sn * w[:, 1],
+                                                                           sn * w[:, 0] + c * w[:, 1], w[:, 2]]))
             for i, power in changes_mod.plant_powers(quantity):
                 P[:, i] *= m ** power
                 plant_changed = True
@@ -235,6 +243,7 @@ class BatchedFlight:
                                                         else self.backend.P, (n, n_p)), dtype=float)
             self._draw = changes_mod.draw(self.changes, list(seeds))
             self._base_tau = self.disturbance.episode_motor_tau_s
+            self._base_wind = self.disturbance.mean_wind_ned
             self._applied = {}
         # The outer derivative filters start at rest for the first measurement (z = u = -k_P1,xy p - v),
         # as the autopilot's first step does (quadgen_autopilot_absorb_reset, on the measurement of that
