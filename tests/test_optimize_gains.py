@@ -75,6 +75,8 @@ def test_all_gains_search_moves_every_gain_within_its_span_and_respects_the_requ
     refused = optimize_all_gains(params, "nominal", seeds=[0], motor_lags_s=[0.05], popsize=4, max_iter=2,
                                  verbose=False, feasible=lambda gains: False)
     assert refused.gains == refused.start_gains and refused.change_pct == pytest.approx(0.0)
+    att, sat = res.att_err_rmse_rad, res.saturated_share        # the effort limit held (25 %, +0.01 saturation)
+    assert att[1] <= att[0] * 1.25 + 1e-12 and sat[1] <= sat[0] * 1.25 + 0.01 + 1e-12
 
 
 def test_cli_all_gains_writes_a_parameter_file(tmp_path, capsys):

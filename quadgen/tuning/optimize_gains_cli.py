@@ -60,6 +60,9 @@ def optimize_gains_main(argv: Sequence[str]) -> int:
     parser.add_argument("--lags", type=_lags, default=[0.05, 0.12], metavar="S,S",
                         help="with --all-gains: motor time constants the cost flies, comma separated (s; default "
                              "0.05,0.12)")
+    parser.add_argument("--effort-tolerance", type=_fraction, default=0.25, metavar="F",
+                        help="with --all-gains: the attitude error and the motor saturation may rise at most this "
+                             "fraction above the controller's own (default 0.25; -1: no limit)")
     parser.add_argument("--json", action="store_true", help="print one JSON object (with a units map) at the end")
     args = parser.parse_args(argv)
     if args.all_gains:
@@ -99,6 +102,17 @@ def optimize_gains_main(argv: Sequence[str]) -> int:
     return 0
 
 
+def _fraction(text: str) -> float:
+    """``--effort-tolerance``: a fraction >= 0, or -1 for no limit."""
+    try:
+        v = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r}: a number") from None
+    if not (math.isfinite(v) and (v >= 0 or v == -1)):
+        raise argparse.ArgumentTypeError(f"{text!r}: a fraction >= 0, or -1 for no limit")
+    return v
+
+
 def _lags(text: str) -> list[float]:
     """``--lags``: motor time constants in [0, 0.5] s, comma separated."""
     try:
@@ -131,12 +145,13 @@ def _all_gains(parser: argparse.ArgumentParser, args: argparse.Namespace) -> int
         """6 dB / 45 deg on every loop at the largest lag (quadgen linearize), as the cascade was designed."""
         return tau_check("hover", params, gains, "margins")(at)[0]
     res = optimize_all_gains(params, args.scenario, [1000 + i for i in range(n_seeds)], args.lags, args.popsize,
-                             args.max_iter, seed=args.seed, verbose=not args.json, feasible=margins_hold)
+                             args.max_iter, seed=args.seed, verbose=not args.json, feasible=margins_hold,
+                             effort_tolerance=None if args.effort_tolerance == -1 else args.effort_tolerance)
     best = replace(params, gains=replace(params.gains, **res.gains))
     out.parent.mkdir(parents=True, exist_ok=True)
     head = (f"# every gain by quadgen optimize-gains --all-gains on '{args.scenario}' ({', '.join(MISSIONS)}, lags "
-            f"{', '.join(f'{t:g}' for t in args.lags)} s): position cost {res.cost_m:.4g} m ({res.change_pct:+.1f} % "
-            "vs the controller's own)\n")
+            f"{', '.join(f'{t:g}' for t in args.lags)} s, effort tolerance {res.effort_tolerance}): position cost "
+            f"{res.cost_m:.4g} m ({res.change_pct:+.1f} % vs the controller's own)\n")
     write_text(out, head + params_toml(best).split("\n", 1)[1])
     if args.json:
         print(jsonout.dumps({**asdict(res), "file": str(out), "params": params_summary(params), "units": ALL_UNITS}))
