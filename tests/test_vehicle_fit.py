@@ -121,3 +121,37 @@ def test_agent_stages_train_around_the_identified_lag_and_export(tmp_path: Path,
     monkeypatch.undo()
     with pytest.raises(VehicleFitError, match="exporting the agent failed"):
         stages._quadgen(["export", str(tmp_path / "none.pt"), "--out", str(tmp_path / "e")], "exporting the agent")
+
+
+def test_static_stage_searches_every_gain_at_the_identified_lag(tmp_path: Path,
+                                                                monkeypatch: pytest.MonkeyPatch) -> None:
+    """--static: optimize-gains --all-gains on the deployed controller told the vehicle, in SIH's estimator
+    noise, at the identified motor lag and its +2 sigma; the QG_* parameters of what it found."""
+    from quadgen.model.params import DEPLOYED, load_controller
+    from quadgen.sim.conditions.params_record import params_toml
+    from quadgen.vehicle import stages
+
+    p = open_log(LOG).params()
+    out = tmp_path / "veh"
+    assert vehicle_main(["fit", str(LOG), "--mass", str(p["SIH_MASS"]), "--out", str(out)]) == 0
+    calls: list[list[str]] = []
+
+    def fake(args: list[str], what: str) -> None:
+        calls.append(args)
+        told = load_params(args[args.index("--params") + 1])
+        found = told.__class__(**{**told.__dict__, "gains": told.gains.__class__(
+            **{**told.gains.__dict__, "kP1_xy": 2.0 * told.gains.kP1_xy})})
+        Path(args[args.index("--out") + 1]).write_text(params_toml(found))
+    monkeypatch.setattr(stages, "_quadgen", fake)
+    outputs = stages.static_stage(load_params()).run(out)
+    assert all((out / f).is_file() for f in outputs)
+    (args,) = calls
+    tau, sigma = json.loads((out / "vehicle_uncertainty.json").read_text())["motor_tau_s"]
+    lags = [float(v) for v in args[args.index("--lags") + 1].split(",")]
+    assert args[:2] == ["optimize-gains", "--all-gains"] and args[args.index("--scenario") + 1] == "sih_estimator"
+    assert lags == pytest.approx([tau, tau + 2 * sigma], abs=1e-4)
+    vehicle = load_vehicle_file(out / "vehicle.toml").vehicle
+    kp = 2.0 * load_controller(DEPLOYED, vehicle).gains.kP1_xy
+    rows = {ln.split("\t")[2]: float(ln.split("\t")[3])
+            for ln in (out / stages.STATIC_PARAMS).read_text().splitlines() if not ln.startswith("#")}
+    assert rows["QG_KP1_XY"] == pytest.approx(kp, rel=1e-6) and rows["QG_MASS"] == pytest.approx(vehicle.m)

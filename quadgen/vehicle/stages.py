@@ -18,7 +18,7 @@ from quadgen.deploy.px4_params import qgc_params_text, qgc_text
 from quadgen.io.atomic import write_text
 from quadgen.io.jsonout import dumps
 from quadgen.logs.segments import Window
-from quadgen.model.params import DEPLOYED, Params, load_controller
+from quadgen.model.params import DEPLOYED, Params, load_controller, load_params
 from quadgen.model.vehicle_file import load_vehicle_file, vehicle_toml
 from quadgen.px4 import firmware as fw
 from quadgen.px4.firmware_run import build_board
@@ -93,6 +93,8 @@ WARM_START_FILE = "warm_start_gains.toml"
 TRAIN_CONFIG = "train_config.toml"
 TRAIN_DIR = "agent"
 EXPORT_DIR = "export"
+#: The plant the static optimum is searched in: the one that orders the controllers as SIH does.
+STATIC_SCENARIO = "sih_estimator"
 #: The robust recipe (configs/robust.toml) at the length the shipped agent was trained for
 #: (bench/results/robust_training.json).
 AGENT_RECIPE, AGENT_EPISODES = "robust", 112
@@ -129,6 +131,33 @@ def agent_stage(base: Params) -> Stage:
         return [CONTROLLER_FILE, WARM_START_FILE, TRAIN_CONFIG, f"{TRAIN_DIR}/best.pt"]
     return Stage("agent", f"the agent trained for this vehicle ({AGENT_RECIPE} recipe, {AGENT_EPISODES} episodes, "
                           f"the {DEPLOYED} controller told it)", run)
+
+
+#: The static optimum's files: the deployed controller told this vehicle with every gain searched, and
+#: its QG_* parameters.
+STATIC_FILE, STATIC_PARAMS = "static_optimum.toml", "quadgen_static_optimum.params"
+
+
+def static_stage(base: Params) -> Stage:
+    """The static optimum for this vehicle: ``quadgen optimize-gains --all-gains`` (every gain of the deployed
+    controller told it, on the position error of the square and the circle, in SIH's estimator noise,
+    at the identified motor lag and at its +LAG_SIGMAS sigma, the loop margins held there and the effort
+    limited), and its QG_* parameters for QGroundControl."""
+    def run(folder: Path) -> list[str]:
+        told = load_controller(DEPLOYED, load_vehicle_file(folder / VEHICLE_FILE).params(base).vehicle)
+        head = (f"# The {DEPLOYED} controller told this vehicle ({VEHICLE_FILE}), the start of its static "
+                "optimum, every field written out.\n")
+        write_text(folder / CONTROLLER_FILE, head + tomli_w.dumps(params_dict(told)))
+        tau, sigma = json.loads((folder / "vehicle_uncertainty.json").read_text())["motor_tau_s"]
+        lags = f"{max(tau, 0.0):.4f},{tau + LAG_SIGMAS * sigma:.4f}"
+        _quadgen(["optimize-gains", "--all-gains", "--params", str(folder / CONTROLLER_FILE), "--scenario",
+                  STATIC_SCENARIO, "--lags", lags, "--out", str(folder / STATIC_FILE)], "the static optimum")
+        best = load_params(folder / STATIC_FILE)
+        write_text(folder / STATIC_PARAMS, qgc_params_text(best, f"{DEPLOYED} with its static optimum for this "
+                                                                  "vehicle"))
+        return [CONTROLLER_FILE, STATIC_FILE, STATIC_PARAMS]
+    return Stage("static", f"the static optimum of every gain of the {DEPLOYED} controller for this vehicle "
+                           "(quadgen optimize-gains --all-gains)", run)
 
 
 def export_stage() -> Stage:

@@ -30,6 +30,7 @@ from quadgen.vehicle.stages import (
     margins_stage,
     px4_params_stage,
     sitl_stage,
+    static_stage,
 )
 
 __all__ = ["vehicle_main"]
@@ -50,6 +51,10 @@ def _parse(argv: Sequence[str]) -> argparse.Namespace:
     fit.add_argument("--name", default="", help="a name for the vehicle file")
     add_params_option(fit, note="the base of the vehicle: its gains and rates")
     fit.add_argument("--out", type=Path, required=True, metavar="DIR", help="the vehicle's folder")
+    fit.add_argument("--static", action="store_true",
+                     help="also search the static optimum of every gain of the deployed controller for this vehicle "
+                          "(quadgen optimize-gains --all-gains at the identified motor lag and +2 sigma; minutes): "
+                          "static_optimum.toml and its quadgen_static_optimum.params")
     fit.add_argument("--agent", action="store_true",
                      help="also train the agent for this vehicle (the robust recipe on the deployed controller told "
                           "it, the motor lag randomised over its identified range; minutes) and export its flight C, "
@@ -76,6 +81,8 @@ def vehicle_main(argv: Sequence[str]) -> int:
         integrity.check(open_log(a.log), a.force)  # a damaged log is refused, as quadgen identify does
         stages = [identify_stage(a.log, a.mass, base, a.arm, a.cd_cl, Window(a.t_from, a.t_to), a.name),
                   margins_stage(base), px4_params_stage(base)]
+        if a.static:
+            stages.append(static_stage(base))
         if a.agent:
             stages += [agent_stage(base), export_stage()]
         if a.board and a.px4 is None:
