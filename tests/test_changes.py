@@ -215,13 +215,19 @@ def test_wind_changes_scale_and_turn_the_mean_wind_under_the_controller():
         c, s = np.cos(turn), np.sin(turn)
         want = speed * np.column_stack([c * base[:, 0] - s * base[:, 1], s * base[:, 0] + c * base[:, 1], base[:, 2]])
         assert np.allclose(flight.disturbance.mean_wind_ned, want) and not log.diverged.any()
+    # calm until it starts: the plant's wind is the unchanged flight's less the mean wind, turbulence and
+    # gusts as drawn, everything else the same (both at their first step, given the same altitude and speed)
+    still = make_flight(PARAMS, "wind", "paper", 2, "c")
+    still.reset(seeds)
     flight.set_changes(changes.pinned(changes.get_condition("wind_starts")))
     flight.reset(seeds)
     flight.agent_step(np.tile(flight.manual_gains, (2, 1)))
-    assert np.allclose(flight.disturbance.mean_wind_ned, 0.0)          # calm until it starts
-    d, _, _ = flight.disturbance.step(1.0, np.ones(2), np.ones(2))
-    turbulence_only = d[:, 0:3]
-    assert np.all(np.abs(turbulence_only) < np.linalg.norm(base, axis=1)[:, None] + 5.0)
+    assert np.allclose(flight.disturbance.mean_wind_ned, 0.0)
+    flight.reset(seeds)
+    flight._apply_changes()
+    alt, speed = np.full(2, 2.0), np.full(2, 3.0)
+    d_still, d_calm = (f.disturbance.step(0.0, alt, speed)[0] for f in (still, flight))
+    assert np.allclose(d_still[:, 0:3] - d_calm[:, 0:3], base) and np.array_equal(d_still[:, 3:], d_calm[:, 3:])
 
 
 @pytest.mark.parametrize("bad, match", [

@@ -75,6 +75,13 @@ def test_bad_input_is_one_line(tmp_path: Path, args: list[str], msg: str) -> Non
     assert len(lines) == 1 and msg in lines[0] and "Traceback" not in proc.stderr
 
 
+def _fitted(tmp_path: Path) -> Path:
+    """A vehicle folder fitted to LOG with its mass (the first three stages done)."""
+    out = tmp_path / "veh"
+    assert vehicle_main(["fit", str(LOG), "--mass", str(open_log(LOG).params()["SIH_MASS"]), "--out", str(out)]) == 0
+    return out
+
+
 def test_agent_stages_train_around_the_identified_lag_and_export(tmp_path: Path,
                                                                   monkeypatch: pytest.MonkeyPatch) -> None:
     """--agent: the deployed controller told the fitted vehicle is what the agent trains on, its motor lag
@@ -86,9 +93,7 @@ def test_agent_stages_train_around_the_identified_lag_and_export(tmp_path: Path,
     from quadgen.rl.config import shipped_configs
     from quadgen.vehicle import stages
 
-    p = open_log(LOG).params()
-    out = tmp_path / "veh"
-    assert vehicle_main(["fit", str(LOG), "--mass", str(p["SIH_MASS"]), "--out", str(out)]) == 0
+    out = _fitted(tmp_path)
     calls: list[list[str]] = []
 
     def fake(args: list[str], what: str) -> None:
@@ -131,9 +136,7 @@ def test_static_stage_searches_every_gain_at_the_identified_lag(tmp_path: Path,
     from quadgen.sim.conditions.params_record import params_toml
     from quadgen.vehicle import stages
 
-    p = open_log(LOG).params()
-    out = tmp_path / "veh"
-    assert vehicle_main(["fit", str(LOG), "--mass", str(p["SIH_MASS"]), "--out", str(out)]) == 0
+    out = _fitted(tmp_path)
     calls: list[list[str]] = []
 
     def fake(args: list[str], what: str) -> None:

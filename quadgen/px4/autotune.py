@@ -82,6 +82,13 @@ def read_autotuned(path: Path) -> dict[str, float]:
     return out
 
 
+def gains_written(mission: dict[str, Any]) -> bool:
+    """Whether PX4 wrote the autotuned gains on disarm: every gain read back after the flight, and not
+    the values it had before the take-off (a mission's ``params_before`` / ``params_after``)."""
+    before, after = mission.get("params_before") or {}, mission.get("params_after") or {}
+    return set(after) == set(AUTOTUNE_GAINS) and after != before
+
+
 def autotune_result(runs: list[dict[str, Any]], out: Path, sih: Mapping[str, float]) -> dict[str, Any]:
     """What the autotune mission's runs found: each run's outcome, the stage a failed one stopped in,
     the gains PX4 wrote, and, from the first run that converged and wrote them, the ``.params`` file
@@ -91,7 +98,7 @@ def autotune_result(runs: list[dict[str, Any]], out: Path, sih: Mapping[str, flo
         ph = (r.get("mission") or {}).get("phases", {}).get("autotune", {})
         m = r.get("mission") or {}
         after, before = m.get("params_after") or {}, m.get("params_before") or {}
-        written = set(after) == set(AUTOTUNE_GAINS) and after != before
+        written = gains_written(m)
         rows.append({"outcome": ph.get("outcome", "not flown"), "last_stage": ph.get("last_stage"),
                      "tune_s": round(ph["t_end"] - ph["t_start"], 1) if "t_end" in ph else None,
                      "written": written, "gains": after if written else None, "defaults": before or None})

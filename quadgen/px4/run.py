@@ -18,7 +18,7 @@ from quadgen.logs import metrics as qm
 from quadgen.logs import segments as qs
 from quadgen.model.params import Params
 from quadgen.px4 import ulog_metrics as um
-from quadgen.px4.autotune import AUTOTUNE_GAINS
+from quadgen.px4.autotune import gains_written
 from quadgen.px4.cells import STOCK_CONTROLLERS, agent_base, median_or_none
 from quadgen.px4.changes import ParamChange, merged_schedule
 from quadgen.px4.mission import Mission, MissionConfig
@@ -272,9 +272,7 @@ def checks(rec: dict[str, Any], plan: MissionPlan = MISSIONS["circle"]) -> dict[
     out["no_other_failsafe"] = len(fs) == len(in_loss) == expected
     if "autotune" in plan.phases:   # converged in the air, and PX4 wrote every gain on disarm
         out["autotune"] = bool(ph.get("autotune", {}).get("ok"))
-        m = rec.get("mission", {})
-        before, after = m.get("params_before") or {}, m.get("params_after") or {}
-        out["autotuned_gains_written"] = set(after) == set(AUTOTUNE_GAINS) and after != before
+        out["autotuned_gains_written"] = gains_written(rec.get("mission", {}))
     ending = "rtl" if "rtl" in plan.phases else "land"
     out[ending] = bool(ph.get(ending, {}).get("ok"))
     if rec.get("changes"):       # every in-flight change sent, and PX4 took the last value of each

@@ -36,7 +36,7 @@ from quadgen.model.params import Params
 from quadgen.sim.conditions.scenarios import get_scenario
 from quadgen.sim.engine.runner import fly
 from quadgen.sim.learning.env import make_flight
-from quadgen.sim.reference.step_study import SquareSteps
+from quadgen.sim.reference.step_study import SquareSteps, tilt_deg
 from quadgen.sim.scoring.px4_figures import circuit_window, position_figure
 
 __all__ = ["MISSIONS", "UNITS", "AllGainsOptimum", "optimize_all_gains"]
@@ -78,11 +78,6 @@ def gains_for(k0: np.ndarray, u: np.ndarray) -> np.ndarray:
     return k0[None, :] * SPAN ** np.clip(u, -1.0, 1.0)
 
 
-def _tilt_deg(x: np.ndarray) -> np.ndarray:
-    phi, theta = x[..., 6], x[..., 7]
-    return np.degrees(np.arccos(np.clip(np.cos(phi) * np.cos(theta), -1.0, 1.0)))
-
-
 class _Cost:
     """The cost of candidates: one flight per mission and lag of candidates x seeds vehicles."""
 
@@ -113,7 +108,7 @@ class _Cost:
             else:
                 fig = position_figure(log.t, log.x, log.ref, window=circuit_window(flight.trajectory))
             lost = log.diverged | ~np.all(np.isfinite(log.x[:, :, :3]), axis=(0, 2)) \
-                | (np.nan_to_num(_tilt_deg(log.x), nan=180.0).max(axis=0) > FAIL_TILT_DEG)
+                | (np.nan_to_num(tilt_deg(log.x), nan=180.0).max(axis=0) > FAIL_TILT_DEG)
             fig = np.where(lost | ~np.isfinite(fig), FAIL_COST_M, fig)
             out[(mission, tau)] = fig.reshape(n // k, k).mean(axis=1)
             att.append(np.sqrt(np.mean(np.nan_to_num(log.agent_err, nan=10.0) ** 2, axis=0)).reshape(n // k, k)

@@ -113,10 +113,7 @@ def agent_stage(base: Params) -> Stage:
     the recipe's randomisation (wind, mass +-20 %, inertia +-30 %, trajectories) as shipped; best.pt as
     ``quadgen train`` chooses it."""
     def run(folder: Path) -> list[str]:
-        told = load_controller(DEPLOYED, load_vehicle_file(folder / VEHICLE_FILE).params(base).vehicle)
-        head = (f"# The {DEPLOYED} controller told this vehicle ({VEHICLE_FILE}): what its agent trains and is "
-                "exported for, every field written out.\n")
-        write_text(folder / CONTROLLER_FILE, head + tomli_w.dumps(params_dict(told)))
+        told = write_told(folder, base)
         # the warm start: the controller's own gains (action 0), as the shipped agent starts from its set
         save_gains(folder / WARM_START_FILE, told.gains.to_vector(), f"{DEPLOYED} told this vehicle")
         tau, sigma = json.loads((folder / "vehicle_uncertainty.json").read_text())["motor_tau_s"]
@@ -138,16 +135,23 @@ def agent_stage(base: Params) -> Stage:
 STATIC_FILE, STATIC_PARAMS = "static_optimum.toml", "quadgen_static_optimum.params"
 
 
+def write_told(folder: Path, base: Params) -> Params:
+    """The deployed controller told this vehicle, written as CONTROLLER_FILE (what the static optimum
+    starts from and the agent trains and is exported for)."""
+    told = load_controller(DEPLOYED, load_vehicle_file(folder / VEHICLE_FILE).params(base).vehicle)
+    head = (f"# The {DEPLOYED} controller told this vehicle ({VEHICLE_FILE}): what its static optimum starts "
+            "from and its agent trains and is exported for, every field written out.\n")
+    write_text(folder / CONTROLLER_FILE, head + tomli_w.dumps(params_dict(told)))
+    return told
+
+
 def static_stage(base: Params) -> Stage:
     """The static optimum for this vehicle: ``quadgen optimize-gains --all-gains`` (every gain of the deployed
     controller told it, on the position error of the square and the circle, in SIH's estimator noise,
     at the identified motor lag and at its +LAG_SIGMAS sigma, the loop margins held there and the effort
     limited), and its QG_* parameters for QGroundControl."""
     def run(folder: Path) -> list[str]:
-        told = load_controller(DEPLOYED, load_vehicle_file(folder / VEHICLE_FILE).params(base).vehicle)
-        head = (f"# The {DEPLOYED} controller told this vehicle ({VEHICLE_FILE}), the start of its static "
-                "optimum, every field written out.\n")
-        write_text(folder / CONTROLLER_FILE, head + tomli_w.dumps(params_dict(told)))
+        write_told(folder, base)
         tau, sigma = json.loads((folder / "vehicle_uncertainty.json").read_text())["motor_tau_s"]
         lags = f"{max(tau, 0.0):.4f},{tau + LAG_SIGMAS * sigma:.4f}"
         _quadgen(["optimize-gains", "--all-gains", "--params", str(folder / CONTROLLER_FILE), "--scenario",
