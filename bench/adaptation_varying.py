@@ -13,8 +13,9 @@ scenario and a trajectory of the paper's controller), on the same ``--seeds`` ev
 - ``oracle``: the best static set for each phase, switched at the true time of each vehicle's change
   (for a ramp, its middle): CMA-ES over 2 x 5 actions from the cell's static optimum, on the train
   seeds.  It bounds what an adaptation that notices the change can win with piecewise-static gains;
-- ``agent``: the shipped agent (quadgen/data/default_agent.pt, through its run-time guard, as deployed;
-  trained on stationary conditions, not these), and ``manual``.
+- ``agent``: the agent of ``--agent`` (default the shipped one), through its run-time guard, as deployed;
+  ``shipped_agent``: the shipped agent (quadgen/data/default_agent.pt, trained on stationary
+  conditions, not these), the same way; and ``manual``.
 
 Each figure is the mean over the seeds of the per-seed RMSE of ||e_eta||; the changes are paired per
 seed (``quadgen.rl.evaluate.paired_change``): headroom_pct = oracle vs static, agent_vs_static_pct
@@ -25,6 +26,7 @@ flight (``--change``: a payload, battery sag with hotter motors), stock PX4 agai
 controller static and with the agent (``--sih-only`` rewrites that list alone).
 
     .venv/bin/python bench/adaptation_varying.py [--seeds 16] [--train-seeds 8] [--iters 25] [--quick]
+                                                 [--agent CHECKPOINT]
 """
 
 from __future__ import annotations
@@ -122,18 +124,36 @@ def search(objective, x0: np.ndarray, iters: int, popsize: int = 10) -> np.ndarr
     return np.array(es.result.xbest)
 
 
-def cell(params, name: str, scenario: str, motor_tau_s: float, trajectory: str, eval_seeds: list[int],
-         train_seeds: list[int], iters: int, static_n: np.ndarray, agent) -> dict:
-    cond = None if name == HOVER_FAST else changes.pinned(changes.get_condition(name))
+def pinned_condition(name: str):
+    """The cell's condition pinned to its named change (None for :data:`HOVER_FAST`)."""
+    return None if name == HOVER_FAST else changes.pinned(changes.get_condition(name))
+
+
+def cell_flight(params, name: str, scenario: str, motor_tau_s: float, trajectory: str, n: int):
+    """A flight of ``n`` vehicles of the cell: the paper's controller on a vehicle with that motor lag, the
+    pinned condition set."""
     params = dataclasses.replace(params, vehicle=dataclasses.replace(params.vehicle, motor_tau_s=motor_tau_s))
+    f = make_flight(params, scenario, trajectory, n, "c")
+    cond = pinned_condition(name)
+    if cond is not None:
+        f.set_changes(cond)
+    return f
+
+
+def cell_list(names: list[str] | None = None) -> list[tuple[tuple[str, str, float], str]]:
+    """The cells (condition, trajectory) of the conditions ``names`` (default all), in the record's order."""
+    chosen = [c for c in CONDITIONS if names is None or c[0] in names]
+    return [(c, t) for c in chosen for t in TRAJECTORIES if c[0] != HOVER_FAST or t == "paper"]
+
+
+def cell(params, name: str, scenario: str, motor_tau_s: float, trajectory: str, eval_seeds: list[int],
+         train_seeds: list[int], iters: int, static_n: np.ndarray, agents: dict) -> dict:
+    cond = pinned_condition(name)
     t0 = time.perf_counter()
     popsize, k = 10, len(train_seeds)
 
     def flight(n: int):
-        f = make_flight(params, scenario, trajectory, n, "c")
-        if cond is not None:
-            f.set_changes(cond)
-        return f
+        return cell_flight(params, name, scenario, motor_tau_s, trajectory, n)
 
     train = flight(popsize * k)
     seeds_pop = [s for _ in range(popsize) for s in train_seeds]
@@ -156,11 +176,13 @@ def cell(params, name: str, scenario: str, motor_tau_s: float, trajectory: str, 
              "manual": fly_phases(ev, eval_seeds, tile(np.zeros(5)), tile(np.zeros(5))),
              "cell_static": fly_phases(ev, eval_seeds, tile(cell_n), tile(cell_n)),
              "oracle": fly_phases(ev, eval_seeds, tile(oracle_n[:5]), tile(oracle_n[5:]))}
-    log = fly(ev, eval_seeds, policy=actor_policy(agent.actor), guard=agent.guard)
-    flown["agent"] = (rmse(log.agent_err.T), log.diverged)
+    for key, agent in agents.items():
+        log = fly(ev, eval_seeds, policy=actor_policy(agent.actor), guard=agent.guard)
+        flown[key] = (rmse(log.agent_err.T), log.diverged)
     out = {key: v[0] for key, v in flown.items()}
     head = paired_change(out["oracle"], out["static"], "h")
     ag = paired_change(out["agent"], out["static"], "a")
+    shipped_ag = paired_change(out["shipped_agent"], out["static"], "s")
     gap = out["static"].mean() - out["oracle"].mean()
     if cond is None:
         change = {"quantity": "trajectory", "phases": "take-off, hover, hover and landing | the circle",
@@ -180,6 +202,8 @@ def cell(params, name: str, scenario: str, motor_tau_s: float, trajectory: str, 
            "agent_vs_static_pct": ag["a_mean_pct"], "agent_vs_static_sem_pct": ag["a_sem_pct"],
            "agent_vs_manual_pct": paired_change(out["agent"], out["manual"], "m")["m_mean_pct"],
            "share_of_headroom": float((out["static"].mean() - out["agent"].mean()) / gap) if gap > 0 else None,
+           "shipped_agent_vs_static_pct": shipped_ag["s_mean_pct"],
+           "shipped_agent_vs_static_sem_pct": shipped_ag["s_sem_pct"],
            "oracle_actions": [oracle_n[:5].tolist(), oracle_n[5:].tolist()], "cell_static_action": cell_n.tolist(),
            "diverged": {key: int(np.sum(v[1])) for key, v in flown.items()},
            "wall_s": round(time.perf_counter() - t0, 1)}
@@ -213,6 +237,15 @@ def sih_cells(matrix: Path) -> list[dict]:
     return out
 
 
+def agent_name(path: Path | None) -> str:
+    """The record's name of the flown agent: its path within the repository (the shipped one by default)."""
+    if path is None:
+        return "quadgen/data/default_agent.pt"
+    root = Path(__file__).resolve().parent.parent
+    full = path.resolve()
+    return str(full.relative_to(root)) if full.is_relative_to(root) else path.name
+
+
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--seeds", type=int, default=16, help="evaluation seeds (200, 201, ...)")
@@ -222,6 +255,9 @@ def main() -> None:
     p.add_argument("--conditions", nargs="+", default=None, choices=[c[0] for c in CONDITIONS],
                    help="fly only these conditions' cells and put them into the record in place of their old "
                         "rows (the other rows kept)")
+    p.add_argument("--agent", type=Path, default=None, metavar="CHECKPOINT",
+                   help="the agent to fly (through the guard of its .envelope.json; default the shipped one, which "
+                        "is flown beside it as shipped_agent)")
     p.add_argument("--sih-only", action="store_true", help="rewrite only the record's sih list (from the PX4 record)")
     args = p.parse_args()
     matrix = Path(__file__).resolve().parent / "results" / "px4_vs_stock.json"
@@ -234,16 +270,17 @@ def main() -> None:
         return
     params = load_params()
     static_n = action_for_gains(load_gains(shipped("static_matrix.toml"), params), params)
-    agent = load_candidate(None, params)
+    shipped_agent = load_candidate(None, params)
+    agents = {"agent": load_candidate(args.agent, params) if args.agent else shipped_agent,
+              "shipped_agent": shipped_agent}
     eval_seeds = list(range(EVAL_SEED0, EVAL_SEED0 + (4 if args.quick else args.seeds)))
     train_seeds = list(range(TRAIN_SEED0, TRAIN_SEED0 + (2 if args.quick else args.train_seeds)))
     chosen = [c for c in CONDITIONS if args.conditions is None or c[0] in args.conditions]
-    cells = [(c, t) for c in chosen for t in TRAJECTORIES if c[0] != HOVER_FAST or t == "paper"][
-        : 1 if args.quick else None]
+    cells = cell_list(args.conditions)[: 1 if args.quick else None]
     rows, t0 = [], time.perf_counter()
     for (name, scenario, tau), trajectory in cells:
         row = cell(params, name, scenario, tau, trajectory, eval_seeds, train_seeds,
-                   3 if args.quick else args.iters, static_n, agent)
+                   3 if args.quick else args.iters, static_n, agents)
         rows.append(row)
         print(f"{name} x {trajectory}: static {row['static_rmse']:.5f}, oracle {row['oracle_rmse']:.5f} "
               f"(headroom {row['headroom_pct']:+.2f} %), cell static {row['cell_static_rmse']:.5f}, agent "
@@ -260,7 +297,8 @@ def main() -> None:
         rows = sorted([r for r in old if (r["condition"], r["trajectory"]) not in flown] + rows,
                       key=lambda r: order.get((r["condition"], r["trajectory"]), len(order)))
     result = {"matrix": "quick" if args.quick else "full", "static_set": "quadgen/data/static_matrix.toml",
-              "agent": "quadgen/data/default_agent.pt", "train_seeds": train_seeds, "cells": rows,
+              "agent": agent_name(args.agent), "shipped_agent": "quadgen/data/default_agent.pt",
+              "train_seeds": train_seeds, "cells": rows,
               "sih": sih_cells(matrix), "sih_note": SIH_NOTE,
               "timing": {"wall_s": round(time.perf_counter() - t0, 1), "load_average_1_5_15": list(os.getloadavg()),
                          "cpus": os.cpu_count(), "conditions": [c[0] for c in chosen]}}

@@ -8,16 +8,18 @@ For each vehicle below (SIH parameters: the truth, used to fly and to score, nev
 1. stock PX4 flies the identification flight (``quadgen px4 --mission ident --controller stock``);
 2. ``quadgen vehicle fit`` on that log's identification manoeuvres (``--from``/``--to``: the Offboard
    window) with the mass and the arm (what a user weighs and measures);
-3. ``quadgen vehicle fit --agent --px4``: the same fit kept, the agent trained for the vehicle (the
-   robust recipe on the deployed controller told it, its motor lag randomised over the identified
-   range), exported and built into SITL;
+3. ``quadgen vehicle fit --static --agent --px4``: the same fit kept, the static optimum of every gain of
+   the deployed controller for the vehicle (``optimize-gains --all-gains`` at the identified motor lag
+   and +2 sigma), the agent trained around it (the robust recipe, its motor lag randomised over the
+   identified range), exported and built into SITL;
 4. stock PX4 runs its own attitude autotuner on the true vehicle (``--mission autotune``; told the
-   identified allocator geometry and hover thrust, as in 4), the gains it writes into a .params file;
-5. stock PX4 (with its default gains, and with the autotuned ones where the tuner converged) and
-   quadgen's deployed controller told the identified vehicle (``--params`` the fit's params.toml;
-   stock gets its allocator geometry and hover thrust from it too), without and with the vehicle's
-   agent (``--generated`` its export), fly the square and the circle, ``--runs`` runs each, on the
-   true vehicle (``--sih``).
+   identified allocator geometry and hover thrust, as in 5), the gains it writes into a .params file;
+5. on the true vehicle (``--sih``), ``--runs`` runs each of the square and the circle: stock PX4 (with
+   its default gains, and with the autotuned ones where the tuner converged; its allocator geometry
+   and hover thrust from the fit's params.toml), and quadgen as the pipeline leaves it: the static
+   optimum (``quadgen_static``) and the agent on it (``quadgen_agent``, ``--generated`` its export);
+   beside them the deployed controller's shipped gains told the identified vehicle
+   (``quadgen_shipped_gains``, what the module flies with the fit's quadgen.params alone).
 
 Each step's output is kept under bench/results/vehicle_pipeline_runs/<vehicle>/ (the flights' working
 folders and ULogs under ``--scratch``) and a step whose output is there is not done again (resumable).
@@ -40,11 +42,13 @@ from typing import Any
 from quadgen.cli import main as quadgen_main
 from quadgen.io.atomic import write_text
 from quadgen.io.jsonout import dumps
+from quadgen.model.params import DEPLOYED
 from quadgen.model.vehicle_file import load_vehicle_file
 from quadgen.px4 import ulog_metrics as um
 from quadgen.px4.cells import cells
 from quadgen.px4.matrix_run import sim_start_failure
 from quadgen.px4.record import with_ratios
+from quadgen.vehicle.stages import STATIC_FILE
 
 RESULTS = Path(__file__).resolve().parent / "results"
 ROOT = RESULTS.parent.parent
@@ -65,11 +69,17 @@ VEHICLES: list[tuple[str, float, dict[str, float]]] = [
                                          "SIH_L_PITCH": 0.16, "SIH_KDV": 0.25, "SIH_KDW": 0.0}),
 ]
 MISSIONS = ("square", "circle")
+#: The record's names of the bench's quadgen runs: the pipeline's static optimum (``--controller manual``
+#: on its file) is ``quadgen_static`` and the agent trained around it (``agent`` on the same file)
+#: ``quadgen_agent``; the deployed controller's shipped gains told the vehicle (``cascade``) are
+#: reported beside them as ``quadgen_shipped_gains``.
+RECORD_NAMES = {"manual": "quadgen_static", "agent": "quadgen_agent", DEPLOYED: "quadgen_shipped_gains"}
 #: The stage of stock's own tuning (PX4's autotune), a comparison.
 AUTOTUNE_STAGE = "autotune: stock PX4's mc_autotune_attitude_control in SIH"
 #: The stages of quadgen's pipeline proper, from the flight that makes the log to the files that fly
 #: the vehicle (``pipeline_wall_s``); the comparison flights and stock's autotune are ``bench_wall_s``.
-AGENT_STAGE = "quadgen vehicle fit --agent --px4: the agent trained for the vehicle, exported, built into SITL"
+AGENT_STAGE = ("quadgen vehicle fit --static --agent --px4: the static optimum of every gain, the agent trained "
+               "around it, exported, built into SITL")
 PIPELINE_STAGES = ("identification flight (stock PX4, SIH)", "quadgen vehicle fit", AGENT_STAGE)
 
 
@@ -138,12 +148,12 @@ def one_vehicle(px4: str, name: str, lag: float, sih: dict[str, float], runs: in
     fit_code = step(work, fit_dir / "pipeline.json", fit_args, "vehicle", stages, "quadgen vehicle fit")
     if fit_code == 2:
         raise SystemExit(f"{name}: quadgen vehicle fit refused the flight (see above)")
-    # the same command with the agent and the module stages: the kept stages stay, the agent is trained
-    # for this vehicle, exported and built into SITL
-    agent_code = step(work, fit_dir / "export" / "quadgen_actor.c", [*fit_args, "--agent", "--px4", px4], "vehicle",
-                      stages, AGENT_STAGE)
+    # the same command with the static optimum, the agent and the module stages: the kept stages stay,
+    # every gain is searched for this vehicle, the agent trained around that, exported and built into SITL
+    agent_code = step(work, fit_dir / "export" / "quadgen_actor.c", [*fit_args, "--static", "--agent", "--px4", px4],
+                      "vehicle", stages, AGENT_STAGE)
     if agent_code == 2:
-        raise SystemExit(f"{name}: quadgen vehicle fit --agent failed (see above)")
+        raise SystemExit(f"{name}: quadgen vehicle fit --static --agent failed (see above)")
     for f in ("identify.json", "params.toml"):     # the committed results name no path of this machine
         p = fit_dir / f
         p.write_text(p.read_text().replace(str(scratch), "<scratch>"))
@@ -175,12 +185,19 @@ def one_vehicle(px4: str, name: str, lag: float, sih: dict[str, float], runs: in
                                 mission, "--repeat", str(runs), *params_arg, "--out", str(res_at)], "px4", stages,
                  f"{mission}: stock with PX4's autotuned gains, {runs} runs")
             flown += json.loads(res_at.read_text())["runs"]
+        optimum = ["--params", str(fit_dir / STATIC_FILE), "--keep", str(logs)]
+        res_st = work / f"{mission}_static.json"
+        step(work, res_st, [*common, "--gains", "manual", "--mission", mission, "--repeat", str(runs), *optimum,
+                            "--out", str(res_st)], "px4", stages,
+             f"{mission}: quadgen with the static optimum found for the vehicle, {runs} runs")
+        flown += json.loads(res_st.read_text())["runs"]
         res_ag = work / f"{mission}_agent.json"
-        step(work, res_ag, [*common, "--controller", "agent+cascade", "--generated", str(fit_dir / "export"),
-                            "--mission", mission, "--repeat", str(runs), *params_arg, "--out", str(res_ag)], "px4",
-             stages, f"{mission}: quadgen with the agent trained for the vehicle, {runs} runs")
+        step(work, res_ag, [*common, "--controller", "agent", "--generated", str(fit_dir / "export"),
+                            "--mission", mission, "--repeat", str(runs), *optimum, "--out", str(res_ag)], "px4",
+             stages, f"{mission}: quadgen with the agent trained for the vehicle around it, {runs} runs")
         flown += json.loads(res_ag.read_text())["runs"]
         for r in flown:
+            r["gains"] = RECORD_NAMES.get(r["gains"], r["gains"])
             why = sim_start_failure(r)        # lost to the harness (a starved stream), not flown: not counted
             all_runs.append(r | {"mission_name": mission} | ({"discarded": why} if why else {}))
     ours = [s["wall_s"] for s in stages if s["name"] in PIPELINE_STAGES]    # log to firmware (None: not known)

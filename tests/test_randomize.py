@@ -149,6 +149,8 @@ BAD = [
     ({"legs": [2.5, 4]}, "whole numbers"),
     ({"scenario": "storm"}, "unknown scenario 'storm'"),
     ({"scenario": {"mean_wind": True}}, "rotor drag is off"),
+    ({"conditions": ["none", "engine_fire"]}, "unknown condition 'engine_fire'"),
+    ({"conditions": []}, "'randomize.conditions' must be a list"),
 ]
 
 
@@ -181,3 +183,28 @@ def test_training_records_the_table_in_the_checkpoint(tmp_path, capsys, monkeypa
     ckpt = torch.load(out / "last.pt", map_location="cpu", weights_only=False)
     assert ckpt["config"]["randomize"] == expected
     assert json.loads(json.dumps(expected)) == expected      # plain data, TOML- and JSON-able
+
+
+def test_conditions_change_in_turn_per_episode_for_the_paired_reference_too(params):
+    """randomize.conditions: episode e flies conditions[e % len]; the reference vehicles of the paired
+    reward fly the same drawn change (the same seeds); a weak motor then loses its thrust in flight."""
+    from quadgen.sim.conditions.changes import draw as change_draw
+
+    env = GainTuningVecEnv(num_envs=3, randomize={"conditions": ["none", "weak_motor"]},
+                           reward="paired_squared_error")
+    env.reset(seed=2)
+    assert env.flight.changes is None and env.reference.changes is None
+    while not env.step(np.zeros((3, 5)))[3].any():
+        pass
+    env.step(np.zeros((3, 5)))                                   # the autoreset: episode 1
+    for f in (env.flight, env.reference):
+        assert f.changes is not None and f.changes.name == "weak_motor"
+        np.testing.assert_array_equal(f.change_draw.at_s, env.flight.change_draw.at_s)
+    seeds = env._seeds()
+    expected = change_draw(env.flight.changes, [s - env.num_envs for s in seeds])  # the episode's own seeds
+    np.testing.assert_array_equal(env.flight.change_draw.at_s, expected.at_s)
+    while env.flight.agent_k * params.agent.period_s < float(env.flight.change_draw.at_s.max()) + 1.0:
+        env.step(np.zeros((3, 5)))
+    cols = [layout.DIST.index(m) for m in layout.MOTOR_LOSS]
+    loss = env.flight.disturbance._d_const[:, cols]
+    assert np.all(loss.max(axis=1) >= 0.1 - 1e-12) and np.all(np.sort(loss, axis=1)[:, :3] == 0.0)

@@ -158,3 +158,68 @@ def test_static_stage_searches_every_gain_at_the_identified_lag(tmp_path: Path,
     rows = {ln.split("\t")[2]: float(ln.split("\t")[3])
             for ln in (out / stages.STATIC_PARAMS).read_text().splitlines() if not ln.startswith("#")}
     assert rows["QG_KP1_XY"] == pytest.approx(kp, rel=1e-6) and rows["QG_MASS"] == pytest.approx(vehicle.m)
+
+
+def test_with_static_the_agent_trains_and_exports_around_the_static_optimum(
+        tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    """--static --agent: the agent's neutral action is the static optimum (its gains the warm start and its
+    file the training's and the export's --params), and a board image carries its QG_* parameters."""
+    from quadgen.sim.conditions.gains_file import load_gains
+    from quadgen.sim.conditions.params_record import params_toml
+    from quadgen.vehicle import stages
+
+    out = _fitted(tmp_path)
+    calls: list[list[str]] = []
+    told = stages.write_told(out, load_params())
+    found = told.__class__(**{**told.__dict__, "gains": told.gains.__class__(
+        **{**told.gains.__dict__, "kP1_att": 1.5 * told.gains.kP1_att})})
+    (out / stages.STATIC_FILE).write_text(params_toml(found))
+
+    def fake(args: list[str], what: str) -> None:
+        calls.append(args)
+        (out / "agent").mkdir(exist_ok=True)
+        (out / "agent" / "best.pt").write_text("x")
+    monkeypatch.setattr(stages, "_quadgen", fake)
+    stages.agent_stage(load_params(), on_static=True).run(out)
+    stages.export_stage(on_static=True).run(out)
+    train, export = calls
+    for args in (train, export):
+        assert args[args.index("--params") + 1] == str(out / stages.STATIC_FILE)
+    warm = load_gains(out / stages.WARM_START_FILE, told)
+    assert warm == pytest.approx(found.gains.to_vector())
+    assert warm != pytest.approx(told.gains.to_vector())
+    assert stages.base_controller(True) == (stages.STATIC_FILE, stages.STATIC_PARAMS)
+    assert stages.base_controller(False) == (stages.CONTROLLER_FILE, "quadgen.params")
+
+
+def test_fit_static_agent_chains_the_static_optimum_into_the_agent(tmp_path: Path, monkeypatch: pytest.MonkeyPatch,
+                                                                  capsys: pytest.CaptureFixture[str]) -> None:
+    """``vehicle fit --static --agent``: the search runs first, then the agent trains and is exported on its
+    file; the closing line names the static optimum's .params; a second call keeps every stage."""
+    from quadgen.sim.conditions.params_record import params_toml
+    from quadgen.vehicle import stages
+
+    out = _fitted(tmp_path)
+    calls: list[list[str]] = []
+
+    def fake(args: list[str], what: str) -> None:
+        calls.append(args)
+        if args[0] == "optimize-gains":
+            Path(args[args.index("--out") + 1]).write_text(params_toml(load_params(args[args.index("--params") + 1])))
+        elif args[0] == "train":
+            (out / "agent").mkdir(exist_ok=True)
+            (out / "agent" / "best.pt").write_text("x")
+        else:
+            (out / "export").mkdir(exist_ok=True)
+            for f in stages.EXPORTED_C:
+                (out / "export" / f).write_text("x")
+    monkeypatch.setattr(stages, "_quadgen", fake)
+    args = ["fit", str(LOG), "--mass", str(open_log(LOG).params()["SIH_MASS"]), "--out", str(out), "--static",
+            "--agent"]
+    capsys.readouterr()
+    assert vehicle_main(args) in (0, 1)
+    last = capsys.readouterr().out.splitlines()[-1]
+    assert "ready" in last and stages.STATIC_PARAMS in last
+    assert [c[0] for c in calls] == ["optimize-gains", "train", "export"]
+    assert all(c[c.index("--params") + 1] == str(out / stages.STATIC_FILE) for c in calls[1:])
+    assert vehicle_main(args) in (0, 1) and len(calls) == 3

@@ -107,27 +107,39 @@ def _quadgen(args: list[str], what: str) -> None:
         raise VehicleFitError(f"{what} failed (quadgen {args[0]} exited {rc}; its message is above)")
 
 
-def agent_stage(base: Params) -> Stage:
-    """The robust recipe retrained for this vehicle: the deployed controller told it (its gains the
-    neutral action), the motor lag randomised over the identified value +- LAG_SIGMAS sigma, the rest of
-    the recipe's randomisation (wind, mass +-20 %, inertia +-30 %, trajectories) as shipped; best.pt as
-    ``quadgen train`` chooses it."""
+def base_controller(on_static: bool) -> tuple[str, str]:
+    """The controller file the agent trains around and is exported for, and its QG_* parameters: the
+    static optimum's (STATIC_FILE) when the fit searched it, else the deployed controller told the
+    vehicle (CONTROLLER_FILE, quadgen.params)."""
+    return (STATIC_FILE, STATIC_PARAMS) if on_static else (CONTROLLER_FILE, "quadgen.params")
+
+
+def agent_stage(base: Params, on_static: bool = False) -> Stage:
+    """The robust recipe retrained for this vehicle around the controller of :func:`base_controller` (its
+    gains the neutral action: the static optimum's with ``on_static``, else the deployed controller's
+    told the vehicle), the motor lag randomised over the identified value +- LAG_SIGMAS sigma, the rest
+    of the recipe's randomisation (wind, mass +-20 %, inertia +-30 %, trajectories) as shipped; best.pt
+    as ``quadgen train`` chooses it."""
     def run(folder: Path) -> list[str]:
         told = write_told(folder, base)
+        around = base_controller(on_static)[0]
+        start = load_params(folder / around) if on_static else told
         # the warm start: the controller's own gains (action 0), as the shipped agent starts from its set
-        save_gains(folder / WARM_START_FILE, told.gains.to_vector(), f"{DEPLOYED} told this vehicle")
+        save_gains(folder / WARM_START_FILE, start.gains.to_vector(), f"{DEPLOYED} told this vehicle"
+                   + (" with its static optimum" if on_static else ""))
         tau, sigma = json.loads((folder / "vehicle_uncertainty.json").read_text())["motor_tau_s"]
         cfg = tomllib.loads(shipped_configs()[AGENT_RECIPE].read_text())
         cfg["randomize"]["motor_tau_s"] = [round(max(0.0, tau - LAG_SIGMAS * sigma), 4),
                                            round(tau + LAG_SIGMAS * sigma, 4)]
         write_text(folder / TRAIN_CONFIG, tomli_w.dumps(cfg))
-        _quadgen(["train", "--config", str(folder / TRAIN_CONFIG), "--params", str(folder / CONTROLLER_FILE),
+        _quadgen(["train", "--config", str(folder / TRAIN_CONFIG), "--params", str(folder / around),
                   "--init-gains", str(folder / WARM_START_FILE),
                   "--reward", PAIRED_REWARD, "--seed", "0", "--episodes", str(AGENT_EPISODES),
                   "--out", str(folder / TRAIN_DIR), "--force", "--no-progress"], "training the agent")
         return [CONTROLLER_FILE, WARM_START_FILE, TRAIN_CONFIG, f"{TRAIN_DIR}/best.pt"]
     return Stage("agent", f"the agent trained for this vehicle ({AGENT_RECIPE} recipe, {AGENT_EPISODES} episodes, "
-                          f"the {DEPLOYED} controller told it)", run)
+                          f"around {'its static optimum' if on_static else f'the {DEPLOYED} controller told it'})",
+                 run)
 
 
 #: The static optimum's files: the deployed controller told this vehicle with every gain searched, and
@@ -164,12 +176,13 @@ def static_stage(base: Params) -> Stage:
                            "(quadgen optimize-gains --all-gains)", run)
 
 
-def export_stage() -> Stage:
-    """The deployable C of the vehicle's agent (``quadgen export``) that the module stages build from."""
+def export_stage(on_static: bool = False) -> Stage:
+    """The deployable C of the vehicle's agent (``quadgen export``) that the module stages build from, for
+    the controller it was trained around (:func:`base_controller`)."""
     def run(folder: Path) -> list[str]:
         out = folder / EXPORT_DIR
-        _quadgen(["export", str(folder / TRAIN_DIR / "best.pt"), "--params", str(folder / CONTROLLER_FILE),
-                  "--out", str(out)], "exporting the agent")
+        _quadgen(["export", str(folder / TRAIN_DIR / "best.pt"), "--params",
+                  str(folder / base_controller(on_static)[0]), "--out", str(out)], "exporting the agent")
         return [f"{EXPORT_DIR}/{f}" for f in EXPORTED_C]
     return Stage("export", "the flight C with this vehicle's agent baked in (quadgen export)", run)
 
@@ -198,12 +211,12 @@ def sitl_stage(tree: Px4Tree, say: Callable[[str], None] = print) -> Stage:
     return Stage("sitl", "quadgen's PX4 module built for SITL (px4_sitl_default + quadgen_rl)", run)
 
 
-def firmware_stage(tree: Px4Tree, board: str, say: Callable[[str], None] = print) -> Stage:
+def firmware_stage(tree: Px4Tree, board: str, say: Callable[[str], None] = print, on_static: bool = False) -> Stage:
     """A complete NuttX image of ``board`` with quadgen_rl (``quadgen px4 firmware``, without the stock
-    image beside it) and this vehicle's quadgen.params, under DIR/firmware/BOARD."""
+    image beside it) and this vehicle's QG_* parameters (:func:`base_controller`), under DIR/firmware/BOARD."""
     def run(folder: Path) -> list[str]:
         b = fw.board(board)
-        text = (folder / "quadgen.params").read_text()
+        text = (folder / base_controller(on_static)[1]).read_text()
         try:
             row = build_board(tree, b, folder / FIRMWARE_DIR, None, text, no_stock=True, say=say,
                               generated_c=_exported(folder))

@@ -24,6 +24,7 @@ from quadgen.vehicle.pipeline import run_pipeline
 from quadgen.vehicle.stages import (
     MARGINS_FILE,
     agent_stage,
+    base_controller,
     export_stage,
     firmware_stage,
     identify_stage,
@@ -57,7 +58,8 @@ def _parse(argv: Sequence[str]) -> argparse.Namespace:
                           "static_optimum.toml and its quadgen_static_optimum.params")
     fit.add_argument("--agent", action="store_true",
                      help="also train the agent for this vehicle (the robust recipe on the deployed controller told "
-                          "it, the motor lag randomised over its identified range; minutes) and export its flight C, "
+                          "it, around its static optimum with --static; the motor lag randomised over its identified "
+                          "range; minutes) and export its flight C, "
                           "which the --px4 stages then build")
     fit.add_argument("--px4", type=Path, default=None, metavar="OUT",
                      help="a px4-tree OUT folder: also build quadgen's module into its SITL (and --board images)")
@@ -84,13 +86,13 @@ def vehicle_main(argv: Sequence[str]) -> int:
         if a.static:
             stages.append(static_stage(base))
         if a.agent:
-            stages += [agent_stage(base), export_stage()]
+            stages += [agent_stage(base, a.static), export_stage(a.static)]
         if a.board and a.px4 is None:
             raise VehicleFitError("--board needs --px4 OUT (the PX4 tree to build in)")
         if a.px4 is not None:
             tree = Px4Tree(a.px4)
             boards = [fw.board(b).config for b in a.board]
-            stages += [sitl_stage(tree, say), *(firmware_stage(tree, b, say) for b in boards)]
+            stages += [sitl_stage(tree, say), *(firmware_stage(tree, b, say, a.static) for b in boards)]
         state = run_pipeline(a.out, stages, say)
     except (VehicleFitError, LogError, ParamsError, OutputError, TreeError, fw.FirmwareError) as exc:
         print(f"quadgen vehicle: error: {exc}", file=sys.stderr)
@@ -101,7 +103,8 @@ def vehicle_main(argv: Sequence[str]) -> int:
               f"{margins['requirement']['gain_margin_db']:g} dB / {margins['requirement']['phase_margin_deg']:g} deg "
               f"on this vehicle at a motor lag of {margins['checked_at_s']:.3f} s ({margins['limited_by']}); "
               "see margins.json before flying", file=sys.stderr)
-    print(f"quadgen vehicle: {a.out} ready ({state['total_wall_s']} s of stages): vehicle.toml, quadgen.params "
+    print(f"quadgen vehicle: {a.out} ready ({state['total_wall_s']} s of stages): vehicle.toml, "
+          f"{base_controller(a.static)[1]} "
           "(QGroundControl: Parameters, Tools, Load from file)")
     return 0 if margins["meets_requirement"] else 1
 

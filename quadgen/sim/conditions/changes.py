@@ -179,6 +179,11 @@ class ChangeDraw:
         return out
 
 
+#: Spawn key of each vehicle's change draws: its own stream, apart from the disturbance process's (1-4)
+#: and the domain randomisation's (7), so a change drawn in training is independent of the rest.
+CHANGES_KEY: Final[int] = 8
+
+
 def draw(condition: Condition, seeds: list[int]) -> ChangeDraw:
     """Each vehicle's change times and factors, a pure function of its seed (its own stream)."""
     n = len(seeds)
@@ -187,7 +192,7 @@ def draw(condition: Condition, seeds: list[int]) -> ChangeDraw:
     motor = np.full(at.shape, -1, dtype=int)
     turn = np.zeros(at.shape)
     for j, seed in enumerate(seeds):
-        rng = np.random.default_rng(np.random.SeedSequence(int(seed), spawn_key=(7,)))
+        rng = np.random.default_rng(np.random.SeedSequence(int(seed), spawn_key=(CHANGES_KEY,)))
         for i, c in enumerate(condition.changes):
             at[i, j] = rng.uniform(*c.at_s)
             fac[i, j] = rng.uniform(*c.factor)

@@ -153,6 +153,11 @@ def _gymnasium_classes() -> dict[str, Any]:
                 self._seed, self._episode = int(seed), 0
             seeds = self._seeds()
             if self.randomizer is not None:  # this episode's conditions, the same for the reference vehicles
+                if self.randomizer.config.conditions:   # what changes in this episode's flight
+                    change = self.randomizer.condition(self._episode)
+                    for f in (self.flight, self.reference):
+                        if f is not None:
+                            f.set_changes(change)
                 self.last_draw = draw = self.randomizer.draw(seeds)
                 res = self.randomizer.apply(self.flight, draw, seeds)
                 if self.reference is not None:

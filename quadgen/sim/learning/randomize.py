@@ -21,6 +21,13 @@ one).  Every range is ``[low, high]`` and drawn uniformly, independently per veh
     speed_mps = [0.5, 3.0]          # cruise speed of a circle, figure-eight or waypoint path
     size_m = [3.0, 8.0]             # figure-eight length
     legs = [3, 6]                   # legs of a waypoint path (whole numbers); headings random, seed drawn
+    conditions = ["none", "weak_motor", "payload_pickup"]   # conditions that change in flight
+                                    # (quadgen/data/conditions/, or "none"), one per episode in turn
+
+Conditions that change in flight (docs/adaptation.md): episode e (all vehicles of the vector
+environment together) flies ``conditions[e % len(conditions)]``; each vehicle draws that condition's
+change times, factors and motor from its seed (quadgen.sim.conditions.changes.draw), on top of
+everything else drawn.
 
 Wind parts (mean wind, turbulence, gusts) that are on turn the rotor drag on for that vehicle (the
 plant feels wind only through it).  The vehicle's mass and inertia go into a per-vehicle plant P
@@ -50,6 +57,7 @@ from typing import Any, Final
 import numpy as np
 
 from quadgen.model import layout
+from quadgen.sim.conditions.changes import Condition, ConditionError, condition_names, get_condition
 from quadgen.sim.conditions.scenario_config import FACTORS, EpisodeOverrides, ScenarioConfig, ScenarioError
 from quadgen.sim.conditions.scenario_files import scenario_from_table
 from quadgen.sim.conditions.scenarios import get_scenario
@@ -130,6 +138,7 @@ class RandomizeConfig:
     speed_mps: Range = (0.5, 3.0)
     size_m: Range = (3.0, 8.0)
     legs: Range = (3.0, 6.0)
+    conditions: tuple[str, ...] = ()
     given: frozenset[str] = field(default=frozenset(), compare=False)
 
     @property
@@ -186,6 +195,8 @@ def randomize_from_dict(data: Any) -> RandomizeConfig:
             values[key] = _base_scenario(value)
         elif key in ("part_probability", "yaw_follows_path"):
             values[key] = _probability(key, value)
+        elif key == "conditions":
+            values[key] = _conditions(value)
         elif key == "trajectories":
             if not isinstance(value, (list, tuple)) or not value or not all(isinstance(v, str) for v in value):
                 raise RandomizeError(f"'randomize.trajectories' must be a list of names ({', '.join(FAMILIES)}), "
@@ -202,6 +213,25 @@ def randomize_from_dict(data: Any) -> RandomizeConfig:
                       "wind_towards_deg": (None, None)}[key]
             values[key] = _range(key, value, *bounds, integer=key == "legs")
     return RandomizeConfig(**values, given=frozenset(data))
+
+
+#: The entry of ``randomize.conditions`` for an episode in which nothing changes.
+NO_CHANGE: Final[str] = "none"
+
+
+def _conditions(value: Any) -> tuple[str, ...]:
+    """The names of ``randomize.conditions``: shipped conditions (or condition files) and "none", each
+    loaded once here so that a bad one is refused before training starts."""
+    if not isinstance(value, (list, tuple)) or not value or not all(isinstance(v, str) for v in value):
+        raise RandomizeError(f"'randomize.conditions' must be a list of condition names ({', '.join(condition_names())}"
+                             f" or {NO_CHANGE!r}), got {value!r}")
+    for name in value:
+        if name != NO_CHANGE:
+            try:
+                get_condition(name)
+            except ConditionError as exc:
+                raise RandomizeError(f"'randomize.conditions': {exc}") from None
+    return tuple(value)
 
 
 def _base_scenario(value: Any) -> ScenarioConfig:
@@ -265,8 +295,16 @@ class DomainRandomizer:
                                  f"{trajectory.duration:g} s")
         self._t = np.arange(self.steps + 1) * self.dt
         self._base_table: np.ndarray | None = None
+        self._conditions: dict[str, Condition] = {}
         w = np.asarray(self.base.mean_wind_ned, dtype=float)
         self._base_heading = math.atan2(w[1], w[0]) if self.base.mean_wind and np.hypot(w[0], w[1]) > 0 else 0.0
+
+    def condition(self, episode: int) -> Condition | None:
+        """The condition episode ``episode`` flies (``randomize.conditions`` in turn; None: no change)."""
+        names = self.config.conditions
+        if not names or names[episode % len(names)] == NO_CHANGE:
+            return None
+        return self._conditions.setdefault(names[episode % len(names)], get_condition(names[episode % len(names)]))
 
     def _process_scenario(self, base: ScenarioConfig) -> ScenarioConfig:
         """The scenario the disturbance process runs: the base, with the parts the draws may need on."""
