@@ -7,6 +7,7 @@ import numpy as np
 import pytest
 from gymnasium.utils.env_checker import check_env
 
+from quadgen.model import load_params
 from quadgen.sim.learning.env import GainTuningEnv, GainTuningVecEnv, register
 from quadgen.sim.reference.trajectories import CircuitTrajectory
 
@@ -86,6 +87,50 @@ def test_squared_error_reward_option():
     np.testing.assert_allclose(reward, -100.0 * info["err_norm"] ** 2)
     with pytest.raises(ValueError, match="eq26"):
         GainTuningVecEnv(num_envs=1, reward="cubic")
+
+
+def test_position_error_norm_of_the_true_state():
+    """||r_p - p|| per vehicle; an axis with a NaN reference ("not controlled") counts 0."""
+    from quadgen.sim.scoring.metrics import position_error_norm
+
+    x = np.zeros((2, 12))
+    x[:, :3] = [[1.0, 2.0, -3.0], [0.0, 0.0, 0.0]]
+    ref = np.zeros((2, 10))
+    ref[0, :3] = [4.0, 6.0, -3.0]
+    ref[1, :3] = [np.nan, 3.0, np.nan]
+    np.testing.assert_allclose(position_error_norm(x, ref), [5.0, 3.0])
+
+
+def test_paired_position_reward_is_of_the_position_error_against_the_reference_vehicles():
+    """paired_position_squared_error: the reference action earns 0; manual earns -100 (|e_p|^2 - |e_p,ref|^2)
+    of the true positions of separate flights; the manual baseline is a position RMSE."""
+    from quadgen.rl.training_task import manual_baseline, rewarded_error
+    from quadgen.sim.engine.runner import fly
+    from quadgen.sim.learning.env import make_flight
+    from quadgen.sim.scoring.metrics import position_error_norm, rmse
+
+    n_ref = np.array([-1.0, 0.9, 1.0, 0.9, -1.0])
+    traj = _short_trajectory()
+    reward = "paired_position_squared_error"
+    env = GainTuningVecEnv(num_envs=2, scenario="outdoor", trajectory=traj, reward=reward, reference_action=n_ref)
+    env.reset(seed=4)
+    ref_rewards = [env.step(np.tile(n_ref, (2, 1)))[1] for _ in range(env.flight.episode_steps)]
+    assert np.all(np.array(ref_rewards) == 0.0)
+    env.step(np.zeros((2, 5)))                                     # the autoreset step
+    env.reset(seed=5)
+    seeds = [5 * 1_000_003 + i for i in range(2)]
+    got = np.array([env.step(np.zeros((2, 5)))[1] for _ in range(env.flight.episode_steps)])
+    flight = make_flight(None, "outdoor", traj, 2, "c")
+    man = fly(flight, seeds)
+    refl = fly(flight, seeds, policy=lambda obs: np.tile(n_ref, (len(obs), 1)))
+    e_man, e_ref = (position_error_norm(lg.x[1:], lg.ref[1:]) for lg in (man, refl))
+    np.testing.assert_allclose(got, -100.0 * (e_man**2 - e_ref**2), rtol=1e-9, atol=1e-12)
+    assert np.abs(got).max() > 0 and not np.allclose(e_man, man.agent_err)
+    np.testing.assert_array_equal(rewarded_error(reward, man), e_man)
+    np.testing.assert_array_equal(rewarded_error("paired_squared_error", man), man.agent_err)
+    _, manual_rmse = manual_baseline(load_params(), "nominal", 2, 0, reward, n_ref.tolist())
+    nominal = fly(make_flight(None, "nominal", "paper", 2, "c"), [0, 1])
+    assert manual_rmse == pytest.approx(float(np.mean(rmse(position_error_norm(nominal.x[1:], nominal.ref[1:]).T))))
 
 
 def test_paired_reward_is_the_squared_error_minus_the_reference_vehicles():

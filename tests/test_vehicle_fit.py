@@ -121,6 +121,7 @@ def test_agent_stages_train_around_the_identified_lag_and_export(tmp_path: Path,
     train, export = calls
     assert train[:2] == ["train", "--config"] and train[train.index("--episodes") + 1] == "112"
     assert train[train.index("--params") + 1] == str(out / stages.CONTROLLER_FILE)
+    assert train[train.index("--reward") + 1] == "paired_position_squared_error"
     assert export[:2] == ["export", str(out / "agent" / "best.pt")]
     assert stages._exported(out) == out / "export"
     monkeypatch.undo()

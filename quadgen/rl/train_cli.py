@@ -35,7 +35,7 @@ from quadgen.sim.conditions.input_envelope import add_force_option, check_flight
 from quadgen.sim.conditions.params_record import params_dict, params_note, params_summary, params_toml
 from quadgen.sim.conditions.plant_params import load_plant_params, plant_toml
 from quadgen.sim.conditions.scenarios import get_scenario
-from quadgen.sim.learning.rewards import DEFAULT_REWARD, REWARD_HELP, REWARD_KINDS
+from quadgen.sim.learning.rewards import DEFAULT_REWARD, ERROR_UNITS, REWARD_HELP, REWARD_KINDS, check_reward
 
 __all__ = ["train_main"]
 
@@ -190,7 +190,7 @@ def _task_options(scenario: str, params_file: Path | None, plant) -> str:
 
 
 def _summary_text(res, cfg, params, baseline: float, manual_rmse: float, task: str, out: Path,
-                  fast_config: bool) -> str:
+                  fast_config: bool, unit: str = "rad") -> str:
     """The end of `quadgen train`: what was trained and where, how it compares with the manual gains, and
     what to run next (``task``: the options of the run's task, for `quadgen evaluate`); a run that finished no
     episode says why and what to change (``fast_config``: the run already uses the shipped fast config)."""
@@ -208,9 +208,9 @@ def _summary_text(res, cfg, params, baseline: float, manual_rmse: float, task: s
         lines.append(f"  no episode finished: the {cfg.num_envs} vehicles {where} when the budget ended; give a "
                      f"larger --max-wall-s{fast}")
     if res.best_checkpoint:
-        lines.append(f"  best.pt: greedy RMSE {-res.best_score * 1e3:.3f} e-3 rad vs manual {manual_rmse * 1e3:.3f} "
-                     f"e-3 rad (baseline flights): {res.best_checkpoint} (last.pt, episodes.csv and TensorBoard events "
-                     "beside it)")
+        lines.append(f"  best.pt: greedy RMSE {-res.best_score * 1e3:.3f} e-3 {unit} vs manual "
+                     f"{manual_rmse * 1e3:.3f} e-3 {unit} (baseline flights): {res.best_checkpoint} (last.pt, "
+                     "episodes.csv and TensorBoard events beside it)")
         lines.append(f"  next: quadgen evaluate {res.best_checkpoint}{task} --seeds 4 (manual vs static optimum "
                      f"vs this agent); tensorboard --logdir {out}")
     else:
@@ -290,27 +290,29 @@ def train_main(argv: Sequence[str]) -> int:
         run["plant_params"] = plant.source
     baseline, manual_rmse = manual_baseline(params, scenario, min(cfg.num_envs, 4), cfg.seed, reward,
                                             cfg.initial_action, plant)
+    unit = ERROR_UNITS[check_reward(reward).error]
     if not args.json:
         print(f"manual-gain baseline on '{scenario}': episode reward {baseline:.0f}, "
-              f"RMSE {manual_rmse * 1e3:.3f} e-3 rad", file=sys.stderr)
+              f"RMSE {manual_rmse * 1e3:.3f} e-3 {unit}", file=sys.stderr)
 
     extra = {RUN_JSON: jsonout.dumps(run, indent=2) + "\n", PARAMS_TOML: params_toml(params)}
     if plant is not None:
         extra[PLANT_TOML] = plant_toml(plant)
     res = train(env_factory(params, scenario, reward, cfg, plant), cfg, out, baseline_reward=baseline,
                 resume=args.resume, progress=not args.no_progress,
-                evaluator=greedy_evaluator(params, scenario, eval_seeds, plant), overwrite=args.force,
+                evaluator=greedy_evaluator(params, scenario, eval_seeds, plant, reward), overwrite=args.force,
                 extra_files=extra, resume_from=source)
     summary = {"stop_reason": res.stop_reason, "episodes": res.episodes, "env_steps": res.env_steps,
                "updates": res.updates, "wall_s": res.wall_s, "mean_reward": res.mean_reward,
                "baseline_reward": baseline, "manual_rmse": manual_rmse, "out": str(out),
                "checkpoint": str(res.checkpoint) if res.checkpoint else None, "scenario": scenario,
                "best_checkpoint": str(res.best_checkpoint) if res.best_checkpoint else None,
-               "best_rmse": -res.best_score if res.best_checkpoint else None, "units": _UNITS}
+               "best_rmse": -res.best_score if res.best_checkpoint else None,
+               "units": _UNITS | {"manual_rmse": unit, "best_rmse": unit}}
     print(jsonout.dumps(summary) if args.json else
           _summary_text(res, cfg, params, baseline, manual_rmse, _task_options(scenario, params_file, plant), out,
                         config_file is not None and Path(config_path(config_file)).resolve()
-                        == Path(shipped_configs().get("fast", "")).resolve()))
+                        == Path(shipped_configs().get("fast", "")).resolve(), unit))
     if res.stop_reason == "interrupted":
         sig = res.interrupt_signal or signal.SIGINT
         print(f"quadgen train: interrupted by {signal.Signals(sig).name}; checkpoint saved, continue with: "

@@ -20,10 +20,11 @@ from quadgen.sim.conditions.scenarios import get_scenario
 from quadgen.sim.engine.runner import fly
 from quadgen.sim.learning import env as vec_env
 from quadgen.sim.learning.env import make_flight
-from quadgen.sim.learning.rewards import DEFAULT_REWARD, check_reward, step_reward
+from quadgen.sim.learning.rewards import DEFAULT_REWARD, check_reward, step_error, step_reward
 from quadgen.sim.scoring.metrics import rmse
 
-__all__ = ["env_factory", "greedy_evaluator", "manual_baseline", "plant_toml_body", "selection_seeds",
+__all__ = ["env_factory", "greedy_evaluator", "manual_baseline", "plant_toml_body", "rewarded_error",
+           "selection_seeds",
            "warm_start_action"]
 
 
@@ -62,18 +63,26 @@ def manual_baseline(params, scenario: str, num_envs: int, seed: int, reward: str
     """
     flight = make_flight(params, scenario, "paper", num_envs, "c", plant=plant)
     seeds = [seed * 1_000_003 + i for i in range(num_envs)]
-    log = fly(flight, seeds, gains=params.gains.to_vector())
-    ref_err = [None] * len(log.agent_err)
+    err = rewarded_error(reward, fly(flight, seeds, gains=params.gains.to_vector()))
+    ref_err = [None] * len(err)
     if check_reward(reward).paired:
         n_ref = np.zeros(layout.N_TUNED) if not reference_action else np.asarray(reference_action, dtype=float)
-        ref_err = list(fly(flight, seeds, gains=flight.gains_for_action(np.tile(n_ref, (num_envs, 1)))).agent_err)
+        ref_err = list(rewarded_error(reward, fly(flight, seeds,
+                                                  gains=flight.gains_for_action(np.tile(n_ref, (num_envs, 1))))))
     rewards = np.array([step_reward(reward, e, flight.backend, r)
-                        for e, r in zip(log.agent_err, ref_err, strict=True)])  # (T, N)
-    return float(np.mean(rewards.sum(axis=0))), float(np.mean(rmse(log.agent_err.T)))
+                        for e, r in zip(err, ref_err, strict=True)])  # (T, N)
+    return float(np.mean(rewards.sum(axis=0))), float(np.mean(rmse(err.T)))
 
 
-def greedy_evaluator(params, scenario: str, seeds: Sequence[int], plant=None):
-    """Scores = minus the RMSE of each greedy flight of the actor (noise-free actions, fixed seeds)."""
+def rewarded_error(reward: str, log) -> np.ndarray:
+    """(T, N): the error of each agent step of a flight log that ``reward`` is of (||e_eta||, or the
+    position error of the true state)."""
+    return step_error(reward, log.agent_err, log.x[1:], log.ref[1:])
+
+
+def greedy_evaluator(params, scenario: str, seeds: Sequence[int], plant=None, reward: str = DEFAULT_REWARD):
+    """Scores = minus the RMSE of each greedy flight of the actor (noise-free actions, fixed seeds), of the
+    error ``reward`` is of (||e_eta||, or the position error)."""
     seeds = list(seeds)
     flight = make_flight(params, scenario, "paper", len(seeds), "c", plant=plant)
 
@@ -84,7 +93,7 @@ def greedy_evaluator(params, scenario: str, seeds: Sequence[int], plant=None):
             log = fly(flight, seeds, policy=actor_policy(actor))
         finally:
             actor.train(was_training)
-        return -np.asarray(rmse(log.agent_err.T), dtype=float)
+        return -np.asarray(rmse(rewarded_error(reward, log).T), dtype=float)
 
     return score
 

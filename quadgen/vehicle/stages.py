@@ -27,7 +27,7 @@ from quadgen.px4.vehicle import stock_allocation
 from quadgen.rl.config import shipped_configs
 from quadgen.sim.conditions.gains_file import save_gains
 from quadgen.sim.conditions.params_record import params_dict, params_toml
-from quadgen.sim.learning.rewards import PAIRED_REWARD
+from quadgen.sim.learning.rewards import PAIRED_POSITION_REWARD
 from quadgen.vehicle.fit import VehicleFitError, fit_vehicle
 from quadgen.vehicle.pipeline import Stage
 
@@ -118,8 +118,9 @@ def agent_stage(base: Params, on_static: bool = False) -> Stage:
     """The robust recipe retrained for this vehicle around the controller of :func:`base_controller` (its
     gains the neutral action: the static optimum's with ``on_static``, else the deployed controller's
     told the vehicle), the motor lag randomised over the identified value +- LAG_SIGMAS sigma, the rest
-    of the recipe's randomisation (wind, mass +-20 %, inertia +-30 %, trajectories) as shipped; best.pt
-    as ``quadgen train`` chooses it."""
+    of the recipe's randomisation (wind, mass +-20 %, inertia +-30 %, trajectories) as shipped, and the
+    paired reward of the position error (the deployed controller is judged on its position, the paper's
+    on its attitude); best.pt as ``quadgen train`` chooses it (on the position RMSE)."""
     def run(folder: Path) -> list[str]:
         told = write_told(folder, base)
         around = base_controller(on_static)[0]
@@ -134,12 +135,12 @@ def agent_stage(base: Params, on_static: bool = False) -> Stage:
         write_text(folder / TRAIN_CONFIG, tomli_w.dumps(cfg))
         _quadgen(["train", "--config", str(folder / TRAIN_CONFIG), "--params", str(folder / around),
                   "--init-gains", str(folder / WARM_START_FILE),
-                  "--reward", PAIRED_REWARD, "--seed", "0", "--episodes", str(AGENT_EPISODES),
+                  "--reward", PAIRED_POSITION_REWARD, "--seed", "0", "--episodes", str(AGENT_EPISODES),
                   "--out", str(folder / TRAIN_DIR), "--force", "--no-progress"], "training the agent")
         return [CONTROLLER_FILE, WARM_START_FILE, TRAIN_CONFIG, f"{TRAIN_DIR}/best.pt"]
-    return Stage("agent", f"the agent trained for this vehicle ({AGENT_RECIPE} recipe, {AGENT_EPISODES} episodes, "
-                          f"around {'its static optimum' if on_static else f'the {DEPLOYED} controller told it'})",
-                 run)
+    base_name = "its static optimum" if on_static else f"the {DEPLOYED} controller told it"
+    return Stage("agent", f"the agent trained for this vehicle ({AGENT_RECIPE} recipe on position, {AGENT_EPISODES} "
+                          f"episodes, around {base_name})", run)
 
 
 #: The static optimum's files: the deployed controller told this vehicle with every gain searched, and

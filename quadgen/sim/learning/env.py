@@ -31,7 +31,7 @@ from quadgen.sim.conditions.scenarios import get_scenario
 from quadgen.sim.engine.backend import load_backend
 from quadgen.sim.engine.flight import BatchedFlight, observation_kind
 from quadgen.sim.learning.randomize import DomainRandomizer, RandomizeConfig, randomize_from_dict
-from quadgen.sim.learning.rewards import DEFAULT_REWARD, REWARD_KINDS, check_reward, step_reward
+from quadgen.sim.learning.rewards import DEFAULT_REWARD, REWARD_KINDS, check_reward, step_error, step_reward
 from quadgen.sim.reference.trajectories import get_trajectory
 
 #: What this module defines on first access (PEP 562), with gymnasium imported then (:func:`_gymnasium_classes`):
@@ -180,11 +180,14 @@ def _gymnasium_classes() -> dict[str, Any]:
                 return obs, zeros, false, false, {}
             flight = self.flight
             res = flight.agent_step(flight.gains_for_action(finite_action(actions, self.num_envs), clip=True))
-            err = res.err_norm
+            err = step_error(self.reward_kind, res.err_norm, res.x, res.ref)   # ||e_eta||, or the position's
             if REWARD_KINDS[self.reward_kind].generated:
                 reward = res.reward  # eq (26), generated: the flight computes it with the observation
             else:
-                ref_err = None if self.reference is None else self.reference.agent_step(self.reference_gains).err_norm
+                ref_err = None
+                if self.reference is not None:
+                    r = self.reference.agent_step(self.reference_gains)
+                    ref_err = step_error(self.reward_kind, r.err_norm, r.x, r.ref)
                 reward = step_reward(self.reward_kind, err, flight.backend, ref_err)
             self._ep_reward += reward
             self._ep_sq_err += err**2

@@ -12,7 +12,10 @@ Each vehicle's reward per agent step is one of:
   wind, gusts, sensor noise and GPS error).  The shadow's error does not depend on the agent's actions, so
   the optimal policy is unchanged, but the common part of the two errors (outdoors, in a one-off
   measurement: a per-step correlation of 0.97) drops out of the critic's targets: common random numbers,
-  a simulation-only variance reduction.
+  a simulation-only variance reduction;
+- ``paired_position_squared_error``: the same, of the position error ||r_p - p|| of the true position
+  (m) instead of ||e_eta||: an agent of the deployed controller, which is judged on position
+  (docs/px4_sih.md), trained on what it is judged on.  Its ``best.pt`` is chosen on the position RMSE.
 
 The environment (quadgen/sim/learning/env.py), ``quadgen train --reward`` (its choices and help), the manual-gain
 baseline (quadgen/rl/training_task.py) and a sweep's ``[train].reward`` take the names, the default and
@@ -27,8 +30,10 @@ from typing import Any
 
 import numpy as np
 
-__all__ = ["DEFAULT_REWARD", "REWARD_HELP", "REWARD_KINDS", "SQUARED_ERROR_SCALE", "RewardKind", "check_reward",
-           "step_reward"]
+from quadgen.sim.scoring.metrics import position_error_norm
+
+__all__ = ["DEFAULT_REWARD", "ERROR_UNITS", "PAIRED_POSITION_REWARD", "REWARD_HELP", "REWARD_KINDS",
+           "SQUARED_ERROR_SCALE", "RewardKind", "check_reward", "step_error", "step_reward"]
 
 SQUARED_ERROR_SCALE = 100.0
 
@@ -63,6 +68,8 @@ class RewardKind:
     step: Callable[[np.ndarray, Any, np.ndarray | None], np.ndarray]
     generated: bool = False
     paired: bool = False
+    #: The error the reward is of: ``attitude`` (||e_eta||, rad) or ``position`` (||r_p - p||, m).
+    error: str = "attitude"
 
 
 #: The paired reward, the robust recipe's (configs/robust.toml).
@@ -74,6 +81,13 @@ REWARD_KINDS: dict[str, RewardKind] = {
     PAIRED_REWARD: RewardKind("that minus the same of a reference vehicle flying the --init-gains (else "
                               "manual) gains through the same disturbances", _paired_squared_error, paired=True),
 }
+#: The unit of each kind of error (RewardKind.error).
+ERROR_UNITS: dict[str, str] = {"attitude": "rad", "position": "m"}
+#: The paired reward of the position error (an agent of the deployed controller).
+PAIRED_POSITION_REWARD = "paired_position_squared_error"
+REWARD_KINDS[PAIRED_POSITION_REWARD] = RewardKind(
+    "the paired reward of the position error ||r_p - p|| (m) instead of ||e_eta||; best.pt chosen on position",
+    _paired_squared_error, paired=True, error="position")
 #: The reward a training flies unless told otherwise: the paper's.
 DEFAULT_REWARD = "eq26"
 #: ``quadgen train --reward``'s help: each kind and what it is, the default marked.
@@ -86,6 +100,14 @@ def check_reward(kind: str) -> RewardKind:
     if kind not in REWARD_KINDS:
         raise ValueError(f"unknown reward {kind!r}; valid: {', '.join(REWARD_KINDS)}")
     return REWARD_KINDS[kind]
+
+
+def step_error(kind: str, err_norm: np.ndarray, x: np.ndarray, ref: np.ndarray) -> np.ndarray:
+    """The error of each vehicle that ``kind`` rewards: ``err_norm`` (||e_eta||) or the position error of the
+    true state ``x`` against the reference ``ref`` (quadgen.sim.scoring.metrics.position_error_norm)."""
+    if check_reward(kind).error == "position":
+        return position_error_norm(x, ref)
+    return err_norm
 
 
 def step_reward(kind: str, err_norm: np.ndarray, backend: Any,
