@@ -76,6 +76,7 @@ def test_view_equals_the_registry_calls(n, backend):
     rng = np.random.default_rng(n)
     view = AgentView(backend, n)
     rows = 3
+    diverged = []
     for kind in layout.OBSERVATIONS:
         for first in (0.0, 1.0):
             for shared in (True, False):
@@ -92,7 +93,9 @@ def test_view_equals_the_registry_calls(n, backend):
                     assert got[name].dtype == w.dtype and got[name].shape == w.shape, name
                     assert np.array_equal(got[name], w, equal_nan=True), f"{kind} first={first} {name}"
                     assert np.array_equal(one[name], w[1], equal_nan=True), f"{kind} one row {name}"
-                assert want["diverged"].any() and not want["diverged"].all()
+                diverged.append(want["diverged"].ravel())
+    # the adversarial draws give both outcomes (over every kind: a single small draw may give one only)
+    assert np.concatenate(diverged).any() and not np.concatenate(diverged).all()
 
 
 @pytest.mark.parametrize("n", [1, 5, 16])

@@ -4,6 +4,8 @@
   hand before the registry had it;
 - ``tracking`` has no absolute position or heading: a flight shifted anywhere, or turned about the
   vertical to any heading, gives the same observation;
+- ``history`` is ``tracking`` with the body rates replaced by a memory, the attitude error's
+  exponential average over the agent steps, the same in the registry, the simulator and the C autopilot;
 - invalid measurements clear the validity flag; a NaN reference is "not controlled" (zero error);
 - the C backends compute the same function (host double, and the float target through the
   autopilot), and the simulator flies the generated one.
@@ -149,7 +151,103 @@ def test_flight_uses_the_generated_observation(params, c_backend):
         for _ in range(30):
             res = flight.agent_step(np.tile(flight.manual_gains, (2, 1)))
         obs, _ = c_backend.call(f"observation_{kind}", res.x, res.ref, res.e_eta, np.zeros((2, 1)))
-        np.testing.assert_allclose(res.obs, obs, rtol=0, atol=1e-12)
+        k = layout.N_OBS - (layout.N_MEMORY if kind in layout.MEMORY_KINDS else 0)   # the memory: below
+        np.testing.assert_allclose(res.obs[:, :k], obs[:, :k], rtol=0, atol=1e-12)
     with pytest.raises(ValueError, match="unknown observation"):
         BatchedFlight(params, get_trajectory("paper", params.trajectory), get_scenario("nominal"), 1, c_backend,
                       observation="absolute")
+
+
+def test_history_kind_is_tracking_with_the_memory_input(numpy_backend):
+    """observation_history: tracking's first nine elements, and e_eta (the memory's input) in m's place."""
+    x, ref, e_eta = _cases(n=16, seed=7)
+    for first in (0.0, 1.0):
+        f = np.full((16, 1), first)
+        hist, hv = numpy_backend.call("observation_history", x, ref, e_eta, f)
+        track, tv = numpy_backend.call("observation_tracking", x, ref, e_eta, f)
+        np.testing.assert_array_equal(hist[:, :9], track[:, :9])
+        np.testing.assert_array_equal(hist[:, 9:], hist[:, 3:6])
+        np.testing.assert_array_equal(hv, tv)
+
+
+@pytest.mark.parametrize("backend_name", ["numpy", "c"])
+def test_observation_memory_is_an_exponential_average(params, backend_name):
+    """m = e on the first step, then m + w (e - m) with w = 1 - exp(-Ts / tau); held on an invalid
+    observation; the first nine elements pass; numpy and host C alike."""
+    from quadgen.model.observation import MEMORY_TAU_S, memory_weight
+
+    be = load_backend(backend_name, params)
+    w = memory_weight(params.agent.period_s)
+    assert w == pytest.approx(1.0 - np.exp(-params.agent.period_s / MEMORY_TAU_S))
+    rng = np.random.default_rng(3)
+    obs = rng.normal(size=(5, layout.N_OBS))
+    memory = rng.normal(size=(5, layout.N_MEMORY))
+    one, zero = np.ones((5, 1)), np.zeros((5, 1))
+    out, m = be.call("observation_memory", memory, obs, one, one)          # first: the input
+    np.testing.assert_array_equal(m, obs[:, 9:])
+    out, m = be.call("observation_memory", memory, obs, one, zero)
+    np.testing.assert_allclose(m, memory + w * (obs[:, 9:] - memory), rtol=1e-14, atol=1e-15)
+    np.testing.assert_array_equal(out[:, :9], obs[:, :9])
+    np.testing.assert_array_equal(out[:, 9:], m)
+    _, held = be.call("observation_memory", memory, obs, zero, zero)       # invalid: held
+    np.testing.assert_array_equal(held, memory)
+    bad = obs.copy()
+    bad[:, 9:] = np.nan
+    _, held = be.call("observation_memory", memory, bad, zero, zero)       # and a NaN input never leaks
+    np.testing.assert_array_equal(held, memory)
+
+
+@pytest.mark.parametrize("loop", ["c", "python"])
+def test_flight_carries_the_memory(params, c_backend, loop):
+    """BatchedFlight with the history kind: m is the average of the e_eta it observed, from its first
+    observation on, in the C loop, the Python loop and the batched agent steps alike."""
+    from quadgen.model.observation import memory_weight
+    from quadgen.sim.conditions.scenarios import get_scenario
+    from quadgen.sim.engine.flight import BatchedFlight
+    from quadgen.sim.reference.trajectories import get_trajectory
+
+    w = memory_weight(params.agent.period_s)
+    flight = BatchedFlight(params, get_trajectory("paper", params.trajectory), get_scenario("wind"), 3, c_backend,
+                           observation="history")
+    if loop == "python":
+        flight.loop = "python"
+    res = flight.reset([4, 5, 6])
+    m = res.obs[:, 3:6].copy()
+    np.testing.assert_array_equal(res.obs[:, 9:], m)
+    gains = np.tile(flight.manual_gains, (3, 1))
+    for _ in range(40):
+        res = flight.agent_step(gains)
+        m = m + w * (res.obs[:, 3:6] - m)
+        np.testing.assert_allclose(res.obs[:, 9:], m, rtol=1e-12, atol=1e-15)
+        np.testing.assert_array_equal(res.obs_f32, res.obs.astype(np.float32))
+    assert np.abs(m).max() > 1e-4
+    batched = flight.agent_steps(gains, 5)
+    for r in batched:
+        m = m + w * (r.obs[:, 3:6] - m)
+        np.testing.assert_allclose(r.obs[:, 9:], m, rtol=1e-12, atol=1e-15)
+
+
+def test_autopilot_carries_the_memory_in_float(params):
+    """The C autopilot built for a history actor steps its memory once per observation it takes (the
+    agent step's, then this call's), from the first observation's e_eta on."""
+    from quadgen.codegen import actor_arrays as ax
+    from quadgen.deploy import autopilot_export as apx
+    from quadgen.model.observation import memory_weight
+
+    w = memory_weight(params.agent.period_s)
+    ap = apx.HostAutopilot.build(ax.random_actor_arrays(0), params, observation="history")
+    ap.reset()
+    meas = np.zeros(layout.N_STATE)
+    meas[2], meas[6], meas[8] = -2.0, 0.05, 0.3
+    ref = layout.full_reference(np.array([1.0, -0.5, -2.5, 0.1]))
+    obs0 = ap.observation(meas, ref)
+    np.testing.assert_array_equal(obs0[9:], obs0[3:6])                      # first: the input
+    assert np.abs(obs0[3:6]).max() > 0
+    ap.reset()
+    for _ in range(ap.steps_per_agent + 1):       # two agent steps: the first (first = 1), then one after
+        ap.step(meas, ref)
+    obs = ap.observation(meas, ref)               # a third observation, on the same e_eta as the second
+    e0, e1 = obs0[3:6], obs[3:6]
+    expect = e0 + (1.0 - (1.0 - w) ** 2) * (e1 - e0)
+    np.testing.assert_allclose(obs[9:], expect, rtol=1e-5, atol=1e-6)
+    assert np.abs(e1 - e0).max() > 1e-3

@@ -193,6 +193,9 @@ void quadgen_autopilot_init(const quadgen_autopilot_config_t *cfg, quadgen_autop
     s->e_eta[0] = 0.0f;
     s->e_eta[1] = 0.0f;
     s->e_eta[2] = 0.0f;
+    for (i = 0; i < QUADGEN_N_MEMORY; ++i) {
+        s->memory[i] = 0.0f;
+    }
     s->actor_status = 0u;
     s->status = 0u;
     s->guard[0] = 0.0f;
@@ -208,15 +211,16 @@ int quadgen_autopilot_agent_due(const quadgen_autopilot_state_t *s)
     return (s->phase == 0u || s->phase >= (uint32_t)QUADGEN_STEPS_PER_AGENT) ? 1 : 0;
 }
 
-void quadgen_autopilot_observation(const quadgen_autopilot_state_t *s, const quadgen_measurement_t *meas,
+void quadgen_autopilot_observation(quadgen_autopilot_state_t *s, const quadgen_measurement_t *meas,
                                    const quadgen_reference_t *ref, float obs[QUADGEN_AUTOPILOT_N_OBS])
 {
     /* The generated observation of the actor's kind, "tracking"
      * (quadgen/model/observation.py); before the first controller step there is no e_eta yet. */
     const float first = (s->has_e_eta != 0u) ? 0.0f : 1.0f;
+    const int valid = quadgen_observation_tracking(meas, ref, s->e_eta, first, obs);
     int i;
 
-    if (quadgen_observation_tracking(meas, ref, s->e_eta, first, obs) == 0) {
+    if (valid == 0) {
         /* A measurement outside its envelope: the actor refuses a NaN observation (bad-input fallback). */
         for (i = 0; i < QUADGEN_AUTOPILOT_N_OBS; ++i) {
             obs[i] = NAN;

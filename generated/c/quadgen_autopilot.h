@@ -84,6 +84,7 @@ typedef struct {
     float n[QUADGEN_AUTOPILOT_N_ACTIONS];       /* action held (0 = manual gains) */
     float k[QUADGEN_N_TUNED_GAINS];             /* tuned gains held: kP1_att, kP1_psi, kP2_att, kP2_psi, kD_att */
     float e_eta[3];                             /* e_eta = eta_r - eta of the last controller step (aux) */
+    float memory[QUADGEN_N_MEMORY];             /* the observation's memory (kinds that have one), per agent step */
     uint32_t actor_status;                      /* actor bits of the last agent step */
     float guard[QUADGEN_N_GUARD_STATE];         /* run-time guard state: mean err^2, mean saturation, weight */
     uint32_t sat_steps;                         /* controller steps with the mixer desaturating, this agent period */
@@ -151,12 +152,14 @@ uint32_t quadgen_autopilot_step(const quadgen_autopilot_config_t *cfg, quadgen_a
 int quadgen_autopilot_agent_due(const quadgen_autopilot_state_t *s);
 
 /*
- * S = [p, eta, e_p, e_eta]: p, eta from meas; e_p = p_r - p; e_eta of the previous controller step
- * (before the first one: (0, 0, wrap(psi_r - psi))).  A measurement outside the envelope is written
- * as NaN, and non-finite values pass through: the actor rejects them (ACTOR_BAD_INPUT).  A NaN
- * position reference (PX4: not controlled) gives e_p = 0 on that axis.
+ * The actor's observation S of its kind (quadgen/model/observation.py; the paper's S = [p, eta, e_p,
+ * e_eta]: p, eta from meas, e_p = p_r - p), with e_eta of the previous controller step (before the first
+ * one: (0, 0, wrap(psi_r - psi))).  For a kind with a memory the memory is stepped once: call it once
+ * per agent step.  A measurement outside the envelope is written as NaN, and non-finite values pass
+ * through: the actor rejects them (ACTOR_BAD_INPUT).  A NaN position reference (PX4: not controlled)
+ * gives e_p = 0 on that axis.
  */
-void quadgen_autopilot_observation(const quadgen_autopilot_state_t *s, const quadgen_measurement_t *meas,
+void quadgen_autopilot_observation(quadgen_autopilot_state_t *s, const quadgen_measurement_t *meas,
                                    const quadgen_reference_t *ref, float obs[QUADGEN_AUTOPILOT_N_OBS]);
 
 /*

@@ -1258,6 +1258,217 @@ int quadgen_observation_tracking(const quadgen_measurement_t *meas, const quadge
     return valid[0] > 0.5f ? 1 : 0;
 }
 
+int quadgen_observation_history(const quadgen_measurement_t *meas, const quadgen_reference_t *ref,
+                                   const float e_eta[3], float first, float obs[QUADGEN_N_OBS])
+{
+    float valid[1];
+    float w0, w1, w2, w3, w4, w5, w6, w7, w8, w9, w10, w11, w12, w13;
+    int b0, b1, b2, b3, b4, b5, b6, b7, b8, b9, b10, b11;
+
+    w0 = fabsf(ref->x_r);
+    b0 = w0 <= 100000.0f;
+    w1 = fabsf(meas->psi);
+    b1 = w1 <= 1000.0f;
+    w1 = b1 ? meas->psi : 0.0f;
+    w2 = cosf(w1);
+    w3 = fabsf(meas->x);
+    b2 = w3 <= 100000.0f;
+    w3 = b2 ? meas->x : 0.0f;
+    w3 = ref->x_r - w3;
+    w4 = w2 * w3;
+    w4 = b0 ? w4 : 0.0f;
+    w5 = fabsf(ref->y_r);
+    b3 = w5 <= 100000.0f;
+    w6 = sinf(w1);
+    w7 = fabsf(meas->y);
+    b4 = w7 <= 100000.0f;
+    w7 = b4 ? meas->y : 0.0f;
+    w7 = ref->y_r - w7;
+    w8 = w6 * w7;
+    w8 = b3 ? w8 : 0.0f;
+    w8 = w4 + w8;
+    w3 = w6 * w3;
+    w3 = -w3;
+    w3 = b0 ? w3 : 0.0f;
+    w7 = w2 * w7;
+    w7 = b3 ? w7 : 0.0f;
+    w7 = w3 + w7;
+    w3 = fabsf(ref->z_r);
+    b3 = w3 <= 100000.0f;
+    w4 = fabsf(meas->z);
+    b0 = w4 <= 100000.0f;
+    w4 = b0 ? meas->z : 0.0f;
+    w4 = ref->z_r - w4;
+    w4 = b3 ? w4 : 0.0f;
+    b3 = 0.5f < first;
+    b5 = !(b3);
+    w9 = fabsf(e_eta[0]);
+    b6 = w9 <= 1000.0f;
+    w9 = b6 ? e_eta[0] : 0.0f;
+    w9 = b5 ? w9 : 0.0f;
+    w10 = fabsf(e_eta[1]);
+    b7 = w10 <= 1000.0f;
+    w10 = b7 ? e_eta[1] : 0.0f;
+    w10 = b5 ? w10 : 0.0f;
+    w11 = fabsf(ref->psi_r);
+    b8 = w11 <= 1000.0f;
+    w1 = ref->psi_r - w1;
+    w12 = sinf(w1);
+    w1 = cosf(w1);
+    w1 = atan2f(w12, w1);
+    b9 = w1 <= (-3.1415927f);
+    w12 = w1 + 6.2831855f;
+    w12 = b9 ? w12 : 0.0f;
+    b9 = !(b9);
+    w1 = b9 ? w1 : 0.0f;
+    w1 = w12 + w1;
+    w1 = b8 ? w1 : 0.0f;
+    w1 = b3 ? w1 : 0.0f;
+    w12 = fabsf(e_eta[2]);
+    b8 = w12 <= 1000.0f;
+    w12 = b8 ? e_eta[2] : 0.0f;
+    w12 = b5 ? w12 : 0.0f;
+    w12 = w1 + w12;
+    w1 = fabsf(meas->vx);
+    b5 = w1 <= 100.0f;
+    w1 = w2 * meas->vx;
+    w1 = b5 ? w1 : 0.0f;
+    w13 = fabsf(meas->vy);
+    b9 = w13 <= 100.0f;
+    w13 = w6 * meas->vy;
+    w13 = b9 ? w13 : 0.0f;
+    w13 = w1 + w13;
+    w6 = w6 * meas->vx;
+    w6 = -w6;
+    w6 = b5 ? w6 : 0.0f;
+    w2 = w2 * meas->vy;
+    w2 = b9 ? w2 : 0.0f;
+    w2 = w6 + w2;
+    w6 = fabsf(meas->vz);
+    b10 = w6 <= 100.0f;
+    w6 = b10 ? meas->vz : 0.0f;
+    w0 = (100000.0f < w0) ? 1.0f : 0.0f;
+    w0 = 1.0f - w0;
+    b11 = (1.0f != 0.0f) && (w0 != 0.0f);
+    w5 = (100000.0f < w5) ? 1.0f : 0.0f;
+    w5 = 1.0f - w5;
+    b11 = b11 && (w5 != 0.0f);
+    w3 = (100000.0f < w3) ? 1.0f : 0.0f;
+    w3 = 1.0f - w3;
+    b11 = b11 && (w3 != 0.0f);
+    w11 = (1000.0f < w11) ? 1.0f : 0.0f;
+    w11 = 1.0f - w11;
+    b11 = b11 && (w11 != 0.0f);
+    b2 = b11 && b2;
+    b4 = b2 && b4;
+    b0 = b4 && b0;
+    b5 = b0 && b5;
+    b9 = b5 && b9;
+    b10 = b9 && b10;
+    w11 = fabsf(meas->phi);
+    b9 = w11 <= 1000.0f;
+    b9 = b10 && b9;
+    w11 = fabsf(meas->theta);
+    b10 = w11 <= 1000.0f;
+    b10 = b9 && b10;
+    b1 = b10 && b1;
+    w11 = fabsf(meas->p);
+    b10 = w11 <= 40.0f;
+    b10 = b1 && b10;
+    w11 = fabsf(meas->q);
+    b1 = w11 <= 40.0f;
+    b1 = b10 && b1;
+    w11 = fabsf(meas->r);
+    b10 = w11 <= 40.0f;
+    b10 = b1 && b10;
+    b6 = b3 || b6;
+    b6 = b10 && b6;
+    b7 = b3 || b7;
+    b7 = b6 && b7;
+    b8 = b3 || b8;
+    b8 = b7 && b8;
+    w11 = b8 ? 1.0f : 0.0f;
+
+    obs[0] = w8;
+    obs[1] = w7;
+    obs[2] = w4;
+    obs[3] = w9;
+    obs[4] = w10;
+    obs[5] = w12;
+    obs[6] = w13;
+    obs[7] = w2;
+    obs[8] = w6;
+    obs[9] = w9;
+    obs[10] = w10;
+    obs[11] = w12;
+    valid[0] = w11;
+    return valid[0] > 0.5f ? 1 : 0;
+}
+
+void quadgen_observation_memory(float memory[QUADGEN_N_MEMORY], float obs[QUADGEN_N_OBS], float valid, float first)
+{
+    /* The registry's observation_memory (quadgen/model/observation.py), generated. */
+    float obs_out[QUADGEN_N_OBS];
+    float memory_next[QUADGEN_N_MEMORY];
+    int i;
+    float w0, w1, w2, w3, w4;
+    int b0, b1, b2, b3;
+
+    b0 = 0.5f < first;
+    w0 = b0 ? obs[9] : 0.0f;
+    b1 = !(b0);
+    b2 = 0.5f < valid;
+    w1 = obs[9] - memory[0];
+    w1 = 0.024690088f * w1;
+    w1 = memory[0] + w1;
+    w1 = b2 ? w1 : 0.0f;
+    b3 = !(b2);
+    w2 = b3 ? memory[0] : 0.0f;
+    w2 = w1 + w2;
+    w2 = b1 ? w2 : 0.0f;
+    w2 = w0 + w2;
+    w0 = b0 ? obs[10] : 0.0f;
+    w1 = obs[10] - memory[1];
+    w1 = 0.024690088f * w1;
+    w1 = memory[1] + w1;
+    w1 = b2 ? w1 : 0.0f;
+    w3 = b3 ? memory[1] : 0.0f;
+    w3 = w1 + w3;
+    w3 = b1 ? w3 : 0.0f;
+    w3 = w0 + w3;
+    w0 = b0 ? obs[11] : 0.0f;
+    w1 = obs[11] - memory[2];
+    w1 = 0.024690088f * w1;
+    w1 = memory[2] + w1;
+    w1 = b2 ? w1 : 0.0f;
+    w4 = b3 ? memory[2] : 0.0f;
+    w4 = w1 + w4;
+    w4 = b1 ? w4 : 0.0f;
+    w4 = w0 + w4;
+
+    obs_out[0] = obs[0];
+    obs_out[1] = obs[1];
+    obs_out[2] = obs[2];
+    obs_out[3] = obs[3];
+    obs_out[4] = obs[4];
+    obs_out[5] = obs[5];
+    obs_out[6] = obs[6];
+    obs_out[7] = obs[7];
+    obs_out[8] = obs[8];
+    obs_out[9] = w2;
+    obs_out[10] = w3;
+    obs_out[11] = w4;
+    memory_next[0] = w2;
+    memory_next[1] = w3;
+    memory_next[2] = w4;
+    for (i = 0; i < QUADGEN_N_OBS; ++i) {
+        obs[i] = obs_out[i];
+    }
+    for (i = 0; i < QUADGEN_N_MEMORY; ++i) {
+        memory[i] = memory_next[i];
+    }
+}
+
 int quadgen_agent_guard(const float obs_u[QUADGEN_N_OBS_U], float err_norm, float sat,
                         float guard_state[QUADGEN_N_GUARD_STATE], const float n[QUADGEN_N_TUNED_GAINS],
                         float n_eff[QUADGEN_N_TUNED_GAINS])

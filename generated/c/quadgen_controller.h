@@ -27,6 +27,7 @@ extern "C" {
 #define QUADGEN_N_GUARD_STATE 3
 #define QUADGEN_N_OBS 12
 #define QUADGEN_N_OBS_U 12
+#define QUADGEN_N_MEMORY 3
 
 /* Bits of quadgen_output_t.status. */
 #define QUADGEN_STATUS_SATURATED ((uint32_t)1u << 0) /* aux "saturated" was set */
@@ -261,6 +262,16 @@ int quadgen_observation_tracking(const quadgen_measurement_t *meas, const quadge
                                     const float e_eta[3], float first, float obs[QUADGEN_N_OBS]);
 
 /*
+ * The agent's observation of kind "history" (quadgen/model/observation.py):
+ * obs = [e_fwd, e_right, e_down, e_phi, e_theta, e_psi, v_fwd, v_right, v_down, m_phi, m_theta, m_psi].
+ * e_eta is the controller's attitude error (aux), ignored while first != 0 (before the controller's
+ * first step).  Returns 1 when every measured value is valid, else 0 (invalid values read 0 in obs:
+ * do not run the actor on it).
+ */
+int quadgen_observation_history(const quadgen_measurement_t *meas, const quadgen_reference_t *ref,
+                                   const float e_eta[3], float first, float obs[QUADGEN_N_OBS]);
+
+/*
  * The run-time guard of the deployed agent (quadgen/model/guard.py), one agent step: obs_u is the
  * observation in training-envelope coordinates, err_norm = ||e_eta||, sat the desaturated share of
  * the controller steps; guard_state is updated in place; n_eff = w n.  Returns 1 while engaged.
@@ -268,6 +279,14 @@ int quadgen_observation_tracking(const quadgen_measurement_t *meas, const quadge
 int quadgen_agent_guard(const float obs_u[QUADGEN_N_OBS_U], float err_norm, float sat,
                         float guard_state[QUADGEN_N_GUARD_STATE], const float n[QUADGEN_N_TUNED_GAINS],
                         float n_eff[QUADGEN_N_TUNED_GAINS]);
+
+/*
+ * One agent step of the observation's memory (quadgen/model/observation.py, observation_memory), for
+ * the kinds that have one (history): obs as quadgen_observation_<kind> returned
+ * it (the memory's input in its last QUADGEN_N_MEMORY elements) becomes what the actor sees, the
+ * memory updated in place (set from the input while first != 0, held while valid == 0).
+ */
+void quadgen_observation_memory(float memory[QUADGEN_N_MEMORY], float obs[QUADGEN_N_OBS], float valid, float first);
 
 /*
  * The full gain vector for an actor output: manual gains with the tuned ones

@@ -36,6 +36,8 @@ __all__ = [
     "gains_from_action",
     "observation_paper",
     "observation_tracking",
+    "observation_history",
+    "observation_memory",
     "motor_rate",
     "motor_lag_factor",
     "motor_step",
@@ -114,6 +116,14 @@ SIGNATURES: dict[str, tuple[tuple[tuple[str, int], ...], tuple[tuple[str, int], 
     "observation_tracking": (
         (("x_meas", 12), ("ref", 10), ("e_eta", 3), ("first", 1),),
         (("obs", 12), ("valid", 1),),
+    ),
+    "observation_history": (
+        (("x_meas", 12), ("ref", 10), ("e_eta", 3), ("first", 1),),
+        (("obs", 12), ("valid", 1),),
+    ),
+    "observation_memory": (
+        (("memory", 3), ("obs", 12), ("valid", 1), ("first", 1),),
+        (("obs_out", 12), ("memory_next", 3),),
     ),
     "motor_rate": (
         (("T", 4), ("T_cmd", 4), ("motor_tau_s", 1),),
@@ -8890,6 +8900,421 @@ def observation_tracking(x_meas, ref, e_eta, first):
         np.logical_or(b3, b8, b8)
         np.logical_and(b7, b8, b8)
         np.copyto(o_valid_0, np.where(b8, 1.0, 0.0))
+    return _o0.T, _o1.T
+
+
+def _observation_history_one(x_meas, ref, e_eta, first):
+    """observation_history for one vehicle on Python floats (lists in, lists out)."""
+    (
+        i_x_meas_0, i_x_meas_1, i_x_meas_2, i_x_meas_3, i_x_meas_4, i_x_meas_5, i_x_meas_6, i_x_meas_7,
+        i_x_meas_8, i_x_meas_9, i_x_meas_10, i_x_meas_11,
+    ) = x_meas
+    i_ref_0, i_ref_1, i_ref_2, i_ref_3, i_ref_4, i_ref_5, i_ref_6, i_ref_7, i_ref_8, i_ref_9 = ref
+    i_e_eta_0, i_e_eta_1, i_e_eta_2 = e_eta
+    (i_first_0,) = first
+    w0 = abs(i_ref_0)
+    w1 = (1.0 if w0 <= 100000.0 else 0.0)
+    w2 = abs(i_x_meas_8)
+    w2 = (1.0 if w2 <= 1000.0 else 0.0)
+    w3 = (i_x_meas_8 if w2 != 0.0 else 0.0)
+    w4 = _m.cos(w3)
+    w5 = abs(i_x_meas_0)
+    w5 = (1.0 if w5 <= 100000.0 else 0.0)
+    w6 = (i_x_meas_0 if w5 != 0.0 else 0.0)
+    w6 = i_ref_0 - w6
+    w7 = w4 * w6
+    w7 = (w7 if w1 != 0.0 else 0.0)
+    w8 = abs(i_ref_1)
+    w9 = (1.0 if w8 <= 100000.0 else 0.0)
+    w10 = _m.sin(w3)
+    w11 = abs(i_x_meas_1)
+    w11 = (1.0 if w11 <= 100000.0 else 0.0)
+    w12 = (i_x_meas_1 if w11 != 0.0 else 0.0)
+    w12 = i_ref_1 - w12
+    w13 = w10 * w12
+    w13 = (w13 if w9 != 0.0 else 0.0)
+    w13 = w7 + w13
+    w6 = w10 * w6
+    w6 = -w6
+    w6 = (w6 if w1 != 0.0 else 0.0)
+    w12 = w4 * w12
+    w12 = (w12 if w9 != 0.0 else 0.0)
+    w12 = w6 + w12
+    w6 = abs(i_ref_2)
+    w9 = (1.0 if w6 <= 100000.0 else 0.0)
+    w1 = abs(i_x_meas_2)
+    w1 = (1.0 if w1 <= 100000.0 else 0.0)
+    w7 = (i_x_meas_2 if w1 != 0.0 else 0.0)
+    w7 = i_ref_2 - w7
+    w7 = (w7 if w9 != 0.0 else 0.0)
+    w9 = (1.0 if 0.5 < i_first_0 else 0.0)
+    w14 = (1.0 if w9 == 0.0 else 0.0)
+    w15 = abs(i_e_eta_0)
+    w15 = (1.0 if w15 <= 1000.0 else 0.0)
+    w16 = (i_e_eta_0 if w15 != 0.0 else 0.0)
+    w16 = (w16 if w14 != 0.0 else 0.0)
+    w17 = abs(i_e_eta_1)
+    w17 = (1.0 if w17 <= 1000.0 else 0.0)
+    w18 = (i_e_eta_1 if w17 != 0.0 else 0.0)
+    w18 = (w18 if w14 != 0.0 else 0.0)
+    w19 = abs(i_ref_3)
+    w20 = (1.0 if w19 <= 1000.0 else 0.0)
+    w3 = i_ref_3 - w3
+    w21 = _m.sin(w3)
+    w3 = _m.cos(w3)
+    w3 = _m.atan2(w21, w3)
+    w21 = (1.0 if w3 <= (-3.141592653589793) else 0.0)
+    w22 = w3 + 6.283185307179586
+    w22 = (w22 if w21 != 0.0 else 0.0)
+    w21 = (1.0 if w21 == 0.0 else 0.0)
+    w3 = (w3 if w21 != 0.0 else 0.0)
+    w3 = w22 + w3
+    w3 = (w3 if w20 != 0.0 else 0.0)
+    w3 = (w3 if w9 != 0.0 else 0.0)
+    w20 = abs(i_e_eta_2)
+    w20 = (1.0 if w20 <= 1000.0 else 0.0)
+    w22 = (i_e_eta_2 if w20 != 0.0 else 0.0)
+    w22 = (w22 if w14 != 0.0 else 0.0)
+    w22 = w3 + w22
+    w3 = abs(i_x_meas_3)
+    w3 = (1.0 if w3 <= 100.0 else 0.0)
+    w14 = w4 * i_x_meas_3
+    w14 = (w14 if w3 != 0.0 else 0.0)
+    w21 = abs(i_x_meas_4)
+    w21 = (1.0 if w21 <= 100.0 else 0.0)
+    w23 = w10 * i_x_meas_4
+    w23 = (w23 if w21 != 0.0 else 0.0)
+    w23 = w14 + w23
+    w10 = w10 * i_x_meas_3
+    w10 = -w10
+    w10 = (w10 if w3 != 0.0 else 0.0)
+    w4 = w4 * i_x_meas_4
+    w4 = (w4 if w21 != 0.0 else 0.0)
+    w4 = w10 + w4
+    w10 = abs(i_x_meas_5)
+    w10 = (1.0 if w10 <= 100.0 else 0.0)
+    w14 = (i_x_meas_5 if w10 != 0.0 else 0.0)
+    w0 = (1.0 if 100000.0 < w0 else 0.0)
+    w0 = 1.0 - w0
+    w0 = (1.0 if (1.0 != 0.0 and w0 != 0.0) else 0.0)
+    w8 = (1.0 if 100000.0 < w8 else 0.0)
+    w8 = 1.0 - w8
+    w8 = (1.0 if (w0 != 0.0 and w8 != 0.0) else 0.0)
+    w6 = (1.0 if 100000.0 < w6 else 0.0)
+    w6 = 1.0 - w6
+    w6 = (1.0 if (w8 != 0.0 and w6 != 0.0) else 0.0)
+    w19 = (1.0 if 1000.0 < w19 else 0.0)
+    w19 = 1.0 - w19
+    w19 = (1.0 if (w6 != 0.0 and w19 != 0.0) else 0.0)
+    w5 = (1.0 if (w19 != 0.0 and w5 != 0.0) else 0.0)
+    w11 = (1.0 if (w5 != 0.0 and w11 != 0.0) else 0.0)
+    w1 = (1.0 if (w11 != 0.0 and w1 != 0.0) else 0.0)
+    w3 = (1.0 if (w1 != 0.0 and w3 != 0.0) else 0.0)
+    w21 = (1.0 if (w3 != 0.0 and w21 != 0.0) else 0.0)
+    w10 = (1.0 if (w21 != 0.0 and w10 != 0.0) else 0.0)
+    w21 = abs(i_x_meas_6)
+    w21 = (1.0 if w21 <= 1000.0 else 0.0)
+    w21 = (1.0 if (w10 != 0.0 and w21 != 0.0) else 0.0)
+    w10 = abs(i_x_meas_7)
+    w10 = (1.0 if w10 <= 1000.0 else 0.0)
+    w10 = (1.0 if (w21 != 0.0 and w10 != 0.0) else 0.0)
+    w2 = (1.0 if (w10 != 0.0 and w2 != 0.0) else 0.0)
+    w10 = abs(i_x_meas_9)
+    w10 = (1.0 if w10 <= 40.0 else 0.0)
+    w10 = (1.0 if (w2 != 0.0 and w10 != 0.0) else 0.0)
+    w2 = abs(i_x_meas_10)
+    w2 = (1.0 if w2 <= 40.0 else 0.0)
+    w2 = (1.0 if (w10 != 0.0 and w2 != 0.0) else 0.0)
+    w10 = abs(i_x_meas_11)
+    w10 = (1.0 if w10 <= 40.0 else 0.0)
+    w10 = (1.0 if (w2 != 0.0 and w10 != 0.0) else 0.0)
+    w15 = (1.0 if (w9 != 0.0 or w15 != 0.0) else 0.0)
+    w15 = (1.0 if (w10 != 0.0 and w15 != 0.0) else 0.0)
+    w17 = (1.0 if (w9 != 0.0 or w17 != 0.0) else 0.0)
+    w17 = (1.0 if (w15 != 0.0 and w17 != 0.0) else 0.0)
+    w20 = (1.0 if (w9 != 0.0 or w20 != 0.0) else 0.0)
+    w20 = (1.0 if (w17 != 0.0 and w20 != 0.0) else 0.0)
+    w20 = (1.0 if w20 != 0.0 else 0.0)
+    _r0 = [w13, w12, w7, w16, w18, w22, w23, w4, w14, w16, w18, w22]
+    _r1 = [w20]
+    return (_r0, _r1,)
+
+
+def observation_history(x_meas, ref, e_eta, first):
+    """observation_history(x_meas (12), ref (10), e_eta (3), first (1)) -> obs (12), valid (1); 123 operations."""
+    if 0 < np.shape(x_meas)[0] <= SCALAR_MAX:
+        try:
+            _res = _scalar(_observation_history_one, ((x_meas, 12, 'x_meas'), (ref, 10, 'ref'), (e_eta, 3, 'e_eta'), (first, 1, 'first'),), None, np.shape(x_meas)[0], "observation_history")
+            return _res
+        except (ArithmeticError, ValueError):
+            pass  # a Python float raised where IEEE gives inf/NaN: the array code below handles it
+    _n = _batch_size('observation_history', (x_meas, ref, e_eta, first,))
+    (
+        i_x_meas_0, i_x_meas_1, i_x_meas_2, i_x_meas_3, i_x_meas_4, i_x_meas_5, i_x_meas_6, i_x_meas_7,
+        i_x_meas_8, i_x_meas_9, i_x_meas_10, i_x_meas_11,
+    ) = _rows(x_meas, 12, _n, 'observation_history', 'x_meas')
+    (
+        i_ref_0, i_ref_1, i_ref_2, i_ref_3, i_ref_4, i_ref_5, i_ref_6, i_ref_7, i_ref_8, i_ref_9,
+    ) = _rows(ref, 10, _n, 'observation_history', 'ref')
+    i_e_eta_0, i_e_eta_1, i_e_eta_2 = _rows(e_eta, 3, _n, 'observation_history', 'e_eta')
+    (i_first_0,) = _rows(first, 1, _n, 'observation_history', 'first')
+    _o0 = np.empty((12, _n))
+    (
+        o_obs_0, o_obs_1, o_obs_2, o_obs_3, o_obs_4, o_obs_5, o_obs_6, o_obs_7, o_obs_8, o_obs_9,
+        o_obs_10, o_obs_11,
+    ) = _o0
+    _o1 = np.empty((1, _n))
+    (o_valid_0,) = _o1
+    _w = np.empty((9, _n))
+    r0, r1, r2, r3, r4, r5, r6, r7, r8 = _w
+    _b = np.empty((12, _n), dtype=bool)
+    b0, b1, b2, b3, b4, b5, b6, b7, b8, b9, b10, b11 = _b
+    with np.errstate(all="ignore"):
+        np.absolute(i_ref_0, r0)
+        np.less_equal(r0, 100000.0, b0)
+        np.absolute(i_x_meas_8, r1)
+        np.less_equal(r1, 1000.0, b1)
+        r1 = np.where(b1, i_x_meas_8, 0.0)
+        np.cos(r1, r2)
+        np.absolute(i_x_meas_0, r3)
+        np.less_equal(r3, 100000.0, b2)
+        r3 = np.where(b2, i_x_meas_0, 0.0)
+        np.subtract(i_ref_0, r3, r3)
+        np.multiply(r2, r3, r4)
+        r4 = np.where(b0, r4, 0.0)
+        np.absolute(i_ref_1, r5)
+        np.less_equal(r5, 100000.0, b3)
+        np.sin(r1, r6)
+        np.absolute(i_x_meas_1, r7)
+        np.less_equal(r7, 100000.0, b4)
+        r7 = np.where(b4, i_x_meas_1, 0.0)
+        np.subtract(i_ref_1, r7, r7)
+        np.multiply(r6, r7, r8)
+        r8 = np.where(b3, r8, 0.0)
+        np.add(r4, r8, o_obs_0)
+        np.multiply(r6, r3, r3)
+        np.negative(r3, r3)
+        r3 = np.where(b0, r3, 0.0)
+        np.multiply(r2, r7, r7)
+        r7 = np.where(b3, r7, 0.0)
+        np.add(r3, r7, o_obs_1)
+        np.absolute(i_ref_2, r7)
+        np.less_equal(r7, 100000.0, b3)
+        np.absolute(i_x_meas_2, r3)
+        np.less_equal(r3, 100000.0, b0)
+        r3 = np.where(b0, i_x_meas_2, 0.0)
+        np.subtract(i_ref_2, r3, r3)
+        np.copyto(o_obs_2, np.where(b3, r3, 0.0))
+        np.less(0.5, i_first_0, b3)
+        np.logical_not(b3, b5)
+        np.absolute(i_e_eta_0, r3)
+        np.less_equal(r3, 1000.0, b6)
+        r3 = np.where(b6, i_e_eta_0, 0.0)
+        np.copyto(o_obs_3, np.where(b5, r3, 0.0))
+        np.absolute(i_e_eta_1, r3)
+        np.less_equal(r3, 1000.0, b7)
+        r3 = np.where(b7, i_e_eta_1, 0.0)
+        np.copyto(o_obs_4, np.where(b5, r3, 0.0))
+        np.absolute(i_ref_3, r3)
+        np.less_equal(r3, 1000.0, b8)
+        np.subtract(i_ref_3, r1, r1)
+        np.sin(r1, r8)
+        np.cos(r1, r1)
+        np.arctan2(r8, r1, r1)
+        np.less_equal(r1, -3.141592653589793, b9)
+        np.add(r1, 6.283185307179586, r8)
+        r8 = np.where(b9, r8, 0.0)
+        np.logical_not(b9, b9)
+        r1 = np.where(b9, r1, 0.0)
+        np.add(r8, r1, r1)
+        r1 = np.where(b8, r1, 0.0)
+        r1 = np.where(b3, r1, 0.0)
+        np.absolute(i_e_eta_2, r8)
+        np.less_equal(r8, 1000.0, b8)
+        r8 = np.where(b8, i_e_eta_2, 0.0)
+        r8 = np.where(b5, r8, 0.0)
+        np.add(r1, r8, o_obs_5)
+        np.absolute(i_x_meas_3, r8)
+        np.less_equal(r8, 100.0, b5)
+        np.multiply(r2, i_x_meas_3, r8)
+        r8 = np.where(b5, r8, 0.0)
+        np.absolute(i_x_meas_4, r1)
+        np.less_equal(r1, 100.0, b9)
+        np.multiply(r6, i_x_meas_4, r1)
+        r1 = np.where(b9, r1, 0.0)
+        np.add(r8, r1, o_obs_6)
+        np.multiply(r6, i_x_meas_3, r6)
+        np.negative(r6, r6)
+        r6 = np.where(b5, r6, 0.0)
+        np.multiply(r2, i_x_meas_4, r2)
+        r2 = np.where(b9, r2, 0.0)
+        np.add(r6, r2, o_obs_7)
+        np.absolute(i_x_meas_5, r2)
+        np.less_equal(r2, 100.0, b10)
+        np.copyto(o_obs_8, np.where(b10, i_x_meas_5, 0.0))
+        np.less(100000.0, r0, r0)
+        np.subtract(1.0, r0, r0)
+        np.logical_and(1.0, r0, b11)
+        np.less(100000.0, r5, r5)
+        np.subtract(1.0, r5, r5)
+        np.logical_and(b11, r5, b11)
+        np.less(100000.0, r7, r7)
+        np.subtract(1.0, r7, r7)
+        np.logical_and(b11, r7, b11)
+        np.less(1000.0, r3, r3)
+        np.subtract(1.0, r3, r3)
+        np.logical_and(b11, r3, b11)
+        np.logical_and(b11, b2, b2)
+        np.logical_and(b2, b4, b4)
+        np.logical_and(b4, b0, b0)
+        np.logical_and(b0, b5, b5)
+        np.logical_and(b5, b9, b9)
+        np.logical_and(b9, b10, b10)
+        np.absolute(i_x_meas_6, r3)
+        np.less_equal(r3, 1000.0, b9)
+        np.logical_and(b10, b9, b9)
+        np.absolute(i_x_meas_7, r3)
+        np.less_equal(r3, 1000.0, b10)
+        np.logical_and(b9, b10, b10)
+        np.logical_and(b10, b1, b1)
+        np.absolute(i_x_meas_9, r3)
+        np.less_equal(r3, 40.0, b10)
+        np.logical_and(b1, b10, b10)
+        np.absolute(i_x_meas_10, r3)
+        np.less_equal(r3, 40.0, b1)
+        np.logical_and(b10, b1, b1)
+        np.absolute(i_x_meas_11, r3)
+        np.less_equal(r3, 40.0, b10)
+        np.logical_and(b1, b10, b10)
+        np.logical_or(b3, b6, b6)
+        np.logical_and(b10, b6, b6)
+        np.logical_or(b3, b7, b7)
+        np.logical_and(b6, b7, b7)
+        np.logical_or(b3, b8, b8)
+        np.logical_and(b7, b8, b8)
+        np.copyto(o_valid_0, np.where(b8, 1.0, 0.0))
+        o_obs_9[...] = o_obs_3
+        o_obs_10[...] = o_obs_4
+        o_obs_11[...] = o_obs_5
+    return _o0.T, _o1.T
+
+
+def _observation_memory_one(memory, obs, valid, first):
+    """observation_memory for one vehicle on Python floats (lists in, lists out)."""
+    i_memory_0, i_memory_1, i_memory_2 = memory
+    (
+        i_obs_0, i_obs_1, i_obs_2, i_obs_3, i_obs_4, i_obs_5, i_obs_6, i_obs_7, i_obs_8, i_obs_9,
+        i_obs_10, i_obs_11,
+    ) = obs
+    (i_valid_0,) = valid
+    (i_first_0,) = first
+    w0 = (1.0 if 0.5 < i_first_0 else 0.0)
+    w1 = (i_obs_9 if w0 != 0.0 else 0.0)
+    w2 = (1.0 if w0 == 0.0 else 0.0)
+    w3 = (1.0 if 0.5 < i_valid_0 else 0.0)
+    w4 = i_obs_9 - i_memory_0
+    w4 = 0.024690087971667385 * w4
+    w4 = i_memory_0 + w4
+    w4 = (w4 if w3 != 0.0 else 0.0)
+    w5 = (1.0 if w3 == 0.0 else 0.0)
+    w6 = (i_memory_0 if w5 != 0.0 else 0.0)
+    w6 = w4 + w6
+    w6 = (w6 if w2 != 0.0 else 0.0)
+    w6 = w1 + w6
+    w1 = (i_obs_10 if w0 != 0.0 else 0.0)
+    w4 = i_obs_10 - i_memory_1
+    w4 = 0.024690087971667385 * w4
+    w4 = i_memory_1 + w4
+    w4 = (w4 if w3 != 0.0 else 0.0)
+    w7 = (i_memory_1 if w5 != 0.0 else 0.0)
+    w7 = w4 + w7
+    w7 = (w7 if w2 != 0.0 else 0.0)
+    w7 = w1 + w7
+    w0 = (i_obs_11 if w0 != 0.0 else 0.0)
+    w1 = i_obs_11 - i_memory_2
+    w1 = 0.024690087971667385 * w1
+    w1 = i_memory_2 + w1
+    w1 = (w1 if w3 != 0.0 else 0.0)
+    w5 = (i_memory_2 if w5 != 0.0 else 0.0)
+    w5 = w1 + w5
+    w5 = (w5 if w2 != 0.0 else 0.0)
+    w5 = w0 + w5
+    _r0 = [i_obs_0, i_obs_1, i_obs_2, i_obs_3, i_obs_4, i_obs_5, i_obs_6, i_obs_7, i_obs_8, w6, w7, w5]
+    _r1 = [w6, w7, w5]
+    return (_r0, _r1,)
+
+
+def observation_memory(memory, obs, valid, first):
+    """observation_memory(memory (3), obs (12), valid (1), first (1)) -> obs_out (12), memory_next (3); 31 operations."""
+    if 0 < np.shape(memory)[0] <= SCALAR_MAX:
+        try:
+            _res = _scalar(_observation_memory_one, ((memory, 3, 'memory'), (obs, 12, 'obs'), (valid, 1, 'valid'), (first, 1, 'first'),), None, np.shape(memory)[0], "observation_memory")
+            return _res
+        except (ArithmeticError, ValueError):
+            pass  # a Python float raised where IEEE gives inf/NaN: the array code below handles it
+    _n = _batch_size('observation_memory', (memory, obs, valid, first,))
+    i_memory_0, i_memory_1, i_memory_2 = _rows(memory, 3, _n, 'observation_memory', 'memory')
+    (
+        i_obs_0, i_obs_1, i_obs_2, i_obs_3, i_obs_4, i_obs_5, i_obs_6, i_obs_7, i_obs_8, i_obs_9,
+        i_obs_10, i_obs_11,
+    ) = _rows(obs, 12, _n, 'observation_memory', 'obs')
+    (i_valid_0,) = _rows(valid, 1, _n, 'observation_memory', 'valid')
+    (i_first_0,) = _rows(first, 1, _n, 'observation_memory', 'first')
+    _o0 = np.empty((12, _n))
+    (
+        o_obs_out_0, o_obs_out_1, o_obs_out_2, o_obs_out_3, o_obs_out_4, o_obs_out_5, o_obs_out_6,
+        o_obs_out_7, o_obs_out_8, o_obs_out_9, o_obs_out_10, o_obs_out_11,
+    ) = _o0
+    _o1 = np.empty((3, _n))
+    o_memory_next_0, o_memory_next_1, o_memory_next_2 = _o1
+    _w = np.empty((3, _n))
+    r0, r1, r2 = _w
+    _b = np.empty((4, _n), dtype=bool)
+    b0, b1, b2, b3 = _b
+    with np.errstate(all="ignore"):
+        np.less(0.5, i_first_0, b0)
+        r0 = np.where(b0, i_obs_9, 0.0)
+        np.logical_not(b0, b1)
+        np.less(0.5, i_valid_0, b2)
+        np.subtract(i_obs_9, i_memory_0, r1)
+        np.multiply(0.024690087971667385, r1, r1)
+        np.add(i_memory_0, r1, r1)
+        r1 = np.where(b2, r1, 0.0)
+        np.logical_not(b2, b3)
+        r2 = np.where(b3, i_memory_0, 0.0)
+        np.add(r1, r2, r2)
+        r2 = np.where(b1, r2, 0.0)
+        np.add(r0, r2, o_obs_out_9)
+        r2 = np.where(b0, i_obs_10, 0.0)
+        np.subtract(i_obs_10, i_memory_1, r0)
+        np.multiply(0.024690087971667385, r0, r0)
+        np.add(i_memory_1, r0, r0)
+        r0 = np.where(b2, r0, 0.0)
+        r1 = np.where(b3, i_memory_1, 0.0)
+        np.add(r0, r1, r1)
+        r1 = np.where(b1, r1, 0.0)
+        np.add(r2, r1, o_obs_out_10)
+        r1 = np.where(b0, i_obs_11, 0.0)
+        np.subtract(i_obs_11, i_memory_2, r2)
+        np.multiply(0.024690087971667385, r2, r2)
+        np.add(i_memory_2, r2, r2)
+        r2 = np.where(b2, r2, 0.0)
+        r0 = np.where(b3, i_memory_2, 0.0)
+        np.add(r2, r0, r0)
+        r0 = np.where(b1, r0, 0.0)
+        np.add(r1, r0, o_obs_out_11)
+        o_obs_out_0[...] = i_obs_0
+        o_obs_out_1[...] = i_obs_1
+        o_obs_out_2[...] = i_obs_2
+        o_obs_out_3[...] = i_obs_3
+        o_obs_out_4[...] = i_obs_4
+        o_obs_out_5[...] = i_obs_5
+        o_obs_out_6[...] = i_obs_6
+        o_obs_out_7[...] = i_obs_7
+        o_obs_out_8[...] = i_obs_8
+        o_memory_next_0[...] = o_obs_out_9
+        o_memory_next_1[...] = o_obs_out_10
+        o_memory_next_2[...] = o_obs_out_11
     return _o0.T, _o1.T
 
 

@@ -82,6 +82,7 @@ def context(params: Params, observation: str = "paper") -> dict[str, object]:
         "gain_box_rule": gain_box_rule(),
         "guard_init": [float_literal(v) for v in GUARD_STATE_INIT],
         "observation_kind": observation,
+        "memory_kinds": list(layout.MEMORY_KINDS),
     }
 
 

@@ -13,7 +13,7 @@ from quadgen.codegen.cvector import LANES, print_c_vector
 from quadgen.codegen.ir import FunctionIR
 from quadgen.codegen.literals import float_literal
 from quadgen.model.dynamics import FINITE_BOUND
-from quadgen.model.layout import INTEGRAL_GAINS, N_OBS
+from quadgen.model.layout import INTEGRAL_GAINS, MEMORY_KINDS, N_MEMORY, N_OBS
 
 #: C struct of each target input / in-out port: (port name, type, argument name, layout).
 TARGET_STRUCTS: tuple[tuple[str, str, str, str], ...] = (
@@ -172,7 +172,8 @@ def target_context(irs: dict[str, FunctionIR], manifest: dict[str, Any]) -> dict
         "aux_fields": [a["name"] for a in aux if a["kind"] == "field"],
         "flags": [a for a in aux if a["kind"] == "flag"],
         "n_pwm": sum(1 for a in aux if a["kind"] == "pwm"),
-        "sizes": {**{k: len(v) for k, v in layouts.items()}, "OBS": N_OBS, "OBS_U": N_OBS},
+        "sizes": {**{k: len(v) for k, v in layouts.items()}, "OBS": N_OBS, "OBS_U": N_OBS, "MEMORY": N_MEMORY},
+        "memory_kinds": list(MEMORY_KINDS),
         "tuned": tuned,
         "ctrl_fields": layouts["CTRL_STATE"],
         "gains_fields": layouts["GAINS"],
@@ -188,6 +189,7 @@ def target_context(irs: dict[str, FunctionIR], manifest: dict[str, Any]) -> dict
         "controller": _controller(irs["controller_step"], manifest),
         "gain_law": _gain_law(irs["gain_law"]),
         "agent_guard": _gain_law(irs["agent_guard"]),
+        "observation_memory": _gain_law(irs["observation_memory"]),
         "outer_filter_rest": _struct_function(irs["outer_filter_rest"], manifest),
         "gains_from_action": _gain_law(irs["gains_from_action"]),
         "observations": [

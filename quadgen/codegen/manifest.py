@@ -41,7 +41,7 @@ PORT_LAYOUTS: dict[str, str] = {
 #: Backends each function is rendered for ("python" and "host" get every function).
 TARGET_FUNCTIONS: tuple[str, ...] = (
     "controller_step", "gain_law", "agent_guard", "outer_filter_rest", "gains_from_action",
-) + tuple(f"observation_{kind}" for kind in layout.OBSERVATIONS)
+) + tuple(f"observation_{kind}" for kind in layout.OBSERVATIONS) + ("observation_memory",)
 
 
 def port_layout(function: str, port: Port) -> str | None:

@@ -34,17 +34,17 @@ from quadgen.sim.learning import env as vec_env
 from quadgen.sim.learning.env import make_flight
 
 #: Absolute margin of each observation element by what it is: position 1 m, attitude 0.1 rad,
-#: position error 0.5 m, attitude error 0.05 rad, velocity 0.5 m/s, body rate 0.5 rad/s.
+#: position error 0.5 m, attitude error (and its memory) 0.05 rad, velocity 0.5 m/s, body rate 0.5 rad/s.
 ELEMENT_MARGIN: dict[str, float] = {
     **dict.fromkeys(("x", "y", "z"), 1.0), **dict.fromkeys(("phi", "theta", "psi"), 0.1),
     **dict.fromkeys(("e_x", "e_y", "e_z", "e_fwd", "e_right", "e_down"), 0.5),
-    **dict.fromkeys(("e_phi", "e_theta", "e_psi"), 0.05),
+    **dict.fromkeys(("e_phi", "e_theta", "e_psi", "m_phi", "m_theta", "m_psi"), 0.05),
     **dict.fromkeys(("v_fwd", "v_right", "v_down"), 0.5), **dict.fromkeys(("p", "q", "r"), 0.5),
 }
 #: Unit of each observation element.
 ELEMENT_UNIT: dict[str, str] = {
     **dict.fromkeys(("x", "y", "z", "e_x", "e_y", "e_z", "e_fwd", "e_right", "e_down"), "m"),
-    **dict.fromkeys(("phi", "theta", "psi", "e_phi", "e_theta", "e_psi"), "rad"),
+    **dict.fromkeys(("phi", "theta", "psi", "e_phi", "e_theta", "e_psi", "m_phi", "m_theta", "m_psi"), "rad"),
     **dict.fromkeys(("v_fwd", "v_right", "v_down"), "m/s"), **dict.fromkeys(("p", "q", "r"), "rad/s"),
 }
 assert all(set(names) <= set(ELEMENT_MARGIN) for names in layout.OBSERVATIONS.values())

@@ -18,7 +18,7 @@ FUNCTION_NAMES: tuple[str, ...] = (
     "plant_rhs", "plant_step", "allocation", "motor_thrusts", "feedback_linearization",
     "feedback_linearization_el", "gain_law", "reward", "outer_loop", "inner_loop",
     "controller_step", "closed_loop_step", "agent_guard", "outer_filter_rest", "wrap_angle", "gains_from_action",
-) + tuple(f"observation_{kind}" for kind in layout.OBSERVATIONS) + motor.MOTOR_FUNCTIONS
+) + tuple(f"observation_{kind}" for kind in layout.OBSERVATIONS) + ("observation_memory",) + motor.MOTOR_FUNCTIONS
 
 
 def _sym(name: str, n: int) -> ca.SX:
@@ -116,6 +116,12 @@ def build(params: Params, parametric: bool = False) -> dict[str, ca.Function]:
         reg[f"observation_{kind}"] = ca.Function(
             f"observation_{kind}", [x, ref, e_eta_in, first], outs,
             ["x_meas", "ref", "e_eta", "first"], ["obs", "valid"])
+    # The memory of the observation kinds that have one, at the agent period; no vehicle constant.
+    memory, obs_in, valid_in = _sym("memory", layout.N_MEMORY), _sym("obs", layout.N_OBS), _sym("valid", 1)
+    mem = observation.observation_memory(memory, obs_in, valid_in, first, params.agent.period_s)
+    reg["observation_memory"] = ca.Function(
+        "observation_memory", [memory, obs_in, valid_in, first], [mem["obs_out"], mem["memory_next"]],
+        ["memory", "obs", "valid", "first"], ["obs_out", "memory_next"])
     missing = set(FUNCTION_NAMES) - set(reg)
     assert not missing, missing
     return {name: reg[name] for name in FUNCTION_NAMES}

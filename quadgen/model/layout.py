@@ -87,7 +87,13 @@ OBSERVATIONS: Final[dict[str, tuple[str, ...]]] = {
     "paper": ("x", "y", "z", "phi", "theta", "psi", "e_x", "e_y", "e_z", "e_phi", "e_theta", "e_psi"),
     "tracking": ("e_fwd", "e_right", "e_down", "e_phi", "e_theta", "e_psi",
                  "v_fwd", "v_right", "v_down", "p", "q", "r"),
+    "history": ("e_fwd", "e_right", "e_down", "e_phi", "e_theta", "e_psi",
+                "v_fwd", "v_right", "v_down", "m_phi", "m_theta", "m_psi"),
 }
+#: The observation kinds with a memory of the recent flight (model/observation.py, observation_memory):
+#: their last N_MEMORY elements are the memory, carried from one agent step to the next.
+MEMORY_KINDS: Final[tuple[str, ...]] = ("history",)
+N_MEMORY: Final[int] = 3
 
 N_STATE: Final[int] = len(STATE)
 N_CTRL: Final[int] = len(CTRL_STATE)

@@ -1,6 +1,6 @@
 """The agent's observation S, written once (docs/observation.md); every backend and the autopilot call it.
 
-Two kinds, each 12 elements (layout.OBSERVATIONS names them):
+Three kinds, each 12 elements (layout.OBSERVATIONS names them):
 
 - ``paper``: S = [p, eta, e_p, e_eta] (the paper's section 4.1): measured NED position and Euler
   angles, position error r_p - p, attitude error e_eta.  The absolute position and heading tie the
@@ -10,6 +10,11 @@ Two kinds, each 12 elements (layout.OBSERVATIONS names them):
   error and the body rates.  No absolute position or heading: the same flight shifted anywhere or
   turned to any heading gives the same observation, so what the agent learns on one path holds on
   another (a circle with the yaw following the path looks like a straight line in the heading frame).
+- ``history``: S = [R_psi^T e_p, e_eta, R_psi^T v, m]: the tracking kind with the body rates replaced
+  by a memory of the recent flight, m, the attitude error's exponential average over the last
+  MEMORY_TAU_S (:func:`observation_memory`, carried from one agent step to the next): a change that
+  lasts (a weak motor's steady error) shows in m, a gust passes through it.  ``observation_history``
+  gives the memory's input, e_eta, in m's place; :func:`observation_memory` puts m there.
 
 Rules shared by both kinds (the controller's, model/envelope.py):
 
@@ -91,4 +96,30 @@ def observation(kind: str, x_meas: ca.SX, ref: ca.SX, e_eta: ca.SX, first: ca.SX
     c, s = ca.cos(meas[8]), ca.sin(meas[8])
     e_h = [c * e_p[0] + s * e_p[1], -s * e_p[0] + c * e_p[1], e_p[2]]
     v_h = [c * meas[3] + s * meas[4], -s * meas[3] + c * meas[4], meas[5]]
+    if kind in layout.MEMORY_KINDS:       # the memory's input in its place (observation_memory)
+        return ca.vertcat(*e_h, e_att, *v_h, e_att)
     return ca.vertcat(*e_h, e_att, *v_h, *meas[9:12])
+
+
+#: The memory's time constant (s): the attitude error's average over about the last two seconds.
+MEMORY_TAU_S: Final[float] = 2.0
+
+
+def memory_weight(period_s: float) -> float:
+    """The weight of each new agent step's input in the memory, 1 - exp(-Ts / MEMORY_TAU_S)."""
+    import math
+
+    return 1.0 - math.exp(-period_s / MEMORY_TAU_S)
+
+
+def observation_memory(memory: ca.SX, obs: ca.SX, valid: ca.SX, first: ca.SX, period_s: float) -> dict[str, ca.SX]:
+    """One agent step of the memory of a kind of layout.MEMORY_KINDS: its input e (the last N_MEMORY
+    elements of ``obs``, what ``observation_<kind>`` puts there), m_next = m + w (e - m) with
+    w = :func:`memory_weight`; m_next = e on the first step (``first`` = 1, no memory yet); the memory
+    held where the observation is not ``valid``.  ``obs_out`` is ``obs`` with m_next in their place:
+    what the actor sees."""
+    k = layout.N_OBS - layout.N_MEMORY
+    w = memory_weight(period_s)
+    e = obs[k:]
+    m_next = ca.if_else(first > 0.5, e, ca.if_else(valid > 0.5, memory + w * (e - memory), memory))
+    return {"obs_out": ca.vertcat(obs[:k], m_next), "memory_next": m_next}

@@ -167,16 +167,19 @@ typedef void (*qg_observation_fn)(int n, const double *x_meas, const double *ref
 static const qg_observation_fn qg_observations[] = {
     quadgen_host_observation_paper_batch,
     quadgen_host_observation_tracking_batch,
+    quadgen_host_observation_history_batch,
 };
 static const char *const qg_observation_names[] = {
     "paper",
     "tracking",
+    "history",
 };
 static const int qg_observation_e_phi[] = {
     9,
     3,
+    3,
 };
-#define QG_KINDS 2
+#define QG_KINDS 3
 
 const char *quadgen_flight_observation_name(int64_t k)
 {

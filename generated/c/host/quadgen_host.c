@@ -10878,6 +10878,666 @@ double *obs, double *valid)
     }
 }
 
+void quadgen_host_observation_history(const double *x_meas, const double *ref, const double *e_eta, const double *first, double *obs, double *valid)
+{
+    double w0, w1, w2, w3, w4, w5, w6, w7, w8, w9, w10, w11, w12, w13;
+    int b0, b1, b2, b3, b4, b5, b6, b7, b8, b9, b10, b11;
+
+    w0 = fabs(ref[0]);
+    b0 = w0 <= 100000.0;
+    w1 = fabs(x_meas[8]);
+    b1 = w1 <= 1000.0;
+    w1 = b1 ? x_meas[8] : 0.0;
+    w2 = cos(w1);
+    w3 = fabs(x_meas[0]);
+    b2 = w3 <= 100000.0;
+    w3 = b2 ? x_meas[0] : 0.0;
+    w3 = ref[0] - w3;
+    w4 = w2 * w3;
+    w4 = b0 ? w4 : 0.0;
+    w5 = fabs(ref[1]);
+    b3 = w5 <= 100000.0;
+    w6 = sin(w1);
+    w7 = fabs(x_meas[1]);
+    b4 = w7 <= 100000.0;
+    w7 = b4 ? x_meas[1] : 0.0;
+    w7 = ref[1] - w7;
+    w8 = w6 * w7;
+    w8 = b3 ? w8 : 0.0;
+    w8 = w4 + w8;
+    w3 = w6 * w3;
+    w3 = -w3;
+    w3 = b0 ? w3 : 0.0;
+    w7 = w2 * w7;
+    w7 = b3 ? w7 : 0.0;
+    w7 = w3 + w7;
+    w3 = fabs(ref[2]);
+    b3 = w3 <= 100000.0;
+    w4 = fabs(x_meas[2]);
+    b0 = w4 <= 100000.0;
+    w4 = b0 ? x_meas[2] : 0.0;
+    w4 = ref[2] - w4;
+    w4 = b3 ? w4 : 0.0;
+    b3 = 0.5 < first[0];
+    b5 = !(b3);
+    w9 = fabs(e_eta[0]);
+    b6 = w9 <= 1000.0;
+    w9 = b6 ? e_eta[0] : 0.0;
+    w9 = b5 ? w9 : 0.0;
+    w10 = fabs(e_eta[1]);
+    b7 = w10 <= 1000.0;
+    w10 = b7 ? e_eta[1] : 0.0;
+    w10 = b5 ? w10 : 0.0;
+    w11 = fabs(ref[3]);
+    b8 = w11 <= 1000.0;
+    w1 = ref[3] - w1;
+    w12 = sin(w1);
+    w1 = cos(w1);
+    w1 = atan2(w12, w1);
+    b9 = w1 <= (-3.141592653589793);
+    w12 = w1 + 6.283185307179586;
+    w12 = b9 ? w12 : 0.0;
+    b9 = !(b9);
+    w1 = b9 ? w1 : 0.0;
+    w1 = w12 + w1;
+    w1 = b8 ? w1 : 0.0;
+    w1 = b3 ? w1 : 0.0;
+    w12 = fabs(e_eta[2]);
+    b8 = w12 <= 1000.0;
+    w12 = b8 ? e_eta[2] : 0.0;
+    w12 = b5 ? w12 : 0.0;
+    w12 = w1 + w12;
+    w1 = fabs(x_meas[3]);
+    b5 = w1 <= 100.0;
+    w1 = w2 * x_meas[3];
+    w1 = b5 ? w1 : 0.0;
+    w13 = fabs(x_meas[4]);
+    b9 = w13 <= 100.0;
+    w13 = w6 * x_meas[4];
+    w13 = b9 ? w13 : 0.0;
+    w13 = w1 + w13;
+    w6 = w6 * x_meas[3];
+    w6 = -w6;
+    w6 = b5 ? w6 : 0.0;
+    w2 = w2 * x_meas[4];
+    w2 = b9 ? w2 : 0.0;
+    w2 = w6 + w2;
+    w6 = fabs(x_meas[5]);
+    b10 = w6 <= 100.0;
+    w6 = b10 ? x_meas[5] : 0.0;
+    w0 = (100000.0 < w0) ? 1.0 : 0.0;
+    w0 = 1.0 - w0;
+    b11 = (1.0 != 0.0) && (w0 != 0.0);
+    w5 = (100000.0 < w5) ? 1.0 : 0.0;
+    w5 = 1.0 - w5;
+    b11 = b11 && (w5 != 0.0);
+    w3 = (100000.0 < w3) ? 1.0 : 0.0;
+    w3 = 1.0 - w3;
+    b11 = b11 && (w3 != 0.0);
+    w11 = (1000.0 < w11) ? 1.0 : 0.0;
+    w11 = 1.0 - w11;
+    b11 = b11 && (w11 != 0.0);
+    b2 = b11 && b2;
+    b4 = b2 && b4;
+    b0 = b4 && b0;
+    b5 = b0 && b5;
+    b9 = b5 && b9;
+    b10 = b9 && b10;
+    w11 = fabs(x_meas[6]);
+    b9 = w11 <= 1000.0;
+    b9 = b10 && b9;
+    w11 = fabs(x_meas[7]);
+    b10 = w11 <= 1000.0;
+    b10 = b9 && b10;
+    b1 = b10 && b1;
+    w11 = fabs(x_meas[9]);
+    b10 = w11 <= 40.0;
+    b10 = b1 && b10;
+    w11 = fabs(x_meas[10]);
+    b1 = w11 <= 40.0;
+    b1 = b10 && b1;
+    w11 = fabs(x_meas[11]);
+    b10 = w11 <= 40.0;
+    b10 = b1 && b10;
+    b6 = b3 || b6;
+    b6 = b10 && b6;
+    b7 = b3 || b7;
+    b7 = b6 && b7;
+    b8 = b3 || b8;
+    b8 = b7 && b8;
+    w11 = b8 ? 1.0 : 0.0;
+
+    obs[0] = w8;
+    obs[1] = w7;
+    obs[2] = w4;
+    obs[3] = w9;
+    obs[4] = w10;
+    obs[5] = w12;
+    obs[6] = w13;
+    obs[7] = w2;
+    obs[8] = w6;
+    obs[9] = w9;
+    obs[10] = w10;
+    obs[11] = w12;
+    valid[0] = w11;
+}
+
+#ifdef QUADGEN_HOST_VECTOR
+static void quadgen_host_observation_history_lanes(const double *x_meas, size_t qg_s0, const double *ref, size_t qg_s1, const double *e_eta, size_t qg_s2, const double *first, size_t qg_s3, double *obs, double *valid)
+{
+    quadgen_v v0, v1, v2, v3, v4, v5, v6, v7, v8, v9, v10, v11;
+    quadgen_v v12, v13, v14, v15, v16, v17, v18, v19, v20, v21, v22, v23;
+    const quadgen_v i0_0 = (quadgen_v){x_meas[0], x_meas[1u * qg_s0 + 0u], x_meas[2u * qg_s0 + 0u], x_meas[3u * qg_s0 + 0u]};
+    const quadgen_v i0_1 = (quadgen_v){x_meas[1], x_meas[1u * qg_s0 + 1u], x_meas[2u * qg_s0 + 1u], x_meas[3u * qg_s0 + 1u]};
+    const quadgen_v i0_2 = (quadgen_v){x_meas[2], x_meas[1u * qg_s0 + 2u], x_meas[2u * qg_s0 + 2u], x_meas[3u * qg_s0 + 2u]};
+    const quadgen_v i0_3 = (quadgen_v){x_meas[3], x_meas[1u * qg_s0 + 3u], x_meas[2u * qg_s0 + 3u], x_meas[3u * qg_s0 + 3u]};
+    const quadgen_v i0_4 = (quadgen_v){x_meas[4], x_meas[1u * qg_s0 + 4u], x_meas[2u * qg_s0 + 4u], x_meas[3u * qg_s0 + 4u]};
+    const quadgen_v i0_5 = (quadgen_v){x_meas[5], x_meas[1u * qg_s0 + 5u], x_meas[2u * qg_s0 + 5u], x_meas[3u * qg_s0 + 5u]};
+    const quadgen_v i0_6 = (quadgen_v){x_meas[6], x_meas[1u * qg_s0 + 6u], x_meas[2u * qg_s0 + 6u], x_meas[3u * qg_s0 + 6u]};
+    const quadgen_v i0_7 = (quadgen_v){x_meas[7], x_meas[1u * qg_s0 + 7u], x_meas[2u * qg_s0 + 7u], x_meas[3u * qg_s0 + 7u]};
+    const quadgen_v i0_8 = (quadgen_v){x_meas[8], x_meas[1u * qg_s0 + 8u], x_meas[2u * qg_s0 + 8u], x_meas[3u * qg_s0 + 8u]};
+    const quadgen_v i0_9 = (quadgen_v){x_meas[9], x_meas[1u * qg_s0 + 9u], x_meas[2u * qg_s0 + 9u], x_meas[3u * qg_s0 + 9u]};
+    const quadgen_v i0_10 = (quadgen_v){x_meas[10], x_meas[1u * qg_s0 + 10u], x_meas[2u * qg_s0 + 10u], x_meas[3u * qg_s0 + 10u]};
+    const quadgen_v i0_11 = (quadgen_v){x_meas[11], x_meas[1u * qg_s0 + 11u], x_meas[2u * qg_s0 + 11u], x_meas[3u * qg_s0 + 11u]};
+    const quadgen_v i1_0 = (quadgen_v){ref[0], ref[1u * qg_s1 + 0u], ref[2u * qg_s1 + 0u], ref[3u * qg_s1 + 0u]};
+    const quadgen_v i1_1 = (quadgen_v){ref[1], ref[1u * qg_s1 + 1u], ref[2u * qg_s1 + 1u], ref[3u * qg_s1 + 1u]};
+    const quadgen_v i1_2 = (quadgen_v){ref[2], ref[1u * qg_s1 + 2u], ref[2u * qg_s1 + 2u], ref[3u * qg_s1 + 2u]};
+    const quadgen_v i1_3 = (quadgen_v){ref[3], ref[1u * qg_s1 + 3u], ref[2u * qg_s1 + 3u], ref[3u * qg_s1 + 3u]};
+    const quadgen_v i2_0 = (quadgen_v){e_eta[0], e_eta[1u * qg_s2 + 0u], e_eta[2u * qg_s2 + 0u], e_eta[3u * qg_s2 + 0u]};
+    const quadgen_v i2_1 = (quadgen_v){e_eta[1], e_eta[1u * qg_s2 + 1u], e_eta[2u * qg_s2 + 1u], e_eta[3u * qg_s2 + 1u]};
+    const quadgen_v i2_2 = (quadgen_v){e_eta[2], e_eta[1u * qg_s2 + 2u], e_eta[2u * qg_s2 + 2u], e_eta[3u * qg_s2 + 2u]};
+    const quadgen_v i3_0 = (quadgen_v){first[0], first[1u * qg_s3 + 0u], first[2u * qg_s3 + 0u], first[3u * qg_s3 + 0u]};
+
+    v0 = (quadgen_v)((quadgen_m)i1_0 & QUADGEN_ABS_BITS);
+    v1 = (quadgen_v)((v0 <= QUADGEN_V(100000.0)) & QUADGEN_ONE_BITS);
+    v2 = (quadgen_v)((quadgen_m)i0_8 & QUADGEN_ABS_BITS);
+    v2 = (quadgen_v)((v2 <= QUADGEN_V(1000.0)) & QUADGEN_ONE_BITS);
+    v3 = (quadgen_v)((v2 != QUADGEN_V(0.0)) & (quadgen_m)i0_8);
+    v4 = QUADGEN_V_COS(v3);
+    v5 = (quadgen_v)((quadgen_m)i0_0 & QUADGEN_ABS_BITS);
+    v5 = (quadgen_v)((v5 <= QUADGEN_V(100000.0)) & QUADGEN_ONE_BITS);
+    v6 = (quadgen_v)((v5 != QUADGEN_V(0.0)) & (quadgen_m)i0_0);
+    v6 = i1_0 - v6;
+    v7 = v4 * v6;
+    v7 = (quadgen_v)((v1 != QUADGEN_V(0.0)) & (quadgen_m)v7);
+    v8 = (quadgen_v)((quadgen_m)i1_1 & QUADGEN_ABS_BITS);
+    v9 = (quadgen_v)((v8 <= QUADGEN_V(100000.0)) & QUADGEN_ONE_BITS);
+    v10 = QUADGEN_V_SIN(v3);
+    v11 = (quadgen_v)((quadgen_m)i0_1 & QUADGEN_ABS_BITS);
+    v11 = (quadgen_v)((v11 <= QUADGEN_V(100000.0)) & QUADGEN_ONE_BITS);
+    v12 = (quadgen_v)((v11 != QUADGEN_V(0.0)) & (quadgen_m)i0_1);
+    v12 = i1_1 - v12;
+    v13 = v10 * v12;
+    v13 = (quadgen_v)((v9 != QUADGEN_V(0.0)) & (quadgen_m)v13);
+    v13 = v7 + v13;
+    v6 = v10 * v6;
+    v6 = -v6;
+    v6 = (quadgen_v)((v1 != QUADGEN_V(0.0)) & (quadgen_m)v6);
+    v12 = v4 * v12;
+    v12 = (quadgen_v)((v9 != QUADGEN_V(0.0)) & (quadgen_m)v12);
+    v12 = v6 + v12;
+    v6 = (quadgen_v)((quadgen_m)i1_2 & QUADGEN_ABS_BITS);
+    v9 = (quadgen_v)((v6 <= QUADGEN_V(100000.0)) & QUADGEN_ONE_BITS);
+    v1 = (quadgen_v)((quadgen_m)i0_2 & QUADGEN_ABS_BITS);
+    v1 = (quadgen_v)((v1 <= QUADGEN_V(100000.0)) & QUADGEN_ONE_BITS);
+    v7 = (quadgen_v)((v1 != QUADGEN_V(0.0)) & (quadgen_m)i0_2);
+    v7 = i1_2 - v7;
+    v7 = (quadgen_v)((v9 != QUADGEN_V(0.0)) & (quadgen_m)v7);
+    v9 = (quadgen_v)((QUADGEN_V(0.5) < i3_0) & QUADGEN_ONE_BITS);
+    v14 = (quadgen_v)((v9 == QUADGEN_V(0.0)) & QUADGEN_ONE_BITS);
+    v15 = (quadgen_v)((quadgen_m)i2_0 & QUADGEN_ABS_BITS);
+    v15 = (quadgen_v)((v15 <= QUADGEN_V(1000.0)) & QUADGEN_ONE_BITS);
+    v16 = (quadgen_v)((v15 != QUADGEN_V(0.0)) & (quadgen_m)i2_0);
+    v16 = (quadgen_v)((v14 != QUADGEN_V(0.0)) & (quadgen_m)v16);
+    v17 = (quadgen_v)((quadgen_m)i2_1 & QUADGEN_ABS_BITS);
+    v17 = (quadgen_v)((v17 <= QUADGEN_V(1000.0)) & QUADGEN_ONE_BITS);
+    v18 = (quadgen_v)((v17 != QUADGEN_V(0.0)) & (quadgen_m)i2_1);
+    v18 = (quadgen_v)((v14 != QUADGEN_V(0.0)) & (quadgen_m)v18);
+    v19 = (quadgen_v)((quadgen_m)i1_3 & QUADGEN_ABS_BITS);
+    v20 = (quadgen_v)((v19 <= QUADGEN_V(1000.0)) & QUADGEN_ONE_BITS);
+    v3 = i1_3 - v3;
+    v21 = QUADGEN_V_SIN(v3);
+    v3 = QUADGEN_V_COS(v3);
+    v3 = (quadgen_v){atan2(v21[0], v3[0]), atan2(v21[1], v3[1]), atan2(v21[2], v3[2]), atan2(v21[3], v3[3])};
+    v21 = (quadgen_v)((v3 <= QUADGEN_V(-3.141592653589793)) & QUADGEN_ONE_BITS);
+    v22 = v3 + QUADGEN_V(6.283185307179586);
+    v22 = (quadgen_v)((v21 != QUADGEN_V(0.0)) & (quadgen_m)v22);
+    v21 = (quadgen_v)((v21 == QUADGEN_V(0.0)) & QUADGEN_ONE_BITS);
+    v3 = (quadgen_v)((v21 != QUADGEN_V(0.0)) & (quadgen_m)v3);
+    v3 = v22 + v3;
+    v3 = (quadgen_v)((v20 != QUADGEN_V(0.0)) & (quadgen_m)v3);
+    v3 = (quadgen_v)((v9 != QUADGEN_V(0.0)) & (quadgen_m)v3);
+    v20 = (quadgen_v)((quadgen_m)i2_2 & QUADGEN_ABS_BITS);
+    v20 = (quadgen_v)((v20 <= QUADGEN_V(1000.0)) & QUADGEN_ONE_BITS);
+    v22 = (quadgen_v)((v20 != QUADGEN_V(0.0)) & (quadgen_m)i2_2);
+    v22 = (quadgen_v)((v14 != QUADGEN_V(0.0)) & (quadgen_m)v22);
+    v22 = v3 + v22;
+    v3 = (quadgen_v)((quadgen_m)i0_3 & QUADGEN_ABS_BITS);
+    v3 = (quadgen_v)((v3 <= QUADGEN_V(100.0)) & QUADGEN_ONE_BITS);
+    v14 = v4 * i0_3;
+    v14 = (quadgen_v)((v3 != QUADGEN_V(0.0)) & (quadgen_m)v14);
+    v21 = (quadgen_v)((quadgen_m)i0_4 & QUADGEN_ABS_BITS);
+    v21 = (quadgen_v)((v21 <= QUADGEN_V(100.0)) & QUADGEN_ONE_BITS);
+    v23 = v10 * i0_4;
+    v23 = (quadgen_v)((v21 != QUADGEN_V(0.0)) & (quadgen_m)v23);
+    v23 = v14 + v23;
+    v10 = v10 * i0_3;
+    v10 = -v10;
+    v10 = (quadgen_v)((v3 != QUADGEN_V(0.0)) & (quadgen_m)v10);
+    v4 = v4 * i0_4;
+    v4 = (quadgen_v)((v21 != QUADGEN_V(0.0)) & (quadgen_m)v4);
+    v4 = v10 + v4;
+    v10 = (quadgen_v)((quadgen_m)i0_5 & QUADGEN_ABS_BITS);
+    v10 = (quadgen_v)((v10 <= QUADGEN_V(100.0)) & QUADGEN_ONE_BITS);
+    v14 = (quadgen_v)((v10 != QUADGEN_V(0.0)) & (quadgen_m)i0_5);
+    v0 = (quadgen_v)((QUADGEN_V(100000.0) < v0) & QUADGEN_ONE_BITS);
+    v0 = QUADGEN_V(1.0) - v0;
+    v0 = (quadgen_v)(((QUADGEN_V(1.0) != QUADGEN_V(0.0)) & (v0 != QUADGEN_V(0.0))) & QUADGEN_ONE_BITS);
+    v8 = (quadgen_v)((QUADGEN_V(100000.0) < v8) & QUADGEN_ONE_BITS);
+    v8 = QUADGEN_V(1.0) - v8;
+    v8 = (quadgen_v)(((v0 != QUADGEN_V(0.0)) & (v8 != QUADGEN_V(0.0))) & QUADGEN_ONE_BITS);
+    v6 = (quadgen_v)((QUADGEN_V(100000.0) < v6) & QUADGEN_ONE_BITS);
+    v6 = QUADGEN_V(1.0) - v6;
+    v6 = (quadgen_v)(((v8 != QUADGEN_V(0.0)) & (v6 != QUADGEN_V(0.0))) & QUADGEN_ONE_BITS);
+    v19 = (quadgen_v)((QUADGEN_V(1000.0) < v19) & QUADGEN_ONE_BITS);
+    v19 = QUADGEN_V(1.0) - v19;
+    v19 = (quadgen_v)(((v6 != QUADGEN_V(0.0)) & (v19 != QUADGEN_V(0.0))) & QUADGEN_ONE_BITS);
+    v5 = (quadgen_v)(((v19 != QUADGEN_V(0.0)) & (v5 != QUADGEN_V(0.0))) & QUADGEN_ONE_BITS);
+    v11 = (quadgen_v)(((v5 != QUADGEN_V(0.0)) & (v11 != QUADGEN_V(0.0))) & QUADGEN_ONE_BITS);
+    v1 = (quadgen_v)(((v11 != QUADGEN_V(0.0)) & (v1 != QUADGEN_V(0.0))) & QUADGEN_ONE_BITS);
+    v3 = (quadgen_v)(((v1 != QUADGEN_V(0.0)) & (v3 != QUADGEN_V(0.0))) & QUADGEN_ONE_BITS);
+    v21 = (quadgen_v)(((v3 != QUADGEN_V(0.0)) & (v21 != QUADGEN_V(0.0))) & QUADGEN_ONE_BITS);
+    v10 = (quadgen_v)(((v21 != QUADGEN_V(0.0)) & (v10 != QUADGEN_V(0.0))) & QUADGEN_ONE_BITS);
+    v21 = (quadgen_v)((quadgen_m)i0_6 & QUADGEN_ABS_BITS);
+    v21 = (quadgen_v)((v21 <= QUADGEN_V(1000.0)) & QUADGEN_ONE_BITS);
+    v21 = (quadgen_v)(((v10 != QUADGEN_V(0.0)) & (v21 != QUADGEN_V(0.0))) & QUADGEN_ONE_BITS);
+    v10 = (quadgen_v)((quadgen_m)i0_7 & QUADGEN_ABS_BITS);
+    v10 = (quadgen_v)((v10 <= QUADGEN_V(1000.0)) & QUADGEN_ONE_BITS);
+    v10 = (quadgen_v)(((v21 != QUADGEN_V(0.0)) & (v10 != QUADGEN_V(0.0))) & QUADGEN_ONE_BITS);
+    v2 = (quadgen_v)(((v10 != QUADGEN_V(0.0)) & (v2 != QUADGEN_V(0.0))) & QUADGEN_ONE_BITS);
+    v10 = (quadgen_v)((quadgen_m)i0_9 & QUADGEN_ABS_BITS);
+    v10 = (quadgen_v)((v10 <= QUADGEN_V(40.0)) & QUADGEN_ONE_BITS);
+    v10 = (quadgen_v)(((v2 != QUADGEN_V(0.0)) & (v10 != QUADGEN_V(0.0))) & QUADGEN_ONE_BITS);
+    v2 = (quadgen_v)((quadgen_m)i0_10 & QUADGEN_ABS_BITS);
+    v2 = (quadgen_v)((v2 <= QUADGEN_V(40.0)) & QUADGEN_ONE_BITS);
+    v2 = (quadgen_v)(((v10 != QUADGEN_V(0.0)) & (v2 != QUADGEN_V(0.0))) & QUADGEN_ONE_BITS);
+    v10 = (quadgen_v)((quadgen_m)i0_11 & QUADGEN_ABS_BITS);
+    v10 = (quadgen_v)((v10 <= QUADGEN_V(40.0)) & QUADGEN_ONE_BITS);
+    v10 = (quadgen_v)(((v2 != QUADGEN_V(0.0)) & (v10 != QUADGEN_V(0.0))) & QUADGEN_ONE_BITS);
+    v15 = (quadgen_v)(((v9 != QUADGEN_V(0.0)) | (v15 != QUADGEN_V(0.0))) & QUADGEN_ONE_BITS);
+    v15 = (quadgen_v)(((v10 != QUADGEN_V(0.0)) & (v15 != QUADGEN_V(0.0))) & QUADGEN_ONE_BITS);
+    v17 = (quadgen_v)(((v9 != QUADGEN_V(0.0)) | (v17 != QUADGEN_V(0.0))) & QUADGEN_ONE_BITS);
+    v17 = (quadgen_v)(((v15 != QUADGEN_V(0.0)) & (v17 != QUADGEN_V(0.0))) & QUADGEN_ONE_BITS);
+    v20 = (quadgen_v)(((v9 != QUADGEN_V(0.0)) | (v20 != QUADGEN_V(0.0))) & QUADGEN_ONE_BITS);
+    v20 = (quadgen_v)(((v17 != QUADGEN_V(0.0)) & (v20 != QUADGEN_V(0.0))) & QUADGEN_ONE_BITS);
+    v20 = (quadgen_v)((v20 != QUADGEN_V(0.0)) & (quadgen_m)QUADGEN_V(1.0));
+
+    obs[0] = v13[0];
+    obs[12] = v13[1];
+    obs[24] = v13[2];
+    obs[36] = v13[3];
+    obs[1] = v12[0];
+    obs[13] = v12[1];
+    obs[25] = v12[2];
+    obs[37] = v12[3];
+    obs[2] = v7[0];
+    obs[14] = v7[1];
+    obs[26] = v7[2];
+    obs[38] = v7[3];
+    obs[3] = v16[0];
+    obs[15] = v16[1];
+    obs[27] = v16[2];
+    obs[39] = v16[3];
+    obs[4] = v18[0];
+    obs[16] = v18[1];
+    obs[28] = v18[2];
+    obs[40] = v18[3];
+    obs[5] = v22[0];
+    obs[17] = v22[1];
+    obs[29] = v22[2];
+    obs[41] = v22[3];
+    obs[6] = v23[0];
+    obs[18] = v23[1];
+    obs[30] = v23[2];
+    obs[42] = v23[3];
+    obs[7] = v4[0];
+    obs[19] = v4[1];
+    obs[31] = v4[2];
+    obs[43] = v4[3];
+    obs[8] = v14[0];
+    obs[20] = v14[1];
+    obs[32] = v14[2];
+    obs[44] = v14[3];
+    obs[9] = v16[0];
+    obs[21] = v16[1];
+    obs[33] = v16[2];
+    obs[45] = v16[3];
+    obs[10] = v18[0];
+    obs[22] = v18[1];
+    obs[34] = v18[2];
+    obs[46] = v18[3];
+    obs[11] = v22[0];
+    obs[23] = v22[1];
+    obs[35] = v22[2];
+    obs[47] = v22[3];
+    valid[0] = v20[0];
+    valid[1] = v20[1];
+    valid[2] = v20[2];
+    valid[3] = v20[3];
+}
+#endif
+
+void quadgen_host_observation_history_batch(int qg_n, const double *x_meas, const double *ref, const double *e_eta, const double *first, const int *qg_stride,
+double *obs, double *valid)
+{
+    const size_t qg_s0 = (size_t)(qg_stride ? qg_stride[0] : 12);
+    const size_t qg_s1 = (size_t)(qg_stride ? qg_stride[1] : 10);
+    const size_t qg_s2 = (size_t)(qg_stride ? qg_stride[2] : 3);
+    const size_t qg_s3 = (size_t)(qg_stride ? qg_stride[3] : 1);
+    int qg_i = 0;
+#ifdef QUADGEN_HOST_VECTOR
+    const int qg_blocks = qg_n / QUADGEN_HOST_LANES;
+    int qg_b;
+#ifdef _OPENMP
+#pragma omp parallel for schedule(static) if (qg_n >= QUADGEN_HOST_OMP_MIN_BATCH)
+#endif
+    for (qg_b = 0; qg_b < qg_blocks; ++qg_b) {
+        const size_t qg_k = (size_t)qg_b * QUADGEN_HOST_LANES;
+        quadgen_host_observation_history_lanes(x_meas + qg_k * qg_s0, qg_s0, ref + qg_k * qg_s1, qg_s1, e_eta + qg_k * qg_s2, qg_s2, first + qg_k * qg_s3, qg_s3, obs + qg_k * 12u, valid + qg_k * 1u);
+    }
+    qg_i = qg_blocks * QUADGEN_HOST_LANES;
+    if (qg_i < qg_n) { /* the last n % LANES vehicles: through the same kernel, padded */
+        double qg_in0[QUADGEN_HOST_LANES * 12];
+        double qg_in1[QUADGEN_HOST_LANES * 10];
+        double qg_in2[QUADGEN_HOST_LANES * 3];
+        double qg_in3[QUADGEN_HOST_LANES * 1];
+        double qg_out0[QUADGEN_HOST_LANES * 12];
+        double qg_out1[QUADGEN_HOST_LANES * 1];
+        int qg_l, qg_j;
+        for (qg_l = 0; qg_l < QUADGEN_HOST_LANES; ++qg_l) {
+            const size_t qg_k = (size_t)(qg_i + qg_l < qg_n ? qg_i + qg_l : qg_n - 1);
+            for (qg_j = 0; qg_j < 12; ++qg_j) {
+                qg_in0[qg_l * 12 + qg_j] = x_meas[qg_k * qg_s0 + (size_t)qg_j];
+            }
+            for (qg_j = 0; qg_j < 10; ++qg_j) {
+                qg_in1[qg_l * 10 + qg_j] = ref[qg_k * qg_s1 + (size_t)qg_j];
+            }
+            for (qg_j = 0; qg_j < 3; ++qg_j) {
+                qg_in2[qg_l * 3 + qg_j] = e_eta[qg_k * qg_s2 + (size_t)qg_j];
+            }
+            for (qg_j = 0; qg_j < 1; ++qg_j) {
+                qg_in3[qg_l * 1 + qg_j] = first[qg_k * qg_s3 + (size_t)qg_j];
+            }
+        }
+        quadgen_host_observation_history_lanes(qg_in0, 12u, qg_in1, 10u, qg_in2, 3u, qg_in3, 1u, qg_out0, qg_out1);
+        for (qg_l = 0; qg_i + qg_l < qg_n; ++qg_l) {
+            const size_t qg_k = (size_t)(qg_i + qg_l);
+            for (qg_j = 0; qg_j < 12; ++qg_j) {
+                obs[qg_k * 12u + (size_t)qg_j] = qg_out0[qg_l * 12 + qg_j];
+            }
+            for (qg_j = 0; qg_j < 1; ++qg_j) {
+                valid[qg_k * 1u + (size_t)qg_j] = qg_out1[qg_l * 1 + qg_j];
+            }
+        }
+    }
+    qg_i = qg_n;
+#else
+#ifdef _OPENMP
+#pragma omp parallel for schedule(static) if (qg_n >= QUADGEN_HOST_OMP_MIN_BATCH)
+#endif
+    for (qg_i = 0; qg_i < qg_n; ++qg_i) {
+        const size_t qg_k = (size_t)qg_i;
+        quadgen_host_observation_history(x_meas + qg_k * qg_s0, ref + qg_k * qg_s1, e_eta + qg_k * qg_s2, first + qg_k * qg_s3, obs + qg_k * 12u, valid + qg_k * 1u);
+    }
+    qg_i = qg_n;
+#endif
+    for (; qg_i < qg_n; ++qg_i) {
+        const size_t qg_k = (size_t)qg_i;
+        quadgen_host_observation_history(x_meas + qg_k * qg_s0, ref + qg_k * qg_s1, e_eta + qg_k * qg_s2, first + qg_k * qg_s3, obs + qg_k * 12u, valid + qg_k * 1u);
+    }
+}
+
+void quadgen_host_observation_memory(const double *memory, const double *obs, const double *valid, const double *first, double *obs_out, double *memory_next)
+{
+    double w0, w1, w2, w3, w4;
+    int b0, b1, b2, b3;
+
+    b0 = 0.5 < first[0];
+    w0 = b0 ? obs[9] : 0.0;
+    b1 = !(b0);
+    b2 = 0.5 < valid[0];
+    w1 = obs[9] - memory[0];
+    w1 = 0.024690087971667385 * w1;
+    w1 = memory[0] + w1;
+    w1 = b2 ? w1 : 0.0;
+    b3 = !(b2);
+    w2 = b3 ? memory[0] : 0.0;
+    w2 = w1 + w2;
+    w2 = b1 ? w2 : 0.0;
+    w2 = w0 + w2;
+    w0 = b0 ? obs[10] : 0.0;
+    w1 = obs[10] - memory[1];
+    w1 = 0.024690087971667385 * w1;
+    w1 = memory[1] + w1;
+    w1 = b2 ? w1 : 0.0;
+    w3 = b3 ? memory[1] : 0.0;
+    w3 = w1 + w3;
+    w3 = b1 ? w3 : 0.0;
+    w3 = w0 + w3;
+    w0 = b0 ? obs[11] : 0.0;
+    w1 = obs[11] - memory[2];
+    w1 = 0.024690087971667385 * w1;
+    w1 = memory[2] + w1;
+    w1 = b2 ? w1 : 0.0;
+    w4 = b3 ? memory[2] : 0.0;
+    w4 = w1 + w4;
+    w4 = b1 ? w4 : 0.0;
+    w4 = w0 + w4;
+
+    obs_out[0] = obs[0];
+    obs_out[1] = obs[1];
+    obs_out[2] = obs[2];
+    obs_out[3] = obs[3];
+    obs_out[4] = obs[4];
+    obs_out[5] = obs[5];
+    obs_out[6] = obs[6];
+    obs_out[7] = obs[7];
+    obs_out[8] = obs[8];
+    obs_out[9] = w2;
+    obs_out[10] = w3;
+    obs_out[11] = w4;
+    memory_next[0] = w2;
+    memory_next[1] = w3;
+    memory_next[2] = w4;
+}
+
+#ifdef QUADGEN_HOST_VECTOR
+static void quadgen_host_observation_memory_lanes(const double *memory, size_t qg_s0, const double *obs, size_t qg_s1, const double *valid, size_t qg_s2, const double *first, size_t qg_s3, double *obs_out, double *memory_next)
+{
+    quadgen_v v0, v1, v2, v3, v4, v5, v6, v7;
+    const quadgen_v i0_0 = (quadgen_v){memory[0], memory[1u * qg_s0 + 0u], memory[2u * qg_s0 + 0u], memory[3u * qg_s0 + 0u]};
+    const quadgen_v i0_1 = (quadgen_v){memory[1], memory[1u * qg_s0 + 1u], memory[2u * qg_s0 + 1u], memory[3u * qg_s0 + 1u]};
+    const quadgen_v i0_2 = (quadgen_v){memory[2], memory[1u * qg_s0 + 2u], memory[2u * qg_s0 + 2u], memory[3u * qg_s0 + 2u]};
+    const quadgen_v i1_0 = (quadgen_v){obs[0], obs[1u * qg_s1 + 0u], obs[2u * qg_s1 + 0u], obs[3u * qg_s1 + 0u]};
+    const quadgen_v i1_1 = (quadgen_v){obs[1], obs[1u * qg_s1 + 1u], obs[2u * qg_s1 + 1u], obs[3u * qg_s1 + 1u]};
+    const quadgen_v i1_2 = (quadgen_v){obs[2], obs[1u * qg_s1 + 2u], obs[2u * qg_s1 + 2u], obs[3u * qg_s1 + 2u]};
+    const quadgen_v i1_3 = (quadgen_v){obs[3], obs[1u * qg_s1 + 3u], obs[2u * qg_s1 + 3u], obs[3u * qg_s1 + 3u]};
+    const quadgen_v i1_4 = (quadgen_v){obs[4], obs[1u * qg_s1 + 4u], obs[2u * qg_s1 + 4u], obs[3u * qg_s1 + 4u]};
+    const quadgen_v i1_5 = (quadgen_v){obs[5], obs[1u * qg_s1 + 5u], obs[2u * qg_s1 + 5u], obs[3u * qg_s1 + 5u]};
+    const quadgen_v i1_6 = (quadgen_v){obs[6], obs[1u * qg_s1 + 6u], obs[2u * qg_s1 + 6u], obs[3u * qg_s1 + 6u]};
+    const quadgen_v i1_7 = (quadgen_v){obs[7], obs[1u * qg_s1 + 7u], obs[2u * qg_s1 + 7u], obs[3u * qg_s1 + 7u]};
+    const quadgen_v i1_8 = (quadgen_v){obs[8], obs[1u * qg_s1 + 8u], obs[2u * qg_s1 + 8u], obs[3u * qg_s1 + 8u]};
+    const quadgen_v i1_9 = (quadgen_v){obs[9], obs[1u * qg_s1 + 9u], obs[2u * qg_s1 + 9u], obs[3u * qg_s1 + 9u]};
+    const quadgen_v i1_10 = (quadgen_v){obs[10], obs[1u * qg_s1 + 10u], obs[2u * qg_s1 + 10u], obs[3u * qg_s1 + 10u]};
+    const quadgen_v i1_11 = (quadgen_v){obs[11], obs[1u * qg_s1 + 11u], obs[2u * qg_s1 + 11u], obs[3u * qg_s1 + 11u]};
+    const quadgen_v i2_0 = (quadgen_v){valid[0], valid[1u * qg_s2 + 0u], valid[2u * qg_s2 + 0u], valid[3u * qg_s2 + 0u]};
+    const quadgen_v i3_0 = (quadgen_v){first[0], first[1u * qg_s3 + 0u], first[2u * qg_s3 + 0u], first[3u * qg_s3 + 0u]};
+
+    v0 = (quadgen_v)((QUADGEN_V(0.5) < i3_0) & QUADGEN_ONE_BITS);
+    v1 = (quadgen_v)((v0 != QUADGEN_V(0.0)) & (quadgen_m)i1_9);
+    v2 = (quadgen_v)((v0 == QUADGEN_V(0.0)) & QUADGEN_ONE_BITS);
+    v3 = (quadgen_v)((QUADGEN_V(0.5) < i2_0) & QUADGEN_ONE_BITS);
+    v4 = i1_9 - i0_0;
+    v4 = QUADGEN_V(0.024690087971667385) * v4;
+    v4 = i0_0 + v4;
+    v4 = (quadgen_v)((v3 != QUADGEN_V(0.0)) & (quadgen_m)v4);
+    v5 = (quadgen_v)((v3 == QUADGEN_V(0.0)) & QUADGEN_ONE_BITS);
+    v6 = (quadgen_v)((v5 != QUADGEN_V(0.0)) & (quadgen_m)i0_0);
+    v6 = v4 + v6;
+    v6 = (quadgen_v)((v2 != QUADGEN_V(0.0)) & (quadgen_m)v6);
+    v6 = v1 + v6;
+    v1 = (quadgen_v)((v0 != QUADGEN_V(0.0)) & (quadgen_m)i1_10);
+    v4 = i1_10 - i0_1;
+    v4 = QUADGEN_V(0.024690087971667385) * v4;
+    v4 = i0_1 + v4;
+    v4 = (quadgen_v)((v3 != QUADGEN_V(0.0)) & (quadgen_m)v4);
+    v7 = (quadgen_v)((v5 != QUADGEN_V(0.0)) & (quadgen_m)i0_1);
+    v7 = v4 + v7;
+    v7 = (quadgen_v)((v2 != QUADGEN_V(0.0)) & (quadgen_m)v7);
+    v7 = v1 + v7;
+    v0 = (quadgen_v)((v0 != QUADGEN_V(0.0)) & (quadgen_m)i1_11);
+    v1 = i1_11 - i0_2;
+    v1 = QUADGEN_V(0.024690087971667385) * v1;
+    v1 = i0_2 + v1;
+    v1 = (quadgen_v)((v3 != QUADGEN_V(0.0)) & (quadgen_m)v1);
+    v5 = (quadgen_v)((v5 != QUADGEN_V(0.0)) & (quadgen_m)i0_2);
+    v5 = v1 + v5;
+    v5 = (quadgen_v)((v2 != QUADGEN_V(0.0)) & (quadgen_m)v5);
+    v5 = v0 + v5;
+
+    obs_out[0] = i1_0[0];
+    obs_out[12] = i1_0[1];
+    obs_out[24] = i1_0[2];
+    obs_out[36] = i1_0[3];
+    obs_out[1] = i1_1[0];
+    obs_out[13] = i1_1[1];
+    obs_out[25] = i1_1[2];
+    obs_out[37] = i1_1[3];
+    obs_out[2] = i1_2[0];
+    obs_out[14] = i1_2[1];
+    obs_out[26] = i1_2[2];
+    obs_out[38] = i1_2[3];
+    obs_out[3] = i1_3[0];
+    obs_out[15] = i1_3[1];
+    obs_out[27] = i1_3[2];
+    obs_out[39] = i1_3[3];
+    obs_out[4] = i1_4[0];
+    obs_out[16] = i1_4[1];
+    obs_out[28] = i1_4[2];
+    obs_out[40] = i1_4[3];
+    obs_out[5] = i1_5[0];
+    obs_out[17] = i1_5[1];
+    obs_out[29] = i1_5[2];
+    obs_out[41] = i1_5[3];
+    obs_out[6] = i1_6[0];
+    obs_out[18] = i1_6[1];
+    obs_out[30] = i1_6[2];
+    obs_out[42] = i1_6[3];
+    obs_out[7] = i1_7[0];
+    obs_out[19] = i1_7[1];
+    obs_out[31] = i1_7[2];
+    obs_out[43] = i1_7[3];
+    obs_out[8] = i1_8[0];
+    obs_out[20] = i1_8[1];
+    obs_out[32] = i1_8[2];
+    obs_out[44] = i1_8[3];
+    obs_out[9] = v6[0];
+    obs_out[21] = v6[1];
+    obs_out[33] = v6[2];
+    obs_out[45] = v6[3];
+    obs_out[10] = v7[0];
+    obs_out[22] = v7[1];
+    obs_out[34] = v7[2];
+    obs_out[46] = v7[3];
+    obs_out[11] = v5[0];
+    obs_out[23] = v5[1];
+    obs_out[35] = v5[2];
+    obs_out[47] = v5[3];
+    memory_next[0] = v6[0];
+    memory_next[3] = v6[1];
+    memory_next[6] = v6[2];
+    memory_next[9] = v6[3];
+    memory_next[1] = v7[0];
+    memory_next[4] = v7[1];
+    memory_next[7] = v7[2];
+    memory_next[10] = v7[3];
+    memory_next[2] = v5[0];
+    memory_next[5] = v5[1];
+    memory_next[8] = v5[2];
+    memory_next[11] = v5[3];
+}
+#endif
+
+void quadgen_host_observation_memory_batch(int qg_n, const double *memory, const double *obs, const double *valid, const double *first, const int *qg_stride,
+double *obs_out, double *memory_next)
+{
+    const size_t qg_s0 = (size_t)(qg_stride ? qg_stride[0] : 3);
+    const size_t qg_s1 = (size_t)(qg_stride ? qg_stride[1] : 12);
+    const size_t qg_s2 = (size_t)(qg_stride ? qg_stride[2] : 1);
+    const size_t qg_s3 = (size_t)(qg_stride ? qg_stride[3] : 1);
+    int qg_i = 0;
+#ifdef QUADGEN_HOST_VECTOR
+    const int qg_blocks = qg_n / QUADGEN_HOST_LANES;
+    int qg_b;
+#ifdef _OPENMP
+#pragma omp parallel for schedule(static) if (qg_n >= QUADGEN_HOST_OMP_MIN_BATCH)
+#endif
+    for (qg_b = 0; qg_b < qg_blocks; ++qg_b) {
+        const size_t qg_k = (size_t)qg_b * QUADGEN_HOST_LANES;
+        quadgen_host_observation_memory_lanes(memory + qg_k * qg_s0, qg_s0, obs + qg_k * qg_s1, qg_s1, valid + qg_k * qg_s2, qg_s2, first + qg_k * qg_s3, qg_s3, obs_out + qg_k * 12u, memory_next + qg_k * 3u);
+    }
+    qg_i = qg_blocks * QUADGEN_HOST_LANES;
+    if (qg_i < qg_n) { /* the last n % LANES vehicles: through the same kernel, padded */
+        double qg_in0[QUADGEN_HOST_LANES * 3];
+        double qg_in1[QUADGEN_HOST_LANES * 12];
+        double qg_in2[QUADGEN_HOST_LANES * 1];
+        double qg_in3[QUADGEN_HOST_LANES * 1];
+        double qg_out0[QUADGEN_HOST_LANES * 12];
+        double qg_out1[QUADGEN_HOST_LANES * 3];
+        int qg_l, qg_j;
+        for (qg_l = 0; qg_l < QUADGEN_HOST_LANES; ++qg_l) {
+            const size_t qg_k = (size_t)(qg_i + qg_l < qg_n ? qg_i + qg_l : qg_n - 1);
+            for (qg_j = 0; qg_j < 3; ++qg_j) {
+                qg_in0[qg_l * 3 + qg_j] = memory[qg_k * qg_s0 + (size_t)qg_j];
+            }
+            for (qg_j = 0; qg_j < 12; ++qg_j) {
+                qg_in1[qg_l * 12 + qg_j] = obs[qg_k * qg_s1 + (size_t)qg_j];
+            }
+            for (qg_j = 0; qg_j < 1; ++qg_j) {
+                qg_in2[qg_l * 1 + qg_j] = valid[qg_k * qg_s2 + (size_t)qg_j];
+            }
+            for (qg_j = 0; qg_j < 1; ++qg_j) {
+                qg_in3[qg_l * 1 + qg_j] = first[qg_k * qg_s3 + (size_t)qg_j];
+            }
+        }
+        quadgen_host_observation_memory_lanes(qg_in0, 3u, qg_in1, 12u, qg_in2, 1u, qg_in3, 1u, qg_out0, qg_out1);
+        for (qg_l = 0; qg_i + qg_l < qg_n; ++qg_l) {
+            const size_t qg_k = (size_t)(qg_i + qg_l);
+            for (qg_j = 0; qg_j < 12; ++qg_j) {
+                obs_out[qg_k * 12u + (size_t)qg_j] = qg_out0[qg_l * 12 + qg_j];
+            }
+            for (qg_j = 0; qg_j < 3; ++qg_j) {
+                memory_next[qg_k * 3u + (size_t)qg_j] = qg_out1[qg_l * 3 + qg_j];
+            }
+        }
+    }
+    qg_i = qg_n;
+#else
+#ifdef _OPENMP
+#pragma omp parallel for schedule(static) if (qg_n >= QUADGEN_HOST_OMP_MIN_BATCH)
+#endif
+    for (qg_i = 0; qg_i < qg_n; ++qg_i) {
+        const size_t qg_k = (size_t)qg_i;
+        quadgen_host_observation_memory(memory + qg_k * qg_s0, obs + qg_k * qg_s1, valid + qg_k * qg_s2, first + qg_k * qg_s3, obs_out + qg_k * 12u, memory_next + qg_k * 3u);
+    }
+    qg_i = qg_n;
+#endif
+    for (; qg_i < qg_n; ++qg_i) {
+        const size_t qg_k = (size_t)qg_i;
+        quadgen_host_observation_memory(memory + qg_k * qg_s0, obs + qg_k * qg_s1, valid + qg_k * qg_s2, first + qg_k * qg_s3, obs_out + qg_k * 12u, memory_next + qg_k * 3u);
+    }
+}
+
 void quadgen_host_motor_rate(const double *T, const double *T_cmd, const double *motor_tau_s, double *T_dot)
 {
     double w0, w1, w2, w3;

@@ -112,6 +112,16 @@ void quadgen_host_observation_tracking(const double *x_meas, const double *ref, 
 void quadgen_host_observation_tracking_batch(int qg_n, const double *x_meas, const double *ref, const double *e_eta, const double *first, const int *qg_stride,
 double *obs, double *valid);
 
+/* observation_history(x_meas[12], ref[10], e_eta[3], first[1]) -> obs[12], valid[1] */
+void quadgen_host_observation_history(const double *x_meas, const double *ref, const double *e_eta, const double *first, double *obs, double *valid);
+void quadgen_host_observation_history_batch(int qg_n, const double *x_meas, const double *ref, const double *e_eta, const double *first, const int *qg_stride,
+double *obs, double *valid);
+
+/* observation_memory(memory[3], obs[12], valid[1], first[1]) -> obs_out[12], memory_next[3] */
+void quadgen_host_observation_memory(const double *memory, const double *obs, const double *valid, const double *first, double *obs_out, double *memory_next);
+void quadgen_host_observation_memory_batch(int qg_n, const double *memory, const double *obs, const double *valid, const double *first, const int *qg_stride,
+double *obs_out, double *memory_next);
+
 /* motor_rate(T[4], T_cmd[4], motor_tau_s[1]) -> T_dot[4] */
 void quadgen_host_motor_rate(const double *T, const double *T_cmd, const double *motor_tau_s, double *T_dot);
 void quadgen_host_motor_rate_batch(int qg_n, const double *T, const double *T_cmd, const double *motor_tau_s, const int *qg_stride,

@@ -129,6 +129,8 @@ class BatchedFlight:
         #: A condition that changes during the flight (quadgen/sim/conditions/changes.py), None: none.
         self.changes: changes_mod.Condition | None = None
         self._draw: changes_mod.ChangeDraw | None = None
+        #: The observation's memory of each vehicle (a kind of layout.MEMORY_KINDS; :meth:`_remember`).
+        self.memory = np.zeros((num_envs, layout.N_MEMORY))
         self._applied: dict[str, np.ndarray] = {}
 
     # ------------------------------------------------------------------ plant and references
@@ -252,6 +254,7 @@ class BatchedFlight:
         self.ctrl[:, 0:2] = self.backend.call("outer_filter_rest", self.x + self._next_noise(),
                                               np.tile(self.manual_gains, (n, 1)))[0]
         noise = np.zeros((n, layout.N_STATE))
+        self.memory = np.zeros((n, layout.N_MEMORY))
         return self._result(noise, np.zeros((n, layout.N_AUX)), np.zeros(n), np.tile(self.hover, (n, 4)))
 
     @property
@@ -359,7 +362,10 @@ class BatchedFlight:
         ref, ref_vs = loop.reference_row(self.k)
         view.observe_step(view.kind(self.observation), addresses[3], self._next_noise(), noise_last, ref, ref_vs,
                           aux, addresses)
-        return AgentStepResult(*out)
+        result = AgentStepResult(*out)
+        if self.observation in layout.MEMORY_KINDS:
+            self._remember(result.obs, result.obs_f32, np.ones((self.num_envs, 1)), first=False)
+        return result
 
     def _c_loop(self) -> CFlightLoop | None:
         """The generated flight loop for this flight, None where the loop in Python flies it."""
@@ -403,9 +409,24 @@ class BatchedFlight:
         # Each observation is measured at the start of the next step, with that step's noise.
         v = view.observe(view.kind(self.observation), 0.0, rec.x, self._next_noises, rec.noise, self.ref_table[ks],
                          rec.aux)
+        if self.observation in layout.MEMORY_KINDS:    # the memory, one agent step after the other
+            valid = np.ones((self.num_envs, 1))
+            for r in range(count):
+                self._remember(v["obs"][r], v["obs_f32"][r], valid, first=False)
         return [AgentStepResult(obs=v["obs"][r], e_eta=v["e_eta"][r], err_norm=v["err_norm"][r], x=rec.x[r],
                                 ref=v["ref"][r], saturated=rec.sat[r], thrust=rec.thrust[r], reward=v["reward"][r],
                                 obs_f32=v["obs_f32"][r], diverged=v["diverged"][r]) for r in range(count)]
+
+    def _remember(self, obs: np.ndarray, obs_f32: np.ndarray, valid: np.ndarray, first: bool) -> None:
+        """The observation's memory (an observation kind of layout.MEMORY_KINDS; the registry's
+        ``observation_memory``, as the autopilot applies it): ``obs`` (N, 12), as the kind's observation
+        function gave it, and its float32 copy become what the agent sees, the memory one step on.  The
+        simulator's measurements stay within their envelope until a flight diverges, so the C paths pass
+        ``valid`` 1."""
+        flag = np.full((self.num_envs, 1), 1.0 if first else 0.0)
+        obs_out, self.memory = self._call("observation_memory", self.memory, obs, valid, flag)
+        obs[...] = obs_out
+        obs_f32[...] = np.where(np.isfinite(obs_out), obs_out, 0.0)
 
     # ------------------------------------------------------------------ observation
     def _call(self, fn: str, *args: np.ndarray) -> tuple[np.ndarray, ...]:
@@ -433,18 +454,21 @@ class BatchedFlight:
             noise = now
         first = np.full((self.num_envs, 1), 1.0 if self.k == 0 else 0.0)
         # The generated observation (quadgen/model/observation.py), as the autopilot computes it.
-        obs = self._call(f"observation_{self.observation}", meas, ref, aux[:, _E_ETA], first)[0]
+        obs, valid = self._call(f"observation_{self.observation}", meas, ref, aux[:, _E_ETA], first)
         i_e = layout.OBSERVATIONS[self.observation].index("e_phi")
-        e_eta_meas = obs[:, i_e:i_e + 3]
+        e_eta_meas = obs[:, i_e:i_e + 3].copy()
         # The controller's error uses the measured attitude; the reported error uses the true one.
         e_true = e_eta_meas + noise[:, _ETA]
         e_true[:, 2] = self._call("wrap_angle", e_true[:, 2:3])[0][:, 0]
         err = np.linalg.norm(e_true, axis=1)
         x = self.x.copy()
-        return AgentStepResult(obs=obs, e_eta=e_eta_meas.copy(), err_norm=err, x=x, ref=ref, saturated=sat,
+        obs_f32 = np.nan_to_num(obs, nan=0.0, posinf=0.0, neginf=0.0).astype(np.float32)
+        if self.observation in layout.MEMORY_KINDS:
+            obs = np.array(obs)
+            self._remember(obs, obs_f32, valid, first=self.k == 0)
+        return AgentStepResult(obs=obs, e_eta=e_eta_meas, err_norm=err, x=x, ref=ref, saturated=sat,
                                thrust=thrust, reward=self.backend.reward(err[:, None]).ravel(),  # eq (26), generated
-                               obs_f32=np.nan_to_num(obs, nan=0.0, posinf=0.0, neginf=0.0).astype(np.float32),
-                               diverged=~np.isfinite(err) | ~np.all(np.isfinite(x), axis=1))
+                               obs_f32=obs_f32, diverged=~np.isfinite(err) | ~np.all(np.isfinite(x), axis=1))
 
 
 def mismatch_backend(backend: Any, plant: PlantSpec | None) -> Any:
