@@ -23,8 +23,8 @@ For each vehicle below (SIH parameters: the truth, used to fly and to score, nev
 
 Each step's output is kept under bench/results/vehicle_pipeline_runs/<vehicle>/ (the flights' working
 folders and ULogs under ``--scratch``) and a step whose output is there is not done again (resumable).
-``pipeline_wall_s`` is quadgen's pipeline (the identification flight and ``quadgen vehicle fit``
-with the agent and the SITL build), ``bench_wall_s`` every step with the comparison flights (None where
+``pipeline_wall_s`` is quadgen's pipeline (the identification flight and every stage of ``quadgen
+vehicle fit --static --agent --px4``, each counted once), ``bench_wall_s`` every step with the comparison flights (None where
 a kept step's time is not known: :data:`TIMES` keeps each step's time from when it ran).
 """
 
@@ -76,8 +76,10 @@ MISSIONS = ("square", "circle")
 RECORD_NAMES = {"manual": "quadgen_static", "agent": "quadgen_agent", DEPLOYED: "quadgen_shipped_gains"}
 #: The stage of stock's own tuning (PX4's autotune), a comparison.
 AUTOTUNE_STAGE = "autotune: stock PX4's mc_autotune_attitude_control in SIH"
-#: The stages of quadgen's pipeline proper, from the flight that makes the log to the files that fly
-#: the vehicle (``pipeline_wall_s``); the comparison flights and stock's autotune are ``bench_wall_s``.
+#: The bench's steps of quadgen's pipeline proper, from the flight that makes the log to the files that
+#: fly the vehicle; ``pipeline_wall_s`` is the flight's time and each stage's of the vehicle folder's
+#: pipeline.json (``pipeline_stages``); every step with the comparison flights and stock's autotune is
+#: ``bench_wall_s``.
 AGENT_STAGE = ("quadgen vehicle fit --static --agent --px4: the static optimum of every gain, the agent trained "
                "around it, exported, built into SITL")
 PIPELINE_STAGES = ("identification flight (stock PX4, SIH)", "quadgen vehicle fit", AGENT_STAGE)
@@ -200,10 +202,14 @@ def one_vehicle(px4: str, name: str, lag: float, sih: dict[str, float], runs: in
             r["gains"] = RECORD_NAMES.get(r["gains"], r["gains"])
             why = sim_start_failure(r)        # lost to the harness (a starved stream), not flown: not counted
             all_runs.append(r | {"mission_name": mission} | ({"discarded": why} if why else {}))
-    ours = [s["wall_s"] for s in stages if s["name"] in PIPELINE_STAGES]    # log to firmware (None: not known)
+    # quadgen's pipeline, stage by stage as the vehicle folder's pipeline.json keeps each one's time
+    # (a stage kept by a later call counted once, from when it ran), after the flight that made the log
+    fit_stages = [{"name": f"quadgen vehicle fit: {k}", "wall_s": v["wall_s"]}
+                  for k, v in json.loads((fit_dir / "pipeline.json").read_text())["stages"].items()]
+    ours = [s["wall_s"] for s in stages if s["name"] == PIPELINE_STAGES[0]] + [s["wall_s"] for s in fit_stages]
     every = [s["wall_s"] for s in stages]
     return {"name": name, "sih": {**sih, "SIH_T_TAU": lag}, "identified": unc, "identified_error_pct": err,
-               "margins_met": fit_code == 0, "stages": stages,
+               "margins_met": fit_code == 0, "stages": stages, "pipeline_stages": [stages[0], *fit_stages],
                "pipeline_wall_s": None if None in ours else round(sum(ours), 1),
                "bench_wall_s": None if None in every else round(sum(every), 1),
                "autotune": {k: autotune.get(k) for k in ("converged_runs", "gains", "summary")}
