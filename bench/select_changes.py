@@ -13,7 +13,7 @@ Rule: the checkpoint with the best mean change among those whose worst cell is a
 percent worse than the static set; if none is, the one with the best worst cell.  Writes
 bench/results/NAME.json with every checkpoint's figures and the choice.
 
-    .venv/bin/python bench/select_changes.py RUN_DIR [--every 4] [--seeds 4] [--name select_changes]
+    .venv/bin/python bench/select_changes.py RUN_DIR|CHECKPOINT [--every 4] [--seeds 4] [--name select_changes]
 """
 
 from __future__ import annotations
@@ -53,14 +53,14 @@ def choose(rows: list[dict], margin_pct: float) -> dict:
 
 def main() -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    p.add_argument("run", type=Path, help="run folder holding ckpt_*.pt")
+    p.add_argument("run", type=Path, help="run folder holding ckpt_*.pt, or one checkpoint (e.g. the shipped agent)")
     p.add_argument("--every", type=int, default=4, help="fly every K-th checkpoint (the last always)")
     p.add_argument("--seeds", type=int, default=4, help="selection seeds per cell (default 4)")
     p.add_argument("--margin", type=float, default=0.5, help="worst cell at most this many %% worse than static")
     p.add_argument("--name", default="select_changes", help="results name: bench/results/NAME.json")
     args = p.parse_args()
     name = check_name(args.name + ".json")
-    ckpts = sorted(args.run.glob("ckpt_*.pt"))
+    ckpts = [args.run] if args.run.is_file() else sorted(args.run.glob("ckpt_*.pt"))
     if not ckpts or args.every < 1 or args.seeds < 1:
         print(f"select_changes: no ckpt_*.pt in {args.run}, or --every/--seeds below 1", file=sys.stderr)
         return 2

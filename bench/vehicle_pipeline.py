@@ -24,8 +24,9 @@ For each vehicle below (SIH parameters: the truth, used to fly and to score, nev
 Each step's output is kept under bench/results/vehicle_pipeline_runs/<vehicle>/ (the flights' working
 folders and ULogs under ``--scratch``) and a step whose output is there is not done again (resumable).
 ``pipeline_wall_s`` is quadgen's pipeline (the identification flight and every stage of ``quadgen
-vehicle fit --static --agent --px4``, each counted once), ``bench_wall_s`` every step with the comparison flights (None where
-a kept step's time is not known: :data:`TIMES` keeps each step's time from when it ran).
+vehicle fit --static --agent --px4``, each counted once), ``bench_wall_s`` every step with the
+comparison flights (None where a kept step's time is not known: :data:`TIMES` keeps each step's time
+from when it ran).
 """
 
 from __future__ import annotations
@@ -48,7 +49,6 @@ from quadgen.px4 import ulog_metrics as um
 from quadgen.px4.cells import cells
 from quadgen.px4.matrix_run import sim_start_failure
 from quadgen.px4.record import with_ratios
-from quadgen.vehicle.stages import STATIC_FILE
 
 RESULTS = Path(__file__).resolve().parent / "results"
 ROOT = RESULTS.parent.parent
@@ -187,7 +187,9 @@ def one_vehicle(px4: str, name: str, lag: float, sih: dict[str, float], runs: in
                                 mission, "--repeat", str(runs), *params_arg, "--out", str(res_at)], "px4", stages,
                  f"{mission}: stock with PX4's autotuned gains, {runs} runs")
             flown += json.loads(res_at.read_text())["runs"]
-        optimum = ["--params", str(fit_dir / STATIC_FILE), "--keep", str(logs)]
+        # the vehicle folder says what it deploys (pipeline.json "deploy"): the static optimum's parameters
+        deployed = json.loads((fit_dir / "pipeline.json").read_text())["deploy"]
+        optimum = ["--params", str(fit_dir / deployed["params"]), "--keep", str(logs)]
         res_st = work / f"{mission}_static.json"
         step(work, res_st, [*common, "--gains", "manual", "--mission", mission, "--repeat", str(runs), *optimum,
                             "--out", str(res_st)], "px4", stages,
@@ -207,7 +209,7 @@ def one_vehicle(px4: str, name: str, lag: float, sih: dict[str, float], runs: in
     fit_stages = [{"name": f"quadgen vehicle fit: {k}", "wall_s": v["wall_s"]}
                   for k, v in json.loads((fit_dir / "pipeline.json").read_text())["stages"].items()]
     ours = [s["wall_s"] for s in stages if s["name"] == PIPELINE_STAGES[0]] + [s["wall_s"] for s in fit_stages]
-    every = [s["wall_s"] for s in stages]
+    every = ours + [s["wall_s"] for s in stages if s["name"] not in PIPELINE_STAGES]   # and the comparison
     return {"name": name, "sih": {**sih, "SIH_T_TAU": lag}, "identified": unc, "identified_error_pct": err,
                "margins_met": fit_code == 0, "stages": stages, "pipeline_stages": [stages[0], *fit_stages],
                "pipeline_wall_s": None if None in ours else round(sum(ours), 1),

@@ -294,7 +294,8 @@ def test_controller_and_autopilot_on_cortex_m4f(firmware):
           f"{report['instr_autopilot_step']}; agent step (actor + gain law + controller) "
           f"{report['instr_autopilot_agent_step']}; flash {c['autopilot_step']['flash_bytes']} B")
     assert rc == 0 and report["pass"], c
-    assert len(_AUTOPILOT_CHECKS) == 2 * len(KINDS) and {"autopilot_step", "autopilot_agent_step"} <= set(_AUTOPILOT_CHECKS)
+    assert len(_AUTOPILOT_CHECKS) == 2 * len(KINDS)
+    assert {"autopilot_step", "autopilot_agent_step"} <= set(_AUTOPILOT_CHECKS)
     for name in ("controller_step", *_AUTOPILOT_CHECKS):  # each observation kind's autopilot on the target
         assert c[name]["passed"] and c[name]["status_match"] and c[name]["double_symbols"] == []
         assert c[name]["max_dev"] <= 1e-5

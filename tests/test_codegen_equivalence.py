@@ -78,6 +78,8 @@ def port_sample(name: str, size: int, rng: np.random.Generator, n: int, x: np.nd
         "angle": lambda: rng.uniform(-20, 20, (n, 1)),
         "e_eta": lambda: rng.uniform(-0.5, 0.5, (n, 3)), "first": lambda: (rng.uniform(0, 1, (n, 1)) < 0.2) * 1.0,
         "manual": lambda: manual * rng.uniform(0.6, 1.4, (n, layout.N_GAINS)),
+        "memory": lambda: rng.uniform(-0.5, 0.5, (n, layout.N_MEMORY)), "obs": lambda: rng.normal(0, 1, (n, 12)),
+        "valid": lambda: (rng.uniform(0, 1, (n, 1)) < 0.8) * 1.0,
     }
     out = samplers[name]()
     assert out.shape == (n, size), name

@@ -91,7 +91,7 @@ def test_squared_error_reward_option():
 
 def test_position_error_norm_of_the_true_state():
     """||r_p - p|| per vehicle; an axis with a NaN reference ("not controlled") counts 0."""
-    from quadgen.sim.scoring.metrics import position_error_norm
+    from quadgen.sim.learning.rewards import position_error_norm
 
     x = np.zeros((2, 12))
     x[:, :3] = [[1.0, 2.0, -3.0], [0.0, 0.0, 0.0]]
@@ -107,7 +107,8 @@ def test_paired_position_reward_is_of_the_position_error_against_the_reference_v
     from quadgen.rl.training_task import manual_baseline, rewarded_error
     from quadgen.sim.engine.runner import fly
     from quadgen.sim.learning.env import make_flight
-    from quadgen.sim.scoring.metrics import position_error_norm, rmse
+    from quadgen.sim.learning.rewards import position_error_norm
+    from quadgen.sim.scoring.metrics import rmse
 
     n_ref = np.array([-1.0, 0.9, 1.0, 0.9, -1.0])
     traj = _short_trajectory()

@@ -221,6 +221,8 @@ def test_fit_static_agent_chains_the_static_optimum_into_the_agent(tmp_path: Pat
     assert vehicle_main(args) in (0, 1)
     last = capsys.readouterr().out.splitlines()[-1]
     assert "ready" in last and stages.STATIC_PARAMS in last
+    deploy = json.loads((out / "pipeline.json").read_text())["deploy"]       # what the folder deploys
+    assert deploy == {"params": stages.STATIC_FILE, "qgc_params": stages.STATIC_PARAMS, "generated": "export"}
     assert [c[0] for c in calls] == ["optimize-gains", "train", "export"]
     assert all(c[c.index("--params") + 1] == str(out / stages.STATIC_FILE) for c in calls[1:])
     assert vehicle_main(args) in (0, 1) and len(calls) == 3

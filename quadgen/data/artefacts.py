@@ -6,7 +6,8 @@ folder agree and that no other module writes a shipped name by hand.
 
 - the agents: :data:`DEFAULT_AGENT`, the one agent every command flies without being given one
   (``evaluate``, ``sitl``, ``export``, the robustness matrix) and whose actor ``make codegen`` bakes
-  into generated/c, and :data:`OUTDOOR_AGENT`, an extra flown only when its path is given; each is a
+  into generated/c, and the extras :data:`OUTDOOR_AGENT` and :data:`CHANGES_AGENT`, flown only when their
+  path is given; each is a
   sealed checkpoint with its training envelope beside it (:data:`ENVELOPE_SUFFIX`), and the default
   agent's actor weights are there too (:data:`WEIGHTS_SUFFIX`, what codegen reads without torch);
 - the static-optimum gain sets ``static_<name>.toml`` (:func:`static_set`): per scenario, and
@@ -22,7 +23,7 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Final
 
-__all__ = ["CONDITIONS", "CONTROLLERS", "DATA_DIR", "DEFAULT_AGENT", "DEFAULT_PARAMS", "DEFAULT_TRAIN",
+__all__ = ["CHANGES_AGENT", "CONDITIONS", "CONTROLLERS", "DATA_DIR", "DEFAULT_AGENT", "DEFAULT_PARAMS", "DEFAULT_TRAIN",
            "ENVELOPE_SUFFIX", "FOLDERS", "GAINS_PX4", "OUTDOOR_AGENT", "PX4_FAULTS", "PX4_MATRIX", "SCENARIOS",
            "SHIPPED", "STATIC_SETS", "WEIGHTS_SUFFIX", "shipped_path", "shown", "static_set"]
 
@@ -35,6 +36,7 @@ WEIGHTS_SUFFIX: Final = ".actor.json"
 
 DEFAULT_AGENT: Final = "default_agent.pt"
 OUTDOOR_AGENT: Final = "agent_outdoor.pt"
+CHANGES_AGENT: Final = "agent_changes.pt"
 DEFAULT_PARAMS: Final = "default_params.toml"
 DEFAULT_TRAIN: Final = "default_train.toml"
 GAINS_PX4: Final = "gains_px4.toml"
@@ -57,6 +59,9 @@ SHIPPED: Final[dict[str, str]] = {
     DEFAULT_AGENT + WEIGHTS_SUFFIX: "the default agent's actor weights, what codegen bakes into generated/c",
     OUTDOOR_AGENT: "the agent trained outdoors (an extra, flown when its path is given)",
     OUTDOOR_AGENT + ENVELOPE_SUFFIX: "its training envelope",
+    CHANGES_AGENT: "the agent trained on conditions that change in flight, with the history observation (an "
+                   "extra, flown when its path is given; docs/adaptation.md)",
+    CHANGES_AGENT + ENVELOPE_SUFFIX: "its training envelope",
     **{static_set(name): f"static-optimum gains ({name})" for name in STATIC_SETS},
     DEFAULT_PARAMS: "the paper's vehicle, controller and task (every parameter file overrides a subset)",
     DEFAULT_TRAIN: "the training defaults (DDPG, table 5)",

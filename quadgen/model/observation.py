@@ -31,6 +31,7 @@ Rules shared by both kinds (the controller's, model/envelope.py):
 
 from __future__ import annotations
 
+import math
 from typing import Final
 
 import casadi as ca
@@ -107,8 +108,6 @@ MEMORY_TAU_S: Final[float] = 2.0
 
 def memory_weight(period_s: float) -> float:
     """The weight of each new agent step's input in the memory, 1 - exp(-Ts / MEMORY_TAU_S)."""
-    import math
-
     return 1.0 - math.exp(-period_s / MEMORY_TAU_S)
 
 

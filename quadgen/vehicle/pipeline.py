@@ -46,8 +46,10 @@ def done(state: dict[str, Any], folder: Path, name: str) -> bool:
     return bool(rec) and all((folder / f).is_file() for f in rec.get("outputs", []))
 
 
-def run_pipeline(folder: Path, stages: list[Stage], say: Callable[[str], None] = print) -> dict[str, Any]:
-    """Run the stages not done yet, in order; the state written after each one."""
+def run_pipeline(folder: Path, stages: list[Stage], say: Callable[[str], None] = print,
+                 deploy: dict[str, str] | None = None) -> dict[str, Any]:
+    """Run the stages not done yet, in order; the state written after each one.  ``deploy``: what the
+    folder's result is (e.g. the parameter files to fly), recorded in the state at the end."""
     folder.mkdir(parents=True, exist_ok=True)
     state = load_state(folder)
     redo = False
@@ -66,5 +68,7 @@ def run_pipeline(folder: Path, stages: list[Stage], say: Callable[[str], None] =
         write_text(folder / STATE, dumps(state, indent=2) + "\n")
         say(f"{head}: done in {wall} s ({', '.join(outputs)})")
     state["total_wall_s"] = round(sum(s["wall_s"] for s in state["stages"].values()), 1)
+    if deploy is not None:
+        state["deploy"] = dict(deploy)
     write_text(folder / STATE, dumps(state, indent=2) + "\n")
     return state

@@ -22,6 +22,7 @@ from quadgen.px4.tree import Px4Tree, TreeError
 from quadgen.vehicle.fit import VehicleFitError
 from quadgen.vehicle.pipeline import run_pipeline
 from quadgen.vehicle.stages import (
+    EXPORT_DIR,
     MARGINS_FILE,
     agent_stage,
     base_controller,
@@ -93,7 +94,9 @@ def vehicle_main(argv: Sequence[str]) -> int:
             tree = Px4Tree(a.px4)
             boards = [fw.board(b).config for b in a.board]
             stages += [sitl_stage(tree, say), *(firmware_stage(tree, b, say, a.static) for b in boards)]
-        state = run_pipeline(a.out, stages, say)
+        params_file, qgc_file = base_controller(a.static)
+        deploy = {"params": params_file, "qgc_params": qgc_file} | ({"generated": EXPORT_DIR} if a.agent else {})
+        state = run_pipeline(a.out, stages, say, deploy)
     except (VehicleFitError, LogError, ParamsError, OutputError, TreeError, fw.FirmwareError) as exc:
         print(f"quadgen vehicle: error: {exc}", file=sys.stderr)
         return 2
@@ -104,7 +107,7 @@ def vehicle_main(argv: Sequence[str]) -> int:
               f"on this vehicle at a motor lag of {margins['checked_at_s']:.3f} s ({margins['limited_by']}); "
               "see margins.json before flying", file=sys.stderr)
     print(f"quadgen vehicle: {a.out} ready ({state['total_wall_s']} s of stages): vehicle.toml, "
-          f"{base_controller(a.static)[1]} "
+          f"{state['deploy']['qgc_params']} "
           "(QGroundControl: Parameters, Tools, Load from file)")
     return 0 if margins["meets_requirement"] else 1
 

@@ -30,12 +30,18 @@ from typing import Any
 
 import numpy as np
 
-from quadgen.sim.scoring.metrics import position_error_norm
-
 __all__ = ["DEFAULT_REWARD", "ERROR_UNITS", "PAIRED_POSITION_REWARD", "REWARD_HELP", "REWARD_KINDS",
-           "SQUARED_ERROR_SCALE", "RewardKind", "check_reward", "step_error", "step_reward"]
+           "SQUARED_ERROR_SCALE", "RewardKind", "check_reward", "position_error_norm", "step_error", "step_reward"]
 
 SQUARED_ERROR_SCALE = 100.0
+
+
+def position_error_norm(x: Any, ref: Any) -> np.ndarray:
+    """||r_p - p|| of the true position (x: (..., 12) state, ref: (..., layout.N_REF) reference; m); an axis
+    whose reference is NaN ("not controlled") counts 0."""
+    d = np.asarray(ref, dtype=float)[..., :3] - np.asarray(x, dtype=float)[..., :3]
+    d = np.where(np.isnan(np.asarray(ref, dtype=float)[..., :3]), 0.0, d)
+    return np.sqrt(np.sum(d * d, axis=-1))
 
 
 def _squared(err_norm: np.ndarray) -> np.ndarray:
@@ -104,7 +110,7 @@ def check_reward(kind: str) -> RewardKind:
 
 def step_error(kind: str, err_norm: np.ndarray, x: np.ndarray, ref: np.ndarray) -> np.ndarray:
     """The error of each vehicle that ``kind`` rewards: ``err_norm`` (||e_eta||) or the position error of the
-    true state ``x`` against the reference ``ref`` (quadgen.sim.scoring.metrics.position_error_norm)."""
+    true state ``x`` against the reference ``ref`` (:func:`position_error_norm`)."""
     if check_reward(kind).error == "position":
         return position_error_norm(x, ref)
     return err_norm

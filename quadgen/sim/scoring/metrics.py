@@ -61,14 +61,6 @@ def error_norm(e_eta: Any) -> np.ndarray:
     return np.sqrt(np.sum(e * e, axis=-1))
 
 
-def position_error_norm(x: Any, ref: Any) -> np.ndarray:
-    """||r_p - p|| of the true position (x: (..., 12) state, ref: (..., layout.N_REF) reference; m); an axis
-    whose reference is NaN ("not controlled") counts 0."""
-    d = np.asarray(ref, dtype=float)[..., :3] - np.asarray(x, dtype=float)[..., :3]
-    d = np.where(np.isnan(np.asarray(ref, dtype=float)[..., :3]), 0.0, d)
-    return np.sqrt(np.sum(d * d, axis=-1))
-
-
 def rmse(err: Any) -> np.ndarray | float:
     """Root mean square of ||e_eta|| over the last axis."""
     e = _errors(err)
