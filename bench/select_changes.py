@@ -27,6 +27,7 @@ from pathlib import Path
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 import numpy as np  # noqa: E402
+from _checkpoints import SELECTION_SEED_BASE, checkpoints_to_fly, choose  # noqa: E402
 from _results import check_name, write_json  # noqa: E402
 from adaptation_varying import cell_flight, cell_list, fly_phases  # noqa: E402
 
@@ -40,16 +41,6 @@ from quadgen.sim.conditions.gains_file import action_for_gains, load_gains  # no
 from quadgen.sim.engine.runner import fly  # noqa: E402
 from quadgen.sim.scoring.metrics import rmse  # noqa: E402
 
-SELECTION_SEED_BASE = 10_000
-
-
-def choose(rows: list[dict], margin_pct: float) -> dict:
-    """The selection rule of the module docstring."""
-    safe = [r for r in rows if r["worst_vs_static_pct"] <= margin_pct]
-    if safe:
-        return min(safe, key=lambda r: r["mean_vs_static_pct"])
-    return min(rows, key=lambda r: r["worst_vs_static_pct"])
-
 
 def main() -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
@@ -60,13 +51,10 @@ def main() -> int:
     p.add_argument("--name", default="select_changes", help="results name: bench/results/NAME.json")
     args = p.parse_args()
     name = check_name(args.name + ".json")
-    ckpts = [args.run] if args.run.is_file() else sorted(args.run.glob("ckpt_*.pt"))
-    if not ckpts or args.every < 1 or args.seeds < 1:
+    flown = checkpoints_to_fly(args.run, args.every)
+    if not flown or args.seeds < 1:
         print(f"select_changes: no ckpt_*.pt in {args.run}, or --every/--seeds below 1", file=sys.stderr)
         return 2
-    flown = ckpts[args.every - 1::args.every]
-    if ckpts[-1] not in flown:
-        flown.append(ckpts[-1])
     params = load_params()
     static_n = action_for_gains(load_gains(shipped("static_matrix.toml"), params), params)
     seeds = list(range(SELECTION_SEED_BASE, SELECTION_SEED_BASE + args.seeds))
@@ -88,7 +76,7 @@ def main() -> int:
                          "by_cell_pct": {f"{c[0]} x {traj}": v for (c, traj), v in zip(cells, change, strict=True)}})
             print(f"{path.name}: mean {rows[-1]['mean_vs_static_pct']:+.2f} %, worst "
                   f"{rows[-1]['worst_vs_static_pct']:+.2f} % ({time.perf_counter() - t0:.0f} s)", flush=True)
-    best = choose(rows, args.margin)
+    best = choose(rows, "mean_vs_static_pct", "worst_vs_static_pct", args.margin)
     write_json(name, {
         "run": args.run.name, "seeds": seeds, "cells": [f"{c[0]} x {t}" for c, t in cells],
         "against": "quadgen/data/static_matrix.toml",

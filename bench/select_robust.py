@@ -25,6 +25,7 @@ from pathlib import Path
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 import numpy as np  # noqa: E402
+from _checkpoints import SELECTION_SEED_BASE, checkpoints_to_fly, choose  # noqa: E402
 from _results import check_name, write_json  # noqa: E402
 
 from quadgen.deploy.envelope import guard_arrays  # noqa: E402
@@ -34,16 +35,6 @@ from quadgen.rl.evaluate import actor_policy  # noqa: E402
 from quadgen.robustness.matrix import FULL  # noqa: E402
 from quadgen.robustness.runner import one_torch_thread  # noqa: E402
 from quadgen.robustness.static_opt import matrix_cost, policy_cost  # noqa: E402
-
-SELECTION_SEED_BASE = 10_000
-
-
-def choose(rows: list[dict], margin_pct: float) -> dict:
-    """The selection rule of the module docstring."""
-    safe = [r for r in rows if r["worst_change_pct"] <= -margin_pct]
-    if safe:
-        return min(safe, key=lambda r: r["mean_change_pct"])
-    return min(rows, key=lambda r: r["worst_change_pct"])
 
 
 def main() -> int:
@@ -55,13 +46,10 @@ def main() -> int:
     p.add_argument("--name", default="select_robust", help="results name: bench/results/NAME.json")
     args = p.parse_args()
     name = check_name(args.name + ".json")
-    ckpts = sorted(args.run.glob("ckpt_*.pt"))
-    if not ckpts:
-        print(f"select_robust: no ckpt_*.pt in {args.run}", file=sys.stderr)
+    chosen_paths = checkpoints_to_fly(args.run, args.every)
+    if not chosen_paths:
+        print(f"select_robust: no ckpt_*.pt in {args.run} (or --every below 1)", file=sys.stderr)
         return 2
-    chosen_paths = ckpts[args.every - 1::args.every]
-    if ckpts[-1] not in chosen_paths:
-        chosen_paths.append(ckpts[-1])
     params = load_params()
     matrix = FULL.subset(seeds=range(SELECTION_SEED_BASE, SELECTION_SEED_BASE + args.seeds))
     t0 = time.perf_counter()
@@ -79,9 +67,9 @@ def main() -> int:
                                                for j, t in enumerate(matrix.trajectories)}})
             print(f"{path.name}: mean {rows[-1]['mean_change_pct']:+.2f} %, worst {rows[-1]['worst_change_pct']:+.2f} %"
                   f", {rows[-1]['cells_worse']} cells worse ({time.perf_counter() - t0:.0f} s)", flush=True)
-    best = choose(rows, args.margin)
+    best = choose(rows, "mean_change_pct", "worst_change_pct", -args.margin)
     write_json(name, {
-        "run": args.run.name, "observation": getattr(load_actor(ckpts[-1]), "observation", "paper"),
+        "run": args.run.name, "observation": getattr(load_actor(chosen_paths[-1]), "observation", "paper"),
         "seeds": [int(s) for s in matrix.seeds], "conditions": list(matrix.conditions),
         "trajectories": list(matrix.trajectories), "mismatches": list(matrix.mismatches),
         "rule": f"best mean among worst cell <= -{args.margin} %, else best worst cell", "chosen": best,
