@@ -16,7 +16,7 @@ Three kinds, each 12 elements (layout.OBSERVATIONS names them):
   lasts (a weak motor's steady error) shows in m, a gust passes through it.  ``observation_history``
   gives the memory's input, e_eta, in m's place; :func:`observation_memory` puts m there.
 
-Rules shared by both kinds (the controller's, model/envelope.py):
+Rules shared by every kind (the controller's, model/envelope.py):
 
 - a measured value that is not finite or beyond its envelope bound (or a reference position or yaw
   that is infinite or beyond its bound) is replaced by 0 and clears the
